@@ -1,0 +1,25 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>snake_dynamics</name>
+  <version>0.1.0</version>
+  <description>Newton-Euler dynamics with rotor inertia (pinocchio and a reference recursion), the torque node and the simulated robot.</description>
+  <maintainer email="eng@snake-robotics.dev">Snake Robotics Engineering</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>snake_description</exec_depend>
+  <exec_depend>snake_msgs_bridge</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>pinocchio</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
