@@ -1,0 +1,1 @@
+"""The main job, `./snake demo`: real nodes, started as their own processes."""
