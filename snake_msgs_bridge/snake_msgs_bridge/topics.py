@@ -48,9 +48,54 @@ class Topic:
         return message_class(self.type_name)
 
 
+# sensor-data style best effort is avoided on purpose: every consumer of these topics
+# (recorder, replay tests, safety checks) needs every message.
 ROBOT_DESCRIPTION = Topic('/robot_description', 'std_msgs/msg/String', latched(), 'description_node', 'all')
 JOINT_STATES = Topic('/joint_states', 'sensor_msgs/msg/JointState', reliable(10), 'robot_node', 'all')
 TIP = Topic('/snake/tip', 'geometry_msgs/msg/PointStamped', reliable(10), 'description_node', 'all')
 LINK_POSES = Topic('/snake/link_poses', 'geometry_msgs/msg/PoseArray', reliable(10), 'description_node', 'all')
 
-ALL_TOPICS: tuple[Topic, ...] = (ROBOT_DESCRIPTION, JOINT_STATES, TIP, LINK_POSES)
+JOINT_COMMAND = Topic('/snake/joint_command', 'sensor_msgs/msg/JointState', reliable(10),
+                      'planner_node, teleop_node', 'robot_node')
+
+IK_REQUEST = Topic('/snake/ik/request', 'geometry_msgs/msg/PointStamped', reliable(100), 'client', 'ik_node')
+IK_SOLUTION = Topic('/snake/ik/solution', 'sensor_msgs/msg/JointState', reliable(100), 'ik_node', 'client')
+IK_STATUS = Topic('/snake/ik/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100), 'ik_node', 'client')
+
+DYNAMICS_REQUEST = Topic('/snake/dynamics/request', 'trajectory_msgs/msg/JointTrajectory', reliable(100),
+                         'client', 'torque_node')
+DYNAMICS_TORQUES = Topic('/snake/dynamics/torques', 'trajectory_msgs/msg/JointTrajectory', reliable(100),
+                         'torque_node', 'client')
+DYNAMICS_STATUS = Topic('/snake/dynamics/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100),
+                        'torque_node', 'client')
+
+OBSTACLES = Topic('/snake/obstacles', 'visualization_msgs/msg/MarkerArray', latched(), 'obstacle_node',
+                  'planner_node, teleop_node, displays')
+OBSTACLES_UPDATE = Topic('/snake/obstacles/update', 'visualization_msgs/msg/MarkerArray', reliable(10),
+                         'client', 'obstacle_node')
+OBSTACLES_STATUS = Topic('/snake/obstacles/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+                         'obstacle_node', 'client')
+
+PLAN_REQUEST = Topic('/snake/plan/request', 'geometry_msgs/msg/PoseArray', reliable(10), 'client', 'planner_node')
+PLAN_TRAJECTORY = Topic('/snake/plan/trajectory', 'trajectory_msgs/msg/JointTrajectory', latched(),
+                        'planner_node', 'all')
+PLAN_STATUS = Topic('/snake/plan/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+                    'planner_node', 'client')
+
+TELEOP_CMD_VEL = Topic('/snake/teleop/cmd_vel', 'geometry_msgs/msg/Twist', reliable(10), 'operator', 'teleop_node')
+TELEOP_CMD_VEL_STAMPED = Topic('/snake/teleop/cmd_vel', 'geometry_msgs/msg/TwistStamped', reliable(10),
+                               'operator', 'teleop_node')
+TELEOP_TARGET = Topic('/snake/teleop/target', 'geometry_msgs/msg/PointStamped', reliable(10),
+                      'operator', 'teleop_node')
+TELEOP_STATUS = Topic('/snake/teleop/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+                      'teleop_node', 'operator')
+
+# Every topic of the stack once (the stamped cmd_vel variant shares its name with Twist).
+ALL_TOPICS: tuple[Topic, ...] = (
+    ROBOT_DESCRIPTION, JOINT_STATES, TIP, LINK_POSES, JOINT_COMMAND,
+    IK_REQUEST, IK_SOLUTION, IK_STATUS,
+    DYNAMICS_REQUEST, DYNAMICS_TORQUES, DYNAMICS_STATUS,
+    OBSTACLES, OBSTACLES_UPDATE, OBSTACLES_STATUS,
+    PLAN_REQUEST, PLAN_TRAJECTORY, PLAN_STATUS,
+    TELEOP_CMD_VEL, TELEOP_TARGET, TELEOP_STATUS,
+)

@@ -61,3 +61,13 @@ def test_zero_quaternion_rejected():
     with pytest.raises(MessageError) as err:
         quaternion_to_matrix([0, 0, 0, 0])
     assert err.value.reason == 'bad_orientation'
+
+
+def test_status_round_trip():
+    from snake_msgs_bridge.diagnostics import ERROR, make_status, status_level, status_values
+    from snake_msgs_bridge.stamps import time_to_ns
+    array = make_status('ik_node', 12_000_000_001, ERROR, 'target out of reach', 'unreachable',
+                        {'distance_to_workspace_m': 0.0125, 'elbows': (1, -1)})
+    assert status_level(array) == ERROR
+    assert time_to_ns(array.header.stamp) == 12_000_000_001
+    assert status_values(array) == {'reason': 'unreachable', 'distance_to_workspace_m': '0.0125', 'elbows': '1,-1'}
