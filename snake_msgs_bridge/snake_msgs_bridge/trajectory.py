@@ -1,0 +1,123 @@
+"""trajectory_msgs/JointTrajectory <-> numpy arrays ordered by a caller's joint names.
+
+A trajectory of N points over n joints becomes `times` (N,) in seconds (from each point's
+`time_from_start`) and `positions`, `velocities`, `accelerations`, `effort` of shape (N, n)
+in SI units (m, rad, m/s, rad/s, ..., N or N*m), columns ordered as the caller's names.
+A field is None when every point leaves it empty; a field filled in some points but not
+others, or with the wrong number of values, is an error. Joints are matched by name.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from .errors import MessageError
+from .joint_state import order_by_name
+from .stamps import NS_PER_S, ns_to_time
+
+FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
+
+
+class TrajectoryArrays(NamedTuple):
+    """times (N,) s; positions, velocities, accelerations, effort (N, n) or None."""
+
+    times: np.ndarray
+    positions: np.ndarray | None
+    velocities: np.ndarray | None
+    accelerations: np.ndarray | None
+    effort: np.ndarray | None
+
+
+def duration_to_s(d: Duration) -> float:
+    """Seconds of a builtin_interfaces/Duration."""
+    return int(d.sec) + int(d.nanosec) * 1e-9
+
+
+def s_to_duration(t: float) -> Duration:
+    """Duration for t seconds (rounded to the nanosecond)."""
+    ns = int(round(float(t) * NS_PER_S))
+    return Duration(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def _field(points, field: str, idx: np.ndarray, n: int, required: bool) -> np.ndarray | None:
+    lengths = [len(getattr(p, field)) for p in points]
+    if not any(lengths):
+        if required:
+            raise MessageError('missing_field', f'JointTrajectoryPoint.{field} is empty in every point but required')
+        return None
+    bad = [k for k, m in enumerate(lengths) if m != n]
+    if bad:
+        k = bad[0]
+        raise MessageError('length_mismatch',
+                           f'point {k} has {lengths[k]} {field} for {n} joint names '
+                           f'(fill {field} in every point or in none)')
+    values = np.array([getattr(p, field) for p in points], dtype=float).reshape(len(points), n)
+    if not np.all(np.isfinite(values)):
+        k = int(np.argwhere(~np.isfinite(values))[0, 0])
+        raise MessageError('non_finite', f'point {k}: {field} contains NaN or infinite values')
+    return values[:, idx]
+
+
+def joint_trajectory_to_arrays(msg: JointTrajectory, wanted: Sequence[str],
+                               require: Sequence[str] = ('positions',)) -> TrajectoryArrays:
+    """Arrays ordered as `wanted` from a JointTrajectory.
+
+    Fields named in `require` (of 'positions', 'velocities', 'accelerations', 'effort')
+    must be filled in every point. Raises MessageError with reason 'unknown_joint',
+    'missing_joint', 'duplicate_joint', 'empty_trajectory', 'missing_field',
+    'length_mismatch', 'non_finite', 'negative_time' or 'non_increasing_time'.
+    """
+    unknown = [f for f in require if f not in FIELDS]
+    if unknown:
+        raise ValueError(f'unknown trajectory fields {unknown}; fields are {list(FIELDS)}')
+    idx = order_by_name(msg.joint_names, wanted)
+    points = msg.points
+    if len(points) == 0:
+        raise MessageError('empty_trajectory', 'the trajectory has no points')
+    times = np.array([duration_to_s(p.time_from_start) for p in points])
+    if times[0] < 0:
+        raise MessageError('negative_time', f'point 0 has time_from_start {times[0]} s < 0')
+    steps = np.diff(times)
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0)) + 1
+        raise MessageError('non_increasing_time',
+                           f'point {k} has time_from_start {times[k]} s, not after point {k - 1} '
+                           f'({times[k - 1]} s); times must increase strictly')
+    n = len(msg.joint_names)
+    return TrajectoryArrays(times, *(_field(points, f, idx, n, f in require) for f in FIELDS))
+
+
+def arrays_to_joint_trajectory(names: Sequence[str], times, positions=None, velocities=None,
+                               accelerations=None, effort=None, stamp_ns: int = 0,
+                               frame_id: str = '') -> JointTrajectory:
+    """JointTrajectory with the given joint names, times (N,) s and (N, n) arrays (SI).
+
+    Fields left None stay empty in every point. Raises ValueError on inconsistent shapes.
+    """
+    times = np.asarray(times, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(times)):
+        raise ValueError('times contain NaN or infinite values')
+    n, count = len(names), times.size
+    columns = {}
+    for field, values in zip(FIELDS, (positions, velocities, accelerations, effort)):
+        if values is None:
+            continue
+        values = np.asarray(values, dtype=float)
+        if values.shape != (count, n):
+            raise ValueError(f'{field} has shape {values.shape}; expected ({count}, {n})')
+        columns[field] = values.tolist()
+    msg = JointTrajectory()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.joint_names = list(names)
+    points = []
+    for k in range(count):
+        point = JointTrajectoryPoint(time_from_start=s_to_duration(times[k]))
+        for field, rows in columns.items():
+            setattr(point, field, rows[k])
+        points.append(point)
+    msg.points = points
+    return msg
