@@ -1,0 +1,116 @@
+"""Analytic position Jacobian of the tip and a damped-least-squares (DLS) refinement with
+joint clamping and a step cap.
+
+The geometric family (geometric.py) answers every reachable target exactly; DLS is used
+only where no member of that family is inside the joint limits (the full self-motion
+manifold of the 4R bend chain is two-dimensional, the paper's construction covers one
+dimension of it), and to find the nearest reachable point of an unreachable target.
+No rclpy here.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from snake_description.kinematics import frame_poses
+
+__all__ = ['position_jacobian', 'dls_refine', 'nearest_reachable', 'dls_step']
+
+
+def position_jacobian(model, q) -> np.ndarray:
+    """d tip / d q (3, 6) in base_link at q (6,) — or (..., 3, 6) for q (..., 6).
+
+    Prismatic joint i: z_{i-1}; revolute joint i: z_{i-1} x (p_tip - o_{i-1}), with z_{i-1},
+    o_{i-1} the axis and origin of DH frame i-1."""
+    T = frame_poses(model, np.asarray(q, dtype=float))
+    z = T[..., :-1, :3, 2]
+    o = T[..., :-1, :3, 3]
+    tip = T[..., -1, :3, 3]
+    prism = np.asarray(model.is_prismatic)
+    cols = np.where(prism[:, None], z, np.cross(z, tip[..., None, :] - o))
+    return np.swapaxes(cols, -1, -2)
+
+
+def dls_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least squares dq = J^T (J J^T + lambda^2 I)^-1 e."""
+    A = J @ J.T + (damping ** 2) * np.eye(J.shape[0])
+    return J.T @ np.linalg.solve(A, e)
+
+
+def _iterate(model, target, q, lo, hi, iters, tol, damping, max_step):
+    """DLS from q with clamping to [lo, hi] and a step cap (rad or m per iteration)."""
+    best_q, best_e = q.copy(), math.inf
+    for _ in range(iters):
+        T = frame_poses(model, q)
+        e = target - T[-1, :3, 3]
+        err = float(np.linalg.norm(e))
+        if err < best_e:
+            best_q, best_e = q.copy(), err
+        if err <= tol:
+            break
+        J = position_jacobian(model, q)
+        # joints pinned at a limit and pushed outwards are frozen for this step
+        dq = dls_step(J, e, damping * min(1.0, err / 1e-3))
+        n = float(np.max(np.abs(dq)))
+        if n > max_step:
+            dq *= max_step / n
+        q = np.clip(q + dq, lo, hi)
+    return best_q, best_e
+
+
+def _starts(model, target, seed_q, n_random: int, rng_seed: int = 0):
+    lo, hi = np.asarray(model.lower, float), np.asarray(model.upper, float)
+    starts = [np.clip(seed_q, lo, hi), np.clip(np.zeros(model.n_joints), lo, hi)]
+    # family members with the limits ignored, clipped into them: close to the target already
+    from .geometric import _ELBOWS, _check_insertion, _chord, _h_max, _phi_of, chain_of, configuration
+    ch = chain_of(model)
+    x, y, z = (float(v) for v in target)
+    for branch in (1, -1):
+        phi = _phi_of(ch, x, y, branch)
+        if phi is None:
+            continue
+        for d in (ch.d_lo, ch.d_hi):
+            D = _chord(ch, x, y, z, branch, d)[0]
+            if D > ch.reach:
+                continue
+            hm = _h_max(ch, D)
+            for e in _ELBOWS:
+                for h in (-0.9 * hm, 0.0, 0.9 * hm):
+                    starts.append(np.clip(configuration(model, target, branch, e, h, _check_insertion(ch, d)), lo, hi))
+    rng = np.random.default_rng(rng_seed)
+    starts += list(rng.uniform(lo, hi, size=(n_random, model.n_joints)))
+    return starts
+
+
+def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float = 1e-12,
+               iters: int = 200, damping: float = 1e-3, max_step: float = 0.2,
+               n_random: int = 16) -> tuple[np.ndarray, float] | None:
+    """An in-limit q reaching `target` within `tol` m by clamped DLS from several starts
+    (the seed, the zero pose, limit-clipped family members, random in-limit poses), or None.
+    insertion: held value (the insertion joint is then fixed), or None (free)."""
+    target = np.asarray(target, dtype=float)
+    lo, hi = np.asarray(model.lower, float).copy(), np.asarray(model.upper, float).copy()
+    if insertion is not None:
+        lo[0] = hi[0] = float(insertion)
+    best = None
+    for q0 in _starts(model, target, np.asarray(seed_q, float), n_random):
+        q, err = _iterate(model, target, np.clip(q0, lo, hi), lo, hi, iters, tol, damping, max_step)
+        if err <= tol:
+            return q, err
+        if best is None or err < best[1]:
+            best = (q, err)
+    return None
+
+
+def nearest_reachable(model, target, seed_q, iters: int = 300, n_random: int = 32):
+    """(point (3,), q (6,)): the in-limit configuration whose tip comes closest to `target`,
+    by clamped DLS from several starts (a local search: the nearest found, not a certificate)."""
+    target = np.asarray(target, dtype=float)
+    lo, hi = np.asarray(model.lower, float), np.asarray(model.upper, float)
+    best = None
+    for q0 in _starts(model, target, np.asarray(seed_q, float), n_random):
+        q, err = _iterate(model, target, q0, lo, hi, iters, 0.0, 1e-3, 0.2)
+        if best is None or err < best[1]:
+            best = (q, err)
+    q = best[0]
+    return frame_poses(model, q)[-1, :3, 3].copy(), q
