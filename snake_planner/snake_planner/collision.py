@@ -1,0 +1,304 @@
+"""Exact link-obstacle clearance, for whole batches of configurations (no rclpy).
+
+Each link i (0-based, URDF `link_<i+1>`) is a capsule around the segment from the origin of
+DH frame i to the origin of frame i+1, with the model's `link_radius`. Distances are in
+metres, in base_link; negative values are penetration depths.
+
+Narrow phase: coal (the maintained FCL fork pinocchio uses), pair by pair, never its
+broadphase. python-fcl was measured to *overestimate* capsule-box distances by up to
+6e-5 m (GJK early stop, the unsafe direction) and to be 2x slower per pair, so it is not used.
+
+Cost structure (see bench/planner.py): positions-only forward kinematics for the batch
+(vectorised numpy, columns of the rotation only), then a vectorised bound per
+(configuration, link, obstacle) from each obstacle's enclosing ball:
+
+    d(segment, centre) - R_ball - r_link  <=  distance  <=  d(segment, centre) - r_link
+
+(the centre lies inside the convex obstacle). Only the pairs whose lower bound can still be
+the configuration's minimum (or lies below `cap`) go to coal; sphere pairs are exact from the
+bound itself. The result is the exact minimum distance per configuration.
+
+The stable API other packages use:
+
+    clearance(model, Q, obstacles, cap=inf) -> Clearance(distance, link, obstacle)
+
+and `CollisionWorld` (build once, query many times), whose `sweep(qa, qb)` proves that the
+straight joint-space motion qa -> qb keeps the margin everywhere between its samples.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import coal
+import numpy as np
+from snake_description.model import RobotModel
+
+from .obstacles import BOX, CYLINDER, MESH, SPHERE, Obstacle
+
+
+class Clearance(NamedTuple):
+    """Per configuration k: `distance[k]` (m), the minimum link-obstacle distance, exact when
+    below the query's `cap` (otherwise a lower bound that is >= cap); `link[k]` the 0-based
+    link index and `obstacle[k]` the index into the world's obstacles of that minimum.
+    With no obstacles: distance +inf, link and obstacle -1."""
+
+    distance: np.ndarray
+    link: np.ndarray
+    obstacle: np.ndarray
+
+
+class Sweep(NamedTuple):
+    """Result of a swept check qa -> qb.
+
+    ok: the whole motion keeps distance >= margin (proven between samples).
+    distance: the smallest clearance found at a sample (m; exact below the cap).
+    s: the path parameter in [0, 1] of that sample (q = qa + s (qb - qa)).
+    link, obstacle: where that minimum is (-1 without obstacles).
+    samples: how many configurations were checked.
+    """
+
+    ok: bool
+    distance: float
+    s: float
+    link: int
+    obstacle: int
+    samples: int
+
+
+def coal_geometry(o: Obstacle):
+    """The coal collision geometry of an obstacle, in its local frame."""
+    if o.kind == SPHERE:
+        return coal.Sphere(float(o.dims[0]))
+    if o.kind == BOX:
+        return coal.Box(*(float(v) for v in o.dims))
+    if o.kind == CYLINDER:
+        return coal.Cylinder(float(o.dims[0]), float(o.dims[1]))
+    if o.kind == MESH:
+        vertices = coal.StdVec_Vec3s()
+        for v in o.vertices:
+            vertices.append(np.array(v, dtype=float))
+        triangles = coal.StdVec_Triangle()
+        for f in o.faces:
+            triangles.append(coal.Triangle(*(int(i) for i in f)))
+        return coal.Convex(vertices, triangles)
+    raise ValueError(f'unknown obstacle kind {o.kind!r}')
+
+
+def z_to_axis_rotations(u: np.ndarray) -> np.ndarray:
+    """Rotations (..., 3, 3) taking the z axis onto unit vectors u (..., 3) (Rodrigues)."""
+    ux, uy, uz = u[..., 0], u[..., 1], u[..., 2]
+    flip = uz < -1.0 + 1e-12
+    k = 1.0 / np.where(flip, 1.0, 1.0 + uz)
+    R = np.empty(u.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1.0 - k * ux * ux
+    R[..., 0, 1] = -k * ux * uy
+    R[..., 0, 2] = ux
+    R[..., 1, 0] = -k * ux * uy
+    R[..., 1, 1] = 1.0 - k * uy * uy
+    R[..., 1, 2] = uy
+    R[..., 2, 0] = -ux
+    R[..., 2, 1] = -uy
+    R[..., 2, 2] = uz
+    R[flip] = np.diag([1.0, -1.0, -1.0])
+    return R
+
+
+def link_segments(model: RobotModel, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end points (K, n, 3) in base_link (m) of every link for Q (K, n).
+
+    Standard DH (frame i = frame i-1 * Rz(theta) Tz(d) Tx(a) Rx(alpha)), positions only:
+    the rotation is carried as three column arrays, which is several times cheaper than
+    4x4 products for the batch sizes the planner uses."""
+    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    K, n = Q.shape
+    if n != model.n_joints:
+        raise ValueError(f'configurations have {n} values; the robot has {model.n_joints} joints')
+    prism = model.is_prismatic
+    theta = np.where(prism, model.dh_theta, model.dh_theta + Q)
+    d = np.where(prism, model.dh_d + Q, model.dh_d)
+    ct, st = np.cos(theta), np.sin(theta)
+    ca, sa = np.cos(model.dh_alpha), np.sin(model.dh_alpha)
+    pts = np.empty((K, n + 1, 3))
+    pts[:, 0] = 0.0
+    c0 = np.tile([1.0, 0.0, 0.0], (K, 1))
+    c1 = np.tile([0.0, 1.0, 0.0], (K, 1))
+    c2 = np.tile([0.0, 0.0, 1.0], (K, 1))
+    p = np.zeros((K, 3))
+    for i in range(n):
+        cti, sti = ct[:, i:i + 1], st[:, i:i + 1]
+        x = cti * c0 + sti * c1
+        y = cti * c1 - sti * c0
+        p = p + d[:, i:i + 1] * c2 + model.dh_a[i] * x
+        c0, c1, c2 = x, ca[i] * y + sa[i] * c2, ca[i] * c2 - sa[i] * y
+        pts[:, i + 1] = p
+    return pts[:, :-1], pts[:, 1:]
+
+
+def point_segment_distances(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Distances (K, n, M) from points C (M, 3) to the segments A->B (K, n, 3)."""
+    AB = B - A
+    AC = C[None, None, :, :] - A[:, :, None, :]
+    t = np.einsum('knmj,knj->knm', AC, AB) / np.einsum('knj,knj->kn', AB, AB)[:, :, None]
+    np.clip(t, 0.0, 1.0, out=t)
+    diff = AC - t[..., None] * AB[:, :, None, :]
+    return np.sqrt(np.einsum('knmj,knmj->knm', diff, diff))
+
+
+class CollisionWorld:
+    """The robot's link capsules against a fixed tuple of obstacles.
+
+    margin: the clearance to keep (m), default the model's `clearance_margin`;
+    link_radius: capsule radius (m), default the model's `link_radius`."""
+
+    def __init__(self, model: RobotModel, obstacles: Sequence[Obstacle], margin: float | None = None,
+                 link_radius: float | None = None):
+        self.model = model
+        self.obstacles = tuple(obstacles)
+        self.margin = float(model.clearance_margin if margin is None else margin)
+        self.link_radius = float(model.link_radius if link_radius is None else link_radius)
+        n = model.n_joints
+        centers, radii = zip(*(o.center_radius() for o in self.obstacles)) if self.obstacles else ((), ())
+        self._centers = np.array(centers, dtype=float).reshape(-1, 3)
+        self._ball = np.array(radii, dtype=float)
+        self._sphere = np.array([o.kind == SPHERE for o in self.obstacles], dtype=bool)
+        self._geometries = [coal_geometry(o) for o in self.obstacles]
+        self._poses = [coal.Transform3s(o.pose[:3, :3], o.pose[:3, 3]) for o in self.obstacles]
+        self._caps: list[tuple[float, coal.Capsule] | None] = [None] * n
+        self._request = coal.DistanceRequest()
+        self._request.gjk_tolerance = 1e-9
+        self._result = coal.DistanceResult()
+        self._link_pose = coal.Transform3s()
+        self._sweep_weights = self._displacement_weights()
+
+    # --- clearance -------------------------------------------------------------------------
+
+    def _capsule(self, i: int, length: float) -> coal.Capsule:
+        cached = self._caps[i]
+        if cached is None or abs(cached[0] - length) > 1e-12:
+            cached = (length, coal.Capsule(self.link_radius, length))
+            self._caps[i] = cached
+        return cached[1]
+
+    def clearance(self, Q: np.ndarray, cap: float = np.inf) -> Clearance:
+        """Minimum link-obstacle distance of each configuration of Q (K, n) (see Clearance)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        K = Q.shape[0]
+        if not self.obstacles:
+            return Clearance(np.full(K, np.inf), np.full(K, -1), np.full(K, -1))
+        A, B = link_segments(self.model, Q)
+        d = point_segment_distances(A, B, self._centers)
+        upper = d - self.link_radius
+        lower = upper - self._ball
+        best_upper = np.where(self._sphere, lower, upper).reshape(K, -1).min(axis=1)
+        threshold = np.minimum(best_upper, cap)
+        exact = lower.copy()
+        ks, links, obs = np.nonzero((lower <= threshold[:, None, None]) & ~self._sphere)
+        if ks.size:
+            seg = B[ks, links] - A[ks, links]
+            length = np.linalg.norm(seg, axis=1)
+            R = z_to_axis_rotations(seg / length[:, None])
+            mid = 0.5 * (A[ks, links] + B[ks, links])
+            request, result, pose = self._request, self._result, self._link_pose
+            for j in range(ks.size):
+                capsule = self._capsule(int(links[j]), float(length[j]))
+                pose.setRotation(R[j])
+                pose.setTranslation(mid[j])
+                result.clear()
+                o = obs[j]
+                exact[ks[j], links[j], o] = coal.distance(capsule, pose, self._geometries[o], self._poses[o],
+                                                          request, result)
+        flat = exact.reshape(K, -1)
+        arg = flat.argmin(axis=1)
+        m = len(self.obstacles)
+        return Clearance(flat[np.arange(K), arg], arg // m, arg % m)
+
+    # --- swept motion ----------------------------------------------------------------------
+
+    def _displacement_weights(self) -> np.ndarray:
+        """w (n,) with: moving joint j by dq_j moves no point of any link by more than
+        |dq_j| * w_j (m). Revolute: the reach of links j.. from the joint axis through frame j
+        (bounded by the sum of their longest lengths); prismatic: 1."""
+        m = self.model
+        d_max = np.where(m.is_prismatic, np.maximum(np.abs(m.dh_d + m.lower), np.abs(m.dh_d + m.upper)),
+                         np.abs(m.dh_d))
+        lengths = np.hypot(m.dh_a, d_max)
+        reach = np.cumsum(lengths[::-1])[::-1]
+        return np.where(m.is_prismatic, 1.0, reach)
+
+    def displacement_bound(self, dq: np.ndarray) -> float:
+        """Largest distance (m) any link point can move when the joints move by dq along a
+        straight joint-space line."""
+        return float(np.abs(np.asarray(dq, dtype=float)) @ self._sweep_weights)
+
+    def sweep(self, qa: np.ndarray, qb: np.ndarray, cap: float = 0.03, resolution: float = 0.004,
+              min_step: float = 1e-5) -> Sweep:
+        """Check the straight joint-space motion q(s) = qa + s (qb - qa), s in [0, 1].
+
+        Between samples s0 < s1 with clearances c0, c1, no point moves more than D (s1 - s0)
+        where D = displacement_bound(qb - qa); so the clearance stays >= margin on [s0, s1]
+        whenever c0 + c1 - 2 margin >= D (s1 - s0). Samples start `resolution` m of motion
+        apart and intervals that fail the test are bisected (down to `min_step` m of motion)
+        until proven or a sample violates the margin. `cap` limits exact distance queries to
+        pairs closer than cap (m); the proof uses the lower bounds beyond it."""
+        qa = np.asarray(qa, dtype=float)
+        dq = np.asarray(qb, dtype=float) - qa
+        D = self.displacement_bound(dq)
+        cap = max(cap, self.margin + 2.0 * resolution)
+        n0 = max(1, int(np.ceil(D / resolution)))
+        s = np.linspace(0.0, 1.0, n0 + 1)
+        res = self.clearance(qa + s[:, None] * dq, cap)
+        known_s, known = [s], [res]
+        samples = s.size
+        pending = np.stack([s[:-1], s[1:]], axis=1)
+        c = dict(zip(s.tolist(), res.distance.tolist()))
+        ok = bool(np.all(res.distance >= self.margin))
+        while ok and pending.size:
+            c0 = np.array([c[a] for a in pending[:, 0]])
+            c1 = np.array([c[b] for b in pending[:, 1]])
+            width = pending[:, 1] - pending[:, 0]
+            failed = pending[c0 + c1 - 2.0 * self.margin < D * width]
+            if not failed.size:
+                break
+            if D * (failed[0, 1] - failed[0, 0]) < min_step:
+                ok = False
+                break
+            mids = 0.5 * (failed[:, 0] + failed[:, 1])
+            r = self.clearance(qa + mids[:, None] * dq, cap)
+            known_s.append(mids)
+            known.append(r)
+            samples += mids.size
+            c.update(zip(mids.tolist(), r.distance.tolist()))
+            if np.any(r.distance < self.margin):
+                ok = False
+            pending = np.concatenate([np.stack([failed[:, 0], mids], 1), np.stack([mids, failed[:, 1]], 1)])
+        all_s = np.concatenate(known_s)
+        dist = np.concatenate([r.distance for r in known])
+        k = int(np.argmin(dist))
+        link = int(np.concatenate([r.link for r in known])[k])
+        obstacle = int(np.concatenate([r.obstacle for r in known])[k])
+        return Sweep(ok, float(dist[k]), float(all_s[k]), link, obstacle, samples)
+
+
+_LAST_WORLD: list = []
+
+
+def clearance(model: RobotModel, Q: np.ndarray, obstacles: Sequence[Obstacle], cap: float = np.inf) -> Clearance:
+    """Minimum link-obstacle distance (m) per configuration of Q (K, n), with the link
+    (0-based) and the obstacle (index into `obstacles`) where it occurs; see Clearance.
+
+    Reuses the previous call's CollisionWorld while model and obstacles are the same
+    objects (teleoperation calls this every cycle); build a CollisionWorld to hold one."""
+    obstacles = tuple(obstacles)
+    if _LAST_WORLD:
+        world = _LAST_WORLD[0]
+        if world.model is model and len(world.obstacles) == len(obstacles) and \
+                all(a is b for a, b in zip(world.obstacles, obstacles)):
+            return world.clearance(Q, cap)
+    world = CollisionWorld(model, obstacles)
+    _LAST_WORLD[:] = [world]
+    return world.clearance(Q, cap)
+
+
+def link_label(i: int) -> str:
+    """The URDF name of 0-based link i."""
+    return f'link_{i + 1}'

@@ -1,0 +1,194 @@
+"""Time laws and piecewise joint trajectories (no rclpy).
+
+Every piece moves the joints along a straight joint-space line, q(t) = q0 + dq * s(t), with a
+scalar path law s(t) (dimensionless) that starts and ends at rest:
+
+- `Cycloid` (ROBOT.md, the paper's Eqs. 21-24 corrected): tau = t / T,
+  s = tau - sin(2 pi tau) / (2 pi), s' = (1 - cos 2 pi tau) / T, s'' = 2 pi sin(2 pi tau) / T^2;
+  joint j peaks at speed 2 |dq_j| / T and acceleration 2 pi |dq_j| / T^2.
+- `Stop`: from path speed s'_0 (1/s) to rest in T: s' = s'_0 (1 + cos(pi t / T)) / 2, so
+  s'' = -s'_0 pi / (2 T) sin(pi t / T) (peak s'_0 pi / (2 T)) and the distance is s'_0 T / 2.
+
+Because each piece stays on its line, a swept check of the line (CollisionWorld.sweep)
+covers the motion whatever the law. Times in s, positions in m or rad.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from snake_description.model import RobotModel
+from snake_description.types import SampledTrajectory
+
+TWO_PI = 2.0 * math.pi
+
+
+def cycloid_duration(dq: np.ndarray, velocity_limit: np.ndarray, acceleration_limit: np.ndarray) -> float:
+    """Shortest T (s) of a cycloid moving by dq that keeps every joint within its velocity
+    (2 |dq| / T <= v) and acceleration (2 pi |dq| / T^2 <= a) limits; 0 for no motion."""
+    a = np.abs(np.asarray(dq, dtype=float))
+    if not np.any(a > 0):
+        return 0.0
+    return float(max(np.max(2.0 * a / velocity_limit), np.sqrt(np.max(TWO_PI * a / acceleration_limit))))
+
+
+@dataclass(frozen=True)
+class Cycloid:
+    """Rest-to-rest path law from s = 0 to s = 1 in `duration` s."""
+
+    duration: float
+
+    def __call__(self, t: np.ndarray):
+        T = self.duration
+        tau = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
+        w = TWO_PI * tau
+        return tau - np.sin(w) / TWO_PI, (1.0 - np.cos(w)) / T, TWO_PI * np.sin(w) / (T * T)
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Deceleration to rest from s = s0 at path speed sd0 (1/s) in `duration` s."""
+
+    s0: float
+    sd0: float
+    duration: float
+
+    def __call__(self, t: np.ndarray):
+        T = self.duration
+        t = np.clip(np.asarray(t, dtype=float), 0.0, T)
+        w = math.pi * t / T
+        s = self.s0 + 0.5 * self.sd0 * (t + T / math.pi * np.sin(w))
+        return s, 0.5 * self.sd0 * (1.0 + np.cos(w)), -0.5 * self.sd0 * math.pi / T * np.sin(w)
+
+
+@dataclass(frozen=True)
+class Piece:
+    """q(t) = q0 + dq * law(t - t0 + offset) for t in [t0, t0 + duration] (global times, s)."""
+
+    q0: np.ndarray
+    dq: np.ndarray
+    law: object
+    t0: float
+    duration: float
+    offset: float = 0.0
+
+    @property
+    def t1(self) -> float:
+        return self.t0 + self.duration
+
+    def evaluate(self, t: np.ndarray):
+        s, sd, sdd = self.law(np.asarray(t, dtype=float) - self.t0 + self.offset)
+        s, sd, sdd = np.atleast_1d(s), np.atleast_1d(sd), np.atleast_1d(sdd)
+        return (self.q0 + s[:, None] * self.dq, sd[:, None] * self.dq, sdd[:, None] * self.dq)
+
+    def line(self) -> tuple[np.ndarray, np.ndarray]:
+        """The joint-space segment this piece actually covers: (start q, end q)."""
+        q, _, _ = self.evaluate(np.array([self.t0, self.t1]))
+        return q[0], q[1]
+
+
+class Trajectory:
+    """Consecutive pieces from t = 0 (s); holds the last position after the end.
+
+    waypoints: the configurations the trajectory stops at (start, every piece end), and
+    via_index[k]: the index into waypoints of requested via-point k (others are
+    intermediate configurations)."""
+
+    def __init__(self, joint_names: Sequence[str], start: np.ndarray, pieces: Sequence[Piece]):
+        self.joint_names = tuple(joint_names)
+        self.start = np.array(start, dtype=float)
+        self.pieces = tuple(pieces)
+        self._t1 = np.array([p.t1 for p in self.pieces])
+
+    @property
+    def duration(self) -> float:
+        return float(self._t1[-1]) if self.pieces else 0.0
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.pieces[-1].line()[1] if self.pieces else self.start.copy()
+
+    def piece_at(self, t: float) -> int | None:
+        """Index of the piece running at time t (s), None before 0 or after the end."""
+        if not self.pieces or t < 0.0 or t > self._t1[-1]:
+            return None
+        return int(min(np.searchsorted(self._t1, t, side='left'), len(self.pieces) - 1))
+
+    def evaluate(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd, qdd (K, n) at times t (K,) s; before 0 the start, after the end the end, at rest."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        n = self.start.size
+        q = np.tile(self.end, (t.size, 1))
+        q[t <= 0.0] = self.start
+        qd, qdd = np.zeros((t.size, n)), np.zeros((t.size, n))
+        if not self.pieces:
+            return q, qd, qdd
+        idx = np.minimum(np.searchsorted(self._t1, t, side='left'), len(self.pieces) - 1)
+        inside = (t > 0.0) & (t <= self._t1[-1])
+        for i in np.unique(idx[inside]):
+            sel = inside & (idx == i)
+            q[sel], qd[sel], qdd[sel] = self.pieces[i].evaluate(t[sel])
+        return q, qd, qdd
+
+    def sample(self, dt: float) -> SampledTrajectory:
+        """Samples every dt s from 0, plus every piece boundary and the end."""
+        if dt <= 0:
+            raise ValueError(f'dt must be positive, got {dt}')
+        T = self.duration
+        t = np.arange(0.0, T, dt) if T > 0 else np.zeros(1)
+        t = np.unique(np.concatenate([t, [0.0], self._t1 if self.pieces else [], [T]]))
+        q, qd, qdd = self.evaluate(t)
+        return SampledTrajectory(self.joint_names, t, q, qd, qdd)
+
+    def stop_at(self, t: float, model: RobotModel) -> 'Trajectory':
+        """A trajectory from time t (re-based to 0) that brings the motion to rest within
+        the acceleration limits without leaving the current piece's line: the rest of the
+        current piece if it is already decelerating (a cycloid past its middle, or a stop),
+        else a `Stop` law with the largest deceleration the limits allow. Position and
+        velocity at its start equal this trajectory's at t."""
+        i = self.piece_at(t)
+        if i is None:
+            q, _, _ = self.evaluate(np.array([t]))
+            return Trajectory(self.joint_names, q[0], [])
+        p = self.pieces[i]
+        local = t - p.t0 + p.offset
+        s, sd, _ = p.law(np.array([local]))
+        s, sd = float(s[0]), float(sd[0])
+        q_now = p.q0 + s * p.dq
+        decelerating = isinstance(p.law, Stop) or local >= 0.5 * p.law.duration
+        if decelerating:
+            rest = Piece(p.q0, p.dq, p.law, 0.0, p.t1 - t, local)
+            return Trajectory(self.joint_names, q_now, [rest])
+        moving = np.abs(p.dq) > 0
+        if sd <= 0.0 or not np.any(moving):
+            return Trajectory(self.joint_names, q_now, [])
+        sdd_max = float(np.min(model.acceleration_limit[moving] / np.abs(p.dq[moving])))
+        T = sd * math.pi / (2.0 * sdd_max)
+        return Trajectory(self.joint_names, q_now, [Piece(p.q0, p.dq, Stop(s, sd, T), 0.0, T)])
+
+    def then(self, other: 'Trajectory') -> 'Trajectory':
+        """This trajectory followed by `other` (which must start where this one ends)."""
+        shift = self.duration
+        moved = [Piece(p.q0, p.dq, p.law, p.t0 + shift, p.duration, p.offset) for p in other.pieces]
+        return Trajectory(self.joint_names, self.start, list(self.pieces) + moved)
+
+
+def cycloid_trajectory(model: RobotModel, waypoints: np.ndarray, speed_scale: float = 1.0) -> Trajectory:
+    """Rest-to-rest cycloids through the configurations `waypoints` (m, n), each segment
+    the shortest that keeps every joint within speed_scale * its velocity and acceleration
+    limits (segments without motion are skipped)."""
+    if not 0.0 < speed_scale <= 1.0:
+        raise ValueError(f'speed_scale must be in (0, 1], got {speed_scale}')
+    W = np.asarray(waypoints, dtype=float)
+    v, a = speed_scale * model.velocity_limit, speed_scale * model.acceleration_limit
+    pieces, t = [], 0.0
+    for q0, q1 in zip(W[:-1], W[1:]):
+        dq = q1 - q0
+        T = cycloid_duration(dq, v, a)
+        if T <= 0.0:
+            continue
+        pieces.append(Piece(q0.copy(), dq, Cycloid(T), t, T))
+        t += T
+    return Trajectory(model.joint_names, W[0], pieces)
