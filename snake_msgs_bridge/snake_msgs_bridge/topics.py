@@ -57,6 +57,8 @@ LINK_POSES = Topic('/snake/link_poses', 'geometry_msgs/msg/PoseArray', reliable(
 
 JOINT_COMMAND = Topic('/snake/joint_command', 'sensor_msgs/msg/JointState', reliable(10),
                       'planner_node, teleop_node', 'robot_node')
+ROBOT_STATUS = Topic('/snake/robot/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+                     'robot_node', 'planner_node, teleop_node, operator')
 
 IK_REQUEST = Topic('/snake/ik/request', 'geometry_msgs/msg/PointStamped', reliable(100), 'client', 'ik_node')
 IK_SOLUTION = Topic('/snake/ik/solution', 'sensor_msgs/msg/JointState', reliable(100), 'ik_node', 'client')
@@ -92,7 +94,7 @@ TELEOP_STATUS = Topic('/snake/teleop/status', 'diagnostic_msgs/msg/DiagnosticArr
 
 # Every topic of the stack once (the stamped cmd_vel variant shares its name with Twist).
 ALL_TOPICS: tuple[Topic, ...] = (
-    ROBOT_DESCRIPTION, JOINT_STATES, TIP, LINK_POSES, JOINT_COMMAND,
+    ROBOT_DESCRIPTION, JOINT_STATES, TIP, LINK_POSES, JOINT_COMMAND, ROBOT_STATUS,
     IK_REQUEST, IK_SOLUTION, IK_STATUS,
     DYNAMICS_REQUEST, DYNAMICS_TORQUES, DYNAMICS_STATUS,
     OBSTACLES, OBSTACLES_UPDATE, OBSTACLES_STATUS,
