@@ -91,13 +91,16 @@ class NodeProcess:
     """An installed node started as its own process; stop() sends SIGINT and waits.
 
     Output goes to `log_path` (a file) so a chatty node never blocks on a full pipe.
+    `extra_args` are the executable's own arguments, placed before `--ros-args`.
     """
 
     def __init__(self, package: str, executable: str, log_path: Path, params: dict | None = None,
-                 remaps: dict | None = None, params_file: str | None = None, env: dict | None = None):
+                 remaps: dict | None = None, params_file: str | None = None, env: dict | None = None,
+                 extra_args: list[str] | None = None):
         self.name = f'{package}/{executable}'
         self.log_path = Path(log_path)
-        cmd = [str(executable_path(package, executable)), *ros_args(params, remaps, params_file)]
+        cmd = [str(executable_path(package, executable)), *(extra_args or []),
+               *ros_args(params, remaps, params_file)]
         self._log = open(self.log_path, 'wb')
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
                                      env=dict(os.environ if env is None else env),
