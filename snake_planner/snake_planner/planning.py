@@ -1,0 +1,354 @@
+"""Collision-free cycloidal plans through tip via-points (no rclpy).
+
+For every via-point the robot's whole IK family is sampled (branches, elbows, heights h of
+the mid-point P_R4; snake_kinematics.geometric.ik_family), and candidates closer than the
+margin to an obstacle are dropped. One candidate per via-point is then chosen for the path
+as a whole by dynamic programming over the via-points, minimising
+
+    sum over segments of  T_seg + motion_weight * |dq / v_max|  +  clearance penalty
+
+where T_seg is the segment's shortest limit-respecting cycloid duration (s) and the penalty
+grows linearly from 0 (clearance >= margin + soft_clearance) to clearance_weight (at the
+margin). Switching branch or elbows (the paper's re-computed phi) is just another edge.
+Edges are checked lazily: the best path's segments are swept (CollisionWorld.sweep, proven
+between samples); a colliding segment is removed and the DP re-run from that via-point. When
+every edge into a via-point collides, an intermediate configuration is inserted: an IK
+candidate of the tip mid-point between the two ends whose two sweeps are clear.
+Times in s, lengths in m, angles in rad, configurations ordered as model.joint_names.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from snake_description.kinematics import tip_position
+from snake_kinematics.geometric import UnreachableError, ik_family, solve
+
+from .collision import CollisionWorld, Sweep, link_label
+from .timing import TWO_PI, Trajectory, cycloid_trajectory
+
+REASONS = ('bad_request', 'start_in_collision', 'unreachable', 'blocked', 'no_transition')
+
+
+class PlanningError(Exception):
+    """No collision-free plan. reason: one of REASONS; via_index: the 0-based via-point
+    where planning failed (-1 for the start); link: URDF link name ('' if none);
+    obstacle: the obstacle's label ('' if none); best_clearance_m: the best clearance any
+    candidate (or candidate motion) reached there (m, nan if not applicable)."""
+
+    def __init__(self, reason: str, message: str, via_index: int = -1, link: str = '', obstacle: str = '',
+                 best_clearance_m: float = math.nan):
+        super().__init__(message)
+        self.reason = reason
+        self.via_index = int(via_index)
+        self.link = link
+        self.obstacle = obstacle
+        self.best_clearance_m = float(best_clearance_m)
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """n_h: h samples per IK family member; insertion: held insertion (m), None = the start
+    configuration's; soft_clearance (m) and clearance_weight (s): the clearance penalty;
+    motion_weight (s): weight of |dq / v_max|; speed_scale: fraction of the velocity and
+    acceleration limits the cycloids may use; bridge_attempts: colliding edges into one
+    via-point tried with an intermediate configuration; max_rounds: lazy-DP rounds."""
+
+    n_h: int = 12
+    insertion: float | None = None
+    soft_clearance: float = 0.01
+    clearance_weight: float = 0.5
+    motion_weight: float = 0.1
+    speed_scale: float = 1.0
+    bridge_attempts: int = 12
+    max_rounds: int = 5000
+
+
+@dataclass(frozen=True)
+class PlanReport:
+    """planning_time_s; n_via; n_intermediate (inserted configurations); candidates (IK
+    candidates considered); sweeps (swept checks run); min_clearance_m over the whole
+    motion (sampled, proven >= margin in between) and where: min_clearance_link,
+    min_clearance_obstacle, min_clearance_segment (index of the piece); duration_s;
+    peak_velocity_fraction, peak_acceleration_fraction (n,): peak |qd| / v_max and
+    |qdd| / a_max per joint."""
+
+    planning_time_s: float
+    n_via: int
+    n_intermediate: int
+    candidates: int
+    sweeps: int
+    min_clearance_m: float
+    min_clearance_link: str
+    min_clearance_obstacle: str
+    min_clearance_segment: int
+    duration_s: float
+    peak_velocity_fraction: np.ndarray
+    peak_acceleration_fraction: np.ndarray
+
+    def values(self) -> dict:
+        """The report as flat key/value pairs (SI units), for a status message."""
+        return {
+            'planning_time_s': self.planning_time_s, 'n_via': self.n_via,
+            'n_intermediate': self.n_intermediate, 'candidates': self.candidates, 'sweeps': self.sweeps,
+            'min_clearance_m': self.min_clearance_m, 'min_clearance_link': self.min_clearance_link,
+            'min_clearance_obstacle': self.min_clearance_obstacle,
+            'min_clearance_segment': self.min_clearance_segment, 'duration_s': self.duration_s,
+            'peak_velocity_fraction': [float(v) for v in self.peak_velocity_fraction],
+            'peak_acceleration_fraction': [float(v) for v in self.peak_acceleration_fraction],
+        }
+
+
+@dataclass(frozen=True)
+class Plan:
+    """trajectory; waypoints (m, n): the configurations it stops at (start first);
+    via_index (n_via,): index into waypoints of each requested via-point; report."""
+
+    trajectory: Trajectory
+    waypoints: np.ndarray
+    via_index: np.ndarray
+    report: PlanReport
+
+
+@dataclass
+class _Layer:
+    q: np.ndarray            # (M, n) candidates
+    penalty: np.ndarray      # (M,) clearance penalty (s)
+    edges: np.ndarray = field(default=None)   # (M_prev, M) edge costs, inf where blocked
+
+
+def _edge_costs(Qa: np.ndarray, Qb: np.ndarray, v: np.ndarray, a: np.ndarray, motion_weight: float) -> np.ndarray:
+    """(Ma, Mb) segment cost: shortest cycloid duration + motion_weight * |dq / v| (s)."""
+    dq = np.abs(Qb[None, :, :] - Qa[:, None, :])
+    T = np.maximum(np.max(2.0 * dq / v, axis=2), np.sqrt(np.max(TWO_PI * dq / a, axis=2)))
+    return T + motion_weight * np.linalg.norm(dq / v, axis=2)
+
+
+class _Planner:
+
+    def __init__(self, world: CollisionWorld, options: PlannerOptions):
+        self.world = world
+        self.model = world.model
+        self.opt = options
+        self.v = options.speed_scale * self.model.velocity_limit
+        self.a = options.speed_scale * self.model.acceleration_limit
+        self.sweeps = 0
+        self.candidates = 0
+        self._sweep_cache: dict[tuple, Sweep] = {}
+
+    def label(self, obstacle: int) -> str:
+        return self.world.obstacles[obstacle].label if obstacle >= 0 else ''
+
+    def penalty(self, distance: np.ndarray) -> np.ndarray:
+        soft = self.opt.soft_clearance
+        short = np.clip((self.world.margin + soft - distance) / soft, 0.0, 1.0)
+        return self.opt.clearance_weight * short
+
+    def candidates_for(self, p: np.ndarray, insertion: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Clear IK candidates (M, n) of tip point p and their clearances (M,); raises."""
+        try:
+            family = ik_family(self.model, p, insertion=insertion)
+        except UnreachableError as e:
+            raise PlanningError('bad_request' if e.reason in ('non_finite', 'bad_shape') else 'unreachable',
+                                f'via-point {k}: {e}', k) from None
+        Q = family.configurations(self.opt.n_h).q
+        if Q.shape[0] == 0:
+            try:
+                solve(self.model, p, insertion=insertion, refine=False)
+            except UnreachableError as e:
+                raise PlanningError('unreachable', f'via-point {k} {np.round(p, 6).tolist()} m: {e}', k) from None
+            raise PlanningError('unreachable', f'via-point {k} {np.round(p, 6).tolist()} m has no IK candidate '
+                                               f'at insertion {insertion} m', k)
+        self.candidates += Q.shape[0]
+        res = self.world.clearance(Q, cap=self.world.margin + self.opt.soft_clearance)
+        keep = res.distance >= self.world.margin
+        if not np.any(keep):
+            b = int(np.argmax(res.distance))
+            raise PlanningError(
+                'blocked', f'via-point {k} {np.round(p, 6).tolist()} m is blocked: the best of {Q.shape[0]} IK '
+                f'candidates keeps {res.distance[b] * 1e3:.2f} mm between {link_label(res.link[b])} and '
+                f'obstacle {self.label(res.obstacle[b])} (margin {self.world.margin * 1e3:.2f} mm)',
+                k, link_label(res.link[b]), self.label(res.obstacle[b]), res.distance[b])
+        return Q[keep], res.distance[keep]
+
+    def sweep(self, qa: np.ndarray, qb: np.ndarray) -> Sweep:
+        key = (np.round(qa, 12).tobytes(), np.round(qb, 12).tobytes())
+        hit = self._sweep_cache.get(key)
+        if hit is None:
+            hit = self.world.sweep(qa, qb, cap=self.world.margin + self.opt.soft_clearance)
+            self._sweep_cache[key] = hit
+            self.sweeps += 1
+        return hit
+
+    def bridge(self, qa: np.ndarray, qb: np.ndarray, p_b: np.ndarray, insertion: float):
+        """(cost, mid configuration) of a clear detour qa -> m -> qb through an IK candidate of
+        the tip mid-point, or None."""
+        p_a = tip_position(self.model, qa)
+        try:
+            family = ik_family(self.model, 0.5 * (p_a + p_b), insertion=insertion)
+        except UnreachableError:
+            return None
+        M = family.configurations(self.opt.n_h).q
+        if M.shape[0] == 0:
+            return None
+        res = self.world.clearance(M, cap=self.world.margin + self.opt.soft_clearance)
+        M, dist = M[res.distance >= self.world.margin], res.distance[res.distance >= self.world.margin]
+        if M.shape[0] == 0:
+            return None
+        cost = (_edge_costs(qa[None], M, self.v, self.a, self.opt.motion_weight)[0]
+                + _edge_costs(M, qb[None], self.v, self.a, self.opt.motion_weight)[:, 0] + self.penalty(dist))
+        for j in np.argsort(cost)[:6]:
+            if self.sweep(qa, M[j]).ok and self.sweep(M[j], qb).ok:
+                return float(cost[j]), M[j].copy()
+        return None
+
+
+def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
+         options: PlannerOptions = PlannerOptions()) -> Plan:
+    """A collision-free plan from q_start (n,) through the tip via-points (N, 3) in base_link
+    (m). Raises PlanningError (reason, via-point, link, obstacle, best clearance) when none
+    exists within the sampled IK family."""
+    t_begin = time.perf_counter()
+    model = world.model
+    q_start = np.asarray(q_start, dtype=float).reshape(-1)
+    P = np.asarray(via_points, dtype=float)
+    if q_start.shape != (model.n_joints,) or not np.all(np.isfinite(q_start)):
+        raise PlanningError('bad_request', f'the start configuration must be {model.n_joints} finite values')
+    if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] == 0:
+        raise PlanningError('bad_request', f'via-points must be a non-empty (N, 3) array, got shape {P.shape}')
+    bad = np.nonzero(~np.all(np.isfinite(P), axis=1))[0]
+    if bad.size:
+        raise PlanningError('bad_request', f'via-point {bad[0]} has NaN or infinite coordinates', int(bad[0]))
+    if not model.within_limits(q_start, tol=1e-9):
+        raise PlanningError('bad_request', f'the start configuration {q_start.tolist()} is outside the joint limits')
+    q_start = np.clip(q_start, model.lower, model.upper)
+    planner = _Planner(world, options)
+    start = world.clearance(q_start[None])
+    if start.distance[0] < world.margin:
+        raise PlanningError('start_in_collision',
+                            f'the start configuration keeps only {start.distance[0] * 1e3:.2f} mm between '
+                            f'{link_label(start.link[0])} and obstacle {planner.label(start.obstacle[0])} '
+                            f'(margin {world.margin * 1e3:.2f} mm)', -1, link_label(start.link[0]),
+                            planner.label(start.obstacle[0]), start.distance[0])
+    insertion = q_start[0] if options.insertion is None else float(options.insertion)
+    layers = [_Layer(q_start[None].copy(), np.zeros(1))]
+    for k, p in enumerate(P):
+        Q, dist = planner.candidates_for(p, insertion, k)
+        layer = _Layer(Q, planner.penalty(dist))
+        layer.edges = _edge_costs(layers[-1].q, Q, planner.v, planner.a, options.motion_weight)
+        layers.append(layer)
+    path, bridges = _lazy_dp(planner, layers, P, insertion)
+    waypoints, via_index = [q_start], []
+    for k in range(1, len(layers)):
+        mid = bridges.get((k, path[k - 1], path[k]))
+        if mid is not None:
+            waypoints.append(mid[1])
+        waypoints.append(layers[k].q[path[k]])
+        via_index.append(len(waypoints) - 1)
+    W = np.array(waypoints)
+    trajectory = cycloid_trajectory(model, W, options.speed_scale)
+    report = _report(planner, trajectory, len(P), W.shape[0] - 1 - len(P), time.perf_counter() - t_begin)
+    return Plan(trajectory, W, np.array(via_index), report)
+
+
+def _lazy_dp(planner: _Planner, layers: list, P: np.ndarray, insertion: float):
+    """Best path (candidate index per layer) whose every edge sweeps clear, and the bridged
+    edges {(layer, a, b): (cost, mid q)}."""
+    n = len(layers)
+    cost = [np.zeros(1)] + [None] * (n - 1)
+    back = [None] * n
+    verified: set = set()
+    bridges: dict = {}
+    tried: set = set()
+    best_fail: dict = {}
+    dirty = 1
+    for _ in range(planner.opt.max_rounds):
+        for k in range(dirty, n):
+            total = cost[k - 1][:, None] + layers[k].edges + layers[k].penalty[None, :]
+            back[k] = np.argmin(total, axis=0)
+            cost[k] = total[back[k], np.arange(total.shape[1])]
+            if not np.any(np.isfinite(cost[k])):
+                if _bridge_layer(planner, layers, k, cost[k - 1], P, insertion, bridges, tried):
+                    break
+                raise _no_transition(planner, k, best_fail.get(k), P)
+        else:
+            path = [0] * n
+            path[-1] = int(np.argmin(cost[-1]))
+            for k in range(n - 1, 0, -1):
+                path[k - 1] = int(back[k][path[k]])
+            first_bad = None
+            for k in range(1, n):
+                edge = (k, path[k - 1], path[k])
+                if edge in verified or edge in bridges:
+                    continue
+                s = planner.sweep(layers[k - 1].q[path[k - 1]], layers[k].q[path[k]])
+                if s.ok:
+                    verified.add(edge)
+                    continue
+                layers[k].edges[path[k - 1], path[k]] = np.inf
+                prev = best_fail.get(k)
+                if prev is None or s.distance > prev.distance:
+                    best_fail[k] = s
+                first_bad = k if first_bad is None else first_bad
+            if first_bad is None:
+                return path, bridges
+            dirty = first_bad
+            continue
+        dirty = k
+    raise PlanningError('no_transition', f'no collision-free path found within {planner.opt.max_rounds} rounds')
+
+
+def _bridge_layer(planner, layers, k, cost_prev, P, insertion, bridges, tried) -> bool:
+    """Try intermediate configurations on the cheapest blocked edges into layer k."""
+    layer = layers[k]
+    base = _edge_costs(layers[k - 1].q, layer.q, planner.v, planner.a, planner.opt.motion_weight)
+    order = np.argsort((cost_prev[:, None] + base + layer.penalty[None, :]), axis=None)
+    attempts = 0
+    for flat in order:
+        a, b = np.unravel_index(flat, base.shape)
+        if not np.isfinite(cost_prev[a]) or (k, a, b) in tried:
+            continue
+        tried.add((k, a, b))
+        found = planner.bridge(layers[k - 1].q[a], layer.q[b], P[k - 1], insertion)
+        if found is not None:
+            bridges[(k, int(a), int(b))] = found
+            layer.edges[a, b] = found[0]
+            return True
+        attempts += 1
+        if attempts >= planner.opt.bridge_attempts:
+            return False
+    return False
+
+
+def _no_transition(planner, k, sweep, P) -> PlanningError:
+    via = k - 1
+    where = f'from the previous configuration to via-point {via} {np.round(P[via], 6).tolist()} m'
+    if sweep is None:
+        return PlanningError('no_transition', f'no collision-free motion {where}', via)
+    link, obstacle = link_label(sweep.link), planner.label(sweep.obstacle)
+    return PlanningError('no_transition',
+                         f'no collision-free motion {where}: the best candidate motion comes within '
+                         f'{sweep.distance * 1e3:.2f} mm ({link} to obstacle {obstacle}; margin '
+                         f'{planner.world.margin * 1e3:.2f} mm)', via, link, obstacle, sweep.distance)
+
+
+def _report(planner: _Planner, trajectory: Trajectory, n_via: int, n_mid: int, elapsed: float) -> PlanReport:
+    model = planner.model
+    n = model.n_joints
+    vel, acc = np.zeros(n), np.zeros(n)
+    best = (math.inf, -1, -1, -1)
+    for i, piece in enumerate(trajectory.pieces):
+        T = piece.duration
+        vel = np.maximum(vel, 2.0 * np.abs(piece.dq) / T / model.velocity_limit)
+        acc = np.maximum(acc, TWO_PI * np.abs(piece.dq) / (T * T) / model.acceleration_limit)
+        s = planner.sweep(*piece.line())
+        if s.distance < best[0]:
+            best = (s.distance, s.link, s.obstacle, i)
+    return PlanReport(
+        planning_time_s=elapsed, n_via=n_via, n_intermediate=n_mid, candidates=planner.candidates,
+        sweeps=planner.sweeps, min_clearance_m=float(best[0]),
+        min_clearance_link=link_label(best[1]) if best[1] >= 0 else '',
+        min_clearance_obstacle=planner.label(best[2]), min_clearance_segment=int(best[3]),
+        duration_s=trajectory.duration, peak_velocity_fraction=vel, peak_acceleration_fraction=acc)
