@@ -22,7 +22,7 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-
+            'robot_node = snake_dynamics.robot_node:main',
         ],
     },
 )

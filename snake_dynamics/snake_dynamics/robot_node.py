@@ -1,0 +1,164 @@
+"""robot_node: the simulated robot. Follows /snake/joint_command (sensor_msgs/JointState,
+positions and optional velocities, matched by name) and publishes /joint_states (position,
+velocity, effort; base_link joint order of the model) at `publish_rate`, stamped from the
+node clock.
+
+A setpoint outside the joint limits is clamped (and reported on /snake/robot/status with
+level WARN, reason 'clamped_to_limits'); a bad one (NaN/inf, unknown or missing joints,
+mismatched lengths) is ignored and reported with level ERROR and the bridge's reason. When
+commands stop the robot settles on the last setpoint and holds it; a command's velocities
+move its setpoint on (and are fed forward) for `velocity_timeout` s after it arrives.
+"""
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from snake_description.model import load_model
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import ERROR, WARN, make_status
+from snake_msgs_bridge.errors import MessageError
+from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
+from snake_msgs_bridge.stamps import time_to_ns
+
+from .dynamics import Dynamics
+from .simulator import MODES, SimulatedRobot
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class RobotNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('robot_node', **kwargs)
+        self.declare_parameter('model_file', '', ParameterDescriptor(
+            description='Robot YAML (empty: the built-in snake.yaml of snake_description)', read_only=True))
+        self.robot = load_model(self.get_parameter('model_file').value or None)
+        n = self.robot.n_joints
+        self.declare_parameter('mode', 'kinematic', ParameterDescriptor(
+            description=f'Simulation mode, one of {list(MODES)}: kinematic (limit-respecting tracking) or '
+                        'dynamic (computed-torque control of the forward dynamics)', read_only=True))
+        self.declare_parameter('publish_rate', 100.0, ParameterDescriptor(
+            description='Rate of /joint_states (Hz)', floating_point_range=_float_range(1.0, 2000.0),
+            read_only=True))
+        self.declare_parameter('physics_rate', 1000.0, ParameterDescriptor(
+            description='Minimum control and integration rate in dynamic mode (Hz)',
+            floating_point_range=_float_range(100.0, 20000.0), read_only=True))
+        self.declare_parameter('initial_positions', [0.0] * n, ParameterDescriptor(
+            description='Initial joint positions in model joint order (m, rad), clamped into the limits',
+            read_only=True))
+        self.declare_parameter('velocity_limits', self.robot.velocity_limit.tolist(), ParameterDescriptor(
+            description='Velocity limit per joint in model joint order (m/s, rad/s); default from the model',
+            read_only=True))
+        self.declare_parameter('acceleration_limits', self.robot.acceleration_limit.tolist(), ParameterDescriptor(
+            description='Acceleration limit per joint in model joint order (m/s^2, rad/s^2); default from the model',
+            read_only=True))
+        self.declare_parameter('kp', 900.0, ParameterDescriptor(
+            description='Dynamic mode: computed-torque position gain (1/s^2)',
+            floating_point_range=_float_range(1e-3, 1e7), read_only=True))
+        self.declare_parameter('kd', 60.0, ParameterDescriptor(
+            description='Dynamic mode: computed-torque velocity gain (1/s)',
+            floating_point_range=_float_range(1e-3, 1e5), read_only=True))
+        self.declare_parameter('plant_substeps', 4, ParameterDescriptor(
+            description='Dynamic mode: forward-dynamics sub-steps per control step (torque held)',
+            integer_range=[IntegerRange(from_value=1, to_value=100, step=1)], read_only=True))
+        self.declare_parameter('velocity_timeout', 0.1, ParameterDescriptor(
+            description='A command velocity moves the setpoint on for this long after the command arrives (s)',
+            floating_point_range=_float_range(0.0, 10.0), read_only=True))
+
+        p = {name: self.get_parameter(name).value for name in (
+            'mode', 'publish_rate', 'physics_rate', 'initial_positions', 'velocity_limits',
+            'acceleration_limits', 'kp', 'kd', 'plant_substeps', 'velocity_timeout')}
+        for name in ('initial_positions', 'velocity_limits', 'acceleration_limits'):
+            if len(p[name]) != n:
+                raise ValueError(f'parameter {name} needs {n} values (joints {list(self.robot.joint_names)}), '
+                                 f'got {len(p[name])}')
+        self.period = 1.0 / p['publish_rate']
+        self.sim = SimulatedRobot(Dynamics(self.robot), p['mode'], self.period, np.array(p['initial_positions']),
+                                  velocity_limit=np.array(p['velocity_limits']),
+                                  acceleration_limit=np.array(p['acceleration_limits']),
+                                  physics_rate=p['physics_rate'], kp=p['kp'], kd=p['kd'],
+                                  plant_substeps=p['plant_substeps'])
+        self._velocity_timeout_ns = int(p['velocity_timeout'] * 1e9)
+        self._target = self.sim.q.copy()
+        self._target_velocity = None
+        self._command_ns = 0
+
+        self._state_pub = self.create_publisher(
+            topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, topics.JOINT_STATES.qos)
+        self._status_pub = self.create_publisher(
+            topics.ROBOT_STATUS.msg_class, topics.ROBOT_STATUS.name, topics.ROBOT_STATUS.qos)
+        self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+                                 self._on_command, topics.JOINT_COMMAND.qos)
+        self._timer = self.create_timer(self.period, self._on_tick)
+        self.get_logger().info(f'{p["mode"]} robot at {p["publish_rate"]:g} Hz '
+                               f'(physics {self.sim.physics_rate:g} Hz)')
+
+    def _report(self, stamp_ns: int, level: int, message: str, reason: str, values=None) -> None:
+        self._status_pub.publish(make_status(self.get_name(), stamp_ns, level, message, reason, values))
+
+    def _on_command(self, msg) -> None:
+        stamp = time_to_ns(msg.header.stamp)
+        try:
+            cmd = joint_state_to_arrays(msg, self.robot.joint_names, require=('position',))
+        except MessageError as e:
+            self.get_logger().error(f'ignored /snake/joint_command ({e.reason}): {e}', throttle_duration_sec=1.0)
+            self._report(stamp, ERROR, f'setpoint ignored: {e}', e.reason)
+            return
+        target = np.clip(cmd.position, self.robot.lower, self.robot.upper)
+        clamped = target != cmd.position
+        velocity = None
+        if cmd.velocity is not None:
+            limit = self.sim.velocity_limit
+            velocity = np.where(clamped, 0.0, np.clip(cmd.velocity, -limit, limit))
+        if clamped.any():
+            joints = [self.robot.joint_names[j] for j in np.flatnonzero(clamped)]
+            self.get_logger().warn(f'setpoint outside the joint limits of {joints}; clamped',
+                                   throttle_duration_sec=1.0)
+            self._report(stamp, WARN, f'setpoint clamped to the joint limits of {joints}', 'clamped_to_limits',
+                         {'joints': joints, 'requested': cmd.position[clamped].tolist(),
+                          'applied': target[clamped].tolist()})
+        self._target = target
+        self._target_velocity = velocity
+        self._command_ns = self.get_clock().now().nanoseconds
+
+    def _setpoint(self, now_ns: int):
+        """The setpoint at time now: moved on by the command velocity for up to velocity_timeout,
+        then frozen where it got to (so the robot settles there and holds)."""
+        if self._target_velocity is None:
+            return self._target, None
+        elapsed = now_ns - self._command_ns
+        if elapsed <= self._velocity_timeout_ns:
+            return self._target + self._target_velocity * (elapsed * 1e-9), self._target_velocity
+        self._target = np.clip(self._target + self._target_velocity * (self._velocity_timeout_ns * 1e-9),
+                               self.robot.lower, self.robot.upper)
+        self._target_velocity = None
+        return self._target, None
+
+    def _on_tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        state = self.sim.step(*self._setpoint(now))
+        self._state_pub.publish(arrays_to_joint_state(self.robot.joint_names, state.q, state.v, state.effort,
+                                                      stamp_ns=now))
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RobotNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
