@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'robot_node = snake_dynamics.robot_node:main',
+            'torque_node = snake_dynamics.torque_node:main',
         ],
     },
 )

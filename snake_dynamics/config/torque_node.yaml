@@ -1,0 +1,8 @@
+torque_node:
+  ros__parameters:
+    # Robot YAML; empty uses the built-in share/snake_description/config/snake.yaml.
+    model_file: ''
+    # Include the rotor coupling (gyroscopic) terms of the paper's Eqs. 16-19 beyond the armature.
+    rotor_coupling: true
+    # Wrench the tip exerts on the environment, base_link: fx, fy, fz (N), mx, my, mz (N*m).
+    tip_wrench: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

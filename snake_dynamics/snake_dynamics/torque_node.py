@@ -1,0 +1,115 @@
+"""torque_node: inverse-dynamics queries over topics.
+
+A trajectory_msgs/JointTrajectory on /snake/dynamics/request (joint names in any order;
+points with positions and, optionally, velocities and accelerations) is answered on
+/snake/dynamics/torques by the same trajectory with `effort` filled (N for the insertion,
+N*m for revolute joints), and on /snake/dynamics/status by one DiagnosticArray (OK or ERROR,
+'reason', 'points', 'compute_time_us'); both carry the request's header stamp. Velocities or
+accelerations left empty in every point mean zero; filled in some points only, or with the
+wrong number of values, the request is an ERROR ('length_mismatch'), as are NaN/inf,
+unknown or missing joints, non-increasing times and positions outside the joint limits.
+The tip wrench (parameter `tip_wrench`, base_link, the wrench the tip exerts on the
+environment) applies to every query; it may be changed at run time.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from snake_description.model import load_model
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
+from snake_msgs_bridge.errors import MessageError
+from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
+
+from .dynamics import Dynamics, DynamicsInputError
+
+
+class TorqueNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('torque_node', **kwargs)
+        self.declare_parameter('model_file', '', ParameterDescriptor(
+            description='Robot YAML (empty: the built-in snake.yaml of snake_description)', read_only=True))
+        self.declare_parameter('rotor_coupling', True, ParameterDescriptor(
+            description="Include the rotor coupling (gyroscopic) terms of the paper's Eqs. 16-19 "
+                        'beyond the armature k_r^2 I_m', read_only=True))
+        self.declare_parameter('tip_wrench', [0.0] * 6, ParameterDescriptor(
+            description='Wrench the tip exerts on the environment, base_link: fx, fy, fz (N), mx, my, mz (N*m)'))
+        self.robot = load_model(self.get_parameter('model_file').value or None)
+        self.dynamics = Dynamics(self.robot, rotor_coupling=self.get_parameter('rotor_coupling').value)
+        self.tip_wrench = self._checked_wrench(self.get_parameter('tip_wrench').value)
+        self.add_on_set_parameters_callback(self._on_parameters)
+
+        self._torques_pub = self.create_publisher(
+            topics.DYNAMICS_TORQUES.msg_class, topics.DYNAMICS_TORQUES.name, topics.DYNAMICS_TORQUES.qos)
+        self._status_pub = self.create_publisher(
+            topics.DYNAMICS_STATUS.msg_class, topics.DYNAMICS_STATUS.name, topics.DYNAMICS_STATUS.qos)
+        self.create_subscription(topics.DYNAMICS_REQUEST.msg_class, topics.DYNAMICS_REQUEST.name,
+                                 self._on_request, topics.DYNAMICS_REQUEST.qos)
+
+    @staticmethod
+    def _checked_wrench(values) -> np.ndarray | None:
+        w = np.asarray(values, dtype=float)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise ValueError(f'tip_wrench needs 6 finite numbers, got {list(values)}')
+        return w if np.any(w) else None
+
+    def _on_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == 'tip_wrench':
+                try:
+                    self.tip_wrench = self._checked_wrench(p.value)
+                except ValueError as e:
+                    return SetParametersResult(successful=False, reason=str(e))
+        return SetParametersResult(successful=True)
+
+    def _on_request(self, msg) -> None:
+        stamp = time_to_ns(msg.header.stamp)
+        start = time.perf_counter()
+        try:
+            traj = joint_trajectory_to_arrays(msg, self.robot.joint_names, require=('positions',))
+            zeros = np.zeros_like(traj.positions)
+            qd = zeros if traj.velocities is None else traj.velocities
+            qdd = zeros if traj.accelerations is None else traj.accelerations
+            tau = self.dynamics.rnea_batch(traj.positions, qd, qdd, self.tip_wrench)
+        except (MessageError, DynamicsInputError) as e:
+            self.get_logger().error(f'torque query rejected ({e.reason}): {e}', throttle_duration_sec=1.0)
+            self._status_pub.publish(make_status(self.get_name(), stamp, ERROR, f'torque query rejected: {e}',
+                                                 e.reason, {'points': len(msg.points)}))
+            return
+        cols = [self.robot.index(name) for name in msg.joint_names]  # back to the request's order
+        answer = arrays_to_joint_trajectory(
+            msg.joint_names, traj.times, traj.positions[:, cols],
+            None if traj.velocities is None else traj.velocities[:, cols],
+            None if traj.accelerations is None else traj.accelerations[:, cols],
+            tau[:, cols], stamp_ns=stamp, frame_id=msg.header.frame_id)
+        elapsed_us = (time.perf_counter() - start) * 1e6
+        self._torques_pub.publish(answer)
+        self._status_pub.publish(make_status(
+            self.get_name(), stamp, OK, f'torques for {len(msg.points)} points', 'ok',
+            {'points': len(msg.points), 'compute_time_us': round(elapsed_us, 1),
+             'max_abs_effort': float(np.abs(tau).max())}, frame_id=msg.header.frame_id))
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TorqueNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
