@@ -1,0 +1,99 @@
+"""torque_node and robot_node as their own processes, on the session's private domain."""
+import dataclasses
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
+from snake_description import default_model
+from snake_dynamics.reference import newton_euler
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
+from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.stamps import time_to_ns
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+pytestmark = pytest.mark.system
+
+ROBOT = default_model()
+NAMES = list(ROBOT.joint_names)
+N = ROBOT.n_joints
+
+
+def _request(q, stamp_sec):
+    msg = JointTrajectory(joint_names=NAMES[::-1])
+    msg.header.stamp.sec = stamp_sec
+    for i, qi in enumerate(q):
+        msg.points.append(JointTrajectoryPoint(positions=[float(v) for v in qi[::-1]],
+                                               time_from_start=Duration(sec=i + 1)))
+    return msg
+
+
+def test_torque_node_process_answers_rejects_and_keeps_serving(start_node):
+    proc = start_node('snake_dynamics', 'torque_node')
+    with Probe('torque_system_probe') as probe:
+        torques, status = probe.subscribe(topics.DYNAMICS_TORQUES), probe.subscribe(topics.DYNAMICS_STATUS)
+        assert probe.wait_for_subscribers(topics.DYNAMICS_REQUEST, timeout=20.0), proc.output()
+        assert probe.wait_for_publishers(topics.DYNAMICS_STATUS, timeout=20.0)
+        assert probe.wait_for_publishers(topics.DYNAMICS_TORQUES, timeout=20.0)
+        bad = _request(np.zeros((2, N)), stamp_sec=1)
+        bad.points[1].positions[0] = float('inf')
+        probe.publish(topics.DYNAMICS_REQUEST, bad)
+        q = np.array([[0.001, 0.5, 0.2, -0.1, 0.3, 0.0], [0.0, -1.0, 0.4, 0.4, -0.2, 0.1]])
+        probe.publish(topics.DYNAMICS_REQUEST, _request(q, stamp_sec=2))
+        assert probe.spin_until(lambda: len(status) >= 2 and torques, timeout=20.0), proc.output()
+        by_stamp = {time_to_ns(s.header.stamp): s for s in status}
+        assert status_level(by_stamp[10 ** 9]) == ERROR and status_values(by_stamp[10 ** 9])['reason'] == 'non_finite'
+        assert status_level(by_stamp[2 * 10 ** 9]) == OK
+        effort = np.array([p.effort for p in torques[0].points])[:, ::-1]
+        zero = np.zeros(N)
+        np.testing.assert_allclose(effort, [newton_euler(ROBOT, qi, zero, zero) for qi in q], atol=1e-12)
+    assert proc.alive()
+    assert proc.stop() == 0, proc.output()
+
+
+def _states_topic(prefix):
+    return dataclasses.replace(topics.JOINT_STATES, name=f'/{prefix}{topics.JOINT_STATES.name}')
+
+
+def test_robot_node_rates_over_10_s_from_stamps(start_node):
+    """100 Hz and 500 Hz robots side by side for 10 s of stamps. The mean rate must be within
+    2 % (100 Hz) and 5 % (500 Hz, a loaded 2-core machine can miss ticks); the benchmark
+    reports the strict figures and the jitter."""
+    rates = {'rate_100': 100.0, 'rate_500': 500.0}
+    procs = {p: start_node('snake_dynamics', 'robot_node', params={'publish_rate': r},
+                           remaps={topics.JOINT_STATES.name: _states_topic(p).name})
+             for p, r in rates.items()}
+    with Probe('robot_rate_probe') as probe:
+        boxes = {p: probe.subscribe(_states_topic(p)) for p in rates}
+
+        def span(box):
+            return (time_to_ns(box[-1].header.stamp) - time_to_ns(box[0].header.stamp)) * 1e-9 if box else 0.0
+
+        assert probe.spin_until(lambda: all(boxes.values()), timeout=30.0), [p.output() for p in procs.values()]
+        for box in boxes.values():
+            box.clear()
+        assert probe.spin_until(lambda: all(span(b) >= 10.0 for b in boxes.values()), timeout=60.0)
+        for prefix, nominal in rates.items():
+            box = boxes[prefix]
+            stamps = np.array([time_to_ns(m.header.stamp) for m in box]) * 1e-9
+            measured = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+            tolerance = 0.02 if nominal <= 100 else 0.05
+            assert abs(measured - nominal) <= tolerance * nominal, (prefix, measured)
+            assert np.all(np.diff(stamps) > 0)
+    for proc in procs.values():
+        assert proc.stop() == 0, proc.output()
+
+
+def test_robot_node_process_follows_a_command_and_holds(start_node):
+    proc = start_node('snake_dynamics', 'robot_node')
+    target = np.array([0.001, 0.6, -0.3, 0.2, 0.1, -0.2])
+    with Probe('robot_system_probe') as probe:
+        states = probe.subscribe(topics.JOINT_STATES)
+        assert probe.wait_for_subscribers(topics.JOINT_COMMAND, timeout=20.0), proc.output()
+        probe.publish(topics.JOINT_COMMAND, arrays_to_joint_state(NAMES, target, stamp_ns=3))
+        assert probe.spin_until(lambda: states and np.array_equal(states[-1].position, target), timeout=20.0)
+        count = len(states)
+        assert probe.spin_until(lambda: len(states) >= count + 20, timeout=20.0)
+        assert all(np.array_equal(m.position, target) and not np.any(m.velocity) for m in states[count:])
+    assert proc.stop() == 0, proc.output()
