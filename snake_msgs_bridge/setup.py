@@ -22,7 +22,8 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-
+            'recorder = snake_msgs_bridge.recorder:main',
+            'replayer = snake_msgs_bridge.replayer:main',
         ],
     },
 )

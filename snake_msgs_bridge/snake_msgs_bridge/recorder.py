@@ -1,0 +1,182 @@
+"""recorder: records topics to one MCAP file (ros2msg schemas, CDR, zstd chunks), capturing
+the bytes as they came off the wire (raw subscriptions), so nothing is re-serialised.
+
+    recorder [-o OUTPUT] [--compression zstd|lz4|none] [TOPIC ...] [--ros-args ...]
+
+OUTPUT ending in `.mcap` is one file; anything else is a rosbag2 bag folder
+(`OUTPUT/OUTPUT_0.mcap` + `metadata.yaml`), default `snake_<UTC time>`. With no TOPIC it
+records every topic of the stack (`topics.ALL_TOPICS`). Topics with one known type are
+subscribed at start, with the stack's QoS (transient_local ones receive the latched
+message); others (an unknown name, or `/snake/teleop/cmd_vel` whose type is Twist or
+TwistStamped) are subscribed once the graph shows a publisher, with the publishers' QoS.
+SIGINT or SIGTERM finishes the file cleanly; a summary (messages per topic, duration,
+size) is logged on exit. The same parameters can be given with `--ros-args -p`.
+
+`RecorderNode` also works as a library: add it to an executor, spin, then `finish()`.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+
+from . import topics
+from .recording import COMPRESSION, RecordingSummary, RecordingWriter
+
+_RELIABILITY = {ReliabilityPolicy.RELIABLE: 'reliable', ReliabilityPolicy.BEST_EFFORT: 'best_effort'}
+_DURABILITY = {DurabilityPolicy.VOLATILE: 'volatile', DurabilityPolicy.TRANSIENT_LOCAL: 'transient_local'}
+_HISTORY = {HistoryPolicy.KEEP_LAST: 'keep_last', HistoryPolicy.KEEP_ALL: 'keep_all'}
+
+
+def qos_to_dict(qos: QoSProfile) -> dict:
+    """The recording's QoS form (rosbag2 metadata names) of an rclpy profile."""
+    return {'history': _HISTORY.get(qos.history, 'keep_last'), 'depth': int(qos.depth),
+            'reliability': _RELIABILITY.get(qos.reliability, 'reliable'),
+            'durability': _DURABILITY.get(qos.durability, 'volatile')}
+
+
+def _known_types() -> dict[str, set[str]]:
+    types: dict[str, set[str]] = {}
+    for t in (*topics.ALL_TOPICS, topics.TELEOP_CMD_VEL_STAMPED):
+        types.setdefault(t.name, set()).add(t.type_name)
+    return types
+
+
+def _default_output() -> str:
+    return time.strftime('snake_%Y%m%d_%H%M%S', time.gmtime())
+
+
+class RecorderNode(Node):
+    """Subscribes (raw) to the chosen topics and writes every message to a RecordingWriter."""
+
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        self.declare_parameter('output', '', ParameterDescriptor(
+            description="Recording path: '<name>.mcap' for one file, else a rosbag2 bag folder "
+                        "(empty: snake_<UTC time> in the working directory)"))
+        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+            description='Topic names to record (empty: every topic of the stack, topics.ALL_TOPICS)'))
+        self.declare_parameter('compression', 'zstd', ParameterDescriptor(
+            description=f'Chunk compression, one of {sorted(COMPRESSION)}'))
+        self.declare_parameter('chunk_size', 1 << 20, ParameterDescriptor(
+            description='Uncompressed chunk size (bytes) before a chunk is compressed and written',
+            integer_range=[IntegerRange(from_value=1024, to_value=1 << 30, step=1)]))
+        self.declare_parameter('queue_depth', 1000, ParameterDescriptor(
+            description='Subscription queue depth (messages) per topic; deep so bursts are not lost',
+            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
+        self.declare_parameter('discovery_period', 0.1, ParameterDescriptor(
+            description='Period (s) of the graph check that subscribes to newly published topics',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0, step=0.0)]))
+
+        output = self.get_parameter('output').value or _default_output()
+        wanted = list(self.get_parameter_or('topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value) or [t.name for t in topics.ALL_TOPICS]
+        self._depth = self.get_parameter('queue_depth').value
+        self.writer = RecordingWriter(output, compression=self.get_parameter('compression').value,
+                                      chunk_size=self.get_parameter('chunk_size').value)
+        self._pending: list[str] = []
+        self._raw_subscriptions = {}
+        known = _known_types()
+        by_name = {t.name: t for t in topics.ALL_TOPICS}
+        for name in dict.fromkeys(wanted):
+            if len(known.get(name, ())) == 1:
+                topic = by_name[name]
+                self._subscribe(name, topic.type_name, topic.qos)
+            else:
+                self._pending.append(name)
+        if self._pending:
+            self._discover()
+            self._discovery_timer = self.create_timer(self.get_parameter('discovery_period').value,
+                                                      self._discover)
+        self.get_logger().info(f'recording {len(wanted)} topics to {self.writer.file_path}')
+
+    def _subscribe(self, name: str, type_name: str, qos: QoSProfile) -> None:
+        self.writer.add_topic(name, type_name, qos_to_dict(qos))
+        profile = QoSProfile(depth=max(self._depth, qos.depth), history=HistoryPolicy.KEEP_LAST,
+                             reliability=qos.reliability, durability=qos.durability)
+
+        def on_message(data: bytes, info: dict) -> None:
+            received = info.get('received_timestamp') or self.get_clock().now().nanoseconds
+            self.writer.write(name, data, received, info.get('source_timestamp') or received)
+
+        self._raw_subscriptions[name] = self.create_subscription(
+            topics.message_class(type_name), name, on_message, profile, raw=True)
+
+    def _discover(self) -> None:
+        """Subscribe to pending topics that now have a publisher (its type and QoS)."""
+        if not self._pending:
+            return
+        graph = dict(self.get_topic_names_and_types())
+        for name in list(self._pending):
+            types = graph.get(name, [])
+            if len(types) != 1:
+                if len(types) > 1:
+                    self.get_logger().warn(f'{name} has several types {types}; not recorded',
+                                           throttle_duration_sec=10.0)
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue
+            offered = [i.qos_profile for i in infos]
+            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+            latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+            qos = QoSProfile(depth=max(q.depth for q in offered) or 1, history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            self._subscribe(name, types[0], qos)
+            self._pending.remove(name)
+            self.get_logger().info(f'recording {name} ({types[0]})')
+
+    def finish(self) -> RecordingSummary:
+        """Stop recording and close the file (idempotent); returns the summary."""
+        for sub in self._raw_subscriptions.values():
+            self.destroy_subscription(sub)
+        self._raw_subscriptions.clear()
+        return self.writer.finish()
+
+
+def parse_arguments(argv: list[str]) -> list[Parameter]:
+    """Parameter overrides from the command line (non-ROS arguments)."""
+    parser = argparse.ArgumentParser(prog='recorder', description=__doc__.split('\n\n')[0])
+    parser.add_argument('topics', nargs='*', help='topics to record (default: every topic of the stack)')
+    parser.add_argument('-o', '--output', help='.mcap file or bag folder to create')
+    parser.add_argument('--compression', choices=sorted(COMPRESSION))
+    args = parser.parse_args(argv)
+    overrides = []
+    if args.topics:
+        overrides.append(Parameter('topics', Parameter.Type.STRING_ARRAY, args.topics))
+    if args.output:
+        overrides.append(Parameter('output', Parameter.Type.STRING, args.output))
+    if args.compression:
+        overrides.append(Parameter('compression', Parameter.Type.STRING, args.compression))
+    return overrides
+
+
+def main(args=None) -> None:
+    args = sys.argv if args is None else args
+    overrides = parse_arguments(remove_ros_args(args)[1:])
+    rclpy.init(args=args)
+    node = None
+    try:
+        # no rosout: the summary is logged after the context has shut down
+        node = RecorderNode(parameter_overrides=overrides, enable_rosout=False)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            summary = node.finish()
+            node.get_logger().info(summary.text())
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

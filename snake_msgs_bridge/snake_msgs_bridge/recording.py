@@ -1,0 +1,413 @@
+"""MCAP recordings of ROS 2 topics, without rclpy: write raw CDR messages with `ros2msg`
+schemas, read them back, summarise them, and schedule their replay.
+
+A recording is either one `.mcap` file or a rosbag2 bag folder (`<folder>/<folder>_0.mcap`
+plus `metadata.yaml`), so `ros2 bag info/play`, Foxglove, the `mcap` Python reader (with
+`mcap_ros2` decoding) and `rosbags` all read it. Messages are stored exactly as they came
+off the wire; nothing is re-serialised. Times are integer nanoseconds: `log_time` is when
+the recorder received a message, `publish_time` when the publisher sent it (both on the
+system clock, since the Unix epoch).
+
+QoS profiles are plain dicts in rosbag2's metadata form (version 9): `history`
+('keep_last'/'keep_all'), `depth`, `reliability` ('reliable'/'best_effort'),
+`durability` ('volatile'/'transient_local').
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Mapping
+
+import yaml
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+SCHEMA_ENCODING = 'ros2msg'
+MESSAGE_ENCODING = 'cdr'
+ROSBAG2_VERSION = 9
+SEPARATOR = '=' * 80
+PRIMITIVE_TYPES = frozenset({
+    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
+    'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
+COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
+QOS_KEYS = ('history', 'depth', 'reliability', 'durability')
+
+
+class RecordingError(ValueError):
+    """A recording that cannot be written or read; `reason` is a machine-readable code."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+# --- message definitions -------------------------------------------------------------
+
+
+def _split_type(type_name: str, package: str | None = None) -> tuple[str, str]:
+    """('pkg', 'Type') of 'pkg/msg/Type', 'pkg/Type' or (inside `package`) 'Type'."""
+    parts = type_name.split('/')
+    if len(parts) == 3 and parts[1] == 'msg':
+        return parts[0], parts[2]
+    if len(parts) == 2:
+        return parts[0], parts[1]
+    if len(parts) == 1 and package:
+        return package, parts[0]
+    raise RecordingError('bad_type', f'{type_name!r} is not a message type name like pkg/msg/Type')
+
+
+def find_msg_file(type_name: str) -> Path:
+    """The installed .msg file of a message type: <prefix>/share/<pkg>/msg/<Type>.msg, with
+    prefixes from AMENT_PREFIX_PATH, sys.prefix and the message module's own install tree."""
+    pkg, name = _split_type(type_name)
+    prefixes = [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    prefixes.append(Path(sys.prefix))
+    try:
+        module = importlib.import_module(pkg)
+        prefixes.extend(Path(module.__file__).resolve().parents)
+    except ImportError:
+        pass
+    for prefix in prefixes:
+        path = prefix / 'share' / pkg / 'msg' / f'{name}.msg'
+        if path.is_file():
+            return path
+    raise RecordingError('unknown_type', f'no {pkg}/msg/{name}.msg found under {[str(p) for p in prefixes]}')
+
+
+def _field_types(text: str, package: str) -> list[tuple[str, str]]:
+    """(pkg, Type) of every non-primitive field of a .msg text (constants are primitive)."""
+    out = []
+    for line in text.splitlines():
+        line = line.split('#', 1)[0].strip()
+        if not line:
+            continue
+        base = re.sub(r'\[.*\]$', '', line.split()[0])   # arrays: T[], T[N], T[<=N]
+        base = re.sub(r'<=\d+$', '', base)                # bounded strings: string<=N
+        if base in PRIMITIVE_TYPES:
+            continue
+        out.append(_split_type(base, package))
+    return out
+
+
+def message_definition(type_name: str) -> str:
+    """The concatenated ros2msg definition rosbag2 and MCAP use: the type's .msg text, then
+    each dependency once (depth first), each after a line of 80 '=' and 'MSG: pkg/Type'."""
+    pkg, name = _split_type(type_name)
+    parts, seen = [], set()
+
+    def visit(p: str, n: str, top: bool) -> None:
+        text = find_msg_file(f'{p}/msg/{n}').read_text().rstrip('\n')
+        parts.append(text if top else f'{SEPARATOR}\nMSG: {p}/{n}\n{text}')
+        for dep in _field_types(text, p):
+            if dep not in seen:
+                seen.add(dep)
+                visit(*dep, top=False)
+
+    seen.add((pkg, name))
+    visit(pkg, name, top=True)
+    return '\n'.join(parts) + '\n'
+
+
+# --- QoS as metadata ----------------------------------------------------------------------
+
+
+def _check_qos(qos: Mapping) -> dict:
+    missing = [k for k in QOS_KEYS if k not in qos]
+    if missing:
+        raise RecordingError('bad_qos', f'QoS {dict(qos)} lacks {missing}')
+    return {k: qos[k] for k in QOS_KEYS}
+
+
+def _qos_v9(qos: Mapping) -> dict:
+    """rosbag2 version-9 QoS entry (deadline, lifespan and lease 0: the rmw default)."""
+    default = {'sec': 0, 'nsec': 0}
+    return {**_check_qos(qos), 'deadline': dict(default), 'lifespan': dict(default),
+            'liveliness': 'automatic', 'liveliness_lease_duration': dict(default),
+            'avoid_ros_namespace_conventions': False}
+
+
+def _parse_qos(text: str) -> dict | None:
+    items = yaml.safe_load(text) if text else None
+    if not items:
+        return None
+    item = items[0]
+    return {k: (item[k] if k == 'depth' else str(item[k]).lower()) for k in QOS_KEYS}
+
+
+# --- summary ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RecordingSummary:
+    """Messages per topic (and their types), first/last log time (ns), file size (bytes)."""
+
+    path: Path
+    counts: Mapping[str, int]
+    types: Mapping[str, str]
+    start_ns: int
+    end_ns: int
+    size_bytes: int
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) / 1e9 if self.message_count else 0.0
+
+    def text(self) -> str:
+        """Human summary: one line per topic, then totals."""
+        lines = [f'recording {self.path}: {self.message_count} messages, {self.duration_s:.3f} s, '
+                 f'{self.size_bytes} bytes']
+        width = max((len(t) for t in self.counts), default=0)
+        for topic in sorted(self.counts):
+            lines.append(f'  {topic:<{width}}  {self.counts[topic]:>8}  {self.types[topic]}')
+        return '\n'.join(lines)
+
+
+# --- writing ------------------------------------------------------------------------------
+
+
+def mcap_path(path: str | os.PathLike) -> Path:
+    """The MCAP file of a recording: `path` itself if it ends in .mcap, else the bag
+    folder's `<folder>/<folder-name>_0.mcap`."""
+    path = Path(path)
+    return path if path.suffix == '.mcap' else path / f'{path.name}_0.mcap'
+
+
+class RecordingWriter:
+    """Writes raw CDR messages to one MCAP file (chunked, compressed), and, for a bag folder,
+    a rosbag2 `metadata.yaml` beside it on finish().
+
+    Not thread safe: call add_topic/write/finish from one thread.
+    """
+
+    def __init__(self, path: str | os.PathLike, compression: str = 'zstd', chunk_size: int = 1 << 20):
+        if compression not in COMPRESSION:
+            raise RecordingError('bad_compression', f'compression {compression!r} is not one of {list(COMPRESSION)}')
+        self.path = Path(path)
+        self.file_path = mcap_path(self.path)
+        self.bag_folder = self.file_path != self.path
+        if self.bag_folder:
+            if self.path.exists() and any(self.path.iterdir()):
+                raise RecordingError('exists', f'bag folder {self.path} exists and is not empty')
+            self.path.mkdir(parents=True, exist_ok=True)
+        elif self.file_path.exists():
+            raise RecordingError('exists', f'{self.file_path} exists; choose a new name')
+        self.file_path.parent.mkdir(parents=True, exist_ok=True)
+        self.compression = compression
+        self._stream = open(self.file_path, 'wb')
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        self._writer.start(profile='ros2', library='snake_msgs_bridge recorder')
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._types: dict[str, str] = {}
+        self._qos: dict[str, dict] = {}
+        self._counts: dict[str, int] = {}
+        self._start_ns: int | None = None
+        self._end_ns = 0
+        self._sequence = 0
+        self.summary: RecordingSummary | None = None
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Topics added so far -> their type names."""
+        return dict(self._types)
+
+    def add_topic(self, name: str, type_name: str, qos: Mapping) -> None:
+        """Declare a topic (its schema and channel) before writing its messages."""
+        if name in self._channels:
+            if self._types[name] != type_name:
+                raise RecordingError('type_conflict', f'{name} is recorded as {self._types[name]}, not {type_name}')
+            return
+        pkg, msg = _split_type(type_name)
+        type_name = f'{pkg}/msg/{msg}'
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._writer.register_schema(
+                type_name, SCHEMA_ENCODING, message_definition(type_name).encode())
+        qos = _check_qos(qos)
+        self._channels[name] = self._writer.register_channel(
+            name, MESSAGE_ENCODING, self._schemas[type_name],
+            {'offered_qos_profiles': yaml.safe_dump([_qos_v9(qos)], sort_keys=False)})
+        self._types[name], self._qos[name], self._counts[name] = type_name, qos, 0
+
+    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        """Append one raw CDR message of an added topic."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            raise RecordingError('unknown_topic', f'{topic} was not added to the recording')
+        self._sequence += 1
+        self._writer.add_message(channel, log_time=int(log_time_ns),
+                                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
+                                 data=bytes(data), sequence=self._sequence)
+        self._counts[topic] += 1
+        self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
+        self._end_ns = max(self._end_ns, log_time_ns)
+
+    def finish(self) -> RecordingSummary:
+        """Write the summary section (and metadata.yaml for a bag folder); idempotent."""
+        if self.summary is not None:
+            return self.summary
+        start = self._start_ns or 0
+        end = self._end_ns if self._start_ns is not None else 0
+        info = self._bag_info(start, end)
+        self._writer.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(info, sort_keys=False)})
+        self._writer.finish()
+        self._stream.close()
+        if self.bag_folder:
+            with open(self.path / 'metadata.yaml', 'w') as f:
+                yaml.safe_dump({'rosbag2_bagfile_information': info}, f, sort_keys=False)
+        self.summary = RecordingSummary(self.path, dict(self._counts), dict(self._types), start, end,
+                                        self.file_path.stat().st_size)
+        return self.summary
+
+    def _bag_info(self, start: int, end: int) -> dict:
+        count = sum(self._counts.values())
+        return {
+            'version': ROSBAG2_VERSION,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': end - start},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': count,
+            'topics_with_message_count': [
+                {'topic_metadata': {'name': name, 'type': self._types[name], 'serialization_format': 'cdr',
+                                    'offered_qos_profiles': [_qos_v9(self._qos[name])],
+                                    'type_description_hash': ''},
+                 'message_count': self._counts[name]}
+                for name in self._channels],
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [self.file_path.name],
+            'files': [{'path': self.file_path.name, 'starting_time': {'nanoseconds_since_epoch': start},
+                       'duration': {'nanoseconds': end - start}, 'message_count': count}],
+            'custom_data': None,
+            'ros_distro': 'jazzy',
+        }
+
+
+# --- reading ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    """One recorded message: topic, type 'pkg/msg/Type', times (ns) and raw CDR bytes."""
+
+    topic: str
+    type_name: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class RecordedTopic:
+    """A recorded topic: its type and the QoS it was offered with (None if not stored)."""
+
+    name: str
+    type_name: str
+    qos: dict | None = field(default=None)
+
+
+def _open_file(path: str | os.PathLike) -> Path:
+    file_path = mcap_path(path)
+    if not file_path.is_file():
+        raise RecordingError('not_found', f'no MCAP recording at {path}')
+    return file_path
+
+
+def read_topics(path: str | os.PathLike) -> dict[str, RecordedTopic]:
+    """Topics of a recording (a .mcap file or a bag folder), from its summary section."""
+    with open(_open_file(path), 'rb') as f:
+        summary = make_reader(f).get_summary()
+    if summary is None:
+        raise RecordingError('no_summary', f'{path} has no summary section (recording not finished)')
+    out = {}
+    for channel in summary.channels.values():
+        schema = summary.schemas[channel.schema_id]
+        out[channel.topic] = RecordedTopic(channel.topic, schema.name,
+                                           _parse_qos(channel.metadata.get('offered_qos_profiles', '')))
+    return out
+
+
+def iter_messages(path: str | os.PathLike, topics: set[str] | None = None) -> Iterator[RecordedMessage]:
+    """Messages of a recording in log-time order (optionally only `topics`)."""
+    with open(_open_file(path), 'rb') as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages(topics=sorted(topics) if topics else None,
+                                                             log_time_order=True):
+            yield RecordedMessage(channel.topic, schema.name, message.log_time, message.publish_time,
+                                  bytes(message.data))
+
+
+def read_messages(path: str | os.PathLike, topics: set[str] | None = None) -> list[RecordedMessage]:
+    """All messages of a recording (optionally only `topics`), in log-time order."""
+    return list(iter_messages(path, topics))
+
+
+def summarize(path: str | os.PathLike) -> RecordingSummary:
+    """Counts per topic, time span and size of a finished recording."""
+    file_path = _open_file(path)
+    with open(file_path, 'rb') as f:
+        summary = make_reader(f).get_summary()
+    if summary is None or summary.statistics is None:
+        raise RecordingError('no_summary', f'{path} has no summary section (recording not finished)')
+    stats = summary.statistics
+    counts = {ch.topic: stats.channel_message_counts.get(cid, 0) for cid, ch in summary.channels.items()}
+    types = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+    return RecordingSummary(Path(path), counts, types, stats.message_start_time, stats.message_end_time,
+                            file_path.stat().st_size)
+
+
+# --- replay schedule ----------------------------------------------------------------------
+
+
+class ReplaySchedule:
+    """When each message of a replay is due, for a playback clock that starts at 0 ns.
+
+    rate > 0 keeps the recorded spacing scaled by 1/rate (rate 2: twice as fast); rate 0
+    makes every message due at once (the publishers' flow control paces them). With
+    `loop`, the recording repeats, each pass starting one recorded span after the last.
+    """
+
+    def __init__(self, messages: list[RecordedMessage], rate: float = 1.0, loop: bool = False):
+        if not rate >= 0.0:
+            raise RecordingError('bad_rate', f'rate {rate} must be >= 0')
+        self.messages = sorted(messages, key=lambda m: m.log_time_ns)
+        self.rate, self.loop = rate, loop
+        self._t0 = self.messages[0].log_time_ns if self.messages else 0
+        span = self.messages[-1].log_time_ns - self._t0 if self.messages else 0
+        # one pass lasts the recorded span plus one mean gap, so a loop never doubles a message up
+        gap = span // (len(self.messages) - 1) if len(self.messages) > 1 else 0
+        self._period = span + gap
+        self._index = 0
+        self._pass = 0
+
+    @property
+    def done(self) -> bool:
+        return not self.messages or (not self.loop and self._index >= len(self.messages))
+
+    def due_time_ns(self) -> int | None:
+        """Playback time (ns) at which the next message is due; None when done."""
+        if self.done:
+            return None
+        if self.rate == 0.0:
+            return 0
+        offset = self.messages[self._index].log_time_ns - self._t0 + self._pass * self._period
+        return int(round(offset / self.rate))
+
+    def pop_due(self, now_ns: int) -> list[RecordedMessage]:
+        """Messages due at playback time `now_ns`, in order; advances past them."""
+        out = []
+        while not self.done and self.due_time_ns() <= now_ns:
+            out.append(self.messages[self._index])
+            self._index += 1
+            if self.loop and self._index == len(self.messages):
+                self._index, self._pass = 0, self._pass + 1
+                if self.rate == 0.0:
+                    break
+        return out

@@ -1,0 +1,166 @@
+"""replayer: publishes a recording's messages onto their topics, as recorded (raw bytes).
+
+    replayer FILE [--rate R] [--loop] [--topics T ...] [--wait-for-subscribers S]
+             [--ros-args -r /from:=/to ...]
+
+FILE is a .mcap file or a bag folder. Messages keep their original spacing (log times)
+scaled by 1/R (R = 1: original timing, 2: twice as fast); R = 0 publishes as fast as the
+subscribers take them (reliable keep-all publishers: DDS flow control paces the replay).
+Transient_local topics are republished as transient_local. --topics replays only those
+(recorded names); ROS remapping (`--ros-args -r /snake/tip:=/old/tip`) moves a topic.
+With --wait-for-subscribers S it first waits up to S seconds until every topic has a
+subscriber. It exits 0 when the recording has been played (never with --loop), after the
+reliable subscribers acknowledged the last messages.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import rclpy
+import rclpy.logging
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+
+from . import topics
+from .recording import RecordedTopic, ReplaySchedule, read_messages, read_topics
+
+_RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE, 'best_effort': ReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {'volatile': DurabilityPolicy.VOLATILE, 'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}
+
+
+def replay_qos(topic: RecordedTopic, fast: bool) -> QoSProfile:
+    """Publisher QoS for a recorded topic: the stack's profile for its own topics, else the
+    recorded offered profile (reliable by default); keep-all for volatile topics when `fast`."""
+    known = {t.name: t.qos for t in topics.ALL_TOPICS}.get(topic.name)
+    if known is not None:
+        reliability, durability, depth = known.reliability, known.durability, known.depth
+    else:
+        rec = topic.qos or {}
+        reliability = _RELIABILITY.get(rec.get('reliability'), ReliabilityPolicy.RELIABLE)
+        durability = _DURABILITY.get(rec.get('durability'), DurabilityPolicy.VOLATILE)
+        depth = max(int(rec.get('depth') or 10), 1)
+    if fast and durability == DurabilityPolicy.VOLATILE:
+        return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=depth, reliability=reliability,
+                          durability=durability)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+class ReplayerNode(Node):
+    """Publishers for a recording's topics and a schedule; `play(executor)` runs it."""
+
+    def __init__(self, **kwargs):
+        super().__init__('replayer', **kwargs)
+        self.declare_parameter('file', '', ParameterDescriptor(
+            description='Recording to play: a .mcap file or a rosbag2 bag folder'))
+        self.declare_parameter('rate', 1.0, ParameterDescriptor(
+            description='Playback rate factor (1: original timing; 0: as fast as subscribers take them)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0, step=0.0)]))
+        self.declare_parameter('loop', False, ParameterDescriptor(description='Repeat the recording forever'))
+        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+            description='Recorded topic names to replay (empty: all)'))
+        self.declare_parameter('wait_for_subscribers', 0.0, ParameterDescriptor(
+            description='Wait up to this long (s) before playing until every topic has a subscriber',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0, step=0.0)]))
+        path = self.get_parameter('file').value
+        if not path:
+            raise ValueError('parameter file is empty: give the recording to play')
+        rate = self.get_parameter('rate').value
+        wanted = set(self.get_parameter_or('topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value)
+        recorded = read_topics(path)
+        unknown = wanted - set(recorded)
+        if unknown:
+            raise ValueError(f'topics {sorted(unknown)} are not in {path} (it has {sorted(recorded)})')
+        chosen = {n: t for n, t in recorded.items() if not wanted or n in wanted}
+        self.schedule = ReplaySchedule(read_messages(path, set(chosen)), rate=rate,
+                                       loop=self.get_parameter('loop').value)
+        self._wait_s = self.get_parameter('wait_for_subscribers').value
+        self._publishers = {n: self.create_publisher(topics.message_class(t.type_name), n,
+                                                     replay_qos(t, fast=rate == 0.0))
+                            for n, t in chosen.items()}
+        self.published = 0
+        self.get_logger().info(f'replaying {len(self.schedule.messages)} messages on {len(chosen)} topics '
+                               f'from {path} at rate {rate}{" (loop)" if self.schedule.loop else ""}')
+
+    def _wait_for_subscribers(self, executor, clock: Clock) -> None:
+        deadline = clock.now() + Duration(seconds=self._wait_s)
+        while clock.now() < deadline and any(p.get_subscription_count() == 0 for p in self._publishers.values()):
+            executor.spin_once(timeout_sec=0.01)
+        missing = [n for n, p in self._publishers.items() if p.get_subscription_count() == 0]
+        if missing and self._wait_s > 0:
+            self.get_logger().warn(f'no subscriber after {self._wait_s} s on {missing}; playing anyway')
+
+    def play(self, executor) -> int:
+        """Publish every due message until the schedule is done; returns how many were sent."""
+        clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wait_for_subscribers(executor, clock)
+        start = clock.now().nanoseconds
+        while rclpy.ok(context=self.context) and not self.schedule.done:
+            now = clock.now().nanoseconds - start
+            due = self.schedule.due_time_ns()
+            if due > now:
+                executor.spin_once(timeout_sec=min((due - now) / 1e9, 0.1))
+                continue
+            for msg in self.schedule.pop_due(now):
+                self._publishers[msg.topic].publish(msg.data)
+                self.published += 1
+        for pub in self._publishers.values():
+            pub.wait_for_all_acked(Duration(seconds=2.0))
+        return self.published
+
+
+def parse_arguments(argv: list[str]) -> list[Parameter]:
+    """Parameter overrides from the command line (non-ROS arguments)."""
+    parser = argparse.ArgumentParser(prog='replayer', description=__doc__.split('\n\n')[0])
+    parser.add_argument('file', nargs='?', help='.mcap file or bag folder')
+    parser.add_argument('--rate', type=float, help='rate factor (0: as fast as subscribers take them)')
+    parser.add_argument('--loop', action='store_true', help='repeat forever')
+    parser.add_argument('--topics', nargs='+', help='replay only these recorded topics')
+    parser.add_argument('--wait-for-subscribers', type=float, metavar='S',
+                        help='wait up to S s for a subscriber on every topic first')
+    args = parser.parse_args(argv)
+    overrides = []
+    if args.file:
+        overrides.append(Parameter('file', Parameter.Type.STRING, args.file))
+    if args.rate is not None:
+        overrides.append(Parameter('rate', Parameter.Type.DOUBLE, args.rate))
+    if args.loop:
+        overrides.append(Parameter('loop', Parameter.Type.BOOL, True))
+    if args.topics:
+        overrides.append(Parameter('topics', Parameter.Type.STRING_ARRAY, args.topics))
+    if args.wait_for_subscribers is not None:
+        overrides.append(Parameter('wait_for_subscribers', Parameter.Type.DOUBLE, args.wait_for_subscribers))
+    return overrides
+
+
+def main(args=None) -> None:
+    args = sys.argv if args is None else args
+    overrides = parse_arguments(remove_ros_args(args)[1:])
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ReplayerNode(parameter_overrides=overrides)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        count = node.play(executor)
+        node.get_logger().info(f'replayed {count} messages')
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as e:  # RecordingError included
+        rclpy.logging.get_logger('replayer').error(f'cannot replay: {e}')
+        sys.exit(2)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,120 @@
+"""The recorder executable as its own process: a live run recorded across processes, read
+back without our code (mcap + mcap_ros2, rosbags), and a clean finish on SIGINT/SIGTERM."""
+import signal
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Twist, Vector3
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.geometry import array_to_point_stamped
+from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.stamps import time_to_ns
+from rclpy.duration import Duration
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+pytestmark = pytest.mark.system
+
+ACK_TIMEOUT = Duration(seconds=10.0)
+NAMES = ['insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
+
+
+def joint_state(k: int):
+    return arrays_to_joint_state(NAMES, np.arange(6) * 0.01 + k * 1e-3, velocity=np.full(6, k * 0.5),
+                                 stamp_ns=1_000_000_000 + k)
+
+
+def read_with_mcap(path):
+    """topic -> decoded messages, with the mcap reader and mcap_ros2 decoding only."""
+    out = {}
+    with open(path, 'rb') as f:
+        for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            out.setdefault(channel.topic, []).append(msg)
+    return out
+
+
+def read_with_rosbags(path):
+    out = {}
+    with AnyReader([path]) as reader:
+        for connection, _, raw in reader.messages():
+            out.setdefault(connection.topic, []).append(reader.deserialize(raw, connection.msgtype))
+    return out
+
+
+def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path):
+    bag = tmp_path / 'run'
+    with Probe('recorder_test_probe') as probe:
+        # published before the recorder exists: transient_local, so it must still be captured
+        probe.publish(topics.ROBOT_DESCRIPTION, String(data='<robot name="before"/>'))
+        proc = start_node('snake_msgs_bridge', 'recorder', params={'output': str(bag)})
+        for topic in (topics.JOINT_STATES, topics.IK_REQUEST):
+            assert probe.wait_for_subscribers(topic, timeout=20.0), proc.output()
+        # a burst: a publisher deep enough to keep all 50 until the recorder acknowledges them
+        states_pub = probe.node.create_publisher(JointState, topics.JOINT_STATES.name, topics.reliable(100))
+        for k in range(50):
+            states_pub.publish(joint_state(k))
+        for k in range(5):
+            probe.publish(topics.IK_REQUEST, array_to_point_stamped([0.19, 0.02, 0.13 + k * 1e-3], 10 + k, 'base_link'))
+        # a publisher that joins late, on a topic whose type the recorder learns from the graph
+        with Probe('recorder_late_probe') as late:
+            assert late.wait_for_subscribers(topics.TELEOP_CMD_VEL, timeout=20.0), proc.output()
+            for k in range(3):
+                late.publish(topics.TELEOP_CMD_VEL, Twist(linear=Vector3(x=0.001 * k)))
+            assert late.publisher(topics.TELEOP_CMD_VEL).wait_for_all_acked(ACK_TIMEOUT)
+        for pub in (states_pub, probe.publisher(topics.IK_REQUEST)):
+            assert pub.wait_for_all_acked(ACK_TIMEOUT)
+        assert proc.stop() == 0, proc.output()
+    out = proc.log_path.read_text()   # output() needs the log still open
+    assert 'recording' in out and '/joint_states' in out and '50' in out, out  # the summary
+
+    mcap_file = bag / 'run_0.mcap'
+    assert (bag / 'metadata.yaml').is_file()
+    for reader in (lambda: read_with_mcap(mcap_file), lambda: read_with_rosbags(bag),
+                   lambda: read_with_rosbags(mcap_file)):
+        msgs = reader()
+        assert [m.data for m in msgs['/robot_description']] == ['<robot name="before"/>']
+        states = msgs['/joint_states']
+        assert len(states) == 50
+        for k, m in enumerate(states):
+            expected = joint_state(k)
+            assert list(m.name) == NAMES
+            assert m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == time_to_ns(expected.header.stamp)
+            np.testing.assert_array_equal(np.asarray(m.position), expected.position)
+            np.testing.assert_array_equal(np.asarray(m.velocity), expected.velocity)
+            assert len(m.effort) == 0
+        assert [m.point.z for m in msgs['/snake/ik/request']] == [0.13 + k * 1e-3 for k in range(5)]
+        assert [m.linear.x for m in msgs['/snake/teleop/cmd_vel']] == [0.0, 0.001, 0.002]
+        assert set(msgs) == {'/robot_description', '/joint_states', '/snake/ik/request', '/snake/teleop/cmd_vel'}
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signal_mid_stream_leaves_a_complete_file(start_node, tmp_path, sig):
+    path = tmp_path / 'stream.mcap'
+    proc = start_node('snake_msgs_bridge', 'recorder', params={'output': str(path), 'topics': "['/joint_states']"})
+    with Probe('recorder_signal_probe') as probe:
+        assert probe.wait_for_subscribers(topics.JOINT_STATES, timeout=20.0), proc.output()
+        sent = []
+
+        def tick():
+            k = len(sent)
+            probe.publish(topics.JOINT_STATES, joint_state(k))
+            sent.append(k)
+
+        probe.node.create_timer(0.002, tick)
+        assert probe.spin_until(lambda: len(sent) >= 200, timeout=30.0)
+        proc.proc.send_signal(sig)       # while messages keep flowing
+        assert probe.spin_until(lambda: not proc.alive(), timeout=20.0)
+    assert proc.stop() == 0, proc.log_path.read_text()
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None   # finished, not truncated
+        msgs = [msg for _, _, _, msg in reader.iter_decoded_messages()]
+    ks = [m.header.stamp.nanosec for m in msgs]   # joint_state(k) is stamped 1 s + k ns
+    assert summary.statistics.message_count == len(msgs) >= 150
+    # reliable transport: once matched, nothing is lost up to the stop
+    assert ks == list(range(ks[0], ks[0] + len(ks)))
