@@ -24,7 +24,8 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-
+            'obstacle_node = snake_planner.obstacle_node:main',
+            'planner_node = snake_planner.planner_node:main',
         ],
     },
 )

@@ -27,7 +27,7 @@ from snake_description.kinematics import tip_position
 from snake_kinematics.geometric import UnreachableError, ik_family, solve
 
 from .collision import CollisionWorld, Sweep, link_label
-from .timing import TWO_PI, Trajectory, cycloid_trajectory
+from .timing import TWO_PI, Trajectory, cycloid_duration, cycloid_trajectory
 
 REASONS = ('bad_request', 'start_in_collision', 'unreachable', 'blocked', 'no_transition')
 
@@ -104,11 +104,13 @@ class PlanReport:
 @dataclass(frozen=True)
 class Plan:
     """trajectory; waypoints (m, n): the configurations it stops at (start first);
-    via_index (n_via,): index into waypoints of each requested via-point; report."""
+    via_index (n_via,): index into waypoints of each requested via-point; via_times
+    (n_via,): when the trajectory reaches each via-point (s); report."""
 
     trajectory: Trajectory
     waypoints: np.ndarray
     via_index: np.ndarray
+    via_times: np.ndarray
     report: PlanReport
 
 
@@ -249,8 +251,10 @@ def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
         via_index.append(len(waypoints) - 1)
     W = np.array(waypoints)
     trajectory = cycloid_trajectory(model, W, options.speed_scale)
+    reach = np.concatenate([[0.0], np.cumsum([cycloid_duration(b - a, planner.v, planner.a)
+                                              for a, b in zip(W[:-1], W[1:])])])
     report = _report(planner, trajectory, len(P), W.shape[0] - 1 - len(P), time.perf_counter() - t_begin)
-    return Plan(trajectory, W, np.array(via_index), report)
+    return Plan(trajectory, W, np.array(via_index), reach[via_index], report)
 
 
 def _lazy_dp(planner: _Planner, layers: list, P: np.ndarray, insertion: float):

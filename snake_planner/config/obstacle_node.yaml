@@ -1,0 +1,3 @@
+obstacle_node:
+  ros__parameters:
+    scene: default

@@ -1,0 +1,8 @@
+planner_node:
+  ros__parameters:
+    rate_hz: 100.0
+    speed_scale: 1.0
+    n_h: 12
+    insertion: -1.0
+    sample_dt: 0.01
+    require_obstacles: true

@@ -1,0 +1,240 @@
+"""planner_node: collision-free cycloidal trajectories through tip via-points, streamed.
+
+- /snake/plan/request (geometry_msgs/PoseArray, base_link, orientations ignored): plan from
+  the current /joint_states (or, while streaming, from where the current motion comes to
+  rest: the new request pre-empts it without a jump in position or velocity) through the
+  points, avoiding the obstacles of /snake/obstacles.
+- /snake/plan/trajectory (JointTrajectory, latched): the motion, sampled every sample_dt s
+  (positions, velocities, accelerations), stamped like the request.
+- /snake/plan/status (DiagnosticArray, stamped like the request): OK with the plan report
+  (planning time, min clearance and where, duration, peak speed/acceleration fractions) or
+  ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, no_obstacles, blocked,
+  no_transition, unreachable), 'via_index', 'link', 'obstacle', 'best_clearance_m'.
+- /snake/joint_command (JointState: position + velocity) at rate_hz while a motion runs.
+- When /snake/obstacles changes so that the rest of the running motion would come closer
+  than the margin, the motion is brought to rest within the acceleration limits and the
+  remaining via-points are re-planned: a second status for the same request, reason
+  'replanned' (OK) or the planning failure (ERROR, the robot stays stopped).
+"""
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from snake_description.model import load_model
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
+from snake_msgs_bridge.errors import MessageError
+from snake_msgs_bridge.geometry import check_frame, point_to_array
+from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
+from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
+
+from .collision import CollisionWorld
+from .obstacle_markers import obstacles_from_specs
+from .obstacles import same_obstacles
+from .planning import PlannerOptions, PlanningError, plan
+from .timing import Trajectory
+
+
+def _range(lo, hi, step=0.0):
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step))]
+
+
+class PlannerNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('planner_node', **kwargs)
+        self.declare_parameter('model_file', '', ParameterDescriptor(
+            description='Robot YAML (empty: the built-in snake.yaml of snake_description)'))
+        self.model = load_model(self.get_parameter('model_file').value or None)
+        self.declare_parameter('rate_hz', 100.0, ParameterDescriptor(
+            description='Rate of /snake/joint_command setpoints while streaming (Hz)',
+            floating_point_range=_range(1.0, 1000.0)))
+        self.declare_parameter('speed_scale', 1.0, ParameterDescriptor(
+            description='Fraction of every joint velocity and acceleration limit the cycloids may use',
+            floating_point_range=_range(0.01, 1.0)))
+        self.declare_parameter('margin', float(self.model.clearance_margin), ParameterDescriptor(
+            description='Clearance kept between every link capsule and every obstacle (m)',
+            floating_point_range=_range(0.0, 0.05)))
+        self.declare_parameter('n_h', 12, ParameterDescriptor(
+            description='IK candidates sampled per family member (heights h of the mid-point)',
+            integer_range=[IntegerRange(from_value=2, to_value=200, step=1)]))
+        self.declare_parameter('insertion', -1.0, ParameterDescriptor(
+            description='Insertion held while planning (m); negative: hold the current insertion'))
+        self.declare_parameter('sample_dt', 0.01, ParameterDescriptor(
+            description='Sample period of the published /snake/plan/trajectory (s)',
+            floating_point_range=_range(0.001, 1.0)))
+        self.declare_parameter('require_obstacles', True, ParameterDescriptor(
+            description='Refuse to plan until /snake/obstacles has been received'))
+        p = self.get_parameter
+        insertion = p('insertion').value
+        self.options = PlannerOptions(n_h=int(p('n_h').value), speed_scale=float(p('speed_scale').value),
+                                      insertion=None if insertion < 0 else float(insertion))
+        self.margin = float(p('margin').value)
+        self.sample_dt = float(p('sample_dt').value)
+        self.require_obstacles = bool(p('require_obstacles').value)
+
+        self.world = CollisionWorld(self.model, (), margin=self.margin)
+        self._have_obstacles = False
+        self._joint_q: np.ndarray | None = None
+        self._motion: Trajectory | None = None
+        self._t0_ns = 0
+        self._via: np.ndarray | None = None
+        self._via_times: np.ndarray | None = None
+        self._request_stamp = 0
+
+        self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name,
+                                               topics.PLAN_TRAJECTORY.qos)
+        self._status_pub = self.create_publisher(topics.PLAN_STATUS.msg_class, topics.PLAN_STATUS.name,
+                                                 topics.PLAN_STATUS.qos)
+        self._cmd_pub = self.create_publisher(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+                                              topics.JOINT_COMMAND.qos)
+        self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, self._on_joint_state,
+                                 topics.JOINT_STATES.qos)
+        self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles,
+                                 topics.OBSTACLES.qos)
+        self.create_subscription(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name, self._on_request,
+                                 topics.PLAN_REQUEST.qos)
+        self.create_timer(1.0 / float(p('rate_hz').value), self._on_tick)
+
+    # --- inputs ----------------------------------------------------------------------------
+
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _on_joint_state(self, msg) -> None:
+        try:
+            self._joint_q = joint_state_to_arrays(msg, self.model.joint_names).position
+        except MessageError as e:
+            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
+
+    def _on_obstacles(self, msg) -> None:
+        specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
+        try:
+            if rejected:
+                raise rejected[0].error
+            obstacles = obstacles_from_specs(specs)
+        except MessageError as e:
+            self.get_logger().error(f'ignored /snake/obstacles ({e.reason}): {e}')
+            return
+        first = not self._have_obstacles
+        self._have_obstacles = True
+        if not first and same_obstacles(obstacles, self.world.obstacles):
+            return
+        self.world = CollisionWorld(self.model, obstacles, margin=self.margin)
+        self.get_logger().info(f'{len(obstacles)} obstacles')
+        if self._motion is not None:
+            self._check_running_motion()
+
+    def _on_request(self, msg) -> None:
+        stamp = time_to_ns(msg.header.stamp)
+        try:
+            check_frame(msg.header.frame_id, topics.BASE_FRAME)
+            if not msg.poses:
+                raise MessageError('empty_request', 'the request holds no via-points')
+            P = np.array([point_to_array(pose.position) for pose in msg.poses])
+        except MessageError as e:
+            self._error(stamp, e.reason, f'rejected plan request: {e}')
+            return
+        if self.require_obstacles and not self._have_obstacles:
+            self._error(stamp, 'no_obstacles', f'no obstacle set received on {topics.OBSTACLES.name} yet')
+            return
+        now = self._now_ns()
+        if self._motion is not None:
+            prefix, source = self._motion.stop_at((now - self._t0_ns) * 1e-9, self.model), 'preempted'
+        elif self._joint_q is not None:
+            prefix, source = Trajectory(self.model.joint_names, self._joint_q, []), 'joint_states'
+        else:
+            self._error(stamp, 'no_joint_state', f'no {topics.JOINT_STATES.name} received yet')
+            return
+        self._request_stamp = stamp
+        self._via = P
+        self._start(prefix, P, stamp, now, {'start': source})
+
+    # --- planning and streaming ------------------------------------------------------------
+
+    def _start(self, prefix: Trajectory, P: np.ndarray, stamp: int, now: int, extra: dict,
+               ok_reason: str = 'ok') -> bool:
+        """Plan from the end of `prefix` through P; stream prefix + plan (or only the prefix,
+        i.e. come to rest, when planning fails). Publishes the trajectory and one status."""
+        try:
+            result = plan(self.world, prefix.end, P, self.options)
+        except PlanningError as e:
+            self._set_motion(prefix if prefix.pieces else None, now, None)
+            self._error(stamp, e.reason, str(e), {'via_index': e.via_index, 'link': e.link, 'obstacle': e.obstacle,
+                                                  'best_clearance_m': e.best_clearance_m, **extra})
+            return False
+        motion = prefix.then(result.trajectory)
+        self._set_motion(motion, now, prefix.duration + result.via_times)
+        sampled = motion.sample(self.sample_dt)
+        self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t, sampled.q,
+                                                          sampled.qd, sampled.qdd, stamp_ns=stamp))
+        r = result.report
+        message = (f'{len(P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: {r.duration_s:.3f} s of motion, '
+                   f'min clearance {r.min_clearance_m * 1e3:.2f} mm ({r.min_clearance_link} to '
+                   f'{r.min_clearance_obstacle or "nothing"}), {r.n_intermediate} intermediate configurations')
+        self._status_pub.publish(make_status(self.get_name(), stamp, OK, message, ok_reason,
+                                             {**r.values(), 'motion_duration_s': motion.duration, **extra},
+                                             topics.BASE_FRAME))
+        return True
+
+    def _set_motion(self, motion: Trajectory | None, now: int, via_times) -> None:
+        self._motion, self._t0_ns, self._via_times = motion, now, via_times
+
+    def _error(self, stamp: int, reason: str, message: str, values: dict | None = None) -> None:
+        self.get_logger().error(message)
+        self._status_pub.publish(make_status(self.get_name(), stamp, ERROR, message, reason, values,
+                                             topics.BASE_FRAME))
+
+    def _check_running_motion(self) -> None:
+        """After an obstacle change: if the rest of the motion would break the margin, stop
+        within limits and re-plan the via-points not reached yet."""
+        now = self._now_ns()
+        t = (now - self._t0_ns) * 1e-9
+        motion = self._motion
+        i = motion.piece_at(t)
+        if i is None:
+            return
+        q_now = motion.evaluate(np.array([t]))[0][0]
+        lines = [(q_now, motion.pieces[i].line()[1])] + [p.line() for p in motion.pieces[i + 1:]]
+        if all(self.world.sweep(a, b).ok for a, b in lines):
+            return
+        stop = motion.stop_at(t, self.model)
+        remaining = self._via[self._via_times > t] if self._via_times is not None else self._via
+        if remaining is None or len(remaining) == 0:
+            remaining = self._via[-1:]
+        self.get_logger().warning(f'obstacles changed: the running motion would break the margin; '
+                                  f'stopping and re-planning {len(remaining)} via-points')
+        self._start(stop, remaining, self._request_stamp, now, {'event': 'obstacles_changed'}, 'replanned')
+
+    def _on_tick(self) -> None:
+        if self._motion is None:
+            return
+        now = self._now_ns()
+        t = (now - self._t0_ns) * 1e-9
+        q, qd, _ = self._motion.evaluate(np.array([t]))
+        self._cmd_pub.publish(arrays_to_joint_state(self.model.joint_names, q[0], qd[0], stamp_ns=now))
+        if t >= self._motion.duration:
+            self._motion = None
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlannerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
