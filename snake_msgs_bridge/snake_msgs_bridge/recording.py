@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Iterator, Mapping
 
 import yaml
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
@@ -320,12 +321,21 @@ def _open_file(path: str | os.PathLike) -> Path:
     return file_path
 
 
+def _summary(path: str | os.PathLike):
+    """The MCAP summary section; RecordingError('no_summary') for an unfinished file."""
+    with open(_open_file(path), 'rb') as f:
+        try:
+            summary = make_reader(f).get_summary()
+        except McapError as e:
+            raise RecordingError('no_summary', f'{path} is not a finished MCAP file ({e})') from e
+    if summary is None or summary.statistics is None:
+        raise RecordingError('no_summary', f'{path} has no summary section (recording not finished)')
+    return summary
+
+
 def read_topics(path: str | os.PathLike) -> dict[str, RecordedTopic]:
     """Topics of a recording (a .mcap file or a bag folder), from its summary section."""
-    with open(_open_file(path), 'rb') as f:
-        summary = make_reader(f).get_summary()
-    if summary is None:
-        raise RecordingError('no_summary', f'{path} has no summary section (recording not finished)')
+    summary = _summary(path)
     out = {}
     for channel in summary.channels.values():
         schema = summary.schemas[channel.schema_id]
@@ -351,16 +361,12 @@ def read_messages(path: str | os.PathLike, topics: set[str] | None = None) -> li
 
 def summarize(path: str | os.PathLike) -> RecordingSummary:
     """Counts per topic, time span and size of a finished recording."""
-    file_path = _open_file(path)
-    with open(file_path, 'rb') as f:
-        summary = make_reader(f).get_summary()
-    if summary is None or summary.statistics is None:
-        raise RecordingError('no_summary', f'{path} has no summary section (recording not finished)')
+    summary = _summary(path)
     stats = summary.statistics
     counts = {ch.topic: stats.channel_message_counts.get(cid, 0) for cid, ch in summary.channels.items()}
     types = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
     return RecordingSummary(Path(path), counts, types, stats.message_start_time, stats.message_end_time,
-                            file_path.stat().st_size)
+                            mcap_path(path).stat().st_size)
 
 
 # --- replay schedule ----------------------------------------------------------------------

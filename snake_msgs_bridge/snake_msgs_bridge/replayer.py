@@ -6,7 +6,9 @@
 FILE is a .mcap file or a bag folder. Messages keep their original spacing (log times)
 scaled by 1/R (R = 1: original timing, 2: twice as fast); R = 0 publishes as fast as the
 subscribers take them (reliable keep-all publishers: DDS flow control paces the replay).
-Transient_local topics are republished as transient_local. --topics replays only those
+Transient_local topics are republished as transient_local. With R = 0 a subscriber whose
+queue is shallower than the burst can still drop messages (DDS keep-last readers); replay
+tests therefore feed queries one at a time (see `replay.py`). --topics replays only those
 (recorded names); ROS remapping (`--ros-args -r /snake/tip:=/old/tip`) moves a topic.
 With --wait-for-subscribers S it first waits up to S seconds until every topic has a
 subscriber. It exits 0 when the recording has been played (never with --loop), after the
@@ -82,7 +84,7 @@ class ReplayerNode(Node):
         self.schedule = ReplaySchedule(read_messages(path, set(chosen)), rate=rate,
                                        loop=self.get_parameter('loop').value)
         self._wait_s = self.get_parameter('wait_for_subscribers').value
-        self._publishers = {n: self.create_publisher(topics.message_class(t.type_name), n,
+        self._replay_publishers = {n: self.create_publisher(topics.message_class(t.type_name), n,
                                                      replay_qos(t, fast=rate == 0.0))
                             for n, t in chosen.items()}
         self.published = 0
@@ -90,10 +92,13 @@ class ReplayerNode(Node):
                                f'from {path} at rate {rate}{" (loop)" if self.schedule.loop else ""}')
 
     def _wait_for_subscribers(self, executor, clock: Clock) -> None:
+        """Spin until every volatile topic has a subscriber (transient_local ones need none)."""
+        volatile = {n: p for n, p in self._replay_publishers.items()
+                    if p.qos_profile.durability == DurabilityPolicy.VOLATILE}
         deadline = clock.now() + Duration(seconds=self._wait_s)
-        while clock.now() < deadline and any(p.get_subscription_count() == 0 for p in self._publishers.values()):
+        while clock.now() < deadline and any(p.get_subscription_count() == 0 for p in volatile.values()):
             executor.spin_once(timeout_sec=0.01)
-        missing = [n for n, p in self._publishers.items() if p.get_subscription_count() == 0]
+        missing = [n for n, p in volatile.items() if p.get_subscription_count() == 0]
         if missing and self._wait_s > 0:
             self.get_logger().warn(f'no subscriber after {self._wait_s} s on {missing}; playing anyway')
 
@@ -109,9 +114,10 @@ class ReplayerNode(Node):
                 executor.spin_once(timeout_sec=min((due - now) / 1e9, 0.1))
                 continue
             for msg in self.schedule.pop_due(now):
-                self._publishers[msg.topic].publish(msg.data)
+                self._replay_publishers[msg.topic].publish(msg.data)
                 self.published += 1
-        for pub in self._publishers.values():
+            executor.spin_once(timeout_sec=0.0)
+        for pub in self._replay_publishers.values():
             pub.wait_for_all_acked(Duration(seconds=2.0))
         return self.published
 
