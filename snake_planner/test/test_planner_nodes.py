@@ -1,0 +1,254 @@
+"""obstacle_node and planner_node in one process: private context, the nodes plus a probe on
+one executor. Safety is checked with planner_checks (coal pair loop on the description FK)."""
+import math
+
+import numpy as np
+import pytest
+import yaml
+from geometry_msgs.msg import Point, Pose, PoseArray
+from planner_checks import min_clearance
+from rclpy.parameter import Parameter
+from snake_description import default_model, frame_poses
+from snake_description.paths import paper_circle
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
+from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
+from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
+from snake_planner.obstacle_markers import obstacles_from_specs
+from snake_planner.obstacle_node import ObstacleNode
+from snake_planner.obstacles import scene_path
+from snake_planner.planner_node import PlannerNode
+from visualization_msgs.msg import Marker, MarkerArray
+
+MODEL = default_model()
+NAMES = MODEL.joint_names
+
+
+@pytest.fixture
+def probe():
+    p = Probe('planner_probe')
+    nodes = []
+
+    def add(node_class, **params):
+        node = node_class(context=p.context,
+                          parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        p.add_node(node)
+        nodes.append(node)
+        return node
+
+    p.start = add
+    yield p
+    for node in nodes:
+        node.destroy_node()
+    p.close()
+
+
+def _marker(mtype, ns, mid, scale, xyz, frame='base_link', action=Marker.ADD):
+    m = Marker(type=mtype, ns=ns, id=mid, action=action)
+    m.header.frame_id = frame
+    m.header.stamp = ns_to_time(1_000 + mid)
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = xyz
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = scale
+    return m
+
+
+def _current_set(arrays):
+    specs, rejected = marker_array_to_specs(arrays[-1], 'base_link')
+    assert not rejected
+    return {o.key: o for o in obstacles_from_specs(specs)}
+
+
+def test_late_joiner_gets_the_scene_with_rviz_scales(probe):
+    probe.start(ObstacleNode)
+    probe.spin_for(0.3)
+    sets = probe.subscribe(topics.OBSTACLES)
+    assert probe.spin_until(lambda: sets, 5.0)
+    assert sets[0].markers[0].action == Marker.DELETEALL
+    with open(scene_path('default'), encoding='utf-8') as f:
+        scene = {d['id']: d for d in yaml.safe_load(f)['obstacles']}
+    by_id = {m.id: m for m in sets[0].markers[1:]}
+    assert set(by_id) == set(scene)
+    for oid, d in scene.items():
+        m = by_id[oid]
+        scale = [m.scale.x, m.scale.y, m.scale.z]
+        if d['type'] == 'sphere':
+            assert m.type == Marker.SPHERE and scale == [2 * d['radius']] * 3
+        elif d['type'] == 'box':
+            assert m.type == Marker.CUBE and scale == d['size']
+        elif d['type'] == 'cylinder':
+            assert m.type == Marker.CYLINDER and scale == [2 * d['radius'], 2 * d['radius'], d['length']]
+        else:
+            assert m.type == Marker.TRIANGLE_LIST and len(m.points) == 3 * len(d['faces'])
+        assert [m.pose.position.x, m.pose.position.y, m.pose.position.z] == d['xyz'] and m.text == d['name']
+
+
+def test_updates_add_modify_delete_and_bad_markers_are_rejected(probe):
+    probe.start(ObstacleNode)
+    sets, statuses = probe.subscribe(topics.OBSTACLES), probe.subscribe(topics.OBSTACLES_STATUS)
+    assert probe.spin_until(lambda: sets, 5.0)
+    assert probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
+    add = _marker(Marker.SPHERE, 'extra', 1, (0.01, 0.01, 0.01), (0.3, 0.1, 0.2))
+    modify = _marker(Marker.CUBE, 'scene', 2, (0.01, 0.02, 0.03), (0.05, 0.05, 0.25))
+    delete = _marker(0, 'scene', 5, (0, 0, 0), (0, 0, 0), action=Marker.DELETE)
+    bad = [_marker(Marker.ARROW, 'bad', 1, (0.1, 0.1, 0.1), (0, 0, 0)),
+           _marker(Marker.SPHERE, 'bad', 2, (0.0, 0.0, 0.0), (0, 0, 0)),
+           _marker(Marker.CUBE, 'bad', 3, (0.01, float('nan'), 0.01), (0, 0, 0)),
+           _marker(Marker.CUBE, 'bad', 4, (0.01, 0.01, 0.01), (0, 0, 0), frame='world'),
+           _marker(0, 'bad', 5, (0, 0, 0), (0, 0, 0), action=Marker.DELETE)]
+    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[add, bad[0], modify, bad[1], delete, bad[2], bad[3],
+                                                               bad[4]]))
+    assert probe.spin_until(lambda: statuses and len(sets) >= 2, 5.0)
+    status = statuses[0]
+    values = status_values(status)
+    assert status_level(status) == ERROR and values['reason'] == 'unknown_type'
+    assert values['rejected'] == 'bad/1:unknown_type,bad/2:bad_size,bad/3:bad_size,bad/4:wrong_frame,bad/5:unknown_marker'
+    assert values['applied'] == '3' and time_to_ns(status.header.stamp) == add.header.stamp.nanosec
+    current = _current_set(sets)
+    assert ('extra', 1) in current and current[('extra', 1)].dims[0] == pytest.approx(0.005)
+    assert current[('scene', 2)].kind == 'box' and list(current[('scene', 2)].dims) == [0.01, 0.02, 0.03]
+    assert ('scene', 5) not in current and len(current) == 5
+    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(0, '', 0, (0, 0, 0), (0, 0, 0),
+                                                                        action=Marker.DELETEALL)]))
+    assert probe.spin_until(lambda: len(statuses) >= 2 and len(sets) >= 3, 5.0)
+    assert status_level(statuses[1]) == OK and _current_set(sets) == {}
+
+
+def _request(points, stamp_ns, frame='base_link'):
+    msg = PoseArray()
+    msg.header.frame_id = frame
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.poses = [Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))) for p in points]
+    return msg
+
+
+def _start_planner(probe, q0=np.zeros(6), **params):
+    probe.start(ObstacleNode)
+    probe.start(PlannerNode, **params)
+    status, traj = probe.subscribe(topics.PLAN_STATUS), probe.subscribe(topics.PLAN_TRAJECTORY)
+    cmds = probe.subscribe(topics.JOINT_COMMAND)
+    assert probe.wait_for_subscribers(topics.JOINT_STATES) and probe.wait_for_subscribers(topics.PLAN_REQUEST)
+    probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, q0, stamp_ns=1))
+    probe.spin_for(0.3)   # the latched obstacle set and the joint state arrive
+    return status, traj, cmds
+
+
+def _commands(cmds):
+    t = np.array([time_to_ns(c.header.stamp) * 1e-9 for c in cmds])
+    arr = [joint_state_to_arrays(c, NAMES, require=('position', 'velocity')) for c in cmds]
+    return t, np.array([a.position for a in arr]), np.array([a.velocity for a in arr])
+
+
+def _assert_continuous(t, q, qd):
+    """No jump: between consecutive setpoints, position and velocity change no faster than
+    the limits allow over the time between their stamps."""
+    dt = np.diff(t)[:, None]
+    assert np.all(np.abs(np.diff(q, axis=0)) <= MODEL.velocity_limit * dt * (1 + 1e-6) + 1e-9)
+    assert np.all(np.abs(np.diff(qd, axis=0)) <= MODEL.acceleration_limit * dt * (1 + 1e-6) + 1e-9)
+
+
+def test_request_is_planned_published_and_streamed(probe):
+    status, traj, cmds = _start_planner(probe)
+    P = paper_circle(10)[:3]
+    probe.publish(topics.PLAN_REQUEST, _request(P, 77))
+    assert probe.spin_until(lambda: status and traj, 10.0)
+    assert status_level(status[0]) == OK, status[0].status[0].message
+    values = status_values(status[0])
+    assert time_to_ns(status[0].header.stamp) == 77 and time_to_ns(traj[0].header.stamp) == 77
+    assert values['start'] == 'joint_states' and float(values['min_clearance_m']) >= MODEL.clearance_margin
+    arrays = joint_trajectory_to_arrays(traj[0], NAMES, require=('positions', 'velocities', 'accelerations'))
+    duration = arrays.times[-1]
+    assert duration == pytest.approx(float(values['duration_s']))
+    assert probe.spin_until(lambda: cmds and np.allclose(
+        joint_state_to_arrays(cmds[-1], NAMES).position, arrays.positions[-1], atol=1e-12), duration + 10.0)
+    t, q, qd = _commands(cmds)
+    assert len(cmds) > 50 * duration  # ~100 Hz, loaded machines allowed for
+    _assert_continuous(t, q, qd)
+    d, _ = min_clearance(MODEL, q, _default_obstacles())
+    assert d.min() >= MODEL.clearance_margin
+    tips = frame_poses(MODEL, q)[:, -1, :3, 3]
+    assert min(np.linalg.norm(tips - P[1], axis=1)) < 2e-3   # passed the middle via-point
+
+
+def _default_obstacles():
+    from snake_planner.obstacles import load_scene
+    return load_scene(scene_path('default'))
+
+
+@pytest.mark.parametrize('frame, points, reason', [
+    ('world', paper_circle(3), 'wrong_frame'),
+    ('base_link', [[0.2, float('nan'), 0.1]], 'non_finite'),
+    ('base_link', [], 'empty_request'),
+    ('base_link', [[0.2, 0.02, 0.13], [1.0, 0.0, 0.1]], 'unreachable'),
+])
+def test_bad_requests_get_an_error_and_the_node_keeps_serving(probe, frame, points, reason):
+    status, traj, _ = _start_planner(probe)
+    probe.publish(topics.PLAN_REQUEST, _request(points, 5, frame))
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 6))
+    assert probe.spin_until(lambda: len(status) >= 2, 10.0)
+    first, second = status
+    assert time_to_ns(first.header.stamp) == 5 and status_level(first) == ERROR
+    assert status_values(first)['reason'] == reason
+    assert time_to_ns(second.header.stamp) == 6 and status_level(second) == OK
+
+
+def test_no_joint_state_yet_is_an_error(probe):
+    probe.start(ObstacleNode)
+    probe.start(PlannerNode)
+    status = probe.subscribe(topics.PLAN_STATUS)
+    assert probe.wait_for_subscribers(topics.PLAN_REQUEST)
+    probe.spin_for(0.2)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(3), 9))
+    assert probe.spin_until(lambda: status, 10.0)
+    assert status_values(status[0])['reason'] == 'no_joint_state'
+
+
+def test_new_request_preempts_without_a_jump(probe):
+    status, traj, cmds = _start_planner(probe)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:4], 1))
+    assert probe.spin_until(lambda: status and len(cmds) > 40, 15.0)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[6:8], 2))
+    assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
+    assert status_level(status[1]) == OK and status_values(status[1])['start'] == 'preempted'
+    final = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, final,
+                                                atol=1e-12), 20.0)
+    t, q, qd = _commands(cmds)
+    _assert_continuous(t, q, qd)
+    assert np.abs(qd[40:]).max() > 0.1   # it was moving when pre-empted
+
+
+def test_obstacle_change_stops_and_replans(probe):
+    status, traj, cmds = _start_planner(probe)
+    P = paper_circle(10)[:5]
+    probe.publish(topics.PLAN_REQUEST, _request(P, 3))
+    assert probe.spin_until(lambda: status and traj and len(cmds) > 20, 15.0)
+    plan = joint_trajectory_to_arrays(traj[0], NAMES)
+    # a ball on link 4 of the planned motion late in the plan, clear of the first second
+    k = int(np.searchsorted(plan.times, 0.8 * plan.times[-1]))
+    frames = frame_poses(MODEL, plan.positions[k])
+    centre = 0.5 * (frames[3, :3, 3] + frames[4, :3, 3])
+    early = plan.positions[plan.times < 1.0]
+    from snake_planner.obstacles import Obstacle, pose_from_xyz_rpy
+    ball = Obstacle(1, 'sphere', pose_from_xyz_rpy(centre), dims=[0.003], ns='added')
+    assert min_clearance(MODEL, early, [ball])[0].min() > 0.01
+    assert probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
+    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(Marker.SPHERE, 'added', 1,
+                                                                        (0.006, 0.006, 0.006), tuple(centre))]))
+    assert probe.spin_until(lambda: len(status) >= 2, 10.0)
+    values = status_values(status[1])
+    assert time_to_ns(status[1].header.stamp) == 3 and values['event'] == 'obstacles_changed'
+    assert values['reason'] in ('replanned', 'blocked', 'no_transition')
+    probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).velocity, 0, atol=1e-12) and
+                     len(cmds) > 5, 20.0)
+    t, q, qd = _commands(cmds)
+    _assert_continuous(t, q, qd)
+    d, _ = min_clearance(MODEL, q, _default_obstacles() + (ball,))
+    assert d.min() >= MODEL.clearance_margin
+    if values['reason'] == 'replanned':
+        tips = frame_poses(MODEL, q)[:, -1, :3, 3]
+        assert min(np.linalg.norm(tips - P[-1], axis=1)) < 2e-3
+    assert not math.isnan(d.min())
