@@ -1,0 +1,74 @@
+"""End to end across processes: obstacle_node + planner_node + robot_node on a private domain.
+The executed /joint_states must stay collision-free (independent coal checker)."""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Point, Pose, PoseArray
+from snake_description import default_model, frame_poses
+from snake_description.paths import paper_circle
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import OK, status_level, status_values
+from snake_msgs_bridge.joint_state import joint_state_to_arrays
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
+from snake_planner.obstacles import load_scene, scene_path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'snake_planner' / 'test'))
+from planner_checks import min_clearance  # noqa: E402
+
+pytestmark = pytest.mark.system
+MODEL = default_model()
+
+
+def _request(points, stamp_ns):
+    msg = PoseArray()
+    msg.header.frame_id = topics.BASE_FRAME
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.poses = [Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))) for p in points]
+    return msg
+
+
+def test_planned_circle_is_executed_collision_free(start_node):
+    obstacles = start_node('snake_planner', 'obstacle_node', params={'scene': 'default'})
+    robot = start_node('snake_dynamics', 'robot_node')
+    with Probe('planner_system_probe') as probe:
+        sets = probe.subscribe(topics.OBSTACLES)
+        assert probe.spin_until(lambda: sets, 20.0), obstacles.output()
+        # the planner starts after the set was published: it must still receive it (latched)
+        planner = start_node('snake_planner', 'planner_node')
+        status, traj = probe.subscribe(topics.PLAN_STATUS), probe.subscribe(topics.PLAN_TRAJECTORY)
+        states = probe.subscribe(topics.JOINT_STATES)
+        assert probe.wait_for_subscribers(topics.PLAN_REQUEST, timeout=20.0), planner.output()
+        assert probe.spin_until(lambda: states, 20.0), robot.output()
+        P = paper_circle(10)
+        # discovery of the latched set may take a moment: 'no_obstacles' means ask again
+        for stamp in range(1, 40):
+            probe.publish(topics.PLAN_REQUEST, _request(P, stamp))
+            assert probe.spin_until(lambda: len(status) >= stamp, 30.0), planner.output()
+            if status_values(status[-1])['reason'] != 'no_obstacles':
+                break
+            probe.spin_for(0.5)
+        assert status_level(status[-1]) == OK, status[-1].status[0].message
+        assert probe.spin_until(lambda: traj, 10.0)
+        assert time_to_ns(status[-1].header.stamp) == stamp == time_to_ns(traj[0].header.stamp)
+        plan = joint_trajectory_to_arrays(traj[0], MODEL.joint_names)
+        final = plan.positions[-1]
+        start = len(states)
+
+        def arrived():
+            q = joint_state_to_arrays(states[-1], MODEL.joint_names).position
+            return len(states) > start + 50 and np.allclose(q, final, atol=1e-6)
+
+        assert probe.spin_until(arrived, plan.times[-1] + 30.0), robot.output()
+        executed = np.array([joint_state_to_arrays(m, MODEL.joint_names).position for m in states[start:]])
+        d, where = min_clearance(MODEL, executed, load_scene(scene_path('default')))
+        assert d.min() >= MODEL.clearance_margin, (d.min(), where[int(np.argmin(d))])
+        tips = frame_poses(MODEL, executed)[:, -1, :3, 3]
+        passed = [np.min(np.linalg.norm(tips - p, axis=1)) for p in P]
+        assert max(passed) < 2e-3, passed   # the executed tip went through every via-point
+        assert float(status_values(status[-1])['min_clearance_m']) >= MODEL.clearance_margin
+    for proc in (obstacles, robot, planner):
+        assert proc.alive(), proc.output()
