@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
-from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Twist
 
 from .errors import MessageError
 from .stamps import ns_to_time
@@ -20,6 +20,16 @@ def point_to_array(point: Point) -> np.ndarray:
     if not np.all(np.isfinite(p)):
         raise MessageError('non_finite', f'point {p.tolist()} has NaN or infinite coordinates')
     return p
+
+
+def twist_to_arrays(twist: Twist) -> tuple[np.ndarray, np.ndarray]:
+    """(linear (3,) m/s, angular (3,) rad/s) of a Twist; raises MessageError on NaN/inf."""
+    lin = np.array([twist.linear.x, twist.linear.y, twist.linear.z], dtype=float)
+    ang = np.array([twist.angular.x, twist.angular.y, twist.angular.z], dtype=float)
+    if not (np.all(np.isfinite(lin)) and np.all(np.isfinite(ang))):
+        raise MessageError('non_finite', f'twist linear {lin.tolist()} angular {ang.tolist()} has NaN or '
+                                         'infinite values')
+    return lin, ang
 
 
 def array_to_point_stamped(p, stamp_ns: int, frame_id: str) -> PointStamped:
