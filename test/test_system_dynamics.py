@@ -57,9 +57,10 @@ def _states_topic(prefix):
 
 
 def test_robot_node_rates_over_10_s_from_stamps(start_node):
-    """100 Hz and 500 Hz robots side by side for 10 s of stamps. The mean rate must be within
-    2 % (100 Hz) and 5 % (500 Hz, a loaded 2-core machine can miss ticks); the benchmark
-    reports the strict figures and the jitter."""
+    """100 Hz and 500 Hz robots side by side for 10 s of stamps: the published rate (messages
+    received per second of stamps) within 2 %, stamps strictly increasing and never more
+    than one period apart except where a message was lost. The benchmark reports the
+    arrival jitter."""
     rates = {'rate_100': 100.0, 'rate_500': 500.0}
     procs = {p: start_node('snake_dynamics', 'robot_node', params={'publish_rate': r},
                            remaps={topics.JOINT_STATES.name: _states_topic(p).name})
@@ -76,11 +77,13 @@ def test_robot_node_rates_over_10_s_from_stamps(start_node):
         assert probe.spin_until(lambda: all(span(b) >= 10.0 for b in boxes.values()), timeout=60.0)
         for prefix, nominal in rates.items():
             box = boxes[prefix]
-            stamps = np.array([time_to_ns(m.header.stamp) for m in box]) * 1e-9
-            measured = (len(stamps) - 1) / (stamps[-1] - stamps[0])
-            tolerance = 0.02 if nominal <= 100 else 0.05
-            assert abs(measured - nominal) <= tolerance * nominal, (prefix, measured)
-            assert np.all(np.diff(stamps) > 0)
+            stamps = np.array([time_to_ns(m.header.stamp) for m in box])
+            measured = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
+            assert abs(measured - nominal) <= 0.02 * nominal, (prefix, measured)
+            steps = np.diff(stamps)
+            period_ns = round(1e9 / nominal)
+            assert np.all(steps > 0) and np.all(steps % period_ns == 0), (prefix, np.unique(steps))
+            assert np.mean(steps == period_ns) >= 0.98, (prefix, np.unique(steps, return_counts=True))
     for proc in procs.values():
         assert proc.stop() == 0, proc.output()
 

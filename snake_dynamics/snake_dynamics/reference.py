@@ -37,6 +37,11 @@ from snake_description.model import RobotModel
 Z0 = np.array([0.0, 0.0, 1.0])
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors (np.cross is slow on single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _rotation(theta: float, alpha: float) -> np.ndarray:
     """^{i-1}R_i of standard DH, Eq. (10)."""
     ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
@@ -60,7 +65,6 @@ def newton_euler(robot: RobotModel, q, qd, qdd, gravity_base=None, tip_wrench=No
     g = robot.gravity_base if gravity_base is None else np.asarray(gravity_base, dtype=float)
     prismatic = robot.is_prismatic
     kr, Im = robot.gear_ratio, robot.rotor_inertia
-    # Orientation of frame n in base_link, for the terminal wrench.
     R = []
     for j in range(n):
         theta = robot.dh_theta[j] + (0.0 if prismatic[j] else q[j])
@@ -77,23 +81,23 @@ def newton_euler(robot: RobotModel, q, qd, qdd, gravity_base=None, tip_wrench=No
         if prismatic[j]:
             w_j = Rt @ w_prev                                                      # Eq. (12), J1
             wd_j = Rt @ wd_prev                                                    # Eq. (13), J1
-            pdd_j = (Rt @ (pdd_prev + qdd[j] * Z0) + 2.0 * qd[j] * np.cross(w_j, Rt @ Z0)
-                     + np.cross(wd_j, r[j]) + np.cross(w_j, np.cross(w_j, r[j])))  # Eq. (14), J1
+            pdd_j = (Rt @ (pdd_prev + qdd[j] * Z0) + 2.0 * qd[j] * _cross(w_j, Rt @ Z0)
+                     + _cross(wd_j, r[j]) + _cross(w_j, _cross(w_j, r[j])))  # Eq. (14), J1
         else:
             w_j = Rt @ (w_prev + qd[j] * Z0)                                       # Eq. (12)
-            wd_j = Rt @ (wd_prev + qdd[j] * Z0 + qd[j] * np.cross(w_prev, Z0))     # Eq. (13)
-            pdd_j = Rt @ pdd_prev + np.cross(wd_j, r[j]) + np.cross(w_j, np.cross(w_j, r[j]))  # Eq. (14)
+            wd_j = Rt @ (wd_prev + qdd[j] * Z0 + qd[j] * _cross(w_prev, Z0))     # Eq. (13)
+            pdd_j = Rt @ pdd_prev + _cross(wd_j, r[j]) + _cross(w_j, _cross(w_j, r[j]))  # Eq. (14)
         c = robot.coms[j]
-        pdd_c.append(pdd_j + np.cross(wd_j, c) + np.cross(w_j, np.cross(w_j, c)))  # Eq. (15)
+        pdd_c.append(pdd_j + _cross(wd_j, c) + _cross(w_j, _cross(w_j, c)))  # Eq. (15)
         if rotor_coupling:                                                         # Eq. (16), frame j-1
-            wd_m.append(wd_prev + kr * qdd[j] * Z0 + kr * qd[j] * np.cross(w_prev, Z0))
+            wd_m.append(wd_prev + kr * qdd[j] * Z0 + kr * qd[j] * _cross(w_prev, Z0))
         else:
             wd_m.append(kr * qdd[j] * Z0)
         w.append(w_j), wd.append(wd_j), pdd.append(pdd_j)
         w_prev, wd_prev, pdd_prev = w_j, wd_j, pdd_j
 
     # (b) Backward recursion, Eqs. (17)-(19), tip -> base.
-    R0n = np.eye(3)
+    R0n = np.eye(3)  # orientation of frame n in base_link, for the terminal wrench
     for Rj in R:
         R0n = R0n @ Rj
     wrench = np.zeros(6) if tip_wrench is None else np.asarray(tip_wrench, dtype=float)
@@ -104,11 +108,11 @@ def newton_euler(robot: RobotModel, q, qd, qdd, gravity_base=None, tip_wrench=No
         m, I, c = robot.masses[j], robot.inertias[j], robot.coms[j]
         F_passed, M_passed = R_next @ F_next, R_next @ M_next
         F_j = m * pdd_c[j] + F_passed                                              # Eq. (17)
-        M_j = (-np.cross(F_j, r[j] + c) + M_passed + np.cross(F_passed, c)
-               + I @ wd[j] + np.cross(w[j], I @ w[j]))                             # Eq. (18)
+        M_j = (-_cross(F_j, r[j] + c) + M_passed + _cross(F_passed, c)
+               + I @ wd[j] + _cross(w[j], I @ w[j]))                             # Eq. (18)
         if rotor_coupling and j + 1 < n:  # rotor j+1 rides on link j, axis z_j = z0 in frame j
             k = j + 1
-            M_j = M_j + kr * qdd[k] * Im * Z0 + kr * qd[k] * Im * np.cross(w[j], Z0)
+            M_j = M_j + kr * qdd[k] * Im * Z0 + kr * qd[k] * Im * _cross(w[j], Z0)
         axis = R[j].T @ Z0                                                         # z_{j-1} in frame j
         rotor = kr * Im * float(wd_m[j] @ Z0)
         tau[j] = (F_j @ axis if prismatic[j] else M_j @ axis) + rotor             # Eq. (19)

@@ -1,7 +1,11 @@
 """robot_node: the simulated robot. Follows /snake/joint_command (sensor_msgs/JointState,
 positions and optional velocities, matched by name) and publishes /joint_states (position,
-velocity, effort; base_link joint order of the model) at `publish_rate`, stamped from the
-node clock.
+velocity, effort; the model's joint order) at `publish_rate`.
+
+Timing: every state is one fixed step of 1/publish_rate and is stamped with its instant on
+the node clock's timer grid (t0 + k / publish_rate), so stamps are evenly spaced and match
+the motion exactly. A tick the OS delivers late is caught up (the missed states are stepped
+and published with their own stamps), up to 0.5 s; a longer stall skips ahead with a warning.
 
 A setpoint outside the joint limits is clamped (and reported on /snake/robot/status with
 level WARN, reason 'clamped_to_limits'); a bad one (NaN/inf, unknown or missing joints,
@@ -29,6 +33,10 @@ from .simulator import MODES, SimulatedRobot
 
 def _float_range(low: float, high: float) -> list[FloatingPointRange]:
     return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+# A node stalled longer than this (s) skips ahead on its grid instead of publishing a burst.
+MAX_CATCH_UP_NS = 500_000_000
 
 
 class RobotNode(Node):
@@ -77,13 +85,15 @@ class RobotNode(Node):
             if len(p[name]) != n:
                 raise ValueError(f'parameter {name} needs {n} values (joints {list(self.robot.joint_names)}), '
                                  f'got {len(p[name])}')
-        self.period = 1.0 / p['publish_rate']
+        self.period = 1.0 / p["publish_rate"]
         self.sim = SimulatedRobot(Dynamics(self.robot), p['mode'], self.period, np.array(p['initial_positions']),
                                   velocity_limit=np.array(p['velocity_limits']),
                                   acceleration_limit=np.array(p['acceleration_limits']),
                                   physics_rate=p['physics_rate'], kp=p['kp'], kd=p['kd'],
                                   plant_substeps=p['plant_substeps'])
         self._velocity_timeout_ns = int(p['velocity_timeout'] * 1e9)
+        self._period_ns = int(round(self.period * 1e9))
+        self._next_ns = None
         self._target = self.sim.q.copy()
         self._target_velocity = None
         self._command_ns = 0
@@ -131,7 +141,7 @@ class RobotNode(Node):
         then frozen where it got to (so the robot settles there and holds)."""
         if self._target_velocity is None:
             return self._target, None
-        elapsed = now_ns - self._command_ns
+        elapsed = max(now_ns - self._command_ns, 0)
         if elapsed <= self._velocity_timeout_ns:
             return self._target + self._target_velocity * (elapsed * 1e-9), self._target_velocity
         self._target = np.clip(self._target + self._target_velocity * (self._velocity_timeout_ns * 1e-9),
@@ -141,9 +151,19 @@ class RobotNode(Node):
 
     def _on_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
-        state = self.sim.step(*self._setpoint(now))
-        self._state_pub.publish(arrays_to_joint_state(self.robot.joint_names, state.q, state.v, state.effort,
-                                                      stamp_ns=now))
+        if self._next_ns is None:  # the timer's own grid: this tick was due one period before the next
+            self._next_ns = now + self._timer.time_until_next_call() - self._period_ns
+        behind = now - self._next_ns
+        if behind > MAX_CATCH_UP_NS:
+            skipped = behind // self._period_ns
+            self.get_logger().warn(f'fell {behind * 1e-9:.3f} s behind; skipping {skipped} states',
+                                   throttle_duration_sec=1.0)
+            self._next_ns += skipped * self._period_ns
+        while self._next_ns <= now:  # one state per grid instant, late ones caught up
+            state = self.sim.step(*self._setpoint(self._next_ns))
+            self._state_pub.publish(arrays_to_joint_state(self.robot.joint_names, state.q, state.v, state.effort,
+                                                          stamp_ns=self._next_ns))
+            self._next_ns += self._period_ns
 
 
 def main(args=None) -> None:

@@ -25,7 +25,7 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.stamps import time_to_ns
-from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
+from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays, set_effort
 
 from .dynamics import Dynamics, DynamicsInputError
 
@@ -83,12 +83,7 @@ class TorqueNode(Node):
             self._status_pub.publish(make_status(self.get_name(), stamp, ERROR, f'torque query rejected: {e}',
                                                  e.reason, {'points': len(msg.points)}))
             return
-        cols = [self.robot.index(name) for name in msg.joint_names]  # back to the request's order
-        answer = arrays_to_joint_trajectory(
-            msg.joint_names, traj.times, traj.positions[:, cols],
-            None if traj.velocities is None else traj.velocities[:, cols],
-            None if traj.accelerations is None else traj.accelerations[:, cols],
-            tau[:, cols], stamp_ns=stamp, frame_id=msg.header.frame_id)
+        answer = set_effort(msg, self.robot.joint_names, tau)  # the request itself, effort filled
         elapsed_us = (time.perf_counter() - start) * 1e6
         self._torques_pub.publish(answer)
         self._status_pub.publish(make_status(

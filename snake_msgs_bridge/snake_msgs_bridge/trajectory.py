@@ -8,6 +8,7 @@ others, or with the wrong number of values, is an error. Joints are matched by n
 """
 from __future__ import annotations
 
+from array import array
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -54,7 +55,7 @@ def _field(points, field: str, idx: np.ndarray, n: int, required: bool) -> np.nd
         raise MessageError('length_mismatch',
                            f'point {k} has {lengths[k]} {field} for {n} joint names '
                            f'(fill {field} in every point or in none)')
-    values = np.array([getattr(p, field) for p in points], dtype=float).reshape(len(points), n)
+    values = np.array([np.asarray(getattr(p, field), dtype=float) for p in points]).reshape(len(points), n)
     if not np.all(np.isfinite(values)):
         k = int(np.argwhere(~np.isfinite(values))[0, 0])
         raise MessageError('non_finite', f'point {k}: {field} contains NaN or infinite values')
@@ -108,7 +109,7 @@ def arrays_to_joint_trajectory(names: Sequence[str], times, positions=None, velo
         values = np.asarray(values, dtype=float)
         if values.shape != (count, n):
             raise ValueError(f'{field} has shape {values.shape}; expected ({count}, {n})')
-        columns[field] = values.tolist()
+        columns[field] = [array('d', row.tobytes()) for row in values]  # the messages' fast path
     msg = JointTrajectory()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = frame_id
@@ -120,4 +121,19 @@ def arrays_to_joint_trajectory(names: Sequence[str], times, positions=None, velo
             setattr(point, field, rows[k])
         points.append(point)
     msg.points = points
+    return msg
+
+
+def set_effort(msg: JointTrajectory, wanted: Sequence[str], effort) -> JointTrajectory:
+    """Fill every point's `effort` of `msg` in place from (N, n) values whose columns follow
+    `wanted` (reordered to the message's joint_names); returns msg. Raises MessageError as
+    joint_trajectory_to_arrays does for bad names, ValueError on a shape mismatch."""
+    idx = order_by_name(msg.joint_names, wanted)  # message column idx[k] holds wanted[k]
+    effort = np.asarray(effort, dtype=float)
+    if effort.shape != (len(msg.points), len(wanted)):
+        raise ValueError(f'effort has shape {effort.shape}; expected ({len(msg.points)}, {len(wanted)})')
+    columns = np.empty_like(effort)
+    columns[:, idx] = effort
+    for point, row in zip(msg.points, columns):
+        point.effort = array('d', row.tobytes())
     return msg

@@ -5,7 +5,7 @@ from builtin_interfaces.msg import Duration
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import (arrays_to_joint_trajectory, duration_to_s,
-                                          joint_trajectory_to_arrays, s_to_duration)
+                                          joint_trajectory_to_arrays, s_to_duration, set_effort)
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 NAMES = ['a', 'b', 'c']
@@ -98,3 +98,16 @@ def test_building_with_inconsistent_shapes_raises():
         arrays_to_joint_trajectory(NAMES, [0.0, float('nan')], positions=np.zeros((2, 3)))
     with pytest.raises(ValueError):
         joint_trajectory_to_arrays(_traj(NAMES, [[1, 2, 3]]), NAMES, require=('speed',))
+
+
+def test_set_effort_fills_points_in_the_message_order():
+    msg = _traj(['c', 'a', 'b'], [[3, 1, 2], [30, 10, 20]])
+    out = set_effort(msg, NAMES, np.array([[1.0, 2.0, 3.0], [10.0, 20.0, 30.0]]))  # columns a, b, c
+    assert out is msg
+    assert [list(p.effort) for p in msg.points] == [[3.0, 1.0, 2.0], [30.0, 10.0, 20.0]]
+    np.testing.assert_array_equal(joint_trajectory_to_arrays(msg, NAMES, require=('effort',)).effort,
+                                  [[1, 2, 3], [10, 20, 30]])
+    with pytest.raises(ValueError):
+        set_effort(msg, NAMES, np.zeros((3, 3)))
+    with pytest.raises(MessageError):
+        set_effort(msg, ['a', 'b', 'x'], np.zeros((2, 3)))
