@@ -26,6 +26,7 @@ setup(
         'console_scripts': [
             'obstacle_node = snake_planner.obstacle_node:main',
             'planner_node = snake_planner.planner_node:main',
+            'teleop_node = snake_planner.teleop_node:main',
         ],
     },
 )

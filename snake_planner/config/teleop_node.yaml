@@ -1,0 +1,11 @@
+teleop_node:
+  ros__parameters:
+    rate_hz: 100.0
+    stamped: false
+    speed_scale: 1.0
+    max_tip_speed: 0.02
+    tip_acceleration: 0.5
+    command_timeout: 0.1
+    margin: -1.0
+    target_tolerance: 1.0e-05
+    status_period: 0.5

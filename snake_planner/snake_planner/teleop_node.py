@@ -1,0 +1,199 @@
+"""teleop_node: topic-based teleoperation of the tip (see teleop.py for the control law).
+
+Inputs: /snake/teleop/cmd_vel (geometry_msgs/Twist, or TwistStamped with `stamped`), the
+tip's linear velocity in base_link times `speed_scale` (angular parts are ignored, said so
+once); /snake/teleop/target (PointStamped, base_link) an absolute tip goal;
+/joint_states (the pose to start from); /snake/obstacles (clearance is kept from them).
+Output at `rate_hz`: /snake/joint_command (position + velocity, model joint order) while
+moving, and /snake/teleop/status (DiagnosticArray; 'reason' says why motion is limited:
+ok, timeout, workspace_boundary, joint_limits, clearance, joining_family, or a bad input's
+reason) whenever the reason changes and every `status_period` s while moving.
+"""
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import TwistStamped
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from snake_description.model import load_model
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, make_status
+from snake_msgs_bridge.errors import MessageError
+from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
+from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
+from snake_msgs_bridge.markers import marker_array_to_specs
+
+from .obstacle_markers import obstacles_from_specs
+from .teleop import IDLE, OK as REASON_OK, TIMEOUT, TeleopConfig, TeleopCore
+
+
+def _range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class TeleopNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('teleop_node', **kwargs)
+        self.declare_parameter('model_file', '', ParameterDescriptor(
+            description='Robot YAML (empty: the built-in snake.yaml of snake_description)', read_only=True))
+        self.model = load_model(self.get_parameter('model_file').value or None)
+        self.declare_parameter('rate_hz', 100.0, ParameterDescriptor(
+            description='Control rate (Hz)', floating_point_range=_range(1.0, 1000.0), read_only=True))
+        self.declare_parameter('stamped', False, ParameterDescriptor(
+            description='cmd_vel is geometry_msgs/TwistStamped (else Twist), as teleop_twist_keyboard',
+            read_only=True))
+        self.declare_parameter('speed_scale', 1.0, ParameterDescriptor(
+            description='Factor from cmd_vel linear values to tip velocity (m/s per unit)',
+            floating_point_range=_range(0.0, 10.0), read_only=True))
+        self.declare_parameter('max_tip_speed', 0.02, ParameterDescriptor(
+            description='Tip speed limit (m/s)', floating_point_range=_range(1e-5, 1.0), read_only=True))
+        self.declare_parameter('tip_acceleration', 0.5, ParameterDescriptor(
+            description='Tip acceleration limit (m/s^2): starts and stops ramp with it',
+            floating_point_range=_range(1e-3, 100.0), read_only=True))
+        self.declare_parameter('command_timeout', 0.1, ParameterDescriptor(
+            description='A cmd_vel older than this (s) no longer counts: the tip stops smoothly',
+            floating_point_range=_range(0.001, 10.0), read_only=True))
+        self.declare_parameter('margin', -1.0, ParameterDescriptor(
+            description='Clearance to keep from obstacles (m); negative: the model clearance margin',
+            floating_point_range=_range(-1.0, 0.1), read_only=True))
+        self.declare_parameter('target_tolerance', 1e-5, ParameterDescriptor(
+            description='Distance (m) at which a tip target counts as reached',
+            floating_point_range=_range(1e-9, 0.01), read_only=True))
+        self.declare_parameter('status_period', 0.5, ParameterDescriptor(
+            description='Period (s) of status reports while moving (changes are reported at once)',
+            floating_point_range=_range(0.01, 60.0), read_only=True))
+        p = {name: self.get_parameter(name).value for name in (
+            'rate_hz', 'stamped', 'speed_scale', 'max_tip_speed', 'tip_acceleration', 'command_timeout',
+            'margin', 'target_tolerance', 'status_period')}
+        overrides = dict(rate_hz=p['rate_hz'], max_tip_speed=p['max_tip_speed'],
+                         tip_acceleration=p['tip_acceleration'], command_timeout=p['command_timeout'],
+                         target_tolerance=p['target_tolerance'])
+        if p['margin'] >= 0.0:
+            overrides['margin'] = p['margin']
+        self.core = TeleopCore(self.model, TeleopConfig.for_model(self.model, **overrides))
+        self._speed_scale = p['speed_scale']
+        self._status_period_ns = int(p['status_period'] * 1e9)
+        self._last_status_ns = 0
+        self._angular_reported = False
+
+        self._command_pub = self.create_publisher(
+            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, topics.JOINT_COMMAND.qos)
+        self._status_pub = self.create_publisher(
+            topics.TELEOP_STATUS.msg_class, topics.TELEOP_STATUS.name, topics.TELEOP_STATUS.qos)
+        cmd = topics.TELEOP_CMD_VEL_STAMPED if p['stamped'] else topics.TELEOP_CMD_VEL
+        self.create_subscription(cmd.msg_class, cmd.name, self._on_cmd_vel, cmd.qos)
+        self.create_subscription(topics.TELEOP_TARGET.msg_class, topics.TELEOP_TARGET.name,
+                                 self._on_target, topics.TELEOP_TARGET.qos)
+        self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
+                                 self._on_joint_state, topics.JOINT_STATES.qos)
+        self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
+                                 self._on_obstacles, topics.OBSTACLES.qos)
+        self.create_timer(1.0 / p['rate_hz'], self._on_timer)
+
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _report(self, level: int, reason: str, message: str, **values) -> None:
+        stamp = self._now_ns()
+        self._last_status_ns = stamp
+        self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason, values,
+                                             topics.BASE_FRAME))
+
+    def _reject(self, source: str, e: MessageError) -> None:
+        self._report(ERROR, e.reason, f'ignored {source}: {e}')
+        self.get_logger().error(f'ignored {source} ({e.reason}): {e}', throttle_duration_sec=1.0)
+
+    # --- inputs ----------------------------------------------------------------------------
+
+    def _on_cmd_vel(self, msg) -> None:
+        try:
+            if isinstance(msg, TwistStamped):
+                if msg.header.frame_id:
+                    check_frame(msg.header.frame_id, topics.BASE_FRAME)
+                msg = msg.twist
+            linear, angular = twist_to_arrays(msg)
+        except MessageError as e:
+            self._reject(topics.TELEOP_CMD_VEL.name, e)
+            return
+        if np.any(angular) and not self._angular_reported:
+            self._angular_reported = True
+            self.get_logger().warn('cmd_vel angular parts are ignored: teleoperation moves the tip position only')
+        self.core.command_velocity(linear * self._speed_scale, self._now_ns())
+
+    def _on_target(self, msg) -> None:
+        try:
+            check_frame(msg.header.frame_id, topics.BASE_FRAME)
+            target = point_to_array(msg.point)
+        except MessageError as e:
+            self._reject(topics.TELEOP_TARGET.name, e)
+            return
+        self.core.command_target(target, self._now_ns())
+
+    def _on_joint_state(self, msg) -> None:
+        try:
+            q = joint_state_to_arrays(msg, self.model.joint_names).position
+        except MessageError as e:
+            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
+            return
+        self.core.set_joint_state(q)
+
+    def _on_obstacles(self, msg) -> None:
+        specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
+        try:
+            if rejected:
+                raise rejected[0].error
+            obstacles = obstacles_from_specs(specs)
+        except MessageError as e:
+            self._reject(topics.OBSTACLES.name, e)
+            return
+        self.core.set_obstacles(obstacles)
+
+    # --- the control cycle -----------------------------------------------------------------
+
+    def _on_timer(self) -> None:
+        now = self._now_ns()
+        before = self.core.reason
+        step = self.core.step(now)
+        if step is None:
+            if before not in (IDLE, TIMEOUT) and self.core.reason == IDLE:
+                self._report(OK, IDLE, 'at rest')
+            return
+        self._command_pub.publish(arrays_to_joint_state(self.model.joint_names, step.q, step.qd, stamp_ns=now))
+        if step.reason != before or now - self._last_status_ns >= self._status_period_ns:
+            level = OK if step.reason in (REASON_OK, TIMEOUT) else WARN
+            speed = float(np.linalg.norm(step.tip_velocity))
+            self._report(level, step.reason, _MESSAGES.get(step.reason, step.reason), tip_speed_mps=speed,
+                         clearance_m=step.clearance)
+            if level == WARN:
+                self.get_logger().warn(f'teleoperation limited: {step.reason}', throttle_duration_sec=1.0)
+
+
+_MESSAGES = {
+    'ok': 'moving as commanded',
+    'timeout': 'no command for longer than the timeout: stopping',
+    'workspace_boundary': 'stopped along the blocked direction: workspace boundary',
+    'joint_limits': 'stopped along the blocked direction: a joint limit',
+    'clearance': 'stopped along the blocked direction: clearance margin to an obstacle',
+    'joining_family': 'moving the joints onto the IK family of the current tip point',
+}
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TeleopNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
