@@ -1,80 +1,209 @@
-"""./snake demo — starts the installed nodes on a private ROS domain and drives them.
+"""./snake demo — the paper's study (Section 4) on real nodes, recorded, with a report.
 
-Current scope: description_node in its own process, fed by a cycloidal joint-state
-sweep; every tip it reports on /snake/tip is checked against forward kinematics.
+Every node runs as its own installed executable on a private ROS domain with
+localhost-only discovery: recorder, description_node, robot_node, ik_node, torque_node,
+obstacle_node, planner_node. The demo talks to them only over their topics: IK queries on
+the paper circle, plan requests the planner streams to the simulated robot, torque queries
+along the planned trajectories. The report is then computed from the MCAP recording.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
-from snake_description import default_model, tip_position
+from snake_description import default_model
+from snake_description.paths import paper_cases, paper_circle
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
-from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.diagnostics import status_values
+from snake_msgs_bridge.isolation import isolate_environment, lease_domain
+from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.probe import Probe
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_planner.collision import CollisionWorld
+from snake_planner.planning import PlannerOptions, plan
+
+from . import analysis, plots
+from .drive import CASE_STAMP, Driver, StudyError
+from .progress import Phase
+from .report import write_report
+from .results import headline
+from .stack import NodeSpec, Stack
+
+RECORDING = 'recording'   # bag folder inside the run folder: recording/recording_0.mcap + metadata.yaml
 
 
-def cycloid(t: np.ndarray) -> np.ndarray:
-    """Normalised cycloidal profile s(tau) on [0, 1] (ROBOT.md's corrected Eq. 21)."""
-    return t - np.sin(2 * np.pi * t) / (2 * np.pi)
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog='./snake demo', description=__doc__.splitlines()[0])
+    p.add_argument('--scene', default='default',
+                   help='obstacle scene: a name shipped with snake_planner (default, empty, cluttered, '
+                        'impossible) or a YAML file')
+    p.add_argument('--points', type=int, nargs='+', default=None,
+                   help="via-point counts of the circle cases (default: the paper's 100 10 20)")
+    p.add_argument('--out', type=Path, default=None, help='run folder (default: a new one under runs/)')
+    p.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
+    p.add_argument('--mode', choices=('kinematic', 'dynamic'), default='kinematic',
+                   help='robot_node simulation mode')
+    args = p.parse_args(argv)
+    if args.points and min(args.points) < 1:
+        p.error('--points must be positive')
+    if Path(args.scene).suffix in ('.yaml', '.yml'):
+        args.scene = str(Path(args.scene).resolve())
+        if not Path(args.scene).is_file():
+            p.error(f'no scene file {args.scene}')
+    return args
+
+
+def run_folder(out: Path | None) -> Path:
+    if out is None:
+        Path('runs').mkdir(exist_ok=True)
+        return Path(tempfile.mkdtemp(prefix=time.strftime('%Y%m%d-%H%M%S-'), dir='runs')).resolve()
+    out = out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def node_specs(out: Path, args) -> list[NodeSpec]:
+    return [
+        NodeSpec('snake_msgs_bridge', 'recorder', 'recorder', {'output': str(out / RECORDING)}),
+        NodeSpec('snake_description', 'description_node', 'description_node'),
+        NodeSpec('snake_dynamics', 'robot_node', 'robot_node', {'mode': args.mode}),
+        NodeSpec('snake_kinematics', 'ik_node', 'ik_node'),
+        NodeSpec('snake_dynamics', 'torque_node', 'torque_node'),
+        NodeSpec('snake_planner', 'obstacle_node', 'obstacle_node', {'scene': args.scene}),
+        NodeSpec('snake_planner', 'planner_node', 'planner_node'),
+    ]
+
+
+def wait_for_recorder(probe: Probe, timeout: float = 20.0) -> None:
+    """Until the recorder reports a match with every publisher the graph shows on each
+    recorded topic (its latched /snake/recorder/status), so no first message is missed."""
+    statuses = probe.subscribe(topics.RECORDER_STATUS)
+
+    def matched() -> bool:
+        if not statuses:
+            return False
+        counts = status_values(statuses[-1])
+        return all(int(counts[name]) >= probe.node.count_publishers(name)
+                   for name in counts if name != 'reason')
+
+    if not probe.spin_until(matched, timeout):
+        raise StudyError('the recorder did not match every publisher of the stack')
+
+
+def drive(probe: Probe, model, cases: list[int]) -> list[dict]:
+    """The study over topics; returns study.json's case entries."""
+    driver = Driver(probe, model.joint_names)
+    wait_for_recorder(probe)
+    if not probe.spin_until(lambda: driver.joint_states, timeout=20.0):
+        raise StudyError('no /joint_states from robot_node')
+    free_world = CollisionWorld(model, ())
+    entries = []
+    for c, n in enumerate(cases):
+        base = CASE_STAMP * (c + 1)
+        points = paper_circle(n)
+        with Phase(f'case n = {n}: IK of {n} circle points over /snake/ik', total=n) as ph:
+            ik_stamps = driver.ik(points, base, progress=ph)
+        with Phase(f'case n = {n}: plan through {n} via-points on the scene, stream to the robot') as ph:
+            q_start = joint_state_to_arrays(driver.joint_states[-1], model.joint_names).position
+            values, traj = driver.plan_and_execute(points, base + 500_000)
+            ph.note(f"planned in {float(values['planning_time_s']) * 1e3:.1f} ms, "
+                    f"{float(values['duration_s']):.3f} s of motion, "
+                    f"min clearance {float(values['min_clearance_m']) * 1e3:.2f} mm; executed to rest")
+            free = plan(free_world, q_start, points, PlannerOptions())
+            ph.note(f'same request without obstacles (planner core in process): '
+                    f'{free.report.planning_time_s * 1e3:.1f} ms')
+        with Phase(f'case n = {n}: torques along the {len(traj.points)}-point trajectory over /snake/dynamics') as ph:
+            tvals = driver.torques_for(traj, base + 600_000)
+            ph.note(f"computed in {float(tvals['compute_time_us']) / 1e3:.2f} ms")
+        entries.append({'n': n, 'ik_stamps': ik_stamps, 'plan_stamp': base + 500_000,
+                        'torque_stamp': base + 600_000, 'plan_time_free_s': free.report.planning_time_s})
+    return entries
+
+
+def report(out: Path, model, margin: float, no_plots: bool) -> Path:
+    rec = analysis.Recording(out / RECORDING)
+    study = analysis.load_study(out)
+    ik = analysis.ik_cases(rec, model, study)
+    obstacles = analysis.scene_obstacles(rec)
+    motion = analysis.motion_cases(rec, model, study, obstacles)
+    sections = []
+    if not no_plots:
+        pngs = []
+        for m in motion:
+            png = out / f'poses_n{m.n}.png'
+            ik_case = next(c for c in ik if c.n == m.n)
+            plots.poses_3d(png, f'n = {m.n}: planned poses at the via-points, obstacles, desired vs reached',
+                           analysis.poses_at_via_points(model, m), ik_case.targets, ik_case.reached, obstacles)
+            pngs.append(png)
+        sections.append(('Poses along the circle (Figs. 7 and 10)',
+                         'Planned poses at each via-point (colour: order), the obstacles of the scene, the '
+                         'desired via-points and the tips reached by the IK node\'s solutions (FK).', pngs))
+        plots.motion_profiles(out / 'motion_profiles.png', motion)
+        sections.append(('Motion profiles (Fig. 9)', 'Planned joint positions, velocities and accelerations '
+                         '(cycloidal segments at the shortest limit-respecting durations).',
+                         [out / 'motion_profiles.png']))
+        torque_pngs = []
+        for m in motion:
+            plots.torques(out / f'torques_n{m.n}.png', m)
+            torque_pngs.append(out / f'torques_n{m.n}.png')
+        sections.append(('Joint torques (Fig. 8)', 'Efforts returned by torque_node along each planned '
+                         'trajectory (pinocchio RNEA with rotor inertia, gravity of the horizontal mount).',
+                         torque_pngs))
+        plots.clearance(out / 'clearance.png', motion, margin)
+        sections.append(('Clearance of the executed motion', 'Nearest link-obstacle distance (FCL/coal) of every '
+                         'recorded /joint_states sample, against the clearance margin.', [out / 'clearance.png']))
+    table_case = min(motion, key=lambda m: abs(m.n - 20))
+    notes = [f'IK cases n = {", ".join(str(c.n) for c in ik)}: {sum(int(np.isfinite(c.error_m).sum()) for c in ik)}'
+             f' of {sum(c.n for c in ik)} points answered; errors are FK of the recorded solutions.',
+             'Dynamics time: torque_node compute time per trajectory divided by its points.',
+             'Planning without obstacles: the planner core in process on the same requests.',
+             f'Recording: {RECORDING}/ (rosbag2 bag folder with MCAP; `ros2 bag info {RECORDING}`).']
+    md, _ = write_report(out, headline(ik, motion), sections, analysis.table2_rows(model, table_case), notes)
+    return md
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='./snake demo', description=__doc__.splitlines()[0])
-    parser.add_argument('--out', type=Path, default=None, help='run folder (default: a new one under runs/)')
-    parser.add_argument('--steps', type=int, default=20, help='joint states in the sweep')
-    args = parser.parse_args(argv)
-
-    if args.out is None:
-        Path('runs').mkdir(exist_ok=True)
-        out = Path(tempfile.mkdtemp(prefix='run-', dir='runs')).resolve()
-    else:
-        out = args.out.resolve()
-        out.mkdir(parents=True, exist_ok=True)
+    args = parse_args(argv)
+    t_start = time.monotonic()
+    out = run_folder(args.out)
     lease = lease_domain()
     isolate_environment(lease.domain_id)
-    print(f'[demo] ROS_DOMAIN_ID={lease.domain_id}, localhost-only discovery; run folder {out}')
-
     model = default_model()
-    q_goal = np.array([0.002, 0.6, 0.9, -0.5, -0.4, 0.3])
-    node = NodeProcess('snake_description', 'description_node', out / 'description_node.log')
+    cases = args.points or list(paper_cases())
+    print(f'[demo] run folder {out}; ROS_DOMAIN_ID={lease.domain_id}, localhost-only discovery')
+    stack = Stack(node_specs(out, args), out)
+    codes: dict[str, int] = {}
+    failed = None
     try:
         with Probe('snake_demo') as probe:
-            urdfs = probe.subscribe(topics.ROBOT_DESCRIPTION)
-            tips = probe.subscribe(topics.TIP)
-            if not probe.spin_until(lambda: urdfs, timeout=20.0):
-                print('[demo] description_node did not publish /robot_description', file=sys.stderr)
-                return 1
-            print(f'[demo] description_node up: URDF of {len(urdfs[0].data)} bytes on /robot_description')
-            probe.wait_for_subscribers(topics.JOINT_STATES)
-            sent = {}
-            for k, s in enumerate(cycloid(np.linspace(0.0, 1.0, args.steps))):
-                q = s * q_goal
-                stamp = (k + 1) * 10_000_000
-                sent[stamp] = q
-                probe.publish(topics.JOINT_STATES, arrays_to_joint_state(model.joint_names, q, stamp_ns=stamp))
-                probe.spin_until(lambda: len(tips) >= len(sent), timeout=5.0)
-            worst = 0.0
-            for msg in tips:
-                got = np.array([msg.point.x, msg.point.y, msg.point.z])
-                q = sent[time_to_ns(msg.header.stamp)]
-                worst = max(worst, float(np.abs(got - tip_position(model, q)).max()))
-            last = tips[-1].point if tips else None
-            print(f'[demo] {len(tips)}/{len(sent)} tips on /snake/tip; worst deviation from FK {worst:.2e} m')
-            if last is not None:
-                print(f'[demo] final tip (base_link): ({last.x:.4f}, {last.y:.4f}, {last.z:.4f}) m')
-            if len(tips) != len(sent):
-                return 1
+            with Phase(f'starting {len(stack.specs)} nodes', total=len(stack.specs)) as ph:
+                stack.start(probe, on_ready=lambda name: ph.step())
+            entries = drive(probe, model, cases)
+            (out / 'study.json').write_text(json.dumps({'cases': entries, 'scene': args.scene,
+                                                         'mode': args.mode}, indent=1))
+    except (StudyError, RuntimeError) as e:
+        failed = str(e)
+    except KeyboardInterrupt:
+        failed = 'interrupted'
     finally:
-        code = node.stop()
+        with Phase('stopping the nodes'):
+            codes = stack.stop()
         lease.release()
-    print(f'[demo] description_node exited {code}; logs in {out}')
-    return 0 if code == 0 else 1
+    bad = {k: v for k, v in codes.items() if v != 0}
+    if failed or bad:
+        print(f'[demo] FAILED: {failed or ""} {"exit codes " + str(bad) if bad else ""}; logs in {out}',
+              file=sys.stderr)
+        return 1
+    with Phase('report from the recording'):
+        md = report(out, model, model.clearance_margin, args.no_plots)
+    print(md.read_text().split('\n\n- ')[0].split('\n', 2)[2])
+    print(f'[demo] done in {time.monotonic() - t_start:.1f} s. Run folder: {out}')
+    print(f'[demo] report: {md} and {out / "report.html"}')
+    return 0
 
 
 if __name__ == '__main__':

@@ -29,6 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.utilities import remove_ros_args
 
 from . import topics
+from .diagnostics import OK, make_status
 from .recording import COMPRESSION, RecordingSummary, RecordingWriter
 
 _RELIABILITY = {ReliabilityPolicy.RELIABLE: 'reliable', ReliabilityPolicy.BEST_EFFORT: 'best_effort'}
@@ -91,6 +92,10 @@ class RecorderNode(Node):
                 self._subscribe(name, topic.type_name, topic.qos)
             else:
                 self._pending.append(name)
+        self._matched: dict[str, int] = {}
+        self._status_pub = self.create_publisher(topics.RECORDER_STATUS.msg_class, topics.RECORDER_STATUS.name,
+                                                 topics.RECORDER_STATUS.qos)
+        self.create_timer(self.get_parameter('discovery_period').value, self._report_matches)
         if self._pending:
             self._discover()
             self._discovery_timer = self.create_timer(self.get_parameter('discovery_period').value,
@@ -133,6 +138,16 @@ class RecorderNode(Node):
             self._subscribe(name, types[0], qos)
             self._pending.remove(name)
             self.get_logger().info(f'recording {name} ({types[0]})')
+
+    def _report_matches(self) -> None:
+        """Publish (latched) how many publishers each recorded topic is matched to, whenever
+        that changes, so a client can wait until the recorder hears every publisher."""
+        matched = {name: sub.get_publisher_count() for name, sub in self._raw_subscriptions.items()}
+        if matched != self._matched:
+            self._matched = matched
+            self._status_pub.publish(make_status(
+                self.get_name(), self.get_clock().now().nanoseconds, OK,
+                f'recording {len(matched)} topics to {self.writer.file_path}', 'ok', matched))
 
     def finish(self) -> RecordingSummary:
         """Stop recording and close the file (idempotent); returns the summary."""

@@ -92,6 +92,9 @@ TELEOP_TARGET = Topic('/snake/teleop/target', 'geometry_msgs/msg/PointStamped', 
 TELEOP_STATUS = Topic('/snake/teleop/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                       'teleop_node', 'operator')
 
+RECORDER_STATUS = Topic('/snake/recorder/status', 'diagnostic_msgs/msg/DiagnosticArray', latched(),
+                        'recorder', 'client')
+
 # Every topic of the stack once (the stamped cmd_vel variant shares its name with Twist).
 ALL_TOPICS: tuple[Topic, ...] = (
     ROBOT_DESCRIPTION, JOINT_STATES, TIP, LINK_POSES, JOINT_COMMAND, ROBOT_STATUS,
@@ -99,5 +102,5 @@ ALL_TOPICS: tuple[Topic, ...] = (
     DYNAMICS_REQUEST, DYNAMICS_TORQUES, DYNAMICS_STATUS,
     OBSTACLES, OBSTACLES_UPDATE, OBSTACLES_STATUS,
     PLAN_REQUEST, PLAN_TRAJECTORY, PLAN_STATUS,
-    TELEOP_CMD_VEL, TELEOP_TARGET, TELEOP_STATUS,
+    TELEOP_CMD_VEL, TELEOP_TARGET, TELEOP_STATUS, RECORDER_STATUS,
 )

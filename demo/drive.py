@@ -1,0 +1,106 @@
+"""Drive the running stack over its topics, as a user would: IK queries on the paper circle,
+plan requests through the planner (which streams to the robot), torque queries along the
+planned trajectories. Returns the stamps that identify each query, by case; the numbers
+themselves are read back from the MCAP recording (demo.analysis)."""
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Pose, PoseArray
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import OK, status_level, status_values
+from snake_msgs_bridge.geometry import array_to_point_stamped
+from snake_msgs_bridge.joint_state import joint_state_to_arrays
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
+
+# Query identities: a case's queries are stamped CASE_STAMP * (case index + 1) + k.
+CASE_STAMP = 1_000_000_000_000
+
+
+class StudyError(RuntimeError):
+    pass
+
+
+class Driver:
+    def __init__(self, probe: Probe, joint_names):
+        self.probe = probe
+        self.names = list(joint_names)
+        self.ik_status = probe.subscribe(topics.IK_STATUS)
+        self.plan_status = probe.subscribe(topics.PLAN_STATUS)
+        self.plans = probe.subscribe(topics.PLAN_TRAJECTORY)
+        self.torque_status = probe.subscribe(topics.DYNAMICS_STATUS)
+        self.torques = probe.subscribe(topics.DYNAMICS_TORQUES)
+        self.joint_states = probe.subscribe(topics.JOINT_STATES)
+        for t in (topics.IK_REQUEST, topics.PLAN_REQUEST, topics.DYNAMICS_REQUEST):
+            if not probe.wait_for_subscribers(t, 1, timeout=20.0):
+                raise StudyError(f'nobody serves {t.name}')
+
+    def _stamps_seen(self, box) -> set[int]:
+        return {time_to_ns(m.header.stamp) for m in box}
+
+    def ik(self, points: np.ndarray, base: int, window: int = 50, progress=None) -> list[int]:
+        """One IK request per point (at most `window` outstanding); waits for every status."""
+        stamps = [base + k for k in range(len(points))]
+        for k, (p, stamp) in enumerate(zip(points, stamps)):
+            self.probe.publish(topics.IK_REQUEST, array_to_point_stamped(p, stamp, topics.BASE_FRAME))
+            if progress:
+                progress.step()
+            if k + 1 - len(self._stamps_seen(self.ik_status) & set(stamps)) >= window:
+                self.probe.spin_until(lambda: k + 1 - len(self._stamps_seen(self.ik_status) & set(stamps)) < window,
+                                      timeout=20.0)
+        want = set(stamps)
+        if not self.probe.spin_until(lambda: want <= self._stamps_seen(self.ik_status), timeout=30.0):
+            raise StudyError(f'{len(want - self._stamps_seen(self.ik_status))} IK requests got no status')
+        return stamps
+
+    def _status_for(self, box, stamp: int, timeout: float):
+        ok = self.probe.spin_until(lambda: stamp in self._stamps_seen(box), timeout)
+        if not ok:
+            return None
+        return next(m for m in box if time_to_ns(m.header.stamp) == stamp)
+
+    def plan_and_execute(self, via_points: np.ndarray, stamp: int, timeout: float = 60.0):
+        """Plan through the via-points; wait for the trajectory and for the robot to come to
+        rest at its end. Returns (status values, trajectory arrays)."""
+        msg = PoseArray()
+        msg.header.stamp = ns_to_time(stamp)
+        msg.header.frame_id = topics.BASE_FRAME
+        for p in via_points:
+            pose = Pose()
+            pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p)
+            pose.orientation.w = 1.0
+            msg.poses.append(pose)
+        self.probe.publish(topics.PLAN_REQUEST, msg)
+        status = self._status_for(self.plan_status, stamp, timeout)
+        if status is None:
+            raise StudyError(f'no plan status for the request stamped {stamp}')
+        values = status_values(status)
+        if status_level(status) != OK:
+            raise StudyError(f'planning failed: {status.status[0].message}')
+        traj = self._status_for(self.plans, stamp, 10.0)
+        if traj is None:
+            raise StudyError('the planner reported success but published no trajectory')
+        arrays = joint_trajectory_to_arrays(traj, self.names)
+        q_end = arrays.positions[-1]
+
+        def at_rest_at_end() -> bool:
+            if not self.joint_states:
+                return False
+            js = joint_state_to_arrays(self.joint_states[-1], self.names, require=('position', 'velocity'))
+            return bool(np.abs(js.position - q_end).max() < 1e-6 and np.abs(js.velocity).max() < 1e-6)
+
+        if not self.probe.spin_until(at_rest_at_end, timeout=float(arrays.times[-1]) + 20.0):
+            raise StudyError('the robot did not come to rest at the end of the planned trajectory')
+        return values, traj
+
+    def torques_for(self, trajectory_msg, stamp: int) -> dict:
+        """Torque query for a planned trajectory (same points); returns the status values."""
+        trajectory_msg.header.stamp = ns_to_time(stamp)
+        self.probe.publish(topics.DYNAMICS_REQUEST, trajectory_msg)
+        status = self._status_for(self.torque_status, stamp, 30.0)
+        if status is None or status_level(status) != OK:
+            raise StudyError(f'torque query failed: {status.status[0].message if status else "no status"}')
+        if self._status_for(self.torques, stamp, 10.0) is None:
+            raise StudyError('the torque node reported success but published no torques')
+        return status_values(status)

@@ -1,0 +1,92 @@
+"""What the demo measured, as plain arrays (SI units, base_link), and the headline figures
+beside the paper's. Everything here is computed from the run's MCAP recording."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# The paper's reported figures (Omisore et al. 2020, Sections 4.1-4.4; ROBOT.md).
+PAPER = {
+    'kinematic_error_mm': '0.37 ± 0.36',
+    'reachability_1mm_pct': '92',
+    'ik_time_ms': '61',
+    'dynamics_time_ms': '57',
+    'plan_time_without_avoidance_s': '0.019 ± 0.008',
+    'plan_time_with_avoidance_s': '3.576 ± 1.688',
+    'motion_duration_s': '≈ 0.623',
+    'machine': 'Intel Core i3 2.4 GHz, 2 GB RAM, MATLAB Robotics Toolbox',
+}
+
+
+@dataclass
+class IkCase:
+    """IK queries on the circle with n via-points, answered over /snake/ik/*."""
+
+    n: int
+    targets: np.ndarray          # (n, 3) m
+    reached: np.ndarray          # (n, 3) m, FK of the returned solutions (NaN where none)
+    solutions: np.ndarray        # (n, 6) joint values (NaN where none)
+    solve_time_s: np.ndarray     # (n,) as reported by the node's status
+    round_trip_s: np.ndarray     # (n,) request publish -> solution receipt, from recording stamps
+
+    @property
+    def error_m(self) -> np.ndarray:
+        return np.linalg.norm(self.reached - self.targets, axis=1)
+
+
+@dataclass
+class MotionCase:
+    """One planned, torque-queried and executed circle."""
+
+    n: int
+    t: np.ndarray                # (N,) s, planned samples
+    q: np.ndarray                # (N, 6)
+    qd: np.ndarray
+    qdd: np.ndarray
+    effort: np.ndarray           # (N, 6) N or N·m from /snake/dynamics/torques
+    dynamics_time_s: float       # torque node's compute time for the whole trajectory
+    plan_time_s: float           # with avoidance (default scene)
+    plan_time_free_s: float      # same request, obstacles removed
+    executed_t: np.ndarray       # (M,) s, /joint_states while it ran
+    executed_q: np.ndarray       # (M, 6)
+    clearance_m: np.ndarray      # (M,) nearest link-obstacle distance of executed states
+    via_points: np.ndarray       # (n, 3)
+    plan_values: dict = field(default_factory=dict)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+
+def mean_sd(x) -> str:
+    x = np.asarray(x, dtype=float)
+    return f'{x.mean():.3g} ± {x.std():.2g}'
+
+
+def headline(ik: list[IkCase], motion: list[MotionCase]) -> list[tuple[str, str, str]]:
+    """(figure, ours, paper) rows for the report's first table."""
+    errs = np.concatenate([c.error_m for c in ik])
+    ok = np.isfinite(errs)
+    times = np.concatenate([c.solve_time_s for c in ik])
+    rows = [
+        ('mean kinematic error (mm)', mean_sd(errs[ok] * 1e3) if ok.any() else 'none solved',
+         PAPER['kinematic_error_mm']),
+        ('reachability within 1 mm (%)', f'{100 * np.mean(ok & (np.nan_to_num(errs, nan=1) < 1e-3)):.1f}',
+         PAPER['reachability_1mm_pct']),
+        ('IK time per point (ms, node-reported, median)', f'{1e3 * np.nanmedian(times):.3f}', PAPER['ik_time_ms']),
+    ]
+    if motion:
+        per_point = [m.dynamics_time_s / len(m.t) for m in motion]
+        rows += [
+            ('dynamics time per point (ms)', f'{1e3 * np.mean(per_point):.4f}', PAPER['dynamics_time_ms']),
+            ('planning time per move, no obstacles (s)',
+             mean_sd([m.plan_time_free_s for m in motion]), PAPER['plan_time_without_avoidance_s']),
+            ('planning time per move, with avoidance (s)',
+             mean_sd([m.plan_time_s for m in motion]), PAPER['plan_time_with_avoidance_s']),
+            ('motion duration per circle (s)', ', '.join(f'n={m.n}: {m.duration_s:.3f}' for m in motion),
+             PAPER['motion_duration_s']),
+            ('minimum executed clearance (mm)',
+             f'{1e3 * min(float(np.min(m.clearance_m)) for m in motion):.2f}', 'not reported'),
+        ]
+    return rows

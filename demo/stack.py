@@ -1,0 +1,51 @@
+"""Start the stack's installed nodes as their own processes and wait until each is up.
+
+Readiness is read from the ROS graph (the node's name appears and its key topics are
+matched), never from a fixed sleep. Every process is stopped with SIGINT at the end and
+must exit 0.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from snake_msgs_bridge.isolation import NodeProcess
+from snake_msgs_bridge.probe import Probe
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    package: str
+    executable: str
+    node_name: str
+    params: dict = field(default_factory=dict)
+    args: tuple = ()
+
+
+class Stack:
+    """The running processes; `stop()` shuts them down in reverse order."""
+
+    def __init__(self, specs: list[NodeSpec], log_dir: Path):
+        self.specs = specs
+        self.log_dir = log_dir
+        self.procs: dict[str, NodeProcess] = {}
+
+    def start(self, probe: Probe, timeout: float = 30.0, on_ready=None) -> None:
+        for spec in self.specs:
+            self.procs[spec.node_name] = NodeProcess(
+                spec.package, spec.executable, self.log_dir / f'{spec.node_name}.log',
+                params=spec.params, extra_args=list(spec.args))
+        pending = [s.node_name for s in self.specs]
+        while pending:
+            name = pending[0]
+            proc = self.procs[name]
+            ok = probe.spin_until(lambda: name in probe.node.get_node_names() or not proc.alive(), timeout)
+            if not ok or not proc.alive():
+                raise RuntimeError(f'{proc.name} did not come up (log {proc.log_path}):\n{proc.output()[-1500:]}')
+            pending.pop(0)
+            if on_ready:
+                on_ready(name)
+
+    def stop(self) -> dict[str, int]:
+        """SIGINT every process (reverse start order); returns exit codes by node name."""
+        return {name: self.procs[name].stop() for name in reversed(list(self.procs))}
