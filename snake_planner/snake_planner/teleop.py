@@ -142,7 +142,7 @@ class TeleopCore:
 
     # --- one cycle -----------------------------------------------------------------------
 
-    def _wanted_velocity(self, t_ns: int, p: np.ndarray) -> tuple[np.ndarray, str]:
+    def _wanted_velocity(self, t_ns: int, p: np.ndarray, dt: float) -> tuple[np.ndarray, str]:
         cfg = self.config
         if self._target is not None:
             offset = self._target - p
@@ -150,7 +150,11 @@ class TeleopCore:
             if dist <= cfg.target_tolerance:
                 self._target = None
                 return np.zeros(3), OK
-            speed = min(cfg.max_tip_speed, math.sqrt(2.0 * cfg.tip_acceleration * dist), dist * cfg.rate_hz)
+            # accelerate within the limit, brake on the discrete stopping curve (the speed
+            # from which steps decelerating by a*dt cover `dist`), land on the target
+            a_dt = cfg.tip_acceleration * dt
+            braking = a_dt * (math.sqrt(0.25 + 2.0 * dist / (a_dt * dt)) - 0.5)
+            speed = min(cfg.max_tip_speed, braking, dist / dt, float(np.linalg.norm(self.v)) + a_dt)
             return offset / dist * speed, OK
         if self._cmd_t is None:
             return np.zeros(3), TIMEOUT if self._timed_out else OK
@@ -210,12 +214,15 @@ class TeleopCore:
             self.reason = IDLE
             return None
         p = tip_position(self.model, self.q)
-        wanted, reason = self._wanted_velocity(t_ns, p)
-        dv = wanted - self.v
-        max_dv = cfg.tip_acceleration * dt
-        if np.linalg.norm(dv) > max_dv:
-            dv = dv * (max_dv / np.linalg.norm(dv))
-        v = self.v + dv
+        wanted, reason = self._wanted_velocity(t_ns, p, dt)
+        if self._target is not None:
+            v = wanted
+        else:
+            dv = wanted - self.v
+            max_dv = cfg.tip_acceleration * dt
+            if np.linalg.norm(dv) > max_dv:
+                dv = dv * (max_dv / np.linalg.norm(dv))
+            v = self.v + dv
         q_goal, clearance, v, blocked = self._plan(p, v, dt)
         reason = blocked or reason
         qd = (q_goal - self.q) / dt

@@ -1,0 +1,164 @@
+"""Teleoperation core without rclpy: commanded tip speed, limits never exceeded, blocking at
+an obstacle (checked with an independent capsule-sphere distance), at the workspace
+boundary, smooth timeout stop, targets, off-family start poses."""
+import numpy as np
+import pytest
+from snake_description import default_model
+from snake_description.kinematics import joint_positions, tip_position
+from snake_kinematics.geometric import solve
+from snake_msgs_bridge.errors import MessageError
+from snake_msgs_bridge.geometry import twist_to_arrays
+from snake_planner.obstacles import Obstacle
+from snake_planner.teleop import CLEARANCE, IDLE, OK, TIMEOUT, WORKSPACE, TeleopConfig, TeleopCore
+
+MODEL = default_model()
+DT_NS = 10_000_000
+START_TIP = np.array([0.25, 0.03, 0.16])
+Q0 = solve(MODEL, START_TIP, seed=np.zeros(6), insertion=0.0).q
+
+
+def core_at(q=Q0, obstacles=(), **config):
+    core = TeleopCore(MODEL, TeleopConfig.for_model(MODEL, **config))
+    core.set_joint_state(q)
+    if obstacles:
+        core.set_obstacles(obstacles)
+    return core
+
+
+def run(core, velocity, cycles, t0=0, command=True):
+    """Step `cycles` times at 100 Hz, commanding `velocity` every cycle if `command`."""
+    out, t = [], t0
+    for _ in range(cycles):
+        t += DT_NS
+        if command:
+            core.command_velocity(velocity, t)
+        out.append(core.step(t))
+    return out, t
+
+
+def check_limits(qs, dt=DT_NS * 1e-9):
+    """Independent check of velocity/acceleration limits on successive setpoints."""
+    qd = np.diff(qs, axis=0) / dt
+    assert np.all(np.abs(qd) <= MODEL.velocity_limit * (1 + 1e-9) + 1e-12)
+    qdd = np.diff(qd, axis=0) / dt
+    assert np.all(np.abs(qdd) <= MODEL.acceleration_limit * (1 + 1e-6) + 1e-9)
+    assert np.all(qs >= MODEL.lower - 1e-12) and np.all(qs <= MODEL.upper + 1e-12)
+
+
+def sphere_clearance(q, center, radius):
+    """Min distance of the link capsules to a sphere: point-segment distances, by hand."""
+    pts = joint_positions(MODEL, q)
+    best = np.inf
+    for a, b in zip(pts[:-1], pts[1:]):
+        ab = b - a
+        t = np.clip(np.dot(center - a, ab) / np.dot(ab, ab), 0.0, 1.0)
+        best = min(best, np.linalg.norm(center - (a + t * ab)))
+    return best - radius - MODEL.link_radius
+
+
+def test_constant_velocity_moves_the_tip_at_the_commanded_speed():
+    core = core_at()
+    steps, _ = run(core, [0.01, 0.0, 0.0], 100)
+    qs = np.array([Q0] + [s.q for s in steps])
+    check_limits(qs)
+    tips = tip_position(MODEL, qs)
+    v = np.diff(tips[20:], axis=0) / (DT_NS * 1e-9)
+    np.testing.assert_allclose(v, np.tile([0.01, 0.0, 0.0], (len(v), 1)), atol=1e-9)
+    assert all(s.reason == OK for s in steps)
+
+
+def test_speed_is_capped_and_angular_free():
+    core = core_at(max_tip_speed=0.005)
+    steps, _ = run(core, [0.0, 0.0, -0.05], 60)
+    tips = tip_position(MODEL, np.array([s.q for s in steps]))
+    np.testing.assert_allclose(np.diff(tips[-20:], axis=0) / 0.01, np.tile([0, 0, -0.005], (19, 1)), atol=1e-9)
+
+
+def test_obstacle_stops_the_tip_at_the_margin_and_motion_away_is_free():
+    center, radius = START_TIP + [0.015, 0.0, 0.0], 0.004
+    pose = np.eye(4)
+    pose[:3, 3] = center
+    core = core_at(obstacles=[Obstacle(1, 'sphere', pose, dims=[radius])])
+    steps, t = run(core, [0.02, 0.0, 0.0], 150)
+    qs = np.array([Q0] + [s.q for s in steps])
+    check_limits(qs)
+    clear = np.array([sphere_clearance(q, center, radius) for q in qs])
+    assert clear.min() >= MODEL.clearance_margin - 1e-6
+    assert clear[-1] <= MODEL.clearance_margin + 1e-3      # it did get to the margin
+    assert CLEARANCE in {s.reason for s in steps}
+    x_blocked = tip_position(MODEL, qs[-1])[0]
+    # moving away (-x) is allowed at once
+    away, _ = run(core, [-0.02, 0.0, 0.0], 40, t0=t)
+    assert tip_position(MODEL, away[-1].q)[0] < x_blocked - 0.005
+    assert away[-1].reason == OK
+
+
+def test_workspace_boundary_blocks_without_jumps():
+    core = core_at()
+    steps, _ = run(core, [0.02, 0.0, 0.0], 700)
+    qs = np.array([Q0] + [s.q for s in steps])
+    check_limits(qs)
+    assert steps[-1].reason in (WORKSPACE, 'joint_limits')
+    tips = tip_position(MODEL, qs)
+    # stopped along x: the last cycles barely move in x
+    assert abs(tips[-1, 0] - tips[-10, 0]) < 1e-4
+    # never beyond the reach of the four bend links from P_R2 (origin of frame 2)
+    reach = np.linalg.norm(tips - joint_positions(MODEL, qs)[:, 2], axis=1)
+    assert reach.max() <= 4 * MODEL.dh_a[2] + 1e-9
+
+
+def test_timeout_stops_smoothly_then_idles():
+    core = core_at()
+    moving, t = run(core, [0.0, 0.01, 0.0], 30)
+    after, _ = run(core, None, 40, t0=t, command=False)
+    assert after[0] is not None and TIMEOUT in {s.reason for s in after if s is not None}
+    done = [s for s in after if s is not None]
+    qs = np.array([moving[-1].q] + [s.q for s in done])
+    check_limits(np.array([s.q for s in moving] + [s.q for s in done]))
+    speeds = [np.linalg.norm(s.tip_velocity) for s in done]
+    assert speeds[-1] == 0.0 and all(b <= a + 1e-15 for a, b in zip(speeds, speeds[1:]))
+    assert after[-1] is None and core.reason == IDLE and core.idle
+    # the stop took more than one cycle (smooth, within the tip acceleration limit)
+    assert len(done) >= 2 and np.linalg.norm(tip_position(MODEL, qs[-1]) - tip_position(MODEL, qs[0])) > 0
+
+
+def test_target_is_reached():
+    core = core_at()
+    goal = START_TIP + [-0.004, 0.003, 0.002]
+    core.command_target(goal, 0)
+    t, last = 0, None
+    for _ in range(300):
+        t += DT_NS
+        s = core.step(t)
+        last = s or last
+        if s is None:
+            break
+    assert core.idle
+    np.testing.assert_allclose(tip_position(MODEL, last.q), goal, atol=2e-5)
+
+
+def test_off_family_start_is_joined_within_limits():
+    q_off = Q0 + np.array([0.0, 0.0, 0.05, -0.1, 0.05, 0.08])
+    core = core_at(q_off)
+    steps, _ = run(core, [0.0, 0.0, 0.0], 80)
+    qs = np.array([q_off] + [s.q for s in steps if s is not None])
+    check_limits(qs)
+    assert 'joining_family' in {s.reason for s in steps if s is not None}
+
+
+def test_idle_setpoint_follows_the_measured_joints():
+    core = core_at()
+    assert core.step(DT_NS) is None
+    q = Q0 + [0.0, 0.01, 0.01, -0.01, 0.0, 0.01]
+    core.set_joint_state(q)
+    np.testing.assert_array_equal(core.q, q)
+
+
+def test_twist_conversion_rejects_non_finite():
+    from geometry_msgs.msg import Twist, Vector3
+    lin, ang = twist_to_arrays(Twist(linear=Vector3(x=1.0, y=2.0, z=3.0), angular=Vector3(z=0.5)))
+    np.testing.assert_array_equal(lin, [1, 2, 3])
+    np.testing.assert_array_equal(ang, [0, 0, 0.5])
+    with pytest.raises(MessageError) as e:
+        twist_to_arrays(Twist(linear=Vector3(x=float('nan'))))
+    assert e.value.reason == 'non_finite'
