@@ -51,7 +51,9 @@ class Topic:
 # sensor-data style best effort is avoided on purpose: every consumer of these topics
 # (recorder, replay tests, safety checks) needs every message.
 ROBOT_DESCRIPTION = Topic('/robot_description', 'std_msgs/msg/String', latched(), 'description_node', 'all')
-JOINT_STATES = Topic('/joint_states', 'sensor_msgs/msg/JointState', reliable(10), 'robot_node', 'all')
+# /joint_states runs at up to 500 Hz: depth 100 (0.2 s) lets a briefly descheduled reader catch up
+# instead of losing states from the writer's history.
+JOINT_STATES = Topic('/joint_states', 'sensor_msgs/msg/JointState', reliable(100), 'robot_node', 'all')
 TIP = Topic('/snake/tip', 'geometry_msgs/msg/PointStamped', reliable(10), 'description_node', 'all')
 LINK_POSES = Topic('/snake/link_poses', 'geometry_msgs/msg/PoseArray', reliable(10), 'description_node', 'all')
 
