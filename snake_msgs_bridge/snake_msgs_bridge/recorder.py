@@ -78,7 +78,9 @@ class RecorderNode(Node):
             floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0, step=0.0)]))
 
         output = self.get_parameter('output').value or _default_output()
-        wanted = list(self.get_parameter_or('topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value) or [t.name for t in topics.ALL_TOPICS]
+        # default: every topic of the stack but the recorder's own status
+        default = [t.name for t in topics.ALL_TOPICS if t is not topics.RECORDER_STATUS]
+        wanted = list(self.get_parameter_or('topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value) or default
         self._depth = self.get_parameter('queue_depth').value
         self.writer = RecordingWriter(output, compression=self.get_parameter('compression').value,
                                       chunk_size=self.get_parameter('chunk_size').value)
