@@ -8,15 +8,16 @@ Narrow phase: coal (the maintained FCL fork pinocchio uses), pair by pair, never
 broadphase. python-fcl was measured to *overestimate* capsule-box distances by up to
 6e-5 m (GJK early stop, the unsafe direction) and to be 2x slower per pair, so it is not used.
 
-Cost structure (see bench/planner.py): positions-only forward kinematics for the batch
-(vectorised numpy, columns of the rotation only), then a vectorised bound per
-(configuration, link, obstacle) from each obstacle's enclosing ball:
+Cost structure (see bench/planner.py): forward kinematics for the whole batch (vectorised
+numpy, 3x3 rotations and positions only), then a vectorised bound per (configuration, link,
+obstacle) from each obstacle's core segment (Obstacle.core: a segment inside the solid and
+a radius R whose capsule contains it):
 
-    d(segment, centre) - R_ball - r_link  <=  distance  <=  d(segment, centre) - r_link
+    d(link segment, core) - R - r_link  <=  distance  <=  d(link segment, core) - r_link
 
-(the centre lies inside the convex obstacle). Only the pairs whose lower bound can still be
-the configuration's minimum (or lies below `cap`) go to coal; sphere pairs are exact from the
-bound itself. The result is the exact minimum distance per configuration.
+Only the pairs whose lower bound can still be the configuration's minimum (or lies below
+`cap`) go to coal; sphere pairs are exact from the bound itself. The result is the exact
+minimum distance per configuration.
 
 The stable API other packages use:
 
@@ -106,9 +107,9 @@ def z_to_axis_rotations(u: np.ndarray) -> np.ndarray:
 def link_segments(model: RobotModel, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start and end points (K, n, 3) in base_link (m) of every link for Q (K, n).
 
-    Standard DH (frame i = frame i-1 * Rz(theta) Tz(d) Tx(a) Rx(alpha)), positions only:
-    the rotation is carried as three column arrays, which is several times cheaper than
-    4x4 products for the batch sizes the planner uses."""
+    Standard DH, frame i = frame i-1 * Rz(theta) Tz(d) Tx(a) Rx(alpha), carried as 3x3
+    rotations and positions: the per-joint rotations and offsets of the whole batch are
+    built at once, so the chain costs two small products per joint."""
     Q = np.atleast_2d(np.asarray(Q, dtype=float))
     K, n = Q.shape
     if n != model.n_joints:
@@ -118,29 +119,41 @@ def link_segments(model: RobotModel, Q: np.ndarray) -> tuple[np.ndarray, np.ndar
     d = np.where(prism, model.dh_d + Q, model.dh_d)
     ct, st = np.cos(theta), np.sin(theta)
     ca, sa = np.cos(model.dh_alpha), np.sin(model.dh_alpha)
+    M = np.empty((K, n, 3, 3))
+    M[..., 0, 0], M[..., 0, 1], M[..., 0, 2] = ct, -st * ca, st * sa
+    M[..., 1, 0], M[..., 1, 1], M[..., 1, 2] = st, ct * ca, -ct * sa
+    M[..., 2, 0], M[..., 2, 1], M[..., 2, 2] = 0.0, sa, ca
+    offset = np.stack([model.dh_a * ct, model.dh_a * st, d], axis=-1)[..., None]   # (K, n, 3, 1)
     pts = np.empty((K, n + 1, 3))
     pts[:, 0] = 0.0
-    c0 = np.tile([1.0, 0.0, 0.0], (K, 1))
-    c1 = np.tile([0.0, 1.0, 0.0], (K, 1))
-    c2 = np.tile([0.0, 0.0, 1.0], (K, 1))
-    p = np.zeros((K, 3))
+    R = None
     for i in range(n):
-        cti, sti = ct[:, i:i + 1], st[:, i:i + 1]
-        x = cti * c0 + sti * c1
-        y = cti * c1 - sti * c0
-        p = p + d[:, i:i + 1] * c2 + model.dh_a[i] * x
-        c0, c1, c2 = x, ca[i] * y + sa[i] * c2, ca[i] * c2 - sa[i] * y
-        pts[:, i + 1] = p
+        step = offset[:, i, :, 0] if R is None else (R @ offset[:, i])[..., 0]
+        pts[:, i + 1] = pts[:, i] + step
+        R = M[:, i] if R is None else R @ M[:, i]
     return pts[:, :-1], pts[:, 1:]
 
 
-def point_segment_distances(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
-    """Distances (K, n, M) from points C (M, 3) to the segments A->B (K, n, 3)."""
-    AB = B - A
-    AC = C[None, None, :, :] - A[:, :, None, :]
-    t = np.einsum('knmj,knj->knm', AC, AB) / np.einsum('knj,knj->kn', AB, AB)[:, :, None]
-    np.clip(t, 0.0, 1.0, out=t)
-    diff = AC - t[..., None] * AB[:, :, None, :]
+def segment_distances(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """Distances (K, n, M) between the segments A->B (K, n, 3) (non-degenerate) and the
+    segments C->D (M, 3) (possibly points), by clamped closest points."""
+    d1 = (B - A)[:, :, None, :]
+    d2 = (D - C)[None, None, :, :]
+    r = A[:, :, None, :] - C[None, None, :, :]
+    a = np.einsum('knj,knj->kn', B - A, B - A)[:, :, None]
+    e = np.einsum('mj,mj->m', D - C, D - C)[None, None, :]
+    b = np.einsum('knij,knmj->knm', d1, d2)
+    c = np.einsum('knij,knmj->knm', d1, r)
+    f = np.einsum('knmj,knmj->knm', np.broadcast_to(d2, r.shape), r)
+    point = e <= 1e-30
+    e_safe = np.where(point, 1.0, e)
+    denom = a * e - b * b
+    s = np.where(denom > 1e-30 * a * e_safe, np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
+    t = np.where(point, 0.0, (b * s + f) / e_safe)
+    s = np.where(t < 0.0, np.clip(-c / a, 0, 1), np.where(t > 1.0, np.clip((b - c) / a, 0, 1), s))
+    s = np.where(point, np.clip(-c / a, 0, 1), s)
+    t = np.clip(t, 0.0, 1.0)
+    diff = r + s[..., None] * d1 - t[..., None] * d2
     return np.sqrt(np.einsum('knmj,knmj->knm', diff, diff))
 
 
@@ -157,9 +170,10 @@ class CollisionWorld:
         self.margin = float(model.clearance_margin if margin is None else margin)
         self.link_radius = float(model.link_radius if link_radius is None else link_radius)
         n = model.n_joints
-        centers, radii = zip(*(o.center_radius() for o in self.obstacles)) if self.obstacles else ((), ())
-        self._centers = np.array(centers, dtype=float).reshape(-1, 3)
-        self._ball = np.array(radii, dtype=float)
+        cores = [o.core() for o in self.obstacles]
+        self._core_a = np.array([c[0] for c in cores], dtype=float).reshape(-1, 3)
+        self._core_b = np.array([c[1] for c in cores], dtype=float).reshape(-1, 3)
+        self._core_r = np.array([c[2] for c in cores], dtype=float)
         self._sphere = np.array([o.kind == SPHERE for o in self.obstacles], dtype=bool)
         self._geometries = [coal_geometry(o) for o in self.obstacles]
         self._poses = [coal.Transform3s(o.pose[:3, :3], o.pose[:3, 3]) for o in self.obstacles]
@@ -186,9 +200,9 @@ class CollisionWorld:
         if not self.obstacles:
             return Clearance(np.full(K, np.inf), np.full(K, -1), np.full(K, -1))
         A, B = link_segments(self.model, Q)
-        d = point_segment_distances(A, B, self._centers)
+        d = segment_distances(A, B, self._core_a, self._core_b)
         upper = d - self.link_radius
-        lower = upper - self._ball
+        lower = upper - self._core_r
         best_upper = np.where(self._sphere, lower, upper).reshape(K, -1).min(axis=1)
         threshold = np.minimum(best_upper, cap)
         exact = lower.copy()
@@ -240,43 +254,75 @@ class CollisionWorld:
         apart and intervals that fail the test are bisected (down to `min_step` m of motion)
         until proven or a sample violates the margin. `cap` limits exact distance queries to
         pairs closer than cap (m); the proof uses the lower bounds beyond it."""
-        qa = np.asarray(qa, dtype=float)
-        dq = np.asarray(qb, dtype=float) - qa
-        D = self.displacement_bound(dq)
+        return self.sweep_many([(qa, qb)], cap, resolution, min_step)[0]
+
+    def sweep_many(self, motions, cap: float = 0.03, resolution: float = 0.004,
+                   min_step: float = 1e-5) -> list[Sweep]:
+        """sweep() for several (qa, qb) motions at once: every round of samples of all the
+        motions goes to one batched clearance query."""
         cap = max(cap, self.margin + 2.0 * resolution)
-        n0 = max(1, int(np.ceil(D / resolution)))
-        s = np.linspace(0.0, 1.0, n0 + 1)
-        res = self.clearance(qa + s[:, None] * dq, cap)
-        known_s, known = [s], [res]
-        samples = s.size
-        pending = np.stack([s[:-1], s[1:]], axis=1)
-        c = dict(zip(s.tolist(), res.distance.tolist()))
-        ok = bool(np.all(res.distance >= self.margin))
-        while ok and pending.size:
-            c0 = np.array([c[a] for a in pending[:, 0]])
-            c1 = np.array([c[b] for b in pending[:, 1]])
-            width = pending[:, 1] - pending[:, 0]
-            failed = pending[c0 + c1 - 2.0 * self.margin < D * width]
-            if not failed.size:
+        m = self.margin
+        states, batch = [], []
+        for qa, qb in motions:
+            qa = np.asarray(qa, dtype=float)
+            dq = np.asarray(qb, dtype=float) - qa
+            D = self.displacement_bound(dq)
+            s = np.linspace(0.0, 1.0, max(1, int(np.ceil(D / resolution))) + 1)
+            states.append({'qa': qa, 'dq': dq, 'D': D, 's': [s], 'res': [], 'ok': True})
+            batch.append(qa + s[:, None] * dq)
+        self._sweep_round(states, batch, cap)
+        for st in states:
+            s, c = st['s'][0], st['res'][0].distance
+            st['ok'] = bool(np.all(c >= m))
+            st['pending'] = (s[:-1], s[1:], c[:-1], c[1:])
+        while True:
+            active, batch = [], []
+            for st in states:
+                if not st['ok'] or st['pending'] is None:
+                    continue
+                lo, hi, clo, chi = st['pending']
+                failed = clo + chi - 2.0 * m < st['D'] * (hi - lo)
+                if not np.any(failed):
+                    st['pending'] = None
+                    continue
+                lo, hi, clo, chi = lo[failed], hi[failed], clo[failed], chi[failed]
+                if st['D'] * (hi[0] - lo[0]) < min_step:
+                    st['ok'], st['pending'] = False, None
+                    continue
+                mids = 0.5 * (lo + hi)
+                st['pending'] = (lo, hi, clo, chi)
+                st['s'].append(mids)
+                active.append(st)
+                batch.append(st['qa'] + mids[:, None] * st['dq'])
+            if not active:
                 break
-            if D * (failed[0, 1] - failed[0, 0]) < min_step:
-                ok = False
-                break
-            mids = 0.5 * (failed[:, 0] + failed[:, 1])
-            r = self.clearance(qa + mids[:, None] * dq, cap)
-            known_s.append(mids)
-            known.append(r)
-            samples += mids.size
-            c.update(zip(mids.tolist(), r.distance.tolist()))
-            if np.any(r.distance < self.margin):
-                ok = False
-            pending = np.concatenate([np.stack([failed[:, 0], mids], 1), np.stack([mids, failed[:, 1]], 1)])
-        all_s = np.concatenate(known_s)
-        dist = np.concatenate([r.distance for r in known])
-        k = int(np.argmin(dist))
-        link = int(np.concatenate([r.link for r in known])[k])
-        obstacle = int(np.concatenate([r.obstacle for r in known])[k])
-        return Sweep(ok, float(dist[k]), float(all_s[k]), link, obstacle, samples)
+            self._sweep_round(active, batch, cap)
+            for st in active:
+                lo, hi, clo, chi = st['pending']
+                mids, cm = st['s'][-1], st['res'][-1].distance
+                if np.any(cm < m):
+                    st['ok'], st['pending'] = False, None
+                else:
+                    st['pending'] = (np.concatenate([lo, mids]), np.concatenate([mids, hi]),
+                                     np.concatenate([clo, cm]), np.concatenate([cm, chi]))
+        out = []
+        for st in states:
+            all_s = np.concatenate(st['s'])
+            dist = np.concatenate([r.distance for r in st['res']])
+            k = int(np.argmin(dist))
+            link = int(np.concatenate([r.link for r in st['res']])[k])
+            obstacle = int(np.concatenate([r.obstacle for r in st['res']])[k])
+            out.append(Sweep(st['ok'], float(dist[k]), float(all_s[k]), link, obstacle, int(all_s.size)))
+        return out
+
+    def _sweep_round(self, states, batch, cap) -> None:
+        """One batched clearance query; each state's slice is appended to its 'res'."""
+        res = self.clearance(np.vstack(batch), cap)
+        start = 0
+        for st, q in zip(states, batch):
+            end = start + len(q)
+            st['res'].append(Clearance(res.distance[start:end], res.link[start:end], res.obstacle[start:end]))
+            start = end
 
 
 _LAST_WORLD: list = []

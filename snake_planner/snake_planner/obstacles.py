@@ -99,22 +99,29 @@ class Obstacle:
     def label(self) -> str:
         return f'{self.ns}/{self.id}' + (f' ({self.name})' if self.name else '')
 
-    def local_center_radius(self) -> tuple[np.ndarray, float]:
-        """A point inside the solid (local frame) and the radius of a ball about it that
-        contains the solid (m)."""
+    def core(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """An inner segment (P0, P1) in base_link (m) lying inside the solid, and a radius R
+        (m) such that the capsule of radius R about it contains the solid. So for any point
+        x: dist(x, segment) - R <= dist(x, solid) <= dist(x, segment).
+        sphere: its centre, R = radius (exact); cylinder: its axis, R = radius; box: the
+        central line along its longest edge, R = half the diagonal of the cross-section;
+        mesh: the vertex centroid (a point), R = the farthest vertex from it."""
         if self.kind == SPHERE:
-            return np.zeros(3), float(self.dims[0])
-        if self.kind == BOX:
-            return np.zeros(3), float(0.5 * np.linalg.norm(self.dims))
-        if self.kind == CYLINDER:
-            return np.zeros(3), float(np.hypot(self.dims[0], 0.5 * self.dims[1]))
-        c = self.vertices.mean(axis=0)
-        return c, float(np.max(np.linalg.norm(self.vertices - c, axis=1)))
-
-    def center_radius(self) -> tuple[np.ndarray, float]:
-        """Like local_center_radius, with the centre in base_link."""
-        c, r = self.local_center_radius()
-        return self.pose[:3, :3] @ c + self.pose[:3, 3], r
+            a = b = np.zeros(3)
+            R = float(self.dims[0])
+        elif self.kind == CYLINDER:
+            a, b = np.array([0.0, 0.0, -0.5 * self.dims[1]]), np.array([0.0, 0.0, 0.5 * self.dims[1]])
+            R = float(self.dims[0])
+        elif self.kind == BOX:
+            k = int(np.argmax(self.dims))
+            a, b = np.zeros(3), np.zeros(3)
+            a[k], b[k] = -0.5 * self.dims[k], 0.5 * self.dims[k]
+            R = float(0.5 * np.linalg.norm(np.delete(self.dims, k)))
+        else:
+            a = b = self.vertices.mean(axis=0)
+            R = float(np.max(np.linalg.norm(self.vertices - a, axis=1)))
+        Rm, t = self.pose[:3, :3], self.pose[:3, 3]
+        return Rm @ a + t, Rm @ b + t, R
 
 
 def _check_convex_mesh(label: str, v: np.ndarray, f: np.ndarray) -> None:

@@ -148,8 +148,8 @@ class _Planner:
         short = np.clip((self.world.margin + soft - distance) / soft, 0.0, 1.0)
         return self.opt.clearance_weight * short
 
-    def candidates_for(self, p: np.ndarray, insertion: float, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Clear IK candidates (M, n) of tip point p and their clearances (M,); raises."""
+    def family(self, p: np.ndarray, insertion: float, k: int) -> np.ndarray:
+        """IK candidates (M, n) of tip point p (via-point k); raises PlanningError."""
         try:
             family = ik_family(self.model, p, insertion=insertion)
         except UnreachableError as e:
@@ -164,25 +164,45 @@ class _Planner:
             raise PlanningError('unreachable', f'via-point {k} {np.round(p, 6).tolist()} m has no IK candidate '
                                                f'at insertion {insertion} m', k)
         self.candidates += Q.shape[0]
-        res = self.world.clearance(Q, cap=self.world.margin + self.opt.soft_clearance)
-        keep = res.distance >= self.world.margin
-        if not np.any(keep):
-            b = int(np.argmax(res.distance))
-            raise PlanningError(
-                'blocked', f'via-point {k} {np.round(p, 6).tolist()} m is blocked: the best of {Q.shape[0]} IK '
-                f'candidates keeps {res.distance[b] * 1e3:.2f} mm between {link_label(res.link[b])} and '
-                f'obstacle {self.label(res.obstacle[b])} (margin {self.world.margin * 1e3:.2f} mm)',
-                k, link_label(res.link[b]), self.label(res.obstacle[b]), res.distance[b])
-        return Q[keep], res.distance[keep]
+        return Q
+
+    def clear_candidates(self, P: np.ndarray, insertion: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per via-point: the candidates keeping the margin and their clearances (one batched
+        clearance query for all); raises PlanningError('blocked') at the first blocked one."""
+        families = [self.family(p, insertion, k) for k, p in enumerate(P)]
+        res = self.world.clearance(np.vstack(families), cap=self.world.margin + self.opt.soft_clearance)
+        out, start = [], 0
+        for k, Q in enumerate(families):
+            sl = slice(start, start + Q.shape[0])
+            start = sl.stop
+            dist, link, obstacle = res.distance[sl], res.link[sl], res.obstacle[sl]
+            keep = dist >= self.world.margin
+            if not np.any(keep):
+                b = int(np.argmax(dist))
+                raise PlanningError(
+                    'blocked', f'via-point {k} {np.round(P[k], 6).tolist()} m is blocked: the best of {Q.shape[0]} '
+                    f'IK candidates keeps {dist[b] * 1e3:.2f} mm between {link_label(link[b])} and obstacle '
+                    f'{self.label(obstacle[b])} (margin {self.world.margin * 1e3:.2f} mm)',
+                    k, link_label(link[b]), self.label(obstacle[b]), dist[b])
+            out.append((Q[keep], dist[keep]))
+        return out
+
+    def _key(self, qa: np.ndarray, qb: np.ndarray) -> tuple:
+        return (np.round(qa, 12).tobytes(), np.round(qb, 12).tobytes())
+
+    def sweeps_of(self, motions) -> list[Sweep]:
+        """Swept checks of (qa, qb) motions, cached; the uncached ones run as one batch."""
+        keys = [self._key(a, b) for a, b in motions]
+        todo = [(k, m) for k, m in zip(keys, motions) if k not in self._sweep_cache]
+        if todo:
+            unique = dict(todo)
+            results = self.world.sweep_many(list(unique.values()), cap=self.world.margin + self.opt.soft_clearance)
+            self._sweep_cache.update(zip(unique.keys(), results))
+            self.sweeps += len(unique)
+        return [self._sweep_cache[k] for k in keys]
 
     def sweep(self, qa: np.ndarray, qb: np.ndarray) -> Sweep:
-        key = (np.round(qa, 12).tobytes(), np.round(qb, 12).tobytes())
-        hit = self._sweep_cache.get(key)
-        if hit is None:
-            hit = self.world.sweep(qa, qb, cap=self.world.margin + self.opt.soft_clearance)
-            self._sweep_cache[key] = hit
-            self.sweeps += 1
-        return hit
+        return self.sweeps_of([(qa, qb)])[0]
 
     def bridge(self, qa: np.ndarray, qb: np.ndarray, p_b: np.ndarray, insertion: float):
         """(cost, mid configuration) of a clear detour qa -> m -> qb through an IK candidate of
@@ -236,8 +256,7 @@ def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
                             planner.label(start.obstacle[0]), start.distance[0])
     insertion = q_start[0] if options.insertion is None else float(options.insertion)
     layers = [_Layer(q_start[None].copy(), np.zeros(1))]
-    for k, p in enumerate(P):
-        Q, dist = planner.candidates_for(p, insertion, k)
+    for Q, dist in planner.clear_candidates(P, insertion):
         layer = _Layer(Q, planner.penalty(dist))
         layer.edges = _edge_costs(layers[-1].q, Q, planner.v, planner.a, options.motion_weight)
         layers.append(layer)
@@ -283,11 +302,11 @@ def _lazy_dp(planner: _Planner, layers: list, P: np.ndarray, insertion: float):
             for k in range(n - 1, 0, -1):
                 path[k - 1] = int(back[k][path[k]])
             first_bad = None
-            for k in range(1, n):
-                edge = (k, path[k - 1], path[k])
-                if edge in verified or edge in bridges:
-                    continue
-                s = planner.sweep(layers[k - 1].q[path[k - 1]], layers[k].q[path[k]])
+            edges = [(k, path[k - 1], path[k]) for k in range(1, n)]
+            edges = [e for e in edges if e not in verified and e not in bridges]
+            results = planner.sweeps_of([(layers[k - 1].q[a], layers[k].q[b]) for k, a, b in edges])
+            for edge, s in zip(edges, results):
+                k = edge[0]
                 if s.ok:
                     verified.add(edge)
                     continue
@@ -343,11 +362,11 @@ def _report(planner: _Planner, trajectory: Trajectory, n_via: int, n_mid: int, e
     n = model.n_joints
     vel, acc = np.zeros(n), np.zeros(n)
     best = (math.inf, -1, -1, -1)
-    for i, piece in enumerate(trajectory.pieces):
+    sweeps = planner.sweeps_of([(p.q0, p.q0 + p.dq) for p in trajectory.pieces])
+    for i, (piece, s) in enumerate(zip(trajectory.pieces, sweeps)):
         T = piece.duration
         vel = np.maximum(vel, 2.0 * np.abs(piece.dq) / T / model.velocity_limit)
         acc = np.maximum(acc, TWO_PI * np.abs(piece.dq) / (T * T) / model.acceleration_limit)
-        s = planner.sweep(*piece.line())
         if s.distance < best[0]:
             best = (s.distance, s.link, s.obstacle, i)
     return PlanReport(
