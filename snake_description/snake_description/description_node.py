@@ -13,7 +13,7 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import array_to_point_stamped, matrices_to_pose_array
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
 from std_msgs.msg import String
 
 from .kinematics import frame_poses
@@ -48,6 +48,11 @@ class DescriptionNode(Node):
             self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
             return
         stamp = time_to_ns(msg.header.stamp)
+        if not 0 <= stamp < 2 ** 31 * NS_PER_S:   # the outputs could not carry it (int32 seconds)
+            self.get_logger().error(f'rejected /joint_states: stamp ({msg.header.stamp.sec} s, '
+                                    f'{msg.header.stamp.nanosec} ns) is not a non-negative ROS time',
+                                    throttle_duration_sec=1.0)
+            return
         poses = frame_poses(self.model, q)
         self._tip_pub.publish(array_to_point_stamped(poses[-1, :3, 3], stamp, topics.BASE_FRAME))
         self._poses_pub.publish(matrices_to_pose_array(poses[1:], stamp, topics.BASE_FRAME))
