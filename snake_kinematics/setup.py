@@ -22,7 +22,7 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-
+            'ik_node = snake_kinematics.ik_node:main',
         ],
     },
 )

@@ -53,6 +53,9 @@ __all__ = [
 REASONS = ('out_of_reach', 'inside_core', 'joint_limits', 'non_finite', 'bad_shape')
 
 _TWO_PI = 2.0 * math.pi
+# A half whose base is within 1e-14 of its two links' length is straight (beta = 0): acos
+# near 1 would turn rounding into ~1e-8 rad of spurious bend; the tip moves < 2e-15 m.
+_C_STRAIGHT = 1.0 - 1e-14
 _LIMIT_SNAP = 1e-9   # rad: rounding at an interval end is snapped onto the limit
 
 
@@ -108,6 +111,7 @@ class GeometricChain:
     bend_lo: tuple
     bend_hi: tuple
     core_radius: float
+    home: tuple = field(repr=False)
     lower: np.ndarray = field(repr=False)
     upper: np.ndarray = field(repr=False)
 
@@ -150,6 +154,7 @@ def _build_chain(model) -> GeometricChain:
     return GeometricChain(z0=float(d[0]), a2=float(a[1]), L=L, d_lo=float(lo[0]), d_hi=float(hi[0]),
                           phi_lo=float(lo[1] + theta[1]), phi_hi=float(hi[1] + theta[1]), off=off,
                           bend_lo=bend_lo, bend_hi=bend_hi, core_radius=core,
+                          home=tuple(float(v) for v in np.clip(np.zeros(6), lo, hi)),
                           lower=lo.copy(), upper=hi.copy())
 
 
@@ -322,6 +327,16 @@ class BatchSolution(NamedTuple):
 # --------------------------------------------------------------------------------------------
 
 def _check_target(target) -> tuple[float, float, float]:
+    if type(target) in (tuple, list) and len(target) == 3:
+        try:
+            x, y, z = float(target[0]), float(target[1]), float(target[2])
+        except (TypeError, ValueError):
+            raise UnreachableError('bad_shape', f'target {target!r} is not a 3-vector of numbers') from None
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise UnreachableError('non_finite', f'target {[x, y, z]} has NaN or infinite coordinates')
+        return x, y, z
+    if isinstance(target, np.ndarray) and target.shape == (3,) and target.dtype.kind in 'fiu':
+        return _check_target(target.tolist())
     try:
         p = np.asarray(target, dtype=float)
     except (TypeError, ValueError):
@@ -397,7 +412,7 @@ def _angles(ch: GeometricChain, D: float, gamma: float, e1: int, e2: int, h: flo
     hd = 0.5 * D
     s = math.hypot(hd, h)
     c = s / (2.0 * ch.L)
-    if c > 1.0:
+    if c > _C_STRAIGHT:
         if c > 1.0 + 1e-12:
             return None
         c = 1.0
@@ -612,7 +627,8 @@ def _configurations_vec(ch: GeometricChain, targets, branch, e1, e2, h, d) -> np
     gamma = np.where(D > 0, np.arctan2(cz, cr), 0.0)
     hd = 0.5 * D
     s = np.hypot(hd, h)
-    beta = np.arccos(np.clip(s / (2 * ch.L), 0.0, 1.0))
+    c = s / (2 * ch.L)
+    beta = np.arccos(np.where(c > _C_STRAIGHT, 1.0, c))
     al = np.arctan2(h, hd)
     t = np.empty((h.size, 4))
     t[:, 0] = _wrap_vec(gamma + al + e1 * beta)
@@ -661,10 +677,11 @@ def _stretched_q(ch: GeometricChain, phi: float, d: float, gamma: float) -> np.n
     return _q_of(ch, d, phi, (gamma, 0.0, 0.0, 0.0))
 
 
-def _nearest_outside(ch: GeometricChain, x: float, y: float, z: float):
+def _nearest_outside(ch: GeometricChain, x: float, y: float, z: float, held: float | None = None):
     """(distance, nearest point, q) for a target beyond 4L of every P_R2: the stretched chain
-    pointing at it from the nearest P_R2 (branch +1, insertion clipped to the target height)."""
-    d = min(max(z - ch.z0, ch.d_lo), ch.d_hi)
+    pointing at it from the nearest P_R2 (branch +1, insertion clipped to the target height
+    or held)."""
+    d = held if held is not None else min(max(z - ch.z0, ch.d_lo), ch.d_hi)
     phi = _phi_of(ch, x, y, 1) if (x or y) else 0.0
     if phi is None:
         phi = 0.0
@@ -674,25 +691,26 @@ def _nearest_outside(ch: GeometricChain, x: float, y: float, z: float):
     return float(np.linalg.norm(p - np.array([x, y, z]))), p, q
 
 
-def _min_chord(ch: GeometricChain, x: float, y: float, z: float) -> float:
-    d = min(max(z - ch.z0, ch.d_lo), ch.d_hi)
+def _min_chord(ch: GeometricChain, x: float, y: float, z: float, held: float | None = None) -> float:
+    d = held if held is not None else min(max(z - ch.z0, ch.d_lo), ch.d_hi)
     return _chord(ch, x, y, z, 1, d)[0]
 
 
-def _classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q) -> UnreachableError:
+def _classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None) -> UnreachableError:
     """The error for a target that no in-limit family member reaches (after the DLS fallback
     failed too): out of reach, inside the core, or blocked by the joint limits."""
-    Dmin = _min_chord(ch, x, y, z)
+    Dmin = _min_chord(ch, x, y, z, held)
     if Dmin > ch.reach:
-        dist, p, q = _nearest_outside(ch, x, y, z)
+        dist, p, q = _nearest_outside(ch, x, y, z, held)
         return UnreachableError(
             'out_of_reach',
             f'target {[x, y, z]} is {dist * 1e3:.3f} mm beyond the workspace: {Dmin * 1e3:.3f} mm from the '
             f'nearest P_R2, the four bend links reach {ch.reach * 1e3:.3f} mm', dist, p, q)
     from .jacobian import nearest_reachable
-    p, q = nearest_reachable(model, np.array([x, y, z]), seed_q)
+    p, q = nearest_reachable(model, np.array([x, y, z]), seed_q, insertion=held)
     dist = float(np.linalg.norm(p - np.array([x, y, z])))
-    Dmax = max(_chord(ch, x, y, z, b, d)[0] for b in (1, -1) for d in (ch.d_lo, ch.d_hi))
+    ds = (held,) if held is not None else (ch.d_lo, ch.d_hi)
+    Dmax = max(_chord(ch, x, y, z, b, d)[0] for b in (1, -1) for d in ds)
     if ch.core_radius > 0 and Dmax < ch.core_radius:
         return UnreachableError(
             'inside_core',
@@ -712,20 +730,106 @@ def _classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q) -> Unreach
 _ELBOWS = ((1, 1), (1, -1), (-1, 1), (-1, -1))
 
 
-def _seed_info(ch: GeometricChain, seed: np.ndarray):
-    """Plane angle, elbow signs and the 3-D position of P_R4 of a seed configuration."""
+#: Newton iterations per member (a fixed budget, the same in solve and solve_batch).
+NEWTON_ITERS = 6
+_STEP_TOL = 1e-12   # rad of u: a Newton step shorter than this ends the iteration
+
+
+def _newton(L2, D, gam, e1, e2, h, lo, hi, w, st, base, hmax, iters=NEWTON_ITERS):
+    """Minimise base + sum_k w_{k+2} (theta_k(h) - st_k)^2 over h in [lo, hi] from h.
+
+    The search runs in u with h = h_max sin(u): there sin(beta) = h_max cos(u) / (2L), so the
+    angles are smooth in u up to the straight-half ends h = +-h_max (in h, d beta/dh is
+    infinite there). Safeguarded Newton (Gauss-Newton where the Hessian is not positive;
+    steps capped at half the interval, clipped into it). Returns (cost, h, angles) of the
+    best iterate. Inlined arithmetic: this is the hot loop of `solve`; batch.py mirrors it."""
+    asin, atan2, sin, cos, pi, tp = math.asin, math.atan2, math.sin, math.cos, math.pi, _TWO_PI
+    w2, w3, w4, w5 = w[2], w[3], w[4], w[5]
+    s1, s2, s3, s4 = st
+    hd = 0.5 * D
+    es = e1 + e2
+    if hmax <= 0.0:
+        t = _angles_u(hd, 0.0, 0.0, L2, gam, e1, e2)
+        r = (t[0] - s1, t[1] - s2, t[2] - s3, t[3] - s4)
+        return (base + w2 * r[0] ** 2 + w3 * r[1] ** 2 + w4 * r[2] ** 2 + w5 * r[3] ** 2, 0.0, t)
+    ulo = asin(max(-1.0, min(1.0, lo / hmax)))
+    uhi = asin(max(-1.0, min(1.0, hi / hmax)))
+    u = asin(max(-1.0, min(1.0, h / hmax)))
+    u = ulo if u < ulo else (uhi if u > uhi else u)
+    cap = 0.5 * (uhi - ulo)
+    k = hmax / L2
+    best = None
+    for it in range(iters + 1):
+        su, cu = sin(u), cos(u)
+        hh = hmax * su
+        sb = k * cu
+        if sb > 1.0:
+            sb = 1.0
+        beta = asin(sb)
+        cb = cos(beta)
+        q2 = hd * hd + hh * hh
+        al = atan2(hh, hd)
+        t1 = gam + al + e1 * beta
+        if t1 > pi:
+            t1 -= tp
+        elif t1 <= -pi:
+            t1 += tp
+        t2 = -2.0 * e1 * beta
+        t3 = -2.0 * al + es * beta
+        t4 = -2.0 * e2 * beta
+        r1, r2, r3, r4 = t1 - s1, t2 - s2, t3 - s3, t4 - s4
+        cost = base + w2 * r1 * r1 + w3 * r2 * r2 + w4 * r3 * r3 + w5 * r4 * r4
+        if best is None or cost < best[0]:
+            best = (cost, hh, (t1, t2, t3, t4))
+        if it == iters or q2 <= 0.0 or cb < 1e-12:
+            break
+        # d/du of alpha and beta, first and second order
+        N = hd * hmax * cu
+        a1 = N / q2
+        a2 = (-hd * hmax * su * q2 - N * 2.0 * hmax * hmax * su * cu) / (q2 * q2)
+        b1 = -k * su / cb
+        b2 = -k * (cu / cb + su * (sb / (cb * cb)) * b1)
+        j1, j2, j3, j4 = a1 + e1 * b1, -2.0 * e1 * b1, -2.0 * a1 + es * b1, -2.0 * e2 * b1
+        k1, k2, k3, k4 = a2 + e1 * b2, -2.0 * e1 * b2, -2.0 * a2 + es * b2, -2.0 * e2 * b2
+        g = w2 * r1 * j1 + w3 * r2 * j2 + w4 * r3 * j3 + w5 * r4 * j4
+        Hg = w2 * j1 * j1 + w3 * j2 * j2 + w4 * j3 * j3 + w5 * j4 * j4
+        H = Hg + w2 * r1 * k1 + w3 * r2 * k2 + w4 * r3 * k3 + w5 * r4 * k4
+        if H > 0.0:
+            step = -g / H
+        elif Hg > 0.0:
+            step = -g / Hg
+        else:
+            break
+        if step > cap:
+            step = cap
+        elif step < -cap:
+            step = -cap
+        un = u + step
+        un = ulo if un < ulo else (uhi if un > uhi else un)
+        if abs(un - u) < _STEP_TOL:
+            break
+        u = un
+    return best
+
+
+def _angles_u(hd, hh, beta, L2, gam, e1, e2):
+    al = math.atan2(hh, hd)
+    return (_wrap(gam + al + e1 * beta), -2.0 * e1 * beta, -2.0 * al + (e1 + e2) * beta, -2.0 * e2 * beta)
+
+
+def _seed_info(ch: GeometricChain, seed):
+    """Plane angle, bend angles and the 3-D position of P_R4 of a seed configuration."""
     off = ch.off
     phi = seed[1] + off[0]
-    t = [seed[2 + k] + off[1 + k] for k in range(4)]
-    psi1 = t[0]
-    psi2 = psi1 + t[1]
-    r = ch.a2 + ch.L * (math.cos(psi1) + math.cos(psi2))
-    zz = ch.z0 + seed[0] + ch.L * (math.sin(psi1) + math.sin(psi2))
+    t = (seed[2] + off[1], seed[3] + off[2], seed[4] + off[3], seed[5] + off[4])
+    psi2 = t[0] + t[1]
+    r = ch.a2 + ch.L * (math.cos(t[0]) + math.cos(psi2))
+    zz = ch.z0 + seed[0] + ch.L * (math.sin(t[0]) + math.sin(psi2))
     return phi, t, (r * math.cos(phi), r * math.sin(phi), zz)
 
 
 def _seed_h(ch, pR4, phi, D, cr, cz, d):
-    """The seed's mid-point P_R4 expressed as a height over this member's chord."""
+    """The seed's mid-point P_R4 expressed as a height over this member's chord (m)."""
     if D <= 0.0:
         return 0.0
     r4 = pR4[0] * math.cos(phi) + pR4[1] * math.sin(phi)
@@ -734,82 +838,136 @@ def _seed_h(ch, pR4, phi, D, cr, cz, d):
     return ((r4 - mr) * (-cz) + (pR4[2] - mz) * cr) / D
 
 
-class _Eval:
-    """Objective of one member at fixed insertion: cost(h) and its Gauss-Newton step."""
-
-    __slots__ = ('ch', 'D', 'gamma', 'e1', 'e2', 'w', 'st', 'base')
-
-    def __init__(self, ch, D, gamma, e1, e2, w, st, base):
-        self.ch, self.D, self.gamma, self.e1, self.e2 = ch, D, gamma, e1, e2
-        self.w, self.st, self.base = w, st, base
-
-    def cost(self, t) -> float:
-        w, st = self.w, self.st
-        return (self.base + w[2] * (t[0] - st[0]) ** 2 + w[3] * (t[1] - st[1]) ** 2
-                + w[4] * (t[2] - st[2]) ** 2 + w[5] * (t[3] - st[3]) ** 2)
-
-    def gn(self, h: float, lo: float, hi: float, iters: int = 8):
-        """Projected Gauss-Newton on h in [lo, hi] from h; returns (cost, h, angles)."""
-        ch, D, e1, e2, w, st = self.ch, self.D, self.e1, self.e2, self.w, self.st
-        L2 = 2.0 * ch.L
-        hd = 0.5 * D
-        h = min(max(h, lo), hi)
-        t = _angles(ch, D, self.gamma, e1, e2, h)
-        c = self.cost(t)
-        for _ in range(iters):
-            s2 = hd * hd + h * h
-            s = math.sqrt(s2)
-            sb = math.sqrt(max(1.0 - (s / L2) ** 2, 1e-12))
-            da = hd / s2 if s2 > 0 else 0.0
-            db = -h / (s * L2 * sb) if s > 0 else 0.0
-            j = (da + e1 * db, -2.0 * e1 * db, -2.0 * da + (e1 + e2) * db, -2.0 * e2 * db)
-            g = (w[2] * j[0] * (t[0] - st[0]) + w[3] * j[1] * (t[1] - st[1])
-                 + w[4] * j[2] * (t[2] - st[2]) + w[5] * j[3] * (t[3] - st[3]))
-            H = w[2] * j[0] ** 2 + w[3] * j[1] ** 2 + w[4] * j[2] ** 2 + w[5] * j[3] ** 2
-            if H <= 0.0:
-                break
-            step = -g / H
-            for _ in range(4):   # backtracking
-                hn = min(max(h + step, lo), hi)
-                tn = _angles(ch, D, self.gamma, e1, e2, hn)
-                cn = self.cost(tn) if tn is not None else math.inf
-                if cn <= c:
-                    break
-                step *= 0.5
-            else:
-                break
-            done = abs(hn - h) < 1e-15
-            h, t, c = hn, tn, cn
-            if done:
-                break
-        return c, h, t
-
-
-def _solve_member(ch, x, y, z, branch, phi, e1, e2, d, w, seed, st, pR4, base, lower_bound_cut):
-    """Best (cost, h, angles, d) of one member at insertion d: Gauss-Newton from the seed's
-    own height on the geometric range; if that lands outside the limits, the analytic
-    admissible intervals are searched instead. None if no admissible h."""
-    D, gamma, cr, cz = _chord(ch, x, y, z, branch, d)
-    if D > ch.reach * (1 + 1e-15):
-        return None
+def _solve_member(ch, D, gamma, e1, e2, h0, w, st, base):
+    """Best (cost, h, angles) of one member at one insertion: Newton from the seed's own
+    height h0 over the geometric range; if that optimum is outside the bend limits, the
+    analytic admissible h-intervals are searched instead (Newton from h0 clipped into each).
+    None if the member has no admissible h. Also returns whether the fast path sufficed."""
+    L2 = 2.0 * ch.L
     hmax = _h_max(ch, D)
-    ev = _Eval(ch, D, gamma, e1, e2, w, st, base)
-    h0 = _seed_h(ch, pR4, phi, D, cr, cz, d)
-    c, h, t = ev.gn(h0, -hmax, hmax)
-    if t is not None and _in_bend_limits(ch, t):
-        return c, h, t
+    r = _newton(L2, D, gamma, e1, e2, h0, -hmax, hmax, w, st, base, hmax)
+    if _in_bend_limits(ch, r[2]):
+        return r
     best = None
+    hu = r[1]
     for lo, hi in _member_intervals(ch, D, gamma, e1, e2):
-        c, h, t = ev.gn(h0, lo, hi)
-        if t is None:
-            continue
+        c, h, t = _newton(L2, D, gamma, e1, e2, hu, lo, hi, w, st, base, hmax)
         t = _snap(ch, t)
         if t is None:
             continue
-        c = ev.cost(t)
         if best is None or c < best[0]:
             best = (c, h, t)
     return best
+
+
+_STRAIGHT = 1e-12   # rad: a bend this small is straight (its elbow sign is undefined)
+
+
+def _elbow_signs(t) -> tuple[int, int]:
+    """Elbow signs (e1, e2) of bend angles: theta_2 = -2 e1 beta, theta_4 = -2 e2 beta; 0 if straight."""
+    e1 = -1 if t[1] > _STRAIGHT else (1 if t[1] < -_STRAIGHT else 0)
+    e2 = -1 if t[3] > _STRAIGHT else (1 if t[3] < -_STRAIGHT else 0)
+    return e1, e2
+
+
+def _candidates(ch, x, y, z, sq, w, st, phi_s, ds):
+    """(lower bound, branch, phi, e1, e2, d, base cost) for every member at insertions ds,
+    sorted by the lower bound: plane-angle and insertion distance plus, for an elbow whose
+    sign differs from the seed's, the seed's own bend (a flipped bend has the other sign)."""
+    e1s, e2s = _elbow_signs(st)
+    f1 = w[3] * st[1] ** 2
+    f2 = w[5] * st[3] ** 2
+    out = []
+    for branch in (1, -1):
+        phi = _phi_of(ch, x, y, branch, phi_s)
+        if phi is None:
+            continue
+        for d in ds:
+            base = w[1] * (phi - phi_s) ** 2 + w[0] * (d - sq[0]) ** 2
+            for e1, e2 in _ELBOWS:
+                lb = base
+                if e1s and e1 != e1s:
+                    lb += f1
+                if e2s and e2 != e2s:
+                    lb += f2
+                out.append((lb, branch, phi, e1, e2, d, base))
+    out.sort(key=lambda c: c[0])
+    return out
+
+
+def _best_member(ch, x, y, z, sq, w, held):
+    """(cost, branch, e1, e2, d, h, phi, angles) of the closest admissible member, or None.
+
+    The insertion is the held value, or (free) the seed's insertion clipped to its range;
+    only if no member is admissible there are the other insertions of the grid searched."""
+    phi_s, st, pR4 = _seed_info(ch, sq)
+    e1s, e2s = _elbow_signs(st)
+    d0 = held if held is not None else min(max(sq[0], ch.d_lo), ch.d_hi)
+    stages = [(d0,)]
+    if held is None:
+        rest = tuple(v for v in _insertion_grid(ch) if v != d0)
+        if rest:
+            stages.append(rest)
+    for ds in stages:
+        best = None
+        chords = {}
+        for lb, branch, phi, e1, e2, d, base in _candidates(ch, x, y, z, sq, w, st, phi_s, ds):
+            if best is not None and lb >= best[0]:
+                break
+            key = (branch, d)
+            if key not in chords:
+                D, gamma, cr, cz = _chord(ch, x, y, z, branch, d)
+                chords[key] = (D, gamma, _seed_h(ch, pR4, phi, D, cr, cz, d))
+            D, gamma, h0 = chords[key]
+            if D > ch.reach * (1 + 1e-15):
+                continue
+            r = _solve_member(ch, D, gamma, e1, e2, h0, w, st, base)
+            if r is not None and (best is None or r[0] < best[0]):
+                best = (r[0], branch, e1, e2, d, r[1], phi, r[2])
+        if best is not None:
+            c, branch, e1, e2, d, h, phi, t = best
+            if abs(t[1]) <= _STRAIGHT:
+                # straight halves (beta = 0) are the same pose for every elbow sign: report the
+                # seed's labels (+1 where the seed is straight too), so labels never flicker
+                best = (c, branch, e1s or 1, e2s or 1, d, h, phi, t)
+            return best
+    return None
+
+
+def _prepare(model, target, seed, weights, insertion):
+    ch = chain_of(model)
+    x, y, z = _check_target(target)
+    held = _check_insertion(ch, insertion)
+    if seed is None:
+        sq = ch.home
+    elif isinstance(seed, np.ndarray) and seed.shape == (6,) and seed.dtype.kind == 'f':
+        sq = tuple(seed.tolist())
+        if not all(math.isfinite(v) for v in sq):
+            raise ValueError(f'seed must be 6 finite joint values ordered as the model; got {seed!r}')
+    else:
+        seed_q = np.asarray(seed, dtype=float)
+        if seed_q.shape != (6,) or not np.all(np.isfinite(seed_q)):
+            raise ValueError(f'seed must be 6 finite joint values ordered as the model; got {seed!r}')
+        sq = tuple(float(v) for v in seed_q)
+    if weights is None:
+        w = _default_weights_tuple(model)
+    else:
+        wa = np.asarray(weights, dtype=float)
+        if wa.shape != (6,) or not np.all(np.isfinite(wa)) or np.any(wa < 0):
+            raise ValueError(f'weights must be 6 non-negative numbers; got {weights!r}')
+        w = tuple(float(v) for v in wa)
+    return ch, x, y, z, held, sq, w
+
+
+_WEIGHTS: dict[int, tuple] = {}
+
+
+def _default_weights_tuple(model) -> tuple:
+    hit = _WEIGHTS.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = (model, tuple(float(v) for v in default_weights(model)))
+        _WEIGHTS[id(model)] = hit
+    return hit[1]
 
 
 def solve(model, target, seed=None, weights=None, score: Callable | None = None,
@@ -820,76 +978,33 @@ def solve(model, target, seed=None, weights=None, score: Callable | None = None,
     seed: (6,) configuration to stay close to (default: the zero pose clipped to the limits).
     weights: (6,) w in the distance sum_k w_k (q_k - seed_k)^2 (default `default_weights`:
         1/v_max^2, i.e. squared seconds at full speed).
-    insertion: None = free inside its range (the seed's insertion first; the other insertion
-        values of `ik_family`'s grid are searched only where they can be closer), a float =
-        held there.
+    insertion: None = free inside its range: the seed's insertion (clipped) is kept when a
+        family member is admissible there, else the insertion grid of `ik_family` is
+        searched; a float = held there.
     score: optional hook score(Q (K, 6)) -> (K,), lower is better (e.g. negative obstacle
-        clearance). With it the answer is the row of the sampled family (n_h samples per
-        member, plus the distance-optimal one) minimising distance + score_weight * score.
+        clearance). With it the answer is the row of the sampled family (`n_h` samples per
+        member at every insertion of the family, plus the distance-optimal one) minimising
+        distance + score_weight * score; rows scored inf or nan are rejected.
     refine: allow the damped-least-squares fallback where no family member is in limits.
 
     Default policy (no score): the admissible member and h minimising the weighted distance
-    to the seed — members are visited in order of a lower bound on their distance (plane
-    angle and elbow flips) so distant ones are skipped, and within a member h is found by
-    projected Gauss-Newton from the seed's own mid-point height, which keeps consecutive
-    targets of a path on the same branch and elbows. Raises UnreachableError.
+    to the seed. Members are visited in order of a lower bound on their distance (plane
+    angle, insertion and elbow flips) and skipped once the bound exceeds the best found;
+    within a member h is found by safeguarded Newton from the seed's own mid-point height
+    (so consecutive targets of a path stay on the same branch and elbows), and if that
+    optimum leaves the limits, inside each analytic admissible h-interval.
+    Raises UnreachableError (reason, distance to the workspace, nearest reachable point).
     """
-    ch = chain_of(model)
-    x, y, z = _check_target(target)
-    held = _check_insertion(ch, insertion)
-    if seed is None:
-        seed_q = np.clip(np.zeros(6), ch.lower, ch.upper)
-    else:
-        seed_q = np.asarray(seed, dtype=float)
-        if seed_q.shape != (6,) or not np.all(np.isfinite(seed_q)):
-            raise ValueError(f'seed must be 6 finite joint values; got {seed!r}')
-    w = default_weights(model) if weights is None else np.asarray(weights, dtype=float)
-    if w.shape != (6,) or not np.all(np.isfinite(w)) or np.any(w < 0):
-        raise ValueError(f'weights must be 6 non-negative numbers; got {weights!r}')
-    w = tuple(float(v) for v in w)
-    sq = tuple(float(v) for v in seed_q)
+    ch, x, y, z, held, sq, w = _prepare(model, target, seed, weights, insertion)
     best = _best_member(ch, x, y, z, sq, w, held)
     if score is not None:
         return _solve_scored(model, ch, x, y, z, sq, w, held, score, score_weight, n_h, best)
     if best is None:
-        return _fallback(model, ch, x, y, z, seed_q, w, held, refine)
+        return _fallback(model, ch, x, y, z, np.array(sq), w, held, refine)
     c, branch, e1, e2, d, h, phi, t = best
-    q = _q_of(ch, d, phi, t)
-    return IkSolution(q, branch, (e1, e2), h, d, _error(ch, q, x, y, z), 'geometric', c)
-
-
-def _best_member(ch, x, y, z, sq, w, held):
-    """(cost, branch, e1, e2, d, h, phi, angles) of the closest admissible member, or None."""
-    phi_s, st, pR4 = _seed_info(ch, sq)
-    st = (st[0], st[1], st[2], st[3])
-    d_s = min(max(sq[0], ch.d_lo), ch.d_hi)
-    ds = (held,) if held is not None else (d_s,) + tuple(v for v in _insertion_grid(ch) if v != d_s)
-    e1s = -1 if st[1] > 0 else (1 if st[1] < 0 else 0)
-    e2s = -1 if st[3] > 0 else (1 if st[3] < 0 else 0)
-    cands = []
-    for branch in (1, -1):
-        phi = _phi_of(ch, x, y, branch, phi_s)
-        if phi is None:
-            continue
-        lb_phi = w[1] * (phi - phi_s) ** 2
-        for e1, e2 in _ELBOWS:
-            lb = lb_phi
-            if e1s and e1 != e1s:
-                lb += w[3] * st[1] ** 2
-            if e2s and e2 != e2s:
-                lb += w[5] * st[3] ** 2
-            for d in ds:
-                base = lb_phi + w[0] * (d - sq[0]) ** 2
-                cands.append((lb + w[0] * (d - sq[0]) ** 2, branch, phi, e1, e2, d, base))
-    cands.sort(key=lambda c: c[0])
-    best = None
-    for lb, branch, phi, e1, e2, d, base in cands:
-        if best is not None and lb >= best[0]:
-            break
-        r = _solve_member(ch, x, y, z, branch, phi, e1, e2, d, w, sq, st, pR4, base, None)
-        if r is not None and (best is None or r[0] < best[0]):
-            best = (r[0], branch, e1, e2, d, r[1], phi, r[2])
-    return best
+    off = ch.off
+    qt = (d, phi - off[0], t[0] - off[1], t[1] - off[2], t[2] - off[3], t[3] - off[4])
+    return IkSolution(np.array(qt), branch, (e1, e2), h, d, _error(ch, qt, x, y, z), 'geometric', c)
 
 
 def _solve_scored(model, ch, x, y, z, sq, w, held, score, score_weight, n_h, best) -> IkSolution:
@@ -919,17 +1034,23 @@ def _solve_scored(model, ch, x, y, z, sq, w, held, score, score_weight, n_h, bes
 
 
 def _fallback(model, ch, x, y, z, seed_q, w, held, refine) -> IkSolution:
-    """No admissible family member: damped least squares inside the limits, else raise."""
-    if _min_chord(ch, x, y, z) > ch.reach:
-        raise _classify_unreachable(model, ch, x, y, z, seed_q)
+    """No admissible family member: damped least squares inside the limits, else raise.
+    A DLS answer has h = nan; its branch and elbows are read off the configuration (the
+    plane angle's side of the target, the signs of bend_2 and bend_4; 0 when straight)."""
+    if _min_chord(ch, x, y, z, held) > ch.reach:
+        raise _classify_unreachable(model, ch, x, y, z, seed_q, held)
     if refine:
         from .jacobian import dls_refine
         res = dls_refine(model, np.array([x, y, z]), seed_q, insertion=held)
         if res is not None:
             q, err = res
-            return IkSolution(q, 0, (0, 0), math.nan, float(q[0]), err, 'dls',
+            phi = q[1] + ch.off[0]
+            branch = 1 if math.cos(phi) * x + math.sin(phi) * y >= 0 else -1
+            t2, t4 = q[3] + ch.off[2], q[5] + ch.off[4]
+            elbows = (-int(np.sign(t2)), -int(np.sign(t4)))
+            return IkSolution(q, branch, elbows, math.nan, float(q[0]), err, 'dls',
                               float((np.asarray(w) * (q - seed_q) ** 2).sum()))
-    raise _classify_unreachable(model, ch, x, y, z, seed_q)
+    raise _classify_unreachable(model, ch, x, y, z, seed_q, held)
 
 
 # --------------------------------------------------------------------------------------------

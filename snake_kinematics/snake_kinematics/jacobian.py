@@ -38,7 +38,9 @@ def dls_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
 
 
 def _iterate(model, target, q, lo, hi, iters, tol, damping, max_step):
-    """DLS from q with clamping to [lo, hi] and a step cap (rad or m per iteration)."""
+    """DLS from q inside [lo, hi]: joints at a limit that the step would push further out are
+    frozen (their Jacobian column removed) and the step recomputed; steps are capped at
+    max_step (rad or m) and clamped into the limits. Returns the best (q, error) seen."""
     best_q, best_e = q.copy(), math.inf
     for _ in range(iters):
         T = frame_poses(model, q)
@@ -49,16 +51,41 @@ def _iterate(model, target, q, lo, hi, iters, tol, damping, max_step):
         if err <= tol:
             break
         J = position_jacobian(model, q)
-        # joints pinned at a limit and pushed outwards are frozen for this step
-        dq = dls_step(J, e, damping * min(1.0, err / 1e-3))
+        lam = damping * min(1.0, err / 1e-3)
+        free = np.ones(q.size, bool)
+        for _ in range(q.size):
+            dq = dls_step(J * free, e, lam)
+            push_out = (((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))) & free
+            if not np.any(push_out):
+                break
+            free &= ~push_out
         n = float(np.max(np.abs(dq)))
         if n > max_step:
             dq *= max_step / n
-        q = np.clip(q + dq, lo, hi)
+        q_new = np.clip(q + dq, lo, hi)
+        if np.array_equal(q_new, q):
+            break
+        q = q_new
     return best_q, best_e
 
 
-def _starts(model, target, seed_q, n_random: int, rng_seed: int = 0):
+_CLOUDS: dict[int, tuple] = {}
+
+
+def _cloud(model, n: int = 20_000):
+    """(Q, P): n in-limit configurations (a fixed random draw) and their tips, cached per model."""
+    hit = _CLOUDS.get(id(model))
+    if hit is None or hit[0] is not model:
+        rng = np.random.default_rng(20200386)
+        Q = rng.uniform(model.lower, model.upper, size=(n, model.n_joints))
+        hit = (model, Q, frame_poses(model, Q)[:, -1, :3, 3])
+        _CLOUDS[id(model)] = hit
+    return hit[1], hit[2]
+
+
+def _starts(model, target, seed_q, n_random: int):
+    """Start configurations: the seed, the zero pose, limit-clipped family members and the
+    n_random configurations of a cached FK sample whose tips are nearest the target."""
     lo, hi = np.asarray(model.lower, float), np.asarray(model.upper, float)
     starts = [np.clip(seed_q, lo, hi), np.clip(np.zeros(model.n_joints), lo, hi)]
     # family members with the limits ignored, clipped into them: close to the target already
@@ -77,16 +104,17 @@ def _starts(model, target, seed_q, n_random: int, rng_seed: int = 0):
             for e in _ELBOWS:
                 for h in (-0.9 * hm, 0.0, 0.9 * hm):
                     starts.append(np.clip(configuration(model, target, branch, e, h, _check_insertion(ch, d)), lo, hi))
-    rng = np.random.default_rng(rng_seed)
-    starts += list(rng.uniform(lo, hi, size=(n_random, model.n_joints)))
+    Q, P = _cloud(model)
+    near = np.argsort(np.linalg.norm(P - np.asarray(target, float), axis=1))[:n_random]
+    starts += list(Q[near])
     return starts
 
 
 def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float = 1e-12,
-               iters: int = 200, damping: float = 1e-3, max_step: float = 0.2,
-               n_random: int = 16) -> tuple[np.ndarray, float] | None:
+               iters: int = 100, damping: float = 1e-3, max_step: float = 0.2,
+               n_random: int = 12) -> tuple[np.ndarray, float] | None:
     """An in-limit q reaching `target` within `tol` m by clamped DLS from several starts
-    (the seed, the zero pose, limit-clipped family members, random in-limit poses), or None.
+    (see _starts), or None.
     insertion: held value (the insertion joint is then fixed), or None (free)."""
     target = np.asarray(target, dtype=float)
     lo, hi = np.asarray(model.lower, float).copy(), np.asarray(model.upper, float).copy()
@@ -102,14 +130,18 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
     return None
 
 
-def nearest_reachable(model, target, seed_q, iters: int = 300, n_random: int = 32):
-    """(point (3,), q (6,)): the in-limit configuration whose tip comes closest to `target`,
-    by clamped DLS from several starts (a local search: the nearest found, not a certificate)."""
+def nearest_reachable(model, target, seed_q, insertion: float | None = None, iters: int = 200,
+                      n_random: int = 16):
+    """(point (3,), q (6,)): the in-limit configuration (insertion held if given) whose tip
+    comes closest to `target`, by clamped DLS from several starts (a local search from the
+    nearest points of a 20 000-pose FK sample: the nearest found, not a certificate)."""
     target = np.asarray(target, dtype=float)
-    lo, hi = np.asarray(model.lower, float), np.asarray(model.upper, float)
+    lo, hi = np.asarray(model.lower, float).copy(), np.asarray(model.upper, float).copy()
+    if insertion is not None:
+        lo[0] = hi[0] = float(insertion)
     best = None
     for q0 in _starts(model, target, np.asarray(seed_q, float), n_random):
-        q, err = _iterate(model, target, q0, lo, hi, iters, 0.0, 1e-3, 0.2)
+        q, err = _iterate(model, target, np.clip(q0, lo, hi), lo, hi, iters, 0.0, 1e-3, 0.2)
         if best is None or err < best[1]:
             best = (q, err)
     q = best[0]
