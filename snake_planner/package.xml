@@ -9,6 +9,9 @@
 
   <exec_depend>snake_description</exec_depend>
   <exec_depend>snake_kinematics</exec_depend>
+  <exec_depend>snake_dynamics</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>snake_msgs_bridge</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
