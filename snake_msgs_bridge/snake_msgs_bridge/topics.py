@@ -106,3 +106,20 @@ ALL_TOPICS: tuple[Topic, ...] = (
     PLAN_REQUEST, PLAN_TRAJECTORY, PLAN_STATUS,
     TELEOP_CMD_VEL, TELEOP_TARGET, TELEOP_STATUS, RECORDER_STATUS,
 )
+
+
+def describe_qos(qos: QoSProfile) -> str:
+    """'reliable, transient_local, depth 1' style summary of a profile."""
+    return f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}, depth {qos.depth}'
+
+
+def markdown_table() -> str:
+    """The README's topic table, generated from this registry (`python -m snake_msgs_bridge.topics`)."""
+    rows = ['| topic | type | QoS | publisher → subscriber |', '|---|---|---|---|']
+    for t in ALL_TOPICS + (TELEOP_CMD_VEL_STAMPED,):
+        rows.append(f'| `{t.name}` | {t.type_name} | {describe_qos(t.qos)} | {t.publisher} → {t.subscriber} |')
+    return '\n'.join(rows)
+
+
+if __name__ == '__main__':
+    print(markdown_table())
