@@ -14,7 +14,7 @@ Each step:
    setpoint (continuity first: the member closest to it in joint time; then clearance: if
    that member is closer than the margin to an obstacle, the closest member that keeps it);
 3. if the point is out of the workspace, only reachable against a joint limit, or closer
-   than the margin (plus one cycle of travel), the velocity component into the blocking
+   than the margin (plus the braking distance and two cycles of travel), the velocity component into the blocking
    direction (the outward normal of the reachable set, or minus the clearance gradient)
    is removed and the tip slides along, or stops; motion away is always allowed. The
    reason is reported;
@@ -39,7 +39,7 @@ from .obstacles import Obstacle
 #: Reasons a step reports ('ok' while moving freely, 'idle' when at rest).
 OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, JOINING = (
     'ok', 'idle', 'timeout', 'workspace_boundary', 'joint_limits', 'clearance', 'joining_family')
-_MAX_DT_PERIODS = 3.0     # a late cycle integrates at most this many periods
+_MAX_DT = 0.25            # s: a late cycle integrates the elapsed time, at most this much
 _FD_STEP = 1e-4           # m: finite-difference step of the clearance gradient
 _REST_SPEED = 1e-9        # m/s, rad/s: joint speeds below this count as at rest
 
@@ -176,7 +176,11 @@ class TeleopCore:
         q = sol.q
         if not self.world.obstacles:
             return q, math.inf
-        need = self.config.margin + float(np.linalg.norm(v)) * dt
+        # look ahead by the braking distance at the tip acceleration plus two cycles of travel
+        # (the robot may extrapolate a command's velocity for a cycle, and the joint limiter
+        # and the robot's own tracking need about a cycle to stop)
+        speed = float(np.linalg.norm(v))
+        need = self.config.margin + speed * speed / (2.0 * self.config.tip_acceleration) + 2.0 * speed * dt
         c = float(self.world.clearance(q[None]).distance[0])
         if c < need:
             def score(Q):
@@ -207,8 +211,7 @@ class TeleopCore:
             return None
         cfg = self.config
         period = 1.0 / cfg.rate_hz
-        dt = period if self._last_t is None else min(max((t_ns - self._last_t) * 1e-9, 0.0),
-                                                     _MAX_DT_PERIODS * period)
+        dt = period if self._last_t is None else min(max((t_ns - self._last_t) * 1e-9, 0.0), _MAX_DT)
         self._last_t = t_ns
         if dt <= 0.0 or self.idle:
             self.reason = IDLE

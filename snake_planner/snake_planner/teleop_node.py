@@ -158,7 +158,7 @@ class TeleopNode(Node):
         before = self.core.reason
         step = self.core.step(now)
         if step is None:
-            if before not in (IDLE, TIMEOUT) and self.core.reason == IDLE:
+            if before != IDLE and self.core.reason == IDLE:
                 self._report(OK, IDLE, 'at rest')
             return
         self._command_pub.publish(arrays_to_joint_state(self.model.joint_names, step.q, step.qd, stamp_ns=now))

@@ -1,0 +1,142 @@
+"""teleop_node in process, driving the simulated robot_node: the tip (FK of /joint_states)
+follows a constant Twist at the commanded speed, stops at an obstacle's margin, stops on
+the command timeout; bad commands are ignored and reported."""
+import numpy as np
+import pytest
+from geometry_msgs.msg import PointStamped, Twist, TwistStamped, Vector3
+from rclpy.parameter import Parameter
+from snake_description import default_model
+from snake_description.kinematics import joint_positions, tip_position
+from snake_dynamics.robot_node import RobotNode
+from snake_kinematics.geometric import solve
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import ERROR, status_level, status_values
+from snake_msgs_bridge.joint_state import joint_state_to_arrays
+from snake_msgs_bridge.markers import specs_to_marker_array
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.stamps import time_to_ns
+from snake_planner.obstacle_markers import obstacle_to_spec
+from snake_planner.obstacles import Obstacle
+from snake_planner.teleop_node import TeleopNode
+
+MODEL = default_model()
+START_TIP = np.array([0.25, 0.03, 0.16])
+Q0 = solve(MODEL, START_TIP, seed=np.zeros(6), insertion=0.0).q
+
+
+@pytest.fixture
+def rig(request):
+    """Probe + robot_node (starting at Q0) + teleop_node on one executor; params via marker."""
+    teleop_params = getattr(request, 'param', {})
+    probe = Probe('teleop_probe')
+    robot = RobotNode(context=probe.context, parameter_overrides=[
+        Parameter('initial_positions', Parameter.Type.DOUBLE_ARRAY, Q0.tolist())])
+    teleop = TeleopNode(context=probe.context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in teleop_params.items()])
+    probe.add_node(robot)
+    probe.add_node(teleop)
+    states = []
+    probe.node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
+                                   states.append, topics.JOINT_STATES.qos)
+    statuses = probe.subscribe(topics.TELEOP_STATUS)
+    commands = probe.subscribe(topics.JOINT_COMMAND)
+    assert probe.wait_for_subscribers(topics.TELEOP_CMD_VEL_STAMPED if teleop_params.get('stamped')
+                                      else topics.TELEOP_CMD_VEL)
+    assert probe.spin_until(lambda: len(states) >= 2, timeout=10.0)
+    yield probe, states, statuses, commands
+    teleop.destroy_node()
+    robot.destroy_node()
+    probe.close()
+
+
+def stream(probe, msg, duration, topic=topics.TELEOP_CMD_VEL, period=0.02):
+    """Publish msg every `period` s for `duration` s (a teleop_twist_keyboard-like stream)."""
+    timer = probe.node.create_timer(period, lambda: probe.publish(topic, msg))
+    probe.spin_for(duration)
+    probe.node.destroy_timer(timer)
+
+
+def tips_and_times(states):
+    q = np.array([joint_state_to_arrays(m, MODEL.joint_names).position for m in states])
+    t = np.array([time_to_ns(m.header.stamp) for m in states]) * 1e-9
+    return tip_position(MODEL, q), t, q
+
+
+@pytest.mark.parametrize('rig', [{'command_timeout': 0.5}], indirect=True)
+def test_constant_twist_moves_the_tip_at_the_commanded_speed(rig):
+    probe, states, _, _ = rig
+    start = len(states)
+    stream(probe, Twist(linear=Vector3(x=0.01)), 1.2)
+    tips, t, _ = tips_and_times(states[start:])
+    # steady part: after the start ramp, while the stream still runs
+    window = (t > t[0] + 0.3) & (t < t[0] + 1.1)
+    assert window.sum() >= 20
+    vx, _ = np.polyfit(t[window], tips[window, 0], 1)
+    assert abs(vx - 0.01) <= 0.05 * 0.01, vx
+    drift = tips[window, 1:] - tips[window, 1:].mean(axis=0)
+    assert np.abs(drift).max() < 1e-4
+
+
+def test_commands_into_an_obstacle_stop_at_the_margin(rig):
+    probe, states, statuses, _ = rig
+    center, radius = START_TIP + [0.012, 0.0, 0.0], 0.004
+    pose = np.eye(4)
+    pose[:3, 3] = center
+    obstacles = [Obstacle(1, 'sphere', pose, dims=[radius])]
+    probe.publish(topics.OBSTACLES, specs_to_marker_array([obstacle_to_spec(o) for o in obstacles], 1, 'base_link'))
+    probe.spin_for(0.3)
+    stream(probe, Twist(linear=Vector3(x=0.02)), 2.0)
+    assert probe.spin_until(lambda: any(status_values(s)['reason'] == 'clearance' for s in statuses), timeout=5.0)
+    probe.spin_for(0.3)
+    _, _, q = tips_and_times(states)
+    # independent check: link segments (frame origins) against the sphere, by hand
+    pts = joint_positions(MODEL, q)
+    a, b = pts[:, :-1], pts[:, 1:]
+    ab = b - a
+    s = np.clip(np.einsum('knj,knj->kn', center - a, ab) / np.einsum('knj,knj->kn', ab, ab), 0.0, 1.0)
+    dist = np.linalg.norm(center - (a + s[..., None] * ab), axis=2).min(axis=1) - radius - MODEL.link_radius
+    assert dist.min() >= MODEL.clearance_margin - 1e-5, dist.min()
+    assert dist[-1] <= MODEL.clearance_margin + 2e-3
+
+
+def test_timeout_stops_the_robot(rig):
+    probe, states, statuses, commands = rig
+    stream(probe, Twist(linear=Vector3(z=-0.01)), 0.4)
+    assert commands
+    probe.spin_for(0.6)  # no commands: the teleop times out and stops
+    n = len(commands)
+    probe.spin_for(0.3)
+    assert len(commands) == n                      # stopped publishing: at rest
+    last = commands[-1]
+    np.testing.assert_allclose(last.velocity, 0.0, atol=1e-9)
+    reasons = [status_values(s)['reason'] for s in statuses]
+    assert 'timeout' in reasons and reasons[-1] == 'idle'
+    assert probe.spin_until(lambda: np.abs(states[-1].velocity).max() < 1e-9, timeout=5.0)
+
+
+@pytest.mark.parametrize('rig', [{'stamped': True}], indirect=True)
+def test_bad_commands_are_ignored_and_reported(rig):
+    probe, states, statuses, commands = rig
+    bad = TwistStamped()
+    bad.header.frame_id = 'base_link'
+    bad.twist.linear.x = float('nan')
+    probe.publish(topics.TELEOP_CMD_VEL_STAMPED, bad)
+    wrong = TwistStamped()
+    wrong.header.frame_id = 'camera'
+    wrong.twist.linear.x = 0.01
+    probe.publish(topics.TELEOP_CMD_VEL_STAMPED, wrong)
+    target = PointStamped()
+    target.header.frame_id = 'base_link'
+    target.point.y = float('inf')
+    probe.publish(topics.TELEOP_TARGET, target)
+    assert probe.spin_until(lambda: len(statuses) >= 3, timeout=5.0)
+    probe.spin_for(0.3)
+    # two topics: no order between them
+    assert sorted(status_values(s)['reason'] for s in statuses) == ['non_finite', 'non_finite', 'wrong_frame']
+    assert all(status_level(s) == ERROR for s in statuses)
+    assert not commands                              # nothing moved
+    good = TwistStamped()
+    good.header.frame_id = 'base_link'
+    good.twist.linear.y = 0.01
+    stream(probe, good, 0.3, topic=topics.TELEOP_CMD_VEL_STAMPED)
+    assert commands                                  # still serving
