@@ -43,7 +43,8 @@ def machine() -> str:
 
 
 def timed(fn, repeats):
-    """(mean, std) seconds of fn() over repeats runs and the last result."""
+    """(mean, std) seconds of fn() over repeats runs (after one warm-up run) and the last result."""
+    fn()
     times, out = [], None
     for _ in range(repeats):
         t = time.perf_counter()
@@ -124,6 +125,7 @@ def clearance_rows(model, repeats):
     geoms = [coal_geometry(o) for o in obstacles]
     poses = [coal.Transform3s(o.pose[:3, :3], o.pose[:3, 3]) for o in obstacles]
     req, res = coal.DistanceRequest(), coal.DistanceResult()
+    req.gjk_tolerance = 1e-9
 
     def naive():
         out = np.empty(len(sub))
@@ -192,7 +194,7 @@ def clearance_rows(model, repeats):
     for k in range(len(sub)):
         broadphase_only(k)
     rows.append(('python-fcl broadphase query alone (peer: ~9 µs)', (time.perf_counter() - t0) / len(sub)))
-    fcl_err = float(np.max(np.abs(fcl_d - ref)))
+    fcl_err = (float(np.min(fcl_d - ref)), float(np.max(fcl_d - ref)))
     return rows, err, fcl_err, K
 
 
@@ -223,7 +225,7 @@ def main(argv=None) -> int:
     print(f'| {"target":<52} | {"<= 20":>16} |')
     print()
     print(f'{K} configurations (IK candidates of the 20-point circle); max |ours - naive coal loop| = '
-          f'{err:.2e} m; max |python-fcl - naive coal loop| = {fcl_err:.2e} m')
+          f'{err:.2e} m; python-fcl - naive coal loop in [{fcl_err[0]:.2e}, {fcl_err[1]:.2e}] m')
     print('motion s: limit-respecting duration (2 rad/s, 10 rad/s^2); the paper times a fixed 0.623 s profile.')
     return 0
 
