@@ -168,6 +168,10 @@ class PlannerNode(Node):
             self._error(stamp, e.reason, str(e), {'via_index': e.via_index, 'link': e.link, 'obstacle': e.obstacle,
                                                   'best_clearance_m': e.best_clearance_m, **extra})
             return False
+        if not prefix.pieces:
+            # From rest: the motion's clock starts once the plan exists. Starting it at the
+            # request would make the first setpoint jump ahead by the planning time.
+            now = self._now_ns()
         motion = prefix.then(result.trajectory)
         self._set_motion(motion, now, prefix.duration + result.via_times)
         sampled = motion.sample(self.sample_dt)
