@@ -47,6 +47,8 @@ def parse_args(argv):
     p.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     p.add_argument('--mode', choices=('kinematic', 'dynamic'), default='kinematic',
                    help='robot_node simulation mode')
+    p.add_argument('--report-only', action='store_true',
+                   help='do not run: rebuild the report of the run folder given with --out from its recording')
     args = p.parse_args(argv)
     if args.points and min(args.points) < 1:
         p.error('--points must be positive')
@@ -162,17 +164,23 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
              'Dynamics time: torque_node compute time per trajectory divided by its points.',
              'Planning without obstacles: the planner core in process on the same requests.',
              f'Recording: {RECORDING}/ (rosbag2 bag folder with MCAP; `ros2 bag info {RECORDING}`).']
-    md, _ = write_report(out, headline(ik, motion), sections, analysis.table2_rows(model, table_case), notes)
+    md, _ = write_report(out, headline(ik, motion, model.velocity_limit), sections, analysis.table2_rows(model, table_case), notes)
     return md
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
     t_start = time.monotonic()
+    model = default_model()
+    if args.report_only:
+        if args.out is None or not (args.out / 'study.json').is_file():
+            print('[demo] --report-only needs --out RUN_FOLDER of a finished run', file=sys.stderr)
+            return 2
+        print(f'[demo] report: {report(args.out.resolve(), model, model.clearance_margin, args.no_plots)}')
+        return 0
     out = run_folder(args.out)
     lease = lease_domain()
     isolate_environment(lease.domain_id)
-    model = default_model()
     cases = args.points or list(paper_cases())
     print(f'[demo] run folder {out}; ROS_DOMAIN_ID={lease.domain_id}, localhost-only discovery')
     stack = Stack(node_specs(out, args), out)

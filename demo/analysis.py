@@ -103,21 +103,21 @@ def motion_cases(rec: Recording, model: RobotModel, study: dict, obstacles) -> l
                              for i in np.flatnonzero(window)])
         req = plan_req[case['plan_stamp']][1]
         via = np.array([[p.position.x, p.position.y, p.position.z] for p in req.poses])
+        tips = tip_position(model, traj.positions)
+        via_index = np.array([int(np.argmin(np.linalg.norm(tips - p, axis=1))) for p in via])
         out.append(MotionCase(
             n=case['n'], t=traj.times, q=traj.positions, qd=traj.velocities, qdd=traj.accelerations,
             effort=effort, dynamics_time_s=float(tvals['compute_time_us']) * 1e-6,
             plan_time_s=float(values['planning_time_s']), plan_time_free_s=float(case['plan_time_free_s']),
             executed_t=state_t[window] * 1e-9, executed_q=executed,
             clearance_m=clearance(model, executed, obstacles).distance if len(executed) else np.zeros(0),
-            via_points=via, plan_values=values))
+            via_points=via, via_index=via_index, plan_values=values))
     return out
 
 
 def poses_at_via_points(model: RobotModel, case: MotionCase) -> np.ndarray:
     """Joint points (n, n_joints + 1, 3) of the planned samples nearest to each via-point."""
-    tips = tip_position(model, case.q)
-    idx = [int(np.argmin(np.linalg.norm(tips - p, axis=1))) for p in case.via_points]
-    return joint_positions(model, case.q[idx])
+    return joint_positions(model, case.q[case.via_index])
 
 
 def table2_rows(model: RobotModel, case: MotionCase) -> list[list[str]]:
@@ -128,8 +128,7 @@ def table2_rows(model: RobotModel, case: MotionCase) -> list[list[str]]:
     v = np.gradient(tips, case.t, axis=0)
     a = np.gradient(v, case.t, axis=0)
     rows = []
-    for i, p in enumerate(case.via_points):
-        k = int(np.argmin(np.linalg.norm(tips - p, axis=1)))
+    for i, k in enumerate(case.via_index):
         rows.append([str(i + 1), *(f'{x * 1e3:.2f}' for x in tips[k]),
                      *(f'{x:.4f}' if j == 0 else f'{x:.3f}' for j, x in enumerate(case.q[k])),
                      f'{np.linalg.norm(v[k]) * 1e3:.2f}', f'{np.linalg.norm(a[k]) * 1e3:.1f}', f'{case.t[k]:.3f}'])

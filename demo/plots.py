@@ -60,6 +60,14 @@ def poses_3d(path: Path, title: str, joint_points: np.ndarray, targets: np.ndarr
     ax.scatter(*(targets * 1e3).T, color='tab:blue', s=14, label='desired via-points')
     ok = np.all(np.isfinite(reached), axis=1)
     ax.scatter(*(reached[ok] * 1e3).T, color='tab:red', marker='x', s=14, label='reached (FK of IK)')
+    # equal scale on all axes, so spheres look like spheres
+    pts = np.concatenate([joint_points.reshape(-1, 3), targets]) * 1e3
+    centre, half = (pts.max(0) + pts.min(0)) / 2, (pts.max(0) - pts.min(0)).max() / 2 * 1.05
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=20, azim=-75)
     ax.set_xlabel('x (mm)')
     ax.set_ylabel('y (mm)')
     ax.set_zlabel('z (mm)')

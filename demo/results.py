@@ -52,11 +52,24 @@ class MotionCase:
     executed_q: np.ndarray       # (M, 6)
     clearance_m: np.ndarray      # (M,) nearest link-obstacle distance of executed states
     via_points: np.ndarray       # (n, 3)
+    via_index: np.ndarray        # (n,) index of the planned sample nearest each via-point
     plan_values: dict = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
+        """The whole planned motion, from rest at the start pose to rest at the last via-point."""
         return float(self.t[-1] - self.t[0])
+
+    def velocity_bound_s(self, velocity_limit: np.ndarray) -> float:
+        """Lower bound on the first-to-last via-point duration for these poses: every joint
+        at its velocity limit, no acceleration limit (sum over segments of max_j |dq_j| / v_j)."""
+        Qv = self.q[self.via_index]
+        return float(np.sum(np.max(np.abs(np.diff(Qv, axis=0)) / velocity_limit, axis=1)))
+
+    @property
+    def circle_duration_s(self) -> float:
+        """From the first via-point to the last."""
+        return float(self.t[self.via_index[-1]] - self.t[self.via_index[0]])
 
 
 def mean_sd(x) -> str:
@@ -64,7 +77,7 @@ def mean_sd(x) -> str:
     return f'{x.mean():.3g} ± {x.std():.2g}'
 
 
-def headline(ik: list[IkCase], motion: list[MotionCase]) -> list[tuple[str, str, str]]:
+def headline(ik: list[IkCase], motion: list[MotionCase], velocity_limit: np.ndarray) -> list[tuple[str, str, str]]:
     """(figure, ours, paper) rows for the report's first table."""
     errs = np.concatenate([c.error_m for c in ik])
     ok = np.isfinite(errs)
@@ -80,12 +93,17 @@ def headline(ik: list[IkCase], motion: list[MotionCase]) -> list[tuple[str, str,
         per_point = [m.dynamics_time_s / len(m.t) for m in motion]
         rows += [
             ('dynamics time per point (ms)', f'{1e3 * np.mean(per_point):.4f}', PAPER['dynamics_time_ms']),
-            ('planning time per move, no obstacles (s)',
-             mean_sd([m.plan_time_free_s for m in motion]), PAPER['plan_time_without_avoidance_s']),
-            ('planning time per move, with avoidance (s)',
-             mean_sd([m.plan_time_s for m in motion]), PAPER['plan_time_with_avoidance_s']),
-            ('motion duration per circle (s)', ', '.join(f'n={m.n}: {m.duration_s:.3f}' for m in motion),
-             PAPER['motion_duration_s']),
+            ('planning time per move (per via-point), no obstacles (s)',
+             mean_sd([m.plan_time_free_s / m.n for m in motion]), PAPER['plan_time_without_avoidance_s']),
+            ('planning time per move (per via-point), with avoidance (s)',
+             mean_sd([m.plan_time_s / m.n for m in motion]), PAPER['plan_time_with_avoidance_s']),
+            ('motion duration, first to last via-point (s)',
+             ', '.join(f'n={m.n}: {m.circle_duration_s:.3f}' for m in motion), PAPER['motion_duration_s']),
+            ('same poses at full joint speed, no acceleration limit (s, a lower bound)',
+             ', '.join(f'n={m.n}: {m.velocity_bound_s(velocity_limit):.3f}' for m in motion),
+             'limits not stated'),
+            ('motion duration incl. the approach from the start pose (s)',
+             ', '.join(f'n={m.n}: {m.duration_s:.3f}' for m in motion), 'not reported'),
             ('minimum executed clearance (mm)',
              f'{1e3 * min(float(np.min(m.clearance_m)) for m in motion):.2f}', 'not reported'),
         ]
