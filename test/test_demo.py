@@ -1,0 +1,93 @@
+"""./snake demo end to end with a small --points: exit code, run folder contents, and two
+report figures recomputed from the MCAP recording with other tools (rosbags + pinocchio)."""
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from matplotlib.image import imread
+from rosbags.highlevel import AnyReader
+from snake_description import default_model
+from snake_description.urdf import build_pinocchio_model
+
+pytestmark = pytest.mark.system
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope='module')
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp('demo') / 'run'
+    proc = subprocess.run([sys.executable, '-m', 'demo', '--points', '4', '6', '--out', str(out)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return out, proc.stdout
+
+
+def _row(report: str, label: str) -> str:
+    line = next(l for l in report.splitlines() if l.startswith(f'| {label}'))
+    return line.split('|')[2].strip()
+
+
+def _messages(bag: Path) -> dict:
+    out = {}
+    with AnyReader([bag]) as reader:
+        for conn, t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def test_run_folder_holds_recording_report_and_figures(run):
+    out, stdout = run
+    assert 'done in' in stdout and 'report:' in stdout
+    assert (out / 'recording' / 'metadata.yaml').is_file()
+    assert (out / 'recording' / 'recording_0.mcap').stat().st_size > 10_000
+    for name in ('report.md', 'report.html'):
+        assert (out / name).stat().st_size > 1000
+    html = (out / 'report.html').read_text()
+    pngs = sorted(out.glob('*.png'))
+    assert {p.name for p in pngs} == {'poses_n4.png', 'poses_n6.png', 'motion_profiles.png', 'torques_n4.png',
+                                      'torques_n6.png', 'clearance.png'}
+    for png in pngs:
+        h, w = imread(png).shape[:2]
+        assert w >= 600 and h >= 300, png
+    assert html.count('data:image/png;base64,') == len(pngs)   # self-contained
+
+
+def test_report_numbers_agree_with_the_recording(run):
+    out, _ = run
+    report = (out / 'report.md').read_text()
+    msgs = _messages(out / 'recording')
+    model = default_model()
+    pmodel = build_pinocchio_model(model)
+    data = pmodel.createData()
+    base, tip = pmodel.getFrameId('base_link'), pmodel.getFrameId('link_6')
+    requests = {(m.header.stamp.sec, m.header.stamp.nanosec): m.point for _, m in msgs['/snake/ik/request']}
+    errors = []
+    for _, sol in msgs['/snake/ik/solution']:
+        q = np.array([dict(zip(sol.name, sol.position))[n] for n in model.joint_names])
+        pin.framesForwardKinematics(pmodel, data, q)
+        p = (data.oMf[base].inverse() * data.oMf[tip]).translation
+        target = requests[(sol.header.stamp.sec, sol.header.stamp.nanosec)]
+        errors.append(np.linalg.norm(p - [target.x, target.y, target.z]))
+    assert len(requests) == 10
+    reach = 100.0 * np.sum(np.array(errors) < 1e-3) / len(requests)
+    assert float(_row(report, 'reachability within 1 mm (%)')) == pytest.approx(reach, abs=0.05)
+    durations = [t.points[-1].time_from_start.sec + t.points[-1].time_from_start.nanosec * 1e-9
+                 for _, t in msgs['/snake/plan/trajectory']]
+    reported = [float(x) for x in re.findall(r'n=\d+: ([0-9.]+)', _row(report, 'motion duration incl.'))]
+    assert reported == pytest.approx(durations, abs=1e-3)
+
+
+def test_recorded_motion_stays_within_position_limits(run):
+    out, _ = run
+    model = default_model()
+    msgs = _messages(out / 'recording')
+    for topic in ('/joint_states', '/snake/joint_command'):
+        Q = np.array([[dict(zip(m.name, m.position))[n] for n in model.joint_names] for _, m in msgs[topic]])
+        assert len(Q) > 50
+        assert np.all(Q >= model.lower - 1e-12) and np.all(Q <= model.upper + 1e-12), topic
