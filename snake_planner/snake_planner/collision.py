@@ -134,27 +134,42 @@ def link_segments(model: RobotModel, Q: np.ndarray) -> tuple[np.ndarray, np.ndar
     return pts[:, :-1], pts[:, 1:]
 
 
+class CoreSegments:
+    """Fixed segments C->D (M, 3) (points allowed) with the constants their distance
+    queries reuse."""
+
+    def __init__(self, C: np.ndarray, D: np.ndarray):
+        self.C = np.asarray(C, dtype=float).reshape(-1, 3)
+        self.d2 = np.asarray(D, dtype=float).reshape(-1, 3) - self.C
+        self.e = np.einsum('mj,mj->m', self.d2, self.d2)
+        point = self.e <= 1e-30
+        self.inv_e = np.where(point, 0.0, 1.0 / np.where(point, 1.0, self.e))
+        self.point = point.astype(float)
+
+    def distances(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """Distances (K, n, M) from the segments A->B (K, n, 3) (non-degenerate), by clamped
+        closest points: s on A->B, t on C->D (a point gets t = -1 so that its branch
+        projects onto A->B)."""
+        K, n, _ = A.shape
+        A2, d1 = A.reshape(-1, 3), (B - A).reshape(-1, 3)
+        r = A2[:, None, :] - self.C[None]
+        a = np.einsum('lj,lj->l', d1, d1)[:, None]
+        b = d1 @ self.d2.T
+        c = np.einsum('lj,lmj->lm', d1, r)
+        f = np.einsum('lmj,mj->lm', r, self.d2)
+        denom = a * self.e - b * b
+        s = np.clip((b * f - c * self.e) / np.where(denom > 1e-30 * a, denom, np.inf), 0.0, 1.0)
+        t = (b * s + f) * self.inv_e - self.point
+        s = np.where(t < 0.0, np.clip(-c / a, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a, 0.0, 1.0), s))
+        t = np.clip(t, 0.0, 1.0)
+        diff = r + s[..., None] * d1[:, None, :] - t[..., None] * self.d2[None]
+        return np.sqrt(np.einsum('lmj,lmj->lm', diff, diff)).reshape(K, n, -1)
+
+
 def segment_distances(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> np.ndarray:
     """Distances (K, n, M) between the segments A->B (K, n, 3) (non-degenerate) and the
-    segments C->D (M, 3) (possibly points), by clamped closest points."""
-    d1 = (B - A)[:, :, None, :]
-    d2 = (D - C)[None, None, :, :]
-    r = A[:, :, None, :] - C[None, None, :, :]
-    a = np.einsum('knj,knj->kn', B - A, B - A)[:, :, None]
-    e = np.einsum('mj,mj->m', D - C, D - C)[None, None, :]
-    b = np.einsum('knij,knmj->knm', d1, d2)
-    c = np.einsum('knij,knmj->knm', d1, r)
-    f = np.einsum('knmj,knmj->knm', np.broadcast_to(d2, r.shape), r)
-    point = e <= 1e-30
-    e_safe = np.where(point, 1.0, e)
-    denom = a * e - b * b
-    s = np.where(denom > 1e-30 * a * e_safe, np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
-    t = np.where(point, 0.0, (b * s + f) / e_safe)
-    s = np.where(t < 0.0, np.clip(-c / a, 0, 1), np.where(t > 1.0, np.clip((b - c) / a, 0, 1), s))
-    s = np.where(point, np.clip(-c / a, 0, 1), s)
-    t = np.clip(t, 0.0, 1.0)
-    diff = r + s[..., None] * d1 - t[..., None] * d2
-    return np.sqrt(np.einsum('knmj,knmj->knm', diff, diff))
+    segments C->D (M, 3) (possibly points)."""
+    return CoreSegments(C, D).distances(A, B)
 
 
 class CollisionWorld:
@@ -171,8 +186,8 @@ class CollisionWorld:
         self.link_radius = float(model.link_radius if link_radius is None else link_radius)
         n = model.n_joints
         cores = [o.core() for o in self.obstacles]
-        self._core_a = np.array([c[0] for c in cores], dtype=float).reshape(-1, 3)
-        self._core_b = np.array([c[1] for c in cores], dtype=float).reshape(-1, 3)
+        self._cores = CoreSegments(np.array([c[0] for c in cores], dtype=float).reshape(-1, 3),
+                                   np.array([c[1] for c in cores], dtype=float).reshape(-1, 3))
         self._core_r = np.array([c[2] for c in cores], dtype=float)
         self._sphere = np.array([o.kind == SPHERE for o in self.obstacles], dtype=bool)
         self._geometries = [coal_geometry(o) for o in self.obstacles]
@@ -200,7 +215,7 @@ class CollisionWorld:
         if not self.obstacles:
             return Clearance(np.full(K, np.inf), np.full(K, -1), np.full(K, -1))
         A, B = link_segments(self.model, Q)
-        d = segment_distances(A, B, self._core_a, self._core_b)
+        d = self._cores.distances(A, B)
         upper = d - self.link_radius
         lower = upper - self._core_r
         best_upper = np.where(self._sphere, lower, upper).reshape(K, -1).min(axis=1)

@@ -205,7 +205,7 @@ class PlannerNode(Node):
             return
         q_now = motion.evaluate(np.array([t]))[0][0]
         lines = [(q_now, motion.pieces[i].line()[1])] + [p.line() for p in motion.pieces[i + 1:]]
-        if all(self.world.sweep(a, b).ok for a, b in lines):
+        if all(result.ok for result in self.world.sweep_many(lines)):
             return
         stop = motion.stop_at(t, self.model)
         remaining = self._via[self._via_times > t] if self._via_times is not None else self._via
