@@ -103,6 +103,25 @@ def core_rows(robot) -> list[tuple[str, float, str]]:
     return rows
 
 
+def accuracy_rows(robot) -> list[tuple[str, float]]:
+    """Largest differences (N, N*m) between pinocchio and the reference over 1000 random states."""
+    from snake_dynamics.reference import newton_euler_batch
+    q, qd, qdd = states(robot, 1000, seed=3)
+    zero = np.zeros_like(q)
+    armature = newton_euler_batch(robot, q, qd, qdd, rotor_coupling=False)
+    full = newton_euler_batch(robot, q, qd, qdd)
+    return [
+        ('|pinocchio - reference|, armature only', np.abs(Dynamics(robot).rnea_batch(q, qd, qdd) - armature).max()),
+        ('|pinocchio + rotor coupling - reference|',
+         np.abs(Dynamics(robot, rotor_coupling=True).rnea_batch(q, qd, qdd) - full).max()),
+        ('|gravity: pinocchio - reference|',
+         np.abs(Dynamics(robot).rnea_batch(q, zero, zero)
+                - newton_euler_batch(robot, q, zero, zero, rotor_coupling=False)).max()),
+        ('size of the rotor coupling terms, max |tau|', np.abs(full - armature).max()),
+        ('largest joint force in these states, max |tau|', np.abs(full).max()),
+    ]
+
+
 def torque_query_latency(robot, queries: int, log_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """For a 100-point trajectory: round trips (ms) publish request -> answer and status
     received, and the node's own compute times (ms, from the statuses)."""
@@ -175,6 +194,7 @@ def main(argv=None) -> int:
     log_dir = Path(tempfile.mkdtemp(prefix='bench-dynamics-'))
 
     rows = core_rows(robot)
+    accuracy = accuracy_rows(robot)
     latency, compute = torque_query_latency(robot, args.queries, log_dir)
     periods = joint_state_periods(args.seconds, log_dir)
     lease.release()
@@ -185,6 +205,11 @@ def main(argv=None) -> int:
     print(f'|{"-" * 58}|{"-" * 12}|{"-" * 11}|')
     for name, us, target in rows:
         print(f'| {name:<56} | {us:>10.2f} | {target:>9} |')
+    print()
+    print(f'| {"accuracy over 1000 random states":<56} | {"N, N·m":>10} |')
+    print(f'|{"-" * 58}|{"-" * 12}|')
+    for name, value in accuracy:
+        print(f'| {name:<56} | {value:>10.2e} |')
     print()
     print(f'| {"over DDS / timing":<56} | {"value":>10} | {"target":>9} |')
     print(f'|{"-" * 58}|{"-" * 12}|{"-" * 11}|')

@@ -91,7 +91,7 @@ def rotor_coupling_torque(robot: RobotModel, q: np.ndarray, qd: np.ndarray, qdd:
     kI = robot.gear_ratio * robot.rotor_inertia
     own = kI * np.einsum('...kc,...kc->...k', omega_dot, z)
     moment = kI * (qdd[..., :, None] * z + qd[..., :, None] * np.cross(omega, z))  # on link k-1
-    carried = np.einsum('...ic,...kc->...ik', z, moment)  # joint i's share of rotor k's moment
+    carried = z @ moment.swapaxes(-1, -2)  # [i, k]: joint i's share of rotor k's moment
     reaction = rev * np.sum(np.triu(carried, k=1), axis=-1)
     return own + reaction
 

@@ -35,7 +35,7 @@ def _float_range(low: float, high: float) -> list[FloatingPointRange]:
     return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
 
 
-# A node stalled longer than this (s) skips ahead on its grid instead of publishing a burst.
+# A node stalled longer than this (ns) skips ahead on its grid instead of publishing a burst.
 MAX_CATCH_UP_NS = 500_000_000
 
 
@@ -105,8 +105,9 @@ class RobotNode(Node):
         self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
                                  self._on_command, topics.JOINT_COMMAND.qos)
         self._timer = self.create_timer(self.period, self._on_tick)
-        self.get_logger().info(f'{p["mode"]} robot at {p["publish_rate"]:g} Hz '
-                               f'(physics {self.sim.physics_rate:g} Hz)')
+        self.get_logger().info(f'{p["mode"]} robot, /joint_states at {p["publish_rate"]:g} Hz, '
+                               f'{"tracker" if p["mode"] == "kinematic" else "control"} at '
+                               f'{self.sim.physics_rate:g} Hz')
 
     def _report(self, stamp_ns: int, level: int, message: str, reason: str, values=None) -> None:
         self._status_pub.publish(make_status(self.get_name(), stamp_ns, level, message, reason, values))

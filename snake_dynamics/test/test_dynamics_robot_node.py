@@ -112,6 +112,18 @@ def test_random_setpoint_stream_never_exceeds_the_limits(start):
     assert np.abs(v).max(axis=0)[1:].min() > 0.5  # the revolute joints really moved fast
 
 
+def test_limit_parameters_override_the_model(start):
+    slow = (ROBOT.velocity_limit / 4).tolist()
+    probe, _ = start(velocity_limits=slow, acceleration_limits=(ROBOT.acceleration_limit / 2).tolist())
+    states = probe.subscribe(topics.JOINT_STATES)
+    assert probe.wait_for_subscribers(topics.JOINT_COMMAND)
+    target = np.array([0.002, 0.6, -0.6, 0.6, -0.6, 0.6])
+    _command(probe, target)
+    assert _settle(probe, states, target), _q(states[-1])
+    v = np.abs([m.velocity for m in states])
+    assert np.all(v <= np.array(slow) * (1 + 1e-9)) and np.allclose(v.max(axis=0), slow)
+
+
 def test_setpoint_outside_the_limits_is_clamped_and_reported(start):
     probe, _ = start()
     states, status = probe.subscribe(topics.JOINT_STATES), probe.subscribe(topics.ROBOT_STATUS)
