@@ -1,6 +1,8 @@
 """Limit-respecting tracker and the simulated robot (both modes), without rclpy."""
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from snake_description import default_model
 from snake_dynamics.dynamics import Dynamics
 from snake_dynamics.reference import newton_euler
@@ -145,3 +147,22 @@ def test_bad_settings_raise(dyn):
         SimulatedRobot(dyn, 'dynamic', 0.01, np.zeros(N), kp=0)
     with pytest.raises(ValueError):
         SimulatedRobot(dyn, 'kinematic', 0.0, np.zeros(N))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2 ** 32 - 1), dt=st.sampled_from([0.001, 0.002, 0.01, 0.05]),
+       vmax=st.floats(0.001, 5.0), amax=st.floats(0.01, 50.0), span=st.floats(1e-4, 3.0))
+def test_limits_hold_for_any_limits_and_setpoints(seed, dt, vmax, amax, span):
+    """Any limits, any step, any setpoint stream (jumps, velocities, outside the range)."""
+    rng = np.random.default_rng(seed)
+    lower, upper = np.array([-span / 2]), np.array([span / 2])
+    tracker = LimitedTracker(lower, upper, [vmax], [amax], dt, rng.uniform(lower, upper))
+    qs, vs = [tracker.q.copy()], [tracker.v.copy()]
+    target, velocity = upper, None
+    for _ in range(300):
+        if rng.random() < 0.1:
+            target = rng.uniform(lower - span, upper + span)
+            velocity = rng.uniform(-3 * vmax, 3 * vmax, 1) if rng.random() < 0.5 else None
+        state = tracker.step(target, velocity)
+        qs.append(state.q), vs.append(state.v)
+    _check_limits(np.array(qs), np.array(vs), dt, lower, upper, np.array([vmax]), np.array([amax]))
