@@ -1,0 +1,195 @@
+"""Replay tests as a library: feed a recording's inputs to fresh nodes and compare their
+outputs with the recorded outputs.
+
+Queries and answers are matched by `header.stamp`, the stack's query identity (every answer
+and status carries its query's stamp), never by arrival order or timing. Inputs are fed in
+recorded order, no earlier than their recorded spacing (so time-dependent nodes, e.g. a
+planner streaming a motion, see the same gaps), and each query waits for all of its
+recorded answers before the next input goes out. State inputs (e.g. /joint_states) are
+published as they come and then republished periodically, as a live publisher would.
+
+`diff_messages` compares two messages field by field (floats within a tolerance;
+DiagnosticStatus key/values by key, numerically where both parse as numbers), skipping
+named fields and status keys that legitimately change from run to run (timings).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+from rclpy.serialization import deserialize_message
+
+from .probe import Probe
+from .recording import RecordedMessage, read_messages, read_topics
+from .stamps import time_to_ns
+from .topics import Topic, message_class
+
+
+def _stamp_of(msg) -> int | None:
+    header = getattr(msg, 'header', None)
+    if header is not None:
+        return time_to_ns(header.stamp)
+    markers = getattr(msg, 'markers', None)          # MarkerArray: the first marker's stamp
+    if markers:
+        return time_to_ns(markers[0].header.stamp)
+    return None
+
+
+@dataclass
+class Exchange:
+    """One replayed query: its stamp (ns), the recorded and the replayed answers per topic."""
+
+    stamp_ns: int
+    query_topic: str
+    recorded: dict[str, list] = field(default_factory=dict)
+    replayed: dict[str, list] = field(default_factory=dict)
+
+
+class QueryReplay:
+    """Replays `path`'s queries (and state inputs) through `probe` into nodes already added
+    to the probe's executor (or running as processes on its domain).
+
+    queries: (query Topic, the Topics answering it) pairs (answers carry the query's stamp).
+    state: input Topics republished every `state_period` s (the last recorded message).
+    """
+
+    def __init__(self, probe: Probe, path, queries: Sequence[tuple[Topic, Sequence[Topic]]],
+                 state: Sequence[Topic] = (), state_period: float = 0.05):
+        self.probe = probe
+        self.queries = {q.name: (q, tuple(answers)) for q, answers in queries}
+        self.state = {t.name: t for t in state}
+        names = set(self.queries) | set(self.state)
+        recorded_topics = read_topics(path)
+        missing = names - set(recorded_topics)
+        if missing:
+            raise ValueError(f'{path} has no recorded {sorted(missing)}')
+        answer_topics = {a.name: a for _, answers in self.queries.values() for a in answers}
+        self.inputs = read_messages(path, names)
+        self._answers: dict[str, dict[int, list]] = {name: {} for name in answer_topics}
+        for m in read_messages(path, set(answer_topics) & set(recorded_topics)):
+            msg = deserialize_message(m.data, message_class(m.type_name))
+            self._answers[m.topic].setdefault(_stamp_of(msg), []).append(msg)
+        self._live: dict[str, dict[int, list]] = {name: {} for name in answer_topics}
+        for name, topic in answer_topics.items():
+            self.probe.node.create_subscription(topic.msg_class, name, self._collector(name), topic.qos)
+        self._last_state: dict[str, bytes] = {}
+        self._state_period = state_period
+
+    def _collector(self, name: str):
+        def collect(msg) -> None:
+            self._live[name].setdefault(_stamp_of(msg), []).append(msg)
+        return collect
+
+    def _republish_state(self) -> None:
+        for name, data in self._last_state.items():
+            self.probe.publish(self.state[name], data)
+
+    def wait_for_nodes(self, timeout: float = 20.0) -> bool:
+        """Spin until every input topic has a subscriber."""
+        topics_in = [t for t, _ in self.queries.values()] + list(self.state.values())
+        return all(self.probe.wait_for_subscribers(t, timeout=timeout) for t in topics_in)
+
+    def run(self, timeout: float = 20.0) -> list[Exchange]:
+        """Feed every input; returns one Exchange per query, in recorded order. Raises
+        TimeoutError if a query's answers do not all arrive within `timeout` s."""
+        probe = self.probe
+        clock = probe.node.get_clock()
+        timer = probe.node.create_timer(self._state_period, self._republish_state)
+        exchanges = []
+        try:
+            start_wall, start_log = clock.now().nanoseconds, self.inputs[0].log_time_ns if self.inputs else 0
+            for m in self.inputs:
+                wait = (start_wall + (m.log_time_ns - start_log) - clock.now().nanoseconds) * 1e-9
+                if wait > 0.0:
+                    probe.spin_for(wait)       # no earlier than the recorded spacing
+                if m.topic in self.state:
+                    self._last_state[m.topic] = m.data
+                    probe.publish(self.state[m.topic], m.data)
+                    continue
+                # later inputs keep their recorded spacing from this query, however late it went
+                start_wall, start_log = clock.now().nanoseconds, m.log_time_ns
+                exchanges.append(self._query(m, timeout))
+        finally:
+            probe.node.destroy_timer(timer)
+        return exchanges
+
+    def _query(self, m: RecordedMessage, timeout: float) -> Exchange:
+        topic, answers = self.queries[m.topic]
+        stamp = _stamp_of(deserialize_message(m.data, topic.msg_class))
+        expected = {a.name: self._answers[a.name].get(stamp, []) for a in answers}
+        self.probe.publish(topic, m.data)
+        done = self.probe.spin_until(lambda: all(
+            len(self._live[a].get(stamp, [])) >= len(expected[a]) for a in expected), timeout)
+        replayed = {a: list(self._live[a].get(stamp, [])) for a in expected}
+        if not done:
+            counts = {a: (len(replayed[a]), len(expected[a])) for a in expected}
+            raise TimeoutError(f'query on {m.topic} stamped {stamp}: answers (got, recorded) {counts}')
+        return Exchange(stamp, m.topic, expected, replayed)
+
+
+def _is_number(text: str) -> list[float] | None:
+    try:
+        return [float(v) for v in text.split(',')] if text else None
+    except ValueError:
+        return None
+
+
+def _close(a: float, b: float, atol: float) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return a == b or abs(a - b) <= atol
+
+
+def diff_messages(a, b, atol: float = 0.0, ignore_fields: Iterable[str] = (),
+                  ignore_keys: Iterable[str] = (), path: str = '') -> list[str]:
+    """Paths where messages a and b differ (empty: equal). Floats may differ by `atol`;
+    fields named in ignore_fields and DiagnosticStatus keys in ignore_keys are skipped."""
+    ignore_fields, ignore_keys = frozenset(ignore_fields), frozenset(ignore_keys)
+    if hasattr(a, 'get_fields_and_field_types'):
+        if type(a) is not type(b):
+            return [f'{path}: {type(a).__name__} != {type(b).__name__}']
+        fields = a.get_fields_and_field_types()
+        if set(fields) == {'key', 'value'} and type(a).__name__ == 'KeyValue':
+            return _diff_key_value(a, b, atol, path)
+        if type(a).__name__ == 'DiagnosticStatus':
+            out = []
+            for name in fields:
+                if name == 'values' or name in ignore_fields:
+                    continue
+                out += diff_messages(getattr(a, name), getattr(b, name), atol, ignore_fields, ignore_keys,
+                                     f'{path}.{name}')
+            va = {kv.key: kv for kv in a.values if kv.key not in ignore_keys}
+            vb = {kv.key: kv for kv in b.values if kv.key not in ignore_keys}
+            if set(va) != set(vb):
+                return out + [f'{path}.values: keys {sorted(va)} != {sorted(vb)}']
+            for key in va:
+                out += _diff_key_value(va[key], vb[key], atol, f'{path}.values[{key}]')
+            return out
+        out = []
+        for name in fields:
+            if name not in ignore_fields:
+                out += diff_messages(getattr(a, name), getattr(b, name), atol, ignore_fields, ignore_keys,
+                                     f'{path}.{name}')
+        return out
+    if isinstance(a, (str, bytes)) or isinstance(b, (str, bytes)):
+        return [] if a == b else [f'{path}: {a!r} != {b!r}']
+    if isinstance(a, float) or isinstance(b, float):
+        return [] if _close(float(a), float(b), atol) else [f'{path}: {a!r} != {b!r}']
+    if hasattr(a, '__len__') and hasattr(b, '__len__'):
+        if len(a) != len(b):
+            return [f'{path}: length {len(a)} != {len(b)}']
+        out = []
+        for i, (x, y) in enumerate(zip(a, b)):
+            out += diff_messages(x, y, atol, ignore_fields, ignore_keys, f'{path}[{i}]')
+        return out
+    return [] if a == b else [f'{path}: {a!r} != {b!r}']
+
+
+def _diff_key_value(a, b, atol: float, path: str) -> list[str]:
+    if a.key != b.key:
+        return [f'{path}: key {a.key!r} != {b.key!r}']
+    na, nb = _is_number(a.value), _is_number(b.value)
+    if na is not None and nb is not None and len(na) == len(nb):
+        return [] if all(_close(x, y, atol) for x, y in zip(na, nb)) else [f'{path}: {a.value} != {b.value}']
+    return [] if a.value == b.value else [f'{path}: {a.value!r} != {b.value!r}']

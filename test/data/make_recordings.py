@@ -1,0 +1,194 @@
+"""Regenerate the recorded runs the replay tests use (test/test_replay_runs.py):
+
+    ./snake exec python test/data/make_recordings.py
+
+Each run starts the real executables as processes on a private ROS domain, plus the
+`recorder` executable, and drives them with a probe, one query at a time (each query waits
+for its status). It writes test/data/<run>.mcap and test/data/recordings.yaml (for each run:
+the nodes and parameters, which topics are queries and which answer them, the state
+inputs, and what the comparison may ignore). When behaviour changes on purpose, rerun it
+and review the diff of the outputs (the replay tests print what differs).
+"""
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+from geometry_msgs.msg import Point, Pose, PoseArray
+from snake_description import default_model
+from snake_description.paths import paper_circle
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import status_values
+from snake_msgs_bridge.geometry import array_to_point_stamped
+from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.markers import MarkerSpec, specs_to_marker_array
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.recording import summarize
+from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
+
+DATA = Path(__file__).resolve().parent
+MODEL = default_model()
+NAMES = list(MODEL.joint_names)
+T0 = 1_000_000_000_000        # stamps of the queries: T0 + k ns (their identity)
+
+
+def point(p, k, frame=topics.BASE_FRAME):
+    return array_to_point_stamped(p, T0 + k, frame)
+
+
+def ik_queries():
+    """The paper circle (n = 20), then bad input: NaN, inf, wrong frame, out of reach, core."""
+    queries = [point(p, k) for k, p in enumerate(paper_circle(20))]
+    bad = [point([float('nan'), 0.0, 0.1], 100), point([0.2, float('inf'), 0.1], 101),
+           point([0.19, 0.02, 0.13], 102, frame='world'), point([1.0, 1.0, 1.0], 103),
+           point([MODEL.dh_a[1], 0.0, MODEL.dh_d[0]], 104)]
+    return [(topics.IK_REQUEST, q) for q in queries + bad]
+
+
+def _cycloid_request(q0, q1, duration, n, k):
+    t = np.linspace(0.0, duration, n)
+    tau = t / duration
+    s = tau - np.sin(2 * np.pi * tau) / (2 * np.pi)
+    sd = (1 - np.cos(2 * np.pi * tau)) / duration
+    sdd = 2 * np.pi * np.sin(2 * np.pi * tau) / duration ** 2
+    dq = np.asarray(q1) - np.asarray(q0)
+    return arrays_to_joint_trajectory(NAMES, t, q0 + s[:, None] * dq, sd[:, None] * dq, sdd[:, None] * dq,
+                                      stamp_ns=T0 + k)
+
+
+def torque_queries():
+    """Cycloidal moves between poses (the paper's time law), a static pose, then bad input."""
+    q_a = np.array([0.0, 0.2, 0.6, -0.4, 0.3, -0.2])
+    q_b = np.array([0.002, -0.5, -0.3, 0.8, -0.6, 0.4])
+    good = [_cycloid_request(np.zeros(6), q_a, 0.6, 31, 0), _cycloid_request(q_a, q_b, 0.8, 41, 1),
+            arrays_to_joint_trajectory(NAMES, [0.0], [q_b], stamp_ns=T0 + 2)]
+    nan = _cycloid_request(np.zeros(6), q_a, 0.6, 5, 100)
+    nan.points[2].positions[3] = float('nan')
+    unknown = _cycloid_request(np.zeros(6), q_a, 0.6, 5, 101)
+    unknown.joint_names[5] = 'elbow'
+    short = _cycloid_request(np.zeros(6), q_a, 0.6, 5, 102)
+    short.points[1].velocities = short.points[1].velocities[:4]
+    backwards = _cycloid_request(np.zeros(6), q_a, 0.6, 5, 103)
+    backwards.points[3].time_from_start = backwards.points[1].time_from_start
+    outside = arrays_to_joint_trajectory(NAMES, [0.0], [MODEL.upper + 0.1], stamp_ns=T0 + 104)
+    return [(topics.DYNAMICS_REQUEST, q) for q in good + [nan, unknown, short, backwards, outside]]
+
+
+def _plan_request(points, k, frame=topics.BASE_FRAME):
+    msg = PoseArray()
+    msg.header.frame_id = frame
+    msg.header.stamp = ns_to_time(T0 + k)
+    msg.poses = [Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))) for p in points]
+    return msg
+
+
+def _update(specs, k):
+    return specs_to_marker_array(specs, T0 + k, topics.BASE_FRAME)
+
+
+def plan_queries():
+    """The default scene: plan through circle points, add an obstacle, plan again, bad input."""
+    circle = paper_circle(10)
+    pose = np.eye(4)
+    pose[:3, 3] = [0.2, 0.05, 0.13]
+    blocker = MarkerSpec(ns='extra', id=1, action='add', kind='sphere', scale=np.full(3, 0.012), pose=pose)
+    bad_box = MarkerSpec(ns='extra', id=2, action='add', kind='box', scale=np.array([0.01, -0.01, 0.01]),
+                         pose=np.eye(4))
+    return [
+        (topics.PLAN_REQUEST, _plan_request(circle[:3], 0)),
+        (topics.OBSTACLES_UPDATE, _update([blocker], 1)),
+        (topics.PLAN_REQUEST, _plan_request(circle[3:6], 2)),
+        (topics.OBSTACLES_UPDATE, _update([bad_box], 3)),
+        (topics.PLAN_REQUEST, _plan_request([[0.2, float('nan'), 0.1]], 100)),
+        (topics.PLAN_REQUEST, _plan_request(circle[:2], 101, frame='world')),
+        (topics.PLAN_REQUEST, _plan_request([[0.2, 0.02, 0.13], [1.0, 0.0, 0.1]], 102)),
+    ]
+
+
+RUNS = {
+    'ik_queries': dict(
+        nodes=[('snake_kinematics', 'ik_node', {})],
+        queries=[(topics.IK_REQUEST, [topics.IK_SOLUTION, topics.IK_STATUS])],
+        state=[], ignore_keys=['solve_time_us'], ignore_fields=[], make=ik_queries),
+    'torque_queries': dict(
+        nodes=[('snake_dynamics', 'torque_node', {})],
+        queries=[(topics.DYNAMICS_REQUEST, [topics.DYNAMICS_TORQUES, topics.DYNAMICS_STATUS])],
+        state=[], ignore_keys=['compute_time_us'], ignore_fields=[], make=torque_queries),
+    'plan_scene': dict(
+        nodes=[('snake_planner', 'obstacle_node', {'scene': 'default'}), ('snake_planner', 'planner_node', {})],
+        queries=[(topics.PLAN_REQUEST, [topics.PLAN_TRAJECTORY, topics.PLAN_STATUS]),
+                 (topics.OBSTACLES_UPDATE, [topics.OBSTACLES_STATUS])],
+        state=[topics.JOINT_STATES],
+        # the planning time is in the values and in the status sentence
+        ignore_keys=['planning_time_s'], ignore_fields=['message'], make=plan_queries),
+}
+
+
+def record(name: str, spec: dict, logs: Path) -> dict:
+    out = DATA / f'{name}.mcap'
+    out.unlink(missing_ok=True)
+    query_topics = [q for q, _ in spec['queries']]
+    answers_of = {q.name: answers for q, answers in spec['queries']}
+    answer_topics = [a for _, answers in spec['queries'] for a in answers]
+    recorded = [t.name for t in [*query_topics, *answer_topics, *spec['state']]]
+    nodes = [NodeProcess(pkg, exe, logs / f'{name}-{exe}.log', params=params)
+             for pkg, exe, params in spec['nodes']]
+    recorder = NodeProcess('snake_msgs_bridge', 'recorder', logs / f'{name}-recorder.log',
+                           params={'output': str(out), 'topics': '[' + ','.join(f"'{t}'" for t in recorded) + ']'})
+    try:
+        with Probe(f'make_{name}') as probe:
+            live = {a.name: probe.subscribe(a) for a in answer_topics}
+            for t in [*query_topics, *spec['state']]:         # the node and the recorder
+                assert probe.wait_for_subscribers(t, count=2, timeout=30.0), f'{t.name}: node or recorder missing'
+            for t in answer_topics:                              # the probe and the recorder
+                assert probe.spin_until(lambda: probe.node.count_subscribers(t.name) >= 2, 30.0), t.name
+            if spec['state']:
+                state = arrays_to_joint_state(NAMES, np.zeros(6), stamp_ns=1)
+                probe.node.create_timer(0.05, lambda: probe.publish(topics.JOINT_STATES, state))
+                probe.spin_for(0.5)
+            for topic, msg in spec['make']():
+                stamp = time_to_ns(msg.markers[0].header.stamp) if topic is topics.OBSTACLES_UPDATE \
+                    else time_to_ns(msg.header.stamp)
+                status_topic = answers_of[topic.name][-1]
+                box = live[status_topic.name]
+                before = len(box)
+                probe.publish(topic, msg)
+                assert probe.spin_until(lambda: len(box) > before, 30.0), f'no status for {topic.name} {stamp}'
+                status = box[-1]
+                assert time_to_ns(status.header.stamp) == stamp
+                values = status_values(status)
+                print(f'{name}: {topic.name} {stamp - T0}: {values["reason"]}', file=sys.stderr)
+                if 'motion_duration_s' in values:   # let the streamed motion finish: start from rest
+                    probe.spin_for(float(values['motion_duration_s']) + 0.2)
+    finally:
+        assert recorder.stop() == 0, (logs / f'{name}-recorder.log').read_text()
+        for node in nodes:
+            node.stop()
+    print(summarize(out).text(), file=sys.stderr)
+    return {'file': out.name,
+            'nodes': [{'package': p, 'executable': e, 'params': params} for p, e, params in spec['nodes']],
+            'queries': {q.name: [a.name for a in answers] for q, answers in spec['queries']},
+            'state': [t.name for t in spec['state']],
+            'ignore_keys': spec['ignore_keys'], 'ignore_fields': spec['ignore_fields']}
+
+
+def main(names: list[str]) -> None:
+    lease = lease_domain()
+    isolate_environment(lease.domain_id)
+    index_path = DATA / 'recordings.yaml'
+    index = yaml.safe_load(index_path.read_text()) if index_path.exists() else {}
+    with tempfile.TemporaryDirectory() as logs:
+        for name in names or list(RUNS):
+            index[name] = record(name, RUNS[name], Path(logs))
+    index_path.write_text('# written by test/data/make_recordings.py; do not edit by hand\n'
+                          + yaml.safe_dump(index, sort_keys=True))
+    lease.release()
+
+
+if __name__ == '__main__':
+    main(sys.argv[1:])

@@ -1,0 +1,81 @@
+"""Replay tests: the recorded runs of test/data/ (made by test/data/make_recordings.py) are
+fed into fresh nodes; every answer must equal the recorded one exactly (timings excepted).
+
+IK queries on the paper circle and bad inputs (ik_node); torque queries (torque_node); an
+obstacle scene with updates and plan requests (obstacle_node + planner_node)."""
+import importlib
+import inspect
+from pathlib import Path
+
+import pytest
+import yaml
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.replay import QueryReplay, diff_messages
+
+DATA = Path(__file__).resolve().parent / 'data'
+INDEX = yaml.safe_load((DATA / 'recordings.yaml').read_text())
+BY_NAME = {t.name: t for t in topics.ALL_TOPICS}
+
+
+def node_class(package: str, executable: str):
+    """The Node subclass an executable's module defines (module <package>.<executable>)."""
+    module = importlib.import_module(f'{package}.{executable}')
+    found = [c for _, c in inspect.getmembers(module, inspect.isclass)
+             if issubclass(c, Node) and c is not Node and c.__module__ == module.__name__]
+    assert len(found) == 1, found
+    return found[0]
+
+
+@pytest.mark.parametrize('run', sorted(INDEX))
+def test_replayed_run_reproduces_the_recorded_answers(run):
+    spec = INDEX[run]
+    with Probe(f'replay_{run}') as probe:
+        nodes = []
+        for n in spec['nodes']:
+            params = [Parameter(k, value=v) for k, v in n['params'].items()]
+            nodes.append(node_class(n['package'], n['executable'])(context=probe.context, parameter_overrides=params))
+            probe.add_node(nodes[-1])
+        replay = QueryReplay(probe, DATA / spec['file'],
+                             [(BY_NAME[q], [BY_NAME[a] for a in answers]) for q, answers in spec['queries'].items()],
+                             state=[BY_NAME[s] for s in spec['state']])
+        assert replay.wait_for_nodes()
+        exchanges = replay.run(timeout=30.0)
+        for node in nodes:
+            node.destroy_node()
+    assert len(exchanges) == sum(1 for m in replay.inputs if m.topic in spec['queries'])
+    problems = []
+    answered = 0
+    for ex in exchanges:
+        for topic, recorded in ex.recorded.items():
+            replayed = ex.replayed[topic]
+            if len(replayed) != len(recorded):
+                problems.append(f'{topic} @{ex.stamp_ns}: {len(replayed)} answers, recorded {len(recorded)}')
+                continue
+            answered += len(recorded)
+            for a, b in zip(recorded, replayed):
+                problems += [f'{topic} @{ex.stamp_ns}{d}' for d in diff_messages(
+                    a, b, atol=0.0, ignore_fields=spec['ignore_fields'], ignore_keys=spec['ignore_keys'])]
+    assert not problems, '\n'.join(problems[:40])
+    assert answered >= len(exchanges)       # every query had at least its status to compare
+
+
+def test_a_changed_node_is_caught():
+    """The comparison is not vacuous: a torque_node with a tip wrench answers differently."""
+    spec = INDEX['torque_queries']
+    with Probe('replay_changed') as probe:
+        cls = node_class('snake_dynamics', 'torque_node')
+        node = cls(context=probe.context, parameter_overrides=[
+            Parameter('tip_wrench', value=[0.0, 0.0, 0.01, 0.0, 0.0, 0.0])])
+        probe.add_node(node)
+        replay = QueryReplay(probe, DATA / spec['file'], [(topics.DYNAMICS_REQUEST,
+                                                          [topics.DYNAMICS_TORQUES, topics.DYNAMICS_STATUS])])
+        assert replay.wait_for_nodes()
+        exchanges = replay.run(timeout=30.0)
+        node.destroy_node()
+    torques = [(a, b) for ex in exchanges for a, b in zip(ex.recorded['/snake/dynamics/torques'],
+                                                         ex.replayed['/snake/dynamics/torques'])]
+    assert len(torques) == 3
+    assert all(any('.effort' in d for d in diff_messages(a, b, atol=1e-12)) for a, b in torques)
