@@ -733,6 +733,7 @@ _ELBOWS = ((1, 1), (1, -1), (-1, 1), (-1, -1))
 #: Newton iterations per member (a fixed budget, the same in solve and solve_batch).
 NEWTON_ITERS = 6
 _STEP_TOL = 1e-12   # rad of u: a Newton step shorter than this ends the iteration
+_COST_TOL = 1e-13   # relative: a later iterate replaces the best only if clearly lower (not by rounding)
 
 
 def _newton(L2, D, gam, e1, e2, h, lo, hi, w, st, base, hmax, iters=NEWTON_ITERS):
@@ -779,7 +780,7 @@ def _newton(L2, D, gam, e1, e2, h, lo, hi, w, st, base, hmax, iters=NEWTON_ITERS
         t4 = -2.0 * e2 * beta
         r1, r2, r3, r4 = t1 - s1, t2 - s2, t3 - s3, t4 - s4
         cost = base + w2 * r1 * r1 + w3 * r2 * r2 + w4 * r3 * r3 + w5 * r4 * r4
-        if best is None or cost < best[0]:
+        if best is None or cost < best[0] - _COST_TOL * (1.0 + best[0]):
             best = (cost, hh, (t1, t2, t3, t4))
         if it == iters or q2 <= 0.0 or cb < 1e-12:
             break
@@ -951,6 +952,9 @@ def _prepare(model, target, seed, weights, insertion):
         sq = tuple(float(v) for v in seed_q)
     if weights is None:
         w = _default_weights_tuple(model)
+    elif type(weights) in (tuple, list) and len(weights) == 6 and all(
+            type(v) in (float, int) and math.isfinite(v) and v >= 0 for v in weights):
+        w = tuple(float(v) for v in weights)
     else:
         wa = np.asarray(weights, dtype=float)
         if wa.shape != (6,) or not np.all(np.isfinite(wa)) or np.any(wa < 0):

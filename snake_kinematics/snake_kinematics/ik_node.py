@@ -26,9 +26,9 @@ from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
 
-from .geometric import UnreachableError, default_weights, solve
+from .geometric import UnreachableError, chain_of, default_weights, solve
 
 INSERTION_MODES = ('free', 'held')
 
@@ -77,6 +77,8 @@ class IkNode(Node):
         problem = self._validate(self._settings)
         if problem:
             raise ValueError(f'ik_node: {problem}')
+        self._weights = tuple(float(v) for v in self._settings['weights'])
+        chain_of(self.model)   # the chain's constants, once, before the first request
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._joint_seed: np.ndarray | None = None
@@ -113,6 +115,7 @@ class IkNode(Node):
         if problem:
             return SetParametersResult(successful=False, reason=problem)
         self._settings = new
+        self._weights = tuple(float(v) for v in new['weights'])
         return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- callbacks
@@ -131,6 +134,12 @@ class IkNode(Node):
         return np.asarray(self._settings['seed'], dtype=float)
 
     def _on_request(self, msg) -> None:
+        if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time: echo it as sent
+            status = make_status(self.get_name(), 0, ERROR, f'header.stamp ({msg.header.stamp.sec} s, '
+                                 f'{msg.header.stamp.nanosec} ns) is not a ROS time', 'bad_stamp')
+            status.header.stamp = msg.header.stamp
+            self._status_pub.publish(status)
+            return
         stamp = time_to_ns(msg.header.stamp)
         t0 = time.perf_counter_ns()
         s = self._settings
@@ -138,7 +147,7 @@ class IkNode(Node):
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
             target = point_to_array(msg.point)
             insertion = float(s['insertion_value']) if s['insertion_mode'] == 'held' else None
-            sol = solve(self.model, target, seed=self._seed(), weights=s['weights'], insertion=insertion,
+            sol = solve(self.model, target, seed=self._seed(), weights=self._weights, insertion=insertion,
                         refine=bool(s['dls_fallback']))
         except MessageError as e:
             self._fail(stamp, t0, e.reason, str(e))

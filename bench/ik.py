@@ -1,0 +1,315 @@
+"""IK benchmark: ours (geometric family, single and batch) against a damped-least-squares IK on
+pinocchio (joint clamping, step cap) and ikpy (position-only), on the paper circle
+(n = 100, 10, 20) and on FK-sampled targets, with the paper's figures as a reference column;
+then the ik_node over DDS on localhost at 100 and 1000 requests/s. Prints one table; never
+asserts (benchmarks are not tests).
+
+    ./snake bench ik [--targets 10000] [--baseline-targets 1000] [--dds-seconds 3]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from snake_description import default_model, tip_position
+from snake_description.paths import paper_cases, paper_circle
+from snake_description.urdf import build_pinocchio_model, generate_urdf, link_name
+from snake_kinematics import UnreachableError, solve, solve_batch
+from snake_kinematics.ik_node import deeper
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import status_level, status_values, OK
+from snake_msgs_bridge.geometry import array_to_point_stamped
+from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.stamps import time_to_ns
+
+PAPER = {'latency': '61 ms (mean)', 'ok1mm': '92 %', 'error': '0.37 ± 0.36 mm'}   # Section 4, MATLAB, i3 2.4 GHz
+MODEL = default_model()
+
+
+def machine() -> str:
+    cpu = 'unknown CPU'
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, '
+            f'pinocchio {pin.__version__}')
+
+
+# ------------------------------------------------------------------ solvers under test
+
+def ours_cold(p):
+    return solve(MODEL, p).q
+
+
+class OursTracking:
+    """Seeded by the previous answer (how teleoperation and the planner call it)."""
+
+    def __init__(self):
+        self.seed = None
+
+    def __call__(self, p):
+        q = solve(MODEL, p, seed=self.seed).q
+        self.seed = q
+        return q
+
+
+class PinocchioDLS:
+    """Damped least squares on pinocchio's frame Jacobian: q <- clip(q + J^T (J J^T + l^2 I)^-1 e),
+    joints at a limit that the step pushes outwards frozen for that step, step capped at
+    0.2 rad (or m), from the zero pose, until |e| < 1e-12 m or 300 iterations."""
+
+    def __init__(self, iters=300, damping=1e-4, max_step=0.2, tol=1e-12):
+        self.pm = build_pinocchio_model(MODEL)
+        self.data = self.pm.createData()
+        self.fid = self.pm.getFrameId(link_name(MODEL.n_joints))
+        self.bid = self.pm.getFrameId('base_link')
+        self.idx = np.array([self.pm.joints[self.pm.getJointId(n)].idx_q for n in MODEL.joint_names])
+        self.lo, self.hi = np.asarray(MODEL.lower), np.asarray(MODEL.upper)
+        self.iters, self.damping, self.max_step, self.tol = iters, damping, max_step, tol
+        pin.framesForwardKinematics(self.pm, self.data, pin.neutral(self.pm))
+        self.wMb = self.data.oMf[self.bid].copy()
+
+    def __call__(self, p):
+        target = self.wMb.act(np.asarray(p, float))
+        q = np.zeros(MODEL.n_joints)
+        qp = pin.neutral(self.pm)
+        for _ in range(self.iters):
+            qp[self.idx] = q
+            pin.forwardKinematics(self.pm, self.data, qp)
+            pin.updateFramePlacement(self.pm, self.data, self.fid)
+            e = target - self.data.oMf[self.fid].translation
+            n = np.linalg.norm(e)
+            if n < self.tol:
+                break
+            J = pin.computeFrameJacobian(self.pm, self.data, qp, self.fid, pin.LOCAL_WORLD_ALIGNED)[:3][:, self.idx]
+            lam = self.damping * min(1.0, n / 1e-3)
+            free = np.ones(q.size)
+            for _ in range(q.size):   # joints at a limit that the step pushes outwards are frozen
+                Jf = J * free
+                dq = Jf.T @ np.linalg.solve(Jf @ Jf.T + lam * lam * np.eye(3), e)
+                out = (((q <= self.lo) & (dq < 0)) | ((q >= self.hi) & (dq > 0))) & (free > 0)
+                if not out.any():
+                    break
+                free[out] = 0.0
+            m = np.abs(dq).max()
+            if m > self.max_step:
+                dq *= self.max_step / m
+            q = np.clip(q + dq, self.lo, self.hi)
+        return q
+
+
+class IkpyPositionOnly:
+    """ikpy 3 (scipy least squares) on the same URDF, position only, from the zero pose."""
+
+    def __init__(self):
+        import ikpy.chain
+        path = Path(tempfile.mkdtemp(prefix='snake-ikpy-')) / 'snake.urdf'
+        path.write_text(generate_urdf(MODEL))
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            self.chain = ikpy.chain.Chain.from_urdf_file(str(path), base_elements=['base_link'])
+        names = [link.name for link in self.chain.links]
+        self.active = [names.index(n) for n in MODEL.joint_names]
+        self.chain.active_links_mask = np.array([i in self.active for i in range(len(names))])
+        self.init = np.zeros(len(names))
+
+    def __call__(self, p):
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            full = self.chain.inverse_kinematics(np.asarray(p, float), initial_position=self.init)
+        return np.asarray(full)[self.active]
+
+
+# ------------------------------------------------------------------ measuring
+
+def run(fn, P):
+    """(latencies s, configurations) of fn over the rows of P, one call per target."""
+    lat = np.empty(len(P))
+    Q = np.full((len(P), MODEL.n_joints), np.nan)
+    for i, p in enumerate(P):
+        t0 = time.perf_counter_ns()
+        try:
+            Q[i] = fn(p)
+        except UnreachableError:
+            pass
+        lat[i] = (time.perf_counter_ns() - t0) * 1e-9
+    return lat, Q
+
+
+def quality(P, Q):
+    """Errors by the description's FK, limits checked independently of every solver."""
+    ok_rows = np.all(np.isfinite(Q), axis=1)
+    err = np.full(len(P), np.inf)
+    err[ok_rows] = np.linalg.norm(tip_position(MODEL, Q[ok_rows]) - P[ok_rows], axis=1)
+    inlim = ok_rows & np.all((Q >= MODEL.lower) & (Q <= MODEL.upper), axis=1)
+    err = np.where(inlim, err, np.inf)
+    fin = err[np.isfinite(err)]
+    return {'exact': float(np.mean(err < 1e-9)), 'mm': float(np.mean(err < 1e-3)),
+            'mean': float(fin.mean()) if fin.size else float('nan'),
+            'max': float(err.max())}
+
+
+def fmt_row(name, targets, lat, q):
+    med, p99 = np.median(lat) * 1e6, np.percentile(lat, 99) * 1e6
+    unit = lambda us: f'{us:.1f} µs' if us < 1000 else f'{us / 1e3:.2f} ms'   # noqa: E731
+    return (f'| {name} | {targets} | {unit(med)} | {unit(p99)} | {q["exact"] * 100:.1f} % | {q["mm"] * 100:.1f} % '
+            f'| {q["mean"]:.2e} m | {q["max"]:.2e} m |')
+
+
+# ------------------------------------------------------------------ DDS round trip
+
+def dds_round_trip(rates, seconds: float, log_dir: Path):
+    lease = lease_domain()
+    isolate_environment(lease.domain_id)
+    proc = NodeProcess('snake_kinematics', 'ik_node', log_dir / 'ik_node.log',
+                       params={'seed_from_last_solution': True})
+    out = {}
+    try:
+        with Probe('bench_ik_probe') as probe:
+            arrived = {}
+            sols = []
+            probe.node.create_subscription(
+                topics.IK_STATUS.msg_class, topics.IK_STATUS.name,
+                lambda m: arrived.setdefault(time_to_ns(m.header.stamp), (time.perf_counter_ns(), status_level(m))),
+                deeper(topics.IK_STATUS.qos, 10000))
+            probe.node.create_subscription(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, sols.append,
+                                           deeper(topics.IK_SOLUTION.qos, 10000))
+            if not (probe.wait_for_subscribers(topics.IK_REQUEST, timeout=30.0)
+                    and probe.wait_for_publishers(topics.IK_STATUS, timeout=30.0)):
+                raise RuntimeError(f'ik_node did not come up:\n{proc.output()}')
+            circle = paper_circle(100)
+            stamp = 1
+            for rate in rates:
+                # warm-up, then the measured stream
+                for _ in range(20):
+                    probe.publish(topics.IK_REQUEST, array_to_point_stamped(circle[stamp % 100], stamp, 'base_link'))
+                    stamp += 1
+                probe.spin_until(lambda: len(arrived) >= stamp - 1, 10.0)
+                n = int(rate * seconds)
+                sent = {}
+                period = 1e9 / rate
+                t_start = time.perf_counter_ns()
+                for k in range(n):
+                    due = t_start + k * period
+                    while (left := due - time.perf_counter_ns()) > 0:
+                        probe.executor.spin_once(timeout_sec=left * 1e-9)
+                    s = stamp + k
+                    sent[s] = time.perf_counter_ns()
+                    probe.publish(topics.IK_REQUEST, array_to_point_stamped(circle[s % 100], s, 'base_link'))
+                probe.spin_until(lambda: all(s in arrived for s in sent), 10.0)
+                rtt = np.array([(arrived[s][0] - t) * 1e-6 for s, t in sent.items() if s in arrived])
+                ok = sum(1 for s in sent if s in arrived and arrived[s][1] == OK)
+                achieved = n / ((max(sent.values()) - t_start) * 1e-9) if n > 1 else rate
+                out[rate] = (rtt, n, n - len(rtt), ok, achieved)
+                stamp += n
+    finally:
+        proc.stop()
+        lease.release()
+    return out
+
+
+# ------------------------------------------------------------------ main
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--targets', type=int, default=10_000, help='FK-sampled targets (default 10000)')
+    ap.add_argument('--baseline-targets', type=int, default=1000,
+                    help='how many of those the slow baselines run (default 1000; ikpy takes ms each)')
+    ap.add_argument('--dds-seconds', type=float, default=3.0, help='seconds of requests per DDS rate')
+    ap.add_argument('--no-dds', action='store_true', help='skip the DDS round trip')
+    args = ap.parse_args(argv)
+
+    print(f'machine: {machine()}')
+    rng = np.random.default_rng(2020)
+    Q = rng.uniform(MODEL.lower, MODEL.upper, size=(args.targets, MODEL.n_joints))
+    P_fk = tip_position(MODEL, Q)
+    P_circle = np.vstack([paper_circle(n) for n in paper_cases()])
+    nb = min(args.baseline_targets, args.targets)
+    solve(MODEL, P_fk[0])   # build the chain constants once (not timed)
+
+    header = ('| solver | targets | median | p99 | success < 1e-9 m | success < 1 mm | mean error | max error |\n'
+              '|---|---|---|---|---|---|---|---|')
+    rows = []
+    dls, ikpy_ = PinocchioDLS(), IkpyPositionOnly()
+    for label, P in ((f'paper circle (n = {"+".join(map(str, paper_cases()))})', P_circle),
+                     (f'FK-sampled ({len(P_fk)})', P_fk)):
+        rows.append(f'| **{label}** | | | | | | | |')
+        lat, Qs = run(ours_cold, P)
+        rows.append(fmt_row('ours, single (no seed)', len(P), lat, quality(P, Qs)))
+        if P is P_circle:
+            lat, Qs = [], []
+            for n in paper_cases():   # each circle tracked from its first point
+                tr = OursTracking()
+                l_, q_ = run(tr, paper_circle(n))
+                lat.append(l_)
+                Qs.append(q_)
+            lat, Qs = np.concatenate(lat), np.vstack(Qs)
+            rows.append(fmt_row('ours, single (seeded by previous point)', len(P), lat, quality(P, Qs)))
+        else:
+            seeds = np.clip(Q + rng.normal(0, 0.05, Q.shape) * [0, 1, 1, 1, 1, 1], MODEL.lower, MODEL.upper)
+            lat = np.empty(len(P))
+            Qs = np.empty_like(Q)
+            for i in range(len(P)):
+                t0 = time.perf_counter_ns()
+                Qs[i] = solve(MODEL, P[i], seed=seeds[i]).q
+                lat[i] = (time.perf_counter_ns() - t0) * 1e-9
+            rows.append(fmt_row('ours, single (seed 0.05 rad from the answer)', len(P), lat, quality(P, Qs)))
+        Pb = P if len(P) <= nb else P[:nb]
+        lat, Qs = run(dls, Pb)
+        rows.append(fmt_row('DLS on pinocchio (clamped, step cap)', len(Pb), lat, quality(Pb, Qs)))
+        lat, Qs = run(ikpy_, Pb)
+        rows.append(fmt_row(f'ikpy {__import__("ikpy").__version__} position-only', len(Pb), lat, quality(Pb, Qs)))
+        rows.append(f'| paper (MATLAB, i3 2.4 GHz) | 130 | {PAPER["latency"]} | | | {PAPER["ok1mm"]} '
+                    f'| {PAPER["error"]} | |')
+    print()
+    print(header)
+    print('\n'.join(rows))
+
+    # batch
+    print()
+    print('| batch (solve_batch) | targets | time | targets/s | rows answered by the vector path |')
+    print('|---|---|---|---|---|')
+    from snake_kinematics import batch as B
+    from snake_kinematics.geometric import chain_of, _default_weights_tuple
+    ch = chain_of(MODEL)
+    for label, P, seeds in (('FK-sampled, no seed', P_fk, None),
+                            ('FK-sampled, seed 0.05 rad from the answer',
+                             P_fk, np.clip(Q + rng.normal(0, 0.05, Q.shape) * [0, 1, 1, 1, 1, 1],
+                                           MODEL.lower, MODEL.upper)),
+                            ('paper circle x 100, no seed', np.vstack([P_circle] * 100), None)):
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            res = solve_batch(MODEL, P, seeds=seeds)
+            best = min(best, time.perf_counter() - t0)
+        S = np.broadcast_to(np.array(ch.home), (len(P), 6)) if seeds is None else seeds
+        fast = B._vector_rows(ch, P, S, _default_weights_tuple(MODEL), None)['fast'].mean()
+        print(f'| {label} | {len(P)} | {best * 1e3:.1f} ms | {len(P) / best:,.0f} | {fast * 100:.1f} % '
+              f'(all {int(res.ok.sum())} solved, max error {np.nanmax(res.error_m):.1e} m) |')
+
+    if not args.no_dds:
+        print()
+        print('| ik_node over DDS (localhost, Fast DDS) | requests | achieved rate | round trip median | p99 '
+              '| max | lost | OK |')
+        print('|---|---|---|---|---|---|---|---|')
+        log_dir = Path(tempfile.mkdtemp(prefix='snake-bench-ik-'))
+        for rate, (rtt, n, lost, ok, achieved) in dds_round_trip((100, 1000), args.dds_seconds, log_dir).items():
+            print(f'| {rate} req/s | {n} | {achieved:.0f}/s | {np.median(rtt):.2f} ms | {np.percentile(rtt, 99):.2f} ms '
+                  f'| {rtt.max():.2f} ms | {lost} | {ok} |')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
