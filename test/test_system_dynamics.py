@@ -15,6 +15,12 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.system
 
+
+def _config(node):
+    """The installed parameter file of a node (share/snake_dynamics/config/<node>.yaml)."""
+    from ament_index_python.packages import get_package_share_directory
+    return f'{get_package_share_directory("snake_dynamics")}/config/{node}.yaml'
+
 ROBOT = default_model()
 NAMES = list(ROBOT.joint_names)
 N = ROBOT.n_joints
@@ -30,7 +36,7 @@ def _request(q, stamp_sec):
 
 
 def test_torque_node_process_answers_rejects_and_keeps_serving(start_node):
-    proc = start_node('snake_dynamics', 'torque_node')
+    proc = start_node('snake_dynamics', 'torque_node', params_file=_config('torque_node'))
     with Probe('torque_system_probe') as probe:
         torques, status = probe.subscribe(topics.DYNAMICS_TORQUES), probe.subscribe(topics.DYNAMICS_STATUS)
         assert probe.wait_for_subscribers(topics.DYNAMICS_REQUEST, timeout=20.0), proc.output()
@@ -89,7 +95,7 @@ def test_robot_node_rates_over_10_s_from_stamps(start_node):
 
 
 def test_robot_node_process_follows_a_command_and_holds(start_node):
-    proc = start_node('snake_dynamics', 'robot_node')
+    proc = start_node('snake_dynamics', 'robot_node', params_file=_config('robot_node'))
     target = np.array([0.001, 0.6, -0.3, 0.2, 0.1, -0.2])
     with Probe('robot_system_probe') as probe:
         states = probe.subscribe(topics.JOINT_STATES)

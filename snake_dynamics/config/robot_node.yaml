@@ -8,7 +8,7 @@ robot_node:
     publish_rate: 100.0        # Hz, /joint_states
     physics_rate: 1000.0       # Hz, minimum control/integration rate in dynamic mode
     initial_positions: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # m, rad (model joint order)
-    # velocity_limits / acceleration_limits default to the model's (omit to keep them).
+    # velocity_limits / acceleration_limits / gravity_world default to the model's (omit to keep them).
     kp: 900.0                  # 1/s^2, computed-torque position gain
     kd: 60.0                   # 1/s, computed-torque velocity gain
     plant_substeps: 4          # ABA sub-steps per control step

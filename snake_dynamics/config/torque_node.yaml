@@ -6,3 +6,4 @@ torque_node:
     rotor_coupling: true
     # Wrench the tip exerts on the environment, base_link: fx, fy, fz (N), mx, my, mz (N*m).
     tip_wrench: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # gravity_world (m/s^2, world frame) defaults to the model's (omit to keep it).

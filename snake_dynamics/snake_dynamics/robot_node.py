@@ -47,6 +47,8 @@ class RobotNode(Node):
             description='Robot YAML (empty: the built-in snake.yaml of snake_description)', read_only=True))
         self.robot = load_model(self.get_parameter('model_file').value or None)
         n = self.robot.n_joints
+        self.declare_parameter('gravity_world', self.robot.gravity_world.tolist(), ParameterDescriptor(
+            description='Gravity in the world frame (m/s^2); default from the model', read_only=True))
         self.declare_parameter('mode', 'kinematic', ParameterDescriptor(
             description=f'Simulation mode, one of {list(MODES)}: kinematic (limit-respecting tracking) or '
                         'dynamic (computed-torque control of the forward dynamics)', read_only=True))
@@ -86,7 +88,8 @@ class RobotNode(Node):
                 raise ValueError(f'parameter {name} needs {n} values (joints {list(self.robot.joint_names)}), '
                                  f'got {len(p[name])}')
         self.period = 1.0 / p["publish_rate"]
-        self.sim = SimulatedRobot(Dynamics(self.robot), p['mode'], self.period, np.array(p['initial_positions']),
+        dynamics = Dynamics(self.robot, gravity_world=self.get_parameter('gravity_world').value)
+        self.sim = SimulatedRobot(dynamics, p['mode'], self.period, np.array(p['initial_positions']),
                                   velocity_limit=np.array(p['velocity_limits']),
                                   acceleration_limit=np.array(p['acceleration_limits']),
                                   physics_rate=p['physics_rate'], kp=p['kp'], kd=p['kd'],

@@ -24,7 +24,7 @@ from snake_description.model import load_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
 from snake_msgs_bridge.errors import MessageError
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays, set_effort
 
 from .dynamics import Dynamics, DynamicsInputError
@@ -42,7 +42,10 @@ class TorqueNode(Node):
         self.declare_parameter('tip_wrench', [0.0] * 6, ParameterDescriptor(
             description='Wrench the tip exerts on the environment, base_link: fx, fy, fz (N), mx, my, mz (N*m)'))
         self.robot = load_model(self.get_parameter('model_file').value or None)
-        self.dynamics = Dynamics(self.robot, rotor_coupling=self.get_parameter('rotor_coupling').value)
+        self.declare_parameter('gravity_world', self.robot.gravity_world.tolist(), ParameterDescriptor(
+            description='Gravity in the world frame (m/s^2); default from the model', read_only=True))
+        self.dynamics = Dynamics(self.robot, gravity_world=self.get_parameter('gravity_world').value,
+                                 rotor_coupling=self.get_parameter('rotor_coupling').value)
         self.tip_wrench = self._checked_wrench(self.get_parameter('tip_wrench').value)
         self.add_on_set_parameters_callback(self._on_parameters)
 
@@ -70,6 +73,12 @@ class TorqueNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_request(self, msg) -> None:
+        if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time: echo it as sent
+            status = make_status(self.get_name(), 0, ERROR, f'header.stamp ({msg.header.stamp.sec} s, '
+                                 f'{msg.header.stamp.nanosec} ns) is not a ROS time', 'bad_stamp')
+            status.header.stamp = msg.header.stamp
+            self._status_pub.publish(status)
+            return
         stamp = time_to_ns(msg.header.stamp)
         start = time.perf_counter()
         try:

@@ -146,3 +146,19 @@ def test_tip_wrench_parameter_applies_to_later_queries(ready):
     effort = np.array([p.effort for p in torques[-1].points])
     expected = np.array([newton_euler(ROBOT, q[i], qd[i], qdd[i], tip_wrench=wrench) for i in range(4)])
     np.testing.assert_allclose(effort, expected[:, ORDER], atol=1e-9)
+
+
+def test_gravity_parameter():
+    probe = Probe('torque_probe_gravity')
+    node = TorqueNode(context=probe.context, parameter_overrides=[Parameter('gravity_world', value=[0.0, 0.0, 0.0])])
+    probe.add_node(node)
+    try:
+        probe.subscribe(topics.DYNAMICS_TORQUES), probe.subscribe(topics.DYNAMICS_STATUS)
+        assert probe.wait_for_subscribers(topics.DYNAMICS_REQUEST)
+        q, _, _ = _states(np.random.default_rng(46), 3)
+        status, torques = _ask(probe, _request(q))
+        assert status_level(status) == OK and probe.spin_until(lambda: torques, timeout=10.0)
+        assert np.abs([p.effort for p in torques[-1].points]).max() < 1e-15  # weightless and still
+    finally:
+        node.destroy_node()
+        probe.close()
