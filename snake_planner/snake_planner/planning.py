@@ -255,6 +255,9 @@ def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
                             f'(margin {world.margin * 1e3:.2f} mm)', -1, link_label(start.link[0]),
                             planner.label(start.obstacle[0]), start.distance[0])
     insertion = q_start[0] if options.insertion is None else float(options.insertion)
+    if not model.lower[0] <= insertion <= model.upper[0]:
+        raise PlanningError('bad_request', f'insertion {insertion} m is outside its range '
+                                           f'[{model.lower[0]}, {model.upper[0]}] m')
     layers = [_Layer(q_start[None].copy(), np.zeros(1))]
     for Q, dist in planner.clear_candidates(P, insertion):
         layer = _Layer(Q, planner.penalty(dist))

@@ -10,7 +10,7 @@ from snake_description.paths import paper_circle
 from snake_kinematics.geometric import configuration
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import Obstacle, load_scene, pose_from_xyz_rpy, scene_path
-from snake_planner.planning import PlanningError, plan
+from snake_planner.planning import PlannerOptions, PlanningError, plan
 from snake_planner.timing import Cycloid, cycloid_duration, cycloid_trajectory
 
 MODEL = default_model()
@@ -74,6 +74,8 @@ def test_naive_pose_hits_at_least_two_obstacles_of_the_default_scene():
 @pytest.mark.parametrize('n', [10, 20, 100])
 def test_default_scene_circle_is_planned_collision_free(n):
     P = paper_circle(n)
+    # avoidance is needed: the naive pose collides somewhere on this circle
+    assert min_clearance(MODEL, _naive(P), DEFAULT)[0].min() < 0
     world = CollisionWorld(MODEL, DEFAULT)
     result = plan(world, np.zeros(6), P)
     traj = result.trajectory
@@ -129,15 +131,16 @@ def test_colliding_segment_gets_an_intermediate_configuration():
     assert d.min() >= MODEL.clearance_margin
 
 
-@pytest.mark.parametrize('start, points, reason', [
-    (np.zeros(6), np.array([[np.nan, 0.0, 0.1]]), 'bad_request'),
-    (np.zeros(6), np.zeros((0, 3)), 'bad_request'),
-    (np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0]), paper_circle(3), 'bad_request'),
-    (np.zeros(6), np.array([[1.0, 0.0, 0.1]]), 'unreachable'),
+@pytest.mark.parametrize('start, points, options, reason', [
+    (np.zeros(6), np.array([[np.nan, 0.0, 0.1]]), PlannerOptions(), 'bad_request'),
+    (np.zeros(6), np.zeros((0, 3)), PlannerOptions(), 'bad_request'),
+    (np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0]), paper_circle(3), PlannerOptions(), 'bad_request'),
+    (np.zeros(6), paper_circle(3), PlannerOptions(insertion=1.0), 'bad_request'),
+    (np.zeros(6), np.array([[1.0, 0.0, 0.1]]), PlannerOptions(), 'unreachable'),
 ])
-def test_bad_requests_raise_with_reason(start, points, reason):
+def test_bad_requests_raise_with_reason(start, points, options, reason):
     with pytest.raises(PlanningError) as err:
-        plan(CollisionWorld(MODEL, DEFAULT), start, points)
+        plan(CollisionWorld(MODEL, DEFAULT), start, points, options)
     assert err.value.reason == reason
 
 
