@@ -111,14 +111,14 @@ def accuracy_rows(robot) -> list[tuple[str, float]]:
     armature = newton_euler_batch(robot, q, qd, qdd, rotor_coupling=False)
     full = newton_euler_batch(robot, q, qd, qdd)
     return [
-        ('|pinocchio - reference|, armature only', np.abs(Dynamics(robot).rnea_batch(q, qd, qdd) - armature).max()),
-        ('|pinocchio + rotor coupling - reference|',
+        ('max abs(pinocchio - reference), armature only', np.abs(Dynamics(robot).rnea_batch(q, qd, qdd) - armature).max()),
+        ('max abs(pinocchio + rotor coupling - reference)',
          np.abs(Dynamics(robot, rotor_coupling=True).rnea_batch(q, qd, qdd) - full).max()),
-        ('|gravity: pinocchio - reference|',
+        ('max abs(gravity: pinocchio - reference)',
          np.abs(Dynamics(robot).rnea_batch(q, zero, zero)
                 - newton_euler_batch(robot, q, zero, zero, rotor_coupling=False)).max()),
-        ('size of the rotor coupling terms, max |tau|', np.abs(full - armature).max()),
-        ('largest joint force in these states, max |tau|', np.abs(full).max()),
+        ('size of the rotor coupling terms, max abs(tau)', np.abs(full - armature).max()),
+        ('largest joint force in these states, max abs(tau)', np.abs(full).max()),
     ]
 
 
@@ -152,6 +152,18 @@ def torque_query_latency(robot, queries: int, log_dir: Path) -> tuple[np.ndarray
     finally:
         proc.stop()
     return np.array(out), np.array(compute)
+
+
+def sleep_overshoot(seconds: float) -> np.ndarray:
+    """Baseline for the jitter rows: periods (s) of a bare `time.sleep(1 ms)` loop, which
+    shows how long this machine deschedules any process."""
+    out, t, end = [], time.monotonic(), time.monotonic() + seconds
+    while t < end:
+        time.sleep(0.001)
+        now = time.monotonic()
+        out.append(now - t)
+        t = now
+    return np.array(out)
 
 
 def joint_state_periods(seconds: float, log_dir: Path) -> dict[float, tuple[np.ndarray, np.ndarray]]:
@@ -196,6 +208,7 @@ def main(argv=None) -> int:
     rows = core_rows(robot)
     accuracy = accuracy_rows(robot)
     latency, compute = torque_query_latency(robot, args.queries, log_dir)
+    baseline = sleep_overshoot(min(args.seconds, 5.0))
     periods = joint_state_periods(args.seconds, log_dir)
     lease.release()
 
@@ -218,6 +231,9 @@ def main(argv=None) -> int:
     print(f'| {"torque query, 100 points, p99":<56} | {np.percentile(latency, 99):>7.2f} ms | {"<= 5 ms":>9} |')
     print(f'| {"torque query: node compute time (status) p50":<56} | {np.percentile(compute, 50):>7.2f} ms | {"":>9} |')
     print(f'| {"torque query: node compute time (status) p99":<56} | {np.percentile(compute, 99):>7.2f} ms | {"":>9} |')
+    base_ms = (baseline - 0.001) * 1e3
+    print(f'| {"baseline: bare sleep(1 ms) loop, overshoot p99":<56} | {np.percentile(base_ms, 99):>7.3f} ms | {"":>9} |')
+    print(f'| {"baseline: bare sleep(1 ms) loop, overshoot max":<56} | {base_ms.max():>7.3f} ms | {"":>9} |')
     for rate, (stamp_dt, arrival_dt) in periods.items():
         stamp_error_ms = np.abs(stamp_dt - 1.0 / rate) * 1e3
         arrival_error_ms = np.abs(arrival_dt - 1.0 / rate) * 1e3
