@@ -30,6 +30,8 @@ from __future__ import annotations
 
 from typing import NamedTuple, Sequence
 
+import math
+
 import coal
 import numpy as np
 from snake_description.model import RobotModel
@@ -186,6 +188,9 @@ class CollisionWorld:
         self.link_radius = float(model.link_radius if link_radius is None else link_radius)
         n = model.n_joints
         cores = [o.core() for o in self.obstacles]
+        self._joints = tuple((bool(pr), float(th), float(d), float(a), math.cos(al), math.sin(al))
+                             for pr, th, d, a, al in zip(model.is_prismatic, model.dh_theta, model.dh_d,
+                                                         model.dh_a, model.dh_alpha))
         self._cores = CoreSegments(np.array([c[0] for c in cores], dtype=float).reshape(-1, 3),
                                    np.array([c[1] for c in cores], dtype=float).reshape(-1, 3))
         self._core_r = np.array([c[2] for c in cores], dtype=float)
@@ -201,6 +206,30 @@ class CollisionWorld:
 
     # --- clearance -------------------------------------------------------------------------
 
+    def _segments_one(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """link_segments for a single configuration in plain floats (numpy's per-call cost
+        dominates at K = 1); (1, n, 3) arrays."""
+        x0, x1, x2 = 1.0, 0.0, 0.0
+        y0, y1, y2 = 0.0, 1.0, 0.0
+        z0, z1, z2 = 0.0, 0.0, 1.0
+        p0 = p1 = p2 = 0.0
+        pts = [(0.0, 0.0, 0.0)]
+        for (prism, th, d, a, ca, sa), v in zip(self._joints, q.tolist()):
+            if prism:
+                d += v
+            else:
+                th += v
+            ct, st = math.cos(th), math.sin(th)
+            u0, u1, u2 = ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2
+            w0, w1, w2 = ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2
+            p0, p1, p2 = p0 + d * z0 + a * u0, p1 + d * z1 + a * u1, p2 + d * z2 + a * u2
+            x0, x1, x2 = u0, u1, u2
+            y0, y1, y2, z0, z1, z2 = (ca * w0 + sa * z0, ca * w1 + sa * z1, ca * w2 + sa * z2,
+                                      ca * z0 - sa * w0, ca * z1 - sa * w1, ca * z2 - sa * w2)
+            pts.append((p0, p1, p2))
+        P = np.array(pts)
+        return P[None, :-1], P[None, 1:]
+
     def _capsule(self, i: int, length: float) -> coal.Capsule:
         cached = self._caps[i]
         if cached is None or abs(cached[0] - length) > 1e-12:
@@ -214,7 +243,7 @@ class CollisionWorld:
         K = Q.shape[0]
         if not self.obstacles:
             return Clearance(np.full(K, np.inf), np.full(K, -1), np.full(K, -1))
-        A, B = link_segments(self.model, Q)
+        A, B = self._segments_one(Q[0]) if K == 1 else link_segments(self.model, Q)
         d = self._cores.distances(A, B)
         upper = d - self.link_radius
         lower = upper - self._core_r

@@ -113,6 +113,17 @@ def test_mesh_clearance_matches_a_plain_coal_loop():
             assert res.distance[k] <= 1e-9
 
 
+def test_single_configuration_path_matches_the_batch():
+    world = CollisionWorld(MODEL, OBSTACLES)
+    Q = _random_q(40, seed=3)
+    batch = world.clearance(Q)
+    for k in range(len(Q)):
+        one = world.clearance(Q[k])
+        assert one.distance[0] == pytest.approx(batch.distance[k], abs=1e-12)
+        # neighbouring links tie when the nearest point is the joint they share
+        assert one.obstacle[0] == batch.obstacle[k] and abs(one.link[0] - batch.link[k]) <= 1
+
+
 def test_no_obstacles_and_cap():
     Q = _random_q(4)
     res = clearance(MODEL, Q, [])
