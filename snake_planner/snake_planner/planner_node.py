@@ -30,7 +30,7 @@ from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 
 from .collision import CollisionWorld
@@ -131,6 +131,12 @@ class PlannerNode(Node):
             self._check_running_motion()
 
     def _on_request(self, msg) -> None:
+        if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time: echo it as sent
+            status = make_status(self.get_name(), 0, ERROR, f'header.stamp ({msg.header.stamp.sec} s, '
+                                 f'{msg.header.stamp.nanosec} ns) is not a ROS time', 'bad_stamp')
+            status.header.stamp = msg.header.stamp
+            self._status_pub.publish(status)
+            return
         stamp = time_to_ns(msg.header.stamp)
         try:
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
@@ -152,7 +158,6 @@ class PlannerNode(Node):
             self._error(stamp, 'no_joint_state', f'no {topics.JOINT_STATES.name} received yet')
             return
         self._request_stamp = stamp
-        self._via = P
         self._start(prefix, P, stamp, now, {'start': source})
 
     # --- planning and streaming ------------------------------------------------------------
@@ -164,7 +169,7 @@ class PlannerNode(Node):
         try:
             result = plan(self.world, prefix.end, P, self.options)
         except PlanningError as e:
-            self._set_motion(prefix if prefix.pieces else None, now, None)
+            self._set_motion(prefix if prefix.pieces else None, now, None, None)
             self._error(stamp, e.reason, str(e), {'via_index': e.via_index, 'link': e.link, 'obstacle': e.obstacle,
                                                   'best_clearance_m': e.best_clearance_m, **extra})
             return False
@@ -173,7 +178,7 @@ class PlannerNode(Node):
             # request would make the first setpoint jump ahead by the planning time.
             now = self._now_ns()
         motion = prefix.then(result.trajectory)
-        self._set_motion(motion, now, prefix.duration + result.via_times)
+        self._set_motion(motion, now, P, prefix.duration + result.via_times)
         sampled = motion.sample(self.sample_dt)
         self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t, sampled.q,
                                                           sampled.qd, sampled.qdd, stamp_ns=stamp))
@@ -186,8 +191,10 @@ class PlannerNode(Node):
                                              topics.BASE_FRAME))
         return True
 
-    def _set_motion(self, motion: Trajectory | None, now: int, via_times) -> None:
-        self._motion, self._t0_ns, self._via_times = motion, now, via_times
+    def _set_motion(self, motion: Trajectory | None, now: int, via, via_times) -> None:
+        """The motion to stream from time `now` (ns), the via-points it goes through (None
+        for a stop) and when it reaches them (s from now)."""
+        self._motion, self._t0_ns, self._via, self._via_times = motion, now, via, via_times
 
     def _error(self, stamp: int, reason: str, message: str, values: dict | None = None) -> None:
         self.get_logger().error(message)
@@ -207,9 +214,12 @@ class PlannerNode(Node):
         lines = [(q_now, motion.pieces[i].line()[1])] + [p.line() for p in motion.pieces[i + 1:]]
         if all(result.ok for result in self.world.sweep_many(lines)):
             return
+        if self._via is None:
+            self.get_logger().warning('obstacles changed: the motion already coming to rest breaks the margin')
+            return
         stop = motion.stop_at(t, self.model)
-        remaining = self._via[self._via_times > t] if self._via_times is not None else self._via
-        if remaining is None or len(remaining) == 0:
+        remaining = self._via[self._via_times > t]
+        if len(remaining) == 0:
             remaining = self._via[-1:]
         self.get_logger().warning(f'obstacles changed: the running motion would break the margin; '
                                   f'stopping and re-planning {len(remaining)} via-points')

@@ -252,3 +252,27 @@ def test_obstacle_change_stops_and_replans(probe):
         tips = frame_poses(MODEL, q)[:, -1, :3, 3]
         assert min(np.linalg.norm(tips - P[-1], axis=1)) < 2e-3
     assert not math.isnan(d.min())
+
+
+def test_obstacle_blocking_a_remaining_via_point_stops_the_robot(probe):
+    status, traj, cmds = _start_planner(probe)
+    P = paper_circle(10)[:5]
+    probe.publish(topics.PLAN_REQUEST, _request(P, 4))
+    assert probe.spin_until(lambda: status and traj and len(cmds) > 20, 15.0)
+    assert probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
+    # a ball swallowing the last via-point: no re-plan can reach it
+    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(Marker.SPHERE, 'added', 2,
+                                                                        (0.03, 0.03, 0.03), tuple(P[-1]))]))
+    assert probe.spin_until(lambda: len(status) >= 2, 10.0)
+    values = status_values(status[1])
+    assert status_level(status[1]) == ERROR and values['reason'] == 'blocked'
+    assert values['event'] == 'obstacles_changed' and values['obstacle'] == 'added/2'
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).velocity, 0, atol=1e-12),
+                            10.0)
+    n = len(cmds)
+    probe.spin_for(0.3)
+    assert len(cmds) == n   # stopped: no more setpoints
+    t, q, qd = _commands(cmds)
+    _assert_continuous(t, q, qd)
+    tips = frame_poses(MODEL, q)[:, -1, :3, 3]
+    assert min(np.linalg.norm(tips - P[-1], axis=1)) > 0.015   # never reached the swallowed point
