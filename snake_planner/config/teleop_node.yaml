@@ -8,4 +8,5 @@ teleop_node:
     command_timeout: 0.1
     margin: -1.0
     target_tolerance: 1.0e-05
+    react_immediately: true
     status_period: 0.5

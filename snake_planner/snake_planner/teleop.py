@@ -41,6 +41,7 @@ OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, JOINING = (
     'ok', 'idle', 'timeout', 'workspace_boundary', 'joint_limits', 'clearance', 'joining_family')
 _MAX_DT = 0.25            # s: a late cycle integrates the elapsed time, at most this much
 _FD_STEP = 1e-4           # m: finite-difference step of the clearance gradient
+_REASON_HOLD = 0.2        # s: a blocking reason is still reported this long after it last applied
 _REST_SPEED = 1e-9        # m/s, rad/s: joint speeds below this count as at rest
 
 
@@ -107,6 +108,7 @@ class TeleopCore:
         self._cmd_t: int | None = None
         self._target: np.ndarray | None = None
         self._timed_out = False
+        self._blocked, self._blocked_t = None, 0
         self._last_t: int | None = None
         self.reason = IDLE
 
@@ -180,7 +182,8 @@ class TeleopCore:
         # (the robot may extrapolate a command's velocity for a cycle, and the joint limiter
         # and the robot's own tracking need about a cycle to stop)
         speed = float(np.linalg.norm(v))
-        need = self.config.margin + speed * speed / (2.0 * self.config.tip_acceleration) + 2.0 * speed * dt
+        cycle = max(dt, 1.0 / self.config.rate_hz)
+        need = self.config.margin + speed * speed / (2.0 * self.config.tip_acceleration) + 2.0 * speed * cycle
         c = float(self.world.clearance(q[None]).distance[0])
         if c < need:
             def score(Q):
@@ -227,6 +230,10 @@ class TeleopCore:
                 dv = dv * (max_dv / np.linalg.norm(dv))
             v = self.v + dv
         q_goal, clearance, v, blocked = self._plan(p, v, dt)
+        if blocked:
+            self._blocked, self._blocked_t = blocked, t_ns
+        elif self._blocked and (t_ns - self._blocked_t) * 1e-9 < _REASON_HOLD and reason == OK:
+            blocked = self._blocked      # sliding along a limit flips cycle by cycle: keep saying why
         reason = blocked or reason
         qd = (q_goal - self.q) / dt
         qd = np.clip(qd, -cfg.velocity_limit, cfg.velocity_limit)

@@ -4,8 +4,8 @@ Inputs: /snake/teleop/cmd_vel (geometry_msgs/Twist, or TwistStamped with `stampe
 tip's linear velocity in base_link times `speed_scale` (angular parts are ignored, said so
 once); /snake/teleop/target (PointStamped, base_link) an absolute tip goal;
 /joint_states (the pose to start from); /snake/obstacles (clearance is kept from them).
-Output at `rate_hz`: /snake/joint_command (position + velocity, model joint order) while
-moving, and /snake/teleop/status (DiagnosticArray; 'reason' says why motion is limited:
+Output at `rate_hz`, and at once when a command arrives (`react_immediately`):
+/snake/joint_command (position + velocity, model joint order) while moving, and /snake/teleop/status (DiagnosticArray; 'reason' says why motion is limited:
 ok, timeout, workspace_boundary, joint_limits, clearance, joining_family, or a bad input's
 reason) whenever the reason changes and every `status_period` s while moving.
 """
@@ -62,12 +62,15 @@ class TeleopNode(Node):
         self.declare_parameter('target_tolerance', 1e-5, ParameterDescriptor(
             description='Distance (m) at which a tip target counts as reached',
             floating_point_range=_range(1e-9, 0.01), read_only=True))
+        self.declare_parameter('react_immediately', True, ParameterDescriptor(
+            description='Run a control cycle as soon as a command arrives (else only on the fixed-rate '
+                        'timer; cycles integrate the elapsed time either way)', read_only=True))
         self.declare_parameter('status_period', 0.5, ParameterDescriptor(
             description='Period (s) of status reports while moving (changes are reported at once)',
             floating_point_range=_range(0.01, 60.0), read_only=True))
         p = {name: self.get_parameter(name).value for name in (
             'rate_hz', 'stamped', 'speed_scale', 'max_tip_speed', 'tip_acceleration', 'command_timeout',
-            'margin', 'target_tolerance', 'status_period')}
+            'margin', 'target_tolerance', 'status_period', 'react_immediately')}
         overrides = dict(rate_hz=p['rate_hz'], max_tip_speed=p['max_tip_speed'],
                          tip_acceleration=p['tip_acceleration'], command_timeout=p['command_timeout'],
                          target_tolerance=p['target_tolerance'])
@@ -75,6 +78,7 @@ class TeleopNode(Node):
             overrides['margin'] = p['margin']
         self.core = TeleopCore(self.model, TeleopConfig.for_model(self.model, **overrides))
         self._speed_scale = p['speed_scale']
+        self._react = p['react_immediately']
         self._status_period_ns = int(p['status_period'] * 1e9)
         self._last_status_ns = 0
         self._angular_reported = False
@@ -122,6 +126,8 @@ class TeleopNode(Node):
             self._angular_reported = True
             self.get_logger().warn('cmd_vel angular parts are ignored: teleoperation moves the tip position only')
         self.core.command_velocity(linear * self._speed_scale, self._now_ns())
+        if self._react:
+            self._on_timer()
 
     def _on_target(self, msg) -> None:
         try:
@@ -131,6 +137,8 @@ class TeleopNode(Node):
             self._reject(topics.TELEOP_TARGET.name, e)
             return
         self.core.command_target(target, self._now_ns())
+        if self._react:
+            self._on_timer()
 
     def _on_joint_state(self, msg) -> None:
         try:
