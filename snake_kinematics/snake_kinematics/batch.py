@@ -5,8 +5,8 @@ insertion (clipped, or the held one), each minimised by the same safeguarded New
 u = asin(h / h_max) from the seed's own mid-point height, the same fixed iteration budget and
 stopping rules, then the member of least distance (ties to the first in lower-bound order,
 as `solve` visits them). A row is handed to the scalar `solve` whenever the vector path
-cannot prove it reproduces it: a member that `solve` would visit left the limits (so
-`solve` searches its analytic intervals), no member is admissible at that insertion (the
+cannot prove it reproduces it: a member that `solve` would visit left the limits at a
+cost below the best admissible one (so `solve` searches its analytic intervals), no member is admissible at that insertion (the
 insertion grid or the DLS fallback), the target is on the insertion axis or at a plane-angle
 limit, or the input is bad. Those rows are rare for this robot (see bench/ik.py).
 """
@@ -192,7 +192,7 @@ def _vector_rows(ch, P, S, w, held):
             c, h, t = _newton_vec(L2, D, gam, float(e1), float(e2), h0, hmax, w, st_cols, base)
             lo, hi = np.array(ch.bend_lo), np.array(ch.bend_hi)
             feas = np.all((t >= lo) & (t <= hi), axis=1) & reach
-            results.append((lb, np.where(feas, c, np.inf), h, t, feas, reach, branch, e1, e2, phi))
+            results.append((lb, np.where(feas, c, np.inf), h, t, feas, reach, branch, e1, e2, phi, c))
     K = len(results)
     LB = np.stack([r[0] for r in results], axis=1)
     C = np.stack([r[1] for r in results], axis=1)
@@ -206,7 +206,8 @@ def _vector_rows(ch, P, S, w, held):
     best = C[np.arange(m), pick]
     any_feas = np.isfinite(best)
     # a member solve would visit (lower bound below the answer) that needs its slow path
-    needs_slow = np.any(REACH & ~FEAS & (LB < best[:, None]), axis=1)
+    CU = np.stack([r[10] for r in results], axis=1)
+    needs_slow = np.any(REACH & ~FEAS & (LB < best[:, None]) & (CU < best[:, None]), axis=1)
     fast &= any_feas & ~needs_slow
     branch = np.array([r[6] for r in results])[pick]
     e1 = np.array([r[7] for r in results])[pick]

@@ -839,18 +839,20 @@ def _seed_h(ch, pR4, phi, D, cr, cz, d):
     return ((r4 - mr) * (-cz) + (pR4[2] - mz) * cr) / D
 
 
-def _solve_member(ch, D, gamma, e1, e2, h0, w, st, base):
-    """Best (cost, h, angles) of one member at one insertion: Newton from the seed's own
-    height h0 over the geometric range; if that optimum is outside the bend limits, the
-    analytic admissible h-intervals are searched instead (Newton from h0 clipped into each).
-    None if the member has no admissible h. Also returns whether the fast path sufficed."""
+def _member_fast(ch, D, gamma, e1, e2, h0, w, st, base):
+    """(cost, h, angles, admissible) of one member at one insertion: Newton from the seed's own
+    height h0 over the whole geometric range |h| <= h_max, limits ignored."""
+    hmax = _h_max(ch, D)
+    r = _newton(2.0 * ch.L, D, gamma, e1, e2, h0, -hmax, hmax, w, st, base, hmax)
+    return r[0], r[1], r[2], _in_bend_limits(ch, r[2])
+
+
+def _member_slow(ch, D, gamma, e1, e2, hu, w, st, base):
+    """Best (cost, h, angles) inside the analytic admissible h-intervals of one member (Newton
+    from hu, the member's out-of-limit optimum, clipped into each), or None if none."""
     L2 = 2.0 * ch.L
     hmax = _h_max(ch, D)
-    r = _newton(L2, D, gamma, e1, e2, h0, -hmax, hmax, w, st, base, hmax)
-    if _in_bend_limits(ch, r[2]):
-        return r
     best = None
-    hu = r[1]
     for lo, hi in _member_intervals(ch, D, gamma, e1, e2):
         c, h, t = _newton(L2, D, gamma, e1, e2, hu, lo, hi, w, st, base, hmax)
         t = _snap(ch, t)
@@ -899,8 +901,13 @@ def _candidates(ch, x, y, z, sq, w, st, phi_s, ds):
 def _best_member(ch, x, y, z, sq, w, held):
     """(cost, branch, e1, e2, d, h, phi, angles) of the closest admissible member, or None.
 
-    The insertion is the held value, or (free) the seed's insertion clipped to its range;
-    only if no member is admissible there are the other insertions of the grid searched."""
+    Pass 1 visits the members in lower-bound order (stopping once the bound reaches the best
+    cost) and minimises each over its whole geometric h-range; pass 2 searches the analytic
+    admissible intervals of those whose optimum left the limits, but only where that
+    out-of-limit optimum is below the best admissible cost (a member whose free optimum is
+    already worse is not searched further). The insertion is the held value, or (free) the
+    seed's insertion clipped to its range; only if no member is admissible there are the
+    other insertions of the grid searched."""
     phi_s, st, pR4 = _seed_info(ch, sq)
     e1s, e2s = _elbow_signs(st)
     d0 = held if held is not None else min(max(sq[0], ch.d_lo), ch.d_hi)
@@ -911,6 +918,7 @@ def _best_member(ch, x, y, z, sq, w, held):
             stages.append(rest)
     for ds in stages:
         best = None
+        pending = []
         chords = {}
         for lb, branch, phi, e1, e2, d, base in _candidates(ch, x, y, z, sq, w, st, phi_s, ds):
             if best is not None and lb >= best[0]:
@@ -922,7 +930,16 @@ def _best_member(ch, x, y, z, sq, w, held):
             D, gamma, h0 = chords[key]
             if D > ch.reach * (1 + 1e-15):
                 continue
-            r = _solve_member(ch, D, gamma, e1, e2, h0, w, st, base)
+            c, h, t, admissible = _member_fast(ch, D, gamma, e1, e2, h0, w, st, base)
+            if admissible:
+                if best is None or c < best[0]:
+                    best = (c, branch, e1, e2, d, h, phi, t)
+            else:
+                pending.append((lb, c, h, branch, phi, e1, e2, d, base, D, gamma))
+        for lb, cu, hu, branch, phi, e1, e2, d, base, D, gamma in pending:
+            if best is not None and (lb >= best[0] or cu >= best[0]):
+                continue
+            r = _member_slow(ch, D, gamma, e1, e2, hu, w, st, base)
             if r is not None and (best is None or r[0] < best[0]):
                 best = (r[0], branch, e1, e2, d, r[1], phi, r[2])
         if best is not None:
