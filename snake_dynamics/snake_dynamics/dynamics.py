@@ -31,7 +31,7 @@ from snake_description.model import RobotModel, default_model
 from snake_description.types import SampledTrajectory
 from snake_description.urdf import build_pinocchio_model
 
-LIMIT_TOLERANCE = 1e-9  # m or rad: positions this far outside the limits still count as inside
+LIMIT_TOLERANCE = 1e-12  # m or rad: positions this far outside the limits (rounding) still count as inside
 
 
 class DynamicsInputError(ValueError):
