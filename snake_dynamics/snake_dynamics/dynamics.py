@@ -85,12 +85,13 @@ def rotor_coupling_torque(robot: RobotModel, q: np.ndarray, qd: np.ndarray, qdd:
     # Angular velocity and acceleration of links 0..n-1 (link 0 = base): the carriers of rotors 1..n.
     omega = np.zeros(z.shape)
     omega[..., 1:, :] = np.cumsum(spin[..., :-1, None] * z[..., :-1, :], axis=-2)
+    carrier_x_axis = np.cross(omega, z)  # omega_{k-1} x z_{k-1}
     omega_dot = np.zeros(z.shape)
-    increments = (rev * qdd)[..., :, None] * z + spin[..., :, None] * np.cross(omega, z)
+    increments = (rev * qdd)[..., :, None] * z + spin[..., :, None] * carrier_x_axis
     omega_dot[..., 1:, :] = np.cumsum(increments[..., :-1, :], axis=-2)
     kI = robot.gear_ratio * robot.rotor_inertia
     own = kI * np.einsum('...kc,...kc->...k', omega_dot, z)
-    moment = kI * (qdd[..., :, None] * z + qd[..., :, None] * np.cross(omega, z))  # on link k-1
+    moment = kI * (qdd[..., :, None] * z + qd[..., :, None] * carrier_x_axis)  # on link k-1
     carried = z @ moment.swapaxes(-1, -2)  # [i, k]: joint i's share of rotor k's moment
     reaction = rev * np.sum(np.triu(carried, k=1), axis=-1)
     return own + reaction
