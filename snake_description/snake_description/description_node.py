@@ -47,12 +47,12 @@ class DescriptionNode(Node):
         except MessageError as e:
             self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
             return
-        stamp = time_to_ns(msg.header.stamp)
-        if not 0 <= stamp < 2 ** 31 * NS_PER_S:   # the outputs could not carry it (int32 seconds)
+        if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time
             self.get_logger().error(f'rejected /joint_states: stamp ({msg.header.stamp.sec} s, '
                                     f'{msg.header.stamp.nanosec} ns) is not a non-negative ROS time',
                                     throttle_duration_sec=1.0)
             return
+        stamp = time_to_ns(msg.header.stamp)
         poses = frame_poses(self.model, q)
         self._tip_pub.publish(array_to_point_stamped(poses[-1, :3, 3], stamp, topics.BASE_FRAME))
         self._poses_pub.publish(matrices_to_pose_array(poses[1:], stamp, topics.BASE_FRAME))

@@ -17,7 +17,7 @@ from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
 from snake_msgs_bridge.markers import marker_array_to_specs, specs_to_marker_array
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
 
 from .obstacle_markers import apply_specs, obstacle_to_spec
 from .obstacles import ObstacleSet, load_scene, scene_path
@@ -49,6 +49,13 @@ class ObstacleNode(Node):
         self._set_pub.publish(specs_to_marker_array(specs, self._now_ns(), topics.BASE_FRAME, clear_first=True))
 
     def _on_update(self, msg) -> None:
+        first = msg.markers[0].header.stamp if msg.markers else None
+        if first is not None and (first.sec < 0 or first.nanosec >= NS_PER_S):   # not a ROS time: echo it as sent
+            status = make_status(self.get_name(), 0, ERROR, f'update not applied: header.stamp ({first.sec} s, '
+                                 f'{first.nanosec} ns) of its first marker is not a ROS time', 'bad_stamp')
+            status.header.stamp = first
+            self._status_pub.publish(status)
+            return
         stamp = time_to_ns(msg.markers[0].header.stamp) if msg.markers else self._now_ns()
         specs, bad = marker_array_to_specs(msg, topics.BASE_FRAME)
         rejected = [(r.ns, r.id, r.error) for r in bad] + apply_specs(self.obstacles, specs)
