@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from fuzz_messages import (NS_PER_S, NodeHarness, joint_states, joint_trajectories, marker_arrays, point_stampeds,
+from fuzz_messages import (NodeHarness, canonical, joint_states, joint_trajectories, marker_arrays, point_stampeds,
                            pose_arrays)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -113,10 +113,6 @@ def description():
     harness.close()
 
 
-def representable(stamp) -> bool:
-    return 0 <= time_to_ns(stamp) < 2 ** 31 * NS_PER_S
-
-
 def test_description_node_survives_2000_fuzzed_joint_states(description):
     h, sent = description, []
     good_q = np.array([0.001, 0.4, -0.3, 0.5, 0.2, -0.6])
@@ -127,7 +123,7 @@ def test_description_node_survives_2000_fuzzed_joint_states(description):
     @given(st.lists(joint_states(NAMES), min_size=BURST, max_size=BURST))
     def burst(messages):
         start = len(h.tips)
-        valid = [m for m in messages if finite_joint_state(m) and representable(m.header.stamp)]
+        valid = [m for m in messages if finite_joint_state(m) and canonical(m.header.stamp)]
         assert h.send_all(topics.JOINT_STATES, messages)
         sent.extend(messages)
         good_stamp = 10 ** 9 + len(sent)
