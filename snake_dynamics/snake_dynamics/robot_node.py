@@ -25,7 +25,7 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, WARN, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
 
 from .dynamics import Dynamics
 from .simulator import MODES, SimulatedRobot
@@ -116,6 +116,12 @@ class RobotNode(Node):
         self._status_pub.publish(make_status(self.get_name(), stamp_ns, level, message, reason, values))
 
     def _on_command(self, msg) -> None:
+        if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time: echo it as sent
+            status = make_status(self.get_name(), 0, ERROR, f'setpoint ignored: header.stamp ({msg.header.stamp.sec} '
+                                 f's, {msg.header.stamp.nanosec} ns) is not a ROS time', 'bad_stamp')
+            status.header.stamp = msg.header.stamp
+            self._status_pub.publish(status)
+            return
         stamp = time_to_ns(msg.header.stamp)
         try:
             cmd = joint_state_to_arrays(msg, self.robot.joint_names, require=('position',))
