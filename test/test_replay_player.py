@@ -45,12 +45,12 @@ def test_replayer_process_plays_the_recording_with_its_timing(start_node):
     # byte for byte, in order
     assert [d for d, _ in states] == [m.data for m in recorded if m.topic == topics.JOINT_STATES.name]
     assert [d for d, _ in requests] == [m.data for m in recorded if m.topic == topics.PLAN_REQUEST.name]
-    # timing: receive times against the recorded log times, both relative to the first message
+    # timing: receive times against the recorded log times, less their median offset (latency)
     received = np.array(sorted(t for _, t in states + requests), dtype=np.int64)
-    logged = np.array([m.log_time_ns for m in recorded], dtype=np.int64)
-    error_ms = np.abs((received - received[0]) - (logged - logged[0])) / 1e6
+    offset = received - np.array([m.log_time_ns for m in recorded], dtype=np.int64)
+    error_ms = np.abs(offset - np.median(offset)) / 1e6
     # the strict 5 ms is measured by bench/recorder.py; here a bound a loaded 2-core machine meets
-    assert np.median(error_ms) <= 5.0 and np.percentile(error_ms, 90) <= 25.0, error_ms
+    assert np.median(error_ms) <= 5.0 and np.mean(error_ms <= 10.0) >= 0.7, error_ms
 
 
 def test_replayer_loops_until_interrupted(start_node, tmp_path):

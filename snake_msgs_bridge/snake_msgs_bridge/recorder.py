@@ -35,6 +35,7 @@ from .recording import COMPRESSION, RecordingSummary, RecordingWriter
 _RELIABILITY = {ReliabilityPolicy.RELIABLE: 'reliable', ReliabilityPolicy.BEST_EFFORT: 'best_effort'}
 _DURABILITY = {DurabilityPolicy.VOLATILE: 'volatile', DurabilityPolicy.TRANSIENT_LOCAL: 'transient_local'}
 _HISTORY = {HistoryPolicy.KEEP_LAST: 'keep_last', HistoryPolicy.KEEP_ALL: 'keep_all'}
+_DRAIN_MAX = 1000   # messages taken per callback before other topics and timers get a turn
 
 
 def qos_to_dict(qos: QoSProfile) -> dict:
@@ -109,9 +110,21 @@ class RecorderNode(Node):
         profile = QoSProfile(depth=max(self._depth, qos.depth), history=HistoryPolicy.KEEP_LAST,
                              reliability=qos.reliability, durability=qos.durability)
 
-        def on_message(data: bytes, info: dict) -> None:
+        def write(data: bytes, info: dict) -> None:
             received = info.get('received_timestamp') or self.get_clock().now().nanoseconds
             self.writer.write(name, data, received, info.get('source_timestamp') or received)
+
+        def on_message(data: bytes, info: dict) -> None:
+            write(data, info)
+            # drain what else is queued on this topic in one go: the executor's cost per
+            # callback, not the writing, limits a Python recorder's throughput
+            sub = self._raw_subscriptions[name]
+            with sub.handle:
+                for _ in range(_DRAIN_MAX):
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    write(*taken)
 
         self._raw_subscriptions[name] = self.create_subscription(
             topics.message_class(type_name), name, on_message, profile, raw=True)
