@@ -306,6 +306,9 @@ def main(argv=None) -> int:
         print('|---|---|---|---|---|---|---|---|')
         log_dir = Path(tempfile.mkdtemp(prefix='snake-bench-ik-'))
         for rate, (rtt, n, lost, ok, achieved) in dds_round_trip((100, 1000), args.dds_seconds, log_dir).items():
+            if rtt.size == 0:
+                print(f'| {rate} req/s | {n} | {achieved:.0f}/s | - | - | - | {lost} | {ok} |')
+                continue
             print(f'| {rate} req/s | {n} | {achieved:.0f}/s | {np.median(rtt):.2f} ms | {np.percentile(rtt, 99):.2f} ms '
                   f'| {rtt.max():.2f} ms | {lost} | {ok} |')
     return 0

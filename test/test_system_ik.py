@@ -48,6 +48,15 @@ def test_ik_node_process_answers_every_request(start_node):
                                        deeper(topics.IK_STATUS.qos, 2000))
         assert probe.wait_for_subscribers(topics.IK_REQUEST, timeout=30.0), proc.output()
         assert probe.wait_for_publishers(topics.IK_STATUS, timeout=10.0)
+        # a publisher in the graph is not yet matched with our reader: warm up until answered
+        for attempt in range(20):
+            probe.publish(topics.IK_REQUEST, _point([0.19, 0.02, 0.13], 1 + attempt))
+            if probe.spin_until(lambda: stats and sols, 1.0):
+                break
+        assert stats, proc.output()
+        probe.spin_for(0.5)
+        stats.clear()
+        sols.clear()
         # the paper circle twice, with bad requests mixed in, published as one burst
         P = np.vstack([paper_circle(100)] * 2)
         frames = ['base_link'] * len(P)

@@ -30,6 +30,14 @@ def rig():
     assert probe.wait_for_subscribers(topics.IK_REQUEST)
     assert probe.spin_until(lambda: probe.node.count_subscribers(topics.IK_SOLUTION.name) >= 1
                             and probe.node.count_publishers(topics.IK_STATUS.name) >= 1, 5.0)
+    for attempt in range(20):   # graph-visible is not matched: warm up until an answer arrives
+        request(probe, [0.19, 0.02, 0.13], 1 + attempt)
+        if probe.spin_until(lambda: sols and stats, 0.5):
+            break
+    probe.spin_for(0.2)
+    sols.clear()
+    stats.clear()
+    node._last_solution = None
     yield probe, node, sols, stats
     node.destroy_node()
     probe.close()
