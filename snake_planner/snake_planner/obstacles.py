@@ -246,6 +246,7 @@ def same_obstacles(a: Sequence[Obstacle], b: Sequence[Obstacle]) -> bool:
         return False
     for x, y in zip(sorted(a, key=lambda o: o.key), sorted(b, key=lambda o: o.key)):
         if x.key != y.key or x.kind != y.kind or not np.array_equal(x.pose, y.pose) \
-                or not np.array_equal(x.dims, y.dims) or not np.array_equal(x.vertices, y.vertices):
+                or not np.array_equal(x.dims, y.dims) or not np.array_equal(x.vertices, y.vertices) \
+                or not np.array_equal(x.faces, y.faces):
             return False
     return True

@@ -41,6 +41,8 @@ class PlanningError(Exception):
     def __init__(self, reason: str, message: str, via_index: int = -1, link: str = '', obstacle: str = '',
                  best_clearance_m: float = math.nan):
         super().__init__(message)
+        if reason not in REASONS:
+            raise ValueError(f'unknown planning failure reason {reason!r}')
         self.reason = reason
         self.via_index = int(via_index)
         self.link = link
