@@ -3,6 +3,8 @@ closed-form point distances (sphere, box, cylinder), a plain coal pair loop on t
 description's own FK (meshes), and 10x-dense sampling of swept motions."""
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from snake_description import default_model, frame_poses
 from snake_planner.collision import CollisionWorld, clearance, link_segments
 from snake_planner.obstacles import Obstacle, pose_from_xyz_rpy
@@ -166,3 +168,22 @@ def test_sweep_ok_is_confirmed_by_dense_sampling(radius):
     dense = np.array([_dense_clearance(qa + v * (qb - qa), world.obstacles, n=401) for v in s])
     assert dense.min() >= world.margin - 1e-6
     assert sweep.distance >= dense.min() - 1e-6
+
+
+@settings(max_examples=60, deadline=None)
+@given(kind=st.sampled_from(['sphere', 'box', 'cylinder', 'mesh']),
+       xyz=st.tuples(*[st.floats(-0.25, 0.35)] * 3), rpy=st.tuples(*[st.floats(-3.1, 3.1)] * 3),
+       size=st.tuples(*[st.floats(0.002, 0.06)] * 3), seed=st.integers(0, 2 ** 16))
+def test_clearance_equals_a_plain_pair_loop_for_random_obstacles(kind, xyz, rpy, size, seed):
+    from planner_checks import min_clearance
+    pose = pose_from_xyz_rpy(xyz, rpy)
+    if kind == 'mesh':
+        o = Obstacle(1, kind, pose, vertices=TETRA_V * np.array(size) / 0.03, faces=TETRA_F)
+    else:
+        o = Obstacle(1, kind, pose, dims={'sphere': size[:1], 'box': size, 'cylinder': size[:2]}[kind])
+    Q = _random_q(20, seed=seed)
+    ours = clearance(MODEL, Q, [o])
+    ref, _ = min_clearance(MODEL, Q, [o])
+    outside = ref > 1e-9
+    np.testing.assert_allclose(ours.distance[outside], ref[outside], atol=1e-8)
+    assert np.all(ours.distance[~outside] <= 1e-8)
