@@ -74,3 +74,9 @@ def test_planned_circle_is_executed_collision_free(start_node):
         assert float(status_values(status[-1])['min_clearance_m']) >= MODEL.clearance_margin
     for proc in (obstacles, robot, planner):
         assert proc.alive(), proc.output()
+
+
+def test_obstacle_node_with_a_missing_scene_exits_with_an_error(start_node, tmp_path):
+    proc = start_node('snake_planner', 'obstacle_node', params={'scene': str(tmp_path / 'nowhere.yaml')})
+    assert proc.proc.wait(timeout=30) == 1
+    assert 'cannot load the scene' in proc.output()

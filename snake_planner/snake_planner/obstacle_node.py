@@ -20,7 +20,7 @@ from snake_msgs_bridge.markers import marker_array_to_specs, specs_to_marker_arr
 from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
 
 from .obstacle_markers import apply_specs, obstacle_to_spec
-from .obstacles import ObstacleSet, load_scene, scene_path
+from .obstacles import ObstacleError, ObstacleSet, load_scene, scene_path
 
 
 class ObstacleNode(Node):
@@ -84,6 +84,10 @@ def main(args=None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (ObstacleError, OSError) as e:
+        rclpy.logging.get_logger('obstacle_node').fatal(
+            f'cannot load the scene ({getattr(e, "reason", "io_error")}): {e}')
+        raise SystemExit(1) from None
     finally:
         if node is not None:
             node.destroy_node()
