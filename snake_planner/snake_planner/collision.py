@@ -102,7 +102,8 @@ def z_to_axis_rotations(u: np.ndarray) -> np.ndarray:
     R[..., 2, 0] = -ux
     R[..., 2, 1] = -uy
     R[..., 2, 2] = uz
-    R[flip] = np.diag([1.0, -1.0, -1.0])
+    if np.any(flip):
+        R[flip] = np.diag([1.0, -1.0, -1.0])
     return R
 
 
@@ -160,10 +161,12 @@ class CoreSegments:
         c = np.einsum('lj,lmj->lm', d1, r)
         f = np.einsum('lmj,mj->lm', r, self.d2)
         denom = a * self.e - b * b
-        s = np.clip((b * f - c * self.e) / np.where(denom > 1e-30 * a, denom, np.inf), 0.0, 1.0)
+        lo, hi = 0.0, 1.0
+        s = np.minimum(np.maximum((b * f - c * self.e) / np.where(denom > 1e-30 * a, denom, np.inf), lo), hi)
         t = (b * s + f) * self.inv_e - self.point
-        s = np.where(t < 0.0, np.clip(-c / a, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a, 0.0, 1.0), s))
-        t = np.clip(t, 0.0, 1.0)
+        s = np.where(t < lo, np.minimum(np.maximum(-c / a, lo), hi),
+                     np.where(t > hi, np.minimum(np.maximum((b - c) / a, lo), hi), s))
+        t = np.minimum(np.maximum(t, lo), hi)
         diff = r + s[..., None] * d1[:, None, :] - t[..., None] * self.d2[None]
         return np.sqrt(np.einsum('lmj,lmj->lm', diff, diff)).reshape(K, n, -1)
 
