@@ -5,4 +5,5 @@ planner_node:
     n_h: 12
     insertion: -1.0
     sample_dt: 0.01
+    max_via_points: 1000
     require_obstacles: true

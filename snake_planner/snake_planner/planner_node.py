@@ -68,6 +68,10 @@ class PlannerNode(Node):
         self.declare_parameter('sample_dt', 0.01, ParameterDescriptor(
             description='Sample period of the published /snake/plan/trajectory (s)',
             floating_point_range=_range(0.001, 1.0)))
+        self.declare_parameter('max_via_points', 1000, ParameterDescriptor(
+            description='Largest number of via-points one request may hold (planning blocks the node '
+                        'for about 1-2 ms per via-point)',
+            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
         self.declare_parameter('require_obstacles', True, ParameterDescriptor(
             description='Refuse to plan until /snake/obstacles has been received'))
         p = self.get_parameter
@@ -77,6 +81,7 @@ class PlannerNode(Node):
         self.margin = float(p('margin').value)
         self.sample_dt = float(p('sample_dt').value)
         self.require_obstacles = bool(p('require_obstacles').value)
+        self.max_via_points = int(p('max_via_points').value)
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
         self._have_obstacles = False
@@ -142,6 +147,9 @@ class PlannerNode(Node):
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
             if not msg.poses:
                 raise MessageError('empty_request', 'the request holds no via-points')
+            if len(msg.poses) > self.max_via_points:
+                raise MessageError('too_many_via_points', f'the request holds {len(msg.poses)} via-points; '
+                                                          f'at most {self.max_via_points} (max_via_points)')
             P = np.array([point_to_array(pose.position) for pose in msg.poses])
         except MessageError as e:
             self._error(stamp, e.reason, f'rejected plan request: {e}')

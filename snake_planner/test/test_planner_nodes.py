@@ -183,6 +183,7 @@ def _default_obstacles():
     ('base_link', [[0.2, float('nan'), 0.1]], 'non_finite'),
     ('base_link', [], 'empty_request'),
     ('base_link', [[0.2, 0.02, 0.13], [1.0, 0.0, 0.1]], 'unreachable'),
+    ('base_link', paper_circle(1001), 'too_many_via_points'),
 ])
 def test_bad_requests_get_an_error_and_the_node_keeps_serving(probe, frame, points, reason):
     status, traj, _ = _start_planner(probe)
