@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import tempfile
 import time
@@ -168,7 +169,12 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
     return md
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM shuts the stack down like Ctrl-C
+
+
 def main(argv=None) -> int:
+    signal.signal(signal.SIGTERM, _terminate)
     args = parse_args(argv)
     t_start = time.monotonic()
     model = default_model()
@@ -202,6 +208,9 @@ def main(argv=None) -> int:
             codes = stack.stop()
         lease.release()
     bad = {k: v for k, v in codes.items() if v != 0}
+    if failed == 'interrupted':
+        print(f'[demo] interrupted; every node stopped, the recording is closed: {out / RECORDING}', file=sys.stderr)
+        return 130
     if failed or bad:
         print(f'[demo] FAILED: {failed or ""} {"exit codes " + str(bad) if bad else ""}; logs in {out}',
               file=sys.stderr)

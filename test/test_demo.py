@@ -91,3 +91,35 @@ def test_recorded_motion_stays_within_position_limits(run):
         Q = np.array([[dict(zip(m.name, m.position))[n] for n in model.joint_names] for _, m in msgs[topic]])
         assert len(Q) > 50
         assert np.all(Q >= model.lower - 1e-12) and np.all(Q <= model.upper + 1e-12), topic
+
+
+def _processes_with_domain(domain: str) -> list[int]:
+    pids = []
+    for env in Path('/proc').glob('[0-9]*/environ'):
+        try:
+            if f'ROS_DOMAIN_ID={domain}'.encode() in env.read_bytes().split(b'\0'):
+                pids.append(int(env.parent.name))
+        except OSError:
+            continue
+    return pids
+
+
+def test_ctrl_c_stops_every_node_and_leaves_a_valid_recording(tmp_path):
+    out = tmp_path / 'run'
+    proc = subprocess.Popen([sys.executable, '-m', 'demo', '--points', '30', '--out', str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+    domain, lines = None, []
+    for line in proc.stdout:
+        lines.append(line)
+        m = re.search(r'ROS_DOMAIN_ID=(\d+)', line)
+        domain = m.group(1) if m else domain
+        if 'plan through' in line:   # the study is running: all nodes are up
+            break
+    # the seven nodes (the demo itself set the variable at run time, so /proc does not show it)
+    assert domain is not None and len(_processes_with_domain(domain)) == 7, ''.join(lines)
+    proc.send_signal(2)  # SIGINT, as Ctrl-C
+    rest, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, ''.join(lines) + rest
+    assert _processes_with_domain(domain) == [], 'orphaned processes'
+    msgs = _messages(out / 'recording')   # finished MCAP with summary, readable by rosbags
+    assert len(msgs['/snake/ik/request']) == 30
