@@ -215,11 +215,6 @@ class RecordingWriter:
         self._sequence = 0
         self.summary: RecordingSummary | None = None
 
-    @property
-    def topics(self) -> dict[str, str]:
-        """Topics added so far -> their type names."""
-        return dict(self._types)
-
     def add_topic(self, name: str, type_name: str, qos: Mapping) -> None:
         """Declare a topic (its schema and channel) before writing its messages."""
         if name in self._channels:

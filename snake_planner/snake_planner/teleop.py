@@ -3,7 +3,8 @@ setpoints, one `step(t_ns)` per control cycle, MoveIt-Servo style.
 
 Inputs (all base_link, SI):
 - `command_velocity(v, t_ns)`: tip linear velocity (m/s), valid for `command_timeout` s;
-- `command_target(p, t_ns)`: an absolute tip goal (m), approached at up to `max_tip_speed`;
+- `command_target(p, t_ns)`: an absolute tip goal (m), approached at up to `max_tip_speed`
+  (given up when blocking leaves less than a tenth of that speed, e.g. a goal out of reach);
 - `set_joint_state(q)`: the measured joints (used while idle, to start from the real pose);
 - `set_obstacles(obstacles)`: the obstacle set clearance is kept from.
 
@@ -42,6 +43,7 @@ OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, JOINING = (
 _MAX_DT = 0.25            # s: a late cycle integrates the elapsed time, at most this much
 _FD_STEP = 1e-4           # m: finite-difference step of the clearance gradient
 _REASON_HOLD = 0.2        # s: a blocking reason is still reported this long after it last applied
+_GIVE_UP = 0.1            # a blocked target is dropped below this fraction of max_tip_speed
 _REST_SPEED = 1e-9        # m/s, rad/s: joint speeds below this count as at rest
 
 
@@ -232,6 +234,8 @@ class TeleopCore:
         q_goal, clearance, v, blocked = self._plan(p, v, dt)
         if blocked:
             self._blocked, self._blocked_t = blocked, t_ns
+            if self._target is not None and np.linalg.norm(v) < _GIVE_UP * cfg.max_tip_speed:
+                self._target = None      # a target it can hardly get closer to is given up
         elif self._blocked and (t_ns - self._blocked_t) * 1e-9 < _REASON_HOLD and reason == OK:
             blocked = self._blocked      # sliding along a limit flips cycle by cycle: keep saying why
         reason = blocked or reason

@@ -162,3 +162,16 @@ def test_twist_conversion_rejects_non_finite():
     with pytest.raises(MessageError) as e:
         twist_to_arrays(Twist(linear=Vector3(x=float('nan'))))
     assert e.value.reason == 'non_finite'
+
+
+def test_unreachable_target_is_given_up_at_the_boundary():
+    core = core_at()
+    core.command_target([0.6, 0.0, 0.1], 0)       # beyond the reach of the bend links
+    t, reasons = 0, []
+    for _ in range(2000):
+        t += DT_NS
+        s = core.step(t)
+        if s is None:
+            break
+        reasons.append(s.reason)
+    assert core.idle and reasons[-1] in (WORKSPACE, 'joint_limits')
