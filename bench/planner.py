@@ -43,14 +43,26 @@ def machine() -> str:
 
 
 def timed(fn, repeats):
-    """(mean, std) seconds of fn() over repeats runs (after one warm-up run) and the last result."""
+    """(mean, std, min) seconds of fn() over repeats runs (after one warm-up run) and the
+    last result."""
     fn()
     times, out = [], None
     for _ in range(repeats):
         t = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)
-    return float(np.mean(times)), float(np.std(times)), out
+    return (float(np.mean(times)), float(np.std(times)), float(np.min(times))), out
+
+
+def best(fn, repeats):
+    """(fastest of repeats runs in s, last result): the least disturbed run on a shared machine."""
+    fn()
+    times, out = [], None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return float(np.min(times)), out
 
 
 def greedy(world, q0, P, n_h=12):
@@ -85,23 +97,23 @@ def planning_rows(model, repeats):
             for p in P:
                 seed = solve(model, p, seed=seed, insertion=0.0).q
 
-        mean, std, _ = timed(ik_only, repeats)
-        rows.append((f'n={n:<3} IK only (no obstacles), per via-point', mean / n, std / n, '', '', ''))
+        t, _ = timed(ik_only, repeats)
+        rows.append((f'n={n:<3} IK only (no obstacles), per via-point', t, n, '', '', ''))
         for name, obstacles in scenes.items():
             world = CollisionWorld(model, obstacles)
-            mean, std, result = timed(lambda: plan(world, q0, P, PlannerOptions()), repeats)
+            t, result = timed(lambda: plan(world, q0, P, PlannerOptions()), repeats)
             r = result.report
             clear = f'{r.min_clearance_m * 1e3:.2f}' if np.isfinite(r.min_clearance_m) else 'inf'
-            rows.append((f'n={n:<3} planner, {name} scene, per via-point', mean / n, std / n, clear,
+            rows.append((f'n={n:<3} planner, {name} scene, per via-point', t, n, clear,
                          f'{r.duration_s:.2f}', f'{r.n_intermediate}'))
         world = CollisionWorld(model, scenes['default'])
-        mean, std, traj = timed(lambda: greedy(world, q0, P), repeats)
+        t, traj = timed(lambda: greedy(world, q0, P), repeats)
         if traj is None:
-            rows.append((f'n={n:<3} greedy per point (paper-style), default', mean / n, std / n, 'failed', '', ''))
+            rows.append((f'n={n:<3} greedy per point (paper-style), default', t, n, 'failed', '', ''))
         else:
-            t = np.arange(0, traj.duration, 1e-3)
-            clear = world.clearance(traj.evaluate(t)[0]).distance.min()
-            rows.append((f'n={n:<3} greedy per point (paper-style), default', mean / n, std / n,
+            samples = np.arange(0, traj.duration, 1e-3)
+            clear = world.clearance(traj.evaluate(samples)[0]).distance.min()
+            rows.append((f'n={n:<3} greedy per point (paper-style), default', t, n,
                          f'{clear * 1e3:.2f}', f'{traj.duration:.2f}', '0'))
     return rows
 
@@ -114,13 +126,13 @@ def clearance_rows(model, repeats):
     Q = np.vstack([ik_family(model, p, insertion=0.0).configurations(12).q for p in paper_circle(20)])
     K = Q.shape[0]
     rows = []
-    mean, _, exact = timed(lambda: world.clearance(Q), repeats)
-    rows.append((f'ours, batch of {K}, exact', mean / K))
-    mean, _, _ = timed(lambda: world.clearance(Q, cap=world.margin + 0.01), repeats)
-    rows.append((f'ours, batch of {K}, exact below 12 mm (planner)', mean / K))
+    sec, exact = best(lambda: world.clearance(Q), repeats)
+    rows.append((f'ours, batch of {K}, exact', sec / K))
+    sec, _ = best(lambda: world.clearance(Q, cap=world.margin + 0.01), repeats)
+    rows.append((f'ours, batch of {K}, exact below 12 mm (planner)', sec / K))
     sub = Q[:200]
-    mean, _, _ = timed(lambda: [world.clearance(q[None]) for q in sub], repeats)
-    rows.append(('ours, one configuration per call', mean / len(sub)))
+    sec, _ = best(lambda: [world.clearance(q[None]) for q in sub], repeats)
+    rows.append(('ours, one configuration per call', sec / len(sub)))
 
     geoms = [coal_geometry(o) for o in obstacles]
     poses = [coal.Transform3s(o.pose[:3, :3], o.pose[:3, 3]) for o in obstacles]
@@ -145,8 +157,8 @@ def clearance_rows(model, repeats):
             out[k] = best
         return out
 
-    mean, _, ref = timed(naive, max(1, repeats // 2))
-    rows.append(('naive: numpy 4x4 FK + coal loop over all 30 pairs', mean / len(sub)))
+    sec, ref = best(naive, max(1, repeats // 2))
+    rows.append(('naive: numpy 4x4 FK + coal loop over all 30 pairs', sec / len(sub)))
     err = float(np.max(np.abs(ref - exact.distance[:len(sub)])))
 
     fcl_obstacles = []
@@ -188,12 +200,10 @@ def clearance_rows(model, repeats):
             out[k] = broadphase_only(k)
         return out
 
-    mean, _, fcl_d = timed(with_fk, repeats)
-    rows.append(('python-fcl broadphase (DynamicAABBTree) + our FK', mean / len(sub)))
-    t0 = time.perf_counter()
-    for k in range(len(sub)):
-        broadphase_only(k)
-    rows.append(('python-fcl broadphase query alone (peer: ~9 µs)', (time.perf_counter() - t0) / len(sub)))
+    sec, fcl_d = best(with_fk, repeats)
+    rows.append(('python-fcl broadphase (DynamicAABBTree) + our FK', sec / len(sub)))
+    sec, _ = best(lambda: [broadphase_only(k) for k in range(len(sub))], repeats)
+    rows.append(('python-fcl broadphase query alone (peer: ~9 µs)', sec / len(sub)))
     fcl_err = (float(np.min(fcl_d - ref)), float(np.max(fcl_d - ref)))
     return rows, err, fcl_err, K
 
@@ -207,18 +217,21 @@ def main(argv=None) -> int:
     crows, err, fcl_err, K = clearance_rows(model, args.repeats)
     print(f'machine: {machine()}')
     print()
-    print(f'| {"planning on the paper circle (start q = 0)":<52} | {"ms / via-point":>16} | '
+    print(f'| {"planning on the paper circle (start q = 0)":<52} | {"ms / via-point":>16} | {"best":>6} | '
           f'{"min clear. mm":>13} | {"motion s":>8} | {"interm.":>7} |')
-    print(f'|{"-" * 54}|{"-" * 18}|{"-" * 15}|{"-" * 10}|{"-" * 9}|')
+    print(f'|{"-" * 54}|{"-" * 18}|{"-" * 8}|{"-" * 15}|{"-" * 10}|{"-" * 9}|')
     print(f'| {"paper: without avoidance (MATLAB, i3 2.4 GHz)":<52} | '
-          f'{f"{PAPER_WITHOUT[0] * 1e3:.0f} ± {PAPER_WITHOUT[1] * 1e3:.0f}":>16} | {"":>13} | {"0.623":>8} | {"":>7} |')
+          f'{f"{PAPER_WITHOUT[0] * 1e3:.0f} ± {PAPER_WITHOUT[1] * 1e3:.0f}":>16} | {"":>6} | {"":>13} | '
+          f'{"0.623":>8} | {"":>7} |')
     print(f'| {"paper: with avoidance":<52} | '
-          f'{f"{PAPER_WITH[0] * 1e3:.0f} ± {PAPER_WITH[1] * 1e3:.0f}":>16} | {"":>13} | {"":>8} | {"":>7} |')
-    for name, mean, std, clear, dur, mid in rows:
-        print(f'| {name:<52} | {f"{mean * 1e3:.3f} ± {std * 1e3:.3f}":>16} | {clear:>13} | {dur:>8} | {mid:>7} |')
-    print(f'| {"target with avoidance (default scene)":<52} | {"<= 2":>16} | {">= 2.00":>13} | {"":>8} | {"":>7} |')
+          f'{f"{PAPER_WITH[0] * 1e3:.0f} ± {PAPER_WITH[1] * 1e3:.0f}":>16} | {"":>6} | {"":>13} | {"":>8} | {"":>7} |')
+    for name, (mean, std, low), n, clear, dur, mid in rows:
+        print(f'| {name:<52} | {f"{mean / n * 1e3:.3f} ± {std / n * 1e3:.3f}":>16} | {low / n * 1e3:>6.3f} | '
+              f'{clear:>13} | {dur:>8} | {mid:>7} |')
+    print(f'| {"target with avoidance (default scene)":<52} | {"<= 2":>16} | {"":>6} | {">= 2.00":>13} | '
+          f'{"":>8} | {"":>7} |')
     print()
-    print(f'| {"full-robot clearance check incl. FK (default scene)":<52} | {"µs / config":>16} |')
+    print(f'| {"full-robot clearance check incl. FK, best of runs":<52} | {"µs / config":>16} |')
     print(f'|{"-" * 54}|{"-" * 18}|')
     for name, sec in crows:
         print(f'| {name:<52} | {sec * 1e6:>16.2f} |')
