@@ -1,0 +1,443 @@
+"""Fuzzing the nodes that move the robot, in process: robot_node (/snake/joint_command),
+obstacle_node (/snake/obstacles/update), planner_node (/snake/plan/request, /joint_states,
+/snake/obstacles) and teleop_node (/snake/teleop/cmd_vel, /snake/teleop/target,
+/joint_states, /snake/obstacles): >= 2000 hypothesis-generated messages per subscription.
+
+Besides "no crash, one status per query, ERROR for what our oracle calls bad, the next good
+query served", the outputs that move the robot are checked by the independent safety
+checker: whatever the fuzz sends, robot_node's /joint_states and every planned trajectory
+keep position, velocity and acceleration limits (finite differences of the samples), and
+the /snake/joint_command streams of planner_node and teleop_node stay inside the position
+limits. Two defects the checker found are pinned by strict xfail tests at the end (planner
+commands jumping after a motion ends while the robot lags; teleop setpoints exceeding the
+acceleration limit), and one known trajectory-time defect is tolerated where it is merged.
+"""
+import math
+
+import numpy as np
+import pytest
+from fuzz_messages import (NodeHarness, canonical, joint_states, marker_arrays, point_stampeds, pose_arrays,
+                           twists)
+from geometry_msgs.msg import Pose, PoseArray
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from safety_oracle import SafetyChecker, solids_from_markers
+from snake_description import default_model
+from snake_dynamics.robot_node import RobotNode
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, status_level
+from snake_msgs_bridge.geometry import array_to_point_stamped
+from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
+from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
+from snake_planner.obstacle_markers import obstacles_from_specs
+from snake_planner.obstacle_node import ObstacleNode
+from snake_planner.planner_node import PlannerNode
+from snake_planner.teleop_node import TeleopNode
+from visualization_msgs.msg import Marker, MarkerArray
+
+MODEL = default_model()
+NAMES = MODEL.joint_names
+CHECKER = SafetyChecker(MODEL)
+TOTAL = 2000
+GOOD_Q = np.array([0.0, 0.3, 0.4, -0.3, 0.5, 0.2])
+GOOD_TIP = CHECKER.frame_origins(GOOD_Q)[0, -1]
+
+
+def bursts(strategy, size):
+    """Run the decorated function on TOTAL / size hypothesis bursts of `size` messages."""
+    def wrap(fn):
+        return settings(max_examples=-(-TOTAL // size), deadline=None, database=None,
+                        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])(
+            given(st.lists(strategy, min_size=size, max_size=size))(fn))
+    return wrap
+
+
+def same_stamp(a, b) -> bool:
+    return a.sec == b.sec and a.nanosec == b.nanosec
+
+
+def finite(values) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def command_kind(msg) -> str:
+    """Our oracle for a /snake/joint_command: 'bad', 'clamped' or 'ok'."""
+    n = len(NAMES)
+    if not canonical(msg.header.stamp) or sorted(msg.name) != sorted(NAMES) or len(set(msg.name)) != n:
+        return 'bad'
+    if len(msg.position) != n or not finite(msg.position):
+        return 'bad'
+    if any(len(f) not in (0, n) or not finite(f) for f in (msg.velocity, msg.effort)):
+        return 'bad'
+    q = np.array([msg.position[list(msg.name).index(j)] for j in NAMES])
+    return 'ok' if MODEL.within_limits(q) else 'clamped'
+
+
+def stream_arrays(messages):
+    """(times (K,) s, positions (K, n)) of stamped JointStates, in arrival order."""
+    t = np.array([time_to_ns(m.header.stamp) * 1e-9 for m in messages])
+    return t, np.array([joint_state_to_arrays(m, NAMES).position for m in messages])
+
+
+def assert_safe_stream(messages, acceleration='centered'):
+    t, Q = stream_arrays(messages)
+    report = CHECKER.check(t, Q, acceleration=acceleration)
+    assert report.ok, report.violations[:5]
+    return report
+
+
+# ----------------------------------------------------------------- robot_node
+
+def test_robot_node_keeps_its_limits_under_2000_fuzzed_commands():
+    h = NodeHarness(RobotNode, 'fuzz_robot_probe')
+    try:
+        statuses = h.probe.subscribe(topics.ROBOT_STATUS)
+        states = []
+        h.probe.node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, states.append,
+                                         QoSProfile(depth=1000, reliability=topics.JOINT_STATES.qos.reliability))
+        assert h.probe.wait_for_subscribers(topics.JOINT_COMMAND) and h.probe.wait_for_publishers(topics.ROBOT_STATUS)
+        sent = []
+
+        @bursts(joint_states(NAMES, -3.5, 3.5), 10)
+        def burst(messages):
+            start = len(statuses)
+            expected = [(m.header.stamp, {'bad': ERROR, 'clamped': WARN}[k])
+                        for m, k in ((m, command_kind(m)) for m in messages) if k != 'ok']
+            assert h.send_all(topics.JOINT_COMMAND, messages)
+            assert h.probe.spin_until(lambda: len(statuses) >= start + len(expected), 10.0)
+            got = statuses[start:]
+            assert len(got) == len(expected), 'a command without its status, or a status too many'
+            for (stamp, level), status in zip(expected, got):
+                assert same_stamp(status.header.stamp, stamp) and status_level(status) == level
+            sent.extend(messages)
+
+        burst()
+        good = arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)
+        assert h.send_all(topics.JOINT_COMMAND, [good])
+
+        def arrived():
+            return states and np.allclose(joint_state_to_arrays(states[-1], NAMES).position, GOOD_Q, atol=1e-6)
+        assert h.probe.spin_until(arrived, 30.0), 'the robot must still follow a good command'
+        # robot_node advances its simulation by a fixed period per tick but stamps each state with
+        # the tick's wall-clock time, so its motion is checked on the simulation's own time base
+        # (finite differences over the stamps would show the timer jitter, not the robot)
+        period = 1.0 / h.node.get_parameter('publish_rate').value
+        t, Q = stream_arrays(states)
+        assert np.all(np.diff(t) > 0)
+        report = CHECKER.check(period * np.arange(len(states)), Q)
+        assert report.ok, report.violations[:5]
+        assert len(sent) >= TOTAL and h.received[topics.JOINT_COMMAND.name] == len(sent) + 1
+        kinds = [command_kind(m) for m in sent]
+        assert kinds.count('bad') > len(sent) // 4 and kinds.count('ok') > 20 and kinds.count('clamped') > 20
+        assert report.samples > 100
+    finally:
+        h.close()
+
+
+# ----------------------------------------------------------------- obstacle_node
+
+def marker_bad(m) -> bool:
+    """Our oracle: a marker obstacle_node must reject."""
+    if m.action not in (Marker.ADD, Marker.MODIFY, Marker.DELETE, Marker.DELETEALL):
+        return True
+    if m.action in (Marker.DELETE, Marker.DELETEALL):
+        return False
+    if m.type not in (Marker.SPHERE, Marker.CUBE, Marker.CYLINDER, Marker.TRIANGLE_LIST):
+        return True
+    if m.header.frame_id != 'base_link':
+        return True
+    o, p, s = m.pose.orientation, m.pose.position, m.scale
+    if not finite((p.x, p.y, p.z, o.x, o.y, o.z, o.w, s.x, s.y, s.z)) or min(s.x, s.y, s.z) <= 0:
+        return True
+    return math.sqrt(o.x ** 2 + o.y ** 2 + o.z ** 2 + o.w ** 2) < 1e-9
+
+
+def sphere_update(stamp_ns):
+    clear = Marker(action=Marker.DELETEALL)
+    m = Marker(type=Marker.SPHERE, action=Marker.ADD, ns='good', id=7)
+    for mk in (clear, m):
+        mk.header.frame_id = 'base_link'
+        mk.header.stamp.sec, mk.header.stamp.nanosec = divmod(stamp_ns, 10 ** 9)
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = 0.2, 0.1, 0.05
+    m.pose.orientation.w = 1.0
+    m.scale.x = m.scale.y = m.scale.z = 0.02
+    return MarkerArray(markers=[clear, m])
+
+
+def test_obstacle_node_serves_a_valid_set_through_2000_fuzzed_updates():
+    h = NodeHarness(ObstacleNode, 'fuzz_obstacle_probe')
+    try:
+        statuses, sets = h.probe.subscribe(topics.OBSTACLES_STATUS), h.probe.subscribe(topics.OBSTACLES)
+        assert h.probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
+        assert h.probe.spin_until(lambda: sets, 10.0)
+        sent = []
+
+        @bursts(marker_arrays(max_markers=3), 10)
+        def burst(messages):
+            start = len(statuses)
+            assert h.send_all(topics.OBSTACLES_UPDATE, messages)
+            assert h.probe.spin_until(lambda: len(statuses) >= start + len(messages), 10.0)
+            got = statuses[start:]
+            assert len(got) == len(messages), 'not exactly one status per update'
+            for msg, status in zip(messages, got):
+                if msg.markers:
+                    assert same_stamp(status.header.stamp, msg.markers[0].header.stamp)
+                if any(marker_bad(m) for m in msg.markers) or (msg.markers and not canonical(msg.markers[0].header.stamp)):
+                    assert status_level(status) == ERROR, (msg, status)
+            latest = sets[-1]                       # the published set is always a valid obstacle set
+            specs, rejected = marker_array_to_specs(latest, topics.BASE_FRAME)
+            assert not rejected
+            obstacles_from_specs(specs)
+            solids_from_markers(latest)
+            sent.extend(messages)
+            n = len(statuses)
+            assert h.send_all(topics.OBSTACLES_UPDATE, [sphere_update(len(sent))])
+            assert h.probe.spin_until(lambda: len(statuses) > n and sets[-1].markers[-1].ns == 'good'
+                                      and len(sets[-1].markers) == 2, 10.0)
+            assert status_level(statuses[n]) == OK
+
+        burst()
+        assert len(sent) >= TOTAL and h.received[topics.OBSTACLES_UPDATE.name] == len(sent) + len(sent) // 10
+        assert sum(any(marker_bad(m) for m in msg.markers) for msg in sent) > len(sent) // 4
+    finally:
+        h.close()
+
+
+# ----------------------------------------------------------------- planner_node
+
+@pytest.fixture
+def planner(request):
+    """planner_node driving robot_node (so /joint_states is live; without it, when the test is
+    parametrized False, the probe alone publishes /joint_states), all on one executor."""
+    h = NodeHarness(PlannerNode, 'fuzz_planner_probe')
+    robot = RobotNode(context=h.probe.context) if getattr(request, 'param', True) else None
+    if robot is not None:
+        h.probe.add_node(robot)
+    h.statuses = h.probe.subscribe(topics.PLAN_STATUS)
+    h.commands = h.probe.subscribe(topics.JOINT_COMMAND)
+    h.trajectories = []
+    deep = QoSProfile(depth=1000, reliability=topics.PLAN_TRAJECTORY.qos.reliability,
+                      durability=topics.PLAN_TRAJECTORY.qos.durability)
+    h.probe.node.create_subscription(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name,
+                                     h.trajectories.append, deep)
+    assert h.probe.wait_for_subscribers(topics.PLAN_REQUEST) and h.probe.wait_for_subscribers(topics.JOINT_STATES)
+    assert h.send_all(topics.OBSTACLES, [MarkerArray(markers=[Marker(action=Marker.DELETEALL)])])
+    yield h
+    if robot is not None:
+        robot.destroy_node()
+    h.close()
+
+
+def plan_request(points, stamp_ns):
+    msg = PoseArray(poses=[Pose() for _ in points])
+    msg.header.frame_id = 'base_link'
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10 ** 9)
+    for pose, p in zip(msg.poses, points):
+        pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p)
+    return msg
+
+
+def good_plan(h, stamp_ns):
+    start = len(h.statuses)
+    assert h.send_all(topics.PLAN_REQUEST, [plan_request([GOOD_TIP], stamp_ns)])
+    want = plan_request([GOOD_TIP], stamp_ns).header.stamp
+    assert h.probe.spin_until(lambda: any(same_stamp(s.header.stamp, want) for s in h.statuses[start:]), 20.0)
+    status = next(s for s in h.statuses[start:] if same_stamp(s.header.stamp, want))
+    assert status_level(status) == OK, status
+
+
+def request_bad(msg) -> bool:
+    return (msg.header.frame_id != 'base_link' or not msg.poses or not canonical(msg.header.stamp)
+            or not all(finite((p.position.x, p.position.y, p.position.z)) for p in msg.poses))
+
+
+def check_trajectories(h):
+    """Every published trajectory keeps the limits. Points that share a time_from_start with
+    the previous one at the same position (the known sub-nanosecond piece defect, see
+    test_sampled_trajectory_times_survive_nanosecond_rounding) are merged, not failed."""
+    for traj in h.trajectories:
+        names = list(traj.joint_names)
+        t = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in traj.points])
+        Q = np.array([[p.positions[names.index(n)] for n in NAMES] for p in traj.points])
+        same = np.concatenate([[False], np.diff(t) == 0])
+        assert np.allclose(Q[same], Q[np.flatnonzero(same) - 1], atol=1e-9), 'two positions at one time'
+        report = CHECKER.check(t[~same], Q[~same])
+        assert report.ok, report.violations[:5]
+
+
+def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
+    h = planner
+    sent = []
+
+    @bursts(pose_arrays(-0.35, 0.35, max_poses=3), 10)
+    def burst(messages):
+        start = len(h.statuses)
+        assert h.send_all(topics.PLAN_REQUEST, messages)
+        assert h.probe.spin_until(lambda: len(h.statuses) >= start + len(messages), 60.0)
+        got = h.statuses[start:]
+        assert len(got) == len(messages), 'not exactly one status per request'
+        for msg, status in zip(messages, got):
+            assert same_stamp(status.header.stamp, msg.header.stamp)
+            if request_bad(msg):
+                assert status_level(status) == ERROR, (msg, status)
+        sent.extend(messages)
+
+    burst()
+    good_plan(h, 1)
+    assert len(sent) >= TOTAL and h.received[topics.PLAN_REQUEST.name] == len(sent) + 1
+    ok = [s for s in h.statuses if status_level(s) == OK]
+    assert sum(map(request_bad, sent)) > len(sent) // 4 and len(ok) > 20
+    assert h.probe.spin_until(lambda: len(h.trajectories) >= len(ok), 10.0)
+    assert len(h.trajectories) == len(ok), 'a trajectory per OK status'
+    check_trajectories(h)
+    _, Q = stream_arrays(h.commands)
+    assert len(Q) > 100 and np.all(MODEL.within_limits(Q, tol=1e-9))
+
+
+@pytest.mark.xfail(strict=True, reason='planner_node plans a request that arrives after a motion ended from the '
+                   'latest /joint_states, not from its last setpoint: while robot_node still lags that setpoint, '
+                   'the first command of the new motion jumps back by the tracking error (mrad, tens of rad/s^2)')
+def test_planner_commands_stay_continuous_through_bursts_of_requests(planner):
+    h = planner
+    rng = np.random.default_rng(7)
+    for k in range(40):
+        Q = rng.uniform(MODEL.lower, MODEL.upper, size=(10, 6))
+        Q[:, 0] = 0.0
+        tips = CHECKER.frame_origins(Q)[:, -1]
+        tips[rng.uniform(size=10) < 0.5] = rng.uniform(-0.35, 0.35, size=3)   # some unreachable: refused
+        start = len(h.statuses)
+        assert h.send_all(topics.PLAN_REQUEST, [plan_request([p], 10 * k + j + 1) for j, p in enumerate(tips)])
+        assert h.probe.spin_until(lambda: len(h.statuses) >= start + 10, 30.0)
+    assert len(h.commands) > 100
+    assert_safe_stream(h.commands)
+
+
+@pytest.mark.parametrize('planner', [False], indirect=True)
+def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planner):
+    """No robot here: the probe is the only /joint_states publisher, so every message is
+    counted. A spoofed /joint_states may make the planner start from where the robot is not
+    (no node can tell a plausible lie), so only the planned trajectories are checked."""
+    h = planner
+    sent = {'joint_states': 0, 'obstacles': 0}
+
+    @bursts(joint_states(NAMES, -3.5, 3.5), 10)
+    def joint_burst(messages):
+        assert h.send_all(topics.JOINT_STATES, messages)
+        sent['joint_states'] += len(messages)
+        assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)])
+        good_plan(h, 10 + sent['joint_states'])
+
+    @bursts(marker_arrays(max_markers=3), 10)
+    def obstacle_burst(messages):
+        assert h.send_all(topics.OBSTACLES, messages)
+        sent['obstacles'] += len(messages)
+        assert h.send_all(topics.OBSTACLES, [MarkerArray(markers=[Marker(action=Marker.DELETEALL)])])
+        good_plan(h, 10 ** 9 + sent['obstacles'])
+
+    joint_burst()
+    obstacle_burst()
+    assert sent['joint_states'] >= TOTAL and sent['obstacles'] >= TOTAL
+    assert h.received[topics.JOINT_STATES.name] == sent['joint_states'] + TOTAL // 10
+    assert h.received[topics.OBSTACLES.name] == sent['obstacles'] + TOTAL // 10 + 1
+    check_trajectories(h)
+
+
+# ----------------------------------------------------------------- teleop_node
+
+def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
+    h = NodeHarness(TeleopNode, 'fuzz_teleop_probe')
+    robot = RobotNode(context=h.probe.context, parameter_overrides=[
+        Parameter('initial_positions', Parameter.Type.DOUBLE_ARRAY, GOOD_Q.tolist())])
+    h.probe.add_node(robot)
+    try:
+        statuses, commands = [], h.probe.subscribe(topics.JOINT_COMMAND)
+        h.probe.node.create_subscription(topics.TELEOP_STATUS.msg_class, topics.TELEOP_STATUS.name, statuses.append,
+                                         QoSProfile(depth=100, reliability=topics.TELEOP_STATUS.qos.reliability))
+        wall = sphere_update(1)                                      # one obstacle in the workspace
+        assert h.probe.wait_for_subscribers(topics.TELEOP_CMD_VEL) and h.probe.wait_for_subscribers(topics.OBSTACLES)
+        assert h.send_all(topics.OBSTACLES, [wall])
+        sent = {}
+
+        def rejections(start):
+            return [s for s in statuses[start:] if status_level(s) == ERROR]
+
+        def run(topic, strategy, bad):
+            sent[topic.name] = 0
+
+            @bursts(strategy, 10)
+            def burst(messages):
+                start = len(statuses)
+                assert h.send_all(topic, messages)
+                n_bad = sum(map(bad, messages))
+                assert h.probe.spin_until(lambda: len(rejections(start)) >= n_bad, 10.0)
+                if topic is topics.OBSTACLES:   # also refused: non-convex meshes, unknown DELETEs...
+                    assert len(rejections(start)) >= n_bad
+                else:                           # (a late extra status would fail the next burst)
+                    assert len(rejections(start)) == n_bad, 'each bad input gets one ERROR status'
+                sent[topic.name] += len(messages)
+                target = array_to_point_stamped(GOOD_TIP + [0.0, 0.0, -0.01], 1, 'base_link')
+                assert h.send_all(topics.TELEOP_TARGET, [target])
+            burst()
+
+        def twist_bad(t):
+            return not finite((t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z))
+
+        def target_bad(p):
+            return p.header.frame_id != 'base_link' or not finite((p.point.x, p.point.y, p.point.z))
+
+        run(topics.TELEOP_CMD_VEL, twists(), twist_bad)
+        run(topics.TELEOP_TARGET, point_stampeds(), target_bad)
+        run(topics.OBSTACLES, marker_arrays(max_markers=3), lambda m: any(marker_bad(x) for x in m.markers))
+        assert h.send_all(topics.OBSTACLES, [wall])
+        # a spoofed /joint_states may move teleop's idea of the pose (commands then jump: no
+        # node can tell a plausible lie); rates are the subject of the xfail test below
+        run(topics.JOINT_STATES, joint_states(NAMES, -3.5, 3.5), lambda m: False)
+        assert len(commands) > 100
+        _, Q = stream_arrays(commands)
+        assert np.all(MODEL.within_limits(Q, tol=1e-9))
+        assert all(n >= TOTAL for n in sent.values()), sent
+    finally:
+        robot.destroy_node()
+        h.close()
+
+
+@pytest.mark.xfail(strict=True, reason='snake_planner.timing: a piece shorter than 1 ns (a request pre-empting a '
+                   'motion within 1 ns of a piece end, or a re-plan to where the robot already is) gives two '
+                   'samples whose time_from_start round to the same nanosecond; the bridge (and any ROS '
+                   'consumer) then rejects the published trajectory as non-increasing')
+def test_sampled_trajectory_times_survive_nanosecond_rounding():
+    from snake_planner.timing import cycloid_trajectory
+    motion = cycloid_trajectory(MODEL, np.vstack([np.zeros(6), GOOD_Q]))
+    stop = motion.stop_at(motion.duration - 1e-10, MODEL)                # 0.1 ns before the end
+    full = stop.then(cycloid_trajectory(MODEL, np.vstack([stop.end, np.zeros(6)])))
+    sampled = full.sample(0.01)
+    from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
+    msg = arrays_to_joint_trajectory(NAMES, sampled.t, sampled.q, sampled.qd, sampled.qdd)
+    joint_trajectory_to_arrays(msg, NAMES)
+
+
+@pytest.mark.xfail(strict=True, reason='teleop_node integrates its joint setpoint per timer tick and does not bound '
+                   'the velocity change of a step by the acceleration limit times that step: with real timer '
+                   'jitter the setpoints exceed the joint acceleration limit (measured 0.6-3 % per step, 1.7x by '
+                   'centred differences)')
+def test_teleop_setpoints_keep_the_acceleration_limit():
+    h = NodeHarness(TeleopNode, 'teleop_accel_probe')
+    robot = RobotNode(context=h.probe.context, parameter_overrides=[
+        Parameter('initial_positions', Parameter.Type.DOUBLE_ARRAY, GOOD_Q.tolist())])
+    h.probe.add_node(robot)
+    try:
+        commands = h.probe.subscribe(topics.JOINT_COMMAND)
+        assert h.probe.wait_for_subscribers(topics.TELEOP_TARGET)
+        for k in range(4):
+            goal = GOOD_TIP + [0.0, 0.0, -0.01] if k % 2 == 0 else GOOD_TIP
+            assert h.send_all(topics.TELEOP_TARGET, [array_to_point_stamped(goal, 1, 'base_link')])
+            h.probe.spin_for(0.5)
+        assert len(commands) > 50
+        assert_safe_stream(commands, acceleration='step')
+    finally:
+        robot.destroy_node()
+        h.close()
