@@ -200,7 +200,7 @@ class CollisionWorld:
         self._sphere = np.array([o.kind == SPHERE for o in self.obstacles], dtype=bool)
         self._geometries = [coal_geometry(o) for o in self.obstacles]
         self._poses = [coal.Transform3s(o.pose[:3, :3], o.pose[:3, 3]) for o in self.obstacles]
-        self._caps: list[tuple[float, coal.Capsule] | None] = [None] * n
+        self._caps: list[tuple | None] = [None] * n
         self._request = coal.DistanceRequest()
         self._request.gjk_tolerance = 1e-9
         self._result = coal.DistanceResult()
@@ -233,10 +233,13 @@ class CollisionWorld:
         P = np.array(pts)
         return P[None, :-1], P[None, 1:]
 
-    def _capsule(self, i: int, length: float) -> coal.Capsule:
+    def _distance_functors(self, i: int, length: float) -> list:
+        """coal's per-pair distance functors of link i (a capsule of `length` m) with every
+        obstacle, rebuilt when the length changes (the prismatic joint's link)."""
         cached = self._caps[i]
         if cached is None or abs(cached[0] - length) > 1e-12:
-            cached = (length, coal.Capsule(self.link_radius, length))
+            capsule = coal.Capsule(self.link_radius, length)
+            cached = (length, [coal.ComputeDistance(capsule, g) for g in self._geometries], capsule)
             self._caps[i] = cached
         return cached[1]
 
@@ -259,15 +262,14 @@ class CollisionWorld:
             length = np.linalg.norm(seg, axis=1)
             R = z_to_axis_rotations(seg / length[:, None])
             mid = 0.5 * (A[ks, links] + B[ks, links])
-            request, result, pose = self._request, self._result, self._link_pose
-            for j in range(ks.size):
-                capsule = self._capsule(int(links[j]), float(length[j]))
-                pose.setRotation(R[j])
-                pose.setTranslation(mid[j])
+            request, result, pose, poses = self._request, self._result, self._link_pose, self._poses
+            values = []
+            for i, o, L, Rj, mj in zip(links.tolist(), obs.tolist(), length.tolist(), R, mid):
+                pose.setRotation(Rj)
+                pose.setTranslation(mj)
                 result.clear()
-                o = obs[j]
-                exact[ks[j], links[j], o] = coal.distance(capsule, pose, self._geometries[o], self._poses[o],
-                                                          request, result)
+                values.append(self._distance_functors(i, L)[o](pose, poses[o], request, result))
+            exact[ks, links, obs] = values
         flat = exact.reshape(K, -1)
         arg = flat.argmin(axis=1)
         m = len(self.obstacles)
