@@ -21,7 +21,9 @@ Each step:
    reason is reported;
 4. the tip velocity is scaled down until every joint stays inside its velocity limit; and
    the joint setpoint change is finally clipped to the velocity and acceleration limits,
-   so the command never jumps (off-family start poses are joined the same way).
+   so the command never jumps (off-family start poses are joined the same way). A motion
+   starts with one setpoint at rest, and while idle the setpoint follows the measured joints
+   only when the robot was moved, so the stream is continuous across pauses too.
 """
 from __future__ import annotations
 
@@ -44,6 +46,7 @@ _MAX_DT = 0.25            # s: a late cycle integrates the elapsed time, at most
 _FD_STEP = 1e-4           # m: finite-difference step of the clearance gradient
 _REASON_HOLD = 0.2        # s: a blocking reason is still reported this long after it last applied
 _GIVE_UP = 0.1            # a blocked target is dropped below this fraction of max_tip_speed
+_RESYNC_TIME = 5e-3       # s: see set_joint_state
 _REST_SPEED = 1e-9        # m/s, rad/s: joint speeds below this count as at rest
 
 
@@ -111,15 +114,19 @@ class TeleopCore:
         self._target: np.ndarray | None = None
         self._timed_out = False
         self._blocked, self._blocked_t = None, 0
+        self._at_rest = True
         self._last_t: int | None = None
         self.reason = IDLE
 
     # --- inputs ------------------------------------------------------------------------------
 
     def set_joint_state(self, q: np.ndarray) -> None:
-        """Measured joints; adopted as the setpoint while idle (so teleop starts from them)."""
-        if self.q is None or self.idle:
-            self.q = np.clip(np.asarray(q, float), self.model.lower, self.model.upper)
+        """Measured joints. The first one is the setpoint; later, while idle, they replace it
+        only if the robot was moved (by more than a joint covers in `_RESYNC_TIME` at full
+        speed), so a robot still settling onto the last setpoint never makes the stream jump."""
+        q = np.clip(np.asarray(q, float), self.model.lower, self.model.upper)
+        if self.q is None or (self.idle and np.any(np.abs(q - self.q) > self.config.velocity_limit * _RESYNC_TIME)):
+            self.q = q
             self.qd = np.zeros(self.model.n_joints)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
@@ -219,8 +226,14 @@ class TeleopCore:
         dt = period if self._last_t is None else min(max((t_ns - self._last_t) * 1e-9, 0.0), _MAX_DT)
         self._last_t = t_ns
         if dt <= 0.0 or self.idle:
-            self.reason = IDLE
+            self.reason, self._at_rest = IDLE, True
             return None
+        if self._at_rest:
+            # a motion starts with the setpoint at rest: the stream's first step then needs no
+            # velocity change over the idle gap before it
+            self._at_rest = False
+            c = float(self.world.clearance(self.q[None]).distance[0]) if self.world.obstacles else math.inf
+            return TeleopStep(self.q.copy(), self.qd.copy(), self.v.copy(), OK, c)
         p = tip_position(self.model, self.q)
         wanted, reason = self._wanted_velocity(t_ns, p, dt)
         if self._target is not None:

@@ -146,12 +146,27 @@ def test_off_family_start_is_joined_within_limits():
     assert 'joining_family' in {s.reason for s in steps if s is not None}
 
 
-def test_idle_setpoint_follows_the_measured_joints():
+def test_idle_setpoint_follows_the_measured_joints_when_the_robot_was_moved():
     core = core_at()
     assert core.step(DT_NS) is None
-    q = Q0 + [0.0, 0.01, 0.01, -0.01, 0.0, 0.01]
-    core.set_joint_state(q)
-    np.testing.assert_array_equal(core.q, q)
+    settling = Q0 + [0.0, 1e-4, -1e-4, 0.0, 0.0, 0.0]      # still settling onto the setpoint: kept
+    core.set_joint_state(settling)
+    np.testing.assert_array_equal(core.q, Q0)
+    moved = Q0 + [0.0, 0.05, 0.05, -0.05, 0.0, 0.05]        # moved by someone else: adopted
+    core.set_joint_state(moved)
+    np.testing.assert_array_equal(core.q, moved)
+
+
+def test_a_motion_starts_from_rest_then_accelerates():
+    core = core_at()
+    assert core.step(DT_NS) is None                          # idle
+    core.command_velocity([0.01, 0.0, 0.0], 2 * DT_NS)
+    first = core.step(2 * DT_NS)
+    np.testing.assert_array_equal(first.q, Q0)
+    assert not np.any(first.qd)
+    second = core.step(3 * DT_NS)
+    assert np.all(np.abs(second.qd) <= MODEL.acceleration_limit * DT_NS * 1e-9 + 1e-12)
+    assert np.any(second.qd)
 
 
 def test_twist_conversion_rejects_non_finite():
