@@ -9,6 +9,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.probe import Probe
@@ -53,6 +54,10 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
         proc = start_node('snake_msgs_bridge', 'recorder', params={'output': str(bag)})
         for topic in (topics.JOINT_STATES, topics.IK_REQUEST):
             assert probe.wait_for_subscribers(topic, timeout=20.0), proc.output()
+        # the recorder says when it is matched to our publishers (latched status)
+        matches = probe.subscribe(topics.RECORDER_STATUS)
+        assert probe.spin_until(lambda: matches and all(
+            int(status_values(matches[-1])[t.name]) >= 1 for t in (topics.JOINT_STATES, topics.IK_REQUEST)), 20.0)
         # a burst: a publisher deep enough to keep all 50 until the recorder acknowledges them
         states_pub = probe.node.create_publisher(JointState, topics.JOINT_STATES.name, topics.reliable(100))
         for k in range(50):
