@@ -1,8 +1,8 @@
 """Recorder and replayer benchmark. Prints one table; never asserts.
 
-1. Throughput without loss: a publisher process sends N /joint_states (the stack's QoS:
-   reliable, depth 10) at a fixed rate; the recorder process (ours: raw bytes straight into
-   MCAP) and, as the baseline, a recorder that deserialises every message and re-encodes it
+1. Throughput without loss: a publisher process sends N /joint_states (reliable, keeping
+   the stack's depth or 1000 for repair) at a fixed rate; the recorder process (ours: raw
+   bytes straight into MCAP) and, as the baseline, a recorder that deserialises every message and re-encodes it
    with mcap_ros2's writer (what a naive rclpy recorder does) record it. Lost = sent - in file.
 2. Replay timing at 1x: a recording with irregular gaps (5..60 ms) is played by our replayer
    process and by a baseline loop that sleeps for each recorded gap; the error is each
@@ -46,7 +46,7 @@ def machine() -> str:
 
 def publish(rate: float, count: int, depth: int) -> None:
     """Send `count` joint states at `rate` Hz once a subscriber is there; stamp k = sequence.
-    The publisher keeps the last `depth` messages for reliable repair (the stack: 10)."""
+    The publisher keeps the last `depth` messages for reliable repair."""
     with Probe('bench_publisher') as probe:
         pub = probe.node.create_publisher(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                           topics.reliable(depth))
@@ -197,7 +197,7 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for depth in (10, 1000):
+        for depth in (topics.JOINT_STATES.qos.depth, 1000):
             for rate in args.rates:
                 count = int(rate * args.seconds)
                 ours = run_recorder('ours', rate, count, depth, tmp)
@@ -208,7 +208,7 @@ def main() -> None:
         size = summarize(timing).size_bytes
     print(f'machine: {machine()}')
     print(f'1. /joint_states recording, {args.seconds:g} s per rate; publisher reliable, keeping the last '
-          f'10 (the stack\'s QoS) or 1000 messages for repair')
+          f'{topics.JOINT_STATES.qos.depth} (the stack\'s QoS) or 1000 messages for repair')
     print(f'{"pub depth":>9} {"target msg/s":>12} {"sent":>7} {"achieved":>9} | {"ours: in file":>13} {"lost":>6} | '
           f'{"naive (deserialise + re-encode): in file":>41} {"lost":>6}')
     for depth, rate, count, (a1, g1, l1), (_, g2, l2) in rows:
