@@ -122,6 +122,9 @@ class TeleopNode(Node):
         except MessageError as e:
             self._reject(topics.TELEOP_CMD_VEL.name, e)
             return
+        if self.core.q is None:
+            self._reject(topics.TELEOP_CMD_VEL.name, _NO_STATE)
+            return
         if np.any(angular) and not self._angular_reported:
             self._angular_reported = True
             self.get_logger().warn('cmd_vel angular parts are ignored: teleoperation moves the tip position only')
@@ -135,6 +138,9 @@ class TeleopNode(Node):
             target = point_to_array(msg.point)
         except MessageError as e:
             self._reject(topics.TELEOP_TARGET.name, e)
+            return
+        if self.core.q is None:
+            self._reject(topics.TELEOP_TARGET.name, _NO_STATE)
             return
         self.core.command_target(target, self._now_ns())
         if self._react:
@@ -178,6 +184,8 @@ class TeleopNode(Node):
             if level == WARN:
                 self.get_logger().warn(f'teleoperation limited: {step.reason}', throttle_duration_sec=1.0)
 
+
+_NO_STATE = MessageError('no_joint_state', f'no {topics.JOINT_STATES.name} received yet: the tip pose is unknown')
 
 _MESSAGES = {
     'ok': 'moving as commanded',

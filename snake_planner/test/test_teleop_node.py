@@ -147,3 +147,17 @@ def test_bad_commands_are_ignored_and_reported(rig):
     good.twist.linear.y = 0.01
     stream(probe, good, 0.3, topic=topics.TELEOP_CMD_VEL_STAMPED)
     assert commands                                  # still serving
+
+
+def test_commands_before_any_joint_state_are_refused():
+    with Probe('teleop_nostate_probe') as probe:
+        teleop = TeleopNode(context=probe.context)
+        probe.add_node(teleop)
+        statuses, commands = probe.subscribe(topics.TELEOP_STATUS), probe.subscribe(topics.JOINT_COMMAND)
+        assert probe.wait_for_subscribers(topics.TELEOP_CMD_VEL)
+        probe.publish(topics.TELEOP_CMD_VEL, Twist(linear=Vector3(x=0.01)))
+        assert probe.spin_until(lambda: statuses, timeout=5.0)
+        probe.spin_for(0.2)
+        teleop.destroy_node()
+    assert status_values(statuses[0])['reason'] == 'no_joint_state' and status_level(statuses[0]) == ERROR
+    assert not commands
