@@ -2,8 +2,9 @@
 
 1. Throughput without loss: a publisher process sends N /joint_states (reliable, keeping
    the stack's depth or 1000 for repair) at a fixed rate; the recorder process (ours: raw
-   bytes straight into MCAP) and, as the baseline, a recorder that deserialises every message and re-encodes it
-   with mcap_ros2's writer (what a naive rclpy recorder does) record it. Lost = sent - in file.
+   bytes straight into MCAP) and, as the baseline, a recorder that deserialises every
+   message and re-encodes it with mcap_ros2's writer (what a naive rclpy recorder does)
+   record it. Lost = sent - in file.
 2. Replay timing at 1x: a recording with irregular gaps (5..60 ms) is played by our replayer
    process and by a baseline loop that sleeps for each recorded gap; the error is each
    message's receive time minus its recorded time, less the median of that offset (the
