@@ -1,14 +1,16 @@
 """Vectorised batch IK (numpy): the same answers as geometric.solve, row by row.
 
-Every row runs the same policy as `solve`: the eight members (branch x elbows) at the seed's
-insertion (clipped, or the held one), each minimised by the same safeguarded Newton in
-u = asin(h / h_max) from the seed's own mid-point height, the same fixed iteration budget and
-stopping rules, then the member of least distance (ties to the first in lower-bound order,
-as `solve` visits them). A row is handed to the scalar `solve` whenever the vector path
-cannot prove it reproduces it: a member that `solve` would visit left the limits at a
-cost below the best admissible one (so `solve` searches its analytic intervals), no member is admissible at that insertion (the
-insertion grid or the DLS fallback), the target is on the insertion axis or at a plane-angle
-limit, or the input is bad. Those rows are rare for this robot (see bench/ik.py).
+Every row runs the same policy as `solve`: its eight members (branch x elbows) at the seed's
+insertion (clipped, or the held one) visited in the order of their lower bounds, a member
+minimised only while its bound is below the row's best admissible cost so far (step j runs
+each row's j-th member, all rows at once), each by the same safeguarded Newton in
+u = asin(h / h_max) from the seed's own mid-point height with the same fixed iteration
+budget and stopping rules; the first member of least distance wins, as in `solve`. A row is
+handed to the scalar `solve` whenever the vector path cannot prove it reproduces it: a
+visited member left the limits at a cost below the best admissible one (so `solve` searches
+its analytic intervals), no member is admissible at that insertion (the insertion grid or
+the DLS fallback), the target is on the insertion axis or at a plane-angle limit, or the
+input is bad. Those rows are rare for this robot (see bench/ik.py).
 """
 from __future__ import annotations
 
@@ -83,11 +85,14 @@ def solve_batch(model, targets, seeds=None, weights=None, insertion=None, refine
 
 
 def _newton_vec(L2, D, gam, e1, e2, h0, hmax, w, st, base, iters=g.NEWTON_ITERS):
-    """geometric._newton for arrays (one row per target), lo = -h_max, hi = h_max."""
+    """geometric._newton for arrays (one row per target, e1 and e2 per row or scalar),
+    lo = -h_max, hi = h_max. Returns (cost, h, (theta_1..theta_4)) of each row's best iterate."""
     w2, w3, w4, w5 = w[2], w[3], w[4], w[5]
     s1, s2, s3, s4 = st
     hd = 0.5 * D
+    hd2 = hd * hd
     es = e1 + e2
+    e1x2, e2x2 = -2.0 * e1, -2.0 * e2
     pos = hmax > 0.0
     safe = np.where(pos, hmax, 1.0)
     ulo = np.where(pos, -np.pi / 2, 0.0)
@@ -97,28 +102,30 @@ def _newton_vec(L2, D, gam, e1, e2, h0, hmax, w, st, base, iters=g.NEWTON_ITERS)
     cap = 0.5 * (uhi - ulo)
     k = np.where(pos, hmax / L2, 0.0)
     active = pos.copy()
-    best_c = np.full(D.shape, np.inf)   # inf - tol * inf is nan: the first iterate is taken below
-    best_h = np.zeros(D.shape)
-    best_t = np.zeros(D.shape + (4,))
     for it in range(iters + 1):
         su, cu = np.sin(u), np.cos(u)
-        hh = np.where(pos, hmax * su, 0.0)
+        hh = hmax * su
         sb = np.minimum(k * cu, 1.0)
         beta = np.arcsin(sb)
         cb = np.cos(beta)
-        q2 = hd * hd + hh * hh
+        q2 = hd2 + hh * hh
         al = np.arctan2(hh, hd)
         t1 = gam + al + e1 * beta
         t1 = np.where(t1 > np.pi, t1 - 2 * np.pi, np.where(t1 <= -np.pi, t1 + 2 * np.pi, t1))
-        t2 = -2.0 * e1 * beta
+        t2 = e1x2 * beta
         t3 = -2.0 * al + es * beta
-        t4 = -2.0 * e2 * beta
+        t4 = e2x2 * beta
         r1, r2, r3, r4 = t1 - s1, t2 - s2, t3 - s3, t4 - s4
-        cost = base + w2 * r1 * r1 + w3 * r2 * r2 + w4 * r3 * r3 + w5 * r4 * r4
-        better = (cost < best_c - g._COST_TOL * (1.0 + best_c)) if it else np.ones(D.shape, bool)
-        best_c = np.where(better, cost, best_c)
-        best_h = np.where(better, hh, best_h)
-        best_t = np.where(better[:, None], np.stack([t1, t2, t3, t4], axis=1), best_t)
+        wr1, wr2, wr3, wr4 = w2 * r1, w3 * r2, w4 * r3, w5 * r4
+        cost = base + wr1 * r1 + wr2 * r2 + wr3 * r3 + wr4 * r4
+        if it == 0:
+            best_c, best_h, b1_, b2_, b3_, b4_ = cost, hh, t1, t2, t3, t4
+        else:
+            better = cost < best_c - g._COST_TOL * (1.0 + best_c)
+            best_c = np.where(better, cost, best_c)
+            best_h = np.where(better, hh, best_h)
+            b1_, b2_ = np.where(better, t1, b1_), np.where(better, t2, b2_)
+            b3_, b4_ = np.where(better, t3, b3_), np.where(better, t4, b4_)
         if it == iters:
             break
         active &= (q2 > 0.0) & (cb >= 1e-12)
@@ -131,25 +138,34 @@ def _newton_vec(L2, D, gam, e1, e2, h0, hmax, w, st, base, iters=g.NEWTON_ITERS)
         a2 = (-hd * hmax * su * q2s - N * 2.0 * hmax * hmax * su * cu) / (q2s * q2s)
         b1 = -k * su / cbs
         b2 = -k * (cu / cbs + su * (sb / (cbs * cbs)) * b1)
-        j1, j2, j3, j4 = a1 + e1 * b1, -2.0 * e1 * b1, -2.0 * a1 + es * b1, -2.0 * e2 * b1
-        k1, k2, k3, k4 = a2 + e1 * b2, -2.0 * e1 * b2, -2.0 * a2 + es * b2, -2.0 * e2 * b2
-        gr = w2 * r1 * j1 + w3 * r2 * j2 + w4 * r3 * j3 + w5 * r4 * j4
+        j1, j2, j3, j4 = a1 + e1 * b1, e1x2 * b1, -2.0 * a1 + es * b1, e2x2 * b1
+        gr = wr1 * j1 + wr2 * j2 + wr3 * j3 + wr4 * j4
         Hg = w2 * j1 * j1 + w3 * j2 * j2 + w4 * j3 * j3 + w5 * j4 * j4
-        H = Hg + w2 * r1 * k1 + w3 * r2 * k2 + w4 * r3 * k3 + w5 * r4 * k4
+        H = Hg + wr1 * (a2 + e1 * b2) + wr2 * (e1x2 * b2) + wr3 * (-2.0 * a2 + es * b2) + wr4 * (e2x2 * b2)
         use_h = H > 0.0
         use_g = ~use_h & (Hg > 0.0)
         active &= use_h | use_g
-        step = np.where(use_h, -gr / np.where(use_h, H, 1.0), -gr / np.where(use_g, Hg, 1.0))
+        step = -gr / np.where(use_h, H, np.where(use_g, Hg, 1.0))
         step = np.clip(step, -cap, cap)
         un = np.clip(u + step, ulo, uhi)
         active &= np.abs(un - u) >= g._STEP_TOL
         u = np.where(active, un, u)
-    return best_c, best_h, best_t
+    return best_c, best_h, (b1_, b2_, b3_, b4_)
+
+
+_E1 = np.array([e[0] for e in g._ELBOWS], float)
+_E2 = np.array([e[1] for e in g._ELBOWS], float)
 
 
 def _vector_rows(ch, P, S, w, held):
-    """The vector path for a chunk; 'fast' marks the rows it answered exactly as solve."""
+    """The vector path for a chunk; 'fast' marks the rows it answered exactly as solve.
+
+    The members are visited as `solve` visits them: each row's eight (branch, elbows) in the
+    order of their lower bounds, a member computed only for the rows whose bound is still
+    below their best admissible cost so far (all rows of step j at once, whatever member is
+    j-th for each)."""
     m = P.shape[0]
+    rows = np.arange(m)
     x, y, z = P[:, 0], P[:, 1], P[:, 2]
     finite = np.all(np.isfinite(P), axis=1)
     off = np.array(ch.off)
@@ -167,66 +183,84 @@ def _vector_rows(ch, P, S, w, held):
     axis = rho == 0.0
     fast = finite & ~axis
     L2 = 2.0 * ch.L
-    st_cols = (st[:, 0], st[:, 1], st[:, 2], st[:, 3])
     f1 = w[3] * st[:, 1] ** 2
     f2 = w[5] * st[:, 3] ** 2
-    results = []   # per candidate: (lb, cost, h, t, feasible, reachable, branch, e1, e2, phi)
-    for branch in (1, -1):
+    # per branch (index 0: +1, 1: -1), shape (2, m)
+    PHI, D, GAM, HMAX, H0, BASE = (np.empty((2, m)) for _ in range(6))
+    for bi, branch in enumerate((1, -1)):
         phi = np.arctan2(y, x) if branch > 0 else np.arctan2(-y, -x)
         phi_ok = (phi >= ch.phi_lo) & (phi <= ch.phi_hi) & (np.abs(np.abs(phi) - np.pi) >= 1e-15)
         fast &= phi_ok | ~finite
         cr = branch * rho - ch.a2
         cz = z - ch.z0 - d0
-        D = np.hypot(cr, cz)
-        gam = np.where(D > 0.0, np.arctan2(cz, cr), 0.0)
-        reach = D <= ch.reach * (1 + 1e-15)
-        hmax = np.sqrt(np.maximum(4.0 * ch.L * ch.L - 0.25 * D * D, 0.0))
+        Db = np.hypot(cr, cz)
+        PHI[bi], D[bi] = phi, Db
+        GAM[bi] = np.where(Db > 0.0, np.arctan2(cz, cr), 0.0)
+        HMAX[bi] = np.sqrt(np.maximum(4.0 * ch.L * ch.L - 0.25 * Db * Db, 0.0))
         # the seed's P_R4 as a height over this chord (geometric._seed_h)
         rr = pR4[0] * np.cos(phi) + pR4[1] * np.sin(phi)
         mr = ch.a2 + 0.5 * cr
         mz = ch.z0 + d0 + 0.5 * cz
-        h0 = np.where(D > 0.0, ((rr - mr) * (-cz) + (pR4[2] - mz) * cr) / np.where(D > 0.0, D, 1.0), 0.0)
-        base = w[1] * (phi - phi_s) ** 2 + w[0] * (d0 - S[:, 0]) ** 2
-        for e1, e2 in g._ELBOWS:
-            lb = base + np.where((e1s != 0) & (e1s != e1), f1, 0.0) + np.where((e2s != 0) & (e2s != e2), f2, 0.0)
-            c, h, t = _newton_vec(L2, D, gam, float(e1), float(e2), h0, hmax, w, st_cols, base)
-            lo, hi = np.array(ch.bend_lo), np.array(ch.bend_hi)
-            feas = np.all((t >= lo) & (t <= hi), axis=1) & reach
-            results.append((lb, np.where(feas, c, np.inf), h, t, feas, reach, branch, e1, e2, phi, c))
-    K = len(results)
-    LB = np.stack([r[0] for r in results], axis=1)
-    C = np.stack([r[1] for r in results], axis=1)
-    FEAS = np.stack([r[4] for r in results], axis=1)
-    REACH = np.stack([r[5] for r in results], axis=1)
+        H0[bi] = np.where(Db > 0.0, ((rr - mr) * (-cz) + (pR4[2] - mz) * cr) / np.where(Db > 0.0, Db, 1.0), 0.0)
+        BASE[bi] = w[1] * (phi - phi_s) ** 2 + w[0] * (d0 - S[:, 0]) ** 2
+    # the eight members k = 4 * branch index + elbow index, as geometric._candidates
+    LB = np.empty((m, 8))
+    for k in range(8):
+        e1, e2 = g._ELBOWS[k % 4]
+        LB[:, k] = BASE[k // 4] + np.where((e1s != 0) & (e1s != e1), f1, 0.0) + np.where(
+            (e2s != 0) & (e2s != e2), f2, 0.0)
     order = np.argsort(LB, axis=1, kind='stable')
-    rows = np.arange(m)[:, None]
-    C_sorted = C[rows, order]
-    pick_sorted = np.argmin(C_sorted, axis=1)
-    pick = order[np.arange(m), pick_sorted]
-    best = C[np.arange(m), pick]
-    any_feas = np.isfinite(best)
-    # a member solve would visit (lower bound below the answer) that needs its slow path
-    CU = np.stack([r[10] for r in results], axis=1)
-    needs_slow = np.any(REACH & ~FEAS & (LB < best[:, None]) & (CU < best[:, None]), axis=1)
+    reach = ch.reach * (1 + 1e-15)
+    lo, hi = np.array(ch.bend_lo), np.array(ch.bend_hi)
+    best_c = np.full(m, np.inf)
+    best_k = np.zeros(m, int)
+    best_h = np.zeros(m)
+    best_t = np.zeros((m, 4))
+    slow = np.zeros((m, 8), bool)   # visited, reachable, out of the limits: (lb, free optimum cost) kept
+    CU = np.full((m, 8), np.inf)
+    for j in range(8):
+        kj = order[:, j]
+        sel = np.nonzero(LB[rows, kj] < best_c)[0]
+        if sel.size == 0:
+            break
+        kk = kj[sel]
+        bi, ei = kk // 4, kk % 4
+        Dj = D[bi, sel]
+        ok = Dj <= reach
+        sel, kk, bi, ei, Dj = sel[ok], kk[ok], bi[ok], ei[ok], Dj[ok]
+        if sel.size == 0:
+            continue
+        c, h, t = _newton_vec(L2, Dj, GAM[bi, sel], _E1[ei], _E2[ei], H0[bi, sel], HMAX[bi, sel], w,
+                              (st[sel, 0], st[sel, 1], st[sel, 2], st[sel, 3]), BASE[bi, sel])
+        feas = ((t[0] >= lo[0]) & (t[0] <= hi[0]) & (t[1] >= lo[1]) & (t[1] <= hi[1])
+                & (t[2] >= lo[2]) & (t[2] <= hi[2]) & (t[3] >= lo[3]) & (t[3] <= hi[3]))
+        slow[sel[~feas], kk[~feas]] = True
+        CU[sel, kk] = c
+        win = feas & (c < best_c[sel])
+        r = sel[win]
+        best_c[r], best_k[r], best_h[r] = c[win], kk[win], h[win]
+        best_t[r] = np.stack([t[0][win], t[1][win], t[2][win], t[3][win]], axis=1)
+    any_feas = np.isfinite(best_c)
+    # a member solve would search inside its intervals (bound and free optimum below the answer)
+    needs_slow = np.any(slow & (LB < best_c[:, None]) & (CU < best_c[:, None]), axis=1)
     fast &= any_feas & ~needs_slow
-    branch = np.array([r[6] for r in results])[pick]
-    e1 = np.array([r[7] for r in results])[pick]
-    e2 = np.array([r[8] for r in results])[pick]
-    H = np.stack([r[2] for r in results], axis=1)[np.arange(m), pick]
-    T = np.stack([r[3] for r in results], axis=1)[np.arange(m), pick]
-    PHI = np.stack([r[9] for r in results], axis=1)[np.arange(m), pick]
+    bi, ei = best_k // 4, best_k % 4
+    branch = np.where(bi == 0, 1, -1)
+    e1 = np.where(np.isin(ei, (0, 1)), 1, -1)
+    e2 = np.where(np.isin(ei, (0, 2)), 1, -1)
+    T = best_t
+    PHI_best = PHI[bi, rows]
     straight = np.abs(T[:, 1]) <= g._STRAIGHT
     e1 = np.where(straight, np.where(e1s != 0, e1s, 1), e1)
     e2 = np.where(straight, np.where(e2s != 0, e2s, 1), e2)
     q = np.empty((m, 6))
     q[:, 0] = d0
-    q[:, 1] = PHI - off[0]
+    q[:, 1] = PHI_best - off[0]
     q[:, 2:] = T - off[1:]
     # position error by the chain's FK (as geometric._tip)
     psi = np.cumsum(T, axis=1)
     r_tip = ch.a2 + ch.L * np.cos(psi).sum(axis=1)
     z_tip = ch.z0 + d0 + ch.L * np.sin(psi).sum(axis=1)
-    err = np.sqrt((r_tip * np.cos(PHI) - x) ** 2 + (r_tip * np.sin(PHI) - y) ** 2 + (z_tip - z) ** 2)
-    del K
-    return {'fast': fast, 'q': q, 'branch': branch, 'elbows': np.stack([e1, e2], axis=1), 'h': H, 'd': d0,
+    err = np.sqrt((r_tip * np.cos(PHI_best) - x) ** 2 + (r_tip * np.sin(PHI_best) - y) ** 2 + (z_tip - z) ** 2)
+    return {'fast': fast, 'q': q, 'branch': branch, 'elbows': np.stack([e1, e2], axis=1), 'h': best_h, 'd': d0,
             'err': err}

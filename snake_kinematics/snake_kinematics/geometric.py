@@ -358,10 +358,17 @@ def _check_insertion(ch: GeometricChain, insertion) -> float | None:
     return min(max(d, ch.d_lo), ch.d_hi)
 
 
+_GRIDS: dict[tuple, tuple[float, ...]] = {}
+
+
 def _insertion_grid(ch: GeometricChain, n: int = 5) -> tuple[float, ...]:
-    if ch.d_hi - ch.d_lo <= 0:
-        return (ch.d_lo,)
-    return tuple(float(v) for v in np.linspace(ch.d_lo, ch.d_hi, n))
+    """n equally spaced insertions over the range (m), cached per (range, n)."""
+    key = (ch.d_lo, ch.d_hi, n)
+    grid = _GRIDS.get(key)
+    if grid is None:
+        grid = (ch.d_lo,) if ch.d_hi - ch.d_lo <= 0 else tuple(float(v) for v in np.linspace(ch.d_lo, ch.d_hi, n))
+        _GRIDS[key] = grid
+    return grid
 
 
 # --------------------------------------------------------------------------------------------
@@ -753,14 +760,21 @@ def _newton(L2, D, gam, e1, e2, h, lo, hi, w, st, base, hmax, iters=NEWTON_ITERS
         t = _angles_u(hd, 0.0, 0.0, L2, gam, e1, e2)
         r = (t[0] - s1, t[1] - s2, t[2] - s3, t[3] - s4)
         return (base + w2 * r[0] ** 2 + w3 * r[1] ** 2 + w4 * r[2] ** 2 + w5 * r[3] ** 2, 0.0, t)
-    ulo = asin(max(-1.0, min(1.0, lo / hmax)))
-    uhi = asin(max(-1.0, min(1.0, hi / hmax)))
-    u = asin(max(-1.0, min(1.0, h / hmax)))
+    v = lo / hmax
+    ulo = asin(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
+    v = hi / hmax
+    uhi = asin(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
+    v = h / hmax
+    u = asin(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
     u = ulo if u < ulo else (uhi if u > uhi else u)
     cap = 0.5 * (uhi - ulo)
     k = hmax / L2
-    best = None
-    for it in range(iters + 1):
+    hd2 = hd * hd
+    hdm = hd * hmax
+    e1x2, e2x2 = -2.0 * e1, -2.0 * e2
+    best_c = math.inf
+    it = 0
+    while True:
         su, cu = sin(u), cos(u)
         hh = hmax * su
         sb = k * cu
@@ -768,33 +782,34 @@ def _newton(L2, D, gam, e1, e2, h, lo, hi, w, st, base, hmax, iters=NEWTON_ITERS
             sb = 1.0
         beta = asin(sb)
         cb = cos(beta)
-        q2 = hd * hd + hh * hh
+        q2 = hd2 + hh * hh
         al = atan2(hh, hd)
         t1 = gam + al + e1 * beta
         if t1 > pi:
             t1 -= tp
         elif t1 <= -pi:
             t1 += tp
-        t2 = -2.0 * e1 * beta
+        t2 = e1x2 * beta
         t3 = -2.0 * al + es * beta
-        t4 = -2.0 * e2 * beta
+        t4 = e2x2 * beta
         r1, r2, r3, r4 = t1 - s1, t2 - s2, t3 - s3, t4 - s4
         cost = base + w2 * r1 * r1 + w3 * r2 * r2 + w4 * r3 * r3 + w5 * r4 * r4
-        if best is None or cost < best[0] - _COST_TOL * (1.0 + best[0]):
-            best = (cost, hh, (t1, t2, t3, t4))
+        if it == 0 or cost < best_c - _COST_TOL * (1.0 + best_c):
+            best_c, best_h, best_t = cost, hh, (t1, t2, t3, t4)
         if it == iters or q2 <= 0.0 or cb < 1e-12:
             break
+        it += 1
         # d/du of alpha and beta, first and second order
-        N = hd * hmax * cu
+        N = hdm * cu
         a1 = N / q2
-        a2 = (-hd * hmax * su * q2 - N * 2.0 * hmax * hmax * su * cu) / (q2 * q2)
+        a2 = (-hdm * su * q2 - N * 2.0 * hmax * hmax * su * cu) / (q2 * q2)
         b1 = -k * su / cb
         b2 = -k * (cu / cb + su * (sb / (cb * cb)) * b1)
-        j1, j2, j3, j4 = a1 + e1 * b1, -2.0 * e1 * b1, -2.0 * a1 + es * b1, -2.0 * e2 * b1
-        k1, k2, k3, k4 = a2 + e1 * b2, -2.0 * e1 * b2, -2.0 * a2 + es * b2, -2.0 * e2 * b2
-        g = w2 * r1 * j1 + w3 * r2 * j2 + w4 * r3 * j3 + w5 * r4 * j4
+        j1, j2, j3, j4 = a1 + e1 * b1, e1x2 * b1, -2.0 * a1 + es * b1, e2x2 * b1
+        wr1, wr2, wr3, wr4 = w2 * r1, w3 * r2, w4 * r3, w5 * r4
+        g = wr1 * j1 + wr2 * j2 + wr3 * j3 + wr4 * j4
         Hg = w2 * j1 * j1 + w3 * j2 * j2 + w4 * j3 * j3 + w5 * j4 * j4
-        H = Hg + w2 * r1 * k1 + w3 * r2 * k2 + w4 * r3 * k3 + w5 * r4 * k4
+        H = Hg + wr1 * (a2 + e1 * b2) + wr2 * (e1x2 * b2) + wr3 * (-2.0 * a2 + es * b2) + wr4 * (e2x2 * b2)
         if H > 0.0:
             step = -g / H
         elif Hg > 0.0:
@@ -810,7 +825,7 @@ def _newton(L2, D, gam, e1, e2, h, lo, hi, w, st, base, hmax, iters=NEWTON_ITERS
         if abs(un - u) < _STEP_TOL:
             break
         u = un
-    return best
+    return best_c, best_h, best_t
 
 
 def _angles_u(hd, hh, beta, L2, gam, e1, e2):
@@ -837,14 +852,6 @@ def _seed_h(ch, pR4, phi, D, cr, cz, d):
     mr = ch.a2 + 0.5 * cr
     mz = ch.z0 + d + 0.5 * cz
     return ((r4 - mr) * (-cz) + (pR4[2] - mz) * cr) / D
-
-
-def _member_fast(ch, D, gamma, e1, e2, h0, w, st, base):
-    """(cost, h, angles, admissible) of one member at one insertion: Newton from the seed's own
-    height h0 over the whole geometric range |h| <= h_max, limits ignored."""
-    hmax = _h_max(ch, D)
-    r = _newton(2.0 * ch.L, D, gamma, e1, e2, h0, -hmax, hmax, w, st, base, hmax)
-    return r[0], r[1], r[2], _in_bend_limits(ch, r[2])
 
 
 def _member_slow(ch, D, gamma, e1, e2, hu, w, st, base):
@@ -911,12 +918,17 @@ def _best_member(ch, x, y, z, sq, w, held):
     phi_s, st, pR4 = _seed_info(ch, sq)
     e1s, e2s = _elbow_signs(st)
     d0 = held if held is not None else min(max(sq[0], ch.d_lo), ch.d_hi)
-    stages = [(d0,)]
-    if held is None:
-        rest = tuple(v for v in _insertion_grid(ch) if v != d0)
-        if rest:
-            stages.append(rest)
-    for ds in stages:
+    L2 = 2.0 * ch.L
+    reach = ch.reach * (1 + 1e-15)
+    lo1, lo2, lo3, lo4 = ch.bend_lo
+    hi1, hi2, hi3, hi4 = ch.bend_hi
+    for stage in (0, 1):
+        if stage == 0:
+            ds = (d0,)
+        else:   # nothing admissible at the seed's insertion: the rest of the grid (free insertion)
+            ds = () if held is not None else tuple(v for v in _insertion_grid(ch) if v != d0)
+            if not ds:
+                break
         best = None
         pending = []
         chords = {}
@@ -924,14 +936,16 @@ def _best_member(ch, x, y, z, sq, w, held):
             if best is not None and lb >= best[0]:
                 break
             key = (branch, d)
-            if key not in chords:
+            hit = chords.get(key)
+            if hit is None:
                 D, gamma, cr, cz = _chord(ch, x, y, z, branch, d)
-                chords[key] = (D, gamma, _seed_h(ch, pR4, phi, D, cr, cz, d))
-            D, gamma, h0 = chords[key]
-            if D > ch.reach * (1 + 1e-15):
+                hit = chords[key] = (D, gamma, _seed_h(ch, pR4, phi, D, cr, cz, d), _h_max(ch, D))
+            D, gamma, h0, hmax = hit
+            if D > reach:
                 continue
-            c, h, t, admissible = _member_fast(ch, D, gamma, e1, e2, h0, w, st, base)
-            if admissible:
+            # the member over its whole geometric range |h| <= h_max, limits ignored
+            c, h, t = _newton(L2, D, gamma, e1, e2, h0, -hmax, hmax, w, st, base, hmax)
+            if (lo1 <= t[0] <= hi1 and lo2 <= t[1] <= hi2 and lo3 <= t[2] <= hi3 and lo4 <= t[3] <= hi4):
                 if best is None or c < best[0]:
                     best = (c, branch, e1, e2, d, h, phi, t)
             else:
