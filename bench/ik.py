@@ -169,8 +169,74 @@ def fmt_row(name, targets, lat, q):
 
 
 # ------------------------------------------------------------------ DDS round trip
+#
+# The requests come from a separate sender process (this file with --send), so pacing the
+# requests never competes with receiving the answers. A request's stamp is the sender's
+# CLOCK_MONOTONIC (time.perf_counter_ns, the same clock in every process) just before it is
+# published, so a status's round trip is its arrival time minus its own stamp. The receiver
+# takes the statuses and solutions raw (no deserialisation while measuring; each callback
+# drains its subscription's queue) and decodes the statuses afterwards. Every sent stamp is
+# accounted for: answered OK, answered ERROR, shed (an explicit 'shed' status) or lost.
+
+_WARM_STAMPS = 10 ** 9   # warm-up requests carry stamps below 1 s; measured ones are monotonic ns
+
+
+def send_requests(rate: float, n: int) -> int:
+    """The sender process: once matched, warm-up requests every 20 ms until the parent says
+    'go' on stdin, then n requests paced at `rate`; prints the sent stamps as one JSON line."""
+    import json
+    import select
+    import sys
+
+    import rclpy
+    rclpy.init()
+    node = rclpy.create_node('bench_ik_sender')
+    pub = node.create_publisher(topics.IK_REQUEST.msg_class, topics.IK_REQUEST.name,
+                                deeper(topics.IK_REQUEST.qos, n + 1000))
+    circle = paper_circle(100)
+    msgs = [array_to_point_stamped(p, 0, 'base_link') for p in circle]
+    deadline = time.monotonic() + 30.0
+    while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    warm = 0
+    while not select.select([sys.stdin], [], [], 0.02)[0]:
+        warm += 1
+        m = msgs[warm % 100]
+        m.header.stamp.sec, m.header.stamp.nanosec = 0, warm
+        pub.publish(m)
+    sys.stdin.readline()
+    stamps = []
+    period = 1e9 / rate
+    clock = time.perf_counter_ns
+    t_start = clock()
+    last = 0
+    for k in range(n):
+        due = t_start + k * period
+        while (left := due - clock()) > 0:
+            if left > 2e5:
+                time.sleep((left - 1e5) * 1e-9)
+        stamp = max(clock(), last + 1)
+        last = stamp
+        m = msgs[k % 100]
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 10 ** 9)
+        pub.publish(m)
+        stamps.append(stamp)
+    print(json.dumps(stamps), flush=True)
+    time.sleep(0.5)   # let reliable retransmissions finish before the writer goes away
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
 
 def dds_round_trip(rates, seconds: float, log_dir: Path):
+    """{rate: (round trips ms, sent, lost, OK, shed, achieved rate)} for the ik_node process."""
+    import json
+    import subprocess
+    import sys
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
     lease = lease_domain()
     isolate_environment(lease.domain_id)
     proc = NodeProcess('snake_kinematics', 'ik_node', log_dir / 'ik_node.log',
@@ -178,46 +244,78 @@ def dds_round_trip(rates, seconds: float, log_dir: Path):
     out = {}
     try:
         with Probe('bench_ik_probe') as probe:
-            arrived = {}
-            sols = []
-            probe.node.create_subscription(
-                topics.IK_STATUS.msg_class, topics.IK_STATUS.name,
-                lambda m: arrived.setdefault(time_to_ns(m.header.stamp), (time.perf_counter_ns(), status_level(m))),
-                deeper(topics.IK_STATUS.qos, 10000))
-            probe.node.create_subscription(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, sols.append,
-                                           deeper(topics.IK_SOLUTION.qos, 10000))
-            if not (probe.wait_for_subscribers(topics.IK_REQUEST, timeout=30.0)
-                    and probe.wait_for_publishers(topics.IK_STATUS, timeout=30.0)):
+            statuses, solutions = [], [0]
+            clock = time.perf_counter_ns
+
+            def drained(store):
+                def on_message(data):
+                    store(clock(), data)
+                    sub = subs[id(store)]
+                    with sub.handle:
+                        while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                            store(clock(), taken[0])
+                return on_message
+
+            def keep_status(t, data):
+                statuses.append((t, data))
+
+            def count_solution(t, data):
+                solutions[0] += 1
+
+            subs = {}
+            for topic, store in ((topics.IK_STATUS, keep_status), (topics.IK_SOLUTION, count_solution)):
+                subs[id(store)] = probe.node.create_subscription(
+                    topic.msg_class, topic.name, drained(store), deeper(topic.qos, 20000), raw=True)
+            if not probe.wait_for_subscribers(topics.IK_REQUEST, timeout=30.0):
                 raise RuntimeError(f'ik_node did not come up:\n{proc.output()}')
-            circle = paper_circle(100)
-            stamp = 1
             for rate in rates:
-                # warm-up, then the measured stream
-                for _ in range(20):
-                    probe.publish(topics.IK_REQUEST, array_to_point_stamped(circle[stamp % 100], stamp, 'base_link'))
-                    stamp += 1
-                probe.spin_until(lambda: len(arrived) >= stamp - 1, 10.0)
                 n = int(rate * seconds)
-                sent = {}
-                period = 1e9 / rate
-                t_start = time.perf_counter_ns()
-                for k in range(n):
-                    due = t_start + k * period
-                    while (left := due - time.perf_counter_ns()) > 0:
-                        probe.executor.spin_once(timeout_sec=left * 1e-9)
-                    s = stamp + k
-                    sent[s] = time.perf_counter_ns()
-                    probe.publish(topics.IK_REQUEST, array_to_point_stamped(circle[s % 100], s, 'base_link'))
-                probe.spin_until(lambda: all(s in arrived for s in sent), 10.0)
-                rtt = np.array([(arrived[s][0] - t) * 1e-6 for s, t in sent.items() if s in arrived])
-                ok = sum(1 for s in sent if s in arrived and arrived[s][1] == OK)
-                achieved = n / ((max(sent.values()) - t_start) * 1e-9) if n > 1 else rate
-                out[rate] = (rtt, n, n - len(rtt), ok, achieved)
-                stamp += n
+                statuses.clear()
+                solutions[0] = 0
+                sender = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), '--send', str(rate), str(n)],
+                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                # warm-up: until an answer to one of this sender's requests arrived (matched both ways)
+                if not probe.spin_until(lambda: statuses, 30.0):
+                    sender.kill()
+                    raise RuntimeError(f'no answer to the warm-up requests:\n{proc.output()}')
+                sender.stdin.write('go\n')
+                sender.stdin.flush()
+                while sender.poll() is None:
+                    probe.executor.spin_once(timeout_sec=0.05)
+                sent = json.loads(sender.stdout.read())
+                wanted = set(sent)
+                t_wait = time.monotonic()
+
+                def measured():
+                    return sum(1 for _, d in statuses if _stamp_of(d) in wanted)
+
+                while measured() < n and time.monotonic() - t_wait < 10.0:
+                    probe.spin_until(lambda: False, 0.2)
+                rtt, ok, shed, seen = [], 0, 0, set()
+                for t, data in statuses:
+                    msg = deserialize_message(data, DiagnosticArray)
+                    stamp = time_to_ns(msg.header.stamp)
+                    if stamp not in wanted or stamp in seen:
+                        continue
+                    seen.add(stamp)
+                    if status_values(msg).get('reason') == 'shed':
+                        shed += 1
+                        continue
+                    rtt.append((t - stamp) * 1e-6)
+                    ok += status_level(msg) == OK
+                achieved = (n - 1) / ((sent[-1] - sent[0]) * 1e-9) if n > 1 else rate
+                out[rate] = (np.array(rtt), n, n - len(seen), ok, shed, achieved)
     finally:
         proc.stop()
         lease.release()
     return out
+
+
+def _stamp_of(data: bytes) -> int:
+    """The header stamp (ns) of a serialised DiagnosticArray (little-endian CDR: 4 bytes of
+    encapsulation, then int32 sec and uint32 nanosec)."""
+    sec = int.from_bytes(data[4:8], 'little', signed=True)
+    return sec * 10 ** 9 + int.from_bytes(data[8:12], 'little')
 
 
 # ------------------------------------------------------------------ main
@@ -229,9 +327,32 @@ def main(argv=None) -> int:
                     help='how many of those the slow baselines run (default 1000; ikpy takes ms each)')
     ap.add_argument('--dds-seconds', type=float, default=3.0, help='seconds of requests per DDS rate')
     ap.add_argument('--no-dds', action='store_true', help='skip the DDS round trip')
+    ap.add_argument('--only-dds', action='store_true', help='only the DDS round trip')
+    ap.add_argument('--send', nargs=2, metavar=('RATE', 'N'), help=argparse.SUPPRESS)   # the sender process
     args = ap.parse_args(argv)
+    if args.send:
+        return send_requests(float(args.send[0]), int(args.send[1]))
 
     print(f'machine: {machine()}')
+    if not args.only_dds:
+        single_and_batch(args)
+    if not args.no_dds:
+        print()
+        print('| ik_node over DDS (localhost, Fast DDS) | requests | achieved rate | round trip median | p99 '
+              '| max | lost | shed | OK |')
+        print('|---|---|---|---|---|---|---|---|---|')
+        log_dir = Path(tempfile.mkdtemp(prefix='snake-bench-ik-'))
+        for rate, (rtt, n, lost, ok, shed, achieved) in dds_round_trip((100, 1000), args.dds_seconds,
+                                                                       log_dir).items():
+            if rtt.size == 0:
+                print(f'| {rate} req/s | {n} | {achieved:.0f}/s | - | - | - | {lost} | {shed} | {ok} |')
+                continue
+            print(f'| {rate} req/s | {n} | {achieved:.0f}/s | {np.median(rtt):.2f} ms | {np.percentile(rtt, 99):.2f} ms '
+                  f'| {rtt.max():.2f} ms | {lost} | {shed} | {ok} |')
+    return 0
+
+
+def single_and_batch(args) -> None:
     rng = np.random.default_rng(2020)
     Q = rng.uniform(MODEL.lower, MODEL.upper, size=(args.targets, MODEL.n_joints))
     P_fk = tip_position(MODEL, Q)
@@ -298,20 +419,6 @@ def main(argv=None) -> int:
         fast = B._vector_rows(ch, P, S, _default_weights_tuple(MODEL), None)['fast'].mean()
         print(f'| {label} | {len(P)} | {best * 1e3:.1f} ms | {len(P) / best:,.0f} | {fast * 100:.1f} % '
               f'(all {int(res.ok.sum())} solved, max error {np.nanmax(res.error_m):.1e} m) |')
-
-    if not args.no_dds:
-        print()
-        print('| ik_node over DDS (localhost, Fast DDS) | requests | achieved rate | round trip median | p99 '
-              '| max | lost | OK |')
-        print('|---|---|---|---|---|---|---|---|')
-        log_dir = Path(tempfile.mkdtemp(prefix='snake-bench-ik-'))
-        for rate, (rtt, n, lost, ok, achieved) in dds_round_trip((100, 1000), args.dds_seconds, log_dir).items():
-            if rtt.size == 0:
-                print(f'| {rate} req/s | {n} | {achieved:.0f}/s | - | - | - | {lost} | {ok} |')
-                continue
-            print(f'| {rate} req/s | {n} | {achieved:.0f}/s | {np.median(rtt):.2f} ms | {np.percentile(rtt, 99):.2f} ms '
-                  f'| {rtt.max():.2f} ms | {lost} | {ok} |')
-    return 0
 
 
 if __name__ == '__main__':

@@ -8,29 +8,42 @@ a sentence, and for unreachable targets distance_to_workspace_m and nearest_poin
 
 The seed is the latest /joint_states when one has arrived (continuity for a live robot),
 else the `seed` parameter (or, with `seed_from_last_solution`, the previous answer).
-Requests are answered in arrival order, one callback each; bad input never stops the node.
+Requests are answered in arrival order; bad input never stops the node. Each request
+callback also takes whatever else is queued on the subscription (the executor's cost per
+callback, not the solve, limited the rate) into the node's own backlog of at most
+`queue_depth` requests, and answers from it for at most `SERVE_BUDGET_S` before yielding to
+the executor (a guard condition brings it back). A request that would overflow the backlog
+sheds the oldest queued one with an ERROR 'shed' status, so nothing is ever lost silently.
 """
 from __future__ import annotations
 
+import array
 import time
+from collections import deque
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
 from snake_description import load_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
 from snake_msgs_bridge.errors import MessageError
-from snake_msgs_bridge.geometry import check_frame, point_to_array
-from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
+from snake_msgs_bridge.geometry import check_frame
+from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
 
 from .geometric import UnreachableError, chain_of, default_weights, solve
 
 INSERTION_MODES = ('free', 'held')
+#: Longest time (s) one callback answers queued requests before it yields to the executor.
+SERVE_BUDGET_S = 0.02
+#: Keys of an OK status, in order (the values are rewritten per answer).
+OK_KEYS = ('reason', 'error_m', 'solve_time_us', 'branch', 'elbows', 'h', 'insertion', 'method')
 
 
 def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
@@ -67,8 +80,9 @@ class IkNode(Node):
         self.declare_parameter('dls_fallback', True, ParameterDescriptor(
             description='Try damped-least-squares refinement where no geometric family member is in limits'))
         self.declare_parameter('queue_depth', 1000, ParameterDescriptor(
-            description='History depth of the request subscription and the answer publishers (deeper '
-                        'than the topic default, so a burst of requests is queued, never dropped)',
+            description='History depth of the request subscription and the answer publishers, and the '
+                        "most requests the node keeps waiting (deeper than the topic default, so a burst "
+                        "is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
             read_only=True, integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
         self._settings = {}
         for name in ('insertion_mode', 'insertion_value', 'weights', 'seed', 'seed_from_last_solution',
@@ -83,13 +97,27 @@ class IkNode(Node):
 
         self._joint_seed: np.ndarray | None = None
         self._last_solution: np.ndarray | None = None
+        self._seed_param = np.asarray(self._settings['seed'], dtype=float)
         depth = int(self.get_parameter('queue_depth').value)
+        self._depth = depth
+        self._backlog: deque = deque()
+        self._serving = False
         self._solution_pub = self.create_publisher(
             topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, deeper(topics.IK_SOLUTION.qos, depth))
         self._status_pub = self.create_publisher(
             topics.IK_STATUS.msg_class, topics.IK_STATUS.name, deeper(topics.IK_STATUS.qos, depth))
-        self.create_subscription(topics.IK_REQUEST.msg_class, topics.IK_REQUEST.name,
-                                 self._on_request, deeper(topics.IK_REQUEST.qos, depth))
+        # answers are built in place in two reused messages (publish serialises them at once)
+        self._solution = JointState(name=list(self.model.joint_names))
+        self._ok_values = [KeyValue(key=k) for k in OK_KEYS]
+        self._ok_values[0].value = 'ok'
+        self._ok_status = DiagnosticStatus(level=bytes([OK]), name=self.get_name(), hardware_id='snake',
+                                           values=self._ok_values)
+        self._ok_array = DiagnosticArray(status=[self._ok_status])
+        self._ok_array.header.frame_id = topics.BASE_FRAME
+        self._request_sub = self.create_subscription(
+            topics.IK_REQUEST.msg_class, topics.IK_REQUEST.name, self._on_request,
+            deeper(topics.IK_REQUEST.qos, depth))
+        self._resume = self.create_guard_condition(self._serve)
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                  self._on_joint_state, topics.JOINT_STATES.qos)
 
@@ -116,6 +144,7 @@ class IkNode(Node):
             return SetParametersResult(successful=False, reason=problem)
         self._settings = new
         self._weights = tuple(float(v) for v in new['weights'])
+        self._seed_param = np.asarray(new['seed'], dtype=float)
         return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- callbacks
@@ -131,49 +160,100 @@ class IkNode(Node):
             return self._joint_seed
         if self._settings['seed_from_last_solution'] and self._last_solution is not None:
             return self._last_solution
-        return np.asarray(self._settings['seed'], dtype=float)
+        return self._seed_param
 
     def _on_request(self, msg) -> None:
+        self._backlog.append(msg)
+        if not self._serving:
+            self._serve()
+
+    def _serve(self) -> None:
+        """Take every request queued on the subscription into the backlog (each through the
+        subscription's callback, as the executor would), shed the oldest beyond queue_depth,
+        then answer from the backlog in order for up to SERVE_BUDGET_S."""
+        backlog, sub = self._backlog, self._request_sub
+        self._serving = True
+        try:
+            with sub.handle:
+                while True:
+                    taken = sub.handle.take_message(sub.msg_type, False)
+                    if taken is None:
+                        break
+                    sub.callback(taken[0])
+            while len(backlog) > self._depth:
+                self._shed(backlog.popleft(), len(backlog))
+            deadline = time.perf_counter() + SERVE_BUDGET_S
+            while backlog:
+                self._answer(backlog.popleft())
+                if time.perf_counter() > deadline:
+                    break
+        finally:
+            self._serving = False
+        if backlog:
+            self._resume.trigger()
+
+    def _shed(self, msg, waiting: int) -> None:
+        stamp = msg.header.stamp
+        if stamp.sec < 0 or stamp.nanosec >= NS_PER_S:
+            self._answer(msg)   # its bad_stamp ERROR is as cheap as a shed one
+            return
+        self._fail(time_to_ns(stamp), time.perf_counter_ns(), 'shed',
+                   f'not solved: ik_node is overloaded ({waiting} newer requests waiting, '
+                   f'queue_depth {self._depth})')
+
+    def _answer(self, msg) -> None:
         if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time: echo it as sent
             status = make_status(self.get_name(), 0, ERROR, f'header.stamp ({msg.header.stamp.sec} s, '
                                  f'{msg.header.stamp.nanosec} ns) is not a ROS time', 'bad_stamp')
             status.header.stamp = msg.header.stamp
             self._status_pub.publish(status)
             return
-        stamp = time_to_ns(msg.header.stamp)
         t0 = time.perf_counter_ns()
         s = self._settings
         try:
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
-            target = point_to_array(msg.point)
+            p = msg.point
             insertion = float(s['insertion_value']) if s['insertion_mode'] == 'held' else None
-            sol = solve(self.model, target, seed=self._seed(), weights=self._weights, insertion=insertion,
-                        refine=bool(s['dls_fallback']))
+            sol = solve(self.model, (p.x, p.y, p.z), seed=self._seed(), weights=self._weights,
+                        insertion=insertion, refine=bool(s['dls_fallback']))
         except MessageError as e:
-            self._fail(stamp, t0, e.reason, str(e))
+            self._fail(time_to_ns(msg.header.stamp), t0, e.reason, str(e))
             return
         except UnreachableError as e:
             values = {'distance_to_workspace_m': e.distance_to_workspace_m}
             if e.nearest_point is not None:
                 values['nearest_point'] = [float(v) for v in e.nearest_point]
-            self._fail(stamp, t0, e.reason, str(e), values)
+            self._fail(time_to_ns(msg.header.stamp), t0, e.reason, str(e), values)
             return
         except ValueError as e:   # a bad parameter combination or a malformed seed
-            self._fail(stamp, t0, 'bad_request', str(e))
+            self._fail(time_to_ns(msg.header.stamp), t0, 'bad_request', str(e))
             return
         elapsed_us = (time.perf_counter_ns() - t0) / 1e3
         if not sol.error_m <= s['tolerance_m']:
-            self._fail(stamp, t0, 'tolerance', f'best answer misses the target by {sol.error_m:.3g} m '
-                       f'(tolerance {s["tolerance_m"]:.3g} m)', {'error_m': sol.error_m})
+            self._fail(time_to_ns(msg.header.stamp), t0, 'tolerance', f'best answer misses the target by '
+                       f'{sol.error_m:.3g} m (tolerance {s["tolerance_m"]:.3g} m)', {'error_m': sol.error_m})
             return
         self._last_solution = sol.q
-        self._solution_pub.publish(arrays_to_joint_state(self.model.joint_names, sol.q, stamp_ns=stamp))
-        self._status_pub.publish(make_status(
-            self.get_name(), stamp, OK, f'solved ({sol.method}, branch {sol.branch:+d}, elbows '
-            f'{sol.elbows[0]:+d}/{sol.elbows[1]:+d}, error {sol.error_m:.2e} m)', 'ok',
-            {'error_m': sol.error_m, 'solve_time_us': round(elapsed_us, 3), 'branch': sol.branch,
-             'elbows': list(sol.elbows), 'h': sol.h, 'insertion': sol.insertion, 'method': sol.method},
-            frame_id=topics.BASE_FRAME))
+        sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+        js = self._solution
+        js.header.stamp.sec, js.header.stamp.nanosec = sec, nanosec
+        js.position = array.array('d', sol.q.tobytes())
+        self._solution_pub.publish(js)
+        # the OK status: the same keys and texts as snake_msgs_bridge.diagnostics.make_status
+        e1, e2 = sol.elbows
+        kv = self._ok_values
+        kv[1].value = repr(sol.error_m)
+        kv[2].value = repr(round(elapsed_us, 3))
+        kv[3].value = str(sol.branch)
+        kv[4].value = f'{e1},{e2}'
+        kv[5].value = repr(sol.h)
+        kv[6].value = repr(sol.insertion)
+        kv[7].value = sol.method
+        self._ok_status.message = (f'solved ({sol.method}, branch {sol.branch:+d}, elbows {e1:+d}/{e2:+d}, '
+                                   f'error {sol.error_m:.2e} m)')
+        arr = self._ok_array
+        arr.header.stamp.sec, arr.header.stamp.nanosec = sec, nanosec
+        self._status_pub.publish(arr)
 
     def _fail(self, stamp: int, t0: int, reason: str, message: str, values: dict | None = None) -> None:
         elapsed_us = (time.perf_counter_ns() - t0) / 1e3
