@@ -1,0 +1,434 @@
+"""One smooth motion through a plan's via configurations, at rest only at its ends (no rclpy).
+
+The planner (planning.plan) stops at every waypoint: one rest-to-rest cycloid per segment.
+This module joins the same waypoints (m, n) with one curve and one time law, the paper's
+"one cycloid over the whole path" (ROBOT.md, Section 3.3.1):
+
+- Geometry: a natural cubic spline q(u), u in [0, 1], through every waypoint, over a
+  time-like chord parameter (knot spacing from each segment's own shortest cycloid
+  duration, blended towards the cycloid's own spacing by a searched alpha; Curve.through,
+  best_spacing). It is C2: q'' is continuous and piecewise linear, q''' piecewise
+  constant. Joints whose waypoints are all equal stay exactly constant (the spline is fitted
+  to q - q_0). Position limits are checked at the analytic extrema of every cubic piece;
+  a curve that leaves them is refused (SmoothError 'position_limits').
+- Timing: u(t) = s(t / T) with the cycloid s(tau) = tau - sin(2 pi tau) / (2 pi). With
+  s' = 1 - cos(2 pi tau), s'' = 2 pi sin(2 pi tau) (derivatives in tau),
+
+      qd = q'(u) s' / T,    qdd = (q''(u) s'^2 + q'(u) s'') / T^2,
+
+  so velocity scales with 1/T and acceleration with 1/T^2, and both vanish at tau = 0 and 1
+  (s' = s'' = 0): rest at the ends only. The shortest T meeting every limit is
+  T = max_j max(F_j / v_j, sqrt(G_j / a_j)) with F_j = max |q'_j s'| and G_j = max
+  |q''_j s'^2 + q'_j s''| over tau. Both are taken on a uniform tau grid of N + 1 points
+  and padded by the Lipschitz bound: between grid points (spacing 1/N) a function with
+  |f'| <= L exceeds its grid maximum by at most L / (2 N). Here
+  |d/dtau (q' s')| <= 4 Q2 + 2 pi Q1 and |d/dtau (q'' s'^2 + q' s'')| <= 8 Q3 + 12 pi Q2
+  + 4 pi^2 Q1 with Q1, Q2, Q3 the exact maxima of |q'|, |q''|, |q'''| over u (per joint).
+  So the padded T provably respects every limit; N is chosen so that the padding costs at
+  most `timing_tolerance` (relative) of T.
+- Collision: the curve is cut at every knot and then into equal steps per knot interval
+  so that the curve deviates from the straight joint-space chord between consecutive
+  samples by at most e_j = max|q''_j| h^2 / 8 (max |q''_j| on an interval of one cubic piece
+  is at one of its ends). No link point of the curve's configuration is farther than
+  sum_j w_j e_j = CollisionWorld.displacement_bound(e) (m, base_link) from the same point
+  at the chord's configuration, so every chord is swept (CollisionWorld.sweep, proven
+  between samples) with the margin raised by the deviation bound `deviation_m`; the whole
+  curve then keeps clearance >= margin.
+
+Times in s, positions in m (insertion) or rad, configurations ordered as model.joint_names.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy.interpolate import CubicSpline, PPoly
+from snake_description.model import RobotModel
+from snake_description.types import SampledTrajectory
+
+from .collision import CollisionWorld, link_label
+from .planning import Plan
+from .timing import cycloid_duration
+
+TWO_PI = 2.0 * math.pi
+REASONS = ('too_few_waypoints', 'position_limits', 'collision')
+
+
+class SmoothError(Exception):
+    """The smooth motion was refused; the caller keeps the per-segment plan. reason: one of
+    REASONS; joint: the joint index ('position_limits', else -1); u: the curve parameter of
+    the failure (nan if none); interval: the waypoint interval (i: from waypoint i to i + 1
+    of the fitted curve) holding u (-1 if none); link, obstacle: where a sweep failed ('' if
+    none); distance_m: the smallest clearance found there (m, nan if not applicable)."""
+
+    def __init__(self, reason: str, message: str, joint: int = -1, u: float = math.nan, interval: int = -1,
+                 link: str = '', obstacle: str = '', distance_m: float = math.nan):
+        super().__init__(message)
+        if reason not in REASONS:
+            raise ValueError(f'unknown smoothing failure reason {reason!r}')
+        self.reason = reason
+        self.joint = int(joint)
+        self.u = float(u)
+        self.interval = int(interval)
+        self.link = link
+        self.obstacle = obstacle
+        self.distance_m = float(distance_m)
+
+
+def cycloid_law(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """s, s', s'' of the cycloid at tau in [0, 1] (derivatives with respect to tau)."""
+    w = TWO_PI * np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
+    return w / TWO_PI - np.sin(w) / TWO_PI, 1.0 - np.cos(w), TWO_PI * np.sin(w)
+
+
+def cycloid_inverse(u: np.ndarray) -> np.ndarray:
+    """tau in [0, 1] with s(tau) = u (s is strictly increasing), by bisection to 1e-16."""
+    u = np.asarray(u, dtype=float)
+    lo, hi = np.zeros_like(u), np.ones_like(u)
+    for _ in range(56):
+        mid = 0.5 * (lo + hi)
+        below = cycloid_law(mid)[0] < u
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def _roots(p: PPoly) -> np.ndarray:
+    """The real roots of a scalar piecewise polynomial inside its breakpoints (pieces that
+    vanish identically, reported as nan by scipy, contribute nothing: the knots cover them)."""
+    r = np.asarray(p.roots(extrapolate=False), dtype=float).reshape(-1)
+    return r[np.isfinite(r)]
+
+
+def _abs_max(p: PPoly, x: np.ndarray) -> np.ndarray:
+    """max over [x[0], x[-1]] of |p| per column (n,): at the knots and the roots of p'."""
+    cand = [x]
+    dp = p.derivative()
+    for j in range(p.c.shape[2]):
+        cand.append(_roots(PPoly(dp.c[:, :, j], x)))
+    u = np.unique(np.concatenate(cand))
+    return np.max(np.abs(p(u)), axis=0)
+
+
+@dataclass(frozen=True)
+class Curve:
+    """The geometric path q(u), u in [0, 1]: a natural cubic spline through `waypoints`
+    (m, n) at the parameters `knots` (m,) (strictly increasing, 0 and 1 at the ends)."""
+
+    waypoints: np.ndarray
+    knots: np.ndarray
+    spline: CubicSpline
+
+    @classmethod
+    def through(cls, waypoints: np.ndarray, velocity_limit: np.ndarray, acceleration_limit: np.ndarray,
+                alpha: float) -> 'Curve':
+        """The curve through the distinct consecutive waypoints (m, n) (repeats dropped by
+        the caller). With c_k the cumulative rest-to-rest cycloid duration of the segments
+        (timing.cycloid_duration, s) normalised to [0, 1], knot k is
+        u_k = (1 - alpha) c_k + alpha s(c_k): alpha = 0 spaces the knots by that time,
+        alpha -> 1 as the one cycloid passes them when it spends the same share of time
+        (strictly increasing for alpha in [0, 1))."""
+        W = np.asarray(waypoints, dtype=float)
+        step = np.array([cycloid_duration(d, velocity_limit, acceleration_limit) for d in np.diff(W, axis=0)])
+        c = np.concatenate([[0.0], np.cumsum(step)]) / np.sum(step)
+        knots = (1.0 - alpha) * c + alpha * cycloid_law(c)[0]
+        knots[0], knots[-1] = 0.0, 1.0
+        return cls(W, knots, CubicSpline(knots, W - W[0], axis=0, bc_type='natural'))
+
+    def interval(self, u: float) -> int:
+        """The index i of the knot interval [u_i, u_i+1] holding u."""
+        return int(np.clip(np.searchsorted(self.knots, u, side='right') - 1, 0, self.knots.size - 2))
+
+    def __call__(self, u: np.ndarray, nu: int = 0) -> np.ndarray:
+        """q (nu = 0) or its nu-th derivative in u at u (K,): (K, n)."""
+        u = np.clip(np.atleast_1d(np.asarray(u, dtype=float)), 0.0, 1.0)
+        value = self.spline(u, nu)
+        return value + self.waypoints[0] if nu == 0 else value
+
+    def derivative_maxima(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact max over u of |q'|, |q''|, |q'''| per joint (n,) each."""
+        d1 = self.spline.derivative(1)
+        q2 = np.max(np.abs(self.spline(self.knots, 2)), axis=0)         # q'' piecewise linear
+        q3 = np.max(np.abs(self.spline.c[0]), axis=0) * 6.0             # q''' = 6 c0 per piece
+        return _abs_max(d1, self.knots), q2, q3
+
+    def extent(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(min, max) per joint (n,) over u in [0, 1] and the parameters (n,) where they
+        occur, from the knots and the roots of q' on every piece."""
+        d1 = self.spline.derivative(1)
+        lo, hi = np.empty(self.waypoints.shape[1]), np.empty(self.waypoints.shape[1])
+        ulo, uhi = np.empty_like(lo), np.empty_like(hi)
+        for j in range(self.waypoints.shape[1]):
+            u = np.unique(np.concatenate([self.knots, _roots(PPoly(d1.c[:, :, j], self.knots))]))
+            q = self(u)[:, j]
+            lo[j], hi[j], ulo[j], uhi[j] = q.min(), q.max(), u[np.argmin(q)], u[np.argmax(q)]
+        return lo, hi, ulo, uhi
+
+
+GRID = 4096     # tau intervals of the first grid (the only one in the knot-spacing search)
+
+
+def best_spacing(W: np.ndarray, velocity_limit: np.ndarray, acceleration_limit: np.ndarray,
+                 alpha_max: float = 0.98, iterations: int = 14) -> Curve:
+    """The curve through W (m, n) whose knot spacing alpha (Curve.through) gives the
+    shortest proven duration on the first grid (shortest_duration without refinement):
+    golden-section search over [0, alpha_max] (a heuristic: the
+    duration need not be unimodal in alpha; every result is timed and verified anyway)."""
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    cost = {}
+
+    def f(alpha: float) -> float:
+        if alpha not in cost:
+            curve = Curve.through(W, velocity_limit, acceleration_limit, alpha)
+            cost[alpha] = shortest_duration(curve, velocity_limit, acceleration_limit, refine=False)
+        return cost[alpha]
+
+    lo, hi = 0.0, alpha_max
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    for _ in range(iterations):
+        if f(x1) <= f(x2):
+            hi, x2 = x2, x1
+            x1 = hi - g * (hi - lo)
+        else:
+            lo, x1 = x1, x2
+            x2 = lo + g * (hi - lo)
+    f(0.0)
+    return Curve.through(W, velocity_limit, acceleration_limit, min(cost, key=cost.get))
+
+
+def shortest_duration(curve: Curve, velocity_limit: np.ndarray, acceleration_limit: np.ndarray,
+                      tolerance: float = 1e-3, max_grid: int = 400_000, refine: bool = True) -> float:
+    """Shortest T (s) of u = s(t / T) along `curve` that provably keeps every joint within
+    its velocity and acceleration limit (grid maximum + Lipschitz padding, module doc); the
+    padding is at most `tolerance` of T unless that needs more than `max_grid` intervals
+    (refine=False: the GRID-interval bound only, still proven, possibly longer)."""
+    Q1, Q2, Q3 = curve.derivative_maxima()
+    Lf = 4.0 * Q2 + TWO_PI * Q1
+    Lg = 8.0 * Q3 + 6.0 * TWO_PI * Q2 + TWO_PI ** 2 * Q1
+
+    def bound(N: int) -> tuple[float, float]:
+        tau = np.linspace(0.0, 1.0, N + 1)
+        u, sd, sdd = cycloid_law(tau)
+        d1, d2 = curve(u, 1), curve(u, 2)
+        F = np.max(np.abs(d1 * sd[:, None]), axis=0)
+        G = np.max(np.abs(d2 * (sd * sd)[:, None] + d1 * sdd[:, None]), axis=0)
+        T_grid = float(max(np.max(F / velocity_limit), math.sqrt(np.max(G / acceleration_limit))))
+        T_safe = float(max(np.max((F + Lf / (2 * N)) / velocity_limit),
+                           math.sqrt(np.max((G + Lg / (2 * N)) / acceleration_limit))))
+        return T_grid, T_safe
+
+    T_grid, T_safe = bound(GRID)
+    if refine and T_safe > T_grid * (1.0 + tolerance) and T_grid > 0:
+        need = max(np.max(Lf / velocity_limit) / (2 * tolerance * T_grid),
+                   np.max(Lg / acceleration_limit) / (2 * tolerance * T_grid * T_grid))
+        N = int(min(max_grid, max(GRID, math.ceil(need))))
+        T_grid, T_safe = bound(N)
+    return T_safe
+
+
+class SmoothTrajectory:
+    """q(t) = curve(s(t / T)) for t in [0, T] s; at rest at the start before 0 and at the
+    end after T. via_times (m,): when each waypoint of the curve is passed (s)."""
+
+    def __init__(self, joint_names: Sequence[str], curve: Curve, duration: float):
+        self.joint_names = tuple(joint_names)
+        self.curve = curve
+        self._T = float(duration)
+        self.via_times = self._T * cycloid_inverse(curve.knots)
+        self.via_times[0], self.via_times[-1] = 0.0, self._T
+
+    @property
+    def duration(self) -> float:
+        return self._T
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.curve.waypoints[0].copy()
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.curve.waypoints[-1].copy()
+
+    def evaluate(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd, qdd (K, n) at times t (K,) s; before 0 the start, after T the end, at rest."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        T = self._T
+        u, sd, sdd = cycloid_law(t / T)
+        d1 = self.curve(u, 1)
+        q = self.curve(u)
+        qd = d1 * (sd / T)[:, None]
+        qdd = (self.curve(u, 2) * (sd * sd)[:, None] + d1 * sdd[:, None]) / (T * T)
+        outside = (t <= 0.0) | (t >= T)
+        q[t <= 0.0], q[t >= T] = self.curve.waypoints[0], self.curve.waypoints[-1]
+        qd[outside], qdd[outside] = 0.0, 0.0
+        return q, qd, qdd
+
+    def sample(self, dt: float) -> SampledTrajectory:
+        """Samples every dt s from 0, plus every via time and the end."""
+        if dt <= 0:
+            raise ValueError(f'dt must be positive, got {dt}')
+        t = np.unique(np.concatenate([np.arange(0.0, self._T, dt), self.via_times, [0.0, self._T]]))
+        q, qd, qdd = self.evaluate(t)
+        return SampledTrajectory(self.joint_names, t, q, qd, qdd)
+
+
+@dataclass(frozen=True)
+class SmoothReport:
+    """build_time_s: time to fit, time and verify the motion; duration_s (s);
+    min_clearance_m: the smallest exact clearance at the checked curve samples and where
+    (min_clearance_link, min_clearance_obstacle, min_clearance_u); the whole curve is proven
+    to keep >= margin_m; deviation_m: the chord deviation bound the sweeps added to the
+    margin (m); chords: straight segments swept; sweep_samples: configurations the sweeps checked;
+    reshapes: refits needed (smooth_plan); inserted: knots added on the plan's segments;
+    peak_velocity_fraction, peak_acceleration_fraction (n,): peak |qd| / v_max and
+    |qdd| / a_max per joint on 20001 uniform samples (<= speed_scale)."""
+
+    build_time_s: float
+    duration_s: float
+    min_clearance_m: float
+    min_clearance_link: str
+    min_clearance_obstacle: str
+    min_clearance_u: float
+    margin_m: float
+    deviation_m: float
+    chords: int
+    sweep_samples: int
+    reshapes: int
+    inserted: int
+    peak_velocity_fraction: np.ndarray
+    peak_acceleration_fraction: np.ndarray
+
+    def values(self) -> dict:
+        """The report as flat key/value pairs (SI units), for a status message."""
+        return {
+            'smooth_build_time_s': self.build_time_s, 'smooth_duration_s': self.duration_s,
+            'smooth_min_clearance_m': self.min_clearance_m, 'smooth_min_clearance_link': self.min_clearance_link,
+            'smooth_min_clearance_obstacle': self.min_clearance_obstacle,
+            'smooth_min_clearance_u': self.min_clearance_u, 'smooth_margin_m': self.margin_m,
+            'smooth_deviation_m': self.deviation_m, 'smooth_chords': self.chords,
+            'smooth_sweep_samples': self.sweep_samples, 'smooth_reshapes': self.reshapes,
+            'smooth_inserted': self.inserted,
+            'smooth_peak_velocity_fraction': [float(v) for v in self.peak_velocity_fraction],
+            'smooth_peak_acceleration_fraction': [float(v) for v in self.peak_acceleration_fraction],
+        }
+
+
+def distinct_waypoints(waypoints: np.ndarray, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """(W, index): the waypoints (m, n) without consecutive repeats (|dq|_inf <= tol m or
+    rad), and for every input waypoint the index of its row in W."""
+    W = np.asarray(waypoints, dtype=float)
+    keep = np.concatenate([[True], np.max(np.abs(np.diff(W, axis=0)), axis=1) > tol])
+    return W[keep], np.cumsum(keep) - 1
+
+
+def smooth_trajectory(model: RobotModel, waypoints: np.ndarray, speed_scale: float = 1.0,
+                      timing_tolerance: float = 1e-3) -> SmoothTrajectory:
+    """The shortest cycloid-timed spline motion through the configurations `waypoints`
+    (m, n) within speed_scale * every joint's velocity and acceleration limit and inside the
+    position limits. Raises SmoothError ('too_few_waypoints', 'position_limits')."""
+    if not 0.0 < speed_scale <= 1.0:
+        raise ValueError(f'speed_scale must be in (0, 1], got {speed_scale}')
+    W = np.asarray(waypoints, dtype=float)
+    if W.ndim == 2 and W.shape[1] == model.n_joints and W.shape[0] >= 1:
+        W, _ = distinct_waypoints(W)
+    if W.ndim != 2 or W.shape[1] != model.n_joints or W.shape[0] < 2:
+        raise SmoothError('too_few_waypoints', f'a smooth motion needs at least two distinct {model.n_joints}-joint '
+                                               f'waypoints, got shape {np.shape(waypoints)}')
+    v, a = speed_scale * model.velocity_limit, speed_scale * model.acceleration_limit
+    curve = best_spacing(W, v, a)
+    lo, hi, ulo, uhi = curve.extent()
+    below, above = lo < model.lower, hi > model.upper
+    if np.any(below | above):
+        j = int(np.argmax(below | above))
+        value, u = (lo[j], ulo[j]) if below[j] else (hi[j], uhi[j])
+        raise SmoothError('position_limits', f'the spline leaves the limits of {model.joint_names[j]}: '
+                                             f'{value:.6g} at u = {u:.4f} outside [{model.lower[j]:.6g}, '
+                                             f'{model.upper[j]:.6g}]', j, u, curve.interval(u))
+    return SmoothTrajectory(model.joint_names, curve, shortest_duration(curve, v, a, timing_tolerance))
+
+
+def chord_parameters(world: CollisionWorld, curve: Curve, deviation_m: float) -> np.ndarray:
+    """Curve parameters (increasing, every knot included) such that between consecutive ones
+    the curve's configurations stay within deviation_m (m, any link point, base_link) of the
+    straight joint-space chord: sum_j w_j max|q''_j| h^2 / 8 <= deviation_m per step h."""
+    k = curve.knots
+    d2 = np.abs(curve(k, 2))
+    bend = np.array([world.displacement_bound(np.maximum(d2[i], d2[i + 1])) for i in range(k.size - 1)])
+    h = np.diff(k)
+    steps = np.maximum(1, np.ceil(h * np.sqrt(bend / (8.0 * deviation_m)))).astype(int)
+    parts = [np.linspace(k[i], k[i + 1], steps[i] + 1)[:-1] for i in range(k.size - 1)]
+    return np.concatenate(parts + [[1.0]])
+
+
+def verify(world: CollisionWorld, trajectory: SmoothTrajectory, deviation_fraction: float = 0.1):
+    """Prove that the whole curve keeps clearance >= world.margin (m). Returns (min exact
+    clearance at the curve samples (m), link, obstacle, u, deviation_m, chords, sweep
+    samples); raises SmoothError('collision') at the first chord that fails.
+
+    deviation_m = deviation_fraction * margin (or * link_radius when the margin is 0)."""
+    curve = trajectory.curve
+    scale = world.margin if world.margin > 0 else world.link_radius
+    deviation = deviation_fraction * scale
+    u = chord_parameters(world, curve, deviation)
+    Q = curve(u)
+    if not world.obstacles:
+        return math.inf, -1, -1, 0.0, deviation, u.size - 1, 0
+    strict = CollisionWorld(world.model, world.obstacles, margin=world.margin + deviation,
+                            link_radius=world.link_radius)
+    sweeps = strict.sweep_many(list(zip(Q[:-1], Q[1:])))
+    for i, s in enumerate(sweeps):
+        if not s.ok:
+            where = u[i] + s.s * (u[i + 1] - u[i])
+            label = world.obstacles[s.obstacle].label if s.obstacle >= 0 else ''
+            raise SmoothError('collision', f'the smooth curve near u = {where:.4f} comes within '
+                                           f'{s.distance * 1e3:.2f} mm of obstacle {label} ({link_label(s.link)}); '
+                                           f'needed {world.margin * 1e3:.2f} mm + {deviation * 1e3:.3f} mm deviation',
+                              u=where, interval=curve.interval(where), link=link_label(s.link), obstacle=label,
+                              distance_m=s.distance)
+    c = world.clearance(Q)
+    i = int(np.argmin(c.distance))
+    return (float(c.distance[i]), int(c.link[i]), int(c.obstacle[i]), float(u[i]), deviation, u.size - 1,
+            int(sum(s.samples for s in sweeps)))
+
+
+def smooth_plan(world: CollisionWorld, result: Plan, speed_scale: float = 1.0, deviation_fraction: float = 0.1,
+                max_reshapes: int = 12) -> tuple[SmoothTrajectory, np.ndarray, SmoothReport]:
+    """The smooth, verified motion through a plan's waypoints (start first), the times (s)
+    at which it passes the requested via-points (like Plan.via_times) and its report.
+
+    Reshaping: when the spline leaves the position limits or the margin in the interval
+    between two waypoints, points at 1/3 and 2/3 of the straight joint-space segment
+    between them (the line the planner swept clear, inside the limits box) are added as
+    knots and the curve refitted, at most `max_reshapes` times. Raises the last SmoothError
+    when that does not succeed: the caller then keeps result.trajectory."""
+    t0 = time.perf_counter()
+    model = world.model
+    W, index = distinct_waypoints(result.waypoints)
+    origin = np.arange(W.shape[0])          # row of W -> distinct waypoint, -1 when inserted
+    for attempt in range(max_reshapes + 1):
+        try:
+            trajectory = smooth_trajectory(model, W, speed_scale)
+            clearance, link, obstacle, u, deviation, chords, samples = verify(world, trajectory, deviation_fraction)
+            break
+        except SmoothError as e:
+            if e.reason == 'too_few_waypoints' or attempt == max_reshapes:
+                raise
+            i = e.interval
+            extra = W[i] + np.array([[1.0 / 3.0], [2.0 / 3.0]]) * (W[i + 1] - W[i])
+            W = np.vstack([W[:i + 1], extra, W[i + 1:]])
+            origin = np.concatenate([origin[:i + 1], [-1, -1], origin[i + 1:]])
+    row = np.full(int(origin.max()) + 1, -1)
+    row[origin[origin >= 0]] = np.nonzero(origin >= 0)[0]
+    via_times = trajectory.via_times[row[index[np.asarray(result.via_index, dtype=int)]]]
+    _, qd, qdd = trajectory.evaluate(np.linspace(0.0, trajectory.duration, 20001))
+    report = SmoothReport(
+        build_time_s=time.perf_counter() - t0, duration_s=trajectory.duration, min_clearance_m=clearance,
+        min_clearance_link=link_label(link) if link >= 0 else '',
+        min_clearance_obstacle=world.obstacles[obstacle].label if obstacle >= 0 else '', min_clearance_u=u,
+        margin_m=world.margin, deviation_m=deviation, chords=chords, sweep_samples=samples,
+        reshapes=attempt, inserted=int(np.sum(origin < 0)),
+        peak_velocity_fraction=np.max(np.abs(qd), axis=0) / model.velocity_limit,
+        peak_acceleration_fraction=np.max(np.abs(qdd), axis=0) / model.acceleration_limit)
+    return trajectory, via_times, report
