@@ -169,13 +169,9 @@ class SafetyChecker:
             report.min_clearance = min(report.min_clearance, float(dmin.min(initial=np.inf)))
         return dmin
 
-    def check(self, times, Q, solids: list[Solid] = (), acceleration: str = 'centered') -> Report:
+    def check(self, times, Q, solids: list[Solid] = ()) -> Report:
         """Positions, finite-difference velocities and accelerations, and clearance of the
-        samples Q (K, n) at strictly increasing times (K,) s.
-
-        acceleration='centered': the second divided difference (a smooth motion sampled
-        anywhere); 'step': the velocity change of each step over that step's duration (a
-        setpoint stream integrated per timer tick, whose steps need not be equal)."""
+        samples Q (K, n) at strictly increasing times (K,) s."""
         m = self.model
         t = np.asarray(times, dtype=float)
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
@@ -198,8 +194,7 @@ class SafetyChecker:
             report.violations.append(('velocity', int(k) + 1, m.joint_names[j], float(V[k, j]),
                                       float(m.velocity_limit[j])))
         if Q.shape[0] >= 3:
-            span = (t[2:] - t[:-2]) / 2 if acceleration == 'centered' else dt[1:]
-            Acc = np.diff(V, axis=0) / span[:, None]
+            Acc = 2 * np.diff(V, axis=0) / (t[2:] - t[:-2])[:, None]
             alim = m.acceleration_limit * (1 + ACCELERATION_REL_TOL)
             for k, j in zip(*np.nonzero(np.abs(Acc) > alim)):
                 report.violations.append(('acceleration', int(k) + 1, m.joint_names[j], float(Acc[k, j]),

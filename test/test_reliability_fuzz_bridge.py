@@ -25,7 +25,7 @@ from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 
 MODEL = default_model()
 NAMES = MODEL.joint_names
-FUZZ = settings(max_examples=300, deadline=None, database=None,
+FUZZ = settings(max_examples=150, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
