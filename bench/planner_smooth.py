@@ -1,0 +1,74 @@
+"""Smooth-motion benchmark: on the paper circle (n = 10, 20, 100, start q = 0) the planner's
+per-segment motion (rest at every via-point) against one smooth motion through the same
+configurations (snake_planner.smooth.smooth_plan) and the full-speed lower bound (every
+joint covering each |dq_j| at its velocity limit), with the time to build and verify the
+smooth motion and the clearance it keeps. Prints one table; never asserts.
+
+    ./snake bench planner_smooth [--repeats 3] [--scenes default cluttered]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from snake_description import default_model
+from snake_description.paths import paper_circle, paper_cases
+from snake_planner.collision import CollisionWorld
+from snake_planner.obstacles import load_scene, scene_path
+from snake_planner.planning import plan
+from snake_planner.smooth import SmoothError, smooth_plan
+
+from planner import machine
+
+
+def full_speed_bound(model, W: np.ndarray) -> float:
+    """Lower bound (s) on any motion through the configurations W (m, n) in order."""
+    if len(W) < 2:
+        return 0.0
+    return float(np.sum(np.max(np.abs(np.diff(W, axis=0)) / model.velocity_limit, axis=1)))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--repeats', type=int, default=3, help='smooth_plan runs per case (after one warm-up)')
+    parser.add_argument('--scenes', nargs='+', default=['default', 'cluttered'])
+    args = parser.parse_args()
+    model = default_model()
+    print(f'machine: {machine()}\n')
+    head = (f'| {"scene":9} | {"n":>3} | {"first->last via: per-seg / smooth / bound s":>44} | '
+            f'{"from q=0: per-seg / smooth / bound s":>37} | {"build ms":>13} | {"min clear. mm":>13} | '
+            f'{"chords":>6} | {"inserted":>8} |')
+    print(head)
+    print('|' + '|'.join('-' * (len(c)) for c in head.split('|')[1:-1]) + '|')
+    for scene in args.scenes:
+        world = CollisionWorld(model, load_scene(scene_path(scene)))
+        for n in sorted(paper_cases()):
+            result = plan(world, np.zeros(model.n_joints), paper_circle(n))
+            vias = result.waypoints[result.via_index]
+            seg = result.via_times[-1] - result.via_times[0]
+            bound_via, bound_all = full_speed_bound(model, vias), full_speed_bound(model, result.waypoints)
+            try:
+                smooth_plan(world, result)
+                times = []
+                for _ in range(args.repeats):
+                    t0 = time.perf_counter()
+                    traj, via_times, report = smooth_plan(world, result)
+                    times.append(time.perf_counter() - t0)
+            except SmoothError as e:
+                print(f'| {scene:9} | {n:3d} | {seg:14.3f} / refused ({e.reason}): {e}')
+                continue
+            smooth = via_times[-1] - via_times[0]
+            ms = 1e3 * np.array(times)
+            print(f'| {scene:9} | {n:3d} | {seg:14.3f} / {smooth:12.3f} / {bound_via:12.3f} | '
+                  f'{result.trajectory.duration:11.3f} / {traj.duration:9.3f} / {bound_all:9.3f} | '
+                  f'{ms.mean():6.0f} ± {ms.std():4.0f} | {report.min_clearance_m * 1e3:13.2f} | '
+                  f'{report.chords:6d} | {report.inserted:8d} |')
+    print('\nper-seg: the planner\'s rest-to-rest cycloids; smooth: one cycloid over one C2 spline through the same '
+          'configurations, rest only at the ends; bound: sum over segments of max_j |dq_j| / v_max_j '
+          f'(v_max = {model.velocity_limit.tolist()}, a_max = {model.acceleration_limit.tolist()}).\n'
+          'build: smooth_plan (fit, knot-spacing search, proven timing, proven swept clearance) on this machine.')
+
+
+if __name__ == '__main__':
+    main()
