@@ -58,7 +58,8 @@ def test_replayed_run_reproduces_the_recorded_answers(run):
             for a, b in zip(recorded, replayed):
                 problems += [f'{topic} @{ex.stamp_ns}{d}' for d in diff_messages(
                     a, b, atol=0.0, ignore_fields=spec['ignore_fields'], ignore_keys=spec['ignore_keys'])]
-    assert not problems, '\n'.join(problems[:40])
+    assert not problems, ('\n'.join(problems[:40]) + f'\nIf this change of behaviour is on purpose, regenerate with '
+                          f'`./snake exec python test/data/make_recordings.py {run}` and review the diff.')
     assert answered >= len(exchanges)       # every query had at least its status to compare
 
 

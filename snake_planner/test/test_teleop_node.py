@@ -66,10 +66,11 @@ def tips_and_times(states):
 def test_constant_twist_moves_the_tip_at_the_commanded_speed(rig):
     probe, states, _, _ = rig
     start = len(states)
-    stream(probe, Twist(linear=Vector3(x=0.01)), 1.2)
+    stream(probe, Twist(linear=Vector3(x=0.01)), 2.5)
     tips, t, _ = tips_and_times(states[start:])
-    # steady part: after the start ramp, while the stream still runs
-    window = (t > t[0] + 0.3) & (t < t[0] + 1.1)
+    # steady part: after the start ramp, while the stream still runs (2 s, so that a stall of
+    # the loaded machine inside the window does not bias the fit)
+    window = (t > t[0] + 0.3) & (t < t[0] + 2.3)
     assert window.sum() >= 20
     vx, _ = np.polyfit(t[window], tips[window, 0], 1)
     assert abs(vx - 0.01) <= 0.05 * 0.01, vx
