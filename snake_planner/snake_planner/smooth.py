@@ -42,6 +42,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -51,7 +52,7 @@ from snake_description.types import SampledTrajectory
 
 from .collision import CollisionWorld, link_label
 from .planning import Plan
-from .timing import cycloid_duration
+from .timing import Cycloid, Stop, Trajectory, cycloid_duration
 
 TWO_PI = 2.0 * math.pi
 REASONS = ('too_few_waypoints', 'position_limits', 'collision')
@@ -154,6 +155,23 @@ class Curve:
         q3 = np.max(np.abs(self.spline.c[0]), axis=0) * 6.0             # q''' = 6 c0 per piece
         return _abs_max(d1, self.knots), q2, q3
 
+    @cached_property
+    def _bend_roots(self) -> np.ndarray:
+        """Every root of every q''_j (where |q'_j| can peak inside a piece), sorted."""
+        d2 = self.spline.derivative(2)
+        return np.unique(np.concatenate([_roots(PPoly(d2.c[:, :, j], self.knots))
+                                         for j in range(self.waypoints.shape[1])] + [[]]))
+
+    def maxima_on(self, u0: float, u1: float) -> tuple[np.ndarray, np.ndarray]:
+        """Exact max over [u0, u1] of |q'| and |q''| per joint (n,): q'' is piecewise linear
+        (peaks at the ends or knots), |q'| peaks there or at a root of q''."""
+        def inner(x: np.ndarray) -> np.ndarray:
+            return x[(x > u0) & (x < u1)]
+
+        u_k = np.concatenate([[u0, u1], inner(self.knots)])
+        u_r = np.concatenate([u_k, inner(self._bend_roots)])
+        return np.max(np.abs(self(u_r, 1)), axis=0), np.max(np.abs(self(u_k, 2)), axis=0)
+
     def extent(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(min, max) per joint (n,) over u in [0, 1] and the parameters (n,) where they
         occur, from the knots and the roots of q' on every piece."""
@@ -228,50 +246,228 @@ def shortest_duration(curve: Curve, velocity_limit: np.ndarray, acceleration_lim
     return T_safe
 
 
-class SmoothTrajectory:
-    """q(t) = curve(s(t / T)) for t in [0, T] s; at rest at the start before 0 and at the
-    end after T. via_times (m,): when each waypoint of the curve is passed (s)."""
+@dataclass(frozen=True)
+class CurvePiece:
+    """u(t) = law(t - t0 + offset) for t in [t0, t0 + duration] (global times, s). law: a
+    timing.Cycloid (the whole-path law) or timing.Stop; it returns u, du/dt (1/s) and
+    d2u/dt2 (1/s^2), exactly as timing.Piece uses them for its straight lines."""
 
-    def __init__(self, joint_names: Sequence[str], curve: Curve, duration: float):
+    law: object
+    t0: float
+    duration: float
+    offset: float = 0.0
+
+    @property
+    def t1(self) -> float:
+        return self.t0 + self.duration
+
+    def u(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """u, du/dt, d2u/dt2 at global times t (K,)."""
+        u, ud, udd = self.law(np.asarray(t, dtype=float) - self.t0 + self.offset)
+        return np.atleast_1d(u), np.atleast_1d(ud), np.atleast_1d(udd)
+
+
+class SmoothTrajectory:
+    """q(t) = curve(u(t)) along consecutive CurvePieces from t = 0 (s); before 0 the start,
+    after the end the end, at rest. via_times (m,): for the whole-path motion (`whole`),
+    when each waypoint of the curve is passed (s); empty for stops."""
+
+    def __init__(self, joint_names: Sequence[str], curve: Curve, pieces: Sequence[CurvePiece],
+                 via_times: np.ndarray = np.empty(0)):
+        if not pieces:
+            raise ValueError('a SmoothTrajectory needs at least one piece')
         self.joint_names = tuple(joint_names)
         self.curve = curve
-        self._T = float(duration)
-        self.via_times = self._T * cycloid_inverse(curve.knots)
-        self.via_times[0], self.via_times[-1] = 0.0, self._T
+        self.pieces = tuple(pieces)
+        self.via_times = np.array(via_times, dtype=float)
+        self._t1 = np.array([p.t1 for p in self.pieces])
+        self._u0 = float(self.pieces[0].u(np.array([self.pieces[0].t0]))[0][0])
+        self._u1 = float(self.pieces[-1].u(np.array([self.pieces[-1].t1]))[0][0])
+
+    @classmethod
+    def whole(cls, joint_names: Sequence[str], curve: Curve, duration: float) -> 'SmoothTrajectory':
+        """The whole curve under one cycloid of `duration` s: u(t) = s(t / duration)."""
+        via_times = duration * cycloid_inverse(curve.knots)
+        via_times[0], via_times[-1] = 0.0, duration
+        return cls(joint_names, curve, [CurvePiece(Cycloid(duration), 0.0, duration)], via_times)
 
     @property
     def duration(self) -> float:
-        return self._T
+        return float(self._t1[-1])
 
     @property
     def start(self) -> np.ndarray:
-        return self.curve.waypoints[0].copy()
+        return self.curve(self._u0)[0]
 
     @property
     def end(self) -> np.ndarray:
-        return self.curve.waypoints[-1].copy()
+        return self.curve(self._u1)[0]
+
+    def piece_at(self, t: float) -> int | None:
+        """Index of the piece running at time t (s), None before 0 or after the end."""
+        if t < 0.0 or t > self._t1[-1]:
+            return None
+        return int(min(np.searchsorted(self._t1, t, side='left'), len(self.pieces) - 1))
+
+    def _u(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        u, ud, udd = np.full(t.size, self._u1), np.zeros(t.size), np.zeros(t.size)
+        u[t <= 0.0] = self._u0
+        idx = np.minimum(np.searchsorted(self._t1, t, side='left'), len(self.pieces) - 1)
+        inside = (t > 0.0) & (t < self._t1[-1])
+        for i in np.unique(idx[inside]):
+            sel = inside & (idx == i)
+            u[sel], ud[sel], udd[sel] = self.pieces[i].u(t[sel])
+        return u, ud, udd
 
     def evaluate(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, qd, qdd (K, n) at times t (K,) s; before 0 the start, after T the end, at rest."""
+        """q, qd, qdd (K, n) at times t (K,) s: q = curve(u), qd = q'(u) du/dt,
+        qdd = q''(u) (du/dt)^2 + q'(u) d2u/dt2."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        T = self._T
-        u, sd, sdd = cycloid_law(t / T)
+        u, ud, udd = self._u(t)
         d1 = self.curve(u, 1)
         q = self.curve(u)
-        qd = d1 * (sd / T)[:, None]
-        qdd = (self.curve(u, 2) * (sd * sd)[:, None] + d1 * sdd[:, None]) / (T * T)
-        outside = (t <= 0.0) | (t >= T)
-        q[t <= 0.0], q[t >= T] = self.curve.waypoints[0], self.curve.waypoints[-1]
-        qd[outside], qdd[outside] = 0.0, 0.0
-        return q, qd, qdd
+        return q, d1 * ud[:, None], self.curve(u, 2) * (ud * ud)[:, None] + d1 * udd[:, None]
 
     def sample(self, dt: float) -> SampledTrajectory:
-        """Samples every dt s from 0, plus every via time and the end."""
+        """Samples every dt s from 0, plus every via time, piece boundary and the end."""
         if dt <= 0:
             raise ValueError(f'dt must be positive, got {dt}')
-        t = np.unique(np.concatenate([np.arange(0.0, self._T, dt), self.via_times, [0.0, self._T]]))
+        t = np.unique(np.concatenate([np.arange(0.0, self.duration, dt), self.via_times, self._t1, [0.0]]))
         q, qd, qdd = self.evaluate(t)
         return SampledTrajectory(self.joint_names, t, q, qd, qdd)
+
+    def _stop_duration(self, u0: float, ud0: float, v: np.ndarray, a: np.ndarray) -> float | None:
+        """Shortest Stop duration Ts (s) from u0 at du/dt = ud0 > 0 that provably keeps the
+        limits, or None. The stop covers [u0, u0 + ud0 Ts / 2] with 0 <= du/dt <= ud0 and
+        |d2u/dt2| <= ud0 pi / (2 Ts), so |qd_j| <= V_j ud0 and |qdd_j| <= A_j ud0^2
+        + V_j ud0 pi / (2 Ts) with V_j, A_j the exact maxima of |q'_j|, |q''_j| there."""
+        Ts = 0.0
+        for _ in range(60):
+            u1 = u0 + 0.5 * ud0 * Ts
+            if u1 > self._u1:
+                return None
+            V, A = self.curve.maxima_on(u0, u1)
+            room = a - A * ud0 * ud0
+            if np.any(V * ud0 > v) or np.any(room <= 0.0):
+                return None
+            need = float(np.max(math.pi * V * ud0 / (2.0 * room)))
+            if 0.0 < Ts and need <= Ts:
+                return Ts
+            Ts = 1.001 * need
+        return None
+
+    def stop_at(self, t: float, model: RobotModel, search_steps: int = 200):
+        """A motion from time t (re-based to 0) that comes to rest on the same curve within
+        the limits; position and velocity at its start equal this motion's at t.
+
+        A `Stop` on u from t when its proven bound (_stop_duration) holds; otherwise the
+        current motion continues to the first of `search_steps` later instants of the
+        running piece where it holds; without one, the rest of this motion (it ends at
+        rest). After the end: a timing.Trajectory at rest at the end."""
+        i = self.piece_at(t)
+        if i is None:
+            q, _, _ = self.evaluate(np.array([t]))
+            return Trajectory(self.joint_names, q[0], [])
+        p = self.pieces[i]
+        if not isinstance(p.law, Stop):
+            for t_switch in np.linspace(t, p.t1, search_steps + 1)[:-1]:
+                u, ud, _ = p.u(np.array([t_switch]))
+                u, ud = float(u[0]), float(ud[0])
+                if ud <= 0.0:
+                    break
+                Ts = self._stop_duration(u, ud, model.velocity_limit, model.acceleration_limit)
+                if Ts is not None:
+                    head = [CurvePiece(p.law, 0.0, t_switch - t, t - p.t0 + p.offset)] if t_switch > t else []
+                    stop = CurvePiece(Stop(u, ud, Ts), t_switch - t, Ts)
+                    return SmoothTrajectory(self.joint_names, self.curve, head + [stop])
+        rest = [CurvePiece(p.law, 0.0, p.t1 - t, t - p.t0 + p.offset)]
+        rest += [CurvePiece(r.law, r.t0 - t, r.duration, r.offset) for r in self.pieces[i + 1:]]
+        return SmoothTrajectory(self.joint_names, self.curve, rest)
+
+    def is_clear_from(self, world: CollisionWorld, t: float, deviation_fraction: float = 0.1) -> bool:
+        """Whether the rest of the motion from time t (s) provably keeps world.margin (the
+        chord sweeps of `verify`, restricted to the curve still ahead)."""
+        u_now = float(self._u(np.array([float(t)]))[0][0])
+        if u_now >= self._u1 or not world.obstacles:
+            return True
+        deviation = _deviation(world, deviation_fraction)
+        u = chord_parameters(world, self.curve, deviation)
+        u = np.concatenate([[u_now], u[(u > u_now) & (u < self._u1)], [self._u1]])
+        Q = self.curve(u)
+        return all(s.ok for s in _strict(world, deviation).sweep_many(list(zip(Q[:-1], Q[1:]))))
+
+
+class Chain:
+    """`first` then `second` (s), which starts where `first` ends (position and velocity):
+    a pre-empting or stopping prefix followed by a new motion. Each is a timing.Trajectory,
+    a SmoothTrajectory or a Chain; the interface is the one planner_node streams from."""
+
+    def __init__(self, first, second):
+        self.first, self.second = first, second
+        self.joint_names = first.joint_names
+
+    @property
+    def duration(self) -> float:
+        return self.first.duration + self.second.duration
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.first.start
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.second.end
+
+    def evaluate(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd, qdd (K, n) at times t (K,) s."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        d = self.first.duration
+        head = t <= d
+        out = [np.empty((t.size, len(self.joint_names))) for _ in range(3)]
+        for sel, part, shift in ((head, self.first, 0.0), (~head, self.second, d)):
+            if np.any(sel):
+                for o, v in zip(out, part.evaluate(t[sel] - shift)):
+                    o[sel] = v
+        return out[0], out[1], out[2]
+
+    def sample(self, dt: float) -> SampledTrajectory:
+        """Samples every dt s from 0, plus the junction and the end."""
+        if dt <= 0:
+            raise ValueError(f'dt must be positive, got {dt}')
+        t = np.unique(np.concatenate([np.arange(0.0, self.duration, dt), [0.0, self.first.duration, self.duration]]))
+        q, qd, qdd = self.evaluate(t)
+        return SampledTrajectory(self.joint_names, t, q, qd, qdd)
+
+    def stop_at(self, t: float, model: RobotModel):
+        """The running part's stop_at (t re-based to it)."""
+        d = self.first.duration
+        return self.first.stop_at(t, model) if t <= d else self.second.stop_at(t - d, model)
+
+
+def then(first, second):
+    """`first` followed by `second`: Trajectory.then for two timing.Trajectory, else a Chain."""
+    if isinstance(first, Trajectory) and isinstance(second, Trajectory):
+        return first.then(second)
+    return Chain(first, second)
+
+
+def rest_is_clear(world: CollisionWorld, motion, t: float) -> bool:
+    """Whether the rest of `motion` (timing.Trajectory, SmoothTrajectory or Chain) from time
+    t (s) provably keeps world.margin: straight pieces by their line sweeps (as planner_node
+    checks them), curves by SmoothTrajectory.is_clear_from."""
+    if isinstance(motion, Chain):
+        d = motion.first.duration
+        if t > d:
+            return rest_is_clear(world, motion.second, t - d)
+        return rest_is_clear(world, motion.first, t) and rest_is_clear(world, motion.second, 0.0)
+    if isinstance(motion, SmoothTrajectory):
+        return motion.is_clear_from(world, t)
+    i = motion.piece_at(t)
+    if i is None:
+        return True
+    q_now = motion.evaluate(np.array([t]))[0][0]
+    lines = [(q_now, motion.pieces[i].line()[1])] + [p.line() for p in motion.pieces[i + 1:]]
+    return all(r.ok for r in world.sweep_many(lines))
 
 
 @dataclass(frozen=True)
@@ -346,7 +542,7 @@ def smooth_trajectory(model: RobotModel, waypoints: np.ndarray, speed_scale: flo
         raise SmoothError('position_limits', f'the spline leaves the limits of {model.joint_names[j]}: '
                                              f'{value:.6g} at u = {u:.4f} outside [{model.lower[j]:.6g}, '
                                              f'{model.upper[j]:.6g}]', j, u, curve.interval(u))
-    return SmoothTrajectory(model.joint_names, curve, shortest_duration(curve, v, a, timing_tolerance))
+    return SmoothTrajectory.whole(model.joint_names, curve, shortest_duration(curve, v, a, timing_tolerance))
 
 
 def chord_parameters(world: CollisionWorld, curve: Curve, deviation_m: float) -> np.ndarray:
@@ -362,6 +558,16 @@ def chord_parameters(world: CollisionWorld, curve: Curve, deviation_m: float) ->
     return np.concatenate(parts + [[1.0]])
 
 
+def _deviation(world: CollisionWorld, fraction: float) -> float:
+    """The chord deviation bound (m): fraction * margin (* link_radius when the margin is 0)."""
+    return fraction * (world.margin if world.margin > 0 else world.link_radius)
+
+
+def _strict(world: CollisionWorld, deviation: float) -> CollisionWorld:
+    """The same obstacles with the margin raised by `deviation` m, for the chord sweeps."""
+    return CollisionWorld(world.model, world.obstacles, margin=world.margin + deviation, link_radius=world.link_radius)
+
+
 def verify(world: CollisionWorld, trajectory: SmoothTrajectory, deviation_fraction: float = 0.1):
     """Prove that the whole curve keeps clearance >= world.margin (m). Returns (min exact
     clearance at the curve samples (m), link, obstacle, u, deviation_m, chords, sweep
@@ -369,15 +575,12 @@ def verify(world: CollisionWorld, trajectory: SmoothTrajectory, deviation_fracti
 
     deviation_m = deviation_fraction * margin (or * link_radius when the margin is 0)."""
     curve = trajectory.curve
-    scale = world.margin if world.margin > 0 else world.link_radius
-    deviation = deviation_fraction * scale
+    deviation = _deviation(world, deviation_fraction)
     u = chord_parameters(world, curve, deviation)
     Q = curve(u)
     if not world.obstacles:
         return math.inf, -1, -1, 0.0, deviation, u.size - 1, 0
-    strict = CollisionWorld(world.model, world.obstacles, margin=world.margin + deviation,
-                            link_radius=world.link_radius)
-    sweeps = strict.sweep_many(list(zip(Q[:-1], Q[1:])))
+    sweeps = _strict(world, deviation).sweep_many(list(zip(Q[:-1], Q[1:])))
     for i, s in enumerate(sweeps):
         if not s.ok:
             where = u[i] + s.s * (u[i + 1] - u[i])

@@ -10,7 +10,8 @@ from snake_description.paths import paper_circle
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import Obstacle, load_scene, pose_from_xyz_rpy, scene_path
 from snake_planner.planning import plan
-from snake_planner.smooth import SmoothError, SmoothTrajectory, chord_parameters, smooth_plan, smooth_trajectory
+from snake_planner.smooth import (SmoothError, SmoothTrajectory, chord_parameters, rest_is_clear, smooth_plan,
+                                  smooth_trajectory, then)
 
 MODEL = default_model()
 DEFAULT = load_scene(scene_path('default'))
@@ -41,7 +42,7 @@ def test_passes_every_waypoint_without_stopping_and_rests_at_the_ends(smoothed, 
     np.testing.assert_allclose(q, result.waypoints[result.via_index], atol=1e-9, rtol=0)
     np.testing.assert_allclose(tip_position(MODEL, q), paper_circle(n), atol=1e-9, rtol=0)
     np.testing.assert_allclose(traj.evaluate(np.array([0.0]))[0][0], result.waypoints[0], atol=1e-12)
-    np.testing.assert_allclose(traj.end, result.waypoints[-1], atol=0)
+    np.testing.assert_allclose(traj.end, result.waypoints[-1], atol=1e-12)
     assert np.all(np.diff(via_times) > 0) and 0 < via_times[0] and via_times[-1] == traj.duration
     # in motion at every via-point but the last, and in between (the per-segment plan stops)
     assert np.all(np.max(np.abs(qd[:-1]) / MODEL.velocity_limit, axis=1) > 0.01)
@@ -61,7 +62,7 @@ def test_limits_hold_by_finite_differences_and_the_duration_is_tight(smoothed, n
     vel, acc = check_limits(MODEL, traj, 1e-3)
     # the shortest duration: a limit is (almost) reached, and 3 % faster breaks one
     assert max(vel, acc) > 0.97
-    faster = SmoothTrajectory(MODEL.joint_names, traj.curve, 0.97 * traj.duration)
+    faster = SmoothTrajectory.whole(MODEL.joint_names, traj.curve, 0.97 * traj.duration)
     with pytest.raises(AssertionError):
         check_limits(MODEL, faster, 1e-3)
     assert np.all(report.peak_velocity_fraction <= 1.0) and np.all(report.peak_acceleration_fraction <= 1.0)
@@ -128,3 +129,68 @@ def test_speed_scale_keeps_within_the_scaled_limits(smoothed):
     assert full.duration < half.duration
     with pytest.raises(ValueError):
         smooth_trajectory(MODEL, result.waypoints, speed_scale=0.0)
+
+
+@pytest.mark.parametrize('n', (10, 100))
+def test_stop_at_comes_to_rest_on_the_curve_within_limits(smoothed, n):
+    _, traj, _, _ = smoothed[n]
+    u_grid = np.linspace(0.0, 1.0, 200001)
+    Q_grid = traj.curve(u_grid)
+    shorter = 0
+    for frac in (0.02, 0.2, 0.35, 0.5, 0.65, 0.8, 0.98):
+        t = frac * traj.duration
+        stop = traj.stop_at(t, MODEL)
+        q0, qd0, _ = traj.evaluate(np.array([t]))
+        q1, qd1, _ = stop.evaluate(np.array([0.0]))
+        np.testing.assert_allclose(q1, q0, atol=1e-9)
+        q1, qd1, _ = stop.evaluate(np.array([1e-9]))
+        np.testing.assert_allclose(qd1, qd0, atol=1e-6)
+        _, end_qd, _ = stop.evaluate(np.array([stop.duration]))
+        np.testing.assert_allclose(end_qd, 0, atol=1e-12)
+        check_limits(MODEL, stop, min(1e-3, stop.duration / 100))
+        # it stays on the curve, ahead of where it was (the swept-clear geometry)
+        Q = stop.evaluate(np.linspace(0.0, stop.duration, 50))[0]
+        near = np.argmin(np.linalg.norm(Q[:, None, :] - Q_grid[None, ::100], axis=2), axis=1) * 100
+        assert np.all(np.diff(near) >= -100)
+        u_now = u_grid[np.argmin(np.linalg.norm(Q_grid - q0, axis=1))]
+        assert u_grid[near[-1]] >= u_now - 1e-3
+        assert np.min(np.linalg.norm(Q_grid[:, None, :] - Q[None, [0, -1], :], axis=2), axis=0).max() < 1e-4
+        shorter += stop.duration < traj.duration - t - 1e-9
+    assert shorter >= 4                             # mid-course, it really stops early
+
+
+def test_chain_of_a_stop_and_a_new_smooth_motion_is_continuous_and_within_limits(smoothed):
+    _, traj, _, _ = smoothed[20]
+    t = 0.4 * traj.duration
+    stop = traj.stop_at(t, MODEL)
+    new = plan(WORLD, stop.end, paper_circle(10)[::-1])
+    motion = then(stop, smooth_plan(WORLD, new)[0])
+    assert motion.duration == pytest.approx(stop.duration + motion.second.duration)
+    q_a, qd_a, _ = traj.evaluate(np.array([t]))
+    q_b, qd_b, _ = motion.evaluate(np.array([1e-9]))
+    np.testing.assert_allclose(q_b, q_a, atol=1e-8)
+    np.testing.assert_allclose(qd_b, qd_a, atol=1e-6)
+    d = stop.duration
+    q, qd, _ = motion.evaluate(np.array([d - 1e-9, d + 1e-9]))
+    np.testing.assert_allclose(q[0], q[1], atol=1e-8)
+    np.testing.assert_allclose(qd, 0, atol=1e-6)
+    check_limits(MODEL, motion, 1e-3)
+    sampled = motion.sample(0.01)
+    assert sampled.t[-1] == pytest.approx(motion.duration) and np.all(np.diff(sampled.t) > 0)
+    np.testing.assert_allclose(motion.end, new.waypoints[-1], atol=1e-12)
+    # a stop of the chain during its second part is the second part's stop
+    assert motion.stop_at(d + 0.3, MODEL).duration > 0
+    # straight-line plans keep Trajectory.then
+    assert isinstance(then(new.trajectory, new.trajectory), type(new.trajectory))
+
+
+def test_rest_is_clear_sees_a_new_obstacle_ahead_and_not_behind(smoothed):
+    result, traj, via_times, _ = smoothed[10]
+    t_mid = 0.5 * (via_times[4] + via_times[5])
+    tip = tip_position(MODEL, traj.evaluate(np.array([t_mid]))[0][0])
+    world = CollisionWorld(MODEL, DEFAULT + (Obstacle(99, 'sphere', pose_from_xyz_rpy(tip), dims=[0.003]),))
+    assert rest_is_clear(WORLD, traj, 0.0)
+    assert not rest_is_clear(world, traj, 0.0)
+    assert rest_is_clear(world, traj, via_times[7])
+    assert not rest_is_clear(world, then(result.trajectory.stop_at(0.1, MODEL), traj), 0.0)
+    assert rest_is_clear(world, result.trajectory, result.via_times[7])
