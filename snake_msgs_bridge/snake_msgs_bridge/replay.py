@@ -128,7 +128,7 @@ class QueryReplay:
         return Exchange(stamp, m.topic, expected, replayed)
 
 
-def _is_number(text: str) -> list[float] | None:
+def _numbers(text: str) -> list[float] | None:
     try:
         return [float(v) for v in text.split(',')] if text else None
     except ValueError:
@@ -189,7 +189,7 @@ def diff_messages(a, b, atol: float = 0.0, ignore_fields: Iterable[str] = (),
 def _diff_key_value(a, b, atol: float, path: str) -> list[str]:
     if a.key != b.key:
         return [f'{path}: key {a.key!r} != {b.key!r}']
-    na, nb = _is_number(a.value), _is_number(b.value)
+    na, nb = _numbers(a.value), _numbers(b.value)
     if na is not None and nb is not None and len(na) == len(nb):
         return [] if all(_close(x, y, atol) for x, y in zip(na, nb)) else [f'{path}: {a.value} != {b.value}']
     return [] if a.value == b.value else [f'{path}: {a.value!r} != {b.value!r}']
