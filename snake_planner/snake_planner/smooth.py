@@ -34,6 +34,13 @@ This module joins the same waypoints (m, n) with one curve and one time law, the
   at the chord's configuration, so every chord is swept (CollisionWorld.sweep, proven
   between samples) with the margin raised by the deviation bound `deviation_m`; the whole
   curve then keeps clearance >= margin.
+- Streaming (what planner_node uses of timing.Trajectory): SmoothTrajectory has duration,
+  start, end, pieces, piece_at, evaluate, sample and stop_at (a timing.Stop law on u, so the
+  stop stays on the verified curve; its proven bound is in _stop_duration). The straight
+  pieces of timing.Trajectory cannot carry a curve without stopping at every corner, so no
+  conversion to one is offered; instead `then(a, b)` joins any two motions (Chain when one
+  is smooth) and `rest_is_clear(world, motion, t)` replaces planner_node's line sweeps of
+  the rest of a running motion.
 
 Times in s, positions in m (insertion) or rad, configurations ordered as model.joint_names.
 """
@@ -363,18 +370,17 @@ class SmoothTrajectory:
         A `Stop` on u from t when its proven bound (_stop_duration) holds; otherwise the
         current motion continues to the first of `search_steps` later instants of the
         running piece where it holds; without one, the rest of this motion (it ends at
-        rest). After the end: a timing.Trajectory at rest at the end."""
+        rest). At rest (before the start, at or after the end): a timing.Trajectory without
+        pieces at the current position."""
         i = self.piece_at(t)
-        if i is None:
-            q, _, _ = self.evaluate(np.array([t]))
+        q, qd, _ = self.evaluate(np.array([t]))
+        if i is None or not np.any(qd[0]):
             return Trajectory(self.joint_names, q[0], [])
         p = self.pieces[i]
         if not isinstance(p.law, Stop):
             for t_switch in np.linspace(t, p.t1, search_steps + 1)[:-1]:
                 u, ud, _ = p.u(np.array([t_switch]))
                 u, ud = float(u[0]), float(ud[0])
-                if ud <= 0.0:
-                    break
                 Ts = self._stop_duration(u, ud, model.velocity_limit, model.acceleration_limit)
                 if Ts is not None:
                     head = [CurvePiece(p.law, 0.0, t_switch - t, t - p.t0 + p.offset)] if t_switch > t else []

@@ -157,6 +157,10 @@ def test_stop_at_comes_to_rest_on_the_curve_within_limits(smoothed, n):
         assert np.min(np.linalg.norm(Q_grid[:, None, :] - Q[None, [0, -1], :], axis=2), axis=0).max() < 1e-4
         shorter += stop.duration < traj.duration - t - 1e-9
     assert shorter >= 4                             # mid-course, it really stops early
+    for t in (-1.0, 0.0, traj.duration, traj.duration + 1.0):   # at rest: nothing to stop
+        rest = traj.stop_at(t, MODEL)
+        assert not rest.pieces and rest.duration == 0.0
+        np.testing.assert_allclose(rest.end, traj.evaluate(np.array([t]))[0][0], atol=0)
 
 
 def test_chain_of_a_stop_and_a_new_smooth_motion_is_continuous_and_within_limits(smoothed):
