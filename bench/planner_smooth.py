@@ -2,7 +2,8 @@
 per-segment motion (rest at every via-point) against one smooth motion through the same
 configurations (snake_planner.smooth.smooth_plan) and the full-speed lower bound (every
 joint covering each |dq_j| at its velocity limit), with the time to build and verify the
-smooth motion and the clearance it keeps. Prints one table; never asserts.
+smooth motion, the clearance it keeps, and the streaming calls planner_node would make
+(stop_at at 41 instants, rest_is_clear from the start). Prints two tables; never asserts.
 
     ./snake bench planner_smooth [--repeats 3] [--scenes default cluttered]
 """
@@ -17,7 +18,7 @@ from snake_description.paths import paper_circle, paper_cases
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planning import plan
-from snake_planner.smooth import SmoothError, smooth_plan
+from snake_planner.smooth import SmoothError, rest_is_clear, smooth_plan
 
 from planner import machine
 
@@ -36,6 +37,7 @@ def main() -> None:
     args = parser.parse_args()
     model = default_model()
     print(f'machine: {machine()}\n')
+    streaming = []
     head = (f'| {"scene":9} | {"n":>3} | {"first->last via: per-seg / smooth / bound s":>44} | '
             f'{"from q=0: per-seg / smooth / bound s":>37} | {"build ms":>13} | {"min clear. mm":>13} | '
             f'{"chords":>6} | {"inserted":>8} |')
@@ -64,6 +66,21 @@ def main() -> None:
                   f'{result.trajectory.duration:11.3f} / {traj.duration:9.3f} / {bound_all:9.3f} | '
                   f'{ms.mean():6.0f} ± {ms.std():4.0f} | {report.min_clearance_m * 1e3:13.2f} | '
                   f'{report.chords:6d} | {report.inserted:8d} |')
+            stops, lengths = [], []
+            for t in np.linspace(0.0, traj.duration, 41):
+                t0 = time.perf_counter()
+                lengths.append(traj.stop_at(t, model).duration)
+                stops.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            clear = rest_is_clear(world, traj, 0.0)
+            streaming.append((scene, n, 1e3 * np.mean(stops), 1e3 * np.max(stops), np.mean(lengths[1:-1]),
+                              np.max(lengths), 1e3 * (time.perf_counter() - t0), clear))
+    print(f'\n| {"scene":9} | {"n":>3} | {"stop_at ms mean / max":>21} | {"stop s mean / max":>17} | '
+          f'{"rest_is_clear ms":>16} | {"clear":>5} |')
+    print(f'|{"-" * 11}|{"-" * 5}|{"-" * 23}|{"-" * 19}|{"-" * 18}|{"-" * 7}|')
+    for scene, n, mean, worst, stop_mean, stop_max, ms, clear in streaming:
+        print(f'| {scene:9} | {n:3d} | {mean:9.1f} / {worst:9.1f} | {stop_mean:7.3f} / {stop_max:7.3f} | '
+              f'{ms:16.0f} | {str(clear):>5} |')
     print('\nper-seg: the planner\'s rest-to-rest cycloids; smooth: one cycloid over one C2 spline through the same '
           'configurations, rest only at the ends; bound: sum over segments of max_j |dq_j| / v_max_j '
           f'(v_max = {model.velocity_limit.tolist()}, a_max = {model.acceleration_limit.tolist()}).\n'

@@ -10,6 +10,7 @@ from snake_description.paths import paper_circle
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import Obstacle, load_scene, pose_from_xyz_rpy, scene_path
 from snake_planner.planning import plan
+from snake_planner.timing import Trajectory
 from snake_planner.smooth import (SmoothError, SmoothTrajectory, chord_parameters, rest_is_clear, smooth_plan,
                                   smooth_trajectory, then)
 
@@ -184,6 +185,11 @@ def test_chain_of_a_stop_and_a_new_smooth_motion_is_continuous_and_within_limits
     np.testing.assert_allclose(motion.end, new.waypoints[-1], atol=1e-12)
     # a stop of the chain during its second part is the second part's stop
     assert motion.stop_at(d + 0.3, MODEL).duration > 0
+    # from rest (planner_node's prefix without pieces) the chain is the smooth motion itself
+    from_rest = then(Trajectory(MODEL.joint_names, traj.start, []), traj)
+    t = np.linspace(-0.1, traj.duration + 0.1, 777)
+    for a, b in zip(from_rest.evaluate(t), traj.evaluate(t)):
+        np.testing.assert_array_equal(a, b)
     # straight-line plans keep Trajectory.then
     assert isinstance(then(new.trajectory, new.trajectory), type(new.trajectory))
 
