@@ -15,7 +15,7 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 QOS = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable', 'durability': 'volatile'}
 LATCHED = {**QOS, 'depth': 1, 'durability': 'transient_local'}
 # irregular gaps (ns) of 5..60 ms
-GAPS_NS = [int(g * 1e6) for g in (5, 20, 60, 7, 33, 12, 45, 5, 25, 50, 9, 30, 15, 40, 6)]
+GAPS_NS = [int(g * 1e6) for g in (5, 20, 60, 7, 33, 12, 45, 5, 25, 50, 9, 30, 15, 40, 6) * 2]
 T0 = 1_700_000_000_000_000_000
 
 
