@@ -6,12 +6,15 @@ position, velocity and acceleration limits and the clearance margin. Prints the 
 the violations by kind, the closest approach and the machine. Never asserts.
 
     ./snake bench safety_invariants [--scenes 10000] [--seed 20261212] [--dt 0.01]
+
+SIGINT or SIGTERM ends a long run early with the table of the scenes done.
 """
 from __future__ import annotations
 
 import argparse
 import os
 import platform
+import signal
 import sys
 import time
 from collections import Counter
@@ -53,7 +56,6 @@ def run_scene(scene: int, rng, model, checker, dt: float, tally: Tally) -> None:
     markers, via = random_scene(rng, checker, q_start, n_obstacles=int(rng.integers(1, 6)),
                                 n_via=int(rng.integers(1, 5)))
     specs, rejected = marker_array_to_specs(markers, topics.BASE_FRAME)
-    tally.scenes += 1
     if rejected:
         tally.violations['scene_rejected'] += 1
         return
@@ -94,14 +96,19 @@ def main() -> None:
     checker = SafetyChecker(model)
     rng = np.random.default_rng(args.seed)
     tally = Tally()
+    # SIGINT or SIGTERM stops the run and prints what it found so far (a shell starts a
+    # background job with SIGINT ignored, hence both, and the default handler put back)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     t_start = time.perf_counter()
     try:
         for scene in range(args.scenes):
             run_scene(scene, rng, model, checker, args.dt, tally)
+            tally.scenes += 1
             if (scene + 1) % 100 == 0:
                 print(f'  {scene + 1} scenes, {tally.planned} planned, {sum(tally.violations.values())} violations '
                       f'({time.perf_counter() - t_start:.0f} s)', flush=True)
-    except KeyboardInterrupt:   # Ctrl-C / SIGINT: report the scenes finished so far
+    except KeyboardInterrupt:
         print(f'  interrupted after {tally.scenes} scenes', flush=True)
     total = time.perf_counter() - t_start
     t = tally

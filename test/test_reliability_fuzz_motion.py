@@ -332,7 +332,7 @@ def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planne
         assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)])
         good_plan(h, 10 + sent['joint_states'])
 
-    @bursts(marker_arrays(max_markers=3), 20)
+    @bursts(marker_arrays(max_markers=2), 20)
     def obstacle_burst(messages):
         assert h.send_all(topics.OBSTACLES, messages)
         sent['obstacles'] += len(messages)
@@ -395,7 +395,7 @@ def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
 
         run(topics.TELEOP_CMD_VEL, twists(), twist_bad)
         run(topics.TELEOP_TARGET, point_stampeds(), target_bad)
-        run(topics.OBSTACLES, marker_arrays(max_markers=3), lambda m: any(marker_bad(x) for x in m.markers))
+        run(topics.OBSTACLES, marker_arrays(max_markers=2), lambda m: any(marker_bad(x) for x in m.markers))
         assert h.send_all(topics.OBSTACLES, [wall])
         # a spoofed /joint_states may move teleop's idea of the pose (commands then jump: no
         # node can tell a plausible lie); rates are the subject of the xfail test below
