@@ -68,7 +68,8 @@ def flood(probe, request_topic, status_topic, make_request, rate_hz: float, dura
     assert probe.spin_until(lambda: probe.node.count_publishers(status_topic.name) > 0, 20.0)
     probe.spin_for(0.5)     # let the status subscription match before the first query
     result = FloodResult(rate_hz, duration_s)
-    result.rss_kib.append(rss_kib(pid)) if pid else None
+    if pid:
+        result.rss_kib.append(rss_kib(pid))
     total = int(rate_hz * duration_s)
     t0 = time.monotonic()
     next_rss = t0 + 1.0
