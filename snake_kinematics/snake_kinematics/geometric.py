@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from operator import itemgetter
 from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
@@ -735,6 +736,7 @@ def _classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None)
 # --------------------------------------------------------------------------------------------
 
 _ELBOWS = ((1, 1), (1, -1), (-1, 1), (-1, -1))
+_FIRST = itemgetter(0)
 
 
 #: Newton iterations per member (a fixed budget, the same in solve and solve_batch).
@@ -880,11 +882,11 @@ def _elbow_signs(t) -> tuple[int, int]:
     return e1, e2
 
 
-def _candidates(ch, x, y, z, sq, w, st, phi_s, ds):
+def _candidates(ch, x, y, z, sq, w, st, phi_s, ds, e1s, e2s):
     """(lower bound, branch, phi, e1, e2, d, base cost) for every member at insertions ds,
     sorted by the lower bound: plane-angle and insertion distance plus, for an elbow whose
-    sign differs from the seed's, the seed's own bend (a flipped bend has the other sign)."""
-    e1s, e2s = _elbow_signs(st)
+    sign differs from the seed's (e1s, e2s; 0 where the seed is straight), the seed's own
+    bend (a flipped bend has the other sign)."""
     f1 = w[3] * st[1] ** 2
     f2 = w[5] * st[3] ** 2
     out = []
@@ -901,7 +903,7 @@ def _candidates(ch, x, y, z, sq, w, st, phi_s, ds):
                 if e2s and e2 != e2s:
                     lb += f2
                 out.append((lb, branch, phi, e1, e2, d, base))
-    out.sort(key=lambda c: c[0])
+    out.sort(key=_FIRST)
     return out
 
 
@@ -932,7 +934,7 @@ def _best_member(ch, x, y, z, sq, w, held):
         best = None
         pending = []
         chords = {}
-        for lb, branch, phi, e1, e2, d, base in _candidates(ch, x, y, z, sq, w, st, phi_s, ds):
+        for lb, branch, phi, e1, e2, d, base in _candidates(ch, x, y, z, sq, w, st, phi_s, ds, e1s, e2s):
             if best is not None and lb >= best[0]:
                 break
             key = (branch, d)
@@ -967,6 +969,7 @@ def _best_member(ch, x, y, z, sq, w, held):
 
 
 def _prepare(model, target, seed, weights, insertion):
+    global _checked_weights
     ch = chain_of(model)
     x, y, z = _check_target(target)
     held = _check_insertion(ch, insertion)
@@ -983,9 +986,13 @@ def _prepare(model, target, seed, weights, insertion):
         sq = tuple(float(v) for v in seed_q)
     if weights is None:
         w = _default_weights_tuple(model)
+    elif weights is _checked_weights[0]:   # the same tuple as last time (a node's parameter)
+        w = _checked_weights[1]
     elif type(weights) in (tuple, list) and len(weights) == 6 and all(
             type(v) in (float, int) and math.isfinite(v) and v >= 0 for v in weights):
         w = tuple(float(v) for v in weights)
+        if type(weights) is tuple:
+            _checked_weights = (weights, w)
     else:
         wa = np.asarray(weights, dtype=float)
         if wa.shape != (6,) or not np.all(np.isfinite(wa)) or np.any(wa < 0):
@@ -995,6 +1002,7 @@ def _prepare(model, target, seed, weights, insertion):
 
 
 _WEIGHTS: dict[int, tuple] = {}
+_checked_weights: tuple = (None, None)   # (a caller's weights tuple, its checked float tuple), one object
 
 
 def _default_weights_tuple(model) -> tuple:

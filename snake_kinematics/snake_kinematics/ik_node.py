@@ -106,12 +106,13 @@ class IkNode(Node):
             topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, deeper(topics.IK_SOLUTION.qos, depth))
         self._status_pub = self.create_publisher(
             topics.IK_STATUS.msg_class, topics.IK_STATUS.name, deeper(topics.IK_STATUS.qos, depth))
-        # answers are built in place in two reused messages (publish serialises them at once)
-        self._solution = JointState(name=list(self.model.joint_names))
-        self._ok_values = [KeyValue(key=k) for k in OK_KEYS]
+        # answers are built in place in two reused messages (publish serialises them at once);
+        # every value written into them has its field's type, so the per-field checks are off
+        self._solution = JointState(name=list(self.model.joint_names), check_fields=False)
+        self._ok_values = [KeyValue(key=k, check_fields=False) for k in OK_KEYS]
         self._ok_values[0].value = 'ok'
         self._ok_status = DiagnosticStatus(level=bytes([OK]), name=self.get_name(), hardware_id='snake',
-                                           values=self._ok_values)
+                                           values=self._ok_values, check_fields=False)
         self._ok_array = DiagnosticArray(status=[self._ok_status])
         self._ok_array.header.frame_id = topics.BASE_FRAME
         self._request_sub = self.create_subscription(
