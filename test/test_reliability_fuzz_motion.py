@@ -9,9 +9,9 @@ checker: whatever the fuzz sends, robot_node's /joint_states and every planned t
 keep position, velocity and acceleration limits (finite differences of the samples), and
 the /snake/joint_command streams of planner_node and teleop_node stay inside the position
 limits. Two defects the checker
-found are pinned by strict xfail tests (planner commands jumping after a motion ends while
-the robot lags; trajectory times colliding at nanosecond rounding; the latter is tolerated
-where the fuzz hits it, by merging the duplicate point).
+found (planner commands jumping after a motion ends while the robot lags; trajectory times
+colliding at nanosecond rounding, also tolerated where the fuzz hits it, by merging the
+duplicate point) are fixed in snake_planner; their tests stay as regressions.
 """
 import math
 
@@ -299,9 +299,6 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
     assert len(Q) > 100 and np.all(MODEL.within_limits(Q, tol=1e-9))
 
 
-@pytest.mark.xfail(strict=True, reason='planner_node plans a request that arrives after a motion ended from the '
-                   'latest /joint_states, not from its last setpoint: while robot_node still lags that setpoint, '
-                   'the first command of the new motion jumps back by the tracking error (mrad, tens of rad/s^2)')
 def test_planner_commands_stay_continuous_through_bursts_of_requests(planner):
     h = planner
     rng = np.random.default_rng(7)
@@ -408,10 +405,6 @@ def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
         h.close()
 
 
-@pytest.mark.xfail(strict=True, reason='snake_planner.timing: a piece shorter than 1 ns (a request pre-empting a '
-                   'motion within 1 ns of a piece end, or a re-plan to where the robot already is) gives two '
-                   'samples whose time_from_start round to the same nanosecond; the bridge (and any ROS '
-                   'consumer) then rejects the published trajectory as non-increasing')
 def test_sampled_trajectory_times_survive_nanosecond_rounding():
     from snake_planner.timing import cycloid_trajectory
     motion = cycloid_trajectory(MODEL, np.vstack([np.zeros(6), GOOD_Q]))

@@ -6,4 +6,5 @@ planner_node:
     insertion: -1.0
     sample_dt: 0.01
     max_via_points: 1000
+    resume_tolerance: 0.5
     require_obstacles: true

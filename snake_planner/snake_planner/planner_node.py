@@ -1,8 +1,9 @@
 """planner_node: collision-free cycloidal trajectories through tip via-points, streamed.
 
 - /snake/plan/request (geometry_msgs/PoseArray, base_link, orientations ignored): plan from
-  the current /joint_states (or, while streaming, from where the current motion comes to
-  rest: the new request pre-empts it without a jump in position or velocity) through the
+  the current /joint_states (while streaming: from where the current motion comes to rest,
+  so the new request pre-empts it without a jump in position or velocity; right after our
+  motion ended: from its last setpoint, which the robot is still settling on) through the
   points, avoiding the obstacles of /snake/obstacles.
 - /snake/plan/trajectory (JointTrajectory, latched): the motion, sampled every sample_dt s
   (positions, velocities, accelerations), stamped like the request.
@@ -17,6 +18,8 @@
   'replanned' (OK) or the planning failure (ERROR, the robot stays stopped).
 """
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 import rclpy
@@ -72,6 +75,11 @@ class PlannerNode(Node):
             description='Largest number of via-points one request may hold (planning blocks the node '
                         'for about 1-2 ms per via-point)',
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
+        self.declare_parameter('resume_tolerance', 0.5, ParameterDescriptor(
+            description='A request after our motion ended starts from that motion\'s last setpoint when '
+                        'every joint of /joint_states is within this of it (m or rad; the robot is still '
+                        'settling) and no other node has commanded the robot since; else from /joint_states',
+            floating_point_range=_range(0.0, 1.0)))
         self.declare_parameter('require_obstacles', True, ParameterDescriptor(
             description='Refuse to plan until /snake/obstacles has been received'))
         p = self.get_parameter
@@ -82,6 +90,7 @@ class PlannerNode(Node):
         self.sample_dt = float(p('sample_dt').value)
         self.require_obstacles = bool(p('require_obstacles').value)
         self.max_via_points = int(p('max_via_points').value)
+        self.resume_tolerance = float(p('resume_tolerance').value)
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
         self._have_obstacles = False
@@ -91,6 +100,12 @@ class PlannerNode(Node):
         self._via: np.ndarray | None = None
         self._via_times: np.ndarray | None = None
         self._request_stamp = 0
+        # Where our last motion came to rest, while no other node has commanded the robot
+        # since: a new motion starts there (the robot settles on it), not at the lagging
+        # /joint_states, so the setpoint stream stays continuous.
+        self._rest: np.ndarray | None = None
+        self._own_stamps: deque = deque(maxlen=4096)
+        self._own_set: set = set()
 
         self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name,
                                                topics.PLAN_TRAJECTORY.qos)
@@ -104,6 +119,8 @@ class PlannerNode(Node):
                                  topics.OBSTACLES.qos)
         self.create_subscription(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name, self._on_request,
                                  topics.PLAN_REQUEST.qos)
+        self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, self._on_command,
+                                 topics.JOINT_COMMAND.qos)
         self.create_timer(1.0 / float(p('rate_hz').value), self._on_tick)
 
     # --- inputs ----------------------------------------------------------------------------
@@ -116,6 +133,12 @@ class PlannerNode(Node):
             self._joint_q = joint_state_to_arrays(msg, self.model.joint_names).position
         except MessageError as e:
             self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
+
+    def _on_command(self, msg) -> None:
+        """A setpoint on /snake/joint_command that we did not send: someone else (e.g.
+        teleoperation) commands the robot, so our rest setpoint no longer says where it is."""
+        if (msg.header.stamp.sec, msg.header.stamp.nanosec) not in self._own_set:
+            self._rest = None
 
     def _on_obstacles(self, msg) -> None:
         specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
@@ -160,6 +183,11 @@ class PlannerNode(Node):
         now = self._now_ns()
         if self._motion is not None:
             prefix, source = self._motion.stop_at((now - self._t0_ns) * 1e-9, self.model), 'preempted'
+            if not prefix.pieces:   # our motion is already at rest there (its last setpoint)
+                self._rest = prefix.end
+        elif self._rest is not None and self._joint_q is not None and \
+                np.all(np.abs(self._joint_q - self._rest) <= self.resume_tolerance):
+            prefix, source = Trajectory(self.model.joint_names, self._rest, []), 'last_setpoint'
         elif self._joint_q is not None:
             prefix, source = Trajectory(self.model.joint_names, self._joint_q, []), 'joint_states'
         else:
@@ -239,9 +267,17 @@ class PlannerNode(Node):
         now = self._now_ns()
         t = (now - self._t0_ns) * 1e-9
         q, qd, _ = self._motion.evaluate(np.array([t]))
-        self._cmd_pub.publish(arrays_to_joint_state(self.model.joint_names, q[0], qd[0], stamp_ns=now))
+        msg = arrays_to_joint_state(self.model.joint_names, q[0], qd[0], stamp_ns=now)
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if len(self._own_stamps) == self._own_stamps.maxlen:
+            self._own_set.discard(self._own_stamps[0])
+        self._own_stamps.append(key)
+        self._own_set.add(key)
+        self._cmd_pub.publish(msg)
+        self._rest = None
         if t >= self._motion.duration:
             self._motion = None
+            self._rest = q[0]
 
 
 def main(args=None) -> None:

@@ -23,6 +23,7 @@ from snake_description.model import RobotModel
 from snake_description.types import SampledTrajectory
 
 TWO_PI = 2.0 * math.pi
+MIN_SPACING = 2e-9   # s: sample times closer than this collide once rounded to nanoseconds
 
 
 def cycloid_duration(dq: np.ndarray, velocity_limit: np.ndarray, acceleration_limit: np.ndarray) -> float:
@@ -133,12 +134,16 @@ class Trajectory:
         return q, qd, qdd
 
     def sample(self, dt: float) -> SampledTrajectory:
-        """Samples every dt s from 0, plus every piece boundary and the end."""
+        """Samples every dt s from 0, plus every piece boundary and the end (times closer
+        than MIN_SPACING merged)."""
         if dt <= 0:
             raise ValueError(f'dt must be positive, got {dt}')
         T = self.duration
         t = np.arange(0.0, T, dt) if T > 0 else np.zeros(1)
         t = np.unique(np.concatenate([t, [0.0], self._t1 if self.pieces else [], [T]]))
+        # times within MIN_SPACING of the next one would round onto the same nanosecond in a
+        # message: keep the later one (so the end T stays)
+        t = t[np.append(np.diff(t) >= MIN_SPACING, True)]
         q, qd, qdd = self.evaluate(t)
         return SampledTrajectory(self.joint_names, t, q, qd, qdd)
 
@@ -158,6 +163,8 @@ class Trajectory:
         s, sd = float(s[0]), float(sd[0])
         q_now = p.q0 + s * p.dq
         decelerating = isinstance(p.law, Stop) or local >= 0.5 * p.law.duration
+        if p.t1 - t < MIN_SPACING:   # at the piece's end: already at rest
+            return Trajectory(self.joint_names, p.line()[1], [])
         if decelerating:
             rest = Piece(p.q0, p.dq, p.law, 0.0, p.t1 - t, local)
             return Trajectory(self.joint_names, q_now, [rest])

@@ -149,3 +149,19 @@ def test_start_in_collision_is_reported():
     with pytest.raises(PlanningError) as err:
         plan(CollisionWorld(MODEL, [ball]), np.zeros(6), paper_circle(3))
     assert err.value.reason == 'start_in_collision' and err.value.obstacle == 'scene/1'
+
+
+def test_sample_times_stay_distinct_in_nanoseconds():
+    from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
+    W = np.array([np.zeros(6), [0.0, 0.4, 0.3, -0.2, 0.1, 0.2]])
+    motion = cycloid_trajectory(MODEL, W)
+    stop = motion.stop_at(motion.duration - 1e-10, MODEL)    # 0.1 ns before the end: already at rest
+    assert not stop.pieces
+    full = stop.then(cycloid_trajectory(MODEL, np.vstack([stop.end, np.zeros(6)])))
+    # a piece boundary 1 ns after a grid time must not collide with it once rounded
+    nearly = cycloid_trajectory(MODEL, np.vstack([np.zeros(6), W[1] * 1e-9 + np.array([0, 1e-9, 0, 0, 0, 0])]))
+    for traj in (full, nearly.then(full)):
+        s = traj.sample(0.01)
+        msg = arrays_to_joint_trajectory(MODEL.joint_names, s.t, s.q, s.qd, s.qdd)
+        back = joint_trajectory_to_arrays(msg, MODEL.joint_names)
+        assert np.all(np.diff(back.times) > 0) and back.times[-1] == pytest.approx(traj.duration, abs=1e-9)

@@ -277,3 +277,31 @@ def test_obstacle_blocking_a_remaining_via_point_stops_the_robot(probe):
     _assert_continuous(t, q, qd)
     tips = frame_poses(MODEL, q)[:, -1, :3, 3]
     assert min(np.linalg.norm(tips - P[-1], axis=1)) > 0.015   # never reached the swallowed point
+
+
+def test_a_request_after_our_motion_starts_from_its_last_setpoint(probe):
+    status, traj, cmds = _start_planner(probe)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 21))
+    assert probe.spin_until(lambda: status and traj, 10.0)
+    end = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
+    assert probe.spin_until(lambda: cmds and np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end,
+                                                         atol=1e-12), 20.0)
+    # the robot still lags the setpoint: a new motion must not jump back to where it is
+    probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, end - 0.01, stamp_ns=2))
+    probe.spin_for(0.2)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[1:2], 22))
+    assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
+    assert status_values(status[1])['start'] == 'last_setpoint'
+    np.testing.assert_array_equal(joint_trajectory_to_arrays(traj[-1], NAMES).positions[0], end)
+    end2 = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end2,
+                                                atol=1e-12), 20.0)
+    t, q, qd = _commands(cmds)
+    _assert_continuous(t, q, qd)
+    # another node commands the robot: our setpoint no longer says where it is
+    probe.publish(topics.JOINT_COMMAND, arrays_to_joint_state(NAMES, end2, stamp_ns=5))
+    probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, end2 - 0.01, stamp_ns=3))
+    probe.spin_for(0.2)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 23))
+    assert probe.spin_until(lambda: len(status) >= 3, 10.0)
+    assert status_values(status[2])['start'] == 'joint_states'
