@@ -1,5 +1,6 @@
 """ik_node in process: private context, the node plus a probe on one executor."""
 import math
+import time
 
 import numpy as np
 import pytest
@@ -141,3 +142,37 @@ def test_a_burst_of_1000_requests_is_answered_in_order(rig):
     Q = np.array([joint_state_to_arrays(s, MODEL.joint_names).position for s in sols])
     good = np.array([k % 50 != 0 for k in range(1000)])
     assert np.abs(tip_position(MODEL, Q) - P[good]).max() <= 1e-12
+
+
+def test_a_backlog_beyond_queue_depth_sheds_the_oldest_with_an_error_status():
+    probe = Probe('ik_shed_probe')
+    node = IkNode(context=probe.context, parameter_overrides=[Parameter('queue_depth', value=3)])
+    probe.add_node(node)
+    try:
+        stats = []
+        probe.node.create_subscription(topics.IK_STATUS.msg_class, topics.IK_STATUS.name, stats.append,
+                                       deeper(topics.IK_STATUS.qos, 100))
+        assert probe.wait_for_subscribers(topics.IK_REQUEST)
+        for attempt in range(20):   # matched both ways before the burst
+            request(probe, [0.19, 0.02, 0.13], 1 + attempt)
+            if probe.spin_until(lambda: stats, 0.5):
+                break
+        probe.spin_for(0.2)
+        stats.clear()
+        C = paper_circle(10)
+        for k, p in enumerate(C):    # queued before the node's next callback (delivery permitting)
+            request(probe, p, 100 + k)
+        time.sleep(0.5)
+        assert probe.spin_until(lambda: len(stats) >= 10, 10.0), len(stats)
+        probe.spin_for(0.2)
+        assert [time_to_ns(s.header.stamp) for s in stats] == [100 + k for k in range(10)]
+        # with all ten queued the first callback sheds the seven oldest; whatever arrived late
+        # is answered: in any case shed ones first, in order, and at least three answered
+        reasons = [status_values(s)['reason'] for s in stats]
+        n_shed = reasons.count('shed')
+        assert 1 <= n_shed <= 7 and reasons == ['shed'] * n_shed + ['ok'] * (10 - n_shed), reasons
+        assert all(status_level(s) == ERROR for s in stats[:n_shed])
+        assert 'queue_depth 3' in stats[0].status[0].message
+    finally:
+        node.destroy_node()
+        probe.close()
