@@ -5,13 +5,12 @@ obstacle_node (/snake/obstacles/update), planner_node (/snake/plan/request, /joi
 
 Besides "no crash, one status per query, ERROR for what our oracle calls bad, the next good
 query served", the outputs that move the robot are checked by the independent safety
-checker: whatever the fuzz sends, robot_node's /joint_states and every planned trajectory
-keep position, velocity and acceleration limits (finite differences of the samples), and
-the /snake/joint_command streams of planner_node and teleop_node stay inside the position
-limits. Two defects the checker
-found (planner commands jumping after a motion ends while the robot lags; trajectory times
-colliding at nanosecond rounding, also tolerated where the fuzz hits it, by merging the
-duplicate point) are fixed in snake_planner; their tests stay as regressions.
+checker: whatever the fuzz sends, robot_node's /joint_states, every planned trajectory and
+planner_node's /snake/joint_command stream keep position, velocity and acceleration limits
+(finite differences of the samples); teleop_node's commands stay inside the position
+limits. Two defects the checker found (planner commands jumping after a motion ends while
+the robot lags; trajectory times colliding at nanosecond rounding) are fixed in
+snake_planner; their tests at the end stay as regressions.
 """
 import math
 
@@ -257,16 +256,10 @@ def request_bad(msg) -> bool:
 
 
 def check_trajectories(h):
-    """Every published trajectory keeps the limits. Points that share a time_from_start with
-    the previous one at the same position (the known sub-nanosecond piece defect, see
-    test_sampled_trajectory_times_survive_nanosecond_rounding) are merged, not failed."""
+    """Every published trajectory is a valid message (times increase) and keeps the limits."""
     for traj in h.trajectories:
-        names = list(traj.joint_names)
-        t = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in traj.points])
-        Q = np.array([[p.positions[names.index(n)] for n in NAMES] for p in traj.points])
-        same = np.concatenate([[False], np.diff(t) == 0])
-        assert np.allclose(Q[same], Q[np.flatnonzero(same) - 1], atol=1e-9), 'two positions at one time'
-        report = CHECKER.check(t[~same], Q[~same])
+        arrays = joint_trajectory_to_arrays(traj, NAMES, require=('positions', 'velocities', 'accelerations'))
+        report = CHECKER.check(arrays.times, arrays.positions)
         assert report.ok, report.violations[:5]
 
 
@@ -295,8 +288,8 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
     assert h.probe.spin_until(lambda: len(h.trajectories) >= len(ok), 10.0)
     assert len(h.trajectories) == len(ok), 'a trajectory per OK status'
     check_trajectories(h)
-    _, Q = stream_arrays(h.commands)
-    assert len(Q) > 100 and np.all(MODEL.within_limits(Q, tol=1e-9))
+    assert len(h.commands) > 100
+    assert_safe_stream(h.commands)
 
 
 def test_planner_commands_stay_continuous_through_bursts_of_requests(planner):
