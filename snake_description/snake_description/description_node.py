@@ -5,15 +5,14 @@ All outputs are in base_link, stamped with the joint state's stamp.
 """
 from __future__ import annotations
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import array_to_point_stamped, matrices_to_pose_array
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
+from snake_msgs_bridge.spin import spin_node
 from std_msgs.msg import String
 
 from .kinematics import frame_poses
@@ -59,17 +58,7 @@ class DescriptionNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = DescriptionNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(DescriptionNode, args)
 
 
 if __name__ == '__main__':

@@ -65,7 +65,7 @@ def link_segment(model: RobotModel, i: int) -> tuple[np.ndarray, np.ndarray]:
 
 def generate_urdf(model: RobotModel) -> str:
     """The robot as a URDF string (SI units, base_link = DH frame 0)."""
-    lines = [f'<?xml version="1.0"?>', f'<robot name={quoteattr(model.name)}>',
+    lines = ['<?xml version="1.0"?>', f'<robot name={quoteattr(model.name)}>',
              '  <material name="snake_grey"><color rgba="0.6 0.6 0.65 1"/></material>',
              '  <link name="world"/>', '  <link name="base_link"/>',
              '  <joint name="world_to_base" type="fixed"><parent link="world"/><child link="base_link"/>'

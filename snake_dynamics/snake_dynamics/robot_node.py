@@ -16,16 +16,15 @@ move its setpoint on (and are fed forward) for `velocity_timeout` s after it arr
 from __future__ import annotations
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, WARN, make_status
+from snake_msgs_bridge.diagnostics import ERROR, WARN, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
-from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
+from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.spin import spin_node
 
 from .dynamics import Dynamics
 from .simulator import MODES, SimulatedRobot
@@ -116,11 +115,8 @@ class RobotNode(Node):
         self._status_pub.publish(make_status(self.get_name(), stamp_ns, level, message, reason, values))
 
     def _on_command(self, msg) -> None:
-        if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time: echo it as sent
-            status = make_status(self.get_name(), 0, ERROR, f'setpoint ignored: header.stamp ({msg.header.stamp.sec} '
-                                 f's, {msg.header.stamp.nanosec} ns) is not a ROS time', 'bad_stamp')
-            status.header.stamp = msg.header.stamp
-            self._status_pub.publish(status)
+        if (bad := bad_stamp_status(self.get_name(), msg.header.stamp, 'setpoint ignored: header.stamp')) is not None:
+            self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return
         stamp = time_to_ns(msg.header.stamp)
         try:
@@ -177,17 +173,7 @@ class RobotNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = RobotNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(RobotNode, args)
 
 
 if __name__ == '__main__':

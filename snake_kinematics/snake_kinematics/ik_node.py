@@ -22,20 +22,19 @@ import time
 from collections import deque
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from snake_description import load_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
+from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
+from snake_msgs_bridge.spin import spin_node
 
 from .geometric import UnreachableError, chain_of, default_weights, solve
 
@@ -203,11 +202,8 @@ class IkNode(Node):
                    f'queue_depth {self._depth})')
 
     def _answer(self, msg) -> None:
-        if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time: echo it as sent
-            status = make_status(self.get_name(), 0, ERROR, f'header.stamp ({msg.header.stamp.sec} s, '
-                                 f'{msg.header.stamp.nanosec} ns) is not a ROS time', 'bad_stamp')
-            status.header.stamp = msg.header.stamp
-            self._status_pub.publish(status)
+        if (bad := bad_stamp_status(self.get_name(), msg.header.stamp)) is not None:
+            self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return
         t0 = time.perf_counter_ns()
         s = self._settings
@@ -266,17 +262,7 @@ class IkNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = IkNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(IkNode, args)
 
 
 if __name__ == '__main__':

@@ -9,7 +9,7 @@ from typing import Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from .stamps import ns_to_time
+from .stamps import NS_PER_S, ns_to_time
 
 # Levels as ints (the message field itself is a single byte).
 OK = DiagnosticStatus.OK[0]
@@ -46,3 +46,18 @@ def status_level(array: DiagnosticArray) -> int:
     """The level of the first status (OK, WARN or ERROR) as an int."""
     level = array.status[0].level
     return level[0] if isinstance(level, (bytes, bytearray)) else int(level)
+
+
+def bad_stamp_status(node_name: str, stamp, what: str = 'header.stamp') -> DiagnosticArray | None:
+    """An ERROR status (reason 'bad_stamp') if `stamp` is not a ROS time, else None.
+
+    A builtin_interfaces/Time with negative seconds or nanoseconds ≥ 1 s cannot be turned
+    into integer nanoseconds; the status carries the stamp exactly as sent so that the
+    client can still match it to its query. `what` names the stamp in the message.
+    """
+    if stamp.sec >= 0 and stamp.nanosec < NS_PER_S:
+        return None
+    array = make_status(node_name, 0, ERROR, f'{what} ({stamp.sec} s, {stamp.nanosec} ns) is not a ROS time',
+                        'bad_stamp')
+    array.header.stamp = stamp
+    return array

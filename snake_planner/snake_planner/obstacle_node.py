@@ -10,14 +10,13 @@ rejection's), 'rejected' ('ns/id:reason' items), 'applied' and 'obstacles' count
 """
 from __future__ import annotations
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
+from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.markers import marker_array_to_specs, specs_to_marker_array
-from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
+from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_markers import apply_specs, obstacle_to_spec
 from .obstacles import ObstacleError, ObstacleSet, load_scene, scene_path
@@ -50,11 +49,9 @@ class ObstacleNode(Node):
 
     def _on_update(self, msg) -> None:
         first = msg.markers[0].header.stamp if msg.markers else None
-        if first is not None and (first.sec < 0 or first.nanosec >= NS_PER_S):   # not a ROS time: echo it as sent
-            status = make_status(self.get_name(), 0, ERROR, f'update not applied: header.stamp ({first.sec} s, '
-                                 f'{first.nanosec} ns) of its first marker is not a ROS time', 'bad_stamp')
-            status.header.stamp = first
-            self._status_pub.publish(status)
+        if first is not None and (bad := bad_stamp_status(
+                self.get_name(), first, 'update not applied: the header.stamp of its first marker')) is not None:
+            self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return
         stamp = time_to_ns(msg.markers[0].header.stamp) if msg.markers else self._now_ns()
         specs, bad = marker_array_to_specs(msg, topics.BASE_FRAME)
@@ -77,21 +74,8 @@ class ObstacleNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ObstacleNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ObstacleError, OSError) as e:
-        rclpy.logging.get_logger('obstacle_node').fatal(
-            f'cannot load the scene ({getattr(e, "reason", "io_error")}): {e}')
-        raise SystemExit(1) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(ObstacleNode, args, fatal=(ObstacleError, OSError), fatal_what='cannot load the scene',
+              logger_name='obstacle_node')
 
 
 if __name__ == '__main__':

@@ -22,19 +22,18 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, make_status
+from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
-from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
+from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
+from snake_msgs_bridge.spin import spin_node
 
 from .collision import CollisionWorld
 from .obstacle_markers import obstacles_from_specs
@@ -159,11 +158,8 @@ class PlannerNode(Node):
             self._check_running_motion()
 
     def _on_request(self, msg) -> None:
-        if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time: echo it as sent
-            status = make_status(self.get_name(), 0, ERROR, f'header.stamp ({msg.header.stamp.sec} s, '
-                                 f'{msg.header.stamp.nanosec} ns) is not a ROS time', 'bad_stamp')
-            status.header.stamp = msg.header.stamp
-            self._status_pub.publish(status)
+        if (bad := bad_stamp_status(self.get_name(), msg.header.stamp)) is not None:
+            self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return
         stamp = time_to_ns(msg.header.stamp)
         try:
@@ -281,17 +277,7 @@ class PlannerNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(PlannerNode, args)
 
 
 if __name__ == '__main__':

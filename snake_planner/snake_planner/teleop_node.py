@@ -12,10 +12,8 @@ reason) whenever the reason changes and every `status_period` s while moving.
 from __future__ import annotations
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
@@ -24,6 +22,7 @@ from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_markers import obstacles_from_specs
 from .teleop import IDLE, OK as REASON_OK, TIMEOUT, TeleopConfig, TeleopCore
@@ -198,17 +197,7 @@ _MESSAGES = {
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TeleopNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(TeleopNode, args)
 
 
 if __name__ == '__main__':

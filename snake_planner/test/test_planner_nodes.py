@@ -296,6 +296,7 @@ def test_a_request_after_our_motion_starts_from_its_last_setpoint(probe):
     end2 = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
     assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end2,
                                                 atol=1e-12), 20.0)
+    probe.spin_for(0.1)   # near its end a cycloid is within 1e-12 of it a tick before the motion ends
     t, q, qd = _commands(cmds)
     _assert_continuous(t, q, qd)
     # another node commands the robot: our setpoint no longer says where it is
