@@ -112,7 +112,7 @@ def drive(probe: Probe, model, cases: list[int]) -> list[dict]:
             ik_stamps = driver.ik(points, base, progress=ph)
         with Phase(f'case n = {n}: plan through {n} via-points on the scene, stream to the robot') as ph:
             q_start = joint_state_to_arrays(driver.joint_states[-1], model.joint_names).position
-            values, traj = driver.plan_and_execute(points, base + 500_000)
+            plan_stamp, values, traj = driver.plan_and_execute(points, base + 500_000)
             ph.note(f"planned in {float(values['planning_time_s']) * 1e3:.1f} ms, "
                     f"{float(values['duration_s']):.3f} s of motion, "
                     f"min clearance {float(values['min_clearance_m']) * 1e3:.2f} mm; executed to rest")
@@ -122,7 +122,7 @@ def drive(probe: Probe, model, cases: list[int]) -> list[dict]:
         with Phase(f'case n = {n}: torques along the {len(traj.points)}-point trajectory over /snake/dynamics') as ph:
             tvals = driver.torques_for(traj, base + 600_000)
             ph.note(f"computed in {float(tvals['compute_time_us']) / 1e3:.2f} ms")
-        entries.append({'n': n, 'ik_stamps': ik_stamps, 'plan_stamp': base + 500_000,
+        entries.append({'n': n, 'ik_stamps': ik_stamps, 'plan_stamp': plan_stamp,
                         'torque_stamp': base + 600_000, 'plan_time_free_s': free.report.planning_time_s})
     return entries
 

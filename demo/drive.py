@@ -4,6 +4,8 @@ planned trajectories. Returns the stamps that identify each query, by case; the 
 themselves are read back from the MCAP recording (demo.analysis)."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from geometry_msgs.msg import Pose, PoseArray
 from snake_msgs_bridge import topics
@@ -16,6 +18,8 @@ from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 
 # Query identities: a case's queries are stamped CASE_STAMP * (case index + 1) + k.
 CASE_STAMP = 1_000_000_000_000
+# Plan refusals that only mean the planner has not heard its inputs yet (it just started).
+WAITING_FOR_INPUTS = ('no_obstacles', 'no_joint_state')
 
 
 class StudyError(RuntimeError):
@@ -60,24 +64,35 @@ class Driver:
             return None
         return next(m for m in box if time_to_ns(m.header.stamp) == stamp)
 
-    def plan_and_execute(self, via_points: np.ndarray, stamp: int, timeout: float = 60.0):
+    def plan_and_execute(self, via_points: np.ndarray, stamp: int, timeout: float = 60.0,
+                         inputs_timeout: float = 10.0):
         """Plan through the via-points; wait for the trajectory and for the robot to come to
-        rest at its end. Returns (status values, trajectory arrays)."""
+        rest at its end. Returns (stamp used, status values, trajectory message).
+
+        A planner that has not yet received its inputs (the latched obstacle set, a joint
+        state) refuses with reason 'no_obstacles' / 'no_joint_state'; the request is then
+        sent again, with the next stamp, for up to `inputs_timeout` s."""
         msg = PoseArray()
-        msg.header.stamp = ns_to_time(stamp)
         msg.header.frame_id = topics.BASE_FRAME
         for p in via_points:
             pose = Pose()
             pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p)
             pose.orientation.w = 1.0
             msg.poses.append(pose)
-        self.probe.publish(topics.PLAN_REQUEST, msg)
-        status = self._status_for(self.plan_status, stamp, timeout)
-        if status is None:
-            raise StudyError(f'no plan status for the request stamped {stamp}')
-        values = status_values(status)
-        if status_level(status) != OK:
-            raise StudyError(f'planning failed: {status.status[0].message}')
+        deadline = time.monotonic() + inputs_timeout
+        while True:
+            msg.header.stamp = ns_to_time(stamp)
+            self.probe.publish(topics.PLAN_REQUEST, msg)
+            status = self._status_for(self.plan_status, stamp, timeout)
+            if status is None:
+                raise StudyError(f'no plan status for the request stamped {stamp}')
+            values = status_values(status)
+            if status_level(status) == OK:
+                break
+            if values.get('reason') not in WAITING_FOR_INPUTS or time.monotonic() > deadline:
+                raise StudyError(f'planning failed: {status.status[0].message}')
+            self.probe.spin_for(0.2)
+            stamp += 1
         traj = self._status_for(self.plans, stamp, 10.0)
         if traj is None:
             raise StudyError('the planner reported success but published no trajectory')
@@ -92,7 +107,7 @@ class Driver:
 
         if not self.probe.spin_until(at_rest_at_end, timeout=float(arrays.times[-1]) + 20.0):
             raise StudyError('the robot did not come to rest at the end of the planned trajectory')
-        return values, traj
+        return stamp, values, traj
 
     def torques_for(self, trajectory_msg, stamp: int) -> dict:
         """Torque query for a planned trajectory (same points); returns the status values."""

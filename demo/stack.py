@@ -1,7 +1,8 @@
 """Start the stack's installed nodes as their own processes and wait until each is up.
 
-Readiness is read from the ROS graph (the node's name appears and its key topics are
-matched), never from a fixed sleep. Every process is stopped with SIGINT at the end and
+Readiness is read from the ROS graph (the node's name appears), never from a fixed sleep;
+the driver then waits for a subscriber on each query topic, for the recorder's matches, and
+re-sends a plan request the planner refused only for lack of its inputs. Every process is stopped with SIGINT at the end and
 must exit 0.
 """
 from __future__ import annotations
