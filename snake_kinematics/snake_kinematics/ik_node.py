@@ -8,48 +8,41 @@ a sentence, and for unreachable targets distance_to_workspace_m and nearest_poin
 
 The seed is the latest /joint_states when one has arrived (continuity for a live robot),
 else the `seed` parameter (or, with `seed_from_last_solution`, the previous answer).
-Requests are answered in arrival order; bad input never stops the node. Each request
-callback also takes whatever else is queued on the subscription (the executor's cost per
-callback, not the solve, limited the rate) into the node's own backlog of at most
-`queue_depth` requests, and answers from it for at most `SERVE_BUDGET_S` before yielding to
-the executor (a guard condition brings it back). A request that would overflow the backlog
-sheds the oldest queued one with an ERROR 'shed' status, so nothing is ever lost silently.
+Requests are answered in arrival order; bad input never stops the node. Requests go
+through a snake_msgs_bridge.backlog.RequestBacklog: each callback takes whatever else is
+queued on the subscription (the executor's cost per callback, not the solve, limited the
+rate) into a backlog of at most `queue_depth` requests and answers from it for at most
+SERVE_BUDGET_S (0.02 s) before yielding to the executor; beyond `queue_depth` the oldest
+waiting request gets an ERROR 'shed' status, so nothing is ever lost silently.
 """
 from __future__ import annotations
 
 import array
 import time
-from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from snake_description import load_model
 from snake_msgs_bridge import topics
+from snake_msgs_bridge.backlog import RequestBacklog, declare_queue_depth
 from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
+from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.topics import deeper
 
 from .geometric import UnreachableError, chain_of, default_weights, solve
 
 INSERTION_MODES = ('free', 'held')
-#: Longest time (s) one callback answers queued requests before it yields to the executor.
-SERVE_BUDGET_S = 0.02
 #: Keys of an OK status, in order (the values are rewritten per answer).
 OK_KEYS = ('reason', 'error_m', 'solve_time_us', 'branch', 'elbows', 'h', 'insertion', 'method')
-
-
-def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
-    """A copy of a topic's QoS with at least `depth` history (depth is local to an endpoint,
-    so the copy stays compatible with every peer of the topic's profile)."""
-    return QoSProfile(depth=max(int(qos.depth), depth), history=qos.history, reliability=qos.reliability,
-                      durability=qos.durability)
+#: Failure keys of a shed request's status (not solved: no time spent, no distance known).
+SHED_VALUES = {'solve_time_us': 0.0, 'distance_to_workspace_m': float('nan')}
 
 
 class IkNode(Node):
@@ -78,11 +71,7 @@ class IkNode(Node):
             floating_point_range=[FloatingPointRange(from_value=1e-15, to_value=1e-2)]))
         self.declare_parameter('dls_fallback', True, ParameterDescriptor(
             description='Try damped-least-squares refinement where no geometric family member is in limits'))
-        self.declare_parameter('queue_depth', 1000, ParameterDescriptor(
-            description='History depth of the request subscription and the answer publishers, and the '
-                        "most requests the node keeps waiting (deeper than the topic default, so a burst "
-                        "is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
-            read_only=True, integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
+        depth = declare_queue_depth(self)
         self._settings = {}
         for name in ('insertion_mode', 'insertion_value', 'weights', 'seed', 'seed_from_last_solution',
                      'tolerance_m', 'dls_fallback'):
@@ -97,10 +86,6 @@ class IkNode(Node):
         self._joint_seed: np.ndarray | None = None
         self._last_solution: np.ndarray | None = None
         self._seed_param = np.asarray(self._settings['seed'], dtype=float)
-        depth = int(self.get_parameter('queue_depth').value)
-        self._depth = depth
-        self._backlog: deque = deque()
-        self._serving = False
         self._solution_pub = self.create_publisher(
             topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, deeper(topics.IK_SOLUTION.qos, depth))
         self._status_pub = self.create_publisher(
@@ -114,10 +99,8 @@ class IkNode(Node):
                                            values=self._ok_values, check_fields=False)
         self._ok_array = DiagnosticArray(status=[self._ok_status])
         self._ok_array.header.frame_id = topics.BASE_FRAME
-        self._request_sub = self.create_subscription(
-            topics.IK_REQUEST.msg_class, topics.IK_REQUEST.name, self._on_request,
-            deeper(topics.IK_REQUEST.qos, depth))
-        self._resume = self.create_guard_condition(self._serve)
+        self._requests = RequestBacklog(self, topics.IK_REQUEST, self._answer, self._status_pub, depth,
+                                        shed_values=lambda _msg: SHED_VALUES, frame_id=topics.BASE_FRAME)
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                  self._on_joint_state, topics.JOINT_STATES.qos)
 
@@ -161,45 +144,6 @@ class IkNode(Node):
         if self._settings['seed_from_last_solution'] and self._last_solution is not None:
             return self._last_solution
         return self._seed_param
-
-    def _on_request(self, msg) -> None:
-        self._backlog.append(msg)
-        if not self._serving:
-            self._serve()
-
-    def _serve(self) -> None:
-        """Take every request queued on the subscription into the backlog (each through the
-        subscription's callback, as the executor would), shed the oldest beyond queue_depth,
-        then answer from the backlog in order for up to SERVE_BUDGET_S."""
-        backlog, sub = self._backlog, self._request_sub
-        self._serving = True
-        try:
-            with sub.handle:
-                while True:
-                    taken = sub.handle.take_message(sub.msg_type, False)
-                    if taken is None:
-                        break
-                    sub.callback(taken[0])
-            while len(backlog) > self._depth:
-                self._shed(backlog.popleft(), len(backlog))
-            deadline = time.perf_counter() + SERVE_BUDGET_S
-            while backlog:
-                self._answer(backlog.popleft())
-                if time.perf_counter() > deadline:
-                    break
-        finally:
-            self._serving = False
-        if backlog:
-            self._resume.trigger()
-
-    def _shed(self, msg, waiting: int) -> None:
-        stamp = msg.header.stamp
-        if stamp.sec < 0 or stamp.nanosec >= NS_PER_S:
-            self._answer(msg)   # its bad_stamp ERROR is as cheap as a shed one
-            return
-        self._fail(time_to_ns(stamp), time.perf_counter_ns(), 'shed',
-                   f'not solved: ik_node is overloaded ({waiting} newer requests waiting, '
-                   f'queue_depth {self._depth})')
 
     def _answer(self, msg) -> None:
         if (bad := bad_stamp_status(self.get_name(), msg.header.stamp)) is not None:

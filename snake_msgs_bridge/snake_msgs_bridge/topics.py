@@ -26,6 +26,13 @@ def latched(depth: int = 1) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
+    """A copy of a topic's QoS with at least `depth` history (depth is local to an endpoint,
+    so the copy stays compatible with every peer of the topic's profile)."""
+    return QoSProfile(depth=max(int(qos.depth), depth), history=qos.history, reliability=qos.reliability,
+                      durability=qos.durability)
+
+
 def message_class(type_name: str):
     """Message class of a 'pkg/msg/Type' name (the form MCAP schemas and `ros2 topic` use)."""
     pkg, kind, cls = type_name.split('/')

@@ -1,0 +1,128 @@
+"""A query node's request backlog: every request answered in order, or explicitly shed.
+
+Used by ik_node and torque_node. The guarantees of `RequestBacklog`:
+
+- Order: requests are answered (or shed) strictly in the order they were taken from the
+  subscription, each exactly once.
+- Depth: each callback first takes *everything* queued on the subscription (through the
+  subscription's callback, as the executor would) into the node's own backlog, so the
+  reader's keep-last history (deepened to `queue_depth`) is emptied whenever the node runs.
+  At most `queue_depth` requests wait in the backlog; beyond that the *oldest* are shed.
+- Shedding: a shed request gets one ERROR status on the node's status topic, reason
+  'shed', its header stamp copied from the request, saying how many newer requests wait
+  (a request whose stamp is not a ROS time gets the usual 'bad_stamp' ERROR instead, with
+  the stamp as sent). Nothing is ever dropped without a status.
+- Budget: one callback answers from the backlog for at most `budget_s` seconds
+  (`SERVE_BUDGET_S`, 0.02 s, by default; the request in progress when it runs out is
+  finished), then yields to the executor so other callbacks (parameters, /joint_states)
+  run; a guard condition brings it back to the rest of the backlog.
+
+The cost per executor callback (not the answer itself) limits a Python node's rate; taking
+the queue in one go is what lets ik_node keep 1000 requests/s.
+"""
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any, Callable, Mapping
+
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+
+from .diagnostics import ERROR, bad_stamp_status, make_status
+from .stamps import time_to_ns
+from .topics import Topic, deeper
+
+#: Longest time (s) one callback answers queued requests before it yields to the executor.
+SERVE_BUDGET_S = 0.02
+#: Default of a query node's `queue_depth` parameter (requests).
+DEFAULT_QUEUE_DEPTH = 1000
+#: The status reason of a request dropped on purpose.
+SHED_REASON = 'shed'
+
+
+def declare_queue_depth(node: Node, default: int = DEFAULT_QUEUE_DEPTH) -> int:
+    """Declare the read-only `queue_depth` parameter (1..100000 requests) on `node`; its value."""
+    node.declare_parameter('queue_depth', default, ParameterDescriptor(
+        description='History depth (requests) of the request subscription and the answer publishers, and '
+                    'the most requests the node keeps waiting (deeper than the topic default, so a burst '
+                    "is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
+        read_only=True, integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
+    return int(node.get_parameter('queue_depth').value)
+
+
+class RequestBacklog:
+    """Subscribes to `topic` for `node` and feeds its requests to `answer(msg)` in order,
+    within a time budget, shedding the oldest beyond `depth` (see the module docstring).
+
+    answer: publishes exactly one status (and any answer) for a request; it runs on the
+        executor's thread, never concurrently with itself.
+    status_publisher: the node's status publisher, for 'shed' (and 'bad_stamp') statuses.
+    depth: queue_depth (requests): the subscription's history depth and the backlog's limit.
+    shed_values: extra key/values of a shed status for a request (e.g. the node's usual
+        failure keys), besides 'reason'; frame_id: the header frame of a shed status.
+    budget_s: longest time (s) one callback answers before yielding.
+    """
+
+    def __init__(self, node: Node, topic: Topic, answer: Callable[[Any], None], status_publisher,
+                 depth: int, shed_values: Callable[[Any], Mapping[str, object]] | None = None,
+                 frame_id: str = '', budget_s: float = SERVE_BUDGET_S):
+        if depth < 1:
+            raise ValueError(f'queue_depth must be at least 1, got {depth}')
+        self._node, self._answer, self._status_pub = node, answer, status_publisher
+        self.depth, self.budget_s = int(depth), float(budget_s)
+        self._shed_values, self._frame_id = shed_values, frame_id
+        self._backlog: deque = deque()
+        self._serving = False
+        self.subscription = node.create_subscription(topic.msg_class, topic.name, self._on_request,
+                                                     deeper(topic.qos, self.depth))
+        self._resume = node.create_guard_condition(self._serve)
+
+    def __len__(self) -> int:
+        """Requests waiting in the backlog."""
+        return len(self._backlog)
+
+    def _on_request(self, msg) -> None:
+        self._backlog.append(msg)
+        if not self._serving:
+            self._serve()
+
+    def _serve(self) -> None:
+        """Take every request queued on the subscription into the backlog (each through the
+        subscription's callback, as the executor would), shed the oldest beyond the depth,
+        then answer from the backlog in order for up to budget_s."""
+        backlog, sub = self._backlog, self.subscription
+        self._serving = True
+        try:
+            with sub.handle:
+                while True:
+                    taken = sub.handle.take_message(sub.msg_type, False)
+                    if taken is None:
+                        break
+                    sub.callback(taken[0])
+            if len(backlog) > self.depth:
+                self._node.get_logger().warning(
+                    f'overloaded: shedding {len(backlog) - self.depth} requests beyond queue_depth {self.depth}',
+                    throttle_duration_sec=1.0)
+            while len(backlog) > self.depth:
+                self._shed(backlog.popleft(), len(backlog))
+            deadline = time.perf_counter() + self.budget_s
+            while backlog:
+                self._answer(backlog.popleft())
+                if time.perf_counter() > deadline:
+                    break
+        finally:
+            self._serving = False
+        if backlog:
+            self._resume.trigger()
+
+    def _shed(self, msg, waiting: int) -> None:
+        name = self._node.get_name()
+        if (bad := bad_stamp_status(name, msg.header.stamp)) is not None:
+            self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
+            return
+        values = self._shed_values(msg) if self._shed_values is not None else None
+        self._status_pub.publish(make_status(
+            name, time_to_ns(msg.header.stamp), ERROR,
+            f'not answered: {name} is overloaded ({waiting} newer requests waiting, queue_depth {self.depth})',
+            SHED_REASON, values, frame_id=self._frame_id))
