@@ -6,4 +6,7 @@ torque_node:
     rotor_coupling: true
     # Wrench the tip exerts on the environment, base_link: fx, fy, fz (N), mx, my, mz (N*m).
     tip_wrench: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # Most requests waiting (and the request/answer history depth); beyond it the oldest
+    # waiting request gets an ERROR status with reason 'shed' (read-only, 1..100000).
+    queue_depth: 1000
     # gravity_world (m/s^2, world frame) defaults to the model's (omit to keep it).

@@ -10,6 +10,12 @@ wrong number of values, the request is an ERROR ('length_mismatch'), as are NaN/
 unknown or missing joints, non-increasing times and positions outside the joint limits.
 The tip wrench (parameter `tip_wrench`, base_link, the wrench the tip exerts on the
 environment) applies to every query; it may be changed at run time.
+
+Requests are answered in arrival order through a snake_msgs_bridge.backlog.RequestBacklog:
+each callback takes everything queued on the subscription into a backlog of at most
+`queue_depth` requests (default 1000) and answers from it for at most 0.02 s before yielding
+to the executor; beyond `queue_depth` the oldest waiting request gets an ERROR status with
+reason 'shed' (and its 'points'), so under a flood nothing is lost silently.
 """
 from __future__ import annotations
 
@@ -20,11 +26,13 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
+from snake_msgs_bridge.backlog import RequestBacklog, declare_queue_depth
 from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays, set_effort
 from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.topics import deeper
 
 from .dynamics import Dynamics, DynamicsInputError
 
@@ -45,15 +53,16 @@ class TorqueNode(Node):
             description='Gravity in the world frame (m/s^2); default from the model', read_only=True))
         self.dynamics = Dynamics(self.robot, gravity_world=self.get_parameter('gravity_world').value,
                                  rotor_coupling=self.get_parameter('rotor_coupling').value)
+        depth = declare_queue_depth(self)
         self.tip_wrench = self._checked_wrench(self.get_parameter('tip_wrench').value)
         self.add_on_set_parameters_callback(self._on_parameters)
 
         self._torques_pub = self.create_publisher(
-            topics.DYNAMICS_TORQUES.msg_class, topics.DYNAMICS_TORQUES.name, topics.DYNAMICS_TORQUES.qos)
+            topics.DYNAMICS_TORQUES.msg_class, topics.DYNAMICS_TORQUES.name, deeper(topics.DYNAMICS_TORQUES.qos, depth))
         self._status_pub = self.create_publisher(
-            topics.DYNAMICS_STATUS.msg_class, topics.DYNAMICS_STATUS.name, topics.DYNAMICS_STATUS.qos)
-        self.create_subscription(topics.DYNAMICS_REQUEST.msg_class, topics.DYNAMICS_REQUEST.name,
-                                 self._on_request, topics.DYNAMICS_REQUEST.qos)
+            topics.DYNAMICS_STATUS.msg_class, topics.DYNAMICS_STATUS.name, deeper(topics.DYNAMICS_STATUS.qos, depth))
+        self._requests = RequestBacklog(self, topics.DYNAMICS_REQUEST, self._answer, self._status_pub, depth,
+                                        shed_values=lambda msg: {'points': len(msg.points)})
 
     @staticmethod
     def _checked_wrench(values) -> np.ndarray | None:
@@ -71,7 +80,7 @@ class TorqueNode(Node):
                     return SetParametersResult(successful=False, reason=str(e))
         return SetParametersResult(successful=True)
 
-    def _on_request(self, msg) -> None:
+    def _answer(self, msg) -> None:
         if (bad := bad_stamp_status(self.get_name(), msg.header.stamp)) is not None:
             self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return

@@ -1,4 +1,6 @@
-"""torque_node in process: answers, statuses, bad requests, the tip wrench parameter."""
+"""torque_node in process: answers, statuses, bad requests, the tip wrench parameter, shedding."""
+import time
+
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
@@ -159,6 +161,41 @@ def test_gravity_parameter():
         status, torques = _ask(probe, _request(q))
         assert status_level(status) == OK and probe.spin_until(lambda: torques, timeout=10.0)
         assert np.abs([p.effort for p in torques[-1].points]).max() < 1e-15  # weightless and still
+    finally:
+        node.destroy_node()
+        probe.close()
+
+
+def test_a_backlog_beyond_queue_depth_sheds_the_oldest_with_an_error_status():
+    probe = Probe('torque_shed_probe')
+    node = TorqueNode(context=probe.context, parameter_overrides=[Parameter('queue_depth', value=3)])
+    probe.add_node(node)
+    try:
+        torques, stats = probe.subscribe(topics.DYNAMICS_TORQUES), probe.subscribe(topics.DYNAMICS_STATUS)
+        assert probe.wait_for_subscribers(topics.DYNAMICS_REQUEST)
+        q, qd, qdd = _states(np.random.default_rng(47), 2)
+        for attempt in range(20):   # matched both ways before the burst
+            probe.publish(topics.DYNAMICS_REQUEST, _request(q, qd, qdd, stamp_sec=1 + attempt))
+            if probe.spin_until(lambda: stats and torques, 0.5):
+                break
+        probe.spin_for(0.2)
+        stats.clear(), torques.clear()
+        for k in range(10):          # queued before the node's next callback (delivery permitting)
+            probe.publish(topics.DYNAMICS_REQUEST, _request(q, qd, qdd, stamp_sec=100 + k))
+        time.sleep(0.5)
+        assert probe.spin_until(lambda: len(stats) >= 10, 10.0), len(stats)
+        probe.spin_for(0.2)
+        assert [time_to_ns(s.header.stamp) for s in stats] == [(100 + k) * 10 ** 9 for k in range(10)]
+        # with all ten queued the first callback sheds the seven oldest; whatever arrived late
+        # is answered: in any case shed ones first, in order, and at least three answered
+        reasons = [status_values(s)['reason'] for s in stats]
+        n_shed = reasons.count('shed')
+        assert 1 <= n_shed <= 7 and reasons == ['shed'] * n_shed + ['ok'] * (10 - n_shed), reasons
+        assert all(status_level(s) == ERROR and status_values(s)['points'] == '2' for s in stats[:n_shed])
+        assert 'queue_depth 3' in stats[0].status[0].message
+        # only the answered ones get torques, with their own stamps
+        assert [time_to_ns(t.header.stamp) for t in torques] == [(100 + k) * 10 ** 9 for k in range(n_shed, 10)]
+        assert node.describe_parameter('queue_depth').description
     finally:
         node.destroy_node()
         probe.close()
