@@ -122,12 +122,12 @@ def test_robot_node_keeps_its_limits_under_2000_fuzzed_commands():
         def arrived():
             return states and np.allclose(joint_state_to_arrays(states[-1], NAMES).position, GOOD_Q, atol=1e-6)
         assert h.probe.spin_until(arrived, 30.0), 'the robot must still follow a good command'
-        # robot_node advances its simulation by a fixed period per tick but stamps each state with
-        # the tick's wall-clock time, so its motion is checked on the simulation's own time base
-        # (finite differences over the stamps would show the timer jitter, not the robot)
+        # robot_node stamps each state on its timer grid (t0 + k/rate, late ticks caught up):
+        # the stamps are evenly spaced (to the 2.4e-7 s a float64 resolves at 1.8e9 s, which
+        # is too coarse for second differences), so the motion is checked on that grid
         period = 1.0 / h.node.get_parameter('publish_rate').value
         t, Q = stream_arrays(states)
-        assert np.all(np.diff(t) > 0)
+        np.testing.assert_allclose(np.diff(t), period, atol=5e-7)
         report = CHECKER.check(period * np.arange(len(states)), Q)
         assert report.ok, report.violations[:5]
         assert len(sent) >= TOTAL and h.received[topics.JOINT_COMMAND.name] == len(sent) + 1
@@ -311,28 +311,33 @@ def test_planner_commands_stay_continuous_through_bursts_of_requests(planner):
 def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planner):
     """No robot here: the probe is the only /joint_states publisher, so every message is
     counted. A spoofed /joint_states may make the planner start from where the robot is not
-    (no node can tell a plausible lie), so only the planned trajectories are checked."""
+    (no node can tell a plausible lie), so only the planned trajectories are checked. Before
+    each good plan a good state is sent (older ones are stale: joint_state_timeout)."""
     h = planner
-    sent = {'joint_states': 0, 'obstacles': 0}
+    sent = {'joint_states': 0, 'obstacles': 0, 'good_states': 0}
+
+    def fresh_good_plan(stamp_ns):
+        assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)])
+        sent['good_states'] += 1
+        good_plan(h, stamp_ns)
 
     @bursts(joint_states(NAMES, -3.5, 3.5), 20)
     def joint_burst(messages):
         assert h.send_all(topics.JOINT_STATES, messages)
         sent['joint_states'] += len(messages)
-        assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)])
-        good_plan(h, 10 + sent['joint_states'])
+        fresh_good_plan(10 + sent['joint_states'])
 
     @bursts(marker_arrays(max_markers=2), 20)
     def obstacle_burst(messages):
         assert h.send_all(topics.OBSTACLES, messages)
         sent['obstacles'] += len(messages)
         assert h.send_all(topics.OBSTACLES, [MarkerArray(markers=[Marker(action=Marker.DELETEALL)])])
-        good_plan(h, 10 ** 9 + sent['obstacles'])
+        fresh_good_plan(10 ** 9 + sent['obstacles'])
 
     joint_burst()
     obstacle_burst()
     assert sent['joint_states'] >= TOTAL and sent['obstacles'] >= TOTAL
-    assert h.received[topics.JOINT_STATES.name] == sent['joint_states'] + TOTAL // 20
+    assert h.received[topics.JOINT_STATES.name] == sent['joint_states'] + sent['good_states']
     assert h.received[topics.OBSTACLES.name] == sent['obstacles'] + TOTAL // 20 + 1
     check_trajectories(h)
 
@@ -388,7 +393,7 @@ def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
         run(topics.OBSTACLES, marker_arrays(max_markers=2), lambda m: any(marker_bad(x) for x in m.markers))
         assert h.send_all(topics.OBSTACLES, [wall])
         # a spoofed /joint_states may move teleop's idea of the pose (commands then jump: no
-        # node can tell a plausible lie); rates are the subject of the xfail test below
+        # node can tell a plausible lie), so only the position limits are checked here
         run(topics.JOINT_STATES, joint_states(NAMES, -3.5, 3.5), lambda m: False)
         assert len(commands) > 100
         _, Q = stream_arrays(commands)

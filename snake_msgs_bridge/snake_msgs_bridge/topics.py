@@ -65,9 +65,9 @@ TIP = Topic('/snake/tip', 'geometry_msgs/msg/PointStamped', reliable(10), 'descr
 LINK_POSES = Topic('/snake/link_poses', 'geometry_msgs/msg/PoseArray', reliable(10), 'description_node', 'all')
 
 JOINT_COMMAND = Topic('/snake/joint_command', 'sensor_msgs/msg/JointState', reliable(10),
-                      'planner_node, teleop_node', 'robot_node')
+                      'planner_node, teleop_node', 'robot_node, planner_node (other commanders)')
 ROBOT_STATUS = Topic('/snake/robot/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
-                     'robot_node', 'planner_node, teleop_node, operator')
+                     'robot_node', 'operator')
 
 IK_REQUEST = Topic('/snake/ik/request', 'geometry_msgs/msg/PointStamped', reliable(100), 'client', 'ik_node')
 IK_SOLUTION = Topic('/snake/ik/solution', 'sensor_msgs/msg/JointState', reliable(100), 'ik_node', 'client')
