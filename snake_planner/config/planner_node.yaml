@@ -7,4 +7,5 @@ planner_node:
     sample_dt: 0.01
     max_via_points: 1000
     resume_tolerance: 0.5
+    joint_state_timeout: 0.5
     require_obstacles: true

@@ -9,13 +9,21 @@
   (positions, velocities, accelerations), stamped like the request.
 - /snake/plan/status (DiagnosticArray, stamped like the request): OK with the plan report
   (planning time, min clearance and where, duration, peak speed/acceleration fractions) or
-  ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, no_obstacles, blocked,
-  no_transition, unreachable), 'via_index', 'link', 'obstacle', 'best_clearance_m'.
+  ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, stale_joint_states,
+  no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link', 'obstacle',
+  'best_clearance_m'.
 - /snake/joint_command (JointState: position + velocity) at rate_hz while a motion runs.
 - When /snake/obstacles changes so that the rest of the running motion would come closer
   than the margin, the motion is brought to rest within the acceleration limits and the
   remaining via-points are re-planned: a second status for the same request, reason
   'replanned' (OK) or the planning failure (ERROR, the robot stays stopped).
+- Stale inputs: when no valid /joint_states arrived for longer than joint_state_timeout s
+  of this node's own running time (see _stale_joint_states), a running motion stops
+  streaming (no further command; robot_node then settles on the last setpoint and holds
+  it) with a second status for its request, ERROR 'stale_joint_states', and the rest
+  setpoint is forgotten: the next request is planned from fresh /joint_states (a restarted
+  robot reports its initial pose, not where the old one stood). Requests while the states
+  are stale are refused with the same reason.
 """
 from __future__ import annotations
 
@@ -79,6 +87,11 @@ class PlannerNode(Node):
                         'every joint of /joint_states is within this of it (m or rad; the robot is still '
                         'settling) and no other node has commanded the robot since; else from /joint_states',
             floating_point_range=_range(0.0, 1.0)))
+        self.declare_parameter('joint_state_timeout', 0.5, ParameterDescriptor(
+            description='Longest silence of /joint_states (s, valid messages only) before they count as stale: '
+                        'a running motion stops streaming (ERROR stale_joint_states), the last setpoint is '
+                        'forgotten and requests are refused until /joint_states arrive again',
+            floating_point_range=_range(0.05, 60.0)))
         self.declare_parameter('require_obstacles', True, ParameterDescriptor(
             description='Refuse to plan until /snake/obstacles has been received'))
         p = self.get_parameter
@@ -90,10 +103,19 @@ class PlannerNode(Node):
         self.require_obstacles = bool(p('require_obstacles').value)
         self.max_via_points = int(p('max_via_points').value)
         self.resume_tolerance = float(p('resume_tolerance').value)
+        self.joint_state_timeout = float(p('joint_state_timeout').value)
+        self._period_ns = int(round(1e9 / float(p('rate_hz').value)))
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
         self._have_obstacles = False
         self._joint_q: np.ndarray | None = None
+        # Staleness of /joint_states: when the last valid one arrived (node clock, ns), how
+        # long this node has been listening since (ns, see _stale_joint_states), when its
+        # timer last ran, and whether the silence has been acted on.
+        self._joint_ns: int | None = None
+        self._silent_ns = 0
+        self._tick_ns: int | None = None
+        self._stale = False
         self._motion: Trajectory | None = None
         self._t0_ns = 0
         self._via: np.ndarray | None = None
@@ -132,6 +154,43 @@ class PlannerNode(Node):
             self._joint_q = joint_state_to_arrays(msg, self.model.joint_names).position
         except MessageError as e:
             self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
+            return
+        self._joint_ns, self._silent_ns = self._now_ns(), 0
+        if self._stale:
+            self._stale = False
+            self.get_logger().info(f'{topics.JOINT_STATES.name} arrive again')
+
+    def _stale_joint_states(self, now: int) -> dict | None:
+        """None while /joint_states are fresh; else the status values saying how old the last
+        one is (s). Stale means: no valid message for longer than joint_state_timeout of this
+        node's listening time, which each tick advances by the time since the previous tick
+        (or since the last state, if later), at most two periods. A stall of this node itself
+        (planning a long request, a loaded machine) leaves the states queued unread, so it
+        does not count as the robot's silence.
+
+        The first time the states are stale, the rest setpoint is forgotten and a running
+        motion stops streaming with an ERROR status 'stale_joint_states' for its request."""
+        if self._joint_ns is None or self._silent_ns <= self.joint_state_timeout * 1e9:
+            return None
+        values = {'joint_state_age_s': (now - self._joint_ns) * 1e-9,
+                  'joint_state_timeout_s': self.joint_state_timeout}
+        if not self._stale:
+            self._stale = True
+            self._rest = None
+            what = self._silence(values)
+            if self._motion is not None:
+                self._set_motion(None, now, None, None)
+                self._error(self._request_stamp, 'stale_joint_states',
+                            f'{what}: stopped streaming {topics.JOINT_COMMAND.name}; the next request starts from '
+                            f'fresh {topics.JOINT_STATES.name}', {**values, 'event': 'stale_inputs'})
+            else:
+                self.get_logger().warning(f'{what}: the next request starts from fresh {topics.JOINT_STATES.name}')
+        return values
+
+    @staticmethod
+    def _silence(values: dict) -> str:
+        return (f'no valid {topics.JOINT_STATES.name} for {values["joint_state_age_s"]:.3f} s '
+                f'(joint_state_timeout {values["joint_state_timeout_s"]:g} s)')
 
     def _on_command(self, msg) -> None:
         """A setpoint on /snake/joint_command that we did not send: someone else (e.g.
@@ -177,6 +236,9 @@ class PlannerNode(Node):
             self._error(stamp, 'no_obstacles', f'no obstacle set received on {topics.OBSTACLES.name} yet')
             return
         now = self._now_ns()
+        if (stale := self._stale_joint_states(now)) is not None:
+            self._error(stamp, 'stale_joint_states', f'refused plan request: {self._silence(stale)}', stale)
+            return
         if self._motion is not None:
             prefix, source = self._motion.stop_at((now - self._t0_ns) * 1e-9, self.model), 'preempted'
             if not prefix.pieces:   # our motion is already at rest there (its last setpoint)
@@ -258,9 +320,12 @@ class PlannerNode(Node):
         self._start(stop, remaining, self._request_stamp, now, {'event': 'obstacles_changed'}, 'replanned')
 
     def _on_tick(self) -> None:
-        if self._motion is None:
-            return
         now = self._now_ns()
+        if self._tick_ns is not None and self._joint_ns is not None:
+            self._silent_ns += min(max(now - max(self._tick_ns, self._joint_ns), 0), 2 * self._period_ns)
+        self._tick_ns = now
+        if self._stale_joint_states(now) is not None or self._motion is None:
+            return
         t = (now - self._t0_ns) * 1e-9
         q, qd, _ = self._motion.evaluate(np.array([t]))
         msg = arrays_to_joint_state(self.model.joint_names, q[0], qd[0], stamp_ns=now)

@@ -125,15 +125,35 @@ def _request(points, stamp_ns, frame='base_link'):
     return msg
 
 
+class FakeRobot:
+    """The probe as the robot: /joint_states every `period` s at `q`, which follows every
+    /snake/joint_command at once (a test may also put it anywhere); `alive = False` stops the
+    states (a dead robot_node). `last_ns`: the stamp (probe clock) of the last state sent."""
+
+    def __init__(self, probe, q0, period=0.02):
+        self.probe, self.q, self.alive, self.last_ns = probe, np.array(q0, dtype=float), True, None
+        probe.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, self._follow,
+                                       topics.JOINT_COMMAND.qos)
+        probe.node.create_timer(period, self._publish)
+
+    def _follow(self, msg) -> None:
+        self.q = joint_state_to_arrays(msg, NAMES).position
+
+    def _publish(self) -> None:
+        if self.alive:
+            self.last_ns = self.probe.node.get_clock().now().nanoseconds
+            self.probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, self.q, stamp_ns=self.last_ns))
+
+
 def _start_planner(probe, q0=np.zeros(6), **params):
     probe.start(ObstacleNode)
     probe.start(PlannerNode, **params)
     status, traj = probe.subscribe(topics.PLAN_STATUS), probe.subscribe(topics.PLAN_TRAJECTORY)
     cmds = probe.subscribe(topics.JOINT_COMMAND)
     assert probe.wait_for_subscribers(topics.JOINT_STATES) and probe.wait_for_subscribers(topics.PLAN_REQUEST)
-    probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, q0, stamp_ns=1))
-    probe.spin_for(0.3)   # the latched obstacle set and the joint state arrive
-    return status, traj, cmds
+    robot = FakeRobot(probe, q0)
+    probe.spin_for(0.3)   # the latched obstacle set and the joint states arrive
+    return status, traj, cmds, robot
 
 
 def _commands(cmds):
@@ -151,7 +171,7 @@ def _assert_continuous(t, q, qd):
 
 
 def test_request_is_planned_published_and_streamed(probe):
-    status, traj, cmds = _start_planner(probe)
+    status, traj, cmds, _ = _start_planner(probe)
     P = paper_circle(10)[:3]
     probe.publish(topics.PLAN_REQUEST, _request(P, 77))
     assert probe.spin_until(lambda: status and traj, 10.0)
@@ -186,7 +206,7 @@ def _default_obstacles():
     ('base_link', paper_circle(1001), 'too_many_via_points'),
 ])
 def test_bad_requests_get_an_error_and_the_node_keeps_serving(probe, frame, points, reason):
-    status, traj, _ = _start_planner(probe)
+    status, traj, _, _ = _start_planner(probe)
     probe.publish(topics.PLAN_REQUEST, _request(points, 5, frame))
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 6))
     assert probe.spin_until(lambda: len(status) >= 2, 10.0)
@@ -208,7 +228,7 @@ def test_no_joint_state_yet_is_an_error(probe):
 
 
 def test_new_request_preempts_without_a_jump(probe):
-    status, traj, cmds = _start_planner(probe)
+    status, traj, cmds, _ = _start_planner(probe)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:4], 1))
     assert probe.spin_until(lambda: status and len(cmds) > 40, 15.0)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[6:8], 2))
@@ -223,7 +243,7 @@ def test_new_request_preempts_without_a_jump(probe):
 
 
 def test_obstacle_change_stops_and_replans(probe):
-    status, traj, cmds = _start_planner(probe)
+    status, traj, cmds, _ = _start_planner(probe)
     P = paper_circle(10)[:5]
     probe.publish(topics.PLAN_REQUEST, _request(P, 3))
     assert probe.spin_until(lambda: status and traj and len(cmds) > 20, 15.0)
@@ -256,7 +276,7 @@ def test_obstacle_change_stops_and_replans(probe):
 
 
 def test_obstacle_blocking_a_remaining_via_point_stops_the_robot(probe):
-    status, traj, cmds = _start_planner(probe)
+    status, traj, cmds, _ = _start_planner(probe)
     P = paper_circle(10)[:5]
     probe.publish(topics.PLAN_REQUEST, _request(P, 4))
     assert probe.spin_until(lambda: status and traj and len(cmds) > 20, 15.0)
@@ -280,14 +300,15 @@ def test_obstacle_blocking_a_remaining_via_point_stops_the_robot(probe):
 
 
 def test_a_request_after_our_motion_starts_from_its_last_setpoint(probe):
-    status, traj, cmds = _start_planner(probe)
+    status, traj, cmds, robot = _start_planner(probe)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 21))
     assert probe.spin_until(lambda: status and traj, 10.0)
     end = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
     assert probe.spin_until(lambda: cmds and np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end,
                                                          atol=1e-12), 20.0)
+    probe.spin_for(0.1)   # the motion's last tick (the robot follows it)
     # the robot still lags the setpoint: a new motion must not jump back to where it is
-    probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, end - 0.01, stamp_ns=2))
+    robot.q = end - 0.01
     probe.spin_for(0.2)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[1:2], 22))
     assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
@@ -301,8 +322,72 @@ def test_a_request_after_our_motion_starts_from_its_last_setpoint(probe):
     _assert_continuous(t, q, qd)
     # another node commands the robot: our setpoint no longer says where it is
     probe.publish(topics.JOINT_COMMAND, arrays_to_joint_state(NAMES, end2, stamp_ns=5))
-    probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, end2 - 0.01, stamp_ns=3))
+    probe.spin_for(0.1)
+    robot.q = end2 - 0.01
     probe.spin_for(0.2)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 23))
     assert probe.spin_until(lambda: len(status) >= 3, 10.0)
     assert status_values(status[2])['start'] == 'joint_states'
+
+
+TIMEOUT, TICK = 0.5, 0.01   # planner_node's defaults: joint_state_timeout (s), 1 / rate_hz (s)
+LOADED = 0.05               # allowance (s) for a loaded machine delivering a state or a tick late
+
+
+def test_stale_joint_states_stop_the_stream_and_the_next_plan_starts_from_fresh_ones(probe):
+    status, traj, cmds, robot = _start_planner(probe)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:4], 31))
+    assert probe.spin_until(lambda: status and len(cmds) > 20, 15.0)
+    assert status_level(status[0]) == OK and float(status_values(status[0])['motion_duration_s']) > 2.0
+    robot.alive = False                                   # robot_node dies mid-motion
+    assert probe.spin_until(lambda: len(status) >= 2, 5.0)
+    values = status_values(status[1])
+    assert status_level(status[1]) == ERROR and values['reason'] == 'stale_joint_states'
+    assert time_to_ns(status[1].header.stamp) == 31      # the running request's
+    assert TIMEOUT < float(values['joint_state_age_s']) <= TIMEOUT + TICK + LOADED
+    n = len(cmds)
+    probe.spin_for(0.3)
+    assert len(cmds) == n, 'commands after the stop'
+    t, q, qd = _commands(cmds)
+    assert t[-1] <= robot.last_ns * 1e-9 + TIMEOUT + TICK + LOADED
+    _assert_continuous(t, q, qd)
+    # while the states are stale a request is refused, not planned from the last one
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[6:7], 32))
+    assert probe.spin_until(lambda: len(status) >= 3, 5.0)
+    assert time_to_ns(status[2].header.stamp) == 32 and status_level(status[2]) == ERROR
+    assert status_values(status[2])['reason'] == 'stale_joint_states' and len(traj) == 1 and len(cmds) == n
+    # the robot is back at its initial pose (a restarted robot_node), not where the old one stood
+    robot.q, robot.alive = np.zeros(6), True
+    assert probe.spin_until(lambda: robot.last_ns > t[-1] * 1e9, 1.0)
+    back = robot.last_ns
+    probe.spin_for(0.1)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[6:7], 33))
+    assert probe.spin_until(lambda: len(status) >= 4 and len(traj) >= 2 and len(cmds) > n + 10, 10.0)
+    assert time_to_ns(status[3].header.stamp) == 33 and status_level(status[3]) == OK
+    assert status_values(status[3])['start'] == 'joint_states'
+    np.testing.assert_array_equal(joint_trajectory_to_arrays(traj[-1], NAMES).positions[0], np.zeros(6))
+    # no jump from the reported state: the new commands continue it within the limits
+    t2, q2, qd2 = _commands(cmds[n:])
+    _assert_continuous(np.r_[back * 1e-9, t2], np.vstack([np.zeros(6), q2]), np.vstack([np.zeros(6), qd2]))
+    assert [time_to_ns(s.header.stamp) for s in status].count(31) == 2   # one stale status for it
+
+
+def test_a_robot_back_after_stale_states_is_not_resumed_from_the_last_setpoint(probe):
+    status, traj, cmds, robot = _start_planner(probe)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 41))
+    assert probe.spin_until(lambda: status and traj, 10.0)
+    end = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
+    assert probe.spin_until(lambda: cmds and np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end,
+                                                         atol=1e-12), 20.0)
+    probe.spin_for(0.1)                                   # the motion's last tick
+    robot.alive = False                                   # dies while the planner is idle
+    probe.spin_for(TIMEOUT + 0.2)
+    assert len(status) == 1                               # no request ran: nothing to report
+    # back within resume_tolerance of the last setpoint, yet where the robot says it is counts
+    back = end - 0.01 * np.sign(end)                    # towards 0: inside the limits
+    robot.q, robot.alive = back, True
+    probe.spin_for(0.2)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[1:2], 42))
+    assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
+    assert status_level(status[1]) == OK and status_values(status[1])['start'] == 'joint_states'
+    np.testing.assert_array_equal(joint_trajectory_to_arrays(traj[-1], NAMES).positions[0], back)
