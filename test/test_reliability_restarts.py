@@ -8,7 +8,12 @@ again, the planner gets the obstacle set back and plans — and the recovery tim
 new process appearing in the graph) is printed, not asserted (a loaded machine); every
 /snake/joint_command the robot receives over the whole run keeps the joint position,
 velocity and acceleration limits and the clearance margin to the scene (independent
-checker); when the planner dies the robot holds its position.
+checker, on each unbroken stream of commands); when the planner dies the robot holds its
+position. When the robot dies the planner's inputs go stale: it stops streaming within
+joint_state_timeout of the last state (one ERROR 'stale_joint_states' for the running
+request) and publishes nothing while the robot is dead; after the restart a request is
+planned from the new robot's state (its initial pose, not where the old one stood) within
+2 s of its first state, and the first command continues that state within the limits.
 """
 import time
 
@@ -16,7 +21,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import Point, Pose, PoseArray
 from rclpy.qos import QoSProfile
-from safety_oracle import SafetyChecker, solids_from_markers
+from safety_oracle import Report, SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
@@ -29,7 +34,9 @@ pytestmark = pytest.mark.system
 MODEL = default_model()
 CHECKER = SafetyChecker(MODEL)
 STACK = {'description_node': ('snake_description', {}), 'obstacle_node': ('snake_planner', {'scene': 'default'}),
-         'robot_node': ('snake_dynamics', {}), 'planner_node': ('snake_planner', {})}
+         'robot_node': ('snake_dynamics', {}), 'planner_node': ('snake_planner', {'joint_state_timeout': 0.5})}
+TIMEOUT = STACK['planner_node'][1]['joint_state_timeout']
+LATE = 0.1      # allowance (s) for a loaded machine delivering the killed robot's last state late
 
 
 def plan_request(points, stamp_ns):
@@ -55,23 +62,37 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
         circle = paper_circle(12)
         stamp = [0]
 
-        def plan(points, timeout=30.0):
-            """Ask until the planner answers OK: it says 'no_obstacles' until it has the set (and
-            'no_joint_state' until /joint_states arrived), and
-            a request sent before a restarted planner's subscription matched is not seen (the
-            killed one's endpoints linger in the graph until their lease runs out)."""
+        def plan(points, timeout=30.0, wait_for=('no_obstacles', 'no_joint_state')):
+            """Ask until the planner answers OK (returns its status values): it says
+            'no_obstacles' until it has the set (and 'no_joint_state' until /joint_states
+            arrived), and a request sent before a restarted planner's subscription matched is
+            not seen (the killed one's endpoints linger in the graph until their lease runs out)."""
             deadline = time.monotonic() + timeout
             while time.monotonic() < deadline:
                 stamp[0] += 1
                 start = len(statuses)
                 probe.publish(topics.PLAN_REQUEST, plan_request(points, stamp[0]))
-                if not probe.spin_until(lambda: len(statuses) > start, 2.0):
+                if not probe.spin_until(lambda: len(statuses) > start, min(2.0, deadline - time.monotonic())):
                     continue
-                if status_values(statuses[-1])['reason'] not in ('no_obstacles', 'no_joint_state'):
+                if status_values(statuses[-1])['reason'] not in wait_for:
                     assert status_level(statuses[-1]) == OK, statuses[-1].status[0].message
-                    return
+                    return status_values(statuses[-1])
                 probe.spin_for(0.05)
             raise AssertionError(f'no plan within {timeout} s:\n' + procs['planner_node'].output()[-2000:])
+
+        def stale_statuses(request_stamp):
+            return [s for s in statuses if time_to_ns(s.header.stamp) == request_stamp
+                    and status_values(s)['reason'] == 'stale_joint_states']
+
+        def continues_reported_state(i):
+            """Command i moves on from the robot's latest state before it no faster than the
+            velocity limits allow (no jump relative to where the robot says it is)."""
+            t_cmd = time_to_ns(commands[i].header.stamp)
+            before = [m for m in states if time_to_ns(m.header.stamp) <= t_cmd]
+            q_state = joint_state_to_arrays(before[-1], MODEL.joint_names).position
+            q_cmd = joint_state_to_arrays(commands[i], MODEL.joint_names).position
+            dt = (t_cmd - time_to_ns(before[-1].header.stamp)) * 1e-9
+            return bool(np.all(np.abs(q_cmd - q_state) <= MODEL.velocity_limit * dt * (1 + 1e-6) + 1e-9))
 
         def settled():
             """The robot holds still, where the last command (moved on by its velocity for
@@ -83,9 +104,16 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
             return np.allclose(q[0], q[-1], atol=1e-9) and np.allclose(q[-1], last, atol=0.25)
 
         plan(circle)
+        breaks = []         # where a new unbroken stream of commands begins
         for k, name in enumerate(['obstacle_node', 'description_node', 'robot_node', 'planner_node']):
             probe.spin_for(0.3)                                   # mid-motion
+            running, killed_ns = stamp[0], time.time_ns()
             procs[name].kill()
+            if name == 'robot_node':    # the planner's inputs go stale: it stops and says so once
+                assert probe.spin_until(lambda: stale_statuses(running), TIMEOUT + 5.0), \
+                    procs['planner_node'].output()[-2000:]
+                stale_age = float(status_values(stale_statuses(running)[0])['joint_state_age_s'])
+                assert TIMEOUT < stale_age
             pkg, params = STACK[name]
             # the killed node lingers in the graph until its lease runs out: the new one is
             # up when one more node of that name is listed
@@ -106,26 +134,45 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
             elif name == 'robot_node':      # states stamped by the new process
                 assert probe.spin_until(lambda: time_to_ns(states[-1].header.stamp) > spawned_wall_ns, 20.0), \
                     procs[name].output()
+                first_state = time.monotonic()
+                last = max(time_to_ns(m.header.stamp) for m in commands)
+                stopped_after = (last - killed_ns) * 1e-9
+                assert stopped_after <= TIMEOUT + LATE, f'a command {stopped_after:.3f} s after the robot died'
+                assert len(stale_statuses(running)) == 1
+                breaks.append(len(commands))
+                values = plan(circle[::-1], timeout=2.0, wait_for=('stale_joint_states',))
+                replanned_after = time.monotonic() - first_state
+                assert values['start'] == 'joint_states'
+                assert probe.spin_until(lambda: len(commands) > breaks[-1], 5.0)
+                assert continues_reported_state(breaks[-1])
             else:
                 n_cmd = len(commands)
                 assert probe.spin_until(settled, 30.0), 'the robot must hold its last setpoint'
                 assert len(commands) == n_cmd, 'commands while the planner is dead'
                 assert probe.wait_for_subscribers(topics.PLAN_REQUEST, timeout=30.0)
                 plan(circle[::-1])                                # from the obstacle set it got back
+                assert probe.spin_until(lambda: len(commands) > n_cmd, 5.0)
+                assert continues_reported_state(n_cmd)
             done = time.monotonic()
             recovery[name] = (done - seen, done - spawned)
             for other, proc in procs.items():
                 assert proc.alive(), f'{other} died when {name} was killed:\n{proc.output()[-2000:]}'
-            if name != 'planner_node':
+            if name in ('obstacle_node', 'description_node'):
                 probe.spin_until(settled, 30.0)
                 plan(circle[::-1] if k % 2 == 0 else circle)
         assert probe.spin_until(settled, 60.0)
 
     t = np.array([time_to_ns(m.header.stamp) * 1e-9 for m in commands])
     Q = np.array([joint_state_to_arrays(m, MODEL.joint_names).position for m in commands])
-    report = CHECKER.check(t, Q, scene)
+    bounds = [0, *breaks, len(commands)]
+    report = Report()
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        report.merge(CHECKER.check(t[a:b], Q[a:b], scene))
     for name, (from_graph, from_spawn) in recovery.items():
         print(f'{name}: recovered {from_graph:.2f} s after it appeared in the graph ({from_spawn:.2f} s after spawn)')
+    print(f'robot_node killed: last command {stopped_after:.3f} s after the kill, stale status at '
+          f'{stale_age:.3f} s without /joint_states')
+    print(f'planner_node: planned from the restarted robot_node\'s state {replanned_after:.2f} s after its first state')
     print(f'{report.samples} commands checked, min clearance {report.min_clearance * 1e3:.2f} mm, '
           f'{len(report.violations)} violations')
     assert report.samples > 200
