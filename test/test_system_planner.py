@@ -44,11 +44,12 @@ def test_planned_circle_is_executed_collision_free(start_node):
         assert probe.wait_for_subscribers(topics.PLAN_REQUEST, timeout=20.0), planner.output()
         assert probe.spin_until(lambda: states, 20.0), robot.output()
         P = paper_circle(10)
-        # discovery of the latched set may take a moment: 'no_obstacles' means ask again
+        # discovery of the latched set and of robot_node may take a moment: 'no_obstacles'
+        # and 'no_joint_state' (the probe's states are no proof the planner has one) mean ask again
         for stamp in range(1, 40):
             probe.publish(topics.PLAN_REQUEST, _request(P, stamp))
             assert probe.spin_until(lambda: len(status) >= stamp, 30.0), planner.output()
-            if status_values(status[-1])['reason'] != 'no_obstacles':
+            if status_values(status[-1])['reason'] not in ('no_obstacles', 'no_joint_state'):
                 break
             probe.spin_for(0.5)
         assert status_level(status[-1]) == OK, status[-1].status[0].message
