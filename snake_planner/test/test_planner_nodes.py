@@ -299,14 +299,21 @@ def test_obstacle_blocking_a_remaining_via_point_stops_the_robot(probe):
     assert min(np.linalg.norm(tips - P[-1], axis=1)) > 0.015   # never reached the swallowed point
 
 
-def test_a_request_after_our_motion_starts_from_its_last_setpoint(probe):
-    status, traj, cmds, robot = _start_planner(probe)
-    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 21))
+def _move_to_rest(probe, status, traj, cmds, points, stamp_ns):
+    """Plan a request, stream it to its end (and the motion's last tick, which the robot
+    follows); the last setpoint."""
+    probe.publish(topics.PLAN_REQUEST, _request(points, stamp_ns))
     assert probe.spin_until(lambda: status and traj, 10.0)
     end = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
     assert probe.spin_until(lambda: cmds and np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end,
                                                          atol=1e-12), 20.0)
-    probe.spin_for(0.1)   # the motion's last tick (the robot follows it)
+    probe.spin_for(0.1)   # near its end a cycloid is within 1e-12 of it a tick before the motion ends
+    return end
+
+
+def test_a_request_after_our_motion_starts_from_its_last_setpoint(probe):
+    status, traj, cmds, robot = _start_planner(probe)
+    end = _move_to_rest(probe, status, traj, cmds, paper_circle(10)[:1], 21)
     # the robot still lags the setpoint: a new motion must not jump back to where it is
     robot.q = end - 0.01
     probe.spin_for(0.2)
@@ -374,12 +381,7 @@ def test_stale_joint_states_stop_the_stream_and_the_next_plan_starts_from_fresh_
 
 def test_a_robot_back_after_stale_states_is_not_resumed_from_the_last_setpoint(probe):
     status, traj, cmds, robot = _start_planner(probe)
-    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 41))
-    assert probe.spin_until(lambda: status and traj, 10.0)
-    end = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
-    assert probe.spin_until(lambda: cmds and np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end,
-                                                         atol=1e-12), 20.0)
-    probe.spin_for(0.1)                                   # the motion's last tick
+    end = _move_to_rest(probe, status, traj, cmds, paper_circle(10)[:1], 41)
     robot.alive = False                                   # dies while the planner is idle
     probe.spin_for(TIMEOUT + 0.2)
     assert len(status) == 1                               # no request ran: nothing to report
