@@ -122,13 +122,16 @@ def test_robot_node_keeps_its_limits_under_2000_fuzzed_commands():
         def arrived():
             return states and np.allclose(joint_state_to_arrays(states[-1], NAMES).position, GOOD_Q, atol=1e-6)
         assert h.probe.spin_until(arrived, 30.0), 'the robot must still follow a good command'
-        # robot_node stamps each state on its timer grid (t0 + k/rate, late ticks caught up):
-        # the stamps are evenly spaced (to the 2.4e-7 s a float64 resolves at 1.8e9 s, which
-        # is too coarse for second differences), so the motion is checked on that grid
+        # robot_node stamps each state on its timer grid (t0 + k/rate; late ticks caught up, a
+        # stall over 0.5 s skipped): the stamps sit on that grid (to the 2.4e-7 s a float64
+        # resolves at 1.8e9 s, too coarse for second differences), so the motion is checked
+        # on the grid instants
         period = 1.0 / h.node.get_parameter('publish_rate').value
         t, Q = stream_arrays(states)
-        np.testing.assert_allclose(np.diff(t), period, atol=5e-7)
-        report = CHECKER.check(period * np.arange(len(states)), Q)
+        k = np.rint((t - t[0]) / period)
+        np.testing.assert_allclose(t - t[0], k * period, atol=5e-7)
+        assert np.all(np.diff(k) >= 1)
+        report = CHECKER.check(k * period, Q)
         assert report.ok, report.violations[:5]
         assert len(sent) >= TOTAL and h.received[topics.JOINT_COMMAND.name] == len(sent) + 1
         kinds = [command_kind(m) for m in sent]
