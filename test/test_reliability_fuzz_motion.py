@@ -315,9 +315,16 @@ def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planne
     """No robot here: the probe is the only /joint_states publisher, so every message is
     counted. A spoofed /joint_states may make the planner start from where the robot is not
     (no node can tell a plausible lie), so only the planned trajectories are checked. Before
-    each good plan a good state is sent (older ones are stale: joint_state_timeout)."""
+    each good plan a good state is sent (older ones are stale: joint_state_timeout). Its
+    /snake/joint_command subscription (it watches for other commanders) is fuzzed first,
+    while it streams nothing, so that every message counted there is one of ours."""
     h = planner
-    sent = {'joint_states': 0, 'obstacles': 0, 'good_states': 0}
+    sent = {'joint_states': 0, 'obstacles': 0, 'good_states': 0, 'commands': 0}
+
+    @bursts(joint_states(NAMES, -3.5, 3.5), 20)
+    def command_burst(messages):
+        assert h.send_all(topics.JOINT_COMMAND, messages)
+        sent['commands'] += len(messages)
 
     def fresh_good_plan(stamp_ns):
         assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)])
@@ -337,6 +344,8 @@ def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planne
         assert h.send_all(topics.OBSTACLES, [MarkerArray(markers=[Marker(action=Marker.DELETEALL)])])
         fresh_good_plan(10 ** 9 + sent['obstacles'])
 
+    command_burst()
+    assert sent['commands'] >= TOTAL and h.received[topics.JOINT_COMMAND.name] == sent['commands']
     joint_burst()
     obstacle_burst()
     assert sent['joint_states'] >= TOTAL and sent['obstacles'] >= TOTAL
