@@ -9,3 +9,4 @@ planner_node:
     resume_tolerance: 0.5
     joint_state_timeout: 0.5
     require_obstacles: true
+    profile: stop_at_via_points

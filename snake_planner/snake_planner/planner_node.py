@@ -5,10 +5,19 @@
   so the new request pre-empts it without a jump in position or velocity; right after our
   motion ended: from its last setpoint, which the robot is still settling on) through the
   points, avoiding the obstacles of /snake/obstacles.
+- Time law (parameter `profile`): 'stop_at_via_points' (default, the paper's) streams the
+  plan as planned, one rest-to-rest cycloid per segment; 'smooth' re-times the same
+  waypoints as one cycloid-timed C2 spline at rest only at its ends (smooth.timed_plan:
+  limits and clearance proven before anything streams). When smoothing refuses a plan, the
+  per-via-point motion streams instead and the status says so (profile
+  'stop_at_via_points', smooth_refused: the reason). Pre-emption, obstacle re-checks,
+  last-setpoint resume and the watchdog below work the same for both.
 - /snake/plan/trajectory (JointTrajectory, latched): the motion, sampled every sample_dt s
-  (positions, velocities, accelerations), stamped like the request.
+  (positions, velocities, accelerations; smooth.sample_times), stamped like the request.
 - /snake/plan/status (DiagnosticArray, stamped like the request): OK with the plan report
-  (planning time, min clearance and where, duration, peak speed/acceleration fractions) or
+  (planning time, min clearance and where, duration, peak speed/acceleration fractions of
+  the motion streamed; with profile 'smooth' also `profile`, the one that ran, and the
+  smooth_* report or smooth_refused; the default's values are unchanged) or
   ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, stale_joint_states,
   no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link', 'obstacle',
   'best_clearance_m'.
@@ -47,6 +56,7 @@ from .collision import CollisionWorld
 from .obstacle_markers import obstacles_from_specs
 from .obstacles import same_obstacles
 from .planning import PlannerOptions, PlanningError, plan
+from .smooth import PROFILES, rest_is_clear, then, timed_plan
 from .timing import Trajectory
 
 
@@ -94,6 +104,11 @@ class PlannerNode(Node):
             floating_point_range=_range(0.05, 60.0)))
         self.declare_parameter('require_obstacles', True, ParameterDescriptor(
             description='Refuse to plan until /snake/obstacles has been received'))
+        self.declare_parameter('profile', PROFILES[0], ParameterDescriptor(
+            description=f'Time law of the streamed motion, one of {list(PROFILES)}: stop_at_via_points (the '
+                        'paper\'s: a cycloid per segment, at rest at every via-point) or smooth (one '
+                        'cycloid-timed spline through the same waypoints, at rest only at its ends; a plan it '
+                        'refuses streams stop_at_via_points, status value smooth_refused)', read_only=True))
         p = self.get_parameter
         insertion = p('insertion').value
         self.options = PlannerOptions(n_h=int(p('n_h').value), speed_scale=float(p('speed_scale').value),
@@ -104,6 +119,9 @@ class PlannerNode(Node):
         self.max_via_points = int(p('max_via_points').value)
         self.resume_tolerance = float(p('resume_tolerance').value)
         self.joint_state_timeout = float(p('joint_state_timeout').value)
+        self.profile = str(p('profile').value)
+        if self.profile not in PROFILES:
+            raise ValueError(f'parameter profile must be one of {list(PROFILES)}, got {self.profile!r}')
         self._period_ns = int(round(1e9 / float(p('rate_hz').value)))
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
@@ -116,7 +134,7 @@ class PlannerNode(Node):
         self._silent_ns = 0
         self._tick_ns: int | None = None
         self._stale = False
-        self._motion: Trajectory | None = None
+        self._motion = None   # timing.Trajectory, smooth.SmoothTrajectory or smooth.Chain
         self._t0_ns = 0
         self._via: np.ndarray | None = None
         self._via_times: np.ndarray | None = None
@@ -256,10 +274,10 @@ class PlannerNode(Node):
 
     # --- planning and streaming ------------------------------------------------------------
 
-    def _start(self, prefix: Trajectory, P: np.ndarray, stamp: int, now: int, extra: dict,
-               ok_reason: str = 'ok') -> bool:
-        """Plan from the end of `prefix` through P; stream prefix + plan (or only the prefix,
-        i.e. come to rest, when planning fails). Publishes the trajectory and one status."""
+    def _start(self, prefix, P: np.ndarray, stamp: int, now: int, extra: dict, ok_reason: str = 'ok') -> bool:
+        """Plan from the end of `prefix` (a motion that ends at rest) through P, timed by the
+        profile; stream prefix + motion (or only the prefix, i.e. come to rest, when planning
+        fails). Publishes the trajectory and one status."""
         try:
             result = plan(self.world, prefix.end, P, self.options)
         except PlanningError as e:
@@ -267,21 +285,29 @@ class PlannerNode(Node):
             self._error(stamp, e.reason, str(e), {'via_index': e.via_index, 'link': e.link, 'obstacle': e.obstacle,
                                                   'best_clearance_m': e.best_clearance_m, **extra})
             return False
+        timed = timed_plan(self.world, result, self.profile, self.options.speed_scale)
+        if timed.refused is not None:
+            self.get_logger().warning(f'smooth profile refused ({timed.refused.reason}): {timed.refused}; '
+                                      f'streaming the motion that stops at every via-point')
         if not prefix.pieces:
             # From rest: the motion's clock starts once the plan exists. Starting it at the
             # request would make the first setpoint jump ahead by the planning time.
             now = self._now_ns()
-        motion = prefix.then(result.trajectory)
-        self._set_motion(motion, now, P, prefix.duration + result.via_times)
+        motion = then(prefix, timed.trajectory)
+        self._set_motion(motion, now, P, prefix.duration + timed.via_times)
         sampled = motion.sample(self.sample_dt)
         self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t, sampled.q,
                                                           sampled.qd, sampled.qdd, stamp_ns=stamp))
-        r = result.report
-        message = (f'{len(P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: {r.duration_s:.3f} s of motion, '
-                   f'min clearance {r.min_clearance_m * 1e3:.2f} mm ({r.min_clearance_link} to '
-                   f'{r.min_clearance_obstacle or "nothing"}), {r.n_intermediate} intermediate configurations')
+        r, v = result.report, timed.values
+        message = (f'{len(P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: {v["duration_s"]:.3f} s of '
+                   f'motion, min clearance {v["min_clearance_m"] * 1e3:.2f} mm ({v["min_clearance_link"]} to '
+                   f'{v["min_clearance_obstacle"] or "nothing"}), {r.n_intermediate} intermediate configurations')
+        if self.profile != PROFILES[0]:
+            v = {**v, 'profile': timed.profile}
+            message += (f'; smooth ({r.duration_s:.3f} s stopping at every via-point)' if timed.refused is None
+                        else f'; stopping at every via-point: smooth refused ({timed.refused.reason})')
         self._status_pub.publish(make_status(self.get_name(), stamp, OK, message, ok_reason,
-                                             {**r.values(), 'motion_duration_s': motion.duration, **extra},
+                                             {**v, 'motion_duration_s': motion.duration, **extra},
                                              topics.BASE_FRAME))
         return True
 
@@ -301,12 +327,7 @@ class PlannerNode(Node):
         now = self._now_ns()
         t = (now - self._t0_ns) * 1e-9
         motion = self._motion
-        i = motion.piece_at(t)
-        if i is None:
-            return
-        q_now = motion.evaluate(np.array([t]))[0][0]
-        lines = [(q_now, motion.pieces[i].line()[1])] + [p.line() for p in motion.pieces[i + 1:]]
-        if all(result.ok for result in self.world.sweep_many(lines)):
+        if not 0.0 <= t <= motion.duration or rest_is_clear(self.world, motion, t):
             return
         if self._via is None:
             self.get_logger().warning('obstacles changed: the motion already coming to rest breaks the margin')

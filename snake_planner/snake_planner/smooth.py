@@ -40,7 +40,11 @@ This module joins the same waypoints (m, n) with one curve and one time law, the
   pieces of timing.Trajectory cannot carry a curve without stopping at every corner, so no
   conversion to one is offered; instead `then(a, b)` joins any two motions (Chain when one
   is smooth) and `rest_is_clear(world, motion, t)` replaces planner_node's line sweeps of
-  the rest of a running motion.
+  the rest of a running motion. Sampling (sample_times) keeps every via time and piece
+  boundary and drops grid times closer than dt / 4 to them (nanosecond stamps).
+- Profiles (planner_node's parameter `profile`): timed_plan(world, plan, profile) gives a
+  plan's motion as 'stop_at_via_points' (as planned) or 'smooth' (smooth_plan), falling
+  back to the first, with the reason, when smoothing refuses.
 
 Times in s, positions in m (insertion) or rad, configurations ordered as model.joint_names.
 """
@@ -336,12 +340,9 @@ class SmoothTrajectory:
         return q, d1 * ud[:, None], self.curve(u, 2) * (ud * ud)[:, None] + d1 * udd[:, None]
 
     def sample(self, dt: float) -> SampledTrajectory:
-        """Samples every dt s from 0, plus every via time, piece boundary and the end."""
-        if dt <= 0:
-            raise ValueError(f'dt must be positive, got {dt}')
-        t = np.unique(np.concatenate([np.arange(0.0, self.duration, dt), self.via_times, self._t1, [0.0]]))
-        q, qd, qdd = self.evaluate(t)
-        return SampledTrajectory(self.joint_names, t, q, qd, qdd)
+        """Samples every dt s from 0, plus every via time, piece boundary and the end
+        (sample_times)."""
+        return _sampled(self, dt)
 
     def _stop_duration(self, u0: float, ud0: float, v: np.ndarray, a: np.ndarray) -> float | None:
         """Shortest Stop duration Ts (s) from u0 at du/dt = ud0 > 0 that provably keeps the
@@ -437,17 +438,44 @@ class Chain:
         return out[0], out[1], out[2]
 
     def sample(self, dt: float) -> SampledTrajectory:
-        """Samples every dt s from 0, plus the junction and the end."""
-        if dt <= 0:
-            raise ValueError(f'dt must be positive, got {dt}')
-        t = np.unique(np.concatenate([np.arange(0.0, self.duration, dt), [0.0, self.first.duration, self.duration]]))
-        q, qd, qdd = self.evaluate(t)
-        return SampledTrajectory(self.joint_names, t, q, qd, qdd)
+        """Samples every dt s from 0, plus the junction, both parts' marks (via times,
+        piece boundaries) and the end (sample_times)."""
+        return _sampled(self, dt)
 
     def stop_at(self, t: float, model: RobotModel):
         """The running part's stop_at (t re-based to it)."""
         d = self.first.duration
         return self.first.stop_at(t, model) if t <= d else self.second.stop_at(t - d, model)
+
+
+def _marks(motion) -> np.ndarray:
+    """The times (s) a sampling of `motion` must hold: 0, the end, every piece boundary and
+    (smooth motions) every via time; a Chain's parts shifted to its clock."""
+    if isinstance(motion, Chain):
+        return np.concatenate([_marks(motion.first), motion.first.duration + _marks(motion.second)])
+    extra = motion.via_times if isinstance(motion, SmoothTrajectory) else np.empty(0)
+    return np.concatenate([[0.0, motion.duration], [p.t1 for p in motion.pieces], extra])
+
+
+def sample_times(duration: float, dt: float, marks: np.ndarray) -> np.ndarray:
+    """Every dt s from 0 and the `marks` (s, within [0, duration]), increasing; grid times
+    closer than dt / 4 to a mark are dropped. In a message the times are whole nanoseconds:
+    two samples of a moving motion a few microseconds apart would make its finite-difference
+    velocities and accelerations (what a subscriber checks) wrong by far more than their
+    real change; dt / 4 keeps that rounding below 1e-6 of the velocity for dt >= 2 ms."""
+    if dt <= 0:
+        raise ValueError(f'dt must be positive, got {dt}')
+    marks = np.unique(np.clip(np.asarray(marks, dtype=float), 0.0, duration))
+    grid = np.arange(0.0, duration, dt)
+    i = np.clip(np.searchsorted(marks, grid), 1, marks.size - 1) if marks.size > 1 else np.zeros(grid.size, int)
+    near = np.minimum(np.abs(grid - marks[i]), np.abs(grid - marks[np.maximum(i - 1, 0)]))
+    return np.unique(np.concatenate([grid[near >= 0.25 * dt], marks]))
+
+
+def _sampled(motion, dt: float) -> SampledTrajectory:
+    t = sample_times(motion.duration, dt, _marks(motion))
+    q, qd, qdd = motion.evaluate(t)
+    return SampledTrajectory(motion.joint_names, t, q, qd, qdd)
 
 
 def then(first, second):
@@ -641,3 +669,49 @@ def smooth_plan(world: CollisionWorld, result: Plan, speed_scale: float = 1.0, d
         peak_velocity_fraction=np.max(np.abs(qd), axis=0) / model.velocity_limit,
         peak_acceleration_fraction=np.max(np.abs(qdd), axis=0) / model.acceleration_limit)
     return trajectory, via_times, report
+
+
+PROFILES = ('stop_at_via_points', 'smooth')   # planner_node's time laws: the paper's, and this module's
+
+
+@dataclass(frozen=True)
+class Timed:
+    """A plan's motion as a profile times it. trajectory: timing.Trajectory (rest at every
+    via-point) or SmoothTrajectory (rest at the ends only), from the plan's start to its
+    end; via_times (s): when it passes each requested via-point (like Plan.via_times);
+    profile: the one that ran (PROFILES); values: the plan report's status values, with
+    duration_s, min_clearance_*, peak_*_fraction those of this trajectory; refused: the
+    SmoothError when 'smooth' was asked for and fell back to 'stop_at_via_points'."""
+
+    trajectory: object
+    via_times: np.ndarray
+    profile: str
+    values: dict
+    refused: SmoothError | None = None
+
+
+def timed_plan(world: CollisionWorld, result: Plan, profile: str, speed_scale: float = 1.0) -> Timed:
+    """The plan's motion under `profile`: 'stop_at_via_points' is result.trajectory as
+    planned; 'smooth' is smooth_plan (proven limits and clearance against `world`) with the
+    values of its report (smooth_*), the per-via-point duration as
+    stop_at_via_points_duration_s and, instead of the planned piece, the curve parameter of
+    the closest approach (smooth_min_clearance_u). When smooth_plan refuses, the planned
+    motion with smooth_refused (its reason) and smooth_refused_message in the values."""
+    if profile not in PROFILES:
+        raise ValueError(f'profile must be one of {PROFILES}, got {profile!r}')
+    values = result.report.values()
+    if profile == 'stop_at_via_points':
+        return Timed(result.trajectory, result.via_times, profile, values)
+    try:
+        trajectory, via_times, report = smooth_plan(world, result, speed_scale)
+    except SmoothError as e:
+        return Timed(result.trajectory, result.via_times, 'stop_at_via_points',
+                     {**values, 'smooth_refused': e.reason, 'smooth_refused_message': str(e)}, e)
+    del values['min_clearance_segment']
+    values.update(report.values())
+    values.update({'stop_at_via_points_duration_s': result.report.duration_s, 'duration_s': report.duration_s,
+                   'min_clearance_m': report.min_clearance_m, 'min_clearance_link': report.min_clearance_link,
+                   'min_clearance_obstacle': report.min_clearance_obstacle,
+                   'peak_velocity_fraction': values['smooth_peak_velocity_fraction'],
+                   'peak_acceleration_fraction': values['smooth_peak_acceleration_fraction']})
+    return Timed(trajectory, via_times, 'smooth', values)

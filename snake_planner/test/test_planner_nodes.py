@@ -393,3 +393,121 @@ def test_a_robot_back_after_stale_states_is_not_resumed_from_the_last_setpoint(p
     assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
     assert status_level(status[1]) == OK and status_values(status[1])['start'] == 'joint_states'
     np.testing.assert_array_equal(joint_trajectory_to_arrays(traj[-1], NAMES).positions[0], back)
+
+
+def _assert_limits(cmds):
+    """Position limits, and velocity and acceleration limits by finite differences of the
+    commanded positions at their exact (nanosecond) stamps: a first divided difference is
+    a mean velocity, twice a second one a mean acceleration, neither above the true peak."""
+    ns = np.array([time_to_ns(c.header.stamp) for c in cmds], dtype=np.int64)
+    t = (ns - ns[0]) * 1e-9
+    q = np.array([joint_state_to_arrays(c, NAMES).position for c in cmds])
+    assert np.all(q >= MODEL.lower - 1e-12) and np.all(q <= MODEL.upper + 1e-12)
+    v = np.diff(q, axis=0) / np.diff(t)[:, None]
+    a = 2 * np.diff(v, axis=0) / (t[2:] - t[:-2])[:, None]
+    assert np.all(np.abs(v) <= MODEL.velocity_limit * (1 + 1e-6) + 1e-12), (np.abs(v) / MODEL.velocity_limit).max()
+    assert np.all(np.abs(a) <= MODEL.acceleration_limit * (1 + 1e-3)), (np.abs(a) / MODEL.acceleration_limit).max()
+
+
+def _closest_tip_distances(q, points):
+    tips = frame_poses(MODEL, q)[:, -1, :3, 3]
+    return np.array([np.linalg.norm(tips - p, axis=1).min() for p in points])
+
+
+def test_smooth_profile_passes_the_via_points_within_limits_and_preempts_continuously(probe):
+    status, traj, cmds, _ = _start_planner(probe, profile='smooth')
+    P1, P2 = paper_circle(10)[:5], paper_circle(10)[6:9]
+    probe.publish(topics.PLAN_REQUEST, _request(P1, 51))
+    assert probe.spin_until(lambda: status and traj, 10.0)
+    assert status_level(status[0]) == OK, status[0].status[0].message
+    values = status_values(status[0])
+    assert values['profile'] == 'smooth' and 'smooth_refused' not in values and values['start'] == 'joint_states'
+    first = joint_trajectory_to_arrays(traj[0], NAMES, require=('positions', 'velocities', 'accelerations'))
+    assert first.times[-1] == pytest.approx(float(values['duration_s'])) == pytest.approx(
+        float(values['smooth_duration_s']))
+    assert float(values['min_clearance_m']) >= MODEL.clearance_margin
+    # the published samples hold every via-point exactly, passed in motion (no stop before the last)
+    k = [int(np.argmin(np.linalg.norm(frame_poses(MODEL, first.positions)[:, -1, :3, 3] - p, axis=1))) for p in P1]
+    np.testing.assert_allclose(frame_poses(MODEL, first.positions[k])[:, -1, :3, 3], P1, atol=1e-6)
+    assert np.all(np.max(np.abs(first.velocities[k[:-1]]) / MODEL.velocity_limit, axis=1) > 0.05)
+    # pre-empted past the third via-point, in full motion
+    t_pass = first.times[k[2]] + 0.05
+    assert t_pass < first.times[k[3]]
+
+    def elapsed() -> float:
+        return (time_to_ns(cmds[-1].header.stamp) - time_to_ns(cmds[0].header.stamp)) * 1e-9 if cmds else 0.0
+
+    assert probe.spin_until(lambda: elapsed() > t_pass, first.times[-1] + 5.0)
+    moving = np.abs(joint_state_to_arrays(cmds[-1], NAMES).velocity).max()
+    n_before = len(cmds)
+    probe.publish(topics.PLAN_REQUEST, _request(P2, 52))
+    assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
+    assert status_level(status[1]) == OK, status[1].status[0].message
+    values2 = status_values(status[1])
+    assert values2['start'] == 'preempted' and values2['profile'] == 'smooth'
+    final = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, final,
+                                                atol=1e-12), 20.0)
+    probe.spin_for(0.1)
+    assert moving > 0.1
+    t, q, qd = _commands(cmds)
+    _assert_continuous(t, q, qd)
+    _assert_limits(cmds)
+    assert np.all(np.abs(qd) <= MODEL.velocity_limit * (1 + 1e-9))
+    assert np.all(_closest_tip_distances(q[:n_before], P1[:3]) < 2e-3)    # streamed through them
+    assert np.all(_closest_tip_distances(q[n_before:], P2) < 2e-3)
+    d, _ = min_clearance(MODEL, q, _default_obstacles())
+    assert d.min() >= MODEL.clearance_margin
+
+
+def test_an_obstacle_blocking_the_rest_of_a_smooth_motion_stops_it_within_limits_and_replans(probe):
+    status, traj, cmds, _ = _start_planner(probe, profile='smooth')
+    P = paper_circle(10)[:5]
+    probe.publish(topics.PLAN_REQUEST, _request(P, 53))
+    assert probe.spin_until(lambda: status and traj and len(cmds) > 20, 15.0)
+    assert status_values(status[0])['profile'] == 'smooth'
+    plan = joint_trajectory_to_arrays(traj[0], NAMES)
+    # a ball on link 4 of the smooth motion late in it, clear of its first second
+    k = int(np.searchsorted(plan.times, 0.8 * plan.times[-1]))
+    frames = frame_poses(MODEL, plan.positions[k])
+    centre = 0.5 * (frames[3, :3, 3] + frames[4, :3, 3])
+    from snake_planner.obstacles import Obstacle, pose_from_xyz_rpy
+    ball = Obstacle(1, 'sphere', pose_from_xyz_rpy(centre), dims=[0.003], ns='added')
+    assert min_clearance(MODEL, plan.positions[plan.times < 1.0], [ball])[0].min() > 0.01
+    assert min_clearance(MODEL, plan.positions[k:k + 1], [ball])[0].min() < 0   # the rest would hit it
+    assert probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
+    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(Marker.SPHERE, 'added', 1,
+                                                                        (0.006, 0.006, 0.006), tuple(centre))]))
+    assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
+    values = status_values(status[1])
+    assert time_to_ns(status[1].header.stamp) == 53 and values['event'] == 'obstacles_changed'
+    assert status_level(status[1]) == OK and values['reason'] == 'replanned', status[1].status[0].message
+    assert values['profile'] in ('smooth', 'stop_at_via_points')
+    replanned = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, replanned,
+                                                atol=1e-12), 20.0)
+    probe.spin_for(0.1)
+    t, q, qd = _commands(cmds)
+    _assert_continuous(t, q, qd)
+    _assert_limits(cmds)
+    d, _ = min_clearance(MODEL, q, _default_obstacles() + (ball,))
+    assert d.min() >= MODEL.clearance_margin
+    assert _closest_tip_distances(q, P[-1:])[0] < 2e-3
+
+
+def test_a_smooth_refusal_streams_the_per_via_point_motion_and_says_so(probe):
+    status, traj, cmds, _ = _start_planner(probe, profile='smooth')
+    end = _move_to_rest(probe, status, traj, cmds, paper_circle(10)[:1], 54)
+    # the same point again: the plan does not move, so there is no curve to fit
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 55))
+    assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
+    values = status_values(status[1])
+    assert status_level(status[1]) == OK and values['start'] == 'last_setpoint'
+    assert values['profile'] == 'stop_at_via_points' and values['smooth_refused'] == 'too_few_waypoints'
+    assert 'smooth refused' in status[1].status[0].message
+    np.testing.assert_array_equal(joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1], end)
+
+
+def test_an_unknown_profile_is_refused_at_start(probe):
+    with pytest.raises(ValueError, match="profile must be one of \\['stop_at_via_points', 'smooth'\\]"):
+        probe.start(PlannerNode, profile='fastest')
