@@ -6,7 +6,10 @@ analytic/dense-sampled distances, and it flags each kind of violation in a delib
 bad sample set. Then 200 random scenes and via-point sets go through the planner's real
 pipeline (markers -> bridge -> planner obstacles -> plan -> JointTrajectory message ->
 bridge arrays) and every planned sample must respect position, velocity and acceleration
-limits and the clearance margin. The 10 000-scene version is bench/safety_invariants.py.
+limits and the clearance margin. Every other scene is re-timed with planner_node's 'smooth'
+profile (snake_planner.smooth.timed_plan: one spline, at rest only at its ends) and its
+samples checked the same way; a refused smoothing checks the per-via-point motion that
+planner_node then streams. The 10 000-scene version is bench/safety_invariants.py.
 """
 import numpy as np
 import pytest
@@ -18,6 +21,7 @@ from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_traje
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacle_markers import obstacles_from_specs
 from snake_planner.planning import PlanningError, plan
+from snake_planner.smooth import timed_plan
 from visualization_msgs.msg import Marker
 
 MODEL = default_model()
@@ -132,6 +136,7 @@ def test_random_scene_obstacles_are_clear_of_the_start_and_match_the_planner_rea
 def test_planned_samples_keep_limits_and_clearance_over_200_random_scenes(checker):
     rng = np.random.default_rng(20260612)
     planned = failed = samples = 0
+    profiles = {'stop_at_via_points': 0, 'smooth': 0, 'smooth refused': 0}
     min_clearance = np.inf
     for scene in range(SCENES):
         q_start = np.zeros(6)
@@ -146,16 +151,19 @@ def test_planned_samples_keep_limits_and_clearance_over_200_random_scenes(checke
             failed += 1
             continue
         planned += 1
-        st = result.trajectory.sample(0.01)
+        timed = timed_plan(world, result, 'smooth' if scene % 2 else 'stop_at_via_points')
+        profiles['smooth refused' if timed.refused else timed.profile] += 1
+        st = timed.trajectory.sample(0.01)
         msg = arrays_to_joint_trajectory(MODEL.joint_names, st.t, st.q, st.qd, st.qdd, stamp_ns=scene)
         arrays = joint_trajectory_to_arrays(msg, MODEL.joint_names)    # what a subscriber receives
         report = checker.check(arrays.times, arrays.positions, solids_from_markers(markers))
-        assert report.ok, f'scene {scene}: {report.violations[:5]}'
+        assert report.ok, f'scene {scene} ({timed.profile}): {report.violations[:5]}'
         reached = checker.frame_origins(arrays.positions[-1])[0, -1]
         np.testing.assert_allclose(reached, via[-1], atol=1e-6)
         samples += report.samples
         min_clearance = min(min_clearance, report.min_clearance)
-    print(f'{SCENES} scenes: {planned} planned, {failed} refused; {samples} samples checked, '
+    print(f'{SCENES} scenes: {planned} planned, {failed} refused ({profiles}); {samples} samples checked, '
           f'min clearance {min_clearance * 1e3:.3f} mm, 0 violations')
     assert planned >= SCENES // 2
+    assert profiles['smooth'] >= planned // 4, 'most re-timed scenes must really be smooth'
     assert min_clearance < MODEL.clearance_margin + 0.002, 'the scenes must put obstacles close to the motions'
