@@ -4,7 +4,9 @@ Every node runs as its own installed executable on a private ROS domain with
 localhost-only discovery: recorder, description_node, robot_node, ik_node, torque_node,
 obstacle_node, planner_node. The demo talks to them only over their topics: IK queries on
 the paper circle, plan requests the planner streams to the simulated robot, torque queries
-along the planned trajectories. The report is then computed from the MCAP recording.
+along the planned trajectories. The report is then computed from the MCAP recording. --profile sets planner_node's time law
+(smooth by default); the report gives the other profile's durations for the same requests,
+computed in process by the planner core.
 """
 from __future__ import annotations
 
@@ -25,13 +27,16 @@ from snake_msgs_bridge.isolation import isolate_environment, lease_domain
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.probe import Probe
 from snake_planner.collision import CollisionWorld
+from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planning import PlannerOptions, plan
+from snake_planner.smooth import PROFILES, timed_plan
+from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 
 from . import analysis, plots
 from .drive import CASE_STAMP, Driver, StudyError
 from .progress import Phase
 from .report import write_report
-from .results import headline
+from .results import headline, profiles, streamed_profile
 from .stack import NodeSpec, Stack
 
 RECORDING = 'recording'   # bag folder inside the run folder: recording/recording_0.mcap + metadata.yaml
@@ -48,6 +53,9 @@ def parse_args(argv):
     p.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     p.add_argument('--mode', choices=('kinematic', 'dynamic'), default='kinematic',
                    help='robot_node simulation mode')
+    p.add_argument('--profile', choices=PROFILES, default='smooth',
+                   help="planner_node's time law: smooth (one spline through the planned waypoints, at rest only "
+                        "at its ends; default) or stop_at_via_points (the paper's: at rest at every via-point)")
     p.add_argument('--report-only', action='store_true',
                    help='do not run: rebuild the report of the run folder given with --out from its recording')
     args = p.parse_args(argv)
@@ -77,7 +85,7 @@ def node_specs(out: Path, args) -> list[NodeSpec]:
         NodeSpec('snake_kinematics', 'ik_node', 'ik_node'),
         NodeSpec('snake_dynamics', 'torque_node', 'torque_node'),
         NodeSpec('snake_planner', 'obstacle_node', 'obstacle_node', {'scene': args.scene}),
-        NodeSpec('snake_planner', 'planner_node', 'planner_node'),
+        NodeSpec('snake_planner', 'planner_node', 'planner_node', {'profile': args.profile}),
     ]
 
 
@@ -97,13 +105,29 @@ def wait_for_recorder(probe: Probe, timeout: float = 20.0) -> None:
         raise StudyError('the recorder did not match every publisher of the stack')
 
 
-def drive(probe: Probe, model, cases: list[int]) -> list[dict]:
+def other_profile(world: CollisionWorld, points: np.ndarray, traj, ran: str) -> dict:
+    """The same request timed by the profile that did not run, by the planner core in
+    process from the streamed trajectory's first setpoint (planner_node's start): study.json
+    fields other_profile, other_circle_duration_s (first to last via-point), other_duration_s
+    (whole motion) and other_refused (smooth's refusal reason, '' if none; durations nan)."""
+    other = next(p for p in PROFILES if p != ran)
+    start = joint_trajectory_to_arrays(traj, world.model.joint_names).positions[0]
+    timed = timed_plan(world, plan(world, start, points, PlannerOptions()), other)
+    if timed.refused is not None:
+        return {'other_profile': other, 'other_circle_duration_s': float('nan'), 'other_duration_s': float('nan'),
+                'other_refused': timed.refused.reason}
+    return {'other_profile': other, 'other_circle_duration_s': float(timed.via_times[-1] - timed.via_times[0]),
+            'other_duration_s': float(timed.trajectory.duration), 'other_refused': ''}
+
+
+def drive(probe: Probe, model, cases: list[int], scene: str) -> list[dict]:
     """The study over topics; returns study.json's case entries."""
     driver = Driver(probe, model.joint_names)
     wait_for_recorder(probe)
     if not probe.spin_until(lambda: driver.joint_states, timeout=20.0):
         raise StudyError('no /joint_states from robot_node')
     free_world = CollisionWorld(model, ())
+    scene_world = CollisionWorld(model, load_scene(scene_path(scene)))
     entries = []
     for c, n in enumerate(cases):
         base = CASE_STAMP * (c + 1)
@@ -119,11 +143,15 @@ def drive(probe: Probe, model, cases: list[int]) -> list[dict]:
             free = plan(free_world, q_start, points, PlannerOptions())
             ph.note(f'same request without obstacles (planner core in process): '
                     f'{free.report.planning_time_s * 1e3:.1f} ms')
+            other = other_profile(scene_world, points, traj, streamed_profile(values))
+            ph.note(f"profile {streamed_profile(values)} streamed; {other['other_profile']} "
+                    f"(planner core in process): {other['other_duration_s']:.3f} s of motion"
+                    + (f" (refused: {other['other_refused']})" if other['other_refused'] else ''))
         with Phase(f'case n = {n}: torques along the {len(traj.points)}-point trajectory over /snake/dynamics') as ph:
             tvals = driver.torques_for(traj, base + 600_000)
             ph.note(f"computed in {float(tvals['compute_time_us']) / 1e3:.2f} ms")
         entries.append({'n': n, 'ik_stamps': ik_stamps, 'plan_stamp': plan_stamp,
-                        'torque_stamp': base + 600_000, 'plan_time_free_s': free.report.planning_time_s})
+                        'torque_stamp': base + 600_000, 'plan_time_free_s': free.report.planning_time_s, **other})
     return entries
 
 
@@ -147,7 +175,9 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
                          'desired via-points and the tips reached by the IK node\'s solutions (FK).', pngs))
         plots.motion_profiles(out / 'motion_profiles.png', motion)
         sections.append(('Motion profiles (Fig. 9)', 'Planned joint positions, velocities and accelerations '
-                         '(cycloidal segments at the shortest limit-respecting durations).',
+                         f'(profile {profiles(motion)}: ' + ('one cycloid-timed spline, at rest only at its '
+                         'ends' if 'smooth' in profiles(motion) else 'cycloidal segments') +
+                         ', at the shortest limit-respecting durations).',
                          [out / 'motion_profiles.png']))
         torque_pngs = []
         for m in motion:
@@ -164,6 +194,9 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
              f' of {sum(c.n for c in ik)} points answered; errors are FK of the recorded solutions.',
              'Dynamics time: torque_node compute time per trajectory divided by its points.',
              'Planning without obstacles: the planner core in process on the same requests.',
+             f'Motion profile streamed by planner_node: {profiles(motion)} (its status values); the other '
+             'profile\'s durations: the planner core in process on the same requests from the same start, '
+             'on the scene\'s obstacles.',
              f'Recording: {RECORDING}/ (rosbag2 bag folder with MCAP; `ros2 bag info {RECORDING}`).']
     md, _ = write_report(out, headline(ik, motion, model.velocity_limit), sections, analysis.table2_rows(model, table_case), notes)
     return md
@@ -196,9 +229,9 @@ def main(argv=None) -> int:
         with Probe('snake_demo') as probe:
             with Phase(f'starting {len(stack.specs)} nodes', total=len(stack.specs)) as ph:
                 stack.start(probe, on_ready=lambda name: ph.step())
-            entries = drive(probe, model, cases)
+            entries = drive(probe, model, cases, args.scene)
             (out / 'study.json').write_text(json.dumps({'cases': entries, 'scene': args.scene,
-                                                         'mode': args.mode}, indent=1))
+                                                         'mode': args.mode, 'profile': args.profile}, indent=1))
     except (StudyError, RuntimeError) as e:
         failed = str(e)
     except KeyboardInterrupt:

@@ -111,7 +111,9 @@ def motion_cases(rec: Recording, model: RobotModel, study: dict, obstacles) -> l
             plan_time_s=float(values['planning_time_s']), plan_time_free_s=float(case['plan_time_free_s']),
             executed_t=state_t[window] * 1e-9, executed_q=executed,
             clearance_m=clearance(model, executed, obstacles).distance if len(executed) else np.zeros(0),
-            via_points=via, via_index=via_index, plan_values=values))
+            via_points=via, via_index=via_index, plan_values=values, other_profile=case.get('other_profile', ''),
+            other_circle_duration_s=float(case.get('other_circle_duration_s', 'nan')),
+            other_refused=case.get('other_refused', '')))
     return out
 
 

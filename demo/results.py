@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from snake_planner.smooth import PROFILES
 
 # The paper's reported figures (Omisore et al. 2020, Sections 4.1-4.4; ROBOT.md).
 PAPER = {
@@ -54,6 +55,15 @@ class MotionCase:
     via_points: np.ndarray       # (n, 3)
     via_index: np.ndarray        # (n,) index of the planned sample nearest each via-point
     plan_values: dict = field(default_factory=dict)
+    other_profile: str = ''            # the profile that did not run (study.json)
+    other_circle_duration_s: float = float('nan')   # its first-to-last via-point duration, planner core in process
+    other_refused: str = ''            # smooth's refusal reason there ('' if none)
+
+    @property
+    def profile(self) -> str:
+        """The profile planner_node streamed, with smooth's refusal reason if it fell back."""
+        refused = self.plan_values.get('smooth_refused')
+        return streamed_profile(self.plan_values) + (f' (smooth refused: {refused})' if refused else '')
 
     @property
     def duration_s(self) -> float:
@@ -70,6 +80,12 @@ class MotionCase:
     def circle_duration_s(self) -> float:
         """From the first via-point to the last."""
         return float(self.t[self.via_index[-1]] - self.t[self.via_index[0]])
+
+
+def streamed_profile(values: dict) -> str:
+    """The profile planner_node streamed, from its OK status values: 'profile', which only the
+    non-default profile reports, else the default (PROFILES[0])."""
+    return values.get('profile', PROFILES[0])
 
 
 def mean_sd(x) -> str:
@@ -97,8 +113,11 @@ def headline(ik: list[IkCase], motion: list[MotionCase], velocity_limit: np.ndar
              mean_sd([m.plan_time_free_s / m.n for m in motion]), PAPER['plan_time_without_avoidance_s']),
             ('planning time per move (per via-point), with avoidance (s)',
              mean_sd([m.plan_time_s / m.n for m in motion]), PAPER['plan_time_with_avoidance_s']),
-            ('motion duration, first to last via-point (s)',
+            (f'motion duration, first to last via-point (s), profile {profiles(motion)}',
              ', '.join(f'n={m.n}: {m.circle_duration_s:.3f}' for m in motion), PAPER['motion_duration_s']),
+            (f'same requests, profile {_others(motion)} (s, planner core in process)',
+             ', '.join(f'n={m.n}: ' + (f'refused ({m.other_refused})' if m.other_refused else
+                                       f'{m.other_circle_duration_s:.3f}') for m in motion), 'not reported'),
             ('same poses at full joint speed, no acceleration limit (s, a lower bound)',
              ', '.join(f'n={m.n}: {m.velocity_bound_s(velocity_limit):.3f}' for m in motion),
              'limits not stated'),
@@ -108,3 +127,14 @@ def headline(ik: list[IkCase], motion: list[MotionCase], velocity_limit: np.ndar
              f'{1e3 * min(float(np.min(m.clearance_m)) for m in motion):.2f}', 'not reported'),
         ]
     return rows
+
+
+def profiles(motion: list[MotionCase]) -> str:
+    """The streamed profile(s): one name when every case ran the same."""
+    names = list(dict.fromkeys(m.profile for m in motion))
+    return names[0] if len(names) == 1 else ', '.join(f'n={m.n}: {m.profile}' for m in motion)
+
+
+def _others(motion: list[MotionCase]) -> str:
+    names = list(dict.fromkeys(m.other_profile or 'not computed' for m in motion))
+    return ', '.join(names)
