@@ -291,6 +291,10 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
     assert h.probe.spin_until(lambda: len(h.trajectories) >= len(ok), 10.0)
     assert len(h.trajectories) == len(ok), 'a trajectory per OK status'
     check_trajectories(h)
+    # the last (good) motion streams to its end, so the stream holds at least one whole motion
+    end = joint_trajectory_to_arrays(h.trajectories[-1], NAMES).positions[-1]
+    assert h.probe.spin_until(lambda: np.allclose(joint_state_to_arrays(h.commands[-1], NAMES).position, end,
+                                                  atol=1e-9), 30.0)
     assert len(h.commands) > 100
     assert_safe_stream(h.commands)
 
