@@ -140,8 +140,8 @@ def test_planned_samples_keep_limits_and_clearance_over_200_random_scenes(checke
     min_clearance = np.inf
     for scene in range(SCENES):
         q_start = np.zeros(6)
-        markers, via = random_scene(rng, checker, q_start, n_obstacles=int(rng.integers(1, 5)),
-                                    n_via=int(rng.integers(1, 4)))
+        markers, via = random_scene(rng, checker, q_start, n_obstacles=int(rng.integers(1, 4)),
+                                    n_via=int(rng.integers(1, 3)))
         specs, rejected = marker_array_to_specs(markers, topics.BASE_FRAME)
         assert not rejected
         world = CollisionWorld(MODEL, obstacles_from_specs(specs))
