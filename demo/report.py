@@ -47,7 +47,7 @@ def write_report(out: Path, headline: list[tuple[str, str, str]], sections: list
           f'Machine: {where}. Paper: {PAPER["machine"]}.', '',
           _md_table(['figure', 'ours', 'paper'], [list(r) for r in headline]), '']
     md += [f'- {n}' for n in notes] + ['']
-    page = [f'<h1>Snake P5R: the paper\'s study, re-run on ROS 2 nodes</h1>',
+    page = ["<h1>Snake P5R: the paper's study, re-run on ROS 2 nodes</h1>",
             f'<p>Machine: {html.escape(where)}. Paper: {html.escape(PAPER["machine"])}.</p>',
             _html_table(['figure', 'ours', 'paper'], [list(r) for r in headline]),
             '<ul>' + ''.join(f'<li>{html.escape(n)}</li>' for n in notes) + '</ul>']

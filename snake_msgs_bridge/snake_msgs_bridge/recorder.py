@@ -20,9 +20,7 @@ import argparse
 import sys
 import time
 
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -31,6 +29,7 @@ from rclpy.utilities import remove_ros_args
 from . import topics
 from .diagnostics import OK, make_status
 from .recording import COMPRESSION, RecordingSummary, RecordingWriter
+from .spin import spin_node
 
 _RELIABILITY = {ReliabilityPolicy.RELIABLE: 'reliable', ReliabilityPolicy.BEST_EFFORT: 'best_effort'}
 _DURABILITY = {DurabilityPolicy.VOLATILE: 'volatile', DurabilityPolicy.TRANSIENT_LOCAL: 'transient_local'}
@@ -192,21 +191,9 @@ def parse_arguments(argv: list[str]) -> list[Parameter]:
 def main(args=None) -> None:
     args = sys.argv if args is None else args
     overrides = parse_arguments(remove_ros_args(args)[1:])
-    rclpy.init(args=args)
-    node = None
-    try:
-        # no rosout: the summary is logged after the context has shut down
-        node = RecorderNode(parameter_overrides=overrides, enable_rosout=False)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            summary = node.finish()
-            node.get_logger().info(summary.text())
-            node.destroy_node()
-        rclpy.try_shutdown()
-
+    # no rosout: the summary is logged after the context has shut down
+    spin_node(lambda: RecorderNode(parameter_overrides=overrides, enable_rosout=False), args,
+              on_exit=lambda node: node.get_logger().info(node.finish().text()))
 
 if __name__ == '__main__':
     main()
