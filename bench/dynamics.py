@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -23,23 +21,12 @@ from snake_dynamics.reference import newton_euler
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.machine import describe
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 PAPER_MS_PER_EVALUATION = 57.0  # the paper's Section 4 (MATLAB, Intel Core i3 2.4 GHz)
-
-
-def machine() -> str:
-    cpu = 'unknown CPU'
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, pinocchio {pin.__version__}'
 
 
 def per_call_us(fn, calls: int, repeats: int = 5) -> float:
@@ -212,7 +199,7 @@ def main(argv=None) -> int:
     periods = joint_state_periods(args.seconds, log_dir)
     lease.release()
 
-    print(f'machine: {machine()}')
+    print(f"machine: {describe(f'pinocchio {pin.__version__}')}")
     print()
     print(f'| {"inverse dynamics, per point":<56} | {"µs":>10} | {"target µs":>9} |')
     print(f'|{"-" * 58}|{"-" * 12}|{"-" * 11}|')

@@ -8,8 +8,6 @@ node's resident memory, plus the machine. Never asserts.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import tempfile
 from pathlib import Path
@@ -18,13 +16,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'test'))   # the flood driver the short tests use
 
 from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain  # noqa: E402
-
-
-def cpu_model() -> str:
-    for line in Path('/proc/cpuinfo').read_text().splitlines():
-        if line.startswith('model name'):
-            return line.split(':', 1)[1].strip()
-    return platform.processor() or 'unknown'
+from snake_msgs_bridge.machine import describe  # noqa: E402
 
 
 def main() -> None:
@@ -58,7 +50,7 @@ def main() -> None:
     lease.release()
 
     print(f'\nFlood benchmark, {args.duration:g} s per node (ROS_DOMAIN_ID={lease.domain_id}, localhost only)')
-    print(f'machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}\n')
+    print(f'machine: {describe()}\n')
     head = ('node', 'asked/s', 'sent/s', 'sent', 'answered', 'ERROR', 'shed', 'lost', 'reordered',
             'p50 ms', 'p95 ms', 'p99 ms', 'max ms', 'RSS MiB', 'growth MiB', 'exit')
     print(' | '.join(head))

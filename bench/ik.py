@@ -9,8 +9,6 @@ asserts (benchmarks are not tests).
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import tempfile
 import time
 import warnings
@@ -27,24 +25,12 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_level, status_values, OK
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.machine import describe
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
 
 PAPER = {'latency': '61 ms (mean)', 'ok1mm': '92 %', 'error': '0.37 ± 0.36 mm'}   # Section 4, MATLAB, i3 2.4 GHz
 MODEL = default_model()
-
-
-def machine() -> str:
-    cpu = 'unknown CPU'
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, '
-            f'pinocchio {pin.__version__}')
 
 
 # ------------------------------------------------------------------ solvers under test
@@ -333,7 +319,7 @@ def main(argv=None) -> int:
     if args.send:
         return send_requests(float(args.send[0]), int(args.send[1]))
 
-    print(f'machine: {machine()}')
+    print(f"machine: {describe(f'numpy {np.__version__}', f'pinocchio {pin.__version__}')}")
     if not args.only_dds:
         single_and_batch(args)
     if not args.no_dds:

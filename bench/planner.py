@@ -9,10 +9,7 @@ loop and python-fcl's broadphase, and the clearance achieved. Prints one table; 
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
-from pathlib import Path
 
 import coal
 import fcl
@@ -20,6 +17,7 @@ import numpy as np
 from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
 from snake_kinematics.geometric import ik_family, solve
+from snake_msgs_bridge.machine import describe
 from snake_planner.collision import CollisionWorld, coal_geometry
 from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planning import PlannerOptions, PlanningError, plan
@@ -28,18 +26,6 @@ from snake_planner.timing import cycloid_trajectory
 # The paper's Section 4.4 (MATLAB, Intel Core i3 2.4 GHz), s per move.
 PAPER_WITHOUT = (0.019, 0.008)
 PAPER_WITH = (3.576, 1.688)
-
-
-def machine() -> str:
-    cpu = 'unknown CPU'
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}'
 
 
 def timed(fn, repeats):
@@ -215,7 +201,7 @@ def main(argv=None) -> int:
     model = default_model()
     rows = planning_rows(model, args.repeats)
     crows, err, fcl_err, K = clearance_rows(model, args.repeats)
-    print(f'machine: {machine()}')
+    print(f'machine: {describe()}')
     print()
     print(f'| {"planning on the paper circle (start q = 0)":<52} | {"ms / via-point":>16} | {"best":>6} | '
           f'{"min clear. mm":>13} | {"motion s":>8} | {"interm.":>7} |')

@@ -15,12 +15,11 @@ import time
 import numpy as np
 from snake_description import default_model
 from snake_description.paths import paper_circle, paper_cases
+from snake_msgs_bridge.machine import describe
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planning import plan
 from snake_planner.smooth import SmoothError, rest_is_clear, smooth_plan
-
-from planner import machine
 
 
 def full_speed_bound(model, W: np.ndarray) -> float:
@@ -36,7 +35,7 @@ def main() -> None:
     parser.add_argument('--scenes', nargs='+', default=['default', 'cluttered'])
     args = parser.parse_args()
     model = default_model()
-    print(f'machine: {machine()}\n')
+    print(f'machine: {describe()}\n')
     streaming = []
     head = (f'| {"scene":9} | {"n":>3} | {"first->last via: per-seg / smooth / bound s":>44} | '
             f'{"from q=0: per-seg / smooth / bound s":>37} | {"build ms":>13} | {"min clear. mm":>13} | '

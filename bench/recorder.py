@@ -15,8 +15,6 @@
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -27,20 +25,12 @@ import numpy as np
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.machine import describe
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import RecordingWriter, read_messages, summarize
 
 NAMES = ['insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
 GAPS_MS = (5, 20, 60, 7, 33, 12, 45, 5, 25, 50, 9, 30, 15, 40, 6)
-
-
-def machine() -> str:
-    cpu = 'unknown CPU'
-    for line in Path('/proc/cpuinfo').read_text().splitlines():
-        if line.startswith('model name'):
-            cpu = line.split(':', 1)[1].strip()
-            break
-    return f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}'
 
 
 # --- helper processes (this file run with --publish / --naive-record / --naive-replay) -------
@@ -207,7 +197,7 @@ def main() -> None:
         timing = timing_recording(tmp, repeats=10)
         errors = {kind: replay_errors(kind, timing, tmp) for kind in ('ours', 'naive')}
         size = summarize(timing).size_bytes
-    print(f'machine: {machine()}')
+    print(f'machine: {describe()}')
     print(f'1. /joint_states recording, {args.seconds:g} s per rate; publisher reliable, keeping the last '
           f'{topics.JOINT_STATES.qos.depth} (the stack\'s QoS) or 1000 messages for repair')
     print(f'{"pub depth":>9} {"target msg/s":>12} {"sent":>7} {"achieved":>9} | {"ours: in file":>13} {"lost":>6} | '

@@ -12,8 +12,6 @@ SIGINT or SIGTERM ends a long run early with the table of the scenes done.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import signal
 import sys
 import time
@@ -28,18 +26,12 @@ sys.path.insert(0, str(ROOT / 'test'))   # the checker the short test uses
 from safety_oracle import SafetyChecker, random_scene, solids_from_markers  # noqa: E402
 from snake_description import default_model  # noqa: E402
 from snake_msgs_bridge import topics  # noqa: E402
+from snake_msgs_bridge.machine import describe  # noqa: E402
 from snake_msgs_bridge.markers import marker_array_to_specs  # noqa: E402
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays  # noqa: E402
 from snake_planner.collision import CollisionWorld  # noqa: E402
 from snake_planner.obstacle_markers import obstacles_from_specs  # noqa: E402
 from snake_planner.planning import PlanningError, plan  # noqa: E402
-
-
-def cpu_model() -> str:
-    for line in Path('/proc/cpuinfo').read_text().splitlines():
-        if line.startswith('model name'):
-            return line.split(':', 1)[1].strip()
-    return platform.processor() or 'unknown'
 
 
 class Tally:
@@ -114,7 +106,7 @@ def main() -> None:
     t = tally
     print(f'\nSafety invariants over {t.scenes} random scenes of {args.scenes} asked (seed {args.seed}, '
           f'samples every {args.dt:g} s)')
-    print(f'machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}\n')
+    print(f'machine: {describe()}\n')
     rows = [('scenes', t.scenes), ('planned', t.planned),
             ('refused by the planner', f'{sum(t.refused.values())} ' + str(dict(t.refused.most_common()))),
             ('samples checked', t.samples), ('coal pairs computed', t.pairs),

@@ -10,8 +10,6 @@ one table; never asserts.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -23,20 +21,12 @@ from snake_kinematics.geometric import solve
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.machine import describe
 from snake_msgs_bridge.probe import Probe
 from snake_planner.teleop import TeleopConfig, TeleopCore
 
 MODEL = default_model()
 START_TIP = np.array([0.25, 0.03, 0.16])
-
-
-def machine() -> str:
-    cpu = 'unknown CPU'
-    for line in Path('/proc/cpuinfo').read_text().splitlines():
-        if line.startswith('model name'):
-            cpu = line.split(':', 1)[1].strip()
-            break
-    return f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}'
 
 
 def latencies(react: bool, samples: int, tmp: Path) -> np.ndarray:
@@ -100,7 +90,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         results = {react: latencies(react, args.samples, Path(tmp)) for react in (True, False)}
     cycle = core_cycle_us()
-    print(f'machine: {machine()}')
+    print(f'machine: {describe()}')
     print('teleop_node at 100 Hz: Twist in -> /snake/joint_command out, from rest (ms), target p99 <= 5 ms')
     print(f'{"":>44} {"n":>5} {"median":>8} {"p99":>8} {"max":>8}')
     for react, label in ((True, 'ours (a cycle as soon as a command arrives)'),

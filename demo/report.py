@@ -6,21 +6,9 @@ import html
 import platform
 from pathlib import Path
 
+from snake_msgs_bridge.machine import describe
+
 from .results import PAPER
-
-
-def machine() -> str:
-    """CPU model, core count and Python of this machine."""
-    cpu = 'unknown CPU'
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import os
-    return f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()} {platform.release()}'
 
 
 def _md_table(header: list[str], rows: list[list[str]]) -> str:
@@ -42,7 +30,7 @@ TABLE2_HEADER = ['#', 'x (mm)', 'y (mm)', 'z (mm)', 'd (m)', 'φ', 'θ1', 'θ2',
 def write_report(out: Path, headline: list[tuple[str, str, str]], sections: list[tuple[str, str, list]],
                  table2: list[list[str]], notes: list[str]) -> tuple[Path, Path]:
     """sections: (title, text, [png paths]). Returns (report.md, report.html)."""
-    where = machine()
+    where = describe(f'{platform.system()} {platform.release()}')
     md = ['# Snake P5R: the paper\'s study, re-run on ROS 2 nodes', '',
           f'Machine: {where}. Paper: {PAPER["machine"]}.', '',
           _md_table(['figure', 'ours', 'paper'], [list(r) for r in headline]), '']
