@@ -4,9 +4,9 @@ Used by ik_node and torque_node. The guarantees of `RequestBacklog`:
 
 - Order: requests are answered (or shed) strictly in the order they were taken from the
   subscription, each exactly once.
-- Depth: each callback first takes *everything* queued on the subscription (through the
-  subscription's callback, as the executor would) into the node's own backlog, so the
-  reader's keep-last history (deepened to `queue_depth`) is emptied whenever the node runs.
+- Depth: before each answer the node takes *everything* queued on the subscription
+  (through the subscription's callback, as the executor would) into its own backlog, so
+  the reader's keep-last history (deepened to `queue_depth`) is emptied whenever it runs.
   At most `queue_depth` requests wait in the backlog; beyond that the *oldest* are shed.
 - Shedding: a shed request gets one ERROR status on the node's status topic, reason
   'shed', its header stamp copied from the request, saying how many newer requests wait
@@ -15,7 +15,11 @@ Used by ik_node and torque_node. The guarantees of `RequestBacklog`:
 - Budget: one callback answers from the backlog for at most `budget_s` seconds
   (`SERVE_BUDGET_S`, 0.02 s, by default; the request in progress when it runs out is
   finished), then yields to the executor so other callbacks (parameters, /joint_states)
-  run; a guard condition brings it back to the rest of the backlog.
+  run; a guard condition brings it back to the rest of the backlog. The subscription is
+  emptied again before every answer, so the reader's history never holds more than what
+  arrives during one answer.
+- Defects: should `answer` raise, that request gets an ERROR status 'internal_error' (the
+  exception named) and the next one is answered.
 
 The cost per executor callback (not the answer itself) limits a Python node's rate; taking
 the queue in one go is what lets ik_node keep 1000 requests/s.
@@ -88,33 +92,47 @@ class RequestBacklog:
             self._serve()
 
     def _serve(self) -> None:
-        """Take every request queued on the subscription into the backlog (each through the
-        subscription's callback, as the executor would), shed the oldest beyond the depth,
-        then answer from the backlog in order for up to budget_s."""
-        backlog, sub = self._backlog, self.subscription
+        """Answer from the backlog in order for up to budget_s; before each answer, take every
+        request queued on the subscription into the backlog (each through the subscription's
+        callback, as the executor would) and shed the oldest beyond the depth."""
+        backlog = self._backlog
         self._serving = True
         try:
-            with sub.handle:
-                while True:
-                    taken = sub.handle.take_message(sub.msg_type, False)
-                    if taken is None:
-                        break
-                    sub.callback(taken[0])
-            if len(backlog) > self.depth:
-                self._node.get_logger().warning(
-                    f'overloaded: shedding {len(backlog) - self.depth} requests beyond queue_depth {self.depth}',
-                    throttle_duration_sec=1.0)
-            while len(backlog) > self.depth:
-                self._shed(backlog.popleft(), len(backlog))
             deadline = time.perf_counter() + self.budget_s
-            while backlog:
-                self._answer(backlog.popleft())
-                if time.perf_counter() > deadline:
+            while True:
+                self._take_queued()
+                if len(backlog) > self.depth:
+                    self._node.get_logger().warning(
+                        f'overloaded: shedding {len(backlog) - self.depth} requests beyond queue_depth {self.depth}',
+                        throttle_duration_sec=1.0)
+                while len(backlog) > self.depth:
+                    self._shed(backlog.popleft(), len(backlog))
+                if not backlog or time.perf_counter() > deadline:
                     break
+                self._answer_one(backlog.popleft())
         finally:
             self._serving = False
         if backlog:
             self._resume.trigger()
+
+    def _take_queued(self) -> None:
+        sub = self.subscription
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, False)) is not None:
+                sub.callback(taken[0])
+
+    def _answer_one(self, msg) -> None:
+        """answer(msg); should it raise, the request still gets one ERROR status
+        ('internal_error') and the node goes on with the next one."""
+        try:
+            self._answer(msg)
+        except Exception as e:   # a defect, not bad input: the request is answered, the node lives
+            self._node.get_logger().error(f'internal error answering a request: {type(e).__name__}: {e}')
+            name = self._node.get_name()
+            status = bad_stamp_status(name, msg.header.stamp) or make_status(
+                name, time_to_ns(msg.header.stamp), ERROR, f'internal error: {type(e).__name__}: {e}',
+                'internal_error', frame_id=self._frame_id)
+            self._status_pub.publish(status)
 
     def _shed(self, msg, waiting: int) -> None:
         name = self._node.get_name()
