@@ -176,7 +176,7 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
         plots.motion_profiles(out / 'motion_profiles.png', motion)
         sections.append(('Motion profiles (Fig. 9)', 'Planned joint positions, velocities and accelerations '
                          f'(profile {profiles(motion)}: ' + ('one cycloid-timed spline, at rest only at its '
-                         'ends' if 'smooth' in profiles(motion) else 'cycloidal segments') +
+                         'ends' if all(m.profile == 'smooth' for m in motion) else 'cycloidal segments') +
                          ', at the shortest limit-respecting durations).',
                          [out / 'motion_profiles.png']))
         torque_pngs = []

@@ -50,7 +50,7 @@ from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_
 from snake_msgs_bridge.markers import marker_array_to_specs
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
-from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.spin import StartupError, spin_node
 
 from .collision import CollisionWorld
 from .obstacle_markers import obstacles_from_specs
@@ -121,7 +121,7 @@ class PlannerNode(Node):
         self.joint_state_timeout = float(p('joint_state_timeout').value)
         self.profile = str(p('profile').value)
         if self.profile not in PROFILES:
-            raise ValueError(f'parameter profile must be one of {list(PROFILES)}, got {self.profile!r}')
+            raise StartupError(f'parameter profile must be one of {list(PROFILES)}, got {self.profile!r}')
         self._period_ns = int(round(1e9 / float(p('rate_hz').value)))
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
@@ -196,7 +196,10 @@ class PlannerNode(Node):
             self._stale = True
             self._rest = None
             what = self._silence(values)
-            if self._motion is not None:
+            if self._motion is not None and self._via is None:   # only a stop after a failure (its ERROR is sent)
+                self._set_motion(None, now, None, None)
+                self.get_logger().error(f'{what}: stopped streaming {topics.JOINT_COMMAND.name}')
+            elif self._motion is not None:
                 self._set_motion(None, now, None, None)
                 self._error(self._request_stamp, 'stale_joint_states',
                             f'{what}: stopped streaming {topics.JOINT_COMMAND.name}; the next request starts from '
@@ -363,7 +366,7 @@ class PlannerNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(PlannerNode, args)
+    spin_node(PlannerNode, args, fatal_what='cannot start', logger_name='planner_node')
 
 
 if __name__ == '__main__':
