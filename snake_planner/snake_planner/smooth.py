@@ -63,7 +63,7 @@ from snake_description.types import SampledTrajectory
 
 from .collision import CollisionWorld, link_label
 from .planning import Plan
-from .timing import Cycloid, Stop, Trajectory, cycloid_duration
+from .timing import MIN_SPACING, Cycloid, Stop, Trajectory, cycloid_duration
 
 TWO_PI = 2.0 * math.pi
 REASONS = ('too_few_waypoints', 'position_limits', 'collision')
@@ -459,7 +459,7 @@ def _marks(motion) -> np.ndarray:
 
 def sample_times(duration: float, dt: float, marks: np.ndarray) -> np.ndarray:
     """Every dt s from 0 and the `marks` (s, within [0, duration]), increasing; grid times
-    closer than dt / 4 to a mark are dropped. In a message the times are whole nanoseconds:
+    closer than dt / 4 to a mark are dropped, marks closer than MIN_SPACING merged. In a message the times are whole nanoseconds:
     two samples of a moving motion a few microseconds apart would make its finite-difference
     velocities and accelerations (what a subscriber checks) wrong by far more than their
     real change; dt / 4 keeps that rounding below 1e-6 of the velocity for dt >= 2 ms."""
@@ -469,7 +469,10 @@ def sample_times(duration: float, dt: float, marks: np.ndarray) -> np.ndarray:
     grid = np.arange(0.0, duration, dt)
     i = np.clip(np.searchsorted(marks, grid), 1, marks.size - 1) if marks.size > 1 else np.zeros(grid.size, int)
     near = np.minimum(np.abs(grid - marks[i]), np.abs(grid - marks[np.maximum(i - 1, 0)]))
-    return np.unique(np.concatenate([grid[near >= 0.25 * dt], marks]))
+    t = np.unique(np.concatenate([grid[near >= 0.25 * dt], marks]))
+    # marks within MIN_SPACING of the next one would round onto the same nanosecond in a
+    # message: keep the later one (so the end stays), as Trajectory.sample does
+    return t[np.append(np.diff(t) >= MIN_SPACING, True)]
 
 
 def _sampled(motion, dt: float) -> SampledTrajectory:

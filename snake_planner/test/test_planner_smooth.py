@@ -204,3 +204,13 @@ def test_rest_is_clear_sees_a_new_obstacle_ahead_and_not_behind(smoothed):
     assert rest_is_clear(world, traj, via_times[7])
     assert not rest_is_clear(world, then(result.trajectory.stop_at(0.1, MODEL), traj), 0.0)
     assert rest_is_clear(world, result.trajectory, result.via_times[7])
+
+
+def test_sample_times_merge_marks_closer_than_a_nanosecond_apart():
+    from snake_planner.smooth import sample_times
+    from snake_planner.timing import MIN_SPACING
+    t = sample_times(1.0, 0.01, np.array([0.0, 0.5, 0.5 + 1e-10, 0.7, 1.0 - 5e-10, 1.0]))
+    assert t[0] == 0.0 and t[-1] == 1.0
+    assert np.all(np.diff(t) >= MIN_SPACING)
+    ns = np.round(t * 1e9).astype(np.int64)
+    assert np.all(np.diff(ns) > 0), 'whole nanoseconds stay increasing'
