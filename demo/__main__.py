@@ -4,9 +4,9 @@ Every node runs as its own installed executable on a private ROS domain with
 localhost-only discovery: recorder, description_node, robot_node, ik_node, torque_node,
 obstacle_node, planner_node. The demo talks to them only over their topics: IK queries on
 the paper circle, plan requests the planner streams to the simulated robot, torque queries
-along the planned trajectories. The report is then computed from the MCAP recording. --profile sets planner_node's time law
-(smooth by default); the report gives the other profile's durations for the same requests,
-computed in process by the planner core.
+along the planned trajectories. The report is then computed from the MCAP recording.
+--profile sets planner_node's time law (smooth by default); the report gives the other
+profile's durations for the same requests, computed in process by the planner core.
 """
 from __future__ import annotations
 
@@ -26,11 +26,11 @@ from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.isolation import isolate_environment, lease_domain
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planning import PlannerOptions, plan
 from snake_planner.smooth import PROFILES, timed_plan
-from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 
 from . import analysis, plots
 from .drive import CASE_STAMP, Driver, StudyError

@@ -2,8 +2,8 @@
 
 Readiness is read from the ROS graph (the node's name appears), never from a fixed sleep;
 the driver then waits for a subscriber on each query topic, for the recorder's matches, and
-re-sends a plan request the planner refused only for lack of its inputs. Every process is stopped with SIGINT at the end and
-must exit 0.
+re-sends a plan request the planner refused only for lack of its inputs. Every process is
+stopped with SIGINT at the end and must exit 0.
 """
 from __future__ import annotations
 

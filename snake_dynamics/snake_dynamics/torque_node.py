@@ -11,11 +11,10 @@ unknown or missing joints, non-increasing times and positions outside the joint 
 The tip wrench (parameter `tip_wrench`, base_link, the wrench the tip exerts on the
 environment) applies to every query; it may be changed at run time.
 
-Requests are answered in arrival order through a snake_msgs_bridge.backlog.RequestBacklog:
-each callback takes everything queued on the subscription into a backlog of at most
-`queue_depth` requests (default 1000) and answers from it for at most 0.02 s before yielding
-to the executor; beyond `queue_depth` the oldest waiting request gets an ERROR status with
-reason 'shed' (and its 'points'), so under a flood nothing is lost silently.
+Requests are answered in arrival order, bad input never stopping the node, through a
+snake_msgs_bridge.backlog.RequestBacklog (its docstring states the guarantees): beyond
+`queue_depth` waiting requests (default 1000) the oldest gets an ERROR status with reason
+'shed', so under a flood nothing is lost silently.
 """
 from __future__ import annotations
 

@@ -8,12 +8,10 @@ a sentence, and for unreachable targets distance_to_workspace_m and nearest_poin
 
 The seed is the latest /joint_states when one has arrived (continuity for a live robot),
 else the `seed` parameter (or, with `seed_from_last_solution`, the previous answer).
-Requests are answered in arrival order; bad input never stops the node. Requests go
-through a snake_msgs_bridge.backlog.RequestBacklog: each callback takes whatever else is
-queued on the subscription (the executor's cost per callback, not the solve, limited the
-rate) into a backlog of at most `queue_depth` requests and answers from it for at most
-SERVE_BUDGET_S (0.02 s) before yielding to the executor; beyond `queue_depth` the oldest
-waiting request gets an ERROR 'shed' status, so nothing is ever lost silently.
+Requests are answered in arrival order, bad input never stopping the node, through a
+snake_msgs_bridge.backlog.RequestBacklog (its docstring states the guarantees): beyond
+`queue_depth` waiting requests (default 1000) the oldest gets an ERROR status with reason
+'shed', so under a flood nothing is lost silently.
 """
 from __future__ import annotations
 

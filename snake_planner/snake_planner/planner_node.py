@@ -160,7 +160,7 @@ class PlannerNode(Node):
                                  topics.PLAN_REQUEST.qos)
         self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, self._on_command,
                                  topics.JOINT_COMMAND.qos)
-        self.create_timer(1.0 / float(p('rate_hz').value), self._on_tick)
+        self.create_timer(self._period_ns * 1e-9, self._on_tick)
 
     # --- inputs ----------------------------------------------------------------------------
 
@@ -196,14 +196,15 @@ class PlannerNode(Node):
             self._stale = True
             self._rest = None
             what = self._silence(values)
-            if self._motion is not None and self._via is None:   # only a stop after a failure (its ERROR is sent)
+            if self._motion is not None:
+                failed = self._via is None   # only the stop after a failed plan: its ERROR is sent already
                 self._set_motion(None, now, None, None)
-                self.get_logger().error(f'{what}: stopped streaming {topics.JOINT_COMMAND.name}')
-            elif self._motion is not None:
-                self._set_motion(None, now, None, None)
-                self._error(self._request_stamp, 'stale_joint_states',
-                            f'{what}: stopped streaming {topics.JOINT_COMMAND.name}; the next request starts from '
-                            f'fresh {topics.JOINT_STATES.name}', {**values, 'event': 'stale_inputs'})
+                if failed:
+                    self.get_logger().error(f'{what}: stopped streaming {topics.JOINT_COMMAND.name}')
+                else:
+                    self._error(self._request_stamp, 'stale_joint_states',
+                                f'{what}: stopped streaming {topics.JOINT_COMMAND.name}; the next request starts '
+                                f'from fresh {topics.JOINT_STATES.name}', {**values, 'event': 'stale_inputs'})
             else:
                 self.get_logger().warning(f'{what}: the next request starts from fresh {topics.JOINT_STATES.name}')
         return values

@@ -459,8 +459,8 @@ def _marks(motion) -> np.ndarray:
 
 def sample_times(duration: float, dt: float, marks: np.ndarray) -> np.ndarray:
     """Every dt s from 0 and the `marks` (s, within [0, duration]), increasing; grid times
-    closer than dt / 4 to a mark are dropped, marks closer than MIN_SPACING merged. In a message the times are whole nanoseconds:
-    two samples of a moving motion a few microseconds apart would make its finite-difference
+    closer than dt / 4 to a mark are dropped, marks closer than MIN_SPACING merged. In a
+    message the times are whole nanoseconds: two samples of a moving motion a few microseconds apart would make its finite-difference
     velocities and accelerations (what a subscriber checks) wrong by far more than their
     real change; dt / 4 keeps that rounding below 1e-6 of the velocity for dt >= 2 ms."""
     if dt <= 0:
