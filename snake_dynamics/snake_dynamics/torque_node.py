@@ -7,7 +7,9 @@ N*m for revolute joints), and on /snake/dynamics/status by one DiagnosticArray (
 'reason', 'points', 'compute_time_us'); both carry the request's header stamp. Velocities or
 accelerations left empty in every point mean zero; filled in some points only, or with the
 wrong number of values, the request is an ERROR ('length_mismatch'), as are NaN/inf,
-unknown or missing joints, non-increasing times and positions outside the joint limits.
+unknown or missing joints, times that go backwards ('decreasing_time'; equal times, e.g.
+all 0 for a batch of states, are fine: inverse dynamics does not use time) and positions
+outside the joint limits.
 The tip wrench (parameter `tip_wrench`, base_link, the wrench the tip exerts on the
 environment) applies to every query; it may be changed at run time.
 
@@ -86,7 +88,9 @@ class TorqueNode(Node):
         stamp = time_to_ns(msg.header.stamp)
         start = time.perf_counter()
         try:
-            traj = joint_trajectory_to_arrays(msg, self.robot.joint_names, require=('positions',))
+            # a set of states: inverse dynamics uses no time, so equal times (all 0) are fine
+            traj = joint_trajectory_to_arrays(msg, self.robot.joint_names, require=('positions',),
+                                              time_order='non_decreasing')
             zeros = np.zeros_like(traj.positions)
             qd = zeros if traj.velocities is None else traj.velocities
             qdd = zeros if traj.accelerations is None else traj.accelerations

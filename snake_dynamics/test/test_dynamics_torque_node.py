@@ -116,7 +116,7 @@ def _bad_requests():
         (partial, 'length_mismatch'),
         (nan, 'non_finite'),
         (_request(outside), 'outside_limits'),
-        (backwards, 'non_increasing_time'),
+        (backwards, 'decreasing_time'),
         (_request(q, names=[NAMES[k] for k in ORDER[:5]] + ['elbow']), 'unknown_joint'),
         (JointTrajectory(joint_names=NAMES), 'empty_trajectory'),
     ]

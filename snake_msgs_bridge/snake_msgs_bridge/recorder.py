@@ -81,6 +81,7 @@ class RecorderNode(Node):
         # default: every topic of the stack but the recorder's own status
         default = [t.name for t in topics.ALL_TOPICS if t is not topics.RECORDER_STATUS]
         wanted = list(self.get_parameter_or('topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value) or default
+        self._wanted = list(dict.fromkeys(wanted))
         self._depth = self.get_parameter('queue_depth').value
         self.writer = RecordingWriter(output, compression=self.get_parameter('compression').value,
                                       chunk_size=self.get_parameter('chunk_size').value)
@@ -88,7 +89,7 @@ class RecorderNode(Node):
         self._raw_subscriptions = {}
         known = _known_types()
         by_name = {t.name: t for t in topics.ALL_TOPICS}
-        for name in dict.fromkeys(wanted):
+        for name in self._wanted:
             if len(known.get(name, ())) == 1:
                 topic = by_name[name]
                 self._subscribe(name, topic.type_name, topic.qos)
@@ -102,10 +103,27 @@ class RecorderNode(Node):
             self._discover()
             self._discovery_timer = self.create_timer(self.get_parameter('discovery_period').value,
                                                       self._discover)
-        self.get_logger().info(f'recording {len(wanted)} topics to {self.writer.file_path}')
+        self.get_logger().info(self._recording_sentence())
+
+    def _recording_sentence(self) -> str:
+        """'recording N topics to PATH', N counting every wanted topic, and how many of them
+        still wait for a publisher to show their type."""
+        waiting = f' ({len(self._pending)} waiting for a publisher)' if self._pending else ''
+        return f'recording {len(self._wanted)} topics to {self.writer.file_path}{waiting}'
+
+    def _type_hash(self, name: str, type_name: str) -> str:
+        """The type description hash ('RIHS01_<hex>') rosbag2 stores for a topic: its
+        publishers' (the first valid one), else this recorder's own subscription's (the same
+        type support); '' when neither is known."""
+        mine = [i for i in self.get_subscriptions_info_by_topic(name)
+                if (i.node_name, i.node_namespace) == (self.get_name(), self.get_namespace())]
+        for info in (*self.get_publishers_info_by_topic(name), *mine):
+            text = str(info.topic_type_hash)
+            if info.topic_type == type_name and text.startswith('RIHS'):
+                return text
+        return ''
 
     def _subscribe(self, name: str, type_name: str, qos: QoSProfile) -> None:
-        self.writer.add_topic(name, type_name, qos_to_dict(qos))
         profile = QoSProfile(depth=max(self._depth, qos.depth), history=HistoryPolicy.KEEP_LAST,
                              reliability=qos.reliability, durability=qos.durability)
 
@@ -127,6 +145,7 @@ class RecorderNode(Node):
 
         self._raw_subscriptions[name] = self.create_subscription(
             topics.message_class(type_name), name, on_message, profile, raw=True)
+        self.writer.add_topic(name, type_name, qos_to_dict(qos), self._type_hash(name, type_name))
 
     def _discover(self) -> None:
         """Subscribe to pending topics that now have a publisher (its type and QoS)."""
@@ -154,14 +173,16 @@ class RecorderNode(Node):
             self.get_logger().info(f'recording {name} ({types[0]})')
 
     def _report_matches(self) -> None:
-        """Publish (latched) how many publishers each recorded topic is matched to, whenever
-        that changes, so a client can wait until the recorder hears every publisher."""
-        matched = {name: sub.get_publisher_count() for name, sub in self._raw_subscriptions.items()}
+        """Publish (latched) how many publishers each recorded topic is matched to (0 for one
+        still waiting for a publisher), whenever that changes, so a client can wait until the
+        recorder hears every publisher."""
+        matched = {name: (sub.get_publisher_count() if (sub := self._raw_subscriptions.get(name)) else 0)
+                   for name in self._wanted}
         if matched != self._matched:
             self._matched = matched
             self._status_pub.publish(make_status(
-                self.get_name(), self.get_clock().now().nanoseconds, OK,
-                f'recording {len(matched)} topics to {self.writer.file_path}', 'ok', matched))
+                self.get_name(), self.get_clock().now().nanoseconds, OK, self._recording_sentence(), 'ok',
+                matched))
 
     def finish(self) -> RecordingSummary:
         """Stop recording and close the file (idempotent); returns the summary."""

@@ -17,6 +17,7 @@ from __future__ import annotations
 import importlib
 import os
 import re
+import struct
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,10 @@ from typing import Iterator, Mapping
 
 import yaml
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap.writer import CompressionType, Writer
 
 SCHEMA_ENCODING = 'ros2msg'
@@ -36,6 +40,7 @@ PRIMITIVE_TYPES = frozenset({
     'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
 COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 QOS_KEYS = ('history', 'depth', 'reliability', 'durability')
+DEFAULT_QOS = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable', 'durability': 'volatile'}
 
 
 class RecordingError(ValueError):
@@ -185,6 +190,15 @@ class RecordingWriter:
     """Writes raw CDR messages to one MCAP file (chunked, compressed), and, for a bag folder,
     a rosbag2 `metadata.yaml` beside it on finish().
 
+    Whatever happens to the writer, finish() leaves a complete file in which every listed
+    message is whole: if an exception (a KeyboardInterrupt in a program that kept Python's
+    default SIGINT handling, a MemoryError) escaped add_topic() or write() halfway, the
+    open chunk may hold a half-built record, so finish() does not close that chunk:
+    it rewrites the file from its complete chunks plus the messages it kept since the last
+    chunk reached the file (the interrupted message is the only one left out, and its
+    write() raised). After such an interruption further writes are refused ('damaged').
+    A finish() that failed (e.g. the disk full) raises the same error again if repeated.
+
     Not thread safe: call add_topic/write/finish from one thread.
     """
 
@@ -202,65 +216,141 @@ class RecordingWriter:
             raise RecordingError('exists', f'{self.file_path} exists; choose a new name')
         self.file_path.parent.mkdir(parents=True, exist_ok=True)
         self.compression = compression
+        self.chunk_size = chunk_size
+        self.summary: RecordingSummary | None = None
+        self._finish_error: BaseException | None = None
+        self._open()
+
+    def _open(self) -> None:
+        """A new MCAP file at file_path, no topics yet."""
         self._stream = open(self.file_path, 'wb')
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        self._writer = Writer(self._stream, chunk_size=self.chunk_size, compression=COMPRESSION[self.compression])
         self._writer.start(profile='ros2', library='snake_msgs_bridge recorder')
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._types: dict[str, str] = {}
         self._qos: dict[str, dict] = {}
+        self._hashes: dict[str, str] = {}
         self._counts: dict[str, int] = {}
         self._start_ns: int | None = None
         self._end_ns = 0
         self._sequence = 0
-        self.summary: RecordingSummary | None = None
+        # messages accepted since the last write reached the file: (topic, log, publish, data, seq)
+        self._unflushed: list[tuple[str, int, int, bytes, int]] = []
+        self._file_size = self._stream.tell()
+        self._busy = False      # True while inside the mcap writer; left True if interrupted
 
-    def add_topic(self, name: str, type_name: str, qos: Mapping) -> None:
-        """Declare a topic (its schema and channel) before writing its messages."""
+    @property
+    def damaged(self) -> bool:
+        """True once an add_topic() or write() was interrupted halfway (see the class doc)."""
+        return self._busy
+
+    def add_topic(self, name: str, type_name: str, qos: Mapping, type_hash: str = '') -> None:
+        """Declare a topic (its schema and channel) before writing its messages.
+
+        `type_hash` is the publisher's type description hash as rosbag2 stores it
+        ('RIHS01_<64 hex digits>', or '' if unknown)."""
+        self._check_open()
         if name in self._channels:
             if self._types[name] != type_name:
                 raise RecordingError('type_conflict', f'{name} is recorded as {self._types[name]}, not {type_name}')
             return
         pkg, msg = _split_type(type_name)
         type_name = f'{pkg}/msg/{msg}'
-        if type_name not in self._schemas:
-            self._schemas[type_name] = self._writer.register_schema(
-                type_name, SCHEMA_ENCODING, message_definition(type_name).encode())
         qos = _check_qos(qos)
+        definition = message_definition(type_name).encode() if type_name not in self._schemas else b''
+        self._busy = True
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._writer.register_schema(type_name, SCHEMA_ENCODING, definition)
         self._channels[name] = self._writer.register_channel(
             name, MESSAGE_ENCODING, self._schemas[type_name],
-            {'offered_qos_profiles': yaml.safe_dump([_qos_v9(qos)], sort_keys=False)})
-        self._types[name], self._qos[name], self._counts[name] = type_name, qos, 0
+            {'offered_qos_profiles': yaml.safe_dump([_qos_v9(qos)], sort_keys=False),
+             'topic_type_hash': type_hash})
+        self._types[name], self._qos[name], self._hashes[name], self._counts[name] = type_name, qos, type_hash, 0
+        self._file_size = self._stream.tell()
+        self._busy = False
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Append one raw CDR message of an added topic."""
+        self._check_open()
         channel = self._channels.get(topic)
         if channel is None:
             raise RecordingError('unknown_topic', f'{topic} was not added to the recording')
-        self._sequence += 1
-        self._writer.add_message(channel, log_time=int(log_time_ns),
-                                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
-                                 data=bytes(data), sequence=self._sequence)
+        log_time_ns = int(log_time_ns)
+        publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        data = bytes(data)
+        sequence = self._sequence + 1
+        self._busy = True
+        self._writer.add_message(channel, log_time=log_time_ns, publish_time=publish_time_ns,
+                                 data=data, sequence=sequence)
+        self._sequence = sequence
+        size = self._stream.tell()
+        if size != self._file_size:     # a chunk (this message the last in it) reached the file
+            self._file_size = size
+            self._unflushed.clear()
+        else:
+            self._unflushed.append((topic, log_time_ns, publish_time_ns, data, sequence))
         self._counts[topic] += 1
         self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
         self._end_ns = max(self._end_ns, log_time_ns)
+        self._busy = False
+
+    def _check_open(self) -> None:
+        if self.summary is not None or self._finish_error is not None:
+            raise RecordingError('finished', f'{self.file_path} is finished; no more writes')
+        if self._busy:
+            raise RecordingError('damaged', f'a write to {self.file_path} was interrupted; '
+                                 'only finish() is allowed (it keeps every complete message)')
 
     def finish(self) -> RecordingSummary:
-        """Write the summary section (and metadata.yaml for a bag folder); idempotent."""
+        """Write the summary section (and metadata.yaml for a bag folder); idempotent. After
+        an interrupted write, first rewrites the file without the half-built record."""
         if self.summary is not None:
             return self.summary
-        start = self._start_ns or 0
-        end = self._end_ns if self._start_ns is not None else 0
-        info = self._bag_info(start, end)
-        self._writer.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(info, sort_keys=False)})
-        self._writer.finish()
-        self._stream.close()
-        if self.bag_folder:
-            with open(self.path / 'metadata.yaml', 'w') as f:
-                yaml.safe_dump({'rosbag2_bagfile_information': info}, f, sort_keys=False)
+        if self._finish_error is not None:
+            raise self._finish_error
+        try:
+            if self._busy:
+                self._rewrite_complete()
+            start = self._start_ns or 0
+            end = self._end_ns if self._start_ns is not None else 0
+            info = self._bag_info(start, end)
+            self._writer.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(info, sort_keys=False)})
+            self._writer.finish()
+            self._stream.close()
+            if self.bag_folder:
+                with open(self.path / 'metadata.yaml', 'w') as f:
+                    yaml.safe_dump({'rosbag2_bagfile_information': info}, f, sort_keys=False)
+        except BaseException as e:
+            self._finish_error = e
+            self._stream.close()
+            raise
         self.summary = RecordingSummary(self.path, dict(self._counts), dict(self._types), start, end,
                                         self.file_path.stat().st_size)
         return self.summary
+
+    def _rewrite_complete(self) -> None:
+        """Replace the file by one holding its complete chunks plus the unflushed messages."""
+        self._stream.close()              # what reached the file: whole records only
+        damaged = self.file_path.with_name(self.file_path.name + '.damaged')
+        os.replace(self.file_path, damaged)
+        topics = {n: (self._types[n], self._qos[n], self._hashes[n]) for n in self._channels}
+        unflushed = list(self._unflushed)
+        self._open()
+        for name, (type_name, qos, type_hash) in topics.items():
+            self.add_topic(name, type_name, qos, type_hash)
+        last = 0
+        for item in _complete_records(damaged):
+            if isinstance(item, RecordedTopic):
+                continue
+            topic, log_ns, publish_ns, data, sequence = item
+            if topic in self._channels:
+                self.write(topic, data, log_ns, publish_ns)
+                last = max(last, sequence)
+        for topic, log_ns, publish_ns, data, sequence in unflushed:
+            if sequence > last:
+                self.write(topic, data, log_ns, publish_ns)
+        damaged.unlink()
 
     def _bag_info(self, start: int, end: int) -> dict:
         count = sum(self._counts.values())
@@ -273,7 +363,7 @@ class RecordingWriter:
             'topics_with_message_count': [
                 {'topic_metadata': {'name': name, 'type': self._types[name], 'serialization_format': 'cdr',
                                     'offered_qos_profiles': [_qos_v9(self._qos[name])],
-                                    'type_description_hash': ''},
+                                    'type_description_hash': self._hashes[name]},
                  'message_count': self._counts[name]}
                 for name in self._channels],
             'compression_format': '',
@@ -302,11 +392,13 @@ class RecordedMessage:
 
 @dataclass(frozen=True)
 class RecordedTopic:
-    """A recorded topic: its type and the QoS it was offered with (None if not stored)."""
+    """A recorded topic: its type, the QoS it was offered with (None if not stored) and its
+    type description hash ('RIHS01_<hex>', '' if not stored)."""
 
     name: str
     type_name: str
     qos: dict | None = field(default=None)
+    type_hash: str = ''
 
 
 def _open_file(path: str | os.PathLike) -> Path:
@@ -335,8 +427,83 @@ def read_topics(path: str | os.PathLike) -> dict[str, RecordedTopic]:
     for channel in summary.channels.values():
         schema = summary.schemas[channel.schema_id]
         out[channel.topic] = RecordedTopic(channel.topic, schema.name,
-                                           _parse_qos(channel.metadata.get('offered_qos_profiles', '')))
+                                           _parse_qos(channel.metadata.get('offered_qos_profiles', '')),
+                                           channel.metadata.get('topic_type_hash', ''))
     return out
+
+
+_MESSAGE_HEADER = struct.Struct('<HIQQ')    # channel id, sequence, log time, publish time
+
+
+def _chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, int, int, bytes]]:
+    """(channel id, sequence, log, publish, data) of the whole Message records of a chunk,
+    stopping at the first record that is cut short or malformed."""
+    data = memoryview(_chunk_bytes(chunk))
+    pos = 0
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from('<BQ', data, pos)
+        body = pos + 9
+        if length > len(data) - body:
+            return
+        if opcode == Opcode.MESSAGE:
+            if length < _MESSAGE_HEADER.size:
+                return
+            channel, sequence, log_ns, publish_ns = _MESSAGE_HEADER.unpack_from(data, body)
+            yield channel, sequence, log_ns, publish_ns, bytes(data[body + _MESSAGE_HEADER.size:body + length])
+        pos = body + length
+
+
+def _chunk_bytes(chunk: Chunk) -> bytes:
+    """The uncompressed records of a chunk (its CRC checked when stored)."""
+    stream, length = get_chunk_data_stream(chunk, validate_crc=True)
+    return stream.read(length)
+
+
+def _complete_records(path: Path) -> Iterator:
+    """The topics (RecordedTopic, as their channels appear) and whole messages (topic, log,
+    publish, data, sequence) of an MCAP file that may be unfinished or damaged: records are
+    read in file order up to the first one cut short; a chunk that cannot be decoded is
+    skipped, one with a malformed record inside keeps the messages before it."""
+    schemas: dict[int, str] = {}
+    channels: dict[int, str] = {}
+    with open(path, 'rb') as f:
+        records = StreamReader(f, emit_chunks=True).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            except (McapError, EOFError, struct.error, ValueError, UnicodeDecodeError):
+                return                           # cut short: the rest never reached the disk
+            if isinstance(record, Schema):
+                schemas[record.id] = record.name
+            elif isinstance(record, Channel) and record.id not in channels and record.schema_id in schemas:
+                channels[record.id] = record.topic
+                yield RecordedTopic(record.topic, schemas[record.schema_id],
+                                    _parse_qos(record.metadata.get('offered_qos_profiles', '')),
+                                    record.metadata.get('topic_type_hash', ''))
+            elif isinstance(record, Chunk):
+                try:
+                    for channel, sequence, log_ns, publish_ns, data in _chunk_messages(record):
+                        if channel in channels:
+                            yield channels[channel], log_ns, publish_ns, data, sequence
+                except Exception:   # undecodable (compression, CRC): the other chunks still count
+                    continue
+
+
+def recover(path: str | os.PathLike, out: str | os.PathLike, compression: str = 'zstd') -> RecordingSummary:
+    """Write a new, finished recording `out` (a .mcap file or a bag folder) holding every
+    whole message of the MCAP file of `path` that may be unfinished (a recorder killed with
+    SIGKILL leaves its complete chunks and no summary) or damaged. Topics whose channel
+    stored no QoS get rosbag2's default (reliable, volatile, keep_last 10)."""
+    writer = RecordingWriter(out, compression=compression)
+    for item in _complete_records(mcap_path(path)):
+        if isinstance(item, RecordedTopic):
+            writer.add_topic(item.name, item.type_name, item.qos or DEFAULT_QOS, item.type_hash)
+        else:
+            topic, log_ns, publish_ns, data, _ = item
+            writer.write(topic, data, log_ns, publish_ns)
+    return writer.finish()
 
 
 def iter_messages(path: str | os.PathLike, topics: set[str] | None = None) -> Iterator[RecordedMessage]:

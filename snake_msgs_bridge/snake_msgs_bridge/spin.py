@@ -1,11 +1,28 @@
-"""The `main()` of every node executable: init, build the node, spin until Ctrl-C, clean up."""
+"""The `main()` of every node executable: init, build the node, spin until SIGINT/SIGTERM,
+clean up.
+
+Nodes stop by flag, never by an exception. rclpy's own handlers are left out
+(`SignalHandlerOptions.NO`: by default rclpy turns SIGINT into a KeyboardInterrupt raised
+at whatever line a callback happens to be running, e.g. halfway through a recorder's write).
+Instead SIGINT and SIGTERM only set a flag (`StopRequest`); the executor spins in slices of
+`STOP_POLL_S` and returns between callbacks once a stop is requested. So every callback that
+started runs to its end, then `on_exit(node)` runs (finishing a file, say), then the node is
+destroyed and the context shut down. A signal that comes while the node is being built, or
+while stopping, is recorded the same way and never interrupts either.
+"""
 from __future__ import annotations
 
+import signal
+import threading
 from typing import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+STOP_POLL_S = 0.05   # longest wait (s) between a stop signal and the executor noticing it
 
 
 class StartupError(ValueError):
@@ -13,26 +30,76 @@ class StartupError(ValueError):
     reason = 'bad_parameter'
 
 
+class StopRequest:
+    """A signal handler that only records the first stop signal (`signum`, None until one
+    comes); safe at any moment because it raises nothing and touches nothing else."""
+
+    def __init__(self):
+        self.signum: int | None = None
+
+    def __call__(self, signum, frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+    def name(self) -> str:
+        return signal.Signals(self.signum).name if self.signum is not None else 'none'
+
+
+def install_stop_handlers() -> StopRequest:
+    """Make SIGINT and SIGTERM set a StopRequest instead of raising (they stay so until the
+    process exits, so a second signal while stopping is harmless too). From a thread other
+    than the main one, where Python cannot install handlers, the request is never set."""
+    stop = StopRequest()
+    if threading.current_thread() is threading.main_thread():
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, stop)
+    return stop
+
+
+def init_stoppable(args=None) -> StopRequest:
+    """rclpy.init(args) without rclpy's signal handlers, SIGINT/SIGTERM setting the returned
+    StopRequest instead (installed first, so a signal during init is not lost either)."""
+    stop = install_stop_handlers()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    return stop
+
+
+def spin_until_stopped(executor, stop: StopRequest, poll_s: float = STOP_POLL_S) -> None:
+    """Spin `executor` until `stop` is requested or its context is shut down; a callback
+    that has started always finishes first."""
+    while not stop.requested and executor.context.ok():
+        executor.spin_once(timeout_sec=poll_s)
+
+
 def spin_node(make_node: Callable[[], Node], args=None, fatal: tuple[type[BaseException], ...] = (),
               fatal_what: str = 'cannot start', logger_name: str = 'node',
               on_exit: Callable[[Node], None] | None = None) -> None:
-    """rclpy.init(args), spin `make_node()` until SIGINT/SIGTERM, then `on_exit(node)` (if
-    given, e.g. finishing a file), destroy the node and shut down.
+    """rclpy.init(args) (see init_stoppable), spin `make_node()` until SIGINT/SIGTERM, then
+    `on_exit(node)` (if given, e.g. finishing a file), destroy the node and shut down.
 
     A StartupError, or an exception of a type in `fatal` (raised while building or spinning,
-    e.g. an unreadable scene file), is logged as FATAL on `logger_name` — "<fatal_what> (<reason>): <error>", the
-    reason being the exception's `reason` attribute or its type — and exits with status 1.
-    Any other exception propagates, unless the context was already shut down by a signal:
-    then rclpy raised it from a handle the shutdown invalidated while the executor was taking
-    a message (seen under load here, and upstream: ros/joint_state_publisher#117), and the
-    node, asked to stop, has stopped.
+    e.g. an unreadable scene file), is logged as FATAL on `logger_name` — "<fatal_what>
+    (<reason>): <error>", the reason being the exception's `reason` attribute or its type —
+    and exits with status 1. Any other exception propagates, unless the context was already
+    shut down from outside (rclpy.shutdown from another thread): then rclpy may raise it from
+    a handle the shutdown invalidated while the executor was taking a message (upstream:
+    ros/joint_state_publisher#117), and the node, asked to stop, has stopped.
     """
-    rclpy.init(args=args)
+    stop = init_stoppable(args)
     node = None
+    executor = None
     try:
         node = make_node()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_until_stopped(executor, stop)
+        if stop.requested:
+            node.get_logger().info(f'{stop.name()}: stopping')
+    except ExternalShutdownException:
         pass
     except (StartupError, *fatal) as e:
         reason = getattr(e, 'reason', type(e).__name__)
@@ -41,12 +108,15 @@ def spin_node(make_node: Callable[[], Node], args=None, fatal: tuple[type[BaseEx
     except Exception as e:
         if rclpy.ok():
             raise
-        rclpy.logging.get_logger(logger_name).info(f'stopped while taking a message ({type(e).__name__}: {e})')
+        rclpy.logging.get_logger(logger_name).info(
+            f'stopped while taking a message ({type(e).__name__}: {e})')
     finally:
         try:
             if node is not None and on_exit is not None:
                 on_exit(node)
         finally:
+            if executor is not None:
+                executor.shutdown()
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown()

@@ -20,6 +20,7 @@ from .joint_state import order_by_name
 from .stamps import NS_PER_S, ns_to_time
 
 FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
+TIME_ORDERS = ('increasing', 'non_decreasing')
 
 
 class TrajectoryArrays(NamedTuple):
@@ -63,17 +64,24 @@ def _field(points, field: str, idx: np.ndarray, n: int, required: bool) -> np.nd
 
 
 def joint_trajectory_to_arrays(msg: JointTrajectory, wanted: Sequence[str],
-                               require: Sequence[str] = ('positions',)) -> TrajectoryArrays:
+                               require: Sequence[str] = ('positions',),
+                               time_order: str = 'increasing') -> TrajectoryArrays:
     """Arrays ordered as `wanted` from a JointTrajectory.
 
     Fields named in `require` (of 'positions', 'velocities', 'accelerations', 'effort')
-    must be filled in every point. Raises MessageError with reason 'unknown_joint',
-    'missing_joint', 'duplicate_joint', 'empty_trajectory', 'missing_field',
-    'length_mismatch', 'non_finite', 'negative_time' or 'non_increasing_time'.
+    must be filled in every point. `time_order` 'increasing' (a motion) needs every
+    time_from_start after the one before; 'non_decreasing' (a set of states, e.g. a torque
+    query, where time plays no part: all times 0 is the natural way to send one) allows
+    equal times and refuses only a time earlier than the one before. Raises MessageError with
+    reason 'unknown_joint', 'missing_joint', 'duplicate_joint', 'empty_trajectory',
+    'missing_field', 'length_mismatch', 'non_finite', 'negative_time',
+    'non_increasing_time' (increasing order) or 'decreasing_time' (non_decreasing order).
     """
     unknown = [f for f in require if f not in FIELDS]
     if unknown:
         raise ValueError(f'unknown trajectory fields {unknown}; fields are {list(FIELDS)}')
+    if time_order not in TIME_ORDERS:
+        raise ValueError(f'time_order {time_order!r} is not one of {TIME_ORDERS}')
     idx = order_by_name(msg.joint_names, wanted)
     points = msg.points
     if len(points) == 0:
@@ -82,11 +90,18 @@ def joint_trajectory_to_arrays(msg: JointTrajectory, wanted: Sequence[str],
     if times[0] < 0:
         raise MessageError('negative_time', f'point 0 has time_from_start {times[0]} s < 0')
     steps = np.diff(times)
-    if np.any(steps <= 0):
-        k = int(np.argmax(steps <= 0)) + 1
-        raise MessageError('non_increasing_time',
-                           f'point {k} has time_from_start {times[k]} s, not after point {k - 1} '
-                           f'({times[k - 1]} s); times must increase strictly')
+    strict = time_order == 'increasing'
+    bad = steps <= 0 if strict else steps < 0
+    if np.any(bad):
+        k = int(np.argmax(bad)) + 1
+        if strict:
+            raise MessageError('non_increasing_time',
+                               f'point {k} has time_from_start {times[k]} s, not after point {k - 1} '
+                               f'({times[k - 1]} s); times must increase strictly')
+        raise MessageError('decreasing_time',
+                           f'point {k} has time_from_start {times[k]} s, before point {k - 1} '
+                           f'({times[k - 1]} s); times may repeat (all 0 for a set of states) '
+                           'but not go backwards')
     n = len(msg.joint_names)
     return TrajectoryArrays(times, *(_field(points, f, idx, n, f in require) for f in FIELDS))
 

@@ -83,6 +83,23 @@ def test_bad_trajectories_raise_with_reason(msg, require, reason):
     assert str(err.value)
 
 
+def test_states_order_accepts_equal_times_and_refuses_only_going_back():
+    same = _traj(NAMES, [[1, 2, 3], [4, 5, 6], [7, 8, 9]], times=[0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(joint_trajectory_to_arrays(same, NAMES, time_order='non_decreasing').times,
+                                  [0.0, 0.0, 0.0])
+    repeated = _traj(NAMES, [[1, 2, 3], [4, 5, 6], [7, 8, 9]], times=[0.1, 0.1, 0.2])
+    joint_trajectory_to_arrays(repeated, NAMES, time_order='non_decreasing')
+    with pytest.raises(MessageError) as err:            # a motion still needs increasing times
+        joint_trajectory_to_arrays(same, NAMES)
+    assert err.value.reason == 'non_increasing_time'
+    back = _traj(NAMES, [[1, 2, 3], [4, 5, 6], [7, 8, 9]], times=[0.0, 0.2, 0.1])
+    with pytest.raises(MessageError) as err:
+        joint_trajectory_to_arrays(back, NAMES, time_order='non_decreasing')
+    assert err.value.reason == 'decreasing_time' and 'point 2' in str(err.value)
+    with pytest.raises(ValueError):
+        joint_trajectory_to_arrays(same, NAMES, time_order='any')
+
+
 def test_negative_start_time_is_rejected():
     msg = _traj(NAMES, [[1, 2, 3]])
     msg.points[0].time_from_start = Duration(sec=-1, nanosec=0)
