@@ -20,10 +20,12 @@ import re
 import struct
 import sys
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import Iterator, Mapping
 
 import yaml
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
@@ -435,9 +437,9 @@ def read_topics(path: str | os.PathLike) -> dict[str, RecordedTopic]:
 _MESSAGE_HEADER = struct.Struct('<HIQQ')    # channel id, sequence, log time, publish time
 
 
-def _chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, int, int, bytes]]:
-    """(channel id, sequence, log, publish, data) of the whole Message records of a chunk,
-    stopping at the first record that is cut short or malformed."""
+def _chunk_records(chunk: Chunk) -> Iterator:
+    """The whole Schema and Channel records (mcap's) and Messages (channel id, sequence, log,
+    publish, data) of a chunk, stopping at the first record cut short or malformed."""
     data = memoryview(_chunk_bytes(chunk))
     pos = 0
     while pos + 9 <= len(data):
@@ -450,6 +452,9 @@ def _chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, int, int, bytes]]:
                 return
             channel, sequence, log_ns, publish_ns = _MESSAGE_HEADER.unpack_from(data, body)
             yield channel, sequence, log_ns, publish_ns, bytes(data[body + _MESSAGE_HEADER.size:body + length])
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            stream = ReadDataStream(BytesIO(bytes(data[body:body + length])))
+            yield (Schema if opcode == Opcode.SCHEMA else Channel).read(stream)
         pos = body + length
 
 
@@ -463,9 +468,23 @@ def _complete_records(path: Path) -> Iterator:
     """The topics (RecordedTopic, as their channels appear) and whole messages (topic, log,
     publish, data, sequence) of an MCAP file that may be unfinished or damaged: records are
     read in file order up to the first one cut short; a chunk that cannot be decoded is
-    skipped, one with a malformed record inside keeps the messages before it."""
+    skipped, one with a malformed record inside keeps the records before it."""
     schemas: dict[int, str] = {}
     channels: dict[int, str] = {}
+
+    def inner(record) -> Iterator:
+        if isinstance(record, Schema):
+            schemas[record.id] = record.name
+        elif isinstance(record, Channel):
+            if record.id not in channels and record.schema_id in schemas:
+                channels[record.id] = record.topic
+                yield RecordedTopic(record.topic, schemas[record.schema_id],
+                                    _parse_qos(record.metadata.get('offered_qos_profiles', '')),
+                                    record.metadata.get('topic_type_hash', ''))
+        elif isinstance(record, tuple) and record[0] in channels:
+            channel, sequence, log_ns, publish_ns, data = record
+            yield channels[channel], log_ns, publish_ns, data, sequence
+
     with open(path, 'rb') as f:
         records = StreamReader(f, emit_chunks=True).records
         while True:
@@ -475,20 +494,15 @@ def _complete_records(path: Path) -> Iterator:
                 return
             except (McapError, EOFError, struct.error, ValueError, UnicodeDecodeError):
                 return                           # cut short: the rest never reached the disk
-            if isinstance(record, Schema):
-                schemas[record.id] = record.name
-            elif isinstance(record, Channel) and record.id not in channels and record.schema_id in schemas:
-                channels[record.id] = record.topic
-                yield RecordedTopic(record.topic, schemas[record.schema_id],
-                                    _parse_qos(record.metadata.get('offered_qos_profiles', '')),
-                                    record.metadata.get('topic_type_hash', ''))
-            elif isinstance(record, Chunk):
+            if isinstance(record, Chunk):
                 try:
-                    for channel, sequence, log_ns, publish_ns, data in _chunk_messages(record):
-                        if channel in channels:
-                            yield channels[channel], log_ns, publish_ns, data, sequence
-                except Exception:   # undecodable (compression, CRC): the other chunks still count
-                    continue
+                    items = list(_chunk_records(record))
+                except Exception:   # undecodable (compression, CRC, a bad record): keep what parsed
+                    items = []
+                for item in items:
+                    yield from inner(item)
+            else:
+                yield from inner(record)
 
 
 def recover(path: str | os.PathLike, out: str | os.PathLike, compression: str = 'zstd') -> RecordingSummary:

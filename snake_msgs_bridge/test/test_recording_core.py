@@ -1,5 +1,7 @@
 """recording core without rclpy: message definitions, writer/reader round trip (checked with
 rosbags and mcap_ros2, not our reader alone), bag metadata, replay schedule, bad input."""
+import sys
+
 import numpy as np
 import pytest
 import yaml
@@ -10,7 +12,7 @@ from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.recording import (SEPARATOR, RecordedMessage, RecordingError, RecordingWriter,
                                          ReplaySchedule, mcap_path, message_definition, read_messages,
-                                         read_topics, summarize)
+                                         read_topics, recover, summarize)
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 LATCHED = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable', 'durability': 'transient_local'}
@@ -141,6 +143,116 @@ def test_unfinished_file_is_reported(tmp_path):
         summarize(tmp_path / 'open.mcap')
     assert e.value.reason == 'no_summary'
     writer.finish()
+
+
+class _InterruptIn:
+    """A trace function raising KeyboardInterrupt when `function` of mcap's writer is next
+    entered: what Python's default SIGINT handling does at a random line of a write."""
+
+    def __init__(self, function: str, skip: int = 0):
+        self.function, self.skip = function, skip
+
+    def __call__(self, frame, event, arg):
+        if event == 'call' and frame.f_code.co_name == self.function and 'mcap' in frame.f_code.co_filename:
+            if self.skip == 0:
+                sys.settrace(None)
+                raise KeyboardInterrupt
+            self.skip -= 1
+        return None
+
+
+def _interrupted_write(writer, function, skip=0):
+    sys.settrace(_InterruptIn(function, skip))
+    try:
+        writer.write('/snake/tip', point_msg(999), 10 ** 9)
+    finally:
+        sys.settrace(None)
+
+
+def _tip_messages(path):
+    with AnyReader([path], default_typestore=STORE) as reader:
+        return [reader.deserialize(raw, c.msgtype).header.stamp.nanosec for c, _, raw in reader.messages()]
+
+
+@pytest.mark.parametrize('function, skip', [('finish_record', 0), ('write', 3), ('add_message', 0)],
+                         ids=['before_length_patch', 'mid_fields', 'chunk_builder_entry'])
+def test_finish_after_a_write_interrupted_mid_record_keeps_every_whole_message(tmp_path, function, skip):
+    """The corruption found in issue 11 (a Message record left with length 0 inside the last
+    chunk) cannot come out of finish(): the interrupted message is left out, the rest kept."""
+    bag = tmp_path / 'bag'
+    writer = RecordingWriter(bag, chunk_size=2048)
+    writer.add_topic('/snake/tip', 'geometry_msgs/msg/PointStamped', RELIABLE)
+    for k in range(300):                    # several chunks on disk, one open
+        writer.write('/snake/tip', point_msg(k), 1_000 + k)
+    with pytest.raises(KeyboardInterrupt):
+        _interrupted_write(writer, function, skip)
+    assert writer.damaged
+    with pytest.raises(RecordingError) as e:
+        writer.write('/snake/tip', point_msg(1000), 2_000)
+    assert e.value.reason == 'damaged'
+    summary = writer.finish()
+    assert summary.counts == {'/snake/tip': 300} and writer.finish() is summary
+    assert _tip_messages(bag) == list(range(300))
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['message_count'] == 300 and list(bag.iterdir()) != [] and not list(bag.glob('*.damaged'))
+
+
+@pytest.mark.partial_recordings
+def test_the_same_interruption_corrupts_a_plain_mcap_writer(tmp_path):
+    """Control: closing the chunk around the half-built record (what finish() did before)
+    gives a file rosbags refuses, so the test above can fail."""
+    from mcap.writer import Writer
+    with open(tmp_path / 'plain.mcap', 'wb') as f:
+        writer = Writer(f)
+        writer.start(profile='ros2')
+        schema = writer.register_schema('std_msgs/msg/String', 'ros2msg', b'string data\n')
+        channel = writer.register_channel('/s', 'cdr', schema, {'offered_qos_profiles': ''})
+        writer.add_message(channel, 1, string_msg('a'), 1)
+        sys.settrace(_InterruptIn('finish_record'))
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                writer.add_message(channel, 2, string_msg('b'), 2)
+        finally:
+            sys.settrace(None)
+        writer.finish()
+    with pytest.raises(Exception):
+        with AnyReader([tmp_path / 'plain.mcap'], default_typestore=STORE) as reader:
+            list(reader.messages())
+
+
+@pytest.mark.partial_recordings
+def test_recover_keeps_the_complete_chunks_of_a_killed_recording(tmp_path):
+    """What a recorder killed with SIGKILL leaves is what reached the disk: the complete
+    chunks, no summary. recover() turns it into a finished recording of those messages."""
+    writer = RecordingWriter(tmp_path / 'live.mcap', chunk_size=4096)
+    rihs = STORE.hash_rihs01('geometry_msgs/msg/PointStamped')  # rosbags checks it on reading
+    writer.add_topic('/snake/tip', 'geometry_msgs/msg/PointStamped', RELIABLE, rihs)
+    for k in range(500):
+        writer.write('/snake/tip', point_msg(k), 1_000 + k)
+    killed = tmp_path / 'killed.mcap'
+    killed.write_bytes((tmp_path / 'live.mcap').read_bytes())    # the bytes on disk right now
+    with pytest.raises(RecordingError):
+        summarize(killed)
+    summary = recover(killed, tmp_path / 'recovered')
+    kept = _tip_messages(tmp_path / 'recovered')
+    assert 300 < len(kept) < 500 and kept == list(range(len(kept)))   # a prefix, every message whole
+    assert summary.counts == {'/snake/tip': len(kept)}
+    assert read_topics(tmp_path / 'recovered')['/snake/tip'].type_hash == rihs
+    assert read_topics(tmp_path / 'recovered')['/snake/tip'].qos == RELIABLE
+    writer.finish()
+
+
+def test_type_hash_is_stored_as_rosbag2_does(tmp_path):
+    bag = tmp_path / 'hashed'
+    writer = RecordingWriter(bag)
+    rihs = STORE.hash_rihs01('std_msgs/msg/String')     # rosbags' own computation
+    writer.add_topic('/robot_description', 'std_msgs/msg/String', LATCHED, rihs)
+    writer.finish()
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['topics_with_message_count'][0]['topic_metadata']['type_description_hash'] == rihs
+    with open(mcap_path(bag), 'rb') as f:
+        channel, = make_reader(f).get_summary().channels.values()
+    assert channel.metadata['topic_type_hash'] == rihs
 
 
 def _messages(times):
