@@ -78,5 +78,5 @@ def test_a_changed_node_is_caught():
         node.destroy_node()
     torques = [(a, b) for ex in exchanges for a, b in zip(ex.recorded['/snake/dynamics/torques'],
                                                          ex.replayed['/snake/dynamics/torques'])]
-    assert len(torques) == 3
+    assert len(torques) == 4
     assert all(any('.effort' in d for d in diff_messages(a, b, atol=1e-12)) for a, b in torques)

@@ -1,23 +1,28 @@
 """Regenerate the recorded runs the replay tests use (test/test_replay_runs.py):
 
-    ./snake exec python test/data/make_recordings.py
+    ./snake exec python test/data/make_recordings.py [RUN ...]
 
-Each run starts the real executables as processes on a private ROS domain, plus the
-`recorder` executable, and drives them with a probe, one query at a time (each query waits
-for its status). It writes test/data/<run>.mcap and test/data/recordings.yaml (for each run:
+(SNAKE_RECORDING_LOGS=<folder> keeps the nodes' logs there.) Each run starts the real
+executables as processes on a private ROS domain, warms them up if needed (outside the
+recording), starts the `recorder` executable, waits until it is matched on every topic, and
+drives the nodes with a probe, one query at a time (each query waits for its status, then
+20 ms more). It writes test/data/<run>.mcap and test/data/recordings.yaml (for each run:
 the nodes and parameters, which topics are queries and which answer them, the state
 inputs, and what the comparison may ignore). When behaviour changes on purpose, rerun it
 and review the diff of the outputs (the replay tests print what differs).
 """
 from __future__ import annotations
 
+import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 import yaml
 from geometry_msgs.msg import Point, Pose, PoseArray
+from rclpy.duration import Duration
 from snake_description import default_model
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
@@ -35,6 +40,7 @@ DATA = Path(__file__).resolve().parent
 MODEL = default_model()
 NAMES = list(MODEL.joint_names)
 T0 = 1_000_000_000_000        # stamps of the queries: T0 + k ns (their identity)
+QUERY_GAP_S = 0.02            # pause after each answer: a replay at 4x still paces its queries
 
 
 def point(p, k, frame=topics.BASE_FRAME):
@@ -62,11 +68,15 @@ def _cycloid_request(q0, q1, duration, n, k):
 
 
 def torque_queries():
-    """Cycloidal moves between poses (the paper's time law), a static pose, then bad input."""
+    """Cycloidal moves between poses (the paper's time law), a static pose, a set of states
+    (all times 0), then bad input."""
     q_a = np.array([0.0, 0.2, 0.6, -0.4, 0.3, -0.2])
     q_b = np.array([0.002, -0.5, -0.3, 0.8, -0.6, 0.4])
     good = [_cycloid_request(np.zeros(6), q_a, 0.6, 31, 0), _cycloid_request(q_a, q_b, 0.8, 41, 1),
-            arrays_to_joint_trajectory(NAMES, [0.0], [q_b], stamp_ns=T0 + 2)]
+            arrays_to_joint_trajectory(NAMES, [0.0], [q_b], stamp_ns=T0 + 2),
+            # a set of states: every time_from_start 0 (inverse dynamics uses no time)
+            arrays_to_joint_trajectory(NAMES, np.zeros(3), [np.zeros(6), q_a, q_b],
+                                       velocities=[np.zeros(6), q_b - q_a, q_a], stamp_ns=T0 + 3)]
     nan = _cycloid_request(np.zeros(6), q_a, 0.6, 5, 100)
     nan.points[2].positions[3] = float('nan')
     unknown = _cycloid_request(np.zeros(6), q_a, 0.6, 5, 101)
@@ -125,8 +135,47 @@ RUNS = {
                  (topics.OBSTACLES_UPDATE, [topics.OBSTACLES_STATUS])],
         state=[topics.JOINT_STATES],
         # the planning time is in the values and in the status sentence
-        ignore_keys=['planning_time_s'], ignore_fields=['message'], make=plan_queries),
+        ignore_keys=['planning_time_s'], ignore_fields=['message'], make=plan_queries,
+        # out of reach: answered without a motion once the planner has obstacles and a state
+        warm_up=dict(query=topics.PLAN_REQUEST, status=topics.PLAN_STATUS,
+                     message=_plan_request([[1.0, 0.0, 0.1]], -1),
+                     not_ready=('no_obstacles', 'no_joint_state', 'stale_joint_states'))),
 }
+
+
+def _warm_up(probe: Probe, spec: dict, live: dict[str, list]) -> None:
+    """Until the nodes are ready (e.g. the planner holds the latched obstacle set and a joint
+    state, which discovery may delay by seconds): a query outside the recording is repeated
+    until its status reason is none of spec['warm_up']['not_ready']."""
+    warm = spec.get('warm_up')
+    if warm is None:
+        return
+    query, status_topic, msg = warm['query'], warm['status'], warm['message']
+    box = live[status_topic.name]
+    assert probe.wait_for_subscribers(query, timeout=30.0), f'{query.name}: no node'
+
+    def ready() -> bool:
+        before = len(box)
+        probe.publish(query, msg)
+        if not probe.spin_until(lambda: len(box) > before, 5.0):
+            return False
+        return status_values(box[-1])['reason'] not in warm['not_ready']
+
+    deadline = time.monotonic() + 60.0
+    while not ready():
+        assert time.monotonic() < deadline, f'nodes not ready: {status_values(box[-1])}'
+        probe.spin_for(0.5)
+
+
+def _wait_for_recorder(probe: Probe, recorded: list[str]) -> None:
+    """Until the recorder reports (its latched status) a match with a publisher on every
+    recorded topic, so no first message is missed."""
+    statuses = probe.subscribe(topics.RECORDER_STATUS)
+
+    def matched() -> bool:
+        return bool(statuses) and all(int(status_values(statuses[-1]).get(t, 0)) >= 1 for t in recorded)
+
+    assert probe.spin_until(matched, 30.0), f'recorder not matched: {statuses and status_values(statuses[-1])}'
 
 
 def record(name: str, spec: dict, logs: Path) -> dict:
@@ -138,19 +187,25 @@ def record(name: str, spec: dict, logs: Path) -> dict:
     recorded = [t.name for t in [*query_topics, *answer_topics, *spec['state']]]
     nodes = [NodeProcess(pkg, exe, logs / f'{name}-{exe}.log', params=params)
              for pkg, exe, params in spec['nodes']]
-    recorder = NodeProcess('snake_msgs_bridge', 'recorder', logs / f'{name}-recorder.log',
-                           params={'output': str(out), 'topics': '[' + ','.join(f"'{t}'" for t in recorded) + ']'})
+    recorder = None
     try:
         with Probe(f'make_{name}') as probe:
             live = {a.name: probe.subscribe(a) for a in answer_topics}
-            for t in [*query_topics, *spec['state']]:         # the node and the recorder
-                assert probe.wait_for_subscribers(t, count=2, timeout=30.0), f'{t.name}: node or recorder missing'
-            for t in answer_topics:                              # the probe and the recorder
-                assert probe.spin_until(lambda: probe.node.count_subscribers(t.name) >= 2, 30.0), t.name
+            for t in [*query_topics, *spec['state']]:         # the node
+                assert probe.wait_for_subscribers(t, timeout=30.0), f'{t.name}: node missing'
             if spec['state']:
                 state = arrays_to_joint_state(NAMES, np.zeros(6), stamp_ns=1)
                 probe.node.create_timer(0.05, lambda: probe.publish(topics.JOINT_STATES, state))
                 probe.spin_for(0.5)
+            _warm_up(probe, spec, live)                    # before the recorder: not recorded
+            recorder = NodeProcess('snake_msgs_bridge', 'recorder', logs / f'{name}-recorder.log',
+                                   params={'output': str(out),
+                                           'topics': '[' + ','.join(f"'{t}'" for t in recorded) + ']'})
+            for t in [*query_topics, *spec['state']]:         # the node and the recorder
+                assert probe.wait_for_subscribers(t, count=2, timeout=30.0), f'{t.name}: recorder missing'
+            for t in answer_topics:                              # the probe and the recorder
+                assert probe.spin_until(lambda: probe.node.count_subscribers(t.name) >= 2, 30.0), t.name
+            _wait_for_recorder(probe, recorded)
             for topic, msg in spec['make']():
                 stamp = time_to_ns(msg.markers[0].header.stamp) if topic is topics.OBSTACLES_UPDATE \
                     else time_to_ns(msg.header.stamp)
@@ -165,8 +220,13 @@ def record(name: str, spec: dict, logs: Path) -> dict:
                 print(f'{name}: {topic.name} {stamp - T0}: {values["reason"]}', file=sys.stderr)
                 if 'motion_duration_s' in values:   # let the streamed motion finish: start from rest
                     probe.spin_for(float(values['motion_duration_s']) + 0.2)
+                probe.spin_for(QUERY_GAP_S)
+            for t in query_topics:                 # the recorder has every query
+                assert probe.publisher(t).wait_for_all_acked(Duration(seconds=10.0)), t.name
+            probe.spin_for(0.5)                    # and the last answers have reached it
     finally:
-        assert recorder.stop() == 0, (logs / f'{name}-recorder.log').read_text()
+        if recorder is not None:
+            assert recorder.stop() == 0, (logs / f'{name}-recorder.log').read_text()
         for node in nodes:
             node.stop()
     print(summarize(out).text(), file=sys.stderr)
@@ -182,9 +242,12 @@ def main(names: list[str]) -> None:
     isolate_environment(lease.domain_id)
     index_path = DATA / 'recordings.yaml'
     index = yaml.safe_load(index_path.read_text()) if index_path.exists() else {}
-    with tempfile.TemporaryDirectory() as logs:
+    keep = os.environ.get('SNAKE_RECORDING_LOGS')   # a folder to keep the nodes' logs in
+    with tempfile.TemporaryDirectory() as tmp:
+        logs = Path(keep or tmp)
+        logs.mkdir(parents=True, exist_ok=True)
         for name in names or list(RUNS):
-            index[name] = record(name, RUNS[name], Path(logs))
+            index[name] = record(name, RUNS[name], logs)
     index_path.write_text('# written by test/data/make_recordings.py; do not edit by hand\n'
                           + yaml.safe_dump(index, sort_keys=True))
     lease.release()
