@@ -4,10 +4,12 @@ import signal
 
 import numpy as np
 import pytest
+import yaml
 from geometry_msgs.msg import Twist, Vector3
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
@@ -21,6 +23,7 @@ from std_msgs.msg import String
 pytestmark = pytest.mark.system
 
 ACK_TIMEOUT = Duration(seconds=10.0)
+JAZZY = get_typestore(Stores.ROS2_JAZZY)
 NAMES = ['insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
 
 
@@ -70,11 +73,34 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
             for k in range(3):
                 late.publish(topics.TELEOP_CMD_VEL, Twist(linear=Vector3(x=0.001 * k)))
             assert late.publisher(topics.TELEOP_CMD_VEL).wait_for_all_acked(ACK_TIMEOUT)
+            late_hash = str(late.node.get_publishers_info_by_topic(topics.TELEOP_CMD_VEL.name)[0].topic_type_hash)
         for pub in (states_pub, probe.publisher(topics.IK_REQUEST)):
             assert pub.wait_for_all_acked(ACK_TIMEOUT)
+        # what rclpy reports for our publishers' types: rosbag2 stores it as type_description_hash
+        rclpy_hashes = {name: str(probe.node.get_publishers_info_by_topic(name)[0].topic_type_hash)
+                        for name in ('/robot_description', '/joint_states', '/snake/ik/request')}
+        rclpy_hashes['/snake/teleop/cmd_vel'] = late_hash
+        last_status = matches[-1]
         assert proc.stop() == 0, proc.output()
     out = proc.log_path.read_text()   # output() needs the log still open
     assert 'recording' in out and '/joint_states' in out and '50' in out, out  # the summary
+
+    # the log and the status count the same topics: every one recorded (21 by default)
+    recorded = {t.name for t in topics.ALL_TOPICS if t is not topics.RECORDER_STATUS}
+    values = status_values(last_status)
+    assert set(values) - {'reason'} == recorded and int(values['/joint_states']) >= 1
+    assert last_status.status[0].message.startswith(f'recording {len(recorded)} topics to ')
+    assert f'recording {len(recorded)} topics to ' in out.splitlines()[0], out
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    stored = {t['topic_metadata']['name']: t['topic_metadata']['type_description_hash']
+              for t in meta['topics_with_message_count']}
+    assert set(stored) == recorded
+    for name, rihs in rclpy_hashes.items():
+        assert rihs.startswith('RIHS01_') and stored[name] == rihs, (name, stored[name], rihs)
+    types = {t['topic_metadata']['name']: t['topic_metadata']['type'] for t in meta['topics_with_message_count']}
+    for name, rihs in stored.items():        # the rest (no publisher here): the same type's hash
+        assert rihs == JAZZY.hash_rihs01(types[name]), name
 
     mcap_file = bag / 'run_0.mcap'
     assert (bag / 'metadata.yaml').is_file()
