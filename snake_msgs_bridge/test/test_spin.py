@@ -1,0 +1,90 @@
+"""spin_node in a child process: SIGINT/SIGTERM stop it by flag, never by an exception in a
+callback (a callback busy when the signal comes runs to its end, then on_exit runs, exit 0);
+a StartupError is one FATAL line and exit 1, no traceback."""
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+CHILD = textwrap.dedent('''
+    import sys, time
+    from rclpy.node import Node
+    from snake_msgs_bridge.spin import StartupError, spin_node
+
+    log = open(sys.argv[1], 'a', buffering=1)
+
+    class Busy(Node):
+        """A timer whose callback works 30 ms between a 'begin' and an 'end' line."""
+        def __init__(self):
+            super().__init__('busy_node')
+            if sys.argv[2] == 'bad':
+                raise StartupError('mode must be one of (a, b), got bogus')
+            self.k = 0
+            self.create_timer(0.001, self.tick)
+
+        def tick(self):
+            log.write(f'begin {self.k}\\n')
+            t = time.perf_counter()
+            while time.perf_counter() - t < 0.03:
+                pass
+            log.write(f'end {self.k}\\n')
+            self.k += 1
+
+    spin_node(Busy, on_exit=lambda node: log.write(f'on_exit {node.k}\\n'), logger_name='busy_node')
+''')
+
+
+def _start(tmp_path, mode='good'):
+    log = tmp_path / 'events.txt'
+    proc = subprocess.Popen([sys.executable, '-c', CHILD, str(log), mode], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, env=dict(os.environ), start_new_session=True)
+    return proc, log
+
+
+def _wait_for_line(log, prefix, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.exists() and any(line.startswith(prefix) for line in log.read_text().splitlines()):
+            return True
+        time.sleep(0.01)
+    return False
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signals_at_random_moments_never_cut_a_callback(tmp_path, sig):
+    """Five signals, each at a random moment of a run whose callbacks are busy most of the
+    time; a second signal while stopping changes nothing."""
+    rng = __import__('random').Random(sig)
+    for run in range(5):
+        run_dir = tmp_path / str(run)
+        run_dir.mkdir()
+        proc, log = _start(run_dir)
+        assert _wait_for_line(log, 'end 2'), proc.communicate(timeout=10)[0]
+        time.sleep(rng.uniform(0.0, 0.05))
+        proc.send_signal(sig)
+        if run % 2:
+            time.sleep(rng.uniform(0.0, 0.02))
+            proc.send_signal(sig)             # impatient: a second Ctrl-C
+        out, _ = proc.communicate(timeout=30)
+        text = out.decode(errors='replace')
+        assert proc.returncode == 0, text
+        assert 'Traceback' not in text and 'KeyboardInterrupt' not in text, text
+        lines = log.read_text().splitlines()
+        assert lines[-1].startswith('on_exit'), lines[-3:]
+        body = lines[:-1]
+        assert body == [f'{w} {k}' for k in range(len(body) // 2) for w in ('begin', 'end')], body[-4:]
+        assert lines[-1] == f'on_exit {len(body) // 2}'
+
+
+def test_startup_error_is_one_fatal_line_and_exit_1(tmp_path):
+    proc, _ = _start(tmp_path, 'bad')
+    out, _ = proc.communicate(timeout=30)
+    text = out.decode(errors='replace')
+    assert proc.returncode == 1, text
+    assert 'Traceback' not in text
+    fatal = [line for line in text.splitlines() if '[FATAL]' in line]
+    assert len(fatal) == 1 and 'cannot start (bad_parameter): mode must be one of' in fatal[0], text
