@@ -39,7 +39,8 @@ def read_with_rosbags(path: Path) -> dict[str, list]:
     out: dict[str, list] = {}
     with AnyReader([Path(path)], default_typestore=JAZZY) as reader:
         for connection, _, raw in reader.messages():
-            out.setdefault(connection.topic, []).append(reader.deserialize(raw, connection.msgtype))
+            msg = reader.deserialize(raw, connection.msgtype)
+            out.setdefault(connection.topic, []).append(msg)
     return out
 
 
@@ -47,7 +48,8 @@ def read_with_mcap(path: Path) -> dict[str, list]:
     """topic -> messages decoded by mcap_ros2 (indexed reader, as Foxglove reads)."""
     out: dict[str, list] = {}
     with open(_file_of(Path(path)), 'rb') as f:
-        for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages():
             out.setdefault(channel.topic, []).append(msg)
     return out
 
@@ -85,7 +87,8 @@ def check_recording(path: str | Path) -> dict[str, int]:
     except Exception as e:   # any reader error is the finding
         raise UnreadableRecording(f'{path}: {type(e).__name__}: {e}') from e
     nonzero = {t: n for t, n in listed.items() if n}
-    for name, counts in (('records walked', walked), ('rosbags', by_rosbags), ('mcap_ros2', by_mcap)):
+    readers = (('records walked', walked), ('rosbags', by_rosbags), ('mcap_ros2', by_mcap))
+    for name, counts in readers:
         got = {t: n for t, n in counts.items() if n}
         if got != nonzero:
             raise UnreadableRecording(f'{path}: summary lists {nonzero}, {name} read {got}')
@@ -94,7 +97,8 @@ def check_recording(path: str | Path) -> dict[str, int]:
                                   f'!= {sum(listed.values())}')
     if file != path:
         info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-        meta = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
+        meta = {t['topic_metadata']['name']: t['message_count']
+                for t in info['topics_with_message_count']}
         if meta != listed or info['message_count'] != sum(listed.values()):
             raise UnreadableRecording(f'{path}: metadata.yaml counts {meta} != summary {listed}')
     return listed

@@ -76,23 +76,26 @@ def test_torque_node_process_takes_a_set_of_states_with_all_times_zero(start_nod
     back = _request(q[:3], stamp_sec=5)
     back.points[2].time_from_start = Duration(sec=0, nanosec=500_000_000)
     with Probe('torque_states_probe') as probe:
-        torques, status = probe.subscribe(topics.DYNAMICS_TORQUES), probe.subscribe(topics.DYNAMICS_STATUS)
+        torques = probe.subscribe(topics.DYNAMICS_TORQUES)
+        status = probe.subscribe(topics.DYNAMICS_STATUS)
         assert probe.wait_for_subscribers(topics.DYNAMICS_REQUEST, timeout=20.0), proc.output()
         assert probe.wait_for_publishers(topics.DYNAMICS_STATUS, timeout=20.0)
         assert probe.wait_for_publishers(topics.DYNAMICS_TORQUES, timeout=20.0)
         for msg in (states, repeated, back):
             probe.publish(topics.DYNAMICS_REQUEST, msg)
-        assert probe.spin_until(lambda: len(status) >= 3 and len(torques) >= 2, timeout=20.0), proc.output()
+        assert probe.spin_until(lambda: len(status) >= 3 and len(torques) >= 2, timeout=20.0), \
+            proc.output()
         by_stamp = {time_to_ns(s.header.stamp): status_values(s) for s in status}
         assert by_stamp[3 * 10 ** 9]['reason'] == 'ok' and by_stamp[3 * 10 ** 9]['points'] == '12'
         assert by_stamp[4 * 10 ** 9]['reason'] == 'ok'
         assert by_stamp[5 * 10 ** 9]['reason'] == 'decreasing_time'
         answer = next(t for t in torques if time_to_ns(t.header.stamp) == 3 * 10 ** 9)
-        assert all(p.time_from_start.sec == 0 and p.time_from_start.nanosec == 0 for p in answer.points)
+        assert all((p.time_from_start.sec, p.time_from_start.nanosec) == (0, 0)
+                   for p in answer.points)
         effort = np.array([p.effort for p in answer.points])[:, ::-1]
         zero = np.zeros(N)
-        np.testing.assert_allclose(effort, [newton_euler(ROBOT, qi, vi, zero) for qi, vi in zip(q, qd)],
-                                   atol=1e-9)
+        reference = [newton_euler(ROBOT, qi, vi, zero) for qi, vi in zip(q, qd)]
+        np.testing.assert_allclose(effort, reference, atol=1e-9)
     assert proc.stop() == 0, proc.output()
 
 

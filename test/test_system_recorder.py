@@ -73,7 +73,8 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
             for k in range(3):
                 late.publish(topics.TELEOP_CMD_VEL, Twist(linear=Vector3(x=0.001 * k)))
             assert late.publisher(topics.TELEOP_CMD_VEL).wait_for_all_acked(ACK_TIMEOUT)
-            late_hash = str(late.node.get_publishers_info_by_topic(topics.TELEOP_CMD_VEL.name)[0].topic_type_hash)
+            late_info = late.node.get_publishers_info_by_topic(topics.TELEOP_CMD_VEL.name)
+            late_hash = str(late_info[0].topic_type_hash)
         for pub in (states_pub, probe.publisher(topics.IK_REQUEST)):
             assert pub.wait_for_all_acked(ACK_TIMEOUT)
         # what rclpy reports for our publishers' types: rosbag2 stores it as type_description_hash
@@ -98,7 +99,8 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
     assert set(stored) == recorded
     for name, rihs in rclpy_hashes.items():
         assert rihs.startswith('RIHS01_') and stored[name] == rihs, (name, stored[name], rihs)
-    types = {t['topic_metadata']['name']: t['topic_metadata']['type'] for t in meta['topics_with_message_count']}
+    types = {t['topic_metadata']['name']: t['topic_metadata']['type']
+             for t in meta['topics_with_message_count']}
     for name, rihs in stored.items():        # the rest (no publisher here): the same type's hash
         assert rihs == JAZZY.hash_rihs01(types[name]), name
 

@@ -24,7 +24,6 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.isolation import NodeProcess
 from snake_msgs_bridge.probe import Probe
-from snake_msgs_bridge.stamps import time_to_ns
 
 pytestmark = pytest.mark.system
 
@@ -49,7 +48,8 @@ def sent(k: int) -> JointState:
 def intact(k: int, m) -> bool:
     expected = sent(k)
     return (list(m.name) == NAMES and m.header.frame_id == expected.header.frame_id
-            and m.header.stamp.sec == 1 and np.array_equal(np.asarray(m.position), expected.position)
+            and m.header.stamp.sec == 1
+            and np.array_equal(np.asarray(m.position), expected.position)
             and np.array_equal(np.asarray(m.velocity), expected.velocity) and len(m.effort) == 0)
 
 
@@ -84,13 +84,15 @@ def one_run(i: int, tmp_path, seed: int) -> dict:
             while proc.alive() and time.monotonic() - start < stop_after + 10.0:
                 cut = rng.randrange(1, BURST) if mid_burst else None
                 for j in range(BURST):
-                    if signalled_at is None and j == cut and time.monotonic() - start >= stop_after:
+                    due = time.monotonic() - start >= stop_after
+                    if signalled_at is None and j == cut and due:
                         proc.proc.send_signal(sig)               # between two publishes
                         signalled_at = count
                     pub.publish(sent(count))
                     count += 1
                 burst_time += BURST / RATE_HZ
-                if signalled_at is None and not mid_burst and time.monotonic() - start >= stop_after:
+                due = time.monotonic() - start >= stop_after
+                if signalled_at is None and not mid_burst and due:
                     proc.proc.send_signal(sig)                   # between bursts
                     signalled_at = count
                 time.sleep(max(0.0, burst_time - time.monotonic()))
@@ -107,7 +109,8 @@ def one_run(i: int, tmp_path, seed: int) -> dict:
     path.unlink()            # checked here already; the conftest's check would repeat it
     return {'run': i, 'signal': signal.Signals(sig).name, 'mid_burst': mid_burst, 'chunk': chunk,
             'sent_before_signal': signalled_at, 'sent': count, 'listed': listed.get(topic, 0),
-            'readable': len(msgs), 'first': ks[0] if ks else None, 'gaps': gaps, 'damaged': damaged,
+            'readable': len(msgs), 'first': ks[0] if ks else None, 'gaps': gaps,
+            'damaged': damaged,
             'ordered': ks == sorted(ks), 'elapsed_s': round(time.monotonic() - start, 2)}
 
 

@@ -176,13 +176,14 @@ class RecorderNode(Node):
         """Publish (latched) how many publishers each recorded topic is matched to (0 for one
         still waiting for a publisher), whenever that changes, so a client can wait until the
         recorder hears every publisher."""
-        matched = {name: (sub.get_publisher_count() if (sub := self._raw_subscriptions.get(name)) else 0)
+        subs = self._raw_subscriptions
+        matched = {name: subs[name].get_publisher_count() if name in subs else 0
                    for name in self._wanted}
         if matched != self._matched:
             self._matched = matched
             self._status_pub.publish(make_status(
-                self.get_name(), self.get_clock().now().nanoseconds, OK, self._recording_sentence(), 'ok',
-                matched))
+                self.get_name(), self.get_clock().now().nanoseconds, OK,
+                self._recording_sentence(), 'ok', matched))
 
     def finish(self) -> RecordingSummary:
         """Stop recording and close the file (idempotent); returns the summary."""

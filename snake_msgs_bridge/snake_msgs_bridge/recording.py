@@ -42,7 +42,8 @@ PRIMITIVE_TYPES = frozenset({
     'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
 COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 QOS_KEYS = ('history', 'depth', 'reliability', 'durability')
-DEFAULT_QOS = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable', 'durability': 'volatile'}
+DEFAULT_QOS = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
+               'durability': 'volatile'}
 
 
 class RecordingError(ValueError):
@@ -226,7 +227,8 @@ class RecordingWriter:
     def _open(self) -> None:
         """A new MCAP file at file_path, no topics yet."""
         self._stream = open(self.file_path, 'wb')
-        self._writer = Writer(self._stream, chunk_size=self.chunk_size, compression=COMPRESSION[self.compression])
+        self._writer = Writer(self._stream, chunk_size=self.chunk_size,
+                              compression=COMPRESSION[self.compression])
         self._writer.start(profile='ros2', library='snake_msgs_bridge recorder')
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -260,15 +262,18 @@ class RecordingWriter:
         pkg, msg = _split_type(type_name)
         type_name = f'{pkg}/msg/{msg}'
         qos = _check_qos(qos)
-        definition = message_definition(type_name).encode() if type_name not in self._schemas else b''
+        new_schema = type_name not in self._schemas
+        definition = message_definition(type_name).encode() if new_schema else b''
         self._busy = True
-        if type_name not in self._schemas:
-            self._schemas[type_name] = self._writer.register_schema(type_name, SCHEMA_ENCODING, definition)
+        if new_schema:
+            self._schemas[type_name] = self._writer.register_schema(type_name, SCHEMA_ENCODING,
+                                                                    definition)
         self._channels[name] = self._writer.register_channel(
             name, MESSAGE_ENCODING, self._schemas[type_name],
             {'offered_qos_profiles': yaml.safe_dump([_qos_v9(qos)], sort_keys=False),
              'topic_type_hash': type_hash})
-        self._types[name], self._qos[name], self._hashes[name], self._counts[name] = type_name, qos, type_hash, 0
+        self._types[name], self._qos[name] = type_name, qos
+        self._hashes[name], self._counts[name] = type_hash, 0
         self._file_size = self._stream.tell()
         self._busy = False
 
@@ -317,7 +322,8 @@ class RecordingWriter:
             start = self._start_ns or 0
             end = self._end_ns if self._start_ns is not None else 0
             info = self._bag_info(start, end)
-            self._writer.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(info, sort_keys=False)})
+            self._writer.add_metadata(
+                'rosbag2', {'serialized_metadata': yaml.safe_dump(info, sort_keys=False)})
             self._writer.finish()
             self._stream.close()
             if self.bag_folder:
@@ -428,9 +434,10 @@ def read_topics(path: str | os.PathLike) -> dict[str, RecordedTopic]:
     out = {}
     for channel in summary.channels.values():
         schema = summary.schemas[channel.schema_id]
+        meta = channel.metadata
         out[channel.topic] = RecordedTopic(channel.topic, schema.name,
-                                           _parse_qos(channel.metadata.get('offered_qos_profiles', '')),
-                                           channel.metadata.get('topic_type_hash', ''))
+                                           _parse_qos(meta.get('offered_qos_profiles', '')),
+                                           meta.get('topic_type_hash', ''))
     return out
 
 
@@ -451,7 +458,8 @@ def _chunk_records(chunk: Chunk) -> Iterator:
             if length < _MESSAGE_HEADER.size:
                 return
             channel, sequence, log_ns, publish_ns = _MESSAGE_HEADER.unpack_from(data, body)
-            yield channel, sequence, log_ns, publish_ns, bytes(data[body + _MESSAGE_HEADER.size:body + length])
+            payload = bytes(data[body + _MESSAGE_HEADER.size:body + length])
+            yield channel, sequence, log_ns, publish_ns, payload
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
             stream = ReadDataStream(BytesIO(bytes(data[body:body + length])))
             yield (Schema if opcode == Opcode.SCHEMA else Channel).read(stream)
@@ -497,7 +505,7 @@ def _complete_records(path: Path) -> Iterator:
             if isinstance(record, Chunk):
                 try:
                     items = list(_chunk_records(record))
-                except Exception:   # undecodable (compression, CRC, a bad record): keep what parsed
+                except Exception:   # undecodable (compression, CRC, bad record): skip it
                     items = []
                 for item in items:
                     yield from inner(item)
@@ -505,7 +513,8 @@ def _complete_records(path: Path) -> Iterator:
                 yield from inner(record)
 
 
-def recover(path: str | os.PathLike, out: str | os.PathLike, compression: str = 'zstd') -> RecordingSummary:
+def recover(path: str | os.PathLike, out: str | os.PathLike,
+            compression: str = 'zstd') -> RecordingSummary:
     """Write a new, finished recording `out` (a .mcap file or a bag folder) holding every
     whole message of the MCAP file of `path` that may be unfinished (a recorder killed with
     SIGKILL leaves its complete chunks and no summary) or damaged. Topics whose channel

@@ -96,8 +96,8 @@ def joint_trajectory_to_arrays(msg: JointTrajectory, wanted: Sequence[str],
         k = int(np.argmax(bad)) + 1
         if strict:
             raise MessageError('non_increasing_time',
-                               f'point {k} has time_from_start {times[k]} s, not after point {k - 1} '
-                               f'({times[k - 1]} s); times must increase strictly')
+                               f'point {k} has time_from_start {times[k]} s, not after point '
+                               f'{k - 1} ({times[k - 1]} s); times must increase strictly')
         raise MessageError('decreasing_time',
                            f'point {k} has time_from_start {times[k]} s, before point {k - 1} '
                            f'({times[k - 1]} s); times may repeat (all 0 for a set of states) '

@@ -85,8 +85,8 @@ def test_bad_trajectories_raise_with_reason(msg, require, reason):
 
 def test_states_order_accepts_equal_times_and_refuses_only_going_back():
     same = _traj(NAMES, [[1, 2, 3], [4, 5, 6], [7, 8, 9]], times=[0.0, 0.0, 0.0])
-    np.testing.assert_array_equal(joint_trajectory_to_arrays(same, NAMES, time_order='non_decreasing').times,
-                                  [0.0, 0.0, 0.0])
+    states = joint_trajectory_to_arrays(same, NAMES, time_order='non_decreasing')
+    np.testing.assert_array_equal(states.times, [0.0, 0.0, 0.0])
     repeated = _traj(NAMES, [[1, 2, 3], [4, 5, 6], [7, 8, 9]], times=[0.1, 0.1, 0.2])
     joint_trajectory_to_arrays(repeated, NAMES, time_order='non_decreasing')
     with pytest.raises(MessageError) as err:            # a motion still needs increasing times

@@ -153,7 +153,8 @@ class _InterruptIn:
         self.function, self.skip = function, skip
 
     def __call__(self, frame, event, arg):
-        if event == 'call' and frame.f_code.co_name == self.function and 'mcap' in frame.f_code.co_filename:
+        code = frame.f_code
+        if event == 'call' and code.co_name == self.function and 'mcap' in code.co_filename:
             if self.skip == 0:
                 sys.settrace(None)
                 raise KeyboardInterrupt
@@ -171,12 +172,15 @@ def _interrupted_write(writer, function, skip=0):
 
 def _tip_messages(path):
     with AnyReader([path], default_typestore=STORE) as reader:
-        return [reader.deserialize(raw, c.msgtype).header.stamp.nanosec for c, _, raw in reader.messages()]
+        return [reader.deserialize(raw, c.msgtype).header.stamp.nanosec
+                for c, _, raw in reader.messages()]
 
 
-@pytest.mark.parametrize('function, skip', [('finish_record', 0), ('write', 3), ('add_message', 0)],
+@pytest.mark.parametrize('function, skip',
+                         [('finish_record', 0), ('write', 3), ('add_message', 0)],
                          ids=['before_length_patch', 'mid_fields', 'chunk_builder_entry'])
-def test_finish_after_a_write_interrupted_mid_record_keeps_every_whole_message(tmp_path, function, skip):
+def test_finish_after_a_write_interrupted_mid_record_keeps_every_whole_message(
+        tmp_path, function, skip):
     """The corruption found in issue 11 (a Message record left with length 0 inside the last
     chunk) cannot come out of finish(): the interrupted message is left out, the rest kept."""
     bag = tmp_path / 'bag'
@@ -194,7 +198,7 @@ def test_finish_after_a_write_interrupted_mid_record_keeps_every_whole_message(t
     assert summary.counts == {'/snake/tip': 300} and writer.finish() is summary
     assert _tip_messages(bag) == list(range(300))
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    assert meta['message_count'] == 300 and list(bag.iterdir()) != [] and not list(bag.glob('*.damaged'))
+    assert meta['message_count'] == 300 and not list(bag.glob('*.damaged'))
 
 
 @pytest.mark.partial_recordings
@@ -235,7 +239,7 @@ def test_recover_keeps_the_complete_chunks_of_a_killed_recording(tmp_path):
         summarize(killed)
     summary = recover(killed, tmp_path / 'recovered')
     kept = _tip_messages(tmp_path / 'recovered')
-    assert 300 < len(kept) < 500 and kept == list(range(len(kept)))   # a prefix, every message whole
+    assert 300 < len(kept) < 500 and kept == list(range(len(kept)))   # a prefix, all whole
     assert summary.counts == {'/snake/tip': len(kept)}
     assert read_topics(tmp_path / 'recovered')['/snake/tip'].type_hash == rihs
     assert read_topics(tmp_path / 'recovered')['/snake/tip'].qos == RELIABLE

@@ -34,7 +34,8 @@ CHILD = textwrap.dedent('''
             log.write(f'end {self.k}\\n')
             self.k += 1
 
-    spin_node(Busy, on_exit=lambda node: log.write(f'on_exit {node.k}\\n'), logger_name='busy_node')
+    spin_node(Busy, on_exit=lambda node: log.write(f'on_exit {node.k}\\n'),
+              logger_name='busy_node')
 ''')
 
 
@@ -76,7 +77,8 @@ def test_signals_at_random_moments_never_cut_a_callback(tmp_path, sig):
         lines = log.read_text().splitlines()
         assert lines[-1].startswith('on_exit'), lines[-3:]
         body = lines[:-1]
-        assert body == [f'{w} {k}' for k in range(len(body) // 2) for w in ('begin', 'end')], body[-4:]
+        pairs = [f'{w} {k}' for k in range(len(body) // 2) for w in ('begin', 'end')]
+        assert body == pairs, body[-4:]
         assert lines[-1] == f'on_exit {len(body) // 2}'
 
 
@@ -87,4 +89,5 @@ def test_startup_error_is_one_fatal_line_and_exit_1(tmp_path):
     assert proc.returncode == 1, text
     assert 'Traceback' not in text
     fatal = [line for line in text.splitlines() if '[FATAL]' in line]
-    assert len(fatal) == 1 and 'cannot start (bad_parameter): mode must be one of' in fatal[0], text
+    assert len(fatal) == 1, text
+    assert 'cannot start (bad_parameter): mode must be one of' in fatal[0], text

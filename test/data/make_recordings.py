@@ -173,9 +173,11 @@ def _wait_for_recorder(probe: Probe, recorded: list[str]) -> None:
     statuses = probe.subscribe(topics.RECORDER_STATUS)
 
     def matched() -> bool:
-        return bool(statuses) and all(int(status_values(statuses[-1]).get(t, 0)) >= 1 for t in recorded)
+        return bool(statuses) and all(int(status_values(statuses[-1]).get(t, 0)) >= 1
+                                      for t in recorded)
 
-    assert probe.spin_until(matched, 30.0), f'recorder not matched: {statuses and status_values(statuses[-1])}'
+    assert probe.spin_until(matched, 30.0), \
+        f'recorder not matched: {statuses and status_values(statuses[-1])}'
 
 
 def record(name: str, spec: dict, logs: Path) -> dict:
@@ -198,13 +200,15 @@ def record(name: str, spec: dict, logs: Path) -> dict:
                 probe.node.create_timer(0.05, lambda: probe.publish(topics.JOINT_STATES, state))
                 probe.spin_for(0.5)
             _warm_up(probe, spec, live)                    # before the recorder: not recorded
+            listed = '[' + ','.join(f"'{t}'" for t in recorded) + ']'
             recorder = NodeProcess('snake_msgs_bridge', 'recorder', logs / f'{name}-recorder.log',
-                                   params={'output': str(out),
-                                           'topics': '[' + ','.join(f"'{t}'" for t in recorded) + ']'})
+                                   params={'output': str(out), 'topics': listed})
             for t in [*query_topics, *spec['state']]:         # the node and the recorder
-                assert probe.wait_for_subscribers(t, count=2, timeout=30.0), f'{t.name}: recorder missing'
+                assert probe.wait_for_subscribers(t, count=2, timeout=30.0), \
+                    f'{t.name}: recorder missing'
             for t in answer_topics:                              # the probe and the recorder
-                assert probe.spin_until(lambda: probe.node.count_subscribers(t.name) >= 2, 30.0), t.name
+                assert probe.spin_until(lambda: probe.node.count_subscribers(t.name) >= 2,
+                                        30.0), t.name
             _wait_for_recorder(probe, recorded)
             for topic, msg in spec['make']():
                 stamp = time_to_ns(msg.markers[0].header.stamp) if topic is topics.OBSTACLES_UPDATE \
