@@ -151,3 +151,39 @@ def test_signal_mid_stream_leaves_a_complete_file(start_node, tmp_path, sig):
     assert summary.statistics.message_count == len(msgs) >= 150
     # reliable transport: once matched, nothing is lost up to the stop
     assert ks == list(range(ks[0], ks[0] + len(ks)))
+
+
+@pytest.mark.partial_recordings
+def test_a_killed_recorder_leaves_its_complete_chunks_and_recover_finishes_them(start_node,
+                                                                                tmp_path):
+    """SIGKILL cannot be handled: the file keeps the chunks that reached the disk and has no
+    summary; recover() makes a finished recording of every whole message, in order from the
+    first, which rosbags and mcap + mcap_ros2 read alike (docs/recording.md)."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from recording_readers import check_recording
+    from snake_msgs_bridge.recording import RecordingError, recover, summarize
+
+    path = tmp_path / 'killed.mcap'
+    proc = start_node('snake_msgs_bridge', 'recorder', params={
+        'output': str(path), 'topics': "['/joint_states']", 'chunk_size': 16384,
+        'queue_depth': 5000})   # the whole burst fits the recorder's keep-last queue
+    with Probe('recorder_kill_probe') as probe:
+        assert probe.wait_for_subscribers(topics.JOINT_STATES, timeout=20.0), proc.output()
+        pub = probe.node.create_publisher(JointState, topics.JOINT_STATES.name,
+                                          topics.reliable(3000))
+        for k in range(3000):
+            pub.publish(joint_state(k))
+        assert pub.wait_for_all_acked(ACK_TIMEOUT)
+        probe.spin_for(1.0)                 # the recorder takes them all
+        proc.kill()
+    with pytest.raises(RecordingError) as e:
+        summarize(path)
+    assert e.value.reason == 'no_summary'
+    summary = recover(path, tmp_path / 'recovered')
+    assert check_recording(tmp_path / 'recovered') == summary.counts
+    recovered = read_with_rosbags(tmp_path / 'recovered')['/joint_states']
+    ks = [m.header.stamp.nanosec for m in recovered]
+    # 3000 JointStates are ~0.5 MB: with 16 KiB chunks all but the open chunk reached the disk
+    assert ks == list(range(len(ks))) and 2500 <= len(ks) < 3000, len(ks)
