@@ -143,9 +143,15 @@ class RecorderNode(Node):
                         break
                     write(*taken)
 
-        self._raw_subscriptions[name] = self.create_subscription(
-            topics.message_class(type_name), name, on_message, profile, raw=True)
-        self.writer.add_topic(name, type_name, qos_to_dict(qos), self._type_hash(name, type_name))
+        sub = self.create_subscription(topics.message_class(type_name), name, on_message, profile,
+                                       raw=True)
+        try:   # after subscribing: the subscription's own type hash is known then
+            type_hash = self._type_hash(name, type_name)
+            self.writer.add_topic(name, type_name, qos_to_dict(qos), type_hash)
+        except Exception:
+            self.destroy_subscription(sub)
+            raise
+        self._raw_subscriptions[name] = sub
 
     def _discover(self) -> None:
         """Subscribe to pending topics that now have a publisher (its type and QoS)."""
