@@ -342,7 +342,8 @@ class RecordingWriter:
         self._stream.close()              # what reached the file: whole records only
         damaged = self.file_path.with_name(self.file_path.name + '.damaged')
         os.replace(self.file_path, damaged)
-        topics = {n: (self._types[n], self._qos[n], self._hashes[n]) for n in self._channels}
+        # topics whose add_topic() completed (an interrupted one has no type recorded yet)
+        topics = {n: (self._types[n], self._qos[n], self._hashes.get(n, '')) for n in self._types}
         unflushed = list(self._unflushed)
         self._open()
         for name, (type_name, qos, type_hash) in topics.items():

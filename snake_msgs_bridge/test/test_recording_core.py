@@ -201,6 +201,23 @@ def test_finish_after_a_write_interrupted_mid_record_keeps_every_whole_message(
     assert meta['message_count'] == 300 and not list(bag.glob('*.damaged'))
 
 
+def test_finish_after_an_interrupted_add_topic_keeps_the_other_topics(tmp_path):
+    path = tmp_path / 'topics.mcap'
+    writer = RecordingWriter(path, chunk_size=2048)
+    writer.add_topic('/snake/tip', 'geometry_msgs/msg/PointStamped', RELIABLE)
+    for k in range(100):
+        writer.write('/snake/tip', point_msg(k), 1_000 + k)
+    sys.settrace(_InterruptIn('register_channel'))
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            writer.add_topic('/robot_description', 'std_msgs/msg/String', LATCHED)
+    finally:
+        sys.settrace(None)
+    assert writer.damaged
+    assert writer.finish().counts == {'/snake/tip': 100}
+    assert _tip_messages(path) == list(range(100))
+
+
 @pytest.mark.partial_recordings
 def test_the_same_interruption_corrupts_a_plain_mcap_writer(tmp_path):
     """Control: closing the chunk around the half-built record (what finish() did before)
