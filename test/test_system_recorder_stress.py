@@ -8,8 +8,9 @@ to its summary (recording_readers.check_recording); every message listed must de
 exactly what was sent (its index k is in the stamp); the recorded indices must be 0, 1, ...
 without a gap (reliable transport, the recorder matched before the first message), so
 messages lost = missing first ones + gaps, damaged = decoded but different. A few runs go
-in parallel (each its own topic and recorder node name) to keep the wall time near a minute.
+in parallel (each its own topics and recorder node name) to keep the wall time near a minute.
 """
+import dataclasses
 import random
 import signal
 import threading
@@ -56,6 +57,9 @@ def intact(k: int, m) -> bool:
 def one_run(i: int, tmp_path, seed: int) -> dict:
     rng = random.Random(seed)
     topic, node = f'/stress_{i}/joint_states', f'stress_recorder_{i}'
+    # its own latched status topic: on a shared one (depth 1) another recorder's status can
+    # replace this one's before the probe takes it
+    status_topic = dataclasses.replace(topics.RECORDER_STATUS, name=f'/stress_{i}/recorder_status')
     path = tmp_path / f'run_{i}.mcap'
     sig = rng.choice([signal.SIGINT, signal.SIGTERM])
     mid_burst = i % 2 == 0
@@ -64,12 +68,12 @@ def one_run(i: int, tmp_path, seed: int) -> dict:
     proc = NodeProcess('snake_msgs_bridge', 'recorder', tmp_path / f'run_{i}.log',
                        params={'output': str(path), 'topics': f"['{topic}']", 'chunk_size': chunk,
                                'queue_depth': QUEUE_DEPTH},
-                       remaps={'__node': node})
+                       remaps={'__node': node, topics.RECORDER_STATUS.name: status_topic.name})
     count = 0
     try:
         with Probe(f'stress_probe_{i}') as probe:
             pub = probe.node.create_publisher(JointState, topic, topics.reliable(RATE_HZ))
-            statuses = probe.subscribe(topics.RECORDER_STATUS)
+            statuses = probe.subscribe(status_topic)
 
             def matched() -> bool:
                 mine = [s for s in statuses if s.status[0].name == node]
