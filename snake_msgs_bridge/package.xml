@@ -21,7 +21,7 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-rosbags</test_depend>
+  <exec_depend>python3-rosbags</exec_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -30,6 +30,7 @@ from . import topics
 from .diagnostics import OK, make_status
 from .recording import COMPRESSION, RecordingSummary, RecordingWriter
 from .spin import spin_node
+from .tf_frames import TfDeriver
 
 _RELIABILITY = {ReliabilityPolicy.RELIABLE: 'reliable', ReliabilityPolicy.BEST_EFFORT: 'best_effort'}
 _DURABILITY = {DurabilityPolicy.VOLATILE: 'volatile', DurabilityPolicy.TRANSIENT_LOCAL: 'transient_local'}
@@ -85,6 +86,12 @@ class RecorderNode(Node):
         self._depth = self.get_parameter('queue_depth').value
         self.writer = RecordingWriter(output, compression=self.get_parameter('compression').value,
                                       chunk_size=self.get_parameter('chunk_size').value)
+        # /tf and /tf_static derived in process from the URDF and the joint states (tf_frames)
+        self._tf = None
+        if {topics.ROBOT_DESCRIPTION.name, topics.JOINT_STATES.name} <= set(wanted):
+            self._tf = TfDeriver(topics.ROBOT_DESCRIPTION.name, topics.JOINT_STATES.name)
+            for name, type_name, qos, definition, meta in self._tf.topics():
+                self.writer.add_topic(name, type_name, qos, definition=definition, metadata=meta)
         self._pending: list[str] = []
         self._raw_subscriptions = {}
         known = _known_types()
@@ -130,6 +137,9 @@ class RecorderNode(Node):
         def write(data: bytes, info: dict) -> None:
             received = info.get('received_timestamp') or self.get_clock().now().nanoseconds
             self.writer.write(name, data, received, info.get('source_timestamp') or received)
+            if self._tf is not None:
+                for derived, blob in self._tf.feed(name, data):
+                    self.writer.write(derived, blob, received, received)
 
         def on_message(data: bytes, info: dict) -> None:
             write(data, info)

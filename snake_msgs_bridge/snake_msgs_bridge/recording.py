@@ -235,6 +235,7 @@ class RecordingWriter:
         self._types: dict[str, str] = {}
         self._qos: dict[str, dict] = {}
         self._hashes: dict[str, str] = {}
+        self._extras: dict[str, dict] = {}      # add_topic's definition and metadata, by topic
         self._counts: dict[str, int] = {}
         self._start_ns: int | None = None
         self._end_ns = 0
@@ -249,11 +250,14 @@ class RecordingWriter:
         """True once an add_topic() or write() was interrupted halfway (see the class doc)."""
         return self._busy
 
-    def add_topic(self, name: str, type_name: str, qos: Mapping, type_hash: str = '') -> None:
+    def add_topic(self, name: str, type_name: str, qos: Mapping, type_hash: str = '', *,
+                  definition: str | None = None, metadata: Mapping[str, str] | None = None) -> None:
         """Declare a topic (its schema and channel) before writing its messages.
 
         `type_hash` is the publisher's type description hash as rosbag2 stores it
-        ('RIHS01_<64 hex digits>', or '' if unknown)."""
+        ('RIHS01_<64 hex digits>', or '' if unknown); `definition`: the ros2msg schema text,
+        for a type with no installed .msg file (else it is read from the installed files);
+        `metadata`: extra channel metadata."""
         self._check_open()
         if name in self._channels:
             if self._types[name] != type_name:
@@ -263,17 +267,18 @@ class RecordingWriter:
         type_name = f'{pkg}/msg/{msg}'
         qos = _check_qos(qos)
         new_schema = type_name not in self._schemas
-        definition = message_definition(type_name).encode() if new_schema else b''
+        schema = ((definition or message_definition(type_name)) if new_schema else '').encode()
         self._busy = True
         if new_schema:
             self._schemas[type_name] = self._writer.register_schema(type_name, SCHEMA_ENCODING,
-                                                                    definition)
+                                                                    schema)
         self._channels[name] = self._writer.register_channel(
             name, MESSAGE_ENCODING, self._schemas[type_name],
             {'offered_qos_profiles': yaml.safe_dump([_qos_v9(qos)], sort_keys=False),
-             'topic_type_hash': type_hash})
+             'topic_type_hash': type_hash, **(metadata or {})})
         self._types[name], self._qos[name] = type_name, qos
         self._hashes[name], self._counts[name] = type_hash, 0
+        self._extras[name] = {'definition': definition, 'metadata': dict(metadata or {})}
         self._file_size = self._stream.tell()
         self._busy = False
 
@@ -343,11 +348,12 @@ class RecordingWriter:
         damaged = self.file_path.with_name(self.file_path.name + '.damaged')
         os.replace(self.file_path, damaged)
         # topics whose add_topic() completed (an interrupted one has no type recorded yet)
-        topics = {n: (self._types[n], self._qos[n], self._hashes.get(n, '')) for n in self._types}
+        topics = {n: (self._types[n], self._qos[n], self._hashes.get(n, ''), self._extras.get(n, {}))
+                  for n in self._types}
         unflushed = list(self._unflushed)
         self._open()
-        for name, (type_name, qos, type_hash) in topics.items():
-            self.add_topic(name, type_name, qos, type_hash)
+        for name, (type_name, qos, type_hash, extras) in topics.items():
+            self.add_topic(name, type_name, qos, type_hash, **extras)
         last = 0
         for item in _complete_records(damaged):
             if isinstance(item, RecordedTopic):

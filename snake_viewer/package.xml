@@ -1,0 +1,28 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>snake_viewer</name>
+  <version>0.1.0</version>
+  <description>Live 3D operator view in the browser (viser) of any URDF robot on the stack's topics, plus a Foxglove layout and an RViz config.</description>
+  <maintainer email="eng@snake-robotics.dev">Snake Robotics Engineering</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>snake_msgs_bridge</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <!-- viser 1.1.1 (PyPI; pip install viser==1.1.1) serves the page; its client ships in the wheel -->
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,216 @@
+"""viewer: the live 3D operator page in the browser (viser), a thin ROS client.
+
+    viewer [--ros-args -p port:=8080 -p host:=127.0.0.1 -p clearance_margin:=0.002]
+
+Serves http://<host>:<port>/ showing the robot of /robot_description (any URDF) posed by
+/joint_states, the obstacles of /snake/obstacles with their clearance shell, the planned
+tip path, IK requests and answers and every node's latest status; the page's controls
+publish on the stack's own topics (teleop target, plan request, zero twist, obstacle
+update). All topic names come from snake_msgs_bridge.topics. Bad input (an unusable
+URDF, rejected markers) is reported on /snake/viewer/status (DiagnosticArray, `reason`)
+and the node keeps serving. Scene logic lives in viewer_app / scene_shapes (no rclpy).
+"""
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Pose, PoseArray, Twist, TwistStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, make_status, status_level, status_values
+from snake_msgs_bridge.geometry import array_to_point_stamped, point_to_array
+from snake_msgs_bridge.markers import marker_array_to_specs, specs_to_marker_array
+from snake_msgs_bridge.spin import StartupError, spin_node
+from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
+from snake_msgs_bridge.urdf_kinematics import UrdfError
+
+from .viewer_app import Outputs, ViewerApp
+
+# Not (yet) in the stack's registry: the viewer's own status topic, built the registry's way.
+VIEWER_STATUS = topics.Topic(topics.TELEOP_STATUS.name.replace('teleop', 'viewer'),
+                             'diagnostic_msgs/msg/DiagnosticArray', topics.reliable(10), 'viewer', 'operator')
+STATUS_TOPICS = (topics.ROBOT_STATUS, topics.IK_STATUS, topics.DYNAMICS_STATUS, topics.OBSTACLES_STATUS,
+                 topics.PLAN_STATUS, topics.TELEOP_STATUS, topics.RECORDER_STATUS)
+
+
+class ViewerNode(Node):
+    """Feeds a ViewerApp from the topics and publishes what its controls send."""
+
+    def __init__(self, **kwargs):
+        super().__init__('viewer', **kwargs)
+        ro = dict(read_only=True)
+        self.declare_parameter('port', 8080, ParameterDescriptor(
+            description='TCP port of the page (read-only)', integer_range=[IntegerRange(
+                from_value=1, to_value=65535, step=1)], **ro))
+        self.declare_parameter('host', '127.0.0.1', ParameterDescriptor(
+            description='Address the page is served on (read-only; default localhost only)', **ro))
+        self.declare_parameter('clearance_margin', 0.002, ParameterDescriptor(
+            description='Clearance margin (m) drawn as a translucent shell around each obstacle; 0 hides it '
+                        '(live)', floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)]))
+        self.declare_parameter('stamped', False, ParameterDescriptor(
+            description='Stop button publishes TwistStamped instead of Twist (match teleop_node; read-only)', **ro))
+        self.declare_parameter('refresh_rate', 5.0, ParameterDescriptor(
+            description='Rate (Hz) of the trace and status panel redraw (read-only)', floating_point_range=[
+                FloatingPointRange(from_value=0.5, to_value=50.0, step=0.0)], **ro))
+        port = self.get_parameter('port').value
+        host = self.get_parameter('host').value
+        self._stamped = self.get_parameter('stamped').value
+        cmd = topics.TELEOP_CMD_VEL_STAMPED if self._stamped else topics.TELEOP_CMD_VEL
+        self._pub_target = self._publisher(topics.TELEOP_TARGET)
+        self._pub_plan = self._publisher(topics.PLAN_REQUEST)
+        self._pub_cmd = self._publisher(cmd)
+        self._pub_obstacles = self._publisher(topics.OBSTACLES_UPDATE)
+        self._pub_status = self._publisher(VIEWER_STATUS)
+        try:
+            self.app = ViewerApp(host=host, port=port, margin=self.get_parameter('clearance_margin').value,
+                                 base_frame=topics.BASE_FRAME,
+                                 outputs=Outputs(target=self._send_target, plan=self._send_plan,
+                                                 stop=self._send_stop, obstacles=self._send_obstacles))
+        except OSError as e:
+            raise StartupError(f'cannot serve the page on {host}:{port}: {e}') from None
+        self.url = f'http://{host}:{self.app.port}/'
+        self.add_on_set_parameters_callback(self._on_parameters)
+        sub = self.create_subscription
+        sub(topics.ROBOT_DESCRIPTION.msg_class, topics.ROBOT_DESCRIPTION.name, self._on_description,
+            topics.ROBOT_DESCRIPTION.qos)
+        sub(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, self._on_joint_state, topics.JOINT_STATES.qos)
+        sub(topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles, topics.OBSTACLES.qos)
+        sub(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name, self._on_trajectory,
+            topics.PLAN_TRAJECTORY.qos)
+        sub(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name, self._on_plan_request, topics.PLAN_REQUEST.qos)
+        sub(topics.IK_REQUEST.msg_class, topics.IK_REQUEST.name, self._on_ik_request, topics.IK_REQUEST.qos)
+        sub(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, self._on_ik_solution, topics.IK_SOLUTION.qos)
+        for t in STATUS_TOPICS:
+            sub(t.msg_class, t.name, self._on_status, t.qos)
+        self._ik_levels: dict[int, int] = {}
+        self.create_timer(1.0 / self.get_parameter('refresh_rate').value, self.app.refresh)
+        self.get_logger().info(f'viewer page at {self.url}')
+        self._report(OK, f'serving {self.url}', 'ok', {'url': self.url})
+
+    def _publisher(self, t: topics.Topic):
+        return self.create_publisher(t.msg_class, t.name, t.qos)
+
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _report(self, level: int, message: str, reason: str, values: dict | None = None) -> None:
+        self._pub_status.publish(make_status(self.get_name(), self._now_ns(), level, message, reason, values))
+        if level != OK:
+            self.get_logger().warn(f'{reason}: {message}', throttle_duration_sec=2.0)
+
+    def _on_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == 'clearance_margin':
+                v = float(p.value)
+                if not (0.0 <= v <= 1.0):
+                    return SetParametersResult(successful=False, reason=f'clearance_margin {v} not in [0, 1] m')
+                self.app.set_margin(v)
+        return SetParametersResult(successful=True)
+
+    # --- inputs ---------------------------------------------------------------------------
+
+    def _on_description(self, msg) -> None:
+        try:
+            self.app.set_robot(msg.data)
+        except UrdfError as e:
+            self._report(ERROR, f'/robot_description is no usable URDF: {e}', e.reason)
+            return
+        robot = self.app.robot
+        self._report(OK, f'robot {robot.name!r}: {len(robot.links)} links, {len(robot.joint_names)} joints',
+                     'ok', {'url': self.url, 'links': len(robot.links)})
+
+    def _on_joint_state(self, msg) -> None:
+        if len(msg.name) != len(msg.position) or not np.all(np.isfinite(msg.position)):
+            self._report(WARN, f'joint state not shown: {len(msg.name)} names, positions {list(msg.position)}',
+                         'bad_joint_state')
+            return
+        self.app.set_joint_state(msg.name, msg.position)
+
+    def _on_obstacles(self, msg) -> None:
+        specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
+        self.app.set_obstacles(specs)
+        if rejected:
+            self._report(WARN, f'{len(rejected)} obstacle markers not shown: '
+                               + '; '.join(str(r.error) for r in rejected[:3]), 'rejected_markers')
+
+    def _on_trajectory(self, msg) -> None:
+        if not msg.points:
+            return
+        names = list(msg.joint_names)
+        try:
+            arrays = joint_trajectory_to_arrays(msg, names)
+        except ValueError as e:
+            self._report(WARN, f'planned trajectory not shown: {e}', getattr(e, 'reason', 'bad_trajectory'))
+            return
+        self.app.set_trajectory(names, arrays.positions)
+
+    def _on_plan_request(self, msg) -> None:
+        self.app.set_plan_request([point_to_array(p.position) for p in msg.poses])
+
+    def _on_ik_request(self, msg) -> None:
+        try:
+            p = point_to_array(msg.point)
+        except ValueError:
+            return
+        self.app.ik_request(time_to_ns(msg.header.stamp), p)
+
+    def _on_ik_solution(self, msg) -> None:
+        key = time_to_ns(msg.header.stamp)
+        reached = self.app.reached_by(list(msg.name), list(msg.position))
+        self.app.ik_result(key, self._ik_levels.pop(key, OK), reached)
+
+    def _on_status(self, msg) -> None:
+        if not msg.status:
+            return
+        level, values = status_level(msg), status_values(msg)
+        name = msg.status[0].name
+        self.app.set_status(name, level, msg.status[0].message, values)
+        if name == 'ik_node':
+            key = time_to_ns(msg.header.stamp)
+            if level != OK:
+                self.app.ik_result(key, level, None)
+            else:
+                self._ik_levels[key] = level
+                while len(self._ik_levels) > 1000:
+                    self._ik_levels.pop(next(iter(self._ik_levels)))
+
+    # --- outputs (called from the page's threads) -----------------------------------------
+
+    def _send_target(self, p) -> None:
+        self._pub_target.publish(array_to_point_stamped(p, self._now_ns(), topics.BASE_FRAME))
+
+    def _send_plan(self, points) -> None:
+        msg = PoseArray()
+        msg.header.stamp = ns_to_time(self._now_ns())
+        msg.header.frame_id = topics.BASE_FRAME
+        for p in points:
+            pose = Pose()
+            pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p)
+            pose.orientation.w = 1.0
+            msg.poses.append(pose)
+        self._pub_plan.publish(msg)
+
+    def _send_stop(self) -> None:
+        if self._stamped:
+            msg = TwistStamped()
+            msg.header.stamp = ns_to_time(self._now_ns())
+            msg.header.frame_id = topics.BASE_FRAME
+        else:
+            msg = Twist()
+        self._pub_cmd.publish(msg)
+
+    def _send_obstacles(self, specs) -> None:
+        self._pub_obstacles.publish(specs_to_marker_array(specs, self._now_ns(), topics.BASE_FRAME))
+
+    def destroy_node(self):
+        self.app.close()
+        return super().destroy_node()
+
+
+def main(args=None) -> None:
+    spin_node(lambda: ViewerNode(), args, logger_name='viewer', fatal_what='viewer cannot start')
+
+
+if __name__ == '__main__':
+    main()
