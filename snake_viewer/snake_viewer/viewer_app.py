@@ -265,7 +265,7 @@ class ViewerApp:
                 pts = np.array(self._trace)
                 segs = np.stack([pts[:-1], pts[1:]], axis=1)
                 self._trace_handle = self.server.scene.add_line_segments(
-                    '/world/trace', segs, colors=(0, 160, 255), line_width=2.0)
+                    '/world/trace', segs, colors=(0, 160, 255), thickness=2.0, thickness_units="screen")
             self._show_status()
             self._show_joints()
 
@@ -390,8 +390,9 @@ class ViewerApp:
         with self._lock:
             points = np.array(self.via_points)
         if not len(points):
-            self.server.add_notification('No via-points', 'Add via-points at the handle first.',
-                                         auto_close_seconds=4.0, color='yellow')
+            for client in self.server.get_clients().values():
+                client.add_notification('No via-points', 'Add via-points at the handle first.',
+                                        auto_close_seconds=4.0, color='yellow')
             return None
         self.out.plan(points)
         return points
@@ -423,7 +424,7 @@ class ViewerApp:
                 return
             path = tip_path(self.robot, joint_names, np.asarray(positions, dtype=float), self.tip)
             if len(path) >= 2:
-                self.server.scene.add_spline_catmull_rom('/world/plan/path', path, line_width=3.0,
+                self.server.scene.add_spline_catmull_rom('/world/plan/path', path, thickness=3.0, thickness_units="screen",
                                                          color=(255, 100, 0))
 
     def ik_request(self, key: int, p_base) -> None:

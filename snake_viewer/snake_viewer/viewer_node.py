@@ -57,7 +57,7 @@ class ViewerNode(Node):
         host = self.get_parameter('host').value
         self._stamped = self.get_parameter('stamped').value
         cmd = topics.TELEOP_CMD_VEL_STAMPED if self._stamped else topics.TELEOP_CMD_VEL
-        self._pub_target = self._publisher(topics.TELEOP_TARGET)
+        self.target_publisher = self._publisher(topics.TELEOP_TARGET)
         self._pub_plan = self._publisher(topics.PLAN_REQUEST)
         self._pub_cmd = self._publisher(cmd)
         self._pub_obstacles = self._publisher(topics.OBSTACLES_UPDATE)
@@ -178,7 +178,7 @@ class ViewerNode(Node):
     # --- outputs (called from the page's threads) -----------------------------------------
 
     def _send_target(self, p) -> None:
-        self._pub_target.publish(array_to_point_stamped(p, self._now_ns(), topics.BASE_FRAME))
+        self.target_publisher.publish(array_to_point_stamped(p, self._now_ns(), topics.BASE_FRAME))
 
     def _send_plan(self, points) -> None:
         msg = PoseArray()
