@@ -56,6 +56,10 @@ def parse_args(argv):
     p.add_argument('--profile', choices=PROFILES, default='smooth',
                    help="planner_node's time law: smooth (one spline through the planned waypoints, at rest only "
                         "at its ends; default) or stop_at_via_points (the paper's: at rest at every via-point)")
+    p.add_argument('--view', action='store_true',
+                   help='also start the viewer node: the study live in the browser (URL printed); a '
+                        'screenshot (headless chromium, if installed) goes into the report')
+    p.add_argument('--view-port', type=int, default=8080, help='TCP port of the page with --view')
     p.add_argument('--report-only', action='store_true',
                    help='do not run: rebuild the report of the run folder given with --out from its recording')
     args = p.parse_args(argv)
@@ -86,7 +90,24 @@ def node_specs(out: Path, args) -> list[NodeSpec]:
         NodeSpec('snake_dynamics', 'torque_node', 'torque_node'),
         NodeSpec('snake_planner', 'obstacle_node', 'obstacle_node', {'scene': args.scene}),
         NodeSpec('snake_planner', 'planner_node', 'planner_node', {'profile': args.profile}),
-    ]
+    ] + ([NodeSpec('snake_viewer', 'viewer', 'viewer', {'port': args.view_port})] if args.view else [])
+
+
+def view_url(args) -> str:
+    return f'http://127.0.0.1:{args.view_port}/'
+
+
+def take_view_screenshot(out: Path, url: str, name: str) -> Path | None:
+    """A screenshot of the live page into the run folder (None without chromium)."""
+    from snake_viewer import browser
+    if browser.chromium() is None:
+        print('[demo] no chromium: no screenshot of the page (./snake setup installs it)', file=sys.stderr)
+        return None
+    try:
+        return browser.screenshot(url, out / name)
+    except Exception as e:  # noqa: BLE001 - the study's result does not depend on the picture
+        print(f'[demo] screenshot of {url} failed: {e}', file=sys.stderr)
+        return None
 
 
 def wait_for_recorder(probe: Probe, timeout: float = 20.0) -> None:
@@ -186,6 +207,11 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
         sections.append(('Joint torques (Fig. 8)', 'Efforts returned by torque_node along each planned '
                          'trajectory (pinocchio RNEA with rotor inertia, gravity of the horizontal mount).',
                          torque_pngs))
+        if (out / 'viewer.png').is_file():
+            sections.append(('Live view (./snake demo --view)', 'The viewer node\'s page at the end of the '
+                             'study, as headless Chromium renders it: the robot posed by /joint_states, the '
+                             'obstacles with their clearance shells, the planned tip path and the executed '
+                             'trace, IK targets and the status panel.', [out / 'viewer.png']))
         plots.clearance(out / 'clearance.png', motion, margin)
         sections.append(('Clearance of the executed motion', 'Nearest link-obstacle distance (FCL/coal) of every '
                          'recorded /joint_states sample, against the clearance margin.', [out / 'clearance.png']))
@@ -229,7 +255,12 @@ def main(argv=None) -> int:
         with Probe('snake_demo') as probe:
             with Phase(f'starting {len(stack.specs)} nodes', total=len(stack.specs)) as ph:
                 stack.start(probe, on_ready=lambda name: ph.step())
+            if args.view:
+                print(f'[demo] live view: {view_url(args)}')
             entries = drive(probe, model, cases, args.scene)
+            if args.view:
+                with Phase('screenshot of the live view (headless chromium)'):
+                    take_view_screenshot(out, view_url(args), 'viewer.png')
             (out / 'study.json').write_text(json.dumps({'cases': entries, 'scene': args.scene,
                                                          'mode': args.mode, 'profile': args.profile}, indent=1))
     except (StudyError, RuntimeError) as e:

@@ -7,6 +7,7 @@ from snake_msgs_bridge.isolation import executable_path
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = ROOT / 'snake_planner' / 'launch' / 'snake.launch.py'
+FULL_INSTALL_ONLY = {'robot_state_publisher', 'rviz2'}   # rviz:=true; not installable here
 
 
 def _nodes(tree):
@@ -20,8 +21,11 @@ def test_launch_file_names_only_installed_executables_and_configs():
     tree = ast.parse(LAUNCH.read_text())
     nodes = list(_nodes(tree))
     assert {exe for _, exe, _ in nodes} == {'description_node', 'robot_node', 'ik_node', 'torque_node',
-                                            'obstacle_node', 'planner_node', 'teleop_node', 'recorder'}
+                                            'obstacle_node', 'planner_node', 'teleop_node', 'recorder',
+                                            'viewer', 'robot_state_publisher', 'rviz2'}
     for package, executable, params in nodes:
+        if package in FULL_INSTALL_ONLY:
+            continue
         exe = executable_path(package, executable)
         assert exe.is_file(), f'{package}/{executable} is not installed'
         configs = [c for c in ast.walk(params) if isinstance(c, ast.Call) and getattr(c.func, 'id', '') == 'config']
@@ -31,3 +35,5 @@ def test_launch_file_names_only_installed_executables_and_configs():
             assert installed.is_file(), f'missing config {installed}'
     assert (executable_path('snake_planner', 'planner_node').parent.parent.parent
             / 'share' / 'snake_planner' / 'launch' / 'snake.launch.py').is_file()
+    share = executable_path('snake_viewer', 'viewer').parent.parent.parent / 'share' / 'snake_viewer' / 'config'
+    assert (share / 'snake.rviz').is_file() and (share / 'foxglove_layout.json').is_file()

@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import socket
-import subprocess
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -27,11 +25,12 @@ from snake_msgs_bridge.geometry import point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_viewer import browser
 from snake_viewer.viewer_node import ViewerNode
 from visualization_msgs.msg import Marker
 
 pytestmark = pytest.mark.system
-CHROMIUM = shutil.which('chromium') or shutil.which('chromium-browser')
+CHROMIUM = browser.chromium()
 ARTEFACTS = Path(os.environ.get('SNAKE_VIEWER_ARTEFACTS', '')) if os.environ.get('SNAKE_VIEWER_ARTEFACTS') else None
 WIDTH, HEIGHT = 1280, 800
 
@@ -42,12 +41,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def screenshot(url: str, out: Path, budget_ms: int = 8000) -> np.ndarray:
+def screenshot(url: str, out: Path) -> np.ndarray:
     """Headless Chromium's screenshot of the page (RGB floats in [0, 1], HEIGHT x WIDTH)."""
-    cmd = [CHROMIUM, '--headless=new', '--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
-           f'--virtual-time-budget={budget_ms}', f'--window-size={WIDTH},{HEIGHT}', '--hide-scrollbars',
-           f'--user-data-dir={out.parent / "chromium-profile"}', f'--screenshot={out}', url]
-    subprocess.run(cmd, check=True, timeout=180, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    browser.screenshot_virtual(url, out, WIDTH, HEIGHT)
     return mpimg.imread(out)[..., :3]
 
 

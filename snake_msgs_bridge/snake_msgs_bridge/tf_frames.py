@@ -41,6 +41,21 @@ _Vector3 = _STORE.types['geometry_msgs/msg/Vector3']
 _Quaternion = _STORE.types['geometry_msgs/msg/Quaternion']
 
 
+def decode(data: bytes, type_name: str):
+    """A CDR message as a rosbags object. rosbags insists the buffer ends with the message;
+    CDR writers may pad a message's end to 4 or 8 bytes (rclpy's serialize_message does), so
+    up to 7 trailing bytes are tried away before giving up (the first error is raised)."""
+    try:
+        return _STORE.deserialize_cdr(data, type_name)
+    except Exception as first:  # noqa: BLE001 - rosbags raises SerdeError or struct errors
+        for cut in range(1, 8):
+            try:
+                return _STORE.deserialize_cdr(data[:-cut], type_name)
+            except Exception:  # noqa: BLE001
+                continue
+        raise first
+
+
 def tf_definition() -> str:
     """The ros2msg schema text of tf2_msgs/msg/TFMessage (with its dependencies)."""
     return _STORE.generate_msgdef(TF_TYPE, ros_version=2)[0]
@@ -131,7 +146,7 @@ class TfDeriver:
 
     def _description(self, data: bytes) -> list[tuple[str, bytes]]:
         try:
-            text = _STORE.deserialize_cdr(data, STRING_TYPE).data
+            text = decode(data, STRING_TYPE).data
             self.robot = parse_urdf(text)
         except UrdfError as e:
             self._error(e.reason, f'robot description: {e}')
@@ -150,14 +165,14 @@ class TfDeriver:
     @staticmethod
     def _stamp_of(data: bytes) -> int:
         try:
-            s = _STORE.deserialize_cdr(data, JOINT_STATE_TYPE).header.stamp
+            s = decode(data, JOINT_STATE_TYPE).header.stamp
             return s.sec * 1_000_000_000 + s.nanosec
         except Exception:  # noqa: BLE001
             return 0
 
     def _joint_state(self, data: bytes) -> list[tuple[str, bytes]]:
         try:
-            msg = _STORE.deserialize_cdr(data, JOINT_STATE_TYPE)
+            msg = decode(data, JOINT_STATE_TYPE)
         except Exception as e:  # noqa: BLE001
             self._error('bad_message', f'joint state: {e}')
             return []

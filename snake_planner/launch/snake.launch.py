@@ -2,9 +2,14 @@
 
     ros2 launch snake_planner snake.launch.py [scene:=default] [mode:=kinematic]
                                               [teleop:=false] [record:=false] [bag:=snake_run]
+                                              [viewer:=false] [viewer_port:=8080] [rviz:=false]
 
 Each node gets its installed config file (share/<pkg>/config/<node>.yaml). teleop_node and
 planner_node both command /snake/joint_command, so teleop is off unless asked for.
+viewer:=true starts the browser view (snake_viewer, http://127.0.0.1:<viewer_port>/);
+rviz:=true starts robot_state_publisher with the robot's URDF (its own robot_description
+output remapped aside, description_node owns /robot_description) and rviz2 with
+share/snake_viewer/config/snake.rviz.
 """
 import os
 
@@ -20,6 +25,13 @@ def config(package: str, node: str) -> str:
     return os.path.join(get_package_share_directory(package), 'config', f'{node}.yaml')
 
 
+def robot_urdf() -> str:
+    """The URDF description_node publishes (built-in robot YAML), for robot_state_publisher."""
+    from snake_description import default_model
+    from snake_description.urdf import generate_urdf
+    return generate_urdf(default_model())
+
+
 def generate_launch_description() -> LaunchDescription:
     scene, mode = LaunchConfiguration('scene'), LaunchConfiguration('mode')
     return LaunchDescription([
@@ -29,6 +41,10 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('teleop', default_value='false', description='start teleop_node'),
         DeclareLaunchArgument('record', default_value='false', description='record every topic to MCAP'),
         DeclareLaunchArgument('bag', default_value='snake_run', description='bag folder of the recording'),
+        DeclareLaunchArgument('viewer', default_value='false', description='start the browser view (snake_viewer)'),
+        DeclareLaunchArgument('viewer_port', default_value='8080', description='TCP port of the browser view'),
+        DeclareLaunchArgument('rviz', default_value='false',
+                              description='start robot_state_publisher and rviz2 (full ROS 2 install only)'),
         Node(package='snake_description', executable='description_node',
              parameters=[config('snake_description', 'description_node')]),
         Node(package='snake_dynamics', executable='robot_node',
@@ -47,4 +63,14 @@ def generate_launch_description() -> LaunchDescription:
         Node(package='snake_msgs_bridge', executable='recorder',
              parameters=[{'output': LaunchConfiguration('bag')}],
              condition=IfCondition(LaunchConfiguration('record'))),
+        Node(package='snake_viewer', executable='viewer',
+             parameters=[config('snake_viewer', 'viewer'), {'port': LaunchConfiguration('viewer_port')}],
+             condition=IfCondition(LaunchConfiguration('viewer'))),
+        Node(package='robot_state_publisher', executable='robot_state_publisher',
+             parameters=[{'robot_description': robot_urdf()}],
+             remappings=[('robot_description', 'robot_state_publisher/robot_description')],
+             condition=IfCondition(LaunchConfiguration('rviz'))),
+        Node(package='rviz2', executable='rviz2',
+             arguments=['-d', os.path.join(get_package_share_directory('snake_viewer'), 'config', 'snake.rviz')],
+             condition=IfCondition(LaunchConfiguration('rviz'))),
     ])

@@ -68,24 +68,31 @@ def _hull_mesh(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def margin_shell(solid: Solid, margin: float, rgba=(1.0, 0.8, 0.1, 0.3)) -> Solid:
     """The set of points within `margin` (m) of a solid, drawn translucent: an inflated
-    sphere exactly; for a box, cylinder or convex mesh the convex hull of its corners (or
-    sampled rims) each swept by a sphere of radius margin (within 2 % of margin)."""
+    sphere exactly; for a box, cylinder or convex mesh the convex hull of its corners (a
+    box's 8, a cylinder's two 32-point rims, a mesh's vertices) each swept by a sphere of
+    radius margin sampled on its outward cap. A box's shell is exact at its vertices
+    (distance = margin); a cylinder's (32-gon rims) and a mesh's within 7 % below margin."""
     if margin <= 0:
         raise ValueError(f'margin {margin} must be positive')
     if solid.kind == SPHERE:
         return Solid(SPHERE, solid.pose, (solid.size[0] + margin,), rgba=rgba)
+    dirs = np.vstack([_unit_sphere_points(), np.eye(3), -np.eye(3)])
     if solid.kind == BOX:
         h = np.asarray(solid.size) / 2.0
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        swept = [c * h + margin * dirs[np.all(dirs * c >= -1e-12, axis=1)] for c in signs]
     elif solid.kind == CYLINDER:
         r, length = solid.size
-        a = np.linspace(0, 2 * np.pi, 32, endpoint=False)
-        rim = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros_like(a)])
-        corners = np.vstack([rim + [0, 0, -length / 2], rim + [0, 0, length / 2]])
+        swept = []
+        for a in np.linspace(0, 2 * np.pi, 32, endpoint=False):
+            radial = np.array([np.cos(a), np.sin(a), 0.0])
+            for z in (-length / 2, length / 2):
+                keep = (dirs @ radial >= -1e-12) & (dirs[:, 2] * np.sign(z) >= -1e-12)
+                swept.append(r * radial + [0.0, 0.0, z] + margin * dirs[keep])
     else:
         corners = np.unique(np.round(np.asarray(solid.vertices, dtype=float), 12), axis=0)
-    swept = (corners[:, None, :] + margin * _unit_sphere_points()[None, :, :]).reshape(-1, 3)
-    vertices, faces = _hull_mesh(swept)
+        swept = [corners[:, None, :] + margin * dirs[None, :, :]]
+    vertices, faces = _hull_mesh(np.vstack([np.reshape(p, (-1, 3)) for p in swept]))
     used = np.unique(faces)
     remap = np.full(len(vertices), -1)
     remap[used] = np.arange(len(used))
