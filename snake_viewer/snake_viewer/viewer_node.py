@@ -85,6 +85,7 @@ class ViewerNode(Node):
             sub(t.msg_class, t.name, self._on_status, t.qos)
         self._ik_levels: dict[int, int] = {}
         self.create_timer(1.0 / self.get_parameter('refresh_rate').value, self.app.refresh)
+        self.create_timer(1.0, self._report_serving)
         self.get_logger().info(f'viewer page at {self.url}')
         self._report(OK, f'serving {self.url}', 'ok', {'url': self.url})
 
@@ -98,6 +99,12 @@ class ViewerNode(Node):
         self._pub_status.publish(make_status(self.get_name(), self._now_ns(), level, message, reason, values))
         if level != OK:
             self.get_logger().warn(f'{reason}: {message}', throttle_duration_sec=2.0)
+
+    def _report_serving(self) -> None:
+        """Once a second: the URL, the pages connected and the joint states shown (count, rate)."""
+        self._report(OK, f'serving {self.url}', 'ok', {
+            'url': self.url, 'clients': len(self.app.server.get_clients()), 'shown': self.app.frames.shown,
+            'shown_rate_hz': round(self.app.frames.rate(), 2), 'errors': len(self.app.errors)})
 
     def _on_parameters(self, params) -> SetParametersResult:
         for p in params:
