@@ -68,7 +68,8 @@ def phase(probe, model, pids_fn, seconds, rate, statuses):
         pub.publish(arrays_to_joint_state(model.joint_names, q, stamp_ns=time.time_ns()))
         k += 1
         next_t += 1.0 / rate
-        probe.spin_until(lambda: time.monotonic() >= next_t, max(0.0, next_t - time.monotonic()) + 0.01)
+        probe.spin_until(lambda: time.monotonic() >= next_t, max(0.0,
+                                                                 next_t - time.monotonic()) + 0.01)
     wall = time.monotonic() - t0
     cpu = cpu_s(pids_fn()) - c0
     shown = [float(status_values(s).get('shown_rate_hz', 'nan')) for s in statuses[n0:]
@@ -97,18 +98,22 @@ def main(argv=None) -> int:
             assert probe.wait_for_subscribers(topics.JOINT_STATES, count=2, timeout=30.0)
             assert probe.spin_until(lambda: statuses, 30.0)
             rows = []
-            sent, shown, cpu = phase(probe, model, lambda: [viewer.pid], args.seconds, args.rate, statuses)
+            sent, shown, cpu = phase(probe, model, lambda: [viewer.pid], args.seconds, args.rate,
+                                     statuses)
             rows.append(('no page (baseline)', sent, shown, cpu, float('nan')))
             profile = tempfile.mkdtemp(prefix='bench-chromium-')
-            chrome = subprocess.Popen([browser.chromium(), '--headless=new', '--no-sandbox', '--use-angle=swiftshader',
+            chrome = subprocess.Popen([browser.chromium(), '--headless=new', '--no-sandbox',
+                                       '--use-angle=swiftshader',
                                        '--enable-unsafe-swiftshader', '--window-size=1280,800',
                                        f'--user-data-dir={profile}', f'http://127.0.0.1:{port}/'],
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            assert probe.spin_until(lambda: statuses and int(status_values(statuses[-1])['clients']) >= 1, 60.0)
+            assert probe.spin_until(lambda: statuses
+                                    and int(status_values(statuses[-1])['clients']) >= 1, 60.0)
             probe.spin_for(5.0)     # let the page load its scene
             c0 = cpu_s(descendants(chrome.pid))
             t0 = time.monotonic()
-            sent, shown, cpu = phase(probe, model, lambda: [viewer.pid], args.seconds, args.rate, statuses)
+            sent, shown, cpu = phase(probe, model, lambda: [viewer.pid], args.seconds, args.rate,
+                                     statuses)
             browser_cpu = (cpu_s(descendants(chrome.pid)) - c0) / (time.monotonic() - t0)
             rows.append(('one page connected', sent, shown, cpu, browser_cpu))
     finally:
@@ -120,7 +125,8 @@ def main(argv=None) -> int:
         lease.release()
     print(f'viewer bench: /joint_states at {args.rate:.0f} Hz for {args.seconds:.0f} s per phase, '
           f'{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}')
-    print('| phase | sent (Hz) | shown by the viewer (Hz, median) | viewer CPU (cores) | chromium CPU (cores) |')
+    print('| phase | sent (Hz) | shown by the viewer (Hz, median) | viewer CPU (cores) | '
+          'chromium CPU (cores) |')
     print('|---|---|---|---|---|')
     for name, sent, shown, cpu, bcpu in rows:
         print(f'| {name} | {sent:.1f} | {shown:.1f} | {cpu:.3f} | {bcpu:.3f} |')

@@ -18,8 +18,8 @@ setup(
     zip_safe=True,
     maintainer='Snake Robotics Engineering',
     maintainer_email='eng@snake-robotics.dev',
-    description='Live 3D operator view in the browser (viser) of any URDF robot on the stack\'s topics, '
-                'plus a Foxglove layout and an RViz config.',
+    description='Live 3D operator view in the browser (viser) of any URDF robot on the '
+                'stack\'s topics, plus a Foxglove layout and an RViz config.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={

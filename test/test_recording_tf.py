@@ -41,20 +41,22 @@ def as_matrix(t) -> np.ndarray:
 def test_recording_holds_tf_equal_to_fk_of_each_joint_state(start_node, tmp_path):
     model = default_model()
     rng = np.random.default_rng(7)
-    configs = [np.zeros(model.n_joints), np.asarray(model.upper, float), np.asarray(model.lower, float)]
+    configs = [np.zeros(model.n_joints), np.asarray(model.upper, float), np.asarray(model.lower,
+                                                                                    float)]
     configs += [rng.uniform(model.lower, model.upper) for _ in range(40)]
     bag = tmp_path / 'run'
     with Probe('tf_recording_probe') as probe:
         recorder = start_node('snake_msgs_bridge', 'recorder', params={'output': str(bag)})
         start_node('snake_description', 'description_node')
         matches = probe.subscribe(topics.RECORDER_STATUS)
-        assert probe.wait_for_subscribers(topics.JOINT_STATES, count=2, timeout=20.0), recorder.output()
+        assert probe.wait_for_subscribers(topics.JOINT_STATES, count=2,
+                                          timeout=20.0), recorder.output()
         assert probe.spin_until(lambda: matches and all(
             int(status_values(matches[-1]).get(t.name, 0)) >= 1
             for t in (topics.JOINT_STATES, topics.ROBOT_DESCRIPTION)), 20.0)
         for k, q in enumerate(configs):
-            probe.publish(topics.JOINT_STATES, arrays_to_joint_state(model.joint_names, q,
-                                                                     stamp_ns=5_000_000_000 + 1000 * k))
+            msg = arrays_to_joint_state(model.joint_names, q, stamp_ns=5_000_000_000 + 1000 * k)
+            probe.publish(topics.JOINT_STATES, msg)
             probe.spin_for(0.005)
         probe.spin_for(1.0)
         assert recorder.stop() == 0, recorder.output()

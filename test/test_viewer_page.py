@@ -31,7 +31,8 @@ from visualization_msgs.msg import Marker
 
 pytestmark = pytest.mark.system
 CHROMIUM = browser.chromium()
-ARTEFACTS = Path(os.environ.get('SNAKE_VIEWER_ARTEFACTS', '')) if os.environ.get('SNAKE_VIEWER_ARTEFACTS') else None
+ARTEFACTS = Path(os.environ.get('SNAKE_VIEWER_ARTEFACTS',
+                                '')) if os.environ.get('SNAKE_VIEWER_ARTEFACTS') else None
 WIDTH, HEIGHT = 1280, 800
 
 
@@ -56,7 +57,8 @@ def robot_coloured(rgb: np.ndarray) -> np.ndarray:
         & (rgb.mean(axis=-1) > 0.2)
 
 
-def project(points: np.ndarray, eye: np.ndarray, look_at: np.ndarray, fov_rad: float) -> np.ndarray:
+def project(points: np.ndarray, eye: np.ndarray, look_at: np.ndarray,
+            fov_rad: float) -> np.ndarray:
     """Pixel (u, v) of world points for a perspective camera (up = +z), as three.js draws."""
     f = look_at - eye
     f /= np.linalg.norm(f)
@@ -99,7 +101,8 @@ def viewer_stack(start_node, tmp_path):
     start_node('snake_description', 'description_node')
     start_node('snake_planner', 'obstacle_node')
     with Probe('viewer_test_probe') as probe:
-        node = ViewerNode(context=probe.context, parameter_overrides=[Parameter('port', value=free_port())])
+        port = Parameter('port', value=free_port())
+        node = ViewerNode(context=probe.context, parameter_overrides=[port])
         probe.add_node(node)
         obstacles = probe.subscribe(topics.OBSTACLES)
         descriptions = probe.subscribe(topics.ROBOT_DESCRIPTION)
@@ -118,11 +121,13 @@ def test_page_shows_robot_and_obstacles_posed_by_joint_states(viewer_stack, tmp_
     model = default_model()
     app = node.app
     rng = np.random.default_rng(13)
-    configs = [np.zeros(model.n_joints), np.asarray(model.upper, dtype=float), np.asarray(model.lower, dtype=float)]
+    configs = [np.zeros(model.n_joints), np.asarray(model.upper, dtype=float),
+               np.asarray(model.lower, dtype=float)]
     configs += [rng.uniform(model.lower, model.upper) for _ in range(5)]
     for k, q in enumerate(configs):
         before = app.frames.shown
-        probe.publish(topics.JOINT_STATES, arrays_to_joint_state(model.joint_names, q, stamp_ns=1_000_000 + k))
+        probe.publish(topics.JOINT_STATES, arrays_to_joint_state(model.joint_names, q,
+                                                                 stamp_ns=1_000_000 + k))
         assert probe.spin_until(lambda: app.frames.shown > before, 10.0)
         shown = app.link_poses()
         for link, T in world_link_poses(model, q).items():
@@ -130,14 +135,18 @@ def test_page_shows_robot_and_obstacles_posed_by_joint_states(viewer_stack, tmp_
             assert np.abs(shown[link][:3, :3] - T[:3, :3]).max() <= 1e-9, (k, link)
     # the scene tree: every URDF link (as description_node publishes it) and every obstacle
     names = scene_names(app)
-    urdf_links = set(re.findall(r'<link name="([^"]+)"', probe.received[topics.ROBOT_DESCRIPTION.name][-1].data))
+    urdf_links = set(re.findall(r'<link name="([^"]+)"',
+                                probe.received[topics.ROBOT_DESCRIPTION.name][-1].data))
     assert {f'/world/robot/{link}' for link in urdf_links} <= names
-    for m in [m for m in probe.received[topics.OBSTACLES.name][-1].markers if m.action == Marker.ADD]:
-        assert {f'/world/obstacles/{m.ns}_{m.id}', f'/world/obstacles/{m.ns}_{m.id}_margin'} <= names, m.ns
+    for m in [m for m in probe.received[topics.OBSTACLES.name][-1].markers
+              if m.action == Marker.ADD]:
+        assert {f'/world/obstacles/{m.ns}_{m.id}',
+                f'/world/obstacles/{m.ns}_{m.id}_margin'} <= names, m.ns
 
     # a pose that spreads the robot out, then the page as Chromium renders it
     q = np.array([0.001, 0.4, 0.6, -0.5, 0.5, 0.3])
-    probe.publish(topics.JOINT_STATES, arrays_to_joint_state(model.joint_names, q, stamp_ns=2_000_000))
+    probe.publish(topics.JOINT_STATES, arrays_to_joint_state(model.joint_names, q,
+                                                             stamp_ns=2_000_000))
     probe.spin_until(lambda: np.allclose(app.joint_positions['bend_1'], 0.6), 5.0)
     app.refresh()
     out = (ARTEFACTS or tmp_path) / 'viewer.png'
@@ -147,14 +156,16 @@ def test_page_shows_robot_and_obstacles_posed_by_joint_states(viewer_stack, tmp_
     pts = np.array([T[:3, 3] for T in world_link_poses(model, q).values()])
     px = project(pts, app.framing.position, app.framing.look_at, np.deg2rad(75.0))
     lo, hi = np.floor(px.min(axis=0)).astype(int) - 5, np.ceil(px.max(axis=0)).astype(int) + 5
-    assert (lo >= 0).all() and (hi[0] < WIDTH - 330) and hi[1] < HEIGHT, f'robot off screen: {lo} {hi}'
+    assert (lo >= 0).all() and (hi[0] < WIDTH - 330) and hi[1] < HEIGHT, \
+        f'robot off screen: {lo} {hi}'
     region = image[lo[1]:hi[1], lo[0]:hi[0]]
     robot_px = robot_coloured(region).sum()
     outside = image[:, :WIDTH - 330].copy()
     outside[lo[1]:hi[1], lo[0]:hi[0]] = 1.0
     outside[:160, :320] = 1.0    # viser's 'software WebGL' notice (grey text on white)
     stray = robot_coloured(outside).sum()
-    assert robot_px > 300, f'only {robot_px} robot-coloured pixels in the robot region {lo}..{hi} ({out})'
+    assert robot_px > 300, \
+        f'only {robot_px} robot-coloured pixels in the robot region {lo}..{hi} ({out})'
     assert robot_px > stray, (robot_px, stray)
 
 
@@ -171,7 +182,8 @@ def test_target_handle_streams_the_teleop_target_teleop_node_follows(viewer_stac
     assert probe.spin_until(lambda: len(states) > 5 and node.app.frames.shown > 0, 20.0)
     q0 = joint_state_to_arrays(states[-1], model.joint_names).position
     tip0 = tip_position(model, q0)
-    goal = tip_position(model, q0 + np.array([0.0005, 0.05, 0.06, -0.04, 0.05, 0.03]))  # reachable, cm away
+    goal = tip_position(model, q0 + np.array([0.0005, 0.05, 0.06, -0.04, 0.05,
+                                              0.03]))  # reachable, cm away
     assert 1e-3 < np.linalg.norm(goal - tip0) < 5e-2
     node.app.drag_target(goal)
     assert probe.spin_until(lambda: targets, 5.0)
@@ -183,7 +195,8 @@ def test_target_handle_streams_the_teleop_target_teleop_node_follows(viewer_stac
         return tip_position(model, joint_state_to_arrays(states[-1], model.joint_names).position)
 
     assert probe.spin_until(lambda: np.linalg.norm(tip_now() - goal) < 2e-4, 20.0), \
-        f'teleop_node did not bring the tip to the handle: {np.linalg.norm(tip_now() - goal)} m off; ' \
+        f'teleop_node did not bring the tip to the handle: ' \
+        f'{np.linalg.norm(tip_now() - goal)} m off; ' \
         f'teleop status: {[(s.status[0].message, status_values(s)) for s in teleop[-3:]]}'
     assert time_to_ns(states[-1].header.stamp) > 0 and sent > 0
     # stop: a zero twist on the stack's cmd_vel topic
@@ -191,7 +204,8 @@ def test_target_handle_streams_the_teleop_target_teleop_node_follows(viewer_stac
     node.app.stop()
     assert probe.spin_until(lambda: twists, 5.0)
     t = twists[-1]
-    assert (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z) == (0.0,) * 6
+    assert (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y,
+            t.angular.z) == (0.0,) * 6
 
 
 def test_plan_and_obstacle_buttons_publish_on_the_stack_topics(viewer_stack):

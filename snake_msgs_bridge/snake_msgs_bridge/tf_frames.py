@@ -26,7 +26,8 @@ from .urdf_kinematics import UrdfError, UrdfRobot, parse_urdf
 
 TF_TOPIC, TF_STATIC_TOPIC = '/tf', '/tf_static'    # the tf2 convention: absolute names
 TF_TYPE = 'tf2_msgs/msg/TFMessage'
-TF_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile'}
+TF_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable',
+          'durability': 'volatile'}
 TF_STATIC_QOS = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
                  'durability': 'transient_local'}
 STRING_TYPE, JOINT_STATE_TYPE = 'std_msgs/msg/String', 'sensor_msgs/msg/JointState'
@@ -66,8 +67,9 @@ def _transform_stamped(T: np.ndarray, parent: str, child: str, stamp_ns: int):
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
     return _TransformStamped(
         header=_Header(stamp=_Time(sec=sec, nanosec=nsec), frame_id=parent), child_frame_id=child,
-        transform=_Transform(translation=_Vector3(x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
-                             rotation=_Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw))))
+        transform=_Transform(
+            translation=_Vector3(x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
+            rotation=_Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw))))
 
 
 def static_tf(robot: UrdfRobot, stamp_ns: int) -> bytes:
@@ -77,11 +79,13 @@ def static_tf(robot: UrdfRobot, stamp_ns: int) -> bytes:
     return bytes(_STORE.serialize_cdr(_TFMessage(transforms=transforms), TF_TYPE))
 
 
-def dynamic_tf(robot: UrdfRobot, names: Sequence[str], positions: Sequence[float], stamp_ns: int) -> bytes:
+def dynamic_tf(robot: UrdfRobot, names: Sequence[str], positions: Sequence[float],
+               stamp_ns: int) -> bytes:
     """CDR of the /tf TFMessage of one joint state: the transform of every moving joint it
     names, at its position (rad or m); names that are no joint of the robot are skipped."""
     by_name = {j.name: j for j in robot.moving_joints}
-    transforms = [_transform_stamped(by_name[n].transform(float(q)), by_name[n].parent, by_name[n].child,
+    transforms = [_transform_stamped(by_name[n].transform(float(q)), by_name[n].parent,
+                                     by_name[n].child,
                                      stamp_ns)
                   for n, q in zip(names, positions) if n in by_name]
     return bytes(_STORE.serialize_cdr(_TFMessage(transforms=transforms), TF_TYPE))
@@ -123,7 +127,8 @@ class TfDeriver:
         """(name, type, QoS, schema text, channel metadata) of the derived topics."""
         meta = {'derived': 'true',
                 'derived_from': f'{self.description_topic} {self.joint_states_topic}',
-                'derived_by': 'snake_msgs_bridge.tf_frames (URDF forward kinematics, as robot_state_publisher)'}
+                'derived_by': 'snake_msgs_bridge.tf_frames (URDF forward kinematics, '
+                              'as robot_state_publisher)'}
         return [(TF_STATIC_TOPIC, TF_TYPE, TF_STATIC_QOS, tf_definition(), meta),
                 (TF_TOPIC, TF_TYPE, TF_QOS, tf_definition(), meta)]
 
@@ -138,7 +143,8 @@ class TfDeriver:
         if topic == self.joint_states_topic:
             if self.robot is None:
                 if len(self._waiting) == self._waiting.maxlen:
-                    self._error('no_description', 'joint states beyond the backlog before any description')
+                    self._error('no_description',
+                                'joint states beyond the backlog before any description')
                 self._waiting.append(data)
                 return []
             return self._joint_state(data)
@@ -178,7 +184,8 @@ class TfDeriver:
             return []
         names, position = list(msg.name), list(msg.position)
         if len(names) != len(position):
-            self._error('length_mismatch', f'joint state with {len(names)} names and {len(position)} positions')
+            self._error('length_mismatch',
+                        f'joint state with {len(names)} names and {len(position)} positions')
             return []
         if not all(math.isfinite(p) for p in position):
             self._error('non_finite', f'joint state with a non-finite position {position}')

@@ -166,8 +166,10 @@ def _visual(el: ET.Element, link: str, materials: dict) -> Visual | None:
     rgba = None
     if mat is not None:
         color = mat.find('color')
-        rgba = (_floats(color.get('rgba'), 4, f'{what} colour', (0.6, 0.6, 0.6, 1.0)) if color is not None
-                else materials.get(mat.get('name')))
+        if color is not None:
+            rgba = _floats(color.get('rgba'), 4, f'{what} colour', (0.6, 0.6, 0.6, 1.0))
+        else:
+            rgba = materials.get(mat.get('name'))
     origin = _origin(el.find('origin'), what)
     if shape.tag == BOX:
         return Visual(BOX, origin, _floats(shape.get('size'), 3, f'{what} size', (0.0,) * 3), rgba)
@@ -176,7 +178,8 @@ def _visual(el: ET.Element, link: str, materials: dict) -> Visual | None:
                 _floats(shape.get('length'), 1, f'{what} length', (0.0,))[0])
         return Visual(CYLINDER, origin, size, rgba)
     if shape.tag == SPHERE:
-        return Visual(SPHERE, origin, _floats(shape.get('radius'), 1, f'{what} radius', (0.0,)), rgba)
+        return Visual(SPHERE, origin, _floats(shape.get('radius'), 1, f'{what} radius', (0.0,)),
+                      rgba)
     if shape.tag == MESH:
         scale = _floats(shape.get('scale'), 3, f'{what} scale', (1.0, 1.0, 1.0))
         return Visual(MESH, origin, scale, rgba, mesh=shape.get('filename', ''))
@@ -195,27 +198,29 @@ def parse_urdf(text: str) -> UrdfRobot:
     for m in root.findall('material'):
         color = m.find('color')
         if color is not None:
-            materials[m.get('name')] = _floats(color.get('rgba'), 4, f'material {m.get("name")!r}', (0.6,) * 4)
+            materials[m.get('name')] = _floats(color.get('rgba'), 4,
+                                               f'material {m.get("name")!r}', (0.6,) * 4)
     links = {}
     for el in root.findall('link'):
         name = el.get('name')
-        visuals = tuple(v for v in (_visual(v, name, materials) for v in el.findall('visual')) if v is not None)
-        links[name] = visuals
+        visuals = (_visual(v, name, materials) for v in el.findall('visual'))
+        links[name] = tuple(v for v in visuals if v is not None)
     if not links:
         raise UrdfError('not_urdf', 'URDF has no <link>')
     joints = []
     for el in root.findall('joint'):
         name, kind = el.get('name'), el.get('type')
         if kind not in (FIXED, *MOVING):
-            raise UrdfError('unsupported_joint', f'joint {name!r} has type {kind!r}; supported: fixed, '
-                                                 'revolute, continuous, prismatic')
+            raise UrdfError('unsupported_joint', f'joint {name!r} has type {kind!r}; supported: '
+                                                 'fixed, revolute, continuous, prismatic')
         parent, child = el.find('parent'), el.find('child')
         if parent is None or child is None:
             raise UrdfError('not_a_tree', f'joint {name!r} lacks <parent> or <child>')
         parent, child = parent.get('link'), child.get('link')
         for link in (parent, child):
             if link not in links:
-                raise UrdfError('unknown_link', f'joint {name!r} names link {link!r}, which is not defined')
+                raise UrdfError('unknown_link',
+                                f'joint {name!r} names link {link!r}, which is not defined')
         axis_el = el.find('axis')
         axis = np.array(_floats(axis_el.get('xyz') if axis_el is not None else None, 3,
                                 f'joint {name!r} axis', (1.0, 0.0, 0.0)))
@@ -228,8 +233,10 @@ def parse_urdf(text: str) -> UrdfRobot:
             lower = _floats(limit.get('lower'), 1, f'joint {name!r} lower', (0.0,))[0]
             upper = _floats(limit.get('upper'), 1, f'joint {name!r} upper', (0.0,))[0]
         if limit is not None and limit.get('velocity') is not None:
-            velocity = _floats(limit.get('velocity'), 1, f'joint {name!r} velocity', (math.inf,))[0]
-        joints.append(Joint(name, kind, parent, child, _origin(el.find('origin'), f'joint {name!r}'),
+            velocity = _floats(limit.get('velocity'), 1, f'joint {name!r} velocity',
+                               (math.inf,))[0]
+        joints.append(Joint(name, kind, parent, child, _origin(el.find('origin'),
+                                                               f'joint {name!r}'),
                             axis / norm if norm > 0 else axis, lower, upper, velocity))
     by_child = {}
     for j in joints:

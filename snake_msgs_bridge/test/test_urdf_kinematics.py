@@ -39,9 +39,11 @@ def test_link_poses_equal_pinocchio_fk_of_the_same_urdf():
     ('<model/>', 'not_urdf'),
     ('<robot name="r"/>', 'not_urdf'),
     ('<robot><link name="a"/><link name="b"/></robot>', 'not_a_tree'),
-    ('<robot><link name="a"/><joint name="j" type="floating"><parent link="a"/><child link="a"/></joint></robot>',
+    ('<robot><link name="a"/><joint name="j" type="floating"><parent link="a"/><child '
+     'link="a"/></joint></robot>',
      'unsupported_joint'),
-    ('<robot><link name="a"/><joint name="j" type="fixed"><parent link="a"/><child link="x"/></joint></robot>',
+    ('<robot><link name="a"/><joint name="j" type="fixed"><parent link="a"/><child '
+     'link="x"/></joint></robot>',
      'unknown_link'),
     ('<robot><link name="a"/><link name="b"/><joint name="j" type="revolute"><parent link="a"/>'
      '<child link="b"/><axis xyz="0 0 0"/></joint></robot>', 'bad_value'),
@@ -79,4 +81,5 @@ def test_deriver_keeps_states_until_the_description_and_counts_bad_ones():
     out = deriver.feed('/joint_states', _cdr(odd))
     assert len(decode_tf(out[0][1])) == 1 and deriver.errors['unknown_joint'] == 1
     assert deriver.feed('/robot_description', _cdr(String(data='<robot name="x"/>'))) == []
-    assert deriver.errors['not_urdf'] == 1 and deriver.robot is not None   # the last good URDF stays
+    # the last good URDF stays
+    assert deriver.errors['not_urdf'] == 1 and deriver.robot is not None

@@ -29,7 +29,8 @@ def chromium() -> str | None:
     return shutil.which('chromium') or shutil.which('chromium-browser')
 
 
-def screenshot_virtual(url: str, out: Path, width: int = 1280, height: int = 800, budget_ms: int = 8000,
+def screenshot_virtual(url: str, out: Path, width: int = 1280, height: int = 800,
+                       budget_ms: int = 8000,
                        timeout_s: float = 180.0) -> Path:
     """Chromium's --screenshot of `url` after `budget_ms` of virtual time (see the module doc)."""
     exe = chromium()
@@ -40,9 +41,10 @@ def screenshot_virtual(url: str, out: Path, width: int = 1280, height: int = 800
     with tempfile.TemporaryDirectory(prefix='snake-chromium-') as profile:
         subprocess.run([exe, '--headless=new', '--no-sandbox', '--use-angle=swiftshader',
                         '--enable-unsafe-swiftshader', f'--virtual-time-budget={budget_ms}',
-                        f'--window-size={width},{height}', '--hide-scrollbars', f'--user-data-dir={profile}',
-                        f'--screenshot={out}', url],
-                       check=True, timeout=timeout_s, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                        f'--window-size={width},{height}', '--hide-scrollbars',
+                        f'--user-data-dir={profile}', f'--screenshot={out}', url],
+                       check=True, timeout=timeout_s, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
     return out
 
 
@@ -80,7 +82,8 @@ def screenshot(url: str, out: Path, width: int = 1280, height: int = 800, wait_s
     deadline = time.monotonic() + timeout_s
     with tempfile.TemporaryDirectory(prefix='snake-chromium-') as profile:
         proc = subprocess.Popen(
-            [exe, '--headless=new', '--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
+            [exe, '--headless=new', '--no-sandbox', '--use-angle=swiftshader',
+             '--enable-unsafe-swiftshader',
              f'--window-size={width},{height}', '--hide-scrollbars', '--no-first-run',
              f'--user-data-dir={profile}', '--remote-debugging-address=127.0.0.1',
              f'--remote-debugging-port={port}', 'about:blank'],

@@ -42,7 +42,8 @@ def marker_solid(spec: MarkerSpec, frame_pose: np.ndarray) -> Solid:
         return Solid(CYLINDER, pose, (s[0] / 2.0, s[2]), rgba=spec.color)
     if spec.kind == MESH:
         pts = np.asarray(spec.points, dtype=float)
-        return Solid(MESH, pose, vertices=pts, faces=np.arange(len(pts)).reshape(-1, 3), rgba=spec.color)
+        return Solid(MESH, pose, vertices=pts, faces=np.arange(len(pts)).reshape(-1, 3),
+                     rgba=spec.color)
     raise ValueError(f'marker {spec.ns!r}/{spec.id}: no solid for kind {spec.kind!r}')
 
 
@@ -79,7 +80,8 @@ def margin_shell(solid: Solid, margin: float, rgba=(1.0, 0.8, 0.1, 0.3)) -> Soli
     dirs = np.vstack([_unit_sphere_points(), np.eye(3), -np.eye(3)])
     if solid.kind == BOX:
         h = np.asarray(solid.size) / 2.0
-        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)],
+                         dtype=float)
         swept = [c * h + margin * dirs[np.all(dirs * c >= -1e-12, axis=1)] for c in signs]
     elif solid.kind == CYLINDER:
         r, length = solid.size

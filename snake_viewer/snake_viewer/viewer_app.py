@@ -122,7 +122,8 @@ class ViewerApp:
         with gui.add_folder('Operator'):
             self.stop_button = gui.add_button('STOP (zero twist)', color='red')
             self.stop_button.on_click(lambda _: self.stop())
-            self.stream_box = gui.add_checkbox('Stream handle as teleop target', initial_value=True)
+            self.stream_box = gui.add_checkbox('Stream handle as teleop target',
+                                               initial_value=True)
             self.via_button = gui.add_button('Add via-point at handle')
             self.via_button.on_click(lambda _: self.add_via_point())
             self.plan_button = gui.add_button('Plan through via-points')
@@ -132,13 +133,16 @@ class ViewerApp:
             self.reset_button = gui.add_button('Reset camera')
             self.reset_button.on_click(lambda _: self.reset_camera())
         with gui.add_folder('Obstacles'):
-            self.obstacle_kind = gui.add_dropdown('Shape', (SPHERE, BOX, CYLINDER), initial_value=SPHERE)
-            self.obstacle_size = gui.add_number('Size (mm)', initial_value=6.0, min=0.1, max=500.0, step=0.1)
+            self.obstacle_kind = gui.add_dropdown('Shape', (SPHERE, BOX, CYLINDER),
+                                                  initial_value=SPHERE)
+            self.obstacle_size = gui.add_number('Size (mm)', initial_value=6.0, min=0.1,
+                                                max=500.0, step=0.1)
             self.obstacle_add = gui.add_button('Add at handle')
             self.obstacle_add.on_click(lambda _: self.add_obstacle_at_handle())
             self.obstacle_pick = gui.add_dropdown('Obstacle', ('-',), initial_value='-')
             self.obstacle_move = gui.add_button('Move to handle')
-            self.obstacle_move.on_click(lambda _: self.move_obstacle_to_handle(self.obstacle_pick.value))
+            self.obstacle_move.on_click(
+                lambda _: self.move_obstacle_to_handle(self.obstacle_pick.value))
             self.obstacle_delete = gui.add_button('Delete')
             self.obstacle_delete.on_click(lambda _: self.delete_obstacle(self.obstacle_pick.value))
         with gui.add_folder('Status'):
@@ -178,10 +182,12 @@ class ViewerApp:
             self.framing = frame_robot(robot, self.joint_positions)
             size = self.framing.size
             self.grid = self.server.scene.add_grid(
-                '/grid', width=4 * size, height=4 * size, cell_size=size / 10, section_size=size / 2,
+                '/grid', width=4 * size, height=4 * size, cell_size=size / 10,
+                section_size=size / 2,
                 position=(self.framing.look_at[0], self.framing.look_at[1], self.framing.floor))
             ic = self.server.initial_camera
-            ic.position, ic.look_at, ic.up = self.framing.position, self.framing.look_at, (0.0, 0.0, 1.0)
+            ic.position, ic.look_at = self.framing.position, self.framing.look_at
+            ic.up = (0.0, 0.0, 1.0)
             ic.near, ic.far = self.framing.near, self.framing.far
             self.link_handles = {}
             poses = robot.link_transforms(self.joint_positions)
@@ -205,7 +211,8 @@ class ViewerApp:
         if v.kind == 'box':
             scene.add_box(name, color=colour, dimensions=v.size, position=pos, wxyz=q)
         elif v.kind == 'cylinder':
-            scene.add_cylinder(name, radius=v.size[0], height=v.size[1], color=colour, position=pos, wxyz=q)
+            scene.add_cylinder(name, radius=v.size[0], height=v.size[1], color=colour,
+                               position=pos, wxyz=q)
         elif v.kind == 'sphere':
             scene.add_icosphere(name, radius=v.size[0], color=colour, position=pos, wxyz=q)
         elif v.kind == 'mesh':
@@ -265,7 +272,8 @@ class ViewerApp:
                 pts = np.array(self._trace)
                 segs = np.stack([pts[:-1], pts[1:]], axis=1)
                 self._trace_handle = self.server.scene.add_line_segments(
-                    '/world/trace', segs, colors=(0, 160, 255), thickness=2.0, thickness_units="screen")
+                    '/world/trace', segs, colors=(0, 160,
+                                                  255), thickness=2.0, thickness_units="screen")
             self._show_status()
             self._show_joints()
 
@@ -309,7 +317,8 @@ class ViewerApp:
             return scene.add_icosphere(name, radius=s.size[0], color=colour, opacity=opacity,
                                        position=pos, wxyz=q)
         if s.kind == BOX:
-            return scene.add_box(name, color=colour, dimensions=s.size, opacity=opacity, position=pos, wxyz=q)
+            return scene.add_box(name, color=colour, dimensions=s.size, opacity=opacity,
+                                 position=pos, wxyz=q)
         if s.kind == CYLINDER:
             return scene.add_cylinder(name, radius=s.size[0], height=s.size[1], color=colour,
                                       opacity=opacity, position=pos, wxyz=q)
@@ -322,13 +331,15 @@ class ViewerApp:
         """Send an ADD of the chosen shape at the handle (base frame); returns the spec."""
         size = float(self.obstacle_size.value) * 1e-3
         kind = self.obstacle_kind.value
-        scale = {SPHERE: (size, size, size), BOX: (size, size, size), CYLINDER: (size, size, 2 * size)}[kind]
+        scale = {SPHERE: (size, size, size), BOX: (size, size, size), CYLINDER: (size, size,
+                                                                                 2 * size)}[kind]
         with self._lock:
             used = {i for ns, i in self.obstacle_specs if ns == 'viewer'}
             new_id = next(i for i in range(len(used) + 1) if i not in used)
             pose = np.eye(4)
             pose[:3, 3] = self.to_base(self.target.position)
-        spec = MarkerSpec(ns='viewer', id=new_id, action=ADD, kind=kind, scale=np.array(scale), pose=pose,
+        spec = MarkerSpec(ns='viewer', id=new_id, action=ADD, kind=kind, scale=np.array(scale),
+                          pose=pose,
                           color=(0.3, 0.5, 0.9, 0.7), text=f'viewer {kind} {new_id}')
         self.out.obstacles([spec])
         return spec
@@ -347,7 +358,8 @@ class ViewerApp:
             return None
         pose = np.array(spec.pose, dtype=float)
         pose[:3, 3] = self.to_base(self.target.position)
-        moved = MarkerSpec(ns=spec.ns, id=spec.id, action=ADD, kind=spec.kind, scale=spec.scale, pose=pose,
+        moved = MarkerSpec(ns=spec.ns, id=spec.id, action=ADD, kind=spec.kind, scale=spec.scale,
+                           pose=pose,
                            points=spec.points, color=spec.color, text=spec.text)
         self.out.obstacles([moved])
         return moved
@@ -406,10 +418,12 @@ class ViewerApp:
         for h in self._plan_handles:
             if getattr(h, 'name', '').startswith('/world/plan/via_'):
                 h.remove()
-        self._plan_handles = [h for h in self._plan_handles if not h.name.startswith('/world/plan/via_')]
+        self._plan_handles = [h for h in self._plan_handles
+                              if not h.name.startswith('/world/plan/via_')]
         for k, p in enumerate(points_base):
             self._plan_handles.append(self.server.scene.add_icosphere(
-                f'/world/plan/via_{k}', radius=0.0012, color=(255, 140, 0), position=self.to_root(p)))
+                f'/world/plan/via_{k}', radius=0.0012, color=(255, 140,
+                                                              0), position=self.to_root(p)))
 
     def set_plan_request(self, points_base) -> None:
         """Via-points of a plan request heard on the topic (m, base frame)."""
@@ -424,14 +438,16 @@ class ViewerApp:
                 return
             path = tip_path(self.robot, joint_names, np.asarray(positions, dtype=float), self.tip)
             if len(path) >= 2:
-                self.server.scene.add_spline_catmull_rom('/world/plan/path', path, thickness=3.0, thickness_units="screen",
+                self.server.scene.add_spline_catmull_rom('/world/plan/path', path, thickness=3.0,
+                                                         thickness_units="screen",
                                                          color=(255, 100, 0))
 
     def ik_request(self, key: int, p_base) -> None:
         with self._lock:
             self._ik_targets[key] = np.asarray(p_base, dtype=float)
-            self.server.scene.add_icosphere(f'/world/ik/{key}/target', radius=0.001, color=(120, 120, 255),
-                                            opacity=0.6, position=self.to_root(p_base))
+            self.server.scene.add_icosphere(f'/world/ik/{key}/target', radius=0.001,
+                                            color=(120, 120, 255), opacity=0.6,
+                                            position=self.to_root(p_base))
             while len(self._ik_targets) > 200:
                 old = next(iter(self._ik_targets))
                 self._ik_targets.pop(old)
@@ -443,10 +459,12 @@ class ViewerApp:
             colour = LEVEL_COLOURS.get(level, (120, 120, 120))
             target = self._ik_targets.get(key)
             if target is not None:
-                self.server.scene.add_icosphere(f'/world/ik/{key}/target', radius=0.001, color=colour,
+                self.server.scene.add_icosphere(f'/world/ik/{key}/target', radius=0.001,
+                                                color=colour,
                                                 opacity=0.6, position=self.to_root(target))
             if reached_base is not None:
-                self.server.scene.add_icosphere(f'/world/ik/{key}/reached', radius=0.0006, color=colour,
+                self.server.scene.add_icosphere(f'/world/ik/{key}/reached', radius=0.0006,
+                                                color=colour,
                                                 position=self.to_root(reached_base))
 
     def reached_by(self, joint_names, positions) -> np.ndarray | None:
@@ -479,8 +497,9 @@ class ViewerApp:
             level, message, _ = self.statuses[node]
             rows.append(f'| {node} | {LEVEL_NAMES.get(level, level)} | {message[:80]} |')
         clear = self.min_clearance()
-        text = ('**min clearance**: ' + (f'{clear[0] * 1e3:.2f} mm ({clear[1]})' if clear else 'not reported')
-                + f' · margin {self.margin * 1e3:.2f} mm · shown {self.frames.rate():.0f} joint states/s\n\n')
+        shown = f'{clear[0] * 1e3:.2f} mm ({clear[1]})' if clear else 'not reported'
+        text = (f'**min clearance**: {shown} · margin {self.margin * 1e3:.2f} mm · '
+                f'shown {self.frames.rate():.0f} joint states/s\n\n')
         self.status_md.content = text + '\n'.join(rows)
 
     def _show_joints(self) -> None:
@@ -492,7 +511,8 @@ class ViewerApp:
             unit = 'mm' if j.type == 'prismatic' else 'rad'
             f = 1e3 if unit == 'mm' else 1.0
             near = ' **at limit**' if (q <= j.lower + 1e-9 or q >= j.upper - 1e-9) else ''
-            rows.append(f'| {j.name} | {q * f:.3f} {unit}{near} | [{j.lower * f:.3f}, {j.upper * f:.3f}] |')
+            rows.append(f'| {j.name} | {q * f:.3f} {unit}{near} | [{j.lower * f:.3f}, '
+                        f'{j.upper * f:.3f}] |')
         self.joints_md.content = '\n'.join(rows)
 
     def close(self) -> None:

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import Pose, PoseArray, Twist, TwistStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, make_status, status_level, status_values
@@ -29,8 +30,10 @@ from .viewer_app import Outputs, ViewerApp
 
 # Not (yet) in the stack's registry: the viewer's own status topic, built the registry's way.
 VIEWER_STATUS = topics.Topic(topics.TELEOP_STATUS.name.replace('teleop', 'viewer'),
-                             'diagnostic_msgs/msg/DiagnosticArray', topics.reliable(10), 'viewer', 'operator')
-STATUS_TOPICS = (topics.ROBOT_STATUS, topics.IK_STATUS, topics.DYNAMICS_STATUS, topics.OBSTACLES_STATUS,
+                             'diagnostic_msgs/msg/DiagnosticArray', topics.reliable(10), 'viewer',
+                             'operator')
+STATUS_TOPICS = (topics.ROBOT_STATUS, topics.IK_STATUS, topics.DYNAMICS_STATUS,
+                 topics.OBSTACLES_STATUS,
                  topics.PLAN_STATUS, topics.TELEOP_STATUS, topics.RECORDER_STATUS)
 
 
@@ -46,13 +49,16 @@ class ViewerNode(Node):
         self.declare_parameter('host', '127.0.0.1', ParameterDescriptor(
             description='Address the page is served on (read-only; default localhost only)', **ro))
         self.declare_parameter('clearance_margin', 0.002, ParameterDescriptor(
-            description='Clearance margin (m) drawn as a translucent shell around each obstacle; 0 hides it '
-                        '(live)', floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)]))
+            description='Clearance margin (m) drawn as a translucent shell around each obstacle; '
+                        '0 hides it (live)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)]))
         self.declare_parameter('stamped', False, ParameterDescriptor(
-            description='Stop button publishes TwistStamped instead of Twist (match teleop_node; read-only)', **ro))
+            description='Stop button publishes TwistStamped instead of Twist (match teleop_node; '
+                        'read-only)', **ro))
         self.declare_parameter('refresh_rate', 5.0, ParameterDescriptor(
-            description='Rate (Hz) of the trace and status panel redraw (read-only)', floating_point_range=[
-                FloatingPointRange(from_value=0.5, to_value=50.0, step=0.0)], **ro))
+            description='Rate (Hz) of the trace and status panel redraw (read-only)',
+            floating_point_range=[FloatingPointRange(from_value=0.5, to_value=50.0, step=0.0)],
+            **ro))
         port = self.get_parameter('port').value
         host = self.get_parameter('host').value
         self._stamped = self.get_parameter('stamped').value
@@ -63,24 +69,32 @@ class ViewerNode(Node):
         self._pub_obstacles = self._publisher(topics.OBSTACLES_UPDATE)
         self._pub_status = self._publisher(VIEWER_STATUS)
         try:
-            self.app = ViewerApp(host=host, port=port, margin=self.get_parameter('clearance_margin').value,
+            self.app = ViewerApp(host=host, port=port,
+                                 margin=self.get_parameter('clearance_margin').value,
                                  base_frame=topics.BASE_FRAME,
                                  outputs=Outputs(target=self._send_target, plan=self._send_plan,
-                                                 stop=self._send_stop, obstacles=self._send_obstacles))
+                                                 stop=self._send_stop,
+                                                 obstacles=self._send_obstacles))
         except OSError as e:
             raise StartupError(f'cannot serve the page on {host}:{port}: {e}') from None
         self.url = f'http://{host}:{self.app.port}/'
         self.add_on_set_parameters_callback(self._on_parameters)
         sub = self.create_subscription
-        sub(topics.ROBOT_DESCRIPTION.msg_class, topics.ROBOT_DESCRIPTION.name, self._on_description,
+        sub(topics.ROBOT_DESCRIPTION.msg_class, topics.ROBOT_DESCRIPTION.name,
+            self._on_description,
             topics.ROBOT_DESCRIPTION.qos)
-        sub(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, self._on_joint_state, topics.JOINT_STATES.qos)
-        sub(topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles, topics.OBSTACLES.qos)
+        sub(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, self._on_joint_state,
+            topics.JOINT_STATES.qos)
+        sub(topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles,
+            topics.OBSTACLES.qos)
         sub(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name, self._on_trajectory,
             topics.PLAN_TRAJECTORY.qos)
-        sub(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name, self._on_plan_request, topics.PLAN_REQUEST.qos)
-        sub(topics.IK_REQUEST.msg_class, topics.IK_REQUEST.name, self._on_ik_request, topics.IK_REQUEST.qos)
-        sub(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, self._on_ik_solution, topics.IK_SOLUTION.qos)
+        sub(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name, self._on_plan_request,
+            topics.PLAN_REQUEST.qos)
+        sub(topics.IK_REQUEST.msg_class, topics.IK_REQUEST.name, self._on_ik_request,
+            topics.IK_REQUEST.qos)
+        sub(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, self._on_ik_solution,
+            topics.IK_SOLUTION.qos)
         for t in STATUS_TOPICS:
             sub(t.msg_class, t.name, self._on_status, t.qos)
         self._ik_levels: dict[int, int] = {}
@@ -96,14 +110,16 @@ class ViewerNode(Node):
         return self.get_clock().now().nanoseconds
 
     def _report(self, level: int, message: str, reason: str, values: dict | None = None) -> None:
-        self._pub_status.publish(make_status(self.get_name(), self._now_ns(), level, message, reason, values))
+        self._pub_status.publish(make_status(self.get_name(), self._now_ns(), level, message,
+                                             reason, values))
         if level != OK:
             self.get_logger().warn(f'{reason}: {message}', throttle_duration_sec=2.0)
 
     def _report_serving(self) -> None:
         """Once a second: the URL, the pages connected and the joint states shown (count, rate)."""
         self._report(OK, f'serving {self.url}', 'ok', {
-            'url': self.url, 'clients': len(self.app.server.get_clients()), 'shown': self.app.frames.shown,
+            'url': self.url, 'clients': len(self.app.server.get_clients()),
+            'shown': self.app.frames.shown,
             'shown_rate_hz': round(self.app.frames.rate(), 2), 'errors': len(self.app.errors)})
 
     def _on_parameters(self, params) -> SetParametersResult:
@@ -111,7 +127,8 @@ class ViewerNode(Node):
             if p.name == 'clearance_margin':
                 v = float(p.value)
                 if not (0.0 <= v <= 1.0):
-                    return SetParametersResult(successful=False, reason=f'clearance_margin {v} not in [0, 1] m')
+                    return SetParametersResult(successful=False,
+                                               reason=f'clearance_margin {v} not in [0, 1] m')
                 self.app.set_margin(v)
         return SetParametersResult(successful=True)
 
@@ -124,12 +141,16 @@ class ViewerNode(Node):
             self._report(ERROR, f'/robot_description is no usable URDF: {e}', e.reason)
             return
         robot = self.app.robot
-        self._report(OK, f'robot {robot.name!r}: {len(robot.links)} links, {len(robot.joint_names)} joints',
+        self._report(OK,
+                     f'robot {robot.name!r}: {len(robot.links)} links, '
+                     f'{len(robot.joint_names)} joints',
                      'ok', {'url': self.url, 'links': len(robot.links)})
 
     def _on_joint_state(self, msg) -> None:
         if len(msg.name) != len(msg.position) or not np.all(np.isfinite(msg.position)):
-            self._report(WARN, f'joint state not shown: {len(msg.name)} names, positions {list(msg.position)}',
+            self._report(WARN,
+                         f'joint state not shown: {len(msg.name)} names, '
+                         f'positions {list(msg.position)}',
                          'bad_joint_state')
             return
         self.app.set_joint_state(msg.name, msg.position)
@@ -148,7 +169,8 @@ class ViewerNode(Node):
         try:
             arrays = joint_trajectory_to_arrays(msg, names)
         except ValueError as e:
-            self._report(WARN, f'planned trajectory not shown: {e}', getattr(e, 'reason', 'bad_trajectory'))
+            self._report(WARN, f'planned trajectory not shown: {e}', getattr(e, 'reason',
+                                                                             'bad_trajectory'))
             return
         self.app.set_trajectory(names, arrays.positions)
 
@@ -208,7 +230,8 @@ class ViewerNode(Node):
         self._pub_cmd.publish(msg)
 
     def _send_obstacles(self, specs) -> None:
-        self._pub_obstacles.publish(specs_to_marker_array(specs, self._now_ns(), topics.BASE_FRAME))
+        self._pub_obstacles.publish(specs_to_marker_array(specs, self._now_ns(),
+                                                          topics.BASE_FRAME))
 
     def destroy_node(self):
         self.app.close()

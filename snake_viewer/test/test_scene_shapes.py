@@ -14,7 +14,8 @@ def box_distance(p, half):
     return np.linalg.norm(np.maximum(np.abs(p) - half, 0.0), axis=1)
 
 
-@pytest.mark.parametrize('kind, scale', [('sphere', (0.01, 0.01, 0.01)), ('box', (0.01, 0.02, 0.005)),
+@pytest.mark.parametrize('kind, scale', [('sphere', (0.01, 0.01, 0.01)), ('box', (0.01, 0.02,
+                                                                                  0.005)),
                                          ('cylinder', (0.008, 0.008, 0.03))])
 def test_marker_solids_and_shells(kind, scale):
     spec = MarkerSpec('s', 1, kind=kind, scale=np.array(scale))
@@ -37,7 +38,8 @@ def test_marker_solids_and_shells(kind, scale):
 
 def test_mesh_marker_keeps_its_triangles():
     tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0], [0, 0, 1], [1, 0, 0],
-                    [0, 0, 0], [0, 1, 0], [0, 0, 1], [1, 0, 0], [0, 0, 1], [0, 1, 0]], float) * 0.01
+                    [0, 0, 0], [0, 1, 0], [0, 0, 1], [1, 0, 0], [0, 0, 1], [0, 1,
+                                                                            0]], float) * 0.01
     T = np.eye(4)
     T[:3, 3] = [0.1, 0.0, 0.0]
     solid = marker_solid(MarkerSpec('m', 2, kind='mesh', points=tet), T)
@@ -55,4 +57,5 @@ def test_tip_path_and_framing_of_the_snake():
     R = model.world_R_base
     assert np.abs(path - (tip_position(model, Q) @ R.T + model.mount_xyz)).max() <= 1e-12
     f = frame_robot(robot)
-    assert 0.05 < f.size < 1.0 and f.near < f.size / 100 and np.linalg.norm(f.position - f.look_at) > f.size
+    assert 0.05 < f.size < 1.0 and f.near < f.size / 100
+    assert np.linalg.norm(f.position - f.look_at) > f.size
