@@ -96,7 +96,7 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     stored = {t['topic_metadata']['name']: t['topic_metadata']['type_description_hash']
               for t in meta['topics_with_message_count']}
-    assert set(stored) == recorded
+    assert set(stored) == recorded | {'/tf', '/tf_static'}   # + derived from the URDF (tf_frames)
     for name, rihs in rclpy_hashes.items():
         assert rihs.startswith('RIHS01_') and stored[name] == rihs, (name, stored[name], rihs)
     types = {t['topic_metadata']['name']: t['topic_metadata']['type']

@@ -90,8 +90,9 @@ class RecorderNode(Node):
         self._tf = None
         if {topics.ROBOT_DESCRIPTION.name, topics.JOINT_STATES.name} <= set(wanted):
             self._tf = TfDeriver(topics.ROBOT_DESCRIPTION.name, topics.JOINT_STATES.name)
-            for name, type_name, qos, definition, meta in self._tf.topics():
-                self.writer.add_topic(name, type_name, qos, definition=definition, metadata=meta)
+            for name, type_name, qos, definition, meta, rihs in self._tf.topics():
+                self.writer.add_topic(name, type_name, qos, rihs, definition=definition,
+                                      metadata=meta)
         self._pending: list[str] = []
         self._raw_subscriptions = {}
         known = _known_types()

@@ -123,14 +123,16 @@ class TfDeriver:
         self.last_error = ''
         self._waiting: deque = deque(maxlen=backlog)
 
-    def topics(self) -> list[tuple[str, str, dict, str, dict]]:
-        """(name, type, QoS, schema text, channel metadata) of the derived topics."""
+    def topics(self) -> list[tuple[str, str, dict, str, dict, str]]:
+        """(name, type, QoS, schema text, channel metadata, type hash 'RIHS01_...') of the
+        derived topics."""
         meta = {'derived': 'true',
                 'derived_from': f'{self.description_topic} {self.joint_states_topic}',
                 'derived_by': 'snake_msgs_bridge.tf_frames (URDF forward kinematics, '
                               'as robot_state_publisher)'}
-        return [(TF_STATIC_TOPIC, TF_TYPE, TF_STATIC_QOS, tf_definition(), meta),
-                (TF_TOPIC, TF_TYPE, TF_QOS, tf_definition(), meta)]
+        rihs = _STORE.hash_rihs01(TF_TYPE)
+        return [(TF_STATIC_TOPIC, TF_TYPE, TF_STATIC_QOS, tf_definition(), meta, rihs),
+                (TF_TOPIC, TF_TYPE, TF_QOS, tf_definition(), meta, rihs)]
 
     def _error(self, reason: str, text: str) -> None:
         self.errors[reason] = self.errors.get(reason, 0) + 1
