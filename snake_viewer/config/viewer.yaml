@@ -7,4 +7,6 @@ viewer:
     clearance_margin: 0.002
     # The stop button's type: match teleop_node's `stamped`.
     stamped: false
+    # Most joint states drawn per second (the latest each time).
+    display_rate: 60.0
     refresh_rate: 5.0

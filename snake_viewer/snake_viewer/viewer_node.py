@@ -55,6 +55,12 @@ class ViewerNode(Node):
         self.declare_parameter('stamped', False, ParameterDescriptor(
             description='Stop button publishes TwistStamped instead of Twist (match teleop_node; '
                         'read-only)', **ro))
+        self.declare_parameter('display_rate', 60.0, ParameterDescriptor(
+            description='Most joint states drawn per second (Hz, read-only): each draw shows the '
+                        'latest state received, so a slow page or a loaded machine never lags '
+                        'behind the robot',
+            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1000.0, step=0.0)],
+            **ro))
         self.declare_parameter('refresh_rate', 5.0, ParameterDescriptor(
             description='Rate (Hz) of the trace and status panel redraw (read-only)',
             floating_point_range=[FloatingPointRange(from_value=0.5, to_value=50.0, step=0.0)],
@@ -100,6 +106,9 @@ class ViewerNode(Node):
         self._ik_levels: dict[int, int] = {}
         self.create_timer(1.0 / self.get_parameter('refresh_rate').value, self.app.refresh)
         self.create_timer(1.0, self._report_serving)
+        self._latest_state = None
+        self.received = 0
+        self.create_timer(1.0 / self.get_parameter('display_rate').value, self._draw_latest)
         self.get_logger().info(f'viewer page at {self.url}')
         self._report(OK, f'serving {self.url}', 'ok', {'url': self.url})
 
@@ -119,7 +128,7 @@ class ViewerNode(Node):
         """Once a second: the URL, the pages connected and the joint states shown (count, rate)."""
         self._report(OK, f'serving {self.url}', 'ok', {
             'url': self.url, 'clients': len(self.app.server.get_clients()),
-            'shown': self.app.frames.shown,
+            'shown': self.app.frames.shown, 'received': self.received,
             'shown_rate_hz': round(self.app.frames.rate(), 2), 'errors': len(self.app.errors)})
 
     def _on_parameters(self, params) -> SetParametersResult:
@@ -148,12 +157,17 @@ class ViewerNode(Node):
 
     def _on_joint_state(self, msg) -> None:
         if len(msg.name) != len(msg.position) or not np.all(np.isfinite(msg.position)):
-            self._report(WARN,
-                         f'joint state not shown: {len(msg.name)} names, '
-                         f'positions {list(msg.position)}',
-                         'bad_joint_state')
+            self._report(WARN, f'joint state not shown: {len(msg.name)} names, '
+                               f'positions {list(msg.position)}', 'bad_joint_state')
             return
-        self.app.set_joint_state(msg.name, msg.position)
+        self.received += 1
+        self._latest_state = msg
+
+    def _draw_latest(self) -> None:
+        """Draw the latest joint state, if a new one came since the last draw."""
+        msg, self._latest_state = self._latest_state, None
+        if msg is not None:
+            self.app.set_joint_state(msg.name, msg.position)
 
     def _on_obstacles(self, msg) -> None:
         specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
