@@ -141,6 +141,10 @@ class RecorderNode(Node):
             if self._tf is not None:
                 for derived, blob in self._tf.feed(name, data):
                     self.writer.write(derived, blob, received, received)
+                if self._tf.last_error:     # counted by reason in self._tf.errors
+                    self.get_logger().warn(f'/tf not derived: {self._tf.last_error}',
+                                           throttle_duration_sec=10.0)
+                    self._tf.last_error = ''
 
         def on_message(data: bytes, info: dict) -> None:
             write(data, info)
