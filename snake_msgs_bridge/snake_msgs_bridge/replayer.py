@@ -55,6 +55,15 @@ def replay_qos(topic: RecordedTopic, fast: bool) -> QoSProfile:
                       durability=durability)
 
 
+
+def _importable(type_name: str) -> bool:
+    """Whether this install has the Python message class of 'pkg/msg/Type'."""
+    try:
+        topics.message_class(type_name)
+        return True
+    except (ImportError, AttributeError):
+        return False
+
 class ReplayerNode(Node):
     """Publishers for a recording's topics and a schedule; `play(executor)` runs it."""
 
@@ -81,6 +90,14 @@ class ReplayerNode(Node):
         if unknown:
             raise ValueError(f'topics {sorted(unknown)} are not in {path} (it has {sorted(recorded)})')
         chosen = {n: t for n, t in recorded.items() if not wanted or n in wanted}
+        # a type this install has no Python package for (e.g. the recorder's derived /tf,
+        # tf2_msgs) cannot be published here: left out with a warning unless asked for
+        absent = {n: t.type_name for n, t in chosen.items() if not _importable(t.type_name)}
+        if absent and wanted & set(absent):
+            raise ValueError(f'no message package here for {absent}')
+        if absent:
+            self.get_logger().warn(f'not replayed (no message package installed): {absent}')
+            chosen = {n: t for n, t in chosen.items() if n not in absent}
         self.schedule = ReplaySchedule(read_messages(path, set(chosen)), rate=rate,
                                        loop=self.get_parameter('loop').value)
         self._wait_s = self.get_parameter('wait_for_subscribers').value
