@@ -234,3 +234,17 @@ def test_plan_and_obstacle_buttons_publish_on_the_stack_topics(viewer_stack):
     app.delete_obstacle(key)
     assert probe.spin_until(lambda: len(app.obstacle_specs) == n_before, 10.0)
     assert f'/world/obstacles/{spec.ns}_{spec.id}' not in scene_names(app)
+
+
+def test_clearance_margin_is_live_and_checked(viewer_stack):
+    probe, node = viewer_stack
+    assert any(n.endswith('_margin') for n in scene_names(node.app))
+    refused = node.set_parameters([Parameter('clearance_margin', value=-0.001)])[0]
+    assert not refused.successful and refused.reason
+    assert node.set_parameters([Parameter('clearance_margin', value=0.0)])[0].successful
+    assert not any(n.endswith('_margin') for n in scene_names(node.app))
+    assert node.set_parameters([Parameter('clearance_margin', value=0.004)])[0].successful
+    shells = [n for n in scene_names(node.app) if n.endswith('_margin')]
+    assert len(shells) == len(node.app.obstacle_specs)
+    read_only = node.set_parameters([Parameter('port', value=1234)])[0]
+    assert not read_only.successful
