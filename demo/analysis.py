@@ -31,7 +31,7 @@ class Recording:
     """Decoded messages of one run, by topic: lists of (log_time_ns, message)."""
 
     def __init__(self, path: Path):
-        by_name = {t.name: t for t in topics.ALL_TOPICS}
+        by_name = {t.resolved(): t for t in topics.ALL_TOPICS}   # recorded names are absolute
         self.by_topic: dict[str, list] = {}
         for m in read_messages(path):
             topic = by_name.get(m.topic)
@@ -40,7 +40,7 @@ class Recording:
             self.by_topic.setdefault(m.topic, []).append((m.log_time_ns, deserialize_message(m.data, topic.msg_class)))
 
     def get(self, topic) -> list:
-        return self.by_topic.get(topic.name, [])
+        return self.by_topic.get(topic.resolved(), [])
 
     def by_stamp(self, topic) -> dict[int, tuple[int, object]]:
         """{header stamp (ns): (log time, message)} (first message per stamp)."""

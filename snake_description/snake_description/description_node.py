@@ -5,12 +5,12 @@ All outputs are in base_link, stamped with the joint state's stamp.
 """
 from __future__ import annotations
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import array_to_point_stamped, matrices_to_pose_array
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
+from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
 from snake_msgs_bridge.spin import spin_node
 from std_msgs.msg import String
@@ -24,10 +24,10 @@ class DescriptionNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('description_node', **kwargs)
-        self.declare_parameter('model_file', '', ParameterDescriptor(
-            description='Robot YAML (empty: the built-in snake.yaml of snake_description)'))
-        path = self.get_parameter('model_file').value or None
-        self.model = load_model(path)
+        params = NodeParameters(self)
+        path = params.declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of '
+                              'snake_description)') or None
+        self.model = at_startup('bad_model_file', 'model_file', load_model, path)
         self.urdf = generate_urdf(self.model)
 
         self._description_pub = self.create_publisher(
@@ -58,7 +58,7 @@ class DescriptionNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(DescriptionNode, args)
+    spin_node(DescriptionNode, args, logger_name='description_node')
 
 
 if __name__ == '__main__':

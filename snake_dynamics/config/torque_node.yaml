@@ -1,4 +1,4 @@
-torque_node:
+/**/torque_node:  # any namespace (launch namespace:=, --ros-args -r __ns:=)
   ros__parameters:
     # Robot YAML; empty uses the built-in share/snake_description/config/snake.yaml.
     model_file: ''

@@ -16,22 +16,18 @@ move its setpoint on (and are fed forward) for `velocity_timeout` s after it arr
 from __future__ import annotations
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, WARN, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
+from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
 
 from .dynamics import Dynamics
 from .simulator import MODES, SimulatedRobot
-
-
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
 
 
 # A node stalled longer than this (ns) skips ahead on its grid instead of publishing a burst.
@@ -42,58 +38,44 @@ class RobotNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('robot_node', **kwargs)
-        self.declare_parameter('model_file', '', ParameterDescriptor(
-            description='Robot YAML (empty: the built-in snake.yaml of snake_description)', read_only=True))
-        self.robot = load_model(self.get_parameter('model_file').value or None)
+        params = NodeParameters(self)
+        declare = params.declare
+        model_file = declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)')
+        self.robot = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
         n = self.robot.n_joints
-        self.declare_parameter('gravity_world', self.robot.gravity_world.tolist(), ParameterDescriptor(
-            description='Gravity in the world frame (m/s^2); default from the model', read_only=True))
-        self.declare_parameter('mode', 'kinematic', ParameterDescriptor(
-            description=f'Simulation mode, one of {list(MODES)}: kinematic (limit-respecting tracking) or '
-                        'dynamic (computed-torque control of the forward dynamics)', read_only=True))
-        self.declare_parameter('publish_rate', 100.0, ParameterDescriptor(
-            description='Rate of /joint_states (Hz)', floating_point_range=_float_range(1.0, 2000.0),
-            read_only=True))
-        self.declare_parameter('physics_rate', 1000.0, ParameterDescriptor(
-            description='Minimum control and integration rate in dynamic mode (Hz)',
-            floating_point_range=_float_range(100.0, 20000.0), read_only=True))
-        self.declare_parameter('initial_positions', [0.0] * n, ParameterDescriptor(
-            description='Initial joint positions in model joint order (m, rad), clamped into the limits',
-            read_only=True))
-        self.declare_parameter('velocity_limits', self.robot.velocity_limit.tolist(), ParameterDescriptor(
-            description='Velocity limit per joint in model joint order (m/s, rad/s); default from the model',
-            read_only=True))
-        self.declare_parameter('acceleration_limits', self.robot.acceleration_limit.tolist(), ParameterDescriptor(
-            description='Acceleration limit per joint in model joint order (m/s^2, rad/s^2); default from the model',
-            read_only=True))
-        self.declare_parameter('kp', 900.0, ParameterDescriptor(
-            description='Dynamic mode: computed-torque position gain (1/s^2)',
-            floating_point_range=_float_range(1e-3, 1e7), read_only=True))
-        self.declare_parameter('kd', 60.0, ParameterDescriptor(
-            description='Dynamic mode: computed-torque velocity gain (1/s)',
-            floating_point_range=_float_range(1e-3, 1e5), read_only=True))
-        self.declare_parameter('plant_substeps', 4, ParameterDescriptor(
-            description='Dynamic mode: forward-dynamics sub-steps per control step (torque held)',
-            integer_range=[IntegerRange(from_value=1, to_value=100, step=1)], read_only=True))
-        self.declare_parameter('velocity_timeout', 0.1, ParameterDescriptor(
-            description='A command velocity moves the setpoint on for this long after the command arrives (s)',
-            floating_point_range=_float_range(0.0, 10.0), read_only=True))
-
-        p = {name: self.get_parameter(name).value for name in (
-            'mode', 'publish_rate', 'physics_rate', 'initial_positions', 'velocity_limits',
-            'acceleration_limits', 'kp', 'kd', 'plant_substeps', 'velocity_timeout')}
-        for name in ('initial_positions', 'velocity_limits', 'acceleration_limits'):
-            if len(p[name]) != n:
-                raise ValueError(f'parameter {name} needs {n} values (joints {list(self.robot.joint_names)}), '
-                                 f'got {len(p[name])}')
+        joints = f'model joint order {list(self.robot.joint_names)}'
+        gravity = declare('gravity_world', self.robot.gravity_world.tolist(),
+                          'Gravity in the world frame (m/s^2); default from the model', size=3)
+        p = {}
+        p['mode'] = declare('mode', 'kinematic', f'Simulation mode, one of {list(MODES)}: kinematic '
+                            '(limit-respecting tracking) or dynamic (computed-torque control of the forward '
+                            'dynamics)', choices=MODES)
+        p['publish_rate'] = declare('publish_rate', 100.0, 'Rate of /joint_states (Hz)', lo=1.0, hi=2000.0)
+        p['physics_rate'] = declare('physics_rate', 1000.0, 'Minimum control and integration rate in '
+                                    'dynamic mode (Hz)', lo=100.0, hi=20000.0)
+        p['initial_positions'] = declare('initial_positions', [0.0] * n, f'Initial joint positions in {joints} '
+                                         '(m, rad), clamped into the limits', size=n)
+        p['velocity_limits'] = declare('velocity_limits', self.robot.velocity_limit.tolist(),
+                                       f'Velocity limit per joint in {joints} (m/s, rad/s); default from the '
+                                       'model', size=n, lo=1e-9, hi=1e3)
+        p['acceleration_limits'] = declare('acceleration_limits', self.robot.acceleration_limit.tolist(),
+                                           f'Acceleration limit per joint in {joints} (m/s^2, rad/s^2); default '
+                                           'from the model', size=n, lo=1e-9, hi=1e6)
+        p['kp'] = declare('kp', 900.0, 'Dynamic mode: computed-torque position gain (1/s^2)', lo=1e-3, hi=1e7)
+        p['kd'] = declare('kd', 60.0, 'Dynamic mode: computed-torque velocity gain (1/s)', lo=1e-3, hi=1e5)
+        p['plant_substeps'] = declare('plant_substeps', 4, 'Dynamic mode: forward-dynamics sub-steps per '
+                                      'control step (torque held)', lo=1, hi=100)
+        p['velocity_timeout'] = declare('velocity_timeout', 0.1, 'A command velocity moves the setpoint on '
+                                        'for this long after the command arrives (s)', lo=0.0, hi=10.0,
+                                        apply=self._set_velocity_timeout)
         self.period = 1.0 / p["publish_rate"]
-        dynamics = Dynamics(self.robot, gravity_world=self.get_parameter('gravity_world').value)
-        self.sim = SimulatedRobot(dynamics, p['mode'], self.period, np.array(p['initial_positions']),
-                                  velocity_limit=np.array(p['velocity_limits']),
-                                  acceleration_limit=np.array(p['acceleration_limits']),
-                                  physics_rate=p['physics_rate'], kp=p['kp'], kd=p['kd'],
-                                  plant_substeps=p['plant_substeps'])
-        self._velocity_timeout_ns = int(p['velocity_timeout'] * 1e9)
+        dynamics = at_startup('bad_parameter', 'gravity_world', Dynamics, self.robot, gravity_world=gravity)
+        self.sim = at_startup('bad_parameter', 'robot_node', SimulatedRobot, dynamics, p['mode'], self.period,
+                              np.array(p['initial_positions']), velocity_limit=np.array(p['velocity_limits']),
+                              acceleration_limit=np.array(p['acceleration_limits']),
+                              physics_rate=p['physics_rate'], kp=p['kp'], kd=p['kd'],
+                              plant_substeps=p['plant_substeps'])
+        self._set_velocity_timeout(p['velocity_timeout'])
         self._period_ns = int(round(self.period * 1e9))
         self._next_ns = None
         self._target = self.sim.q.copy()
@@ -110,6 +92,9 @@ class RobotNode(Node):
         self.get_logger().info(f'{p["mode"]} robot, /joint_states at {p["publish_rate"]:g} Hz, '
                                f'{"tracker" if p["mode"] == "kinematic" else "control"} at '
                                f'{self.sim.physics_rate:g} Hz')
+
+    def _set_velocity_timeout(self, seconds: float) -> None:
+        self._velocity_timeout_ns = int(seconds * 1e9)
 
     def _report(self, stamp_ns: int, level: int, message: str, reason: str, values=None) -> None:
         self._status_pub.publish(make_status(self.get_name(), stamp_ns, level, message, reason, values))
@@ -173,7 +158,7 @@ class RobotNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(RobotNode, args)
+    spin_node(RobotNode, args, logger_name='robot_node')
 
 
 if __name__ == '__main__':

@@ -23,13 +23,13 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.backlog import RequestBacklog, declare_queue_depth
 from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
+from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays, set_effort
 from snake_msgs_bridge.spin import spin_node
@@ -42,21 +42,21 @@ class TorqueNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('torque_node', **kwargs)
-        self.declare_parameter('model_file', '', ParameterDescriptor(
-            description='Robot YAML (empty: the built-in snake.yaml of snake_description)', read_only=True))
-        self.declare_parameter('rotor_coupling', True, ParameterDescriptor(
-            description="Include the rotor coupling (gyroscopic) terms of the paper's Eqs. 16-19 "
-                        'beyond the armature k_r^2 I_m', read_only=True))
-        self.declare_parameter('tip_wrench', [0.0] * 6, ParameterDescriptor(
-            description='Wrench the tip exerts on the environment, base_link: fx, fy, fz (N), mx, my, mz (N*m)'))
-        self.robot = load_model(self.get_parameter('model_file').value or None)
-        self.declare_parameter('gravity_world', self.robot.gravity_world.tolist(), ParameterDescriptor(
-            description='Gravity in the world frame (m/s^2); default from the model', read_only=True))
-        self.dynamics = Dynamics(self.robot, gravity_world=self.get_parameter('gravity_world').value,
-                                 rotor_coupling=self.get_parameter('rotor_coupling').value)
-        depth = declare_queue_depth(self)
-        self.tip_wrench = self._checked_wrench(self.get_parameter('tip_wrench').value)
-        self.add_on_set_parameters_callback(self._on_parameters)
+        params = NodeParameters(self)
+        declare = params.declare
+        model_file = declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)')
+        coupling = declare('rotor_coupling', True, "Include the rotor coupling (gyroscopic) terms of the paper's "
+                           'Eqs. 16-19 beyond the armature k_r^2 I_m')
+        self.robot = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
+        self.tip_wrench = None
+        self._set_tip_wrench(declare(
+            'tip_wrench', [0.0] * 6, 'Wrench the tip exerts on the environment, base_link: fx, fy, fz (N), '
+            'mx, my, mz (N*m); applies to every query after it is set', size=6, apply=self._set_tip_wrench))
+        gravity = declare('gravity_world', self.robot.gravity_world.tolist(),
+                          'Gravity in the world frame (m/s^2); default from the model', size=3)
+        self.dynamics = at_startup('bad_parameter', 'torque_node', Dynamics, self.robot, gravity_world=gravity,
+                                   rotor_coupling=coupling)
+        depth = declare_queue_depth(params)
 
         self._torques_pub = self.create_publisher(
             topics.DYNAMICS_TORQUES.msg_class, topics.DYNAMICS_TORQUES.name, deeper(topics.DYNAMICS_TORQUES.qos, depth))
@@ -65,21 +65,9 @@ class TorqueNode(Node):
         self._requests = RequestBacklog(self, topics.DYNAMICS_REQUEST, self._answer, self._status_pub, depth,
                                         shed_values=lambda msg: {'points': len(msg.points)})
 
-    @staticmethod
-    def _checked_wrench(values) -> np.ndarray | None:
-        w = np.asarray(values, dtype=float)
-        if w.shape != (6,) or not np.all(np.isfinite(w)):
-            raise ValueError(f'tip_wrench needs 6 finite numbers, got {list(values)}')
-        return w if np.any(w) else None
-
-    def _on_parameters(self, params) -> SetParametersResult:
-        for p in params:
-            if p.name == 'tip_wrench':
-                try:
-                    self.tip_wrench = self._checked_wrench(p.value)
-                except ValueError as e:
-                    return SetParametersResult(successful=False, reason=str(e))
-        return SetParametersResult(successful=True)
+    def _set_tip_wrench(self, values) -> None:
+        w = np.asarray(values, dtype=float)   # 6 finite values (checked by NodeParameters)
+        self.tip_wrench = w if np.any(w) else None
 
     def _answer(self, msg) -> None:
         if (bad := bad_stamp_status(self.get_name(), msg.header.stamp)) is not None:
@@ -110,7 +98,7 @@ class TorqueNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(TorqueNode, args)
+    spin_node(TorqueNode, args, logger_name='torque_node')
 
 
 if __name__ == '__main__':

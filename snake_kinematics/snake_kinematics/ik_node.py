@@ -20,7 +20,6 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from snake_description import load_model
@@ -30,6 +29,7 @@ from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_stat
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
+from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.topics import deeper
@@ -47,43 +47,52 @@ class IkNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('ik_node', **kwargs)
-        self.declare_parameter('model_file', '', ParameterDescriptor(
-            description='Robot YAML (empty: the built-in snake.yaml of snake_description)', read_only=True))
-        self.model = load_model(self.get_parameter('model_file').value or None)
+        params = NodeParameters(self)
+        model_file = params.declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of '
+                                    'snake_description)')
+        self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
         m = self.model
-        self.declare_parameter('insertion_mode', 'free', ParameterDescriptor(
-            description="'free': the insertion joint is a free variable inside its range (the seed's "
-                        "value is kept when it works); 'held': it is held at insertion_value"))
-        self.declare_parameter('insertion_value', float(m.lower[0]), ParameterDescriptor(
-            description='Insertion (m) used when insertion_mode is held',
-            floating_point_range=[FloatingPointRange(from_value=float(m.lower[0]), to_value=float(m.upper[0]))]))
-        self.declare_parameter('weights', [float(v) for v in default_weights(m)], ParameterDescriptor(
-            description='Joint-distance weights (6, ordered as the joints; default 1/v_max^2, so the '
-                        'distance to the seed is squared seconds at full speed); non-negative'))
-        self.declare_parameter('seed', [0.0] * m.n_joints, ParameterDescriptor(
-            description='Seed configuration (6, ordered as the joints) used until /joint_states arrives'))
-        self.declare_parameter('seed_from_last_solution', False, ParameterDescriptor(
-            description='Without /joint_states, seed each request with the previous answer instead of `seed`'))
-        self.declare_parameter('tolerance_m', 1e-9, ParameterDescriptor(
-            description='Largest accepted position error of an answer (m); above it the request fails',
-            floating_point_range=[FloatingPointRange(from_value=1e-15, to_value=1e-2)]))
-        self.declare_parameter('dls_fallback', True, ParameterDescriptor(
-            description='Try damped-least-squares refinement where no geometric family member is in limits'))
-        depth = declare_queue_depth(self)
         self._settings = {}
-        for name in ('insertion_mode', 'insertion_value', 'weights', 'seed', 'seed_from_last_solution',
-                     'tolerance_m', 'dls_fallback'):
-            self._settings[name] = self.get_parameter(name).value
-        problem = self._validate(self._settings)
-        if problem:
-            raise ValueError(f'ik_node: {problem}')
-        self._weights = tuple(float(v) for v in self._settings['weights'])
+
+        def setting(name):
+            def apply(value):
+                self._settings[name] = value
+                self._weights = tuple(float(v) for v in self._settings['weights'])
+                self._seed_param = np.asarray(self._settings['seed'], dtype=float)
+            return apply
+
+        declare = params.declare
+        s = self._settings
+        s['insertion_mode'] = declare(
+            'insertion_mode', 'free', "'free': the insertion joint is a free variable inside its range "
+            "(the seed's value is kept when it works); 'held': it is held at insertion_value",
+            choices=INSERTION_MODES, apply=setting('insertion_mode'))
+        s['insertion_value'] = declare(
+            'insertion_value', float(m.lower[0]), 'Insertion (m) used when insertion_mode is held',
+            lo=float(m.lower[0]), hi=float(m.upper[0]), apply=setting('insertion_value'))
+        s['weights'] = declare(
+            'weights', [float(v) for v in default_weights(m)], 'Joint-distance weights (ordered as the '
+            'joints; default 1/v_max^2, so the distance to the seed is squared seconds at full speed)',
+            size=m.n_joints, lo=0.0, hi=1e12, apply=setting('weights'))
+        s['seed'] = declare(
+            'seed', [0.0] * m.n_joints, 'Seed configuration (ordered as the joints; m, rad) used until '
+            '/joint_states arrives', size=m.n_joints, apply=setting('seed'))
+        s['seed_from_last_solution'] = declare(
+            'seed_from_last_solution', False, 'Without /joint_states, seed each request with the previous '
+            'answer instead of `seed`', apply=setting('seed_from_last_solution'))
+        s['tolerance_m'] = declare(
+            'tolerance_m', 1e-9, 'Largest accepted position error of an answer (m); above it the request '
+            'fails', lo=1e-15, hi=1e-2, apply=setting('tolerance_m'))
+        s['dls_fallback'] = declare(
+            'dls_fallback', True, 'Try damped-least-squares refinement where no geometric family member '
+            'is in limits', apply=setting('dls_fallback'))
+        depth = declare_queue_depth(params)
+        self._weights = tuple(float(v) for v in s['weights'])
+        self._seed_param = np.asarray(s['seed'], dtype=float)
         chain_of(self.model)   # the chain's constants, once, before the first request
-        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._joint_seed: np.ndarray | None = None
         self._last_solution: np.ndarray | None = None
-        self._seed_param = np.asarray(self._settings['seed'], dtype=float)
         self._solution_pub = self.create_publisher(
             topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, deeper(topics.IK_SOLUTION.qos, depth))
         self._status_pub = self.create_publisher(
@@ -101,32 +110,6 @@ class IkNode(Node):
                                         shed_values=lambda _msg: SHED_VALUES, frame_id=topics.BASE_FRAME)
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                  self._on_joint_state, topics.JOINT_STATES.qos)
-
-    # ---------------------------------------------------------------- parameters
-    def _validate(self, s: dict) -> str:
-        m = self.model
-        if s['insertion_mode'] not in INSERTION_MODES:
-            return f"insertion_mode must be one of {INSERTION_MODES}, got {s['insertion_mode']!r}"
-        w = np.asarray(s['weights'], dtype=float)
-        if w.shape != (m.n_joints,) or not np.all(np.isfinite(w)) or np.any(w < 0):
-            return f'weights must be {m.n_joints} non-negative numbers, got {list(s["weights"])}'
-        q = np.asarray(s['seed'], dtype=float)
-        if q.shape != (m.n_joints,) or not np.all(np.isfinite(q)):
-            return f'seed must be {m.n_joints} finite numbers, got {list(s["seed"])}'
-        return ''
-
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        new = dict(self._settings)
-        for p in params:
-            if p.name in new:
-                new[p.name] = p.value
-        problem = self._validate(new)
-        if problem:
-            return SetParametersResult(successful=False, reason=problem)
-        self._settings = new
-        self._weights = tuple(float(v) for v in new['weights'])
-        self._seed_param = np.asarray(new['seed'], dtype=float)
-        return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- callbacks
     def _on_joint_state(self, msg) -> None:
@@ -204,7 +187,7 @@ class IkNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(IkNode, args)
+    spin_node(IkNode, args, logger_name='ik_node')
 
 
 if __name__ == '__main__':

@@ -30,10 +30,10 @@ import time
 from collections import deque
 from typing import Any, Callable, Mapping
 
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 
 from .diagnostics import ERROR, bad_stamp_status, make_status
+from .parameters import NodeParameters
 from .stamps import time_to_ns
 from .topics import Topic, deeper
 
@@ -45,14 +45,14 @@ DEFAULT_QUEUE_DEPTH = 1000
 SHED_REASON = 'shed'
 
 
-def declare_queue_depth(node: Node, default: int = DEFAULT_QUEUE_DEPTH) -> int:
-    """Declare the read-only `queue_depth` parameter (1..100000 requests) on `node`; its value."""
-    node.declare_parameter('queue_depth', default, ParameterDescriptor(
-        description='History depth (requests) of the request subscription and the answer publishers, and '
-                    'the most requests the node keeps waiting (deeper than the topic default, so a burst '
-                    "is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
-        read_only=True, integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
-    return int(node.get_parameter('queue_depth').value)
+def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEPTH) -> int:
+    """Declare the read-only `queue_depth` parameter (1..100000 requests) on a node (its
+    NodeParameters); its value."""
+    return int(params.declare(
+        'queue_depth', default, 'History depth (requests) of the request subscription and the answer '
+        'publishers, and the most requests the node keeps waiting (deeper than the topic default, so a '
+        "burst is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
+        lo=1, hi=100000))
 
 
 class RequestBacklog:

@@ -20,7 +20,6 @@ import argparse
 import sys
 import time
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -28,6 +27,7 @@ from rclpy.utilities import remove_ros_args
 
 from . import topics
 from .diagnostics import OK, make_status
+from .parameters import NodeParameters
 from .recording import COMPRESSION, RecordingSummary, RecordingWriter
 from .spin import spin_node
 
@@ -60,35 +60,33 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
-        self.declare_parameter('output', '', ParameterDescriptor(
-            description="Recording path: '<name>.mcap' for one file, else a rosbag2 bag folder "
-                        "(empty: snake_<UTC time> in the working directory)"))
-        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            description='Topic names to record (empty: every topic of the stack, topics.ALL_TOPICS)'))
-        self.declare_parameter('compression', 'zstd', ParameterDescriptor(
-            description=f'Chunk compression, one of {sorted(COMPRESSION)}'))
-        self.declare_parameter('chunk_size', 1 << 20, ParameterDescriptor(
-            description='Uncompressed chunk size (bytes) before a chunk is compressed and written',
-            integer_range=[IntegerRange(from_value=1024, to_value=1 << 30, step=1)]))
-        self.declare_parameter('queue_depth', 1000, ParameterDescriptor(
-            description='Subscription queue depth (messages) per topic; deep so bursts are not lost',
-            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
-        self.declare_parameter('discovery_period', 0.1, ParameterDescriptor(
-            description='Period (s) of the graph check that subscribes to newly published topics',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0, step=0.0)]))
+        params = NodeParameters(self)
+        params.declare('output', '', "Recording path: '<name>.mcap' for one file, else a rosbag2 bag folder "
+                       '(empty: snake_<UTC time> in the working directory)')
+        params.declare('topics', Parameter.Type.STRING_ARRAY, 'Topic names to record, resolved in the '
+                       "recorder's namespace (empty: every topic of the stack, topics.ALL_TOPICS)")
+        params.declare('compression', 'zstd', f'Chunk compression, one of {sorted(COMPRESSION)}',
+                       choices=sorted(COMPRESSION))
+        params.declare('chunk_size', 1 << 20, 'Uncompressed chunk size (bytes) before a chunk is compressed '
+                       'and written', lo=1024, hi=1 << 30)
+        params.declare('queue_depth', 1000, 'Subscription queue depth (messages) per topic; deep so bursts '
+                       'are not lost', lo=1, hi=100000)
+        params.declare('discovery_period', 0.1, 'Period (s) of the graph check that subscribes to newly '
+                       'published topics', lo=0.01, hi=10.0)
 
         output = self.get_parameter('output').value or _default_output()
         # default: every topic of the stack but the recorder's own status
         default = [t.name for t in topics.ALL_TOPICS if t is not topics.RECORDER_STATUS]
         wanted = list(self.get_parameter_or('topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value) or default
-        self._wanted = list(dict.fromkeys(wanted))
+        # names resolved in this node's namespace (and remappings): what is subscribed and recorded
+        self._wanted = list(dict.fromkeys(self.resolve_topic_name(n) for n in wanted))
         self._depth = self.get_parameter('queue_depth').value
         self.writer = RecordingWriter(output, compression=self.get_parameter('compression').value,
                                       chunk_size=self.get_parameter('chunk_size').value)
         self._pending: list[str] = []
         self._raw_subscriptions = {}
-        known = _known_types()
-        by_name = {t.name: t for t in topics.ALL_TOPICS}
+        known = {self.resolve_topic_name(n): types for n, types in _known_types().items()}
+        by_name = {self.resolve_topic_name(t.name): t for t in topics.ALL_TOPICS}
         for name in self._wanted:
             if len(known.get(name, ())) == 1:
                 topic = by_name[name]

@@ -21,7 +21,6 @@ import sys
 
 import rclpy
 import rclpy.logging
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -31,7 +30,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.utilities import remove_ros_args
 
 from . import topics
+from .parameters import NodeParameters
 from .recording import RecordedTopic, ReplaySchedule, read_messages, read_topics
+from .spin import StartupError
 
 _RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE, 'best_effort': ReliabilityPolicy.BEST_EFFORT}
 _DURABILITY = {'volatile': DurabilityPolicy.VOLATILE, 'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}
@@ -40,7 +41,8 @@ _DURABILITY = {'volatile': DurabilityPolicy.VOLATILE, 'transient_local': Durabil
 def replay_qos(topic: RecordedTopic, fast: bool) -> QoSProfile:
     """Publisher QoS for a recorded topic: the stack's profile for its own topics, else the
     recorded offered profile (reliable by default); keep-all for volatile topics when `fast`."""
-    known = {t.name: t.qos for t in topics.ALL_TOPICS}.get(topic.name)
+    stack = topics.topic_of(topic.name)   # recorded names are absolute: /joint_states, /left/joint_states
+    known = stack.qos if stack is not None else None
     if known is not None:
         reliability, durability, depth = known.reliability, known.durability, known.depth
     else:
@@ -60,17 +62,14 @@ class ReplayerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('replayer', **kwargs)
-        self.declare_parameter('file', '', ParameterDescriptor(
-            description='Recording to play: a .mcap file or a rosbag2 bag folder'))
-        self.declare_parameter('rate', 1.0, ParameterDescriptor(
-            description='Playback rate factor (1: original timing; 0: as fast as subscribers take them)',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0, step=0.0)]))
-        self.declare_parameter('loop', False, ParameterDescriptor(description='Repeat the recording forever'))
-        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            description='Recorded topic names to replay (empty: all)'))
-        self.declare_parameter('wait_for_subscribers', 0.0, ParameterDescriptor(
-            description='Wait up to this long (s) before playing until every topic has a subscriber',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0, step=0.0)]))
+        params = NodeParameters(self)
+        params.declare('file', '', 'Recording to play: a .mcap file or a rosbag2 bag folder')
+        params.declare('rate', 1.0, 'Playback rate factor (1: original timing; 0: as fast as subscribers take '
+                       'them)', lo=0.0, hi=1000.0)
+        params.declare('loop', False, 'Repeat the recording forever')
+        params.declare('topics', Parameter.Type.STRING_ARRAY, 'Recorded topic names to replay (empty: all)')
+        params.declare('wait_for_subscribers', 0.0, 'Wait up to this long (s) before playing until every topic '
+                       'has a subscriber', lo=0.0, hi=600.0)
         path = self.get_parameter('file').value
         if not path:
             raise ValueError('parameter file is empty: give the recording to play')
@@ -159,6 +158,9 @@ def main(args=None) -> None:
         node.get_logger().info(f'replayed {count} messages')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except StartupError as e:   # a bad parameter value
+        rclpy.logging.get_logger('replayer').fatal(f'cannot start ({e.reason}): {e}')
+        sys.exit(1)
     except ValueError as e:  # RecordingError included
         rclpy.logging.get_logger('replayer').error(f'cannot replay: {e}')
         sys.exit(2)

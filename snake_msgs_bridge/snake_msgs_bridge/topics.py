@@ -2,6 +2,12 @@
 
 Nodes, tests, the demo and the recorder take names and profiles from here; no topic
 string or QoS literal appears anywhere else.
+
+Names are relative (`joint_states`, `snake/ik/request`): each node resolves them in its
+own namespace, so `--ros-args -r __ns:=/left` or a launch `namespace` moves a whole stack
+(`/left/joint_states`, ...), as robot_state_publisher users expect of `robot_description`
+and `joint_states`. In the root namespace they resolve to `/joint_states` etc., the names
+a recording holds (`Topic.resolved`).
 """
 from __future__ import annotations
 
@@ -54,54 +60,75 @@ class Topic:
         """The Python message class of this topic."""
         return message_class(self.type_name)
 
+    def resolved(self, namespace: str = '/') -> str:
+        """The absolute name in `namespace` ('/': `/joint_states`; '/left': `/left/joint_states`),
+        as `ros2 topic list` shows it and a recording stores it."""
+        return resolve(self.name, namespace)
+
+
+def resolve(name: str, namespace: str = '/') -> str:
+    """A topic name made absolute in `namespace` (absolute names stay as they are)."""
+    if name.startswith('/'):
+        return name
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def topic_of(name: str) -> 'Topic | None':
+    """The stack's topic whose relative name ends the (resolved) `name`, e.g. `/left/joint_states`
+    -> JOINT_STATES; None for a name not of the stack. cmd_vel: the Twist variant."""
+    for t in ALL_TOPICS:
+        if name == t.name or name.endswith('/' + t.name):
+            return t
+    return None
+
 
 # sensor-data style best effort is avoided on purpose: every consumer of these topics
 # (recorder, replay tests, safety checks) needs every message.
-ROBOT_DESCRIPTION = Topic('/robot_description', 'std_msgs/msg/String', latched(), 'description_node', 'all')
-# /joint_states runs at up to 500 Hz: depth 100 (0.2 s) lets a briefly descheduled reader catch up
+ROBOT_DESCRIPTION = Topic('robot_description', 'std_msgs/msg/String', latched(), 'description_node', 'all')
+# joint_states runs at up to 500 Hz: depth 100 (0.2 s) lets a briefly descheduled reader catch up
 # instead of losing states from the writer's history.
-JOINT_STATES = Topic('/joint_states', 'sensor_msgs/msg/JointState', reliable(100), 'robot_node', 'all')
-TIP = Topic('/snake/tip', 'geometry_msgs/msg/PointStamped', reliable(10), 'description_node', 'all')
-LINK_POSES = Topic('/snake/link_poses', 'geometry_msgs/msg/PoseArray', reliable(10), 'description_node', 'all')
+JOINT_STATES = Topic('joint_states', 'sensor_msgs/msg/JointState', reliable(100), 'robot_node', 'all')
+TIP = Topic('snake/tip', 'geometry_msgs/msg/PointStamped', reliable(10), 'description_node', 'all')
+LINK_POSES = Topic('snake/link_poses', 'geometry_msgs/msg/PoseArray', reliable(10), 'description_node', 'all')
 
-JOINT_COMMAND = Topic('/snake/joint_command', 'sensor_msgs/msg/JointState', reliable(10),
+JOINT_COMMAND = Topic('snake/joint_command', 'sensor_msgs/msg/JointState', reliable(10),
                       'planner_node, teleop_node', 'robot_node, planner_node (other commanders)')
-ROBOT_STATUS = Topic('/snake/robot/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+ROBOT_STATUS = Topic('snake/robot/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                      'robot_node', 'operator')
 
-IK_REQUEST = Topic('/snake/ik/request', 'geometry_msgs/msg/PointStamped', reliable(100), 'client', 'ik_node')
-IK_SOLUTION = Topic('/snake/ik/solution', 'sensor_msgs/msg/JointState', reliable(100), 'ik_node', 'client')
-IK_STATUS = Topic('/snake/ik/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100), 'ik_node', 'client')
+IK_REQUEST = Topic('snake/ik/request', 'geometry_msgs/msg/PointStamped', reliable(100), 'client', 'ik_node')
+IK_SOLUTION = Topic('snake/ik/solution', 'sensor_msgs/msg/JointState', reliable(100), 'ik_node', 'client')
+IK_STATUS = Topic('snake/ik/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100), 'ik_node', 'client')
 
-DYNAMICS_REQUEST = Topic('/snake/dynamics/request', 'trajectory_msgs/msg/JointTrajectory', reliable(100),
+DYNAMICS_REQUEST = Topic('snake/dynamics/request', 'trajectory_msgs/msg/JointTrajectory', reliable(100),
                          'client', 'torque_node')
-DYNAMICS_TORQUES = Topic('/snake/dynamics/torques', 'trajectory_msgs/msg/JointTrajectory', reliable(100),
+DYNAMICS_TORQUES = Topic('snake/dynamics/torques', 'trajectory_msgs/msg/JointTrajectory', reliable(100),
                          'torque_node', 'client')
-DYNAMICS_STATUS = Topic('/snake/dynamics/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100),
+DYNAMICS_STATUS = Topic('snake/dynamics/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100),
                         'torque_node', 'client')
 
-OBSTACLES = Topic('/snake/obstacles', 'visualization_msgs/msg/MarkerArray', latched(), 'obstacle_node',
+OBSTACLES = Topic('snake/obstacles', 'visualization_msgs/msg/MarkerArray', latched(), 'obstacle_node',
                   'planner_node, teleop_node, displays')
-OBSTACLES_UPDATE = Topic('/snake/obstacles/update', 'visualization_msgs/msg/MarkerArray', reliable(10),
+OBSTACLES_UPDATE = Topic('snake/obstacles/update', 'visualization_msgs/msg/MarkerArray', reliable(10),
                          'client', 'obstacle_node')
-OBSTACLES_STATUS = Topic('/snake/obstacles/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+OBSTACLES_STATUS = Topic('snake/obstacles/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                          'obstacle_node', 'client')
 
-PLAN_REQUEST = Topic('/snake/plan/request', 'geometry_msgs/msg/PoseArray', reliable(10), 'client', 'planner_node')
-PLAN_TRAJECTORY = Topic('/snake/plan/trajectory', 'trajectory_msgs/msg/JointTrajectory', latched(),
+PLAN_REQUEST = Topic('snake/plan/request', 'geometry_msgs/msg/PoseArray', reliable(10), 'client', 'planner_node')
+PLAN_TRAJECTORY = Topic('snake/plan/trajectory', 'trajectory_msgs/msg/JointTrajectory', latched(),
                         'planner_node', 'all')
-PLAN_STATUS = Topic('/snake/plan/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+PLAN_STATUS = Topic('snake/plan/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                     'planner_node', 'client')
 
-TELEOP_CMD_VEL = Topic('/snake/teleop/cmd_vel', 'geometry_msgs/msg/Twist', reliable(10), 'operator', 'teleop_node')
-TELEOP_CMD_VEL_STAMPED = Topic('/snake/teleop/cmd_vel', 'geometry_msgs/msg/TwistStamped', reliable(10),
+TELEOP_CMD_VEL = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/Twist', reliable(10), 'operator', 'teleop_node')
+TELEOP_CMD_VEL_STAMPED = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/TwistStamped', reliable(10),
                                'operator', 'teleop_node')
-TELEOP_TARGET = Topic('/snake/teleop/target', 'geometry_msgs/msg/PointStamped', reliable(10),
+TELEOP_TARGET = Topic('snake/teleop/target', 'geometry_msgs/msg/PointStamped', reliable(10),
                       'operator', 'teleop_node')
-TELEOP_STATUS = Topic('/snake/teleop/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+TELEOP_STATUS = Topic('snake/teleop/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                       'teleop_node', 'operator')
 
-RECORDER_STATUS = Topic('/snake/recorder/status', 'diagnostic_msgs/msg/DiagnosticArray', latched(),
+RECORDER_STATUS = Topic('snake/recorder/status', 'diagnostic_msgs/msg/DiagnosticArray', latched(),
                         'recorder', 'client')
 
 # Every topic of the stack once (the stamped cmd_vel variant shares its name with Twist).

@@ -1,3 +1,3 @@
-obstacle_node:
+/**/obstacle_node:  # any namespace (launch namespace:=, --ros-args -r __ns:=)
   ros__parameters:
     scene: default

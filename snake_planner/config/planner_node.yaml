@@ -1,4 +1,4 @@
-planner_node:
+/**/planner_node:  # any namespace (launch namespace:=, --ros-args -r __ns:=)
   ros__parameters:
     rate_hz: 100.0
     speed_scale: 1.0

@@ -1,4 +1,4 @@
-teleop_node:
+/**/teleop_node:  # any namespace (launch namespace:=, --ros-args -r __ns:=)
   ros__parameters:
     rate_hz: 100.0
     stamped: false

@@ -10,11 +10,11 @@ rejection's), 'rejected' ('ns/id:reason' items), 'applied' and 'obstacles' count
 """
 from __future__ import annotations
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.markers import marker_array_to_specs, specs_to_marker_array
+from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
 
@@ -26,10 +26,13 @@ class ObstacleNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('obstacle_node', **kwargs)
-        self.declare_parameter('scene', 'default', ParameterDescriptor(
-            description="Scene to load: a built-in name ('default', 'empty', 'cluttered', 'impossible') "
-                        'or a path to a scene YAML file (poses in base_link, SI units)'))
-        path = scene_path(self.get_parameter('scene').value)
+        params = NodeParameters(self)
+        scene = params.declare('scene', 'default', "Scene to load: a built-in name ('default', 'empty', "
+                               "'cluttered', 'impossible') or a path to a scene YAML file (poses in base_link, "
+                               'SI units); setting it at run time replaces the whole obstacle set with the '
+                               "scene's (updates since are dropped), republishes it and reports 'scene_loaded'",
+                               check=self._scene_problem, apply=self._load_scene)
+        path = scene_path(scene)
         self.obstacles = ObstacleSet(load_scene(path, topics.BASE_FRAME))
         self.get_logger().info(f'loaded {len(self.obstacles)} obstacles from {path}')
         self._set_pub = self.create_publisher(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
@@ -39,6 +42,26 @@ class ObstacleNode(Node):
         self.create_subscription(topics.OBSTACLES_UPDATE.msg_class, topics.OBSTACLES_UPDATE.name,
                                  self._on_update, topics.OBSTACLES_UPDATE.qos)
         self._publish_set()
+
+    @staticmethod
+    def _scene_problem(scene: str) -> str | None:
+        try:
+            load_scene(scene_path(scene), topics.BASE_FRAME)
+        except ObstacleError as e:
+            return f'cannot load the scene ({e.reason}): {e}'
+        except OSError as e:
+            return f'cannot load the scene ({type(e).__name__}): {e}'
+        return None
+
+    def _load_scene(self, scene: str) -> None:
+        path = scene_path(scene)
+        self.obstacles = ObstacleSet(load_scene(path, topics.BASE_FRAME))
+        self.get_logger().info(f'loaded {len(self.obstacles)} obstacles from {path}')
+        self._publish_set()
+        self._status_pub.publish(make_status(self.get_name(), self._now_ns(), OK,
+                                             f'scene {scene!r} loaded: {len(self.obstacles)} obstacles',
+                                             'scene_loaded', {'scene': str(path), 'obstacles': len(self.obstacles)},
+                                             topics.BASE_FRAME))
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -74,8 +97,7 @@ class ObstacleNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(ObstacleNode, args, fatal=(ObstacleError, OSError), fatal_what='cannot load the scene',
-              logger_name='obstacle_node')
+    spin_node(ObstacleNode, args, logger_name='obstacle_node')
 
 
 if __name__ == '__main__':

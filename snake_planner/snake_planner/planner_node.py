@@ -36,10 +36,10 @@
 """
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
@@ -48,9 +48,10 @@ from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
-from snake_msgs_bridge.spin import StartupError, spin_node
+from snake_msgs_bridge.spin import spin_node
 
 from .collision import CollisionWorld
 from .obstacle_markers import obstacles_from_specs
@@ -60,69 +61,67 @@ from .smooth import PROFILES, rest_is_clear, then, timed_plan
 from .timing import Trajectory
 
 
-def _range(lo, hi, step=0.0):
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step))]
-
-
 class PlannerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('planner_node', **kwargs)
-        self.declare_parameter('model_file', '', ParameterDescriptor(
-            description='Robot YAML (empty: the built-in snake.yaml of snake_description)'))
-        self.model = load_model(self.get_parameter('model_file').value or None)
-        self.declare_parameter('rate_hz', 100.0, ParameterDescriptor(
-            description='Rate of /snake/joint_command setpoints while streaming (Hz)',
-            floating_point_range=_range(1.0, 1000.0)))
-        self.declare_parameter('speed_scale', 1.0, ParameterDescriptor(
-            description='Fraction of every joint velocity and acceleration limit the cycloids may use',
-            floating_point_range=_range(0.01, 1.0)))
-        self.declare_parameter('margin', float(self.model.clearance_margin), ParameterDescriptor(
-            description='Clearance kept between every link capsule and every obstacle (m)',
-            floating_point_range=_range(0.0, 0.05)))
-        self.declare_parameter('n_h', 12, ParameterDescriptor(
-            description='IK candidates sampled per family member (heights h of the mid-point)',
-            integer_range=[IntegerRange(from_value=2, to_value=200, step=1)]))
-        self.declare_parameter('insertion', -1.0, ParameterDescriptor(
-            description='Insertion held while planning (m); negative: hold the current insertion'))
-        self.declare_parameter('sample_dt', 0.01, ParameterDescriptor(
-            description='Sample period of the published /snake/plan/trajectory (s)',
-            floating_point_range=_range(0.001, 1.0)))
-        self.declare_parameter('max_via_points', 1000, ParameterDescriptor(
-            description='Largest number of via-points one request may hold (planning blocks the node '
-                        'for about 1-2 ms per via-point)',
-            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
-        self.declare_parameter('resume_tolerance', 0.5, ParameterDescriptor(
-            description='A request after our motion ended starts from that motion\'s last setpoint when '
-                        'every joint of /joint_states is within this of it (m or rad; the robot is still '
-                        'settling) and no other node has commanded the robot since; else from /joint_states',
-            floating_point_range=_range(0.0, 1.0)))
-        self.declare_parameter('joint_state_timeout', 0.5, ParameterDescriptor(
-            description='Longest silence of /joint_states (s, valid messages only) before they count as stale: '
-                        'a running motion stops streaming (ERROR stale_joint_states), the last setpoint is '
-                        'forgotten and requests are refused until /joint_states arrive again',
-            floating_point_range=_range(0.05, 60.0)))
-        self.declare_parameter('require_obstacles', True, ParameterDescriptor(
-            description='Refuse to plan until /snake/obstacles has been received'))
-        self.declare_parameter('profile', PROFILES[0], ParameterDescriptor(
-            description=f'Time law of the streamed motion, one of {list(PROFILES)}: stop_at_via_points (the '
-                        'paper\'s: a cycloid per segment, at rest at every via-point) or smooth (one '
-                        'cycloid-timed spline through the same waypoints, at rest only at its ends; a plan it '
-                        'refuses streams stop_at_via_points, status value smooth_refused)', read_only=True))
-        p = self.get_parameter
-        insertion = p('insertion').value
-        self.options = PlannerOptions(n_h=int(p('n_h').value), speed_scale=float(p('speed_scale').value),
-                                      insertion=None if insertion < 0 else float(insertion))
-        self.margin = float(p('margin').value)
-        self.sample_dt = float(p('sample_dt').value)
-        self.require_obstacles = bool(p('require_obstacles').value)
-        self.max_via_points = int(p('max_via_points').value)
-        self.resume_tolerance = float(p('resume_tolerance').value)
-        self.joint_state_timeout = float(p('joint_state_timeout').value)
-        self.profile = str(p('profile').value)
-        if self.profile not in PROFILES:
-            raise StartupError(f'parameter profile must be one of {list(PROFILES)}, got {self.profile!r}')
-        self._period_ns = int(round(1e9 / float(p('rate_hz').value)))
+        params = NodeParameters(self)
+        declare = params.declare
+        model_file = declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)')
+        self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
+        rate_hz = declare('rate_hz', 100.0, 'Rate of /snake/joint_command setpoints while streaming (Hz)',
+                          lo=1.0, hi=1000.0)
+        self.options = PlannerOptions()
+
+        def option(name, cast):
+            def apply(value):
+                self.options = dataclasses.replace(self.options, **{name: cast(value)})
+            return apply
+
+        def attribute(name, cast):
+            def apply(value):
+                setattr(self, name, cast(value))
+            return apply
+
+        option('speed_scale', float)(declare(
+            'speed_scale', 1.0, 'Fraction of every joint velocity and acceleration limit the cycloids may use '
+            '(for the next plan)', lo=0.01, hi=1.0, apply=option('speed_scale', float)))
+        self.margin = declare('margin', float(self.model.clearance_margin), 'Clearance kept between every link '
+                              'capsule and every obstacle (m; for the next plan and obstacle re-check)',
+                              lo=0.0, hi=0.05, apply=self._set_margin)
+        option('n_h', int)(declare(
+            'n_h', 12, 'IK candidates sampled per family member (heights h of the mid-point; for the next plan)',
+            lo=2, hi=200, apply=option('n_h', int)))
+
+        def held(value):
+            return None if value < 0 else float(value)
+        option('insertion', held)(declare(
+            'insertion', -1.0, 'Insertion held while planning (m; for the next plan); negative: hold the '
+            'current insertion', lo=-1.0, hi=1.0, apply=option('insertion', held)))
+        self.sample_dt = declare('sample_dt', 0.01, 'Sample period of the published /snake/plan/trajectory (s)',
+                                 lo=0.001, hi=1.0, apply=attribute('sample_dt', float))
+        self.max_via_points = declare(
+            'max_via_points', 1000, 'Largest number of via-points one request may hold (planning blocks the node '
+            'for about 1-2 ms per via-point)', lo=1, hi=100000, apply=attribute('max_via_points', int))
+        self.resume_tolerance = declare(
+            'resume_tolerance', 0.5, "A request after our motion ended starts from that motion's last setpoint "
+            'when every joint of /joint_states is within this of it (m or rad; the robot is still settling) and '
+            'no other node has commanded the robot since; else from /joint_states', lo=0.0, hi=1.0,
+            apply=attribute('resume_tolerance', float))
+        self.joint_state_timeout = declare(
+            'joint_state_timeout', 0.5, 'Longest silence of /joint_states (s, valid messages only) before they '
+            'count as stale: a running motion stops streaming (ERROR stale_joint_states), the last setpoint is '
+            'forgotten and requests are refused until /joint_states arrive again', lo=0.05, hi=60.0,
+            apply=attribute('joint_state_timeout', float))
+        self.require_obstacles = declare('require_obstacles', True, 'Refuse to plan until /snake/obstacles has '
+                                         'been received', apply=attribute('require_obstacles', bool))
+        self.profile = declare(
+            'profile', PROFILES[0], f'Time law of the streamed motion (for the next plan), one of {list(PROFILES)}: '
+            "stop_at_via_points (the paper's: a cycloid per segment, at rest at every via-point) or smooth (one "
+            'cycloid-timed spline through the same waypoints, at rest only at its ends; a plan it refuses '
+            'streams stop_at_via_points, status value smooth_refused)', choices=PROFILES,
+            apply=attribute('profile', str))
+        self._period_ns = int(round(1e9 / float(rate_hz)))
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
         self._have_obstacles = False
@@ -161,6 +160,11 @@ class PlannerNode(Node):
         self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, self._on_command,
                                  topics.JOINT_COMMAND.qos)
         self.create_timer(self._period_ns * 1e-9, self._on_tick)
+
+    def _set_margin(self, margin: float) -> None:
+        """A new clearance margin: the collision world rebuilt around the same obstacles."""
+        self.margin = float(margin)
+        self.world = CollisionWorld(self.model, self.world.obstacles, margin=self.margin)
 
     # --- inputs ----------------------------------------------------------------------------
 
@@ -367,7 +371,7 @@ class PlannerNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(PlannerNode, args, fatal_what='cannot start', logger_name='planner_node')
+    spin_node(PlannerNode, args, logger_name='planner_node')
 
 
 if __name__ == '__main__':

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
@@ -22,63 +21,52 @@ from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_markers import obstacles_from_specs
 from .teleop import IDLE, OK as REASON_OK, TIMEOUT, TeleopConfig, TeleopCore
 
 
-def _range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-
-
 class TeleopNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('teleop_node', **kwargs)
-        self.declare_parameter('model_file', '', ParameterDescriptor(
-            description='Robot YAML (empty: the built-in snake.yaml of snake_description)', read_only=True))
-        self.model = load_model(self.get_parameter('model_file').value or None)
-        self.declare_parameter('rate_hz', 100.0, ParameterDescriptor(
-            description='Control rate (Hz)', floating_point_range=_range(1.0, 1000.0), read_only=True))
-        self.declare_parameter('stamped', False, ParameterDescriptor(
-            description='cmd_vel is geometry_msgs/TwistStamped (else Twist), as teleop_twist_keyboard',
-            read_only=True))
-        self.declare_parameter('speed_scale', 1.0, ParameterDescriptor(
-            description='Factor from cmd_vel linear values to tip velocity (m/s per unit)',
-            floating_point_range=_range(0.0, 10.0), read_only=True))
-        self.declare_parameter('max_tip_speed', 0.02, ParameterDescriptor(
-            description='Tip speed limit (m/s)', floating_point_range=_range(1e-5, 1.0), read_only=True))
-        self.declare_parameter('tip_acceleration', 0.5, ParameterDescriptor(
-            description='Tip acceleration limit (m/s^2): starts and stops ramp with it',
-            floating_point_range=_range(1e-3, 100.0), read_only=True))
-        self.declare_parameter('command_timeout', 0.1, ParameterDescriptor(
-            description='A cmd_vel older than this (s) no longer counts: the tip stops smoothly',
-            floating_point_range=_range(0.001, 10.0), read_only=True))
-        self.declare_parameter('margin', -1.0, ParameterDescriptor(
-            description='Clearance to keep from obstacles (m); negative: the model clearance margin',
-            floating_point_range=_range(-1.0, 0.1), read_only=True))
-        self.declare_parameter('target_tolerance', 1e-5, ParameterDescriptor(
-            description='Distance (m) at which a tip target counts as reached',
-            floating_point_range=_range(1e-9, 0.01), read_only=True))
-        self.declare_parameter('react_immediately', True, ParameterDescriptor(
-            description='Run a control cycle as soon as a command arrives (else only on the fixed-rate '
-                        'timer; cycles integrate the elapsed time either way)', read_only=True))
-        self.declare_parameter('status_period', 0.5, ParameterDescriptor(
-            description='Period (s) of status reports while moving (changes are reported at once)',
-            floating_point_range=_range(0.01, 60.0), read_only=True))
-        p = {name: self.get_parameter(name).value for name in (
-            'rate_hz', 'stamped', 'speed_scale', 'max_tip_speed', 'tip_acceleration', 'command_timeout',
-            'margin', 'target_tolerance', 'status_period', 'react_immediately')}
+        params = NodeParameters(self)
+        declare = params.declare
+        model_file = declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)')
+        self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
+        p = {}
+        p['rate_hz'] = declare('rate_hz', 100.0, 'Control rate (Hz)', lo=1.0, hi=1000.0)
+        p['stamped'] = declare('stamped', False, 'cmd_vel is geometry_msgs/TwistStamped (else Twist), as '
+                               'teleop_twist_keyboard')
+        p['speed_scale'] = declare('speed_scale', 1.0, 'Factor from cmd_vel linear values to tip velocity '
+                                   '(m/s per unit; from the next cmd_vel on)', lo=0.0, hi=10.0,
+                                   apply=self._set_speed_scale)
+        p['max_tip_speed'] = declare('max_tip_speed', 0.02, 'Tip speed limit (m/s)', lo=1e-5, hi=1.0)
+        p['tip_acceleration'] = declare('tip_acceleration', 0.5, 'Tip acceleration limit (m/s^2): starts and '
+                                        'stops ramp with it', lo=1e-3, hi=100.0)
+        p['command_timeout'] = declare('command_timeout', 0.1, 'A cmd_vel older than this (s) no longer '
+                                       'counts: the tip stops smoothly', lo=0.001, hi=10.0)
+        p['margin'] = declare('margin', -1.0, 'Clearance to keep from obstacles (m); negative: the model '
+                              'clearance margin', lo=-1.0, hi=0.1)
+        p['target_tolerance'] = declare('target_tolerance', 1e-5, 'Distance (m) at which a tip target counts '
+                                        'as reached', lo=1e-9, hi=0.01)
+        p['react_immediately'] = declare('react_immediately', True, 'Run a control cycle as soon as a command '
+                                         'arrives (else only on the fixed-rate timer; cycles integrate the '
+                                         'elapsed time either way)')
+        p['status_period'] = declare('status_period', 0.5, 'Period (s) of status reports while moving (changes '
+                                     'are reported at once)', lo=0.01, hi=60.0, apply=self._set_status_period)
         overrides = dict(rate_hz=p['rate_hz'], max_tip_speed=p['max_tip_speed'],
                          tip_acceleration=p['tip_acceleration'], command_timeout=p['command_timeout'],
                          target_tolerance=p['target_tolerance'])
         if p['margin'] >= 0.0:
             overrides['margin'] = p['margin']
-        self.core = TeleopCore(self.model, TeleopConfig.for_model(self.model, **overrides))
-        self._speed_scale = p['speed_scale']
+        self.core = TeleopCore(self.model, at_startup('bad_parameter', 'teleop_node', TeleopConfig.for_model,
+                                                      self.model, **overrides))
+        self._set_speed_scale(p['speed_scale'])
         self._react = p['react_immediately']
-        self._status_period_ns = int(p['status_period'] * 1e9)
+        self._set_status_period(p['status_period'])
         self._last_status_ns = 0
         self._angular_reported = False
 
@@ -95,6 +83,12 @@ class TeleopNode(Node):
         self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
                                  self._on_obstacles, topics.OBSTACLES.qos)
         self.create_timer(1.0 / p['rate_hz'], self._on_timer)
+
+    def _set_speed_scale(self, scale: float) -> None:
+        self._speed_scale = float(scale)
+
+    def _set_status_period(self, seconds: float) -> None:
+        self._status_period_ns = int(seconds * 1e9)
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -197,7 +191,7 @@ _MESSAGES = {
 
 
 def main(args=None) -> None:
-    spin_node(TeleopNode, args)
+    spin_node(TeleopNode, args, logger_name='teleop_node')
 
 
 if __name__ == '__main__':
