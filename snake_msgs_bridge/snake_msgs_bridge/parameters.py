@@ -131,8 +131,11 @@ class NodeParameters:
         descriptor.additional_constraints = _constraints(spec, with_range=not in_descriptor)
         try:
             self._node.declare_parameter(name, default, descriptor)
-        except (InvalidParameterTypeException, InvalidParameterValueException) as e:
-            raise StartupError(f'parameter {name}: {e}') from None
+        except InvalidParameterTypeException as e:
+            hint = ' (a double needs a decimal point: 100.0)' if "'DOUBLE'" in str(e) else ''
+            raise StartupError(f'parameter {name}: {_rclpy_reason(e, name)}{hint}') from None
+        except InvalidParameterValueException as e:
+            raise StartupError(f'parameter {name}: {_rclpy_reason(e, name)}') from None
         value = self._node.get_parameter_or(name, Parameter(name, Parameter.Type.NOT_SET)).value
         if value is None:   # an array declared by type and not given
             value = []
@@ -157,6 +160,14 @@ class NodeParameters:
                 return SetParametersResult(successful=False, reason=f'{p.name}: {e}')
             self._node.get_logger().info(f'parameter {p.name} set to {p.value!r}')
         return SetParametersResult(successful=True)
+
+
+def _rclpy_reason(e: Exception, name: str) -> str:
+    """The sentence of an rclpy parameter exception (without its 'Invalid parameter value'
+    preamble and trailing parameter name)."""
+    text = str(e.args[0]) if e.args else str(e)
+    text = text.split('Reason: ', 1)[-1]
+    return text[:-len(name) - 2] if text.endswith(f': {name}') else text
 
 
 def _constraints(spec: _Spec, with_range: bool) -> str:

@@ -219,7 +219,7 @@ def main(args=None) -> None:
     overrides = parse_arguments(remove_ros_args(args)[1:])
     # no rosout: the summary is logged after the context has shut down
     spin_node(lambda: RecorderNode(parameter_overrides=overrides, enable_rosout=False), args,
-              on_exit=lambda node: node.get_logger().info(node.finish().text()))
+              logger_name='recorder', on_exit=lambda node: node.get_logger().info(node.finish().text()))
 
 if __name__ == '__main__':
     main()
