@@ -26,16 +26,16 @@ def raw_collector(probe, name, msg_class, qos):
 
 def test_replayer_process_plays_the_recording_with_its_timing(start_node):
     path = DATA / 'plan_scene.mcap'
-    recorded = read_messages(path, {topics.JOINT_STATES.name, topics.PLAN_REQUEST.name})
+    recorded = read_messages(path, {topics.JOINT_STATES.resolved(), topics.PLAN_REQUEST.resolved()})
     with Probe('replayer_probe') as probe:
         states = raw_collector(probe, '/replayed/joint_states', topics.JOINT_STATES.msg_class, topics.reliable(1000))
-        requests = raw_collector(probe, topics.PLAN_REQUEST.name, topics.PLAN_REQUEST.msg_class, topics.reliable(100))
+        requests = raw_collector(probe, topics.PLAN_REQUEST.resolved(), topics.PLAN_REQUEST.msg_class, topics.reliable(100))
         others = probe.subscribe(topics.PLAN_STATUS)
         proc = start_node('snake_msgs_bridge', 'replayer', params={
             'file': str(path), 'wait_for_subscribers': 20.0,
-            'topics': f"['{topics.JOINT_STATES.name}', '{topics.PLAN_REQUEST.name}']"},
-            remaps={topics.JOINT_STATES.name: '/replayed/joint_states'})
-        n_states = sum(m.topic == topics.JOINT_STATES.name for m in recorded)
+            'topics': f"['{topics.JOINT_STATES.resolved()}', '{topics.PLAN_REQUEST.resolved()}']"},
+            remaps={topics.JOINT_STATES.resolved(): '/replayed/joint_states'})
+        n_states = sum(m.topic == topics.JOINT_STATES.resolved() for m in recorded)
         n_requests = len(recorded) - n_states
         assert probe.spin_until(lambda: len(states) == n_states and len(requests) == n_requests, 60.0), \
             (len(states), len(requests), proc.output())
@@ -43,8 +43,8 @@ def test_replayer_process_plays_the_recording_with_its_timing(start_node):
         assert proc.stop() == 0
         assert not others                                    # filtered out
     # byte for byte, in order
-    assert [d for d, _ in states] == [m.data for m in recorded if m.topic == topics.JOINT_STATES.name]
-    assert [d for d, _ in requests] == [m.data for m in recorded if m.topic == topics.PLAN_REQUEST.name]
+    assert [d for d, _ in states] == [m.data for m in recorded if m.topic == topics.JOINT_STATES.resolved()]
+    assert [d for d, _ in requests] == [m.data for m in recorded if m.topic == topics.PLAN_REQUEST.resolved()]
     # timing: receive times against the recorded log times, less their median offset (latency)
     received = np.array(sorted(t for _, t in states + requests), dtype=np.int64)
     offset = received - np.array([m.log_time_ns for m in recorded], dtype=np.int64)
@@ -55,12 +55,12 @@ def test_replayer_process_plays_the_recording_with_its_timing(start_node):
 
 def test_replayer_loops_until_interrupted(start_node, tmp_path):
     path = DATA / 'ik_queries.mcap'
-    n = len(read_messages(path, {topics.IK_REQUEST.name}))
+    n = len(read_messages(path, {topics.IK_REQUEST.resolved()}))
     with Probe('replayer_loop_probe') as probe:
         requests = probe.subscribe(topics.IK_REQUEST)
         proc = start_node('snake_msgs_bridge', 'replayer', params={
             'file': str(path), 'loop': True, 'rate': 4.0, 'wait_for_subscribers': 20.0,
-            'topics': f"['{topics.IK_REQUEST.name}']"})
+            'topics': f"['{topics.IK_REQUEST.resolved()}']"})
         assert probe.spin_until(lambda: len(requests) >= 2 * n + 1, 60.0), (len(requests), proc.output())
         assert proc.alive()
     assert proc.stop() == 0                                 # SIGINT: clean exit
@@ -91,5 +91,5 @@ def test_rosbags_convert_reads_a_bag_folder(tmp_path):
     with AnyReader([out]) as reader:
         got = [(c.topic, reader.deserialize(raw, c.msgtype)) for c, _, raw in reader.messages()]
     assert len(got) == len(recorded)
-    ik = [msg for topic, msg in got if topic == topics.IK_REQUEST.name]
+    ik = [msg for topic, msg in got if topic == topics.IK_REQUEST.resolved()]
     assert ik[0].header.stamp.nanosec == 0 and ik[0].point.x == pytest.approx(0.190 + np.sqrt(0.001))

@@ -17,7 +17,7 @@ from snake_msgs_bridge.replay import QueryReplay, diff_messages
 
 DATA = Path(__file__).resolve().parent / 'data'
 INDEX = yaml.safe_load((DATA / 'recordings.yaml').read_text())
-BY_NAME = {t.name: t for t in topics.ALL_TOPICS}
+BY_NAME = {t.resolved(): t for t in topics.ALL_TOPICS}   # the index names recorded (absolute) topics
 
 
 def node_class(package: str, executable: str):

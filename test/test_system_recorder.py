@@ -60,7 +60,8 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
         # the recorder says when it is matched to our publishers (latched status)
         matches = probe.subscribe(topics.RECORDER_STATUS)
         assert probe.spin_until(lambda: matches and all(
-            int(status_values(matches[-1])[t.name]) >= 1 for t in (topics.JOINT_STATES, topics.IK_REQUEST)), 20.0)
+            int(status_values(matches[-1])[t.resolved()]) >= 1 for t in (topics.JOINT_STATES, topics.IK_REQUEST)),
+            20.0)
         # a burst: a publisher deep enough to keep all 50 until the recorder acknowledges them
         states_pub = probe.node.create_publisher(JointState, topics.JOINT_STATES.name, topics.reliable(100))
         for k in range(50):

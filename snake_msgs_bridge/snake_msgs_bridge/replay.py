@@ -57,14 +57,14 @@ class QueryReplay:
     def __init__(self, probe: Probe, path, queries: Sequence[tuple[Topic, Sequence[Topic]]],
                  state: Sequence[Topic] = (), state_period: float = 0.05):
         self.probe = probe
-        self.queries = {q.name: (q, tuple(answers)) for q, answers in queries}
-        self.state = {t.name: t for t in state}
+        self.queries = {q.resolved(): (q, tuple(answers)) for q, answers in queries}   # as recorded
+        self.state = {t.resolved(): t for t in state}
         names = set(self.queries) | set(self.state)
         recorded_topics = read_topics(path)
         missing = names - set(recorded_topics)
         if missing:
             raise ValueError(f'{path} has no recorded {sorted(missing)}')
-        answer_topics = {a.name: a for _, answers in self.queries.values() for a in answers}
+        answer_topics = {a.resolved(): a for _, answers in self.queries.values() for a in answers}
         self.inputs = read_messages(path, names)
         self._answers: dict[str, dict[int, list]] = {name: {} for name in answer_topics}
         for m in read_messages(path, set(answer_topics) & set(recorded_topics)):
@@ -117,7 +117,7 @@ class QueryReplay:
     def _query(self, m: RecordedMessage, timeout: float) -> Exchange:
         topic, answers = self.queries[m.topic]
         stamp = _stamp_of(deserialize_message(m.data, topic.msg_class))
-        expected = {a.name: self._answers[a.name].get(stamp, []) for a in answers}
+        expected = {a.resolved(): self._answers[a.resolved()].get(stamp, []) for a in answers}
         self.probe.publish(topic, m.data)
         done = self.probe.spin_until(lambda: all(
             len(self._live[a].get(stamp, [])) >= len(expected[a]) for a in expected), timeout)

@@ -236,8 +236,8 @@ def record(name: str, spec: dict, logs: Path) -> dict:
     print(summarize(out).text(), file=sys.stderr)
     return {'file': out.name,
             'nodes': [{'package': p, 'executable': e, 'params': params} for p, e, params in spec['nodes']],
-            'queries': {q.name: [a.name for a in answers] for q, answers in spec['queries']},
-            'state': [t.name for t in spec['state']],
+            'queries': {q.resolved(): [a.resolved() for a in answers] for q, answers in spec['queries']},
+            'state': [t.resolved() for t in spec['state']],   # the recorded (absolute) names
             'ignore_keys': spec['ignore_keys'], 'ignore_fields': spec['ignore_fields']}
 
 
