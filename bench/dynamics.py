@@ -157,7 +157,7 @@ def joint_state_periods(seconds: float, log_dir: Path) -> dict[float, tuple[np.n
     """robot_node at 100 and 500 Hz side by side: per rate, the stamp periods and the
     arrival periods at a subscriber in another process (s)."""
     rates = (100.0, 500.0)
-    topic = {r: dataclasses.replace(topics.JOINT_STATES, name=f'/bench_{int(r)}{topics.JOINT_STATES.name}')
+    topic = {r: dataclasses.replace(topics.JOINT_STATES, name=f'/bench_{int(r)}/{topics.JOINT_STATES.name}')
              for r in rates}
     procs = [NodeProcess('snake_dynamics', 'robot_node', log_dir / f'robot_{int(r)}.log',
                          params={'publish_rate': r}, remaps={topics.JOINT_STATES.name: topic[r].name})

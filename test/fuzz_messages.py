@@ -229,7 +229,8 @@ class NodeHarness:
     """A node under test plus a probe on one private Context and executor.
 
     `factory(context=...)` builds the node. Every subscription callback of the node is
-    wrapped so that `received[topic]` counts the messages it ran on.
+    wrapped so that `received[topic]` counts the messages it ran on (keyed by the name
+    relative to the node's namespace, i.e. the registry's `Topic.name`).
     """
 
     def __init__(self, factory, name: str = 'fuzz_probe', **node_kwargs):
@@ -238,7 +239,8 @@ class NodeHarness:
         self.probe.add_node(self.node)
         self.received: Counter = Counter()
         for sub in self.node.subscriptions:
-            sub.callback = self._counting(sub.topic_name, sub.callback)
+            prefix = self.node.get_namespace().rstrip('/') + '/'
+            sub.callback = self._counting(sub.topic_name.removeprefix(prefix), sub.callback)
 
     def _counting(self, topic: str, callback):
         def counted(msg):

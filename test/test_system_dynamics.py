@@ -100,7 +100,7 @@ def test_torque_node_process_takes_a_set_of_states_with_all_times_zero(start_nod
 
 
 def _states_topic(prefix):
-    return dataclasses.replace(topics.JOINT_STATES, name=f'/{prefix}{topics.JOINT_STATES.name}')
+    return dataclasses.replace(topics.JOINT_STATES, name=f'/{prefix}/{topics.JOINT_STATES.name}')
 
 
 def test_robot_node_rates_over_10_s_from_stamps(start_node):
