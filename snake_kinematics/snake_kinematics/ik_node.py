@@ -82,7 +82,7 @@ class IkNode(Node):
             'answer instead of `seed`', apply=setting('seed_from_last_solution'))
         s['tolerance_m'] = declare(
             'tolerance_m', 1e-9, 'Largest accepted position error of an answer (m); above it the request '
-            'fails', lo=1e-15, hi=1e-2, apply=setting('tolerance_m'))
+            'fails (0: only exact answers)', lo=0.0, hi=1e-2, apply=setting('tolerance_m'))
         s['dls_fallback'] = declare(
             'dls_fallback', True, 'Try damped-least-squares refinement where no geometric family member '
             'is in limits', apply=setting('dls_fallback'))
