@@ -37,6 +37,7 @@ from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
 from snake_planner.obstacle_node import ObstacleNode
+from snake_planner.obstacle_markers import obstacles_from_specs
 from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planner_node import PlannerNode
 from snake_planner.teleop_node import TeleopNode
@@ -357,7 +358,7 @@ def test_torque_node_tip_wrench_adds_j_transpose_f(rig):
 def _obstacle_count(msg):
     specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
     assert not rejected
-    return len(specs)
+    return len(obstacles_from_specs(specs))
 
 
 def test_obstacle_node_scene_reloads(rig):
