@@ -88,7 +88,7 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
     assert 'recording' in out and '/joint_states' in out and '50' in out, out  # the summary
 
     # the log and the status count the same topics: every one recorded (21 by default)
-    recorded = {t.name for t in topics.ALL_TOPICS if t is not topics.RECORDER_STATUS}
+    recorded = {t.resolved() for t in topics.ALL_TOPICS if t is not topics.RECORDER_STATUS}   # as recorded
     values = status_values(last_status)
     assert set(values) - {'reason'} == recorded and int(values['/joint_states']) >= 1
     assert last_status.status[0].message.startswith(f'recording {len(recorded)} topics to ')
