@@ -6,6 +6,7 @@ appears without a hand-kept list.
 
     ./snake exec python test/nodes_table.py > docs/nodes.md
 """
+
 from __future__ import annotations
 
 import ast
@@ -83,7 +84,9 @@ def build_nodes(context: Context, scratch: Path) -> list[Node]:
     """Every node class built with its defaults in `context` (caller destroys them)."""
     nodes = []
     for exe, cls in node_classes():
-        nodes.append(cls(context=context, parameter_overrides=construction_overrides(exe, scratch)))
+        nodes.append(
+            cls(context=context, parameter_overrides=construction_overrides(exe, scratch))
+        )
     return nodes
 
 

@@ -1,6 +1,7 @@
 """docs/nodes.md is the table of the nodes' live declarations, and every declared parameter
 goes through snake_msgs_bridge.parameters (so it is live or read-only, never a value read
 once and then ignored)."""
+
 from pathlib import Path
 
 import rclpy
@@ -12,14 +13,23 @@ DOC = Path(__file__).resolve().parent.parent / 'docs' / 'nodes.md'
 
 
 def test_docs_nodes_md_is_generated_from_the_declarations():
-    assert DOC.read_text() == document(), \
-        'docs/nodes.md is stale: ./snake exec python test/nodes_table.py > docs/nodes.md'
+    assert (
+        DOC.read_text() == document()
+    ), 'docs/nodes.md is stale: ./snake exec python test/nodes_table.py > docs/nodes.md'
 
 
 def test_every_installed_node_declares_every_parameter_live_or_read_only(tmp_path):
     assert {exe for exe, _ in node_classes()} >= {
-        'description_node', 'robot_node', 'ik_node', 'torque_node', 'obstacle_node', 'planner_node',
-        'teleop_node', 'recorder', 'replayer'}
+        'description_node',
+        'robot_node',
+        'ik_node',
+        'torque_node',
+        'obstacle_node',
+        'planner_node',
+        'teleop_node',
+        'recorder',
+        'replayer',
+    }
     context = Context()
     rclpy.init(context=context)
     try:
@@ -27,8 +37,10 @@ def test_every_installed_node_declares_every_parameter_live_or_read_only(tmp_pat
             try:
                 reg = registry_of(node)
                 declared = set(node.get_parameters_by_prefix('')) - set(RCLPY_PARAMETERS)
-                assert reg is not None and declared == set(reg.names), \
-                    f'{node.get_name()}: declared outside NodeParameters: {declared - set(reg.names if reg else ())}'
+                assert reg is not None and declared == set(
+                    reg.names
+                ), f'{node.get_name()}: declared outside NodeParameters: ' \
+                    f'{declared - set(reg.names if reg else ())}'
                 for name in reg.names:
                     assert node.describe_parameter(name).read_only == (not reg.is_live(name)), name
             finally:

@@ -9,6 +9,7 @@ Nodes run in-process with a probe on one private context; the probe plays the cl
 robot's FK (snake_description), finite differences of it, scene files and the IK core
 called directly with the new settings.
 """
+
 from __future__ import annotations
 
 import math
@@ -51,12 +52,29 @@ MILD_UPPER = MODEL.upper - 0.25 * (MODEL.upper - MODEL.lower)
 #: Every live parameter, and the test below that sets it and sees its effect.
 EFFECTS = {
     'robot_node': {'velocity_timeout'},
-    'ik_node': {'insertion_mode', 'insertion_value', 'seed', 'seed_from_last_solution', 'weights',
-                'tolerance_m', 'dls_fallback'},
+    'ik_node': {
+        'insertion_mode',
+        'insertion_value',
+        'seed',
+        'seed_from_last_solution',
+        'weights',
+        'tolerance_m',
+        'dls_fallback',
+    },
     'torque_node': {'tip_wrench'},
     'obstacle_node': {'scene'},
-    'planner_node': {'speed_scale', 'profile', 'sample_dt', 'insertion', 'n_h', 'max_via_points', 'margin',
-                     'resume_tolerance', 'joint_state_timeout', 'require_obstacles'},
+    'planner_node': {
+        'speed_scale',
+        'profile',
+        'sample_dt',
+        'insertion',
+        'n_h',
+        'max_via_points',
+        'margin',
+        'resume_tolerance',
+        'joint_state_timeout',
+        'require_obstacles',
+    },
     'teleop_node': {'speed_scale', 'status_period'},
 }
 
@@ -70,8 +88,10 @@ class Rig:
         self._clients = {}
 
     def start(self, cls, **params):
-        node = cls(context=self.probe.context,
-                   parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        node = cls(
+            context=self.probe.context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
+        )
         self.probe.add_node(node)
         self.nodes.append(node)
         return node
@@ -80,11 +100,14 @@ class Rig:
         """Set parameters through /<node>/set_parameters; {name: SetParametersResult}."""
         name = node.get_fully_qualified_name()
         if name not in self._clients:
-            self._clients[name] = self.probe.node.create_client(SetParameters, f'{name}/set_parameters')
+            self._clients[name] = self.probe.node.create_client(
+                SetParameters, f'{name}/set_parameters'
+            )
         client = self._clients[name]
         assert client.wait_for_service(timeout_sec=10.0)
-        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                                    for k, v in values.items()])
+        request = SetParameters.Request(
+            parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        )
         future = client.call_async(request)
         assert self.probe.spin_until(future.done, 10.0)
         return dict(zip(values, future.result().results))
@@ -108,6 +131,7 @@ def rig():
 
 # ------------------------------------------------------------------ the whole set
 
+
 def test_every_live_parameter_has_an_effect_test_and_read_only_ones_are_refused(rig, tmp_path):
     live_found = {}
     nodes = build_nodes(rig.probe.context, tmp_path)
@@ -121,12 +145,16 @@ def test_every_live_parameter_has_an_effect_test_and_read_only_ones_are_refused(
             read_only = [n for n in reg.names if not reg.is_live(n)]
             before = {n: _value(node, n) for n in reg.names}
             results = {}
-            for n in read_only:   # the value it has: refused all the same
+            for n in read_only:  # the value it has: refused all the same
                 value = before[n] if before[n] is not None else ['x']
                 results.update(rig.set(node, **{n: value}))
             for n, result in results.items():
-                assert not result.successful and 'read-only' in result.reason, (node.get_name(), n, result.reason)
-            for n in live:        # bad values: refused with a reason, nothing changes
+                assert not result.successful and 'read-only' in result.reason, (
+                    node.get_name(),
+                    n,
+                    result.reason,
+                )
+            for n in live:  # bad values: refused with a reason, nothing changes
                 for bad in _bad_values(node, n, before[n]):
                     result = rig.set(node, **{n: bad})[n]
                     assert not result.successful and result.reason, (node.get_name(), n, bad)
@@ -144,13 +172,15 @@ def _value(node, name):
 
 
 def _same(a: dict, b: dict) -> bool:
-    return all(np.array_equal(np.asarray(a[k], dtype=object), np.asarray(b[k], dtype=object)) for k in a)
+    return all(
+        np.array_equal(np.asarray(a[k], dtype=object), np.asarray(b[k], dtype=object)) for k in a
+    )
 
 
 def _bad_values(node, name, value):
     d = node.describe_parameter(name)
     if isinstance(value, bool):
-        return ['yes']                                # wrong type
+        return ['yes']  # wrong type
     if isinstance(value, float):
         bad = [math.nan, math.inf]
         if d.floating_point_range:
@@ -161,10 +191,11 @@ def _bad_values(node, name, value):
     if isinstance(value, str):
         return ['no such thing.yaml' if name == 'scene' else 'bogus']
     values = list(value)
-    return [values + [0.0], [math.nan] + values[1:]]   # wrong size; NaN
+    return [values + [0.0], [math.nan] + values[1:]]  # wrong size; NaN
 
 
 # ------------------------------------------------------------------ robot_node
+
 
 def _settled(probe, states, joint, within=1e-6, timeout=10.0):
     """Spin until joint `joint` of /joint_states stops moving; its value."""
@@ -176,6 +207,7 @@ def _settled(probe, states, joint, within=1e-6, timeout=10.0):
         q = [joint_state_to_arrays(s, NAMES).position[joint] for s in states[-20:]]
         last[0] = q[-1]
         return max(q) - min(q) < within
+
     assert probe.spin_until(still, timeout)
     return last[0]
 
@@ -185,11 +217,11 @@ def test_robot_node_velocity_timeout(rig):
     probe = rig.probe
     states = probe.subscribe(topics.JOINT_STATES)
     assert probe.wait_for_subscribers(topics.JOINT_COMMAND)
-    v = 0.5   # rad/s on 'plane'; the setpoint moves v * velocity_timeout, then holds
+    v = 0.5  # rad/s on 'plane'; the setpoint moves v * velocity_timeout, then holds
 
     def reach(timeout_s):
         cmd = arrays_to_joint_state(NAMES, np.zeros(6), np.zeros(6), stamp_ns=1)
-        for _ in range(10):                               # back to 0 first
+        for _ in range(10):  # back to 0 first
             probe.publish(topics.JOINT_COMMAND, cmd)
             probe.spin_for(0.3)
             if abs(_settled(probe, states, 1)) < 1e-9:
@@ -207,28 +239,46 @@ def test_robot_node_velocity_timeout(rig):
 
 # ------------------------------------------------------------------ ik_node
 
+
 class IkClient:
     def __init__(self, rig, node, warm_up=None):
         self.rig, self.node, self.stamp = rig, node, 100
-        self.sols, self.stats = rig.probe.subscribe(topics.IK_SOLUTION), rig.probe.subscribe(topics.IK_STATUS)
+        self.sols, self.stats = rig.probe.subscribe(topics.IK_SOLUTION), rig.probe.subscribe(
+            topics.IK_STATUS
+        )
         assert rig.probe.wait_for_subscribers(topics.IK_REQUEST)
-        assert rig.probe.spin_until(lambda: rig.probe.node.count_publishers(topics.IK_STATUS.name) >= 1, 5.0)
-        for _ in range(20):   # graph-visible is not matched: warm up until an answer arrives
-            if self.ask(tip_position(MODEL, np.zeros(6)) if warm_up is None else warm_up, timeout=0.5) is not None:
+        assert rig.probe.spin_until(
+            lambda: rig.probe.node.count_publishers(topics.IK_STATUS.name) >= 1, 5.0
+        )
+        for _ in range(20):  # graph-visible is not matched: warm up until an answer arrives
+            if (
+                self.ask(
+                    tip_position(MODEL, np.zeros(6)) if warm_up is None else warm_up, timeout=0.5
+                )
+                is not None
+            ):
                 break
 
     def ask(self, p, timeout=10.0):
         """(status values, solution q or None) for target p, or None on timeout."""
         self.stamp += 1
         stamp = self.stamp
-        self.rig.probe.publish(topics.IK_REQUEST, array_to_point_stamped(p, stamp, topics.BASE_FRAME))
+        self.rig.probe.publish(
+            topics.IK_REQUEST, array_to_point_stamped(p, stamp, topics.BASE_FRAME)
+        )
         mine = [s for s in self.stats]
         if not self.rig.probe.spin_until(
-                lambda: any(time_to_ns(s.header.stamp) == stamp for s in self.stats[len(mine):]), timeout):
+            lambda: any(time_to_ns(s.header.stamp) == stamp for s in self.stats[len(mine):]),
+            timeout,
+        ):
             return None
         status = next(s for s in self.stats if time_to_ns(s.header.stamp) == stamp)
         self.rig.probe.spin_for(0.02)
-        q = [joint_state_to_arrays(s, NAMES).position for s in self.sols if time_to_ns(s.header.stamp) == stamp]
+        q = [
+            joint_state_to_arrays(s, NAMES).position
+            for s in self.sols
+            if time_to_ns(s.header.stamp) == stamp
+        ]
         return status_values(status), (q[0] if q else None), status_level(status)
 
 
@@ -250,12 +300,14 @@ def test_ik_node_insertion_mode_and_value(rig):
     q = np.array([0.0005, 0.3, 0.4, -0.3, 0.5, 0.2])
     p = tip_position(MODEL, q)
     values, sol, level = ik.ask(p)
-    assert level == OK and sol[0] == pytest.approx(0.0)   # free: the seed's insertion kept
+    assert level == OK and sol[0] == pytest.approx(0.0)  # free: the seed's insertion kept
     rig.set_ok(ik.node, insertion_mode='held', insertion_value=0.0015)
     values, sol, level = ik.ask(p)
     assert level == OK and sol[0] == 0.0015 and float(values['insertion']) == 0.0015
     np.testing.assert_allclose(tip_position(MODEL, sol), p, atol=1e-9)
-    assert not rig.set(ik.node, insertion_value=0.01)['insertion_value'].successful   # beyond the joint
+    assert not rig.set(ik.node, insertion_value=0.01)[
+        'insertion_value'
+    ].successful  # beyond the joint
 
 
 def test_ik_node_seed_weights_and_seed_from_last_solution(rig):
@@ -265,6 +317,7 @@ def test_ik_node_seed_weights_and_seed_from_last_solution(rig):
     def two_seeds(rng):
         q, s = rng.uniform(MILD_LOWER, MILD_UPPER, size=(2, 6))
         return tip_position(MODEL, q), {'seed': np.zeros(6)}, {'seed': s}
+
     p, _, b, q_zero, q_seeded = _differing(rng, two_seeds)
     assert np.allclose(ik.ask(p)[1], q_zero, atol=1e-9)
     rig.set_ok(ik.node, seed=[float(v) for v in b['seed']])
@@ -275,6 +328,7 @@ def test_ik_node_seed_weights_and_seed_from_last_solution(rig):
     def two_weights(rng):
         q = rng.uniform(MILD_LOWER, MILD_UPPER)
         return tip_position(MODEL, q), {'seed': b['seed']}, {'seed': b['seed'], 'weights': w_new}
+
     p, _, _, q_default, q_weighted = _differing(rng, two_weights)
     assert np.allclose(ik.ask(p)[1], q_default, atol=1e-9)
     rig.set_ok(ik.node, weights=[float(v) for v in w_new])
@@ -303,7 +357,7 @@ def test_ik_node_seed_weights_and_seed_from_last_solution(rig):
 def test_ik_node_tolerance(rig):
     ik = IkClient(rig, rig.start(IkNode))
     rng = np.random.default_rng(3)
-    for _ in range(200):   # a target whose answer has a measurable error
+    for _ in range(200):  # a target whose answer has a measurable error
         p = tip_position(MODEL, rng.uniform(MILD_LOWER, MILD_UPPER))
         answer = ik.ask(p)
         if answer is not None and answer[2] == OK and float(answer[0]['error_m']) > 0.0:
@@ -319,17 +373,28 @@ def test_ik_node_tolerance(rig):
 
 def test_ik_node_dls_fallback(rig, tmp_path):
     doc = yaml.safe_load(default_model_path().read_text())
-    for j in doc['joints']:   # no member of the geometric family in limits (see test_geometric_ik)
+    for j in doc['joints']:  # no member of the geometric family in limits (see test_geometric_ik)
         if j['name'] in ('bend_2', 'bend_4'):
-            j['limits']['lower'], j['limits']['upper'] = {'bend_2': (0.5, 1.0), 'bend_4': (-0.2, 0.2)}[j['name']]
+            j['limits']['lower'], j['limits']['upper'] = {
+                'bend_2': (0.5, 1.0),
+                'bend_4': (-0.2, 0.2),
+            }[j['name']]
     model_file = tmp_path / 'narrowed.yaml'
     model_file.write_text(yaml.safe_dump(doc))
     from snake_description.model import load_model
+
     narrow = load_model(model_file)
     q = np.random.default_rng(13).uniform(narrow.lower, narrow.upper)
     p = tip_position(narrow, q)
-    ik = IkClient(rig, rig.start(IkNode, model_file=str(model_file),
-                                 seed=[float(v) for v in np.clip(q + 0.05, narrow.lower, narrow.upper)]), warm_up=p)
+    ik = IkClient(
+        rig,
+        rig.start(
+            IkNode,
+            model_file=str(model_file),
+            seed=[float(v) for v in np.clip(q + 0.05, narrow.lower, narrow.upper)],
+        ),
+        warm_up=p,
+    )
     values, sol, level = ik.ask(p)
     assert level == OK and values['method'] == 'dls'
     rig.set_ok(ik.node, dls_fallback=False)
@@ -338,6 +403,7 @@ def test_ik_node_dls_fallback(rig, tmp_path):
 
 
 # ------------------------------------------------------------------ torque_node
+
 
 def test_torque_node_tip_wrench_adds_j_transpose_f(rig):
     node = rig.start(TorqueNode)
@@ -349,7 +415,7 @@ def test_torque_node_tip_wrench_adds_j_transpose_f(rig):
     def effort(stamp):
         msg = arrays_to_joint_trajectory(NAMES, np.array([0.0]), q[None, :], stamp_ns=stamp)
         n = len(torques)
-        for _ in range(20):   # the first may go out before the match
+        for _ in range(20):  # the first may go out before the match
             probe.publish(topics.DYNAMICS_REQUEST, msg)
             if probe.spin_until(lambda: len(torques) > n, 1.0):
                 break
@@ -359,12 +425,18 @@ def test_torque_node_tip_wrench_adds_j_transpose_f(rig):
     f = np.array([0.3, -0.2, 0.5])
     rig.set_ok(node, tip_wrench=[*map(float, f), 0.0, 0.0, 0.0])
     tau1 = effort(2)
-    h = 1e-7   # J_v by central differences of the tip position (FK, not the dynamics code)
-    J = np.array([(tip_position(MODEL, q + h * e) - tip_position(MODEL, q - h * e)) / (2 * h) for e in np.eye(6)]).T
+    h = 1e-7  # J_v by central differences of the tip position (FK, not the dynamics code)
+    J = np.array(
+        [
+            (tip_position(MODEL, q + h * e) - tip_position(MODEL, q - h * e)) / (2 * h)
+            for e in np.eye(6)
+        ]
+    ).T
     np.testing.assert_allclose(tau1 - tau0, J.T @ f, atol=1e-6)
 
 
 # ------------------------------------------------------------------ obstacle_node
+
 
 def _obstacle_count(msg):
     specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
@@ -393,21 +465,30 @@ def test_obstacle_node_scene_reloads(rig):
 
 # ------------------------------------------------------------------ planner_node
 
+
 class PlannerClient:
     """The probe as the robot (fixed /joint_states at q0, while `alive`) and the client."""
 
     def __init__(self, rig, node, q0=np.zeros(6)):
         self.rig, self.node, self.q0, self.alive, self.stamp = rig, node, q0, True, 1000
         probe = rig.probe
-        self.status, self.traj = probe.subscribe(topics.PLAN_STATUS), probe.subscribe(topics.PLAN_TRAJECTORY)
-        assert probe.wait_for_subscribers(topics.JOINT_STATES) and probe.wait_for_subscribers(topics.PLAN_REQUEST)
+        self.status, self.traj = probe.subscribe(topics.PLAN_STATUS), probe.subscribe(
+            topics.PLAN_TRAJECTORY
+        )
+        assert probe.wait_for_subscribers(topics.JOINT_STATES) and probe.wait_for_subscribers(
+            topics.PLAN_REQUEST
+        )
         probe.node.create_timer(0.02, self._states)
         probe.spin_for(0.3)
 
     def _states(self):
         if self.alive:
-            self.rig.probe.publish(topics.JOINT_STATES, arrays_to_joint_state(
-                NAMES, self.q0, stamp_ns=self.rig.probe.node.get_clock().now().nanoseconds))
+            self.rig.probe.publish(
+                topics.JOINT_STATES,
+                arrays_to_joint_state(
+                    NAMES, self.q0, stamp_ns=self.rig.probe.node.get_clock().now().nanoseconds
+                ),
+            )
 
     def plan(self, P, settle=True, foreign=True):
         """(level, status values, trajectory arrays or None) of a request through P; with
@@ -415,7 +496,9 @@ class PlannerClient:
         elsewhere so the next plan starts from /joint_states."""
         self.stamp += 1
         stamp = self.stamp
-        msg = PoseArray(poses=[Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))) for p in P])
+        msg = PoseArray(
+            poses=[Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))) for p in P]
+        )
         msg.header.frame_id, msg.header.stamp = topics.BASE_FRAME, ns_to_time(stamp)
         self.rig.probe.publish(topics.PLAN_REQUEST, msg)
         mine = lambda box: [m for m in box if time_to_ns(m.header.stamp) == stamp]  # noqa: E731
@@ -429,7 +512,9 @@ class PlannerClient:
             if settle:
                 self.rig.probe.spin_for(float(values['motion_duration_s']) + 0.1)
                 if foreign:
-                    self.rig.probe.publish(topics.JOINT_COMMAND, arrays_to_joint_state(NAMES, self.q0, stamp_ns=7))
+                    self.rig.probe.publish(
+                        topics.JOINT_COMMAND, arrays_to_joint_state(NAMES, self.q0, stamp_ns=7)
+                    )
                     self.rig.probe.spin_for(0.05)
         return level, values, traj
 
@@ -460,8 +545,9 @@ def test_planner_node_live_parameters(rig):
     assert 'profile' not in base
     rig.set_ok(planner, profile='smooth')
     _, smooth, _ = client.plan(P)
-    assert smooth['profile'] in ('smooth', 'stop_at_via_points') and ('smooth_refused' in smooth) == (
-        smooth['profile'] != 'smooth')
+    assert smooth['profile'] in ('smooth', 'stop_at_via_points') and (
+        'smooth_refused' in smooth
+    ) == (smooth['profile'] != 'smooth')
     rig.set_ok(planner, profile='stop_at_via_points')
 
     # sample_dt: the published trajectory's spacing
@@ -497,8 +583,10 @@ def test_planner_node_live_parameters(rig):
     assert level == ERROR or float(values['min_clearance_m']) >= c1 + 0.005
     rig.set_ok(planner, margin=float(MODEL.clearance_margin))
 
-    # resume_tolerance: after our motion, the next starts from its last setpoint or from /joint_states
-    offset = np.array([0.0, 0.01, 0.01, 0.01, 0.01, 0.01])   # the robot still settling, 0.01 rad off
+    # resume_tolerance: after our motion, the next starts from its last setpoint or /joint_states
+    offset = np.array(
+        [0.0, 0.01, 0.01, 0.01, 0.01, 0.01]
+    )  # the robot still settling, 0.01 rad off
     _, _, end = client.plan(P, foreign=False)
     client.q0 = end.positions[-1] + offset
     rig.probe.spin_for(0.1)
@@ -524,12 +612,15 @@ def test_planner_node_live_parameters(rig):
 
 # ------------------------------------------------------------------ teleop_node
 
+
 def test_teleop_node_speed_scale_and_status_period(rig):
     q0 = np.array([0.001, 0.3, 0.5, -0.4, 0.3, 0.2])
     node = rig.start(TeleopNode)
     probe = rig.probe
     statuses = probe.subscribe(topics.TELEOP_STATUS)
-    assert probe.wait_for_subscribers(topics.JOINT_STATES) and probe.wait_for_subscribers(topics.TELEOP_CMD_VEL)
+    assert probe.wait_for_subscribers(topics.JOINT_STATES) and probe.wait_for_subscribers(
+        topics.TELEOP_CMD_VEL
+    )
     probe.publish(topics.OBSTACLES, _empty_obstacles())
     probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, q0, stamp_ns=1))
     probe.spin_for(0.2)
@@ -537,11 +628,12 @@ def test_teleop_node_speed_scale_and_status_period(rig):
     def drive(seconds, speed=0.002):
         """cmd_vel along base x for `seconds`; the statuses it produced."""
         n = len(statuses)
-        timer = probe.node.create_timer(0.02, lambda: probe.publish(topics.TELEOP_CMD_VEL,
-                                                                    Twist(linear=_vec(speed))))
+        timer = probe.node.create_timer(
+            0.02, lambda: probe.publish(topics.TELEOP_CMD_VEL, Twist(linear=_vec(speed)))
+        )
         probe.spin_for(seconds)
         probe.node.destroy_timer(timer)
-        probe.spin_for(0.3)   # it stops (timeout)
+        probe.spin_for(0.3)  # it stops (timeout)
         return [status_values(s) for s in statuses[n:]]
 
     def peak(values):
@@ -553,21 +645,29 @@ def test_teleop_node_speed_scale_and_status_period(rig):
     rig.set_ok(node, speed_scale=3.0, status_period=0.05)
     fast = drive(1.0)
     assert peak(fast) == pytest.approx(0.006, rel=0.05)
-    assert sum(v['reason'] == 'ok' for v in fast) >= max(2 * moving_reports, 8)   # 0.5 s -> 0.05 s period
+    assert sum(v['reason'] == 'ok' for v in fast) >= max(
+        2 * moving_reports, 8
+    )  # 0.5 s -> 0.05 s period
 
 
 def _vec(x):
     from geometry_msgs.msg import Vector3
+
     return Vector3(x=float(x), y=0.0, z=0.0)
 
 
 def _empty_obstacles():
     from visualization_msgs.msg import Marker, MarkerArray
+
     m = Marker(action=Marker.DELETEALL)
     m.header.frame_id = topics.BASE_FRAME
     return MarkerArray(markers=[m])
 
 
 def test_the_table_generator_builds_exactly_these_nodes():
-    assert {exe for exe, _ in node_classes()} >= set(EFFECTS) | {'description_node', 'recorder', 'replayer'}
+    assert {exe for exe, _ in node_classes()} >= set(EFFECTS) | {
+        'description_node',
+        'recorder',
+        'replayer',
+    }
     assert construction_overrides('ik_node', None) == []

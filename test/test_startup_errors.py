@@ -2,6 +2,7 @@
 `[FATAL] [<time>] [<node>]: cannot start (<reason>): <message>` (rclpy's console format),
 exit status 1, no traceback. Each installed executable gets bad values of several kinds
 (wrong choice, out of range, NaN, wrong type, wrong size, a missing file)."""
+
 import re
 import subprocess
 
@@ -14,7 +15,7 @@ BAD = [
     ('snake_kinematics', 'ik_node', {'weights': '[1.0, 2.0]'}),
     ('snake_kinematics', 'ik_node', {'model_file': '/nowhere/robot.yaml'}),
     ('snake_dynamics', 'robot_node', {'mode': 'bogus'}),
-    ('snake_dynamics', 'robot_node', {'publish_rate': 100}),          # an integer for a double
+    ('snake_dynamics', 'robot_node', {'publish_rate': 100}),  # an integer for a double
     ('snake_dynamics', 'robot_node', {'publish_rate': 'nan'}),
     ('snake_dynamics', 'robot_node', {'initial_positions': '[0.0, 0.0]'}),
     ('snake_dynamics', 'torque_node', {'tip_wrench': '[1.0, .nan, 0.0, 0.0, 0.0, 0.0]'}),
@@ -29,8 +30,9 @@ BAD = [
 
 
 @pytest.mark.system
-@pytest.mark.parametrize('package, executable, params', BAD,
-                         ids=[f'{e}-{next(iter(p))}' for _, e, p in BAD])
+@pytest.mark.parametrize(
+    'package, executable, params', BAD, ids=[f'{e}-{next(iter(p))}' for _, e, p in BAD]
+)
 def test_a_bad_parameter_is_one_fatal_line_and_exit_1(package, executable, params):
     cmd = [str(executable_path(package, executable)), *ros_args(params)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
@@ -40,6 +42,8 @@ def test_a_bad_parameter_is_one_fatal_line_and_exit_1(package, executable, param
     fatal = [line for line in out.splitlines() if '[FATAL]' in line]
     name = next(iter(params))
     assert len(fatal) == 1, out
-    m = re.fullmatch(rf'\[FATAL\] \[\d+\.\d+\] \[{executable}\]: cannot start \((\w+)\): (.+)', fatal[0])
+    m = re.fullmatch(
+        rf'\[FATAL\] \[\d+\.\d+\] \[{executable}\]: cannot start \((\w+)\): (.+)', fatal[0]
+    )
     assert m, fatal[0]
-    assert name in m.group(2), fatal[0]   # the message names the parameter
+    assert name in m.group(2), fatal[0]  # the message names the parameter

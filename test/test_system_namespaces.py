@@ -4,6 +4,7 @@ wrench), each answering IK, torque and plan requests for its own robot only. Eve
 answer a client sees under /left is the left stack's (computed from the left robot's
 pose, scene and wrench), and no stamp sent to one namespace is ever answered in the other.
 """
+
 import dataclasses
 
 import numpy as np
@@ -27,10 +28,22 @@ MODEL = default_model()
 NAMES = MODEL.joint_names
 STACKS = {
     'left': {'q0': [0.0005, 0.4, 0.5, -0.3, 0.4, 0.2], 'scene': 'empty', 'wrench': [0.0] * 6},
-    'right': {'q0': [0.0015, -0.6, -0.4, 0.5, -0.2, 0.3], 'scene': 'default', 'wrench': [0.0, 0.0, 0.5, 0.0, 0.0, 0.0]},
+    'right': {
+        'q0': [0.0015, -0.6, -0.4, 0.5, -0.2, 0.3],
+        'scene': 'default',
+        'wrench': [0.0, 0.0, 0.5, 0.0, 0.0, 0.0],
+    },
 }
-ANSWERS = (topics.JOINT_STATES, topics.IK_SOLUTION, topics.IK_STATUS, topics.DYNAMICS_TORQUES,
-           topics.DYNAMICS_STATUS, topics.PLAN_STATUS, topics.PLAN_TRAJECTORY, topics.OBSTACLES)
+ANSWERS = (
+    topics.JOINT_STATES,
+    topics.IK_SOLUTION,
+    topics.IK_STATUS,
+    topics.DYNAMICS_TORQUES,
+    topics.DYNAMICS_STATUS,
+    topics.PLAN_STATUS,
+    topics.PLAN_TRAJECTORY,
+    topics.OBSTACLES,
+)
 REQUESTS = (topics.IK_REQUEST, topics.DYNAMICS_REQUEST, topics.PLAN_REQUEST)
 
 
@@ -43,9 +56,16 @@ def within(topic, ns):
 def test_two_namespaced_stacks_answer_only_for_their_own_robot(start_node):
     for ns, s in STACKS.items():
         remap = {'__ns': f'/{ns}'}
-        start_node('snake_dynamics', 'robot_node', params={'initial_positions': str(s['q0'])}, remaps=remap)
+        start_node(
+            'snake_dynamics',
+            'robot_node',
+            params={'initial_positions': str(s['q0'])},
+            remaps=remap,
+        )
         start_node('snake_kinematics', 'ik_node', remaps=remap)
-        start_node('snake_dynamics', 'torque_node', params={'tip_wrench': str(s['wrench'])}, remaps=remap)
+        start_node(
+            'snake_dynamics', 'torque_node', params={'tip_wrench': str(s['wrench'])}, remaps=remap
+        )
         start_node('snake_planner', 'obstacle_node', params={'scene': s['scene']}, remaps=remap)
         start_node('snake_planner', 'planner_node', remaps=remap)
     with Probe('namespaces_probe') as probe:
@@ -59,13 +79,19 @@ def test_two_namespaced_stacks_answer_only_for_their_own_robot(start_node):
             assert not probe.node.get_publishers_info_by_topic(t.resolved()), t.resolved()
             assert not probe.node.get_subscriptions_info_by_topic(t.resolved())
             assert all(t.resolved(f'/{ns}') in names for ns in STACKS), t.name
-        assert probe.spin_until(lambda: all(len(got[ns]['joint_states']) > 20 and got[ns]['snake/obstacles']
-                                            for ns in STACKS), 30.0)
+        assert probe.spin_until(
+            lambda: all(
+                len(got[ns]['joint_states']) > 20 and got[ns]['snake/obstacles'] for ns in STACKS
+            ),
+            30.0,
+        )
 
         # each robot's states are its own start pose; each obstacle set its own scene
         for ns, s in STACKS.items():
             for msg in got[ns]['joint_states']:
-                np.testing.assert_allclose(joint_state_to_arrays(msg, NAMES).position, s['q0'], atol=1e-12)
+                np.testing.assert_allclose(
+                    joint_state_to_arrays(msg, NAMES).position, s['q0'], atol=1e-12
+                )
             specs, _ = marker_array_to_specs(got[ns]['snake/obstacles'][-1], topics.BASE_FRAME)
             assert len(obstacles_from_specs(specs)) == len(load_scene(scene_path(s['scene'])))
 
@@ -76,17 +102,30 @@ def test_two_namespaced_stacks_answer_only_for_their_own_robot(start_node):
         P = paper_circle(10)[:2]
         for ns in STACKS:
             k = stamps[ns]
-            probe.publish(within(topics.IK_REQUEST, ns), array_to_point_stamped(p, k + 1, topics.BASE_FRAME))
-            probe.publish(within(topics.DYNAMICS_REQUEST, ns), arrays_to_joint_trajectory(
-                NAMES, np.array([0.0]), q_trq[None, :], stamp_ns=k + 2))
-            plan = PoseArray(poses=[Pose(position=Point(x=float(a), y=float(b), z=float(c))) for a, b, c in P])
+            probe.publish(
+                within(topics.IK_REQUEST, ns), array_to_point_stamped(p, k + 1, topics.BASE_FRAME)
+            )
+            probe.publish(
+                within(topics.DYNAMICS_REQUEST, ns),
+                arrays_to_joint_trajectory(NAMES, np.array([0.0]), q_trq[None, :], stamp_ns=k + 2),
+            )
+            plan = PoseArray(
+                poses=[Pose(position=Point(x=float(a), y=float(b), z=float(c))) for a, b, c in P]
+            )
             plan.header.frame_id, plan.header.stamp = topics.BASE_FRAME, ns_to_time(k + 3)
             probe.publish(within(topics.PLAN_REQUEST, ns), plan)
 
         def answered():
-            return all(any(time_to_ns(m.header.stamp) == stamps[ns] + i for m in got[ns][name])
-                       for ns in STACKS for i, name in ((1, 'snake/ik/status'), (2, 'snake/dynamics/status'),
-                                                        (3, 'snake/plan/status')))
+            return all(
+                any(time_to_ns(m.header.stamp) == stamps[ns] + i for m in got[ns][name])
+                for ns in STACKS
+                for i, name in (
+                    (1, 'snake/ik/status'),
+                    (2, 'snake/dynamics/status'),
+                    (3, 'snake/plan/status'),
+                )
+            )
+
         assert probe.spin_until(answered, 60.0)
         probe.spin_for(0.5)
 
@@ -95,32 +134,61 @@ def test_two_namespaced_stacks_answer_only_for_their_own_robot(start_node):
             mine = set(range(stamps[ns] + 1, stamps[ns] + 4))
             theirs = {stamps[o] + i for o in STACKS if o != ns for i in (1, 2, 3)}
             for name, box in got[ns].items():
-                if name == topics.OBSTACLES.name:   # no header: told apart by its scene above
+                if name == topics.OBSTACLES.name:  # no header: told apart by its scene above
                     continue
                 seen = {time_to_ns(m.header.stamp) for m in box}
                 assert not seen & theirs, f'/{ns}/{name} carried the other stack\'s answers'
             # IK: seeded by this stack's robot
-            ik = [m for m in got[ns]['snake/ik/solution'] if time_to_ns(m.header.stamp) == stamps[ns] + 1]
+            ik = [
+                m
+                for m in got[ns]['snake/ik/solution']
+                if time_to_ns(m.header.stamp) == stamps[ns] + 1
+            ]
             assert len(ik) == 1
-            np.testing.assert_allclose(joint_state_to_arrays(ik[0], NAMES).position,
-                                       solve(MODEL, p, seed=np.array(s['q0'])).q, atol=1e-9)
+            np.testing.assert_allclose(
+                joint_state_to_arrays(ik[0], NAMES).position,
+                solve(MODEL, p, seed=np.array(s['q0'])).q,
+                atol=1e-9,
+            )
             # torque: this stack's wrench
-            trq = [m for m in got[ns]['snake/dynamics/torques'] if time_to_ns(m.header.stamp) == stamps[ns] + 2]
+            trq = [
+                m
+                for m in got[ns]['snake/dynamics/torques']
+                if time_to_ns(m.header.stamp) == stamps[ns] + 2
+            ]
             assert len(trq) == 1
             torques[ns] = np.array(trq[0].points[0].effort)
             # plan: from this stack's robot, on this stack's scene
-            status = [m for m in got[ns]['snake/plan/status'] if time_to_ns(m.header.stamp) == stamps[ns] + 3]
+            status = [
+                m
+                for m in got[ns]['snake/plan/status']
+                if time_to_ns(m.header.stamp) == stamps[ns] + 3
+            ]
             assert len(status) == 1 and status_level(status[0]) == OK, status[0].status[0].message
             values = status_values(status[0])
             assert values['start'] == 'joint_states'
             assert (values['min_clearance_obstacle'] == '') == (s['scene'] == 'empty'), values
-            traj = [m for m in got[ns]['snake/plan/trajectory'] if time_to_ns(m.header.stamp) == stamps[ns] + 3]
+            traj = [
+                m
+                for m in got[ns]['snake/plan/trajectory']
+                if time_to_ns(m.header.stamp) == stamps[ns] + 3
+            ]
             first = joint_trajectory_to_arrays(traj[-1], NAMES).positions[0]
             np.testing.assert_allclose(first, s['q0'], atol=1e-9)
-            assert mine <= {time_to_ns(m.header.stamp) for name, box in got[ns].items() for m in box
-                            if name != topics.OBSTACLES.name}
+            assert mine <= {
+                time_to_ns(m.header.stamp)
+                for name, box in got[ns].items()
+                for m in box
+                if name != topics.OBSTACLES.name
+            }
         # the right stack's tip wrench (fz) shows in its torques only: J_v^T f
         h = 1e-7
-        J = np.array([(tip_position(MODEL, q_trq + h * e) - tip_position(MODEL, q_trq - h * e)) / (2 * h)
-                      for e in np.eye(6)]).T
-        np.testing.assert_allclose(torques['right'] - torques['left'], J.T @ np.array([0.0, 0.0, 0.5]), atol=1e-6)
+        J = np.array(
+            [
+                (tip_position(MODEL, q_trq + h * e) - tip_position(MODEL, q_trq - h * e)) / (2 * h)
+                for e in np.eye(6)
+            ]
+        ).T
+        np.testing.assert_allclose(
+            torques['right'] - torques['left'], J.T @ np.array([0.0, 0.0, 0.5]), atol=1e-6
+        )

@@ -15,6 +15,7 @@ At start-up the same validation runs on the value given (`--ros-args -p`, a para
 launch): a bad one raises spin.StartupError, which spin_node turns into one FATAL line
 and exit status 1.
 """
+
 from __future__ import annotations
 
 import math
@@ -22,8 +23,12 @@ import weakref
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -52,14 +57,16 @@ class _Spec:
 
     def problem(self, name: str, value) -> str:
         """Why `value` is not acceptable for parameter `name` ('' when it is)."""
-        values = list(value) if isinstance(value, (list, tuple)) or hasattr(value, 'tolist') else None
+        values = (
+            list(value) if isinstance(value, (list, tuple)) or hasattr(value, 'tolist') else None
+        )
         if values is not None:
             if self.size is not None and len(values) != self.size:
                 return f'{name} needs {self.size} values, got {len(values)}'
             for v in values:
-                if (p := self._scalar_problem(name, v)):
+                if p := self._scalar_problem(name, v):
                     return p
-        elif (p := self._scalar_problem(name, value)):
+        elif p := self._scalar_problem(name, value):
             return p
         if self.choices is not None and value not in self.choices:
             return f'{name} must be one of {list(self.choices)}, got {value!r}'
@@ -102,10 +109,19 @@ class NodeParameters:
         """True when `name` is applied at run time (else read-only)."""
         return self._specs[name].apply is not None
 
-    def declare(self, name: str, default, description: str, *,
-                apply: Callable[[Any], None] | None = None, lo: float | None = None,
-                hi: float | None = None, choices: Sequence | None = None, size: int | None = None,
-                check: Check | None = None):
+    def declare(
+        self,
+        name: str,
+        default,
+        description: str,
+        *,
+        apply: Callable[[Any], None] | None = None,
+        lo: float | None = None,
+        hi: float | None = None,
+        choices: Sequence | None = None,
+        size: int | None = None,
+        check: Check | None = None,
+    ):
         """Declare `name` with `default` (a value, or a Parameter.Type for an unset array) and
         return its start-up value (the override if one was given, else the default).
 
@@ -117,16 +133,20 @@ class NodeParameters:
         check: value -> problem sentence or None, for anything else.
         Raises StartupError when the start-up value is not acceptable.
         """
-        spec = _Spec(default, apply, lo, hi, tuple(choices) if choices is not None else None,
-                     size, check)
+        spec = _Spec(
+            default, apply, lo, hi, tuple(choices) if choices is not None else None, size, check
+        )
         descriptor = ParameterDescriptor(description=description, read_only=apply is None)
         scalar = default if not isinstance(default, Parameter.Type) else None
         if lo is not None and hi is not None and not isinstance(scalar, bool):
             if isinstance(scalar, float):
-                descriptor.floating_point_range = [FloatingPointRange(
-                    from_value=float(lo), to_value=float(hi), step=0.0)]
+                descriptor.floating_point_range = [
+                    FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)
+                ]
             elif isinstance(scalar, int):
-                descriptor.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+                descriptor.integer_range = [
+                    IntegerRange(from_value=int(lo), to_value=int(hi), step=1)
+                ]
         in_descriptor = bool(descriptor.floating_point_range or descriptor.integer_range)
         descriptor.additional_constraints = _constraints(spec, with_range=not in_descriptor)
         try:
@@ -137,21 +157,22 @@ class NodeParameters:
         except InvalidParameterValueException as e:
             raise StartupError(f'parameter {name}: {_rclpy_reason(e, name)}') from None
         value = self._node.get_parameter_or(name, Parameter(name, Parameter.Type.NOT_SET)).value
-        if value is None:   # an array declared by type and not given
+        if value is None:  # an array declared by type and not given
             value = []
-        if (problem := spec.problem(name, value)):
+        if problem := spec.problem(name, value):
             raise StartupError(f'parameter {problem}')
         self._specs[name] = spec
         return value
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         ours = [(p, self._specs[p.name]) for p in params if p.name in self._specs]
-        for p, spec in ours:   # validate every value first: a request applies whole or not at all
+        for p, spec in ours:  # validate every value first: a request applies whole or not at all
             if spec.apply is None:
                 return SetParametersResult(
-                    successful=False, reason=f'Trying to set a read-only parameter: {p.name}. '
-                                             f'{READ_ONLY_NOTE}')
-            if (problem := spec.problem(p.name, p.value)):
+                    successful=False,
+                    reason=f'Trying to set a read-only parameter: {p.name}. ' f'{READ_ONLY_NOTE}',
+                )
+            if problem := spec.problem(p.name, p.value):
                 return SetParametersResult(successful=False, reason=problem)
         for p, spec in ours:
             try:
@@ -167,7 +188,7 @@ def _rclpy_reason(e: Exception, name: str) -> str:
     preamble and trailing parameter name)."""
     text = str(e.args[0]) if e.args else str(e)
     text = text.split('Reason: ', 1)[-1]
-    return text[:-len(name) - 2] if text.endswith(f': {name}') else text
+    return text[: -len(name) - 2] if text.endswith(f': {name}') else text
 
 
 def _constraints(spec: _Spec, with_range: bool) -> str:
@@ -175,7 +196,9 @@ def _constraints(spec: _Spec, with_range: bool) -> str:
     if spec.size is not None:
         parts.append(f'{spec.size} values')
     if with_range and spec.lo is not None and spec.hi is not None:
-        parts.append(f'each in [{spec.lo:g}, {spec.hi:g}]' if spec.size else f'[{spec.lo:g}, {spec.hi:g}]')
+        parts.append(
+            f'each in [{spec.lo:g}, {spec.hi:g}]' if spec.size else f'[{spec.lo:g}, {spec.hi:g}]'
+        )
     elif with_range and spec.lo is not None:
         parts.append(f'>= {spec.lo:g}')
     elif with_range and spec.hi is not None:
@@ -235,10 +258,22 @@ def parameter_rows(node: Node) -> list[ParameterRow]:
             rng = ''
         extra = d.additional_constraints.replace(READ_ONLY_NOTE, '').strip('; ')
         rng = '; '.join(x for x in (rng, extra) if x)
-        default = reg.default(name) if reg is not None and name in reg.names \
+        default = (
+            reg.default(name)
+            if reg is not None and name in reg.names
             else node.get_parameter(name).value
-        rows.append(ParameterRow(node.get_name(), name, Parameter.Type(d.type).name.lower(), default,
-                                 rng, not d.read_only, d.description))
+        )
+        rows.append(
+            ParameterRow(
+                node.get_name(),
+                name,
+                Parameter.Type(d.type).name.lower(),
+                default,
+                rng,
+                not d.read_only,
+                d.description,
+            )
+        )
     return rows
 
 
@@ -262,9 +297,13 @@ def _default_text(value) -> str:
 
 def markdown_table(rows: Sequence[ParameterRow]) -> str:
     """The parameters table of docs/nodes.md."""
-    lines = ['| node | parameter | type | default | range | set at run time | description |',
-             '|---|---|---|---|---|---|---|']
+    lines = [
+        '| node | parameter | type | default | range | set at run time | description |',
+        '|---|---|---|---|---|---|---|',
+    ]
     for r in rows:
-        lines.append(f'| {r.node} | `{r.name}` | {r.type_name} | `{_cell(_default_text(r.default))}` | '
-                     f'{_cell(r.range)} | {"live" if r.live else "read-only"} | {_cell(r.description)} |')
+        lines.append(
+            f'| {r.node} | `{r.name}` | {r.type_name} | `{_cell(_default_text(r.default))}` | '
+            f'{_cell(r.range)} | {"live" if r.live else "read-only"} | {_cell(r.description)} |'
+        )
     return '\n'.join(lines)
