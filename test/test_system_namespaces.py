@@ -109,30 +109,46 @@ def test_two_namespaced_stacks_answer_only_for_their_own_robot(start_node):
                 within(topics.DYNAMICS_REQUEST, ns),
                 arrays_to_joint_trajectory(NAMES, np.array([0.0]), q_trq[None, :], stamp_ns=k + 2),
             )
-            plan = PoseArray(
-                poses=[Pose(position=Point(x=float(a), y=float(b), z=float(c))) for a, b, c in P]
-            )
-            plan.header.frame_id, plan.header.stamp = topics.BASE_FRAME, ns_to_time(k + 3)
-            probe.publish(within(topics.PLAN_REQUEST, ns), plan)
 
-        def answered():
-            return all(
-                any(time_to_ns(m.header.stamp) == stamps[ns] + i for m in got[ns][name])
+        def answered(ns, i, name):
+            return any(time_to_ns(m.header.stamp) == stamps[ns] + i for m in got[ns][name])
+
+        assert probe.spin_until(
+            lambda: all(
+                answered(ns, i, name)
                 for ns in STACKS
-                for i, name in (
-                    (1, 'snake/ik/status'),
-                    (2, 'snake/dynamics/status'),
-                    (3, 'snake/plan/status'),
+                for i, name in ((1, 'snake/ik/status'), (2, 'snake/dynamics/status'))
+            ),
+            60.0,
+        )
+        plan_stamp = {}
+        for (
+            ns
+        ) in STACKS:  # sent again while the planner still waits for its inputs (refused, unmoved)
+            for k in range(stamps[ns] + 3, stamps[ns] + 100):
+                plan = PoseArray(
+                    poses=[
+                        Pose(position=Point(x=float(a), y=float(b), z=float(c))) for a, b, c in P
+                    ]
                 )
-            )
-
-        assert probe.spin_until(answered, 60.0)
+                plan.header.frame_id, plan.header.stamp = topics.BASE_FRAME, ns_to_time(k)
+                probe.publish(within(topics.PLAN_REQUEST, ns), plan)
+                assert probe.spin_until(
+                    lambda: answered(ns, k - stamps[ns], 'snake/plan/status'), 30.0
+                )
+                status = [
+                    m for m in got[ns]['snake/plan/status'] if time_to_ns(m.header.stamp) == k
+                ][0]
+                if status_values(status)['reason'] not in ('no_obstacles', 'no_joint_state'):
+                    plan_stamp[ns] = k
+                    break
+                probe.spin_for(0.2)
         probe.spin_for(0.5)
 
         torques = {}
         for ns, s in STACKS.items():
-            mine = set(range(stamps[ns] + 1, stamps[ns] + 4))
-            theirs = {stamps[o] + i for o in STACKS if o != ns for i in (1, 2, 3)}
+            mine = {stamps[ns] + 1, stamps[ns] + 2, plan_stamp[ns]}
+            theirs = set().union(*(range(stamps[o], stamps[o] + 100) for o in STACKS if o != ns))
             for name, box in got[ns].items():
                 if name == topics.OBSTACLES.name:  # no header: told apart by its scene above
                     continue
@@ -162,7 +178,7 @@ def test_two_namespaced_stacks_answer_only_for_their_own_robot(start_node):
             status = [
                 m
                 for m in got[ns]['snake/plan/status']
-                if time_to_ns(m.header.stamp) == stamps[ns] + 3
+                if time_to_ns(m.header.stamp) == plan_stamp[ns]
             ]
             assert len(status) == 1 and status_level(status[0]) == OK, status[0].status[0].message
             values = status_values(status[0])
@@ -171,7 +187,7 @@ def test_two_namespaced_stacks_answer_only_for_their_own_robot(start_node):
             traj = [
                 m
                 for m in got[ns]['snake/plan/trajectory']
-                if time_to_ns(m.header.stamp) == stamps[ns] + 3
+                if time_to_ns(m.header.stamp) == plan_stamp[ns]
             ]
             first = joint_trajectory_to_arrays(traj[-1], NAMES).positions[0]
             np.testing.assert_allclose(first, s['q0'], atol=1e-9)
