@@ -25,8 +25,14 @@ class DescriptionNode(Node):
     def __init__(self, **kwargs):
         super().__init__('description_node', **kwargs)
         params = NodeParameters(self)
-        path = params.declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of '
-                              'snake_description)') or None
+        path = (
+            params.declare(
+                'model_file',
+                '',
+                'Robot YAML (empty: the built-in snake.yaml of ' 'snake_description)',
+            )
+            or None
+        )
         self.model = at_startup('bad_model_file', 'model_file', load_model, path)
         self.urdf = generate_urdf(self.model)
 

@@ -40,41 +40,101 @@ class RobotNode(Node):
         super().__init__('robot_node', **kwargs)
         params = NodeParameters(self)
         declare = params.declare
-        model_file = declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)')
+        model_file = declare(
+            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)'
+        )
         self.robot = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
         n = self.robot.n_joints
         joints = f'model joint order {list(self.robot.joint_names)}'
-        gravity = declare('gravity_world', self.robot.gravity_world.tolist(),
-                          'Gravity in the world frame (m/s^2); default from the model', size=3)
+        gravity = declare(
+            'gravity_world',
+            self.robot.gravity_world.tolist(),
+            'Gravity in the world frame (m/s^2); default from the model',
+            size=3,
+        )
         p = {}
-        p['mode'] = declare('mode', 'kinematic', f'Simulation mode, one of {list(MODES)}: kinematic '
-                            '(limit-respecting tracking) or dynamic (computed-torque control of the forward '
-                            'dynamics)', choices=MODES)
-        p['publish_rate'] = declare('publish_rate', 100.0, 'Rate of /joint_states (Hz)', lo=1.0, hi=2000.0)
-        p['physics_rate'] = declare('physics_rate', 1000.0, 'Minimum control and integration rate in '
-                                    'dynamic mode (Hz)', lo=100.0, hi=20000.0)
-        p['initial_positions'] = declare('initial_positions', [0.0] * n, f'Initial joint positions in {joints} '
-                                         '(m, rad), clamped into the limits', size=n)
-        p['velocity_limits'] = declare('velocity_limits', self.robot.velocity_limit.tolist(),
-                                       f'Velocity limit per joint in {joints} (m/s, rad/s); default from the '
-                                       'model', size=n, lo=1e-9, hi=1e3)
-        p['acceleration_limits'] = declare('acceleration_limits', self.robot.acceleration_limit.tolist(),
-                                           f'Acceleration limit per joint in {joints} (m/s^2, rad/s^2); default '
-                                           'from the model', size=n, lo=1e-9, hi=1e6)
-        p['kp'] = declare('kp', 900.0, 'Dynamic mode: computed-torque position gain (1/s^2)', lo=1e-3, hi=1e7)
-        p['kd'] = declare('kd', 60.0, 'Dynamic mode: computed-torque velocity gain (1/s)', lo=1e-3, hi=1e5)
-        p['plant_substeps'] = declare('plant_substeps', 4, 'Dynamic mode: forward-dynamics sub-steps per '
-                                      'control step (torque held)', lo=1, hi=100)
-        p['velocity_timeout'] = declare('velocity_timeout', 0.1, 'A command velocity moves the setpoint on '
-                                        'for this long after the command arrives (s)', lo=0.0, hi=10.0,
-                                        apply=self._set_velocity_timeout)
+        p['mode'] = declare(
+            'mode',
+            'kinematic',
+            f'Simulation mode, one of {list(MODES)}: kinematic '
+            '(limit-respecting tracking) or dynamic (computed-torque control of the forward '
+            'dynamics)',
+            choices=MODES,
+        )
+        p['publish_rate'] = declare(
+            'publish_rate', 100.0, 'Rate of /joint_states (Hz)', lo=1.0, hi=2000.0
+        )
+        p['physics_rate'] = declare(
+            'physics_rate',
+            1000.0,
+            'Minimum control and integration rate in ' 'dynamic mode (Hz)',
+            lo=100.0,
+            hi=20000.0,
+        )
+        p['initial_positions'] = declare(
+            'initial_positions',
+            [0.0] * n,
+            f'Initial joint positions in {joints} ' '(m, rad), clamped into the limits',
+            size=n,
+        )
+        p['velocity_limits'] = declare(
+            'velocity_limits',
+            self.robot.velocity_limit.tolist(),
+            f'Velocity limit per joint in {joints} (m/s, rad/s); default from the ' 'model',
+            size=n,
+            lo=1e-9,
+            hi=1e3,
+        )
+        p['acceleration_limits'] = declare(
+            'acceleration_limits',
+            self.robot.acceleration_limit.tolist(),
+            f'Acceleration limit per joint in {joints} (m/s^2, rad/s^2); default '
+            'from the model',
+            size=n,
+            lo=1e-9,
+            hi=1e6,
+        )
+        p['kp'] = declare(
+            'kp', 900.0, 'Dynamic mode: computed-torque position gain (1/s^2)', lo=1e-3, hi=1e7
+        )
+        p['kd'] = declare(
+            'kd', 60.0, 'Dynamic mode: computed-torque velocity gain (1/s)', lo=1e-3, hi=1e5
+        )
+        p['plant_substeps'] = declare(
+            'plant_substeps',
+            4,
+            'Dynamic mode: forward-dynamics sub-steps per ' 'control step (torque held)',
+            lo=1,
+            hi=100,
+        )
+        p['velocity_timeout'] = declare(
+            'velocity_timeout',
+            0.1,
+            'A command velocity moves the setpoint on '
+            'for this long after the command arrives (s)',
+            lo=0.0,
+            hi=10.0,
+            apply=self._set_velocity_timeout,
+        )
         self.period = 1.0 / p["publish_rate"]
-        dynamics = at_startup('bad_parameter', 'gravity_world', Dynamics, self.robot, gravity_world=gravity)
-        self.sim = at_startup('bad_parameter', 'robot_node', SimulatedRobot, dynamics, p['mode'], self.period,
-                              np.array(p['initial_positions']), velocity_limit=np.array(p['velocity_limits']),
-                              acceleration_limit=np.array(p['acceleration_limits']),
-                              physics_rate=p['physics_rate'], kp=p['kp'], kd=p['kd'],
-                              plant_substeps=p['plant_substeps'])
+        dynamics = at_startup(
+            'bad_parameter', 'gravity_world', Dynamics, self.robot, gravity_world=gravity
+        )
+        self.sim = at_startup(
+            'bad_parameter',
+            'robot_node',
+            SimulatedRobot,
+            dynamics,
+            p['mode'],
+            self.period,
+            np.array(p['initial_positions']),
+            velocity_limit=np.array(p['velocity_limits']),
+            acceleration_limit=np.array(p['acceleration_limits']),
+            physics_rate=p['physics_rate'],
+            kp=p['kp'],
+            kd=p['kd'],
+            plant_substeps=p['plant_substeps'],
+        )
         self._set_velocity_timeout(p['velocity_timeout'])
         self._period_ns = int(round(self.period * 1e9))
         self._next_ns = None

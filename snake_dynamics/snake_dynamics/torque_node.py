@@ -44,18 +44,41 @@ class TorqueNode(Node):
         super().__init__('torque_node', **kwargs)
         params = NodeParameters(self)
         declare = params.declare
-        model_file = declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)')
-        coupling = declare('rotor_coupling', True, "Include the rotor coupling (gyroscopic) terms of the paper's "
-                           'Eqs. 16-19 beyond the armature k_r^2 I_m')
+        model_file = declare(
+            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)'
+        )
+        coupling = declare(
+            'rotor_coupling',
+            True,
+            "Include the rotor coupling (gyroscopic) terms of the paper's "
+            'Eqs. 16-19 beyond the armature k_r^2 I_m',
+        )
         self.robot = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
         self.tip_wrench = None
-        self._set_tip_wrench(declare(
-            'tip_wrench', [0.0] * 6, 'Wrench the tip exerts on the environment, base_link: fx, fy, fz (N), '
-            'mx, my, mz (N*m); applies to every query after it is set', size=6, apply=self._set_tip_wrench))
-        gravity = declare('gravity_world', self.robot.gravity_world.tolist(),
-                          'Gravity in the world frame (m/s^2); default from the model', size=3)
-        self.dynamics = at_startup('bad_parameter', 'torque_node', Dynamics, self.robot, gravity_world=gravity,
-                                   rotor_coupling=coupling)
+        self._set_tip_wrench(
+            declare(
+                'tip_wrench',
+                [0.0] * 6,
+                'Wrench the tip exerts on the environment, base_link: fx, fy, fz (N), '
+                'mx, my, mz (N*m); applies to every query after it is set',
+                size=6,
+                apply=self._set_tip_wrench,
+            )
+        )
+        gravity = declare(
+            'gravity_world',
+            self.robot.gravity_world.tolist(),
+            'Gravity in the world frame (m/s^2); default from the model',
+            size=3,
+        )
+        self.dynamics = at_startup(
+            'bad_parameter',
+            'torque_node',
+            Dynamics,
+            self.robot,
+            gravity_world=gravity,
+            rotor_coupling=coupling,
+        )
         depth = declare_queue_depth(params)
 
         self._torques_pub = self.create_publisher(
@@ -66,7 +89,7 @@ class TorqueNode(Node):
                                         shed_values=lambda msg: {'points': len(msg.points)})
 
     def _set_tip_wrench(self, values) -> None:
-        w = np.asarray(values, dtype=float)   # 6 finite values (checked by NodeParameters)
+        w = np.asarray(values, dtype=float)  # 6 finite values (checked by NodeParameters)
         self.tip_wrench = w if np.any(w) else None
 
     def _answer(self, msg) -> None:

@@ -48,8 +48,9 @@ class IkNode(Node):
     def __init__(self, **kwargs):
         super().__init__('ik_node', **kwargs)
         params = NodeParameters(self)
-        model_file = params.declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of '
-                                    'snake_description)')
+        model_file = params.declare(
+            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of ' 'snake_description)'
+        )
         self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
         m = self.model
         self._settings = {}
@@ -59,33 +60,67 @@ class IkNode(Node):
                 self._settings[name] = value
                 self._weights = tuple(float(v) for v in self._settings['weights'])
                 self._seed_param = np.asarray(self._settings['seed'], dtype=float)
+
             return apply
 
         declare = params.declare
         s = self._settings
         s['insertion_mode'] = declare(
-            'insertion_mode', 'free', "'free': the insertion joint is a free variable inside its range "
+            'insertion_mode',
+            'free',
+            "'free': the insertion joint is a free variable inside its range "
             "(the seed's value is kept when it works); 'held': it is held at insertion_value",
-            choices=INSERTION_MODES, apply=setting('insertion_mode'))
+            choices=INSERTION_MODES,
+            apply=setting('insertion_mode'),
+        )
         s['insertion_value'] = declare(
-            'insertion_value', float(m.lower[0]), 'Insertion (m) used when insertion_mode is held',
-            lo=float(m.lower[0]), hi=float(m.upper[0]), apply=setting('insertion_value'))
+            'insertion_value',
+            float(m.lower[0]),
+            'Insertion (m) used when insertion_mode is held',
+            lo=float(m.lower[0]),
+            hi=float(m.upper[0]),
+            apply=setting('insertion_value'),
+        )
         s['weights'] = declare(
-            'weights', [float(v) for v in default_weights(m)], 'Joint-distance weights (ordered as the '
+            'weights',
+            [float(v) for v in default_weights(m)],
+            'Joint-distance weights (ordered as the '
             'joints; default 1/v_max^2, so the distance to the seed is squared seconds at full speed)',
-            size=m.n_joints, lo=0.0, hi=1e12, apply=setting('weights'))
+            size=m.n_joints,
+            lo=0.0,
+            hi=1e12,
+            apply=setting('weights'),
+        )
         s['seed'] = declare(
-            'seed', [0.0] * m.n_joints, 'Seed configuration (ordered as the joints; m, rad) used until '
-            '/joint_states arrives', size=m.n_joints, apply=setting('seed'))
+            'seed',
+            [0.0] * m.n_joints,
+            'Seed configuration (ordered as the joints; m, rad) used until '
+            '/joint_states arrives',
+            size=m.n_joints,
+            apply=setting('seed'),
+        )
         s['seed_from_last_solution'] = declare(
-            'seed_from_last_solution', False, 'Without /joint_states, seed each request with the previous '
-            'answer instead of `seed`', apply=setting('seed_from_last_solution'))
+            'seed_from_last_solution',
+            False,
+            'Without /joint_states, seed each request with the previous '
+            'answer instead of `seed`',
+            apply=setting('seed_from_last_solution'),
+        )
         s['tolerance_m'] = declare(
-            'tolerance_m', 1e-9, 'Largest accepted position error of an answer (m); above it the request '
-            'fails (0: only exact answers)', lo=0.0, hi=1e-2, apply=setting('tolerance_m'))
+            'tolerance_m',
+            1e-9,
+            'Largest accepted position error of an answer (m); above it the request '
+            'fails (0: only exact answers)',
+            lo=0.0,
+            hi=1e-2,
+            apply=setting('tolerance_m'),
+        )
         s['dls_fallback'] = declare(
-            'dls_fallback', True, 'Try damped-least-squares refinement where no geometric family member '
-            'is in limits', apply=setting('dls_fallback'))
+            'dls_fallback',
+            True,
+            'Try damped-least-squares refinement where no geometric family member ' 'is in limits',
+            apply=setting('dls_fallback'),
+        )
         depth = declare_queue_depth(params)
         self._weights = tuple(float(v) for v in s['weights'])
         self._seed_param = np.asarray(s['seed'], dtype=float)

@@ -48,11 +48,17 @@ SHED_REASON = 'shed'
 def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEPTH) -> int:
     """Declare the read-only `queue_depth` parameter (1..100000 requests) on a node (its
     NodeParameters); its value."""
-    return int(params.declare(
-        'queue_depth', default, 'History depth (requests) of the request subscription and the answer '
-        'publishers, and the most requests the node keeps waiting (deeper than the topic default, so a '
-        "burst is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
-        lo=1, hi=100000))
+    return int(
+        params.declare(
+            'queue_depth',
+            default,
+            'History depth (requests) of the request subscription and the answer '
+            'publishers, and the most requests the node keeps waiting (deeper than the topic default, so a '
+            "burst is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
+            lo=1,
+            hi=100000,
+        )
+    )
 
 
 class RequestBacklog:

@@ -61,18 +61,45 @@ class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
         params = NodeParameters(self)
-        params.declare('output', '', "Recording path: '<name>.mcap' for one file, else a rosbag2 bag folder "
-                       '(empty: snake_<UTC time> in the working directory)')
-        params.declare('topics', Parameter.Type.STRING_ARRAY, 'Topic names to record, resolved in the '
-                       "recorder's namespace (empty: every topic of the stack, topics.ALL_TOPICS)")
-        params.declare('compression', 'zstd', f'Chunk compression, one of {sorted(COMPRESSION)}',
-                       choices=sorted(COMPRESSION))
-        params.declare('chunk_size', 1 << 20, 'Uncompressed chunk size (bytes) before a chunk is compressed '
-                       'and written', lo=1024, hi=1 << 30)
-        params.declare('queue_depth', 1000, 'Subscription queue depth (messages) per topic; deep so bursts '
-                       'are not lost', lo=1, hi=100000)
-        params.declare('discovery_period', 0.1, 'Period (s) of the graph check that subscribes to newly '
-                       'published topics', lo=0.01, hi=10.0)
+        params.declare(
+            'output',
+            '',
+            "Recording path: '<name>.mcap' for one file, else a rosbag2 bag folder "
+            '(empty: snake_<UTC time> in the working directory)',
+        )
+        params.declare(
+            'topics',
+            Parameter.Type.STRING_ARRAY,
+            'Topic names to record, resolved in the '
+            "recorder's namespace (empty: every topic of the stack, topics.ALL_TOPICS)",
+        )
+        params.declare(
+            'compression',
+            'zstd',
+            f'Chunk compression, one of {sorted(COMPRESSION)}',
+            choices=sorted(COMPRESSION),
+        )
+        params.declare(
+            'chunk_size',
+            1 << 20,
+            'Uncompressed chunk size (bytes) before a chunk is compressed ' 'and written',
+            lo=1024,
+            hi=1 << 30,
+        )
+        params.declare(
+            'queue_depth',
+            1000,
+            'Subscription queue depth (messages) per topic; deep so bursts ' 'are not lost',
+            lo=1,
+            hi=100000,
+        )
+        params.declare(
+            'discovery_period',
+            0.1,
+            'Period (s) of the graph check that subscribes to newly ' 'published topics',
+            lo=0.01,
+            hi=10.0,
+        )
 
         output = self.get_parameter('output').value or _default_output()
         # default: every topic of the stack but the recorder's own status
@@ -218,8 +245,12 @@ def main(args=None) -> None:
     args = sys.argv if args is None else args
     overrides = parse_arguments(remove_ros_args(args)[1:])
     # no rosout: the summary is logged after the context has shut down
-    spin_node(lambda: RecorderNode(parameter_overrides=overrides, enable_rosout=False), args,
-              logger_name='recorder', on_exit=lambda node: node.get_logger().info(node.finish().text()))
+    spin_node(
+        lambda: RecorderNode(parameter_overrides=overrides, enable_rosout=False),
+        args,
+        logger_name='recorder',
+        on_exit=lambda node: node.get_logger().info(node.finish().text()),
+    )
 
 if __name__ == '__main__':
     main()

@@ -41,7 +41,9 @@ _DURABILITY = {'volatile': DurabilityPolicy.VOLATILE, 'transient_local': Durabil
 def replay_qos(topic: RecordedTopic, fast: bool) -> QoSProfile:
     """Publisher QoS for a recorded topic: the stack's profile for its own topics, else the
     recorded offered profile (reliable by default); keep-all for volatile topics when `fast`."""
-    stack = topics.topic_of(topic.name)   # recorded names are absolute: /joint_states, /left/joint_states
+    stack = topics.topic_of(
+        topic.name
+    )  # recorded names are absolute: /joint_states, /left/joint_states
     known = stack.qos if stack is not None else None
     if known is not None:
         reliability, durability, depth = known.reliability, known.durability, known.depth
@@ -64,12 +66,24 @@ class ReplayerNode(Node):
         super().__init__('replayer', **kwargs)
         params = NodeParameters(self)
         params.declare('file', '', 'Recording to play: a .mcap file or a rosbag2 bag folder')
-        params.declare('rate', 1.0, 'Playback rate factor (1: original timing; 0: as fast as subscribers take '
-                       'them)', lo=0.0, hi=1000.0)
+        params.declare(
+            'rate',
+            1.0,
+            'Playback rate factor (1: original timing; 0: as fast as subscribers take ' 'them)',
+            lo=0.0,
+            hi=1000.0,
+        )
         params.declare('loop', False, 'Repeat the recording forever')
-        params.declare('topics', Parameter.Type.STRING_ARRAY, 'Recorded topic names to replay (empty: all)')
-        params.declare('wait_for_subscribers', 0.0, 'Wait up to this long (s) before playing until every topic '
-                       'has a subscriber', lo=0.0, hi=600.0)
+        params.declare(
+            'topics', Parameter.Type.STRING_ARRAY, 'Recorded topic names to replay (empty: all)'
+        )
+        params.declare(
+            'wait_for_subscribers',
+            0.0,
+            'Wait up to this long (s) before playing until every topic ' 'has a subscriber',
+            lo=0.0,
+            hi=600.0,
+        )
         path = self.get_parameter('file').value
         if not path:
             raise ValueError('parameter file is empty: give the recording to play')
@@ -158,7 +172,7 @@ def main(args=None) -> None:
         node.get_logger().info(f'replayed {count} messages')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except StartupError as e:   # a bad parameter value
+    except StartupError as e:  # a bad parameter value
         rclpy.logging.get_logger('replayer').fatal(f'cannot start ({e.reason}): {e}')
         sys.exit(1)
     except ValueError as e:  # RecordingError included

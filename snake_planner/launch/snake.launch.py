@@ -27,7 +27,8 @@ def generate_launch_description() -> LaunchDescription:
     scene, mode = LaunchConfiguration('scene'), LaunchConfiguration('mode')
     return LaunchDescription([
         DeclareLaunchArgument('namespace', default_value='',
-                              description='ROS namespace of every node and topic (empty: the root namespace)'),
+                              description='ROS namespace of every node and topic '
+                                          '(empty: the root namespace)'),
         DeclareLaunchArgument('scene', default_value='default',
                               description='obstacle scene name (default, empty, cluttered, impossible) or YAML path'),
         DeclareLaunchArgument('mode', default_value='kinematic', description='robot_node mode: kinematic or dynamic'),

@@ -27,11 +27,16 @@ class ObstacleNode(Node):
     def __init__(self, **kwargs):
         super().__init__('obstacle_node', **kwargs)
         params = NodeParameters(self)
-        scene = params.declare('scene', 'default', "Scene to load: a built-in name ('default', 'empty', "
-                               "'cluttered', 'impossible') or a path to a scene YAML file (poses in base_link, "
-                               'SI units); setting it at run time replaces the whole obstacle set with the '
-                               "scene's (updates since are dropped), republishes it and reports 'scene_loaded'",
-                               check=self._scene_problem, apply=self._load_scene)
+        scene = params.declare(
+            'scene',
+            'default',
+            "Scene to load: a built-in name ('default', 'empty', "
+            "'cluttered', 'impossible') or a path to a scene YAML file (poses in base_link, "
+            'SI units); setting it at run time replaces the whole obstacle set with the '
+            "scene's (updates since are dropped), republishes it and reports 'scene_loaded'",
+            check=self._scene_problem,
+            apply=self._load_scene,
+        )
         path = scene_path(scene)
         self.obstacles = ObstacleSet(load_scene(path, topics.BASE_FRAME))
         self.get_logger().info(f'loaded {len(self.obstacles)} obstacles from {path}')
@@ -58,10 +63,17 @@ class ObstacleNode(Node):
         self.obstacles = ObstacleSet(load_scene(path, topics.BASE_FRAME))
         self.get_logger().info(f'loaded {len(self.obstacles)} obstacles from {path}')
         self._publish_set()
-        self._status_pub.publish(make_status(self.get_name(), self._now_ns(), OK,
-                                             f'scene {scene!r} loaded: {len(self.obstacles)} obstacles',
-                                             'scene_loaded', {'scene': str(path), 'obstacles': len(self.obstacles)},
-                                             topics.BASE_FRAME))
+        self._status_pub.publish(
+            make_status(
+                self.get_name(),
+                self._now_ns(),
+                OK,
+                f'scene {scene!r} loaded: {len(self.obstacles)} obstacles',
+                'scene_loaded',
+                {'scene': str(path), 'obstacles': len(self.obstacles)},
+                topics.BASE_FRAME,
+            )
+        )
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds

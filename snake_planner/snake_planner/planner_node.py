@@ -67,60 +67,129 @@ class PlannerNode(Node):
         super().__init__('planner_node', **kwargs)
         params = NodeParameters(self)
         declare = params.declare
-        model_file = declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)')
+        model_file = declare(
+            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)'
+        )
         self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
-        rate_hz = declare('rate_hz', 100.0, 'Rate of /snake/joint_command setpoints while streaming (Hz)',
-                          lo=1.0, hi=1000.0)
+        rate_hz = declare(
+            'rate_hz',
+            100.0,
+            'Rate of /snake/joint_command setpoints while streaming (Hz)',
+            lo=1.0,
+            hi=1000.0,
+        )
         self.options = PlannerOptions()
 
         def option(name, cast):
             def apply(value):
                 self.options = dataclasses.replace(self.options, **{name: cast(value)})
+
             return apply
 
         def attribute(name, cast):
             def apply(value):
                 setattr(self, name, cast(value))
+
             return apply
 
-        option('speed_scale', float)(declare(
-            'speed_scale', 1.0, 'Fraction of every joint velocity and acceleration limit the cycloids may use '
-            '(for the next plan)', lo=0.01, hi=1.0, apply=option('speed_scale', float)))
-        self.margin = declare('margin', float(self.model.clearance_margin), 'Clearance kept between every link '
-                              'capsule and every obstacle (m; for the next plan and obstacle re-check)',
-                              lo=0.0, hi=0.05, apply=self._set_margin)
-        option('n_h', int)(declare(
-            'n_h', 12, 'IK candidates sampled per family member (heights h of the mid-point; for the next plan)',
-            lo=2, hi=200, apply=option('n_h', int)))
+        option('speed_scale', float)(
+            declare(
+                'speed_scale',
+                1.0,
+                'Fraction of every joint velocity and acceleration limit the cycloids may use '
+                '(for the next plan)',
+                lo=0.01,
+                hi=1.0,
+                apply=option('speed_scale', float),
+            )
+        )
+        self.margin = declare(
+            'margin',
+            float(self.model.clearance_margin),
+            'Clearance kept between every link '
+            'capsule and every obstacle (m; for the next plan and obstacle re-check)',
+            lo=0.0,
+            hi=0.05,
+            apply=self._set_margin,
+        )
+        option('n_h', int)(
+            declare(
+                'n_h',
+                12,
+                'IK candidates sampled per family member (heights h of the mid-point; for the next plan)',
+                lo=2,
+                hi=200,
+                apply=option('n_h', int),
+            )
+        )
 
         def held(value):
             return None if value < 0 else float(value)
-        option('insertion', held)(declare(
-            'insertion', -1.0, 'Insertion held while planning (m; for the next plan); negative: hold the '
-            'current insertion', lo=-1.0, hi=1.0, apply=option('insertion', held)))
-        self.sample_dt = declare('sample_dt', 0.01, 'Sample period of the published /snake/plan/trajectory (s)',
-                                 lo=0.001, hi=1.0, apply=attribute('sample_dt', float))
+
+        option('insertion', held)(
+            declare(
+                'insertion',
+                -1.0,
+                'Insertion held while planning (m; for the next plan); negative: hold the '
+                'current insertion',
+                lo=-1.0,
+                hi=1.0,
+                apply=option('insertion', held),
+            )
+        )
+        self.sample_dt = declare(
+            'sample_dt',
+            0.01,
+            'Sample period of the published /snake/plan/trajectory (s)',
+            lo=0.001,
+            hi=1.0,
+            apply=attribute('sample_dt', float),
+        )
         self.max_via_points = declare(
-            'max_via_points', 1000, 'Largest number of via-points one request may hold (planning blocks the node '
-            'for about 1-2 ms per via-point)', lo=1, hi=100000, apply=attribute('max_via_points', int))
+            'max_via_points',
+            1000,
+            'Largest number of via-points one request may hold (planning blocks the node '
+            'for about 1-2 ms per via-point)',
+            lo=1,
+            hi=100000,
+            apply=attribute('max_via_points', int),
+        )
         self.resume_tolerance = declare(
-            'resume_tolerance', 0.5, "A request after our motion ended starts from that motion's last setpoint "
+            'resume_tolerance',
+            0.5,
+            "A request after our motion ended starts from that motion's last setpoint "
             'when every joint of /joint_states is within this of it (m or rad; the robot is still settling) and '
-            'no other node has commanded the robot since; else from /joint_states', lo=0.0, hi=1.0,
-            apply=attribute('resume_tolerance', float))
+            'no other node has commanded the robot since; else from /joint_states',
+            lo=0.0,
+            hi=1.0,
+            apply=attribute('resume_tolerance', float),
+        )
         self.joint_state_timeout = declare(
-            'joint_state_timeout', 0.5, 'Longest silence of /joint_states (s, valid messages only) before they '
+            'joint_state_timeout',
+            0.5,
+            'Longest silence of /joint_states (s, valid messages only) before they '
             'count as stale: a running motion stops streaming (ERROR stale_joint_states), the last setpoint is '
-            'forgotten and requests are refused until /joint_states arrive again', lo=0.05, hi=60.0,
-            apply=attribute('joint_state_timeout', float))
-        self.require_obstacles = declare('require_obstacles', True, 'Refuse to plan until /snake/obstacles has '
-                                         'been received', apply=attribute('require_obstacles', bool))
+            'forgotten and requests are refused until /joint_states arrive again',
+            lo=0.05,
+            hi=60.0,
+            apply=attribute('joint_state_timeout', float),
+        )
+        self.require_obstacles = declare(
+            'require_obstacles',
+            True,
+            'Refuse to plan until /snake/obstacles has ' 'been received',
+            apply=attribute('require_obstacles', bool),
+        )
         self.profile = declare(
-            'profile', PROFILES[0], f'Time law of the streamed motion (for the next plan), one of {list(PROFILES)}: '
+            'profile',
+            PROFILES[0],
+            f'Time law of the streamed motion (for the next plan), one of {list(PROFILES)}: '
             "stop_at_via_points (the paper's: a cycloid per segment, at rest at every via-point) or smooth (one "
             'cycloid-timed spline through the same waypoints, at rest only at its ends; a plan it refuses '
-            'streams stop_at_via_points, status value smooth_refused)', choices=PROFILES,
-            apply=attribute('profile', str))
+            'streams stop_at_via_points, status value smooth_refused)',
+            choices=PROFILES,
+            apply=attribute('profile', str),
+        )
         self._period_ns = int(round(1e9 / float(rate_hz)))
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)

@@ -34,36 +34,83 @@ class TeleopNode(Node):
         super().__init__('teleop_node', **kwargs)
         params = NodeParameters(self)
         declare = params.declare
-        model_file = declare('model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)')
+        model_file = declare(
+            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)'
+        )
         self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
         p = {}
         p['rate_hz'] = declare('rate_hz', 100.0, 'Control rate (Hz)', lo=1.0, hi=1000.0)
-        p['stamped'] = declare('stamped', False, 'cmd_vel is geometry_msgs/TwistStamped (else Twist), as '
-                               'teleop_twist_keyboard')
-        p['speed_scale'] = declare('speed_scale', 1.0, 'Factor from cmd_vel linear values to tip velocity '
-                                   '(m/s per unit; from the next cmd_vel on)', lo=0.0, hi=10.0,
-                                   apply=self._set_speed_scale)
-        p['max_tip_speed'] = declare('max_tip_speed', 0.02, 'Tip speed limit (m/s)', lo=1e-5, hi=1.0)
-        p['tip_acceleration'] = declare('tip_acceleration', 0.5, 'Tip acceleration limit (m/s^2): starts and '
-                                        'stops ramp with it', lo=1e-3, hi=100.0)
-        p['command_timeout'] = declare('command_timeout', 0.1, 'A cmd_vel older than this (s) no longer '
-                                       'counts: the tip stops smoothly', lo=0.001, hi=10.0)
-        p['margin'] = declare('margin', -1.0, 'Clearance to keep from obstacles (m); negative: the model '
-                              'clearance margin', lo=-1.0, hi=0.1)
-        p['target_tolerance'] = declare('target_tolerance', 1e-5, 'Distance (m) at which a tip target counts '
-                                        'as reached', lo=1e-9, hi=0.01)
-        p['react_immediately'] = declare('react_immediately', True, 'Run a control cycle as soon as a command '
-                                         'arrives (else only on the fixed-rate timer; cycles integrate the '
-                                         'elapsed time either way)')
-        p['status_period'] = declare('status_period', 0.5, 'Period (s) of status reports while moving (changes '
-                                     'are reported at once)', lo=0.01, hi=60.0, apply=self._set_status_period)
+        p['stamped'] = declare(
+            'stamped',
+            False,
+            'cmd_vel is geometry_msgs/TwistStamped (else Twist), as ' 'teleop_twist_keyboard',
+        )
+        p['speed_scale'] = declare(
+            'speed_scale',
+            1.0,
+            'Factor from cmd_vel linear values to tip velocity '
+            '(m/s per unit; from the next cmd_vel on)',
+            lo=0.0,
+            hi=10.0,
+            apply=self._set_speed_scale,
+        )
+        p['max_tip_speed'] = declare(
+            'max_tip_speed', 0.02, 'Tip speed limit (m/s)', lo=1e-5, hi=1.0
+        )
+        p['tip_acceleration'] = declare(
+            'tip_acceleration',
+            0.5,
+            'Tip acceleration limit (m/s^2): starts and ' 'stops ramp with it',
+            lo=1e-3,
+            hi=100.0,
+        )
+        p['command_timeout'] = declare(
+            'command_timeout',
+            0.1,
+            'A cmd_vel older than this (s) no longer ' 'counts: the tip stops smoothly',
+            lo=0.001,
+            hi=10.0,
+        )
+        p['margin'] = declare(
+            'margin',
+            -1.0,
+            'Clearance to keep from obstacles (m); negative: the model ' 'clearance margin',
+            lo=-1.0,
+            hi=0.1,
+        )
+        p['target_tolerance'] = declare(
+            'target_tolerance',
+            1e-5,
+            'Distance (m) at which a tip target counts ' 'as reached',
+            lo=1e-9,
+            hi=0.01,
+        )
+        p['react_immediately'] = declare(
+            'react_immediately',
+            True,
+            'Run a control cycle as soon as a command '
+            'arrives (else only on the fixed-rate timer; cycles integrate the '
+            'elapsed time either way)',
+        )
+        p['status_period'] = declare(
+            'status_period',
+            0.5,
+            'Period (s) of status reports while moving (changes ' 'are reported at once)',
+            lo=0.01,
+            hi=60.0,
+            apply=self._set_status_period,
+        )
         overrides = dict(rate_hz=p['rate_hz'], max_tip_speed=p['max_tip_speed'],
                          tip_acceleration=p['tip_acceleration'], command_timeout=p['command_timeout'],
                          target_tolerance=p['target_tolerance'])
         if p['margin'] >= 0.0:
             overrides['margin'] = p['margin']
-        self.core = TeleopCore(self.model, at_startup('bad_parameter', 'teleop_node', TeleopConfig.for_model,
-                                                      self.model, **overrides))
+        self.core = TeleopCore(
+            self.model,
+            at_startup(
+                'bad_parameter', 'teleop_node', TeleopConfig.for_model, self.model, **overrides
+            ),
+        )
         self._set_speed_scale(p['speed_scale'])
         self._react = p['react_immediately']
         self._set_status_period(p['status_period'])
