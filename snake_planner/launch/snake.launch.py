@@ -1,24 +1,27 @@
 """Start the whole snake stack on a full ROS 2 Jazzy install:
 
-    ros2 launch snake_planner snake.launch.py [scene:=default] [mode:=kinematic]
+    ros2 launch snake_planner snake.launch.py [namespace:=] [scene:=default] [mode:=kinematic]
                                               [teleop:=false] [record:=false] [bag:=snake_run]
                                               [viewer:=false] [viewer_port:=8080] [rviz:=false]
 
-Each node gets its installed config file (share/<pkg>/config/<node>.yaml). teleop_node and
-planner_node both command /snake/joint_command, so teleop is off unless asked for.
+Each node gets its installed config file (share/<pkg>/config/<node>.yaml, keyed /**/<node>
+so it applies in any namespace). teleop_node and planner_node both command
+snake/joint_command, so teleop is off unless asked for. `namespace:=left` starts every node
+in /left (topics /left/joint_states, /left/snake/ik/request, ...): two launches with two
+namespaces run two robots in one ROS graph.
 viewer:=true starts the browser view (snake_viewer, http://127.0.0.1:<viewer_port>/);
 rviz:=true starts robot_state_publisher with the robot's URDF (its own robot_description
-output remapped aside, description_node owns /robot_description) and rviz2 with
+output remapped aside, description_node owns robot_description) and rviz2 with
 share/snake_viewer/config/snake.rviz.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, GroupAction
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import Node, PushRosNamespace
 
 
 def config(package: str, node: str) -> str:
@@ -35,6 +38,9 @@ def robot_urdf() -> str:
 def generate_launch_description() -> LaunchDescription:
     scene, mode = LaunchConfiguration('scene'), LaunchConfiguration('mode')
     return LaunchDescription([
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='ROS namespace of every node and topic '
+                                          '(empty: the root namespace)'),
         DeclareLaunchArgument('scene', default_value='default',
                               description='obstacle scene name (default, empty, cluttered, impossible) or YAML path'),
         DeclareLaunchArgument('mode', default_value='kinematic', description='robot_node mode: kinematic or dynamic'),
@@ -45,6 +51,13 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('viewer_port', default_value='8080', description='TCP port of the browser view'),
         DeclareLaunchArgument('rviz', default_value='false',
                               description='start robot_state_publisher and rviz2 (full ROS 2 install only)'),
+        GroupAction([PushRosNamespace(LaunchConfiguration('namespace')), *nodes(scene, mode)]),
+    ])
+
+
+def nodes(scene, mode) -> list:
+    """Every node of the stack (in the namespace the enclosing group pushes)."""
+    return [
         Node(package='snake_description', executable='description_node',
              parameters=[config('snake_description', 'description_node')]),
         Node(package='snake_dynamics', executable='robot_node',
@@ -71,6 +84,7 @@ def generate_launch_description() -> LaunchDescription:
              remappings=[('robot_description', 'robot_state_publisher/robot_description')],
              condition=IfCondition(LaunchConfiguration('rviz'))),
         Node(package='rviz2', executable='rviz2',
-             arguments=['-d', os.path.join(get_package_share_directory('snake_viewer'), 'config', 'snake.rviz')],
+             arguments=['-d', os.path.join(get_package_share_directory('snake_viewer'), 'config',
+                                           'snake.rviz')],
              condition=IfCondition(LaunchConfiguration('rviz'))),
-    ])
+    ]

@@ -1,4 +1,4 @@
-viewer:
+/**/viewer:
   ros__parameters:
     # The page: http://<host>:<port>/ (localhost only by default).
     host: 127.0.0.1
