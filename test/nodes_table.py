@@ -10,6 +10,7 @@ appears without a hand-kept list.
 from __future__ import annotations
 
 import ast
+import contextlib
 import importlib
 import inspect
 import sys
@@ -120,4 +121,7 @@ def document() -> str:
 
 
 if __name__ == '__main__':
-    sys.stdout.write(document())
+    out = sys.stdout
+    with contextlib.redirect_stdout(sys.stderr):  # servers' banners (viser) are not the table
+        text = document()
+    out.write(text)

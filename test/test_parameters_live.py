@@ -76,6 +76,8 @@ EFFECTS = {
         'require_obstacles',
     },
     'teleop_node': {'speed_scale', 'status_period'},
+    # test/test_viewer_page.py::test_clearance_margin_is_live_and_checked (shells redrawn in the page)
+    'viewer': {'clearance_margin'},
 }
 
 

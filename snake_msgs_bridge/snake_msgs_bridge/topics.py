@@ -130,6 +130,8 @@ TELEOP_STATUS = Topic('snake/teleop/status', 'diagnostic_msgs/msg/DiagnosticArra
 
 RECORDER_STATUS = Topic('snake/recorder/status', 'diagnostic_msgs/msg/DiagnosticArray', latched(),
                         'recorder', 'client')
+VIEWER_STATUS = Topic('snake/viewer/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+                      'viewer', 'operator')
 
 # Every topic of the stack once (the stamped cmd_vel variant shares its name with Twist).
 ALL_TOPICS: tuple[Topic, ...] = (
@@ -138,7 +140,7 @@ ALL_TOPICS: tuple[Topic, ...] = (
     DYNAMICS_REQUEST, DYNAMICS_TORQUES, DYNAMICS_STATUS,
     OBSTACLES, OBSTACLES_UPDATE, OBSTACLES_STATUS,
     PLAN_REQUEST, PLAN_TRAJECTORY, PLAN_STATUS,
-    TELEOP_CMD_VEL, TELEOP_TARGET, TELEOP_STATUS, RECORDER_STATUS,
+    TELEOP_CMD_VEL, TELEOP_TARGET, TELEOP_STATUS, RECORDER_STATUS, VIEWER_STATUS,
 )
 
 

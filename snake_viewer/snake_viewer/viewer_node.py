@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import Pose, PoseArray, Twist, TwistStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
 from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, make_status, status_level, status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped, point_to_array
+from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.markers import marker_array_to_specs, specs_to_marker_array
 from snake_msgs_bridge.spin import StartupError, spin_node
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
@@ -28,10 +27,7 @@ from snake_msgs_bridge.urdf_kinematics import UrdfError
 
 from .viewer_app import Outputs, ViewerApp
 
-# Not (yet) in the stack's registry: the viewer's own status topic, built the registry's way.
-VIEWER_STATUS = topics.Topic(topics.TELEOP_STATUS.name.replace('teleop', 'viewer'),
-                             'diagnostic_msgs/msg/DiagnosticArray', topics.reliable(10), 'viewer',
-                             'operator')
+VIEWER_STATUS = topics.VIEWER_STATUS
 STATUS_TOPICS = (topics.ROBOT_STATUS, topics.IK_STATUS, topics.DYNAMICS_STATUS,
                  topics.OBSTACLES_STATUS,
                  topics.PLAN_STATUS, topics.TELEOP_STATUS, topics.RECORDER_STATUS)
@@ -42,31 +38,23 @@ class ViewerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('viewer', **kwargs)
-        ro = dict(read_only=True)
-        self.declare_parameter('port', 8080, ParameterDescriptor(
-            description='TCP port of the page (read-only)', integer_range=[IntegerRange(
-                from_value=1, to_value=65535, step=1)], **ro))
-        self.declare_parameter('host', '127.0.0.1', ParameterDescriptor(
-            description='Address the page is served on (read-only; default localhost only)', **ro))
-        self.declare_parameter('clearance_margin', 0.002, ParameterDescriptor(
-            description='Clearance margin (m) drawn as a translucent shell around each obstacle; '
-                        '0 hides it (live)',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)]))
-        self.declare_parameter('stamped', False, ParameterDescriptor(
-            description='Stop button publishes TwistStamped instead of Twist (match teleop_node; '
-                        'read-only)', **ro))
-        self.declare_parameter('display_rate', 60.0, ParameterDescriptor(
-            description='Most joint states drawn per second (Hz, read-only): each draw shows the '
-                        'latest state received, so a slow page or a loaded machine never lags '
-                        'behind the robot',
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1000.0, step=0.0)],
-            **ro))
-        self.declare_parameter('refresh_rate', 5.0, ParameterDescriptor(
-            description='Rate (Hz) of the trace and status panel redraw (read-only)',
-            floating_point_range=[FloatingPointRange(from_value=0.5, to_value=50.0, step=0.0)],
-            **ro))
-        port = self.get_parameter('port').value
-        host = self.get_parameter('host').value
+        params = NodeParameters(self)
+        port = params.declare('port', 8080, 'TCP port of the page', lo=1, hi=65535)
+        host = params.declare('host', '127.0.0.1',
+                              'Address the page is served on (default localhost only)')
+        margin = params.declare('clearance_margin', 0.002,
+                                'Clearance margin (m) drawn as a translucent shell around each '
+                                'obstacle; 0 hides it', lo=0.0, hi=1.0,
+                                apply=lambda v: self.app.set_margin(float(v)))
+        params.declare('stamped', False,
+                       'Stop button publishes TwistStamped instead of Twist (match teleop_node)')
+        display_rate = params.declare('display_rate', 60.0,
+                                      'Most joint states drawn per second (Hz): each draw shows '
+                                      'the latest state received, so a slow page or a loaded '
+                                      'machine never lags behind the robot', lo=1.0, hi=1000.0)
+        refresh_rate = params.declare('refresh_rate', 5.0,
+                                      'Rate (Hz) of the trace and status panel redraw',
+                                      lo=0.5, hi=50.0)
         self._stamped = self.get_parameter('stamped').value
         cmd = topics.TELEOP_CMD_VEL_STAMPED if self._stamped else topics.TELEOP_CMD_VEL
         self.target_publisher = self._publisher(topics.TELEOP_TARGET)
@@ -76,7 +64,7 @@ class ViewerNode(Node):
         self._pub_status = self._publisher(VIEWER_STATUS)
         try:
             self.app = ViewerApp(host=host, port=port,
-                                 margin=self.get_parameter('clearance_margin').value,
+                                 margin=margin,
                                  base_frame=topics.BASE_FRAME,
                                  outputs=Outputs(target=self._send_target, plan=self._send_plan,
                                                  stop=self._send_stop,
@@ -84,7 +72,6 @@ class ViewerNode(Node):
         except OSError as e:
             raise StartupError(f'cannot serve the page on {host}:{port}: {e}') from None
         self.url = f'http://{host}:{self.app.port}/'
-        self.add_on_set_parameters_callback(self._on_parameters)
         sub = self.create_subscription
         sub(topics.ROBOT_DESCRIPTION.msg_class, topics.ROBOT_DESCRIPTION.name,
             self._on_description,
@@ -104,11 +91,11 @@ class ViewerNode(Node):
         for t in STATUS_TOPICS:
             sub(t.msg_class, t.name, self._on_status, t.qos)
         self._ik_levels: dict[int, int] = {}
-        self.create_timer(1.0 / self.get_parameter('refresh_rate').value, self.app.refresh)
+        self.create_timer(1.0 / refresh_rate, self.app.refresh)
         self.create_timer(1.0, self._report_serving)
         self._latest_state = None
         self.received = 0
-        self.create_timer(1.0 / self.get_parameter('display_rate').value, self._draw_latest)
+        self.create_timer(1.0 / display_rate, self._draw_latest)
         self.get_logger().info(f'viewer page at {self.url}')
         self._report(OK, f'serving {self.url}', 'ok', {'url': self.url})
 
@@ -130,16 +117,6 @@ class ViewerNode(Node):
             'url': self.url, 'clients': len(self.app.server.get_clients()),
             'shown': self.app.frames.shown, 'received': self.received,
             'shown_rate_hz': round(self.app.frames.rate(), 2), 'errors': len(self.app.errors)})
-
-    def _on_parameters(self, params) -> SetParametersResult:
-        for p in params:
-            if p.name == 'clearance_margin':
-                v = float(p.value)
-                if not (0.0 <= v <= 1.0):
-                    return SetParametersResult(successful=False,
-                                               reason=f'clearance_margin {v} not in [0, 1] m')
-                self.app.set_margin(v)
-        return SetParametersResult(successful=True)
 
     # --- inputs ---------------------------------------------------------------------------
 
