@@ -1,9 +1,12 @@
 """Geometric inverse kinematics of the P5R snake robot over its whole redundancy family.
 
-The core (`geometric`, `jacobian`, `batch`) imports no rclpy; `ik_node` is the ROS 2 node.
+The core (every module but `ik_node`) imports no rclpy; `ik_node` is the ROS 2 node.
+Module map and kernel: docs/kinematics.md.
 """
 from .geometric import (REASONS, BatchSolution, FamilyMember, FamilySamples, IkFamily, IkSolution,
-                        UnreachableError, configuration, default_weights, ik_family, solve, solve_batch)
+                        IkSolver, UnreachableError, configuration, default_weights, ik_family,
+                        solve, solve_batch)
 
 __all__ = ['REASONS', 'BatchSolution', 'FamilyMember', 'FamilySamples', 'IkFamily', 'IkSolution',
-           'UnreachableError', 'configuration', 'default_weights', 'ik_family', 'solve', 'solve_batch']
+           'IkSolver', 'UnreachableError', 'configuration', 'default_weights', 'ik_family',
+           'solve', 'solve_batch']

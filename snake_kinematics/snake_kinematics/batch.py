@@ -1,28 +1,66 @@
-"""Vectorised batch IK (numpy): the same answers as geometric.solve, row by row.
+"""The numpy batch path: the reference the compiled batch is tested against.
 
-Every row runs the same policy as `solve`: its eight members (branch x elbows) at the seed's
-insertion (clipped, or the held one) visited in the order of their lower bounds, a member
-minimised only while its bound is below the row's best admissible cost so far (step j runs
-each row's j-th member, all rows at once), each by the same safeguarded Newton in
-u = asin(h / h_max) from the seed's own mid-point height with the same fixed iteration
-budget and stopping rules; the first member of least distance wins, as in `solve`. A row is
-handed to the scalar `solve` whenever the vector path cannot prove it reproduces it: a
-visited member left the limits at a cost below the best admissible one (so `solve` searches
-its analytic intervals), no member is admissible at that insertion (the insertion grid or
-the DLS fallback), the target is on the insertion axis or at a plane-angle limit, or the
-input is bad. Those rows are rare for this robot (see bench/ik.py).
+`solve_batch_numpy(solver, ...)` answers every row as `solve` does: its eight members
+(branch x elbows) at the seed's insertion (clipped, or the held one) visited in the order of
+their lower bounds, a member minimised only while its bound is below the row's best
+admissible cost so far (step j runs each row's j-th member, all rows at once), each by the
+same safeguarded Newton in u = asin(h / h_max) (`newton_vec`, newton.newton over arrays)
+from the seed's own mid-point height with the same fixed iteration budget and stopping
+rules. A row is handed to the solver's scalar `solve` whenever the vector path cannot
+prove it reproduces it: a visited member left the limits at a cost below the best
+admissible one (so `solve` searches its analytic intervals), no member is admissible at
+that insertion (the insertion grid or the DLS fallback), the target is on the insertion
+axis or at a plane-angle limit, or the input is bad. Those rows are rare for this robot.
+No rclpy.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from . import geometric as g
-from .geometric import BatchSolution, UnreachableError, solve
+from .chain import GeometricChain, check_insertion
+from .construction import ELBOWS, STRAIGHT
+from .errors import UnreachableError
+from .newton import COST_TOL, NEWTON_ITERS, STEP_TOL
+from .solution import BatchSolution
 
-_CHUNK = 8192
+__all__ = ['solve_batch_numpy', 'vector_rows', 'newton_vec', 'batch_inputs', 'batch_weights',
+           'fill_row']
+
+CHUNK = 8192
 
 
-def solve_batch(model, targets, seeds=None, weights=None, insertion=None, refine=True) -> BatchSolution:
+def solve_batch_numpy(solver, targets, seeds=None, weights=None, insertion=None,
+                      refine=True) -> BatchSolution:
+    """IkSolver.solve_batch by numpy over rows (+ solver.solve for the rows it cannot prove)."""
+    ch = solver.chain
+    P, S, n = batch_inputs(ch, targets, seeds)
+    held = check_insertion(ch, insertion)
+    w, _ = batch_weights(solver, weights)
+    res = BatchSolution(np.full((n, 6), np.nan), np.zeros(n, int), np.zeros((n, 2), int),
+                        np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan),
+                        np.full(n, '', dtype=object), np.zeros(n, bool), [None] * n)
+    scalar_rows: list[int] = []
+    for a in range(0, n, CHUNK):
+        b = min(n, a + CHUNK)
+        done = vector_rows(ch, P[a:b], S[a:b], w, held)
+        fast = done['fast']
+        idx = np.arange(a, b)[fast]
+        res.q[idx] = done['q'][fast]
+        res.branch[idx] = done['branch'][fast]
+        res.elbows[idx] = done['elbows'][fast]
+        res.h[idx] = done['h'][fast]
+        res.insertion[idx] = done['d'][fast]
+        res.error_m[idx] = done['err'][fast]
+        res.method[idx] = 'geometric'
+        res.ok[idx] = True
+        scalar_rows += np.arange(a, b)[~fast].tolist()
+    for i in scalar_rows:
+        fill_row(solver, res, i, P[i], None if seeds is None else S[i], weights, insertion, refine)
+    return res
+
+
+def batch_inputs(ch: GeometricChain, targets, seeds):
+    """(P (N, 3), S (N, 6), N) checked; UnreachableError('bad_shape') / ValueError."""
     try:
         P = np.asarray(targets, dtype=float)
     except (TypeError, ValueError):
@@ -30,8 +68,6 @@ def solve_batch(model, targets, seeds=None, weights=None, insertion=None, refine
     if P.ndim != 2 or P.shape[1] != 3:
         raise UnreachableError('bad_shape', f'targets must have shape (N, 3); got {P.shape}')
     n = P.shape[0]
-    ch = g.chain_of(model)
-    held = g._check_insertion(ch, insertion)
     if seeds is None:
         S = np.broadcast_to(np.array(ch.home), (n, 6))
     else:
@@ -42,50 +78,34 @@ def solve_batch(model, targets, seeds=None, weights=None, insertion=None, refine
             raise ValueError(f'seeds must be (6,) or ({n}, 6); got {S.shape}')
         if not np.all(np.isfinite(S)):
             raise ValueError('seeds must be finite joint values')
-    w = g._default_weights_tuple(model) if weights is None else tuple(float(v) for v in np.asarray(weights, float))
+    return P, S, n
+
+
+def batch_weights(solver, weights):
+    """(tuple, array) of batch weights (the defaults if None); ValueError if bad."""
+    if weights is None:
+        return solver.default_weights, np.array(solver.default_weights)
+    w = tuple(float(v) for v in np.asarray(weights, float))
     if len(w) != 6 or not all(np.isfinite(w)) or any(v < 0 for v in w):
         raise ValueError(f'weights must be 6 non-negative numbers; got {weights!r}')
-
-    out_q = np.full((n, 6), np.nan)
-    out_branch = np.zeros(n, int)
-    out_elbows = np.zeros((n, 2), int)
-    out_h = np.full(n, np.nan)
-    out_ins = np.full(n, np.nan)
-    out_err = np.full(n, np.nan)
-    out_method = np.full(n, '', dtype=object)
-    ok = np.zeros(n, bool)
-    errors: list = [None] * n
-
-    scalar_rows: list[int] = []
-    for a in range(0, n, _CHUNK):
-        b = min(n, a + _CHUNK)
-        done = _vector_rows(ch, P[a:b], S[a:b], w, held)
-        fast = done['fast']
-        idx = np.arange(a, b)[fast]
-        out_q[idx] = done['q'][fast]
-        out_branch[idx] = done['branch'][fast]
-        out_elbows[idx] = done['elbows'][fast]
-        out_h[idx] = done['h'][fast]
-        out_ins[idx] = done['d'][fast]
-        out_err[idx] = done['err'][fast]
-        out_method[idx] = 'geometric'
-        ok[idx] = True
-        scalar_rows += list(np.arange(a, b)[~fast])
-    for i in scalar_rows:
-        try:
-            s = solve(model, P[i], seed=None if seeds is None else S[i], weights=weights, insertion=insertion,
-                      refine=refine)
-        except UnreachableError as e:
-            errors[i] = e
-            continue
-        out_q[i], out_branch[i], out_elbows[i], out_h[i], out_ins[i], out_err[i], out_method[i] = (
-            s.q, s.branch, s.elbows, s.h, s.insertion, s.error_m, s.method)
-        ok[i] = True
-    return BatchSolution(out_q, out_branch, out_elbows, out_h, out_ins, out_err, out_method, ok, errors)
+    return w, np.array(w)
 
 
-def _newton_vec(L2, D, gam, e1, e2, h0, hmax, w, st, base, iters=g.NEWTON_ITERS):
-    """geometric._newton for arrays (one row per target, e1 and e2 per row or scalar),
+def fill_row(solver, res: BatchSolution, i: int, target, seed, weights, insertion,
+             refine) -> None:
+    """Row i of a batch answered by solver.solve (its fallback or its error)."""
+    try:
+        s = solver.solve(target, seed=seed, weights=weights, insertion=insertion, refine=refine)
+    except UnreachableError as e:
+        res.errors[i] = e
+        return
+    res.q[i], res.branch[i], res.elbows[i], res.h[i], res.insertion[i] = (
+        s.q, s.branch, s.elbows, s.h, s.insertion)
+    res.error_m[i], res.method[i], res.ok[i] = s.error_m, s.method, True
+
+
+def newton_vec(L2, D, gam, e1, e2, h0, hmax, w, st, base, iters=NEWTON_ITERS):
+    """newton.newton for arrays (one row per target, e1 and e2 per row or scalar),
     lo = -h_max, hi = h_max. Returns (cost, h, (theta_1..theta_4)) of each row's best iterate."""
     w2, w3, w4, w5 = w[2], w[3], w[4], w[5]
     s1, s2, s3, s4 = st
@@ -121,7 +141,7 @@ def _newton_vec(L2, D, gam, e1, e2, h0, hmax, w, st, base, iters=g.NEWTON_ITERS)
         if it == 0:
             best_c, best_h, b1_, b2_, b3_, b4_ = cost, hh, t1, t2, t3, t4
         else:
-            better = cost < best_c - g._COST_TOL * (1.0 + best_c)
+            better = cost < best_c - COST_TOL * (1.0 + best_c)
             best_c = np.where(better, cost, best_c)
             best_h = np.where(better, hh, best_h)
             b1_, b2_ = np.where(better, t1, b1_), np.where(better, t2, b2_)
@@ -148,16 +168,16 @@ def _newton_vec(L2, D, gam, e1, e2, h0, hmax, w, st, base, iters=g.NEWTON_ITERS)
         step = -gr / np.where(use_h, H, np.where(use_g, Hg, 1.0))
         step = np.clip(step, -cap, cap)
         un = np.clip(u + step, ulo, uhi)
-        active &= np.abs(un - u) >= g._STEP_TOL
+        active &= np.abs(un - u) >= STEP_TOL
         u = np.where(active, un, u)
     return best_c, best_h, (b1_, b2_, b3_, b4_)
 
 
-_E1 = np.array([e[0] for e in g._ELBOWS], float)
-_E2 = np.array([e[1] for e in g._ELBOWS], float)
+E1 = np.array([e[0] for e in ELBOWS], float)
+E2 = np.array([e[1] for e in ELBOWS], float)
 
 
-def _vector_rows(ch, P, S, w, held):
+def vector_rows(ch, P, S, w, held):
     """The vector path for a chunk; 'fast' marks the rows it answered exactly as solve.
 
     The members are visited as `solve` visits them: each row's eight (branch, elbows) in the
@@ -169,15 +189,15 @@ def _vector_rows(ch, P, S, w, held):
     x, y, z = P[:, 0], P[:, 1], P[:, 2]
     finite = np.all(np.isfinite(P), axis=1)
     off = np.array(ch.off)
-    # seed: plane angle, bend angles, P_R4 (as geometric._seed_info)
+    # seed: plane angle, bend angles, P_R4 (as policy.seed_info)
     phi_s = S[:, 1] + off[0]
     st = S[:, 2:] + off[1:]
     psi2 = st[:, 0] + st[:, 1]
     r4 = ch.a2 + ch.L * (np.cos(st[:, 0]) + np.cos(psi2))
     z4 = ch.z0 + S[:, 0] + ch.L * (np.sin(st[:, 0]) + np.sin(psi2))
     pR4 = (r4 * np.cos(phi_s), r4 * np.sin(phi_s), z4)
-    e1s = np.where(st[:, 1] > g._STRAIGHT, -1, np.where(st[:, 1] < -g._STRAIGHT, 1, 0))
-    e2s = np.where(st[:, 3] > g._STRAIGHT, -1, np.where(st[:, 3] < -g._STRAIGHT, 1, 0))
+    e1s = np.where(st[:, 1] > STRAIGHT, -1, np.where(st[:, 1] < -STRAIGHT, 1, 0))
+    e2s = np.where(st[:, 3] > STRAIGHT, -1, np.where(st[:, 3] < -STRAIGHT, 1, 0))
     d0 = np.full(m, held) if held is not None else np.clip(S[:, 0], ch.d_lo, ch.d_hi)
     rho = np.hypot(x, y)
     axis = rho == 0.0
@@ -197,16 +217,16 @@ def _vector_rows(ch, P, S, w, held):
         PHI[bi], D[bi] = phi, Db
         GAM[bi] = np.where(Db > 0.0, np.arctan2(cz, cr), 0.0)
         HMAX[bi] = np.sqrt(np.maximum(4.0 * ch.L * ch.L - 0.25 * Db * Db, 0.0))
-        # the seed's P_R4 as a height over this chord (geometric._seed_h)
+        # the seed's P_R4 as a height over this chord (policy.seed_h)
         rr = pR4[0] * np.cos(phi) + pR4[1] * np.sin(phi)
         mr = ch.a2 + 0.5 * cr
         mz = ch.z0 + d0 + 0.5 * cz
         H0[bi] = np.where(Db > 0.0, ((rr - mr) * (-cz) + (pR4[2] - mz) * cr) / np.where(Db > 0.0, Db, 1.0), 0.0)
         BASE[bi] = w[1] * (phi - phi_s) ** 2 + w[0] * (d0 - S[:, 0]) ** 2
-    # the eight members k = 4 * branch index + elbow index, as geometric._candidates
+    # the eight members k = 4 * branch index + elbow index, as policy.candidates
     LB = np.empty((m, 8))
     for k in range(8):
-        e1, e2 = g._ELBOWS[k % 4]
+        e1, e2 = ELBOWS[k % 4]
         LB[:, k] = BASE[k // 4] + np.where((e1s != 0) & (e1s != e1), f1, 0.0) + np.where(
             (e2s != 0) & (e2s != e2), f2, 0.0)
     order = np.argsort(LB, axis=1, kind='stable')
@@ -230,7 +250,7 @@ def _vector_rows(ch, P, S, w, held):
         sel, kk, bi, ei, Dj = sel[ok], kk[ok], bi[ok], ei[ok], Dj[ok]
         if sel.size == 0:
             continue
-        c, h, t = _newton_vec(L2, Dj, GAM[bi, sel], _E1[ei], _E2[ei], H0[bi, sel], HMAX[bi, sel], w,
+        c, h, t = newton_vec(L2, Dj, GAM[bi, sel], E1[ei], E2[ei], H0[bi, sel], HMAX[bi, sel], w,
                               (st[sel, 0], st[sel, 1], st[sel, 2], st[sel, 3]), BASE[bi, sel])
         feas = ((t[0] >= lo[0]) & (t[0] <= hi[0]) & (t[1] >= lo[1]) & (t[1] <= hi[1])
                 & (t[2] >= lo[2]) & (t[2] <= hi[2]) & (t[3] >= lo[3]) & (t[3] <= hi[3]))
@@ -250,14 +270,14 @@ def _vector_rows(ch, P, S, w, held):
     e2 = np.where(np.isin(ei, (0, 2)), 1, -1)
     T = best_t
     PHI_best = PHI[bi, rows]
-    straight = np.abs(T[:, 1]) <= g._STRAIGHT
+    straight = np.abs(T[:, 1]) <= STRAIGHT
     e1 = np.where(straight, np.where(e1s != 0, e1s, 1), e1)
     e2 = np.where(straight, np.where(e2s != 0, e2s, 1), e2)
     q = np.empty((m, 6))
     q[:, 0] = d0
     q[:, 1] = PHI_best - off[0]
     q[:, 2:] = T - off[1:]
-    # position error by the chain's FK (as geometric._tip)
+    # position error by the chain's FK (as construction.tip)
     psi = np.cumsum(T, axis=1)
     r_tip = ch.a2 + ch.L * np.cos(psi).sum(axis=1)
     z_tip = ch.z0 + d0 + ch.L * np.sin(psi).sum(axis=1)

@@ -1,7 +1,7 @@
 """Analytic position Jacobian of the tip and a damped-least-squares (DLS) refinement with
 joint clamping and a step cap.
 
-The geometric family (geometric.py) answers every reachable target exactly; DLS is used
+The geometric family (family.py, policy.py) answers every reachable target exactly; DLS is used
 only where no member of that family is inside the joint limits (the full self-motion
 manifold of the 4R bend chain is two-dimensional, the paper's construction covers one
 dimension of it), and to find the nearest reachable point of an unreachable target.
@@ -14,7 +14,10 @@ import math
 import numpy as np
 from snake_description.kinematics import frame_poses
 
-__all__ = ['position_jacobian', 'dls_refine', 'nearest_reachable', 'dls_step']
+from . import construction as K
+from .chain import GeometricChain
+
+__all__ = ['position_jacobian', 'dls_refine', 'nearest_reachable', 'dls_step', 'fk_cloud']
 
 
 def position_jacobian(model, q) -> np.ndarray:
@@ -69,42 +72,37 @@ def _iterate(model, target, q, lo, hi, iters, tol, damping, max_step):
     return best_q, best_e
 
 
-_CLOUDS: dict[int, tuple] = {}
+def fk_cloud(model, n: int = 20_000) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, P): n in-limit configurations (a fixed random draw) and their tips (m), the
+    start pool of the DLS searches (an IkSolver builds it once, on first need)."""
+    rng = np.random.default_rng(20200386)
+    Q = rng.uniform(model.lower, model.upper, size=(n, model.n_joints))
+    return Q, frame_poses(model, Q)[:, -1, :3, 3]
 
 
-def _cloud(model, n: int = 20_000):
-    """(Q, P): n in-limit configurations (a fixed random draw) and their tips, cached per model."""
-    hit = _CLOUDS.get(id(model))
-    if hit is None or hit[0] is not model:
-        rng = np.random.default_rng(20200386)
-        Q = rng.uniform(model.lower, model.upper, size=(n, model.n_joints))
-        hit = (model, Q, frame_poses(model, Q)[:, -1, :3, 3])
-        _CLOUDS[id(model)] = hit
-    return hit[1], hit[2]
-
-
-def _starts(model, target, seed_q, n_random: int):
+def _starts(model, ch: GeometricChain, cloud, target, seed_q, n_random: int):
     """Start configurations: the seed, the zero pose, limit-clipped family members and the
-    n_random configurations of a cached FK sample whose tips are nearest the target."""
+    n_random configurations of the FK cloud whose tips are nearest the target."""
     lo, hi = np.asarray(model.lower, float), np.asarray(model.upper, float)
     starts = [np.clip(seed_q, lo, hi), np.clip(np.zeros(model.n_joints), lo, hi)]
     # family members with the limits ignored, clipped into them: close to the target already
-    from .geometric import _ELBOWS, _check_insertion, _chord, _h_max, _phi_of, chain_of, configuration
-    ch = chain_of(model)
+    cv = ch.vector
     x, y, z = (float(v) for v in target)
     for branch in (1, -1):
-        phi = _phi_of(ch, x, y, branch)
-        if phi is None:
+        ok, phi = K.phi_of(cv, x, y, branch, 0.0)
+        if not ok:
             continue
         for d in (ch.d_lo, ch.d_hi):
-            D = _chord(ch, x, y, z, branch, d)[0]
+            D, gamma, _, _ = K.chord(cv, x, y, z, branch, d)
             if D > ch.reach:
                 continue
-            hm = _h_max(ch, D)
-            for e in _ELBOWS:
+            hm = K.h_max(cv, D)
+            for e1, e2 in K.ELBOWS:
                 for h in (-0.9 * hm, 0.0, 0.9 * hm):
-                    starts.append(np.clip(configuration(model, target, branch, e, h, _check_insertion(ch, d)), lo, hi))
-    Q, P = _cloud(model)
+                    _, t1, t2, t3, t4 = K.angles(cv, D, gamma, e1, e2, h)
+                    starts.append(np.clip(np.array(K.joint_values(cv, d, phi, t1, t2, t3, t4)),
+                                          lo, hi))
+    Q, P = cloud if cloud is not None else fk_cloud(model)
     near = np.argsort(np.linalg.norm(P - np.asarray(target, float), axis=1))[:n_random]
     starts += list(Q[near])
     return starts
@@ -112,16 +110,19 @@ def _starts(model, target, seed_q, n_random: int):
 
 def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float = 1e-12,
                iters: int = 100, damping: float = 1e-3, max_step: float = 0.2,
-               n_random: int = 12) -> tuple[np.ndarray, float] | None:
+               n_random: int = 12, chain: GeometricChain | None = None,
+               cloud=None) -> tuple[np.ndarray, float] | None:
     """An in-limit q reaching `target` within `tol` m by clamped DLS from several starts
     (see _starts), or None.
-    insertion: held value (the insertion joint is then fixed), or None (free)."""
+    insertion: held value (the insertion joint is then fixed), or None (free).
+    chain, cloud: the model's GeometricChain and `fk_cloud` (built here if not given)."""
+    chain = chain if chain is not None else GeometricChain.of_model(model)
     target = np.asarray(target, dtype=float)
     lo, hi = np.asarray(model.lower, float).copy(), np.asarray(model.upper, float).copy()
     if insertion is not None:
         lo[0] = hi[0] = float(insertion)
     best = None
-    for q0 in _starts(model, target, np.asarray(seed_q, float), n_random):
+    for q0 in _starts(model, chain, cloud, target, np.asarray(seed_q, float), n_random):
         q, err = _iterate(model, target, np.clip(q0, lo, hi), lo, hi, iters, tol, damping, max_step)
         if err <= tol:
             return q, err
@@ -131,16 +132,18 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
 
 
 def nearest_reachable(model, target, seed_q, insertion: float | None = None, iters: int = 200,
-                      n_random: int = 16):
+                      n_random: int = 16, chain: GeometricChain | None = None, cloud=None):
     """(point (3,), q (6,)): the in-limit configuration (insertion held if given) whose tip
     comes closest to `target`, by clamped DLS from several starts (a local search from the
-    nearest points of a 20 000-pose FK sample: the nearest found, not a certificate)."""
+    nearest points of a 20 000-pose FK sample: the nearest found, not a certificate).
+    chain, cloud: as in dls_refine."""
+    chain = chain if chain is not None else GeometricChain.of_model(model)
     target = np.asarray(target, dtype=float)
     lo, hi = np.asarray(model.lower, float).copy(), np.asarray(model.upper, float).copy()
     if insertion is not None:
         lo[0] = hi[0] = float(insertion)
     best = None
-    for q0 in _starts(model, target, np.asarray(seed_q, float), n_random):
+    for q0 in _starts(model, chain, cloud, target, np.asarray(seed_q, float), n_random):
         q, err = _iterate(model, target, np.clip(q0, lo, hi), lo, hi, iters, 0.0, 1e-3, 0.2)
         if best is None or err < best[1]:
             best = (q, err)

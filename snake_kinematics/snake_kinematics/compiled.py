@@ -1,0 +1,132 @@
+"""The IK kernels compiled by numba: one entry per use, built from the same scalar source
+the plain-Python reference runs (construction.py, intervals.py, newton.py, policy.py).
+
+Entries (all nopython, nogil; cv is the chain vector as a float64 array):
+
+- `solve_one(cv, x, y, z, sq, w, has_held, held, grid) -> out (ROW,)`: the default policy
+  for one target; out as described by the OUT_* indices.
+- `solve_rows(cv, P, S, w, has_held, held, grid, out)`: the same for every row of P (N, 3)
+  with seeds S (N, 6), into out (N, ROW) (solve_batch runs it on one thread per core).
+- `family_arrays(cv, x, y, z, ds) -> (rows (M, 10), intervals (K, 2))`: intervals.family_rows
+  at the insertions ds (array, m).
+
+The on-disk cache lives in $SNAKE_NUMBA_CACHE_DIR, else $NUMBA_CACHE_DIR, else the build
+tree ($SNAKE_ROOT/build/numba-cache when run through ./snake), else
+~/.cache/snake_kinematics/numba; a sub-directory per hash of the kernel sources, so an
+edited kernel never loads a stale machine code. `warm_up()` compiles (or loads) every
+entry; an IkSolver calls it when it is made (node start), never on a request.
+No rclpy.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+from numba import njit
+
+from .intervals import family_rows
+from .policy import best_member
+from .construction import joint_values, tip_error
+
+_HERE = Path(__file__).resolve().parent
+_SOURCES = ('construction.py', 'intervals.py', 'newton.py', 'policy.py', 'compiled.py')
+
+
+def cache_dir() -> Path:
+    """Where the compiled kernels are cached (see the module docstring)."""
+    digest = hashlib.sha256(b''.join((_HERE / f).read_bytes() for f in _SOURCES)).hexdigest()[:16]
+    base = os.environ.get('SNAKE_NUMBA_CACHE_DIR') or os.environ.get('NUMBA_CACHE_DIR')
+    if not base:
+        root = os.environ.get('SNAKE_ROOT')
+        base = (Path(root) / 'build' / 'numba-cache' if root
+                else Path.home() / '.cache' / 'snake_kinematics' / 'numba')
+    return Path(base) / f'{numba.__version__}-{digest}'
+
+
+CACHE_DIR = cache_dir()
+CACHE_DIR.mkdir(parents=True, exist_ok=True)
+numba.config.CACHE_DIR = str(CACHE_DIR)   # read when the dispatchers below are made
+
+# out row layout
+OUT_FOUND, OUT_COST, OUT_BRANCH, OUT_E1, OUT_E2, OUT_H, OUT_Q, OUT_ERR = 0, 1, 2, 3, 4, 5, 6, 12
+ROW = 13
+#: OUT_FOUND values: an admissible member was found / none (the caller's fallback) / the
+#: target is not finite (the caller raises).
+FOUND, NONE, NON_FINITE = 1.0, 0.0, -1.0
+
+
+@njit(cache=True, nogil=True)
+def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i):
+    if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+        out[i, OUT_FOUND] = NON_FINITE
+        return
+    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = best_member(
+        cv, x, y, z, sq, w, has_held, held, grid)
+    if not found:
+        out[i, OUT_FOUND] = NONE
+        return
+    q = joint_values(cv, d, phi, t1, t2, t3, t4)
+    out[i, OUT_FOUND] = FOUND
+    out[i, OUT_COST] = c
+    out[i, OUT_BRANCH] = branch
+    out[i, OUT_E1] = e1
+    out[i, OUT_E2] = e2
+    out[i, OUT_H] = h
+    for k in range(6):
+        out[i, OUT_Q + k] = q[k]
+    out[i, OUT_ERR] = tip_error(cv, q[0], q[1], q[2], q[3], q[4], q[5], x, y, z)
+
+
+@njit(cache=True, nogil=True)
+def solve_one(cv, x, y, z, sq, w, has_held, held, grid):
+    """The default policy's answer for one target as an out row (ROW,)."""
+    out = np.empty((1, ROW))
+    _answer(cv, x, y, z, sq, w, has_held, held, grid, out, 0)
+    return out[0]
+
+
+@njit(cache=True, nogil=True)
+def solve_rows(cv, P, S, w, has_held, held, grid, out):
+    """The default policy's answer for every row of P (N, 3) from seeds S (N, 6)."""
+    for i in range(P.shape[0]):
+        _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i)
+
+
+@njit(cache=True, nogil=True)
+def family_arrays(cv, x, y, z, ds):
+    """intervals.family_rows as arrays: rows (M, 10) float, intervals (K, 2)."""
+    rows, ivs = family_rows(cv, x, y, z, ds)
+    R = np.empty((len(rows), 10))
+    for i in range(len(rows)):
+        r = rows[i]
+        R[i, 0], R[i, 1], R[i, 2], R[i, 3], R[i, 4] = r[0], r[1], r[2], r[3], r[4]
+        R[i, 5], R[i, 6], R[i, 7], R[i, 8], R[i, 9] = r[5], r[6], r[7], r[8], r[9]
+    V = np.empty((len(ivs), 2))
+    for i in range(len(ivs)):
+        V[i, 0], V[i, 1] = ivs[i]
+    return R, V
+
+
+_WARM: dict = {}
+
+
+def warm_up(cv: np.ndarray, w: np.ndarray, grid: np.ndarray) -> float:
+    """Compile (or load from the cache) every entry for the argument types the solver
+    passes; returns the seconds it took in this process (0 once done)."""
+    if _WARM.get('done'):
+        return 0.0
+    t0 = time.perf_counter()
+    sq = np.zeros(6)
+    x, y, z = 0.03, 0.01, 0.05
+    for has_held, held in ((False, 0.0), (True, 0.0)):
+        solve_one(cv, x, y, z, sq, w, has_held, held, grid)
+        out = np.empty((1, ROW))
+        solve_rows(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid, out)
+    family_arrays(cv, x, y, z, grid)
+    _WARM['done'] = True
+    _WARM['seconds'] = time.perf_counter() - t0
+    return _WARM['seconds']

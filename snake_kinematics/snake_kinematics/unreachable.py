@@ -1,0 +1,66 @@
+"""Unreachable targets: which reason, how far from the workspace, the nearest reachable point.
+
+Called only after the family and the DLS fallback found nothing. 'out_of_reach' is exact
+(the stretched chain from the nearest P_R2); 'inside_core' and 'joint_limits' carry the
+nearest point a clamped DLS local search finds (jacobian.nearest_reachable). No rclpy.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import construction as K
+from .chain import GeometricChain
+from .errors import UnreachableError
+from .jacobian import nearest_reachable
+
+__all__ = ['nearest_outside', 'min_chord', 'classify_unreachable']
+
+
+def nearest_outside(ch: GeometricChain, x: float, y: float, z: float, held: float | None = None):
+    """(distance m, nearest point (3,), q (6,)) for a target beyond 4L of every P_R2: the
+    stretched chain pointing at it from the nearest P_R2 (branch +1, insertion clipped to
+    the target height, or held)."""
+    cv = ch.vector
+    d = held if held is not None else min(max(z - ch.z0, ch.d_lo), ch.d_hi)
+    phi = 0.0
+    if x or y:
+        ok, p = K.phi_of(cv, x, y, 1, 0.0)
+        phi = p if ok else 0.0
+    D, gamma, cr, cz = K.chord(cv, x, y, z, 1, d)
+    q = np.array(K.joint_values(cv, d, phi, gamma, 0.0, 0.0, 0.0))
+    p = np.array(K.tip(cv, *q.tolist()))
+    return float(np.linalg.norm(p - np.array([x, y, z]))), p, q
+
+
+def min_chord(ch: GeometricChain, x: float, y: float, z: float, held: float | None = None) -> float:
+    """The shortest chord (m) to the target: branch +1 at the insertion nearest its height."""
+    d = held if held is not None else min(max(z - ch.z0, ch.d_lo), ch.d_hi)
+    return K.chord(ch.vector, x, y, z, 1, d)[0]
+
+
+def classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None,
+                         cloud=None) -> UnreachableError:
+    """The error for a target that no in-limit family member reaches (after the DLS fallback
+    failed too): out of reach, inside the core, or blocked by the joint limits."""
+    Dmin = min_chord(ch, x, y, z, held)
+    if Dmin > ch.reach:
+        dist, p, q = nearest_outside(ch, x, y, z, held)
+        return UnreachableError(
+            'out_of_reach',
+            f'target {[x, y, z]} is {dist * 1e3:.3f} mm beyond the workspace: {Dmin * 1e3:.3f} mm '
+            f'from the nearest P_R2, the four bend links reach {ch.reach * 1e3:.3f} mm', dist, p, q)
+    p, q = nearest_reachable(model, np.array([x, y, z]), seed_q, insertion=held, chain=ch,
+                             cloud=cloud)
+    dist = float(np.linalg.norm(p - np.array([x, y, z])))
+    ds = (held,) if held is not None else (ch.d_lo, ch.d_hi)
+    Dmax = max(K.chord(ch.vector, x, y, z, b, d)[0] for b in (1, -1) for d in ds)
+    if ch.core_radius > 0 and Dmax < ch.core_radius:
+        return UnreachableError(
+            'inside_core',
+            f'target {[x, y, z]} is {Dmax * 1e3:.3f} mm from P_R2, inside the unreachable core of '
+            f'radius {ch.core_radius * 1e3:.3f} mm (the bend limits stop the chain folding '
+            f'closer); nearest reachable point {dist * 1e3:.3f} mm away', dist, p, q)
+    return UnreachableError(
+        'joint_limits',
+        f'target {[x, y, z]} is within reach but every configuration reaching it violates a joint '
+        f'limit; nearest reachable point {dist * 1e3:.3f} mm away', dist, p, q)
