@@ -11,16 +11,18 @@ Entries (all nopython, nogil; cv is the chain vector as a float64 array):
   at the insertions ds (array, m).
 
 The on-disk cache lives in $SNAKE_NUMBA_CACHE_DIR, else $NUMBA_CACHE_DIR, else the build
-tree ($SNAKE_ROOT/build/numba-cache when run through ./snake), else
-~/.cache/snake_kinematics/numba; a sub-directory per hash of the kernel sources, so an
-edited kernel never loads a stale machine code. `warm_up()` compiles (or loads) every
-entry; an IkSolver calls it when it is made (node start), never on a request.
+tree ($SNAKE_ROOT/build/numba-cache when run through ./snake; `./snake setup` fills it),
+else ~/.cache/snake_kinematics/numba; a sub-directory per hash of the kernel sources, so an
+edited kernel never loads stale machine code. `warm_up()` compiles (or loads) every entry;
+importing solver.py starts it on a thread and making an IkSolver waits for it, so a node
+has its kernels before its first request.
 No rclpy.
 """
 from __future__ import annotations
 
 import hashlib
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -30,7 +32,8 @@ from numba import njit
 
 from .intervals import family_rows
 from .policy import best_member
-from .construction import joint_values, tip_error
+from .construction import (D_HI, D_LO, L, PHI_HI, PHI_LO, REACH, VECTOR_SIZE, joint_values,
+                           tip_error)
 
 _HERE = Path(__file__).resolve().parent
 _SOURCES = ('construction.py', 'intervals.py', 'newton.py', 'policy.py', 'compiled.py')
@@ -111,22 +114,56 @@ def family_arrays(cv, x, y, z, ds):
     return R, V
 
 
-_WARM: dict = {}
+_WARM = {'seconds': None, 'error': None}
+_WARM_LOCK = threading.Lock()
+_WARM_THREAD: list = []
 
 
-def warm_up(cv: np.ndarray, w: np.ndarray, grid: np.ndarray) -> float:
+def warm_up() -> float:
     """Compile (or load from the cache) every entry for the argument types the solver
-    passes; returns the seconds it took in this process (0 once done)."""
-    if _WARM.get('done'):
-        return 0.0
-    t0 = time.perf_counter()
-    sq = np.zeros(6)
-    x, y, z = 0.03, 0.01, 0.05
-    for has_held, held in ((False, 0.0), (True, 0.0)):
-        solve_one(cv, x, y, z, sq, w, has_held, held, grid)
-        out = np.empty((1, ROW))
-        solve_rows(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid, out)
-    family_arrays(cv, x, y, z, grid)
-    _WARM['done'] = True
-    _WARM['seconds'] = time.perf_counter() - t0
-    return _WARM['seconds']
+    passes (the code depends on the types only, not on a model's values). Returns the
+    seconds it took; later calls return at once with the same figure."""
+    with _WARM_LOCK:
+        if _WARM['seconds'] is not None:
+            return _WARM['seconds']
+        t0 = time.perf_counter()
+        cv = np.zeros(VECTOR_SIZE)
+        cv[L], cv[REACH] = 0.02, 0.08
+        cv[D_LO], cv[D_HI], cv[PHI_LO], cv[PHI_HI] = -0.01, 0.01, -3.0, 3.0
+        w, sq, grid = np.ones(6), np.zeros(6), np.linspace(-0.01, 0.01, 5)
+        x, y, z = 0.03, 0.01, 0.05
+        for has_held, held in ((False, 0.0), (True, 0.0)):
+            solve_one(cv, x, y, z, sq, w, has_held, held, grid)
+            out = np.empty((1, ROW))
+            solve_rows(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid, out)
+        family_arrays(cv, x, y, z, grid)
+        _WARM['seconds'] = time.perf_counter() - t0
+        return _WARM['seconds']
+
+
+def _warm_in_background() -> None:
+    try:
+        warm_up()
+    except Exception as e:   # reported by wait_warm (the solver then raises it)
+        _WARM['error'] = e
+
+
+def start_warm_up() -> None:
+    """Start `warm_up` on a daemon thread (at import of solver.py): by the time a node has
+    made its IkSolver or received its first request the kernels are ready."""
+    with _WARM_LOCK:
+        if _WARM_THREAD or _WARM['seconds'] is not None:
+            return
+        t = threading.Thread(target=_warm_in_background, name='snake-ik-warm-up', daemon=True)
+        _WARM_THREAD.append(t)
+        t.start()
+
+
+def wait_warm() -> float:
+    """Block until the kernels are ready (warming up here if no thread did); seconds the
+    warm-up took."""
+    if _WARM_THREAD:
+        _WARM_THREAD[0].join()
+    if _WARM['error'] is not None:
+        raise _WARM['error']
+    return warm_up()

@@ -36,6 +36,8 @@ from .jacobian import dls_refine, fk_cloud
 from .policy import best_member
 from .unreachable import classify_unreachable, min_chord, nearest_outside
 
+C.start_warm_up()
+
 __all__ = ['IkSolver', 'solver_of', 'solve', 'solve_batch',
            'ik_family', 'configuration']
 
@@ -58,7 +60,7 @@ class IkSolver:
 
     compiled: run the numba kernels (True, the default) or the plain-Python / numpy
     reference (False). threads: worker threads of solve_batch (default: the CPU count).
-    warm_up_s: seconds spent compiling or loading the kernels when this solver was made.
+    warm_up_s: seconds the process spent compiling or loading the kernels (compiled.py).
     """
 
     def __init__(self, model, compiled: bool = True, threads: int | None = None):
@@ -74,7 +76,7 @@ class IkSolver:
         self._home = np.array(self.chain.home)
         self._checked = (None, None, None)   # (a caller's weights tuple, checked tuple, array)
         self._cloud = None
-        self.warm_up_s = C.warm_up(self._cv, self._w, self._grid) if self.compiled else 0.0
+        self.warm_up_s = C.wait_warm() if self.compiled else 0.0
 
     # -------------------------------------------------------------- inputs
 
