@@ -1,14 +1,23 @@
-"""IK benchmark: ours (geometric family, single and batch) against a damped-least-squares IK on
-pinocchio (joint clamping, step cap) and ikpy (position-only), on the paper circle
-(n = 100, 10, 20) and on FK-sampled targets, with the paper's figures as a reference column;
-then the ik_node over DDS on localhost at 100 and 1000 requests/s. Prints one table; never
-asserts (benchmarks are not tests).
+"""IK benchmark: ours (the compiled kernel, single and batch) beside numpy-ours (the same
+policy as plain Python / numpy, the reference), a damped-least-squares IK on pinocchio (joint
+clamping, step cap) and ikpy (position-only), on the paper circle (n = 100, 10, 20) and on
+FK-sampled targets, with the paper's figures as a reference column; the kernels' cold start
+(compile into an empty cache) and warm start (load from the cache); then the ik_node over DDS
+on localhost at 100 and 1000 requests/s. Prints the tables and rewrites the IK section of
+docs/benchmarks.md with them (machine line, load, date); never asserts (benchmarks are not
+tests).
 
-    ./snake bench ik [--targets 10000] [--baseline-targets 1000] [--dds-seconds 3]
+    ./snake bench ik [--targets 10000] [--baseline-targets 1000] [--dds-seconds 3] [--no-cold]
+                     [--no-docs]
 """
 from __future__ import annotations
 
 import argparse
+import datetime
+import os
+import re
+import subprocess
+import sys
 import tempfile
 import time
 import warnings
@@ -19,7 +28,7 @@ import pinocchio as pin
 from snake_description import default_model, tip_position
 from snake_description.paths import paper_cases, paper_circle
 from snake_description.urdf import build_pinocchio_model, generate_urdf, link_name
-from snake_kinematics import UnreachableError, solve, solve_batch
+from snake_kinematics import IkSolver, UnreachableError
 from snake_kinematics.ik_node import deeper
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_level, status_values, OK
@@ -31,22 +40,31 @@ from snake_msgs_bridge.stamps import time_to_ns
 
 PAPER = {'latency': '61 ms (mean)', 'ok1mm': '92 %', 'error': '0.37 ± 0.36 mm'}   # Section 4, MATLAB, i3 2.4 GHz
 MODEL = default_model()
+ROOT = Path(__file__).resolve().parent.parent
+DOC = ROOT / 'docs' / 'benchmarks.md'
+BEGIN, END = '<!-- bench ik: begin (written by ./snake bench ik) -->', '<!-- bench ik: end -->'
 
 
 # ------------------------------------------------------------------ solvers under test
 
-def ours_cold(p):
-    return solve(MODEL, p).q
+class OursCold:
+    """One target, no seed."""
+
+    def __init__(self, solver):
+        self.solver = solver
+
+    def __call__(self, p):
+        return self.solver.solve(p).q
 
 
 class OursTracking:
     """Seeded by the previous answer (how teleoperation and the planner call it)."""
 
-    def __init__(self):
-        self.seed = None
+    def __init__(self, solver):
+        self.solver, self.seed = solver, None
 
     def __call__(self, p):
-        q = solve(MODEL, p, seed=self.seed).q
+        q = self.solver.solve(p, seed=self.seed).q
         self.seed = q
         return q
 
@@ -314,37 +332,91 @@ def main(argv=None) -> int:
     ap.add_argument('--dds-seconds', type=float, default=3.0, help='seconds of requests per DDS rate')
     ap.add_argument('--no-dds', action='store_true', help='skip the DDS round trip')
     ap.add_argument('--only-dds', action='store_true', help='only the DDS round trip')
+    ap.add_argument('--no-cold', action='store_true', help='skip the kernel cold/warm start measurement')
+    ap.add_argument('--no-docs', action='store_true', help='do not rewrite docs/benchmarks.md')
     ap.add_argument('--send', nargs=2, metavar=('RATE', 'N'), help=argparse.SUPPRESS)   # the sender process
     args = ap.parse_args(argv)
     if args.send:
         return send_requests(float(args.send[0]), int(args.send[1]))
 
-    print(f"machine: {describe(f'numpy {np.__version__}', f'pinocchio {pin.__version__}')}")
+    import numba
+    versions = (f'numpy {np.__version__}', f'numba {numba.__version__}', f'pinocchio {pin.__version__}')
+    lines = [f'machine: {describe(*versions)}',
+             f'load average at start: {load()}; run {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC',
+             f'command: ./snake bench ik {" ".join(argv if argv is not None else sys.argv[1:])}'.rstrip()]
+    print('\n'.join(lines))
+
+    def out(text=''):
+        print(text)
+        lines.append(text)
+
     if not args.only_dds:
-        single_and_batch(args)
+        if not args.no_cold:
+            cold_start(out)
+        single_and_batch(args, out)
     if not args.no_dds:
-        print()
-        print('| ik_node over DDS (localhost, Fast DDS) | requests | achieved rate | round trip median | p99 '
-              '| max | lost | shed | OK |')
-        print('|---|---|---|---|---|---|---|---|---|')
+        out()
+        out('| ik_node over DDS (localhost, Fast DDS) | requests | achieved rate | round trip median | p99 '
+            '| max | lost | shed | OK |')
+        out('|---|---|---|---|---|---|---|---|---|')
         log_dir = Path(tempfile.mkdtemp(prefix='snake-bench-ik-'))
         for rate, (rtt, n, lost, ok, shed, achieved) in dds_round_trip((100, 1000), args.dds_seconds,
                                                                        log_dir).items():
             if rtt.size == 0:
-                print(f'| {rate} req/s | {n} | {achieved:.0f}/s | - | - | - | {lost} | {shed} | {ok} |')
+                out(f'| {rate} req/s | {n} | {achieved:.0f}/s | - | - | - | {lost} | {shed} | {ok} |')
                 continue
-            print(f'| {rate} req/s | {n} | {achieved:.0f}/s | {np.median(rtt):.2f} ms | {np.percentile(rtt, 99):.2f} ms '
-                  f'| {rtt.max():.2f} ms | {lost} | {shed} | {ok} |')
+            out(f'| {rate} req/s | {n} | {achieved:.0f}/s | {np.median(rtt):.2f} ms | {np.percentile(rtt, 99):.2f} ms '
+                f'| {rtt.max():.2f} ms | {lost} | {shed} | {ok} |')
+    out()
+    out(f'load average at end: {load()}')
+    if not args.no_docs:
+        write_doc(lines)
     return 0
 
 
-def single_and_batch(args) -> None:
+def load() -> str:
+    """The 1, 5 and 15 minute load averages (the machine is shared; 2 cores)."""
+    return ' / '.join(f'{v:.1f}' for v in os.getloadavg())
+
+
+def write_doc(lines) -> None:
+    """Rewrite the IK section of docs/benchmarks.md (between its markers) with this run."""
+    block = '\n'.join([BEGIN, '', *[ln if ln.startswith('|') or not ln else f'{ln}  ' for ln in lines], '', END])
+    text = DOC.read_text(encoding='utf-8') if DOC.is_file() else '# Benchmarks\n'
+    if BEGIN in text and END in text:
+        text = re.sub(re.escape(BEGIN) + '.*?' + re.escape(END), lambda _: block, text, flags=re.S)
+    else:
+        text = text.rstrip() + '\n\n## IK\n\n' + block + '\n'
+    DOC.parent.mkdir(parents=True, exist_ok=True)
+    DOC.write_text(text, encoding='utf-8')
+    print(f'wrote the IK section of {DOC.relative_to(ROOT)}')
+
+
+def cold_start(out) -> None:
+    """The kernels' compile time into an empty cache, and their load time from it, each in a
+    fresh process (import of numba and the package not included)."""
+    code = ('from snake_kinematics import compiled as c; import time; t = time.perf_counter(); '
+            'c.warm_up(); print(time.perf_counter() - t)')
+    with tempfile.TemporaryDirectory(prefix='snake-numba-') as d:
+        env = {**os.environ, 'SNAKE_NUMBA_CACHE_DIR': d}
+        cold = float(subprocess.run([sys.executable, '-c', code], env=env, check=True, capture_output=True,
+                                    text=True).stdout.split()[-1])
+        warm = float(subprocess.run([sys.executable, '-c', code], env=env, check=True, capture_output=True,
+                                    text=True).stdout.split()[-1])
+    out()
+    out('| kernel start (numba, fresh process) | seconds |')
+    out('|---|---|')
+    out(f'| cold: compile into an empty cache (what ./snake setup does once) | {cold:.1f} s |')
+    out(f'| warm: load from the cache (every node start) | {warm:.2f} s |')
+
+
+def single_and_batch(args, out) -> None:
     rng = np.random.default_rng(2020)
     Q = rng.uniform(MODEL.lower, MODEL.upper, size=(args.targets, MODEL.n_joints))
     P_fk = tip_position(MODEL, Q)
     P_circle = np.vstack([paper_circle(n) for n in paper_cases()])
     nb = min(args.baseline_targets, args.targets)
-    solve(MODEL, P_fk[0])   # build the chain constants once (not timed)
+    ours, ref = IkSolver(MODEL), IkSolver(MODEL, compiled=False)   # kernels ready (not timed)
 
     header = ('| solver | targets | median | p99 | success < 1e-9 m | success < 1 mm | mean error | max error |\n'
               '|---|---|---|---|---|---|---|---|')
@@ -353,26 +425,26 @@ def single_and_batch(args) -> None:
     for label, P in ((f'paper circle (n = {"+".join(map(str, paper_cases()))})', P_circle),
                      (f'FK-sampled ({len(P_fk)})', P_fk)):
         rows.append(f'| **{label}** | | | | | | | |')
-        lat, Qs = run(ours_cold, P)
-        rows.append(fmt_row('ours, single (no seed)', len(P), lat, quality(P, Qs)))
-        if P is P_circle:
-            lat, Qs = [], []
-            for n in paper_cases():   # each circle tracked from its first point
-                tr = OursTracking()
-                l_, q_ = run(tr, paper_circle(n))
-                lat.append(l_)
-                Qs.append(q_)
-            lat, Qs = np.concatenate(lat), np.vstack(Qs)
-            rows.append(fmt_row('ours, single (seeded by previous point)', len(P), lat, quality(P, Qs)))
-        else:
-            seeds = np.clip(Q + rng.normal(0, 0.05, Q.shape) * [0, 1, 1, 1, 1, 1], MODEL.lower, MODEL.upper)
-            lat = np.empty(len(P))
-            Qs = np.empty_like(Q)
-            for i in range(len(P)):
-                t0 = time.perf_counter_ns()
-                Qs[i] = solve(MODEL, P[i], seed=seeds[i]).q
-                lat[i] = (time.perf_counter_ns() - t0) * 1e-9
-            rows.append(fmt_row('ours, single (seed 0.05 rad from the answer)', len(P), lat, quality(P, Qs)))
+        seeds = np.clip(Q + rng.normal(0, 0.05, Q.shape) * [0, 1, 1, 1, 1, 1], MODEL.lower, MODEL.upper)
+        for name, solver in (('ours', ours), ('numpy-ours', ref)):
+            lat, Qs = run(OursCold(solver), P)
+            rows.append(fmt_row(f'{name}, single (no seed)', len(P), lat, quality(P, Qs)))
+            if P is P_circle:
+                lat, Qs = [], []
+                for n in paper_cases():   # each circle tracked from its first point
+                    l_, q_ = run(OursTracking(solver), paper_circle(n))
+                    lat.append(l_)
+                    Qs.append(q_)
+                lat, Qs = np.concatenate(lat), np.vstack(Qs)
+                rows.append(fmt_row(f'{name}, single (seeded by previous point)', len(P), lat, quality(P, Qs)))
+            else:
+                lat = np.empty(len(P))
+                Qs = np.empty_like(Q)
+                for i in range(len(P)):
+                    t0 = time.perf_counter_ns()
+                    Qs[i] = solver.solve(P[i], seed=seeds[i]).q
+                    lat[i] = (time.perf_counter_ns() - t0) * 1e-9
+                rows.append(fmt_row(f'{name}, single (seed 0.05 rad from the answer)', len(P), lat, quality(P, Qs)))
         Pb = P if len(P) <= nb else P[:nb]
         lat, Qs = run(dls, Pb)
         rows.append(fmt_row('DLS on pinocchio (clamped, step cap)', len(Pb), lat, quality(Pb, Qs)))
@@ -380,31 +452,35 @@ def single_and_batch(args) -> None:
         rows.append(fmt_row(f'ikpy {__import__("ikpy").__version__} position-only', len(Pb), lat, quality(Pb, Qs)))
         rows.append(f'| paper (MATLAB, i3 2.4 GHz) | 130 | {PAPER["latency"]} | | | {PAPER["ok1mm"]} '
                     f'| {PAPER["error"]} | |')
-    print()
-    print(header)
-    print('\n'.join(rows))
+    out()
+    out(header)
+    out('\n'.join(rows))
 
     # batch
-    print()
-    print('| batch (solve_batch) | targets | time | targets/s | rows answered by the vector path |')
-    print('|---|---|---|---|---|')
-    from snake_kinematics import batch as B
-    from snake_kinematics.geometric import chain_of, _default_weights_tuple
-    ch = chain_of(MODEL)
-    for label, P, seeds in (('FK-sampled, no seed', P_fk, None),
+    out()
+    out(f'| batch (solve_batch) | targets | ours ({ours.threads} threads) | ours targets/s | ours, 1 thread '
+        '| numpy-ours | numpy-ours targets/s | solved | max error |')
+    out('|---|---|---|---|---|---|---|---|---|')
+    one = IkSolver(MODEL, threads=1)
+    P_big = np.vstack([P_fk] * max(1, 100_000 // len(P_fk)))
+    Q_big = np.vstack([Q] * max(1, 100_000 // len(P_fk)))
+    for label, P, seeds in (('FK-sampled, no seed', P_big, None),
                             ('FK-sampled, seed 0.05 rad from the answer',
-                             P_fk, np.clip(Q + rng.normal(0, 0.05, Q.shape) * [0, 1, 1, 1, 1, 1],
-                                           MODEL.lower, MODEL.upper)),
+                             P_big, np.clip(Q_big + rng.normal(0, 0.05, Q_big.shape) * [0, 1, 1, 1, 1, 1],
+                                            MODEL.lower, MODEL.upper)),
                             ('paper circle x 100, no seed', np.vstack([P_circle] * 100), None)):
-        best = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            res = solve_batch(MODEL, P, seeds=seeds)
-            best = min(best, time.perf_counter() - t0)
-        S = np.broadcast_to(np.array(ch.home), (len(P), 6)) if seeds is None else seeds
-        fast = B._vector_rows(ch, P, S, _default_weights_tuple(MODEL), None)['fast'].mean()
-        print(f'| {label} | {len(P)} | {best * 1e3:.1f} ms | {len(P) / best:,.0f} | {fast * 100:.1f} % '
-              f'(all {int(res.ok.sum())} solved, max error {np.nanmax(res.error_m):.1e} m) |')
+        times = {}
+        for name, solver, reps in (('ours', ours, 3), ('one', one, 3), ('ref', ref, 1)):
+            best = np.inf
+            for _ in range(reps):
+                t0 = time.perf_counter()
+                res = solver.solve_batch(P, seeds=seeds)
+                best = min(best, time.perf_counter() - t0)
+            times[name] = (best, res)
+        t, res = times['ours']
+        out(f'| {label} | {len(P)} | {t * 1e3:.1f} ms | {len(P) / t:,.0f} | {len(P) / times["one"][0]:,.0f}/s '
+            f'| {times["ref"][0] * 1e3:.0f} ms | {len(P) / times["ref"][0]:,.0f} | {int(res.ok.sum())} '
+            f'| {np.nanmax(res.error_m):.1e} m |')
 
 
 if __name__ == '__main__':

@@ -161,7 +161,8 @@ def newton_vec(L2, D, gam, e1, e2, h0, hmax, w, st, base, iters=NEWTON_ITERS):
         j1, j2, j3, j4 = a1 + e1 * b1, e1x2 * b1, -2.0 * a1 + es * b1, e2x2 * b1
         gr = wr1 * j1 + wr2 * j2 + wr3 * j3 + wr4 * j4
         Hg = w2 * j1 * j1 + w3 * j2 * j2 + w4 * j3 * j3 + w5 * j4 * j4
-        H = Hg + wr1 * (a2 + e1 * b2) + wr2 * (e1x2 * b2) + wr3 * (-2.0 * a2 + es * b2) + wr4 * (e2x2 * b2)
+        H = (Hg + wr1 * (a2 + e1 * b2) + wr2 * (e1x2 * b2) + wr3 * (-2.0 * a2 + es * b2)
+             + wr4 * (e2x2 * b2))
         use_h = H > 0.0
         use_g = ~use_h & (Hg > 0.0)
         active &= use_h | use_g
@@ -221,7 +222,8 @@ def vector_rows(ch, P, S, w, held):
         rr = pR4[0] * np.cos(phi) + pR4[1] * np.sin(phi)
         mr = ch.a2 + 0.5 * cr
         mz = ch.z0 + d0 + 0.5 * cz
-        H0[bi] = np.where(Db > 0.0, ((rr - mr) * (-cz) + (pR4[2] - mz) * cr) / np.where(Db > 0.0, Db, 1.0), 0.0)
+        H0[bi] = np.where(Db > 0.0, ((rr - mr) * (-cz) + (pR4[2] - mz) * cr)
+                          / np.where(Db > 0.0, Db, 1.0), 0.0)
         BASE[bi] = w[1] * (phi - phi_s) ** 2 + w[0] * (d0 - S[:, 0]) ** 2
     # the eight members k = 4 * branch index + elbow index, as policy.candidates
     LB = np.empty((m, 8))
@@ -236,7 +238,8 @@ def vector_rows(ch, P, S, w, held):
     best_k = np.zeros(m, int)
     best_h = np.zeros(m)
     best_t = np.zeros((m, 4))
-    slow = np.zeros((m, 8), bool)   # visited, reachable, out of the limits: (lb, free optimum cost) kept
+    # visited, reachable, out of the limits: (lb, free optimum cost) kept
+    slow = np.zeros((m, 8), bool)
     CU = np.full((m, 8), np.inf)
     for j in range(8):
         kj = order[:, j]
@@ -251,7 +254,7 @@ def vector_rows(ch, P, S, w, held):
         if sel.size == 0:
             continue
         c, h, t = newton_vec(L2, Dj, GAM[bi, sel], E1[ei], E2[ei], H0[bi, sel], HMAX[bi, sel], w,
-                              (st[sel, 0], st[sel, 1], st[sel, 2], st[sel, 3]), BASE[bi, sel])
+                             (st[sel, 0], st[sel, 1], st[sel, 2], st[sel, 3]), BASE[bi, sel])
         feas = ((t[0] >= lo[0]) & (t[0] <= hi[0]) & (t[1] >= lo[1]) & (t[1] <= hi[1])
                 & (t[2] >= lo[2]) & (t[2] <= hi[2]) & (t[3] >= lo[3]) & (t[3] <= hi[3]))
         slow[sel[~feas], kk[~feas]] = True
@@ -281,6 +284,7 @@ def vector_rows(ch, P, S, w, held):
     psi = np.cumsum(T, axis=1)
     r_tip = ch.a2 + ch.L * np.cos(psi).sum(axis=1)
     z_tip = ch.z0 + d0 + ch.L * np.sin(psi).sum(axis=1)
-    err = np.sqrt((r_tip * np.cos(PHI_best) - x) ** 2 + (r_tip * np.sin(PHI_best) - y) ** 2 + (z_tip - z) ** 2)
-    return {'fast': fast, 'q': q, 'branch': branch, 'elbows': np.stack([e1, e2], axis=1), 'h': best_h, 'd': d0,
-            'err': err}
+    err = np.sqrt((r_tip * np.cos(PHI_best) - x) ** 2 + (r_tip * np.sin(PHI_best) - y) ** 2
+                  + (z_tip - z) ** 2)
+    return {'fast': fast, 'q': q, 'branch': branch, 'elbows': np.stack([e1, e2], axis=1),
+            'h': best_h, 'd': d0, 'err': err}

@@ -124,7 +124,8 @@ def angles(cv, D, gamma, e1, e2, h):
 def in_bend_limits(cv, t1, t2, t3, t4):
     """True if the four bend DH angles (rad) are inside their limits."""
     return (cv[BEND_LO] <= t1 <= cv[BEND_HI] and cv[BEND_LO + 1] <= t2 <= cv[BEND_HI + 1]
-            and cv[BEND_LO + 2] <= t3 <= cv[BEND_HI + 2] and cv[BEND_LO + 3] <= t4 <= cv[BEND_HI + 3])
+            and cv[BEND_LO + 2] <= t3 <= cv[BEND_HI + 2]
+            and cv[BEND_LO + 3] <= t4 <= cv[BEND_HI + 3])
 
 
 @register_jitable

@@ -33,5 +33,6 @@ class UnreachableError(ValueError):
             raise ValueError(f'unknown reason {reason!r}')
         self.reason = reason
         self.distance_to_workspace_m = float(distance_to_workspace_m)
-        self.nearest_point = None if nearest_point is None else np.array(nearest_point, dtype=float)
+        self.nearest_point = (None if nearest_point is None
+                              else np.array(nearest_point, dtype=float))
         self.nearest_q = None if nearest_q is None else np.array(nearest_q, dtype=float)

@@ -122,7 +122,8 @@ def build_family(model, ch: GeometricChain, target, insertion, grid, family_rows
     rows, ivs = family_rows(x, y, z, ds)
     members = []
     for d, branch, phi, D, gamma, hmax, e1, e2, first, count in rows:
-        iv = tuple((float(ivs[k][0]), float(ivs[k][1])) for k in range(int(first), int(first + count)))
+        iv = tuple((float(ivs[k][0]), float(ivs[k][1]))
+                   for k in range(int(first), int(first + count)))
         members.append(FamilyMember(int(branch), (int(e1), int(e2)), float(d), iv, float(phi),
                                     float(D), float(gamma), float(hmax)))
     return IkFamily(model=model, target=np.array([x, y, z]), insertions=ds,
@@ -137,16 +138,19 @@ def member_configuration(ch: GeometricChain, target, branch: int, elbows: Sequen
     nearest_outside(ch, x, y, z) gives the error's (distance, point, q)."""
     x, y, z = check_target(target)
     if branch not in (1, -1) or len(elbows) != 2 or any(e not in (1, -1) for e in elbows):
-        raise ValueError(f'branch must be +1 or -1 and elbows two of +1/-1; got {branch}, {elbows}')
+        raise ValueError(f'branch must be +1 or -1 and elbows two of +1/-1; '
+                         f'got {branch}, {elbows}')
     d = check_insertion(ch, insertion)
     cv = ch.vector
     ok, phi = K.phi_of(cv, x, y, branch, 0.0)
     if not ok:
-        raise UnreachableError('joint_limits', f'branch {branch} needs a plane angle outside its limits')
+        raise UnreachableError('joint_limits',
+                               f'branch {branch} needs a plane angle outside its limits')
     D, gamma, _, _ = K.chord(cv, x, y, z, branch, d)
     if D > ch.reach * (1 + 1e-15):
-        raise UnreachableError('out_of_reach', f'chord {D:.6g} m is longer than the four bend links '
-                                               f'({ch.reach} m)', *nearest_outside(ch, x, y, z))
+        raise UnreachableError('out_of_reach', f'chord {D:.6g} m is longer than the four bend '
+                                               f'links ({ch.reach} m)',
+                               *nearest_outside(ch, x, y, z))
     ok, t1, t2, t3, t4 = K.angles(cv, D, gamma, int(elbows[0]), int(elbows[1]), float(h))
     if not ok:
         raise UnreachableError('out_of_reach', f'|h| = {abs(h):.6g} m exceeds '

@@ -123,7 +123,8 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
         lo[0] = hi[0] = float(insertion)
     best = None
     for q0 in _starts(model, chain, cloud, target, np.asarray(seed_q, float), n_random):
-        q, err = _iterate(model, target, np.clip(q0, lo, hi), lo, hi, iters, tol, damping, max_step)
+        q, err = _iterate(model, target, np.clip(q0, lo, hi), lo, hi, iters, tol, damping,
+                          max_step)
         if err <= tol:
             return q, err
         if best is None or err < best[1]:

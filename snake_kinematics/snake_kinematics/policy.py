@@ -148,7 +148,8 @@ def best_member(cv, x, y, z, sq, w, has_held, held, grid):
             key = (0 if branch > 0 else nd) + di
             if not done[key]:
                 D, gamma, cr, cz = chord(cv, x, y, z, branch, d)
-                chords[key] = (D, gamma, seed_h(cv, p4x, p4y, p4z, phi, D, cr, cz, d), h_max(cv, D))
+                h0 = seed_h(cv, p4x, p4y, p4z, phi, D, cr, cz, d)
+                chords[key] = (D, gamma, h0, h_max(cv, D))
                 done[key] = True
             D, gamma, h0, hmax = chords[key]
             if D > reach:

@@ -100,7 +100,8 @@ class IkSolver:
         except (TypeError, ValueError):
             s = None
         if s is None or s.shape != (6,) or not np.all(np.isfinite(s)):
-            raise ValueError(f'seed must be 6 finite joint values ordered as the model; got {seed!r}')
+            raise ValueError(f'seed must be 6 finite joint values ordered as the model; '
+                             f'got {seed!r}')
         return s
 
     def _weights(self, weights):

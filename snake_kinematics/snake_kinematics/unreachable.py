@@ -32,7 +32,8 @@ def nearest_outside(ch: GeometricChain, x: float, y: float, z: float, held: floa
     return float(np.linalg.norm(p - np.array([x, y, z]))), p, q
 
 
-def min_chord(ch: GeometricChain, x: float, y: float, z: float, held: float | None = None) -> float:
+def min_chord(ch: GeometricChain, x: float, y: float, z: float,
+              held: float | None = None) -> float:
     """The shortest chord (m) to the target: branch +1 at the insertion nearest its height."""
     d = held if held is not None else min(max(z - ch.z0, ch.d_lo), ch.d_hi)
     return K.chord(ch.vector, x, y, z, 1, d)[0]
@@ -48,7 +49,8 @@ def classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None,
         return UnreachableError(
             'out_of_reach',
             f'target {[x, y, z]} is {dist * 1e3:.3f} mm beyond the workspace: {Dmin * 1e3:.3f} mm '
-            f'from the nearest P_R2, the four bend links reach {ch.reach * 1e3:.3f} mm', dist, p, q)
+            f'from the nearest P_R2, the four bend links reach {ch.reach * 1e3:.3f} mm',
+            dist, p, q)
     p, q = nearest_reachable(model, np.array([x, y, z]), seed_q, insertion=held, chain=ch,
                              cloud=cloud)
     dist = float(np.linalg.norm(p - np.array([x, y, z])))

@@ -76,7 +76,8 @@ def test_compiled_batch_equals_the_numpy_reference(label, P, S, held):
     b = REF.solve_batch(P, seeds=S, insertion=held)
     assert np.array_equal(a.ok, b.ok)
     ok = a.ok
-    assert np.array_equal(a.branch[ok], b.branch[ok]) and np.array_equal(a.elbows[ok], b.elbows[ok])
+    assert np.array_equal(a.branch[ok], b.branch[ok])
+    assert np.array_equal(a.elbows[ok], b.elbows[ok])
     assert list(a.method[ok]) == list(b.method[ok])
     geo = ok & (a.method == 'geometric')
     np.testing.assert_allclose(a.h[geo], b.h[geo], rtol=0, atol=1e-13)
