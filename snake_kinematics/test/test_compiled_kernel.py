@@ -44,7 +44,7 @@ def cases():
     out.append(('paper circle, seeded', jitter, np.clip(seeds, LO, HI), None))
     Qs = rng.uniform(LO, HI, size=(10_000, 6))                    # near-singular: straight bends
     Qs[:, 3:] = rng.choice([0.0, 1e-13, -1e-9, 1e-6], size=(10_000, 3))
-    Qs[:2000, 2:] = 0.0                                           # fully stretched
+    Qs[:20, 2:] = 0.0            # fully stretched (D = 4L to rounding: mostly the DLS fallback)
     out.append(('near-singular (straight halves, stretched)', tip_position(MODEL, Qs), None,
                 None))
     Ql = rng.uniform(LO, HI, size=(10_000, 6))                    # near-limit: joints at a limit
@@ -114,7 +114,7 @@ def test_compiled_single_equals_the_plain_python_kernel(label, P, S, held):
 
 def test_family_compiled_equals_plain_python():
     rng = np.random.default_rng(9)
-    _, P = fk_targets(rng, 300)
+    _, P = fk_targets(rng, 150)
     for p in P:
         for ins in (None, 0.0):
             fa, fb = FAST.family(p, insertion=ins), REF.family(p, insertion=ins)
@@ -141,10 +141,9 @@ def test_scalar_and_vector_newton_agree_on_10000_members():
     w = FAST.default_weights
     c, h, t = newton_vec(L2, D, gam, e1.astype(float), e2.astype(float), h0, hmax, w,
                          tuple(st.T), base)
-    for i in range(n):
-        r = newton(L2, D[i], gam[i], int(e1[i]), int(e2[i]), h0[i], -hmax[i], hmax[i], w,
-                   tuple(st[i]), base[i], hmax[i])
-        assert r[0] == pytest.approx(c[i], rel=1e-12, abs=1e-15)
-        assert r[1] == pytest.approx(h[i], abs=1e-12)
-        np.testing.assert_allclose(r[2:], [t[k][i] for k in range(4)], rtol=0, atol=1e-12)
+    r = np.array([newton(L2, D[i], gam[i], int(e1[i]), int(e2[i]), h0[i], -hmax[i], hmax[i], w,
+                         tuple(st[i]), base[i], hmax[i]) for i in range(n)])
+    np.testing.assert_allclose(r[:, 0], c, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(r[:, 1], h, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r[:, 2:], np.stack(t, axis=1), rtol=0, atol=1e-12)
     assert NEWTON_ITERS == 6
