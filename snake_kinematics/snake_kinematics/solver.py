@@ -91,7 +91,7 @@ class IkSolver:
         if seed is None:
             return self._home
         if isinstance(seed, np.ndarray) and seed.shape == (6,) and seed.dtype == np.float64:
-            if not (math.isfinite(seed[0]) and np.isfinite(seed).all()):
+            if not all(map(math.isfinite, seed.tolist())):
                 raise ValueError(f'seed must be 6 finite joint values ordered as the model; '
                                  f'got {seed!r}')
             return seed if seed.flags.c_contiguous else seed.copy()
