@@ -14,6 +14,8 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .dds_profile import use_shipped_profile
+
 # Domain ids 1..100 stay clear of the ephemeral port range for any participant count.
 _DOMAIN_RANGE = range(1, 101)
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'snake-ros-domains'
@@ -49,12 +51,14 @@ def lease_domain() -> DomainLease:
 
 
 def isolate_environment(domain_id: int, env: dict | None = None) -> dict:
-    """Set (in `env`, default os.environ) the domain id and localhost-only discovery."""
+    """Set (in `env`, default os.environ) the domain id, localhost-only discovery and the
+    shipped DDS profile (dds_profile.use_shipped_profile)."""
     env = os.environ if env is None else env
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.pop('ROS_LOCALHOST_ONLY', None)  # deprecated in Jazzy; the range above replaces it
     env.pop('ROS_STATIC_PEERS', None)
+    use_shipped_profile(env)   # the stack's DDS profile unless the user chose one
     return env
 
 
@@ -91,15 +95,16 @@ class NodeProcess:
     """An installed node started as its own process; stop() sends SIGINT and waits.
 
     Output goes to `log_path` (a file) so a chatty node never blocks on a full pipe.
-    `extra_args` are the executable's own arguments, placed before `--ros-args`.
+    `extra_args` are the executable's own arguments, placed before `--ros-args`; `wrapper`
+    is a command that execs the rest (e.g. `ip netns exec NAME`, see netns.Host.command).
     """
 
     def __init__(self, package: str, executable: str, log_path: Path, params: dict | None = None,
                  remaps: dict | None = None, params_file: str | None = None, env: dict | None = None,
-                 extra_args: list[str] | None = None):
+                 extra_args: list[str] | None = None, wrapper: list[str] | None = None):
         self.name = f'{package}/{executable}'
         self.log_path = Path(log_path)
-        cmd = [str(executable_path(package, executable)), *(extra_args or []),
+        cmd = [*(wrapper or []), str(executable_path(package, executable)), *(extra_args or []),
                *ros_args(params, remaps, params_file)]
         self._log = open(self.log_path, 'wb')
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,

@@ -21,6 +21,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from .dds_profile import use_shipped_profile
+
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 STOP_POLL_S = 0.05   # longest wait (s) between a stop signal and the executor noticing it
 
@@ -64,6 +66,7 @@ def init_stoppable(args=None) -> StopRequest:
     """rclpy.init(args) without rclpy's signal handlers, SIGINT/SIGTERM setting the returned
     StopRequest instead (installed first, so a signal during init is not lost either)."""
     stop = install_stop_handlers()
+    use_shipped_profile()   # the stack's DDS profile unless the user chose one (dds_profile)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     return stop
 

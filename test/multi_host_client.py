@@ -1,0 +1,269 @@
+"""The operator's client for the multi-host tests and bench/multi_host.py: run as its own
+process on the `operator` host (`ip netns exec ... python multi_host_client.py SCENARIO`),
+it talks to the stack over the links only, then writes what it saw as JSON.
+
+It is a separate process on purpose: a process's Fast DDS keeps its first participant's
+network set-up, so a test process that already ran ROS nodes on the machine's own network
+cannot also be a client inside a namespace.
+
+Scenarios (times are time.monotonic() s, the same clock in every namespace; stamps ns):
+- system: IK of the paper circle (one request at a time: round trips), a plan through the
+  n = 10 circle executed to rest, a torque query along it.
+- linkcut: a plan through the n = 20 circle; mid-motion the robot's link is cut for
+  `--cut` s (HostNetwork.attach(--net)), then restored; waits for the planner's
+  stale_joint_states stop, for /joint_states again, then plans and executes a new request.
+- static: IK requests and /joint_states only (discovery through ROS_STATIC_PEERS).
+- ik-rtt: `--requests` IK round trips (bench).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))   # the demo's driver
+
+from demo.drive import Driver, StudyError  # noqa: E402
+from geometry_msgs.msg import Pose, PoseArray  # noqa: E402
+from snake_description import default_model  # noqa: E402
+from snake_description.paths import paper_circle  # noqa: E402
+from snake_msgs_bridge import topics  # noqa: E402
+from snake_msgs_bridge.diagnostics import OK, status_level, status_values  # noqa: E402
+from snake_msgs_bridge.geometry import array_to_point_stamped  # noqa: E402
+from snake_msgs_bridge.joint_state import joint_state_to_arrays  # noqa: E402
+from snake_msgs_bridge.netns import HostNetwork  # noqa: E402
+from snake_msgs_bridge.probe import Probe  # noqa: E402
+from snake_msgs_bridge.stamps import ns_to_time, time_to_ns  # noqa: E402
+
+NAMES = default_model().joint_names
+
+
+def wait_for_nodes(probe: Probe, names: list[str], timeout: float) -> None:
+    if not probe.spin_until(lambda: set(names) <= set(probe.node.get_node_names()), timeout):
+        raise StudyError(f'nodes not seen in the graph: {sorted(set(names) - set(probe.node.get_node_names()))}')
+
+
+def wait_for_recorder(probe: Probe, timeout: float = 30.0) -> None:
+    """Until the recorder's latched status shows a match with every publisher in the graph."""
+    statuses = probe.subscribe(topics.RECORDER_STATUS)
+
+    def matched() -> bool:
+        if not statuses:
+            return False
+        counts = status_values(statuses[-1])
+        return all(int(counts[name]) >= probe.node.count_publishers(name) for name in counts if name != 'reason')
+
+    if not probe.spin_until(matched, timeout):
+        raise StudyError('the recorder did not match every publisher')
+
+
+class IkClient:
+    """IK requests one at a time; each answer's receive time, level and solution."""
+
+    def __init__(self, probe: Probe):
+        self.probe = probe
+        self.solutions: dict[int, tuple[float, list]] = {}
+        self.statuses: dict[int, tuple[float, int, dict]] = {}
+        qos = topics.deeper(topics.IK_SOLUTION.qos, 1000)
+        probe.node.create_subscription(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, self._on_solution, qos)
+        probe.node.create_subscription(topics.IK_STATUS.msg_class, topics.IK_STATUS.name, self._on_status, qos)
+
+    def _on_solution(self, msg) -> None:
+        self.solutions.setdefault(time_to_ns(msg.header.stamp), (time.monotonic(),
+                                  joint_state_to_arrays(msg, NAMES).position.tolist()))
+
+    def _on_status(self, msg) -> None:
+        self.statuses.setdefault(time_to_ns(msg.header.stamp), (time.monotonic(), status_level(msg),
+                                 {k: str(v) for k, v in status_values(msg).items()}))
+
+    def warm_up(self, stamp: int = 1, timeout: float = 30.0) -> None:
+        """Until one request is answered (the graph shows a subscriber before it is matched)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.probe.publish(topics.IK_REQUEST, array_to_point_stamped([0.19, 0.02, 0.13], stamp, topics.BASE_FRAME))
+            if self.probe.spin_until(lambda: stamp in self.solutions, 1.0):
+                return
+            stamp += 1
+        raise StudyError('ik_node answered no request')
+
+    def round_trips(self, points: np.ndarray, base: int, timeout: float = 60.0) -> list[dict]:
+        out = []
+        for k, p in enumerate(points):
+            stamp = base + k
+            t0 = time.monotonic()
+            self.probe.publish(topics.IK_REQUEST, array_to_point_stamped(p, stamp, topics.BASE_FRAME))
+            self.probe.spin_until(lambda: stamp in self.solutions and stamp in self.statuses, timeout)
+            sol, st = self.solutions.get(stamp), self.statuses.get(stamp)
+            out.append({'stamp': stamp, 'target': [float(v) for v in p],
+                        'rtt_s': (sol[0] - t0) if sol else None, 'position': sol[1] if sol else None,
+                        'level': st[1] if st else None, 'values': st[2] if st else None})
+        return out
+
+
+def pose_array(points: np.ndarray, stamp: int) -> PoseArray:
+    msg = PoseArray()
+    msg.header.frame_id = topics.BASE_FRAME
+    msg.header.stamp = ns_to_time(stamp)
+    for p in points:
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p)
+        pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+def system(probe: Probe, args) -> dict:
+    wait_for_nodes(probe, ['description_node', 'robot_node', 'ik_node', 'torque_node', 'obstacle_node',
+                           'planner_node', 'recorder'], args.timeout)
+    wait_for_recorder(probe)
+    ik = IkClient(probe)
+    driver = Driver(probe, NAMES)
+    if not probe.spin_until(lambda: driver.joint_states, timeout=args.timeout):
+        raise StudyError('no /joint_states from robot_node')
+    ik.warm_up()
+    t_ik = time.monotonic()
+    answers = ik.round_trips(paper_circle(args.requests), 1_000_000)
+    t_plan = time.monotonic()
+    plan_stamp, values, traj = driver.plan_and_execute(paper_circle(10), 2_000_000)
+    t_torque = time.monotonic()
+    tvals = driver.torques_for(traj, 3_000_000)
+    torques = next(m for m in driver.torques if time_to_ns(m.header.stamp) == 3_000_000)
+    return {'ik': answers, 'ik_s': t_plan - t_ik, 'plan_stamp': plan_stamp,
+            'plan_values': {k: str(v) for k, v in values.items()}, 'plan_points': len(traj.points),
+            'plan_s': t_torque - t_plan, 'torque_values': {k: str(v) for k, v in tvals.items()},
+            'torque_points': len(torques.points), 'torque_s': time.monotonic() - t_torque}
+
+
+def status_for(probe: Probe, box: list, stamp: int, timeout: float):
+    """The first message of `box` stamped `stamp`, spinning up to `timeout` s (None if none)."""
+    def find():
+        return next((m for m in box if time_to_ns(m.header.stamp) == stamp), None)
+    probe.spin_until(lambda: find() is not None, timeout)
+    return find()
+
+
+def linkcut(probe: Probe, args) -> dict:
+    net = HostNetwork.attach(args.net)
+    wait_for_nodes(probe, ['description_node', 'robot_node', 'obstacle_node', 'planner_node', 'recorder'],
+                   args.timeout)
+    wait_for_recorder(probe)
+    driver = Driver(probe, NAMES)
+    states: list[tuple[float, int]] = []   # (receive time, stamp) of every /joint_states
+    probe.node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
+                                   lambda m: states.append((time.monotonic(), time_to_ns(m.header.stamp))),
+                                   topics.JOINT_STATES.qos)
+    if not probe.spin_until(lambda: driver.joint_states, timeout=args.timeout):
+        raise StudyError('no /joint_states from robot_node')
+    # a first plan (executed to rest) proves the stack is up, its inputs received
+    first_stamp, _, _ = driver.plan_and_execute(paper_circle(5), 4_000_000)
+    stamp = 5_000_000
+    probe.publish(topics.PLAN_REQUEST, pose_array(paper_circle(20), stamp))
+    status = status_for(probe, driver.plan_status, stamp, 30.0)
+    if status is None or status_level(status) != OK:
+        raise StudyError(f'the plan to cut was not accepted: {status}')
+    duration = float(status_values(status)['motion_duration_s'])
+
+    def moving() -> bool:
+        js = joint_state_to_arrays(driver.joint_states[-1], NAMES, require=('position', 'velocity'))
+        return bool(np.abs(js.velocity).max() > 1e-3)
+    if not probe.spin_until(moving, 10.0):
+        raise StudyError('the robot did not start moving')
+    probe.spin_for(min(0.4, duration / 4))
+    t_cut = time.monotonic()
+    net.cut('robot')
+    stale = None
+
+    def stale_stop() -> bool:
+        nonlocal stale
+        for m in driver.plan_status:
+            if time_to_ns(m.header.stamp) == stamp and status_values(m).get('reason') == 'stale_joint_states':
+                stale = (time.monotonic(), {k: str(v) for k, v in status_values(m).items()})
+                return True
+        return False
+    probe.spin_until(stale_stop, args.cut)
+    probe.spin_until(lambda: False, t_cut + args.cut - time.monotonic())
+    t_restore = time.monotonic()
+    net.restore('robot')
+    n_before = len(states)
+    probe.spin_until(lambda: len(states) > n_before, 20.0)
+    t_states = states[n_before][0] if len(states) > n_before else None
+    if stale is None:   # the status may have come during the wait
+        stale_stop()
+    # a new plan, sent again (new stamp) while the planner still counts the states as stale
+    new_stamp, t_accept, refusals = 6_000_000, None, []
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        probe.publish(topics.PLAN_REQUEST, pose_array(paper_circle(10), new_stamp))
+        st = status_for(probe, driver.plan_status, new_stamp, 10.0)
+        if st is not None and status_level(st) == OK:
+            t_accept = time.monotonic()
+            break
+        refusals.append(status_values(st).get('reason') if st is not None else 'no status')
+        probe.spin_for(0.1)
+        new_stamp += 1
+    executed = False
+    if t_accept is not None:
+        traj = status_for(probe, driver.plans, new_stamp, 10.0)
+        q_end = np.array([list(p.positions) for p in traj.points])[-1]
+
+        def at_rest() -> bool:
+            js = joint_state_to_arrays(driver.joint_states[-1], NAMES, require=('position', 'velocity'))
+            return bool(np.abs(js.position - q_end).max() < 1e-6 and np.abs(js.velocity).max() < 1e-6)
+        executed = probe.spin_until(at_rest, 30.0)
+    gaps = np.diff([t for t, _ in states]) if len(states) > 1 else np.zeros(0)
+    return {'first_stamp': first_stamp, 'cut_stamp': stamp, 'motion_duration_s': duration,
+            't_cut': t_cut, 't_restore': t_restore, 't_stale': stale[0] if stale else None,
+            'stale_values': stale[1] if stale else None, 't_states_again': t_states,
+            'new_stamp': new_stamp, 't_accept': t_accept, 'refusals': refusals, 'executed': executed,
+            'longest_state_gap_s': float(gaps.max()) if gaps.size else None}
+
+
+def static(probe: Probe, args) -> dict:
+    wait_for_nodes(probe, ['robot_node', 'ik_node'], args.timeout)
+    states = probe.subscribe(topics.JOINT_STATES)
+    ik = IkClient(probe)
+    ik.warm_up()
+    answers = ik.round_trips(paper_circle(args.requests), 1_000_000)
+    probe.spin_until(lambda: len(states) >= 10, 10.0)
+    return {'ik': answers, 'joint_states': len(states), 'nodes': sorted(probe.node.get_node_names())}
+
+
+def ik_rtt(probe: Probe, args) -> dict:
+    wait_for_nodes(probe, ['ik_node'], args.timeout)
+    ik = IkClient(probe)
+    ik.warm_up()
+    probe.spin_for(0.5)
+    answers = ik.round_trips(np.vstack([paper_circle(100)] * (args.requests // 100 + 1))[:args.requests], 1_000_000)
+    return {'rtt_s': [a['rtt_s'] for a in answers], 'ok': sum(a['level'] == OK for a in answers)}
+
+
+SCENARIOS = {'system': system, 'linkcut': linkcut, 'static': static, 'ik-rtt': ik_rtt}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument('scenario', choices=sorted(SCENARIOS))
+    p.add_argument('--out', type=Path, required=True, help='JSON file to write')
+    p.add_argument('--net', default='', help="HostNetwork.spec of the hosts (linkcut: to cut the robot's link)")
+    p.add_argument('--requests', type=int, default=100, help='IK requests')
+    p.add_argument('--cut', type=float, default=2.0, help='how long the link stays cut (s)')
+    p.add_argument('--timeout', type=float, default=60.0, help='wait for the stack (s)')
+    args = p.parse_args()
+    # the two clocks at one instant: monotonic times below convert to ROS stamps (system time)
+    result: dict = {'scenario': args.scenario, 'clock': [time.monotonic(), time.time_ns()]}
+    try:
+        with Probe('operator_client') as probe:
+            result.update(SCENARIOS[args.scenario](probe, args))
+    except StudyError as e:
+        result['error'] = str(e)
+    args.out.write_text(json.dumps(result))
+    return 1 if 'error' in result else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
