@@ -11,7 +11,9 @@ profile's durations for the same requests, computed in process by the planner co
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import signal
 import sys
 import tempfile
@@ -25,6 +27,7 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.isolation import isolate_environment, lease_domain
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
+from snake_msgs_bridge.netns import HostNetwork, NetnsError
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.collision import CollisionWorld
@@ -34,6 +37,7 @@ from snake_planner.smooth import PROFILES, timed_plan
 
 from . import analysis, plots
 from .drive import CASE_STAMP, Driver, StudyError
+from .hosts import round_trip_note, round_trips, wrappers
 from .progress import Phase
 from .report import write_report
 from .results import headline, profiles, streamed_profile
@@ -56,6 +60,10 @@ def parse_args(argv):
     p.add_argument('--profile', choices=PROFILES, default='smooth',
                    help="planner_node's time law: smooth (one spline through the planned waypoints, at rest only "
                         "at its ends; default) or stop_at_via_points (the paper's: at rest at every via-point)")
+    p.add_argument('--hosts', type=int, choices=(1, 3), default=1,
+                   help='3: robot, compute and operator hosts (network namespaces, root; docs/multi_host.md)')
+    p.add_argument('--static-peers', action='store_true',
+                   help='with --hosts 3: discovery through ROS_STATIC_PEERS as well as multicast')
     p.add_argument('--report-only', action='store_true',
                    help='do not run: rebuild the report of the run folder given with --out from its recording')
     args = p.parse_args(argv)
@@ -122,7 +130,7 @@ def other_profile(world: CollisionWorld, points: np.ndarray, traj, ran: str) -> 
 
 def drive(probe: Probe, model, cases: list[int], scene: str) -> list[dict]:
     """The study over topics; returns study.json's case entries."""
-    driver = Driver(probe, model.joint_names)
+    driver = Driver(probe, model.joint_names, subscribers=2)   # the server and the recorder
     wait_for_recorder(probe)
     if not probe.spin_until(lambda: driver.joint_states, timeout=20.0):
         raise StudyError('no /joint_states from robot_node')
@@ -198,6 +206,8 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
              'profile\'s durations: the planner core in process on the same requests from the same start, '
              'on the scene\'s obstacles.',
              f'Recording: {RECORDING}/ (rosbag2 bag folder with MCAP; `ros2 bag info {RECORDING}`).']
+    if 'round_trips' in study:
+        notes.append(round_trip_note(study['round_trips'], study.get('hosts', 1)))
     md, _ = write_report(out, headline(ik, motion, model.velocity_limit), sections, analysis.table2_rows(model, table_case), notes)
     return md
 
@@ -221,17 +231,32 @@ def main(argv=None) -> int:
     lease = lease_domain()
     isolate_environment(lease.domain_id)
     cases = args.points or list(paper_cases())
-    print(f'[demo] run folder {out}; ROS_DOMAIN_ID={lease.domain_id}, localhost-only discovery')
-    stack = Stack(node_specs(out, args), out)
+    try:
+        net = HostNetwork().up() if args.hosts > 1 else None
+    except NetnsError as e:
+        lease.release()
+        print(f'[demo] --hosts {args.hosts}: {e}', file=sys.stderr)
+        return 2
+    if net is not None:
+        os.environ.update(net.ros_env(static_peers=args.static_peers))
+        print(f'[demo] run folder {out}; ROS_DOMAIN_ID={lease.domain_id}, hosts '
+              + ', '.join(f'{h.role} {h.address}' for h in net.hosts.values()) + ' (SUBNET discovery'
+              + (', static peers)' if args.static_peers else ')'))
+    else:
+        print(f'[demo] run folder {out}; ROS_DOMAIN_ID={lease.domain_id}, localhost-only discovery')
+    stack = Stack(node_specs(out, args), out, wrappers(net))
     codes: dict[str, int] = {}
     failed = None
     try:
-        with Probe('snake_demo') as probe:
+        with net.inside('operator') if net else contextlib.nullcontext(), Probe('snake_demo') as probe:
             with Phase(f'starting {len(stack.specs)} nodes', total=len(stack.specs)) as ph:
                 stack.start(probe, on_ready=lambda name: ph.step())
             entries = drive(probe, model, cases, args.scene)
+            with Phase('IK round trips, one request at a time'):
+                rt = round_trips(probe)
             (out / 'study.json').write_text(json.dumps({'cases': entries, 'scene': args.scene,
-                                                         'mode': args.mode, 'profile': args.profile}, indent=1))
+                                                         'mode': args.mode, 'profile': args.profile,
+                                                         'hosts': args.hosts, 'round_trips': rt}, indent=1))
     except (StudyError, RuntimeError) as e:
         failed = str(e)
     except KeyboardInterrupt:
@@ -239,6 +264,8 @@ def main(argv=None) -> int:
     finally:
         with Phase('stopping the nodes'):
             codes = stack.stop()
+        if net is not None:
+            net.down()
         lease.release()
     bad = {k: v for k, v in codes.items() if v != 0}
     if failed == 'interrupted':

@@ -27,7 +27,10 @@ class StudyError(RuntimeError):
 
 
 class Driver:
-    def __init__(self, probe: Probe, joint_names):
+    def __init__(self, probe: Probe, joint_names, subscribers: int = 1):
+        """`subscribers`: how many readers each query topic must have matched before a query
+        goes out (the server, plus the recorder when one runs: a volatile request sent
+        before the server's reader matched is lost, and across hosts matching takes longer)."""
         self.probe = probe
         self.names = list(joint_names)
         self.ik_status = probe.subscribe(topics.IK_STATUS)
@@ -37,7 +40,7 @@ class Driver:
         self.torques = probe.subscribe(topics.DYNAMICS_TORQUES)
         self.joint_states = probe.subscribe(topics.JOINT_STATES)
         for t in (topics.IK_REQUEST, topics.PLAN_REQUEST, topics.DYNAMICS_REQUEST):
-            if not probe.wait_for_subscribers(t, 1, timeout=20.0):
+            if not probe.wait_for_subscribers(t, subscribers, timeout=20.0):
                 raise StudyError(f'nobody serves {t.name}')
 
     def _stamps_seen(self, box) -> set[int]:

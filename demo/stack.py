@@ -26,16 +26,17 @@ class NodeSpec:
 class Stack:
     """The running processes; `stop()` shuts them down in reverse order."""
 
-    def __init__(self, specs: list[NodeSpec], log_dir: Path):
+    def __init__(self, specs: list[NodeSpec], log_dir: Path, wrappers: dict | None = None):
         self.specs = specs
         self.log_dir = log_dir
+        self.wrappers = wrappers or {}   # node name -> command prefix (its host, demo.hosts)
         self.procs: dict[str, NodeProcess] = {}
 
     def start(self, probe: Probe, timeout: float = 30.0, on_ready=None) -> None:
         for spec in self.specs:
             self.procs[spec.node_name] = NodeProcess(
                 spec.package, spec.executable, self.log_dir / f'{spec.node_name}.log',
-                params=spec.params, extra_args=list(spec.args))
+                params=spec.params, extra_args=list(spec.args), wrapper=self.wrappers.get(spec.node_name))
         pending = [s.node_name for s in self.specs]
         while pending:
             name = pending[0]

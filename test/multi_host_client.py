@@ -14,6 +14,9 @@ Scenarios (times are time.monotonic() s, the same clock in every namespace; stam
   stale_joint_states stop, for /joint_states again, then plans and executes a new request.
 - static: IK requests and /joint_states only (discovery through ROS_STATIC_PEERS).
 - ik-rtt: `--requests` IK round trips (bench).
+- squeeze: /joint_states per QoS before, during and after a tbf squeeze of the robot's link.
+- publish: a /joint_states flood at a fixed rate (bench: the recorder's lossless rate; this
+  one runs on whichever host it is started on).
 """
 from __future__ import annotations
 
@@ -35,7 +38,8 @@ from snake_description.paths import paper_circle  # noqa: E402
 from snake_msgs_bridge import topics  # noqa: E402
 from snake_msgs_bridge.diagnostics import OK, status_level, status_values  # noqa: E402
 from snake_msgs_bridge.geometry import array_to_point_stamped  # noqa: E402
-from snake_msgs_bridge.joint_state import joint_state_to_arrays  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays  # noqa: E402
 from snake_msgs_bridge.netns import HostNetwork  # noqa: E402
 from snake_msgs_bridge.probe import Probe  # noqa: E402
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns  # noqa: E402
@@ -122,7 +126,7 @@ def system(probe: Probe, args) -> dict:
                            'planner_node', 'recorder'], args.timeout)
     wait_for_recorder(probe)
     ik = IkClient(probe)
-    driver = Driver(probe, NAMES)
+    driver = Driver(probe, NAMES, subscribers=2)   # the server and the recorder
     if not probe.spin_until(lambda: driver.joint_states, timeout=args.timeout):
         raise StudyError('no /joint_states from robot_node')
     ik.warm_up()
@@ -152,7 +156,7 @@ def linkcut(probe: Probe, args) -> dict:
     wait_for_nodes(probe, ['description_node', 'robot_node', 'obstacle_node', 'planner_node', 'recorder'],
                    args.timeout)
     wait_for_recorder(probe)
-    driver = Driver(probe, NAMES)
+    driver = Driver(probe, NAMES, subscribers=2)   # the server and the recorder
     states: list[tuple[float, int]] = []   # (receive time, stamp) of every /joint_states
     probe.node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                    lambda m: states.append((time.monotonic(), time_to_ns(m.header.stamp))),
@@ -242,7 +246,60 @@ def ik_rtt(probe: Probe, args) -> dict:
     return {'rtt_s': [a['rtt_s'] for a in answers], 'ok': sum(a['level'] == OK for a in answers)}
 
 
-SCENARIOS = {'system': system, 'linkcut': linkcut, 'static': static, 'ik-rtt': ik_rtt}
+def squeeze(probe: Probe, args) -> dict:
+    """/joint_states as a reliable (the stack's QoS) and a best-effort reader see it: clean for
+    --phase s, through a tbf of --rate on the robot's link for 2 --phase s, clean again."""
+    net = HostNetwork.attach(args.net)
+    wait_for_nodes(probe, ['robot_node'], args.timeout)
+    seen: dict[str, list] = {'reliable': [], 'best_effort': []}
+    qos = {'reliable': topics.JOINT_STATES.qos,
+           'best_effort': QoSProfile(depth=topics.JOINT_STATES.qos.depth, history=HistoryPolicy.KEEP_LAST,
+                                     reliability=ReliabilityPolicy.BEST_EFFORT,
+                                     durability=DurabilityPolicy.VOLATILE)}
+    for name, q in qos.items():
+        probe.node.create_subscription(
+            topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
+            lambda m, box=seen[name]: box.append((time.time_ns(), time_to_ns(m.header.stamp))), q)
+    if not probe.spin_until(lambda: all(seen.values()), args.timeout):
+        raise StudyError('no /joint_states')
+    phases = {'clean_start': time.time_ns()}
+    probe.spin_for(args.phase)
+    phases['squeezed_start'] = time.time_ns()
+    net.limit_rate('robot', args.rate)
+    try:
+        probe.spin_for(2 * args.phase)
+    finally:
+        net.clear_rate('robot')
+    phases['after_start'] = time.time_ns()
+    probe.spin_for(args.phase)
+    phases['end'] = time.time_ns()
+    return {'seen': seen, 'phases': phases, 'rate': args.rate}
+
+
+def publish(probe: Probe, args) -> dict:
+    """--count /joint_states at --pub-rate Hz (stamp = sequence number), reliable keeping
+    --depth, once a subscriber is matched; the achieved rate."""
+    pub = probe.node.create_publisher(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
+                                      topics.reliable(args.depth))
+    if not probe.spin_until(lambda: pub.get_subscription_count() >= 1, args.timeout):
+        raise StudyError('no subscriber')
+    probe.spin_for(0.5)
+    msg = arrays_to_joint_state(NAMES, np.zeros(len(NAMES)), np.zeros(len(NAMES)), np.zeros(len(NAMES)))
+    start, k = time.perf_counter(), 0
+    while k < args.count:
+        due = min(args.count, int((time.perf_counter() - start) * args.pub_rate) + 1)
+        for k in range(k, due):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k
+            pub.publish(msg)
+        k = due
+        time.sleep(0.001)
+    elapsed = time.perf_counter() - start
+    probe.spin_for(2.0)   # repairs
+    return {'achieved': args.count / elapsed}
+
+
+SCENARIOS = {'system': system, 'linkcut': linkcut, 'static': static, 'ik-rtt': ik_rtt, 'squeeze': squeeze,
+             'publish': publish}
 
 
 def main() -> int:
@@ -253,11 +310,16 @@ def main() -> int:
     p.add_argument('--requests', type=int, default=100, help='IK requests')
     p.add_argument('--cut', type=float, default=2.0, help='how long the link stays cut (s)')
     p.add_argument('--timeout', type=float, default=60.0, help='wait for the stack (s)')
+    p.add_argument('--phase', type=float, default=3.0, help='squeeze: length of a phase (s)')
+    p.add_argument('--rate', default='1mbit', help='squeeze: tbf rate')
+    p.add_argument('--count', type=int, default=10000, help='publish: messages')
+    p.add_argument('--pub-rate', type=float, default=5000.0, help='publish: messages per second')
+    p.add_argument('--depth', type=int, default=100, help='publish: writer history depth')
     args = p.parse_args()
     # the two clocks at one instant: monotonic times below convert to ROS stamps (system time)
     result: dict = {'scenario': args.scenario, 'clock': [time.monotonic(), time.time_ns()]}
     try:
-        with Probe('operator_client') as probe:
+        with Probe(f"{args.scenario.replace('-', '_')}_client") as probe:
             result.update(SCENARIOS[args.scenario](probe, args))
     except StudyError as e:
         result['error'] = str(e)
