@@ -14,8 +14,10 @@ over clean and lossy links. Prints tables; never asserts.
 
 All hosts use UDPv4 only (namespaces share /dev/shm) and the session's private domain.
 
-    ./snake bench multi_host [--requests 200] [--seconds 2] [--phase 3] [--only ik recorder squeeze]
+    ./snake bench multi_host [--requests 200] [--seconds 2] [--phase 3]
+                             [--only ik recorder squeeze]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,48 +53,101 @@ def default_dds(env: dict) -> dict:
     return {**env, 'FASTRTPS_DEFAULT_PROFILES_FILE': '', 'FASTDDS_DEFAULT_PROFILES_FILE': ''}
 
 
-def ik_case(net: HostNetwork, env: dict, client_role: str, loss: int, domain: int, requests: int,
-            tmp: Path, label: str) -> np.ndarray:
+def ik_case(
+    net: HostNetwork,
+    env: dict,
+    client_role: str,
+    loss: int,
+    domain: int,
+    requests: int,
+    tmp: Path,
+    label: str,
+) -> np.ndarray:
     """Round trips (ms) of one configuration; a fresh ik_node and client each time."""
     net.set_loss(loss, domain) if loss else net.clear_loss()
-    ik = NodeProcess('snake_kinematics', 'ik_node', tmp / f'ik-{label}.log', env=env,
-                     wrapper=net['compute'].command([]))
+    ik = NodeProcess(
+        'snake_kinematics',
+        'ik_node',
+        tmp / f'ik-{label}.log',
+        env=env,
+        wrapper=net['compute'].command([]),
+    )
     try:
-        result = client(net, client_role, env, 'ik-rtt', tmp / f'ik-{label}.json', '--requests', str(requests))
+        result = client(
+            net, client_role, env, 'ik-rtt', tmp / f'ik-{label}.json', '--requests', str(requests)
+        )
     finally:
         ik.stop()
         net.clear_loss()
     rtt = np.array([np.nan if r is None else r for r in result['rtt_s']]) * 1e3
     if result['ok'] != requests:
-        print(f'  {label}: {requests - result["ok"]} of {requests} not answered OK', file=sys.stderr)
+        print(
+            f'  {label}: {requests - result["ok"]} of {requests} not answered OK', file=sys.stderr
+        )
     return rtt
 
 
 def bench_ik(net: HostNetwork, env: dict, domain: int, requests: int, tmp: Path) -> None:
-    cases = [('loopback (one host), shipped profile', 'compute', 0, env),
-             ('across hosts, clean, Fast DDS defaults', 'operator', 0, default_dds(env)),
-             ('across hosts, clean, shipped profile', 'operator', 0, env),
-             (f'across hosts, {LOSS} % loss each way, Fast DDS defaults', 'operator', LOSS, default_dds(env)),
-             (f'across hosts, {LOSS} % loss each way, shipped profile', 'operator', LOSS, env)]
+    cases = [
+        ('loopback (one host), shipped profile', 'compute', 0, env),
+        ('across hosts, clean, Fast DDS defaults', 'operator', 0, default_dds(env)),
+        ('across hosts, clean, shipped profile', 'operator', 0, env),
+        (
+            f'across hosts, {LOSS} % loss each way, Fast DDS defaults',
+            'operator',
+            LOSS,
+            default_dds(env),
+        ),
+        (f'across hosts, {LOSS} % loss each way, shipped profile', 'operator', LOSS, env),
+    ]
     print(f'1. IK round trip, {requests} requests one at a time (ms)')
     print(f'{"":>48} {"median":>8} {"p99":>8} {"max":>8} {"answered":>9}')
     for k, (label, role, loss, e) in enumerate(cases):
         rtt = ik_case(net, e, role, loss, domain, requests, tmp, str(k))
         ok = np.isfinite(rtt)
-        print(f'{label:>48} {np.median(rtt[ok]):>8.2f} {np.percentile(rtt[ok], 99):>8.2f} '
-              f'{rtt[ok].max():>8.1f} {int(ok.sum()):>5}/{requests}', flush=True)
+        print(
+            f'{label:>48} {np.median(rtt[ok]):>8.2f} {np.percentile(rtt[ok], 99):>8.2f} '
+            f'{rtt[ok].max():>8.1f} {int(ok.sum()):>5}/{requests}',
+            flush=True,
+        )
 
 
-def recorder_case(net: HostNetwork, env: dict, pub_role: str, loss: int, domain: int, rate: float,
-                  count: int, depth: int, tmp: Path, label: str) -> tuple[float, int]:
+def recorder_case(
+    net: HostNetwork,
+    env: dict,
+    pub_role: str,
+    loss: int,
+    domain: int,
+    rate: float,
+    count: int,
+    depth: int,
+    tmp: Path,
+    label: str,
+) -> tuple[float, int]:
     net.set_loss(loss, domain) if loss else net.clear_loss()
     path = tmp / f'rec-{label}.mcap'
-    rec = NodeProcess('snake_msgs_bridge', 'recorder', tmp / f'rec-{label}.log', env=env,
-                      params={'output': str(path), 'topics': f"['{topics.JOINT_STATES.name}']"},
-                      wrapper=net['operator'].command([]))
+    rec = NodeProcess(
+        'snake_msgs_bridge',
+        'recorder',
+        tmp / f'rec-{label}.log',
+        env=env,
+        params={'output': str(path), 'topics': f"['{topics.JOINT_STATES.name}']"},
+        wrapper=net['operator'].command([]),
+    )
     try:
-        result = client(net, pub_role, env, 'publish', tmp / f'pub-{label}.json', '--count', str(count),
-                        '--pub-rate', str(rate), '--depth', str(depth))
+        result = client(
+            net,
+            pub_role,
+            env,
+            'publish',
+            tmp / f'pub-{label}.json',
+            '--count',
+            str(count),
+            '--pub-rate',
+            str(rate),
+            '--depth',
+            str(depth),
+        )
     finally:
         rec.stop()
         net.clear_loss()
@@ -103,44 +158,95 @@ def recorder_case(net: HostNetwork, env: dict, pub_role: str, loss: int, domain:
 def bench_recorder(net: HostNetwork, env: dict, domain: int, seconds: float, tmp: Path) -> None:
     rate = 5000.0
     count = int(rate * seconds)
-    print(f'2. recorder on operator, /joint_states at {rate:.0f} msg/s for {seconds:g} s ({count} messages)')
+    print(
+        f'2. recorder on operator, /joint_states at {rate:.0f} msg/s for {seconds:g} s '
+        f'({count} messages)'
+    )
     print(f'{"publisher":>34} {"writer depth":>12} {"achieved msg/s":>14} {"lost":>6}')
     for depth in (topics.JOINT_STATES.qos.depth, 1000):
-        for k, (label, role, loss) in enumerate([('loopback (same host)', 'operator', 0),
-                                                 ('robot host, clean link', 'robot', 0),
-                                                 (f'robot host, {LOSS} % loss each way', 'robot', LOSS)]):
-            achieved, lost = recorder_case(net, env, role, loss, domain, rate, count, depth, tmp, f'{depth}-{k}')
+        for k, (label, role, loss) in enumerate(
+            [
+                ('loopback (same host)', 'operator', 0),
+                ('robot host, clean link', 'robot', 0),
+                (f'robot host, {LOSS} % loss each way', 'robot', LOSS),
+            ]
+        ):
+            achieved, lost = recorder_case(
+                net, env, role, loss, domain, rate, count, depth, tmp, f'{depth}-{k}'
+            )
             print(f'{label:>34} {depth:>12} {achieved:>14.0f} {lost:>6}', flush=True)
 
 
 def bench_squeeze(net: HostNetwork, env: dict, phase: float, tmp: Path) -> None:
-    procs = [NodeProcess('snake_dynamics', 'robot_node', tmp / 'sq-robot.log', env=env,
-                         wrapper=net['robot'].command([])),
-             NodeProcess('snake_description', 'description_node', tmp / 'sq-description.log', env=env,
-                         wrapper=net['robot'].command([])),
-             NodeProcess('snake_msgs_bridge', 'recorder', tmp / 'sq-recorder.log', env=env,
-                         params={'output': str(tmp / 'squeeze.mcap')}, wrapper=net['operator'].command([]))]
+    procs = [
+        NodeProcess(
+            'snake_dynamics',
+            'robot_node',
+            tmp / 'sq-robot.log',
+            env=env,
+            wrapper=net['robot'].command([]),
+        ),
+        NodeProcess(
+            'snake_description',
+            'description_node',
+            tmp / 'sq-description.log',
+            env=env,
+            wrapper=net['robot'].command([]),
+        ),
+        NodeProcess(
+            'snake_msgs_bridge',
+            'recorder',
+            tmp / 'sq-recorder.log',
+            env=env,
+            params={'output': str(tmp / 'squeeze.mcap')},
+            wrapper=net['operator'].command([]),
+        ),
+    ]
     try:
-        result = client(net, 'operator', env, 'squeeze', tmp / 'squeeze.json', '--net', net.spec,
-                        '--phase', str(phase), '--rate', '1mbit')
+        result = client(
+            net,
+            'operator',
+            env,
+            'squeeze',
+            tmp / 'squeeze.json',
+            '--net',
+            net.spec,
+            '--phase',
+            str(phase),
+            '--rate',
+            '1mbit',
+        )
     finally:
         for p in reversed(procs):
             p.stop()
     ph = result['phases']
-    bounds = [('clean', ph['clean_start'], ph['squeezed_start']),
-              ('squeezed to 1 Mbit/s', ph['squeezed_start'], ph['after_start']),
-              ('after the squeeze', ph['after_start'], ph['end'])]
-    recorded = [(m.log_time_ns, int.from_bytes(m.data[4:8], 'little') * 1_000_000_000
-                 + int.from_bytes(m.data[8:12], 'little'))
-                for m in read_messages(tmp / 'squeeze.mcap') if m.topic == topics.JOINT_STATES.name]
+    bounds = [
+        ('clean', ph['clean_start'], ph['squeezed_start']),
+        ('squeezed to 1 Mbit/s', ph['squeezed_start'], ph['after_start']),
+        ('after the squeeze', ph['after_start'], ph['end']),
+    ]
+    recorded = [
+        (
+            m.log_time_ns,
+            int.from_bytes(m.data[4:8], 'little') * 1_000_000_000
+            + int.from_bytes(m.data[8:12], 'little'),
+        )
+        for m in read_messages(tmp / 'squeeze.mcap')
+        if m.topic == topics.JOINT_STATES.name
+    ]
     seen = {**result['seen'], 'reliable (recorder)': recorded}
     grid = sorted({s for box in seen.values() for _, s in box})
     period = int(np.median(np.diff(grid)))
-    print(f'3. /joint_states at 100 Hz from robot to operator, robot link through tc tbf 1 Mbit/s in the middle '
-          f'phase ({phase:g} s, {2 * phase:g} s, {phase:g} s); late: delivered > 100 ms after its stamp; '
-          f'lost: never delivered (stamps from the grid t0 + k * {period / 1e6:g} ms)')
-    print(f'{"phase":>22} {"reader":>22} {"sent":>6} {"lost":>6} {"late":>6} {"latency p50 ms":>15} '
-          f'{"p99 ms":>8} {"max ms":>8}')
+    print(
+        f'3. /joint_states at 100 Hz from robot to operator, robot link through tc tbf 1 Mbit/s '
+        f'in the middle phase ({phase:g} s, {2 * phase:g} s, {phase:g} s); '
+        f'late: delivered > 100 ms after its stamp; '
+        f'lost: never delivered (stamps from the grid t0 + k * {period / 1e6:g} ms)'
+    )
+    print(
+        f'{"phase":>22} {"reader":>22} {"sent":>6} {"lost":>6} {"late":>6} {"latency p50 ms":>15} '
+        f'{"p99 ms":>8} {"max ms":>8}'
+    )
     for name, lo, hi in bounds:
         sent = [s for s in range(grid[0], grid[-1] + 1, period) if lo <= s < hi]
         for reader, box in seen.items():
@@ -148,9 +254,15 @@ def bench_squeeze(net: HostNetwork, env: dict, phase: float, tmp: Path) -> None:
             lat = np.array([(got[s] - s) / 1e6 for s in sent if s in got])
             lost = sum(s not in got for s in sent)
             late = int((lat > 100).sum())
-            p50, p99, mx = (np.median(lat), np.percentile(lat, 99), lat.max()) if lat.size else (np.nan,) * 3
-            print(f'{name:>22} {reader:>22} {len(sent):>6} {lost:>6} {late:>6} {p50:>15.1f} {p99:>8.1f} '
-                  f'{mx:>8.1f}', flush=True)
+            p50, p99, mx = (
+                (np.median(lat), np.percentile(lat, 99), lat.max()) if lat.size else (np.nan,) * 3
+            )
+            print(
+                f'{name:>22} {reader:>22} {len(sent):>6} {lost:>6} {late:>6} {p50:>15.1f} '
+                f'{p99:>8.1f} '
+                f'{mx:>8.1f}',
+                flush=True,
+            )
 
 
 def main() -> None:
@@ -158,8 +270,12 @@ def main() -> None:
     parser.add_argument('--requests', type=int, default=200, help='IK requests per case')
     parser.add_argument('--seconds', type=float, default=2.0, help='recorder: publishing time (s)')
     parser.add_argument('--phase', type=float, default=3.0, help='squeeze: length of a phase (s)')
-    parser.add_argument('--only', nargs='+', choices=('ik', 'recorder', 'squeeze'),
-                        default=['ik', 'recorder', 'squeeze'])
+    parser.add_argument(
+        '--only',
+        nargs='+',
+        choices=('ik', 'recorder', 'squeeze'),
+        default=['ik', 'recorder', 'squeeze'],
+    )
     args = parser.parse_args()
     lease = lease_domain()
     isolate_environment(lease.domain_id)
@@ -167,9 +283,11 @@ def main() -> None:
     try:
         with HostNetwork() as net, tempfile.TemporaryDirectory() as tmp:
             env = net.ros_env()
-            print(f'hosts: {", ".join(f"{h.role} {h.address}" for h in net.hosts.values())}; '
-                  f'ROS_DOMAIN_ID={lease.domain_id}, SUBNET discovery, UDPv4; shipped profile '
-                  f'{env["FASTRTPS_DEFAULT_PROFILES_FILE"]}')
+            print(
+                f'hosts: {", ".join(f"{h.role} {h.address}" for h in net.hosts.values())}; '
+                f'ROS_DOMAIN_ID={lease.domain_id}, SUBNET discovery, UDPv4; shipped profile '
+                f'{env["FASTRTPS_DEFAULT_PROFILES_FILE"]}'
+            )
             if 'ik' in args.only:
                 bench_ik(net, env, lease.domain_id, args.requests, Path(tmp))
             if 'recorder' in args.only:

@@ -61,7 +61,8 @@ def parse_args(argv):
                    help="planner_node's time law: smooth (one spline through the planned waypoints, at rest only "
                         "at its ends; default) or stop_at_via_points (the paper's: at rest at every via-point)")
     p.add_argument('--hosts', type=int, choices=(1, 3), default=1,
-                   help='3: robot, compute and operator hosts (network namespaces, root; docs/multi_host.md)')
+                   help='3: robot, compute and operator hosts (network namespaces, root; '
+                        'docs/multi_host.md)')
     p.add_argument('--static-peers', action='store_true',
                    help='with --hosts 3: discovery through ROS_STATIC_PEERS as well as multicast')
     p.add_argument('--report-only', action='store_true',
@@ -239,24 +240,25 @@ def main(argv=None) -> int:
         return 2
     if net is not None:
         os.environ.update(net.ros_env(static_peers=args.static_peers))
-        print(f'[demo] run folder {out}; ROS_DOMAIN_ID={lease.domain_id}, hosts '
-              + ', '.join(f'{h.role} {h.address}' for h in net.hosts.values()) + ' (SUBNET discovery'
-              + (', static peers)' if args.static_peers else ')'))
+        where = 'hosts ' + ', '.join(f'{h.role} {h.address}' for h in net.hosts.values())
+        discovery = 'SUBNET discovery' + (', static peers' if args.static_peers else '')
     else:
-        print(f'[demo] run folder {out}; ROS_DOMAIN_ID={lease.domain_id}, localhost-only discovery')
+        where, discovery = 'one host', 'localhost-only discovery'
+    print(f'[demo] run folder {out}; ROS_DOMAIN_ID={lease.domain_id}, {where} ({discovery})')
     stack = Stack(node_specs(out, args), out, wrappers(net))
     codes: dict[str, int] = {}
     failed = None
     try:
-        with net.inside('operator') if net else contextlib.nullcontext(), Probe('snake_demo') as probe:
+        client_host = net.inside('operator') if net else contextlib.nullcontext()
+        with client_host, Probe('snake_demo') as probe:
             with Phase(f'starting {len(stack.specs)} nodes', total=len(stack.specs)) as ph:
                 stack.start(probe, on_ready=lambda name: ph.step())
             entries = drive(probe, model, cases, args.scene)
             with Phase('IK round trips, one request at a time'):
                 rt = round_trips(probe)
-            (out / 'study.json').write_text(json.dumps({'cases': entries, 'scene': args.scene,
-                                                         'mode': args.mode, 'profile': args.profile,
-                                                         'hosts': args.hosts, 'round_trips': rt}, indent=1))
+            study = {'cases': entries, 'scene': args.scene, 'mode': args.mode,
+                     'profile': args.profile, 'hosts': args.hosts, 'round_trips': rt}
+            (out / 'study.json').write_text(json.dumps(study, indent=1))
     except (StudyError, RuntimeError) as e:
         failed = str(e)
     except KeyboardInterrupt:

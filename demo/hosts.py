@@ -5,6 +5,7 @@ recorder on `operator`, real DDS over UDP between them, and the cross-host round
 Needs root (ip netns). The namespaces are removed at the end, and a killed run's at the next
 start (netns.remove_stale).
 """
+
 from __future__ import annotations
 
 import time
@@ -30,9 +31,12 @@ def round_trips(probe: Probe, n: int = 50, timeout: float = 10.0) -> dict:
     """`n` IK requests from here (operator) to ik_node (compute), one at a time: round trip
     to its solution (ms) — study.json's `round_trips`."""
     got: dict[int, float] = {}
-    probe.node.create_subscription(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name,
-                                   lambda m: got.setdefault(time_to_ns(m.header.stamp), time.monotonic()),
-                                   topics.IK_SOLUTION.qos)
+    probe.node.create_subscription(
+        topics.IK_SOLUTION.msg_class,
+        topics.IK_SOLUTION.name,
+        lambda m: got.setdefault(time_to_ns(m.header.stamp), time.monotonic()),
+        topics.IK_SOLUTION.qos,
+    )
     rtt = []
     for k, p in enumerate(paper_circle(n)):
         stamp = ROUND_TRIP_STAMP + k
@@ -41,12 +45,20 @@ def round_trips(probe: Probe, n: int = 50, timeout: float = 10.0) -> dict:
         if probe.spin_until(lambda: stamp in got, timeout):
             rtt.append((got[stamp] - t0) * 1e3)
     r = np.array(rtt)
-    return {'ik_requests': n, 'ik_answered': len(rtt), 'ik_median_ms': float(np.median(r)) if rtt else None,
-            'ik_p99_ms': float(np.percentile(r, 99)) if rtt else None, 'ik_max_ms': float(r.max()) if rtt else None}
+    return {
+        'ik_requests': n,
+        'ik_answered': len(rtt),
+        'ik_median_ms': float(np.median(r)) if rtt else None,
+        'ik_p99_ms': float(np.percentile(r, 99)) if rtt else None,
+        'ik_max_ms': float(r.max()) if rtt else None,
+    }
 
 
 def round_trip_note(rt: dict, hosts: int) -> str:
     where = 'operator to compute host' if hosts > 1 else 'one host'
-    return (f"IK round trips ({where}, {rt['ik_requests']} requests one at a time): median "
-            f"{rt['ik_median_ms']:.2f} ms, p99 {rt['ik_p99_ms']:.2f} ms, max {rt['ik_max_ms']:.2f} ms; "
-            f"{rt['ik_answered']}/{rt['ik_requests']} answered.")
+    return (
+        f"IK round trips ({where}, {rt['ik_requests']} requests one at a time): median "
+        f"{rt['ik_median_ms']:.2f} ms, p99 {rt['ik_p99_ms']:.2f} ms, "
+        f"max {rt['ik_max_ms']:.2f} ms; "
+        f"{rt['ik_answered']}/{rt['ik_requests']} answered."
+    )

@@ -36,7 +36,8 @@ class Stack:
         for spec in self.specs:
             self.procs[spec.node_name] = NodeProcess(
                 spec.package, spec.executable, self.log_dir / f'{spec.node_name}.log',
-                params=spec.params, extra_args=list(spec.args), wrapper=self.wrappers.get(spec.node_name))
+                params=spec.params, extra_args=list(spec.args),
+                wrapper=self.wrappers.get(spec.node_name))
         pending = [s.node_name for s in self.specs]
         while pending:
             name = pending[0]

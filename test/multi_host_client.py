@@ -18,6 +18,7 @@ Scenarios (times are time.monotonic() s, the same clock in every namespace; stam
 - publish: a /joint_states flood at a fixed rate (bench: the recorder's lossless rate; this
   one runs on whichever host it is started on).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))   # the demo's driver
+sys.path.insert(0, str(ROOT))  # the demo's driver
 
 from demo.drive import Driver, StudyError  # noqa: E402
 from geometry_msgs.msg import Pose, PoseArray  # noqa: E402
@@ -39,7 +40,10 @@ from snake_msgs_bridge import topics  # noqa: E402
 from snake_msgs_bridge.diagnostics import OK, status_level, status_values  # noqa: E402
 from snake_msgs_bridge.geometry import array_to_point_stamped  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays  # noqa: E402
+from snake_msgs_bridge.joint_state import (  # noqa: E402
+    arrays_to_joint_state,
+    joint_state_to_arrays,
+)  # noqa: E402
 from snake_msgs_bridge.netns import HostNetwork  # noqa: E402
 from snake_msgs_bridge.probe import Probe  # noqa: E402
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns  # noqa: E402
@@ -49,7 +53,9 @@ NAMES = default_model().joint_names
 
 def wait_for_nodes(probe: Probe, names: list[str], timeout: float) -> None:
     if not probe.spin_until(lambda: set(names) <= set(probe.node.get_node_names()), timeout):
-        raise StudyError(f'nodes not seen in the graph: {sorted(set(names) - set(probe.node.get_node_names()))}')
+        raise StudyError(
+            f'nodes not seen in the graph: {sorted(set(names) - set(probe.node.get_node_names()))}'
+        )
 
 
 def wait_for_recorder(probe: Probe, timeout: float = 30.0) -> None:
@@ -60,7 +66,11 @@ def wait_for_recorder(probe: Probe, timeout: float = 30.0) -> None:
         if not statuses:
             return False
         counts = status_values(statuses[-1])
-        return all(int(counts[name]) >= probe.node.count_publishers(name) for name in counts if name != 'reason')
+        return all(
+            int(counts[name]) >= probe.node.count_publishers(name)
+            for name in counts
+            if name != 'reason'
+        )
 
     if not probe.spin_until(matched, timeout):
         raise StudyError('the recorder did not match every publisher')
@@ -74,22 +84,37 @@ class IkClient:
         self.solutions: dict[int, tuple[float, list]] = {}
         self.statuses: dict[int, tuple[float, int, dict]] = {}
         qos = topics.deeper(topics.IK_SOLUTION.qos, 1000)
-        probe.node.create_subscription(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, self._on_solution, qos)
-        probe.node.create_subscription(topics.IK_STATUS.msg_class, topics.IK_STATUS.name, self._on_status, qos)
+        probe.node.create_subscription(
+            topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, self._on_solution, qos
+        )
+        probe.node.create_subscription(
+            topics.IK_STATUS.msg_class, topics.IK_STATUS.name, self._on_status, qos
+        )
 
     def _on_solution(self, msg) -> None:
-        self.solutions.setdefault(time_to_ns(msg.header.stamp), (time.monotonic(),
-                                  joint_state_to_arrays(msg, NAMES).position.tolist()))
+        self.solutions.setdefault(
+            time_to_ns(msg.header.stamp),
+            (time.monotonic(), joint_state_to_arrays(msg, NAMES).position.tolist()),
+        )
 
     def _on_status(self, msg) -> None:
-        self.statuses.setdefault(time_to_ns(msg.header.stamp), (time.monotonic(), status_level(msg),
-                                 {k: str(v) for k, v in status_values(msg).items()}))
+        self.statuses.setdefault(
+            time_to_ns(msg.header.stamp),
+            (
+                time.monotonic(),
+                status_level(msg),
+                {k: str(v) for k, v in status_values(msg).items()},
+            ),
+        )
 
     def warm_up(self, stamp: int = 1, timeout: float = 30.0) -> None:
         """Until one request is answered (the graph shows a subscriber before it is matched)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            self.probe.publish(topics.IK_REQUEST, array_to_point_stamped([0.19, 0.02, 0.13], stamp, topics.BASE_FRAME))
+            self.probe.publish(
+                topics.IK_REQUEST,
+                array_to_point_stamped([0.19, 0.02, 0.13], stamp, topics.BASE_FRAME),
+            )
             if self.probe.spin_until(lambda: stamp in self.solutions, 1.0):
                 return
             stamp += 1
@@ -100,12 +125,23 @@ class IkClient:
         for k, p in enumerate(points):
             stamp = base + k
             t0 = time.monotonic()
-            self.probe.publish(topics.IK_REQUEST, array_to_point_stamped(p, stamp, topics.BASE_FRAME))
-            self.probe.spin_until(lambda: stamp in self.solutions and stamp in self.statuses, timeout)
+            self.probe.publish(
+                topics.IK_REQUEST, array_to_point_stamped(p, stamp, topics.BASE_FRAME)
+            )
+            self.probe.spin_until(
+                lambda: stamp in self.solutions and stamp in self.statuses, timeout
+            )
             sol, st = self.solutions.get(stamp), self.statuses.get(stamp)
-            out.append({'stamp': stamp, 'target': [float(v) for v in p],
-                        'rtt_s': (sol[0] - t0) if sol else None, 'position': sol[1] if sol else None,
-                        'level': st[1] if st else None, 'values': st[2] if st else None})
+            out.append(
+                {
+                    'stamp': stamp,
+                    'target': [float(v) for v in p],
+                    'rtt_s': (sol[0] - t0) if sol else None,
+                    'position': sol[1] if sol else None,
+                    'level': st[1] if st else None,
+                    'values': st[2] if st else None,
+                }
+            )
         return out
 
 
@@ -122,11 +158,22 @@ def pose_array(points: np.ndarray, stamp: int) -> PoseArray:
 
 
 def system(probe: Probe, args) -> dict:
-    wait_for_nodes(probe, ['description_node', 'robot_node', 'ik_node', 'torque_node', 'obstacle_node',
-                           'planner_node', 'recorder'], args.timeout)
+    wait_for_nodes(
+        probe,
+        [
+            'description_node',
+            'robot_node',
+            'ik_node',
+            'torque_node',
+            'obstacle_node',
+            'planner_node',
+            'recorder',
+        ],
+        args.timeout,
+    )
     wait_for_recorder(probe)
     ik = IkClient(probe)
-    driver = Driver(probe, NAMES, subscribers=2)   # the server and the recorder
+    driver = Driver(probe, NAMES, subscribers=2)  # the server and the recorder
     if not probe.spin_until(lambda: driver.joint_states, timeout=args.timeout):
         raise StudyError('no /joint_states from robot_node')
     ik.warm_up()
@@ -137,30 +184,45 @@ def system(probe: Probe, args) -> dict:
     t_torque = time.monotonic()
     tvals = driver.torques_for(traj, 3_000_000)
     torques = next(m for m in driver.torques if time_to_ns(m.header.stamp) == 3_000_000)
-    return {'ik': answers, 'ik_s': t_plan - t_ik, 'plan_stamp': plan_stamp,
-            'plan_values': {k: str(v) for k, v in values.items()}, 'plan_points': len(traj.points),
-            'plan_s': t_torque - t_plan, 'torque_values': {k: str(v) for k, v in tvals.items()},
-            'torque_points': len(torques.points), 'torque_s': time.monotonic() - t_torque}
+    return {
+        'ik': answers,
+        'ik_s': t_plan - t_ik,
+        'plan_stamp': plan_stamp,
+        'plan_values': {k: str(v) for k, v in values.items()},
+        'plan_points': len(traj.points),
+        'plan_s': t_torque - t_plan,
+        'torque_values': {k: str(v) for k, v in tvals.items()},
+        'torque_points': len(torques.points),
+        'torque_s': time.monotonic() - t_torque,
+    }
 
 
 def status_for(probe: Probe, box: list, stamp: int, timeout: float):
     """The first message of `box` stamped `stamp`, spinning up to `timeout` s (None if none)."""
+
     def find():
         return next((m for m in box if time_to_ns(m.header.stamp) == stamp), None)
+
     probe.spin_until(lambda: find() is not None, timeout)
     return find()
 
 
 def linkcut(probe: Probe, args) -> dict:
     net = HostNetwork.attach(args.net)
-    wait_for_nodes(probe, ['description_node', 'robot_node', 'obstacle_node', 'planner_node', 'recorder'],
-                   args.timeout)
+    wait_for_nodes(
+        probe,
+        ['description_node', 'robot_node', 'obstacle_node', 'planner_node', 'recorder'],
+        args.timeout,
+    )
     wait_for_recorder(probe)
-    driver = Driver(probe, NAMES, subscribers=2)   # the server and the recorder
-    states: list[tuple[float, int]] = []   # (receive time, stamp) of every /joint_states
-    probe.node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                   lambda m: states.append((time.monotonic(), time_to_ns(m.header.stamp))),
-                                   topics.JOINT_STATES.qos)
+    driver = Driver(probe, NAMES, subscribers=2)  # the server and the recorder
+    states: list[tuple[float, int]] = []  # (receive time, stamp) of every /joint_states
+    probe.node.create_subscription(
+        topics.JOINT_STATES.msg_class,
+        topics.JOINT_STATES.name,
+        lambda m: states.append((time.monotonic(), time_to_ns(m.header.stamp))),
+        topics.JOINT_STATES.qos,
+    )
     if not probe.spin_until(lambda: driver.joint_states, timeout=args.timeout):
         raise StudyError('no /joint_states from robot_node')
     # a first plan (executed to rest) proves the stack is up, its inputs received
@@ -173,8 +235,11 @@ def linkcut(probe: Probe, args) -> dict:
     duration = float(status_values(status)['motion_duration_s'])
 
     def moving() -> bool:
-        js = joint_state_to_arrays(driver.joint_states[-1], NAMES, require=('position', 'velocity'))
+        js = joint_state_to_arrays(
+            driver.joint_states[-1], NAMES, require=('position', 'velocity')
+        )
         return bool(np.abs(js.velocity).max() > 1e-3)
+
     if not probe.spin_until(moving, 10.0):
         raise StudyError('the robot did not start moving')
     probe.spin_for(min(0.4, duration / 4))
@@ -185,10 +250,14 @@ def linkcut(probe: Probe, args) -> dict:
     def stale_stop() -> bool:
         nonlocal stale
         for m in driver.plan_status:
-            if time_to_ns(m.header.stamp) == stamp and status_values(m).get('reason') == 'stale_joint_states':
+            if (
+                time_to_ns(m.header.stamp) == stamp
+                and status_values(m).get('reason') == 'stale_joint_states'
+            ):
                 stale = (time.monotonic(), {k: str(v) for k, v in status_values(m).items()})
                 return True
         return False
+
     probe.spin_until(stale_stop, args.cut)
     probe.spin_until(lambda: False, t_cut + args.cut - time.monotonic())
     t_restore = time.monotonic()
@@ -196,7 +265,7 @@ def linkcut(probe: Probe, args) -> dict:
     n_before = len(states)
     probe.spin_until(lambda: len(states) > n_before, 20.0)
     t_states = states[n_before][0] if len(states) > n_before else None
-    if stale is None:   # the status may have come during the wait
+    if stale is None:  # the status may have come during the wait
         stale_stop()
     # a new plan, sent again (new stamp) while the planner still counts the states as stale
     new_stamp, t_accept, refusals = 6_000_000, None, []
@@ -216,15 +285,30 @@ def linkcut(probe: Probe, args) -> dict:
         q_end = np.array([list(p.positions) for p in traj.points])[-1]
 
         def at_rest() -> bool:
-            js = joint_state_to_arrays(driver.joint_states[-1], NAMES, require=('position', 'velocity'))
-            return bool(np.abs(js.position - q_end).max() < 1e-6 and np.abs(js.velocity).max() < 1e-6)
+            js = joint_state_to_arrays(
+                driver.joint_states[-1], NAMES, require=('position', 'velocity')
+            )
+            return bool(
+                np.abs(js.position - q_end).max() < 1e-6 and np.abs(js.velocity).max() < 1e-6
+            )
+
         executed = probe.spin_until(at_rest, 30.0)
     gaps = np.diff([t for t, _ in states]) if len(states) > 1 else np.zeros(0)
-    return {'first_stamp': first_stamp, 'cut_stamp': stamp, 'motion_duration_s': duration,
-            't_cut': t_cut, 't_restore': t_restore, 't_stale': stale[0] if stale else None,
-            'stale_values': stale[1] if stale else None, 't_states_again': t_states,
-            'new_stamp': new_stamp, 't_accept': t_accept, 'refusals': refusals, 'executed': executed,
-            'longest_state_gap_s': float(gaps.max()) if gaps.size else None}
+    return {
+        'first_stamp': first_stamp,
+        'cut_stamp': stamp,
+        'motion_duration_s': duration,
+        't_cut': t_cut,
+        't_restore': t_restore,
+        't_stale': stale[0] if stale else None,
+        'stale_values': stale[1] if stale else None,
+        't_states_again': t_states,
+        'new_stamp': new_stamp,
+        't_accept': t_accept,
+        'refusals': refusals,
+        'executed': executed,
+        'longest_state_gap_s': float(gaps.max()) if gaps.size else None,
+    }
 
 
 def static(probe: Probe, args) -> dict:
@@ -234,7 +318,11 @@ def static(probe: Probe, args) -> dict:
     ik.warm_up()
     answers = ik.round_trips(paper_circle(args.requests), 1_000_000)
     probe.spin_until(lambda: len(states) >= 10, 10.0)
-    return {'ik': answers, 'joint_states': len(states), 'nodes': sorted(probe.node.get_node_names())}
+    return {
+        'ik': answers,
+        'joint_states': len(states),
+        'nodes': sorted(probe.node.get_node_names()),
+    }
 
 
 def ik_rtt(probe: Probe, args) -> dict:
@@ -242,7 +330,9 @@ def ik_rtt(probe: Probe, args) -> dict:
     ik = IkClient(probe)
     ik.warm_up()
     probe.spin_for(0.5)
-    answers = ik.round_trips(np.vstack([paper_circle(100)] * (args.requests // 100 + 1))[:args.requests], 1_000_000)
+    answers = ik.round_trips(
+        np.vstack([paper_circle(100)] * (args.requests // 100 + 1))[: args.requests], 1_000_000
+    )
     return {'rtt_s': [a['rtt_s'] for a in answers], 'ok': sum(a['level'] == OK for a in answers)}
 
 
@@ -252,14 +342,22 @@ def squeeze(probe: Probe, args) -> dict:
     net = HostNetwork.attach(args.net)
     wait_for_nodes(probe, ['robot_node'], args.timeout)
     seen: dict[str, list] = {'reliable': [], 'best_effort': []}
-    qos = {'reliable': topics.JOINT_STATES.qos,
-           'best_effort': QoSProfile(depth=topics.JOINT_STATES.qos.depth, history=HistoryPolicy.KEEP_LAST,
-                                     reliability=ReliabilityPolicy.BEST_EFFORT,
-                                     durability=DurabilityPolicy.VOLATILE)}
+    qos = {
+        'reliable': topics.JOINT_STATES.qos,
+        'best_effort': QoSProfile(
+            depth=topics.JOINT_STATES.qos.depth,
+            history=HistoryPolicy.KEEP_LAST,
+            reliability=ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.VOLATILE,
+        ),
+    }
     for name, q in qos.items():
         probe.node.create_subscription(
-            topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-            lambda m, box=seen[name]: box.append((time.time_ns(), time_to_ns(m.header.stamp))), q)
+            topics.JOINT_STATES.msg_class,
+            topics.JOINT_STATES.name,
+            lambda m, box=seen[name]: box.append((time.time_ns(), time_to_ns(m.header.stamp))),
+            q,
+        )
     if not probe.spin_until(lambda: all(seen.values()), args.timeout):
         raise StudyError('no /joint_states')
     phases = {'clean_start': time.time_ns()}
@@ -279,12 +377,15 @@ def squeeze(probe: Probe, args) -> dict:
 def publish(probe: Probe, args) -> dict:
     """--count /joint_states at --pub-rate Hz (stamp = sequence number), reliable keeping
     --depth, once a subscriber is matched; the achieved rate."""
-    pub = probe.node.create_publisher(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                      topics.reliable(args.depth))
+    pub = probe.node.create_publisher(
+        topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, topics.reliable(args.depth)
+    )
     if not probe.spin_until(lambda: pub.get_subscription_count() >= 1, args.timeout):
         raise StudyError('no subscriber')
     probe.spin_for(0.5)
-    msg = arrays_to_joint_state(NAMES, np.zeros(len(NAMES)), np.zeros(len(NAMES)), np.zeros(len(NAMES)))
+    msg = arrays_to_joint_state(
+        NAMES, np.zeros(len(NAMES)), np.zeros(len(NAMES)), np.zeros(len(NAMES))
+    )
     start, k = time.perf_counter(), 0
     while k < args.count:
         due = min(args.count, int((time.perf_counter() - start) * args.pub_rate) + 1)
@@ -294,19 +395,29 @@ def publish(probe: Probe, args) -> dict:
         k = due
         time.sleep(0.001)
     elapsed = time.perf_counter() - start
-    probe.spin_for(2.0)   # repairs
+    probe.spin_for(2.0)  # repairs
     return {'achieved': args.count / elapsed}
 
 
-SCENARIOS = {'system': system, 'linkcut': linkcut, 'static': static, 'ik-rtt': ik_rtt, 'squeeze': squeeze,
-             'publish': publish}
+SCENARIOS = {
+    'system': system,
+    'linkcut': linkcut,
+    'static': static,
+    'ik-rtt': ik_rtt,
+    'squeeze': squeeze,
+    'publish': publish,
+}
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('scenario', choices=sorted(SCENARIOS))
     p.add_argument('--out', type=Path, required=True, help='JSON file to write')
-    p.add_argument('--net', default='', help="HostNetwork.spec of the hosts (linkcut: to cut the robot's link)")
+    p.add_argument(
+        '--net',
+        default='',
+        help="HostNetwork.spec of the hosts (linkcut: to cut the robot's link)",
+    )
     p.add_argument('--requests', type=int, default=100, help='IK requests')
     p.add_argument('--cut', type=float, default=2.0, help='how long the link stays cut (s)')
     p.add_argument('--timeout', type=float, default=60.0, help='wait for the stack (s)')

@@ -13,6 +13,7 @@ completeness by robot_node's fixed stamp grid, and that the traffic crossed the 
 the interfaces' own byte counters. Needs root; if the namespaces cannot be made the tests
 fail, saying why.
 """
+
 from __future__ import annotations
 
 import json
@@ -37,20 +38,25 @@ CLIENT = ROOT / 'test' / 'multi_host_client.py'
 MODEL = default_model()
 LOSS_PERCENT = 5
 CUT_S = 2.0
-STACK = [('snake_description', 'description_node', {}),
-         ('snake_dynamics', 'robot_node', {}),
-         ('snake_kinematics', 'ik_node', {}),
-         ('snake_dynamics', 'torque_node', {}),
-         ('snake_planner', 'obstacle_node', {'scene': 'default'}),
-         ('snake_planner', 'planner_node', {'profile': 'smooth'})]
+STACK = [
+    ('snake_description', 'description_node', {}),
+    ('snake_dynamics', 'robot_node', {}),
+    ('snake_kinematics', 'ik_node', {}),
+    ('snake_dynamics', 'torque_node', {}),
+    ('snake_planner', 'obstacle_node', {'scene': 'default'}),
+    ('snake_planner', 'planner_node', {'profile': 'smooth'}),
+]
 
 
 def make_network() -> HostNetwork:
     try:
         return HostNetwork().up()
     except (NetnsError, OSError) as e:
-        pytest.fail(f'the multi-host tests need network namespaces (root, iproute2, nftables; '
-                    f'`./snake setup` installs nftables): {e}', pytrace=False)
+        pytest.fail(
+            f'the multi-host tests need network namespaces (root, iproute2, nftables; '
+            f'`./snake setup` installs nftables): {e}',
+            pytrace=False,
+        )
 
 
 class Hosts:
@@ -61,20 +67,32 @@ class Hosts:
         self.env = net.ros_env(static_peers=static_peers)
         self.procs: list[NodeProcess] = []
 
-    def start(self, package: str, executable: str, params: dict | None = None, role: str | None = None):
+    def start(
+        self, package: str, executable: str, params: dict | None = None, role: str | None = None
+    ):
         role = role or PLACEMENT[executable]
-        proc = NodeProcess(package, executable, self.log_dir / f'{role}-{executable}-{len(self.procs)}.log',
-                           params=params, env=self.env, wrapper=self.net[role].command([]))
+        proc = NodeProcess(
+            package,
+            executable,
+            self.log_dir / f'{role}-{executable}-{len(self.procs)}.log',
+            params=params,
+            env=self.env,
+            wrapper=self.net[role].command([]),
+        )
         self.procs.append(proc)
         return proc
 
     def client(self, scenario: str, out: Path, *args: str, timeout: float = 120.0) -> dict:
-        cmd = self.net['operator'].command([sys.executable, str(CLIENT), scenario, '--out', str(out), *args])
+        cmd = self.net['operator'].command(
+            [sys.executable, str(CLIENT), scenario, '--out', str(out), *args]
+        )
         done = subprocess.run(cmd, env=self.env, capture_output=True, text=True, timeout=timeout)
         result = json.loads(out.read_text()) if out.is_file() else {}
         assert done.returncode == 0 and 'error' not in result, (
-            f'client {scenario} failed ({done.returncode}): {result.get("error")}\n{done.stderr[-3000:]}\n'
-            + self.logs())
+            f'client {scenario} failed ({done.returncode}): {result.get("error")}\n'
+            f'{done.stderr[-3000:]}\n'
+            + self.logs()
+        )
         return result
 
     def logs(self) -> str:
@@ -114,7 +132,9 @@ def read_bag(path: Path) -> dict[str, list]:
     out: dict[str, list] = {}
     with AnyReader([path]) as reader:
         for connection, _, raw in reader.messages():
-            out.setdefault(connection.topic, []).append((reader.deserialize(raw, connection.msgtype), len(raw)))
+            out.setdefault(connection.topic, []).append(
+                (reader.deserialize(raw, connection.msgtype), len(raw))
+            )
     return out
 
 
@@ -130,7 +150,9 @@ def joint_arrays(msgs) -> tuple[np.ndarray, np.ndarray]:
     return (t - t[0]) * 1e-9, np.array([np.asarray(m.position)[order] for m in msgs])
 
 
-def with_recorder(hosts: Hosts, bag: Path, scenario: str, out: Path, *args: str) -> tuple[dict, dict]:
+def with_recorder(
+    hosts: Hosts, bag: Path, scenario: str, out: Path, *args: str
+) -> tuple[dict, dict]:
     rec = hosts.start('snake_msgs_bridge', 'recorder', {'output': str(bag)})
     try:
         result = hosts.client(scenario, out, *args)
@@ -143,29 +165,39 @@ def test_three_hosts_plan_ik_torque_with_random_loss_each_way(net, stack, tmp_pa
     before = {role: net.counters(role) for role in net.hosts}
     net.set_loss(LOSS_PERCENT, ros_domain_id)
     try:
-        result, bag = with_recorder(stack, tmp_path / 'bag', 'system', tmp_path / 'system.json',
-                                    '--requests', '100')
+        result, bag = with_recorder(
+            stack, tmp_path / 'bag', 'system', tmp_path / 'system.json', '--requests', '100'
+        )
         dropped = net.dropped()
     finally:
         net.clear_loss()
     after = {role: net.counters(role) for role in net.hosts}
-    assert sum(dropped.values()) > 20, f'the loss rule dropped too little to mean anything: {dropped}'
+    assert (
+        sum(dropped.values()) > 20
+    ), f'the loss rule dropped too little to mean anything: {dropped}'
 
     # every IK query answered, exactly (pinocchio FK of the answer is the target)
     checker = SafetyChecker(MODEL)
     answers = result['ik']
     assert len(answers) == 100
-    assert all(a['level'] == OK and a['position'] is not None for a in answers), \
-        [a for a in answers if a['level'] != OK or a['position'] is None][:3]
+    assert all(a['level'] == OK and a['position'] is not None for a in answers), [
+        a for a in answers if a['level'] != OK or a['position'] is None
+    ][:3]
     tips = checker.frame_origins(np.array([a['position'] for a in answers]))[:, -1]
     assert np.abs(tips - np.array([a['target'] for a in answers])).max() < 1e-9
     rtt = np.array([a['rtt_s'] for a in answers]) * 1e3
-    print(f'\nIK round trip across hosts, {LOSS_PERCENT} % loss each way: median {np.median(rtt):.1f} ms, '
-          f'p99 {np.percentile(rtt, 99):.1f} ms, max {rtt.max():.1f} ms; dropped {dropped}')
+    print(
+        f'\nIK round trip across hosts, {LOSS_PERCENT} % loss each way: '
+        f'median {np.median(rtt):.1f} ms, '
+        f'p99 {np.percentile(rtt, 99):.1f} ms, max {rtt.max():.1f} ms; dropped {dropped}'
+    )
     # Fast DDS's default heartbeat (3 s) would stall a lost query for seconds
     assert rtt.max() < 1000.0, f'a query stalled: max round trip {rtt.max():.0f} ms'
     assert result['plan_values']['reason'] == 'ok' and result['plan_points'] > 10
-    assert result['torque_values']['reason'] == 'ok' and result['torque_points'] == result['plan_points']
+    assert (
+        result['torque_values']['reason'] == 'ok'
+        and result['torque_points'] == result['plan_points']
+    )
 
     # every message is in the recording (operator host): each query's answers once, and
     # robot_node's /joint_states without a hole in its fixed 10 ms stamp grid
@@ -176,8 +208,9 @@ def test_three_hosts_plan_ik_torque_with_random_loss_each_way(net, stack, tmp_pa
     assert 3_000_000 in [stamp_ns(m) for m, _ in bag[topics.DYNAMICS_TORQUES.name]]
     js = np.array(sorted(stamp_ns(m) for m, _ in bag[topics.JOINT_STATES.name]), dtype=np.int64)
     steps = np.diff(js)
-    assert len(js) > 100 and np.abs(steps - 10_000_000).max() <= 1000, \
-        f'/joint_states missing from the recording: gaps {np.unique(steps[steps > 10_001_000])[:5]} ns'
+    assert (
+        len(js) > 100 and np.abs(steps - 10_000_000).max() <= 1000
+    ), f'/joint_states missing in the recording: gaps {np.unique(steps[steps > 10_001_000])[:5]}'
     # what the planner streamed stays inside every limit and clear of the obstacles
     t, Q = joint_arrays([m for m, _ in bag[topics.JOINT_COMMAND.name]])
     obstacles = solids_from_markers(bag[topics.OBSTACLES.name][-1][0])
@@ -186,8 +219,11 @@ def test_three_hosts_plan_ik_torque_with_random_loss_each_way(net, stack, tmp_pa
 
     # the traffic crossed the links: the robot host sent at least every byte of robot-side
     # messages the operator's recorder holds, the operator received them
-    robot_bytes = sum(n for name in (topics.JOINT_STATES.name, topics.TIP.name, topics.LINK_POSES.name)
-                      for _, n in bag.get(name, []))
+    robot_bytes = sum(
+        n
+        for name in (topics.JOINT_STATES.name, topics.TIP.name, topics.LINK_POSES.name)
+        for _, n in bag.get(name, [])
+    )
     sent = after['robot']['tx_bytes'] - before['robot']['tx_bytes']
     received = after['operator']['rx_bytes'] - before['operator']['rx_bytes']
     assert sent >= robot_bytes and received >= robot_bytes, (sent, received, robot_bytes)
@@ -195,8 +231,16 @@ def test_three_hosts_plan_ik_torque_with_random_loss_each_way(net, stack, tmp_pa
 
 
 def test_link_to_robot_cut_mid_motion_stops_safely_and_recovers(net, stack, tmp_path):
-    result, bag = with_recorder(stack, tmp_path / 'bag', 'linkcut', tmp_path / 'linkcut.json',
-                                '--net', net.spec, '--cut', str(CUT_S))
+    result, bag = with_recorder(
+        stack,
+        tmp_path / 'bag',
+        'linkcut',
+        tmp_path / 'linkcut.json',
+        '--net',
+        net.spec,
+        '--cut',
+        str(CUT_S),
+    )
     mono, wall = result['clock']
 
     def wall_ns(t_mono: float) -> int:
@@ -211,19 +255,27 @@ def test_link_to_robot_cut_mid_motion_stops_safely_and_recovers(net, stack, tmp_
     assert result['t_states_again'] is not None and result['executed'], result
     states_again = result['t_states_again'] - result['t_restore']
     accepted = result['t_accept'] - result['t_restore']
-    print(f"\nlink cut {CUT_S:g} s mid-motion: stale stop {detect * 1e3:.0f} ms after the cut; after the restore "
-          f"/joint_states again in {states_again * 1e3:.0f} ms, new plan accepted in {accepted * 1e3:.0f} ms "
-          f"(refused before: {result['refusals']})")
+    print(
+        f"\nlink cut {CUT_S:g} s mid-motion: stale stop {detect * 1e3:.0f} ms after the cut; "
+        f"after the restore /joint_states again in {states_again * 1e3:.0f} ms, "
+        f"new plan accepted in {accepted * 1e3:.0f} ms "
+        f"(refused before: {result['refusals']})"
+    )
     assert states_again < 5.0 and accepted < 10.0
 
     commands = [m for m, _ in bag[topics.JOINT_COMMAND.name]]
     stamps = np.array([stamp_ns(m) for m in commands], dtype=np.int64)
-    quiet = (stamps > wall_ns(result['t_stale']) + 100_000_000) & (stamps < wall_ns(result['t_restore']))
+    quiet = (stamps > wall_ns(result['t_stale']) + 100_000_000) & (
+        stamps < wall_ns(result['t_restore'])
+    )
     assert not quiet.any(), f'{int(quiet.sum())} commands streamed after the stale stop'
     # no command and no executed state breaks a limit or the clearance (independent oracle)
     checker = SafetyChecker(MODEL)
     obstacles = solids_from_markers(bag[topics.OBSTACLES.name][-1][0])
-    for what, msgs in (('commands', commands), ('joint states', [m for m, _ in bag[topics.JOINT_STATES.name]])):
+    for what, msgs in (
+        ('commands', commands),
+        ('joint states', [m for m, _ in bag[topics.JOINT_STATES.name]]),
+    ):
         report = checker.check(*joint_arrays(msgs), obstacles)
         assert report.ok, (what, report.violations[:5])
     # nothing of the robot reached the operator's client during the cut: the link really was down

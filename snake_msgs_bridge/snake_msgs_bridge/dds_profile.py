@@ -9,6 +9,7 @@ before the first rclpy.init of a process; spin_node (every node's main) and
 isolation.isolate_environment (tests, demo, benchmarks) call it. Other RMW implementations
 ignore both variables. No rclpy here.
 """
+
 from __future__ import annotations
 
 import os
@@ -22,6 +23,7 @@ def shipped_profile() -> Path | None:
     """The installed profile file, or None when snake_msgs_bridge's share folder is not in
     AMENT_PREFIX_PATH (the package is not installed)."""
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
     try:
         path = Path(get_package_share_directory('snake_msgs_bridge')) / 'config' / PROFILE_NAME
     except PackageNotFoundError:

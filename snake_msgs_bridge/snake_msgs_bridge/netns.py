@@ -19,6 +19,7 @@ Faults, with what a kernel without netem has:
 
 No rclpy here; `python -m snake_msgs_bridge.netns` holds a network open for manual use.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,15 +40,22 @@ from pathlib import Path
 PREFIX = 'snakehosts'
 LOCK_DIR = Path('/tmp/snake-netns')
 ROLES = ('robot', 'compute', 'operator')
-SUBNET = '10.216.0'          # hosts get .1, .2, ... on this private /24 inside our namespaces
-HOST_IFACE = 'eth0'          # the host's end of its veth pair (inside the host namespace)
-BRIDGE = 'br0'               # in the switch namespace
+SUBNET = '10.216.0'  # hosts get .1, .2, ... on this private /24 inside our namespaces
+HOST_IFACE = 'eth0'  # the host's end of its veth pair (inside the host namespace)
+BRIDGE = 'br0'  # in the switch namespace
 NFT_TABLE = 'snake_faults'
 # Where each node of the stack runs (issue 16): the driver on the robot's computer, planning
 # on a workstation, recording and the operator's client on a laptop.
-PLACEMENT = {'description_node': 'robot', 'robot_node': 'robot',
-             'ik_node': 'compute', 'torque_node': 'compute', 'obstacle_node': 'compute',
-             'planner_node': 'compute', 'recorder': 'operator', 'client': 'operator'}
+PLACEMENT = {
+    'description_node': 'robot',
+    'robot_node': 'robot',
+    'ik_node': 'compute',
+    'torque_node': 'compute',
+    'obstacle_node': 'compute',
+    'planner_node': 'compute',
+    'recorder': 'operator',
+    'client': 'operator',
+}
 _NAME = re.compile(rf'^{PREFIX}-([0-9a-f]+)-([a-z]+)$')
 
 
@@ -66,8 +74,10 @@ def _run(*cmd: str, input: str | None = None, check: bool = True) -> str:
     try:
         done = subprocess.run(cmd, input=input, capture_output=True, text=True, timeout=30)
     except FileNotFoundError as e:
-        raise NetnsError(f'{cmd[0]} not found ({e}); `./snake setup` installs nftables and '
-                         f'iptables, iproute2 provides ip and tc') from None
+        raise NetnsError(
+            f'{cmd[0]} not found ({e}); `./snake setup` installs nftables and '
+            f'iptables, iproute2 provides ip and tc'
+        ) from None
     if check and done.returncode != 0:
         raise NetnsError(f'`{" ".join(cmd)}` failed ({done.returncode}): {done.stderr.strip()}')
     return done.stdout
@@ -96,7 +106,7 @@ def remove_stale() -> list[str]:
     removed = []
     by_run: dict[str, list[str]] = {}
     for ns in namespaces():
-        if (m := _NAME.match(ns)):
+        if m := _NAME.match(ns):
             by_run.setdefault(m.group(1), []).append(ns)
     for run, names in by_run.items():
         lock = LOCK_DIR / f'{run}.lock'
@@ -104,7 +114,7 @@ def remove_stale() -> list[str]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            continue   # a live run
+            continue  # a live run
         finally:
             os.close(fd)
         for ns in names:
@@ -121,7 +131,7 @@ class Host:
     role: str
     netns: str
     address: str
-    port: str      # interface name in the switch namespace
+    port: str  # interface name in the switch namespace
 
     def command(self, argv: list[str]) -> list[str]:
         """`argv` run on this host (`ip netns exec`, which execs it: the pid is argv's)."""
@@ -136,8 +146,10 @@ class HostNetwork:
             raise ValueError(f'roles must be distinct lower-case words, got {roles}')
         self.run = secrets.token_hex(3) if run is None else run
         self.switch = f'{PREFIX}-{self.run}-switch'
-        self.hosts = {role: Host(role, f'{PREFIX}-{self.run}-{role}', f'{SUBNET}.{k + 1}', f'p{k}')
-                      for k, role in enumerate(roles)}
+        self.hosts = {
+            role: Host(role, f'{PREFIX}-{self.run}-{role}', f'{SUBNET}.{k + 1}', f'p{k}')
+            for k, role in enumerate(roles)
+        }
         self._lock_fd = -1
         self._made: list[str] = []
 
@@ -174,7 +186,9 @@ class HostNetwork:
             raise NetnsError('network namespaces need root (ip netns add); run as root')
         for tool in ('ip', 'tc', 'nft'):
             if shutil.which(tool) is None:
-                raise NetnsError(f'{tool} not found; `./snake setup` installs nftables and iptables')
+                raise NetnsError(
+                    f'{tool} not found; `./snake setup` installs nftables and iptables'
+                )
         remove_stale()
         LOCK_DIR.mkdir(parents=True, exist_ok=True)
         self._lock_fd = os.open(LOCK_DIR / f'{self.run}.lock', os.O_CREAT | os.O_RDWR, 0o600)
@@ -187,8 +201,19 @@ class HostNetwork:
             _run(*sw, 'link', 'set', BRIDGE, 'up')
             for host in self.hosts.values():
                 self._add_ns(host.netns)
-                _run(*sw, 'link', 'add', host.port, 'type', 'veth', 'peer', 'name', HOST_IFACE,
-                     'netns', host.netns)
+                _run(
+                    *sw,
+                    'link',
+                    'add',
+                    host.port,
+                    'type',
+                    'veth',
+                    'peer',
+                    'name',
+                    HOST_IFACE,
+                    'netns',
+                    host.netns,
+                )
                 _run(*sw, 'link', 'set', host.port, 'master', BRIDGE, 'up')
                 hn = ('ip', '-n', host.netns)
                 _run(*hn, 'addr', 'add', f'{host.address}/24', 'dev', HOST_IFACE)
@@ -205,8 +230,17 @@ class HostNetwork:
         self._made.append(name)
         _run('ip', '-n', name, 'link', 'set', 'lo', 'up')
         # IPv4 only: no IPv6 link-local chatter on the links (DDS here is UDPv4).
-        _run('ip', 'netns', 'exec', name, 'sysctl', '-q', '-w', 'net.ipv6.conf.all.disable_ipv6=1',
-             check=False)
+        _run(
+            'ip',
+            'netns',
+            'exec',
+            name,
+            'sysctl',
+            '-q',
+            '-w',
+            'net.ipv6.conf.all.disable_ipv6=1',
+            check=False,
+        )
 
     def down(self) -> None:
         """Stop what runs inside our namespaces, delete them, free the lock. Idempotent."""
@@ -252,18 +286,35 @@ class HostNetwork:
     # --- observation ---------------------------------------------------------------------
 
     def counters(self, role: str) -> dict[str, int]:
-        """Byte and packet counters of a host's link: rx_bytes, tx_bytes, rx_packets, tx_packets."""
-        info = json.loads(_run('ip', '-n', self.hosts[role].netns, '-j', '-s', 'link', 'show', HOST_IFACE))[0]
+        """Counters of a host's link: rx_bytes, tx_bytes, rx_packets, tx_packets."""
+        info = json.loads(
+            _run('ip', '-n', self.hosts[role].netns, '-j', '-s', 'link', 'show', HOST_IFACE)
+        )[0]
         stats = info['stats64']
-        return {'rx_bytes': stats['rx']['bytes'], 'tx_bytes': stats['tx']['bytes'],
-                'rx_packets': stats['rx']['packets'], 'tx_packets': stats['tx']['packets']}
+        return {
+            'rx_bytes': stats['rx']['bytes'],
+            'tx_bytes': stats['tx']['bytes'],
+            'rx_packets': stats['rx']['packets'],
+            'tx_packets': stats['tx']['packets'],
+        }
 
     def dropped(self) -> dict[str, int]:
         """Packets our rules (loss, multicast) dropped so far, per host (0 without rules)."""
         out = {}
         for role, host in self.hosts.items():
-            text = _run('ip', 'netns', 'exec', host.netns, 'nft', '-j', 'list', 'table', 'inet', NFT_TABLE,
-                        check=False)
+            text = _run(
+                'ip',
+                'netns',
+                'exec',
+                host.netns,
+                'nft',
+                '-j',
+                'list',
+                'table',
+                'inet',
+                NFT_TABLE,
+                check=False,
+            )
             count = 0
             if text.strip():
                 for item in json.loads(text).get('nftables', []):
@@ -275,15 +326,23 @@ class HostNetwork:
 
     # --- faults --------------------------------------------------------------------------
 
-    def set_loss(self, percent: int, domain_id: int, roles: tuple[str, ...] | None = None,
-                 drop_multicast: bool = False) -> None:
+    def set_loss(
+        self,
+        percent: int,
+        domain_id: int,
+        roles: tuple[str, ...] | None = None,
+        drop_multicast: bool = False,
+    ) -> None:
         """Drop `percent` % of the UDP packets of DDS domain `domain_id` leaving each host's
         link (nftables numgen), counted; `drop_multicast` also drops every multicast packet
         (a network without multicast). Replaces any earlier rule of ours on those hosts."""
         if not 0 <= percent <= 100:
             raise ValueError(f'percent must be in 0..100, got {percent}')
         lo, hi = dds_port_range(domain_id)
-        rules = [f'oifname "{HOST_IFACE}" udp dport {lo}-{hi} numgen random mod 100 < {int(percent)} counter drop']
+        rules = [
+            f'oifname "{HOST_IFACE}" udp dport {lo}-{hi} '
+            f'numgen random mod 100 < {int(percent)} counter drop'
+        ]
         if drop_multicast:
             rules.insert(0, f'oifname "{HOST_IFACE}" ip daddr 224.0.0.0/4 counter drop')
             rules.insert(0, f'iifname "{HOST_IFACE}" ip daddr 224.0.0.0/4 counter drop')
@@ -301,22 +360,46 @@ class HostNetwork:
         _run('ip', 'netns', 'exec', ns, 'nft', 'delete', 'table', 'inet', NFT_TABLE, check=False)
         if not rules:
             return
-        chains = {'out': [r for r in rules if not r.startswith('iifname')],
-                  'in': [r for r in rules if r.startswith('iifname')]}
+        chains = {
+            'out': [r for r in rules if not r.startswith('iifname')],
+            'in': [r for r in rules if r.startswith('iifname')],
+        }
         script = f'table inet {NFT_TABLE} {{\n'
         for chain, hook in (('out', 'output'), ('in', 'input')):
-            script += (f'  chain {chain} {{\n    type filter hook {hook} priority 0; policy accept;\n'
-                       + ''.join(f'    {r}\n' for r in chains[chain]) + '  }\n')
+            script += (
+                f'  chain {chain} {{\n    type filter hook {hook} priority 0; policy accept;\n'
+                + ''.join(f'    {r}\n' for r in chains[chain])
+                + '  }\n'
+            )
         _run('ip', 'netns', 'exec', ns, 'nft', '-f', '-', input=script + '}\n')
 
-    def limit_rate(self, role: str, rate: str = '1mbit', burst: str = '16kb', latency: str = '100ms') -> None:
+    def limit_rate(
+        self, role: str, rate: str = '1mbit', burst: str = '16kb', latency: str = '100ms'
+    ) -> None:
         """A token bucket (tc tbf) of `rate` on both ends of a host's link: what the host
         sends and what it receives each squeeze through `rate`; excess waits up to
         `latency` in the queue, then is dropped."""
         host = self.hosts[role]
         for ns, dev in ((host.netns, HOST_IFACE), (self.switch, host.port)):
-            _run('ip', 'netns', 'exec', ns, 'tc', 'qdisc', 'replace', 'dev', dev, 'root', 'tbf', 'rate', rate,
-                 'burst', burst, 'latency', latency)
+            _run(
+                'ip',
+                'netns',
+                'exec',
+                ns,
+                'tc',
+                'qdisc',
+                'replace',
+                'dev',
+                dev,
+                'root',
+                'tbf',
+                'rate',
+                rate,
+                'burst',
+                burst,
+                'latency',
+                latency,
+            )
 
     def clear_rate(self, role: str) -> None:
         host = self.hosts[role]
@@ -332,8 +415,10 @@ class HostNetwork:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog='python -m snake_msgs_bridge.netns',
-                                description='Make the robot/compute/operator hosts and hold them until Ctrl-C.')
+    p = argparse.ArgumentParser(
+        prog='python -m snake_msgs_bridge.netns',
+        description='Make the robot/compute/operator hosts and hold them until Ctrl-C.',
+    )
     p.add_argument('--cleanup', action='store_true', help='only remove stale runs\' namespaces')
     args = p.parse_args(argv)
     if args.cleanup:
