@@ -268,13 +268,14 @@ def linkcut(probe: Probe, args) -> dict:
     if stale is None:  # the status may have come during the wait
         stale_stop()
     # a new plan, sent again (new stamp) while the planner still counts the states as stale
-    new_stamp, t_accept, refusals = 6_000_000, None, []
+    new_stamp, t_accept, refusals, new_values = 6_000_000, None, [], {}
     deadline = time.monotonic() + 20.0
     while time.monotonic() < deadline:
         probe.publish(topics.PLAN_REQUEST, pose_array(paper_circle(10), new_stamp))
         st = status_for(probe, driver.plan_status, new_stamp, 10.0)
         if st is not None and status_level(st) == OK:
             t_accept = time.monotonic()
+            new_values = {k: str(v) for k, v in status_values(st).items()}
             break
         refusals.append(status_values(st).get('reason') if st is not None else 'no status')
         probe.spin_for(0.1)
@@ -306,6 +307,7 @@ def linkcut(probe: Probe, args) -> dict:
         'new_stamp': new_stamp,
         't_accept': t_accept,
         'refusals': refusals,
+        'new_values': new_values,
         'executed': executed,
         'longest_state_gap_s': float(gaps.max()) if gaps.size else None,
     }
