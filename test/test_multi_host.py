@@ -28,7 +28,8 @@ from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import OK
 from snake_msgs_bridge.isolation import NodeProcess
-from snake_msgs_bridge.netns import PLACEMENT, HostNetwork, NetnsError
+from snake_msgs_bridge.netns import (PLACEMENT, PREFIX, HostNetwork, NetnsError, namespaces,
+                                     remove_stale)
 
 from safety_oracle import SafetyChecker, solids_from_markers
 
@@ -303,3 +304,25 @@ def test_static_peers_discovery_without_multicast(tmp_path, ros_domain_id):
     assert result['joint_states'] >= 10
     assert {'robot_node', 'ik_node'} <= set(result['nodes'])
     assert all(dropped[role] > 0 for role in net.hosts), f'multicast was not even tried: {dropped}'
+
+
+def test_a_killed_runs_namespaces_are_removed_at_the_next_start(net):
+    code = (
+        'import time\nfrom snake_msgs_bridge.netns import HostNetwork\n'
+        'n = HostNetwork().up()\nprint(n.run, flush=True)\ntime.sleep(120)\n'
+    )
+    proc = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE, text=True)
+    try:
+        run = proc.stdout.readline().strip()
+        assert run, 'the child made no network'
+    finally:
+        proc.kill()   # SIGKILL: no finaliser runs
+        proc.wait()
+    leftovers = [ns for ns in namespaces() if ns.startswith(f'{PREFIX}-{run}-')]
+    assert len(leftovers) == 4, leftovers   # three hosts and the switch
+    removed = remove_stale()
+    assert sorted(removed) == sorted(leftovers)
+    alive = set(namespaces())
+    assert not alive & set(leftovers)
+    # a live run (this module's network, its lock held) is left alone
+    assert {h.netns for h in net.hosts.values()} | {net.switch} <= alive
