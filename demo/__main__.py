@@ -254,10 +254,11 @@ def main(argv=None) -> int:
             with Phase(f'starting {len(stack.specs)} nodes', total=len(stack.specs)) as ph:
                 stack.start(probe, on_ready=lambda name: ph.step())
             entries = drive(probe, model, cases, args.scene)
-            with Phase('IK round trips, one request at a time'):
-                rt = round_trips(probe)
             study = {'cases': entries, 'scene': args.scene, 'mode': args.mode,
-                     'profile': args.profile, 'hosts': args.hosts, 'round_trips': rt}
+                     'profile': args.profile}
+            if net is not None:   # after the study: the recording holds these requests too
+                with Phase('cross-host IK round trips, one request at a time'):
+                    study.update(hosts=args.hosts, round_trips=round_trips(probe))
             (out / 'study.json').write_text(json.dumps(study, indent=1))
     except (StudyError, RuntimeError) as e:
         failed = str(e)

@@ -55,7 +55,9 @@ def round_trips(probe: Probe, n: int = 50, timeout: float = 10.0) -> dict:
 
 
 def round_trip_note(rt: dict, hosts: int) -> str:
-    where = 'operator to compute host' if hosts > 1 else 'one host'
+    where = f'operator to compute host, {hosts} hosts'
+    if not rt['ik_answered']:
+        return f"IK round trips ({where}): none of {rt['ik_requests']} requests answered."
     return (
         f"IK round trips ({where}, {rt['ik_requests']} requests one at a time): median "
         f"{rt['ik_median_ms']:.2f} ms, p99 {rt['ik_p99_ms']:.2f} ms, "
