@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 from snake_msgs_bridge import topics
+from snake_msgs_bridge.dds_profile import PROFILE_VARS
 from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
 from snake_msgs_bridge.machine import describe
 from snake_msgs_bridge.netns import HostNetwork
@@ -48,9 +49,18 @@ def client(net: HostNetwork, role: str, env: dict, scenario: str, out: Path, *ar
     return result
 
 
-def default_dds(env: dict) -> dict:
-    """The same environment with Fast DDS's built-in settings (no profile file)."""
-    return {**env, 'FASTRTPS_DEFAULT_PROFILES_FILE': '', 'FASTDDS_DEFAULT_PROFILES_FILE': ''}
+EMPTY_PROFILES = (
+    '<?xml version="1.0" encoding="UTF-8" ?>\n'
+    '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n'
+)
+
+
+def default_dds(env: dict, tmp: Path) -> dict:
+    """The same environment with Fast DDS's built-in settings: a profiles file that sets
+    nothing (an empty variable works too, but Fast DDS logs an XMLPARSER error for it)."""
+    path = tmp / 'empty_profiles.xml'
+    path.write_text(EMPTY_PROFILES)
+    return {**env, **{var: str(path) for var in PROFILE_VARS}}
 
 
 def ik_case(
@@ -90,13 +100,13 @@ def ik_case(
 def bench_ik(net: HostNetwork, env: dict, domain: int, requests: int, tmp: Path) -> None:
     cases = [
         ('loopback (one host), shipped profile', 'compute', 0, env),
-        ('across hosts, clean, Fast DDS defaults', 'operator', 0, default_dds(env)),
+        ('across hosts, clean, Fast DDS defaults', 'operator', 0, default_dds(env, tmp)),
         ('across hosts, clean, shipped profile', 'operator', 0, env),
         (
             f'across hosts, {LOSS} % loss each way, Fast DDS defaults',
             'operator',
             LOSS,
-            default_dds(env),
+            default_dds(env, tmp),
         ),
         (f'across hosts, {LOSS} % loss each way, shipped profile', 'operator', LOSS, env),
     ]

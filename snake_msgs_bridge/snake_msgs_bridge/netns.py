@@ -44,6 +44,9 @@ SUBNET = '10.216.0'  # hosts get .1, .2, ... on this private /24 inside our name
 HOST_IFACE = 'eth0'  # the host's end of its veth pair (inside the host namespace)
 BRIDGE = 'br0'  # in the switch namespace
 NFT_TABLE = 'snake_faults'
+# Fast DDS 2.14+ built-in transports: UDPv4 only, socket send/receive buffers of 4 MB (the
+# kernel caps them at net.core.rmem_max / wmem_max).
+UDP_SOCKETS = 'UDPv4?sockets_size=4MB'
 # Where each node of the stack runs (issue 16): the driver on the robot's computer, planning
 # on a workstation, recording and the operator's client on a laptop.
 PLACEMENT = {
@@ -258,7 +261,10 @@ class HostNetwork:
     def ros_env(self, base: dict | None = None, static_peers: bool = False) -> dict:
         """Environment for nodes on these hosts: SUBNET discovery (ROS_STATIC_PEERS = every
         host's address when `static_peers`), UDPv4 only (namespaces share /dev/shm, so Fast
-        DDS's shared-memory transport would carry data past the links)."""
+        DDS's shared-memory transport would carry data past the links) with 4 MB socket
+        buffers (UDP_SOCKETS): with the kernel's default 208 KiB a receiver descheduled for a
+        moment overflows at a few thousand messages per second, and a KEEP_LAST writer
+        overwrites the lost samples before it can repair them."""
         env = dict(os.environ if base is None else base)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
         env.pop('ROS_LOCALHOST_ONLY', None)
@@ -266,7 +272,7 @@ class HostNetwork:
             env['ROS_STATIC_PEERS'] = ';'.join(self.addresses)
         else:
             env.pop('ROS_STATIC_PEERS', None)
-        env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
+        env['FASTDDS_BUILTIN_TRANSPORTS'] = UDP_SOCKETS
         return env
 
     @contextlib.contextmanager
