@@ -342,7 +342,8 @@ def squeeze(probe: Probe, args) -> dict:
     """/joint_states as a reliable (the stack's QoS) and a best-effort reader see it: clean for
     --phase s, through a tbf of --rate on the robot's link for 2 --phase s, clean again."""
     net = HostNetwork.attach(args.net)
-    wait_for_nodes(probe, ['robot_node'], args.timeout)
+    wait_for_nodes(probe, ['robot_node', 'recorder'], args.timeout)
+    wait_for_recorder(probe)
     seen: dict[str, list] = {'reliable': [], 'best_effort': []}
     qos = {
         'reliable': topics.JOINT_STATES.qos,
