@@ -45,7 +45,7 @@ STACK = [
     ('snake_kinematics', 'ik_node', {}),
     ('snake_dynamics', 'torque_node', {}),
     ('snake_planner', 'obstacle_node', {'scene': 'default'}),
-    ('snake_planner', 'planner_node', {'profile': 'smooth'}),
+    ('snake_planner', 'planner_node', {'profile': 'stop_at_via_points'}),
 ]
 
 
@@ -248,7 +248,7 @@ def test_link_to_robot_cut_mid_motion_stops_safely_and_recovers(net, stack, tmp_
         return wall + int((t_mono - mono) * 1e9)
 
     # the planner's stale-state stop fired for the running request, during the cut
-    assert result['t_stale'] is not None, 'planner_node reported no stale_joint_states stop'
+    assert result['t_stale'] is not None, f'planner_node reported no stale stop: {result}'
     detect = result['t_stale'] - result['t_cut']
     assert 0.4 < detect < CUT_S, detect
     assert result['stale_values']['event'] == 'stale_inputs'
@@ -262,7 +262,7 @@ def test_link_to_robot_cut_mid_motion_stops_safely_and_recovers(net, stack, tmp_
         f"\nlink cut {CUT_S:g} s mid-motion: stale stop {detect * 1e3:.0f} ms after the cut; "
         f"after the restore /joint_states again in {states_again * 1e3:.0f} ms, "
         f"new plan accepted in {accepted * 1e3:.0f} ms, of which the planner computed "
-        f"{compute * 1e3:.0f} ms (planning + smooth profile; refused before: {result['refusals']})"
+        f"{compute * 1e3:.0f} ms (refused before: {result['refusals']})"
     )
     assert states_again < 5.0 and accepted < 10.0
 
