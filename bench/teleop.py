@@ -1,36 +1,142 @@
-"""Teleoperation benchmark: command-to-setpoint latency of teleop_node at 100 Hz, Twist in on
-/snake/teleop/cmd_vel -> first /snake/joint_command out (from rest), measured between the
-probe's send time and the command's DDS receive stamp (both system clock). Ours reacts to a
-command at once; the baseline is the same node on its fixed-rate timer only (MoveIt Servo
-style, `react_immediately: false`). Also the teleop core's cost per control cycle. Prints
-one table; never asserts.
+"""Teleoperation benchmark. Prints tables; never asserts.
 
-    ./snake bench teleop [--samples 200]
+1. Worst tip speed / cap over the property scenarios (test/teleop_scenarios.py: random start
+   poses incl. q = 0, near-stretched, next to limits and obstacles; random Twist / target /
+   master + clutch sequences; FK of consecutive setpoints by pinocchio), ours against the
+   previous core (git main's snake_planner/teleop.py before issue 12, on the same scenarios;
+   it has no master mode, so those segments send it nothing). Target <= 1.01.
+2. Time to reach the paper circle's centre (0.19, 0.02, 0.13) from q = 0 (grid time of the
+   core, in process) against the straight-line lower bound distance / cap, and the deviation
+   from that line; the previous core beside it.
+3. Command-to-setpoint latency of teleop_node (separate process): a Twist from rest (ours
+   reacts at once, baseline `react_immediately: false`), and master mode at 500 Hz input
+   (each master sample -> the first /snake/joint_command received after it; rate_hz 100
+   and 500), between the probe's send time and the command's DDS receive stamp.
+
+    ./snake bench teleop [--scenarios 300] [--samples 200]
 """
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import Twist, Vector3
-from snake_description import default_model
-from snake_kinematics.geometric import solve
-from snake_msgs_bridge import topics
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
-from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.machine import describe
-from snake_msgs_bridge.probe import Probe
-from snake_planner.teleop import TeleopConfig, TeleopCore
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / 'test'))   # the oracle and scenarios the property test uses
+
+from geometry_msgs.msg import PoseStamped, Twist, Vector3  # noqa: E402
+from safety_oracle import SafetyChecker  # noqa: E402
+from snake_description import default_model  # noqa: E402
+from snake_kinematics import solve  # noqa: E402
+from snake_msgs_bridge import topics  # noqa: E402
+from snake_msgs_bridge.isolation import (NodeProcess, isolate_environment,  # noqa: E402
+                                         lease_domain)
+from snake_msgs_bridge.joint_state import arrays_to_joint_state  # noqa: E402
+from snake_msgs_bridge.machine import describe  # noqa: E402
+from snake_msgs_bridge.probe import Probe  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+from teleop_scenarios import run_scenario  # noqa: E402
 
 MODEL = default_model()
 START_TIP = np.array([0.25, 0.03, 0.16])
+CENTRE = np.array([0.19, 0.02, 0.13])
+KINDS = ('zero', 'stretched', 'limits', 'obstacles', 'random')
+BASELINE_COMMIT = 'b54224f'   # main before issue 12
 
 
-def latencies(react: bool, samples: int, tmp: Path) -> np.ndarray:
-    """Latency (ms) of `samples` commands, each sent with the teleop at rest."""
+def baseline_module():
+    """The previous teleop core, loaded from git as a module of snake_planner."""
+    path = f'{BASELINE_COMMIT}:snake_planner/snake_planner/teleop.py'
+    src = subprocess.run(['git', '-C', str(ROOT), 'show', path],
+                         capture_output=True, text=True, check=True).stdout
+    spec = importlib.util.spec_from_loader('snake_planner.teleop_baseline', loader=None)
+    mod = importlib.util.module_from_spec(spec)
+    mod.__package__ = 'snake_planner'
+    sys.modules[spec.name] = mod
+    exec(compile(src, 'teleop_baseline.py', 'exec'), mod.__dict__)
+    return mod
+
+
+class BaselineCore:
+    """The previous core behind the new core's interface (step -> list, t_ns on steps)."""
+
+    def __init__(self, mod, model, config):
+        self.core = mod.TeleopCore(model, mod.TeleopConfig.for_model(model))
+
+    def __getattr__(self, name):
+        return getattr(self.core, name)
+
+    def command_master(self, m, t_ns):
+        pass
+
+    def set_clutch(self, engaged, t_ns):
+        pass
+
+    def step(self, t_ns):
+        s = self.core.step(t_ns)
+        if s is None:
+            return []
+        out = type('Step', (), {})()
+        out.q, out.qd, out.reason, out.t_ns = s.q, s.qd, s.reason, t_ns
+        return [out]
+
+
+def property_scenarios(n: int, core_factory=None):
+    import teleop_scenarios
+    checker = SafetyChecker(MODEL)
+    original = teleop_scenarios.TeleopCore
+    if core_factory is not None:
+        teleop_scenarios.TeleopCore = core_factory
+    worst, violations, setpoints = 0.0, 0, 0
+    try:
+        for i in range(n):
+            rng = np.random.default_rng([20261216, i])
+            out = run_scenario(rng, MODEL, checker, KINDS[i % len(KINDS)])
+            worst = max(worst, out.worst_speed_ratio)
+            violations += bool(out.violations)
+            setpoints += out.setpoints
+    finally:
+        teleop_scenarios.TeleopCore = original
+    return worst, violations, setpoints
+
+
+def centre_from_q0(core):
+    core.set_joint_state(np.zeros(6))
+    core.command_target(CENTRE, 0)
+    qs, t = [np.zeros(6)], 0
+    for k in range(1, 4000):
+        t = k * 10_000_000
+        for s in core.step(t):
+            qs.append(s.q)
+        if core.idle:
+            break
+    checker = SafetyChecker(MODEL)
+    tips = checker.frame_origins(np.array(qs))[:, -1]
+    err = np.linalg.norm(tips - CENTRE, axis=1)
+    reached = np.nonzero(err < 1e-3)[0]
+    t_reach = reached[0] * 0.01 if reached.size else float('nan')
+    u = (CENTRE - tips[0]) / np.linalg.norm(CENTRE - tips[0])
+    d = tips - tips[0]
+    dev = float(np.linalg.norm(d - np.outer(d @ u, u), axis=1).max())
+    speed = float((np.linalg.norm(np.diff(tips, axis=0), axis=1) / 0.01).max())
+    return t_reach, float(err[-1]), dev, speed
+
+
+def subscribe_stamps(probe, received: list) -> None:
+    """Append the DDS receive stamp (ns, system clock) of every /snake/joint_command."""
+    t = topics.JOINT_COMMAND
+    probe.node.create_subscription(
+        t.msg_class, t.name, lambda m, info: received.append(info['received_timestamp']), t.qos)
+
+
+def twist_latencies(react: bool, samples: int, tmp: Path) -> np.ndarray:
+    """Latency (ms) of `samples` Twist commands, each sent with the teleop at rest."""
     q0 = solve(MODEL, START_TIP, seed=np.zeros(6), insertion=0.0).q
     proc = NodeProcess('snake_planner', 'teleop_node', tmp / f'teleop-{react}.log',
                        params={'react_immediately': react, 'command_timeout': 0.02})
@@ -38,9 +144,7 @@ def latencies(react: bool, samples: int, tmp: Path) -> np.ndarray:
     try:
         with Probe('bench_teleop_probe') as probe:
             received = []
-            probe.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
-                                           lambda m, info: received.append(info['received_timestamp']),
-                                           topics.JOINT_COMMAND.qos)
+            subscribe_stamps(probe, received)
             assert probe.wait_for_subscribers(topics.TELEOP_CMD_VEL, timeout=30.0), proc.output()
             assert probe.wait_for_subscribers(topics.JOINT_STATES, timeout=30.0)
             probe.publish(topics.JOINT_STATES, arrays_to_joint_state(MODEL.joint_names, q0))
@@ -54,7 +158,6 @@ def latencies(react: bool, samples: int, tmp: Path) -> np.ndarray:
                 if not probe.spin_until(lambda: len(received) > before, 5.0):
                     continue
                 out.append((received[before] - sent) / 1e6)
-                # at rest again: no command for 0.1 s
                 last = [len(received)]
 
                 def quiet():
@@ -69,35 +172,90 @@ def latencies(react: bool, samples: int, tmp: Path) -> np.ndarray:
     return np.array(out)
 
 
-def core_cycle_us(cycles: int = 2000) -> float:
+def master_latencies(rate_hz: float, seconds: float, tmp: Path) -> np.ndarray:
+    """Master mode, 500 Hz samples of a moving master: latency (ms) from each sample to the
+    first /snake/joint_command received after it."""
     q0 = solve(MODEL, START_TIP, seed=np.zeros(6), insertion=0.0).q
-    core = TeleopCore(MODEL, TeleopConfig.for_model(MODEL))
-    core.set_joint_state(q0)
-    t, start = 0, time.perf_counter()
-    for k in range(cycles):
-        t += 10_000_000
-        core.command_velocity([0.005 if (k // 200) % 2 == 0 else -0.005, 0.0, 0.0], t)
-        core.step(t)
-    return (time.perf_counter() - start) / cycles * 1e6
+    proc = NodeProcess('snake_planner', 'teleop_node', tmp / f'teleop-master-{rate_hz}.log',
+                       params={'rate_hz': float(rate_hz)})
+    sent, received = [], []
+    try:
+        with Probe('bench_teleop_master') as probe:
+            subscribe_stamps(probe, received)
+            assert probe.wait_for_subscribers(topics.TELEOP_MASTER, timeout=30.0), proc.output()
+            assert probe.wait_for_subscribers(topics.JOINT_STATES, timeout=30.0)
+            probe.publish(topics.JOINT_STATES, arrays_to_joint_state(MODEL.joint_names, q0))
+            probe.spin_for(0.5)
+            probe.publish(topics.TELEOP_CLUTCH, Bool(data=True))
+            probe.spin_for(0.2)
+            msg = PoseStamped()
+            msg.header.frame_id = topics.BASE_FRAME
+            msg.pose.orientation.w = 1.0
+            t0 = time.monotonic()
+
+            def tick():
+                tau = time.monotonic() - t0
+                msg.pose.position.x = 0.02 * np.sin(2.0 * tau)     # 4 mm of tip at scale 0.2
+                sent.append(time.time_ns())
+                probe.publish(topics.TELEOP_MASTER, msg)
+            timer = probe.node.create_timer(0.002, tick)
+            probe.spin_for(seconds)
+            probe.node.destroy_timer(timer)
+            probe.spin_for(0.3)
+    finally:
+        proc.stop()
+    rec = np.array(received)
+    out = []
+    for s in sent[50:]:                     # skip the start (the first motion from rest)
+        k = np.searchsorted(rec, s)
+        if k < rec.size:
+            out.append((rec[k] - s) / 1e6)
+    return np.array(out)
+
+
+def row(label, lat):
+    return (f'{label:>46} {lat.size:>5} {np.median(lat):>8.3f} {np.percentile(lat, 99):>8.3f} '
+            f'{lat.max():>8.3f}')
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--scenarios', type=int, default=300)
     parser.add_argument('--samples', type=int, default=200)
     args = parser.parse_args()
+    base = baseline_module()
+    print(f'machine: {describe()}')
+    from snake_planner.teleop import TeleopConfig, TeleopCore
+    ours = property_scenarios(args.scenarios)
+    theirs = property_scenarios(args.scenarios,
+                                lambda model, config: BaselineCore(base, model, config))
+    print(f'property scenarios ({args.scenarios}, test/teleop_scenarios.py): worst tip speed / '
+          'cap, '
+          'target <= 1.01')
+    print(f'{"":>22} {"worst/cap":>10} {"scenarios failing the oracle":>30} {"setpoints":>10}')
+    for label, (w, v, n) in (('ours', ours), ('previous core', theirs)):
+        print(f'{label:>22} {w:>10.4f} {v:>30} {n:>10}')
+    dist = float(np.linalg.norm(CENTRE - np.array([0.32, 0.0, 0.1])))
+    print(f'\ncircle centre from q = 0: distance {dist * 1e3:.1f} mm, lower bound distance / cap '
+          '= '
+          f'{dist / 0.02:.3f} s (target: < bound + 2 s)')
+    print(f'{"":>22} {"reached (s)":>12} {"final err (mm)":>15} {"line dev (mm)":>14} '
+          f'{"max speed/cap":>14}')
+    ours_c = centre_from_q0(TeleopCore(MODEL, TeleopConfig.for_model(MODEL)))
+    theirs_c = centre_from_q0(BaselineCore(base, MODEL, None))
+    for label, (t, e, d, v) in (('ours', ours_c), ('previous core', theirs_c)):
+        print(f'{label:>22} {t:>12.3f} {e * 1e3:>15.3f} {d * 1e3:>14.3f} {v / 0.02:>14.3f}')
     lease = lease_domain()
     isolate_environment(lease.domain_id)
     with tempfile.TemporaryDirectory() as tmp:
-        results = {react: latencies(react, args.samples, Path(tmp)) for react in (True, False)}
-    cycle = core_cycle_us()
-    print(f'machine: {describe()}')
-    print('teleop_node at 100 Hz: Twist in -> /snake/joint_command out, from rest (ms), target p99 <= 5 ms')
-    print(f'{"":>44} {"n":>5} {"median":>8} {"p99":>8} {"max":>8}')
-    for react, label in ((True, 'ours (a cycle as soon as a command arrives)'),
-                         (False, 'baseline (fixed-rate timer only)')):
-        lat = results[react]
-        print(f'{label:>44} {lat.size:>5} {np.median(lat):>8.3f} {np.percentile(lat, 99):>8.3f} {lat.max():>8.3f}')
-    print(f'teleop core: {cycle:.0f} us per control cycle (IK + limits, no obstacles)')
+        tw = {react: twist_latencies(react, args.samples, Path(tmp)) for react in (True, False)}
+        ms = {rate: master_latencies(rate, 3.0, Path(tmp)) for rate in (100.0, 500.0)}
+    print('\nteleop_node command -> /snake/joint_command latency (ms)')
+    print(f'{"":>46} {"n":>5} {"median":>8} {"p99":>8} {"max":>8}')
+    print(row('Twist from rest, ours (starts at once)', tw[True]))
+    print(row('Twist from rest, baseline (timer only)', tw[False]))
+    print(row('master 500 Hz in, rate_hz 100', ms[100.0]))
+    print(row('master 500 Hz in, rate_hz 500', ms[500.0]))
     lease.release()
 
 

@@ -125,6 +125,10 @@ TELEOP_CMD_VEL_STAMPED = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/TwistS
                                'operator', 'teleop_node')
 TELEOP_TARGET = Topic('snake/teleop/target', 'geometry_msgs/msg/PointStamped', reliable(10),
                       'operator', 'teleop_node')
+# master device (a surgeon's handle): its position, and the clutch (True = engaged)
+TELEOP_MASTER = Topic('snake/teleop/master', 'geometry_msgs/msg/PoseStamped', reliable(100),
+                      'master device', 'teleop_node')
+TELEOP_CLUTCH = Topic('snake/teleop/clutch', 'std_msgs/msg/Bool', reliable(10), 'master device', 'teleop_node')
 TELEOP_STATUS = Topic('snake/teleop/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                       'teleop_node', 'operator')
 
@@ -140,7 +144,8 @@ ALL_TOPICS: tuple[Topic, ...] = (
     DYNAMICS_REQUEST, DYNAMICS_TORQUES, DYNAMICS_STATUS,
     OBSTACLES, OBSTACLES_UPDATE, OBSTACLES_STATUS,
     PLAN_REQUEST, PLAN_TRAJECTORY, PLAN_STATUS,
-    TELEOP_CMD_VEL, TELEOP_TARGET, TELEOP_STATUS, RECORDER_STATUS, VIEWER_STATUS,
+    TELEOP_CMD_VEL, TELEOP_TARGET, TELEOP_MASTER, TELEOP_CLUTCH, TELEOP_STATUS, RECORDER_STATUS,
+    VIEWER_STATUS,
 )
 
 

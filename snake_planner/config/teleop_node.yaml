@@ -10,3 +10,5 @@
     target_tolerance: 1.0e-05
     react_immediately: true
     status_period: 0.5
+    motion_scale: 0.2
+    tremor_cutoff_hz: 4.0

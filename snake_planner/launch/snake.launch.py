@@ -3,6 +3,7 @@
     ros2 launch snake_planner snake.launch.py [namespace:=] [scene:=default] [mode:=kinematic]
                                               [teleop:=false] [record:=false] [bag:=snake_run]
                                               [viewer:=false] [viewer_port:=8080] [rviz:=false]
+                                              [speed_scale:=1.0] [command_timeout:=0.1]
 
 Each node gets its installed config file (share/<pkg>/config/<node>.yaml, keyed /**/<node>
 so it applies in any namespace). teleop_node and planner_node both command
@@ -13,6 +14,8 @@ viewer:=true starts the browser view (snake_viewer, http://127.0.0.1:<viewer_por
 rviz:=true starts robot_state_publisher with the robot's URDF (its own robot_description
 output remapped aside, description_node owns robot_description) and rviz2 with
 share/snake_viewer/config/snake.rviz.
+speed_scale and command_timeout set teleop_node's parameters of those names (the keyboard
+advice of docs/teleop.md: teleop:=true speed_scale:=0.02 command_timeout:=0.6).
 """
 import os
 
@@ -22,6 +25,7 @@ from launch.actions import DeclareLaunchArgument, GroupAction
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node, PushRosNamespace
+from launch_ros.parameter_descriptions import ParameterValue
 
 
 def config(package: str, node: str) -> str:
@@ -49,6 +53,10 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('bag', default_value='snake_run', description='bag folder of the recording'),
         DeclareLaunchArgument('viewer', default_value='false', description='start the browser view (snake_viewer)'),
         DeclareLaunchArgument('viewer_port', default_value='8080', description='TCP port of the browser view'),
+        DeclareLaunchArgument('speed_scale', default_value='1.0',
+                              description='teleop_node: m/s of tip velocity per cmd_vel unit'),
+        DeclareLaunchArgument('command_timeout', default_value='0.1',
+                              description='teleop_node: s a cmd_vel counts for'),
         DeclareLaunchArgument('rviz', default_value='false',
                               description='start robot_state_publisher and rviz2 (full ROS 2 install only)'),
         GroupAction([PushRosNamespace(LaunchConfiguration('namespace')), *nodes(scene, mode)]),
@@ -71,7 +79,10 @@ def nodes(scene, mode) -> list:
         Node(package='snake_planner', executable='planner_node',
              parameters=[config('snake_planner', 'planner_node')]),
         Node(package='snake_planner', executable='teleop_node',
-             parameters=[config('snake_planner', 'teleop_node')],
+             parameters=[config('snake_planner', 'teleop_node'),
+                         {'speed_scale': ParameterValue(LaunchConfiguration('speed_scale'), value_type=float),
+                          'command_timeout': ParameterValue(LaunchConfiguration('command_timeout'),
+                                                            value_type=float)}],
              condition=IfCondition(LaunchConfiguration('teleop'))),
         Node(package='snake_msgs_bridge', executable='recorder',
              parameters=[{'output': LaunchConfiguration('bag')}],

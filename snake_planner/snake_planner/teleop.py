@@ -1,60 +1,88 @@
 """Teleoperation core (no rclpy, no messages): turns operator tip commands into joint
-setpoints, one `step(t_ns)` per control cycle, MoveIt-Servo style.
+setpoints on a fixed time grid (one every 1 / rate_hz s), with the tip speed cap, the tip
+path, joint limits and clearance as hard bounds on what is sent.
 
-Inputs (all base_link, SI):
-- `command_velocity(v, t_ns)`: tip linear velocity (m/s), valid for `command_timeout` s;
-- `command_target(p, t_ns)`: an absolute tip goal (m), approached at up to `max_tip_speed`
-  (given up when blocking leaves less than a tenth of that speed, e.g. a goal out of reach);
+Inputs (all base_link, SI, times in ns):
+- `command_velocity(v, t_ns)`: tip velocity (m/s), valid for `command_timeout` s;
+- `command_target(p, t_ns)`: an absolute tip goal (m); a re-sent or moving goal is a goal
+  update (the motion goes on, never restarts its ramp);
+- `command_master(m, t_ns)` + `set_clutch(engaged)`: a master handle (see teleop_master.py:
+  clutch, motion scaling, tremor filter); its goals are goal updates too;
 - `set_joint_state(q)`: the measured joints (used while idle, to start from the real pose);
 - `set_obstacles(obstacles)`: the obstacle set clearance is kept from.
 
-Each step:
-1. the wanted tip velocity (zero once a velocity command is older than the timeout) is
-   reached through a tip acceleration limit, so starts and stops are smooth;
-2. the next tip point p + v dt is solved inside the IK redundancy family from the current
-   setpoint (continuity first: the member closest to it in joint time; then clearance: if
-   that member is closer than the margin to an obstacle, the closest member that keeps it);
-3. if the point is out of the workspace, only reachable against a joint limit, or closer
-   than the margin (plus the braking distance and two cycles of travel), the velocity component into the blocking
-   direction (the outward normal of the reachable set, or minus the clearance gradient)
-   is removed and the tip slides along, or stops; motion away is always allowed. The
-   reason is reported;
-4. the tip velocity is scaled down until every joint stays inside its velocity limit; and
-   the joint setpoint change is finally clipped to the velocity and acceleration limits,
-   so the command never jumps (off-family start poses are joined the same way). A motion
-   starts with one setpoint at rest, and while idle the setpoint follows the measured joints
-   only when the robot was moved, so the stream is continuous across pauses too.
+How each cycle is made (dt = 1 / rate_hz):
+1. The tip moves along a straight line: from where it is to the goal (targets, master), or
+   along the commanded direction (velocity). The line is fixed while moving; a new direction
+   re-anchors it at once only if the velocity kink is under half a cycle of tip acceleration,
+   otherwise the tip first brakes to rest on the old line, then starts on the new one.
+2. The speed s' along the line follows the wanted speed (cmd speed, or the braking curve to
+   the goal) within `tip_acceleration`, never above `max_tip_speed`.
+3. The candidate setpoint is the exact IK (snake_kinematics.solve, seeded with the current
+   setpoint: the same family member, continuously) of the line point s + s' dt. It is sent
+   only if it passes every check: joint position, velocity and acceleration limits, the
+   tip step |FK(q') - FK(q)| <= max_tip_speed dt, clearance >= margin, and a verified stop
+   from it: the joint-space braking sequence (every joint decelerated together within its
+   acceleration limit) keeps all of the above, stays within 0.05 mm of the line and stops
+   the tip within 0.4 mm (so a turn, which brakes first, overshoots the old line by less).
+   Otherwise s' is lowered (the whole motion slowed, the path kept) and tried again.
+4. If no speed passes, the verified braking sequence of the last sent setpoint is followed
+   (it always passes, by construction), so the stream never jumps and the tip stops.
+5. Targets that the line cannot reach (blocked by the workspace, the end of a family member
+   at a joint limit, a singular pose such as the stretched q = 0, or stalled) are reached in
+   joint space instead, from rest: a straight joint line to the goal's IK family member
+   closest to the current setpoint (clearance-keeping when there are obstacles), with the
+   same checks except the line one (status `joint_space`). Unreachable goals are replaced by
+   the nearest reachable point (status `unreachable`).
+6. Status: the reason of the cycle; whenever the tip makes less than a tenth of the
+   commanded progress over 0.2 s it is `singular` or `stalled` (or the blocking reason),
+   never `ok`.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from snake_description.kinematics import tip_position
 from snake_description.model import RobotModel
-from snake_kinematics.geometric import UnreachableError, solve
+from snake_kinematics import UnreachableError, solve
 
 from .collision import CollisionWorld
 from .obstacles import Obstacle
+from .teleop_master import MasterInput
 
-#: Reasons a step reports ('ok' while moving freely, 'idle' when at rest).
-OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, JOINING = (
-    'ok', 'idle', 'timeout', 'workspace_boundary', 'joint_limits', 'clearance', 'joining_family')
-_MAX_DT = 0.25            # s: a late cycle integrates the elapsed time, at most this much
-_FD_STEP = 1e-4           # m: finite-difference step of the clearance gradient
-_REASON_HOLD = 0.2        # s: a blocking reason is still reported this long after it last applied
-_GIVE_UP = 0.1            # a blocked target is dropped below this fraction of max_tip_speed
-_RESYNC_TIME = 5e-3       # s: see set_joint_state
-_REST_SPEED = 1e-9        # m/s, rad/s: joint speeds below this count as at rest
+#: Reasons a cycle reports ('ok' while moving as commanded, 'idle' when at rest).
+OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE = (
+    'ok', 'idle', 'timeout', 'workspace_boundary', 'joint_limits', 'clearance')
+SINGULAR, STALLED, JOINT_SPACE, UNREACHABLE, CLUTCH = (
+    'singular', 'stalled', 'joint_space', 'unreachable', 'clutch_released')
+REASONS = (OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, SINGULAR, STALLED, JOINT_SPACE,
+           UNREACHABLE, CLUTCH)
+
+PLAN_TOLERANCE = 5e-5      # m: a braking sequence stays this close to the line
+STOP_DISTANCE = 4e-4       # m: ... and stops the tip within this distance (a turn's overshoot)
+STALL_WINDOW = 0.2         # s: progress is judged over this window
+STALL_RATIO = 0.1          # below this fraction of the commanded progress: singular / stalled
+_GROWTH = (4.0, 2.0, 1.4, 1.15, 1.0)   # tried relative to the last speed, when below nominal
+_FRACTIONS = (1.0, 0.85, 0.6, 0.4, 0.25, 0.12, 0.05, 0.02, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5,
+              1e-5)
+_MAX_CATCH_UP = 50         # grid cycles produced at most per call (a longer stall skips ahead)
+_RESYNC_TIME = 5e-3        # s: see set_joint_state
+_REFINE = 2                # bisection steps between a passing and a failing speed
+_SAFETY = 1.0 - 1e-6       # checks keep this relative distance from every bound
+_KINK = 0.5                # a direction change re-anchors while moving if dv <= this * a dt
+_SLOW_KINDS = ('velocity', 'acceleration', 'tip_speed', 'line')   # checks that only slow a step
 
 
 @dataclass(frozen=True)
 class TeleopConfig:
     """rate_hz: control rate; max_tip_speed (m/s); tip_acceleration (m/s^2); command_timeout
-    (s); margin: clearance to keep (m); target_tolerance: distance at which a target counts
-    as reached (m); velocity_limit / acceleration_limit: per joint (model order, SI)."""
+    (s, velocity commands and master samples); margin: clearance to keep (m);
+    target_tolerance: distance at which a target counts as reached (m); velocity_limit /
+    acceleration_limit: per joint (model order, SI); motion_scale: master-to-tip scaling;
+    tremor_cutoff_hz: the master's low-pass cut-off (Hz)."""
 
     rate_hz: float
     max_tip_speed: float
@@ -64,10 +92,13 @@ class TeleopConfig:
     target_tolerance: float
     velocity_limit: np.ndarray
     acceleration_limit: np.ndarray
+    motion_scale: float = 0.2
+    tremor_cutoff_hz: float = 4.0
 
     @classmethod
     def for_model(cls, model: RobotModel, **overrides) -> 'TeleopConfig':
-        """Defaults: 100 Hz, 0.02 m/s, 0.5 m/s^2, 0.1 s, the model's margin and limits."""
+        """Defaults: 100 Hz, 0.02 m/s, 0.5 m/s^2, 0.1 s, the model's margin and limits,
+        master scaling 0.2 (5:1) and a 4 Hz tremor filter."""
         values = dict(rate_hz=100.0, max_tip_speed=0.02, tip_acceleration=0.5, command_timeout=0.1,
                       margin=float(model.clearance_margin), target_tolerance=1e-5,
                       velocity_limit=np.asarray(model.velocity_limit, float),
@@ -78,10 +109,12 @@ class TeleopConfig:
 
 @dataclass(frozen=True)
 class TeleopStep:
-    """One cycle's output: joint setpoint q (model order, m/rad), its velocity qd (m/s,
-    rad/s), the tip velocity actually commanded (3,) m/s, why motion was limited (`reason`,
-    one of the module's reasons) and the clearance of q (m, inf without obstacles)."""
+    """One grid cycle's output: t_ns its time, joint setpoint q (model order, m/rad), its
+    velocity qd (m/s, rad/s; the step from the previous setpoint over dt), the tip velocity
+    (3,) m/s of that step, the reason (one of REASONS) and the clearance of q (m, inf
+    without obstacles)."""
 
+    t_ns: int
     q: np.ndarray
     qd: np.ndarray
     tip_velocity: np.ndarray
@@ -89,15 +122,95 @@ class TeleopStep:
     clearance: float
 
 
-class _Blocked(Exception):
-    def __init__(self, reason: str, normal: np.ndarray):
-        super().__init__(reason)
-        self.reason, self.normal = reason, normal
+def tip_positions(model: RobotModel, Q: np.ndarray) -> np.ndarray:
+    """Tip (K, 3) m in base_link of configurations Q (K, 6), closed form of the P5R chain
+    (prismatic insertion along z, plane rotation, four parallel bends; DH of the model)."""
+    Q = np.atleast_2d(Q)
+    a, d, th = model.dh_a, model.dh_d, model.dh_theta
+    phi = Q[:, 1] + th[1]
+    psi = np.cumsum(Q[:, 2:6] + th[2:6], axis=1)
+    r = a[1] + (a[2:6] * np.cos(psi)).sum(axis=1)
+    z = d[0] + Q[:, 0] + (a[2:6] * np.sin(psi)).sum(axis=1)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
     n = float(np.linalg.norm(v))
     return v / n if n > 0.0 else np.zeros(3)
+
+
+def _braking_speed(a: float, dt: float, dist: float) -> float:
+    """Largest speed from which steps decelerating by a*dt per cycle cover `dist` (m)."""
+    if dist <= 0.0:
+        return 0.0
+    a_dt = a * dt
+    return a_dt * (math.sqrt(0.25 + 2.0 * dist / (a_dt * dt)) - 0.5)
+
+
+class _Line:
+    """The tip's current straight path: p(s) = anchor + s u, s in m, speed in m/s."""
+
+    def __init__(self, anchor: np.ndarray, u: np.ndarray, speed: float = 0.0):
+        self.anchor, self.u, self.s, self.speed = anchor.copy(), u.copy(), 0.0, float(speed)
+
+    def point(self, s: float) -> np.ndarray:
+        return self.anchor + s * self.u
+
+    def distance(self, P: np.ndarray) -> np.ndarray:
+        d = np.atleast_2d(P) - self.anchor
+        return np.linalg.norm(d - np.outer(d @ self.u, self.u), axis=1)
+
+
+class _JointLine:
+    """A straight joint-space motion q(l) = start + l (goal - start), l in [0, 1]."""
+
+    def __init__(self, start: np.ndarray, goal: np.ndarray, cfg: 'TeleopConfig'):
+        self.start, self.goal, self.delta = start.copy(), goal.copy(), goal - start
+        big = np.abs(self.delta) > 0
+        scale = np.abs(self.delta[big])
+        # 2 % below the limits: the braking curve then passes the checks' safety factor
+        if big.any():
+            self.v_max = float(np.min(cfg.velocity_limit[big] / scale)) * 0.98
+            self.a_max = float(np.min(cfg.acceleration_limit[big] / scale)) * 0.98
+        else:
+            self.v_max = self.a_max = math.inf
+        self.l, self.speed, self.stop = 0.0, 0.0, False
+
+    def point(self, l: float) -> np.ndarray:
+        return self.goal.copy() if l >= 1.0 else self.start + l * self.delta
+
+
+def _tip_jacobian(model: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tip (3,) m and its Jacobian (3, 6) (m per m or rad) at one configuration, closed form
+    (plain floats: at one configuration numpy's per-call cost would dominate)."""
+    a, d, th = _chain(model)
+    qs = q.tolist()
+    phi = qs[1] + th[1]
+    c, s = math.cos(phi), math.sin(phi)
+    psi, ac, as_ = 0.0, [], []
+    for k in range(4):
+        psi += qs[2 + k] + th[2 + k]
+        ac.append(a[2 + k] * math.cos(psi))
+        as_.append(a[2 + k] * math.sin(psi))
+    r = a[1] + ac[0] + ac[1] + ac[2] + ac[3]
+    dr = [-(as_[0] + as_[1] + as_[2] + as_[3]), -(as_[1] + as_[2] + as_[3]), -(as_[2] + as_[3]),
+          -as_[3]]
+    dz = [ac[0] + ac[1] + ac[2] + ac[3], ac[1] + ac[2] + ac[3], ac[2] + ac[3], ac[3]]
+    J = np.array([[0.0, -r * s, dr[0] * c, dr[1] * c, dr[2] * c, dr[3] * c],
+                  [0.0, r * c, dr[0] * s, dr[1] * s, dr[2] * s, dr[3] * s],
+                  [1.0, 0.0, dz[0], dz[1], dz[2], dz[3]]])
+    return np.array([r * c, r * s, d[0] + qs[0] + as_[0] + as_[1] + as_[2] + as_[3]]), J
+
+
+_CHAINS: dict = {}
+
+
+def _chain(model: RobotModel):
+    hit = _CHAINS.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = (model, (model.dh_a.tolist(), model.dh_d.tolist(), model.dh_theta.tolist()))
+        _CHAINS[id(model)] = hit
+    return hit[1]
 
 
 class TeleopCore:
@@ -106,17 +219,28 @@ class TeleopCore:
     def __init__(self, model: RobotModel, config: TeleopConfig):
         self.model, self.config = model, config
         self.world = CollisionWorld(model, (), margin=config.margin)
-        self.q: np.ndarray | None = None      # joint setpoint (None until a joint state)
-        self.qd = np.zeros(model.n_joints)
-        self.v = np.zeros(3)                  # commanded tip velocity (m/s)
-        self._cmd_v = np.zeros(3)
-        self._cmd_t: int | None = None
-        self._target: np.ndarray | None = None
-        self._timed_out = False
-        self._blocked, self._blocked_t = None, 0
-        self._at_rest = True
-        self._last_t: int | None = None
+        self.period_ns = int(round(1e9 / config.rate_hz))
+        self.dt = self.period_ns * 1e-9
+        self.master = MasterInput(config.motion_scale, config.tremor_cutoff_hz)
+        self.q: np.ndarray | None = None      # last setpoint (None until a joint state)
+        self.qd: np.ndarray | None = None
         self.reason = IDLE
+        self._t: int | None = None            # grid time of self.q (None while idle)
+        self._plan: list[np.ndarray] = []     # verified braking sequence after self.q
+        self._mode: str | None = None         # 'velocity', 'target', 'master' or None
+        self._cmd_v, self._cmd_t = np.zeros(3), None
+        self._goal: np.ndarray | None = None
+        self._goal_version = self._checked_version = 0
+        self._goal_note: str | None = None    # UNREACHABLE while heading for a nearest point
+        self._line: _Line | None = None
+        self._line_key = None                 # what the line was made for (goal or direction)
+        self._joint: _JointLine | None = None
+        self._event: str | None = None        # TIMEOUT / CLUTCH / a give-up reason, until idle
+        self._window: deque = deque()         # (t, commanded progress, actual progress) per cycle
+        self._want_joint = False              # brake to rest, then move in joint space
+        self._w = np.asarray(config.velocity_limit, float) ** 2
+        self._blocked_at, self._blocked_kind = None, None   # a static blocked state and its reason
+        self._family_first = False
 
     # --- inputs ------------------------------------------------------------------------------
 
@@ -125,172 +249,451 @@ class TeleopCore:
         only if the robot was moved (by more than a joint covers in `_RESYNC_TIME` at full
         speed), so a robot still settling onto the last setpoint never makes the stream jump."""
         q = np.clip(np.asarray(q, float), self.model.lower, self.model.upper)
-        if self.q is None or (self.idle and np.any(np.abs(q - self.q) > self.config.velocity_limit * _RESYNC_TIME)):
-            self.q = q
-            self.qd = np.zeros(self.model.n_joints)
+        tol = self.config.velocity_limit * _RESYNC_TIME
+        moved = self.q is not None and np.any(np.abs(q - self.q) > tol)
+        if self.q is None or (self.idle and moved):
+            self.q, self.qd = q, np.zeros(self.model.n_joints)
+            self._plan = []
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """The obstacles to keep `margin` from (replaces the previous set)."""
         self.world = CollisionWorld(self.model, obstacles, margin=self.config.margin)
 
     def command_velocity(self, v: np.ndarray, t_ns: int) -> None:
-        """Tip velocity (3,) m/s in base_link, valid for `command_timeout` s; cancels a target."""
+        """Tip velocity (3,) m/s in base_link, valid for `command_timeout` s; replaces a
+        target or master goal."""
         v = np.asarray(v, float)
         speed = float(np.linalg.norm(v))
         if speed > self.config.max_tip_speed:
             v = v * (self.config.max_tip_speed / speed)
-        self._cmd_v, self._cmd_t, self._target, self._timed_out = v, int(t_ns), None, False
+        self._mode, self._cmd_v, self._cmd_t, self._event = 'velocity', v, int(t_ns), None
+        self._goal, self._want_joint = None, False
+        if self._joint is not None:
+            self._joint.stop = True              # a joint-space motion brakes on its own path
 
     def command_target(self, p: np.ndarray, t_ns: int) -> None:
-        """Absolute tip goal (3,) m in base_link; replaces any velocity command."""
-        self._target, self._cmd_t, self._cmd_v = np.asarray(p, float).copy(), None, np.zeros(3)
-        self._timed_out = False
+        """Absolute tip goal (3,) m in base_link (a goal update when one is active)."""
+        self._mode, self._event = 'target', None
+        self._set_goal(np.asarray(p, float))
+
+    def set_clutch(self, engaged: bool, t_ns: int) -> None:
+        """Master clutch: engaged, the tip follows the master (offset taken anew at the next
+        sample); released, the tip brakes to rest and holds."""
+        self.master.set_clutch(engaged)
+        if not engaged and self._mode == 'master':
+            self._drop_goal(CLUTCH)
+
+    def command_master(self, m: np.ndarray, t_ns: int) -> None:
+        """One master-handle position sample (3,) m (see teleop_master.py)."""
+        if self.q is None:
+            return
+        if self._mode != 'master':
+            self.master.release_offset()
+        goal = self.master.goal(m, t_ns, self._current_tip())
+        self._mode = 'master'
+        if goal is None:
+            self._drop_goal(CLUTCH)
+            return
+        self._event = None
+        self._set_goal(goal)
+
+    def _drop_goal(self, event: str) -> None:
+        """Stop following the goal: the tip brakes to rest (a joint-space motion on its path)."""
+        self._goal, self._event, self._want_joint = None, event, False
+        if self._joint is not None:
+            self._joint.stop = True
+
+    def _current_tip(self) -> np.ndarray:
+        return _tip_jacobian(self.model, self.q)[0]
+
+    def _set_goal(self, p: np.ndarray) -> None:
+        if self._goal is None or np.any(p != self._goal):
+            self._goal = p.copy()
+            self._goal_version += 1
+
+    def _check_goal(self) -> None:
+        """Once per new goal (at the next cycle, not per sample): an unreachable goal is
+        replaced by the nearest reachable point (status 'unreachable')."""
+        if self._goal is None or self._checked_version == self._goal_version:
+            return
+        self._goal_note = None
+        try:
+            solve(self.model, self._goal, seed=self.q)
+        except UnreachableError as e:
+            if e.nearest_point is not None:
+                self._goal, self._goal_note = np.asarray(e.nearest_point, float), UNREACHABLE
+                self._goal_version += 1
+            else:
+                self._goal, self._event = None, e.reason
+        self._checked_version = self._goal_version
 
     @property
     def idle(self) -> bool:
         """At rest with nothing commanded (the setpoint then follows the measured joints)."""
-        return (self._target is None and self._cmd_t is None and not np.any(self.v)
-                and not np.any(self.qd))
+        return self._t is None
 
-    # --- one cycle -----------------------------------------------------------------------
+    # --- the grid ------------------------------------------------------------------------------
 
-    def _wanted_velocity(self, t_ns: int, p: np.ndarray, dt: float) -> tuple[np.ndarray, str]:
-        cfg = self.config
-        if self._target is not None:
-            offset = self._target - p
-            dist = float(np.linalg.norm(offset))
-            if dist <= cfg.target_tolerance:
-                self._target = None
-                return np.zeros(3), OK
-            # accelerate within the limit, brake on the discrete stopping curve (the speed
-            # from which steps decelerating by a*dt cover `dist`), land on the target
-            a_dt = cfg.tip_acceleration * dt
-            braking = a_dt * (math.sqrt(0.25 + 2.0 * dist / (a_dt * dt)) - 0.5)
-            speed = min(cfg.max_tip_speed, braking, dist / dt, float(np.linalg.norm(self.v)) + a_dt)
-            return offset / dist * speed, OK
-        if self._cmd_t is None:
-            return np.zeros(3), TIMEOUT if self._timed_out else OK
-        if (t_ns - self._cmd_t) * 1e-9 > cfg.command_timeout:
-            self._cmd_t, self._cmd_v, self._timed_out = None, np.zeros(3), True
-            return np.zeros(3), TIMEOUT
-        return self._cmd_v, OK
-
-    def _solve(self, p: np.ndarray, dt: float, v: np.ndarray) -> tuple[np.ndarray, float]:
-        """Configuration for tip p (continuity first, then clearance); raises _Blocked."""
-        try:
-            sol = solve(self.model, p, seed=self.q, insertion=float(self.q[0]))
-        except UnreachableError as e:
-            reason = WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS
-            normal = _unit(p - e.nearest_point) if e.nearest_point is not None else _unit(v)
-            raise _Blocked(reason, normal if np.any(normal) else _unit(v)) from None
-        if sol.method != 'geometric':
-            raise _Blocked(JOINT_LIMITS, _unit(v))
-        q = sol.q
-        if not self.world.obstacles:
-            return q, math.inf
-        # look ahead by the braking distance at the tip acceleration plus two cycles of travel
-        # (the robot may extrapolate a command's velocity for a cycle, and the joint limiter
-        # and the robot's own tracking need about a cycle to stop)
-        speed = float(np.linalg.norm(v))
-        cycle = max(dt, 1.0 / self.config.rate_hz)
-        need = self.config.margin + speed * speed / (2.0 * self.config.tip_acceleration) + 2.0 * speed * cycle
-        c = float(self.world.clearance(q[None]).distance[0])
-        if c < need:
-            def score(Q):
-                return np.where(self.world.clearance(Q).distance >= need, 0.0, np.inf)
-            try:
-                q = solve(self.model, p, seed=self.q, insertion=float(self.q[0]), score=score).q
-                c = float(self.world.clearance(q[None]).distance[0])
-            except UnreachableError:
-                raise _Blocked(CLEARANCE, self._clearance_normal(p, v)) from None
-        return q, c
-
-    def _clearance_normal(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Minus the gradient of clearance w.r.t. the tip point (forward differences)."""
-        def c_at(x):
-            try:
-                q = solve(self.model, x, seed=self.q, insertion=float(self.q[0])).q
-            except UnreachableError:
-                return -math.inf
-            return float(self.world.clearance(q[None]).distance[0])
-        base = c_at(p)
-        g = np.array([c_at(p + _FD_STEP * e) - base for e in np.eye(3)]) / _FD_STEP
-        n = -_unit(np.where(np.isfinite(g), g, 0.0))
-        return n if np.any(n) else _unit(v)
-
-    def step(self, t_ns: int) -> TeleopStep | None:
-        """Advance one cycle to time t_ns; None while there is no joint state or nothing to do."""
+    def step(self, t_ns: int) -> list[TeleopStep]:
+        """Every grid cycle due by t_ns (usually one; none while idle or before the next)."""
         if self.q is None:
-            return None
-        cfg = self.config
-        period = 1.0 / cfg.rate_hz
-        dt = period if self._last_t is None else min(max((t_ns - self._last_t) * 1e-9, 0.0), _MAX_DT)
-        self._last_t = t_ns
-        if dt <= 0.0 or self.idle:
-            self.reason, self._at_rest = IDLE, True
-            return None
-        if self._at_rest:
-            # a motion starts with the setpoint at rest: the stream's first step then needs no
-            # velocity change over the idle gap before it
-            self._at_rest = False
-            c = float(self.world.clearance(self.q[None]).distance[0]) if self.world.obstacles else math.inf
-            return TeleopStep(self.q.copy(), self.qd.copy(), self.v.copy(), OK, c)
-        p = tip_position(self.model, self.q)
-        wanted, reason = self._wanted_velocity(t_ns, p, dt)
-        if self._target is not None:
-            v = wanted
-        else:
-            dv = wanted - self.v
-            max_dv = cfg.tip_acceleration * dt
-            if np.linalg.norm(dv) > max_dv:
-                dv = dv * (max_dv / np.linalg.norm(dv))
-            v = self.v + dv
-        q_goal, clearance, v, blocked = self._plan(p, v, dt)
-        if blocked:
-            self._blocked, self._blocked_t = blocked, t_ns
-            if self._target is not None and np.linalg.norm(v) < _GIVE_UP * cfg.max_tip_speed:
-                self._target = None      # a target it can hardly get closer to is given up
-        elif self._blocked and (t_ns - self._blocked_t) * 1e-9 < _REASON_HOLD and reason == OK:
-            blocked = self._blocked      # sliding along a limit flips cycle by cycle: keep saying why
-        reason = blocked or reason
-        qd = (q_goal - self.q) / dt
-        qd = np.clip(qd, -cfg.velocity_limit, cfg.velocity_limit)
-        qd = np.clip(qd, self.qd - cfg.acceleration_limit * dt, self.qd + cfg.acceleration_limit * dt)
-        q = np.clip(self.q + qd * dt, self.model.lower, self.model.upper)
-        self.qd = (q - self.q) / dt
-        self.q, self.v = q, v
-        if not np.any(v) and np.all(np.abs(self.qd) < _REST_SPEED):
-            self.qd = np.zeros(self.model.n_joints)   # settled: the next cycle may be idle
-        self.reason = reason
-        return TeleopStep(self.q.copy(), self.qd.copy(), v.copy(), reason, clearance)
+            return []
+        out: list[TeleopStep] = []
+        if self._t is None:
+            if not self._wants_motion(t_ns):
+                self.reason = IDLE
+                return out
+            # a motion starts with one setpoint at rest, at once: its grid begins here
+            self._t = int(t_ns)
+            self._window.clear()
+            out.append(self._emit(self.q, self.q, IDLE))   # at rest: the next cycle says why
+            return out
+        if t_ns - self._t > _MAX_CATCH_UP * self.period_ns:
+            self._t = int(t_ns) - self.period_ns * _MAX_CATCH_UP
+        while self._t is not None and self._t + self.period_ns <= t_ns:
+            out.append(self._cycle(self._t + self.period_ns))
+        return out
 
-    def _plan(self, p: np.ndarray, v: np.ndarray, dt: float):
-        """(joint goal, its clearance, tip velocity kept, blocking reason or None) of a cycle."""
+    def _wants_motion(self, t_ns: int) -> bool:
+        if self._mode == 'velocity':
+            t_cmd = self._cmd_t
+            fresh = t_cmd is not None and (t_ns - t_cmd) * 1e-9 <= self.config.command_timeout
+            return fresh and bool(np.any(self._cmd_v))
+        if self._mode in ('target', 'master') and self._goal is not None:
+            dist = float(np.linalg.norm(self._goal - self._current_tip()))
+            return dist > self.config.target_tolerance
+        return False
+
+    def _emit(self, q_prev: np.ndarray, q: np.ndarray, reason: str) -> TeleopStep:
+        c = float(self.world.clearance(q[None]).distance[0]) if self.world.obstacles else math.inf
+        tips = tip_positions(self.model, np.stack([q_prev, q]))
+        v = (tips[1] - tips[0]) / self.dt
+        return TeleopStep(self._t, q.copy(), self.qd.copy(), v, reason, c)
+
+    # --- one cycle -------------------------------------------------------------------------------
+
+    def _wanted(self, t_ns: int, tip: np.ndarray):
+        """(unit direction, wanted speed m/s, distance to go m or inf, key of the line)."""
         cfg = self.config
-        blocked = None
-        for _ in range(4):
-            try:
-                q, c = self._solve(p + v * dt, dt, v)
-            except _Blocked as b:
-                blocked = b.reason
-                into = float(v @ b.normal)
-                # remove the component into the blocked direction; a block that motion away
-                # from it does not clear means the normal is unknown: stop
-                v = v - into * b.normal if into > 0.0 else np.zeros(3)
-                if not np.any(v):
-                    break
+        if self._mode == 'velocity':
+            if self._cmd_t is not None and (t_ns - self._cmd_t) * 1e-9 > cfg.command_timeout:
+                self._cmd_t, self._cmd_v, self._event = None, np.zeros(3), TIMEOUT
+            speed = float(np.linalg.norm(self._cmd_v))
+            u = _unit(self._cmd_v)
+            return u, speed, math.inf, (('v', tuple(u)) if speed > 0.0 else None)
+        last = self.master.last_sample_ns
+        if self._mode == 'master' and self._goal is not None and last is not None \
+                and (t_ns - last) * 1e-9 > cfg.command_timeout:
+            self._drop_goal(TIMEOUT)
+            self.master.release_offset()
+        self._check_goal()
+        if self._goal is None:
+            return np.zeros(3), 0.0, math.inf, None
+        off = self._goal - tip
+        dist = float(np.linalg.norm(off))
+        if dist <= cfg.target_tolerance:
+            return np.zeros(3), 0.0, 0.0, ('g', self._goal_version)
+        return off / dist, cfg.max_tip_speed, dist, ('g', self._goal_version)
+
+    def _cycle(self, t_ns: int) -> TeleopStep:
+        cfg, dt = self.config, self.dt
+        tip = self._current_tip()
+        u_w, speed_w, dist, key = self._wanted(t_ns, tip)
+        at_rest = not self._plan and not np.any(self.qd)
+        if self._joint is not None:
+            q_new, reason = self._joint_cycle()
+        else:
+            line = self._line
+            if key is None or speed_w == 0.0 or self._want_joint:
+                target_speed = 0.0
+            elif line is None or self._line_key != key:
+                kink = 0.0 if line is None else line.speed * float(np.linalg.norm(u_w - line.u))
+                if at_rest or line is None or kink <= _KINK * cfg.tip_acceleration * dt:
+                    speed = 0.0 if line is None or at_rest else line.speed
+                    self._line = line = _Line(tip, u_w, speed)
+                    self._line_key = key
+                    target_speed = speed_w
+                else:
+                    target_speed = 0.0           # brake to rest on the old line, then turn
+            else:
+                target_speed = speed_w
+            on_line = line is not None and self._line_key == key
+            if on_line and math.isfinite(dist):
+                along = float((self._goal - line.anchor) @ line.u) - line.s
+                target_speed = min(target_speed, _braking_speed(cfg.tip_acceleration, dt, along))
+            q_new, reason = self._line_cycle(target_speed, on_line and math.isfinite(dist))
+        q_prev = self.q
+        self.qd = (q_new - q_prev) / dt
+        self.q = q_new
+        self._t = t_ns
+        self._progress(t_ns, tip, self._current_tip(), u_w, speed_w, dist, key)
+        at_rest = not self._plan and not np.any(self.qd)
+        reason = self._status(reason, key, at_rest)
+        self.reason = reason
+        step = self._emit(q_prev, q_new, reason)
+        if at_rest and self._joint is None and not self._wants_motion(t_ns):
+            if self._mode == 'target':
+                self._goal, self._mode = None, None
+            self._line, self._want_joint, self._t = None, False, None      # idle from here
+        return step
+
+    def _line_cycle(self, target_speed: float, to_goal: bool) -> tuple[np.ndarray, str | None]:
+        """The setpoint of a cycle on the line (see the module docstring, steps 2-4)."""
+        cfg, dt, line = self.config, self.dt, self._line
+        if line is None:
+            return self._fallback(None)
+        a_dt = cfg.tip_acceleration * dt
+        top = cfg.max_tip_speed * _SAFETY ** 2
+        nominal = min(max(target_speed, line.speed - a_dt), line.speed + a_dt, top)
+        if nominal == 0.0:
+            speeds = [0.0]
+        else:
+            # the last speed first (a slowed motion usually keeps about it), then lower ones
+            base = min(nominal, line.speed) if line.speed > 0.0 else nominal
+            speeds = [nominal] + [base * g for g in _GROWTH if base * g < nominal]
+            if nominal < line.speed:
+                speeds = [nominal]               # braking: else the verified stop (short, on the line)
+            else:
+                speeds += [base * f for f in _FRACTIONS[1:]]
+        at_rest = not self._plan and not np.any(self.qd)
+        static = (id(line), line.s, nominal, to_goal, self.q.tobytes()) if at_rest else None
+        if static is not None and static == self._blocked_at:
+            return self._fallback(self._blocked_kind)   # the same state as last cycle: same answer
+        failure = None
+        best = None
+        for i, sp in enumerate(speeds):
+            result = self._try_line(sp, to_goal)
+            if isinstance(result, str):
+                failure = result
                 continue
-            ratio = float(np.max(np.abs(q - self.q) / (cfg.velocity_limit * dt)))
-            if ratio <= 1.0 + 1e-9:
-                return q, c, v, blocked
-            if not np.any(v):
-                return q, c, v, blocked or JOINING
-            v = v / ratio      # slower, so every joint stays inside its velocity limit
-        # stopped: hold the current tip point (on its family member; an off-family pose is joined)
+            best = result
+            if i > 0 and speeds[i - 1] > sp:      # refine between this and the failed one above
+                lo, hi = sp, speeds[i - 1]
+                for _ in range(_REFINE):
+                    mid = 0.5 * (lo + hi)
+                    r = self._try_line(mid, to_goal)
+                    if isinstance(r, str):
+                        hi = mid
+                    else:
+                        lo, best = mid, r
+            break
+        if best is None:
+            self._blocked_at, self._blocked_kind = static, failure
+            return self._fallback(failure)
+        q_c, plan, p, land, sp = best
+        self._plan = plan
+        line.s, line.speed = float((p - line.anchor) @ line.u), 0.0 if land else sp
+        # slowed by a boundary, a limit or an obstacle ahead: that is the reason
+        return q_c, failure if failure in (WORKSPACE, JOINT_LIMITS, CLEARANCE) else None
+
+    def _try_line(self, sp: float, to_goal: bool):
+        """(q, plan, point, landed, speed) of the line point reached at speed sp, or the
+        failure kind."""
+        line, dt = self._line, self.dt
+        land = to_goal and sp * dt >= (float((self._goal - line.anchor) @ line.u) - line.s)
+        p = self._goal.copy() if land else line.point(line.s + sp * dt)
+        failure = None
+        # the method that made the last setpoint first: switching changes the null-space motion
+        methods = (self._local_ik, self._family_ik)
+        for method in methods[::-1] if self._family_first else methods:
+            q_c = method(p)
+            if isinstance(q_c, str):
+                failure = failure or q_c
+                continue
+            if q_c is None:
+                continue
+            plan, kind = self._verify(q_c, line)
+            if kind is None:
+                self._family_first = method == self._family_ik
+                return q_c, plan, p, land, sp
+            failure = failure or kind
+        return failure or 'velocity'
+
+    def _family_ik(self, p: np.ndarray):
+        """The exact IK family member closest to the setpoint, or the failure reason."""
         try:
-            q, c = self._solve(p, dt, np.zeros(3))
-        except _Blocked:
-            q = self.q.copy()
-            c = float(self.world.clearance(q[None]).distance[0]) if self.world.obstacles else math.inf
-        if blocked is None and float(np.max(np.abs(q - self.q) / (cfg.velocity_limit * dt))) > 1.0 + 1e-9:
-            blocked = JOINING
-        return q, c, np.zeros(3), blocked
+            return solve(self.model, p, seed=self.q).q
+        except UnreachableError as e:
+            return WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS
+
+    def _local_ik(self, p: np.ndarray) -> np.ndarray | None:
+        """Least-joint-time Gauss-Newton from the setpoint onto tip p (exact to 1e-12 m), or
+        None where it does not converge (singular poses: then the family IK is used)."""
+        q = self.q
+        for _ in range(4):
+            tip, J = _tip_jacobian(self.model, q)
+            err = p - tip
+            if float(np.linalg.norm(err)) < 1e-12:
+                return q
+            JW = J * self._w
+            q = q + JW.T @ np.linalg.solve(JW @ J.T + 1e-12 * np.eye(3), err)
+        return q if float(np.linalg.norm(p - _tip_jacobian(self.model, q)[0])) < 1e-12 else None
+
+    def _fallback(self, failure: str | None) -> tuple[np.ndarray, str | None]:
+        """Follow the verified braking sequence (or hold at rest)."""
+        q_new = self._plan.pop(0) if self._plan else self.q.copy()
+        if self._line is not None:
+            tip = tip_positions(self.model, q_new)[0]
+            s_new = float((tip - self._line.anchor) @ self._line.u)
+            self._line.speed = (s_new - self._line.s) / self.dt if self._plan else 0.0
+            self._line.s = s_new
+        return q_new, failure
+
+    def _joint_cycle(self) -> tuple[np.ndarray, str | None]:
+        dt, jl = self.dt, self._joint
+        remaining = 1.0 - jl.l
+        # the braking curve uses 60 % of the deceleration: the discrete landing step may need more
+        braking = _braking_speed(0.6 * jl.a_max, dt, remaining)
+        nominal = min(jl.speed + jl.a_max * dt, jl.v_max, braking)
+        if jl.stop:
+            if jl.speed <= 0.0 and not self._plan:
+                self._joint = self._line = None
+                return self.q.copy(), JOINT_SPACE
+            nominal = max(0.0, jl.speed - jl.a_max * dt)
+        failure = None
+        speeds = [nominal * f for f in _FRACTIONS] if nominal > 0.0 else [0.0]
+        if nominal < jl.speed:
+            speeds += [jl.speed - jl.a_max * dt * g for g in (0.5, 0.25, 0.1)]
+        if not jl.stop:
+            speeds.append(remaining / dt)         # land now
+        for sp in speeds:
+            l_new = 1.0 if remaining <= sp * dt else jl.l + sp * dt
+            q_c = jl.point(l_new)
+            plan, kind = self._verify(q_c, None)
+            if kind is None:
+                self._plan = plan
+                jl.speed, jl.l = (l_new - jl.l) / dt, l_new
+                if l_new >= 1.0 and not plan:
+                    self._joint = self._line = None      # arrived: the line takes the rest
+                    self._window.clear()
+                return q_c, JOINT_SPACE
+            failure = kind
+        q_new, _ = self._fallback(None)
+        dd = float(jl.delta @ jl.delta)
+        if dd > 0.0:
+            l_new = float((q_new - jl.start) @ jl.delta) / dd
+            jl.speed, jl.l = (l_new - jl.l) / dt, l_new
+        if not self._plan and np.allclose(q_new, self.q, rtol=0.0, atol=0.0):
+            # stuck at rest: the goal is given up with the reason
+            self._joint = self._line = None
+            self._goal = None
+            self._event = failure if failure in (CLEARANCE, JOINT_LIMITS) else STALLED
+        return q_new, failure
+
+    def _verify(self, q_c: np.ndarray, line: _Line | None) -> tuple[list[np.ndarray], str | None]:
+        """(braking sequence after q_c, None) if sending q_c keeps every bound, else ([], kind)."""
+        cfg, dt, m = self.config, self.dt, self.model
+        if np.any(q_c < m.lower) or np.any(q_c > m.upper):
+            return [], JOINT_LIMITS
+        qd_c = (q_c - self.q) / dt
+        if np.any(np.abs(qd_c) > cfg.velocity_limit * _SAFETY):
+            return [], 'velocity'
+        a_dt = cfg.acceleration_limit * dt * _SAFETY
+        if np.any(np.abs(qd_c - self.qd) > a_dt):
+            return [], 'acceleration'
+        n = int(math.ceil(float(np.max(np.abs(qd_c) / a_dt)) - 1e-12)) if np.any(qd_c) else 0
+        plan = []
+        q = q_c
+        for k in range(1, n + 1):
+            q = q + qd_c * (1.0 - k / n) * dt
+            plan.append(q)
+        seq = np.array([self.q, q_c] + plan)
+        if plan and (np.any(seq[2:] < m.lower) or np.any(seq[2:] > m.upper)):
+            return [], JOINT_LIMITS
+        tips = tip_positions(m, seq)
+        steps = np.linalg.norm(np.diff(tips, axis=0), axis=1)
+        if np.any(steps > cfg.max_tip_speed * dt * _SAFETY):
+            return [], 'tip_speed'
+        if line is not None and plan and (np.any(line.distance(tips[2:]) > PLAN_TOLERANCE)
+                                          or float(steps[1:].sum()) > STOP_DISTANCE):
+            return [], 'line'
+        if self.world.obstacles:
+            # q_c keeps a look-ahead on top of the margin: two cycles of its link motion plus
+            # its braking distance at the tip acceleration (a robot extrapolating a setpoint's
+            # velocity while the next one is late must not eat into the margin)
+            move = self.world.displacement_bound(q_c - self.q)
+            ahead = 2.0 * move + (move / dt) ** 2 / (2.0 * cfg.tip_acceleration)
+            c = self.world.clearance(seq, cap=cfg.margin + ahead + 1e-3).distance
+            need = np.full(len(seq) - 1, cfg.margin)
+            if c[1] < c[0]:
+                need[0] += ahead                 # only while closing in: moving away is free
+            if np.any(c[1:] < need):
+                return [], CLEARANCE
+        return plan, None
+
+    # --- progress and status ------------------------------------------------------------------
+
+    def _progress(self, t_ns, tip, new_tip, u_w, speed_w, dist, key) -> None:
+        if key is None or speed_w == 0.0:
+            self._window.clear()
+            return
+        if math.isfinite(dist):
+            braking = _braking_speed(self.config.tip_acceleration, self.dt, dist)
+            wanted = min(speed_w, braking) * self.dt
+            left = float(np.linalg.norm(self._goal - new_tip)) if self._goal is not None else dist
+            actual = dist - left
+        else:
+            wanted = speed_w * self.dt
+            actual = float((new_tip - tip) @ u_w)
+        self._window.append((t_ns, wanted, actual))
+        while self._window and (t_ns - self._window[0][0]) * 1e-9 > STALL_WINDOW + 1e-9:
+            self._window.popleft()
+
+    def stalled(self) -> bool:
+        """The tip made less than STALL_RATIO of the commanded progress over STALL_WINDOW."""
+        w = self._window
+        if len(w) < 2 or (w[-1][0] - w[0][0]) * 1e-9 < STALL_WINDOW - 1.5 * self.dt:
+            return False
+        wanted = sum(x[1] for x in w)
+        return wanted > 0.0 and sum(x[2] for x in w) < STALL_RATIO * wanted
+
+    def _status(self, reason: str | None, key, at_rest: bool) -> str:
+        if reason in _SLOW_KINDS:
+            reason = None                        # slowed to the limits: judged by progress below
+        if self._joint is not None:
+            return reason or JOINT_SPACE
+        if key is None:
+            return self._event or reason or OK
+        if reason is None and self.stalled():
+            reason = SINGULAR if self._near_singular() else STALLED
+        if reason is not None and self._mode in ('target', 'master') and self._goal is not None:
+            self._want_joint = True              # the line is blocked: joint space, from rest
+        if self._want_joint and at_rest:
+            self._want_joint = False
+            self._start_joint_motion()
+            if self._joint is not None:
+                return JOINT_SPACE
+            if self._goal is None:
+                return self._event or reason or STALLED
+        return reason or self._goal_note or OK
+
+    def _near_singular(self) -> bool:
+        """The smallest singular value of the tip Jacobian (joint-time weighted) is small."""
+        J = _tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
+        return float(np.linalg.svd(J, compute_uv=False)[-1]) < 0.02
+
+    def _start_joint_motion(self) -> None:
+        """From rest, a joint-space line to the goal's family member closest to q (keeping
+        the clearance margin when there are obstacles)."""
+        if self._plan or np.any(self.qd) or self._goal is None:
+            return
+        score = None
+        if self.world.obstacles:
+            margin = self.config.margin
+            world = self.world
+
+            def score(Q):
+                c = world.clearance(Q, cap=margin + 1e-3).distance
+                return np.where(c >= margin, 0.0, np.inf)
+        try:
+            q_g = solve(self.model, self._goal, seed=self.q, score=score).q
+        except UnreachableError as e:
+            self._event = CLEARANCE if score is not None else (
+                WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS)
+            self._goal = None
+            return
+        if np.allclose(q_g, self.q, rtol=0.0, atol=1e-12):
+            return
+        self._joint = _JointLine(self.q, q_g, self.config)
+        self._line = None
+        self._window.clear()

@@ -1,13 +1,18 @@
-"""teleop_node: topic-based teleoperation of the tip (see teleop.py for the control law).
+"""teleop_node: topic-based teleoperation of the tip (see teleop.py for the control law,
+docs/teleop.md for the user's view).
 
 Inputs: /snake/teleop/cmd_vel (geometry_msgs/Twist, or TwistStamped with `stamped`), the
 tip's linear velocity in base_link times `speed_scale` (angular parts are ignored, said so
-once); /snake/teleop/target (PointStamped, base_link) an absolute tip goal;
+once); /snake/teleop/target (PointStamped, base_link) an absolute tip goal (re-sent or
+streamed goals are goal updates); /snake/teleop/master (PoseStamped, base_link axes: a master
+handle's position, orientation ignored and said once) with /snake/teleop/clutch (std_msgs/Bool,
+True = engaged), scaled by `motion_scale` and low-passed at `tremor_cutoff_hz`;
 /joint_states (the pose to start from); /snake/obstacles (clearance is kept from them).
-Output at `rate_hz`, and at once when a command arrives (`react_immediately`):
-/snake/joint_command (position + velocity, model joint order) while moving, and /snake/teleop/status (DiagnosticArray; 'reason' says why motion is limited:
-ok, timeout, workspace_boundary, joint_limits, clearance, joining_family, or a bad input's
-reason) whenever the reason changes and every `status_period` s while moving.
+Output on the core's grid of `rate_hz` (a motion from rest starts at once when a command
+arrives, `react_immediately`): /snake/joint_command (position + velocity, model joint order,
+stamped with its grid instant) while moving, and /snake/teleop/status (DiagnosticArray;
+'reason' is one of teleop.REASONS or a bad input's reason) whenever the reason changes and
+every `status_period` s while moving.
 """
 from __future__ import annotations
 
@@ -25,7 +30,7 @@ from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_markers import obstacles_from_specs
-from .teleop import IDLE, OK as REASON_OK, TIMEOUT, TeleopConfig, TeleopCore
+from .teleop import CLUTCH, IDLE, OK as REASON_OK, TIMEOUT, TeleopConfig, TeleopCore
 
 
 class TeleopNode(Node):
@@ -88,9 +93,8 @@ class TeleopNode(Node):
         p['react_immediately'] = declare(
             'react_immediately',
             True,
-            'Run a control cycle as soon as a command '
-            'arrives (else only on the fixed-rate timer; cycles integrate the '
-            'elapsed time either way)',
+            'A motion from rest starts as soon as a command arrives (else at the '
+            'next timer tick; setpoints are on the core\'s fixed grid either way)',
         )
         p['status_period'] = declare(
             'status_period',
@@ -100,9 +104,16 @@ class TeleopNode(Node):
             hi=60.0,
             apply=self._set_status_period,
         )
-        overrides = dict(rate_hz=p['rate_hz'], max_tip_speed=p['max_tip_speed'],
-                         tip_acceleration=p['tip_acceleration'], command_timeout=p['command_timeout'],
-                         target_tolerance=p['target_tolerance'])
+        p['motion_scale'] = declare(
+            'motion_scale', 0.2,
+            'Master mode: tip displacement per master displacement (0.2 = 5:1)', lo=0.001, hi=10.0)
+        p['tremor_cutoff_hz'] = declare(
+            'tremor_cutoff_hz', 4.0,
+            'Master mode: cut-off (Hz) of the first-order low-pass on the master position',
+            lo=0.1, hi=1000.0)
+        overrides = {k: p[k] for k in ('rate_hz', 'max_tip_speed', 'tip_acceleration',
+                                       'command_timeout', 'target_tolerance', 'motion_scale',
+                                       'tremor_cutoff_hz')}
         if p['margin'] >= 0.0:
             overrides['margin'] = p['margin']
         self.core = TeleopCore(
@@ -115,7 +126,7 @@ class TeleopNode(Node):
         self._react = p['react_immediately']
         self._set_status_period(p['status_period'])
         self._last_status_ns = 0
-        self._angular_reported = False
+        self._angular_reported = self._orientation_reported = False
 
         self._command_pub = self.create_publisher(
             topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, topics.JOINT_COMMAND.qos)
@@ -125,6 +136,10 @@ class TeleopNode(Node):
         self.create_subscription(cmd.msg_class, cmd.name, self._on_cmd_vel, cmd.qos)
         self.create_subscription(topics.TELEOP_TARGET.msg_class, topics.TELEOP_TARGET.name,
                                  self._on_target, topics.TELEOP_TARGET.qos)
+        self.create_subscription(topics.TELEOP_MASTER.msg_class, topics.TELEOP_MASTER.name,
+                                 self._on_master, topics.TELEOP_MASTER.qos)
+        self.create_subscription(topics.TELEOP_CLUTCH.msg_class, topics.TELEOP_CLUTCH.name,
+                                 self._on_clutch, topics.TELEOP_CLUTCH.qos)
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                  self._on_joint_state, topics.JOINT_STATES.qos)
         self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
@@ -186,6 +201,33 @@ class TeleopNode(Node):
         if self._react:
             self._on_timer()
 
+    def _on_master(self, msg) -> None:
+        try:
+            check_frame(msg.header.frame_id, topics.BASE_FRAME)
+            position = point_to_array(msg.pose.position)
+        except MessageError as e:
+            self._reject(topics.TELEOP_MASTER.name, e)
+            return
+        if self.core.q is None:
+            self._reject(topics.TELEOP_MASTER.name, _NO_STATE)
+            return
+        o = msg.pose.orientation
+        if (o.x, o.y, o.z, o.w) != (0.0, 0.0, 0.0, 1.0) and not self._orientation_reported:
+            self._orientation_reported = True
+            self.get_logger().warn('master orientation is ignored: teleoperation moves the tip '
+                                   'position only')
+        self.core.command_master(position, self._now_ns())
+        if self._react:
+            self._on_timer()
+
+    def _on_clutch(self, msg) -> None:
+        self.core.set_clutch(bool(msg.data), self._now_ns())
+        self._report(OK, 'clutch_engaged' if msg.data else CLUTCH,
+                     'clutch engaged: the tip follows the master' if msg.data
+                     else 'clutch released: the tip holds, the master moves freely')
+        if self._react:
+            self._on_timer()
+
     def _on_joint_state(self, msg) -> None:
         try:
             q = joint_state_to_arrays(msg, self.model.joint_names).position
@@ -210,14 +252,17 @@ class TeleopNode(Node):
     def _on_timer(self) -> None:
         now = self._now_ns()
         before = self.core.reason
-        step = self.core.step(now)
-        if step is None:
+        steps = self.core.step(now)
+        if not steps:
             if before != IDLE and self.core.reason == IDLE:
                 self._report(OK, IDLE, 'at rest')
             return
-        self._command_pub.publish(arrays_to_joint_state(self.model.joint_names, step.q, step.qd, stamp_ns=now))
+        for step in steps:
+            msg = arrays_to_joint_state(self.model.joint_names, step.q, step.qd, stamp_ns=step.t_ns)
+            self._command_pub.publish(msg)
+        step = steps[-1]
         if step.reason != before or now - self._last_status_ns >= self._status_period_ns:
-            level = OK if step.reason in (REASON_OK, TIMEOUT) else WARN
+            level = OK if step.reason in _OK_REASONS else WARN
             speed = float(np.linalg.norm(step.tip_velocity))
             self._report(level, step.reason, _MESSAGES.get(step.reason, step.reason), tip_speed_mps=speed,
                          clearance_m=step.clearance)
@@ -227,13 +272,19 @@ class TeleopNode(Node):
 
 _NO_STATE = MessageError('no_joint_state', f'no {topics.JOINT_STATES.name} received yet: the tip pose is unknown')
 
+_OK_REASONS = (REASON_OK, TIMEOUT, CLUTCH)
+
 _MESSAGES = {
     'ok': 'moving as commanded',
     'timeout': 'no command for longer than the timeout: stopping',
-    'workspace_boundary': 'stopped along the blocked direction: workspace boundary',
-    'joint_limits': 'stopped along the blocked direction: a joint limit',
-    'clearance': 'stopped along the blocked direction: clearance margin to an obstacle',
-    'joining_family': 'moving the joints onto the IK family of the current tip point',
+    'workspace_boundary': 'stopped on the line: the next point is outside the workspace',
+    'joint_limits': 'stopped on the line: it needs a joint beyond its limit (or another IK member)',
+    'clearance': 'stopped on the line: the clearance margin to an obstacle',
+    'singular': 'less than a tenth of the commanded progress: a singular pose (joint limits bind)',
+    'stalled': 'less than a tenth of the commanded progress',
+    'joint_space': 'the straight line is blocked: moving in joint space to an IK member of the goal',
+    'unreachable': 'the goal is out of reach: heading for the nearest reachable point',
+    'clutch_released': 'clutch released: the tip holds',
 }
 
 

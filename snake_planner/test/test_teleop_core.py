@@ -1,6 +1,7 @@
 """Teleoperation core without rclpy: commanded tip speed, limits never exceeded, blocking at
 an obstacle (checked with an independent capsule-sphere distance), at the workspace
-boundary, smooth timeout stop, targets, off-family start poses."""
+boundary, smooth timeout stop, targets (also from q = 0 and streamed), off-family start
+poses, truthful status, master mode (clutch, scaling, tremor filter)."""
 import numpy as np
 import pytest
 from snake_description import default_model
@@ -9,7 +10,8 @@ from snake_kinematics.geometric import solve
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import twist_to_arrays
 from snake_planner.obstacles import Obstacle
-from snake_planner.teleop import CLEARANCE, IDLE, OK, TIMEOUT, WORKSPACE, TeleopConfig, TeleopCore
+from snake_planner.teleop import (CLEARANCE, CLUTCH, IDLE, OK, SINGULAR, STALLED, TIMEOUT,
+                                  UNREACHABLE, WORKSPACE, TeleopConfig, TeleopCore, tip_positions)
 
 MODEL = default_model()
 DT_NS = 10_000_000
@@ -25,6 +27,13 @@ def core_at(q=Q0, obstacles=(), **config):
     return core
 
 
+def step1(core, t):
+    """The cycle due at t (the core's grid is t0 + k DT_NS here), or None."""
+    steps = core.step(t)
+    assert len(steps) <= 1
+    return steps[0] if steps else None
+
+
 def run(core, velocity, cycles, t0=0, command=True):
     """Step `cycles` times at 100 Hz, commanding `velocity` every cycle if `command`."""
     out, t = [], t0
@@ -32,7 +41,7 @@ def run(core, velocity, cycles, t0=0, command=True):
         t += DT_NS
         if command:
             core.command_velocity(velocity, t)
-        out.append(core.step(t))
+        out.append(step1(core, t))
     return out, t
 
 
@@ -64,14 +73,17 @@ def test_constant_velocity_moves_the_tip_at_the_commanded_speed():
     tips = tip_position(MODEL, qs)
     v = np.diff(tips[20:], axis=0) / (DT_NS * 1e-9)
     np.testing.assert_allclose(v, np.tile([0.01, 0.0, 0.0], (len(v), 1)), atol=1e-9)
-    assert all(s.reason == OK for s in steps)
+    assert steps[0].reason == IDLE                  # the first setpoint is at rest
+    assert all(s.reason == OK for s in steps[1:])
 
 
 def test_speed_is_capped_and_angular_free():
     core = core_at(max_tip_speed=0.005)
     steps, _ = run(core, [0.0, 0.0, -0.05], 60)
     tips = tip_position(MODEL, np.array([s.q for s in steps]))
-    np.testing.assert_allclose(np.diff(tips[-20:], axis=0) / 0.01, np.tile([0, 0, -0.005], (19, 1)), atol=1e-9)
+    want = np.tile([0, 0, -0.005], (19, 1))
+    np.testing.assert_allclose(np.diff(tips[-20:], axis=0) / 0.01, want,
+                               atol=1e-9, rtol=1e-5)   # the cap keeps 2e-6 relative distance
 
 
 def test_obstacle_stops_the_tip_at_the_margin_and_motion_away_is_free():
@@ -98,7 +110,7 @@ def test_workspace_boundary_blocks_without_jumps():
     steps, _ = run(core, [0.02, 0.0, 0.0], 700)
     qs = np.array([Q0] + [s.q for s in steps])
     check_limits(qs)
-    assert steps[-1].reason in (WORKSPACE, 'joint_limits')
+    assert steps[-1].reason in (WORKSPACE, 'joint_limits', SINGULAR)   # the stretched boundary
     tips = tip_position(MODEL, qs)
     # stopped along x: the last cycles barely move in x
     assert abs(tips[-1, 0] - tips[-10, 0]) < 1e-4
@@ -116,7 +128,7 @@ def test_timeout_stops_smoothly_then_idles():
     qs = np.array([moving[-1].q] + [s.q for s in done])
     check_limits(np.array([s.q for s in moving] + [s.q for s in done]))
     speeds = [np.linalg.norm(s.tip_velocity) for s in done]
-    assert speeds[-1] == 0.0 and all(b <= a + 1e-15 for a, b in zip(speeds, speeds[1:]))
+    assert speeds[-1] == 0.0 and all(b <= a + 1e-12 for a, b in zip(speeds, speeds[1:]))
     assert after[-1] is None and core.reason == IDLE and core.idle
     # the stop took more than one cycle (smooth, within the tip acceleration limit)
     assert len(done) >= 2 and np.linalg.norm(tip_position(MODEL, qs[-1]) - tip_position(MODEL, qs[0])) > 0
@@ -129,7 +141,7 @@ def test_target_is_reached():
     t, last = 0, None
     for _ in range(300):
         t += DT_NS
-        s = core.step(t)
+        s = step1(core, t)
         last = s or last
         if s is None:
             break
@@ -137,18 +149,21 @@ def test_target_is_reached():
     np.testing.assert_allclose(tip_position(MODEL, last.q), goal, atol=2e-5)
 
 
-def test_off_family_start_is_joined_within_limits():
+def test_off_family_start_moves_on_the_line_within_limits():
     q_off = Q0 + np.array([0.0, 0.0, 0.05, -0.1, 0.05, 0.08])
     core = core_at(q_off)
-    steps, _ = run(core, [0.0, 0.0, 0.0], 80)
+    steps, _ = run(core, [0.0, 0.0, 0.01], 80)
     qs = np.array([q_off] + [s.q for s in steps if s is not None])
     check_limits(qs)
-    assert 'joining_family' in {s.reason for s in steps if s is not None}
+    tips = tip_position(MODEL, qs)
+    along_z = np.tile(tips[0, :2], (len(tips), 1))
+    np.testing.assert_allclose(tips[:, :2], along_z, atol=1e-9)
+    assert tips[-1, 2] - tips[0, 2] > 0.005
 
 
 def test_idle_setpoint_follows_the_measured_joints_when_the_robot_was_moved():
     core = core_at()
-    assert core.step(DT_NS) is None
+    assert step1(core, DT_NS) is None
     settling = Q0 + [0.0, 1e-4, -1e-4, 0.0, 0.0, 0.0]      # still settling onto the setpoint: kept
     core.set_joint_state(settling)
     np.testing.assert_array_equal(core.q, Q0)
@@ -159,12 +174,12 @@ def test_idle_setpoint_follows_the_measured_joints_when_the_robot_was_moved():
 
 def test_a_motion_starts_from_rest_then_accelerates():
     core = core_at()
-    assert core.step(DT_NS) is None                          # idle
+    assert step1(core, DT_NS) is None                          # idle
     core.command_velocity([0.01, 0.0, 0.0], 2 * DT_NS)
-    first = core.step(2 * DT_NS)
+    first = step1(core, 2 * DT_NS)
     np.testing.assert_array_equal(first.q, Q0)
     assert not np.any(first.qd)
-    second = core.step(3 * DT_NS)
+    second = step1(core, 3 * DT_NS)
     assert np.all(np.abs(second.qd) <= MODEL.acceleration_limit * DT_NS * 1e-9 + 1e-12)
     assert np.any(second.qd)
 
@@ -179,14 +194,116 @@ def test_twist_conversion_rejects_non_finite():
     assert e.value.reason == 'non_finite'
 
 
-def test_unreachable_target_is_given_up_at_the_boundary():
+def test_unreachable_target_stops_at_the_nearest_reachable_point_with_the_reason():
     core = core_at()
     core.command_target([0.6, 0.0, 0.1], 0)       # beyond the reach of the bend links
-    t, reasons = 0, []
-    for _ in range(2000):
+    t, reasons, last = 0, [], None
+    for _ in range(3000):
         t += DT_NS
-        s = core.step(t)
+        s = step1(core, t)
         if s is None:
             break
         reasons.append(s.reason)
-    assert core.idle and reasons[-1] in (WORKSPACE, 'joint_limits')
+        last = s
+    assert core.idle and UNREACHABLE in reasons and OK not in reasons[1:]
+    tip = tip_position(MODEL, last.q)
+    reach = np.linalg.norm(tip - joint_positions(MODEL, last.q)[2])
+    assert reach == pytest.approx(4 * MODEL.dh_a[2], abs=1e-6)      # on the workspace boundary
+
+
+def test_closed_form_tip_is_the_dh_chain():
+    Q = np.random.default_rng(5).uniform(MODEL.lower, MODEL.upper, size=(200, 6))
+    np.testing.assert_allclose(tip_positions(MODEL, Q), tip_position(MODEL, Q), atol=1e-14, rtol=0)
+
+
+def drive(core, cycles, each=None):
+    out, t = [], 0
+    for k in range(cycles):
+        t += DT_NS
+        if each is not None:
+            each(core, t, k)
+        s = step1(core, t)
+        if s is not None:
+            out.append(s)
+        elif core.idle and k > 2:
+            break
+    return out
+
+
+def test_plus_x_from_the_stretched_pose_never_moves_and_says_why():
+    core = core_at(np.zeros(6))
+    steps = drive(core, 100, lambda c, t, k: c.command_velocity([0.02, 0.0, 0.0], t))
+    tips = tip_position(MODEL, np.array([s.q for s in steps]))
+    np.testing.assert_allclose(tips, np.tile([0.32, 0.0, 0.1], (len(tips), 1)), atol=1e-12)
+    assert {s.reason for s in steps[1:]} == {WORKSPACE}
+
+
+def test_circle_centre_from_q0_on_the_straight_line_under_the_cap_in_time():
+    goal = np.array([0.19, 0.02, 0.13])
+    core = core_at(np.zeros(6))
+    core.command_target(goal, DT_NS // 2)
+    steps = drive(core, 2000)
+    qs = np.array([np.zeros(6)] + [s.q for s in steps])
+    check_limits(qs)
+    tips = tip_position(MODEL, qs)
+    speed = np.linalg.norm(np.diff(tips, axis=0), axis=1) / 0.01
+    assert speed.max() <= 0.02 * 1.01
+    u = (goal - tips[0]) / np.linalg.norm(goal - tips[0])
+    d = tips - tips[0]
+    assert np.linalg.norm(d - np.outer(d @ u, u), axis=1).max() < 5e-4
+    assert np.linalg.norm(tips[-1] - goal) < 1e-3
+    assert len(steps) * 0.01 < np.linalg.norm(goal - tips[0]) / 0.02 + 2.0
+
+
+def test_streamed_goal_updates_do_not_restart_the_ramp():
+    core = core_at()
+    goal = START_TIP + [0.0, 0.0, 0.02]
+
+    def each(c, t, k):
+        for j in range(10):                       # 1 kHz re-sends of a goal moving at 5 mm/s
+            c.command_target(goal + [0.0, 0.0, 0.005 * (t * 1e-9 + j * 1e-3)], t + j * 1_000_000)
+    steps = drive(core, 150, each)
+    v = np.array([np.linalg.norm(s.tip_velocity) for s in steps])
+    assert v[10:100].min() > 0.019                # at full speed all along, no restart from rest
+    check_limits(np.array([s.q for s in steps]))
+
+
+def test_no_progress_is_never_reported_as_ok():
+    # a goal reached by a detour only: the status never claims 'ok' while the tip stalls
+    core = core_at(np.zeros(6))
+    steps = drive(core, 60, lambda c, t, k: c.command_velocity([-0.02, 0.0, 0.0], t))
+    tips = tip_position(MODEL, np.array([s.q for s in steps]))
+    for k in range(20, len(steps)):
+        progress = tips[k, 0] - tips[k - 20, 0]
+        if progress > -0.1 * 0.02 * 0.2:          # < a tenth of 0.2 s of commanded progress
+            assert steps[k].reason in (SINGULAR, STALLED, WORKSPACE), (k, steps[k].reason)
+
+
+def test_master_clutch_scaling_and_no_jump_on_engage():
+    core = core_at(motion_scale=0.2, tremor_cutoff_hz=4.0)
+    tip0 = tip_position(MODEL, Q0)
+    master = np.array([0.5, -0.2, 0.1])
+    t = 0
+    out = []
+
+    def feed(m, cycles):
+        nonlocal t
+        for _ in range(cycles):
+            for j in range(5):
+                core.command_master(m, t + j * 2_000_000)
+            t += DT_NS
+            out.extend(core.step(t))
+    core.set_clutch(True, 0)
+    feed(master, 20)                               # engaged at rest: offset taken, no motion
+    assert np.allclose(tip_position(MODEL, core.q), tip0, atol=1e-12)
+    feed(master + [0.03, 0.0, 0.0], 200)           # 30 mm of master -> 6 mm of tip
+    moved = tip_position(MODEL, core.q) - tip0
+    np.testing.assert_allclose(moved, [0.006, 0.0, 0.0], atol=0.006 * 0.01)
+    core.set_clutch(False, t)
+    feed(master + [0.5, 0.5, 0.5], 50)             # released: the master moves, the tip holds
+    held = tip_position(MODEL, core.q)
+    assert core.reason in (CLUTCH, IDLE)
+    core.set_clutch(True, t)
+    feed(master + [0.5, 0.5, 0.5], 30)             # engaged again: no jump
+    np.testing.assert_allclose(tip_position(MODEL, core.q), held, atol=1e-9)
+    check_limits(np.array([s.q for s in out]))

@@ -162,3 +162,38 @@ def test_commands_before_any_joint_state_are_refused():
         teleop.destroy_node()
     assert status_values(statuses[0])['reason'] == 'no_joint_state' and status_level(statuses[0]) == ERROR
     assert not commands
+
+
+# a long timeout: a loaded machine's stream has gaps
+@pytest.mark.parametrize('rig', [{'command_timeout': 1.0}], indirect=True)
+def test_master_mode_follows_the_engaged_master_scaled(rig):
+    from geometry_msgs.msg import PoseStamped
+    from std_msgs.msg import Bool
+    probe, states, statuses, commands = rig
+    assert probe.wait_for_subscribers(topics.TELEOP_MASTER)
+    assert probe.wait_for_subscribers(topics.TELEOP_CLUTCH)
+    pose = PoseStamped()
+    pose.header.frame_id = 'base_link'
+    pose.pose.orientation.w = 1.0
+    pose.pose.position.x = 0.3
+    stream(probe, pose, 0.3, topic=topics.TELEOP_MASTER, period=0.005)    # released: nothing moves
+    assert not commands
+    probe.publish(topics.TELEOP_CLUTCH, Bool(data=True))
+    probe.spin_for(0.2)
+    stream(probe, pose, 0.3, topic=topics.TELEOP_MASTER, period=0.005)    # engaged, still
+    assert not commands
+    pose.pose.position.x = 0.3 + 0.02                                    # 20 mm -> 4 mm of tip
+    timer = probe.node.create_timer(0.005, lambda: probe.publish(topics.TELEOP_MASTER, pose))
+
+    def moved():
+        if not commands:
+            return False
+        last = joint_state_to_arrays(commands[-1], MODEL.joint_names).position
+        return np.linalg.norm(tip_position(MODEL, last) - START_TIP - [0.004, 0.0, 0.0]) < 4e-5
+    assert probe.spin_until(moved, 20.0)                                 # scaled to 1 %
+    probe.node.destroy_timer(timer)
+    wrong = PoseStamped()
+    wrong.header.frame_id = 'camera'
+    probe.publish(topics.TELEOP_MASTER, wrong)
+    assert probe.spin_until(
+        lambda: any(status_values(s)['reason'] == 'wrong_frame' for s in statuses), 5.0)

@@ -1,0 +1,99 @@
+"""teleop_node and robot_node as separate processes, started where robot_node starts (q = 0,
+the stretched pose), as the regression scenarios of issue 12: +x stays under the tip speed
+cap (it is blocked by the workspace: nothing may move), and the paper circle's centre is
+reached from q = 0 within 1 mm in under distance / max_tip_speed + 2 s. Setpoints are read
+off /snake/joint_command and checked with pinocchio FK (test/safety_oracle.py) and their
+stamps; the robot's own /joint_states too."""
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PointStamped, Twist, Vector3
+from safety_oracle import SafetyChecker
+from snake_description import default_model
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.diagnostics import status_values
+from snake_msgs_bridge.joint_state import joint_state_to_arrays
+from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.stamps import time_to_ns
+
+pytestmark = pytest.mark.system
+MODEL = default_model()
+CAP = 0.02
+CENTRE = np.array([0.19, 0.02, 0.13])
+
+
+@pytest.fixture(scope='module')
+def checker():
+    return SafetyChecker(MODEL)
+
+
+def tips_of(checker, msgs):
+    q = np.array([joint_state_to_arrays(m, MODEL.joint_names).position for m in msgs])
+    t = np.array([time_to_ns(m.header.stamp) for m in msgs]) * 1e-9
+    return checker.frame_origins(q)[:, -1], t, q
+
+
+def worst_speed(checker, msgs):
+    if len(msgs) < 2:
+        return 0.0
+    tips, t, _ = tips_of(checker, msgs)
+    return float((np.linalg.norm(np.diff(tips, axis=0), axis=1) / np.diff(t)).max())
+
+
+def rig(start_node, probe):
+    robot = start_node('snake_dynamics', 'robot_node')
+    teleop = start_node('snake_planner', 'teleop_node')
+    states, commands = probe.subscribe(topics.JOINT_STATES), probe.subscribe(topics.JOINT_COMMAND)
+    statuses = probe.subscribe(topics.TELEOP_STATUS)
+    assert probe.wait_for_subscribers(topics.TELEOP_TARGET, timeout=30.0), teleop.output()
+    assert probe.spin_until(lambda: len(states) > 5, 30.0), robot.output()
+    probe.spin_for(0.5)                      # teleop_node has a joint state by now
+    return states, commands, statuses
+
+
+def test_plus_x_from_q0_stays_under_the_cap(start_node, checker):
+    with Probe('teleop_system_x') as probe:
+        states, commands, statuses = rig(start_node, probe)
+        first = len(states)
+        twist = Twist(linear=Vector3(x=1.0))       # capped at max_tip_speed
+        timer = probe.node.create_timer(0.05, lambda: probe.publish(topics.TELEOP_CMD_VEL, twist))
+        probe.spin_for(2.0)
+        probe.node.destroy_timer(timer)
+        probe.spin_for(0.5)
+        assert commands, 'teleop_node sent nothing'
+        assert worst_speed(checker, commands) <= CAP * 1.01
+        assert worst_speed(checker, states[first:]) <= CAP * 1.01
+        reasons = [status_values(s)['reason'] for s in statuses]
+        # blocked from the first cycle on: never 'ok' after the motion's first (at-rest) setpoint
+        assert 'workspace_boundary' in reasons
+        assert 'ok' not in reasons[reasons.index('workspace_boundary'):]
+
+
+def test_circle_centre_reached_from_q0_in_time(start_node, checker):
+    with Probe('teleop_system_centre') as probe:
+        states, commands, statuses = rig(start_node, probe)
+        tips, _, _ = tips_of(checker, states[-1:])
+        bound = float(np.linalg.norm(CENTRE - tips[0])) / CAP + 2.0
+        goal = PointStamped()
+        goal.header.frame_id = topics.BASE_FRAME
+        goal.point.x, goal.point.y, goal.point.z = (float(v) for v in CENTRE)
+        sent = time.monotonic()
+        probe.publish(topics.TELEOP_TARGET, goal)
+
+        def reached():
+            return np.linalg.norm(tips_of(checker, states[-1:])[0][0] - CENTRE) < 1e-3
+        assert probe.spin_until(reached, bound + 20.0), [status_values(s)['reason']
+                                                          for s in statuses]
+        took = time.monotonic() - sent
+        probe.spin_for(0.3)
+        # the command stream's own clock (stamps: the core's grid) and the wall clock
+        _, t, _ = tips_of(checker, commands)
+        assert t[-1] - t[0] < bound, (t[-1] - t[0], bound)
+        assert took < bound + 1.0, (took, bound)     # + 1 s for discovery and a loaded machine
+        assert worst_speed(checker, commands) <= CAP * 1.01
+        ctips, _, _ = tips_of(checker, commands)
+        u = (CENTRE - ctips[0]) / np.linalg.norm(CENTRE - ctips[0])
+        d = ctips - ctips[0]
+        assert np.linalg.norm(d - np.outer(d @ u, u), axis=1).max() <= 5e-4     # the straight line
+        assert np.linalg.norm(ctips[-1] - CENTRE) < 1e-3
