@@ -21,7 +21,7 @@ def test_speed_scale_and_command_timeout_are_launch_arguments_of_teleop_node():
     tree = ast.parse(LAUNCH.read_text())
     declared = {c.args[0].value: {k.arg: k.value for k in c.keywords}
                 for c in _calls(tree, 'DeclareLaunchArgument')}
-    defaults = yaml.safe_load(CONFIG.read_text())['teleop_node']['ros__parameters']
+    defaults = yaml.safe_load(CONFIG.read_text())['/**/teleop_node']['ros__parameters']
     teleop = next(c for c in _calls(tree, 'Node')
                   if any(k.arg == 'executable' and k.value.value == 'teleop_node'
                          for k in c.keywords))
