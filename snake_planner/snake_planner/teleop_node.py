@@ -195,8 +195,9 @@ class TeleopNode(Node):
             self._reject(topics.TELEOP_TARGET.name, e)
             return
         if self.core.q is None:
-            self._reject(topics.TELEOP_TARGET.name, _NO_STATE)
-            return
+            # an absolute goal needs no pose: it is kept and approached once one arrives
+            self._report(WARN, 'no_joint_state', 'target kept: it is approached once '
+                         f'{topics.JOINT_STATES.name} arrives')
         self.core.command_target(target, self._now_ns())
         if self._react:
             self._on_timer()

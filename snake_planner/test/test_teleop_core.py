@@ -307,3 +307,13 @@ def test_master_clutch_scaling_and_no_jump_on_engage():
     feed(master + [0.5, 0.5, 0.5], 30)             # engaged again: no jump
     np.testing.assert_allclose(tip_position(MODEL, core.q), held, atol=1e-9)
     check_limits(np.array([s.q for s in out]))
+
+
+def test_a_target_before_any_joint_state_is_kept_and_approached_once_one_arrives():
+    core = TeleopCore(MODEL, TeleopConfig.for_model(MODEL))
+    goal = START_TIP + [0.0, 0.0, 0.003]
+    core.command_target(goal, 0)
+    assert core.step(DT_NS) == []                 # no pose yet: nothing is sent
+    core.set_joint_state(Q0)
+    steps = drive(core, 200)
+    assert core.idle and np.linalg.norm(tip_position(MODEL, steps[-1].q) - goal) < 1e-5
