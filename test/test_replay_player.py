@@ -71,7 +71,7 @@ def test_replayer_loops_until_interrupted(start_node, tmp_path):
 def test_replayer_refuses_a_missing_file(start_node, tmp_path):
     proc = start_node('snake_msgs_bridge', 'replayer', params={'file': str(tmp_path / 'nothing.mcap')})
     assert proc.proc.wait(30) == 2
-    assert 'no MCAP recording' in proc.log_path.read_text()
+    assert 'cannot replay (not_found): no bag at' in proc.log_path.read_text()
 
 
 def test_rosbags_convert_reads_a_bag_folder(tmp_path):

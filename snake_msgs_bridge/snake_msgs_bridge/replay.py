@@ -8,6 +8,12 @@ planner streaming a motion, see the same gaps), and each query waits for all of 
 recorded answers before the next input goes out. State inputs (e.g. /joint_states) are
 published as they come and then republished periodically, as a live publisher would.
 
+The recording may be any bag `bags.read_bag` reads (.mcap, .db3, a rosbag2 folder of
+either storage, a ROS 1 .bag). With `clock=True` the replay also publishes /clock with
+the recorded time (the log time of the input last fed, advancing with the wall clock
+until the next input's), so nodes made with use_sim_time=True live in recorded time,
+as under `replayer --clock`.
+
 `diff_messages` compares two messages field by field (floats within a tolerance;
 DiagnosticStatus key/values by key, numerically where both parse as numbers), skipping
 named fields and status keys that legitimately change from run to run (timings).
@@ -15,15 +21,23 @@ named fields and status keys that legitimately change from run to run (timings).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Iterable, Sequence
 
 from rclpy.serialization import deserialize_message
 
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from .bags import read_bag
 from .probe import Probe
-from .recording import RecordedMessage, read_messages, read_topics
+from .recording import RecordedMessage
+from .replayer import CLOCK_QOS, CLOCK_TOPIC
 from .stamps import time_to_ns
 from .topics import Topic, message_class
+
+
+def _absolute(name: str) -> str:
+    return name if name.startswith('/') else '/' + name
 
 
 def _stamp_of(msg) -> int | None:
@@ -52,36 +66,70 @@ class QueryReplay:
 
     queries: (query Topic, the Topics answering it) pairs (answers carry the query's stamp).
     state: input Topics republished every `state_period` s (the last recorded message).
+    clock: also publish /clock with the recorded time (every `state_period` s and before
+    each input).
     """
 
     def __init__(self, probe: Probe, path, queries: Sequence[tuple[Topic, Sequence[Topic]]],
-                 state: Sequence[Topic] = (), state_period: float = 0.05):
+                 state: Sequence[Topic] = (), state_period: float = 0.05, clock: bool = False):
         self.probe = probe
-        self.queries = {q.resolved(): (q, tuple(answers)) for q, answers in queries}   # as recorded
+        # names as recorded: absolute (Topic.resolved(); a bag's names are made absolute too)
+        self.queries = {q.resolved(): (q, tuple(answers)) for q, answers in queries}
         self.state = {t.resolved(): t for t in state}
         names = set(self.queries) | set(self.state)
-        recorded_topics = read_topics(path)
-        missing = names - set(recorded_topics)
+        answer_topics = {a.resolved(): a
+                         for _, answers in self.queries.values() for a in answers}
+        recorded = read_bag(path, set()).topics
+        in_bag = {_absolute(n): n for n in recorded}
+        missing = names - set(in_bag)
         if missing:
             raise ValueError(f'{path} has no recorded {sorted(missing)}')
-        answer_topics = {a.resolved(): a for _, answers in self.queries.values() for a in answers}
-        self.inputs = read_messages(path, names)
+        wanted = {in_bag[n] for n in (names | set(answer_topics)) & set(in_bag)}
+        bag = read_bag(path, wanted)
+        messages = [replace(m, topic=_absolute(m.topic)) for m in bag.messages]
+        self.inputs = [m for m in messages if m.topic in names]
         self._answers: dict[str, dict[int, list]] = {name: {} for name in answer_topics}
-        for m in read_messages(path, set(answer_topics) & set(recorded_topics)):
+        for m in (m for m in messages if m.topic in answer_topics):
             msg = deserialize_message(m.data, message_class(m.type_name))
             self._answers[m.topic].setdefault(_stamp_of(msg), []).append(msg)
         self._live: dict[str, dict[int, list]] = {name: {} for name in answer_topics}
         for name, topic in answer_topics.items():
-            self.probe.node.create_subscription(topic.msg_class, name, self._collector(name), topic.qos)
+            self.probe.node.create_subscription(topic.msg_class, topic.name, self._collector(name),
+                                                topic.qos)
         self._last_state: dict[str, bytes] = {}
         self._state_period = state_period
+        self._clock_pub = (probe.node.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
+                           if clock else None)
+        # (log time, wall ns): the recorded time at a wall time
+        self._recorded = (self.inputs[0].log_time_ns if self.inputs else 0, 0)
+        self._next_log_ns: int | None = None
 
     def _collector(self, name: str):
         def collect(msg) -> None:
             self._live[name].setdefault(_stamp_of(msg), []).append(msg)
         return collect
 
+    def _publish_clock(self) -> None:
+        """/clock: the recorded time now (see the module doc)."""
+        log_ns, wall_ns = self._recorded
+        now = log_ns + max(self.probe.node.get_clock().now().nanoseconds - wall_ns, 0)
+        if self._next_log_ns is not None:
+            now = min(now, self._next_log_ns)
+        msg = ClockMsg()
+        msg.clock.sec, msg.clock.nanosec = divmod(now, 1_000_000_000)
+        self._clock_pub.publish(msg)
+
+    def _fed(self, m: RecordedMessage, index: int) -> None:
+        """Recorded time is at input `index` (m) now; /clock shows it before m goes out."""
+        self._recorded = (m.log_time_ns, self.probe.node.get_clock().now().nanoseconds)
+        later = self.inputs[index + 1:index + 2]
+        self._next_log_ns = later[0].log_time_ns if later else None
+        if self._clock_pub is not None:
+            self._publish_clock()
+
     def _republish_state(self) -> None:
+        if self._clock_pub is not None:
+            self._publish_clock()
         for name, data in self._last_state.items():
             self.probe.publish(self.state[name], data)
 
@@ -99,10 +147,16 @@ class QueryReplay:
         exchanges = []
         try:
             start_wall, start_log = clock.now().nanoseconds, self.inputs[0].log_time_ns if self.inputs else 0
-            for m in self.inputs:
+            if self._clock_pub is not None and self.inputs:
+                self._recorded = (self.inputs[0].log_time_ns, clock.now().nanoseconds)
+                self._next_log_ns = self.inputs[0].log_time_ns
+                self._publish_clock()
+                probe.spin_for(self._state_period)      # the nodes take the recorded time first
+            for index, m in enumerate(self.inputs):
                 wait = (start_wall + (m.log_time_ns - start_log) - clock.now().nanoseconds) * 1e-9
                 if wait > 0.0:
                     probe.spin_for(wait)       # no earlier than the recorded spacing
+                self._fed(m, index)
                 if m.topic in self.state:
                     self._last_state[m.topic] = m.data
                     probe.publish(self.state[m.topic], m.data)
@@ -117,7 +171,8 @@ class QueryReplay:
     def _query(self, m: RecordedMessage, timeout: float) -> Exchange:
         topic, answers = self.queries[m.topic]
         stamp = _stamp_of(deserialize_message(m.data, topic.msg_class))
-        expected = {a.resolved(): self._answers[a.resolved()].get(stamp, []) for a in answers}
+        names = [a.resolved() for a in answers]
+        expected = {a: self._answers[a].get(stamp, []) for a in names}
         self.probe.publish(topic, m.data)
         done = self.probe.spin_until(lambda: all(
             len(self._live[a].get(stamp, [])) >= len(expected[a]) for a in expected), timeout)

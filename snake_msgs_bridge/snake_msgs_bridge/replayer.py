@@ -1,9 +1,12 @@
-"""replayer: publishes a recording's messages onto their topics, as recorded (raw bytes).
+"""replayer: publishes a bag's messages onto their topics, as recorded (raw bytes).
 
-    replayer FILE [--rate R] [--loop] [--topics T ...] [--wait-for-subscribers S]
-             [--ros-args -r /from:=/to ...]
+    replayer BAG [--rate R] [--loop] [--topics T ...] [--wait-for-subscribers S]
+             [--clock [HZ]] [--ros-args -r /from:=/to ...]
 
-FILE is a .mcap file or a bag folder. Messages keep their original spacing (log times)
+BAG is a .mcap or .db3 file, a rosbag2 bag folder (or its metadata.yaml; mcap or sqlite3
+storage, split files, metadata versions 4-9, zstd file or message compression) or a ROS 1
+.bag file whose types exist in ROS 2 under the same names (converted to CDR by rosbags);
+see `bags.py`. Messages keep their original spacing (log times)
 scaled by 1/R (R = 1: original timing, 2: twice as fast); R = 0 publishes as fast as the
 subscribers take them (reliable keep-all publishers: DDS flow control paces the replay).
 Transient_local topics are republished as transient_local. With R = 0 a subscriber whose
@@ -11,8 +14,12 @@ queue is shallower than the burst can still drop messages (DDS keep-last readers
 tests therefore feed queries one at a time (see `replay.py`). --topics replays only those
 (recorded names); ROS remapping (`--ros-args -r /snake/tip:=/old/tip`) moves a topic.
 With --wait-for-subscribers S it first waits up to S seconds until every topic has a
-subscriber. It exits 0 when the recording has been played (never with --loop), after the
-reliable subscribers acknowledged the last messages.
+subscriber. With --clock [HZ] (default 40 Hz), as `ros2 bag play --clock`, it publishes
+/clock (rosgraph_msgs/Clock) with the recording's time at the playback position (the
+recorded log time, advancing at R times the steady clock between messages), so nodes
+started with use_sim_time:=true live in recorded time. It exits 0 when the recording has
+been played (never with --loop), after the reliable subscribers acknowledged the last
+messages; a bag it cannot play exits 2 with the reason (no traceback).
 """
 from __future__ import annotations
 
@@ -28,25 +35,32 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from . import topics
+from .bags import read_bag
 from .parameters import NodeParameters
-from .recording import RecordedTopic, ReplaySchedule, read_messages, read_topics
+from .recording import RecordedTopic, ReplaySchedule
 from .spin import StartupError
 
 _RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE, 'best_effort': ReliabilityPolicy.BEST_EFFORT}
 _DURABILITY = {'volatile': DurabilityPolicy.VOLATILE, 'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}
 
 
+CLOCK_TOPIC = '/clock'
+# rclpy's and rclcpp's time sources subscribe best effort, keep last 1 (rclcpp::ClockQoS)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+
+
 def replay_qos(topic: RecordedTopic, fast: bool) -> QoSProfile:
     """Publisher QoS for a recorded topic: the stack's profile for its own topics, else the
     recorded offered profile (reliable by default); keep-all for volatile topics when `fast`."""
-    stack = topics.topic_of(
-        topic.name
-    )  # recorded names are absolute: /joint_states, /left/joint_states
-    known = stack.qos if stack is not None else None
+    known = topics.topic_of(topic.name)   # recorded names are absolute: /left/joint_states
     if known is not None:
-        reliability, durability, depth = known.reliability, known.durability, known.depth
+        qos = known.qos
+        reliability, durability, depth = qos.reliability, qos.durability, qos.depth
     else:
         rec = topic.qos or {}
         reliability = _RELIABILITY.get(rec.get('reliability'), ReliabilityPolicy.RELIABLE)
@@ -59,67 +73,94 @@ def replay_qos(topic: RecordedTopic, fast: bool) -> QoSProfile:
                       durability=durability)
 
 
-
 def _importable(type_name: str) -> bool:
     """Whether this install has the Python message class of 'pkg/msg/Type'."""
     try:
         topics.message_class(type_name)
         return True
-    except (ImportError, AttributeError):
+    except (ImportError, AttributeError, ValueError):
         return False
 
+
+class RecordedClock:
+    """The recording's time (ns) at a playback position: the log time of the last message
+    played, advanced by `rate` x the playback time since, never past the next message's
+    log time (a message is never played before its recorded time shows on the clock) and
+    never backwards within a pass (a new loop pass starts again at its first message)."""
+
+    def __init__(self, first_log_ns: int, rate: float):
+        self.rate = rate
+        self._log_ns, self._at_ns = first_log_ns, 0
+
+    @property
+    def last_ns(self) -> int:
+        """Log time of the last message played (the first one's before any)."""
+        return self._log_ns
+
+    def played(self, log_ns: int, now_ns: int) -> None:
+        """A message recorded at `log_ns` was published at playback time `now_ns`."""
+        self._log_ns, self._at_ns = log_ns, now_ns
+
+    def time_ns(self, now_ns: int, next_log_ns: int | None) -> int:
+        t = self._log_ns + int((now_ns - self._at_ns) * self.rate)
+        if next_log_ns is not None and next_log_ns >= self._log_ns:
+            t = min(t, next_log_ns)
+        return t
+
+
 class ReplayerNode(Node):
-    """Publishers for a recording's topics and a schedule; `play(executor)` runs it."""
+    """Publishers for a bag's topics and a schedule; `play(executor)` runs it."""
 
     def __init__(self, **kwargs):
         super().__init__('replayer', **kwargs)
         params = NodeParameters(self)
-        params.declare('file', '', 'Recording to play: a .mcap file or a rosbag2 bag folder')
-        params.declare(
-            'rate',
-            1.0,
-            'Playback rate factor (1: original timing; 0: as fast as subscribers take ' 'them)',
-            lo=0.0,
-            hi=1000.0,
-        )
+        params.declare('file', '', 'Bag to play: a .mcap/.db3 file, a rosbag2 bag folder (or its '
+                                   'metadata.yaml) or a ROS 1 .bag file')
+        params.declare('rate', 1.0, 'Playback rate factor (1: original timing; 0: as fast as '
+                                    'subscribers take them)', lo=0.0, hi=1000.0)
         params.declare('loop', False, 'Repeat the recording forever')
-        params.declare(
-            'topics', Parameter.Type.STRING_ARRAY, 'Recorded topic names to replay (empty: all)'
-        )
-        params.declare(
-            'wait_for_subscribers',
-            0.0,
-            'Wait up to this long (s) before playing until every topic ' 'has a subscriber',
-            lo=0.0,
-            hi=600.0,
-        )
+        params.declare('topics', Parameter.Type.STRING_ARRAY,
+                       'Recorded topic names to replay (empty: all)')
+        params.declare('wait_for_subscribers', 0.0, 'Wait up to this long (s) before playing until '
+                                                    'every topic has a subscriber', lo=0.0, hi=600.0)
+        params.declare('clock', 0.0, 'Publish /clock (rosgraph_msgs/Clock) with the recorded time '
+                                     'at this rate (Hz; 0: no /clock), as ros2 bag play --clock',
+                       lo=0.0, hi=10000.0)
         path = self.get_parameter('file').value
         if not path:
             raise ValueError('parameter file is empty: give the recording to play')
         rate = self.get_parameter('rate').value
         wanted = set(self.get_parameter_or('topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value)
-        recorded = read_topics(path)
+        recorded = read_bag(path, set()).topics
         unknown = wanted - set(recorded)
         if unknown:
             raise ValueError(f'topics {sorted(unknown)} are not in {path} (it has {sorted(recorded)})')
         chosen = {n: t for n, t in recorded.items() if not wanted or n in wanted}
         # a type this install has no Python package for (e.g. the recorder's derived /tf,
-        # tf2_msgs) cannot be published here: left out with a warning unless asked for
+        # tf2_msgs) cannot be published here: left out with a warning, unless asked for by
+        # name or nothing else is left (then BagError unknown_type, from read_bag)
         absent = {n: t.type_name for n, t in chosen.items() if not _importable(t.type_name)}
-        if absent and wanted & set(absent):
-            raise ValueError(f'no message package here for {absent}')
-        if absent:
+        if absent and not wanted & set(absent) and len(absent) < len(chosen):
             self.get_logger().warn(f'not replayed (no message package installed): {absent}')
             chosen = {n: t for n, t in chosen.items() if n not in absent}
-        self.schedule = ReplaySchedule(read_messages(path, set(chosen)), rate=rate,
+        bag = read_bag(path, set(chosen))
+        for note in bag.notes:
+            self.get_logger().warn(note)
+        self.schedule = ReplaySchedule(bag.messages, rate=rate,
                                        loop=self.get_parameter('loop').value)
         self._wait_s = self.get_parameter('wait_for_subscribers').value
         self._replay_publishers = {n: self.create_publisher(topics.message_class(t.type_name), n,
-                                                     replay_qos(t, fast=rate == 0.0))
-                            for n, t in chosen.items()}
+                                                            replay_qos(t, fast=rate == 0.0))
+                                   for n, t in chosen.items()}
+        clock_hz = self.get_parameter('clock').value
+        self._clock_period_ns = int(round(1e9 / clock_hz)) if clock_hz > 0.0 else 0
+        self._clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
+                           if clock_hz > 0.0 else None)
         self.published = 0
         self.get_logger().info(f'replaying {len(self.schedule.messages)} messages on {len(chosen)} topics '
-                               f'from {path} at rate {rate}{" (loop)" if self.schedule.loop else ""}')
+                               f'from {path} ({bag.describe()}) at rate {rate}'
+                               f'{" (loop)" if self.schedule.loop else ""}'
+                               f'{f", /clock at {clock_hz:g} Hz" if clock_hz > 0.0 else ""}')
 
     def _wait_for_subscribers(self, executor, clock: Clock) -> None:
         """Spin until every volatile topic has a subscriber (transient_local ones need none)."""
@@ -132,21 +173,53 @@ class ReplayerNode(Node):
         if missing and self._wait_s > 0:
             self.get_logger().warn(f'no subscriber after {self._wait_s} s on {missing}; playing anyway')
 
+    def _publish_clock(self, time_ns: int) -> None:
+        msg = ClockMsg()
+        msg.clock.sec, msg.clock.nanosec = divmod(max(int(time_ns), 0), 1_000_000_000)
+        self._clock_pub.publish(msg)
+
+    def _next_log_ns(self) -> int | None:
+        """Log time of the next message to play (the schedule plays its messages in order,
+        pass after pass), None when done."""
+        messages = self.schedule.messages
+        return None if self.schedule.done else messages[self.published % len(messages)].log_time_ns
+
     def play(self, executor) -> int:
-        """Publish every due message until the schedule is done; returns how many were sent."""
+        """Publish every due message until the schedule is done; returns how many were sent.
+        With /clock: the recorded time of the first message first, then every clock period."""
         clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_for_subscribers(executor, clock)
+        recorded = None
+        if self._clock_pub is not None and not self.schedule.done:
+            rate = self.schedule.rate
+            recorded = RecordedClock(self.schedule.messages[0].log_time_ns, max(rate, 0.0))
+            self._publish_clock(self.schedule.messages[0].log_time_ns)
+            # sim-time nodes take the recorded time before the first message (DDS does not
+            # order messages across topics)
+            until = clock.now() + Duration(nanoseconds=max(self._clock_period_ns, 50_000_000))
+            while clock.now() < until:
+                executor.spin_once(timeout_sec=0.01)
         start = clock.now().nanoseconds
+        next_clock = self._clock_period_ns
         while rclpy.ok(context=self.context) and not self.schedule.done:
             now = clock.now().nanoseconds - start
+            if recorded is not None and now >= next_clock:
+                self._publish_clock(recorded.time_ns(now, self._next_log_ns()))
+                period = self._clock_period_ns
+                next_clock += period * max(1, (now - next_clock) // period + 1)
             due = self.schedule.due_time_ns()
             if due > now:
-                executor.spin_once(timeout_sec=min((due - now) / 1e9, 0.1))
+                wake = min(due, next_clock) if recorded is not None else due
+                executor.spin_once(timeout_sec=min(max(wake - now, 0) / 1e9, 0.1))
                 continue
             for msg in self.schedule.pop_due(now):
+                if recorded is not None:
+                    recorded.played(msg.log_time_ns, now)
                 self._replay_publishers[msg.topic].publish(msg.data)
                 self.published += 1
             executor.spin_once(timeout_sec=0.0)
+        if recorded is not None and self.published:
+            self._publish_clock(recorded.last_ns)      # the clock ends at the last message
         for pub in self._replay_publishers.values():
             pub.wait_for_all_acked(Duration(seconds=2.0))
         return self.published
@@ -155,12 +228,16 @@ class ReplayerNode(Node):
 def parse_arguments(argv: list[str]) -> list[Parameter]:
     """Parameter overrides from the command line (non-ROS arguments)."""
     parser = argparse.ArgumentParser(prog='replayer', description=__doc__.split('\n\n')[0])
-    parser.add_argument('file', nargs='?', help='.mcap file or bag folder')
+    parser.add_argument('file', nargs='?',
+                        help='.mcap/.db3 file, rosbag2 bag folder or ROS 1 .bag file')
     parser.add_argument('--rate', type=float, help='rate factor (0: as fast as subscribers take them)')
     parser.add_argument('--loop', action='store_true', help='repeat forever')
     parser.add_argument('--topics', nargs='+', help='replay only these recorded topics')
     parser.add_argument('--wait-for-subscribers', type=float, metavar='S',
                         help='wait up to S s for a subscriber on every topic first')
+    parser.add_argument('--clock', type=float, nargs='?', const=40.0, metavar='HZ',
+                        help='publish /clock with the recorded time at HZ (default 40), '
+                             'as ros2 bag play --clock')
     args = parser.parse_args(argv)
     overrides = []
     if args.file:
@@ -173,6 +250,8 @@ def parse_arguments(argv: list[str]) -> list[Parameter]:
         overrides.append(Parameter('topics', Parameter.Type.STRING_ARRAY, args.topics))
     if args.wait_for_subscribers is not None:
         overrides.append(Parameter('wait_for_subscribers', Parameter.Type.DOUBLE, args.wait_for_subscribers))
+    if args.clock is not None:
+        overrides.append(Parameter('clock', Parameter.Type.DOUBLE, args.clock))
     return overrides
 
 
@@ -193,7 +272,9 @@ def main(args=None) -> None:
         rclpy.logging.get_logger('replayer').fatal(f'cannot start ({e.reason}): {e}')
         sys.exit(1)
     except ValueError as e:  # RecordingError included
-        rclpy.logging.get_logger('replayer').error(f'cannot replay: {e}')
+        reason = getattr(e, 'reason', None)           # BagError: machine-readable code
+        what = f' ({reason})' if reason else ''
+        rclpy.logging.get_logger('replayer').error(f'cannot replay{what}: {e}')
         sys.exit(2)
     finally:
         if node is not None:
