@@ -422,7 +422,7 @@ def replay_into_planner(start_node, bag: Path, sim_time: bool) -> dict:
         for node in nodes:
             probe.add_node(node)
         got = {
-            t.name: probe.subscribe(t)
+            t.resolved(): probe.subscribe(t)
             for t in (topics.PLAN_STATUS, topics.PLAN_TRAJECTORY, topics.JOINT_COMMAND)
         }
         args = [str(bag), '--wait-for-subscribers', '20'] + (

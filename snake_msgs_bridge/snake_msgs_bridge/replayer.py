@@ -121,8 +121,8 @@ class ReplayerNode(Node):
         params.declare('loop', False, 'Repeat the recording forever')
         params.declare('topics', Parameter.Type.STRING_ARRAY,
                        'Recorded topic names to replay (empty: all)')
-        params.declare('wait_for_subscribers', 0.0, 'Wait up to this long (s) before playing until '
-                                                    'every topic has a subscriber', lo=0.0, hi=600.0)
+        params.declare('wait_for_subscribers', 0.0, 'Wait up to this long (s) before playing '
+                       'until every topic has a subscriber', lo=0.0, hi=600.0)
         params.declare('clock', 0.0, 'Publish /clock (rosgraph_msgs/Clock) with the recorded time '
                                      'at this rate (Hz; 0: no /clock), as ros2 bag play --clock',
                        lo=0.0, hi=10000.0)

@@ -34,7 +34,8 @@ ROS1_STORE = get_typestore(Stores.ROS1_NOETIC)
 
 def recorded_messages():
     """(topic, type, log time ns, fields) of the test recording, before serialisation."""
-    out = [(topics.ROBOT_DESCRIPTION.resolved(), 'std_msgs/msg/String', T0 - 1_000_000, '<robot/>'),
+    description = topics.ROBOT_DESCRIPTION.resolved()
+    out = [(description, 'std_msgs/msg/String', T0 - 1_000_000, '<robot/>'),
            (SITE, 'std_msgs/msg/String', T0 - 500_000, 'lab 3')]
     t = T0
     for k, gap in enumerate([0] + GAPS_NS):
@@ -153,7 +154,8 @@ def test_filter_remap_and_latched_republish(recording):
         node.play(probe.executor)
         assert probe.spin_until(lambda: len(moved) == len(GAPS_NS) + 1, timeout=10.0)
         # a subscriber that arrives after the replay still gets the transient_local message
-        late = collect(probe, topics.ROBOT_DESCRIPTION.resolved(), String, topics.ROBOT_DESCRIPTION.qos)
+        late = collect(probe, topics.ROBOT_DESCRIPTION.resolved(), String,
+                       topics.ROBOT_DESCRIPTION.qos)
         assert probe.spin_until(lambda: late, timeout=10.0)
         probe.spin_for(0.2)
         node.destroy_node()
