@@ -242,7 +242,7 @@ def bench_squeeze(net: HostNetwork, env: dict, phase: float, tmp: Path) -> None:
             + int.from_bytes(m.data[8:12], 'little'),
         )
         for m in read_messages(tmp / 'squeeze.mcap')
-        if m.topic == topics.JOINT_STATES.name
+        if m.topic == topics.JOINT_STATES.resolved()
     ]
     seen = {**result['seen'], 'reliable (recorder)': recorded}
     grid = sorted({s for box in seen.values() for _, s in box})

@@ -203,18 +203,18 @@ def test_three_hosts_plan_ik_torque_with_random_loss_each_way(net, stack, tmp_pa
     # every message is in the recording (operator host): each query's answers once, and
     # robot_node's /joint_states without a hole in its fixed 10 ms stamp grid
     for name in (topics.IK_SOLUTION.name, topics.IK_STATUS.name):
-        stamps = [stamp_ns(m) for m, _ in bag[name]]
+        stamps = [stamp_ns(m) for m, _ in bag[topics.topic_of(name).resolved()]]
         assert sorted(s for s in stamps if s >= 1_000_000) == [a['stamp'] for a in answers], name
-    assert result['plan_stamp'] in [stamp_ns(m) for m, _ in bag[topics.PLAN_TRAJECTORY.name]]
-    assert 3_000_000 in [stamp_ns(m) for m, _ in bag[topics.DYNAMICS_TORQUES.name]]
-    js = np.array(sorted(stamp_ns(m) for m, _ in bag[topics.JOINT_STATES.name]), dtype=np.int64)
+    assert result['plan_stamp'] in [stamp_ns(m) for m, _ in bag[topics.PLAN_TRAJECTORY.resolved()]]
+    assert 3_000_000 in [stamp_ns(m) for m, _ in bag[topics.DYNAMICS_TORQUES.resolved()]]
+    js = np.array(sorted(stamp_ns(m) for m, _ in bag[topics.JOINT_STATES.resolved()]), dtype=np.int64)
     steps = np.diff(js)
     assert (
         len(js) > 100 and np.abs(steps - 10_000_000).max() <= 1000
     ), f'/joint_states missing in the recording: gaps {np.unique(steps[steps > 10_001_000])[:5]}'
     # what the planner streamed stays inside every limit and clear of the obstacles
-    t, Q = joint_arrays([m for m, _ in bag[topics.JOINT_COMMAND.name]])
-    obstacles = solids_from_markers(bag[topics.OBSTACLES.name][-1][0])
+    t, Q = joint_arrays([m for m, _ in bag[topics.JOINT_COMMAND.resolved()]])
+    obstacles = solids_from_markers(bag[topics.OBSTACLES.resolved()][-1][0])
     report = checker.check(t, Q, obstacles)
     assert report.ok, report.violations[:5]
 
@@ -266,7 +266,7 @@ def test_link_to_robot_cut_mid_motion_stops_safely_and_recovers(net, stack, tmp_
     )
     assert states_again < 5.0 and accepted < 10.0
 
-    commands = [m for m, _ in bag[topics.JOINT_COMMAND.name]]
+    commands = [m for m, _ in bag[topics.JOINT_COMMAND.resolved()]]
     stamps = np.array([stamp_ns(m) for m in commands], dtype=np.int64)
     quiet = (stamps > wall_ns(result['t_stale']) + 100_000_000) & (
         stamps < wall_ns(result['t_restore'])
@@ -274,10 +274,10 @@ def test_link_to_robot_cut_mid_motion_stops_safely_and_recovers(net, stack, tmp_
     assert not quiet.any(), f'{int(quiet.sum())} commands streamed after the stale stop'
     # no command and no executed state breaks a limit or the clearance (independent oracle)
     checker = SafetyChecker(MODEL)
-    obstacles = solids_from_markers(bag[topics.OBSTACLES.name][-1][0])
+    obstacles = solids_from_markers(bag[topics.OBSTACLES.resolved()][-1][0])
     for what, msgs in (
         ('commands', commands),
-        ('joint states', [m for m, _ in bag[topics.JOINT_STATES.name]]),
+        ('joint states', [m for m, _ in bag[topics.JOINT_STATES.resolved()]]),
     ):
         report = checker.check(*joint_arrays(msgs), obstacles)
         assert report.ok, (what, report.violations[:5])

@@ -52,7 +52,7 @@ def test_recording_holds_tf_equal_to_fk_of_each_joint_state(start_node, tmp_path
         assert probe.wait_for_subscribers(topics.JOINT_STATES, count=2,
                                           timeout=20.0), recorder.output()
         assert probe.spin_until(lambda: matches and all(
-            int(status_values(matches[-1]).get(t.name, 0)) >= 1
+            int(status_values(matches[-1]).get(t.resolved(), 0)) >= 1
             for t in (topics.JOINT_STATES, topics.ROBOT_DESCRIPTION)), 20.0)
         for k, q in enumerate(configs):
             msg = arrays_to_joint_state(model.joint_names, q, stamp_ns=5_000_000_000 + 1000 * k)
@@ -75,7 +75,7 @@ def test_recording_holds_tf_equal_to_fk_of_each_joint_state(start_node, tmp_path
                 tf.append(JAZZY.deserialize_cdr(raw, 'tf2_msgs/msg/TFMessage'))
             elif conn.topic == '/tf_static':
                 static.append(JAZZY.deserialize_cdr(raw, 'tf2_msgs/msg/TFMessage'))
-            elif conn.topic == topics.JOINT_STATES.name:
+            elif conn.topic == topics.JOINT_STATES.resolved():
                 s = reader.deserialize(raw, conn.msgtype).header.stamp
                 stamps.append(s.sec * 1_000_000_000 + s.nanosec)
     assert len(static) >= 1 and len(tf) == len(stamps) == len(configs)

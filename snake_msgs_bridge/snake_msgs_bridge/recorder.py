@@ -113,8 +113,10 @@ class RecorderNode(Node):
                                       chunk_size=self.get_parameter('chunk_size').value)
         # /tf and /tf_static derived in process from the URDF and the joint states (tf_frames)
         self._tf = None
-        if {topics.ROBOT_DESCRIPTION.name, topics.JOINT_STATES.name} <= set(wanted):
-            self._tf = TfDeriver(topics.ROBOT_DESCRIPTION.name, topics.JOINT_STATES.name)
+        description, joint_states = (self.resolve_topic_name(t.name)
+                                     for t in (topics.ROBOT_DESCRIPTION, topics.JOINT_STATES))
+        if {description, joint_states} <= set(self._wanted):
+            self._tf = TfDeriver(description, joint_states)
             for name, type_name, qos, definition, meta, rihs in self._tf.topics():
                 self.writer.add_topic(name, type_name, qos, rihs, definition=definition,
                                       metadata=meta)
