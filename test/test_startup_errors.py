@@ -6,11 +6,16 @@ exit status 1, no traceback. Each installed executable gets bad values of severa
 import re
 import subprocess
 
+from pathlib import Path
+
 import pytest
 from snake_msgs_bridge.isolation import executable_path, ros_args
 
+BROKEN_YAML = str(Path(__file__).parent / 'data' / 'broken_robot.yaml')
+
 BAD = [
     ('snake_description', 'description_node', {'model_file': '/nowhere/robot.yaml'}),
+    ('snake_description', 'description_node', {'model_file': '/etc/hostname'}),  # not a robot
     ('snake_kinematics', 'ik_node', {'insertion_mode': 'bogus'}),
     ('snake_kinematics', 'ik_node', {'weights': '[1.0, 2.0]'}),
     ('snake_kinematics', 'ik_node', {'model_file': '/nowhere/robot.yaml'}),
@@ -23,6 +28,8 @@ BAD = [
     ('snake_planner', 'obstacle_node', {'scene': '/nowhere/scene.yaml'}),
     ('snake_planner', 'planner_node', {'speed_scale': 5.0}),
     ('snake_planner', 'planner_node', {'profile': 'bogus'}),
+    ('snake_planner', 'planner_node', {'model_file': BROKEN_YAML}),  # a YAML syntax error
+    ('snake_viewer', 'viewer', {'port': 70000}),
     ('snake_planner', 'teleop_node', {'max_tip_speed': -1.0}),
     ('snake_msgs_bridge', 'recorder', {'compression': 'rar'}),
     ('snake_msgs_bridge', 'replayer', {'rate': -1.0}),

@@ -23,6 +23,7 @@ import weakref
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
+import yaml
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -216,12 +217,13 @@ def registry_of(node: Node) -> NodeParameters | None:
 
 
 def at_startup(reason: str, what: str, fn: Callable, *args, **kwargs):
-    """fn(*args, **kwargs), a failure (OSError, ValueError, KeyError) turned into a
-    StartupError with `reason` ("<what>: <error>"), e.g. loading the model_file."""
+    """fn(*args, **kwargs), a failure (OSError, a YAML syntax error, or a ValueError,
+    KeyError, TypeError or AttributeError of a file that is not what `fn` reads) turned into
+    a StartupError with `reason` ("<what>: <error>"), e.g. loading the model_file."""
     try:
         return fn(*args, **kwargs)
-    except (OSError, ValueError, KeyError) as e:
-        err = StartupError(f'{what}: {e}')
+    except (OSError, yaml.YAMLError, ValueError, KeyError, TypeError, AttributeError) as e:
+        err = StartupError(f"{what}: {' '.join(str(e).split())}")  # one line
         err.reason = e.reason if isinstance(getattr(e, 'reason', None), str) else reason
         raise err from None
 

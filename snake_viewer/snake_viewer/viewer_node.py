@@ -230,7 +230,7 @@ class ViewerNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(lambda: ViewerNode(), args, logger_name='viewer', fatal_what='viewer cannot start')
+    spin_node(lambda: ViewerNode(), args, logger_name='viewer')
 
 
 if __name__ == '__main__':
