@@ -72,24 +72,15 @@ class ViewerNode(Node):
         except OSError as e:
             raise StartupError(f'cannot serve the page on {host}:{port}: {e}') from None
         self.url = f'http://{host}:{self.app.port}/'
-        sub = self.create_subscription
-        sub(topics.ROBOT_DESCRIPTION.msg_class, topics.ROBOT_DESCRIPTION.name,
-            self._on_description,
-            topics.ROBOT_DESCRIPTION.qos)
-        sub(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, self._on_joint_state,
-            topics.JOINT_STATES.qos)
-        sub(topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles,
-            topics.OBSTACLES.qos)
-        sub(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name, self._on_trajectory,
-            topics.PLAN_TRAJECTORY.qos)
-        sub(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name, self._on_plan_request,
-            topics.PLAN_REQUEST.qos)
-        sub(topics.IK_REQUEST.msg_class, topics.IK_REQUEST.name, self._on_ik_request,
-            topics.IK_REQUEST.qos)
-        sub(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, self._on_ik_solution,
-            topics.IK_SOLUTION.qos)
-        for t in STATUS_TOPICS:
-            sub(t.msg_class, t.name, self._on_status, t.qos)
+        for t, callback in ((topics.ROBOT_DESCRIPTION, self._on_description),
+                            (topics.JOINT_STATES, self._on_joint_state),
+                            (topics.OBSTACLES, self._on_obstacles),
+                            (topics.PLAN_TRAJECTORY, self._on_trajectory),
+                            (topics.PLAN_REQUEST, self._on_plan_request),
+                            (topics.IK_REQUEST, self._on_ik_request),
+                            (topics.IK_SOLUTION, self._on_ik_solution),
+                            *((t, self._on_status) for t in STATUS_TOPICS)):
+            self.create_subscription(t.msg_class, t.name, callback, t.qos)
         self._ik_levels: dict[int, int] = {}
         self.create_timer(1.0 / refresh_rate, self.app.refresh)
         self.create_timer(1.0, self._report_serving)
