@@ -19,7 +19,7 @@ setup(
     maintainer_email='eng@snake-robotics.dev',
     description='The P5R snake robot: one YAML model, generated URDF, numpy forward kinematics, shared value types and the description node.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
             'description_node = snake_description.description_node:main'

@@ -19,7 +19,7 @@ setup(
     maintainer_email='eng@snake-robotics.dev',
     description='Newton-Euler dynamics with rotor inertia (pinocchio and a reference recursion), the torque node and the simulated robot.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
             'robot_node = snake_dynamics.robot_node:main',

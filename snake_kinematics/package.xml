@@ -18,6 +18,9 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>pinocchio</exec_depend>
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_lint</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -19,7 +19,7 @@ setup(
     maintainer_email='eng@snake-robotics.dev',
     description='Geometric inverse kinematics over the redundancy family of the P5R snake robot, and the IK node.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
             'ik_node = snake_kinematics.ik_node:main',

@@ -25,6 +25,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>coal</exec_depend>
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_lint</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

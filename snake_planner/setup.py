@@ -22,7 +22,7 @@ setup(
     maintainer_email='eng@snake-robotics.dev',
     description='Obstacle scenes, exact clearance with FCL, collision-free cycloidal planning and teleoperation for the snake robot.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
             'obstacle_node = snake_planner.obstacle_node:main',

@@ -20,6 +20,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <!-- viser 1.1.1 (PyPI; pip install viser==1.1.1) serves the page; its client ships in the wheel -->
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_lint</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

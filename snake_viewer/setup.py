@@ -21,7 +21,7 @@ setup(
     description='Live 3D operator view in the browser (viser) of any URDF robot on the '
                 'stack\'s topics, plus a Foxglove layout and an RViz config.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
             'viewer = snake_viewer.viewer_node:main',
