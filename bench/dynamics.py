@@ -1,6 +1,9 @@
-"""Dynamics benchmark: inverse dynamics per point (ours single and batched, pinocchio raw,
-the reference Newton-Euler, the paper's 57 ms), a 100-point torque query over DDS, and the
-/joint_states period jitter of robot_node at 100 and 500 Hz. Prints one table; never asserts.
+"""
+Dynamics benchmark.
+
+Inverse dynamics per point (ours single and batched, pinocchio raw, the reference Newton-Euler, the
+paper's 57 ms), a 100-point torque query over DDS, and the /joint_states period jitter of
+robot_node at 100 and 500 Hz. Prints one table; never asserts.
 
     ./snake bench dynamics [--queries 200] [--seconds 10]
 """
@@ -8,19 +11,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from pathlib import Path
 import tempfile
 import time
-from pathlib import Path
 
+from builtin_interfaces.msg import Duration
 import numpy as np
 import pinocchio as pin
-from builtin_interfaces.msg import Duration
 from snake_description import default_model
 from snake_dynamics.dynamics import Dynamics
 from snake_dynamics.reference import newton_euler
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.isolation import isolate_environment, lease_domain, NodeProcess
 from snake_msgs_bridge.machine import describe
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
@@ -110,8 +113,12 @@ def accuracy_rows(robot) -> list[tuple[str, float]]:
 
 
 def torque_query_latency(robot, queries: int, log_dir: Path) -> tuple[np.ndarray, np.ndarray]:
-    """For a 100-point trajectory: round trips (ms) publish request -> answer and status
-    received, and the node's own compute times (ms, from the statuses)."""
+    """
+    For a 100-point trajectory.
+
+    Round trips (ms) publish request -> answer and status received, and the node's own compute
+    times (ms, from the statuses).
+    """
     q, qd, qdd = states(robot, 100, seed=2)
     msg = JointTrajectory(joint_names=list(robot.joint_names))
     for i in range(100):
@@ -142,8 +149,12 @@ def torque_query_latency(robot, queries: int, log_dir: Path) -> tuple[np.ndarray
 
 
 def sleep_overshoot(seconds: float) -> np.ndarray:
-    """Baseline for the jitter rows: periods (s) of a bare `time.sleep(1 ms)` loop, which
-    shows how long this machine deschedules any process."""
+    """
+    Baseline for the jitter rows.
+
+    Periods (s) of a bare `time.sleep(1 ms)` loop, which shows how long this machine deschedules
+    any process.
+    """
     out, t, end = [], time.monotonic(), time.monotonic() + seconds
     while t < end:
         time.sleep(0.001)
@@ -154,8 +165,11 @@ def sleep_overshoot(seconds: float) -> np.ndarray:
 
 
 def joint_state_periods(seconds: float, log_dir: Path) -> dict[float, tuple[np.ndarray, np.ndarray]]:
-    """robot_node at 100 and 500 Hz side by side: per rate, the stamp periods and the
-    arrival periods at a subscriber in another process (s)."""
+    """
+    robot_node at 100 and 500 Hz side by side.
+
+    Per rate, the stamp periods and the arrival periods at a subscriber in another process (s).
+    """
     rates = (100.0, 500.0)
     topic = {r: dataclasses.replace(topics.JOINT_STATES, name=f'/bench_{int(r)}/{topics.JOINT_STATES.name}')
              for r in rates}
@@ -183,7 +197,7 @@ def joint_state_periods(seconds: float, log_dir: Path) -> dict[float, tuple[np.n
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='./snake bench dynamics', description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog='./snake bench dynamics', description=__doc__.strip().splitlines()[0])
     parser.add_argument('--queries', type=int, default=200, help='torque queries over DDS')
     parser.add_argument('--seconds', type=float, default=10.0, help='/joint_states capture per rate')
     args = parser.parse_args(argv)

@@ -1,26 +1,30 @@
-"""Floods, long version: ik_node at 1000 requests/s and torque_node at 200 requests/s for
-60 s each (each node its own process, on a private ROS domain with localhost discovery).
-Prints what was sent, answered, shed, lost and reordered, latencies and the growth of the
-node's resident memory, plus the machine. Never asserts.
+"""
+Floods, long version.
+
+Ik_node at 1000 requests/s and torque_node at 200 requests/s for 60 s each (each node its own
+process, on a private ROS domain with localhost discovery). Prints what was sent, answered, shed,
+lost and reordered, latencies and the growth of the node's resident memory, plus the machine. Never
+asserts.
 
     ./snake bench flood [--duration 60] [--ik-rate 1000] [--torque-rate 200]
 """
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import tempfile
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'test'))   # the flood driver the short tests use
 
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain  # noqa: E402
+from snake_msgs_bridge.isolation import (isolate_environment, lease_domain,  # noqa: E402
+                                         NodeProcess)
 from snake_msgs_bridge.machine import describe  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--duration', type=float, default=60.0)
     ap.add_argument('--ik-rate', type=float, default=1000.0)
     ap.add_argument('--torque-rate', type=float, default=200.0)

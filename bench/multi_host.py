@@ -1,5 +1,8 @@
-"""Across hosts: the stack's DDS traffic between network namespaces (snake_msgs_bridge.netns),
-over clean and lossy links. Prints tables; never asserts.
+"""
+Across hosts.
+
+The stack's DDS traffic between network namespaces (snake_msgs_bridge.netns), over clean and lossy
+links. Prints tables; never asserts.
 
 1. IK round trip (one request at a time, test/multi_host_client.py ik-rtt on `operator`,
    ik_node on `compute`): loopback (both on one host), across hosts on a clean link, and
@@ -22,15 +25,15 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
-from pathlib import Path
 
 import numpy as np
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.dds_profile import PROFILE_VARS
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.isolation import isolate_environment, lease_domain, NodeProcess
 from snake_msgs_bridge.machine import describe
 from snake_msgs_bridge.netns import HostNetwork
 from snake_msgs_bridge.recording import read_messages
@@ -56,8 +59,12 @@ EMPTY_PROFILES = (
 
 
 def default_dds(env: dict, tmp: Path) -> dict:
-    """The same environment with Fast DDS's built-in settings: a profiles file that sets
-    nothing (an empty variable works too, but Fast DDS logs an XMLPARSER error for it)."""
+    """
+    Return the same environment with Fast DDS's built-in settings.
+
+    A profiles file that sets nothing (an empty variable works too, but Fast DDS logs an XMLPARSER
+    error for it).
+    """
     path = tmp / 'empty_profiles.xml'
     path.write_text(EMPTY_PROFILES)
     return {**env, **{var: str(path) for var in PROFILE_VARS}}

@@ -1,4 +1,7 @@
-"""Recorder and replayer benchmark. Prints one table; never asserts.
+"""
+Recorder and replayer benchmark.
+
+Prints one table; never asserts.
 
 1. Throughput without loss: a publisher process sends N /joint_states (reliable, keeping
    the stack's depth or 1000 for repair) at a fixed rate; the recorder process (ours: raw
@@ -15,19 +18,19 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.isolation import isolate_environment, lease_domain, NodeProcess
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.machine import describe
 from snake_msgs_bridge.probe import Probe
-from snake_msgs_bridge.recording import RecordingWriter, read_messages, summarize
+from snake_msgs_bridge.recording import read_messages, RecordingWriter, summarize
 
 NAMES = ['insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
 GAPS_MS = (5, 20, 60, 7, 33, 12, 45, 5, 25, 50, 9, 30, 15, 40, 6)
@@ -36,8 +39,11 @@ GAPS_MS = (5, 20, 60, 7, 33, 12, 45, 5, 25, 50, 9, 30, 15, 40, 6)
 # --- helper processes (this file run with --publish / --naive-record / --naive-replay) -------
 
 def publish(rate: float, count: int, depth: int) -> None:
-    """Send `count` joint states at `rate` Hz once a subscriber is there; stamp k = sequence.
-    The publisher keeps the last `depth` messages for reliable repair."""
+    """
+    Send `count` joint states at `rate` Hz once a subscriber is there; stamp k = sequence.
+
+    The publisher keeps the last `depth` messages for reliable repair.
+    """
     with Probe('bench_publisher') as probe:
         pub = probe.node.create_publisher(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                           topics.reliable(depth))
@@ -62,8 +68,8 @@ def publish(rate: float, count: int, depth: int) -> None:
 
 def naive_record(path: str) -> None:
     """Baseline: deserialised subscription, re-encoded by mcap_ros2's Writer; SIGINT ends it."""
-    import rclpy
     from mcap_ros2.writer import Writer
+    import rclpy
     from rclpy.executors import ExternalShutdownException
     from snake_msgs_bridge.recording import message_definition
     rclpy.init()
@@ -150,7 +156,7 @@ def replay_errors(kind: str, path: Path, tmp: Path) -> np.ndarray:
 
 
 def timing_recording(tmp: Path, repeats: int) -> Path:
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)
     T = store.types
     path = tmp / 'timing.mcap'

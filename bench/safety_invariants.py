@@ -1,9 +1,11 @@
-"""Safety invariants, long version: random scenes and via-point sets (default 10 000)
-through the planner's real pipeline (markers -> bridge -> planner obstacles -> plan ->
-JointTrajectory message -> bridge arrays), every planned sample checked by the independent
-checker of test/safety_oracle.py (pinocchio FK, coal pair by pair, finite differences):
-position, velocity and acceleration limits and the clearance margin. Prints the counts,
-the violations by kind, the closest approach and the machine. Never asserts.
+"""
+Safety invariants, long version.
+
+Random scenes and via-point sets (default 10 000) through the planner's real pipeline (markers ->
+bridge -> planner obstacles -> plan -> JointTrajectory message -> bridge arrays), every planned
+sample checked by the independent checker of test/safety_oracle.py (pinocchio FK, coal pair by
+pair, finite differences): position, velocity and acceleration limits and the clearance margin.
+Prints the counts, the violations by kind, the closest approach and the machine. Never asserts.
 
     ./snake bench safety_invariants [--scenes 10000] [--seed 20261212] [--dt 0.01]
 
@@ -12,26 +14,27 @@ SIGINT or SIGTERM ends a long run early with the table of the scenes done.
 from __future__ import annotations
 
 import argparse
+from collections import Counter
+from pathlib import Path
 import signal
 import sys
 import time
-from collections import Counter
-from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'test'))   # the checker the short test uses
 
-from safety_oracle import SafetyChecker, random_scene, solids_from_markers  # noqa: E402
+from safety_oracle import random_scene, SafetyChecker, solids_from_markers  # noqa: E402
 from snake_description import default_model  # noqa: E402
 from snake_msgs_bridge import topics  # noqa: E402
 from snake_msgs_bridge.machine import describe  # noqa: E402
 from snake_msgs_bridge.markers import marker_array_to_specs  # noqa: E402
-from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays  # noqa: E402
+from snake_msgs_bridge.trajectory import (arrays_to_joint_trajectory,  # noqa: E402
+                                          joint_trajectory_to_arrays)
 from snake_planner.collision import CollisionWorld  # noqa: E402
 from snake_planner.obstacle_markers import obstacles_from_specs  # noqa: E402
-from snake_planner.planning import PlanningError, plan  # noqa: E402
+from snake_planner.planning import plan, PlanningError  # noqa: E402
 
 
 class Tally:
@@ -79,7 +82,7 @@ def run_scene(scene: int, rng, model, checker, dt: float, tally: Tally) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--scenes', type=int, default=10_000)
     ap.add_argument('--seed', type=int, default=20261212)
     ap.add_argument('--dt', type=float, default=0.01, help='trajectory sample period (s)')

@@ -1,5 +1,8 @@
-"""The viewer's update rate and CPU cost: /joint_states at 100 Hz in, joint states shown
-per second (pushed to the page) and the CPU of the viewer process and of the browser.
+"""
+The viewer's update rate and CPU cost.
+
+/joint_states at 100 Hz in, joint states shown per second (pushed to the page) and the CPU of the
+viewer process and of the browser.
 
     ./snake bench viewer [--seconds 20] [--rate 100]
 
@@ -13,18 +16,18 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import socket
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.isolation import isolate_environment, lease_domain, NodeProcess
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.probe import Probe
 from snake_viewer import browser

@@ -1,4 +1,5 @@
-"""./snake demo — the paper's study (Section 4) on real nodes, recorded, with a report.
+"""
+./snake demo — the paper's study (Section 4) on real nodes, recorded, with a report.
 
 Every node runs as its own installed executable on a private ROS domain with
 localhost-only discovery: recorder, description_node, robot_node, ik_node, torque_node,
@@ -14,11 +15,11 @@ import argparse
 import contextlib
 import json
 import os
+from pathlib import Path
 import signal
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 from snake_description import default_model
@@ -32,7 +33,7 @@ from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import load_scene, scene_path
-from snake_planner.planning import PlannerOptions, plan
+from snake_planner.planning import plan, PlannerOptions
 from snake_planner.smooth import PROFILES, timed_plan
 
 from . import analysis, plots
@@ -47,7 +48,7 @@ RECORDING = 'recording'   # bag folder inside the run folder: recording/recordin
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog='./snake demo', description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog='./snake demo', description=__doc__.strip().splitlines()[0])
     p.add_argument('--scene', default='default',
                    help='obstacle scene: a name shipped with snake_planner (default, empty, cluttered, '
                         'impossible) or a YAML file')
@@ -107,7 +108,7 @@ def view_url(args) -> str:
 
 
 def take_view_screenshot(out: Path, url: str, name: str) -> Path | None:
-    """A screenshot of the live page into the run folder (None without chromium)."""
+    """Return a screenshot of the live page into the run folder (None without chromium)."""
     from snake_viewer import browser
     if browser.chromium() is None:
         print('[demo] no chromium: no screenshot of the page (./snake setup installs it)', file=sys.stderr)
@@ -136,7 +137,7 @@ def wait_for_recorder(probe: Probe, timeout: float = 20.0) -> None:
 
 
 def other_profile(world: CollisionWorld, points: np.ndarray, traj, ran: str) -> dict:
-    """The same request timed by the profile that did not run, by the planner core in
+    """Return the same request timed by the profile that did not run, by the planner core in
     process from the streamed trajectory's first setpoint (planner_node's start): study.json
     fields other_profile, other_circle_duration_s (first to last via-point), other_duration_s
     (whole motion) and other_refused (smooth's refusal reason, '' if none; durations nan)."""
@@ -151,7 +152,7 @@ def other_profile(world: CollisionWorld, points: np.ndarray, traj, ran: str) -> 
 
 
 def drive(probe: Probe, model, cases: list[int], scene: str) -> list[dict]:
-    """The study over topics; returns study.json's case entries."""
+    """Return the study over topics; returns study.json's case entries."""
     driver = Driver(probe, model.joint_names, subscribers=2)   # the server and the recorder
     wait_for_recorder(probe)
     if not probe.spin_until(lambda: driver.joint_states, timeout=20.0):

@@ -1,4 +1,5 @@
-"""Read a demo run back from its MCAP recording and compute every reported figure.
+"""
+Read a demo run back from its MCAP recording and compute every reported figure.
 
 Nothing here trusts the demo's own bookkeeping beyond `study.json` (which stamps belong to
 which case): tips are recomputed by forward kinematics of the recorded IK solutions,
@@ -77,7 +78,7 @@ def ik_cases(rec: Recording, model: RobotModel, study: dict) -> list[IkCase]:
 
 
 def scene_obstacles(rec: Recording):
-    """The last obstacle set the obstacle node published in the run."""
+    """Return the last obstacle set the obstacle node published in the run."""
     sets = rec.get(topics.OBSTACLES)
     if not sets:
         return ()
@@ -123,8 +124,11 @@ def poses_at_via_points(model: RobotModel, case: MotionCase) -> np.ndarray:
 
 
 def table2_rows(model: RobotModel, case: MotionCase) -> list[list[str]]:
-    """The paper's Table 2 columns for a case: tip (mm), joints, speed, acceleration, time,
-    at the planned samples nearest each via-point."""
+    """
+    Return the paper's Table 2 columns for a case.
+
+    Tip (mm), joints, speed, acceleration, time, at the planned samples nearest each via-point.
+    """
     tips = tip_position(model, case.q)
     # tip speed and acceleration by finite differences of the sampled tip path
     v = np.gradient(tips, case.t, axis=0)

@@ -1,13 +1,16 @@
-"""Drive the running stack over its topics, as a user would: IK queries on the paper circle,
-plan requests through the planner (which streams to the robot), torque queries along the
-planned trajectories. Returns the stamps that identify each query, by case; the numbers
-themselves are read back from the MCAP recording (demo.analysis)."""
+"""
+Drive the running stack over its topics, as a user would.
+
+IK queries on the paper circle, plan requests through the planner (which streams to the robot),
+torque queries along the planned trajectories. Returns the stamps that identify each query, by
+case; the numbers themselves are read back from the MCAP recording (demo.analysis).
+"""
 from __future__ import annotations
 
 import time
 
-import numpy as np
 from geometry_msgs.msg import Pose, PoseArray
+import numpy as np
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import OK, status_level, status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
@@ -28,9 +31,13 @@ class StudyError(RuntimeError):
 
 class Driver:
     def __init__(self, probe: Probe, joint_names, subscribers: int = 1):
-        """`subscribers`: how many readers each query topic must have matched before a query
-        goes out (the server, plus the recorder when one runs: a volatile request sent
-        before the server's reader matched is lost, and across hosts matching takes longer)."""
+        """
+        `Subscribe`.
+
+        How many readers each query topic must have matched before a query goes out (the server,
+        plus the recorder when one runs: a volatile request sent before the server's reader matched
+        is lost, and across hosts matching takes longer).
+        """
         self.probe = probe
         self.names = list(joint_names)
         self.ik_status = probe.subscribe(topics.IK_STATUS)
@@ -69,12 +76,16 @@ class Driver:
 
     def plan_and_execute(self, via_points: np.ndarray, stamp: int, timeout: float = 60.0,
                          inputs_timeout: float = 10.0):
-        """Plan through the via-points; wait for the trajectory and for the robot to come to
-        rest at its end. Returns (stamp used, status values, trajectory message).
+        """
+        Plan through the via-points.
+
+        Wait for the trajectory and for the robot to come to rest at its end. Returns (stamp used,
+        status values, trajectory message).
 
         A planner that has not yet received its inputs (the latched obstacle set, a joint
         state) refuses with reason 'no_obstacles' / 'no_joint_state'; the request is then
-        sent again, with the next stamp, for up to `inputs_timeout` s."""
+        sent again, with the next stamp, for up to `inputs_timeout` s.
+        """
         msg = PoseArray()
         msg.header.frame_id = topics.BASE_FRAME
         for p in via_points:

@@ -1,6 +1,9 @@
-"""`./snake demo --hosts 3`: the same study with the nodes on three hosts (network
-namespaces robot / compute / operator, snake_msgs_bridge.netns), the demo's driver and the
-recorder on `operator`, real DDS over UDP between them, and the cross-host round trips.
+"""
+`./snake demo --hosts 3`.
+
+The same study with the nodes on three hosts (network namespaces robot / compute / operator,
+snake_msgs_bridge.netns), the demo's driver and the recorder on `operator`, real DDS over UDP
+between them, and the cross-host round trips.
 
 Needs root (ip netns). The namespaces are removed at the end, and a killed run's at the next
 start (netns.remove_stale).
@@ -14,7 +17,7 @@ import numpy as np
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.geometry import array_to_point_stamped
-from snake_msgs_bridge.netns import PLACEMENT, HostNetwork
+from snake_msgs_bridge.netns import HostNetwork, PLACEMENT
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
 

@@ -1,6 +1,9 @@
-"""The report's figures (PNG, matplotlib Agg): the paper's Figs. 7/10, 8 and 9, and the
-clearance over time. Inputs are the arrays of demo.results; lengths in base_link metres,
-drawn in millimetres."""
+"""
+The report's figures (PNG, matplotlib Agg): the paper's Figs.
+
+7/10, 8 and 9, and the clearance over time. Inputs are the arrays of demo.results; lengths in
+base_link metres, drawn in millimetres.
+"""
 from __future__ import annotations
 
 from pathlib import Path

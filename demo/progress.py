@@ -1,5 +1,8 @@
-"""Progress output for the demo: one line per phase, a bar for long phases (stderr-safe,
-works in a terminal and in a CI log)."""
+"""
+Progress output for the demo.
+
+One line per phase, a bar for long phases (stderr-safe, works in a terminal and in a CI log).
+"""
 from __future__ import annotations
 
 import sys
@@ -7,8 +10,12 @@ import time
 
 
 class Phase:
-    """`with Phase('IK on the circle', total=100) as p: ... p.step()` prints a line when it
-    starts, a bar while it runs (in a terminal) and a closing line with its duration."""
+    """
+    `with Phase('IK on the circle', total=100) as p.
+
+    ... p.step()` prints a line when it starts, a bar while it runs (in a terminal) and a closing
+    line with its duration.
+    """
 
     def __init__(self, title: str, total: int | None = None, stream=sys.stdout):
         self.title, self.total, self.done, self.stream = title, total, 0, stream

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import base64
 import html
-import platform
 from pathlib import Path
+import platform
 
 from snake_msgs_bridge.machine import describe
 
@@ -29,7 +29,11 @@ TABLE2_HEADER = ['#', 'x (mm)', 'y (mm)', 'z (mm)', 'd (m)', 'φ', 'θ1', 'θ2',
 
 def write_report(out: Path, headline: list[tuple[str, str, str]], sections: list[tuple[str, str, list]],
                  table2: list[list[str]], notes: list[str]) -> tuple[Path, Path]:
-    """sections: (title, text, [png paths]). Returns (report.md, report.html)."""
+    """
+    sections: (title, text, [png paths]).
+
+    Returns (report.md, report.html).
+    """
     where = describe(f'{platform.system()} {platform.release()}')
     md = ['# Snake P5R: the paper\'s study, re-run on ROS 2 nodes', '',
           f'Machine: {where}. Paper: {PAPER["machine"]}.', '',

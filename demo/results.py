@@ -61,18 +61,22 @@ class MotionCase:
 
     @property
     def profile(self) -> str:
-        """The profile planner_node streamed, with smooth's refusal reason if it fell back."""
+        """Return the profile planner_node streamed, with smooth's refusal reason if it fell back."""
         refused = self.plan_values.get('smooth_refused')
         return streamed_profile(self.plan_values) + (f' (smooth refused: {refused})' if refused else '')
 
     @property
     def duration_s(self) -> float:
-        """The whole planned motion, from rest at the start pose to rest at the last via-point."""
+        """Return the whole planned motion, from rest at the start pose to rest at the last via-point."""
         return float(self.t[-1] - self.t[0])
 
     def velocity_bound_s(self, velocity_limit: np.ndarray) -> float:
-        """Lower bound on the first-to-last via-point duration for these poses: every joint
-        at its velocity limit, no acceleration limit (sum over segments of max_j |dq_j| / v_j)."""
+        """
+        Lower bound on the first-to-last via-point duration for these poses.
+
+        Every joint at its velocity limit, no acceleration limit (sum over segments of max_j |dq_j|
+        / v_j).
+        """
         Qv = self.q[self.via_index]
         return float(np.sum(np.max(np.abs(np.diff(Qv, axis=0)) / velocity_limit, axis=1)))
 
@@ -83,8 +87,11 @@ class MotionCase:
 
 
 def streamed_profile(values: dict) -> str:
-    """The profile planner_node streamed, from its OK status values: 'profile', which only the
-    non-default profile reports, else the default (PROFILES[0])."""
+    """
+    Return the profile planner_node streamed, from its OK status values.
+
+    'profile', which only the non-default profile reports, else the default (PROFILES[0]).
+    """
     return values.get('profile', PROFILES[0])
 
 
@@ -130,7 +137,7 @@ def headline(ik: list[IkCase], motion: list[MotionCase], velocity_limit: np.ndar
 
 
 def profiles(motion: list[MotionCase]) -> str:
-    """The streamed profile(s): one name when every case ran the same."""
+    """Return the streamed profile(s): one name when every case ran the same."""
     names = list(dict.fromkeys(m.profile for m in motion))
     return names[0] if len(names) == 1 else ', '.join(f'n={m.n}: {m.profile}' for m in motion)
 

@@ -1,4 +1,5 @@
-"""Start the stack's installed nodes as their own processes and wait until each is up.
+"""
+Start the stack's installed nodes as their own processes and wait until each is up.
 
 Readiness is read from the ROS graph (the node's name appears), never from a fixed sleep;
 the driver then waits for a subscriber on each query topic, for the recorder's matches, and

@@ -1,4 +1,5 @@
-"""Flood a query node at a fixed rate and account for every query (tests and bench/flood.py).
+"""
+Flood a query node at a fixed rate and account for every query (tests and bench/flood.py).
 
 Each query carries a unique, increasing stamp; the node must answer each with exactly one
 status carrying that stamp, in order. A query is *answered* (OK or ERROR), *shed* (a status
@@ -9,8 +10,8 @@ process is sampled from /proc/<pid>/status (VmRSS).
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
+import time
 
 import numpy as np
 from rclpy.qos import QoSProfile

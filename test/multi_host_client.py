@@ -1,6 +1,8 @@
-"""The operator's client for the multi-host tests and bench/multi_host.py: run as its own
-process on the `operator` host (`ip netns exec ... python multi_host_client.py SCENARIO`),
-it talks to the stack over the links only, then writes what it saw as JSON.
+"""
+The operator's client for the multi-host tests and bench/multi_host.py.
+
+Run as its own process on the `operator` host (`ip netns exec ... python multi_host_client.py
+SCENARIO`), it talks to the stack over the links only, then writes what it saw as JSON.
 
 It is a separate process on purpose: a process's Fast DDS keeps its first participant's
 network set-up, so a test process that already ran ROS nodes on the machine's own network
@@ -23,27 +25,24 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # the demo's driver
 
 from demo.drive import Driver, StudyError  # noqa: E402
 from geometry_msgs.msg import Pose, PoseArray  # noqa: E402
+import numpy as np  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from snake_description import default_model  # noqa: E402
 from snake_description.paths import paper_circle  # noqa: E402
 from snake_msgs_bridge import topics  # noqa: E402
 from snake_msgs_bridge.diagnostics import OK, status_level, status_values  # noqa: E402
 from snake_msgs_bridge.geometry import array_to_point_stamped  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from snake_msgs_bridge.joint_state import (  # noqa: E402
-    arrays_to_joint_state,
-    joint_state_to_arrays,
-)  # noqa: E402
+from snake_msgs_bridge.joint_state import (arrays_to_joint_state,  # noqa: E402
+                                           joint_state_to_arrays)
 from snake_msgs_bridge.netns import HostNetwork  # noqa: E402
 from snake_msgs_bridge.probe import Probe  # noqa: E402
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns  # noqa: E402
@@ -198,7 +197,7 @@ def system(probe: Probe, args) -> dict:
 
 
 def status_for(probe: Probe, box: list, stamp: int, timeout: float):
-    """The first message of `box` stamped `stamp`, spinning up to `timeout` s (None if none)."""
+    """Return the first message of `box` stamped `stamp`, spinning up to `timeout` s (None if none)."""
 
     def find():
         return next((m for m in box if time_to_ns(m.header.stamp) == stamp), None)
@@ -413,7 +412,7 @@ SCENARIOS = {
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     p.add_argument('scenario', choices=sorted(SCENARIOS))
     p.add_argument('--out', type=Path, required=True, help='JSON file to write')
     p.add_argument(

@@ -1,8 +1,10 @@
-"""docs/nodes.md's parameter table, generated from the live declarations: every node class
-of every installed executable (the console_scripts of each package's setup.py) is built
-in-process with its defaults and its declared parameters are read back from rclpy
-(snake_msgs_bridge.parameters.parameter_rows). A parameter another module adds later
-appears without a hand-kept list.
+"""
+docs/nodes.md's parameter table, generated from the live declarations.
+
+Every node class of every installed executable (the console_scripts of each package's setup.py) is
+built in-process with its defaults and its declared parameters are read back from rclpy
+(snake_msgs_bridge.parameters.parameter_rows). A parameter another module adds later appears
+without a hand-kept list.
 
     ./snake exec python test/nodes_table.py > docs/nodes.md
 """
@@ -13,15 +15,15 @@ import ast
 import contextlib
 import importlib
 import inspect
+from pathlib import Path
 import sys
 import tempfile
-from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from snake_msgs_bridge.parameters import ParameterRow, markdown_table, parameter_rows
+from snake_msgs_bridge.parameters import markdown_table, parameter_rows, ParameterRow
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / 'test' / 'data'
@@ -49,7 +51,7 @@ installed config files are keyed `/**/<node>` and apply in any namespace.
 
 
 def console_scripts(setup_py: Path) -> list[tuple[str, str]]:
-    """(executable, 'module:function') of a setup.py's console_scripts."""
+    """(Execute, 'module:function') of a setup.py's console_scripts."""
     tree = ast.parse(setup_py.read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Dict):
@@ -60,7 +62,7 @@ def console_scripts(setup_py: Path) -> list[tuple[str, str]]:
 
 
 def node_classes() -> list[tuple[str, type]]:
-    """(executable, Node subclass defined in its module) for every installed executable."""
+    """(Execute, Node subclass defined in its module) for every installed executable."""
     found = []
     for setup_py in sorted(ROOT.glob('snake_*/setup.py')):
         for exe, target in console_scripts(setup_py):
@@ -72,8 +74,11 @@ def node_classes() -> list[tuple[str, type]]:
 
 
 def construction_overrides(exe: str, scratch: Path) -> list[Parameter]:
-    """What a node needs to be built at all (the recorder creates its file, the replayer
-    reads one); the table still shows the declared defaults."""
+    """
+    Return what a node needs to be built at all (the recorder creates its file, the replayer reads one).
+
+    The table still shows the declared defaults.
+    """
     if exe == 'recorder':
         return [Parameter('output', value=str(scratch / 'nodes_table.mcap'))]
     if exe == 'replayer':
@@ -99,7 +104,7 @@ def close(node: Node) -> None:
 
 
 def all_rows() -> list[ParameterRow]:
-    """The parameter rows of every node, in executable order."""
+    """Return the parameter rows of every node, in executable order."""
     context = Context()
     rclpy.init(context=context)
     rows = []
@@ -116,7 +121,7 @@ def all_rows() -> list[ParameterRow]:
 
 
 def document() -> str:
-    """The whole of docs/nodes.md."""
+    """Return the whole of docs/nodes.md."""
     return HEADER + markdown_table(all_rows()) + '\n'
 
 

@@ -1,4 +1,5 @@
-"""Open a recording with readers the project did not write, and check they agree.
+"""
+Open a recording with readers the project did not write, and check they agree.
 
 check_recording(path) reads a .mcap file or a rosbag2 bag folder with
   * rosbags (AnyReader, every message deserialised with the ROS 2 Jazzy typestore), and
@@ -15,13 +16,13 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
-import yaml
 from mcap.reader import make_reader
 from mcap.records import Footer, Message
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
+import yaml
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
 
@@ -69,8 +70,11 @@ def _stream_counts(file: Path) -> Counter:
 
 
 def check_recording(path: str | Path) -> dict[str, int]:
-    """Counts per topic of a finished recording that every reader reads alike; raises
-    UnreadableRecording (an AssertionError) saying what differs otherwise."""
+    """
+    Count per topic of a finished recording that every reader reads alike.
+
+    Raises UnreadableRecording (an AssertionError) saying what differs otherwise.
+    """
     path = Path(path)
     file = _file_of(path)
     with open(file, 'rb') as f:

@@ -1,4 +1,5 @@
-"""An independent safety checker for joint-space samples (tests and bench/safety_invariants.py).
+"""
+An independent safety checker for joint-space samples (tests and bench/safety_invariants.py).
 
 It shares no code with the planner, teleop or robot_node: forward kinematics is
 pinocchio's, on the URDF the description generates; obstacles are read straight from the
@@ -41,7 +42,11 @@ class Solid:
 
 @dataclass
 class Report:
-    """What a check found. Each violation is (kind, sample index, joint or pair, value, limit)."""
+    """
+    What a check found.
+
+    Each violation is (kind, sample index, joint or pair, value, limit).
+    """
 
     samples: int = 0
     pairs_checked: int = 0
@@ -138,10 +143,12 @@ class SafetyChecker:
 
     def clearance(self, Q: np.ndarray, solids: list[Solid], report: Report | None = None,
                   cap: float | None = None) -> np.ndarray:
-        """Minimum link-solid distance (m) per configuration, coal pair by pair; fills `report`.
+        """
+        Minimum link-solid distance (m) per configuration, coal pair by pair; fills `report`.
 
         Exact where below `cap` (default: margin + 1 mm); above it, a lower bound >= cap
-        (pairs a bounding sphere proves that far are not sent to coal)."""
+        (pairs a bounding sphere proves that far are not sent to coal).
+        """
         cap = self.margin + SKIP_SLACK if cap is None else cap
         O = self.frame_origins(Q)
         A, B = O[:, :-1], O[:, 1:]
@@ -205,7 +212,7 @@ class SafetyChecker:
 
 
 def _z_to(u: np.ndarray) -> np.ndarray:
-    """A rotation taking the z axis onto the unit vector u."""
+    """Return a rotation taking the z axis onto the unit vector u."""
     z = np.array([0.0, 0.0, 1.0])
     v = np.cross(z, u)
     c = float(np.dot(z, u))
@@ -217,11 +224,11 @@ def _z_to(u: np.ndarray) -> np.ndarray:
 
 def random_scene(rng: np.random.Generator, checker: SafetyChecker, q_start: np.ndarray,
                  n_obstacles: int = 4, n_via: int = 3, frame_id: str = 'base_link'):
-    """A random MarkerArray of spheres, boxes, cylinders and tetrahedra placed next to random
+    """Return a random MarkerArray of spheres, boxes, cylinders and tetrahedra placed next to random
     poses of the robot (so they matter), all clear of `q_start` by the margin, and tip
     via-points (n_via, 3) of random configurations at q_start's insertion."""
-    from visualization_msgs.msg import MarkerArray
     from geometry_msgs.msg import Point
+    from visualization_msgs.msg import MarkerArray
     m = checker.model
     markers = []
     while len(markers) < n_obstacles:

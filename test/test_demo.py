@@ -1,15 +1,19 @@
-"""./snake demo end to end with a small --points: exit code, run folder contents, and two
-report figures recomputed from the MCAP recording with other tools (rosbags + pinocchio)."""
+"""
+./snake demo end to end with a small --points.
+
+Exit code, run folder contents, and two report figures recomputed from the MCAP recording with
+other tools (rosbags + pinocchio).
+"""
 import os
+from pathlib import Path
 import re
 import subprocess
 import sys
-from pathlib import Path
 
+from matplotlib.image import imread
 import numpy as np
 import pinocchio as pin
 import pytest
-from matplotlib.image import imread
 from rosbags.highlevel import AnyReader
 from snake_description import default_model
 from snake_description.urdf import build_pinocchio_model

@@ -1,5 +1,9 @@
-"""The launch file (ros2 launch is not installed here): it parses as Python, it is installed,
-and every Node it names is an executable that exists after the build, with its config."""
+"""
+The launch file (ros2 launch is not installed here).
+
+It parses as Python, it is installed, and every Node it names is an executable that exists after
+the build, with its config.
+"""
 import ast
 from pathlib import Path
 

@@ -1,5 +1,8 @@
-"""The stack on three hosts: network namespaces robot / compute / operator on one bridge
-(snake_msgs_bridge.netns), real DDS over UDP between them, faults on the wire.
+"""
+The stack on three hosts.
+
+Network namespaces robot / compute / operator on one bridge (snake_msgs_bridge.netns), real DDS
+over UDP between them, faults on the wire.
 
 Placement (netns.PLACEMENT): description_node and robot_node on `robot`; ik_node,
 torque_node, obstacle_node and planner_node on `compute`; the recorder and the operator's
@@ -17,21 +20,20 @@ fail, saying why.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
+from safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import OK
 from snake_msgs_bridge.isolation import NodeProcess
-from snake_msgs_bridge.netns import (PLACEMENT, PREFIX, HostNetwork, NetnsError, namespaces,
+from snake_msgs_bridge.netns import (HostNetwork, namespaces, NetnsError, PLACEMENT, PREFIX,
                                      remove_stale)
-
-from safety_oracle import SafetyChecker, solids_from_markers
 
 pytestmark = pytest.mark.system
 ROOT = Path(__file__).resolve().parent.parent
@@ -144,7 +146,7 @@ def stamp_ns(msg) -> int:
 
 
 def joint_arrays(msgs) -> tuple[np.ndarray, np.ndarray]:
-    """Times (s) and positions in model joint order of JointState messages, by stamp."""
+    """Time (s) and positions in model joint order of JointState messages, by stamp."""
     msgs = sorted(msgs, key=stamp_ns)
     order = [list(msgs[0].name).index(n) for n in MODEL.joint_names]
     t = np.array([stamp_ns(m) for m in msgs], dtype=np.int64)

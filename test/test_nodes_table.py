@@ -4,8 +4,8 @@ once and then ignored)."""
 
 from pathlib import Path
 
-import rclpy
 from nodes_table import build_nodes, close, document, node_classes
+import rclpy
 from rclpy.context import Context
 from snake_msgs_bridge.parameters import RCLPY_PARAMETERS, registry_of
 

@@ -1,8 +1,10 @@
-"""Every parameter of every node does what docs/nodes.md says: each live one, set at run
-time through the node's /<node>/set_parameters service (rcl_interfaces/srv/SetParameters,
-what `ros2 param set` calls), changes what the node then does, seen on its topics; bad
-values (NaN, out of range, wrong size or choice) are refused with a reason and change
-nothing; every read-only one is refused with the reason.
+"""
+Every parameter of every node does what docs/nodes.md says.
+
+Each live one, set at run time through the node's /<node>/set_parameters service
+(rcl_interfaces/srv/SetParameters, what `ros2 param set` calls), changes what the node then does,
+seen on its topics; bad values (NaN, out of range, wrong size or choice) are refused with a reason
+and change nothing; every read-only one is refused with the reason.
 
 Nodes run in-process with a probe on one private context; the probe plays the clients
 (and the robot, where a node needs /joint_states). Expected answers come from the
@@ -14,11 +16,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-import yaml
 from geometry_msgs.msg import Point, Pose, PoseArray, Twist
 from nodes_table import build_nodes, close, construction_overrides, node_classes
+import numpy as np
+import pytest
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from snake_description import default_model, tip_position
@@ -37,11 +38,12 @@ from snake_msgs_bridge.parameters import registry_of
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
-from snake_planner.obstacle_node import ObstacleNode
 from snake_planner.obstacle_markers import obstacles_from_specs
+from snake_planner.obstacle_node import ObstacleNode
 from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planner_node import PlannerNode
 from snake_planner.teleop_node import TeleopNode
+import yaml
 
 MODEL = default_model()
 NAMES = MODEL.joint_names
@@ -285,7 +287,11 @@ class IkClient:
 
 
 def _differing(rng, make, tries=500):
-    """The first (target, a, b) from make(rng) whose IK answers differ (a, b: solve kwargs)."""
+    """
+    Return the first (target, a, b) from make(rng) whose IK answers differ (a, b.
+
+    Solve kwargs).
+    """
     for _ in range(tries):
         p, a, b = make(rng)
         try:
@@ -493,9 +499,12 @@ class PlannerClient:
             )
 
     def plan(self, P, settle=True, foreign=True):
-        """(level, status values, trajectory arrays or None) of a request through P; with
-        `settle` waits for its motion to end, then (`foreign`) commands the robot from
-        elsewhere so the next plan starts from /joint_states."""
+        """
+        (level, status values, trajectory arrays or None) of a request through P.
+
+        With `settle` waits for its motion to end, then (`foreign`) commands the robot from
+        elsewhere so the next plan starts from /joint_states.
+        """
         self.stamp += 1
         stamp = self.stamp
         msg = PoseArray(

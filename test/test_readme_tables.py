@@ -1,5 +1,8 @@
-"""The README's nodes and topics tables agree with the code: the topic registry and the
-console_scripts every package installs."""
+"""
+The README's nodes and topics tables agree with the code.
+
+The topic registry and the console_scripts every package installs.
+"""
 import ast
 from pathlib import Path
 

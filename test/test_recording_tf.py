@@ -1,15 +1,16 @@
-"""The recorder derives /tf and /tf_static from /robot_description and /joint_states.
+"""
+The recorder derives /tf and /tf_static from /robot_description and /joint_states.
 
 Read back by rosbags with its own Jazzy typestore (tf2_msgs/msg/TFMessage as rosbags
 defines it, not our schema text), every link pose composed from /tf_static + /tf equals
 the description's DH forward kinematics of the joint state with the same stamp, to
 1e-12 m; the channels say they are derived. Start states include q = 0 and both limits.
 """
+from mcap.reader import make_reader
 import numpy as np
 import pytest
-from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 from snake_description import default_model
 from snake_description.kinematics import frame_poses
 from snake_description.urdf import link_name

@@ -1,10 +1,14 @@
-"""Floods, short version (the 60 s version is bench/flood.py): ik_node at 1000 requests/s
-and torque_node at 200 requests/s, each as its own process. Every request is answered in
-order (or explicitly shed with a status); none is silently lost; resident memory grows by
-less than 20 MB. Rates and latencies are printed, never asserted (a loaded machine)."""
+"""
+Floods, short version (the 60 s version is bench/flood.py).
+
+Ik_node at 1000 requests/s and torque_node at 200 requests/s, each as its own process. Every
+request is answered in order (or explicitly shed with a status); none is silently lost; resident
+memory grows by less than 20 MB. Rates and latencies are printed, never asserted (a loaded
+machine).
+"""
+from flood_driver import flood
 import numpy as np
 import pytest
-from flood_driver import flood
 from snake_description import default_model
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics

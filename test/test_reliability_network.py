@@ -1,5 +1,8 @@
-"""Network hygiene: the suite runs on its own ROS_DOMAIN_ID with localhost-only discovery,
-node processes inherit both, and nothing crosses between domains in either direction.
+"""
+Network hygiene.
+
+The suite runs on its own ROS_DOMAIN_ID with localhost-only discovery, node processes inherit both,
+and nothing crosses between domains in either direction.
 
 A second domain is leased for the test; a listener on it (its own rclpy Context with that
 domain id) must see none of our traffic while our probe sees all of it, and a node started
@@ -16,7 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from snake_description import default_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.isolation import isolate_environment, lease_domain, NodeProcess
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.probe import Probe
 

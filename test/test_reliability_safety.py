@@ -13,14 +13,14 @@ planner_node then streams. The 10 000-scene version is bench/safety_invariants.p
 """
 import numpy as np
 import pytest
-from safety_oracle import SafetyChecker, random_scene, solids_from_markers
+from safety_oracle import random_scene, SafetyChecker, solids_from_markers
 from snake_description import default_model, frame_poses
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.markers import marker_array_to_specs
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacle_markers import obstacles_from_specs
-from snake_planner.planning import PlanningError, plan
+from snake_planner.planning import plan, PlanningError
 from snake_planner.smooth import timed_plan
 from visualization_msgs.msg import Marker
 

@@ -1,25 +1,27 @@
-"""Bags a ROS user has, replayed: written by rosbags' own writers (not ours), in sqlite3 and
-mcap storage, split in two files, zstd compressed (file and message), rosbag2 metadata
-versions 4-9 and a ROS 1 .bag; each is replayed by the `replayer` executable into a fresh
-ik_node and must get every request answered exactly as the replay of our own recording of
-the same requests. Bad bags exit 2 with their reason and no traceback. An old bag's
-/joint_states and plan request, replayed with --clock into a sim-time planner_node, plan as
-live (no stale_joint_states) and the planner streams in recorded time.
+"""
+Bags a ROS user has, replayed.
+
+Written by rosbags' own writers (not ours), in sqlite3 and mcap storage, split in two files, zstd
+compressed (file and message), rosbag2 metadata versions 4-9 and a ROS 1 .bag; each is replayed by
+the `replayer` executable into a fresh ik_node and must get every request answered exactly as the
+replay of our own recording of the same requests. Bad bags exit 2 with their reason and no
+traceback. An old bag's /joint_states and plan request, replayed with --clock into a sim-time
+planner_node, plan as live (no stale_joint_states) and the planner streams in recorded time.
 
 The messages are serialised by rosbags' typestores (Jazzy CDR, Noetic ROS 1), so neither our
-writer nor rclpy's serialisation decides what the bags hold."""
+writer nor rclpy's serialisation decides what the bags hold.
+"""
 
+from pathlib import Path
 import shutil
 import sqlite3
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from rclpy.parameter import Parameter
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from snake_description.paths import paper_circle
 from snake_kinematics.ik_node import IkNode
 from snake_msgs_bridge import topics
@@ -31,6 +33,7 @@ from snake_msgs_bridge.replay import diff_messages
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_planner.obstacle_node import ObstacleNode
 from snake_planner.planner_node import PlannerNode
+import yaml
 
 pytestmark = pytest.mark.system
 
@@ -90,7 +93,7 @@ def write_rosbags(
 
 
 def write_split(path: Path, messages, storage: str) -> Path:
-    """A bag split in two files as rosbag2 splits (<name>_0, <name>_1), each written by rosbags."""
+    """Return a bag split in two files as rosbag2 splits (<name>_0, <name>_1), each written by rosbags."""
     half = len(messages) // 2
     parts = [
         write_rosbags(path.parent / f'{path.name}-part{i}', chunk, storage)
@@ -147,7 +150,11 @@ def downgrade(path: Path, version: int) -> Path:
 
 
 def write_ros1(path: Path) -> Path:
-    """The same requests as a ROS 1 bag (Noetic types: Header with seq), by rosbags' writer."""
+    """
+    Return the same requests as a ROS 1 bag (Noetic types.
+
+    Header with seq), by rosbags' writer.
+    """
     T = ROS1.types
     with Writer1(path) as writer:
         conn = writer.add_connection(topics.IK_REQUEST.resolved(), POINT_STAMPED, typestore=ROS1)
@@ -367,8 +374,9 @@ def test_replayer_exits_2_naming_what_is_wrong_with_a_bag(start_node, tmp_path):
 def write_old_planner_bag(path: Path, hours_old: float = 5.0) -> tuple[Path, int, int]:
     """/joint_states at 50 Hz (q = 0) for 3 s and one plan request at 1 s, recorded (and
     stamped) `hours_old` hours ago, by rosbags' writer. Returns (bag, first, last log time)."""
-    from snake_description import default_model
     import time
+
+    from snake_description import default_model
 
     T = ROS2.types
     start = time.time_ns() - int(hours_old * 3600e9)
@@ -467,8 +475,12 @@ def test_old_bag_into_a_sim_time_planner_plans_as_live(start_node, tmp_path):
 
 
 def test_ros1_type_with_another_layout_is_migrated_by_rosbags_and_said_so(tmp_path):
-    """visualization_msgs/Marker gained fields in ROS 2: rosbags' converter migrates it
-    field by field (the new fields take defaults) and the bag's notes say so."""
+    """
+    visualization_msgs/Marker gained fields in ROS 2.
+
+    Rosbags' converter migrates it field by field (the new fields take defaults) and the bag's
+    notes say so.
+    """
     from rclpy.serialization import deserialize_message
     from rosbags.convert.converter import default_message
     from visualization_msgs.msg import Marker

@@ -1,16 +1,19 @@
-"""The replayer executable as its own process, on a recording of test/data: every message
-arrives byte for byte with its original spacing (from receive stamps), topic filter and
-ROS remapping work, --loop runs until SIGINT; rosbags-convert reads our bag folders."""
+"""
+The replayer executable as its own process, on a recording of test/data.
+
+Every message arrives byte for byte with its original spacing (from receive stamps), topic filter
+and ROS remapping work, --loop runs until SIGINT; rosbags-convert reads our bag folders.
+"""
 import os
-import subprocess
 from pathlib import Path
+import subprocess
 
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.probe import Probe
-from snake_msgs_bridge.recording import RecordingWriter, read_messages
+from snake_msgs_bridge.recording import read_messages, RecordingWriter
 
 pytestmark = pytest.mark.system
 

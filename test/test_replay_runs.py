@@ -1,23 +1,27 @@
-"""Replay tests: the recorded runs of test/data/ (made by test/data/make_recordings.py) are
-fed into fresh nodes; every answer must equal the recorded one exactly (timings excepted).
+"""
+Replay tests.
+
+The recorded runs of test/data/ (made by test/data/make_recordings.py) are fed into fresh nodes;
+every answer must equal the recorded one exactly (timings excepted).
 
 IK queries on the paper circle and bad inputs (ik_node); torque queries (torque_node); an
 obstacle scene with updates and plan requests (obstacle_node + planner_node). The plan scene
 also runs from a .db3 conversion of its recording made by rosbags, on wall time and with the
-nodes on use_sim_time and /clock from the recording."""
+nodes on use_sim_time and /clock from the recording.
+"""
 import importlib
 import inspect
 from pathlib import Path
 
 import pytest
-import yaml
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.probe import Probe
-from snake_msgs_bridge.replay import QueryReplay, diff_messages
+from snake_msgs_bridge.replay import diff_messages, QueryReplay
+import yaml
 
 DATA = Path(__file__).resolve().parent / 'data'
 INDEX = yaml.safe_load((DATA / 'recordings.yaml').read_text())
@@ -25,7 +29,7 @@ BY_NAME = {t.resolved(): t for t in topics.ALL_TOPICS}   # the index names recor
 
 
 def node_class(package: str, executable: str):
-    """The Node subclass an executable's module defines (module <package>.<executable>)."""
+    """Return the Node subclass an executable's module defines (module <package>.<executable>)."""
     module = importlib.import_module(f'{package}.{executable}')
     found = [c for _, c in inspect.getmembers(module, inspect.isclass)
              if issubclass(c, Node) and c is not Node and c.__module__ == module.__name__]
@@ -76,7 +80,7 @@ def test_replayed_run_reproduces_the_recorded_answers(run):
 
 
 def to_db3(mcap: Path, out: Path) -> Path:
-    """A rosbag2 sqlite3 bag of a recording, converted by rosbags (its reader and writer)."""
+    """Return a rosbag2 sqlite3 bag of a recording, converted by rosbags (its reader and writer)."""
     store = get_typestore(Stores.ROS2_JAZZY)
     with Reader(mcap) as reader, \
             Writer(out, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:

@@ -1,12 +1,14 @@
-"""A bad start-up parameter ends every node the same way: exactly one line
-`[FATAL] [<time>] [<node>]: cannot start (<reason>): <message>` (rclpy's console format),
-exit status 1, no traceback. Each installed executable gets bad values of several kinds
-(wrong choice, out of range, NaN, wrong type, wrong size, a missing file)."""
+"""
+A bad start-up parameter ends every node the same way.
 
-import re
-import subprocess
+Exactly one line `[FATAL] [<time>] [<node>]: cannot start (<reason>): <message>` (rclpy's console
+format), exit status 1, no traceback. Each installed executable gets bad values of several kinds
+(wrong choice, out of range, NaN, wrong type, wrong size, a missing file).
+"""
 
 from pathlib import Path
+import re
+import subprocess
 
 import pytest
 from snake_msgs_bridge.isolation import executable_path, ros_args

@@ -1,9 +1,9 @@
 """torque_node and robot_node as their own processes, on the session's private domain."""
 import dataclasses
 
+from builtin_interfaces.msg import Duration
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Duration
 from snake_description import default_model
 from snake_dynamics.reference import newton_euler
 from snake_msgs_bridge import topics
@@ -17,7 +17,7 @@ pytestmark = pytest.mark.system
 
 
 def _config(node):
-    """The installed parameter file of a node (share/snake_dynamics/config/<node>.yaml)."""
+    """Return the installed parameter file of a node (share/snake_dynamics/config/<node>.yaml)."""
     from ament_index_python.packages import get_package_share_directory
     return f'{get_package_share_directory("snake_dynamics")}/config/{node}.yaml'
 
@@ -104,10 +104,13 @@ def _states_topic(prefix):
 
 
 def test_robot_node_rates_over_10_s_from_stamps(start_node):
-    """100 Hz and 500 Hz robots side by side for 10 s of stamps: the published rate (messages
-    received per second of stamps) within 2 %, stamps strictly increasing and never more
-    than one period apart except where a message was lost. The benchmark reports the
-    arrival jitter."""
+    """
+    100 Hz and 500 Hz robots side by side for 10 s of stamps.
+
+    The published rate (messages received per second of stamps) within 2 %, stamps strictly
+    increasing and never more than one period apart except where a message was lost. The benchmark
+    reports the arrival jitter.
+    """
     rates = {'rate_100': 100.0, 'rate_500': 500.0}
     procs = {p: start_node('snake_dynamics', 'robot_node', params={'publish_rate': r},
                            remaps={topics.JOINT_STATES.name: _states_topic(p).name})

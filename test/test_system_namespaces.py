@@ -1,15 +1,18 @@
-"""Two stacks in one graph: the same executables started with `--ros-args -r __ns:=/left`
-and `__ns:=/right` on one domain, made to differ (robot start pose, obstacle scene, tip
-wrench), each answering IK, torque and plan requests for its own robot only. Every
-answer a client sees under /left is the left stack's (computed from the left robot's
-pose, scene and wrench), and no stamp sent to one namespace is ever answered in the other.
+"""
+Two stacks in one graph.
+
+The same executables started with `--ros-args -r __ns:=/left` and `__ns:=/right` on one domain,
+made to differ (robot start pose, obstacle scene, tip wrench), each answering IK, torque and plan
+requests for its own robot only. Every answer a client sees under /left is the left stack's
+(computed from the left robot's pose, scene and wrench), and no stamp sent to one namespace is ever
+answered in the other.
 """
 
 import dataclasses
 
+from geometry_msgs.msg import Point, Pose, PoseArray
 import numpy as np
 import pytest
-from geometry_msgs.msg import Point, Pose, PoseArray
 from snake_description import default_model, tip_position
 from snake_description.paths import paper_circle
 from snake_kinematics.geometric import solve

@@ -1,11 +1,14 @@
-"""End to end across processes: obstacle_node + planner_node + robot_node on a private domain.
-The executed /joint_states must stay collision-free (independent coal checker)."""
-import sys
-from pathlib import Path
+"""
+End to end across processes: obstacle_node + planner_node + robot_node on a private domain.
 
+The executed /joint_states must stay collision-free (independent coal checker).
+"""
+from pathlib import Path
+import sys
+
+from geometry_msgs.msg import Point, Pose, PoseArray
 import numpy as np
 import pytest
-from geometry_msgs.msg import Point, Pose, PoseArray
 from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
@@ -17,7 +20,8 @@ from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.obstacles import load_scene, scene_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'snake_planner' / 'test'))
-from planner_checks import min_clearance  # noqa: E402
+# planner_checks lives in the planner's test folder, put on the path just above
+from planner_checks import min_clearance  # noqa: E402, I100
 
 pytestmark = pytest.mark.system
 MODEL = default_model()

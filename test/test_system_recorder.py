@@ -1,24 +1,28 @@
-"""The recorder executable as its own process: a live run recorded across processes, read
-back without our code (mcap + mcap_ros2, rosbags), and a clean finish on SIGINT/SIGTERM."""
+"""
+The recorder executable as its own process.
+
+A live run recorded across processes, read back without our code (mcap + mcap_ros2, rosbags), and a
+clean finish on SIGINT/SIGTERM.
+"""
 import signal
 
-import numpy as np
-import pytest
-import yaml
 from geometry_msgs.msg import Twist, Vector3
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
+from rclpy.duration import Duration
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
+from sensor_msgs.msg import JointState
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
-from rclpy.duration import Duration
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+import yaml
 
 pytestmark = pytest.mark.system
 
@@ -157,11 +161,14 @@ def test_signal_mid_stream_leaves_a_complete_file(start_node, tmp_path, sig):
 @pytest.mark.partial_recordings
 def test_a_killed_recorder_leaves_its_complete_chunks_and_recover_finishes_them(start_node,
                                                                                 tmp_path):
-    """SIGKILL cannot be handled: the file keeps the chunks that reached the disk and has no
-    summary; recover() makes a finished recording of every whole message, in order from the
-    first, which rosbags and mcap + mcap_ros2 read alike (docs/recording.md)."""
-    import sys
+    """
+    SIGKILL cannot be handled: the file keeps the chunks that reached the disk and has no summary.
+
+    Recover() makes a finished recording of every whole message, in order from the first, which
+    rosbags and mcap + mcap_ros2 read alike (docs/recording.md).
+    """
     from pathlib import Path
+    import sys
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from recording_readers import check_recording
     from snake_msgs_bridge.recording import RecordingError, recover, summarize

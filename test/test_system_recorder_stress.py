@@ -1,7 +1,10 @@
-"""Stress: 50 runs of the real recorder process, each recording a 5000 msg/s stream (bursts
-of 50 messages every 10 ms) and stopped by SIGINT or SIGTERM at a random moment — half of
-the signals sent between two publishes of a burst, half between bursts. Chunk sizes vary
-(16 KiB .. 1 MiB) so stops fall both inside the first chunk and after several.
+"""
+Stress.
+
+50 runs of the real recorder process, each recording a 5000 msg/s stream (bursts of 50 messages
+every 10 ms) and stopped by SIGINT or SIGTERM at a random moment — half of the signals sent between
+two publishes of a burst, half between bursts. Chunk sizes vary (16 KiB .. 1 MiB) so stops fall
+both inside the first chunk and after several.
 
 Each file must be finished and read alike by rosbags and mcap + mcap_ros2 with counts equal
 to its summary (recording_readers.check_recording); every message listed must decode to
@@ -10,12 +13,12 @@ without a gap (reliable transport, the recorder matched before the first message
 messages lost = missing first ones + gaps, damaged = decoded but different. A few runs go
 in parallel (each its own topics and recorder node name) to keep the wall time near a minute.
 """
+from concurrent.futures import ThreadPoolExecutor
 import dataclasses
 import random
 import signal
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest

@@ -8,9 +8,9 @@ obstacle_node publishes them, screenshots rendered by Chromium, teleop_node's ow
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import re
 import socket
-from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
@@ -49,9 +49,12 @@ def screenshot(url: str, out: Path) -> np.ndarray:
 
 
 def robot_coloured(rgb: np.ndarray) -> np.ndarray:
-    """Pixels of the URDF's grey-lavender (0.6, 0.6, 0.65) as lit: red = green, blue a
-    little above, darker than the white floor (grid lines and shadows are neutral grey, the
-    trace and gizmo saturated)."""
+    """
+    Pixels of the URDF's grey-lavender (0.6, 0.6, 0.65) as lit.
+
+    Red = green, blue a little above, darker than the white floor (grid lines and shadows are
+    neutral grey, the trace and gizmo saturated).
+    """
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
     return (np.abs(r - g) < 0.03) & (b - r > 0.015) & (b - r < 0.12) & (rgb.mean(axis=-1) < 0.9) \
         & (rgb.mean(axis=-1) > 0.2)
@@ -96,8 +99,12 @@ def scene_names(app) -> set[str]:
 
 @pytest.fixture
 def viewer_stack(start_node, tmp_path):
-    """description_node and obstacle_node as processes; the viewer node in this process
-    (so its scene can be read), all on the session's private domain."""
+    """
+    description_node and obstacle_node as processes.
+
+    The viewer node in this process (so its scene can be read), all on the session's private
+    domain.
+    """
     start_node('snake_description', 'description_node')
     start_node('snake_planner', 'obstacle_node')
     with Probe('viewer_test_probe') as probe:

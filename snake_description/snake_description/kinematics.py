@@ -1,4 +1,5 @@
-"""Forward kinematics by standard DH (the paper's Eq. 1), vectorised over configurations.
+"""
+Forward kinematics by standard DH (the paper's Eq. 1), vectorised over configurations.
 
 All poses are in `base_link`, metres. Frame i sits at the distal end of link i; frame 0 is
 base_link itself. A configuration is ordered as `RobotModel.joint_names`.

@@ -1,4 +1,5 @@
-"""The robot model: `config/snake.yaml` loaded into one frozen object.
+"""
+The robot model: `config/snake.yaml` loaded into one frozen object.
 
 Everything numeric about the robot (DH rows, limits, inertias, rotor, mount, link radius)
 comes from here; no other module repeats those numbers. Units are SI throughout:
@@ -31,7 +32,10 @@ def default_model_path() -> Path:
 
 @dataclass(frozen=True)
 class RobotModel:
-    """The P5R robot. Arrays are read-only; index j follows `joint_names`.
+    """
+    The P5R robot.
+
+    Arrays are read-only; index j follows `joint_names`.
 
     dh_theta, dh_d, dh_a, dh_alpha: standard DH constants per joint (rad, m, m, rad);
         a prismatic joint adds q to d, a revolute joint adds q to theta.
@@ -98,7 +102,7 @@ class RobotModel:
             raise KeyError(f'unknown joint {name!r}; joints are {list(self.joint_names)}') from None
 
     def within_limits(self, q: np.ndarray, tol: float = 0.0) -> np.ndarray:
-        """True where every joint of q (..., n) lies in [lower - tol, upper + tol]."""
+        """Return True where every joint of q (..., n) lies in [lower - tol, upper + tol]."""
         q = np.asarray(q, dtype=float)
         return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=-1)
 
@@ -175,5 +179,5 @@ def load_model(path: str | Path | None = None) -> RobotModel:
 
 @lru_cache(maxsize=1)
 def default_model() -> RobotModel:
-    """The built-in robot, loaded once per process."""
+    """Return the built-in robot, loaded once per process."""
     return load_model()

@@ -1,4 +1,5 @@
-"""The paper's benchmark path (Section 4, Eq. 26), from config/paper_circle.yaml.
+"""
+The paper's benchmark path (Section 4, Eq. 26), from config/paper_circle.yaml.
 
 p(t) = c + r * (cos t, sin t * cos(tilt), sin t * sin(tilt)), t = 2*pi*k/n, k = 0..n-1,
 in base_link (m). The paper runs n = 100, 10 and 20 (`paper_cases()`).
@@ -37,5 +38,5 @@ def paper_circle(n: int) -> np.ndarray:
 
 
 def paper_cases() -> tuple[int, ...]:
-    """The via-point counts of the paper's three trials."""
+    """Return the via-point counts of the paper's three trials."""
     return tuple(int(n) for n in _circle()['cases'])

@@ -18,7 +18,8 @@ def _readonly(name: str, values, shape: tuple[int, ...]) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SampledTrajectory:
-    """A joint trajectory sampled at N instants.
+    """
+    A joint trajectory sampled at N instants.
 
     joint_names: the n joint names, the column order of q, qd, qdd.
     t: (N,) strictly increasing sample times (s), N >= 1.

@@ -1,4 +1,5 @@
-"""URDF generated from the RobotModel, and the pinocchio model built from it.
+"""
+URDF generated from the RobotModel, and the pinocchio model built from it.
 
 Layout: `world` -(fixed mount)-> `base_link` (DH frame 0). For joint i (named as in the
 model) the URDF joint moves `link_<i>_proximal` about/along its z axis; a fixed joint then
@@ -49,7 +50,8 @@ def _capsule(tag: str, start: np.ndarray, end: np.ndarray, radius: float) -> lis
 
 
 def link_segment(model: RobotModel, i: int) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end of link i (1..n) in DH frame i at its zero configuration (m).
+    """
+    Start and end of link i (1..n) in DH frame i at its zero configuration (m).
 
     The link runs from the origin of frame i-1 to the origin of frame i. For a prismatic
     link the zero-offset length is used (the URDF geometry cannot stretch; the collision
@@ -64,7 +66,7 @@ def link_segment(model: RobotModel, i: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def generate_urdf(model: RobotModel) -> str:
-    """The robot as a URDF string (SI units, base_link = DH frame 0)."""
+    """Return the robot as a URDF string (SI units, base_link = DH frame 0)."""
     lines = ['<?xml version="1.0"?>', f'<robot name={quoteattr(model.name)}>',
              '  <material name="snake_grey"><color rgba="0.6 0.6 0.65 1"/></material>',
              '  <link name="world"/>', '  <link name="base_link"/>',

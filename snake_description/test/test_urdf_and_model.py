@@ -3,9 +3,9 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-import yaml
 from snake_description.model import default_model_path, load_model, model_from_dict
 from snake_description.urdf import build_pinocchio_model, generate_urdf, link_name
+import yaml
 
 MODEL = load_model()
 

@@ -1,4 +1,5 @@
-"""Rigid-body dynamics of the robot on pinocchio: tau = M(q) qdd + C(q, qd) qd + G(q) (+ J^T w).
+"""
+Rigid-body dynamics of the robot on pinocchio: tau = M(q) qdd + C(q, qd) qd + G(q) (+ J^T w).
 
 The pinocchio model comes from the description's generated URDF (the paper's Table 1 on
 DH frame i, world gravity through the mount, rotor armature k_r^2 * I_m on every joint).
@@ -27,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 from snake_description.kinematics import frame_poses
-from snake_description.model import RobotModel, default_model
+from snake_description.model import default_model, RobotModel
 from snake_description.types import SampledTrajectory
 from snake_description.urdf import build_pinocchio_model
 
@@ -35,8 +36,12 @@ LIMIT_TOLERANCE = 1e-12  # m or rad: positions this far outside the limits (roun
 
 
 class DynamicsInputError(ValueError):
-    """Bad input to a dynamics call. `reason` is machine-readable: 'length_mismatch',
-    'non_finite', 'outside_limits' or 'unknown_joint'; str(error) says what to fix."""
+    """
+    Bad input to a dynamics call.
+
+    `reason` is machine-readable: 'length_mismatch', 'non_finite', 'outside_limits' or
+    'unknown_joint'; str(error) says what to fix.
+    """
 
     def __init__(self, reason: str, message: str):
         super().__init__(message)
@@ -44,8 +49,11 @@ class DynamicsInputError(ValueError):
 
 
 class DynamicsTerms(NamedTuple):
-    """The parts of tau = inertial + coriolis + gravity (+ tip) per point, each (..., n):
-    inertial = M(q) qdd, coriolis = C(q, qd) qd, gravity = G(q), tip = J(q)^T w."""
+    """
+    The parts of tau = inertial + coriolis + gravity (+ tip) per point, each (..., n).
+
+    Inertial = M(q) qdd, coriolis = C(q, qd) qd, gravity = G(q), tip = J(q)^T w.
+    """
 
     inertial: np.ndarray
     coriolis: np.ndarray
@@ -58,14 +66,19 @@ class DynamicsTerms(NamedTuple):
 
 
 def dh_axes_and_origins(robot: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Joint axes z_0..z_{n-1} (..., n, 3) and origins of frames 0..n (..., n + 1, 3), base_link."""
+    """
+    Joint axes z_0..z_{n-1} (..., n, 3) and origins of frames 0..n (..., n + 1, 3), base_link.
+    """
     T = frame_poses(robot, q)
     return T[..., :-1, :3, 2], T[..., :3, 3]
 
 
 def tip_jacobian(robot: RobotModel, q: np.ndarray) -> np.ndarray:
-    """Geometric Jacobian (..., 6, n) of the tip (origin of frame n) in base_link axes:
-    rows 0-2 linear velocity (m/s), rows 3-5 angular velocity (rad/s) per unit joint rate."""
+    """
+    Geometric Jacobian (..., 6, n) of the tip (origin of frame n) in base_link axes.
+
+    Rows 0-2 linear velocity (m/s), rows 3-5 angular velocity (rad/s) per unit joint rate.
+    """
     z, p = dh_axes_and_origins(robot, q)
     rev = ~robot.is_prismatic
     lever = p[..., -1:, :] - p[..., :-1, :]
@@ -75,7 +88,8 @@ def tip_jacobian(robot: RobotModel, q: np.ndarray) -> np.ndarray:
 
 
 def rotor_coupling_torque(robot: RobotModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-    """The rotor coupling terms (module docstring) for states (..., n): shape (..., n).
+    """
+    Return the rotor coupling terms (module docstring) for states (..., n): shape (..., n).
 
     Beyond the armature k_r^2 I_m qdd; zero when the links carrying the rotors do not rotate.
     """
@@ -98,7 +112,10 @@ def rotor_coupling_torque(robot: RobotModel, q: np.ndarray, qd: np.ndarray, qdd:
 
 
 class Dynamics:
-    """Inverse and forward dynamics of one robot. Not thread-safe (one pinocchio Data).
+    """
+    Inverse and forward dynamics of one robot.
+
+    Not thread-safe (one pinocchio Data).
 
     robot: the RobotModel (default: the built-in one); gravity_world: (3,) m/s^2 in the world
     frame (default: the model's); rotor_coupling: add the rotor coupling terms.
@@ -218,8 +235,12 @@ class Dynamics:
         return np.linalg.solve(self.mass_matrix(q), tau - bias)
 
     def energy(self, q, qd) -> tuple[float, float]:
-        """(kinetic, potential) energy in J; kinetic includes the rotors (1/2 qd^T M qd),
-        potential is gravity's, zero at the world origin."""
+        """
+        (kinetic, potential) energy in J.
+
+        Kinetic includes the rotors (1/2 qd^T M qd), potential is gravity's, zero at the world
+        origin.
+        """
         M = self.mass_matrix(q)
         qd = self._vector('qd', qd, False)
         kinetic = 0.5 * float(qd @ M @ qd)
@@ -244,7 +265,11 @@ class Dynamics:
         return self._rnea_columns(q, qd, qdd) + self._extras(q, qd, qdd, w)
 
     def terms_batch(self, q, qd, qdd, tip_wrench=None) -> DynamicsTerms:
-        """The paper's Eq. (8) split per point: M qdd, C qd, G and the tip's J^T w, each (N, n)."""
+        """
+        Return the paper's Eq. (8) split per point.
+
+        M qdd, C qd, G and the tip's J^T w, each (N, n).
+        """
         q, qd, qdd, w = self._batch(q, qd, qdd, tip_wrench)
         zero = np.zeros_like(q)
         gravity = self._rnea_columns(q, zero, zero)
@@ -258,7 +283,9 @@ class Dynamics:
         return DynamicsTerms(inertial, coriolis, gravity, tip)
 
     def trajectory_torques(self, traj: SampledTrajectory, tip_wrench=None) -> np.ndarray:
-        """Joint forces (N, n) along a sampled trajectory, columns in the trajectory's joint order."""
+        """
+        Joint forces (N, n) along a sampled trajectory, columns in the trajectory's joint order.
+        """
         try:
             cols = np.array([self.robot.index(name) for name in traj.joint_names])
         except KeyError as e:

@@ -1,4 +1,7 @@
-"""Reference recursive Newton-Euler in numpy, from the DH table: the paper's Eqs. (12)-(19).
+"""
+Reference recursive Newton-Euler in numpy, from the DH table: the paper's Eqs.
+
+(12)-(19).
 
 Written independently of pinocchio and the URDF (it reads only the DH rows, Table 1 and the
 rotor data of the RobotModel) to cross-check `dynamics.Dynamics`, and laid out so that a
@@ -52,7 +55,8 @@ def _rotation(theta: float, alpha: float) -> np.ndarray:
 
 def newton_euler(robot: RobotModel, q, qd, qdd, gravity_base=None, tip_wrench=None,
                  rotor_coupling: bool = True) -> np.ndarray:
-    """Joint forces (n,) (N for prismatic, N*m for revolute joints) by the recursion.
+    """
+    Joint forces (n,) (N for prismatic, N*m for revolute joints) by the recursion.
 
     q, qd, qdd: (n,) in the model's joint order (SI). gravity_base: (3,) m/s^2 in base_link
     (default: the model's). tip_wrench: (f, m) in base_link that the tip exerts on the

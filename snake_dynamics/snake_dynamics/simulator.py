@@ -1,4 +1,5 @@
-"""The simulated robot behind robot_node, in two modes, stepped once per published state.
+"""
+The simulated robot behind robot_node, in two modes, stepped once per published state.
 
 kinematic: the joints follow the setpoint through `LimitedTracker` (never outside the
     position, velocity and acceleration limits); the effort is the inverse dynamics of
@@ -35,7 +36,8 @@ class RobotState(NamedTuple):
 
 
 class SimulatedRobot:
-    """One robot stepped every `period` s toward the latest setpoint.
+    """
+    One robot stepped every `period` s toward the latest setpoint.
 
     dynamics: the Dynamics of the robot (limits come from its RobotModel unless
     velocity_limit / acceleration_limit override them); mode: 'kinematic' or 'dynamic';
@@ -72,7 +74,8 @@ class SimulatedRobot:
         return 1.0 / self.dt
 
     def step(self, target, target_velocity=None) -> RobotState:
-        """Advance one period toward the setpoint; returns the state at the period's end.
+        """
+        Advance one period toward the setpoint; returns the state at the period's end.
 
         target: the setpoint position at the start of the period; with target_velocity the
         setpoint moves on at that velocity during the period (it is also fed forward).

@@ -1,4 +1,5 @@
-"""Setpoint tracking that never leaves the position, velocity and acceleration limits.
+"""
+Setpoint tracking that never leaves the position, velocity and acceleration limits.
 
 Discrete time with a fixed step dt and the update v' = v + a dt, q' = q + v' dt (per joint,
 vectorised over joints). The braking law is exact for that update: `stopping_speed(D)` is the
@@ -38,7 +39,8 @@ class TrackerState(NamedTuple):
 
 
 class LimitedTracker:
-    """Follows a setpoint (target position, optional target velocity) within the limits.
+    """
+    Follows a setpoint (target position, optional target velocity) within the limits.
 
     lower, upper: position limits; velocity_limit, acceleration_limit: positive (n,) arrays;
     dt: step (s); q0: initial position, clamped into the limits; the robot starts at rest.

@@ -71,8 +71,11 @@ def test_large_rotor_still_agrees_with_the_reference():
 
 
 def _com_base_at_zero_bends(phi):
-    """CoM of links 1..n in base_link for q = (0, phi, 0, 0, 0, 0), by hand: link 1 has the
-    base axes; links >= 2 have axes Rz(phi) Rx(pi/2), i.e. (x, y, z) -> (x, -z, y) then a yaw."""
+    """
+    CoM of links 1..n in base_link for q = (0, phi, 0, 0, 0, 0), by hand: link 1 has the base axes.
+
+    Links >= 2 have axes Rz(phi) Rx(pi/2), i.e. (x, y, z) -> (x, -z, y) then a yaw.
+    """
     out = []
     x_origin = 0.0
     for i in range(N):
@@ -114,8 +117,12 @@ def test_gravity_at_plane_quarter_turn_by_hand(dyn):
 
 
 def test_single_bend_joint_moving_with_the_rest_locked(dyn):
-    """bend_4 alone at q = 0: its axis is vertical (no gravity torque), so
-    tau = (Izz + m ((a + cx)^2 + cy^2) + k_r^2 I_m) * qdd, independent of qd."""
+    """
+    bend_4 alone at q = 0.
+
+    Its axis is vertical (no gravity torque), so tau = (Izz + m ((a + cx)^2 + cy^2) + k_r^2 I_m) *
+    qdd, independent of qd.
+    """
     j = N - 1
     m, (cx, cy, _), I = ROBOT.masses[j], ROBOT.coms[j], ROBOT.inertias[j]
     inertia_about_axis = I[2, 2] + m * ((ROBOT.dh_a[j] + cx) ** 2 + cy ** 2) + ROBOT.gear_ratio ** 2 * ROBOT.rotor_inertia
@@ -219,8 +226,11 @@ def _rk4_free(dyn, q, qd, dt, steps):
     (dataclasses.replace(ROBOT, rotor_inertia=2e-6, gear_ratio=5.0), True),
 ])
 def test_free_motion_conserves_energy(robot, coupling):
-    """Work-energy balance with no joint forces: T + V stays constant to integration error.
-    The big-rotor case checks that the rotor coupling terms are conservative too."""
+    """
+    Work-energy balance with no joint forces: T + V stays constant to integration error.
+
+    The big-rotor case checks that the rotor coupling terms are conservative too.
+    """
     dyn = Dynamics(robot, rotor_coupling=coupling)
     q0 = np.array([0.001, 0.2, 0.3, -0.4, 0.2, 0.1])
     qd0 = np.array([0.0, 0.5, -1.0, 1.0, 0.5, -0.5])
@@ -232,8 +242,11 @@ def test_free_motion_conserves_energy(robot, coupling):
 
 
 def test_rotor_coupling_vanishes_without_carrier_rotation():
-    """Rotors 1 and 2 ride on links that do not rotate; moving only the insertion and the
-    plane joint, no joint feels a coupling term."""
+    """
+    Rotors 1 and 2 ride on links that do not rotate.
+
+    Moving only the insertion and the plane joint, no joint feels a coupling term.
+    """
     qd = np.zeros(N)
     qd[:2] = [0.01, 1.0]
     qdd = np.zeros(N)

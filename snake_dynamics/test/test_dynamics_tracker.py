@@ -1,8 +1,8 @@
 """Limit-respecting tracker and the simulated robot (both modes), without rclpy."""
-import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import numpy as np
+import pytest
 from snake_description import default_model
 from snake_dynamics.dynamics import Dynamics
 from snake_dynamics.reference import newton_euler
@@ -35,8 +35,11 @@ def test_stopping_speed_is_the_largest_speed_that_stops_in_time():
 
 
 def _check_limits(q, v, dt, lower, upper, vmax, amax):
-    """Independent check of a state stream: positions in limits, speeds, accelerations and
-    position steps consistent with the limits."""
+    """
+    Independent check of a state stream.
+
+    Positions in limits, speeds, accelerations and position steps consistent with the limits.
+    """
     q, v = np.asarray(q), np.asarray(v)
     assert np.all(q >= lower - 1e-12) and np.all(q <= upper + 1e-12)
     assert np.all(np.abs(v) <= vmax * (1 + REL))

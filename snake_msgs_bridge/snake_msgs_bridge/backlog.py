@@ -1,4 +1,5 @@
-"""A query node's request backlog: every request answered in order, or explicitly shed.
+"""
+A query node's request backlog: every request answered in order, or explicitly shed.
 
 Used by ik_node and torque_node. The guarantees of `RequestBacklog`:
 
@@ -26,16 +27,16 @@ the queue in one go is what lets ik_node keep 1000 requests/s.
 """
 from __future__ import annotations
 
-import time
 from collections import deque
+import time
 from typing import Any, Callable, Mapping
 
 from rclpy.node import Node
 
-from .diagnostics import ERROR, bad_stamp_status, make_status
+from .diagnostics import bad_stamp_status, ERROR, make_status
 from .parameters import NodeParameters
 from .stamps import time_to_ns
-from .topics import Topic, deeper
+from .topics import deeper, Topic
 
 #: Longest time (s) one callback answers queued requests before it yields to the executor.
 SERVE_BUDGET_S = 0.02
@@ -89,7 +90,7 @@ class RequestBacklog:
         self._resume = node.create_guard_condition(self._serve)
 
     def __len__(self) -> int:
-        """Requests waiting in the backlog."""
+        """Request waiting in the backlog."""
         return len(self._backlog)
 
     def _on_request(self, msg) -> None:
@@ -98,9 +99,13 @@ class RequestBacklog:
             self._serve()
 
     def _serve(self) -> None:
-        """Answer from the backlog in order for up to budget_s; before each answer, take every
-        request queued on the subscription into the backlog (each through the subscription's
-        callback, as the executor would) and shed the oldest beyond the depth."""
+        """
+        Answer from the backlog in order for up to budget_s.
+
+        Before each answer, take every request queued on the subscription into the backlog (each
+        through the subscription's callback, as the executor would) and shed the oldest beyond the
+        depth.
+        """
         backlog = self._backlog
         self._serving = True
         try:
@@ -128,8 +133,12 @@ class RequestBacklog:
                 sub.callback(taken[0])
 
     def _answer_one(self, msg) -> None:
-        """answer(msg); should it raise, the request still gets one ERROR status
-        ('internal_error') and the node goes on with the next one."""
+        """
+        answer(msg).
+
+        Should it raise, the request still gets one ERROR status ('internal_error') and the node
+        goes on with the next one.
+        """
         try:
             self._answer(msg)
         except Exception as e:   # a defect, not bad input: the request is answered, the node lives

@@ -1,7 +1,9 @@
-"""Any bag a ROS user has, read with the `rosbags` library (no rclpy, no hand-written
-readers): a single `.mcap` or `.db3` file, a rosbag2 bag folder (by its `metadata.yaml`:
-mcap or sqlite3 storage, `relative_file_paths` in order, split files, metadata versions
-4-9, zstd file or message compression) or a ROS 1 `.bag` file.
+"""
+Any bag a ROS user has, read with the `rosbags` library (no rclpy, no hand-written readers).
+
+A single `.mcap` or `.db3` file, a rosbag2 bag folder (by its `metadata.yaml`: mcap or sqlite3
+storage, `relative_file_paths` in order, split files, metadata versions 4-9, zstd file or message
+compression) or a ROS 1 `.bag` file.
 
 rosbag2 messages come back as the raw CDR bytes recorded. A ROS 1 bag's messages are
 converted to CDR by rosbags' own conversion (`rosbags.convert.converter`, the one
@@ -20,19 +22,19 @@ install's definition).
 from __future__ import annotations
 
 import contextlib
+from dataclasses import dataclass, replace
 import importlib
 import io
 import os
-from dataclasses import dataclass, replace
 from pathlib import Path, PurePath
 
-import yaml
 from rosbags.convert.converter import generate_message_converter
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+import yaml
 
-from .recording import RecordedMessage, RecordedTopic, RecordingError, message_definition
+from .recording import message_definition, RecordedMessage, RecordedTopic, RecordingError
 
 STORAGES = ('mcap', 'sqlite3')
 METADATA_VERSIONS = range(4, 10)  # rosbag2 Foxy (4) to Jazzy/Kilted (9)
@@ -45,13 +47,15 @@ class BagError(RecordingError):
 
 @dataclass(frozen=True)
 class Bag:
-    """A bag read whole: what it is, its topics and its messages in log-time order.
+    """
+    A bag read whole: what it is, its topics and its messages in log-time order.
 
     format: 'mcap', 'sqlite3' (single files), 'rosbag2/<storage>' (a bag folder) or
     'rosbag1'; version: the rosbag2 metadata version (None for single files and ROS 1);
     notes: what the reading changed, e.g. ROS 1 types rosbags migrated field by field;
     compression: '' or e.g. 'zstd/file', 'zstd/message'; files: the storage files read,
-    in order."""
+    in order.
+    """
 
     path: Path
     format: str
@@ -126,8 +130,11 @@ def _resolve(path: Path) -> tuple[str, Path]:
 
 
 def _check_metadata(folder: Path) -> tuple[int, str, str, list[Path]]:
-    """The checks rosbags makes when it opens a folder, with a reason for each failure:
-    (version, storage, compression, storage files in order)."""
+    """
+    Return the checks rosbags makes when it opens a folder, with a reason for each failure.
+
+    (version, storage, compression, storage files in order).
+    """
     try:
         info = yaml.safe_load((folder / METADATA).read_text())['rosbag2_bagfile_information']
         version = int(info['version'])
@@ -195,8 +202,11 @@ def _installed_hash(type_name: str) -> str | None:
 
 
 def _check_hashes(path: Path, connections) -> None:
-    """A recorded type hash (rosbag2 `type_description_hash`, Iron and later) must be this
-    install's: the same name with another definition would be read as garbage."""
+    """
+    Return a recorded type hash (rosbag2 `type_description_hash`, Iron and later) must be this install's.
+
+    The same name with another definition would be read as garbage.
+    """
     wrong = {}
     for c in connections:
         if c.digest.startswith('RIHS01_') and c.msgtype not in wrong:
@@ -248,7 +258,7 @@ def _read_rosbag2(kind: str, path: Path, wanted: set[str] | None) -> Bag:
 
 
 def _installed_typestore(type_names):
-    """A rosbags typestore holding this ROS install's definitions of `type_names`."""
+    """Return a rosbags typestore holding this ROS install's definitions of `type_names`."""
     store = get_typestore(Stores.EMPTY)
     for name in type_names:
         store.register(get_types_from_msg(message_definition(name), name))
@@ -300,8 +310,11 @@ def _read_rosbag1(path: Path, wanted: set[str] | None) -> Bag:
 
 
 def read_bag(path: str | os.PathLike, topics: set[str] | None = None) -> Bag:
-    """Read the bag at `path` (see the module doc), keeping only the messages of `topics`
-    (None: all); every listed topic stays in `Bag.topics`. Raises BagError."""
+    """
+    Read the bag at `path` (see the module doc), keeping only the messages of `topics` (None: all).
+
+    Every listed topic stays in `Bag.topics`. Raises BagError.
+    """
     kind, resolved = _resolve(Path(path))
     wanted = None if topics is None else set(topics)
     try:

@@ -1,4 +1,5 @@
-"""The stack's Fast DDS profile, used by default: shorter reliability timing for lossy links.
+"""
+The stack's Fast DDS profile, used by default: shorter reliability timing for lossy links.
 
 `use_shipped_profile()` points FASTRTPS_DEFAULT_PROFILES_FILE (read by Fast DDS 2, ROS 2
 Jazzy) and FASTDDS_DEFAULT_PROFILES_FILE (Fast DDS 3) at the installed
@@ -20,9 +21,9 @@ PROFILE_NAME = 'fastdds_profile.xml'
 
 
 def shipped_profile() -> Path | None:
-    """The installed profile file, or None when snake_msgs_bridge's share folder is not in
+    """Return the installed profile file, or None when snake_msgs_bridge's share folder is not in
     AMENT_PREFIX_PATH (the package is not installed)."""
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 
     try:
         path = Path(get_package_share_directory('snake_msgs_bridge')) / 'config' / PROFILE_NAME

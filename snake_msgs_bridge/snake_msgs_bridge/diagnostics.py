@@ -1,4 +1,5 @@
-"""Query statuses as diagnostic_msgs/DiagnosticArray: one status per query, stamped like it.
+"""
+Query statuses as diagnostic_msgs/DiagnosticArray: one status per query, stamped like it.
 
 level OK or ERROR, `message` a sentence, `values` key/value strings. Every status carries
 the key 'reason' ('ok' on success, else a machine-readable code such as 'non_finite').
@@ -27,7 +28,7 @@ def _text(value) -> str:
 
 def make_status(node_name: str, stamp_ns: int, level: int, message: str, reason: str = 'ok',
                 values: Mapping[str, object] | None = None, frame_id: str = '') -> DiagnosticArray:
-    """A DiagnosticArray holding one status for the query stamped `stamp_ns`."""
+    """Return a DiagnosticArray holding one status for the query stamped `stamp_ns`."""
     status = DiagnosticStatus(level=bytes([level]), name=node_name, message=message, hardware_id='snake')
     kv = {'reason': reason, **(values or {})}
     status.values = [KeyValue(key=str(k), value=_text(v)) for k, v in kv.items()]
@@ -38,18 +39,19 @@ def make_status(node_name: str, stamp_ns: int, level: int, message: str, reason:
 
 
 def status_values(array: DiagnosticArray) -> dict[str, str]:
-    """The key/value pairs of the first status of an array, as a dict."""
+    """Return the key/value pairs of the first status of an array, as a dict."""
     return {kv.key: kv.value for kv in array.status[0].values}
 
 
 def status_level(array: DiagnosticArray) -> int:
-    """The level of the first status (OK, WARN or ERROR) as an int."""
+    """Return the level of the first status (OK, WARN or ERROR) as an int."""
     level = array.status[0].level
     return level[0] if isinstance(level, (bytes, bytearray)) else int(level)
 
 
 def bad_stamp_status(node_name: str, stamp, what: str = 'header.stamp') -> DiagnosticArray | None:
-    """An ERROR status (reason 'bad_stamp') if `stamp` is not a ROS time, else None.
+    """
+    Return an ERROR status (reason 'bad_stamp') if `stamp` is not a ROS time, else None.
 
     A builtin_interfaces/Time with negative seconds or nanoseconds ≥ 1 s cannot be turned
     into integer nanoseconds; the status carries the stamp exactly as sent so that the

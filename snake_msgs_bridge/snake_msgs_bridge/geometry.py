@@ -1,8 +1,8 @@
 """geometry_msgs points and poses <-> numpy (metres, base_link unless stated)."""
 from __future__ import annotations
 
-import numpy as np
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Twist
+import numpy as np
 
 from .errors import MessageError
 from .stamps import ns_to_time

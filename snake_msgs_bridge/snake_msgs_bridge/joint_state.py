@@ -1,4 +1,5 @@
-"""sensor_msgs/JointState <-> numpy arrays ordered by a caller's joint names.
+"""
+sensor_msgs/JointState <-> numpy arrays ordered by a caller's joint names.
 
 Joints are always matched by name, never by position in the message.
 """
@@ -22,8 +23,11 @@ class JointArrays(NamedTuple):
 
 
 def order_by_name(names: Sequence[str], wanted: Sequence[str]) -> np.ndarray:
-    """Index array `idx` with names[idx[k]] == wanted[k]; raises MessageError if a name
-    is unknown, missing or duplicated."""
+    """
+    Index array `idx` with names[idx[k]] == wanted[k].
+
+    Raises MessageError if a name is unknown, missing or duplicated.
+    """
     names = list(names)
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
@@ -53,8 +57,12 @@ def _field(msg: JointState, field: str, idx: np.ndarray, n: int, required: bool)
 
 def joint_state_to_arrays(msg: JointState, wanted: Sequence[str],
                           require: Sequence[str] = ('position',)) -> JointArrays:
-    """Arrays ordered as `wanted` from a JointState. Fields named in `require` must be
-    present; the others may be empty (then None). Raises MessageError on bad input."""
+    """
+    Arrays ordered as `wanted` from a JointState.
+
+    Fields named in `require` must be present; the others may be empty (then None). Raises
+    MessageError on bad input.
+    """
     idx = order_by_name(msg.name, wanted)
     n = len(msg.name)
     return JointArrays(*(_field(msg, f, idx, n, f in require) for f in ('position', 'velocity', 'effort')))

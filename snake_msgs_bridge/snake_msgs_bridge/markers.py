@@ -1,4 +1,5 @@
-"""visualization_msgs Marker / MarkerArray <-> plain obstacle specs (robot-agnostic).
+"""
+visualization_msgs Marker / MarkerArray <-> plain obstacle specs (robot-agnostic).
 
 A `MarkerSpec` is what a Marker says about one solid, in SI units, without any message
 type: its key (ns, id), the action, the shape kind, the RViz scale and a 4x4 pose in the
@@ -20,8 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import NamedTuple, Sequence
 
-import numpy as np
 from geometry_msgs.msg import Point
+import numpy as np
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -44,7 +45,8 @@ _TYPE_NAMES = {Marker.ARROW: 'ARROW', Marker.LINE_STRIP: 'LINE_STRIP', Marker.LI
 
 @dataclass(frozen=True)
 class MarkerSpec:
-    """One marker as plain values.
+    """
+    One marker as plain values.
 
     ns, id: the marker's key. action: 'add' (ADD and MODIFY), 'delete' or 'deleteall'.
     kind: 'sphere', 'box', 'cylinder' or 'mesh' (None for deletions).
@@ -83,9 +85,11 @@ def _positive_scale(m: Marker) -> np.ndarray:
 
 
 def marker_to_spec(m: Marker, expected_frame: str) -> MarkerSpec:
-    """The spec of one Marker; raises MessageError saying which marker and why.
+    """
+    Return the spec of one Marker; raises MessageError saying which marker and why.
 
-    Deletions need only ns and id (DELETEALL not even those); their frame is not checked."""
+    Deletions need only ns and id (DELETEALL not even those); their frame is not checked.
+    """
     action = _ACTION_OF_CODE.get(m.action)
     if action is None:
         raise MessageError('unknown_action', f'marker {m.ns!r}/{m.id}: action {m.action} is not '
@@ -128,7 +132,7 @@ def marker_to_spec(m: Marker, expected_frame: str) -> MarkerSpec:
 
 
 def spec_to_marker(spec: MarkerSpec, stamp_ns: int, frame_id: str) -> Marker:
-    """The Marker of a spec (ADD with its shape, or a DELETE/DELETEALL)."""
+    """Return the Marker of a spec (ADD with its shape, or a DELETE/DELETEALL)."""
     m = Marker()
     m.header.stamp = ns_to_time(stamp_ns)
     m.header.frame_id = frame_id
@@ -162,7 +166,11 @@ def marker_array_to_specs(msg: MarkerArray, expected_frame: str) -> tuple[list[M
 
 def specs_to_marker_array(specs: Sequence[MarkerSpec], stamp_ns: int, frame_id: str,
                           clear_first: bool = False) -> MarkerArray:
-    """A MarkerArray of the specs; with clear_first, a DELETEALL leads (a full set for RViz)."""
+    """
+    Return a MarkerArray of the specs.
+
+    With clear_first, a DELETEALL leads (a full set for RViz).
+    """
     markers = [spec_to_marker(MarkerSpec(ns='', id=0, action=DELETEALL), stamp_ns, frame_id)] if clear_first else []
     markers += [spec_to_marker(s, stamp_ns, frame_id) for s in specs]
     return MarkerArray(markers=markers)

@@ -1,4 +1,5 @@
-"""Several hosts on one machine: network namespaces on one bridge, with faults on the wire.
+"""
+Several hosts on one machine: network namespaces on one bridge, with faults on the wire.
 
 Each host (by default `robot`, `compute`, `operator`) is a network namespace with its own
 address on a private /24, joined through a veth pair to a bridge that lives in a fourth
@@ -25,17 +26,17 @@ from __future__ import annotations
 import argparse
 import atexit
 import contextlib
+from dataclasses import dataclass
 import fcntl
 import json
 import os
+from pathlib import Path
 import re
 import secrets
 import shutil
 import signal
 import subprocess
 import time
-from dataclasses import dataclass
-from pathlib import Path
 
 PREFIX = 'snakehosts'
 LOCK_DIR = Path('/tmp/snake-netns')
@@ -68,7 +69,7 @@ class NetnsError(RuntimeError):
 
 
 def dds_port_range(domain_id: int) -> tuple[int, int]:
-    """The UDP ports of RTPS domain `domain_id` (PB 7400, DG 250): first and last."""
+    """Return the UDP ports of RTPS domain `domain_id` (PB 7400, DG 250): first and last."""
     base = 7400 + 250 * int(domain_id)
     return base, base + 249
 
@@ -142,7 +143,11 @@ class Host:
 
 
 class HostNetwork:
-    """The hosts of one run. Use as a context manager, or up() ... down()."""
+    """
+    The hosts of one run.
+
+    Use as a context manager, or up() ... down().
+    """
 
     def __init__(self, roles: tuple[str, ...] = ROLES, run: str | None = None):
         if len(set(roles)) != len(roles) or not all(re.fullmatch('[a-z]+', r) for r in roles):
@@ -158,14 +163,17 @@ class HostNetwork:
 
     @classmethod
     def attach(cls, spec: str) -> 'HostNetwork':
-        """The network another process made, from its `spec` ('<run>:<role>,<role>,...'):
-        its faults can be set from here; down() leaves it alone (its maker owns it)."""
+        """
+        Return the network another process made, from its `spec` ('<run>:<role>,<role>,...').
+
+        Its faults can be set from here; down() leaves it alone (its maker owns it).
+        """
         run, roles = spec.split(':')
         return cls(tuple(roles.split(',')), run)
 
     @property
     def spec(self) -> str:
-        """What attach() takes to reach this network from another process."""
+        """Return what attach() takes to reach this network from another process."""
         return f'{self.run}:{",".join(self.hosts)}'
 
     def __getitem__(self, role: str) -> Host:
@@ -246,7 +254,11 @@ class HostNetwork:
         )
 
     def down(self) -> None:
-        """Stop what runs inside our namespaces, delete them, free the lock. Idempotent."""
+        """
+        Stop what runs inside our namespaces, delete them, free the lock.
+
+        Idempotent.
+        """
         for ns in reversed(self._made):
             _delete(ns)
         self._made = []
@@ -259,12 +271,15 @@ class HostNetwork:
     # --- environment ---------------------------------------------------------------------
 
     def ros_env(self, base: dict | None = None, static_peers: bool = False) -> dict:
-        """Environment for nodes on these hosts: SUBNET discovery (ROS_STATIC_PEERS = every
-        host's address when `static_peers`), UDPv4 only (namespaces share /dev/shm, so Fast
-        DDS's shared-memory transport would carry data past the links) with 4 MB socket
-        buffers (UDP_SOCKETS): with the kernel's default 208 KiB a receiver descheduled for a
-        moment overflows at a few thousand messages per second, and a KEEP_LAST writer
-        overwrites the lost samples before it can repair them."""
+        """
+        Environment for nodes on these hosts.
+
+        SUBNET discovery (ROS_STATIC_PEERS = every host's address when `static_peers`), UDPv4 only
+        (namespaces share /dev/shm, so Fast DDS's shared-memory transport would carry data past the
+        links) with 4 MB socket buffers (UDP_SOCKETS): with the kernel's default 208 KiB a receiver
+        descheduled for a moment overflows at a few thousand messages per second, and a KEEP_LAST
+        writer overwrites the lost samples before it can repair them.
+        """
         env = dict(os.environ if base is None else base)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
         env.pop('ROS_LOCALHOST_ONLY', None)
@@ -382,9 +397,12 @@ class HostNetwork:
     def limit_rate(
         self, role: str, rate: str = '1mbit', burst: str = '16kb', latency: str = '100ms'
     ) -> None:
-        """A token bucket (tc tbf) of `rate` on both ends of a host's link: what the host
-        sends and what it receives each squeeze through `rate`; excess waits up to
-        `latency` in the queue, then is dropped."""
+        """
+        Return a token bucket (tc tbf) of `rate` on both ends of a host's link.
+
+        What the host sends and what it receives each squeeze through `rate`; excess waits up to
+        `latency` in the queue, then is dropped.
+        """
         host = self.hosts[role]
         for ns, dev in ((host.netns, HOST_IFACE), (self.switch, host.port)):
             _run(

@@ -1,4 +1,5 @@
-"""Node parameters that do what they say (see docs/nodes.md).
+"""
+Node parameters that do what they say (see docs/nodes.md).
 
 Every parameter a node declares through `NodeParameters.declare` is one of two kinds:
 
@@ -18,21 +19,17 @@ and exit status 1.
 
 from __future__ import annotations
 
-import math
-import weakref
 from dataclasses import dataclass
+import math
 from typing import Any, Callable, Sequence
+import weakref
 
-import yaml
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+import yaml
 
 from .spin import StartupError
 
@@ -99,15 +96,15 @@ class NodeParameters:
 
     @property
     def names(self) -> tuple[str, ...]:
-        """The parameters declared here, in declaration order."""
+        """Return the parameters declared here, in declaration order."""
         return tuple(self._specs)
 
     def default(self, name: str):
-        """The declared default of `name` (the value in the code, before any override)."""
+        """Return the declared default of `name` (the value in the code, before any override)."""
         return self._specs[name].default
 
     def is_live(self, name: str) -> bool:
-        """True when `name` is applied at run time (else read-only)."""
+        """Return True when `name` is applied at run time (else read-only)."""
         return self._specs[name].apply is not None
 
     def declare(
@@ -185,7 +182,7 @@ class NodeParameters:
 
 
 def _rclpy_reason(e: Exception, name: str) -> str:
-    """The sentence of an rclpy parameter exception (without its 'Invalid parameter value'
+    """Return the sentence of an rclpy parameter exception (without its 'Invalid parameter value'
     preamble and trailing parameter name)."""
     text = str(e.args[0]) if e.args else str(e)
     text = text.split('Reason: ', 1)[-1]
@@ -212,7 +209,7 @@ def _constraints(spec: _Spec, with_range: bool) -> str:
 
 
 def registry_of(node: Node) -> NodeParameters | None:
-    """The NodeParameters of `node`, if it made one."""
+    """Return the NodeParameters of `node`, if it made one."""
     return _REGISTRIES.get(node)
 
 
@@ -242,8 +239,11 @@ class ParameterRow:
 
 
 def parameter_rows(node: Node) -> list[ParameterRow]:
-    """Every parameter `node` declared (but rclpy's own), from its descriptors; defaults
-    from the NodeParameters declarations (else the current value)."""
+    """
+    Every parameter `node` declared (but rclpy's own), from its descriptors.
+
+    Defaults from the NodeParameters declarations (else the current value).
+    """
     reg = registry_of(node)
     rows = []
     for name in sorted(node.get_parameters_by_prefix('')):
@@ -298,7 +298,7 @@ def _default_text(value) -> str:
 
 
 def markdown_table(rows: Sequence[ParameterRow]) -> str:
-    """The parameters table of docs/nodes.md."""
+    """Return the parameters table of docs/nodes.md."""
     lines = [
         '| node | parameter | type | default | range | set at run time | description |',
         '|---|---|---|---|---|---|---|',

@@ -1,5 +1,8 @@
-"""recorder: records topics to one MCAP file (ros2msg schemas, CDR, zstd chunks), capturing
-the bytes as they came off the wire (raw subscriptions), so nothing is re-serialised.
+"""
+recorder.
+
+Records topics to one MCAP file (ros2msg schemas, CDR, zstd chunks), capturing the bytes as they
+came off the wire (raw subscriptions), so nothing is re-serialised.
 
     recorder [-o OUTPUT] [--compression zstd|lz4|none] [TOPIC ...] [--ros-args ...]
 
@@ -26,7 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.utilities import remove_ros_args
 
 from . import topics
-from .diagnostics import OK, make_status
+from .diagnostics import make_status, OK
 from .parameters import NodeParameters
 from .recording import COMPRESSION, RecordingSummary, RecordingWriter
 from .spin import spin_node
@@ -39,7 +42,7 @@ _DRAIN_MAX = 1000   # messages taken per callback before other topics and timers
 
 
 def qos_to_dict(qos: QoSProfile) -> dict:
-    """The recording's QoS form (rosbag2 metadata names) of an rclpy profile."""
+    """Return the recording's QoS form (rosbag2 metadata names) of an rclpy profile."""
     return {'history': _HISTORY.get(qos.history, 'keep_last'), 'depth': int(qos.depth),
             'reliability': _RELIABILITY.get(qos.reliability, 'reliable'),
             'durability': _DURABILITY.get(qos.durability, 'volatile')}
@@ -141,15 +144,18 @@ class RecorderNode(Node):
         self.get_logger().info(self._recording_sentence())
 
     def _recording_sentence(self) -> str:
-        """'recording N topics to PATH', N counting every wanted topic, and how many of them
+        """'Record N topics to PATH', N counting every wanted topic, and how many of them
         still wait for a publisher to show their type."""
         waiting = f' ({len(self._pending)} waiting for a publisher)' if self._pending else ''
         return f'recording {len(self._wanted)} topics to {self.writer.file_path}{waiting}'
 
     def _type_hash(self, name: str, type_name: str) -> str:
-        """The type description hash ('RIHS01_<hex>') rosbag2 stores for a topic: its
-        publishers' (the first valid one), else this recorder's own subscription's (the same
-        type support); '' when neither is known."""
+        """
+        Return the type description hash ('RIHS01_<hex>') rosbag2 stores for a topic.
+
+        Its publishers' (the first valid one), else this recorder's own subscription's (the same
+        type support); '' when neither is known.
+        """
         mine = [i for i in self.get_subscriptions_info_by_topic(name)
                 if (i.node_name, i.node_namespace) == (self.get_name(), self.get_namespace())]
         for info in (*self.get_publishers_info_by_topic(name), *mine):

@@ -1,5 +1,8 @@
-"""MCAP recordings of ROS 2 topics, without rclpy: write raw CDR messages with `ros2msg`
-schemas, read them back, summarise them, and schedule their replay.
+"""
+MCAP recordings of ROS 2 topics, without rclpy.
+
+Write raw CDR messages with `ros2msg` schemas, read them back, summarise them, and schedule their
+replay.
 
 A recording is either one `.mcap` file or a rosbag2 bag folder (`<folder>/<folder>_0.mcap`
 plus `metadata.yaml`), so `ros2 bag info/play`, Foxglove, the `mcap` Python reader (with
@@ -14,24 +17,24 @@ QoS profiles are plain dicts in rosbag2's metadata form (version 9): `history`
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import importlib
+from io import BytesIO
 import os
+from pathlib import Path
 import re
 import struct
 import sys
-from dataclasses import dataclass, field
-from io import BytesIO
-from pathlib import Path
 from typing import Iterator, Mapping
 
-import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Schema
-from mcap.stream_reader import StreamReader, get_chunk_data_stream
+from mcap.stream_reader import get_chunk_data_stream, StreamReader
 from mcap.writer import CompressionType, Writer
+import yaml
 
 SCHEMA_ENCODING = 'ros2msg'
 MESSAGE_ENCODING = 'cdr'
@@ -70,8 +73,12 @@ def _split_type(type_name: str, package: str | None = None) -> tuple[str, str]:
 
 
 def find_msg_file(type_name: str) -> Path:
-    """The installed .msg file of a message type: <prefix>/share/<pkg>/msg/<Type>.msg, with
-    prefixes from AMENT_PREFIX_PATH, sys.prefix and the message module's own install tree."""
+    """
+    Return the installed .msg file of a message type.
+
+    <prefix>/share/<pkg>/msg/<Type>.msg, with prefixes from AMENT_PREFIX_PATH, sys.prefix and the
+    message module's own install tree.
+    """
     pkg, name = _split_type(type_name)
     prefixes = [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     prefixes.append(Path(sys.prefix))
@@ -103,8 +110,12 @@ def _field_types(text: str, package: str) -> list[tuple[str, str]]:
 
 
 def message_definition(type_name: str) -> str:
-    """The concatenated ros2msg definition rosbag2 and MCAP use: the type's .msg text, then
-    each dependency once (depth first), each after a line of 80 '=' and 'MSG: pkg/Type'."""
+    """
+    Return the concatenated ros2msg definition rosbag2 and MCAP use.
+
+    The type's .msg text, then each dependency once (depth first), each after a line of 80 '=' and
+    'MSG: pkg/Type'.
+    """
     pkg, name = _split_type(type_name)
     parts, seen = [], set()
 
@@ -183,8 +194,11 @@ class RecordingSummary:
 
 
 def mcap_path(path: str | os.PathLike) -> Path:
-    """The MCAP file of a recording: `path` itself if it ends in .mcap, else the bag
-    folder's `<folder>/<folder-name>_0.mcap`."""
+    """
+    Return the MCAP file of a recording.
+
+    `path` itself if it ends in .mcap, else the bag folder's `<folder>/<folder-name>_0.mcap`.
+    """
     path = Path(path)
     return path if path.suffix == '.mcap' else path / f'{path.name}_0.mcap'
 
@@ -225,7 +239,7 @@ class RecordingWriter:
         self._open()
 
     def _open(self) -> None:
-        """A new MCAP file at file_path, no topics yet."""
+        """Return a new MCAP file at file_path, no topics yet."""
         self._stream = open(self.file_path, 'wb')
         self._writer = Writer(self._stream, chunk_size=self.chunk_size,
                               compression=COMPRESSION[self.compression])
@@ -247,17 +261,19 @@ class RecordingWriter:
 
     @property
     def damaged(self) -> bool:
-        """True once an add_topic() or write() was interrupted halfway (see the class doc)."""
+        """Return True once an add_topic() or write() was interrupted halfway (see the class doc)."""
         return self._busy
 
     def add_topic(self, name: str, type_name: str, qos: Mapping, type_hash: str = '', *,
                   definition: str | None = None, metadata: Mapping[str, str] | None = None) -> None:
-        """Declare a topic (its schema and channel) before writing its messages.
+        """
+        Declare a topic (its schema and channel) before writing its messages.
 
         `type_hash` is the publisher's type description hash as rosbag2 stores it
         ('RIHS01_<64 hex digits>', or '' if unknown); `definition`: the ros2msg schema text,
         for a type with no installed .msg file (else it is read from the installed files);
-        `metadata`: extra channel metadata."""
+        `metadata`: extra channel metadata.
+        """
         self._check_open()
         if name in self._channels:
             if self._types[name] != type_name:
@@ -315,8 +331,11 @@ class RecordingWriter:
                                  'only finish() is allowed (it keeps every complete message)')
 
     def finish(self) -> RecordingSummary:
-        """Write the summary section (and metadata.yaml for a bag folder); idempotent. After
-        an interrupted write, first rewrites the file without the half-built record."""
+        """
+        Write the summary section (and metadata.yaml for a bag folder); idempotent.
+
+        After an interrupted write, first rewrites the file without the half-built record.
+        """
         if self.summary is not None:
             return self.summary
         if self._finish_error is not None:
@@ -407,8 +426,12 @@ class RecordedMessage:
 
 @dataclass(frozen=True)
 class RecordedTopic:
-    """A recorded topic: its type, the QoS it was offered with (None if not stored) and its
-    type description hash ('RIHS01_<hex>', '' if not stored)."""
+    """
+    A recorded topic.
+
+    Its type, the QoS it was offered with (None if not stored) and its type description hash
+    ('RIHS01_<hex>', '' if not stored).
+    """
 
     name: str
     type_name: str
@@ -424,7 +447,7 @@ def _open_file(path: str | os.PathLike) -> Path:
 
 
 def _summary(path: str | os.PathLike):
-    """The MCAP summary section; RecordingError('no_summary') for an unfinished file."""
+    """Return the MCAP summary section; RecordingError('no_summary') for an unfinished file."""
     with open(_open_file(path), 'rb') as f:
         try:
             summary = make_reader(f).get_summary()
@@ -452,7 +475,7 @@ _MESSAGE_HEADER = struct.Struct('<HIQQ')    # channel id, sequence, log time, pu
 
 
 def _chunk_records(chunk: Chunk) -> Iterator:
-    """The whole Schema and Channel records (mcap's) and Messages (channel id, sequence, log,
+    """Return the whole Schema and Channel records (mcap's) and Messages (channel id, sequence, log,
     publish, data) of a chunk, stopping at the first record cut short or malformed."""
     data = memoryview(_chunk_bytes(chunk))
     pos = 0
@@ -474,13 +497,13 @@ def _chunk_records(chunk: Chunk) -> Iterator:
 
 
 def _chunk_bytes(chunk: Chunk) -> bytes:
-    """The uncompressed records of a chunk (its CRC checked when stored)."""
+    """Return the uncompressed records of a chunk (its CRC checked when stored)."""
     stream, length = get_chunk_data_stream(chunk, validate_crc=True)
     return stream.read(length)
 
 
 def _complete_records(path: Path) -> Iterator:
-    """The topics (RecordedTopic, as their channels appear) and whole messages (topic, log,
+    """Return the topics (RecordedTopic, as their channels appear) and whole messages (topic, log,
     publish, data, sequence) of an MCAP file that may be unfinished or damaged: records are
     read in file order up to the first one cut short; a chunk that cannot be decoded is
     skipped, one with a malformed record inside keeps the records before it."""
@@ -552,7 +575,7 @@ def read_messages(path: str | os.PathLike, topics: set[str] | None = None) -> li
 
 
 def summarize(path: str | os.PathLike) -> RecordingSummary:
-    """Counts per topic, time span and size of a finished recording."""
+    """Count per topic, time span and size of a finished recording."""
     summary = _summary(path)
     stats = summary.statistics
     counts = {ch.topic: stats.channel_message_counts.get(cid, 0) for cid, ch in summary.channels.items()}
@@ -565,7 +588,8 @@ def summarize(path: str | os.PathLike) -> RecordingSummary:
 
 
 class ReplaySchedule:
-    """When each message of a replay is due, for a playback clock that starts at 0 ns.
+    """
+    When each message of a replay is due, for a playback clock that starts at 0 ns.
 
     rate > 0 keeps the recorded spacing scaled by 1/rate (rate 2: twice as fast); rate 0
     makes every message due at once (the publishers' flow control paces them). With

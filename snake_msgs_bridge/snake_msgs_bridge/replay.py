@@ -1,5 +1,7 @@
-"""Replay tests as a library: feed a recording's inputs to fresh nodes and compare their
-outputs with the recorded outputs.
+"""
+Replay tests as a library.
+
+Feed a recording's inputs to fresh nodes and compare their outputs with the recorded outputs.
 
 Queries and answers are matched by `header.stamp`, the stack's query identity (every answer
 and status carries its query's stamp), never by arrival order or timing. Inputs are fed in
@@ -20,12 +22,11 @@ named fields and status keys that legitimately change from run to run (timings).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
+import math
 from typing import Iterable, Sequence
 
 from rclpy.serialization import deserialize_message
-
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from .bags import read_bag
@@ -33,7 +34,7 @@ from .probe import Probe
 from .recording import RecordedMessage
 from .replayer import CLOCK_QOS, CLOCK_TOPIC
 from .stamps import time_to_ns
-from .topics import Topic, message_class
+from .topics import message_class, Topic
 
 
 def _absolute(name: str) -> str:
@@ -120,7 +121,7 @@ class QueryReplay:
         self._clock_pub.publish(msg)
 
     def _fed(self, m: RecordedMessage, index: int) -> None:
-        """Recorded time is at input `index` (m) now; /clock shows it before m goes out."""
+        """Record time is at input `index` (m) now; /clock shows it before m goes out."""
         self._recorded = (m.log_time_ns, self.probe.node.get_clock().now().nanoseconds)
         later = self.inputs[index + 1:index + 2]
         self._next_log_ns = later[0].log_time_ns if later else None
@@ -139,8 +140,11 @@ class QueryReplay:
         return all(self.probe.wait_for_subscribers(t, timeout=timeout) for t in topics_in)
 
     def run(self, timeout: float = 20.0) -> list[Exchange]:
-        """Feed every input; returns one Exchange per query, in recorded order. Raises
-        TimeoutError if a query's answers do not all arrive within `timeout` s."""
+        """
+        Feed every input; returns one Exchange per query, in recorded order.
+
+        Raises TimeoutError if a query's answers do not all arrive within `timeout` s.
+        """
         probe = self.probe
         clock = probe.node.get_clock()
         timer = probe.node.create_timer(self._state_period, self._republish_state)
@@ -198,8 +202,12 @@ def _close(a: float, b: float, atol: float) -> bool:
 
 def diff_messages(a, b, atol: float = 0.0, ignore_fields: Iterable[str] = (),
                   ignore_keys: Iterable[str] = (), path: str = '') -> list[str]:
-    """Paths where messages a and b differ (empty: equal). Floats may differ by `atol`;
-    fields named in ignore_fields and DiagnosticStatus keys in ignore_keys are skipped."""
+    """
+    Paths where messages a and b differ (empty: equal).
+
+    Floats may differ by `atol`; fields named in ignore_fields and DiagnosticStatus keys in
+    ignore_keys are skipped.
+    """
     ignore_fields, ignore_keys = frozenset(ignore_fields), frozenset(ignore_keys)
     if hasattr(a, 'get_fields_and_field_types'):
         if type(a) is not type(b):

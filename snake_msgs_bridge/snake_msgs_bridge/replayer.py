@@ -1,4 +1,5 @@
-"""replayer: publishes a bag's messages onto their topics, as recorded (raw bytes).
+"""
+replayer: publishes a bag's messages onto their topics, as recorded (raw bytes).
 
     replayer BAG [--rate R] [--loop] [--topics T ...] [--wait-for-subscribers S]
              [--clock [HZ]] [--ros-args -r /from:=/to ...]
@@ -27,10 +28,10 @@ import argparse
 import sys
 
 import rclpy
-import rclpy.logging
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+import rclpy.logging
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -55,8 +56,12 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 
 def replay_qos(topic: RecordedTopic, fast: bool) -> QoSProfile:
-    """Publisher QoS for a recorded topic: the stack's profile for its own topics, else the
-    recorded offered profile (reliable by default); keep-all for volatile topics when `fast`."""
+    """
+    Publish QoS for a recorded topic.
+
+    The stack's profile for its own topics, else the recorded offered profile (reliable by
+    default); keep-all for volatile topics when `fast`.
+    """
     known = topics.topic_of(topic.name)   # recorded names are absolute: /left/joint_states
     if known is not None:
         qos = known.qos
@@ -83,10 +88,14 @@ def _importable(type_name: str) -> bool:
 
 
 class RecordedClock:
-    """The recording's time (ns) at a playback position: the log time of the last message
-    played, advanced by `rate` x the playback time since, never past the next message's
-    log time (a message is never played before its recorded time shows on the clock) and
-    never backwards within a pass (a new loop pass starts again at its first message)."""
+    """
+    The recording's time (ns) at a playback position.
+
+    The log time of the last message played, advanced by `rate` x the playback time since, never
+    past the next message's log time (a message is never played before its recorded time shows on
+    the clock) and never backwards within a pass (a new loop pass starts again at its first
+    message).
+    """
 
     def __init__(self, first_log_ns: int, rate: float):
         self.rate = rate
@@ -98,7 +107,7 @@ class RecordedClock:
         return self._log_ns
 
     def played(self, log_ns: int, now_ns: int) -> None:
-        """A message recorded at `log_ns` was published at playback time `now_ns`."""
+        """Return a message recorded at `log_ns` was published at playback time `now_ns`."""
         self._log_ns, self._at_ns = log_ns, now_ns
 
     def time_ns(self, now_ns: int, next_log_ns: int | None) -> int:
@@ -185,8 +194,11 @@ class ReplayerNode(Node):
         return None if self.schedule.done else messages[self.published % len(messages)].log_time_ns
 
     def play(self, executor) -> int:
-        """Publish every due message until the schedule is done; returns how many were sent.
-        With /clock: the recorded time of the first message first, then every clock period."""
+        """
+        Publish every due message until the schedule is done; returns how many were sent.
+
+        With /clock: the recorded time of the first message first, then every clock period.
+        """
         clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_for_subscribers(executor, clock)
         recorded = None

@@ -1,5 +1,5 @@
-"""The `main()` of every node executable: init, build the node, spin until SIGINT/SIGTERM,
-clean up.
+"""
+The `main()` of every node executable: init, build the node, spin until SIGINT/SIGTERM, clean up.
 
 Nodes stop by flag, never by an exception. rclpy's own handlers are left out
 (`SignalHandlerOptions.NO`: by default rclpy turns SIGINT into a KeyboardInterrupt raised
@@ -33,8 +33,11 @@ class StartupError(ValueError):
 
 
 class StopRequest:
-    """A signal handler that only records the first stop signal (`signum`, None until one
-    comes); safe at any moment because it raises nothing and touches nothing else."""
+    """
+    A signal handler that only records the first stop signal (`signum`, None until one comes).
+
+    Safe at any moment because it raises nothing and touches nothing else.
+    """
 
     def __init__(self):
         self.signum: int | None = None
@@ -72,8 +75,11 @@ def init_stoppable(args=None) -> StopRequest:
 
 
 def spin_until_stopped(executor, stop: StopRequest, poll_s: float = STOP_POLL_S) -> None:
-    """Spin `executor` until `stop` is requested or its context is shut down; a callback
-    that has started always finishes first."""
+    """
+    Spin `executor` until `stop` is requested or its context is shut down.
+
+    A callback that has started always finishes first.
+    """
     while not stop.requested and executor.context.ok():
         executor.spin_once(timeout_sec=poll_s)
 

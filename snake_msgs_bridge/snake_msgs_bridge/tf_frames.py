@@ -1,5 +1,7 @@
-"""/tf and /tf_static from /robot_description and /joint_states, without rclpy: what
-robot_state_publisher publishes, computed in process (for recordings and displays).
+"""
+/tf and /tf_static from /robot_description and /joint_states, without rclpy.
+
+What robot_state_publisher publishes, computed in process (for recordings and displays).
 
 Each URDF joint gives one transform, header.frame_id = its parent link, child_frame_id = its
 child link, translation in m and rotation as a unit quaternion (x, y, z, w), the child's
@@ -14,15 +16,15 @@ topics, it returns the raw CDR of the derived messages.
 """
 from __future__ import annotations
 
-import math
 from collections import deque
+import math
 from typing import Sequence
 
 import numpy as np
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 
 from .geometry import matrix_to_quaternion, quaternion_to_matrix
-from .urdf_kinematics import UrdfError, UrdfRobot, parse_urdf
+from .urdf_kinematics import parse_urdf, UrdfError, UrdfRobot
 
 TF_TOPIC, TF_STATIC_TOPIC = '/tf', '/tf_static'    # the tf2 convention: absolute names
 TF_TYPE = 'tf2_msgs/msg/TFMessage'
@@ -43,9 +45,12 @@ _Quaternion = _STORE.types['geometry_msgs/msg/Quaternion']
 
 
 def decode(data: bytes, type_name: str):
-    """A CDR message as a rosbags object. rosbags insists the buffer ends with the message;
-    CDR writers may pad a message's end to 4 or 8 bytes (rclpy's serialize_message does), so
-    up to 7 trailing bytes are tried away before giving up (the first error is raised)."""
+    """
+    Return a CDR message as a rosbags object. rosbags insists the buffer ends with the message.
+
+    CDR writers may pad a message's end to 4 or 8 bytes (rclpy's serialize_message does), so up to
+    7 trailing bytes are tried away before giving up (the first error is raised).
+    """
     try:
         return _STORE.deserialize_cdr(data, type_name)
     except Exception as first:  # noqa: BLE001 - rosbags raises SerdeError or struct errors
@@ -58,7 +63,7 @@ def decode(data: bytes, type_name: str):
 
 
 def tf_definition() -> str:
-    """The ros2msg schema text of tf2_msgs/msg/TFMessage (with its dependencies)."""
+    """Return the ros2msg schema text of tf2_msgs/msg/TFMessage (with its dependencies)."""
     return _STORE.generate_msgdef(TF_TYPE, ros_version=2)[0]
 
 
@@ -81,8 +86,12 @@ def static_tf(robot: UrdfRobot, stamp_ns: int) -> bytes:
 
 def dynamic_tf(robot: UrdfRobot, names: Sequence[str], positions: Sequence[float],
                stamp_ns: int) -> bytes:
-    """CDR of the /tf TFMessage of one joint state: the transform of every moving joint it
-    names, at its position (rad or m); names that are no joint of the robot are skipped."""
+    """
+    CDR of the /tf TFMessage of one joint state.
+
+    The transform of every moving joint it names, at its position (rad or m); names that are no
+    joint of the robot are skipped.
+    """
     by_name = {j.name: j for j in robot.moving_joints}
     transforms = [_transform_stamped(by_name[n].transform(float(q)), by_name[n].parent,
                                      by_name[n].child,
@@ -105,8 +114,10 @@ def decode_tf(data: bytes) -> list[tuple[str, str, int, np.ndarray]]:
 
 
 class TfDeriver:
-    """The recorder's hook: raw CDR of /robot_description and /joint_states in, raw CDR of
-    /tf_static and /tf out.
+    """
+    The recorder's hook.
+
+    Raw CDR of /robot_description and /joint_states in, raw CDR of /tf_static and /tf out.
 
     `feed(topic, data)` returns [(derived topic, CDR bytes)]. Joint states that arrive
     before the first description are kept (up to `backlog` of them) and answered when it
@@ -139,7 +150,7 @@ class TfDeriver:
         self.last_error = text
 
     def feed(self, topic: str, data: bytes) -> list[tuple[str, bytes]]:
-        """The derived messages (topic, CDR) of one raw message of an input topic."""
+        """Return the derived messages (topic, CDR) of one raw message of an input topic."""
         if topic == self.description_topic:
             return self._description(data)
         if topic == self.joint_states_topic:

@@ -1,4 +1,5 @@
-"""Every topic name and QoS profile of the stack, in one place (see README, 'Topics').
+"""
+Every topic name and QoS profile of the stack, in one place (see README, 'Topics').
 
 Nodes, tests, the demo and the recorder take names and profiles from here; no topic
 string or QoS literal appears anywhere else.
@@ -11,10 +12,10 @@ a recording holds (`Topic.resolved`).
 """
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
+import importlib
 
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 BASE_FRAME = 'base_link'
 WORLD_FRAME = 'world'
@@ -33,7 +34,7 @@ def latched(depth: int = 1) -> QoSProfile:
 
 
 def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
-    """A copy of a topic's QoS with at least `depth` history (depth is local to an endpoint,
+    """Return a copy of a topic's QoS with at least `depth` history (depth is local to an endpoint,
     so the copy stays compatible with every peer of the topic's profile)."""
     return QoSProfile(depth=max(int(qos.depth), depth), history=qos.history, reliability=qos.reliability,
                       durability=qos.durability)
@@ -57,24 +58,27 @@ class Topic:
 
     @property
     def msg_class(self):
-        """The Python message class of this topic."""
+        """Return the Python message class of this topic."""
         return message_class(self.type_name)
 
     def resolved(self, namespace: str = '/') -> str:
-        """The absolute name in `namespace` ('/': `/joint_states`; '/left': `/left/joint_states`),
-        as `ros2 topic list` shows it and a recording stores it."""
+        """
+        Return the absolute name in `namespace` ('/': `/joint_states`.
+
+        '/left': `/left/joint_states`), as `ros2 topic list` shows it and a recording stores it.
+        """
         return resolve(self.name, namespace)
 
 
 def resolve(name: str, namespace: str = '/') -> str:
-    """A topic name made absolute in `namespace` (absolute names stay as they are)."""
+    """Return a topic name made absolute in `namespace` (absolute names stay as they are)."""
     if name.startswith('/'):
         return name
     return f"{namespace.rstrip('/')}/{name}"
 
 
 def topic_of(name: str) -> 'Topic | None':
-    """The stack's topic whose relative name ends the (resolved) `name`, e.g. `/left/joint_states`
+    """Return the stack's topic whose relative name ends the (resolved) `name`, e.g. `/left/joint_states`
     -> JOINT_STATES; None for a name not of the stack. cmd_vel: the Twist variant."""
     for t in ALL_TOPICS:
         if name == t.name or name.endswith('/' + t.name):
@@ -155,7 +159,9 @@ def describe_qos(qos: QoSProfile) -> str:
 
 
 def markdown_table() -> str:
-    """The README's topic table, generated from this registry (`python -m snake_msgs_bridge.topics`)."""
+    """
+    Return the README's topic table, generated from this registry (`python -m snake_msgs_bridge.topics`).
+    """
     rows = ['| topic | type | QoS | publisher → subscriber |', '|---|---|---|---|']
     for t in ALL_TOPICS + (TELEOP_CMD_VEL_STAMPED,):
         rows.append(f'| `{t.name}` | {t.type_name} | {describe_qos(t.qos)} | {t.publisher} → {t.subscriber} |')

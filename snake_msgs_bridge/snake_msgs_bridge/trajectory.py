@@ -1,4 +1,5 @@
-"""trajectory_msgs/JointTrajectory <-> numpy arrays ordered by a caller's joint names.
+"""
+trajectory_msgs/JointTrajectory <-> numpy arrays ordered by a caller's joint names.
 
 A trajectory of N points over n joints becomes `times` (N,) in seconds (from each point's
 `time_from_start`) and `positions`, `velocities`, `accelerations`, `effort` of shape (N, n)
@@ -11,8 +12,8 @@ from __future__ import annotations
 from array import array
 from typing import NamedTuple, Sequence
 
-import numpy as np
 from builtin_interfaces.msg import Duration
+import numpy as np
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .errors import MessageError
@@ -66,7 +67,8 @@ def _field(points, field: str, idx: np.ndarray, n: int, required: bool) -> np.nd
 def joint_trajectory_to_arrays(msg: JointTrajectory, wanted: Sequence[str],
                                require: Sequence[str] = ('positions',),
                                time_order: str = 'increasing') -> TrajectoryArrays:
-    """Arrays ordered as `wanted` from a JointTrajectory.
+    """
+    Arrays ordered as `wanted` from a JointTrajectory.
 
     Fields named in `require` (of 'positions', 'velocities', 'accelerations', 'effort')
     must be filled in every point. `time_order` 'increasing' (a motion) needs every
@@ -109,7 +111,8 @@ def joint_trajectory_to_arrays(msg: JointTrajectory, wanted: Sequence[str],
 def arrays_to_joint_trajectory(names: Sequence[str], times, positions=None, velocities=None,
                                accelerations=None, effort=None, stamp_ns: int = 0,
                                frame_id: str = '') -> JointTrajectory:
-    """JointTrajectory with the given joint names, times (N,) s and (N, n) arrays (SI).
+    """
+    JointTrajectory with the given joint names, times (N,) s and (N, n) arrays (SI).
 
     Fields left None stay empty in every point. Raises ValueError on inconsistent shapes.
     """

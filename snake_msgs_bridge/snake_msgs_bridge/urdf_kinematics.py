@@ -1,6 +1,8 @@
-"""Any robot's URDF as a kinematic tree: parse the XML, then place every link for given
-joint positions (what robot_state_publisher computes), without rclpy and without knowing
-the robot.
+"""
+Any robot's URDF as a kinematic tree.
+
+Parse the XML, then place every link for given joint positions (what robot_state_publisher
+computes), without rclpy and without knowing the robot.
 
 Frames and units are the URDF's own: metres and radians; a joint's `origin` is the pose
 of the joint frame in its parent link's frame (rpy = fixed-axis roll about x, then pitch
@@ -15,10 +17,10 @@ Errors are UrdfError with `reason` in {'bad_xml', 'not_urdf', 'bad_value',
 """
 from __future__ import annotations
 
-import math
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+import math
 from typing import Mapping
+import xml.etree.ElementTree as ET
 
 import numpy as np
 
@@ -57,7 +59,8 @@ def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Visual:
-    """One visual of a link: shape kind, its pose in the link frame (4x4, m) and size.
+    """
+    One visual of a link: shape kind, its pose in the link frame (4x4, m) and size.
 
     box: size = (x, y, z) edge lengths; cylinder: (radius, length) along local z;
     sphere: (radius,); mesh: `mesh` = the filename as written, size = its scale (3,).
@@ -73,8 +76,12 @@ class Visual:
 
 @dataclass(frozen=True)
 class Joint:
-    """A URDF joint: origin (4x4, joint frame in the parent link's frame), unit axis,
-    limits (rad or m; -inf/inf when absent or continuous) and velocity limit."""
+    """
+    A URDF joint.
+
+    Origin (4x4, joint frame in the parent link's frame), unit axis, limits (rad or m; -inf/inf
+    when absent or continuous) and velocity limit.
+    """
 
     name: str
     type: str
@@ -102,8 +109,12 @@ class Joint:
 
 @dataclass(frozen=True)
 class UrdfRobot:
-    """The parsed tree: name, root link, links (name -> visuals) and joints ordered so that
-    each joint's parent is placed before it (root first)."""
+    """
+    The parsed tree.
+
+    Name, root link, links (name -> visuals) and joints ordered so that each joint's parent is
+    placed before it (root first).
+    """
 
     name: str
     root: str
@@ -113,7 +124,7 @@ class UrdfRobot:
 
     @property
     def moving_joints(self) -> tuple[Joint, ...]:
-        """The joints that take a position (revolute, continuous, prismatic), in tree order."""
+        """Return the joints that take a position (revolute, continuous, prismatic), in tree order."""
         return tuple(j for j in self.joints if j.type in MOVING)
 
     @property
@@ -130,7 +141,7 @@ class UrdfRobot:
         return poses
 
     def unknown_joints(self, names) -> list[str]:
-        """The names that are no moving joint of this robot."""
+        """Return the names that are no moving joint of this robot."""
         known = set(self.joint_names)
         return [n for n in names if n not in known]
 
@@ -187,7 +198,11 @@ def _visual(el: ET.Element, link: str, materials: dict) -> Visual | None:
 
 
 def parse_urdf(text: str) -> UrdfRobot:
-    """The kinematic tree and visuals of a URDF string; raises UrdfError saying what is wrong."""
+    """
+    Return the kinematic tree and visuals of a URDF string.
+
+    Raises UrdfError saying what is wrong.
+    """
     try:
         root = ET.fromstring(text)
     except ET.ParseError as e:

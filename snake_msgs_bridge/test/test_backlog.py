@@ -1,14 +1,17 @@
-"""RequestBacklog in process, with a slow answer: every request gets exactly one status, in
-the order sent, across budget yields and guard-condition resumes; the oldest beyond the depth
-are shed; an answer that raises still gets its status (a bad stamp, which this fake answer
-does not handle, gets 'bad_stamp' with the stamp as sent)."""
+"""
+RequestBacklog in process, with a slow answer.
+
+Every request gets exactly one status, in the order sent, across budget yields and guard-condition
+resumes; the oldest beyond the depth are shed; an answer that raises still gets its status (a bad
+stamp, which this fake answer does not handle, gets 'bad_stamp' with the stamp as sent).
+"""
 import time
 
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.backlog import RequestBacklog
-from snake_msgs_bridge.diagnostics import ERROR, OK, make_status, status_level, status_values
+from snake_msgs_bridge.diagnostics import ERROR, make_status, OK, status_level, status_values
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
 

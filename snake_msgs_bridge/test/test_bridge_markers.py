@@ -1,12 +1,13 @@
 """Marker <-> MarkerSpec without rclpy.init: RViz scale conventions, round trips, rejections."""
 import math
 
+from geometry_msgs.msg import Point
 import numpy as np
 import pytest
-from geometry_msgs.msg import Point
 from snake_msgs_bridge.errors import MessageError
-from snake_msgs_bridge.markers import (ADD, DELETE, DELETEALL, MarkerSpec, marker_array_to_specs,
-                                       marker_to_spec, spec_to_marker, specs_to_marker_array)
+from snake_msgs_bridge.markers import (ADD, DELETE, DELETEALL, marker_array_to_specs,
+                                       marker_to_spec, MarkerSpec, spec_to_marker,
+                                       specs_to_marker_array)
 from visualization_msgs.msg import Marker, MarkerArray
 
 FRAME = 'base_link'

@@ -1,7 +1,7 @@
 """JointTrajectory conversions without rclpy.init: round trips, reordering by name, errors."""
+from builtin_interfaces.msg import Duration
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Duration
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import (arrays_to_joint_trajectory, duration_to_s,
@@ -12,7 +12,7 @@ NAMES = ['a', 'b', 'c']
 
 
 def _traj(names, rows, times=None, **fields):
-    """A JointTrajectory built by hand (independent of the code under test)."""
+    """Return a JointTrajectory built by hand (independent of the code under test)."""
     msg = JointTrajectory(joint_names=list(names))
     times = times if times is not None else [0.1 * (k + 1) for k in range(len(rows))]
     for k, row in enumerate(rows):

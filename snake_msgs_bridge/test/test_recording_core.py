@@ -1,18 +1,22 @@
-"""recording core without rclpy: message definitions, writer/reader round trip (checked with
-rosbags and mcap_ros2, not our reader alone), bag metadata, replay schedule, bad input."""
+"""
+recording core without rclpy.
+
+Message definitions, writer/reader round trip (checked with rosbags and mcap_ros2, not our reader
+alone), bag metadata, replay schedule, bad input.
+"""
 import sys
 
-import numpy as np
-import pytest
-import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.recording import (SEPARATOR, RecordedMessage, RecordingError, RecordingWriter,
-                                         ReplaySchedule, mcap_path, message_definition, read_messages,
-                                         read_topics, recover, summarize)
+from snake_msgs_bridge.recording import (mcap_path, message_definition, read_messages, read_topics,
+                                         RecordedMessage, RecordingError, RecordingWriter, recover,
+                                         ReplaySchedule, SEPARATOR, summarize)
+import yaml
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 LATCHED = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable', 'durability': 'transient_local'}
@@ -146,8 +150,11 @@ def test_unfinished_file_is_reported(tmp_path):
 
 
 class _InterruptIn:
-    """A trace function raising KeyboardInterrupt when `function` of mcap's writer is next
-    entered: what Python's default SIGINT handling does at a random line of a write."""
+    """
+    A trace function raising KeyboardInterrupt when `function` of mcap's writer is next entered.
+
+    What Python's default SIGINT handling does at a random line of a write.
+    """
 
     def __init__(self, function: str, skip: int = 0):
         self.function, self.skip = function, skip
@@ -220,8 +227,12 @@ def test_finish_after_an_interrupted_add_topic_keeps_the_other_topics(tmp_path):
 
 @pytest.mark.partial_recordings
 def test_the_same_interruption_corrupts_a_plain_mcap_writer(tmp_path):
-    """Control: closing the chunk around the half-built record (what finish() did before)
-    gives a file rosbags refuses, so the test above can fail."""
+    """
+    Control.
+
+    Closing the chunk around the half-built record (what finish() did before) gives a file rosbags
+    refuses, so the test above can fail.
+    """
     from mcap.writer import Writer
     with open(tmp_path / 'plain.mcap', 'wb') as f:
         writer = Writer(f)
@@ -243,8 +254,12 @@ def test_the_same_interruption_corrupts_a_plain_mcap_writer(tmp_path):
 
 @pytest.mark.partial_recordings
 def test_recover_keeps_the_complete_chunks_of_a_killed_recording(tmp_path):
-    """What a recorder killed with SIGKILL leaves is what reached the disk: the complete
-    chunks, no summary. recover() turns it into a finished recording of those messages."""
+    """
+    What a recorder killed with SIGKILL leaves is what reached the disk.
+
+    The complete chunks, no summary. recover() turns it into a finished recording of those
+    messages.
+    """
     writer = RecordingWriter(tmp_path / 'live.mcap', chunk_size=4096)
     rihs = STORE.hash_rihs01('geometry_msgs/msg/PointStamped')  # rosbags checks it on reading
     writer.add_topic('/snake/tip', 'geometry_msgs/msg/PointStamped', RELIABLE, rihs)

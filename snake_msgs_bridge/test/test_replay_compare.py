@@ -3,7 +3,7 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
-from snake_msgs_bridge.diagnostics import OK, make_status
+from snake_msgs_bridge.diagnostics import make_status, OK
 from snake_msgs_bridge.replay import _stamp_of, diff_messages
 
 

@@ -1,6 +1,10 @@
-"""spin_node in a child process: SIGINT/SIGTERM stop it by flag, never by an exception in a
-callback (a callback busy when the signal comes runs to its end, then on_exit runs, exit 0);
-a StartupError is one FATAL line and exit 1, no traceback."""
+"""
+spin_node in a child process.
+
+SIGINT/SIGTERM stop it by flag, never by an exception in a callback (a callback busy when the
+signal comes runs to its end, then on_exit runs, exit 0); a StartupError is one FATAL line and exit
+1, no traceback.
+"""
 import os
 import signal
 import subprocess
@@ -57,8 +61,11 @@ def _wait_for_line(log, prefix, timeout=30.0):
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_signals_at_random_moments_never_cut_a_callback(tmp_path, sig):
-    """Five signals, each at a random moment of a run whose callbacks are busy most of the
-    time; a second signal while stopping changes nothing."""
+    """
+    Five signals, each at a random moment of a run whose callbacks are busy most of the time.
+
+    A second signal while stopping changes nothing.
+    """
     rng = __import__('random').Random(sig)
     for run in range(5):
         run_dir = tmp_path / str(run)

@@ -3,13 +3,13 @@ and FK, and /tf derivation (tf_frames) read back with rosbags' Jazzy typestore."
 import numpy as np
 import pinocchio as pin
 import pytest
-from rosbags.typesys import Stores, get_typestore
+from rclpy.serialization import serialize_message
+from rosbags.typesys import get_typestore, Stores
 from snake_description import default_model
 from snake_description.urdf import generate_urdf
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.tf_frames import TF_STATIC_TOPIC, TF_TOPIC, TfDeriver, decode_tf
-from snake_msgs_bridge.urdf_kinematics import UrdfError, parse_urdf
-from rclpy.serialization import serialize_message
+from snake_msgs_bridge.tf_frames import decode_tf, TF_STATIC_TOPIC, TF_TOPIC, TfDeriver
+from snake_msgs_bridge.urdf_kinematics import parse_urdf, UrdfError
 from std_msgs.msg import String
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)

@@ -10,14 +10,14 @@ import numpy as np
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.markers import ADD, DELETE, DELETEALL, MarkerSpec
 
-from .obstacles import BOX, CYLINDER, MESH, SPHERE, Obstacle, ObstacleError, ObstacleSet
+from .obstacles import BOX, CYLINDER, MESH, Obstacle, ObstacleError, ObstacleSet, SPHERE
 
 _COLORS = {SPHERE: (0.85, 0.35, 0.3, 0.7), BOX: (0.9, 0.85, 0.7, 0.7), CYLINDER: (0.7, 0.2, 0.2, 0.7),
            MESH: (0.5, 0.6, 0.3, 0.7)}
 
 
 def obstacle_to_spec(o: Obstacle) -> MarkerSpec:
-    """The MarkerSpec (ADD) of an obstacle."""
+    """Return the MarkerSpec (ADD) of an obstacle."""
     points = np.zeros((0, 3))
     if o.kind == SPHERE:
         scale = np.full(3, 2.0 * o.dims[0])
@@ -33,8 +33,11 @@ def obstacle_to_spec(o: Obstacle) -> MarkerSpec:
 
 
 def spec_to_obstacle(spec: MarkerSpec) -> Obstacle:
-    """The obstacle of an ADD spec; raises MessageError (reasons of ObstacleError, e.g.
-    'not_convex', 'bad_mesh', 'bad_size')."""
+    """
+    Return the obstacle of an ADD spec.
+
+    Raises MessageError (reasons of ObstacleError, e.g. 'not_convex', 'bad_mesh', 'bad_size').
+    """
     s = np.asarray(spec.scale, dtype=float)
     try:
         if spec.kind == SPHERE:
@@ -54,8 +57,11 @@ def spec_to_obstacle(spec: MarkerSpec) -> Obstacle:
 
 
 def apply_specs(obstacles: ObstacleSet, specs: Iterable[MarkerSpec]) -> list[tuple[str, int, MessageError]]:
-    """Apply ADD/MODIFY, DELETE (by ns + id) and DELETEALL specs in order; returns the
-    (ns, id, error) of every spec that could not be applied (the others are)."""
+    """
+    Apply ADD/MODIFY, DELETE (by ns + id) and DELETEALL specs in order.
+
+    Returns the (ns, id, error) of every spec that could not be applied (the others are).
+    """
     rejected = []
     for spec in specs:
         if spec.action == DELETEALL:
@@ -73,8 +79,11 @@ def apply_specs(obstacles: ObstacleSet, specs: Iterable[MarkerSpec]) -> list[tup
 
 
 def obstacles_from_specs(specs: Sequence[MarkerSpec]) -> tuple[Obstacle, ...]:
-    """The obstacle set a full-set MarkerArray (e.g. /snake/obstacles) describes; raises
-    MessageError on the first spec that is not a valid obstacle."""
+    """
+    Return the obstacle set a full-set MarkerArray (e.g. /snake/obstacles) describes.
+
+    Raises MessageError on the first spec that is not a valid obstacle.
+    """
     current = ObstacleSet()
     rejected = apply_specs(current, specs)
     if rejected:

@@ -1,4 +1,5 @@
-"""Obstacles: the value type, scene files and the obstacle set (no rclpy, no messages).
+"""
+Obstacles: the value type, scene files and the obstacle set (no rclpy, no messages).
 
 An obstacle is a convex solid in `base_link`: a sphere, a box, a cylinder or a convex mesh,
 with a 4x4 pose (m) and a key (ns, id). Sizes are SI and *semantic*, not RViz scales:
@@ -24,8 +25,8 @@ from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
-import yaml
 from snake_description.model import rpy_to_matrix
+import yaml
 
 SPHERE, BOX, CYLINDER, MESH = 'sphere', 'box', 'cylinder', 'mesh'
 KINDS = (SPHERE, BOX, CYLINDER, MESH)
@@ -34,9 +35,12 @@ DEFAULT_NS = 'scene'
 
 
 class ObstacleError(ValueError):
-    """A malformed obstacle or scene; `reason` is a machine-readable code
-    ('unknown_type', 'bad_size', 'bad_mesh', 'not_convex', 'bad_pose', 'wrong_frame',
-    'duplicate_id', 'bad_scene')."""
+    """
+    A malformed obstacle or scene.
+
+    `reason` is a machine-readable code ('unknown_type', 'bad_size', 'bad_mesh', 'not_convex',
+    'bad_pose', 'wrong_frame', 'duplicate_id', 'bad_scene').
+    """
 
     def __init__(self, reason: str, message: str):
         super().__init__(message)
@@ -100,7 +104,7 @@ class Obstacle:
         return f'{self.ns}/{self.id}' + (f' ({self.name})' if self.name else '')
 
     def core(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """An inner segment (P0, P1) in base_link (m) lying inside the solid, and a radius R
+        """Return an inner segment (P0, P1) in base_link (m) lying inside the solid, and a radius R
         (m) such that the capsule of radius R about it contains the solid. So for any point
         x: dist(x, segment) - R <= dist(x, solid) <= dist(x, segment).
         sphere: its centre, R = radius (exact); cylinder: its axis, R = radius; box: the
@@ -181,7 +185,7 @@ def obstacle_from_dict(doc: Mapping, ns: str = DEFAULT_NS) -> Obstacle:
 
 
 def load_scene(path: str | Path, expected_frame: str = 'base_link') -> tuple[Obstacle, ...]:
-    """The obstacles of a scene YAML file; raises ObstacleError on a malformed file."""
+    """Return the obstacles of a scene YAML file; raises ObstacleError on a malformed file."""
     with open(path, encoding='utf-8') as f:
         doc = yaml.safe_load(f) or {}
     frame = doc.get('frame', expected_frame)
@@ -207,7 +211,7 @@ def scene_dir() -> Path:
 
 
 def scene_path(name_or_path: str) -> Path:
-    """A built-in scene by name ('default', 'empty', ...) or a path to a YAML file."""
+    """Return a built-in scene by name ('default', 'empty', ...) or a path to a YAML file."""
     p = Path(name_or_path)
     if p.suffix in ('.yaml', '.yml'):
         return p
@@ -241,7 +245,7 @@ class ObstacleSet:
 
 
 def same_obstacles(a: Sequence[Obstacle], b: Sequence[Obstacle]) -> bool:
-    """True when two obstacle lists describe the same solids (keys, kinds, poses, sizes)."""
+    """Return True when two obstacle lists describe the same solids (keys, kinds, poses, sizes)."""
     if len(a) != len(b):
         return False
     for x, y in zip(sorted(a, key=lambda o: o.key), sorted(b, key=lambda o: o.key)):

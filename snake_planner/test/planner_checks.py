@@ -1,4 +1,5 @@
-"""Independent safety checks for planner tests (not a test module).
+"""
+Independent safety checks for planner tests (not a test module).
 
 Nothing here uses snake_planner.collision: forward kinematics is snake_description's 4x4 DH
 product, every link capsule is checked against every obstacle with coal's plain pairwise

@@ -1,12 +1,15 @@
-"""Collision core against independent references: dense sampling of every link segment with
-closed-form point distances (sphere, box, cylinder), a plain coal pair loop on the
-description's own FK (meshes), and 10x-dense sampling of swept motions."""
-import numpy as np
-import pytest
+"""
+Collision core against independent references.
+
+Dense sampling of every link segment with closed-form point distances (sphere, box, cylinder), a
+plain coal pair loop on the description's own FK (meshes), and 10x-dense sampling of swept motions.
+"""
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import numpy as np
+import pytest
 from snake_description import default_model, frame_poses
-from snake_planner.collision import CollisionWorld, clearance, link_segments
+from snake_planner.collision import clearance, CollisionWorld, link_segments
 from snake_planner.obstacles import Obstacle, pose_from_xyz_rpy
 
 MODEL = default_model()

@@ -1,16 +1,20 @@
-"""Planning core: cycloid time law, stops, and plans checked by independent references
-(planner_checks: coal pair loop on the description FK, finite-difference limits)."""
+"""
+Planning core.
+
+Cycloid time law, stops, and plans checked by independent references (planner_checks: coal pair
+loop on the description FK, finite-difference limits).
+"""
 import math
 
 import numpy as np
-import pytest
 from planner_checks import check_limits, min_clearance
+import pytest
 from snake_description import default_model, tip_position
 from snake_description.paths import paper_circle
 from snake_kinematics.geometric import configuration
 from snake_planner.collision import CollisionWorld
-from snake_planner.obstacles import Obstacle, load_scene, pose_from_xyz_rpy, scene_path
-from snake_planner.planning import PlannerOptions, PlanningError, plan
+from snake_planner.obstacles import load_scene, Obstacle, pose_from_xyz_rpy, scene_path
+from snake_planner.planning import plan, PlannerOptions, PlanningError
 from snake_planner.timing import Cycloid, cycloid_duration, cycloid_trajectory
 
 MODEL = default_model()

@@ -1,13 +1,13 @@
 """Obstacle value type, scenes, core-segment bounds and marker conversion (no rclpy.init)."""
 import numpy as np
 import pytest
-import yaml
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.markers import marker_to_spec, spec_to_marker
 from snake_planner.collision import segment_distances
 from snake_planner.obstacle_markers import apply_specs, obstacle_to_spec, spec_to_obstacle
-from snake_planner.obstacles import (Obstacle, ObstacleError, ObstacleSet, load_scene, pose_from_xyz_rpy,
-                                     scene_path)
+from snake_planner.obstacles import (load_scene, Obstacle, ObstacleError, ObstacleSet,
+                                     pose_from_xyz_rpy, scene_path)
+import yaml
 
 TETRA_V = [[0, 0, 0], [0.02, 0, 0], [0, 0.02, 0], [0, 0, 0.02]]
 TETRA_F = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]

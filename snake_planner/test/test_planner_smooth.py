@@ -3,16 +3,16 @@ independently: limits by finite differences of re-sampled positions (planner_che
 clearance by coal's plain pairwise loop on the description's FK (planner_checks) at ten
 times the module's own sample density (every swept chord cut into ten), the via-points by the description's FK."""
 import numpy as np
-import pytest
 from planner_checks import check_limits, min_clearance
+import pytest
 from snake_description import default_model, tip_position
 from snake_description.paths import paper_circle
 from snake_planner.collision import CollisionWorld
-from snake_planner.obstacles import Obstacle, load_scene, pose_from_xyz_rpy, scene_path
+from snake_planner.obstacles import load_scene, Obstacle, pose_from_xyz_rpy, scene_path
 from snake_planner.planning import plan
+from snake_planner.smooth import (chord_parameters, rest_is_clear, smooth_plan, smooth_trajectory,
+                                  SmoothError, SmoothTrajectory, then)
 from snake_planner.timing import Trajectory
-from snake_planner.smooth import (SmoothError, SmoothTrajectory, chord_parameters, rest_is_clear, smooth_plan,
-                                  smooth_trajectory, then)
 
 MODEL = default_model()
 DEFAULT = load_scene(scene_path('default'))
@@ -31,8 +31,11 @@ def smoothed():
 
 
 def full_speed_bound(W: np.ndarray) -> float:
-    """No motion through the configurations W in order is shorter (s): every joint covers
-    at least each |dq_j| at no more than its velocity limit."""
+    """
+    No motion through the configurations W in order is shorter (s).
+
+    Every joint covers at least each |dq_j| at no more than its velocity limit.
+    """
     return float(np.sum(np.max(np.abs(np.diff(W, axis=0)) / MODEL.velocity_limit, axis=1)))
 
 

@@ -1,6 +1,8 @@
-"""Headless Chromium (Debian's `chromium` package) for screenshots of the page, without
-rclpy: used by the demo's artefacts and the viewer tests. Chromium renders WebGL in
-software (SwiftShader), slowly: viser's scene fades in over its first frames.
+"""
+Headless Chromium (Debian's `chromium` package) for screenshots of the page, without rclpy.
+
+Used by the demo's artefacts and the viewer tests. Chromium renders WebGL in software
+(SwiftShader), slowly: viser's scene fades in over its first frames.
 
 - `screenshot_virtual`: Chromium's own --screenshot after --virtual-time-budget ms of
   virtual time (animations complete without waiting); for a page whose scene is still
@@ -13,13 +15,13 @@ from __future__ import annotations
 
 import base64
 import json
+from pathlib import Path
 import shutil
 import socket
 import subprocess
 import tempfile
 import time
 import urllib.request
-from pathlib import Path
 
 from websockets.sync.client import connect
 
@@ -55,7 +57,7 @@ def _free_port() -> int:
 
 
 def _page_socket(port: int, deadline: float) -> str:
-    """The DevTools websocket URL of the first page target."""
+    """Return the DevTools websocket URL of the first page target."""
     while True:
         try:
             with urllib.request.urlopen(f'http://127.0.0.1:{port}/json/list', timeout=2.0) as r:
@@ -71,8 +73,11 @@ def _page_socket(port: int, deadline: float) -> str:
 
 def screenshot(url: str, out: Path, width: int = 1280, height: int = 800, wait_s: float = 45.0,
                timeout_s: float = 180.0) -> Path:
-    """Load `url` in headless Chromium, wait `wait_s` s and save a width x height PNG at
-    `out`. Raises FileNotFoundError without chromium, TimeoutError if it does not answer."""
+    """
+    Load `url` in headless Chromium, wait `wait_s` s and save a width x height PNG at `out`.
+
+    Raises FileNotFoundError without chromium, TimeoutError if it does not answer.
+    """
     exe = chromium()
     if exe is None:
         raise FileNotFoundError('chromium is not installed (./snake setup installs it with apt)')

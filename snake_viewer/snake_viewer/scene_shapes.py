@@ -1,6 +1,8 @@
-"""Pure geometry for the viewer, without rclpy or viser: the solids of obstacle markers and
-their clearance shells, the robot's tip path along a joint trajectory and the camera
-framing of a millimetre-scale robot.
+"""
+Pure geometry for the viewer, without rclpy or viser.
+
+The solids of obstacle markers and their clearance shells, the robot's tip path along a joint
+trajectory and the camera framing of a millimetre-scale robot.
 
 Units are SI (m, rad); poses are 4x4 homogeneous transforms in the frame named with them.
 Marker conventions (full RViz extents) are those of snake_msgs_bridge.markers.
@@ -11,16 +13,19 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import ConvexHull
-from snake_msgs_bridge.markers import BOX, CYLINDER, MESH, SPHERE, MarkerSpec
+from snake_msgs_bridge.markers import BOX, CYLINDER, MarkerSpec, MESH, SPHERE
 from snake_msgs_bridge.urdf_kinematics import UrdfRobot
 
 
 @dataclass(frozen=True)
 class Solid:
-    """A shape to draw: kind ('sphere', 'box', 'cylinder', 'mesh'), pose (4x4, m) in the
-    scene's root frame, size (sphere: (radius,); box: edge lengths (3,); cylinder:
-    (radius, length) along local z), mesh vertices (V, 3) and faces (F, 3) in the solid's
-    frame, rgba in [0, 1]."""
+    """
+    A shape to draw.
+
+    Kind ('sphere', 'box', 'cylinder', 'mesh'), pose (4x4, m) in the scene's root frame, size
+    (sphere: (radius,); box: edge lengths (3,); cylinder: (radius, length) along local z), mesh
+    vertices (V, 3) and faces (F, 3) in the solid's frame, rgba in [0, 1].
+    """
 
     kind: str
     pose: np.ndarray
@@ -31,7 +36,7 @@ class Solid:
 
 
 def marker_solid(spec: MarkerSpec, frame_pose: np.ndarray) -> Solid:
-    """The solid of an ADD marker spec whose frame has pose `frame_pose` in the root frame."""
+    """Return the solid of an ADD marker spec whose frame has pose `frame_pose` in the root frame."""
     pose = frame_pose @ np.asarray(spec.pose, dtype=float)
     s = np.asarray(spec.scale, dtype=float)
     if spec.kind == SPHERE:
@@ -68,11 +73,14 @@ def _hull_mesh(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def margin_shell(solid: Solid, margin: float, rgba=(1.0, 0.8, 0.1, 0.3)) -> Solid:
-    """The set of points within `margin` (m) of a solid, drawn translucent: an inflated
-    sphere exactly; for a box, cylinder or convex mesh the convex hull of its corners (a
-    box's 8, a cylinder's two 32-point rims, a mesh's vertices) each swept by a sphere of
-    radius margin sampled on its outward cap. A box's shell is exact at its vertices
-    (distance = margin); a cylinder's (32-gon rims) and a mesh's within 7 % below margin."""
+    """
+    Return the set of points within `margin` (m) of a solid, drawn translucent.
+
+    An inflated sphere exactly; for a box, cylinder or convex mesh the convex hull of its corners
+    (a box's 8, a cylinder's two 32-point rims, a mesh's vertices) each swept by a sphere of radius
+    margin sampled on its outward cap. A box's shell is exact at its vertices (distance = margin);
+    a cylinder's (32-gon rims) and a mesh's within 7 % below margin.
+    """
     if margin <= 0:
         raise ValueError(f'margin {margin} must be positive')
     if solid.kind == SPHERE:
@@ -102,7 +110,7 @@ def margin_shell(solid: Solid, margin: float, rgba=(1.0, 0.8, 0.1, 0.3)) -> Soli
 
 
 def tip_link(robot: UrdfRobot) -> str:
-    """The link farthest (in joints) from the root: a serial robot's tip."""
+    """Return the link farthest (in joints) from the root: a serial robot's tip."""
     depth = {robot.root: 0}
     for j in robot.joints:
         depth[j.child] = depth[j.parent] + 1
@@ -119,10 +127,13 @@ def tip_path(robot: UrdfRobot, joint_names, positions: np.ndarray, link: str) ->
 
 @dataclass(frozen=True)
 class Framing:
-    """Where the camera starts (m, root frame, up = +z): its position, the point it looks
-    at, the robot's size (largest extent of its bounding box), a floor height just below
-    it and near/far planes fitted to that size (a millimetre robot needs a near plane in
-    millimetres)."""
+    """
+    Where the camera starts (m, root frame, up = +z).
+
+    Its position, the point it looks at, the robot's size (largest extent of its bounding box), a
+    floor height just below it and near/far planes fitted to that size (a millimetre robot needs a
+    near plane in millimetres).
+    """
 
     position: np.ndarray
     look_at: np.ndarray

@@ -1,6 +1,8 @@
-"""The operator page (viser), without rclpy: what it shows and what the operator's controls
-send, as plain values. viewer_node feeds it from the topics and hands its outputs to
-publishers; tests drive it directly.
+"""
+The operator page (viser), without rclpy.
+
+What it shows and what the operator's controls send, as plain values. viewer_node feeds it from the
+topics and hands its outputs to publishers; tests drive it directly.
 
 Scene tree (names under `/world`, every pose in metres in the URDF root frame; the
 camera is set so the robot fills the view, with a near plane fitted to its size):
@@ -14,19 +16,19 @@ Thread safety: viser runs callbacks in its own threads; every entry point takes 
 """
 from __future__ import annotations
 
-import threading
-import time
 from collections import deque
 from dataclasses import dataclass, field
+import threading
+import time
 from typing import Callable
 
 import numpy as np
-import viser
 from snake_msgs_bridge.geometry import matrix_to_quaternion
-from snake_msgs_bridge.markers import ADD, DELETE, BOX, CYLINDER, MESH, SPHERE, MarkerSpec
-from snake_msgs_bridge.urdf_kinematics import UrdfRobot, parse_urdf
+from snake_msgs_bridge.markers import ADD, BOX, CYLINDER, DELETE, MarkerSpec, MESH, SPHERE
+from snake_msgs_bridge.urdf_kinematics import parse_urdf, UrdfRobot
+import viser
 
-from .scene_shapes import Solid, frame_robot, margin_shell, marker_solid, tip_link, tip_path
+from .scene_shapes import frame_robot, margin_shell, marker_solid, Solid, tip_link, tip_path
 
 LEVEL_NAMES = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 LEVEL_COLOURS = {0: (40, 170, 60), 1: (230, 160, 0), 2: (220, 40, 40), 3: (120, 120, 120)}
@@ -44,11 +46,13 @@ def rgb(rgba) -> tuple[int, int, int]:
 
 @dataclass
 class Outputs:
-    """What the page's controls send (set by viewer_node; each gets plain values, m).
+    """
+    What the page's controls send (set by viewer_node; each gets plain values, m).
 
     target(p (3,)): a teleop target in the robot's base frame; plan(points (N, 3)): a plan
     request through via-points; stop(): a zero twist; obstacles(specs): an obstacle update
-    (ADD/DELETE specs in the base frame)."""
+    (ADD/DELETE specs in the base frame).
+    """
 
     target: Callable[[np.ndarray], None] = lambda p: None
     plan: Callable[[np.ndarray], None] = lambda pts: None
@@ -77,9 +81,13 @@ class FrameCounter:
 
 
 class ViewerApp:
-    """The viser server and its scene. `base_frame` names the URDF link in which obstacles
-    (marker frames), IK targets and teleop targets are given; `margin` is the clearance
-    margin (m) drawn around obstacles; `trace_length` the executed tip points kept."""
+    """
+    The viser server and its scene.
+
+    `base_frame` names the URDF link in which obstacles (marker frames), IK targets and teleop
+    targets are given; `margin` is the clearance margin (m) drawn around obstacles; `trace_length`
+    the executed tip points kept.
+    """
 
     def __init__(self, host: str = '127.0.0.1', port: int = 8080, base_frame: str = 'base_link',
                  margin: float = 0.002, trace_length: int = 2000, outputs: Outputs | None = None):
@@ -239,7 +247,7 @@ class ViewerApp:
             self.frames.tick()
 
     def link_poses(self) -> dict[str, np.ndarray]:
-        """The pose (4x4, m, URDF root frame) of every link as the scene holds it now."""
+        """Return the pose (4x4, m, URDF root frame) of every link as the scene holds it now."""
         from snake_msgs_bridge.geometry import quaternion_to_matrix
         out = {}
         with self._lock:
@@ -280,7 +288,7 @@ class ViewerApp:
     # --- obstacles ------------------------------------------------------------------------
 
     def set_obstacles(self, specs: list[MarkerSpec]) -> None:
-        """The full obstacle set (ADD specs in base_frame), as /snake/obstacles carries it."""
+        """Return the full obstacle set (ADD specs in base_frame), as /snake/obstacles carries it."""
         with self._lock:
             self.obstacle_specs = {(s.ns, s.id): s for s in specs if s.action == ADD}
             self._refresh_obstacles()
@@ -290,7 +298,7 @@ class ViewerApp:
                 self.obstacle_pick.value = keys[0]
 
     def set_margin(self, margin: float) -> None:
-        """A new clearance margin (m; 0 hides the shells), redrawn at once."""
+        """Return a new clearance margin (m; 0 hides the shells), redrawn at once."""
         with self._lock:
             self.margin = float(margin)
             self._refresh_obstacles()
@@ -385,7 +393,7 @@ class ViewerApp:
         self._on_target_drag()
 
     def add_via_point(self) -> np.ndarray:
-        """The handle's position (base frame) becomes the next via-point."""
+        """Return the handle's position (base frame) becomes the next via-point."""
         p = self.to_base(self.target.position)
         with self._lock:
             self.via_points.append(p)
@@ -432,7 +440,7 @@ class ViewerApp:
             self._show_via_points(self.via_points)
 
     def set_trajectory(self, joint_names, positions) -> None:
-        """The planned trajectory (rows of joint positions) drawn as the tip's path."""
+        """Return the planned trajectory (rows of joint positions) drawn as the tip's path."""
         with self._lock:
             if self.robot is None or not len(positions):
                 return
@@ -481,7 +489,7 @@ class ViewerApp:
             self.statuses[node] = (level, message, dict(values))
 
     def min_clearance(self) -> tuple[float, str] | None:
-        """The latest clearance any status reports (m) and who reported it."""
+        """Return the latest clearance any status reports (m) and who reported it."""
         found = []
         for node, (_, _, values) in self.statuses.items():
             for key in ('clearance_m', 'min_clearance_m'):

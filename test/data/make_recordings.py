@@ -14,27 +14,27 @@ and review the diff of the outputs (the replay tests print what differs).
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import sys
 import tempfile
 import time
-from pathlib import Path
 
-import numpy as np
-import yaml
 from geometry_msgs.msg import Point, Pose, PoseArray
+import numpy as np
 from rclpy.duration import Duration
 from snake_description import default_model
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.isolation import isolate_environment, lease_domain, NodeProcess
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.markers import MarkerSpec, specs_to_marker_array
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import summarize
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
+import yaml
 
 DATA = Path(__file__).resolve().parent
 MODEL = default_model()
@@ -48,7 +48,11 @@ def point(p, k, frame=topics.BASE_FRAME):
 
 
 def ik_queries():
-    """The paper circle (n = 20), then bad input: NaN, inf, wrong frame, out of reach, core."""
+    """
+    Return the paper circle (n = 20), then bad input.
+
+    NaN, inf, wrong frame, out of reach, core.
+    """
     queries = [point(p, k) for k, p in enumerate(paper_circle(20))]
     bad = [point([float('nan'), 0.0, 0.1], 100), point([0.2, float('inf'), 0.1], 101),
            point([0.19, 0.02, 0.13], 102, frame='world'), point([1.0, 1.0, 1.0], 103),
@@ -102,7 +106,11 @@ def _update(specs, k):
 
 
 def plan_queries():
-    """The default scene: plan through circle points, add an obstacle, plan again, bad input."""
+    """
+    Return the default scene.
+
+    Plan through circle points, add an obstacle, plan again, bad input.
+    """
     circle = paper_circle(10)
     pose = np.eye(4)
     pose[:3, 3] = [0.2, 0.05, 0.13]
