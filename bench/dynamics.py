@@ -81,10 +81,12 @@ def core_rows(robot) -> list[tuple[str, float, str]]:
     ]
     for n_points in (100, 1000):
         rows.append((f'ours, batch rnea_batch, {n_points}-point trajectory',
-                     per_call_us(lambda: dyn.rnea_batch(q[:n_points], qd[:n_points], qdd[:n_points]),
+                     per_call_us(lambda: dyn.rnea_batch(
+                         q[:n_points], qd[:n_points], qdd[:n_points]),
                                  max(20, 20000 // n_points)) / n_points, '<= 5'))
     rows.append(('ours, batch, rotor coupling on, 100 points',
-                 per_call_us(lambda: dyn_rotor.rnea_batch(q[:100], qd[:100], qdd[:100]), 100) / 100, ''))
+                 per_call_us(
+                     lambda: dyn_rotor.rnea_batch(q[:100], qd[:100], qdd[:100]), 100) / 100, ''))
     rows.append(('pinocchio raw pin.rnea, single call', per_call_us(raw, 5000), ''))
     rows.append(('pinocchio raw rneaInParallel(1 thread), 1000 points',
                  per_call_us(lambda: pin.rneaInParallel(1, pool, qT, qdT, qddT), 50) / 1000, ''))
@@ -101,7 +103,8 @@ def accuracy_rows(robot) -> list[tuple[str, float]]:
     armature = newton_euler_batch(robot, q, qd, qdd, rotor_coupling=False)
     full = newton_euler_batch(robot, q, qd, qdd)
     return [
-        ('max abs(pinocchio - reference), armature only', np.abs(Dynamics(robot).rnea_batch(q, qd, qdd) - armature).max()),
+        ('max abs(pinocchio - reference), armature only',
+         np.abs(Dynamics(robot).rnea_batch(q, qd, qdd) - armature).max()),
         ('max abs(pinocchio + rotor coupling - reference)',
          np.abs(Dynamics(robot, rotor_coupling=True).rnea_batch(q, qd, qdd) - full).max()),
         ('max abs(gravity: pinocchio - reference)',
@@ -124,7 +127,8 @@ def torque_query_latency(robot, queries: int, log_dir: Path) -> tuple[np.ndarray
     for i in range(100):
         msg.points.append(JointTrajectoryPoint(positions=q[i].tolist(), velocities=qd[i].tolist(),
                                                accelerations=qdd[i].tolist(),
-                                               time_from_start=Duration(sec=0, nanosec=10_000_000 * (i + 1))))
+                                               time_from_start=Duration(
+                                                   sec=0, nanosec=10_000_000 * (i + 1))))
     proc = NodeProcess('snake_dynamics', 'torque_node', log_dir / 'torque_node.log')
     out = []
     try:
@@ -138,7 +142,8 @@ def torque_query_latency(robot, queries: int, log_dir: Path) -> tuple[np.ndarray
                 msg.header.stamp.sec = k + 1
                 start = time.perf_counter()
                 probe.publish(topics.DYNAMICS_REQUEST, msg)
-                if not probe.spin_until(lambda: len(status) > k and len(torques) > k, timeout=10.0):
+                if not probe.spin_until(
+                        lambda: len(status) > k and len(torques) > k, timeout=10.0):
                     raise RuntimeError('torque query timed out')
                 if k >= 10:  # warm-up
                     out.append((time.perf_counter() - start) * 1e3)
@@ -164,14 +169,16 @@ def sleep_overshoot(seconds: float) -> np.ndarray:
     return np.array(out)
 
 
-def joint_state_periods(seconds: float, log_dir: Path) -> dict[float, tuple[np.ndarray, np.ndarray]]:
+def joint_state_periods(
+        seconds: float, log_dir: Path) -> dict[float, tuple[np.ndarray, np.ndarray]]:
     """
     robot_node at 100 and 500 Hz side by side.
 
     Per rate, the stamp periods and the arrival periods at a subscriber in another process (s).
     """
     rates = (100.0, 500.0)
-    topic = {r: dataclasses.replace(topics.JOINT_STATES, name=f'/bench_{int(r)}/{topics.JOINT_STATES.name}')
+    topic = {r: dataclasses.replace(topics.JOINT_STATES,
+                                    name=f'/bench_{int(r)}/{topics.JOINT_STATES.name}')
              for r in rates}
     procs = [NodeProcess('snake_dynamics', 'robot_node', log_dir / f'robot_{int(r)}.log',
                          params={'publish_rate': r}, remaps={topics.JOINT_STATES.name: topic[r].name})
@@ -181,7 +188,8 @@ def joint_state_periods(seconds: float, log_dir: Path) -> dict[float, tuple[np.n
             boxes = {r: [] for r in rates}
             for r in rates:
                 probe.node.create_subscription(topic[r].msg_class, topic[r].name,
-                                               lambda m, box=boxes[r]: box.append((time.monotonic(), m)),
+                                               lambda m, box=boxes[r]: box.append((
+                                                   time.monotonic(), m)),
                                                topic[r].qos)
             if not probe.spin_until(lambda: all(boxes.values()), timeout=30.0):
                 raise RuntimeError('robot_node did not publish')
@@ -197,9 +205,11 @@ def joint_state_periods(seconds: float, log_dir: Path) -> dict[float, tuple[np.n
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='./snake bench dynamics', description=__doc__.strip().splitlines()[0])
+    parser = argparse.ArgumentParser(prog='./snake bench dynamics',
+                                     description=__doc__.strip().splitlines()[0])
     parser.add_argument('--queries', type=int, default=200, help='torque queries over DDS')
-    parser.add_argument('--seconds', type=float, default=10.0, help='/joint_states capture per rate')
+    parser.add_argument('--seconds', type=float, default=10.0,
+                        help='/joint_states capture per rate')
     args = parser.parse_args(argv)
     lease = lease_domain()
     isolate_environment(lease.domain_id)
@@ -229,12 +239,17 @@ def main(argv=None) -> int:
     print(f'|{"-" * 58}|{"-" * 12}|{"-" * 11}|')
     print(f'| {f"torque query, 100 points, p50 ({len(latency)} queries)":<56} | '
           f'{np.percentile(latency, 50):>7.2f} ms | {"":>9} |')
-    print(f'| {"torque query, 100 points, p99":<56} | {np.percentile(latency, 99):>7.2f} ms | {"<= 5 ms":>9} |')
-    print(f'| {"torque query: node compute time (status) p50":<56} | {np.percentile(compute, 50):>7.2f} ms | {"":>9} |')
-    print(f'| {"torque query: node compute time (status) p99":<56} | {np.percentile(compute, 99):>7.2f} ms | {"":>9} |')
+    print(f'| {"torque query, 100 points, p99":<56} | {np.percentile(latency, 99):>7.2f} ms | '
+          f'{"<= 5 ms":>9} |')
+    print(f'| {"torque query: node compute time (status) p50":<56} | '
+          f'{np.percentile(compute, 50):>7.2f} ms | {"":>9} |')
+    print(f'| {"torque query: node compute time (status) p99":<56} | '
+          f'{np.percentile(compute, 99):>7.2f} ms | {"":>9} |')
     base_ms = (baseline - 0.001) * 1e3
-    print(f'| {"baseline: bare sleep(1 ms) loop, overshoot p99":<56} | {np.percentile(base_ms, 99):>7.3f} ms | {"":>9} |')
-    print(f'| {"baseline: bare sleep(1 ms) loop, overshoot max":<56} | {base_ms.max():>7.3f} ms | {"":>9} |')
+    print(f'| {"baseline: bare sleep(1 ms) loop, overshoot p99":<56} | '
+          f'{np.percentile(base_ms, 99):>7.3f} ms | {"":>9} |')
+    print(f'| {"baseline: bare sleep(1 ms) loop, overshoot max":<56} | {base_ms.max():>7.3f} ms '
+          f'| {"":>9} |')
     for rate, (stamp_dt, arrival_dt) in periods.items():
         stamp_error_ms = np.abs(stamp_dt - 1.0 / rate) * 1e3
         arrival_error_ms = np.abs(arrival_dt - 1.0 / rate) * 1e3

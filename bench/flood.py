@@ -37,7 +37,8 @@ def main() -> None:
     from snake_msgs_bridge.probe import Probe
     from test_reliability_flood import ik_request, torque_request
 
-    runs = [('snake_kinematics', 'ik_node', topics.IK_REQUEST, topics.IK_STATUS, ik_request, args.ik_rate),
+    runs = [('snake_kinematics', 'ik_node', topics.IK_REQUEST, topics.IK_STATUS, ik_request,
+             args.ik_rate),
             ('snake_dynamics', 'torque_node', topics.DYNAMICS_REQUEST, topics.DYNAMICS_STATUS, torque_request,
              args.torque_rate)]
     rows = []
@@ -53,7 +54,8 @@ def main() -> None:
             rows.append((exe, r, alive, code))
     lease.release()
 
-    print(f'\nFlood benchmark, {args.duration:g} s per node (ROS_DOMAIN_ID={lease.domain_id}, localhost only)')
+    print(f'\nFlood benchmark, {args.duration:g} s per node (ROS_DOMAIN_ID={lease.domain_id}, '
+          'localhost only)')
     print(f'machine: {describe()}\n')
     head = ('node', 'asked/s', 'sent/s', 'sent', 'answered', 'ERROR', 'shed', 'lost', 'reordered',
             'p50 ms', 'p95 ms', 'p99 ms', 'max ms', 'RSS MiB', 'growth MiB', 'exit')

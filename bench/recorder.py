@@ -76,7 +76,8 @@ def naive_record(path: str) -> None:
     node = rclpy.create_node('naive_recorder')
     with open(path, 'wb') as f:
         writer = Writer(f)
-        schema = writer.register_msgdef(topics.JOINT_STATES.type_name, message_definition(topics.JOINT_STATES.type_name))
+        schema = writer.register_msgdef(topics.JOINT_STATES.type_name,
+                                        message_definition(topics.JOINT_STATES.type_name))
         qos = topics.reliable(1000)
         node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                  lambda m: writer.write_message(topics.JOINT_STATES.name, schema, m,
@@ -106,17 +107,20 @@ def naive_replay(path: str) -> None:
 
 # --- measurements -------------------------------------------------------------------------
 
-def run_recorder(kind: str, rate: float, count: int, depth: int, tmp: Path) -> tuple[float, int, int]:
+def run_recorder(kind: str, rate: float, count: int, depth: int, tmp: Path) -> tuple[float, int,
+                                                                                     int]:
     """(achieved publish rate, messages in the file, lost) for one recorder, rate and depth."""
     path = tmp / f'{kind}-{int(rate)}-{depth}.mcap'
     log = tmp / f'{kind}-{int(rate)}-{depth}.log'
     if kind == 'ours':
         rec = NodeProcess('snake_msgs_bridge', 'recorder', log,
-                          params={'output': str(path), 'topics': f"['{topics.JOINT_STATES.name}']"})
+                          params={
+                              'output': str(path), 'topics': f"['{topics.JOINT_STATES.name}']"})
         stop = rec.stop
     else:
         out = open(log, 'wb')
-        proc = subprocess.Popen([sys.executable, __file__, '--naive-record', str(path)], stdout=out,
+        proc = subprocess.Popen([
+            sys.executable, __file__, '--naive-record', str(path)], stdout=out,
                                 stderr=subprocess.STDOUT)
 
         def stop():
@@ -167,9 +171,11 @@ def timing_recording(tmp: Path, repeats: int) -> Path:
     for k, gap in enumerate([0] + list(GAPS_MS) * repeats):
         t += gap * 1_000_000
         msg = T['geometry_msgs/msg/PointStamped'](
-            header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=0, nanosec=k), frame_id='base_link'),
+            header=T['std_msgs/msg/Header'](
+                stamp=T['builtin_interfaces/msg/Time'](sec=0, nanosec=k), frame_id='base_link'),
             point=T['geometry_msgs/msg/Point'](x=float(k), y=0.0, z=0.0))
-        writer.write(topics.TIP.name, bytes(store.serialize_cdr(msg, 'geometry_msgs/msg/PointStamped')), t)
+        writer.write(topics.TIP.name,
+                     bytes(store.serialize_cdr(msg, 'geometry_msgs/msg/PointStamped')), t)
     writer.finish()
     return path
 
@@ -178,7 +184,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=2.0, help='publishing time per rate (s)')
     parser.add_argument('--rates', type=float, nargs='+', default=[1000, 5000, 10000, 20000])
-    parser.add_argument('--publish', nargs=3, metavar=('RATE', 'COUNT', 'DEPTH'), help=argparse.SUPPRESS)
+    parser.add_argument('--publish', nargs=3, metavar=('RATE', 'COUNT', 'DEPTH'),
+                        help=argparse.SUPPRESS)
     parser.add_argument('--naive-record', metavar='PATH', help=argparse.SUPPRESS)
     parser.add_argument('--naive-replay', metavar='PATH', help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -204,16 +211,21 @@ def main() -> None:
         errors = {kind: replay_errors(kind, timing, tmp) for kind in ('ours', 'naive')}
         size = summarize(timing).size_bytes
     print(f'machine: {describe()}')
-    print(f'1. /joint_states recording, {args.seconds:g} s per rate; publisher reliable, keeping the last '
-          f'{topics.JOINT_STATES.qos.depth} (the stack\'s QoS) or 1000 messages for repair')
-    print(f'{"pub depth":>9} {"target msg/s":>12} {"sent":>7} {"achieved":>9} | {"ours: in file":>13} {"lost":>6} | '
-          f'{"naive (deserialise + re-encode): in file":>41} {"lost":>6}')
+    print(f'1. /joint_states recording, {args.seconds:g} s per rate; publisher reliable, keeping '
+          f'the last {topics.JOINT_STATES.qos.depth} (the stack\'s QoS) or 1000 messages for '
+          'repair')
+    print(f'{"pub depth":>9} {"target msg/s":>12} {"sent":>7} {"achieved":>9} | '
+          f'{"ours: in file":>13} {"lost":>6} | {"naive (deserialise + re-encode): in file":>41} '
+          f'{"lost":>6}')
     for depth, rate, count, (a1, g1, l1), (_, g2, l2) in rows:
-        print(f'{depth:>9} {rate:>12.0f} {count:>7} {a1:>9.0f} | {g1:>13} {l1:>6} | {g2:>41} {l2:>6}')
+        print(f'{depth:>9} {rate:>12.0f} {count:>7} {a1:>9.0f} | {g1:>13} {l1:>6} | {g2:>41} '
+              f'{l2:>6}')
     n = len(errors['ours'])
-    print(f'2. replay timing at 1x, {n} messages, gaps 5..60 ms ({size} byte file): |receive - recorded| (ms)')
+    print(f'2. replay timing at 1x, {n} messages, gaps 5..60 ms ({size} byte file): |receive - '
+          'recorded| (ms)')
     print(f'{"":>28} {"median":>8} {"p99":>8} {"max":>8}')
-    for kind, label in (('ours', 'ours (replayer, steady clock)'), ('naive', 'naive (sleep per gap)')):
+    for kind, label in (('ours', 'ours (replayer, steady clock)'),
+                        ('naive', 'naive (sleep per gap)')):
         e = errors[kind]
         print(f'{label:>28} {np.median(e):>8.3f} {np.percentile(e, 99):>8.3f} {e.max():>8.3f}')
     lease.release()

@@ -101,22 +101,27 @@ def main() -> None:
             run_scene(scene, rng, model, checker, args.dt, tally)
             tally.scenes += 1
             if (scene + 1) % 100 == 0:
-                print(f'  {scene + 1} scenes, {tally.planned} planned, {sum(tally.violations.values())} violations '
+                print(f'  {scene + 1} scenes, {tally.planned} planned, '
+                      f'{sum(tally.violations.values())} violations '
                       f'({time.perf_counter() - t_start:.0f} s)', flush=True)
     except KeyboardInterrupt:
         print(f'  interrupted after {tally.scenes} scenes', flush=True)
     total = time.perf_counter() - t_start
     t = tally
-    print(f'\nSafety invariants over {t.scenes} random scenes of {args.scenes} asked (seed {args.seed}, '
-          f'samples every {args.dt:g} s)')
+    print(f'\nSafety invariants over {t.scenes} random scenes of {args.scenes} asked (seed '
+          f'{args.seed}, samples every {args.dt:g} s)')
     print(f'machine: {describe()}\n')
     rows = [('scenes', t.scenes), ('planned', t.planned),
-            ('refused by the planner', f'{sum(t.refused.values())} ' + str(dict(t.refused.most_common()))),
+            ('refused by the planner',
+             f'{sum(t.refused.values())} ' + str(dict(t.refused.most_common()))),
             ('samples checked', t.samples), ('coal pairs computed', t.pairs),
-            ('min clearance (mm)', f'{t.min_clearance * 1e3:.3f} (margin {model.clearance_margin * 1e3:g})'),
+            ('min clearance (mm)',
+             f'{t.min_clearance * 1e3:.3f} (margin {model.clearance_margin * 1e3:g})'),
             ('violations', f'{sum(t.violations.values())} ' + str(dict(t.violations))),
-            ('planning time (s, total / mean)', f'{t.plan_s:.1f} / {t.plan_s / max(1, t.scenes) * 1e3:.1f} ms'),
-            ('checking time (s, total / per sample)', f'{t.check_s:.1f} / {t.check_s / max(1, t.samples) * 1e6:.1f} us'),
+            ('planning time (s, total / mean)',
+             f'{t.plan_s:.1f} / {t.plan_s / max(1, t.scenes) * 1e3:.1f} ms'),
+            ('checking time (s, total / per sample)',
+             f'{t.check_s:.1f} / {t.check_s / max(1, t.samples) * 1e6:.1f} us'),
             ('wall time (s)', f'{total:.1f}')]
     print('quantity | value')
     print('--- | ---')

@@ -44,26 +44,30 @@ from .report import write_report
 from .results import headline, profiles, streamed_profile
 from .stack import NodeSpec, Stack
 
-RECORDING = 'recording'   # bag folder inside the run folder: recording/recording_0.mcap + metadata.yaml
+# bag folder inside the run folder: recording/recording_0.mcap + metadata.yaml
+RECORDING = 'recording'
 
 
 def parse_args(argv):
     p = argparse.ArgumentParser(prog='./snake demo', description=__doc__.strip().splitlines()[0])
     p.add_argument('--scene', default='default',
-                   help='obstacle scene: a name shipped with snake_planner (default, empty, cluttered, '
-                        'impossible) or a YAML file')
+                   help='obstacle scene: a name shipped with snake_planner (default, empty, '
+                        'cluttered, impossible) or a YAML file')
     p.add_argument('--points', type=int, nargs='+', default=None,
                    help="via-point counts of the circle cases (default: the paper's 100 10 20)")
-    p.add_argument('--out', type=Path, default=None, help='run folder (default: a new one under runs/)')
+    p.add_argument('--out', type=Path, default=None,
+                   help='run folder (default: a new one under runs/)')
     p.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     p.add_argument('--mode', choices=('kinematic', 'dynamic'), default='kinematic',
                    help='robot_node simulation mode')
     p.add_argument('--profile', choices=PROFILES, default='smooth',
-                   help="planner_node's time law: smooth (one spline through the planned waypoints, at rest only "
-                        "at its ends; default) or stop_at_via_points (the paper's: at rest at every via-point)")
+                   help="planner_node's time law: smooth (one spline through the planned "
+                        'waypoints, at rest only at its ends; default) or stop_at_via_points '
+                        "(the paper's: at rest at every via-point)")
     p.add_argument('--view', action='store_true',
-                   help='also start the viewer node: the study live in the browser (URL printed); a '
-                        'screenshot (headless chromium, if installed) goes into the report')
+                   help='also start the viewer node: the study live in the browser (URL '
+                        'printed); a screenshot (headless chromium, if installed) goes into the '
+                        'report')
     p.add_argument('--view-port', type=int, default=8080, help='TCP port of the page with --view')
     p.add_argument('--hosts', type=int, choices=(1, 3), default=1,
                    help='3: robot, compute and operator hosts (network namespaces, root; '
@@ -71,7 +75,8 @@ def parse_args(argv):
     p.add_argument('--static-peers', action='store_true',
                    help='with --hosts 3: discovery through ROS_STATIC_PEERS as well as multicast')
     p.add_argument('--report-only', action='store_true',
-                   help='do not run: rebuild the report of the run folder given with --out from its recording')
+                   help='do not run: rebuild the report of the run folder given with --out from '
+                        'its recording')
     args = p.parse_args(argv)
     if args.points and min(args.points) < 1:
         p.error('--points must be positive')
@@ -100,7 +105,8 @@ def node_specs(out: Path, args) -> list[NodeSpec]:
         NodeSpec('snake_dynamics', 'torque_node', 'torque_node'),
         NodeSpec('snake_planner', 'obstacle_node', 'obstacle_node', {'scene': args.scene}),
         NodeSpec('snake_planner', 'planner_node', 'planner_node', {'profile': args.profile}),
-    ] + ([NodeSpec('snake_viewer', 'viewer', 'viewer', {'port': args.view_port})] if args.view else [])
+    ] + ([NodeSpec('snake_viewer', 'viewer', 'viewer', {'port': args.view_port})] if args.view
+         else [])
 
 
 def view_url(args) -> str:
@@ -111,7 +117,8 @@ def take_view_screenshot(out: Path, url: str, name: str) -> Path | None:
     """Return a screenshot of the live page into the run folder (None without chromium)."""
     from snake_viewer import browser
     if browser.chromium() is None:
-        print('[demo] no chromium: no screenshot of the page (./snake setup installs it)', file=sys.stderr)
+        print('[demo] no chromium: no screenshot of the page (./snake setup installs it)',
+              file=sys.stderr)
         return None
     try:
         return browser.screenshot(url, out / name)
@@ -170,7 +177,8 @@ def drive(probe: Probe, model, cases: list[int], scene: str) -> list[dict]:
             plan_stamp, values, traj = driver.plan_and_execute(points, base + 500_000)
             ph.note(f"planned in {float(values['planning_time_s']) * 1e3:.1f} ms, "
                     f"{float(values['duration_s']):.3f} s of motion, "
-                    f"min clearance {float(values['min_clearance_m']) * 1e3:.2f} mm; executed to rest")
+                    f"min clearance {float(values['min_clearance_m']) * 1e3:.2f} mm; executed to "
+                    'rest')
             free = plan(free_world, q_start, points, PlannerOptions())
             ph.note(f'same request without obstacles (planner core in process): '
                     f'{free.report.planning_time_s * 1e3:.1f} ms')
@@ -178,7 +186,8 @@ def drive(probe: Probe, model, cases: list[int], scene: str) -> list[dict]:
             ph.note(f"profile {streamed_profile(values)} streamed; {other['other_profile']} "
                     f"(planner core in process): {other['other_duration_s']:.3f} s of motion"
                     + (f" (refused: {other['other_refused']})" if other['other_refused'] else ''))
-        with Phase(f'case n = {n}: torques along the {len(traj.points)}-point trajectory over /snake/dynamics') as ph:
+        with Phase(f'case n = {n}: torques along the {len(traj.points)}-point trajectory over '
+                   '/snake/dynamics') as ph:
             tvals = driver.torques_for(traj, base + 600_000)
             ph.note(f"computed in {float(tvals['compute_time_us']) / 1e3:.2f} ms")
         entries.append({'n': n, 'ik_stamps': ik_stamps, 'plan_stamp': plan_stamp,
@@ -198,45 +207,55 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
         for m in motion:
             png = out / f'poses_n{m.n}.png'
             ik_case = next(c for c in ik if c.n == m.n)
-            plots.poses_3d(png, f'n = {m.n}: planned poses at the via-points, obstacles, desired vs reached',
-                           analysis.poses_at_via_points(model, m), ik_case.targets, ik_case.reached, obstacles)
+            plots.poses_3d(png, f'n = {m.n}: planned poses at the via-points, obstacles, desired '
+                                'vs reached',
+                           analysis.poses_at_via_points(
+                               model, m), ik_case.targets, ik_case.reached, obstacles)
             pngs.append(png)
         sections.append(('Poses along the circle (Figs. 7 and 10)',
-                         'Planned poses at each via-point (colour: order), the obstacles of the scene, the '
-                         'desired via-points and the tips reached by the IK node\'s solutions (FK).', pngs))
+                         'Planned poses at each via-point (colour: order), the obstacles of the '
+                         'scene, the desired via-points and the tips reached by the IK node\'s '
+                         'solutions (FK).', pngs))
         plots.motion_profiles(out / 'motion_profiles.png', motion)
-        sections.append(('Motion profiles (Fig. 9)', 'Planned joint positions, velocities and accelerations '
-                         f'(profile {profiles(motion)}: ' + ('one cycloid-timed spline, at rest only at its '
-                         'ends' if all(m.profile == 'smooth' for m in motion) else 'cycloidal segments') +
+        sections.append(('Motion profiles (Fig. 9)', 'Planned joint positions, velocities and '
+                         f'accelerations (profile {profiles(motion)}: ' + ('one cycloid-timed '
+                         'spline, at rest only at its ends' if all(
+                             m.profile == 'smooth' for m in motion) else 'cycloidal segments') +
                          ', at the shortest limit-respecting durations).',
                          [out / 'motion_profiles.png']))
         torque_pngs = []
         for m in motion:
             plots.torques(out / f'torques_n{m.n}.png', m)
             torque_pngs.append(out / f'torques_n{m.n}.png')
-        sections.append(('Joint torques (Fig. 8)', 'Efforts returned by torque_node along each planned '
-                         'trajectory (pinocchio RNEA with rotor inertia, gravity of the horizontal mount).',
+        sections.append(('Joint torques (Fig. 8)', 'Efforts returned by torque_node along each '
+                         'planned trajectory (pinocchio RNEA with rotor inertia, gravity of the '
+                         'horizontal mount).',
                          torque_pngs))
         if (out / 'viewer.png').is_file():
-            sections.append(('Live view (./snake demo --view)', 'The viewer node\'s page at the end of the '
-                             'study, as headless Chromium renders it: the robot posed by /joint_states, the '
-                             'obstacles with their clearance shells, the planned tip path and the executed '
-                             'trace, IK targets and the status panel.', [out / 'viewer.png']))
+            sections.append(('Live view (./snake demo --view)', 'The viewer node\'s page at the '
+                             'end of the study, as headless Chromium renders it: the robot posed '
+                             'by /joint_states, the obstacles with their clearance shells, the '
+                             'planned tip path and the executed trace, IK targets and the status '
+                             'panel.', [out / 'viewer.png']))
         plots.clearance(out / 'clearance.png', motion, margin)
-        sections.append(('Clearance of the executed motion', 'Nearest link-obstacle distance (FCL/coal) of every '
-                         'recorded /joint_states sample, against the clearance margin.', [out / 'clearance.png']))
+        sections.append(('Clearance of the executed motion', 'Nearest link-obstacle distance '
+                         '(FCL/coal) of every recorded /joint_states sample, against the '
+                         'clearance margin.', [out / 'clearance.png']))
     table_case = min(motion, key=lambda m: abs(m.n - 20))
-    notes = [f'IK cases n = {", ".join(str(c.n) for c in ik)}: {sum(int(np.isfinite(c.error_m).sum()) for c in ik)}'
-             f' of {sum(c.n for c in ik)} points answered; errors are FK of the recorded solutions.',
+    notes = [f'IK cases n = {", ".join(str(c.n) for c in ik)}: '
+             f'{sum(int(np.isfinite(c.error_m).sum()) for c in ik)} of {sum(c.n for c in ik)} '
+             'points answered; errors are FK of the recorded solutions.',
              'Dynamics time: torque_node compute time per trajectory divided by its points.',
              'Planning without obstacles: the planner core in process on the same requests.',
-             f'Motion profile streamed by planner_node: {profiles(motion)} (its status values); the other '
-             'profile\'s durations: the planner core in process on the same requests from the same start, '
-             'on the scene\'s obstacles.',
-             f'Recording: {RECORDING}/ (rosbag2 bag folder with MCAP; `ros2 bag info {RECORDING}`).']
+             f'Motion profile streamed by planner_node: {profiles(motion)} (its status values); '
+             'the other profile\'s durations: the planner core in process on the same requests '
+             'from the same start, on the scene\'s obstacles.',
+             f'Recording: {RECORDING}/ (rosbag2 bag folder with MCAP; `ros2 bag info '
+             f'{RECORDING}`).']
     if 'round_trips' in study:
         notes.append(round_trip_note(study['round_trips'], study.get('hosts', 1)))
-    md, _ = write_report(out, headline(ik, motion, model.velocity_limit), sections, analysis.table2_rows(model, table_case), notes)
+    md, _ = write_report(out, headline(ik, motion, model.velocity_limit), sections,
+                         analysis.table2_rows(model, table_case), notes)
     return md
 
 
@@ -253,7 +272,8 @@ def main(argv=None) -> int:
         if args.out is None or not (args.out / 'study.json').is_file():
             print('[demo] --report-only needs --out RUN_FOLDER of a finished run', file=sys.stderr)
             return 2
-        print(f'[demo] report: {report(args.out.resolve(), model, model.clearance_margin, args.no_plots)}')
+        print('[demo] report: '
+              f'{report(args.out.resolve(), model, model.clearance_margin, args.no_plots)}')
         return 0
     out = run_folder(args.out)
     lease = lease_domain()
@@ -304,10 +324,13 @@ def main(argv=None) -> int:
         lease.release()
     bad = {k: v for k, v in codes.items() if v != 0}
     if failed == 'interrupted':
-        print(f'[demo] interrupted; every node stopped, the recording is closed: {out / RECORDING}', file=sys.stderr)
+        print(
+            f'[demo] interrupted; every node stopped, the recording is closed: {out / RECORDING}',
+            file=sys.stderr)
         return 130
     if failed or bad:
-        print(f'[demo] FAILED: {failed or ""} {"exit codes " + str(bad) if bad else ""}; logs in {out}',
+        print(f'[demo] FAILED: {failed or ""} {"exit codes " + str(bad) if bad else ""}; logs in '
+              f'{out}',
               file=sys.stderr)
         return 1
     with Phase('report from the recording'):

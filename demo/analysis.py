@@ -38,7 +38,8 @@ class Recording:
             topic = by_name.get(m.topic)
             if topic is None or topic.type_name != m.type_name:
                 continue
-            self.by_topic.setdefault(m.topic, []).append((m.log_time_ns, deserialize_message(m.data, topic.msg_class)))
+            self.by_topic.setdefault(
+                m.topic, []).append((m.log_time_ns, deserialize_message(m.data, topic.msg_class)))
 
     def get(self, topic) -> list:
         return self.by_topic.get(topic.resolved(), [])
@@ -56,11 +57,14 @@ def load_study(run_dir: Path) -> dict:
 
 
 def ik_cases(rec: Recording, model: RobotModel, study: dict) -> list[IkCase]:
-    requests, solutions, statuses = (rec.by_stamp(t) for t in (topics.IK_REQUEST, topics.IK_SOLUTION, topics.IK_STATUS))
+    requests, solutions, statuses = (
+        rec.by_stamp(t) for t in (topics.IK_REQUEST, topics.IK_SOLUTION, topics.IK_STATUS))
     out = []
     for case in study['cases']:
         stamps = case['ik_stamps']
-        targets = np.array([[requests[s][1].point.x, requests[s][1].point.y, requests[s][1].point.z] for s in stamps])
+        targets = np.array([
+            [requests[s][1].point.x, requests[s][1].point.y, requests[s][1].point.z]
+            for s in stamps])
         Q = np.full((len(stamps), model.n_joints), np.nan)
         solve = np.full(len(stamps), np.nan)
         rtt = np.full(len(stamps), np.nan)
@@ -97,7 +101,8 @@ def motion_cases(rec: Recording, model: RobotModel, study: dict, obstacles) -> l
     for k, case in enumerate(study['cases']):
         values = status_values(plan_status[case['plan_stamp']][1])
         traj = joint_trajectory_to_arrays(plans[case['plan_stamp']][1], model.joint_names)
-        effort = joint_trajectory_to_arrays(torques[case['torque_stamp']][1], model.joint_names).effort
+        effort = joint_trajectory_to_arrays(
+            torques[case['torque_stamp']][1], model.joint_names).effort
         tvals = status_values(torque_status[case['torque_stamp']][1])
         window = (state_t >= starts[k]) & (state_t < starts[k + 1])
         executed = np.array([joint_state_to_arrays(states[i][1], model.joint_names).position
@@ -111,8 +116,10 @@ def motion_cases(rec: Recording, model: RobotModel, study: dict, obstacles) -> l
             effort=effort, dynamics_time_s=float(tvals['compute_time_us']) * 1e-6,
             plan_time_s=float(values['planning_time_s']), plan_time_free_s=float(case['plan_time_free_s']),
             executed_t=state_t[window] * 1e-9, executed_q=executed,
-            clearance_m=clearance(model, executed, obstacles).distance if len(executed) else np.zeros(0),
-            via_points=via, via_index=via_index, plan_values=values, other_profile=case.get('other_profile', ''),
+            clearance_m=clearance(
+                model, executed, obstacles).distance if len(executed) else np.zeros(0),
+            via_points=via, via_index=via_index, plan_values=values, other_profile=case.get(
+                'other_profile', ''),
             other_circle_duration_s=float(case.get('other_circle_duration_s', 'nan')),
             other_refused=case.get('other_refused', '')))
     return out

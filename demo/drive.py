@@ -57,15 +57,18 @@ class Driver:
         """One IK request per point (at most `window` outstanding); waits for every status."""
         stamps = [base + k for k in range(len(points))]
         for k, (p, stamp) in enumerate(zip(points, stamps)):
-            self.probe.publish(topics.IK_REQUEST, array_to_point_stamped(p, stamp, topics.BASE_FRAME))
+            self.probe.publish(topics.IK_REQUEST,
+                               array_to_point_stamped(p, stamp, topics.BASE_FRAME))
             if progress:
                 progress.step()
             if k + 1 - len(self._stamps_seen(self.ik_status) & set(stamps)) >= window:
                 self.probe.spin_until(lambda: k + 1 - len(self._stamps_seen(self.ik_status) & set(stamps)) < window,
                                       timeout=20.0)
         want = set(stamps)
-        if not self.probe.spin_until(lambda: want <= self._stamps_seen(self.ik_status), timeout=30.0):
-            raise StudyError(f'{len(want - self._stamps_seen(self.ik_status))} IK requests got no status')
+        if not self.probe.spin_until(lambda: want <= self._stamps_seen(self.ik_status),
+                                     timeout=30.0):
+            raise StudyError(f'{len(want - self._stamps_seen(self.ik_status))} IK requests got '
+                             'no status')
         return stamps
 
     def _status_for(self, box, stamp: int, timeout: float):
@@ -116,8 +119,10 @@ class Driver:
         def at_rest_at_end() -> bool:
             if not self.joint_states:
                 return False
-            js = joint_state_to_arrays(self.joint_states[-1], self.names, require=('position', 'velocity'))
-            return bool(np.abs(js.position - q_end).max() < 1e-6 and np.abs(js.velocity).max() < 1e-6)
+            js = joint_state_to_arrays(self.joint_states[-1], self.names,
+                                       require=('position', 'velocity'))
+            return bool(np.abs(js.position - q_end).max() < 1e-6
+                        and np.abs(js.velocity).max() < 1e-6)
 
         if not self.probe.spin_until(at_rest_at_end, timeout=float(arrays.times[-1]) + 20.0):
             raise StudyError('the robot did not come to rest at the end of the planned trajectory')
@@ -129,7 +134,8 @@ class Driver:
         self.probe.publish(topics.DYNAMICS_REQUEST, trajectory_msg)
         status = self._status_for(self.torque_status, stamp, 30.0)
         if status is None or status_level(status) != OK:
-            raise StudyError(f'torque query failed: {status.status[0].message if status else "no status"}')
+            raise StudyError('torque query failed: '
+                             f'{status.status[0].message if status else "no status"}')
         if self._status_for(self.torques, stamp, 10.0) is None:
             raise StudyError('the torque node reported success but published no torques')
         return status_values(status)

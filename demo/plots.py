@@ -34,13 +34,16 @@ def _draw_obstacle(ax, kind, pose, dims, vertices, faces):
         pts = world(_unit_sphere() * dims[0])
         ax.plot_wireframe(pts[..., 0], pts[..., 1], pts[..., 2], **style)
     elif kind == 'cylinder':
-        u, z = np.meshgrid(np.linspace(0, 2 * np.pi, 16), np.linspace(-dims[1] / 2, dims[1] / 2, 4))
+        u, z = np.meshgrid(
+            np.linspace(0, 2 * np.pi, 16), np.linspace(-dims[1] / 2, dims[1] / 2, 4))
         pts = world(np.stack([dims[0] * np.cos(u), dims[0] * np.sin(u), z], axis=-1))
         ax.plot_wireframe(pts[..., 0], pts[..., 1], pts[..., 2], **style)
     else:
         if kind == 'box':
-            corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * dims / 2
-            edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count('1') == 1]
+            corners = np.array([
+                [x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * dims / 2
+            edges = [(a, b) for a in range(8) for b in range(a + 1, 8)
+                     if bin(a ^ b).count('1') == 1]
         else:
             corners = np.asarray(vertices)
             edges = {tuple(sorted((f[i], f[(i + 1) % 3]))) for f in faces for i in range(3)}
@@ -62,7 +65,8 @@ def poses_3d(path: Path, title: str, joint_points: np.ndarray, targets: np.ndarr
                 markersize=2, linewidth=1, alpha=0.8)
     ax.scatter(*(targets * 1e3).T, color='tab:blue', s=14, label='desired via-points')
     ok = np.all(np.isfinite(reached), axis=1)
-    ax.scatter(*(reached[ok] * 1e3).T, color='tab:red', marker='x', s=14, label='reached (FK of IK)')
+    ax.scatter(*(reached[ok] * 1e3).T, color='tab:red', marker='x', s=14,
+               label='reached (FK of IK)')
     # equal scale on all axes, so spheres look like spheres
     pts = np.concatenate([joint_points.reshape(-1, 3), targets]) * 1e3
     centre, half = (pts.max(0) + pts.min(0)) / 2, (pts.max(0) - pts.min(0)).max() / 2 * 1.05
@@ -85,7 +89,8 @@ def motion_profiles(path: Path, cases) -> None:
     """Joint positions, velocities and accelerations over time, one row per case (Fig. 9)."""
     fig, axes = plt.subplots(len(cases), 3, figsize=(13, 3.2 * len(cases)), squeeze=False)
     for row, m in zip(axes, cases):
-        for ax, data, name in zip(row, (m.q, m.qd, m.qdd), ('position (m, rad)', 'velocity (m/s, rad/s)',
+        for ax, data, name in zip(row, (
+                m.q, m.qd, m.qdd), ('position (m, rad)', 'velocity (m/s, rad/s)',
                                                             'acceleration (m/s², rad/s²)')):
             for j in range(data.shape[1]):
                 ax.plot(m.t, data[:, j], label=JOINT_LABELS[j], linewidth=1)
@@ -122,7 +127,8 @@ def clearance(path: Path, cases, margin: float) -> None:
     for m in cases:
         t = m.executed_t - m.executed_t[0]
         ax.plot(t, m.clearance_m * 1e3, label=f'n = {m.n}', linewidth=1)
-    ax.axhline(margin * 1e3, color='tab:red', linestyle='--', label=f'margin {margin * 1e3:.1f} mm')
+    ax.axhline(
+        margin * 1e3, color='tab:red', linestyle='--', label=f'margin {margin * 1e3:.1f} mm')
     ax.set_xlabel('t since start of the case (s)')
     ax.set_ylabel('clearance (mm)')
     ax.set_ylim(bottom=0)

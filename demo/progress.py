@@ -35,7 +35,8 @@ class Phase:
             self._last = now
             width = 30
             filled = int(width * self.done / self.total)
-            self.stream.write(f'\r       [{"#" * filled}{"." * (width - filled)}] {self.done}/{self.total}')
+            self.stream.write(f'\r       [{"#" * filled}{"." * (width - filled)}] '
+                              f'{self.done}/{self.total}')
             self.stream.flush()
 
     def note(self, text: str) -> None:

@@ -19,7 +19,8 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
 
 def _html_table(header: list[str], rows: list[list[str]]) -> str:
     head = ''.join(f'<th>{html.escape(h)}</th>' for h in header)
-    body = ''.join('<tr>' + ''.join(f'<td>{html.escape(c)}</td>' for c in r) + '</tr>' for r in rows)
+    body = ''.join('<tr>' + ''.join(f'<td>{html.escape(c)}</td>' for c in r) + '</tr>'
+                   for r in rows)
     return f'<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
@@ -27,7 +28,8 @@ TABLE2_HEADER = ['#', 'x (mm)', 'y (mm)', 'z (mm)', 'd (m)', 'φ', 'θ1', 'θ2',
                  'tip speed (mm/s)', 'tip acc. (mm/s²)', 't (s)']
 
 
-def write_report(out: Path, headline: list[tuple[str, str, str]], sections: list[tuple[str, str, list]],
+def write_report(out: Path, headline: list[tuple[str, str, str]], sections: list[tuple[str, str,
+                                                                                       list]],
                  table2: list[list[str]], notes: list[str]) -> tuple[Path, Path]:
     """
     sections: (title, text, [png paths]).
@@ -50,13 +52,15 @@ def write_report(out: Path, headline: list[tuple[str, str, str]], sections: list
             md += [f'![{png.stem}]({png.name})', '']
             data = base64.b64encode(png.read_bytes()).decode()
             page.append(f'<img alt="{html.escape(png.stem)}" src="data:image/png;base64,{data}">')
-    md += ['## Trajectory table, n = 20 (the paper\'s Table 2 columns)', '', _md_table(TABLE2_HEADER, table2), '']
-    page += ['<h2>Trajectory table, n = 20 (the paper\'s Table 2 columns)</h2>', _html_table(TABLE2_HEADER, table2)]
+    md += ['## Trajectory table, n = 20 (the paper\'s Table 2 columns)', '',
+           _md_table(TABLE2_HEADER, table2), '']
+    page += ['<h2>Trajectory table, n = 20 (the paper\'s Table 2 columns)</h2>',
+             _html_table(TABLE2_HEADER, table2)]
     md_path, html_path = out / 'report.md', out / 'report.html'
     md_path.write_text('\n'.join(md), encoding='utf-8')
     style = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}'
-             'table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;'
-             'font-size:13px}img{max-width:100%;display:block;margin:1em 0}')
-    html_path.write_text(f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>Snake P5R report</title>'
-                         f'<style>{style}</style></head><body>{"".join(page)}</body></html>', encoding='utf-8')
+             'table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid '
+             '#bbb;padding:3px 8px;font-size:13px}img{max-width:100%;display:block;margin:1em 0}')
+    html_path.write_text('<!DOCTYPE html><html><head><meta charset="utf-8"><title>Snake P5R '
+                         f'report</title><style>{style}</style></head><body>{"".join(page)}</body></html>', encoding='utf-8')
     return md_path, html_path

@@ -56,14 +56,16 @@ class MotionCase:
     via_index: np.ndarray        # (n,) index of the planned sample nearest each via-point
     plan_values: dict = field(default_factory=dict)
     other_profile: str = ''            # the profile that did not run (study.json)
-    other_circle_duration_s: float = float('nan')   # its first-to-last via-point duration, planner core in process
+    # its first-to-last via-point duration, planner core in process
+    other_circle_duration_s: float = float('nan')
     other_refused: str = ''            # smooth's refusal reason there ('' if none)
 
     @property
     def profile(self) -> str:
         """Return the profile planner_node streamed, with smooth's refusal reason if it fell back."""
         refused = self.plan_values.get('smooth_refused')
-        return streamed_profile(self.plan_values) + (f' (smooth refused: {refused})' if refused else '')
+        return streamed_profile(self.plan_values) + (f' (smooth refused: {refused})' if refused
+                                                     else '')
 
     @property
     def duration_s(self) -> float:
@@ -100,7 +102,8 @@ def mean_sd(x) -> str:
     return f'{x.mean():.3g} ± {x.std():.2g}'
 
 
-def headline(ik: list[IkCase], motion: list[MotionCase], velocity_limit: np.ndarray) -> list[tuple[str, str, str]]:
+def headline(ik: list[IkCase], motion: list[MotionCase], velocity_limit: np.ndarray) -> list[tuple[
+        str, str, str]]:
     """(figure, ours, paper) rows for the report's first table."""
     errs = np.concatenate([c.error_m for c in ik])
     ok = np.isfinite(errs)
@@ -110,12 +113,14 @@ def headline(ik: list[IkCase], motion: list[MotionCase], velocity_limit: np.ndar
          PAPER['kinematic_error_mm']),
         ('reachability within 1 mm (%)', f'{100 * np.mean(ok & (np.nan_to_num(errs, nan=1) < 1e-3)):.1f}',
          PAPER['reachability_1mm_pct']),
-        ('IK time per point (ms, node-reported, median)', f'{1e3 * np.nanmedian(times):.3f}', PAPER['ik_time_ms']),
+        ('IK time per point (ms, node-reported, median)', f'{1e3 * np.nanmedian(times):.3f}',
+         PAPER['ik_time_ms']),
     ]
     if motion:
         per_point = [m.dynamics_time_s / len(m.t) for m in motion]
         rows += [
-            ('dynamics time per point (ms)', f'{1e3 * np.mean(per_point):.4f}', PAPER['dynamics_time_ms']),
+            ('dynamics time per point (ms)', f'{1e3 * np.mean(per_point):.4f}',
+             PAPER['dynamics_time_ms']),
             ('planning time per move (per via-point), no obstacles (s)',
              mean_sd([m.plan_time_free_s / m.n for m in motion]), PAPER['plan_time_without_avoidance_s']),
             ('planning time per move (per via-point), with avoidance (s)',

@@ -43,9 +43,11 @@ class Stack:
         while pending:
             name = pending[0]
             proc = self.procs[name]
-            ok = probe.spin_until(lambda: name in probe.node.get_node_names() or not proc.alive(), timeout)
+            ok = probe.spin_until(lambda: name in probe.node.get_node_names() or not proc.alive(),
+                                  timeout)
             if not ok or not proc.alive():
-                raise RuntimeError(f'{proc.name} did not come up (log {proc.log_path}):\n{proc.output()[-1500:]}')
+                raise RuntimeError(f'{proc.name} did not come up (log '
+                                   f'{proc.log_path}):\n{proc.output()[-1500:]}')
             pending.pop(0)
             if on_ready:
                 on_ready(name)

@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='Snake Robotics Engineering',
     maintainer_email='eng@snake-robotics.dev',
-    description='The P5R snake robot: one YAML model, generated URDF, numpy forward kinematics, shared value types and the description node.',
+    description='The P5R snake robot: one YAML model, generated URDF, numpy forward kinematics, '
+                'shared value types and the description node.',
     license='Apache-2.0',
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={

@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='Snake Robotics Engineering',
     maintainer_email='eng@snake-robotics.dev',
-    description='Newton-Euler dynamics with rotor inertia (pinocchio and a reference recursion), the torque node and the simulated robot.',
+    description='Newton-Euler dynamics with rotor inertia (pinocchio and a reference recursion), '
+                'the torque node and the simulated robot.',
     license='Apache-2.0',
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={

@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='Snake Robotics Engineering',
     maintainer_email='eng@snake-robotics.dev',
-    description='Message layouts, topic names, QoS profiles, process isolation and MCAP record/replay for the snake robot stack.',
+    description='Message layouts, topic names, QoS profiles, process isolation and MCAP '
+                'record/replay for the snake robot stack.',
     license='Apache-2.0',
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={

@@ -20,7 +20,8 @@ setup(
     zip_safe=True,
     maintainer='Snake Robotics Engineering',
     maintainer_email='eng@snake-robotics.dev',
-    description='Obstacle scenes, exact clearance with FCL, collision-free cycloidal planning and teleoperation for the snake robot.',
+    description='Obstacle scenes, exact clearance with FCL, collision-free cycloidal planning '
+                'and teleoperation for the snake robot.',
     license='Apache-2.0',
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={

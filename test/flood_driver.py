@@ -50,7 +50,8 @@ class FloodResult:
         return (self.rss_kib[-1] - self.rss_kib[0]) / 1024 if len(self.rss_kib) >= 2 else float('nan')
 
     def latency_ms(self, q: float) -> float:
-        return float(np.percentile(self.latencies_s, q) * 1e3) if self.latencies_s.size else float('nan')
+        return float(np.percentile(
+            self.latencies_s, q) * 1e3) if self.latencies_s.size else float('nan')
 
 
 def flood(probe, request_topic, status_topic, make_request, rate_hz: float, duration_s: float,
@@ -64,8 +65,10 @@ def flood(probe, request_topic, status_topic, make_request, rate_hz: float, dura
     got, sent_at = [], {}
     probe.node.create_subscription(status_topic.msg_class, status_topic.name,
                                    lambda m: got.append((time.monotonic(), m)),
-                                   QoSProfile(depth=depth, reliability=status_topic.qos.reliability))
-    assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 20.0), f'nobody serves {request_topic.name}'
+                                   QoSProfile(
+                                       depth=depth, reliability=status_topic.qos.reliability))
+    assert probe.spin_until(
+        lambda: pub.get_subscription_count() > 0, 20.0), f'nobody serves {request_topic.name}'
     assert probe.spin_until(lambda: probe.node.count_publishers(status_topic.name) > 0, 20.0)
     probe.spin_for(0.5)     # let the status subscription match before the first query
     result = FloodResult(rate_hz, duration_s)

@@ -103,7 +103,8 @@ def solids_from_markers(markers) -> list[Solid]:
             radius = float(np.max(np.linalg.norm(P - local_center, axis=1)))
         else:
             raise ValueError(f'marker type {m.type} is not an obstacle shape')
-        out.append(Solid(geometry, coal.Transform3s(R, t), R @ local_center + t, radius, f'{m.ns}/{m.id}'))
+        out.append(Solid(geometry, coal.Transform3s(R, t), R @ local_center + t, radius,
+                         f'{m.ns}/{m.id}'))
     return out
 
 
@@ -126,7 +127,8 @@ class SafetyChecker:
         self.pin_data = self.pin_model.createData()
         self.frame_ids = [self.pin_model.getFrameId('base_link')] + [
             self.pin_model.getFrameId(f'link_{i + 1}') for i in range(model.n_joints)]
-        self.q_index = [self.pin_model.joints[self.pin_model.getJointId(n)].idx_q for n in model.joint_names]
+        self.q_index = [self.pin_model.joints[self.pin_model.getJointId(n)].idx_q
+                        for n in model.joint_names]
 
     def frame_origins(self, Q: np.ndarray) -> np.ndarray:
         """Origins (K, n + 1, 3) in base_link of base_link and link_1..link_n, by pinocchio."""
@@ -165,12 +167,14 @@ class SafetyChecker:
                 R = _z_to(axis)
                 capsule = coal.Capsule(self.radius, length)
                 result.clear()
-                d = coal.distance(capsule, coal.Transform3s(R, (a + b) / 2), s.geometry, s.placement, request, result)
+                d = coal.distance(capsule, coal.Transform3s(R, (a + b) / 2), s.geometry,
+                                  s.placement, request, result)
                 pairs += 1
                 if d < dmin[k]:
                     dmin[k] = d
                 if report is not None and d < self.margin - CLEARANCE_TOL:
-                    report.violations.append(('clearance', int(k), f'link_{i + 1}~{s.label}', float(d), self.margin))
+                    report.violations.append(('clearance', int(k), f'link_{i + 1}~{s.label}',
+                                              float(d), self.margin))
         if report is not None:
             report.pairs_checked += pairs
             report.min_clearance = min(report.min_clearance, float(dmin.min(initial=np.inf)))
@@ -188,7 +192,8 @@ class SafetyChecker:
             return report
         dt = np.diff(t)
         if np.any(dt <= 0):
-            report.violations.append(('time', int(np.argmax(dt <= 0)) + 1, '', float(dt.min()), 0.0))
+            report.violations.append((
+                'time', int(np.argmax(dt <= 0)) + 1, '', float(dt.min()), 0.0))
             return report
         low = Q < m.lower - POSITION_TOL
         high = Q > m.upper + POSITION_TOL
@@ -204,7 +209,8 @@ class SafetyChecker:
             Acc = 2 * np.diff(V, axis=0) / (t[2:] - t[:-2])[:, None]
             alim = m.acceleration_limit * (1 + ACCELERATION_REL_TOL)
             for k, j in zip(*np.nonzero(np.abs(Acc) > alim)):
-                report.violations.append(('acceleration', int(k) + 1, m.joint_names[j], float(Acc[k, j]),
+                report.violations.append(('acceleration', int(k) + 1, m.joint_names[j], float(Acc[
+                    k, j]),
                                           float(m.acceleration_limit[j])))
         if solids:
             self.clearance(Q, list(solids), report)
@@ -239,7 +245,8 @@ def random_scene(rng: np.random.Generator, checker: SafetyChecker, q_start: np.n
         size = rng.uniform(0.004, 0.02)
         direction = rng.normal(size=3)
         center = on_link + direction / np.linalg.norm(direction) * (m.link_radius + size + rng.uniform(0.0, 0.02))
-        mk = Marker(type=int(rng.choice([Marker.SPHERE, Marker.CUBE, Marker.CYLINDER, Marker.TRIANGLE_LIST])),
+        mk = Marker(type=int(rng.choice([Marker.SPHERE, Marker.CUBE, Marker.CYLINDER,
+                                         Marker.TRIANGLE_LIST])),
                     action=Marker.ADD, ns='random', id=len(markers) + 1)
         mk.header.frame_id = frame_id
         mk.pose.position.x, mk.pose.position.y, mk.pose.position.z = (float(v) for v in center)
@@ -250,7 +257,8 @@ def random_scene(rng: np.random.Generator, checker: SafetyChecker, q_start: np.n
         if mk.type == Marker.SPHERE:
             mk.scale.x = mk.scale.y = mk.scale.z = 2 * size
         elif mk.type == Marker.CUBE:
-            mk.scale.x, mk.scale.y, mk.scale.z = (float(v) for v in rng.uniform(0.5, 1.0, 3) * 2 * size)
+            mk.scale.x, mk.scale.y, mk.scale.z = (float(v)
+                                                  for v in rng.uniform(0.5, 1.0, 3) * 2 * size)
         elif mk.type == Marker.CYLINDER:
             mk.scale.x = mk.scale.y = float(rng.uniform(0.3, 1.0) * 2 * size)
             mk.scale.z = float(rng.uniform(0.5, 1.0) * 2 * size)
@@ -261,7 +269,8 @@ def random_scene(rng: np.random.Generator, checker: SafetyChecker, q_start: np.n
                 v[[1, 2]] = v[[2, 1]]
             faces = ((0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3))
             mk.scale.x = mk.scale.y = mk.scale.z = 1.0
-            mk.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for f in faces for p in v[list(f)]]
+            mk.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for f in faces
+                         for p in v[list(f)]]
         mk.color.a = 1.0
         if checker.clearance(q_start[None], solids_from_markers([mk]))[0] >= checker.margin + 1e-3:
             markers.append(mk)

@@ -26,7 +26,8 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope='module')
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp('demo') / 'run'
-    proc = subprocess.run([sys.executable, '-m', 'demo', '--points', '4', '6', '--out', str(out)], cwd=ROOT,
+    proc = subprocess.run([
+        sys.executable, '-m', 'demo', '--points', '4', '6', '--out', str(out)], cwd=ROOT,
                           capture_output=True, text=True, timeout=300, env=dict(os.environ))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return out, proc.stdout
@@ -70,7 +71,8 @@ def test_report_numbers_agree_with_the_recording(run):
     pmodel = build_pinocchio_model(model)
     data = pmodel.createData()
     base, tip = pmodel.getFrameId('base_link'), pmodel.getFrameId('link_6')
-    requests = {(m.header.stamp.sec, m.header.stamp.nanosec): m.point for _, m in msgs['/snake/ik/request']}
+    requests = {(m.header.stamp.sec, m.header.stamp.nanosec): m.point for _,
+                m in msgs['/snake/ik/request']}
     errors = []
     for _, sol in msgs['/snake/ik/solution']:
         q = np.array([dict(zip(sol.name, sol.position))[n] for n in model.joint_names])
@@ -83,7 +85,8 @@ def test_report_numbers_agree_with_the_recording(run):
     assert float(_row(report, 'reachability within 1 mm (%)')) == pytest.approx(reach, abs=0.05)
     durations = [t.points[-1].time_from_start.sec + t.points[-1].time_from_start.nanosec * 1e-9
                  for _, t in msgs['/snake/plan/trajectory']]
-    reported = [float(x) for x in re.findall(r'n=\d+: ([0-9.]+)', _row(report, 'motion duration incl.'))]
+    reported = [float(x)
+                for x in re.findall(r'n=\d+: ([0-9.]+)', _row(report, 'motion duration incl.'))]
     assert reported == pytest.approx(durations, abs=1e-3)
 
 
@@ -92,7 +95,8 @@ def test_recorded_motion_stays_within_position_limits(run):
     model = default_model()
     msgs = _messages(out / 'recording')
     for topic in ('/joint_states', '/snake/joint_command'):
-        Q = np.array([[dict(zip(m.name, m.position))[n] for n in model.joint_names] for _, m in msgs[topic]])
+        Q = np.array([[dict(zip(m.name, m.position))[n] for n in model.joint_names] for _,
+                      m in msgs[topic]])
         assert len(Q) > 50
         assert np.all(Q >= model.lower - 1e-12) and np.all(Q <= model.upper + 1e-12), topic
 
@@ -110,7 +114,8 @@ def _processes_with_domain(domain: str) -> list[int]:
 
 def test_ctrl_c_stops_every_node_and_leaves_a_valid_recording(tmp_path):
     out = tmp_path / 'run'
-    proc = subprocess.Popen([sys.executable, '-m', 'demo', '--points', '30', '--out', str(out)], cwd=ROOT,
+    proc = subprocess.Popen([
+        sys.executable, '-m', 'demo', '--points', '30', '--out', str(out)], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
     domain, lines = None, []
     for line in proc.stdout:

@@ -24,7 +24,8 @@ def _nodes(tree):
 def test_launch_file_names_only_installed_executables_and_configs():
     tree = ast.parse(LAUNCH.read_text())
     nodes = list(_nodes(tree))
-    assert {exe for _, exe, _ in nodes} == {'description_node', 'robot_node', 'ik_node', 'torque_node',
+    assert {
+        exe for _, exe, _ in nodes} == {'description_node', 'robot_node', 'ik_node', 'torque_node',
                                             'obstacle_node', 'planner_node', 'teleop_node', 'recorder',
                                             'viewer', 'robot_state_publisher', 'rviz2'}
     for package, executable, params in nodes:
@@ -32,12 +33,14 @@ def test_launch_file_names_only_installed_executables_and_configs():
             continue
         exe = executable_path(package, executable)
         assert exe.is_file(), f'{package}/{executable} is not installed'
-        configs = [c for c in ast.walk(params) if isinstance(c, ast.Call) and getattr(c.func, 'id', '') == 'config']
+        configs = [c for c in ast.walk(params) if isinstance(c, ast.Call)
+                   and getattr(c.func, 'id', '') == 'config']
         for c in configs:
             pkg, node = (a.value for a in c.args)
             installed = exe.parent.parent.parent / 'share' / pkg / 'config' / f'{node}.yaml'
             assert installed.is_file(), f'missing config {installed}'
     assert (executable_path('snake_planner', 'planner_node').parent.parent.parent
             / 'share' / 'snake_planner' / 'launch' / 'snake.launch.py').is_file()
-    share = executable_path('snake_viewer', 'viewer').parent.parent.parent / 'share' / 'snake_viewer' / 'config'
+    share = executable_path(
+        'snake_viewer', 'viewer').parent.parent.parent / 'share' / 'snake_viewer' / 'config'
     assert (share / 'snake.rviz').is_file() and (share / 'foxglove_layout.json').is_file()

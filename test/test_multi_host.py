@@ -209,7 +209,8 @@ def test_three_hosts_plan_ik_torque_with_random_loss_each_way(net, stack, tmp_pa
         assert sorted(s for s in stamps if s >= 1_000_000) == [a['stamp'] for a in answers], name
     assert result['plan_stamp'] in [stamp_ns(m) for m, _ in bag[topics.PLAN_TRAJECTORY.resolved()]]
     assert 3_000_000 in [stamp_ns(m) for m, _ in bag[topics.DYNAMICS_TORQUES.resolved()]]
-    js = np.array(sorted(stamp_ns(m) for m, _ in bag[topics.JOINT_STATES.resolved()]), dtype=np.int64)
+    js = np.array(sorted(stamp_ns(m) for m, _ in bag[topics.JOINT_STATES.resolved()]),
+                  dtype=np.int64)
     steps = np.diff(js)
     assert (
         len(js) > 100 and np.abs(steps - 10_000_000).max() <= 1000

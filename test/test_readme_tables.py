@@ -30,5 +30,6 @@ def test_node_table_lists_exactly_the_installed_executables():
     section = README.split('## Nodes and topics', 1)[1].split('\n## ', 1)[0]
     rows = {tuple(c.strip() for c in line.strip('|').split('|')[:2])
             for line in section.splitlines() if line.startswith('| snake_')}
-    installed = {(p.parent.name, exe) for p in ROOT.glob('snake_*/setup.py') for exe in _console_scripts(p)}
+    installed = {(p.parent.name, exe) for p in ROOT.glob('snake_*/setup.py')
+                 for exe in _console_scripts(p)}
     assert rows == installed

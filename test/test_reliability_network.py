@@ -64,10 +64,12 @@ def test_the_session_is_isolated_and_node_processes_inherit_it(start_node, ros_d
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert 'ROS_STATIC_PEERS' not in os.environ and 'ROS_LOCALHOST_ONLY' not in os.environ
     proc = start_node('snake_description', 'description_node')
-    with Probe('hygiene_probe') as probe:    # up (so that its SIGINT at teardown is a clean shutdown)
+    # up (so that its SIGINT at teardown is a clean shutdown)
+    with Probe('hygiene_probe') as probe:
         urdfs = probe.subscribe(topics.ROBOT_DESCRIPTION)
         assert probe.spin_until(lambda: urdfs, timeout=20.0), proc.output()
-    env = dict(kv.split('=', 1) for kv in Path(f'/proc/{proc.pid}/environ').read_text().split('\0') if '=' in kv)
+    env = dict(kv.split('=', 1) for kv in Path(f'/proc/{proc.pid}/environ').read_text().split('\0')
+               if '=' in kv)
     assert env['ROS_DOMAIN_ID'] == str(ros_domain_id)
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
 
@@ -81,12 +83,14 @@ def test_our_traffic_never_reaches_another_domain(start_node, other_domain):
         assert probe.wait_for_subscribers(topics.JOINT_STATES, timeout=10.0)
         assert probe.wait_for_publishers(topics.TIP, timeout=10.0)
         for k in range(5):
-            probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, np.zeros(6), stamp_ns=k + 1))
+            probe.publish(topics.JOINT_STATES,
+                          arrays_to_joint_state(NAMES, np.zeros(6), stamp_ns=k + 1))
 
         def ours_done():
             listener.spin_once()
             return len(tips) == 5
-        assert probe.spin_until(ours_done, timeout=20.0), 'the control traffic on our domain must arrive'
+        assert probe.spin_until(
+            ours_done, timeout=20.0), 'the control traffic on our domain must arrive'
         # as long again for anything that might leak, spinning both sides
         probe.spin_until(lambda: (listener.spin_once(), bool(listener.got))[1], timeout=3.0)
         assert listener.got == [], 'a listener on another domain received our traffic'

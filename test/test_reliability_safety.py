@@ -52,9 +52,11 @@ def box(center, edges, oid=2):
 
 
 def test_checker_fk_is_the_robot_of_robot_md(checker):
-    np.testing.assert_allclose(checker.frame_origins(np.zeros(6))[0, -1], [0.320, 0.0, 0.100], atol=1e-12)
+    np.testing.assert_allclose(checker.frame_origins(np.zeros(6))[0, -1], [0.320, 0.0, 0.100],
+                               atol=1e-12)
     Q = np.random.default_rng(0).uniform(MODEL.lower, MODEL.upper, size=(50, 6))
-    np.testing.assert_allclose(checker.frame_origins(Q), frame_poses(MODEL, Q)[:, :, :3, 3], atol=1e-12)
+    np.testing.assert_allclose(checker.frame_origins(Q), frame_poses(MODEL, Q)[:, :, :3, 3],
+                               atol=1e-12)
 
 
 def test_checker_distances_match_analytic_sphere_and_dense_box_distances(checker):
@@ -66,9 +68,11 @@ def test_checker_distances_match_analytic_sphere_and_dense_box_distances(checker
     expected = []
     for origins in O:
         pts = [a + s * (b - a) for a, b in zip(origins[:-1], origins[1:])]
-        expected.append(min(np.linalg.norm(p - center, axis=1).min() for p in pts) - radius - MODEL.link_radius)
+        expected.append(min(
+            np.linalg.norm(p - center, axis=1).min() for p in pts) - radius - MODEL.link_radius)
     got = checker.clearance(Q, solids_from_markers([sphere(center, radius)]), cap=np.inf)
-    np.testing.assert_allclose(got, expected, atol=2e-6)   # dense-sampling resolution of a 64 mm link
+    # dense-sampling resolution of a 64 mm link
+    np.testing.assert_allclose(got, expected, atol=2e-6)
 
     lo, hi = np.array([0.12, -0.02, 0.09]), np.array([0.16, 0.03, 0.11])
     expected = []
@@ -94,7 +98,8 @@ def cycloid_samples(q0, q1, T, n=400):
 def test_checker_passes_a_motion_at_its_limits_and_flags_every_kind_of_violation(checker):
     q0, q1 = np.zeros(6), np.array([0.0, 0.6, -0.5, 0.4, 0.3, -0.2])
     dq = np.abs(q1 - q0)
-    T = max(np.max(2 * dq / MODEL.velocity_limit), np.max(np.sqrt(2 * np.pi * dq / MODEL.acceleration_limit)))
+    T = max(np.max(2 * dq / MODEL.velocity_limit),
+            np.max(np.sqrt(2 * np.pi * dq / MODEL.acceleration_limit)))
     t, Q = cycloid_samples(q0, q1, T)
     assert checker.check(t, Q).ok, 'a cycloid exactly at its limits is safe'
     assert 'acceleration' in checker.check(*cycloid_samples(q0, q1, 0.97 * T)).kinds()
@@ -106,12 +111,14 @@ def test_checker_passes_a_motion_at_its_limits_and_flags_every_kind_of_violation
     jump[200:, 3] += 0.01                                    # a 10 mrad step between two samples
     assert {'velocity', 'acceleration'} <= checker.check(t, jump).kinds()
     kink = Q.copy()
-    kink[300:, 4] += (t[300:] - t[300]) * 0.5                # a velocity change of 0.5 rad/s in one step
+    # a velocity change of 0.5 rad/s in one step
+    kink[300:, 4] += (t[300:] - t[300]) * 0.5
     kinds = checker.check(t, kink).kinds()
     assert 'acceleration' in kinds and 'velocity' not in kinds
 
     tip = checker.frame_origins(Q[250])[0, -1]
-    near = sphere(tip + [0.0, 0.0, MODEL.link_radius + 0.005 + 0.001], 0.005)   # 1 mm from the last link
+    # 1 mm from the last link
+    near = sphere(tip + [0.0, 0.0, MODEL.link_radius + 0.005 + 0.001], 0.005)
     report = checker.check(t, Q, solids_from_markers([near]))
     assert 'clearance' in report.kinds() and 0.0 < report.min_clearance < MODEL.clearance_margin
     clear = sphere(tip + [0.0, 0.0, MODEL.link_radius + 0.005 + 0.1], 0.005)
@@ -154,7 +161,8 @@ def test_planned_samples_keep_limits_and_clearance_over_200_random_scenes(checke
         timed = timed_plan(world, result, 'smooth' if scene % 2 else 'stop_at_via_points')
         profiles['smooth refused' if timed.refused else timed.profile] += 1
         st = timed.trajectory.sample(0.01)
-        msg = arrays_to_joint_trajectory(MODEL.joint_names, st.t, st.q, st.qd, st.qdd, stamp_ns=scene)
+        msg = arrays_to_joint_trajectory(MODEL.joint_names, st.t, st.q, st.qd, st.qdd,
+                                         stamp_ns=scene)
         arrays = joint_trajectory_to_arrays(msg, MODEL.joint_names)    # what a subscriber receives
         report = checker.check(arrays.times, arrays.positions, solids_from_markers(markers))
         assert report.ok, f'scene {scene} ({timed.profile}): {report.violations[:5]}'
@@ -162,8 +170,9 @@ def test_planned_samples_keep_limits_and_clearance_over_200_random_scenes(checke
         np.testing.assert_allclose(reached, via[-1], atol=1e-6)
         samples += report.samples
         min_clearance = min(min_clearance, report.min_clearance)
-    print(f'{SCENES} scenes: {planned} planned, {failed} refused ({profiles}); {samples} samples checked, '
-          f'min clearance {min_clearance * 1e3:.3f} mm, 0 violations')
+    print(f'{SCENES} scenes: {planned} planned, {failed} refused ({profiles}); {samples} samples '
+          f'checked, min clearance {min_clearance * 1e3:.3f} mm, 0 violations')
     assert planned >= SCENES // 2
     assert profiles['smooth'] >= planned // 4, 'most re-timed scenes must really be smooth'
-    assert min_clearance < MODEL.clearance_margin + 0.002, 'the scenes must put obstacles close to the motions'
+    assert min_clearance < MODEL.clearance_margin + 0.002, ('the scenes must put obstacles close '
+                                                            'to the motions')

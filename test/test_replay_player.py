@@ -22,17 +22,21 @@ DATA = Path(__file__).resolve().parent / 'data'
 
 def raw_collector(probe, name, msg_class, qos):
     box = []
-    probe.node.create_subscription(msg_class, name, lambda data, info: box.append((data, info['received_timestamp'])),
+    probe.node.create_subscription(msg_class, name, lambda data, info: box.append((
+        data, info['received_timestamp'])),
                                    qos, raw=True)
     return box
 
 
 def test_replayer_process_plays_the_recording_with_its_timing(start_node):
     path = DATA / 'plan_scene.mcap'
-    recorded = read_messages(path, {topics.JOINT_STATES.resolved(), topics.PLAN_REQUEST.resolved()})
+    recorded = read_messages(
+        path, {topics.JOINT_STATES.resolved(), topics.PLAN_REQUEST.resolved()})
     with Probe('replayer_probe') as probe:
-        states = raw_collector(probe, '/replayed/joint_states', topics.JOINT_STATES.msg_class, topics.reliable(1000))
-        requests = raw_collector(probe, topics.PLAN_REQUEST.resolved(), topics.PLAN_REQUEST.msg_class, topics.reliable(100))
+        states = raw_collector(probe, '/replayed/joint_states', topics.JOINT_STATES.msg_class,
+                               topics.reliable(1000))
+        requests = raw_collector(probe, topics.PLAN_REQUEST.resolved(),
+                                 topics.PLAN_REQUEST.msg_class, topics.reliable(100))
         others = probe.subscribe(topics.PLAN_STATUS)
         proc = start_node('snake_msgs_bridge', 'replayer', params={
             'file': str(path), 'wait_for_subscribers': 20.0,
@@ -40,14 +44,17 @@ def test_replayer_process_plays_the_recording_with_its_timing(start_node):
             remaps={topics.JOINT_STATES.resolved(): '/replayed/joint_states'})
         n_states = sum(m.topic == topics.JOINT_STATES.resolved() for m in recorded)
         n_requests = len(recorded) - n_states
-        assert probe.spin_until(lambda: len(states) == n_states and len(requests) == n_requests, 60.0), \
+        assert probe.spin_until(lambda: len(states) == n_states and len(requests) == n_requests,
+                                60.0), \
             (len(states), len(requests), proc.output())
         assert probe.spin_until(lambda: not proc.alive(), 20.0)
         assert proc.stop() == 0
         assert not others                                    # filtered out
     # byte for byte, in order
-    assert [d for d, _ in states] == [m.data for m in recorded if m.topic == topics.JOINT_STATES.resolved()]
-    assert [d for d, _ in requests] == [m.data for m in recorded if m.topic == topics.PLAN_REQUEST.resolved()]
+    assert [d for d, _ in states] == [m.data for m in recorded
+                                      if m.topic == topics.JOINT_STATES.resolved()]
+    assert [d for d, _ in requests] == [m.data for m in recorded
+                                        if m.topic == topics.PLAN_REQUEST.resolved()]
     # timing: receive times against the recorded log times, less their median offset (latency)
     received = np.array(sorted(t for _, t in states + requests), dtype=np.int64)
     offset = received - np.array([m.log_time_ns for m in recorded], dtype=np.int64)
@@ -64,7 +71,8 @@ def test_replayer_loops_until_interrupted(start_node, tmp_path):
         proc = start_node('snake_msgs_bridge', 'replayer', params={
             'file': str(path), 'loop': True, 'rate': 4.0, 'wait_for_subscribers': 20.0,
             'topics': f"['{topics.IK_REQUEST.resolved()}']"})
-        assert probe.spin_until(lambda: len(requests) >= 2 * n + 1, 60.0), (len(requests), proc.output())
+        assert probe.spin_until(lambda: len(requests) >= 2 * n + 1, 60.0), (len(requests),
+                                                                            proc.output())
         assert proc.alive()
     assert proc.stop() == 0                                 # SIGINT: clean exit
     stamps = [r.header.stamp.nanosec for r in requests]
@@ -72,7 +80,8 @@ def test_replayer_loops_until_interrupted(start_node, tmp_path):
 
 
 def test_replayer_refuses_a_missing_file(start_node, tmp_path):
-    proc = start_node('snake_msgs_bridge', 'replayer', params={'file': str(tmp_path / 'nothing.mcap')})
+    proc = start_node('snake_msgs_bridge', 'replayer',
+                      params={'file': str(tmp_path / 'nothing.mcap')})
     assert proc.proc.wait(30) == 2
     assert 'cannot replay (not_found): no bag at' in proc.log_path.read_text()
 
@@ -89,7 +98,8 @@ def test_rosbags_convert_reads_a_bag_folder(tmp_path):
     out = tmp_path / 'converted.bag'        # rosbag1: a different container and serialisation
     convert = Path(os.environ.get('VIRTUAL_ENV', '')) / 'bin' / 'rosbags-convert'
     exe = str(convert) if convert.exists() else 'rosbags-convert'
-    result = subprocess.run([exe, '--src', str(bag), '--dst', str(out)], capture_output=True, text=True, timeout=120)
+    result = subprocess.run([exe, '--src', str(bag), '--dst', str(out)], capture_output=True,
+                            text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     with AnyReader([out]) as reader:
         got = [(c.topic, reader.deserialize(raw, c.msgtype)) for c, _, raw in reader.messages()]

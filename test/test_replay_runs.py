@@ -25,7 +25,8 @@ import yaml
 
 DATA = Path(__file__).resolve().parent / 'data'
 INDEX = yaml.safe_load((DATA / 'recordings.yaml').read_text())
-BY_NAME = {t.resolved(): t for t in topics.ALL_TOPICS}   # the index names recorded (absolute) topics
+# the index names recorded (absolute) topics
+BY_NAME = {t.resolved(): t for t in topics.ALL_TOPICS}
 
 
 def node_class(package: str, executable: str):
@@ -46,10 +47,12 @@ def replay_problems(run: str, path: Path, sim_time: bool = False) -> list[str]:
         for n in spec['nodes']:
             params = [Parameter(k, value=v) for k, v in n['params'].items()]
             params += [Parameter('use_sim_time', value=True)] if sim_time else []
-            nodes.append(node_class(n['package'], n['executable'])(context=probe.context, parameter_overrides=params))
+            nodes.append(node_class(n['package'], n['executable'])(context=probe.context,
+                                                                   parameter_overrides=params))
             probe.add_node(nodes[-1])
         replay = QueryReplay(probe, path,
-                             [(BY_NAME[q], [BY_NAME[a] for a in answers]) for q, answers in spec['queries'].items()],
+                             [(BY_NAME[q], [BY_NAME[a] for a in answers]) for q,
+                              answers in spec['queries'].items()],
                              state=[BY_NAME[s] for s in spec['state']], clock=sim_time)
         assert replay.wait_for_nodes()
         exchanges = replay.run(timeout=30.0)
@@ -62,7 +65,8 @@ def replay_problems(run: str, path: Path, sim_time: bool = False) -> list[str]:
         for topic, recorded in ex.recorded.items():
             replayed = ex.replayed[topic]
             if len(replayed) != len(recorded):
-                problems.append(f'{topic} @{ex.stamp_ns}: {len(replayed)} answers, recorded {len(recorded)}')
+                problems.append(f'{topic} @{ex.stamp_ns}: {len(replayed)} answers, recorded '
+                                f'{len(recorded)}')
                 continue
             answered += len(recorded)
             for a, b in zip(recorded, replayed):
@@ -75,8 +79,9 @@ def replay_problems(run: str, path: Path, sim_time: bool = False) -> list[str]:
 @pytest.mark.parametrize('run', sorted(INDEX))
 def test_replayed_run_reproduces_the_recorded_answers(run):
     problems = replay_problems(run, DATA / INDEX[run]['file'])
-    assert not problems, ('\n'.join(problems[:40]) + f'\nIf this change of behaviour is on purpose, regenerate with '
-                          f'`./snake exec python test/data/make_recordings.py {run}` and review the diff.')
+    assert not problems, ('\n'.join(problems[:40]) + '\nIf this change of behaviour is on '
+                          'purpose, regenerate with `./snake exec python '
+                          f'test/data/make_recordings.py {run}` and review the diff.')
 
 
 def to_db3(mcap: Path, out: Path) -> Path:
@@ -112,7 +117,8 @@ def test_a_changed_node_is_caught():
             Parameter('tip_wrench', value=[0.0, 0.0, 0.01, 0.0, 0.0, 0.0])])
         probe.add_node(node)
         replay = QueryReplay(probe, DATA / spec['file'], [(topics.DYNAMICS_REQUEST,
-                                                          [topics.DYNAMICS_TORQUES, topics.DYNAMICS_STATUS])])
+                                                          [topics.DYNAMICS_TORQUES,
+                                                           topics.DYNAMICS_STATUS])])
         assert replay.wait_for_nodes()
         exchanges = replay.run(timeout=30.0)
         node.destroy_node()

@@ -31,7 +31,8 @@ def test_description_node_process_serves_and_stops_cleanly(start_node):
         names = ['insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
         probe.publish(topics.JOINT_STATES, arrays_to_joint_state(names, np.zeros(6), stamp_ns=99))
         assert probe.spin_until(lambda: tips, timeout=10.0)
-        np.testing.assert_allclose([tips[0].point.x, tips[0].point.y, tips[0].point.z], [0.32, 0.0, 0.1],
+        np.testing.assert_allclose([tips[0].point.x, tips[0].point.y, tips[0].point.z], [0.32, 0.0,
+                                                                                         0.1],
                                    atol=1e-12)
     assert proc.alive()
     assert proc.stop() == 0, proc.output()

@@ -53,7 +53,8 @@ def test_torque_node_process_answers_rejects_and_keeps_serving(start_node):
         assert status_level(by_stamp[2 * 10 ** 9]) == OK
         effort = np.array([p.effort for p in torques[0].points])[:, ::-1]
         zero = np.zeros(N)
-        np.testing.assert_allclose(effort, [newton_euler(ROBOT, qi, zero, zero) for qi in q], atol=1e-12)
+        np.testing.assert_allclose(effort, [newton_euler(ROBOT, qi, zero, zero) for qi in q],
+                                   atol=1e-12)
     assert proc.alive()
     assert proc.stop() == 0, proc.output()
 
@@ -121,7 +122,8 @@ def test_robot_node_rates_over_10_s_from_stamps(start_node):
         def span(box):
             return (time_to_ns(box[-1].header.stamp) - time_to_ns(box[0].header.stamp)) * 1e-9 if box else 0.0
 
-        assert probe.spin_until(lambda: all(boxes.values()), timeout=30.0), [p.output() for p in procs.values()]
+        assert probe.spin_until(
+            lambda: all(boxes.values()), timeout=30.0), [p.output() for p in procs.values()]
         for box in boxes.values():
             box.clear()
         assert probe.spin_until(lambda: all(span(b) >= 10.0 for b in boxes.values()), timeout=60.0)
@@ -133,7 +135,8 @@ def test_robot_node_rates_over_10_s_from_stamps(start_node):
             steps = np.diff(stamps)
             period_ns = round(1e9 / nominal)
             assert np.all(steps > 0) and np.all(steps % period_ns == 0), (prefix, np.unique(steps))
-            assert np.mean(steps == period_ns) >= 0.98, (prefix, np.unique(steps, return_counts=True))
+            assert np.mean(steps == period_ns) >= 0.98, (prefix,
+                                                         np.unique(steps, return_counts=True))
     for proc in procs.values():
         assert proc.stop() == 0, proc.output()
 
@@ -145,8 +148,10 @@ def test_robot_node_process_follows_a_command_and_holds(start_node):
         states = probe.subscribe(topics.JOINT_STATES)
         assert probe.wait_for_subscribers(topics.JOINT_COMMAND, timeout=20.0), proc.output()
         probe.publish(topics.JOINT_COMMAND, arrays_to_joint_state(NAMES, target, stamp_ns=3))
-        assert probe.spin_until(lambda: states and np.array_equal(states[-1].position, target), timeout=20.0)
+        assert probe.spin_until(lambda: states and np.array_equal(states[-1].position, target),
+                                timeout=20.0)
         count = len(states)
         assert probe.spin_until(lambda: len(states) >= count + 20, timeout=20.0)
-        assert all(np.array_equal(m.position, target) and not np.any(m.velocity) for m in states[count:])
+        assert all(np.array_equal(m.position, target) and not np.any(m.velocity)
+                   for m in states[count:])
     assert proc.stop() == 0, proc.output()

@@ -65,7 +65,8 @@ def test_ik_node_process_answers_every_request(start_node):
         P[13] = [1.0, 0.0, 0.1]
         for k, (p, f) in enumerate(zip(P, frames)):
             probe.publish(topics.IK_REQUEST, _point(p, 10_000 + k, f))
-        assert probe.spin_until(lambda: len(stats) >= len(P), 30.0), (len(stats), proc.output()[-2000:])
+        assert probe.spin_until(lambda: len(stats) >= len(P), 30.0), (len(stats),
+                                                                      proc.output()[-2000:])
         probe.spin_for(0.2)
         assert [time_to_ns(s.header.stamp) for s in stats] == [10_000 + k for k in range(len(P))]
         bad = {7: 'non_finite', 11: 'wrong_frame', 13: 'out_of_reach'}
@@ -83,7 +84,8 @@ def test_ik_node_process_answers_every_request(start_node):
         assert np.abs(tip_position(MODEL, Q) - P[good]).max() <= 1e-12
         assert np.all(Q >= MODEL.lower) and np.all(Q <= MODEL.upper)
         # seeded by the previous answer: no branch or elbow flip around the circle
-        labels = {(status_values(stats[k])['branch'], status_values(stats[k])['elbows']) for k in good}
+        labels = {(status_values(stats[k])['branch'], status_values(stats[k])['elbows'])
+                  for k in good}
         assert len(labels) == 1, labels
     assert proc.alive(), proc.output()
     assert proc.stop() == 0, proc.output()

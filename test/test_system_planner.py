@@ -68,7 +68,8 @@ def test_planned_circle_is_executed_collision_free(start_node):
             return len(states) > start + 50 and np.allclose(q, final, atol=1e-6)
 
         assert probe.spin_until(arrived, plan.times[-1] + 30.0), robot.output()
-        executed = np.array([joint_state_to_arrays(m, MODEL.joint_names).position for m in states[start:]])
+        executed = np.array([joint_state_to_arrays(m, MODEL.joint_names).position
+                             for m in states[start:]])
         d, where = min_clearance(MODEL, executed, load_scene(scene_path('default')))
         assert d.min() >= MODEL.clearance_margin, (d.min(), where[int(np.argmin(d))])
         tips = frame_poses(MODEL, executed)[:, -1, :3, 3]
@@ -82,6 +83,7 @@ def test_planned_circle_is_executed_collision_free(start_node):
 
 
 def test_obstacle_node_with_a_missing_scene_exits_with_an_error(start_node, tmp_path):
-    proc = start_node('snake_planner', 'obstacle_node', params={'scene': str(tmp_path / 'nowhere.yaml')})
+    proc = start_node('snake_planner', 'obstacle_node',
+                      params={'scene': str(tmp_path / 'nowhere.yaml')})
     assert proc.proc.wait(timeout=30) == 1
     assert 'cannot load the scene' in proc.output()

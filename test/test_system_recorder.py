@@ -32,7 +32,8 @@ NAMES = ['insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
 
 
 def joint_state(k: int):
-    return arrays_to_joint_state(NAMES, np.arange(6) * 0.01 + k * 1e-3, velocity=np.full(6, k * 0.5),
+    return arrays_to_joint_state(NAMES, np.arange(6) * 0.01 + k * 1e-3, velocity=np.full(
+        6, k * 0.5),
                                  stamp_ns=1_000_000_000 + k)
 
 
@@ -40,7 +41,8 @@ def read_with_mcap(path):
     """topic -> decoded messages, with the mcap reader and mcap_ros2 decoding only."""
     out = {}
     with open(path, 'rb') as f:
-        for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        for _, channel, _, msg in make_reader(
+                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             out.setdefault(channel.topic, []).append(msg)
     return out
 
@@ -49,7 +51,8 @@ def read_with_rosbags(path):
     out = {}
     with AnyReader([path]) as reader:
         for connection, _, raw in reader.messages():
-            out.setdefault(connection.topic, []).append(reader.deserialize(raw, connection.msgtype))
+            out.setdefault(
+                connection.topic, []).append(reader.deserialize(raw, connection.msgtype))
     return out
 
 
@@ -64,14 +67,17 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
         # the recorder says when it is matched to our publishers (latched status)
         matches = probe.subscribe(topics.RECORDER_STATUS)
         assert probe.spin_until(lambda: matches and all(
-            int(status_values(matches[-1])[t.resolved()]) >= 1 for t in (topics.JOINT_STATES, topics.IK_REQUEST)),
+            int(status_values(matches[-1])[t.resolved()]) >= 1 for t in (topics.JOINT_STATES,
+                                                                         topics.IK_REQUEST)),
             20.0)
         # a burst: a publisher deep enough to keep all 50 until the recorder acknowledges them
-        states_pub = probe.node.create_publisher(JointState, topics.JOINT_STATES.name, topics.reliable(100))
+        states_pub = probe.node.create_publisher(JointState, topics.JOINT_STATES.name,
+                                                 topics.reliable(100))
         for k in range(50):
             states_pub.publish(joint_state(k))
         for k in range(5):
-            probe.publish(topics.IK_REQUEST, array_to_point_stamped([0.19, 0.02, 0.13 + k * 1e-3], 10 + k, 'base_link'))
+            probe.publish(topics.IK_REQUEST, array_to_point_stamped([0.19, 0.02, 0.13 + k * 1e-3],
+                                                                    10 + k, 'base_link'))
         # a publisher that joins late, on a topic whose type the recorder learns from the graph
         with Probe('recorder_late_probe') as late:
             assert late.wait_for_subscribers(topics.TELEOP_CMD_VEL, timeout=20.0), proc.output()
@@ -92,7 +98,8 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
     assert 'recording' in out and '/joint_states' in out and '50' in out, out  # the summary
 
     # the log and the status count the same topics: every one recorded (21 by default)
-    recorded = {t.resolved() for t in topics.ALL_TOPICS if t is not topics.RECORDER_STATUS}   # as recorded
+    # as recorded
+    recorded = {t.resolved() for t in topics.ALL_TOPICS if t is not topics.RECORDER_STATUS}
     values = status_values(last_status)
     assert set(values) - {'reason'} == recorded and int(values['/joint_states']) >= 1
     assert last_status.status[0].message.startswith(f'recording {len(recorded)} topics to ')
@@ -124,15 +131,18 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
             np.testing.assert_array_equal(np.asarray(m.position), expected.position)
             np.testing.assert_array_equal(np.asarray(m.velocity), expected.velocity)
             assert len(m.effort) == 0
-        assert [m.point.z for m in msgs['/snake/ik/request']] == [0.13 + k * 1e-3 for k in range(5)]
+        assert [
+            m.point.z for m in msgs['/snake/ik/request']] == [0.13 + k * 1e-3 for k in range(5)]
         assert [m.linear.x for m in msgs['/snake/teleop/cmd_vel']] == [0.0, 0.001, 0.002]
-        assert set(msgs) == {'/robot_description', '/joint_states', '/snake/ik/request', '/snake/teleop/cmd_vel'}
+        assert set(msgs) == {'/robot_description', '/joint_states', '/snake/ik/request',
+                             '/snake/teleop/cmd_vel'}
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_signal_mid_stream_leaves_a_complete_file(start_node, tmp_path, sig):
     path = tmp_path / 'stream.mcap'
-    proc = start_node('snake_msgs_bridge', 'recorder', params={'output': str(path), 'topics': "['/joint_states']"})
+    proc = start_node('snake_msgs_bridge', 'recorder',
+                      params={'output': str(path), 'topics': "['/joint_states']"})
     with Probe('recorder_signal_probe') as probe:
         assert probe.wait_for_subscribers(topics.JOINT_STATES, timeout=20.0), proc.output()
         sent = []

@@ -2,4 +2,5 @@
 from .kinematics import frame_poses, joint_positions, tip_position
 from .model import default_model, load_model, RobotModel
 
-__all__ = ['RobotModel', 'default_model', 'load_model', 'frame_poses', 'joint_positions', 'tip_position']
+__all__ = ['RobotModel', 'default_model', 'load_model', 'frame_poses', 'joint_positions',
+           'tip_position']

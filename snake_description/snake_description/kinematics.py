@@ -15,7 +15,8 @@ def dh_transforms(model: RobotModel, q: np.ndarray) -> np.ndarray:
     """Per-joint DH transforms ^{i-1}T_i for q of shape (..., n): shape (..., n, 4, 4)."""
     q = np.asarray(q, dtype=float)
     if q.shape[-1] != model.n_joints:
-        raise ValueError(f'configuration has {q.shape[-1]} values; the robot has {model.n_joints} joints')
+        raise ValueError(f'configuration has {q.shape[-1]} values; the robot has '
+                         f'{model.n_joints} joints')
     prism = model.is_prismatic
     theta = model.dh_theta + np.where(prism, 0.0, q)
     d = model.dh_d + np.where(prism, q, 0.0)

@@ -42,7 +42,8 @@ def _capsule(tag: str, start: np.ndarray, end: np.ndarray, radius: float) -> lis
     mid = (start + end) / 2
     body = '<material name="snake_grey"/>' if tag == 'visual' else ''
     out = [f'    <{tag}><origin xyz="{_vec(mid)}" rpy="0 {_f(pitch)} {_f(yaw)}"/>'
-           f'<geometry><cylinder radius="{_f(radius)}" length="{_f(length)}"/></geometry>{body}</{tag}>']
+           f'<geometry><cylinder radius="{_f(radius)}" '
+           f'length="{_f(length)}"/></geometry>{body}</{tag}>']
     for p in (start, end):
         out.append(f'    <{tag}><origin xyz="{_vec(p)}" rpy="0 0 0"/>'
                    f'<geometry><sphere radius="{_f(radius)}"/></geometry>{body}</{tag}>')
@@ -70,8 +71,9 @@ def generate_urdf(model: RobotModel) -> str:
     lines = ['<?xml version="1.0"?>', f'<robot name={quoteattr(model.name)}>',
              '  <material name="snake_grey"><color rgba="0.6 0.6 0.65 1"/></material>',
              '  <link name="world"/>', '  <link name="base_link"/>',
-             '  <joint name="world_to_base" type="fixed"><parent link="world"/><child link="base_link"/>'
-             f'<origin xyz="{_vec(model.mount_xyz)}" rpy="{_vec(model.mount_rpy)}"/></joint>']
+             '  <joint name="world_to_base" type="fixed"><parent link="world"/><child '
+             f'link="base_link"/><origin xyz="{_vec(model.mount_xyz)}" '
+             f'rpy="{_vec(model.mount_rpy)}"/></joint>']
     parent = 'base_link'
     for j, name in enumerate(model.joint_names):
         i = j + 1
@@ -79,9 +81,9 @@ def generate_urdf(model: RobotModel) -> str:
         kind = 'prismatic' if model.joint_types[j] == PRISMATIC else 'revolute'
         lines.append(f'  <link name="{proximal}"/>')
         lines.append(
-            f'  <joint name={quoteattr(name)} type="{kind}"><parent link="{parent}"/><child link="{proximal}"/>'
-            f'<origin xyz="0 0 0" rpy="0 0 {_f(model.dh_theta[j])}"/><axis xyz="0 0 1"/>'
-            f'<limit lower="{_f(model.lower[j])}" upper="{_f(model.upper[j])}" '
+            f'  <joint name={quoteattr(name)} type="{kind}"><parent link="{parent}"/><child '
+            f'link="{proximal}"/><origin xyz="0 0 0" rpy="0 0 {_f(model.dh_theta[j])}"/><axis '
+            f'xyz="0 0 1"/><limit lower="{_f(model.lower[j])}" upper="{_f(model.upper[j])}" '
             f'velocity="{_f(model.velocity_limit[j])}" effort="1000"/></joint>')
         I = model.inertias[j]
         start, end = link_segment(model, i)
@@ -94,8 +96,9 @@ def generate_urdf(model: RobotModel) -> str:
             lines += _capsule(tag, start, end, model.link_radius)
         lines.append('  </link>')
         lines.append(
-            f'  <joint name="{distal}_dh" type="fixed"><parent link="{proximal}"/><child link="{distal}"/>'
-            f'<origin xyz="{_f(model.dh_a[j])} 0 {_f(model.dh_d[j])}" rpy="{_f(model.dh_alpha[j])} 0 0"/></joint>')
+            f'  <joint name="{distal}_dh" type="fixed"><parent link="{proximal}"/><child '
+            f'link="{distal}"/><origin xyz="{_f(model.dh_a[j])} 0 {_f(model.dh_d[j])}" '
+            f'rpy="{_f(model.dh_alpha[j])} 0 0"/></joint>')
         parent = distal
     lines.append('</robot>')
     return '\n'.join(lines) + '\n'

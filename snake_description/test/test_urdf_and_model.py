@@ -17,7 +17,8 @@ def test_model_matches_robot_md_by_hand():
     np.testing.assert_allclose(MODEL.upper, [0.002, np.pi] + [3 * np.pi / 4] * 4)
     np.testing.assert_allclose(MODEL.dh_a, [0, 0.064, 0.064, 0.064, 0.064, 0.064])
     np.testing.assert_allclose(MODEL.masses * 1e3, [16.44, 20.07, 7.12, 7.12, 7.12, 7.93])
-    np.testing.assert_allclose(MODEL.inertias[0] * 1e7, [[181.24, 0.39, 4.55], [0.39, 181.30, 1.20],
+    np.testing.assert_allclose(MODEL.inertias[0] * 1e7, [[
+        181.24, 0.39, 4.55], [0.39, 181.30, 1.20],
                                                          [4.55, 1.20, 9.58]])
     np.testing.assert_allclose(MODEL.coms[5] * 1e3, [0.40, 0.59, -35.97])
     np.testing.assert_allclose(MODEL.gravity_base, [0, -9.81, 0], atol=1e-12)
@@ -48,7 +49,8 @@ def test_inertials_round_trip_through_urdf_and_pinocchio():
         xyz = [float(v) for v in inertial.find('origin').get('xyz').split()]
         np.testing.assert_array_equal(xyz, MODEL.coms[j])
         I = inertial.find('inertia')
-        got = np.array([[I.get('ixx'), I.get('ixy'), I.get('ixz')], [I.get('ixy'), I.get('iyy'), I.get('iyz')],
+        got = np.array([[I.get('ixx'), I.get('ixy'), I.get('ixz')], [I.get('ixy'), I.get('iyy'),
+                                                                     I.get('iyz')],
                         [I.get('ixz'), I.get('iyz'), I.get('izz')]], dtype=float)
         np.testing.assert_array_equal(got, MODEL.inertias[j])
         # pinocchio merges the fixed DH joint: the body's inertia, expressed in the joint frame,

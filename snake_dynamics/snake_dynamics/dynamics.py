@@ -32,7 +32,8 @@ from snake_description.model import default_model, RobotModel
 from snake_description.types import SampledTrajectory
 from snake_description.urdf import build_pinocchio_model
 
-LIMIT_TOLERANCE = 1e-12  # m or rad: positions this far outside the limits (rounding) still count as inside
+# m or rad: positions this far outside the limits (rounding) still count as inside
+LIMIT_TOLERANCE = 1e-12
 
 
 class DynamicsInputError(ValueError):
@@ -87,7 +88,8 @@ def tip_jacobian(robot: RobotModel, q: np.ndarray) -> np.ndarray:
     return np.concatenate([linear, angular], axis=-1).swapaxes(-1, -2)
 
 
-def rotor_coupling_torque(robot: RobotModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+def rotor_coupling_torque(
+        robot: RobotModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
     """
     Return the rotor coupling terms (module docstring) for states (..., n): shape (..., n).
 
@@ -123,16 +125,19 @@ class Dynamics:
     shapes, NaN/inf, or positions outside the joint limits.
     """
 
-    def __init__(self, robot: RobotModel | None = None, gravity_world=None, rotor_coupling: bool = False):
+    def __init__(self, robot: RobotModel | None = None, gravity_world=None,
+                 rotor_coupling: bool = False):
         self.robot = robot if robot is not None else default_model()
         self.rotor_coupling = bool(rotor_coupling)
         self.model = build_pinocchio_model(self.robot)
         if gravity_world is not None:
             g = np.asarray(gravity_world, dtype=float)
             if g.shape != (3,) or not np.all(np.isfinite(g)):
-                raise DynamicsInputError('non_finite', f'gravity must be 3 finite numbers, got {gravity_world!r}')
+                raise DynamicsInputError(
+                    'non_finite', f'gravity must be 3 finite numbers, got {gravity_world!r}')
             self.model.gravity.linear = g
-        order = [self.model.joints[self.model.getJointId(name)].idx_q for name in self.robot.joint_names]
+        order = [self.model.joints[self.model.getJointId(name)].idx_q
+                 for name in self.robot.joint_names]
         if order != list(range(self.robot.n_joints)) or self.model.nq != self.robot.n_joints:
             raise RuntimeError(f'pinocchio joint order {order} differs from the model order')
         self.data = self.model.createData()
@@ -145,12 +150,14 @@ class Dynamics:
 
     def _vector(self, name: str, x, batch: bool, count: int | None = None) -> np.ndarray:
         a = np.asarray(x, dtype=float)
-        shape_ok = (a.ndim == 2 and a.shape[1] == self.n and (count is None or a.shape[0] == count)) if batch \
+        shape_ok = (a.ndim == 2 and a.shape[1] == self.n and (
+            count is None or a.shape[0] == count)) if batch \
             else a.shape == (self.n,)
         if not shape_ok:
             want = f'(N, {self.n})' if count is None else f'({count}, {self.n})'
             raise DynamicsInputError('length_mismatch',
-                                     f'{name} has shape {a.shape}; expected {want if batch else (self.n,)}')
+                                     f'{name} has shape {a.shape}; expected '
+                                     f'{want if batch else (self.n,)}')
         if not np.isfinite(a).all():
             raise DynamicsInputError('non_finite', f'{name} contains NaN or infinite values')
         return a
@@ -161,8 +168,9 @@ class Dynamics:
         if outside.any():
             j = int(np.argwhere(outside)[0][-1])
             raise DynamicsInputError('outside_limits',
-                                     f'{self.robot.joint_names[j]} position {q[outside][0]!r} is outside its limits '
-                                     f'[{self.robot.lower[j]}, {self.robot.upper[j]}]')
+                                     f'{self.robot.joint_names[j]} position {q[outside][0]!r} is '
+                                     f'outside its limits [{self.robot.lower[j]}, '
+                                     f'{self.robot.upper[j]}]')
         return q
 
     def _wrench(self, w, count: int | None) -> np.ndarray | None:
@@ -173,7 +181,8 @@ class Dynamics:
             a = np.broadcast_to(a, (count, 6))
         want = (6,) if count is None else (count, 6)
         if a.shape != want:
-            raise DynamicsInputError('length_mismatch', f'tip_wrench has shape {a.shape}; expected {want}')
+            raise DynamicsInputError('length_mismatch',
+                                     f'tip_wrench has shape {a.shape}; expected {want}')
         if not np.isfinite(a).all():
             raise DynamicsInputError('non_finite', 'tip_wrench contains NaN or infinite values')
         return a
@@ -204,7 +213,8 @@ class Dynamics:
         M = np.triu(M) + np.triu(M, 1).T
         if self.rotor_coupling:
             zeros = np.zeros((self.n, self.n))
-            M = M + rotor_coupling_torque(self.robot, np.broadcast_to(q, (self.n, self.n)), zeros, np.eye(self.n)).T
+            M = M + rotor_coupling_torque(self.robot, np.broadcast_to(q, (self.n, self.n)), zeros,
+                                          np.eye(self.n)).T
         return M
 
     def gravity(self, q) -> np.ndarray:
@@ -216,7 +226,8 @@ class Dynamics:
         """C(q, qd) qd (n,): centrifugal and Coriolis forces (the paper's C(theta, theta_dot))."""
         q = self._positions(q)
         qd = self._vector('qd', qd, False)
-        h = pin.nonLinearEffects(self.model, self.data, q, qd) - pin.computeGeneralizedGravity(self.model, self.data, q)
+        h = pin.nonLinearEffects(
+            self.model, self.data, q, qd) - pin.computeGeneralizedGravity(self.model, self.data, q)
         if self.rotor_coupling:
             h = h + rotor_coupling_torque(self.robot, q, qd, np.zeros(self.n))
         return h
@@ -244,7 +255,8 @@ class Dynamics:
         M = self.mass_matrix(q)
         qd = self._vector('qd', qd, False)
         kinetic = 0.5 * float(qd @ M @ qd)
-        return kinetic, float(pin.computePotentialEnergy(self.model, self.data, np.asarray(q, dtype=float)))
+        return kinetic, float(pin.computePotentialEnergy(self.model, self.data,
+                                                         np.asarray(q, dtype=float)))
 
     # ----- batches ----------------------------------------------------------------------------
 
@@ -292,8 +304,10 @@ class Dynamics:
             raise DynamicsInputError('unknown_joint', str(e.args[0])) from None
         if sorted(cols.tolist()) != list(range(self.n)):
             raise DynamicsInputError('length_mismatch',
-                                     f'trajectory joints {list(traj.joint_names)} are not the robot\'s '
+                                     f'trajectory joints {list(traj.joint_names)} are not the '
+                                     'robot\'s '
                                      f'{list(self.robot.joint_names)}')
         inverse = np.argsort(cols)  # model column j comes from trajectory column inverse[j]
-        tau = self.rnea_batch(traj.q[:, inverse], traj.qd[:, inverse], traj.qdd[:, inverse], tip_wrench)
+        tau = self.rnea_batch(traj.q[:, inverse], traj.qd[:, inverse], traj.qdd[:, inverse],
+                              tip_wrench)
         return tau[:, cols]

@@ -42,7 +42,8 @@ Z0 = np.array([0.0, 0.0, 1.0])
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b for 3-vectors (np.cross is slow on single vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
 
 
 def _rotation(theta: float, alpha: float) -> np.ndarray:
@@ -74,7 +75,8 @@ def newton_euler(robot: RobotModel, q, qd, qdd, gravity_base=None, tip_wrench=No
         theta = robot.dh_theta[j] + (0.0 if prismatic[j] else q[j])
         R.append(_rotation(theta, robot.dh_alpha[j]))
     d = robot.dh_d + np.where(prismatic, q, 0.0)
-    r = [np.array([robot.dh_a[j], d[j] * np.sin(robot.dh_alpha[j]), d[j] * np.cos(robot.dh_alpha[j])])
+    r = [np.array([robot.dh_a[j], d[j] * np.sin(robot.dh_alpha[j]),
+                   d[j] * np.cos(robot.dh_alpha[j])])
          for j in range(n)]                                                     # Eq. (9)
 
     # (a) Forward recursion, Eqs. (12)-(16), base -> tip.
@@ -93,7 +95,8 @@ def newton_euler(robot: RobotModel, q, qd, qdd, gravity_base=None, tip_wrench=No
             pdd_j = Rt @ pdd_prev + _cross(wd_j, r[j]) + _cross(w_j, _cross(w_j, r[j]))  # Eq. (14)
         c = robot.coms[j]
         pdd_c.append(pdd_j + _cross(wd_j, c) + _cross(w_j, _cross(w_j, c)))  # Eq. (15)
-        if rotor_coupling:                                                         # Eq. (16), frame j-1
+        # Eq. (16), frame j-1
+        if rotor_coupling:
             wd_m.append(wd_prev + kr * qdd[j] * Z0 + kr * qd[j] * _cross(w_prev, Z0))
         else:
             wd_m.append(kr * qdd[j] * Z0)
@@ -117,7 +120,8 @@ def newton_euler(robot: RobotModel, q, qd, qdd, gravity_base=None, tip_wrench=No
         if rotor_coupling and j + 1 < n:  # rotor j+1 rides on link j, axis z_j = z0 in frame j
             k = j + 1
             M_j = M_j + kr * qdd[k] * Im * Z0 + kr * qd[k] * Im * _cross(w[j], Z0)
-        axis = R[j].T @ Z0                                                         # z_{j-1} in frame j
+        # z_{j-1} in frame j
+        axis = R[j].T @ Z0
         rotor = kr * Im * float(wd_m[j] @ Z0)
         tau[j] = (F_j @ axis if prismatic[j] else M_j @ axis) + rotor             # Eq. (19)
         F_next, M_next, R_next = F_j, M_j, R[j]
@@ -127,4 +131,5 @@ def newton_euler(robot: RobotModel, q, qd, qdd, gravity_base=None, tip_wrench=No
 def newton_euler_batch(robot: RobotModel, q, qd, qdd, **kwargs) -> np.ndarray:
     """newton_euler over (N, n) arrays, one state at a time: (N, n)."""
     q, qd, qdd = (np.asarray(v, dtype=float) for v in (q, qd, qdd))
-    return np.array([newton_euler(robot, q[k], qd[k], qdd[k], **kwargs) for k in range(q.shape[0])])
+    return np.array([
+        newton_euler(robot, q[k], qd[k], qdd[k], **kwargs) for k in range(q.shape[0])])

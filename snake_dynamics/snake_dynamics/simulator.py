@@ -55,10 +55,12 @@ class SimulatedRobot:
         robot = dynamics.robot
         self.dynamics, self.mode, self.period = dynamics, mode, float(period)
         self.lower, self.upper = robot.lower, robot.upper
-        self.velocity_limit = np.asarray(robot.velocity_limit if velocity_limit is None else velocity_limit, float)
+        self.velocity_limit = np.asarray(robot.velocity_limit if velocity_limit is None
+                                         else velocity_limit, float)
         self.acceleration_limit = np.asarray(
             robot.acceleration_limit if acceleration_limit is None else acceleration_limit, float)
-        self.steps = 1 if mode == KINEMATIC else max(1, math.ceil(physics_rate * self.period - 1e-9))
+        self.steps = 1 if mode == KINEMATIC else max(1,
+                                                     math.ceil(physics_rate * self.period - 1e-9))
         self.dt = self.period / self.steps
         self.kp, self.kd, self.plant_substeps = float(kp), float(kd), int(plant_substeps)
         if mode == DYNAMIC and not (self.kp > 0 and self.kd > 0 and self.plant_substeps >= 1):
@@ -93,7 +95,8 @@ class SimulatedRobot:
             command = ref.a + self.kp * (ref.q - self.q) + self.kd * (ref.v - self.v)
             self.effort = self.dynamics.rnea(self.q, self.v, command)
             self._integrate(self.effort)
-        return RobotState(self.q.copy(), self.v.copy(), (self.v - v_start) / self.period, self.effort.copy())
+        return RobotState(self.q.copy(), self.v.copy(), (self.v - v_start) / self.period,
+                          self.effort.copy())
 
     def _integrate(self, tau) -> None:
         h = self.dt / self.plant_substeps

@@ -50,8 +50,10 @@ class LimitedTracker:
         self.lower, self.upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
         self.vmax = np.asarray(velocity_limit, dtype=float)
         self.amax = np.asarray(acceleration_limit, dtype=float)
-        if not (dt > 0 and np.all(self.vmax > 0) and np.all(self.amax > 0) and np.all(self.lower <= self.upper)):
-            raise ValueError('tracker needs dt > 0, positive velocity/acceleration limits and lower <= upper')
+        if not (dt > 0 and np.all(self.vmax > 0) and np.all(self.amax > 0)
+                and np.all(self.lower <= self.upper)):
+            raise ValueError('tracker needs dt > 0, positive velocity/acceleration limits and '
+                             'lower <= upper')
         self.dt = float(dt)
         q0 = np.asarray(q0, dtype=float)
         if q0.shape != self.lower.shape or not np.all(np.isfinite(q0)):
@@ -63,12 +65,15 @@ class LimitedTracker:
         """Advance one dt toward `target` (clamped into the limits by the caller or here),
         feeding `target_velocity` forward when given. Returns the new state."""
         target = np.clip(np.asarray(target, dtype=float), self.lower, self.upper)
-        v_ref = np.zeros_like(self.q) if target_velocity is None else np.asarray(target_velocity, dtype=float)
+        v_ref = np.zeros_like(self.q) if target_velocity is None else np.asarray(target_velocity,
+                                                                                 dtype=float)
         dv = self.amax * self.dt
         error = target - self.q
         wanted = v_ref + np.sign(error) * stopping_speed(np.abs(error), self.amax, self.dt)
-        high = np.minimum.reduce([self.vmax, self.v + dv, stopping_speed(self.upper - self.q, self.amax, self.dt)])
-        low = np.maximum.reduce([-self.vmax, self.v - dv, -stopping_speed(self.q - self.lower, self.amax, self.dt)])
+        high = np.minimum.reduce([self.vmax, self.v + dv,
+                                  stopping_speed(self.upper - self.q, self.amax, self.dt)])
+        low = np.maximum.reduce([-self.vmax, self.v - dv,
+                                 -stopping_speed(self.q - self.lower, self.amax, self.dt)])
         v = np.minimum(np.maximum(wanted, low), high)
         a = (v - self.v) / self.dt
         self.q = np.clip(self.q + v * self.dt, self.lower, self.upper)  # guards rounding only

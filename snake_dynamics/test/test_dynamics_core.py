@@ -40,7 +40,8 @@ def test_pinocchio_matches_the_reference_on_1000_random_states(dyn, dyn_rotor, r
     q, qd, qdd = _states(rng, 1000)
     wrench = rng.normal(size=(1000, 6)) * [0.1, 0.1, 0.1, 0.01, 0.01, 0.01]
     armature_only = newton_euler_batch(ROBOT, q, qd, qdd, rotor_coupling=False)
-    full = np.array([newton_euler(ROBOT, q[k], qd[k], qdd[k], tip_wrench=wrench[k]) for k in range(1000)])
+    full = np.array([newton_euler(ROBOT, q[k], qd[k], qdd[k], tip_wrench=wrench[k])
+                     for k in range(1000)])
     assert np.abs(dyn.rnea_batch(q, qd, qdd) - armature_only).max() <= 1e-9
     assert np.abs(dyn_rotor.rnea_batch(q, qd, qdd, wrench) - full).max() <= 1e-9
     full_free = newton_euler_batch(ROBOT, q, qd, qdd)
@@ -86,7 +87,8 @@ def _com_base_at_zero_bends(phi):
         x_origin += ROBOT.dh_a[i]
         local = np.array([x_origin + cx, -cz, cy])
         c, s = np.cos(phi), np.sin(phi)
-        out.append([c * local[0] - s * local[1], s * local[0] + c * local[1], ROBOT.dh_d[0] + local[2]])
+        out.append([c * local[0] - s * local[1], s * local[0] + c * local[1],
+                    ROBOT.dh_d[0] + local[2]])
     return np.array(out)
 
 
@@ -151,8 +153,10 @@ def test_mass_matrix_and_equation_of_motion(coupling):
         assert np.array_equal(M, M.T) or np.abs(M - M.T).max() <= 1e-18
         assert np.linalg.eigvalsh(M).min() > 0
         tau = dyn.rnea(q[k], qd[k], qdd[k])
-        np.testing.assert_allclose(tau, M @ qdd[k] + dyn.coriolis(q[k], qd[k]) + dyn.gravity(q[k]), rtol=0, atol=1e-14)
-        np.testing.assert_allclose(dyn.rnea(q[k], np.zeros(N), np.zeros(N)), dyn.gravity(q[k]), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(tau, M @ qdd[k] + dyn.coriolis(q[k], qd[k]) + dyn.gravity(q[k]),
+                                   rtol=0, atol=1e-14)
+        np.testing.assert_allclose(dyn.rnea(q[k], np.zeros(N), np.zeros(N)), dyn.gravity(q[k]),
+                                   rtol=0, atol=1e-15)
         np.testing.assert_allclose(dyn.aba(q[k], qd[k], tau), qdd[k], rtol=0, atol=1e-9)
 
 
@@ -162,7 +166,8 @@ def test_aba_inverts_rnea_with_a_tip_wrench(dyn):
     for k in range(20):
         w = rng.normal(size=6) * 0.01
         tau = dyn.rnea(q[k], qd[k], qdd[k], tip_wrench=w)
-        np.testing.assert_allclose(dyn.aba(q[k], qd[k], tau, tip_wrench=w), qdd[k], rtol=0, atol=1e-8)
+        np.testing.assert_allclose(dyn.aba(q[k], qd[k], tau, tip_wrench=w), qdd[k], rtol=0,
+                                   atol=1e-8)
 
 
 def test_tip_force_is_virtual_work(dyn):
@@ -189,8 +194,10 @@ def test_batch_equals_single_calls_and_terms_add_up(dyn_rotor):
     terms = dyn_rotor.terms_batch(q, qd, qdd, tip_wrench=w)
     np.testing.assert_allclose(terms.total, batch, rtol=0, atol=1e-15)
     for k in range(0, 30, 7):
-        np.testing.assert_allclose(terms.inertial[k], dyn_rotor.mass_matrix(q[k]) @ qdd[k], rtol=0, atol=1e-15)
-        np.testing.assert_allclose(terms.coriolis[k], dyn_rotor.coriolis(q[k], qd[k]), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(terms.inertial[k], dyn_rotor.mass_matrix(q[k]) @ qdd[k], rtol=0,
+                                   atol=1e-15)
+        np.testing.assert_allclose(terms.coriolis[k], dyn_rotor.coriolis(q[k], qd[k]), rtol=0,
+                                   atol=1e-15)
         np.testing.assert_allclose(terms.gravity[k], dyn_rotor.gravity(q[k]), rtol=0, atol=1e-15)
 
 
@@ -200,7 +207,8 @@ def test_trajectory_torques_follow_the_trajectory_column_order(dyn):
     order = [5, 2, 0, 1, 4, 3]
     traj = SampledTrajectory([ROBOT.joint_names[k] for k in order], np.arange(5.0),
                              q[:, order], qd[:, order], qdd[:, order])
-    np.testing.assert_allclose(dyn.trajectory_torques(traj), dyn.rnea_batch(q, qd, qdd)[:, order], atol=1e-15)
+    np.testing.assert_allclose(dyn.trajectory_torques(traj), dyn.rnea_batch(q, qd, qdd)[:, order],
+                               atol=1e-15)
     bad = SampledTrajectory(['x', *ROBOT.joint_names[1:]], np.arange(5.0), q, qd, qdd)
     with pytest.raises(DynamicsInputError) as err:
         dyn.trajectory_torques(bad)
@@ -262,11 +270,16 @@ def test_rotor_coupling_vanishes_without_carrier_rotation():
     (lambda d: d.rnea([0, np.inf, 0, 0, 0, 0], np.zeros(6), np.zeros(6)), 'non_finite'),
     (lambda d: d.rnea([0.003, 0, 0, 0, 0, 0], np.zeros(6), np.zeros(6)), 'outside_limits'),
     (lambda d: d.gravity([0, 0, 0, 2.5, 0, 0]), 'outside_limits'),
-    (lambda d: d.rnea(np.zeros(6), np.zeros(6), np.zeros(6), tip_wrench=np.zeros(3)), 'length_mismatch'),
-    (lambda d: d.aba(np.zeros(6), np.zeros(6), np.zeros(6), tip_wrench=[np.nan] * 6), 'non_finite'),
-    (lambda d: d.rnea_batch(np.zeros((3, 6)), np.zeros((2, 6)), np.zeros((3, 6))), 'length_mismatch'),
+    (lambda d: d.rnea(np.zeros(6), np.zeros(6), np.zeros(6), tip_wrench=np.zeros(3)),
+     'length_mismatch'),
+    (
+        lambda d: d.aba(np.zeros(6), np.zeros(6), np.zeros(6), tip_wrench=[np.nan] * 6),
+        'non_finite'),
+    (lambda d: d.rnea_batch(np.zeros((3, 6)), np.zeros((2, 6)), np.zeros((3, 6))),
+     'length_mismatch'),
     (lambda d: d.rnea_batch(np.zeros(6), np.zeros(6), np.zeros(6)), 'length_mismatch'),
-    (lambda d: d.terms_batch(np.zeros((2, 6)), np.zeros((2, 6)), np.full((2, 6), np.nan)), 'non_finite'),
+    (lambda d: d.terms_batch(np.zeros((2, 6)), np.zeros((2, 6)), np.full((2, 6), np.nan)),
+     'non_finite'),
 ])
 def test_bad_input_raises_with_reason(dyn, call, reason):
     with pytest.raises(DynamicsInputError) as err:
@@ -276,6 +289,7 @@ def test_bad_input_raises_with_reason(dyn, call, reason):
 
 def test_gravity_parameter_changes_the_load():
     upside_down = Dynamics(gravity_world=-ROBOT.gravity_world)
-    np.testing.assert_allclose(upside_down.gravity(np.zeros(N)), -Dynamics().gravity(np.zeros(N)), atol=1e-15)
+    np.testing.assert_allclose(upside_down.gravity(np.zeros(N)), -Dynamics().gravity(np.zeros(N)),
+                               atol=1e-15)
     with pytest.raises(DynamicsInputError):
         Dynamics(gravity_world=[0, 0])

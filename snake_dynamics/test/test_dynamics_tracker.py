@@ -57,14 +57,17 @@ def test_random_setpoint_streams_never_exceed_the_limits(dt):
     span = ROBOT.upper - ROBOT.lower
     target, velocity = np.zeros(N), None
     for k in range(int(8 / dt)):
-        if rng.random() < 0.05:  # a new setpoint, often outside the limits, sometimes with velocities
+        # a new setpoint, often outside the limits, sometimes with velocities
+        if rng.random() < 0.05:
             target = rng.uniform(ROBOT.lower - 0.3 * span, ROBOT.upper + 0.3 * span)
             velocity = rng.uniform(-3, 3, N) * ROBOT.velocity_limit if rng.random() < 0.5 else None
         state = tracker.step(target, velocity)
         qs.append(state.q), vs.append(state.v)
     qs, vs = np.array(qs), np.array(vs)
-    _check_limits(qs, vs, dt, ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit, ROBOT.acceleration_limit)
-    assert np.any(np.isclose(qs, ROBOT.upper)) and np.any(np.isclose(np.abs(vs), ROBOT.velocity_limit))
+    _check_limits(qs, vs, dt, ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit,
+                  ROBOT.acceleration_limit)
+    assert np.any(np.isclose(qs, ROBOT.upper)) and np.any(np.isclose(np.abs(vs),
+                                                                     ROBOT.velocity_limit))
 
 
 def test_reaches_a_setpoint_exactly_near_the_time_optimum_and_holds():
@@ -90,7 +93,8 @@ def test_initial_position_outside_the_limits_is_clamped():
                              np.array([-1.0, 4.0, 0, 0, 0, 0]))
     np.testing.assert_array_equal(tracker.q[:2], [ROBOT.lower[0], ROBOT.upper[1]])
     with pytest.raises(ValueError):
-        LimitedTracker(ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit, ROBOT.acceleration_limit, 0.01, [np.nan] * N)
+        LimitedTracker(ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit, ROBOT.acceleration_limit,
+                       0.01, [np.nan] * N)
 
 
 @pytest.fixture(scope='module')
@@ -123,7 +127,8 @@ def _cycloid(q0, q1, T, t):
 def test_dynamic_robot_tracks_a_cycloidal_step(dyn, period):
     robot = SimulatedRobot(dyn, 'dynamic', period, np.zeros(N))
     assert robot.physics_rate >= 1000
-    q1, T = np.array([0.0015, 0.8, 0.6, -0.6, 0.4, 0.3]), 1.0  # peak speed 1.6 rad/s, accel 5 rad/s^2
+    # peak speed 1.6 rad/s, accel 5 rad/s^2
+    q1, T = np.array([0.0015, 0.8, 0.6, -0.6, 0.4, 0.3]), 1.0
     errors = []
     for k in range(1, int(1.5 / period) + 1):
         start_q, start_v = _cycloid(np.zeros(N), q1, T, (k - 1) * period)
@@ -133,7 +138,8 @@ def test_dynamic_robot_tracks_a_cycloidal_step(dyn, period):
     assert errors.max() < 0.01  # rad / m
     assert errors[-1].max() < 1e-5  # settled on the final setpoint
     # Holding still: the effort is the gravity load, by the reference recursion.
-    np.testing.assert_allclose(state.effort, newton_euler(ROBOT, q1, np.zeros(N), np.zeros(N)), atol=1e-6)
+    np.testing.assert_allclose(state.effort, newton_euler(ROBOT, q1, np.zeros(N), np.zeros(N)),
+                               atol=1e-6)
 
 
 def test_dynamic_robot_stops_at_hard_stops(dyn):

@@ -54,8 +54,9 @@ def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEP
             'queue_depth',
             default,
             'History depth (requests) of the request subscription and the answer '
-            'publishers, and the most requests the node keeps waiting (deeper than the topic default, so a '
-            "burst is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
+            'publishers, and the most requests the node keeps waiting (deeper than the topic '
+            'default, so a burst is queued; beyond it the oldest waiting request gets an ERROR '
+            "'shed' status)",
             lo=1,
             hi=100000,
         )
@@ -114,7 +115,8 @@ class RequestBacklog:
                 self._take_queued()
                 if len(backlog) > self.depth:
                     self._node.get_logger().warning(
-                        f'overloaded: shedding {len(backlog) - self.depth} requests beyond queue_depth {self.depth}',
+                        f'overloaded: shedding {len(backlog) - self.depth} requests beyond '
+                        f'queue_depth {self.depth}',
                         throttle_duration_sec=1.0)
                 while len(backlog) > self.depth:
                     self._shed(backlog.popleft(), len(backlog))
@@ -142,10 +144,12 @@ class RequestBacklog:
         try:
             self._answer(msg)
         except Exception as e:   # a defect, not bad input: the request is answered, the node lives
-            self._node.get_logger().error(f'internal error answering a request: {type(e).__name__}: {e}')
+            self._node.get_logger().error('internal error answering a request: '
+                                          f'{type(e).__name__}: {e}')
             name = self._node.get_name()
             status = bad_stamp_status(name, msg.header.stamp) or make_status(
-                name, time_to_ns(msg.header.stamp), ERROR, f'internal error: {type(e).__name__}: {e}',
+                name, time_to_ns(msg.header.stamp), ERROR, f'internal error: {type(e).__name__}: '
+                                                           f'{e}',
                 'internal_error', frame_id=self._frame_id)
             self._status_pub.publish(status)
 
@@ -157,5 +161,6 @@ class RequestBacklog:
         values = self._shed_values(msg) if self._shed_values is not None else None
         self._status_pub.publish(make_status(
             name, time_to_ns(msg.header.stamp), ERROR,
-            f'not answered: {name} is overloaded ({waiting} newer requests waiting, queue_depth {self.depth})',
+            f'not answered: {name} is overloaded ({waiting} newer requests waiting, queue_depth '
+            f'{self.depth})',
             SHED_REASON, values, frame_id=self._frame_id))

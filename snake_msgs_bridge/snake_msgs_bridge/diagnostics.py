@@ -29,7 +29,8 @@ def _text(value) -> str:
 def make_status(node_name: str, stamp_ns: int, level: int, message: str, reason: str = 'ok',
                 values: Mapping[str, object] | None = None, frame_id: str = '') -> DiagnosticArray:
     """Return a DiagnosticArray holding one status for the query stamped `stamp_ns`."""
-    status = DiagnosticStatus(level=bytes([level]), name=node_name, message=message, hardware_id='snake')
+    status = DiagnosticStatus(level=bytes([level]), name=node_name, message=message,
+                              hardware_id='snake')
     kv = {'reason': reason, **(values or {})}
     status.values = [KeyValue(key=str(k), value=_text(v)) for k, v in kv.items()]
     array = DiagnosticArray(status=[status])
@@ -59,7 +60,8 @@ def bad_stamp_status(node_name: str, stamp, what: str = 'header.stamp') -> Diagn
     """
     if stamp.sec >= 0 and stamp.nanosec < NS_PER_S:
         return None
-    array = make_status(node_name, 0, ERROR, f'{what} ({stamp.sec} s, {stamp.nanosec} ns) is not a ROS time',
+    array = make_status(node_name, 0, ERROR, f'{what} ({stamp.sec} s, {stamp.nanosec} ns) is not '
+                                             'a ROS time',
                         'bad_stamp')
     array.header.stamp = stamp
     return array

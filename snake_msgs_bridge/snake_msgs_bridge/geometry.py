@@ -11,7 +11,8 @@ from .stamps import ns_to_time
 def check_frame(frame_id: str, expected: str) -> None:
     """Raise MessageError('wrong_frame') unless frame_id is `expected` (no TF here)."""
     if frame_id != expected:
-        raise MessageError('wrong_frame', f'frame {frame_id!r} is not supported; send points in {expected!r}')
+        raise MessageError('wrong_frame',
+                           f'frame {frame_id!r} is not supported; send points in {expected!r}')
 
 
 def point_to_array(point: Point) -> np.ndarray:
@@ -27,8 +28,8 @@ def twist_to_arrays(twist: Twist) -> tuple[np.ndarray, np.ndarray]:
     lin = np.array([twist.linear.x, twist.linear.y, twist.linear.z], dtype=float)
     ang = np.array([twist.angular.x, twist.angular.y, twist.angular.z], dtype=float)
     if not (np.all(np.isfinite(lin)) and np.all(np.isfinite(ang))):
-        raise MessageError('non_finite', f'twist linear {lin.tolist()} angular {ang.tolist()} has NaN or '
-                                         'infinite values')
+        raise MessageError('non_finite', f'twist linear {lin.tolist()} angular {ang.tolist()} '
+                                         'has NaN or infinite values')
     return lin, ang
 
 

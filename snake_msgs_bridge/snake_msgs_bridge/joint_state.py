@@ -34,14 +34,17 @@ def order_by_name(names: Sequence[str], wanted: Sequence[str]) -> np.ndarray:
         raise MessageError('duplicate_joint', f'joint names appear more than once: {dup}')
     unknown = [n for n in names if n not in wanted]
     if unknown:
-        raise MessageError('unknown_joint', f'unknown joint names {unknown}; expected {list(wanted)}')
+        raise MessageError('unknown_joint',
+                           f'unknown joint names {unknown}; expected {list(wanted)}')
     missing = [n for n in wanted if n not in names]
     if missing:
-        raise MessageError('missing_joint', f'missing joints {missing}; expected all of {list(wanted)}')
+        raise MessageError('missing_joint',
+                           f'missing joints {missing}; expected all of {list(wanted)}')
     return np.array([names.index(n) for n in wanted], dtype=int)
 
 
-def _field(msg: JointState, field: str, idx: np.ndarray, n: int, required: bool) -> np.ndarray | None:
+def _field(
+        msg: JointState, field: str, idx: np.ndarray, n: int, required: bool) -> np.ndarray | None:
     values = np.asarray(getattr(msg, field), dtype=float)
     if values.size == 0:
         if required:
@@ -65,7 +68,8 @@ def joint_state_to_arrays(msg: JointState, wanted: Sequence[str],
     """
     idx = order_by_name(msg.name, wanted)
     n = len(msg.name)
-    return JointArrays(*(_field(msg, f, idx, n, f in require) for f in ('position', 'velocity', 'effort')))
+    return JointArrays(*(_field(msg, f, idx, n, f in require)
+                         for f in ('position', 'velocity', 'effort')))
 
 
 def arrays_to_joint_state(names: Sequence[str], position, velocity=None, effort=None,

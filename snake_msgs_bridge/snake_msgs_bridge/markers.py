@@ -79,8 +79,8 @@ class Rejected(NamedTuple):
 def _positive_scale(m: Marker) -> np.ndarray:
     s = np.array([m.scale.x, m.scale.y, m.scale.z], dtype=float)
     if not np.all(np.isfinite(s)) or np.any(s <= 0.0):
-        raise MessageError('bad_size', f'marker {m.ns!r}/{m.id}: scale {s.tolist()} must be finite and '
-                                       'positive in x, y and z (RViz full extents, m)')
+        raise MessageError('bad_size', f'marker {m.ns!r}/{m.id}: scale {s.tolist()} must be '
+                                       'finite and positive in x, y and z (RViz full extents, m)')
     return s
 
 
@@ -99,8 +99,9 @@ def marker_to_spec(m: Marker, expected_frame: str) -> MarkerSpec:
     kind = _KIND_OF_TYPE.get(m.type)
     if kind is None:
         name = _TYPE_NAMES.get(m.type, str(m.type))
-        raise MessageError('unknown_type', f'marker {m.ns!r}/{m.id}: type {name} is not an obstacle '
-                                           'shape; use SPHERE, CUBE, CYLINDER or TRIANGLE_LIST')
+        raise MessageError('unknown_type', f'marker {m.ns!r}/{m.id}: type {name} is not an '
+                                           'obstacle shape; use SPHERE, CUBE, CYLINDER or '
+                                           'TRIANGLE_LIST')
     try:
         check_frame(m.header.frame_id, expected_frame)
     except MessageError as e:
@@ -112,15 +113,16 @@ def marker_to_spec(m: Marker, expected_frame: str) -> MarkerSpec:
     scale = _positive_scale(m)
     points = np.zeros((0, 3))
     if kind == SPHERE and not np.allclose(scale, scale[0], rtol=1e-9, atol=0.0):
-        raise MessageError('bad_size', f'marker {m.ns!r}/{m.id}: a sphere needs equal scale x, y, z '
-                                       f'(its diameter), got {scale.tolist()}')
+        raise MessageError('bad_size', f'marker {m.ns!r}/{m.id}: a sphere needs equal scale x, '
+                                       f'y, z (its diameter), got {scale.tolist()}')
     if kind == CYLINDER and not np.isclose(scale[0], scale[1], rtol=1e-9, atol=0.0):
         raise MessageError('bad_size', f'marker {m.ns!r}/{m.id}: a cylinder needs scale x == y '
                                        f'(its diameter), got {scale.tolist()}')
     if kind == MESH:
         if len(m.points) < 12 or len(m.points) % 3:
-            raise MessageError('bad_mesh', f'marker {m.ns!r}/{m.id}: a TRIANGLE_LIST needs a multiple of '
-                                           f'3 points and at least 4 triangles, got {len(m.points)} points')
+            raise MessageError('bad_mesh', f'marker {m.ns!r}/{m.id}: a TRIANGLE_LIST needs a '
+                                           'multiple of 3 points and at least 4 triangles, got '
+                                           f'{len(m.points)} points')
         try:
             points = np.array([point_to_array(p) for p in m.points]) * scale
         except MessageError as e:
@@ -153,7 +155,8 @@ def spec_to_marker(spec: MarkerSpec, stamp_ns: int, frame_id: str) -> Marker:
     return m
 
 
-def marker_array_to_specs(msg: MarkerArray, expected_frame: str) -> tuple[list[MarkerSpec], list[Rejected]]:
+def marker_array_to_specs(msg: MarkerArray, expected_frame: str) -> tuple[list[MarkerSpec],
+                                                                          list[Rejected]]:
     """Specs of every convertible marker, in order, and the rejected ones with their errors."""
     specs, rejected = [], []
     for i, m in enumerate(msg.markers):
@@ -171,6 +174,7 @@ def specs_to_marker_array(specs: Sequence[MarkerSpec], stamp_ns: int, frame_id: 
 
     With clear_first, a DELETEALL leads (a full set for RViz).
     """
-    markers = [spec_to_marker(MarkerSpec(ns='', id=0, action=DELETEALL), stamp_ns, frame_id)] if clear_first else []
+    markers = [spec_to_marker(
+        MarkerSpec(ns='', id=0, action=DELETEALL), stamp_ns, frame_id)] if clear_first else []
     markers += [spec_to_marker(s, stamp_ns, frame_id) for s in specs]
     return MarkerArray(markers=markers)

@@ -35,8 +35,10 @@ from .recording import COMPRESSION, RecordingSummary, RecordingWriter
 from .spin import spin_node
 from .tf_frames import TfDeriver
 
-_RELIABILITY = {ReliabilityPolicy.RELIABLE: 'reliable', ReliabilityPolicy.BEST_EFFORT: 'best_effort'}
-_DURABILITY = {DurabilityPolicy.VOLATILE: 'volatile', DurabilityPolicy.TRANSIENT_LOCAL: 'transient_local'}
+_RELIABILITY = {ReliabilityPolicy.RELIABLE: 'reliable',
+                ReliabilityPolicy.BEST_EFFORT: 'best_effort'}
+_DURABILITY = {DurabilityPolicy.VOLATILE: 'volatile',
+               DurabilityPolicy.TRANSIENT_LOCAL: 'transient_local'}
 _HISTORY = {HistoryPolicy.KEEP_LAST: 'keep_last', HistoryPolicy.KEEP_ALL: 'keep_all'}
 _DRAIN_MAX = 1000   # messages taken per callback before other topics and timers get a turn
 
@@ -108,7 +110,8 @@ class RecorderNode(Node):
         output = self.get_parameter('output').value or _default_output()
         # default: every topic of the stack but the recorder's own status
         default = [t.name for t in topics.ALL_TOPICS if t is not topics.RECORDER_STATUS]
-        wanted = list(self.get_parameter_or('topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value) or default
+        wanted = list(self.get_parameter_or(
+            'topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value) or default
         # names resolved in this node's namespace (and remappings): what is subscribed and recorded
         self._wanted = list(dict.fromkeys(self.resolve_topic_name(n) for n in wanted))
         self._depth = self.get_parameter('queue_depth').value
@@ -219,7 +222,8 @@ class RecorderNode(Node):
             offered = [i.qos_profile for i in infos]
             reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
             latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-            qos = QoSProfile(depth=max(q.depth for q in offered) or 1, history=HistoryPolicy.KEEP_LAST,
+            qos = QoSProfile(depth=max(
+                q.depth for q in offered) or 1, history=HistoryPolicy.KEEP_LAST,
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             self._subscribe(name, types[0], qos)
@@ -250,7 +254,8 @@ class RecorderNode(Node):
 def parse_arguments(argv: list[str]) -> list[Parameter]:
     """Parameter overrides from the command line (non-ROS arguments)."""
     parser = argparse.ArgumentParser(prog='recorder', description=__doc__.split('\n\n')[0])
-    parser.add_argument('topics', nargs='*', help='topics to record (default: every topic of the stack)')
+    parser.add_argument('topics', nargs='*',
+                        help='topics to record (default: every topic of the stack)')
     parser.add_argument('-o', '--output', help='.mcap file or bag folder to create')
     parser.add_argument('--compression', choices=sorted(COMPRESSION))
     args = parser.parse_args(argv)

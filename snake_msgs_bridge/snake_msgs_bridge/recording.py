@@ -43,7 +43,8 @@ SEPARATOR = '=' * 80
 PRIMITIVE_TYPES = frozenset({
     'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
     'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
-COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
+COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+               'none': CompressionType.NONE}
 QOS_KEYS = ('history', 'depth', 'reliability', 'durability')
 DEFAULT_QOS = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
                'durability': 'volatile'}
@@ -91,7 +92,8 @@ def find_msg_file(type_name: str) -> Path:
         path = prefix / 'share' / pkg / 'msg' / f'{name}.msg'
         if path.is_file():
             return path
-    raise RecordingError('unknown_type', f'no {pkg}/msg/{name}.msg found under {[str(p) for p in prefixes]}')
+    raise RecordingError('unknown_type',
+                         f'no {pkg}/msg/{name}.msg found under {[str(p) for p in prefixes]}')
 
 
 def _field_types(text: str, package: str) -> list[tuple[str, str]]:
@@ -219,9 +221,11 @@ class RecordingWriter:
     Not thread safe: call add_topic/write/finish from one thread.
     """
 
-    def __init__(self, path: str | os.PathLike, compression: str = 'zstd', chunk_size: int = 1 << 20):
+    def __init__(self, path: str | os.PathLike, compression: str = 'zstd',
+                 chunk_size: int = 1 << 20):
         if compression not in COMPRESSION:
-            raise RecordingError('bad_compression', f'compression {compression!r} is not one of {list(COMPRESSION)}')
+            raise RecordingError('bad_compression',
+                                 f'compression {compression!r} is not one of {list(COMPRESSION)}')
         self.path = Path(path)
         self.file_path = mcap_path(self.path)
         self.bag_folder = self.file_path != self.path
@@ -265,7 +269,8 @@ class RecordingWriter:
         return self._busy
 
     def add_topic(self, name: str, type_name: str, qos: Mapping, type_hash: str = '', *,
-                  definition: str | None = None, metadata: Mapping[str, str] | None = None) -> None:
+                  definition: str | None = None, metadata: Mapping[
+                      str, str] | None = None) -> None:
         """
         Declare a topic (its schema and channel) before writing its messages.
 
@@ -277,7 +282,8 @@ class RecordingWriter:
         self._check_open()
         if name in self._channels:
             if self._types[name] != type_name:
-                raise RecordingError('type_conflict', f'{name} is recorded as {self._types[name]}, not {type_name}')
+                raise RecordingError('type_conflict',
+                                     f'{name} is recorded as {self._types[name]}, not {type_name}')
             return
         pkg, msg = _split_type(type_name)
         type_name = f'{pkg}/msg/{msg}'
@@ -319,7 +325,8 @@ class RecordingWriter:
         else:
             self._unflushed.append((topic, log_time_ns, publish_time_ns, data, sequence))
         self._counts[topic] += 1
-        self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
+        self._start_ns = log_time_ns if self._start_ns is None else min(
+            self._start_ns, log_time_ns)
         self._end_ns = max(self._end_ns, log_time_ns)
         self._busy = False
 
@@ -367,7 +374,8 @@ class RecordingWriter:
         damaged = self.file_path.with_name(self.file_path.name + '.damaged')
         os.replace(self.file_path, damaged)
         # topics whose add_topic() completed (an interrupted one has no type recorded yet)
-        topics = {n: (self._types[n], self._qos[n], self._hashes.get(n, ''), self._extras.get(n, {}))
+        topics = {n: (self._types[n], self._qos[n], self._hashes.get(n, ''),
+                      self._extras.get(n, {}))
                   for n in self._types}
         unflushed = list(self._unflushed)
         self._open()
@@ -454,7 +462,8 @@ def _summary(path: str | os.PathLike):
         except McapError as e:
             raise RecordingError('no_summary', f'{path} is not a finished MCAP file ({e})') from e
     if summary is None or summary.statistics is None:
-        raise RecordingError('no_summary', f'{path} has no summary section (recording not finished)')
+        raise RecordingError('no_summary',
+                             f'{path} has no summary section (recording not finished)')
     return summary
 
 
@@ -559,7 +568,8 @@ def recover(path: str | os.PathLike, out: str | os.PathLike,
     return writer.finish()
 
 
-def iter_messages(path: str | os.PathLike, topics: set[str] | None = None) -> Iterator[RecordedMessage]:
+def iter_messages(
+        path: str | os.PathLike, topics: set[str] | None = None) -> Iterator[RecordedMessage]:
     """Messages of a recording in log-time order (optionally only `topics`)."""
     with open(_open_file(path), 'rb') as f:
         reader = make_reader(f)
@@ -569,7 +579,8 @@ def iter_messages(path: str | os.PathLike, topics: set[str] | None = None) -> It
                                   bytes(message.data))
 
 
-def read_messages(path: str | os.PathLike, topics: set[str] | None = None) -> list[RecordedMessage]:
+def read_messages(
+        path: str | os.PathLike, topics: set[str] | None = None) -> list[RecordedMessage]:
     """All messages of a recording (optionally only `topics`), in log-time order."""
     return list(iter_messages(path, topics))
 
@@ -578,7 +589,8 @@ def summarize(path: str | os.PathLike) -> RecordingSummary:
     """Count per topic, time span and size of a finished recording."""
     summary = _summary(path)
     stats = summary.statistics
-    counts = {ch.topic: stats.channel_message_counts.get(cid, 0) for cid, ch in summary.channels.items()}
+    counts = {ch.topic: stats.channel_message_counts.get(cid, 0) for cid,
+              ch in summary.channels.items()}
     types = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
     return RecordingSummary(Path(path), counts, types, stats.message_start_time, stats.message_end_time,
                             mcap_path(path).stat().st_size)

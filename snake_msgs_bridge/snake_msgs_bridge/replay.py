@@ -183,7 +183,8 @@ class QueryReplay:
         replayed = {a: list(self._live[a].get(stamp, [])) for a in expected}
         if not done:
             counts = {a: (len(replayed[a]), len(expected[a])) for a in expected}
-            raise TimeoutError(f'query on {m.topic} stamped {stamp}: answers (got, recorded) {counts}')
+            raise TimeoutError(f'query on {m.topic} stamped {stamp}: answers (got, recorded) '
+                               f'{counts}')
         return Exchange(stamp, m.topic, expected, replayed)
 
 
@@ -220,7 +221,8 @@ def diff_messages(a, b, atol: float = 0.0, ignore_fields: Iterable[str] = (),
             for name in fields:
                 if name == 'values' or name in ignore_fields:
                     continue
-                out += diff_messages(getattr(a, name), getattr(b, name), atol, ignore_fields, ignore_keys,
+                out += diff_messages(getattr(
+                    a, name), getattr(b, name), atol, ignore_fields, ignore_keys,
                                      f'{path}.{name}')
             va = {kv.key: kv for kv in a.values if kv.key not in ignore_keys}
             vb = {kv.key: kv for kv in b.values if kv.key not in ignore_keys}
@@ -232,7 +234,8 @@ def diff_messages(a, b, atol: float = 0.0, ignore_fields: Iterable[str] = (),
         out = []
         for name in fields:
             if name not in ignore_fields:
-                out += diff_messages(getattr(a, name), getattr(b, name), atol, ignore_fields, ignore_keys,
+                out += diff_messages(getattr(
+                    a, name), getattr(b, name), atol, ignore_fields, ignore_keys,
                                      f'{path}.{name}')
         return out
     if isinstance(a, (str, bytes)) or isinstance(b, (str, bytes)):
@@ -254,5 +257,6 @@ def _diff_key_value(a, b, atol: float, path: str) -> list[str]:
         return [f'{path}: key {a.key!r} != {b.key!r}']
     na, nb = _numbers(a.value), _numbers(b.value)
     if na is not None and nb is not None and len(na) == len(nb):
-        return [] if all(_close(x, y, atol) for x, y in zip(na, nb)) else [f'{path}: {a.value} != {b.value}']
+        return [] if all(
+            _close(x, y, atol) for x, y in zip(na, nb)) else [f'{path}: {a.value} != {b.value}']
     return [] if a.value == b.value else [f'{path}: {a.value!r} != {b.value!r}']

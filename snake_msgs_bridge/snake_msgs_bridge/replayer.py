@@ -44,8 +44,10 @@ from .parameters import NodeParameters
 from .recording import RecordedTopic, ReplaySchedule
 from .spin import StartupError
 
-_RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE, 'best_effort': ReliabilityPolicy.BEST_EFFORT}
-_DURABILITY = {'volatile': DurabilityPolicy.VOLATILE, 'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}
+_RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE,
+                'best_effort': ReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,
+               'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}
 
 
 CLOCK_TOPIC = '/clock'
@@ -139,11 +141,13 @@ class ReplayerNode(Node):
         if not path:
             raise ValueError('parameter file is empty: give the recording to play')
         rate = self.get_parameter('rate').value
-        wanted = set(self.get_parameter_or('topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value)
+        wanted = set(self.get_parameter_or(
+            'topics', Parameter('topics', Parameter.Type.STRING_ARRAY, [])).value)
         recorded = read_bag(path, set()).topics
         unknown = wanted - set(recorded)
         if unknown:
-            raise ValueError(f'topics {sorted(unknown)} are not in {path} (it has {sorted(recorded)})')
+            raise ValueError(f'topics {sorted(unknown)} are not in {path} (it has '
+                             f'{sorted(recorded)})')
         chosen = {n: t for n, t in recorded.items() if not wanted or n in wanted}
         # a type this install has no Python package for (e.g. the recorder's derived /tf,
         # tf2_msgs) cannot be published here: left out with a warning, unless asked for by
@@ -166,9 +170,9 @@ class ReplayerNode(Node):
         self._clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
                            if clock_hz > 0.0 else None)
         self.published = 0
-        self.get_logger().info(f'replaying {len(self.schedule.messages)} messages on {len(chosen)} topics '
-                               f'from {path} ({bag.describe()}) at rate {rate}'
-                               f'{" (loop)" if self.schedule.loop else ""}'
+        self.get_logger().info(f'replaying {len(self.schedule.messages)} messages on '
+                               f'{len(chosen)} topics from {path} ({bag.describe()}) at rate '
+                               f'{rate}{" (loop)" if self.schedule.loop else ""}'
                                f'{f", /clock at {clock_hz:g} Hz" if clock_hz > 0.0 else ""}')
 
     def _wait_for_subscribers(self, executor, clock: Clock) -> None:
@@ -176,11 +180,13 @@ class ReplayerNode(Node):
         volatile = {n: p for n, p in self._replay_publishers.items()
                     if p.qos_profile.durability == DurabilityPolicy.VOLATILE}
         deadline = clock.now() + Duration(seconds=self._wait_s)
-        while clock.now() < deadline and any(p.get_subscription_count() == 0 for p in volatile.values()):
+        while clock.now() < deadline and any(p.get_subscription_count() == 0
+                                             for p in volatile.values()):
             executor.spin_once(timeout_sec=0.01)
         missing = [n for n, p in volatile.items() if p.get_subscription_count() == 0]
         if missing and self._wait_s > 0:
-            self.get_logger().warn(f'no subscriber after {self._wait_s} s on {missing}; playing anyway')
+            self.get_logger().warn(f'no subscriber after {self._wait_s} s on {missing}; playing '
+                                   'anyway')
 
     def _publish_clock(self, time_ns: int) -> None:
         msg = ClockMsg()
@@ -242,7 +248,8 @@ def parse_arguments(argv: list[str]) -> list[Parameter]:
     parser = argparse.ArgumentParser(prog='replayer', description=__doc__.split('\n\n')[0])
     parser.add_argument('file', nargs='?',
                         help='.mcap/.db3 file, rosbag2 bag folder or ROS 1 .bag file')
-    parser.add_argument('--rate', type=float, help='rate factor (0: as fast as subscribers take them)')
+    parser.add_argument('--rate', type=float,
+                        help='rate factor (0: as fast as subscribers take them)')
     parser.add_argument('--loop', action='store_true', help='repeat forever')
     parser.add_argument('--topics', nargs='+', help='replay only these recorded topics')
     parser.add_argument('--wait-for-subscribers', type=float, metavar='S',
@@ -261,7 +268,8 @@ def parse_arguments(argv: list[str]) -> list[Parameter]:
     if args.topics:
         overrides.append(Parameter('topics', Parameter.Type.STRING_ARRAY, args.topics))
     if args.wait_for_subscribers is not None:
-        overrides.append(Parameter('wait_for_subscribers', Parameter.Type.DOUBLE, args.wait_for_subscribers))
+        overrides.append(Parameter('wait_for_subscribers', Parameter.Type.DOUBLE,
+                                   args.wait_for_subscribers))
     if args.clock is not None:
         overrides.append(Parameter('clock', Parameter.Type.DOUBLE, args.clock))
     return overrides

@@ -84,7 +84,8 @@ def spin_until_stopped(executor, stop: StopRequest, poll_s: float = STOP_POLL_S)
         executor.spin_once(timeout_sec=poll_s)
 
 
-def spin_node(make_node: Callable[[], Node], args=None, fatal: tuple[type[BaseException], ...] = (),
+def spin_node(make_node: Callable[
+        [], Node], args=None, fatal: tuple[type[BaseException], ...] = (),
               fatal_what: str = 'cannot start', logger_name: str = 'node',
               on_exit: Callable[[Node], None] | None = None) -> None:
     """rclpy.init(args) (see init_stoppable), spin `make_node()` until SIGINT/SIGTERM, then

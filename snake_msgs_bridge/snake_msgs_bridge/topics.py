@@ -36,7 +36,8 @@ def latched(depth: int = 1) -> QoSProfile:
 def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
     """Return a copy of a topic's QoS with at least `depth` history (depth is local to an endpoint,
     so the copy stays compatible with every peer of the topic's profile)."""
-    return QoSProfile(depth=max(int(qos.depth), depth), history=qos.history, reliability=qos.reliability,
+    return QoSProfile(depth=max(
+        int(qos.depth), depth), history=qos.history, reliability=qos.reliability,
                       durability=qos.durability)
 
 
@@ -88,21 +89,27 @@ def topic_of(name: str) -> 'Topic | None':
 
 # sensor-data style best effort is avoided on purpose: every consumer of these topics
 # (recorder, replay tests, safety checks) needs every message.
-ROBOT_DESCRIPTION = Topic('robot_description', 'std_msgs/msg/String', latched(), 'description_node', 'all')
+ROBOT_DESCRIPTION = Topic('robot_description', 'std_msgs/msg/String', latched(),
+                          'description_node', 'all')
 # joint_states runs at up to 500 Hz: depth 100 (0.2 s) lets a briefly descheduled reader catch up
 # instead of losing states from the writer's history.
-JOINT_STATES = Topic('joint_states', 'sensor_msgs/msg/JointState', reliable(100), 'robot_node', 'all')
+JOINT_STATES = Topic('joint_states', 'sensor_msgs/msg/JointState', reliable(100), 'robot_node',
+                     'all')
 TIP = Topic('snake/tip', 'geometry_msgs/msg/PointStamped', reliable(10), 'description_node', 'all')
-LINK_POSES = Topic('snake/link_poses', 'geometry_msgs/msg/PoseArray', reliable(10), 'description_node', 'all')
+LINK_POSES = Topic('snake/link_poses', 'geometry_msgs/msg/PoseArray', reliable(10),
+                   'description_node', 'all')
 
 JOINT_COMMAND = Topic('snake/joint_command', 'sensor_msgs/msg/JointState', reliable(10),
                       'planner_node, teleop_node', 'robot_node, planner_node (other commanders)')
 ROBOT_STATUS = Topic('snake/robot/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                      'robot_node', 'operator')
 
-IK_REQUEST = Topic('snake/ik/request', 'geometry_msgs/msg/PointStamped', reliable(100), 'client', 'ik_node')
-IK_SOLUTION = Topic('snake/ik/solution', 'sensor_msgs/msg/JointState', reliable(100), 'ik_node', 'client')
-IK_STATUS = Topic('snake/ik/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100), 'ik_node', 'client')
+IK_REQUEST = Topic('snake/ik/request', 'geometry_msgs/msg/PointStamped', reliable(100), 'client',
+                   'ik_node')
+IK_SOLUTION = Topic('snake/ik/solution', 'sensor_msgs/msg/JointState', reliable(100), 'ik_node',
+                    'client')
+IK_STATUS = Topic('snake/ik/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100),
+                  'ik_node', 'client')
 
 DYNAMICS_REQUEST = Topic('snake/dynamics/request', 'trajectory_msgs/msg/JointTrajectory', reliable(100),
                          'client', 'torque_node')
@@ -118,13 +125,15 @@ OBSTACLES_UPDATE = Topic('snake/obstacles/update', 'visualization_msgs/msg/Marke
 OBSTACLES_STATUS = Topic('snake/obstacles/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                          'obstacle_node', 'client')
 
-PLAN_REQUEST = Topic('snake/plan/request', 'geometry_msgs/msg/PoseArray', reliable(10), 'client', 'planner_node')
+PLAN_REQUEST = Topic('snake/plan/request', 'geometry_msgs/msg/PoseArray', reliable(10), 'client',
+                     'planner_node')
 PLAN_TRAJECTORY = Topic('snake/plan/trajectory', 'trajectory_msgs/msg/JointTrajectory', latched(),
                         'planner_node', 'all')
 PLAN_STATUS = Topic('snake/plan/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                     'planner_node', 'client')
 
-TELEOP_CMD_VEL = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/Twist', reliable(10), 'operator', 'teleop_node')
+TELEOP_CMD_VEL = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/Twist', reliable(10), 'operator',
+                       'teleop_node')
 TELEOP_CMD_VEL_STAMPED = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/TwistStamped', reliable(10),
                                'operator', 'teleop_node')
 TELEOP_TARGET = Topic('snake/teleop/target', 'geometry_msgs/msg/PointStamped', reliable(10),
@@ -132,7 +141,8 @@ TELEOP_TARGET = Topic('snake/teleop/target', 'geometry_msgs/msg/PointStamped', r
 # master device (a surgeon's handle): its position, and the clutch (True = engaged)
 TELEOP_MASTER = Topic('snake/teleop/master', 'geometry_msgs/msg/PoseStamped', reliable(100),
                       'master device', 'teleop_node')
-TELEOP_CLUTCH = Topic('snake/teleop/clutch', 'std_msgs/msg/Bool', reliable(10), 'master device', 'teleop_node')
+TELEOP_CLUTCH = Topic('snake/teleop/clutch', 'std_msgs/msg/Bool', reliable(10), 'master device',
+                      'teleop_node')
 TELEOP_STATUS = Topic('snake/teleop/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
                       'teleop_node', 'operator')
 
@@ -164,7 +174,8 @@ def markdown_table() -> str:
     """
     rows = ['| topic | type | QoS | publisher → subscriber |', '|---|---|---|---|']
     for t in ALL_TOPICS + (TELEOP_CMD_VEL_STAMPED,):
-        rows.append(f'| `{t.name}` | {t.type_name} | {describe_qos(t.qos)} | {t.publisher} → {t.subscriber} |')
+        rows.append(f'| `{t.name}` | {t.type_name} | {describe_qos(t.qos)} | {t.publisher} → '
+                    f'{t.subscriber} |')
     return '\n'.join(rows)
 
 

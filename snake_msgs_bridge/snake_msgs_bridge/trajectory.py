@@ -49,7 +49,9 @@ def _field(points, field: str, idx: np.ndarray, n: int, required: bool) -> np.nd
     lengths = [len(getattr(p, field)) for p in points]
     if not any(lengths):
         if required:
-            raise MessageError('missing_field', f'JointTrajectoryPoint.{field} is empty in every point but required')
+            raise MessageError(
+                'missing_field',
+                f'JointTrajectoryPoint.{field} is empty in every point but required')
         return None
     bad = [k for k, m in enumerate(lengths) if m != n]
     if bad:
@@ -57,7 +59,8 @@ def _field(points, field: str, idx: np.ndarray, n: int, required: bool) -> np.nd
         raise MessageError('length_mismatch',
                            f'point {k} has {lengths[k]} {field} for {n} joint names '
                            f'(fill {field} in every point or in none)')
-    values = np.array([np.asarray(getattr(p, field), dtype=float) for p in points]).reshape(len(points), n)
+    values = np.array([
+        np.asarray(getattr(p, field), dtype=float) for p in points]).reshape(len(points), n)
     if not np.all(np.isfinite(values)):
         k = int(np.argwhere(~np.isfinite(values))[0, 0])
         raise MessageError('non_finite', f'point {k}: {field} contains NaN or infinite values')
@@ -149,7 +152,8 @@ def set_effort(msg: JointTrajectory, wanted: Sequence[str], effort) -> JointTraj
     idx = order_by_name(msg.joint_names, wanted)  # message column idx[k] holds wanted[k]
     effort = np.asarray(effort, dtype=float)
     if effort.shape != (len(msg.points), len(wanted)):
-        raise ValueError(f'effort has shape {effort.shape}; expected ({len(msg.points)}, {len(wanted)})')
+        raise ValueError(f'effort has shape {effort.shape}; expected ({len(msg.points)}, '
+                         f'{len(wanted)})')
     columns = np.empty_like(effort)
     columns[:, idx] = effort
     for point, row in zip(msg.points, columns):

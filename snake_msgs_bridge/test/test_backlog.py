@@ -21,14 +21,16 @@ N, DEPTH, ANSWER_S, FAILING = 60, 10, 0.005, 55   # 10 answers at 5 ms: three bu
 def request(k: int) -> PointStamped:
     msg = PointStamped()
     msg.header.frame_id = 'base_link'
-    msg.header.stamp.sec, msg.header.stamp.nanosec = (-1, k) if k == 57 else (1, k)   # 57: not a ROS time
+    # 57: not a ROS time
+    msg.header.stamp.sec, msg.header.stamp.nanosec = (-1, k) if k == 57 else (1, k)
     return msg
 
 
 def test_a_slow_answer_keeps_order_sheds_the_oldest_and_survives_a_defect():
     with Probe('backlog_probe') as probe:
         node = Node('backlog_node', context=probe.context)
-        status_pub = node.create_publisher(topics.IK_STATUS.msg_class, topics.IK_STATUS.name, topics.IK_STATUS.qos)
+        status_pub = node.create_publisher(topics.IK_STATUS.msg_class, topics.IK_STATUS.name,
+                                           topics.IK_STATUS.qos)
         answered = []
 
         def answer(msg):
@@ -36,7 +38,8 @@ def test_a_slow_answer_keeps_order_sheds_the_oldest_and_survives_a_defect():
             time.sleep(ANSWER_S)
             if k == FAILING:
                 raise RuntimeError('deliberate defect')
-            status = make_status('backlog_node', time_to_ns(msg.header.stamp), OK, 'answered')   # raises for 57
+            # raises for 57
+            status = make_status('backlog_node', time_to_ns(msg.header.stamp), OK, 'answered')
             answered.append(k)
             status_pub.publish(status)
 

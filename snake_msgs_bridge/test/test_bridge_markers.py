@@ -69,9 +69,11 @@ def test_mesh_points_are_scaled_like_rviz():
 
 
 def test_deletions_need_only_their_key():
-    d = marker_to_spec(_marker(Marker.SPHERE, (0, 0, 0), frame='elsewhere', action=Marker.DELETE), FRAME)
+    d = marker_to_spec(_marker(Marker.SPHERE, (0, 0, 0), frame='elsewhere', action=Marker.DELETE),
+                       FRAME)
     assert (d.action, d.ns, d.id) == (DELETE, 'obst', 7)
-    assert marker_to_spec(_marker(0, (0, 0, 0), frame='', action=Marker.DELETEALL), FRAME).action == DELETEALL
+    assert marker_to_spec(
+        _marker(0, (0, 0, 0), frame='', action=Marker.DELETEALL), FRAME).action == DELETEALL
 
 
 @pytest.mark.parametrize('marker, reason', [
@@ -115,7 +117,8 @@ def test_array_applies_the_good_markers_and_reports_the_bad_ones():
     bad.id = 9
     specs, rejected = marker_array_to_specs(MarkerArray(markers=[good, bad, good]), FRAME)
     assert len(specs) == 2 and all(s.kind == 'sphere' for s in specs)
-    assert [(r.index, r.ns, r.id, r.error.reason) for r in rejected] == [(1, 'obst', 9, 'bad_size')]
+    assert [
+        (r.index, r.ns, r.id, r.error.reason) for r in rejected] == [(1, 'obst', 9, 'bad_size')]
 
 
 def test_full_set_array_leads_with_deleteall():

@@ -18,7 +18,8 @@ def _traj(names, rows, times=None, **fields):
     for k, row in enumerate(rows):
         sec = int(times[k])
         p = JointTrajectoryPoint(positions=[float(v) for v in row],
-                                 time_from_start=Duration(sec=sec, nanosec=int(round((times[k] - sec) * 1e9))))
+                                 time_from_start=Duration(
+                                     sec=sec, nanosec=int(round((times[k] - sec) * 1e9))))
         for f, values in fields.items():
             setattr(p, f, [float(v) for v in values[k]])
         msg.points.append(p)
@@ -29,17 +30,20 @@ def test_round_trip_keeps_every_field_and_the_stamp():
     rng = np.random.default_rng(3)
     t = np.array([0.0, 0.25, 1.5, 2.000000001])
     q, qd, qdd, tau = (rng.normal(size=(4, 3)) for _ in range(4))
-    msg = arrays_to_joint_trajectory(NAMES, t, q, qd, qdd, tau, stamp_ns=5_000_000_003, frame_id='base_link')
+    msg = arrays_to_joint_trajectory(NAMES, t, q, qd, qdd, tau, stamp_ns=5_000_000_003,
+                                     frame_id='base_link')
     assert time_to_ns(msg.header.stamp) == 5_000_000_003 and msg.header.frame_id == 'base_link'
     assert msg.points[3].time_from_start.sec == 2 and msg.points[3].time_from_start.nanosec == 1
-    out = joint_trajectory_to_arrays(msg, NAMES, require=('positions', 'velocities', 'accelerations', 'effort'))
+    out = joint_trajectory_to_arrays(msg, NAMES, require=('positions', 'velocities',
+                                                          'accelerations', 'effort'))
     np.testing.assert_allclose(out.times, t, atol=1e-9)
     for got, want in zip(out[1:], (q, qd, qdd, tau)):
         np.testing.assert_array_equal(got, want)
 
 
 def test_columns_follow_the_callers_names():
-    msg = _traj(['c', 'a', 'b'], [[3, 1, 2], [30, 10, 20]], velocities=[[0.3, 0.1, 0.2], [3, 1, 2]])
+    msg = _traj(
+        ['c', 'a', 'b'], [[3, 1, 2], [30, 10, 20]], velocities=[[0.3, 0.1, 0.2], [3, 1, 2]])
     out = joint_trajectory_to_arrays(msg, NAMES)
     np.testing.assert_array_equal(out.positions, [[1, 2, 3], [10, 20, 30]])
     np.testing.assert_array_equal(out.velocities, [[0.1, 0.2, 0.3], [1, 2, 3]])
@@ -66,13 +70,16 @@ def test_duration_conversions():
     (_traj(['a', 'b', 'b', 'c'], [[1, 2, 2, 3]]), ('positions',), 'duplicate_joint'),
     (JointTrajectory(joint_names=NAMES), ('positions',), 'empty_trajectory'),
     (_traj(NAMES, [[1, 2]]), ('positions',), 'length_mismatch'),
-    (_traj(NAMES, [[1, 2, 3], [1, 2, 3]], velocities=[[1, 2, 3], []]), ('positions',), 'length_mismatch'),
+    (_traj(NAMES, [[1, 2, 3], [1, 2, 3]], velocities=[[1, 2, 3], []]), ('positions',),
+     'length_mismatch'),
     (_traj(NAMES, [[1, 2, 3]], velocities=[[1, 2, 3, 4]]), ('positions',), 'length_mismatch'),
     (_traj(NAMES, [[1, 2, 3]]), ('positions', 'accelerations'), 'missing_field'),
     (_traj(NAMES, [[]]), ('positions',), 'missing_field'),
     (_traj(NAMES, [[1, float('nan'), 3]]), ('positions',), 'non_finite'),
     (_traj(NAMES, [[1, 2, 3]], effort=[[1, float('-inf'), 3]]), ('positions',), 'non_finite'),
-    (_traj(NAMES, [[1, 2, 3], [1, 2, 3]], times=[0.5, 0.5]), ('positions',), 'non_increasing_time'),
+    (
+        _traj(NAMES, [[1, 2, 3], [1, 2, 3]], times=[0.5, 0.5]), ('positions',),
+        'non_increasing_time'),
     (_traj(NAMES, [[1, 2, 3], [1, 2, 3], [1, 2, 3]], times=[0.1, 0.3, 0.2]), ('positions',),
      'non_increasing_time'),
 ])
@@ -119,10 +126,12 @@ def test_building_with_inconsistent_shapes_raises():
 
 def test_set_effort_fills_points_in_the_message_order():
     msg = _traj(['c', 'a', 'b'], [[3, 1, 2], [30, 10, 20]])
-    out = set_effort(msg, NAMES, np.array([[1.0, 2.0, 3.0], [10.0, 20.0, 30.0]]))  # columns a, b, c
+    # columns a, b, c
+    out = set_effort(msg, NAMES, np.array([[1.0, 2.0, 3.0], [10.0, 20.0, 30.0]]))
     assert out is msg
     assert [list(p.effort) for p in msg.points] == [[3.0, 1.0, 2.0], [30.0, 10.0, 20.0]]
-    np.testing.assert_array_equal(joint_trajectory_to_arrays(msg, NAMES, require=('effort',)).effort,
+    np.testing.assert_array_equal(joint_trajectory_to_arrays(
+        msg, NAMES, require=('effort',)).effort,
                                   [[1, 2, 3], [10, 20, 30]])
     with pytest.raises(ValueError):
         set_effort(msg, NAMES, np.zeros((3, 3)))

@@ -12,7 +12,8 @@ NAMES = ['a', 'b', 'c']
 
 
 def test_joint_state_round_trip_and_reordering():
-    msg = arrays_to_joint_state(NAMES, [1.0, 2.0, 3.0], velocity=[4.0, 5.0, 6.0], stamp_ns=1_500_000_001)
+    msg = arrays_to_joint_state(NAMES, [1.0, 2.0, 3.0], velocity=[4.0, 5.0, 6.0],
+                                stamp_ns=1_500_000_001)
     assert time_to_ns(msg.header.stamp) == 1_500_000_001
     out = joint_state_to_arrays(msg, ['c', 'a', 'b'])
     np.testing.assert_array_equal(out.position, [3.0, 1.0, 2.0])
@@ -70,4 +71,5 @@ def test_status_round_trip():
                         {'distance_to_workspace_m': 0.0125, 'elbows': (1, -1)})
     assert status_level(array) == ERROR
     assert time_to_ns(array.header.stamp) == 12_000_000_001
-    assert status_values(array) == {'reason': 'unreachable', 'distance_to_workspace_m': '0.0125', 'elbows': '1,-1'}
+    assert status_values(array) == {'reason': 'unreachable', 'distance_to_workspace_m': '0.0125',
+                                    'elbows': '1,-1'}

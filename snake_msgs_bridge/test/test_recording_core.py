@@ -19,8 +19,10 @@ from snake_msgs_bridge.recording import (mcap_path, message_definition, read_mes
 import yaml
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
-LATCHED = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable', 'durability': 'transient_local'}
-RELIABLE = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable', 'durability': 'volatile'}
+LATCHED = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
+           'durability': 'transient_local'}
+RELIABLE = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
+            'durability': 'volatile'}
 
 
 def cdr(type_name, **fields):
@@ -35,11 +37,13 @@ def string_msg(text):
 def point_msg(k):
     Header, Time, Point = (STORE.types[t] for t in ('std_msgs/msg/Header', 'builtin_interfaces/msg/Time',
                                                      'geometry_msgs/msg/Point'))
-    return cdr('geometry_msgs/msg/PointStamped', header=Header(stamp=Time(sec=1, nanosec=k), frame_id='base_link'),
+    return cdr('geometry_msgs/msg/PointStamped', header=Header(stamp=Time(sec=1, nanosec=k),
+                                                               frame_id='base_link'),
                point=Point(x=0.1 * k, y=0.0, z=-0.5))
 
 
-@pytest.mark.parametrize('topic', topics.ALL_TOPICS + (topics.TELEOP_CMD_VEL_STAMPED,), ids=lambda t: t.type_name)
+@pytest.mark.parametrize('topic', topics.ALL_TOPICS + (topics.TELEOP_CMD_VEL_STAMPED,),
+                         ids=lambda t: t.type_name)
 def test_definitions_of_every_topic_parse_like_rosbags_own(topic):
     text = message_definition(topic.type_name)
     # every block parses with rosbags' .msg parser, and each dependency appears once
@@ -48,7 +52,8 @@ def test_definitions_of_every_topic_parse_like_rosbags_own(topic):
     assert len(names) == len(set(names))
     types = {}
     for name, block in zip(names, [blocks[0]] + [b.split('\n', 1)[1] for b in blocks[1:]]):
-        types.update(get_types_from_msg(block, name if '/msg/' in name else name.replace('/', '/msg/')))
+        types.update(get_types_from_msg(block, name if '/msg/' in name
+                                        else name.replace('/', '/msg/')))
     ours = {k: tuple(f[0] for f in v[1]) for k, v in types.items()}
     ref = STORE.generate_msgdef(topic.type_name, ros_version=2)[0]
     assert ours[topic.type_name] == tuple(f[0] for f in STORE.fielddefs[topic.type_name][1])
@@ -102,7 +107,8 @@ def test_bag_folder_round_trip_readable_by_rosbags_and_mcap_ros2(tmp_path, compr
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['storage_identifier'] == 'mcap' and meta['relative_file_paths'] == ['bag_0.mcap']
     assert meta['message_count'] == 201 and meta['duration']['nanoseconds'] == 2_000 + 1990 - 1_000
-    counts = {t['topic_metadata']['name']: t['message_count'] for t in meta['topics_with_message_count']}
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
     assert counts == summary.counts
 
     assert read_topics(bag)['/robot_description'].qos == LATCHED

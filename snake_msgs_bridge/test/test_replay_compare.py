@@ -13,24 +13,31 @@ def state(pos, names=('a', 'b')):
 
 def test_equal_and_tolerance():
     assert diff_messages(state([1.0, 2.0]), state([1.0, 2.0])) == []
-    assert diff_messages(state([1.0, 2.0]), state([1.0, 2.0 + 1e-13])) == ['.position[1]: 2.0 != 2.0000000000001']
+    assert diff_messages(
+        state([1.0, 2.0]), state([1.0, 2.0 + 1e-13])) == ['.position[1]: 2.0 != 2.0000000000001']
     assert diff_messages(state([1.0, 2.0]), state([1.0, 2.0 + 1e-13]), atol=1e-12) == []
     assert diff_messages(state([1.0]), state([1.0, 2.0])) != []
-    assert diff_messages(state([1.0, 2.0]), state([1.0, 2.0], names=('a', 'c'))) == [".name[1]: 'b' != 'c'"]
+    assert diff_messages(
+        state([1.0, 2.0]), state([1.0, 2.0], names=('a', 'c'))) == [".name[1]: 'b' != 'c'"]
     assert diff_messages(state([math.nan]), state([math.nan])) == []
     assert diff_messages(state([math.nan]), state([0.0])) != []
 
 
 def test_status_values_by_key_numbers_and_ignores():
-    a = make_status('n', 5, OK, 'done in 3 ms', 'ok', {'error_m': 1e-16, 'solve_time_us': 12.5, 'branch': 1})
-    b = make_status('n', 5, OK, 'done in 4 ms', 'ok', {'branch': 1, 'error_m': 1.0000001e-16, 'solve_time_us': 99.0})
+    a = make_status('n', 5, OK, 'done in 3 ms', 'ok',
+                    {'error_m': 1e-16, 'solve_time_us': 12.5, 'branch': 1})
+    b = make_status('n', 5, OK, 'done in 4 ms', 'ok',
+                    {'branch': 1, 'error_m': 1.0000001e-16, 'solve_time_us': 99.0})
     d = diff_messages(a, b)
-    assert any('solve_time_us' in x for x in d) and any('.message' in x for x in d) and any('error_m' in x for x in d)
-    assert diff_messages(a, b, atol=1e-20, ignore_fields=['message'], ignore_keys=['solve_time_us']) == []
+    assert any('solve_time_us' in x for x in d) and any(
+        '.message' in x for x in d) and any('error_m' in x for x in d)
+    assert diff_messages(
+        a, b, atol=1e-20, ignore_fields=['message'], ignore_keys=['solve_time_us']) == []
     c = make_status('n', 5, OK, 'done in 3 ms', 'ok', {'error_m': 1e-16, 'solve_time_us': 12.5})
     assert any('keys' in x for x in diff_messages(a, c))
     text = DiagnosticArray(status=[DiagnosticStatus(values=[KeyValue(key='reason', value='ok')])])
-    other = DiagnosticArray(status=[DiagnosticStatus(values=[KeyValue(key='reason', value='bad')])])
+    other = DiagnosticArray(status=[DiagnosticStatus(values=[KeyValue(
+        key='reason', value='bad')])])
     assert diff_messages(text, other) == [".status[0].values[reason]: 'ok' != 'bad'"]
 
 

@@ -12,7 +12,8 @@ from snake_msgs_bridge.markers import ADD, DELETE, DELETEALL, MarkerSpec
 
 from .obstacles import BOX, CYLINDER, MESH, Obstacle, ObstacleError, ObstacleSet, SPHERE
 
-_COLORS = {SPHERE: (0.85, 0.35, 0.3, 0.7), BOX: (0.9, 0.85, 0.7, 0.7), CYLINDER: (0.7, 0.2, 0.2, 0.7),
+_COLORS = {SPHERE: (0.85, 0.35, 0.3, 0.7), BOX: (0.9, 0.85, 0.7, 0.7), CYLINDER: (0.7, 0.2, 0.2,
+                                                                                  0.7),
            MESH: (0.5, 0.6, 0.3, 0.7)}
 
 
@@ -41,22 +42,27 @@ def spec_to_obstacle(spec: MarkerSpec) -> Obstacle:
     s = np.asarray(spec.scale, dtype=float)
     try:
         if spec.kind == SPHERE:
-            return Obstacle(spec.id, SPHERE, spec.pose, dims=[s[0] / 2.0], name=spec.text, ns=spec.ns)
+            return Obstacle(spec.id, SPHERE, spec.pose, dims=[s[0] / 2.0], name=spec.text,
+                            ns=spec.ns)
         if spec.kind == BOX:
             return Obstacle(spec.id, BOX, spec.pose, dims=s, name=spec.text, ns=spec.ns)
         if spec.kind == CYLINDER:
-            return Obstacle(spec.id, CYLINDER, spec.pose, dims=[s[0] / 2.0, s[2]], name=spec.text, ns=spec.ns)
+            return Obstacle(spec.id, CYLINDER, spec.pose, dims=[s[0] / 2.0, s[2]], name=spec.text,
+                            ns=spec.ns)
         if spec.kind == MESH:
             pts = np.asarray(spec.points, dtype=float)
             vertices, faces = np.unique(np.round(pts, 12), axis=0, return_inverse=True)
-            return Obstacle(spec.id, MESH, spec.pose, vertices=vertices, faces=faces.reshape(-1, 3),
+            return Obstacle(spec.id, MESH, spec.pose, vertices=vertices, faces=faces.reshape(
+                -1, 3),
                             name=spec.text, ns=spec.ns)
     except ObstacleError as e:
         raise MessageError(e.reason, f'marker {spec.ns!r}/{spec.id}: {e}') from None
-    raise MessageError('unknown_type', f'marker {spec.ns!r}/{spec.id}: unknown obstacle kind {spec.kind!r}')
+    raise MessageError('unknown_type',
+                       f'marker {spec.ns!r}/{spec.id}: unknown obstacle kind {spec.kind!r}')
 
 
-def apply_specs(obstacles: ObstacleSet, specs: Iterable[MarkerSpec]) -> list[tuple[str, int, MessageError]]:
+def apply_specs(obstacles: ObstacleSet, specs: Iterable[MarkerSpec]) -> list[tuple[str, int,
+                                                                                   MessageError]]:
     """
     Apply ADD/MODIFY, DELETE (by ns + id) and DELETEALL specs in order.
 
@@ -69,7 +75,8 @@ def apply_specs(obstacles: ObstacleSet, specs: Iterable[MarkerSpec]) -> list[tup
         elif spec.action == DELETE:
             if not obstacles.delete(spec.ns, spec.id):
                 rejected.append((spec.ns, spec.id, MessageError(
-                    'unknown_marker', f'marker {spec.ns!r}/{spec.id}: DELETE of an obstacle that does not exist')))
+                    'unknown_marker', f'marker {spec.ns!r}/{spec.id}: DELETE of an obstacle that '
+                                      'does not exist')))
         else:
             try:
                 obstacles.put(spec_to_obstacle(spec))

@@ -68,22 +68,25 @@ class Obstacle:
 
     def __post_init__(self):
         if self.kind not in KINDS:
-            raise ObstacleError('unknown_type', f'obstacle {self.label}: unknown type {self.kind!r}; '
-                                                f'use one of {list(KINDS)}')
+            raise ObstacleError('unknown_type', f'obstacle {self.label}: unknown type '
+                                                f'{self.kind!r}; use one of {list(KINDS)}')
         pose = np.array(self.pose, dtype=float)
         if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
-            raise ObstacleError('bad_pose', f'obstacle {self.label}: pose must be a finite 4x4 matrix')
+            raise ObstacleError('bad_pose',
+                                f'obstacle {self.label}: pose must be a finite 4x4 matrix')
         R = pose[:3, :3]
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-            raise ObstacleError('bad_pose', f'obstacle {self.label}: pose rotation is not a rotation')
+            raise ObstacleError('bad_pose',
+                                f'obstacle {self.label}: pose rotation is not a rotation')
         object.__setattr__(self, 'pose', _ro(pose))
         dims = np.array(self.dims, dtype=float).reshape(-1)
         if dims.size != _N_DIMS[self.kind]:
             raise ObstacleError('bad_size', f'obstacle {self.label}: a {self.kind} needs '
-                                            f'{_N_DIMS[self.kind]} size values, got {dims.tolist()}')
+                                            f'{_N_DIMS[self.kind]} size values, got '
+                                            f'{dims.tolist()}')
         if not np.all(np.isfinite(dims)) or np.any(dims <= 0):
-            raise ObstacleError('bad_size', f'obstacle {self.label}: sizes {dims.tolist()} must be '
-                                            'finite and positive (m)')
+            raise ObstacleError('bad_size', f'obstacle {self.label}: sizes {dims.tolist()} must '
+                                            'be finite and positive (m)')
         object.__setattr__(self, 'dims', _ro(dims))
         if self.kind == MESH:
             v = np.array(self.vertices, dtype=float).reshape(-1, 3)
@@ -114,7 +117,8 @@ class Obstacle:
             a = b = np.zeros(3)
             R = float(self.dims[0])
         elif self.kind == CYLINDER:
-            a, b = np.array([0.0, 0.0, -0.5 * self.dims[1]]), np.array([0.0, 0.0, 0.5 * self.dims[1]])
+            a, b = np.array([0.0, 0.0, -0.5 * self.dims[1]]), np.array([0.0, 0.0,
+                                                                        0.5 * self.dims[1]])
             R = float(self.dims[0])
         elif self.kind == BOX:
             k = int(np.argmax(self.dims))
@@ -130,11 +134,13 @@ class Obstacle:
 
 def _check_convex_mesh(label: str, v: np.ndarray, f: np.ndarray) -> None:
     if len(v) < 4 or len(f) < 4:
-        raise ObstacleError('bad_mesh', f'obstacle {label}: a mesh needs >= 4 vertices and >= 4 faces')
+        raise ObstacleError('bad_mesh',
+                            f'obstacle {label}: a mesh needs >= 4 vertices and >= 4 faces')
     if not np.all(np.isfinite(v)):
         raise ObstacleError('bad_mesh', f'obstacle {label}: mesh vertices must be finite')
     if f.min() < 0 or f.max() >= len(v):
-        raise ObstacleError('bad_mesh', f'obstacle {label}: a face index is outside 0..{len(v) - 1}')
+        raise ObstacleError('bad_mesh',
+                            f'obstacle {label}: a face index is outside 0..{len(v) - 1}')
     scale = np.ptp(v, axis=0).max()
     if scale <= 0:
         raise ObstacleError('bad_mesh', f'obstacle {label}: the mesh is degenerate')
@@ -149,8 +155,9 @@ def _check_convex_mesh(label: str, v: np.ndarray, f: np.ndarray) -> None:
         if np.dot(n, centroid - a) > 0:  # orient outwards
             n = -n
         if np.max((v - a) @ n) > 1e-9 * scale:
-            raise ObstacleError('not_convex', f'obstacle {label}: vertices lie outside the plane of face '
-                                              f'{tri.tolist()}; only convex meshes are supported')
+            raise ObstacleError('not_convex', f'obstacle {label}: vertices lie outside the plane '
+                                              f'of face {tri.tolist()}; only convex meshes are '
+                                              'supported')
 
 
 def pose_from_xyz_rpy(xyz, rpy=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -168,7 +175,8 @@ def obstacle_from_dict(doc: Mapping, ns: str = DEFAULT_NS) -> Obstacle:
         oid = int(doc['id'])
         pose = pose_from_xyz_rpy(doc.get('xyz', (0, 0, 0)), doc.get('rpy', (0, 0, 0)))
     except (KeyError, TypeError, ValueError) as e:
-        raise ObstacleError('bad_scene', f'scene entry {dict(doc)!r}: needs id, type, xyz ({e})') from None
+        raise ObstacleError(
+            'bad_scene', f'scene entry {dict(doc)!r}: needs id, type, xyz ({e})') from None
     name = str(doc.get('name', ''))
     try:
         if kind == SPHERE:
@@ -178,10 +186,12 @@ def obstacle_from_dict(doc: Mapping, ns: str = DEFAULT_NS) -> Obstacle:
         if kind == CYLINDER:
             return Obstacle(oid, kind, pose, dims=[doc['radius'], doc['length']], name=name, ns=ns)
         if kind == MESH:
-            return Obstacle(oid, kind, pose, vertices=doc['vertices'], faces=doc['faces'], name=name, ns=ns)
+            return Obstacle(oid, kind, pose, vertices=doc['vertices'], faces=doc['faces'],
+                            name=name, ns=ns)
     except KeyError as e:
         raise ObstacleError('bad_scene', f'scene entry {oid} ({kind}): missing {e}') from None
-    raise ObstacleError('unknown_type', f'scene entry {oid}: unknown type {kind!r}; use one of {list(KINDS)}')
+    raise ObstacleError('unknown_type',
+                        f'scene entry {oid}: unknown type {kind!r}; use one of {list(KINDS)}')
 
 
 def load_scene(path: str | Path, expected_frame: str = 'base_link') -> tuple[Obstacle, ...]:
@@ -190,11 +200,15 @@ def load_scene(path: str | Path, expected_frame: str = 'base_link') -> tuple[Obs
         doc = yaml.safe_load(f) or {}
     frame = doc.get('frame', expected_frame)
     if frame != expected_frame:
-        raise ObstacleError('wrong_frame', f'scene {path}: frame {frame!r}; scenes must be in {expected_frame!r}')
-    obstacles = tuple(obstacle_from_dict(d, str(doc.get('ns', DEFAULT_NS))) for d in doc.get('obstacles') or ())
+        raise ObstacleError('wrong_frame',
+                            f'scene {path}: frame {frame!r}; scenes must be in {expected_frame!r}')
+    obstacles = tuple(obstacle_from_dict(d, str(doc.get('ns', DEFAULT_NS)))
+                      for d in doc.get('obstacles') or ())
     keys = [o.key for o in obstacles]
     if len(set(keys)) != len(keys):
-        raise ObstacleError('duplicate_id', f'scene {path}: obstacle ids must be unique, got {[k[1] for k in keys]}')
+        raise ObstacleError(
+            'duplicate_id',
+            f'scene {path}: obstacle ids must be unique, got {[k[1] for k in keys]}')
     return obstacles
 
 
@@ -250,7 +264,8 @@ def same_obstacles(a: Sequence[Obstacle], b: Sequence[Obstacle]) -> bool:
         return False
     for x, y in zip(sorted(a, key=lambda o: o.key), sorted(b, key=lambda o: o.key)):
         if x.key != y.key or x.kind != y.kind or not np.array_equal(x.pose, y.pose) \
-                or not np.array_equal(x.dims, y.dims) or not np.array_equal(x.vertices, y.vertices) \
+                or not np.array_equal(
+                    x.dims, y.dims) or not np.array_equal(x.vertices, y.vertices) \
                 or not np.array_equal(x.faces, y.faces):
             return False
     return True

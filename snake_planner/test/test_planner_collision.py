@@ -19,8 +19,10 @@ TETRA_F = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]
 
 OBSTACLES = (
     Obstacle(1, 'sphere', pose_from_xyz_rpy([0.2, 0.05, 0.12]), dims=[0.01]),
-    Obstacle(2, 'box', pose_from_xyz_rpy([0.15, -0.05, 0.2], [0.3, 0.2, 0.1]), dims=[0.02, 0.03, 0.01]),
-    Obstacle(3, 'cylinder', pose_from_xyz_rpy([0.25, 0.0, 0.05], [1.0, 0.0, 0.0]), dims=[0.008, 0.05]),
+    Obstacle(2, 'box', pose_from_xyz_rpy([0.15, -0.05, 0.2], [0.3, 0.2, 0.1]),
+             dims=[0.02, 0.03, 0.01]),
+    Obstacle(3, 'cylinder', pose_from_xyz_rpy([0.25, 0.0, 0.05], [1.0, 0.0, 0.0]),
+             dims=[0.008, 0.05]),
 )
 
 
@@ -39,11 +41,13 @@ def _point_distance(o, pts):
     if o.kind == 'box':
         out = np.maximum(np.abs(local) - o.dims / 2, 0.0)
         inside = np.min(o.dims / 2 - np.abs(local), axis=1)
-        return np.where(np.all(np.abs(local) <= o.dims / 2, axis=1), -inside, np.linalg.norm(out, axis=1))
+        return np.where(np.all(np.abs(local) <= o.dims / 2, axis=1), -inside,
+                        np.linalg.norm(out, axis=1))
     r, half = o.dims[0], o.dims[1] / 2
     radial = np.hypot(local[:, 0], local[:, 1]) - r
     axial = np.abs(local[:, 2]) - half
-    return np.hypot(np.maximum(radial, 0), np.maximum(axial, 0)) + np.minimum(np.maximum(radial, axial), 0)
+    return np.hypot(np.maximum(radial, 0), np.maximum(axial, 0)) + np.minimum(np.maximum(radial,
+                                                                                         axial), 0)
 
 
 def _dense_clearance(q, obstacles, n=4001):
@@ -87,7 +91,8 @@ def test_clearance_matches_dense_closed_form_sampling():
 
 def test_mesh_clearance_matches_a_plain_coal_loop():
     import coal
-    mesh = Obstacle(4, 'mesh', pose_from_xyz_rpy([0.1, 0.1, 0.15], [0, 0.5, 0]), vertices=TETRA_V, faces=TETRA_F)
+    mesh = Obstacle(4, 'mesh', pose_from_xyz_rpy([0.1, 0.1, 0.15], [0, 0.5, 0]), vertices=TETRA_V,
+                    faces=TETRA_F)
     verts = coal.StdVec_Vec3s()
     for v in TETRA_V:
         verts.append(v)
@@ -109,7 +114,8 @@ def test_mesh_clearance_matches_a_plain_coal_loop():
             T2 = coal.Transform3s(mesh.pose[:3, :3], mesh.pose[:3, 3])
             req = coal.DistanceRequest()
             req.gjk_tolerance = 1e-9
-            d = coal.distance(coal.Capsule(R_LINK, float(np.linalg.norm(b - a))), T1, geom, T2, req,
+            d = coal.distance(coal.Capsule(
+                R_LINK, float(np.linalg.norm(b - a))), T1, geom, T2, req,
                               coal.DistanceResult())
             best = min(best, d)
         if best > 0:
@@ -183,7 +189,8 @@ def test_clearance_equals_a_plain_pair_loop_for_random_obstacles(kind, xyz, rpy,
     if kind == 'mesh':
         o = Obstacle(1, kind, pose, vertices=TETRA_V * np.array(size) / 0.03, faces=TETRA_F)
     else:
-        o = Obstacle(1, kind, pose, dims={'sphere': size[:1], 'box': size, 'cylinder': size[:2]}[kind])
+        o = Obstacle(1, kind, pose,
+                     dims={'sphere': size[:1], 'box': size, 'cylinder': size[:2]}[kind])
     Q = _random_q(20, seed=seed)
     ours = clearance(MODEL, Q, [o])
     ref, _ = min_clearance(MODEL, Q, [o])

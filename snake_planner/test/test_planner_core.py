@@ -38,7 +38,8 @@ def test_cycloid_rest_points_and_peaks():
 
 def test_cycloid_duration_is_the_shortest_within_limits():
     v, a = MODEL.velocity_limit, MODEL.acceleration_limit
-    for dq in (np.array([0.002, 0, 0, 0, 0, 0]), np.array([0, 1.5, 0, 0, 0, 0]), np.array([0, 0.01, 0, 0.02, 0, 0])):
+    for dq in (np.array([0.002, 0, 0, 0, 0, 0]), np.array([0, 1.5, 0, 0, 0, 0]),
+               np.array([0, 0.01, 0, 0.02, 0, 0])):
         T = cycloid_duration(dq, v, a)
         vel = 2 * np.abs(dq) / T / v
         acc = 2 * math.pi * np.abs(dq) / T ** 2 / a
@@ -97,7 +98,8 @@ def test_default_scene_circle_is_planned_collision_free(n):
     r = result.report
     assert r.n_via == n and r.duration_s == pytest.approx(traj.duration)
     assert np.all(r.peak_velocity_fraction <= 1 + 1e-12) and np.all(r.peak_acceleration_fraction <= 1 + 1e-12)
-    assert max(r.peak_velocity_fraction.max(), r.peak_acceleration_fraction.max()) == pytest.approx(1.0)
+    assert max(
+        r.peak_velocity_fraction.max(), r.peak_acceleration_fraction.max()) == pytest.approx(1.0)
 
 
 def test_impossible_scene_says_which_via_point_link_and_obstacle():
@@ -111,7 +113,8 @@ def test_impossible_scene_says_which_via_point_link_and_obstacle():
 
 def test_blocked_branch_switches_to_the_other_plane_angle():
     # a ball at the distal end of link 2 for plane angle 0 blocks the whole branch +1
-    ball = Obstacle(1, 'sphere', pose_from_xyz_rpy([MODEL.dh_a[1], 0.0, MODEL.dh_d[0]]), dims=[0.012])
+    ball = Obstacle(1, 'sphere', pose_from_xyz_rpy([MODEL.dh_a[1], 0.0, MODEL.dh_d[0]]),
+                    dims=[0.012])
     world = CollisionWorld(MODEL, [ball])
     start = np.array([0.0, -math.pi / 2, 0.0, 0.0, 0.0, 0.0])
     result = plan(world, start, np.array([[0.03, 0.0, 0.25]]))
@@ -125,7 +128,8 @@ def test_colliding_segment_gets_an_intermediate_configuration():
     qa = np.array([0.0, -0.20479514502745522, -0.9365272365189814, -0.7140847772833282, 0.6593142148413937,
                    -0.6849911914864175])
     target = np.array([[0.03921779501359919, 0.10135190663708132, -0.11489994117618364]])
-    ball = Obstacle(1, 'sphere', pose_from_xyz_rpy([0.09701955349690931, 0.06772711273122327, -0.12976018781045293]),
+    ball = Obstacle(1, 'sphere', pose_from_xyz_rpy([0.09701955349690931, 0.06772711273122327,
+                                                    -0.12976018781045293]),
                     dims=[0.011168579715887637])
     world = CollisionWorld(MODEL, [ball])
     result = plan(world, qa, target)
@@ -159,13 +163,16 @@ def test_sample_times_stay_distinct_in_nanoseconds():
     from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
     W = np.array([np.zeros(6), [0.0, 0.4, 0.3, -0.2, 0.1, 0.2]])
     motion = cycloid_trajectory(MODEL, W)
-    stop = motion.stop_at(motion.duration - 1e-10, MODEL)    # 0.1 ns before the end: already at rest
+    # 0.1 ns before the end: already at rest
+    stop = motion.stop_at(motion.duration - 1e-10, MODEL)
     assert not stop.pieces
     full = stop.then(cycloid_trajectory(MODEL, np.vstack([stop.end, np.zeros(6)])))
     # a piece boundary 1 ns after a grid time must not collide with it once rounded
-    nearly = cycloid_trajectory(MODEL, np.vstack([np.zeros(6), W[1] * 1e-9 + np.array([0, 1e-9, 0, 0, 0, 0])]))
+    nearly = cycloid_trajectory(MODEL, np.vstack([np.zeros(6),
+                                                  W[1] * 1e-9 + np.array([0, 1e-9, 0, 0, 0, 0])]))
     for traj in (full, nearly.then(full)):
         s = traj.sample(0.01)
         msg = arrays_to_joint_trajectory(MODEL.joint_names, s.t, s.q, s.qd, s.qdd)
         back = joint_trajectory_to_arrays(msg, MODEL.joint_names)
-        assert np.all(np.diff(back.times) > 0) and back.times[-1] == pytest.approx(traj.duration, abs=1e-9)
+        assert np.all(np.diff(back.times) > 0) and back.times[-1] == pytest.approx(traj.duration,
+                                                                                   abs=1e-9)

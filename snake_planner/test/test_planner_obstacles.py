@@ -12,13 +12,15 @@ import yaml
 TETRA_V = [[0, 0, 0], [0.02, 0, 0], [0, 0.02, 0], [0, 0, 0.02]]
 TETRA_F = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]
 POSE = pose_from_xyz_rpy([0.1, -0.05, 0.2], [0.4, -0.3, 1.1])
-SOLIDS = [Obstacle(1, 'sphere', POSE, dims=[0.01]), Obstacle(2, 'box', POSE, dims=[0.01, 0.04, 0.02]),
+SOLIDS = [Obstacle(1, 'sphere', POSE, dims=[0.01]), Obstacle(2, 'box', POSE,
+                                                             dims=[0.01, 0.04, 0.02]),
           Obstacle(3, 'cylinder', POSE, dims=[0.006, 0.05]),
           Obstacle(4, 'mesh', POSE, vertices=TETRA_V, faces=TETRA_F, name='node')]
 
 
 def test_builtin_scenes_load():
-    sizes = {name: len(load_scene(scene_path(name))) for name in ('default', 'empty', 'cluttered', 'impossible')}
+    sizes = {name: len(load_scene(scene_path(name)))
+             for name in ('default', 'empty', 'cluttered', 'impossible')}
     assert sizes == {'default': 5, 'empty': 0, 'cluttered': 10, 'impossible': 1}
     kinds = {o.kind for o in load_scene(scene_path('default'))}
     assert kinds == {'sphere', 'box', 'cylinder', 'mesh'}
@@ -31,7 +33,8 @@ def test_builtin_scenes_load():
     ({'id': 1, 'type': 'cylinder', 'radius': 0.01, 'xyz': [0, 0, 0]}, 'bad_scene'),
     ({'id': 1, 'type': 'mesh', 'xyz': [0, 0, 0], 'vertices': TETRA_V + [[0.005, 0.005, 0.005]],
       'faces': TETRA_F + [[0, 1, 4]]}, 'not_convex'),
-    ({'id': 1, 'type': 'mesh', 'xyz': [0, 0, 0], 'vertices': TETRA_V, 'faces': [[0, 1, 9]] * 4}, 'bad_mesh'),
+    ({'id': 1, 'type': 'mesh', 'xyz': [0, 0, 0], 'vertices': TETRA_V, 'faces': [[0, 1, 9]] * 4},
+     'bad_mesh'),
 ])
 def test_bad_scene_entries_raise_with_reason(tmp_path, entry, reason):
     path = tmp_path / 'scene.yaml'
@@ -70,7 +73,8 @@ def _point_distance(o, x):
     dot = coal.Sphere(1e-12)
     req = coal.DistanceRequest()
     req.gjk_tolerance = 1e-10
-    return np.array([coal.distance(dot, coal.Transform3s(np.eye(3), p), geom, pose, req, coal.DistanceResult())
+    return np.array([coal.distance(dot, coal.Transform3s(np.eye(3), p), geom, pose, req,
+                                   coal.DistanceResult())
                      for p in x])
 
 

@@ -45,7 +45,8 @@ def test_passes_every_waypoint_without_stopping_and_rests_at_the_ends(smoothed, 
     q, qd, qdd = traj.evaluate(via_times)
     np.testing.assert_allclose(q, result.waypoints[result.via_index], atol=1e-9, rtol=0)
     np.testing.assert_allclose(tip_position(MODEL, q), paper_circle(n), atol=1e-9, rtol=0)
-    np.testing.assert_allclose(traj.evaluate(np.array([0.0]))[0][0], result.waypoints[0], atol=1e-12)
+    np.testing.assert_allclose(traj.evaluate(np.array([0.0]))[0][0], result.waypoints[0],
+                               atol=1e-12)
     np.testing.assert_allclose(traj.end, result.waypoints[-1], atol=1e-12)
     assert np.all(np.diff(via_times) > 0) and 0 < via_times[0] and via_times[-1] == traj.duration
     # in motion at every via-point but the last, and in between (the per-segment plan stops)
@@ -73,15 +74,17 @@ def test_limits_hold_by_finite_differences_and_the_duration_is_tight(smoothed, n
     # the module's own derivatives agree with finite differences of its positions
     t = np.linspace(0.0, traj.duration, 20001)
     q, qd, qdd = traj.evaluate(t)
-    np.testing.assert_allclose(np.gradient(q, t, axis=0)[1:-1], qd[1:-1], atol=1e-3 * MODEL.velocity_limit.max())
+    np.testing.assert_allclose(np.gradient(q, t, axis=0)[1:-1], qd[1:-1],
+                               atol=1e-3 * MODEL.velocity_limit.max())
     per_segment = result.via_times[-1] - result.via_times[0]
     smooth = via_times[-1] - via_times[0]
     bound = full_speed_bound(result.waypoints[result.via_index])
-    print(f'\nn={n:3d}  first to last via-point: per-segment {per_segment:.3f} s, smooth {smooth:.3f} s, '
-          f'full-speed bound {bound:.3f} s | whole motion from q=0: per-segment {result.trajectory.duration:.3f} s, '
-          f'smooth {traj.duration:.3f} s | min clearance {report.min_clearance_m * 1e3:.2f} mm '
-          f'({report.min_clearance_link}, {report.min_clearance_obstacle}); {report.chords} chords, '
-          f'{report.inserted} knots inserted; built in {report.build_time_s * 1e3:.0f} ms')
+    print(f'\nn={n:3d}  first to last via-point: per-segment {per_segment:.3f} s, smooth '
+          f'{smooth:.3f} s, full-speed bound {bound:.3f} s | whole motion from q=0: per-segment '
+          f'{result.trajectory.duration:.3f} s, smooth {traj.duration:.3f} s | min clearance '
+          f'{report.min_clearance_m * 1e3:.2f} mm ({report.min_clearance_link}, '
+          f'{report.min_clearance_obstacle}); {report.chords} chords, {report.inserted} knots '
+          f'inserted; built in {report.build_time_s * 1e3:.0f} ms')
     assert bound < smooth < per_segment
     assert traj.duration < result.trajectory.duration
 
@@ -89,13 +92,16 @@ def test_limits_hold_by_finite_differences_and_the_duration_is_tight(smoothed, n
 @pytest.mark.parametrize('n', CASES)
 def test_collision_free_by_an_independent_dense_pair_loop(smoothed, n):
     _, traj, _, report = smoothed[n]
-    coarse = chord_parameters(WORLD, traj.curve, report.deviation_m)      # the module's own samples
+    # the module's own samples
+    coarse = chord_parameters(WORLD, traj.curve, report.deviation_m)
     assert coarse.size == report.chords + 1
-    u = np.concatenate([np.linspace(a, b, 11)[:-1] for a, b in zip(coarse[:-1], coarse[1:])] + [[1.0]])
+    u = np.concatenate([
+        np.linspace(a, b, 11)[:-1] for a, b in zip(coarse[:-1], coarse[1:])] + [[1.0]])
     dist, _ = min_clearance(MODEL, traj.curve(u), DEFAULT)
     assert dist.min() >= WORLD.margin, dist.min()
     assert report.min_clearance_m >= WORLD.margin
-    print(f'\nn={n:3d}  independent min clearance over {u.size} curve samples: {dist.min() * 1e3:.2f} mm')
+    print(f'\nn={n:3d}  independent min clearance over {u.size} curve samples: '
+          f'{dist.min() * 1e3:.2f} mm')
 
 
 def test_a_curve_leaving_the_position_limits_is_refused():
@@ -158,7 +164,8 @@ def test_stop_at_comes_to_rest_on_the_curve_within_limits(smoothed, n):
         assert np.all(np.diff(near) >= -100)
         u_now = u_grid[np.argmin(np.linalg.norm(Q_grid - q0, axis=1))]
         assert u_grid[near[-1]] >= u_now - 1e-3
-        assert np.min(np.linalg.norm(Q_grid[:, None, :] - Q[None, [0, -1], :], axis=2), axis=0).max() < 1e-4
+        assert np.min(
+            np.linalg.norm(Q_grid[:, None, :] - Q[None, [0, -1], :], axis=2), axis=0).max() < 1e-4
         shorter += stop.duration < traj.duration - t - 1e-9
     assert shorter >= 4                             # mid-course, it really stops early
     for t in (-1.0, 0.0, traj.duration, traj.duration + 1.0):   # at rest: nothing to stop
@@ -201,7 +208,8 @@ def test_rest_is_clear_sees_a_new_obstacle_ahead_and_not_behind(smoothed):
     result, traj, via_times, _ = smoothed[10]
     t_mid = 0.5 * (via_times[4] + via_times[5])
     tip = tip_position(MODEL, traj.evaluate(np.array([t_mid]))[0][0])
-    world = CollisionWorld(MODEL, DEFAULT + (Obstacle(99, 'sphere', pose_from_xyz_rpy(tip), dims=[0.003]),))
+    world = CollisionWorld(MODEL, DEFAULT + (Obstacle(99, 'sphere', pose_from_xyz_rpy(tip),
+                                                      dims=[0.003]),))
     assert rest_is_clear(WORLD, traj, 0.0)
     assert not rest_is_clear(world, traj, 0.0)
     assert rest_is_clear(world, traj, via_times[7])

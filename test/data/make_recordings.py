@@ -67,7 +67,8 @@ def _cycloid_request(q0, q1, duration, n, k):
     sd = (1 - np.cos(2 * np.pi * tau)) / duration
     sdd = 2 * np.pi * np.sin(2 * np.pi * tau) / duration ** 2
     dq = np.asarray(q1) - np.asarray(q0)
-    return arrays_to_joint_trajectory(NAMES, t, q0 + s[:, None] * dq, sd[:, None] * dq, sdd[:, None] * dq,
+    return arrays_to_joint_trajectory(NAMES, t, q0 + s[
+        :, None] * dq, sd[:, None] * dq, sdd[:, None] * dq,
                                       stamp_ns=T0 + k)
 
 
@@ -114,8 +115,10 @@ def plan_queries():
     circle = paper_circle(10)
     pose = np.eye(4)
     pose[:3, 3] = [0.2, 0.05, 0.13]
-    blocker = MarkerSpec(ns='extra', id=1, action='add', kind='sphere', scale=np.full(3, 0.012), pose=pose)
-    bad_box = MarkerSpec(ns='extra', id=2, action='add', kind='box', scale=np.array([0.01, -0.01, 0.01]),
+    blocker = MarkerSpec(ns='extra', id=1, action='add', kind='sphere', scale=np.full(3, 0.012),
+                         pose=pose)
+    bad_box = MarkerSpec(ns='extra', id=2, action='add', kind='box', scale=np.array([0.01, -0.01,
+                                                                                     0.01]),
                          pose=np.eye(4))
     return [
         (topics.PLAN_REQUEST, _plan_request(circle[:3], 0)),
@@ -138,7 +141,8 @@ RUNS = {
         queries=[(topics.DYNAMICS_REQUEST, [topics.DYNAMICS_TORQUES, topics.DYNAMICS_STATUS])],
         state=[], ignore_keys=['compute_time_us'], ignore_fields=[], make=torque_queries),
     'plan_scene': dict(
-        nodes=[('snake_planner', 'obstacle_node', {'scene': 'default'}), ('snake_planner', 'planner_node', {})],
+        nodes=[('snake_planner', 'obstacle_node', {'scene': 'default'}),
+               ('snake_planner', 'planner_node', {})],
         queries=[(topics.PLAN_REQUEST, [topics.PLAN_TRAJECTORY, topics.PLAN_STATUS]),
                  (topics.OBSTACLES_UPDATE, [topics.OBSTACLES_STATUS])],
         state=[topics.JOINT_STATES],
@@ -225,12 +229,14 @@ def record(name: str, spec: dict, logs: Path) -> dict:
                 box = live[status_topic.name]
                 before = len(box)
                 probe.publish(topic, msg)
-                assert probe.spin_until(lambda: len(box) > before, 30.0), f'no status for {topic.name} {stamp}'
+                assert probe.spin_until(
+                    lambda: len(box) > before, 30.0), f'no status for {topic.name} {stamp}'
                 status = box[-1]
                 assert time_to_ns(status.header.stamp) == stamp
                 values = status_values(status)
                 print(f'{name}: {topic.name} {stamp - T0}: {values["reason"]}', file=sys.stderr)
-                if 'motion_duration_s' in values:   # let the streamed motion finish: start from rest
+                # let the streamed motion finish: start from rest
+                if 'motion_duration_s' in values:
                     probe.spin_for(float(values['motion_duration_s']) + 0.2)
                 probe.spin_for(QUERY_GAP_S)
             for t in query_topics:                 # the recorder has every query
@@ -243,8 +249,10 @@ def record(name: str, spec: dict, logs: Path) -> dict:
             node.stop()
     print(summarize(out).text(), file=sys.stderr)
     return {'file': out.name,
-            'nodes': [{'package': p, 'executable': e, 'params': params} for p, e, params in spec['nodes']],
-            'queries': {q.resolved(): [a.resolved() for a in answers] for q, answers in spec['queries']},
+            'nodes': [{'package': p, 'executable': e, 'params': params} for p, e,
+                      params in spec['nodes']],
+            'queries': {q.resolved(): [a.resolved() for a in answers] for q,
+                        answers in spec['queries']},
             'state': [t.resolved() for t in spec['state']],   # the recorded (absolute) names
             'ignore_keys': spec['ignore_keys'], 'ignore_fields': spec['ignore_fields']}
 
