@@ -128,8 +128,12 @@ def take_view_screenshot(out: Path, url: str, name: str) -> Path | None:
 
 
 def wait_for_recorder(probe: Probe, timeout: float = 20.0) -> None:
-    """Until the recorder reports a match with every publisher the graph shows on each
-    recorded topic (its latched /snake/recorder/status), so no first message is missed."""
+    """
+    Wait until the recorder hears every publisher of each recorded topic.
+
+    Until the recorder reports a match with every publisher the graph shows on each recorded topic
+    (its latched /snake/recorder/status), so no first message is missed.
+    """
     statuses = probe.subscribe(topics.RECORDER_STATUS)
 
     def matched() -> bool:
@@ -144,10 +148,14 @@ def wait_for_recorder(probe: Probe, timeout: float = 20.0) -> None:
 
 
 def other_profile(world: CollisionWorld, points: np.ndarray, traj, ran: str) -> dict:
-    """Return the same request timed by the profile that did not run, by the planner core in
-    process from the streamed trajectory's first setpoint (planner_node's start): study.json
-    fields other_profile, other_circle_duration_s (first to last via-point), other_duration_s
-    (whole motion) and other_refused (smooth's refusal reason, '' if none; durations nan)."""
+    """
+    Return the same request timed by the profile that did not run.
+
+    Return the same request timed by the profile that did not run, by the planner core in process
+    from the streamed trajectory's first setpoint (planner_node's start): study.json fields
+    other_profile, other_circle_duration_s (first to last via-point), other_duration_s (whole
+    motion) and other_refused (smooth's refusal reason, '' if none; durations nan).
+    """
     other = next(p for p in PROFILES if p != ran)
     start = joint_trajectory_to_arrays(traj, world.model.joint_names).positions[0]
     timed = timed_plan(world, plan(world, start, points, PlannerOptions()), other)

@@ -31,8 +31,12 @@ def wrappers(net: HostNetwork | None) -> dict[str, list[str]]:
 
 
 def round_trips(probe: Probe, n: int = 50, timeout: float = 10.0) -> dict:
-    """`n` IK requests from here (operator) to ik_node (compute), one at a time: round trip
-    to its solution (ms) — study.json's `round_trips`."""
+    """
+    Time `n` IK round trips from the operator host to ik_node on the compute host.
+
+    `n` IK requests from here (operator) to ik_node (compute), one at a time: round trip to its
+    solution (ms) — study.json's `round_trips`.
+    """
     got: dict[int, float] = {}
     probe.node.create_subscription(
         topics.IK_SOLUTION.msg_class,

@@ -54,8 +54,12 @@ def _draw_obstacle(ax, kind, pose, dims, vertices, faces):
 
 def poses_3d(path: Path, title: str, joint_points: np.ndarray, targets: np.ndarray, reached: np.ndarray,
              obstacles=()) -> None:
-    """Robot poses (joint_points (K, 7, 3) m) at the via-points, desired vs reached tips,
-    and the obstacles (objects with kind, pose, dims, vertices, faces)."""
+    """
+    Plot the robot poses at the via-points, the desired and reached tips and the obstacles.
+
+    Robot poses (joint_points (K, 7, 3) m) at the via-points, desired vs reached tips, and the
+    obstacles (objects with kind, pose, dims, vertices, faces).
+    """
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection='3d')
     for o in obstacles:

@@ -1,5 +1,9 @@
-"""What the demo measured, as plain arrays (SI units, base_link), and the headline figures
-beside the paper's. Everything here is computed from the run's MCAP recording."""
+"""
+What the demo measured, as plain arrays, and the headline figures beside the paper's.
+
+What the demo measured, as plain arrays (SI units, base_link), and the headline figures beside the
+paper's. Everything here is computed from the run's MCAP recording.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

@@ -56,8 +56,12 @@ class FloodResult:
 
 def flood(probe, request_topic, status_topic, make_request, rate_hz: float, duration_s: float,
           pid: int | None = None, drain_s: float = 30.0, base_ns: int = 10 ** 18) -> FloodResult:
-    """Send make_request(i, stamp_ns) at rate_hz for duration_s through `probe`, then wait
-    (up to drain_s without progress) for the statuses. pid: the node's process, for RSS."""
+    """
+    Send requests at a rate for a while, then wait for their statuses.
+
+    Send make_request(i, stamp_ns) at rate_hz for duration_s through `probe`, then wait (up to
+    drain_s without progress) for the statuses. pid: the node's process, for RSS.
+    """
     depth = int(rate_hz * duration_s) + 1000
     pub = probe.node.create_publisher(request_topic.msg_class, request_topic.name,
                                       QoSProfile(depth=depth, reliability=request_topic.qos.reliability,

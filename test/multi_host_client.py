@@ -338,8 +338,12 @@ def ik_rtt(probe: Probe, args) -> dict:
 
 
 def squeeze(probe: Probe, args) -> dict:
-    """/joint_states as a reliable (the stack's QoS) and a best-effort reader see it: clean for
-    --phase s, through a tbf of --rate on the robot's link for 2 --phase s, clean again."""
+    """
+    Read /joint_states reliably and best-effort, before, during and after a tbf squeeze.
+
+    /joint_states as a reliable (the stack's QoS) and a best-effort reader see it: clean for
+    --phase s, through a tbf of --rate on the robot's link for 2 --phase s, clean again.
+    """
     net = HostNetwork.attach(args.net)
     wait_for_nodes(probe, ['robot_node', 'recorder'], args.timeout)
     wait_for_recorder(probe)
@@ -377,8 +381,12 @@ def squeeze(probe: Probe, args) -> dict:
 
 
 def publish(probe: Probe, args) -> dict:
-    """--count /joint_states at --pub-rate Hz (stamp = sequence number), reliable keeping
-    --depth, once a subscriber is matched; the achieved rate."""
+    """
+    Publish --count /joint_states at --pub-rate Hz; return the achieved rate.
+
+    --count /joint_states at --pub-rate Hz (stamp = sequence number), reliable keeping
+    --depth, once a subscriber is matched; the achieved rate.
+    """
     pub = probe.node.create_publisher(
         topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, topics.reliable(args.depth)
     )

@@ -36,7 +36,7 @@ def _file_of(path: Path) -> Path:
 
 
 def read_with_rosbags(path: Path) -> dict[str, list]:
-    """topic -> messages deserialised by rosbags (Jazzy typestore)."""
+    """Return topic -> messages deserialised by rosbags (Jazzy typestore)."""
     out: dict[str, list] = {}
     with AnyReader([Path(path)], default_typestore=JAZZY) as reader:
         for connection, _, raw in reader.messages():
@@ -46,7 +46,7 @@ def read_with_rosbags(path: Path) -> dict[str, list]:
 
 
 def read_with_mcap(path: Path) -> dict[str, list]:
-    """topic -> messages decoded by mcap_ros2 (indexed reader, as Foxglove reads)."""
+    """Return topic -> messages decoded by mcap_ros2 (indexed reader, as Foxglove reads)."""
     out: dict[str, list] = {}
     with open(_file_of(Path(path)), 'rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])

@@ -181,8 +181,12 @@ class SafetyChecker:
         return dmin
 
     def check(self, times, Q, solids: list[Solid] = ()) -> Report:
-        """Positions, finite-difference velocities and accelerations, and clearance of the
-        samples Q (K, n) at strictly increasing times (K,) s."""
+        """
+        Check limits and clearance of the samples Q (K, n) at times (K,) s.
+
+        Positions, finite-difference velocities and accelerations, and clearance of the samples Q
+        (K, n) at strictly increasing times (K,) s.
+        """
         m = self.model
         t = np.asarray(times, dtype=float)
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
@@ -230,9 +234,13 @@ def _z_to(u: np.ndarray) -> np.ndarray:
 
 def random_scene(rng: np.random.Generator, checker: SafetyChecker, q_start: np.ndarray,
                  n_obstacles: int = 4, n_via: int = 3, frame_id: str = 'base_link'):
-    """Return a random MarkerArray of spheres, boxes, cylinders and tetrahedra placed next to random
-    poses of the robot (so they matter), all clear of `q_start` by the margin, and tip
-    via-points (n_via, 3) of random configurations at q_start's insertion."""
+    """
+    Return a random obstacle scene near the robot, clear of `q_start`, and via-points.
+
+    Return a random MarkerArray of spheres, boxes, cylinders and tetrahedra placed next to random
+    poses of the robot (so they matter), all clear of `q_start` by the margin, and tip via-points
+    (n_via, 3) of random configurations at q_start's insertion.
+    """
     from geometry_msgs.msg import Point
     from visualization_msgs.msg import MarkerArray
     m = checker.model

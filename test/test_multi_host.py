@@ -131,7 +131,7 @@ def stack(net, tmp_path_factory):
 
 
 def read_bag(path: Path) -> dict[str, list]:
-    """topic -> [(message, raw CDR length)] by rosbags (not our reader)."""
+    """Return topic -> [(message, raw CDR length)] by rosbags (not our reader)."""
     out: dict[str, list] = {}
     with AnyReader([path]) as reader:
         for connection, _, raw in reader.messages():

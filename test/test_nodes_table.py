@@ -1,6 +1,10 @@
-"""docs/nodes.md is the table of the nodes' live declarations, and every declared parameter
-goes through snake_msgs_bridge.parameters (so it is live or read-only, never a value read
-once and then ignored)."""
+"""
+docs/nodes.md is the table of the nodes' live declarations.
+
+docs/nodes.md is the table of the nodes' live declarations, and every declared parameter goes
+through snake_msgs_bridge.parameters (so it is live or read-only, never a value read once and then
+ignored).
+"""
 
 from pathlib import Path
 

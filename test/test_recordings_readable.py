@@ -1,7 +1,11 @@
-"""Every committed recording (test/data, any .mcap under it) opens with readers the project
-did not write — rosbags (AnyReader + deserialize, Jazzy typestore) and mcap + mcap_ros2 —
-and the counts agree with the summary (and metadata.yaml for a bag folder). Recordings the
-tests make are checked the same way by the root conftest after each test."""
+"""
+Every committed recording opens with readers the project did not write.
+
+Every committed recording (test/data, any .mcap under it) opens with readers the project did not
+write — rosbags (AnyReader + deserialize, Jazzy typestore) and mcap + mcap_ros2 — and the counts
+agree with the summary (and metadata.yaml for a bag folder). Recordings the tests make are checked
+the same way by the root conftest after each test.
+"""
 from pathlib import Path
 
 import pytest

@@ -1,4 +1,7 @@
-"""Safety invariants, checked by an engine that shares no code with the planner
+"""
+Safety invariants, checked by an engine that shares no code with the planner.
+
+Safety invariants, checked by an engine that shares no code with the planner
 (test/safety_oracle.py: pinocchio FK, coal pair by pair, finite differences).
 
 First the checker itself: its FK and distances agree with hand values and with

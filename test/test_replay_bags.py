@@ -124,8 +124,12 @@ def write_split(path: Path, messages, storage: str) -> Path:
 
 
 def downgrade(path: Path, version: int) -> Path:
-    """Rewrite a version-8 bag's metadata as rosbag2 version 4-7 wrote it (keys each version
-    added removed: 8 ros_distro, 7 type_description_hash, 6 custom_data, 5 files)."""
+    """
+    Rewrite a version-8 bag's metadata as rosbag2 versions 4-7 wrote it.
+
+    Rewrite a version-8 bag's metadata as rosbag2 version 4-7 wrote it (keys each version added
+    removed: 8 ros_distro, 7 type_description_hash, 6 custom_data, 5 files).
+    """
     doc = yaml.safe_load((path / 'metadata.yaml').read_text())
     info = doc['rosbag2_bagfile_information']
     assert info['version'] == 8
@@ -234,8 +238,12 @@ def bags(tmp_path_factory):
 
 
 def test_every_format_reads_the_recorded_bytes(bags):
-    """read_bag gives the exact recorded CDR bytes and log times of every variant (and ROS 1
-    converted to the bytes Jazzy serialises for the same message)."""
+    """
+    Every variant read by read_bag gives the exact recorded CDR bytes and log times.
+
+    read_bag gives the exact recorded CDR bytes and log times of every variant (and ROS 1 converted
+    to the bytes Jazzy serialises for the same message).
+    """
     want = ros2_requests()
     for name, path in bags.items():
         bag = read_bag(path)
@@ -291,7 +299,7 @@ def test_bag_replayed_into_a_fresh_ik_node_answers_as_our_recording(bags, start_
 
 
 def bad_bags(root: Path) -> dict:
-    """name -> (bag path, reason, words the error must contain)."""
+    """Return name -> (bag path, reason, words the error must contain)."""
     messages = ros2_requests()
     out = {}
     bag = write_split(root / 'missing', messages, 'mcap')
@@ -372,8 +380,12 @@ def test_replayer_exits_2_naming_what_is_wrong_with_a_bag(start_node, tmp_path):
 
 
 def write_old_planner_bag(path: Path, hours_old: float = 5.0) -> tuple[Path, int, int]:
-    """/joint_states at 50 Hz (q = 0) for 3 s and one plan request at 1 s, recorded (and
-    stamped) `hours_old` hours ago, by rosbags' writer. Returns (bag, first, last log time)."""
+    """
+    Write an hours-old bag of /joint_states and one plan request with rosbags.
+
+    /joint_states at 50 Hz (q = 0) for 3 s and one plan request at 1 s, recorded (and stamped)
+    `hours_old` hours ago, by rosbags' writer. Returns (bag, first, last log time).
+    """
     import time
 
     from snake_description import default_model
@@ -448,10 +460,14 @@ def replay_into_planner(start_node, bag: Path, sim_time: bool) -> dict:
 
 
 def test_old_bag_into_a_sim_time_planner_plans_as_live(start_node, tmp_path):
-    """Hours-old /joint_states and a plan request, replayed with --clock into planner_node
-    (and obstacle_node) started with use_sim_time: the plan is answered OK (no
-    stale_joint_states) with the same trajectory as a wall-clock planner fed the same bag,
-    and the planner's commands carry the recorded time, not today's."""
+    """
+    An hours-old bag replayed with --clock into sim-time nodes plans as live.
+
+    Hours-old /joint_states and a plan request, replayed with --clock into planner_node (and
+    obstacle_node) started with use_sim_time: the plan is answered OK (no stale_joint_states) with
+    the same trajectory as a wall-clock planner fed the same bag, and the planner's commands carry
+    the recorded time, not today's.
+    """
     bag, first, last = write_old_planner_bag(tmp_path / 'old_bag')
     sim = replay_into_planner(start_node, bag, sim_time=True)
     wall = replay_into_planner(start_node, bag, sim_time=False)

@@ -39,8 +39,12 @@ def node_class(package: str, executable: str):
 
 
 def replay_problems(run: str, path: Path, sim_time: bool = False) -> list[str]:
-    """Replay the recording at `path` of the committed run `run` into fresh nodes (with
-    use_sim_time and /clock from the recording when `sim_time`); what differs."""
+    """
+    Replay a committed run's recording into fresh nodes; return what differs.
+
+    Replay the recording at `path` of the committed run `run` into fresh nodes (with use_sim_time
+    and /clock from the recording when `sim_time`); what differs.
+    """
     spec = INDEX[run]
     with Probe(f'replay_{run}') as probe:
         nodes = []
@@ -99,8 +103,12 @@ def to_db3(mcap: Path, out: Path) -> Path:
 
 @pytest.mark.parametrize('sim_time', [False, True], ids=['wall_time', 'sim_time'])
 def test_a_replay_test_runs_from_a_db3_conversion(tmp_path, sim_time):
-    """The plan_scene replay test (two nodes, state input, two query topics) from a .db3
-    conversion of its recording; with sim_time the nodes run on /clock from the recording."""
+    """
+    The plan_scene replay test runs from a .db3 conversion of its recording.
+
+    The plan_scene replay test (two nodes, state input, two query topics) from a .db3 conversion of
+    its recording; with sim_time the nodes run on /clock from the recording.
+    """
     run = 'plan_scene'
     bag = to_db3(DATA / INDEX[run]['file'], tmp_path / 'converted')
     assert [p.suffix for p in bag.iterdir() if p.name != 'metadata.yaml'] == ['.db3']

@@ -60,9 +60,13 @@ def test_torque_node_process_answers_rejects_and_keeps_serving(start_node):
 
 
 def test_torque_node_process_takes_a_set_of_states_with_all_times_zero(start_node):
-    """A batch of states (every time_from_start 0, the natural way to ask for torques at many
-    poses) is answered point by point; equal times are fine, only a time that goes back is
-    an error ('decreasing_time'). Torques from the independent Newton-Euler reference."""
+    """
+    A batch of states with every time_from_start 0 is answered point by point.
+
+    A batch of states (every time_from_start 0, the natural way to ask for torques at many poses)
+    is answered point by point; equal times are fine, only a time that goes back is an error
+    ('decreasing_time'). Torques from the independent Newton-Euler reference.
+    """
     proc = start_node('snake_dynamics', 'torque_node')
     rng = np.random.default_rng(7)
     q = rng.uniform(ROBOT.lower, ROBOT.upper, (12, N))

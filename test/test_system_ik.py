@@ -1,6 +1,10 @@
-"""ik_node as its own process (install/snake_kinematics/lib/snake_kinematics/ik_node) on the
-session's private domain: requests from a probe, every answer checked with FK, one status
-per request (bad ones included), a clean SIGINT shutdown."""
+"""
+ik_node as its own process on the session's private domain.
+
+ik_node as its own process (install/snake_kinematics/lib/snake_kinematics/ik_node) on the session's
+private domain: requests from a probe, every answer checked with FK, one status per request (bad
+ones included), a clean SIGINT shutdown.
+"""
 import os
 from pathlib import Path
 

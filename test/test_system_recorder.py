@@ -38,7 +38,7 @@ def joint_state(k: int):
 
 
 def read_with_mcap(path):
-    """topic -> decoded messages, with the mcap reader and mcap_ros2 decoding only."""
+    """Return topic -> decoded messages, with the mcap reader and mcap_ros2 decoding only."""
     out = {}
     with open(path, 'rb') as f:
         for _, channel, _, msg in make_reader(

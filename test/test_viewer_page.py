@@ -1,5 +1,8 @@
-"""The viewer node with a real browser (Debian's chromium, headless) and the stack's
-installed nodes as their own processes.
+"""
+The viewer node with a real browser and the stack's installed nodes as processes.
+
+The viewer node with a real browser (Debian's chromium, headless) and the stack's installed nodes
+as their own processes.
 
 Oracles the viewer does not share: FK by the description's DH code (not the URDF parser
 the viewer uses), the URDF as description_node publishes it, the obstacles as

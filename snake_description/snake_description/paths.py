@@ -27,7 +27,7 @@ def _circle() -> dict:
 
 
 def paper_circle(n: int) -> np.ndarray:
-    """n equally spaced points of the paper circle in base_link (m): shape (n, 3)."""
+    """Return `n` equally spaced points of the paper circle in base_link (m), shape (n, 3)."""
     if int(n) < 1:
         raise ValueError(f'the circle needs at least one point, got n={n}')
     c = _circle()

@@ -105,8 +105,11 @@ def generate_urdf(model: RobotModel) -> str:
 
 
 def build_pinocchio_model(model: RobotModel):
-    """pinocchio.Model from the generated URDF, fixed base at `world`, with rotor armature
-    (k_r^2 * I_m per joint) and world gravity. Returns the model; make data with createData().
+    """
+    Build the pinocchio.Model of the generated URDF.
+
+    pinocchio.Model from the generated URDF, fixed base at `world`, with rotor armature (k_r^2 *
+    I_m per joint) and world gravity. Returns the model; make data with createData().
     """
     import pinocchio as pin
 

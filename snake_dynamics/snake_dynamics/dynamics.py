@@ -67,9 +67,7 @@ class DynamicsTerms(NamedTuple):
 
 
 def dh_axes_and_origins(robot: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """
-    Joint axes z_0..z_{n-1} (..., n, 3) and origins of frames 0..n (..., n + 1, 3), base_link.
-    """
+    """Return axes z_0..z_{n-1} (..., n, 3) and origins 0..n (..., n + 1, 3) in base_link."""
     T = frame_poses(robot, q)
     return T[..., :-1, :3, 2], T[..., :3, 3]
 
@@ -295,9 +293,7 @@ class Dynamics:
         return DynamicsTerms(inertial, coriolis, gravity, tip)
 
     def trajectory_torques(self, traj: SampledTrajectory, tip_wrench=None) -> np.ndarray:
-        """
-        Joint forces (N, n) along a sampled trajectory, columns in the trajectory's joint order.
-        """
+        """Return the joint forces (N, n) along a sampled trajectory, in its joint order."""
         try:
             cols = np.array([self.robot.index(name) for name in traj.joint_names])
         except KeyError as e:

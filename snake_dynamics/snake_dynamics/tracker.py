@@ -16,8 +16,11 @@ import numpy as np
 
 
 def stopping_speed(distance, accel, dt) -> np.ndarray:
-    """Largest speed v >= 0 (m/s or rad/s) with which the next step plus braking by accel*dt
-    per step travels at most `distance` (>= 0): the steps move v dt, (v - a dt) dt, ...
+    """
+    Return the largest speed from which braking stops within `distance`.
+
+    Largest speed v >= 0 (m/s or rad/s) with which the next step plus braking by accel*dt per step
+    travels at most `distance` (>= 0): the steps move v dt, (v - a dt) dt, ...
 
     With v = (m + f) a dt (m integer, 0 <= f < 1) that distance is a dt^2 (m + 1)(m/2 + f);
     solving it for v gives the closed form below.
@@ -62,8 +65,12 @@ class LimitedTracker:
         self.v = np.zeros_like(self.q)
 
     def step(self, target, target_velocity=None) -> TrackerState:
-        """Advance one dt toward `target` (clamped into the limits by the caller or here),
-        feeding `target_velocity` forward when given. Returns the new state."""
+        """
+        Advance one dt toward `target`.
+
+        Advance one dt toward `target` (clamped into the limits by the caller or here), feeding
+        `target_velocity` forward when given. Returns the new state.
+        """
         target = np.clip(np.asarray(target, dtype=float), self.lower, self.upper)
         v_ref = np.zeros_like(self.q) if target_velocity is None else np.asarray(target_velocity,
                                                                                  dtype=float)

@@ -73,6 +73,8 @@ def test_large_rotor_still_agrees_with_the_reference():
 
 def _com_base_at_zero_bends(phi):
     """
+    Return the links' centres of mass for q = (0, phi, 0, 0, 0, 0), by hand.
+
     CoM of links 1..n in base_link for q = (0, phi, 0, 0, 0, 0), by hand: link 1 has the base axes.
 
     Links >= 2 have axes Rz(phi) Rx(pi/2), i.e. (x, y, z) -> (x, -z, y) then a yaw.

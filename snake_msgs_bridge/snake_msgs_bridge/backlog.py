@@ -47,8 +47,12 @@ SHED_REASON = 'shed'
 
 
 def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEPTH) -> int:
-    """Declare the read-only `queue_depth` parameter (1..100000 requests) on a node (its
-    NodeParameters); its value."""
+    """
+    Declare the read-only `queue_depth` parameter and return its value.
+
+    Declare the read-only `queue_depth` parameter (1..100000 requests) on a node (its
+    NodeParameters); its value.
+    """
     return int(
         params.declare(
             'queue_depth',
@@ -64,8 +68,11 @@ def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEP
 
 
 class RequestBacklog:
-    """Subscribes to `topic` for `node` and feeds its requests to `answer(msg)` in order,
-    within a time budget, shedding the oldest beyond `depth` (see the module docstring).
+    """
+    Answer a topic's requests in order within a time budget, shedding the oldest.
+
+    Subscribes to `topic` for `node` and feeds its requests to `answer(msg)` in order, within a
+    time budget, shedding the oldest beyond `depth` (see the module docstring).
 
     answer: publishes exactly one status (and any answer) for a request; it runs on the
         executor's thread, never concurrently with itself.

@@ -89,7 +89,7 @@ def _is_known_type(type_name: str) -> bool:
 
 
 def _qos_dict(profiles) -> dict | None:
-    """rosbags Qos profiles -> the first one in our metadata form (None if none recorded)."""
+    """Return the first of rosbags' Qos profiles in our metadata form (None if none recorded)."""
     if not profiles:
         return None
     q = profiles[0]

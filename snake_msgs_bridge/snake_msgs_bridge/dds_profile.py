@@ -21,8 +21,12 @@ PROFILE_NAME = 'fastdds_profile.xml'
 
 
 def shipped_profile() -> Path | None:
-    """Return the installed profile file, or None when snake_msgs_bridge's share folder is not in
-    AMENT_PREFIX_PATH (the package is not installed)."""
+    """
+    Return the installed profile file, or None.
+
+    Return the installed profile file, or None when snake_msgs_bridge's share folder is not in
+    AMENT_PREFIX_PATH (the package is not installed).
+    """
     from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 
     try:
@@ -33,9 +37,13 @@ def shipped_profile() -> Path | None:
 
 
 def use_shipped_profile(env: dict | None = None) -> str | None:
-    """Set both profile variables in `env` (default os.environ) to the shipped profile when
-    neither is set. Returns the path set, or None if the user's setting stands (or the
-    package is not installed)."""
+    """
+    Point both profile variables at the shipped profile when neither is set.
+
+    Set both profile variables in `env` (default os.environ) to the shipped profile when neither is
+    set. Returns the path set, or None if the user's setting stands (or the package is not
+    installed).
+    """
     env = os.environ if env is None else env
     if any(var in env for var in PROFILE_VARS):
         return None

@@ -42,7 +42,7 @@ def array_to_point_stamped(p, stamp_ns: int, frame_id: str) -> PointStamped:
 
 
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method)."""
+    """Return the unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method)."""
     R = np.asarray(R, dtype=float)
     t = np.trace(R)
     if t > 0:

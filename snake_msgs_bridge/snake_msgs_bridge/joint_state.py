@@ -74,7 +74,7 @@ def joint_state_to_arrays(msg: JointState, wanted: Sequence[str],
 
 def arrays_to_joint_state(names: Sequence[str], position, velocity=None, effort=None,
                           stamp_ns: int = 0, frame_id: str = '') -> JointState:
-    """JointState with the given names and arrays (SI units), stamped at stamp_ns."""
+    """Return a JointState with the given names and arrays (SI units), stamped at stamp_ns."""
     msg = JointState()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = frame_id

@@ -64,8 +64,12 @@ _NAME = re.compile(rf'^{PREFIX}-([0-9a-f]+)-([a-z]+)$')
 
 
 class NetnsError(RuntimeError):
-    """The namespaces cannot be made or changed (not root, no `ip`/`nft`, a kernel without
-    network namespaces); the message says which command failed and its output."""
+    """
+    The network namespaces cannot be made or changed.
+
+    The namespaces cannot be made or changed (not root, no `ip`/`nft`, a kernel without network
+    namespaces); the message says which command failed and its output.
+    """
 
 
 def dds_port_range(domain_id: int) -> tuple[int, int]:
@@ -292,8 +296,12 @@ class HostNetwork:
 
     @contextlib.contextmanager
     def inside(self, role: str):
-        """Run the calling thread in a host's namespace for the block (sockets and threads
-        made meanwhile, e.g. by rclpy.init and a Node, stay there); then return."""
+        """
+        Run the calling thread in a host's namespace for the block.
+
+        Run the calling thread in a host's namespace for the block (sockets and threads made
+        meanwhile, e.g. by rclpy.init and a Node, stay there); then return.
+        """
         back = os.open('/proc/thread-self/ns/net', os.O_RDONLY)
         there = os.open(f'/run/netns/{self.hosts[role].netns}', os.O_RDONLY)
         try:
@@ -354,9 +362,13 @@ class HostNetwork:
         roles: tuple[str, ...] | None = None,
         drop_multicast: bool = False,
     ) -> None:
-        """Drop `percent` % of the UDP packets of DDS domain `domain_id` leaving each host's
-        link (nftables numgen), counted; `drop_multicast` also drops every multicast packet
-        (a network without multicast). Replaces any earlier rule of ours on those hosts."""
+        """
+        Drop a share of a DDS domain's UDP packets on every host's link.
+
+        Drop `percent` % of the UDP packets of DDS domain `domain_id` leaving each host's link
+        (nftables numgen), counted; `drop_multicast` also drops every multicast packet (a network
+        without multicast). Replaces any earlier rule of ours on those hosts.
+        """
         if not 0 <= percent <= 100:
             raise ValueError(f'percent must be in 0..100, got {percent}')
         lo, hi = dds_port_range(domain_id)
@@ -375,8 +387,12 @@ class HostNetwork:
             self._nft(role, [])
 
     def _nft(self, role: str, rules: list[str]) -> None:
-        """Replace our table on a host with `rules` (those naming iifname filter its input,
-        the others its output)."""
+        """
+        Replace our nftables table on a host with `rules`.
+
+        Replace our table on a host with `rules` (those naming iifname filter its input, the others
+        its output).
+        """
         ns = self.hosts[role].netns
         _run('ip', 'netns', 'exec', ns, 'nft', 'delete', 'table', 'inet', NFT_TABLE, check=False)
         if not rules:

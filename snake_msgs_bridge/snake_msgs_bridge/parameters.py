@@ -120,8 +120,11 @@ class NodeParameters:
         size: int | None = None,
         check: Check | None = None,
     ):
-        """Declare `name` with `default` (a value, or a Parameter.Type for an unset array) and
-        return its start-up value (the override if one was given, else the default).
+        """
+        Declare `name` with `default` and return its start-up value.
+
+        Declare `name` with `default` (a value, or a Parameter.Type for an unset array) and return
+        its start-up value (the override if one was given, else the default).
 
         apply: makes the parameter live: called with each new value a runtime set brings
             (after validation); without it the parameter is read-only.
@@ -182,8 +185,12 @@ class NodeParameters:
 
 
 def _rclpy_reason(e: Exception, name: str) -> str:
-    """Return the sentence of an rclpy parameter exception (without its 'Invalid parameter value'
-    preamble and trailing parameter name)."""
+    """
+    Return the sentence of an rclpy parameter exception.
+
+    Return the sentence of an rclpy parameter exception (without its 'Invalid parameter value'
+    preamble and trailing parameter name).
+    """
     text = str(e.args[0]) if e.args else str(e)
     text = text.split('Reason: ', 1)[-1]
     return text[: -len(name) - 2] if text.endswith(f': {name}') else text
@@ -214,9 +221,13 @@ def registry_of(node: Node) -> NodeParameters | None:
 
 
 def at_startup(reason: str, what: str, fn: Callable, *args, **kwargs):
-    """fn(*args, **kwargs), a failure (OSError, a YAML syntax error, or a ValueError,
-    KeyError, TypeError or AttributeError of a file that is not what `fn` reads) turned into
-    a StartupError with `reason` ("<what>: <error>"), e.g. loading the model_file."""
+    """
+    Call fn(*args, **kwargs), turning a failure into a StartupError.
+
+    fn(*args, **kwargs), a failure (OSError, a YAML syntax error, or a ValueError, KeyError,
+    TypeError or AttributeError of a file that is not what `fn` reads) turned into a StartupError
+    with `reason` ("<what>: <error>"), e.g. loading the model_file.
+    """
     try:
         return fn(*args, **kwargs)
     except (OSError, yaml.YAMLError, ValueError, KeyError, TypeError, AttributeError) as e:

@@ -147,8 +147,12 @@ class RecorderNode(Node):
         self.get_logger().info(self._recording_sentence())
 
     def _recording_sentence(self) -> str:
-        """'Record N topics to PATH', N counting every wanted topic, and how many of them
-        still wait for a publisher to show their type."""
+        """
+        Return the status sentence: how many topics go where, how many still wait.
+
+        'Record N topics to PATH', N counting every wanted topic, and how many of them still wait
+        for a publisher to show their type.
+        """
         waiting = f' ({len(self._pending)} waiting for a publisher)' if self._pending else ''
         return f'recording {len(self._wanted)} topics to {self.writer.file_path}{waiting}'
 
@@ -231,9 +235,13 @@ class RecorderNode(Node):
             self.get_logger().info(f'recording {name} ({types[0]})')
 
     def _report_matches(self) -> None:
-        """Publish (latched) how many publishers each recorded topic is matched to (0 for one
-        still waiting for a publisher), whenever that changes, so a client can wait until the
-        recorder hears every publisher."""
+        """
+        Publish (latched) how many publishers each recorded topic is matched to.
+
+        Publish (latched) how many publishers each recorded topic is matched to (0 for one still
+        waiting for a publisher), whenever that changes, so a client can wait until the recorder
+        hears every publisher.
+        """
         subs = self._raw_subscriptions
         matched = {name: subs[name].get_publisher_count() if name in subs else 0
                    for name in self._wanted}

@@ -206,8 +206,11 @@ def mcap_path(path: str | os.PathLike) -> Path:
 
 
 class RecordingWriter:
-    """Writes raw CDR messages to one MCAP file (chunked, compressed), and, for a bag folder,
-    a rosbag2 `metadata.yaml` beside it on finish().
+    """
+    Write raw CDR messages to one MCAP file, and a bag folder's metadata.yaml.
+
+    Writes raw CDR messages to one MCAP file (chunked, compressed), and, for a bag folder, a
+    rosbag2 `metadata.yaml` beside it on finish().
 
     Whatever happens to the writer, finish() leaves a complete file in which every listed
     message is whole: if an exception (a KeyboardInterrupt in a program that kept Python's
@@ -484,8 +487,12 @@ _MESSAGE_HEADER = struct.Struct('<HIQQ')    # channel id, sequence, log time, pu
 
 
 def _chunk_records(chunk: Chunk) -> Iterator:
-    """Return the whole Schema and Channel records (mcap's) and Messages (channel id, sequence, log,
-    publish, data) of a chunk, stopping at the first record cut short or malformed."""
+    """
+    Return the whole records of a chunk, up to the first one cut short or malformed.
+
+    Return the whole Schema and Channel records (mcap's) and Messages (channel id, sequence, log,
+    publish, data) of a chunk, stopping at the first record cut short or malformed.
+    """
     data = memoryview(_chunk_bytes(chunk))
     pos = 0
     while pos + 9 <= len(data):
@@ -512,10 +519,14 @@ def _chunk_bytes(chunk: Chunk) -> bytes:
 
 
 def _complete_records(path: Path) -> Iterator:
-    """Return the topics (RecordedTopic, as their channels appear) and whole messages (topic, log,
-    publish, data, sequence) of an MCAP file that may be unfinished or damaged: records are
-    read in file order up to the first one cut short; a chunk that cannot be decoded is
-    skipped, one with a malformed record inside keeps the records before it."""
+    """
+    Return the topics and whole messages of a possibly unfinished or damaged MCAP file.
+
+    Return the topics (RecordedTopic, as their channels appear) and whole messages (topic, log,
+    publish, data, sequence) of an MCAP file that may be unfinished or damaged: records are read in
+    file order up to the first one cut short; a chunk that cannot be decoded is skipped, one with a
+    malformed record inside keeps the records before it.
+    """
     schemas: dict[int, str] = {}
     channels: dict[int, str] = {}
 
@@ -554,10 +565,14 @@ def _complete_records(path: Path) -> Iterator:
 
 def recover(path: str | os.PathLike, out: str | os.PathLike,
             compression: str = 'zstd') -> RecordingSummary:
-    """Write a new, finished recording `out` (a .mcap file or a bag folder) holding every
-    whole message of the MCAP file of `path` that may be unfinished (a recorder killed with
-    SIGKILL leaves its complete chunks and no summary) or damaged. Topics whose channel
-    stored no QoS get rosbag2's default (reliable, volatile, keep_last 10)."""
+    """
+    Write a finished recording of every whole message of a possibly damaged MCAP file.
+
+    Write a new, finished recording `out` (a .mcap file or a bag folder) holding every whole
+    message of the MCAP file of `path` that may be unfinished (a recorder killed with SIGKILL
+    leaves its complete chunks and no summary) or damaged. Topics whose channel stored no QoS get
+    rosbag2's default (reliable, volatile, keep_last 10).
+    """
     writer = RecordingWriter(out, compression=compression)
     for item in _complete_records(mcap_path(path)):
         if isinstance(item, RecordedTopic):

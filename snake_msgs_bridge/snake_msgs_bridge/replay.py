@@ -62,8 +62,11 @@ class Exchange:
 
 
 class QueryReplay:
-    """Replays `path`'s queries (and state inputs) through `probe` into nodes already added
-    to the probe's executor (or running as processes on its domain).
+    """
+    Replay a recording's queries into running nodes and compare the answers.
+
+    Replays `path`'s queries (and state inputs) through `probe` into nodes already added to the
+    probe's executor (or running as processes on its domain).
 
     queries: (query Topic, the Topics answering it) pairs (answers carry the query's stamp).
     state: input Topics republished every `state_period` s (the last recorded message).

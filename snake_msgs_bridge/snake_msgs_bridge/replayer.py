@@ -194,8 +194,12 @@ class ReplayerNode(Node):
         self._clock_pub.publish(msg)
 
     def _next_log_ns(self) -> int | None:
-        """Log time of the next message to play (the schedule plays its messages in order,
-        pass after pass), None when done."""
+        """
+        Return the log time of the next message to play, None when done.
+
+        Log time of the next message to play (the schedule plays its messages in order, pass after
+        pass), None when done.
+        """
         messages = self.schedule.messages
         return None if self.schedule.done else messages[self.published % len(messages)].log_time_ns
 

@@ -29,6 +29,7 @@ STOP_POLL_S = 0.05   # longest wait (s) between a stop signal and the executor n
 
 class StartupError(ValueError):
     """A node cannot start with its parameters; spin_node logs it as FATAL and exits 1."""
+
     reason = 'bad_parameter'
 
 
@@ -55,9 +56,13 @@ class StopRequest:
 
 
 def install_stop_handlers() -> StopRequest:
-    """Make SIGINT and SIGTERM set a StopRequest instead of raising (they stay so until the
-    process exits, so a second signal while stopping is harmless too). From a thread other
-    than the main one, where Python cannot install handlers, the request is never set."""
+    """
+    Make SIGINT and SIGTERM set a StopRequest instead of raising.
+
+    Make SIGINT and SIGTERM set a StopRequest instead of raising (they stay so until the process
+    exits, so a second signal while stopping is harmless too). From a thread other than the main
+    one, where Python cannot install handlers, the request is never set.
+    """
     stop = StopRequest()
     if threading.current_thread() is threading.main_thread():
         for sig in STOP_SIGNALS:
@@ -66,8 +71,12 @@ def install_stop_handlers() -> StopRequest:
 
 
 def init_stoppable(args=None) -> StopRequest:
-    """rclpy.init(args) without rclpy's signal handlers, SIGINT/SIGTERM setting the returned
-    StopRequest instead (installed first, so a signal during init is not lost either)."""
+    """
+    Call rclpy.init(args) with signals setting the returned StopRequest.
+
+    rclpy.init(args) without rclpy's signal handlers, SIGINT/SIGTERM setting the returned
+    StopRequest instead (installed first, so a signal during init is not lost either).
+    """
     stop = install_stop_handlers()
     use_shipped_profile()   # the stack's DDS profile unless the user chose one (dds_profile)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -88,7 +97,10 @@ def spin_node(make_node: Callable[
         [], Node], args=None, fatal: tuple[type[BaseException], ...] = (),
               fatal_what: str = 'cannot start', logger_name: str = 'node',
               on_exit: Callable[[Node], None] | None = None) -> None:
-    """rclpy.init(args) (see init_stoppable), spin `make_node()` until SIGINT/SIGTERM, then
+    """
+    Run a node until SIGINT/SIGTERM, then shut down cleanly.
+
+    rclpy.init(args) (see init_stoppable), spin `make_node()` until SIGINT/SIGTERM, then
     `on_exit(node)` (if given, e.g. finishing a file), destroy the node and shut down.
 
     A StartupError, or an exception of a type in `fatal` (raised while building or spinning,

@@ -135,8 +135,7 @@ class TfDeriver:
         self._waiting: deque = deque(maxlen=backlog)
 
     def topics(self) -> list[tuple[str, str, dict, str, dict, str]]:
-        """(name, type, QoS, schema text, channel metadata, type hash 'RIHS01_...') of the
-        derived topics."""
+        """Return (name, type, QoS, schema, metadata, 'RIHS01_...' hash) of the derived topics."""
         meta = {'derived': 'true',
                 'derived_from': f'{self.description_topic} {self.joint_states_topic}',
                 'derived_by': 'snake_msgs_bridge.tf_frames (URDF forward kinematics, '

@@ -34,8 +34,12 @@ def latched(depth: int = 1) -> QoSProfile:
 
 
 def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
-    """Return a copy of a topic's QoS with at least `depth` history (depth is local to an endpoint,
-    so the copy stays compatible with every peer of the topic's profile)."""
+    """
+    Return a copy of a topic's QoS with at least `depth` history.
+
+    Return a copy of a topic's QoS with at least `depth` history (depth is local to an endpoint, so
+    the copy stays compatible with every peer of the topic's profile).
+    """
     return QoSProfile(depth=max(
         int(qos.depth), depth), history=qos.history, reliability=qos.reliability,
                       durability=qos.durability)
@@ -79,8 +83,12 @@ def resolve(name: str, namespace: str = '/') -> str:
 
 
 def topic_of(name: str) -> 'Topic | None':
-    """Return the stack's topic whose relative name ends the (resolved) `name`, e.g. `/left/joint_states`
-    -> JOINT_STATES; None for a name not of the stack. cmd_vel: the Twist variant."""
+    """
+    Return the stack's topic whose relative name ends `name`, None for another name.
+
+    Return the stack's topic whose relative name ends the (resolved) `name`, e.g. `/left/joint_states`
+    -> JOINT_STATES; None for a name not of the stack. cmd_vel: the Twist variant.
+    """
     for t in ALL_TOPICS:
         if name == t.name or name.endswith('/' + t.name):
             return t
@@ -170,7 +178,10 @@ def describe_qos(qos: QoSProfile) -> str:
 
 def markdown_table() -> str:
     """
-    Return the README's topic table, generated from this registry (`python -m snake_msgs_bridge.topics`).
+    Return the README's topic table, generated from this registry.
+
+    Return the README's topic table, generated from this registry (`python -m
+    snake_msgs_bridge.topics`).
     """
     rows = ['| topic | type | QoS | publisher → subscriber |', '|---|---|---|---|']
     for t in ALL_TOPICS + (TELEOP_CMD_VEL_STAMPED,):

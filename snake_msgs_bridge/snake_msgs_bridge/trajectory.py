@@ -115,7 +115,7 @@ def arrays_to_joint_trajectory(names: Sequence[str], times, positions=None, velo
                                accelerations=None, effort=None, stamp_ns: int = 0,
                                frame_id: str = '') -> JointTrajectory:
     """
-    JointTrajectory with the given joint names, times (N,) s and (N, n) arrays (SI).
+    Return a JointTrajectory with the given joint names, times (N,) s and (N, n) arrays (SI).
 
     Fields left None stay empty in every point. Raises ValueError on inconsistent shapes.
     """
@@ -146,9 +146,13 @@ def arrays_to_joint_trajectory(names: Sequence[str], times, positions=None, velo
 
 
 def set_effort(msg: JointTrajectory, wanted: Sequence[str], effort) -> JointTrajectory:
-    """Fill every point's `effort` of `msg` in place from (N, n) values whose columns follow
-    `wanted` (reordered to the message's joint_names); returns msg. Raises MessageError as
-    joint_trajectory_to_arrays does for bad names, ValueError on a shape mismatch."""
+    """
+    Fill every point's `effort` of `msg` in place; return msg.
+
+    Fill every point's `effort` of `msg` in place from (N, n) values whose columns follow `wanted`
+    (reordered to the message's joint_names); returns msg. Raises MessageError as
+    joint_trajectory_to_arrays does for bad names, ValueError on a shape mismatch.
+    """
     idx = order_by_name(msg.joint_names, wanted)  # message column idx[k] holds wanted[k]
     effort = np.asarray(effort, dtype=float)
     if effort.shape != (len(msg.points), len(wanted)):

@@ -132,9 +132,13 @@ class UrdfRobot:
         return tuple(j.name for j in self.moving_joints)
 
     def link_transforms(self, positions: Mapping[str, float]) -> dict[str, np.ndarray]:
-        """Pose (4x4, m) of every link in the root link's frame for joint positions by name
-        (rad or m). A moving joint missing from `positions` is placed at 0; names that are
-        no joint of this robot are ignored here (see unknown_joints)."""
+        """
+        Return the pose (4x4, m) of every link in the root link's frame.
+
+        Pose (4x4, m) of every link in the root link's frame for joint positions by name (rad or
+        m). A moving joint missing from `positions` is placed at 0; names that are no joint of this
+        robot are ignored here (see unknown_joints).
+        """
         poses = {self.root: np.eye(4)}
         for j in self.joints:
             poses[j.child] = poses[j.parent] @ j.transform(float(positions.get(j.name, 0.0)))

@@ -194,8 +194,12 @@ def _tip_messages(path):
                          ids=['before_length_patch', 'mid_fields', 'chunk_builder_entry'])
 def test_finish_after_a_write_interrupted_mid_record_keeps_every_whole_message(
         tmp_path, function, skip):
-    """The corruption found in issue 11 (a Message record left with length 0 inside the last
-    chunk) cannot come out of finish(): the interrupted message is left out, the rest kept."""
+    """
+    A write interrupted mid-record leaves a finished file with every whole message.
+
+    The corruption found in issue 11 (a Message record left with length 0 inside the last chunk)
+    cannot come out of finish(): the interrupted message is left out, the rest kept.
+    """
     bag = tmp_path / 'bag'
     writer = RecordingWriter(bag, chunk_size=2048)
     writer.add_topic('/snake/tip', 'geometry_msgs/msg/PointStamped', RELIABLE)

@@ -1,5 +1,9 @@
-"""URDF parsing and link placement (urdf_kinematics) against pinocchio's own URDF parser
-and FK, and /tf derivation (tf_frames) read back with rosbags' Jazzy typestore."""
+"""
+URDF parsing, link placement and /tf derivation against independent readers.
+
+URDF parsing and link placement (urdf_kinematics) against pinocchio's own URDF parser and FK, and
+/tf derivation (tf_frames) read back with rosbags' Jazzy typestore.
+"""
 import numpy as np
 import pinocchio as pin
 import pytest

@@ -1,4 +1,7 @@
-"""Start the whole snake stack on a full ROS 2 Jazzy install:
+"""
+Start the whole snake stack on a full ROS 2 Jazzy install.
+
+Start the whole snake stack on a full ROS 2 Jazzy install:
 
     ros2 launch snake_planner snake.launch.py [namespace:=] [scene:=default] [mode:=kinematic]
                                               [teleop:=false] [record:=false] [bag:=snake_run]

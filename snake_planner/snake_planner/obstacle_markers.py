@@ -1,7 +1,11 @@
-"""Obstacle <-> bridge MarkerSpec (RViz scales), shared by obstacle_node, planner_node and
-teleoperation. RViz scale is the full extent: a sphere of radius r has scale 2r; a cylinder
-of radius r and length l has scale (2r, 2r, l); a box's scale is its edge lengths; a mesh is
-a TRIANGLE_LIST of its faces."""
+"""
+Obstacle <-> bridge MarkerSpec (RViz scales).
+
+Obstacle <-> bridge MarkerSpec (RViz scales), shared by obstacle_node, planner_node and
+teleoperation. RViz scale is the full extent: a sphere of radius r has scale 2r; a cylinder of
+radius r and length l has scale (2r, 2r, l); a box's scale is its edge lengths; a mesh is a
+TRIANGLE_LIST of its faces.
+"""
 from __future__ import annotations
 
 from typing import Iterable, Sequence

@@ -107,12 +107,16 @@ class Obstacle:
         return f'{self.ns}/{self.id}' + (f' ({self.name})' if self.name else '')
 
     def core(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """Return an inner segment (P0, P1) in base_link (m) lying inside the solid, and a radius R
-        (m) such that the capsule of radius R about it contains the solid. So for any point
-        x: dist(x, segment) - R <= dist(x, solid) <= dist(x, segment).
-        sphere: its centre, R = radius (exact); cylinder: its axis, R = radius; box: the
-        central line along its longest edge, R = half the diagonal of the cross-section;
-        mesh: the vertex centroid (a point), R = the farthest vertex from it."""
+        """
+        Return an inner segment and a radius whose capsule contains the solid.
+
+        Return an inner segment (P0, P1) in base_link (m) lying inside the solid, and a radius R
+        (m) such that the capsule of radius R about it contains the solid. So for any point x:
+        dist(x, segment) - R <= dist(x, solid) <= dist(x, segment). sphere: its centre, R = radius
+        (exact); cylinder: its axis, R = radius; box: the central line along its longest edge, R =
+        half the diagonal of the cross-section; mesh: the vertex centroid (a point), R = the
+        farthest vertex from it.
+        """
         if self.kind == SPHERE:
             a = b = np.zeros(3)
             R = float(self.dims[0])

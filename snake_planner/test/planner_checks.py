@@ -28,8 +28,12 @@ def _geometry(o):
 
 
 def min_clearance(model, Q, obstacles):
-    """(distance (K,), pairs) with distance[k] the smallest capsule-obstacle distance of
-    configuration k (m) and pairs[k] = (link index, obstacle index) where it occurs."""
+    """
+    Return the smallest capsule-obstacle distance of each configuration and where.
+
+    (distance (K,), pairs) with distance[k] the smallest capsule-obstacle distance of configuration
+    k (m) and pairs[k] = (link index, obstacle index) where it occurs.
+    """
     Q = np.atleast_2d(Q)
     if not obstacles:
         return np.full(len(Q), np.inf), [(-1, -1)] * len(Q)
@@ -59,9 +63,13 @@ def min_clearance(model, Q, obstacles):
 
 
 def check_limits(model, trajectory, dt):
-    """Assert position, velocity and acceleration limits from finite differences of the
-    positions re-sampled every dt s (average speed / second difference over a window can
-    never exceed the true peak, so no tolerance beyond rounding is needed)."""
+    """
+    Assert position, velocity and acceleration limits from finite differences.
+
+    Assert position, velocity and acceleration limits from finite differences of the positions
+    re-sampled every dt s (average speed / second difference over a window can never exceed the
+    true peak, so no tolerance beyond rounding is needed).
+    """
     t = np.arange(0.0, trajectory.duration + dt, dt)
     q, _, _ = trajectory.evaluate(t)
     assert np.all(q >= model.lower - 1e-12) and np.all(q <= model.upper + 1e-12)

@@ -1,7 +1,11 @@
-"""One smooth motion through the planner's via configurations (snake_planner.smooth), checked
-independently: limits by finite differences of re-sampled positions (planner_checks), the
-clearance by coal's plain pairwise loop on the description's FK (planner_checks) at ten
-times the module's own sample density (every swept chord cut into ten), the via-points by the description's FK."""
+"""
+One smooth motion through the planner's via configurations, checked independently.
+
+One smooth motion through the planner's via configurations (snake_planner.smooth), checked
+independently: limits by finite differences of re-sampled positions (planner_checks), the clearance
+by coal's plain pairwise loop on the description's FK (planner_checks) at ten times the module's
+own sample density (every swept chord cut into ten), the via-points by the description's FK.
+"""
 import numpy as np
 from planner_checks import check_limits, min_clearance
 import pytest
@@ -22,7 +26,7 @@ CASES = (10, 20, 100)
 
 @pytest.fixture(scope='module')
 def smoothed():
-    """n -> (plan, smooth trajectory, via_times, report) on the default scene from q = 0."""
+    """Return (plan, smooth trajectory, via_times, report) for `n` circle points from q = 0."""
     out = {}
     for n in CASES:
         result = plan(WORLD, np.zeros(MODEL.n_joints), paper_circle(n))

@@ -53,7 +53,7 @@ def marker_solid(spec: MarkerSpec, frame_pose: np.ndarray) -> Solid:
 
 
 def _unit_sphere_points(n: int = 64) -> np.ndarray:
-    """n points spread over the unit sphere (Fibonacci lattice)."""
+    """Return `n` points spread over the unit sphere (Fibonacci lattice)."""
     i = np.arange(n) + 0.5
     phi = np.arccos(1.0 - 2.0 * i / n)
     theta = np.pi * (1.0 + 5.0 ** 0.5) * i
@@ -150,8 +150,12 @@ class Framing:
 
 
 def frame_robot(robot: UrdfRobot, positions: dict | None = None, extra_points=()) -> Framing:
-    """Camera framing so the robot (its link origins and visuals at `positions`, plus
-    any extra points, m) fills the view: looked at from a diagonal at 1.15 x its size."""
+    """
+    Return the camera framing in which the robot fills the view.
+
+    Camera framing so the robot (its link origins and visuals at `positions`, plus any extra
+    points, m) fills the view: looked at from a diagonal at 1.15 x its size.
+    """
     poses = robot.link_transforms(positions or {})
     pts = [T[:3, 3] for T in poses.values()]
     for link, visuals in robot.links.items():

@@ -35,7 +35,7 @@ LEVEL_COLOURS = {0: (40, 170, 60), 1: (230, 160, 0), 2: (220, 40, 40), 3: (120, 
 
 
 def wxyz(T: np.ndarray) -> np.ndarray:
-    """viser's (w, x, y, z) quaternion of a 4x4 transform's rotation."""
+    """Return viser's (w, x, y, z) quaternion of a 4x4 transform's rotation."""
     x, y, z, w = matrix_to_quaternion(T[:3, :3])
     return np.array([w, x, y, z])
 

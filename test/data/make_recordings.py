@@ -1,4 +1,7 @@
-"""Regenerate the recorded runs the replay tests use (test/test_replay_runs.py):
+"""
+Regenerate the recorded runs the replay tests use (test/test_replay_runs.py).
+
+Regenerate the recorded runs the replay tests use (test/test_replay_runs.py):
 
     ./snake exec python test/data/make_recordings.py [RUN ...]
 
@@ -73,8 +76,12 @@ def _cycloid_request(q0, q1, duration, n, k):
 
 
 def torque_queries():
-    """Cycloidal moves between poses (the paper's time law), a static pose, a set of states
-    (all times 0), then bad input."""
+    """
+    Return the torque queries: cycloidal moves, a static pose, a set of states, bad input.
+
+    Cycloidal moves between poses (the paper's time law), a static pose, a set of states (all times
+    0), then bad input.
+    """
     q_a = np.array([0.0, 0.2, 0.6, -0.4, 0.3, -0.2])
     q_b = np.array([0.002, -0.5, -0.3, 0.8, -0.6, 0.4])
     good = [_cycloid_request(np.zeros(6), q_a, 0.6, 31, 0), _cycloid_request(q_a, q_b, 0.8, 41, 1),
@@ -156,9 +163,13 @@ RUNS = {
 
 
 def _warm_up(probe: Probe, spec: dict, live: dict[str, list]) -> None:
-    """Until the nodes are ready (e.g. the planner holds the latched obstacle set and a joint
-    state, which discovery may delay by seconds): a query outside the recording is repeated
-    until its status reason is none of spec['warm_up']['not_ready']."""
+    """
+    Wait until the nodes are ready for the recorded queries.
+
+    Until the nodes are ready (e.g. the planner holds the latched obstacle set and a joint state,
+    which discovery may delay by seconds): a query outside the recording is repeated until its
+    status reason is none of spec['warm_up']['not_ready'].
+    """
     warm = spec.get('warm_up')
     if warm is None:
         return
@@ -180,8 +191,12 @@ def _warm_up(probe: Probe, spec: dict, live: dict[str, list]) -> None:
 
 
 def _wait_for_recorder(probe: Probe, recorded: list[str]) -> None:
-    """Until the recorder reports (its latched status) a match with a publisher on every
-    recorded topic, so no first message is missed."""
+    """
+    Wait until the recorder hears a publisher on every recorded topic.
+
+    Until the recorder reports (its latched status) a match with a publisher on every recorded
+    topic, so no first message is missed.
+    """
     statuses = probe.subscribe(topics.RECORDER_STATUS)
 
     def matched() -> bool:
