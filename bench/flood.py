@@ -39,8 +39,8 @@ def main() -> None:
 
     runs = [('snake_kinematics', 'ik_node', topics.IK_REQUEST, topics.IK_STATUS, ik_request,
              args.ik_rate),
-            ('snake_dynamics', 'torque_node', topics.DYNAMICS_REQUEST, topics.DYNAMICS_STATUS, torque_request,
-             args.torque_rate)]
+            ('snake_dynamics', 'torque_node', topics.DYNAMICS_REQUEST, topics.DYNAMICS_STATUS,
+             torque_request, args.torque_rate)]
     rows = []
     with tempfile.TemporaryDirectory() as logs:
         for package, exe, req, status, make, rate in runs:

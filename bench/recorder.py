@@ -80,7 +80,8 @@ def naive_record(path: str) -> None:
                                         message_definition(topics.JOINT_STATES.type_name))
         qos = topics.reliable(1000)
         node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                 lambda m: writer.write_message(topics.JOINT_STATES.name, schema, m,
+                                 lambda m: writer.write_message(topics.JOINT_STATES.name, schema,
+                                                                m,
                                                                 node.get_clock().now().nanoseconds), qos)
         try:
             rclpy.spin(node)

@@ -160,9 +160,10 @@ def other_profile(world: CollisionWorld, points: np.ndarray, traj, ran: str) -> 
     start = joint_trajectory_to_arrays(traj, world.model.joint_names).positions[0]
     timed = timed_plan(world, plan(world, start, points, PlannerOptions()), other)
     if timed.refused is not None:
-        return {'other_profile': other, 'other_circle_duration_s': float('nan'), 'other_duration_s': float('nan'),
-                'other_refused': timed.refused.reason}
-    return {'other_profile': other, 'other_circle_duration_s': float(timed.via_times[-1] - timed.via_times[0]),
+        return {'other_profile': other, 'other_circle_duration_s': float('nan'),
+                'other_duration_s': float('nan'), 'other_refused': timed.refused.reason}
+    return {'other_profile': other,
+            'other_circle_duration_s': float(timed.via_times[-1] - timed.via_times[0]),
             'other_duration_s': float(timed.trajectory.duration), 'other_refused': ''}
 
 

@@ -52,8 +52,8 @@ def _draw_obstacle(ax, kind, pose, dims, vertices, faces):
             ax.plot(*pts[[a, b]].T, color='tab:red', alpha=0.6, linewidth=0.8)
 
 
-def poses_3d(path: Path, title: str, joint_points: np.ndarray, targets: np.ndarray, reached: np.ndarray,
-             obstacles=()) -> None:
+def poses_3d(path: Path, title: str, joint_points: np.ndarray, targets: np.ndarray,
+             reached: np.ndarray, obstacles=()) -> None:
     """
     Plot the robot poses at the via-points, the desired and reached tips and the obstacles.
 

@@ -115,7 +115,8 @@ def headline(ik: list[IkCase], motion: list[MotionCase], velocity_limit: np.ndar
     rows = [
         ('mean kinematic error (mm)', mean_sd(errs[ok] * 1e3) if ok.any() else 'none solved',
          PAPER['kinematic_error_mm']),
-        ('reachability within 1 mm (%)', f'{100 * np.mean(ok & (np.nan_to_num(errs, nan=1) < 1e-3)):.1f}',
+        ('reachability within 1 mm (%)',
+         f'{100 * np.mean(ok & (np.nan_to_num(errs, nan=1) < 1e-3)):.1f}',
          PAPER['reachability_1mm_pct']),
         ('IK time per point (ms, node-reported, median)', f'{1e3 * np.nanmedian(times):.3f}',
          PAPER['ik_time_ms']),

@@ -47,7 +47,8 @@ class FloodResult:
 
     @property
     def rss_growth_mib(self) -> float:
-        return (self.rss_kib[-1] - self.rss_kib[0]) / 1024 if len(self.rss_kib) >= 2 else float('nan')
+        return ((self.rss_kib[-1] - self.rss_kib[0]) / 1024 if len(self.rss_kib) >= 2
+                else float('nan'))
 
     def latency_ms(self, q: float) -> float:
         return float(np.percentile(
@@ -64,7 +65,8 @@ def flood(probe, request_topic, status_topic, make_request, rate_hz: float, dura
     """
     depth = int(rate_hz * duration_s) + 1000
     pub = probe.node.create_publisher(request_topic.msg_class, request_topic.name,
-                                      QoSProfile(depth=depth, reliability=request_topic.qos.reliability,
+                                      QoSProfile(depth=depth,
+                                                 reliability=request_topic.qos.reliability,
                                                  durability=request_topic.qos.durability))
     got, sent_at = [], {}
     probe.node.create_subscription(status_topic.msg_class, status_topic.name,

@@ -252,7 +252,9 @@ def random_scene(rng: np.random.Generator, checker: SafetyChecker, q_start: np.n
         on_link = O[i] + rng.uniform() * (O[i + 1] - O[i])
         size = rng.uniform(0.004, 0.02)
         direction = rng.normal(size=3)
-        center = on_link + direction / np.linalg.norm(direction) * (m.link_radius + size + rng.uniform(0.0, 0.02))
+        center = (on_link
+                  + direction / np.linalg.norm(direction) * (m.link_radius + size + rng.uniform(
+                      0.0, 0.02)))
         mk = Marker(type=int(rng.choice([Marker.SPHERE, Marker.CUBE, Marker.CYLINDER,
                                          Marker.TRIANGLE_LIST])),
                     action=Marker.ADD, ns='random', id=len(markers) + 1)

@@ -55,8 +55,8 @@ def test_run_folder_holds_recording_report_and_figures(run):
         assert (out / name).stat().st_size > 1000
     html = (out / 'report.html').read_text()
     pngs = sorted(out.glob('*.png'))
-    assert {p.name for p in pngs} == {'poses_n4.png', 'poses_n6.png', 'motion_profiles.png', 'torques_n4.png',
-                                      'torques_n6.png', 'clearance.png'}
+    assert {p.name for p in pngs} == {'poses_n4.png', 'poses_n6.png', 'motion_profiles.png',
+                                      'torques_n4.png', 'torques_n6.png', 'clearance.png'}
     for png in pngs:
         h, w = imread(png).shape[:2]
         assert w >= 600 and h >= 300, png

@@ -39,8 +39,8 @@ def torque_request(i, stamp_ns):
     ('snake_dynamics', 'torque_node', topics.DYNAMICS_REQUEST, topics.DYNAMICS_STATUS,
      torque_request, 200.0),
 ], ids=['ik_1000_per_s', 'torque_200_per_s'])
-def test_flood_is_answered_in_order_without_loss(start_node, package, executable, request_topic, status_topic,
-                                                 make, rate):
+def test_flood_is_answered_in_order_without_loss(start_node, package, executable, request_topic,
+                                                 status_topic, make, rate):
     proc = start_node(package, executable)
     with Probe('flood_probe') as probe:
         r = flood(probe, request_topic, status_topic, make, rate, DURATION, pid=proc.pid)

@@ -109,7 +109,8 @@ def test_a_node_on_another_domain_stays_invisible_to_us(tmp_path, other_domain):
 
             def foreign_seen():
                 listener.spin_once()
-                return bool(listener.got) and 'foreign_description' in listener.node.get_node_names()
+                return (bool(listener.got)
+                        and 'foreign_description' in listener.node.get_node_names())
             assert probe.spin_until(foreign_seen, timeout=20.0), proc.output()
             probe.spin_until(lambda: bool(urdfs), timeout=3.0)
             assert urdfs == [], 'our probe received traffic of a node on another domain'

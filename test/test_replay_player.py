@@ -91,7 +91,8 @@ def test_rosbags_convert_reads_a_bag_folder(tmp_path):
     writer = RecordingWriter(bag)
     recorded = read_messages(DATA / 'ik_queries.mcap')
     for m in recorded:
-        writer.add_topic(m.topic, m.type_name, {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable',
+        writer.add_topic(m.topic, m.type_name, {'history': 'keep_last', 'depth': 100,
+                                                'reliability': 'reliable',
                                                 'durability': 'volatile'})
         writer.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
     writer.finish()
@@ -105,4 +106,5 @@ def test_rosbags_convert_reads_a_bag_folder(tmp_path):
         got = [(c.topic, reader.deserialize(raw, c.msgtype)) for c, _, raw in reader.messages()]
     assert len(got) == len(recorded)
     ik = [msg for topic, msg in got if topic == topics.IK_REQUEST.resolved()]
-    assert ik[0].header.stamp.nanosec == 0 and ik[0].point.x == pytest.approx(0.190 + np.sqrt(0.001))
+    assert (ik[0].header.stamp.nanosec == 0
+            and ik[0].point.x == pytest.approx(0.190 + np.sqrt(0.001)))

@@ -49,7 +49,8 @@ def test_torque_node_process_answers_rejects_and_keeps_serving(start_node):
         probe.publish(topics.DYNAMICS_REQUEST, _request(q, stamp_sec=2))
         assert probe.spin_until(lambda: len(status) >= 2 and torques, timeout=20.0), proc.output()
         by_stamp = {time_to_ns(s.header.stamp): s for s in status}
-        assert status_level(by_stamp[10 ** 9]) == ERROR and status_values(by_stamp[10 ** 9])['reason'] == 'non_finite'
+        assert (status_level(by_stamp[10 ** 9]) == ERROR
+                and status_values(by_stamp[10 ** 9])['reason'] == 'non_finite')
         assert status_level(by_stamp[2 * 10 ** 9]) == OK
         effort = np.array([p.effort for p in torques[0].points])[:, ::-1]
         zero = np.zeros(N)
@@ -124,7 +125,8 @@ def test_robot_node_rates_over_10_s_from_stamps(start_node):
         boxes = {p: probe.subscribe(_states_topic(p)) for p in rates}
 
         def span(box):
-            return (time_to_ns(box[-1].header.stamp) - time_to_ns(box[0].header.stamp)) * 1e-9 if box else 0.0
+            return ((time_to_ns(box[-1].header.stamp) - time_to_ns(box[0].header.stamp)) * 1e-9
+                    if box else 0.0)
 
         assert probe.spin_until(
             lambda: all(boxes.values()), timeout=30.0), [p.output() for p in procs.values()]

@@ -46,10 +46,10 @@ def test_ik_node_process_answers_every_request(start_node):
                       params={'seed_from_last_solution': True})
     with Probe('ik_system_probe') as probe:
         sols, stats = [], []
-        probe.node.create_subscription(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, sols.append,
-                                       deeper(topics.IK_SOLUTION.qos, 2000))
-        probe.node.create_subscription(topics.IK_STATUS.msg_class, topics.IK_STATUS.name, stats.append,
-                                       deeper(topics.IK_STATUS.qos, 2000))
+        probe.node.create_subscription(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name,
+                                       sols.append, deeper(topics.IK_SOLUTION.qos, 2000))
+        probe.node.create_subscription(topics.IK_STATUS.msg_class, topics.IK_STATUS.name,
+                                       stats.append, deeper(topics.IK_STATUS.qos, 2000))
         assert probe.wait_for_subscribers(topics.IK_REQUEST, timeout=30.0), proc.output()
         assert probe.wait_for_publishers(topics.IK_STATUS, timeout=10.0)
         # a publisher in the graph is not yet matched with our reader: warm up until answered

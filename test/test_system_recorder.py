@@ -127,7 +127,8 @@ def test_live_run_is_recorded_and_readable_without_our_code(start_node, tmp_path
         for k, m in enumerate(states):
             expected = joint_state(k)
             assert list(m.name) == NAMES
-            assert m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == time_to_ns(expected.header.stamp)
+            assert (m.header.stamp.sec * 1_000_000_000
+                    + m.header.stamp.nanosec == time_to_ns(expected.header.stamp))
             np.testing.assert_array_equal(np.asarray(m.position), expected.position)
             np.testing.assert_array_equal(np.asarray(m.velocity), expected.velocity)
             assert len(m.effort) == 0

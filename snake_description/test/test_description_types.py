@@ -15,7 +15,8 @@ def _arrays(N=3, n=2):
 def test_fields_are_read_only_copies():
     t, q, qd, qdd = _arrays()
     traj = SampledTrajectory(list(NAMES), t, q, qd, qdd)
-    assert traj.joint_names == NAMES and traj.n_points == 3 and traj.n_joints == 2 and traj.duration == 1.0
+    assert (traj.joint_names == NAMES and traj.n_points == 3 and traj.n_joints == 2
+            and traj.duration == 1.0)
     q[0, 0] = 99.0  # the caller's array is not shared
     assert traj.q[0, 0] == 0.0
     for a in (traj.t, traj.q, traj.qd, traj.qdd):

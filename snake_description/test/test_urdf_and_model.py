@@ -57,8 +57,8 @@ def test_inertials_round_trip_through_urdf_and_pinocchio():
         # must carry the same mass and (rotated) inertia about the CoM.
         body = pmodel.inertias[pmodel.getJointId(MODEL.joint_names[j])]
         assert body.mass == pytest.approx(MODEL.masses[j], rel=1e-12)
-        np.testing.assert_allclose(np.linalg.eigvalsh(body.inertia), np.linalg.eigvalsh(MODEL.inertias[j]),
-                                   rtol=1e-9)
+        np.testing.assert_allclose(np.linalg.eigvalsh(body.inertia),
+                                   np.linalg.eigvalsh(MODEL.inertias[j]), rtol=1e-9)
     np.testing.assert_allclose(pmodel.armature, MODEL.armature)
 
 

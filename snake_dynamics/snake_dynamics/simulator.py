@@ -65,8 +65,8 @@ class SimulatedRobot:
         self.kp, self.kd, self.plant_substeps = float(kp), float(kd), int(plant_substeps)
         if mode == DYNAMIC and not (self.kp > 0 and self.kd > 0 and self.plant_substeps >= 1):
             raise ValueError('dynamic mode needs kp > 0, kd > 0 and plant_substeps >= 1')
-        self.tracker = LimitedTracker(self.lower, self.upper, self.velocity_limit, self.acceleration_limit,
-                                      self.dt, q0)
+        self.tracker = LimitedTracker(self.lower, self.upper, self.velocity_limit,
+                                      self.acceleration_limit, self.dt, q0)
         self.q, self.v = self.tracker.q.copy(), np.zeros(robot.n_joints)
         self.effort = dynamics.gravity(self.q)
 
@@ -90,7 +90,8 @@ class SimulatedRobot:
         v_start = self.v
         target = np.asarray(target, dtype=float)
         for i in range(self.steps):
-            moving = target if target_velocity is None else target + target_velocity * (i * self.dt)
+            moving = (target if target_velocity is None
+                      else target + target_velocity * (i * self.dt))
             ref = self.tracker.step(moving, target_velocity)
             command = ref.a + self.kp * (ref.q - self.q) + self.kd * (ref.v - self.v)
             self.effort = self.dynamics.rnea(self.q, self.v, command)

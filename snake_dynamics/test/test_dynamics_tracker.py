@@ -51,8 +51,8 @@ def _check_limits(q, v, dt, lower, upper, vmax, amax):
 @pytest.mark.parametrize('dt', [0.01, 0.002])
 def test_random_setpoint_streams_never_exceed_the_limits(dt):
     rng = np.random.default_rng(22)
-    tracker = LimitedTracker(ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit, ROBOT.acceleration_limit, dt,
-                             np.zeros(N))
+    tracker = LimitedTracker(ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit,
+                             ROBOT.acceleration_limit, dt, np.zeros(N))
     qs, vs = [tracker.q.copy()], [tracker.v.copy()]
     span = ROBOT.upper - ROBOT.lower
     target, velocity = np.zeros(N), None
@@ -72,8 +72,8 @@ def test_random_setpoint_streams_never_exceed_the_limits(dt):
 
 def test_reaches_a_setpoint_exactly_near_the_time_optimum_and_holds():
     dt = 0.01
-    tracker = LimitedTracker(ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit, ROBOT.acceleration_limit, dt,
-                             np.zeros(N))
+    tracker = LimitedTracker(ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit,
+                             ROBOT.acceleration_limit, dt, np.zeros(N))
     target = np.array([0.0015, 1.0, -0.5, 0.05, 2.0, -2.3])
     arrived = np.full(N, -1)
     for k in range(1, 400):
@@ -89,8 +89,8 @@ def test_reaches_a_setpoint_exactly_near_the_time_optimum_and_holds():
 
 
 def test_initial_position_outside_the_limits_is_clamped():
-    tracker = LimitedTracker(ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit, ROBOT.acceleration_limit, 0.01,
-                             np.array([-1.0, 4.0, 0, 0, 0, 0]))
+    tracker = LimitedTracker(ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit,
+                             ROBOT.acceleration_limit, 0.01, np.array([-1.0, 4.0, 0, 0, 0, 0]))
     np.testing.assert_array_equal(tracker.q[:2], [ROBOT.lower[0], ROBOT.upper[1]])
     with pytest.raises(ValueError):
         LimitedTracker(ROBOT.lower, ROBOT.upper, ROBOT.velocity_limit, ROBOT.acceleration_limit,

@@ -38,7 +38,8 @@ _KIND_OF_TYPE = {Marker.SPHERE: SPHERE, Marker.CUBE: BOX, Marker.CYLINDER: CYLIN
 _TYPE_OF_KIND = {v: k for k, v in _KIND_OF_TYPE.items()}
 _ACTION_OF_CODE = {Marker.ADD: ADD, Marker.DELETE: DELETE, Marker.DELETEALL: DELETEALL}
 _CODE_OF_ACTION = {ADD: Marker.ADD, DELETE: Marker.DELETE, DELETEALL: Marker.DELETEALL}
-_TYPE_NAMES = {Marker.ARROW: 'ARROW', Marker.LINE_STRIP: 'LINE_STRIP', Marker.LINE_LIST: 'LINE_LIST',
+_TYPE_NAMES = {Marker.ARROW: 'ARROW', Marker.LINE_STRIP: 'LINE_STRIP',
+               Marker.LINE_LIST: 'LINE_LIST',
                Marker.CUBE_LIST: 'CUBE_LIST', Marker.SPHERE_LIST: 'SPHERE_LIST', Marker.POINTS: 'POINTS',
                Marker.TEXT_VIEW_FACING: 'TEXT_VIEW_FACING', Marker.MESH_RESOURCE: 'MESH_RESOURCE'}
 
@@ -129,7 +130,8 @@ def marker_to_spec(m: Marker, expected_frame: str) -> MarkerSpec:
             raise MessageError('bad_mesh', f'marker {m.ns!r}/{m.id}: {e}') from None
         scale = np.ones(3)
     c = m.color
-    return MarkerSpec(ns=m.ns, id=int(m.id), action=ADD, kind=kind, scale=scale, pose=pose, points=points,
+    return MarkerSpec(ns=m.ns, id=int(m.id), action=ADD, kind=kind, scale=scale, pose=pose,
+                      points=points,
                       color=(float(c.r), float(c.g), float(c.b), float(c.a)), text=m.text)
 
 

@@ -137,7 +137,8 @@ class RecorderNode(Node):
             else:
                 self._pending.append(name)
         self._matched: dict[str, int] = {}
-        self._status_pub = self.create_publisher(topics.RECORDER_STATUS.msg_class, topics.RECORDER_STATUS.name,
+        self._status_pub = self.create_publisher(topics.RECORDER_STATUS.msg_class,
+                                                 topics.RECORDER_STATUS.name,
                                                  topics.RECORDER_STATUS.qos)
         self.create_timer(self.get_parameter('discovery_period').value, self._report_matches)
         if self._pending:

@@ -367,8 +367,8 @@ class RecordingWriter:
             self._finish_error = e
             self._stream.close()
             raise
-        self.summary = RecordingSummary(self.path, dict(self._counts), dict(self._types), start, end,
-                                        self.file_path.stat().st_size)
+        self.summary = RecordingSummary(self.path, dict(self._counts), dict(self._types), start,
+                                        end, self.file_path.stat().st_size)
         return self.summary
 
     def _rewrite_complete(self) -> None:
@@ -406,7 +406,8 @@ class RecordingWriter:
             'starting_time': {'nanoseconds_since_epoch': start},
             'message_count': count,
             'topics_with_message_count': [
-                {'topic_metadata': {'name': name, 'type': self._types[name], 'serialization_format': 'cdr',
+                {'topic_metadata': {'name': name, 'type': self._types[name],
+                                    'serialization_format': 'cdr',
                                     'offered_qos_profiles': [_qos_v9(self._qos[name])],
                                     'type_description_hash': self._hashes[name]},
                  'message_count': self._counts[name]}
@@ -414,7 +415,8 @@ class RecordingWriter:
             'compression_format': '',
             'compression_mode': '',
             'relative_file_paths': [self.file_path.name],
-            'files': [{'path': self.file_path.name, 'starting_time': {'nanoseconds_since_epoch': start},
+            'files': [{'path': self.file_path.name,
+                       'starting_time': {'nanoseconds_since_epoch': start},
                        'duration': {'nanoseconds': end - start}, 'message_count': count}],
             'custom_data': None,
             'ros_distro': 'jazzy',
@@ -588,10 +590,10 @@ def iter_messages(
     """Messages of a recording in log-time order (optionally only `topics`)."""
     with open(_open_file(path), 'rb') as f:
         reader = make_reader(f)
-        for schema, channel, message in reader.iter_messages(topics=sorted(topics) if topics else None,
-                                                             log_time_order=True):
-            yield RecordedMessage(channel.topic, schema.name, message.log_time, message.publish_time,
-                                  bytes(message.data))
+        for schema, channel, message in reader.iter_messages(topics=sorted(topics) if topics
+                                                             else None, log_time_order=True):
+            yield RecordedMessage(channel.topic, schema.name, message.log_time,
+                                  message.publish_time, bytes(message.data))
 
 
 def read_messages(
@@ -607,8 +609,8 @@ def summarize(path: str | os.PathLike) -> RecordingSummary:
     counts = {ch.topic: stats.channel_message_counts.get(cid, 0) for cid,
               ch in summary.channels.items()}
     types = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
-    return RecordingSummary(Path(path), counts, types, stats.message_start_time, stats.message_end_time,
-                            mcap_path(path).stat().st_size)
+    return RecordingSummary(Path(path), counts, types, stats.message_start_time,
+                            stats.message_end_time, mcap_path(path).stat().st_size)
 
 
 # --- replay schedule ----------------------------------------------------------------------

@@ -153,7 +153,8 @@ class QueryReplay:
         timer = probe.node.create_timer(self._state_period, self._republish_state)
         exchanges = []
         try:
-            start_wall, start_log = clock.now().nanoseconds, self.inputs[0].log_time_ns if self.inputs else 0
+            start_wall, start_log = (clock.now().nanoseconds, self.inputs[0].log_time_ns
+                                     if self.inputs else 0)
             if self._clock_pub is not None and self.inputs:
                 self._recorded = (self.inputs[0].log_time_ns, clock.now().nanoseconds)
                 self._next_log_ns = self.inputs[0].log_time_ns

@@ -119,19 +119,19 @@ IK_SOLUTION = Topic('snake/ik/solution', 'sensor_msgs/msg/JointState', reliable(
 IK_STATUS = Topic('snake/ik/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100),
                   'ik_node', 'client')
 
-DYNAMICS_REQUEST = Topic('snake/dynamics/request', 'trajectory_msgs/msg/JointTrajectory', reliable(100),
-                         'client', 'torque_node')
-DYNAMICS_TORQUES = Topic('snake/dynamics/torques', 'trajectory_msgs/msg/JointTrajectory', reliable(100),
-                         'torque_node', 'client')
-DYNAMICS_STATUS = Topic('snake/dynamics/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100),
-                        'torque_node', 'client')
+DYNAMICS_REQUEST = Topic('snake/dynamics/request', 'trajectory_msgs/msg/JointTrajectory',
+                         reliable(100), 'client', 'torque_node')
+DYNAMICS_TORQUES = Topic('snake/dynamics/torques', 'trajectory_msgs/msg/JointTrajectory',
+                         reliable(100), 'torque_node', 'client')
+DYNAMICS_STATUS = Topic('snake/dynamics/status', 'diagnostic_msgs/msg/DiagnosticArray',
+                        reliable(100), 'torque_node', 'client')
 
-OBSTACLES = Topic('snake/obstacles', 'visualization_msgs/msg/MarkerArray', latched(), 'obstacle_node',
-                  'planner_node, teleop_node, displays')
-OBSTACLES_UPDATE = Topic('snake/obstacles/update', 'visualization_msgs/msg/MarkerArray', reliable(10),
-                         'client', 'obstacle_node')
-OBSTACLES_STATUS = Topic('snake/obstacles/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
-                         'obstacle_node', 'client')
+OBSTACLES = Topic('snake/obstacles', 'visualization_msgs/msg/MarkerArray', latched(),
+                  'obstacle_node', 'planner_node, teleop_node, displays')
+OBSTACLES_UPDATE = Topic('snake/obstacles/update', 'visualization_msgs/msg/MarkerArray',
+                         reliable(10), 'client', 'obstacle_node')
+OBSTACLES_STATUS = Topic('snake/obstacles/status', 'diagnostic_msgs/msg/DiagnosticArray',
+                         reliable(10), 'obstacle_node', 'client')
 
 PLAN_REQUEST = Topic('snake/plan/request', 'geometry_msgs/msg/PoseArray', reliable(10), 'client',
                      'planner_node')
@@ -142,8 +142,8 @@ PLAN_STATUS = Topic('snake/plan/status', 'diagnostic_msgs/msg/DiagnosticArray', 
 
 TELEOP_CMD_VEL = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/Twist', reliable(10), 'operator',
                        'teleop_node')
-TELEOP_CMD_VEL_STAMPED = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/TwistStamped', reliable(10),
-                               'operator', 'teleop_node')
+TELEOP_CMD_VEL_STAMPED = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/TwistStamped',
+                               reliable(10), 'operator', 'teleop_node')
 TELEOP_TARGET = Topic('snake/teleop/target', 'geometry_msgs/msg/PointStamped', reliable(10),
                       'operator', 'teleop_node')
 # master device (a surgeon's handle): its position, and the clutch (True = engaged)

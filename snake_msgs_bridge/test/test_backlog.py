@@ -55,7 +55,8 @@ def test_a_slow_answer_keeps_order_sheds_the_oldest_and_survives_a_defect():
         assert [s.header.stamp.nanosec for s in statuses] == list(range(N)), 'in the order sent'
         reasons = [status_values(s)['reason'] for s in statuses]
         assert reasons[57] == 'bad_stamp' and statuses[57].header.stamp.sec == -1
-        assert reasons[FAILING] == 'internal_error' and 'deliberate defect' in statuses[FAILING].status[0].message
+        assert (reasons[FAILING] == 'internal_error'
+                and 'deliberate defect' in statuses[FAILING].status[0].message)
         shed = [k for k, r in enumerate(reasons) if r == 'shed']
         assert shed and shed == list(range(len(shed))), 'the oldest are shed'
         assert N - len(shed) <= DEPTH

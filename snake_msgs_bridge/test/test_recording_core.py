@@ -102,7 +102,8 @@ def test_bag_folder_round_trip_readable_by_rosbags_and_mcap_ros2(tmp_path, compr
         decoded = [(c.topic, m.publish_time, d) for _, c, m, d in reader.iter_decoded_messages()]
         chunks = {ci.compression for ci in reader.get_summary().chunk_indexes}
     assert decoded[0][1] == 900 and decoded[5][2].header.stamp.nanosec == 4
-    assert chunks == {'' if compression == 'none' else compression} and len(reader.get_summary().chunk_indexes) > 1
+    assert (chunks == {'' if compression == 'none' else compression}
+            and len(reader.get_summary().chunk_indexes) > 1)
 
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['storage_identifier'] == 'mcap' and meta['relative_file_paths'] == ['bag_0.mcap']

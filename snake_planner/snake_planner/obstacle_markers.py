@@ -33,8 +33,8 @@ def obstacle_to_spec(o: Obstacle) -> MarkerSpec:
     else:
         scale = np.ones(3)
         points = o.vertices[o.faces.reshape(-1)]
-    return MarkerSpec(ns=o.ns, id=int(o.id), action=ADD, kind=o.kind, scale=scale, pose=np.array(o.pose),
-                      points=points, color=_COLORS[o.kind], text=o.name)
+    return MarkerSpec(ns=o.ns, id=int(o.id), action=ADD, kind=o.kind, scale=scale,
+                      pose=np.array(o.pose), points=points, color=_COLORS[o.kind], text=o.name)
 
 
 def spec_to_obstacle(spec: MarkerSpec) -> Obstacle:

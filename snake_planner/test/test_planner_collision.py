@@ -144,7 +144,8 @@ def test_no_obstacles_and_cap():
     capped = world.clearance(Q, cap=0.01).distance
     below = exact < 0.01
     np.testing.assert_allclose(capped[below], exact[below], atol=1e-12)
-    assert np.all(capped[~below] >= 0.01 - 1e-12) and np.all(capped[~below] <= exact[~below] + 1e-12)
+    assert (np.all(capped[~below] >= 0.01 - 1e-12)
+            and np.all(capped[~below] <= exact[~below] + 1e-12))
 
 
 def _crossing_case():
@@ -161,7 +162,8 @@ def test_sweep_detects_a_collision_between_clear_endpoints():
     ends = world.clearance(np.stack([qa, qb])).distance
     assert np.all(ends > 0.02)
     sweep = world.sweep(qa, qb)
-    assert not sweep.ok and sweep.distance < world.margin and sweep.link == 5 and 0.3 < sweep.s < 0.7
+    assert (not sweep.ok and sweep.distance < world.margin and sweep.link == 5
+            and 0.3 < sweep.s < 0.7)
 
 
 @pytest.mark.parametrize('radius', [0.004, 0.02])

@@ -97,7 +97,8 @@ def test_default_scene_circle_is_planned_collision_free(n):
     check_limits(MODEL, traj, 0.005)
     r = result.report
     assert r.n_via == n and r.duration_s == pytest.approx(traj.duration)
-    assert np.all(r.peak_velocity_fraction <= 1 + 1e-12) and np.all(r.peak_acceleration_fraction <= 1 + 1e-12)
+    assert (np.all(r.peak_velocity_fraction <= 1 + 1e-12)
+            and np.all(r.peak_acceleration_fraction <= 1 + 1e-12))
     assert max(
         r.peak_velocity_fraction.max(), r.peak_acceleration_fraction.max()) == pytest.approx(1.0)
 
@@ -108,7 +109,8 @@ def test_impossible_scene_says_which_via_point_link_and_obstacle():
         plan(world, np.zeros(6), paper_circle(10))
     e = err.value
     assert e.reason == 'blocked' and e.via_index == 0
-    assert e.link.startswith('link_') and e.obstacle == 'scene/1 (wall)' and e.best_clearance_m < MODEL.clearance_margin
+    assert (e.link.startswith('link_') and e.obstacle == 'scene/1 (wall)'
+            and e.best_clearance_m < MODEL.clearance_margin)
 
 
 def test_blocked_branch_switches_to_the_other_plane_angle():
@@ -125,8 +127,8 @@ def test_blocked_branch_switches_to_the_other_plane_angle():
 
 
 def test_colliding_segment_gets_an_intermediate_configuration():
-    qa = np.array([0.0, -0.20479514502745522, -0.9365272365189814, -0.7140847772833282, 0.6593142148413937,
-                   -0.6849911914864175])
+    qa = np.array([0.0, -0.20479514502745522, -0.9365272365189814, -0.7140847772833282,
+                   0.6593142148413937, -0.6849911914864175])
     target = np.array([[0.03921779501359919, 0.10135190663708132, -0.11489994117618364]])
     ball = Obstacle(1, 'sphere', pose_from_xyz_rpy([0.09701955349690931, 0.06772711273122327,
                                                     -0.12976018781045293]),

@@ -74,7 +74,8 @@ def test_limits_hold_by_finite_differences_and_the_duration_is_tight(smoothed, n
     faster = SmoothTrajectory.whole(MODEL.joint_names, traj.curve, 0.97 * traj.duration)
     with pytest.raises(AssertionError):
         check_limits(MODEL, faster, 1e-3)
-    assert np.all(report.peak_velocity_fraction <= 1.0) and np.all(report.peak_acceleration_fraction <= 1.0)
+    assert (np.all(report.peak_velocity_fraction <= 1.0)
+            and np.all(report.peak_acceleration_fraction <= 1.0))
     # the module's own derivatives agree with finite differences of its positions
     t = np.linspace(0.0, traj.duration, 20001)
     q, qd, qdd = traj.evaluate(t)
@@ -131,7 +132,8 @@ def test_a_curve_breaking_the_margin_is_detected_and_refused(smoothed):
     assert dist[0] < 0                            # the independent check agrees: it penetrates
     with pytest.raises(SmoothError) as e:
         smooth_plan(CollisionWorld(MODEL, scene), result, max_reshapes=2)
-    assert e.value.reason == 'collision' and e.value.obstacle.endswith('(ball)') and e.value.distance_m < 0.002
+    assert (e.value.reason == 'collision' and e.value.obstacle.endswith('(ball)')
+            and e.value.distance_m < 0.002)
 
 
 def test_speed_scale_keeps_within_the_scaled_limits(smoothed):
