@@ -181,7 +181,8 @@ def joint_state_periods(
                                     name=f'/bench_{int(r)}/{topics.JOINT_STATES.name}')
              for r in rates}
     procs = [NodeProcess('snake_dynamics', 'robot_node', log_dir / f'robot_{int(r)}.log',
-                         params={'publish_rate': r}, remaps={topics.JOINT_STATES.name: topic[r].name})
+                         params={'publish_rate': r},
+                         remaps={topics.JOINT_STATES.name: topic[r].name})
              for r in rates]
     try:
         with Probe('bench_rate_probe') as probe:
@@ -254,7 +255,8 @@ def main(argv=None) -> int:
         stamp_error_ms = np.abs(stamp_dt - 1.0 / rate) * 1e3
         arrival_error_ms = np.abs(arrival_dt - 1.0 / rate) * 1e3
         measured = len(stamp_dt) / stamp_dt.sum()
-        print(f'| {f"/joint_states {rate:g} Hz: rate from stamps over {stamp_dt.sum():.1f} s":<56} | '
+        label = f'/joint_states {rate:g} Hz: rate from stamps over {stamp_dt.sum():.1f} s'
+        print(f'| {label:<56} | '
               f'{measured:>7.2f} Hz | {"±2 %":>9} |')
         print(f'| {f"/joint_states {rate:g} Hz: stamp period error p99":<56} | '
               f'{np.percentile(stamp_error_ms, 99):>7.3f} ms | {"":>9} |')

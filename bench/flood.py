@@ -64,8 +64,9 @@ def main() -> None:
     for exe, r, alive, code in rows:
         rss0 = r.rss_kib[0] / 1024 if r.rss_kib else float('nan')
         print(' | '.join(str(v) for v in (
-            exe, f'{r.rate_hz:g}', f'{r.send_rate_hz:.0f}', r.sent, r.answered, r.errors, r.shed, r.lost,
-            r.out_of_order, f'{r.latency_ms(50):.1f}', f'{r.latency_ms(95):.1f}', f'{r.latency_ms(99):.1f}',
+            exe, f'{r.rate_hz:g}', f'{r.send_rate_hz:.0f}', r.sent, r.answered, r.errors,
+            r.shed, r.lost, r.out_of_order, f'{r.latency_ms(50):.1f}',
+            f'{r.latency_ms(95):.1f}', f'{r.latency_ms(99):.1f}',
             f'{r.latency_ms(100):.1f}', f'{rss0:.1f}', f'{r.rss_growth_mib:.2f}',
             code if not alive else f'{code} (ran to the end)')))
 

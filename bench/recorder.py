@@ -80,9 +80,10 @@ def naive_record(path: str) -> None:
                                         message_definition(topics.JOINT_STATES.type_name))
         qos = topics.reliable(1000)
         node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                 lambda m: writer.write_message(topics.JOINT_STATES.name, schema,
-                                                                m,
-                                                                node.get_clock().now().nanoseconds), qos)
+                                 lambda m: writer.write_message(
+                                     topics.JOINT_STATES.name, schema, m,
+                                     node.get_clock().now().nanoseconds),
+                                 qos)
         try:
             rclpy.spin(node)
         except (KeyboardInterrupt, ExternalShutdownException):
@@ -128,8 +129,8 @@ def run_recorder(kind: str, rate: float, count: int, depth: int, tmp: Path) -> t
             proc.send_signal(2)
             proc.wait(60)
             out.close()
-    pub = subprocess.run([sys.executable, __file__, '--publish', str(rate), str(count), str(depth)], capture_output=True,
-                         text=True, timeout=600)
+    pub = subprocess.run([sys.executable, __file__, '--publish', str(rate), str(count),
+                          str(depth)], capture_output=True, text=True, timeout=600)
     stop()
     achieved = float(pub.stdout.strip().splitlines()[-1]) if pub.returncode == 0 else float('nan')
     stamps = {m.data for m in read_messages(path)}
@@ -143,8 +144,8 @@ def replay_errors(kind: str, path: Path, tmp: Path) -> np.ndarray:
     with Probe('bench_replay_probe') as probe:
         box = []
         probe.node.create_subscription(topics.TIP.msg_class, topics.TIP.name,
-                                       lambda d, info: box.append(info['received_timestamp']), topics.reliable(1000),
-                                       raw=True)
+                                       lambda d, info: box.append(info['received_timestamp']),
+                                       topics.reliable(1000), raw=True)
         if kind == 'ours':
             proc = NodeProcess('snake_msgs_bridge', 'replayer', tmp / f'replay-{kind}.log',
                                params={'file': str(path), 'wait_for_subscribers': 30.0})
@@ -166,8 +167,9 @@ def timing_recording(tmp: Path, repeats: int) -> Path:
     T = store.types
     path = tmp / 'timing.mcap'
     writer = RecordingWriter(path)
-    writer.add_topic(topics.TIP.name, topics.TIP.type_name, {'history': 'keep_last', 'depth': 10,
-                                                             'reliability': 'reliable', 'durability': 'volatile'})
+    writer.add_topic(topics.TIP.name, topics.TIP.type_name,
+                     {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
+                      'durability': 'volatile'})
     t = 1_700_000_000_000_000_000
     for k, gap in enumerate([0] + list(GAPS_MS) * repeats):
         t += gap * 1_000_000
@@ -213,7 +215,7 @@ def main() -> None:
         size = summarize(timing).size_bytes
     print(f'machine: {describe()}')
     print(f'1. /joint_states recording, {args.seconds:g} s per rate; publisher reliable, keeping '
-          f'the last {topics.JOINT_STATES.qos.depth} (the stack\'s QoS) or 1000 messages for '
+          f"the last {topics.JOINT_STATES.qos.depth} (the stack's QoS) or 1000 messages for "
           'repair')
     print(f'{"pub depth":>9} {"target msg/s":>12} {"sent":>7} {"achieved":>9} | '
           f'{"ours: in file":>13} {"lost":>6} | {"naive (deserialise + re-encode): in file":>41} '

@@ -181,7 +181,8 @@ def drive(probe: Probe, model, cases: list[int], scene: str) -> list[dict]:
         points = paper_circle(n)
         with Phase(f'case n = {n}: IK of {n} circle points over /snake/ik', total=n) as ph:
             ik_stamps = driver.ik(points, base, progress=ph)
-        with Phase(f'case n = {n}: plan through {n} via-points on the scene, stream to the robot') as ph:
+        with Phase(f'case n = {n}: plan through {n} via-points on the scene, '
+                   'stream to the robot') as ph:
             q_start = joint_state_to_arrays(driver.joint_states[-1], model.joint_names).position
             plan_stamp, values, traj = driver.plan_and_execute(points, base + 500_000)
             ph.note(f"planned in {float(values['planning_time_s']) * 1e3:.1f} ms, "
@@ -200,7 +201,8 @@ def drive(probe: Probe, model, cases: list[int], scene: str) -> list[dict]:
             tvals = driver.torques_for(traj, base + 600_000)
             ph.note(f"computed in {float(tvals['compute_time_us']) / 1e3:.2f} ms")
         entries.append({'n': n, 'ik_stamps': ik_stamps, 'plan_stamp': plan_stamp,
-                        'torque_stamp': base + 600_000, 'plan_time_free_s': free.report.planning_time_s, **other})
+                        'torque_stamp': base + 600_000,
+                        'plan_time_free_s': free.report.planning_time_s, **other})
     return entries
 
 
@@ -223,13 +225,13 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
             pngs.append(png)
         sections.append(('Poses along the circle (Figs. 7 and 10)',
                          'Planned poses at each via-point (colour: order), the obstacles of the '
-                         'scene, the desired via-points and the tips reached by the IK node\'s '
+                         "scene, the desired via-points and the tips reached by the IK node's "
                          'solutions (FK).', pngs))
         plots.motion_profiles(out / 'motion_profiles.png', motion)
+        kind = ('one cycloid-timed spline, at rest only at its ends'
+                if all(m.profile == 'smooth' for m in motion) else 'cycloidal segments')
         sections.append(('Motion profiles (Fig. 9)', 'Planned joint positions, velocities and '
-                         f'accelerations (profile {profiles(motion)}: ' + ('one cycloid-timed '
-                         'spline, at rest only at its ends' if all(
-                             m.profile == 'smooth' for m in motion) else 'cycloidal segments') +
+                         f'accelerations (profile {profiles(motion)}: ' + kind +
                          ', at the shortest limit-respecting durations).',
                          [out / 'motion_profiles.png']))
         torque_pngs = []
@@ -241,7 +243,7 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
                          'horizontal mount).',
                          torque_pngs))
         if (out / 'viewer.png').is_file():
-            sections.append(('Live view (./snake demo --view)', 'The viewer node\'s page at the '
+            sections.append(('Live view (./snake demo --view)', "The viewer node's page at the "
                              'end of the study, as headless Chromium renders it: the robot posed '
                              'by /joint_states, the obstacles with their clearance shells, the '
                              'planned tip path and the executed trace, IK targets and the status '
@@ -257,8 +259,8 @@ def report(out: Path, model, margin: float, no_plots: bool) -> Path:
              'Dynamics time: torque_node compute time per trajectory divided by its points.',
              'Planning without obstacles: the planner core in process on the same requests.',
              f'Motion profile streamed by planner_node: {profiles(motion)} (its status values); '
-             'the other profile\'s durations: the planner core in process on the same requests '
-             'from the same start, on the scene\'s obstacles.',
+             "the other profile's durations: the planner core in process on the same requests "
+             "from the same start, on the scene's obstacles.",
              f'Recording: {RECORDING}/ (rosbag2 bag folder with MCAP; `ros2 bag info '
              f'{RECORDING}`).']
     if 'round_trips' in study:

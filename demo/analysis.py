@@ -91,9 +91,10 @@ def scene_obstacles(rec: Recording):
 
 
 def motion_cases(rec: Recording, model: RobotModel, study: dict, obstacles) -> list[MotionCase]:
-    plan_req, plan_status, plans = (rec.by_stamp(t) for t in (topics.PLAN_REQUEST, topics.PLAN_STATUS,
-                                                               topics.PLAN_TRAJECTORY))
-    torques, torque_status = rec.by_stamp(topics.DYNAMICS_TORQUES), rec.by_stamp(topics.DYNAMICS_STATUS)
+    plan_req, plan_status, plans = (
+        rec.by_stamp(t) for t in (topics.PLAN_REQUEST, topics.PLAN_STATUS, topics.PLAN_TRAJECTORY))
+    torques = rec.by_stamp(topics.DYNAMICS_TORQUES)
+    torque_status = rec.by_stamp(topics.DYNAMICS_STATUS)
     states = rec.get(topics.JOINT_STATES)
     state_t = np.array([t for t, _ in states], dtype=np.int64)
     starts = [plan_req[c['plan_stamp']][0] for c in study['cases']] + [np.iinfo(np.int64).max]
@@ -112,9 +113,11 @@ def motion_cases(rec: Recording, model: RobotModel, study: dict, obstacles) -> l
         tips = tip_position(model, traj.positions)
         via_index = np.array([int(np.argmin(np.linalg.norm(tips - p, axis=1))) for p in via])
         out.append(MotionCase(
-            n=case['n'], t=traj.times, q=traj.positions, qd=traj.velocities, qdd=traj.accelerations,
+            n=case['n'], t=traj.times, q=traj.positions, qd=traj.velocities,
+            qdd=traj.accelerations,
             effort=effort, dynamics_time_s=float(tvals['compute_time_us']) * 1e-6,
-            plan_time_s=float(values['planning_time_s']), plan_time_free_s=float(case['plan_time_free_s']),
+            plan_time_s=float(values['planning_time_s']),
+            plan_time_free_s=float(case['plan_time_free_s']),
             executed_t=state_t[window] * 1e-9, executed_q=executed,
             clearance_m=clearance(
                 model, executed, obstacles).distance if len(executed) else np.zeros(0),
@@ -144,5 +147,6 @@ def table2_rows(model: RobotModel, case: MotionCase) -> list[list[str]]:
     for i, k in enumerate(case.via_index):
         rows.append([str(i + 1), *(f'{x * 1e3:.2f}' for x in tips[k]),
                      *(f'{x:.4f}' if j == 0 else f'{x:.3f}' for j, x in enumerate(case.q[k])),
-                     f'{np.linalg.norm(v[k]) * 1e3:.2f}', f'{np.linalg.norm(a[k]) * 1e3:.1f}', f'{case.t[k]:.3f}'])
+                     f'{np.linalg.norm(v[k]) * 1e3:.2f}', f'{np.linalg.norm(a[k]) * 1e3:.1f}',
+                     f'{case.t[k]:.3f}'])
     return rows

@@ -30,6 +30,7 @@ class StudyError(RuntimeError):
 
 
 class Driver:
+
     def __init__(self, probe: Probe, joint_names, subscribers: int = 1):
         """
         `Subscribe`.
@@ -62,8 +63,9 @@ class Driver:
             if progress:
                 progress.step()
             if k + 1 - len(self._stamps_seen(self.ik_status) & set(stamps)) >= window:
-                self.probe.spin_until(lambda: k + 1 - len(self._stamps_seen(self.ik_status) & set(stamps)) < window,
-                                      timeout=20.0)
+                self.probe.spin_until(
+                    lambda: k + 1 - len(self._stamps_seen(self.ik_status) & set(stamps)) < window,
+                    timeout=20.0)
         want = set(stamps)
         if not self.probe.spin_until(lambda: want <= self._stamps_seen(self.ik_status),
                                      timeout=30.0):

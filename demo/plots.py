@@ -29,7 +29,7 @@ def _draw_obstacle(ax, kind, pose, dims, vertices, faces):
     def world(local):
         return (local @ R.T + p) * 1e3
 
-    style = dict(color='tab:red', alpha=0.25, linewidth=0.4)
+    style = {'color': 'tab:red', 'alpha': 0.25, 'linewidth': 0.4}
     if kind == 'sphere':
         pts = world(_unit_sphere() * dims[0])
         ax.plot_wireframe(pts[..., 0], pts[..., 1], pts[..., 2], **style)
@@ -93,9 +93,9 @@ def motion_profiles(path: Path, cases) -> None:
     """Joint positions, velocities and accelerations over time, one row per case (Fig. 9)."""
     fig, axes = plt.subplots(len(cases), 3, figsize=(13, 3.2 * len(cases)), squeeze=False)
     for row, m in zip(axes, cases):
-        for ax, data, name in zip(row, (
-                m.q, m.qd, m.qdd), ('position (m, rad)', 'velocity (m/s, rad/s)',
-                                                            'acceleration (m/s², rad/s²)')):
+        for ax, data, name in zip(row, (m.q, m.qd, m.qdd),
+                                  ('position (m, rad)', 'velocity (m/s, rad/s)',
+                                   'acceleration (m/s², rad/s²)')):
             for j in range(data.shape[1]):
                 ax.plot(m.t, data[:, j], label=JOINT_LABELS[j], linewidth=1)
             ax.set_title(f'n = {m.n}: {name}', fontsize=9)

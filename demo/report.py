@@ -37,7 +37,7 @@ def write_report(out: Path, headline: list[tuple[str, str, str]], sections: list
     Returns (report.md, report.html).
     """
     where = describe(f'{platform.system()} {platform.release()}')
-    md = ['# Snake P5R: the paper\'s study, re-run on ROS 2 nodes', '',
+    md = ["# Snake P5R: the paper's study, re-run on ROS 2 nodes", '',
           f'Machine: {where}. Paper: {PAPER["machine"]}.', '',
           _md_table(['figure', 'ours', 'paper'], [list(r) for r in headline]), '']
     md += [f'- {n}' for n in notes] + ['']
@@ -52,9 +52,9 @@ def write_report(out: Path, headline: list[tuple[str, str, str]], sections: list
             md += [f'![{png.stem}]({png.name})', '']
             data = base64.b64encode(png.read_bytes()).decode()
             page.append(f'<img alt="{html.escape(png.stem)}" src="data:image/png;base64,{data}">')
-    md += ['## Trajectory table, n = 20 (the paper\'s Table 2 columns)', '',
+    md += ["## Trajectory table, n = 20 (the paper's Table 2 columns)", '',
            _md_table(TABLE2_HEADER, table2), '']
-    page += ['<h2>Trajectory table, n = 20 (the paper\'s Table 2 columns)</h2>',
+    page += ["<h2>Trajectory table, n = 20 (the paper's Table 2 columns)</h2>",
              _html_table(TABLE2_HEADER, table2)]
     md_path, html_path = out / 'report.md', out / 'report.html'
     md_path.write_text('\n'.join(md), encoding='utf-8')
@@ -62,5 +62,6 @@ def write_report(out: Path, headline: list[tuple[str, str, str]], sections: list
              'table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid '
              '#bbb;padding:3px 8px;font-size:13px}img{max-width:100%;display:block;margin:1em 0}')
     html_path.write_text('<!DOCTYPE html><html><head><meta charset="utf-8"><title>Snake P5R '
-                         f'report</title><style>{style}</style></head><body>{"".join(page)}</body></html>', encoding='utf-8')
+                         f'report</title><style>{style}</style></head><body>{"".join(page)}'
+                         '</body></html>', encoding='utf-8')
     return md_path, html_path

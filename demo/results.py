@@ -66,14 +66,14 @@ class MotionCase:
 
     @property
     def profile(self) -> str:
-        """Return the profile planner_node streamed, with smooth's refusal reason if it fell back."""
+        """Return the profile planner_node streamed, and smooth's refusal reason if any."""
         refused = self.plan_values.get('smooth_refused')
         return streamed_profile(self.plan_values) + (f' (smooth refused: {refused})' if refused
                                                      else '')
 
     @property
     def duration_s(self) -> float:
-        """Return the whole planned motion, from rest at the start pose to rest at the last via-point."""
+        """Return the whole planned motion (s), from rest at the start to rest at the end."""
         return float(self.t[-1] - self.t[0])
 
     def velocity_bound_s(self, velocity_limit: np.ndarray) -> float:
@@ -127,14 +127,17 @@ def headline(ik: list[IkCase], motion: list[MotionCase], velocity_limit: np.ndar
             ('dynamics time per point (ms)', f'{1e3 * np.mean(per_point):.4f}',
              PAPER['dynamics_time_ms']),
             ('planning time per move (per via-point), no obstacles (s)',
-             mean_sd([m.plan_time_free_s / m.n for m in motion]), PAPER['plan_time_without_avoidance_s']),
+             mean_sd([m.plan_time_free_s / m.n for m in motion]),
+             PAPER['plan_time_without_avoidance_s']),
             ('planning time per move (per via-point), with avoidance (s)',
              mean_sd([m.plan_time_s / m.n for m in motion]), PAPER['plan_time_with_avoidance_s']),
             (f'motion duration, first to last via-point (s), profile {profiles(motion)}',
-             ', '.join(f'n={m.n}: {m.circle_duration_s:.3f}' for m in motion), PAPER['motion_duration_s']),
+             ', '.join(f'n={m.n}: {m.circle_duration_s:.3f}' for m in motion),
+             PAPER['motion_duration_s']),
             (f'same requests, profile {_others(motion)} (s, planner core in process)',
              ', '.join(f'n={m.n}: ' + (f'refused ({m.other_refused})' if m.other_refused else
-                                       f'{m.other_circle_duration_s:.3f}') for m in motion), 'not reported'),
+                                       f'{m.other_circle_duration_s:.3f}') for m in motion),
+             'not reported'),
             ('same poses at full joint speed, no acceleration limit (s, a lower bound)',
              ', '.join(f'n={m.n}: {m.velocity_bound_s(velocity_limit):.3f}' for m in motion),
              'limits not stated'),

@@ -19,7 +19,7 @@ setup(
     maintainer='Snake Robotics Engineering',
     maintainer_email='eng@snake-robotics.dev',
     description='Live 3D operator view in the browser (viser) of any URDF robot on the '
-                'stack\'s topics, plus a Foxglove layout and an RViz config.',
+                "stack's topics, plus a Foxglove layout and an RViz config.",
     license='Apache-2.0',
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={

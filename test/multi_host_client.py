@@ -197,7 +197,7 @@ def system(probe: Probe, args) -> dict:
 
 
 def status_for(probe: Probe, box: list, stamp: int, timeout: float):
-    """Return the first message of `box` stamped `stamp`, spinning up to `timeout` s (None if none)."""
+    """Return the first message of `box` stamped `stamp`, spinning up to `timeout` s, or None."""
 
     def find():
         return next((m for m in box if time_to_ns(m.header.stamp) == stamp), None)

@@ -75,7 +75,9 @@ def node_classes() -> list[tuple[str, type]]:
 
 def construction_overrides(exe: str, scratch: Path) -> list[Parameter]:
     """
-    Return what a node needs to be built at all (the recorder creates its file, the replayer reads one).
+    Return what a node needs to be built at all.
+
+    The recorder creates its file, the replayer reads one.
 
     The table still shows the declared defaults.
     """

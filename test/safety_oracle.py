@@ -89,7 +89,8 @@ def solids_from_markers(markers) -> list[Solid]:
         if m.type == Marker.SPHERE:
             geometry, local_center, radius = coal.Sphere(s[0] / 2), np.zeros(3), s[0] / 2
         elif m.type == Marker.CUBE:
-            geometry, local_center, radius = coal.Box(*s), np.zeros(3), float(np.linalg.norm(s)) / 2
+            geometry, local_center = coal.Box(*s), np.zeros(3)
+            radius = float(np.linalg.norm(s)) / 2
         elif m.type == Marker.CYLINDER:
             geometry, local_center = coal.Cylinder(s[0] / 2, s[2]), np.zeros(3)
             radius = float(np.hypot(s[0] / 2, s[2] / 2))
@@ -152,9 +153,9 @@ class SafetyChecker:
         (pairs a bounding sphere proves that far are not sent to coal).
         """
         cap = self.margin + SKIP_SLACK if cap is None else cap
-        O = self.frame_origins(Q)
-        A, B = O[:, :-1], O[:, 1:]
-        dmin = np.full(O.shape[0], np.inf)
+        frames = self.frame_origins(Q)
+        A, B = frames[:, :-1], frames[:, 1:]
+        dmin = np.full(frames.shape[0], np.inf)
         request, result = coal.DistanceRequest(), coal.DistanceResult()
         pairs = 0
         for s in solids:
@@ -247,9 +248,9 @@ def random_scene(rng: np.random.Generator, checker: SafetyChecker, q_start: np.n
     markers = []
     while len(markers) < n_obstacles:
         q = rng.uniform(m.lower, m.upper)
-        O = checker.frame_origins(q)[0]
-        i = int(rng.integers(0, O.shape[0] - 1))
-        on_link = O[i] + rng.uniform() * (O[i + 1] - O[i])
+        frames = checker.frame_origins(q)[0]
+        i = int(rng.integers(0, frames.shape[0] - 1))
+        on_link = frames[i] + rng.uniform() * (frames[i + 1] - frames[i])
         size = rng.uniform(0.004, 0.02)
         direction = rng.normal(size=3)
         center = (on_link
@@ -262,8 +263,8 @@ def random_scene(rng: np.random.Generator, checker: SafetyChecker, q_start: np.n
         mk.pose.position.x, mk.pose.position.y, mk.pose.position.z = (float(v) for v in center)
         quat = rng.normal(size=4)
         quat /= np.linalg.norm(quat)
-        mk.pose.orientation.x, mk.pose.orientation.y, mk.pose.orientation.z, mk.pose.orientation.w = (
-            float(v) for v in quat)
+        o = mk.pose.orientation
+        o.x, o.y, o.z, o.w = (float(v) for v in quat)
         if mk.type == Marker.SPHERE:
             mk.scale.x = mk.scale.y = mk.scale.z = 2 * size
         elif mk.type == Marker.CUBE:

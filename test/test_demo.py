@@ -34,7 +34,7 @@ def run(tmp_path_factory):
 
 
 def _row(report: str, label: str) -> str:
-    line = next(l for l in report.splitlines() if l.startswith(f'| {label}'))
+    line = next(ln for ln in report.splitlines() if ln.startswith(f'| {label}'))
     return line.split('|')[2].strip()
 
 
@@ -114,9 +114,9 @@ def _processes_with_domain(domain: str) -> list[int]:
 
 def test_ctrl_c_stops_every_node_and_leaves_a_valid_recording(tmp_path):
     out = tmp_path / 'run'
-    proc = subprocess.Popen([
-        sys.executable, '-m', 'demo', '--points', '30', '--out', str(out)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'demo', '--points', '30', '--out', str(out)], cwd=ROOT,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
     domain, lines = None, []
     for line in proc.stdout:
         lines.append(line)

@@ -24,10 +24,9 @@ def _nodes(tree):
 def test_launch_file_names_only_installed_executables_and_configs():
     tree = ast.parse(LAUNCH.read_text())
     nodes = list(_nodes(tree))
-    assert {
-        exe for _, exe, _ in nodes} == {'description_node', 'robot_node', 'ik_node', 'torque_node',
-                                            'obstacle_node', 'planner_node', 'teleop_node', 'recorder',
-                                            'viewer', 'robot_state_publisher', 'rviz2'}
+    assert {exe for _, exe, _ in nodes} == {
+        'description_node', 'robot_node', 'ik_node', 'torque_node', 'obstacle_node',
+        'planner_node', 'teleop_node', 'recorder', 'viewer', 'robot_state_publisher', 'rviz2'}
     for package, executable, params in nodes:
         if package in FULL_INSTALL_ONLY:
             continue

@@ -262,9 +262,9 @@ def test_link_to_robot_cut_mid_motion_stops_safely_and_recovers(net, stack, tmp_
     values = result['new_values']
     compute = float(values['planning_time_s']) + float(values.get('smooth_build_time_s', 0.0))
     print(
-        f"\nlink cut {CUT_S:g} s mid-motion: stale stop {detect * 1e3:.0f} ms after the cut; "
-        f"after the restore /joint_states again in {states_again * 1e3:.0f} ms, "
-        f"new plan accepted in {accepted * 1e3:.0f} ms, of which the planner computed "
+        f'\nlink cut {CUT_S:g} s mid-motion: stale stop {detect * 1e3:.0f} ms after the cut; '
+        f'after the restore /joint_states again in {states_again * 1e3:.0f} ms, '
+        f'new plan accepted in {accepted * 1e3:.0f} ms, of which the planner computed '
         f"{compute * 1e3:.0f} ms (refused before: {result['refusals']})"
     )
     assert states_again < 5.0 and accepted < 10.0

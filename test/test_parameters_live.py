@@ -78,7 +78,8 @@ EFFECTS = {
         'require_obstacles',
     },
     'teleop_node': {'speed_scale', 'status_period'},
-    # test/test_viewer_page.py::test_clearance_margin_is_live_and_checked (shells redrawn in the page)
+    # test/test_viewer_page.py::test_clearance_margin_is_live_and_checked (shells redrawn in
+    # the page)
     'viewer': {'clearance_margin'},
 }
 
@@ -100,7 +101,7 @@ class Rig:
         self.nodes.append(node)
         return node
 
-    def set(self, node, **values):
+    def set(self, node, **values):  # noqa: A003 (the parameter service's verb)
         """Set parameters through /<node>/set_parameters; {name: SetParametersResult}."""
         name = node.get_fully_qualified_name()
         if name not in self._clients:
@@ -245,6 +246,7 @@ def test_robot_node_velocity_timeout(rig):
 
 
 class IkClient:
+
     def __init__(self, rig, node, warm_up=None):
         self.rig, self.node, self.stamp = rig, node, 100
         self.sols, self.stats = rig.probe.subscribe(topics.IK_SOLUTION), rig.probe.subscribe(
@@ -270,7 +272,7 @@ class IkClient:
         self.rig.probe.publish(
             topics.IK_REQUEST, array_to_point_stamped(p, stamp, topics.BASE_FRAME)
         )
-        mine = [s for s in self.stats]
+        mine = list(self.stats)
         if not self.rig.probe.spin_until(
             lambda: any(time_to_ns(s.header.stamp) == stamp for s in self.stats[len(mine):]),
             timeout,

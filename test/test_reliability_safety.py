@@ -65,11 +65,11 @@ def test_checker_fk_is_the_robot_of_robot_md(checker):
 def test_checker_distances_match_analytic_sphere_and_dense_box_distances(checker):
     rng = np.random.default_rng(1)
     Q = rng.uniform(MODEL.lower, MODEL.upper, size=(40, 6))
-    O = checker.frame_origins(Q)
+    frames = checker.frame_origins(Q)
     center, radius = np.array([0.15, 0.02, 0.12]), 0.015
     s = np.linspace(0, 1, 2001)[:, None]
     expected = []
-    for origins in O:
+    for origins in frames:
         pts = [a + s * (b - a) for a, b in zip(origins[:-1], origins[1:])]
         expected.append(min(
             np.linalg.norm(p - center, axis=1).min() for p in pts) - radius - MODEL.link_radius)
@@ -79,7 +79,7 @@ def test_checker_distances_match_analytic_sphere_and_dense_box_distances(checker
 
     lo, hi = np.array([0.12, -0.02, 0.09]), np.array([0.16, 0.03, 0.11])
     expected = []
-    for origins in O:
+    for origins in frames:
         pts = np.concatenate([a + s * (b - a) for a, b in zip(origins[:-1], origins[1:])])
         outside = np.maximum(np.maximum(lo - pts, pts - hi), 0.0)
         inside = np.minimum(pts - lo, hi - pts).min(axis=1)

@@ -93,7 +93,7 @@ def write_rosbags(
 
 
 def write_split(path: Path, messages, storage: str) -> Path:
-    """Return a bag split in two files as rosbag2 splits (<name>_0, <name>_1), each written by rosbags."""
+    """Return a bag split in two files as rosbag2 splits them (<name>_0, <name>_1), by rosbags."""
     half = len(messages) // 2
     parts = [
         write_rosbags(path.parent / f'{path.name}-part{i}', chunk, storage)

@@ -75,7 +75,8 @@ def replay_problems(run: str, path: Path, sim_time: bool = False) -> list[str]:
             answered += len(recorded)
             for a, b in zip(recorded, replayed):
                 problems += [f'{topic} @{ex.stamp_ns}{d}' for d in diff_messages(
-                    a, b, atol=0.0, ignore_fields=spec['ignore_fields'], ignore_keys=spec['ignore_keys'])]
+                    a, b, atol=0.0, ignore_fields=spec['ignore_fields'],
+                    ignore_keys=spec['ignore_keys'])]
     assert answered >= len(exchanges)       # every query had at least its status to compare
     return problems
 
@@ -89,7 +90,7 @@ def test_replayed_run_reproduces_the_recorded_answers(run):
 
 
 def to_db3(mcap: Path, out: Path) -> Path:
-    """Return a rosbag2 sqlite3 bag of a recording, converted by rosbags (its reader and writer)."""
+    """Return a rosbag2 sqlite3 bag of a recording, converted by rosbags' reader and writer."""
     store = get_typestore(Stores.ROS2_JAZZY)
     with Reader(mcap) as reader, \
             Writer(out, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
@@ -130,7 +131,8 @@ def test_a_changed_node_is_caught():
         assert replay.wait_for_nodes()
         exchanges = replay.run(timeout=30.0)
         node.destroy_node()
-    torques = [(a, b) for ex in exchanges for a, b in zip(ex.recorded['/snake/dynamics/torques'],
-                                                         ex.replayed['/snake/dynamics/torques'])]
+    torques = [(a, b) for ex in exchanges
+               for a, b in zip(ex.recorded['/snake/dynamics/torques'],
+                               ex.replayed['/snake/dynamics/torques'])]
     assert len(torques) == 4
     assert all(any('.effort' in d for d in diff_messages(a, b, atol=1e-12)) for a, b in torques)

@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_executable_is_where_ros2_run_looks():
     path = executable_path('snake_description', 'description_node')
-    assert path == ROOT / 'install' / 'snake_description' / 'lib' / 'snake_description' / 'description_node'
+    assert path == (ROOT / 'install' / 'snake_description' / 'lib' / 'snake_description'
+                    / 'description_node')
     assert os.access(path, os.X_OK)
 
 

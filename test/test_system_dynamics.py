@@ -21,6 +21,7 @@ def _config(node):
     from ament_index_python.packages import get_package_share_directory
     return f'{get_package_share_directory("snake_dynamics")}/config/{node}.yaml'
 
+
 ROBOT = default_model()
 NAMES = list(ROBOT.joint_names)
 N = ROBOT.n_joints
@@ -38,7 +39,8 @@ def _request(q, stamp_sec):
 def test_torque_node_process_answers_rejects_and_keeps_serving(start_node):
     proc = start_node('snake_dynamics', 'torque_node', params_file=_config('torque_node'))
     with Probe('torque_system_probe') as probe:
-        torques, status = probe.subscribe(topics.DYNAMICS_TORQUES), probe.subscribe(topics.DYNAMICS_STATUS)
+        torques = probe.subscribe(topics.DYNAMICS_TORQUES)
+        status = probe.subscribe(topics.DYNAMICS_STATUS)
         assert probe.wait_for_subscribers(topics.DYNAMICS_REQUEST, timeout=20.0), proc.output()
         assert probe.wait_for_publishers(topics.DYNAMICS_STATUS, timeout=20.0)
         assert probe.wait_for_publishers(topics.DYNAMICS_TORQUES, timeout=20.0)

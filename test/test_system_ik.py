@@ -31,7 +31,8 @@ def test_executable_and_config_are_installed():
     path = executable_path('snake_kinematics', 'ik_node')
     assert path == ROOT / 'install' / 'snake_kinematics' / 'lib' / 'snake_kinematics' / 'ik_node'
     assert os.access(path, os.X_OK)
-    assert (ROOT / 'install' / 'snake_kinematics' / 'share' / 'snake_kinematics' / 'config' / 'ik_node.yaml').is_file()
+    share = ROOT / 'install' / 'snake_kinematics' / 'share' / 'snake_kinematics'
+    assert (share / 'config' / 'ik_node.yaml').is_file()
 
 
 def _point(p, stamp, frame='base_link'):
@@ -41,7 +42,8 @@ def _point(p, stamp, frame='base_link'):
 
 
 def test_ik_node_process_answers_every_request(start_node):
-    config = ROOT / 'install' / 'snake_kinematics' / 'share' / 'snake_kinematics' / 'config' / 'ik_node.yaml'
+    config = (ROOT / 'install' / 'snake_kinematics' / 'share' / 'snake_kinematics' / 'config'
+              / 'ik_node.yaml')
     proc = start_node('snake_kinematics', 'ik_node', params_file=str(config),
                       params={'seed_from_last_solution': True})
     with Probe('ik_system_probe') as probe:

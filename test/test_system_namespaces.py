@@ -156,7 +156,7 @@ def test_two_namespaced_stacks_answer_only_for_their_own_robot(start_node):
                 if name == topics.OBSTACLES.name:  # no header: told apart by its scene above
                     continue
                 seen = {time_to_ns(m.header.stamp) for m in box}
-                assert not seen & theirs, f'/{ns}/{name} carried the other stack\'s answers'
+                assert not seen & theirs, f"/{ns}/{name} carried the other stack's answers"
             # IK: seeded by this stack's robot
             ik = [
                 m

@@ -99,7 +99,8 @@ class RobotModel:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            raise KeyError(f'unknown joint {name!r}; joints are {list(self.joint_names)}') from None
+            raise KeyError(
+                f'unknown joint {name!r}; joints are {list(self.joint_names)}') from None
 
     def within_limits(self, q: np.ndarray, tol: float = 0.0) -> np.ndarray:
         """Return True where every joint of q (..., n) lies in [lower - tol, upper + tol]."""

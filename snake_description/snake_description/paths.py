@@ -18,7 +18,8 @@ def _circle() -> dict:
     path = Path(__file__).resolve().parent.parent / 'config' / 'paper_circle.yaml'
     try:
         from ament_index_python.packages import get_package_share_directory
-        shared = Path(get_package_share_directory('snake_description')) / 'config' / 'paper_circle.yaml'
+        shared = (Path(get_package_share_directory('snake_description')) / 'config'
+                  / 'paper_circle.yaml')
         path = shared if shared.is_file() else path
     except (ImportError, LookupError, ValueError):
         pass

@@ -1,3 +1,4 @@
+# noqa: A005 (snake_description.types is public API; absolute imports keep stdlib types)
 """Small value types shared by the packages: frozen dataclasses of read-only numpy arrays, SI."""
 from __future__ import annotations
 

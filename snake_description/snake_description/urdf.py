@@ -85,13 +85,14 @@ def generate_urdf(model: RobotModel) -> str:
             f'link="{proximal}"/><origin xyz="0 0 0" rpy="0 0 {_f(model.dh_theta[j])}"/><axis '
             f'xyz="0 0 1"/><limit lower="{_f(model.lower[j])}" upper="{_f(model.upper[j])}" '
             f'velocity="{_f(model.velocity_limit[j])}" effort="1000"/></joint>')
-        I = model.inertias[j]
+        inertia = model.inertias[j]
         start, end = link_segment(model, i)
         lines.append(f'  <link name="{distal}">')
         lines.append(f'    <inertial><origin xyz="{_vec(model.coms[j])}" rpy="0 0 0"/>'
                      f'<mass value="{_f(model.masses[j])}"/>'
-                     f'<inertia ixx="{_f(I[0, 0])}" ixy="{_f(I[0, 1])}" ixz="{_f(I[0, 2])}" '
-                     f'iyy="{_f(I[1, 1])}" iyz="{_f(I[1, 2])}" izz="{_f(I[2, 2])}"/></inertial>')
+                     f'<inertia ixx="{_f(inertia[0, 0])}" ixy="{_f(inertia[0, 1])}" '
+                     f'ixz="{_f(inertia[0, 2])}" iyy="{_f(inertia[1, 1])}" '
+                     f'iyz="{_f(inertia[1, 2])}" izz="{_f(inertia[2, 2])}"/></inertial>')
         for tag in ('visual', 'collision'):
             lines += _capsule(tag, start, end, model.link_radius)
         lines.append('  </link>')

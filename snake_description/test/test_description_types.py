@@ -27,21 +27,21 @@ def test_fields_are_read_only_copies():
 
 
 @pytest.mark.parametrize('change', [
-    dict(q=np.zeros((3, 3))),
-    dict(qd=np.zeros((2, 2))),
-    dict(qdd=np.zeros(6)),
-    dict(t=np.array([0.0, 0.5, 0.5])),
-    dict(t=np.array([0.0, 1.0, 0.5])),
-    dict(t=np.zeros((3, 1))),
-    dict(t=np.array([])),
-    dict(q=np.array([[0.0, np.nan]] * 3)),
-    dict(qd=np.array([[0.0, np.inf]] * 3)),
-    dict(joint_names=('a', 'a')),
-    dict(joint_names=()),
+    {'q': np.zeros((3, 3))},
+    {'qd': np.zeros((2, 2))},
+    {'qdd': np.zeros(6)},
+    {'t': np.array([0.0, 0.5, 0.5])},
+    {'t': np.array([0.0, 1.0, 0.5])},
+    {'t': np.zeros((3, 1))},
+    {'t': np.array([])},
+    {'q': np.array([[0.0, np.nan]] * 3)},
+    {'qd': np.array([[0.0, np.inf]] * 3)},
+    {'joint_names': ('a', 'a')},
+    {'joint_names': ()},
 ])
 def test_bad_shapes_and_values_raise(change):
     t, q, qd, qdd = _arrays()
-    kwargs = dict(joint_names=NAMES, t=t, q=q, qd=qd, qdd=qdd)
+    kwargs = {'joint_names': NAMES, 't': t, 'q': q, 'qd': qd, 'qdd': qdd}
     kwargs.update(change)
     with pytest.raises(ValueError):
         SampledTrajectory(**kwargs)

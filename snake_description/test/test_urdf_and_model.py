@@ -48,10 +48,10 @@ def test_inertials_round_trip_through_urdf_and_pinocchio():
         assert float(inertial.find('mass').get('value')) == MODEL.masses[j]
         xyz = [float(v) for v in inertial.find('origin').get('xyz').split()]
         np.testing.assert_array_equal(xyz, MODEL.coms[j])
-        I = inertial.find('inertia')
-        got = np.array([[I.get('ixx'), I.get('ixy'), I.get('ixz')], [I.get('ixy'), I.get('iyy'),
-                                                                     I.get('iyz')],
-                        [I.get('ixz'), I.get('iyz'), I.get('izz')]], dtype=float)
+        tensor = inertial.find('inertia')
+        got = np.array([[tensor.get(k) for k in ('ixx', 'ixy', 'ixz')],
+                        [tensor.get(k) for k in ('ixy', 'iyy', 'iyz')],
+                        [tensor.get(k) for k in ('ixz', 'iyz', 'izz')]], dtype=float)
         np.testing.assert_array_equal(got, MODEL.inertias[j])
         # pinocchio merges the fixed DH joint: the body's inertia, expressed in the joint frame,
         # must carry the same mass and (rotated) inertia about the CoM.

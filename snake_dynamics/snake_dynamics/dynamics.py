@@ -96,7 +96,8 @@ def rotor_coupling_torque(
     z, _ = dh_axes_and_origins(robot, q)
     rev = ~robot.is_prismatic
     spin = rev * qd
-    # Angular velocity and acceleration of links 0..n-1 (link 0 = base): the carriers of rotors 1..n.
+    # Angular velocity and acceleration of links 0..n-1 (link 0 = base): the carriers of
+    # rotors 1..n.
     omega = np.zeros(z.shape)
     omega[..., 1:, :] = np.cumsum(spin[..., :-1, None] * z[..., :-1, :], axis=-2)
     carrier_x_axis = np.cross(omega, z)  # omega_{k-1} x z_{k-1}
@@ -301,8 +302,7 @@ class Dynamics:
         if sorted(cols.tolist()) != list(range(self.n)):
             raise DynamicsInputError('length_mismatch',
                                      f'trajectory joints {list(traj.joint_names)} are not the '
-                                     'robot\'s '
-                                     f'{list(self.robot.joint_names)}')
+                                     f"robot's {list(self.robot.joint_names)}")
         inverse = np.argsort(cols)  # model column j comes from trajectory column inverse[j]
         tau = self.rnea_batch(traj.q[:, inverse], traj.qd[:, inverse], traj.qdd[:, inverse],
                               tip_wrench)

@@ -128,8 +128,8 @@ def test_single_bend_joint_moving_with_the_rest_locked(dyn):
     qdd, independent of qd.
     """
     j = N - 1
-    m, (cx, cy, _), I = ROBOT.masses[j], ROBOT.coms[j], ROBOT.inertias[j]
-    inertia_about_axis = (I[2, 2] + m * ((ROBOT.dh_a[j] + cx) ** 2 + cy ** 2)
+    m, (cx, cy, _), inertia = ROBOT.masses[j], ROBOT.coms[j], ROBOT.inertias[j]
+    inertia_about_axis = (inertia[2, 2] + m * ((ROBOT.dh_a[j] + cx) ** 2 + cy ** 2)
                           + ROBOT.gear_ratio ** 2 * ROBOT.rotor_inertia)
     for rate, accel in [(0.0, 3.0), (1.5, 0.0), (-2.0, -7.0)]:
         qd, qdd = np.zeros(N), np.zeros(N)

@@ -58,7 +58,7 @@ class Bag:
     """
 
     path: Path
-    format: str
+    format: str  # noqa: A003 (rosbag2's metadata key)
     version: int | None
     compression: str
     files: tuple[Path, ...]
@@ -203,9 +203,10 @@ def _installed_hash(type_name: str) -> str | None:
 
 def _check_hashes(path: Path, connections) -> None:
     """
-    Return a recorded type hash (rosbag2 `type_description_hash`, Iron and later) must be this install's.
+    Check that every recorded type hash is this install's.
 
-    The same name with another definition would be read as garbage.
+    A recorded type hash (rosbag2 `type_description_hash`, Iron and later) must be this
+    install's: the same name with another definition would be read as garbage.
     """
     wrong = {}
     for c in connections:

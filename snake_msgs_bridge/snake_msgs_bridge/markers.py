@@ -39,8 +39,8 @@ _TYPE_OF_KIND = {v: k for k, v in _KIND_OF_TYPE.items()}
 _ACTION_OF_CODE = {Marker.ADD: ADD, Marker.DELETE: DELETE, Marker.DELETEALL: DELETEALL}
 _CODE_OF_ACTION = {ADD: Marker.ADD, DELETE: Marker.DELETE, DELETEALL: Marker.DELETEALL}
 _TYPE_NAMES = {Marker.ARROW: 'ARROW', Marker.LINE_STRIP: 'LINE_STRIP',
-               Marker.LINE_LIST: 'LINE_LIST',
-               Marker.CUBE_LIST: 'CUBE_LIST', Marker.SPHERE_LIST: 'SPHERE_LIST', Marker.POINTS: 'POINTS',
+               Marker.LINE_LIST: 'LINE_LIST', Marker.CUBE_LIST: 'CUBE_LIST',
+               Marker.SPHERE_LIST: 'SPHERE_LIST', Marker.POINTS: 'POINTS',
                Marker.TEXT_VIEW_FACING: 'TEXT_VIEW_FACING', Marker.MESH_RESOURCE: 'MESH_RESOURCE'}
 
 
@@ -58,7 +58,7 @@ class MarkerSpec:
     """
 
     ns: str
-    id: int
+    id: int  # noqa: A003 (the Marker field)
     action: str = ADD
     kind: str | None = None
     scale: np.ndarray = field(default_factory=lambda: np.ones(3))
@@ -73,7 +73,7 @@ class Rejected(NamedTuple):
 
     index: int
     ns: str
-    id: int
+    id: int  # noqa: A003 (the Marker field)
     error: MessageError
 
 

@@ -78,9 +78,9 @@ def dds_port_range(domain_id: int) -> tuple[int, int]:
     return base, base + 249
 
 
-def _run(*cmd: str, input: str | None = None, check: bool = True) -> str:
+def _run(*cmd: str, stdin: str | None = None, check: bool = True) -> str:
     try:
-        done = subprocess.run(cmd, input=input, capture_output=True, text=True, timeout=30)
+        done = subprocess.run(cmd, input=stdin, capture_output=True, text=True, timeout=30)
     except FileNotFoundError as e:
         raise NetnsError(
             f'{cmd[0]} not found ({e}); `./snake setup` installs nftables and '
@@ -408,7 +408,7 @@ class HostNetwork:
                 + ''.join(f'    {r}\n' for r in chains[chain])
                 + '  }\n'
             )
-        _run('ip', 'netns', 'exec', ns, 'nft', '-f', '-', input=script + '}\n')
+        _run('ip', 'netns', 'exec', ns, 'nft', '-f', '-', stdin=script + '}\n')
 
     def limit_rate(
         self, role: str, rate: str = '1mbit', burst: str = '16kb', latency: str = '100ms'
@@ -459,7 +459,7 @@ def main(argv=None) -> int:
         prog='python -m snake_msgs_bridge.netns',
         description='Make the robot/compute/operator hosts and hold them until Ctrl-C.',
     )
-    p.add_argument('--cleanup', action='store_true', help='only remove stale runs\' namespaces')
+    p.add_argument('--cleanup', action='store_true', help="only remove stale runs' namespaces")
     args = p.parse_args(argv)
     if args.cleanup:
         print('\n'.join(remove_stale()) or 'nothing stale')

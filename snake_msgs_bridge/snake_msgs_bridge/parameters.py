@@ -244,7 +244,7 @@ class ParameterRow:
     name: str
     type_name: str
     default: Any
-    range: str
+    range: str  # noqa: A003 (the column of docs/nodes.md)
     live: bool
     description: str
 

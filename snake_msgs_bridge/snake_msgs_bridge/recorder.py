@@ -227,10 +227,12 @@ class RecorderNode(Node):
             offered = [i.qos_profile for i in infos]
             reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
             latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-            qos = QoSProfile(depth=max(
-                q.depth for q in offered) or 1, history=HistoryPolicy.KEEP_LAST,
-                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            qos = QoSProfile(
+                depth=max(q.depth for q in offered) or 1, history=HistoryPolicy.KEEP_LAST,
+                reliability=(ReliabilityPolicy.RELIABLE if reliable
+                             else ReliabilityPolicy.BEST_EFFORT),
+                durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                            else DurabilityPolicy.VOLATILE))
             self._subscribe(name, types[0], qos)
             self._pending.remove(name)
             self.get_logger().info(f'recording {name} ({types[0]})')
@@ -288,6 +290,7 @@ def main(args=None) -> None:
         logger_name='recorder',
         on_exit=lambda node: node.get_logger().info(node.finish().text()),
     )
+
 
 if __name__ == '__main__':
     main()

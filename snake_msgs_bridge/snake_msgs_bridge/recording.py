@@ -268,7 +268,7 @@ class RecordingWriter:
 
     @property
     def damaged(self) -> bool:
-        """Return True once an add_topic() or write() was interrupted halfway (see the class doc)."""
+        """Return True once an add_topic() or write() was interrupted halfway (class doc)."""
         return self._busy
 
     def add_topic(self, name: str, type_name: str, qos: Mapping, type_hash: str = '', *,
@@ -307,7 +307,8 @@ class RecordingWriter:
         self._file_size = self._stream.tell()
         self._busy = False
 
-    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+    def write(self, topic: str, data: bytes, log_time_ns: int,
+              publish_time_ns: int | None = None) -> None:
         """Append one raw CDR message of an added topic."""
         self._check_open()
         channel = self._channels.get(topic)

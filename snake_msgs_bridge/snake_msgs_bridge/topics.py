@@ -30,7 +30,8 @@ def reliable(depth: int = 10) -> QoSProfile:
 def latched(depth: int = 1) -> QoSProfile:
     """Reliable + transient_local: a late subscriber still receives the last `depth` messages."""
     return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
@@ -86,8 +87,8 @@ def topic_of(name: str) -> 'Topic | None':
     """
     Return the stack's topic whose relative name ends `name`, None for another name.
 
-    Return the stack's topic whose relative name ends the (resolved) `name`, e.g. `/left/joint_states`
-    -> JOINT_STATES; None for a name not of the stack. cmd_vel: the Twist variant.
+    The (resolved) `name` ends with the topic's relative name, e.g. `/left/joint_states` ->
+    JOINT_STATES. cmd_vel: the Twist variant.
     """
     for t in ALL_TOPICS:
         if name == t.name or name.endswith('/' + t.name):

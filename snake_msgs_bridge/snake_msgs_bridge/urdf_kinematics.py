@@ -84,7 +84,7 @@ class Joint:
     """
 
     name: str
-    type: str
+    type: str  # noqa: A003 (the URDF attribute)
     parent: str
     child: str
     origin: np.ndarray
@@ -124,7 +124,7 @@ class UrdfRobot:
 
     @property
     def moving_joints(self) -> tuple[Joint, ...]:
-        """Return the joints that take a position (revolute, continuous, prismatic), in tree order."""
+        """Return the joints taking a position (revolute, continuous, prismatic), in tree order."""
         return tuple(j for j in self.joints if j.type in MOVING)
 
     @property

@@ -35,8 +35,8 @@ def string_msg(text):
 
 
 def point_msg(k):
-    Header, Time, Point = (STORE.types[t] for t in ('std_msgs/msg/Header', 'builtin_interfaces/msg/Time',
-                                                     'geometry_msgs/msg/Point'))
+    Header, Time, Point = (STORE.types[t] for t in (
+        'std_msgs/msg/Header', 'builtin_interfaces/msg/Time', 'geometry_msgs/msg/Point'))
     return cdr('geometry_msgs/msg/PointStamped', header=Header(stamp=Time(sec=1, nanosec=k),
                                                                frame_id='base_link'),
                point=Point(x=0.1 * k, y=0.0, z=-0.5))

@@ -36,7 +36,7 @@ def config(package: str, node: str) -> str:
 
 
 def robot_urdf() -> str:
-    """Return the URDF description_node publishes (built-in robot YAML), for robot_state_publisher."""
+    """Return the URDF description_node publishes (built-in robot), for robot_state_publisher."""
     from snake_description import default_model
     from snake_description.urdf import generate_urdf
     return generate_urdf(default_model())

@@ -57,7 +57,7 @@ def _ro(a, dtype=float) -> np.ndarray:
 class Obstacle:
     """A convex obstacle in base_link (see the module docstring for `dims` per kind)."""
 
-    id: int
+    id: int  # noqa: A003 (the Marker field)
     kind: str
     pose: np.ndarray
     dims: np.ndarray = field(default_factory=lambda: _ro(np.zeros(0)))

@@ -76,5 +76,6 @@ def check_limits(model, trajectory, dt):
     v = np.abs(np.diff(q, axis=0)) / dt
     a = np.abs(q[2:] - 2 * q[1:-1] + q[:-2]) / dt ** 2
     assert np.all(v <= model.velocity_limit * (1 + 1e-9) + 1e-12), (v / model.velocity_limit).max()
-    assert np.all(a <= model.acceleration_limit * (1 + 1e-9) + 1e-9), (a / model.acceleration_limit).max()
+    assert np.all(a <= model.acceleration_limit * (1 + 1e-9) + 1e-9), \
+        (a / model.acceleration_limit).max()
     return (v / model.velocity_limit).max(), (a / model.acceleration_limit).max()

@@ -36,7 +36,7 @@ class Solid:
 
 
 def marker_solid(spec: MarkerSpec, frame_pose: np.ndarray) -> Solid:
-    """Return the solid of an ADD marker spec whose frame has pose `frame_pose` in the root frame."""
+    """Return the solid of an ADD marker spec whose frame is at `frame_pose` in the root frame."""
     pose = frame_pose @ np.asarray(spec.pose, dtype=float)
     s = np.asarray(spec.scale, dtype=float)
     if spec.kind == SPHERE:

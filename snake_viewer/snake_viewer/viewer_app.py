@@ -280,15 +280,15 @@ class ViewerApp:
                 pts = np.array(self._trace)
                 segs = np.stack([pts[:-1], pts[1:]], axis=1)
                 self._trace_handle = self.server.scene.add_line_segments(
-                    '/world/trace', segs, colors=(0, 160,
-                                                  255), thickness=2.0, thickness_units="screen")
+                    '/world/trace', segs, colors=(0, 160, 255), thickness=2.0,
+                    thickness_units='screen')
             self._show_status()
             self._show_joints()
 
     # --- obstacles ------------------------------------------------------------------------
 
     def set_obstacles(self, specs: list[MarkerSpec]) -> None:
-        """Return the full obstacle set (ADD specs in base_frame), as /snake/obstacles carries it."""
+        """Show the full obstacle set (ADD specs in base_frame), as /snake/obstacles carries it."""
         with self._lock:
             self.obstacle_specs = {(s.ns, s.id): s for s in specs if s.action == ADD}
             self._refresh_obstacles()
@@ -447,7 +447,7 @@ class ViewerApp:
             path = tip_path(self.robot, joint_names, np.asarray(positions, dtype=float), self.tip)
             if len(path) >= 2:
                 self.server.scene.add_spline_catmull_rom('/world/plan/path', path, thickness=3.0,
-                                                         thickness_units="screen",
+                                                         thickness_units='screen',
                                                          color=(255, 100, 0))
 
     def ik_request(self, key: int, p_base) -> None:

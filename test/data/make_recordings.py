@@ -139,26 +139,27 @@ def plan_queries():
 
 
 RUNS = {
-    'ik_queries': dict(
-        nodes=[('snake_kinematics', 'ik_node', {})],
-        queries=[(topics.IK_REQUEST, [topics.IK_SOLUTION, topics.IK_STATUS])],
-        state=[], ignore_keys=['solve_time_us'], ignore_fields=[], make=ik_queries),
-    'torque_queries': dict(
-        nodes=[('snake_dynamics', 'torque_node', {})],
-        queries=[(topics.DYNAMICS_REQUEST, [topics.DYNAMICS_TORQUES, topics.DYNAMICS_STATUS])],
-        state=[], ignore_keys=['compute_time_us'], ignore_fields=[], make=torque_queries),
-    'plan_scene': dict(
-        nodes=[('snake_planner', 'obstacle_node', {'scene': 'default'}),
-               ('snake_planner', 'planner_node', {})],
-        queries=[(topics.PLAN_REQUEST, [topics.PLAN_TRAJECTORY, topics.PLAN_STATUS]),
-                 (topics.OBSTACLES_UPDATE, [topics.OBSTACLES_STATUS])],
-        state=[topics.JOINT_STATES],
+    'ik_queries': {
+        'nodes': [('snake_kinematics', 'ik_node', {})],
+        'queries': [(topics.IK_REQUEST, [topics.IK_SOLUTION, topics.IK_STATUS])],
+        'state': [], 'ignore_keys': ['solve_time_us'], 'ignore_fields': [], 'make': ik_queries},
+    'torque_queries': {
+        'nodes': [('snake_dynamics', 'torque_node', {})],
+        'queries': [(topics.DYNAMICS_REQUEST, [topics.DYNAMICS_TORQUES, topics.DYNAMICS_STATUS])],
+        'state': [], 'ignore_keys': ['compute_time_us'], 'ignore_fields': [],
+        'make': torque_queries},
+    'plan_scene': {
+        'nodes': [('snake_planner', 'obstacle_node', {'scene': 'default'}),
+                  ('snake_planner', 'planner_node', {})],
+        'queries': [(topics.PLAN_REQUEST, [topics.PLAN_TRAJECTORY, topics.PLAN_STATUS]),
+                    (topics.OBSTACLES_UPDATE, [topics.OBSTACLES_STATUS])],
+        'state': [topics.JOINT_STATES],
         # the planning time is in the values and in the status sentence
-        ignore_keys=['planning_time_s'], ignore_fields=['message'], make=plan_queries,
+        'ignore_keys': ['planning_time_s'], 'ignore_fields': ['message'], 'make': plan_queries,
         # out of reach: answered without a motion once the planner has obstacles and a state
-        warm_up=dict(query=topics.PLAN_REQUEST, status=topics.PLAN_STATUS,
-                     message=_plan_request([[1.0, 0.0, 0.1]], -1),
-                     not_ready=('no_obstacles', 'no_joint_state', 'stale_joint_states'))),
+        'warm_up': {'query': topics.PLAN_REQUEST, 'status': topics.PLAN_STATUS,
+                    'message': _plan_request([[1.0, 0.0, 0.1]], -1),
+                    'not_ready': ('no_obstacles', 'no_joint_state', 'stale_joint_states')}},
 }
 
 
@@ -238,8 +239,8 @@ def record(name: str, spec: dict, logs: Path) -> dict:
                                         30.0), t.name
             _wait_for_recorder(probe, recorded)
             for topic, msg in spec['make']():
-                stamp = time_to_ns(msg.markers[0].header.stamp) if topic is topics.OBSTACLES_UPDATE \
-                    else time_to_ns(msg.header.stamp)
+                stamp = (time_to_ns(msg.markers[0].header.stamp)
+                         if topic is topics.OBSTACLES_UPDATE else time_to_ns(msg.header.stamp))
                 status_topic = answers_of[topic.name][-1]
                 box = live[status_topic.name]
                 before = len(box)
