@@ -7,7 +7,7 @@ from snake_description import default_model
 from snake_dynamics.reference import newton_euler
 from snake_dynamics.robot_node import RobotNode
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, WARN, status_level, status_values
+from snake_msgs_bridge.diagnostics import ERROR, status_level, status_values, WARN
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
@@ -19,7 +19,7 @@ N = ROBOT.n_joints
 
 @pytest.fixture
 def start():
-    """start(**params) -> (probe, node); everything is torn down after the test."""
+    """Return a maker of robot nodes: params -> (probe, node), all torn down after the test."""
     made = []
 
     def make(**params):
@@ -41,7 +41,8 @@ def _q(msg):
 
 
 def _command(probe, q, names=NAMES, velocity=None, stamp_ns=1):
-    probe.publish(topics.JOINT_COMMAND, arrays_to_joint_state(names, q, velocity=velocity, stamp_ns=stamp_ns))
+    probe.publish(topics.JOINT_COMMAND,
+                  arrays_to_joint_state(names, q, velocity=velocity, stamp_ns=stamp_ns))
 
 
 def _settle(probe, states, target, timeout=10.0):
@@ -57,7 +58,8 @@ def test_publishes_full_states_from_the_initial_pose_with_gravity_effort(start):
     msg = states[-1]
     assert list(msg.name) == NAMES and len(msg.velocity) == N and len(msg.effort) == N
     np.testing.assert_array_equal(_q(msg), q0)
-    np.testing.assert_allclose(msg.effort, newton_euler(ROBOT, q0, np.zeros(N), np.zeros(N)), atol=1e-12)
+    np.testing.assert_allclose(msg.effort, newton_euler(ROBOT, q0, np.zeros(N), np.zeros(N)),
+                               atol=1e-12)
     stamps = [time_to_ns(m.header.stamp) for m in states]
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
 
@@ -76,8 +78,12 @@ def test_follows_a_command_matched_by_name_and_holds_it(start):
 
 
 def _independent_limit_check(states, period):
-    """From published states only: positions inside the limits; speed and acceleration
-    bounds on consecutive states (pairs across a dropped message are skipped)."""
+    """
+    From published states only: positions inside the limits.
+
+    Speed and acceleration bounds on consecutive states (pairs across a dropped message are
+    skipped).
+    """
     q = np.array([_q(m) for m in states])
     v = np.array([m.velocity for m in states])
     t = np.array([time_to_ns(m.header.stamp) for m in states]) * 1e-9
@@ -114,7 +120,8 @@ def test_random_setpoint_stream_never_exceeds_the_limits(start):
 
 def test_limit_parameters_override_the_model(start):
     slow = (ROBOT.velocity_limit / 4).tolist()
-    probe, _ = start(velocity_limits=slow, acceleration_limits=(ROBOT.acceleration_limit / 2).tolist())
+    probe, _ = start(velocity_limits=slow,
+                     acceleration_limits=(ROBOT.acceleration_limit / 2).tolist())
     states = probe.subscribe(topics.JOINT_STATES)
     assert probe.wait_for_subscribers(topics.JOINT_COMMAND)
     target = np.array([0.002, 0.6, -0.6, 0.6, -0.6, 0.6])
@@ -139,7 +146,8 @@ def test_setpoint_outside_the_limits_is_clamped_and_reported(start):
 
 @pytest.mark.parametrize('msg, reason', [
     (JointState(name=NAMES, position=[0.0, float('nan'), 0, 0, 0, 0]), 'non_finite'),
-    (JointState(name=NAMES, position=[0.0, 0.1, 0, 0, 0, 0], velocity=[0.0, float('inf'), 0, 0, 0, 0]),
+    (JointState(name=NAMES, position=[0.0, 0.1, 0, 0, 0, 0],
+                velocity=[0.0, float('inf'), 0, 0, 0, 0]),
      'non_finite'),
     (JointState(name=NAMES[:5], position=[0.0] * 5), 'missing_joint'),
     (JointState(name=NAMES[:5] + ['elbow'], position=[0.0] * 6), 'unknown_joint'),
@@ -182,17 +190,20 @@ def test_dynamic_mode_follows_and_holds_against_gravity(start):
     target = np.array([0.001, 1.2, 0.3, -0.3, 0.2, 0.0])
     _command(probe, target)
     assert probe.spin_until(lambda: states and np.abs(_q(states[-1]) - target).max() < 1e-6
-                            and np.abs(states[-1].velocity).max() < 1e-5, timeout=15.0), _q(states[-1])
-    np.testing.assert_allclose(states[-1].effort, newton_euler(ROBOT, target, np.zeros(N), np.zeros(N)),
-                               atol=1e-5)
+                            and np.abs(states[-1].velocity).max() < 1e-5,
+                            timeout=15.0), _q(states[-1])
+    np.testing.assert_allclose(states[-1].effort,
+                               newton_euler(ROBOT, target, np.zeros(N), np.zeros(N)), atol=1e-5)
 
 
 def test_bad_parameters_are_refused():
     probe = Probe('robot_probe_bad')
     try:
         with pytest.raises(ValueError):
-            RobotNode(context=probe.context, parameter_overrides=[Parameter('initial_positions', value=[0.0] * 3)])
+            RobotNode(context=probe.context,
+                      parameter_overrides=[Parameter('initial_positions', value=[0.0] * 3)])
         with pytest.raises(ValueError):
-            RobotNode(context=probe.context, parameter_overrides=[Parameter('mode', value='teleport')])
+            RobotNode(context=probe.context,
+                      parameter_overrides=[Parameter('mode', value='teleport')])
     finally:
         probe.close()

@@ -1,9 +1,9 @@
 """torque_node in process: answers, statuses, bad requests, the tip wrench parameter, shedding."""
 import time
 
+from builtin_interfaces.msg import Duration
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Duration
 from rclpy.parameter import Parameter
 from snake_description import default_model
 from snake_dynamics.reference import newton_euler
@@ -31,7 +31,7 @@ def probe_and_node():
 
 
 def _request(q, qd=None, qdd=None, stamp_sec=1, names=None):
-    """A request built by hand, joints in ORDER."""
+    """Return a request built by hand, joints in ORDER."""
     msg = JointTrajectory(joint_names=names if names is not None else [NAMES[k] for k in ORDER])
     msg.header.stamp.sec = stamp_sec
     msg.header.frame_id = 'base_link'
@@ -77,15 +77,18 @@ def test_answers_with_efforts_in_the_request_order(ready):
     status, torques = _ask(probe, _request(q, qd, qdd, stamp_sec=42))
     assert status_level(status) == OK and time_to_ns(status.header.stamp) == 42_000_000_000
     values = status_values(status)
-    assert values['reason'] == 'ok' and values['points'] == '20' and float(values['compute_time_us']) > 0
+    assert (values['reason'] == 'ok' and values['points'] == '20'
+            and float(values['compute_time_us']) > 0)
     assert probe.spin_until(lambda: torques, timeout=10.0)
     answer = torques[-1]
-    assert time_to_ns(answer.header.stamp) == 42_000_000_000 and answer.joint_names == [NAMES[k] for k in ORDER]
+    assert time_to_ns(answer.header.stamp) == 42_000_000_000 and answer.joint_names == [
+        NAMES[k] for k in ORDER]
     expected = np.array([newton_euler(ROBOT, q[i], qd[i], qdd[i]) for i in range(20)])[:, ORDER]
     effort = np.array([p.effort for p in answer.points])
     np.testing.assert_allclose(effort, expected, rtol=0, atol=1e-9)
     np.testing.assert_array_equal([p.positions for p in answer.points], q[:, ORDER])
-    assert [p.time_from_start.nanosec for p in answer.points] == [10_000_000 * (i + 1) for i in range(20)]
+    assert [p.time_from_start.nanosec for p in answer.points] == [10_000_000 * (i + 1)
+                                                                  for i in range(20)]
 
 
 def test_empty_velocities_and_accelerations_mean_zero(ready):
@@ -96,7 +99,8 @@ def test_empty_velocities_and_accelerations_mean_zero(ready):
     assert probe.spin_until(lambda: torques, timeout=10.0)
     effort = np.array([p.effort for p in torques[-1].points])
     zero = np.zeros(N)
-    np.testing.assert_allclose(effort, np.array([newton_euler(ROBOT, qk, zero, zero) for qk in q])[:, ORDER],
+    np.testing.assert_allclose(effort, np.array([
+        newton_euler(ROBOT, qk, zero, zero) for qk in q])[:, ORDER],
                                atol=1e-12)
     assert all(len(p.velocities) == 0 for p in torques[-1].points)
 
@@ -129,7 +133,8 @@ def test_bad_requests_get_error_statuses_and_the_node_keeps_serving(ready):
         msg.header.stamp.sec = 100 + k
         status, _ = _ask(probe, msg)
         assert status_level(status) == ERROR, reason
-        assert status_values(status)['reason'] == reason and time_to_ns(status.header.stamp) == (100 + k) * 10 ** 9
+        assert (status_values(status)['reason'] == reason
+                and time_to_ns(status.header.stamp) == (100 + k) * 10 ** 9)
     q, _, _ = _states(np.random.default_rng(44), 2)
     status, _ = _ask(probe, _request(q, stamp_sec=7))
     assert status_level(status) == OK
@@ -146,13 +151,15 @@ def test_tip_wrench_parameter_applies_to_later_queries(ready):
     status, torques = _ask(probe, _request(q, qd, qdd))
     assert status_level(status) == OK and probe.spin_until(lambda: torques, timeout=10.0)
     effort = np.array([p.effort for p in torques[-1].points])
-    expected = np.array([newton_euler(ROBOT, q[i], qd[i], qdd[i], tip_wrench=wrench) for i in range(4)])
+    expected = np.array([newton_euler(ROBOT, q[i], qd[i], qdd[i], tip_wrench=wrench)
+                         for i in range(4)])
     np.testing.assert_allclose(effort, expected[:, ORDER], atol=1e-9)
 
 
 def test_gravity_parameter():
     probe = Probe('torque_probe_gravity')
-    node = TorqueNode(context=probe.context, parameter_overrides=[Parameter('gravity_world', value=[0.0, 0.0, 0.0])])
+    node = TorqueNode(context=probe.context,
+                      parameter_overrides=[Parameter('gravity_world', value=[0.0, 0.0, 0.0])])
     probe.add_node(node)
     try:
         probe.subscribe(topics.DYNAMICS_TORQUES), probe.subscribe(topics.DYNAMICS_STATUS)
@@ -168,10 +175,12 @@ def test_gravity_parameter():
 
 def test_a_backlog_beyond_queue_depth_sheds_the_oldest_with_an_error_status():
     probe = Probe('torque_shed_probe')
-    node = TorqueNode(context=probe.context, parameter_overrides=[Parameter('queue_depth', value=3)])
+    node = TorqueNode(context=probe.context,
+                      parameter_overrides=[Parameter('queue_depth', value=3)])
     probe.add_node(node)
     try:
-        torques, stats = probe.subscribe(topics.DYNAMICS_TORQUES), probe.subscribe(topics.DYNAMICS_STATUS)
+        torques = probe.subscribe(topics.DYNAMICS_TORQUES)
+        stats = probe.subscribe(topics.DYNAMICS_STATUS)
         assert probe.wait_for_subscribers(topics.DYNAMICS_REQUEST)
         q, qd, qdd = _states(np.random.default_rng(47), 2)
         for attempt in range(20):   # matched both ways before the burst
@@ -185,16 +194,19 @@ def test_a_backlog_beyond_queue_depth_sheds_the_oldest_with_an_error_status():
         time.sleep(0.5)
         assert probe.spin_until(lambda: len(stats) >= 10, 10.0), len(stats)
         probe.spin_for(0.2)
-        assert [time_to_ns(s.header.stamp) for s in stats] == [(100 + k) * 10 ** 9 for k in range(10)]
+        assert [time_to_ns(s.header.stamp) for s in stats] == [(100 + k) * 10 ** 9
+                                                               for k in range(10)]
         # with all ten queued the first callback sheds the seven oldest; whatever arrived late
         # is answered: in any case shed ones first, in order, and at least three answered
         reasons = [status_values(s)['reason'] for s in stats]
         n_shed = reasons.count('shed')
         assert 1 <= n_shed <= 7 and reasons == ['shed'] * n_shed + ['ok'] * (10 - n_shed), reasons
-        assert all(status_level(s) == ERROR and status_values(s)['points'] == '2' for s in stats[:n_shed])
+        assert all(status_level(s) == ERROR and status_values(s)['points'] == '2'
+                   for s in stats[:n_shed])
         assert 'queue_depth 3' in stats[0].status[0].message
         # only the answered ones get torques, with their own stamps
-        assert [time_to_ns(t.header.stamp) for t in torques] == [(100 + k) * 10 ** 9 for k in range(n_shed, 10)]
+        assert [time_to_ns(t.header.stamp) for t in torques] == [(100 + k) * 10 ** 9
+                                                                 for k in range(n_shed, 10)]
         assert node.describe_parameter('queue_depth').description
     finally:
         node.destroy_node()

@@ -1,11 +1,15 @@
-"""ReplayerNode in process: original timing (from receive stamps), rate factor, topic filter,
-remapping, transient_local republishing, /clock, bad input; each for our MCAP recording, a
-rosbags-written sqlite3 bag folder and a ROS 1 bag of the same messages."""
+"""
+ReplayerNode in process.
+
+Original timing (from receive stamps), rate factor, topic filter, remapping, transient_local
+republishing, /clock, bad input; each for our MCAP recording, a rosbags-written sqlite3 bag folder
+and a ROS 1 bag of the same messages.
+"""
+from geometry_msgs.msg import PointStamped
 import numpy as np
 import pytest
-from geometry_msgs.msg import PointStamped
 from rclpy.parameter import Parameter
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import RecordingError, RecordingWriter
@@ -23,7 +27,8 @@ T0 = 1_700_000_000_000_000_000
 def point_cdr(k):
     T = STORE.types
     msg = T['geometry_msgs/msg/PointStamped'](
-        header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=3, nanosec=k), frame_id='base_link'),
+        header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=3, nanosec=k),
+                                        frame_id='base_link'),
         point=T['geometry_msgs/msg/Point'](x=float(k), y=0.0, z=0.0))
     return bytes(STORE.serialize_cdr(msg, 'geometry_msgs/msg/PointStamped'))
 
@@ -65,8 +70,12 @@ def cdr_bytes(type_name, value):
 
 @pytest.fixture(params=['ours', 'rosbags_sqlite3', 'ros1'])
 def recording(tmp_path, request):
-    """The same messages as our MCAP recording, as a rosbags-written sqlite3 bag folder and
-    as a ROS 1 bag (latched topics latched): every replayer feature must work for each."""
+    """
+    Return our MCAP recording's messages as a rosbags sqlite3 bag and as a ROS 1 bag.
+
+    Return the same messages as our MCAP recording, as a rosbags-written sqlite3 bag folder and as
+    a ROS 1 bag (latched topics latched): every replayer feature must work for each.
+    """
     from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
                                     QosTime)
     from rosbags.rosbag1 import Writer as Writer1
@@ -120,7 +129,8 @@ def replayer(probe, path, *params, cli_args=None):
 
 def collect(probe, topic_name, msg_class=PointStamped, qos=None):
     box = []
-    probe.node.create_subscription(msg_class, topic_name, lambda m, info: box.append((m, info['received_timestamp'])),
+    probe.node.create_subscription(msg_class, topic_name, lambda m,
+                                   info: box.append((m, info['received_timestamp'])),
                                    qos or topics.TIP.qos)
     return box
 
@@ -160,7 +170,7 @@ def test_filter_remap_and_latched_republish(recording):
         probe.spin_for(0.2)
         node.destroy_node()
     assert late[0][0].data == '<robot/>' and not requests
-    assert [time_ns for time_ns in (m.header.stamp.nanosec for m, _ in moved)] == list(range(len(GAPS_NS) + 1))
+    assert [m.header.stamp.nanosec for m, _ in moved] == list(range(len(GAPS_NS) + 1))
 
 
 def test_bad_input_is_refused(recording, tmp_path):
@@ -174,8 +184,12 @@ def test_bad_input_is_refused(recording, tmp_path):
 
 
 def test_clock_publishes_the_recorded_time(recording):
-    """--clock: /clock starts at the first replayed message's log time, never goes back, stays
-    within the recording and advances at `rate` times the playback's pace."""
+    """
+    --clock publishes the recorded time at the playback's pace.
+
+    --clock: /clock starts at the first replayed message's log time, never goes back, stays
+    within the recording and advances at `rate` times the playback's pace.
+    """
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     rate = 2.0
@@ -216,8 +230,12 @@ def test_recorded_clock_never_runs_ahead_of_the_next_message():
 
 
 def test_recorded_latched_topic_is_republished_transient_local(recording):
-    """A topic outside the stack keeps the durability it was recorded with (rosbag2 QoS,
-    ROS 1 latching): a subscriber that comes after the replay still gets it."""
+    """
+    A topic outside the stack keeps the durability it was recorded with.
+
+    A topic outside the stack keeps the durability it was recorded with (rosbag2 QoS, ROS 1
+    latching): a subscriber that comes after the replay still gets it.
+    """
     with Probe('replay_site_probe') as probe:
         node = replayer(probe, recording, Parameter('rate', Parameter.Type.DOUBLE, 0.0),
                         Parameter('topics', Parameter.Type.STRING_ARRAY, [SITE]))
