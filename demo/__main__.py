@@ -168,7 +168,7 @@ def other_profile(world: CollisionWorld, points: np.ndarray, traj, ran: str) -> 
 
 
 def drive(probe: Probe, model, cases: list[int], scene: str) -> list[dict]:
-    """Return the study over topics; returns study.json's case entries."""
+    """Run the study over topics; return study.json's case entries."""
     driver = Driver(probe, model.joint_names, subscribers=2)   # the server and the recorder
     wait_for_recorder(probe)
     if not probe.spin_until(lambda: driver.joint_states, timeout=20.0):

@@ -289,11 +289,7 @@ class IkClient:
 
 
 def _differing(rng, make, tries=500):
-    """
-    Return the first (target, a, b) from make(rng) whose IK answers differ (a, b.
-
-    Solve kwargs).
-    """
+    """Return the first (target, a, b) from make(rng) whose IK answers differ (a, b: kwargs)."""
     for _ in range(tries):
         p, a, b = make(rng)
         try:

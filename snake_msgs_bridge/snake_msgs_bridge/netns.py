@@ -414,7 +414,7 @@ class HostNetwork:
         self, role: str, rate: str = '1mbit', burst: str = '16kb', latency: str = '100ms'
     ) -> None:
         """
-        Return a token bucket (tc tbf) of `rate` on both ends of a host's link.
+        Put a token bucket (tc tbf) of `rate` on both ends of a host's link.
 
         What the host sends and what it receives each squeeze through `rate`; excess waits up to
         `latency` in the queue, then is dropped.

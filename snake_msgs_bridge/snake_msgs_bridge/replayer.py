@@ -109,7 +109,7 @@ class RecordedClock:
         return self._log_ns
 
     def played(self, log_ns: int, now_ns: int) -> None:
-        """Return a message recorded at `log_ns` was published at playback time `now_ns`."""
+        """Note that a message recorded at `log_ns` was published at playback time `now_ns`."""
         self._log_ns, self._at_ns = log_ns, now_ns
 
     def time_ns(self, now_ns: int, next_log_ns: int | None) -> int:

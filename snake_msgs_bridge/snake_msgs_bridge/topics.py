@@ -69,9 +69,10 @@ class Topic:
 
     def resolved(self, namespace: str = '/') -> str:
         """
-        Return the absolute name in `namespace` ('/': `/joint_states`.
+        Return the absolute name in `namespace`.
 
-        '/left': `/left/joint_states`), as `ros2 topic list` shows it and a recording stores it.
+        ('/': `/joint_states`; '/left': `/left/joint_states`), as `ros2 topic list` shows it and
+        a recording stores it.
         """
         return resolve(self.name, namespace)
 

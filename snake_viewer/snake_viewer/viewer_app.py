@@ -298,7 +298,7 @@ class ViewerApp:
                 self.obstacle_pick.value = keys[0]
 
     def set_margin(self, margin: float) -> None:
-        """Return a new clearance margin (m; 0 hides the shells), redrawn at once."""
+        """Set a new clearance margin (m; 0 hides the shells), redrawn at once."""
         with self._lock:
             self.margin = float(margin)
             self._refresh_obstacles()
@@ -393,7 +393,7 @@ class ViewerApp:
         self._on_target_drag()
 
     def add_via_point(self) -> np.ndarray:
-        """Return the handle's position (base frame) becomes the next via-point."""
+        """Make the handle's position (base frame) the next via-point."""
         p = self.to_base(self.target.position)
         with self._lock:
             self.via_points.append(p)
@@ -440,7 +440,7 @@ class ViewerApp:
             self._show_via_points(self.via_points)
 
     def set_trajectory(self, joint_names, positions) -> None:
-        """Return the planned trajectory (rows of joint positions) drawn as the tip's path."""
+        """Draw the planned trajectory (rows of joint positions) as the tip's path."""
         with self._lock:
             if self.robot is None or not len(positions):
                 return

@@ -115,7 +115,7 @@ def _update(specs, k):
 
 def plan_queries():
     """
-    Return the default scene.
+    Return the plan queries on the default scene.
 
     Plan through circle points, add an obstacle, plan again, bad input.
     """
