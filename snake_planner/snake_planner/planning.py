@@ -27,6 +27,7 @@ from snake_description.kinematics import tip_position
 from snake_kinematics.geometric import UnreachableError, ik_family, solve
 
 from .collision import CollisionWorld, Sweep, link_label
+from .report import StatusValues
 from .timing import TWO_PI, Trajectory, cycloid_duration, cycloid_trajectory
 
 REASONS = ('bad_request', 'start_in_collision', 'unreachable', 'blocked', 'no_transition')
@@ -69,7 +70,7 @@ class PlannerOptions:
 
 
 @dataclass(frozen=True)
-class PlanReport:
+class PlanReport(StatusValues):
     """planning_time_s; n_via; n_intermediate (inserted configurations); candidates (IK
     candidates considered); sweeps (swept checks run); min_clearance_m over the whole
     motion (sampled, proven >= margin in between) and where: min_clearance_link,
@@ -89,18 +90,6 @@ class PlanReport:
     duration_s: float
     peak_velocity_fraction: np.ndarray
     peak_acceleration_fraction: np.ndarray
-
-    def values(self) -> dict:
-        """The report as flat key/value pairs (SI units), for a status message."""
-        return {
-            'planning_time_s': self.planning_time_s, 'n_via': self.n_via,
-            'n_intermediate': self.n_intermediate, 'candidates': self.candidates, 'sweeps': self.sweeps,
-            'min_clearance_m': self.min_clearance_m, 'min_clearance_link': self.min_clearance_link,
-            'min_clearance_obstacle': self.min_clearance_obstacle,
-            'min_clearance_segment': self.min_clearance_segment, 'duration_s': self.duration_s,
-            'peak_velocity_fraction': [float(v) for v in self.peak_velocity_fraction],
-            'peak_acceleration_fraction': [float(v) for v in self.peak_acceleration_fraction],
-        }
 
 
 @dataclass(frozen=True)
