@@ -7,16 +7,15 @@ from __future__ import annotations
 
 from rclpy.node import Node
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import array_to_point_stamped, matrices_to_pose_array
-from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.parameters import NodeParameters, at_startup
-from snake_msgs_bridge.stamps import NS_PER_S, time_to_ns
+from snake_msgs_bridge.node_inputs import positions_or_log
+from snake_msgs_bridge.parameters import NodeParameters
+from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
 from std_msgs.msg import String
 
 from .kinematics import frame_poses
-from .model import load_model
+from .model_file import declare_model
 from .urdf import generate_urdf
 
 
@@ -25,15 +24,7 @@ class DescriptionNode(Node):
     def __init__(self, **kwargs):
         super().__init__('description_node', **kwargs)
         params = NodeParameters(self)
-        path = (
-            params.declare(
-                'model_file',
-                '',
-                'Robot YAML (empty: the built-in snake.yaml of ' 'snake_description)',
-            )
-            or None
-        )
-        self.model = at_startup('bad_model_file', 'model_file', load_model, path)
+        self.model = declare_model(params)
         self.urdf = generate_urdf(self.model)
 
         self._description_pub = self.create_publisher(
@@ -47,15 +38,8 @@ class DescriptionNode(Node):
         self._description_pub.publish(String(data=self.urdf))
 
     def _on_joint_state(self, msg) -> None:
-        try:
-            q = joint_state_to_arrays(msg, self.model.joint_names).position
-        except MessageError as e:
-            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
-            return
-        if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS_PER_S:   # not a ROS time
-            self.get_logger().error(f'rejected /joint_states: stamp ({msg.header.stamp.sec} s, '
-                                    f'{msg.header.stamp.nanosec} ns) is not a non-negative ROS time',
-                                    throttle_duration_sec=1.0)
+        q = positions_or_log(msg, self.model.joint_names, self.get_logger(), check_stamp=True)
+        if q is None:
             return
         stamp = time_to_ns(msg.header.stamp)
         poses = frame_poses(self.model, q)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 from rclpy.node import Node
-from snake_description.model import load_model
+from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, WARN, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
@@ -40,10 +40,7 @@ class RobotNode(Node):
         super().__init__('robot_node', **kwargs)
         params = NodeParameters(self)
         declare = params.declare
-        model_file = declare(
-            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)'
-        )
-        self.robot = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
+        self.robot = declare_model(params)
         n = self.robot.n_joints
         joints = f'model joint order {list(self.robot.joint_names)}'
         gravity = declare(

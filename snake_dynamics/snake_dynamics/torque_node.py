@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 from rclpy.node import Node
-from snake_description.model import load_model
+from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.backlog import RequestBacklog, declare_queue_depth
 from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
@@ -44,16 +44,13 @@ class TorqueNode(Node):
         super().__init__('torque_node', **kwargs)
         params = NodeParameters(self)
         declare = params.declare
-        model_file = declare(
-            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)'
-        )
+        self.robot = declare_model(params)
         coupling = declare(
             'rotor_coupling',
             True,
             "Include the rotor coupling (gyroscopic) terms of the paper's "
             'Eqs. 16-19 beyond the armature k_r^2 I_m',
         )
-        self.robot = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
         self.tip_wrench = None
         self._set_tip_wrench(
             declare(

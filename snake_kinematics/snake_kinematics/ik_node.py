@@ -22,14 +22,14 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from snake_description import load_model
+from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.backlog import RequestBacklog, declare_queue_depth
 from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame
-from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.parameters import NodeParameters, at_startup
+from snake_msgs_bridge.node_inputs import positions_or_log
+from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.topics import deeper
@@ -48,10 +48,7 @@ class IkNode(Node):
     def __init__(self, **kwargs):
         super().__init__('ik_node', **kwargs)
         params = NodeParameters(self)
-        model_file = params.declare(
-            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of ' 'snake_description)'
-        )
-        self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
+        self.model = declare_model(params)
         m = self.model
         self._settings = {}
 
@@ -148,11 +145,10 @@ class IkNode(Node):
 
     # ---------------------------------------------------------------- callbacks
     def _on_joint_state(self, msg) -> None:
-        try:
-            self._joint_seed = joint_state_to_arrays(msg, self.model.joint_names).position
-        except MessageError as e:
-            self.get_logger().warning(f'ignored /joint_states as seed ({e.reason}): {e}',
-                                      throttle_duration_sec=1.0)
+        q = positions_or_log(msg, self.model.joint_names, self.get_logger(),
+                             'ignored /joint_states as seed', warn=True)
+        if q is not None:
+            self._joint_seed = q
 
     def _seed(self) -> np.ndarray:
         if self._joint_seed is not None:

@@ -41,20 +41,20 @@ from collections import deque
 
 import numpy as np
 from rclpy.node import Node
-from snake_description.model import load_model
+from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
-from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
-from snake_msgs_bridge.markers import marker_array_to_specs
-from snake_msgs_bridge.parameters import NodeParameters, at_startup
+from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.node_inputs import positions_or_log
+from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 from snake_msgs_bridge.spin import spin_node
 
 from .collision import CollisionWorld
-from .obstacle_markers import obstacles_from_specs
+from .obstacle_topic import obstacles_from_marker_array
 from .obstacles import same_obstacles
 from .planning import PlannerOptions, PlanningError, plan
 from .smooth import PROFILES, rest_is_clear, then, timed_plan
@@ -67,10 +67,7 @@ class PlannerNode(Node):
         super().__init__('planner_node', **kwargs)
         params = NodeParameters(self)
         declare = params.declare
-        model_file = declare(
-            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)'
-        )
-        self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
+        self.model = declare_model(params)
         rate_hz = declare(
             'rate_hz',
             100.0,
@@ -241,11 +238,10 @@ class PlannerNode(Node):
         return self.get_clock().now().nanoseconds
 
     def _on_joint_state(self, msg) -> None:
-        try:
-            self._joint_q = joint_state_to_arrays(msg, self.model.joint_names).position
-        except MessageError as e:
-            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
+        q = positions_or_log(msg, self.model.joint_names, self.get_logger())
+        if q is None:
             return
+        self._joint_q = q
         self._joint_ns, self._silent_ns = self._now_ns(), 0
         if self._stale:
             self._stale = False
@@ -294,11 +290,8 @@ class PlannerNode(Node):
             self._rest = None
 
     def _on_obstacles(self, msg) -> None:
-        specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
         try:
-            if rejected:
-                raise rejected[0].error
-            obstacles = obstacles_from_specs(specs)
+            obstacles = obstacles_from_marker_array(msg)
         except MessageError as e:
             self.get_logger().error(f'ignored /snake/obstacles ({e.reason}): {e}')
             return

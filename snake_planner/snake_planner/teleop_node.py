@@ -19,17 +19,17 @@ from __future__ import annotations
 import numpy as np
 from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
-from snake_description.model import load_model
+from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
-from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
-from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.node_inputs import positions_or_log
 from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.spin import spin_node
 
-from .obstacle_markers import obstacles_from_specs
+from .obstacle_topic import obstacles_from_marker_array
 from .teleop import CLUTCH, IDLE, OK as REASON_OK, TIMEOUT, TeleopConfig, TeleopCore
 
 
@@ -39,10 +39,7 @@ class TeleopNode(Node):
         super().__init__('teleop_node', **kwargs)
         params = NodeParameters(self)
         declare = params.declare
-        model_file = declare(
-            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)'
-        )
-        self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
+        self.model = declare_model(params)
         p = {}
         p['rate_hz'] = declare('rate_hz', 100.0, 'Control rate (Hz)', lo=1.0, hi=1000.0)
         p['stamped'] = declare(
@@ -230,19 +227,13 @@ class TeleopNode(Node):
             self._on_timer()
 
     def _on_joint_state(self, msg) -> None:
-        try:
-            q = joint_state_to_arrays(msg, self.model.joint_names).position
-        except MessageError as e:
-            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
-            return
-        self.core.set_joint_state(q)
+        q = positions_or_log(msg, self.model.joint_names, self.get_logger())
+        if q is not None:
+            self.core.set_joint_state(q)
 
     def _on_obstacles(self, msg) -> None:
-        specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
         try:
-            if rejected:
-                raise rejected[0].error
-            obstacles = obstacles_from_specs(specs)
+            obstacles = obstacles_from_marker_array(msg)
         except MessageError as e:
             self._reject(topics.OBSTACLES.name, e)
             return
