@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from snake_msgs_bridge.isolation import isolate_environment, lease_domain
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain
 
 _LEASE = lease_domain()
 isolate_environment(_LEASE.domain_id)

@@ -20,10 +20,10 @@ from snake_dynamics.dynamics import Dynamics
 from snake_dynamics.reference import newton_euler
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
-from snake_msgs_bridge.machine import describe
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.testing.machine import describe
+from snake_msgs_bridge.testing.probe import Probe
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 PAPER_MS_PER_EVALUATION = 57.0  # the paper's Section 4 (MATLAB, Intel Core i3 2.4 GHz)

@@ -8,15 +8,11 @@ node's resident memory, plus the machine. Never asserts.
 from __future__ import annotations
 
 import argparse
-import sys
-import tempfile
 from pathlib import Path
+import tempfile
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / 'test'))   # the flood driver the short tests use
-
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain  # noqa: E402
-from snake_msgs_bridge.machine import describe  # noqa: E402
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
+from snake_msgs_bridge.testing.machine import describe
 
 
 def main() -> None:
@@ -28,10 +24,9 @@ def main() -> None:
     lease = lease_domain()
     isolate_environment(lease.domain_id)
     # imported after the environment is set: rclpy reads it at init
-    from flood_driver import flood
     from snake_msgs_bridge import topics
-    from snake_msgs_bridge.probe import Probe
-    from test_reliability_flood import ik_request, torque_request
+    from snake_msgs_bridge.testing.probe import Probe
+    from testkit.flood import flood, ik_request, torque_request
 
     runs = [('snake_kinematics', 'ik_node', topics.IK_REQUEST, topics.IK_STATUS, ik_request, args.ik_rate),
             ('snake_dynamics', 'torque_node', topics.DYNAMICS_REQUEST, topics.DYNAMICS_STATUS, torque_request,

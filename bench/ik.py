@@ -33,10 +33,10 @@ from snake_kinematics.ik_node import deeper
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_level, status_values, OK
 from snake_msgs_bridge.geometry import array_to_point_stamped
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
-from snake_msgs_bridge.machine import describe
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.testing.machine import describe
+from snake_msgs_bridge.testing.probe import Probe
 
 PAPER = {'latency': '61 ms (mean)', 'ok1mm': '92 %', 'error': '0.37 ± 0.36 mm'}   # Section 4, MATLAB, i3 2.4 GHz
 MODEL = default_model()

@@ -30,10 +30,10 @@ from pathlib import Path
 import numpy as np
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.dds_profile import PROFILE_VARS
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
-from snake_msgs_bridge.machine import describe
 from snake_msgs_bridge.netns import HostNetwork
 from snake_msgs_bridge.recording import read_messages
+from snake_msgs_bridge.testing.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.testing.machine import describe
 
 ROOT = Path(__file__).resolve().parent.parent
 CLIENT = ROOT / 'test' / 'multi_host_client.py'

@@ -17,7 +17,7 @@ import numpy as np
 from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
 from snake_kinematics.geometric import ik_family, solve
-from snake_msgs_bridge.machine import describe
+from snake_msgs_bridge.testing.machine import describe
 from snake_planner.collision import CollisionWorld, coal_geometry
 from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planning import PlannerOptions, PlanningError, plan

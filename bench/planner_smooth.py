@@ -15,7 +15,7 @@ import time
 import numpy as np
 from snake_description import default_model
 from snake_description.paths import paper_circle, paper_cases
-from snake_msgs_bridge.machine import describe
+from snake_msgs_bridge.testing.machine import describe
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planning import plan

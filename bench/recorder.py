@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.machine import describe
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import RecordingWriter, read_messages, summarize
+from snake_msgs_bridge.testing.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.testing.machine import describe
+from snake_msgs_bridge.testing.probe import Probe
 
 NAMES = ['insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
 GAPS_MS = (5, 20, 60, 7, 33, 12, 45, 5, 25, 50, 9, 30, 15, 40, 6)

@@ -1,7 +1,7 @@
 """Safety invariants, long version: random scenes and via-point sets (default 10 000)
 through the planner's real pipeline (markers -> bridge -> planner obstacles -> plan ->
 JointTrajectory message -> bridge arrays), every planned sample checked by the independent
-checker of test/safety_oracle.py (pinocchio FK, coal pair by pair, finite differences):
+checker of testkit/safety_oracle.py (pinocchio FK, coal pair by pair, finite differences):
 position, velocity and acceleration limits and the clearance margin. Prints the counts,
 the violations by kind, the closest approach and the machine. Never asserts.
 
@@ -12,26 +12,20 @@ SIGINT or SIGTERM ends a long run early with the table of the scenes done.
 from __future__ import annotations
 
 import argparse
-import signal
-import sys
-import time
 from collections import Counter
-from pathlib import Path
+import signal
+import time
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / 'test'))   # the checker the short test uses
-
-from safety_oracle import SafetyChecker, random_scene, solids_from_markers  # noqa: E402
-from snake_description import default_model  # noqa: E402
-from snake_msgs_bridge import topics  # noqa: E402
-from snake_msgs_bridge.machine import describe  # noqa: E402
-from snake_msgs_bridge.markers import marker_array_to_specs  # noqa: E402
-from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays  # noqa: E402
-from snake_planner.collision import CollisionWorld  # noqa: E402
-from snake_planner.obstacle_markers import obstacles_from_specs  # noqa: E402
-from snake_planner.planning import PlanningError, plan  # noqa: E402
+from snake_description import default_model
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.testing.machine import describe
+from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
+from snake_planner.collision import CollisionWorld
+from snake_planner.obstacle_markers import obstacles_from_specs
+from snake_planner.planning import plan, PlanningError
+from testkit.safety_oracle import random_scene, SafetyChecker, solids_from_markers
 
 
 class Tally:

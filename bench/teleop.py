@@ -1,6 +1,6 @@
 """Teleoperation benchmark. Prints tables; never asserts.
 
-1. Worst tip speed / cap over the property scenarios (test/teleop_scenarios.py: random start
+1. Worst tip speed / cap over the property scenarios (testkit/teleop_scenarios.py: random start
    poses incl. q = 0, near-stretched, next to limits and obstacles; random Twist / target /
    master + clutch sequences; FK of consecutive setpoints by pinocchio), ours against the
    previous core (git main's snake_planner/teleop.py before issue 12, on the same scenarios;
@@ -25,23 +25,20 @@ import tempfile
 import time
 from pathlib import Path
 
+from geometry_msgs.msg import PoseStamped, Twist, Vector3
 import numpy as np
+from snake_description import default_model
+from snake_kinematics import solve
+from snake_msgs_bridge import topics
+from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
+from snake_msgs_bridge.testing.machine import describe
+from snake_msgs_bridge.testing.probe import Probe
+from std_msgs.msg import Bool
+from testkit.safety_oracle import SafetyChecker
+from testkit.teleop_scenarios import run_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / 'test'))   # the oracle and scenarios the property test uses
-
-from geometry_msgs.msg import PoseStamped, Twist, Vector3  # noqa: E402
-from safety_oracle import SafetyChecker  # noqa: E402
-from snake_description import default_model  # noqa: E402
-from snake_kinematics import solve  # noqa: E402
-from snake_msgs_bridge import topics  # noqa: E402
-from snake_msgs_bridge.isolation import (NodeProcess, isolate_environment,  # noqa: E402
-                                         lease_domain)
-from snake_msgs_bridge.joint_state import arrays_to_joint_state  # noqa: E402
-from snake_msgs_bridge.machine import describe  # noqa: E402
-from snake_msgs_bridge.probe import Probe  # noqa: E402
-from std_msgs.msg import Bool  # noqa: E402
-from teleop_scenarios import run_scenario  # noqa: E402
 
 MODEL = default_model()
 START_TIP = np.array([0.25, 0.03, 0.16])
@@ -88,7 +85,7 @@ class BaselineCore:
 
 
 def property_scenarios(n: int, core_factory=None):
-    import teleop_scenarios
+    from testkit import teleop_scenarios
     checker = SafetyChecker(MODEL)
     original = teleop_scenarios.TeleopCore
     if core_factory is not None:
@@ -229,7 +226,7 @@ def main() -> None:
     ours = property_scenarios(args.scenarios)
     theirs = property_scenarios(args.scenarios,
                                 lambda model, config: BaselineCore(base, model, config))
-    print(f'property scenarios ({args.scenarios}, test/teleop_scenarios.py): worst tip speed / '
+    print(f'property scenarios ({args.scenarios}, testkit/teleop_scenarios.py): worst tip speed / '
           'cap, '
           'target <= 1.01')
     print(f'{"":>22} {"worst/cap":>10} {"scenarios failing the oracle":>30} {"setpoints":>10}')

@@ -24,9 +24,9 @@ import numpy as np
 from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.testing.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.testing.probe import Probe
 from snake_viewer import browser
 from snake_viewer.viewer_node import VIEWER_STATUS
 

@@ -25,10 +25,10 @@ from snake_description import default_model
 from snake_description.paths import paper_cases, paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
-from snake_msgs_bridge.isolation import isolate_environment, lease_domain
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.netns import HostNetwork, NetnsError
-from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain
+from snake_msgs_bridge.testing.probe import Probe
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import load_scene, scene_path

@@ -15,8 +15,8 @@ from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.netns import PLACEMENT, HostNetwork
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 
 # Stamps of the round-trip probes: outside every case's range (drive.CASE_STAMP * (c + 1) + k).
 ROUND_TRIP_STAMP = 900_000_000

@@ -6,7 +6,7 @@ import html
 import platform
 from pathlib import Path
 
-from snake_msgs_bridge.machine import describe
+from snake_msgs_bridge.testing.machine import describe
 
 from .results import PAPER
 

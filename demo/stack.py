@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from snake_msgs_bridge.isolation import NodeProcess
-from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.testing.isolation import NodeProcess
+from snake_msgs_bridge.testing.probe import Probe
 
 
 @dataclass(frozen=True)

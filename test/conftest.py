@@ -1,7 +1,7 @@
 """System-test fixtures: installed executables started as separate processes (on the
 session's private domain, see the top-level conftest), stopped with SIGINT at teardown."""
 import pytest
-from snake_msgs_bridge.isolation import NodeProcess
+from snake_msgs_bridge.testing.isolation import NodeProcess
 
 
 @pytest.fixture

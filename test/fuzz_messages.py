@@ -22,7 +22,7 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Twist, TwistStamped
 from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
-from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.testing.probe import Probe
 from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray

@@ -45,8 +45,8 @@ from snake_msgs_bridge.joint_state import (  # noqa: E402
     joint_state_to_arrays,
 )  # noqa: E402
 from snake_msgs_bridge.netns import HostNetwork  # noqa: E402
-from snake_msgs_bridge.probe import Probe  # noqa: E402
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns  # noqa: E402
+from snake_msgs_bridge.testing.probe import Probe  # noqa: E402
 
 NAMES = default_model().joint_names
 

@@ -3,7 +3,7 @@ and every Node it names is an executable that exists after the build, with its c
 import ast
 from pathlib import Path
 
-from snake_msgs_bridge.isolation import executable_path
+from snake_msgs_bridge.testing.isolation import executable_path
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = ROOT / 'snake_planner' / 'launch' / 'snake.launch.py'

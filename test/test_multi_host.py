@@ -27,11 +27,11 @@ from rosbags.highlevel import AnyReader
 from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import OK
-from snake_msgs_bridge.isolation import NodeProcess
 from snake_msgs_bridge.netns import (PLACEMENT, PREFIX, HostNetwork, NetnsError, namespaces,
                                      remove_stale)
+from snake_msgs_bridge.testing.isolation import NodeProcess
 
-from safety_oracle import SafetyChecker, solids_from_markers
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 
 pytestmark = pytest.mark.system
 ROOT = Path(__file__).resolve().parent.parent

@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 import pytest
+from snake_msgs_bridge.testing.probe import Probe
 import yaml
 from geometry_msgs.msg import Point, Pose, PoseArray, Twist
 from nodes_table import build_nodes, close, construction_overrides, node_classes
@@ -34,7 +35,6 @@ from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
 from snake_msgs_bridge.parameters import registry_of
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
 from snake_planner.obstacle_node import ObstacleNode

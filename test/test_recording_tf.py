@@ -16,8 +16,8 @@ from snake_description.urdf import link_name
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import mcap_path
+from snake_msgs_bridge.testing.probe import Probe
 
 pytestmark = pytest.mark.system
 JAZZY = get_typestore(Stores.ROS2_JAZZY)

@@ -2,31 +2,13 @@
 and torque_node at 200 requests/s, each as its own process. Every request is answered in
 order (or explicitly shed with a status); none is silently lost; resident memory grows by
 less than 20 MB. Rates and latencies are printed, never asserted (a loaded machine)."""
-import numpy as np
 import pytest
-from flood_driver import flood
-from snake_description import default_model
-from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.geometry import array_to_point_stamped
-from snake_msgs_bridge.probe import Probe
-from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
+from snake_msgs_bridge.testing.probe import Probe
+from testkit.flood import flood, ik_request, torque_request
 
 pytestmark = pytest.mark.system
-MODEL = default_model()
-CIRCLE = np.asarray(paper_circle(100))
 DURATION = 2.0
-
-
-def ik_request(i, stamp_ns):
-    return array_to_point_stamped(CIRCLE[i % len(CIRCLE)], stamp_ns, topics.BASE_FRAME)
-
-
-def torque_request(i, stamp_ns):
-    q = np.tile(np.linspace(-0.5, 0.5, 6) * ((i % 7) / 7.0), (5, 1))
-    q[:, 0] = 0.001
-    return arrays_to_joint_trajectory(MODEL.joint_names, 0.01 * np.arange(5), q, np.full((5, 6), 0.3),
-                                      np.full((5, 6), -1.0), stamp_ns=stamp_ns)
 
 
 @pytest.mark.parametrize('package, executable, request_topic, status_topic, make, rate', [

@@ -23,7 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from safety_oracle import SafetyChecker, solids_from_markers
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_dynamics.robot_node import RobotNode
 from snake_msgs_bridge import topics

@@ -14,7 +14,7 @@ import pytest
 from fuzz_messages import NodeHarness, joint_states, joint_trajectories, point_stampeds
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from safety_oracle import SafetyChecker
+from testkit.safety_oracle import SafetyChecker
 from snake_description import default_model
 from snake_dynamics.torque_node import TorqueNode
 from snake_kinematics.ik_node import IkNode

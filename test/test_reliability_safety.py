@@ -1,5 +1,5 @@
 """Safety invariants, checked by an engine that shares no code with the planner
-(test/safety_oracle.py: pinocchio FK, coal pair by pair, finite differences).
+(testkit/safety_oracle.py: pinocchio FK, coal pair by pair, finite differences).
 
 First the checker itself: its FK and distances agree with hand values and with
 analytic/dense-sampled distances, and it flags each kind of violation in a deliberately
@@ -13,7 +13,7 @@ planner_node then streams. The 10 000-scene version is bench/safety_invariants.p
 """
 import numpy as np
 import pytest
-from safety_oracle import SafetyChecker, random_scene, solids_from_markers
+from testkit.safety_oracle import SafetyChecker, random_scene, solids_from_markers
 from snake_description import default_model, frame_poses
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.markers import marker_array_to_specs

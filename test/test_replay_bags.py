@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from snake_msgs_bridge.testing.probe import Probe
+from snake_msgs_bridge.testing.replay import diff_messages
 import yaml
 from rclpy.parameter import Parameter
 from rosbags.rosbag1 import Writer as Writer1
@@ -25,9 +27,7 @@ from snake_kinematics.ik_node import IkNode
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.bags import BagError, read_bag
 from snake_msgs_bridge.diagnostics import status_values
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import RecordingWriter
-from snake_msgs_bridge.replay import diff_messages
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_planner.obstacle_node import ObstacleNode
 from snake_planner.planner_node import PlannerNode

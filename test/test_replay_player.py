@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import RecordingWriter, read_messages
+from snake_msgs_bridge.testing.probe import Probe
 
 pytestmark = pytest.mark.system
 

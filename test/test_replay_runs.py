@@ -10,14 +10,14 @@ import inspect
 from pathlib import Path
 
 import pytest
+from snake_msgs_bridge.testing.probe import Probe
+from snake_msgs_bridge.testing.replay import QueryReplay, diff_messages
 import yaml
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.probe import Probe
-from snake_msgs_bridge.replay import QueryReplay, diff_messages
 
 DATA = Path(__file__).resolve().parent / 'data'
 INDEX = yaml.safe_load((DATA / 'recordings.yaml').read_text())

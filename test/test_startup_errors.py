@@ -9,7 +9,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from snake_msgs_bridge.isolation import executable_path, ros_args
+from snake_msgs_bridge.testing.isolation import executable_path, ros_args
 
 BROKEN_YAML = str(Path(__file__).parent / 'data' / 'broken_robot.yaml')
 

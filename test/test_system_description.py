@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.isolation import executable_path
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.testing.isolation import executable_path
+from snake_msgs_bridge.testing.probe import Probe
 
 pytestmark = pytest.mark.system
 

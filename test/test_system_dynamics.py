@@ -9,8 +9,8 @@ from snake_dynamics.reference import newton_euler
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.system

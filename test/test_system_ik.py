@@ -12,10 +12,10 @@ from snake_kinematics.ik_node import deeper
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
-from snake_msgs_bridge.isolation import executable_path
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.isolation import executable_path
+from snake_msgs_bridge.testing.probe import Probe
 
 pytestmark = pytest.mark.system
 

@@ -18,8 +18,8 @@ from snake_msgs_bridge.diagnostics import OK, status_level, status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
 from snake_planner.obstacle_markers import obstacles_from_specs
 from snake_planner.obstacles import load_scene, scene_path

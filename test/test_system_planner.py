@@ -11,8 +11,8 @@ from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import OK, status_level, status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.obstacles import load_scene, scene_path
 

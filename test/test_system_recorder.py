@@ -4,6 +4,7 @@ import signal
 
 import numpy as np
 import pytest
+from snake_msgs_bridge.testing.probe import Probe
 import yaml
 from geometry_msgs.msg import Twist, Vector3
 from mcap.reader import make_reader
@@ -14,7 +15,6 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
 from rclpy.duration import Duration
 from sensor_msgs.msg import JointState

@@ -23,8 +23,8 @@ from recording_readers import check_recording, read_with_rosbags
 from sensor_msgs.msg import JointState
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
-from snake_msgs_bridge.isolation import NodeProcess
-from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.testing.isolation import NodeProcess
+from snake_msgs_bridge.testing.probe import Probe
 
 pytestmark = pytest.mark.system
 

@@ -2,20 +2,20 @@
 the stretched pose), as the regression scenarios of issue 12: +x stays under the tip speed
 cap (it is blocked by the workspace: nothing may move), and the paper circle's centre is
 reached from q = 0 within 1 mm in under distance / max_tip_speed + 2 s. Setpoints are read
-off /snake/joint_command and checked with pinocchio FK (test/safety_oracle.py) and their
+off /snake/joint_command and checked with pinocchio FK (testkit/safety_oracle.py) and their
 stamps; the robot's own /joint_states too."""
 import time
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped, Twist, Vector3
-from safety_oracle import SafetyChecker
+from testkit.safety_oracle import SafetyChecker
 from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 
 pytestmark = pytest.mark.system
 MODEL = default_model()

@@ -2,7 +2,7 @@
 near-stretched, next to joint limits, next to obstacles, anywhere) and random command
 sequences (Twist, absolute targets, master + clutch), run in process on the core's grid.
 
-Every setpoint is checked by the independent oracle (test/safety_oracle.py: pinocchio FK,
+Every setpoint is checked by the independent oracle (testkit/safety_oracle.py: pinocchio FK,
 coal distances, finite differences): joint position, velocity and acceleration limits,
 clearance margin, the tip speed cap (FK of consecutive setpoints, <= 1 % over) and the tip's
 distance from the commanded straight line (<= 0.5 mm; see teleop_scenarios.py for how the
@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 import pytest
-from safety_oracle import SafetyChecker
+from testkit.safety_oracle import SafetyChecker
 from snake_description import default_model
 from snake_planner.teleop import TeleopConfig, TeleopCore, tip_positions
-from teleop_scenarios import CAP_TOL, LINE_TOL, run_scenario, start_pose
+from testkit.teleop_scenarios import CAP_TOL, LINE_TOL, run_scenario, start_pose
 
 MODEL = default_model()
 KINDS = ('zero', 'stretched', 'limits', 'obstacles', 'random')

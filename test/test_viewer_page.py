@@ -23,8 +23,8 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 from snake_viewer import browser
 from snake_viewer.viewer_node import ViewerNode
 from visualization_msgs.msg import Marker

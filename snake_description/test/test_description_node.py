@@ -6,8 +6,8 @@ from snake_description.description_node import DescriptionNode
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.geometry import pose_to_matrix
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 
 MODEL = default_model()
 

@@ -9,8 +9,8 @@ from snake_dynamics.robot_node import RobotNode
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, WARN, status_level, status_values
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 
 ROBOT = default_model()
 NAMES = list(ROBOT.joint_names)

@@ -9,8 +9,8 @@ from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.backlog import RequestBacklog
 from snake_msgs_bridge.diagnostics import ERROR, OK, make_status, status_level, status_values
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 
 N, DEPTH, ANSWER_S, FAILING = 60, 10, 0.005, 55   # 10 answers at 5 ms: three budget yields
 

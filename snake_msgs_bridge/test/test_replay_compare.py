@@ -4,7 +4,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from snake_msgs_bridge.diagnostics import OK, make_status
-from snake_msgs_bridge.replay import _stamp_of, diff_messages
+from snake_msgs_bridge.testing.replay import stamp_of, diff_messages
 
 
 def state(pos, names=('a', 'b')):
@@ -38,7 +38,7 @@ def test_stamp_of_header_and_marker_arrays():
     from visualization_msgs.msg import Marker, MarkerArray
     m = state([0.0])
     m.header.stamp.sec, m.header.stamp.nanosec = 2, 7
-    assert _stamp_of(m) == 2_000_000_007
+    assert stamp_of(m) == 2_000_000_007
     marker = Marker()
     marker.header.stamp.nanosec = 9
-    assert _stamp_of(MarkerArray(markers=[marker])) == 9 and _stamp_of(MarkerArray()) is None
+    assert stamp_of(MarkerArray(markers=[marker])) == 9 and stamp_of(MarkerArray()) is None

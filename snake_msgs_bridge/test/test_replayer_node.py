@@ -7,9 +7,9 @@ from geometry_msgs.msg import PointStamped
 from rclpy.parameter import Parameter
 from rosbags.typesys import Stores, get_typestore
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import RecordingError, RecordingWriter
 from snake_msgs_bridge.replayer import ReplayerNode
+from snake_msgs_bridge.testing.probe import Probe
 from std_msgs.msg import String
 
 STORE = get_typestore(Stores.ROS2_JAZZY)

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from snake_msgs_bridge.testing.probe import Probe
 import yaml
 from geometry_msgs.msg import Point, Pose, PoseArray
 from planner_checks import min_clearance
@@ -14,7 +15,6 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.obstacle_markers import obstacles_from_specs

@@ -13,8 +13,8 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, status_level, status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.markers import specs_to_marker_array
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 from snake_planner.obstacle_markers import obstacle_to_spec
 from snake_planner.obstacles import Obstacle
 from snake_planner.teleop_node import TeleopNode

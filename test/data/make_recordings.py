@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from snake_msgs_bridge.testing.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.testing.probe import Probe
 import yaml
 from geometry_msgs.msg import Point, Pose, PoseArray
 from rclpy.duration import Duration
@@ -28,10 +30,8 @@ from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
-from snake_msgs_bridge.isolation import NodeProcess, isolate_environment, lease_domain
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.markers import MarkerSpec, specs_to_marker_array
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import summarize
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory

@@ -14,7 +14,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .dds_profile import use_shipped_profile
+from ..dds_profile import use_shipped_profile
 
 # Domain ids 1..100 stay clear of the ephemeral port range for any participant count.
 _DOMAIN_RANGE = range(1, 101)

@@ -28,19 +28,19 @@ from rclpy.serialization import deserialize_message
 
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from .bags import read_bag
+from ..bags import read_bag
 from .probe import Probe
-from .recording import RecordedMessage
-from .replayer import CLOCK_QOS, CLOCK_TOPIC
-from .stamps import time_to_ns
-from .topics import Topic, message_class
+from ..recording import RecordedMessage
+from ..replayer import CLOCK_QOS, CLOCK_TOPIC
+from ..stamps import time_to_ns
+from ..topics import Topic, message_class
 
 
 def _absolute(name: str) -> str:
     return name if name.startswith('/') else '/' + name
 
 
-def _stamp_of(msg) -> int | None:
+def stamp_of(msg) -> int | None:
     header = getattr(msg, 'header', None)
     if header is not None:
         return time_to_ns(header.stamp)
@@ -91,7 +91,7 @@ class QueryReplay:
         self._answers: dict[str, dict[int, list]] = {name: {} for name in answer_topics}
         for m in (m for m in messages if m.topic in answer_topics):
             msg = deserialize_message(m.data, message_class(m.type_name))
-            self._answers[m.topic].setdefault(_stamp_of(msg), []).append(msg)
+            self._answers[m.topic].setdefault(stamp_of(msg), []).append(msg)
         self._live: dict[str, dict[int, list]] = {name: {} for name in answer_topics}
         for name, topic in answer_topics.items():
             self.probe.node.create_subscription(topic.msg_class, topic.name, self._collector(name),
@@ -106,7 +106,7 @@ class QueryReplay:
 
     def _collector(self, name: str):
         def collect(msg) -> None:
-            self._live[name].setdefault(_stamp_of(msg), []).append(msg)
+            self._live[name].setdefault(stamp_of(msg), []).append(msg)
         return collect
 
     def _publish_clock(self) -> None:
@@ -170,7 +170,7 @@ class QueryReplay:
 
     def _query(self, m: RecordedMessage, timeout: float) -> Exchange:
         topic, answers = self.queries[m.topic]
-        stamp = _stamp_of(deserialize_message(m.data, topic.msg_class))
+        stamp = stamp_of(deserialize_message(m.data, topic.msg_class))
         names = [a.resolved() for a in answers]
         expected = {a: self._answers[a].get(stamp, []) for a in names}
         self.probe.publish(topic, m.data)

@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from safety_oracle import SafetyChecker, solids_from_markers
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.markers import marker_array_to_specs
 from snake_planner.obstacle_markers import obstacles_from_specs

@@ -11,7 +11,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from .topics import Topic
+from ..topics import Topic
 
 
 class Probe:

@@ -14,8 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from rclpy.qos import QoSProfile
+from snake_description import default_model
+from snake_description.paths import paper_circle
+from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_level, status_values
+from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 
 SHED_REASONS = ('shed', 'overloaded', 'queue_full')
 
@@ -123,3 +128,21 @@ def flood(probe, request_topic, status_topic, make_request, rate_hz: float, dura
     result.latencies_s = np.array(latencies)
     probe.node.destroy_publisher(pub)
     return result
+
+
+MODEL = default_model()
+CIRCLE = np.asarray(paper_circle(100))
+
+
+def ik_request(i: int, stamp_ns: int):
+    """Return IK query i (PointStamped, base_link, m): the paper circle's points in turn."""
+    return array_to_point_stamped(CIRCLE[i % len(CIRCLE)], stamp_ns, topics.BASE_FRAME)
+
+
+def torque_request(i: int, stamp_ns: int):
+    """Return torque query i: a 5-point JointTrajectory (m, rad; s) varying with i."""
+    q = np.tile(np.linspace(-0.5, 0.5, 6) * ((i % 7) / 7.0), (5, 1))
+    q[:, 0] = 0.001
+    return arrays_to_joint_trajectory(MODEL.joint_names, 0.01 * np.arange(5), q,
+                                      np.full((5, 6), 0.3), np.full((5, 6), -1.0),
+                                      stamp_ns=stamp_ns)

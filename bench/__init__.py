@@ -1,0 +1,1 @@
+"""Benchmarks: `./snake bench NAME` runs bench/NAME.py as bench.NAME (docs/benchmarks.md)."""
