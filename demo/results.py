@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from snake_planner.smooth import PROFILES
 
-# The paper's reported figures (Omisore et al. 2020, Sections 4.1-4.4; ROBOT.md).
+# The paper's reported figures (Omisore et al. 2020, Sections 4.1-4.4; docs/robot.md).
 PAPER = {
     'kinematic_error_mm': '0.37 ± 0.36',
     'reachability_1mm_pct': '92',

@@ -1,5 +1,9 @@
-"""The README's nodes and topics tables agree with the code: the topic registry and the
-console_scripts every package installs."""
+"""
+The README's tables agree with their sources.
+
+The nodes and topics tables with the topic registry and the console_scripts every package
+installs; the headline figures with docs/benchmarks.md.
+"""
 import ast
 from pathlib import Path
 
@@ -27,5 +31,12 @@ def test_node_table_lists_exactly_the_installed_executables():
     section = README.split('## Nodes and topics', 1)[1].split('\n## ', 1)[0]
     rows = {tuple(c.strip() for c in line.strip('|').split('|')[:2])
             for line in section.splitlines() if line.startswith('| snake_')}
-    installed = {(p.parent.name, exe) for p in ROOT.glob('snake_*/setup.py') for exe in _console_scripts(p)}
+    installed = {(p.parent.name, exe)
+                 for p in ROOT.glob('snake_*/setup.py') for exe in _console_scripts(p)}
     assert rows == installed
+
+
+def test_headline_figures_are_those_docs_benchmarks_md_holds():
+    """The front page's headline table is the one bench/record.py makes from the benchmarks."""
+    from bench.record import headline_table   # what ./snake bench writes there
+    assert headline_table((ROOT / 'docs' / 'benchmarks.md').read_text()) in README

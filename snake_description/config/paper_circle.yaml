@@ -1,4 +1,4 @@
-# The paper's benchmark path (Section 4, Eq. 26, read in centimetres; see ROBOT.md):
+# The paper's benchmark path (Section 4, Eq. 26, read in centimetres; see docs/robot.md):
 # a circle of radius sqrt(10) cm about the centre, its plane tilted about base x.
 # Units: m, rad. Frame: base_link.
 centre: [0.190, 0.020, 0.130]

@@ -1,5 +1,5 @@
 # The P5R snake robot (Omisore et al., Micromachines 2020, 11, 386), as defined in
-# shared/design/ROBOT.md. This file is the single source of truth for every number of the
+# docs/robot.md. This file is the single source of truth for every number of the
 # robot: the URDF, kinematics, dynamics, planner, tests and benchmarks all read it.
 # Units: SI (m, rad, kg, kg*m^2, s). Standard DH, frame i at the distal end of link i.
 name: snake_p5r

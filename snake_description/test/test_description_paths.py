@@ -1,4 +1,4 @@
-"""The paper circle against ROBOT.md's numbers, typed independently."""
+"""The paper circle against docs/robot.md's numbers, typed independently."""
 import numpy as np
 from snake_description.paths import paper_cases, paper_circle
 

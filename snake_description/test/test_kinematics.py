@@ -14,7 +14,7 @@ def random_configs(n, seed=0):
 
 
 def test_zero_configuration_is_an_L():
-    # ROBOT.md: 100 mm along base z, then 320 mm along base x.
+    # docs/robot.md: 100 mm along base z, then 320 mm along base x.
     np.testing.assert_allclose(tip_position(MODEL, np.zeros(6)), [0.320, 0.0, 0.100], atol=1e-15)
     np.testing.assert_allclose(joint_positions(MODEL, np.zeros(6))[1], [0.0, 0.0, 0.100], atol=1e-15)
 

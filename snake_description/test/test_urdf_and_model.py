@@ -11,7 +11,7 @@ MODEL = load_model()
 
 
 def test_model_matches_robot_md_by_hand():
-    # ROBOT.md's table, typed independently of the YAML.
+    # The paper's Table 1 (docs/robot.md), typed independently of the YAML.
     assert MODEL.joint_names == ('insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4')
     np.testing.assert_allclose(MODEL.lower, [0, -np.pi] + [-3 * np.pi / 4] * 4)
     np.testing.assert_allclose(MODEL.upper, [0.002, np.pi] + [3 * np.pi / 4] * 4)

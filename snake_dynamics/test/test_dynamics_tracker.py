@@ -109,7 +109,7 @@ def test_kinematic_robot_effort_is_the_motion_torque(dyn):
 
 
 def _cycloid(q0, q1, T, t):
-    """ROBOT.md's cycloidal law, by hand."""
+    """docs/robot.md's cycloidal law, by hand."""
     s = np.clip(t / T, 0, 1)
     pos = q0 + (q1 - q0) * (s - np.sin(2 * np.pi * s) / (2 * np.pi))
     vel = (q1 - q0) * (1 - np.cos(2 * np.pi * s)) / T if 0 <= t <= T else 0 * q0

@@ -26,7 +26,7 @@ def test_cycloid_rest_points_and_peaks():
     np.testing.assert_allclose(sdd, 0, atol=1e-12)
     t = np.linspace(0, T, 100001)
     s, sd, sdd = law(t)
-    # derivatives by finite differences of s itself, and the peaks ROBOT.md predicts
+    # derivatives by finite differences of s itself, and the peaks docs/robot.md predicts
     np.testing.assert_allclose(np.gradient(s, t)[1:-1], sd[1:-1], atol=1e-6)
     assert abs(np.max(np.abs(dq[5] * sd)) - 2 * abs(dq[5]) / T) < 1e-9
     assert abs(np.max(np.abs(dq[5] * sdd)) - 2 * math.pi * abs(dq[5]) / T ** 2) < 1e-6

@@ -1,4 +1,4 @@
-# The default scene: five obstacles around the paper's benchmark circle (ROBOT.md, Eq. 26),
+# The default scene: five obstacles around the paper's benchmark circle (docs/robot.md, Eq. 26),
 # the situation of the paper's Fig. 10. The naive pose (branch +1, elbows (+1, -1), h = 0,
 # the mid-point P_R4 on the chord) hits at least two of them along the circle; the planner
 # avoids them inside the IK family. Poses in base_link: xyz (m), rpy (rad). Sizes in m.
