@@ -1,18 +1,21 @@
-"""Run nodes so that parallel runs never see each other: a private ROS_DOMAIN_ID per run
-(held with a lock file while the run lasts) and discovery limited to localhost.
+"""
+Run nodes so that parallel runs never see each other.
+
+A private ROS_DOMAIN_ID per run (held with a lock file while the run lasts) and discovery
+limited to localhost (docs/reliability.md, Network hygiene).
 
 No rclpy here: these are environment and process helpers, used by tests and the demo.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import fcntl
 import os
+from pathlib import Path
 import random
 import signal
 import subprocess
 import tempfile
-from dataclasses import dataclass, field
-from pathlib import Path
 
 from ..dds_profile import use_shipped_profile
 
@@ -47,12 +50,16 @@ def lease_domain() -> DomainLease:
             os.close(fd)
             continue
         return DomainLease(domain_id, fd)
-    raise RuntimeError(f'all ROS domain ids {_DOMAIN_RANGE.start}..{_DOMAIN_RANGE.stop - 1} are in use')
+    raise RuntimeError(f'all ROS domain ids {_DOMAIN_RANGE.start}..{_DOMAIN_RANGE.stop - 1} '
+                       'are in use')
 
 
 def isolate_environment(domain_id: int, env: dict | None = None) -> dict:
-    """Set (in `env`, default os.environ) the domain id, localhost-only discovery and the
-    shipped DDS profile (dds_profile.use_shipped_profile)."""
+    """
+    Set the domain id, localhost-only discovery and the shipped DDS profile; return `env`.
+
+    In `env`, default os.environ; the profile is dds_profile.use_shipped_profile's.
+    """
     env = os.environ if env is None else env
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -63,16 +70,19 @@ def isolate_environment(domain_id: int, env: dict | None = None) -> dict:
 
 
 def executable_path(package: str, executable: str, prefix: str | None = None) -> Path:
-    """Where `ros2 run package executable` finds it: <prefix>/lib/<package>/<executable>.
+    """
+    Where `ros2 run package executable` finds it: <prefix>/lib/<package>/<executable>.
 
-    prefix defaults to the package's entry in AMENT_PREFIX_PATH (the colcon overlay)."""
+    prefix defaults to the package's entry in AMENT_PREFIX_PATH (the colcon overlay).
+    """
     if prefix is None:
         for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
             if p and (Path(p) / 'lib' / package / executable).exists():
                 prefix = p
                 break
         else:
-            raise FileNotFoundError(f'executable {executable!r} of package {package!r} not found in AMENT_PREFIX_PATH')
+            raise FileNotFoundError(f'executable {executable!r} of package {package!r} not found '
+                                    'in AMENT_PREFIX_PATH')
     return Path(prefix) / 'lib' / package / executable
 
 
@@ -92,7 +102,8 @@ def ros_args(params: dict | None = None, remaps: dict | None = None,
 
 
 class NodeProcess:
-    """An installed node started as its own process; stop() sends SIGINT and waits.
+    """
+    An installed node started as its own process; stop() sends SIGINT and waits.
 
     Output goes to `log_path` (a file) so a chatty node never blocks on a full pipe.
     `extra_args` are the executable's own arguments, placed before `--ros-args`; `wrapper`
@@ -100,8 +111,9 @@ class NodeProcess:
     """
 
     def __init__(self, package: str, executable: str, log_path: Path, params: dict | None = None,
-                 remaps: dict | None = None, params_file: str | None = None, env: dict | None = None,
-                 extra_args: list[str] | None = None, wrapper: list[str] | None = None):
+                 remaps: dict | None = None, params_file: str | None = None,
+                 env: dict | None = None, extra_args: list[str] | None = None,
+                 wrapper: list[str] | None = None):
         self.name = f'{package}/{executable}'
         self.log_path = Path(log_path)
         cmd = [*(wrapper or []), str(executable_path(package, executable)), *(extra_args or []),

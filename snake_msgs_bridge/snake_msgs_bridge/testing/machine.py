@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import os
-import platform
 from pathlib import Path
+import platform
 
 
 def cpu_model() -> str:
-    """The CPU's model name from /proc/cpuinfo (else what `platform` knows)."""
+    """Return the CPU's model name from /proc/cpuinfo (else what `platform` knows)."""
     try:
         for line in Path('/proc/cpuinfo').read_text().splitlines():
             if line.startswith('model name'):
@@ -18,5 +18,6 @@ def cpu_model() -> str:
 
 
 def describe(*extras: str) -> str:
-    """'<CPU model>, <n> cores, Python <version>' followed by `extras` (e.g. library versions)."""
-    return ', '.join([cpu_model(), f'{os.cpu_count()} cores', f'Python {platform.python_version()}', *extras])
+    """Return '<CPU model>, <n> cores, Python <version>' and `extras` (e.g. library versions)."""
+    return ', '.join([cpu_model(), f'{os.cpu_count()} cores',
+                      f'Python {platform.python_version()}', *extras])

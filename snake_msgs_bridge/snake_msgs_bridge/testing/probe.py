@@ -1,5 +1,8 @@
-"""A client node with its own rclpy Context, driven without a clock: publish, collect, and
-spin until a condition holds or a timeout passes. Tests and the demo talk to nodes with it.
+"""
+A client node with its own rclpy Context, driven without a clock.
+
+Publish, collect, and spin until a condition holds or a timeout passes. Tests and the demo
+talk to nodes with it.
 """
 from __future__ import annotations
 
@@ -15,7 +18,8 @@ from ..topics import Topic
 
 
 class Probe:
-    """Owns a private Context, one node and one executor. Use as a context manager.
+    """
+    Owns a private Context, one node and one executor. Use as a context manager.
 
     Other nodes (e.g. a node under test) can be added to the same executor with add_node().
     """
@@ -46,7 +50,8 @@ class Probe:
 
     def publisher(self, topic: Topic):
         if topic.name not in self._publishers:
-            self._publishers[topic.name] = self.node.create_publisher(topic.msg_class, topic.name, topic.qos)
+            self._publishers[topic.name] = self.node.create_publisher(
+                topic.msg_class, topic.name, topic.qos)
         return self._publishers[topic.name]
 
     def publish(self, topic: Topic, msg) -> None:
