@@ -100,7 +100,14 @@ def write_section(name: str, lines: list[str], command: str, load_start: str) ->
     now = datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')
     head = [f'machine: {describe()}', f'load average at start: {load_start}; run {now}',
             f'command: {command}', '']
-    body = [ln if ln.startswith('|') or not ln.strip() else f'{ln}  ' for ln in head + lines]
+
+    def breaks(text_lines):   # markdown line breaks, tables left as they are
+        return [ln if ln.startswith('|') or not ln.strip() else f'{ln}  ' for ln in text_lines]
+
+    if any(ln.startswith('|') for ln in lines):
+        body = breaks(head + lines)
+    else:   # a plain-text table keeps its columns in a code block
+        body = breaks(head) + ['```', *lines, '```']
     block = '\n'.join([begin, '', *body, '', f'load average at end: {load()}  ', '', end])
     text = DOC.read_text(encoding='utf-8') if DOC.is_file() else '# Benchmarks\n'
     if section(text, name) is not None:
@@ -109,7 +116,7 @@ def write_section(name: str, lines: list[str], command: str, load_start: str) ->
     else:
         text = text.rstrip() + f'\n\n## {name}\n\n' + block + '\n'
     DOC.write_text(text, encoding='utf-8')
-    print(f'wrote the {name} section of {DOC.relative_to(ROOT)}', file=sys.stderr)
+    print(f'wrote the {name} section of {DOC}', file=sys.stderr)
 
 
 def main(argv: list[str]) -> int:
