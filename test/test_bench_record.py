@@ -32,6 +32,7 @@ def test_a_failed_or_no_docs_run_leaves_the_file_alone(tmp_path, monkeypatch):
     calls = []
 
     class Child:
+
         def __init__(self, argv, **kwargs):
             calls.append(argv)
             self.stdout = iter(['| t |\n'])
