@@ -12,15 +12,10 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-import sys
 import tempfile
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / 'test'))   # the flood driver the short tests use
-
-from snake_msgs_bridge.isolation import (isolate_environment, lease_domain,  # noqa: E402
-                                         NodeProcess)
-from snake_msgs_bridge.machine import describe  # noqa: E402
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
+from snake_msgs_bridge.testing.machine import describe
 
 
 def main() -> None:
@@ -32,10 +27,9 @@ def main() -> None:
     lease = lease_domain()
     isolate_environment(lease.domain_id)
     # imported after the environment is set: rclpy reads it at init
-    from flood_driver import flood
     from snake_msgs_bridge import topics
-    from snake_msgs_bridge.probe import Probe
-    from test_reliability_flood import ik_request, torque_request
+    from snake_msgs_bridge.testing.probe import Probe
+    from testkit.flood import flood, ik_request, torque_request
 
     runs = [('snake_kinematics', 'ik_node', topics.IK_REQUEST, topics.IK_STATUS, ik_request,
              args.ik_rate),

@@ -26,11 +26,11 @@ import time
 
 import numpy as np
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.isolation import isolate_environment, lease_domain, NodeProcess
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.machine import describe
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import read_messages, RecordingWriter, summarize
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
+from snake_msgs_bridge.testing.machine import describe
+from snake_msgs_bridge.testing.probe import Probe
 
 NAMES = ['insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
 GAPS_MS = (5, 20, 60, 7, 33, 12, 45, 5, 25, 50, 9, 30, 15, 40, 6)
@@ -121,9 +121,8 @@ def run_recorder(kind: str, rate: float, count: int, depth: int, tmp: Path) -> t
         stop = rec.stop
     else:
         out = open(log, 'wb')
-        proc = subprocess.Popen([
-            sys.executable, __file__, '--naive-record', str(path)], stdout=out,
-                                stderr=subprocess.STDOUT)
+        proc = subprocess.Popen([sys.executable, __file__, '--naive-record', str(path)],
+                                stdout=out, stderr=subprocess.STDOUT)
 
         def stop():
             proc.send_signal(2)

@@ -18,8 +18,8 @@ from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.netns import HostNetwork, PLACEMENT
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 
 # Stamps of the round-trip probes: outside every case's range (drive.CASE_STAMP * (c + 1) + k).
 ROUND_TRIP_STAMP = 900_000_000
@@ -34,8 +34,9 @@ def round_trips(probe: Probe, n: int = 50, timeout: float = 10.0) -> dict:
     """
     Time `n` IK round trips from the operator host to ik_node on the compute host.
 
-    `n` IK requests from here (operator) to ik_node (compute), one at a time: round trip to its
-    solution (ms) — study.json's `round_trips`.
+    `n` IK requests from here (operator) to ik_node (compute), one at a time.
+
+    Round trip to its solution (ms) — study.json's `round_trips`.
     """
     got: dict[int, float] = {}
     probe.node.create_subscription(

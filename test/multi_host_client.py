@@ -44,8 +44,8 @@ from snake_msgs_bridge.geometry import array_to_point_stamped  # noqa: E402
 from snake_msgs_bridge.joint_state import (arrays_to_joint_state,  # noqa: E402
                                            joint_state_to_arrays)
 from snake_msgs_bridge.netns import HostNetwork  # noqa: E402
-from snake_msgs_bridge.probe import Probe  # noqa: E402
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns  # noqa: E402
+from snake_msgs_bridge.testing.probe import Probe  # noqa: E402
 
 NAMES = default_model().joint_names
 

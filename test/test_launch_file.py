@@ -7,7 +7,7 @@ the build, with its config.
 import ast
 from pathlib import Path
 
-from snake_msgs_bridge.isolation import executable_path
+from snake_msgs_bridge.testing.isolation import executable_path
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = ROOT / 'snake_planner' / 'launch' / 'snake.launch.py'

@@ -27,13 +27,13 @@ import sys
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
-from safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import OK
-from snake_msgs_bridge.isolation import NodeProcess
 from snake_msgs_bridge.netns import (HostNetwork, namespaces, NetnsError, PLACEMENT, PREFIX,
                                      remove_stale)
+from snake_msgs_bridge.testing.isolation import NodeProcess
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 
 pytestmark = pytest.mark.system
 ROOT = Path(__file__).resolve().parent.parent

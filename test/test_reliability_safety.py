@@ -2,7 +2,7 @@
 Safety invariants, checked by an engine that shares no code with the planner.
 
 Safety invariants, checked by an engine that shares no code with the planner
-(test/safety_oracle.py: pinocchio FK, coal pair by pair, finite differences).
+(testkit/safety_oracle.py: pinocchio FK, coal pair by pair, finite differences).
 
 First the checker itself: its FK and distances agree with hand values and with
 analytic/dense-sampled distances, and it flags each kind of violation in a deliberately
@@ -16,7 +16,6 @@ planner_node then streams. The 10 000-scene version is bench/safety_invariants.p
 """
 import numpy as np
 import pytest
-from safety_oracle import random_scene, SafetyChecker, solids_from_markers
 from snake_description import default_model, frame_poses
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.markers import marker_array_to_specs
@@ -25,6 +24,7 @@ from snake_planner.collision import CollisionWorld
 from snake_planner.obstacle_markers import obstacles_from_specs
 from snake_planner.planning import plan, PlanningError
 from snake_planner.smooth import timed_plan
+from testkit.safety_oracle import random_scene, SafetyChecker, solids_from_markers
 from visualization_msgs.msg import Marker
 
 MODEL = default_model()

@@ -27,10 +27,10 @@ from snake_kinematics.ik_node import IkNode
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.bags import BagError, read_bag
 from snake_msgs_bridge.diagnostics import status_values
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import RecordingWriter
-from snake_msgs_bridge.replay import diff_messages
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
+from snake_msgs_bridge.testing.replay import diff_messages
 from snake_planner.obstacle_node import ObstacleNode
 from snake_planner.planner_node import PlannerNode
 import yaml
@@ -154,11 +154,7 @@ def downgrade(path: Path, version: int) -> Path:
 
 
 def write_ros1(path: Path) -> Path:
-    """
-    Return the same requests as a ROS 1 bag (Noetic types.
-
-    Header with seq), by rosbags' writer.
-    """
+    """Return the same requests as a ROS 1 bag (Noetic types: Header with seq), by rosbags."""
     T = ROS1.types
     with Writer1(path) as writer:
         conn = writer.add_connection(topics.IK_REQUEST.resolved(), POINT_STAMPED, typestore=ROS1)

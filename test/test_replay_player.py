@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import read_messages, RecordingWriter
+from snake_msgs_bridge.testing.probe import Probe
 
 pytestmark = pytest.mark.system
 
@@ -22,8 +22,8 @@ DATA = Path(__file__).resolve().parent / 'data'
 
 def raw_collector(probe, name, msg_class, qos):
     box = []
-    probe.node.create_subscription(msg_class, name, lambda data, info: box.append((
-        data, info['received_timestamp'])),
+    probe.node.create_subscription(msg_class, name, lambda data,
+                                   info: box.append((data, info['received_timestamp'])),
                                    qos, raw=True)
     return box
 

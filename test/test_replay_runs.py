@@ -19,8 +19,8 @@ from rclpy.parameter import Parameter
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.probe import Probe
-from snake_msgs_bridge.replay import diff_messages, QueryReplay
+from snake_msgs_bridge.testing.probe import Probe
+from snake_msgs_bridge.testing.replay import diff_messages, QueryReplay
 import yaml
 
 DATA = Path(__file__).resolve().parent / 'data'

@@ -13,14 +13,14 @@
 # limitations under the License.
 
 # The packages' test_*_flake8.py (what `ros2 pkg create --build-type ament_python` writes),
-# for what no package holds: the repository's own tests, benchmarks, demo and conftest.py.
+# for what no package holds: the repository's tests, testkit, benchmarks, demo, conftest.py.
 
 from pathlib import Path
 
 from ament_flake8.main import main_with_errors
 import pytest
 
-PATHS = ['conftest.py', 'bench', 'demo', 'test']
+PATHS = ['conftest.py', 'bench', 'demo', 'test', 'testkit']
 
 
 @pytest.mark.flake8

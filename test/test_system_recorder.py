@@ -19,8 +19,8 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
 from std_msgs.msg import String
 import yaml
 
@@ -32,9 +32,8 @@ NAMES = ['insertion', 'plane', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
 
 
 def joint_state(k: int):
-    return arrays_to_joint_state(NAMES, np.arange(6) * 0.01 + k * 1e-3, velocity=np.full(
-        6, k * 0.5),
-                                 stamp_ns=1_000_000_000 + k)
+    return arrays_to_joint_state(NAMES, np.arange(6) * 0.01 + k * 1e-3,
+                                 velocity=np.full(6, k * 0.5), stamp_ns=1_000_000_000 + k)
 
 
 def read_with_mcap(path):

@@ -11,9 +11,9 @@ import pytest
 from rclpy.parameter import Parameter
 from rosbags.typesys import get_typestore, Stores
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import RecordingError, RecordingWriter
 from snake_msgs_bridge.replayer import ReplayerNode
+from snake_msgs_bridge.testing.probe import Probe
 from std_msgs.msg import String
 
 STORE = get_typestore(Stores.ROS2_JAZZY)

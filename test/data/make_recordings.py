@@ -30,12 +30,12 @@ from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
-from snake_msgs_bridge.isolation import isolate_environment, lease_domain, NodeProcess
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.markers import MarkerSpec, specs_to_marker_array
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.recording import summarize
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
+from snake_msgs_bridge.testing.probe import Probe
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 import yaml
 
@@ -70,9 +70,8 @@ def _cycloid_request(q0, q1, duration, n, k):
     sd = (1 - np.cos(2 * np.pi * tau)) / duration
     sdd = 2 * np.pi * np.sin(2 * np.pi * tau) / duration ** 2
     dq = np.asarray(q1) - np.asarray(q0)
-    return arrays_to_joint_trajectory(NAMES, t, q0 + s[
-        :, None] * dq, sd[:, None] * dq, sdd[:, None] * dq,
-                                      stamp_ns=T0 + k)
+    return arrays_to_joint_trajectory(NAMES, t, q0 + s[:, None] * dq, sd[:, None] * dq,
+                                      sdd[:, None] * dq, stamp_ns=T0 + k)
 
 
 def torque_queries():
@@ -115,7 +114,7 @@ def _update(specs, k):
 
 def plan_queries():
     """
-    Return the plan queries on the default scene.
+    Return the default scene.
 
     Plan through circle points, add an obstacle, plan again, bad input.
     """
@@ -124,9 +123,8 @@ def plan_queries():
     pose[:3, 3] = [0.2, 0.05, 0.13]
     blocker = MarkerSpec(ns='extra', id=1, action='add', kind='sphere', scale=np.full(3, 0.012),
                          pose=pose)
-    bad_box = MarkerSpec(ns='extra', id=2, action='add', kind='box', scale=np.array([0.01, -0.01,
-                                                                                     0.01]),
-                         pose=np.eye(4))
+    bad_box = MarkerSpec(ns='extra', id=2, action='add', kind='box',
+                         scale=np.array([0.01, -0.01, 0.01]), pose=np.eye(4))
     return [
         (topics.PLAN_REQUEST, _plan_request(circle[:3], 0)),
         (topics.OBSTACLES_UPDATE, _update([blocker], 1)),
