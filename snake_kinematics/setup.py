@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='Snake Robotics Engineering',
     maintainer_email='eng@snake-robotics.dev',
-    description='Geometric inverse kinematics over the redundancy family of the P5R snake robot, and the IK node.',
+    description='Geometric inverse kinematics over the redundancy family of the P5R snake robot, '
+                'and the IK node.',
     license='Apache-2.0',
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
