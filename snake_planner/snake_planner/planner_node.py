@@ -36,6 +36,8 @@
 """
 from __future__ import annotations
 
+import threading
+import time
 from collections import deque
 
 import numpy as np
@@ -43,11 +45,12 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
+from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.on_demand import OnDemandSubscription, header_stamp
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 from snake_msgs_bridge.spin import StartupError, spin_node
@@ -57,6 +60,7 @@ from .obstacle_markers import obstacles_from_specs
 from .obstacles import same_obstacles
 from .planning import PlannerOptions, PlanningError, plan
 from .smooth import PROFILES, rest_is_clear, then, timed_plan
+from .stream import Halt, SetpointStream
 from .timing import Trajectory
 
 
@@ -73,7 +77,7 @@ class PlannerNode(Node):
         self.model = load_model(self.get_parameter('model_file').value or None)
         self.declare_parameter('rate_hz', 100.0, ParameterDescriptor(
             description='Rate of /snake/joint_command setpoints while streaming (Hz)',
-            floating_point_range=_range(1.0, 1000.0)))
+            floating_point_range=_range(50.0, 1000.0)))
         self.declare_parameter('speed_scale', 1.0, ParameterDescriptor(
             description='Fraction of every joint velocity and acceleration limit the cycloids may use',
             floating_point_range=_range(0.01, 1.0)))
@@ -125,26 +129,17 @@ class PlannerNode(Node):
         self._period_ns = int(round(1e9 / float(p('rate_hz').value)))
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
-        self._have_obstacles = False
+        self._obstacles = 'none'   # 'none' received yet, 'known', or 'unknown' (a set was rejected)
+        self._lock = threading.Lock()   # _joint_q, _rest, _stale, own stamps (stream, worker, executor)
         self._joint_q: np.ndarray | None = None
-        # Staleness of /joint_states: when the last valid one arrived (node clock, ns), how
-        # long this node has been listening since (ns, see _stale_joint_states), when its
-        # timer last ran, and whether the silence has been acted on.
-        self._joint_ns: int | None = None
-        self._silent_ns = 0
-        self._tick_ns: int | None = None
         self._stale = False
-        self._motion = None   # timing.Trajectory, smooth.SmoothTrajectory or smooth.Chain
-        self._t0_ns = 0
-        self._via: np.ndarray | None = None
-        self._via_times: np.ndarray | None = None
-        self._request_stamp = 0
         # Where our last motion came to rest, while no other node has commanded the robot
         # since: a new motion starts there (the robot settles on it), not at the lagging
         # /joint_states, so the setpoint stream stays continuous.
         self._rest: np.ndarray | None = None
         self._own_stamps: deque = deque(maxlen=4096)
         self._own_set: set = set()
+        self._jobs = JobSlot()
 
         self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name,
                                                topics.PLAN_TRAJECTORY.qos)
@@ -152,73 +147,97 @@ class PlannerNode(Node):
                                                  topics.PLAN_STATUS.qos)
         self._cmd_pub = self.create_publisher(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
                                               topics.JOINT_COMMAND.qos)
-        self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, self._on_joint_state,
-                                 topics.JOINT_STATES.qos)
+        # read when needed (a request, a streamed setpoint, the idle watch), not per message
+        self._joint_states = OnDemandSubscription(self, topics.JOINT_STATES)
+        self._commands = OnDemandSubscription(self, topics.JOINT_COMMAND)
         self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles,
                                  topics.OBSTACLES.qos)
         self.create_subscription(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name, self._on_request,
                                  topics.PLAN_REQUEST.qos)
-        self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, self._on_command,
-                                 topics.JOINT_COMMAND.qos)
-        self.create_timer(self._period_ns * 1e-9, self._on_tick)
+        self._stream = SetpointStream(self.model, self._period_ns, self._now_ns, self._publish_setpoint,
+                                      self._check_inputs, self._on_stream_end)
+        self._worker = threading.Thread(target=self._work, name='planner_worker', daemon=True)
+        self._worker.start()
+
+    def destroy_node(self):
+        self._jobs.close()
+        self._stream.close()
+        self._worker.join(timeout=2.0)
+        return super().destroy_node()
 
     # --- inputs ----------------------------------------------------------------------------
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def _on_joint_state(self, msg) -> None:
+    def _poll_joint_states(self) -> bool:
+        """Take the /joint_states waiting; the newest valid one becomes the current state.
+        True when a valid one was taken."""
+        if not self._joint_states.poll():
+            return False
         try:
-            self._joint_q = joint_state_to_arrays(msg, self.model.joint_names).position
+            q = joint_state_to_arrays(self._joint_states.latest(), self.model.joint_names).position
         except MessageError as e:
             self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
-            return
-        self._joint_ns, self._silent_ns = self._now_ns(), 0
-        if self._stale:
-            self._stale = False
+            return False
+        with self._lock:
+            self._joint_q = q
+            back, self._stale = self._stale, False
+        if back:
             self.get_logger().info(f'{topics.JOINT_STATES.name} arrive again')
+        return True
 
-    def _stale_joint_states(self, now: int) -> dict | None:
-        """None while /joint_states are fresh; else the status values saying how old the last
-        one is (s). Stale means: no valid message for longer than joint_state_timeout of this
-        node's listening time, which each tick advances by the time since the previous tick
-        (or since the last state, if later), at most two periods. A stall of this node itself
-        (planning a long request, a loaded machine) leaves the states queued unread, so it
-        does not count as the robot's silence.
-
-        The first time the states are stale, the rest setpoint is forgotten and a running
-        motion stops streaming with an ERROR status 'stale_joint_states' for its request."""
-        if self._joint_ns is None or self._silent_ns <= self.joint_state_timeout * 1e9:
+    def _silence(self) -> dict | None:
+        """None while /joint_states are fresh; else the status values saying how long they
+        have been silent (s): the longest gap between receptions since the watch began (the
+        stream started, or our motion came to rest) or the age of the newest, whichever is
+        longer, against joint_state_timeout."""
+        silence = self._joint_states.silence_ns()
+        if silence is None or silence <= self.joint_state_timeout * 1e9:
             return None
-        values = {'joint_state_age_s': (now - self._joint_ns) * 1e-9,
-                  'joint_state_timeout_s': self.joint_state_timeout}
-        if not self._stale:
-            self._stale = True
-            self._rest = None
-            what = self._silence(values)
-            if self._motion is not None:
-                failed = self._via is None   # only the stop after a failed plan: its ERROR is sent already
-                self._set_motion(None, now, None, None)
-                if failed:
-                    self.get_logger().error(f'{what}: stopped streaming {topics.JOINT_COMMAND.name}')
-                else:
-                    self._error(self._request_stamp, 'stale_joint_states',
-                                f'{what}: stopped streaming {topics.JOINT_COMMAND.name}; the next request starts '
-                                f'from fresh {topics.JOINT_STATES.name}', {**values, 'event': 'stale_inputs'})
-            else:
-                self.get_logger().warning(f'{what}: the next request starts from fresh {topics.JOINT_STATES.name}')
-        return values
+        return {'joint_state_age_s': silence * 1e-9, 'joint_state_timeout_s': self.joint_state_timeout}
 
     @staticmethod
-    def _silence(values: dict) -> str:
+    def _describe_silence(values: dict) -> str:
         return (f'no valid {topics.JOINT_STATES.name} for {values["joint_state_age_s"]:.3f} s '
                 f'(joint_state_timeout {values["joint_state_timeout_s"]:g} s)')
 
-    def _on_command(self, msg) -> None:
-        """A setpoint on /snake/joint_command that we did not send: someone else (e.g.
-        teleoperation) commands the robot, so our rest setpoint no longer says where it is."""
-        if (msg.header.stamp.sec, msg.header.stamp.nanosec) not in self._own_set:
-            self._rest = None
+    def _check_inputs(self, now: int) -> Halt | None:
+        """Every streamed setpoint (stream thread): stale /joint_states bring the motion to a
+        controlled stop (final: nothing is streamed after it), once per silence."""
+        self._poll_joint_states()
+        values = self._silence()
+        if values is None or self._stale:
+            return None
+        with self._lock:
+            self._stale, self._rest = True, None
+        self._joint_states.reset_gap()
+        self._jobs.cancel('stale_joint_states', f'refused: {self._describe_silence(values)}', values)
+        self.get_logger().warning(f'{self._describe_silence(values)}: stopping within the limits')
+        return Halt('stale_joint_states', {**values, 'event': 'stale_inputs'}, final=True)
+
+    def _watch_inputs(self) -> bool:
+        """While idle at our last setpoint (stream thread, every joint_state_timeout / 4):
+        forget it when /joint_states fall silent or another node commands the robot."""
+        if self._rest is None:
+            return False
+        self._poll_joint_states()
+        values = self._silence()
+        if values is not None:
+            with self._lock:
+                self._stale, self._rest = True, None
+            self.get_logger().warning(f'{self._describe_silence(values)}: the next request starts from fresh '
+                                      f'{topics.JOINT_STATES.name}')
+            return False
+        foreign = False
+        for raw, _ in self._commands.poll():
+            if header_stamp(raw) not in self._own_set:
+                foreign = True
+        if foreign:
+            with self._lock:
+                self._rest = None
+            return False
+        return True
 
     def _on_obstacles(self, msg) -> None:
         specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
@@ -227,15 +246,23 @@ class PlannerNode(Node):
                 raise rejected[0].error
             obstacles = obstacles_from_specs(specs)
         except MessageError as e:
-            self.get_logger().error(f'ignored /snake/obstacles ({e.reason}): {e}')
+            self.get_logger().error(f'rejected /snake/obstacles ({e.reason}): {e}; the obstacles are unknown '
+                                    f'until a valid set arrives')
+            first_unknown = self._obstacles != 'unknown'
+            self._obstacles = 'unknown'
+            if first_unknown:
+                values = {'obstacle_error': e.reason, 'event': 'obstacles_unknown'}
+                self._jobs.cancel('obstacles_unknown', f'refused: the obstacle set is unknown ({e.reason})', values)
+                self._stream.halt(Halt('obstacles_unknown', values, final=True))
             return
-        first = not self._have_obstacles
-        self._have_obstacles = True
-        if not first and same_obstacles(obstacles, self.world.obstacles):
+        first = self._obstacles == 'none'
+        was_known = self._obstacles == 'known'
+        self._obstacles = 'known'
+        if was_known and same_obstacles(obstacles, self.world.obstacles):
             return
         self.world = CollisionWorld(self.model, obstacles, margin=self.margin)
         self.get_logger().info(f'{len(obstacles)} obstacles')
-        if self._motion is not None:
+        if not first:
             self._check_running_motion()
 
     def _on_request(self, msg) -> None:
@@ -246,7 +273,8 @@ class PlannerNode(Node):
         try:
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
             if not msg.poses:
-                raise MessageError('empty_request', 'the request holds no via-points')
+                self._cancel(stamp)
+                return
             if len(msg.poses) > self.max_via_points:
                 raise MessageError('too_many_via_points', f'the request holds {len(msg.poses)} via-points; '
                                                           f'at most {self.max_via_points} (max_via_points)')
@@ -254,71 +282,162 @@ class PlannerNode(Node):
         except MessageError as e:
             self._error(stamp, e.reason, f'rejected plan request: {e}')
             return
-        if self.require_obstacles and not self._have_obstacles:
+        if self._obstacles == 'unknown':
+            self._error(stamp, 'obstacles_unknown', 'refused plan request: the last obstacle set was rejected; '
+                                                    'waiting for a valid one')
+            return
+        if self.require_obstacles and self._obstacles == 'none':
             self._error(stamp, 'no_obstacles', f'no obstacle set received on {topics.OBSTACLES.name} yet')
             return
-        now = self._now_ns()
-        if (stale := self._stale_joint_states(now)) is not None:
-            self._error(stamp, 'stale_joint_states', f'refused plan request: {self._silence(stale)}', stale)
+        self._poll_joint_states()
+        received = self._joint_states.received_ns
+        age = None if received is None else (time.time_ns() - received) * 1e-9
+        if self._stale or (age is not None and age > self.joint_state_timeout):
+            values = {'joint_state_age_s': age, 'joint_state_timeout_s': self.joint_state_timeout}
+            self._error(stamp, 'stale_joint_states', f'refused plan request: {self._describe_silence(values)}',
+                        values)
             return
-        if self._motion is not None:
-            prefix, source = self._motion.stop_at((now - self._t0_ns) * 1e-9, self.model), 'preempted'
-            if not prefix.pieces:   # our motion is already at rest there (its last setpoint)
-                self._rest = prefix.end
-        elif self._rest is not None and self._joint_q is not None and \
-                np.all(np.abs(self._joint_q - self._rest) <= self.resume_tolerance):
-            prefix, source = Trajectory(self.model.joint_names, self._rest, []), 'last_setpoint'
-        elif self._joint_q is not None:
-            prefix, source = Trajectory(self.model.joint_names, self._joint_q, []), 'joint_states'
-        else:
-            self._error(stamp, 'no_joint_state', f'no {topics.JOINT_STATES.name} received yet')
+        # the running motion starts coming to rest at the next setpoint; the plan starts there
+        job = Job(P, stamp, {}, 'ok', self._stream.halt())
+        if (old := self._jobs.submit(job)) is not None:
+            self._superseded(old, stamp)
+
+    def _cancel(self, stamp: int) -> None:
+        """An empty request: the running motion (and any plan pending) is cancelled."""
+        _, motion, _, meta, _ = self._stream.snapshot()
+        cancelled = self._jobs.cancel('cancelled', f'cancelled by the empty request {stamp}',
+                                      {'cancelled_by': stamp})
+        if motion is None and not cancelled:
+            self._error(stamp, 'empty_request', 'the request holds no via-points (and nothing runs to cancel)')
             return
-        self._request_stamp = stamp
-        self._start(prefix, P, stamp, now, {'start': source})
+        if motion is not None:
+            self._stream.halt(Halt('cancelled', {'cancelled_by': stamp, 'event': 'cancelled'}, final=True))
+        running = meta['stamp'] if motion is not None and meta is not None else None
+        self._status_pub.publish(make_status(
+            self.get_name(), stamp, OK, 'cancelling: the running motion comes to rest within the limits'
+            if motion is not None else 'cancelled the pending plan', 'cancelled',
+            {'cancelled_stamp': running if running is not None else -1, 'pending_cancelled': len(cancelled)},
+            topics.BASE_FRAME))
 
-    # --- planning and streaming ------------------------------------------------------------
+    def _superseded(self, job: 'Job', by: int) -> None:
+        if job.cancelled is not None and job.cancelled[0] != 'superseded':
+            reason, message, values = job.cancelled
+            self._error(job.stamp, reason, message, {**values, **job.extra})
+            return
+        self._status_pub.publish(make_status(
+            self.get_name(), job.stamp, WARN, f'superseded by the request {by} before it streamed', 'superseded',
+            {'superseded_by': by, **job.extra}, topics.BASE_FRAME))
 
-    def _start(self, prefix, P: np.ndarray, stamp: int, now: int, extra: dict, ok_reason: str = 'ok') -> bool:
-        """Plan from the end of `prefix` (a motion that ends at rest) through P, timed by the
-        profile; stream prefix + motion (or only the prefix, i.e. come to rest, when planning
-        fails). Publishes the trajectory and one status."""
+    # --- planning (worker thread) and streaming -------------------------------------------
+
+    def _work(self) -> None:
+        while (job := self._jobs.take()) is not None:
+            try:
+                self._run(job)
+            except Exception as e:   # a planning bug must not end the worker: report it
+                self.get_logger().error(f'planning failed unexpectedly ({type(e).__name__}): {e}')
+                self._error(job.stamp, 'internal_error', f'planning failed unexpectedly: {e}', job.extra)
+            finally:
+                self._jobs.done(job)
+
+    def _run(self, job: 'Job') -> None:
+        """Plan one job from where the stream comes to rest and install it at a setpoint
+        boundary; re-planned from the new stop when the obstacles change meanwhile."""
+        self._stream.set_busy(True)
         try:
-            result = plan(self.world, prefix.end, P, self.options)
+            for _ in range(20):
+                if not self._stream.wait_applied(job.halt_seq) or job.cancelled is not None:
+                    break
+                world = self.world
+                done = self._plan_and_install(job, world)
+                if job.cancelled is not None:
+                    break
+                if done or self.world is world:
+                    return
+                job.halt_seq = self._stream.halt()   # the world changed while planning: again
+            if job.cancelled is not None:
+                self._report_cancelled(job)
+        finally:
+            self._stream.set_busy(False)
+
+    def _report_cancelled(self, job: 'Job') -> None:
+        reason, message, values = job.cancelled
+        if reason == 'superseded':
+            self._superseded(job, values.get('superseded_by', -1))
+        else:
+            self._error(job.stamp, reason, message, {**values, **job.extra})
+
+    def _plan_and_install(self, job: 'Job', world: CollisionWorld) -> bool:
+        generation, motion, _, _, _ = self._stream.snapshot()
+        extra = dict(job.extra)
+        if motion is not None:
+            prefix = motion   # the stop the request began (or its rest pose, held)
+            extra.setdefault('start', 'preempted')
+        else:
+            with self._lock:
+                rest, q = self._rest, self._joint_q
+            if rest is not None and q is not None and np.all(np.abs(q - rest) <= self.resume_tolerance):
+                prefix = Trajectory(self.model.joint_names, rest, [])
+                extra.setdefault('start', 'last_setpoint')
+            elif q is not None:
+                prefix = Trajectory(self.model.joint_names, q, [])
+                extra.setdefault('start', 'joint_states')
+            else:
+                self._error(job.stamp, 'no_joint_state', f'no {topics.JOINT_STATES.name} received yet')
+                return True
+            self._joint_states.reset_gap()   # the stream watches for silences from here on
+        try:
+            result = plan(world, prefix.end, job.P, self.options)
         except PlanningError as e:
-            self._set_motion(prefix if prefix.pieces else None, now, None, None)
-            self._error(stamp, e.reason, str(e), {'via_index': e.via_index, 'link': e.link, 'obstacle': e.obstacle,
-                                                  'best_clearance_m': e.best_clearance_m, **extra})
+            if self.world is not world:
+                return False
+            if job.cancelled is not None and job.cancelled[0] != 'superseded':
+                return True   # cancelled: reported as such
+            job.cancelled = None   # a newer request came in meanwhile: this failure is the answer
+            self._error(job.stamp, e.reason, str(e), {'via_index': e.via_index, 'link': e.link,
+                                                      'obstacle': e.obstacle,
+                                                      'best_clearance_m': e.best_clearance_m, **extra})
+            return True
+        timed = timed_plan(world, result, self.profile, self.options.speed_scale)
+        if self.world is not world:
             return False
-        timed = timed_plan(self.world, result, self.profile, self.options.speed_scale)
+        if job.cancelled is not None:
+            return True
         if timed.refused is not None:
             self.get_logger().warning(f'smooth profile refused ({timed.refused.reason}): {timed.refused}; '
                                       f'streaming the motion that stops at every via-point')
-        if not prefix.pieces:
-            # From rest: the motion's clock starts once the plan exists. Starting it at the
-            # request would make the first setpoint jump ahead by the planning time.
-            now = self._now_ns()
-        motion = then(prefix, timed.trajectory)
-        self._set_motion(motion, now, P, prefix.duration + timed.via_times)
+        with self._lock:
+            self._rest = None
+        meta = {'stamp': job.stamp, 'via': job.P}
+        if motion is None:
+            offset = 0.0 if self._stream.start_from_rest(generation, timed.trajectory, meta) else None
+            shown = timed.trajectory
+        else:
+            offset = self._stream.install(generation, timed.trajectory, meta)
+            shown = then(prefix, timed.trajectory)
+        if offset is None:
+            if job.cancelled is None:
+                self._superseded(job, -1)
+            return True
+        meta['via_times'] = offset + timed.via_times
+        self._report_plan(job, result, timed, shown, extra)
+        return True
+
+    def _report_plan(self, job, result, timed, motion, extra: dict) -> None:
         sampled = motion.sample(self.sample_dt)
         self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t, sampled.q,
-                                                          sampled.qd, sampled.qdd, stamp_ns=stamp))
+                                                          sampled.qd, sampled.qdd, stamp_ns=job.stamp))
         r, v = result.report, timed.values
-        message = (f'{len(P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: {v["duration_s"]:.3f} s of '
-                   f'motion, min clearance {v["min_clearance_m"] * 1e3:.2f} mm ({v["min_clearance_link"]} to '
+        message = (f'{len(job.P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: {v["duration_s"]:.3f} s '
+                   f'of motion, min clearance {v["min_clearance_m"] * 1e3:.2f} mm ({v["min_clearance_link"]} to '
                    f'{v["min_clearance_obstacle"] or "nothing"}), {r.n_intermediate} intermediate configurations')
         if self.profile != PROFILES[0]:
             v = {**v, 'profile': timed.profile}
             message += (f'; smooth ({r.duration_s:.3f} s stopping at every via-point)' if timed.refused is None
                         else f'; stopping at every via-point: smooth refused ({timed.refused.reason})')
-        self._status_pub.publish(make_status(self.get_name(), stamp, OK, message, ok_reason,
+        self._status_pub.publish(make_status(self.get_name(), job.stamp, OK, message, job.ok_reason,
                                              {**v, 'motion_duration_s': motion.duration, **extra},
                                              topics.BASE_FRAME))
-        return True
-
-    def _set_motion(self, motion: Trajectory | None, now: int, via, via_times) -> None:
-        """The motion to stream from time `now` (ns), the via-points it goes through (None
-        for a stop) and when it reaches them (s from now)."""
-        self._motion, self._t0_ns, self._via, self._via_times = motion, now, via, via_times
 
     def _error(self, stamp: int, reason: str, message: str, values: dict | None = None) -> None:
         self.get_logger().error(message)
@@ -327,43 +446,122 @@ class PlannerNode(Node):
 
     def _check_running_motion(self) -> None:
         """After an obstacle change: if the rest of the motion would break the margin, stop
-        within limits and re-plan the via-points not reached yet."""
-        now = self._now_ns()
-        t = (now - self._t0_ns) * 1e-9
-        motion = self._motion
+        within limits and re-plan the via-points not reached yet (a plan already pending is
+        re-planned with the new obstacles by the worker instead)."""
+        _, motion, t0, meta, stopping = self._stream.snapshot()
+        if motion is None or self._jobs.active():
+            return
+        t = (self._now_ns() - t0) * 1e-9
         if not 0.0 <= t <= motion.duration or rest_is_clear(self.world, motion, t):
             return
-        if self._via is None:
+        if stopping is not None or meta is None or 'via_times' not in meta:
             self.get_logger().warning('obstacles changed: the motion already coming to rest breaks the margin')
             return
-        stop = motion.stop_at(t, self.model)
-        remaining = self._via[self._via_times > t]
+        remaining = meta['via'][meta['via_times'] > t]
         if len(remaining) == 0:
-            remaining = self._via[-1:]
+            remaining = meta['via'][-1:]
         self.get_logger().warning(f'obstacles changed: the running motion would break the margin; '
                                   f'stopping and re-planning {len(remaining)} via-points')
-        self._start(stop, remaining, self._request_stamp, now, {'event': 'obstacles_changed'}, 'replanned')
+        job = Job(remaining, meta['stamp'], {'event': 'obstacles_changed'}, 'replanned', self._stream.halt())
+        if (old := self._jobs.submit(job)) is not None:
+            self._superseded(old, meta['stamp'])
 
-    def _on_tick(self) -> None:
-        now = self._now_ns()
-        if self._tick_ns is not None and self._joint_ns is not None:
-            self._silent_ns += min(max(now - max(self._tick_ns, self._joint_ns), 0), 2 * self._period_ns)
-        self._tick_ns = now
-        if self._stale_joint_states(now) is not None or self._motion is None:
-            return
-        t = (now - self._t0_ns) * 1e-9
-        q, qd, _ = self._motion.evaluate(np.array([t]))
-        msg = arrays_to_joint_state(self.model.joint_names, q[0], qd[0], stamp_ns=now)
+    def _publish_setpoint(self, now: int, q: np.ndarray, qd: np.ndarray) -> None:
+        msg = arrays_to_joint_state(self.model.joint_names, q, qd, stamp_ns=now)
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         if len(self._own_stamps) == self._own_stamps.maxlen:
             self._own_set.discard(self._own_stamps[0])
         self._own_stamps.append(key)
         self._own_set.add(key)
         self._cmd_pub.publish(msg)
-        self._rest = None
-        if t >= self._motion.duration:
-            self._motion = None
-            self._rest = q[0]
+
+    def _on_stream_end(self, halt: Halt | None, meta, q_end: np.ndarray) -> None:
+        """The stream stopped (stream thread): at the end of a motion, or of a final stop."""
+        self._commands.poll()   # our own setpoints (and any before them) are history now
+        if halt is not None and halt.final:
+            values = {**halt.values, 'stop_duration_s': halt.duration_s, 'stop_distance': halt.distance}
+            what = {'stale_joint_states': self._describe_silence(halt.values) if 'joint_state_age_s' in halt.values
+                    else 'stale joint states', 'cancelled': 'cancelled',
+                    'obstacles_unknown': 'the obstacle set became unknown'}.get(halt.reason, halt.reason)
+            message = (f'{what}: stopped within the limits in {halt.duration_s:.3f} s '
+                       f'(largest joint travel {halt.distance:.4g}) and stopped streaming '
+                       f'{topics.JOINT_COMMAND.name}')
+            if halt.reason == 'stale_joint_states':
+                message += f'; the next request starts from fresh {topics.JOINT_STATES.name}'
+            if meta is not None:
+                self._error(meta['stamp'], halt.reason, message, values)
+            else:
+                self.get_logger().error(message)
+            if halt.reason == 'stale_joint_states':
+                return
+        with self._lock:
+            self._rest = q_end
+        self._joint_states.reset_gap()
+        self._stream.watch(self._watch_inputs, self.joint_state_timeout / 4)
+
+
+class Job:
+    """One plan to run: via-points P (m, 3), the request stamp (ns), status extras, the OK
+    reason, and the stream halt it waits for; `cancelled` (reason, message, values) once
+    cancelled."""
+
+    def __init__(self, P: np.ndarray, stamp: int, extra: dict, ok_reason: str, halt_seq: int):
+        self.P, self.stamp, self.extra, self.ok_reason, self.halt_seq = P, stamp, extra, ok_reason, halt_seq
+        self.cancelled: tuple | None = None
+
+
+class JobSlot:
+    """At most one job waiting and one running: a newer job supersedes the waiting one."""
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self._waiting: Job | None = None
+        self._running: Job | None = None
+        self._closed = False
+
+    def submit(self, job: Job) -> Job | None:
+        """Queue `job`; returns the job it superseded (waiting, or running: its result will
+        not be installed), if any."""
+        with self._cond:
+            old, self._waiting = self._waiting, job
+            if old is None and self._running is not None and self._running.cancelled is None:
+                old = self._running
+                old.cancelled = ('superseded', f'superseded by the request {job.stamp}',
+                                 {'superseded_by': job.stamp})
+                old = None   # reported by the worker when it finishes
+            self._cond.notify_all()
+            return old
+
+    def take(self) -> Job | None:
+        with self._cond:
+            self._cond.wait_for(lambda: self._waiting is not None or self._closed)
+            if self._closed:
+                return None
+            self._running, self._waiting = self._waiting, None
+            return self._running
+
+    def done(self, job: Job) -> None:
+        with self._cond:
+            if self._running is job:
+                self._running = None
+
+    def active(self) -> bool:
+        with self._cond:
+            return self._waiting is not None or self._running is not None
+
+    def cancel(self, reason: str, message: str, values: dict) -> list:
+        """Mark the waiting and the running job cancelled (the worker reports each when it
+        gets to it, with this reason); returns them."""
+        with self._cond:
+            jobs = [j for j in (self._running, self._waiting) if j is not None and j.cancelled is None]
+            for j in jobs:
+                j.cancelled = (reason, message, values)
+            return jobs
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
 
 
 def main(args=None) -> None:

@@ -341,7 +341,7 @@ TIMEOUT, TICK = 0.5, 0.01   # planner_node's defaults: joint_state_timeout (s), 
 LOADED = 0.05               # allowance (s) for a loaded machine delivering a state or a tick late
 
 
-def test_stale_joint_states_stop_the_stream_and_the_next_plan_starts_from_fresh_ones(probe):
+def test_stale_joint_states_stream_a_stop_and_the_next_plan_starts_from_fresh_ones(probe):
     status, traj, cmds, robot = _start_planner(probe)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:4], 31))
     assert probe.spin_until(lambda: status and len(cmds) > 20, 15.0)
@@ -352,12 +352,17 @@ def test_stale_joint_states_stop_the_stream_and_the_next_plan_starts_from_fresh_
     assert status_level(status[1]) == ERROR and values['reason'] == 'stale_joint_states'
     assert time_to_ns(status[1].header.stamp) == 31      # the running request's
     assert TIMEOUT < float(values['joint_state_age_s']) <= TIMEOUT + TICK + LOADED
+    probe.spin_for(0.1)   # the last setpoint, sent before the status, may arrive after it
     n = len(cmds)
     probe.spin_for(0.3)
     assert len(cmds) == n, 'commands after the stop'
     t, q, qd = _commands(cmds)
-    assert t[-1] <= robot.last_ns * 1e-9 + TIMEOUT + TICK + LOADED
+    # a controlled stop: streamed from the detection on, to rest, within the limits; then silence
+    stop_s = float(values['stop_duration_s'])
+    assert 0.0 < stop_s and t[-1] <= robot.last_ns * 1e-9 + TIMEOUT + TICK + LOADED + stop_s
+    assert np.all(qd[-1] == 0.0) and np.abs(qd[:-1]).max() > 0.0
     _assert_continuous(t, q, qd)
+    _assert_limits(cmds)
     # while the states are stale a request is refused, not planned from the last one
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[6:7], 32))
     assert probe.spin_until(lambda: len(status) >= 3, 5.0)
