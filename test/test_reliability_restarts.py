@@ -9,9 +9,10 @@ new process appearing in the graph) is printed, not asserted (a loaded machine);
 /snake/joint_command the robot receives over the whole run keeps the joint position,
 velocity and acceleration limits and the clearance margin to the scene (independent
 checker, on each unbroken stream of commands); when the planner dies the robot holds its
-position. When the robot dies the planner's inputs go stale: it stops streaming within
-joint_state_timeout of the last state (one ERROR 'stale_joint_states' for the running
-request) and publishes nothing while the robot is dead; after the restart a request is
+position. When the robot dies the planner's inputs go stale: within joint_state_timeout of
+the last state it streams a stop within the limits to rest, then stops streaming (one
+ERROR 'stale_joint_states' for the running request) and publishes nothing while the robot
+is dead; after the restart a request is
 planned from the new robot's state (its initial pose, not where the old one stood) within
 2 s of its first state, and the first command continues that state within the limits.
 """
@@ -109,7 +110,7 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
             probe.spin_for(0.3)                                   # mid-motion
             running, killed_ns = stamp[0], time.time_ns()
             procs[name].kill()
-            if name == 'robot_node':    # the planner's inputs go stale: it stops and says so once
+            if name == 'robot_node':    # the planner's inputs go stale: it stops, then says so once
                 assert probe.spin_until(lambda: stale_statuses(running), TIMEOUT + 5.0), \
                     procs['planner_node'].output()[-2000:]
                 stale_age = float(status_values(stale_statuses(running)[0])['joint_state_age_s'])
@@ -137,7 +138,10 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
                 first_state = time.monotonic()
                 last = max(time_to_ns(m.header.stamp) for m in commands)
                 stopped_after = (last - killed_ns) * 1e-9
-                assert stopped_after <= TIMEOUT + LATE, f'a command {stopped_after:.3f} s after the robot died'
+                stop_s = float(status_values(stale_statuses(running)[0])['stop_duration_s'])
+                assert stopped_after <= TIMEOUT + LATE + stop_s, \
+                    f'a command {stopped_after:.3f} s after the robot died (stop {stop_s:.3f} s)'
+                assert np.all(joint_state_to_arrays(commands[-1], MODEL.joint_names).velocity == 0.0)
                 assert len(stale_statuses(running)) == 1
                 breaks.append(len(commands))
                 values = plan(circle[::-1], timeout=2.0, wait_for=('stale_joint_states',))

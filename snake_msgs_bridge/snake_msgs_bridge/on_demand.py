@@ -57,7 +57,8 @@ class OnDemandSubscription:
     poll() takes every sample waiting (at most `depth`; older ones are dropped by the
     reader) and returns their (raw bytes, reception time ns) in arrival order; it also
     tracks the reception time of the newest and the longest gap between consecutive ones
-    since `reset_gap()`."""
+    since `reset_gap()` (a poll that finds the history full counts no gap before its first
+    sample: older ones may have been dropped unread)."""
 
     def __init__(self, node, topic: Topic, depth: int | None = None):
         qos = topic.qos if depth is None else QoSProfile(
@@ -67,6 +68,8 @@ class OnDemandSubscription:
         self._sub = node.create_subscription(topic.msg_class, topic.name, _never_called, qos,
                                              callback_group=_NeverGroup(), raw=True)
         self._lock = threading.Lock()
+        self._depth = int(qos.depth)
+        self._fresh = True
         self._raw: bytes | None = None
         self._decoded = None
         self.received_ns: int | None = None   # reception time of the newest sample taken
@@ -84,17 +87,22 @@ class OnDemandSubscription:
                     raw, info = got
                     ns = int(info.get('received_timestamp') or 0) or time.time_ns()
                     taken.append((raw, ns))
+            # a full history may have dropped older samples: no gap is known before its first
+            previous = None if len(taken) >= self._depth or self._fresh else self.received_ns
             for raw, ns in taken:
-                if self.received_ns is not None:
-                    self.max_gap_ns = max(self.max_gap_ns, ns - self.received_ns)
-                self.received_ns = ns
+                if previous is not None:
+                    self.max_gap_ns = max(self.max_gap_ns, ns - previous)
+                previous = self.received_ns = ns
+            if taken:
+                self._fresh = False
             if taken:
                 self._raw, self._decoded = taken[-1][0], None
         return taken
 
     def reset_gap(self) -> None:
+        """Start watching for gaps afresh (from the next sample taken on)."""
         with self._lock:
-            self.max_gap_ns = 0
+            self.max_gap_ns, self._fresh = 0, True
 
     def silence_ns(self, now_ns: int | None = None) -> int | None:
         """The longest silence (ns) since reset_gap(): the largest gap between receptions or
@@ -116,4 +124,4 @@ class OnDemandSubscription:
     def forget(self) -> None:
         """Drop the newest sample (latest() is None until another one is taken)."""
         with self._lock:
-            self._raw, self._decoded, self.received_ns, self.max_gap_ns = None, None, None, 0
+            self._raw, self._decoded, self.received_ns, self.max_gap_ns, self._fresh = None, None, None, 0, True

@@ -36,6 +36,7 @@
 """
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections import deque
@@ -58,8 +59,9 @@ from snake_msgs_bridge.spin import StartupError, spin_node
 from .collision import CollisionWorld
 from .obstacle_markers import obstacles_from_specs
 from .obstacles import same_obstacles
-from .planning import PlannerOptions, PlanningError, plan
-from .smooth import PROFILES, rest_is_clear, then, timed_plan
+from .plan_process import PlanProcess
+from .planning import PlannerOptions, PlanningError
+from .smooth import PROFILES, rest_is_clear, then
 from .stream import Halt, SetpointStream
 from .timing import Trajectory
 
@@ -139,7 +141,7 @@ class PlannerNode(Node):
         self._rest: np.ndarray | None = None
         self._own_stamps: deque = deque(maxlen=4096)
         self._own_set: set = set()
-        self._jobs = JobSlot()
+        self._jobs = JobSlot()   # the stream holds its rest pose while a job waits or runs
 
         self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name,
                                                topics.PLAN_TRAJECTORY.qos)
@@ -156,6 +158,9 @@ class PlannerNode(Node):
                                  topics.PLAN_REQUEST.qos)
         self._stream = SetpointStream(self.model, self._period_ns, self._now_ns, self._publish_setpoint,
                                       self._check_inputs, self._on_stream_end)
+        self._planner = PlanProcess(self.get_parameter('model_file').value or None, self.margin, self.options,
+                                    self.profile)
+        self._jobs.on_active = self._stream.set_busy
         self._worker = threading.Thread(target=self._work, name='planner_worker', daemon=True)
         self._worker.start()
 
@@ -163,6 +168,7 @@ class PlannerNode(Node):
         self._jobs.close()
         self._stream.close()
         self._worker.join(timeout=2.0)
+        self._planner.close()
         return super().destroy_node()
 
     # --- inputs ----------------------------------------------------------------------------
@@ -343,22 +349,18 @@ class PlannerNode(Node):
     def _run(self, job: 'Job') -> None:
         """Plan one job from where the stream comes to rest and install it at a setpoint
         boundary; re-planned from the new stop when the obstacles change meanwhile."""
-        self._stream.set_busy(True)
-        try:
-            for _ in range(20):
-                if not self._stream.wait_applied(job.halt_seq) or job.cancelled is not None:
-                    break
-                world = self.world
-                done = self._plan_and_install(job, world)
-                if job.cancelled is not None:
-                    break
-                if done or self.world is world:
-                    return
-                job.halt_seq = self._stream.halt()   # the world changed while planning: again
+        for _ in range(20):
+            if not self._stream.wait_applied(job.halt_seq) or job.cancelled is not None:
+                break
+            world = self.world
+            done = self._plan_and_install(job, world)
             if job.cancelled is not None:
-                self._report_cancelled(job)
-        finally:
-            self._stream.set_busy(False)
+                break
+            if done or self.world is world:
+                return
+            job.halt_seq = self._stream.halt()   # the world changed while planning: again
+        if job.cancelled is not None:
+            self._report_cancelled(job)
 
     def _report_cancelled(self, job: 'Job') -> None:
         reason, message, values = job.cancelled
@@ -387,7 +389,7 @@ class PlannerNode(Node):
                 return True
             self._joint_states.reset_gap()   # the stream watches for silences from here on
         try:
-            result = plan(world, prefix.end, job.P, self.options)
+            result, timed = self._planner.plan(world.obstacles, prefix.end, job.P)
         except PlanningError as e:
             if self.world is not world:
                 return False
@@ -398,7 +400,6 @@ class PlannerNode(Node):
                                                       'obstacle': e.obstacle,
                                                       'best_clearance_m': e.best_clearance_m, **extra})
             return True
-        timed = timed_plan(world, result, self.profile, self.options.speed_scale)
         if self.world is not world:
             return False
         if job.cancelled is not None:
@@ -511,13 +512,20 @@ class Job:
 
 
 class JobSlot:
-    """At most one job waiting and one running: a newer job supersedes the waiting one."""
+    """At most one job waiting and one running: a newer job supersedes the waiting one.
+    `on_active(bool)` is called (under the slot's lock) whenever there comes to be, or no
+    longer is, a job waiting or running."""
 
     def __init__(self):
         self._cond = threading.Condition()
         self._waiting: Job | None = None
         self._running: Job | None = None
         self._closed = False
+        self.on_active = None
+
+    def _changed(self) -> None:
+        if self.on_active is not None:
+            self.on_active(self._waiting is not None or self._running is not None)
 
     def submit(self, job: Job) -> Job | None:
         """Queue `job`; returns the job it superseded (waiting, or running: its result will
@@ -529,6 +537,7 @@ class JobSlot:
                 old.cancelled = ('superseded', f'superseded by the request {job.stamp}',
                                  {'superseded_by': job.stamp})
                 old = None   # reported by the worker when it finishes
+            self._changed()
             self._cond.notify_all()
             return old
 
@@ -544,6 +553,7 @@ class JobSlot:
         with self._cond:
             if self._running is job:
                 self._running = None
+            self._changed()
 
     def active(self) -> bool:
         with self._cond:
@@ -565,6 +575,8 @@ class JobSlot:
 
 
 def main(args=None) -> None:
+    # the stream thread waits at most this long (s) for the GIL the planning worker holds
+    sys.setswitchinterval(2e-4)
     spin_node(PlannerNode, args, fatal_what='cannot start', logger_name='planner_node')
 
 

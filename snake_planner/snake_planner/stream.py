@@ -23,6 +23,7 @@ Times: node-clock ns (stamps and motion time), s for motion time.
 """
 from __future__ import annotations
 
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -49,6 +50,17 @@ class Halt:
     distance: float = 0.0
 
 
+def realtime_priority(priority: int = 10) -> bool:
+    """Give the calling thread the SCHED_FIFO priority `priority` (Linux, needs root or
+    CAP_SYS_NICE); False, leaving it as it was, where that is not allowed. The stream thread
+    sleeps between setpoints, so it cannot starve the machine."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return True
+    except (AttributeError, OSError):
+        return False
+
+
 class SetpointStream:
 
     def __init__(self, model, period_ns: int, now_ns: Callable[[], int],
@@ -71,6 +83,7 @@ class SetpointStream:
         self._watch: tuple[Callable[[], bool], float] | None = None
         self._closed = False
         self.ticks = 0
+        self.realtime = False     # whether the stream thread got a real-time priority
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -157,6 +170,7 @@ class SetpointStream:
         self.generation += 1
 
     def _run(self) -> None:
+        self.realtime = realtime_priority()
         next_ns = None
         while True:
             watch = None

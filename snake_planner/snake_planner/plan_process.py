@@ -1,0 +1,93 @@
+"""Planning in a child process (no rclpy): plan() + smooth.timed_plan() run there, so the
+planner node's setpoint stream never waits for the GIL behind them.
+
+Measured on the 2-core test machine (bench/streaming.py): with the planning in a thread of
+the streaming process, the stream thread waited up to 70-100 ms for the GIL (C extensions
+in the collision checks and spline fits hold it) even with sys.setswitchinterval(2e-4);
+in a child process the stream keeps its period. The child is started with 'spawn' (never
+fork a process that runs DDS threads) and exits when its pipe closes (also when the node
+is killed: the read fails).
+
+Obstacle sets are sent only when they change (by identity of the tuple sent last).
+Times in s, lengths in m, configurations ordered as model.joint_names.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import threading
+
+import numpy as np
+
+from .planning import PlannerOptions, PlanningError
+
+
+def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: str) -> None:
+    from snake_description.model import load_model
+
+    from .collision import CollisionWorld
+    from .planning import plan
+    from .smooth import timed_plan
+    model = load_model(model_file)
+    world = CollisionWorld(model, (), margin=margin)
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        obstacles, start, P = job
+        if obstacles is not None:
+            world = CollisionWorld(model, obstacles, margin=margin)
+        try:
+            result = plan(world, start, P, options)
+            timed = timed_plan(world, result, profile, options.speed_scale)
+            reply = ('ok', result, timed)
+        except PlanningError as e:
+            reply = ('planning_error', e.reason, str(e), e.via_index, e.link, e.obstacle, e.best_clearance_m)
+        except Exception as e:   # reported to the node, which reports it on the status topic
+            reply = ('exception', type(e).__name__, str(e))
+        try:
+            conn.send(reply)
+        except (EOFError, OSError):
+            return
+
+
+class PlanProcess:
+    """A planning child process; plan() blocks the calling thread (not the GIL) until it
+    answers. One caller at a time."""
+
+    def __init__(self, model_file: str | None, margin: float, options: PlannerOptions, profile: str):
+        ctx = multiprocessing.get_context('spawn')
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve, args=(child, model_file, margin, options, profile),
+                                 name='planner_child', daemon=True)
+        self._proc.start()
+        child.close()
+        self._sent = None
+        self._lock = threading.Lock()
+
+    def plan(self, obstacles: tuple, start: np.ndarray, P: np.ndarray):
+        """(planning.PlanResult, smooth.TimedPlan) from `start` through P among `obstacles`;
+        raises PlanningError as planning.plan does, RuntimeError if the child failed."""
+        with self._lock:
+            send = None if obstacles is self._sent else obstacles
+            self._conn.send((send, np.asarray(start, dtype=float), np.asarray(P, dtype=float)))
+            self._sent = obstacles
+            reply = self._conn.recv()
+        if reply[0] == 'ok':
+            return reply[1], reply[2]
+        if reply[0] == 'planning_error':
+            _, reason, message, via_index, link, obstacle, best = reply
+            raise PlanningError(reason, message, via_index, link, obstacle, best)
+        raise RuntimeError(f'planning child failed ({reply[1]}): {reply[2]}')
+
+    def close(self) -> None:
+        try:
+            self._conn.send(None)
+        except (OSError, EOFError):
+            pass
+        self._proc.join(timeout=2.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._conn.close()
