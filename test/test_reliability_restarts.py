@@ -71,13 +71,15 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
             deadline = time.monotonic() + timeout
             while time.monotonic() < deadline:
                 stamp[0] += 1
-                start = len(statuses)
                 probe.publish(topics.PLAN_REQUEST, plan_request(points, stamp[0]))
-                if not probe.spin_until(lambda: len(statuses) > start, min(2.0, deadline - time.monotonic())):
+                # the answer to this request (an unanswered earlier one it supersedes says so)
+                mine = lambda: [s for s in statuses if time_to_ns(s.header.stamp) == stamp[0]]  # noqa: E731
+                if not probe.spin_until(mine, min(5.0, deadline - time.monotonic())):
                     continue
-                if status_values(statuses[-1])['reason'] not in wait_for:
-                    assert status_level(statuses[-1]) == OK, statuses[-1].status[0].message
-                    return status_values(statuses[-1])
+                answer = mine()[-1]
+                if status_values(answer)['reason'] not in wait_for:
+                    assert status_level(answer) == OK, answer.status[0].message
+                    return status_values(answer)
                 probe.spin_for(0.05)
             raise AssertionError(f'no plan within {timeout} s:\n' + procs['planner_node'].output()[-2000:])
 
@@ -139,7 +141,8 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
                 last = max(time_to_ns(m.header.stamp) for m in commands)
                 stopped_after = (last - killed_ns) * 1e-9
                 stop_s = float(status_values(stale_statuses(running)[0])['stop_duration_s'])
-                assert stopped_after <= TIMEOUT + LATE + stop_s, \
+                # the stop starts when the silence is noticed (stale_age after the last state)
+                assert stopped_after <= stale_age + stop_s + LATE, \
                     f'a command {stopped_after:.3f} s after the robot died (stop {stop_s:.3f} s)'
                 assert np.all(joint_state_to_arrays(commands[-1], MODEL.joint_names).velocity == 0.0)
                 assert len(stale_statuses(running)) == 1

@@ -13,6 +13,7 @@ Times in s, lengths in m, configurations ordered as model.joint_names.
 """
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import threading
 
@@ -21,7 +22,20 @@ import numpy as np
 from .planning import PlannerOptions, PlanningError
 
 
+class Refusal(Exception):
+    """A smooth.SmoothError as sent back from the child: its reason and message."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(reason, message)
+        self.reason = reason
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
+
 def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: str) -> None:
+    from snake_description.kinematics import tip_position
     from snake_description.model import load_model
 
     from .collision import CollisionWorld
@@ -29,6 +43,10 @@ def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: st
     from .smooth import timed_plan
     model = load_model(model_file)
     world = CollisionWorld(model, (), margin=margin)
+    try:   # warm up (first-call costs) before the first request needs it
+        plan(world, np.zeros(model.n_joints), np.array([tip_position(model, np.zeros(model.n_joints))]), options)
+    except Exception:
+        pass
     while True:
         try:
             job = conn.recv()
@@ -42,6 +60,8 @@ def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: st
         try:
             result = plan(world, start, P, options)
             timed = timed_plan(world, result, profile, options.speed_scale)
+            if timed.refused is not None:   # SmoothError does not unpickle: send what the node reads
+                timed = dataclasses.replace(timed, refused=Refusal(timed.refused.reason, str(timed.refused)))
             reply = ('ok', result, timed)
         except PlanningError as e:
             reply = ('planning_error', e.reason, str(e), e.via_index, e.link, e.obstacle, e.best_clearance_m)
