@@ -163,8 +163,27 @@ class PlannerNode(Node):
         self._jobs.on_active = self._stream.set_busy
         self._worker = threading.Thread(target=self._work, name='planner_worker', daemon=True)
         self._worker.start()
+        # swept checks of the running motion against a changed obstacle set take up to some
+        # 100 ms: off the executor, so requests (and in-process test peers) keep being served
+        self._recheck = threading.Event()
+        self._closing = False
+        self._checker = threading.Thread(target=self._check_loop, name='planner_obstacle_check', daemon=True)
+        self._checker.start()
+
+    def _check_loop(self) -> None:
+        while True:
+            self._recheck.wait()
+            self._recheck.clear()
+            if self._closing:
+                return
+            try:
+                self._check_running_motion()
+            except Exception as e:   # a checking bug must not end the thread: say so
+                self.get_logger().error(f'obstacle re-check failed ({type(e).__name__}): {e}')
 
     def destroy_node(self):
+        self._closing = True
+        self._recheck.set()
         self._jobs.close()
         self._stream.close()
         self._worker.join(timeout=2.0)
@@ -269,7 +288,7 @@ class PlannerNode(Node):
         self.world = CollisionWorld(self.model, obstacles, margin=self.margin)
         self.get_logger().info(f'{len(obstacles)} obstacles')
         if not first:
-            self._check_running_motion()
+            self._recheck.set()   # the obstacle checker thread looks at the running motion
 
     def _on_request(self, msg) -> None:
         if (bad := bad_stamp_status(self.get_name(), msg.header.stamp)) is not None:
