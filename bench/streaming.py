@@ -9,8 +9,8 @@ Per variant and streaming rate (planner_node rate_hz):
 - stop: robot_node killed mid-motion (its /joint_states stop): when the last setpoint
   went out, how far the commands moved after the stop began, and the limit-bound minimum
   (every joint braking at its acceleration limit from the velocity it had: time
-  max_j |v_j| / a_j, distance max_j v_j^2 / (2 a_j)); today's planner sends nothing, and
-  robot_node coasts velocity_timeout at the last velocity (shown as such);
+  max_j |v_j| / a_j, distance max_j v_j^2 / (2 a_j)); today's planner streams no stop
+  (travel shown: robot_node coasting velocity_timeout = 0.1 s at the last velocity);
 - CPU (% of one core, /proc utime + stime of each node and its children, 10 s windows) of
   the seven nodes idle, and of robot_node + planner_node while streaming at 100 Hz.
 
@@ -178,34 +178,32 @@ def streaming_run(root: Path, rate: float, args, logdir: Path) -> dict:
         s.probe.spin_for(1.0)
         if s.plan(circle[::-1]):
             s.probe.spin_for(1.0)
-            a = len(s.commands)
-            v_before = joint_state_to_arrays(s.commands[-1], MODEL.joint_names, require=('velocity',)).velocity
+            a, n_status = len(s.commands), len(s.statuses)
             killed = time.time_ns()
-            last_state = time_to_ns(s.states[-1].header.stamp) if s.states else killed
             s.nodes['robot_node'].kill()
             s.probe.spin_for(3.0)
+            last_state = max(time_to_ns(m.header.stamp) for m in s.states if time_to_ns(m.header.stamp) <= killed)
             cmds = s.commands[a:]
             ns = stamps(cmds)
             arr = [joint_state_to_arrays(c, MODEL.joint_names, require=('position', 'velocity')) for c in cmds]
             q = np.array([x.position for x in arr])
             v = np.array([x.velocity for x in arr])
-            after = ns > last_state + 0.45e9      # the timeout is 0.5 s: from the stop's start on
-            if after.any():
-                i = int(np.argmax(after))
-                v0 = v[i]
-                stop_t = (ns[-1] - ns[i]) * 1e-9
-                stop_d = float(np.max(np.abs(q[-1] - q[i])))
-                bound_t = float(np.max(np.abs(v0) / MODEL.acceleration_limit))
-                bound_d = float(np.max(v0 ** 2 / (2 * MODEL.acceleration_limit)))
-                out['stop'] = ('streamed', stop_t, stop_d, bound_t, bound_d, bool(np.all(v[-1] == 0)),
+            stops = [st for st in s.statuses[n_status:] if 'stop_duration_s' in status_values(st)]
+            if stops:
+                began = ns[-1] - int(float(status_values(stops[0])['stop_duration_s']) * 1e9)
+                i = max(int(np.searchsorted(ns, began)), 1)
+                v0 = v[i - 1]
+                out['stop'] = ('streamed', (ns[-1] - ns[i - 1]) * 1e-9, float(np.max(np.abs(q[-1] - q[i - 1]))),
+                               float(np.max(np.abs(v0) / MODEL.acceleration_limit)),
+                               float(np.max(v0 ** 2 / (2 * MODEL.acceleration_limit))), bool(np.all(v[-1] == 0)),
                                (ns[-1] - last_state) * 1e-9)
             else:
-                v0 = v[-1] if len(v) else v_before
-                coast = 0.1   # robot_node velocity_timeout
-                out['stop'] = ('none sent', 0.0, float(np.max(np.abs(v0)) * coast),
+                v0 = v[-1]
+                coast = 0.1   # robot_node's velocity_timeout: it coasts at the last velocity, then holds
+                out['stop'] = ('none', 0.0, float(np.max(np.abs(v0)) * coast),
                                float(np.max(np.abs(v0) / MODEL.acceleration_limit)),
-                               float(np.max(v0 ** 2 / (2 * MODEL.acceleration_limit))), False,
-                               (ns[-1] - last_state) * 1e-9 if len(ns) else float('nan'))
+                               float(np.max(v0 ** 2 / (2 * MODEL.acceleration_limit))), bool(np.all(v[-1] == 0)),
+                               (ns[-1] - last_state) * 1e-9)
     finally:
         s.close()
     return out
@@ -257,8 +255,9 @@ def main() -> None:
     print(f'machine: {describe()}; load average {os.getloadavg()[0]:.1f} at start (shared machine: both '
           f'variants measured in this run, interleaved)\n')
     print(f'| rate Hz | variant | period p50 / p99 / max ms | largest gap ms ({args.requests} pre-empting '
-          f'requests, 20 via-points, smooth) | p99 gap ms | stop after /joint_states stop: sent, time s, '
-          f'travel, bound time s, bound travel, ends at rest |')
+          f'requests, 20 via-points, smooth) | p99 gap ms | stop after /joint_states stop: stop sent, '
+          f'stop time s, travel, bound time s, bound travel, last setpoint at rest, last setpoint after the last '
+          f'state s |')
     print('|---|---|---|---|---|---|')
     for rate in args.rates:
         for name, root in roots.items():
@@ -272,7 +271,8 @@ def main() -> None:
             jit = f'{j[0] * 1e3:.2f} / {j[1] * 1e3:.2f} / {j[2] * 1e3:.1f}' if j else '-'
             pre = f'{p[0] * 1e3:.1f}' if p else '-'
             p99 = f'{p[1] * 1e3:.1f}' if p else '-'
-            stop = (f'{st[0]}, {st[1]:.3f}, {st[2]:.4f}, {st[3]:.3f}, {st[4]:.4f}, {st[5]}' if st else '-')
+            stop = (f'{st[0]}, {st[1]:.3f}, {st[2]:.4f}, {st[3]:.3f}, {st[4]:.4f}, {st[5]}, {st[6]:.3f}'
+                    if st else '-')
             print(f'| {rate:g} | {name} | {jit} | {pre} | {p99} | {stop} |', flush=True)
     if not args.skip_cpu:
         cpu = cpu_windows(roots, args.window, logdir)

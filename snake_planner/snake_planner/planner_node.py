@@ -21,18 +21,36 @@
   ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, stale_joint_states,
   no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link', 'obstacle',
   'best_clearance_m'.
-- /snake/joint_command (JointState: position + velocity) at rate_hz while a motion runs.
+- /snake/joint_command (JointState: position + velocity) at rate_hz (50-1000 Hz) while a
+  motion runs, from its own thread (stream.SetpointStream; SCHED_FIFO where allowed):
+  planning runs in a child process (plan_process.PlanProcess) fed by a worker thread, so
+  a plan never pauses the stream. A request brings the running motion to rest from the
+  next setpoint on (within the acceleration limits); the new plan starts where that stop
+  ends and replaces it at a setpoint boundary, continuous in position and velocity; while
+  it is still being planned the stream holds the rest pose. A request that arrives while
+  an older one waits or is being planned supersedes it: the older one gets WARN
+  'superseded' (a planning failure of the older one is still reported as such).
 - When /snake/obstacles changes so that the rest of the running motion would come closer
   than the margin, the motion is brought to rest within the acceleration limits and the
   remaining via-points are re-planned: a second status for the same request, reason
-  'replanned' (OK) or the planning failure (ERROR, the robot stays stopped).
-- Stale inputs: when no valid /joint_states arrived for longer than joint_state_timeout s
-  of this node's own running time (see _stale_joint_states), a running motion stops
-  streaming (no further command; robot_node then settles on the last setpoint and holds
-  it) with a second status for its request, ERROR 'stale_joint_states', and the rest
-  setpoint is forgotten: the next request is planned from fresh /joint_states (a restarted
-  robot reports its initial pose, not where the old one stood). Requests while the states
-  are stale are refused with the same reason.
+  'replanned' (OK) or the planning failure (ERROR, the robot stays stopped). The check
+  runs in its own thread.
+- Controlled stops: when /joint_states fall silent for longer than joint_state_timeout
+  (reception times: the longest gap since the motion started, or the age of the newest),
+  when an obstacle set is rejected (the obstacles are unknown) or when an empty request
+  cancels the motion, the planner streams a stop within the acceleration limits to rest,
+  then stops sending and publishes one ERROR for the running request: reason
+  'stale_joint_states', 'obstacles_unknown' or 'cancelled', with stop_duration_s and
+  stop_distance (largest joint travel). The empty request itself gets OK 'cancelled' (or
+  ERROR 'empty_request' when nothing runs). After stale states the rest setpoint is
+  forgotten: the next request is planned from fresh /joint_states (a restarted robot
+  reports its initial pose). Requests while the states are stale, or the obstacles
+  unknown, are refused with that reason. robot_node's own behaviour on a silent command
+  stream (coast velocity_timeout, then hold) stays the last line of defence.
+- Idle cost: /joint_states and /snake/joint_command are read on demand
+  (snake_msgs_bridge.on_demand): taken at a request, at every streamed setpoint and, while
+  our last setpoint is held for resuming, every joint_state_timeout / 4; no timer runs
+  while nothing is commanded.
 """
 from __future__ import annotations
 
