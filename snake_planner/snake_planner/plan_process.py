@@ -4,9 +4,12 @@ planner node's setpoint stream never waits for the GIL behind them.
 Measured on the 2-core test machine (bench/streaming.py): with the planning in a thread of
 the streaming process, the stream thread waited up to 70-100 ms for the GIL (C extensions
 in the collision checks and spline fits hold it) even with sys.setswitchinterval(2e-4);
-in a child process the stream keeps its period. The child is started with 'spawn' (never
-fork a process that runs DDS threads) and exits when its pipe closes (also when the node
-is killed: the read fails).
+in a child process the stream keeps its period. The child is forked (it starts at once,
+with the modules already imported; 'spawn' took 3-10 s to import them on a loaded machine,
+delaying the first plan). The fork happens while DDS threads run in the parent; the child
+only runs this module's loop (numpy, coal, pinocchio: no rclpy, no DDS, no logging through
+rcutils), so no lock those threads might hold is ever taken in it. It exits when its pipe
+closes (also when the node is killed: the read fails).
 
 Obstacle sets are sent only when they change (by identity of the tuple sent last).
 Times in s, lengths in m, configurations ordered as model.joint_names.
@@ -16,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 import threading
+import warnings
 
 import numpy as np
 
@@ -78,11 +82,13 @@ class PlanProcess:
     answers. One caller at a time."""
 
     def __init__(self, model_file: str | None, margin: float, options: PlannerOptions, profile: str):
-        ctx = multiprocessing.get_context('spawn')
+        ctx = multiprocessing.get_context('fork')
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_serve, args=(child, model_file, margin, options, profile),
                                  name='planner_child', daemon=True)
-        self._proc.start()
+        with warnings.catch_warnings():   # forking a process that runs DDS threads: see the module doc
+            warnings.simplefilter('ignore', DeprecationWarning)
+            self._proc.start()
         child.close()
         self._sent = None
         self._lock = threading.Lock()
