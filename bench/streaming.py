@@ -240,7 +240,7 @@ def cpu_windows(roots: dict, window: float, logdir: Path) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--rates', nargs='+', type=float, default=[100.0, 500.0, 1000.0])
+    parser.add_argument('--rates', nargs='*', type=float, default=[100.0, 500.0, 1000.0])
     parser.add_argument('--requests', type=int, default=200)
     parser.add_argument('--interval', type=float, default=0.05)
     parser.add_argument('--main', default='/work/main')
