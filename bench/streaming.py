@@ -17,6 +17,7 @@ Per variant and streaming rate (planner_node rate_hz):
     ./snake bench streaming [--rates 100 500 1000] [--requests 200] [--interval 0.05]
                             [--main /work/main] [--skip-cpu]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,10 +43,15 @@ from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = default_model()
 TICK = os.sysconf('SC_CLK_TCK')
-STACK = [('snake_description', 'description_node', {}), ('snake_planner', 'obstacle_node', {'scene': 'default'}),
-         ('snake_dynamics', 'robot_node', {}), ('snake_dynamics', 'torque_node', {}),
-         ('snake_kinematics', 'ik_node', {}), ('snake_planner', 'teleop_node', {}),
-         ('snake_planner', 'planner_node', {'profile': 'smooth'})]
+STACK = [
+    ('snake_description', 'description_node', {}),
+    ('snake_planner', 'obstacle_node', {'scene': 'default'}),
+    ('snake_dynamics', 'robot_node', {}),
+    ('snake_dynamics', 'torque_node', {}),
+    ('snake_kinematics', 'ik_node', {}),
+    ('snake_planner', 'teleop_node', {}),
+    ('snake_planner', 'planner_node', {'profile': 'smooth'}),
+]
 
 
 class Started:
@@ -54,8 +60,12 @@ class Started:
     def __init__(self, root: Path, pkg: str, exe: str, params: dict, log: Path):
         self.name = exe
         self._log = open(log, 'wb')
-        self.proc = subprocess.Popen([str(root / 'snake'), 'run', pkg, exe, *ros_args(params)], stdout=self._log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [str(root / 'snake'), 'run', pkg, exe, *ros_args(params)],
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
 
     def cpu_ticks(self) -> int:
         """utime + stime (clock ticks) of the node and its child processes (the planning child)."""
@@ -112,16 +122,24 @@ class Session:
         for pkg, exe, params in STACK:
             if names is None or exe in names:
                 extra = {'rate_hz': rate_hz} if exe == 'planner_node' else {}
-                self.nodes[exe] = Started(root, pkg, exe, {**params, **extra}, logdir / f'{root.name}-{exe}.log')
+                self.nodes[exe] = Started(
+                    root, pkg, exe, {**params, **extra}, logdir / f'{root.name}-{exe}.log'
+                )
         self.probe = Probe('streaming_bench')
         deep = QoSProfile(depth=1000000, reliability=topics.JOINT_COMMAND.qos.reliability)
         self.commands, self.states, self.statuses = [], [], []
-        self.probe.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
-                                            self.commands.append, deep)
-        self.probe.node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                            self.states.append, deep)
-        self.probe.node.create_subscription(topics.PLAN_STATUS.msg_class, topics.PLAN_STATUS.name,
-                                            self.statuses.append, topics.PLAN_STATUS.qos)
+        self.probe.node.create_subscription(
+            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, self.commands.append, deep
+        )
+        self.probe.node.create_subscription(
+            topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, self.states.append, deep
+        )
+        self.probe.node.create_subscription(
+            topics.PLAN_STATUS.msg_class,
+            topics.PLAN_STATUS.name,
+            self.statuses.append,
+            topics.PLAN_STATUS.qos,
+        )
         self.stamp = 1
 
     def plan(self, points, timeout=120.0) -> bool:
@@ -134,7 +152,11 @@ class Session:
                 s = self.statuses[-1]
                 if status_level(s) == OK:
                     return True
-                if status_values(s)['reason'] not in ('no_obstacles', 'no_joint_state', 'superseded'):
+                if status_values(s)['reason'] not in (
+                    'no_obstacles',
+                    'no_joint_state',
+                    'superseded',
+                ):
                     return False
             self.probe.spin_for(0.2)
         return False
@@ -173,7 +195,9 @@ def streaming_run(root: Path, rate: float, args, logdir: Path) -> dict:
             s.probe.spin_for(args.interval)
         b = len(s.commands)
         d = np.diff(stamps(s.commands[a:b])) * 1e-9
-        out['preempt'] = (d.max(), np.percentile(d, 99), len(d), time.monotonic() - t_req) if len(d) else None
+        out['preempt'] = (
+            (d.max(), np.percentile(d, 99), len(d), time.monotonic() - t_req) if len(d) else None
+        )
         # stop after /joint_states stop: plan the circle, kill the robot mid-motion
         s.probe.spin_for(1.0)
         if s.plan(circle[::-1]):
@@ -182,10 +206,17 @@ def streaming_run(root: Path, rate: float, args, logdir: Path) -> dict:
             killed = time.time_ns()
             s.nodes['robot_node'].kill()
             s.probe.spin_for(3.0)
-            last_state = max(time_to_ns(m.header.stamp) for m in s.states if time_to_ns(m.header.stamp) <= killed)
+            last_state = max(
+                time_to_ns(m.header.stamp)
+                for m in s.states
+                if time_to_ns(m.header.stamp) <= killed
+            )
             cmds = s.commands[a:]
             ns = stamps(cmds)
-            arr = [joint_state_to_arrays(c, MODEL.joint_names, require=('position', 'velocity')) for c in cmds]
+            arr = [
+                joint_state_to_arrays(c, MODEL.joint_names, require=('position', 'velocity'))
+                for c in cmds
+            ]
             q = np.array([x.position for x in arr])
             v = np.array([x.velocity for x in arr])
             stops = [st for st in s.statuses[n_status:] if 'stop_duration_s' in status_values(st)]
@@ -193,17 +224,28 @@ def streaming_run(root: Path, rate: float, args, logdir: Path) -> dict:
                 began = ns[-1] - int(float(status_values(stops[0])['stop_duration_s']) * 1e9)
                 i = max(int(np.searchsorted(ns, began)), 1)
                 v0 = v[i - 1]
-                out['stop'] = ('streamed', (ns[-1] - ns[i - 1]) * 1e-9, float(np.max(np.abs(q[-1] - q[i - 1]))),
-                               float(np.max(np.abs(v0) / MODEL.acceleration_limit)),
-                               float(np.max(v0 ** 2 / (2 * MODEL.acceleration_limit))), bool(np.all(v[-1] == 0)),
-                               (ns[-1] - last_state) * 1e-9)
+                out['stop'] = (
+                    'streamed',
+                    (ns[-1] - ns[i - 1]) * 1e-9,
+                    float(np.max(np.abs(q[-1] - q[i - 1]))),
+                    float(np.max(np.abs(v0) / MODEL.acceleration_limit)),
+                    float(np.max(v0**2 / (2 * MODEL.acceleration_limit))),
+                    bool(np.all(v[-1] == 0)),
+                    (ns[-1] - last_state) * 1e-9,
+                )
             else:
                 v0 = v[-1]
-                coast = 0.1   # robot_node's velocity_timeout: it coasts at the last velocity, then holds
-                out['stop'] = ('none', 0.0, float(np.max(np.abs(v0)) * coast),
-                               float(np.max(np.abs(v0) / MODEL.acceleration_limit)),
-                               float(np.max(v0 ** 2 / (2 * MODEL.acceleration_limit))), bool(np.all(v[-1] == 0)),
-                               (ns[-1] - last_state) * 1e-9)
+                # robot_node's velocity_timeout: it coasts at the last velocity, then holds
+                coast = 0.1
+                out['stop'] = (
+                    'none',
+                    0.0,
+                    float(np.max(np.abs(v0)) * coast),
+                    float(np.max(np.abs(v0) / MODEL.acceleration_limit)),
+                    float(np.max(v0**2 / (2 * MODEL.acceleration_limit))),
+                    bool(np.all(v[-1] == 0)),
+                    (ns[-1] - last_state) * 1e-9,
+                )
     finally:
         s.close()
     return out
@@ -216,7 +258,7 @@ def cpu_windows(roots: dict, window: float, logdir: Path) -> dict:
     try:
         for s in sessions.values():
             s.probe.wait_for_subscribers(topics.PLAN_REQUEST, timeout=60.0)
-        time.sleep(5.0)   # start-up done (the planning child imported, first states flowing)
+        time.sleep(5.0)  # start-up done (the planning child imported, first states flowing)
         for phase in ('idle', 'streaming'):
             for name, s in sessions.items():
                 if phase == 'streaming':
@@ -228,10 +270,11 @@ def cpu_windows(roots: dict, window: float, logdir: Path) -> dict:
                 else:
                     time.sleep(window)
                 dt = time.monotonic() - t0
-                result[name][phase] = {n: 100.0 * (p.cpu_ticks() - before[n]) / TICK / dt
-                                       for n, p in s.nodes.items()}
+                result[name][phase] = {
+                    n: 100.0 * (p.cpu_ticks() - before[n]) / TICK / dt for n, p in s.nodes.items()
+                }
                 if phase == 'streaming':
-                    s.probe.publish(topics.PLAN_REQUEST, request([], 999_999))   # ours: cancel
+                    s.probe.publish(topics.PLAN_REQUEST, request([], 999_999))  # ours: cancel
     finally:
         for s in sessions.values():
             s.close()
@@ -252,12 +295,20 @@ def main() -> None:
     roots = {'today': Path(args.main), 'ours': ROOT}
     logdir = Path(os.environ.get('TMPDIR', '/tmp')) / f'streaming-bench-{os.getpid()}'
     logdir.mkdir(parents=True, exist_ok=True)
-    print(f'machine: {describe()}; load average {os.getloadavg()[0]:.1f} at start (shared machine: both '
-          f'variants measured in this run, interleaved)\n')
-    print(f'| rate Hz | variant | period p50 / p99 / max ms | largest gap ms ({args.requests} pre-empting '
-          f'requests, 20 via-points, smooth) | p99 gap ms | stop after /joint_states stop: stop sent, '
-          f'stop time s, travel, bound time s, bound travel, last setpoint at rest, last setpoint after the last '
-          f'state s |')
+    print(
+        f'machine: {describe()}; load average {os.getloadavg()[0]:.1f} at start '
+        '(shared machine: both '
+        f'variants measured in this run, interleaved)\n'
+    )
+    print(
+        '| rate Hz | variant | period p50 / p99 / max ms | largest gap ms '
+        f'({args.requests} pre-empting '
+        'requests, 20 via-points, smooth) | p99 gap ms | stop after /joint_states stop: '
+        'stop sent, '
+        'stop time s, travel, bound time s, bound travel, last setpoint at rest, '
+        'last setpoint after the last '
+        f'state s |'
+    )
     print('|---|---|---|---|---|---|')
     for rate in args.rates:
         for name, root in roots.items():
@@ -271,21 +322,31 @@ def main() -> None:
             jit = f'{j[0] * 1e3:.2f} / {j[1] * 1e3:.2f} / {j[2] * 1e3:.1f}' if j else '-'
             pre = f'{p[0] * 1e3:.1f}' if p else '-'
             p99 = f'{p[1] * 1e3:.1f}' if p else '-'
-            stop = (f'{st[0]}, {st[1]:.3f}, {st[2]:.4f}, {st[3]:.3f}, {st[4]:.4f}, {st[5]}, {st[6]:.3f}'
-                    if st else '-')
+            stop = (
+                f'{st[0]}, {st[1]:.3f}, {st[2]:.4f}, {st[3]:.3f}, {st[4]:.4f}, {st[5]}, '
+                f'{st[6]:.3f}'
+                if st
+                else '-'
+            )
             print(f'| {rate:g} | {name} | {jit} | {pre} | {p99} | {stop} |', flush=True)
     if not args.skip_cpu:
         cpu = cpu_windows(roots, args.window, logdir)
         names = [exe for _, exe, _ in STACK]
-        print(f'\nCPU, % of one core over {args.window:g} s windows (/proc utime+stime, the planning child '
-              'included), /joint_states at 100 Hz; streaming: a 100-via-point plan at 100 Hz')
+        print(
+            f'\nCPU, % of one core over {args.window:g} s windows '
+            '(/proc utime+stime, the planning child '
+            'included), /joint_states at 100 Hz; streaming: a 100-via-point plan at 100 Hz'
+        )
         print('| phase | variant | ' + ' | '.join(names) + ' | total |')
         print('|---|---|' + '---|' * (len(names) + 1))
         for phase in ('idle', 'streaming'):
             for name in roots:
                 row = cpu[name].get(phase, {})
-                print(f'| {phase} | {name} | ' + ' | '.join(f'{row.get(n, float("nan")):.1f}' for n in names) +
-                      f' | {sum(row.values()):.1f} |')
+                print(
+                    f'| {phase} | {name} | '
+                    + ' | '.join(f'{row.get(n, float("nan")):.1f}' for n in names)
+                    + f' | {sum(row.values()):.1f} |'
+                )
     lease.release()
 
 

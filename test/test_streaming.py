@@ -4,6 +4,7 @@ robot that falls silent gets a controlled stop. Limits and clearance are checked
 independent test/safety_oracle.py (finite differences of the commanded positions at their
 stamps, pinocchio FK, coal distances). The thresholds are loose (a shared, loaded test
 machine); bench/streaming.py measures the real figures."""
+
 import numpy as np
 import pytest
 from geometry_msgs.msg import Point, Pose, PoseArray
@@ -32,25 +33,36 @@ def request(points, stamp_ns):
 
 
 def start_stack(start_node, **planner):
-    procs = {'robot_node': start_node('snake_dynamics', 'robot_node'),
-             'obstacle_node': start_node('snake_planner', 'obstacle_node', params={'scene': 'default'}),
-             'planner_node': start_node('snake_planner', 'planner_node',
-                                        params={'rate_hz': RATE_HZ, 'joint_state_timeout': 0.5, **planner})}
+    procs = {
+        'robot_node': start_node('snake_dynamics', 'robot_node'),
+        'obstacle_node': start_node('snake_planner', 'obstacle_node', params={'scene': 'default'}),
+        'planner_node': start_node(
+            'snake_planner',
+            'planner_node',
+            params={'rate_hz': RATE_HZ, 'joint_state_timeout': 0.5, **planner},
+        ),
+    }
     return procs
 
 
 def listen(probe):
     deep = QoSProfile(depth=100000, reliability=topics.JOINT_COMMAND.qos.reliability)
     commands = []
-    probe.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, commands.append, deep)
-    statuses, sets, states = probe.subscribe(topics.PLAN_STATUS), probe.subscribe(topics.OBSTACLES), \
-        probe.subscribe(topics.JOINT_STATES)
+    probe.node.create_subscription(
+        topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, commands.append, deep
+    )
+    statuses, sets, states = (
+        probe.subscribe(topics.PLAN_STATUS),
+        probe.subscribe(topics.OBSTACLES),
+        probe.subscribe(topics.JOINT_STATES),
+    )
     return commands, statuses, sets, states
 
 
 def first_plan(probe, statuses, points, stamp, timeout=120.0):
     """Ask until the planner answers OK (it says no_obstacles / no_joint_state at first)."""
     import time
+
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         n = len(statuses)
@@ -59,7 +71,11 @@ def first_plan(probe, statuses, points, stamp, timeout=120.0):
         if probe.spin_until(lambda: len(statuses) > n, 2.0 if stamp % 1000 == 0 else 60.0):
             if status_level(statuses[-1]) == OK:
                 return
-            assert status_values(statuses[-1])['reason'] in ('no_obstacles', 'no_joint_state', 'superseded')
+            assert status_values(statuses[-1])['reason'] in (
+                'no_obstacles',
+                'no_joint_state',
+                'superseded',
+            )
             if status_values(statuses[-1])['reason'] == 'superseded':
                 continue
         probe.spin_for(0.1)
@@ -69,10 +85,18 @@ def first_plan(probe, statuses, points, stamp, timeout=120.0):
 
 def arrays(commands):
     ns = np.array([time_to_ns(c.header.stamp) for c in commands], dtype=np.int64)
-    q = np.array([joint_state_to_arrays(c, MODEL.joint_names, require=('position', 'velocity')).position
-                  for c in commands])
-    qd = np.array([joint_state_to_arrays(c, MODEL.joint_names, require=('position', 'velocity')).velocity
-                   for c in commands])
+    q = np.array(
+        [
+            joint_state_to_arrays(c, MODEL.joint_names, require=('position', 'velocity')).position
+            for c in commands
+        ]
+    )
+    qd = np.array(
+        [
+            joint_state_to_arrays(c, MODEL.joint_names, require=('position', 'velocity')).velocity
+            for c in commands
+        ]
+    )
     return ns, q, qd
 
 
@@ -80,20 +104,26 @@ def test_fifty_preempting_requests_never_pause_the_stream(start_node):
     procs = start_stack(start_node, profile='smooth')
     with Probe('stream_probe') as probe:
         commands, statuses, sets, states = listen(probe)
-        assert probe.spin_until(lambda: sets and states, 30.0), {n: p.output()[-500:] for n, p in procs.items()}
+        assert probe.spin_until(lambda: sets and states, 30.0), {
+            n: p.output()[-500:] for n, p in procs.items()
+        }
         assert probe.wait_for_subscribers(topics.PLAN_REQUEST, timeout=30.0)
         circle = paper_circle(20)
         first_plan(probe, statuses, circle[:10], 1_000)
         assert probe.spin_until(lambda: len(commands) > 20, 10.0)
         begin = len(commands)
         sent = []
-        for k in range(50):          # pre-empting requests every 40 ms, 5 via-points each
+        for k in range(50):  # pre-empting requests every 40 ms, 5 via-points each
             stamp = 2_000 + k
-            points = circle[(k % 4) * 5:(k % 4) * 5 + 5][::1 if k % 2 else -1]
+            first = (k % 4) * 5
+            points = circle[first:first + 5][::1 if k % 2 else -1]
             probe.publish(topics.PLAN_REQUEST, request(points, stamp))
             sent.append(stamp)
             probe.spin_for(0.04)
-        answered = lambda: {time_to_ns(s.header.stamp) for s in statuses} >= set(sent)  # noqa: E731
+
+        def answered():
+            return {time_to_ns(s.header.stamp) for s in statuses} >= set(sent)
+
         assert probe.spin_until(answered, 60.0), procs['planner_node'].output()[-3000:]
         end = len(commands)
         assert probe.spin_until(lambda: len(commands) > end + 10, 10.0)
@@ -109,8 +139,11 @@ def test_fifty_preempting_requests_never_pause_the_stream(start_node):
     assert set(reasons) <= {'ok', 'superseded', 'blocked', 'no_transition', 'unreachable'}, reasons
     ns, q, qd = arrays(commands[begin:end])
     gaps = np.diff(ns) * 1e-9
-    print(f'{len(ns)} setpoints while 50 requests arrived: largest gap {gaps.max() * 1e3:.1f} ms, '
-          f'p99 {np.percentile(gaps, 99) * 1e3:.1f} ms; statuses {dict(zip(*np.unique(reasons, return_counts=True)))}')
+    print(
+        f'{len(ns)} setpoints while 50 requests arrived: largest gap {gaps.max() * 1e3:.1f} ms, '
+        f'p99 {np.percentile(gaps, 99) * 1e3:.1f} ms; '
+        f'statuses {dict(zip(*np.unique(reasons, return_counts=True)))}'
+    )
     assert gaps.max() <= 3.0 / RATE_HZ, f'a gap of {gaps.max() * 1e3:.1f} ms'
     ns, q, qd = arrays(commands)
     report = CHECKER.check((ns - ns[0]) * 1e-9, q, scene)
@@ -124,15 +157,20 @@ def test_joint_states_cut_mid_motion_stream_a_stop_to_rest_and_one_error(start_n
     procs = start_stack(start_node)
     with Probe('stream_probe') as probe:
         commands, statuses, sets, states = listen(probe)
-        assert probe.spin_until(lambda: sets and states, 30.0), {n: p.output()[-500:] for n, p in procs.items()}
+        assert probe.spin_until(lambda: sets and states, 30.0), {
+            n: p.output()[-500:] for n, p in procs.items()
+        }
         assert probe.wait_for_subscribers(topics.PLAN_REQUEST, timeout=30.0)
         first_plan(probe, statuses, paper_circle(12), 7_000)
         stamp = time_to_ns(statuses[-1].header.stamp)
         assert probe.spin_until(lambda: len(commands) > 60, 10.0)
         n_moving = len(commands)
-        procs['robot_node'].kill()      # SIGKILL: /joint_states stop mid-motion
-        stale = lambda: [s for s in statuses if time_to_ns(s.header.stamp) == stamp  # noqa: E731
-                         and status_level(s) == ERROR]
+        procs['robot_node'].kill()  # SIGKILL: /joint_states stop mid-motion
+
+        def stale():
+            return [s for s in statuses
+                    if time_to_ns(s.header.stamp) == stamp and status_level(s) == ERROR]
+
         assert probe.spin_until(stale, 10.0), procs['planner_node'].output()[-2000:]
         probe.spin_for(0.5)
         scene = solids_from_markers(sets[-1])

@@ -14,6 +14,7 @@ groups the same way: do not spin a node holding one with it).
 Times are the middleware's reception times (system clock, ns, from the message info;
 the time of taking if the middleware does not report them).
 """
+
 from __future__ import annotations
 
 import struct
@@ -40,7 +41,7 @@ class _NeverGroup(CallbackGroup):
         pass
 
 
-def _never_called(_msg) -> None:   # pragma: no cover - the group never lets it run
+def _never_called(_msg) -> None:  # pragma: no cover - the group never lets it run
     raise AssertionError('an on-demand subscription was run by an executor')
 
 
@@ -61,19 +62,27 @@ class OnDemandSubscription:
     sample: older ones may have been dropped unread)."""
 
     def __init__(self, node, topic: Topic, depth: int | None = None):
-        qos = topic.qos if depth is None else QoSProfile(
-            depth=depth, history=topic.qos.history, reliability=topic.qos.reliability,
-            durability=topic.qos.durability)
+        qos = (
+            topic.qos
+            if depth is None
+            else QoSProfile(
+                depth=depth,
+                history=topic.qos.history,
+                reliability=topic.qos.reliability,
+                durability=topic.qos.durability,
+            )
+        )
         self.topic = topic
-        self._sub = node.create_subscription(topic.msg_class, topic.name, _never_called, qos,
-                                             callback_group=_NeverGroup(), raw=True)
+        self._sub = node.create_subscription(
+            topic.msg_class, topic.name, _never_called, qos, callback_group=_NeverGroup(), raw=True
+        )
         self._lock = threading.Lock()
         self._depth = int(qos.depth)
         self._fresh = True
         self._raw: bytes | None = None
         self._decoded = None
-        self.received_ns: int | None = None   # reception time of the newest sample taken
-        self.max_gap_ns = 0                   # longest gap between receptions since reset_gap()
+        self.received_ns: int | None = None  # reception time of the newest sample taken
+        self.max_gap_ns = 0  # longest gap between receptions since reset_gap()
 
     def poll(self) -> list[tuple[bytes, int]]:
         taken = []
@@ -124,4 +133,10 @@ class OnDemandSubscription:
     def forget(self) -> None:
         """Drop the newest sample (latest() is None until another one is taken)."""
         with self._lock:
-            self._raw, self._decoded, self.received_ns, self.max_gap_ns, self._fresh = None, None, None, 0, True
+            self._raw, self._decoded, self.received_ns, self.max_gap_ns, self._fresh = (
+                None,
+                None,
+                None,
+                0,
+                True,
+            )

@@ -14,6 +14,7 @@ closes (also when the node is killed: the read fails).
 Obstacle sets are sent only when they change (by identity of the tuple sent last).
 Times in s, lengths in m, configurations ordered as model.joint_names.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -45,10 +46,16 @@ def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: st
     from .collision import CollisionWorld
     from .planning import plan
     from .smooth import timed_plan
+
     model = load_model(model_file)
     world = CollisionWorld(model, (), margin=margin)
-    try:   # warm up (first-call costs) before the first request needs it
-        plan(world, np.zeros(model.n_joints), np.array([tip_position(model, np.zeros(model.n_joints))]), options)
+    try:  # warm up (first-call costs) before the first request needs it
+        plan(
+            world,
+            np.zeros(model.n_joints),
+            np.array([tip_position(model, np.zeros(model.n_joints))]),
+            options,
+        )
     except Exception:
         pass
     while True:
@@ -64,12 +71,24 @@ def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: st
         try:
             result = plan(world, start, P, options)
             timed = timed_plan(world, result, profile, options.speed_scale)
-            if timed.refused is not None:   # SmoothError does not unpickle: send what the node reads
-                timed = dataclasses.replace(timed, refused=Refusal(timed.refused.reason, str(timed.refused)))
+            if (
+                timed.refused is not None
+            ):  # SmoothError does not unpickle: send what the node reads
+                timed = dataclasses.replace(
+                    timed, refused=Refusal(timed.refused.reason, str(timed.refused))
+                )
             reply = ('ok', result, timed)
         except PlanningError as e:
-            reply = ('planning_error', e.reason, str(e), e.via_index, e.link, e.obstacle, e.best_clearance_m)
-        except Exception as e:   # reported to the node, which reports it on the status topic
+            reply = (
+                'planning_error',
+                e.reason,
+                str(e),
+                e.via_index,
+                e.link,
+                e.obstacle,
+                e.best_clearance_m,
+            )
+        except Exception as e:  # reported to the node, which reports it on the status topic
             reply = ('exception', type(e).__name__, str(e))
         try:
             conn.send(reply)
@@ -81,12 +100,19 @@ class PlanProcess:
     """A planning child process; plan() blocks the calling thread (not the GIL) until it
     answers. One caller at a time."""
 
-    def __init__(self, model_file: str | None, margin: float, options: PlannerOptions, profile: str):
+    def __init__(
+        self, model_file: str | None, margin: float, options: PlannerOptions, profile: str
+    ):
         ctx = multiprocessing.get_context('fork')
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(child, model_file, margin, options, profile),
-                                 name='planner_child', daemon=True)
-        with warnings.catch_warnings():   # forking a process that runs DDS threads: see the module doc
+        self._proc = ctx.Process(
+            target=_serve,
+            args=(child, model_file, margin, options, profile),
+            name='planner_child',
+            daemon=True,
+        )
+        # forking a process that runs DDS threads: see the module doc
+        with warnings.catch_warnings():
             warnings.simplefilter('ignore', DeprecationWarning)
             self._proc.start()
         child.close()

@@ -21,6 +21,7 @@ setpoint boundaries (no rclpy; planner_node gives it a clock and a publisher).
   the last motion installed, kept through its stop).
 Times: node-clock ns (stamps and motion time), s for motion time.
 """
+
 from __future__ import annotations
 
 import os
@@ -63,27 +64,34 @@ def realtime_priority(priority: int = 10) -> bool:
 
 class SetpointStream:
 
-    def __init__(self, model, period_ns: int, now_ns: Callable[[], int],
-                 publish: Callable[[int, np.ndarray, np.ndarray], None],
-                 check: Callable[[int], Halt | None], on_end: Callable, name: str = 'setpoint_stream'):
+    def __init__(
+        self,
+        model,
+        period_ns: int,
+        now_ns: Callable[[], int],
+        publish: Callable[[int, np.ndarray, np.ndarray], None],
+        check: Callable[[int], Halt | None],
+        on_end: Callable,
+        name: str = 'setpoint_stream',
+    ):
         self.model = model
         self.period_ns = int(period_ns)
         self._now_ns, self._publish, self._check, self._on_end = now_ns, publish, check, on_end
         self._cond = threading.Condition()
         self.motion = None
-        self.meta = None          # what the node attached to the motion (None for a stop)
+        self.meta = None  # what the node attached to the motion (None for a stop)
         self.t0_ns = 0
-        self.last_ns: int | None = None   # stamp of the last setpoint published
-        self.generation = 0       # bumped by every halt applied and every install
+        self.last_ns: int | None = None  # stamp of the last setpoint published
+        self.generation = 0  # bumped by every halt applied and every install
         self._halt: Halt | None = None
-        self._halt_seq = 0        # halts asked for
-        self._applied_seq = 0     # halts applied by a tick
-        self._stopping: Halt | None = None   # the halt the running stop came from
-        self.busy = False         # a plan is pending: hold the rest pose after a stop
+        self._halt_seq = 0  # halts asked for
+        self._applied_seq = 0  # halts applied by a tick
+        self._stopping: Halt | None = None  # the halt the running stop came from
+        self.busy = False  # a plan is pending: hold the rest pose after a stop
         self._watch: tuple[Callable[[], bool], float] | None = None
         self._closed = False
         self.ticks = 0
-        self.realtime = False     # whether the stream thread got a real-time priority
+        self.realtime = False  # whether the stream thread got a real-time priority
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -216,24 +224,30 @@ class SetpointStream:
                 self._halt_seq += 1
             t = (now - self.t0_ns) * 1e-9
             motion = self.motion
-            q, qd, _ = motion.evaluate(np.array([t]))   # a stop starts at this position and velocity
+            q, qd, _ = motion.evaluate(
+                np.array([t])
+            )  # a stop starts at this position and velocity
             if self._halt is not None:
                 stop = self.motion.stop_at(t, self.model)
                 self._set(stop, now, self.meta)
                 self._stopping, self._halt = self._halt, None
-                self._stopping.started_ns, self._stopping.q_start = now, np.array(stop.start, dtype=float)
+                self._stopping.started_ns, self._stopping.q_start = now, np.array(
+                    stop.start, dtype=float
+                )
                 self._applied_seq = self._halt_seq
                 self._cond.notify_all()
         self._publish(now, q[0], qd[0])
         with self._cond:
             self.last_ns = now
             self.ticks += 1
-            if self.motion is motion and t >= motion.duration:   # (a halt just applied replaced it)
+            if self.motion is motion and t >= motion.duration:  # (a halt just applied replaced it)
                 final = self._stopping is not None and self._stopping.final
                 if not self.busy or final:
                     if self._stopping is not None and self._stopping.q_start is not None:
                         self._stopping.duration_s = (now - self._stopping.started_ns) * 1e-9
-                        self._stopping.distance = float(np.max(np.abs(q[0] - self._stopping.q_start)))
+                        self._stopping.distance = float(
+                            np.max(np.abs(q[0] - self._stopping.q_start))
+                        )
                     ended = (self._stopping, self.meta, q[0])
                     self.motion, self.meta, self._stopping = None, None, None
                     self.generation += 1

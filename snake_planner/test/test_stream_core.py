@@ -1,6 +1,7 @@
 """SetpointStream (no ROS): idle means no work, a halt stops within the limits from the
 setpoint it is applied at, and an installed plan continues the stop without a jump. The
 checks are finite differences of the published setpoints at their stamps."""
+
 import threading
 import time
 
@@ -45,7 +46,9 @@ def assert_within_limits(rec):
     q, qd = np.array(rec.q), np.array(rec.qd)
     dt = np.diff(t)[:, None]
     assert np.all(np.abs(np.diff(q, axis=0)) <= MODEL.velocity_limit * dt * (1 + 1e-6) + 1e-12)
-    assert np.all(np.abs(np.diff(qd, axis=0)) <= MODEL.acceleration_limit * dt * (1 + 1e-6) + 1e-12)
+    assert np.all(
+        np.abs(np.diff(qd, axis=0)) <= MODEL.acceleration_limit * dt * (1 + 1e-6) + 1e-12
+    )
     assert np.all(np.abs(qd) <= MODEL.velocity_limit * (1 + 1e-9))
 
 
@@ -62,17 +65,21 @@ def test_an_idle_stream_does_no_work():
 def test_halt_then_install_is_continuous_and_the_end_is_reported():
     rec = Recorder()
     s = make(rec)
-    a, b, c = np.zeros(6), np.array([0.0, 0.3, -0.3, 0.4, 0.2, -0.4]), np.array([0.0, -0.2, 0.3, -0.2, 0.1, 0.3])
+    a, b, c = (
+        np.zeros(6),
+        np.array([0.0, 0.3, -0.3, 0.4, 0.2, -0.4]),
+        np.array([0.0, -0.2, 0.3, -0.2, 0.1, 0.3]),
+    )
     try:
         gen = s.generation
         assert s.start_from_rest(gen, motion(a, b), {'stamp': 1})
-        time.sleep(0.3)                       # in full motion
+        time.sleep(0.3)  # in full motion
         seq = s.halt()
         assert s.wait_applied(seq)
         gen, stop, _, meta, stopping = s.snapshot()
         assert stopping is not None and meta == {'stamp': 1}
         s.set_busy(True)
-        time.sleep(0.02)                      # "planning"
+        time.sleep(0.02)  # "planning"
         offset = s.install(gen, motion(stop.end, c), {'stamp': 2})
         assert offset is not None
         s.set_busy(False)
@@ -83,7 +90,7 @@ def test_halt_then_install_is_continuous_and_the_end_is_reported():
         np.testing.assert_allclose(rec.ended[0][2], c, atol=1e-12)
         assert np.abs(np.array(rec.qd)).max() > 0.1
         assert_within_limits(rec)
-        assert s.install(gen, motion(c, a), {}) is None   # that generation is gone
+        assert s.install(gen, motion(c, a), {}) is None  # that generation is gone
     finally:
         s.close()
 
@@ -92,11 +99,13 @@ def test_a_final_halt_stops_to_rest_even_while_a_plan_is_pending():
     rec = Recorder()
     s = make(rec)
     try:
-        assert s.start_from_rest(s.generation, motion(np.zeros(6), np.full(6, 0.3) * [0, 1, 1, 1, 1, 1]), {'stamp': 7})
+        assert s.start_from_rest(
+            s.generation, motion(np.zeros(6), np.full(6, 0.3) * [0, 1, 1, 1, 1, 1]), {'stamp': 7}
+        )
         time.sleep(0.25)
         s.set_busy(True)
         s.halt(Halt('stale_joint_states', {'joint_state_age_s': 0.6}, final=True))
-        s.halt()                              # a later pre-emption does not replace it
+        s.halt()  # a later pre-emption does not replace it
         deadline = time.monotonic() + 10.0
         while not rec.ended and time.monotonic() < deadline:
             time.sleep(0.01)
