@@ -30,7 +30,6 @@ from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_stat
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.on_demand import OnDemandSubscription
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.topics import deeper
@@ -100,8 +99,8 @@ class IkNode(Node):
         self._ok_array.header.frame_id = topics.BASE_FRAME
         self._requests = RequestBacklog(self, topics.IK_REQUEST, self._answer, self._status_pub, depth,
                                         shed_values=lambda _msg: SHED_VALUES, frame_id=topics.BASE_FRAME)
-        # only the newest state is ever used (as the seed): read on demand, not 100 times a second
-        self._joint_states = OnDemandSubscription(self, topics.JOINT_STATES, depth=1)
+        self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
+                                 self._on_joint_state, topics.JOINT_STATES.qos)
 
     # ---------------------------------------------------------------- parameters
     def _validate(self, s: dict) -> str:
@@ -138,8 +137,6 @@ class IkNode(Node):
                                       throttle_duration_sec=1.0)
 
     def _seed(self) -> np.ndarray:
-        if self._joint_states.poll():
-            self._on_joint_state(self._joint_states.latest())
         if self._joint_seed is not None:
             return self._joint_seed
         if self._settings['seed_from_last_solution'] and self._last_solution is not None:
