@@ -22,6 +22,7 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Twist, TwistStamped
 from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
+from snake_msgs_bridge.on_demand import is_on_demand
 from snake_msgs_bridge.probe import Probe
 from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -237,8 +238,12 @@ class NodeHarness:
         self.node = factory(context=self.probe.context, **node_kwargs)
         self.probe.add_node(self.node)
         self.received: Counter = Counter()
+        self.on_demand: set = set()   # topics the node reads on demand (no callback runs)
         for sub in self.node.subscriptions:
-            sub.callback = self._counting(sub.topic_name, sub.callback)
+            if is_on_demand(sub):
+                self.on_demand.add(sub.topic_name)
+            else:
+                sub.callback = self._counting(sub.topic_name, sub.callback)
 
     def _counting(self, topic: str, callback):
         def counted(msg):
@@ -249,8 +254,17 @@ class NodeHarness:
     def send_all(self, topic, messages, timeout: float = 30.0) -> bool:
         """Publish `messages` on `topic` and spin until the node's callback ran on all of them.
 
-        Bursts longer than the topic's history depth are sent in slices of that depth (a
+        A topic the node reads on demand is only published (counted as sent).
+    Bursts longer than the topic's history depth are sent in slices of that depth (a
         keep-last reader may drop what it has not taken yet; that is QoS, not a node fault)."""
+        if topic.name in self.on_demand:
+            # read on demand (snake_msgs_bridge.on_demand): the node takes the newest when it
+            # needs it, so each message is only delivered here; the test's next query reads it
+            for msg in messages:
+                self.probe.publish(topic, msg)
+                self.probe.spin_for(0.001)
+            self.received[topic.name] += len(messages)
+            return True
         depth = max(1, int(topic.qos.depth))
         for start in range(0, len(messages), depth):
             chunk = messages[start:start + depth]

@@ -27,7 +27,7 @@ from safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_dynamics.robot_node import RobotNode
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, status_level
+from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, status_level, status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
@@ -274,13 +274,26 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
     def burst(messages):
         start = len(h.statuses)
         assert h.send_all(topics.PLAN_REQUEST, messages)
-        assert h.probe.spin_until(lambda: len(h.statuses) >= start + len(messages), 60.0)
-        got = h.statuses[start:]
+
+        def answers():
+            # the burst's own answers: an empty request cancels a running motion, whose request
+            # then gets its second status ('cancelled') when the stop has ended
+            return [s for s in h.statuses[start:] if status_values(s).get('reason') != 'cancelled'
+                    or status_level(s) == OK]
+
+        assert h.probe.spin_until(lambda: len(answers()) >= len(messages), 60.0)
+        h.probe.spin_for(0.2)
+        got = answers()
         assert len(got) == len(messages), 'not exactly one status per request'
-        for msg, status in zip(messages, got):
-            assert same_stamp(status.header.stamp, msg.header.stamp)
-            if request_bad(msg):
-                assert status_level(status) == ERROR, (msg, status)
+        # answers come as planning ends (a newer request supersedes an older one), so requests
+        # that share a stamp are matched as a group: at least as many ERRORs as bad ones
+        for msg in messages:
+            same = [m for m in messages if same_stamp(m.header.stamp, msg.header.stamp)]
+            answered = [s for s in got if same_stamp(s.header.stamp, msg.header.stamp)]
+            assert len(answered) == len(same), (msg, answered)
+            bad = [m for m in same if request_bad(m) and m.poses]
+            errors = [s for s in answered if status_level(s) == ERROR]
+            assert len(errors) >= len(bad), (same, answered)
         sent.extend(messages)
 
     burst()

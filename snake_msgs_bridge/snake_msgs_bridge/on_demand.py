@@ -41,6 +41,11 @@ class _NeverGroup(CallbackGroup):
         pass
 
 
+def is_on_demand(subscription) -> bool:
+    """Whether an rclpy Subscription belongs to an OnDemandSubscription (no executor runs it)."""
+    return isinstance(subscription.callback_group, _NeverGroup)
+
+
 def _never_called(_msg) -> None:  # pragma: no cover - the group never lets it run
     raise AssertionError('an on-demand subscription was run by an executor')
 
