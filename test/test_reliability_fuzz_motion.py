@@ -276,10 +276,11 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
         assert h.send_all(topics.PLAN_REQUEST, messages)
 
         def answers():
-            # the burst's own answers: an empty request cancels a running motion, whose request
-            # then gets its second status ('cancelled') when the stop has ended
+            # the burst's own answers: an empty request cancels a running motion, whose (earlier)
+            # request then gets its second status ('cancelled') when the stop has ended
             return [s for s in h.statuses[start:] if status_values(s).get('reason') != 'cancelled'
-                    or status_level(s) == OK]
+                    or status_level(s) == OK
+                    or any(same_stamp(s.header.stamp, m.header.stamp) for m in messages)]
 
         assert h.probe.spin_until(lambda: len(answers()) >= len(messages), 60.0)
         h.probe.spin_for(0.2)
