@@ -86,6 +86,12 @@ def stream_arrays(messages):
 def assert_safe_stream(messages):
     t, Q = stream_arrays(messages)
     report = CHECKER.check(t, Q)
+    if not report.ok:  # DEBUG
+        k = report.violations[0][1]
+        with open('/tmp/stream_dbg.txt', 'w') as f:
+            for i in range(max(0, k - 8), min(len(t), k + 6)):
+                m = messages[i]
+                f.write(f'{i} {t[i]:.6f} {np.round(Q[i], 4)} {np.round(joint_state_to_arrays(m, NAMES).velocity, 3)}\n')
     assert report.ok, report.violations[:5]
     return report
 
@@ -245,6 +251,10 @@ def plan_request(points, stamp_ns):
 
 
 def good_plan(h, stamp_ns):
+    # robot_node runs on the test's executor: while the test itself works (hypothesis, checks)
+    # no /joint_states are sent, and planner_node, which reads their reception times, rightly
+    # calls them stale; a few fresh ones first
+    h.probe.spin_for(0.2)
     start = len(h.statuses)
     assert h.send_all(topics.PLAN_REQUEST, [plan_request([GOOD_TIP], stamp_ns)])
     want = plan_request([GOOD_TIP], stamp_ns).header.stamp
@@ -266,44 +276,75 @@ def check_trajectories(h):
         assert report.ok, report.violations[:5]
 
 
+def by_request(statuses):
+    """planner_node's statuses keyed by the request they answer (request_seq: the n-th request
+    it received; stamps may repeat): {seq: (answers, follow-ups)}."""
+    keyed = {}
+    for s in statuses:
+        values = status_values(s)
+        answers, follow_ups = keyed.setdefault(int(values['request_seq']), ([], []))
+        (follow_ups if values.get('follow_up') == 'true' else answers).append(s)
+    return keyed
+
+
+def describe(status) -> str:
+    return f'{status_level(status)} {status.status[0].message} {status_values(status)}'
+
+
+# a follow-up (a second status for a request already answered) is the stop or re-plan of the
+# motion it started
+FOLLOW_UPS = {'cancelled', 'stale_joint_states', 'obstacles_unknown', 'replanned', 'superseded'}
+
+
 def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
+    """Every request gets exactly one answer, in its stamp, that names it (request_seq: requests
+    are numbered as received, and the harness knows how many were), ERROR for a bad one. A
+    request cancelled before it streamed is answered by its ERROR 'cancelled'; a running
+    motion that an empty request cancels gets one follow-up, ERROR 'cancelled', for the
+    request whose answer was OK."""
     h = planner
-    sent = []
+    sent = {}   # request_seq -> message
 
     @bursts(pose_arrays(-0.35, 0.35, max_poses=3), 10)
     def burst(messages):
-        start = len(h.statuses)
+        first = h.received[topics.PLAN_REQUEST.name] + 1
         assert h.send_all(topics.PLAN_REQUEST, messages)
-
-        def answers():
-            # the burst's own answers: an empty request cancels a running motion, whose (earlier)
-            # request then gets its second status ('cancelled') when the stop has ended
-            return [s for s in h.statuses[start:] if status_values(s).get('reason') != 'cancelled'
-                    or status_level(s) == OK
-                    or any(same_stamp(s.header.stamp, m.header.stamp) for m in messages)]
-
-        assert h.probe.spin_until(lambda: len(answers()) >= len(messages), 60.0)
-        h.probe.spin_for(0.2)
-        got = answers()
-        assert len(got) == len(messages), 'not exactly one status per request'
-        # answers come as planning ends (a newer request supersedes an older one), so requests
-        # that share a stamp are matched as a group: at least as many ERRORs as bad ones
-        for msg in messages:
-            same = [m for m in messages if same_stamp(m.header.stamp, msg.header.stamp)]
-            answered = [s for s in got if same_stamp(s.header.stamp, msg.header.stamp)]
-            assert len(answered) == len(same), (msg, answered)
-            bad = [m for m in same if request_bad(m) and m.poses]
-            errors = [s for s in answered if status_level(s) == ERROR]
-            assert len(errors) >= len(bad), (same, answered)
-        sent.extend(messages)
+        seqs = range(first, first + len(messages))
+        assert h.received[topics.PLAN_REQUEST.name] == seqs[-1]
+        assert h.probe.spin_until(lambda: all(by_request(h.statuses).get(k, ((),))[0] for k in seqs), 60.0)
+        keyed = by_request(h.statuses)
+        for k, msg in zip(seqs, messages):
+            answers = keyed[k][0]
+            assert len(answers) == 1, ('not exactly one answer', msg, [describe(a) for a in answers])
+            assert same_stamp(answers[0].header.stamp, msg.header.stamp), (msg, answers[0])
+            if not msg.poses and canonical(msg.header.stamp) and msg.header.frame_id == 'base_link':
+                # an empty request cancels what runs (OK 'cancelled'), else it is an ERROR
+                assert status_values(answers[0])['reason'] in ('cancelled', 'empty_request'), answers[0]
+                assert (status_level(answers[0]) == OK) == (status_values(answers[0])['reason'] == 'cancelled')
+            elif request_bad(msg):
+                assert status_level(answers[0]) == ERROR, (msg, answers[0])
+            sent[k] = msg
 
     burst()
     good_plan(h, 1)
     assert len(sent) >= TOTAL and h.received[topics.PLAN_REQUEST.name] == len(sent) + 1
-    ok = [s for s in h.statuses if status_level(s) == OK]
-    assert sum(map(request_bad, sent)) > len(sent) // 4 and len(ok) > 20
-    assert h.probe.spin_until(lambda: len(h.trajectories) >= len(ok), 10.0)
-    assert len(h.trajectories) == len(ok), 'a trajectory per OK status'
+    h.probe.spin_for(0.5)   # a last follow-up (a stop) may still come
+    keyed = by_request(h.statuses)
+    assert sorted(keyed) == list(range(1, len(sent) + 2)), 'a status naming a request never sent'
+    for k, (answers, follow_ups) in keyed.items():
+        assert len(answers) == 1, ('not exactly one answer', sent.get(k), answers)
+        for f in follow_ups:
+            assert status_values(f)['reason'] in FOLLOW_UPS, f
+            assert same_stamp(f.header.stamp, answers[0].header.stamp), (answers[0], f)
+            assert status_level(answers[0]) == OK and status_values(answers[0])['reason'] == 'ok', (answers, f)
+        assert len(follow_ups) <= 1, follow_ups   # obstacles never change here: no re-plan
+    assert sum(map(request_bad, sent.values())) > len(sent) // 4
+    plans = [s for s in h.statuses if status_level(s) == OK and status_values(s)['reason'] in ('ok', 'replanned')]
+    # a burst's newer request supersedes an older one still waiting: fewer plans than requests
+    superseded = [s for s in h.statuses if status_values(s)['reason'] == 'superseded']
+    assert len(plans) > 10 and len(plans) + len(superseded) > 20
+    assert h.probe.spin_until(lambda: len(h.trajectories) >= len(plans), 10.0)
+    assert len(h.trajectories) == len(plans), 'a trajectory per planned motion'
     check_trajectories(h)
     # the last (good) motion streams to its end, so the stream holds at least one whole motion
     end = joint_trajectory_to_arrays(h.trajectories[-1], NAMES).positions[-1]

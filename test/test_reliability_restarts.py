@@ -37,11 +37,10 @@ CHECKER = SafetyChecker(MODEL)
 STACK = {'description_node': ('snake_description', {}), 'obstacle_node': ('snake_planner', {'scene': 'default'}),
          'robot_node': ('snake_dynamics', {}), 'planner_node': ('snake_planner', {'joint_state_timeout': 0.5})}
 TIMEOUT = STACK['planner_node'][1]['joint_state_timeout']
-# allowance (s) for a loaded machine: planner_node takes /joint_states in its executor, so a
-# briefly starved planner works through its queued states after the robot died and counts
-# them as fresh (0.30 s late seen in a quiet full-suite run); reading DDS reception times
-# instead is open work (README, Known limits)
-LATE = 0.35
+# allowance (s) for a loaded machine delivering the killed robot's last state, or our last
+# command, late: planner_node measures the silence from DDS reception times (read on demand,
+# not queued in its executor), and the check below adds the silence it reported
+LATE = 0.1
 
 
 def plan_request(points, stamp_ns):

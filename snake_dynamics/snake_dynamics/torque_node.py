@@ -4,7 +4,9 @@ A trajectory_msgs/JointTrajectory on /snake/dynamics/request (joint names in any
 points with positions and, optionally, velocities and accelerations) is answered on
 /snake/dynamics/torques by the same trajectory with `effort` filled (N for the insertion,
 N*m for revolute joints), and on /snake/dynamics/status by one DiagnosticArray (OK or ERROR,
-'reason', 'points', 'compute_time_us'); both carry the request's header stamp. Velocities or
+'reason', 'points', 'compute_time_us': from taking the request to the answer written);
+both carry the request's header stamp. Requests are read from their CDR bytes and answers
+written as CDR (snake_msgs_bridge.cdr_trajectory), not through rclpy's Python messages. Velocities or
 accelerations left empty in every point mean zero; filled in some points only, or with the
 wrong number of values, the request is an ERROR ('length_mismatch'), as are NaN/inf,
 unknown or missing joints, times that go backwards ('decreasing_time'; equal times, e.g.
@@ -26,14 +28,16 @@ import numpy as np
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.backlog import RequestBacklog, declare_queue_depth
+from snake_msgs_bridge.backlog import declare_queue_depth, RequestBacklog
+from snake_msgs_bridge.cdr_trajectory import decode_joint_trajectory, encode_joint_trajectory, TrajectoryView
 from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
 from snake_msgs_bridge.errors import MessageError
+from snake_msgs_bridge.joint_state import order_by_name
 from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.stamps import time_to_ns
-from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays, set_effort
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.topics import deeper
+from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 
 from .dynamics import Dynamics, DynamicsInputError
 
@@ -85,14 +89,19 @@ class TorqueNode(Node):
             topics.DYNAMICS_TORQUES.msg_class, topics.DYNAMICS_TORQUES.name, deeper(topics.DYNAMICS_TORQUES.qos, depth))
         self._status_pub = self.create_publisher(
             topics.DYNAMICS_STATUS.msg_class, topics.DYNAMICS_STATUS.name, deeper(topics.DYNAMICS_STATUS.qos, depth))
+        # requests taken serialized and read straight into numpy, answers written the same
+        # way (snake_msgs_bridge.cdr_trajectory): rclpy's conversion of a 100-point trajectory
+        # to Python messages and back cost more than the inverse dynamics itself
         self._requests = RequestBacklog(self, topics.DYNAMICS_REQUEST, self._answer, self._status_pub, depth,
-                                        shed_values=lambda msg: {'points': len(msg.points)})
+                                        shed_values=lambda view: {'points': view.n_points},
+                                        decode=decode_joint_trajectory)
 
     def _set_tip_wrench(self, values) -> None:
         w = np.asarray(values, dtype=float)  # 6 finite values (checked by NodeParameters)
         self.tip_wrench = w if np.any(w) else None
 
-    def _answer(self, msg) -> None:
+    def _answer(self, msg: TrajectoryView) -> None:
+        """Answer one request (decoded from CDR): torques and one status, or one ERROR."""
         if (bad := bad_stamp_status(self.get_name(), msg.header.stamp)) is not None:
             self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return
@@ -109,14 +118,16 @@ class TorqueNode(Node):
         except (MessageError, DynamicsInputError) as e:
             self.get_logger().error(f'torque query rejected ({e.reason}): {e}', throttle_duration_sec=1.0)
             self._status_pub.publish(make_status(self.get_name(), stamp, ERROR, f'torque query rejected: {e}',
-                                                 e.reason, {'points': len(msg.points)}))
+                                                 e.reason, {'points': msg.n_points}))
             return
-        answer = set_effort(msg, self.robot.joint_names, tau)  # the request itself, effort filled
+        columns = np.empty_like(tau)   # the request itself, effort filled (in its joint order)
+        columns[:, order_by_name(msg.joint_names, self.robot.joint_names)] = tau
+        answer = encode_joint_trajectory(msg, columns)
         elapsed_us = (time.perf_counter() - start) * 1e6
         self._torques_pub.publish(answer)
         self._status_pub.publish(make_status(
-            self.get_name(), stamp, OK, f'torques for {len(msg.points)} points', 'ok',
-            {'points': len(msg.points), 'compute_time_us': round(elapsed_us, 1),
+            self.get_name(), stamp, OK, f'torques for {msg.n_points} points', 'ok',
+            {'points': msg.n_points, 'compute_time_us': round(elapsed_us, 1),
              'max_abs_effort': float(np.abs(tau).max())}, frame_id=msg.header.frame_id))
 
 

@@ -33,6 +33,7 @@ from typing import Any, Callable, Mapping
 from rclpy.node import Node
 
 from .diagnostics import ERROR, bad_stamp_status, make_status
+from .errors import MessageError
 from .parameters import NodeParameters
 from .stamps import time_to_ns
 from .topics import Topic, deeper
@@ -72,11 +73,17 @@ class RequestBacklog:
     shed_values: extra key/values of a shed status for a request (e.g. the node's usual
         failure keys), besides 'reason'; frame_id: the header frame of a shed status.
     budget_s: longest time (s) one callback answers before yielding.
+    decode: when given, the subscription takes requests raw (serialized CDR) and
+        `decode(raw)` turns each into what `answer` and `shed_values` get (e.g.
+        cdr_trajectory.decode_joint_trajectory: rclpy's message conversion is then skipped;
+        it must have header.stamp). A request it cannot decode (MessageError) gets an ERROR
+        status with that reason, stamped 0.
     """
 
     def __init__(self, node: Node, topic: Topic, answer: Callable[[Any], None], status_publisher,
                  depth: int, shed_values: Callable[[Any], Mapping[str, object]] | None = None,
-                 frame_id: str = '', budget_s: float = SERVE_BUDGET_S):
+                 frame_id: str = '', budget_s: float = SERVE_BUDGET_S,
+                 decode: Callable[[bytes], Any] | None = None):
         if depth < 1:
             raise ValueError(f'queue_depth must be at least 1, got {depth}')
         self._node, self._answer, self._status_pub = node, answer, status_publisher
@@ -84,8 +91,9 @@ class RequestBacklog:
         self._shed_values, self._frame_id = shed_values, frame_id
         self._backlog: deque = deque()
         self._serving = False
+        self._decode = decode
         self.subscription = node.create_subscription(topic.msg_class, topic.name, self._on_request,
-                                                     deeper(topic.qos, self.depth))
+                                                     deeper(topic.qos, self.depth), raw=decode is not None)
         self._resume = node.create_guard_condition(self._serve)
 
     def __len__(self) -> int:
@@ -112,10 +120,12 @@ class RequestBacklog:
                         f'overloaded: shedding {len(backlog) - self.depth} requests beyond queue_depth {self.depth}',
                         throttle_duration_sec=1.0)
                 while len(backlog) > self.depth:
-                    self._shed(backlog.popleft(), len(backlog))
+                    if (msg := self._decoded(backlog.popleft())) is not None:
+                        self._shed(msg, len(backlog))
                 if not backlog or time.perf_counter() > deadline:
                     break
-                self._answer_one(backlog.popleft())
+                if (msg := self._decoded(backlog.popleft())) is not None:
+                    self._answer_one(msg)
         finally:
             self._serving = False
         if backlog:
@@ -124,8 +134,21 @@ class RequestBacklog:
     def _take_queued(self) -> None:
         sub = self.subscription
         with sub.handle:
-            while (taken := sub.handle.take_message(sub.msg_type, False)) is not None:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                 sub.callback(taken[0])
+
+    def _decoded(self, request):
+        """The request as `answer` takes it; None (answered with an ERROR) if it cannot be
+        decoded."""
+        if self._decode is None:
+            return request
+        try:
+            return self._decode(request)
+        except MessageError as e:
+            self._node.get_logger().error(f'undecodable request ({e.reason}): {e}', throttle_duration_sec=1.0)
+            self._status_pub.publish(make_status(self._node.get_name(), 0, ERROR, f'undecodable request: {e}',
+                                                 e.reason, frame_id=self._frame_id))
+            return None
 
     def _answer_one(self, msg) -> None:
         """answer(msg); should it raise, the request still gets one ERROR status

@@ -44,19 +44,21 @@ def s_to_duration(t: float) -> Duration:
     return Duration(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
 
 
-def _field(points, field: str, idx: np.ndarray, n: int, required: bool) -> np.ndarray | None:
-    lengths = [len(getattr(p, field)) for p in points]
-    if not any(lengths):
+def _field(lengths, values, field: str, idx: np.ndarray, n: int, required: bool) -> np.ndarray | None:
+    """The (N, n) values of `field` in the caller's order, from the points' value counts
+    `lengths` (N,) and `values()`, which gives them as an (N, n) array once they are checked."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    if not lengths.any():
         if required:
             raise MessageError('missing_field', f'JointTrajectoryPoint.{field} is empty in every point but required')
         return None
-    bad = [k for k, m in enumerate(lengths) if m != n]
-    if bad:
-        k = bad[0]
+    bad = np.flatnonzero(lengths != n)
+    if bad.size:
+        k = int(bad[0])
         raise MessageError('length_mismatch',
                            f'point {k} has {lengths[k]} {field} for {n} joint names '
                            f'(fill {field} in every point or in none)')
-    values = np.array([np.asarray(getattr(p, field), dtype=float) for p in points]).reshape(len(points), n)
+    values = values().reshape(len(lengths), n)
     if not np.all(np.isfinite(values)):
         k = int(np.argwhere(~np.isfinite(values))[0, 0])
         raise MessageError('non_finite', f'point {k}: {field} contains NaN or infinite values')
@@ -66,7 +68,7 @@ def _field(points, field: str, idx: np.ndarray, n: int, required: bool) -> np.nd
 def joint_trajectory_to_arrays(msg: JointTrajectory, wanted: Sequence[str],
                                require: Sequence[str] = ('positions',),
                                time_order: str = 'increasing') -> TrajectoryArrays:
-    """Arrays ordered as `wanted` from a JointTrajectory.
+    """Arrays ordered as `wanted` from a JointTrajectory (or a cdr_trajectory.TrajectoryView).
 
     Fields named in `require` (of 'positions', 'velocities', 'accelerations', 'effort')
     must be filled in every point. `time_order` 'increasing' (a motion) needs every
@@ -83,10 +85,12 @@ def joint_trajectory_to_arrays(msg: JointTrajectory, wanted: Sequence[str],
     if time_order not in TIME_ORDERS:
         raise ValueError(f'time_order {time_order!r} is not one of {TIME_ORDERS}')
     idx = order_by_name(msg.joint_names, wanted)
-    points = msg.points
-    if len(points) == 0:
+    if hasattr(msg, 'columns'):   # a decoded CDR message (cdr_trajectory.TrajectoryView): in bulk
+        times, columns = msg.columns()
+    else:
+        times, columns = _columns(msg.points)
+    if len(times) == 0:
         raise MessageError('empty_trajectory', 'the trajectory has no points')
-    times = np.array([duration_to_s(p.time_from_start) for p in points])
     if times[0] < 0:
         raise MessageError('negative_time', f'point 0 has time_from_start {times[0]} s < 0')
     steps = np.diff(times)
@@ -103,7 +107,15 @@ def joint_trajectory_to_arrays(msg: JointTrajectory, wanted: Sequence[str],
                            f'({times[k - 1]} s); times may repeat (all 0 for a set of states) '
                            'but not go backwards')
     n = len(msg.joint_names)
-    return TrajectoryArrays(times, *(_field(points, f, idx, n, f in require) for f in FIELDS))
+    return TrajectoryArrays(times, *(_field(*columns[f], f, idx, n, f in require) for f in FIELDS))
+
+
+def _columns(points) -> tuple[np.ndarray, dict]:
+    """(times (N,) s, {field: (value counts per point, values() -> (N, m))}) of message points."""
+    def values(field):
+        return lambda: np.array([np.asarray(getattr(p, field), dtype=float) for p in points])
+    times = np.array([duration_to_s(p.time_from_start) for p in points])
+    return times, {f: ([len(getattr(p, f)) for p in points], values(f)) for f in FIELDS}
 
 
 def arrays_to_joint_trajectory(names: Sequence[str], times, positions=None, velocities=None,

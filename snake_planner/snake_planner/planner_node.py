@@ -58,8 +58,8 @@ import dataclasses
 import sys
 import threading
 import time
-from collections import deque
 
+from diagnostic_msgs.msg import KeyValue
 import numpy as np
 from rclpy.node import Node
 from snake_description.model import load_model
@@ -72,17 +72,21 @@ from snake_msgs_bridge.markers import marker_array_to_specs
 from snake_msgs_bridge.on_demand import OnDemandSubscription, header_stamp
 from snake_msgs_bridge.parameters import NodeParameters, at_startup
 from snake_msgs_bridge.stamps import time_to_ns
-from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 
 from .collision import CollisionWorld
 from .obstacle_markers import obstacles_from_specs
 from .obstacles import same_obstacles
 from .plan_process import PlanProcess
+from .planner_state import Job, JobSlot, JointStateWatch, OwnCommands
 from .planning import PlannerOptions, PlanningError
 from .smooth import PROFILES, rest_is_clear, then
 from .stream import Halt, SetpointStream
 from .timing import Trajectory
+
+
+REQUEST_SEQ = 'request_seq'   # status key: the n-th plan request this node received (from 1)
 
 
 class PlannerNode(Node):
@@ -196,7 +200,7 @@ class PlannerNode(Node):
             'forgotten and requests are refused until /joint_states arrive again',
             lo=0.05,
             hi=60.0,
-            apply=attribute('joint_state_timeout', float),
+            apply=self._set_joint_state_timeout,
         )
         self.require_obstacles = declare(
             'require_obstacles',
@@ -218,15 +222,12 @@ class PlannerNode(Node):
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
         self._obstacles = 'none'   # 'none' received yet, 'known', or 'unknown' (a set was rejected)
-        self._lock = threading.Lock()   # _joint_q, _rest, _stale, own stamps (stream, worker, executor)
-        self._joint_q: np.ndarray | None = None
-        self._stale = False
-        # Where our last motion came to rest, while no other node has commanded the robot
-        # since: a new motion starts there (the robot settles on it), not at the lagging
-        # /joint_states, so the setpoint stream stays continuous.
-        self._rest: np.ndarray | None = None
-        self._own_stamps: deque = deque(maxlen=4096)
-        self._own_set: set = set()
+        # freshness of /joint_states and where the next motion starts: our last motion's rest
+        # pose while no other node has commanded the robot since (the robot settles on it, so
+        # the setpoint stream stays continuous), else the newest /joint_states
+        self._states = JointStateWatch(self.joint_state_timeout)
+        self._own = OwnCommands()   # stamps of our setpoints (to tell another commander's)
+        self._requests = 0   # plan requests received: every status names its request by this
         self._jobs = JobSlot()   # the stream holds its rest pose while a job waits or runs
 
         self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name,
@@ -254,6 +255,11 @@ class PlannerNode(Node):
         self._closing = False
         self._checker = threading.Thread(target=self._check_loop, name='planner_obstacle_check', daemon=True)
         self._checker.start()
+
+    def _set_joint_state_timeout(self, timeout: float) -> None:
+        self.joint_state_timeout = float(timeout)
+        if hasattr(self, '_states'):
+            self._states.timeout_s = self.joint_state_timeout
 
     def _set_margin(self, margin: float) -> None:
         """A new clearance margin: the collision world rebuilt around the same obstacles."""
@@ -295,22 +301,9 @@ class PlannerNode(Node):
         except MessageError as e:
             self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
             return False
-        with self._lock:
-            self._joint_q = q
-            back, self._stale = self._stale, False
-        if back:
+        if self._states.took(q):
             self.get_logger().info(f'{topics.JOINT_STATES.name} arrive again')
         return True
-
-    def _silence(self) -> dict | None:
-        """None while /joint_states are fresh; else the status values saying how long they
-        have been silent (s): the longest gap between receptions since the watch began (the
-        stream started, or our motion came to rest) or the age of the newest, whichever is
-        longer, against joint_state_timeout."""
-        silence = self._joint_states.silence_ns()
-        if silence is None or silence <= self.joint_state_timeout * 1e9:
-            return None
-        return {'joint_state_age_s': silence * 1e-9, 'joint_state_timeout_s': self.joint_state_timeout}
 
     @staticmethod
     def _describe_silence(values: dict) -> str:
@@ -321,11 +314,11 @@ class PlannerNode(Node):
         """Every streamed setpoint (stream thread): stale /joint_states bring the motion to a
         controlled stop (final: nothing is streamed after it), once per silence."""
         self._poll_joint_states()
-        values = self._silence()
-        if values is None or self._stale:
+        # the silence: the longest gap between receptions since the watch began (the stream
+        # started, or our motion came to rest) or the age of the newest
+        values = self._states.at_setpoint(self._joint_states.silence_ns())
+        if values is None:
             return None
-        with self._lock:
-            self._stale, self._rest = True, None
         self._joint_states.reset_gap()
         self._jobs.cancel('stale_joint_states', f'refused: {self._describe_silence(values)}', values)
         self.get_logger().warning(f'{self._describe_silence(values)}: stopping within the limits')
@@ -334,25 +327,15 @@ class PlannerNode(Node):
     def _watch_inputs(self) -> bool:
         """While idle at our last setpoint (stream thread, every joint_state_timeout / 4):
         forget it when /joint_states fall silent or another node commands the robot."""
-        if self._rest is None:
+        if self._states.rest is None:
             return False
         self._poll_joint_states()
-        values = self._silence()
+        foreign = self._own.foreign(header_stamp(raw) for raw, _ in self._commands.poll())
+        keep, values = self._states.while_resting(self._joint_states.silence_ns(), foreign)
         if values is not None:
-            with self._lock:
-                self._stale, self._rest = True, None
             self.get_logger().warning(f'{self._describe_silence(values)}: the next request starts from fresh '
                                       f'{topics.JOINT_STATES.name}')
-            return False
-        foreign = False
-        for raw, _ in self._commands.poll():
-            if header_stamp(raw) not in self._own_set:
-                foreign = True
-        if foreign:
-            with self._lock:
-                self._rest = None
-            return False
-        return True
+        return keep
 
     def _on_obstacles(self, msg) -> None:
         specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
@@ -381,67 +364,69 @@ class PlannerNode(Node):
             self._recheck.set()   # the obstacle checker thread looks at the running motion
 
     def _on_request(self, msg) -> None:
+        self._requests += 1
+        seq = self._requests   # stamps may repeat: each status also names its request by seq
         if (bad := bad_stamp_status(self.get_name(), msg.header.stamp)) is not None:
+            bad.status[0].values.append(KeyValue(key=REQUEST_SEQ, value=str(seq)))
             self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return
         stamp = time_to_ns(msg.header.stamp)
         try:
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
             if not msg.poses:
-                self._cancel(stamp)
+                self._cancel(stamp, seq)
                 return
             if len(msg.poses) > self.max_via_points:
                 raise MessageError('too_many_via_points', f'the request holds {len(msg.poses)} via-points; '
                                                           f'at most {self.max_via_points} (max_via_points)')
             P = np.array([point_to_array(pose.position) for pose in msg.poses])
         except MessageError as e:
-            self._error(stamp, e.reason, f'rejected plan request: {e}')
+            self._error(stamp, seq, e.reason, f'rejected plan request: {e}')
             return
         if self._obstacles == 'unknown':
-            self._error(stamp, 'obstacles_unknown', 'refused plan request: the last obstacle set was rejected; '
+            self._error(stamp, seq, 'obstacles_unknown', 'refused plan request: the last obstacle set was rejected; '
                                                     'waiting for a valid one')
             return
         if self.require_obstacles and self._obstacles == 'none':
-            self._error(stamp, 'no_obstacles', f'no obstacle set received on {topics.OBSTACLES.name} yet')
+            self._error(stamp, seq, 'no_obstacles', f'no obstacle set received on {topics.OBSTACLES.name} yet')
             return
         self._poll_joint_states()
         received = self._joint_states.received_ns
         age = None if received is None else (time.time_ns() - received) * 1e-9
-        if self._stale or (age is not None and age > self.joint_state_timeout):
-            values = {'joint_state_age_s': age, 'joint_state_timeout_s': self.joint_state_timeout}
-            self._error(stamp, 'stale_joint_states', f'refused plan request: {self._describe_silence(values)}',
+        if (values := self._states.refusal(age)) is not None:
+            self._error(stamp, seq, 'stale_joint_states', f'refused plan request: {self._describe_silence(values)}',
                         values)
             return
         # the running motion starts coming to rest at the next setpoint; the plan starts there
-        job = Job(P, stamp, {}, 'ok', self._stream.halt())
+        job = Job(P, stamp, seq, {}, 'ok', self._stream.halt())
         if (old := self._jobs.submit(job)) is not None:
             self._superseded(old, stamp)
 
-    def _cancel(self, stamp: int) -> None:
+    def _cancel(self, stamp: int, seq: int) -> None:
         """An empty request: the running motion (and any plan pending) is cancelled."""
         _, motion, _, meta, _ = self._stream.snapshot()
-        cancelled = self._jobs.cancel('cancelled', f'cancelled by the empty request {stamp}',
-                                      {'cancelled_by': stamp})
+        by = {'cancelled_by': stamp, 'cancelled_by_seq': seq}
+        cancelled = self._jobs.cancel('cancelled', f'cancelled by the empty request {stamp}', by)
         if motion is None and not cancelled:
-            self._error(stamp, 'empty_request', 'the request holds no via-points (and nothing runs to cancel)')
+            self._error(stamp, seq, 'empty_request', 'the request holds no via-points (and nothing runs to cancel)')
             return
         if motion is not None:
-            self._stream.halt(Halt('cancelled', {'cancelled_by': stamp, 'event': 'cancelled'}, final=True))
-        running = meta['stamp'] if motion is not None and meta is not None else None
-        self._status_pub.publish(make_status(
-            self.get_name(), stamp, OK, 'cancelling: the running motion comes to rest within the limits'
-            if motion is not None else 'cancelled the pending plan', 'cancelled',
-            {'cancelled_stamp': running if running is not None else -1, 'pending_cancelled': len(cancelled)},
-            topics.BASE_FRAME))
+            self._stream.halt(Halt('cancelled', {**by, 'event': 'cancelled'}, final=True))
+        running = meta if motion is not None and meta is not None else {'stamp': -1, 'seq': -1}
+        self._status(stamp, seq, OK, 'cancelling: the running motion comes to rest within the limits'
+                     if motion is not None else 'cancelled the pending plan', 'cancelled',
+                     {'cancelled_stamp': running['stamp'], 'cancelled_seq': running['seq'],
+                      'pending_cancelled': len(cancelled)})
 
-    def _superseded(self, job: 'Job', by: int) -> None:
+    def _superseded(self, job: Job, by: int) -> None:
+        if not job.answer():
+            return
         if job.cancelled is not None and job.cancelled[0] != 'superseded':
             reason, message, values = job.cancelled
-            self._error(job.stamp, reason, message, {**values, **job.extra})
+            self._error(job.stamp, job.seq, reason, message, {**values, **job.extra}, job.follow_up)
             return
-        self._status_pub.publish(make_status(
-            self.get_name(), job.stamp, WARN, f'superseded by the request {by} before it streamed', 'superseded',
-            {'superseded_by': by, **job.extra}, topics.BASE_FRAME))
+        self._status(job.stamp, job.seq, WARN, f'superseded by the request {by} before it streamed', 'superseded',
+                     {'superseded_by': by, **job.extra}, job.follow_up)
 
     # --- planning (worker thread) and streaming -------------------------------------------
 
@@ -451,7 +436,7 @@ class PlannerNode(Node):
                 self._run(job)
             except Exception as e:   # a planning bug must not end the worker: report it
                 self.get_logger().error(f'planning failed unexpectedly ({type(e).__name__}): {e}')
-                self._error(job.stamp, 'internal_error', f'planning failed unexpectedly: {e}', job.extra)
+                self._job_error(job, 'internal_error', f'planning failed unexpectedly: {e}', {})
             finally:
                 self._jobs.done(job)
 
@@ -476,7 +461,7 @@ class PlannerNode(Node):
         if reason == 'superseded':
             self._superseded(job, values.get('superseded_by', -1))
         else:
-            self._error(job.stamp, reason, message, {**values, **job.extra})
+            self._job_error(job, reason, message, values)
 
     def _plan_and_install(self, job: 'Job', world: CollisionWorld) -> bool:
         generation, motion, _, _, _ = self._stream.snapshot()
@@ -485,17 +470,12 @@ class PlannerNode(Node):
             prefix = motion   # the stop the request began (or its rest pose, held)
             extra.setdefault('start', 'preempted')
         else:
-            with self._lock:
-                rest, q = self._rest, self._joint_q
-            if rest is not None and q is not None and np.all(np.abs(q - rest) <= self.resume_tolerance):
-                prefix = Trajectory(self.model.joint_names, rest, [])
-                extra.setdefault('start', 'last_setpoint')
-            elif q is not None:
-                prefix = Trajectory(self.model.joint_names, q, [])
-                extra.setdefault('start', 'joint_states')
-            else:
-                self._error(job.stamp, 'no_joint_state', f'no {topics.JOINT_STATES.name} received yet')
+            start = self._states.start(self.resume_tolerance)
+            if start is None:
+                self._job_error(job, 'no_joint_state', f'no {topics.JOINT_STATES.name} received yet', {})
                 return True
+            prefix = Trajectory(self.model.joint_names, start[0], [])
+            extra.setdefault('start', start[1])
             self._joint_states.reset_gap()   # the stream watches for silences from here on
         try:
             result, timed = self._planner.plan(world.obstacles, prefix.end, job.P, self.margin,
@@ -506,9 +486,9 @@ class PlannerNode(Node):
             if job.cancelled is not None and job.cancelled[0] != 'superseded':
                 return True   # cancelled: reported as such
             job.cancelled = None   # a newer request came in meanwhile: this failure is the answer
-            self._error(job.stamp, e.reason, str(e), {'via_index': e.via_index, 'link': e.link,
-                                                      'obstacle': e.obstacle,
-                                                      'best_clearance_m': e.best_clearance_m, **extra})
+            self._job_error(job, e.reason, str(e), {'via_index': e.via_index, 'link': e.link,
+                                                    'obstacle': e.obstacle,
+                                                    'best_clearance_m': e.best_clearance_m, **extra})
             return True
         if self.world is not world:
             return False
@@ -517,9 +497,8 @@ class PlannerNode(Node):
         if timed.refused is not None:
             self.get_logger().warning(f'smooth profile refused ({timed.refused.reason}): {timed.refused}; '
                                       f'streaming the motion that stops at every via-point')
-        with self._lock:
-            self._rest = None
-        meta = {'stamp': job.stamp, 'via': job.P}
+        self._states.moving()
+        meta = {'stamp': job.stamp, 'seq': job.seq, 'via': job.P}
         if motion is None:
             offset = 0.0 if self._stream.start_from_rest(generation, timed.trajectory, meta) else None
             shown = timed.trajectory
@@ -535,6 +514,8 @@ class PlannerNode(Node):
         return True
 
     def _report_plan(self, job, result, timed, motion, extra: dict) -> None:
+        if not job.answer():
+            return
         sampled = motion.sample(self.sample_dt)
         self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t, sampled.q,
                                                           sampled.qd, sampled.qdd, stamp_ns=job.stamp))
@@ -546,14 +527,30 @@ class PlannerNode(Node):
             v = {**v, 'profile': timed.profile}
             message += (f'; smooth ({r.duration_s:.3f} s stopping at every via-point)' if timed.refused is None
                         else f'; stopping at every via-point: smooth refused ({timed.refused.reason})')
-        self._status_pub.publish(make_status(self.get_name(), job.stamp, OK, message, job.ok_reason,
-                                             {**v, 'motion_duration_s': motion.duration, **extra},
+        self._status(job.stamp, job.seq, OK, message, job.ok_reason,
+                     {**v, 'motion_duration_s': motion.duration, **extra}, job.follow_up)
+
+    def _status(self, stamp: int, seq: int, level: int, message: str, reason: str, values: dict | None = None,
+                follow_up: bool = False) -> None:
+        """Publish a status for the request stamped `stamp` (ns), the seq-th received.
+
+        Every request gets exactly one answer; a request whose motion ran gets at most a
+        few follow-ups (re-planned, stopped), which say so (follow_up: true).
+        """
+        values = {**(values or {}), REQUEST_SEQ: seq}
+        if follow_up:
+            values['follow_up'] = 'true'
+        self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason, values,
                                              topics.BASE_FRAME))
 
-    def _error(self, stamp: int, reason: str, message: str, values: dict | None = None) -> None:
+    def _error(self, stamp: int, seq: int, reason: str, message: str, values: dict | None = None,
+               follow_up: bool = False) -> None:
         self.get_logger().error(message)
-        self._status_pub.publish(make_status(self.get_name(), stamp, ERROR, message, reason, values,
-                                             topics.BASE_FRAME))
+        self._status(stamp, seq, ERROR, message, reason, values, follow_up)
+
+    def _job_error(self, job: Job, reason: str, message: str, values: dict) -> None:
+        if job.answer():
+            self._error(job.stamp, job.seq, reason, message, {**values, **job.extra}, job.follow_up)
 
     def _check_running_motion(self) -> None:
         """After an obstacle change: if the rest of the motion would break the margin, stop
@@ -573,17 +570,15 @@ class PlannerNode(Node):
             remaining = meta['via'][-1:]
         self.get_logger().warning(f'obstacles changed: the running motion would break the margin; '
                                   f'stopping and re-planning {len(remaining)} via-points')
-        job = Job(remaining, meta['stamp'], {'event': 'obstacles_changed'}, 'replanned', self._stream.halt())
+        job = Job(remaining, meta['stamp'], meta['seq'], {'event': 'obstacles_changed'}, 'replanned',
+                  self._stream.halt())
+        job.follow_up = True   # the request was answered when its motion was planned
         if (old := self._jobs.submit(job)) is not None:
             self._superseded(old, meta['stamp'])
 
     def _publish_setpoint(self, now: int, q: np.ndarray, qd: np.ndarray) -> None:
         msg = arrays_to_joint_state(self.model.joint_names, q, qd, stamp_ns=now)
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if len(self._own_stamps) == self._own_stamps.maxlen:
-            self._own_set.discard(self._own_stamps[0])
-        self._own_stamps.append(key)
-        self._own_set.add(key)
+        self._own.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
         self._cmd_pub.publish(msg)
 
     def _on_stream_end(self, halt: Halt | None, meta, q_end: np.ndarray) -> None:
@@ -600,88 +595,14 @@ class PlannerNode(Node):
             if halt.reason == 'stale_joint_states':
                 message += f'; the next request starts from fresh {topics.JOINT_STATES.name}'
             if meta is not None:
-                self._error(meta['stamp'], halt.reason, message, values)
+                self._error(meta['stamp'], meta['seq'], halt.reason, message, values, follow_up=True)
             else:
                 self.get_logger().error(message)
             if halt.reason == 'stale_joint_states':
                 return
-        with self._lock:
-            self._rest = q_end
+        self._states.rested(q_end)
         self._joint_states.reset_gap()
         self._stream.watch(self._watch_inputs, self.joint_state_timeout / 4)
-
-
-class Job:
-    """One plan to run: via-points P (m, 3), the request stamp (ns), status extras, the OK
-    reason, and the stream halt it waits for; `cancelled` (reason, message, values) once
-    cancelled."""
-
-    def __init__(self, P: np.ndarray, stamp: int, extra: dict, ok_reason: str, halt_seq: int):
-        self.P, self.stamp, self.extra, self.ok_reason, self.halt_seq = P, stamp, extra, ok_reason, halt_seq
-        self.cancelled: tuple | None = None
-
-
-class JobSlot:
-    """At most one job waiting and one running: a newer job supersedes the waiting one.
-    `on_active(bool)` is called (under the slot's lock) whenever there comes to be, or no
-    longer is, a job waiting or running."""
-
-    def __init__(self):
-        self._cond = threading.Condition()
-        self._waiting: Job | None = None
-        self._running: Job | None = None
-        self._closed = False
-        self.on_active = None
-
-    def _changed(self) -> None:
-        if self.on_active is not None:
-            self.on_active(self._waiting is not None or self._running is not None)
-
-    def submit(self, job: Job) -> Job | None:
-        """Queue `job`; returns the job it superseded (waiting, or running: its result will
-        not be installed), if any."""
-        with self._cond:
-            old, self._waiting = self._waiting, job
-            if old is None and self._running is not None and self._running.cancelled is None:
-                old = self._running
-                old.cancelled = ('superseded', f'superseded by the request {job.stamp}',
-                                 {'superseded_by': job.stamp})
-                old = None   # reported by the worker when it finishes
-            self._changed()
-            self._cond.notify_all()
-            return old
-
-    def take(self) -> Job | None:
-        with self._cond:
-            self._cond.wait_for(lambda: self._waiting is not None or self._closed)
-            if self._closed:
-                return None
-            self._running, self._waiting = self._waiting, None
-            return self._running
-
-    def done(self, job: Job) -> None:
-        with self._cond:
-            if self._running is job:
-                self._running = None
-            self._changed()
-
-    def active(self) -> bool:
-        with self._cond:
-            return self._waiting is not None or self._running is not None
-
-    def cancel(self, reason: str, message: str, values: dict) -> list:
-        """Mark the waiting and the running job cancelled (the worker reports each when it
-        gets to it, with this reason); returns them."""
-        with self._cond:
-            jobs = [j for j in (self._running, self._waiting) if j is not None and j.cancelled is None]
-            for j in jobs:
-                j.cancelled = (reason, message, values)
-            return jobs
-
-    def close(self) -> None:
-        with self._cond:
-            self._closed = True
-            self._cond.notify_all()
 
 
 def main(args=None) -> None:

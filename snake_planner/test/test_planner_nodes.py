@@ -208,6 +208,9 @@ def _default_obstacles():
 def test_bad_requests_get_an_error_and_the_node_keeps_serving(probe, frame, points, reason):
     status, traj, _, _ = _start_planner(probe)
     probe.publish(topics.PLAN_REQUEST, _request(points, 5, frame))
+    # the next request after the answer: one sent while an unreachable one is still waiting
+    # to be planned would supersede it (WARN superseded: test/test_streaming.py)
+    assert probe.spin_until(lambda: status, 10.0)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:1], 6))
     assert probe.spin_until(lambda: len(status) >= 2, 10.0)
     first, second = status
@@ -227,10 +230,6 @@ def test_no_joint_state_yet_is_an_error(probe):
     assert status_values(status[0])['reason'] == 'no_joint_state'
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'known defect (README Known limits, planning blocks streaming): planner_node plans in its '
-    'request callback, and in a full ./snake test run (never alone) a pre-empting plan was seen '
-    'to step faster than the velocity limit over its setpoint stamp gap'))
 def test_new_request_preempts_without_a_jump(probe):
     status, traj, cmds, _ = _start_planner(probe)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:4], 1))

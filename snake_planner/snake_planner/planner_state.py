@@ -1,0 +1,227 @@
+"""planner_node's state machines without ROS: joint-state freshness, its own commands, jobs.
+
+- JointStateWatch: whether /joint_states are fresh, the newest valid configuration and
+  where the next motion starts (the rest pose of our last motion, or /joint_states).
+  fresh -> stale when a silence longer than `timeout_s` is noticed (at a streamed setpoint:
+  the motion must stop, once per silence; or while resting at our last setpoint); stale ->
+  fresh at the next valid state. While stale the rest pose is forgotten and requests are
+  refused.
+- OwnCommands: the stamps of the setpoints this node published, so that a command on
+  /snake/joint_command from another node (which moves the robot away from our rest pose)
+  can be told from our own.
+- Job and JobSlot: at most one plan waiting and one running; a newer request supersedes
+  the waiting one (and the running one's result is not installed), a cancel marks both.
+
+Units: configurations in m or rad (model.joint_names order), silences in ns, times and
+timeouts in s, stamps in ns or as (sec, nanosec).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+
+import numpy as np
+
+
+class JointStateWatch:
+    """Freshness of /joint_states and the start of the next motion; thread-safe.
+
+    The node feeds it every valid state it takes (`took`) and the silence its reader
+    measured (ns: the longest gap between receptions since the watch was reset, or the age
+    of the newest). `timeout_s` may be changed at any time (a live parameter).
+    """
+
+    def __init__(self, timeout_s: float):
+        self.timeout_s = float(timeout_s)
+        self._lock = threading.Lock()
+        self.q: np.ndarray | None = None   # newest valid configuration
+        self.rest: np.ndarray | None = None   # where our last motion came to rest
+        self.stale = False
+
+    def took(self, q: np.ndarray) -> bool:
+        """A valid state `q` arrived; True when it ends a silence (the states were stale)."""
+        with self._lock:
+            self.q = np.asarray(q, dtype=float)
+            back, self.stale = self.stale, False
+        return back
+
+    def silence(self, silence_ns: int | None) -> dict | None:
+        """None while `silence_ns` is within the timeout (or nothing was received); else the
+        status values saying how long (s) against what timeout (s)."""
+        if silence_ns is None or silence_ns <= self.timeout_s * 1e9:
+            return None
+        return {'joint_state_age_s': silence_ns * 1e-9, 'joint_state_timeout_s': self.timeout_s}
+
+    def refusal(self, age_s: float | None) -> dict | None:
+        """Status values to refuse a request with when the states are stale or the newest
+        is older than the timeout (`age_s`, None before any); else None."""
+        if self.stale or (age_s is not None and age_s > self.timeout_s):
+            return {'joint_state_age_s': age_s, 'joint_state_timeout_s': self.timeout_s}
+        return None
+
+    def at_setpoint(self, silence_ns: int | None) -> dict | None:
+        """At a streamed setpoint: the silence values when the states have just gone stale
+        (the motion must stop: once per silence, the rest pose is forgotten), else None."""
+        values = self.silence(silence_ns)
+        with self._lock:
+            if values is None or self.stale:
+                return None
+            self.stale, self.rest = True, None
+        return values
+
+    def while_resting(self, silence_ns: int | None, foreign: bool) -> tuple[bool, dict | None]:
+        """While idle at our last setpoint: (keep resting, silence values if the states have
+        just gone stale). A stale state or a `foreign` command forgets the rest pose."""
+        with self._lock:
+            if self.rest is None:
+                return False, None
+        values = self.silence(silence_ns)
+        with self._lock:
+            if values is not None:
+                self.stale, self.rest = True, None
+                return False, values
+            if foreign:
+                self.rest = None
+                return False, None
+        return True, None
+
+    def rested(self, q_end: np.ndarray) -> None:
+        """Our motion came to rest at `q_end` (the next motion may start there)."""
+        with self._lock:
+            self.rest = np.asarray(q_end, dtype=float)
+
+    def moving(self) -> None:
+        """A new motion was installed: the rest pose no longer holds."""
+        with self._lock:
+            self.rest = None
+
+    def start(self, resume_tolerance: float) -> tuple[np.ndarray, str] | None:
+        """Where a motion from idle starts, and why: our rest pose when every joint of the
+        newest state is within `resume_tolerance` of it ('last_setpoint'), else the newest
+        state ('joint_states'); None before any valid state."""
+        with self._lock:
+            rest, q = self.rest, self.q
+        if rest is not None and q is not None and np.all(np.abs(q - rest) <= resume_tolerance):
+            return rest, 'last_setpoint'
+        if q is not None:
+            return q, 'joint_states'
+        return None
+
+
+class OwnCommands:
+    """The stamps (sec, nanosec) of the last `maxlen` setpoints this node published."""
+
+    def __init__(self, maxlen: int = 4096):
+        self._order: deque = deque(maxlen=maxlen)
+        self._set: set = set()
+        self._lock = threading.Lock()
+
+    def add(self, stamp: tuple[int, int]) -> None:
+        with self._lock:
+            if len(self._order) == self._order.maxlen:
+                self._set.discard(self._order[0])
+            self._order.append(stamp)
+            self._set.add(stamp)
+
+    def __contains__(self, stamp: tuple[int, int]) -> bool:
+        with self._lock:
+            return stamp in self._set
+
+    def foreign(self, stamps) -> bool:
+        """Whether any of `stamps` is not one of ours (another node commanded the robot)."""
+        return any(s not in self for s in stamps)
+
+
+class Job:
+    """One plan to run: via-points P (m, (n, 3), base_link), the request stamp (ns) and its
+    sequence number (the n-th request the node received), status extras, the OK reason,
+    and the stream halt it waits for; `cancelled` (reason, message, values) once
+    cancelled; `follow_up` for a re-plan of a request already answered; `answer()` says
+    whether its one status is still to be published."""
+
+    def __init__(self, P: np.ndarray, stamp: int, seq: int, extra: dict, ok_reason: str,
+                 halt_seq: int):
+        self.P, self.stamp, self.seq, self.extra = P, stamp, seq, extra
+        self.ok_reason, self.halt_seq = ok_reason, halt_seq
+        self.follow_up = False   # a re-plan of a request already answered
+        self.cancelled: tuple | None = None
+        self._answered = False
+        self._lock = threading.Lock()
+
+    def answer(self) -> bool:
+        """True the first time only: the job's one status may be published now (a job
+        superseded or cancelled after its answer, e.g. while its plan was installed, is
+        answered once)."""
+        with self._lock:
+            first, self._answered = not self._answered, True
+            return first
+
+
+class JobSlot:
+    """At most one job waiting and one running: a newer job supersedes the waiting one.
+
+    `on_active(bool)` is called (under the slot's lock) whenever there comes to be, or no
+    longer is, a job waiting or running.
+    """
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self._waiting: Job | None = None
+        self._running: Job | None = None
+        self._closed = False
+        self.on_active = None
+
+    def _changed(self) -> None:
+        if self.on_active is not None:
+            self.on_active(self._waiting is not None or self._running is not None)
+
+    def submit(self, job: Job) -> Job | None:
+        """Queue `job`; return the waiting job it superseded, if any.
+
+        A running job is marked superseded instead (its result will not be installed; the
+        worker reports it when it finishes).
+        """
+        with self._cond:
+            old, self._waiting = self._waiting, job
+            if old is None and self._running is not None and self._running.cancelled is None:
+                self._running.cancelled = ('superseded', f'superseded by the request {job.stamp}',
+                                           {'superseded_by': job.stamp})
+            self._changed()
+            self._cond.notify_all()
+            return old
+
+    def take(self) -> Job | None:
+        """Wait for the next job and make it the running one; None once closed."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._waiting is not None or self._closed)
+            if self._closed:
+                return None
+            self._running, self._waiting = self._waiting, None
+            return self._running
+
+    def done(self, job: Job) -> None:
+        with self._cond:
+            if self._running is job:
+                self._running = None
+            self._changed()
+
+    def active(self) -> bool:
+        with self._cond:
+            return self._waiting is not None or self._running is not None
+
+    def cancel(self, reason: str, message: str, values: dict) -> list:
+        """Mark the waiting and the running job cancelled; return them.
+
+        The worker reports each when it gets to it, with this reason.
+        """
+        with self._cond:
+            jobs = [j for j in (self._running, self._waiting) if j is not None and j.cancelled is None]
+            for j in jobs:
+                j.cancelled = (reason, message, values)
+            return jobs
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
