@@ -1,6 +1,8 @@
-"""Streaming benchmark: planner_node's /snake/joint_command stream, today's (the main
-branch's installed nodes, started from its checkout) beside ours (this checkout), in one
-run, interleaved. Prints; never asserts.
+"""
+Streaming benchmark.
+
+Planner_node's /snake/joint_command stream, today's (the main branch's installed nodes, started
+from its checkout) beside ours (this checkout), in one run, interleaved. Prints; never asserts.
 
 Per variant and streaming rate (planner_node rate_hz):
 - jitter: setpoint period p50 / p99 / max during one long smooth motion (no requests);
@@ -14,21 +16,23 @@ Per variant and streaming rate (planner_node rate_hz):
 - CPU (% of one core, /proc utime + stime of each node and its children, 10 s windows) of
   the seven nodes idle, and of robot_node + planner_node while streaming at 100 Hz.
 
+- torque query round trip (100 points, one at a time) and ik_node at 1000 requests/s.
+
     ./snake bench streaming [--rates 100 500 1000] [--requests 200] [--interval 0.05]
-                            [--main /work/main] [--skip-cpu]
+                            [--main /work/main] [--skip-cpu] [--queries 200] [--ik-seconds 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import signal
 import subprocess
 import time
-from pathlib import Path
 
-import numpy as np
 from geometry_msgs.msg import Point, Pose, PoseArray
+import numpy as np
 from rclpy.qos import QoSProfile
 from snake_description import default_model
 from snake_description.paths import paper_circle
@@ -68,7 +72,7 @@ class Started:
         )
 
     def cpu_ticks(self) -> int:
-        """utime + stime (clock ticks) of the node and its child processes (the planning child)."""
+        """Return utime + stime (clock ticks) of the node and its children (the planning child)."""
         total = 0
         pids = [self.proc.pid] + children(self.proc.pid)
         for pid in pids:
@@ -281,6 +285,85 @@ def cpu_windows(roots: dict, window: float, logdir: Path) -> dict:
     return result
 
 
+def torque_round_trips(root: Path, queries: int, logdir: Path) -> dict:
+    """
+    Measure a 100-point torque query's round trip against the torque_node of `root`.
+
+    Round trip: ms from the request published to answer and status both received; also the
+    node's own compute_time_us. The client is the same for both variants and does no
+    conversion while it measures: the request is serialized once (its stamp patched per
+    query), answer and status are taken raw; the last answer is decoded afterwards and
+    checked to hold 100 efforts.
+    """
+    from builtin_interfaces.msg import Duration
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message, serialize_message
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    rng = np.random.default_rng(2)
+    q = rng.uniform(MODEL.lower, MODEL.upper, size=(100, MODEL.n_joints))
+    msg = JointTrajectory(joint_names=list(MODEL.joint_names))
+    for i in range(100):
+        msg.points.append(JointTrajectoryPoint(
+            positions=q[i].tolist(), velocities=rng.uniform(-0.5, 0.5, 6).tolist(),
+            accelerations=rng.uniform(-1.0, 1.0, 6).tolist(),
+            time_from_start=Duration(sec=0, nanosec=10_000_000 * (i + 1))))
+    raw = bytearray(serialize_message(msg))
+    node = Started(root, 'snake_dynamics', 'torque_node', {},
+                   logdir / f'{root.name}-torque_node.log')
+    probe = Probe('streaming_bench_torque')
+    try:
+        answers, statuses = [], []
+        for topic, box in ((topics.DYNAMICS_TORQUES, answers), (topics.DYNAMICS_STATUS, statuses)):
+            probe.node.create_subscription(
+                topic.msg_class, topic.name, box.append, topic.qos, raw=True)
+        pub = probe.publisher(topics.DYNAMICS_REQUEST)
+        if not probe.wait_for_subscribers(topics.DYNAMICS_REQUEST, timeout=60.0):
+            return {'error': 'torque_node did not come up'}
+        probe.spin_for(1.0)
+        rtt = []
+        for k in range(queries + 10):
+            raw[4:8] = (k + 1).to_bytes(4, 'little')   # header.stamp.sec
+            start = time.perf_counter()
+            pub.publish(bytes(raw))
+            if not probe.spin_until(lambda: len(answers) > k and len(statuses) > k, 10.0):
+                return {'error': f'query {k} timed out'}
+            if k >= 10:   # warm-up
+                rtt.append((time.perf_counter() - start) * 1e3)
+        last = deserialize_message(answers[-1], JointTrajectory)
+        assert len(last.points) == 100 and len(last.points[-1].effort) == MODEL.n_joints
+        compute = []
+        for d in statuses[10:]:
+            values = status_values(deserialize_message(d, DiagnosticArray))
+            compute.append(float(values['compute_time_us']) * 1e-3)
+        return {'rtt': np.array(rtt), 'compute': np.array(compute)}
+    finally:
+        probe.close()
+        node.stop()
+
+
+def ik_round_trips(root: Path, seconds: float, logdir: Path) -> dict:
+    """
+    Measure ik_node at 1000 requests/s from `root`'s checkout.
+
+    By that checkout's own bench/ik.py dds_round_trip (a paced sender process, a raw
+    receiver); returns its figures.
+    """
+    code = ('import json, pathlib, sys; sys.path.insert(0, "."); from bench.ik import '
+            'dds_round_trip; '
+            f'r = dds_round_trip([1000.0], {seconds}, pathlib.Path({str(logdir)!r}))[1000.0]; '
+            'print(json.dumps([r[0].tolist(), r[1], r[2], r[3], r[4], r[5]]))')
+    out = subprocess.run([str(root / 'snake'), 'exec', 'python', '-c', code], cwd=root,
+                         capture_output=True, text=True, timeout=600)
+    try:
+        rtt, sent, lost, ok, shed, achieved = __import__(
+            'json').loads(out.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return {'error': (out.stderr or out.stdout)[-300:]}
+    return {'rtt': np.array(rtt), 'sent': sent, 'lost': lost,
+            'ok': ok, 'shed': shed, 'rate': achieved}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rates', nargs='*', type=float, default=[100.0, 500.0, 1000.0])
@@ -289,6 +372,13 @@ def main() -> None:
     parser.add_argument('--main', default='/work/main')
     parser.add_argument('--window', type=float, default=10.0)
     parser.add_argument('--skip-cpu', action='store_true')
+    parser.add_argument('--queries', type=int, default=200,
+                        help='torque queries per variant (0: none)')
+    parser.add_argument(
+        '--ik-seconds',
+        type=float,
+        default=3.0,
+        help='ik_node at 1000/s (0: none)')
     args = parser.parse_args()
     lease = lease_domain()
     isolate_environment(lease.domain_id)
@@ -329,6 +419,36 @@ def main() -> None:
                 else '-'
             )
             print(f'| {rate:g} | {name} | {jit} | {pre} | {p99} | {stop} |', flush=True)
+    if args.queries:
+        print(f'\nTorque query round trip, 100 points, {args.queries} queries one at a time '
+              '(publish -> answer and status received; raw client)')
+        print('| variant | p50 ms | p99 ms | max ms | node compute_time p50 / p99 ms |')
+        print('|---|---|---|---|---|')
+        for name, root in roots.items():
+            r = torque_round_trips(root, args.queries, logdir)
+            if 'error' in r:
+                print(f'| {name} | {r["error"]} |')
+                continue
+            t, c = r['rtt'], r['compute']
+            print(f'| {name} | {np.percentile(t, 50):.2f} | {np.percentile(t, 99):.2f} | '
+                  f'{t.max():.2f} | '
+                  f'{np.percentile(c, 50):.2f} / {np.percentile(c, 99):.2f} |', flush=True)
+    if args.ik_seconds:
+        print(f'\nik_node at 1000 requests/s for {args.ik_seconds:g} s (bench/ik.py '
+              'dds_round_trip of each '
+              'checkout)')
+        print('| variant | achieved req/s | p50 ms | p99 ms | max ms | sent | lost | shed | OK |')
+        print('|---|---|---|---|---|---|---|---|---|')
+        for name, root in roots.items():
+            r = ik_round_trips(root, args.ik_seconds, logdir)
+            if 'error' in r:
+                print(f'| {name} | {r["error"]!r} |')
+                continue
+            t = r['rtt']
+            print(f'| {name} | {r["rate"]:.0f} | {np.percentile(t, 50):.2f} | '
+                  f'{np.percentile(t, 99):.2f} | '
+                  f'{t.max():.2f} | {r["sent"]} | {r["lost"]} | {r["shed"]} | {r["ok"]} |',
+                  flush=True)
     if not args.skip_cpu:
         cpu = cpu_windows(roots, args.window, logdir)
         names = [exe for _, exe, _ in STACK]

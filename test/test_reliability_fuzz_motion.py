@@ -13,6 +13,7 @@ the robot lags; trajectory times colliding at nanosecond rounding) are fixed in
 snake_planner; their tests at the end stay as regressions.
 """
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from fuzz_messages import (NodeHarness, canonical, joint_states, marker_arrays, 
 from geometry_msgs.msg import Pose, PoseArray
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from safety_oracle import SafetyChecker, solids_from_markers
@@ -86,12 +88,6 @@ def stream_arrays(messages):
 def assert_safe_stream(messages):
     t, Q = stream_arrays(messages)
     report = CHECKER.check(t, Q)
-    if not report.ok:  # DEBUG
-        k = report.violations[0][1]
-        with open('/tmp/stream_dbg.txt', 'w') as f:
-            for i in range(max(0, k - 8), min(len(t), k + 6)):
-                m = messages[i]
-                f.write(f'{i} {t[i]:.6f} {np.round(Q[i], 4)} {np.round(joint_state_to_arrays(m, NAMES).velocity, 3)}\n')
     assert report.ok, report.violations[:5]
     return report
 
@@ -221,11 +217,17 @@ def test_obstacle_node_serves_a_valid_set_through_2000_fuzzed_updates():
 @pytest.fixture
 def planner(request):
     """planner_node driving robot_node (so /joint_states is live; without it, when the test is
-    parametrized False, the probe alone publishes /joint_states), all on one executor."""
+    parametrized False, the probe alone publishes /joint_states). robot_node spins in its own
+    thread, as its own process would: on the test's executor it would fall silent whenever
+    the test works between spins, and planner_node (which streams from its own thread and
+    times /joint_states by their reception) would rightly stop on stale states, then start
+    the next plan from where the starved robot lagged."""
     h = NodeHarness(PlannerNode, 'fuzz_planner_probe')
     robot = RobotNode(context=h.probe.context) if getattr(request, 'param', True) else None
     if robot is not None:
-        h.probe.add_node(robot)
+        robot_executor = SingleThreadedExecutor(context=h.probe.context)
+        robot_executor.add_node(robot)
+        threading.Thread(target=robot_executor.spin, name='fuzz_robot', daemon=True).start()
     h.statuses = h.probe.subscribe(topics.PLAN_STATUS)
     h.commands = h.probe.subscribe(topics.JOINT_COMMAND)
     h.trajectories = []
@@ -237,6 +239,7 @@ def planner(request):
     assert h.send_all(topics.OBSTACLES, [MarkerArray(markers=[Marker(action=Marker.DELETEALL)])])
     yield h
     if robot is not None:
+        robot_executor.shutdown()
         robot.destroy_node()
     h.close()
 

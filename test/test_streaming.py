@@ -1,19 +1,22 @@
-"""The planner's setpoint stream across processes (robot_node, obstacle_node, planner_node;
-the probe listens): planning never pauses the stream, pre-emption is continuous, and a
-robot that falls silent gets a controlled stop. Limits and clearance are checked by the
-independent test/safety_oracle.py (finite differences of the commanded positions at their
-stamps, pinocchio FK, coal distances). The thresholds are loose (a shared, loaded test
-machine); bench/streaming.py measures the real figures."""
+"""
+The planner's setpoint stream across processes (robot_node, obstacle_node, planner_node.
 
+The probe listens): planning never pauses the stream, pre-emption is continuous, and a robot that
+falls silent gets a controlled stop. Limits and clearance are checked by the independent
+test/safety_oracle.py (finite differences of the commanded positions at their stamps, pinocchio FK,
+coal distances). The thresholds are loose (a shared, loaded test machine); bench/streaming.py
+measures the real figures.
+"""
+
+from geometry_msgs.msg import Point, Pose, PoseArray
 import numpy as np
 import pytest
-from geometry_msgs.msg import Point, Pose, PoseArray
 from rclpy.qos import QoSProfile
 from safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, status_level, status_values
+from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values, WARN
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns

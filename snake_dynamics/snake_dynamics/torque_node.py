@@ -1,4 +1,5 @@
-"""torque_node: inverse-dynamics queries over topics.
+"""
+torque_node: inverse-dynamics queries over topics.
 
 A trajectory_msgs/JointTrajectory on /snake/dynamics/request (joint names in any order;
 points with positions and, optionally, velocities and accelerations) is answered on
@@ -6,7 +7,8 @@ points with positions and, optionally, velocities and accelerations) is answered
 N*m for revolute joints), and on /snake/dynamics/status by one DiagnosticArray (OK or ERROR,
 'reason', 'points', 'compute_time_us': from taking the request to the answer written);
 both carry the request's header stamp. Requests are read from their CDR bytes and answers
-written as CDR (snake_msgs_bridge.cdr_trajectory), not through rclpy's Python messages. Velocities or
+written as CDR (snake_msgs_bridge.cdr_trajectory), not through rclpy's Python messages.
+Velocities or
 accelerations left empty in every point mean zero; filled in some points only, or with the
 wrong number of values, the request is an ERROR ('length_mismatch'), as are NaN/inf,
 unknown or missing joints, times that go backwards ('decreasing_time'; equal times, e.g.
@@ -29,13 +31,14 @@ from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.backlog import declare_queue_depth, RequestBacklog
-from snake_msgs_bridge.cdr_trajectory import decode_joint_trajectory, encode_joint_trajectory, TrajectoryView
-from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
+from snake_msgs_bridge.cdr_trajectory import (decode_joint_trajectory, encode_joint_trajectory,
+                                              TrajectoryView)
+from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, OK
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.joint_state import order_by_name
-from snake_msgs_bridge.parameters import NodeParameters, at_startup
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.topics import deeper
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 
@@ -86,13 +89,16 @@ class TorqueNode(Node):
         depth = declare_queue_depth(params)
 
         self._torques_pub = self.create_publisher(
-            topics.DYNAMICS_TORQUES.msg_class, topics.DYNAMICS_TORQUES.name, deeper(topics.DYNAMICS_TORQUES.qos, depth))
+            topics.DYNAMICS_TORQUES.msg_class, topics.DYNAMICS_TORQUES.name,
+            deeper(topics.DYNAMICS_TORQUES.qos, depth))
         self._status_pub = self.create_publisher(
-            topics.DYNAMICS_STATUS.msg_class, topics.DYNAMICS_STATUS.name, deeper(topics.DYNAMICS_STATUS.qos, depth))
+            topics.DYNAMICS_STATUS.msg_class, topics.DYNAMICS_STATUS.name,
+            deeper(topics.DYNAMICS_STATUS.qos, depth))
         # requests taken serialized and read straight into numpy, answers written the same
         # way (snake_msgs_bridge.cdr_trajectory): rclpy's conversion of a 100-point trajectory
         # to Python messages and back cost more than the inverse dynamics itself
-        self._requests = RequestBacklog(self, topics.DYNAMICS_REQUEST, self._answer, self._status_pub, depth,
+        self._requests = RequestBacklog(self, topics.DYNAMICS_REQUEST, self._answer,
+                                        self._status_pub, depth,
                                         shed_values=lambda view: {'points': view.n_points},
                                         decode=decode_joint_trajectory)
 
@@ -116,8 +122,11 @@ class TorqueNode(Node):
             qdd = zeros if traj.accelerations is None else traj.accelerations
             tau = self.dynamics.rnea_batch(traj.positions, qd, qdd, self.tip_wrench)
         except (MessageError, DynamicsInputError) as e:
-            self.get_logger().error(f'torque query rejected ({e.reason}): {e}', throttle_duration_sec=1.0)
-            self._status_pub.publish(make_status(self.get_name(), stamp, ERROR, f'torque query rejected: {e}',
+            self.get_logger().error(
+                f'torque query rejected ({e.reason}): {e}',
+                throttle_duration_sec=1.0)
+            self._status_pub.publish(make_status(self.get_name(), stamp, ERROR,
+                                                 f'torque query rejected: {e}',
                                                  e.reason, {'points': msg.n_points}))
             return
         columns = np.empty_like(tau)   # the request itself, effort filled (in its joint order)

@@ -1,4 +1,5 @@
-"""ik_node: geometric IK on standard topics.
+"""
+ik_node: geometric IK on standard topics.
 
 /snake/ik/request (geometry_msgs/PointStamped, base_link) -> /snake/ik/solution
 (sensor_msgs/JointState, named joints, the request's stamp) and exactly one
@@ -6,8 +7,10 @@
 OK with error_m, solve_time_us, branch, elbows, h, insertion, method; or ERROR with reason,
 a sentence, and for unreachable targets distance_to_workspace_m and nearest_point.
 
-The seed is the latest /joint_states when one has arrived (continuity for a live robot),
-else the `seed` parameter (or, with `seed_from_last_solution`, the previous answer).
+The seed is the latest valid /joint_states when one has arrived (continuity for a live
+robot; read on demand at each request, snake_msgs_bridge.on_demand, so an idle node does
+no work per state), else the `seed` parameter (or, with `seed_from_last_solution`, the
+previous answer).
 Requests are answered in arrival order, bad input never stopping the node, through a
 snake_msgs_bridge.backlog.RequestBacklog (its docstring states the guarantees): beyond
 `queue_depth` waiting requests (default 1000) the oldest gets an ERROR status with reason
@@ -18,29 +21,36 @@ from __future__ import annotations
 import array
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from snake_description import load_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.backlog import RequestBacklog, declare_queue_depth
-from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
+from snake_msgs_bridge.backlog import declare_queue_depth, RequestBacklog
+from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, OK
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.parameters import NodeParameters, at_startup
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.on_demand import OnDemandSubscription
+from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.topics import deeper
 
-from .geometric import UnreachableError, chain_of, default_weights, solve
+from .geometric import chain_of, default_weights, solve, UnreachableError
 
 INSERTION_MODES = ('free', 'held')
 #: Keys of an OK status, in order (the values are rewritten per answer).
 OK_KEYS = ('reason', 'error_m', 'solve_time_us', 'branch', 'elbows', 'h', 'insertion', 'method')
 #: Failure keys of a shed request's status (not solved: no time spent, no distance known).
 SHED_VALUES = {'solve_time_us': 0.0, 'distance_to_workspace_m': float('nan')}
+
+
+# /joint_states (the seed) are read at a request at most this often (ns): at 100 Hz a state
+# is 10 ms apart, so a seed is never more than one state behind
+SEED_POLL_NS = 5_000_000
 
 
 class IkNode(Node):
@@ -85,7 +95,8 @@ class IkNode(Node):
             'weights',
             [float(v) for v in default_weights(m)],
             'Joint-distance weights (ordered as the '
-            'joints; default 1/v_max^2, so the distance to the seed is squared seconds at full speed)',
+            'joints; default 1/v_max^2, so the distance to the seed is squared seconds at full '
+            'speed)',
             size=m.n_joints,
             lo=0.0,
             hi=1e12,
@@ -129,7 +140,8 @@ class IkNode(Node):
         self._joint_seed: np.ndarray | None = None
         self._last_solution: np.ndarray | None = None
         self._solution_pub = self.create_publisher(
-            topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, deeper(topics.IK_SOLUTION.qos, depth))
+            topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, deeper(topics.IK_SOLUTION.qos,
+                                                                          depth))
         self._status_pub = self.create_publisher(
             topics.IK_STATUS.msg_class, topics.IK_STATUS.name, deeper(topics.IK_STATUS.qos, depth))
         # answers are built in place in two reused messages (publish serialises them at once);
@@ -137,24 +149,42 @@ class IkNode(Node):
         self._solution = JointState(name=list(self.model.joint_names), check_fields=False)
         self._ok_values = [KeyValue(key=k, check_fields=False) for k in OK_KEYS]
         self._ok_values[0].value = 'ok'
-        self._ok_status = DiagnosticStatus(level=bytes([OK]), name=self.get_name(), hardware_id='snake',
+        self._ok_status = DiagnosticStatus(level=bytes([OK]), name=self.get_name(),
+                                           hardware_id='snake',
                                            values=self._ok_values, check_fields=False)
         self._ok_array = DiagnosticArray(status=[self._ok_status])
         self._ok_array.header.frame_id = topics.BASE_FRAME
-        self._requests = RequestBacklog(self, topics.IK_REQUEST, self._answer, self._status_pub, depth,
-                                        shed_values=lambda _msg: SHED_VALUES, frame_id=topics.BASE_FRAME)
-        self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                 self._on_joint_state, topics.JOINT_STATES.qos)
+        self._requests = RequestBacklog(self, topics.IK_REQUEST, self._answer, self._status_pub,
+                                        depth,
+                                        shed_values=lambda _msg: SHED_VALUES,
+                                        frame_id=topics.BASE_FRAME)
+        # the seed is read on demand (at a request), not built as a message 100 times a second
+        self._joint_states = OnDemandSubscription(self, topics.JOINT_STATES)
+        self._polled_ns = -SEED_POLL_NS
 
     # ---------------------------------------------------------------- callbacks
-    def _on_joint_state(self, msg) -> None:
-        try:
-            self._joint_seed = joint_state_to_arrays(msg, self.model.joint_names).position
-        except MessageError as e:
-            self.get_logger().warning(f'ignored /joint_states as seed ({e.reason}): {e}',
-                                      throttle_duration_sec=1.0)
+    def _take_joint_states(self) -> None:
+        """
+        Make the newest valid /joint_states waiting the seed.
+
+        Invalid ones are warned about and skipped, newest first. Read at most every
+        SEED_POLL_NS, so that a flood of requests does not pay for it per request.
+        """
+        now = time.monotonic_ns()
+        if now - self._polled_ns < SEED_POLL_NS:
+            return
+        self._polled_ns = now
+        for raw, _ in reversed(self._joint_states.poll()):
+            try:
+                msg = deserialize_message(raw, JointState)
+                self._joint_seed = joint_state_to_arrays(msg, self.model.joint_names).position
+                return
+            except MessageError as e:
+                self.get_logger().warning(f'ignored /joint_states as seed ({e.reason}): {e}',
+                                          throttle_duration_sec=1.0)
 
     def _seed(self) -> np.ndarray:
+        self._take_joint_states()
         if self._joint_seed is not None:
             return self._joint_seed
         if self._settings['seed_from_last_solution'] and self._last_solution is not None:
@@ -187,8 +217,10 @@ class IkNode(Node):
             return
         elapsed_us = (time.perf_counter_ns() - t0) / 1e3
         if not sol.error_m <= s['tolerance_m']:
-            self._fail(time_to_ns(msg.header.stamp), t0, 'tolerance', f'best answer misses the target by '
-                       f'{sol.error_m:.3g} m (tolerance {s["tolerance_m"]:.3g} m)', {'error_m': sol.error_m})
+            self._fail(time_to_ns(msg.header.stamp), t0, 'tolerance',
+                       f'best answer misses the target by '
+                       f'{sol.error_m:.3g} m (tolerance {s["tolerance_m"]:.3g} m)',
+                       {'error_m': sol.error_m})
             return
         self._last_solution = sol.q
         sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
@@ -206,19 +238,23 @@ class IkNode(Node):
         kv[5].value = repr(sol.h)
         kv[6].value = repr(sol.insertion)
         kv[7].value = sol.method
-        self._ok_status.message = (f'solved ({sol.method}, branch {sol.branch:+d}, elbows {e1:+d}/{e2:+d}, '
+        self._ok_status.message = (f'solved ({sol.method}, branch {sol.branch:+d}, elbows '
+                                   f'{e1:+d}/{e2:+d}, '
                                    f'error {sol.error_m:.2e} m)')
         arr = self._ok_array
         arr.header.stamp.sec, arr.header.stamp.nanosec = sec, nanosec
         self._status_pub.publish(arr)
 
-    def _fail(self, stamp: int, t0: int, reason: str, message: str, values: dict | None = None) -> None:
+    def _fail(self, stamp: int, t0: int, reason: str, message: str,
+              values: dict | None = None) -> None:
         elapsed_us = (time.perf_counter_ns() - t0) / 1e3
         kv = {'solve_time_us': round(elapsed_us, 3), **(values or {})}
         kv.setdefault('distance_to_workspace_m', float('nan'))
         self._status_pub.publish(make_status(self.get_name(), stamp, ERROR, message, reason, kv,
                                              frame_id=topics.BASE_FRAME))
-        self.get_logger().warning(f'IK request failed ({reason}): {message}', throttle_duration_sec=1.0)
+        self.get_logger().warning(
+            f'IK request failed ({reason}): {message}',
+            throttle_duration_sec=1.0)
 
 
 def main(args=None) -> None:

@@ -107,7 +107,7 @@ def test_seed_is_the_latest_joint_state(rig):
     far = S.q[np.argmax(np.abs(S.q - q_default).sum(axis=1))]
     assert probe.wait_for_subscribers(topics.JOINT_STATES)
     probe.publish(topics.JOINT_STATES, arrays_to_joint_state(MODEL.joint_names, far, stamp_ns=5))
-    assert probe.spin_until(lambda: node._joint_seed is not None, 5.0)
+    probe.spin_for(0.5)   # delivered to ik_node's reader, which it reads at the next request
     request(probe, p, 2)
     assert probe.spin_until(lambda: len(sols) >= 2, 5.0)
     q = joint_state_to_arrays(sols[1], MODEL.joint_names).position

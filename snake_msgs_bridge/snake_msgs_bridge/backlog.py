@@ -1,4 +1,5 @@
-"""A query node's request backlog: every request answered in order, or explicitly shed.
+"""
+A query node's request backlog: every request answered in order, or explicitly shed.
 
 Used by ik_node and torque_node. The guarantees of `RequestBacklog`:
 
@@ -26,17 +27,17 @@ the queue in one go is what lets ik_node keep 1000 requests/s.
 """
 from __future__ import annotations
 
-import time
 from collections import deque
+import time
 from typing import Any, Callable, Mapping
 
 from rclpy.node import Node
 
-from .diagnostics import ERROR, bad_stamp_status, make_status
+from .diagnostics import bad_stamp_status, ERROR, make_status
 from .errors import MessageError
 from .parameters import NodeParameters
 from .stamps import time_to_ns
-from .topics import Topic, deeper
+from .topics import deeper, Topic
 
 #: Longest time (s) one callback answers queued requests before it yields to the executor.
 SERVE_BUDGET_S = 0.02
@@ -47,14 +48,18 @@ SHED_REASON = 'shed'
 
 
 def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEPTH) -> int:
-    """Declare the read-only `queue_depth` parameter (1..100000 requests) on a node (its
-    NodeParameters); its value."""
+    """
+    Declare the read-only `queue_depth` parameter on a node (its NodeParameters).
+
+    Range 1..100000 requests; returns its value.
+    """
     return int(
         params.declare(
             'queue_depth',
             default,
             'History depth (requests) of the request subscription and the answer '
-            'publishers, and the most requests the node keeps waiting (deeper than the topic default, so a '
+            'publishers, and the most requests the node keeps waiting (deeper than the topic '
+            'default, so a '
             "burst is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
             lo=1,
             hi=100000,
@@ -63,8 +68,11 @@ def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEP
 
 
 class RequestBacklog:
-    """Subscribes to `topic` for `node` and feeds its requests to `answer(msg)` in order,
-    within a time budget, shedding the oldest beyond `depth` (see the module docstring).
+    """
+    Feed the requests of `topic` to `answer(msg)` in order, shedding beyond `depth`.
+
+    Subscribes for `node`; answers within a time budget, sheds the oldest beyond `depth`
+    (see the module docstring).
 
     answer: publishes exactly one status (and any answer) for a request; it runs on the
         executor's thread, never concurrently with itself.
@@ -93,11 +101,12 @@ class RequestBacklog:
         self._serving = False
         self._decode = decode
         self.subscription = node.create_subscription(topic.msg_class, topic.name, self._on_request,
-                                                     deeper(topic.qos, self.depth), raw=decode is not None)
+                                                     deeper(topic.qos,
+                                                            self.depth), raw=decode is not None)
         self._resume = node.create_guard_condition(self._serve)
 
     def __len__(self) -> int:
-        """Requests waiting in the backlog."""
+        """Count the requests waiting in the backlog."""
         return len(self._backlog)
 
     def _on_request(self, msg) -> None:
@@ -106,9 +115,13 @@ class RequestBacklog:
             self._serve()
 
     def _serve(self) -> None:
-        """Answer from the backlog in order for up to budget_s; before each answer, take every
-        request queued on the subscription into the backlog (each through the subscription's
-        callback, as the executor would) and shed the oldest beyond the depth."""
+        """
+        Answer from the backlog in order for up to budget_s.
+
+        Before each answer, take every request queued on the subscription into the backlog (each
+        through the subscription's callback, as the executor would) and shed the oldest beyond the
+        depth.
+        """
         backlog = self._backlog
         self._serving = True
         try:
@@ -117,7 +130,8 @@ class RequestBacklog:
                 self._take_queued()
                 if len(backlog) > self.depth:
                     self._node.get_logger().warning(
-                        f'overloaded: shedding {len(backlog) - self.depth} requests beyond queue_depth {self.depth}',
+                        f'overloaded: shedding {len(backlog) - self.depth} requests beyond '
+                        f'queue_depth {self.depth}',
                         throttle_duration_sec=1.0)
                 while len(backlog) > self.depth:
                     if (msg := self._decoded(backlog.popleft())) is not None:
@@ -138,28 +152,36 @@ class RequestBacklog:
                 sub.callback(taken[0])
 
     def _decoded(self, request):
-        """The request as `answer` takes it; None (answered with an ERROR) if it cannot be
-        decoded."""
+        """Return the request as `answer` takes it; None (answered by an ERROR) if undecodable."""
         if self._decode is None:
             return request
         try:
             return self._decode(request)
         except MessageError as e:
-            self._node.get_logger().error(f'undecodable request ({e.reason}): {e}', throttle_duration_sec=1.0)
-            self._status_pub.publish(make_status(self._node.get_name(), 0, ERROR, f'undecodable request: {e}',
+            self._node.get_logger().error(
+                f'undecodable request ({e.reason}): {e}',
+                throttle_duration_sec=1.0)
+            self._status_pub.publish(make_status(self._node.get_name(), 0, ERROR,
+                                                 f'undecodable request: {e}',
                                                  e.reason, frame_id=self._frame_id))
             return None
 
     def _answer_one(self, msg) -> None:
-        """answer(msg); should it raise, the request still gets one ERROR status
-        ('internal_error') and the node goes on with the next one."""
+        """
+        answer(msg).
+
+        Should it raise, the request still gets one ERROR status ('internal_error') and the node
+        goes on with the next one.
+        """
         try:
             self._answer(msg)
         except Exception as e:   # a defect, not bad input: the request is answered, the node lives
-            self._node.get_logger().error(f'internal error answering a request: {type(e).__name__}: {e}')
+            self._node.get_logger().error(
+                f'internal error answering a request: {type(e).__name__}: {e}')
             name = self._node.get_name()
             status = bad_stamp_status(name, msg.header.stamp) or make_status(
-                name, time_to_ns(msg.header.stamp), ERROR, f'internal error: {type(e).__name__}: {e}',
+                name, time_to_ns(
+                    msg.header.stamp), ERROR, f'internal error: {type(e).__name__}: {e}',
                 'internal_error', frame_id=self._frame_id)
             self._status_pub.publish(status)
 
@@ -171,5 +193,6 @@ class RequestBacklog:
         values = self._shed_values(msg) if self._shed_values is not None else None
         self._status_pub.publish(make_status(
             name, time_to_ns(msg.header.stamp), ERROR,
-            f'not answered: {name} is overloaded ({waiting} newer requests waiting, queue_depth {self.depth})',
+            f'not answered: {name} is overloaded ({waiting} newer requests waiting, queue_depth '
+            f'{self.depth})',
             SHED_REASON, values, frame_id=self._frame_id))

@@ -1,4 +1,5 @@
-"""trajectory_msgs/JointTrajectory in CDR, straight to and from numpy (no rclpy).
+"""
+trajectory_msgs/JointTrajectory in CDR, straight to and from numpy (no rclpy).
 
 rclpy turns a 100-point JointTrajectory into 100 Python point messages and back, which
 takes 1-2 ms each way on the 2-core test machine: most of a torque query's time in
@@ -52,7 +53,8 @@ class Point:
 
 
 class TrajectoryView:
-    """A decoded JointTrajectory: header, joint_names, and its points in bulk.
+    """
+    A decoded JointTrajectory: header, joint_names, and its points in bulk.
 
     times (N,) s; lengths[field] (N,) value counts per point; values[field] (N, m) float64
     when every point holds the same count m, else a list of N arrays. `points` builds the
@@ -66,8 +68,11 @@ class TrajectoryView:
         return len(self.sec)
 
     def columns(self):
-        """(times (N,) s, {field: (lengths (N,), values() -> (N, m) float64)}) for
-        snake_msgs_bridge.trajectory.joint_trajectory_to_arrays."""
+        """
+        Return (times (N,) s, {field: (lengths (N,), values() -> (N, m) float64)}).
+
+        What snake_msgs_bridge.trajectory.joint_trajectory_to_arrays reads from a view.
+        """
         def get(field):
             v = self.values[field]
             return lambda: v if isinstance(v, np.ndarray) else np.array(v, dtype=float)
@@ -120,8 +125,12 @@ class _Reader:
         return sec, nanosec
 
     def point(self) -> tuple[list, list, list, int]:
-        """Walk one JointTrajectoryPoint: (counts, offsets of the counts, offsets of the
-        doubles, offset of time_from_start), offsets in bytes from the buffer's start."""
+        """
+        Walk one JointTrajectoryPoint.
+
+        (counts, offsets of the counts, offsets of the doubles, offset of time_from_start), offsets
+        in bytes from the buffer's start.
+        """
         counts, at, starts = [], [], []
         for _ in POINT_FIELDS:
             self.align(4)
@@ -143,10 +152,13 @@ class _Reader:
 
 
 def _layout(reader: _Reader, n_points: int, words: np.ndarray):
-    """(counts (N, 4), count offsets (N, 4), double offsets (N, 4), time offsets (N,)) of the
-    points, offsets in bytes from the buffer's start. The first point is walked; the others
-    are predicted from its counts (_uniform_layout) and the prediction checked against the
-    counts in the buffer; else every point is walked."""
+    """
+    Return the points' counts (N, 4) and offsets of counts, doubles (N, 4) and times (N,).
+
+    Offsets in bytes from the buffer's start. The first point is walked; the others are
+    predicted from its counts (_uniform_layout) and the prediction checked against the
+    counts in the buffer; else every point is walked.
+    """
     if n_points == 0:
         empty = np.zeros((0, len(POINT_FIELDS)), dtype=np.int64)
         return empty, empty, empty, np.zeros(0, dtype=np.int64)
@@ -162,7 +174,8 @@ def _layout(reader: _Reader, n_points: int, words: np.ndarray):
 
 
 def decode_joint_trajectory(raw: bytes) -> TrajectoryView:
-    """The JointTrajectory in `raw` (serialized CDR, as a raw subscription takes it).
+    """
+    Decode the JointTrajectory in `raw` (serialized CDR, as a raw subscription takes it).
 
     The values are gathered from one float64 view of the buffer at the points' offsets
     (see _layout). Raises MessageError 'bad_cdr' when the bytes do not hold a
@@ -233,8 +246,11 @@ class _Writer:
 
 
 def _point_layout(pos: int, counts) -> tuple[list, list, int, int]:
-    """Offsets (from the end of the encapsulation header) of one point written at `pos`:
-    (count offsets, double offsets, time offset, end)."""
+    """
+    Offsets (from the end of the encapsulation header) of one point written at `pos`.
+
+    (count offsets, double offsets, time offset, end).
+    """
     at, starts = [], []
     for n in counts:
         pos += -pos % 4
@@ -249,10 +265,14 @@ def _point_layout(pos: int, counts) -> tuple[list, list, int, int]:
 
 
 def _uniform_layout(pos: int, counts, n_points: int):
-    """(count offsets (N, 4), double offsets (N, 4), time offsets (N,), end) of `n_points`
-    points that all hold `counts` values, written from `pos` (offsets from the end of the
-    encapsulation header). A point's layout depends only on its start's phase mod 8, so
-    the points are walked until a phase repeats and the cycle is then repeated."""
+    """
+    Lay out `n_points` points that all hold `counts` values, written from `pos`.
+
+    Returns (count offsets (N, 4), double offsets (N, 4), time offsets (N,), end), offsets
+    from the end of the encapsulation header. A point's layout depends only on its start's
+    phase mod 8, so the points are walked until a phase repeats and the cycle is then
+    repeated.
+    """
     walked, phases = [], []
     while len(walked) < n_points and pos % 8 not in phases:
         phases.append(pos % 8)
@@ -274,8 +294,11 @@ def _uniform_layout(pos: int, counts, n_points: int):
 
 
 def _write_layout(pos: int, counts: np.ndarray):
-    """(count offsets (N, 4), double offsets (N, 4), time offsets (N,), end) of the points
-    written from `pos` with value counts `counts` (N, 4)."""
+    """
+    Lay out the points written from `pos` with value counts `counts` (N, 4).
+
+    Returns (count offsets (N, 4), double offsets (N, 4), time offsets (N,), end).
+    """
     n_points = len(counts)
     if n_points and np.all(counts == counts[0]):
         return _uniform_layout(pos, counts[0], n_points)
@@ -286,16 +309,18 @@ def _write_layout(pos: int, counts: np.ndarray):
         starts.append(s)
         time_at.append(t)
     shape = (n_points, len(POINT_FIELDS))
-    return (np.array(at, dtype=np.int64).reshape(shape), np.array(starts, dtype=np.int64).reshape(shape),
+    return (np.array(at, dtype=np.int64).reshape(shape), np.array(starts,
+                                                                  dtype=np.int64).reshape(shape),
             np.array(time_at, dtype=np.int64), pos)
 
 
 def encode_joint_trajectory(view: TrajectoryView, effort: Sequence | None = None) -> bytes:
-    """CDR bytes (little endian) of the trajectory `view`, with every point's effort
-    replaced by the rows of `effort` ((N, n), columns in `view.joint_names` order) if given.
+    """
+    Encode the trajectory `view` as CDR bytes (little endian).
 
-    The layout (offsets of every count, value and time) is walked first; the values are
-    then written through one float64 view of the buffer.
+    Every point's effort is replaced by the rows of `effort` ((N, n), columns in
+    `view.joint_names` order) if given. The layout (offsets of every count, value and time)
+    is walked first; the values are then written through one float64 view of the buffer.
     """
     n_points = len(view.sec)
     values = dict(view.values)

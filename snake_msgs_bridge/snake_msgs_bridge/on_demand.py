@@ -1,4 +1,5 @@
-"""Subscriptions read on demand: the executor never wakes for their messages.
+"""
+Subscriptions read on demand: the executor never wakes for their messages.
 
 A node that only needs the latest sample of a busy topic (/joint_states at 100 Hz, or the
 command stream) pays rclpy's per-message cost (a wake-up of the executor, a Python message
@@ -51,20 +52,25 @@ def _never_called(_msg) -> None:  # pragma: no cover - the group never lets it r
 
 
 def header_stamp(raw: bytes) -> tuple[int, int]:
-    """(sec, nanosec) of a serialized message that starts with a std_msgs/Header
-    (CDR: 4 bytes of encapsulation, then the stamp; little or big endian as it says)."""
+    """
+    (sec, nanosec) of a serialized message that starts with a std_msgs/Header (CDR.
+
+    4 bytes of encapsulation, then the stamp; little or big endian as it says).
+    """
     endian = '<' if raw[1] & 1 else '>'
     return struct.unpack_from(endian + 'iI', raw, 4)
 
 
 class OnDemandSubscription:
-    """The samples of `topic` (a topics.Topic) kept unread until poll(); thread-safe.
+    """
+    The samples of `topic` (a topics.Topic) kept unread until poll(); thread-safe.
 
     poll() takes every sample waiting (at most `depth`; older ones are dropped by the
     reader) and returns their (raw bytes, reception time ns) in arrival order; it also
     tracks the reception time of the newest and the longest gap between consecutive ones
     since `reset_gap()` (a poll that finds the history full counts no gap before its first
-    sample: older ones may have been dropped unread)."""
+    sample: older ones may have been dropped unread).
+    """
 
     def __init__(self, node, topic: Topic, depth: int | None = None):
         qos = (
@@ -119,8 +125,11 @@ class OnDemandSubscription:
             self.max_gap_ns, self._fresh = 0, True
 
     def silence_ns(self, now_ns: int | None = None) -> int | None:
-        """The longest silence (ns) since reset_gap(): the largest gap between receptions or
-        the time since the newest, whichever is longer; None before any sample."""
+        """
+        Return the longest silence (ns) since reset_gap(); None before any sample.
+
+        The largest gap between receptions or the time since the newest, whichever is longer.
+        """
         with self._lock:
             if self.received_ns is None:
                 return None
@@ -128,8 +137,11 @@ class OnDemandSubscription:
             return max(self.max_gap_ns, now_ns - self.received_ns)
 
     def latest(self):
-        """The newest sample taken so far, decoded (cached until a newer one is taken); None
-        before any."""
+        """
+        Return the newest sample taken so far, decoded; None before any.
+
+        Cached until a newer one is taken.
+        """
         with self._lock:
             if self._raw is not None and self._decoded is None:
                 self._decoded = deserialize_message(self._raw, self._sub.msg_type)

@@ -1,6 +1,9 @@
-"""cdr_trajectory against readers and writers it shares nothing with: rclpy's own
-serialization and rosbags' CDR (both endians), over point layouts that change the
-alignment (counts 0-7, some fields empty, uneven counts), and broken bytes."""
+"""
+cdr_trajectory against readers and writers it shares nothing with.
+
+Rclpy's own serialization and rosbags' CDR (both endians), over point layouts that change the
+alignment (counts 0-7, some fields empty, uneven counts), and broken bytes.
+"""
 
 import numpy as np
 import pytest
@@ -23,22 +26,29 @@ def rosbags_message(rng, n_points, counts, names, frame='base_link'):
         c = counts(k)
         points.append(T['trajectory_msgs/msg/JointTrajectoryPoint'](
             *(rng.normal(size=c[i]) for i in range(4)),
-            T['builtin_interfaces/msg/Duration'](sec=k // 3, nanosec=int(rng.integers(0, 10 ** 9)))))
-    header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=-3 if frame == '' else 17,
-                                                                              nanosec=999_999_999),
+            T['builtin_interfaces/msg/Duration'](sec=k // 3,
+                                                 nanosec=int(rng.integers(0, 10 ** 9)))))
+    stamp = T['builtin_interfaces/msg/Time']
+    sec = -3 if frame == '' else 17
+    header = T['std_msgs/msg/Header'](stamp=stamp(sec=sec, nanosec=999_999_999),
                                       frame_id=frame)
     return T[TYPE](header=header, joint_names=names, points=points)
 
 
 def same(view, msg):
-    assert (view.header.stamp.sec, view.header.stamp.nanosec) == (msg.header.stamp.sec, msg.header.stamp.nanosec)
-    assert view.header.frame_id == msg.header.frame_id and list(view.joint_names) == list(msg.joint_names)
+    assert (
+        view.header.stamp.sec,
+        view.header.stamp.nanosec) == (
+        msg.header.stamp.sec,
+        msg.header.stamp.nanosec)
+    assert view.header.frame_id == msg.header.frame_id and list(
+        view.joint_names) == list(msg.joint_names)
     assert view.n_points == len(msg.points)
     for got, want in zip(view.points, msg.points):
         for f in FIELDS:
             assert np.array_equal(getattr(got, f), np.asarray(getattr(want, f), dtype=float)), f
-        assert (got.time_from_start.sec, got.time_from_start.nanosec) == (want.time_from_start.sec,
-                                                                          want.time_from_start.nanosec)
+        got_t, want_t = got.time_from_start, want.time_from_start
+        assert (got_t.sec, got_t.nanosec) == (want_t.sec, want_t.nanosec)
 
 
 LAYOUTS = {
@@ -56,8 +66,22 @@ LAYOUTS = {
 @pytest.mark.parametrize('little', [True, False])
 def test_decode_reads_what_rosbags_writes(layout, n_points, little):
     rng = np.random.default_rng(n_points)
-    names = ['insertion', 'plane', 'bend_1'] if layout == 'odd_counts' else ['a', 'bb', 'ccc', 'dddd', 'e', 'f']
-    msg = rosbags_message(rng, n_points, LAYOUTS[layout], names, frame='' if n_points == 3 else 'base_link')
+    names = [
+        'insertion',
+        'plane',
+        'bend_1'] if layout == 'odd_counts' else [
+        'a',
+        'bb',
+        'ccc',
+        'dddd',
+        'e',
+        'f']
+    msg = rosbags_message(
+        rng,
+        n_points,
+        LAYOUTS[layout],
+        names,
+        frame='' if n_points == 3 else 'base_link')
     raw = bytes(STORE.serialize_cdr(msg, TYPE, little_endian=little))
     same(decode_joint_trajectory(raw), msg)
 
@@ -70,14 +94,22 @@ def test_encode_is_read_back_by_rosbags_and_rclpy(layout):
     view = decode_joint_trajectory(bytes(STORE.serialize_cdr(msg, TYPE)))
     effort = rng.normal(size=(40, 6))
     out = encode_joint_trajectory(view, effort)
-    for f, back in (('rosbags', STORE.deserialize_cdr(out, TYPE)), ('rclpy', deserialize_message(out, JointTrajectory))):
+    for f, back in (('rosbags', STORE.deserialize_cdr(out, TYPE)),
+                    ('rclpy', deserialize_message(out, JointTrajectory))):
         assert list(back.joint_names) == names and back.header.frame_id == 'base_link', f
         for k, (got, want) in enumerate(zip(back.points, msg.points)):
             for field in FIELDS[:3]:
-                assert np.array_equal(np.asarray(getattr(got, field)), getattr(want, field)), (f, k, field)
+                assert np.array_equal(
+                    np.asarray(
+                        getattr(
+                            got, field)), getattr(
+                        want, field)), (f, k, field)
             assert np.array_equal(np.asarray(got.effort), effort[k]), (f, k)
             assert got.time_from_start.nanosec == want.time_from_start.nanosec
-    assert out == bytes(STORE.serialize_cdr(STORE.deserialize_cdr(out, TYPE), TYPE)), 'padding is not zero'
+    assert out == bytes(
+        STORE.serialize_cdr(
+            STORE.deserialize_cdr(
+                out, TYPE), TYPE)), 'padding is not zero'
 
 
 def test_a_message_rclpy_serialized_reads_as_the_message_does():
@@ -85,10 +117,12 @@ def test_a_message_rclpy_serialized_reads_as_the_message_does():
     msg.header.frame_id = 'base_link'
     msg.header.stamp.sec = 5
     for k in range(30):
-        msg.points.append(JointTrajectoryPoint(positions=[0.01 * k, -0.02 * k], velocities=[1.0, float(k)]))
+        msg.points.append(JointTrajectoryPoint(
+            positions=[0.01 * k, -0.02 * k], velocities=[1.0, float(k)]))
         msg.points[-1].time_from_start.nanosec = 1000 * k
     view = decode_joint_trajectory(serialize_message(msg))
-    a, b = (joint_trajectory_to_arrays(m, ['plane', 'insertion'], require=('positions', 'velocities'))
+    a, b = (joint_trajectory_to_arrays(m, ['plane', 'insertion'], require=('positions',
+                                                                           'velocities'))
             for m in (view, msg))
     for x, y in zip(a, b):
         assert (x is None and y is None) or np.array_equal(x, y)
@@ -97,8 +131,10 @@ def test_a_message_rclpy_serialized_reads_as_the_message_does():
 def trajectory(nan=False, short_velocity=False, times=(0, 1, 2, 3)):
     msg = JointTrajectory(joint_names=['insertion', 'plane'])
     for k, t in enumerate(times):
-        msg.points.append(JointTrajectoryPoint(positions=[0.0, float('nan') if nan and k == 2 else 0.0],
-                                               velocities=[0.0] * (1 if short_velocity and k == 1 else 2)))
+        msg.points.append(JointTrajectoryPoint(positions=[0.0,
+                                                          float('nan') if nan and k == 2 else 0.0],
+                                               velocities=[0.0] * (1 if short_velocity and k == 1
+                                                                   else 2)))
         msg.points[-1].time_from_start.sec = t
     return msg
 
@@ -122,7 +158,11 @@ def test_the_same_errors_for_the_view_as_for_the_message(msg, require, reason):
 @pytest.mark.parametrize('cut', [1, 5, 40, 300])
 def test_truncated_or_foreign_bytes_are_a_bad_cdr_error(cut):
     rng = np.random.default_rng(1)
-    raw = bytes(STORE.serialize_cdr(rosbags_message(rng, 10, LAYOUTS['six_each'], ['a', 'b']), TYPE))
+    raw = bytes(
+        STORE.serialize_cdr(
+            rosbags_message(
+                rng, 10, LAYOUTS['six_each'], [
+                    'a', 'b']), TYPE))
     with pytest.raises(MessageError) as e:
         decode_joint_trajectory(raw[:-cut])
     assert e.value.reason == 'bad_cdr'

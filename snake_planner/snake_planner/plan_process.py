@@ -1,5 +1,8 @@
-"""Planning in a child process (no rclpy): plan() + smooth.timed_plan() run there, so the
-planner node's setpoint stream never waits for the GIL behind them.
+"""
+Planning in a child process (no rclpy).
+
+Plan() + smooth.timed_plan() run there, so the planner node's setpoint stream never waits for the
+GIL behind them.
 
 Measured on the 2-core test machine (bench/streaming.py): with the planning in a thread of
 the streaming process, the stream thread waited up to 70-100 ms for the GIL (C extensions
@@ -99,8 +102,11 @@ def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: st
 
 
 class PlanProcess:
-    """A planning child process; plan() blocks the calling thread (not the GIL) until it
-    answers. One caller at a time."""
+    """
+    A planning child process; plan() blocks the calling thread (not the GIL) until it answers.
+
+    One caller at a time.
+    """
 
     def __init__(
         self, model_file: str | None, margin: float, options: PlannerOptions, profile: str
@@ -123,9 +129,13 @@ class PlanProcess:
 
     def plan(self, obstacles: tuple, start: np.ndarray, P: np.ndarray, margin: float,
              options: PlannerOptions, profile: str):
-        """(planning.PlanResult, smooth.TimedPlan) from `start` through P among `obstacles`
-        with the node's current (live) `margin` (m), `options` and `profile`; raises
-        PlanningError as planning.plan does, RuntimeError if the child failed."""
+        """
+        Plan from `start` through P among `obstacles` in the child.
+
+        Returns (planning.PlanResult, smooth.TimedPlan), with the node's current (live)
+        `margin` (m), `options` and `profile`; raises PlanningError as planning.plan does,
+        RuntimeError if the child failed.
+        """
         with self._lock:
             send = None if obstacles is self._sent else obstacles
             self._conn.send((send, np.asarray(start, dtype=float), np.asarray(P, dtype=float),

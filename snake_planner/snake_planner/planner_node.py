@@ -1,4 +1,5 @@
-"""planner_node: collision-free cycloidal trajectories through tip via-points, streamed.
+"""
+planner_node: collision-free cycloidal trajectories through tip via-points, streamed.
 
 - /snake/plan/request (geometry_msgs/PoseArray, base_link, orientations ignored): plan from
   the current /joint_states (while streaming: from where the current motion comes to rest,
@@ -64,15 +65,15 @@ import numpy as np
 from rclpy.node import Node
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, bad_stamp_status, make_status
+from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
-from snake_msgs_bridge.on_demand import OnDemandSubscription, header_stamp
-from snake_msgs_bridge.parameters import NodeParameters, at_startup
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.on_demand import header_stamp, OnDemandSubscription
+from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 
 from .collision import CollisionWorld
@@ -144,7 +145,8 @@ class PlannerNode(Node):
             declare(
                 'n_h',
                 12,
-                'IK candidates sampled per family member (heights h of the mid-point; for the next plan)',
+                'IK candidates sampled per family member (heights h of the mid-point; for the '
+                'next plan)',
                 lo=2,
                 hi=200,
                 apply=option('n_h', int),
@@ -186,7 +188,8 @@ class PlannerNode(Node):
             'resume_tolerance',
             0.5,
             "A request after our motion ended starts from that motion's last setpoint "
-            'when every joint of /joint_states is within this of it (m or rad; the robot is still settling) and '
+            'when every joint of /joint_states is within this of it (m or rad; the robot is '
+            'still settling) and '
             'no other node has commanded the robot since; else from /joint_states',
             lo=0.0,
             hi=1.0,
@@ -196,7 +199,8 @@ class PlannerNode(Node):
             'joint_state_timeout',
             0.5,
             'Longest silence of /joint_states (s, valid messages only) before they '
-            'count as stale: a running motion stops streaming (ERROR stale_joint_states), the last setpoint is '
+            'count as stale: a running motion stops streaming (ERROR stale_joint_states), the '
+            'last setpoint is '
             'forgotten and requests are refused until /joint_states arrive again',
             lo=0.05,
             hi=60.0,
@@ -212,8 +216,10 @@ class PlannerNode(Node):
             'profile',
             PROFILES[0],
             f'Time law of the streamed motion (for the next plan), one of {list(PROFILES)}: '
-            "stop_at_via_points (the paper's: a cycloid per segment, at rest at every via-point) or smooth (one "
-            'cycloid-timed spline through the same waypoints, at rest only at its ends; a plan it refuses '
+            "stop_at_via_points (the paper's: a cycloid per segment, at rest at every via-point) "
+            'or smooth (one '
+            'cycloid-timed spline through the same waypoints, at rest only at its ends; a plan '
+            'it refuses '
             'streams stop_at_via_points, status value smooth_refused)',
             choices=PROFILES,
             apply=attribute('profile', str),
@@ -221,7 +227,8 @@ class PlannerNode(Node):
         self._period_ns = int(round(1e9 / float(rate_hz)))
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
-        self._obstacles = 'none'   # 'none' received yet, 'known', or 'unknown' (a set was rejected)
+        # 'none' received yet, 'known', or 'unknown' (a set was rejected)
+        self._obstacles = 'none'
         # freshness of /joint_states and where the next motion starts: our last motion's rest
         # pose while no other node has commanded the robot since (the robot settles on it, so
         # the setpoint stream stays continuous), else the newest /joint_states
@@ -230,20 +237,26 @@ class PlannerNode(Node):
         self._requests = 0   # plan requests received: every status names its request by this
         self._jobs = JobSlot()   # the stream holds its rest pose while a job waits or runs
 
-        self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name,
+        self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class,
+                                               topics.PLAN_TRAJECTORY.name,
                                                topics.PLAN_TRAJECTORY.qos)
-        self._status_pub = self.create_publisher(topics.PLAN_STATUS.msg_class, topics.PLAN_STATUS.name,
+        self._status_pub = self.create_publisher(topics.PLAN_STATUS.msg_class,
+                                                 topics.PLAN_STATUS.name,
                                                  topics.PLAN_STATUS.qos)
-        self._cmd_pub = self.create_publisher(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+        self._cmd_pub = self.create_publisher(topics.JOINT_COMMAND.msg_class,
+                                              topics.JOINT_COMMAND.name,
                                               topics.JOINT_COMMAND.qos)
         # read when needed (a request, a streamed setpoint, the idle watch), not per message
         self._joint_states = OnDemandSubscription(self, topics.JOINT_STATES)
         self._commands = OnDemandSubscription(self, topics.JOINT_COMMAND)
-        self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles,
+        self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
+                                 self._on_obstacles,
                                  topics.OBSTACLES.qos)
-        self.create_subscription(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name, self._on_request,
+        self.create_subscription(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name,
+                                 self._on_request,
                                  topics.PLAN_REQUEST.qos)
-        self._stream = SetpointStream(self.model, self._period_ns, self._now_ns, self._publish_setpoint,
+        self._stream = SetpointStream(self.model, self._period_ns, self._now_ns,
+                                      self._publish_setpoint,
                                       self._check_inputs, self._on_stream_end)
         self._planner = PlanProcess(model_file or None, self.margin, self.options, self.profile)
         self._jobs.on_active = self._stream.set_busy
@@ -253,7 +266,10 @@ class PlannerNode(Node):
         # 100 ms: off the executor, so requests (and in-process test peers) keep being served
         self._recheck = threading.Event()
         self._closing = False
-        self._checker = threading.Thread(target=self._check_loop, name='planner_obstacle_check', daemon=True)
+        self._checker = threading.Thread(
+            target=self._check_loop,
+            name='planner_obstacle_check',
+            daemon=True)
         self._checker.start()
 
     def _set_joint_state_timeout(self, timeout: float) -> None:
@@ -262,7 +278,7 @@ class PlannerNode(Node):
             self._states.timeout_s = self.joint_state_timeout
 
     def _set_margin(self, margin: float) -> None:
-        """A new clearance margin: the collision world rebuilt around the same obstacles."""
+        """Apply a new clearance margin: the collision world rebuilt around the same obstacles."""
         self.margin = float(margin)
         self.world = CollisionWorld(self.model, self.world.obstacles, margin=self.margin)
 
@@ -292,14 +308,19 @@ class PlannerNode(Node):
         return self.get_clock().now().nanoseconds
 
     def _poll_joint_states(self) -> bool:
-        """Take the /joint_states waiting; the newest valid one becomes the current state.
-        True when a valid one was taken."""
+        """
+        Take the /joint_states waiting; the newest valid one becomes the current state.
+
+        True when a valid one was taken.
+        """
         if not self._joint_states.poll():
             return False
         try:
             q = joint_state_to_arrays(self._joint_states.latest(), self.model.joint_names).position
         except MessageError as e:
-            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f'rejected /joint_states ({e.reason}): {e}',
+                throttle_duration_sec=1.0)
             return False
         if self._states.took(q):
             self.get_logger().info(f'{topics.JOINT_STATES.name} arrive again')
@@ -311,8 +332,12 @@ class PlannerNode(Node):
                 f'(joint_state_timeout {values["joint_state_timeout_s"]:g} s)')
 
     def _check_inputs(self, now: int) -> Halt | None:
-        """Every streamed setpoint (stream thread): stale /joint_states bring the motion to a
-        controlled stop (final: nothing is streamed after it), once per silence."""
+        """
+        Every streamed setpoint (stream thread).
+
+        Stale /joint_states bring the motion to a controlled stop (final: nothing is streamed after
+        it), once per silence.
+        """
         self._poll_joint_states()
         # the silence: the longest gap between receptions since the watch began (the stream
         # started, or our motion came to rest) or the age of the newest
@@ -320,20 +345,27 @@ class PlannerNode(Node):
         if values is None:
             return None
         self._joint_states.reset_gap()
-        self._jobs.cancel('stale_joint_states', f'refused: {self._describe_silence(values)}', values)
+        self._jobs.cancel(
+            'stale_joint_states',
+            f'refused: {self._describe_silence(values)}',
+            values)
         self.get_logger().warning(f'{self._describe_silence(values)}: stopping within the limits')
         return Halt('stale_joint_states', {**values, 'event': 'stale_inputs'}, final=True)
 
     def _watch_inputs(self) -> bool:
-        """While idle at our last setpoint (stream thread, every joint_state_timeout / 4):
-        forget it when /joint_states fall silent or another node commands the robot."""
+        """
+        While idle at our last setpoint (stream thread, every joint_state_timeout / 4).
+
+        Forget it when /joint_states fall silent or another node commands the robot.
+        """
         if self._states.rest is None:
             return False
         self._poll_joint_states()
         foreign = self._own.foreign(header_stamp(raw) for raw, _ in self._commands.poll())
         keep, values = self._states.while_resting(self._joint_states.silence_ns(), foreign)
         if values is not None:
-            self.get_logger().warning(f'{self._describe_silence(values)}: the next request starts from fresh '
+            self.get_logger().warning(f'{self._describe_silence(values)}: the next request '
+                                      'starts from fresh '
                                       f'{topics.JOINT_STATES.name}')
         return keep
 
@@ -344,13 +376,17 @@ class PlannerNode(Node):
                 raise rejected[0].error
             obstacles = obstacles_from_specs(specs)
         except MessageError as e:
-            self.get_logger().error(f'rejected /snake/obstacles ({e.reason}): {e}; the obstacles are unknown '
+            self.get_logger().error(f'rejected /snake/obstacles ({e.reason}): {e}; the obstacles '
+                                    'are unknown '
                                     f'until a valid set arrives')
             first_unknown = self._obstacles != 'unknown'
             self._obstacles = 'unknown'
             if first_unknown:
                 values = {'obstacle_error': e.reason, 'event': 'obstacles_unknown'}
-                self._jobs.cancel('obstacles_unknown', f'refused: the obstacle set is unknown ({e.reason})', values)
+                self._jobs.cancel(
+                    'obstacles_unknown',
+                    f'refused: the obstacle set is unknown ({e.reason})',
+                    values)
                 self._stream.halt(Halt('obstacles_unknown', values, final=True))
             return
         first = self._obstacles == 'none'
@@ -377,24 +413,31 @@ class PlannerNode(Node):
                 self._cancel(stamp, seq)
                 return
             if len(msg.poses) > self.max_via_points:
-                raise MessageError('too_many_via_points', f'the request holds {len(msg.poses)} via-points; '
-                                                          f'at most {self.max_via_points} (max_via_points)')
+                raise MessageError('too_many_via_points',
+                                   f'the request holds {len(msg.poses)} via-points; '
+                                   f'at most {self.max_via_points} (max_via_points)')
             P = np.array([point_to_array(pose.position) for pose in msg.poses])
         except MessageError as e:
             self._error(stamp, seq, e.reason, f'rejected plan request: {e}')
             return
         if self._obstacles == 'unknown':
-            self._error(stamp, seq, 'obstacles_unknown', 'refused plan request: the last obstacle set was rejected; '
-                                                    'waiting for a valid one')
+            self._error(stamp, seq, 'obstacles_unknown',
+                        'refused plan request: the last obstacle set was rejected; '
+                        'waiting for a valid one')
             return
         if self.require_obstacles and self._obstacles == 'none':
-            self._error(stamp, seq, 'no_obstacles', f'no obstacle set received on {topics.OBSTACLES.name} yet')
+            self._error(
+                stamp,
+                seq,
+                'no_obstacles',
+                f'no obstacle set received on {topics.OBSTACLES.name} yet')
             return
         self._poll_joint_states()
         received = self._joint_states.received_ns
         age = None if received is None else (time.time_ns() - received) * 1e-9
         if (values := self._states.refusal(age)) is not None:
-            self._error(stamp, seq, 'stale_joint_states', f'refused plan request: {self._describe_silence(values)}',
+            self._error(stamp, seq, 'stale_joint_states',
+                        f'refused plan request: {self._describe_silence(values)}',
                         values)
             return
         # the running motion starts coming to rest at the next setpoint; the plan starts there
@@ -403,17 +446,22 @@ class PlannerNode(Node):
             self._superseded(old, stamp)
 
     def _cancel(self, stamp: int, seq: int) -> None:
-        """An empty request: the running motion (and any plan pending) is cancelled."""
+        """Cancel the running motion (and any plan pending): an empty request."""
         _, motion, _, meta, _ = self._stream.snapshot()
         by = {'cancelled_by': stamp, 'cancelled_by_seq': seq}
         cancelled = self._jobs.cancel('cancelled', f'cancelled by the empty request {stamp}', by)
         if motion is None and not cancelled:
-            self._error(stamp, seq, 'empty_request', 'the request holds no via-points (and nothing runs to cancel)')
+            self._error(
+                stamp,
+                seq,
+                'empty_request',
+                'the request holds no via-points (and nothing runs to cancel)')
             return
         if motion is not None:
             self._stream.halt(Halt('cancelled', {**by, 'event': 'cancelled'}, final=True))
         running = meta if motion is not None and meta is not None else {'stamp': -1, 'seq': -1}
-        self._status(stamp, seq, OK, 'cancelling: the running motion comes to rest within the limits'
+        self._status(stamp, seq, OK,
+                     'cancelling: the running motion comes to rest within the limits'
                      if motion is not None else 'cancelled the pending plan', 'cancelled',
                      {'cancelled_stamp': running['stamp'], 'cancelled_seq': running['seq'],
                       'pending_cancelled': len(cancelled)})
@@ -423,9 +471,11 @@ class PlannerNode(Node):
             return
         if job.cancelled is not None and job.cancelled[0] != 'superseded':
             reason, message, values = job.cancelled
-            self._error(job.stamp, job.seq, reason, message, {**values, **job.extra}, job.follow_up)
+            self._error(job.stamp, job.seq, reason, message, {
+                        **values, **job.extra}, job.follow_up)
             return
-        self._status(job.stamp, job.seq, WARN, f'superseded by the request {by} before it streamed', 'superseded',
+        self._status(job.stamp, job.seq, WARN,
+                     f'superseded by the request {by} before it streamed', 'superseded',
                      {'superseded_by': by, **job.extra}, job.follow_up)
 
     # --- planning (worker thread) and streaming -------------------------------------------
@@ -441,8 +491,11 @@ class PlannerNode(Node):
                 self._jobs.done(job)
 
     def _run(self, job: 'Job') -> None:
-        """Plan one job from where the stream comes to rest and install it at a setpoint
-        boundary; re-planned from the new stop when the obstacles change meanwhile."""
+        """
+        Plan one job from where the stream comes to rest and install it at a setpoint boundary.
+
+        Re-planned from the new stop when the obstacles change meanwhile.
+        """
         for _ in range(20):
             if not self._stream.wait_applied(job.halt_seq) or job.cancelled is not None:
                 break
@@ -472,7 +525,11 @@ class PlannerNode(Node):
         else:
             start = self._states.start(self.resume_tolerance)
             if start is None:
-                self._job_error(job, 'no_joint_state', f'no {topics.JOINT_STATES.name} received yet', {})
+                self._job_error(
+                    job,
+                    'no_joint_state',
+                    f'no {topics.JOINT_STATES.name} received yet',
+                    {})
                 return True
             prefix = Trajectory(self.model.joint_names, start[0], [])
             extra.setdefault('start', start[1])
@@ -488,19 +545,22 @@ class PlannerNode(Node):
             job.cancelled = None   # a newer request came in meanwhile: this failure is the answer
             self._job_error(job, e.reason, str(e), {'via_index': e.via_index, 'link': e.link,
                                                     'obstacle': e.obstacle,
-                                                    'best_clearance_m': e.best_clearance_m, **extra})
+                                                    'best_clearance_m': e.best_clearance_m,
+                                                    **extra})
             return True
         if self.world is not world:
             return False
         if job.cancelled is not None:
             return True
         if timed.refused is not None:
-            self.get_logger().warning(f'smooth profile refused ({timed.refused.reason}): {timed.refused}; '
+            self.get_logger().warning(f'smooth profile refused ({timed.refused.reason}): '
+                                      f'{timed.refused}; '
                                       f'streaming the motion that stops at every via-point')
         self._states.moving()
         meta = {'stamp': job.stamp, 'seq': job.seq, 'via': job.P}
         if motion is None:
-            offset = 0.0 if self._stream.start_from_rest(generation, timed.trajectory, meta) else None
+            offset = 0.0 if self._stream.start_from_rest(
+                generation, timed.trajectory, meta) else None
             shown = timed.trajectory
         else:
             offset = self._stream.install(generation, timed.trajectory, meta)
@@ -517,22 +577,31 @@ class PlannerNode(Node):
         if not job.answer():
             return
         sampled = motion.sample(self.sample_dt)
-        self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t, sampled.q,
-                                                          sampled.qd, sampled.qdd, stamp_ns=job.stamp))
+        self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t,
+                                                          sampled.q,
+                                                          sampled.qd, sampled.qdd,
+                                                          stamp_ns=job.stamp))
         r, v = result.report, timed.values
-        message = (f'{len(job.P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: {v["duration_s"]:.3f} s '
-                   f'of motion, min clearance {v["min_clearance_m"] * 1e3:.2f} mm ({v["min_clearance_link"]} to '
-                   f'{v["min_clearance_obstacle"] or "nothing"}), {r.n_intermediate} intermediate configurations')
+        message = (f'{len(job.P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: '
+                   f'{v["duration_s"]:.3f} s '
+                   f'of motion, min clearance {v["min_clearance_m"] * 1e3:.2f} mm '
+                   f'({v["min_clearance_link"]} to '
+                   f'{v["min_clearance_obstacle"] or "nothing"}), {r.n_intermediate} '
+                   'intermediate configurations')
         if self.profile != PROFILES[0]:
             v = {**v, 'profile': timed.profile}
-            message += (f'; smooth ({r.duration_s:.3f} s stopping at every via-point)' if timed.refused is None
-                        else f'; stopping at every via-point: smooth refused ({timed.refused.reason})')
+            message += (f'; smooth ({r.duration_s:.3f} s stopping at every via-point)'
+                        if timed.refused is None
+                        else '; stopping at every via-point: smooth refused '
+                             f'({timed.refused.reason})')
         self._status(job.stamp, job.seq, OK, message, job.ok_reason,
                      {**v, 'motion_duration_s': motion.duration, **extra}, job.follow_up)
 
-    def _status(self, stamp: int, seq: int, level: int, message: str, reason: str, values: dict | None = None,
+    def _status(self, stamp: int, seq: int, level: int, message: str, reason: str,
+                values: dict | None = None,
                 follow_up: bool = False) -> None:
-        """Publish a status for the request stamped `stamp` (ns), the seq-th received.
+        """
+        Publish a status for the request stamped `stamp` (ns), the seq-th received.
 
         Every request gets exactly one answer; a request whose motion ran gets at most a
         few follow-ups (re-planned, stopped), which say so (follow_up: true).
@@ -540,7 +609,8 @@ class PlannerNode(Node):
         values = {**(values or {}), REQUEST_SEQ: seq}
         if follow_up:
             values['follow_up'] = 'true'
-        self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason, values,
+        self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason,
+                                             values,
                                              topics.BASE_FRAME))
 
     def _error(self, stamp: int, seq: int, reason: str, message: str, values: dict | None = None,
@@ -550,12 +620,17 @@ class PlannerNode(Node):
 
     def _job_error(self, job: Job, reason: str, message: str, values: dict) -> None:
         if job.answer():
-            self._error(job.stamp, job.seq, reason, message, {**values, **job.extra}, job.follow_up)
+            self._error(job.stamp, job.seq, reason, message, {
+                        **values, **job.extra}, job.follow_up)
 
     def _check_running_motion(self) -> None:
-        """After an obstacle change: if the rest of the motion would break the margin, stop
-        within limits and re-plan the via-points not reached yet (a plan already pending is
-        re-planned with the new obstacles by the worker instead)."""
+        """
+        After an obstacle change.
+
+        If the rest of the motion would break the margin, stop within limits and re-plan the
+        via-points not reached yet (a plan already pending is re-planned with the new obstacles by
+        the worker instead).
+        """
         _, motion, t0, meta, stopping = self._stream.snapshot()
         if motion is None or self._jobs.active():
             return
@@ -563,14 +638,16 @@ class PlannerNode(Node):
         if not 0.0 <= t <= motion.duration or rest_is_clear(self.world, motion, t):
             return
         if stopping is not None or meta is None or 'via_times' not in meta:
-            self.get_logger().warning('obstacles changed: the motion already coming to rest breaks the margin')
+            self.get_logger().warning('obstacles changed: the motion already coming to rest '
+                                      'breaks the margin')
             return
         remaining = meta['via'][meta['via_times'] > t]
         if len(remaining) == 0:
             remaining = meta['via'][-1:]
         self.get_logger().warning(f'obstacles changed: the running motion would break the margin; '
                                   f'stopping and re-planning {len(remaining)} via-points')
-        job = Job(remaining, meta['stamp'], meta['seq'], {'event': 'obstacles_changed'}, 'replanned',
+        job = Job(remaining, meta['stamp'], meta['seq'], {'event': 'obstacles_changed'},
+                  'replanned',
                   self._stream.halt())
         job.follow_up = True   # the request was answered when its motion was planned
         if (old := self._jobs.submit(job)) is not None:
@@ -582,20 +659,31 @@ class PlannerNode(Node):
         self._cmd_pub.publish(msg)
 
     def _on_stream_end(self, halt: Halt | None, meta, q_end: np.ndarray) -> None:
-        """The stream stopped (stream thread): at the end of a motion, or of a final stop."""
+        """Handle the stream's end (stream thread): a motion's end, or a final stop's."""
         self._commands.poll()   # our own setpoints (and any before them) are history now
         if halt is not None and halt.final:
-            values = {**halt.values, 'stop_duration_s': halt.duration_s, 'stop_distance': halt.distance}
-            what = {'stale_joint_states': self._describe_silence(halt.values) if 'joint_state_age_s' in halt.values
+            values = {
+                **halt.values,
+                'stop_duration_s': halt.duration_s,
+                'stop_distance': halt.distance}
+            what = {'stale_joint_states': self._describe_silence(halt.values)
+                    if 'joint_state_age_s' in halt.values
                     else 'stale joint states', 'cancelled': 'cancelled',
-                    'obstacles_unknown': 'the obstacle set became unknown'}.get(halt.reason, halt.reason)
+                    'obstacles_unknown': 'the obstacle set became unknown'}.get(halt.reason,
+                                                                                halt.reason)
             message = (f'{what}: stopped within the limits in {halt.duration_s:.3f} s '
                        f'(largest joint travel {halt.distance:.4g}) and stopped streaming '
                        f'{topics.JOINT_COMMAND.name}')
             if halt.reason == 'stale_joint_states':
                 message += f'; the next request starts from fresh {topics.JOINT_STATES.name}'
             if meta is not None:
-                self._error(meta['stamp'], meta['seq'], halt.reason, message, values, follow_up=True)
+                self._error(
+                    meta['stamp'],
+                    meta['seq'],
+                    halt.reason,
+                    message,
+                    values,
+                    follow_up=True)
             else:
                 self.get_logger().error(message)
             if halt.reason == 'stale_joint_states':

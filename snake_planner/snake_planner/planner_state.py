@@ -1,4 +1,5 @@
-"""planner_node's state machines without ROS: joint-state freshness, its own commands, jobs.
+"""
+planner_node's state machines without ROS: joint-state freshness, commands, jobs.
 
 - JointStateWatch: whether /joint_states are fresh, the newest valid configuration and
   where the next motion starts (the rest pose of our last motion, or /joint_states).
@@ -18,14 +19,15 @@ timeouts in s, stamps in ns or as (sec, nanosec).
 
 from __future__ import annotations
 
-import threading
 from collections import deque
+import threading
 
 import numpy as np
 
 
 class JointStateWatch:
-    """Freshness of /joint_states and the start of the next motion; thread-safe.
+    """
+    Freshness of /joint_states and the start of the next motion; thread-safe.
 
     The node feeds it every valid state it takes (`took`) and the silence its reader
     measured (ns: the longest gap between receptions since the watch was reset, or the age
@@ -40,29 +42,41 @@ class JointStateWatch:
         self.stale = False
 
     def took(self, q: np.ndarray) -> bool:
-        """A valid state `q` arrived; True when it ends a silence (the states were stale)."""
+        """Take a valid state `q`; return True when it ends a silence (they were stale)."""
         with self._lock:
             self.q = np.asarray(q, dtype=float)
             back, self.stale = self.stale, False
         return back
 
     def silence(self, silence_ns: int | None) -> dict | None:
-        """None while `silence_ns` is within the timeout (or nothing was received); else the
-        status values saying how long (s) against what timeout (s)."""
+        """
+        Return the silence's status values, None while within the timeout.
+
+        None also when nothing was received (`silence_ns` None); else how long (s) against
+        what timeout (s).
+        """
         if silence_ns is None or silence_ns <= self.timeout_s * 1e9:
             return None
         return {'joint_state_age_s': silence_ns * 1e-9, 'joint_state_timeout_s': self.timeout_s}
 
     def refusal(self, age_s: float | None) -> dict | None:
-        """Status values to refuse a request with when the states are stale or the newest
-        is older than the timeout (`age_s`, None before any); else None."""
+        """
+        Return the status values to refuse a request with, or None to plan it.
+
+        Refused while the states are stale or when the newest is older than the timeout
+        (`age_s`, None before any).
+        """
         if self.stale or (age_s is not None and age_s > self.timeout_s):
             return {'joint_state_age_s': age_s, 'joint_state_timeout_s': self.timeout_s}
         return None
 
     def at_setpoint(self, silence_ns: int | None) -> dict | None:
-        """At a streamed setpoint: the silence values when the states have just gone stale
-        (the motion must stop: once per silence, the rest pose is forgotten), else None."""
+        """
+        Check at a streamed setpoint: the silence values if the motion must stop, else None.
+
+        Values only when the states have just gone stale (once per silence); the rest pose
+        is then forgotten.
+        """
         values = self.silence(silence_ns)
         with self._lock:
             if values is None or self.stale:
@@ -71,8 +85,12 @@ class JointStateWatch:
         return values
 
     def while_resting(self, silence_ns: int | None, foreign: bool) -> tuple[bool, dict | None]:
-        """While idle at our last setpoint: (keep resting, silence values if the states have
-        just gone stale). A stale state or a `foreign` command forgets the rest pose."""
+        """
+        Check while idle at our last setpoint: (keep resting, silence values or None).
+
+        The values come when the states have just gone stale. A stale state or a `foreign`
+        command forgets the rest pose.
+        """
         with self._lock:
             if self.rest is None:
                 return False, None
@@ -87,19 +105,22 @@ class JointStateWatch:
         return True, None
 
     def rested(self, q_end: np.ndarray) -> None:
-        """Our motion came to rest at `q_end` (the next motion may start there)."""
+        """Note that our motion came to rest at `q_end` (the next motion may start there)."""
         with self._lock:
             self.rest = np.asarray(q_end, dtype=float)
 
     def moving(self) -> None:
-        """A new motion was installed: the rest pose no longer holds."""
+        """Note that a new motion was installed: the rest pose no longer holds."""
         with self._lock:
             self.rest = None
 
     def start(self, resume_tolerance: float) -> tuple[np.ndarray, str] | None:
-        """Where a motion from idle starts, and why: our rest pose when every joint of the
-        newest state is within `resume_tolerance` of it ('last_setpoint'), else the newest
-        state ('joint_states'); None before any valid state."""
+        """
+        Return where a motion from idle starts, and why; None before any valid state.
+
+        Our rest pose when every joint of the newest state is within `resume_tolerance` of
+        it ('last_setpoint'), else the newest state ('joint_states').
+        """
         with self._lock:
             rest, q = self.rest, self.q
         if rest is not None and q is not None and np.all(np.abs(q - rest) <= resume_tolerance):
@@ -129,16 +150,20 @@ class OwnCommands:
             return stamp in self._set
 
     def foreign(self, stamps) -> bool:
-        """Whether any of `stamps` is not one of ours (another node commanded the robot)."""
+        """Return whether any of `stamps` is not ours (another node commanded the robot)."""
         return any(s not in self for s in stamps)
 
 
 class Job:
-    """One plan to run: via-points P (m, (n, 3), base_link), the request stamp (ns) and its
-    sequence number (the n-th request the node received), status extras, the OK reason,
-    and the stream halt it waits for; `cancelled` (reason, message, values) once
-    cancelled; `follow_up` for a re-plan of a request already answered; `answer()` says
-    whether its one status is still to be published."""
+    """
+    One plan to run.
+
+    Via-points P (m, (n, 3), base_link), the request stamp (ns) and its sequence number
+    (the n-th request the node received), status extras, the OK reason, and the stream
+    halt it waits for; `cancelled` (reason, message, values) once cancelled; `follow_up`
+    for a re-plan of a request already answered; `answer()` says whether its one status
+    is still to be published.
+    """
 
     def __init__(self, P: np.ndarray, stamp: int, seq: int, extra: dict, ok_reason: str,
                  halt_seq: int):
@@ -150,16 +175,20 @@ class Job:
         self._lock = threading.Lock()
 
     def answer(self) -> bool:
-        """True the first time only: the job's one status may be published now (a job
-        superseded or cancelled after its answer, e.g. while its plan was installed, is
-        answered once)."""
+        """
+        Return True the first time only: the job's one status may be published now.
+
+        A job superseded or cancelled after its answer (e.g. while its plan was installed)
+        is answered once.
+        """
         with self._lock:
             first, self._answered = not self._answered, True
             return first
 
 
 class JobSlot:
-    """At most one job waiting and one running: a newer job supersedes the waiting one.
+    """
+    At most one job waiting and one running: a newer job supersedes the waiting one.
 
     `on_active(bool)` is called (under the slot's lock) whenever there comes to be, or no
     longer is, a job waiting or running.
@@ -177,7 +206,8 @@ class JobSlot:
             self.on_active(self._waiting is not None or self._running is not None)
 
     def submit(self, job: Job) -> Job | None:
-        """Queue `job`; return the waiting job it superseded, if any.
+        """
+        Queue `job`; return the waiting job it superseded, if any.
 
         A running job is marked superseded instead (its result will not be installed; the
         worker reports it when it finishes).
@@ -211,12 +241,14 @@ class JobSlot:
             return self._waiting is not None or self._running is not None
 
     def cancel(self, reason: str, message: str, values: dict) -> list:
-        """Mark the waiting and the running job cancelled; return them.
+        """
+        Mark the waiting and the running job cancelled; return them.
 
         The worker reports each when it gets to it, with this reason.
         """
         with self._cond:
-            jobs = [j for j in (self._running, self._waiting) if j is not None and j.cancelled is None]
+            jobs = [j for j in (self._running, self._waiting)
+                    if j is not None and j.cancelled is None]
             for j in jobs:
                 j.cancelled = (reason, message, values)
             return jobs

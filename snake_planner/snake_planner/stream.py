@@ -1,5 +1,8 @@
-"""A setpoint stream with its own thread: a motion evaluated every period, switched at
-setpoint boundaries (no rclpy; planner_node gives it a clock and a publisher).
+"""
+A setpoint stream with its own thread.
+
+A motion evaluated every period, switched at setpoint boundaries (no rclpy; planner_node gives it a
+clock and a publisher).
 
 - The thread sleeps to an absolute grid of `period_ns` (monotonic clock) while a motion
   runs or is held, and blocks on a condition while idle (no work, no wake-ups), except
@@ -24,10 +27,10 @@ Times: node-clock ns (stamps and motion time), s for motion time.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import os
 import threading
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -37,8 +40,12 @@ from .smooth import then
 
 @dataclass
 class Halt:
-    """Why the stream stops: reason (None: a pre-emption, the motion goes on after a plan),
-    values for the report, final: stop sending once at rest even while a plan is pending."""
+    """
+    Why the stream stops.
+
+    Reason (None: a pre-emption, the motion goes on after a plan), values for the report, final:
+    stop sending once at rest even while a plan is pending.
+    """
 
     reason: str | None = None
     values: dict = field(default_factory=dict)
@@ -52,9 +59,12 @@ class Halt:
 
 
 def realtime_priority(priority: int = 10) -> bool:
-    """Give the calling thread the SCHED_FIFO priority `priority` (Linux, needs root or
-    CAP_SYS_NICE); False, leaving it as it was, where that is not allowed. The stream thread
-    sleeps between setpoints, so it cannot starve the machine."""
+    """
+    Give the calling thread the SCHED_FIFO priority `priority` where allowed.
+
+    Linux, needs root or CAP_SYS_NICE; False, leaving it as it was, where that is not
+    allowed. The stream thread sleeps between setpoints, so it cannot starve the machine.
+    """
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         return True
@@ -102,9 +112,12 @@ class SetpointStream:
         return self.motion is not None
 
     def halt(self, halt: Halt | None = None) -> int:
-        """Ask the next tick to bring the running motion to rest (a no-op when idle); returns
-        the halt's sequence number for wait_applied(). A final halt is not replaced by a
-        later pre-emption."""
+        """
+        Ask the next tick to bring the running motion to rest (a no-op when idle).
+
+        Returns the halt's sequence number for wait_applied(). A final halt is not replaced by a
+        later pre-emption.
+        """
         with self._cond:
             self._halt_seq += 1
             halt = halt or Halt()
@@ -120,8 +133,11 @@ class SetpointStream:
             return self._cond.wait_for(lambda: self._applied_seq >= seq or self._closed, timeout)
 
     def start_from_rest(self, generation: int, motion, meta) -> bool:
-        """Start `motion` from idle (at the next tick); False when the stream is no longer in
-        the state `generation` was read in."""
+        """
+        Start `motion` from idle (at the next tick).
+
+        False when the stream is no longer in the state `generation` was read in.
+        """
         with self._cond:
             if generation != self.generation or self.motion is not None:
                 return False
@@ -130,9 +146,12 @@ class SetpointStream:
             return True
 
     def install(self, generation: int, motion, meta) -> float | None:
-        """Replace the stop running (or ended and held) since `generation` by `then(stop,
-        motion)`; returns when `motion` starts on the stream's new clock (s), or None
-        (nothing changed) when another halt or plan came in between."""
+        """
+        Replace the stop running (or ended and held) since `generation` by `then(stop, motion)`.
+
+        Returns when `motion` starts on the stream's new clock (s), or None (nothing changed) when
+        another halt or plan came in between.
+        """
         with self._cond:
             if generation != self.generation or self.motion is None:
                 return None
@@ -149,7 +168,7 @@ class SetpointStream:
             return offset
 
     def snapshot(self):
-        """(generation, motion, t0_ns, meta, stopping halt) read together."""
+        """Return (generation, motion, t0_ns, meta, stopping halt), read together."""
         with self._cond:
             return self.generation, self.motion, self.t0_ns, self.meta, self._stopping
 

@@ -144,7 +144,9 @@ class TeleopNode(Node):
                                  self._on_joint_state, topics.JOINT_STATES.qos)
         self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
                                  self._on_obstacles, topics.OBSTACLES.qos)
-        self.create_timer(1.0 / p['rate_hz'], self._on_timer)
+        # the cycle runs while something is commanded; idle, the timer is cancelled and an
+        # input wakes it (no work on the clock while nothing is commanded)
+        self._timer = self.create_timer(1.0 / p['rate_hz'], self._on_timer)
 
     def _set_speed_scale(self, scale: float) -> None:
         self._speed_scale = float(scale)
@@ -168,6 +170,7 @@ class TeleopNode(Node):
     # --- inputs ----------------------------------------------------------------------------
 
     def _on_cmd_vel(self, msg) -> None:
+        self._wake()
         try:
             if isinstance(msg, TwistStamped):
                 if msg.header.frame_id:
@@ -188,6 +191,7 @@ class TeleopNode(Node):
             self._on_timer()
 
     def _on_target(self, msg) -> None:
+        self._wake()
         try:
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
             target = point_to_array(msg.point)
@@ -203,6 +207,7 @@ class TeleopNode(Node):
             self._on_timer()
 
     def _on_master(self, msg) -> None:
+        self._wake()
         try:
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
             position = point_to_array(msg.pose.position)
@@ -222,6 +227,7 @@ class TeleopNode(Node):
             self._on_timer()
 
     def _on_clutch(self, msg) -> None:
+        self._wake()
         self.core.set_clutch(bool(msg.data), self._now_ns())
         self._report(OK, 'clutch_engaged' if msg.data else CLUTCH,
                      'clutch engaged: the tip follows the master' if msg.data
@@ -235,7 +241,10 @@ class TeleopNode(Node):
         except MessageError as e:
             self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
             return
+        was_none = self.core.q is None
         self.core.set_joint_state(q)
+        if self._timer.is_canceled() and (was_none or self.core.wants_motion(self._now_ns())):
+            self._timer.reset()   # a goal kept until the pose was known, or the tip moved off it
 
     def _on_obstacles(self, msg) -> None:
         specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
@@ -250,6 +259,10 @@ class TeleopNode(Node):
 
     # --- the control cycle -----------------------------------------------------------------
 
+    def _wake(self) -> None:
+        if self._timer.is_canceled():
+            self._timer.reset()
+
     def _on_timer(self) -> None:
         now = self._now_ns()
         before = self.core.reason
@@ -257,6 +270,8 @@ class TeleopNode(Node):
         if not steps:
             if before != IDLE and self.core.reason == IDLE:
                 self._report(OK, IDLE, 'at rest')
+            if self.core.reason == IDLE and self.core.q is not None and not self.core.wants_motion(now):
+                self._timer.cancel()   # idle: the next input wakes the cycle
             return
         for step in steps:
             msg = arrays_to_joint_state(self.model.joint_names, step.q, step.qd, stamp_ns=step.t_ns)

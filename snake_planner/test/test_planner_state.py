@@ -1,4 +1,5 @@
-"""planner_node's state machines without ROS (snake_planner.planner_state).
+"""
+planner_node's state machines without ROS (snake_planner.planner_state).
 
 JointStateWatch: fresh -> stale once per silence, refusals while stale, the rest pose
 forgotten on a silence or another commander, where a motion from idle starts. OwnCommands:
