@@ -21,7 +21,9 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
   smooth_* report or smooth_refused; the default's values are unchanged) or
   ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, stale_joint_states,
   no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link', 'obstacle',
-  'best_clearance_m'.
+  'best_clearance_m'. Every request gets exactly one answer; every status carries
+  'request_seq' (the n-th request received, from 1: stamps may repeat), and a later status
+  for a request already answered (its motion stopped or re-planned) says 'follow_up' true.
 - /snake/joint_command (JointState: position + velocity) at rate_hz (50-1000 Hz) while a
   motion runs, from its own thread (stream.SetpointStream; SCHED_FIFO where allowed):
   planning runs in a child process (plan_process.PlanProcess) fed by a worker thread, so
