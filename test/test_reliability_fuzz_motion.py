@@ -1,7 +1,10 @@
-"""Fuzzing the nodes that move the robot, in process: robot_node (/snake/joint_command),
-obstacle_node (/snake/obstacles/update), planner_node (/snake/plan/request, /joint_states,
-/snake/obstacles) and teleop_node (/snake/teleop/cmd_vel, /snake/teleop/target,
-/joint_states, /snake/obstacles): >= 2000 hypothesis-generated messages per subscription.
+"""
+Fuzzing the nodes that move the robot, in process.
+
+Robot_node (/snake/joint_command), obstacle_node (/snake/obstacles/update), planner_node
+(/snake/plan/request, /joint_states, /snake/obstacles) and teleop_node (/snake/teleop/cmd_vel,
+/snake/teleop/target, /joint_states, /snake/obstacles): >= 2000 hypothesis-generated messages per
+subscription.
 
 Besides "no crash, one status per query, ERROR for what our oracle calls bad, the next good
 query served", the outputs that move the robot are checked by the independent safety
@@ -15,13 +18,13 @@ snake_planner; their tests at the end stay as regressions.
 import math
 import threading
 
+from fuzz_messages import (canonical, joint_states, marker_arrays, NodeHarness, point_stampeds,
+                           pose_arrays, twists)
+from geometry_msgs.msg import Pose, PoseArray
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
-from fuzz_messages import (NodeHarness, canonical, joint_states, marker_arrays, point_stampeds, pose_arrays,
-                           twists)
-from geometry_msgs.msg import Pose, PoseArray
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -29,7 +32,7 @@ from safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_dynamics.robot_node import RobotNode
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, status_level, status_values
+from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values, WARN
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
@@ -69,7 +72,8 @@ def finite(values) -> bool:
 def command_kind(msg) -> str:
     """Our oracle for a /snake/joint_command: 'bad', 'clamped' or 'ok'."""
     n = len(NAMES)
-    if not canonical(msg.header.stamp) or sorted(msg.name) != sorted(NAMES) or len(set(msg.name)) != n:
+    if not canonical(msg.header.stamp) or sorted(
+            msg.name) != sorted(NAMES) or len(set(msg.name)) != n:
         return 'bad'
     if len(msg.position) != n or not finite(msg.position):
         return 'bad'
@@ -80,7 +84,7 @@ def command_kind(msg) -> str:
 
 
 def stream_arrays(messages):
-    """(times (K,) s, positions (K, n)) of stamped JointStates, in arrival order."""
+    """Return (times (K,) s, positions (K, n)) of stamped JointStates, in arrival order."""
     t = np.array([time_to_ns(m.header.stamp) * 1e-9 for m in messages])
     return t, np.array([joint_state_to_arrays(m, NAMES).position for m in messages])
 
@@ -99,9 +103,14 @@ def test_robot_node_keeps_its_limits_under_2000_fuzzed_commands():
     try:
         statuses = h.probe.subscribe(topics.ROBOT_STATUS)
         states = []
-        h.probe.node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, states.append,
-                                         QoSProfile(depth=1000, reliability=topics.JOINT_STATES.qos.reliability))
-        assert h.probe.wait_for_subscribers(topics.JOINT_COMMAND) and h.probe.wait_for_publishers(topics.ROBOT_STATUS)
+        h.probe.node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
+                                         states.append,
+                                         QoSProfile(
+                                             depth=1000,
+                                             reliability=topics.JOINT_STATES.qos.reliability))
+        assert h.probe.wait_for_subscribers(
+            topics.JOINT_COMMAND) and h.probe.wait_for_publishers(
+            topics.ROBOT_STATUS)
         sent = []
 
         @bursts(joint_states(NAMES, -3.5, 3.5), 10)
@@ -122,7 +131,8 @@ def test_robot_node_keeps_its_limits_under_2000_fuzzed_commands():
         assert h.send_all(topics.JOINT_COMMAND, [good])
 
         def arrived():
-            return states and np.allclose(joint_state_to_arrays(states[-1], NAMES).position, GOOD_Q, atol=1e-6)
+            return states and np.allclose(joint_state_to_arrays(
+                states[-1], NAMES).position, GOOD_Q, atol=1e-6)
         assert h.probe.spin_until(arrived, 30.0), 'the robot must still follow a good command'
         # robot_node stamps each state on its timer grid (t0 + k/rate; late ticks caught up, a
         # stall over 0.5 s skipped): the stamps sit on that grid (to the 2.4e-7 s a float64
@@ -137,7 +147,8 @@ def test_robot_node_keeps_its_limits_under_2000_fuzzed_commands():
         assert report.ok, report.violations[:5]
         assert len(sent) >= TOTAL and h.received[topics.JOINT_COMMAND.name] == len(sent) + 1
         kinds = [command_kind(m) for m in sent]
-        assert kinds.count('bad') > len(sent) // 4 and kinds.count('ok') > 20 and kinds.count('clamped') > 20
+        assert kinds.count('bad') > len(
+            sent) // 4 and kinds.count('ok') > 20 and kinds.count('clamped') > 20
         assert report.samples > 100
     finally:
         h.close()
@@ -176,7 +187,9 @@ def sphere_update(stamp_ns):
 def test_obstacle_node_serves_a_valid_set_through_2000_fuzzed_updates():
     h = NodeHarness(ObstacleNode, 'fuzz_obstacle_probe')
     try:
-        statuses, sets = h.probe.subscribe(topics.OBSTACLES_STATUS), h.probe.subscribe(topics.OBSTACLES)
+        statuses, sets = h.probe.subscribe(
+            topics.OBSTACLES_STATUS), h.probe.subscribe(
+            topics.OBSTACLES)
         assert h.probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
         assert h.probe.spin_until(lambda: sets, 10.0)
         sent = []
@@ -191,9 +204,11 @@ def test_obstacle_node_serves_a_valid_set_through_2000_fuzzed_updates():
             for msg, status in zip(messages, got):
                 if msg.markers:
                     assert same_stamp(status.header.stamp, msg.markers[0].header.stamp)
-                if any(marker_bad(m) for m in msg.markers) or (msg.markers and not canonical(msg.markers[0].header.stamp)):
+                if any(marker_bad(m) for m in msg.markers) or (
+                        msg.markers and not canonical(msg.markers[0].header.stamp)):
                     assert status_level(status) == ERROR, (msg, status)
-            latest = sets[-1]                       # the published set is always a valid obstacle set
+            # the published set is always a valid obstacle set
+            latest = sets[-1]
             specs, rejected = marker_array_to_specs(latest, topics.BASE_FRAME)
             assert not rejected
             obstacles_from_specs(specs)
@@ -201,12 +216,14 @@ def test_obstacle_node_serves_a_valid_set_through_2000_fuzzed_updates():
             sent.extend(messages)
             n = len(statuses)
             assert h.send_all(topics.OBSTACLES_UPDATE, [sphere_update(len(sent))])
-            assert h.probe.spin_until(lambda: len(statuses) > n and sets[-1].markers[-1].ns == 'good'
+            assert h.probe.spin_until(lambda: len(statuses) > n
+                                      and sets[-1].markers[-1].ns == 'good'
                                       and len(sets[-1].markers) == 2, 10.0)
             assert status_level(statuses[n]) == OK
 
         burst()
-        assert len(sent) >= TOTAL and h.received[topics.OBSTACLES_UPDATE.name] == len(sent) + len(sent) // 10
+        assert len(sent) >= TOTAL and h.received[topics.OBSTACLES_UPDATE.name] == len(
+            sent) + len(sent) // 10
         assert sum(any(marker_bad(m) for m in msg.markers) for msg in sent) > len(sent) // 4
     finally:
         h.close()
@@ -216,12 +233,15 @@ def test_obstacle_node_serves_a_valid_set_through_2000_fuzzed_updates():
 
 @pytest.fixture
 def planner(request):
-    """planner_node driving robot_node (so /joint_states is live; without it, when the test is
-    parametrized False, the probe alone publishes /joint_states). robot_node spins in its own
-    thread, as its own process would: on the test's executor it would fall silent whenever
-    the test works between spins, and planner_node (which streams from its own thread and
-    times /joint_states by their reception) would rightly stop on stale states, then start
-    the next plan from where the starved robot lagged."""
+    """
+    planner_node driving robot_node (so /joint_states is live.
+
+    Without it, when the test is parametrized False, the probe alone publishes /joint_states).
+    robot_node spins in its own thread, as its own process would: on the test's executor it would
+    fall silent whenever the test works between spins, and planner_node (which streams from its own
+    thread and times /joint_states by their reception) would rightly stop on stale states, then
+    start the next plan from where the starved robot lagged.
+    """
     h = NodeHarness(PlannerNode, 'fuzz_planner_probe')
     robot = RobotNode(context=h.probe.context) if getattr(request, 'param', True) else None
     if robot is not None:
@@ -235,7 +255,9 @@ def planner(request):
                       durability=topics.PLAN_TRAJECTORY.qos.durability)
     h.probe.node.create_subscription(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name,
                                      h.trajectories.append, deep)
-    assert h.probe.wait_for_subscribers(topics.PLAN_REQUEST) and h.probe.wait_for_subscribers(topics.JOINT_STATES)
+    assert h.probe.wait_for_subscribers(
+        topics.PLAN_REQUEST) and h.probe.wait_for_subscribers(
+        topics.JOINT_STATES)
     assert h.send_all(topics.OBSTACLES, [MarkerArray(markers=[Marker(action=Marker.DELETEALL)])])
     yield h
     if robot is not None:
@@ -261,7 +283,8 @@ def good_plan(h, stamp_ns):
     start = len(h.statuses)
     assert h.send_all(topics.PLAN_REQUEST, [plan_request([GOOD_TIP], stamp_ns)])
     want = plan_request([GOOD_TIP], stamp_ns).header.stamp
-    assert h.probe.spin_until(lambda: any(same_stamp(s.header.stamp, want) for s in h.statuses[start:]), 20.0)
+    assert h.probe.spin_until(lambda: any(same_stamp(s.header.stamp, want)
+                              for s in h.statuses[start:]), 20.0)
     status = next(s for s in h.statuses[start:] if same_stamp(s.header.stamp, want))
     assert status_level(status) == OK, status
 
@@ -274,14 +297,19 @@ def request_bad(msg) -> bool:
 def check_trajectories(h):
     """Every published trajectory is a valid message (times increase) and keeps the limits."""
     for traj in h.trajectories:
-        arrays = joint_trajectory_to_arrays(traj, NAMES, require=('positions', 'velocities', 'accelerations'))
+        arrays = joint_trajectory_to_arrays(
+            traj, NAMES, require=(
+                'positions', 'velocities', 'accelerations'))
         report = CHECKER.check(arrays.times, arrays.positions)
         assert report.ok, report.violations[:5]
 
 
 def by_request(statuses):
-    """planner_node's statuses keyed by the request they answer (request_seq: the n-th request
-    it received; stamps may repeat): {seq: (answers, follow-ups)}."""
+    """
+    planner_node's statuses keyed by the request they answer (request_seq.
+
+    The n-th request it received; stamps may repeat): {seq: (answers, follow-ups)}.
+    """
     keyed = {}
     for s in statuses:
         values = status_values(s)
@@ -300,11 +328,14 @@ FOLLOW_UPS = {'cancelled', 'stale_joint_states', 'obstacles_unknown', 'replanned
 
 
 def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
-    """Every request gets exactly one answer, in its stamp, that names it (request_seq: requests
-    are numbered as received, and the harness knows how many were), ERROR for a bad one. A
-    request cancelled before it streamed is answered by its ERROR 'cancelled'; a running
-    motion that an empty request cancels gets one follow-up, ERROR 'cancelled', for the
-    request whose answer was OK."""
+    """
+    Every request gets exactly one answer, in its stamp, that names it (request_seq.
+
+    Requests are numbered as received, and the harness knows how many were), ERROR for a bad one. A
+    request cancelled before it streamed is answered by its ERROR 'cancelled'; a running motion
+    that an empty request cancels gets one follow-up, ERROR 'cancelled', for the request whose
+    answer was OK.
+    """
     h = planner
     sent = {}   # request_seq -> message
 
@@ -314,16 +345,28 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
         assert h.send_all(topics.PLAN_REQUEST, messages)
         seqs = range(first, first + len(messages))
         assert h.received[topics.PLAN_REQUEST.name] == seqs[-1]
-        assert h.probe.spin_until(lambda: all(by_request(h.statuses).get(k, ((),))[0] for k in seqs), 60.0)
+        assert h.probe.spin_until(
+            lambda: all(
+                by_request(
+                    h.statuses).get(
+                    k, ((),))[0] for k in seqs), 60.0)
         keyed = by_request(h.statuses)
         for k, msg in zip(seqs, messages):
             answers = keyed[k][0]
-            assert len(answers) == 1, ('not exactly one answer', msg, [describe(a) for a in answers])
+            assert len(answers) == 1, ('not exactly one answer',
+                                       msg, [describe(a) for a in answers])
             assert same_stamp(answers[0].header.stamp, msg.header.stamp), (msg, answers[0])
-            if not msg.poses and canonical(msg.header.stamp) and msg.header.frame_id == 'base_link':
+            if not msg.poses and canonical(
+                    msg.header.stamp) and msg.header.frame_id == 'base_link':
                 # an empty request cancels what runs (OK 'cancelled'), else it is an ERROR
-                assert status_values(answers[0])['reason'] in ('cancelled', 'empty_request'), answers[0]
-                assert (status_level(answers[0]) == OK) == (status_values(answers[0])['reason'] == 'cancelled')
+                assert status_values(
+                    answers[0])['reason'] in (
+                    'cancelled', 'empty_request'), answers[0]
+                assert (
+                    status_level(
+                        answers[0]) == OK) == (
+                    status_values(
+                        answers[0])['reason'] == 'cancelled')
             elif request_bad(msg):
                 assert status_level(answers[0]) == ERROR, (msg, answers[0])
             sent[k] = msg
@@ -339,10 +382,13 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
         for f in follow_ups:
             assert status_values(f)['reason'] in FOLLOW_UPS, f
             assert same_stamp(f.header.stamp, answers[0].header.stamp), (answers[0], f)
-            assert status_level(answers[0]) == OK and status_values(answers[0])['reason'] == 'ok', (answers, f)
+            assert status_level(
+                answers[0]) == OK and status_values(
+                answers[0])['reason'] == 'ok', (answers, f)
         assert len(follow_ups) <= 1, follow_ups   # obstacles never change here: no re-plan
     assert sum(map(request_bad, sent.values())) > len(sent) // 4
-    plans = [s for s in h.statuses if status_level(s) == OK and status_values(s)['reason'] in ('ok', 'replanned')]
+    plans = [s for s in h.statuses if status_level(s) == OK and status_values(s)[
+        'reason'] in ('ok', 'replanned')]
     # a burst's newer request supersedes an older one still waiting: fewer plans than requests
     superseded = [s for s in h.statuses if status_values(s)['reason'] == 'superseded']
     assert len(plans) > 10 and len(plans) + len(superseded) > 20
@@ -351,7 +397,8 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
     check_trajectories(h)
     # the last (good) motion streams to its end, so the stream holds at least one whole motion
     end = joint_trajectory_to_arrays(h.trajectories[-1], NAMES).positions[-1]
-    assert h.probe.spin_until(lambda: np.allclose(joint_state_to_arrays(h.commands[-1], NAMES).position, end,
+    assert h.probe.spin_until(lambda: np.allclose(joint_state_to_arrays(h.commands[-1],
+                                                                        NAMES).position, end,
                                                   atol=1e-9), 30.0)
     assert len(h.commands) > 100
     assert_safe_stream(h.commands)
@@ -364,9 +411,13 @@ def test_planner_commands_stay_continuous_through_bursts_of_requests(planner):
         Q = rng.uniform(MODEL.lower, MODEL.upper, size=(10, 6))
         Q[:, 0] = 0.0
         tips = CHECKER.frame_origins(Q)[:, -1]
-        tips[rng.uniform(size=10) < 0.5] = rng.uniform(-0.35, 0.35, size=3)   # some unreachable: refused
+        tips[rng.uniform(size=10) < 0.5] = rng.uniform(-0.35, 0.35,
+                                                       size=3)   # some unreachable: refused
         start = len(h.statuses)
-        assert h.send_all(topics.PLAN_REQUEST, [plan_request([p], 10 * k + j + 1) for j, p in enumerate(tips)])
+        assert h.send_all(
+            topics.PLAN_REQUEST, [
+                plan_request(
+                    [p], 10 * k + j + 1) for j, p in enumerate(tips)])
         assert h.probe.spin_until(lambda: len(h.statuses) >= start + 10, 30.0)
     assert len(h.commands) > 100
     assert_safe_stream(h.commands)
@@ -374,12 +425,15 @@ def test_planner_commands_stay_continuous_through_bursts_of_requests(planner):
 
 @pytest.mark.parametrize('planner', [False], indirect=True)
 def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planner):
-    """No robot here: the probe is the only /joint_states publisher, so every message is
-    counted. A spoofed /joint_states may make the planner start from where the robot is not
-    (no node can tell a plausible lie), so only the planned trajectories are checked. Before
-    each good plan a good state is sent (older ones are stale: joint_state_timeout). Its
-    /snake/joint_command subscription (it watches for other commanders) is fuzzed first,
-    while it streams nothing, so that every message counted there is one of ours."""
+    """
+    No robot here: the probe is the only /joint_states publisher, so every message is counted.
+
+    A spoofed /joint_states may make the planner start from where the robot is not (no node can
+    tell a plausible lie), so only the planned trajectories are checked. Before each good plan a
+    good state is sent (older ones are stale: joint_state_timeout). Its /snake/joint_command
+    subscription (it watches for other commanders) is fuzzed first, while it streams nothing, so
+    that every message counted there is one of ours.
+    """
     h = planner
     sent = {'joint_states': 0, 'obstacles': 0, 'good_states': 0, 'commands': 0}
 
@@ -403,7 +457,12 @@ def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planne
     def obstacle_burst(messages):
         assert h.send_all(topics.OBSTACLES, messages)
         sent['obstacles'] += len(messages)
-        assert h.send_all(topics.OBSTACLES, [MarkerArray(markers=[Marker(action=Marker.DELETEALL)])])
+        assert h.send_all(
+            topics.OBSTACLES, [
+                MarkerArray(
+                    markers=[
+                        Marker(
+                            action=Marker.DELETEALL)])])
         fresh_good_plan(10 ** 9 + sent['obstacles'])
 
     command_burst()
@@ -419,16 +478,32 @@ def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planne
 # ----------------------------------------------------------------- teleop_node
 
 def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
-    """teleop_node alone: the probe tells it the pose once (no robot in the loop, so that the
-    8000 messages fit the suite's time) at a 20 Hz cycle, then the fuzz; a good target after
-    every tenth burst keeps it commanding."""
-    h = NodeHarness(TeleopNode, 'fuzz_teleop_probe', parameter_overrides=[Parameter('rate_hz', value=20.0)])
+    """
+    teleop_node alone.
+
+    The probe tells it the pose once (no robot in the loop, so that the 8000 messages fit the
+    suite's time) at a 20 Hz cycle, then the fuzz; a good target after every tenth burst keeps it
+    commanding.
+    """
+    h = NodeHarness(
+        TeleopNode,
+        'fuzz_teleop_probe',
+        parameter_overrides=[
+            Parameter(
+                'rate_hz',
+                value=20.0)])
     try:
         statuses, commands = [], h.probe.subscribe(topics.JOINT_COMMAND)
-        h.probe.node.create_subscription(topics.TELEOP_STATUS.msg_class, topics.TELEOP_STATUS.name, statuses.append,
-                                         QoSProfile(depth=100, reliability=topics.TELEOP_STATUS.qos.reliability))
-        wall = sphere_update(1)                                      # one obstacle in the workspace
-        assert h.probe.wait_for_subscribers(topics.TELEOP_CMD_VEL) and h.probe.wait_for_subscribers(topics.OBSTACLES)
+        h.probe.node.create_subscription(topics.TELEOP_STATUS.msg_class,
+                                         topics.TELEOP_STATUS.name, statuses.append,
+                                         QoSProfile(
+                                             depth=100,
+                                             reliability=topics.TELEOP_STATUS.qos.reliability))
+        # one obstacle in the workspace
+        wall = sphere_update(1)
+        assert h.probe.wait_for_subscribers(
+            topics.TELEOP_CMD_VEL) and h.probe.wait_for_subscribers(
+            topics.OBSTACLES)
         assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)])
         assert h.send_all(topics.OBSTACLES, [wall])
         sent = {}
@@ -445,26 +520,31 @@ def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
                 assert h.send_all(topic, messages)
                 n_bad = sum(map(bad, messages))
                 assert h.probe.spin_until(lambda: len(rejections(start)) >= n_bad, 10.0)
-                if topic is topics.OBSTACLES:   # also refused: non-convex meshes, unknown DELETEs...
+                # also refused: non-convex meshes, unknown DELETEs...
+                if topic is topics.OBSTACLES:
                     assert len(rejections(start)) >= n_bad
                 else:                           # (a late extra status would fail the next burst)
                     assert len(rejections(start)) == n_bad, 'each bad input gets one ERROR status'
                 sent[topic.name] += len(messages)
                 if sent[topic.name] % 200 == 0:
-                    target = array_to_point_stamped(GOOD_TIP + [0.0, 0.0, -0.01 * (-1) ** len(commands)], 1,
+                    target = array_to_point_stamped(GOOD_TIP + [0.0, 0.0,
+                                                                -0.01 * (-1) ** len(commands)], 1,
                                                     'base_link')
                     assert h.send_all(topics.TELEOP_TARGET, [target])
             burst()
 
         def twist_bad(t):
-            return not finite((t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z))
+            return not finite((t.linear.x, t.linear.y, t.linear.z,
+                              t.angular.x, t.angular.y, t.angular.z))
 
         def target_bad(p):
-            return p.header.frame_id != 'base_link' or not finite((p.point.x, p.point.y, p.point.z))
+            return p.header.frame_id != 'base_link' or not finite(
+                (p.point.x, p.point.y, p.point.z))
 
         run(topics.TELEOP_CMD_VEL, twists(), twist_bad)
         run(topics.TELEOP_TARGET, point_stampeds(), target_bad)
-        run(topics.OBSTACLES, marker_arrays(max_markers=2), lambda m: any(marker_bad(x) for x in m.markers))
+        run(topics.OBSTACLES, marker_arrays(max_markers=2),
+            lambda m: any(marker_bad(x) for x in m.markers))
         assert h.send_all(topics.OBSTACLES, [wall])
         # a spoofed /joint_states may move teleop's idea of the pose (commands then jump: no
         # node can tell a plausible lie), so only the position limits are checked here
@@ -486,4 +566,3 @@ def test_sampled_trajectory_times_survive_nanosecond_rounding():
     from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
     msg = arrays_to_joint_trajectory(NAMES, sampled.t, sampled.q, sampled.qd, sampled.qdd)
     joint_trajectory_to_arrays(msg, NAMES)
-

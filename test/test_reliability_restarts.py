@@ -1,4 +1,5 @@
-"""Restarts: kill -9 each node in turn during a planner run (system test, real processes).
+"""
+Restarts: kill -9 each node in turn during a planner run (system test, real processes).
 
 Stack: description_node, obstacle_node (default scene), robot_node, planner_node. While
 the robot follows a plan round the paper's circle, each node in turn gets SIGKILL and is
@@ -18,9 +19,9 @@ planned from the new robot's state (its initial pose, not where the old one stoo
 """
 import time
 
+from geometry_msgs.msg import Point, Pose, PoseArray
 import numpy as np
 import pytest
-from geometry_msgs.msg import Point, Pose, PoseArray
 from rclpy.qos import QoSProfile
 from safety_oracle import Report, SafetyChecker, solids_from_markers
 from snake_description import default_model
@@ -34,8 +35,10 @@ from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 pytestmark = pytest.mark.system
 MODEL = default_model()
 CHECKER = SafetyChecker(MODEL)
-STACK = {'description_node': ('snake_description', {}), 'obstacle_node': ('snake_planner', {'scene': 'default'}),
-         'robot_node': ('snake_dynamics', {}), 'planner_node': ('snake_planner', {'joint_state_timeout': 0.5})}
+STACK = {'description_node': ('snake_description', {}), 'obstacle_node': ('snake_planner',
+                                                                          {'scene': 'default'}),
+         'robot_node': ('snake_dynamics', {}), 'planner_node': ('snake_planner',
+                                                                {'joint_state_timeout': 0.5})}
 TIMEOUT = STACK['planner_node'][1]['joint_state_timeout']
 # allowance (s) for a loaded machine delivering the killed robot's last state, or our last
 # command, late: planner_node measures the silence from DDS reception times (read on demand,
@@ -57,26 +60,40 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
     with Probe('restart_probe') as probe:
         deep = QoSProfile(depth=100000, reliability=topics.JOINT_COMMAND.qos.reliability)
         commands, states = [], []
-        probe.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, commands.append, deep)
-        probe.node.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, states.append, deep)
+        probe.node.create_subscription(
+            topics.JOINT_COMMAND.msg_class,
+            topics.JOINT_COMMAND.name,
+            commands.append,
+            deep)
+        probe.node.create_subscription(
+            topics.JOINT_STATES.msg_class,
+            topics.JOINT_STATES.name,
+            states.append,
+            deep)
         statuses, sets = probe.subscribe(topics.PLAN_STATUS), probe.subscribe(topics.OBSTACLES)
-        assert probe.spin_until(lambda: sets and states, 30.0), {n: p.output()[-500:] for n, p in procs.items()}
+        assert probe.spin_until(lambda: sets and states, 30.0), {
+            n: p.output()[-500:] for n, p in procs.items()}
         assert probe.wait_for_subscribers(topics.PLAN_REQUEST, timeout=30.0)
         scene = solids_from_markers(sets[-1])
         circle = paper_circle(12)
         stamp = [0]
 
         def plan(points, timeout=30.0, wait_for=('no_obstacles', 'no_joint_state')):
-            """Ask until the planner answers OK (returns its status values): it says
-            'no_obstacles' until it has the set (and 'no_joint_state' until /joint_states
-            arrived), and a request sent before a restarted planner's subscription matched is
-            not seen (the killed one's endpoints linger in the graph until their lease runs out)."""
+            """
+            Ask until the planner answers OK (returns its status values).
+
+            It says 'no_obstacles' until it has the set (and 'no_joint_state' until /joint_states
+            arrived), and a request sent before a restarted planner's subscription matched is not
+            seen (the killed one's endpoints linger in the graph until their lease runs out).
+            """
             deadline = time.monotonic() + timeout
             while time.monotonic() < deadline:
                 stamp[0] += 1
                 probe.publish(topics.PLAN_REQUEST, plan_request(points, stamp[0]))
-                # the answer to this request (an unanswered earlier one it supersedes says so)
-                mine = lambda: [s for s in statuses if time_to_ns(s.header.stamp) == stamp[0]]  # noqa: E731
+
+                def mine():   # the answer to this request (an earlier one it supersedes says so)
+                    return [s for s in statuses if time_to_ns(s.header.stamp) == stamp[0]]
+
                 if not probe.spin_until(mine, min(5.0, deadline - time.monotonic())):
                     continue
                 answer = mine()[-1]
@@ -84,25 +101,34 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
                     assert status_level(answer) == OK, answer.status[0].message
                     return status_values(answer)
                 probe.spin_for(0.05)
-            raise AssertionError(f'no plan within {timeout} s:\n' + procs['planner_node'].output()[-2000:])
+            raise AssertionError(
+                f'no plan within {timeout} s:\n' + procs['planner_node'].output()[-2000:])
 
         def stale_statuses(request_stamp):
             return [s for s in statuses if time_to_ns(s.header.stamp) == request_stamp
                     and status_values(s)['reason'] == 'stale_joint_states']
 
         def continues_reported_state(i):
-            """Command i moves on from the robot's latest state before it no faster than the
-            velocity limits allow (no jump relative to where the robot says it is)."""
+            """
+            Check that command i moves on from the robot's latest state before it.
+
+            No faster than the velocity limits allow (no jump relative to where the robot says it
+            is).
+            """
             t_cmd = time_to_ns(commands[i].header.stamp)
             before = [m for m in states if time_to_ns(m.header.stamp) <= t_cmd]
             q_state = joint_state_to_arrays(before[-1], MODEL.joint_names).position
             q_cmd = joint_state_to_arrays(commands[i], MODEL.joint_names).position
             dt = (t_cmd - time_to_ns(before[-1].header.stamp)) * 1e-9
-            return bool(np.all(np.abs(q_cmd - q_state) <= MODEL.velocity_limit * dt * (1 + 1e-6) + 1e-9))
+            return bool(np.all(np.abs(q_cmd - q_state) <=
+                        MODEL.velocity_limit * dt * (1 + 1e-6) + 1e-9))
 
         def settled():
-            """The robot holds still, where the last command (moved on by its velocity for
-            robot_node's velocity_timeout) left the setpoint."""
+            """
+            Check that the robot holds still where the last command left the setpoint.
+
+            The last command moved on by its velocity for robot_node's velocity_timeout.
+            """
             if len(states) < 3 or not commands:
                 return False
             q = [joint_state_to_arrays(m, MODEL.joint_names).position for m in states[-3:]]
@@ -111,11 +137,12 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
 
         plan(circle)
         breaks = []         # where a new unbroken stream of commands begins
-        for k, name in enumerate(['obstacle_node', 'description_node', 'robot_node', 'planner_node']):
+        for k, name in enumerate(['obstacle_node', 'description_node',
+                                 'robot_node', 'planner_node']):
             probe.spin_for(0.3)                                   # mid-motion
             running, killed_ns = stamp[0], time.time_ns()
             procs[name].kill()
-            if name == 'robot_node':    # the planner's inputs go stale: it stops, then says so once
+            if name == 'robot_node':   # the planner's inputs go stale: it stops, says so once
                 assert probe.spin_until(lambda: stale_statuses(running), TIMEOUT + 5.0), \
                     procs['planner_node'].output()[-2000:]
                 stale_age = float(status_values(stale_statuses(running)[0])['joint_state_age_s'])
@@ -126,19 +153,22 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
             ghosts = probe.node.get_node_names().count(name)
             spawned, spawned_wall_ns = time.monotonic(), time.time_ns()
             procs[name] = start_node(pkg, name, params=params)
-            assert probe.spin_until(lambda: probe.node.get_node_names().count(name) > ghosts, 30.0), \
+            assert probe.spin_until(lambda: probe.node.get_node_names().count(name) > ghosts,
+                                    30.0), \
                 procs[name].output()
             seen = time.monotonic()
             if name in ('obstacle_node', 'description_node'):
                 topic = topics.OBSTACLES if name == 'obstacle_node' else topics.ROBOT_DESCRIPTION
                 fresh = []
-                sub = probe.node.create_subscription(topic.msg_class, topic.name, fresh.append, topic.qos)
+                sub = probe.node.create_subscription(
+                    topic.msg_class, topic.name, fresh.append, topic.qos)
                 assert probe.spin_until(lambda: fresh, 20.0), procs[name].output()
                 probe.node.destroy_subscription(sub)
                 if name == 'obstacle_node':
                     assert len(solids_from_markers(fresh[-1])) == len(scene)
             elif name == 'robot_node':      # states stamped by the new process
-                assert probe.spin_until(lambda: time_to_ns(states[-1].header.stamp) > spawned_wall_ns, 20.0), \
+                assert probe.spin_until(
+                    lambda: time_to_ns(states[-1].header.stamp) > spawned_wall_ns, 20.0), \
                     procs[name].output()
                 first_state = time.monotonic()
                 last = max(time_to_ns(m.header.stamp) for m in commands)
@@ -147,7 +177,8 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
                 # the stop starts when the silence is noticed (stale_age after the last state)
                 assert stopped_after <= stale_age + stop_s + LATE, \
                     f'a command {stopped_after:.3f} s after the robot died (stop {stop_s:.3f} s)'
-                assert np.all(joint_state_to_arrays(commands[-1], MODEL.joint_names).velocity == 0.0)
+                assert np.all(joint_state_to_arrays(
+                    commands[-1], MODEL.joint_names).velocity == 0.0)
                 assert len(stale_statuses(running)) == 1
                 breaks.append(len(commands))
                 values = plan(circle[::-1], timeout=2.0, wait_for=('stale_joint_states',))
@@ -160,13 +191,15 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
                 assert probe.spin_until(settled, 30.0), 'the robot must hold its last setpoint'
                 assert len(commands) == n_cmd, 'commands while the planner is dead'
                 assert probe.wait_for_subscribers(topics.PLAN_REQUEST, timeout=30.0)
-                plan(circle[::-1])                                # from the obstacle set it got back
+                # from the obstacle set it got back
+                plan(circle[::-1])
                 assert probe.spin_until(lambda: len(commands) > n_cmd, 5.0)
                 assert continues_reported_state(n_cmd)
             done = time.monotonic()
             recovery[name] = (done - seen, done - spawned)
             for other, proc in procs.items():
-                assert proc.alive(), f'{other} died when {name} was killed:\n{proc.output()[-2000:]}'
+                assert proc.alive(
+                ), f'{other} died when {name} was killed:\n{proc.output()[-2000:]}'
             if name in ('obstacle_node', 'description_node'):
                 probe.spin_until(settled, 30.0)
                 plan(circle[::-1] if k % 2 == 0 else circle)
@@ -179,10 +212,13 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
     for a, b in zip(bounds[:-1], bounds[1:]):
         report.merge(CHECKER.check(t[a:b], Q[a:b], scene))
     for name, (from_graph, from_spawn) in recovery.items():
-        print(f'{name}: recovered {from_graph:.2f} s after it appeared in the graph ({from_spawn:.2f} s after spawn)')
+        print(f'{name}: recovered {from_graph:.2f} s after it appeared in the graph '
+              f'({from_spawn:.2f} s after spawn)')
     print(f'robot_node killed: last command {stopped_after:.3f} s after the kill, stale status at '
           f'{stale_age:.3f} s without /joint_states')
-    print(f'planner_node: planned from the restarted robot_node\'s state {replanned_after:.2f} s after its first state')
+    print(
+        f"planner_node: planned from the restarted robot_node's state {replanned_after:.2f} s "
+        'after its first state')
     print(f'{report.samples} commands checked, min clearance {report.min_clearance * 1e3:.2f} mm, '
           f'{len(report.violations)} violations')
     assert report.samples > 200

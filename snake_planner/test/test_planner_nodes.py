@@ -1,12 +1,15 @@
-"""obstacle_node and planner_node in one process: private context, the nodes plus a probe on
-one executor. Safety is checked with planner_checks (coal pair loop on the description FK)."""
+"""
+obstacle_node and planner_node in one process.
+
+Private context, the nodes plus a probe on one executor. Safety is checked with planner_checks
+(coal pair loop on the description FK).
+"""
 import math
 
-import numpy as np
-import pytest
-import yaml
 from geometry_msgs.msg import Point, Pose, PoseArray
+import numpy as np
 from planner_checks import min_clearance
+import pytest
 from rclpy.parameter import Parameter
 from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
@@ -22,6 +25,7 @@ from snake_planner.obstacle_node import ObstacleNode
 from snake_planner.obstacles import scene_path
 from snake_planner.planner_node import PlannerNode
 from visualization_msgs.msg import Marker, MarkerArray
+import yaml
 
 MODEL = default_model()
 NAMES = MODEL.joint_names
@@ -80,10 +84,12 @@ def test_late_joiner_gets_the_scene_with_rviz_scales(probe):
         elif d['type'] == 'box':
             assert m.type == Marker.CUBE and scale == d['size']
         elif d['type'] == 'cylinder':
-            assert m.type == Marker.CYLINDER and scale == [2 * d['radius'], 2 * d['radius'], d['length']]
+            assert m.type == Marker.CYLINDER and scale == [
+                2 * d['radius'], 2 * d['radius'], d['length']]
         else:
             assert m.type == Marker.TRIANGLE_LIST and len(m.points) == 3 * len(d['faces'])
-        assert [m.pose.position.x, m.pose.position.y, m.pose.position.z] == d['xyz'] and m.text == d['name']
+        assert [m.pose.position.x, m.pose.position.y,
+                m.pose.position.z] == d['xyz'] and m.text == d['name']
 
 
 def test_updates_add_modify_delete_and_bad_markers_are_rejected(probe):
@@ -99,20 +105,23 @@ def test_updates_add_modify_delete_and_bad_markers_are_rejected(probe):
            _marker(Marker.CUBE, 'bad', 3, (0.01, float('nan'), 0.01), (0, 0, 0)),
            _marker(Marker.CUBE, 'bad', 4, (0.01, 0.01, 0.01), (0, 0, 0), frame='world'),
            _marker(0, 'bad', 5, (0, 0, 0), (0, 0, 0), action=Marker.DELETE)]
-    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[add, bad[0], modify, bad[1], delete, bad[2], bad[3],
-                                                               bad[4]]))
+    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[add, bad[0], modify, bad[1],
+                                                                delete, bad[2], bad[3],
+                                                                bad[4]]))
     assert probe.spin_until(lambda: statuses and len(sets) >= 2, 5.0)
     status = statuses[0]
     values = status_values(status)
     assert status_level(status) == ERROR and values['reason'] == 'unknown_type'
-    assert values['rejected'] == 'bad/1:unknown_type,bad/2:bad_size,bad/3:bad_size,bad/4:wrong_frame,bad/5:unknown_marker'
+    assert values['rejected'] == ('bad/1:unknown_type,bad/2:bad_size,bad/3:bad_size,'
+                                  'bad/4:wrong_frame,bad/5:unknown_marker')
     assert values['applied'] == '3' and time_to_ns(status.header.stamp) == add.header.stamp.nanosec
     current = _current_set(sets)
     assert ('extra', 1) in current and current[('extra', 1)].dims[0] == pytest.approx(0.005)
-    assert current[('scene', 2)].kind == 'box' and list(current[('scene', 2)].dims) == [0.01, 0.02, 0.03]
+    assert current[('scene', 2)].kind == 'box' and list(
+        current[('scene', 2)].dims) == [0.01, 0.02, 0.03]
     assert ('scene', 5) not in current and len(current) == 5
-    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(0, '', 0, (0, 0, 0), (0, 0, 0),
-                                                                        action=Marker.DELETEALL)]))
+    clear = _marker(0, '', 0, (0, 0, 0), (0, 0, 0), action=Marker.DELETEALL)
+    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[clear]))
     assert probe.spin_until(lambda: len(statuses) >= 2 and len(sets) >= 3, 5.0)
     assert status_level(statuses[1]) == OK and _current_set(sets) == {}
 
@@ -126,13 +135,18 @@ def _request(points, stamp_ns, frame='base_link'):
 
 
 class FakeRobot:
-    """The probe as the robot: /joint_states every `period` s at `q`, which follows every
-    /snake/joint_command at once (a test may also put it anywhere); `alive = False` stops the
-    states (a dead robot_node). `last_ns`: the stamp (probe clock) of the last state sent."""
+    """
+    The probe as the robot.
+
+    /joint_states every `period` s at `q`, which follows every /snake/joint_command at once (a test
+    may also put it anywhere); `alive = False` stops the states (a dead robot_node). `last_ns`: the
+    stamp (probe clock) of the last state sent.
+    """
 
     def __init__(self, probe, q0, period=0.02):
         self.probe, self.q, self.alive, self.last_ns = probe, np.array(q0, dtype=float), True, None
-        probe.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, self._follow,
+        probe.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+                                       self._follow,
                                        topics.JOINT_COMMAND.qos)
         probe.node.create_timer(period, self._publish)
 
@@ -142,7 +156,9 @@ class FakeRobot:
     def _publish(self) -> None:
         if self.alive:
             self.last_ns = self.probe.node.get_clock().now().nanoseconds
-            self.probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, self.q, stamp_ns=self.last_ns))
+            self.probe.publish(
+                topics.JOINT_STATES, arrays_to_joint_state(
+                    NAMES, self.q, stamp_ns=self.last_ns))
 
 
 def _start_planner(probe, q0=np.zeros(6), **params):
@@ -150,7 +166,9 @@ def _start_planner(probe, q0=np.zeros(6), **params):
     probe.start(PlannerNode, **params)
     status, traj = probe.subscribe(topics.PLAN_STATUS), probe.subscribe(topics.PLAN_TRAJECTORY)
     cmds = probe.subscribe(topics.JOINT_COMMAND)
-    assert probe.wait_for_subscribers(topics.JOINT_STATES) and probe.wait_for_subscribers(topics.PLAN_REQUEST)
+    assert probe.wait_for_subscribers(
+        topics.JOINT_STATES) and probe.wait_for_subscribers(
+        topics.PLAN_REQUEST)
     robot = FakeRobot(probe, q0)
     probe.spin_for(0.3)   # the latched obstacle set and the joint states arrive
     return status, traj, cmds, robot
@@ -163,8 +181,12 @@ def _commands(cmds):
 
 
 def _assert_continuous(t, q, qd):
-    """No jump: between consecutive setpoints, position and velocity change no faster than
-    the limits allow over the time between their stamps."""
+    """
+    Assert no jump between consecutive setpoints.
+
+    Position and velocity change no faster than the limits allow over the time between
+    their stamps.
+    """
     dt = np.diff(t)[:, None]
     assert np.all(np.abs(np.diff(q, axis=0)) <= MODEL.velocity_limit * dt * (1 + 1e-6) + 1e-9)
     assert np.all(np.abs(np.diff(qd, axis=0)) <= MODEL.acceleration_limit * dt * (1 + 1e-6) + 1e-9)
@@ -178,12 +200,16 @@ def test_request_is_planned_published_and_streamed(probe):
     assert status_level(status[0]) == OK, status[0].status[0].message
     values = status_values(status[0])
     assert time_to_ns(status[0].header.stamp) == 77 and time_to_ns(traj[0].header.stamp) == 77
-    assert values['start'] == 'joint_states' and float(values['min_clearance_m']) >= MODEL.clearance_margin
-    arrays = joint_trajectory_to_arrays(traj[0], NAMES, require=('positions', 'velocities', 'accelerations'))
+    assert values['start'] == 'joint_states' and float(
+        values['min_clearance_m']) >= MODEL.clearance_margin
+    arrays = joint_trajectory_to_arrays(
+        traj[0], NAMES, require=(
+            'positions', 'velocities', 'accelerations'))
     duration = arrays.times[-1]
     assert duration == pytest.approx(float(values['duration_s']))
     assert probe.spin_until(lambda: cmds and np.allclose(
-        joint_state_to_arrays(cmds[-1], NAMES).position, arrays.positions[-1], atol=1e-12), duration + 10.0)
+        joint_state_to_arrays(cmds[-1],
+                              NAMES).position, arrays.positions[-1], atol=1e-12), duration + 10.0)
     t, q, qd = _commands(cmds)
     assert len(cmds) > 50 * duration  # ~100 Hz, loaded machines allowed for
     _assert_continuous(t, q, qd)
@@ -238,7 +264,8 @@ def test_new_request_preempts_without_a_jump(probe):
     assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
     assert status_level(status[1]) == OK and status_values(status[1])['start'] == 'preempted'
     final = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
-    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, final,
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position,
+                                                final,
                                                 atol=1e-12), 20.0)
     t, q, qd = _commands(cmds)
     _assert_continuous(t, q, qd)
@@ -261,12 +288,14 @@ def test_obstacle_change_stops_and_replans(probe):
     assert min_clearance(MODEL, early, [ball])[0].min() > 0.01
     assert probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
     probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(Marker.SPHERE, 'added', 1,
-                                                                        (0.006, 0.006, 0.006), tuple(centre))]))
+                                                                        (0.006, 0.006,
+                                                                         0.006), tuple(centre))]))
     assert probe.spin_until(lambda: len(status) >= 2, 10.0)
     values = status_values(status[1])
     assert time_to_ns(status[1].header.stamp) == 3 and values['event'] == 'obstacles_changed'
     assert values['reason'] in ('replanned', 'blocked', 'no_transition')
-    probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).velocity, 0, atol=1e-12) and
+    probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).velocity, 0,
+                                         atol=1e-12) and
                      len(cmds) > 5, 20.0)
     t, q, qd = _commands(cmds)
     _assert_continuous(t, q, qd)
@@ -286,12 +315,14 @@ def test_obstacle_blocking_a_remaining_via_point_stops_the_robot(probe):
     assert probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
     # a ball swallowing the last via-point: no re-plan can reach it
     probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(Marker.SPHERE, 'added', 2,
-                                                                        (0.03, 0.03, 0.03), tuple(P[-1]))]))
+                                                                        (0.03, 0.03,
+                                                                         0.03), tuple(P[-1]))]))
     assert probe.spin_until(lambda: len(status) >= 2, 10.0)
     values = status_values(status[1])
     assert status_level(status[1]) == ERROR and values['reason'] == 'blocked'
     assert values['event'] == 'obstacles_changed' and values['obstacle'] == 'added/2'
-    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).velocity, 0, atol=1e-12),
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).velocity,
+                                                0, atol=1e-12),
                             10.0)
     n = len(cmds)
     probe.spin_for(0.3)
@@ -303,14 +334,19 @@ def test_obstacle_blocking_a_remaining_via_point_stops_the_robot(probe):
 
 
 def _move_to_rest(probe, status, traj, cmds, points, stamp_ns):
-    """Plan a request, stream it to its end (and the motion's last tick, which the robot
-    follows); the last setpoint."""
+    """
+    Plan a request, stream it to its end (and the motion's last tick, which the robot follows).
+
+    The last setpoint.
+    """
     probe.publish(topics.PLAN_REQUEST, _request(points, stamp_ns))
     assert probe.spin_until(lambda: status and traj, 10.0)
     end = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
-    assert probe.spin_until(lambda: cmds and np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end,
-                                                         atol=1e-12), 20.0)
-    probe.spin_for(0.1)   # near its end a cycloid is within 1e-12 of it a tick before the motion ends
+    assert probe.spin_until(
+        lambda: cmds and np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end,
+                                     atol=1e-12), 20.0)
+    # near its end a cycloid is within 1e-12 of it a tick before the motion ends
+    probe.spin_for(0.1)
     return end
 
 
@@ -325,9 +361,11 @@ def test_a_request_after_our_motion_starts_from_its_last_setpoint(probe):
     assert status_values(status[1])['start'] == 'last_setpoint'
     np.testing.assert_array_equal(joint_trajectory_to_arrays(traj[-1], NAMES).positions[0], end)
     end2 = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
-    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, end2,
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position,
+                                                end2,
                                                 atol=1e-12), 20.0)
-    probe.spin_for(0.1)   # near its end a cycloid is within 1e-12 of it a tick before the motion ends
+    # near its end a cycloid is within 1e-12 of it a tick before the motion ends
+    probe.spin_for(0.1)
     t, q, qd = _commands(cmds)
     _assert_continuous(t, q, qd)
     # another node commands the robot: our setpoint no longer says where it is
@@ -348,7 +386,10 @@ def test_stale_joint_states_stream_a_stop_and_the_next_plan_starts_from_fresh_on
     status, traj, cmds, robot = _start_planner(probe)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:4], 31))
     assert probe.spin_until(lambda: status and len(cmds) > 20, 15.0)
-    assert status_level(status[0]) == OK and float(status_values(status[0])['motion_duration_s']) > 2.0
+    assert status_level(
+        status[0]) == OK and float(
+        status_values(
+            status[0])['motion_duration_s']) > 2.0
     robot.alive = False                                   # robot_node dies mid-motion
     assert probe.spin_until(lambda: len(status) >= 2, 5.0)
     values = status_values(status[1])
@@ -370,20 +411,24 @@ def test_stale_joint_states_stream_a_stop_and_the_next_plan_starts_from_fresh_on
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[6:7], 32))
     assert probe.spin_until(lambda: len(status) >= 3, 5.0)
     assert time_to_ns(status[2].header.stamp) == 32 and status_level(status[2]) == ERROR
-    assert status_values(status[2])['reason'] == 'stale_joint_states' and len(traj) == 1 and len(cmds) == n
+    assert status_values(status[2])['reason'] == 'stale_joint_states' and len(
+        traj) == 1 and len(cmds) == n
     # the robot is back at its initial pose (a restarted robot_node), not where the old one stood
     robot.q, robot.alive = np.zeros(6), True
     assert probe.spin_until(lambda: robot.last_ns > t[-1] * 1e9, 1.0)
     back = robot.last_ns
     probe.spin_for(0.1)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[6:7], 33))
-    assert probe.spin_until(lambda: len(status) >= 4 and len(traj) >= 2 and len(cmds) > n + 10, 10.0)
+    assert probe.spin_until(lambda: len(status) >= 4 and len(traj)
+                            >= 2 and len(cmds) > n + 10, 10.0)
     assert time_to_ns(status[3].header.stamp) == 33 and status_level(status[3]) == OK
     assert status_values(status[3])['start'] == 'joint_states'
-    np.testing.assert_array_equal(joint_trajectory_to_arrays(traj[-1], NAMES).positions[0], np.zeros(6))
+    np.testing.assert_array_equal(joint_trajectory_to_arrays(
+        traj[-1], NAMES).positions[0], np.zeros(6))
     # no jump from the reported state: the new commands continue it within the limits
     t2, q2, qd2 = _commands(cmds[n:])
-    _assert_continuous(np.r_[back * 1e-9, t2], np.vstack([np.zeros(6), q2]), np.vstack([np.zeros(6), qd2]))
+    _assert_continuous(np.r_[back * 1e-9, t2], np.vstack([np.zeros(6), q2]),
+                       np.vstack([np.zeros(6), qd2]))
     assert [time_to_ns(s.header.stamp) for s in status].count(31) == 2   # one stale status for it
 
 
@@ -404,17 +449,23 @@ def test_a_robot_back_after_stale_states_is_not_resumed_from_the_last_setpoint(p
 
 
 def _assert_limits(cmds):
-    """Position limits, and velocity and acceleration limits by finite differences of the
-    commanded positions at their exact (nanosecond) stamps: a first divided difference is
-    a mean velocity, twice a second one a mean acceleration, neither above the true peak."""
+    """
+    Assert the position, velocity and acceleration limits on the commands.
+
+    Velocity and acceleration by finite differences of the commanded positions at their
+    exact (nanosecond) stamps: a first divided difference is a mean velocity, twice a second
+    one a mean acceleration, neither above the true peak.
+    """
     ns = np.array([time_to_ns(c.header.stamp) for c in cmds], dtype=np.int64)
     t = (ns - ns[0]) * 1e-9
     q = np.array([joint_state_to_arrays(c, NAMES).position for c in cmds])
     assert np.all(q >= MODEL.lower - 1e-12) and np.all(q <= MODEL.upper + 1e-12)
     v = np.diff(q, axis=0) / np.diff(t)[:, None]
     a = 2 * np.diff(v, axis=0) / (t[2:] - t[:-2])[:, None]
-    assert np.all(np.abs(v) <= MODEL.velocity_limit * (1 + 1e-6) + 1e-12), (np.abs(v) / MODEL.velocity_limit).max()
-    assert np.all(np.abs(a) <= MODEL.acceleration_limit * (1 + 1e-3)), (np.abs(a) / MODEL.acceleration_limit).max()
+    assert np.all(np.abs(v) <= MODEL.velocity_limit * (1 + 1e-6)
+                  + 1e-12), (np.abs(v) / MODEL.velocity_limit).max()
+    assert np.all(np.abs(a) <= MODEL.acceleration_limit * (1 + 1e-3)
+                  ), (np.abs(a) / MODEL.acceleration_limit).max()
 
 
 def _closest_tip_distances(q, points):
@@ -429,13 +480,19 @@ def test_smooth_profile_passes_the_via_points_within_limits_and_preempts_continu
     assert probe.spin_until(lambda: status and traj, 10.0)
     assert status_level(status[0]) == OK, status[0].status[0].message
     values = status_values(status[0])
-    assert values['profile'] == 'smooth' and 'smooth_refused' not in values and values['start'] == 'joint_states'
-    first = joint_trajectory_to_arrays(traj[0], NAMES, require=('positions', 'velocities', 'accelerations'))
+    assert values['profile'] == 'smooth' and 'smooth_refused' not in values
+    assert values['start'] == 'joint_states'
+    first = joint_trajectory_to_arrays(
+        traj[0], NAMES, require=(
+            'positions', 'velocities', 'accelerations'))
     assert first.times[-1] == pytest.approx(float(values['duration_s'])) == pytest.approx(
         float(values['smooth_duration_s']))
     assert float(values['min_clearance_m']) >= MODEL.clearance_margin
-    # the published samples hold every via-point exactly, passed in motion (no stop before the last)
-    k = [int(np.argmin(np.linalg.norm(frame_poses(MODEL, first.positions)[:, -1, :3, 3] - p, axis=1))) for p in P1]
+    # the published samples hold every via-point exactly, passed in motion (no
+    # stop before the last)
+    k = [int(np.argmin(np.linalg.norm(frame_poses(MODEL, first.positions)[:, -1, :3, 3] - p,
+                                      axis=1)))
+         for p in P1]
     np.testing.assert_allclose(frame_poses(MODEL, first.positions[k])[:, -1, :3, 3], P1, atol=1e-6)
     assert np.all(np.max(np.abs(first.velocities[k[:-1]]) / MODEL.velocity_limit, axis=1) > 0.05)
     # pre-empted past the third via-point, in full motion
@@ -443,7 +500,8 @@ def test_smooth_profile_passes_the_via_points_within_limits_and_preempts_continu
     assert t_pass < first.times[k[3]]
 
     def elapsed() -> float:
-        return (time_to_ns(cmds[-1].header.stamp) - time_to_ns(cmds[0].header.stamp)) * 1e-9 if cmds else 0.0
+        return (time_to_ns(cmds[-1].header.stamp)
+                - time_to_ns(cmds[0].header.stamp)) * 1e-9 if cmds else 0.0
 
     assert probe.spin_until(lambda: elapsed() > t_pass, first.times[-1] + 5.0)
     moving = np.abs(joint_state_to_arrays(cmds[-1], NAMES).velocity).max()
@@ -454,7 +512,8 @@ def test_smooth_profile_passes_the_via_points_within_limits_and_preempts_continu
     values2 = status_values(status[1])
     assert values2['start'] == 'preempted' and values2['profile'] == 'smooth'
     final = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
-    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, final,
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position,
+                                                final,
                                                 atol=1e-12), 20.0)
     probe.spin_for(0.1)
     assert moving > 0.1
@@ -468,7 +527,8 @@ def test_smooth_profile_passes_the_via_points_within_limits_and_preempts_continu
     assert d.min() >= MODEL.clearance_margin
 
 
-def test_an_obstacle_blocking_the_rest_of_a_smooth_motion_stops_it_within_limits_and_replans(probe):
+def test_an_obstacle_blocking_the_rest_of_a_smooth_motion_stops_it_within_limits_and_replans(
+        probe):
     status, traj, cmds, _ = _start_planner(probe, profile='smooth')
     P = paper_circle(10)[:5]
     probe.publish(topics.PLAN_REQUEST, _request(P, 53))
@@ -482,17 +542,21 @@ def test_an_obstacle_blocking_the_rest_of_a_smooth_motion_stops_it_within_limits
     from snake_planner.obstacles import Obstacle, pose_from_xyz_rpy
     ball = Obstacle(1, 'sphere', pose_from_xyz_rpy(centre), dims=[0.003], ns='added')
     assert min_clearance(MODEL, plan.positions[plan.times < 1.0], [ball])[0].min() > 0.01
-    assert min_clearance(MODEL, plan.positions[k:k + 1], [ball])[0].min() < 0   # the rest would hit it
+    assert min_clearance(MODEL, plan.positions[k:k + 1],
+                         [ball])[0].min() < 0   # the rest would hit it
     assert probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
     probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(Marker.SPHERE, 'added', 1,
-                                                                        (0.006, 0.006, 0.006), tuple(centre))]))
+                                                                        (0.006, 0.006,
+                                                                         0.006), tuple(centre))]))
     assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
     values = status_values(status[1])
     assert time_to_ns(status[1].header.stamp) == 53 and values['event'] == 'obstacles_changed'
-    assert status_level(status[1]) == OK and values['reason'] == 'replanned', status[1].status[0].message
+    assert status_level(
+        status[1]) == OK and values['reason'] == 'replanned', status[1].status[0].message
     assert values['profile'] in ('smooth', 'stop_at_via_points')
     replanned = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
-    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position, replanned,
+    assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position,
+                                                replanned,
                                                 atol=1e-12), 20.0)
     probe.spin_for(0.1)
     t, q, qd = _commands(cmds)
@@ -511,11 +575,13 @@ def test_a_smooth_refusal_streams_the_per_via_point_motion_and_says_so(probe):
     assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
     values = status_values(status[1])
     assert status_level(status[1]) == OK and values['start'] == 'last_setpoint'
-    assert values['profile'] == 'stop_at_via_points' and values['smooth_refused'] == 'too_few_waypoints'
+    assert values['profile'] == 'stop_at_via_points'
+    assert values['smooth_refused'] == 'too_few_waypoints'
     assert 'smooth refused' in status[1].status[0].message
     np.testing.assert_array_equal(joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1], end)
 
 
 def test_an_unknown_profile_is_refused_at_start(probe):
-    with pytest.raises(ValueError, match="profile must be one of \\['stop_at_via_points', 'smooth'\\]"):
+    with pytest.raises(ValueError,
+                       match="profile must be one of \\['stop_at_via_points', 'smooth'\\]"):
         probe.start(PlannerNode, profile='fastest')
