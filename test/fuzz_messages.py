@@ -23,7 +23,7 @@ from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Twist, Twist
 from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
 from snake_msgs_bridge.on_demand import is_on_demand
-from snake_msgs_bridge.probe import Probe
+from snake_msgs_bridge.testing.probe import Probe
 from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray

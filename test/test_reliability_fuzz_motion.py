@@ -28,7 +28,7 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from safety_oracle import SafetyChecker, solids_from_markers
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_dynamics.robot_node import RobotNode
 from snake_msgs_bridge import topics

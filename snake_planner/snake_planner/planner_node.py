@@ -65,21 +65,21 @@ import time
 from diagnostic_msgs.msg import KeyValue
 import numpy as np
 from rclpy.node import Node
-from snake_description.model import load_model
+from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
-from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
-from snake_msgs_bridge.markers import marker_array_to_specs
+from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.node_inputs import positions_or_log
 from snake_msgs_bridge.on_demand import header_stamp, OnDemandSubscription
-from snake_msgs_bridge.parameters import at_startup, NodeParameters
+from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 
 from .collision import CollisionWorld
-from .obstacle_markers import obstacles_from_specs
+from .obstacle_topic import obstacles_from_marker_array
 from .obstacles import same_obstacles
 from .plan_process import PlanProcess
 from .planner_state import Job, JobSlot, JointStateWatch, OwnCommands
@@ -98,10 +98,7 @@ class PlannerNode(Node):
         super().__init__('planner_node', **kwargs)
         params = NodeParameters(self)
         declare = params.declare
-        model_file = declare(
-            'model_file', '', 'Robot YAML (empty: the built-in snake.yaml of snake_description)'
-        )
-        self.model = at_startup('bad_model_file', 'model_file', load_model, model_file or None)
+        self.model = declare_model(params)
         rate_hz = declare(
             'rate_hz',
             100.0,
@@ -260,7 +257,8 @@ class PlannerNode(Node):
         self._stream = SetpointStream(self.model, self._period_ns, self._now_ns,
                                       self._publish_setpoint,
                                       self._check_inputs, self._on_stream_end)
-        self._planner = PlanProcess(model_file or None, self.margin, self.options, self.profile)
+        model_file = self.get_parameter('model_file').value or None   # the child loads it too
+        self._planner = PlanProcess(model_file, self.margin, self.options, self.profile)
         self._jobs.on_active = self._stream.set_busy
         self._worker = threading.Thread(target=self._work, name='planner_worker', daemon=True)
         self._worker.start()
@@ -317,12 +315,8 @@ class PlannerNode(Node):
         """
         if not self._joint_states.poll():
             return False
-        try:
-            q = joint_state_to_arrays(self._joint_states.latest(), self.model.joint_names).position
-        except MessageError as e:
-            self.get_logger().error(
-                f'rejected /joint_states ({e.reason}): {e}',
-                throttle_duration_sec=1.0)
+        q = positions_or_log(self._joint_states.latest(), self.model.joint_names, self.get_logger())
+        if q is None:
             return False
         if self._states.took(q):
             self.get_logger().info(f'{topics.JOINT_STATES.name} arrive again')
@@ -372,11 +366,8 @@ class PlannerNode(Node):
         return keep
 
     def _on_obstacles(self, msg) -> None:
-        specs, rejected = marker_array_to_specs(msg, topics.BASE_FRAME)
         try:
-            if rejected:
-                raise rejected[0].error
-            obstacles = obstacles_from_specs(specs)
+            obstacles = obstacles_from_marker_array(msg)
         except MessageError as e:
             self.get_logger().error(f'rejected /snake/obstacles ({e.reason}): {e}; the obstacles '
                                     'are unknown '
