@@ -38,11 +38,11 @@ from snake_description import default_model
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import OK, status_level, status_values
-from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, ros_args
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
+from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, ros_args
 from snake_msgs_bridge.testing.machine import describe
 from snake_msgs_bridge.testing.probe import Probe
-from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = default_model()

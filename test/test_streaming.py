@@ -12,14 +12,14 @@ from geometry_msgs.msg import Point, Pose, PoseArray
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile
-from testkit.safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values, WARN
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.testing.probe import Probe
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 
 pytestmark = pytest.mark.system
 MODEL = default_model()

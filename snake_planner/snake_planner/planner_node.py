@@ -315,7 +315,8 @@ class PlannerNode(Node):
         """
         if not self._joint_states.poll():
             return False
-        q = positions_or_log(self._joint_states.latest(), self.model.joint_names, self.get_logger())
+        q = positions_or_log(self._joint_states.latest(), self.model.joint_names,
+                             self.get_logger())
         if q is None:
             return False
         if self._states.took(q):
