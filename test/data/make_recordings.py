@@ -134,8 +134,9 @@ RUNS = {
         queries=[(topics.PLAN_REQUEST, [topics.PLAN_TRAJECTORY, topics.PLAN_STATUS]),
                  (topics.OBSTACLES_UPDATE, [topics.OBSTACLES_STATUS])],
         state=[topics.JOINT_STATES],
-        # the planning time is in the values and in the status sentence
-        ignore_keys=['planning_time_s'], ignore_fields=['message'], make=plan_queries,
+        # the planning time is in the values and in the status sentence; request_seq counts
+        # the node's requests since it started (the warm-up's too)
+        ignore_keys=['planning_time_s', 'request_seq'], ignore_fields=['message'], make=plan_queries,
         # out of reach: answered without a motion once the planner has obstacles and a state
         warm_up=dict(query=topics.PLAN_REQUEST, status=topics.PLAN_STATUS,
                      message=_plan_request([[1.0, 0.0, 0.1]], -1),
@@ -173,8 +174,9 @@ def _wait_for_recorder(probe: Probe, recorded: list[str]) -> None:
     statuses = probe.subscribe(topics.RECORDER_STATUS)
 
     def matched() -> bool:
-        return bool(statuses) and all(int(status_values(statuses[-1]).get(t, 0)) >= 1
-                                      for t in recorded)
+        # the recorder reports resolved names (/snake/...); the registry's are relative
+        return bool(statuses) and all(int(status_values(statuses[-1]).get('/' + t.lstrip('/'), 0))
+                                      >= 1 for t in recorded)
 
     assert probe.spin_until(matched, 30.0), \
         f'recorder not matched: {statuses and status_values(statuses[-1])}'
