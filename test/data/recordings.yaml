@@ -19,6 +19,7 @@ plan_scene:
   - message
   ignore_keys:
   - planning_time_s
+  - request_seq
   nodes:
   - executable: obstacle_node
     package: snake_planner
