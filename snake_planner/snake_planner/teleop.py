@@ -51,15 +51,20 @@ from snake_kinematics import UnreachableError, solve
 
 from .collision import CollisionWorld
 from .obstacles import Obstacle
+from .teleop_guide import (Guide, nearest_chain_clear, plan_line_guide, project,
+                           transition_guide)
 from .teleop_master import MasterInput
+from .tip_kinematics import tip_jacobian, tip_positions
 
 #: Reasons a cycle reports ('ok' while moving as commanded, 'idle' when at rest).
 OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE = (
     'ok', 'idle', 'timeout', 'workspace_boundary', 'joint_limits', 'clearance')
-SINGULAR, STALLED, JOINT_SPACE, UNREACHABLE, CLUTCH = (
-    'singular', 'stalled', 'joint_space', 'unreachable', 'clutch_released')
+SINGULAR, STALLED, JOINT_SPACE, UNREACHABLE, CLUTCH, MEMBER_CHANGE = (
+    'singular', 'stalled', 'joint_space', 'unreachable', 'clutch_released', 'member_change')
 REASONS = (OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, SINGULAR, STALLED, JOINT_SPACE,
-           UNREACHABLE, CLUTCH)
+           UNREACHABLE, CLUTCH, MEMBER_CHANGE)
+#: reasons a goal is given up with; they stay (also at rest) until the next command
+GIVE_UP = (STALLED, CLEARANCE, JOINT_LIMITS, WORKSPACE, SINGULAR, 'out_of_reach', 'inside_core')
 
 PLAN_TOLERANCE = 5e-5      # m: a braking sequence stays this close to the line
 STOP_DISTANCE = 4e-4       # m: ... and stops the tip within this distance (a turn's overshoot)
@@ -122,18 +127,6 @@ class TeleopStep:
     clearance: float
 
 
-def tip_positions(model: RobotModel, Q: np.ndarray) -> np.ndarray:
-    """Tip (K, 3) m in base_link of configurations Q (K, 6), closed form of the P5R chain
-    (prismatic insertion along z, plane rotation, four parallel bends; DH of the model)."""
-    Q = np.atleast_2d(Q)
-    a, d, th = model.dh_a, model.dh_d, model.dh_theta
-    phi = Q[:, 1] + th[1]
-    psi = np.cumsum(Q[:, 2:6] + th[2:6], axis=1)
-    r = a[1] + (a[2:6] * np.cos(psi)).sum(axis=1)
-    z = d[0] + Q[:, 0] + (a[2:6] * np.sin(psi)).sum(axis=1)
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-
-
 def _unit(v: np.ndarray) -> np.ndarray:
     n = float(np.linalg.norm(v))
     return v / n if n > 0.0 else np.zeros(3)
@@ -180,39 +173,6 @@ class _JointLine:
         return self.goal.copy() if l >= 1.0 else self.start + l * self.delta
 
 
-def _tip_jacobian(model: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tip (3,) m and its Jacobian (3, 6) (m per m or rad) at one configuration, closed form
-    (plain floats: at one configuration numpy's per-call cost would dominate)."""
-    a, d, th = _chain(model)
-    qs = q.tolist()
-    phi = qs[1] + th[1]
-    c, s = math.cos(phi), math.sin(phi)
-    psi, ac, as_ = 0.0, [], []
-    for k in range(4):
-        psi += qs[2 + k] + th[2 + k]
-        ac.append(a[2 + k] * math.cos(psi))
-        as_.append(a[2 + k] * math.sin(psi))
-    r = a[1] + ac[0] + ac[1] + ac[2] + ac[3]
-    dr = [-(as_[0] + as_[1] + as_[2] + as_[3]), -(as_[1] + as_[2] + as_[3]), -(as_[2] + as_[3]),
-          -as_[3]]
-    dz = [ac[0] + ac[1] + ac[2] + ac[3], ac[1] + ac[2] + ac[3], ac[2] + ac[3], ac[3]]
-    J = np.array([[0.0, -r * s, dr[0] * c, dr[1] * c, dr[2] * c, dr[3] * c],
-                  [0.0, r * c, dr[0] * s, dr[1] * s, dr[2] * s, dr[3] * s],
-                  [1.0, 0.0, dz[0], dz[1], dz[2], dz[3]]])
-    return np.array([r * c, r * s, d[0] + qs[0] + as_[0] + as_[1] + as_[2] + as_[3]]), J
-
-
-_CHAINS: dict = {}
-
-
-def _chain(model: RobotModel):
-    hit = _CHAINS.get(id(model))
-    if hit is None or hit[0] is not model:
-        hit = (model, (model.dh_a.tolist(), model.dh_d.tolist(), model.dh_theta.tolist()))
-        _CHAINS[id(model)] = hit
-    return hit[1]
-
-
 class TeleopCore:
     """The teleoperation state machine of one robot (see the module docstring)."""
 
@@ -241,6 +201,9 @@ class TeleopCore:
         self._w = np.asarray(config.velocity_limit, float) ** 2
         self._blocked_at, self._blocked_kind = None, None   # a static blocked state and its reason
         self._family_first = False
+        self._guide: Guide | None = None      # the seed path the line runs through, if any
+        self._gave_up: str | None = None      # why the last goal was given up, until a command
+        self._planned_for = None              # the goal version a blocked line was planned for
 
     # --- inputs ------------------------------------------------------------------------------
 
@@ -267,13 +230,14 @@ class TeleopCore:
         if speed > self.config.max_tip_speed:
             v = v * (self.config.max_tip_speed / speed)
         self._mode, self._cmd_v, self._cmd_t, self._event = 'velocity', v, int(t_ns), None
+        self._gave_up = None
         self._goal, self._want_joint = None, False
         if self._joint is not None:
             self._joint.stop = True              # a joint-space motion brakes on its own path
 
     def command_target(self, p: np.ndarray, t_ns: int) -> None:
         """Absolute tip goal (3,) m in base_link (a goal update when one is active)."""
-        self._mode, self._event = 'target', None
+        self._mode, self._event, self._gave_up = 'target', None, None
         self._set_goal(np.asarray(p, float))
 
     def set_clutch(self, engaged: bool, t_ns: int) -> None:
@@ -294,7 +258,7 @@ class TeleopCore:
         if goal is None:
             self._drop_goal(CLUTCH)
             return
-        self._event = None
+        self._event = self._gave_up = None
         self._set_goal(goal)
 
     def _drop_goal(self, event: str) -> None:
@@ -303,8 +267,13 @@ class TeleopCore:
         if self._joint is not None:
             self._joint.stop = True
 
+    def _give_up(self, reason: str) -> None:
+        """Drop the goal for good: the reason stays (also at rest) until the next command."""
+        self._goal, self._event, self._gave_up, self._want_joint = None, reason, reason, False
+        self._guide = None
+
     def _current_tip(self) -> np.ndarray:
-        return _tip_jacobian(self.model, self.q)[0]
+        return tip_jacobian(self.model, self.q)[0]
 
     def _set_goal(self, p: np.ndarray) -> None:
         if self._goal is None or np.any(p != self._goal):
@@ -324,7 +293,7 @@ class TeleopCore:
                 self._goal, self._goal_note = np.asarray(e.nearest_point, float), UNREACHABLE
                 self._goal_version += 1
             else:
-                self._goal, self._event = None, e.reason
+                self._give_up(e.reason)
         self._checked_version = self._goal_version
 
     @property
@@ -341,7 +310,7 @@ class TeleopCore:
         out: list[TeleopStep] = []
         if self._t is None:
             if not self._wants_motion(t_ns):
-                self.reason = IDLE
+                self.reason = self._gave_up or IDLE
                 return out
             # a motion starts with one setpoint at rest, at once: its grid begins here
             self._t = int(t_ns)
@@ -412,6 +381,9 @@ class TeleopCore:
                     speed = 0.0 if line is None or at_rest else line.speed
                     self._line = line = _Line(tip, u_w, speed)
                     self._line_key = key
+                    self._guide = None
+                    if at_rest and math.isfinite(dist) and self._mode == 'target':
+                        self._guide = self._plan_guide(tip, u_w, dist, key)
                     target_speed = speed_w
                 else:
                     target_speed = 0.0           # brake to rest on the old line, then turn
@@ -459,6 +431,31 @@ class TeleopCore:
         static = (id(line), line.s, nominal, to_goal, self.q.tobytes()) if at_rest else None
         if static is not None and static == self._blocked_at:
             return self._fallback(self._blocked_kind)   # the same state as last cycle: same answer
+        best, failure = self._search(speeds, to_goal)
+        if best is None and static is not None and self._guide is None \
+                and failure not in (WORKSPACE, CLEARANCE):
+            # the member of the setpoint ends here (a joint limit): change member on the line
+            self._guide = transition_guide(self.model, self.world, self.q, line.anchor, line.u,
+                                           line.s, self._w, self._line_key)
+            if self._guide is not None:
+                best, failure = self._search(speeds, to_goal)
+        if best is None:
+            self._blocked_at, self._blocked_kind = static, failure
+            return self._fallback(failure)
+        q_c, plan, p, land, sp = best
+        self._plan = plan
+        line.s, line.speed = float((p - line.anchor) @ line.u), 0.0 if land else sp
+        guide = self._guide
+        if guide is not None and line.s >= guide.s1 - 1e-12:
+            self._guide = None                  # the guide's end: the line goes on from here
+        if guide is not None and guide.kind == 'transition':
+            return q_c, MEMBER_CHANGE
+        # slowed by a boundary, a limit or an obstacle ahead: that is the reason
+        return q_c, failure if failure in (WORKSPACE, JOINT_LIMITS, CLEARANCE) else None
+
+    def _search(self, speeds, to_goal: bool):
+        """The fastest of `speeds` (refined towards the next faster one) whose setpoint passes
+        every check: (best as _try_line gives it or None, the last failure kind)."""
         failure = None
         best = None
         for i, sp in enumerate(speeds):
@@ -477,14 +474,7 @@ class TeleopCore:
                     else:
                         lo, best = mid, r
             break
-        if best is None:
-            self._blocked_at, self._blocked_kind = static, failure
-            return self._fallback(failure)
-        q_c, plan, p, land, sp = best
-        self._plan = plan
-        line.s, line.speed = float((p - line.anchor) @ line.u), 0.0 if land else sp
-        # slowed by a boundary, a limit or an obstacle ahead: that is the reason
-        return q_c, failure if failure in (WORKSPACE, JOINT_LIMITS, CLEARANCE) else None
+        return best, failure
 
     def _try_line(self, sp: float, to_goal: bool):
         """(q, plan, point, landed, speed) of the line point reached at speed sp, or the
@@ -495,7 +485,16 @@ class TeleopCore:
         failure = None
         # the method that made the last setpoint first: switching changes the null-space motion
         methods = (self._local_ik, self._family_ik)
-        for method in methods[::-1] if self._family_first else methods:
+        if self._family_first:
+            methods = methods[::-1]
+        guide = self._guide
+        if guide is not None and guide.key == self._line_key:
+            s_new = float((p - line.anchor) @ line.u)
+            if guide.covers(s_new):
+                def guided(p, s=s_new):
+                    return project(self.model, guide.follow(self.q, line.s, s), p, self._w)
+                methods = (guided,)
+        for method in methods:
             q_c = method(p)
             if isinstance(q_c, str):
                 failure = failure or q_c
@@ -517,17 +516,10 @@ class TeleopCore:
             return WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS
 
     def _local_ik(self, p: np.ndarray) -> np.ndarray | None:
-        """Least-joint-time Gauss-Newton from the setpoint onto tip p (exact to 1e-12 m), or
-        None where it does not converge (singular poses: then the family IK is used)."""
-        q = self.q
-        for _ in range(4):
-            tip, J = _tip_jacobian(self.model, q)
-            err = p - tip
-            if float(np.linalg.norm(err)) < 1e-12:
-                return q
-            JW = J * self._w
-            q = q + JW.T @ np.linalg.solve(JW @ J.T + 1e-12 * np.eye(3), err)
-        return q if float(np.linalg.norm(p - _tip_jacobian(self.model, q)[0])) < 1e-12 else None
+        """Least-joint-time Gauss-Newton from the setpoint onto tip p (exact to 1e-12 m), joints
+        at a limit held there, or None where it does not converge (singular poses: then the
+        family IK is used)."""
+        return project(self.model, self.q, p, self._w, iterations=6)
 
     def _fallback(self, failure: str | None) -> tuple[np.ndarray, str | None]:
         """Follow the verified braking sequence (or hold at rest)."""
@@ -576,8 +568,7 @@ class TeleopCore:
         if not self._plan and np.allclose(q_new, self.q, rtol=0.0, atol=0.0):
             # stuck at rest: the goal is given up with the reason
             self._joint = self._line = None
-            self._goal = None
-            self._event = failure if failure in (CLEARANCE, JOINT_LIMITS) else STALLED
+            self._give_up(failure if failure in (CLEARANCE, JOINT_LIMITS) else STALLED)
         return q_new, failure
 
     def _verify(self, q_c: np.ndarray, line: _Line | None) -> tuple[list[np.ndarray], str | None]:
@@ -660,6 +651,8 @@ class TeleopCore:
             self._want_joint = True              # the line is blocked: joint space, from rest
         if self._want_joint and at_rest:
             self._want_joint = False
+            if self._replan_line(key):
+                return reason or OK
             self._start_joint_motion()
             if self._joint is not None:
                 return JOINT_SPACE
@@ -667,9 +660,37 @@ class TeleopCore:
                 return self._event or reason or STALLED
         return reason or self._goal_note or OK
 
+    def _plan_guide(self, anchor: np.ndarray, u: np.ndarray, dist: float, key) -> Guide | None:
+        """A clearance-keeping guide for a line to the goal, where the least-joint-time chain
+        along it would not keep the margin (None: not needed, or none found)."""
+        if nearest_chain_clear(self.model, self.world, self.q, anchor, u, 0.0, dist, self._w):
+            return None
+        return plan_line_guide(self.model, self.world, self.q, anchor, u, 0.0, dist, self._w,
+                               key, self.config.max_tip_speed)
+
+    def _replan_line(self, key) -> bool:
+        """At rest with the line to a target blocked: once per goal, a fresh line from here
+        with a clearance-keeping guide through the IK family (True if one was found)."""
+        if self._mode != 'target' or self._goal is None or not self.world.obstacles \
+                or self._planned_for == self._goal_version:
+            return False
+        self._planned_for = self._goal_version
+        tip = self._current_tip()
+        dist = float(np.linalg.norm(self._goal - tip))
+        if dist <= self.config.target_tolerance:
+            return False
+        u = (self._goal - tip) / dist
+        guide = plan_line_guide(self.model, self.world, self.q, tip, u, 0.0, dist, self._w, key,
+                                self.config.max_tip_speed)
+        if guide is None:
+            return False
+        self._line, self._line_key, self._guide = _Line(tip, u, 0.0), key, guide
+        self._window.clear()
+        return True
+
     def _near_singular(self) -> bool:
         """The smallest singular value of the tip Jacobian (joint-time weighted) is small."""
-        J = _tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
+        J = tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
         return float(np.linalg.svd(J, compute_uv=False)[-1]) < 0.02
 
     def _start_joint_motion(self) -> None:
@@ -688,9 +709,8 @@ class TeleopCore:
         try:
             q_g = solve(self.model, self._goal, seed=self.q, score=score).q
         except UnreachableError as e:
-            self._event = CLEARANCE if score is not None else (
-                WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS)
-            self._goal = None
+            self._give_up(CLEARANCE if score is not None else (
+                WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS))
             return
         if np.allclose(q_g, self.q, rtol=0.0, atol=1e-12):
             return
