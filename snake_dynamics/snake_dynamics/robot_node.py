@@ -12,11 +12,15 @@ level WARN, reason 'clamped_to_limits'); a bad one (NaN/inf, unknown or missing 
 mismatched lengths) is ignored and reported with level ERROR and the bridge's reason. When
 commands stop the robot settles on the last setpoint and holds it; a command's velocities
 move its setpoint on (and are fed forward) for `velocity_timeout` s after it arrives.
+A stream of setpoints (teleop_node, planner_node: stamped, with velocities, consistent with
+them) is played back by its stamps instead, slightly delayed (playback.py), so a late or
+bunched setpoint never makes the joints catch up faster than the stream moves.
 """
 from __future__ import annotations
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, WARN, bad_stamp_status, make_status
@@ -27,6 +31,7 @@ from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
 
 from .dynamics import Dynamics
+from .playback import SetpointPlayback
 from .simulator import MODES, SimulatedRobot
 
 
@@ -141,13 +146,18 @@ class RobotNode(Node):
         self._target = self.sim.q.copy()
         self._target_velocity = None
         self._command_ns = 0
+        self._playback = SetpointPlayback(self.sim.acceleration_limit, self.period)
 
         self._state_pub = self.create_publisher(
             topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, topics.JOINT_STATES.qos)
         self._status_pub = self.create_publisher(
             topics.ROBOT_STATUS.msg_class, topics.ROBOT_STATUS.name, topics.ROBOT_STATUS.qos)
+        # keep a burst of setpoints (a commander catching up after a stall): depth 100
+        command_qos = QoSProfile(depth=100, history=topics.JOINT_COMMAND.qos.history,
+                                 reliability=topics.JOINT_COMMAND.qos.reliability,
+                                 durability=topics.JOINT_COMMAND.qos.durability)
         self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
-                                 self._on_command, topics.JOINT_COMMAND.qos)
+                                 self._on_command, command_qos)
         self._timer = self.create_timer(self.period, self._on_tick)
         self.get_logger().info(f'{p["mode"]} robot, /joint_states at {p["publish_rate"]:g} Hz, '
                                f'{"tracker" if p["mode"] == "kinematic" else "control"} at '
@@ -186,10 +196,14 @@ class RobotNode(Node):
         self._target = target
         self._target_velocity = velocity
         self._command_ns = self.get_clock().now().nanoseconds
+        self._playback.add(stamp, target, velocity)
 
     def _setpoint(self, now_ns: int):
         """The setpoint at time now: moved on by the command velocity for up to velocity_timeout,
-        then frozen where it got to (so the robot settles there and holds)."""
+        then frozen where it got to (so the robot settles there and holds); a stream is
+        played back by its stamps."""
+        if self._playback.active:
+            return self._playback.step()
         if self._target_velocity is None:
             return self._target, None
         elapsed = max(now_ns - self._command_ns, 0)

@@ -73,7 +73,8 @@ STALL_RATIO = 0.1          # below this fraction of the commanded progress: sing
 _GROWTH = (4.0, 2.0, 1.4, 1.15, 1.0)   # tried relative to the last speed, when below nominal
 _FRACTIONS = (1.0, 0.85, 0.6, 0.4, 0.25, 0.12, 0.05, 0.02, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5,
               1e-5)
-_MAX_CATCH_UP = 50         # grid cycles produced at most per call (a longer stall skips ahead)
+_MAX_CATCH_UP = 500        # grid cycles caught up while moving (a longer stall skips ahead);
+#                            at rest a late call skips ahead at once (no burst of setpoints)
 _RESYNC_TIME = 5e-3        # s: see set_joint_state
 _REFINE = 2                # bisection steps between a passing and a failing speed
 _SAFETY = 1.0 - 1e-6       # checks keep this relative distance from every bound
@@ -312,12 +313,18 @@ class TeleopCore:
             if not self._wants_motion(t_ns):
                 self.reason = self._gave_up or IDLE
                 return out
-            # a motion starts with one setpoint at rest, at once: its grid begins here
+            # a motion starts with one setpoint at rest, at once: its grid begins here (a
+            # target's line and guide are made first: the cycles after it are then caught up)
+            self._prepare_line(t_ns)
             self._t = int(t_ns)
             self._window.clear()
             out.append(self._emit(self.q, self.q, IDLE))   # at rest: the next cycle says why
             return out
-        if t_ns - self._t > _MAX_CATCH_UP * self.period_ns:
+        moving = bool(self._plan) or bool(np.any(self.qd)) or self._joint is not None
+        if not moving and t_ns - self._t > 2 * self.period_ns:
+            # at rest (e.g. after planning a guide): a gap in the stamps moves nothing
+            self._t = int(t_ns) - self.period_ns
+        elif t_ns - self._t > _MAX_CATCH_UP * self.period_ns:
             self._t = int(t_ns) - self.period_ns * _MAX_CATCH_UP
         while self._t is not None and self._t + self.period_ns <= t_ns:
             out.append(self._cycle(self._t + self.period_ns))
@@ -659,6 +666,18 @@ class TeleopCore:
             if self._goal is None:
                 return self._event or reason or STALLED
         return reason or self._goal_note or OK
+
+    def _prepare_line(self, t_ns: int) -> None:
+        """From rest towards a target: its line (and guide, where one is needed) now, before
+        the grid starts, so no cycle waits for the planning."""
+        if self._mode != 'target':
+            return
+        tip = self._current_tip()
+        u, speed, dist, key = self._wanted(t_ns, tip)
+        if key is None or speed == 0.0 or not math.isfinite(dist):
+            return
+        self._line, self._line_key = _Line(tip, u, 0.0), key
+        self._guide = self._plan_guide(tip, u, dist, key)
 
     def _plan_guide(self, anchor: np.ndarray, u: np.ndarray, dist: float, key) -> Guide | None:
         """A clearance-keeping guide for a line to the goal, where the least-joint-time chain

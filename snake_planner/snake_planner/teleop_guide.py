@@ -29,14 +29,14 @@ from .collision import CollisionWorld
 from .tip_kinematics import tip_jacobian
 
 #: m between the line samples of a planned guide
-GUIDE_STEP = 3e-3
+GUIDE_STEP = 4.5e-3
 #: m of clearance the planned samples keep on top of the margin (room for the look-ahead)
 GUIDE_SLACK = 1.5e-3
 #: m between the dense checks of a planned guide
-CHECK_STEP = 5e-4
+CHECK_STEP = 1e-3
 #: m of line over which a setpoint off its guide is pulled back onto it
 PULL_LENGTH = 2e-3
-_H_SAMPLES = 16
+_H_SAMPLES = 10
 _EASY = 0.2
 _ROUNDS = 12
 
@@ -92,7 +92,17 @@ class Guide:
         k = min(1.0, abs(s_new - s) / PULL_LENGTH)
         return base + k * (target - base)
 
+    def seeds(self, S: np.ndarray) -> np.ndarray:
+        """seed() of many line parameters (K,) at once: (K, n)."""
+        S = np.clip(np.asarray(S, float), self.s0, self.s1)
+        if self._f is not None:
+            return self._f(S)
+        span = self.s1 - self.s0
+        lam = np.zeros_like(S) if span <= 0.0 else (S - self.s0) / span
+        return self._Q[0] + lam[:, None] * (self._Q[-1] - self._Q[0])
+
     def seed(self, s: float) -> np.ndarray:
+        """The seed configuration at line parameter s (m), clamped into [s0, s1]."""
         s = min(max(s, self.s0), self.s1)
         if self._f is not None:
             return self._f(s)
@@ -106,14 +116,14 @@ def _dense_ok(model, world: CollisionWorld, guide: Guide, anchor, u, weights, ma
     n = max(2, int(math.ceil((guide.s1 - guide.s0) / CHECK_STEP)) + 1)
     S = np.linspace(guide.s0, guide.s1, n)
     Q = []
-    for s in S:
-        q = project(model, guide.seed(s), anchor + s * u, weights)
+    for s, seed in zip(S, guide.seeds(S)):
+        q = project(model, seed, anchor + s * u, weights)
         if q is None:
             return float(s)
         Q.append(q)
     Q = np.array(Q)
     step = np.max(np.abs(np.diff(Q, axis=0)) / np.sqrt(weights), axis=1)
-    jump = np.nonzero(step > 0.5)[0]               # > 0.5 s of joint time in 0.5 mm: a jump
+    jump = np.nonzero(step > 0.5)[0]               # > 0.5 s of joint time per check: a jump
     if jump.size:
         return float(S[jump[0]])
     if world.obstacles:
@@ -144,6 +154,8 @@ def plan_line_guide(model, world: CollisionWorld, q_start: np.ndarray, anchor: n
                           insertion=float(q_start[0])).configurations(_H_SAMPLES).q
         except UnreachableError:
             return None
+        if not len(Q):
+            return None                          # no member at this insertion
         c = world.clearance(Q, cap=margin + 0.01).distance if world.obstacles else \
             np.full(len(Q), np.inf)
         keep = c >= margin + GUIDE_SLACK

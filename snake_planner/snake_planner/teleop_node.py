@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, make_status
@@ -31,6 +32,15 @@ from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_markers import obstacles_from_specs
 from .teleop import CLUTCH, IDLE, OK as REASON_OK, TIMEOUT, TeleopConfig, TeleopCore
+
+
+COMMAND_HISTORY = 100   # setpoints (1 s at 100 Hz) the /snake/joint_command writer keeps
+
+
+def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
+    """The same QoS with a keep-last history of `depth`."""
+    return QoSProfile(depth=depth, history=qos.history, reliability=qos.reliability,
+                      durability=qos.durability)
 
 
 class TeleopNode(Node):
@@ -128,8 +138,12 @@ class TeleopNode(Node):
         self._last_status_ns = 0
         self._angular_reported = self._orientation_reported = False
 
+        # a deeper writer history than the topic's 10 (depth is no part of QoS matching):
+        # setpoints caught up after a stall go out in a burst, and a reliable keep-last
+        # writer would drop the oldest of it
         self._command_pub = self.create_publisher(
-            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, topics.JOINT_COMMAND.qos)
+            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+            deeper(topics.JOINT_COMMAND.qos, COMMAND_HISTORY))
         self._status_pub = self.create_publisher(
             topics.TELEOP_STATUS.msg_class, topics.TELEOP_STATUS.name, topics.TELEOP_STATUS.qos)
         cmd = topics.TELEOP_CMD_VEL_STAMPED if p['stamped'] else topics.TELEOP_CMD_VEL
