@@ -6,12 +6,12 @@ within the limits and the tip speed cap. Chasing only the newest setpoint breaks
 late or bunched setpoint makes every joint catch up on its own at its full speed, and the
 tip leaves the path faster than commanded. So a stream is played back by its stamps instead:
 the reference is the setpoints' linear interpolation at a playback time tau (stamp time, ns)
-that runs `delay` behind the newest setpoint and advances at a rate r in [0, max_rate] per
-period. r never exceeds max_rate (0.98), so the reference moves 2 % slower than the stream
-(room for the joint-space interpolation between setpoints, whose tip speed may differ from
-the stream's by a fraction of a percent); when the stream runs
-dry (a late setpoint) r is lowered step by step (by `warp_step` per period) early enough to
-stop at the newest setpoint, and raised again once setpoints are buffered. Each change of
+that starts `delay` behind the stream's first setpoint and advances at a rate r in [0, 1]
+per period. r never exceeds 1, so the reference never moves faster than the stream; when the
+stream runs dry (a late setpoint) r is lowered early enough to stop at the newest setpoint
+(as fast as the acceleration limits allow), and raised again (by at most `warp_step` per
+period) once setpoints are buffered. A stall therefore adds to the robot's lag behind the
+stream; the lag is shed when the stream pauses at rest (the next motion is a new stream). Each change of
 r is chosen so that the reference's velocity changes by at most a_max dt per joint (the
 stream's own acceleration plus the change of rate): the tracker can follow the reference
 exactly, so it never has to catch up (which would move the joints each at its own speed).
@@ -42,8 +42,8 @@ class SetpointPlayback:
     fastest playback relative to the stream.
     """
 
-    def __init__(self, acceleration_limit, period: float, delay: float = 0.05,
-                 max_gap: float = 1.0, warp_step: float = 0.05, max_rate: float = 0.98):
+    def __init__(self, acceleration_limit, period: float, delay: float = 0.1,
+                 max_gap: float = 1.0, warp_step: float = 0.05, max_rate: float = 1.0):
         self.acceleration_limit = np.asarray(acceleration_limit, float)
         self.period, self.delay, self.max_gap = float(period), float(delay), float(max_gap)
         self.warp_step, self.max_rate = float(warp_step), float(max_rate)
@@ -52,6 +52,7 @@ class SetpointPlayback:
         self.rate = 0.0
         self.active = False
         self._v: np.ndarray | None = None    # the last reference velocity
+        self._newest_at_rest = True          # the newest setpoint has zero velocity
 
     def reset(self) -> None:
         """Forget the stream (a setpoint that is no part of one arrived)."""
@@ -72,9 +73,14 @@ class SetpointPlayback:
                                 <= self.acceleration_limit * dt * dt + 1e-9)
             if MIN_SPACING_NS <= gap <= self.max_gap * 1e9 and consistent:
                 if not self.active:
-                    self.active, self.rate, self._tau = True, 0.0, float(last_stamp)
+                    # from rest (a stream's usual start) at full rate, `delay` behind
+                    at_rest = bool(np.all(q == last_q)) and not np.any(qd)
+                    self.active = True
+                    self.rate = self.max_rate if at_rest else 0.0
+                    self._tau = float(last_stamp) - (self.delay * 1e9 if at_rest else 0.0)
                     self._v = np.zeros_like(q)
                 self._buf.append((int(stamp_ns), q))
+                self._newest_at_rest = not np.any(qd)
                 return True
         self.reset()
         self._buf.append((int(stamp_ns), q))   # may start a stream
@@ -115,18 +121,23 @@ class SetpointPlayback:
         self._at(self._tau)                    # drop what is behind
         v = np.abs(self._stream_velocity())
         fast = v > 0.0
-        step = self.warp_step
+        step, brake = self.warp_step, 1.0
         if fast.any():
-            step = min(step, float(np.min(0.2 * self.acceleration_limit[fast] * self.period
-                                          / v[fast])))
-        step = max(step, 1e-3)
+            room = float(np.min(self.acceleration_limit[fast] * self.period / v[fast]))
+            step, brake = min(step, 0.2 * room), min(brake, room)
+        step, brake = max(step, 1e-3), max(brake, self.warp_step)
         wanted = self.rate
         up = min(self.max_rate, self.rate + step)
-        if ahead - up * self.period >= self._braking(up, step) + self.delay:
+        if self._newest_at_rest and ahead > 0.0:
+            wanted = up                        # the stream itself stops at its newest setpoint
+        elif ahead - up * self.period >= self._braking(up, brake) + 0.5 * self.delay:
             wanted = up
-        elif ahead - self.rate * self.period < self._braking(self.rate, step):
-            wanted = max(0.0, self.rate - step)
+        elif ahead - self.rate * self.period < self._braking(self.rate, brake):
+            wanted = max(0.0, self.rate - brake)
         q0 = self._at(self._tau)
+        if all(np.array_equal(q, q0) for _, q in self._buf):
+            self._tau, self._v = float(newest), np.zeros_like(q0)   # nothing moves ahead
+            return q0, self._v.copy()
         dv = self.acceleration_limit * self.period
 
         def velocity(rate):
@@ -138,7 +149,8 @@ class SetpointPlayback:
         # the rate closest to the wanted one whose velocity change the joints can follow
         best = None
         for rate in np.unique(np.clip([wanted, 0.5 * (wanted + self.rate), self.rate,
-                                       self.rate - step, self.rate + step], 0.0, self.max_rate)):
+                                       self.rate - step, self.rate + step, 0.0],
+                                      0.0, self.max_rate)):
             tau, v = velocity(rate)
             key = (max(excess(v), 0.0), abs(rate - wanted))
             if best is None or key < best[0]:

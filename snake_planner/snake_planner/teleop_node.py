@@ -269,8 +269,12 @@ class TeleopNode(Node):
         before = self.core.reason
         steps = self.core.step(now)
         if not steps:
-            if before != IDLE and self.core.reason == IDLE:
+            if before != self.core.reason == IDLE:
                 self._report(OK, IDLE, 'at rest')
+            elif before != self.core.reason:
+                # a goal given up: the reason stays until the next command
+                self._report(WARN, self.core.reason, 'stopped short of the goal: '
+                             + _MESSAGES.get(self.core.reason, self.core.reason))
             return
         for step in steps:
             msg = arrays_to_joint_state(self.model.joint_names, step.q, step.qd, stamp_ns=step.t_ns)
@@ -300,6 +304,7 @@ _MESSAGES = {
     'joint_space': 'the straight line is blocked: moving in joint space to an IK member of the goal',
     'unreachable': 'the goal is out of reach: heading for the nearest reachable point',
     'clutch_released': 'clutch released: the tip holds',
+    'member_change': 'slowed on the line: changing to another IK family member at a joint limit',
 }
 
 
