@@ -1,4 +1,7 @@
-"""Teleoperation benchmark. Prints tables; never asserts.
+"""
+Teleoperation benchmark.
+
+Prints tables; never asserts.
 
 1. Worst tip speed / cap over the property scenarios (test/teleop_scenarios.py: random start
    poses incl. q = 0, near-stretched, next to limits and obstacles; random Twist / target /
@@ -19,24 +22,23 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'test'))   # the oracle and scenarios the property test uses
 
 from geometry_msgs.msg import PoseStamped, Twist, Vector3  # noqa: E402
+import numpy as np  # noqa: E402
 from safety_oracle import SafetyChecker  # noqa: E402
 from snake_description import default_model  # noqa: E402
 from snake_kinematics import solve  # noqa: E402
 from snake_msgs_bridge import topics  # noqa: E402
-from snake_msgs_bridge.isolation import (NodeProcess, isolate_environment,  # noqa: E402
-                                         lease_domain)
+from snake_msgs_bridge.isolation import (isolate_environment, lease_domain,  # noqa: E402
+                                         NodeProcess)
 from snake_msgs_bridge.joint_state import arrays_to_joint_state  # noqa: E402
 from snake_msgs_bridge.machine import describe  # noqa: E402
 from snake_msgs_bridge.probe import Probe  # noqa: E402
@@ -51,7 +53,7 @@ BASELINE_COMMIT = 'b54224f'   # main before issue 12
 
 
 def baseline_module():
-    """The previous teleop core, loaded from git as a module of snake_planner."""
+    """Load the previous teleop core from git as a module of snake_planner."""
     path = f'{BASELINE_COMMIT}:snake_planner/snake_planner/teleop.py'
     src = subprocess.run(['git', '-C', str(ROOT), 'show', path],
                          capture_output=True, text=True, check=True).stdout
@@ -173,8 +175,12 @@ def twist_latencies(react: bool, samples: int, tmp: Path) -> np.ndarray:
 
 
 def master_latencies(rate_hz: float, seconds: float, tmp: Path) -> np.ndarray:
-    """Master mode, 500 Hz samples of a moving master: latency (ms) from each sample to the
-    first /snake/joint_command received after it."""
+    """
+    Measure master-mode latency at 500 Hz input.
+
+    Master mode, 500 Hz samples of a moving master: latency (ms) from each sample to the first
+    /snake/joint_command received after it.
+    """
     q0 = solve(MODEL, START_TIP, seed=np.zeros(6), insertion=0.0).q
     proc = NodeProcess('snake_planner', 'teleop_node', tmp / f'teleop-master-{rate_hz}.log',
                        params={'rate_hz': float(rate_hz)})

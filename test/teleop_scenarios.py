@@ -1,8 +1,11 @@
-"""Random teleoperation scenarios for the property test and bench/teleop.py: start poses the
-core did not choose (q = 0 exactly, near-stretched, next to joint limits, next to
-obstacles, anywhere), random command sequences (Twist, absolute targets, master + clutch),
-run in process on the core's 100 Hz grid, and every setpoint checked by the independent
-oracle of safety_oracle.py (pinocchio FK, coal distances, finite differences).
+"""
+Random teleoperation scenarios for the property test and bench/teleop.py.
+
+Random teleoperation scenarios for the property test and bench/teleop.py: start poses the core did
+not choose (q = 0 exactly, near-stretched, next to joint limits, next to obstacles, anywhere),
+random command sequences (Twist, absolute targets, master + clutch), run in process on the core's
+100 Hz grid, and every setpoint checked by the independent oracle of safety_oracle.py (pinocchio
+FK, coal distances, finite differences).
 
 A scenario's line check: during a Twist segment every setpoint's tip (pinocchio FK) lies
 within LINE_TOL of the line through the tip at the moment the command was given, along the
@@ -19,7 +22,7 @@ from safety_oracle import SafetyChecker, solids_from_markers
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.markers import marker_array_to_specs
 from snake_planner.obstacle_markers import obstacles_from_specs
-from snake_planner.teleop import JOINT_SPACE, UNREACHABLE, TeleopConfig, TeleopCore
+from snake_planner.teleop import JOINT_SPACE, TeleopConfig, TeleopCore, UNREACHABLE
 from visualization_msgs.msg import Marker, MarkerArray
 
 LINE_TOL = 5e-4          # m
@@ -48,9 +51,13 @@ def _unit(v):
 
 
 def _on_line(out: Outcome, steps, tips, first: int, last: int, anchor, u, goal=None) -> bool:
-    """Every setpoint first..last-1 within LINE_TOL of the line; joint_space setpoints are
-    counted apart, and after them (targets) the line runs anew from where that motion ended
-    to the goal (Twist: along the same direction). Records the first violation."""
+    """
+    Check setpoints first..last-1 against the line.
+
+    Every setpoint first..last-1 within LINE_TOL of the line; joint_space setpoints are counted
+    apart, and after them (targets) the line runs anew from where that motion ended to the goal
+    (Twist: along the same direction). Records the first violation.
+    """
     for k in range(first, last):
         if steps[k].reason == JOINT_SPACE:
             out.exempt += 1
@@ -98,11 +105,11 @@ def start_pose(rng, model, kind: str) -> np.ndarray:
 
 def obstacles_near(rng, checker: SafetyChecker, q: np.ndarray, n: int):
     """Spheres next to random links of q, each clear of q by margin + 0.2-5 mm."""
-    O = checker.frame_origins(q)[0]
+    origins = checker.frame_origins(q)[0]
     markers = []
     while len(markers) < n:
-        i = int(rng.integers(1, O.shape[0] - 1))
-        on_link = O[i] + rng.uniform() * (O[i + 1] - O[i])
+        i = int(rng.integers(1, origins.shape[0] - 1))
+        on_link = origins[i] + rng.uniform() * (origins[i + 1] - origins[i])
         r = rng.uniform(0.003, 0.012)
         d = rng.normal(size=3)
         gap = checker.margin + rng.uniform(2e-4, 5e-3)
@@ -114,7 +121,7 @@ def obstacles_near(rng, checker: SafetyChecker, q: np.ndarray, n: int):
 
 
 def random_commands(rng, model, checker, q0, kinds):
-    """A list of segments (kind, duration s, payload)."""
+    """Return a list of segments (kind, duration s, payload)."""
     tip0 = checker.frame_origins(q0)[0, -1]
     out = []
     for kind in kinds:
@@ -137,8 +144,12 @@ def random_commands(rng, model, checker, q0, kinds):
 
 def run_scenario(rng, model, checker: SafetyChecker, kind: str,
                  config: TeleopConfig | None = None) -> Outcome:
-    """One random scenario: start pose of `kind` ('zero', 'stretched', 'limits', 'obstacles',
-    'random'), 1-3 random command segments, then run until idle; checked by the oracle."""
+    """
+    Run one random scenario and check it with the oracle.
+
+    One random scenario: start pose of `kind` ('zero', 'stretched', 'limits', 'obstacles',
+    'random'), 1-3 random command segments, then run until idle; checked by the oracle.
+    """
     cfg = config or TeleopConfig.for_model(model)
     q0 = start_pose(rng, model, 'random' if kind == 'obstacles' else kind)
     core = TeleopCore(model, cfg)

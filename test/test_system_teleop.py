@@ -1,17 +1,21 @@
-"""teleop_node and robot_node as separate processes, started where robot_node starts (q = 0,
-the stretched pose), as the regression scenarios of issue 12: +x stays under the tip speed
-cap (it is blocked by the workspace: nothing may move), and the paper circle's centre is
-reached from q = 0 within 1 mm in under distance / max_tip_speed + 2 s, with no obstacles and
-in the default scene (obstacle_node, as the launch file and the demo start it). Setpoints
-are read off /snake/joint_command and checked with pinocchio FK and coal distances to the
-markers obstacle_node published (test/safety_oracle.py) and their stamps; the robot's own
-/joint_states too: the simulated tip keeps the cap (robot_node plays a stream back by its
-stamps). The status never says ok or idle while the tip has not arrived and is not moving."""
+"""
+Issue 12's regression scenarios across processes (teleop_node, robot_node).
+
+teleop_node and robot_node as separate processes, started where robot_node starts (q = 0, the
+stretched pose), as the regression scenarios of issue 12: +x stays under the tip speed cap (it is
+blocked by the workspace: nothing may move), and the paper circle's centre is reached from q = 0
+within 1 mm in under distance / max_tip_speed + 2 s, with no obstacles and in the default scene
+(obstacle_node, as the launch file and the demo start it). Setpoints are read off
+/snake/joint_command and checked with pinocchio FK and coal distances to the markers obstacle_node
+published (test/safety_oracle.py) and their stamps; the robot's own /joint_states too: the
+simulated tip keeps the cap (robot_node plays a stream back by its stamps). The status never says
+ok or idle while the tip has not arrived and is not moving.
+"""
 import time
 
+from geometry_msgs.msg import PointStamped, Twist, Vector3
 import numpy as np
 import pytest
-from geometry_msgs.msg import PointStamped, Twist, Vector3
 from rclpy.qos import QoSProfile
 from safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
@@ -103,8 +107,8 @@ def centre_from_q0(start_node, checker, scene):
 
         def reached():
             return np.linalg.norm(tips_of(checker, states[-1:])[0][0] - CENTRE) < 1e-3
-        assert probe.spin_until(reached, bound + 20.0), [status_values(s)['reason']
-                                                          for s in statuses]
+        assert probe.spin_until(reached, bound + 20.0), [
+            status_values(s)['reason'] for s in statuses]
         took = time.monotonic() - sent
         probe.spin_for(0.5)
         # the command stream's own clock (stamps: the core's grid) and the wall clock

@@ -1,8 +1,12 @@
-"""Master mode over 100 clutch cycles: while released the master wanders (and the tip holds);
-at every engage the offset is taken anew, so no setpoint step moves the tip faster than the
-cap (no jump), and while engaged the tip's displacement is motion_scale times the master's
-(exact to 1 % once the tremor filter has settled). Tip positions by pinocchio FK
-(test/safety_oracle.py), limits by its finite differences."""
+"""
+Master mode over 100 clutch cycles: no jump at engage, exact scaling.
+
+Master mode over 100 clutch cycles: while released the master wanders (and the tip holds); at every
+engage the offset is taken anew, so no setpoint step moves the tip faster than the cap (no jump),
+and while engaged the tip's displacement is motion_scale times the master's (exact to 1 % once the
+tremor filter has settled). Tip positions by pinocchio FK (test/safety_oracle.py), limits by its
+finite differences.
+"""
 import numpy as np
 from safety_oracle import SafetyChecker
 from snake_description import default_model

@@ -1,7 +1,11 @@
-"""The launch file's teleop arguments (ros2 launch is not installed here: read as Python):
-speed_scale and command_timeout are declared and reach teleop_node as floats, so
-`ros2 launch snake_planner snake.launch.py teleop:=true speed_scale:=0.02 command_timeout:=0.6`
-(docs/teleop.md) sets them; their defaults are teleop_node's own."""
+"""
+The launch file's teleop arguments.
+
+The launch file's teleop arguments (ros2 launch is not installed here: read as Python): speed_scale
+and command_timeout are declared and reach teleop_node as floats, so `ros2 launch snake_planner
+snake.launch.py teleop:=true speed_scale:=0.02 command_timeout:=0.6` (docs/teleop.md) sets them;
+their defaults are teleop_node's own.
+"""
 import ast
 from pathlib import Path
 

@@ -1,6 +1,9 @@
-"""Property test of the teleoperation core over 1000 random start poses (q = 0 exactly,
-near-stretched, next to joint limits, next to obstacles, anywhere) and random command
-sequences (Twist, absolute targets, master + clutch), run in process on the core's grid.
+"""
+Property test of the teleoperation core over 1000 random start poses.
+
+Property test of the teleoperation core over 1000 random start poses (q = 0 exactly, near-
+stretched, next to joint limits, next to obstacles, anywhere) and random command sequences (Twist,
+absolute targets, master + clutch), run in process on the core's grid.
 
 Every setpoint is checked by the independent oracle (test/safety_oracle.py: pinocchio FK,
 coal distances, finite differences): joint position, velocity and acceleration limits,
@@ -8,7 +11,8 @@ clearance margin, the tip speed cap (FK of consecutive setpoints, <= 1 % over) a
 distance from the commanded straight line (<= 0.5 mm; see teleop_scenarios.py for how the
 line is found without asking the core). Then reachable targets (FK of in-limit poses) are
 reached from such starts, joint-space detours included (a scenario may end before its motion:
-those are reached here)."""
+those are reached here).
+"""
 import time
 
 import numpy as np

@@ -1,6 +1,9 @@
-"""Regressions of issue 12's review, in process, checked apart from the teleop core: tips by
-pinocchio FK, limits by finite differences and clearance by coal on markers built here
-straight from the scene YAML (test/safety_oracle.py), not through snake_planner's obstacles.
+"""
+Regressions of issue 12's review, in process, checked apart from the teleop core.
+
+Regressions of issue 12's review, in process, checked apart from the teleop core: tips by pinocchio
+FK, limits by finite differences and clearance by coal on markers built here straight from the
+scene YAML (test/safety_oracle.py), not through snake_planner's obstacles.
 
 1. From q = 0 in the default scene (the launch file's and the demo's) the paper circle's
    centre is reached within 1 mm in under distance / cap + 2 s, on the straight line, and
@@ -13,16 +16,16 @@ straight from the scene YAML (test/safety_oracle.py), not through snake_planner'
 import math
 from pathlib import Path
 
+from geometry_msgs.msg import Point
 import numpy as np
 import pytest
-import yaml
-from geometry_msgs.msg import Point
 from safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
-from snake_kinematics import UnreachableError, solve
+from snake_kinematics import solve, UnreachableError
 from snake_planner.obstacles import load_scene, Obstacle
 from snake_planner.teleop import IDLE, OK, TeleopConfig, TeleopCore
 from visualization_msgs.msg import Marker
+import yaml
 
 MODEL = default_model()
 CAP = 0.02
@@ -86,8 +89,12 @@ def run(core, cycles, each=None):
 
 
 def check_line(checker, steps, q0, u, solids=()):
-    """Oracle report, worst tip speed / cap and the worst distance (m) from the line through
-    the start tip along u."""
+    """
+    Check a run with the oracle and against the line through its start tip.
+
+    Oracle report, worst tip speed / cap and the worst distance (m) from the line through the
+    start tip along u.
+    """
     Q = np.array([q0] + [s.q for s in steps])
     t = np.array([steps[0].t_ns - PERIOD] + [s.t_ns for s in steps]) * 1e-9
     report = checker.check(t, Q, list(solids))
@@ -148,8 +155,12 @@ def checker_tip(q):
 
 
 def _twist_cases():
-    """Start poses and directions (base_link) whose line runs on past the end of the start
-    pose's IK family member (the previous core stopped there with 'joint_limits')."""
+    """
+    Return Twist cases whose line runs on past a family member's end.
+
+    Start poses and directions (base_link) whose line runs on past the end of the start pose's
+    IK family member (the previous core stopped there with 'joint_limits').
+    """
     rng = np.random.default_rng(3)
     out = []
     for i in range(17):
@@ -178,5 +189,5 @@ def test_twist_goes_on_along_the_line_past_a_member_end(checker, case):
             break
         reachable = s
     progress = float((tips[-1] - tips[0]) @ u)
-    assert progress >= min(reachable, 0.06), (progress, reachable,
-                                                  {s.reason for s in steps})
+    assert progress >= min(reachable, 0.06), (
+        progress, reachable, {s.reason for s in steps})

@@ -1,9 +1,13 @@
-"""robot_node's tracking of a teleop setpoint stream, without rclpy: teleop's setpoints from
-q = 0 to the paper circle's centre arrive late and in bursts (stalls of a loaded machine);
-the simulated robot (SetpointPlayback + LimitedTracker, what robot_node steps per state)
-must keep the tip speed cap on its own motion, by pinocchio FK (test/safety_oracle.py), and
-its limits by finite differences. Chasing only the newest setpoint (robot_node before issue
-12's review) breaks the cap there."""
+"""
+robot_node's tracking of a teleop setpoint stream, without rclpy.
+
+robot_node's tracking of a teleop setpoint stream, without rclpy: teleop's setpoints from q = 0 to
+the paper circle's centre arrive late and in bursts (stalls of a loaded machine); the simulated
+robot (SetpointPlayback + LimitedTracker, what robot_node steps per state) must keep the tip speed
+cap on its own motion, by pinocchio FK (test/safety_oracle.py), and its limits by finite
+differences. Chasing only the newest setpoint (robot_node before issue 12's review) breaks the cap
+there.
+"""
 import numpy as np
 import pytest
 from safety_oracle import SafetyChecker
@@ -31,8 +35,12 @@ def setpoints():
 
 
 def arrivals(steps, seed):
-    """Arrival times (ns): 1-6 ms latency, and every ~0.5 s a stall of 50-300 ms after which
-    the stalled setpoints arrive together."""
+    """
+    Return arrival times (ns) of the setpoints: latency and stalls.
+
+    Arrival times (ns): 1-6 ms latency, and every ~0.5 s a stall of 50-300 ms after which the
+    stalled setpoints arrive together.
+    """
     rng = np.random.default_rng(seed)
     t = np.array([s.t_ns for s in steps]) + rng.integers(1_000_000, 6_000_000, len(steps))
     k = 0

@@ -1,4 +1,5 @@
-"""Playback of a stamped setpoint stream for robot_node's tracker (no rclpy).
+"""
+Playback of a stamped setpoint stream for robot_node's tracker (no rclpy).
 
 A commander that streams setpoints (teleop_node, planner_node: position + velocity on a
 grid of stamps, each position the motion's value at its stamp) has already shaped the motion
@@ -11,7 +12,8 @@ per period. r never exceeds 1, so the reference never moves faster than the stre
 stream runs dry (a late setpoint) r is lowered early enough to stop at the newest setpoint
 (as fast as the acceleration limits allow), and raised again (by at most `warp_step` per
 period) once setpoints are buffered. A stall therefore adds to the robot's lag behind the
-stream; the lag is shed when the stream pauses at rest (the next motion is a new stream). Each change of
+stream; the lag is shed when the stream pauses at rest (the next motion is a new stream).
+Each change of
 r is chosen so that the reference's velocity changes by at most a_max dt per joint (the
 stream's own acceleration plus the change of rate): the tracker can follow the reference
 exactly, so it never has to catch up (which would move the joints each at its own speed).
@@ -34,12 +36,14 @@ MIN_SPACING_NS = 500_000
 
 
 class SetpointPlayback:
-    """Stamp-timed playback of one setpoint stream (see the module docstring).
+    """
+    Stamp-timed playback of one setpoint stream (see the module docstring).
 
     acceleration_limit: (n,) per joint; period: the caller's step (s); delay: stamp time
     (s) kept buffered ahead of the playback; max_gap: the longest stamp gap (s) inside one
     stream; warp_step: the largest change of the playback rate per period; max_rate: the
     fastest playback relative to the stream.
+
     """
 
     def __init__(self, acceleration_limit, period: float, delay: float = 0.1,
@@ -87,7 +91,7 @@ class SetpointPlayback:
         return False
 
     def _at(self, tau: float, drop: bool = True) -> np.ndarray:
-        """The stream's position at stamp time tau (drop: forget what lies behind tau)."""
+        """Return the stream's position at stamp time tau (drop: forget what lies behind)."""
         buf = self._buf
         if drop:
             while len(buf) >= 2 and buf[1][0] <= tau:
@@ -107,7 +111,7 @@ class SetpointPlayback:
         return self.period * rate * (k + 1.0) / 2.0
 
     def _stream_velocity(self) -> np.ndarray:
-        """The stream's velocity (per s of stamp time) at the playback time."""
+        """Return the stream's velocity (per s of stamp time) at the playback time."""
         buf = self._buf
         if len(buf) < 2:
             return np.zeros_like(buf[0][1])
@@ -115,7 +119,7 @@ class SetpointPlayback:
         return (q1 - q0) / ((t1 - t0) * 1e-9)
 
     def step(self) -> tuple[np.ndarray, np.ndarray]:
-        """The reference for the next period: (position at its start, velocity over it)."""
+        """Return the next period's reference: (position at its start, velocity over it)."""
         newest = self._buf[-1][0]
         ahead = (newest - self._tau) * 1e-9
         self._at(self._tau)                    # drop what is behind

@@ -1,6 +1,9 @@
-"""Teleoperation core (no rclpy, no messages): turns operator tip commands into joint
-setpoints on a fixed time grid (one every 1 / rate_hz s), with the tip speed cap, the tip
-path, joint limits and clearance as hard bounds on what is sent.
+"""
+Teleoperation core: operator tip commands to joint setpoints (no rclpy, no messages).
+
+Teleoperation core (no rclpy, no messages): turns operator tip commands into joint setpoints on a
+fixed time grid (one every 1 / rate_hz s), with the tip speed cap, the tip path, joint limits and
+clearance as hard bounds on what is sent.
 
 Inputs (all base_link, SI, times in ns):
 - `command_velocity(v, t_ns)`: tip velocity (m/s), valid for `command_timeout` s;
@@ -40,19 +43,18 @@ How each cycle is made (dt = 1 / rate_hz):
 """
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass
+import math
 from typing import Sequence
 
 import numpy as np
 from snake_description.model import RobotModel
-from snake_kinematics import UnreachableError, solve
+from snake_kinematics import solve, UnreachableError
 
 from .collision import CollisionWorld
 from .obstacles import Obstacle
-from .teleop_guide import (Guide, nearest_chain_clear, plan_line_guide, project,
-                           transition_guide)
+from .teleop_guide import Guide, nearest_chain_clear, plan_line_guide, project, transition_guide
 from .teleop_master import MasterInput
 from .tip_kinematics import tip_jacobian, tip_positions
 
@@ -84,11 +86,15 @@ _SLOW_KINDS = ('velocity', 'acceleration', 'tip_speed', 'line')   # checks that 
 
 @dataclass(frozen=True)
 class TeleopConfig:
-    """rate_hz: control rate; max_tip_speed (m/s); tip_acceleration (m/s^2); command_timeout
-    (s, velocity commands and master samples); margin: clearance to keep (m);
-    target_tolerance: distance at which a target counts as reached (m); velocity_limit /
-    acceleration_limit: per joint (model order, SI); motion_scale: master-to-tip scaling;
-    tremor_cutoff_hz: the master's low-pass cut-off (Hz)."""
+    """
+    Configuration of the teleoperation core (units per field below).
+
+    rate_hz: control rate; max_tip_speed (m/s); tip_acceleration (m/s^2); command_timeout (s,
+    velocity commands and master samples); margin: clearance to keep (m); target_tolerance:
+    distance at which a target counts as reached (m); velocity_limit / acceleration_limit: per
+    joint (model order, SI); motion_scale: master-to-tip scaling; tremor_cutoff_hz: the
+    master's low-pass cut-off (Hz).
+    """
 
     rate_hz: float
     max_tip_speed: float
@@ -103,22 +109,30 @@ class TeleopConfig:
 
     @classmethod
     def for_model(cls, model: RobotModel, **overrides) -> 'TeleopConfig':
-        """Defaults: 100 Hz, 0.02 m/s, 0.5 m/s^2, 0.1 s, the model's margin and limits,
-        master scaling 0.2 (5:1) and a 4 Hz tremor filter."""
-        values = dict(rate_hz=100.0, max_tip_speed=0.02, tip_acceleration=0.5, command_timeout=0.1,
-                      margin=float(model.clearance_margin), target_tolerance=1e-5,
-                      velocity_limit=np.asarray(model.velocity_limit, float),
-                      acceleration_limit=np.asarray(model.acceleration_limit, float))
+        """
+        Return the defaults for a model, with `overrides` applied.
+
+        Defaults: 100 Hz, 0.02 m/s, 0.5 m/s^2, 0.1 s, the model's margin and limits, master
+        scaling 0.2 (5:1) and a 4 Hz tremor filter.
+        """
+        values = {'rate_hz': 100.0, 'max_tip_speed': 0.02, 'tip_acceleration': 0.5,
+                  'command_timeout': 0.1, 'margin': float(model.clearance_margin),
+                  'target_tolerance': 1e-5,
+                  'velocity_limit': np.asarray(model.velocity_limit, float),
+                  'acceleration_limit': np.asarray(model.acceleration_limit, float)}
         values.update(overrides)
         return cls(**values)
 
 
 @dataclass(frozen=True)
 class TeleopStep:
-    """One grid cycle's output: t_ns its time, joint setpoint q (model order, m/rad), its
-    velocity qd (m/s, rad/s; the step from the previous setpoint over dt), the tip velocity
-    (3,) m/s of that step, the reason (one of REASONS) and the clearance of q (m, inf
-    without obstacles)."""
+    """
+    One grid cycle's output.
+
+    One grid cycle's output: t_ns its time, joint setpoint q (model order, m/rad), its velocity
+    qd (m/s, rad/s; the step from the previous setpoint over dt), the tip velocity (3,) m/s of
+    that step, the reason (one of REASONS) and the clearance of q (m, inf without obstacles).
+    """
 
     t_ns: int
     q: np.ndarray
@@ -168,10 +182,10 @@ class _JointLine:
             self.a_max = float(np.min(cfg.acceleration_limit[big] / scale)) * 0.98
         else:
             self.v_max = self.a_max = math.inf
-        self.l, self.speed, self.stop = 0.0, 0.0, False
+        self.lam, self.speed, self.stop = 0.0, 0.0, False
 
-    def point(self, l: float) -> np.ndarray:
-        return self.goal.copy() if l >= 1.0 else self.start + l * self.delta
+    def point(self, lam: float) -> np.ndarray:
+        return self.goal.copy() if lam >= 1.0 else self.start + lam * self.delta
 
 
 class TeleopCore:
@@ -209,9 +223,13 @@ class TeleopCore:
     # --- inputs ------------------------------------------------------------------------------
 
     def set_joint_state(self, q: np.ndarray) -> None:
-        """Measured joints. The first one is the setpoint; later, while idle, they replace it
-        only if the robot was moved (by more than a joint covers in `_RESYNC_TIME` at full
-        speed), so a robot still settling onto the last setpoint never makes the stream jump."""
+        """
+        Measured joints.
+
+        The first one is the setpoint; later, while idle, they replace it only if the robot
+        was moved (by more than a joint covers in `_RESYNC_TIME` at full speed), so a robot
+        still settling onto the last setpoint never makes the stream jump.
+        """
         q = np.clip(np.asarray(q, float), self.model.lower, self.model.upper)
         tol = self.config.velocity_limit * _RESYNC_TIME
         moved = self.q is not None and np.any(np.abs(q - self.q) > tol)
@@ -220,12 +238,16 @@ class TeleopCore:
             self._plan = []
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """The obstacles to keep `margin` from (replaces the previous set)."""
+        """Set the obstacles to keep `margin` from (replaces the previous set)."""
         self.world = CollisionWorld(self.model, obstacles, margin=self.config.margin)
 
     def command_velocity(self, v: np.ndarray, t_ns: int) -> None:
-        """Tip velocity (3,) m/s in base_link, valid for `command_timeout` s; replaces a
-        target or master goal."""
+        """
+        Command a tip velocity.
+
+        Tip velocity (3,) m/s in base_link, valid for `command_timeout` s; replaces a
+        target or master goal.
+        """
         v = np.asarray(v, float)
         speed = float(np.linalg.norm(v))
         if speed > self.config.max_tip_speed:
@@ -242,8 +264,12 @@ class TeleopCore:
         self._set_goal(np.asarray(p, float))
 
     def set_clutch(self, engaged: bool, t_ns: int) -> None:
-        """Master clutch: engaged, the tip follows the master (offset taken anew at the next
-        sample); released, the tip brakes to rest and holds."""
+        """
+        Engage (True) or release (False) the master clutch.
+
+        Master clutch: engaged, the tip follows the master (offset taken anew at the next
+        sample); released, the tip brakes to rest and holds.
+        """
         self.master.set_clutch(engaged)
         if not engaged and self._mode == 'master':
             self._drop_goal(CLUTCH)
@@ -282,8 +308,12 @@ class TeleopCore:
             self._goal_version += 1
 
     def _check_goal(self) -> None:
-        """Once per new goal (at the next cycle, not per sample): an unreachable goal is
-        replaced by the nearest reachable point (status 'unreachable')."""
+        """
+        Check a new goal once for reachability.
+
+        Once per new goal (at the next cycle, not per sample): an unreachable goal is
+        replaced by the nearest reachable point (status 'unreachable').
+        """
         if self._goal is None or self._checked_version == self._goal_version:
             return
         self._goal_note = None
@@ -349,7 +379,7 @@ class TeleopCore:
     # --- one cycle -------------------------------------------------------------------------------
 
     def _wanted(self, t_ns: int, tip: np.ndarray):
-        """(unit direction, wanted speed m/s, distance to go m or inf, key of the line)."""
+        """Return (unit direction, wanted speed m/s, distance to go m or inf, line key)."""
         cfg = self.config
         if self._mode == 'velocity':
             if self._cmd_t is not None and (t_ns - self._cmd_t) * 1e-9 > cfg.command_timeout:
@@ -417,7 +447,7 @@ class TeleopCore:
         return step
 
     def _line_cycle(self, target_speed: float, to_goal: bool) -> tuple[np.ndarray, str | None]:
-        """The setpoint of a cycle on the line (see the module docstring, steps 2-4)."""
+        """Make the setpoint of a cycle on the line (the module docstring, steps 2-4)."""
         cfg, dt, line = self.config, self.dt, self._line
         if line is None:
             return self._fallback(None)
@@ -431,7 +461,7 @@ class TeleopCore:
             base = min(nominal, line.speed) if line.speed > 0.0 else nominal
             speeds = [nominal] + [base * g for g in _GROWTH if base * g < nominal]
             if nominal < line.speed:
-                speeds = [nominal]               # braking: else the verified stop (short, on the line)
+                speeds = [nominal]   # braking: else the verified stop (short, on the line)
             else:
                 speeds += [base * f for f in _FRACTIONS[1:]]
         at_rest = not self._plan and not np.any(self.qd)
@@ -461,8 +491,12 @@ class TeleopCore:
         return q_c, failure if failure in (WORKSPACE, JOINT_LIMITS, CLEARANCE) else None
 
     def _search(self, speeds, to_goal: bool):
-        """The fastest of `speeds` (refined towards the next faster one) whose setpoint passes
-        every check: (best as _try_line gives it or None, the last failure kind)."""
+        """
+        Find the fastest passing speed of a cycle on the line.
+
+        The fastest of `speeds` (refined towards the next faster one) whose setpoint passes
+        every check: (best as _try_line gives it or None, the last failure kind).
+        """
         failure = None
         best = None
         for i, sp in enumerate(speeds):
@@ -484,8 +518,12 @@ class TeleopCore:
         return best, failure
 
     def _try_line(self, sp: float, to_goal: bool):
-        """(q, plan, point, landed, speed) of the line point reached at speed sp, or the
-        failure kind."""
+        """
+        Try one speed on the line.
+
+        (q, plan, point, landed, speed) of the line point reached at speed sp, or the
+        failure kind.
+        """
         line, dt = self._line, self.dt
         land = to_goal and sp * dt >= (float((self._goal - line.anchor) @ line.u) - line.s)
         p = self._goal.copy() if land else line.point(line.s + sp * dt)
@@ -516,16 +554,20 @@ class TeleopCore:
         return failure or 'velocity'
 
     def _family_ik(self, p: np.ndarray):
-        """The exact IK family member closest to the setpoint, or the failure reason."""
+        """Return the exact IK family member closest to the setpoint, or the failure."""
         try:
             return solve(self.model, p, seed=self.q).q
         except UnreachableError as e:
             return WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS
 
     def _local_ik(self, p: np.ndarray) -> np.ndarray | None:
-        """Least-joint-time Gauss-Newton from the setpoint onto tip p (exact to 1e-12 m), joints
-        at a limit held there, or None where it does not converge (singular poses: then the
-        family IK is used)."""
+        """
+        Step onto tip p from the setpoint at least joint time.
+
+        Least-joint-time Gauss-Newton from the setpoint onto tip p (exact to 1e-12 m),
+        joints at a limit held there, or None where it does not converge (singular poses:
+        then the family IK is used).
+        """
         return project(self.model, self.q, p, self._w, iterations=6)
 
     def _fallback(self, failure: str | None) -> tuple[np.ndarray, str | None]:
@@ -540,7 +582,7 @@ class TeleopCore:
 
     def _joint_cycle(self) -> tuple[np.ndarray, str | None]:
         dt, jl = self.dt, self._joint
-        remaining = 1.0 - jl.l
+        remaining = 1.0 - jl.lam
         # the braking curve uses 60 % of the deceleration: the discrete landing step may need more
         braking = _braking_speed(0.6 * jl.a_max, dt, remaining)
         nominal = min(jl.speed + jl.a_max * dt, jl.v_max, braking)
@@ -556,12 +598,12 @@ class TeleopCore:
         if not jl.stop:
             speeds.append(remaining / dt)         # land now
         for sp in speeds:
-            l_new = 1.0 if remaining <= sp * dt else jl.l + sp * dt
+            l_new = 1.0 if remaining <= sp * dt else jl.lam + sp * dt
             q_c = jl.point(l_new)
             plan, kind = self._verify(q_c, None)
             if kind is None:
                 self._plan = plan
-                jl.speed, jl.l = (l_new - jl.l) / dt, l_new
+                jl.speed, jl.lam = (l_new - jl.lam) / dt, l_new
                 if l_new >= 1.0 and not plan:
                     self._joint = self._line = None      # arrived: the line takes the rest
                     self._window.clear()
@@ -571,7 +613,7 @@ class TeleopCore:
         dd = float(jl.delta @ jl.delta)
         if dd > 0.0:
             l_new = float((q_new - jl.start) @ jl.delta) / dd
-            jl.speed, jl.l = (l_new - jl.l) / dt, l_new
+            jl.speed, jl.lam = (l_new - jl.lam) / dt, l_new
         if not self._plan and np.allclose(q_new, self.q, rtol=0.0, atol=0.0):
             # stuck at rest: the goal is given up with the reason
             self._joint = self._line = None
@@ -638,7 +680,7 @@ class TeleopCore:
             self._window.popleft()
 
     def stalled(self) -> bool:
-        """The tip made less than STALL_RATIO of the commanded progress over STALL_WINDOW."""
+        """Tell whether the tip made < STALL_RATIO of the commanded progress (STALL_WINDOW)."""
         w = self._window
         if len(w) < 2 or (w[-1][0] - w[0][0]) * 1e-9 < STALL_WINDOW - 1.5 * self.dt:
             return False
@@ -668,8 +710,12 @@ class TeleopCore:
         return reason or self._goal_note or OK
 
     def _prepare_line(self, t_ns: int) -> None:
-        """From rest towards a target: its line (and guide, where one is needed) now, before
-        the grid starts, so no cycle waits for the planning."""
+        """
+        Make a target's line (and guide) before its grid starts.
+
+        From rest towards a target: its line (and guide, where one is needed) now, before
+        the grid starts, so no cycle waits for the planning.
+        """
         if self._mode != 'target':
             return
         tip = self._current_tip()
@@ -680,16 +726,24 @@ class TeleopCore:
         self._guide = self._plan_guide(tip, u, dist, key)
 
     def _plan_guide(self, anchor: np.ndarray, u: np.ndarray, dist: float, key) -> Guide | None:
-        """A clearance-keeping guide for a line to the goal, where the least-joint-time chain
-        along it would not keep the margin (None: not needed, or none found)."""
+        """
+        Plan a clearance-keeping guide for a line to the goal, where one is needed.
+
+        A clearance-keeping guide for a line to the goal, where the least-joint-time chain
+        along it would not keep the margin (None: not needed, or none found).
+        """
         if nearest_chain_clear(self.model, self.world, self.q, anchor, u, 0.0, dist, self._w):
             return None
         return plan_line_guide(self.model, self.world, self.q, anchor, u, 0.0, dist, self._w,
                                key, self.config.max_tip_speed)
 
     def _replan_line(self, key) -> bool:
-        """At rest with the line to a target blocked: once per goal, a fresh line from here
-        with a clearance-keeping guide through the IK family (True if one was found)."""
+        """
+        Re-plan a blocked line to a target once, from rest.
+
+        At rest with the line to a target blocked: once per goal, a fresh line from here
+        with a clearance-keeping guide through the IK family (True if one was found).
+        """
         if self._mode != 'target' or self._goal is None or not self.world.obstacles \
                 or self._planned_for == self._goal_version:
             return False
@@ -708,13 +762,17 @@ class TeleopCore:
         return True
 
     def _near_singular(self) -> bool:
-        """The smallest singular value of the tip Jacobian (joint-time weighted) is small."""
+        """Tell whether the tip Jacobian (joint-time weighted) is near singular."""
         J = tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
         return float(np.linalg.svd(J, compute_uv=False)[-1]) < 0.02
 
     def _start_joint_motion(self) -> None:
-        """From rest, a joint-space line to the goal's family member closest to q (keeping
-        the clearance margin when there are obstacles)."""
+        """
+        Start a joint-space motion to the goal's closest IK family member.
+
+        From rest, a joint-space line to the goal's family member closest to q (keeping the
+        clearance margin when there are obstacles).
+        """
         if self._plan or np.any(self.qd) or self._goal is None:
             return
         score = None
@@ -722,9 +780,10 @@ class TeleopCore:
             margin = self.config.margin
             world = self.world
 
-            def score(Q):
+            def clear_score(Q):
                 c = world.clearance(Q, cap=margin + 1e-3).distance
                 return np.where(c >= margin, 0.0, np.inf)
+            score = clear_score
         try:
             q_g = solve(self.model, self._goal, seed=self.q, score=score).q
         except UnreachableError as e:

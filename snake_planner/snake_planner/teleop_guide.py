@@ -1,5 +1,8 @@
-"""Redundancy guides of teleoperation (no rclpy): which configuration the tip's straight line
-runs through, where the nearest one will not do.
+"""
+Redundancy guides of teleoperation (no rclpy).
+
+Redundancy guides of teleoperation (no rclpy): which configuration the tip's straight line runs
+through, where the nearest one will not do.
 
 The tip line p(s) = anchor + s u (base_link, s in m) fixes the tip; the robot's six joints
 leave a three-dimensional self-motion (the IK family's branch, elbows, mid-point height h
@@ -23,7 +26,7 @@ import math
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
-from snake_kinematics import UnreachableError, ik_family, solve
+from snake_kinematics import ik_family, solve, UnreachableError
 
 from .collision import CollisionWorld
 from .tip_kinematics import tip_jacobian
@@ -43,9 +46,13 @@ _ROUNDS = 12
 
 def project(model, q_seed: np.ndarray, p: np.ndarray, weights: np.ndarray,
             iterations: int = 8) -> np.ndarray | None:
-    """The configuration next to q_seed whose tip is p (m, base_link), inside the joint limits:
+    """
+    Project q_seed onto tip p inside the joint limits.
+
+    The configuration next to q_seed whose tip is p (m, base_link), inside the joint limits:
     Gauss-Newton with the joint-time metric (weights: v_max^2 per joint), joints pressed
-    against a limit frozen (an active set). None where it does not reach p to 1e-12 m."""
+    against a limit frozen (an active set). None where it does not reach p to 1e-12 m.
+    """
     lo, hi = model.lower, model.upper
     q = np.minimum(np.maximum(q_seed, lo), hi)
     free = np.ones(q.size, bool)
@@ -72,8 +79,12 @@ def project(model, q_seed: np.ndarray, p: np.ndarray, weights: np.ndarray,
 
 
 class Guide:
-    """A seed path over the line parameter: q_seed(s) for s in [s0, s1] (m), the line's own
-    key (what it was made for) and its kind ('planned' or 'transition')."""
+    """
+    A seed path q_seed(s) over the line parameter s.
+
+    A seed path over the line parameter: q_seed(s) for s in [s0, s1] (m), the line's own key
+    (what it was made for) and its kind ('planned' or 'transition').
+    """
 
     def __init__(self, s: np.ndarray, Q: np.ndarray, key, kind: str):
         self.s0, self.s1, self.key, self.kind = float(s[0]), float(s[-1]), key, kind
@@ -84,9 +95,13 @@ class Guide:
         return self.s0 - 1e-12 <= s <= self.s1 + 1e-12
 
     def follow(self, q: np.ndarray, s: float, s_new: float) -> np.ndarray:
-        """The seed of the step from q (at s) to s_new: q moved on by the guide's own change,
+        """
+        Return the seed of the step from q (at s) to s_new.
+
+        The seed of the step from q (at s) to s_new: q moved on by the guide's own change,
         and pulled onto the guide over PULL_LENGTH of line (continuous in s_new: the step
-        from q shrinks to nothing with s_new - s)."""
+        from q shrinks to nothing with s_new - s).
+        """
         target = self.seed(s_new)
         base = q + (target - self.seed(s))
         k = min(1.0, abs(s_new - s) / PULL_LENGTH)
@@ -102,7 +117,7 @@ class Guide:
         return self._Q[0] + lam[:, None] * (self._Q[-1] - self._Q[0])
 
     def seed(self, s: float) -> np.ndarray:
-        """The seed configuration at line parameter s (m), clamped into [s0, s1]."""
+        """Return the seed configuration at line parameter s (m), clamped into [s0, s1]."""
         s = min(max(s, self.s0), self.s1)
         if self._f is not None:
             return self._f(s)
@@ -112,7 +127,7 @@ class Guide:
 
 
 def _dense_ok(model, world: CollisionWorld, guide: Guide, anchor, u, weights, margin) -> float:
-    """The first s where the guide fails (projection, limits, clearance), or inf."""
+    """Return the first s where the guide fails (projection, limits, clearance), or inf."""
     n = max(2, int(math.ceil((guide.s1 - guide.s0) / CHECK_STEP)) + 1)
     S = np.linspace(guide.s0, guide.s1, n)
     Q = []
@@ -137,10 +152,14 @@ def _dense_ok(model, world: CollisionWorld, guide: Guide, anchor, u, weights, ma
 def plan_line_guide(model, world: CollisionWorld, q_start: np.ndarray, anchor: np.ndarray,
                     u: np.ndarray, s_start: float, s_goal: float, weights: np.ndarray, key,
                     max_tip_speed: float) -> Guide | None:
-    """A clearance-keeping guide from q_start (tip at s_start) to s_goal along the line (the
-    IK family sampled at q_start's insertion every GUIDE_STEP), or
-    None if the sampled family has no chain that keeps margin + GUIDE_SLACK (then the line is
-    blocked for this core: the caller moves in joint space or stops with the reason)."""
+    """
+    Plan a clearance-keeping guide along the line through the IK family.
+
+    A clearance-keeping guide from q_start (tip at s_start) to s_goal along the line (the IK
+    family sampled at q_start's insertion every GUIDE_STEP), or None if the sampled family has
+    no chain that keeps margin + GUIDE_SLACK (then the line is blocked for this core: the
+    caller moves in joint space or stops with the reason).
+    """
     margin = world.margin
     length = s_goal - s_start
     if length <= 0.0:
@@ -180,8 +199,12 @@ def plan_line_guide(model, world: CollisionWorld, q_start: np.ndarray, anchor: n
 
 
 def _chain(layers, clear, inv_v, S, cap, margin, banned):
-    """Indices of one candidate per layer, least joint time (beyond what the cap takes
-    anyway) plus a clearance penalty; `banned` edges (layer, from, to) excluded."""
+    """
+    Chain one candidate per layer by dynamic programming.
+
+    Indices of one candidate per layer, least joint time (beyond what the cap takes anyway)
+    plus a clearance penalty; `banned` edges (layer, from, to) excluded.
+    """
     cost = np.zeros(1)
     back = []
     for i in range(1, len(layers)):
@@ -212,9 +235,13 @@ def _chain(layers, clear, inv_v, S, cap, margin, banned):
 def transition_guide(model, world: CollisionWorld, q: np.ndarray, anchor: np.ndarray,
                      u: np.ndarray, s: float, weights: np.ndarray, key,
                      aheads=(5e-4, 2e-3, 5e-3)) -> Guide | None:
-    """Where the member of q ends at a joint limit: a straight joint line from q to another
-    member a little further on the line (the IK family's member nearest to q there),
-    projected onto the line; None if no such transition keeps the limits and clearance."""
+    """
+    Make a guide to another IK family member where the member of q ends.
+
+    Where the member of q ends at a joint limit: a straight joint line from q to another member
+    a little further on the line (the IK family's member nearest to q there), projected onto
+    the line; None if no such transition keeps the limits and clearance.
+    """
     for ahead in aheads:
         p = anchor + (s + ahead) * u
         try:
@@ -229,8 +256,12 @@ def transition_guide(model, world: CollisionWorld, q: np.ndarray, anchor: np.nda
 
 def nearest_chain_clear(model, world: CollisionWorld, q: np.ndarray, anchor: np.ndarray,
                         u: np.ndarray, s_start: float, s_goal: float, weights: np.ndarray) -> bool:
-    """Whether the least-joint-time chain from q along the line (what the core follows without
-    a guide), sampled every GUIDE_STEP, keeps margin + GUIDE_SLACK; no obstacles: True."""
+    """
+    Check the least-joint-time chain along the line for clearance.
+
+    Whether the least-joint-time chain from q along the line (what the core follows without a
+    guide), sampled every GUIDE_STEP, keeps margin + GUIDE_SLACK; no obstacles: True.
+    """
     if not world.obstacles:
         return True
     n = max(1, int(math.ceil((s_goal - s_start) / GUIDE_STEP)))

@@ -1,4 +1,5 @@
-"""Master-device input of teleoperation (no rclpy): clutch, motion scaling, tremor filter.
+"""
+Master-device input of teleoperation (no rclpy): clutch, motion scaling, tremor filter.
 
 A master handle streams its position m(t) (m, its axes taken as base_link's). While the
 clutch is engaged the tip goal is
@@ -38,14 +39,22 @@ class MasterInput:
         self.last_sample_ns: int | None = None
 
     def set_clutch(self, engaged: bool) -> None:
-        """Engage (True) or release (False). Engaging re-takes the offset at the next sample."""
+        """
+        Engage (True) or release (False).
+
+        Engaging re-takes the offset at the next sample.
+        """
         engaged = bool(engaged)
         if engaged != self.engaged:
             self.engaged = engaged
             self._master_anchor = self._tip_anchor = None
 
     def release_offset(self) -> None:
-        """Forget the offset (e.g. after a timeout): the next sample re-takes it, no jump."""
+        """
+        Forget the offset (e.g.
+
+        after a timeout): the next sample re-takes it, no jump.
+        """
         self._master_anchor = self._tip_anchor = None
 
     def filtered(self, m: np.ndarray, t_ns: int) -> np.ndarray:
@@ -63,8 +72,11 @@ class MasterInput:
         return self._y
 
     def goal(self, m: np.ndarray, t_ns: int, tip: np.ndarray) -> np.ndarray | None:
-        """The tip goal (3,) m for a raw sample, or None while released. `tip` is where the
-        tip is now (the anchor of a fresh offset)."""
+        """
+        Map a raw sample to the tip's goal position (3,) m, or None while released.
+
+        `tip` is where the tip is now (the anchor of a fresh offset).
+        """
         if self._master_anchor is None:
             self._y = None                         # restart the filter: no lag from before
         y = self.filtered(m, t_ns)

@@ -1,4 +1,7 @@
-"""teleop_node: topic-based teleoperation of the tip (see teleop.py for the control law,
+"""
+teleop_node: topic-based teleoperation of the tip.
+
+teleop_node: topic-based teleoperation of the tip (see teleop.py for the control law,
 docs/teleop.md for the user's view).
 
 Inputs: /snake/teleop/cmd_vel (geometry_msgs/Twist, or TwistStamped with `stamped`), the
@@ -16,29 +19,29 @@ every `status_period` s while moving.
 """
 from __future__ import annotations
 
-import numpy as np
 from geometry_msgs.msg import TwistStamped
+import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from snake_description.model import load_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, make_status
+from snake_msgs_bridge.diagnostics import ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
-from snake_msgs_bridge.parameters import NodeParameters, at_startup
+from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_markers import obstacles_from_specs
-from .teleop import CLUTCH, IDLE, OK as REASON_OK, TIMEOUT, TeleopConfig, TeleopCore
+from .teleop import CLUTCH, IDLE, OK as REASON_OK, TeleopConfig, TeleopCore, TIMEOUT
 
 
 COMMAND_HISTORY = 100   # setpoints (1 s at 100 Hz) the /snake/joint_command writer keeps
 
 
 def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
-    """The same QoS with a keep-last history of `depth`."""
+    """Return the same QoS with a keep-last history of `depth`."""
     return QoSProfile(depth=depth, history=qos.history, reliability=qos.reliability,
                       durability=qos.durability)
 
@@ -104,7 +107,7 @@ class TeleopNode(Node):
             'react_immediately',
             True,
             'A motion from rest starts as soon as a command arrives (else at the '
-            'next timer tick; setpoints are on the core\'s fixed grid either way)',
+            "next timer tick; setpoints are on the core's fixed grid either way)",
         )
         p['status_period'] = declare(
             'status_period',
@@ -172,7 +175,8 @@ class TeleopNode(Node):
     def _report(self, level: int, reason: str, message: str, **values) -> None:
         stamp = self._now_ns()
         self._last_status_ns = stamp
-        self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason, values,
+        self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason,
+                                             values,
                                              topics.BASE_FRAME))
 
     def _reject(self, source: str, e: MessageError) -> None:
@@ -196,7 +200,8 @@ class TeleopNode(Node):
             return
         if np.any(angular) and not self._angular_reported:
             self._angular_reported = True
-            self.get_logger().warn('cmd_vel angular parts are ignored: teleoperation moves the tip position only')
+            self.get_logger().warn('cmd_vel angular parts are ignored: teleoperation moves the '
+                                   'tip position only')
         self.core.command_velocity(linear * self._speed_scale, self._now_ns())
         if self._react:
             self._on_timer()
@@ -247,7 +252,8 @@ class TeleopNode(Node):
         try:
             q = joint_state_to_arrays(msg, self.model.joint_names).position
         except MessageError as e:
-            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}', throttle_duration_sec=1.0)
+            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}',
+                                    throttle_duration_sec=1.0)
             return
         self.core.set_joint_state(q)
 
@@ -277,19 +283,23 @@ class TeleopNode(Node):
                              + _MESSAGES.get(self.core.reason, self.core.reason))
             return
         for step in steps:
-            msg = arrays_to_joint_state(self.model.joint_names, step.q, step.qd, stamp_ns=step.t_ns)
+            msg = arrays_to_joint_state(self.model.joint_names, step.q, step.qd,
+                                        stamp_ns=step.t_ns)
             self._command_pub.publish(msg)
         step = steps[-1]
         if step.reason != before or now - self._last_status_ns >= self._status_period_ns:
             level = OK if step.reason in _OK_REASONS else WARN
             speed = float(np.linalg.norm(step.tip_velocity))
-            self._report(level, step.reason, _MESSAGES.get(step.reason, step.reason), tip_speed_mps=speed,
+            self._report(level, step.reason, _MESSAGES.get(step.reason, step.reason),
+                         tip_speed_mps=speed,
                          clearance_m=step.clearance)
             if level == WARN:
-                self.get_logger().warn(f'teleoperation limited: {step.reason}', throttle_duration_sec=1.0)
+                self.get_logger().warn(f'teleoperation limited: {step.reason}',
+                                       throttle_duration_sec=1.0)
 
 
-_NO_STATE = MessageError('no_joint_state', f'no {topics.JOINT_STATES.name} received yet: the tip pose is unknown')
+_NO_STATE = MessageError('no_joint_state', f'no {topics.JOINT_STATES.name} received yet: the '
+                                           'tip pose is unknown')
 
 _OK_REASONS = (REASON_OK, TIMEOUT, CLUTCH)
 
@@ -297,11 +307,13 @@ _MESSAGES = {
     'ok': 'moving as commanded',
     'timeout': 'no command for longer than the timeout: stopping',
     'workspace_boundary': 'stopped on the line: the next point is outside the workspace',
-    'joint_limits': 'stopped on the line: it needs a joint beyond its limit (or another IK member)',
+    'joint_limits': 'stopped on the line: it needs a joint beyond its limit '
+                    '(or another IK member)',
     'clearance': 'stopped on the line: the clearance margin to an obstacle',
     'singular': 'less than a tenth of the commanded progress: a singular pose (joint limits bind)',
     'stalled': 'less than a tenth of the commanded progress',
-    'joint_space': 'the straight line is blocked: moving in joint space to an IK member of the goal',
+    'joint_space': 'the straight line is blocked: moving in joint space to an IK member of '
+                   'the goal',
     'unreachable': 'the goal is out of reach: heading for the nearest reachable point',
     'clutch_released': 'clutch released: the tip holds',
     'member_change': 'slowed on the line: changing to another IK family member at a joint limit',

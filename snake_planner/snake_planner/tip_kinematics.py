@@ -1,7 +1,10 @@
-"""Closed-form forward kinematics of the P5R chain for teleoperation (no rclpy): the tip
-position and its Jacobian, from the model's DH parameters (prismatic insertion along z, the
-plane rotation, four parallel bends). Positions in m in base_link, joints in model order
-(m, rad)."""
+"""
+Closed-form tip kinematics of the P5R chain for teleoperation (no rclpy).
+
+Closed-form forward kinematics of the P5R chain for teleoperation (no rclpy): the tip position and
+its Jacobian, from the model's DH parameters (prismatic insertion along z, the plane rotation, four
+parallel bends). Positions in m in base_link, joints in model order (m, rad).
+"""
 from __future__ import annotations
 
 import math
@@ -11,8 +14,12 @@ from snake_description.model import RobotModel
 
 
 def tip_positions(model: RobotModel, Q: np.ndarray) -> np.ndarray:
-    """Tip (K, 3) m in base_link of configurations Q (K, 6), closed form of the P5R chain
-    (prismatic insertion along z, plane rotation, four parallel bends; DH of the model)."""
+    """
+    Return the tips of configurations Q.
+
+    Tip (K, 3) m in base_link of configurations Q (K, 6), closed form of the P5R chain
+    (prismatic insertion along z, plane rotation, four parallel bends; DH of the model).
+    """
     Q = np.atleast_2d(Q)
     a, d, th = model.dh_a, model.dh_d, model.dh_theta
     phi = Q[:, 1] + th[1]
@@ -23,8 +30,12 @@ def tip_positions(model: RobotModel, Q: np.ndarray) -> np.ndarray:
 
 
 def tip_jacobian(model: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tip (3,) m and its Jacobian (3, 6) (m per m or rad) at one configuration, closed form
-    (plain floats: at one configuration numpy's per-call cost would dominate)."""
+    """
+    Return the tip and its Jacobian at one configuration.
+
+    Tip (3,) m and its Jacobian (3, 6) (m per m or rad) at one configuration, closed form
+    (plain floats: at one configuration numpy's per-call cost would dominate).
+    """
     a, d, th = chain_of(model)
     qs = q.tolist()
     phi = qs[1] + th[1]
@@ -48,7 +59,7 @@ _CHAINS: dict = {}
 
 
 def chain_of(model: RobotModel):
-    """The DH lists (a, d, theta) of a model as plain floats (cached per model)."""
+    """Return the DH lists (a, d, theta) of a model as plain floats (cached)."""
     hit = _CHAINS.get(id(model))
     if hit is None or hit[0] is not model:
         hit = (model, (model.dh_a.tolist(), model.dh_d.tolist(), model.dh_theta.tolist()))

@@ -1,7 +1,11 @@
-"""Teleoperation core without rclpy: commanded tip speed, limits never exceeded, blocking at
-an obstacle (checked with an independent capsule-sphere distance), at the workspace
-boundary, smooth timeout stop, targets (also from q = 0 and streamed), off-family start
-poses, truthful status, master mode (clutch, scaling, tremor filter)."""
+"""
+Teleoperation core without rclpy.
+
+Teleoperation core without rclpy: commanded tip speed, limits never exceeded, blocking at an
+obstacle (checked with an independent capsule-sphere distance), at the workspace boundary, smooth
+timeout stop, targets (also from q = 0 and streamed), off-family start poses, truthful status,
+master mode (clutch, scaling, tremor filter).
+"""
 import numpy as np
 import pytest
 from snake_description import default_model
@@ -10,8 +14,8 @@ from snake_kinematics.geometric import solve
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import twist_to_arrays
 from snake_planner.obstacles import Obstacle
-from snake_planner.teleop import (CLEARANCE, CLUTCH, IDLE, OK, SINGULAR, STALLED, TIMEOUT,
-                                  UNREACHABLE, WORKSPACE, TeleopConfig, TeleopCore, tip_positions)
+from snake_planner.teleop import (CLEARANCE, CLUTCH, IDLE, OK, SINGULAR, STALLED, TeleopConfig,
+                                  TeleopCore, TIMEOUT, tip_positions, UNREACHABLE, WORKSPACE)
 
 MODEL = default_model()
 DT_NS = 10_000_000
@@ -28,7 +32,7 @@ def core_at(q=Q0, obstacles=(), **config):
 
 
 def step1(core, t):
-    """The cycle due at t (the core's grid is t0 + k DT_NS here), or None."""
+    """Return the cycle due at t (the core's grid is t0 + k DT_NS here), or None."""
     steps = core.step(t)
     assert len(steps) <= 1
     return steps[0] if steps else None
@@ -131,7 +135,8 @@ def test_timeout_stops_smoothly_then_idles():
     assert speeds[-1] == 0.0 and all(b <= a + 1e-12 for a, b in zip(speeds, speeds[1:]))
     assert after[-1] is None and core.reason == IDLE and core.idle
     # the stop took more than one cycle (smooth, within the tip acceleration limit)
-    assert len(done) >= 2 and np.linalg.norm(tip_position(MODEL, qs[-1]) - tip_position(MODEL, qs[0])) > 0
+    moved = np.linalg.norm(tip_position(MODEL, qs[-1]) - tip_position(MODEL, qs[0]))
+    assert len(done) >= 2 and moved > 0
 
 
 def test_target_is_reached():

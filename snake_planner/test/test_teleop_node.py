@@ -1,9 +1,13 @@
-"""teleop_node in process, driving the simulated robot_node: the tip (FK of /joint_states)
-follows a constant Twist at the commanded speed, stops at an obstacle's margin, stops on
-the command timeout; bad commands are ignored and reported."""
+"""
+teleop_node in process, driving the simulated robot_node.
+
+teleop_node in process, driving the simulated robot_node: the tip (FK of /joint_states) follows a
+constant Twist at the commanded speed, stops at an obstacle's margin, stops on the command timeout;
+bad commands are ignored and reported.
+"""
+from geometry_msgs.msg import PointStamped, Twist, TwistStamped, Vector3
 import numpy as np
 import pytest
-from geometry_msgs.msg import PointStamped, Twist, TwistStamped, Vector3
 from rclpy.parameter import Parameter
 from snake_description import default_model
 from snake_description.kinematics import joint_positions, tip_position
@@ -84,10 +88,12 @@ def test_commands_into_an_obstacle_stop_at_the_margin(rig):
     pose = np.eye(4)
     pose[:3, 3] = center
     obstacles = [Obstacle(1, 'sphere', pose, dims=[radius])]
-    probe.publish(topics.OBSTACLES, specs_to_marker_array([obstacle_to_spec(o) for o in obstacles], 1, 'base_link'))
+    probe.publish(topics.OBSTACLES, specs_to_marker_array([obstacle_to_spec(o) for o in obstacles],
+                                                          1, 'base_link'))
     probe.spin_for(0.3)
     stream(probe, Twist(linear=Vector3(x=0.02)), 2.0)
-    assert probe.spin_until(lambda: any(status_values(s)['reason'] == 'clearance' for s in statuses), timeout=5.0)
+    assert probe.spin_until(
+        lambda: any(status_values(s)['reason'] == 'clearance' for s in statuses), timeout=5.0)
     probe.spin_for(0.3)
 
     def clearance(msgs):
@@ -96,8 +102,10 @@ def test_commands_into_an_obstacle_stop_at_the_margin(rig):
         pts = joint_positions(MODEL, q)
         a, b = pts[:, :-1], pts[:, 1:]
         ab = b - a
-        s = np.clip(np.einsum('knj,knj->kn', center - a, ab) / np.einsum('knj,knj->kn', ab, ab), 0.0, 1.0)
-        return np.linalg.norm(center - (a + s[..., None] * ab), axis=2).min(axis=1) - radius - MODEL.link_radius
+        s = np.clip(np.einsum('knj,knj->kn', center - a, ab) / np.einsum('knj,knj->kn', ab, ab),
+                    0.0, 1.0)
+        d = np.linalg.norm(center - (a + s[..., None] * ab), axis=2).min(axis=1)
+        return d - radius - MODEL.link_radius
 
     commanded, reached = clearance(commands), clearance(states)
     assert commanded.min() >= MODEL.clearance_margin - 1e-9, commanded.min()
@@ -140,7 +148,8 @@ def test_bad_commands_are_ignored_and_reported(rig):
     assert probe.spin_until(lambda: len(statuses) >= 3, timeout=5.0)
     probe.spin_for(0.3)
     # two topics: no order between them
-    assert sorted(status_values(s)['reason'] for s in statuses) == ['non_finite', 'non_finite', 'wrong_frame']
+    assert sorted(status_values(s)['reason'] for s in statuses) == ['non_finite', 'non_finite',
+                                                                    'wrong_frame']
     assert all(status_level(s) == ERROR for s in statuses)
     assert not commands                              # nothing moved
     good = TwistStamped()
@@ -154,13 +163,15 @@ def test_commands_before_any_joint_state_are_refused():
     with Probe('teleop_nostate_probe') as probe:
         teleop = TeleopNode(context=probe.context)
         probe.add_node(teleop)
-        statuses, commands = probe.subscribe(topics.TELEOP_STATUS), probe.subscribe(topics.JOINT_COMMAND)
+        statuses = probe.subscribe(topics.TELEOP_STATUS)
+        commands = probe.subscribe(topics.JOINT_COMMAND)
         assert probe.wait_for_subscribers(topics.TELEOP_CMD_VEL)
         probe.publish(topics.TELEOP_CMD_VEL, Twist(linear=Vector3(x=0.01)))
         assert probe.spin_until(lambda: statuses, timeout=5.0)
         probe.spin_for(0.2)
         teleop.destroy_node()
-    assert status_values(statuses[0])['reason'] == 'no_joint_state' and status_level(statuses[0]) == ERROR
+    assert status_values(statuses[0])['reason'] == 'no_joint_state'
+    assert status_level(statuses[0]) == ERROR
     assert not commands
 
 
