@@ -10,7 +10,8 @@ Prints tables; never asserts.
    it has no master mode, so those segments send it nothing). Target <= 1.01.
 2. Time to reach the paper circle's centre (0.19, 0.02, 0.13) from q = 0 (grid time of the
    core, in process) against the straight-line lower bound distance / cap, and the deviation
-   from that line; the previous core beside it.
+   from that line, with no obstacles and in the default scene (the launch file's); the
+   previous core beside it.
 3. Command-to-setpoint latency of teleop_node (separate process): a Twist from rest (ours
    reacts at once, baseline `react_immediately: false`), and master mode at 500 Hz input
    (each master sample -> the first /snake/joint_command received after it; rate_hz 100
@@ -249,7 +250,16 @@ def main() -> None:
           f'{"max speed/cap":>14}')
     ours_c = centre_from_q0(TeleopCore(MODEL, TeleopConfig.for_model(MODEL)))
     theirs_c = centre_from_q0(BaselineCore(base, MODEL, None))
-    for label, (t, e, d, v) in (('ours', ours_c), ('previous core', theirs_c)):
+    from snake_planner.obstacles import load_scene, scene_dir
+    scene = load_scene(scene_dir() / 'default.yaml')
+    ours_s = TeleopCore(MODEL, TeleopConfig.for_model(MODEL))
+    ours_s.set_obstacles(scene)
+    theirs_s = BaselineCore(base, MODEL, None)
+    theirs_s.set_obstacles(scene)
+    rows = (('ours', ours_c), ('previous core', theirs_c),
+            ('ours, default scene', centre_from_q0(ours_s)),
+            ('previous, default scene', centre_from_q0(theirs_s)))
+    for label, (t, e, d, v) in rows:
         print(f'{label:>22} {t:>12.3f} {e * 1e3:>15.3f} {d * 1e3:>14.3f} {v / 0.02:>14.3f}')
     lease = lease_domain()
     isolate_environment(lease.domain_id)
