@@ -7,7 +7,7 @@ blocked by the workspace: nothing may move), and the paper circle's centre is re
 within 1 mm in under distance / max_tip_speed + 2 s, with no obstacles and in the default scene
 (obstacle_node, as the launch file and the demo start it). Setpoints are read off
 /snake/joint_command and checked with pinocchio FK and coal distances to the markers obstacle_node
-published (test/safety_oracle.py) and their stamps; the robot's own /joint_states too: the
+published (testkit/safety_oracle.py) and their stamps; the robot's own /joint_states too: the
 simulated tip keeps the cap (robot_node plays a stream back by its stamps). The status never says
 ok or idle while the tip has not arrived and is not moving.
 """
@@ -17,13 +17,13 @@ from geometry_msgs.msg import PointStamped, Twist, Vector3
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile
-from safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.probe import Probe
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.probe import Probe
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 
 pytestmark = pytest.mark.system
 MODEL = default_model()

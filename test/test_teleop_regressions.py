@@ -3,7 +3,7 @@ Regressions of issue 12's review, in process, checked apart from the teleop core
 
 Regressions of issue 12's review, in process, checked apart from the teleop core: tips by pinocchio
 FK, limits by finite differences and clearance by coal on markers built here straight from the
-scene YAML (test/safety_oracle.py), not through snake_planner's obstacles.
+scene YAML (testkit/safety_oracle.py), not through snake_planner's obstacles.
 
 1. From q = 0 in the default scene (the launch file's and the demo's) the paper circle's
    centre is reached within 1 mm in under distance / cap + 2 s, on the straight line, and
@@ -19,11 +19,11 @@ from pathlib import Path
 from geometry_msgs.msg import Point
 import numpy as np
 import pytest
-from safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_kinematics import solve, UnreachableError
 from snake_planner.obstacles import load_scene, Obstacle
 from snake_planner.teleop import IDLE, OK, TeleopConfig, TeleopCore
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 from visualization_msgs.msg import Marker
 import yaml
 

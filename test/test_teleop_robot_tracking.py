@@ -4,17 +4,17 @@ robot_node's tracking of a teleop setpoint stream, without rclpy.
 robot_node's tracking of a teleop setpoint stream, without rclpy: teleop's setpoints from q = 0 to
 the paper circle's centre arrive late and in bursts (stalls of a loaded machine); the simulated
 robot (SetpointPlayback + LimitedTracker, what robot_node steps per state) must keep the tip speed
-cap on its own motion, by pinocchio FK (test/safety_oracle.py), and its limits by finite
+cap on its own motion, by pinocchio FK (testkit/safety_oracle.py), and its limits by finite
 differences. Chasing only the newest setpoint (robot_node before issue 12's review) breaks the cap
 there.
 """
 import numpy as np
 import pytest
-from safety_oracle import SafetyChecker
 from snake_description import default_model
 from snake_dynamics.playback import SetpointPlayback
 from snake_dynamics.tracker import LimitedTracker
 from snake_planner.teleop import TeleopConfig, TeleopCore
+from testkit.safety_oracle import SafetyChecker
 
 MODEL = default_model()
 CAP = 0.02

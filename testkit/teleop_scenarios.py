@@ -18,11 +18,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from safety_oracle import SafetyChecker, solids_from_markers
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.markers import marker_array_to_specs
 from snake_planner.obstacle_markers import obstacles_from_specs
 from snake_planner.teleop import JOINT_SPACE, TeleopConfig, TeleopCore, UNREACHABLE
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 from visualization_msgs.msg import Marker, MarkerArray
 
 LINE_TOL = 5e-4          # m
