@@ -1,4 +1,7 @@
-"""Teleoperation benchmark. Prints tables; never asserts.
+"""
+Teleoperation benchmark.
+
+Prints tables; never asserts.
 
 1. Worst tip speed / cap over the property scenarios (testkit/teleop_scenarios.py: random start
    poses incl. q = 0, near-stretched, next to limits and obstacles; random Twist / target /
@@ -7,7 +10,8 @@
    it has no master mode, so those segments send it nothing). Target <= 1.01.
 2. Time to reach the paper circle's centre (0.19, 0.02, 0.13) from q = 0 (grid time of the
    core, in process) against the straight-line lower bound distance / cap, and the deviation
-   from that line; the previous core beside it.
+   from that line, with no obstacles and in the default scene (the launch file's); the
+   previous core beside it.
 3. Command-to-setpoint latency of teleop_node (separate process): a Twist from rest (ours
    reacts at once, baseline `react_immediately: false`), and master mode at 500 Hz input
    (each master sample -> the first /snake/joint_command received after it; rate_hz 100
@@ -19,11 +23,11 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 from geometry_msgs.msg import PoseStamped, Twist, Vector3
 import numpy as np
@@ -48,7 +52,7 @@ BASELINE_COMMIT = 'b54224f'   # main before issue 12
 
 
 def baseline_module():
-    """The previous teleop core, loaded from git as a module of snake_planner."""
+    """Load the previous teleop core from git as a module of snake_planner."""
     path = f'{BASELINE_COMMIT}:snake_planner/snake_planner/teleop.py'
     src = subprocess.run(['git', '-C', str(ROOT), 'show', path],
                          capture_output=True, text=True, check=True).stdout
@@ -170,8 +174,12 @@ def twist_latencies(react: bool, samples: int, tmp: Path) -> np.ndarray:
 
 
 def master_latencies(rate_hz: float, seconds: float, tmp: Path) -> np.ndarray:
-    """Master mode, 500 Hz samples of a moving master: latency (ms) from each sample to the
-    first /snake/joint_command received after it."""
+    """
+    Measure master-mode latency at 500 Hz input.
+
+    Master mode, 500 Hz samples of a moving master: latency (ms) from each sample to the first
+    /snake/joint_command received after it.
+    """
     q0 = solve(MODEL, START_TIP, seed=np.zeros(6), insertion=0.0).q
     proc = NodeProcess('snake_planner', 'teleop_node', tmp / f'teleop-master-{rate_hz}.log',
                        params={'rate_hz': float(rate_hz)})
@@ -240,7 +248,16 @@ def main() -> None:
           f'{"max speed/cap":>14}')
     ours_c = centre_from_q0(TeleopCore(MODEL, TeleopConfig.for_model(MODEL)))
     theirs_c = centre_from_q0(BaselineCore(base, MODEL, None))
-    for label, (t, e, d, v) in (('ours', ours_c), ('previous core', theirs_c)):
+    from snake_planner.obstacles import load_scene, scene_dir
+    scene = load_scene(scene_dir() / 'default.yaml')
+    ours_s = TeleopCore(MODEL, TeleopConfig.for_model(MODEL))
+    ours_s.set_obstacles(scene)
+    theirs_s = BaselineCore(base, MODEL, None)
+    theirs_s.set_obstacles(scene)
+    rows = (('ours', ours_c), ('previous core', theirs_c),
+            ('ours, default scene', centre_from_q0(ours_s)),
+            ('previous, default scene', centre_from_q0(theirs_s)))
+    for label, (t, e, d, v) in rows:
         print(f'{label:>22} {t:>12.3f} {e * 1e3:>15.3f} {d * 1e3:>14.3f} {v / 0.02:>14.3f}')
     lease = lease_domain()
     isolate_environment(lease.domain_id)

@@ -1,6 +1,9 @@
-"""Property test of the teleoperation core over 1000 random start poses (q = 0 exactly,
-near-stretched, next to joint limits, next to obstacles, anywhere) and random command
-sequences (Twist, absolute targets, master + clutch), run in process on the core's grid.
+"""
+Property test of the teleoperation core over 1000 random start poses.
+
+Property test of the teleoperation core over 1000 random start poses (q = 0 exactly, near-
+stretched, next to joint limits, next to obstacles, anywhere) and random command sequences (Twist,
+absolute targets, master + clutch), run in process on the core's grid.
 
 Every setpoint is checked by the independent oracle (testkit/safety_oracle.py: pinocchio FK,
 coal distances, finite differences): joint position, velocity and acceleration limits,
@@ -8,14 +11,15 @@ clearance margin, the tip speed cap (FK of consecutive setpoints, <= 1 % over) a
 distance from the commanded straight line (<= 0.5 mm; see teleop_scenarios.py for how the
 line is found without asking the core). Then reachable targets (FK of in-limit poses) are
 reached from such starts, joint-space detours included (a scenario may end before its motion:
-those are reached here)."""
+those are reached here).
+"""
 import time
 
 import numpy as np
 import pytest
-from testkit.safety_oracle import SafetyChecker
 from snake_description import default_model
 from snake_planner.teleop import TeleopConfig, TeleopCore, tip_positions
+from testkit.safety_oracle import SafetyChecker
 from testkit.teleop_scenarios import CAP_TOL, LINE_TOL, run_scenario, start_pose
 
 MODEL = default_model()
