@@ -7,6 +7,13 @@ Entries (all nopython, nogil; cv is the chain vector as a float64 array):
   for one target; out as described by the OUT_* indices.
 - `solve_rows(cv, P, S, w, has_held, held, grid, out)`: the same for every row of P (N, 3)
   with seeds S (N, 6), into out (N, ROW) (solve_batch runs it on one thread per core).
+- `solve_fast(cv, grid, w, p, sq, held, q) -> (status, branch, e1, e2, h, insertion,
+  error_m, cost)`: `IkSolver.solve`'s whole default path in one call: checks the target p
+  (3,) and the seed sq (6,) (status NON_FINITE / BAD_SEED, the caller then raises as its
+  general path does), runs the policy with the insertion held at `held` (m) or free (nan),
+  writes q into q (6,); status NONE when no member is admissible (the caller's fallback).
+  Compiled for writable 1-D float64 arrays, contiguous or strided, only (anything else
+  raises TypeError: the caller takes its general path), so it never compiles on a request.
 - `family_arrays(cv, x, y, z, ds) -> (rows (M, 10), intervals (K, 2))`: intervals.family_rows
   at the insertions ds (array, m).
 
@@ -59,7 +66,7 @@ OUT_FOUND, OUT_COST, OUT_BRANCH, OUT_E1, OUT_E2, OUT_H, OUT_Q, OUT_ERR = 0, 1, 2
 ROW = 13
 #: OUT_FOUND values: an admissible member was found / none (the caller's fallback) / the
 #: target is not finite (the caller raises).
-FOUND, NONE, NON_FINITE = 1.0, 0.0, -1.0
+FOUND, NONE, NON_FINITE, BAD_SEED = 1.0, 0.0, -1.0, -2.0
 
 
 @njit(cache=True, nogil=True)
@@ -100,6 +107,31 @@ def solve_rows(cv, P, S, w, has_held, held, grid, out):
 
 
 @njit(cache=True, nogil=True)
+def solve_fast(cv, grid, w, p, sq, held, q):
+    """The default policy for one target p (3,) from the seed sq (6,), held insertion `held`
+    (m, nan = free); q (6,) receives the answer. (status, branch, e1, e2, h, insertion,
+    error_m, cost) with status FOUND, NONE, NON_FINITE or BAD_SEED (then the rest is 0)."""
+    if p.size != 3 or not (np.isfinite(p[0]) and np.isfinite(p[1]) and np.isfinite(p[2])):
+        return NON_FINITE, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
+    if sq.size != 6 or q.size != 6:
+        return BAD_SEED, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
+    for k in range(6):
+        if not np.isfinite(sq[k]):
+            return BAD_SEED, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
+    x, y, z = p[0], p[1], p[2]
+    has_held = not np.isnan(held)
+    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = best_member(
+        cv, x, y, z, sq, w, has_held, held if has_held else 0.0, grid)
+    if not found:
+        return NONE, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
+    v = joint_values(cv, d, phi, t1, t2, t3, t4)
+    for k in range(6):
+        q[k] = v[k]
+    err = tip_error(cv, v[0], v[1], v[2], v[3], v[4], v[5], x, y, z)
+    return FOUND, branch, e1, e2, h, v[0], err, c
+
+
+@njit(cache=True, nogil=True)
 def family_arrays(cv, x, y, z, ds):
     """intervals.family_rows as arrays: rows (M, 10) float, intervals (K, 2)."""
     rows, ivs = family_rows(cv, x, y, z, ds)
@@ -137,6 +169,13 @@ def warm_up() -> float:
             out = np.empty((1, ROW))
             solve_rows(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid, out)
         family_arrays(cv, x, y, z, grid)
+        p, q = np.array([x, y, z]), np.empty(6)
+        strided_p, strided_sq = np.zeros((3, 2))[:, 0], np.zeros((6, 2))[:, 0]
+        strided_p[:] = p
+        for pp in (p, strided_p):              # contiguous and strided rows (C and A layout)
+            for ss in (sq, strided_sq):
+                solve_fast(cv, grid, w, pp, ss, np.nan, q)
+        solve_fast.disable_compile()   # other argument types: TypeError, the general path
         _WARM['seconds'] = time.perf_counter() - t0
         return _WARM['seconds']
 

@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba.extending import register_jitable
 
-from .construction import (A2, D_HI, D_LO, L, OFF, REACH, STRAIGHT, Z0, ELBOWS, chord, h_max,
-                           in_bend_limits, phi_of, snap)
+from .construction import (A2, D_HI, D_LO, ELBOWS, L, OFF, REACH, STRAIGHT, TWO_PI, Z0, chord,
+                           h_max, in_bend_limits, phi_of, snap)
 from .intervals import member_intervals
 from .newton import newton
 
@@ -55,21 +56,30 @@ def elbow_sign(t):
     return -1 if t > STRAIGHT else (1 if t < -STRAIGHT else 0)
 
 
+# Columns of the candidate table (one row per member: branch x insertion x elbows).
+C_LB, C_BRANCH, C_PHI, C_E1, C_E2, C_D, C_BASE, C_DI, C_CU, C_HU, C_PENDING = range(11)
+C_COLS = 11
+# Columns of the chord table (one row per branch x insertion).
+K_D, K_GAMMA, K_H0, K_HMAX, K_BMAX, K_DONE = range(6)
+K_COLS = 6
+
+
 @register_jitable
-def candidates(cv, x, y, sq, w, st, phi_s, ds, e1s, e2s):
-    """[(lower bound, branch, phi, e1, e2, d, base cost, insertion index)] for every member
-    at the insertions ds, stably sorted by the lower bound: plane-angle and insertion
-    distance plus, for an elbow whose sign differs from the seed's (e1s, e2s; 0 where the
-    seed is straight), the seed's own bend (a flipped bend has the other sign)."""
+def candidates(cv, x, y, sq, w, st, phi_s, ds, nd, e1s, e2s, cand, order):
+    """Fill cand (rows: C_* columns) with every member at the insertions ds[:nd] and order
+    with their row indices stably sorted by the lower bound; returns the member count.
+
+    The bound is the plane-angle and insertion distance (the member's base cost) plus, for
+    an elbow whose sign differs from the seed's (e1s, e2s; 0 where the seed is straight),
+    the seed's own bend (a flipped bend has the other sign)."""
     f1 = w[3] * st[1] * st[1]
     f2 = w[5] * st[3] * st[3]
-    out = [(0.0, 1, 0.0, 1, 1, 0.0, 0.0, 0)]
-    out.pop()
+    n = 0
     for branch in (1, -1):
         ok, phi = phi_of(cv, x, y, branch, phi_s)
         if not ok:
             continue
-        for di in range(len(ds)):
+        for di in range(nd):
             d = ds[di]
             dp, dd = phi - phi_s, d - sq[0]
             base = w[1] * dp * dp + w[0] * dd * dd
@@ -79,15 +89,64 @@ def candidates(cv, x, y, sq, w, st, phi_s, ds, e1s, e2s):
                     lb += f1
                 if e2s != 0 and e2 != e2s:
                     lb += f2
-                out.append((lb, branch, phi, e1, e2, d, base, di))
-    for i in range(1, len(out)):   # stable insertion sort by the bound
-        item = out[i]
+                cand[n, C_LB], cand[n, C_BRANCH], cand[n, C_PHI] = lb, branch, phi
+                cand[n, C_E1], cand[n, C_E2], cand[n, C_D] = e1, e2, d
+                cand[n, C_BASE], cand[n, C_DI], cand[n, C_PENDING] = base, di, 0.0
+                n += 1
+    for i in range(n):
+        order[i] = i
+    for i in range(1, n):   # stable insertion sort by the bound
+        item = order[i]
+        lb = cand[item, C_LB]
         j = i - 1
-        while j >= 0 and out[j][0] > item[0]:
-            out[j + 1] = out[j]
+        while j >= 0 and cand[order[j], C_LB] > lb:
+            order[j + 1] = order[j]
             j -= 1
-        out[j + 1] = item
-    return out
+        order[j + 1] = item
+    return n
+
+
+#: Relative slack of `bend_bound` (rounding never prunes a member that could win).
+BOUND_SLACK = 1e-9
+
+
+@register_jitable
+def beta_max(cv, D):
+    """The largest half-angle beta (rad) of a chord D (m): at h = 0, acos(D / 4L), plus slack."""
+    c = D / (4.0 * cv[L])
+    c = 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)
+    return math.acos(c) + 1e-9
+
+
+@register_jitable
+def bend_bound(w, st, gamma, e1, e2, bmax):
+    """A lower bound (>= 0) on sum_k w_{k+2} (theta_k(h) - st_k)^2 over every h of a member.
+
+    On a member theta_2 = -2 e1 beta, theta_4 = -2 e2 beta and theta_1 + theta_3 / 2 =
+    gamma + (3 e1 + e2) beta / 2 (mod 2 pi) depend on beta in [0, bmax] alone; by
+    Cauchy-Schwarz w2 r1^2 + w4 r3^2 >= W (r1 + r3 / 2)^2 with W = 4 w2 w4 / (w2 + 4 w4).
+    The bound is the least of that 1-D quadratic over beta and the nearest five turns,
+    shrunk by BOUND_SLACK. Used only to skip members (never to order them), so the policy's
+    answer is the same with it as without it."""
+    w2, w3, w4, w5 = w[2], w[3], w[4], w[5]
+    den = w2 + 4.0 * w4
+    W = 4.0 * w2 * w4 / den if den > 0.0 else 0.0
+    c = 0.5 * (3 * e1 + e2)
+    a2, a4 = 2.0 * e1, 2.0 * e2
+    kap = gamma - st[0] - 0.5 * st[2]
+    m0 = math.floor(-kap / TWO_PI + 0.5)
+    quad = 4.0 * (w3 + w5) + W * c * c
+    best = math.inf
+    for dm in (-2.0, -1.0, 0.0, 1.0, 2.0):
+        k = kap + (m0 + dm) * TWO_PI
+        lin = a2 * w3 * st[1] + a4 * w5 * st[3] + W * c * k
+        b = -lin / quad if quad > 0.0 else 0.0
+        b = 0.0 if b < 0.0 else (bmax if b > bmax else b)
+        r2, r4, r13 = a2 * b + st[1], a4 * b + st[3], k + c * b
+        v = w3 * r2 * r2 + w5 * r4 * r4 + W * r13 * r13
+        if v < best:
+            best = v
+    return best * (1.0 - BOUND_SLACK)
 
 
 @register_jitable
@@ -116,61 +175,88 @@ def best_member(cv, x, y, z, sq, w, has_held, held, grid):
     member to the seed sq (6,) for the target (x, y, z) (m, base_link), or found False.
 
     has_held, held: the insertion held at `held` (m), or free (the seed's, clipped; then the
-    other values of `grid` if nothing is admissible there). w: six joint weights."""
+    other values of `grid` if nothing is admissible there). w: six joint weights. The
+    members' and chords' working tables are two arrays made once per call."""
     phi_s, s1, s2, s3, s4, p4x, p4y, p4z = seed_info(cv, sq)
     st = (s1, s2, s3, s4)
     e1s, e2s = elbow_sign(s2), elbow_sign(s4)
     d0 = held if has_held else min(max(sq[0], cv[D_LO]), cv[D_HI])
     L2 = 2.0 * cv[L]
     reach = cv[REACH] * (1 + 1e-15)
+    ng = len(grid) + 1
+    cand = np.empty((8 * ng, C_COLS))
+    order = np.empty(8 * ng, np.int64)
+    chords = np.empty((2 * ng, K_COLS))
+    ds = np.empty(ng)
     for stage in range(2):
         if stage == 0:
-            ds = [d0]
+            ds[0] = d0
+            nd = 1
         else:   # nothing admissible at the seed's insertion: the rest of the grid (free insertion)
             if has_held:
                 break
-            ds = [v for v in grid if v != d0]
-            if len(ds) == 0:
+            nd = 0
+            for v in grid:
+                if v != d0:
+                    ds[nd] = v
+                    nd += 1
+            if nd == 0:
                 break
         found = False
         bc, bbranch, be1, be2, bd, bh, bphi = math.inf, 1, 1, 1, 0.0, 0.0, 0.0
         b1, b2, b3, b4 = 0.0, 0.0, 0.0, 0.0
-        pending = [(0.0, 0.0, 0.0, 1, 0.0, 1, 1, 0.0, 0.0, 0.0, 0.0)]
-        pending.pop()
-        nd = len(ds)
-        # chords per (branch, insertion): D, gamma, the seed's height, h_max; done flag
-        chords = [(0.0, 0.0, 0.0, 0.0)] * (2 * nd)
-        done = [False] * (2 * nd)
-        for lb, branch, phi, e1, e2, d, base, di in candidates(cv, x, y, sq, w, st, phi_s, ds,
-                                                               e1s, e2s):
+        for k in range(2 * nd):
+            chords[k, K_DONE] = 0.0
+        n = candidates(cv, x, y, sq, w, st, phi_s, ds, nd, e1s, e2s, cand, order)
+        n_pending = 0
+        for oi in range(n):
+            r = order[oi]
+            lb = cand[r, C_LB]
             if found and lb >= bc:
                 break
+            branch = 1 if cand[r, C_BRANCH] > 0.0 else -1
+            e1, e2 = int(cand[r, C_E1]), int(cand[r, C_E2])
+            d, base, di = cand[r, C_D], cand[r, C_BASE], int(cand[r, C_DI])
             key = (0 if branch > 0 else nd) + di
-            if not done[key]:
+            if chords[key, K_DONE] == 0.0:
                 D, gamma, cr, cz = chord(cv, x, y, z, branch, d)
-                h0 = seed_h(cv, p4x, p4y, p4z, phi, D, cr, cz, d)
-                chords[key] = (D, gamma, h0, h_max(cv, D))
-                done[key] = True
-            D, gamma, h0, hmax = chords[key]
+                chords[key, K_D], chords[key, K_GAMMA] = D, gamma
+                chords[key, K_H0] = seed_h(cv, p4x, p4y, p4z, cand[r, C_PHI], D, cr, cz, d)
+                chords[key, K_HMAX], chords[key, K_BMAX] = h_max(cv, D), beta_max(cv, D)
+                chords[key, K_DONE] = 1.0
+            D, gamma = chords[key, K_D], chords[key, K_GAMMA]
+            h0, hmax, bmax = chords[key, K_H0], chords[key, K_HMAX], chords[key, K_BMAX]
             if D > reach:
                 continue
+            if found and base + bend_bound(w, st, gamma, e1, e2, bmax) >= bc:
+                continue   # cannot beat the best (pending needs no entry: its cost >= bc)
             # the member over its whole geometric range |h| <= h_max, limits ignored
             c, h, t1, t2, t3, t4 = newton(L2, D, gamma, e1, e2, h0, -hmax, hmax, w, st, base,
                                           hmax)
             if in_bend_limits(cv, t1, t2, t3, t4):
                 if not found or c < bc:
                     found = True
-                    bc, bbranch, be1, be2, bd, bh, bphi = c, branch, e1, e2, d, h, phi
+                    bc, bbranch, be1, be2, bd, bh, bphi = c, branch, e1, e2, d, h, cand[r, C_PHI]
                     b1, b2, b3, b4 = t1, t2, t3, t4
             else:
-                pending.append((lb, c, h, branch, phi, e1, e2, d, base, D, gamma))
-        for lb, cu, hu, branch, phi, e1, e2, d, base, D, gamma in pending:
+                cand[r, C_CU], cand[r, C_HU], cand[r, C_PENDING] = c, h, 1.0
+                order[n_pending] = r   # visited slots are free: the pending list in visit order
+                n_pending += 1
+        for pi in range(n_pending):
+            r = order[pi]
+            lb, cu = cand[r, C_LB], cand[r, C_CU]
             if found and (lb >= bc or cu >= bc):
                 continue
-            ok, c, h, t1, t2, t3, t4 = member_slow(cv, D, gamma, e1, e2, hu, w, st, base)
+            branch = 1 if cand[r, C_BRANCH] > 0.0 else -1
+            e1, e2 = int(cand[r, C_E1]), int(cand[r, C_E2])
+            key = (0 if branch > 0 else nd) + int(cand[r, C_DI])
+            ok, c, h, t1, t2, t3, t4 = member_slow(cv, chords[key, K_D], chords[key, K_GAMMA],
+                                                   e1, e2, cand[r, C_HU], w, st,
+                                                   cand[r, C_BASE])
             if ok and (not found or c < bc):
                 found = True
-                bc, bbranch, be1, be2, bd, bh, bphi = c, branch, e1, e2, d, h, phi
+                bc, bbranch, be1, be2, bd, bh = c, branch, e1, e2, cand[r, C_D], h
+                bphi = cand[r, C_PHI]
                 b1, b2, b3, b4 = t1, t2, t3, t4
         if found:
             if abs(b2) <= STRAIGHT:

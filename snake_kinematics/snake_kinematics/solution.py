@@ -1,7 +1,6 @@
 """The IK answers as values: one target (IkSolution), a batch (BatchSolution). No rclpy."""
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -9,12 +8,14 @@ import numpy as np
 __all__ = ['IkSolution', 'BatchSolution']
 
 
-@dataclass(frozen=True)
-class IkSolution:
+class IkSolution(NamedTuple):
     """One IK answer. q (6,) ordered as model.joint_names; branch, elbows, h (m) and
     insertion (m) name its family member; error_m = |FK(q) - target| (m); method
     'geometric' (a family member) or 'dls' (damped-least-squares refinement, used only when
-    no family member is inside the limits; then h is nan); cost the policy's objective."""
+    no family member is inside the limits; then h is nan); cost the policy's objective.
+
+    A frozen value (a NamedTuple: made in well under a microsecond, as the per-call budget
+    of a compiled solve asks)."""
 
     q: np.ndarray
     branch: int

@@ -42,6 +42,7 @@ __all__ = ['IkSolver', 'solver_of', 'solve', 'solve_batch',
            'ik_family', 'configuration']
 
 
+NAN = math.nan
 #: Rows per thread below which solve_batch runs on the calling thread only.
 PARALLEL_MIN_ROWS = 2048
 _POOL: list = []
@@ -170,6 +171,19 @@ class IkSolver:
         minimising the weighted distance to the seed.
         Raises UnreachableError (reason, distance to the workspace, nearest reachable point).
         """
+        if score is None and self.compiled and type(target) is np.ndarray:
+            # one compiled call: checks, policy, q; anything unusual takes the general path
+            q = np.empty(6)
+            try:
+                r = C.solve_fast(self._cv, self._grid,
+                                 self._w if weights is None else self._weights(weights)[1],
+                                 target, self._home if seed is None else seed,
+                                 NAN if insertion is None else check_insertion(self.chain,
+                                                                               insertion), q)
+            except TypeError:   # not a writable 1-D float64 array (lists, ints, read-only)
+                r = None
+            if r is not None and r[0] == C.FOUND:
+                return IkSolution(q, r[1], (r[2], r[3]), r[4], r[5], r[6], 'geometric', r[7])
         x, y, z = check_target(target)
         held = check_insertion(self.chain, insertion)
         sq = self._seed(seed)
