@@ -6,7 +6,11 @@ Entries (all nopython, nogil; cv is the chain vector as a float64 array):
 - `solve_one(cv, x, y, z, sq, w, has_held, held, grid) -> out (ROW,)`: the default policy
   for one target; out as described by the OUT_* indices.
 - `solve_rows(cv, P, S, w, has_held, held, grid, out)`: the same for every row of P (N, 3)
-  with seeds S (N, 6), into out (N, ROW) (solve_batch runs it on one thread per core).
+  with seeds S (N, 6), into out (N, ROW), on the calling thread.
+- `solve_rows_parallel(...)`: the same, the rows split over numba's threads (parallel=True,
+  prange; `numba.set_num_threads` sets how many). Calls are serialised by
+  `PARALLEL_LOCK` (numba's workqueue layer, the fallback where neither TBB nor OpenMP is
+  installed, must not be entered from two threads at once).
 - `solve_fast(cv, grid, w, p, sq, held, q) -> (status, branch, e1, e2, h, insertion,
   error_m, cost)`: `IkSolver.solve`'s whole default path in one call: checks the target p
   (3,) and the seed sq (6,) (status NON_FINITE / BAD_SEED, the caller then raises as its
@@ -35,7 +39,7 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .intervals import family_rows
 from .policy import best_member
@@ -106,6 +110,16 @@ def solve_rows(cv, P, S, w, has_held, held, grid, out):
         _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i)
 
 
+@njit(cache=True, nogil=True, parallel=True)
+def solve_rows_parallel(cv, P, S, w, has_held, held, grid, out):
+    """solve_rows with the rows split over numba's threads (prange)."""
+    for i in prange(P.shape[0]):
+        _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i)
+
+
+PARALLEL_LOCK = threading.Lock()
+
+
 @njit(cache=True, nogil=True)
 def solve_fast(cv, grid, w, p, sq, held, q):
     """The default policy for one target p (3,) from the seed sq (6,), held insertion `held`
@@ -168,6 +182,8 @@ def warm_up() -> float:
             solve_one(cv, x, y, z, sq, w, has_held, held, grid)
             out = np.empty((1, ROW))
             solve_rows(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid, out)
+            solve_rows_parallel(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid,
+                                out)
         family_arrays(cv, x, y, z, grid)
         p, q = np.array([x, y, z]), np.empty(6)
         strided_p, strided_sq = np.zeros((3, 2))[:, 0], np.zeros((6, 2))[:, 0]

@@ -84,33 +84,54 @@ class IkFamily:
         max(2, round(n_h * its share of the member's admissible length)) equally spaced h
         values including both ends (an interval of zero length gets one). Every row is
         exact (reaches the target) and within the joint limits."""
-        rows_b, rows_e, rows_h, rows_d, rows_m = [], [], [], [], []
+        lo, hi, count, branch, e1, e2, ins, member = [], [], [], [], [], [], [], []
         for m_index, m in enumerate(self.members):
             total = m.h_length
-            for lo, hi in m.intervals:
-                if hi - lo <= 0.0:
-                    hs = np.array([lo])
-                else:
-                    k = max(2, int(round(n_h * (hi - lo) / total))) if total > 0 else 2
-                    hs = np.linspace(lo, hi, k)
-                rows_h.append(hs)
-                rows_b.append(np.full(hs.size, m.branch))
-                rows_e.append(np.tile(m.elbows, (hs.size, 1)))
-                rows_d.append(np.full(hs.size, m.insertion))
-                rows_m.append(np.full(hs.size, m_index))
-        if not rows_h:
+            for a, b in m.intervals:
+                k = 1 if b - a <= 0.0 else (
+                    max(2, int(round(n_h * (b - a) / total))) if total > 0 else 2)
+                lo.append(a)
+                hi.append(b)
+                count.append(k)
+                branch.append(m.branch)
+                e1.append(m.elbows[0])
+                e2.append(m.elbows[1])
+                ins.append(m.insertion)
+                member.append(m_index)
+        if not count:
             z = np.zeros(0)
             return FamilySamples(np.zeros((0, 6)), z.astype(int), np.zeros((0, 2), int), z, z,
                                  z.astype(int))
-        h = np.concatenate(rows_h)
-        branch = np.concatenate(rows_b).astype(int)
-        elbows = np.concatenate(rows_e).astype(int)
-        ins = np.concatenate(rows_d)
-        member = np.concatenate(rows_m).astype(int)
+        count = np.array(count)
+        h = spaced(np.array(lo), np.array(hi), count)
+        branch = np.repeat(np.array(branch, dtype=int), count)
+        elbows = np.stack([np.repeat(np.array(e1, dtype=int), count),
+                           np.repeat(np.array(e2, dtype=int), count)], axis=1)
+        ins = np.repeat(np.array(ins, dtype=float), count)
+        member = np.repeat(np.array(member, dtype=int), count)
         ch = self.chain if self.chain is not None else GeometricChain.of_model(self.model)
         q = configurations_of(ch, np.broadcast_to(self.target, (h.size, 3)), branch,
                               elbows[:, 0], elbows[:, 1], h, ins)
         return FamilySamples(q, branch, elbows, h, ins, member)
+
+
+def spaced(lo, hi, count) -> np.ndarray:
+    """np.linspace(lo[j], hi[j], count[j]) for every interval j, concatenated (one value, lo,
+    where count is 1): the same arithmetic as numpy's linspace (i * step + lo, the last value
+    set to hi; i / div * delta + lo where the step underflows to 0), in a few array calls."""
+    starts = np.cumsum(count) - count
+    i = (np.arange(int(count.sum())) - np.repeat(starts, count)).astype(float)
+    div = np.maximum(count - 1, 1).astype(float)
+    delta = hi - lo
+    step = delta / div
+    rep = np.repeat
+    tiny = rep(step == 0, count)
+    h = np.where(tiny, i / rep(div, count) * rep(delta, count), i * rep(step, count))
+    h += rep(lo, count)
+    ends = count > 1
+    h[(starts + count - 1)[ends]] = hi[ends]
+    h[starts[~ends]] = lo[~ends]   # exactly lo (-0.0 included)
+    return h
 
 
 def build_family(model, ch: GeometricChain, target, insertion, grid, family_rows) -> IkFamily:

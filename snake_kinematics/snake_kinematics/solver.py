@@ -19,9 +19,9 @@ import math
 import os
 import threading
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Sequence
 
+import numba
 import numpy as np
 
 from . import compiled as C
@@ -45,15 +45,6 @@ __all__ = ['IkSolver', 'solver_of', 'solve', 'solve_batch',
 NAN = math.nan
 #: Rows per thread below which solve_batch runs on the calling thread only.
 PARALLEL_MIN_ROWS = 2048
-_POOL: list = []
-_POOL_LOCK = threading.Lock()
-
-
-def _pool(n: int) -> ThreadPoolExecutor:
-    with _POOL_LOCK:
-        if not _POOL:
-            _POOL.append(ThreadPoolExecutor(max_workers=n, thread_name_prefix='snake-ik'))
-        return _POOL[0]
 
 
 class IkSolver:
@@ -251,7 +242,7 @@ class IkSolver:
         seeds: None (the default seed for every row), one (6,) seed for all rows, or (N, 6).
         Failed rows have ok False, nan q and their UnreachableError in `errors`; a target
         array that is not (N, 3) raises UnreachableError('bad_shape'). The compiled path
-        runs the rows on `threads` threads (the kernel releases the GIL)."""
+        runs the rows on `threads` of numba's threads (compiled.solve_rows_parallel)."""
         if not self.compiled:
             return solve_batch_numpy(self, targets, seeds, weights, insertion, refine)
         P, S, n = batch_inputs(self.chain, targets, seeds)
@@ -261,16 +252,12 @@ class IkSolver:
         S = np.ascontiguousarray(S, dtype=float)
         out = np.empty((n, C.ROW))
         args = (self._cv, wa, held is not None, 0.0 if held is None else held, self._grid)
-        k = min(self.threads, n // PARALLEL_MIN_ROWS)
-        if k <= 1:
+        if min(self.threads, n // PARALLEL_MIN_ROWS) <= 1:
             C.solve_rows(self._cv, P, S, wa, args[2], args[3], args[4], out)
         else:
-            cuts = np.linspace(0, n, k + 1).astype(int)
-            jobs = [_pool(self.threads).submit(C.solve_rows, self._cv, P[a:b], S[a:b], wa,
-                                               args[2], args[3], args[4], out[a:b])
-                    for a, b in zip(cuts[:-1], cuts[1:])]
-            for j in jobs:
-                j.result()
+            with C.PARALLEL_LOCK:
+                numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+                C.solve_rows_parallel(self._cv, P, S, wa, args[2], args[3], args[4], out)
         found = out[:, C.OUT_FOUND] == C.FOUND
         res = BatchSolution(np.where(found[:, None], out[:, C.OUT_Q:C.OUT_Q + 6], np.nan),
                             np.where(found, out[:, C.OUT_BRANCH], 0).astype(int),
