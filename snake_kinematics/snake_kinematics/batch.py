@@ -1,4 +1,5 @@
-"""The numpy batch path: the reference the compiled batch is tested against.
+"""
+The numpy batch path: the reference the compiled batch is tested against.
 
 `solve_batch_numpy(solver, ...)` answers every row as `solve` does: its eight members
 (branch x elbows) at the seed's insertion (clipped, or the held one) visited in the order of
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .chain import GeometricChain, check_insertion
+from .chain import check_insertion, GeometricChain
 from .construction import ELBOWS, STRAIGHT
 from .errors import UnreachableError
 from .newton import COST_TOL, NEWTON_ITERS, STEP_TOL
@@ -105,8 +106,12 @@ def fill_row(solver, res: BatchSolution, i: int, target, seed, weights, insertio
 
 
 def newton_vec(L2, D, gam, e1, e2, h0, hmax, w, st, base, iters=NEWTON_ITERS):
-    """newton.newton for arrays (one row per target, e1 and e2 per row or scalar),
-    lo = -h_max, hi = h_max. Returns (cost, h, (theta_1..theta_4)) of each row's best iterate."""
+    """
+    Run newton.newton over arrays, one row per target.
+
+    newton.newton for arrays (one row per target, e1 and e2 per row or scalar),
+    lo = -h_max, hi = h_max. Returns (cost, h, (theta_1..theta_4)) of each row's best iterate.
+    """
     w2, w3, w4, w5 = w[2], w[3], w[4], w[5]
     s1, s2, s3, s4 = st
     hd = 0.5 * D
@@ -179,12 +184,14 @@ E2 = np.array([e[1] for e in ELBOWS], float)
 
 
 def vector_rows(ch, P, S, w, held):
-    """The vector path for a chunk; 'fast' marks the rows it answered exactly as solve.
+    """
+    Run the vector path for a chunk; 'fast' marks the rows it answered exactly as solve.
 
     The members are visited as `solve` visits them: each row's eight (branch, elbows) in the
     order of their lower bounds, a member computed only for the rows whose bound is still
     below their best admissible cost so far (all rows of step j at once, whatever member is
-    j-th for each)."""
+    j-th for each).
+    """
     m = P.shape[0]
     rows = np.arange(m)
     x, y, z = P[:, 0], P[:, 1], P[:, 2]

@@ -1,4 +1,5 @@
-"""The chain's numbers, read once from a RobotModel, and the input checks every entry uses.
+"""
+The chain's numbers, read once from a RobotModel, and the input checks every entry uses.
 
 `GeometricChain.of_model(model)` checks that the model is a prismatic + plane + four equal
 parallel bends chain (the ROBOT.md DH layout) and keeps what the construction needs as
@@ -7,8 +8,8 @@ plain floats, plus `vector`, the same numbers as one flat tuple for the scalar k
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Sequence
 
 import numpy as np
@@ -22,7 +23,8 @@ __all__ = ['GeometricChain', 'default_weights', 'check_target', 'check_insertion
 
 @dataclass(frozen=True)
 class GeometricChain:
-    """What the construction needs from the model, as plain floats (checked to fit it).
+    """
+    What the construction needs from the model, as plain floats (checked to fit it).
 
     z0: d of joint 1 at q1 = 0 (m); a2: length of link 2 (m); L: each bend link (m);
     d_lo, d_hi: insertion range (m); phi_lo, phi_hi: plane-angle limits (rad, DH angle);
@@ -50,12 +52,12 @@ class GeometricChain:
 
     @property
     def reach(self) -> float:
-        """The four bend links' length 4 L (m)."""
+        """Return the four bend links' length 4 L (m)."""
         return 4.0 * self.L
 
     @classmethod
     def of_model(cls, model) -> 'GeometricChain':
-        """The chain of a RobotModel; ValueError if it is not the ROBOT.md layout."""
+        """Return the chain of a RobotModel; ValueError if it is not the ROBOT.md layout."""
         types = tuple(model.joint_types)
         if types != ('prismatic',) + ('revolute',) * 5:
             raise ValueError(f'geometric IK needs a prismatic joint and five revolute joints, '
@@ -86,9 +88,13 @@ class GeometricChain:
 
 
 def core_radius(ll: float, lo: Sequence[float], hi: Sequence[float]) -> float:
-    """Least |tip - P_R2| (m) of four links of length ll whose last three turning angles
+    """
+    Return the least distance from P_R2 the folded bend chain reaches (m).
+
+    Least |tip - P_R2| (m) of four links of length ll whose last three turning angles
     stay in [lo, hi] (theta_1 only rotates the chain). Zero when the chain can fold onto
-    P_R2. A 61^3 grid, then a pattern search inside the box."""
+    P_R2. A 61^3 grid, then a pattern search inside the box.
+    """
     g = [np.linspace(lo[k], hi[k], 61) for k in range(3)]
     t2, t3, t4 = np.meshgrid(*g, indexing='ij')
 
@@ -119,8 +125,12 @@ def core_radius(ll: float, lo: Sequence[float], hi: Sequence[float]) -> float:
 
 
 def default_weights(model) -> np.ndarray:
-    """Default joint-distance weights: 1 / v_max^2 per joint, so that the weighted distance
-    sum_k w_k (q_k - seed_k)^2 is the squared time each joint needs at full speed (s^2)."""
+    """
+    Return the default joint-distance weights 1 / v_max^2 (s^2 per unit^2).
+
+    Default joint-distance weights: 1 / v_max^2 per joint, so that the weighted distance
+    sum_k w_k (q_k - seed_k)^2 is the squared time each joint needs at full speed (s^2).
+    """
     return 1.0 / np.asarray(model.velocity_limit, dtype=float) ** 2
 
 
@@ -163,7 +173,7 @@ def check_insertion(ch: GeometricChain, insertion) -> float | None:
 
 
 def insertion_grid(ch: GeometricChain, n: int = 5) -> tuple[float, ...]:
-    """n equally spaced insertions over the range (m)."""
+    """Return n equally spaced insertions over the range (m)."""
     if ch.d_hi - ch.d_lo <= 0:
         return (ch.d_lo,)
     return tuple(float(v) for v in np.linspace(ch.d_lo, ch.d_hi, n))

@@ -12,7 +12,8 @@ REASONS = ('out_of_reach', 'inside_core', 'joint_limits', 'non_finite', 'bad_sha
 
 
 class UnreachableError(ValueError):
-    """No in-limit configuration reaches the target (or the target is not a finite 3-vector).
+    """
+    No in-limit configuration reaches the target (or the target is not a finite 3-vector).
 
     reason: one of REASONS —
         'out_of_reach'  farther than the four bend links (4 L) from every P_R2;

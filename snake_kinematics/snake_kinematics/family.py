@@ -1,4 +1,7 @@
-"""The redundancy family of one target as values: its members, their admissible h-intervals
+"""
+The redundancy family of one target as values, and its configurations.
+
+The redundancy family of one target as values: its members, their admissible h-intervals
 and configurations sampled across them; one member's configuration at a given h.
 
 Built from the scalar kernels (construction.py, intervals.py) that an `IkSolver` runs
@@ -13,7 +16,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from . import construction as K
-from .chain import GeometricChain, check_insertion, check_target
+from .chain import check_insertion, check_target, GeometricChain
 from .errors import UnreachableError
 
 __all__ = ['FamilyMember', 'FamilySamples', 'IkFamily', 'build_family', 'member_configuration',
@@ -22,7 +25,10 @@ __all__ = ['FamilyMember', 'FamilySamples', 'IkFamily', 'build_family', 'member_
 
 @dataclass(frozen=True)
 class FamilyMember:
-    """One admissible member of the family: branch (+1/-1), elbows (e1, e2), insertion (m),
+    """
+    One admissible member of the family and its admissible h-intervals.
+
+    One admissible member of the family: branch (+1/-1), elbows (e1, e2), insertion (m),
     and the closed h-intervals (m) on which every joint is inside its limits.
 
     phi: the plane joint value of this branch (rad); D: chord |P_R2 P_T| (m);
@@ -45,9 +51,13 @@ class FamilyMember:
 
 
 class FamilySamples(NamedTuple):
-    """Configurations sampled across a family, one row each: q (K, 6) ordered as
+    """
+    Configurations sampled across a family, one row each.
+
+    Configurations sampled across a family, one row each: q (K, 6) ordered as
     model.joint_names, branch (K,), elbows (K, 2), h (K,) m, insertion (K,) m, and member (K,)
-    the index of the row's member in IkFamily.members."""
+    the index of the row's member in IkFamily.members.
+    """
 
     q: np.ndarray
     branch: np.ndarray
@@ -59,7 +69,8 @@ class FamilySamples(NamedTuple):
 
 @dataclass(frozen=True)
 class IkFamily:
-    """Every admissible (branch, elbows, insertion, h-interval) for one target.
+    """
+    Every admissible (branch, elbows, insertion, h-interval) for one target.
 
     target: (3,) base_link (m); insertions: the insertion values the family was built at
     (the held value, or a grid over the range when insertion is free); members: the
@@ -80,10 +91,14 @@ class IkFamily:
         return bool(self.members)
 
     def configurations(self, n_h: int = 16) -> FamilySamples:
-        """Configurations sampled across all members and intervals: each interval gets
+        """
+        Sample configurations across all members and intervals.
+
+        Configurations sampled across all members and intervals: each interval gets
         max(2, round(n_h * its share of the member's admissible length)) equally spaced h
         values including both ends (an interval of zero length gets one). Every row is
-        exact (reaches the target) and within the joint limits."""
+        exact (reaches the target) and within the joint limits.
+        """
         lo, hi, count, branch, e1, e2, ins, member = [], [], [], [], [], [], [], []
         for m_index, m in enumerate(self.members):
             total = m.h_length
@@ -116,9 +131,13 @@ class IkFamily:
 
 
 def spaced(lo, hi, count) -> np.ndarray:
-    """np.linspace(lo[j], hi[j], count[j]) for every interval j, concatenated (one value, lo,
+    """
+    Return numpy's linspace of every interval, concatenated.
+
+    np.linspace(lo[j], hi[j], count[j]) for every interval j, concatenated (one value, lo,
     where count is 1): the same arithmetic as numpy's linspace (i * step + lo, the last value
-    set to hi; i / div * delta + lo where the step underflows to 0), in a few array calls."""
+    set to hi; i / div * delta + lo where the step underflows to 0), in a few array calls.
+    """
     starts = np.cumsum(count) - count
     i = (np.arange(int(count.sum())) - np.repeat(starts, count)).astype(float)
     div = np.maximum(count - 1, 1).astype(float)
@@ -135,8 +154,12 @@ def spaced(lo, hi, count) -> np.ndarray:
 
 
 def build_family(model, ch: GeometricChain, target, insertion, grid, family_rows) -> IkFamily:
-    """The IkFamily of `target` (m) at the held insertion, or over `grid` (m) when it is None;
-    family_rows(x, y, z, ds) runs intervals.family_rows, compiled or not (same answers)."""
+    """
+    Build the IkFamily of one target at the held insertion or over a grid.
+
+    The IkFamily of `target` (m) at the held insertion, or over `grid` (m) when it is None;
+    family_rows(x, y, z, ds) runs intervals.family_rows, compiled or not (same answers).
+    """
     x, y, z = check_target(target)
     held = check_insertion(ch, insertion)
     ds = (held,) if held is not None else tuple(grid)
@@ -153,10 +176,14 @@ def build_family(model, ch: GeometricChain, target, insertion, grid, family_rows
 
 def member_configuration(ch: GeometricChain, target, branch: int, elbows: Sequence[int],
                          h: float, insertion: float, nearest_outside) -> np.ndarray:
-    """q (6,) of one member at height h (m): exact for the target, NOT checked against the
+    """
+    Return q (6,) of one member at height h (m), limits not checked.
+
+    q (6,) of one member at height h (m): exact for the target, NOT checked against the
     bend limits. Raises UnreachableError('out_of_reach') if the chord is longer than 4L or
     |h| exceeds sqrt(4L^2 - D^2/4), ValueError for a bad branch, elbow or insertion.
-    nearest_outside(ch, x, y, z) gives the error's (distance, point, q)."""
+    nearest_outside(ch, x, y, z) gives the error's (distance, point, q).
+    """
     x, y, z = check_target(target)
     if branch not in (1, -1) or len(elbows) != 2 or any(e not in (1, -1) for e in elbows):
         raise ValueError(f'branch must be +1 or -1 and elbows two of +1/-1; '
@@ -184,8 +211,12 @@ def _wrap_vec(a):
 
 
 def configurations_of(ch: GeometricChain, targets, branch, e1, e2, h, d) -> np.ndarray:
-    """q (N, 6) for N member rows (numpy; no limit check; |h| beyond the range is clipped;
-    angles within LIMIT_SNAP outside a limit are snapped onto it)."""
+    """
+    Return q (N, 6) for N member rows (numpy).
+
+    q (N, 6) for N member rows (numpy; no limit check; |h| beyond the range is clipped;
+    angles within LIMIT_SNAP outside a limit are snapped onto it).
+    """
     targets = np.asarray(targets, float)
     x, y, z = targets[:, 0], targets[:, 1], targets[:, 2]
     branch = np.asarray(branch, float)

@@ -1,4 +1,7 @@
-"""Exact geometric inverse kinematics of the P5R snake robot over its whole redundancy family:
+"""
+Exact geometric IK of the P5R snake robot: the public API in one place.
+
+Exact geometric inverse kinematics of the P5R snake robot over its whole redundancy family:
 the public API in one place (the names other packages import).
 
 The construction is the paper's Section 3.2.1 (construction.py); the admissible h-sets
@@ -18,12 +21,12 @@ Units SI, joint vectors ordered as `model.joint_names`, targets in base_link. No
 """
 from __future__ import annotations
 
-from .chain import GeometricChain, default_weights
+from .chain import default_weights, GeometricChain
 from .errors import REASONS, UnreachableError
 from .family import FamilyMember, FamilySamples, IkFamily
 from .newton import NEWTON_ITERS
 from .solution import BatchSolution, IkSolution
-from .solver import IkSolver, configuration, ik_family, solve, solve_batch, solver_of
+from .solver import configuration, ik_family, IkSolver, solve, solve_batch, solver_of
 
 __all__ = [
     'UnreachableError', 'REASONS', 'FamilyMember', 'FamilySamples', 'IkFamily', 'IkSolution',
@@ -33,7 +36,11 @@ __all__ = [
 
 
 def chain_of(model) -> GeometricChain:
-    """The GeometricChain of a RobotModel (that of solver_of(model), so the kernels are
+    """
+    Return the GeometricChain of a RobotModel (that of solver_of(model)).
+
+    The GeometricChain of a RobotModel (that of solver_of(model), so the kernels are
     ready after this call); ValueError if the model is not a prismatic + plane + four equal
-    parallel bends chain."""
+    parallel bends chain.
+    """
     return solver_of(model).chain

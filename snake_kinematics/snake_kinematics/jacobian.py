@@ -1,4 +1,7 @@
-"""Analytic position Jacobian of the tip and a damped-least-squares (DLS) refinement with
+"""
+Analytic position Jacobian of the tip and a clamped DLS refinement.
+
+Analytic position Jacobian of the tip and a damped-least-squares (DLS) refinement with
 joint clamping and a step cap.
 
 The geometric family (family.py, policy.py) answers every reachable target exactly; DLS is used
@@ -21,10 +24,12 @@ __all__ = ['position_jacobian', 'dls_refine', 'nearest_reachable', 'dls_step', '
 
 
 def position_jacobian(model, q) -> np.ndarray:
-    """d tip / d q (3, 6) in base_link at q (6,) — or (..., 3, 6) for q (..., 6).
+    """
+    Return d tip / d q (3, 6) in base_link at q (6,) — or (..., 3, 6) for q (..., 6).
 
     Prismatic joint i: z_{i-1}; revolute joint i: z_{i-1} x (p_tip - o_{i-1}), with z_{i-1},
-    o_{i-1} the axis and origin of DH frame i-1."""
+    o_{i-1} the axis and origin of DH frame i-1.
+    """
     T = frame_poses(model, np.asarray(q, dtype=float))
     z = T[..., :-1, :3, 2]
     o = T[..., :-1, :3, 3]
@@ -41,9 +46,13 @@ def dls_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
 
 
 def _iterate(model, target, q, lo, hi, iters, tol, damping, max_step):
-    """DLS from q inside [lo, hi]: joints at a limit that the step would push further out are
+    """
+    Run clamped DLS from q inside [lo, hi].
+
+    DLS from q inside [lo, hi]: joints at a limit that the step would push further out are
     frozen (their Jacobian column removed) and the step recomputed; steps are capped at
-    max_step (rad or m) and clamped into the limits. Returns the best (q, error) seen."""
+    max_step (rad or m) and clamped into the limits. Returns the best (q, error) seen.
+    """
     best_q, best_e = q.copy(), math.inf
     for _ in range(iters):
         T = frame_poses(model, q)
@@ -73,16 +82,24 @@ def _iterate(model, target, q, lo, hi, iters, tol, damping, max_step):
 
 
 def fk_cloud(model, n: int = 20_000) -> tuple[np.ndarray, np.ndarray]:
-    """(Q, P): n in-limit configurations (a fixed random draw) and their tips (m), the
-    start pool of the DLS searches (an IkSolver builds it once, on first need)."""
+    """
+    Return (Q, P): n in-limit configurations and their tips (m).
+
+    (Q, P): n in-limit configurations (a fixed random draw) and their tips (m), the
+    start pool of the DLS searches (an IkSolver builds it once, on first need).
+    """
     rng = np.random.default_rng(20200386)
     Q = rng.uniform(model.lower, model.upper, size=(n, model.n_joints))
     return Q, frame_poses(model, Q)[:, -1, :3, 3]
 
 
 def _starts(model, ch: GeometricChain, cloud, target, seed_q, n_random: int):
-    """Start configurations: the seed, the zero pose, limit-clipped family members and the
-    n_random configurations of the FK cloud whose tips are nearest the target."""
+    """
+    Return the start configurations of the DLS searches.
+
+    Start configurations: the seed, the zero pose, limit-clipped family members and the
+    n_random configurations of the FK cloud whose tips are nearest the target.
+    """
     lo, hi = np.asarray(model.lower, float), np.asarray(model.upper, float)
     starts = [np.clip(seed_q, lo, hi), np.clip(np.zeros(model.n_joints), lo, hi)]
     # family members with the limits ignored, clipped into them: close to the target already
@@ -112,10 +129,14 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
                iters: int = 100, damping: float = 1e-3, max_step: float = 0.2,
                n_random: int = 12, chain: GeometricChain | None = None,
                cloud=None) -> tuple[np.ndarray, float] | None:
-    """An in-limit q reaching `target` within `tol` m by clamped DLS from several starts
+    """
+    Find an in-limit q reaching `target` by clamped DLS, or None.
+
+    An in-limit q reaching `target` within `tol` m by clamped DLS from several starts
     (see _starts), or None.
     insertion: held value (the insertion joint is then fixed), or None (free).
-    chain, cloud: the model's GeometricChain and `fk_cloud` (built here if not given)."""
+    chain, cloud: the model's GeometricChain and `fk_cloud` (built here if not given).
+    """
     chain = chain if chain is not None else GeometricChain.of_model(model)
     target = np.asarray(target, dtype=float)
     lo, hi = np.asarray(model.lower, float).copy(), np.asarray(model.upper, float).copy()
@@ -134,10 +155,14 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
 
 def nearest_reachable(model, target, seed_q, insertion: float | None = None, iters: int = 200,
                       n_random: int = 16, chain: GeometricChain | None = None, cloud=None):
-    """(point (3,), q (6,)): the in-limit configuration (insertion held if given) whose tip
+    """
+    Return the in-limit (point, q) whose tip comes closest to `target`.
+
+    (point (3,), q (6,)): the in-limit configuration (insertion held if given) whose tip
     comes closest to `target`, by clamped DLS from several starts (a local search from the
     nearest points of a 20 000-pose FK sample: the nearest found, not a certificate).
-    chain, cloud: as in dls_refine."""
+    chain, cloud: as in dls_refine.
+    """
     chain = chain if chain is not None else GeometricChain.of_model(model)
     target = np.asarray(target, dtype=float)
     lo, hi = np.asarray(model.lower, float).copy(), np.asarray(model.upper, float).copy()

@@ -9,13 +9,17 @@ __all__ = ['IkSolution', 'BatchSolution']
 
 
 class IkSolution(NamedTuple):
-    """One IK answer. q (6,) ordered as model.joint_names; branch, elbows, h (m) and
-    insertion (m) name its family member; error_m = |FK(q) - target| (m); method
-    'geometric' (a family member) or 'dls' (damped-least-squares refinement, used only when
-    no family member is inside the limits; then h is nan); cost the policy's objective.
+    """
+    One IK answer.
+
+    q (6,) ordered as model.joint_names; branch, elbows, h (m) and insertion (m) name its family
+    member; error_m = |FK(q) - target| (m); method 'geometric' (a family member) or 'dls'
+    (damped-least-squares refinement, used only when no family member is inside the limits; then h
+    is nan); cost the policy's objective.
 
     A frozen value (a NamedTuple: made in well under a microsecond, as the per-call budget
-    of a compiled solve asks)."""
+    of a compiled solve asks).
+    """
 
     q: np.ndarray
     branch: int
@@ -28,9 +32,13 @@ class IkSolution(NamedTuple):
 
 
 class BatchSolution(NamedTuple):
-    """solve_batch's answer, row i for target i: q (N, 6), branch (N,), elbows (N, 2),
+    """
+    solve_batch's answer, one row per target.
+
+    solve_batch's answer, row i for target i: q (N, 6), branch (N,), elbows (N, 2),
     h (N,), insertion (N,), error_m (N,), method (N,) str, ok (N,) bool; errors (N,) holds
-    the UnreachableError of a failed row (None where ok)."""
+    the UnreachableError of a failed row (None where ok).
+    """
 
     q: np.ndarray
     branch: np.ndarray

@@ -1,4 +1,5 @@
-"""The IK solver object and the public API: one target, a batch, the family, one member.
+"""
+The IK solver object and the public API: one target, a batch, the family, one member.
 
 `IkSolver(model)` holds everything precomputed for a model (as pinocchio's
 `model.createData()` or ruckig's `Ruckig(dofs, dt)` do): the GeometricChain and its
@@ -15,10 +16,10 @@ Units SI; joint vectors ordered as `model.joint_names`; targets in base_link. No
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 import math
 import os
 import threading
-from collections import OrderedDict
 from typing import Callable, Sequence
 
 import numba
@@ -27,13 +28,13 @@ import numpy as np
 from . import compiled as C
 from . import construction as K
 from .batch import batch_inputs, batch_weights, fill_row, solve_batch_numpy
-from .chain import GeometricChain, check_insertion, check_target, default_weights, insertion_grid
-from .solution import BatchSolution, IkSolution
+from .chain import check_insertion, check_target, default_weights, GeometricChain, insertion_grid
 from .errors import UnreachableError
-from .family import IkFamily, build_family, member_configuration
+from .family import build_family, IkFamily, member_configuration
 from .intervals import family_rows
 from .jacobian import dls_refine, fk_cloud
 from .policy import best_member
+from .solution import BatchSolution, IkSolution
 from .unreachable import classify_unreachable, min_chord, nearest_outside
 
 C.start_warm_up()
@@ -48,7 +49,8 @@ PARALLEL_MIN_ROWS = 2048
 
 
 class IkSolver:
-    """The geometric IK of one RobotModel with its precomputed state (see the module doc).
+    """
+    The geometric IK of one RobotModel with its precomputed state (see the module doc).
 
     compiled: run the numba kernels (True, the default) or the plain-Python / numpy
     reference (False). threads: worker threads of solve_batch (default: the CPU count).
@@ -73,13 +75,13 @@ class IkSolver:
     # -------------------------------------------------------------- inputs
 
     def cloud(self):
-        """The DLS start pool (jacobian.fk_cloud), built on first need."""
+        """Return the DLS start pool (jacobian.fk_cloud), built on first need."""
         if self._cloud is None:
             self._cloud = fk_cloud(self.model)
         return self._cloud
 
     def _seed(self, seed):
-        """The seed as a C-contiguous float64 (6,) array (the zero pose clipped if None)."""
+        """Return the seed as a C-contiguous float64 (6,) array (the zero pose clipped if None)."""
         if seed is None:
             return self._home
         if isinstance(seed, np.ndarray) and seed.shape == (6,) and seed.dtype == np.float64:
@@ -143,7 +145,8 @@ class IkSolver:
     def solve(self, target, seed=None, weights=None, score: Callable | None = None,
               insertion: float | None = None, score_weight: float = 1.0, n_h: int = 32,
               refine: bool = True) -> IkSolution:
-        """One IK answer for `target` (3,) in base_link (m).
+        """
+        Solve one target (3,) in base_link (m).
 
         seed: (6,) configuration to stay close to (default: the zero pose clipped to the
             limits).
@@ -214,9 +217,12 @@ class IkSolver:
         return IkSolution(q, branch, elbows, h, d, err, 'geometric', float(total[k]))
 
     def _fallback(self, x, y, z, seed_q, w, held, refine) -> IkSolution:
-        """No admissible family member: damped least squares inside the limits, else raise.
-        A DLS answer has h = nan; its branch and elbows are read off the configuration (the
-        plane angle's side of the target, the signs of bend_2 and bend_4; 0 when straight)."""
+        """
+        No admissible family member: damped least squares inside the limits, else raise.
+
+        A DLS answer has h = nan; its branch and elbows are read off the configuration (the plane
+        angle's side of the target, the signs of bend_2 and bend_4; 0 when straight).
+        """
         ch = self.chain
         if min_chord(ch, x, y, z, held) > ch.reach:
             raise classify_unreachable(self.model, ch, x, y, z, seed_q, held)
@@ -237,12 +243,14 @@ class IkSolver:
 
     def solve_batch(self, targets, seeds=None, weights=None, insertion: float | None = None,
                     refine: bool = True) -> BatchSolution:
-        """solve() for N targets (N, 3): row i equals solve(targets[i], seed=seeds[i]).
+        """
+        solve() for N targets (N, 3): row i equals solve(targets[i], seed=seeds[i]).
 
         seeds: None (the default seed for every row), one (6,) seed for all rows, or (N, 6).
         Failed rows have ok False, nan q and their UnreachableError in `errors`; a target
         array that is not (N, 3) raises UnreachableError('bad_shape'). The compiled path
-        runs the rows on `threads` of numba's threads (compiled.solve_rows_parallel)."""
+        runs the rows on `threads` of numba's threads (compiled.solve_rows_parallel).
+        """
         if not self.compiled:
             return solve_batch_numpy(self, targets, seeds, weights, insertion, refine)
         P, S, n = batch_inputs(self.chain, targets, seeds)
@@ -275,7 +283,8 @@ class IkSolver:
     # -------------------------------------------------------------- the family
 
     def family(self, target, insertion: float | None = None, n_insertion: int = 5) -> IkFamily:
-        """The admissible family for `target` (3,) in base_link (m).
+        """
+        Return the admissible family for `target` (3,) in base_link (m).
 
         Each member is (branch +1/-1, elbows (e1, e2) in {+1, -1}^2, insertion (m)) with the
         closed h-intervals (m) on which every joint is inside its limits, found from
@@ -283,7 +292,8 @@ class IkSolver:
         joint there; None builds the family at `n_insertion` equally spaced insertion values
         over its range. Members without any admissible h are left out, so an empty family
         means no member of the construction is inside the limits at those insertions.
-        Raises UnreachableError('bad_shape' / 'non_finite') for a bad target."""
+        Raises UnreachableError('bad_shape' / 'non_finite') for a bad target.
+        """
         grid = self.grid if n_insertion == 5 else insertion_grid(self.chain, n_insertion)
         if self.compiled:
             cv = self._cv
@@ -299,10 +309,14 @@ class IkSolver:
 
     def configuration(self, target, branch: int, elbows: Sequence[int], h: float,
                       insertion: float) -> np.ndarray:
-        """q (6,) of one member at height h (m): exact for the target, NOT checked against
+        """
+        Return q (6,) of one member at height h (m), limits not checked.
+
+        q (6,) of one member at height h (m): exact for the target, NOT checked against
         the bend limits (use `model.within_limits(q)` or pick h inside the member's
         intervals). Raises UnreachableError('out_of_reach') if the chord is longer than 4L
-        or |h| exceeds sqrt(4L^2 - D^2/4), ValueError for a bad branch, elbow or insertion."""
+        or |h| exceeds sqrt(4L^2 - D^2/4), ValueError for a bad branch, elbow or insertion.
+        """
         return member_configuration(self.chain, target, branch, elbows, h, insertion,
                                     nearest_outside)
 
@@ -315,8 +329,12 @@ _SOLVERS_LOCK = threading.Lock()
 
 
 def solver_of(model) -> IkSolver:
-    """The IkSolver the module functions use for `model` (made on first use, then kept
-    for the last few model objects)."""
+    """
+    Return the IkSolver the module functions use for `model`.
+
+    The IkSolver the module functions use for `model` (made on first use, then kept
+    for the last few model objects).
+    """
     key = id(model)
     hit = _SOLVERS.get(key)
     if hit is not None and hit[0] is model:
@@ -353,5 +371,9 @@ def ik_family(model, target, insertion: float | None = None, n_insertion: int = 
 
 def configuration(model, target, branch: int, elbows: Sequence[int], h: float,
                   insertion: float) -> np.ndarray:
-    """`IkSolver.configuration` on solver_of(model)."""
+    """
+    Return q (6,) of one member at height h (m), limits not checked.
+
+    `IkSolver.configuration` on solver_of(model).
+    """
     return solver_of(model).configuration(target, branch, elbows, h, insertion)

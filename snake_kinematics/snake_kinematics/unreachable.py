@@ -1,4 +1,5 @@
-"""Unreachable targets: which reason, how far from the workspace, the nearest reachable point.
+"""
+Unreachable targets: which reason, how far from the workspace, the nearest reachable point.
 
 Called only after the family and the DLS fallback found nothing. 'out_of_reach' is exact
 (the stretched chain from the nearest P_R2); 'inside_core' and 'joint_limits' carry the
@@ -17,9 +18,13 @@ __all__ = ['nearest_outside', 'min_chord', 'classify_unreachable']
 
 
 def nearest_outside(ch: GeometricChain, x: float, y: float, z: float, held: float | None = None):
-    """(distance m, nearest point (3,), q (6,)) for a target beyond 4L of every P_R2: the
+    """
+    Return the distance, nearest point and q for a target beyond reach.
+
+    (distance m, nearest point (3,), q (6,)) for a target beyond 4L of every P_R2: the
     stretched chain pointing at it from the nearest P_R2 (branch +1, insertion clipped to
-    the target height, or held)."""
+    the target height, or held).
+    """
     cv = ch.vector
     d = held if held is not None else min(max(z - ch.z0, ch.d_lo), ch.d_hi)
     phi = 0.0
@@ -34,15 +39,19 @@ def nearest_outside(ch: GeometricChain, x: float, y: float, z: float, held: floa
 
 def min_chord(ch: GeometricChain, x: float, y: float, z: float,
               held: float | None = None) -> float:
-    """The shortest chord (m) to the target: branch +1 at the insertion nearest its height."""
+    """Return the shortest chord (m): branch +1 at the insertion nearest the target height."""
     d = held if held is not None else min(max(z - ch.z0, ch.d_lo), ch.d_hi)
     return K.chord(ch.vector, x, y, z, 1, d)[0]
 
 
 def classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None,
                          cloud=None) -> UnreachableError:
-    """The error for a target that no in-limit family member reaches (after the DLS fallback
-    failed too): out of reach, inside the core, or blocked by the joint limits."""
+    """
+    Return the UnreachableError of a target no in-limit member reaches.
+
+    The error for a target that no in-limit family member reaches (after the DLS fallback
+    failed too): out of reach, inside the core, or blocked by the joint limits.
+    """
     Dmin = min_chord(ch, x, y, z, held)
     if Dmin > ch.reach:
         dist, p, q = nearest_outside(ch, x, y, z, held)

@@ -1,4 +1,5 @@
-"""The compiled kernel answers as the numpy reference does, on 100 000+ targets.
+"""
+The compiled kernel answers as the numpy reference does, on 100 000+ targets.
 
 The reference is `IkSolver(model, compiled=False)`: its batch is the numpy path over rows
 (batch.py, its own array code for the Newton policy), handing the rows it cannot prove to
@@ -12,7 +13,7 @@ from snake_description import default_model, tip_position
 from snake_description.paths import paper_cases, paper_circle
 from snake_kinematics import IkSolver, UnreachableError
 from snake_kinematics.batch import newton_vec
-from snake_kinematics.newton import NEWTON_ITERS, newton
+from snake_kinematics.newton import newton, NEWTON_ITERS
 
 MODEL = default_model()
 LO, HI = np.asarray(MODEL.lower), np.asarray(MODEL.upper)

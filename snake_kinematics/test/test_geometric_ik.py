@@ -1,6 +1,10 @@
-"""Geometric IK core: round trips, the family and its analytic h-intervals, the seed policy,
+"""
+Geometric IK core tests.
+
+Geometric IK core: round trips, the family and its analytic h-intervals, the seed policy,
 the paper circle, unreachable and bad input, batch = single. Limits and FK are checked with
-the description's own FK and plain comparisons against the YAML limits, never the solver."""
+the description's own FK and plain comparisons against the YAML limits, never the solver.
+"""
 import copy
 import math
 
@@ -11,8 +15,8 @@ from snake_description import default_model, tip_position
 from snake_description.model import model_from_dict
 from snake_description.paths import paper_cases, paper_circle
 from snake_description.urdf import build_pinocchio_model, link_name
-from snake_kinematics import (REASONS, UnreachableError, configuration, default_weights, ik_family, solve,
-                              solve_batch)
+from snake_kinematics import (configuration, default_weights, ik_family, REASONS, solve,
+                              solve_batch, UnreachableError)
 
 MODEL = default_model()
 LO, HI = np.asarray(MODEL.lower), np.asarray(MODEL.upper)
@@ -42,7 +46,7 @@ def pinocchio_tips(Q):
 
 
 def narrowed(**limits):
-    """A copy of the robot YAML with some joint limits replaced: name=(lower, upper)."""
+    """Return a copy of the robot YAML with some joint limits replaced: name=(lower, upper)."""
     import yaml
     from snake_description.model import default_model_path
     doc = yaml.safe_load(open(default_model_path(), encoding='utf-8'))
@@ -114,7 +118,8 @@ def test_family_samples_are_exact_and_in_limits_with_metadata():
         assert np.all(np.abs(tip_position(MODEL, S.q) - p) <= 1e-12)
         assert all(in_limits(q) for q in S.q)
         for i in range(0, S.h.size, 7):   # each row is its member's configuration at its h
-            q = configuration(MODEL, p, int(S.branch[i]), tuple(S.elbows[i]), float(S.h[i]), float(S.insertion[i]))
+            q = configuration(MODEL, p, int(S.branch[i]), tuple(S.elbows[i]), float(S.h[i]),
+                              float(S.insertion[i]))
             np.testing.assert_allclose(S.q[i], np.clip(q, LO, HI), atol=1e-9)
         np.testing.assert_array_equal(S.insertion, S.q[:, 0])
 
@@ -130,7 +135,7 @@ def h_max_of(p, branch, d):
 
 
 def test_family_intervals_match_a_dense_scan_of_h():
-    """The analytic intervals are exactly the in-limit part of [-h_max, h_max]."""
+    """Check the analytic intervals are exactly the in-limit part of [-h_max, h_max]."""
     P = tip_position(MODEL, sample_configs(60, seed=5))
     for p in P:
         for d in (0.0, 0.002):
@@ -146,7 +151,8 @@ def test_family_intervals_match_a_dense_scan_of_h():
                     if m is not None:
                         assert m.h_max == pytest.approx(hmax, abs=1e-12)
                     hs = np.linspace(-hmax, hmax, 2001)[1:-1]
-                    inside = np.array([in_limits(configuration(MODEL, p, branch, elbows, h, d)) for h in hs])
+                    inside = np.array([in_limits(configuration(MODEL, p, branch, elbows, h, d))
+                                       for h in hs])
                     intervals = m.intervals if m is not None else ()
                     claimed = np.zeros(hs.size, bool)
                     for lo, hi in intervals:
@@ -154,7 +160,8 @@ def test_family_intervals_match_a_dense_scan_of_h():
                     # disagreement only within a hair of an interval end (the limit crossing)
                     bad = hs[inside != claimed]
                     ends = np.array([e for iv in intervals for e in iv] or [np.inf])
-                    assert all(np.min(np.abs(ends - h)) < 1e-9 for h in bad), (p, branch, elbows, bad[:3])
+                    assert all(np.min(np.abs(ends - h)) < 1e-9 for h in bad), (
+                        p, branch, elbows, bad[:3])
 
 
 def test_interval_ends_sit_on_a_joint_limit_or_the_geometric_range():
@@ -196,7 +203,7 @@ def test_a_family_member_as_seed_is_returned_unchanged():
 
 
 def test_solution_is_the_closest_sampled_family_member():
-    """The policy's answer is at least as close to the seed as any of a dense family sample."""
+    """Check the answer is as close to the seed as any member of a dense family sample."""
     rng = np.random.default_rng(9)
     Q = sample_configs(150, seed=9)
     P = tip_position(MODEL, Q)
@@ -267,9 +274,13 @@ def test_held_and_free_insertion():
 
 
 def test_seed_continuity_on_the_paper_circle():
-    """All points solved; seeded by the previous answer there is no branch or elbow flip,
+    """
+    Solve the paper circle seeded: no flips, small steps.
+
+    All points solved; seeded by the previous answer there is no branch or elbow flip,
     and the largest joint step between neighbours stays below 0.1 rad per mm of path (and
-    below 0.25 rad for n = 100)."""
+    below 0.25 rad for n = 100).
+    """
     for n in paper_cases():
         P = paper_circle(n)
         seed = None
@@ -279,7 +290,8 @@ def test_seed_continuity_on_the_paper_circle():
             assert s.error_m <= 1e-12 and in_limits(s.q)
             sols.append(s)
             seed = s.q
-        assert len({(s.branch, s.elbows) for s in sols}) == 1, (n, {(s.branch, s.elbows) for s in sols})
+        members = {(s.branch, s.elbows) for s in sols}
+        assert len(members) == 1, (n, members)
         Q = np.array([s.q for s in sols])
         step = np.abs(np.diff(Q, axis=0))[:, 1:].max()
         chord_mm = np.linalg.norm(P[1] - P[0]) * 1e3
@@ -301,8 +313,10 @@ def test_out_of_reach_reports_exact_distance_and_a_reachable_nearest_point():
         err = e.value
         assert err.reason == 'out_of_reach' and isinstance(err, ValueError)
         assert in_limits(err.nearest_q)
-        np.testing.assert_allclose(tip_position(MODEL, err.nearest_q), err.nearest_point, atol=1e-12)
-        assert err.distance_to_workspace_m == pytest.approx(np.linalg.norm(p - err.nearest_point), abs=1e-12)
+        np.testing.assert_allclose(tip_position(MODEL, err.nearest_q), err.nearest_point,
+                                   atol=1e-12)
+        assert err.distance_to_workspace_m == pytest.approx(
+            np.linalg.norm(p - err.nearest_point), abs=1e-12)
         # independent check: nothing in a large FK sample is closer
         assert err.distance_to_workspace_m <= DIST_SAMPLE(p) + 1e-12
 
@@ -349,7 +363,8 @@ def test_blocked_by_joint_limits():
     err = e.value
     assert err.reason == 'joint_limits'
     cloud = tip_position(m, np.random.default_rng(15).uniform(m.lower, m.upper, size=(200_000, 6)))
-    assert 0.1 < err.distance_to_workspace_m <= float(np.min(np.linalg.norm(cloud - p, axis=1))) + 1e-9
+    nearest_sample = float(np.min(np.linalg.norm(cloud - p, axis=1)))
+    assert 0.1 < err.distance_to_workspace_m <= nearest_sample + 1e-9
     assert np.all(err.nearest_q >= m.lower - 1e-15) and np.all(err.nearest_q <= m.upper + 1e-15)
     np.testing.assert_allclose(tip_position(m, err.nearest_q), err.nearest_point, atol=1e-12)
 
@@ -428,7 +443,8 @@ def test_batch_equals_single():
                 s = solve(MODEL, P[i], seed=seed, insertion=kwargs.get('insertion'))
             except UnreachableError as e:
                 assert not b.ok[i] and b.errors[i].reason == e.reason
-                assert b.errors[i].distance_to_workspace_m == pytest.approx(e.distance_to_workspace_m, abs=1e-12)
+                assert b.errors[i].distance_to_workspace_m == pytest.approx(
+                    e.distance_to_workspace_m, abs=1e-12)
                 continue
             assert b.ok[i] and b.errors[i] is None
             assert (b.branch[i], tuple(b.elbows[i])) == (s.branch, s.elbows), i
