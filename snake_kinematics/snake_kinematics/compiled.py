@@ -1,5 +1,8 @@
-"""The IK kernels compiled by numba: one entry per use, built from the same scalar source
-the plain-Python reference runs (construction.py, intervals.py, newton.py, policy.py).
+"""
+The IK kernels compiled by numba: one entry per use, one scalar source.
+
+Each entry is built from the same scalar source the plain-Python reference runs
+(construction.py, intervals.py, newton.py, policy.py).
 
 Entries (all nopython, nogil; cv is the chain vector as a float64 array):
 
@@ -33,18 +36,18 @@ from __future__ import annotations
 
 import hashlib
 import os
+from pathlib import Path
 import threading
 import time
-from pathlib import Path
 
 import numba
-import numpy as np
 from numba import njit, prange
+import numpy as np
 
+from .construction import (D_HI, D_LO, joint_values, L, PHI_HI, PHI_LO, REACH, tip_error,
+                           VECTOR_SIZE)
 from .intervals import family_rows
 from .policy import best_member
-from .construction import (D_HI, D_LO, L, PHI_HI, PHI_LO, REACH, VECTOR_SIZE, joint_values,
-                           tip_error)
 
 _HERE = Path(__file__).resolve().parent
 _SOURCES = ('construction.py', 'intervals.py', 'newton.py', 'policy.py', 'compiled.py')
@@ -74,12 +77,23 @@ FOUND, NONE, NON_FINITE, BAD_SEED = 1.0, 0.0, -1.0, -2.0
 
 
 @njit(cache=True, nogil=True)
+def policy(cv, x, y, z, sq, w, has_held, held, grid):
+    """
+    Run policy.best_member with the seed as a 6-tuple (the one compiled copy of the policy).
+
+    Every entry below calls this function, so the policy is compiled once, whatever the
+    layouts of the entries' arrays.
+    """
+    return best_member(cv, x, y, z, sq, w, has_held, held, grid)
+
+
+@njit(cache=True, nogil=True)
 def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i):
     if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
         out[i, OUT_FOUND] = NON_FINITE
         return
-    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = best_member(
-        cv, x, y, z, sq, w, has_held, held, grid)
+    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = policy(
+        cv, x, y, z, (sq[0], sq[1], sq[2], sq[3], sq[4], sq[5]), w, has_held, held, grid)
     if not found:
         out[i, OUT_FOUND] = NONE
         return
@@ -97,7 +111,7 @@ def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i):
 
 @njit(cache=True, nogil=True)
 def solve_one(cv, x, y, z, sq, w, has_held, held, grid):
-    """The default policy's answer for one target as an out row (ROW,)."""
+    """Return the default policy's answer for one target as an out row (ROW,)."""
     out = np.empty((1, ROW))
     _answer(cv, x, y, z, sq, w, has_held, held, grid, out, 0)
     return out[0]
@@ -105,7 +119,7 @@ def solve_one(cv, x, y, z, sq, w, has_held, held, grid):
 
 @njit(cache=True, nogil=True)
 def solve_rows(cv, P, S, w, has_held, held, grid, out):
-    """The default policy's answer for every row of P (N, 3) from seeds S (N, 6)."""
+    """Return the default policy's answer for every row of P (N, 3) from seeds S (N, 6)."""
     for i in range(P.shape[0]):
         _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i)
 
@@ -122,9 +136,13 @@ PARALLEL_LOCK = threading.Lock()
 
 @njit(cache=True, nogil=True)
 def solve_fast(cv, grid, w, p, sq, held, q):
-    """The default policy for one target p (3,) from the seed sq (6,), held insertion `held`
+    """
+    Run the default policy for one target in one compiled call.
+
+    The default policy for one target p (3,) from the seed sq (6,), held insertion `held`
     (m, nan = free); q (6,) receives the answer. (status, branch, e1, e2, h, insertion,
-    error_m, cost) with status FOUND, NONE, NON_FINITE or BAD_SEED (then the rest is 0)."""
+    error_m, cost) with status FOUND, NONE, NON_FINITE or BAD_SEED (then the rest is 0).
+    """
     if p.size != 3 or not (np.isfinite(p[0]) and np.isfinite(p[1]) and np.isfinite(p[2])):
         return NON_FINITE, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
     if sq.size != 6 or q.size != 6:
@@ -134,8 +152,9 @@ def solve_fast(cv, grid, w, p, sq, held, q):
             return BAD_SEED, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
     x, y, z = p[0], p[1], p[2]
     has_held = not np.isnan(held)
-    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = best_member(
-        cv, x, y, z, sq, w, has_held, held if has_held else 0.0, grid)
+    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = policy(
+        cv, x, y, z, (sq[0], sq[1], sq[2], sq[3], sq[4], sq[5]), w, has_held,
+        held if has_held else 0.0, grid)
     if not found:
         return NONE, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
     v = joint_values(cv, d, phi, t1, t2, t3, t4)
@@ -166,9 +185,13 @@ _WARM_THREAD: list = []
 
 
 def warm_up() -> float:
-    """Compile (or load from the cache) every entry for the argument types the solver
+    """
+    Compile (or load from the cache) every entry.
+
+    Compile (or load from the cache) every entry for the argument types the solver
     passes (the code depends on the types only, not on a model's values). Returns the
-    seconds it took; later calls return at once with the same figure."""
+    seconds it took; later calls return at once with the same figure.
+    """
     with _WARM_LOCK:
         if _WARM['seconds'] is not None:
             return _WARM['seconds']
@@ -204,8 +227,12 @@ def _warm_in_background() -> None:
 
 
 def start_warm_up() -> None:
-    """Start `warm_up` on a daemon thread (at import of solver.py): by the time a node has
-    made its IkSolver or received its first request the kernels are ready."""
+    """
+    Start `warm_up` on a daemon thread (at import of solver.py).
+
+    Start `warm_up` on a daemon thread (at import of solver.py): by the time a node has
+    made its IkSolver or received its first request the kernels are ready.
+    """
     with _WARM_LOCK:
         if _WARM_THREAD or _WARM['seconds'] is not None:
             return
@@ -215,8 +242,7 @@ def start_warm_up() -> None:
 
 
 def wait_warm() -> float:
-    """Block until the kernels are ready (warming up here if no thread did); seconds the
-    warm-up took."""
+    """Block until the kernels are ready (warming up if no thread did); the warm-up seconds."""
     if _WARM_THREAD:
         _WARM_THREAD[0].join()
     if _WARM['error'] is not None:

@@ -1,4 +1,5 @@
-"""The paper's construction for one family member, as scalar kernels (Section 3.2.1).
+"""
+The paper's construction for one family member, as scalar kernels (Section 3.2.1).
 
 For a branch (+1/-1), elbows (e1, e2), insertion d (m) and mid-point height h (m):
 phi = atan2(y, x) (branch +1) or atan2(-y, -x) (branch -1); in the operational plane the
@@ -18,8 +19,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba.extending import overload, register_jitable
+import numpy as np
 
 # Indices into the chain vector cv (GeometricChain.vector).
 Z0, A2, L, D_LO, D_HI, PHI_LO, PHI_HI = 0, 1, 2, 3, 4, 5, 6
@@ -43,7 +44,7 @@ ELBOWS = ((1, 1), (1, -1), (-1, 1), (-1, -1))
 
 
 def fmod(a, b):
-    """C fmod (math.fmod in Python; numba has no math.fmod, its np.fmod is the same C fmod)."""
+    """Return C's fmod of a and b (math.fmod in Python, numpy's, the same C fmod, compiled)."""
     return math.fmod(a, b)
 
 
@@ -65,8 +66,12 @@ def wrap(a):
 
 @register_jitable
 def phi_of(cv, x, y, branch, phi_hint):
-    """(ok, phi): the plane angle of a branch (DH angle, rad); ok False if outside the plane
-    joint's limits. On the insertion axis (x = y = 0) the plane angle is free: phi_hint."""
+    """
+    Return (ok, phi): the plane angle of a branch (DH angle, rad).
+
+    (ok, phi): the plane angle of a branch (DH angle, rad); ok False if outside the plane
+    joint's limits. On the insertion axis (x = y = 0) the plane angle is free: phi_hint.
+    """
     if x == 0.0 and y == 0.0:
         phi = phi_hint if branch > 0 else wrap(phi_hint + math.pi)
     else:
@@ -105,8 +110,12 @@ def h_max(cv, D):
 
 @register_jitable
 def angles(cv, D, gamma, e1, e2, h):
-    """(ok, theta_1..theta_4): bend DH angles (rad) of a member at height h (m); ok False if
-    |h| is beyond the geometric range (a half longer than its two links)."""
+    """
+    Return (ok, theta_1..theta_4), the bend DH angles in rad at height h (m).
+
+    (ok, theta_1..theta_4): bend DH angles (rad) of a member at height h (m); ok False if
+    |h| is beyond the geometric range (a half longer than its two links).
+    """
     hd = 0.5 * D
     s = math.hypot(hd, h)
     c = s / (2.0 * cv[L])
@@ -122,7 +131,7 @@ def angles(cv, D, gamma, e1, e2, h):
 
 @register_jitable
 def in_bend_limits(cv, t1, t2, t3, t4):
-    """True if the four bend DH angles (rad) are inside their limits."""
+    """Tell whether the four bend DH angles (rad) are inside their limits."""
     return (cv[BEND_LO] <= t1 <= cv[BEND_HI] and cv[BEND_LO + 1] <= t2 <= cv[BEND_HI + 1]
             and cv[BEND_LO + 2] <= t3 <= cv[BEND_HI + 2]
             and cv[BEND_LO + 3] <= t4 <= cv[BEND_HI + 3])
@@ -130,8 +139,12 @@ def in_bend_limits(cv, t1, t2, t3, t4):
 
 @register_jitable
 def snap_one(cv, k, v):
-    """(ok, v): bend k's angle snapped onto its limit when rounding put it outside by less
-    than LIMIT_SNAP; ok False if outside by more."""
+    """
+    Return (ok, v): bend k's angle snapped onto its limit.
+
+    (ok, v): bend k's angle snapped onto its limit when rounding put it outside by less
+    than LIMIT_SNAP; ok False if outside by more.
+    """
     lo, hi = cv[BEND_LO + k], cv[BEND_HI + k]
     if v < lo:
         if v < lo - LIMIT_SNAP:
@@ -146,8 +159,12 @@ def snap_one(cv, k, v):
 
 @register_jitable
 def snap(cv, t1, t2, t3, t4):
-    """(ok, theta_1..theta_4) snapped onto the limits (see snap_one); ok False if any bend is
-    outside by more than LIMIT_SNAP (the angles returned are then meaningless)."""
+    """
+    Return (ok, theta_1..theta_4) snapped onto the limits.
+
+    (ok, theta_1..theta_4) snapped onto the limits (see snap_one); ok False if any bend is
+    outside by more than LIMIT_SNAP (the angles returned are then meaningless).
+    """
     ok1, t1 = snap_one(cv, 0, t1)
     if not ok1:
         return False, t1, t2, t3, t4
@@ -163,15 +180,19 @@ def snap(cv, t1, t2, t3, t4):
 
 @register_jitable
 def joint_values(cv, d, phi, t1, t2, t3, t4):
-    """q as a 6-tuple (m, rad) ordered as the model's joints, from the insertion (m), the
-    plane DH angle and the bend DH angles (rad)."""
+    """
+    Return q as a 6-tuple (m, rad) ordered as the model joints.
+
+    q as a 6-tuple (m, rad) ordered as the model's joints, from the insertion (m), the
+    plane DH angle and the bend DH angles (rad).
+    """
     return (d, phi - cv[OFF], t1 - cv[OFF + 1], t2 - cv[OFF + 2], t3 - cv[OFF + 3],
             t4 - cv[OFF + 4])
 
 
 @register_jitable
 def tip(cv, q0, q1, q2, q3, q4, q5):
-    """The tip (x, y, z) in base_link (m) of q by the chain's own FK (planar bends)."""
+    """Return the tip position (x, y, z) in base_link (m) of q by the chain's own planar FK."""
     phi = q1 + cv[OFF]
     r = cv[A2]
     zz = cv[Z0] + q0

@@ -1,4 +1,5 @@
-"""The admissible h-set of one family member, from closed-form limit crossings.
+"""
+The admissible h-set of one family member, from closed-form limit crossings.
 
 Each limit crossing theta_k(h) = bound is a closed-form root: theta_2 and theta_4 depend
 on beta alone; the theta_1 and theta_3 equations reduce to cos(2*alpha - c) = D/(2L) -
@@ -12,14 +13,18 @@ import math
 
 from numba.extending import register_jitable
 
-from .construction import (BEND_HI, BEND_LO, ELBOWS, L, REACH, TWO_PI, angles, chord, h_max,
-                           in_bend_limits, phi_of)
+from .construction import (angles, BEND_HI, BEND_LO, chord, ELBOWS, h_max, in_bend_limits, L,
+                           phi_of, REACH, TWO_PI)
 
 
 @register_jitable
 def alpha_roots(D, ll, c, out, hmax):
-    """Append to out the h (m) where cos(alpha) cos(alpha - c) = D / (4L),
-    alpha = atan2(h, D/2) in (-pi/2, pi/2)."""
+    """
+    Append the h (m) of the alpha limit crossings to out.
+
+    Append to out the h (m) where cos(alpha) cos(alpha - c) = D / (4L),
+    alpha = atan2(h, D/2) in (-pi/2, pi/2).
+    """
     k = D / (2.0 * ll) - math.cos(c)
     if k < -1.0 - 1e-12 or k > 1.0 + 1e-12:
         return
@@ -49,8 +54,12 @@ def beta_roots(D, ll, beta, out, hmax):
 
 @register_jitable
 def member_intervals(cv, D, gamma, e1, e2):
-    """Closed h-intervals (a list of (lo, hi), m) on which all four bends are inside their
-    limits, for a member with chord D (m), direction gamma (rad) and elbows e1, e2."""
+    """
+    Return the closed h-intervals (m) of a member inside the bend limits.
+
+    Closed h-intervals (a list of (lo, hi), m) on which all four bends are inside their
+    limits, for a member with chord D (m), direction gamma (rad) and elbows e1, e2.
+    """
     ll = cv[L]
     intervals = [(0.0, 0.0)]
     intervals.pop()   # a typed empty list (numba infers the element type from the literal)
@@ -111,10 +120,14 @@ def member_intervals(cv, D, gamma, e1, e2):
 
 @register_jitable
 def family_rows(cv, x, y, z, ds):
-    """The admissible members of a target (x, y, z) (m) at the insertions ds (m):
+    """
+    Return the admissible members of a target at the insertions ds (m).
+
+    The admissible members of a target (x, y, z) (m) at the insertions ds (m):
     (rows, intervals) with rows [(d, branch, phi, D, gamma, h_max, e1, e2, first, count)],
     `first`/`count` indexing this member's h-intervals in the list `intervals` [(lo, hi)].
-    Members without any admissible h are left out."""
+    Members without any admissible h are left out.
+    """
     rows = [(0.0, 1, 0.0, 0.0, 0.0, 0.0, 1, 1, 0, 0)]
     rows.pop()
     ivs = [(0.0, 0.0)]

@@ -1,4 +1,5 @@
-"""Safeguarded Newton over one family member's height h: the hot loop of the IK policy.
+"""
+Safeguarded Newton over one family member's height h: the hot loop of the IK policy.
 
 Minimises base + sum_k w_{k+2} (theta_k(h) - st_k)^2 over h in [lo, hi]. The search runs
 in u with h = h_max sin(u): there sin(beta) = h_max cos(u) / (2L), so the angles are smooth
@@ -26,11 +27,15 @@ COST_TOL = 1e-13
 
 @register_jitable
 def newton(L2, D, gam, e1, e2, h, lo, hi, w, st, base, hmax):
-    """(cost, h, theta_1, .., theta_4) of the best iterate over h in [lo, hi] (m) from h.
+    """
+    Return (cost, h, theta_1..theta_4) of the best iterate over [lo, hi].
+
+    (cost, h, theta_1, .., theta_4) of the best iterate over h in [lo, hi] (m) from h.
 
     L2 = 2 L (m); D, gam: the member's chord (m, rad); e1, e2: elbows; w: the six joint
     weights; st: the seed's four bend DH angles (rad); base: the plane-angle and insertion
-    part of the cost; hmax: the member's geometric |h| bound (m)."""
+    part of the cost; hmax: the member's geometric |h| bound (m).
+    """
     w2, w3, w4, w5 = w[2], w[3], w[4], w[5]
     s1, s2, s3, s4 = st[0], st[1], st[2], st[3]
     hd = 0.5 * D

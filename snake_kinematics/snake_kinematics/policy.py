@@ -1,4 +1,5 @@
-"""The default IK policy: the admissible family member and h closest to a seed.
+"""
+The default IK policy: the admissible family member and h closest to a seed.
 
 Members (branch x elbows x insertion) are visited in the order of a lower bound on their
 weighted distance to the seed (plane angle, insertion and elbow flips) and skipped once the
@@ -17,19 +18,23 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba.extending import register_jitable
+import numpy as np
 
-from .construction import (A2, D_HI, D_LO, ELBOWS, L, OFF, REACH, STRAIGHT, TWO_PI, Z0, chord,
-                           h_max, in_bend_limits, phi_of, snap)
+from .construction import (A2, chord, D_HI, D_LO, ELBOWS, h_max, in_bend_limits, L, OFF, phi_of,
+                           REACH, snap, STRAIGHT, TWO_PI, Z0)
 from .intervals import member_intervals
 from .newton import newton
 
 
 @register_jitable
 def seed_info(cv, sq):
-    """(phi, theta_1..theta_4, P_R4 x, y, z) of a seed configuration sq (6,): its plane and
-    bend DH angles (rad) and the 3-D position of its mid-point P_R4 (m, base_link)."""
+    """
+    Return the plane and bend DH angles and P_R4 of a seed.
+
+    (phi, theta_1..theta_4, P_R4 x, y, z) of a seed configuration sq (6,): its plane and
+    bend DH angles (rad) and the 3-D position of its mid-point P_R4 (m, base_link).
+    """
     phi = sq[1] + cv[OFF]
     t1, t2 = sq[2] + cv[OFF + 1], sq[3] + cv[OFF + 2]
     t3, t4 = sq[4] + cv[OFF + 3], sq[5] + cv[OFF + 4]
@@ -41,7 +46,7 @@ def seed_info(cv, sq):
 
 @register_jitable
 def seed_h(cv, p4x, p4y, p4z, phi, D, cr, cz, d):
-    """The seed's mid-point P_R4 expressed as a height (m) over a member's chord."""
+    """Return the seed's mid-point P_R4 expressed as a height (m) over a member's chord."""
     if D <= 0.0:
         return 0.0
     r4 = p4x * math.cos(phi) + p4y * math.sin(phi)
@@ -66,12 +71,16 @@ K_COLS = 6
 
 @register_jitable
 def candidates(cv, x, y, sq, w, st, phi_s, ds, nd, e1s, e2s, cand, order):
-    """Fill cand (rows: C_* columns) with every member at the insertions ds[:nd] and order
+    """
+    Fill the candidate table with every member and sort it by its bound.
+
+    Fill cand (rows: C_* columns) with every member at the insertions ds[:nd] and order
     with their row indices stably sorted by the lower bound; returns the member count.
 
     The bound is the plane-angle and insertion distance (the member's base cost) plus, for
     an elbow whose sign differs from the seed's (e1s, e2s; 0 where the seed is straight),
-    the seed's own bend (a flipped bend has the other sign)."""
+    the seed's own bend (a flipped bend has the other sign).
+    """
     f1 = w[3] * st[1] * st[1]
     f2 = w[5] * st[3] * st[3]
     n = 0
@@ -112,7 +121,7 @@ BOUND_SLACK = 1e-9
 
 @register_jitable
 def beta_max(cv, D):
-    """The largest half-angle beta (rad) of a chord D (m): at h = 0, acos(D / 4L), plus slack."""
+    """Return the largest half-angle beta (rad) of a chord D (m), acos(D / 4L), plus slack."""
     c = D / (4.0 * cv[L])
     c = 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)
     return math.acos(c) + 1e-9
@@ -120,14 +129,16 @@ def beta_max(cv, D):
 
 @register_jitable
 def bend_bound(w, st, gamma, e1, e2, bmax):
-    """A lower bound (>= 0) on sum_k w_{k+2} (theta_k(h) - st_k)^2 over every h of a member.
+    """
+    Return a lower bound (>= 0) on sum_k w_{k+2} (theta_k(h) - st_k)^2 over every h of a member.
 
     On a member theta_2 = -2 e1 beta, theta_4 = -2 e2 beta and theta_1 + theta_3 / 2 =
     gamma + (3 e1 + e2) beta / 2 (mod 2 pi) depend on beta in [0, bmax] alone; by
     Cauchy-Schwarz w2 r1^2 + w4 r3^2 >= W (r1 + r3 / 2)^2 with W = 4 w2 w4 / (w2 + 4 w4).
     The bound is the least of that 1-D quadratic over beta and the nearest five turns,
     shrunk by BOUND_SLACK. Used only to skip members (never to order them), so the policy's
-    answer is the same with it as without it."""
+    answer is the same with it as without it.
+    """
     w2, w3, w4, w5 = w[2], w[3], w[4], w[5]
     den = w2 + 4.0 * w4
     W = 4.0 * w2 * w4 / den if den > 0.0 else 0.0
@@ -151,9 +162,13 @@ def bend_bound(w, st, gamma, e1, e2, bmax):
 
 @register_jitable
 def member_slow(cv, D, gamma, e1, e2, hu, w, st, base):
-    """(found, cost, h, theta_1..theta_4): the best inside the analytic admissible
+    """
+    Search one member's analytic admissible h-intervals.
+
+    (found, cost, h, theta_1..theta_4): the best inside the analytic admissible
     h-intervals of one member (Newton from hu, the member's out-of-limit optimum, clipped
-    into each interval)."""
+    into each interval).
+    """
     L2 = 2.0 * cv[L]
     hmax = h_max(cv, D)
     found = False
@@ -171,12 +186,16 @@ def member_slow(cv, D, gamma, e1, e2, hu, w, st, base):
 
 @register_jitable
 def best_member(cv, x, y, z, sq, w, has_held, held, grid):
-    """(found, cost, branch, e1, e2, d, h, phi, theta_1..theta_4) of the closest admissible
+    """
+    Return the closest admissible member to the seed, or found False.
+
+    (found, cost, branch, e1, e2, d, h, phi, theta_1..theta_4) of the closest admissible
     member to the seed sq (6,) for the target (x, y, z) (m, base_link), or found False.
 
     has_held, held: the insertion held at `held` (m), or free (the seed's, clipped; then the
     other values of `grid` if nothing is admissible there). w: six joint weights. The
-    members' and chords' working tables are two arrays made once per call."""
+    members' and chords' working tables are two arrays made once per call.
+    """
     phi_s, s1, s2, s3, s4, p4x, p4y, p4z = seed_info(cv, sq)
     st = (s1, s2, s3, s4)
     e1s, e2s = elbow_sign(s2), elbow_sign(s4)
