@@ -1,4 +1,7 @@
-"""IK benchmark: ours (the compiled kernel, single and batch) beside numpy-ours (the same
+"""
+IK benchmark: ours beside numpy-ours, DLS on pinocchio and ikpy.
+
+IK benchmark: ours (the compiled kernel, single and batch) beside numpy-ours (the same
 policy as plain Python / numpy, the reference), a damped-least-squares IK on pinocchio (joint
 clamping, step cap) and ikpy (position-only), on the paper circle (n = 100, 10, 20) and on
 FK-sampled targets, with the paper's figures as a reference column; the kernels' cold start
@@ -15,30 +18,31 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
+from pathlib import Path
 import re
 import subprocess
 import sys
 import tempfile
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 from snake_description import default_model, tip_position
 from snake_description.paths import paper_cases, paper_circle
 from snake_description.urdf import build_pinocchio_model, generate_urdf, link_name
-from snake_kinematics import IkSolver, UnreachableError
+from snake_kinematics import compiled, IkSolver, policy, UnreachableError
 from snake_kinematics.ik_node import deeper
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import status_level, status_values, OK
+from snake_msgs_bridge.diagnostics import OK, status_level, status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.stamps import time_to_ns
-from snake_msgs_bridge.testing.isolation import NodeProcess, isolate_environment, lease_domain
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
 from snake_msgs_bridge.testing.machine import describe
 from snake_msgs_bridge.testing.probe import Probe
 
-PAPER = {'latency': '61 ms (mean)', 'ok1mm': '92 %', 'error': '0.37 ± 0.36 mm'}   # Section 4, MATLAB, i3 2.4 GHz
+# Section 4, MATLAB, i3 2.4 GHz
+PAPER = {'latency': '61 ms (mean)', 'ok1mm': '92 %', 'error': '0.37 ± 0.36 mm'}
 MODEL = default_model()
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / 'docs' / 'benchmarks.md'
@@ -70,16 +74,21 @@ class OursTracking:
 
 
 class PinocchioDLS:
-    """Damped least squares on pinocchio's frame Jacobian: q <- clip(q + J^T (J J^T + l^2 I)^-1 e),
+    """
+    Damped least squares on pinocchio's frame Jacobian.
+
+    Damped least squares on pinocchio's frame Jacobian: q <- clip(q + J^T (J J^T + l^2 I)^-1 e),
     joints at a limit that the step pushes outwards frozen for that step, step capped at
-    0.2 rad (or m), from the zero pose, until |e| < 1e-12 m or 300 iterations."""
+    0.2 rad (or m), from the zero pose, until |e| < 1e-12 m or 300 iterations.
+    """
 
     def __init__(self, iters=300, damping=1e-4, max_step=0.2, tol=1e-12):
         self.pm = build_pinocchio_model(MODEL)
         self.data = self.pm.createData()
         self.fid = self.pm.getFrameId(link_name(MODEL.n_joints))
         self.bid = self.pm.getFrameId('base_link')
-        self.idx = np.array([self.pm.joints[self.pm.getJointId(n)].idx_q for n in MODEL.joint_names])
+        self.idx = np.array([self.pm.joints[self.pm.getJointId(n)].idx_q
+                             for n in MODEL.joint_names])
         self.lo, self.hi = np.asarray(MODEL.lower), np.asarray(MODEL.upper)
         self.iters, self.damping, self.max_step, self.tol = iters, damping, max_step, tol
         pin.framesForwardKinematics(self.pm, self.data, pin.neutral(self.pm))
@@ -97,7 +106,8 @@ class PinocchioDLS:
             n = np.linalg.norm(e)
             if n < self.tol:
                 break
-            J = pin.computeFrameJacobian(self.pm, self.data, qp, self.fid, pin.LOCAL_WORLD_ALIGNED)[:3][:, self.idx]
+            J = pin.computeFrameJacobian(self.pm, self.data, qp, self.fid,
+                                         pin.LOCAL_WORLD_ALIGNED)[:3][:, self.idx]
             lam = self.damping * min(1.0, n / 1e-3)
             free = np.ones(q.size)
             for _ in range(q.size):   # joints at a limit that the step pushes outwards are frozen
@@ -168,7 +178,8 @@ def quality(P, Q):
 def fmt_row(name, targets, lat, q):
     med, p99 = np.median(lat) * 1e6, np.percentile(lat, 99) * 1e6
     unit = lambda us: f'{us:.1f} µs' if us < 1000 else f'{us / 1e3:.2f} ms'   # noqa: E731
-    return (f'| {name} | {targets} | {unit(med)} | {unit(p99)} | {q["exact"] * 100:.1f} % | {q["mm"] * 100:.1f} % '
+    return (f'| {name} | {targets} | {unit(med)} | {unit(p99)} | {q["exact"] * 100:.1f} % '
+            f'| {q["mm"] * 100:.1f} % '
             f'| {q["mean"]:.2e} m | {q["max"]:.2e} m |')
 
 
@@ -186,8 +197,12 @@ _WARM_STAMPS = 10 ** 9   # warm-up requests carry stamps below 1 s; measured one
 
 
 def send_requests(rate: float, n: int) -> int:
-    """The sender process: once matched, warm-up requests every 20 ms until the parent says
-    'go' on stdin, then n requests paced at `rate`; prints the sent stamps as one JSON line."""
+    """
+    Send the paced requests (the sender process).
+
+    The sender process: once matched, warm-up requests every 20 ms until the parent says
+    'go' on stdin, then n requests paced at `rate`; prints the sent stamps as one JSON line.
+    """
     import json
     import select
     import sys
@@ -267,18 +282,22 @@ def dds_round_trip(rates, seconds: float, log_dir: Path):
                 solutions[0] += 1
 
             subs = {}
-            for topic, store in ((topics.IK_STATUS, keep_status), (topics.IK_SOLUTION, count_solution)):
+            for topic, store in ((topics.IK_STATUS, keep_status),
+                                 (topics.IK_SOLUTION, count_solution)):
                 subs[id(store)] = probe.node.create_subscription(
-                    topic.msg_class, topic.name, drained(store), deeper(topic.qos, 20000), raw=True)
+                    topic.msg_class, topic.name, drained(store), deeper(topic.qos, 20000),
+                    raw=True)
             if not probe.wait_for_subscribers(topics.IK_REQUEST, timeout=30.0):
                 raise RuntimeError(f'ik_node did not come up:\n{proc.output()}')
             for rate in rates:
                 n = int(rate * seconds)
                 statuses.clear()
                 solutions[0] = 0
-                sender = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), '--send', str(rate), str(n)],
+                sender = subprocess.Popen([sys.executable, str(Path(__file__).resolve()),
+                                           '--send', str(rate), str(n)],
                                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-                # warm-up: until an answer to one of this sender's requests arrived (matched both ways)
+                # warm-up: until an answer to one of this sender's requests arrived (matched
+                # both ways)
                 if not probe.spin_until(lambda: statuses, 30.0):
                     sender.kill()
                     raise RuntimeError(f'no answer to the warm-up requests:\n{proc.output()}')
@@ -316,8 +335,12 @@ def dds_round_trip(rates, seconds: float, log_dir: Path):
 
 
 def _stamp_of(data: bytes) -> int:
-    """The header stamp (ns) of a serialised DiagnosticArray (little-endian CDR: 4 bytes of
-    encapsulation, then int32 sec and uint32 nanosec)."""
+    """
+    Return the header stamp (ns) of a serialised DiagnosticArray.
+
+    The header stamp (ns) of a serialised DiagnosticArray (little-endian CDR: 4 bytes of
+    encapsulation, then int32 sec and uint32 nanosec).
+    """
     sec = int.from_bytes(data[4:8], 'little', signed=True)
     return sec * 10 ** 9 + int.from_bytes(data[8:12], 'little')
 
@@ -326,24 +349,32 @@ def _stamp_of(data: bytes) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--targets', type=int, default=10_000, help='FK-sampled targets (default 10000)')
+    ap.add_argument('--targets', type=int, default=10_000,
+                    help='FK-sampled targets (default 10000)')
     ap.add_argument('--baseline-targets', type=int, default=1000,
-                    help='how many of those the slow baselines run (default 1000; ikpy takes ms each)')
-    ap.add_argument('--dds-seconds', type=float, default=3.0, help='seconds of requests per DDS rate')
+                    help='how many of those the slow baselines run (default 1000; ikpy takes ms '
+                         'each)')
+    ap.add_argument('--dds-seconds', type=float, default=3.0,
+                    help='seconds of requests per DDS rate')
     ap.add_argument('--no-dds', action='store_true', help='skip the DDS round trip')
     ap.add_argument('--only-dds', action='store_true', help='only the DDS round trip')
-    ap.add_argument('--no-cold', action='store_true', help='skip the kernel cold/warm start measurement')
+    ap.add_argument('--no-cold', action='store_true',
+                    help='skip the kernel cold/warm start measurement')
     ap.add_argument('--no-docs', action='store_true', help='do not rewrite docs/benchmarks.md')
-    ap.add_argument('--send', nargs=2, metavar=('RATE', 'N'), help=argparse.SUPPRESS)   # the sender process
+    # the sender process
+    ap.add_argument('--send', nargs=2, metavar=('RATE', 'N'), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.send:
         return send_requests(float(args.send[0]), int(args.send[1]))
 
     import numba
-    versions = (f'numpy {np.__version__}', f'numba {numba.__version__}', f'pinocchio {pin.__version__}')
+    versions = (f'numpy {np.__version__}', f'numba {numba.__version__}',
+                f'pinocchio {pin.__version__}')
+    now = datetime.datetime.now(datetime.timezone.utc)
+    given = argv if argv is not None else sys.argv[1:]
     lines = [f'machine: {describe(*versions)}',
-             f'load average at start: {load()}; run {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC',
-             f'command: ./snake bench ik {" ".join(argv if argv is not None else sys.argv[1:])}'.rstrip()]
+             f'load average at start: {load()}; run {now:%Y-%m-%d %H:%M} UTC',
+             f'command: ./snake bench ik {" ".join(given)}'.rstrip()]
     print('\n'.join(lines))
 
     def out(text=''):
@@ -354,18 +385,22 @@ def main(argv=None) -> int:
         if not args.no_cold:
             cold_start(out)
         single_and_batch(args, out)
+        where_the_time_goes(out)
     if not args.no_dds:
         out()
-        out('| ik_node over DDS (localhost, Fast DDS) | requests | achieved rate | round trip median | p99 '
+        out('| ik_node over DDS (localhost, Fast DDS) | requests | achieved rate '
+            '| round trip median | p99 '
             '| max | lost | shed | OK |')
         out('|---|---|---|---|---|---|---|---|---|')
         log_dir = Path(tempfile.mkdtemp(prefix='snake-bench-ik-'))
-        for rate, (rtt, n, lost, ok, shed, achieved) in dds_round_trip((100, 1000), args.dds_seconds,
-                                                                       log_dir).items():
+        runs = dds_round_trip((100, 1000), args.dds_seconds, log_dir)
+        for rate, (rtt, n, lost, ok, shed, achieved) in runs.items():
             if rtt.size == 0:
-                out(f'| {rate} req/s | {n} | {achieved:.0f}/s | - | - | - | {lost} | {shed} | {ok} |')
+                out(f'| {rate} req/s | {n} | {achieved:.0f}/s | - | - | - | {lost} | {shed} '
+                    f'| {ok} |')
                 continue
-            out(f'| {rate} req/s | {n} | {achieved:.0f}/s | {np.median(rtt):.2f} ms | {np.percentile(rtt, 99):.2f} ms '
+            out(f'| {rate} req/s | {n} | {achieved:.0f}/s | {np.median(rtt):.2f} ms '
+                f'| {np.percentile(rtt, 99):.2f} ms '
                 f'| {rtt.max():.2f} ms | {lost} | {shed} | {ok} |')
     out()
     out(f'load average at end: {load()}')
@@ -375,13 +410,14 @@ def main(argv=None) -> int:
 
 
 def load() -> str:
-    """The 1, 5 and 15 minute load averages (the machine is shared; 2 cores)."""
+    """Return the 1, 5 and 15 minute load averages (the machine is shared; 2 cores)."""
     return ' / '.join(f'{v:.1f}' for v in os.getloadavg())
 
 
 def write_doc(lines) -> None:
     """Rewrite the IK section of docs/benchmarks.md (between its markers) with this run."""
-    block = '\n'.join([BEGIN, '', *[ln if ln.startswith('|') or not ln else f'{ln}  ' for ln in lines], '', END])
+    body = [ln if ln.startswith('|') or not ln else f'{ln}  ' for ln in lines]
+    block = '\n'.join([BEGIN, '', *body, '', END])
     text = DOC.read_text(encoding='utf-8') if DOC.is_file() else '# Benchmarks\n'
     if BEGIN in text and END in text:
         text = re.sub(re.escape(BEGIN) + '.*?' + re.escape(END), lambda _: block, text, flags=re.S)
@@ -393,15 +429,21 @@ def write_doc(lines) -> None:
 
 
 def cold_start(out) -> None:
-    """The kernels' compile time into an empty cache, and their load time from it, each in a
-    fresh process (import of numba and the package not included)."""
+    """
+    Measure the kernels' compile and load times, each in a fresh process.
+
+    The kernels' compile time into an empty cache, and their load time from it, each in a
+    fresh process (import of numba and the package not included).
+    """
     code = ('from snake_kinematics import compiled as c; import time; t = time.perf_counter(); '
             'c.warm_up(); print(time.perf_counter() - t)')
     with tempfile.TemporaryDirectory(prefix='snake-numba-') as d:
         env = {**os.environ, 'SNAKE_NUMBA_CACHE_DIR': d}
-        cold = float(subprocess.run([sys.executable, '-c', code], env=env, check=True, capture_output=True,
+        cold = float(subprocess.run([sys.executable, '-c', code], env=env, check=True,
+                                    capture_output=True,
                                     text=True).stdout.split()[-1])
-        warm = float(subprocess.run([sys.executable, '-c', code], env=env, check=True, capture_output=True,
+        warm = float(subprocess.run([sys.executable, '-c', code], env=env, check=True,
+                                    capture_output=True,
                                     text=True).stdout.split()[-1])
     out()
     out('| kernel start (numba, fresh process) | seconds |')
@@ -418,14 +460,16 @@ def single_and_batch(args, out) -> None:
     nb = min(args.baseline_targets, args.targets)
     ours, ref = IkSolver(MODEL), IkSolver(MODEL, compiled=False)   # kernels ready (not timed)
 
-    header = ('| solver | targets | median | p99 | success < 1e-9 m | success < 1 mm | mean error | max error |\n'
+    header = ('| solver | targets | median | p99 | success < 1e-9 m | success < 1 mm '
+              '| mean error | max error |\n'
               '|---|---|---|---|---|---|---|---|')
     rows = []
     dls, ikpy_ = PinocchioDLS(), IkpyPositionOnly()
     for label, P in ((f'paper circle (n = {"+".join(map(str, paper_cases()))})', P_circle),
                      (f'FK-sampled ({len(P_fk)})', P_fk)):
         rows.append(f'| **{label}** | | | | | | | |')
-        seeds = np.clip(Q + rng.normal(0, 0.05, Q.shape) * [0, 1, 1, 1, 1, 1], MODEL.lower, MODEL.upper)
+        seeds = np.clip(Q + rng.normal(0, 0.05, Q.shape) * [0, 1, 1, 1, 1, 1], MODEL.lower,
+                        MODEL.upper)
         for name, solver in (('ours', ours), ('numpy-ours', ref)):
             lat, Qs = run(OursCold(solver), P)
             rows.append(fmt_row(f'{name}, single (no seed)', len(P), lat, quality(P, Qs)))
@@ -436,7 +480,8 @@ def single_and_batch(args, out) -> None:
                     lat.append(l_)
                     Qs.append(q_)
                 lat, Qs = np.concatenate(lat), np.vstack(Qs)
-                rows.append(fmt_row(f'{name}, single (seeded by previous point)', len(P), lat, quality(P, Qs)))
+                rows.append(fmt_row(f'{name}, single (seeded by previous point)', len(P), lat,
+                                    quality(P, Qs)))
             else:
                 lat = np.empty(len(P))
                 Qs = np.empty_like(Q)
@@ -444,13 +489,16 @@ def single_and_batch(args, out) -> None:
                     t0 = time.perf_counter_ns()
                     Qs[i] = solver.solve(P[i], seed=seeds[i]).q
                     lat[i] = (time.perf_counter_ns() - t0) * 1e-9
-                rows.append(fmt_row(f'{name}, single (seed 0.05 rad from the answer)', len(P), lat, quality(P, Qs)))
+                rows.append(fmt_row(f'{name}, single (seed 0.05 rad from the answer)', len(P),
+                                    lat, quality(P, Qs)))
         Pb = P if len(P) <= nb else P[:nb]
         lat, Qs = run(dls, Pb)
         rows.append(fmt_row('DLS on pinocchio (clamped, step cap)', len(Pb), lat, quality(Pb, Qs)))
         lat, Qs = run(ikpy_, Pb)
-        rows.append(fmt_row(f'ikpy {__import__("ikpy").__version__} position-only', len(Pb), lat, quality(Pb, Qs)))
-        rows.append(f'| paper (MATLAB, i3 2.4 GHz) | 130 | {PAPER["latency"]} | | | {PAPER["ok1mm"]} '
+        rows.append(fmt_row(f'ikpy {__import__("ikpy").__version__} position-only', len(Pb), lat,
+                            quality(Pb, Qs)))
+        rows.append(f'| paper (MATLAB, i3 2.4 GHz) | 130 | {PAPER["latency"]} | | '
+                    f'| {PAPER["ok1mm"]} '
                     f'| {PAPER["error"]} | |')
     out()
     out(header)
@@ -458,7 +506,8 @@ def single_and_batch(args, out) -> None:
 
     # batch
     out()
-    out(f'| batch (solve_batch) | targets | ours ({ours.threads} threads) | ours targets/s | ours, 1 thread '
+    out(f'| batch (solve_batch) | targets | ours ({ours.threads} threads) | ours targets/s '
+        '| ours, 1 thread '
         '| numpy-ours | numpy-ours targets/s | solved | max error |')
     out('|---|---|---|---|---|---|---|---|---|')
     one = IkSolver(MODEL, threads=1)
@@ -466,7 +515,8 @@ def single_and_batch(args, out) -> None:
     Q_big = np.vstack([Q] * max(1, 100_000 // len(P_fk)))
     for label, P, seeds in (('FK-sampled, no seed', P_big, None),
                             ('FK-sampled, seed 0.05 rad from the answer',
-                             P_big, np.clip(Q_big + rng.normal(0, 0.05, Q_big.shape) * [0, 1, 1, 1, 1, 1],
+                             P_big, np.clip(Q_big + rng.normal(0, 0.05, Q_big.shape)
+                                            * [0, 1, 1, 1, 1, 1],
                                             MODEL.lower, MODEL.upper)),
                             ('paper circle x 100, no seed', np.vstack([P_circle] * 100), None)):
         times = {}
@@ -478,9 +528,78 @@ def single_and_batch(args, out) -> None:
                 best = min(best, time.perf_counter() - t0)
             times[name] = (best, res)
         t, res = times['ours']
-        out(f'| {label} | {len(P)} | {t * 1e3:.1f} ms | {len(P) / t:,.0f} | {len(P) / times["one"][0]:,.0f}/s '
-            f'| {times["ref"][0] * 1e3:.0f} ms | {len(P) / times["ref"][0]:,.0f} | {int(res.ok.sum())} '
+        one_s, ref_s = times['one'][0], times['ref'][0]
+        out(f'| {label} | {len(P)} | {t * 1e3:.1f} ms | {len(P) / t:,.0f} '
+            f'| {len(P) / one_s:,.0f}/s '
+            f'| {ref_s * 1e3:.0f} ms | {len(P) / ref_s:,.0f} | {int(res.ok.sum())} '
             f'| {np.nanmax(res.error_m):.1e} m |')
+
+
+def where_the_time_goes(out, n=5000) -> None:
+    """
+    Split a single seeded call into the kernel, numba's dispatch and the Python wrapper.
+
+    kernel: the compiled policy per target inside one solve_rows call (1 thread, no
+    dispatch); one compiled call: compiled.solve_fast from Python (dispatch, argument
+    unboxing, result boxing included); solve: IkSolver.solve (argument routing and the
+    IkSolution). Newton runs per target are counted on the plain-Python reference.
+    """
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(MODEL.lower, MODEL.upper, size=(n, MODEL.n_joints))
+    P = np.ascontiguousarray(tip_position(MODEL, Q))
+    S = np.clip(Q + rng.normal(0, 0.05, Q.shape) * [0, 1, 1, 1, 1, 1], MODEL.lower, MODEL.upper)
+    ik = IkSolver(MODEL, threads=1)
+    ref = IkSolver(MODEL, compiled=False)
+    out()
+    out('| where a single call goes (median per target) | seeded (0.05 rad) | no seed |')
+    out('|---|---|---|')
+    cols = {}
+    for label, seeds in (('seeded', S), ('home', np.ascontiguousarray(
+            np.broadcast_to(np.asarray(ik.chain.home), S.shape)))):
+        res = np.empty((n, compiled.ROW))
+        kernel = 0.0   # per chunk of 250 rows the least of 5 runs (a shared machine preempts)
+        for a in range(0, n, 250):
+            Pa, Sa, ra = P[a:a + 250], seeds[a:a + 250], res[a:a + 250]
+            kernel += min(_timed(lambda: compiled.solve_rows(ik._cv, Pa, Sa, ik._w, False, 0.0,
+                                                             ik._grid, ra)) for _ in range(5))
+        kernel /= n
+        q = np.empty(6)
+        fast = _median_call(lambda i: compiled.solve_fast(ik._cv, ik._grid, ik._w, P[i],
+                                                          seeds[i], np.nan, q), n)
+        whole = _median_call(lambda i: ik.solve(P[i], seed=seeds[i]), n)
+        calls = []
+        orig = policy.newton
+        policy.newton = lambda *a: (calls.append(1), orig(*a))[1]
+        try:
+            for i in range(1000):
+                ref.solve(P[i], seed=seeds[i])
+        finally:
+            policy.newton = orig
+        cols[label] = (kernel, fast, whole, len(calls) / 1000)
+    us = '{:.2f} µs'.format
+    for name, k in (('kernel (compiled policy, in a batch loop)', 0),
+                    ('one compiled call from Python (solve_fast)', 1),
+                    ('IkSolver.solve (the whole call)', 2)):
+        out(f'| {name} | {us(cols["seeded"][k] * 1e6)} | {us(cols["home"][k] * 1e6)} |')
+    seeded, home = cols['seeded'], cols['home']
+    out(f'| dispatch and boxing (call - kernel) | {us((seeded[1] - seeded[0]) * 1e6)} '
+        f'| {us((home[1] - home[0]) * 1e6)} |')
+    out(f'| Newton runs per target | {cols["seeded"][3]:.2f} | {cols["home"][3]:.2f} |')
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def _median_call(fn, n) -> float:
+    lat = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter_ns()
+        fn(i)
+        lat[i] = time.perf_counter_ns() - t0
+    return float(np.median(lat)) * 1e-9
 
 
 if __name__ == '__main__':
