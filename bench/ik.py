@@ -550,6 +550,7 @@ def where_the_time_goes(out, n=5000) -> None:
     S = np.clip(Q + rng.normal(0, 0.05, Q.shape) * [0, 1, 1, 1, 1, 1], MODEL.lower, MODEL.upper)
     ik = IkSolver(MODEL, threads=1)
     ref = IkSolver(MODEL, compiled=False)
+    cv, w, grid = (np.array(v) for v in (ik.chain.vector, ik.default_weights, ik.grid))
     out()
     out('| where a single call goes (median per target) | seeded (0.05 rad) | no seed |')
     out('|---|---|---|')
@@ -560,12 +561,12 @@ def where_the_time_goes(out, n=5000) -> None:
         kernel = 0.0   # per chunk of 250 rows the least of 5 runs (a shared machine preempts)
         for a in range(0, n, 250):
             Pa, Sa, ra = P[a:a + 250], seeds[a:a + 250], res[a:a + 250]
-            kernel += min(_timed(lambda: compiled.solve_rows(ik._cv, Pa, Sa, ik._w, False, 0.0,
-                                                             ik._grid, ra)) for _ in range(5))
+            kernel += min(_timed(lambda: compiled.solve_rows(cv, Pa, Sa, w, False, 0.0, grid,
+                                                             ra)) for _ in range(5))
         kernel /= n
         q = np.empty(6)
-        fast = _median_call(lambda i: compiled.solve_fast(ik._cv, ik._grid, ik._w, P[i],
-                                                          seeds[i], np.nan, q), n)
+        fast = _median_call(lambda i: compiled.solve_fast(cv, grid, w, P[i], seeds[i], np.nan,
+                                                          q), n)
         whole = _median_call(lambda i: ik.solve(P[i], seed=seeds[i]), n)
         calls = []
         orig = policy.newton
