@@ -19,8 +19,9 @@ Entries (all nopython, nogil; cv is the chain vector as a float64 array):
   (3,) and the seed sq (6,) (status NON_FINITE / BAD_SEED, the caller then raises as its
   general path does), runs the policy with the insertion held at `held` (m) or free (nan),
   writes q into q (6,); status NONE when no member is admissible (the caller's fallback).
-  Compiled for writable 1-D float64 arrays, contiguous or strided, only (anything else
-  raises TypeError: the caller takes its general path), so it never compiles on a request.
+  Compiled for writable 1-D float64 arrays, contiguous or strided, only, so it never
+  compiles on a request (anything else raises TypeError after a slow signature search:
+  IkSolver.solve checks its arguments first and gives the others to its general path).
 - `family_arrays(cv, x, y, z, ds) -> (rows (M, 10), intervals (K, 2))`: intervals.family_rows
   at the insertions ds (array, m).
 

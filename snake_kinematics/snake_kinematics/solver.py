@@ -44,6 +44,20 @@ __all__ = ['IkSolver', 'solver_of', 'solve', 'solve_batch',
 
 
 NAN = math.nan
+F64 = np.dtype(np.float64)
+FOUND = C.FOUND
+
+
+def _kernel_array(a) -> bool:
+    """
+    Tell whether `a` is an array compiled.solve_fast was compiled for (1-D float64, writable).
+
+    Anything else would make numba search its signatures and raise TypeError, which costs
+    about a millisecond; those arguments take the general path instead.
+    """
+    return type(a) is np.ndarray and a.dtype is F64 and a.ndim == 1 and a.flags.writeable
+
+
 #: Rows per thread below which solve_batch runs on the calling thread only.
 PARALLEL_MIN_ROWS = 2048
 
@@ -165,18 +179,16 @@ class IkSolver:
         minimising the weighted distance to the seed.
         Raises UnreachableError (reason, distance to the workspace, nearest reachable point).
         """
-        if score is None and self.compiled and type(target) is np.ndarray:
+        if score is None and self.compiled and _kernel_array(target) and (
+                seed is None or _kernel_array(seed)):
             # one compiled call: checks, policy, q; anything unusual takes the general path
             q = np.empty(6)
-            try:
-                r = C.solve_fast(self._cv, self._grid,
-                                 self._w if weights is None else self._weights(weights)[1],
-                                 target, self._home if seed is None else seed,
-                                 NAN if insertion is None else check_insertion(self.chain,
-                                                                               insertion), q)
-            except TypeError:   # not a writable 1-D float64 array (lists, ints, read-only)
-                r = None
-            if r is not None and r[0] == C.FOUND:
+            r = C.solve_fast(self._cv, self._grid,
+                             self._w if weights is None else self._weights(weights)[1],
+                             target, self._home if seed is None else seed,
+                             NAN if insertion is None else check_insertion(self.chain, insertion),
+                             q)
+            if r[0] == FOUND:
                 return IkSolution(q, r[1], (r[2], r[3]), r[4], r[5], r[6], 'geometric', r[7])
         x, y, z = check_target(target)
         held = check_insertion(self.chain, insertion)
