@@ -1,12 +1,27 @@
-"""The IK kernels compiled by numba: one entry per use, built from the same scalar source
-the plain-Python reference runs (construction.py, intervals.py, newton.py, policy.py).
+"""
+The IK kernels compiled by numba: one entry per use, one scalar source.
+
+Each entry is built from the same scalar source the plain-Python reference runs
+(construction.py, intervals.py, newton.py, policy.py).
 
 Entries (all nopython, nogil; cv is the chain vector as a float64 array):
 
 - `solve_one(cv, x, y, z, sq, w, has_held, held, grid) -> out (ROW,)`: the default policy
   for one target; out as described by the OUT_* indices.
 - `solve_rows(cv, P, S, w, has_held, held, grid, out)`: the same for every row of P (N, 3)
-  with seeds S (N, 6), into out (N, ROW) (solve_batch runs it on one thread per core).
+  with seeds S (N, 6), into out (N, ROW), on the calling thread.
+- `solve_rows_parallel(...)`: the same, the rows split over numba's threads (parallel=True,
+  prange; `numba.set_num_threads` sets how many). Calls are serialised by
+  `PARALLEL_LOCK` (numba's workqueue layer, the fallback where neither TBB nor OpenMP is
+  installed, must not be entered from two threads at once).
+- `solve_fast(cv, grid, w, p, sq, held, q) -> (status, branch, e1, e2, h, insertion,
+  error_m, cost)`: `IkSolver.solve`'s whole default path in one call: checks the target p
+  (3,) and the seed sq (6,) (status NON_FINITE / BAD_SEED, the caller then raises as its
+  general path does), runs the policy with the insertion held at `held` (m) or free (nan),
+  writes q into q (6,); status NONE when no member is admissible (the caller's fallback).
+  Compiled for writable 1-D float64 arrays, contiguous or strided, only, so it never
+  compiles on a request (anything else raises TypeError after a slow signature search:
+  IkSolver.solve checks its arguments first and gives the others to its general path).
 - `family_arrays(cv, x, y, z, ds) -> (rows (M, 10), intervals (K, 2))`: intervals.family_rows
   at the insertions ds (array, m).
 
@@ -22,18 +37,18 @@ from __future__ import annotations
 
 import hashlib
 import os
+from pathlib import Path
 import threading
 import time
-from pathlib import Path
 
 import numba
+from numba import njit, prange
 import numpy as np
-from numba import njit
 
+from .construction import (D_HI, D_LO, joint_values, L, PHI_HI, PHI_LO, REACH, tip_error,
+                           VECTOR_SIZE)
 from .intervals import family_rows
 from .policy import best_member
-from .construction import (D_HI, D_LO, L, PHI_HI, PHI_LO, REACH, VECTOR_SIZE, joint_values,
-                           tip_error)
 
 _HERE = Path(__file__).resolve().parent
 _SOURCES = ('construction.py', 'intervals.py', 'newton.py', 'policy.py', 'compiled.py')
@@ -59,7 +74,18 @@ OUT_FOUND, OUT_COST, OUT_BRANCH, OUT_E1, OUT_E2, OUT_H, OUT_Q, OUT_ERR = 0, 1, 2
 ROW = 13
 #: OUT_FOUND values: an admissible member was found / none (the caller's fallback) / the
 #: target is not finite (the caller raises).
-FOUND, NONE, NON_FINITE = 1.0, 0.0, -1.0
+FOUND, NONE, NON_FINITE, BAD_SEED = 1.0, 0.0, -1.0, -2.0
+
+
+@njit(cache=True, nogil=True)
+def policy(cv, x, y, z, sq, w, has_held, held, grid):
+    """
+    Run policy.best_member with the seed as a 6-tuple (the one compiled copy of the policy).
+
+    Every entry below calls this function, so the policy is compiled once, whatever the
+    layouts of the entries' arrays.
+    """
+    return best_member(cv, x, y, z, sq, w, has_held, held, grid)
 
 
 @njit(cache=True, nogil=True)
@@ -67,8 +93,8 @@ def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i):
     if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
         out[i, OUT_FOUND] = NON_FINITE
         return
-    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = best_member(
-        cv, x, y, z, sq, w, has_held, held, grid)
+    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = policy(
+        cv, x, y, z, (sq[0], sq[1], sq[2], sq[3], sq[4], sq[5]), w, has_held, held, grid)
     if not found:
         out[i, OUT_FOUND] = NONE
         return
@@ -86,7 +112,7 @@ def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i):
 
 @njit(cache=True, nogil=True)
 def solve_one(cv, x, y, z, sq, w, has_held, held, grid):
-    """The default policy's answer for one target as an out row (ROW,)."""
+    """Return the default policy's answer for one target as an out row (ROW,)."""
     out = np.empty((1, ROW))
     _answer(cv, x, y, z, sq, w, has_held, held, grid, out, 0)
     return out[0]
@@ -94,9 +120,49 @@ def solve_one(cv, x, y, z, sq, w, has_held, held, grid):
 
 @njit(cache=True, nogil=True)
 def solve_rows(cv, P, S, w, has_held, held, grid, out):
-    """The default policy's answer for every row of P (N, 3) from seeds S (N, 6)."""
+    """Return the default policy's answer for every row of P (N, 3) from seeds S (N, 6)."""
     for i in range(P.shape[0]):
         _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def solve_rows_parallel(cv, P, S, w, has_held, held, grid, out):
+    """solve_rows with the rows split over numba's threads (prange)."""
+    for i in prange(P.shape[0]):
+        _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i)
+
+
+PARALLEL_LOCK = threading.Lock()
+
+
+@njit(cache=True, nogil=True)
+def solve_fast(cv, grid, w, p, sq, held, q):
+    """
+    Run the default policy for one target in one compiled call.
+
+    The default policy for one target p (3,) from the seed sq (6,), held insertion `held`
+    (m, nan = free); q (6,) receives the answer. (status, branch, e1, e2, h, insertion,
+    error_m, cost) with status FOUND, NONE, NON_FINITE or BAD_SEED (then the rest is 0).
+    """
+    if p.size != 3 or not (np.isfinite(p[0]) and np.isfinite(p[1]) and np.isfinite(p[2])):
+        return NON_FINITE, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
+    if sq.size != 6 or q.size != 6:
+        return BAD_SEED, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
+    for k in range(6):
+        if not np.isfinite(sq[k]):
+            return BAD_SEED, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
+    x, y, z = p[0], p[1], p[2]
+    has_held = not np.isnan(held)
+    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = policy(
+        cv, x, y, z, (sq[0], sq[1], sq[2], sq[3], sq[4], sq[5]), w, has_held,
+        held if has_held else 0.0, grid)
+    if not found:
+        return NONE, 0, 0, 0, 0.0, 0.0, 0.0, 0.0
+    v = joint_values(cv, d, phi, t1, t2, t3, t4)
+    for k in range(6):
+        q[k] = v[k]
+    err = tip_error(cv, v[0], v[1], v[2], v[3], v[4], v[5], x, y, z)
+    return FOUND, branch, e1, e2, h, v[0], err, c
 
 
 @njit(cache=True, nogil=True)
@@ -120,9 +186,13 @@ _WARM_THREAD: list = []
 
 
 def warm_up() -> float:
-    """Compile (or load from the cache) every entry for the argument types the solver
+    """
+    Compile (or load from the cache) every entry.
+
+    Compile (or load from the cache) every entry for the argument types the solver
     passes (the code depends on the types only, not on a model's values). Returns the
-    seconds it took; later calls return at once with the same figure."""
+    seconds it took; later calls return at once with the same figure.
+    """
     with _WARM_LOCK:
         if _WARM['seconds'] is not None:
             return _WARM['seconds']
@@ -136,7 +206,16 @@ def warm_up() -> float:
             solve_one(cv, x, y, z, sq, w, has_held, held, grid)
             out = np.empty((1, ROW))
             solve_rows(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid, out)
+            solve_rows_parallel(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid,
+                                out)
         family_arrays(cv, x, y, z, grid)
+        p, q = np.array([x, y, z]), np.empty(6)
+        strided_p, strided_sq = np.zeros((3, 2))[:, 0], np.zeros((6, 2))[:, 0]
+        strided_p[:] = p
+        for pp in (p, strided_p):              # contiguous and strided rows (C and A layout)
+            for ss in (sq, strided_sq):
+                solve_fast(cv, grid, w, pp, ss, np.nan, q)
+        solve_fast.disable_compile()   # other argument types: TypeError, the general path
         _WARM['seconds'] = time.perf_counter() - t0
         return _WARM['seconds']
 
@@ -149,8 +228,12 @@ def _warm_in_background() -> None:
 
 
 def start_warm_up() -> None:
-    """Start `warm_up` on a daemon thread (at import of solver.py): by the time a node has
-    made its IkSolver or received its first request the kernels are ready."""
+    """
+    Start `warm_up` on a daemon thread (at import of solver.py).
+
+    Start `warm_up` on a daemon thread (at import of solver.py): by the time a node has
+    made its IkSolver or received its first request the kernels are ready.
+    """
     with _WARM_LOCK:
         if _WARM_THREAD or _WARM['seconds'] is not None:
             return
@@ -160,8 +243,7 @@ def start_warm_up() -> None:
 
 
 def wait_warm() -> float:
-    """Block until the kernels are ready (warming up here if no thread did); seconds the
-    warm-up took."""
+    """Block until the kernels are ready (warming up if no thread did); the warm-up seconds."""
     if _WARM_THREAD:
         _WARM_THREAD[0].join()
     if _WARM['error'] is not None:

@@ -34,6 +34,7 @@ from typing import Any, Callable, Mapping
 from rclpy.node import Node
 
 from .diagnostics import bad_stamp_status, ERROR, make_status
+from .errors import MessageError
 from .parameters import NodeParameters
 from .stamps import time_to_ns
 from .topics import deeper, Topic
@@ -48,10 +49,9 @@ SHED_REASON = 'shed'
 
 def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEPTH) -> int:
     """
-    Declare the read-only `queue_depth` parameter and return its value.
+    Declare the read-only `queue_depth` parameter on a node (its NodeParameters).
 
-    Declare the read-only `queue_depth` parameter (1..100000 requests) on a node (its
-    NodeParameters); its value.
+    Range 1..100000 requests; returns its value.
     """
     return int(
         params.declare(
@@ -59,8 +59,8 @@ def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEP
             default,
             'History depth (requests) of the request subscription and the answer '
             'publishers, and the most requests the node keeps waiting (deeper than the topic '
-            'default, so a burst is queued; beyond it the oldest waiting request gets an ERROR '
-            "'shed' status)",
+            'default, so a '
+            "burst is queued; beyond it the oldest waiting request gets an ERROR 'shed' status)",
             lo=1,
             hi=100000,
         )
@@ -69,10 +69,10 @@ def declare_queue_depth(params: NodeParameters, default: int = DEFAULT_QUEUE_DEP
 
 class RequestBacklog:
     """
-    Answer a topic's requests in order within a time budget, shedding the oldest.
+    Feed the requests of `topic` to `answer(msg)` in order, shedding beyond `depth`.
 
-    Subscribes to `topic` for `node` and feeds its requests to `answer(msg)` in order, within a
-    time budget, shedding the oldest beyond `depth` (see the module docstring).
+    Subscribes for `node`; answers within a time budget, sheds the oldest beyond `depth`
+    (see the module docstring).
 
     answer: publishes exactly one status (and any answer) for a request; it runs on the
         executor's thread, never concurrently with itself.
@@ -81,11 +81,17 @@ class RequestBacklog:
     shed_values: extra key/values of a shed status for a request (e.g. the node's usual
         failure keys), besides 'reason'; frame_id: the header frame of a shed status.
     budget_s: longest time (s) one callback answers before yielding.
+    decode: when given, the subscription takes requests raw (serialized CDR) and
+        `decode(raw)` turns each into what `answer` and `shed_values` get (e.g.
+        cdr_trajectory.decode_joint_trajectory: rclpy's message conversion is then skipped;
+        it must have header.stamp). A request it cannot decode (MessageError) gets an ERROR
+        status with that reason, stamped 0.
     """
 
     def __init__(self, node: Node, topic: Topic, answer: Callable[[Any], None], status_publisher,
                  depth: int, shed_values: Callable[[Any], Mapping[str, object]] | None = None,
-                 frame_id: str = '', budget_s: float = SERVE_BUDGET_S):
+                 frame_id: str = '', budget_s: float = SERVE_BUDGET_S,
+                 decode: Callable[[bytes], Any] | None = None):
         if depth < 1:
             raise ValueError(f'queue_depth must be at least 1, got {depth}')
         self._node, self._answer, self._status_pub = node, answer, status_publisher
@@ -93,12 +99,14 @@ class RequestBacklog:
         self._shed_values, self._frame_id = shed_values, frame_id
         self._backlog: deque = deque()
         self._serving = False
+        self._decode = decode
         self.subscription = node.create_subscription(topic.msg_class, topic.name, self._on_request,
-                                                     deeper(topic.qos, self.depth))
+                                                     deeper(topic.qos,
+                                                            self.depth), raw=decode is not None)
         self._resume = node.create_guard_condition(self._serve)
 
     def __len__(self) -> int:
-        """Request waiting in the backlog."""
+        """Count the requests waiting in the backlog."""
         return len(self._backlog)
 
     def _on_request(self, msg) -> None:
@@ -126,10 +134,12 @@ class RequestBacklog:
                         f'queue_depth {self.depth}',
                         throttle_duration_sec=1.0)
                 while len(backlog) > self.depth:
-                    self._shed(backlog.popleft(), len(backlog))
+                    if (msg := self._decoded(backlog.popleft())) is not None:
+                        self._shed(msg, len(backlog))
                 if not backlog or time.perf_counter() > deadline:
                     break
-                self._answer_one(backlog.popleft())
+                if (msg := self._decoded(backlog.popleft())) is not None:
+                    self._answer_one(msg)
         finally:
             self._serving = False
         if backlog:
@@ -138,8 +148,23 @@ class RequestBacklog:
     def _take_queued(self) -> None:
         sub = self.subscription
         with sub.handle:
-            while (taken := sub.handle.take_message(sub.msg_type, False)) is not None:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                 sub.callback(taken[0])
+
+    def _decoded(self, request):
+        """Return the request as `answer` takes it; None (answered by an ERROR) if undecodable."""
+        if self._decode is None:
+            return request
+        try:
+            return self._decode(request)
+        except MessageError as e:
+            self._node.get_logger().error(
+                f'undecodable request ({e.reason}): {e}',
+                throttle_duration_sec=1.0)
+            self._status_pub.publish(make_status(self._node.get_name(), 0, ERROR,
+                                                 f'undecodable request: {e}',
+                                                 e.reason, frame_id=self._frame_id))
+            return None
 
     def _answer_one(self, msg) -> None:
         """
@@ -151,12 +176,12 @@ class RequestBacklog:
         try:
             self._answer(msg)
         except Exception as e:   # a defect, not bad input: the request is answered, the node lives
-            self._node.get_logger().error('internal error answering a request: '
-                                          f'{type(e).__name__}: {e}')
+            self._node.get_logger().error(
+                f'internal error answering a request: {type(e).__name__}: {e}')
             name = self._node.get_name()
             status = bad_stamp_status(name, msg.header.stamp) or make_status(
-                name, time_to_ns(msg.header.stamp), ERROR, f'internal error: {type(e).__name__}: '
-                                                           f'{e}',
+                name, time_to_ns(
+                    msg.header.stamp), ERROR, f'internal error: {type(e).__name__}: {e}',
                 'internal_error', frame_id=self._frame_id)
             self._status_pub.publish(status)
 

@@ -1,4 +1,5 @@
-"""planner_node: collision-free cycloidal trajectories through tip via-points, streamed.
+"""
+planner_node: collision-free cycloidal trajectories through tip via-points, streamed.
 
 - /snake/plan/request (geometry_msgs/PoseArray, base_link, orientations ignored): plan from
   the current /joint_states (while streaming: from where the current motion comes to rest,
@@ -20,45 +21,75 @@
   smooth_* report or smooth_refused; the default's values are unchanged) or
   ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, stale_joint_states,
   no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link', 'obstacle',
-  'best_clearance_m'.
-- /snake/joint_command (JointState: position + velocity) at rate_hz while a motion runs.
+  'best_clearance_m'. Every request gets exactly one answer; every status carries
+  'request_seq' (the n-th request received, from 1: stamps may repeat), and a later status
+  for a request already answered (its motion stopped or re-planned) says 'follow_up' true.
+- /snake/joint_command (JointState: position + velocity) at rate_hz (50-1000 Hz) while a
+  motion runs, from its own thread (stream.SetpointStream; SCHED_FIFO where allowed):
+  planning runs in a child process (plan_process.PlanProcess) fed by a worker thread, so
+  a plan never pauses the stream. A request brings the running motion to rest from the
+  next setpoint on (within the acceleration limits); the new plan starts where that stop
+  ends and replaces it at a setpoint boundary, continuous in position and velocity; while
+  it is still being planned the stream holds the rest pose. A request that arrives while
+  an older one waits or is being planned supersedes it: the older one gets WARN
+  'superseded' (a planning failure of the older one is still reported as such).
 - When /snake/obstacles changes so that the rest of the running motion would come closer
   than the margin, the motion is brought to rest within the acceleration limits and the
   remaining via-points are re-planned: a second status for the same request, reason
-  'replanned' (OK) or the planning failure (ERROR, the robot stays stopped).
-- Stale inputs: when no valid /joint_states arrived for longer than joint_state_timeout s
-  of this node's own running time (see _stale_joint_states), a running motion stops
-  streaming (no further command; robot_node then settles on the last setpoint and holds
-  it) with a second status for its request, ERROR 'stale_joint_states', and the rest
-  setpoint is forgotten: the next request is planned from fresh /joint_states (a restarted
-  robot reports its initial pose, not where the old one stood). Requests while the states
-  are stale are refused with the same reason.
+  'replanned' (OK) or the planning failure (ERROR, the robot stays stopped). The check
+  runs in its own thread.
+- Controlled stops: when /joint_states fall silent for longer than joint_state_timeout
+  (reception times: the longest gap since the motion started, or the age of the newest),
+  when an obstacle set is rejected (the obstacles are unknown) or when an empty request
+  cancels the motion, the planner streams a stop within the acceleration limits to rest,
+  then stops sending and publishes one ERROR for the running request: reason
+  'stale_joint_states', 'obstacles_unknown' or 'cancelled', with stop_duration_s and
+  stop_distance (largest joint travel). The empty request itself gets OK 'cancelled' (or
+  ERROR 'empty_request' when nothing runs). After stale states the rest setpoint is
+  forgotten: the next request is planned from fresh /joint_states (a restarted robot
+  reports its initial pose). Requests while the states are stale, or the obstacles
+  unknown, are refused with that reason. robot_node's own behaviour on a silent command
+  stream (coast velocity_timeout, then hold) stays the last line of defence.
+- Idle cost: /joint_states and /snake/joint_command are read on demand
+  (snake_msgs_bridge.on_demand): taken at a request, at every streamed setpoint and, while
+  our last setpoint is held for resuming, every joint_state_timeout / 4; no timer runs
+  while nothing is commanded.
 """
 from __future__ import annotations
 
 import dataclasses
-from collections import deque
+import sys
+import threading
+import time
 
+from diagnostic_msgs.msg import KeyValue
 import numpy as np
 from rclpy.node import Node
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
+from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.node_inputs import positions_or_log
+from snake_msgs_bridge.on_demand import header_stamp, OnDemandSubscription
 from snake_msgs_bridge.parameters import NodeParameters
+from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
-from snake_msgs_bridge.spin import spin_node
 
 from .collision import CollisionWorld
 from .obstacle_topic import obstacles_from_marker_array
 from .obstacles import same_obstacles
-from .planning import PlannerOptions, PlanningError, plan
-from .smooth import PROFILES, rest_is_clear, then, timed_plan
+from .plan_process import PlanProcess
+from .planner_state import Job, JobSlot, JointStateWatch, OwnCommands
+from .planning import PlannerOptions, PlanningError
+from .smooth import PROFILES, rest_is_clear, then
+from .stream import Halt, SetpointStream
 from .timing import Trajectory
+
+
+REQUEST_SEQ = 'request_seq'   # status key: the n-th plan request this node received (from 1)
 
 
 class PlannerNode(Node):
@@ -72,7 +103,7 @@ class PlannerNode(Node):
             'rate_hz',
             100.0,
             'Rate of /snake/joint_command setpoints while streaming (Hz)',
-            lo=1.0,
+            lo=50.0,
             hi=1000.0,
         )
         self.options = PlannerOptions()
@@ -113,7 +144,8 @@ class PlannerNode(Node):
             declare(
                 'n_h',
                 12,
-                'IK candidates sampled per family member (heights h of the mid-point; for the next plan)',
+                'IK candidates sampled per family member (heights h of the mid-point; for the '
+                'next plan)',
                 lo=2,
                 hi=200,
                 apply=option('n_h', int),
@@ -155,7 +187,8 @@ class PlannerNode(Node):
             'resume_tolerance',
             0.5,
             "A request after our motion ended starts from that motion's last setpoint "
-            'when every joint of /joint_states is within this of it (m or rad; the robot is still settling) and '
+            'when every joint of /joint_states is within this of it (m or rad; the robot is '
+            'still settling) and '
             'no other node has commanded the robot since; else from /joint_states',
             lo=0.0,
             hi=1.0,
@@ -165,11 +198,12 @@ class PlannerNode(Node):
             'joint_state_timeout',
             0.5,
             'Longest silence of /joint_states (s, valid messages only) before they '
-            'count as stale: a running motion stops streaming (ERROR stale_joint_states), the last setpoint is '
+            'count as stale: a running motion stops streaming (ERROR stale_joint_states), the '
+            'last setpoint is '
             'forgotten and requests are refused until /joint_states arrive again',
             lo=0.05,
             hi=60.0,
-            apply=attribute('joint_state_timeout', float),
+            apply=self._set_joint_state_timeout,
         )
         self.require_obstacles = declare(
             'require_obstacles',
@@ -181,8 +215,10 @@ class PlannerNode(Node):
             'profile',
             PROFILES[0],
             f'Time law of the streamed motion (for the next plan), one of {list(PROFILES)}: '
-            "stop_at_via_points (the paper's: a cycloid per segment, at rest at every via-point) or smooth (one "
-            'cycloid-timed spline through the same waypoints, at rest only at its ends; a plan it refuses '
+            "stop_at_via_points (the paper's: a cycloid per segment, at rest at every via-point) "
+            'or smooth (one '
+            'cycloid-timed spline through the same waypoints, at rest only at its ends; a plan '
+            'it refuses '
             'streams stop_at_via_points, status value smooth_refused)',
             choices=PROFILES,
             apply=attribute('profile', str),
@@ -190,250 +226,471 @@ class PlannerNode(Node):
         self._period_ns = int(round(1e9 / float(rate_hz)))
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
-        self._have_obstacles = False
-        self._joint_q: np.ndarray | None = None
-        # Staleness of /joint_states: when the last valid one arrived (node clock, ns), how
-        # long this node has been listening since (ns, see _stale_joint_states), when its
-        # timer last ran, and whether the silence has been acted on.
-        self._joint_ns: int | None = None
-        self._silent_ns = 0
-        self._tick_ns: int | None = None
-        self._stale = False
-        self._motion = None   # timing.Trajectory, smooth.SmoothTrajectory or smooth.Chain
-        self._t0_ns = 0
-        self._via: np.ndarray | None = None
-        self._via_times: np.ndarray | None = None
-        self._request_stamp = 0
-        # Where our last motion came to rest, while no other node has commanded the robot
-        # since: a new motion starts there (the robot settles on it), not at the lagging
-        # /joint_states, so the setpoint stream stays continuous.
-        self._rest: np.ndarray | None = None
-        self._own_stamps: deque = deque(maxlen=4096)
-        self._own_set: set = set()
+        # 'none' received yet, 'known', or 'unknown' (a set was rejected)
+        self._obstacles = 'none'
+        # freshness of /joint_states and where the next motion starts: our last motion's rest
+        # pose while no other node has commanded the robot since (the robot settles on it, so
+        # the setpoint stream stays continuous), else the newest /joint_states
+        self._states = JointStateWatch(self.joint_state_timeout)
+        self._own = OwnCommands()   # stamps of our setpoints (to tell another commander's)
+        self._requests = 0   # plan requests received: every status names its request by this
+        self._jobs = JobSlot()   # the stream holds its rest pose while a job waits or runs
 
-        self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class, topics.PLAN_TRAJECTORY.name,
+        self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class,
+                                               topics.PLAN_TRAJECTORY.name,
                                                topics.PLAN_TRAJECTORY.qos)
-        self._status_pub = self.create_publisher(topics.PLAN_STATUS.msg_class, topics.PLAN_STATUS.name,
+        self._status_pub = self.create_publisher(topics.PLAN_STATUS.msg_class,
+                                                 topics.PLAN_STATUS.name,
                                                  topics.PLAN_STATUS.qos)
-        self._cmd_pub = self.create_publisher(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+        self._cmd_pub = self.create_publisher(topics.JOINT_COMMAND.msg_class,
+                                              topics.JOINT_COMMAND.name,
                                               topics.JOINT_COMMAND.qos)
-        self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, self._on_joint_state,
-                                 topics.JOINT_STATES.qos)
-        self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles,
+        # read when needed (a request, a streamed setpoint, the idle watch), not per message
+        self._joint_states = OnDemandSubscription(self, topics.JOINT_STATES)
+        self._commands = OnDemandSubscription(self, topics.JOINT_COMMAND)
+        self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
+                                 self._on_obstacles,
                                  topics.OBSTACLES.qos)
-        self.create_subscription(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name, self._on_request,
+        self.create_subscription(topics.PLAN_REQUEST.msg_class, topics.PLAN_REQUEST.name,
+                                 self._on_request,
                                  topics.PLAN_REQUEST.qos)
-        self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, self._on_command,
-                                 topics.JOINT_COMMAND.qos)
-        self.create_timer(self._period_ns * 1e-9, self._on_tick)
+        self._stream = SetpointStream(self.model, self._period_ns, self._now_ns,
+                                      self._publish_setpoint,
+                                      self._check_inputs, self._on_stream_end)
+        model_file = self.get_parameter('model_file').value or None   # the child loads it too
+        self._planner = PlanProcess(model_file, self.margin, self.options, self.profile)
+        self._jobs.on_active = self._stream.set_busy
+        self._worker = threading.Thread(target=self._work, name='planner_worker', daemon=True)
+        self._worker.start()
+        # swept checks of the running motion against a changed obstacle set take up to some
+        # 100 ms: off the executor, so requests (and in-process test peers) keep being served
+        self._recheck = threading.Event()
+        self._closing = False
+        self._checker = threading.Thread(
+            target=self._check_loop,
+            name='planner_obstacle_check',
+            daemon=True)
+        self._checker.start()
+
+    def _set_joint_state_timeout(self, timeout: float) -> None:
+        self.joint_state_timeout = float(timeout)
+        if hasattr(self, '_states'):
+            self._states.timeout_s = self.joint_state_timeout
 
     def _set_margin(self, margin: float) -> None:
-        """A new clearance margin: the collision world rebuilt around the same obstacles."""
+        """Apply a new clearance margin: the collision world rebuilt around the same obstacles."""
         self.margin = float(margin)
         self.world = CollisionWorld(self.model, self.world.obstacles, margin=self.margin)
+
+    def _check_loop(self) -> None:
+        while True:
+            self._recheck.wait()
+            self._recheck.clear()
+            if self._closing:
+                return
+            try:
+                self._check_running_motion()
+            except Exception as e:   # a checking bug must not end the thread: say so
+                self.get_logger().error(f'obstacle re-check failed ({type(e).__name__}): {e}')
+
+    def destroy_node(self):
+        self._closing = True
+        self._recheck.set()
+        self._jobs.close()
+        self._stream.close()
+        self._worker.join(timeout=2.0)
+        self._planner.close()
+        return super().destroy_node()
 
     # --- inputs ----------------------------------------------------------------------------
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def _on_joint_state(self, msg) -> None:
-        q = positions_or_log(msg, self.model.joint_names, self.get_logger())
+    def _poll_joint_states(self) -> bool:
+        """
+        Take the /joint_states waiting; the newest valid one becomes the current state.
+
+        True when a valid one was taken.
+        """
+        if not self._joint_states.poll():
+            return False
+        q = positions_or_log(self._joint_states.latest(), self.model.joint_names,
+                             self.get_logger())
         if q is None:
-            return
-        self._joint_q = q
-        self._joint_ns, self._silent_ns = self._now_ns(), 0
-        if self._stale:
-            self._stale = False
+            return False
+        if self._states.took(q):
             self.get_logger().info(f'{topics.JOINT_STATES.name} arrive again')
-
-    def _stale_joint_states(self, now: int) -> dict | None:
-        """None while /joint_states are fresh; else the status values saying how old the last
-        one is (s). Stale means: no valid message for longer than joint_state_timeout of this
-        node's listening time, which each tick advances by the time since the previous tick
-        (or since the last state, if later), at most two periods. A stall of this node itself
-        (planning a long request, a loaded machine) leaves the states queued unread, so it
-        does not count as the robot's silence.
-
-        The first time the states are stale, the rest setpoint is forgotten and a running
-        motion stops streaming with an ERROR status 'stale_joint_states' for its request."""
-        if self._joint_ns is None or self._silent_ns <= self.joint_state_timeout * 1e9:
-            return None
-        values = {'joint_state_age_s': (now - self._joint_ns) * 1e-9,
-                  'joint_state_timeout_s': self.joint_state_timeout}
-        if not self._stale:
-            self._stale = True
-            self._rest = None
-            what = self._silence(values)
-            if self._motion is not None:
-                failed = self._via is None   # only the stop after a failed plan: its ERROR is sent already
-                self._set_motion(None, now, None, None)
-                if failed:
-                    self.get_logger().error(f'{what}: stopped streaming {topics.JOINT_COMMAND.name}')
-                else:
-                    self._error(self._request_stamp, 'stale_joint_states',
-                                f'{what}: stopped streaming {topics.JOINT_COMMAND.name}; the next request starts '
-                                f'from fresh {topics.JOINT_STATES.name}', {**values, 'event': 'stale_inputs'})
-            else:
-                self.get_logger().warning(f'{what}: the next request starts from fresh {topics.JOINT_STATES.name}')
-        return values
+        return True
 
     @staticmethod
-    def _silence(values: dict) -> str:
+    def _describe_silence(values: dict) -> str:
         return (f'no valid {topics.JOINT_STATES.name} for {values["joint_state_age_s"]:.3f} s '
                 f'(joint_state_timeout {values["joint_state_timeout_s"]:g} s)')
 
-    def _on_command(self, msg) -> None:
-        """A setpoint on /snake/joint_command that we did not send: someone else (e.g.
-        teleoperation) commands the robot, so our rest setpoint no longer says where it is."""
-        if (msg.header.stamp.sec, msg.header.stamp.nanosec) not in self._own_set:
-            self._rest = None
+    def _check_inputs(self, now: int) -> Halt | None:
+        """
+        Every streamed setpoint (stream thread).
+
+        Stale /joint_states bring the motion to a controlled stop (final: nothing is streamed after
+        it), once per silence.
+        """
+        self._poll_joint_states()
+        # the silence: the longest gap between receptions since the watch began (the stream
+        # started, or our motion came to rest) or the age of the newest
+        values = self._states.at_setpoint(self._joint_states.silence_ns())
+        if values is None:
+            return None
+        self._joint_states.reset_gap()
+        self._jobs.cancel(
+            'stale_joint_states',
+            f'refused: {self._describe_silence(values)}',
+            values)
+        self.get_logger().warning(f'{self._describe_silence(values)}: stopping within the limits')
+        return Halt('stale_joint_states', {**values, 'event': 'stale_inputs'}, final=True)
+
+    def _watch_inputs(self) -> bool:
+        """
+        While idle at our last setpoint (stream thread, every joint_state_timeout / 4).
+
+        Forget it when /joint_states fall silent or another node commands the robot.
+        """
+        if self._states.rest is None:
+            return False
+        self._poll_joint_states()
+        foreign = self._own.foreign(header_stamp(raw) for raw, _ in self._commands.poll())
+        keep, values = self._states.while_resting(self._joint_states.silence_ns(), foreign)
+        if values is not None:
+            self.get_logger().warning(f'{self._describe_silence(values)}: the next request '
+                                      'starts from fresh '
+                                      f'{topics.JOINT_STATES.name}')
+        return keep
 
     def _on_obstacles(self, msg) -> None:
         try:
             obstacles = obstacles_from_marker_array(msg)
         except MessageError as e:
-            self.get_logger().error(f'ignored /snake/obstacles ({e.reason}): {e}')
+            self.get_logger().error(f'rejected /snake/obstacles ({e.reason}): {e}; the obstacles '
+                                    'are unknown '
+                                    f'until a valid set arrives')
+            first_unknown = self._obstacles != 'unknown'
+            self._obstacles = 'unknown'
+            if first_unknown:
+                values = {'obstacle_error': e.reason, 'event': 'obstacles_unknown'}
+                self._jobs.cancel(
+                    'obstacles_unknown',
+                    f'refused: the obstacle set is unknown ({e.reason})',
+                    values)
+                self._stream.halt(Halt('obstacles_unknown', values, final=True))
             return
-        first = not self._have_obstacles
-        self._have_obstacles = True
-        if not first and same_obstacles(obstacles, self.world.obstacles):
+        first = self._obstacles == 'none'
+        was_known = self._obstacles == 'known'
+        self._obstacles = 'known'
+        if was_known and same_obstacles(obstacles, self.world.obstacles):
             return
         self.world = CollisionWorld(self.model, obstacles, margin=self.margin)
         self.get_logger().info(f'{len(obstacles)} obstacles')
-        if self._motion is not None:
-            self._check_running_motion()
+        if not first:
+            self._recheck.set()   # the obstacle checker thread looks at the running motion
 
     def _on_request(self, msg) -> None:
+        self._requests += 1
+        seq = self._requests   # stamps may repeat: each status also names its request by seq
         if (bad := bad_stamp_status(self.get_name(), msg.header.stamp)) is not None:
+            bad.status[0].values.append(KeyValue(key=REQUEST_SEQ, value=str(seq)))
             self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return
         stamp = time_to_ns(msg.header.stamp)
         try:
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
             if not msg.poses:
-                raise MessageError('empty_request', 'the request holds no via-points')
+                self._cancel(stamp, seq)
+                return
             if len(msg.poses) > self.max_via_points:
-                raise MessageError('too_many_via_points', f'the request holds {len(msg.poses)} via-points; '
-                                                          f'at most {self.max_via_points} (max_via_points)')
+                raise MessageError('too_many_via_points',
+                                   f'the request holds {len(msg.poses)} via-points; '
+                                   f'at most {self.max_via_points} (max_via_points)')
             P = np.array([point_to_array(pose.position) for pose in msg.poses])
         except MessageError as e:
-            self._error(stamp, e.reason, f'rejected plan request: {e}')
+            self._error(stamp, seq, e.reason, f'rejected plan request: {e}')
             return
-        if self.require_obstacles and not self._have_obstacles:
-            self._error(stamp, 'no_obstacles', f'no obstacle set received on {topics.OBSTACLES.name} yet')
+        if self._obstacles == 'unknown':
+            self._error(stamp, seq, 'obstacles_unknown',
+                        'refused plan request: the last obstacle set was rejected; '
+                        'waiting for a valid one')
             return
-        now = self._now_ns()
-        if (stale := self._stale_joint_states(now)) is not None:
-            self._error(stamp, 'stale_joint_states', f'refused plan request: {self._silence(stale)}', stale)
+        if self.require_obstacles and self._obstacles == 'none':
+            self._error(
+                stamp,
+                seq,
+                'no_obstacles',
+                f'no obstacle set received on {topics.OBSTACLES.name} yet')
             return
-        if self._motion is not None:
-            prefix, source = self._motion.stop_at((now - self._t0_ns) * 1e-9, self.model), 'preempted'
-            if not prefix.pieces:   # our motion is already at rest there (its last setpoint)
-                self._rest = prefix.end
-        elif self._rest is not None and self._joint_q is not None and \
-                np.all(np.abs(self._joint_q - self._rest) <= self.resume_tolerance):
-            prefix, source = Trajectory(self.model.joint_names, self._rest, []), 'last_setpoint'
-        elif self._joint_q is not None:
-            prefix, source = Trajectory(self.model.joint_names, self._joint_q, []), 'joint_states'
+        self._poll_joint_states()
+        received = self._joint_states.received_ns
+        age = None if received is None else (time.time_ns() - received) * 1e-9
+        if (values := self._states.refusal(age)) is not None:
+            self._error(stamp, seq, 'stale_joint_states',
+                        f'refused plan request: {self._describe_silence(values)}',
+                        values)
+            return
+        # the running motion starts coming to rest at the next setpoint; the plan starts there
+        job = Job(P, stamp, seq, {}, 'ok', self._stream.halt())
+        if (old := self._jobs.submit(job)) is not None:
+            self._superseded(old, stamp)
+
+    def _cancel(self, stamp: int, seq: int) -> None:
+        """Cancel the running motion (and any plan pending): an empty request."""
+        _, motion, _, meta, _ = self._stream.snapshot()
+        by = {'cancelled_by': stamp, 'cancelled_by_seq': seq}
+        cancelled = self._jobs.cancel('cancelled', f'cancelled by the empty request {stamp}', by)
+        if motion is None and not cancelled:
+            self._error(
+                stamp,
+                seq,
+                'empty_request',
+                'the request holds no via-points (and nothing runs to cancel)')
+            return
+        if motion is not None:
+            self._stream.halt(Halt('cancelled', {**by, 'event': 'cancelled'}, final=True))
+        running = meta if motion is not None and meta is not None else {'stamp': -1, 'seq': -1}
+        self._status(stamp, seq, OK,
+                     'cancelling: the running motion comes to rest within the limits'
+                     if motion is not None else 'cancelled the pending plan', 'cancelled',
+                     {'cancelled_stamp': running['stamp'], 'cancelled_seq': running['seq'],
+                      'pending_cancelled': len(cancelled)})
+
+    def _superseded(self, job: Job, by: int) -> None:
+        if not job.answer():
+            return
+        if job.cancelled is not None and job.cancelled[0] != 'superseded':
+            reason, message, values = job.cancelled
+            self._error(job.stamp, job.seq, reason, message, {
+                        **values, **job.extra}, job.follow_up)
+            return
+        self._status(job.stamp, job.seq, WARN,
+                     f'superseded by the request {by} before it streamed', 'superseded',
+                     {'superseded_by': by, **job.extra}, job.follow_up)
+
+    # --- planning (worker thread) and streaming -------------------------------------------
+
+    def _work(self) -> None:
+        while (job := self._jobs.take()) is not None:
+            try:
+                self._run(job)
+            except Exception as e:   # a planning bug must not end the worker: report it
+                self.get_logger().error(f'planning failed unexpectedly ({type(e).__name__}): {e}')
+                self._job_error(job, 'internal_error', f'planning failed unexpectedly: {e}', {})
+            finally:
+                self._jobs.done(job)
+
+    def _run(self, job: 'Job') -> None:
+        """
+        Plan one job from where the stream comes to rest and install it at a setpoint boundary.
+
+        Re-planned from the new stop when the obstacles change meanwhile.
+        """
+        for _ in range(20):
+            if not self._stream.wait_applied(job.halt_seq) or job.cancelled is not None:
+                break
+            world = self.world
+            done = self._plan_and_install(job, world)
+            if job.cancelled is not None:
+                break
+            if done or self.world is world:
+                return
+            job.halt_seq = self._stream.halt()   # the world changed while planning: again
+        if job.cancelled is not None:
+            self._report_cancelled(job)
+
+    def _report_cancelled(self, job: 'Job') -> None:
+        reason, message, values = job.cancelled
+        if reason == 'superseded':
+            self._superseded(job, values.get('superseded_by', -1))
         else:
-            self._error(stamp, 'no_joint_state', f'no {topics.JOINT_STATES.name} received yet')
-            return
-        self._request_stamp = stamp
-        self._start(prefix, P, stamp, now, {'start': source})
+            self._job_error(job, reason, message, values)
 
-    # --- planning and streaming ------------------------------------------------------------
-
-    def _start(self, prefix, P: np.ndarray, stamp: int, now: int, extra: dict, ok_reason: str = 'ok') -> bool:
-        """Plan from the end of `prefix` (a motion that ends at rest) through P, timed by the
-        profile; stream prefix + motion (or only the prefix, i.e. come to rest, when planning
-        fails). Publishes the trajectory and one status."""
+    def _plan_and_install(self, job: 'Job', world: CollisionWorld) -> bool:
+        generation, motion, _, _, _ = self._stream.snapshot()
+        extra = dict(job.extra)
+        if motion is not None:
+            prefix = motion   # the stop the request began (or its rest pose, held)
+            extra.setdefault('start', 'preempted')
+        else:
+            start = self._states.start(self.resume_tolerance)
+            if start is None:
+                self._job_error(
+                    job,
+                    'no_joint_state',
+                    f'no {topics.JOINT_STATES.name} received yet',
+                    {})
+                return True
+            prefix = Trajectory(self.model.joint_names, start[0], [])
+            extra.setdefault('start', start[1])
+            self._joint_states.reset_gap()   # the stream watches for silences from here on
         try:
-            result = plan(self.world, prefix.end, P, self.options)
+            result, timed = self._planner.plan(world.obstacles, prefix.end, job.P, self.margin,
+                                               self.options, self.profile)
         except PlanningError as e:
-            self._set_motion(prefix if prefix.pieces else None, now, None, None)
-            self._error(stamp, e.reason, str(e), {'via_index': e.via_index, 'link': e.link, 'obstacle': e.obstacle,
-                                                  'best_clearance_m': e.best_clearance_m, **extra})
+            if self.world is not world:
+                return False
+            if job.cancelled is not None and job.cancelled[0] != 'superseded':
+                return True   # cancelled: reported as such
+            job.cancelled = None   # a newer request came in meanwhile: this failure is the answer
+            self._job_error(job, e.reason, str(e), {'via_index': e.via_index, 'link': e.link,
+                                                    'obstacle': e.obstacle,
+                                                    'best_clearance_m': e.best_clearance_m,
+                                                    **extra})
+            return True
+        if self.world is not world:
             return False
-        timed = timed_plan(self.world, result, self.profile, self.options.speed_scale)
+        if job.cancelled is not None:
+            return True
         if timed.refused is not None:
-            self.get_logger().warning(f'smooth profile refused ({timed.refused.reason}): {timed.refused}; '
+            self.get_logger().warning(f'smooth profile refused ({timed.refused.reason}): '
+                                      f'{timed.refused}; '
                                       f'streaming the motion that stops at every via-point')
-        if not prefix.pieces:
-            # From rest: the motion's clock starts once the plan exists. Starting it at the
-            # request would make the first setpoint jump ahead by the planning time.
-            now = self._now_ns()
-        motion = then(prefix, timed.trajectory)
-        self._set_motion(motion, now, P, prefix.duration + timed.via_times)
-        sampled = motion.sample(self.sample_dt)
-        self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t, sampled.q,
-                                                          sampled.qd, sampled.qdd, stamp_ns=stamp))
-        r, v = result.report, timed.values
-        message = (f'{len(P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: {v["duration_s"]:.3f} s of '
-                   f'motion, min clearance {v["min_clearance_m"] * 1e3:.2f} mm ({v["min_clearance_link"]} to '
-                   f'{v["min_clearance_obstacle"] or "nothing"}), {r.n_intermediate} intermediate configurations')
-        if self.profile != PROFILES[0]:
-            v = {**v, 'profile': timed.profile}
-            message += (f'; smooth ({r.duration_s:.3f} s stopping at every via-point)' if timed.refused is None
-                        else f'; stopping at every via-point: smooth refused ({timed.refused.reason})')
-        self._status_pub.publish(make_status(self.get_name(), stamp, OK, message, ok_reason,
-                                             {**v, 'motion_duration_s': motion.duration, **extra},
-                                             topics.BASE_FRAME))
+        self._states.moving()
+        meta = {'stamp': job.stamp, 'seq': job.seq, 'via': job.P}
+        if motion is None:
+            offset = 0.0 if self._stream.start_from_rest(
+                generation, timed.trajectory, meta) else None
+            shown = timed.trajectory
+        else:
+            offset = self._stream.install(generation, timed.trajectory, meta)
+            shown = then(prefix, timed.trajectory)
+        if offset is None:
+            if job.cancelled is None:
+                self._superseded(job, -1)
+            return True
+        meta['via_times'] = offset + timed.via_times
+        self._report_plan(job, result, timed, shown, extra)
         return True
 
-    def _set_motion(self, motion: Trajectory | None, now: int, via, via_times) -> None:
-        """The motion to stream from time `now` (ns), the via-points it goes through (None
-        for a stop) and when it reaches them (s from now)."""
-        self._motion, self._t0_ns, self._via, self._via_times = motion, now, via, via_times
+    def _report_plan(self, job, result, timed, motion, extra: dict) -> None:
+        if not job.answer():
+            return
+        sampled = motion.sample(self.sample_dt)
+        self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t,
+                                                          sampled.q,
+                                                          sampled.qd, sampled.qdd,
+                                                          stamp_ns=job.stamp))
+        r, v = result.report, timed.values
+        message = (f'{len(job.P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: '
+                   f'{v["duration_s"]:.3f} s '
+                   f'of motion, min clearance {v["min_clearance_m"] * 1e3:.2f} mm '
+                   f'({v["min_clearance_link"]} to '
+                   f'{v["min_clearance_obstacle"] or "nothing"}), {r.n_intermediate} '
+                   'intermediate configurations')
+        if self.profile != PROFILES[0]:
+            v = {**v, 'profile': timed.profile}
+            message += (f'; smooth ({r.duration_s:.3f} s stopping at every via-point)'
+                        if timed.refused is None
+                        else '; stopping at every via-point: smooth refused '
+                             f'({timed.refused.reason})')
+        self._status(job.stamp, job.seq, OK, message, job.ok_reason,
+                     {**v, 'motion_duration_s': motion.duration, **extra}, job.follow_up)
 
-    def _error(self, stamp: int, reason: str, message: str, values: dict | None = None) -> None:
-        self.get_logger().error(message)
-        self._status_pub.publish(make_status(self.get_name(), stamp, ERROR, message, reason, values,
+    def _status(self, stamp: int, seq: int, level: int, message: str, reason: str,
+                values: dict | None = None,
+                follow_up: bool = False) -> None:
+        """
+        Publish a status for the request stamped `stamp` (ns), the seq-th received.
+
+        Every request gets exactly one answer; a request whose motion ran gets at most a
+        few follow-ups (re-planned, stopped), which say so (follow_up: true).
+        """
+        values = {**(values or {}), REQUEST_SEQ: seq}
+        if follow_up:
+            values['follow_up'] = 'true'
+        self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason,
+                                             values,
                                              topics.BASE_FRAME))
 
+    def _error(self, stamp: int, seq: int, reason: str, message: str, values: dict | None = None,
+               follow_up: bool = False) -> None:
+        self.get_logger().error(message)
+        self._status(stamp, seq, ERROR, message, reason, values, follow_up)
+
+    def _job_error(self, job: Job, reason: str, message: str, values: dict) -> None:
+        if job.answer():
+            self._error(job.stamp, job.seq, reason, message, {
+                        **values, **job.extra}, job.follow_up)
+
     def _check_running_motion(self) -> None:
-        """After an obstacle change: if the rest of the motion would break the margin, stop
-        within limits and re-plan the via-points not reached yet."""
-        now = self._now_ns()
-        t = (now - self._t0_ns) * 1e-9
-        motion = self._motion
+        """
+        After an obstacle change.
+
+        If the rest of the motion would break the margin, stop within limits and re-plan the
+        via-points not reached yet (a plan already pending is re-planned with the new obstacles by
+        the worker instead).
+        """
+        _, motion, t0, meta, stopping = self._stream.snapshot()
+        if motion is None or self._jobs.active():
+            return
+        t = (self._now_ns() - t0) * 1e-9
         if not 0.0 <= t <= motion.duration or rest_is_clear(self.world, motion, t):
             return
-        if self._via is None:
-            self.get_logger().warning('obstacles changed: the motion already coming to rest breaks the margin')
+        if stopping is not None or meta is None or 'via_times' not in meta:
+            self.get_logger().warning('obstacles changed: the motion already coming to rest '
+                                      'breaks the margin')
             return
-        stop = motion.stop_at(t, self.model)
-        remaining = self._via[self._via_times > t]
+        remaining = meta['via'][meta['via_times'] > t]
         if len(remaining) == 0:
-            remaining = self._via[-1:]
+            remaining = meta['via'][-1:]
         self.get_logger().warning(f'obstacles changed: the running motion would break the margin; '
                                   f'stopping and re-planning {len(remaining)} via-points')
-        self._start(stop, remaining, self._request_stamp, now, {'event': 'obstacles_changed'}, 'replanned')
+        job = Job(remaining, meta['stamp'], meta['seq'], {'event': 'obstacles_changed'},
+                  'replanned',
+                  self._stream.halt())
+        job.follow_up = True   # the request was answered when its motion was planned
+        if (old := self._jobs.submit(job)) is not None:
+            self._superseded(old, meta['stamp'])
 
-    def _on_tick(self) -> None:
-        now = self._now_ns()
-        if self._tick_ns is not None and self._joint_ns is not None:
-            self._silent_ns += min(max(now - max(self._tick_ns, self._joint_ns), 0), 2 * self._period_ns)
-        self._tick_ns = now
-        if self._stale_joint_states(now) is not None or self._motion is None:
-            return
-        t = (now - self._t0_ns) * 1e-9
-        q, qd, _ = self._motion.evaluate(np.array([t]))
-        msg = arrays_to_joint_state(self.model.joint_names, q[0], qd[0], stamp_ns=now)
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if len(self._own_stamps) == self._own_stamps.maxlen:
-            self._own_set.discard(self._own_stamps[0])
-        self._own_stamps.append(key)
-        self._own_set.add(key)
+    def _publish_setpoint(self, now: int, q: np.ndarray, qd: np.ndarray) -> None:
+        msg = arrays_to_joint_state(self.model.joint_names, q, qd, stamp_ns=now)
+        self._own.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
         self._cmd_pub.publish(msg)
-        self._rest = None
-        if t >= self._motion.duration:
-            self._motion = None
-            self._rest = q[0]
+
+    def _on_stream_end(self, halt: Halt | None, meta, q_end: np.ndarray) -> None:
+        """Handle the stream's end (stream thread): a motion's end, or a final stop's."""
+        self._commands.poll()   # our own setpoints (and any before them) are history now
+        if halt is not None and halt.final:
+            values = {
+                **halt.values,
+                'stop_duration_s': halt.duration_s,
+                'stop_distance': halt.distance}
+            what = {'stale_joint_states': self._describe_silence(halt.values)
+                    if 'joint_state_age_s' in halt.values
+                    else 'stale joint states', 'cancelled': 'cancelled',
+                    'obstacles_unknown': 'the obstacle set became unknown'}.get(halt.reason,
+                                                                                halt.reason)
+            message = (f'{what}: stopped within the limits in {halt.duration_s:.3f} s '
+                       f'(largest joint travel {halt.distance:.4g}) and stopped streaming '
+                       f'{topics.JOINT_COMMAND.name}')
+            if halt.reason == 'stale_joint_states':
+                message += f'; the next request starts from fresh {topics.JOINT_STATES.name}'
+            if meta is not None:
+                self._error(
+                    meta['stamp'],
+                    meta['seq'],
+                    halt.reason,
+                    message,
+                    values,
+                    follow_up=True)
+            else:
+                self.get_logger().error(message)
+            if halt.reason == 'stale_joint_states':
+                return
+        self._states.rested(q_end)
+        self._joint_states.reset_gap()
+        self._stream.watch(self._watch_inputs, self.joint_state_timeout / 4)
 
 
 def main(args=None) -> None:
-    spin_node(PlannerNode, args, logger_name='planner_node')
+    # the stream thread waits at most this long (s) for the GIL the planning worker holds
+    sys.setswitchinterval(2e-4)
+    spin_node(PlannerNode, args, fatal_what='cannot start', logger_name='planner_node')
 
 
 if __name__ == '__main__':

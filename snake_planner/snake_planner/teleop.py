@@ -1,6 +1,9 @@
-"""Teleoperation core (no rclpy, no messages): turns operator tip commands into joint
-setpoints on a fixed time grid (one every 1 / rate_hz s), with the tip speed cap, the tip
-path, joint limits and clearance as hard bounds on what is sent.
+"""
+Teleoperation core: operator tip commands to joint setpoints (no rclpy, no messages).
+
+Teleoperation core (no rclpy, no messages): turns operator tip commands into joint setpoints on a
+fixed time grid (one every 1 / rate_hz s), with the tip speed cap, the tip path, joint limits and
+clearance as hard bounds on what is sent.
 
 Inputs (all base_link, SI, times in ns):
 - `command_velocity(v, t_ns)`: tip velocity (m/s), valid for `command_timeout` s;
@@ -40,26 +43,30 @@ How each cycle is made (dt = 1 / rate_hz):
 """
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass
+import math
 from typing import Sequence
 
 import numpy as np
 from snake_description.model import RobotModel
-from snake_kinematics import UnreachableError, solve
+from snake_kinematics import solve, UnreachableError
 
 from .collision import CollisionWorld
 from .obstacles import Obstacle
+from .teleop_guide import Guide, nearest_chain_clear, plan_line_guide, project, transition_guide
 from .teleop_master import MasterInput
+from .tip_kinematics import tip_jacobian, tip_positions
 
 #: Reasons a cycle reports ('ok' while moving as commanded, 'idle' when at rest).
 OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE = (
     'ok', 'idle', 'timeout', 'workspace_boundary', 'joint_limits', 'clearance')
-SINGULAR, STALLED, JOINT_SPACE, UNREACHABLE, CLUTCH = (
-    'singular', 'stalled', 'joint_space', 'unreachable', 'clutch_released')
+SINGULAR, STALLED, JOINT_SPACE, UNREACHABLE, CLUTCH, MEMBER_CHANGE = (
+    'singular', 'stalled', 'joint_space', 'unreachable', 'clutch_released', 'member_change')
 REASONS = (OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, SINGULAR, STALLED, JOINT_SPACE,
-           UNREACHABLE, CLUTCH)
+           UNREACHABLE, CLUTCH, MEMBER_CHANGE)
+#: reasons a goal is given up with; they stay (also at rest) until the next command
+GIVE_UP = (STALLED, CLEARANCE, JOINT_LIMITS, WORKSPACE, SINGULAR, 'out_of_reach', 'inside_core')
 
 PLAN_TOLERANCE = 5e-5      # m: a braking sequence stays this close to the line
 STOP_DISTANCE = 4e-4       # m: ... and stops the tip within this distance (a turn's overshoot)
@@ -68,7 +75,8 @@ STALL_RATIO = 0.1          # below this fraction of the commanded progress: sing
 _GROWTH = (4.0, 2.0, 1.4, 1.15, 1.0)   # tried relative to the last speed, when below nominal
 _FRACTIONS = (1.0, 0.85, 0.6, 0.4, 0.25, 0.12, 0.05, 0.02, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5,
               1e-5)
-_MAX_CATCH_UP = 50         # grid cycles produced at most per call (a longer stall skips ahead)
+_MAX_CATCH_UP = 500        # grid cycles caught up while moving (a longer stall skips ahead);
+#                            at rest a late call skips ahead at once (no burst of setpoints)
 _RESYNC_TIME = 5e-3        # s: see set_joint_state
 _REFINE = 2                # bisection steps between a passing and a failing speed
 _SAFETY = 1.0 - 1e-6       # checks keep this relative distance from every bound
@@ -78,11 +86,15 @@ _SLOW_KINDS = ('velocity', 'acceleration', 'tip_speed', 'line')   # checks that 
 
 @dataclass(frozen=True)
 class TeleopConfig:
-    """rate_hz: control rate; max_tip_speed (m/s); tip_acceleration (m/s^2); command_timeout
-    (s, velocity commands and master samples); margin: clearance to keep (m);
-    target_tolerance: distance at which a target counts as reached (m); velocity_limit /
-    acceleration_limit: per joint (model order, SI); motion_scale: master-to-tip scaling;
-    tremor_cutoff_hz: the master's low-pass cut-off (Hz)."""
+    """
+    Configuration of the teleoperation core (units per field below).
+
+    rate_hz: control rate; max_tip_speed (m/s); tip_acceleration (m/s^2); command_timeout (s,
+    velocity commands and master samples); margin: clearance to keep (m); target_tolerance:
+    distance at which a target counts as reached (m); velocity_limit / acceleration_limit: per
+    joint (model order, SI); motion_scale: master-to-tip scaling; tremor_cutoff_hz: the
+    master's low-pass cut-off (Hz).
+    """
 
     rate_hz: float
     max_tip_speed: float
@@ -97,22 +109,30 @@ class TeleopConfig:
 
     @classmethod
     def for_model(cls, model: RobotModel, **overrides) -> 'TeleopConfig':
-        """Defaults: 100 Hz, 0.02 m/s, 0.5 m/s^2, 0.1 s, the model's margin and limits,
-        master scaling 0.2 (5:1) and a 4 Hz tremor filter."""
-        values = dict(rate_hz=100.0, max_tip_speed=0.02, tip_acceleration=0.5, command_timeout=0.1,
-                      margin=float(model.clearance_margin), target_tolerance=1e-5,
-                      velocity_limit=np.asarray(model.velocity_limit, float),
-                      acceleration_limit=np.asarray(model.acceleration_limit, float))
+        """
+        Return the defaults for a model, with `overrides` applied.
+
+        Defaults: 100 Hz, 0.02 m/s, 0.5 m/s^2, 0.1 s, the model's margin and limits, master
+        scaling 0.2 (5:1) and a 4 Hz tremor filter.
+        """
+        values = {'rate_hz': 100.0, 'max_tip_speed': 0.02, 'tip_acceleration': 0.5,
+                  'command_timeout': 0.1, 'margin': float(model.clearance_margin),
+                  'target_tolerance': 1e-5,
+                  'velocity_limit': np.asarray(model.velocity_limit, float),
+                  'acceleration_limit': np.asarray(model.acceleration_limit, float)}
         values.update(overrides)
         return cls(**values)
 
 
 @dataclass(frozen=True)
 class TeleopStep:
-    """One grid cycle's output: t_ns its time, joint setpoint q (model order, m/rad), its
-    velocity qd (m/s, rad/s; the step from the previous setpoint over dt), the tip velocity
-    (3,) m/s of that step, the reason (one of REASONS) and the clearance of q (m, inf
-    without obstacles)."""
+    """
+    One grid cycle's output.
+
+    One grid cycle's output: t_ns its time, joint setpoint q (model order, m/rad), its velocity
+    qd (m/s, rad/s; the step from the previous setpoint over dt), the tip velocity (3,) m/s of
+    that step, the reason (one of REASONS) and the clearance of q (m, inf without obstacles).
+    """
 
     t_ns: int
     q: np.ndarray
@@ -120,18 +140,6 @@ class TeleopStep:
     tip_velocity: np.ndarray
     reason: str
     clearance: float
-
-
-def tip_positions(model: RobotModel, Q: np.ndarray) -> np.ndarray:
-    """Tip (K, 3) m in base_link of configurations Q (K, 6), closed form of the P5R chain
-    (prismatic insertion along z, plane rotation, four parallel bends; DH of the model)."""
-    Q = np.atleast_2d(Q)
-    a, d, th = model.dh_a, model.dh_d, model.dh_theta
-    phi = Q[:, 1] + th[1]
-    psi = np.cumsum(Q[:, 2:6] + th[2:6], axis=1)
-    r = a[1] + (a[2:6] * np.cos(psi)).sum(axis=1)
-    z = d[0] + Q[:, 0] + (a[2:6] * np.sin(psi)).sum(axis=1)
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -174,43 +182,10 @@ class _JointLine:
             self.a_max = float(np.min(cfg.acceleration_limit[big] / scale)) * 0.98
         else:
             self.v_max = self.a_max = math.inf
-        self.l, self.speed, self.stop = 0.0, 0.0, False
+        self.lam, self.speed, self.stop = 0.0, 0.0, False
 
-    def point(self, l: float) -> np.ndarray:
-        return self.goal.copy() if l >= 1.0 else self.start + l * self.delta
-
-
-def _tip_jacobian(model: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tip (3,) m and its Jacobian (3, 6) (m per m or rad) at one configuration, closed form
-    (plain floats: at one configuration numpy's per-call cost would dominate)."""
-    a, d, th = _chain(model)
-    qs = q.tolist()
-    phi = qs[1] + th[1]
-    c, s = math.cos(phi), math.sin(phi)
-    psi, ac, as_ = 0.0, [], []
-    for k in range(4):
-        psi += qs[2 + k] + th[2 + k]
-        ac.append(a[2 + k] * math.cos(psi))
-        as_.append(a[2 + k] * math.sin(psi))
-    r = a[1] + ac[0] + ac[1] + ac[2] + ac[3]
-    dr = [-(as_[0] + as_[1] + as_[2] + as_[3]), -(as_[1] + as_[2] + as_[3]), -(as_[2] + as_[3]),
-          -as_[3]]
-    dz = [ac[0] + ac[1] + ac[2] + ac[3], ac[1] + ac[2] + ac[3], ac[2] + ac[3], ac[3]]
-    J = np.array([[0.0, -r * s, dr[0] * c, dr[1] * c, dr[2] * c, dr[3] * c],
-                  [0.0, r * c, dr[0] * s, dr[1] * s, dr[2] * s, dr[3] * s],
-                  [1.0, 0.0, dz[0], dz[1], dz[2], dz[3]]])
-    return np.array([r * c, r * s, d[0] + qs[0] + as_[0] + as_[1] + as_[2] + as_[3]]), J
-
-
-_CHAINS: dict = {}
-
-
-def _chain(model: RobotModel):
-    hit = _CHAINS.get(id(model))
-    if hit is None or hit[0] is not model:
-        hit = (model, (model.dh_a.tolist(), model.dh_d.tolist(), model.dh_theta.tolist()))
-        _CHAINS[id(model)] = hit
-    return hit[1]
+    def point(self, lam: float) -> np.ndarray:
+        return self.goal.copy() if lam >= 1.0 else self.start + lam * self.delta
 
 
 class TeleopCore:
@@ -241,13 +216,20 @@ class TeleopCore:
         self._w = np.asarray(config.velocity_limit, float) ** 2
         self._blocked_at, self._blocked_kind = None, None   # a static blocked state and its reason
         self._family_first = False
+        self._guide: Guide | None = None      # the seed path the line runs through, if any
+        self._gave_up: str | None = None      # why the last goal was given up, until a command
+        self._planned_for = None              # the goal version a blocked line was planned for
 
     # --- inputs ------------------------------------------------------------------------------
 
     def set_joint_state(self, q: np.ndarray) -> None:
-        """Measured joints. The first one is the setpoint; later, while idle, they replace it
-        only if the robot was moved (by more than a joint covers in `_RESYNC_TIME` at full
-        speed), so a robot still settling onto the last setpoint never makes the stream jump."""
+        """
+        Measured joints.
+
+        The first one is the setpoint; later, while idle, they replace it only if the robot
+        was moved (by more than a joint covers in `_RESYNC_TIME` at full speed), so a robot
+        still settling onto the last setpoint never makes the stream jump.
+        """
         q = np.clip(np.asarray(q, float), self.model.lower, self.model.upper)
         tol = self.config.velocity_limit * _RESYNC_TIME
         moved = self.q is not None and np.any(np.abs(q - self.q) > tol)
@@ -256,29 +238,38 @@ class TeleopCore:
             self._plan = []
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """The obstacles to keep `margin` from (replaces the previous set)."""
+        """Set the obstacles to keep `margin` from (replaces the previous set)."""
         self.world = CollisionWorld(self.model, obstacles, margin=self.config.margin)
 
     def command_velocity(self, v: np.ndarray, t_ns: int) -> None:
-        """Tip velocity (3,) m/s in base_link, valid for `command_timeout` s; replaces a
-        target or master goal."""
+        """
+        Command a tip velocity.
+
+        Tip velocity (3,) m/s in base_link, valid for `command_timeout` s; replaces a
+        target or master goal.
+        """
         v = np.asarray(v, float)
         speed = float(np.linalg.norm(v))
         if speed > self.config.max_tip_speed:
             v = v * (self.config.max_tip_speed / speed)
         self._mode, self._cmd_v, self._cmd_t, self._event = 'velocity', v, int(t_ns), None
+        self._gave_up = None
         self._goal, self._want_joint = None, False
         if self._joint is not None:
             self._joint.stop = True              # a joint-space motion brakes on its own path
 
     def command_target(self, p: np.ndarray, t_ns: int) -> None:
         """Absolute tip goal (3,) m in base_link (a goal update when one is active)."""
-        self._mode, self._event = 'target', None
+        self._mode, self._event, self._gave_up = 'target', None, None
         self._set_goal(np.asarray(p, float))
 
     def set_clutch(self, engaged: bool, t_ns: int) -> None:
-        """Master clutch: engaged, the tip follows the master (offset taken anew at the next
-        sample); released, the tip brakes to rest and holds."""
+        """
+        Engage (True) or release (False) the master clutch.
+
+        Master clutch: engaged, the tip follows the master (offset taken anew at the next
+        sample); released, the tip brakes to rest and holds.
+        """
         self.master.set_clutch(engaged)
         if not engaged and self._mode == 'master':
             self._drop_goal(CLUTCH)
@@ -294,7 +285,7 @@ class TeleopCore:
         if goal is None:
             self._drop_goal(CLUTCH)
             return
-        self._event = None
+        self._event = self._gave_up = None
         self._set_goal(goal)
 
     def _drop_goal(self, event: str) -> None:
@@ -303,8 +294,13 @@ class TeleopCore:
         if self._joint is not None:
             self._joint.stop = True
 
+    def _give_up(self, reason: str) -> None:
+        """Drop the goal for good: the reason stays (also at rest) until the next command."""
+        self._goal, self._event, self._gave_up, self._want_joint = None, reason, reason, False
+        self._guide = None
+
     def _current_tip(self) -> np.ndarray:
-        return _tip_jacobian(self.model, self.q)[0]
+        return tip_jacobian(self.model, self.q)[0]
 
     def _set_goal(self, p: np.ndarray) -> None:
         if self._goal is None or np.any(p != self._goal):
@@ -312,8 +308,12 @@ class TeleopCore:
             self._goal_version += 1
 
     def _check_goal(self) -> None:
-        """Once per new goal (at the next cycle, not per sample): an unreachable goal is
-        replaced by the nearest reachable point (status 'unreachable')."""
+        """
+        Check a new goal once for reachability.
+
+        Once per new goal (at the next cycle, not per sample): an unreachable goal is
+        replaced by the nearest reachable point (status 'unreachable').
+        """
         if self._goal is None or self._checked_version == self._goal_version:
             return
         self._goal_note = None
@@ -324,7 +324,7 @@ class TeleopCore:
                 self._goal, self._goal_note = np.asarray(e.nearest_point, float), UNREACHABLE
                 self._goal_version += 1
             else:
-                self._goal, self._event = None, e.reason
+                self._give_up(e.reason)
         self._checked_version = self._goal_version
 
     @property
@@ -341,18 +341,29 @@ class TeleopCore:
         out: list[TeleopStep] = []
         if self._t is None:
             if not self._wants_motion(t_ns):
-                self.reason = IDLE
+                self.reason = self._gave_up or IDLE
                 return out
-            # a motion starts with one setpoint at rest, at once: its grid begins here
+            # a motion starts with one setpoint at rest, at once: its grid begins here (a
+            # target's line and guide are made first: the cycles after it are then caught up)
+            self._prepare_line(t_ns)
             self._t = int(t_ns)
             self._window.clear()
             out.append(self._emit(self.q, self.q, IDLE))   # at rest: the next cycle says why
             return out
-        if t_ns - self._t > _MAX_CATCH_UP * self.period_ns:
+        moving = bool(self._plan) or bool(np.any(self.qd)) or self._joint is not None
+        if not moving and t_ns - self._t > 2 * self.period_ns:
+            # at rest (e.g. after planning a guide): a gap in the stamps moves nothing
+            self._t = int(t_ns) - self.period_ns
+        elif t_ns - self._t > _MAX_CATCH_UP * self.period_ns:
             self._t = int(t_ns) - self.period_ns * _MAX_CATCH_UP
         while self._t is not None and self._t + self.period_ns <= t_ns:
             out.append(self._cycle(self._t + self.period_ns))
         return out
+
+    def wants_motion(self, t_ns: int) -> bool:
+        """Whether a command asks for motion at t_ns (ns): a fresh nonzero velocity, or a
+        goal farther than target_tolerance from the tip; False before any joint state."""
+        return self.q is not None and self._wants_motion(t_ns)
 
     def _wants_motion(self, t_ns: int) -> bool:
         if self._mode == 'velocity':
@@ -373,7 +384,7 @@ class TeleopCore:
     # --- one cycle -------------------------------------------------------------------------------
 
     def _wanted(self, t_ns: int, tip: np.ndarray):
-        """(unit direction, wanted speed m/s, distance to go m or inf, key of the line)."""
+        """Return (unit direction, wanted speed m/s, distance to go m or inf, line key)."""
         cfg = self.config
         if self._mode == 'velocity':
             if self._cmd_t is not None and (t_ns - self._cmd_t) * 1e-9 > cfg.command_timeout:
@@ -412,6 +423,9 @@ class TeleopCore:
                     speed = 0.0 if line is None or at_rest else line.speed
                     self._line = line = _Line(tip, u_w, speed)
                     self._line_key = key
+                    self._guide = None
+                    if at_rest and math.isfinite(dist) and self._mode == 'target':
+                        self._guide = self._plan_guide(tip, u_w, dist, key)
                     target_speed = speed_w
                 else:
                     target_speed = 0.0           # brake to rest on the old line, then turn
@@ -438,7 +452,7 @@ class TeleopCore:
         return step
 
     def _line_cycle(self, target_speed: float, to_goal: bool) -> tuple[np.ndarray, str | None]:
-        """The setpoint of a cycle on the line (see the module docstring, steps 2-4)."""
+        """Make the setpoint of a cycle on the line (the module docstring, steps 2-4)."""
         cfg, dt, line = self.config, self.dt, self._line
         if line is None:
             return self._fallback(None)
@@ -452,13 +466,42 @@ class TeleopCore:
             base = min(nominal, line.speed) if line.speed > 0.0 else nominal
             speeds = [nominal] + [base * g for g in _GROWTH if base * g < nominal]
             if nominal < line.speed:
-                speeds = [nominal]               # braking: else the verified stop (short, on the line)
+                speeds = [nominal]   # braking: else the verified stop (short, on the line)
             else:
                 speeds += [base * f for f in _FRACTIONS[1:]]
         at_rest = not self._plan and not np.any(self.qd)
         static = (id(line), line.s, nominal, to_goal, self.q.tobytes()) if at_rest else None
         if static is not None and static == self._blocked_at:
             return self._fallback(self._blocked_kind)   # the same state as last cycle: same answer
+        best, failure = self._search(speeds, to_goal)
+        if best is None and static is not None and self._guide is None \
+                and failure not in (WORKSPACE, CLEARANCE):
+            # the member of the setpoint ends here (a joint limit): change member on the line
+            self._guide = transition_guide(self.model, self.world, self.q, line.anchor, line.u,
+                                           line.s, self._w, self._line_key)
+            if self._guide is not None:
+                best, failure = self._search(speeds, to_goal)
+        if best is None:
+            self._blocked_at, self._blocked_kind = static, failure
+            return self._fallback(failure)
+        q_c, plan, p, land, sp = best
+        self._plan = plan
+        line.s, line.speed = float((p - line.anchor) @ line.u), 0.0 if land else sp
+        guide = self._guide
+        if guide is not None and line.s >= guide.s1 - 1e-12:
+            self._guide = None                  # the guide's end: the line goes on from here
+        if guide is not None and guide.kind == 'transition':
+            return q_c, MEMBER_CHANGE
+        # slowed by a boundary, a limit or an obstacle ahead: that is the reason
+        return q_c, failure if failure in (WORKSPACE, JOINT_LIMITS, CLEARANCE) else None
+
+    def _search(self, speeds, to_goal: bool):
+        """
+        Find the fastest passing speed of a cycle on the line.
+
+        The fastest of `speeds` (refined towards the next faster one) whose setpoint passes
+        every check: (best as _try_line gives it or None, the last failure kind).
+        """
         failure = None
         best = None
         for i, sp in enumerate(speeds):
@@ -477,25 +520,31 @@ class TeleopCore:
                     else:
                         lo, best = mid, r
             break
-        if best is None:
-            self._blocked_at, self._blocked_kind = static, failure
-            return self._fallback(failure)
-        q_c, plan, p, land, sp = best
-        self._plan = plan
-        line.s, line.speed = float((p - line.anchor) @ line.u), 0.0 if land else sp
-        # slowed by a boundary, a limit or an obstacle ahead: that is the reason
-        return q_c, failure if failure in (WORKSPACE, JOINT_LIMITS, CLEARANCE) else None
+        return best, failure
 
     def _try_line(self, sp: float, to_goal: bool):
-        """(q, plan, point, landed, speed) of the line point reached at speed sp, or the
-        failure kind."""
+        """
+        Try one speed on the line.
+
+        (q, plan, point, landed, speed) of the line point reached at speed sp, or the
+        failure kind.
+        """
         line, dt = self._line, self.dt
         land = to_goal and sp * dt >= (float((self._goal - line.anchor) @ line.u) - line.s)
         p = self._goal.copy() if land else line.point(line.s + sp * dt)
         failure = None
         # the method that made the last setpoint first: switching changes the null-space motion
         methods = (self._local_ik, self._family_ik)
-        for method in methods[::-1] if self._family_first else methods:
+        if self._family_first:
+            methods = methods[::-1]
+        guide = self._guide
+        if guide is not None and guide.key == self._line_key:
+            s_new = float((p - line.anchor) @ line.u)
+            if guide.covers(s_new):
+                def guided(p, s=s_new):
+                    return project(self.model, guide.follow(self.q, line.s, s), p, self._w)
+                methods = (guided,)
+        for method in methods:
             q_c = method(p)
             if isinstance(q_c, str):
                 failure = failure or q_c
@@ -510,24 +559,21 @@ class TeleopCore:
         return failure or 'velocity'
 
     def _family_ik(self, p: np.ndarray):
-        """The exact IK family member closest to the setpoint, or the failure reason."""
+        """Return the exact IK family member closest to the setpoint, or the failure."""
         try:
             return solve(self.model, p, seed=self.q).q
         except UnreachableError as e:
             return WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS
 
     def _local_ik(self, p: np.ndarray) -> np.ndarray | None:
-        """Least-joint-time Gauss-Newton from the setpoint onto tip p (exact to 1e-12 m), or
-        None where it does not converge (singular poses: then the family IK is used)."""
-        q = self.q
-        for _ in range(4):
-            tip, J = _tip_jacobian(self.model, q)
-            err = p - tip
-            if float(np.linalg.norm(err)) < 1e-12:
-                return q
-            JW = J * self._w
-            q = q + JW.T @ np.linalg.solve(JW @ J.T + 1e-12 * np.eye(3), err)
-        return q if float(np.linalg.norm(p - _tip_jacobian(self.model, q)[0])) < 1e-12 else None
+        """
+        Step onto tip p from the setpoint at least joint time.
+
+        Least-joint-time Gauss-Newton from the setpoint onto tip p (exact to 1e-12 m),
+        joints at a limit held there, or None where it does not converge (singular poses:
+        then the family IK is used).
+        """
+        return project(self.model, self.q, p, self._w, iterations=6)
 
     def _fallback(self, failure: str | None) -> tuple[np.ndarray, str | None]:
         """Follow the verified braking sequence (or hold at rest)."""
@@ -541,7 +587,7 @@ class TeleopCore:
 
     def _joint_cycle(self) -> tuple[np.ndarray, str | None]:
         dt, jl = self.dt, self._joint
-        remaining = 1.0 - jl.l
+        remaining = 1.0 - jl.lam
         # the braking curve uses 60 % of the deceleration: the discrete landing step may need more
         braking = _braking_speed(0.6 * jl.a_max, dt, remaining)
         nominal = min(jl.speed + jl.a_max * dt, jl.v_max, braking)
@@ -557,12 +603,12 @@ class TeleopCore:
         if not jl.stop:
             speeds.append(remaining / dt)         # land now
         for sp in speeds:
-            l_new = 1.0 if remaining <= sp * dt else jl.l + sp * dt
+            l_new = 1.0 if remaining <= sp * dt else jl.lam + sp * dt
             q_c = jl.point(l_new)
             plan, kind = self._verify(q_c, None)
             if kind is None:
                 self._plan = plan
-                jl.speed, jl.l = (l_new - jl.l) / dt, l_new
+                jl.speed, jl.lam = (l_new - jl.lam) / dt, l_new
                 if l_new >= 1.0 and not plan:
                     self._joint = self._line = None      # arrived: the line takes the rest
                     self._window.clear()
@@ -572,12 +618,11 @@ class TeleopCore:
         dd = float(jl.delta @ jl.delta)
         if dd > 0.0:
             l_new = float((q_new - jl.start) @ jl.delta) / dd
-            jl.speed, jl.l = (l_new - jl.l) / dt, l_new
+            jl.speed, jl.lam = (l_new - jl.lam) / dt, l_new
         if not self._plan and np.allclose(q_new, self.q, rtol=0.0, atol=0.0):
             # stuck at rest: the goal is given up with the reason
             self._joint = self._line = None
-            self._goal = None
-            self._event = failure if failure in (CLEARANCE, JOINT_LIMITS) else STALLED
+            self._give_up(failure if failure in (CLEARANCE, JOINT_LIMITS) else STALLED)
         return q_new, failure
 
     def _verify(self, q_c: np.ndarray, line: _Line | None) -> tuple[list[np.ndarray], str | None]:
@@ -640,7 +685,7 @@ class TeleopCore:
             self._window.popleft()
 
     def stalled(self) -> bool:
-        """The tip made less than STALL_RATIO of the commanded progress over STALL_WINDOW."""
+        """Tell whether the tip made < STALL_RATIO of the commanded progress (STALL_WINDOW)."""
         w = self._window
         if len(w) < 2 or (w[-1][0] - w[0][0]) * 1e-9 < STALL_WINDOW - 1.5 * self.dt:
             return False
@@ -660,6 +705,8 @@ class TeleopCore:
             self._want_joint = True              # the line is blocked: joint space, from rest
         if self._want_joint and at_rest:
             self._want_joint = False
+            if self._replan_line(key):
+                return reason or OK
             self._start_joint_motion()
             if self._joint is not None:
                 return JOINT_SPACE
@@ -667,14 +714,70 @@ class TeleopCore:
                 return self._event or reason or STALLED
         return reason or self._goal_note or OK
 
+    def _prepare_line(self, t_ns: int) -> None:
+        """
+        Make a target's line (and guide) before its grid starts.
+
+        From rest towards a target: its line (and guide, where one is needed) now, before
+        the grid starts, so no cycle waits for the planning.
+        """
+        if self._mode != 'target':
+            return
+        tip = self._current_tip()
+        u, speed, dist, key = self._wanted(t_ns, tip)
+        if key is None or speed == 0.0 or not math.isfinite(dist):
+            return
+        self._line, self._line_key = _Line(tip, u, 0.0), key
+        self._guide = self._plan_guide(tip, u, dist, key)
+
+    def _plan_guide(self, anchor: np.ndarray, u: np.ndarray, dist: float, key) -> Guide | None:
+        """
+        Plan a clearance-keeping guide for a line to the goal, where one is needed.
+
+        A clearance-keeping guide for a line to the goal, where the least-joint-time chain
+        along it would not keep the margin (None: not needed, or none found).
+        """
+        if nearest_chain_clear(self.model, self.world, self.q, anchor, u, 0.0, dist, self._w):
+            return None
+        return plan_line_guide(self.model, self.world, self.q, anchor, u, 0.0, dist, self._w,
+                               key, self.config.max_tip_speed)
+
+    def _replan_line(self, key) -> bool:
+        """
+        Re-plan a blocked line to a target once, from rest.
+
+        At rest with the line to a target blocked: once per goal, a fresh line from here
+        with a clearance-keeping guide through the IK family (True if one was found).
+        """
+        if self._mode != 'target' or self._goal is None or not self.world.obstacles \
+                or self._planned_for == self._goal_version:
+            return False
+        self._planned_for = self._goal_version
+        tip = self._current_tip()
+        dist = float(np.linalg.norm(self._goal - tip))
+        if dist <= self.config.target_tolerance:
+            return False
+        u = (self._goal - tip) / dist
+        guide = plan_line_guide(self.model, self.world, self.q, tip, u, 0.0, dist, self._w, key,
+                                self.config.max_tip_speed)
+        if guide is None:
+            return False
+        self._line, self._line_key, self._guide = _Line(tip, u, 0.0), key, guide
+        self._window.clear()
+        return True
+
     def _near_singular(self) -> bool:
-        """The smallest singular value of the tip Jacobian (joint-time weighted) is small."""
-        J = _tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
+        """Tell whether the tip Jacobian (joint-time weighted) is near singular."""
+        J = tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
         return float(np.linalg.svd(J, compute_uv=False)[-1]) < 0.02
 
     def _start_joint_motion(self) -> None:
-        """From rest, a joint-space line to the goal's family member closest to q (keeping
-        the clearance margin when there are obstacles)."""
+        """
+        Start a joint-space motion to the goal's closest IK family member.
+
+        From rest, a joint-space line to the goal's family member closest to q (keeping the
+        clearance margin when there are obstacles).
+        """
         if self._plan or np.any(self.qd) or self._goal is None:
             return
         score = None
@@ -682,15 +785,15 @@ class TeleopCore:
             margin = self.config.margin
             world = self.world
 
-            def score(Q):
+            def clear_score(Q):
                 c = world.clearance(Q, cap=margin + 1e-3).distance
                 return np.where(c >= margin, 0.0, np.inf)
+            score = clear_score
         try:
             q_g = solve(self.model, self._goal, seed=self.q, score=score).q
         except UnreachableError as e:
-            self._event = CLEARANCE if score is not None else (
-                WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS)
-            self._goal = None
+            self._give_up(CLEARANCE if score is not None else (
+                WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS))
             return
         if np.allclose(q_g, self.q, rtol=0.0, atol=1e-12):
             return

@@ -1,4 +1,7 @@
-"""teleop_node: topic-based teleoperation of the tip (see teleop.py for the control law,
+"""
+teleop_node: topic-based teleoperation of the tip.
+
+teleop_node: topic-based teleoperation of the tip (see teleop.py for the control law,
 docs/teleop.md for the user's view).
 
 Inputs: /snake/teleop/cmd_vel (geometry_msgs/Twist, or TwistStamped with `stamped`), the
@@ -16,21 +19,31 @@ every `status_period` s while moving.
 """
 from __future__ import annotations
 
-import numpy as np
 from geometry_msgs.msg import TwistStamped
+import numpy as np
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, make_status
+from snake_msgs_bridge.diagnostics import ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.node_inputs import positions_or_log
-from snake_msgs_bridge.parameters import NodeParameters, at_startup
+from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_topic import obstacles_from_marker_array
-from .teleop import CLUTCH, IDLE, OK as REASON_OK, TIMEOUT, TeleopConfig, TeleopCore
+from .teleop import CLUTCH, IDLE, OK as REASON_OK, TeleopConfig, TeleopCore, TIMEOUT
+
+
+COMMAND_HISTORY = 100   # setpoints (1 s at 100 Hz) the /snake/joint_command writer keeps
+
+
+def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
+    """Return the same QoS with a keep-last history of `depth`."""
+    return QoSProfile(depth=depth, history=qos.history, reliability=qos.reliability,
+                      durability=qos.durability)
 
 
 class TeleopNode(Node):
@@ -91,7 +104,7 @@ class TeleopNode(Node):
             'react_immediately',
             True,
             'A motion from rest starts as soon as a command arrives (else at the '
-            'next timer tick; setpoints are on the core\'s fixed grid either way)',
+            "next timer tick; setpoints are on the core's fixed grid either way)",
         )
         p['status_period'] = declare(
             'status_period',
@@ -125,8 +138,12 @@ class TeleopNode(Node):
         self._last_status_ns = 0
         self._angular_reported = self._orientation_reported = False
 
+        # a deeper writer history than the topic's 10 (depth is no part of QoS matching):
+        # setpoints caught up after a stall go out in a burst, and a reliable keep-last
+        # writer would drop the oldest of it
         self._command_pub = self.create_publisher(
-            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, topics.JOINT_COMMAND.qos)
+            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+            deeper(topics.JOINT_COMMAND.qos, COMMAND_HISTORY))
         self._status_pub = self.create_publisher(
             topics.TELEOP_STATUS.msg_class, topics.TELEOP_STATUS.name, topics.TELEOP_STATUS.qos)
         cmd = topics.TELEOP_CMD_VEL_STAMPED if p['stamped'] else topics.TELEOP_CMD_VEL
@@ -141,7 +158,9 @@ class TeleopNode(Node):
                                  self._on_joint_state, topics.JOINT_STATES.qos)
         self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
                                  self._on_obstacles, topics.OBSTACLES.qos)
-        self.create_timer(1.0 / p['rate_hz'], self._on_timer)
+        # the cycle runs while something is commanded; idle, the timer is cancelled and an
+        # input wakes it (no work on the clock while nothing is commanded)
+        self._timer = self.create_timer(1.0 / p['rate_hz'], self._on_timer)
 
     def _set_speed_scale(self, scale: float) -> None:
         self._speed_scale = float(scale)
@@ -155,7 +174,8 @@ class TeleopNode(Node):
     def _report(self, level: int, reason: str, message: str, **values) -> None:
         stamp = self._now_ns()
         self._last_status_ns = stamp
-        self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason, values,
+        self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason,
+                                             values,
                                              topics.BASE_FRAME))
 
     def _reject(self, source: str, e: MessageError) -> None:
@@ -165,6 +185,7 @@ class TeleopNode(Node):
     # --- inputs ----------------------------------------------------------------------------
 
     def _on_cmd_vel(self, msg) -> None:
+        self._wake()
         try:
             if isinstance(msg, TwistStamped):
                 if msg.header.frame_id:
@@ -179,12 +200,14 @@ class TeleopNode(Node):
             return
         if np.any(angular) and not self._angular_reported:
             self._angular_reported = True
-            self.get_logger().warn('cmd_vel angular parts are ignored: teleoperation moves the tip position only')
+            self.get_logger().warn('cmd_vel angular parts are ignored: teleoperation moves the '
+                                   'tip position only')
         self.core.command_velocity(linear * self._speed_scale, self._now_ns())
         if self._react:
             self._on_timer()
 
     def _on_target(self, msg) -> None:
+        self._wake()
         try:
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
             target = point_to_array(msg.point)
@@ -200,6 +223,7 @@ class TeleopNode(Node):
             self._on_timer()
 
     def _on_master(self, msg) -> None:
+        self._wake()
         try:
             check_frame(msg.header.frame_id, topics.BASE_FRAME)
             position = point_to_array(msg.pose.position)
@@ -219,6 +243,7 @@ class TeleopNode(Node):
             self._on_timer()
 
     def _on_clutch(self, msg) -> None:
+        self._wake()
         self.core.set_clutch(bool(msg.data), self._now_ns())
         self._report(OK, 'clutch_engaged' if msg.data else CLUTCH,
                      'clutch engaged: the tip follows the master' if msg.data
@@ -228,8 +253,12 @@ class TeleopNode(Node):
 
     def _on_joint_state(self, msg) -> None:
         q = positions_or_log(msg, self.model.joint_names, self.get_logger())
-        if q is not None:
-            self.core.set_joint_state(q)
+        if q is None:
+            return
+        was_none = self.core.q is None
+        self.core.set_joint_state(q)
+        if self._timer.is_canceled() and (was_none or self.core.wants_motion(self._now_ns())):
+            self._timer.reset()   # a goal kept until the pose was known, or the tip moved off it
 
     def _on_obstacles(self, msg) -> None:
         try:
@@ -241,28 +270,43 @@ class TeleopNode(Node):
 
     # --- the control cycle -----------------------------------------------------------------
 
+    def _wake(self) -> None:
+        if self._timer.is_canceled():
+            self._timer.reset()
+
     def _on_timer(self) -> None:
         now = self._now_ns()
         before = self.core.reason
         steps = self.core.step(now)
         if not steps:
-            if before != IDLE and self.core.reason == IDLE:
+            if before != self.core.reason == IDLE:
                 self._report(OK, IDLE, 'at rest')
+            elif before != self.core.reason:
+                # a goal given up: the reason stays until the next command
+                self._report(WARN, self.core.reason, 'stopped short of the goal: '
+                             + _MESSAGES.get(self.core.reason, self.core.reason))
+            idle = self.core.reason == IDLE and self.core.q is not None
+            if idle and not self.core.wants_motion(now):
+                self._timer.cancel()   # idle: the next input wakes the cycle
             return
         for step in steps:
-            msg = arrays_to_joint_state(self.model.joint_names, step.q, step.qd, stamp_ns=step.t_ns)
+            msg = arrays_to_joint_state(self.model.joint_names, step.q, step.qd,
+                                        stamp_ns=step.t_ns)
             self._command_pub.publish(msg)
         step = steps[-1]
         if step.reason != before or now - self._last_status_ns >= self._status_period_ns:
             level = OK if step.reason in _OK_REASONS else WARN
             speed = float(np.linalg.norm(step.tip_velocity))
-            self._report(level, step.reason, _MESSAGES.get(step.reason, step.reason), tip_speed_mps=speed,
+            self._report(level, step.reason, _MESSAGES.get(step.reason, step.reason),
+                         tip_speed_mps=speed,
                          clearance_m=step.clearance)
             if level == WARN:
-                self.get_logger().warn(f'teleoperation limited: {step.reason}', throttle_duration_sec=1.0)
+                self.get_logger().warn(f'teleoperation limited: {step.reason}',
+                                       throttle_duration_sec=1.0)
 
 
-_NO_STATE = MessageError('no_joint_state', f'no {topics.JOINT_STATES.name} received yet: the tip pose is unknown')
+_NO_STATE = MessageError('no_joint_state', f'no {topics.JOINT_STATES.name} received yet: the '
+                                           'tip pose is unknown')
 
 _OK_REASONS = (REASON_OK, TIMEOUT, CLUTCH)
 
@@ -270,13 +314,16 @@ _MESSAGES = {
     'ok': 'moving as commanded',
     'timeout': 'no command for longer than the timeout: stopping',
     'workspace_boundary': 'stopped on the line: the next point is outside the workspace',
-    'joint_limits': 'stopped on the line: it needs a joint beyond its limit (or another IK member)',
+    'joint_limits': 'stopped on the line: it needs a joint beyond its limit '
+                    '(or another IK member)',
     'clearance': 'stopped on the line: the clearance margin to an obstacle',
     'singular': 'less than a tenth of the commanded progress: a singular pose (joint limits bind)',
     'stalled': 'less than a tenth of the commanded progress',
-    'joint_space': 'the straight line is blocked: moving in joint space to an IK member of the goal',
+    'joint_space': 'the straight line is blocked: moving in joint space to an IK member of '
+                   'the goal',
     'unreachable': 'the goal is out of reach: heading for the nearest reachable point',
     'clutch_released': 'clutch released: the tip holds',
+    'member_change': 'slowed on the line: changing to another IK family member at a joint limit',
 }
 
 

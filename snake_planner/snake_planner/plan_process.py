@@ -1,0 +1,160 @@
+"""
+Planning in a child process (no rclpy).
+
+Plan() + smooth.timed_plan() run there, so the planner node's setpoint stream never waits for the
+GIL behind them.
+
+Measured on the 2-core test machine (bench/streaming.py): with the planning in a thread of
+the streaming process, the stream thread waited up to 70-100 ms for the GIL (C extensions
+in the collision checks and spline fits hold it) even with sys.setswitchinterval(2e-4);
+in a child process the stream keeps its period. The child is forked (it starts at once,
+with the modules already imported; 'spawn' took 3-10 s to import them on a loaded machine,
+delaying the first plan). The fork happens while DDS threads run in the parent; the child
+only runs this module's loop (numpy, coal, pinocchio: no rclpy, no DDS, no logging through
+rcutils), so no lock those threads might hold is ever taken in it. It exits when its pipe
+closes (also when the node is killed: the read fails).
+
+Obstacle sets are sent only when they change (by identity of the tuple sent last).
+Times in s, lengths in m, configurations ordered as model.joint_names.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import threading
+import warnings
+
+import numpy as np
+
+from .planning import PlannerOptions, PlanningError
+
+
+class Refusal(Exception):
+    """A smooth.SmoothError as sent back from the child: its reason and message."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(reason, message)
+        self.reason = reason
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: str) -> None:
+    from snake_description.kinematics import tip_position
+    from snake_description.model import load_model
+
+    from .collision import CollisionWorld
+    from .planning import plan
+    from .smooth import timed_plan
+
+    model = load_model(model_file)
+    world = CollisionWorld(model, (), margin=margin)
+    try:  # warm up (first-call costs) before the first request needs it
+        plan(
+            world,
+            np.zeros(model.n_joints),
+            np.array([tip_position(model, np.zeros(model.n_joints))]),
+            options,
+        )
+    except Exception:
+        pass
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        obstacles, start, P, job_margin, options, profile = job
+        if obstacles is not None or job_margin != margin:   # the live margin, or new obstacles
+            margin = job_margin
+            world = CollisionWorld(model, world.obstacles if obstacles is None else obstacles,
+                                   margin=margin)
+        try:
+            result = plan(world, start, P, options)
+            timed = timed_plan(world, result, profile, options.speed_scale)
+            if (
+                timed.refused is not None
+            ):  # SmoothError does not unpickle: send what the node reads
+                timed = dataclasses.replace(
+                    timed, refused=Refusal(timed.refused.reason, str(timed.refused))
+                )
+            reply = ('ok', result, timed)
+        except PlanningError as e:
+            reply = (
+                'planning_error',
+                e.reason,
+                str(e),
+                e.via_index,
+                e.link,
+                e.obstacle,
+                e.best_clearance_m,
+            )
+        except Exception as e:  # reported to the node, which reports it on the status topic
+            reply = ('exception', type(e).__name__, str(e))
+        try:
+            conn.send(reply)
+        except (EOFError, OSError):
+            return
+
+
+class PlanProcess:
+    """
+    A planning child process; plan() blocks the calling thread (not the GIL) until it answers.
+
+    One caller at a time.
+    """
+
+    def __init__(
+        self, model_file: str | None, margin: float, options: PlannerOptions, profile: str
+    ):
+        ctx = multiprocessing.get_context('fork')
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_serve,
+            args=(child, model_file, margin, options, profile),
+            name='planner_child',
+            daemon=True,
+        )
+        # forking a process that runs DDS threads: see the module doc
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', DeprecationWarning)
+            self._proc.start()
+        child.close()
+        self._sent = None
+        self._lock = threading.Lock()
+
+    def plan(self, obstacles: tuple, start: np.ndarray, P: np.ndarray, margin: float,
+             options: PlannerOptions, profile: str):
+        """
+        Plan from `start` through P among `obstacles` in the child.
+
+        Returns (planning.PlanResult, smooth.TimedPlan), with the node's current (live)
+        `margin` (m), `options` and `profile`; raises PlanningError as planning.plan does,
+        RuntimeError if the child failed.
+        """
+        with self._lock:
+            send = None if obstacles is self._sent else obstacles
+            self._conn.send((send, np.asarray(start, dtype=float), np.asarray(P, dtype=float),
+                             float(margin), options, str(profile)))
+            self._sent = obstacles
+            reply = self._conn.recv()
+        if reply[0] == 'ok':
+            return reply[1], reply[2]
+        if reply[0] == 'planning_error':
+            _, reason, message, via_index, link, obstacle, best = reply
+            raise PlanningError(reason, message, via_index, link, obstacle, best)
+        raise RuntimeError(f'planning child failed ({reply[1]}): {reply[2]}')
+
+    def close(self) -> None:
+        try:
+            self._conn.send(None)
+        except (OSError, EOFError):
+            pass
+        self._proc.join(timeout=2.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._conn.close()
