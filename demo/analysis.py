@@ -90,6 +90,24 @@ def scene_obstacles(rec: Recording):
     return obstacles_from_specs(specs)
 
 
+def via_indices(tips: np.ndarray, via: np.ndarray) -> np.ndarray:
+    """
+    Return the trajectory sample index of each via-point, in order.
+
+    tips: (N, 3) tip positions of the planned samples (m, base_link); via: (M, 3) via-points
+    (m, base_link). The motion passes the via-points in order, so via-point i is searched for
+    only at or after via-point i - 1's sample: a closed path (the paper circle starts where a
+    previous case ended, at its last via-point) does not match its last via-point to the
+    first sample.
+    """
+    out = np.zeros(len(via), dtype=int)
+    start = 0
+    for i, p in enumerate(via):
+        start += int(np.argmin(np.linalg.norm(tips[start:] - p, axis=1)))
+        out[i] = start
+    return out
+
+
 def motion_cases(rec: Recording, model: RobotModel, study: dict, obstacles) -> list[MotionCase]:
     plan_req, plan_status, plans = (
         rec.by_stamp(t) for t in (topics.PLAN_REQUEST, topics.PLAN_STATUS, topics.PLAN_TRAJECTORY))
@@ -111,7 +129,7 @@ def motion_cases(rec: Recording, model: RobotModel, study: dict, obstacles) -> l
         req = plan_req[case['plan_stamp']][1]
         via = np.array([[p.position.x, p.position.y, p.position.z] for p in req.poses])
         tips = tip_position(model, traj.positions)
-        via_index = np.array([int(np.argmin(np.linalg.norm(tips - p, axis=1))) for p in via])
+        via_index = via_indices(tips, via)
         out.append(MotionCase(
             n=case['n'], t=traj.times, q=traj.positions, qd=traj.velocities,
             qdd=traj.accelerations,
