@@ -1,14 +1,78 @@
-"""Test-session isolation: one private ROS_DOMAIN_ID per pytest run (held by a lock file
-until the run ends) and localhost-only discovery, set before any rclpy.init, so parallel
-runs on one machine never see each other. Child processes inherit it."""
-import sys
+"""
+Test-session isolation and the suite's two phases.
+
+Isolation: one private ROS_DOMAIN_ID per pytest process (held by a lock file until the
+process ends) and localhost-only discovery, set before any rclpy.init, so parallel runs on
+one machine never see each other. Child processes inherit it. Under pytest-xdist every
+worker is its own process and leases its own id here (the controller holds one as well and
+starts no node), so workers, other clones' suites and CI on the same machine never share a
+domain.
+
+Phases (`./snake test` runs both, see the `snake` script): `--snake-phase parallel` keeps
+the tests that tolerate a loaded machine (run under xdist), `--snake-phase serial` keeps the
+timing-sensitive ones listed in SERIAL (run alone afterwards); the default `all` keeps
+every test, as a plain `python -m pytest` always did.
+
+Counts: `--full-counts` (or SNAKE_FULL_COUNTS=1) makes the property and stress tests that
+run a lighter count in the suite use their full count (`./snake bench full_counts`).
+"""
+import os
 from pathlib import Path
+import sys
 
 import pytest
 from snake_msgs_bridge.isolation import isolate_environment, lease_domain
 
 _LEASE = lease_domain()
 isolate_environment(_LEASE.domain_id)
+
+#: Timing-sensitive tests, run alone after the parallel phase (node ids or files), each
+#: with the reason. All of them failed in a full serial run on a machine loaded to 7..13
+#: (the other helpers' builds and tests), so parallel workers on 2 cores would make them
+#: flaky; everything else passed there.
+SERIAL = {
+    # 5000 msg/s streams into real recorder processes, stopped at random moments
+    'test/test_system_recorder_stress.py': 'recorder stress',
+    # publishing rates and stamp grids of robot_node measured over 10 s
+    'test/test_system_dynamics.py::test_robot_node_rates_over_10_s_from_stamps': 'rates',
+    # SIGKILL/restart of each node mid-motion, with a bounded allowance for late states
+    'test/test_reliability_restarts.py': 'real-time margins after restarts',
+    # command continuity of a pre-empting plan (planning in the request callback)
+    'test/test_reliability_fuzz_motion.py::'
+    'test_planner_commands_stay_continuous_through_bursts_of_requests': 'real-time margins',
+}
+
+#: Files that take longest, handed to the workers first (longest-first packing keeps one
+#: late long file from being the tail of the parallel phase). Order only; nothing skipped.
+LONG_FIRST = (
+    'test/test_reliability_fuzz_motion.py',
+    'snake_kinematics/test/test_geometric_ik.py',
+    'test/test_reliability_safety.py',
+    'test/test_viewer_page.py',
+    'test/test_demo.py',
+    'test/test_replay_bags.py',
+    'test/test_multi_host.py',
+    'test/test_reliability_fuzz_queries.py',
+    'test/test_teleop_property.py',
+    'test/test_startup_errors.py',
+    'test/test_reliability_fuzz_bridge.py',
+    'snake_planner/test/test_planner_nodes.py',
+    'test/test_parameters_live.py',
+)
+
+
+def pytest_addoption(parser):
+    group = parser.getgroup('snake')
+    group.addoption('--snake-phase', choices=('all', 'parallel', 'serial'), default='all',
+                    help='all tests (default), only those that run in parallel, or only the '
+                         'timing-sensitive ones (conftest.SERIAL) that ./snake test runs alone')
+    group.addoption('--full-counts', action='store_true',
+                    help='property and stress tests run their full counts (SNAKE_FULL_COUNTS=1)')
+
+
+def pytest_configure(config):
+    if config.getoption('full_counts'):
+        os.environ['SNAKE_FULL_COUNTS'] = '1'    # test modules read it when imported
 
 
 @pytest.fixture(scope='session')
@@ -24,11 +88,38 @@ def pytest_unconfigure(config):
     _LEASE.release()
 
 
+def _serial_reason(nodeid: str):
+    file = nodeid.split('::', 1)[0]
+    return SERIAL.get(file) or SERIAL.get(nodeid.split('[', 1)[0])
+
+
+def pytest_collection_modifyitems(session, config, items):
+    phase = config.getoption('snake_phase')
+    keep, drop = [], []
+    for item in items:
+        reason = _serial_reason(item.nodeid)
+        if reason:
+            item.add_marker(pytest.mark.serial(reason))
+        if phase == 'all' or (phase == 'serial') == bool(reason):
+            keep.append(item)
+        else:
+            drop.append(item)
+    if drop:
+        config.hook.pytest_deselected(items=drop)
+    rank = {f: k for k, f in enumerate(LONG_FIRST)}
+    keep.sort(key=lambda item: rank.get(item.nodeid.split('::', 1)[0], len(rank)))  # stable
+    items[:] = keep
+
+
 @pytest.fixture(autouse=True)
 def recordings_are_readable(request):
-    """After each test, every .mcap it left in its tmp_path must be a finished recording
-    that rosbags and mcap + mcap_ros2 read alike (test/recording_readers.py), unless the
-    test is marked `partial_recordings` (it makes unfinished files on purpose)."""
+    """
+    Check every .mcap a test left in its tmp_path once the test is over.
+
+    Each must be a finished recording that rosbags and mcap + mcap_ros2 read alike
+    (test/recording_readers.py), unless the test is marked `partial_recordings` (it makes
+    unfinished files on purpose).
+    """
     yield
     tmp = request.node.funcargs.get('tmp_path')
     if tmp is None or request.node.get_closest_marker('partial_recordings'):

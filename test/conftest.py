@@ -1,17 +1,26 @@
-"""System-test fixtures: installed executables started as separate processes (on the
-session's private domain, see the top-level conftest), stopped with SIGINT at teardown."""
+"""
+System-test fixtures: installed executables started as separate processes.
+
+They run on the process's private domain (see the top-level conftest) and are stopped with
+SIGINT at teardown.
+"""
 import pytest
 from snake_msgs_bridge.isolation import NodeProcess
 
 
 @pytest.fixture
 def start_node(tmp_path):
-    """start_node(package, executable, **kwargs) -> NodeProcess; all are stopped at teardown
-    and each must exit 0 (a clean SIGINT shutdown) unless the test killed it itself."""
+    """
+    Start installed nodes: start(package, executable, **kwargs) returns a NodeProcess.
+
+    All are stopped at teardown and each must exit 0 (a clean SIGINT shutdown) unless the
+    test killed it itself.
+    """
     started = []
 
     def start(package, executable, **kwargs):
-        proc = NodeProcess(package, executable, tmp_path / f'{executable}-{len(started)}.log', **kwargs)
+        log = tmp_path / f'{executable}-{len(started)}.log'
+        proc = NodeProcess(package, executable, log, **kwargs)
         started.append(proc)
         return proc
 

@@ -1,11 +1,12 @@
 """Fuzzing the bridge conversions and description_node with hostile messages (hypothesis).
 
 A conversion either returns finite arrays of the promised shapes or raises MessageError
-(with a reason); nothing else ever escapes. description_node receives >= 2000 fuzzed
+(with a reason); nothing else ever escapes. description_node receives >= 500 fuzzed
 /joint_states in bursts; after each burst it has published exactly one tip per valid
 message (in order, with its stamp) and answers the next good message correctly.
 """
 import math
+import os
 
 import numpy as np
 import pytest
@@ -100,7 +101,8 @@ def test_point_and_pose_conversions_return_finite_values_or_a_message_error(msg)
 # ----------------------------------------------------------------- description_node
 
 BURST = 10          # /joint_states history depth: a burst never exceeds what the reader keeps
-BURSTS = 200        # 2000 fuzzed messages
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
+BURSTS = 200 if FULL_COUNTS else 50   # 2000 or 500 fuzzed messages
 
 
 @pytest.fixture(scope='module')
@@ -113,7 +115,7 @@ def description():
     harness.close()
 
 
-def test_description_node_survives_2000_fuzzed_joint_states(description):
+def test_description_node_survives_fuzzed_joint_states(description):
     h, sent = description, []
     good_q = np.array([0.001, 0.4, -0.3, 0.5, 0.2, -0.6])
     expected_tip = frame_poses(MODEL, good_q)[-1, :3, 3]
@@ -141,5 +143,5 @@ def test_description_node_survives_2000_fuzzed_joint_states(description):
         np.testing.assert_allclose([last.point.x, last.point.y, last.point.z], expected_tip, atol=1e-12)
 
     burst()
-    assert len(sent) >= 2000 and h.received[topics.JOINT_STATES.name] == len(sent) + BURSTS
+    assert len(sent) >= BURST * BURSTS and h.received[topics.JOINT_STATES.name] == len(sent) + BURSTS
     assert sum(not finite_joint_state(m) for m in sent) > len(sent) // 4, 'the fuzz must be mostly hostile'

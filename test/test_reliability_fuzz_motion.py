@@ -1,7 +1,9 @@
 """Fuzzing the nodes that move the robot, in process: robot_node (/snake/joint_command),
 obstacle_node (/snake/obstacles/update), planner_node (/snake/plan/request, /joint_states,
 /snake/obstacles) and teleop_node (/snake/teleop/cmd_vel, /snake/teleop/target,
-/joint_states, /snake/obstacles): >= 2000 hypothesis-generated messages per subscription.
+/joint_states, /snake/obstacles): >= 2000 hypothesis-generated messages per subscription
+(obstacle_node, planner_node's inputs and teleop_node, the slowest: 500 in ./snake test,
+2000 with --full-counts: ./snake bench full_counts).
 
 Besides "no crash, one status per query, ERROR for what our oracle calls bad, the next good
 query served", the outputs that move the robot are checked by the independent safety
@@ -13,6 +15,7 @@ the robot lags; trajectory times colliding at nanosecond rounding) are fixed in
 snake_planner; their tests at the end stay as regressions.
 """
 import math
+import os
 
 import numpy as np
 import pytest
@@ -42,15 +45,17 @@ from visualization_msgs.msg import Marker, MarkerArray
 MODEL = default_model()
 NAMES = MODEL.joint_names
 CHECKER = SafetyChecker(MODEL)
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
 TOTAL = 2000
+LIGHT_TOTAL = TOTAL if FULL_COUNTS else 500   # the three slowest tests in ./snake test
 GOOD_Q = np.array([0.0, 0.3, 0.4, -0.3, 0.5, 0.2])
 GOOD_TIP = CHECKER.frame_origins(GOOD_Q)[0, -1]
 
 
-def bursts(strategy, size):
-    """Run the decorated function on TOTAL / size hypothesis bursts of `size` messages."""
+def bursts(strategy, size, total=TOTAL):
+    """Run the decorated function on total / size hypothesis bursts of `size` messages."""
     def wrap(fn):
-        return settings(max_examples=-(-TOTAL // size), deadline=None, database=None,
+        return settings(max_examples=-(-total // size), deadline=None, database=None,
                         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])(
             given(st.lists(strategy, min_size=size, max_size=size))(fn))
     return wrap
@@ -171,7 +176,7 @@ def sphere_update(stamp_ns):
     return MarkerArray(markers=[clear, m])
 
 
-def test_obstacle_node_serves_a_valid_set_through_2000_fuzzed_updates():
+def test_obstacle_node_serves_a_valid_set_through_fuzzed_updates():
     h = NodeHarness(ObstacleNode, 'fuzz_obstacle_probe')
     try:
         statuses, sets = h.probe.subscribe(topics.OBSTACLES_STATUS), h.probe.subscribe(topics.OBSTACLES)
@@ -179,7 +184,7 @@ def test_obstacle_node_serves_a_valid_set_through_2000_fuzzed_updates():
         assert h.probe.spin_until(lambda: sets, 10.0)
         sent = []
 
-        @bursts(marker_arrays(max_markers=3), 10)
+        @bursts(marker_arrays(max_markers=3), 10, LIGHT_TOTAL)
         def burst(messages):
             start = len(statuses)
             assert h.send_all(topics.OBSTACLES_UPDATE, messages)
@@ -204,7 +209,7 @@ def test_obstacle_node_serves_a_valid_set_through_2000_fuzzed_updates():
             assert status_level(statuses[n]) == OK
 
         burst()
-        assert len(sent) >= TOTAL and h.received[topics.OBSTACLES_UPDATE.name] == len(sent) + len(sent) // 10
+        assert len(sent) >= LIGHT_TOTAL and h.received[topics.OBSTACLES_UPDATE.name] == len(sent) + len(sent) // 10
         assert sum(any(marker_bad(m) for m in msg.markers) for msg in sent) > len(sent) // 4
     finally:
         h.close()
@@ -315,7 +320,7 @@ def test_planner_commands_stay_continuous_through_bursts_of_requests(planner):
 
 
 @pytest.mark.parametrize('planner', [False], indirect=True)
-def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planner):
+def test_planner_node_survives_fuzzed_joint_states_and_obstacle_sets(planner):
     """No robot here: the probe is the only /joint_states publisher, so every message is
     counted. A spoofed /joint_states may make the planner start from where the robot is not
     (no node can tell a plausible lie), so only the planned trajectories are checked. Before
@@ -325,7 +330,7 @@ def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planne
     h = planner
     sent = {'joint_states': 0, 'obstacles': 0, 'good_states': 0, 'commands': 0}
 
-    @bursts(joint_states(NAMES, -3.5, 3.5), 20)
+    @bursts(joint_states(NAMES, -3.5, 3.5), 20, LIGHT_TOTAL)
     def command_burst(messages):
         assert h.send_all(topics.JOINT_COMMAND, messages)
         sent['commands'] += len(messages)
@@ -335,13 +340,13 @@ def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planne
         sent['good_states'] += 1
         good_plan(h, stamp_ns)
 
-    @bursts(joint_states(NAMES, -3.5, 3.5), 20)
+    @bursts(joint_states(NAMES, -3.5, 3.5), 20, LIGHT_TOTAL)
     def joint_burst(messages):
         assert h.send_all(topics.JOINT_STATES, messages)
         sent['joint_states'] += len(messages)
         fresh_good_plan(10 + sent['joint_states'])
 
-    @bursts(marker_arrays(max_markers=2), 20)
+    @bursts(marker_arrays(max_markers=2), 20, LIGHT_TOTAL)
     def obstacle_burst(messages):
         assert h.send_all(topics.OBSTACLES, messages)
         sent['obstacles'] += len(messages)
@@ -349,12 +354,12 @@ def test_planner_node_survives_2000_fuzzed_joint_states_and_obstacle_sets(planne
         fresh_good_plan(10 ** 9 + sent['obstacles'])
 
     command_burst()
-    assert sent['commands'] >= TOTAL and h.received[topics.JOINT_COMMAND.name] == sent['commands']
+    assert sent['commands'] >= LIGHT_TOTAL and h.received[topics.JOINT_COMMAND.name] == sent['commands']
     joint_burst()
     obstacle_burst()
-    assert sent['joint_states'] >= TOTAL and sent['obstacles'] >= TOTAL
+    assert sent['joint_states'] >= LIGHT_TOTAL and sent['obstacles'] >= LIGHT_TOTAL
     assert h.received[topics.JOINT_STATES.name] == sent['joint_states'] + sent['good_states']
-    assert h.received[topics.OBSTACLES.name] == sent['obstacles'] + TOTAL // 20 + 1
+    assert h.received[topics.OBSTACLES.name] == sent['obstacles'] + LIGHT_TOTAL // 20 + 1
     check_trajectories(h)
 
 
@@ -381,7 +386,7 @@ def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
         def run(topic, strategy, bad):
             sent[topic.name] = 0
 
-            @bursts(strategy, 20)
+            @bursts(strategy, 20, LIGHT_TOTAL)
             def burst(messages):
                 start = len(statuses)
                 assert h.send_all(topic, messages)
@@ -414,7 +419,7 @@ def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
         assert len(commands) > 100
         _, Q = stream_arrays(commands)
         assert np.all(MODEL.within_limits(Q, tol=1e-9))
-        assert all(n >= TOTAL for n in sent.values()), sent
+        assert all(n >= LIGHT_TOTAL for n in sent.values()), sent
     finally:
         h.close()
 

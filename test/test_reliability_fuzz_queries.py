@@ -1,5 +1,5 @@
 """Fuzzing the query nodes in process: ik_node (/snake/ik/request, /joint_states) and
-torque_node (/snake/dynamics/request), >= 2000 hypothesis-generated messages per
+torque_node (/snake/dynamics/request), >= 500 (--full-counts: 2000) hypothesis messages per
 subscription, in bursts.
 
 Every query gets exactly one status, in order, carrying the query's stamp; every query our
@@ -8,6 +8,7 @@ solution hits the target inside the limits; torques: finite, one row per point);
 each burst a good query gets the same answer as before any fuzzing.
 """
 import math
+import os
 
 import numpy as np
 import pytest
@@ -27,7 +28,8 @@ from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_traje
 MODEL = default_model()
 NAMES = MODEL.joint_names
 CHECKER = SafetyChecker(MODEL)
-TOTAL = 2000
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
+TOTAL = 2000 if FULL_COUNTS else 500
 
 
 def bursts(strategy, size):
@@ -81,7 +83,7 @@ def ik_bad(msg) -> bool:
     return msg.header.frame_id != 'base_link' or not all(math.isfinite(v) for v in (p.x, p.y, p.z))
 
 
-def test_ik_node_answers_2000_fuzzed_requests_one_status_each(ik):
+def test_ik_node_answers_fuzzed_requests_one_status_each(ik):
     h = ik
     reference = good_ik(h, 1)
     sent = []
@@ -115,7 +117,7 @@ def test_ik_node_answers_2000_fuzzed_requests_one_status_each(ik):
     assert sum(map(ik_bad, sent)) > len(sent) // 4
 
 
-def test_ik_node_survives_2000_fuzzed_joint_states_as_seeds(ik):
+def test_ik_node_survives_fuzzed_joint_states_as_seeds(ik):
     h = ik
     sent = []
 
@@ -188,7 +190,7 @@ def in_limit_trajectories(draw):
     return arrays_to_joint_trajectory(NAMES, 0.01 * np.arange(k), q, qd, qdd, stamp_ns=stamp)
 
 
-def test_torque_node_answers_2000_fuzzed_requests_one_status_each(torque):
+def test_torque_node_answers_fuzzed_requests_one_status_each(torque):
     h = torque
     reference = good_torques(h, 1)
     sent = []

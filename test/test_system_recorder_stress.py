@@ -1,4 +1,5 @@
-"""Stress: 50 runs of the real recorder process, each recording a 5000 msg/s stream (bursts
+"""Stress: 20 runs (50 with --full-counts: ./snake bench full_counts) of the real recorder
+process, each recording a 5000 msg/s stream (bursts
 of 50 messages every 10 ms) and stopped by SIGINT or SIGTERM at a random moment — half of
 the signals sent between two publishes of a burst, half between bursts. Chunk sizes vary
 (16 KiB .. 1 MiB) so stops fall both inside the first chunk and after several.
@@ -11,6 +12,7 @@ messages lost = missing first ones + gaps, damaged = decoded but different. A fe
 in parallel (each its own topics and recorder node name) to keep the wall time near a minute.
 """
 import dataclasses
+import os
 import random
 import signal
 import threading
@@ -28,7 +30,8 @@ from snake_msgs_bridge.probe import Probe
 
 pytestmark = pytest.mark.system
 
-RUNS = 50
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
+RUNS = 50 if FULL_COUNTS else 20
 PARALLEL = 3
 RATE_HZ = 5000
 BURST = 50                          # messages per burst; a burst every BURST / RATE_HZ s
@@ -118,7 +121,7 @@ def one_run(i: int, tmp_path, seed: int) -> dict:
             'ordered': ks == sorted(ks), 'elapsed_s': round(time.monotonic() - start, 2)}
 
 
-def test_fifty_recorders_stopped_at_random_moments_leave_complete_files(tmp_path):
+def test_recorders_stopped_at_random_moments_leave_complete_files(tmp_path):
     t0 = time.monotonic()
     seed = random.randrange(1 << 30)
     lock = threading.Lock()

@@ -1,4 +1,5 @@
-"""Property test of the teleoperation core over 1000 random start poses (q = 0 exactly,
+"""Property test of the teleoperation core over 250 random start poses (1000 with
+--full-counts: ./snake bench full_counts) (q = 0 exactly,
 near-stretched, next to joint limits, next to obstacles, anywhere) and random command
 sequences (Twist, absolute targets, master + clutch), run in process on the core's grid.
 
@@ -9,6 +10,7 @@ distance from the commanded straight line (<= 0.5 mm; see teleop_scenarios.py fo
 line is found without asking the core). Then reachable targets (FK of in-limit poses) are
 reached from such starts, joint-space detours included (a scenario may end before its motion:
 those are reached here)."""
+import os
 import time
 
 import numpy as np
@@ -20,7 +22,8 @@ from teleop_scenarios import CAP_TOL, LINE_TOL, run_scenario, start_pose
 
 MODEL = default_model()
 KINDS = ('zero', 'stretched', 'limits', 'obstacles', 'random')
-SCENARIOS = 1000
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
+SCENARIOS = 1000 if FULL_COUNTS else 250
 
 
 @pytest.fixture(scope='module')
@@ -28,7 +31,7 @@ def checker():
     return SafetyChecker(MODEL)
 
 
-def test_every_setpoint_keeps_cap_line_limits_and_clearance_from_1000_random_starts(checker):
+def test_every_setpoint_keeps_cap_line_limits_and_clearance_from_random_starts(checker):
     start = time.process_time()
     worst_speed = worst_dev = 0.0
     setpoints = exempt = not_at_rest = 0
