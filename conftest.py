@@ -111,6 +111,17 @@ def pytest_collection_modifyitems(session, config, items):
     items[:] = keep
 
 
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Make record_property values plain Python (xdist sends reports; numpy scalars fail)."""
+    outcome = yield
+    report = outcome.get_result()
+    plain = (str, int, float, bool, type(None))   # exactly: numpy.float64 is a float subclass
+    report.user_properties = [
+        (k, v if type(v) in plain else v.item() if hasattr(v, 'item') else repr(v))
+        for k, v in report.user_properties]
+
+
 @pytest.fixture(autouse=True)
 def recordings_are_readable(request):
     """
