@@ -27,9 +27,9 @@ _LEASE = lease_domain()
 isolate_environment(_LEASE.domain_id)
 
 #: Timing-sensitive tests, run alone after the parallel phase (node ids or files), each
-#: with the reason. All of them failed in a full serial run on a machine loaded to 7..13
-#: (the other helpers' builds and tests), so parallel workers on 2 cores would make them
-#: flaky; everything else passed there.
+#: with the reason. All but the last failed in a full serial run on a machine loaded to
+#: 7..13 (the other helpers' builds and tests), so parallel workers on 2 cores would make
+#: them flaky; the last failed in the parallel phase. Everything else passed in both.
 SERIAL = {
     # 5000 msg/s streams into real recorder processes, stopped at random moments
     'test/test_system_recorder_stress.py': 'recorder stress',
@@ -40,6 +40,9 @@ SERIAL = {
     # command continuity of a pre-empting plan (planning in the request callback)
     'test/test_reliability_fuzz_motion.py::'
     'test_planner_commands_stay_continuous_through_bursts_of_requests': 'real-time margins',
+    # teleop_node's command grid and command-to-motion wall time against the straight-line
+    # bound (failed under 3 workers at load 8..9)
+    'test/test_system_teleop.py': 'latency and real-time margins',
 }
 
 #: Files that take longest, handed to the workers first (longest-first packing keeps one

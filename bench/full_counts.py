@@ -33,6 +33,10 @@ TESTS = (
     ('test/test_reliability_fuzz_bridge.py::test_description_node_survives_fuzzed_joint_states',
      'fuzzed /joint_states', 500, 2000),
     ('test/test_system_recorder_stress.py', 'recorder runs stopped by a signal', 20, 50),
+    ('snake_kinematics/test/test_geometric_ik.py::'
+     'test_family_intervals_match_a_dense_scan_of_h', 'FK-sampled targets', 20, 60),
+    ('snake_kinematics/test/test_geometric_ik.py::'
+     'test_dls_refinement_where_the_family_has_no_in_limit_member', 'targets', 6, 20),
 )
 
 

@@ -3,6 +3,7 @@ the paper circle, unreachable and bad input, batch = single. Limits and FK are c
 the description's own FK and plain comparisons against the YAML limits, never the solver."""
 import copy
 import math
+import os
 
 import numpy as np
 import pinocchio as pin
@@ -15,6 +16,7 @@ from snake_kinematics import (REASONS, UnreachableError, configuration, default_
                               solve_batch)
 
 MODEL = default_model()
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
 LO, HI = np.asarray(MODEL.lower), np.asarray(MODEL.upper)
 
 
@@ -131,7 +133,7 @@ def h_max_of(p, branch, d):
 
 def test_family_intervals_match_a_dense_scan_of_h():
     """The analytic intervals are exactly the in-limit part of [-h_max, h_max]."""
-    P = tip_position(MODEL, sample_configs(60, seed=5))
+    P = tip_position(MODEL, sample_configs(60 if FULL_COUNTS else 20, seed=5))
     for p in P:
         for d in (0.0, 0.002):
             fam = ik_family(MODEL, p, insertion=d)
@@ -359,7 +361,7 @@ def test_dls_refinement_where_the_family_has_no_in_limit_member():
     # symmetric construction can't hold, yet the full chain reaches these targets
     m = narrowed(bend_2=(0.5, 1.0), bend_4=(-0.2, 0.2))
     rng = np.random.default_rng(13)
-    Q = rng.uniform(m.lower, m.upper, size=(20, 6))
+    Q = rng.uniform(m.lower, m.upper, size=(20 if FULL_COUNTS else 6, 6))
     for q in Q:
         p = tip_position(m, q)
         assert not ik_family(m, p)
