@@ -3,14 +3,16 @@
 
 First the checker itself: its FK and distances agree with hand values and with
 analytic/dense-sampled distances, and it flags each kind of violation in a deliberately
-bad sample set. Then 200 random scenes and via-point sets go through the planner's real
-pipeline (markers -> bridge -> planner obstacles -> plan -> JointTrajectory message ->
-bridge arrays) and every planned sample must respect position, velocity and acceleration
+bad sample set. Then 100 random scenes and via-point sets (200 with --full-counts:
+./snake bench full_counts) go through the planner's real pipeline (markers -> bridge ->
+planner obstacles -> plan -> JointTrajectory message -> bridge arrays) and every planned sample must respect position, velocity and acceleration
 limits and the clearance margin. Every other scene is re-timed with planner_node's 'smooth'
 profile (snake_planner.smooth.timed_plan: one spline, at rest only at its ends) and its
 samples checked the same way; a refused smoothing checks the per-via-point motion that
 planner_node then streams. The 10 000-scene version is bench/safety_invariants.py.
 """
+import os
+
 import numpy as np
 import pytest
 from safety_oracle import SafetyChecker, random_scene, solids_from_markers
@@ -25,7 +27,8 @@ from snake_planner.smooth import timed_plan
 from visualization_msgs.msg import Marker
 
 MODEL = default_model()
-SCENES = 200
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
+SCENES = 200 if FULL_COUNTS else 100
 
 
 @pytest.fixture(scope='module')
@@ -133,7 +136,7 @@ def test_random_scene_obstacles_are_clear_of_the_start_and_match_the_planner_rea
     assert via.shape == (3, 3)
 
 
-def test_planned_samples_keep_limits_and_clearance_over_200_random_scenes(checker):
+def test_planned_samples_keep_limits_and_clearance_over_random_scenes(checker):
     rng = np.random.default_rng(20260612)
     planned = failed = samples = 0
     profiles = {'stop_at_via_points': 0, 'smooth': 0, 'smooth refused': 0}
