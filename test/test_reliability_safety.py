@@ -6,10 +6,11 @@ analytic/dense-sampled distances, and it flags each kind of violation in a delib
 bad sample set. Then 100 random scenes and via-point sets (200 with --full-counts:
 ./snake bench full_counts) go through the planner's real pipeline (markers -> bridge ->
 planner obstacles -> plan -> JointTrajectory message -> bridge arrays) and every planned
-sample must respect position, velocity and acceleration limits and the clearance margin. Every other scene is re-timed with planner_node's 'smooth'
-profile (snake_planner.smooth.timed_plan: one spline, at rest only at its ends) and its
-samples checked the same way; a refused smoothing checks the per-via-point motion that
-planner_node then streams. The 10 000-scene version is bench/safety_invariants.py.
+sample must respect position, velocity and acceleration limits and the clearance margin.
+Every other scene is re-timed with planner_node's 'smooth' profile
+(snake_planner.smooth.timed_plan: one spline, at rest only at its ends) and its samples
+checked the same way; a refused smoothing checks the per-via-point motion that planner_node
+then streams. The 10 000-scene version is bench/safety_invariants.py.
 """
 import os
 
