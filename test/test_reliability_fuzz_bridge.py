@@ -143,5 +143,6 @@ def test_description_node_survives_fuzzed_joint_states(description):
         np.testing.assert_allclose([last.point.x, last.point.y, last.point.z], expected_tip, atol=1e-12)
 
     burst()
-    assert len(sent) >= BURST * BURSTS and h.received[topics.JOINT_STATES.name] == len(sent) + BURSTS
+    assert len(sent) >= BURST * BURSTS
+    assert h.received[topics.JOINT_STATES.name] == len(sent) + BURSTS
     assert sum(not finite_joint_state(m) for m in sent) > len(sent) // 4, 'the fuzz must be mostly hostile'

@@ -209,7 +209,8 @@ def test_obstacle_node_serves_a_valid_set_through_fuzzed_updates():
             assert status_level(statuses[n]) == OK
 
         burst()
-        assert len(sent) >= LIGHT_TOTAL and h.received[topics.OBSTACLES_UPDATE.name] == len(sent) + len(sent) // 10
+        assert len(sent) >= LIGHT_TOTAL
+        assert h.received[topics.OBSTACLES_UPDATE.name] == len(sent) + len(sent) // 10
         assert sum(any(marker_bad(m) for m in msg.markers) for msg in sent) > len(sent) // 4
     finally:
         h.close()
@@ -354,7 +355,8 @@ def test_planner_node_survives_fuzzed_joint_states_and_obstacle_sets(planner):
         fresh_good_plan(10 ** 9 + sent['obstacles'])
 
     command_burst()
-    assert sent['commands'] >= LIGHT_TOTAL and h.received[topics.JOINT_COMMAND.name] == sent['commands']
+    assert sent['commands'] >= LIGHT_TOTAL
+    assert h.received[topics.JOINT_COMMAND.name] == sent['commands']
     joint_burst()
     obstacle_burst()
     assert sent['joint_states'] >= LIGHT_TOTAL and sent['obstacles'] >= LIGHT_TOTAL
