@@ -5,7 +5,7 @@ They run on the process's private domain (see the top-level conftest) and are st
 SIGINT at teardown.
 """
 import pytest
-from snake_msgs_bridge.isolation import NodeProcess
+from snake_msgs_bridge.testing.isolation import NodeProcess
 
 
 @pytest.fixture
