@@ -104,6 +104,20 @@ def _processes_with_domain(domain: str) -> list[int]:
     return pids
 
 
+def _nodes_with_domain(domain: str) -> list[int]:
+    """Return the processes on `domain` whose parent is not on it (a node, not its child)."""
+    pids = _processes_with_domain(domain)
+    nodes = []
+    for pid in pids:
+        try:
+            ppid = int(Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid not in pids:
+            nodes.append(pid)
+    return nodes
+
+
 def test_ctrl_c_stops_every_node_and_leaves_a_valid_recording(tmp_path):
     out = tmp_path / 'run'
     proc = subprocess.Popen([sys.executable, '-m', 'demo', '--points', '30', '--out', str(out)], cwd=ROOT,
@@ -115,8 +129,9 @@ def test_ctrl_c_stops_every_node_and_leaves_a_valid_recording(tmp_path):
         domain = m.group(1) if m else domain
         if 'plan through' in line:   # the study is running: all nodes are up
             break
-    # the seven nodes (the demo itself set the variable at run time, so /proc does not show it)
-    assert domain is not None and len(_processes_with_domain(domain)) == 7, ''.join(lines)
+    # the seven nodes (the demo itself set the variable at run time, so /proc does not show it);
+    # a node's own children (planner_node forks its plan process) are not counted as nodes
+    assert domain is not None and len(_nodes_with_domain(domain)) == 7, ''.join(lines)
     proc.send_signal(2)  # SIGINT, as Ctrl-C
     rest, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, ''.join(lines) + rest
