@@ -1,10 +1,10 @@
 """
-Stress.
+Stress: the real recorder process, stopped by a signal at a random moment.
 
-50 runs of the real recorder process, each recording a 5000 msg/s stream (bursts of 50 messages
-every 10 ms) and stopped by SIGINT or SIGTERM at a random moment — half of the signals sent between
-two publishes of a burst, half between bursts. Chunk sizes vary (16 KiB .. 1 MiB) so stops fall
-both inside the first chunk and after several.
+20 runs (50 with --full-counts: ./snake bench full_counts), each recording a 5000 msg/s stream
+(bursts of 50 messages every 10 ms) and stopped by SIGINT or SIGTERM at a random moment — half
+of the signals sent between two publishes of a burst, half between bursts. Chunk sizes vary
+(16 KiB .. 1 MiB) so stops fall both inside the first chunk and after several.
 
 Each file must be finished and read alike by rosbags and mcap + mcap_ros2 with counts equal
 to its summary (recording_readers.check_recording); every message listed must decode to
@@ -15,6 +15,7 @@ in parallel (each its own topics and recorder node name) to keep the wall time n
 """
 from concurrent.futures import ThreadPoolExecutor
 import dataclasses
+import os
 import random
 import signal
 import threading
@@ -31,7 +32,8 @@ from snake_msgs_bridge.testing.probe import Probe
 
 pytestmark = pytest.mark.system
 
-RUNS = 50
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
+RUNS = 50 if FULL_COUNTS else 20
 PARALLEL = 3
 RATE_HZ = 5000
 BURST = 50                          # messages per burst; a burst every BURST / RATE_HZ s
@@ -121,7 +123,7 @@ def one_run(i: int, tmp_path, seed: int) -> dict:
             'ordered': ks == sorted(ks), 'elapsed_s': round(time.monotonic() - start, 2)}
 
 
-def test_fifty_recorders_stopped_at_random_moments_leave_complete_files(tmp_path):
+def test_recorders_stopped_at_random_moments_leave_complete_files(tmp_path):
     t0 = time.monotonic()
     seed = random.randrange(1 << 30)
     lock = threading.Lock()

@@ -1,9 +1,9 @@
 """
-Property test of the teleoperation core over 1000 random start poses.
+Property test of the teleoperation core over random start poses.
 
-Property test of the teleoperation core over 1000 random start poses (q = 0 exactly, near-
-stretched, next to joint limits, next to obstacles, anywhere) and random command sequences (Twist,
-absolute targets, master + clutch), run in process on the core's grid.
+250 random start poses in ./snake test, 1000 with --full-counts (./snake bench full_counts):
+q = 0 exactly, near-stretched, next to joint limits, next to obstacles, anywhere; and random
+command sequences (Twist, absolute targets, master + clutch), run in process on the core's grid.
 
 Every setpoint is checked by the independent oracle (testkit/safety_oracle.py: pinocchio FK,
 coal distances, finite differences): joint position, velocity and acceleration limits,
@@ -13,6 +13,7 @@ line is found without asking the core). Then reachable targets (FK of in-limit p
 reached from such starts, joint-space detours included (a scenario may end before its motion:
 those are reached here).
 """
+import os
 import time
 
 import numpy as np
@@ -24,7 +25,8 @@ from testkit.teleop_scenarios import CAP_TOL, LINE_TOL, run_scenario, start_pose
 
 MODEL = default_model()
 KINDS = ('zero', 'stretched', 'limits', 'obstacles', 'random')
-SCENARIOS = 1000
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
+SCENARIOS = 1000 if FULL_COUNTS else 250
 
 
 @pytest.fixture(scope='module')
@@ -32,7 +34,7 @@ def checker():
     return SafetyChecker(MODEL)
 
 
-def test_every_setpoint_keeps_cap_line_limits_and_clearance_from_1000_random_starts(checker):
+def test_every_setpoint_keeps_cap_line_limits_and_clearance_from_random_starts(checker):
     start = time.process_time()
     worst_speed = worst_dev = 0.0
     setpoints = exempt = not_at_rest = 0
