@@ -417,13 +417,16 @@ def test_planner_commands_stay_continuous_through_bursts_of_requests(planner):
         tips = CHECKER.frame_origins(Q)[:, -1]
         tips[rng.uniform(size=10) < 0.5] = rng.uniform(-0.35, 0.35,
                                                        size=3)   # some unreachable: refused
-        start = len(h.statuses)
+        start, streamed = len(h.statuses), len(h.commands)
         assert h.send_all(
             topics.PLAN_REQUEST, [
                 plan_request(
                     [p], 10 * k + j + 1) for j, p in enumerate(tips)])
         assert h.probe.spin_until(lambda: len(h.statuses) >= start + 10, 30.0)
-    assert len(h.commands) > 100
+        # superseded requests are answered at once: let the burst's plan stream a little, so
+        # the next burst pre-empts a running motion (none may run if all ten were refused)
+        h.probe.spin_until(lambda: len(h.commands) >= streamed + 3, 1.0)
+    assert h.probe.spin_until(lambda: len(h.commands) > 100, 15.0)
     assert_safe_stream(h.commands)
 
 
