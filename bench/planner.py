@@ -1,8 +1,11 @@
-"""Planner benchmark: planning time per via-point on the paper circle (n = 10, 20, 100)
-without obstacles (IK only, and the planner on the empty scene) and with avoidance (the
-planner on the default and cluttered scenes, and a greedy per-point baseline as the paper
-does it), the full-robot clearance check (FK included) against a naive numpy FK + pairwise
-loop and python-fcl's broadphase, and the clearance achieved. Prints one table; never asserts.
+"""
+Planner benchmark.
+
+Planning time per via-point on the paper circle (n = 10, 20, 100) without obstacles (IK only, and
+the planner on the empty scene) and with avoidance (the planner on the default and cluttered
+scenes, and a greedy per-point baseline as the paper does it), the full-robot clearance check (FK
+included) against a naive numpy FK + pairwise loop and python-fcl's broadphase, and the clearance
+achieved. Prints one table; never asserts.
 
     ./snake bench planner [--repeats 5]
 """
@@ -18,9 +21,9 @@ from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
 from snake_kinematics.geometric import ik_family, solve
 from snake_msgs_bridge.testing.machine import describe
-from snake_planner.collision import CollisionWorld, coal_geometry
+from snake_planner.collision import coal_geometry, CollisionWorld
 from snake_planner.obstacles import load_scene, scene_path
-from snake_planner.planning import PlannerOptions, PlanningError, plan
+from snake_planner.planning import plan, PlannerOptions, PlanningError
 from snake_planner.timing import cycloid_trajectory
 
 # The paper's Section 4.4 (MATLAB, Intel Core i3 2.4 GHz), s per move.
@@ -52,8 +55,12 @@ def best(fn, repeats):
 
 
 def greedy(world, q0, P, n_h=12):
-    """The paper's scheme: per via-point, the clear IK candidate closest to the previous
-    configuration (no look-ahead); the sweep must be clear or the move fails."""
+    """
+    Return the paper's scheme.
+
+    Per via-point, the clear IK candidate closest to the previous configuration (no look-ahead);
+    the sweep must be clear or the move fails.
+    """
     model = world.model
     w = 1.0 / model.velocity_limit ** 2
     q, W = q0, [q0]
@@ -95,7 +102,8 @@ def planning_rows(model, repeats):
         world = CollisionWorld(model, scenes['default'])
         t, traj = timed(lambda: greedy(world, q0, P), repeats)
         if traj is None:
-            rows.append((f'n={n:<3} greedy per point (paper-style), default', t, n, 'failed', '', ''))
+            rows.append((f'n={n:<3} greedy per point (paper-style), default', t, n, 'failed', '',
+                         ''))
         else:
             samples = np.arange(0, traj.duration, 1e-3)
             clear = world.clearance(traj.evaluate(samples)[0]).distance.min()
@@ -109,7 +117,8 @@ def clearance_rows(model, repeats):
     candidates of the circle, i.e. configurations near the obstacles."""
     obstacles = load_scene(scene_path('default'))
     world = CollisionWorld(model, obstacles)
-    Q = np.vstack([ik_family(model, p, insertion=0.0).configurations(12).q for p in paper_circle(20)])
+    Q = np.vstack([ik_family(model, p, insertion=0.0).configurations(12).q
+                   for p in paper_circle(20)])
     K = Q.shape[0]
     rows = []
     sec, exact = best(lambda: world.clearance(Q), repeats)
@@ -156,7 +165,8 @@ def clearance_rows(model, repeats):
         elif o.kind == 'cylinder':
             g = fcl.Cylinder(float(o.dims[0]), float(o.dims[1]))
         else:
-            faces = np.hstack([np.full((len(o.faces), 1), 3), o.faces]).astype(np.int64).reshape(-1)
+            faces = np.hstack([
+                np.full((len(o.faces), 1), 3), o.faces]).astype(np.int64).reshape(-1)
             g = fcl.Convex(np.ascontiguousarray(o.vertices), len(o.faces), faces)
         fcl_obstacles.append(fcl.CollisionObject(g, fcl.Transform(o.pose[:3, :3], o.pose[:3, 3])))
     scene_manager = fcl.DynamicAABBTreeCollisionManager()
@@ -164,7 +174,8 @@ def clearance_rows(model, repeats):
     scene_manager.setup()
     from snake_planner.collision import link_segments, z_to_axis_rotations
     A, B = link_segments(model, sub)
-    links = [fcl.CollisionObject(fcl.Capsule(model.link_radius, float(np.linalg.norm(B[0, i] - A[0, i]))),
+    links = [fcl.CollisionObject(fcl.Capsule(model.link_radius,
+                                             float(np.linalg.norm(B[0, i] - A[0, i]))),
                                  fcl.Transform()) for i in range(model.n_joints)]
     robot_manager = fcl.DynamicAABBTreeCollisionManager()
     robot_manager.registerObjects(links)
@@ -196,26 +207,28 @@ def clearance_rows(model, repeats):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--repeats', type=int, default=5, help='runs per measurement (mean and std)')
+    parser.add_argument('--repeats', type=int, default=5,
+                        help='runs per measurement (mean and std)')
     args = parser.parse_args(argv)
     model = default_model()
     rows = planning_rows(model, args.repeats)
     crows, err, fcl_err, K = clearance_rows(model, args.repeats)
     print(f'machine: {describe()}')
     print()
-    print(f'| {"planning on the paper circle (start q = 0)":<52} | {"ms / via-point":>16} | {"best":>6} | '
-          f'{"min clear. mm":>13} | {"motion s":>8} | {"interm.":>7} |')
+    print(f'| {"planning on the paper circle (start q = 0)":<52} | {"ms / via-point":>16} | '
+          f'{"best":>6} | {"min clear. mm":>13} | {"motion s":>8} | {"interm.":>7} |')
     print(f'|{"-" * 54}|{"-" * 18}|{"-" * 8}|{"-" * 15}|{"-" * 10}|{"-" * 9}|')
     print(f'| {"paper: without avoidance (MATLAB, i3 2.4 GHz)":<52} | '
-          f'{f"{PAPER_WITHOUT[0] * 1e3:.0f} ± {PAPER_WITHOUT[1] * 1e3:.0f}":>16} | {"":>6} | {"":>13} | '
-          f'{"0.623":>8} | {"":>7} |')
+          f'{f"{PAPER_WITHOUT[0] * 1e3:.0f} ± {PAPER_WITHOUT[1] * 1e3:.0f}":>16} | {"":>6} | '
+          f'{"":>13} | {"0.623":>8} | {"":>7} |')
     print(f'| {"paper: with avoidance":<52} | '
-          f'{f"{PAPER_WITH[0] * 1e3:.0f} ± {PAPER_WITH[1] * 1e3:.0f}":>16} | {"":>6} | {"":>13} | {"":>8} | {"":>7} |')
+          f'{f"{PAPER_WITH[0] * 1e3:.0f} ± {PAPER_WITH[1] * 1e3:.0f}":>16} | {"":>6} | {"":>13} '
+          f'| {"":>8} | {"":>7} |')
     for name, (mean, std, low), n, clear, dur, mid in rows:
-        print(f'| {name:<52} | {f"{mean / n * 1e3:.3f} ± {std / n * 1e3:.3f}":>16} | {low / n * 1e3:>6.3f} | '
-              f'{clear:>13} | {dur:>8} | {mid:>7} |')
-    print(f'| {"target with avoidance (default scene)":<52} | {"<= 2":>16} | {"":>6} | {">= 2.00":>13} | '
-          f'{"":>8} | {"":>7} |')
+        print(f'| {name:<52} | {f"{mean / n * 1e3:.3f} ± {std / n * 1e3:.3f}":>16} | '
+              f'{low / n * 1e3:>6.3f} | {clear:>13} | {dur:>8} | {mid:>7} |')
+    print(f'| {"target with avoidance (default scene)":<52} | {"<= 2":>16} | {"":>6} | '
+          f'{">= 2.00":>13} | {"":>8} | {"":>7} |')
     print()
     print(f'| {"full-robot clearance check incl. FK, best of runs":<52} | {"µs / config":>16} |')
     print(f'|{"-" * 54}|{"-" * 18}|')
@@ -223,9 +236,11 @@ def main(argv=None) -> int:
         print(f'| {name:<52} | {sec * 1e6:>16.2f} |')
     print(f'| {"target":<52} | {"<= 20":>16} |')
     print()
-    print(f'{K} configurations (IK candidates of the 20-point circle); max |ours - naive coal loop| = '
-          f'{err:.2e} m; python-fcl - naive coal loop in [{fcl_err[0]:.2e}, {fcl_err[1]:.2e}] m')
-    print('motion s: limit-respecting duration (2 rad/s, 10 rad/s^2); the paper times a fixed 0.623 s profile.')
+    print(f'{K} configurations (IK candidates of the 20-point circle); max |ours - naive coal '
+          f'loop| = {err:.2e} m; python-fcl - naive coal loop in [{fcl_err[0]:.2e}, '
+          f'{fcl_err[1]:.2e}] m')
+    print('motion s: limit-respecting duration (2 rad/s, 10 rad/s^2); the paper times a fixed '
+          '0.623 s profile.')
     return 0
 
 

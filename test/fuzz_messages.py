@@ -1,5 +1,8 @@
-"""Hostile ROS messages for the reliability tests: hypothesis strategies and an in-process
-harness that counts what a node's subscriptions really received.
+"""
+Hostile ROS messages for the reliability tests.
+
+Hypothesis strategies and an in-process harness that counts what a node's subscriptions really
+received.
 
 Strategies cover NaN, +-inf, huge and denormal numbers, empty and duplicated joint names,
 wrong lengths, wrong frames, empty arrays, unknown marker types and actions, negative
@@ -14,9 +17,9 @@ and an exception in a callback fails the test (it propagates out of spin).
 """
 from __future__ import annotations
 
-import math
 from collections import Counter
 from functools import lru_cache
+import math
 
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Twist, TwistStamped
@@ -48,7 +51,7 @@ def nasty_floats(low: float = -1.0, high: float = 1.0):
 
 @lru_cache(maxsize=None)  # strategies are built once: building them costs more than drawing
 def float_lists(low: float = -1.0, high: float = 1.0, n: int = 6):
-    """Lists of n floats (weighted towards n) with some nasty entries, or of another length."""
+    """List of n floats (weighted towards n) with some nasty entries, or of another length."""
     good = st.lists(st.floats(low, high), min_size=n, max_size=n)
     bad = st.lists(nasty_floats(low, high), min_size=0, max_size=2 * n + 1)
     return st.one_of(good, good, bad)
@@ -56,13 +59,13 @@ def float_lists(low: float = -1.0, high: float = 1.0, n: int = 6):
 
 @lru_cache(maxsize=None)
 def optional_float_lists(low: float = -1.0, high: float = 1.0, n: int = 6):
-    """An empty list (a field left out) or float_lists."""
+    """Return an empty list (a field left out) or float_lists."""
     return st.one_of(st.just([]), float_lists(low, high, n))
 
 
 @lru_cache(maxsize=None)
 def coordinates(low: float, high: float):
-    """A coordinate: mostly in [low, high], sometimes nasty."""
+    """Return a coordinate: mostly in [low, high], sometimes nasty."""
     return st.one_of(st.floats(low, high), nasty_floats(low, high))
 
 
@@ -81,7 +84,7 @@ def time_msg(stamp) -> Time:
 
 
 def canonical(stamp: Time) -> bool:
-    """A stamp a node can echo through integer nanoseconds (sec >= 0, nanosec < 1 s)."""
+    """Return a stamp a node can echo through integer nanoseconds (sec >= 0, nanosec < 1 s)."""
     return stamp.sec >= 0 and stamp.nanosec < NS_PER_S
 
 
@@ -93,7 +96,7 @@ def frames(expected: str = 'base_link'):
 
 @lru_cache(maxsize=None)  # strategies are built once: building them costs more than drawing
 def joint_names(names):
-    """The robot's names in any order, or broken: empty, duplicated, unknown, short, long."""
+    """Return the robot's names in any order, or broken: empty, duplicated, unknown, short, long."""
     names = list(names)
     good = st.permutations(names)
     broken = st.one_of(
@@ -168,7 +171,8 @@ def markers(draw, expected_frame='base_link'):
     m.id = draw(_MARKER_ID)
     m.type = draw(_MARKER_TYPE)
     m.action = draw(_MARKER_ACTION)
-    m.pose.position.x, m.pose.position.y, m.pose.position.z = (draw(coordinates(-0.3, 0.3)) for _ in range(3))
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (draw(coordinates(-0.3, 0.3))
+                                                               for _ in range(3))
     m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = (
         *(draw(_QUAT_XYZ) for _ in range(3)), draw(_QUAT_W))
     m.scale.x, m.scale.y, m.scale.z = (draw(coordinates(-0.05, 0.05)) for _ in range(3))
@@ -180,7 +184,8 @@ def markers(draw, expected_frame='base_link'):
 
 
 def marker_arrays(expected_frame='base_link', max_markers=4):
-    return st.lists(markers(expected_frame), max_size=max_markers).map(lambda ms: MarkerArray(markers=ms))
+    return st.lists(
+        markers(expected_frame), max_size=max_markers).map(lambda ms: MarkerArray(markers=ms))
 
 
 @st.composite
@@ -217,7 +222,8 @@ def twist_stampeds(draw, scale=0.05):
 
 _MARKER_NS = st.one_of(st.just('fuzz'), st.text(max_size=6))
 _MARKER_ID = st.integers(-2 ** 31, INT32_MAX)
-_MARKER_TYPE = st.one_of(st.sampled_from((Marker.SPHERE, Marker.CUBE, Marker.CYLINDER, Marker.TRIANGLE_LIST)),
+_MARKER_TYPE = st.one_of(st.sampled_from((Marker.SPHERE, Marker.CUBE, Marker.CYLINDER,
+                                          Marker.TRIANGLE_LIST)),
                          st.sampled_from(MARKER_TYPES))
 _MARKER_ACTION = st.one_of(st.just(Marker.ADD), st.sampled_from(MARKER_ACTIONS))
 _QUAT_XYZ = st.one_of(st.just(0.0), nasty_floats())
@@ -227,7 +233,8 @@ _TEXT = st.text(max_size=10)
 
 
 class NodeHarness:
-    """A node under test plus a probe on one private Context and executor.
+    """
+    A node under test plus a probe on one private Context and executor.
 
     `factory(context=...)` builds the node. Every subscription callback of the node is
     wrapped so that `received[topic]` counts the messages it ran on (keyed by the name
@@ -255,11 +262,13 @@ class NodeHarness:
         return counted
 
     def send_all(self, topic, messages, timeout: float = 30.0) -> bool:
-        """Publish `messages` on `topic` and spin until the node's callback ran on all of them.
+        """
+        Publish `messages` on `topic` and spin until the node's callback ran on all of them.
 
-        A topic the node reads on demand is only published (counted as sent).
-    Bursts longer than the topic's history depth are sent in slices of that depth (a
-        keep-last reader may drop what it has not taken yet; that is QoS, not a node fault)."""
+            A topic the node reads on demand is only published (counted as sent).
+        Bursts longer than the topic's history depth are sent in slices of that depth (a
+            keep-last reader may drop what it has not taken yet; that is QoS, not a node fault).
+        """
         if topic.name in self.on_demand:
             # read on demand (snake_msgs_bridge.on_demand): the node takes the newest when it
             # needs it, so each message is only delivered here; the test's next query reads it

@@ -1,4 +1,5 @@
-"""Fuzzing the bridge conversions and description_node with hostile messages (hypothesis).
+"""
+Fuzzing the bridge conversions and description_node with hostile messages (hypothesis).
 
 A conversion either returns finite arrays of the promised shapes or raises MessageError
 (with a reason); nothing else ever escapes. description_node receives >= 2000 fuzzed
@@ -7,12 +8,12 @@ message (in order, with its stamp) and answers the next good message correctly.
 """
 import math
 
+from fuzz_messages import (canonical, joint_states, joint_trajectories, marker_arrays, NodeHarness,
+                           point_stampeds, pose_arrays)
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
-from fuzz_messages import (NodeHarness, canonical, joint_states, joint_trajectories, marker_arrays, point_stampeds,
-                           pose_arrays)
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 from snake_description import default_model, frame_poses
 from snake_description.description_node import DescriptionNode
 from snake_msgs_bridge import topics
@@ -36,7 +37,8 @@ def finite_joint_state(msg) -> bool:
     n = len(NAMES)
     if len(msg.position) != n or not all(math.isfinite(v) for v in msg.position):
         return False
-    return all(len(f) == 0 or (len(f) == n and all(math.isfinite(v) for v in f)) for f in (msg.velocity, msg.effort))
+    return all(len(f) == 0 or (len(f) == n and all(math.isfinite(v) for v in f))
+               for f in (msg.velocity, msg.effort))
 
 
 @FUZZ
@@ -58,7 +60,8 @@ def test_joint_state_conversion_returns_finite_arrays_or_a_message_error(msg):
 @given(joint_trajectories(NAMES))
 def test_trajectory_conversion_returns_finite_arrays_or_a_message_error(msg):
     try:
-        arrays = joint_trajectory_to_arrays(msg, NAMES, require=('positions', 'velocities', 'accelerations'))
+        arrays = joint_trajectory_to_arrays(msg, NAMES,
+                                            require=('positions', 'velocities', 'accelerations'))
     except MessageError as e:
         assert e.reason and str(e)
         return
@@ -78,7 +81,8 @@ def test_marker_conversion_splits_into_valid_specs_and_rejections_with_reasons(m
     for spec in specs:
         if spec.action != 'add':
             continue
-        assert np.all(np.isfinite(spec.pose)) and np.allclose(spec.pose[:3, :3] @ spec.pose[:3, :3].T, np.eye(3))
+        assert np.all(np.isfinite(spec.pose)) and np.allclose(
+            spec.pose[:3, :3] @ spec.pose[:3, :3].T, np.eye(3))
         assert np.all(np.isfinite(spec.scale)) and np.all(spec.scale > 0)
         assert np.all(np.isfinite(spec.points))
 
@@ -127,19 +131,23 @@ def test_description_node_survives_2000_fuzzed_joint_states(description):
         assert h.send_all(topics.JOINT_STATES, messages)
         sent.extend(messages)
         good_stamp = 10 ** 9 + len(sent)
-        assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, good_q, stamp_ns=good_stamp)])
+        assert h.send_all(topics.JOINT_STATES,
+                          [arrays_to_joint_state(NAMES, good_q, stamp_ns=good_stamp)])
         assert h.probe.spin_until(lambda: len(h.tips) >= start + len(valid) + 1, 10.0)
         got = h.tips[start:]
         assert len(got) == len(valid) + 1, 'a rejected message produced a tip, or a valid one none'
-        assert [time_to_ns(t.header.stamp) for t in got[:-1]] == [time_to_ns(m.header.stamp) for m in valid]
+        assert [time_to_ns(t.header.stamp) for t in got[:-1]] == [time_to_ns(m.header.stamp)
+                                                                  for m in valid]
         for tip, m in zip(got[:-1], valid):
             q = joint_state_to_arrays(m, NAMES).position
-            np.testing.assert_allclose([tip.point.x, tip.point.y, tip.point.z], frame_poses(MODEL, q)[-1, :3, 3],
-                                       rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose([tip.point.x, tip.point.y, tip.point.z],
+                                       frame_poses(MODEL, q)[-1, :3, 3], rtol=1e-12, atol=1e-12)
         last = got[-1]
         assert time_to_ns(last.header.stamp) == good_stamp
-        np.testing.assert_allclose([last.point.x, last.point.y, last.point.z], expected_tip, atol=1e-12)
+        np.testing.assert_allclose([last.point.x, last.point.y, last.point.z], expected_tip,
+                                   atol=1e-12)
 
     burst()
     assert len(sent) >= 2000 and h.received[topics.JOINT_STATES.name] == len(sent) + BURSTS
-    assert sum(not finite_joint_state(m) for m in sent) > len(sent) // 4, 'the fuzz must be mostly hostile'
+    assert sum(not finite_joint_state(m) for m in sent) > len(sent) // 4, ('the fuzz must be '
+                                                                           'mostly hostile')

@@ -28,7 +28,6 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from testkit.safety_oracle import SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_dynamics.robot_node import RobotNode
 from snake_msgs_bridge import topics
@@ -42,6 +41,7 @@ from snake_planner.obstacle_markers import obstacles_from_specs
 from snake_planner.obstacle_node import ObstacleNode
 from snake_planner.planner_node import PlannerNode
 from snake_planner.teleop_node import TeleopNode
+from testkit.safety_oracle import SafetyChecker, solids_from_markers
 from visualization_msgs.msg import Marker, MarkerArray
 
 MODEL = default_model()

@@ -1,6 +1,8 @@
-"""Fuzzing the query nodes in process: ik_node (/snake/ik/request, /joint_states) and
-torque_node (/snake/dynamics/request), >= 2000 hypothesis-generated messages per
-subscription, in bursts.
+"""
+Fuzzing the query nodes in process.
+
+Ik_node (/snake/ik/request, /joint_states) and torque_node (/snake/dynamics/request), >= 2000
+hypothesis-generated messages per subscription, in bursts.
 
 Every query gets exactly one status, in order, carrying the query's stamp; every query our
 own oracle calls bad gets ERROR; every OK answer is correct (IK: pinocchio FK of the
@@ -9,12 +11,11 @@ each burst a good query gets the same answer as before any fuzzing.
 """
 import math
 
+from fuzz_messages import joint_states, joint_trajectories, NodeHarness, point_stampeds
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
-from fuzz_messages import NodeHarness, joint_states, joint_trajectories, point_stampeds
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from testkit.safety_oracle import SafetyChecker
 from snake_description import default_model
 from snake_dynamics.torque_node import TorqueNode
 from snake_kinematics.ik_node import IkNode
@@ -23,6 +24,7 @@ from snake_msgs_bridge.diagnostics import ERROR, OK, status_level
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
+from testkit.safety_oracle import SafetyChecker
 
 MODEL = default_model()
 NAMES = MODEL.joint_names
@@ -49,7 +51,8 @@ def ask(h, topic, messages, answers, count):
     assert h.send_all(topic, messages)
     assert h.probe.spin_until(lambda: len(answers) >= start + count, 30.0), \
         f'{len(answers) - start} answers to {count} queries on {topic.name}'
-    return answers[start:]   # an extra answer would arrive before the next query's and fail its stamp check
+    # an extra answer would arrive before the next query's and fail its stamp check
+    return answers[start:]
 
 
 # ----------------------------------------------------------------- ik_node
@@ -63,15 +66,18 @@ def ik():
     h = NodeHarness(IkNode, 'fuzz_ik_probe')
     h.statuses, h.solutions = h.probe.subscribe(topics.IK_STATUS), h.probe.subscribe(topics.IK_SOLUTION)
     assert h.probe.wait_for_subscribers(topics.IK_REQUEST)
-    assert h.probe.wait_for_publishers(topics.IK_STATUS) and h.probe.wait_for_publishers(topics.IK_SOLUTION)
+    assert (h.probe.wait_for_publishers(topics.IK_STATUS)
+            and h.probe.wait_for_publishers(topics.IK_SOLUTION))
     yield h
     h.close()
 
 
 def good_ik(h, stamp_ns):
-    status = ask(h, topics.IK_REQUEST, [array_to_point_stamped(GOOD_TARGET, stamp_ns, 'base_link')], h.statuses, 1)
+    status = ask(h, topics.IK_REQUEST,
+                 [array_to_point_stamped(GOOD_TARGET, stamp_ns, 'base_link')], h.statuses, 1)
     assert len(status) == 1 and status_level(status[0]) == OK, status
-    assert h.probe.spin_until(lambda: h.solutions and h.solutions[-1].header.stamp.sec == stamp_ns // 10 ** 9
+    assert h.probe.spin_until(lambda: h.solutions
+                              and h.solutions[-1].header.stamp.sec == stamp_ns // 10 ** 9
                               and h.solutions[-1].header.stamp.nanosec == stamp_ns % 10 ** 9, 10.0)
     return joint_state_to_arrays(h.solutions[-1], NAMES).position
 
@@ -105,13 +111,14 @@ def test_ik_node_answers_2000_fuzzed_requests_one_status_each(ik):
             assert same_stamp(sol.header.stamp, msg.header.stamp)
             q = joint_state_to_arrays(sol, NAMES).position
             assert MODEL.within_limits(q, tol=1e-9)
-            np.testing.assert_allclose(CHECKER.frame_origins(q)[0, -1], [msg.point.x, msg.point.y, msg.point.z],
-                                       atol=1e-6)
+            np.testing.assert_allclose(CHECKER.frame_origins(q)[0, -1],
+                                       [msg.point.x, msg.point.y, msg.point.z], atol=1e-6)
         sent.extend(messages)
         np.testing.assert_array_equal(good_ik(h, 2 + len(sent)), reference)
 
     burst()
-    assert len(sent) >= TOTAL and h.received[topics.IK_REQUEST.name] == len(sent) + 1 + len(sent) // 50
+    assert (len(sent) >= TOTAL
+            and h.received[topics.IK_REQUEST.name] == len(sent) + 1 + len(sent) // 50)
     assert sum(map(ik_bad, sent)) > len(sent) // 4
 
 
@@ -138,7 +145,8 @@ def torque():
     h = NodeHarness(TorqueNode, 'fuzz_torque_probe')
     h.statuses, h.torques = h.probe.subscribe(topics.DYNAMICS_STATUS), h.probe.subscribe(topics.DYNAMICS_TORQUES)
     assert h.probe.wait_for_subscribers(topics.DYNAMICS_REQUEST)
-    assert h.probe.wait_for_publishers(topics.DYNAMICS_STATUS) and h.probe.wait_for_publishers(topics.DYNAMICS_TORQUES)
+    assert (h.probe.wait_for_publishers(topics.DYNAMICS_STATUS)
+            and h.probe.wait_for_publishers(topics.DYNAMICS_TORQUES))
     yield h
     h.close()
 
@@ -146,7 +154,8 @@ def torque():
 def good_request(stamp_ns):
     t = np.array([0.0, 0.1, 0.2])
     q = np.tile(GOOD_Q, (3, 1))
-    return arrays_to_joint_trajectory(NAMES, t, q, np.full((3, 6), 0.2), np.full((3, 6), -0.5), stamp_ns=stamp_ns)
+    return arrays_to_joint_trajectory(NAMES, t, q, np.full((3, 6), 0.2), np.full((3, 6), -0.5),
+                                      stamp_ns=stamp_ns)
 
 
 def good_torques(h, stamp_ns):
@@ -179,10 +188,12 @@ def torque_bad(msg) -> bool:
 
 @st.composite
 def in_limit_trajectories(draw):
-    """Requests the node must answer: positions inside the limits, any finite rates (some huge)."""
+    """Request the node must answer: positions inside the limits, any finite rates (some huge)."""
     k = draw(st.integers(1, 4))
-    q = np.array([[draw(st.floats(lo, hi)) for lo, hi in zip(MODEL.lower, MODEL.upper)] for _ in range(k)])
-    rates = st.one_of(st.floats(-50.0, 50.0), st.sampled_from((0.0, 1e6, -1e6, 1e20, 1e150, 5e-324)))
+    q = np.array([[draw(st.floats(lo, hi)) for lo, hi in zip(MODEL.lower, MODEL.upper)]
+                  for _ in range(k)])
+    rates = st.one_of(st.floats(-50.0, 50.0),
+                      st.sampled_from((0.0, 1e6, -1e6, 1e20, 1e150, 5e-324)))
     qd, qdd = (np.array([[draw(rates) for _ in NAMES] for _ in range(k)]) for _ in range(2))
     stamp = draw(st.integers(0, 2 ** 31 * 10 ** 9 - 1))
     return arrays_to_joint_trajectory(NAMES, 0.01 * np.arange(k), q, qd, qdd, stamp_ns=stamp)
@@ -193,7 +204,8 @@ def test_torque_node_answers_2000_fuzzed_requests_one_status_each(torque):
     reference = good_torques(h, 1)
     sent = []
 
-    @bursts(st.one_of(joint_trajectories(NAMES, -0.5, 0.5, max_points=4), in_limit_trajectories()), 10)
+    @bursts(st.one_of(joint_trajectories(NAMES, -0.5, 0.5, max_points=4), in_limit_trajectories()),
+            10)
     def burst(messages):
         n_torques = len(h.torques)
         got = ask(h, topics.DYNAMICS_REQUEST, messages, h.statuses, len(messages))
@@ -210,12 +222,15 @@ def test_torque_node_answers_2000_fuzzed_requests_one_status_each(torque):
         assert len(answers) == len(ok), 'torques without an OK status (or the reverse)'
         for msg, answer in zip(ok, answers):
             assert same_stamp(answer.header.stamp, msg.header.stamp)
-            effort = joint_trajectory_to_arrays(answer, NAMES, require=('positions', 'effort')).effort
+            effort = joint_trajectory_to_arrays(
+                answer, NAMES, require=('positions', 'effort')).effort
             assert effort.shape == (len(msg.points), 6) and np.all(np.isfinite(effort))
         sent.extend(messages)
         np.testing.assert_array_equal(good_torques(h, 2 + len(sent)), reference)
 
     burst()
-    assert len(sent) >= TOTAL and h.received[topics.DYNAMICS_REQUEST.name] == len(sent) + 1 + len(sent) // 10
+    assert (len(sent) >= TOTAL
+            and h.received[topics.DYNAMICS_REQUEST.name] == len(sent) + 1 + len(sent) // 10)
     assert sum(map(torque_bad, sent)) > len(sent) // 4
-    assert sum(not torque_bad(m) for m in sent) > len(sent) // 4, 'the fuzz must also send valid queries'
+    assert sum(
+        not torque_bad(m) for m in sent) > len(sent) // 4, 'the fuzz must also send valid queries'

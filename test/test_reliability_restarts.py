@@ -23,7 +23,6 @@ from geometry_msgs.msg import Point, Pose, PoseArray
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile
-from testkit.safety_oracle import Report, SafetyChecker, solids_from_markers
 from snake_description import default_model
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
@@ -31,6 +30,7 @@ from snake_msgs_bridge.diagnostics import OK, status_level, status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.testing.probe import Probe
+from testkit.safety_oracle import Report, SafetyChecker, solids_from_markers
 
 pytestmark = pytest.mark.system
 MODEL = default_model()

@@ -1,5 +1,8 @@
-"""description_node: publishes the URDF on /robot_description (latched) and, for every
-/joint_states, the tip on /snake/tip and the poses of frames 1..n on /snake/link_poses.
+"""
+description_node.
+
+Publishes the URDF on /robot_description (latched) and, for every /joint_states, the tip on
+/snake/tip and the poses of frames 1..n on /snake/link_poses.
 
 All outputs are in base_link, stamped with the joint state's stamp.
 """
@@ -10,8 +13,8 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.geometry import array_to_point_stamped, matrices_to_pose_array
 from snake_msgs_bridge.node_inputs import positions_or_log
 from snake_msgs_bridge.parameters import NodeParameters
-from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.stamps import time_to_ns
 from std_msgs.msg import String
 
 from .kinematics import frame_poses

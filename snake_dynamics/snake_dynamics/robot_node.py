@@ -1,6 +1,9 @@
-"""robot_node: the simulated robot. Follows /snake/joint_command (sensor_msgs/JointState,
-positions and optional velocities, matched by name) and publishes /joint_states (position,
-velocity, effort; the model's joint order) at `publish_rate`.
+"""
+robot_node: the simulated robot.
+
+Follows /snake/joint_command (sensor_msgs/JointState, positions and optional velocities, matched by
+name) and publishes /joint_states (position, velocity, effort; the model's joint order) at
+`publish_rate`.
 
 Timing: every state is one fixed step of 1/publish_rate and is stamped with its instant on
 the node clock's timer grid (t0 + k / publish_rate), so stamps are evenly spaced and match
@@ -23,17 +26,16 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, WARN, bad_stamp_status, make_status
+from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
-from snake_msgs_bridge.parameters import NodeParameters, at_startup
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.stamps import time_to_ns
 
 from .dynamics import Dynamics
 from .playback import SetpointPlayback
 from .simulator import MODES, SimulatedRobot
-
 
 # A node stalled longer than this (ns) skips ahead on its grid instead of publishing a burst.
 MAX_CATCH_UP_NS = 500_000_000
@@ -164,17 +166,20 @@ class RobotNode(Node):
         self._velocity_timeout_ns = int(seconds * 1e9)
 
     def _report(self, stamp_ns: int, level: int, message: str, reason: str, values=None) -> None:
-        self._status_pub.publish(make_status(self.get_name(), stamp_ns, level, message, reason, values))
+        self._status_pub.publish(make_status(self.get_name(), stamp_ns, level, message, reason,
+                                             values))
 
     def _on_command(self, msg) -> None:
-        if (bad := bad_stamp_status(self.get_name(), msg.header.stamp, 'setpoint ignored: header.stamp')) is not None:
+        if (bad := bad_stamp_status(self.get_name(), msg.header.stamp,
+                                    'setpoint ignored: header.stamp')) is not None:
             self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return
         stamp = time_to_ns(msg.header.stamp)
         try:
             cmd = joint_state_to_arrays(msg, self.robot.joint_names, require=('position',))
         except MessageError as e:
-            self.get_logger().error(f'ignored /snake/joint_command ({e.reason}): {e}', throttle_duration_sec=1.0)
+            self.get_logger().error(f'ignored /snake/joint_command ({e.reason}): {e}',
+                                    throttle_duration_sec=1.0)
             self._report(stamp, ERROR, f'setpoint ignored: {e}', e.reason)
             return
         target = np.clip(cmd.position, self.robot.lower, self.robot.upper)
@@ -187,7 +192,8 @@ class RobotNode(Node):
             joints = [self.robot.joint_names[j] for j in np.flatnonzero(clamped)]
             self.get_logger().warn(f'setpoint outside the joint limits of {joints}; clamped',
                                    throttle_duration_sec=1.0)
-            self._report(stamp, WARN, f'setpoint clamped to the joint limits of {joints}', 'clamped_to_limits',
+            self._report(stamp, WARN, f'setpoint clamped to the joint limits of {joints}',
+                         'clamped_to_limits',
                          {'joints': joints, 'requested': cmd.position[clamped].tolist(),
                           'applied': target[clamped].tolist()})
         self._target = target
@@ -196,9 +202,12 @@ class RobotNode(Node):
         self._playback.add(stamp, target, velocity)
 
     def _setpoint(self, now_ns: int):
-        """The setpoint at time now: moved on by the command velocity for up to velocity_timeout,
-        then frozen where it got to (so the robot settles there and holds); a stream is
-        played back by its stamps."""
+        """
+        Return the setpoint at time now.
+
+        Moved on by the command velocity for up to velocity_timeout, then frozen where it got to
+        (so the robot settles there and holds); a stream is played back by its stamps.
+        """
         if self._playback.active:
             return self._playback.step()
         if self._target_velocity is None:
@@ -213,7 +222,8 @@ class RobotNode(Node):
 
     def _on_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
-        if self._next_ns is None:  # the timer's own grid: this tick was due one period before the next
+        # the timer's own grid: this tick was due one period before the next
+        if self._next_ns is None:
             self._next_ns = now + self._timer.time_until_next_call() - self._period_ns
         behind = now - self._next_ns
         if behind > MAX_CATCH_UP_NS:
@@ -223,8 +233,8 @@ class RobotNode(Node):
             self._next_ns += skipped * self._period_ns
         while self._next_ns <= now:  # one state per grid instant, late ones caught up
             state = self.sim.step(*self._setpoint(self._next_ns))
-            self._state_pub.publish(arrays_to_joint_state(self.robot.joint_names, state.q, state.v, state.effort,
-                                                          stamp_ns=self._next_ns))
+            self._state_pub.publish(arrays_to_joint_state(self.robot.joint_names, state.q, state.v,
+                                                          state.effort, stamp_ns=self._next_ns))
             self._next_ns += self._period_ns
 
 

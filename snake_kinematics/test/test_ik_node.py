@@ -7,7 +7,7 @@ import pytest
 from rclpy.parameter import Parameter
 from snake_description import default_model, tip_position
 from snake_description.paths import paper_circle
-from snake_kinematics.ik_node import IkNode, deeper
+from snake_kinematics.ik_node import deeper, IkNode
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
@@ -24,8 +24,8 @@ def rig():
     node = IkNode(context=probe.context)
     probe.add_node(node)
     sols, stats = [], []
-    probe.node.create_subscription(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name, sols.append,
-                                   deeper(topics.IK_SOLUTION.qos, 2000))
+    probe.node.create_subscription(topics.IK_SOLUTION.msg_class, topics.IK_SOLUTION.name,
+                                   sols.append, deeper(topics.IK_SOLUTION.qos, 2000))
     probe.node.create_subscription(topics.IK_STATUS.msg_class, topics.IK_STATUS.name, stats.append,
                                    deeper(topics.IK_STATUS.qos, 2000))
     assert probe.wait_for_subscribers(topics.IK_REQUEST)
@@ -116,7 +116,8 @@ def test_seed_is_the_latest_joint_state(rig):
 
 def test_parameters_held_insertion_and_validation(rig):
     probe, node, sols, stats = rig
-    res = node.set_parameters([Parameter('insertion_mode', value='held'), Parameter('insertion_value', value=0.0015)])
+    res = node.set_parameters([Parameter('insertion_mode', value='held'),
+                               Parameter('insertion_value', value=0.0015)])
     assert all(r.successful for r in res)
     request(probe, [0.19, 0.02, 0.13], 9)
     assert probe.spin_until(lambda: sols, 5.0)
@@ -124,7 +125,8 @@ def test_parameters_held_insertion_and_validation(rig):
     assert not node.set_parameters([Parameter('insertion_mode', value='sideways')])[0].successful
     assert not node.set_parameters([Parameter('weights', value=[1.0, 2.0])])[0].successful
     assert not node.set_parameters([Parameter('insertion_value', value=0.01)])[0].successful
-    for name in ('insertion_mode', 'insertion_value', 'weights', 'seed', 'tolerance_m', 'queue_depth'):
+    for name in ('insertion_mode', 'insertion_value', 'weights', 'seed', 'tolerance_m',
+                 'queue_depth'):
         assert node.describe_parameter(name).description
 
 
@@ -150,8 +152,8 @@ def test_a_backlog_beyond_queue_depth_sheds_the_oldest_with_an_error_status():
     probe.add_node(node)
     try:
         stats = []
-        probe.node.create_subscription(topics.IK_STATUS.msg_class, topics.IK_STATUS.name, stats.append,
-                                       deeper(topics.IK_STATUS.qos, 100))
+        probe.node.create_subscription(topics.IK_STATUS.msg_class, topics.IK_STATUS.name,
+                                       stats.append, deeper(topics.IK_STATUS.qos, 100))
         assert probe.wait_for_subscribers(topics.IK_REQUEST)
         for attempt in range(20):   # matched both ways before the burst
             request(probe, [0.19, 0.02, 0.13], 1 + attempt)

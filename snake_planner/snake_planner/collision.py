@@ -1,4 +1,5 @@
-"""Exact link-obstacle clearance, for whole batches of configurations (no rclpy).
+"""
+Exact link-obstacle clearance, for whole batches of configurations (no rclpy).
 
 Each link i (0-based, URDF `link_<i+1>`) is a capsule around the segment from the origin of
 DH frame i to the origin of frame i+1, with the model's `link_radius`. Distances are in
@@ -28,22 +29,25 @@ straight joint-space motion qa -> qb keeps the margin everywhere between its sam
 """
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
-
 import math
+from typing import NamedTuple, Sequence
 
 import coal
 import numpy as np
 from snake_description.model import RobotModel
 
-from .obstacles import BOX, CYLINDER, MESH, SPHERE, Obstacle
+from .obstacles import BOX, CYLINDER, MESH, Obstacle, SPHERE
 
 
 class Clearance(NamedTuple):
-    """Per configuration k: `distance[k]` (m), the minimum link-obstacle distance, exact when
-    below the query's `cap` (otherwise a lower bound that is >= cap); `link[k]` the 0-based
-    link index and `obstacle[k]` the index into the world's obstacles of that minimum.
-    With no obstacles: distance +inf, link and obstacle -1."""
+    """
+    Per configuration k.
+
+    `distance[k]` (m), the minimum link-obstacle distance, exact when below the query's `cap`
+    (otherwise a lower bound that is >= cap); `link[k]` the 0-based link index and `obstacle[k]`
+    the index into the world's obstacles of that minimum. With no obstacles: distance +inf, link
+    and obstacle -1.
+    """
 
     distance: np.ndarray
     link: np.ndarray
@@ -51,7 +55,8 @@ class Clearance(NamedTuple):
 
 
 class Sweep(NamedTuple):
-    """Result of a swept check qa -> qb.
+    """
+    Result of a swept check qa -> qb.
 
     ok: the whole motion keeps distance >= margin (proven between samples).
     distance: the smallest clearance found at a sample (m; exact below the cap).
@@ -69,7 +74,7 @@ class Sweep(NamedTuple):
 
 
 def coal_geometry(o: Obstacle):
-    """The coal collision geometry of an obstacle, in its local frame."""
+    """Return the coal collision geometry of an obstacle, in its local frame."""
     if o.kind == SPHERE:
         return coal.Sphere(float(o.dims[0]))
     if o.kind == BOX:
@@ -108,11 +113,13 @@ def z_to_axis_rotations(u: np.ndarray) -> np.ndarray:
 
 
 def link_segments(model: RobotModel, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end points (K, n, 3) in base_link (m) of every link for Q (K, n).
+    """
+    Start and end points (K, n, 3) in base_link (m) of every link for Q (K, n).
 
     Standard DH, frame i = frame i-1 * Rz(theta) Tz(d) Tx(a) Rx(alpha), carried as 3x3
     rotations and positions: the per-joint rotations and offsets of the whole batch are
-    built at once, so the chain costs two small products per joint."""
+    built at once, so the chain costs two small products per joint.
+    """
     Q = np.atleast_2d(np.asarray(Q, dtype=float))
     K, n = Q.shape
     if n != model.n_joints:
@@ -162,7 +169,8 @@ class CoreSegments:
         f = np.einsum('lmj,mj->lm', r, self.d2)
         denom = a * self.e - b * b
         lo, hi = 0.0, 1.0
-        s = np.minimum(np.maximum((b * f - c * self.e) / np.where(denom > 1e-30 * a, denom, np.inf), lo), hi)
+        s = np.minimum(
+            np.maximum((b * f - c * self.e) / np.where(denom > 1e-30 * a, denom, np.inf), lo), hi)
         t = (b * s + f) * self.inv_e - self.point
         s = np.where(t < lo, np.minimum(np.maximum(-c / a, lo), hi),
                      np.where(t > hi, np.minimum(np.maximum((b - c) / a, lo), hi), s))
@@ -178,13 +186,15 @@ def segment_distances(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
 
 
 class CollisionWorld:
-    """The robot's link capsules against a fixed tuple of obstacles.
+    """
+    The robot's link capsules against a fixed tuple of obstacles.
 
     margin: the clearance to keep (m), default the model's `clearance_margin`;
-    link_radius: capsule radius (m), default the model's `link_radius`."""
+    link_radius: capsule radius (m), default the model's `link_radius`.
+    """
 
-    def __init__(self, model: RobotModel, obstacles: Sequence[Obstacle], margin: float | None = None,
-                 link_radius: float | None = None):
+    def __init__(self, model: RobotModel, obstacles: Sequence[Obstacle],
+                 margin: float | None = None, link_radius: float | None = None):
         self.model = model
         self.obstacles = tuple(obstacles)
         self.margin = float(model.clearance_margin if margin is None else margin)
@@ -192,8 +202,8 @@ class CollisionWorld:
         n = model.n_joints
         cores = [o.core() for o in self.obstacles]
         self._joints = tuple((bool(pr), float(th), float(d), float(a), math.cos(al), math.sin(al))
-                             for pr, th, d, a, al in zip(model.is_prismatic, model.dh_theta, model.dh_d,
-                                                         model.dh_a, model.dh_alpha))
+                             for pr, th, d, a, al in zip(model.is_prismatic, model.dh_theta,
+                                                         model.dh_d, model.dh_a, model.dh_alpha))
         self._cores = CoreSegments(np.array([c[0] for c in cores], dtype=float).reshape(-1, 3),
                                    np.array([c[1] for c in cores], dtype=float).reshape(-1, 3))
         self._core_r = np.array([c[2] for c in cores], dtype=float)
@@ -239,7 +249,8 @@ class CollisionWorld:
         cached = self._caps[i]
         if cached is None or abs(cached[0] - length) > 1e-12:
             capsule = coal.Capsule(self.link_radius, length)
-            cached = (length, [coal.ComputeDistance(capsule, g) for g in self._geometries], capsule)
+            cached = (
+                length, [coal.ComputeDistance(capsule, g) for g in self._geometries], capsule)
             self._caps[i] = cached
         return cached[1]
 
@@ -282,7 +293,8 @@ class CollisionWorld:
         |dq_j| * w_j (m). Revolute: the reach of links j.. from the joint axis through frame j
         (bounded by the sum of their longest lengths); prismatic: 1."""
         m = self.model
-        d_max = np.where(m.is_prismatic, np.maximum(np.abs(m.dh_d + m.lower), np.abs(m.dh_d + m.upper)),
+        d_max = np.where(m.is_prismatic,
+                         np.maximum(np.abs(m.dh_d + m.lower), np.abs(m.dh_d + m.upper)),
                          np.abs(m.dh_d))
         lengths = np.hypot(m.dh_a, d_max)
         reach = np.cumsum(lengths[::-1])[::-1]
@@ -295,20 +307,25 @@ class CollisionWorld:
 
     def sweep(self, qa: np.ndarray, qb: np.ndarray, cap: float = 0.03, resolution: float = 0.004,
               min_step: float = 1e-5) -> Sweep:
-        """Check the straight joint-space motion q(s) = qa + s (qb - qa), s in [0, 1].
+        """
+        Check the straight joint-space motion q(s) = qa + s (qb - qa), s in [0, 1].
 
         Between samples s0 < s1 with clearances c0, c1, no point moves more than D (s1 - s0)
         where D = displacement_bound(qb - qa); so the clearance stays >= margin on [s0, s1]
         whenever c0 + c1 - 2 margin >= D (s1 - s0). Samples start `resolution` m of motion
         apart and intervals that fail the test are bisected (down to `min_step` m of motion)
         until proven or a sample violates the margin. `cap` limits exact distance queries to
-        pairs closer than cap (m); the proof uses the lower bounds beyond it."""
+        pairs closer than cap (m); the proof uses the lower bounds beyond it.
+        """
         return self.sweep_many([(qa, qb)], cap, resolution, min_step)[0]
 
     def sweep_many(self, motions, cap: float = 0.03, resolution: float = 0.004,
                    min_step: float = 1e-5) -> list[Sweep]:
-        """sweep() for several (qa, qb) motions at once: every round of samples of all the
-        motions goes to one batched clearance query."""
+        """
+        sweep() for several (qa, qb) motions at once.
+
+        Every round of samples of all the motions goes to one batched clearance query.
+        """
         cap = max(cap, self.margin + 2.0 * resolution)
         m = self.margin
         states, batch = [], []
@@ -361,7 +378,8 @@ class CollisionWorld:
             k = int(np.argmin(dist))
             link = int(np.concatenate([r.link for r in st['res']])[k])
             obstacle = int(np.concatenate([r.obstacle for r in st['res']])[k])
-            out.append(Sweep(st['ok'], float(dist[k]), float(all_s[k]), link, obstacle, int(all_s.size)))
+            out.append(Sweep(st['ok'], float(dist[k]), float(all_s[k]), link, obstacle,
+                             int(all_s.size)))
         return out
 
     def _sweep_round(self, states, batch, cap) -> None:
@@ -370,7 +388,8 @@ class CollisionWorld:
         start = 0
         for st, q in zip(states, batch):
             end = start + len(q)
-            st['res'].append(Clearance(res.distance[start:end], res.link[start:end], res.obstacle[start:end]))
+            st['res'].append(Clearance(res.distance[start:end], res.link[start:end],
+                                       res.obstacle[start:end]))
             start = end
 
 
@@ -395,5 +414,5 @@ def clearance(model: RobotModel, Q: np.ndarray, obstacles: Sequence[Obstacle], c
 
 
 def link_label(i: int) -> str:
-    """The URDF name of 0-based link i."""
+    """Return the URDF name of 0-based link i."""
     return f'link_{i + 1}'

@@ -1,7 +1,9 @@
-"""obstacle_node: owns the obstacle set. Loads a scene file, publishes the whole set as a
-MarkerArray on /snake/obstacles (reliable, transient_local: late joiners get it; a
-DELETEALL leads so RViz drops stale markers), applies updates from /snake/obstacles/update
-(ADD/MODIFY, DELETE by ns + id, DELETEALL) and republishes.
+"""
+obstacle_node: owns the obstacle set.
+
+Loads a scene file, publishes the whole set as a MarkerArray on /snake/obstacles (reliable,
+transient_local: late joiners get it; a DELETEALL leads so RViz drops stale markers), applies
+updates from /snake/obstacles/update (ADD/MODIFY, DELETE by ns + id, DELETEALL) and republishes.
 
 Every update gets one DiagnosticArray on /snake/obstacles/status, stamped like the update's
 first marker: OK when every marker was
@@ -12,14 +14,14 @@ from __future__ import annotations
 
 from rclpy.node import Node
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, bad_stamp_status, make_status
+from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, OK
 from snake_msgs_bridge.markers import marker_array_to_specs, specs_to_marker_array
 from snake_msgs_bridge.parameters import NodeParameters
-from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.spin import spin_node
+from snake_msgs_bridge.stamps import time_to_ns
 
 from .obstacle_markers import apply_specs, obstacle_to_spec
-from .obstacles import ObstacleError, ObstacleSet, load_scene, scene_path
+from .obstacles import load_scene, ObstacleError, ObstacleSet, scene_path
 
 
 class ObstacleNode(Node):
@@ -42,7 +44,8 @@ class ObstacleNode(Node):
         self.get_logger().info(f'loaded {len(self.obstacles)} obstacles from {path}')
         self._set_pub = self.create_publisher(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
                                               topics.OBSTACLES.qos)
-        self._status_pub = self.create_publisher(topics.OBSTACLES_STATUS.msg_class, topics.OBSTACLES_STATUS.name,
+        self._status_pub = self.create_publisher(topics.OBSTACLES_STATUS.msg_class,
+                                                 topics.OBSTACLES_STATUS.name,
                                                  topics.OBSTACLES_STATUS.qos)
         self.create_subscription(topics.OBSTACLES_UPDATE.msg_class, topics.OBSTACLES_UPDATE.name,
                                  self._on_update, topics.OBSTACLES_UPDATE.qos)
@@ -80,7 +83,8 @@ class ObstacleNode(Node):
 
     def _publish_set(self) -> None:
         specs = [obstacle_to_spec(o) for o in self.obstacles.obstacles()]
-        self._set_pub.publish(specs_to_marker_array(specs, self._now_ns(), topics.BASE_FRAME, clear_first=True))
+        self._set_pub.publish(specs_to_marker_array(specs, self._now_ns(), topics.BASE_FRAME,
+                                                    clear_first=True))
 
     def _on_update(self, msg) -> None:
         first = msg.markers[0].header.stamp if msg.markers else None
@@ -98,9 +102,10 @@ class ObstacleNode(Node):
         if rejected:
             for ns, i, e in rejected:
                 self.get_logger().warning(f'rejected marker {ns}/{i} ({e.reason}): {e}')
-            message = f'{len(rejected)} of {len(msg.markers)} markers rejected: ' + '; '.join(str(e) for *_, e in rejected)
-            status = make_status(self.get_name(), stamp, ERROR, message, rejected[0][2].reason, values,
-                                 topics.BASE_FRAME)
+            message = f'{len(rejected)} of {len(msg.markers)} markers rejected: ' + '; '.join(
+                str(e) for *_, e in rejected)
+            status = make_status(self.get_name(), stamp, ERROR, message, rejected[0][2].reason,
+                                 values, topics.BASE_FRAME)
         else:
             status = make_status(self.get_name(), stamp, OK,
                                  f'{applied} markers applied; {len(self.obstacles)} obstacles', 'ok', values,

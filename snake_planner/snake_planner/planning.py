@@ -1,4 +1,5 @@
-"""Collision-free cycloidal plans through tip via-points (no rclpy).
+"""
+Collision-free cycloidal plans through tip via-points (no rclpy).
 
 For every via-point the robot's whole IK family is sampled (branches, elbows, heights h of
 the mid-point P_R4; snake_kinematics.geometric.ik_family), and candidates closer than the
@@ -18,29 +19,32 @@ Times in s, lengths in m, angles in rad, configurations ordered as model.joint_n
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from snake_description.kinematics import tip_position
-from snake_kinematics.geometric import UnreachableError, ik_family, solve
+from snake_kinematics.geometric import ik_family, solve, UnreachableError
 
-from .collision import CollisionWorld, Sweep, link_label
+from .collision import CollisionWorld, link_label, Sweep
 from .report import StatusValues
-from .timing import TWO_PI, Trajectory, cycloid_duration, cycloid_trajectory
+from .timing import cycloid_duration, cycloid_trajectory, Trajectory, TWO_PI
 
 REASONS = ('bad_request', 'start_in_collision', 'unreachable', 'blocked', 'no_transition')
 
 
 class PlanningError(Exception):
-    """No collision-free plan. reason: one of REASONS; via_index: the 0-based via-point
-    where planning failed (-1 for the start); link: URDF link name ('' if none);
-    obstacle: the obstacle's label ('' if none); best_clearance_m: the best clearance any
-    candidate (or candidate motion) reached there (m, nan if not applicable)."""
+    """
+    No collision-free plan. reason: one of REASONS.
 
-    def __init__(self, reason: str, message: str, via_index: int = -1, link: str = '', obstacle: str = '',
-                 best_clearance_m: float = math.nan):
+    Via_index: the 0-based via-point where planning failed (-1 for the start); link: URDF link name
+    ('' if none); obstacle: the obstacle's label ('' if none); best_clearance_m: the best clearance
+    any candidate (or candidate motion) reached there (m, nan if not applicable).
+    """
+
+    def __init__(self, reason: str, message: str, via_index: int = -1, link: str = '',
+                 obstacle: str = '', best_clearance_m: float = math.nan):
         super().__init__(message)
         if reason not in REASONS:
             raise ValueError(f'unknown planning failure reason {reason!r}')
@@ -53,11 +57,15 @@ class PlanningError(Exception):
 
 @dataclass(frozen=True)
 class PlannerOptions:
-    """n_h: h samples per IK family member; insertion: held insertion (m), None = the start
-    configuration's; soft_clearance (m) and clearance_weight (s): the clearance penalty;
-    motion_weight (s): weight of |dq / v_max|; speed_scale: fraction of the velocity and
-    acceleration limits the cycloids may use; bridge_attempts: colliding edges into one
-    via-point tried with an intermediate configuration; max_rounds: lazy-DP rounds."""
+    """
+    n_h: h samples per IK family member.
+
+    Insertion: held insertion (m), None = the start configuration's; soft_clearance (m) and
+    clearance_weight (s): the clearance penalty; motion_weight (s): weight of |dq / v_max|;
+    speed_scale: fraction of the velocity and acceleration limits the cycloids may use;
+    bridge_attempts: colliding edges into one via-point tried with an intermediate configuration;
+    max_rounds: lazy-DP rounds.
+    """
 
     n_h: int = 12
     insertion: float | None = None
@@ -94,9 +102,13 @@ class PlanReport(StatusValues):
 
 @dataclass(frozen=True)
 class Plan:
-    """trajectory; waypoints (m, n): the configurations it stops at (start first);
-    via_index (n_via,): index into waypoints of each requested via-point; via_times
-    (n_via,): when the trajectory reaches each via-point (s); report."""
+    """
+    trajectory.
+
+    Waypoints (m, n): the configurations it stops at (start first); via_index (n_via,): index into
+    waypoints of each requested via-point; via_times (n_via,): when the trajectory reaches each
+    via-point (s); report.
+    """
 
     trajectory: Trajectory
     waypoints: np.ndarray
@@ -144,24 +156,31 @@ class _Planner:
         try:
             family = ik_family(self.model, p, insertion=insertion)
         except UnreachableError as e:
-            raise PlanningError('bad_request' if e.reason in ('non_finite', 'bad_shape') else 'unreachable',
-                                f'via-point {k}: {e}', k) from None
+            raise PlanningError('bad_request' if e.reason in ('non_finite', 'bad_shape')
+                                else 'unreachable', f'via-point {k}: {e}', k) from None
         Q = family.configurations(self.opt.n_h).q
         if Q.shape[0] == 0:
             try:
                 solve(self.model, p, insertion=insertion, refine=False)
             except UnreachableError as e:
-                raise PlanningError('unreachable', f'via-point {k} {np.round(p, 6).tolist()} m: {e}', k) from None
-            raise PlanningError('unreachable', f'via-point {k} {np.round(p, 6).tolist()} m has no IK candidate '
-                                               f'at insertion {insertion} m', k)
+                raise PlanningError('unreachable',
+                                    f'via-point {k} {np.round(p, 6).tolist()} m: {e}', k) from None
+            raise PlanningError('unreachable', f'via-point {k} {np.round(p, 6).tolist()} m has '
+                                               f'no IK candidate at insertion {insertion} m', k)
         self.candidates += Q.shape[0]
         return Q
 
-    def clear_candidates(self, P: np.ndarray, insertion: float) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per via-point: the candidates keeping the margin and their clearances (one batched
-        clearance query for all); raises PlanningError('blocked') at the first blocked one."""
+    def clear_candidates(self, P: np.ndarray, insertion: float) -> list[tuple[np.ndarray,
+                                                                              np.ndarray]]:
+        """
+        Per via-point.
+
+        The candidates keeping the margin and their clearances (one batched clearance query for
+        all); raises PlanningError('blocked') at the first blocked one.
+        """
         families = [self.family(p, insertion, k) for k, p in enumerate(P)]
-        res = self.world.clearance(np.vstack(families), cap=self.world.margin + self.opt.soft_clearance)
+        res = self.world.clearance(np.vstack(families),
+                                   cap=self.world.margin + self.opt.soft_clearance)
         out, start = [], 0
         for k, Q in enumerate(families):
             sl = slice(start, start + Q.shape[0])
@@ -171,9 +190,10 @@ class _Planner:
             if not np.any(keep):
                 b = int(np.argmax(dist))
                 raise PlanningError(
-                    'blocked', f'via-point {k} {np.round(P[k], 6).tolist()} m is blocked: the best of {Q.shape[0]} '
-                    f'IK candidates keeps {dist[b] * 1e3:.2f} mm between {link_label(link[b])} and obstacle '
-                    f'{self.label(obstacle[b])} (margin {self.world.margin * 1e3:.2f} mm)',
+                    'blocked', f'via-point {k} {np.round(P[k], 6).tolist()} m is blocked: the '
+                    f'best of {Q.shape[0]} IK candidates keeps {dist[b] * 1e3:.2f} mm between '
+                    f'{link_label(link[b])} and obstacle {self.label(obstacle[b])} (margin '
+                    f'{self.world.margin * 1e3:.2f} mm)',
                     k, link_label(link[b]), self.label(obstacle[b]), dist[b])
             out.append((Q[keep], dist[keep]))
         return out
@@ -187,7 +207,8 @@ class _Planner:
         todo = [(k, m) for k, m in zip(keys, motions) if k not in self._sweep_cache]
         if todo:
             unique = dict(todo)
-            results = self.world.sweep_many(list(unique.values()), cap=self.world.margin + self.opt.soft_clearance)
+            results = self.world.sweep_many(list(unique.values()),
+                                            cap=self.world.margin + self.opt.soft_clearance)
             self._sweep_cache.update(zip(unique.keys(), results))
             self.sweeps += len(unique)
         return [self._sweep_cache[k] for k in keys]
@@ -211,7 +232,8 @@ class _Planner:
         if M.shape[0] == 0:
             return None
         cost = (_edge_costs(qa[None], M, self.v, self.a, self.opt.motion_weight)[0]
-                + _edge_costs(M, qb[None], self.v, self.a, self.opt.motion_weight)[:, 0] + self.penalty(dist))
+                + _edge_costs(M, qb[None], self.v, self.a, self.opt.motion_weight)[
+                    :, 0] + self.penalty(dist))
         for j in np.argsort(cost)[:6]:
             if self.sweep(qa, M[j]).ok and self.sweep(M[j], qb).ok:
                 return float(cost[j]), M[j].copy()
@@ -220,30 +242,39 @@ class _Planner:
 
 def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
          options: PlannerOptions = PlannerOptions()) -> Plan:
-    """A collision-free plan from q_start (n,) through the tip via-points (N, 3) in base_link
-    (m). Raises PlanningError (reason, via-point, link, obstacle, best clearance) when none
-    exists within the sampled IK family."""
+    """
+    Return a collision-free plan from q_start (n,) through the tip via-points (N, 3) in base_link (m).
+
+    Raises PlanningError (reason, via-point, link, obstacle, best clearance) when none exists
+    within the sampled IK family.
+    """
     t_begin = time.perf_counter()
     model = world.model
     q_start = np.asarray(q_start, dtype=float).reshape(-1)
     P = np.asarray(via_points, dtype=float)
     if q_start.shape != (model.n_joints,) or not np.all(np.isfinite(q_start)):
-        raise PlanningError('bad_request', f'the start configuration must be {model.n_joints} finite values')
+        raise PlanningError('bad_request',
+                            f'the start configuration must be {model.n_joints} finite values')
     if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] == 0:
-        raise PlanningError('bad_request', f'via-points must be a non-empty (N, 3) array, got shape {P.shape}')
+        raise PlanningError('bad_request',
+                            f'via-points must be a non-empty (N, 3) array, got shape {P.shape}')
     bad = np.nonzero(~np.all(np.isfinite(P), axis=1))[0]
     if bad.size:
-        raise PlanningError('bad_request', f'via-point {bad[0]} has NaN or infinite coordinates', int(bad[0]))
+        raise PlanningError('bad_request', f'via-point {bad[0]} has NaN or infinite coordinates',
+                            int(bad[0]))
     if not model.within_limits(q_start, tol=1e-9):
-        raise PlanningError('bad_request', f'the start configuration {q_start.tolist()} is outside the joint limits')
+        raise PlanningError(
+            'bad_request',
+            f'the start configuration {q_start.tolist()} is outside the joint limits')
     q_start = np.clip(q_start, model.lower, model.upper)
     planner = _Planner(world, options)
     start = world.clearance(q_start[None])
     if start.distance[0] < world.margin:
         raise PlanningError('start_in_collision',
-                            f'the start configuration keeps only {start.distance[0] * 1e3:.2f} mm between '
-                            f'{link_label(start.link[0])} and obstacle {planner.label(start.obstacle[0])} '
-                            f'(margin {world.margin * 1e3:.2f} mm)', -1, link_label(start.link[0]),
+                            f'the start configuration keeps only {start.distance[0] * 1e3:.2f} '
+                            f'mm between {link_label(start.link[0])} and obstacle '
+                            f'{planner.label(start.obstacle[0])} (margin '
+                            f'{world.margin * 1e3:.2f} mm)', -1, link_label(start.link[0]),
                             planner.label(start.obstacle[0]), start.distance[0])
     insertion = q_start[0] if options.insertion is None else float(options.insertion)
     if not model.lower[0] <= insertion <= model.upper[0]:
@@ -266,7 +297,8 @@ def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
     trajectory = cycloid_trajectory(model, W, options.speed_scale)
     reach = np.concatenate([[0.0], np.cumsum([cycloid_duration(b - a, planner.v, planner.a)
                                               for a, b in zip(W[:-1], W[1:])])])
-    report = _report(planner, trajectory, len(P), W.shape[0] - 1 - len(P), time.perf_counter() - t_begin)
+    report = _report(planner, trajectory, len(P), W.shape[0] - 1 - len(P),
+                     time.perf_counter() - t_begin)
     return Plan(trajectory, W, np.array(via_index), reach[via_index], report)
 
 
@@ -298,7 +330,8 @@ def _lazy_dp(planner: _Planner, layers: list, P: np.ndarray, insertion: float):
             first_bad = None
             edges = [(k, path[k - 1], path[k]) for k in range(1, n)]
             edges = [e for e in edges if e not in verified and e not in bridges]
-            results = planner.sweeps_of([(layers[k - 1].q[a], layers[k].q[b]) for k, a, b in edges])
+            results = planner.sweeps_of([
+                (layers[k - 1].q[a], layers[k].q[b]) for k, a, b in edges])
             for edge, s in zip(edges, results):
                 k = edge[0]
                 if s.ok:
@@ -314,7 +347,8 @@ def _lazy_dp(planner: _Planner, layers: list, P: np.ndarray, insertion: float):
             dirty = first_bad
             continue
         dirty = k
-    raise PlanningError('no_transition', f'no collision-free path found within {planner.opt.max_rounds} rounds')
+    raise PlanningError('no_transition',
+                        f'no collision-free path found within {planner.opt.max_rounds} rounds')
 
 
 def _bridge_layer(planner, layers, k, cost_prev, P, insertion, bridges, tried) -> bool:
@@ -346,9 +380,9 @@ def _no_transition(planner, k, sweep, P) -> PlanningError:
         return PlanningError('no_transition', f'no collision-free motion {where}', via)
     link, obstacle = link_label(sweep.link), planner.label(sweep.obstacle)
     return PlanningError('no_transition',
-                         f'no collision-free motion {where}: the best candidate motion comes within '
-                         f'{sweep.distance * 1e3:.2f} mm ({link} to obstacle {obstacle}; margin '
-                         f'{planner.world.margin * 1e3:.2f} mm)', via, link, obstacle, sweep.distance)
+                         f'no collision-free motion {where}: the best candidate motion comes '
+                         f'within {sweep.distance * 1e3:.2f} mm ({link} to obstacle {obstacle}; '
+                         f'margin {planner.world.margin * 1e3:.2f} mm)', via, link, obstacle, sweep.distance)
 
 
 def _report(planner: _Planner, trajectory: Trajectory, n_via: int, n_mid: int, elapsed: float) -> PlanReport:

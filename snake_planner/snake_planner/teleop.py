@@ -361,8 +361,12 @@ class TeleopCore:
         return out
 
     def wants_motion(self, t_ns: int) -> bool:
-        """Whether a command asks for motion at t_ns (ns): a fresh nonzero velocity, or a
-        goal farther than target_tolerance from the tip; False before any joint state."""
+        """
+        Whether a command asks for motion at t_ns (ns).
+
+        A fresh nonzero velocity, or a goal farther than target_tolerance from the tip; False
+        before any joint state.
+        """
         return self.q is not None and self._wants_motion(t_ns)
 
     def _wants_motion(self, t_ns: int) -> bool:

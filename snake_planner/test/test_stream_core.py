@@ -1,6 +1,10 @@
-"""SetpointStream (no ROS): idle means no work, a halt stops within the limits from the
-setpoint it is applied at, and an installed plan continues the stop without a jump. The
-checks are finite differences of the published setpoints at their stamps."""
+"""
+SetpointStream (no ROS).
+
+Idle means no work, a halt stops within the limits from the setpoint it is applied at, and an
+installed plan continues the stop without a jump. The checks are finite differences of the
+published setpoints at their stamps.
+"""
 
 import threading
 import time

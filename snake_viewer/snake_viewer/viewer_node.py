@@ -1,4 +1,5 @@
-"""viewer: the live 3D operator page in the browser (viser), a thin ROS client.
+"""
+viewer: the live 3D operator page in the browser (viser), a thin ROS client.
 
     viewer [--ros-args -p port:=8080 -p host:=127.0.0.1 -p clearance_margin:=0.002]
 
@@ -12,15 +13,15 @@ and the node keeps serving. Scene logic lives in viewer_app / scene_shapes (no r
 """
 from __future__ import annotations
 
-import numpy as np
 from geometry_msgs.msg import Pose, PoseArray, Twist, TwistStamped
+import numpy as np
 from rclpy.node import Node
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, WARN, make_status, status_level, status_values
+from snake_msgs_bridge.diagnostics import ERROR, make_status, OK, status_level, status_values, WARN
 from snake_msgs_bridge.geometry import array_to_point_stamped, point_to_array
-from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.markers import marker_array_to_specs, specs_to_marker_array
-from snake_msgs_bridge.spin import StartupError, spin_node
+from snake_msgs_bridge.parameters import NodeParameters
+from snake_msgs_bridge.spin import spin_node, StartupError
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_msgs_bridge.urdf_kinematics import UrdfError
