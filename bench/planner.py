@@ -32,8 +32,11 @@ PAPER_WITH = (3.576, 1.688)
 
 
 def timed(fn, repeats):
-    """(mean, std, min) seconds of fn() over repeats runs (after one warm-up run) and the
-    last result."""
+    """
+    Time fn() over repeats runs, after one warm-up run.
+
+    Return (mean, std, min) seconds of fn() and the last result.
+    """
     fn()
     times, out = [], None
     for _ in range(repeats):
@@ -113,8 +116,12 @@ def planning_rows(model, repeats):
 
 
 def clearance_rows(model, repeats):
-    """Full-robot check (6 capsules x 5 obstacles of the default scene, FK included) on IK
-    candidates of the circle, i.e. configurations near the obstacles."""
+    """
+    Time the full-robot clearance check on IK candidates of the circle.
+
+    Full-robot check (6 capsules x 5 obstacles of the default scene, FK included) on IK candidates
+    of the circle, i.e. configurations near the obstacles.
+    """
     obstacles = load_scene(scene_path('default'))
     world = CollisionWorld(model, obstacles)
     Q = np.vstack([ik_family(model, p, insertion=0.0).configurations(12).q
@@ -206,7 +213,7 @@ def clearance_rows(model, repeats):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--repeats', type=int, default=5,
                         help='runs per measurement (mean and std)')
     args = parser.parse_args(argv)

@@ -33,7 +33,7 @@ def full_speed_bound(model, W: np.ndarray) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--repeats', type=int, default=3,
                         help='smooth_plan runs per case (after one warm-up)')
     parser.add_argument('--scenes', nargs='+', default=['default', 'cluttered'])

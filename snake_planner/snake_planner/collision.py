@@ -145,8 +145,11 @@ def link_segments(model: RobotModel, Q: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 class CoreSegments:
-    """Fixed segments C->D (M, 3) (points allowed) with the constants their distance
-    queries reuse."""
+    """
+    Fixed segments with the constants their distance queries reuse.
+
+    Fixed segments C->D (M, 3) (points allowed) with the constants their distance queries reuse.
+    """
 
     def __init__(self, C: np.ndarray, D: np.ndarray):
         self.C = np.asarray(C, dtype=float).reshape(-1, 3)
@@ -157,9 +160,12 @@ class CoreSegments:
         self.point = point.astype(float)
 
     def distances(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """Distances (K, n, M) from the segments A->B (K, n, 3) (non-degenerate), by clamped
-        closest points: s on A->B, t on C->D (a point gets t = -1 so that its branch
-        projects onto A->B)."""
+        """
+        Return the distances from the segments A->B to the fixed segments.
+
+        Distances (K, n, M) from the segments A->B (K, n, 3) (non-degenerate), by clamped closest
+        points: s on A->B, t on C->D (a point gets t = -1 so that its branch projects onto A->B).
+        """
         K, n, _ = A.shape
         A2, d1 = A.reshape(-1, 3), (B - A).reshape(-1, 3)
         r = A2[:, None, :] - self.C[None]
@@ -180,8 +186,12 @@ class CoreSegments:
 
 
 def segment_distances(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> np.ndarray:
-    """Distances (K, n, M) between the segments A->B (K, n, 3) (non-degenerate) and the
-    segments C->D (M, 3) (possibly points)."""
+    """
+    Return the distances between the segments A->B and the segments C->D.
+
+    Distances (K, n, M) between the segments A->B (K, n, 3) (non-degenerate) and the segments C->D
+    (M, 3) (possibly points).
+    """
     return CoreSegments(C, D).distances(A, B)
 
 
@@ -220,8 +230,12 @@ class CollisionWorld:
     # --- clearance -------------------------------------------------------------------------
 
     def _segments_one(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """link_segments for a single configuration in plain floats (numpy's per-call cost
-        dominates at K = 1); (1, n, 3) arrays."""
+        """
+        Compute link_segments for a single configuration in plain floats.
+
+        link_segments for a single configuration in plain floats (numpy's per-call cost dominates
+        at K = 1); (1, n, 3) arrays.
+        """
         x0, x1, x2 = 1.0, 0.0, 0.0
         y0, y1, y2 = 0.0, 1.0, 0.0
         z0, z1, z2 = 0.0, 0.0, 1.0
@@ -244,8 +258,12 @@ class CollisionWorld:
         return P[None, :-1], P[None, 1:]
 
     def _distance_functors(self, i: int, length: float) -> list:
-        """coal's per-pair distance functors of link i (a capsule of `length` m) with every
-        obstacle, rebuilt when the length changes (the prismatic joint's link)."""
+        """
+        Return coal's distance functors of link i with every obstacle.
+
+        coal's per-pair distance functors of link i (a capsule of `length` m) with every obstacle,
+        rebuilt when the length changes (the prismatic joint's link).
+        """
         cached = self._caps[i]
         if cached is None or abs(cached[0] - length) > 1e-12:
             capsule = coal.Capsule(self.link_radius, length)
@@ -289,9 +307,13 @@ class CollisionWorld:
     # --- swept motion ----------------------------------------------------------------------
 
     def _displacement_weights(self) -> np.ndarray:
-        """w (n,) with: moving joint j by dq_j moves no point of any link by more than
+        """
+        Return the per-joint bounds on how far a joint move displaces any link point.
+
+        w (n,) with: moving joint j by dq_j moves no point of any link by more than
         |dq_j| * w_j (m). Revolute: the reach of links j.. from the joint axis through frame j
-        (bounded by the sum of their longest lengths); prismatic: 1."""
+        (bounded by the sum of their longest lengths); prismatic: 1.
+        """
         m = self.model
         d_max = np.where(m.is_prismatic,
                          np.maximum(np.abs(m.dh_d + m.lower), np.abs(m.dh_d + m.upper)),
@@ -301,8 +323,12 @@ class CollisionWorld:
         return np.where(m.is_prismatic, 1.0, reach)
 
     def displacement_bound(self, dq: np.ndarray) -> float:
-        """Largest distance (m) any link point can move when the joints move by dq along a
-        straight joint-space line."""
+        """
+        Return the largest distance any link point can move for the joint move dq.
+
+        Largest distance (m) any link point can move when the joints move by dq along a straight
+        joint-space line.
+        """
         return float(np.abs(np.asarray(dq, dtype=float)) @ self._sweep_weights)
 
     def sweep(self, qa: np.ndarray, qb: np.ndarray, cap: float = 0.03, resolution: float = 0.004,
@@ -397,11 +423,15 @@ _LAST_WORLD: list = []
 
 
 def clearance(model: RobotModel, Q: np.ndarray, obstacles: Sequence[Obstacle], cap: float = np.inf) -> Clearance:
-    """Minimum link-obstacle distance (m) per configuration of Q (K, n), with the link
-    (0-based) and the obstacle (index into `obstacles`) where it occurs; see Clearance.
+    """
+    Return the minimum link-obstacle distance per configuration of Q.
+
+    Minimum link-obstacle distance (m) per configuration of Q (K, n), with the link (0-based) and
+    the obstacle (index into `obstacles`) where it occurs; see Clearance.
 
     Reuses the previous call's CollisionWorld while model and obstacles are the same
-    objects (teleoperation calls this every cycle); build a CollisionWorld to hold one."""
+    objects (teleoperation calls this every cycle); build a CollisionWorld to hold one.
+    """
     obstacles = tuple(obstacles)
     if _LAST_WORLD:
         world = _LAST_WORLD[0]

@@ -79,12 +79,16 @@ class PlannerOptions:
 
 @dataclass(frozen=True)
 class PlanReport(StatusValues):
-    """planning_time_s; n_via; n_intermediate (inserted configurations); candidates (IK
+    """
+    Summary of a plan: timing, search effort, clearance and dynamics.
+
+    planning_time_s; n_via; n_intermediate (inserted configurations); candidates (IK
     candidates considered); sweeps (swept checks run); min_clearance_m over the whole
     motion (sampled, proven >= margin in between) and where: min_clearance_link,
     min_clearance_obstacle, min_clearance_segment (index of the piece); duration_s;
     peak_velocity_fraction, peak_acceleration_fraction (n,): peak |qd| / v_max and
-    |qdd| / a_max per joint."""
+    |qdd| / a_max per joint.
+    """
 
     planning_time_s: float
     n_via: int
@@ -217,8 +221,12 @@ class _Planner:
         return self.sweeps_of([(qa, qb)])[0]
 
     def bridge(self, qa: np.ndarray, qb: np.ndarray, p_b: np.ndarray, insertion: float):
-        """(cost, mid configuration) of a clear detour qa -> m -> qb through an IK candidate of
-        the tip mid-point, or None."""
+        """
+        Find a clear detour qa -> m -> qb through an IK candidate of the tip mid-point.
+
+        (cost, mid configuration) of a clear detour qa -> m -> qb through an IK candidate of the
+        tip mid-point, or None.
+        """
         p_a = tip_position(self.model, qa)
         try:
             family = ik_family(self.model, 0.5 * (p_a + p_b), insertion=insertion)
@@ -303,8 +311,12 @@ def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
 
 
 def _lazy_dp(planner: _Planner, layers: list, P: np.ndarray, insertion: float):
-    """Best path (candidate index per layer) whose every edge sweeps clear, and the bridged
-    edges {(layer, a, b): (cost, mid q)}."""
+    """
+    Find the best path whose every edge sweeps clear, and its bridged edges.
+
+    Best path (candidate index per layer) whose every edge sweeps clear, and the bridged edges
+    {(layer, a, b): (cost, mid q)}.
+    """
     n = len(layers)
     cost = [np.zeros(1)] + [None] * (n - 1)
     back = [None] * n
