@@ -86,7 +86,7 @@ def main() -> None:
     for scene, n, mean, worst, stop_mean, stop_max, ms, clear in streaming:
         print(f'| {scene:9} | {n:3d} | {mean:9.1f} / {worst:9.1f} | {stop_mean:7.3f} / '
               f'{stop_max:7.3f} | {ms:16.0f} | {str(clear):>5} |')
-    print('\nper-seg: the planner\'s rest-to-rest cycloids; smooth: one cycloid over one C2 '
+    print("\nper-seg: the planner's rest-to-rest cycloids; smooth: one cycloid over one C2 "
           'spline through the same configurations, rest only at the ends; bound: sum over '
           f'segments of max_j |dq_j| / v_max_j (v_max = {model.velocity_limit.tolist()}, a_max = '
           f'{model.acceleration_limit.tolist()}).\n'

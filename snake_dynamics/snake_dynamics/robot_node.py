@@ -120,7 +120,7 @@ class RobotNode(Node):
             hi=10.0,
             apply=self._set_velocity_timeout,
         )
-        self.period = 1.0 / p["publish_rate"]
+        self.period = 1.0 / p['publish_rate']
         dynamics = at_startup(
             'bad_parameter', 'gravity_world', Dynamics, self.robot, gravity_world=gravity
         )
@@ -215,8 +215,9 @@ class RobotNode(Node):
         elapsed = max(now_ns - self._command_ns, 0)
         if elapsed <= self._velocity_timeout_ns:
             return self._target + self._target_velocity * (elapsed * 1e-9), self._target_velocity
-        self._target = np.clip(self._target + self._target_velocity * (self._velocity_timeout_ns * 1e-9),
-                               self.robot.lower, self.robot.upper)
+        self._target = np.clip(
+            self._target + self._target_velocity * (self._velocity_timeout_ns * 1e-9),
+            self.robot.lower, self.robot.upper)
         self._target_velocity = None
         return self._target, None
 

@@ -291,7 +291,8 @@ class CollisionWorld:
             length = np.linalg.norm(seg, axis=1)
             R = z_to_axis_rotations(seg / length[:, None])
             mid = 0.5 * (A[ks, links] + B[ks, links])
-            request, result, pose, poses = self._request, self._result, self._link_pose, self._poses
+            request, result = self._request, self._result
+            pose, poses = self._link_pose, self._poses
             values = []
             for i, o, L, Rj, mj in zip(links.tolist(), obs.tolist(), length.tolist(), R, mid):
                 pose.setRotation(Rj)
@@ -422,7 +423,8 @@ class CollisionWorld:
 _LAST_WORLD: list = []
 
 
-def clearance(model: RobotModel, Q: np.ndarray, obstacles: Sequence[Obstacle], cap: float = np.inf) -> Clearance:
+def clearance(model: RobotModel, Q: np.ndarray, obstacles: Sequence[Obstacle],
+              cap: float = np.inf) -> Clearance:
     """
     Return the minimum link-obstacle distance per configuration of Q.
 

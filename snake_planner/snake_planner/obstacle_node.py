@@ -89,7 +89,8 @@ class ObstacleNode(Node):
     def _on_update(self, msg) -> None:
         first = msg.markers[0].header.stamp if msg.markers else None
         if first is not None and (bad := bad_stamp_status(
-                self.get_name(), first, 'update not applied: the header.stamp of its first marker')) is not None:
+                self.get_name(), first,
+                'update not applied: the header.stamp of its first marker')) is not None:
             self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
             return
         stamp = time_to_ns(msg.markers[0].header.stamp) if msg.markers else self._now_ns()
@@ -108,8 +109,8 @@ class ObstacleNode(Node):
                                  values, topics.BASE_FRAME)
         else:
             status = make_status(self.get_name(), stamp, OK,
-                                 f'{applied} markers applied; {len(self.obstacles)} obstacles', 'ok', values,
-                                 topics.BASE_FRAME)
+                                 f'{applied} markers applied; {len(self.obstacles)} obstacles',
+                                 'ok', values, topics.BASE_FRAME)
         self._status_pub.publish(status)
 
 

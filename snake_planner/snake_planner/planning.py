@@ -128,7 +128,8 @@ class _Layer:
     edges: np.ndarray = field(default=None)   # (M_prev, M) edge costs, inf where blocked
 
 
-def _edge_costs(Qa: np.ndarray, Qb: np.ndarray, v: np.ndarray, a: np.ndarray, motion_weight: float) -> np.ndarray:
+def _edge_costs(Qa: np.ndarray, Qb: np.ndarray, v: np.ndarray, a: np.ndarray,
+                motion_weight: float) -> np.ndarray:
     """(Ma, Mb) segment cost: shortest cycloid duration + motion_weight * |dq / v| (s)."""
     dq = np.abs(Qb[None, :, :] - Qa[:, None, :])
     T = np.maximum(np.max(2.0 * dq / v, axis=2), np.sqrt(np.max(TWO_PI * dq / a, axis=2)))
@@ -236,7 +237,8 @@ class _Planner:
         if M.shape[0] == 0:
             return None
         res = self.world.clearance(M, cap=self.world.margin + self.opt.soft_clearance)
-        M, dist = M[res.distance >= self.world.margin], res.distance[res.distance >= self.world.margin]
+        clear = res.distance >= self.world.margin
+        M, dist = M[clear], res.distance[clear]
         if M.shape[0] == 0:
             return None
         cost = (_edge_costs(qa[None], M, self.v, self.a, self.opt.motion_weight)[0]
@@ -251,8 +253,9 @@ class _Planner:
 def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
          options: PlannerOptions = PlannerOptions()) -> Plan:
     """
-    Return a collision-free plan from q_start (n,) through the tip via-points (N, 3) in base_link (m).
+    Return a collision-free plan from q_start through the tip via-points.
 
+    q_start is (n,), the via-points (N, 3) in base_link (m).
     Raises PlanningError (reason, via-point, link, obstacle, best clearance) when none exists
     within the sampled IK family.
     """
@@ -394,10 +397,12 @@ def _no_transition(planner, k, sweep, P) -> PlanningError:
     return PlanningError('no_transition',
                          f'no collision-free motion {where}: the best candidate motion comes '
                          f'within {sweep.distance * 1e3:.2f} mm ({link} to obstacle {obstacle}; '
-                         f'margin {planner.world.margin * 1e3:.2f} mm)', via, link, obstacle, sweep.distance)
+                         f'margin {planner.world.margin * 1e3:.2f} mm)',
+                         via, link, obstacle, sweep.distance)
 
 
-def _report(planner: _Planner, trajectory: Trajectory, n_via: int, n_mid: int, elapsed: float) -> PlanReport:
+def _report(planner: _Planner, trajectory: Trajectory, n_via: int, n_mid: int,
+            elapsed: float) -> PlanReport:
     model = planner.model
     n = model.n_joints
     vel, acc = np.zeros(n), np.zeros(n)
