@@ -96,7 +96,7 @@ def frames(expected: str = 'base_link'):
 
 @lru_cache(maxsize=None)  # strategies are built once: building them costs more than drawing
 def joint_names(names):
-    """Return the robot's names in any order, or broken: empty, duplicated, unknown, short, long."""
+    """Return the robot's names in any order or broken: empty, duplicated, unknown, short, long."""
     names = list(names)
     good = st.permutations(names)
     broken = st.one_of(

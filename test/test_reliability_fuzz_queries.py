@@ -64,7 +64,8 @@ GOOD_TARGET = CHECKER.frame_origins(GOOD_Q)[0, -1]
 @pytest.fixture
 def ik():
     h = NodeHarness(IkNode, 'fuzz_ik_probe')
-    h.statuses, h.solutions = h.probe.subscribe(topics.IK_STATUS), h.probe.subscribe(topics.IK_SOLUTION)
+    h.statuses = h.probe.subscribe(topics.IK_STATUS)
+    h.solutions = h.probe.subscribe(topics.IK_SOLUTION)
     assert h.probe.wait_for_subscribers(topics.IK_REQUEST)
     assert (h.probe.wait_for_publishers(topics.IK_STATUS)
             and h.probe.wait_for_publishers(topics.IK_SOLUTION))
@@ -143,7 +144,8 @@ def test_ik_node_survives_2000_fuzzed_joint_states_as_seeds(ik):
 @pytest.fixture
 def torque():
     h = NodeHarness(TorqueNode, 'fuzz_torque_probe')
-    h.statuses, h.torques = h.probe.subscribe(topics.DYNAMICS_STATUS), h.probe.subscribe(topics.DYNAMICS_TORQUES)
+    h.statuses = h.probe.subscribe(topics.DYNAMICS_STATUS)
+    h.torques = h.probe.subscribe(topics.DYNAMICS_TORQUES)
     assert h.probe.wait_for_subscribers(topics.DYNAMICS_REQUEST)
     assert (h.probe.wait_for_publishers(topics.DYNAMICS_STATUS)
             and h.probe.wait_for_publishers(topics.DYNAMICS_TORQUES))

@@ -19,6 +19,7 @@ PERIOD_NS = 5_000_000
 
 
 class Recorder:
+
     def __init__(self):
         self.t, self.q, self.qd, self.ended, self.checks = [], [], [], [], 0
         self.lock = threading.Lock()
