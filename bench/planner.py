@@ -59,7 +59,7 @@ def best(fn, repeats):
 
 def greedy(world, q0, P, n_h=12):
     """
-    Return the paper's scheme.
+    Plan with the paper's greedy scheme.
 
     Per via-point, the clear IK candidate closest to the previous configuration (no look-ahead);
     the sweep must be clear or the move fails.

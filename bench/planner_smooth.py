@@ -52,8 +52,8 @@ def main() -> None:
             result = plan(world, np.zeros(model.n_joints), paper_circle(n))
             vias = result.waypoints[result.via_index]
             seg = result.via_times[-1] - result.via_times[0]
-            bound_via, bound_all = full_speed_bound(
-                model, vias), full_speed_bound(model, result.waypoints)
+            bound_via = full_speed_bound(model, vias)
+            bound_all = full_speed_bound(model, result.waypoints)
             try:
                 smooth_plan(world, result)
                 times = []

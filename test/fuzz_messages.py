@@ -51,7 +51,7 @@ def nasty_floats(low: float = -1.0, high: float = 1.0):
 
 @lru_cache(maxsize=None)  # strategies are built once: building them costs more than drawing
 def float_lists(low: float = -1.0, high: float = 1.0, n: int = 6):
-    """List of n floats (weighted towards n) with some nasty entries, or of another length."""
+    """Return lists of n floats (weighted to n) with some nasty entries, or of another length."""
     good = st.lists(st.floats(low, high), min_size=n, max_size=n)
     bad = st.lists(nasty_floats(low, high), min_size=0, max_size=2 * n + 1)
     return st.one_of(good, good, bad)
@@ -265,9 +265,9 @@ class NodeHarness:
         """
         Publish `messages` on `topic` and spin until the node's callback ran on all of them.
 
-            A topic the node reads on demand is only published (counted as sent).
-        Bursts longer than the topic's history depth are sent in slices of that depth (a
-            keep-last reader may drop what it has not taken yet; that is QoS, not a node fault).
+        A topic the node reads on demand is only published (counted as sent). Bursts longer than
+        the topic's history depth are sent in slices of that depth (a keep-last reader may drop
+        what it has not taken yet; that is QoS, not a node fault).
         """
         if topic.name in self.on_demand:
             # read on demand (snake_msgs_bridge.on_demand): the node takes the newest when it

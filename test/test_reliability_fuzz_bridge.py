@@ -149,5 +149,5 @@ def test_description_node_survives_2000_fuzzed_joint_states(description):
 
     burst()
     assert len(sent) >= 2000 and h.received[topics.JOINT_STATES.name] == len(sent) + BURSTS
-    assert sum(not finite_joint_state(m) for m in sent) > len(sent) // 4, ('the fuzz must be '
-                                                                           'mostly hostile')
+    assert sum(not finite_joint_state(m) for m in sent) > len(sent) // 4, (
+        'the fuzz must be mostly hostile')

@@ -1,7 +1,7 @@
 """
 Fuzzing the query nodes in process.
 
-Ik_node (/snake/ik/request, /joint_states) and torque_node (/snake/dynamics/request), >= 2000
+ik_node (/snake/ik/request, /joint_states) and torque_node (/snake/dynamics/request), >= 2000
 hypothesis-generated messages per subscription, in bursts.
 
 Every query gets exactly one status, in order, carrying the query's stamp; every query our

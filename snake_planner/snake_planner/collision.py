@@ -41,12 +41,12 @@ from .obstacles import BOX, CYLINDER, MESH, Obstacle, SPHERE
 
 class Clearance(NamedTuple):
     """
-    Per configuration k.
+    Minimum link-obstacle distance per configuration, and where it occurs.
 
-    `distance[k]` (m), the minimum link-obstacle distance, exact when below the query's `cap`
-    (otherwise a lower bound that is >= cap); `link[k]` the 0-based link index and `obstacle[k]`
-    the index into the world's obstacles of that minimum. With no obstacles: distance +inf, link
-    and obstacle -1.
+    Per configuration k: `distance[k]` (m), the minimum link-obstacle distance, exact when below
+    the query's `cap` (otherwise a lower bound that is >= cap); `link[k]` the 0-based link index
+    and `obstacle[k]` the index into the world's obstacles of that minimum. With no obstacles:
+    distance +inf, link and obstacle -1.
     """
 
     distance: np.ndarray
@@ -349,7 +349,7 @@ class CollisionWorld:
     def sweep_many(self, motions, cap: float = 0.03, resolution: float = 0.004,
                    min_step: float = 1e-5) -> list[Sweep]:
         """
-        sweep() for several (qa, qb) motions at once.
+        Run sweep() for several (qa, qb) motions at once.
 
         Every round of samples of all the motions goes to one batched clearance query.
         """

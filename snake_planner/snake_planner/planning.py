@@ -36,11 +36,12 @@ REASONS = ('bad_request', 'start_in_collision', 'unreachable', 'blocked', 'no_tr
 
 class PlanningError(Exception):
     """
-    No collision-free plan. reason: one of REASONS.
+    No collision-free plan.
 
-    Via_index: the 0-based via-point where planning failed (-1 for the start); link: URDF link name
-    ('' if none); obstacle: the obstacle's label ('' if none); best_clearance_m: the best clearance
-    any candidate (or candidate motion) reached there (m, nan if not applicable).
+    reason: one of REASONS; via_index: the 0-based via-point where planning failed (-1 for the
+    start); link: URDF link name ('' if none); obstacle: the obstacle's label ('' if none);
+    best_clearance_m: the best clearance any candidate (or candidate motion) reached there (m, nan
+    if not applicable).
     """
 
     def __init__(self, reason: str, message: str, via_index: int = -1, link: str = '',
@@ -58,13 +59,13 @@ class PlanningError(Exception):
 @dataclass(frozen=True)
 class PlannerOptions:
     """
-    n_h: h samples per IK family member.
+    Options of the planner.
 
-    Insertion: held insertion (m), None = the start configuration's; soft_clearance (m) and
-    clearance_weight (s): the clearance penalty; motion_weight (s): weight of |dq / v_max|;
-    speed_scale: fraction of the velocity and acceleration limits the cycloids may use;
-    bridge_attempts: colliding edges into one via-point tried with an intermediate configuration;
-    max_rounds: lazy-DP rounds.
+    n_h: h samples per IK family member; insertion: held insertion (m), None = the start
+    configuration's; soft_clearance (m) and clearance_weight (s): the clearance penalty;
+    motion_weight (s): weight of |dq / v_max|; speed_scale: fraction of the velocity and
+    acceleration limits the cycloids may use; bridge_attempts: colliding edges into one via-point
+    tried with an intermediate configuration; max_rounds: lazy-DP rounds.
     """
 
     n_h: int = 12
@@ -107,11 +108,11 @@ class PlanReport(StatusValues):
 @dataclass(frozen=True)
 class Plan:
     """
-    trajectory.
+    A collision-free plan.
 
-    Waypoints (m, n): the configurations it stops at (start first); via_index (n_via,): index into
-    waypoints of each requested via-point; via_times (n_via,): when the trajectory reaches each
-    via-point (s); report.
+    trajectory; waypoints (m, n): the configurations it stops at (start first); via_index (n_via,):
+    index into waypoints of each requested via-point; via_times (n_via,): when the trajectory
+    reaches each via-point (s); report.
     """
 
     trajectory: Trajectory
@@ -175,13 +176,13 @@ class _Planner:
         self.candidates += Q.shape[0]
         return Q
 
-    def clear_candidates(self, P: np.ndarray, insertion: float) -> list[tuple[np.ndarray,
-                                                                              np.ndarray]]:
+    def clear_candidates(self, P: np.ndarray,
+                         insertion: float) -> list[tuple[np.ndarray, np.ndarray]]:
         """
-        Per via-point.
+        Return the clear IK candidates of every via-point.
 
-        The candidates keeping the margin and their clearances (one batched clearance query for
-        all); raises PlanningError('blocked') at the first blocked one.
+        Per via-point, the candidates keeping the margin and their clearances (one batched
+        clearance query for all); raises PlanningError('blocked') at the first blocked one.
         """
         families = [self.family(p, insertion, k) for k, p in enumerate(P)]
         res = self.world.clearance(np.vstack(families),
@@ -242,8 +243,8 @@ class _Planner:
         if M.shape[0] == 0:
             return None
         cost = (_edge_costs(qa[None], M, self.v, self.a, self.opt.motion_weight)[0]
-                + _edge_costs(M, qb[None], self.v, self.a, self.opt.motion_weight)[
-                    :, 0] + self.penalty(dist))
+                + _edge_costs(M, qb[None], self.v, self.a, self.opt.motion_weight)[:, 0]
+                + self.penalty(dist))
         for j in np.argsort(cost)[:6]:
             if self.sweep(qa, M[j]).ok and self.sweep(M[j], qb).ok:
                 return float(cost[j]), M[j].copy()
