@@ -1,6 +1,10 @@
-"""SetpointStream (no ROS): idle means no work, a halt stops within the limits from the
-setpoint it is applied at, and an installed plan continues the stop without a jump. The
-checks are finite differences of the published setpoints at their stamps."""
+"""
+SetpointStream (no ROS).
+
+Idle means no work, a halt stops within the limits from the setpoint it is applied at, and an
+installed plan continues the stop without a jump. The checks are finite differences of the
+published setpoints at their stamps.
+"""
 
 import threading
 import time
@@ -15,6 +19,7 @@ PERIOD_NS = 5_000_000
 
 
 class Recorder:
+
     def __init__(self):
         self.t, self.q, self.qd, self.ended, self.checks = [], [], [], [], 0
         self.lock = threading.Lock()
