@@ -65,7 +65,7 @@ def run(nodeid: str) -> tuple[str, float, str]:
 
 def main(argv=None) -> int:
     """Run the tests of TESTS (or those whose id matches -k) at full counts."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('-k', default='', help='only node ids containing this text')
     parser.add_argument('--list', action='store_true', help='print the table of counts only')
     args = parser.parse_args(argv)

@@ -348,7 +348,7 @@ def _stamp_of(data: bytes) -> int:
 # ------------------------------------------------------------------ main
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--targets', type=int, default=10_000,
                     help='FK-sampled targets (default 10000)')
     ap.add_argument('--baseline-targets', type=int, default=1000,

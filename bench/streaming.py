@@ -365,7 +365,7 @@ def ik_round_trips(root: Path, seconds: float, logdir: Path) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--rates', nargs='*', type=float, default=[100.0, 500.0, 1000.0])
     parser.add_argument('--requests', type=int, default=200)
     parser.add_argument('--interval', type=float, default=0.05)
