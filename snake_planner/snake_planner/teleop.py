@@ -63,8 +63,10 @@ OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE = (
     'ok', 'idle', 'timeout', 'workspace_boundary', 'joint_limits', 'clearance')
 SINGULAR, STALLED, JOINT_SPACE, UNREACHABLE, CLUTCH, MEMBER_CHANGE = (
     'singular', 'stalled', 'joint_space', 'unreachable', 'clutch_released', 'member_change')
+#: a command arrived: its motion starts from rest (a target's line and guide are planned)
+PLANNING = 'planning'
 REASONS = (OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, SINGULAR, STALLED, JOINT_SPACE,
-           UNREACHABLE, CLUTCH, MEMBER_CHANGE)
+           UNREACHABLE, CLUTCH, MEMBER_CHANGE, PLANNING)
 #: reasons a goal is given up with; they stay (also at rest) until the next command
 GIVE_UP = (STALLED, CLEARANCE, JOINT_LIMITS, WORKSPACE, SINGULAR, 'out_of_reach', 'inside_core')
 
@@ -328,6 +330,16 @@ class TeleopCore:
         self._checked_version = self._goal_version
 
     @property
+    def at_rest(self) -> bool:
+        """Tell whether the last setpoint is at rest (no velocity, no braking left)."""
+        return not self._plan and (self.qd is None or not np.any(self.qd))
+
+    @property
+    def gave_up(self) -> str | None:
+        """Return the reason the last goal was stopped short with (None: not given up)."""
+        return self._gave_up
+
+    @property
     def idle(self) -> bool:
         """At rest with nothing commanded (the setpoint then follows the measured joints)."""
         return self._t is None
@@ -348,7 +360,8 @@ class TeleopCore:
             self._prepare_line(t_ns)
             self._t = int(t_ns)
             self._window.clear()
-            out.append(self._emit(self.q, self.q, IDLE))   # at rest: the next cycle says why
+            # at rest, commanded: never 'idle' (the next cycle says how it goes on)
+            out.append(self._emit(self.q, self.q, PLANNING))
             return out
         moving = bool(self._plan) or bool(np.any(self.qd)) or self._joint is not None
         if not moving and t_ns - self._t > 2 * self.period_ns:
@@ -446,6 +459,10 @@ class TeleopCore:
         self.reason = reason
         step = self._emit(q_prev, q_new, reason)
         if at_rest and self._joint is None and not self._wants_motion(t_ns):
+            if self._goal_note == UNREACHABLE and self._goal is not None:
+                # at the nearest reachable point, short of the goal: the reason stays
+                self._event = self._gave_up = UNREACHABLE
+                self._goal_note = None
             if self._mode == 'target':
                 self._goal, self._mode = None, None
             self._line, self._want_joint, self._t = None, False, None      # idle from here

@@ -34,7 +34,7 @@ from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_topic import obstacles_from_marker_array
-from .teleop import CLUTCH, IDLE, OK as REASON_OK, TeleopConfig, TeleopCore, TIMEOUT
+from .teleop import CLUTCH, IDLE, OK as REASON_OK, PLANNING, TeleopConfig, TeleopCore, TIMEOUT
 
 
 COMMAND_HISTORY = 100   # setpoints (1 s at 100 Hz) the /snake/joint_command writer keeps
@@ -283,8 +283,7 @@ class TeleopNode(Node):
                 self._report(OK, IDLE, 'at rest')
             elif before != self.core.reason:
                 # a goal given up: the reason stays until the next command
-                self._report(WARN, self.core.reason, 'stopped short of the goal: '
-                             + _MESSAGES.get(self.core.reason, self.core.reason))
+                self._report(WARN, self.core.reason, _stopped_short(self.core.reason))
             idle = self.core.reason == IDLE and self.core.q is not None
             if idle and not self.core.wants_motion(now):
                 self._timer.cancel()   # idle: the next input wakes the cycle
@@ -297,26 +296,56 @@ class TeleopNode(Node):
         if step.reason != before or now - self._last_status_ns >= self._status_period_ns:
             level = OK if step.reason in _OK_REASONS else WARN
             speed = float(np.linalg.norm(step.tip_velocity))
-            self._report(level, step.reason, _MESSAGES.get(step.reason, step.reason),
+            self._report(level, step.reason, self._message(step.reason),
                          tip_speed_mps=speed,
                          clearance_m=step.clearance)
             if level == WARN:
                 self.get_logger().warn(f'teleoperation limited: {step.reason}',
                                        throttle_duration_sec=1.0)
 
+    def _message(self, reason: str) -> str:
+        """
+        Say what a reason means now.
+
+        A limit on the line says 'slowed' while the tip moves and 'stopped' only at rest; a
+        goal given up (or stopped short, unreachable) says 'stopped short of the goal'.
+        """
+        at_rest = self.core.at_rest
+        if at_rest and self.core.gave_up is not None:
+            return _stopped_short(reason)
+        if reason in _LINE_LIMITS:
+            return ('stopped on the line: ' if at_rest else 'slowed on the line: ') \
+                + _LINE_LIMITS[reason]
+        return _MESSAGES.get(reason, reason)
+
+
+def _stopped_short(reason: str) -> str:
+    text = _LINE_LIMITS.get(reason) or _AT_REST.get(reason) or _MESSAGES.get(reason, reason)
+    return 'stopped short of the goal: ' + text
+
 
 _NO_STATE = MessageError('no_joint_state', f'no {topics.JOINT_STATES.name} received yet: the '
                                            'tip pose is unknown')
 
-_OK_REASONS = (REASON_OK, TIMEOUT, CLUTCH)
+_OK_REASONS = (REASON_OK, IDLE, TIMEOUT, CLUTCH, PLANNING)
+
+#: what limits the motion on the line ('slowed on the line: ' / 'stopped on the line: ' ...)
+_LINE_LIMITS = {
+    'workspace_boundary': 'the next point is outside the workspace',
+    'joint_limits': 'it needs a joint beyond its limit (or another IK member)',
+    'clearance': 'the clearance margin to an obstacle',
+}
+
+#: reasons whose message differs at rest, short of the goal
+_AT_REST = {
+    'unreachable': 'the goal is out of reach: at the nearest reachable point',
+}
 
 _MESSAGES = {
     'ok': 'moving as commanded',
+    'idle': 'at rest',
+    'planning': 'a command arrived: planning its motion from rest',
     'timeout': 'no command for longer than the timeout: stopping',
-    'workspace_boundary': 'stopped on the line: the next point is outside the workspace',
-    'joint_limits': 'stopped on the line: it needs a joint beyond its limit '
-                    '(or another IK member)',
-    'clearance': 'stopped on the line: the clearance margin to an obstacle',
     'singular': 'less than a tenth of the commanded progress: a singular pose (joint limits bind)',
     'stalled': 'less than a tenth of the commanded progress',
     'joint_space': 'the straight line is blocked: moving in joint space to an IK member of '
