@@ -22,7 +22,7 @@ import pytest
 from snake_description import default_model
 from snake_kinematics import solve, UnreachableError
 from snake_planner.obstacles import load_scene, Obstacle
-from snake_planner.teleop import IDLE, OK, TeleopConfig, TeleopCore
+from snake_planner.teleop import IDLE, OK, PLANNING, TeleopConfig, TeleopCore, UNREACHABLE
 from testkit.safety_oracle import SafetyChecker, solids_from_markers
 from visualization_msgs.msg import Marker
 import yaml
@@ -191,3 +191,45 @@ def test_twist_goes_on_along_the_line_past_a_member_end(checker, case):
     progress = float((tips[-1] - tips[0]) @ u)
     assert progress >= min(reachable, 0.06), (
         progress, reachable, {s.reason for s in steps})
+
+
+# --- the status review (teleop status defects) ------------------------------------------------
+
+def test_a_motion_from_rest_never_says_idle():
+    """The first setpoint of a command (a target's guide planned, a Twist) says 'planning'."""
+    core = TeleopCore(MODEL, TeleopConfig.for_model(MODEL))
+    core.set_joint_state(np.zeros(6))
+    core.set_obstacles(load_scene(SCENE))
+    core.command_target(CENTRE, 0)
+    steps = run(core, 30, lambda c, t: None)
+    assert steps and steps[0].reason == PLANNING
+    assert IDLE not in {s.reason for s in steps}
+    core = TeleopCore(MODEL, TeleopConfig.for_model(MODEL))
+    core.set_joint_state(np.zeros(6))
+    steps = run(core, 30, lambda c, t: c.command_velocity(np.array([0.0, 0.0, -CAP]), t))
+    assert steps and steps[0].reason == PLANNING
+    assert IDLE not in {s.reason for s in steps}
+    assert core.reason != IDLE
+
+
+def test_an_unreachable_goal_stops_short_with_its_reason(checker):
+    goal = np.array([0.5, 0.0, 0.1])
+    core = TeleopCore(MODEL, TeleopConfig.for_model(MODEL))
+    core.set_joint_state(np.zeros(6))
+    core.set_obstacles(load_scene(SCENE))
+    core.command_target(goal, 0)
+    steps = run(core, 4000)
+    assert core.idle
+    tip = checker.frame_origins(core.q)[0, -1]
+    assert np.linalg.norm(tip - goal) > 0.1              # out of reach: stopped short
+    assert IDLE not in {s.reason for s in steps}
+    assert steps[-1].reason == UNREACHABLE and core.reason == UNREACHABLE
+    assert core.gave_up == UNREACHABLE
+    for k in range(50):                                  # idle from here: the reason stays
+        assert core.step((len(steps) + 10 + k) * PERIOD) == []
+        assert core.reason == UNREACHABLE
+    t = (len(steps) + 100) * PERIOD
+    core.command_velocity(np.array([0.0, 0.0, -0.01]), t)    # a new command: a new reason
+    core.step(t)
+    core.step(t + PERIOD)
+    assert core.reason != UNREACHABLE and core.gave_up is None

@@ -14,7 +14,7 @@ from snake_description.kinematics import joint_positions, tip_position
 from snake_dynamics.robot_node import RobotNode
 from snake_kinematics.geometric import solve
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, status_level, status_values
+from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.markers import specs_to_marker_array
 from snake_msgs_bridge.stamps import time_to_ns
@@ -113,6 +113,57 @@ def test_commands_into_an_obstacle_stop_at_the_margin(rig):
     # the robot follows; robot_node extrapolates a command's velocity until the next one, so an
     # executor stall on a loaded machine can carry it a little further than the setpoints
     assert reached.min() >= MODEL.clearance_margin - 1e-3, reached.min()
+
+
+def check_status_stream(statuses, commands, tolerance=1e-5):
+    """
+    Check that the status tells the truth about the setpoints.
+
+    'idle' (and 'planning') only at OK; no 'stopped' message while the tip moved by more than
+    the target tolerance between the last two setpoints before it (their FK, not the core's).
+    """
+    assert commands
+    stamps = np.array([time_to_ns(m.header.stamp) for m in commands])
+    tips, _, _ = tips_and_times(commands)
+    stopped = 0
+    for s in statuses:
+        reason, level = status_values(s)['reason'], status_level(s)
+        if reason in ('idle', 'planning'):
+            assert level == OK, (reason, level, s.status[0].message)
+        if 'stopped' not in s.status[0].message:
+            continue
+        stopped += 1
+        before = np.nonzero(stamps <= time_to_ns(s.header.stamp))[0]
+        if len(before) >= 2:
+            step = np.linalg.norm(tips[before[-1]] - tips[before[-2]])
+            assert step <= tolerance, (reason, s.status[0].message, step)
+    return stopped
+
+
+def test_status_never_says_idle_while_commanded_nor_stopped_while_moving(rig):
+    probe, states, statuses, commands = rig
+    center, radius = START_TIP + [0.012, 0.0, 0.0], 0.004
+    pose = np.eye(4)
+    pose[:3, 3] = center
+    obstacles = [Obstacle(1, 'sphere', pose, dims=[radius])]
+    probe.publish(topics.OBSTACLES, specs_to_marker_array([obstacle_to_spec(o) for o in obstacles],
+                                                          1, 'base_link'))
+    probe.spin_for(0.3)
+    stream(probe, Twist(linear=Vector3(x=0.02)), 1.5)      # into the obstacle: clearance
+    probe.spin_for(0.5)
+    target = PointStamped()
+    target.header.frame_id = 'base_link'
+    target.point.x, target.point.y, target.point.z = (START_TIP + [0.0, 0.0, -0.004]).tolist()
+    n = len(statuses)
+    probe.publish(topics.TELEOP_TARGET, target)            # a target from rest
+    assert probe.spin_until(lambda: len(statuses) > n + 1 and status_values(
+        statuses[-1])['reason'] == 'idle', timeout=10.0)
+    reasons = [status_values(s)['reason'] for s in statuses]
+    assert 'clearance' in reasons
+    check_status_stream(statuses, commands)
+    # the last word is idle only once nothing is commanded: the target was reached
+    tips, _, _ = tips_and_times(commands[-1:])
+    assert np.linalg.norm(tips[0] - START_TIP - [0.0, 0.0, -0.004]) < 1e-4
 
 
 def test_timeout_stops_the_robot(rig):
