@@ -14,8 +14,9 @@ from snake_kinematics.geometric import solve
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import twist_to_arrays
 from snake_planner.obstacles import Obstacle
-from snake_planner.teleop import (CLEARANCE, CLUTCH, IDLE, OK, SINGULAR, STALLED, TeleopConfig,
-                                  TeleopCore, TIMEOUT, tip_positions, UNREACHABLE, WORKSPACE)
+from snake_planner.teleop import (CLEARANCE, CLUTCH, IDLE, OK, PLANNING, SINGULAR, STALLED,
+                                  TeleopConfig, TeleopCore, TIMEOUT, tip_positions, UNREACHABLE,
+                                  WORKSPACE)
 
 MODEL = default_model()
 DT_NS = 10_000_000
@@ -77,7 +78,7 @@ def test_constant_velocity_moves_the_tip_at_the_commanded_speed():
     tips = tip_position(MODEL, qs)
     v = np.diff(tips[20:], axis=0) / (DT_NS * 1e-9)
     np.testing.assert_allclose(v, np.tile([0.01, 0.0, 0.0], (len(v), 1)), atol=1e-9)
-    assert steps[0].reason == IDLE                  # the first setpoint is at rest
+    assert steps[0].reason == PLANNING              # the first setpoint is at rest, commanded
     assert all(s.reason == OK for s in steps[1:])
 
 
