@@ -456,13 +456,14 @@ class TeleopCore:
         self._progress(t_ns, tip, self._current_tip(), u_w, speed_w, dist, key)
         at_rest = not self._plan and not np.any(self.qd)
         reason = self._status(reason, key, at_rest)
+        done = at_rest and self._joint is None and not self._wants_motion(t_ns)
+        if done and self._goal_note == UNREACHABLE and self._goal is not None:
+            # at the nearest reachable point, short of the goal: the reason stays
+            reason = self._event = self._gave_up = UNREACHABLE
+            self._goal_note = None
         self.reason = reason
         step = self._emit(q_prev, q_new, reason)
-        if at_rest and self._joint is None and not self._wants_motion(t_ns):
-            if self._goal_note == UNREACHABLE and self._goal is not None:
-                # at the nearest reachable point, short of the goal: the reason stays
-                self._event = self._gave_up = UNREACHABLE
-                self._goal_note = None
+        if done:
             if self._mode == 'target':
                 self._goal, self._mode = None, None
             self._line, self._want_joint, self._t = None, False, None      # idle from here

@@ -136,6 +136,7 @@ class TeleopNode(Node):
         self._react = p['react_immediately']
         self._set_status_period(p['status_period'])
         self._last_status_ns = 0
+        self._last_message = ''
         self._angular_reported = self._orientation_reported = False
 
         # a deeper writer history than the topic's 10 (depth is no part of QoS matching):
@@ -173,7 +174,7 @@ class TeleopNode(Node):
 
     def _report(self, level: int, reason: str, message: str, **values) -> None:
         stamp = self._now_ns()
-        self._last_status_ns = stamp
+        self._last_status_ns, self._last_message = stamp, message
         self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason,
                                              values,
                                              topics.BASE_FRAME))
@@ -293,10 +294,12 @@ class TeleopNode(Node):
                                         stamp_ns=step.t_ns)
             self._command_pub.publish(msg)
         step = steps[-1]
-        if step.reason != before or now - self._last_status_ns >= self._status_period_ns:
+        message = self._message(step.reason)   # a change of it (e.g. slowed -> stopped) too
+        if step.reason != before or message != self._last_message \
+                or now - self._last_status_ns >= self._status_period_ns:
             level = OK if step.reason in _OK_REASONS else WARN
             speed = float(np.linalg.norm(step.tip_velocity))
-            self._report(level, step.reason, self._message(step.reason),
+            self._report(level, step.reason, message,
                          tip_speed_mps=speed,
                          clearance_m=step.clearance)
             if level == WARN:
