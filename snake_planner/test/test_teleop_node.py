@@ -14,7 +14,7 @@ from snake_description.kinematics import joint_positions, tip_position
 from snake_dynamics.robot_node import RobotNode
 from snake_kinematics.geometric import solve
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
+from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values, WARN
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.markers import specs_to_marker_array
 from snake_msgs_bridge.stamps import time_to_ns
@@ -164,6 +164,25 @@ def test_status_never_says_idle_while_commanded_nor_stopped_while_moving(rig):
     # the last word is idle only once nothing is commanded: the target was reached
     tips, _, _ = tips_and_times(commands[-1:])
     assert np.linalg.norm(tips[0] - START_TIP - [0.0, 0.0, -0.004]) < 1e-4
+
+
+def test_an_unreachable_goal_ends_warn_unreachable_and_stays(rig):
+    probe, states, statuses, commands = rig
+    target = PointStamped()
+    target.header.frame_id = 'base_link'
+    target.point.x, target.point.y, target.point.z = 0.4, 0.03, 0.16     # out of reach
+    probe.publish(topics.TELEOP_TARGET, target)
+
+    def stopped_short():
+        return statuses and 'stopped short of the goal' in statuses[-1].status[0].message
+    assert probe.spin_until(stopped_short, timeout=20.0)
+    n = len(statuses)
+    probe.spin_for(0.6)                                  # at rest: the reason stays
+    for s in statuses[n - 1:]:
+        assert status_values(s)['reason'] == 'unreachable' and status_level(s) == WARN
+    tips, _, _ = tips_and_times(commands[-1:])
+    assert np.linalg.norm(tips[0] - [0.4, 0.03, 0.16]) > 0.05      # stopped short
+    check_status_stream(statuses, commands)
 
 
 def test_timeout_stops_the_robot(rig):
