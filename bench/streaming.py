@@ -1,8 +1,12 @@
 """
 Streaming benchmark.
 
-Planner_node's /snake/joint_command stream, today's (the main branch's installed nodes, started
-from its checkout) beside ours (this checkout), in one run, interleaved. Prints; never asserts.
+Planner_node's /snake/joint_command stream, today's beside ours, in one run, interleaved.
+
+Today's: the nodes as they were before the streaming work (commit BASELINE_REV, planning in
+the request callback), exported once into build/bench-baseline-<rev>/ and set up there with
+its own `./snake setup`; or any built checkout given with --main. Ours: this checkout.
+Prints; never asserts.
 
 Per variant and streaming rate (planner_node rate_hz):
 - jitter: setpoint period p50 / p99 / max during one long smooth motion (no requests);
@@ -19,7 +23,7 @@ Per variant and streaming rate (planner_node rate_hz):
 - torque query round trip (100 points, one at a time) and ik_node at 1000 requests/s.
 
     ./snake bench streaming [--rates 100 500 1000] [--requests 200] [--interval 0.05]
-                            [--main /work/main] [--skip-cpu] [--queries 200] [--ik-seconds 3]
+                            [--main CHECKOUT] [--skip-cpu] [--queries 200] [--ik-seconds 3]
 """
 
 from __future__ import annotations
@@ -364,12 +368,36 @@ def ik_round_trips(root: Path, seconds: float, logdir: Path) -> dict:
             'ok': ok, 'shed': shed, 'rate': achieved}
 
 
+#: The last commit before planner_node streamed from its own thread (planning in the request
+#: callback, no controlled stops, every node taking /joint_states in its executor).
+BASELINE_REV = '597619d'
+
+
+def baseline_checkout(rev: str) -> Path:
+    """
+    Return a built checkout of commit rev under build/ (made on first use).
+
+    `git archive` exports the commit (no worktree metadata in .git), then its own
+    `./snake setup` builds its .venv and colcon overlay there (a few minutes the first time).
+    """
+    path = ROOT / 'build' / f'bench-baseline-{rev}'
+    if not (path / 'install').is_dir():
+        path.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(['git', '-C', str(ROOT), 'archive', rev], check=True,
+                                 stdout=subprocess.PIPE).stdout
+        subprocess.run(['tar', '-x', '-C', str(path)], input=archive, check=True)
+        print(f'baseline {rev}: setting up {path} (first use)', flush=True)
+        subprocess.run([str(path / 'snake'), 'setup'], check=True)
+    return path
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--rates', nargs='*', type=float, default=[100.0, 500.0, 1000.0])
     parser.add_argument('--requests', type=int, default=200)
     parser.add_argument('--interval', type=float, default=0.05)
-    parser.add_argument('--main', default='/work/main')
+    parser.add_argument('--main', default=None,
+                        help='a built checkout to compare with (default: the baseline commit)')
     parser.add_argument('--window', type=float, default=10.0)
     parser.add_argument('--skip-cpu', action='store_true')
     parser.add_argument('--queries', type=int, default=200,
@@ -382,7 +410,10 @@ def main() -> None:
     args = parser.parse_args()
     lease = lease_domain()
     isolate_environment(lease.domain_id)
-    roots = {'today': Path(args.main), 'ours': ROOT}
+    today = Path(args.main) if args.main else baseline_checkout(BASELINE_REV)
+    if today.resolve() == ROOT.resolve():
+        raise SystemExit('--main is this checkout: nothing to compare with')
+    roots = {'today': today, 'ours': ROOT}
     logdir = Path(os.environ.get('TMPDIR', '/tmp')) / f'streaming-bench-{os.getpid()}'
     logdir.mkdir(parents=True, exist_ok=True)
     print(
