@@ -19,6 +19,7 @@ snake_planner; their tests at the end stay as regressions.
 import math
 import os
 import threading
+import time
 
 from fuzz_messages import (canonical, joint_states, marker_arrays, NodeHarness, point_stampeds,
                            pose_arrays, twists)
@@ -514,7 +515,7 @@ def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
             topics.OBSTACLES)
         assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)])
         assert h.send_all(topics.OBSTACLES, [wall])
-        sent = {}
+        sent, targets = {}, [0]
 
         def rejections(start):
             return [s for s in statuses[start:] if status_level(s) == ERROR]
@@ -534,9 +535,11 @@ def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
                 else:                           # (a late extra status would fail the next burst)
                     assert len(rejections(start)) == n_bad, 'each bad input gets one ERROR status'
                 sent[topic.name] += len(messages)
-                if sent[topic.name] % 200 == 0:
+                # a target every 200 messages (full counts) or 100 (suite): real motion to check
+                if sent[topic.name] % (200 if FULL_COUNTS else 100) == 0:
+                    targets[0] += 1   # up and down by turns: each target is a motion
                     target = array_to_point_stamped(GOOD_TIP + [0.0, 0.0,
-                                                                -0.01 * (-1) ** len(commands)], 1,
+                                                                -0.01 * (-1) ** targets[0]], 1,
                                                     'base_link')
                     assert h.send_all(topics.TELEOP_TARGET, [target])
             burst()
@@ -554,6 +557,15 @@ def test_teleop_node_keeps_position_limits_under_fuzzed_inputs():
         run(topics.OBSTACLES, marker_arrays(max_markers=2),
             lambda m: any(marker_bad(x) for x in m.markers))
         assert h.send_all(topics.OBSTACLES, [wall])
+        # marker sets may be refused beyond what marker_bad counts (non-convex meshes, unknown
+        # DELETEs...): let the last of those refusals arrive before the next run counts its own
+        quiet = [len(rejections(0)), time.monotonic()]
+
+        def settled():
+            if len(rejections(0)) != quiet[0]:
+                quiet[:] = [len(rejections(0)), time.monotonic()]
+            return time.monotonic() - quiet[1] >= 0.5
+        assert h.probe.spin_until(settled, 10.0)
         # a spoofed /joint_states may move teleop's idea of the pose (commands then jump: no
         # node can tell a plausible lie), so only the position limits are checked here
         run(topics.JOINT_STATES, joint_states(NAMES, -3.5, 3.5), lambda m: False)

@@ -246,6 +246,11 @@ class SetpointStream:
             q, qd, _ = motion.evaluate(
                 np.array([t])
             )  # a stop starts at this position and velocity
+            # this sample is the stream's last from here on, although it is published after the
+            # lock is released: an install() in between starts its motion after it (it used to
+            # see the previous stamp, so the new motion began one period early: an
+            # acceleration step of up to twice the limit in the stamped stream)
+            self.last_ns = now
             if self._halt is not None:
                 stop = self.motion.stop_at(t, self.model)
                 self._set(stop, now, self.meta)
