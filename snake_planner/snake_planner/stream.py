@@ -262,7 +262,6 @@ class SetpointStream:
                 self._cond.notify_all()
         self._publish(now, q[0], qd[0])
         with self._cond:
-            self.last_ns = now
             self.ticks += 1
             if self.motion is motion and t >= motion.duration:  # (a halt just applied replaced it)
                 final = self._stopping is not None and self._stopping.final

@@ -82,8 +82,8 @@ def test_constant_twist_moves_the_tip_at_the_commanded_speed(rig):
     assert np.abs(drift).max() < 5e-4   # straight along x (sub-mm, even through executor stalls)
 
 
-def test_commands_into_an_obstacle_stop_at_the_margin(rig):
-    probe, states, statuses, commands = rig
+def publish_sphere_ahead(probe):
+    """Publish one sphere 12 mm ahead of the start tip along +x (m, base_link); return it."""
     center, radius = START_TIP + [0.012, 0.0, 0.0], 0.004
     pose = np.eye(4)
     pose[:3, 3] = center
@@ -91,6 +91,12 @@ def test_commands_into_an_obstacle_stop_at_the_margin(rig):
     probe.publish(topics.OBSTACLES, specs_to_marker_array([obstacle_to_spec(o) for o in obstacles],
                                                           1, 'base_link'))
     probe.spin_for(0.3)
+    return center, radius, obstacles
+
+
+def test_commands_into_an_obstacle_stop_at_the_margin(rig):
+    probe, states, statuses, commands = rig
+    center, radius, obstacles = publish_sphere_ahead(probe)
     stream(probe, Twist(linear=Vector3(x=0.02)), 2.0)
     assert probe.spin_until(
         lambda: any(status_values(s)['reason'] == 'clearance' for s in statuses), timeout=5.0)
@@ -142,13 +148,7 @@ def check_status_stream(statuses, commands, tolerance=1e-5):
 
 def test_status_never_says_idle_while_commanded_nor_stopped_while_moving(rig):
     probe, states, statuses, commands = rig
-    center, radius = START_TIP + [0.012, 0.0, 0.0], 0.004
-    pose = np.eye(4)
-    pose[:3, 3] = center
-    obstacles = [Obstacle(1, 'sphere', pose, dims=[radius])]
-    probe.publish(topics.OBSTACLES, specs_to_marker_array([obstacle_to_spec(o) for o in obstacles],
-                                                          1, 'base_link'))
-    probe.spin_for(0.3)
+    center, radius, obstacles = publish_sphere_ahead(probe)
     stream(probe, Twist(linear=Vector3(x=0.02)), 1.5)      # into the obstacle: clearance
     probe.spin_for(0.5)
     target = PointStamped()
