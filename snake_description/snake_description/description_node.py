@@ -5,13 +5,21 @@ Publishes the URDF on /robot_description (latched) and, for every /joint_states,
 /snake/tip and the poses of frames 1..n on /snake/link_poses.
 
 All outputs are in base_link, stamped with the joint state's stamp.
+
+/joint_states are taken raw (serialized) and read with snake_msgs_bridge.cdr_joint_state,
+the outputs written as CDR bytes (cdr_geometry): no Python message is built at 100 Hz. A
+state that cannot be used is logged with its typed reason (node_inputs.positions_or_log:
+the same checks and reasons as for a message; 'bad_cdr' for bytes that hold no JointState)
+and otherwise ignored.
 """
 from __future__ import annotations
 
 from rclpy.node import Node
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.geometry import array_to_point_stamped, matrices_to_pose_array
-from snake_msgs_bridge.node_inputs import positions_or_log
+from snake_msgs_bridge.cdr_geometry import PointStampedEncoder, PoseArrayEncoder
+from snake_msgs_bridge.cdr_joint_state import decode_joint_state
+from snake_msgs_bridge.errors import MessageError
+from snake_msgs_bridge.node_inputs import positions_or_log, THROTTLE_S
 from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.stamps import time_to_ns
@@ -36,18 +44,26 @@ class DescriptionNode(Node):
             topics.TIP.msg_class, topics.TIP.name, topics.TIP.qos)
         self._poses_pub = self.create_publisher(
             topics.LINK_POSES.msg_class, topics.LINK_POSES.name, topics.LINK_POSES.qos)
+        self._tip_cdr = PointStampedEncoder(topics.BASE_FRAME)
+        self._poses_cdr = PoseArrayEncoder(topics.BASE_FRAME, self.model.n_joints)
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                 self._on_joint_state, topics.JOINT_STATES.qos)
+                                 self._on_joint_state, topics.JOINT_STATES.qos, raw=True)
         self._description_pub.publish(String(data=self.urdf))
 
-    def _on_joint_state(self, msg) -> None:
+    def _on_joint_state(self, raw: bytes) -> None:
+        try:
+            msg = decode_joint_state(raw)
+        except MessageError as e:
+            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}',
+                                    throttle_duration_sec=THROTTLE_S)
+            return
         q = positions_or_log(msg, self.model.joint_names, self.get_logger(), check_stamp=True)
         if q is None:
             return
         stamp = time_to_ns(msg.header.stamp)
         poses = frame_poses(self.model, q)
-        self._tip_pub.publish(array_to_point_stamped(poses[-1, :3, 3], stamp, topics.BASE_FRAME))
-        self._poses_pub.publish(matrices_to_pose_array(poses[1:], stamp, topics.BASE_FRAME))
+        self._tip_pub.publish(self._tip_cdr.encode(stamp, poses[-1, :3, 3]))
+        self._poses_pub.publish(self._poses_cdr.encode(stamp, poses[1:]))
 
 
 def main(args=None) -> None:

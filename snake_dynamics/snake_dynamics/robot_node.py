@@ -26,9 +26,10 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
+from snake_msgs_bridge.cdr_joint_state import JointStateEncoder
 from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, WARN
 from snake_msgs_bridge.errors import MessageError
-from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
+from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.stamps import time_to_ns
@@ -147,6 +148,8 @@ class RobotNode(Node):
         self._command_ns = 0
         self._playback = SetpointPlayback(self.sim.acceleration_limit, self.period)
 
+        # /joint_states written as CDR bytes (cdr_joint_state): no Python message per state
+        self._state_cdr = JointStateEncoder(self.robot.joint_names)
         self._state_pub = self.create_publisher(
             topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, topics.JOINT_STATES.qos)
         self._status_pub = self.create_publisher(
@@ -234,8 +237,8 @@ class RobotNode(Node):
             self._next_ns += skipped * self._period_ns
         while self._next_ns <= now:  # one state per grid instant, late ones caught up
             state = self.sim.step(*self._setpoint(self._next_ns))
-            self._state_pub.publish(arrays_to_joint_state(self.robot.joint_names, state.q, state.v,
-                                                          state.effort, stamp_ns=self._next_ns))
+            self._state_pub.publish(self._state_cdr.encode(self._next_ns, state.q, state.v,
+                                                           state.effort))
             self._next_ns += self._period_ns
 
 

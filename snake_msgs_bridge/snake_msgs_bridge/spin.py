@@ -9,6 +9,13 @@ Instead SIGINT and SIGTERM only set a flag (`StopRequest`); the executor spins i
 started runs to its end, then `on_exit(node)` runs (finishing a file, say), then the node is
 destroyed and the context shut down. A signal that comes while the node is being built, or
 while stopping, is recorded the same way and never interrupts either.
+
+The executor is rclpy's EventsExecutor (rclpy.experimental: its wait and dispatch are C++,
+where the SingleThreadedExecutor rebuilds a wait set in Python at every wake; measured in
+docs/streaming.md, "Idle cost") for every node it can run: not a node holding an
+on-demand subscription (on_demand.py: the EventsExecutor does not consult callback groups
+and would take its samples) or a guard condition (which it does not support). Those get
+the SingleThreadedExecutor. `executor_for(node)` makes the choice.
 """
 from __future__ import annotations
 
@@ -18,10 +25,12 @@ from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .dds_profile import use_shipped_profile
+from .on_demand import is_on_demand
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 STOP_POLL_S = 0.05   # longest wait (s) between a stop signal and the executor noticing it
@@ -83,6 +92,22 @@ def init_stoppable(args=None) -> StopRequest:
     return stop
 
 
+def events_executor_can_run(node: Node) -> bool:
+    """Whether rclpy's EventsExecutor runs `node` as a SingleThreadedExecutor would.
+
+    Not if it holds an on-demand subscription or a guard condition (see the module docstring).
+    """
+    return not any(True for _ in node.guards) and not any(
+        is_on_demand(s) for s in node.subscriptions)
+
+
+def executor_for(node: Node, context=None):
+    """Return a new executor for `node` (not yet added): EventsExecutor where it can run it."""
+    if events_executor_can_run(node):
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
 def spin_until_stopped(executor, stop: StopRequest, poll_s: float = STOP_POLL_S) -> None:
     """
     Spin `executor` until `stop` is requested or its context is shut down.
@@ -116,7 +141,7 @@ def spin_node(make_node: Callable[
     executor = None
     try:
         node = make_node()
-        executor = SingleThreadedExecutor()
+        executor = executor_for(node)
         executor.add_node(node)
         spin_until_stopped(executor, stop)
         if stop.requested:

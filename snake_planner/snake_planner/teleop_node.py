@@ -25,11 +25,12 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
+from snake_msgs_bridge.cdr_joint_state import decode_joint_state
 from snake_msgs_bridge.diagnostics import ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.node_inputs import positions_or_log
+from snake_msgs_bridge.node_inputs import positions_or_log, THROTTLE_S
 from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
 
@@ -155,8 +156,9 @@ class TeleopNode(Node):
                                  self._on_master, topics.TELEOP_MASTER.qos)
         self.create_subscription(topics.TELEOP_CLUTCH.msg_class, topics.TELEOP_CLUTCH.name,
                                  self._on_clutch, topics.TELEOP_CLUTCH.qos)
+        # taken raw (cdr_joint_state): no Python message built 100 times a second
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                 self._on_joint_state, topics.JOINT_STATES.qos)
+                                 self._on_joint_state, topics.JOINT_STATES.qos, raw=True)
         self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
                                  self._on_obstacles, topics.OBSTACLES.qos)
         # the cycle runs while something is commanded; idle, the timer is cancelled and an
@@ -252,7 +254,13 @@ class TeleopNode(Node):
         if self._react:
             self._on_timer()
 
-    def _on_joint_state(self, msg) -> None:
+    def _on_joint_state(self, raw: bytes) -> None:
+        try:
+            msg = decode_joint_state(raw)
+        except MessageError as e:
+            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}',
+                                    throttle_duration_sec=THROTTLE_S)
+            return
         q = positions_or_log(msg, self.model.joint_names, self.get_logger())
         if q is None:
             return

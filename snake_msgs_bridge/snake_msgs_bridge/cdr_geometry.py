@@ -1,0 +1,68 @@
+"""
+geometry_msgs PointStamped and PoseArray written straight from numpy as CDR bytes (no rclpy).
+
+For a node that publishes them for every /joint_states (description_node): the bytes are
+those rmw writes for the Python message geometry.array_to_point_stamped /
+matrices_to_pose_array build from the same values (checked in the tests), without building
+it. Positions in metres, orientations as unit quaternions (x, y, z, w) from
+geometry.matrix_to_quaternion; the frame is the header's frame_id, stamps in ns.
+Format as cdr_joint_state (XCDR1 little endian).
+"""
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+from .cdr_joint_state import header_bytes, split_stamp
+from .geometry import matrix_to_quaternion
+
+_LITTLE = b'\x00\x01\x00\x00'
+
+
+class PointStampedEncoder:
+    """Writes PointStamped messages in one frame: encode(stamp_ns, p (3,) m) -> bytes."""
+
+    def __init__(self, frame_id: str):
+        head, pos = header_bytes(frame_id)
+        pad = -pos % 8
+        self._at = 4 + pos + pad
+        self._template = _LITTLE + head + bytes(pad + 24)
+
+    def encode(self, stamp_ns: int, point) -> bytes:
+        buf = bytearray(self._template)
+        struct.pack_into('<iI', buf, 4, *split_stamp(stamp_ns))
+        x, y, z = (float(v) for v in point)
+        struct.pack_into('<3d', buf, self._at, x, y, z)
+        return bytes(buf)
+
+
+class PoseArrayEncoder:
+    """
+    Writes PoseArray messages in one frame with a fixed number of poses.
+
+    encode(stamp_ns, transforms (n, 4, 4)) -> bytes: each pose's position is the
+    transform's translation (m), its orientation matrix_to_quaternion of the rotation.
+    """
+
+    def __init__(self, frame_id: str, n_poses: int):
+        head, pos = header_bytes(frame_id)
+        pad = -pos % 4
+        count = bytes(pad) + struct.pack('<I', n_poses)
+        pos += pad + 4
+        pad = -pos % 8 if n_poses else 0
+        self._at, self._n = 4 + pos + pad, int(n_poses)
+        self._template = _LITTLE + head + count + bytes(pad + 56 * n_poses)
+
+    def encode(self, stamp_ns: int, transforms: np.ndarray) -> bytes:
+        transforms = np.asarray(transforms, dtype=float)
+        if transforms.shape != (self._n, 4, 4):
+            raise ValueError(f'{transforms.shape} transforms; expected ({self._n}, 4, 4)')
+        buf = bytearray(self._template)
+        struct.pack_into('<iI', buf, 4, *split_stamp(stamp_ns))
+        values = np.empty((self._n, 7), dtype='<f8')
+        values[:, :3] = transforms[:, :3, 3]
+        for k in range(self._n):
+            values[k, 3:] = matrix_to_quaternion(transforms[k, :3, :3])
+        buf[self._at:self._at + 56 * self._n] = values.tobytes()
+        return bytes(buf)
