@@ -24,6 +24,7 @@ Per variant and streaming rate (planner_node rate_hz):
 
     ./snake bench streaming [--rates 100 500 1000] [--requests 200] [--interval 0.05]
                             [--main CHECKOUT] [--skip-cpu] [--queries 200] [--ik-seconds 3]
+                            [--only cpu]   (the CPU windows alone, a minute or two)
 """
 
 from __future__ import annotations
@@ -260,9 +261,26 @@ def streaming_run(root: Path, rate: float, args, logdir: Path) -> dict:
 
 
 def cpu_windows(roots: dict, window: float, logdir: Path) -> dict:
-    """Idle and streaming CPU per node; the variants' windows interleaved."""
-    sessions = {name: Session(root, 100.0, logdir) for name, root in roots.items()}
+    """
+    Idle and streaming CPU per node; the variants' windows interleaved.
+
+    Each variant's stack runs in a ROS domain of its own: in one domain each node would take
+    both robots' /joint_states (200 Hz) and both planners would command both robots.
+    Returns {variant: {phase: {node: % of one core}}}, and 'load' {phase: 1-min load
+    average at the end of the phase's windows}.
+    """
+    leases, own = {name: lease_domain() for name in roots}, os.environ.get('ROS_DOMAIN_ID')
+    sessions = {}
+    try:
+        for name, root in roots.items():
+            os.environ['ROS_DOMAIN_ID'] = str(leases[name].domain_id)
+            sessions[name] = Session(root, 100.0, logdir)
+    finally:
+        os.environ.pop('ROS_DOMAIN_ID', None)
+        if own is not None:
+            os.environ['ROS_DOMAIN_ID'] = own
     result = {name: {} for name in roots}
+    result['load'] = {}
     try:
         for s in sessions.values():
             s.probe.wait_for_subscribers(topics.PLAN_REQUEST, timeout=60.0)
@@ -283,9 +301,12 @@ def cpu_windows(roots: dict, window: float, logdir: Path) -> dict:
                 }
                 if phase == 'streaming':
                     s.probe.publish(topics.PLAN_REQUEST, request([], 999_999))  # ours: cancel
+            result['load'][phase] = os.getloadavg()[0]
     finally:
         for s in sessions.values():
             s.close()
+        for lease in leases.values():
+            lease.release()
     return result
 
 
@@ -400,6 +421,8 @@ def main() -> None:
                         help='a built checkout to compare with (default: the baseline commit)')
     parser.add_argument('--window', type=float, default=10.0)
     parser.add_argument('--skip-cpu', action='store_true')
+    parser.add_argument('--only', choices=['cpu'], default=None,
+                        help='run only this section (cpu: the idle and streaming CPU windows)')
     parser.add_argument('--queries', type=int, default=200,
                         help='torque queries per variant (0: none)')
     parser.add_argument(
@@ -408,6 +431,8 @@ def main() -> None:
         default=3.0,
         help='ik_node at 1000/s (0: none)')
     args = parser.parse_args()
+    if args.only == 'cpu':
+        args.rates, args.queries, args.ik_seconds, args.skip_cpu = [], 0, 0.0, False
     lease = lease_domain()
     isolate_environment(lease.domain_id)
     today = Path(args.main) if args.main else baseline_checkout(BASELINE_REV)
@@ -421,16 +446,17 @@ def main() -> None:
         '(shared machine: both '
         f'variants measured in this run, interleaved)\n'
     )
-    print(
-        '| rate Hz | variant | period p50 / p99 / max ms | largest gap ms '
-        f'({args.requests} pre-empting '
-        'requests, 20 via-points, smooth) | p99 gap ms | stop after /joint_states stop: '
-        'stop sent, '
-        'stop time s, travel, bound time s, bound travel, last setpoint at rest, '
-        'last setpoint after the last '
-        f'state s |'
-    )
-    print('|---|---|---|---|---|---|')
+    if args.rates:
+        print(
+            '| rate Hz | variant | period p50 / p99 / max ms | largest gap ms '
+            f'({args.requests} pre-empting '
+            'requests, 20 via-points, smooth) | p99 gap ms | stop after /joint_states stop: '
+            'stop sent, '
+            'stop time s, travel, bound time s, bound travel, last setpoint at rest, '
+            'last setpoint after the last '
+            f'state s |'
+        )
+        print('|---|---|---|---|---|---|')
     for rate in args.rates:
         for name, root in roots.items():
             r = streaming_run(root, rate, args, logdir)
@@ -488,15 +514,17 @@ def main() -> None:
             '(/proc utime+stime, the planning child '
             'included), /joint_states at 100 Hz; streaming: a 100-via-point plan at 100 Hz'
         )
-        print('| phase | variant | ' + ' | '.join(names) + ' | total |')
-        print('|---|---|' + '---|' * (len(names) + 1))
+        print('(each variant in a ROS domain of its own; load: the 1-min load average at the '
+              'end of the phase)')
+        print('| phase | variant | ' + ' | '.join(names) + ' | total | load |')
+        print('|---|---|' + '---|' * (len(names) + 2))
         for phase in ('idle', 'streaming'):
             for name in roots:
                 row = cpu[name].get(phase, {})
                 print(
                     f'| {phase} | {name} | '
                     + ' | '.join(f'{row.get(n, float("nan")):.1f}' for n in names)
-                    + f' | {sum(row.values()):.1f} |'
+                    + f' | {sum(row.values()):.1f} | {cpu["load"].get(phase, float("nan")):.1f} |'
                 )
     lease.release()
 

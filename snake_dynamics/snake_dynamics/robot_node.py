@@ -36,7 +36,7 @@ from snake_msgs_bridge.stamps import time_to_ns
 
 from .dynamics import Dynamics
 from .playback import SetpointPlayback
-from .simulator import MODES, SimulatedRobot
+from .simulator import KINEMATIC, MODES, SimulatedRobot
 
 # A node stalled longer than this (ns) skips ahead on its grid instead of publishing a burst.
 MAX_CATCH_UP_NS = 500_000_000
@@ -147,6 +147,7 @@ class RobotNode(Node):
         self._target_velocity = None
         self._command_ns = 0
         self._playback = SetpointPlayback(self.sim.acceleration_limit, self.period)
+        self._rest = None   # (setpoint, state) of a step that changed nothing (see _step)
 
         # /joint_states written as CDR bytes (cdr_joint_state): no Python message per state
         self._state_cdr = JointStateEncoder(self.robot.joint_names)
@@ -224,6 +225,26 @@ class RobotNode(Node):
         self._target_velocity = None
         return self._target, None
 
+    def _step(self, target, velocity):
+        """
+        Return sim.step(target, velocity), without stepping when that is known to change nothing.
+
+        A kinematic step toward a fixed setpoint (no velocity, no stream) that left position,
+        velocity and acceleration bit for bit where they were (the robot at rest on it) is a
+        fixed point of the tracker: every further step toward the same setpoint returns the
+        same state, so it is returned again instead of computed (the tracker and the inverse
+        dynamics idle at 100 Hz otherwise). Any other setpoint steps as before.
+        """
+        if (velocity is None and self._rest is not None
+                and np.array_equal(self._rest[0], target)):
+            return self._rest[1]
+        before = (self.sim.q.tobytes(), self.sim.v.tobytes())
+        state = self.sim.step(target, velocity)
+        still = (state.q.tobytes(), state.v.tobytes()) == before and not np.any(state.a)
+        fixed = self.sim.mode == KINEMATIC and velocity is None and not self._playback.active
+        self._rest = (np.array(target, dtype=float), state) if still and fixed else None
+        return state
+
     def _on_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
         # the timer's own grid: this tick was due one period before the next
@@ -236,7 +257,7 @@ class RobotNode(Node):
                                    throttle_duration_sec=1.0)
             self._next_ns += skipped * self._period_ns
         while self._next_ns <= now:  # one state per grid instant, late ones caught up
-            state = self.sim.step(*self._setpoint(self._next_ns))
+            state = self._step(*self._setpoint(self._next_ns))
             self._state_pub.publish(self._state_cdr.encode(self._next_ns, state.q, state.v,
                                                            state.effort))
             self._next_ns += self._period_ns

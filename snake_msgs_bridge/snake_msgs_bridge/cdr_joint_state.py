@@ -40,7 +40,7 @@ class Header:
 
     __slots__ = ('stamp', 'frame_id')
 
-    def __init__(self, stamp: Stamp, frame_id: str):
+    def __init__(self, stamp: Time, frame_id: str):
         self.stamp, self.frame_id = stamp, frame_id
 
 

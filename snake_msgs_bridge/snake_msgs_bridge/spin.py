@@ -93,7 +93,8 @@ def init_stoppable(args=None) -> StopRequest:
 
 
 def events_executor_can_run(node: Node) -> bool:
-    """Whether rclpy's EventsExecutor runs `node` as a SingleThreadedExecutor would.
+    """
+    Whether rclpy's EventsExecutor runs `node` as a SingleThreadedExecutor would.
 
     Not if it holds an on-demand subscription or a guard condition (see the module docstring).
     """
