@@ -15,11 +15,12 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import JointState
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.cdr_geometry import PointStampedEncoder, PoseArrayEncoder
+from snake_msgs_bridge.cdr_geometry import PointStampedEncoder, PoseArrayEncoder, quaternions
 from snake_msgs_bridge.cdr_joint_state import (decode_joint_state, encode_joint_state,
                                                JointStateEncoder)
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import (array_to_point_stamped, matrices_to_pose_array,
+                                        matrix_to_quaternion,
                                         pose_to_matrix)
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.stamps import time_to_ns
@@ -192,11 +193,13 @@ def test_geometry_encoders_write_what_rosbags_writes_and_rclpy_reads(frame):
         back = deserialize_message(poses, PoseArray)
         assert back.header == want.header and len(back.poses) == n
         for got, w, T in zip(back.poses, want.poses, Ts):
-            assert got == w   # the same quaternion code (geometry.matrix_to_quaternion)
+            assert got.position == w.position
+            o, p = got.orientation, w.orientation   # vectorised Shepperd, same branches
+            np.testing.assert_allclose([o.x, o.y, o.z, o.w], [p.x, p.y, p.z, p.w], atol=1e-15)
             np.testing.assert_allclose(pose_to_matrix(got), T, atol=1e-12)
-        assert poses == bytes(STORE.serialize_cdr(STORE.deserialize_cdr(
-            serialize_message(want), 'geometry_msgs/msg/PoseArray'),
-            'geometry_msgs/msg/PoseArray'))
+        theirs = STORE.deserialize_cdr(poses, 'geometry_msgs/msg/PoseArray')
+        assert bytes(STORE.serialize_cdr(theirs, 'geometry_msgs/msg/PoseArray')) == poses
+        assert len(theirs.poses) == n and theirs.header.frame_id == frame
 
 
 def test_raw_publish_and_raw_take_over_dds():
@@ -223,3 +226,11 @@ def test_raw_publish_and_raw_take_over_dds():
         assert view.velocity.size == 0 and time_to_ns(view.header.stamp) == 43
     finally:
         probe.close()
+
+
+def test_vectorised_quaternions_match_the_scalar_shepperd_on_every_branch():
+    Rs = transforms(3, n=200)[:, :3, :3]
+    Rs[1], Rs[2], Rs[3] = np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0]), np.eye(3)
+    got = quaternions(Rs)
+    want = np.array([matrix_to_quaternion(R) for R in Rs])
+    np.testing.assert_allclose(got, want, atol=1e-15)
