@@ -17,7 +17,7 @@ from __future__ import annotations
 from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.cdr_geometry import PointStampedEncoder, PoseArrayEncoder
-from snake_msgs_bridge.cdr_joint_state import decode_joint_state
+from snake_msgs_bridge.cdr_joint_state import decode_joint_state, JointStateReader
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.node_inputs import positions_or_log, THROTTLE_S
 from snake_msgs_bridge.parameters import NodeParameters
@@ -44,6 +44,7 @@ class DescriptionNode(Node):
             topics.TIP.msg_class, topics.TIP.name, topics.TIP.qos)
         self._poses_pub = self.create_publisher(
             topics.LINK_POSES.msg_class, topics.LINK_POSES.name, topics.LINK_POSES.qos)
+        self._reader = JointStateReader(self.model.joint_names)
         self._tip_cdr = PointStampedEncoder(topics.BASE_FRAME)
         self._poses_cdr = PoseArrayEncoder(topics.BASE_FRAME, self.model.n_joints)
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
@@ -51,16 +52,20 @@ class DescriptionNode(Node):
         self._description_pub.publish(String(data=self.urdf))
 
     def _on_joint_state(self, raw: bytes) -> None:
-        try:
-            msg = decode_joint_state(raw)
-        except MessageError as e:
-            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}',
-                                    throttle_duration_sec=THROTTLE_S)
-            return
-        q = positions_or_log(msg, self.model.joint_names, self.get_logger(), check_stamp=True)
-        if q is None:
-            return
-        stamp = time_to_ns(msg.header.stamp)
+        got = self._reader.positions(raw, check_stamp=True)
+        if got is None:   # not the usual state: decoded and checked in full (or rejected)
+            try:
+                msg = decode_joint_state(raw)
+            except MessageError as e:
+                self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}',
+                                        throttle_duration_sec=THROTTLE_S)
+                return
+            q = positions_or_log(msg, self.model.joint_names, self.get_logger(),
+                                 check_stamp=True)
+            if q is None:
+                return
+            got = time_to_ns(msg.header.stamp), q
+        stamp, q = got
         poses = frame_poses(self.model, q)
         self._tip_pub.publish(self._tip_cdr.encode(stamp, poses[-1, :3, 3]))
         self._poses_pub.publish(self._poses_cdr.encode(stamp, poses[1:]))

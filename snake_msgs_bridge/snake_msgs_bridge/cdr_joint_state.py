@@ -205,3 +205,65 @@ def encode_joint_state(names: Sequence[str], position=None, velocity=None, effor
     fields = [f for f, v in given.items() if v is not None]
     return JointStateEncoder(names, fields, frame_id).encode(stamp_ns, **{
         f: v for f, v in given.items() if v is not None})
+
+
+class JointStateReader:
+    """
+    The positions of /joint_states in `joint_names` order, read from CDR bytes at once.
+
+    `positions(raw)` takes the short way only for the states a follower nearly always gets:
+    little endian, exactly `joint_names` in that order, positions and any velocities or
+    efforts one per name and all finite (and, with check_stamp, a valid ROS time). It
+    returns (stamp ns, positions (n,) m or rad) for them and None for every other message:
+    the caller then decodes it (decode_joint_state) and checks it as any message
+    (node_inputs.positions_or_log), which gives the reason a bad one is rejected for. So
+    the short way accepts nothing the full check would refuse.
+    """
+
+    def __init__(self, joint_names: Sequence[str]):
+        self.joint_names = list(joint_names)
+        self._n = len(self.joint_names)
+        parts, pos = [struct.pack('<I', self._n)], 4
+        for name in self.joint_names:
+            data, pos = _string(name, pos)
+            parts.append(data)
+        self._names = b''.join(parts)   # from a 4-aligned offset: the same bytes anywhere
+
+    def positions(self, raw: bytes, check_stamp: bool = False) -> tuple[int, np.ndarray] | None:
+        """Return (stamp ns, positions) of a state the short way accepts, else None."""
+        if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
+            return None
+        sec, nanosec, frame = struct.unpack_from('<iII', raw, 4)
+        if check_stamp and not (sec >= 0 and nanosec < NS_PER_S):
+            return None
+        pos = 16 + frame
+        pos += -(pos - 4) % 4
+        end = pos + len(self._names)
+        if raw[pos:end] != self._names:
+            return None
+        n, q = self._n, None
+        pos = end
+        for field in FIELDS:
+            pos += -(pos - 4) % 4
+            if pos + 4 > len(raw):
+                return None
+            (count,) = struct.unpack_from('<I', raw, pos)
+            pos += 4
+            if count == 0:
+                if field == 'position' and n:
+                    return None
+                continue
+            if count != n:
+                return None
+            pos += -(pos - 4) % 8
+            if pos + 8 * n > len(raw):
+                return None
+            values = np.frombuffer(raw, '<f8', n, pos)
+            if not np.isfinite(values).all():
+                return None
+            if field == 'position':
+                q = values.astype(float)
+            pos += 8 * n
+        if q is None:
+            return None
+        return sec * NS_PER_S + nanosec, q

@@ -17,12 +17,13 @@ from sensor_msgs.msg import JointState
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.cdr_geometry import PointStampedEncoder, PoseArrayEncoder, quaternions
 from snake_msgs_bridge.cdr_joint_state import (decode_joint_state, encode_joint_state,
-                                               JointStateEncoder)
+                                               JointStateEncoder, JointStateReader)
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import (array_to_point_stamped, matrices_to_pose_array,
                                         matrix_to_quaternion,
                                         pose_to_matrix)
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.node_inputs import positions_or_log
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.testing.probe import Probe
 
@@ -234,3 +235,63 @@ def test_vectorised_quaternions_match_the_scalar_shepperd_on_every_branch():
     got = quaternions(Rs)
     want = np.array([matrix_to_quaternion(R) for R in Rs])
     np.testing.assert_allclose(got, want, atol=1e-15)
+
+
+class _Quiet:
+    """A logger that drops what it is told (the full check's rejections)."""
+
+    def error(self, *args, **kwargs):
+        pass
+
+    warning = error
+
+
+def test_reader_short_way_accepts_only_what_the_full_check_accepts():
+    """
+    Check the short way against the full check on random states, good and bad.
+
+    Order, unknown, missing, duplicate names, NaN, lengths, stamps, frames, big endian:
+    the short way's answer equals the full check's whenever it gives one, and every state
+    the full check refuses gets None (so its reason is found).
+    """
+    rng = np.random.default_rng(5)
+    model = NAMES[:6]
+    reader = JointStateReader(model)
+    shorts = 0
+    for k in range(600):
+        names = list(model)
+        kind = k % 10
+        if kind == 1:
+            rng.shuffle(names)
+        elif kind == 2:
+            names[int(rng.integers(6))] = 'elbow'
+        elif kind == 3:
+            names = names[:5]
+        elif kind == 4:
+            names[0] = names[1]
+        n = len(names)
+        values = [rng.normal(size=n), rng.normal(size=n) if k % 3 else None,
+                  rng.normal(size=n) if k % 4 else None]
+        if kind == 5:
+            values[int(rng.integers(3)) if values[1] is not None else 0][0] = np.nan
+        if kind == 6:
+            values[0] = rng.normal(size=n - 1)
+        if kind == 7 and values[2] is not None:
+            values[2] = rng.normal(size=n + 1)
+        sec, nanosec = (-1, 5) if kind == 8 else (int(rng.integers(0, 2**31)), 999_999_999)
+        frame = 'f' * int(rng.integers(0, 9))
+        msg = rosbags_joint_state(names, values, sec, nanosec, frame)
+        raw = bytes(STORE.serialize_cdr(msg, JS, little_endian=kind != 9))
+        for check_stamp in (False, True):
+            full = positions_or_log(decode_joint_state(raw), model, _Quiet(),
+                                    check_stamp=check_stamp)
+            short = reader.positions(raw, check_stamp=check_stamp)
+            if kind == 0:
+                assert short is not None, k   # the usual state takes the short way
+            if full is None:
+                assert short is None, (k, kind)
+            elif short is not None:
+                shorts += 1
+                assert short[0] == sec * 10**9 + nanosec
+                assert short[1].tobytes() == full.tobytes()
+    assert shorts >= 120

@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.cdr_joint_state import decode_joint_state
+from snake_msgs_bridge.cdr_joint_state import decode_joint_state, JointStateReader
 from snake_msgs_bridge.diagnostics import ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
@@ -157,6 +157,7 @@ class TeleopNode(Node):
         self.create_subscription(topics.TELEOP_CLUTCH.msg_class, topics.TELEOP_CLUTCH.name,
                                  self._on_clutch, topics.TELEOP_CLUTCH.qos)
         # taken raw (cdr_joint_state): no Python message built 100 times a second
+        self._reader = JointStateReader(self.model.joint_names)
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                  self._on_joint_state, topics.JOINT_STATES.qos, raw=True)
         self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
@@ -255,15 +256,19 @@ class TeleopNode(Node):
             self._on_timer()
 
     def _on_joint_state(self, raw: bytes) -> None:
-        try:
-            msg = decode_joint_state(raw)
-        except MessageError as e:
-            self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}',
-                                    throttle_duration_sec=THROTTLE_S)
-            return
-        q = positions_or_log(msg, self.model.joint_names, self.get_logger())
-        if q is None:
-            return
+        got = self._reader.positions(raw)
+        if got is not None:
+            q = got[1]
+        else:   # not the usual state: decoded and checked in full (or rejected)
+            try:
+                msg = decode_joint_state(raw)
+            except MessageError as e:
+                self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}',
+                                        throttle_duration_sec=THROTTLE_S)
+                return
+            q = positions_or_log(msg, self.model.joint_names, self.get_logger())
+            if q is None:
+                return
         was_none = self.core.q is None
         self.core.set_joint_state(q)
         if self._timer.is_canceled() and (was_none or self.core.wants_motion(self._now_ns())):
