@@ -4,10 +4,21 @@ The `main()` of every node executable: init, build the node, spin until SIGINT/S
 Nodes stop by flag, never by an exception. rclpy's own handlers are left out
 (`SignalHandlerOptions.NO`: by default rclpy turns SIGINT into a KeyboardInterrupt raised
 at whatever line a callback happens to be running, e.g. halfway through a recorder's write).
-Instead SIGINT and SIGTERM only set a flag (`StopRequest`); the executor spins in slices of
-`STOP_POLL_S` and returns between callbacks once a stop is requested. So every callback that
-started runs to its end, then `on_exit(node)` runs (finishing a file, say), then the node is
-destroyed and the context shut down. A signal that comes while the node is being built, or
+Instead SIGINT and SIGTERM only set a flag (`StopRequest`); the executor returns between
+callbacks once a stop is requested. So every callback that started runs to its end, then
+`on_exit(node)` runs (finishing a file, say), then the node is destroyed and the context
+shut down.
+
+The executor does not wake on the clock to look at the flag. A Python signal handler runs
+only when the main thread is back in Python, not while it waits inside the middleware, so
+`SignalWake` has the interpreter write each signal's number to a socket
+(`signal.set_wakeup_fd`: done by the C-level handler at once) that a thread blocks on; the
+thread then wakes the executor (a guard condition of the node whose callback does nothing,
+for the SingleThreadedExecutor; completing the future the EventsExecutor spins on, for
+that one). The executor returns after the callback it is running, the handler runs, the
+flag is seen. The executor also returns every `STOP_FALLBACK_S` (1 s) whatever happens
+(a node spun from a thread other than the main one, where no wakeup fd can be set, spins
+in slices of `STOP_POLL_S` as before). A signal that comes while the node is being built, or
 while stopping, is recorded the same way and never interrupts either.
 
 The executor is rclpy's EventsExecutor (rclpy.experimental: its wait and dispatch are C++,
@@ -19,7 +30,9 @@ the SingleThreadedExecutor. `executor_for(node)` makes the choice.
 """
 from __future__ import annotations
 
+import select
 import signal
+import socket
 import threading
 from typing import Callable
 
@@ -28,12 +41,14 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from .dds_profile import use_shipped_profile
 from .on_demand import is_on_demand
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-STOP_POLL_S = 0.05   # longest wait (s) between a stop signal and the executor noticing it
+STOP_POLL_S = 0.05   # slice (s) of an executor spun off the main thread (no wakeup fd there)
+STOP_FALLBACK_S = 1.0   # longest wait (s) of an executor woken by signals (SignalWake)
 
 
 class StartupError(ValueError):
@@ -109,14 +124,79 @@ def executor_for(node: Node, context=None):
     return SingleThreadedExecutor(context=context)
 
 
-def spin_until_stopped(executor, stop: StopRequest, poll_s: float = STOP_POLL_S) -> None:
+class SignalWake:
+    """
+    A thread that calls `wake()` whenever a signal with a Python handler arrives.
+
+    The interpreter's C-level handler writes the signal's number to one end of a socket
+    pair (`signal.set_wakeup_fd`, main thread only) as the signal comes; the thread, blocked
+    on the other end, calls `wake()`. `close()` restores the previous wakeup fd and ends
+    the thread.
+    """
+
+    def __init__(self, wake: Callable[[], None]):
+        self._wake = wake
+        self._read, self._write = socket.socketpair()
+        self._read.setblocking(False)
+        self._write.setblocking(False)
+        self._previous = signal.set_wakeup_fd(self._write.fileno(), warn_on_full_buffer=False)
+        self._thread = threading.Thread(target=self._run, name='signal_wake', daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            select.select([self._read], [], [])
+            try:
+                data = self._read.recv(64)
+            except BlockingIOError:
+                continue
+            except OSError:
+                return
+            if not data:   # closed
+                return
+            self._wake()
+
+    def close(self) -> None:
+        signal.set_wakeup_fd(self._previous)
+        self._write.close()
+        self._thread.join(timeout=1.0)
+        self._read.close()
+
+
+def spin_until_stopped(executor, stop: StopRequest, poll_s: float = STOP_POLL_S,
+                       node: Node | None = None) -> None:
     """
     Spin `executor` until `stop` is requested or its context is shut down.
 
-    A callback that has started always finishes first.
+    A callback that has started always finishes first. With `node` (the executor's node)
+    and on the main thread, a signal wakes the executor (SignalWake; see the module
+    docstring) and it waits up to STOP_FALLBACK_S otherwise; else it spins in slices of
+    `poll_s`.
     """
-    while not stop.requested and executor.context.ok():
-        executor.spin_once(timeout_sec=poll_s)
+    if node is None or threading.current_thread() is not threading.main_thread():
+        while not stop.requested and executor.context.ok():
+            executor.spin_once(timeout_sec=poll_s)
+        return
+    if isinstance(executor, SingleThreadedExecutor):
+        guard = node.create_guard_condition(lambda: None)   # returns spin_once, runs nothing
+        waker = SignalWake(guard.trigger)
+        try:
+            while not stop.requested and executor.context.ok():
+                executor.spin_once(timeout_sec=STOP_FALLBACK_S)
+        finally:
+            waker.close()
+            node.destroy_guard_condition(guard)
+        return
+    woken = [Future()]
+    waker = SignalWake(lambda: woken[-1].set_result(True))
+    try:
+        while not stop.requested and executor.context.ok():
+            if woken[-1].done():
+                woken.append(Future())
+                del woken[0]
+            executor.spin_once_until_future_complete(woken[-1], timeout_sec=STOP_FALLBACK_S)
+    finally:
+        waker.close()
 
 
 def spin_node(make_node: Callable[
@@ -144,7 +224,7 @@ def spin_node(make_node: Callable[
         node = make_node()
         executor = executor_for(node)
         executor.add_node(node)
-        spin_until_stopped(executor, stop)
+        spin_until_stopped(executor, stop, node=node)
         if stop.requested:
             node.get_logger().info(f'{stop.name()}: stopping')
     except ExternalShutdownException:

@@ -29,6 +29,8 @@ CHILD = textwrap.dedent('''
                 raise StartupError('mode must be one of (a, b), got bogus')
             self.k = 0
             self.create_timer(0.001, self.tick)
+            if sys.argv[3] == 'single':   # a guard condition: spun by the SingleThreadedExecutor
+                self.create_guard_condition(lambda: None)
 
         def tick(self):
             log.write(f'begin {self.k}\\n')
@@ -43,9 +45,10 @@ CHILD = textwrap.dedent('''
 ''')
 
 
-def _start(tmp_path, mode='good'):
+def _start(tmp_path, mode='good', executor='events', child=CHILD):
     log = tmp_path / 'events.txt'
-    proc = subprocess.Popen([sys.executable, '-c', CHILD, str(log), mode], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, '-c', child, str(log), mode, executor],
+                            stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, env=dict(os.environ), start_new_session=True)
     return proc, log
 
@@ -59,8 +62,9 @@ def _wait_for_line(log, prefix, timeout=30.0):
     return False
 
 
+@pytest.mark.parametrize('executor', ['events', 'single'])
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
-def test_signals_at_random_moments_never_cut_a_callback(tmp_path, sig):
+def test_signals_at_random_moments_never_cut_a_callback(tmp_path, sig, executor):
     """
     Five signals, each at a random moment of a run whose callbacks are busy most of the time.
 
@@ -70,7 +74,7 @@ def test_signals_at_random_moments_never_cut_a_callback(tmp_path, sig):
     for run in range(5):
         run_dir = tmp_path / str(run)
         run_dir.mkdir()
-        proc, log = _start(run_dir)
+        proc, log = _start(run_dir, executor=executor)
         assert _wait_for_line(log, 'end 2'), proc.communicate(timeout=10)[0]
         time.sleep(rng.uniform(0.0, 0.05))
         proc.send_signal(sig)
@@ -98,3 +102,38 @@ def test_startup_error_is_one_fatal_line_and_exit_1(tmp_path):
     fatal = [line for line in text.splitlines() if '[FATAL]' in line]
     assert len(fatal) == 1, text
     assert 'cannot start (bad_parameter): mode must be one of' in fatal[0], text
+
+
+IDLE_CHILD = textwrap.dedent('''
+    import sys, time
+    from rclpy.node import Node
+    import snake_msgs_bridge.spin as spin
+
+    spin.STOP_FALLBACK_S = 60.0   # a stop must come from the signal, not from a time-out
+    log = open(sys.argv[1], 'a', buffering=1)
+
+    class Idle(Node):
+        """Nothing to do: the executor waits in the middleware until the signal."""
+        def __init__(self):
+            super().__init__('idle_node')
+            if sys.argv[3] == 'single':
+                self.create_guard_condition(lambda: None)
+            log.write('ready\\n')
+
+    spin.spin_node(Idle, on_exit=lambda node: log.write(f'on_exit {time.monotonic()}\\n'),
+                   logger_name='idle_node')
+''')
+
+
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_an_idle_node_stops_at_the_signal_not_at_a_time_out(tmp_path, executor):
+    """The executor waits without waking on the clock, and the signal itself wakes it."""
+    proc, log = _start(tmp_path, executor=executor, child=IDLE_CHILD)
+    assert _wait_for_line(log, 'ready'), proc.communicate(timeout=10)[0]
+    time.sleep(0.5)   # spinning by now
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out.decode(errors='replace')
+    stopped = float(log.read_text().splitlines()[-1].split()[1])
+    assert stopped - sent < 10.0, stopped - sent   # the fallback would be 60 s
