@@ -72,7 +72,7 @@ class DescriptionNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(DescriptionNode, args, logger_name='description_node')
+    spin_node(DescriptionNode, args, logger_name='description_node', events=True)
 
 
 if __name__ == '__main__':

@@ -264,7 +264,7 @@ class RobotNode(Node):
 
 
 def main(args=None) -> None:
-    spin_node(RobotNode, args, logger_name='robot_node')
+    spin_node(RobotNode, args, logger_name='robot_node', events=True)
 
 
 if __name__ == '__main__':

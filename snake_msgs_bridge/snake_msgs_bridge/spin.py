@@ -13,20 +13,24 @@ The executor does not wake on the clock to look at the flag. A Python signal han
 only when the main thread is back in Python, not while it waits inside the middleware, so
 `SignalWake` has the interpreter write each signal's number to a socket
 (`signal.set_wakeup_fd`: done by the C-level handler at once) that a thread blocks on; the
-thread then wakes the executor (a guard condition of the node whose callback does nothing,
-for the SingleThreadedExecutor; completing the future the EventsExecutor spins on, for
-that one). The executor returns after the callback it is running, the handler runs, the
-flag is seen. The executor also returns every `STOP_FALLBACK_S` (1 s) whatever happens
-(a node spun from a thread other than the main one, where no wakeup fd can be set, spins
-in slices of `STOP_POLL_S` as before). A signal that comes while the node is being built, or
+thread then triggers a guard condition of the node whose callback does nothing: the
+SingleThreadedExecutor returns after the callback it is running, the handler runs, the
+flag is seen. It also returns every `STOP_FALLBACK_S` (1 s) whatever happens. The
+EventsExecutor (no guard conditions) spins in slices of `STOP_POLL_S` (its wait is C++: a
+slice costs little), as does a node spun from a thread other than the main one, where no
+wakeup fd can be set. A signal that comes while the node is being built, or
 while stopping, is recorded the same way and never interrupts either.
 
-The executor is rclpy's EventsExecutor (rclpy.experimental: its wait and dispatch are C++,
+The executor is the SingleThreadedExecutor, or, for a node whose main asks for it
+(`events=True`: description_node, robot_node and teleop_node, each tested
+under it), rclpy's EventsExecutor (rclpy.experimental: its wait and dispatch are C++,
 where the SingleThreadedExecutor rebuilds a wait set in Python at every wake; measured in
-docs/streaming.md, "Idle cost") for every node it can run: not a node holding an
-on-demand subscription (on_demand.py: the EventsExecutor does not consult callback groups
-and would take its samples) or a guard condition (which it does not support). Those get
-the SingleThreadedExecutor. `executor_for(node)` makes the choice.
+docs/streaming.md, "Idle cost"), if it can run the node: not a node holding an on-demand
+subscription (on_demand.py: the EventsExecutor does not consult callback groups and would
+take its samples) or a guard condition (which it does not support). It is opt-in because
+it is experimental in Jazzy: under the recorder (subscriptions made while spinning, each
+callback draining its reader) its spin_once raised "SystemError: null argument to internal
+routine". `executor_for(node, events)` makes the choice.
 """
 from __future__ import annotations
 
@@ -41,7 +45,6 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from rclpy.task import Future
 
 from .dds_profile import use_shipped_profile
 from .on_demand import is_on_demand
@@ -117,9 +120,14 @@ def events_executor_can_run(node: Node) -> bool:
         is_on_demand(s) for s in node.subscriptions)
 
 
-def executor_for(node: Node, context=None):
-    """Return a new executor for `node` (not yet added): EventsExecutor where it can run it."""
-    if events_executor_can_run(node):
+def executor_for(node: Node, events: bool = False, context=None):
+    """
+    Return a new executor for `node` (not yet added).
+
+    The EventsExecutor if `events` is asked for and it can run the node, else the
+    SingleThreadedExecutor.
+    """
+    if events and events_executor_can_run(node):
         return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
 
@@ -168,16 +176,12 @@ def spin_until_stopped(executor, stop: StopRequest, poll_s: float = STOP_POLL_S,
     """
     Spin `executor` until `stop` is requested or its context is shut down.
 
-    A callback that has started always finishes first. With `node` (the executor's node)
-    and on the main thread, a signal wakes the executor (SignalWake; see the module
-    docstring) and it waits up to STOP_FALLBACK_S otherwise; else it spins in slices of
-    `poll_s`.
+    A callback that has started always finishes first. A SingleThreadedExecutor spinning
+    `node` on the main thread is woken by a signal (SignalWake; see the module docstring)
+    and waits up to STOP_FALLBACK_S otherwise; any other spins in slices of `poll_s`.
     """
-    if node is None or threading.current_thread() is not threading.main_thread():
-        while not stop.requested and executor.context.ok():
-            executor.spin_once(timeout_sec=poll_s)
-        return
-    if isinstance(executor, SingleThreadedExecutor):
+    on_main = threading.current_thread() is threading.main_thread()
+    if node is not None and on_main and isinstance(executor, SingleThreadedExecutor):
         guard = node.create_guard_condition(lambda: None)   # returns spin_once, runs nothing
         waker = SignalWake(guard.trigger)
         try:
@@ -187,27 +191,23 @@ def spin_until_stopped(executor, stop: StopRequest, poll_s: float = STOP_POLL_S,
             waker.close()
             node.destroy_guard_condition(guard)
         return
-    woken = [Future()]
-    waker = SignalWake(lambda: woken[-1].set_result(True))
-    try:
-        while not stop.requested and executor.context.ok():
-            if woken[-1].done():
-                woken.append(Future())
-                del woken[0]
-            executor.spin_once_until_future_complete(woken[-1], timeout_sec=STOP_FALLBACK_S)
-    finally:
-        waker.close()
+    # the EventsExecutor: slices of poll_s (its wait is C++, a wake costs ~0.2 % at 20 Hz;
+    # its spin_once_until_future_complete fails in rclpy 7.1.5: "SystemError: null argument
+    # to internal routine", seen under the recorder)
+    while not stop.requested and executor.context.ok():
+        executor.spin_once(timeout_sec=poll_s)
 
 
 def spin_node(make_node: Callable[
         [], Node], args=None, fatal: tuple[type[BaseException], ...] = (),
               fatal_what: str = 'cannot start', logger_name: str = 'node',
-              on_exit: Callable[[Node], None] | None = None) -> None:
+              on_exit: Callable[[Node], None] | None = None, events: bool = False) -> None:
     """
     Run a node until SIGINT/SIGTERM, then shut down cleanly.
 
     rclpy.init(args) (see init_stoppable), spin `make_node()` until SIGINT/SIGTERM, then
     `on_exit(node)` (if given, e.g. finishing a file), destroy the node and shut down.
+    events: spin it on the EventsExecutor if that can run it (executor_for).
 
     A StartupError, or an exception of a type in `fatal` (raised while building or spinning,
     e.g. an unreadable scene file), is logged as FATAL on `logger_name` — "<fatal_what>
@@ -222,7 +222,7 @@ def spin_node(make_node: Callable[
     executor = None
     try:
         node = make_node()
-        executor = executor_for(node)
+        executor = executor_for(node, events)
         executor.add_node(node)
         spin_until_stopped(executor, stop, node=node)
         if stop.requested:

@@ -1,10 +1,10 @@
 """spin.executor_for: the EventsExecutor only for nodes it runs as the SingleThreadedExecutor."""
 import time
 
+import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-import pytest
 from sensor_msgs.msg import JointState
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.on_demand import OnDemandSubscription
@@ -27,7 +27,8 @@ def test_plain_node_gets_the_events_executor_and_it_runs_callbacks(context):
     ticks = []
     node.create_timer(0.01, lambda: ticks.append(1))
     assert events_executor_can_run(node)
-    executor = executor_for(node, context=context)
+    assert isinstance(executor_for(node, context=context), SingleThreadedExecutor)
+    executor = executor_for(node, events=True, context=context)
     assert not isinstance(executor, SingleThreadedExecutor)
     executor.add_node(node)
     pub = node.create_publisher(JointState, topics.JOINT_STATES.name, topics.JOINT_STATES.qos)
@@ -44,10 +45,10 @@ def test_on_demand_or_guard_condition_keeps_the_single_threaded_executor(context
     node = Node('on_demand_node', context=context)
     OnDemandSubscription(node, topics.JOINT_STATES)
     assert not events_executor_can_run(node)
-    assert isinstance(executor_for(node, context=context), SingleThreadedExecutor)
+    assert isinstance(executor_for(node, events=True, context=context), SingleThreadedExecutor)
     node.destroy_node()
     node = Node('guard_node', context=context)
     node.create_guard_condition(lambda: None)
     assert not events_executor_can_run(node)
-    assert isinstance(executor_for(node, context=context), SingleThreadedExecutor)
+    assert isinstance(executor_for(node, events=True, context=context), SingleThreadedExecutor)
     node.destroy_node()

@@ -41,7 +41,7 @@ CHILD = textwrap.dedent('''
             self.k += 1
 
     spin_node(Busy, on_exit=lambda node: log.write(f'on_exit {node.k}\\n'),
-              logger_name='busy_node')
+              logger_name='busy_node', events=sys.argv[3] == 'events')
 ''')
 
 
@@ -121,13 +121,18 @@ IDLE_CHILD = textwrap.dedent('''
             log.write('ready\\n')
 
     spin.spin_node(Idle, on_exit=lambda node: log.write(f'on_exit {time.monotonic()}\\n'),
-                   logger_name='idle_node')
+                   logger_name='idle_node', events=sys.argv[3] == 'events')
 ''')
 
 
 @pytest.mark.parametrize('executor', ['events', 'single'])
 def test_an_idle_node_stops_at_the_signal_not_at_a_time_out(tmp_path, executor):
-    """The executor waits without waking on the clock, and the signal itself wakes it."""
+    """
+    Stop an idle node by SIGTERM with the fallback time-out set to 60 s.
+
+    The SingleThreadedExecutor is woken by the signal itself (SignalWake); the
+    EventsExecutor spins in 50 ms slices.
+    """
     proc, log = _start(tmp_path, executor=executor, child=IDLE_CHILD)
     assert _wait_for_line(log, 'ready'), proc.communicate(timeout=10)[0]
     time.sleep(0.5)   # spinning by now

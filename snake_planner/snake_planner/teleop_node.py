@@ -373,7 +373,7 @@ _MESSAGES = {
 
 
 def main(args=None) -> None:
-    spin_node(TeleopNode, args, logger_name='teleop_node')
+    spin_node(TeleopNode, args, logger_name='teleop_node', events=True)
 
 
 if __name__ == '__main__':
