@@ -21,6 +21,8 @@ bunched setpoint never makes the joints catch up faster than the stream moves.
 """
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -40,6 +42,20 @@ from .simulator import KINEMATIC, MODES, SimulatedRobot
 
 # A node stalled longer than this (ns) skips ahead on its grid instead of publishing a burst.
 MAX_CATCH_UP_NS = 500_000_000
+
+
+def stated(callback):
+    """
+    Return a function calling `callback()` that states its signature (no arguments).
+
+    rclpy's EventsExecutor asks `inspect.signature` of a timer's callback at every tick
+    whether it takes a TimerInfo: ~40 µs for a bound method on the test machine, 4 ms a
+    second at 100 Hz; a function carrying `__signature__` answers at once (~3 µs).
+    """
+    def call():
+        callback()
+    call.__signature__ = inspect.Signature()
+    return call
 
 
 class RobotNode(Node):
@@ -161,7 +177,7 @@ class RobotNode(Node):
                                  durability=topics.JOINT_COMMAND.qos.durability)
         self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
                                  self._on_command, command_qos)
-        self._timer = self.create_timer(self.period, self._on_tick)
+        self._timer = self.create_timer(self.period, stated(self._on_tick))
         self.get_logger().info(f'{p["mode"]} robot, /joint_states at {p["publish_rate"]:g} Hz, '
                                f'{"tracker" if p["mode"] == "kinematic" else "control"} at '
                                f'{self.sim.physics_rate:g} Hz')
