@@ -10,7 +10,8 @@ cached) only when `latest()` asks for it.
 
 The subscription sits in a callback group that never lets an executor run it, so rclpy's
 executors leave it out of their wait sets (rclpy's EventsExecutor does not consult callback
-groups the same way: do not spin a node holding one with it).
+groups the same way: do not spin a node holding one with it; spin.executor_for never
+does).
 
 Times are the middleware's reception times (system clock, ns, from the message info;
 the time of taking if the middleware does not report them).
