@@ -17,8 +17,18 @@ a radius R whose capsule contains it):
     d(link segment, core) - R - r_link  <=  distance  <=  d(link segment, core) - r_link
 
 Only the pairs whose lower bound can still be the configuration's minimum (or lies below
-`cap`) go to coal; sphere pairs are exact from the bound itself. The result is the exact
-minimum distance per configuration.
+`cap`) need their exact distance; sphere pairs are exact from the bound itself. The result is
+the exact minimum distance per configuration.
+
+Two engines give those exact distances, with the same answers (checked against each other
+in snake_planner/test/test_planner_compiled.py):
+
+- the compiled fast path (compiled.py, the default): FK, the bounds and the exact distances
+  of spheres, cylinders (where the bound is reached), boxes and convex meshes (where the
+  link segment stays outside the solid) in one numba call per batch; only the pairs it
+  cannot decide (a link segment entering a box or mesh, a cylinder's end region) go to coal;
+- `CollisionWorld(..., compiled=False)`: numpy FK and bounds, coal for every open pair
+  (the reference).
 
 The stable API other packages use:
 
@@ -36,7 +46,10 @@ import coal
 import numpy as np
 from snake_description.model import RobotModel
 
+from . import compiled as C
 from .obstacles import BOX, CYLINDER, MESH, Obstacle, SPHERE
+
+C.start_warm_up()
 
 
 class Clearance(NamedTuple):
@@ -200,12 +213,16 @@ class CollisionWorld:
     The robot's link capsules against a fixed tuple of obstacles.
 
     margin: the clearance to keep (m), default the model's `clearance_margin`;
-    link_radius: capsule radius (m), default the model's `link_radius`.
+    link_radius: capsule radius (m), default the model's `link_radius`; compiled: the
+    compiled fast path (True, the default; its kernel compiled or loaded before the first
+    query) or the numpy + coal reference (False).
     """
 
     def __init__(self, model: RobotModel, obstacles: Sequence[Obstacle],
-                 margin: float | None = None, link_radius: float | None = None):
+                 margin: float | None = None, link_radius: float | None = None,
+                 compiled: bool = True):
         self.model = model
+        self.compiled = bool(compiled)
         self.obstacles = tuple(obstacles)
         self.margin = float(model.clearance_margin if margin is None else margin)
         self.link_radius = float(model.link_radius if link_radius is None else link_radius)
@@ -226,6 +243,52 @@ class CollisionWorld:
         self._result = coal.DistanceResult()
         self._link_pose = coal.Transform3s()
         self._sweep_weights = self._displacement_weights()
+        self.kernel_arrays = self._kernel_arrays() if self.compiled else None
+        if self.compiled:
+            C.wait_warm()
+
+    def _kernel_arrays(self) -> tuple:
+        """Return the robot and obstacles as the compiled kernel's arguments (compiled.py)."""
+        m = len(self.obstacles)
+        kinds = np.array([{SPHERE: C.SPHERE_K, BOX: C.BOX_K, CYLINDER: C.CYLINDER_K,
+                           MESH: C.MESH_K}[o.kind] for o in self.obstacles], dtype=np.int64)
+        cs = self._cores
+        core = np.zeros((m, C.CORE_SIZE))
+        core[:, 0:3], core[:, 3:6], core[:, 6] = cs.C, cs.d2, cs.e
+        core[:, 7], core[:, 8], core[:, 9] = cs.inv_e, cs.point, self._core_r
+        frames = np.zeros((m, C.FRAME_SIZE))
+        dims = np.zeros((m, 3))
+        offs = np.zeros((m, 6), dtype=np.int64)
+        tris, planes, edges = [], [], []
+        for k, o in enumerate(self.obstacles):
+            frames[k, :9] = o.pose[:3, :3].reshape(-1)
+            frames[k, 9:] = o.pose[:3, 3]
+            if o.kind == BOX:
+                dims[k] = 0.5 * o.dims
+            if o.kind != MESH:
+                continue
+            V = o.vertices @ o.pose[:3, :3].T + o.pose[:3, 3]
+            centre = V.mean(axis=0)
+            offs[k, 0], offs[k, 2], offs[k, 4] = len(tris), len(planes), len(edges)
+            seen = set()
+            for f in o.faces.tolist():
+                a, b, c = V[f[0]], V[f[1]], V[f[2]]
+                tris.append(np.concatenate([a, b, c]))
+                normal = np.cross(b - a, c - a)
+                normal /= np.linalg.norm(normal)
+                if normal @ (centre - a) > 0:
+                    normal = -normal
+                planes.append(np.append(normal, normal @ a))
+                for u, v in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0])):
+                    if (min(u, v), max(u, v)) not in seen:
+                        seen.add((min(u, v), max(u, v)))
+                        edges.append(np.concatenate([V[u], V[v]]))
+            offs[k, 1], offs[k, 3], offs[k, 5] = len(tris), len(planes), len(edges)
+        joints = np.array(self._joints, dtype=float).reshape(-1, 6)
+        return (joints, self.link_radius, kinds, core, frames, dims,
+                np.array(tris, dtype=float).reshape(-1, 9),
+                np.array(planes, dtype=float).reshape(-1, 4),
+                np.array(edges, dtype=float).reshape(-1, 6), offs)
 
     # --- clearance -------------------------------------------------------------------------
 
@@ -278,6 +341,8 @@ class CollisionWorld:
         K = Q.shape[0]
         if not self.obstacles:
             return Clearance(np.full(K, np.inf), np.full(K, -1), np.full(K, -1))
+        if self.compiled:
+            return self._clearance_compiled(Q, cap)
         A, B = self._segments_one(Q[0]) if K == 1 else link_segments(self.model, Q)
         d = self._cores.distances(A, B)
         upper = d - self.link_radius
@@ -287,23 +352,50 @@ class CollisionWorld:
         exact = lower.copy()
         ks, links, obs = np.nonzero((lower <= threshold[:, None, None]) & ~self._sphere)
         if ks.size:
-            seg = B[ks, links] - A[ks, links]
-            length = np.linalg.norm(seg, axis=1)
-            R = z_to_axis_rotations(seg / length[:, None])
-            mid = 0.5 * (A[ks, links] + B[ks, links])
-            request, result = self._request, self._result
-            pose, poses = self._link_pose, self._poses
-            values = []
-            for i, o, L, Rj, mj in zip(links.tolist(), obs.tolist(), length.tolist(), R, mid):
-                pose.setRotation(Rj)
-                pose.setTranslation(mj)
-                result.clear()
-                values.append(self._distance_functors(i, L)[o](pose, poses[o], request, result))
-            exact[ks, links, obs] = values
+            exact[ks, links, obs] = self._coal_pairs(A, B, ks, links, obs)
         flat = exact.reshape(K, -1)
         arg = flat.argmin(axis=1)
         m = len(self.obstacles)
         return Clearance(flat[np.arange(K), arg], arg // m, arg % m)
+
+    def _coal_pairs(self, A, B, ks, links, obs) -> list:
+        """Return coal's signed distances (m) of the pairs (config ks, link, obstacle)."""
+        seg = B[ks, links] - A[ks, links]
+        length = np.linalg.norm(seg, axis=1)
+        R = z_to_axis_rotations(seg / length[:, None])
+        mid = 0.5 * (A[ks, links] + B[ks, links])
+        request, result = self._request, self._result
+        pose, poses = self._link_pose, self._poses
+        values = []
+        for i, o, L, Rj, mj in zip(links.tolist(), obs.tolist(), length.tolist(), R, mid):
+            pose.setRotation(Rj)
+            pose.setTranslation(mj)
+            result.clear()
+            values.append(self._distance_functors(i, L)[o](pose, poses[o], request, result))
+        return values
+
+    def _clearance_compiled(self, Q: np.ndarray, cap: float) -> Clearance:
+        """clearance() by the compiled fast path, coal for the pairs it leaves open."""
+        K, n = Q.shape
+        if n != self.model.n_joints:
+            raise ValueError(f'configurations have {n} values; the robot has '
+                             f'{self.model.n_joints} joints')
+        m = len(self.obstacles)
+        pts = np.empty((K, n + 1, 3))
+        exact = np.empty((K, n * m))
+        need = np.empty((K, n * m), dtype=np.uint8)
+        dist = np.empty(K)
+        arg = np.empty(K, dtype=np.int64)
+        pending = C.clearance_rows(np.ascontiguousarray(Q), *self.kernel_arrays, float(cap), pts,
+                                   exact, need, dist, arg)
+        if pending:
+            ks, j = np.nonzero(need)
+            links, obs = j // m, j % m
+            exact[ks, j] = self._coal_pairs(pts[:, :-1], pts[:, 1:], ks, links, obs)
+            rows = np.unique(ks)
+            arg[rows] = exact[rows].argmin(axis=1)
+            dist[rows] = exact[rows, arg[rows]]
+        return Clearance(dist, arg // m, arg % m)
 
     # --- swept motion ----------------------------------------------------------------------
 
