@@ -24,6 +24,11 @@ Entries (all nopython, nogil; cv is the chain vector as a float64 array):
   IkSolver.solve checks its arguments first and gives the others to its general path).
 - `family_arrays(cv, x, y, z, ds) -> (rows (M, 10), intervals (K, 2))`: intervals.family_rows
   at the insertions ds (array, m).
+- `family_samples(cv, x, y, z, ds, n_h) -> (q (K, 6), meta (K, 6))`: the family at ds
+  sampled as IkFamily.configurations(n_h) does (the same counts per interval, numpy's
+  linspace arithmetic, family.configurations_of's formulas in scalar form); meta columns
+  branch, e1, e2, h (m), insertion (m), member index. The planner's and teleop's family
+  search in one call.
 
 The on-disk cache lives in $SNAKE_NUMBA_CACHE_DIR, else $NUMBA_CACHE_DIR, else the build
 tree ($SNAKE_ROOT/build/numba-cache when run through ./snake; `./snake setup` fills it),
@@ -45,8 +50,8 @@ import numba
 from numba import njit, prange
 import numpy as np
 
-from .construction import (D_HI, D_LO, joint_values, L, PHI_HI, PHI_LO, REACH, tip_error,
-                           VECTOR_SIZE)
+from .construction import (A2, BEND_HI, BEND_LO, C_STRAIGHT, D_HI, D_LO, joint_values, L,
+                           LIMIT_SNAP, OFF, PHI_HI, PHI_LO, REACH, tip_error, VECTOR_SIZE, Z0)
 from .intervals import family_rows
 from .policy import best_member
 
@@ -180,6 +185,84 @@ def family_arrays(cv, x, y, z, ds):
     return R, V
 
 
+@njit(cache=True, nogil=True)
+def _sample_count(n_h, a, b, total):
+    """Return the sample count of an interval [a, b] (m) of a member of admissible length total."""
+    if b - a <= 0.0:
+        return 1
+    if total > 0:
+        return max(2, int(np.rint(n_h * (b - a) / total)))
+    return 2
+
+
+@njit(cache=True, nogil=True)
+def family_samples(cv, x, y, z, ds, n_h):
+    """
+    Sample the family of (x, y, z) (m) at the insertions ds (m) as IkFamily.configurations.
+
+    (q (K, 6), meta (K, 6): branch, e1, e2, h, insertion, member); see the module docstring.
+    """
+    rows, ivs = family_rows(cv, x, y, z, ds)
+    total_n = 0
+    for r in rows:
+        total = 0.0
+        for j in range(r[8], r[8] + r[9]):
+            total += ivs[j][1] - ivs[j][0]
+        for j in range(r[8], r[8] + r[9]):
+            total_n += _sample_count(n_h, ivs[j][0], ivs[j][1], total)
+    q = np.empty((total_n, 6))
+    meta = np.empty((total_n, 6))
+    axis = x == 0.0 and y == 0.0
+    row = 0
+    for m in range(len(rows)):
+        r = rows[m]
+        d, branch, e1, e2 = r[0], float(r[1]), float(r[6]), float(r[7])
+        total = 0.0
+        for j in range(r[8], r[8] + r[9]):
+            total += ivs[j][1] - ivs[j][0]
+        if axis:
+            phi = 0.0 if branch > 0 else np.pi
+        else:
+            phi = np.arctan2(y, x) if branch > 0 else np.arctan2(-y, -x)
+        cr = np.hypot(x, y) * branch - cv[A2]
+        cz = z - cv[Z0] - d
+        D = np.hypot(cr, cz)
+        gamma = np.arctan2(cz, cr) if D > 0 else 0.0
+        hd = 0.5 * D
+        for j in range(r[8], r[8] + r[9]):
+            lo, hi = ivs[j]
+            count = _sample_count(n_h, lo, hi, total)
+            div = float(max(count - 1, 1))
+            delta = hi - lo
+            step = delta / div
+            for i in range(count):
+                if count == 1:
+                    h = lo
+                elif i == count - 1:
+                    h = hi
+                elif step == 0:
+                    h = i / div * delta + lo
+                else:
+                    h = i * step + lo
+                s = np.hypot(hd, h)
+                c = s / (2 * cv[L])
+                beta = np.arccos(1.0 if c > C_STRAIGHT else c)
+                al = np.arctan2(h, hd)
+                t = (np.pi - np.mod(np.pi - (gamma + al + e1 * beta), 2 * np.pi),
+                     -2 * e1 * beta, -2 * al + (e1 + e2) * beta, -2 * e2 * beta)
+                q[row, 0] = d
+                q[row, 1] = phi - cv[OFF]
+                for k in range(4):
+                    v, blo, bhi = t[k], cv[BEND_LO + k], cv[BEND_HI + k]
+                    if blo - LIMIT_SNAP <= v <= bhi + LIMIT_SNAP:
+                        v = min(max(v, blo), bhi)
+                    q[row, 2 + k] = v - cv[OFF + 1 + k]
+                meta[row, 0], meta[row, 1], meta[row, 2] = branch, e1, e2
+                meta[row, 3], meta[row, 4], meta[row, 5] = h, d, m
+                row += 1
+    return q, meta
+
+
 _WARM = {'seconds': None, 'error': None}
 _WARM_LOCK = threading.Lock()
 _WARM_THREAD: list = []
@@ -209,6 +292,7 @@ def warm_up() -> float:
             solve_rows_parallel(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid,
                                 out)
         family_arrays(cv, x, y, z, grid)
+        family_samples(cv, x, y, z, grid, 12)
         p, q = np.array([x, y, z]), np.empty(6)
         strided_p, strided_sq = np.zeros((3, 2))[:, 0], np.zeros((6, 2))[:, 0]
         strided_p[:] = p

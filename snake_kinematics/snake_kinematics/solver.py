@@ -30,7 +30,7 @@ from . import construction as K
 from .batch import batch_inputs, batch_weights, fill_row, solve_batch_numpy
 from .chain import check_insertion, check_target, default_weights, GeometricChain, insertion_grid
 from .errors import UnreachableError
-from .family import build_family, IkFamily, member_configuration
+from .family import build_family, FamilySamples, IkFamily, member_configuration
 from .intervals import family_rows
 from .jacobian import dls_refine, fk_cloud
 from .policy import best_member
@@ -40,7 +40,7 @@ from .unreachable import classify_unreachable, min_chord, nearest_outside
 C.start_warm_up()
 
 __all__ = ['IkSolver', 'solver_of', 'solve', 'solve_batch',
-           'ik_family', 'configuration']
+           'ik_family', 'family_samples', 'configuration']
 
 
 NAN = math.nan
@@ -319,6 +319,26 @@ class IkSolver:
                 return family_rows(cv, x, y, z, ds)
         return build_family(self.model, self.chain, target, insertion, grid, rows)
 
+    def family_samples(self, target, insertion: float | None = None, n_h: int = 16,
+                       n_insertion: int = 5) -> FamilySamples:
+        """
+        Return family(target, insertion, n_insertion).configurations(n_h), in one call.
+
+        The compiled solver samples inside one compiled call (compiled.family_samples: the
+        same counts per interval and numpy's linspace arithmetic; configurations equal the
+        numpy sampling to a few ulps); the reference builds the IkFamily and samples it.
+        Raises UnreachableError('bad_shape' / 'non_finite') for a bad target.
+        """
+        if not self.compiled:
+            return self.family(target, insertion, n_insertion).configurations(n_h)
+        x, y, z = check_target(target)
+        held = check_insertion(self.chain, insertion)
+        grid = self.grid if n_insertion == 5 else insertion_grid(self.chain, n_insertion)
+        ds = np.array((held,) if held is not None else grid, dtype=float)
+        q, meta = C.family_samples(self._cv, x, y, z, ds, int(n_h))
+        ints = meta[:, [0, 1, 2, 5]].astype(int)
+        return FamilySamples(q, ints[:, 0], ints[:, 1:3], meta[:, 3], meta[:, 4], ints[:, 3])
+
     def configuration(self, target, branch: int, elbows: Sequence[int], h: float,
                       insertion: float) -> np.ndarray:
         """
@@ -379,6 +399,12 @@ def solve_batch(model, targets, seeds=None, weights=None, insertion: float | Non
 def ik_family(model, target, insertion: float | None = None, n_insertion: int = 5) -> IkFamily:
     """`IkSolver.family` on solver_of(model)."""
     return solver_of(model).family(target, insertion, n_insertion)
+
+
+def family_samples(model, target, insertion: float | None = None, n_h: int = 16,
+                   n_insertion: int = 5) -> FamilySamples:
+    """`IkSolver.family_samples` on solver_of(model)."""
+    return solver_of(model).family_samples(target, insertion, n_h, n_insertion)
 
 
 def configuration(model, target, branch: int, elbows: Sequence[int], h: float,

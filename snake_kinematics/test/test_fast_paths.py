@@ -11,8 +11,9 @@ The fast paths answer as the general ones do.
 import math
 
 import numpy as np
+import pytest
 from snake_description import default_model, tip_position
-from snake_kinematics import IkSolver
+from snake_kinematics import IkSolver, UnreachableError
 from snake_kinematics.construction import angles, chord, phi_of, wrap
 from snake_kinematics.family import configurations_of
 from snake_kinematics.policy import bend_bound, beta_max, seed_info
@@ -20,6 +21,7 @@ from snake_kinematics.policy import bend_bound, beta_max, seed_info
 MODEL = default_model()
 LO, HI = np.asarray(MODEL.lower), np.asarray(MODEL.upper)
 IK = IkSolver(MODEL)
+REF = IkSolver(MODEL, compiled=False)
 CV = IK.chain.vector
 
 
@@ -146,3 +148,28 @@ def test_family_configurations_equal_numpys_linspace_interval_by_interval():
                                       r[:, 0], r[:, 1], r[:, 2], h, r[:, 3])
                 assert got.q.tobytes() == q.tobytes()
                 assert np.all((got.q >= LO - 1e-12) & (got.q <= HI + 1e-12))
+
+
+def test_compiled_family_samples_equal_the_numpy_sampling_bitwise():
+    """
+    family_samples (one compiled call) against IkFamily.configurations (numpy sampling).
+
+    Bitwise against the numpy sampling of the same (compiled) intervals; against the
+    plain-Python reference to a few ulps (its intervals: CPython's hypot versus libm's).
+    """
+    P, Q = samples(300, 5)
+    targets = list(P) + [np.array([0.0, 0.0, IK.chain.z0 + 0.05]),    # on the insertion axis
+                         np.array([0.3, 0.2, 0.9])]                   # out of reach: no member
+    for i, p in enumerate(targets):
+        for insertion in (None, 0.0, float(Q[i % len(Q), 0])):
+            for n_h in (1, 5, 12, 32):
+                got = IK.family_samples(p, insertion=insertion, n_h=n_h)
+                numpy_sampled = IK.family(p, insertion=insertion).configurations(n_h)
+                for a, b in zip(got, numpy_sampled):
+                    assert a.shape == b.shape and a.tobytes() == b.tobytes(), (i, insertion, n_h)
+                ref = REF.family_samples(p, insertion=insertion, n_h=n_h)
+                assert got.q.shape == ref.q.shape
+                np.testing.assert_allclose(got.q, ref.q, rtol=0, atol=1e-13)
+                np.testing.assert_allclose(got.h, ref.h, rtol=0, atol=1e-15)
+    with pytest.raises(UnreachableError):
+        IK.family_samples([np.nan, 0.0, 0.1])

@@ -1,6 +1,8 @@
 """
 The compiled clearance fast path: link capsules against spheres, boxes, cylinders and meshes.
 
+`edge_costs` is the planner's segment cost table (planning.edge_costs) in one call.
+
 One numba call per batch of configurations Q (K, n): the links' segments by the DH chain
 (the same scalar arithmetic as CollisionWorld's single-configuration path), the capsule-core
 bound of every (configuration, link, obstacle) pair (collision.py's module docstring), and
@@ -358,6 +360,28 @@ def pair_table(Q, joints, radius, kinds, cores, frames, dims, tris, planes, edge
                                                   dims, tris, planes, edges, offs)
 
 
+@njit(cache=True, nogil=True)
+def edge_costs(Qa, Qb, v, a, motion_weight, two_pi, out):
+    """
+    Fill out (Ma, Mb) with the planner's segment costs from Qa (Ma, n) to Qb (Mb, n) (s).
+
+    The shortest cycloid duration max(max_k 2 |dq_k| / v_k, sqrt(max_k 2 pi |dq_k| / a_k))
+    plus motion_weight * |dq / v|, the arithmetic of planning's numpy formula in the same
+    order (so the same bits): v, a (n,) the velocity and acceleration limits in use.
+    """
+    n = Qa.shape[1]
+    for i in range(Qa.shape[0]):
+        for j in range(Qb.shape[0]):
+            tv, ta, norm = -math.inf, -math.inf, 0.0
+            for k in range(n):
+                dq = abs(Qb[j, k] - Qa[i, k])
+                tv = max(tv, 2.0 * dq / v[k])
+                ta = max(ta, two_pi * dq / a[k])
+                r = dq / v[k]
+                norm += r * r
+            out[i, j] = max(tv, math.sqrt(ta)) + motion_weight * math.sqrt(norm)
+
+
 _WARM = {'seconds': None, 'error': None}
 _WARM_LOCK = threading.Lock()
 _WARM_THREAD: list = []
@@ -392,6 +416,7 @@ def warm_up() -> float:
                        np.empty((K, n * M), dtype=np.uint8), np.empty(K),
                        np.empty(K, dtype=np.int64))
         pair_table(Q, *args, np.empty((K, n + 1, 3)), np.empty((K, n * M)))
+        edge_costs(Q, Q, np.ones(n), np.ones(n), 0.1, 2.0 * math.pi, np.empty((K, K)))
         _WARM['seconds'] = time.perf_counter() - t0
         return _WARM['seconds']
 

@@ -2,9 +2,9 @@
 Collision-free cycloidal plans through tip via-points (no rclpy).
 
 For every via-point the robot's whole IK family is sampled (branches, elbows, heights h of
-the mid-point P_R4; snake_kinematics.geometric.ik_family), and candidates closer than the
-margin to an obstacle are dropped. One candidate per via-point is then chosen for the path
-as a whole by dynamic programming over the via-points, minimising
+the mid-point P_R4; snake_kinematics.geometric.family_samples, one compiled call), and
+candidates closer than the margin to an obstacle are dropped. One candidate per via-point is
+then chosen for the path as a whole by dynamic programming over the via-points, minimising
 
     sum over segments of  T_seg + motion_weight * |dq / v_max|  +  clearance penalty
 
@@ -25,8 +25,9 @@ import time
 
 import numpy as np
 from snake_description.kinematics import tip_position
-from snake_kinematics.geometric import ik_family, solve, UnreachableError
+from snake_kinematics.geometric import family_samples, solve, UnreachableError
 
+from . import compiled as C
 from .collision import CollisionWorld, link_label, Sweep
 from .report import StatusValues
 from .timing import cycloid_duration, cycloid_trajectory, Trajectory, TWO_PI
@@ -129,9 +130,23 @@ class _Layer:
     edges: np.ndarray = field(default=None)   # (M_prev, M) edge costs, inf where blocked
 
 
-def _edge_costs(Qa: np.ndarray, Qb: np.ndarray, v: np.ndarray, a: np.ndarray,
-                motion_weight: float) -> np.ndarray:
-    """(Ma, Mb) segment cost: shortest cycloid duration + motion_weight * |dq / v| (s)."""
+def edge_costs(Qa: np.ndarray, Qb: np.ndarray, v: np.ndarray, a: np.ndarray,
+               motion_weight: float) -> np.ndarray:
+    """
+    Return the (Ma, Mb) segment costs: shortest cycloid duration + motion_weight * |dq / v| (s).
+
+    One compiled call (compiled.edge_costs, the same arithmetic as `edge_costs_numpy`).
+    """
+    out = np.empty((Qa.shape[0], Qb.shape[0]))
+    C.edge_costs(np.ascontiguousarray(Qa, dtype=float), np.ascontiguousarray(Qb, dtype=float),
+                 np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(a, dtype=float),
+                 float(motion_weight), TWO_PI, out)
+    return out
+
+
+def edge_costs_numpy(Qa: np.ndarray, Qb: np.ndarray, v: np.ndarray, a: np.ndarray,
+                     motion_weight: float) -> np.ndarray:
+    """Return edge_costs by numpy over (Ma, Mb, n) arrays (the reference)."""
     dq = np.abs(Qb[None, :, :] - Qa[:, None, :])
     T = np.maximum(np.max(2.0 * dq / v, axis=2), np.sqrt(np.max(TWO_PI * dq / a, axis=2)))
     return T + motion_weight * np.linalg.norm(dq / v, axis=2)
@@ -160,11 +175,10 @@ class _Planner:
     def family(self, p: np.ndarray, insertion: float, k: int) -> np.ndarray:
         """IK candidates (M, n) of tip point p (via-point k); raises PlanningError."""
         try:
-            family = ik_family(self.model, p, insertion=insertion)
+            Q = family_samples(self.model, p, insertion=insertion, n_h=self.opt.n_h).q
         except UnreachableError as e:
             raise PlanningError('bad_request' if e.reason in ('non_finite', 'bad_shape')
                                 else 'unreachable', f'via-point {k}: {e}', k) from None
-        Q = family.configurations(self.opt.n_h).q
         if Q.shape[0] == 0:
             try:
                 solve(self.model, p, insertion=insertion, refine=False)
@@ -231,10 +245,10 @@ class _Planner:
         """
         p_a = tip_position(self.model, qa)
         try:
-            family = ik_family(self.model, 0.5 * (p_a + p_b), insertion=insertion)
+            M = family_samples(self.model, 0.5 * (p_a + p_b), insertion=insertion,
+                               n_h=self.opt.n_h).q
         except UnreachableError:
             return None
-        M = family.configurations(self.opt.n_h).q
         if M.shape[0] == 0:
             return None
         res = self.world.clearance(M, cap=self.world.margin + self.opt.soft_clearance)
@@ -242,8 +256,8 @@ class _Planner:
         M, dist = M[clear], res.distance[clear]
         if M.shape[0] == 0:
             return None
-        cost = (_edge_costs(qa[None], M, self.v, self.a, self.opt.motion_weight)[0]
-                + _edge_costs(M, qb[None], self.v, self.a, self.opt.motion_weight)[:, 0]
+        cost = (edge_costs(qa[None], M, self.v, self.a, self.opt.motion_weight)[0]
+                + edge_costs(M, qb[None], self.v, self.a, self.opt.motion_weight)[:, 0]
                 + self.penalty(dist))
         for j in np.argsort(cost)[:6]:
             if self.sweep(qa, M[j]).ok and self.sweep(M[j], qb).ok:
@@ -295,7 +309,7 @@ def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
     layers = [_Layer(q_start[None].copy(), np.zeros(1))]
     for Q, dist in planner.clear_candidates(P, insertion):
         layer = _Layer(Q, planner.penalty(dist))
-        layer.edges = _edge_costs(layers[-1].q, Q, planner.v, planner.a, options.motion_weight)
+        layer.edges = edge_costs(layers[-1].q, Q, planner.v, planner.a, options.motion_weight)
         layers.append(layer)
     path, bridges = _lazy_dp(planner, layers, P, insertion)
     waypoints, via_index = [q_start], []
@@ -370,7 +384,7 @@ def _lazy_dp(planner: _Planner, layers: list, P: np.ndarray, insertion: float):
 def _bridge_layer(planner, layers, k, cost_prev, P, insertion, bridges, tried) -> bool:
     """Try intermediate configurations on the cheapest blocked edges into layer k."""
     layer = layers[k]
-    base = _edge_costs(layers[k - 1].q, layer.q, planner.v, planner.a, planner.opt.motion_weight)
+    base = edge_costs(layers[k - 1].q, layer.q, planner.v, planner.a, planner.opt.motion_weight)
     order = np.argsort((cost_prev[:, None] + base + layer.penalty[None, :]), axis=None)
     attempts = 0
     for flat in order:

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
-from snake_kinematics import ik_family, solve, UnreachableError
+from snake_kinematics import family_samples, solve, UnreachableError
 
 from .collision import CollisionWorld
 from .tip_kinematics import tip_jacobian
@@ -169,8 +169,8 @@ def plan_line_guide(model, world: CollisionWorld, q_start: np.ndarray, anchor: n
     layers, clear = [q_start[None, :]], [np.zeros(1)]
     for s in S[1:]:
         try:
-            Q = ik_family(model, anchor + s * u,
-                          insertion=float(q_start[0])).configurations(_H_SAMPLES).q
+            Q = family_samples(model, anchor + s * u, insertion=float(q_start[0]),
+                               n_h=_H_SAMPLES).q
         except UnreachableError:
             return None
         if not len(Q):

@@ -17,8 +17,8 @@ import pytest
 from scipy.optimize import minimize_scalar
 from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
-from snake_kinematics import ik_family
-from snake_planner import compiled as C
+from snake_kinematics import ik_family, IkSolver
+from snake_planner import compiled as C, planning
 from snake_planner.collision import CollisionWorld
 from snake_planner.obstacles import load_scene, Obstacle, pose_from_xyz_rpy, scene_path
 
@@ -181,3 +181,37 @@ def test_q_zero_and_nan_rows():
     assert np.isnan(a.distance[1]) and np.isnan(b.distance[1])
     with pytest.raises(ValueError):
         fast.clearance(np.zeros((2, 5)))
+
+
+def test_compiled_edge_costs_equal_the_numpy_formula_bitwise():
+    rng = np.random.default_rng(5)
+    v, a = MODEL.velocity_limit, MODEL.acceleration_limit
+    for _ in range(50):
+        A = rng.uniform(LO, HI, (rng.integers(1, 40), 6))
+        B = np.vstack([rng.uniform(LO, HI, (rng.integers(0, 40), 6)), A[:1]])   # dq = 0 too
+        for scale, w in ((1.0, 0.1), (0.3, 0.0)):
+            got = planning.edge_costs(A, B, scale * v, scale * a, w)
+            ref = planning.edge_costs_numpy(A, B, scale * v, scale * a, w)
+            assert got.tobytes() == ref.tobytes()
+
+
+@pytest.mark.parametrize('scene', ['default', 'cluttered'])
+def test_plans_equal_the_reference_paths(scene, monkeypatch):
+    """The planner on the fast paths plans what it plans on numpy, coal and IkFamily."""
+    obstacles = load_scene(scene_path(scene))
+    start = np.zeros(6)
+    fast = [planning.plan(CollisionWorld(MODEL, obstacles), start, paper_circle(n))
+            for n in (10, 20)]
+    reference = IkSolver(MODEL, compiled=False)
+    monkeypatch.setattr(planning, 'edge_costs', planning.edge_costs_numpy)
+    monkeypatch.setattr(planning, 'family_samples', lambda model, p, insertion, n_h: (
+        reference.family(p, insertion=insertion).configurations(n_h)))
+    slow = [planning.plan(CollisionWorld(MODEL, obstacles, compiled=False), start,
+                          paper_circle(n)) for n in (10, 20)]
+    for a, b in zip(fast, slow):
+        assert a.waypoints.shape == b.waypoints.shape
+        np.testing.assert_allclose(a.waypoints, b.waypoints, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(a.via_index, b.via_index)
+        np.testing.assert_allclose(a.via_times, b.via_times, rtol=0, atol=1e-12)
+        assert a.report.min_clearance_m == pytest.approx(b.report.min_clearance_m, abs=1e-9)
+        assert a.report.min_clearance_m >= MODEL.clearance_margin - 1e-9
