@@ -386,6 +386,7 @@ def main(argv=None) -> int:
             cold_start(out)
         single_and_batch(args, out)
         where_the_time_goes(out)
+        teleop_cycle(out)
     if not args.no_dds:
         out()
         out('| ik_node over DDS (localhost, Fast DDS) | requests | achieved rate '
@@ -586,6 +587,83 @@ def where_the_time_goes(out, n=5000) -> None:
     out(f'| dispatch and boxing (call - kernel) | {us((seeded[1] - seeded[0]) * 1e6)} '
         f'| {us((home[1] - home[0]) * 1e6)} |')
     out(f'| Newton runs per target | {cols["seeded"][3]:.2f} | {cols["home"][3]:.2f} |')
+
+
+def teleop_cycle(out, cycles=600) -> None:
+    """
+    Time teleop's control cycle (TeleopCore.step, in process) and split it by callee.
+
+    Velocity mode in the default scene from a bent pose, the direction turning every 50
+    cycles (0.01 m/s along +x, +y, -z, -x), one step per 10 ms grid cycle; ours (compiled IK
+    and clearance) beside numpy-ours (CollisionWorld(compiled=False) and the plain-Python
+    solver). The split times the calls a cycle makes to the IK (solve), the local
+    Gauss-Newton step (teleop_guide.project), the clearance (CollisionWorld.clearance) and
+    the tip FK (tip_positions); the rest is the cycle's own Python and numpy.
+    """
+    from snake_planner import teleop
+    from snake_planner.collision import CollisionWorld
+    from snake_planner.obstacles import load_scene, scene_path
+
+    obstacles = load_scene(scene_path('default'))
+    ref = IkSolver(MODEL, compiled=False)
+    results = {}
+    for name in ('ours', 'numpy-ours'):
+        spent = {'solve': 0.0, 'project': 0.0, 'clearance': 0.0, 'tip FK': 0.0}
+        saved = {k: getattr(teleop, k) for k in ('solve', 'project', 'tip_positions',
+                                                 'CollisionWorld')}
+
+        def timed(key, fn):
+            def wrapper(*a, **kw):
+                t0 = time.perf_counter_ns()
+                try:
+                    return fn(*a, **kw)
+                finally:
+                    spent[key] += time.perf_counter_ns() - t0
+            return wrapper
+
+        if name == 'numpy-ours':
+            teleop.solve = lambda model, p, **kw: ref.solve(p, **kw)
+            teleop.CollisionWorld = lambda *a, **kw: CollisionWorld(*a, compiled=False, **kw)
+        teleop.solve = timed('solve', teleop.solve)
+        teleop.project = timed('project', teleop.project)
+        teleop.tip_positions = timed('tip FK', teleop.tip_positions)
+        try:
+            core = teleop.TeleopCore(MODEL, teleop.TeleopConfig.for_model(MODEL))
+            core.set_obstacles(obstacles)
+            core.world.clearance = timed('clearance', core.world.clearance)
+            core.set_joint_state(np.array([0.0, 0.2, 0.4, 0.3, 0.2, 0.1]))
+            t = 10 ** 9
+            lat = []
+            for k in range(cycles):
+                if k % 50 == 0:
+                    v = np.array([[0.01, 0, 0], [0, 0.01, 0], [0, 0, -0.01], [-0.01, 0, 0]][
+                        (k // 50) % 4])
+                if k == 50:                 # the first 50 cycles warm up
+                    spent.update(dict.fromkeys(spent, 0.0))
+                core.command_velocity(v, t)
+                t += core.period_ns
+                t0 = time.perf_counter_ns()
+                core.step(t)
+                lat.append(time.perf_counter_ns() - t0)
+        finally:
+            for k, v in saved.items():
+                setattr(teleop, k, v)
+        lat = np.array(lat[50:]) * 1e-3
+        results[name] = (lat, {k: v * 1e-3 / len(lat) for k, v in spent.items()})
+    out()
+    out('| teleop control cycle (TeleopCore.step, default scene, velocity mode) | ours '
+        '| numpy-ours |')
+    out('|---|---|---|')
+    a, b = results['ours'], results['numpy-ours']
+    out(f'| median per cycle | {np.median(a[0]):.1f} µs | {np.median(b[0]):.1f} µs |')
+    out(f'| p99 | {np.percentile(a[0], 99):.1f} µs | {np.percentile(b[0], 99):.1f} µs |')
+    out(f'| mean per cycle | {a[0].mean():.1f} µs | {b[0].mean():.1f} µs |')
+    for key in a[1]:
+        out(f'| of it: {key} (mean per cycle) | {a[1][key]:.1f} µs | {b[1][key]:.1f} µs |')
+    out(f'| of it: the cycle\'s own Python and numpy | '
+        f'{a[0].mean() - sum(a[1].values()):.1f} µs '
+        f'| {b[0].mean() - sum(b[1].values()):.1f} µs |')
+    out('| target | ≤ 30 µs | |')
 
 
 def _timed(fn) -> float:

@@ -3,15 +3,18 @@ Planner benchmark.
 
 Planning time per via-point on the paper circle (n = 10, 20, 100) without obstacles (IK only, and
 the planner on the empty scene) and with avoidance (the planner on the default and cluttered
-scenes, and a greedy per-point baseline as the paper does it), the full-robot clearance check (FK
-included) against a naive numpy FK + pairwise loop and python-fcl's broadphase, and the clearance
-achieved. Prints one table; never asserts.
+scenes, and a greedy per-point baseline as the paper does it), ours (the compiled clearance, family
+sampling and edge costs) beside numpy-ours (the same planner on CollisionWorld(compiled=False),
+IkFamily.configurations and numpy edge costs: numpy + coal) in the same run, the full-robot
+clearance check (FK included) against numpy-ours, a naive numpy FK + pairwise loop and
+python-fcl's broadphase, and the clearance achieved. Prints one table; never asserts.
 
     ./snake bench planner [--repeats 5]
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 
 import coal
@@ -19,7 +22,9 @@ import fcl
 import numpy as np
 from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
+from snake_kinematics import IkSolver
 from snake_kinematics.geometric import ik_family, solve
+from snake_planner import planning
 from snake_msgs_bridge.testing.machine import describe
 from snake_planner.collision import coal_geometry, CollisionWorld
 from snake_planner.obstacles import load_scene, scene_path
@@ -81,6 +86,20 @@ def greedy(world, q0, P, n_h=12):
     return cycloid_trajectory(model, np.array(W))
 
 
+@contextlib.contextmanager
+def numpy_paths():
+    """Run the planner on its numpy + coal reference paths inside the block (numpy-ours)."""
+    reference = IkSolver(default_model(), compiled=False)
+    saved = planning.family_samples, planning.edge_costs
+    planning.family_samples = lambda model, p, insertion, n_h: (
+        reference.family(p, insertion=insertion).configurations(n_h))
+    planning.edge_costs = planning.edge_costs_numpy
+    try:
+        yield
+    finally:
+        planning.family_samples, planning.edge_costs = saved
+
+
 def planning_rows(model, repeats):
     rows = []
     scenes = {name: load_scene(scene_path(name)) for name in ('empty', 'default', 'cluttered')}
@@ -102,6 +121,15 @@ def planning_rows(model, repeats):
             clear = f'{r.min_clearance_m * 1e3:.2f}' if np.isfinite(r.min_clearance_m) else 'inf'
             rows.append((f'n={n:<3} planner, {name} scene, per via-point', t, n, clear,
                          f'{r.duration_s:.2f}', f'{r.n_intermediate}'))
+            if name == 'empty':
+                continue
+            world_ref = CollisionWorld(model, obstacles, compiled=False)
+            with numpy_paths():
+                t, result = timed(lambda: plan(world_ref, q0, P, PlannerOptions()), repeats)
+            r = result.report
+            rows.append((f'n={n:<3}   numpy-ours (numpy + coal), {name}', t, n,
+                         f'{r.min_clearance_m * 1e3:.2f}', f'{r.duration_s:.2f}',
+                         f'{r.n_intermediate}'))
         world = CollisionWorld(model, scenes['default'])
         t, traj = timed(lambda: greedy(world, q0, P), repeats)
         if traj is None:
@@ -128,13 +156,16 @@ def clearance_rows(model, repeats):
                    for p in paper_circle(20)])
     K = Q.shape[0]
     rows = []
-    sec, exact = best(lambda: world.clearance(Q), repeats)
-    rows.append((f'ours, batch of {K}, exact', sec / K))
-    sec, _ = best(lambda: world.clearance(Q, cap=world.margin + 0.01), repeats)
-    rows.append((f'ours, batch of {K}, exact below 12 mm (planner)', sec / K))
+    ref = CollisionWorld(model, obstacles, compiled=False)
     sub = Q[:200]
-    sec, _ = best(lambda: [world.clearance(q[None]) for q in sub], repeats)
-    rows.append(('ours, one configuration per call', sec / len(sub)))
+    for name, w in (('ours', world), ('numpy-ours', ref)):
+        sec, exact = best(lambda: w.clearance(Q), repeats)
+        rows.append((f'{name}, batch of {K}, exact', sec / K))
+        sec, _ = best(lambda: w.clearance(Q, cap=w.margin + 0.01), repeats)
+        rows.append((f'{name}, batch of {K}, exact below 12 mm (planner)', sec / K))
+        sec, _ = best(lambda: [w.clearance(q[None]) for q in sub], repeats)
+        rows.append((f'{name}, one configuration per call', sec / len(sub)))
+    exact = world.clearance(Q)
 
     geoms = [coal_geometry(o) for o in obstacles]
     poses = [coal.Transform3s(o.pose[:3, :3], o.pose[:3, 3]) for o in obstacles]
@@ -234,7 +265,7 @@ def main(argv=None) -> int:
     for name, (mean, std, low), n, clear, dur, mid in rows:
         print(f'| {name:<52} | {f"{mean / n * 1e3:.3f} ± {std / n * 1e3:.3f}":>16} | '
               f'{low / n * 1e3:>6.3f} | {clear:>13} | {dur:>8} | {mid:>7} |')
-    print(f'| {"target with avoidance (default scene)":<52} | {"<= 2":>16} | {"":>6} | '
+    print(f'| {"target with avoidance (default scene)":<52} | {"<= 0.3":>16} | {"":>6} | '
           f'{">= 2.00":>13} | {"":>8} | {"":>7} |')
     print()
     print(f'| {"full-robot clearance check incl. FK, best of runs":<52} | {"µs / config":>16} |')
