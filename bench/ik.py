@@ -483,6 +483,16 @@ def single_and_batch(args, out) -> None:
                 lat, Qs = np.concatenate(lat), np.vstack(Qs)
                 rows.append(fmt_row(f'{name}, single (seeded by previous point)', len(P), lat,
                                     quality(P, Qs)))
+                if name == 'ours':   # the same, 50 times over: a p99 of 6 500 calls, not 130
+                    lat, Qs = [], []
+                    for _ in range(50):
+                        for n in paper_cases():
+                            l_, q_ = run(OursTracking(solver), paper_circle(n))
+                            lat.append(l_)
+                            Qs.append(q_)
+                    lat, Qs = np.concatenate(lat), np.vstack(Qs)
+                    rows.append(fmt_row(f'{name}, single (seeded by previous point), 50 rounds',
+                                        len(lat), lat, quality(np.vstack([P] * 50), Qs)))
             else:
                 lat = np.empty(len(P))
                 Qs = np.empty_like(Q)
@@ -508,9 +518,9 @@ def single_and_batch(args, out) -> None:
     # batch
     out()
     out(f'| batch (solve_batch) | targets | ours ({ours.threads} threads) | ours targets/s '
-        '| ours, 1 thread '
+        '| ours, 1 thread | ours, single calls (solve per row) '
         '| numpy-ours | numpy-ours targets/s | solved | max error |')
-    out('|---|---|---|---|---|---|---|---|---|')
+    out('|---|---|---|---|---|---|---|---|---|---|')
     one = IkSolver(MODEL, threads=1)
     P_big = np.vstack([P_fk] * max(1, 100_000 // len(P_fk)))
     Q_big = np.vstack([Q] * max(1, 100_000 // len(P_fk)))
@@ -530,8 +540,13 @@ def single_and_batch(args, out) -> None:
             times[name] = (best, res)
         t, res = times['ours']
         one_s, ref_s = times['one'][0], times['ref'][0]
+        m = min(len(P), 20_000)            # single calls over the first rows, same seeds
+        t0 = time.perf_counter()
+        for i in range(m):
+            ours.solve(P[i], seed=None if seeds is None else seeds[i])
+        single = m / (time.perf_counter() - t0)
         out(f'| {label} | {len(P)} | {t * 1e3:.1f} ms | {len(P) / t:,.0f} '
-            f'| {len(P) / one_s:,.0f}/s '
+            f'| {len(P) / one_s:,.0f}/s | {single:,.0f}/s '
             f'| {ref_s * 1e3:.0f} ms | {len(P) / ref_s:,.0f} | {int(res.ok.sum())} '
             f'| {np.nanmax(res.error_m):.1e} m |')
 

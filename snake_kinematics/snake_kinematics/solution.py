@@ -36,7 +36,8 @@ class BatchSolution(NamedTuple):
     solve_batch's answer, one row per target.
 
     solve_batch's answer, row i for target i: q (N, 6), branch (N,), elbows (N, 2),
-    h (N,), insertion (N,), error_m (N,), method (N,) str, ok (N,) bool; errors (N,) holds
+    h (N,), insertion (N,), error_m (N,), method (N,) str ('geometric', 'dls' or '' where
+    the row failed; a numpy str array on the compiled path), ok (N,) bool; errors (N,) holds
     the UnreachableError of a failed row (None where ok).
     """
 

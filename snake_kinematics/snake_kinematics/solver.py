@@ -285,7 +285,7 @@ class IkSolver:
                             np.where(found, out[:, C.OUT_H], np.nan),
                             np.where(found, out[:, C.OUT_Q], np.nan),
                             np.where(found, out[:, C.OUT_ERR], np.nan),
-                            np.where(found, 'geometric', '').astype(object), found.copy(),
+                            np.where(found, 'geometric', ''), found.copy(),
                             [None] * n)
         for i in np.nonzero(~found)[0].tolist():
             fill_row(self, res, i, P[i], None if seeds is None else S[i], weights, insertion,
