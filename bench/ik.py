@@ -436,21 +436,24 @@ def cold_start(out) -> None:
     The kernels' compile time into an empty cache, and their load time from it, each in a
     fresh process (import of numba and the package not included).
     """
-    code = ('from snake_kinematics import compiled as c; import time; t = time.perf_counter(); '
-            'c.warm_up(); print(time.perf_counter() - t)')
+    code = ('from snake_kinematics import compiled as c; from snake_planner import compiled as p; '
+            'import time; t = time.perf_counter(); c.warm_up(); t1 = time.perf_counter(); '
+            'p.warm_up(); print(t1 - t, time.perf_counter() - t1)')
     with tempfile.TemporaryDirectory(prefix='snake-numba-') as d:
         env = {**os.environ, 'SNAKE_NUMBA_CACHE_DIR': d}
-        cold = float(subprocess.run([sys.executable, '-c', code], env=env, check=True,
-                                    capture_output=True,
-                                    text=True).stdout.split()[-1])
-        warm = float(subprocess.run([sys.executable, '-c', code], env=env, check=True,
-                                    capture_output=True,
-                                    text=True).stdout.split()[-1])
+        cold = [float(v) for v in subprocess.run(
+            [sys.executable, '-c', code], env=env, check=True, capture_output=True,
+            text=True).stdout.split()[-2:]]
+        warm = [float(v) for v in subprocess.run(
+            [sys.executable, '-c', code], env=env, check=True, capture_output=True,
+            text=True).stdout.split()[-2:]]
     out()
-    out('| kernel start (numba, fresh process) | seconds |')
-    out('|---|---|')
-    out(f'| cold: compile into an empty cache (what ./snake setup does once) | {cold:.1f} s |')
-    out(f'| warm: load from the cache (every node start) | {warm:.2f} s |')
+    out('| kernel start (numba, fresh process) | IK kernels | planner kernels (clearance, '
+        'edge costs) |')
+    out('|---|---|---|')
+    out(f'| cold: compile into an empty cache (what ./snake setup does once) | {cold[0]:.1f} s '
+        f'| {cold[1]:.1f} s |')
+    out(f'| warm: load from the cache (every node start) | {warm[0]:.2f} s | {warm[1]:.2f} s |')
 
 
 def single_and_batch(args, out) -> None:
@@ -621,6 +624,9 @@ def teleop_cycle(out, cycles=600) -> None:
 
     obstacles = load_scene(scene_path('default'))
     ref = IkSolver(MODEL, compiled=False)
+    q_start = np.array([0.0, 0.2, 0.4, 0.3, 0.2, 0.1])
+    for solver in (teleop.solve, lambda model, p, **kw: ref.solve(p, **kw)):
+        solver(MODEL, tip_position(MODEL, q_start), seed=q_start)   # the solvers made first
     results = {}
     for name in ('ours', 'numpy-ours'):
         spent = {'solve': 0.0, 'project': 0.0, 'clearance': 0.0, 'tip FK': 0.0}
@@ -646,7 +652,7 @@ def teleop_cycle(out, cycles=600) -> None:
             core = teleop.TeleopCore(MODEL, teleop.TeleopConfig.for_model(MODEL))
             core.set_obstacles(obstacles)
             core.world.clearance = timed('clearance', core.world.clearance)
-            core.set_joint_state(np.array([0.0, 0.2, 0.4, 0.3, 0.2, 0.1]))
+            core.set_joint_state(q_start)
             t = 10 ** 9
             lat = []
             for k in range(cycles):
