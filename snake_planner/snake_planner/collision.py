@@ -335,14 +335,20 @@ class CollisionWorld:
             self._caps[i] = cached
         return cached[1]
 
-    def clearance(self, Q: np.ndarray, cap: float = np.inf) -> Clearance:
-        """Minimum link-obstacle distance of each configuration of Q (K, n) (see Clearance)."""
+    def clearance(self, Q: np.ndarray, cap: float = np.inf, floor: float = -np.inf) -> Clearance:
+        """
+        Return the minimum link-obstacle distance of each configuration of Q (K, n).
+
+        See Clearance. floor (m): the compiled path may report a distance below floor as an
+        upper bound (a link inside a box or mesh as -link_radius, without coal's depth), for
+        callers that only compare with a margin >= floor; -inf (the default): exact.
+        """
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         K = Q.shape[0]
         if not self.obstacles:
             return Clearance(np.full(K, np.inf), np.full(K, -1), np.full(K, -1))
         if self.compiled:
-            return self._clearance_compiled(Q, cap)
+            return self._clearance_compiled(Q, cap, floor)
         A, B = self._segments_one(Q[0]) if K == 1 else link_segments(self.model, Q)
         d = self._cores.distances(A, B)
         upper = d - self.link_radius
@@ -374,7 +380,7 @@ class CollisionWorld:
             values.append(self._distance_functors(i, L)[o](pose, poses[o], request, result))
         return values
 
-    def _clearance_compiled(self, Q: np.ndarray, cap: float) -> Clearance:
+    def _clearance_compiled(self, Q: np.ndarray, cap: float, floor: float) -> Clearance:
         """clearance() by the compiled fast path, coal for the pairs it leaves open."""
         K, n = Q.shape
         if n != self.model.n_joints:
@@ -386,8 +392,8 @@ class CollisionWorld:
         need = np.empty((K, n * m), dtype=np.uint8)
         dist = np.empty(K)
         arg = np.empty(K, dtype=np.int64)
-        pending = C.clearance_rows(np.ascontiguousarray(Q), *self.kernel_arrays, float(cap), pts,
-                                   exact, need, dist, arg)
+        pending = C.clearance_rows(np.ascontiguousarray(Q), *self.kernel_arrays, float(cap),
+                                   float(floor), pts, exact, need, dist, arg)
         if pending:
             ks, j = np.nonzero(need)
             links, obs = j // m, j % m

@@ -286,7 +286,7 @@ def _pair_exact(pts, k, i, m, radius, kinds, cores, frames, dims, tris, planes, 
 
 @njit(cache=True, nogil=True)
 def clearance_rows(Q, joints, radius, kinds, cores, frames, dims, tris, planes, edges, offs,
-                   cap, pts, exact, need, dist, arg):
+                   cap, floor, pts, exact, need, dist, arg):
     """
     Fill the clearance of every configuration of Q (K, n); return how many pairs need coal.
 
@@ -294,7 +294,9 @@ def clearance_rows(Q, joints, radius, kinds, cores, frames, dims, tris, planes, 
     capsules' radius (m); kinds (M,), cores (M, CORE_SIZE), frames (M, FRAME_SIZE), dims
     (M, 3) (box half-extents), tris (T, 9), planes (F, 4) (outward n.x <= c), edges (E, 6)
     (meshes in base_link), offs (M, 6) each mesh's [start, end) in tris, planes and edges;
-    cap (m). Out: pts (K, n + 1, 3) the chain's joint origins; exact (K, n * M) per pair,
+    cap (m); floor (m): a link segment entering a box or mesh (distance <= -radius) is given
+    -radius, an upper bound, instead of coal's depth when -radius < floor (-inf: never).
+    Out: pts (K, n + 1, 3) the chain's joint origins; exact (K, n * M) per pair,
     link-major: the exact distance where the pair's lower bound is at most min(cap, the best
     upper bound), else that lower bound (collision.py's rule); need (K, n * M) 1 where coal
     must give the exact value; dist (K,), arg (K,) the minimum over exact and its pair (the
@@ -325,8 +327,11 @@ def clearance_rows(Q, joints, radius, kinds, cores, frames, dims, tris, planes, 
                     v = _pair_exact(pts, k, i, m, radius, kinds, cores, frames, dims, tris,
                                     planes, edges, offs)
                     if math.isnan(v):
-                        need[k, j] = 1             # coal: penetration or a cylinder's end
-                        pending += 1
+                        if kinds[m] != CYLINDER_K and -radius < floor:
+                            exact[k, j] = -radius  # inside a box or mesh: below the floor
+                        else:
+                            need[k, j] = 1         # coal: penetration or a cylinder's end
+                            pending += 1
                     else:
                         exact[k, j] = v
                 if exact[k, j] < best:
@@ -412,7 +417,8 @@ def warm_up() -> float:
         offs[3] = (0, 1, 0, 1, 0, 1)
         K, n, M = Q.shape[0], Q.shape[1], kinds.shape[0]
         args = (joints, 0.002, kinds, cores, frames, dims, tris, planes, edges, offs)
-        clearance_rows(Q, *args, math.inf, np.empty((K, n + 1, 3)), np.empty((K, n * M)),
+        clearance_rows(Q, *args, math.inf, -math.inf, np.empty((K, n + 1, 3)),
+                       np.empty((K, n * M)),
                        np.empty((K, n * M), dtype=np.uint8), np.empty(K),
                        np.empty(K, dtype=np.int64))
         pair_table(Q, *args, np.empty((K, n + 1, 3)), np.empty((K, n * M)))

@@ -200,7 +200,8 @@ class _Planner:
         """
         families = [self.family(p, insertion, k) for k, p in enumerate(P)]
         res = self.world.clearance(np.vstack(families),
-                                   cap=self.world.margin + self.opt.soft_clearance)
+                                   cap=self.world.margin + self.opt.soft_clearance,
+                                   floor=self.world.margin)   # below the margin: dropped
         out, start = [], 0
         for k, Q in enumerate(families):
             sl = slice(start, start + Q.shape[0])
@@ -208,6 +209,8 @@ class _Planner:
             dist, link, obstacle = res.distance[sl], res.link[sl], res.obstacle[sl]
             keep = dist >= self.world.margin
             if not np.any(keep):
+                exact = self.world.clearance(Q)   # exact again (below the floor: bounds)
+                dist, link, obstacle = exact.distance, exact.link, exact.obstacle
                 b = int(np.argmax(dist))
                 raise PlanningError(
                     'blocked', f'via-point {k} {np.round(P[k], 6).tolist()} m is blocked: the '

@@ -215,3 +215,18 @@ def test_plans_equal_the_reference_paths(scene, monkeypatch):
         np.testing.assert_allclose(a.via_times, b.via_times, rtol=0, atol=1e-12)
         assert a.report.min_clearance_m == pytest.approx(b.report.min_clearance_m, abs=1e-9)
         assert a.report.min_clearance_m >= MODEL.clearance_margin - 1e-9
+
+
+def test_floor_gives_upper_bounds_below_it_only():
+    """clearance(..., floor=margin): exact at and above the floor, <= floor below it."""
+    obstacles = random_scene(3) + load_scene(scene_path('default'))
+    Q = configurations(3, 3000)
+    fast = CollisionWorld(MODEL, obstacles)
+    margin = fast.margin
+    exact = CollisionWorld(MODEL, obstacles, compiled=False).clearance(Q, cap=margin + 0.01)
+    got = fast.clearance(Q, cap=margin + 0.01, floor=margin)
+    above = exact.distance >= margin + 1e-9
+    np.testing.assert_allclose(got.distance[above], exact.distance[above], rtol=0, atol=1e-9)
+    assert np.all(got.distance[~above] <= margin + 1e-9)
+    assert np.all(got.distance >= exact.distance - 1e-9)        # an upper bound, never lower
+    assert np.count_nonzero(~above) > 100
