@@ -681,7 +681,7 @@ def teleop_cycle(out, cycles=600) -> None:
     out(f'| mean per cycle | {a[0].mean():.1f} µs | {b[0].mean():.1f} µs |')
     for key in a[1]:
         out(f'| of it: {key} (mean per cycle) | {a[1][key]:.1f} µs | {b[1][key]:.1f} µs |')
-    out(f'| of it: the cycle\'s own Python and numpy | '
+    out("| of it: the cycle's own Python and numpy | "
         f'{a[0].mean() - sum(a[1].values()):.1f} µs '
         f'| {b[0].mean() - sum(b[1].values()):.1f} µs |')
     out('| target | ≤ 30 µs | |')

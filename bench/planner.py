@@ -24,8 +24,8 @@ from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
 from snake_kinematics import IkSolver
 from snake_kinematics.geometric import ik_family, solve
-from snake_planner import planning
 from snake_msgs_bridge.testing.machine import describe
+from snake_planner import planning
 from snake_planner.collision import coal_geometry, CollisionWorld
 from snake_planner.obstacles import load_scene, scene_path
 from snake_planner.planning import plan, PlannerOptions, PlanningError
