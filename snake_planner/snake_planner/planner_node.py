@@ -58,6 +58,7 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
 from __future__ import annotations
 
 import dataclasses
+import gc
 import sys
 import threading
 import time
@@ -85,7 +86,7 @@ from .plan_process import PlanProcess
 from .planner_state import Job, JobSlot, JointStateWatch, OwnCommands
 from .planning import PlannerOptions, PlanningError
 from .smooth import PROFILES, rest_is_clear, then
-from .stream import Halt, SetpointStream
+from .stream import favour_threads, Halt, SetpointStream
 from .timing import Trajectory
 
 
@@ -687,10 +688,31 @@ class PlannerNode(Node):
         self._stream.watch(self._watch_inputs, self.joint_state_timeout / 4)
 
 
+def started_for_streaming(**kwargs) -> PlannerNode:
+    """
+    Build the node, then make its process fit to stream (the executable's start-up).
+
+    The stream thread's stalls, measured with timestamps inside it (docs/streaming.md): a
+    full garbage collection (up to 100 ms with every object of the start-up in the
+    oldest generation; it runs in whichever thread allocates) and a GIL or DDS lock held
+    by a thread of this process that the OS descheduled. So the start-up's objects are
+    frozen out of the collector (gc.freeze: only objects made later are ever scanned; the
+    start-up's garbage, if any, is kept) and
+    the other threads get nice -20 (stream.favour_threads) where allowed. Not done for
+    a node built inside another process (tests), whose threads are not its own.
+    """
+    node = PlannerNode(**kwargs)
+    gc.freeze()   # (no gc.collect() first: it took 0.2-3 s on the loaded test machine)
+    favoured = favour_threads()
+    node.get_logger().debug(f'{favoured} threads at nice -20; the stream thread real-time: '
+                            f'{node._stream.realtime}')
+    return node
+
+
 def main(args=None) -> None:
     # the stream thread waits at most this long (s) for the GIL the planning worker holds
     sys.setswitchinterval(2e-4)
-    spin_node(PlannerNode, args, fatal_what='cannot start', logger_name='planner_node')
+    spin_node(started_for_streaming, args, fatal_what='cannot start', logger_name='planner_node')
 
 
 if __name__ == '__main__':

@@ -72,6 +72,34 @@ def realtime_priority(priority: int = 10) -> bool:
         return False
 
 
+def favour_threads(nice: int = -20) -> int:
+    """
+    Give every thread of this process not under a real-time policy the nice value `nice`.
+
+    Linux (/proc/self/task), needs root or CAP_SYS_NICE for a negative value; returns how
+    many threads were changed (0 where that is not allowed). Meant for a process whose
+    real-time stream thread needs what the others hold: the GIL (a Python thread the OS
+    descheduled while holding it stalls the stream until it runs again) and the DDS
+    reader's and writer's locks (Fast DDS' own threads). A nice thread is still scheduled
+    fairly, so unlike a real-time policy it cannot starve the machine. Threads started
+    later inherit the nice value of the thread that starts them.
+    """
+    changed = 0
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return 0
+    for tid in tids:
+        try:
+            if os.sched_getscheduler(tid) in (os.SCHED_FIFO, os.SCHED_RR):
+                continue
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+            changed += 1
+        except (AttributeError, OSError):
+            pass   # not allowed, or the thread has ended
+    return changed
+
+
 class SetpointStream:
 
     def __init__(

@@ -123,3 +123,53 @@ def test_a_final_halt_stops_to_rest_even_while_a_plan_is_pending():
         assert_within_limits(rec)
     finally:
         s.close()
+
+
+
+FAVOUR_CHILD = """
+import json, os, threading
+from snake_planner.stream import favour_threads, realtime_priority
+ready, done = threading.Event(), threading.Event()
+rt = {}
+def real_time():
+    rt['tid'], rt['ok'] = threading.get_native_id(), realtime_priority()
+    ready.set()
+    done.wait()
+threads = [threading.Thread(target=real_time), threading.Thread(target=done.wait)]
+for t in threads:
+    t.start()
+ready.wait()
+changed = favour_threads()
+rows = []
+for tid in os.listdir('/proc/self/task'):
+    with open(f'/proc/self/task/{tid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    rows.append((int(tid), int(fields[16]), int(fields[38])))   # nice, policy
+done.set()
+for t in threads:
+    t.join()
+print(json.dumps({'rt': rt, 'changed': changed, 'rows': rows}))
+"""
+
+
+def test_favour_threads_renices_every_thread_but_the_real_time_one():
+    """Every non-real-time thread gets nice -20 where allowed (read back from /proc)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    # a child process: favour_threads changes every thread of the process it runs in
+    out = json.loads(subprocess.run([sys.executable, '-c', FAVOUR_CHILD], capture_output=True,
+                                    text=True, timeout=60, check=True).stdout)
+    rt_tid, rt_ok, rows = out['rt']['tid'], out['rt']['ok'], out['rows']
+    allowed = os.geteuid() == 0 or rt_ok   # CAP_SYS_NICE allows both
+    assert len(rows) >= 3   # the main thread, the real-time one, a plain one
+    for tid, nice, policy in rows:
+        if tid == rt_tid and rt_ok:
+            assert (policy, nice) == (os.SCHED_FIFO, 0)   # left as it was
+        elif allowed:
+            assert (policy, nice) == (os.SCHED_OTHER, -20), (tid, nice, policy)
+        else:
+            assert nice == 0
+    assert out['changed'] == (len(rows) - int(rt_ok) if allowed else 0)
