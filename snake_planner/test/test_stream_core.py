@@ -125,7 +125,6 @@ def test_a_final_halt_stops_to_rest_even_while_a_plan_is_pending():
         s.close()
 
 
-
 FAVOUR_CHILD = """
 import json, os, threading
 from snake_planner.stream import favour_threads, realtime_priority
