@@ -205,7 +205,8 @@ def streaming_run(root: Path, rate: float, args, logdir: Path) -> dict:
         b = len(s.commands)
         d = np.diff(stamps(s.commands[a:b])) * 1e-9
         out['preempt'] = (
-            (d.max(), np.percentile(d, 99), len(d), time.monotonic() - t_req) if len(d) else None
+            (d.max(), np.percentile(d, 99), len(d), time.monotonic() - t_req,
+             int(np.sum(d > 1.5 / rate))) if len(d) else None
         )
         # stop after /joint_states stop: plan the circle, kill the robot mid-motion
         s.probe.spin_for(1.0)
@@ -450,13 +451,14 @@ def main() -> None:
         print(
             '| rate Hz | variant | period p50 / p99 / max ms | largest gap ms '
             f'({args.requests} pre-empting '
-            'requests, 20 via-points, smooth) | p99 gap ms | stop after /joint_states stop: '
+            'requests, 20 via-points, smooth) | p99 gap ms | gaps > 1.5 periods / gaps | '
+            'stop after /joint_states stop: '
             'stop sent, '
             'stop time s, travel, bound time s, bound travel, last setpoint at rest, '
             'last setpoint after the last '
             f'state s |'
         )
-        print('|---|---|---|---|---|---|')
+        print('|---|---|---|---|---|---|---|')
     for rate in args.rates:
         for name, root in roots.items():
             r = streaming_run(root, rate, args, logdir)
@@ -469,13 +471,14 @@ def main() -> None:
             jit = f'{j[0] * 1e3:.2f} / {j[1] * 1e3:.2f} / {j[2] * 1e3:.1f}' if j else '-'
             pre = f'{p[0] * 1e3:.1f}' if p else '-'
             p99 = f'{p[1] * 1e3:.1f}' if p else '-'
+            late = f'{p[4]} / {p[2]}' if p else '-'
             stop = (
                 f'{st[0]}, {st[1]:.3f}, {st[2]:.4f}, {st[3]:.3f}, {st[4]:.4f}, {st[5]}, '
                 f'{st[6]:.3f}'
                 if st
                 else '-'
             )
-            print(f'| {rate:g} | {name} | {jit} | {pre} | {p99} | {stop} |', flush=True)
+            print(f'| {rate:g} | {name} | {jit} | {pre} | {p99} | {late} | {stop} |', flush=True)
     if args.queries:
         print(f'\nTorque query round trip, 100 points, {args.queries} queries one at a time '
               '(publish -> answer and status received; raw client)')
