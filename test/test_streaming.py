@@ -8,6 +8,8 @@ coal distances). The thresholds are loose (a shared, loaded test machine); bench
 measures the real figures.
 """
 
+import os
+
 from geometry_msgs.msg import Point, Pose, PoseArray
 import numpy as np
 import pytest
@@ -103,6 +105,16 @@ def arrays(commands):
     return ns, q, qd
 
 
+def thread_scheduling(pid: int) -> list[tuple[int, int]]:
+    """Return (policy, nice) of every thread of process `pid`, read from /proc."""
+    rows = []
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        with open(f'/proc/{pid}/task/{tid}/stat') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+        rows.append((int(fields[38]), int(fields[16])))
+    return rows
+
+
 def test_fifty_preempting_requests_never_pause_the_stream(start_node):
     procs = start_stack(start_node, profile='smooth')
     with Probe('stream_probe') as probe:
@@ -114,6 +126,10 @@ def test_fifty_preempting_requests_never_pause_the_stream(start_node):
         circle = paper_circle(20)
         first_plan(probe, statuses, circle[:10], 1_000)
         assert probe.spin_until(lambda: len(commands) > 20, 10.0)
+        if os.geteuid() == 0:   # allowed: the stream thread real-time, every other one nice -20
+            rows = thread_scheduling(procs['planner_node'].pid)
+            assert sum(policy == os.SCHED_FIFO for policy, _ in rows) == 1, rows
+            assert all(nice == -20 for policy, nice in rows if policy != os.SCHED_FIFO), rows
         begin = len(commands)
         sent = []
         for k in range(50):  # pre-empting requests every 40 ms, 5 via-points each
