@@ -77,7 +77,6 @@ from snake_msgs_bridge.on_demand import header_stamp, OnDemandSubscription
 from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.stamps import time_to_ns
-from snake_msgs_bridge.topics import deeper
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 
 from .collision import CollisionWorld
@@ -92,7 +91,6 @@ from .timing import Trajectory
 
 
 REQUEST_SEQ = 'request_seq'   # status key: the n-th plan request this node received (from 1)
-COMMAND_HISTORY_S = 1.0   # /snake/joint_command writer history (s of setpoints at rate_hz)
 
 
 class PlannerNode(Node):
@@ -245,13 +243,9 @@ class PlannerNode(Node):
         self._status_pub = self.create_publisher(topics.PLAN_STATUS.msg_class,
                                                  topics.PLAN_STATUS.name,
                                                  topics.PLAN_STATUS.qos)
-        # a writer history of about a second of setpoints: a reliable Fast DDS writer whose
-        # history is full of samples some reader has not acknowledged yet blocks publish()
-        # (up to its max_blocking_time, 100 ms) in the stream thread (depth is local to the
-        # writer: every reader of the topic's profile still matches)
-        self._cmd_pub = self.create_publisher(
-            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
-            deeper(topics.JOINT_COMMAND.qos, int(COMMAND_HISTORY_S * float(rate_hz))))
+        self._cmd_pub = self.create_publisher(topics.JOINT_COMMAND.msg_class,
+                                              topics.JOINT_COMMAND.name,
+                                              topics.JOINT_COMMAND.qos)
         # read when needed (a request, a streamed setpoint, the idle watch), not per message
         self._joint_states = OnDemandSubscription(self, topics.JOINT_STATES)
         self._commands = OnDemandSubscription(self, topics.JOINT_COMMAND)
