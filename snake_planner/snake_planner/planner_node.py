@@ -77,6 +77,7 @@ from snake_msgs_bridge.on_demand import header_stamp, OnDemandSubscription
 from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.topics import deeper
 from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 
 from .collision import CollisionWorld
@@ -91,6 +92,7 @@ from .timing import Trajectory
 
 
 REQUEST_SEQ = 'request_seq'   # status key: the n-th plan request this node received (from 1)
+COMMAND_HISTORY_S = 0.2   # /snake/joint_command writer history (s of setpoints at rate_hz)
 
 
 class PlannerNode(Node):
@@ -243,9 +245,14 @@ class PlannerNode(Node):
         self._status_pub = self.create_publisher(topics.PLAN_STATUS.msg_class,
                                                  topics.PLAN_STATUS.name,
                                                  topics.PLAN_STATUS.qos)
-        self._cmd_pub = self.create_publisher(topics.JOINT_COMMAND.msg_class,
-                                              topics.JOINT_COMMAND.name,
-                                              topics.JOINT_COMMAND.qos)
+        # the writer keeps COMMAND_HISTORY_S of setpoints: a reliable reader that missed one
+        # has it resent only while the writer still holds it, and it learns of the miss at
+        # the writer's next heartbeat (every 20 ms, the shipped DDS profile); the topic's
+        # depth of 10 is 10 ms at 1000 Hz (depth is local to the writer: every reader of the
+        # topic's profile still matches)
+        self._cmd_pub = self.create_publisher(
+            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+            deeper(topics.JOINT_COMMAND.qos, int(COMMAND_HISTORY_S * float(rate_hz))))
         # read when needed (a request, a streamed setpoint, the idle watch), not per message
         self._joint_states = OnDemandSubscription(self, topics.JOINT_STATES)
         self._commands = OnDemandSubscription(self, topics.JOINT_COMMAND)
