@@ -585,3 +585,13 @@ def test_an_unknown_profile_is_refused_at_start(probe):
     with pytest.raises(ValueError,
                        match="profile must be one of \\['stop_at_via_points', 'smooth'\\]"):
         probe.start(PlannerNode, profile='fastest')
+
+
+def test_the_command_writer_keeps_a_fifth_of_a_second_of_setpoints(probe):
+    """At 1000 Hz 200 setpoints (the topic's 10 are 10 ms), reliability as the topic's."""
+    node = probe.start(PlannerNode, rate_hz=1000.0)
+    name = '/' + topics.JOINT_COMMAND.name
+    pubs = [p for p in node.publishers if p.topic_name == name]
+    assert [p.qos_profile.depth for p in pubs] == [200]
+    assert pubs[0].qos_profile.reliability == topics.JOINT_COMMAND.qos.reliability
+    assert pubs[0].qos_profile.durability == topics.JOINT_COMMAND.qos.durability
