@@ -43,6 +43,12 @@ SERIAL = {
     # teleop_node's command grid and command-to-motion wall time against the straight-line
     # bound (failed under 3 workers at load 8..9)
     'test/test_system_teleop.py': 'latency and real-time margins',
+    # the tip's speed over wall time: robot_node plays the setpoints back by their stamps and
+    # falls behind when teleop_node's ticks come late, so a loaded machine slows the tip
+    # (0.0093 for 0.01 m/s in the parallel phase at 3 workers); fitting the setpoints' stamps
+    # instead would check teleop_node's grid, not that the robot moves at the commanded speed
+    'snake_planner/test/test_teleop_node.py::'
+    'test_constant_twist_moves_the_tip_at_the_commanded_speed': 'tip speed over wall time',
 }
 
 #: Files that take longest, handed to the workers first (longest-first packing keeps one

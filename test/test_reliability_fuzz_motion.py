@@ -347,15 +347,16 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
     @bursts(pose_arrays(-0.35, 0.35, max_poses=3), 10)
     def burst(messages):
         first = h.received[topics.PLAN_REQUEST.name] + 1
+        start = len(h.statuses)   # a burst's answers come after it is sent: key only those
         assert h.send_all(topics.PLAN_REQUEST, messages)
         seqs = range(first, first + len(messages))
         assert h.received[topics.PLAN_REQUEST.name] == seqs[-1]
         assert h.probe.spin_until(
             lambda: all(
                 by_request(
-                    h.statuses).get(
+                    h.statuses[start:]).get(
                     k, ((),))[0] for k in seqs), 60.0)
-        keyed = by_request(h.statuses)
+        keyed = by_request(h.statuses[start:])
         for k, msg in zip(seqs, messages):
             answers = keyed[k][0]
             assert len(answers) == 1, ('not exactly one answer',

@@ -145,6 +145,12 @@ def test_signal_mid_stream_leaves_a_complete_file(start_node, tmp_path, sig):
                       params={'output': str(path), 'topics': "['/joint_states']"})
     with Probe('recorder_signal_probe') as probe:
         assert probe.wait_for_subscribers(topics.JOINT_STATES, timeout=20.0), proc.output()
+        # our writer has matched the recorder's reader; the recorder's latched status says when
+        # its reader has matched our writer too (until then the first messages can be lost, and
+        # the 200 counted below would not all be the recorder's to keep)
+        matches = probe.subscribe(topics.RECORDER_STATUS)
+        assert probe.spin_until(lambda: matches and int(
+            status_values(matches[-1])[topics.JOINT_STATES.resolved()]) >= 1, 20.0), proc.output()
         sent = []
 
         def tick():
