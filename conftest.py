@@ -18,7 +18,9 @@ run a lighter count in the suite use their full count (`./snake bench full_count
 """
 import os
 from pathlib import Path
+import resource
 import sys
+import time
 
 import pytest
 from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain
@@ -118,6 +120,32 @@ def pytest_collection_modifyitems(session, config, items):
     rank = {f: k for k, f in enumerate(LONG_FIRST)}
     keep.sort(key=lambda item: rank.get(item.nodeid.split('::', 1)[0], len(rank)))  # stable
     items[:] = keep
+
+
+def _cpu_s() -> float:
+    """CPU seconds (user + sys) of this process and of its children that have ended."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
+        resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """
+    With SNAKE_TEST_CPU=FILE, append each test's CPU and wall seconds to FILE.<pid>.
+
+    One line per test: node id, CPU s (this pytest process and the node processes it started
+    and reaped: setup + call + teardown, a module fixture's cost in its first test), wall s.
+    `python -m testkit.cpu_report FILE` sums them per file.
+    """
+    out = os.environ.get('SNAKE_TEST_CPU')
+    if not out:
+        yield
+        return
+    cpu, wall = _cpu_s(), time.monotonic()
+    yield
+    with open(f'{out}.{os.getpid()}', 'a') as f:
+        f.write(f'{item.nodeid}\t{_cpu_s() - cpu:.3f}\t{time.monotonic() - wall:.3f}\n')
 
 
 @pytest.hookimpl(hookwrapper=True)
