@@ -280,11 +280,11 @@ def plan_request(points, stamp_ns):
     return msg
 
 
-def good_plan(h, stamp_ns):
-    # robot_node runs on the test's executor: while the test itself works (hypothesis, checks)
-    # no /joint_states are sent, and planner_node, which reads their reception times, rightly
-    # calls them stale; a few fresh ones first
-    h.probe.spin_for(0.2)
+def good_plan(h, stamp_ns, settle=0.2):
+    # planner_node reads the reception times of /joint_states and rightly calls them stale
+    # after a pause: a few fresh ones from robot_node first (settle s); without a robot the
+    # caller has just sent a fresh state itself (settle 0: waiting would only age it)
+    h.probe.spin_for(settle)
     start = len(h.statuses)
     assert h.send_all(topics.PLAN_REQUEST, [plan_request([GOOD_TIP], stamp_ns)])
     want = plan_request([GOOD_TIP], stamp_ns).header.stamp
@@ -454,7 +454,7 @@ def test_planner_node_survives_fuzzed_joint_states_and_obstacle_sets(planner):
     def fresh_good_plan(stamp_ns):
         assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)])
         sent['good_states'] += 1
-        good_plan(h, stamp_ns)
+        good_plan(h, stamp_ns, settle=0.0)
 
     @bursts(joint_states(NAMES, -3.5, 3.5), 20, LIGHT_TOTAL)
     def joint_burst(messages):
