@@ -1,0 +1,60 @@
+"""
+Which tests the suite's two phases run, and in what order (read by conftest.py and `snake`).
+
+SERIAL: the timing-sensitive tests `./snake test` runs alone after the parallel phase, each
+with its reason. LONG_FIRST: the files handed to the parallel workers first. This module has
+no side effects (no domain lease, no rclpy), so the `snake` script can ask it for the serial
+phase's files (`python -m testkit.phases`) and let pytest collect only those.
+"""
+
+#: Timing-sensitive tests, run alone after the parallel phase (node ids or files), each
+#: with the reason. The first four failed in a full serial run on a machine loaded to
+#: 7..13 (the other helpers' builds and tests), so parallel workers on 2 cores would make
+#: them flaky; the last two failed in the parallel phase. Everything else passed in both.
+SERIAL = {
+    # 5000 msg/s streams into real recorder processes, stopped at random moments
+    'test/test_system_recorder_stress.py': 'recorder stress',
+    # publishing rates and stamp grids of robot_node measured over 10 s
+    'test/test_system_dynamics.py::test_robot_node_rates_over_10_s_from_stamps': 'rates',
+    # SIGKILL/restart of each node mid-motion, with a bounded allowance for late states
+    'test/test_reliability_restarts.py': 'real-time margins after restarts',
+    # command continuity of a pre-empting plan (planning in the request callback)
+    'test/test_reliability_fuzz_motion.py::'
+    'test_planner_commands_stay_continuous_through_bursts_of_requests': 'real-time margins',
+    # teleop_node's command grid and command-to-motion wall time against the straight-line
+    # bound (failed under 3 workers at load 8..9)
+    'test/test_system_teleop.py': 'latency and real-time margins',
+    # the tip's speed over wall time: robot_node plays the setpoints back by their stamps and
+    # falls behind when teleop_node's ticks come late, so a loaded machine slows the tip
+    # (0.0093 for 0.01 m/s in the parallel phase at 3 workers); fitting the setpoints' stamps
+    # instead would check teleop_node's grid, not that the robot moves at the commanded speed
+    'snake_planner/test/test_teleop_node.py::'
+    'test_constant_twist_moves_the_tip_at_the_commanded_speed': 'tip speed over wall time',
+}
+
+#: Files that take longest, handed to the workers first (longest-first packing keeps one
+#: late long file from being the tail of the parallel phase). Order only; nothing skipped.
+LONG_FIRST = (
+    'snake_kinematics/test/test_geometric_ik.py',
+    'test/test_replay_bags.py',
+    'test/test_reliability_fuzz_motion.py',
+    'test/test_demo.py',
+    'test/test_parameters_live.py',
+    'test/test_multi_host.py',
+    'test/test_teleop_property.py',
+    'test/test_viewer_page.py',
+    'test/test_reliability_fuzz_queries.py',
+    'test/test_reliability_safety.py',
+    'test/test_startup_errors.py',
+    'test/test_reliability_fuzz_bridge.py',
+    'snake_planner/test/test_planner_nodes.py',
+)
+
+
+def serial_files() -> list:
+    """Return the files that hold the tests of SERIAL, sorted, each once."""
+    return sorted({key.split('::', 1)[0] for key in SERIAL})
+
+
+if __name__ == '__main__':
+    print(' '.join(serial_files()))
