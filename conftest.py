@@ -10,8 +10,8 @@ domain.
 
 Phases (`./snake test` runs both, see the `snake` script): `--snake-phase parallel` keeps
 the tests that tolerate a loaded machine (run under xdist), `--snake-phase serial` keeps the
-timing-sensitive ones listed in SERIAL (testkit/phases.py; run alone afterwards); the default `all` keeps
-every test, as a plain `python -m pytest` always did.
+timing-sensitive ones listed in SERIAL (testkit/phases.py; run alone afterwards); the default
+`all` keeps every test, as a plain `python -m pytest` always did.
 
 Counts: `--full-counts` (or SNAKE_FULL_COUNTS=1) makes the property and stress tests that
 run a lighter count in the suite use their full count (`./snake bench full_counts`).
@@ -29,11 +29,13 @@ from testkit.phases import LONG_FIRST, SERIAL
 _LEASE = lease_domain()
 isolate_environment(_LEASE.domain_id)
 
+
 def pytest_addoption(parser):
     group = parser.getgroup('snake')
     group.addoption('--snake-phase', choices=('all', 'parallel', 'serial'), default='all',
                     help='all tests (default), only those that run in parallel, or only the '
-                         'timing-sensitive ones (conftest.SERIAL) that ./snake test runs alone')
+                         'timing-sensitive ones (testkit/phases.py SERIAL) that ./snake test '
+                         'runs alone')
     group.addoption('--full-counts', action='store_true',
                     help='property and stress tests run their full counts (SNAKE_FULL_COUNTS=1)')
 
