@@ -158,7 +158,9 @@ def test_signal_mid_stream_leaves_a_complete_file(start_node, tmp_path, sig):
             probe.publish(topics.JOINT_STATES, joint_state(k))
             sent.append(k)
 
-        probe.node.create_timer(0.002, tick)
+        # 200 Hz: a recorder the loaded machine delays by up to 250 ms still holds 150 of the
+        # 200 sent before the signal (at 500 Hz a 160 ms lag at load 9 left 121)
+        probe.node.create_timer(0.005, tick)
         assert probe.spin_until(lambda: len(sent) >= 200, timeout=30.0)
         proc.proc.send_signal(sig)       # while messages keep flowing
         assert probe.spin_until(lambda: not proc.alive(), timeout=20.0)
@@ -170,8 +172,8 @@ def test_signal_mid_stream_leaves_a_complete_file(start_node, tmp_path, sig):
         msgs = [msg for _, _, _, msg in reader.iter_decoded_messages()]
     ks = [m.header.stamp.nanosec for m in msgs]   # joint_state(k) is stamped 1 s + k ns
     assert summary.statistics.message_count == len(msgs) >= 150
-    # reliable transport: once matched, nothing is lost up to the stop
-    assert ks == list(range(ks[0], ks[0] + len(ks)))
+    # reliable transport: once matched (both ways), nothing is lost from the first up to the stop
+    assert ks == list(range(len(ks)))
 
 
 @pytest.mark.partial_recordings
