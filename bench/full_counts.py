@@ -26,19 +26,19 @@ ROOT = Path(__file__).resolve().parent.parent
 TESTS = (
     ('test/test_teleop_property.py::'
      'test_every_setpoint_keeps_cap_line_limits_and_clearance_from_random_starts',
-     'random start poses', 250, 1000),
+     'random start poses', 125, 1000),
     ('test/test_reliability_fuzz_motion.py', 'fuzzed msgs (obstacle, planner in, teleop)',
      500, 2000),
     ('test/test_reliability_fuzz_queries.py', 'fuzzed messages per subscription', 500, 2000),
     ('test/test_reliability_fuzz_bridge.py::test_description_node_survives_fuzzed_joint_states',
      'fuzzed /joint_states', 500, 2000),
-    ('test/test_system_recorder_stress.py', 'recorder runs stopped by a signal', 20, 50),
+    ('test/test_system_recorder_stress.py', 'recorder runs stopped by a signal', 12, 50),
     ('test/test_reliability_safety.py::test_planned_samples_keep_limits_and_clearance_over_'
      'random_scenes', 'random scenes', 100, 200),
     ('snake_kinematics/test/test_geometric_ik.py::'
      'test_family_intervals_match_a_dense_scan_of_h', 'FK-sampled targets', 20, 60),
     ('snake_kinematics/test/test_geometric_ik.py::'
-     'test_dls_refinement_where_the_family_has_no_in_limit_member', 'targets', 6, 20),
+     'test_dls_refinement_where_the_family_has_no_in_limit_member', 'targets', 3, 20),
 )
 
 

@@ -1,10 +1,11 @@
 """
 Stress: the real recorder process, stopped by a signal at a random moment.
 
-20 runs (50 with --full-counts: ./snake bench full_counts), each recording a 5000 msg/s stream
+12 runs (50 with --full-counts: ./snake bench full_counts), each recording a 5000 msg/s stream
 (bursts of 50 messages every 10 ms) and stopped by SIGINT or SIGTERM at a random moment — half
 of the signals sent between two publishes of a burst, half between bursts. Chunk sizes vary
-(16 KiB .. 1 MiB) so stops fall both inside the first chunk and after several.
+(16 KiB .. 1 MiB, by turns: every size with both kinds of stop in any 8 runs) so stops fall
+both inside the first chunk and after several.
 
 Each file must be finished and read alike by rosbags and mcap + mcap_ros2 with counts equal
 to its summary (recording_readers.check_recording); every message listed must decode to
@@ -33,7 +34,7 @@ from snake_msgs_bridge.testing.probe import Probe
 pytestmark = pytest.mark.system
 
 FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
-RUNS = 50 if FULL_COUNTS else 20
+RUNS = 50 if FULL_COUNTS else 12
 PARALLEL = 3
 RATE_HZ = 5000
 BURST = 50                          # messages per burst; a burst every BURST / RATE_HZ s
@@ -69,7 +70,7 @@ def one_run(i: int, tmp_path, seed: int) -> dict:
     sig = rng.choice([signal.SIGINT, signal.SIGTERM])
     mid_burst = i % 2 == 0
     stop_after = rng.uniform(0.05, 0.6)           # s of streaming before the signal
-    chunk = rng.choice([16 << 10, 64 << 10, 256 << 10, 1 << 20])
+    chunk = (16 << 10, 64 << 10, 256 << 10, 1 << 20)[(i // 2) % 4]   # i % 2: the stop's kind
     proc = NodeProcess('snake_msgs_bridge', 'recorder', tmp_path / f'run_{i}.log',
                        params={'output': str(path), 'topics': f"['{topic}']", 'chunk_size': chunk,
                                'queue_depth': QUEUE_DEPTH},

@@ -1,7 +1,7 @@
 """
 Property test of the teleoperation core over random start poses.
 
-250 random start poses in ./snake test, 1000 with --full-counts (./snake bench full_counts):
+125 random start poses in ./snake test, 1000 with --full-counts (./snake bench full_counts):
 q = 0 exactly, near-stretched, next to joint limits, next to obstacles, anywhere; and random
 command sequences (Twist, absolute targets, master + clutch), run in process on the core's grid.
 
@@ -26,7 +26,7 @@ from testkit.teleop_scenarios import CAP_TOL, LINE_TOL, run_scenario, start_pose
 MODEL = default_model()
 KINDS = ('zero', 'stretched', 'limits', 'obstacles', 'random')
 FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
-SCENARIOS = 1000 if FULL_COUNTS else 250
+SCENARIOS = 1000 if FULL_COUNTS else 125   # 25 of each kind in the suite
 
 
 @pytest.fixture(scope='module')

@@ -376,7 +376,9 @@ def test_dls_refinement_where_the_family_has_no_in_limit_member():
     # symmetric construction can't hold, yet the full chain reaches these targets
     m = narrowed(bend_2=(0.5, 1.0), bend_4=(-0.2, 0.2))
     rng = np.random.default_rng(13)
-    Q = rng.uniform(m.lower, m.upper, size=(20 if FULL_COUNTS else 6, 6))
+    # 3 in the suite: each target's refine=False classification costs ~3 CPU s (the joint-limit
+    # nearest point, snake_kinematics.jacobian.nearest_reachable)
+    Q = rng.uniform(m.lower, m.upper, size=(20 if FULL_COUNTS else 3, 6))
     for q in Q:
         p = tip_position(m, q)
         assert not ik_family(m, p)
