@@ -452,7 +452,11 @@ def test_planner_node_survives_fuzzed_joint_states_and_obstacle_sets(planner):
         sent['commands'] += len(messages)
 
     def fresh_good_plan(stamp_ns):
-        assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, stamp_ns=1)])
+        # a robot at rest: zero velocities (planner_node starts a motion from /joint_states
+        # only when they show the robot at rest; a state without velocities would need a
+        # second one at the same place)
+        assert h.send_all(topics.JOINT_STATES, [arrays_to_joint_state(NAMES, GOOD_Q, np.zeros(6),
+                                                                      stamp_ns=1)])
         sent['good_states'] += 1
         good_plan(h, stamp_ns, settle=0.0)
 

@@ -20,7 +20,7 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
   the motion streamed; with profile 'smooth' also `profile`, the one that ran, and the
   smooth_* report or smooth_refused; the default's values are unchanged) or
   ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, stale_joint_states,
-  no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link', 'obstacle',
+  robot_moving, no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link', 'obstacle',
   'best_clearance_m'. Every request gets exactly one answer; every status carries
   'request_seq' (the n-th request received, from 1: stamps may repeat), and a later status
   for a request already answered (its motion stopped or re-planned) says 'follow_up' true.
@@ -47,7 +47,11 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
   stop_distance (largest joint travel). The empty request itself gets OK 'cancelled' (or
   ERROR 'empty_request' when nothing runs). After stale states the rest setpoint is
   forgotten: the next request is planned from fresh /joint_states (a restarted robot
-  reports its initial pose). Requests while the states are stale, or the obstacles
+  reports its initial pose). A motion planned from /joint_states starts only once they
+  show the robot at rest (no joint faster than SETTLED_SPEED, by the reported velocities,
+  else by the change of position between states; a robot still playing an earlier stop
+  would otherwise be commanded back to where it was): the request waits for that up to
+  SETTLE_TIMEOUT_S, then gets ERROR 'robot_moving' (joint_speed). Requests while the states are stale, or the obstacles
   unknown, are refused with that reason. robot_node's own behaviour on a silent command
   stream (coast velocity_timeout, then hold) stays the last line of defence.
 - Idle cost: /joint_states and /snake/joint_command are read on demand
@@ -71,7 +75,7 @@ from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
-from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.node_inputs import positions_or_log
 from snake_msgs_bridge.on_demand import header_stamp, OnDemandSubscription
 from snake_msgs_bridge.parameters import NodeParameters
@@ -92,6 +96,11 @@ from .timing import Trajectory
 
 
 REQUEST_SEQ = 'request_seq'   # status key: the n-th plan request this node received (from 1)
+#: a robot whose fastest joint is no faster (m/s or rad/s) is at rest: a motion from idle
+#: starts at its /joint_states only then (at 0.01 rad/s the start is a velocity step of
+#: 0.01 and an acceleration of 1 rad/s^2 at 100 Hz, well inside the limits)
+SETTLED_SPEED = 0.01
+SETTLE_TIMEOUT_S = 2.0   # longest wait (s) for that before a request is refused
 COMMAND_HISTORY_S = 0.2   # /snake/joint_command writer history (s of setpoints at rate_hz)
 
 
@@ -323,11 +332,15 @@ class PlannerNode(Node):
         """
         if not self._joint_states.poll():
             return False
-        q = positions_or_log(self._joint_states.latest(), self.model.joint_names,
-                             self.get_logger())
+        msg = self._joint_states.latest()
+        q = positions_or_log(msg, self.model.joint_names, self.get_logger())
         if q is None:
             return False
-        if self._states.took(q):
+        try:
+            qd = joint_state_to_arrays(msg, self.model.joint_names).velocity
+        except MessageError:
+            qd = None   # positions valid, velocities not: the speed comes from positions
+        if self._states.took(q, qd, self._joint_states.received_ns):
             self.get_logger().info(f'{topics.JOINT_STATES.name} arrive again')
         return True
 
@@ -533,6 +546,8 @@ class PlannerNode(Node):
                     f'no {topics.JOINT_STATES.name} received yet',
                     {})
                 return True
+            if start[1] == 'joint_states' and (start := self._settled_start(job)) is None:
+                return True   # answered: still moving, or cancelled meanwhile
             prefix = Trajectory(self.model.joint_names, start[0], [])
             extra.setdefault('start', start[1])
             self._joint_states.reset_gap()   # the stream watches for silences from here on
@@ -574,6 +589,38 @@ class PlannerNode(Node):
         meta['via_times'] = offset + timed.via_times
         self._report_plan(job, result, timed, shown, extra)
         return True
+
+    def _settled_start(self, job: 'Job') -> tuple[np.ndarray, str] | None:
+        """
+        Wait (planning thread) until /joint_states show the robot at rest; return the start.
+
+        A motion from idle that starts at /joint_states (not at our own last setpoint)
+        starts from rest, so it starts only from a robot at rest: no joint faster than
+        SETTLED_SPEED, by the reported velocities (else by the change of position between
+        states). A robot still catching up with an earlier stop, or moved by another node,
+        would otherwise be commanded from a pose it has already left, a step back in
+        the command stream. After SETTLE_TIMEOUT_S the request is refused ('robot_moving').
+        """
+        deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        while True:
+            self._poll_joint_states()
+            start = self._states.start(self.resume_tolerance)
+            if start is not None and (start[1] == 'last_setpoint'
+                                      or self._states.settled(SETTLED_SPEED)):
+                return start
+            if job.cancelled is not None:
+                return None   # _run reports it
+            if time.monotonic() >= deadline:
+                speed = self._states.speed
+                self._job_error(job, 'robot_moving',
+                                f'refused: {topics.JOINT_STATES.name} show the robot moving '
+                                f'for {SETTLE_TIMEOUT_S:g} s (fastest joint '
+                                f'{"unknown" if speed is None else f"{speed:.4f}"}); a motion '
+                                'from idle starts only from a robot at rest',
+                                {'joint_speed': -1.0 if speed is None else speed,
+                                 'settled_speed': SETTLED_SPEED})
+                return None
+            time.sleep(0.01)
 
     def _report_plan(self, job, result, timed, motion, extra: dict) -> None:
         if not job.answer():

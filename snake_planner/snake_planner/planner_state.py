@@ -38,15 +38,38 @@ class JointStateWatch:
         self.timeout_s = float(timeout_s)
         self._lock = threading.Lock()
         self.q: np.ndarray | None = None   # newest valid configuration
+        self.q_ns: int | None = None   # its reception time (ns)
+        self.speed: float | None = None   # its fastest joint (m/s or rad/s), None: unknown
         self.rest: np.ndarray | None = None   # where our last motion came to rest
         self.stale = False
 
-    def took(self, q: np.ndarray) -> bool:
-        """Take a valid state `q`; return True when it ends a silence (they were stale)."""
+    def took(self, q: np.ndarray, qd: np.ndarray | None = None,
+             received_ns: int | None = None) -> bool:
+        """
+        Take a valid state `q`; return True when it ends a silence (they were stale).
+
+        `qd`: its reported velocities (m/s or rad/s) or None when the state has none; the
+        speed is then the finite difference from the previous state over the reception
+        times `received_ns` (ns), unknown for the first state or one received at once.
+        """
+        q = np.asarray(q, dtype=float)
         with self._lock:
-            self.q = np.asarray(q, dtype=float)
+            if qd is not None and np.all(np.isfinite(qd)):
+                self.speed = float(np.max(np.abs(qd), initial=0.0))
+            elif (self.q is not None and received_ns is not None and self.q_ns is not None
+                  and received_ns > self.q_ns):
+                self.speed = float(np.max(np.abs(q - self.q), initial=0.0)
+                                   / ((received_ns - self.q_ns) * 1e-9))
+            else:
+                self.speed = None
+            self.q, self.q_ns = q, received_ns
             back, self.stale = self.stale, False
         return back
+
+    def settled(self, speed: float) -> bool:
+        """Whether the newest state shows the robot at rest (no joint faster than `speed`)."""
+        with self._lock:
+            return self.speed is not None and self.speed <= speed
 
     def silence(self, silence_ns: int | None) -> dict | None:
         """

@@ -67,6 +67,25 @@ def test_a_motion_from_idle_starts_at_our_rest_pose_only_while_the_robot_is_near
     assert watch.start(0.5)[1] == 'joint_states'
 
 
+def test_the_robot_counts_as_at_rest_by_its_velocities_else_by_its_positions():
+    watch = JointStateWatch(0.5)
+    q = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    assert not watch.settled(0.01)                      # nothing known yet
+    watch.took(q, np.array([0.0, 0.0, -0.02, 0.0, 0.0, 0.0]), 10 * MS)
+    assert not watch.settled(0.01) and watch.settled(0.02)
+    watch.took(q, np.zeros(6), 20 * MS)
+    assert watch.settled(0.01)
+    # no velocities: the change of position over the reception times (0.001 rad in 10 ms)
+    watch.took(q + [0.0, 0.001, 0.0, 0.0, 0.0, 0.0], None, 30 * MS)
+    assert watch.speed == pytest.approx(0.1) and not watch.settled(0.01)
+    watch.took(q + [0.0, 0.001, 0.0, 0.0, 0.0, 0.0], None, 40 * MS)
+    assert watch.speed == 0.0 and watch.settled(0.01)
+    watch.took(q, None, 40 * MS)                        # received at once: speed unknown
+    assert watch.speed is None and not watch.settled(0.01)
+    watch.took(q, np.array([np.nan] * 6), 50 * MS)      # unusable velocities: by positions
+    assert watch.speed == 0.0
+
+
 def test_resting_ends_on_a_silence_or_another_commander():
     watch = JointStateWatch(0.5)
     watch.took(np.zeros(6))
