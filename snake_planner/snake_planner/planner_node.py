@@ -20,8 +20,8 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
   the motion streamed; with profile 'smooth' also `profile`, the one that ran, and the
   smooth_* report or smooth_refused; the default's values are unchanged) or
   ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, stale_joint_states,
-  robot_moving, no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link', 'obstacle',
-  'best_clearance_m'. Every request gets exactly one answer; every status carries
+  robot_moving, no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link',
+  'obstacle', 'best_clearance_m'. Every request gets exactly one answer; every status carries
   'request_seq' (the n-th request received, from 1: stamps may repeat), and a later status
   for a request already answered (its motion stopped or re-planned) says 'follow_up' true.
 - /snake/joint_command (JointState: position + velocity) at rate_hz (50-1000 Hz) while a
@@ -51,8 +51,8 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
   show the robot at rest (no joint faster than SETTLED_SPEED, by the reported velocities,
   else by the change of position between states; a robot still playing an earlier stop
   would otherwise be commanded back to where it was): the request waits for that up to
-  SETTLE_TIMEOUT_S, then gets ERROR 'robot_moving' (joint_speed). Requests while the states are stale, or the obstacles
-  unknown, are refused with that reason. robot_node's own behaviour on a silent command
+  SETTLE_TIMEOUT_S, then gets ERROR 'robot_moving' (joint_speed). Requests while the
+  states are stale, or the obstacles unknown, are refused with that reason. robot_node's own behaviour on a silent command
   stream (coast velocity_timeout, then hold) stays the last line of defence.
 - Idle cost: /joint_states and /snake/joint_command are read on demand
   (snake_msgs_bridge.on_demand): taken at a request, at every streamed setpoint and, while
