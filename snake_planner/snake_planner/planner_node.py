@@ -52,8 +52,9 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
   else by the change of position between states; a robot still playing an earlier stop
   would otherwise be commanded back to where it was): the request waits for that up to
   SETTLE_TIMEOUT_S, then gets ERROR 'robot_moving' (joint_speed). Requests while the
-  states are stale, or the obstacles unknown, are refused with that reason. robot_node's own behaviour on a silent command
-  stream (coast velocity_timeout, then hold) stays the last line of defence.
+  states are stale, or the obstacles unknown, are refused with that reason. robot_node's
+  own behaviour on a silent command stream (coast velocity_timeout, then hold) stays the
+  last line of defence.
 - Idle cost: /joint_states and /snake/joint_command are read on demand
   (snake_msgs_bridge.on_demand): taken at a request, at every streamed setpoint and, while
   our last setpoint is held for resuming, every joint_state_timeout / 4; no timer runs
