@@ -126,10 +126,11 @@ def test_fifty_preempting_requests_never_pause_the_stream(start_node):
         circle = paper_circle(20)
         first_plan(probe, statuses, circle[:10], 1_000)
         assert probe.spin_until(lambda: len(commands) > 20, 10.0)
-        if os.geteuid() == 0:   # allowed: the stream thread real-time, every other one nice -20
+        if os.geteuid() == 0:   # allowed: the stream thread real-time; by default (thread_nice
+            # 0) every other thread left at nice 0, so no other process is starved
             rows = thread_scheduling(procs['planner_node'].pid)
             assert sum(policy == os.SCHED_FIFO for policy, _ in rows) == 1, rows
-            assert all(nice == -20 for policy, nice in rows if policy != os.SCHED_FIFO), rows
+            assert all(nice == 0 for policy, nice in rows if policy != os.SCHED_FIFO), rows
         begin = len(commands)
         sent = []
         for k in range(50):  # pre-empting requests every 40 ms, 5 via-points each

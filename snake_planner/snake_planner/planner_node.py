@@ -119,6 +119,17 @@ class PlannerNode(Node):
             lo=50.0,
             hi=1000.0,
         )
+        self.thread_nice = declare(
+            'thread_nice',
+            0,
+            'Nice value the executable gives every thread of its process but the real-time '
+            'stream thread at start, where allowed (0: left as they are). A negative value '
+            'favours the executor and DDS threads the stream thread waits on over every other '
+            'process of the machine, the robot controller and this node\'s planning child '
+            'included: only for a machine that runs little else (docs/streaming.md)',
+            lo=-20,
+            hi=19,
+        )
         self.options = PlannerOptions()
 
         def option(name, cast):
@@ -752,15 +763,16 @@ def started_for_streaming(**kwargs) -> PlannerNode:
     oldest generation; it runs in whichever thread allocates) and a GIL or DDS lock held
     by a thread of this process that the OS descheduled. So the start-up's objects are
     frozen out of the collector (gc.freeze: only objects made later are ever scanned; the
-    start-up's garbage, if any, is kept) and
-    the other threads get nice -20 (stream.favour_threads) where allowed. Not done for
-    a node built inside another process (tests), whose threads are not its own.
+    start-up's garbage, if any, is kept); with the read-only parameter thread_nice < 0
+    the other threads get that nice value (stream.favour_threads) where allowed. Not done
+    for a node built inside another process (tests), whose threads are not its own.
     """
     node = PlannerNode(**kwargs)
     gc.freeze()   # (no gc.collect() first: it took 0.2-3 s on the loaded test machine)
-    favoured = favour_threads()
-    node.get_logger().debug(f'{favoured} threads at nice -20; the stream thread real-time: '
-                            f'{node._stream.realtime}')
+    if node.thread_nice != 0:
+        favoured = favour_threads(int(node.thread_nice))
+        node.get_logger().info(f'{favoured} threads at nice {node.thread_nice}; the stream '
+                               f'thread real-time: {node._stream.realtime}')
     return node
 
 
