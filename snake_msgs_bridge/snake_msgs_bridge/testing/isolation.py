@@ -149,5 +149,7 @@ class NodeProcess:
             self.proc.wait()
 
     def output(self) -> str:
-        self._log.flush()
+        """Return what the process wrote so far (also after stop(), which closes the log)."""
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(errors='replace')
