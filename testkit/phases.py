@@ -30,6 +30,11 @@ SERIAL = {
     # instead would check teleop_node's grid, not that the robot moves at the commanded speed
     'snake_planner/test/test_teleop_node.py::'
     'test_constant_twist_moves_the_tip_at_the_commanded_speed': 'tip speed over wall time',
+    # Ctrl-C must land while the demo's study runs (about 13 s after its 'plan through' line);
+    # twice in fresh-clone runs' parallel phase the demo finished first and exited 0 (open:
+    # docs/known_limits.md)
+    'test/test_demo.py::test_ctrl_c_stops_every_node_and_leaves_a_valid_recording':
+        'a signal inside a time window',
 }
 
 #: Files that take longest, handed to the workers first (longest-first packing keeps one

@@ -125,7 +125,7 @@ class PlannerNode(Node):
             'Nice value the executable gives every thread of its process but the real-time '
             'stream thread at start, where allowed (0: left as they are). A negative value '
             'favours the executor and DDS threads the stream thread waits on over every other '
-            'process of the machine, the robot controller and this node\'s planning child '
+            "process of the machine, the robot controller and this node's planning child "
             'included: only for a machine that runs little else (docs/streaming.md)',
             lo=-20,
             hi=19,
