@@ -161,15 +161,20 @@ def test_page_shows_robot_and_obstacles_posed_by_joint_states(viewer_stack, tmp_
     app.refresh()
     out = (ARTEFACTS or tmp_path) / 'viewer.png'
     out.parent.mkdir(parents=True, exist_ok=True)
-    image = screenshot(f'http://127.0.0.1:{app.port}/', out)
-    assert image.shape[:2] == (HEIGHT, WIDTH)
     pts = np.array([T[:3, 3] for T in world_link_poses(model, q).values()])
     px = project(pts, app.framing.position, app.framing.look_at, np.deg2rad(75.0))
     lo, hi = np.floor(px.min(axis=0)).astype(int) - 5, np.ceil(px.max(axis=0)).astype(int) + 5
     assert (lo >= 0).all() and (hi[0] < WIDTH - 330) and hi[1] < HEIGHT, \
         f'robot off screen: {lo} {hi}'
-    region = image[lo[1]:hi[1], lo[0]:hi[0]]
-    robot_px = robot_coloured(region).sum()
+    # up to three renders: once, on the loaded machine, the page was shot while the whole
+    # scene was still faded in (every object at a few % contrast); the checks are the same
+    for _ in range(3):
+        image = screenshot(f'http://127.0.0.1:{app.port}/', out)
+        assert image.shape[:2] == (HEIGHT, WIDTH)
+        region = image[lo[1]:hi[1], lo[0]:hi[0]]
+        robot_px = robot_coloured(region).sum()
+        if robot_px > 300:
+            break
     outside = image[:, :WIDTH - 330].copy()
     outside[lo[1]:hi[1], lo[0]:hi[0]] = 1.0
     outside[:160, :320] = 1.0    # viser's 'software WebGL' notice (grey text on white)
