@@ -131,17 +131,21 @@ def test_ctrl_c_stops_every_node_and_leaves_a_valid_recording(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, '-m', 'demo', '--points', '30', '--out', str(out)], cwd=ROOT,
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
-    domain, lines = None, []
+    domain, lines, nodes = None, [], None
     for line in proc.stdout:
         lines.append(line)
         m = re.search(r'ROS_DOMAIN_ID=(\d+)', line)
         domain = m.group(1) if m else domain
-        if 'plan through' in line:   # the study is running: all nodes are up
+        if 'nodes: done' in line and domain is not None:
+            # the seven nodes (the demo itself set the variable at run time, so /proc does not
+            # show it); a node's own children (planner_node forks its plan process) are not
+            # counted as nodes. Counted here, so that the signal below follows its line at once
+            # (counted after it, on the loaded machine the demo had finished before the signal)
+            nodes = _nodes_with_domain(domain)
+        if 'plan through' in line:   # the study is running
             break
-    # the seven nodes (the demo itself set the variable at run time, so /proc does not show it);
-    # a node's own children (planner_node forks its plan process) are not counted as nodes
-    assert domain is not None and len(_nodes_with_domain(domain)) == 7, ''.join(lines)
     proc.send_signal(2)  # SIGINT, as Ctrl-C
+    assert nodes is not None and len(nodes) == 7, ''.join(lines)
     rest, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, ''.join(lines) + rest
     assert _processes_with_domain(domain) == [], 'orphaned processes'
