@@ -7,6 +7,7 @@ other tools (rosbags + pinocchio).
 import os
 from pathlib import Path
 import re
+import signal
 import subprocess
 import sys
 
@@ -130,7 +131,10 @@ def test_ctrl_c_stops_every_node_and_leaves_a_valid_recording(tmp_path):
     out = tmp_path / 'run'
     proc = subprocess.Popen(
         [sys.executable, '-m', 'demo', '--points', '30', '--out', str(out)], cwd=ROOT,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ),
+        # SIGINT as a shell gives it: an ignored SIGINT is inherited across exec, and in the
+        # full suite's processes something had left it ignored (the demo then ran to its end)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     domain, lines, nodes = None, [], None
     for line in proc.stdout:
         lines.append(line)
