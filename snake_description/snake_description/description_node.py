@@ -8,7 +8,7 @@ All outputs are in base_link, stamped with the joint state's stamp.
 
 /joint_states are taken raw (serialized) and read with snake_msgs_bridge.cdr_joint_state,
 the outputs written as CDR bytes (cdr_geometry): no Python message is built at 100 Hz. A
-state that cannot be used is logged with its typed reason (node_inputs.positions_or_log:
+state that cannot be used is logged with its typed reason (node_inputs.raw_positions_or_log:
 the same checks and reasons as for a message; 'bad_cdr' for bytes that hold no JointState)
 and otherwise ignored.
 """
@@ -17,12 +17,10 @@ from __future__ import annotations
 from rclpy.node import Node
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.cdr_geometry import PointStampedEncoder, PoseArrayEncoder
-from snake_msgs_bridge.cdr_joint_state import decode_joint_state, JointStateReader
-from snake_msgs_bridge.errors import MessageError
-from snake_msgs_bridge.node_inputs import positions_or_log, THROTTLE_S
+from snake_msgs_bridge.cdr_joint_state import JointStateReader
+from snake_msgs_bridge.node_inputs import raw_positions_or_log
 from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.spin import spin_node
-from snake_msgs_bridge.stamps import time_to_ns
 from std_msgs.msg import String
 
 from .kinematics import frame_poses
@@ -52,19 +50,9 @@ class DescriptionNode(Node):
         self._description_pub.publish(String(data=self.urdf))
 
     def _on_joint_state(self, raw: bytes) -> None:
-        got = self._reader.positions(raw, check_stamp=True)
-        if got is None:   # not the usual state: decoded and checked in full (or rejected)
-            try:
-                msg = decode_joint_state(raw)
-            except MessageError as e:
-                self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}',
-                                        throttle_duration_sec=THROTTLE_S)
-                return
-            q = positions_or_log(msg, self.model.joint_names, self.get_logger(),
-                                 check_stamp=True)
-            if q is None:
-                return
-            got = time_to_ns(msg.header.stamp), q
+        got = raw_positions_or_log(self._reader, raw, self.get_logger(), check_stamp=True)
+        if got is None:
+            return
         stamp, q = got
         poses = frame_poses(self.model, q)
         self._tip_pub.publish(self._tip_cdr.encode(stamp, poses[-1, :3, 3]))

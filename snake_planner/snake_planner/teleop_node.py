@@ -25,12 +25,12 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.cdr_joint_state import decode_joint_state, JointStateReader
+from snake_msgs_bridge.cdr_joint_state import JointStateReader
 from snake_msgs_bridge.diagnostics import ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
-from snake_msgs_bridge.node_inputs import positions_or_log, THROTTLE_S
+from snake_msgs_bridge.node_inputs import raw_positions_or_log
 from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
 
@@ -256,19 +256,10 @@ class TeleopNode(Node):
             self._on_timer()
 
     def _on_joint_state(self, raw: bytes) -> None:
-        got = self._reader.positions(raw)
-        if got is not None:
-            q = got[1]
-        else:   # not the usual state: decoded and checked in full (or rejected)
-            try:
-                msg = decode_joint_state(raw)
-            except MessageError as e:
-                self.get_logger().error(f'rejected /joint_states ({e.reason}): {e}',
-                                        throttle_duration_sec=THROTTLE_S)
-                return
-            q = positions_or_log(msg, self.model.joint_names, self.get_logger())
-            if q is None:
-                return
+        got = raw_positions_or_log(self._reader, raw, self.get_logger())
+        if got is None:
+            return
+        q = got[1]
         was_none = self.core.q is None
         self.core.set_joint_state(q)
         if self._timer.is_canceled() and (was_none or self.core.wants_motion(self._now_ns())):
