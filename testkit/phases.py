@@ -30,6 +30,11 @@ SERIAL = {
     # instead would check teleop_node's grid, not that the robot moves at the commanded speed
     'snake_planner/test/test_teleop_node.py::'
     'test_constant_twist_moves_the_tip_at_the_commanded_speed': 'tip speed over wall time',
+    # setpoint gaps of the real planner_node process while requests pre-empt its motion
+    # (3 periods at 100 Hz): 42.6 and 220.7 ms gaps in the parallel phase of two fresh-clone
+    # runs once its threads were no longer reniced by default (thread_nice 0)
+    'test/test_streaming.py::test_fifty_preempting_requests_never_pause_the_stream':
+        'real-time margins',
     # Ctrl-C must land while the demo's study runs (about 13 s after its 'plan through' line);
     # twice in fresh-clone runs' parallel phase the demo finished first and exited 0 (open:
     # docs/known_limits.md)
