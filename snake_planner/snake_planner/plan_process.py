@@ -10,8 +10,11 @@ in the collision checks and spline fits hold it) even with sys.setswitchinterval
 in a child process the stream keeps its period. The child is forked (it starts at once,
 with the modules already imported; 'spawn' took 3-10 s to import them on a loaded machine,
 delaying the first plan). The fork happens while DDS threads run in the parent; the child
-only runs this module's loop (numpy, coal, pinocchio: no rclpy, no DDS, no logging through
-rcutils), so no lock those threads might hold is ever taken in it. It exits when its pipe
+only runs this module's loop (numpy, coal, pinocchio, numba: no rclpy, no DDS, no logging
+through rcutils), so no lock those threads might hold is ever taken in it. The kernel
+warm-up threads (snake_kinematics.compiled, snake_planner.compiled) are waited for before
+the fork: a lock one of them held at the fork stays held forever in the child (its planning
+hung at its first IK solve, seen in CI: no plan answered for 120 s). It exits when its pipe
 closes (also when the node is killed: the read fails).
 
 Obstacle sets are sent only when they change (by identity of the tuple sent last).
@@ -26,7 +29,9 @@ import threading
 import warnings
 
 import numpy as np
+from snake_kinematics import compiled as ik_kernels
 
+from . import compiled as planner_kernels
 from .planning import PlannerOptions, PlanningError
 
 
@@ -111,6 +116,9 @@ class PlanProcess:
     def __init__(
         self, model_file: str | None, margin: float, options: PlannerOptions, profile: str
     ):
+        # no warm-up thread may hold a lock at the fork (module doc); the child needs both
+        ik_kernels.wait_warm()
+        planner_kernels.wait_warm()
         ctx = multiprocessing.get_context('fork')
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(
@@ -132,7 +140,7 @@ class PlanProcess:
         """
         Plan from `start` through P among `obstacles` in the child.
 
-        Returns (planning.PlanResult, smooth.TimedPlan), with the node's current (live)
+        Returns (planning.Plan, smooth.TimedPlan), with the node's current (live)
         `margin` (m), `options` and `profile`; raises PlanningError as planning.plan does,
         RuntimeError if the child failed.
         """
