@@ -188,8 +188,16 @@ def _assert_continuous(t, q, qd):
     their stamps.
     """
     dt = np.diff(t)[:, None]
-    assert np.all(np.abs(np.diff(q, axis=0)) <= MODEL.velocity_limit * dt * (1 + 1e-6) + 1e-9)
-    assert np.all(np.abs(np.diff(qd, axis=0)) <= MODEL.acceleration_limit * dt * (1 + 1e-6) + 1e-9)
+    for what, x, limit in (('position', q, MODEL.velocity_limit),
+                           ('velocity', qd, MODEL.acceleration_limit)):
+        bad = np.abs(np.diff(x, axis=0)) > limit * dt * (1 + 1e-6) + 1e-9
+        if bad.any():
+            i = int(np.argwhere(bad)[0, 0])
+            k = slice(max(i - 3, 0), i + 5)
+            raise AssertionError(
+                f'{what} step at setpoint {i + 1} of {len(t)}: stamps (s from the first) '
+                f'{np.round(t[k] - t[0], 6).tolist()}, positions {np.round(q[k], 6).tolist()}, '
+                f'velocities {np.round(qd[k], 6).tolist()}')
 
 
 def test_request_is_planned_published_and_streamed(probe):
