@@ -44,7 +44,6 @@ import hashlib
 import os
 from pathlib import Path
 import threading
-import time
 
 import numba
 from numba import njit, prange
@@ -53,6 +52,7 @@ import numpy as np
 from .construction import (A2, BEND_HI, BEND_LO, C_STRAIGHT, D_HI, D_LO, joint_values, L,
                            LIMIT_SNAP, OFF, PHI_HI, PHI_LO, REACH, tip_error, VECTOR_SIZE, Z0)
 from .intervals import family_rows
+from .kernel_warm_up import KernelWarmUp
 from .policy import best_member
 
 _HERE = Path(__file__).resolve().parent
@@ -263,73 +263,49 @@ def family_samples(cv, x, y, z, ds, n_h):
     return q, meta
 
 
-_WARM = {'seconds': None, 'error': None}
-_WARM_LOCK = threading.Lock()
-_WARM_THREAD: list = []
+def _compile_all() -> None:
+    """
+    Call every entry once for the argument types the solver passes.
+
+    (The code depends on the types only, not on a model's values.)
+    """
+    cv = np.zeros(VECTOR_SIZE)
+    cv[L], cv[REACH] = 0.02, 0.08
+    cv[D_LO], cv[D_HI], cv[PHI_LO], cv[PHI_HI] = -0.01, 0.01, -3.0, 3.0
+    w, sq, grid = np.ones(6), np.zeros(6), np.linspace(-0.01, 0.01, 5)
+    x, y, z = 0.03, 0.01, 0.05
+    for has_held, held in ((False, 0.0), (True, 0.0)):
+        solve_one(cv, x, y, z, sq, w, has_held, held, grid)
+        out = np.empty((1, ROW))
+        solve_rows(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid, out)
+        solve_rows_parallel(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid,
+                            out)
+    family_arrays(cv, x, y, z, grid)
+    family_samples(cv, x, y, z, grid, 12)
+    p, q = np.array([x, y, z]), np.empty(6)
+    strided_p, strided_sq = np.zeros((3, 2))[:, 0], np.zeros((6, 2))[:, 0]
+    strided_p[:] = p
+    for pp in (p, strided_p):              # contiguous and strided rows (C and A layout)
+        for ss in (sq, strided_sq):
+            solve_fast(cv, grid, w, pp, ss, np.nan, q)
+    solve_fast.disable_compile()   # other argument types: TypeError, the general path
+
+
+#: this module's warm-up (kernel_warm_up.py): started at import of solver.py, waited for by
+#: IkSolver, so a node has its kernels before its first request
+WARM_UP = KernelWarmUp(_compile_all, 'snake-ik-warm-up')
 
 
 def warm_up() -> float:
-    """
-    Compile (or load from the cache) every entry.
-
-    Compile (or load from the cache) every entry for the argument types the solver
-    passes (the code depends on the types only, not on a model's values). Returns the
-    seconds it took; later calls return at once with the same figure.
-    """
-    with _WARM_LOCK:
-        if _WARM['seconds'] is not None:
-            return _WARM['seconds']
-        t0 = time.perf_counter()
-        cv = np.zeros(VECTOR_SIZE)
-        cv[L], cv[REACH] = 0.02, 0.08
-        cv[D_LO], cv[D_HI], cv[PHI_LO], cv[PHI_HI] = -0.01, 0.01, -3.0, 3.0
-        w, sq, grid = np.ones(6), np.zeros(6), np.linspace(-0.01, 0.01, 5)
-        x, y, z = 0.03, 0.01, 0.05
-        for has_held, held in ((False, 0.0), (True, 0.0)):
-            solve_one(cv, x, y, z, sq, w, has_held, held, grid)
-            out = np.empty((1, ROW))
-            solve_rows(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid, out)
-            solve_rows_parallel(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid,
-                                out)
-        family_arrays(cv, x, y, z, grid)
-        family_samples(cv, x, y, z, grid, 12)
-        p, q = np.array([x, y, z]), np.empty(6)
-        strided_p, strided_sq = np.zeros((3, 2))[:, 0], np.zeros((6, 2))[:, 0]
-        strided_p[:] = p
-        for pp in (p, strided_p):              # contiguous and strided rows (C and A layout)
-            for ss in (sq, strided_sq):
-                solve_fast(cv, grid, w, pp, ss, np.nan, q)
-        solve_fast.disable_compile()   # other argument types: TypeError, the general path
-        _WARM['seconds'] = time.perf_counter() - t0
-        return _WARM['seconds']
-
-
-def _warm_in_background() -> None:
-    try:
-        warm_up()
-    except Exception as e:   # reported by wait_warm (the solver then raises it)
-        _WARM['error'] = e
+    """Compile (or load from the cache) every entry, once per process; the seconds it took."""
+    return WARM_UP.run()
 
 
 def start_warm_up() -> None:
-    """
-    Start `warm_up` on a daemon thread (at import of solver.py).
-
-    Start `warm_up` on a daemon thread (at import of solver.py): by the time a node has
-    made its IkSolver or received its first request the kernels are ready.
-    """
-    with _WARM_LOCK:
-        if _WARM_THREAD or _WARM['seconds'] is not None:
-            return
-        t = threading.Thread(target=_warm_in_background, name='snake-ik-warm-up', daemon=True)
-        _WARM_THREAD.append(t)
-        t.start()
+    """Start `warm_up` on a daemon thread (at import of solver.py)."""
+    WARM_UP.start()
 
 
 def wait_warm() -> float:
     """Block until the kernels are ready (warming up if no thread did); the warm-up seconds."""
-    if _WARM_THREAD:
-        _WARM_THREAD[0].join()
-    if _WARM['error'] is not None:
-        raise _WARM['error']
-    return warm_up()
+    return WARM_UP.wait()

@@ -33,12 +33,11 @@ No rclpy.
 from __future__ import annotations
 
 import math
-import threading
-import time
 
 from numba import njit
 import numpy as np
-from snake_kinematics import compiled as _ik_kernels   # noqa: F401 (sets the cache directory)
+from snake_kinematics import compiled as ik_kernels   # noqa: F401 (sets the cache directory)
+from snake_kinematics.kernel_warm_up import KernelWarmUp
 
 SPHERE_K, BOX_K, CYLINDER_K, MESH_K = 0, 1, 2, 3
 #: cores (M, CORE_SIZE): C (3), d2 = D - C (3), e = |d2|^2, 1/e (0 for a point), point flag, R
@@ -387,68 +386,50 @@ def edge_costs(Qa, Qb, v, a, motion_weight, two_pi, out):
             out[i, j] = max(tv, math.sqrt(ta)) + motion_weight * math.sqrt(norm)
 
 
-_WARM = {'seconds': None, 'error': None}
-_WARM_LOCK = threading.Lock()
-_WARM_THREAD: list = []
+def _compile_all() -> None:
+    """Call every entry once with the argument types CollisionWorld and planning pass."""
+    Q = np.zeros((1, 2))
+    joints = np.array([[1.0, 0.0, 0.1, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.05, 1.0, 0.0]])
+    kinds = np.array([SPHERE_K, BOX_K, CYLINDER_K, MESH_K], dtype=np.int64)
+    cores = np.zeros((4, CORE_SIZE))
+    cores[:, 0] = 0.05
+    cores[:, 7] = 0.0
+    cores[:, 8] = 1.0
+    cores[:, 9] = 0.01
+    frames = np.zeros((4, FRAME_SIZE))
+    frames[:, [0, 4, 8]] = 1.0
+    frames[:, 9] = 0.05
+    dims = np.full((4, 3), 0.01)
+    tris = np.array([[0.05, 0.0, 0.0, 0.06, 0.0, 0.0, 0.05, 0.01, 0.0]])
+    planes = np.array([[0.0, 0.0, 1.0, 0.0]])
+    edges = np.array([[0.05, 0.0, 0.0, 0.06, 0.0, 0.0]])
+    offs = np.zeros((4, 6), dtype=np.int64)
+    offs[3] = (0, 1, 0, 1, 0, 1)
+    K, n, M = Q.shape[0], Q.shape[1], kinds.shape[0]
+    args = (joints, 0.002, kinds, cores, frames, dims, tris, planes, edges, offs)
+    clearance_rows(Q, *args, math.inf, -math.inf, np.empty((K, n + 1, 3)),
+                   np.empty((K, n * M)),
+                   np.empty((K, n * M), dtype=np.uint8), np.empty(K),
+                   np.empty(K, dtype=np.int64))
+    pair_table(Q, *args, np.empty((K, n + 1, 3)), np.empty((K, n * M)))
+    edge_costs(Q, Q, np.ones(n), np.ones(n), 0.1, 2.0 * math.pi, np.empty((K, K)))
+
+
+#: this module's warm-up (snake_kinematics.kernel_warm_up): started at import of
+#: collision.py, waited for by CollisionWorld
+WARM_UP = KernelWarmUp(_compile_all, 'snake-clearance-warm-up')
 
 
 def warm_up() -> float:
-    """Compile (or load from the cache) the entries; the seconds it took (once per process)."""
-    with _WARM_LOCK:
-        if _WARM['seconds'] is not None:
-            return _WARM['seconds']
-        t0 = time.perf_counter()
-        Q = np.zeros((1, 2))
-        joints = np.array([[1.0, 0.0, 0.1, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.05, 1.0, 0.0]])
-        kinds = np.array([SPHERE_K, BOX_K, CYLINDER_K, MESH_K], dtype=np.int64)
-        cores = np.zeros((4, CORE_SIZE))
-        cores[:, 0] = 0.05
-        cores[:, 7] = 0.0
-        cores[:, 8] = 1.0
-        cores[:, 9] = 0.01
-        frames = np.zeros((4, FRAME_SIZE))
-        frames[:, [0, 4, 8]] = 1.0
-        frames[:, 9] = 0.05
-        dims = np.full((4, 3), 0.01)
-        tris = np.array([[0.05, 0.0, 0.0, 0.06, 0.0, 0.0, 0.05, 0.01, 0.0]])
-        planes = np.array([[0.0, 0.0, 1.0, 0.0]])
-        edges = np.array([[0.05, 0.0, 0.0, 0.06, 0.0, 0.0]])
-        offs = np.zeros((4, 6), dtype=np.int64)
-        offs[3] = (0, 1, 0, 1, 0, 1)
-        K, n, M = Q.shape[0], Q.shape[1], kinds.shape[0]
-        args = (joints, 0.002, kinds, cores, frames, dims, tris, planes, edges, offs)
-        clearance_rows(Q, *args, math.inf, -math.inf, np.empty((K, n + 1, 3)),
-                       np.empty((K, n * M)),
-                       np.empty((K, n * M), dtype=np.uint8), np.empty(K),
-                       np.empty(K, dtype=np.int64))
-        pair_table(Q, *args, np.empty((K, n + 1, 3)), np.empty((K, n * M)))
-        edge_costs(Q, Q, np.ones(n), np.ones(n), 0.1, 2.0 * math.pi, np.empty((K, K)))
-        _WARM['seconds'] = time.perf_counter() - t0
-        return _WARM['seconds']
-
-
-def _warm_in_background() -> None:
-    try:
-        warm_up()
-    except Exception as e:   # reported by wait_warm
-        _WARM['error'] = e
+    """Compile (or load from the cache) the entries, once per process; the seconds it took."""
+    return WARM_UP.run()
 
 
 def start_warm_up() -> None:
     """Start `warm_up` on a daemon thread (at import of collision.py)."""
-    with _WARM_LOCK:
-        if _WARM_THREAD or _WARM['seconds'] is not None:
-            return
-        t = threading.Thread(target=_warm_in_background, name='snake-clearance-warm-up',
-                             daemon=True)
-        _WARM_THREAD.append(t)
-        t.start()
+    WARM_UP.start()
 
 
 def wait_warm() -> float:
     """Block until the entries are ready; the warm-up seconds."""
-    if _WARM_THREAD:
-        _WARM_THREAD[0].join()
-    if _WARM['error'] is not None:
-        raise _WARM['error']
-    return warm_up()
+    return WARM_UP.wait()
