@@ -42,3 +42,33 @@ def test_garbage_bytes_are_rejected_and_the_node_keeps_serving():
     finally:
         node.destroy_node()
         probe.close()
+
+
+def test_a_resting_robot_gets_each_state_answered_with_its_own_stamp_and_fk():
+    """Repeated positions (a robot at rest) reuse the previous outputs, restamped: same values."""
+    probe = Probe('description_rest_probe')
+    node = DescriptionNode(context=probe.context)
+    probe.add_node(node)
+    try:
+        tips, poses = probe.subscribe(topics.TIP), probe.subscribe(topics.LINK_POSES)
+        assert probe.wait_for_subscribers(topics.JOINT_STATES)
+        pub = probe.node.create_publisher(JointState, topics.JOINT_STATES.name,
+                                          topics.JOINT_STATES.qos)
+        rest = np.array([0.002, -0.2, 0.3, 0.1, -0.1, 0.05])
+        moved = rest + np.array([0.001, 0.05, -0.1, 0.02, 0.0, 0.01])
+        sent = [(21, rest), (22, rest), (23, rest), (24, moved), (25, moved), (26, rest)]
+        for stamp, q in sent:
+            pub.publish(encode_joint_state(MODEL.joint_names, q, np.zeros(6), stamp_ns=stamp))
+            probe.spin_for(0.02)
+        assert probe.spin_until(lambda: len(tips) == len(sent) and len(poses) == len(sent), 5.0)
+        for (stamp, q), tip, pose_array in zip(sent, tips, poses):
+            expected = frame_poses(MODEL, q)
+            assert time_to_ns(tip.header.stamp) == stamp
+            assert time_to_ns(pose_array.header.stamp) == stamp
+            np.testing.assert_allclose([tip.point.x, tip.point.y, tip.point.z],
+                                       expected[-1, :3, 3], atol=1e-15)
+            for i, pose in enumerate(pose_array.poses, start=1):
+                np.testing.assert_allclose(pose_to_matrix(pose), expected[i], atol=1e-12)
+    finally:
+        node.destroy_node()
+        probe.close()

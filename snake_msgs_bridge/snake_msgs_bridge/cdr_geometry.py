@@ -51,6 +51,19 @@ def quaternions(R: np.ndarray) -> np.ndarray:
     return q / np.sqrt(np.einsum('ij,ij->i', q, q))[:, None]
 
 
+def restamp(encoded: bytes, stamp_ns: int) -> bytes:
+    """
+    Return the CDR message `encoded` with its header's stamp set to stamp_ns (ns).
+
+    For any message these encoders (or cdr_joint_state's) write: the stamp is the first
+    field, right after the 4-byte encapsulation header. Byte-identical to encoding the same
+    values with the new stamp.
+    """
+    buf = bytearray(encoded)
+    struct.pack_into('<iI', buf, 4, *split_stamp(stamp_ns))
+    return bytes(buf)
+
+
 class PointStampedEncoder:
     """Writes PointStamped messages in one frame: encode(stamp_ns, p (3,) m) -> bytes."""
 

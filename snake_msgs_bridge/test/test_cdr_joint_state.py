@@ -15,7 +15,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import JointState
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.cdr_geometry import PointStampedEncoder, PoseArrayEncoder, quaternions
+from snake_msgs_bridge.cdr_geometry import (PointStampedEncoder, PoseArrayEncoder, quaternions,
+                                            restamp)
 from snake_msgs_bridge.cdr_joint_state import (decode_joint_state, encode_joint_state,
                                                JointStateEncoder, JointStateReader)
 from snake_msgs_bridge.errors import MessageError
@@ -201,6 +202,19 @@ def test_geometry_encoders_write_what_rosbags_writes_and_rclpy_reads(frame):
         theirs = STORE.deserialize_cdr(poses, 'geometry_msgs/msg/PoseArray')
         assert bytes(STORE.serialize_cdr(theirs, 'geometry_msgs/msg/PoseArray')) == poses
         assert len(theirs.poses) == n and theirs.header.frame_id == frame
+
+
+@pytest.mark.parametrize('frame', ['base_link', '', 'abc'])
+@pytest.mark.parametrize('new', [0, 1, 999_999_999, 1_765_000_000_123_456_789, 2**31 * 10**9 - 1])
+def test_restamp_is_encoding_with_the_new_stamp(frame, new):
+    Ts = transforms(len(frame))
+    old = 1_765_000_000_000_000_001
+    tip, poses = PointStampedEncoder(frame), PoseArrayEncoder(frame, 6)
+    assert restamp(tip.encode(old, Ts[-1, :3, 3]), new) == tip.encode(new, Ts[-1, :3, 3])
+    assert restamp(poses.encode(old, Ts[:6]), new) == poses.encode(new, Ts[:6])
+    state = encode_joint_state(NAMES, np.full(len(NAMES), 0.3), stamp_ns=old)
+    back = deserialize_message(restamp(state, new), JointState)
+    assert time_to_ns(back.header.stamp) == new and list(back.position) == [0.3] * len(NAMES)
 
 
 def test_raw_publish_and_raw_take_over_dds():
