@@ -24,8 +24,6 @@ import time
 import numpy as np
 from snake_description import default_model
 from snake_description.paths import paper_cases, paper_circle
-from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.netns import HostNetwork, NetnsError
 from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain
@@ -37,7 +35,7 @@ from snake_planner.planning import plan, PlannerOptions
 from snake_planner.smooth import PROFILES, timed_plan
 
 from . import analysis, plots
-from .drive import CASE_STAMP, Driver, StudyError
+from .drive import CASE_STAMP, Driver, StudyError, wait_for_recorder
 from .hosts import round_trip_note, round_trips, wrappers
 from .progress import Phase
 from .report import write_report
@@ -127,26 +125,6 @@ def take_view_screenshot(out: Path, url: str, name: str) -> Path | None:
         return None
 
 
-def wait_for_recorder(probe: Probe, timeout: float = 20.0) -> None:
-    """
-    Wait until the recorder hears every publisher of each recorded topic.
-
-    Until the recorder reports a match with every publisher the graph shows on each recorded topic
-    (its latched /snake/recorder/status), so no first message is missed.
-    """
-    statuses = probe.subscribe(topics.RECORDER_STATUS)
-
-    def matched() -> bool:
-        if not statuses:
-            return False
-        counts = status_values(statuses[-1])
-        return all(int(counts[name]) >= probe.node.count_publishers(name)
-                   for name in counts if name != 'reason')
-
-    if not probe.spin_until(matched, timeout):
-        raise StudyError('the recorder did not match every publisher of the stack')
-
-
 def other_profile(world: CollisionWorld, points: np.ndarray, traj, ran: str) -> dict:
     """
     Return the same request timed by the profile that did not run.
@@ -167,10 +145,10 @@ def other_profile(world: CollisionWorld, points: np.ndarray, traj, ran: str) -> 
             'other_duration_s': float(timed.trajectory.duration), 'other_refused': ''}
 
 
-def drive(probe: Probe, model, cases: list[int], scene: str) -> list[dict]:
-    """Run the study over topics; return study.json's case entries."""
+def drive(probe: Probe, model, cases: list[int], scene: str, started: set) -> list[dict]:
+    """Run the study over topics with the `started` nodes; return study.json's case entries."""
     driver = Driver(probe, model.joint_names, subscribers=2)   # the server and the recorder
-    wait_for_recorder(probe)
+    wait_for_recorder(probe, started)
     if not probe.spin_until(lambda: driver.joint_states, timeout=20.0):
         raise StudyError('no /joint_states from robot_node')
     free_world = CollisionWorld(model, ())
@@ -313,7 +291,8 @@ def main(argv=None) -> int:
                 stack.start(probe, on_ready=lambda name: ph.step())
             if args.view:
                 print(f'[demo] live view: {view_url(args)}')
-            entries = drive(probe, model, cases, args.scene)
+            entries = drive(probe, model, cases, args.scene,
+                            {spec.node_name for spec in stack.specs})
             if args.view:
                 with Phase('screenshot of the live view (headless chromium)'):
                     take_view_screenshot(out, view_url(args), 'viewer.png')

@@ -141,3 +141,34 @@ class Driver:
         if self._status_for(self.torques, stamp, 10.0) is None:
             raise StudyError('the torque node reported success but published no torques')
         return status_values(status)
+
+
+def wait_for_recorder(probe: Probe, started: set, timeout: float = 30.0) -> None:
+    """
+    Wait until the recorder hears every publisher of each recorded topic.
+
+    Until the recorder reports a match with every publisher the graph shows on each recorded topic
+    (its latched /snake/recorder/status), so no first message is missed. A recorded topic
+    whose publisher is one of the `started` nodes (topics.Topic.publisher; ', '-separated
+    names) also waits until the graph shows a publisher on it: endpoints are discovered after
+    the node itself, and with 0 on both sides the recorder could miss a node's first messages
+    (a demo report once said 'none solved': no IK answer was in its recording).
+    """
+    statuses = probe.subscribe(topics.RECORDER_STATUS)
+    needed = {t.resolved(): 1 for t in topics.ALL_TOPICS
+              if started & set(t.publisher.split(', '))}
+
+    def matched() -> bool:
+        if not statuses:
+            return False
+        counts = status_values(statuses[-1])
+        for name in counts:
+            if name == 'reason':
+                continue
+            publishers = probe.node.count_publishers(name)
+            if publishers < needed.get(name, 0) or int(counts[name]) < publishers:
+                return False
+        return True
+
+    if not probe.spin_until(matched, timeout):
+        raise StudyError('the recorder did not match every publisher of the stack')

@@ -32,7 +32,7 @@ import time
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # the demo's driver
 
-from demo.drive import Driver, StudyError  # noqa: E402
+from demo.drive import Driver, StudyError, wait_for_recorder  # noqa: E402
 from geometry_msgs.msg import Pose, PoseArray  # noqa: E402
 import numpy as np  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -55,24 +55,6 @@ def wait_for_nodes(probe: Probe, names: list[str], timeout: float) -> None:
         raise StudyError(
             f'nodes not seen in the graph: {sorted(set(names) - set(probe.node.get_node_names()))}'
         )
-
-
-def wait_for_recorder(probe: Probe, timeout: float = 30.0) -> None:
-    """Until the recorder's latched status shows a match with every publisher in the graph."""
-    statuses = probe.subscribe(topics.RECORDER_STATUS)
-
-    def matched() -> bool:
-        if not statuses:
-            return False
-        counts = status_values(statuses[-1])
-        return all(
-            int(counts[name]) >= probe.node.count_publishers(name)
-            for name in counts
-            if name != 'reason'
-        )
-
-    if not probe.spin_until(matched, timeout):
-        raise StudyError('the recorder did not match every publisher')
 
 
 class IkClient:
@@ -157,20 +139,10 @@ def pose_array(points: np.ndarray, stamp: int) -> PoseArray:
 
 
 def system(probe: Probe, args) -> dict:
-    wait_for_nodes(
-        probe,
-        [
-            'description_node',
-            'robot_node',
-            'ik_node',
-            'torque_node',
-            'obstacle_node',
-            'planner_node',
-            'recorder',
-        ],
-        args.timeout,
-    )
-    wait_for_recorder(probe)
+    nodes = ['description_node', 'robot_node', 'ik_node', 'torque_node', 'obstacle_node',
+             'planner_node', 'recorder']
+    wait_for_nodes(probe, nodes, args.timeout)
+    wait_for_recorder(probe, set(nodes))
     ik = IkClient(probe)
     driver = Driver(probe, NAMES, subscribers=2)  # the server and the recorder
     if not probe.spin_until(lambda: driver.joint_states, timeout=args.timeout):
@@ -208,12 +180,9 @@ def status_for(probe: Probe, box: list, stamp: int, timeout: float):
 
 def linkcut(probe: Probe, args) -> dict:
     net = HostNetwork.attach(args.net)
-    wait_for_nodes(
-        probe,
-        ['description_node', 'robot_node', 'obstacle_node', 'planner_node', 'recorder'],
-        args.timeout,
-    )
-    wait_for_recorder(probe)
+    nodes = ['description_node', 'robot_node', 'obstacle_node', 'planner_node', 'recorder']
+    wait_for_nodes(probe, nodes, args.timeout)
+    wait_for_recorder(probe, set(nodes))
     driver = Driver(probe, NAMES, subscribers=2)  # the server and the recorder
     states: list[tuple[float, int]] = []  # (receive time, stamp) of every /joint_states
     probe.node.create_subscription(
@@ -345,8 +314,9 @@ def squeeze(probe: Probe, args) -> dict:
     --phase s, through a tbf of --rate on the robot's link for 2 --phase s, clean again.
     """
     net = HostNetwork.attach(args.net)
-    wait_for_nodes(probe, ['robot_node', 'recorder'], args.timeout)
-    wait_for_recorder(probe)
+    nodes = ['robot_node', 'recorder']
+    wait_for_nodes(probe, nodes, args.timeout)
+    wait_for_recorder(probe, set(nodes))
     seen: dict[str, list] = {'reliable': [], 'best_effort': []}
     qos = {
         'reliable': topics.JOINT_STATES.qos,
