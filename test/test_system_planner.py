@@ -78,6 +78,22 @@ def test_planned_circle_is_executed_collision_free(start_node):
         # that a loaded machine may deliver late, hence millimetres rather than microns)
         assert max(passed) < 5e-3, passed
         assert float(status_values(status[-1])['min_clearance_m']) >= MODEL.clearance_margin
+        # a burst of 60 requests the client sends without taking anything meanwhile: each
+        # gets exactly one answer (superseded, the last planned); with the topics' depth of 10
+        # a client that fell behind lost statuses from its reader's history
+        burst = list(range(stamp + 1, stamp + 61))
+        for s in burst:
+            probe.publish(topics.PLAN_REQUEST, _request(P[:3] if s % 2 else P[3:6], s))
+
+        def answers():
+            return [m for m in status if time_to_ns(m.header.stamp) in burst
+                    and 'follow_up' not in status_values(m)]
+
+        assert probe.spin_until(lambda: len(answers()) >= len(burst), 60.0), (
+            sorted(set(burst) - {time_to_ns(m.header.stamp) for m in answers()}))
+        probe.spin_for(0.5)
+        assert sorted(time_to_ns(m.header.stamp) for m in answers()) == burst
+        assert status_level(answers()[-1]) == OK, answers()[-1].status[0].message
     for proc in (obstacles, robot, planner):
         assert proc.alive(), proc.output()
 

@@ -98,7 +98,9 @@ def topic_of(name: str) -> 'Topic | None':
 
 
 # sensor-data style best effort is avoided on purpose: every consumer of these topics
-# (recorder, replay tests, safety checks) needs every message.
+# (recorder, replay tests, safety checks) needs every message. Requests and their statuses
+# keep 100: a client that falls behind while a burst of answers arrives (superseded plans)
+# lost statuses from a reader history of 10 (seen: 27-127 of 200 plan statuses).
 ROBOT_DESCRIPTION = Topic('robot_description', 'std_msgs/msg/String', latched(),
                           'description_node', 'all')
 # joint_states runs at up to 500 Hz: depth 100 (0.2 s) lets a briefly descheduled reader catch up
@@ -133,13 +135,13 @@ OBSTACLES = Topic('snake/obstacles', 'visualization_msgs/msg/MarkerArray', latch
 OBSTACLES_UPDATE = Topic('snake/obstacles/update', 'visualization_msgs/msg/MarkerArray',
                          reliable(10), 'client', 'obstacle_node')
 OBSTACLES_STATUS = Topic('snake/obstacles/status', 'diagnostic_msgs/msg/DiagnosticArray',
-                         reliable(10), 'obstacle_node', 'client')
+                         reliable(100), 'obstacle_node', 'client')
 
-PLAN_REQUEST = Topic('snake/plan/request', 'geometry_msgs/msg/PoseArray', reliable(10), 'client',
+PLAN_REQUEST = Topic('snake/plan/request', 'geometry_msgs/msg/PoseArray', reliable(100), 'client',
                      'planner_node')
 PLAN_TRAJECTORY = Topic('snake/plan/trajectory', 'trajectory_msgs/msg/JointTrajectory', latched(),
                         'planner_node', 'all')
-PLAN_STATUS = Topic('snake/plan/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(10),
+PLAN_STATUS = Topic('snake/plan/status', 'diagnostic_msgs/msg/DiagnosticArray', reliable(100),
                     'planner_node', 'client')
 
 TELEOP_CMD_VEL = Topic('snake/teleop/cmd_vel', 'geometry_msgs/msg/Twist', reliable(10), 'operator',

@@ -258,6 +258,7 @@ class PlannerNode(Node):
         self._states = JointStateWatch(self.joint_state_timeout)
         self._own = OwnCommands()   # stamps of our setpoints (to tell another commander's)
         self._requests = 0   # plan requests received: every status names its request by this
+        self._answered = 0   # ... and answered (one status each, follow-ups not counted)
         self._jobs = JobSlot()   # the stream holds its rest pose while a job waits or runs
 
         self._traj_pub = self.create_publisher(topics.PLAN_TRAJECTORY.msg_class,
@@ -323,6 +324,8 @@ class PlannerNode(Node):
                 self.get_logger().error(f'obstacle re-check failed ({type(e).__name__}): {e}')
 
     def destroy_node(self):
+        self.get_logger().info(f'{self._requests} plan requests received, {self._answered} '
+                               'answered')
         self._closing = True
         self._recheck.set()
         self._jobs.close()
@@ -670,6 +673,8 @@ class PlannerNode(Node):
         values = {**(values or {}), REQUEST_SEQ: seq}
         if follow_up:
             values['follow_up'] = 'true'
+        else:
+            self._answered += 1
         self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason,
                                              values,
                                              topics.BASE_FRAME))
