@@ -42,6 +42,7 @@ from rclpy.qos import QoSProfile
 from snake_description import default_model
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
+from snake_msgs_bridge.cdr_joint_state import decode_joint_state
 from snake_msgs_bridge.diagnostics import OK, status_level, status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
@@ -136,12 +137,19 @@ class Session:
                 )
         self.probe = Probe('streaming_bench')
         deep = QoSProfile(depth=1000000, reliability=topics.JOINT_COMMAND.qos.reliability)
-        self.commands, self.states, self.statuses = [], [], []
+        # commands and states are kept as the bytes DDS delivered and decoded when read
+        # (cdr_joint_state): a probe building 1000 Python messages a second took a large share
+        # of the 2 cores the measured planner runs on, and fell seconds behind its stream
+        self._raw = {'commands': [], 'states': []}
+        self._decoded = {'commands': [], 'states': []}
+        self.statuses = []
         self.probe.node.create_subscription(
-            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name, self.commands.append, deep
+            topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+            self._raw['commands'].append, deep, raw=True
         )
         self.probe.node.create_subscription(
-            topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name, self.states.append, deep
+            topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
+            self._raw['states'].append, deep, raw=True
         )
         self.probe.node.create_subscription(
             topics.PLAN_STATUS.msg_class,
@@ -150,6 +158,21 @@ class Session:
             topics.PLAN_STATUS.qos,
         )
         self.stamp = 1
+
+    def _messages(self, kind: str) -> list:
+        raw, done = self._raw[kind], self._decoded[kind]
+        done.extend(decode_joint_state(b) for b in raw[len(done):len(raw)])
+        return done
+
+    @property
+    def commands(self) -> list:
+        """Every /snake/joint_command received so far (decoded views, in arrival order)."""
+        return self._messages('commands')
+
+    @property
+    def states(self) -> list:
+        """Every /joint_states received so far (decoded views, in arrival order)."""
+        return self._messages('states')
 
     def plan(self, points, timeout=120.0) -> bool:
         deadline = time.monotonic() + timeout
