@@ -199,7 +199,14 @@ def test_joint_states_cut_mid_motion_stream_a_stop_to_rest_and_one_error(start_n
     values = status_values(errors[0])
     ns, q, qd = arrays(commands)
     assert np.abs(qd[n_moving - 1]).max() > 0.05, 'it was moving when the states stopped'
-    assert np.all(qd[-1] == 0.0) and np.allclose(q[-1], q[-2], atol=1e-6), 'streamed to rest'
+    # streamed to rest: the last setpoint at rest, reached from the one before within what the
+    # acceleration limit allows over their stamps (a late tick can make that one land short of
+    # the stop's end, so it need not be at rest itself)
+    last_dt = (ns[-1] - ns[-2]) * 1e-9
+    assert np.all(qd[-1] == 0.0), qd[-1]
+    assert np.all(np.abs(q[-1] - q[-2])
+                  <= 0.5 * MODEL.acceleration_limit * last_dt ** 2 * (1 + 1e-6) + 1e-12), (
+        q[-1] - q[-2], last_dt)
     assert float(values['stop_duration_s']) > 0.0
     report = CHECKER.check((ns - ns[0]) * 1e-9, q, scene)
     assert report.ok, report.violations[:5]
