@@ -39,7 +39,7 @@ def description_node(name: str):
 
 
 def assert_fk(tip, pose_array, q):
-    """The tip (1e-15 m) and every link pose (1e-12) are the description's FK of q."""
+    """Assert the tip (1e-15 m) and every link pose (1e-12) are the description FK of q."""
     expected = frame_poses(MODEL, q)
     np.testing.assert_allclose([tip.point.x, tip.point.y, tip.point.z], expected[-1, :3, 3],
                                atol=1e-15)
