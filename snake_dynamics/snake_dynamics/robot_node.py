@@ -18,6 +18,12 @@ move its setpoint on (and are fed forward) for `velocity_timeout` s after it arr
 A stream of setpoints (teleop_node, planner_node: stamped, with velocities, consistent with
 them) is played back by its stamps instead, slightly delayed (playback.py), so a late or
 bunched setpoint never makes the joints catch up faster than the stream moves.
+
+Commands are taken raw (serialized) and read with snake_msgs_bridge.cdr_joint_state: the
+usual setpoint (little endian, the model's joints in its order, finite values, a valid
+stamp) the short way (JointStateReader.read), any other decoded and checked in full with
+the same reasons as a message; bytes that hold no JointState are reported as 'bad_cdr'.
+At up to 1000 setpoints a second this is most of the node's work (116 -> 20-40 us each).
 """
 from __future__ import annotations
 
@@ -28,7 +34,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.cdr_joint_state import JointStateEncoder
+from snake_msgs_bridge.cdr_joint_state import (decode_joint_state, JointStateEncoder,
+                                               JointStateReader)
 from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
@@ -175,8 +182,9 @@ class RobotNode(Node):
         command_qos = QoSProfile(depth=100, history=topics.JOINT_COMMAND.qos.history,
                                  reliability=topics.JOINT_COMMAND.qos.reliability,
                                  durability=topics.JOINT_COMMAND.qos.durability)
+        self._command_reader = JointStateReader(self.robot.joint_names)
         self.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
-                                 self._on_command, command_qos)
+                                 self._on_command, command_qos, raw=True)
         self._timer = self.create_timer(self.period, stated(self._on_tick))
         self.get_logger().info(f'{p["mode"]} robot, /joint_states at {p["publish_rate"]:g} Hz, '
                                f'{"tracker" if p["mode"] == "kinematic" else "control"} at '
@@ -189,11 +197,27 @@ class RobotNode(Node):
         self._status_pub.publish(make_status(self.get_name(), stamp_ns, level, message, reason,
                                              values))
 
-    def _on_command(self, msg) -> None:
+    def _on_command(self, raw: bytes) -> None:
+        got = self._command_reader.read(raw, check_stamp=True)
+        if got is None:
+            got = self._checked_command(raw)
+            if got is None:
+                return
+        self._apply(*got)
+
+    def _checked_command(self, raw: bytes):
+        """Decode and check a command the short way did not take: (stamp, q, qd) or None."""
+        try:
+            msg = decode_joint_state(raw)
+        except MessageError as e:
+            self.get_logger().error(f'ignored /snake/joint_command ({e.reason}): {e}',
+                                    throttle_duration_sec=1.0)
+            self._report(0, ERROR, f'setpoint ignored: {e}', e.reason)
+            return None
         if (bad := bad_stamp_status(self.get_name(), msg.header.stamp,
                                     'setpoint ignored: header.stamp')) is not None:
             self._status_pub.publish(bad)   # not a ROS time: answered with the stamp as sent
-            return
+            return None
         stamp = time_to_ns(msg.header.stamp)
         try:
             cmd = joint_state_to_arrays(msg, self.robot.joint_names, require=('position',))
@@ -201,20 +225,23 @@ class RobotNode(Node):
             self.get_logger().error(f'ignored /snake/joint_command ({e.reason}): {e}',
                                     throttle_duration_sec=1.0)
             self._report(stamp, ERROR, f'setpoint ignored: {e}', e.reason)
-            return
-        target = np.clip(cmd.position, self.robot.lower, self.robot.upper)
-        clamped = target != cmd.position
-        velocity = None
-        if cmd.velocity is not None:
+            return None
+        return stamp, cmd.position, cmd.velocity
+
+    def _apply(self, stamp: int, position: np.ndarray, velocity: np.ndarray | None) -> None:
+        """Follow a checked setpoint (stamp ns, positions, velocities or None)."""
+        target = np.clip(position, self.robot.lower, self.robot.upper)
+        clamped = target != position
+        if velocity is not None:
             limit = self.sim.velocity_limit
-            velocity = np.where(clamped, 0.0, np.clip(cmd.velocity, -limit, limit))
+            velocity = np.where(clamped, 0.0, np.clip(velocity, -limit, limit))
         if clamped.any():
             joints = [self.robot.joint_names[j] for j in np.flatnonzero(clamped)]
             self.get_logger().warn(f'setpoint outside the joint limits of {joints}; clamped',
                                    throttle_duration_sec=1.0)
             self._report(stamp, WARN, f'setpoint clamped to the joint limits of {joints}',
                          'clamped_to_limits',
-                         {'joints': joints, 'requested': cmd.position[clamped].tolist(),
+                         {'joints': joints, 'requested': position[clamped].tolist(),
                           'applied': target[clamped].tolist()})
         self._target = target
         self._target_velocity = velocity

@@ -171,6 +171,26 @@ def test_bad_setpoints_are_ignored_and_reported(start, msg, reason):
     assert all(np.array_equal(_q(m), good) for m in states[count:])  # never jumped
 
 
+@pytest.mark.parametrize('raw', [b'\x00\x01\x00\x00' + bytes(5), b'\x05\x05\x00\x00' + bytes(40)])
+def test_bytes_that_hold_no_joint_state_are_ignored_and_reported(start, raw):
+    """Commands are taken raw: garbage bytes get ERROR 'bad_cdr' and the robot holds."""
+    probe, _ = start()
+    states, status = probe.subscribe(topics.JOINT_STATES), probe.subscribe(topics.ROBOT_STATUS)
+    assert probe.wait_for_subscribers(topics.JOINT_COMMAND)
+    good = np.array([0.0, 0.3, 0.0, 0.0, 0.0, 0.0])
+    _command(probe, good)
+    assert _settle(probe, states, good)
+    probe.publisher(topics.JOINT_COMMAND).publish(raw)
+    assert probe.spin_until(lambda: status, timeout=10.0)
+    assert status_level(status[0]) == ERROR and status_values(status[0])['reason'] == 'bad_cdr'
+    count = len(states)
+    assert probe.spin_until(lambda: len(states) >= count + 10, timeout=10.0)  # still serving
+    assert all(np.array_equal(_q(m), good) for m in states[count:])  # never jumped
+    moved = np.array([0.001, -0.2, 0.1, 0.0, 0.0, 0.0])
+    _command(probe, moved, stamp_ns=2)
+    assert _settle(probe, states, moved)   # and it follows the next good command
+
+
 def test_command_velocity_moves_the_setpoint_then_the_robot_holds(start):
     probe, _ = start(velocity_timeout=0.2)
     states = probe.subscribe(topics.JOINT_STATES)

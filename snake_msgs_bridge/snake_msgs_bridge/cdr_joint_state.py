@@ -229,8 +229,14 @@ class JointStateReader:
             parts.append(data)
         self._names = b''.join(parts)   # from a 4-aligned offset: the same bytes anywhere
 
-    def positions(self, raw: bytes, check_stamp: bool = False) -> tuple[int, np.ndarray] | None:
-        """Return (stamp ns, positions) of a state the short way accepts, else None."""
+    def read(self, raw: bytes, check_stamp: bool = False
+             ) -> tuple[int, np.ndarray, np.ndarray | None] | None:
+        """
+        Return (stamp ns, positions, velocities) of a state the short way accepts, else None.
+
+        Velocities (n,) m/s or rad/s, None when the state carries none (as
+        joint_state.joint_state_to_arrays gives them).
+        """
         if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
             return None
         sec, nanosec, frame = struct.unpack_from('<iII', raw, 4)
@@ -241,7 +247,7 @@ class JointStateReader:
         end = pos + len(self._names)
         if raw[pos:end] != self._names:
             return None
-        n, q = self._n, None
+        n, q, qd = self._n, None, None
         pos = end
         for field in FIELDS:
             pos += -(pos - 4) % 4
@@ -263,7 +269,14 @@ class JointStateReader:
                 return None
             if field == 'position':
                 q = values.astype(float)
+            elif field == 'velocity':
+                qd = values.astype(float)
             pos += 8 * n
         if q is None:
             return None
-        return sec * NS_PER_S + nanosec, q
+        return sec * NS_PER_S + nanosec, q, qd
+
+    def positions(self, raw: bytes, check_stamp: bool = False) -> tuple[int, np.ndarray] | None:
+        """Return (stamp ns, positions) of a state the short way accepts, else None."""
+        got = self.read(raw, check_stamp)
+        return None if got is None else got[:2]

@@ -23,7 +23,7 @@ from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import (array_to_point_stamped, matrices_to_pose_array,
                                         matrix_to_quaternion,
                                         pose_to_matrix)
-from snake_msgs_bridge.joint_state import arrays_to_joint_state
+from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.node_inputs import positions_or_log
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.testing.probe import Probe
@@ -308,4 +308,12 @@ def test_reader_short_way_accepts_only_what_the_full_check_accepts():
                 shorts += 1
                 assert short[0] == sec * 10**9 + nanosec
                 assert short[1].tobytes() == full.tobytes()
+                # read(): the velocities too, as the full path gives them (None when absent)
+                stamp, q, qd = reader.read(raw, check_stamp=check_stamp)
+                want = joint_state_to_arrays(decode_joint_state(raw), model,
+                                             require=('position',))
+                assert stamp == short[0] and q.tobytes() == want.position.tobytes()
+                assert (qd is None) == (want.velocity is None), k
+                assert qd is None or qd.tobytes() == want.velocity.tobytes()
+            assert (reader.read(raw, check_stamp=check_stamp) is None) == (short is None)
     assert shorts >= 120
