@@ -23,7 +23,8 @@ Commands are taken raw (serialized) and read with snake_msgs_bridge.cdr_joint_st
 usual setpoint (little endian, the model's joints in its order, finite values, a valid
 stamp) the short way (JointStateReader.read), any other decoded and checked in full with
 the same reasons as a message; bytes that hold no JointState are reported as 'bad_cdr'.
-At up to 1000 setpoints a second this is most of the node's work (116 -> 20-40 us each).
+At up to 1000 setpoints a second: the parse and check took 116 us per setpoint as a Python
+message, 13 us the short way (in process, load 3-7).
 """
 from __future__ import annotations
 
