@@ -10,10 +10,8 @@ Entries (all nopython, nogil; cv is the chain vector as a float64 array):
   for one target; out as described by the OUT_* indices.
 - `solve_rows(cv, P, S, w, has_held, held, grid, out)`: the same for every row of P (N, 3)
   with seeds S (N, 6), into out (N, ROW), on the calling thread.
-- `solve_rows_parallel(...)`: the same, the rows split over numba's threads (parallel=True,
-  prange; `numba.set_num_threads` sets how many). Calls are serialised by
-  `PARALLEL_LOCK` (numba's workqueue layer, the fallback where neither TBB nor OpenMP is
-  installed, must not be entered from two threads at once).
+  The policy's working tables are made once per call (not per row). It releases the GIL:
+  IkSolver.solve_batch runs it on chunks of rows from several Python threads.
 - `solve_fast(cv, grid, w, p, sq, held, q) -> (status, branch, e1, e2, h, insertion,
   error_m, cost)`: `IkSolver.solve`'s whole default path in one call: checks the target p
   (3,) and the seed sq (6,) (status NON_FINITE / BAD_SEED, the caller then raises as its
@@ -29,6 +27,8 @@ Entries (all nopython, nogil; cv is the chain vector as a float64 array):
   linspace arithmetic, family.configurations_of's formulas in scalar form); meta columns
   branch, e1, e2, h (m), insertion (m), member index. The planner's and teleop's family
   search in one call.
+- `family_samples_many(cv, P, ds, n_h) -> (q, meta, counts (N,))`: family_samples of every
+  row of P (N, 3), one after the other (the planner's via-points in one call).
 
 The on-disk cache lives in $SNAKE_NUMBA_CACHE_DIR, else $NUMBA_CACHE_DIR, else the build
 tree ($SNAKE_ROOT/build/numba-cache when run through ./snake; `./snake setup` fills it),
@@ -47,13 +47,13 @@ import threading
 import time
 
 import numba
-from numba import njit, prange
+from numba import njit
 import numpy as np
 
 from .construction import (A2, BEND_HI, BEND_LO, C_STRAIGHT, D_HI, D_LO, joint_values, L,
                            LIMIT_SNAP, OFF, PHI_HI, PHI_LO, REACH, tip_error, VECTOR_SIZE, Z0)
 from .intervals import family_rows
-from .policy import best_member
+from .policy import best_member_in, workspace
 
 _HERE = Path(__file__).resolve().parent
 _SOURCES = ('construction.py', 'intervals.py', 'newton.py', 'policy.py', 'compiled.py')
@@ -83,23 +83,32 @@ FOUND, NONE, NON_FINITE, BAD_SEED = 1.0, 0.0, -1.0, -2.0
 
 
 @njit(cache=True, nogil=True)
-def policy(cv, x, y, z, sq, w, has_held, held, grid):
+def policy_in(cv, x, y, z, sq, w, has_held, held, grid, cand, order, chords, ds):
     """
-    Run policy.best_member with the seed as a 6-tuple (the one compiled copy of the policy).
+    Run policy.best_member_in with the seed as a 6-tuple (the one compiled copy of the policy).
 
-    Every entry below calls this function, so the policy is compiled once, whatever the
-    layouts of the entries' arrays.
+    Every entry below calls this function (through `policy` where it makes the working
+    tables for one call), so the policy is compiled once, whatever the layouts of the
+    entries' arrays.
     """
-    return best_member(cv, x, y, z, sq, w, has_held, held, grid)
+    return best_member_in(cv, x, y, z, sq, w, has_held, held, grid, cand, order, chords, ds)
 
 
 @njit(cache=True, nogil=True)
-def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i):
+def policy(cv, x, y, z, sq, w, has_held, held, grid):
+    """policy_in with its working tables made for this call (policy.workspace)."""
+    cand, order, chords, ds = workspace(len(grid))
+    return policy_in(cv, x, y, z, sq, w, has_held, held, grid, cand, order, chords, ds)
+
+
+@njit(cache=True, nogil=True)
+def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i, cand, order, chords, ds):
     if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
         out[i, OUT_FOUND] = NON_FINITE
         return
-    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = policy(
-        cv, x, y, z, (sq[0], sq[1], sq[2], sq[3], sq[4], sq[5]), w, has_held, held, grid)
+    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = policy_in(
+        cv, x, y, z, (sq[0], sq[1], sq[2], sq[3], sq[4], sq[5]), w, has_held, held, grid, cand,
+        order, chords, ds)
     if not found:
         out[i, OUT_FOUND] = NONE
         return
@@ -119,25 +128,22 @@ def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i):
 def solve_one(cv, x, y, z, sq, w, has_held, held, grid):
     """Return the default policy's answer for one target as an out row (ROW,)."""
     out = np.empty((1, ROW))
-    _answer(cv, x, y, z, sq, w, has_held, held, grid, out, 0)
+    cand, order, chords, ds = workspace(len(grid))
+    _answer(cv, x, y, z, sq, w, has_held, held, grid, out, 0, cand, order, chords, ds)
     return out[0]
 
 
 @njit(cache=True, nogil=True)
 def solve_rows(cv, P, S, w, has_held, held, grid, out):
-    """Return the default policy's answer for every row of P (N, 3) from seeds S (N, 6)."""
+    """
+    Write the default policy's answer for every row of P (N, 3) from seeds S (N, 6) to out.
+
+    The policy's working tables are made once for all rows (not once per row).
+    """
+    cand, order, chords, ds = workspace(len(grid))
     for i in range(P.shape[0]):
-        _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i)
-
-
-@njit(cache=True, nogil=True, parallel=True)
-def solve_rows_parallel(cv, P, S, w, has_held, held, grid, out):
-    """solve_rows with the rows split over numba's threads (prange)."""
-    for i in prange(P.shape[0]):
-        _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i)
-
-
-PARALLEL_LOCK = threading.Lock()
+        _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i, cand,
+                order, chords, ds)
 
 
 @njit(cache=True, nogil=True)
@@ -263,6 +269,35 @@ def family_samples(cv, x, y, z, ds, n_h):
     return q, meta
 
 
+@njit(cache=True, nogil=True)
+def family_samples_many(cv, P, ds, n_h):
+    """
+    Run family_samples for every row of P (N, 3) (m) at the insertions ds (m).
+
+    (q (K, 6), meta (K, 6), counts (N,)): the rows' samples one after the other, row i's
+    counts[i] of them (its own family_samples call, so the same numbers).
+    """
+    n = P.shape[0]
+    counts = np.empty(n, np.int64)
+    qs = []
+    metas = []
+    total = 0
+    for i in range(n):
+        q, meta = family_samples(cv, P[i, 0], P[i, 1], P[i, 2], ds, n_h)
+        qs.append(q)
+        metas.append(meta)
+        counts[i] = q.shape[0]
+        total += q.shape[0]
+    Q = np.empty((total, 6))
+    M = np.empty((total, 6))
+    row = 0
+    for i in range(n):
+        Q[row:row + counts[i]] = qs[i]
+        M[row:row + counts[i]] = metas[i]
+        row += counts[i]
+    return Q, M, counts
+
+
 _WARM = {'seconds': None, 'error': None}
 _WARM_LOCK = threading.Lock()
 _WARM_THREAD: list = []
@@ -289,10 +324,9 @@ def warm_up() -> float:
             solve_one(cv, x, y, z, sq, w, has_held, held, grid)
             out = np.empty((1, ROW))
             solve_rows(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid, out)
-            solve_rows_parallel(cv, np.array([[x, y, z]]), sq[None, :], w, has_held, held, grid,
-                                out)
         family_arrays(cv, x, y, z, grid)
         family_samples(cv, x, y, z, grid, 12)
+        family_samples_many(cv, np.array([[x, y, z]]), grid, 12)
         p, q = np.array([x, y, z]), np.empty(6)
         strided_p, strided_sq = np.zeros((3, 2))[:, 0], np.zeros((6, 2))[:, 0]
         strided_p[:] = p

@@ -26,12 +26,13 @@ from .errors import REASONS, UnreachableError
 from .family import FamilyMember, FamilySamples, IkFamily
 from .newton import NEWTON_ITERS
 from .solution import BatchSolution, IkSolution
-from .solver import (configuration, family_samples, ik_family, IkSolver, solve, solve_batch,
-                     solver_of)
+from .solver import (configuration, family_samples, family_samples_many, ik_family, IkSolver,
+                     solve, solve_batch, solver_of)
 
 __all__ = [
     'UnreachableError', 'REASONS', 'FamilyMember', 'FamilySamples', 'IkFamily', 'IkSolution',
-    'BatchSolution', 'ik_family', 'family_samples', 'configuration', 'solve', 'solve_batch',
+    'BatchSolution', 'ik_family', 'family_samples', 'family_samples_many', 'configuration',
+    'solve', 'solve_batch',
     'default_weights',
     'chain_of', 'GeometricChain', 'IkSolver', 'solver_of', 'NEWTON_ITERS',
 ]

@@ -25,6 +25,20 @@ STEP_TOL = 1e-12
 COST_TOL = 1e-13
 
 
+#: asin(1) (rad) as libm computes it: asin(+-1) = +-ASIN_ONE (asin is odd), no call needed.
+ASIN_ONE = math.asin(1.0)
+
+
+@register_jitable
+def asin_clipped(v):
+    """Return asin(v) (rad) of v clipped to [-1, 1]; the ends (every whole-range search) free."""
+    if v >= 1.0:
+        return ASIN_ONE
+    if v <= -1.0:
+        return -ASIN_ONE
+    return math.asin(v)
+
+
 @register_jitable
 def newton(L2, D, gam, e1, e2, h, lo, hi, w, st, base, hmax):
     """
@@ -49,12 +63,9 @@ def newton(L2, D, gam, e1, e2, h, lo, hi, w, st, base, hmax):
         r1, r2, r3, r4 = t1 - s1, t2 - s2, t3 - s3, t4 - s4
         return (base + w2 * r1 * r1 + w3 * r2 * r2 + w4 * r3 * r3 + w5 * r4 * r4, 0.0,
                 t1, t2, t3, t4)
-    v = lo / hmax
-    ulo = math.asin(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
-    v = hi / hmax
-    uhi = math.asin(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
-    v = h / hmax
-    u = math.asin(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
+    ulo = asin_clipped(lo / hmax)
+    uhi = asin_clipped(hi / hmax)
+    u = asin_clipped(h / hmax)
     u = ulo if u < ulo else (uhi if u > uhi else u)
     cap = 0.5 * (uhi - ulo)
     k = hmax / L2

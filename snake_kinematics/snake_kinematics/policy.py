@@ -185,6 +185,20 @@ def member_slow(cv, D, gamma, e1, e2, hu, w, st, base):
 
 
 @register_jitable
+def workspace(n_grid):
+    """
+    Return the working tables (cand, order, chords, ds) of `best_member_in` for a grid.
+
+    For an insertion grid of n_grid values: the candidate table (8 (n_grid + 1), C_COLS),
+    its visit order (8 (n_grid + 1),) int64, the chord table (2 (n_grid + 1), K_COLS) and
+    the insertions (n_grid + 1,) (m). Their contents on entry do not matter.
+    """
+    ng = n_grid + 1
+    return (np.empty((8 * ng, C_COLS)), np.empty(8 * ng, np.int64), np.empty((2 * ng, K_COLS)),
+            np.empty(ng))
+
+
+@register_jitable
 def best_member(cv, x, y, z, sq, w, has_held, held, grid):
     """
     Return the closest admissible member to the seed, or found False.
@@ -194,19 +208,22 @@ def best_member(cv, x, y, z, sq, w, has_held, held, grid):
 
     has_held, held: the insertion held at `held` (m), or free (the seed's, clipped; then the
     other values of `grid` if nothing is admissible there). w: six joint weights. The
-    members' and chords' working tables are two arrays made once per call.
+    members' and chords' working tables are made for this call (`workspace`); a loop over
+    many targets makes them once and calls `best_member_in`.
     """
+    cand, order, chords, ds = workspace(len(grid))
+    return best_member_in(cv, x, y, z, sq, w, has_held, held, grid, cand, order, chords, ds)
+
+
+@register_jitable
+def best_member_in(cv, x, y, z, sq, w, has_held, held, grid, cand, order, chords, ds):
+    """`best_member` with its working tables given (as made by `workspace(len(grid))`)."""
     phi_s, s1, s2, s3, s4, p4x, p4y, p4z = seed_info(cv, sq)
     st = (s1, s2, s3, s4)
     e1s, e2s = elbow_sign(s2), elbow_sign(s4)
     d0 = held if has_held else min(max(sq[0], cv[D_LO]), cv[D_HI])
     L2 = 2.0 * cv[L]
     reach = cv[REACH] * (1 + 1e-15)
-    ng = len(grid) + 1
-    cand = np.empty((8 * ng, C_COLS))
-    order = np.empty(8 * ng, np.int64)
-    chords = np.empty((2 * ng, K_COLS))
-    ds = np.empty(ng)
     for stage in range(2):
         if stage == 0:
             ds[0] = d0

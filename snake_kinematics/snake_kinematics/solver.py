@@ -22,7 +22,6 @@ import os
 import threading
 from typing import Callable, Sequence
 
-import numba
 import numpy as np
 
 from . import compiled as C
@@ -40,7 +39,7 @@ from .unreachable import classify_unreachable, min_chord, nearest_outside
 C.start_warm_up()
 
 __all__ = ['IkSolver', 'solver_of', 'solve', 'solve_batch',
-           'ik_family', 'family_samples', 'configuration']
+           'ik_family', 'family_samples', 'family_samples_many', 'configuration']
 
 
 NAN = math.nan
@@ -60,6 +59,43 @@ def _kernel_array(a) -> bool:
 
 #: Rows per thread below which solve_batch runs on the calling thread only.
 PARALLEL_MIN_ROWS = 2048
+#: Rows per chunk of a threaded solve_batch (at most; at least PARALLEL_MIN_ROWS / 2): the
+#: threads take chunks as they finish, so a thread that is preempted delays only its chunk.
+PARALLEL_CHUNK = 4096
+
+
+def run_chunks(fn, n: int, chunk: int, threads: int) -> None:
+    """
+    Call fn(a, b) for consecutive row ranges [a, b) of [0, n) on `threads` threads.
+
+    The calling thread is one of them; each thread takes the next range when it is done
+    with its last one. fn must release the GIL to run in parallel (the compiled kernels do).
+    The first exception a thread raises is raised here after every thread has stopped.
+    """
+    starts = iter(range(0, n, chunk))
+    lock = threading.Lock()
+    errors: list[BaseException] = []
+
+    def work():
+        while not errors:
+            with lock:
+                a = next(starts, None)
+            if a is None:
+                return
+            try:
+                fn(a, min(n, a + chunk))
+            except BaseException as e:   # re-raised on the calling thread below
+                errors.append(e)
+
+    workers = [threading.Thread(target=work, name='snake-ik-batch', daemon=True)
+               for _ in range(threads - 1)]
+    for t in workers:
+        t.start()
+    work()
+    for t in workers:
+        t.join()
+    if errors:
+        raise errors[0]
 
 
 class IkSolver:
@@ -67,7 +103,8 @@ class IkSolver:
     The geometric IK of one RobotModel with its precomputed state (see the module doc).
 
     compiled: run the numba kernels (True, the default) or the plain-Python / numpy
-    reference (False). threads: worker threads of solve_batch (default: the CPU count).
+    reference (False). threads: threads of solve_batch, the calling one included (default:
+    the CPU count).
     warm_up_s: seconds the process spent compiling or loading the kernels (compiled.py).
     """
 
@@ -261,7 +298,7 @@ class IkSolver:
         seeds: None (the default seed for every row), one (6,) seed for all rows, or (N, 6).
         Failed rows have ok False, nan q and their UnreachableError in `errors`; a target
         array that is not (N, 3) raises UnreachableError('bad_shape'). The compiled path
-        runs the rows on `threads` of numba's threads (compiled.solve_rows_parallel).
+        runs compiled.solve_rows on chunks of rows from `threads` threads (run_chunks).
         """
         if not self.compiled:
             return solve_batch_numpy(self, targets, seeds, weights, insertion, refine)
@@ -272,12 +309,13 @@ class IkSolver:
         S = np.ascontiguousarray(S, dtype=float)
         out = np.empty((n, C.ROW))
         args = (self._cv, wa, held is not None, 0.0 if held is None else held, self._grid)
-        if min(self.threads, n // PARALLEL_MIN_ROWS) <= 1:
+        threads = min(self.threads, n // PARALLEL_MIN_ROWS)
+        if threads <= 1:
             C.solve_rows(self._cv, P, S, wa, args[2], args[3], args[4], out)
         else:
-            with C.PARALLEL_LOCK:
-                numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-                C.solve_rows_parallel(self._cv, P, S, wa, args[2], args[3], args[4], out)
+            chunk = max(PARALLEL_MIN_ROWS // 2, min(PARALLEL_CHUNK, -(-n // (4 * threads))))
+            run_chunks(lambda a, b: C.solve_rows(self._cv, P[a:b], S[a:b], wa, args[2], args[3],
+                                                 args[4], out[a:b]), n, chunk, threads)
         found = out[:, C.OUT_FOUND] == C.FOUND
         res = BatchSolution(np.where(found[:, None], out[:, C.OUT_Q:C.OUT_Q + 6], np.nan),
                             np.where(found, out[:, C.OUT_BRANCH], 0).astype(int),
@@ -339,6 +377,41 @@ class IkSolver:
         ints = meta[:, [0, 1, 2, 5]].astype(int)
         return FamilySamples(q, ints[:, 0], ints[:, 1:3], meta[:, 3], meta[:, 4], ints[:, 3])
 
+    def family_samples_many(self, targets, insertion: float | None = None, n_h: int = 16,
+                            n_insertion: int = 5) -> tuple[FamilySamples, np.ndarray]:
+        """
+        Return family_samples of every row of targets (N, 3) (m, base_link), in one call.
+
+        (samples, counts (N,)): the rows' FamilySamples one after the other, row i's counts[i]
+        of them, each equal to family_samples(targets[i], insertion, n_h, n_insertion)
+        (compiled: compiled.family_samples_many, the same kernel per row). Raises
+        UnreachableError('bad_shape' / 'non_finite') for a bad target array or row.
+        """
+        try:
+            P = np.asarray(targets, dtype=float)
+        except (TypeError, ValueError):
+            raise UnreachableError('bad_shape',
+                                   'targets must be an (N, 3) array of numbers') from None
+        if P.ndim != 2 or P.shape[1] != 3:
+            raise UnreachableError('bad_shape', f'targets must have shape (N, 3); got {P.shape}')
+        bad = np.nonzero(~np.all(np.isfinite(P), axis=1))[0]
+        if bad.size:
+            check_target(P[bad[0]])   # raises non_finite
+        if not self.compiled:
+            parts = [self.family_samples(p, insertion, n_h, n_insertion) for p in P]
+            counts = np.array([len(s.q) for s in parts], dtype=np.int64)
+            if not parts:
+                return FamilySamples(np.empty((0, 6)), np.empty(0, int), np.empty((0, 2), int),
+                                     np.empty(0), np.empty(0), np.empty(0, int)), counts
+            return FamilySamples(*(np.concatenate(f) for f in zip(*parts))), counts
+        held = check_insertion(self.chain, insertion)
+        grid = self.grid if n_insertion == 5 else insertion_grid(self.chain, n_insertion)
+        ds = np.array((held,) if held is not None else grid, dtype=float)
+        q, meta, counts = C.family_samples_many(self._cv, np.ascontiguousarray(P), ds, int(n_h))
+        ints = meta[:, [0, 1, 2, 5]].astype(int)
+        samples = FamilySamples(q, ints[:, 0], ints[:, 1:3], meta[:, 3], meta[:, 4], ints[:, 3])
+        return samples, counts
+
     def configuration(self, target, branch: int, elbows: Sequence[int], h: float,
                       insertion: float) -> np.ndarray:
         """
@@ -399,6 +472,12 @@ def solve_batch(model, targets, seeds=None, weights=None, insertion: float | Non
 def ik_family(model, target, insertion: float | None = None, n_insertion: int = 5) -> IkFamily:
     """`IkSolver.family` on solver_of(model)."""
     return solver_of(model).family(target, insertion, n_insertion)
+
+
+def family_samples_many(model, targets, insertion: float | None = None, n_h: int = 16,
+                        n_insertion: int = 5) -> tuple[FamilySamples, np.ndarray]:
+    """`IkSolver.family_samples_many` on solver_of(model)."""
+    return solver_of(model).family_samples_many(targets, insertion, n_h, n_insertion)
 
 
 def family_samples(model, target, insertion: float | None = None, n_h: int = 16,

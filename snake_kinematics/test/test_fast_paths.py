@@ -173,3 +173,37 @@ def test_compiled_family_samples_equal_the_numpy_sampling_bitwise():
                 np.testing.assert_allclose(got.h, ref.h, rtol=0, atol=1e-15)
     with pytest.raises(UnreachableError):
         IK.family_samples([np.nan, 0.0, 0.1])
+
+
+def test_family_samples_of_many_targets_equal_one_call_per_target():
+    """
+    family_samples_many (one compiled call for N targets) against family_samples per target.
+
+    Bitwise against the compiled per-target calls (which the test above checks against the
+    numpy sampling), in order and with each target's count; the reference's (plain Python)
+    concatenation to a few ulps; empty families (out of reach) and bad rows included.
+    """
+    P, Q = samples(200, 9)
+    targets = np.vstack([P, [[0.0, 0.0, IK.chain.z0 + 0.05], [0.3, 0.2, 0.9]]])
+    for insertion in (None, 0.0, float(Q[0, 0])):
+        for n_h in (1, 12):
+            got, counts = IK.family_samples_many(targets, insertion=insertion, n_h=n_h)
+            one = [IK.family_samples(p, insertion=insertion, n_h=n_h) for p in targets]
+            assert counts.tolist() == [s.q.shape[0] for s in one]
+            assert counts[-1] == 0 and counts.sum() == got.q.shape[0]
+            for a, b in zip(got, (np.concatenate(f) for f in zip(*one))):
+                assert a.shape == b.shape and a.tobytes() == b.tobytes(), (insertion, n_h)
+            ref, ref_counts = REF.family_samples_many(targets, insertion=insertion, n_h=n_h)
+            assert ref_counts.tolist() == counts.tolist()
+            np.testing.assert_allclose(got.q, ref.q, rtol=0, atol=1e-13)
+            assert np.array_equal(got.elbows, ref.elbows) and np.array_equal(got.member,
+                                                                             ref.member)
+    empty, counts = IK.family_samples_many(np.empty((0, 3)))
+    assert empty.q.shape == (0, 6) and counts.shape == (0,)
+    for solver in (IK, REF):
+        with pytest.raises(UnreachableError) as bad:
+            solver.family_samples_many([[0.05, 0.0, 0.1], [np.nan, 0.0, 0.1]])
+        assert bad.value.reason == 'non_finite'
+        with pytest.raises(UnreachableError) as bad:
+            solver.family_samples_many([0.05, 0.0, 0.1])
+        assert bad.value.reason == 'bad_shape'
