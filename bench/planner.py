@@ -90,14 +90,16 @@ def greedy(world, q0, P, n_h=12):
 def numpy_paths():
     """Run the planner on its numpy + coal reference paths inside the block (numpy-ours)."""
     reference = IkSolver(default_model(), compiled=False)
-    saved = planning.family_samples, planning.edge_costs
+    saved = planning.family_samples, planning.family_samples_many, planning.edge_costs
     planning.family_samples = lambda model, p, insertion, n_h: (
         reference.family(p, insertion=insertion).configurations(n_h))
+    planning.family_samples_many = lambda model, P, insertion, n_h: (
+        reference.family_samples_many(P, insertion=insertion, n_h=n_h))
     planning.edge_costs = planning.edge_costs_numpy
     try:
         yield
     finally:
-        planning.family_samples, planning.edge_costs = saved
+        planning.family_samples, planning.family_samples_many, planning.edge_costs = saved
 
 
 def planning_rows(model, repeats):

@@ -449,23 +449,38 @@ class CollisionWorld:
         """
         Run sweep() for several (qa, qb) motions at once.
 
-        Every round of samples of all the motions goes to one batched clearance query.
+        Every round of samples of all the motions goes to one batched clearance query. The
+        first round (every motion's evenly spaced samples, numpy's linspace arithmetic) and
+        its proof test run over all motions at once; only the motions that need bisection
+        go on one by one.
         """
         cap = max(cap, self.margin + 2.0 * resolution)
         m = self.margin
-        states, batch = [], []
-        for qa, qb in motions:
-            qa = np.asarray(qa, dtype=float)
-            dq = np.asarray(qb, dtype=float) - qa
-            D = self.displacement_bound(dq)
-            s = np.linspace(0.0, 1.0, max(1, int(np.ceil(D / resolution))) + 1)
-            states.append({'qa': qa, 'dq': dq, 'D': D, 's': [s], 'res': [], 'ok': True})
-            batch.append(qa + s[:, None] * dq)
-        self._sweep_round(states, batch, cap)
-        for st in states:
-            s, c = st['s'][0], st['res'][0].distance
-            st['ok'] = bool(np.all(c >= m))
-            st['pending'] = (s[:-1], s[1:], c[:-1], c[1:])
+        if not motions:
+            return []
+        QA = np.array([np.asarray(qa, dtype=float) for qa, _ in motions])
+        DQ = np.array([np.asarray(qb, dtype=float) for _, qb in motions]) - QA
+        D = np.array([self.displacement_bound(dq) for dq in DQ])   # as sweep() computes it
+        num = np.array([max(1, math.ceil(d / resolution)) + 1 for d in D.tolist()])
+        ends = np.cumsum(num)
+        starts = ends - num
+        which = np.repeat(np.arange(len(num)), num)
+        # np.linspace(0, 1, num): j * (1 / (num - 1)), the last sample exactly 1
+        s_all = (np.arange(ends[-1]) - starts[which]).astype(float) * (1.0 / (num - 1.0))[which]
+        s_all[ends - 1] = 1.0
+        first = self.clearance(QA[which] + s_all[:, None] * DQ[which], cap)
+        c = first.distance
+        ok = np.logical_and.reduceat(c >= m, starts)
+        inside = which[:-1] == which[1:]   # consecutive samples of one motion
+        failed = inside & (c[:-1] + c[1:] - 2.0 * m < D[which[:-1]] * (s_all[1:] - s_all[:-1]))
+        bisect = ok & (np.add.reduceat(np.append(failed, False).astype(np.int64), starts) > 0)
+        states = []
+        for i in np.nonzero(bisect)[0].tolist():
+            sl = slice(starts[i], ends[i])
+            s, ci = s_all[sl], c[sl]
+            states.append({'i': i, 'qa': QA[i], 'dq': DQ[i], 'D': float(D[i]), 's': [s],
+                           'res': [Clearance(ci, first.link[sl], first.obstacle[sl])],
+                           'ok': True, 'pending': (s[:-1], s[1:], ci[:-1], ci[1:])})
         while True:
             active, batch = [], []
             for st in states:
@@ -497,14 +512,19 @@ class CollisionWorld:
                     st['pending'] = (np.concatenate([lo, mids]), np.concatenate([mids, hi]),
                                      np.concatenate([clo, cm]), np.concatenate([cm, chi]))
         out = []
+        for i in range(len(num)):
+            a, b = starts[i], ends[i]
+            k = a + int(np.argmin(c[a:b]))
+            out.append(Sweep(bool(ok[i]), float(c[k]), float(s_all[k]), int(first.link[k]),
+                             int(first.obstacle[k]), int(b - a)))
         for st in states:
             all_s = np.concatenate(st['s'])
             dist = np.concatenate([r.distance for r in st['res']])
             k = int(np.argmin(dist))
             link = int(np.concatenate([r.link for r in st['res']])[k])
             obstacle = int(np.concatenate([r.obstacle for r in st['res']])[k])
-            out.append(Sweep(st['ok'], float(dist[k]), float(all_s[k]), link, obstacle,
-                             int(all_s.size)))
+            out[st['i']] = Sweep(st['ok'], float(dist[k]), float(all_s[k]), link, obstacle,
+                                 int(all_s.size))
         return out
 
     def _sweep_round(self, states, batch, cap) -> None:

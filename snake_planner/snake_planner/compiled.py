@@ -372,19 +372,29 @@ def edge_costs(Qa, Qb, v, a, motion_weight, two_pi, out):
 
     The shortest cycloid duration max(max_k 2 |dq_k| / v_k, sqrt(max_k 2 pi |dq_k| / a_k))
     plus motion_weight * |dq / v|, the arithmetic of planning's numpy formula in the same
-    order (so the same bits): v, a (n,) the velocity and acceleration limits in use.
+    order (so the same bits): v, a (n,) the velocity and acceleration limits in use. The
+    loop over Qb's rows is the inner one (joint k outer, per row of Qa), so it runs in SIMD
+    lanes; every entry sees the same operations in the same order as one at a time.
     """
-    n = Qa.shape[1]
+    n, mb = Qa.shape[1], Qb.shape[0]
+    QbT = np.empty((n, mb))
+    for j in range(mb):
+        for k in range(n):
+            QbT[k, j] = Qb[j, k]
+    tv, ta, norm = np.empty(mb), np.empty(mb), np.empty(mb)
     for i in range(Qa.shape[0]):
-        for j in range(Qb.shape[0]):
-            tv, ta, norm = -math.inf, -math.inf, 0.0
-            for k in range(n):
-                dq = abs(Qb[j, k] - Qa[i, k])
-                tv = max(tv, 2.0 * dq / v[k])
-                ta = max(ta, two_pi * dq / a[k])
-                r = dq / v[k]
-                norm += r * r
-            out[i, j] = max(tv, math.sqrt(ta)) + motion_weight * math.sqrt(norm)
+        for j in range(mb):
+            tv[j], ta[j], norm[j] = -math.inf, -math.inf, 0.0
+        for k in range(n):
+            qa, vk, ak, row = Qa[i, k], v[k], a[k], QbT[k]
+            for j in range(mb):
+                dq = abs(row[j] - qa)
+                tv[j] = max(tv[j], 2.0 * dq / vk)
+                ta[j] = max(ta[j], two_pi * dq / ak)
+                r = dq / vk
+                norm[j] += r * r
+        for j in range(mb):
+            out[i, j] = max(tv[j], math.sqrt(ta[j])) + motion_weight * math.sqrt(norm[j])
 
 
 _WARM = {'seconds': None, 'error': None}

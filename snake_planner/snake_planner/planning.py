@@ -2,8 +2,9 @@
 Collision-free cycloidal plans through tip via-points (no rclpy).
 
 For every via-point the robot's whole IK family is sampled (branches, elbows, heights h of
-the mid-point P_R4; snake_kinematics.geometric.family_samples, one compiled call), and
-candidates closer than the margin to an obstacle are dropped. One candidate per via-point is
+the mid-point P_R4; snake_kinematics.geometric.family_samples_many, one compiled call for
+all via-points), and candidates closer than the margin to an obstacle are dropped (one
+batched clearance query for all via-points). One candidate per via-point is
 then chosen for the path as a whole by dynamic programming over the via-points, minimising
 
     sum over segments of  T_seg + motion_weight * |dq / v_max|  +  clearance penalty
@@ -25,12 +26,13 @@ import time
 
 import numpy as np
 from snake_description.kinematics import tip_position
-from snake_kinematics.geometric import family_samples, solve, UnreachableError
+from snake_kinematics.geometric import (family_samples, family_samples_many, solve,
+                                        UnreachableError)
 
 from . import compiled as C
 from .collision import CollisionWorld, link_label, Sweep
 from .report import StatusValues
-from .timing import cycloid_duration, cycloid_trajectory, Trajectory, TWO_PI
+from .timing import cycloid_durations, cycloid_trajectory, Trajectory, TWO_PI
 
 REASONS = ('bad_request', 'start_in_collision', 'unreachable', 'blocked', 'no_transition')
 
@@ -198,35 +200,53 @@ class _Planner:
         Per via-point, the candidates keeping the margin and their clearances (one batched
         clearance query for all); raises PlanningError('blocked') at the first blocked one.
         """
-        families = [self.family(p, insertion, k) for k, p in enumerate(P)]
-        res = self.world.clearance(np.vstack(families),
-                                   cap=self.world.margin + self.opt.soft_clearance,
+        try:
+            samples, counts = family_samples_many(self.model, P, insertion=insertion,
+                                                  n_h=self.opt.n_h)
+        except UnreachableError:
+            samples, counts = None, np.zeros(len(P), dtype=np.int64)
+        if samples is None or not np.all(counts > 0):
+            # one via-point at a time: the first without candidates raises its PlanningError
+            families = [self.family(p, insertion, k) for k, p in enumerate(P)]
+            Q_all = np.vstack(families)
+            counts = np.array([Q.shape[0] for Q in families], dtype=np.int64)
+        else:
+            Q_all = samples.q
+            self.candidates += Q_all.shape[0]
+        res = self.world.clearance(Q_all, cap=self.world.margin + self.opt.soft_clearance,
                                    floor=self.world.margin)   # below the margin: dropped
-        out, start = [], 0
-        for k, Q in enumerate(families):
-            sl = slice(start, start + Q.shape[0])
-            start = sl.stop
-            dist, link, obstacle = res.distance[sl], res.link[sl], res.obstacle[sl]
-            keep = dist >= self.world.margin
-            if not np.any(keep):
-                exact = self.world.clearance(Q)   # exact again (below the floor: bounds)
-                dist, link, obstacle = exact.distance, exact.link, exact.obstacle
-                b = int(np.argmax(dist))
-                raise PlanningError(
-                    'blocked', f'via-point {k} {np.round(P[k], 6).tolist()} m is blocked: the '
-                    f'best of {Q.shape[0]} IK candidates keeps {dist[b] * 1e3:.2f} mm between '
-                    f'{link_label(link[b])} and obstacle {self.label(obstacle[b])} (margin '
-                    f'{self.world.margin * 1e3:.2f} mm)',
-                    k, link_label(link[b]), self.label(obstacle[b]), dist[b])
-            out.append((Q[keep], dist[keep]))
-        return out
-
-    def _key(self, qa: np.ndarray, qb: np.ndarray) -> tuple:
-        return (np.round(qa, 12).tobytes(), np.round(qb, 12).tobytes())
+        keep = res.distance >= self.world.margin
+        ends = np.cumsum(counts)
+        starts = ends - counts
+        kept = np.add.reduceat(keep.astype(np.int64), starts)   # per via-point
+        blocked = np.nonzero(kept == 0)[0]
+        if blocked.size:
+            k = int(blocked[0])
+            Q = Q_all[starts[k]:ends[k]]
+            exact = self.world.clearance(Q)   # exact again (below the floor: bounds)
+            dist, link, obstacle = exact.distance, exact.link, exact.obstacle
+            b = int(np.argmax(dist))
+            raise PlanningError(
+                'blocked', f'via-point {k} {np.round(P[k], 6).tolist()} m is blocked: the '
+                f'best of {Q.shape[0]} IK candidates keeps {dist[b] * 1e3:.2f} mm between '
+                f'{link_label(link[b])} and obstacle {self.label(obstacle[b])} (margin '
+                f'{self.world.margin * 1e3:.2f} mm)',
+                k, link_label(link[b]), self.label(obstacle[b]), dist[b])
+        cut = np.cumsum(kept)[:-1]
+        return list(zip(np.split(Q_all[keep], cut), np.split(res.distance[keep], cut)))
 
     def sweeps_of(self, motions) -> list[Sweep]:
-        """Swept checks of (qa, qb) motions, cached; the uncached ones run as one batch."""
-        keys = [self._key(a, b) for a, b in motions]
+        """
+        Swept checks of (qa, qb) motions, cached; the uncached ones run as one batch.
+
+        A motion's cache key is the bytes of its two ends rounded to 1e-12 (rad or m), all
+        motions rounded in one call.
+        """
+        if not motions:
+            return []
+        A = np.round(np.array([a for a, _ in motions], dtype=float), 12)
+        B = np.round(np.array([b for _, b in motions], dtype=float), 12)
+        keys = [(a.tobytes(), b.tobytes()) for a, b in zip(A, B)]
         todo = [(k, m) for k, m in zip(keys, motions) if k not in self._sweep_cache]
         if todo:
             unique = dict(todo)
@@ -324,8 +344,8 @@ def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
         via_index.append(len(waypoints) - 1)
     W = np.array(waypoints)
     trajectory = cycloid_trajectory(model, W, options.speed_scale)
-    reach = np.concatenate([[0.0], np.cumsum([cycloid_duration(b - a, planner.v, planner.a)
-                                              for a, b in zip(W[:-1], W[1:])])])
+    reach = np.concatenate([[0.0], np.cumsum(cycloid_durations(W[1:] - W[:-1], planner.v,
+                                                               planner.a))])
     report = _report(planner, trajectory, len(P), W.shape[0] - 1 - len(P),
                      time.perf_counter() - t_begin)
     return Plan(trajectory, W, np.array(via_index), reach[via_index], report)
@@ -425,13 +445,16 @@ def _report(planner: _Planner, trajectory: Trajectory, n_via: int, n_mid: int,
     n = model.n_joints
     vel, acc = np.zeros(n), np.zeros(n)
     best = (math.inf, -1, -1, -1)
-    sweeps = planner.sweeps_of([(p.q0, p.q0 + p.dq) for p in trajectory.pieces])
-    for i, (piece, s) in enumerate(zip(trajectory.pieces, sweeps)):
-        T = piece.duration
-        vel = np.maximum(vel, 2.0 * np.abs(piece.dq) / T / model.velocity_limit)
-        acc = np.maximum(acc, TWO_PI * np.abs(piece.dq) / (T * T) / model.acceleration_limit)
-        if s.distance < best[0]:
-            best = (s.distance, s.link, s.obstacle, i)
+    pieces = trajectory.pieces
+    sweeps = planner.sweeps_of([(p.q0, p.q0 + p.dq) for p in pieces])
+    if pieces:   # the peaks over the pieces: the per-piece arithmetic, all pieces at once
+        dq = np.abs(np.array([p.dq for p in pieces]))
+        T = np.array([p.duration for p in pieces])[:, None]
+        vel = np.maximum(vel, np.max(2.0 * dq / T / model.velocity_limit, axis=0))
+        acc = np.maximum(acc, np.max(TWO_PI * dq / (T * T) / model.acceleration_limit, axis=0))
+        i = int(np.argmin([s.distance for s in sweeps]))   # the first of the least
+        if sweeps[i].distance < best[0]:
+            best = (sweeps[i].distance, sweeps[i].link, sweeps[i].obstacle, i)
     return PlanReport(
         planning_time_s=elapsed, n_via=n_via, n_intermediate=n_mid, candidates=planner.candidates,
         sweeps=planner.sweeps, min_clearance_m=float(best[0]),

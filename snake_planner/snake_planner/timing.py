@@ -42,6 +42,19 @@ def cycloid_duration(dq: np.ndarray, velocity_limit: np.ndarray,
                      np.sqrt(np.max(TWO_PI * a / acceleration_limit))))
 
 
+def cycloid_durations(dQ: np.ndarray, velocity_limit: np.ndarray,
+                      acceleration_limit: np.ndarray) -> np.ndarray:
+    """
+    Return cycloid_duration of every row of dQ (m, n) as an array (m,) (s), in one pass.
+
+    The same arithmetic per row as `cycloid_duration` (so the same bits), over arrays.
+    """
+    a = np.abs(np.asarray(dQ, dtype=float))
+    T = np.maximum(np.max(2.0 * a / velocity_limit, axis=1),
+                   np.sqrt(np.max(TWO_PI * a / acceleration_limit, axis=1)))
+    return np.where(np.any(a > 0, axis=1), T, 0.0)
+
+
 def cycloid_law(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Return s, ds/dtau, d2s/dtau2 of the unit cycloid at tau (clipped to [0, 1]).
@@ -277,11 +290,10 @@ def cycloid_trajectory(model: RobotModel, waypoints: np.ndarray,
     W = np.asarray(waypoints, dtype=float)
     v, a = speed_scale * model.velocity_limit, speed_scale * model.acceleration_limit
     pieces, t = [], 0.0
-    for q0, q1 in zip(W[:-1], W[1:]):
-        dq = q1 - q0
-        T = cycloid_duration(dq, v, a)
+    dQ = W[1:] - W[:-1]
+    for q0, dq, T in zip(W[:-1], dQ, cycloid_durations(dQ, v, a).tolist()):
         if T <= 0.0:
             continue
-        pieces.append(Piece(q0.copy(), dq, Cycloid(T), t, T))
+        pieces.append(Piece(q0.copy(), dq.copy(), Cycloid(T), t, T))
         t += T
     return Trajectory(model.joint_names, W[0], pieces)

@@ -217,6 +217,8 @@ def test_plans_equal_the_reference_paths(scene, monkeypatch):
     monkeypatch.setattr(planning, 'edge_costs', planning.edge_costs_numpy)
     monkeypatch.setattr(planning, 'family_samples', lambda model, p, insertion, n_h: (
         reference.family(p, insertion=insertion).configurations(n_h)))
+    monkeypatch.setattr(planning, 'family_samples_many', lambda model, P, insertion, n_h: (
+        reference.family_samples_many(P, insertion=insertion, n_h=n_h)))
     slow = [planning.plan(CollisionWorld(MODEL, obstacles, compiled=False), start,
                           paper_circle(n)) for n in (10, 20)]
     for a, b in zip(fast, slow):
