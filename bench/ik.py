@@ -533,14 +533,12 @@ def single_and_batch(args, out) -> None:
                                             * [0, 1, 1, 1, 1, 1],
                                             MODEL.lower, MODEL.upper)),
                             ('paper circle x 100, no seed', np.vstack([P_circle] * 100), None)):
-        times = {}
-        for name, solver, reps in (('ours', ours, 3), ('one', one, 3), ('ref', ref, 1)):
-            best = np.inf
-            for _ in range(reps):
-                t0 = time.perf_counter()
-                res = solver.solve_batch(P, seeds=seeds)
-                best = min(best, time.perf_counter() - t0)
-            times[name] = (best, res)
+        times = {'ours': (np.inf, None), 'one': (np.inf, None), 'ref': (np.inf, None)}
+        # ours on 2 threads and on 1 alternate (the best of 3 each), so both see the same load
+        for name, solver in [('ours', ours), ('one', one)] * 3 + [('ref', ref)]:
+            t0 = time.perf_counter()
+            res = solver.solve_batch(P, seeds=seeds)
+            times[name] = (min(times[name][0], time.perf_counter() - t0), res)
         t, res = times['ours']
         one_s, ref_s = times['one'][0], times['ref'][0]
         m = min(len(P), 20_000)            # single calls over the first rows, same seeds

@@ -40,15 +40,19 @@ def timed(fn, repeats):
     """
     Time fn() over repeats runs, after one warm-up run.
 
-    Return (mean, std, min) seconds of fn() and the last result.
+    Return (mean, std, min, least CPU) seconds of fn() and the last result: wall-clock
+    times, and the least CPU time of the calling thread over the runs (time.thread_time: the
+    work itself, without the time the shared machine gave to other processes).
     """
     fn()
-    times, out = [], None
+    times, cpu, out = [], [], None
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         out = fn()
         times.append(time.perf_counter() - t)
-    return (float(np.mean(times)), float(np.std(times)), float(np.min(times))), out
+        cpu.append(time.thread_time() - c)
+    return (float(np.mean(times)), float(np.std(times)), float(np.min(times)),
+            float(np.min(cpu))), out
 
 
 def best(fn, repeats):
@@ -256,19 +260,21 @@ def main(argv=None) -> int:
     print(f'machine: {describe()}')
     print()
     print(f'| {"planning on the paper circle (start q = 0)":<52} | {"ms / via-point":>16} | '
-          f'{"best":>6} | {"min clear. mm":>13} | {"motion s":>8} | {"interm.":>7} |')
-    print(f'|{"-" * 54}|{"-" * 18}|{"-" * 8}|{"-" * 15}|{"-" * 10}|{"-" * 9}|')
+          f'{"best":>6} | {"cpu":>6} | {"min clear. mm":>13} | {"motion s":>8} | '
+          f'{"interm.":>7} |')
+    print(f'|{"-" * 54}|{"-" * 18}|{"-" * 8}|{"-" * 8}|{"-" * 15}|{"-" * 10}|{"-" * 9}|')
     print(f'| {"paper: without avoidance (MATLAB, i3 2.4 GHz)":<52} | '
           f'{f"{PAPER_WITHOUT[0] * 1e3:.0f} ± {PAPER_WITHOUT[1] * 1e3:.0f}":>16} | {"":>6} | '
-          f'{"":>13} | {"0.623":>8} | {"":>7} |')
+          f'{"":>6} | {"":>13} | {"0.623":>8} | {"":>7} |')
     print(f'| {"paper: with avoidance":<52} | '
-          f'{f"{PAPER_WITH[0] * 1e3:.0f} ± {PAPER_WITH[1] * 1e3:.0f}":>16} | {"":>6} | {"":>13} '
-          f'| {"":>8} | {"":>7} |')
-    for name, (mean, std, low), n, clear, dur, mid in rows:
+          f'{f"{PAPER_WITH[0] * 1e3:.0f} ± {PAPER_WITH[1] * 1e3:.0f}":>16} | {"":>6} | {"":>6} '
+          f'| {"":>13} | {"":>8} | {"":>7} |')
+    for name, (mean, std, low, cpu), n, clear, dur, mid in rows:
         print(f'| {name:<52} | {f"{mean / n * 1e3:.3f} ± {std / n * 1e3:.3f}":>16} | '
-              f'{low / n * 1e3:>6.3f} | {clear:>13} | {dur:>8} | {mid:>7} |')
+              f'{low / n * 1e3:>6.3f} | {cpu / n * 1e3:>6.3f} | {clear:>13} | {dur:>8} '
+              f'| {mid:>7} |')
     print(f'| {"target with avoidance (default scene)":<52} | {"<= 0.3":>16} | {"":>6} | '
-          f'{">= 2.00":>13} | {"":>8} | {"":>7} |')
+          f'{"":>6} | {">= 2.00":>13} | {"":>8} | {"":>7} |')
     print()
     print(f'| {"full-robot clearance check incl. FK, best of runs":<52} | {"µs / config":>16} |')
     print(f'|{"-" * 54}|{"-" * 18}|')
@@ -280,7 +286,10 @@ def main(argv=None) -> int:
           f'loop| = {err:.2e} m; python-fcl - naive coal loop in [{fcl_err[0]:.2e}, '
           f'{fcl_err[1]:.2e}] m')
     print('motion s: limit-respecting duration (2 rad/s, 10 rad/s^2); the paper times a fixed '
-          '0.623 s profile.')
+          '0.623 s profile.  ')
+    print('ms / via-point: wall clock, mean ± std and best of the runs; cpu: the least CPU time '
+          'of the planning thread over the runs (without the time the shared cores spent on '
+          'other processes).')
     return 0
 
 
