@@ -330,8 +330,11 @@ def plan(world: CollisionWorld, q_start: np.ndarray, via_points: np.ndarray,
         raise PlanningError('bad_request', f'insertion {insertion} m is outside its range '
                                            f'[{model.lower[0]}, {model.upper[0]}] m')
     layers = [_Layer(q_start[None].copy(), np.zeros(1))]
-    for Q, dist in planner.clear_candidates(P, insertion):
-        layer = _Layer(Q, planner.penalty(dist))
+    candidates = planner.clear_candidates(P, insertion)
+    penalties = np.split(planner.penalty(np.concatenate([d for _, d in candidates])),
+                         np.cumsum([d.size for _, d in candidates])[:-1])   # one call for all
+    for (Q, _), penalty in zip(candidates, penalties):
+        layer = _Layer(Q, penalty)
         layer.edges = edge_costs(layers[-1].q, Q, planner.v, planner.a, options.motion_weight)
         layers.append(layer)
     path, bridges = _lazy_dp(planner, layers, P, insertion)
