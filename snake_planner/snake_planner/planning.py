@@ -371,10 +371,11 @@ def _lazy_dp(planner: _Planner, layers: list, P: np.ndarray, insertion: float):
     dirty = 1
     for _ in range(planner.opt.max_rounds):
         for k in range(dirty, n):
-            total = cost[k - 1][:, None] + layers[k].edges + layers[k].penalty[None, :]
-            back[k] = np.argmin(total, axis=0)
+            total = cost[k - 1][:, None] + layers[k].edges
+            total += layers[k].penalty   # in place: the same sum, one temporary fewer
+            back[k] = total.argmin(axis=0)
             cost[k] = total[back[k], np.arange(total.shape[1])]
-            if not np.any(np.isfinite(cost[k])):
+            if not np.isfinite(cost[k]).any():
                 if _bridge_layer(planner, layers, k, cost[k - 1], P, insertion, bridges, tried):
                     break
                 raise _no_transition(planner, k, best_fail.get(k), P)
