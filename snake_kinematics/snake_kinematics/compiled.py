@@ -48,12 +48,13 @@ import time
 
 import numba
 from numba import njit
+from numba.extending import register_jitable
 import numpy as np
 
 from .construction import (A2, BEND_HI, BEND_LO, C_STRAIGHT, D_HI, D_LO, joint_values, L,
                            LIMIT_SNAP, OFF, PHI_HI, PHI_LO, REACH, tip_error, VECTOR_SIZE, Z0)
 from .intervals import family_rows
-from .policy import best_member_in, workspace
+from .policy import best_member, best_member_in, workspace
 
 _HERE = Path(__file__).resolve().parent
 _SOURCES = ('construction.py', 'intervals.py', 'newton.py', 'policy.py', 'compiled.py')
@@ -83,32 +84,21 @@ FOUND, NONE, NON_FINITE, BAD_SEED = 1.0, 0.0, -1.0, -2.0
 
 
 @njit(cache=True, nogil=True)
-def policy_in(cv, x, y, z, sq, w, has_held, held, grid, cand, order, chords, ds):
-    """
-    Run policy.best_member_in with the seed as a 6-tuple (the one compiled copy of the policy).
-
-    Every entry below calls this function (through `policy` where it makes the working
-    tables for one call), so the policy is compiled once, whatever the layouts of the
-    entries' arrays.
-    """
-    return best_member_in(cv, x, y, z, sq, w, has_held, held, grid, cand, order, chords, ds)
-
-
-@njit(cache=True, nogil=True)
 def policy(cv, x, y, z, sq, w, has_held, held, grid):
-    """policy_in with its working tables made for this call (policy.workspace)."""
-    cand, order, chords, ds = workspace(len(grid))
-    return policy_in(cv, x, y, z, sq, w, has_held, held, grid, cand, order, chords, ds)
+    """
+    Run policy.best_member with the seed as a 6-tuple (one compiled copy of the policy).
+
+    The single-target entries call this function, so the policy is compiled once for them,
+    whatever the layouts of their arrays; `solve_rows` has the other copy, inlined into its
+    loop with the working tables made once per call.
+    """
+    return best_member(cv, x, y, z, sq, w, has_held, held, grid)
 
 
-@njit(cache=True, nogil=True)
-def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i, cand, order, chords, ds):
-    if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
-        out[i, OUT_FOUND] = NON_FINITE
-        return
-    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = policy_in(
-        cv, x, y, z, (sq[0], sq[1], sq[2], sq[3], sq[4], sq[5]), w, has_held, held, grid, cand,
-        order, chords, ds)
+@register_jitable
+def _write(cv, x, y, z, r, out, i):
+    """Write the policy's answer r (best_member's tuple) for target (x, y, z) as out row i."""
+    (found, c, branch, e1, e2, d, h, phi, t1, t2, t3, t4) = r
     if not found:
         out[i, OUT_FOUND] = NONE
         return
@@ -128,8 +118,11 @@ def _answer(cv, x, y, z, sq, w, has_held, held, grid, out, i, cand, order, chord
 def solve_one(cv, x, y, z, sq, w, has_held, held, grid):
     """Return the default policy's answer for one target as an out row (ROW,)."""
     out = np.empty((1, ROW))
-    cand, order, chords, ds = workspace(len(grid))
-    _answer(cv, x, y, z, sq, w, has_held, held, grid, out, 0, cand, order, chords, ds)
+    if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+        out[0, OUT_FOUND] = NON_FINITE
+    else:
+        _write(cv, x, y, z, policy(cv, x, y, z, (sq[0], sq[1], sq[2], sq[3], sq[4], sq[5]), w,
+                                   has_held, held, grid), out, 0)
     return out[0]
 
 
@@ -138,12 +131,19 @@ def solve_rows(cv, P, S, w, has_held, held, grid, out):
     """
     Write the default policy's answer for every row of P (N, 3) from seeds S (N, 6) to out.
 
-    The policy's working tables are made once for all rows (not once per row).
+    The policy is inlined into the loop (policy.best_member_in) and its working tables are
+    made once for all rows, not once per row.
     """
     cand, order, chords, ds = workspace(len(grid))
     for i in range(P.shape[0]):
-        _answer(cv, P[i, 0], P[i, 1], P[i, 2], S[i], w, has_held, held, grid, out, i, cand,
-                order, chords, ds)
+        x, y, z = P[i, 0], P[i, 1], P[i, 2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            out[i, OUT_FOUND] = NON_FINITE
+            continue
+        sq = S[i]
+        _write(cv, x, y, z, best_member_in(cv, x, y, z, (sq[0], sq[1], sq[2], sq[3], sq[4],
+                                                         sq[5]), w, has_held, held, grid,
+                                           cand, order, chords, ds), out, i)
 
 
 @njit(cache=True, nogil=True)
