@@ -243,6 +243,8 @@ class CollisionWorld:
         self._result = coal.DistanceResult()
         self._link_pose = coal.Transform3s()
         self._sweep_weights = self._displacement_weights()
+        #: per joint: moving it by dq moves no link point by more than |dq| times this (m)
+        self.displacement_weights = self._sweep_weights
         self.kernel_arrays = self._kernel_arrays() if self.compiled else None
         if self.compiled:
             C.wait_warm()

@@ -40,11 +40,16 @@ How each cycle is made (dt = 1 / rate_hz):
 6. Status: the reason of the cycle; whenever the tip makes less than a tenth of the
    commanded progress over 0.2 s it is `singular` or `stalled` (or the blocking reason),
    never `ok`.
+
+Modules: this one is the state machine (modes, the grid, the line and joint cycles, status);
+teleop_config.py the configuration, the cycle's output and the reasons; teleop_motions.py the
+tip line, the joint line and the speed search; teleop_checks.py the candidate checks
+(teleop_kernels.py compiled, numpy the reference: TeleopCore(compiled=False));
+teleop_guide.py the redundancy guides; teleop_master.py the master input.
 """
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 import math
 from typing import Sequence
 
@@ -54,24 +59,19 @@ from snake_kinematics import solve, UnreachableError
 
 from .collision import CollisionWorld
 from .obstacles import Obstacle
-from .teleop_guide import Guide, nearest_chain_clear, plan_line_guide, project, transition_guide
+from .teleop_checks import Checker, SAFETY
+from .teleop_config import (CLEARANCE, CLUTCH, GIVE_UP, IDLE, JOINT_LIMITS, JOINT_SPACE,
+                            MEMBER_CHANGE, OK, PLANNING, REASONS, SINGULAR, STALLED,
+                            TeleopConfig, TeleopStep, TIMEOUT, UNREACHABLE, WORKSPACE)
+from .teleop_guide import Guide, nearest_chain_clear, plan_line_guide, transition_guide
 from .teleop_master import MasterInput
+from .teleop_motions import braking_speed, JointLine, Line, LineSearch, unit
 from .tip_kinematics import tip_jacobian, tip_positions
 
-#: Reasons a cycle reports ('ok' while moving as commanded, 'idle' when at rest).
-OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE = (
-    'ok', 'idle', 'timeout', 'workspace_boundary', 'joint_limits', 'clearance')
-SINGULAR, STALLED, JOINT_SPACE, UNREACHABLE, CLUTCH, MEMBER_CHANGE = (
-    'singular', 'stalled', 'joint_space', 'unreachable', 'clutch_released', 'member_change')
-#: a command arrived: its motion starts from rest (a target's line and guide are planned)
-PLANNING = 'planning'
-REASONS = (OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, SINGULAR, STALLED, JOINT_SPACE,
-           UNREACHABLE, CLUTCH, MEMBER_CHANGE, PLANNING)
-#: reasons a goal is given up with; they stay (also at rest) until the next command
-GIVE_UP = (STALLED, CLEARANCE, JOINT_LIMITS, WORKSPACE, SINGULAR, 'out_of_reach', 'inside_core')
+__all__ = ['CLEARANCE', 'CLUTCH', 'GIVE_UP', 'IDLE', 'JOINT_LIMITS', 'JOINT_SPACE',
+           'MEMBER_CHANGE', 'OK', 'PLANNING', 'REASONS', 'SINGULAR', 'STALLED', 'TeleopConfig',
+           'TeleopCore', 'TeleopStep', 'TIMEOUT', 'tip_positions', 'UNREACHABLE', 'WORKSPACE']
 
-PLAN_TOLERANCE = 5e-5      # m: a braking sequence stays this close to the line
-STOP_DISTANCE = 4e-4       # m: ... and stops the tip within this distance (a turn's overshoot)
 STALL_WINDOW = 0.2         # s: progress is judged over this window
 STALL_RATIO = 0.1          # below this fraction of the commanded progress: singular / stalled
 _GROWTH = (4.0, 2.0, 1.4, 1.15, 1.0)   # tried relative to the last speed, when below nominal
@@ -80,144 +80,45 @@ _FRACTIONS = (1.0, 0.85, 0.6, 0.4, 0.25, 0.12, 0.05, 0.02, 1e-2, 3e-3, 1e-3, 3e-
 _MAX_CATCH_UP = 500        # grid cycles caught up while moving (a longer stall skips ahead);
 #                            at rest a late call skips ahead at once (no burst of setpoints)
 _RESYNC_TIME = 5e-3        # s: see set_joint_state
-_REFINE = 2                # bisection steps between a passing and a failing speed
-_SAFETY = 1.0 - 1e-6       # checks keep this relative distance from every bound
 _KINK = 0.5                # a direction change re-anchors while moving if dv <= this * a dt
 _SLOW_KINDS = ('velocity', 'acceleration', 'tip_speed', 'line')   # checks that only slow a step
 
 
-@dataclass(frozen=True)
-class TeleopConfig:
-    """
-    Configuration of the teleoperation core (units per field below).
-
-    rate_hz: control rate; max_tip_speed (m/s); tip_acceleration (m/s^2); command_timeout (s,
-    velocity commands and master samples); margin: clearance to keep (m); target_tolerance:
-    distance at which a target counts as reached (m); velocity_limit / acceleration_limit: per
-    joint (model order, SI); motion_scale: master-to-tip scaling; tremor_cutoff_hz: the
-    master's low-pass cut-off (Hz).
-    """
-
-    rate_hz: float
-    max_tip_speed: float
-    tip_acceleration: float
-    command_timeout: float
-    margin: float
-    target_tolerance: float
-    velocity_limit: np.ndarray
-    acceleration_limit: np.ndarray
-    motion_scale: float = 0.2
-    tremor_cutoff_hz: float = 4.0
-
-    @classmethod
-    def for_model(cls, model: RobotModel, **overrides) -> 'TeleopConfig':
-        """
-        Return the defaults for a model, with `overrides` applied.
-
-        Defaults: 100 Hz, 0.02 m/s, 0.5 m/s^2, 0.1 s, the model's margin and limits, master
-        scaling 0.2 (5:1) and a 4 Hz tremor filter.
-        """
-        values = {'rate_hz': 100.0, 'max_tip_speed': 0.02, 'tip_acceleration': 0.5,
-                  'command_timeout': 0.1, 'margin': float(model.clearance_margin),
-                  'target_tolerance': 1e-5,
-                  'velocity_limit': np.asarray(model.velocity_limit, float),
-                  'acceleration_limit': np.asarray(model.acceleration_limit, float)}
-        values.update(overrides)
-        return cls(**values)
-
-
-@dataclass(frozen=True)
-class TeleopStep:
-    """
-    One grid cycle's output.
-
-    One grid cycle's output: t_ns its time, joint setpoint q (model order, m/rad), its velocity
-    qd (m/s, rad/s; the step from the previous setpoint over dt), the tip velocity (3,) m/s of
-    that step, the reason (one of REASONS) and the clearance of q (m, inf without obstacles).
-    """
-
-    t_ns: int
-    q: np.ndarray
-    qd: np.ndarray
-    tip_velocity: np.ndarray
-    reason: str
-    clearance: float
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = float(np.linalg.norm(v))
-    return v / n if n > 0.0 else np.zeros(3)
-
-
-def _braking_speed(a: float, dt: float, dist: float) -> float:
-    """Largest speed from which steps decelerating by a*dt per cycle cover `dist` (m)."""
-    if dist <= 0.0:
-        return 0.0
-    a_dt = a * dt
-    return a_dt * (math.sqrt(0.25 + 2.0 * dist / (a_dt * dt)) - 0.5)
-
-
-class _Line:
-    """The tip's current straight path: p(s) = anchor + s u, s in m, speed in m/s."""
-
-    def __init__(self, anchor: np.ndarray, u: np.ndarray, speed: float = 0.0):
-        self.anchor, self.u, self.s, self.speed = anchor.copy(), u.copy(), 0.0, float(speed)
-
-    def point(self, s: float) -> np.ndarray:
-        return self.anchor + s * self.u
-
-    def distance(self, P: np.ndarray) -> np.ndarray:
-        d = np.atleast_2d(P) - self.anchor
-        return np.linalg.norm(d - np.outer(d @ self.u, self.u), axis=1)
-
-
-class _JointLine:
-    """A straight joint-space motion q(l) = start + l (goal - start), l in [0, 1]."""
-
-    def __init__(self, start: np.ndarray, goal: np.ndarray, cfg: 'TeleopConfig'):
-        self.start, self.goal, self.delta = start.copy(), goal.copy(), goal - start
-        big = np.abs(self.delta) > 0
-        scale = np.abs(self.delta[big])
-        # 2 % below the limits: the braking curve then passes the checks' safety factor
-        if big.any():
-            self.v_max = float(np.min(cfg.velocity_limit[big] / scale)) * 0.98
-            self.a_max = float(np.min(cfg.acceleration_limit[big] / scale)) * 0.98
-        else:
-            self.v_max = self.a_max = math.inf
-        self.lam, self.speed, self.stop = 0.0, 0.0, False
-
-    def point(self, lam: float) -> np.ndarray:
-        return self.goal.copy() if lam >= 1.0 else self.start + lam * self.delta
-
-
 class TeleopCore:
-    """The teleoperation state machine of one robot (see the module docstring)."""
+    """
+    The teleoperation state machine of one robot (see the module docstring).
 
-    def __init__(self, model: RobotModel, config: TeleopConfig):
-        self.model, self.config = model, config
-        self.world = CollisionWorld(model, (), margin=config.margin)
+    compiled: the candidate checks and per-cycle kinematics by teleop_kernels.py (True, the
+    default) or by the numpy reference with CollisionWorld(compiled=False) (False; the same
+    setpoints to rounding).
+    """
+
+    def __init__(self, model: RobotModel, config: TeleopConfig, compiled: bool = True):
+        self.model, self.config, self.compiled = model, config, bool(compiled)
+        self.world = CollisionWorld(model, (), margin=config.margin, compiled=self.compiled)
         self.period_ns = int(round(1e9 / config.rate_hz))
         self.dt = self.period_ns * 1e-9
+        self.checker = Checker(model, config, self.world, self.dt, compiled=self.compiled)
+        self.search = LineSearch(model, self.checker)
         self.master = MasterInput(config.motion_scale, config.tremor_cutoff_hz)
         self.q: np.ndarray | None = None      # last setpoint (None until a joint state)
         self.qd: np.ndarray | None = None
         self.reason = IDLE
         self._t: int | None = None            # grid time of self.q (None while idle)
-        self._plan: list[np.ndarray] = []     # verified braking sequence after self.q
+        self._plan = np.empty((0, model.n_joints))   # verified braking sequence after self.q
         self._mode: str | None = None         # 'velocity', 'target', 'master' or None
         self._cmd_v, self._cmd_t = np.zeros(3), None
         self._goal: np.ndarray | None = None
         self._goal_version = self._checked_version = 0
         self._goal_note: str | None = None    # UNREACHABLE while heading for a nearest point
-        self._line: _Line | None = None
+        self._line: Line | None = None
         self._line_key = None                 # what the line was made for (goal or direction)
-        self._joint: _JointLine | None = None
+        self._joint: JointLine | None = None
         self._event: str | None = None        # TIMEOUT / CLUTCH / a give-up reason, until idle
         self._window: deque = deque()         # (t, commanded progress, actual progress) per cycle
         self._want_joint = False              # brake to rest, then move in joint space
         self._w = np.asarray(config.velocity_limit, float) ** 2
         self._blocked_at, self._blocked_kind = None, None   # a static blocked state and its reason
-        self._family_first = False
         self._guide: Guide | None = None      # the seed path the line runs through, if any
         self._gave_up: str | None = None      # why the last goal was given up, until a command
         self._planned_for = None              # the goal version a blocked line was planned for
@@ -237,11 +138,13 @@ class TeleopCore:
         moved = self.q is not None and np.any(np.abs(q - self.q) > tol)
         if self.q is None or (self.idle and moved):
             self.q, self.qd = q, np.zeros(self.model.n_joints)
-            self._plan = []
+            self._plan = self._plan[:0]
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Set the obstacles to keep `margin` from (replaces the previous set)."""
-        self.world = CollisionWorld(self.model, obstacles, margin=self.config.margin)
+        self.world = CollisionWorld(self.model, obstacles, margin=self.config.margin,
+                                    compiled=self.compiled)
+        self.checker.set_world(self.world)
 
     def command_velocity(self, v: np.ndarray, t_ns: int) -> None:
         """
@@ -302,7 +205,7 @@ class TeleopCore:
         self._guide = None
 
     def _current_tip(self) -> np.ndarray:
-        return tip_jacobian(self.model, self.q)[0]
+        return self.checker.tip(self.q)
 
     def _set_goal(self, p: np.ndarray) -> None:
         if self._goal is None or np.any(p != self._goal):
@@ -332,7 +235,7 @@ class TeleopCore:
     @property
     def at_rest(self) -> bool:
         """Tell whether the last setpoint is at rest (no velocity, no braking left)."""
-        return not self._plan and (self.qd is None or not np.any(self.qd))
+        return not len(self._plan) and (self.qd is None or not np.any(self.qd))
 
     @property
     def gave_up(self) -> str | None:
@@ -363,7 +266,7 @@ class TeleopCore:
             # at rest, commanded: never 'idle' (the next cycle says how it goes on)
             out.append(self._emit(self.q, self.q, PLANNING))
             return out
-        moving = bool(self._plan) or bool(np.any(self.qd)) or self._joint is not None
+        moving = len(self._plan) > 0 or bool(np.any(self.qd)) or self._joint is not None
         if not moving and t_ns - self._t > 2 * self.period_ns:
             # at rest (e.g. after planning a guide): a gap in the stamps moves nothing
             self._t = int(t_ns) - self.period_ns
@@ -393,9 +296,12 @@ class TeleopCore:
         return False
 
     def _emit(self, q_prev: np.ndarray, q: np.ndarray, reason: str) -> TeleopStep:
-        c = float(self.world.clearance(q[None]).distance[0]) if self.world.obstacles else math.inf
-        tips = tip_positions(self.model, np.stack([q_prev, q]))
-        v = (tips[1] - tips[0]) / self.dt
+        c = self.checker.clearance(q)
+        if self.compiled:
+            v = (self.checker.tip(q) - self.checker.tip(q_prev)) / self.dt
+        else:
+            tips = tip_positions(self.model, np.stack([q_prev, q]))
+            v = (tips[1] - tips[0]) / self.dt
         return TeleopStep(self._t, q.copy(), self.qd.copy(), v, reason, c)
 
     # --- one cycle -------------------------------------------------------------------------------
@@ -407,7 +313,7 @@ class TeleopCore:
             if self._cmd_t is not None and (t_ns - self._cmd_t) * 1e-9 > cfg.command_timeout:
                 self._cmd_t, self._cmd_v, self._event = None, np.zeros(3), TIMEOUT
             speed = float(np.linalg.norm(self._cmd_v))
-            u = _unit(self._cmd_v)
+            u = unit(self._cmd_v)
             return u, speed, math.inf, (('v', tuple(u)) if speed > 0.0 else None)
         last = self.master.last_sample_ns
         if self._mode == 'master' and self._goal is not None and last is not None \
@@ -427,7 +333,7 @@ class TeleopCore:
         cfg, dt = self.config, self.dt
         tip = self._current_tip()
         u_w, speed_w, dist, key = self._wanted(t_ns, tip)
-        at_rest = not self._plan and not np.any(self.qd)
+        at_rest = not len(self._plan) and not np.any(self.qd)
         if self._joint is not None:
             q_new, reason = self._joint_cycle()
         else:
@@ -438,7 +344,7 @@ class TeleopCore:
                 kink = 0.0 if line is None else line.speed * float(np.linalg.norm(u_w - line.u))
                 if at_rest or line is None or kink <= _KINK * cfg.tip_acceleration * dt:
                     speed = 0.0 if line is None or at_rest else line.speed
-                    self._line = line = _Line(tip, u_w, speed)
+                    self._line = line = Line(tip, u_w, speed)
                     self._line_key = key
                     self._guide = None
                     if at_rest and math.isfinite(dist) and self._mode == 'target':
@@ -451,14 +357,14 @@ class TeleopCore:
             on_line = line is not None and self._line_key == key
             if on_line and math.isfinite(dist):
                 along = float((self._goal - line.anchor) @ line.u) - line.s
-                target_speed = min(target_speed, _braking_speed(cfg.tip_acceleration, dt, along))
+                target_speed = min(target_speed, braking_speed(cfg.tip_acceleration, dt, along))
             q_new, reason = self._line_cycle(target_speed, on_line and math.isfinite(dist))
         q_prev = self.q
         self.qd = (q_new - q_prev) / dt
         self.q = q_new
         self._t = t_ns
         self._progress(t_ns, tip, self._current_tip(), u_w, speed_w, dist, key)
-        at_rest = not self._plan and not np.any(self.qd)
+        at_rest = not len(self._plan) and not np.any(self.qd)
         reason = self._status(reason, key, at_rest)
         done = at_rest and self._joint is None and not self._wants_motion(t_ns)
         if done and self._goal_note == UNREACHABLE and self._goal is not None:
@@ -479,7 +385,7 @@ class TeleopCore:
         if line is None:
             return self._fallback(None)
         a_dt = cfg.tip_acceleration * dt
-        top = cfg.max_tip_speed * _SAFETY ** 2
+        top = cfg.max_tip_speed * SAFETY ** 2
         nominal = min(max(target_speed, line.speed - a_dt), line.speed + a_dt, top)
         if nominal == 0.0:
             speeds = [0.0]
@@ -491,119 +397,42 @@ class TeleopCore:
                 speeds = [nominal]   # braking: else the verified stop (short, on the line)
             else:
                 speeds += [base * f for f in _FRACTIONS[1:]]
-        at_rest = not self._plan and not np.any(self.qd)
+        at_rest = not len(self._plan) and not np.any(self.qd)
         static = (id(line), line.s, nominal, to_goal, self.q.tobytes()) if at_rest else None
         if static is not None and static == self._blocked_at:
             return self._fallback(self._blocked_kind)   # the same state as last cycle: same answer
-        best, failure = self._search(speeds, to_goal)
+        best, failure = self.search.search(speeds, self.q, self.qd, line, self._goal, to_goal,
+                                           self._guide, self._line_key)
         if best is None and static is not None and self._guide is None \
                 and failure not in (WORKSPACE, CLEARANCE):
             # the member of the setpoint ends here (a joint limit): change member on the line
             self._guide = transition_guide(self.model, self.world, self.q, line.anchor, line.u,
                                            line.s, self._w, self._line_key)
             if self._guide is not None:
-                best, failure = self._search(speeds, to_goal)
+                best, failure = self.search.search(speeds, self.q, self.qd, line, self._goal,
+                                                   to_goal, self._guide, self._line_key)
         if best is None:
             self._blocked_at, self._blocked_kind = static, failure
             return self._fallback(failure)
-        q_c, plan, p, land, sp = best
-        self._plan = plan
-        line.s, line.speed = float((p - line.anchor) @ line.u), 0.0 if land else sp
+        self._plan = best.plan
+        line.s, line.speed = line.parameter(best.point), 0.0 if best.landed else best.speed
         guide = self._guide
         if guide is not None and line.s >= guide.s1 - 1e-12:
             self._guide = None                  # the guide's end: the line goes on from here
         if guide is not None and guide.kind == 'transition':
-            return q_c, MEMBER_CHANGE
+            return best.q, MEMBER_CHANGE
         # slowed by a boundary, a limit or an obstacle ahead: that is the reason
-        return q_c, failure if failure in (WORKSPACE, JOINT_LIMITS, CLEARANCE) else None
-
-    def _search(self, speeds, to_goal: bool):
-        """
-        Find the fastest passing speed of a cycle on the line.
-
-        The fastest of `speeds` (refined towards the next faster one) whose setpoint passes
-        every check: (best as _try_line gives it or None, the last failure kind).
-        """
-        failure = None
-        best = None
-        for i, sp in enumerate(speeds):
-            result = self._try_line(sp, to_goal)
-            if isinstance(result, str):
-                failure = result
-                continue
-            best = result
-            if i > 0 and speeds[i - 1] > sp:      # refine between this and the failed one above
-                lo, hi = sp, speeds[i - 1]
-                for _ in range(_REFINE):
-                    mid = 0.5 * (lo + hi)
-                    r = self._try_line(mid, to_goal)
-                    if isinstance(r, str):
-                        hi = mid
-                    else:
-                        lo, best = mid, r
-            break
-        return best, failure
-
-    def _try_line(self, sp: float, to_goal: bool):
-        """
-        Try one speed on the line.
-
-        (q, plan, point, landed, speed) of the line point reached at speed sp, or the
-        failure kind.
-        """
-        line, dt = self._line, self.dt
-        land = to_goal and sp * dt >= (float((self._goal - line.anchor) @ line.u) - line.s)
-        p = self._goal.copy() if land else line.point(line.s + sp * dt)
-        failure = None
-        # the method that made the last setpoint first: switching changes the null-space motion
-        methods = (self._local_ik, self._family_ik)
-        if self._family_first:
-            methods = methods[::-1]
-        guide = self._guide
-        if guide is not None and guide.key == self._line_key:
-            s_new = float((p - line.anchor) @ line.u)
-            if guide.covers(s_new):
-                def guided(p, s=s_new):
-                    return project(self.model, guide.follow(self.q, line.s, s), p, self._w)
-                methods = (guided,)
-        for method in methods:
-            q_c = method(p)
-            if isinstance(q_c, str):
-                failure = failure or q_c
-                continue
-            if q_c is None:
-                continue
-            plan, kind = self._verify(q_c, line)
-            if kind is None:
-                self._family_first = method == self._family_ik
-                return q_c, plan, p, land, sp
-            failure = failure or kind
-        return failure or 'velocity'
-
-    def _family_ik(self, p: np.ndarray):
-        """Return the exact IK family member closest to the setpoint, or the failure."""
-        try:
-            return solve(self.model, p, seed=self.q).q
-        except UnreachableError as e:
-            return WORKSPACE if e.reason in ('out_of_reach', 'inside_core') else JOINT_LIMITS
-
-    def _local_ik(self, p: np.ndarray) -> np.ndarray | None:
-        """
-        Step onto tip p from the setpoint at least joint time.
-
-        Least-joint-time Gauss-Newton from the setpoint onto tip p (exact to 1e-12 m),
-        joints at a limit held there, or None where it does not converge (singular poses:
-        then the family IK is used).
-        """
-        return project(self.model, self.q, p, self._w, iterations=6)
+        return best.q, failure if failure in (WORKSPACE, JOINT_LIMITS, CLEARANCE) else None
 
     def _fallback(self, failure: str | None) -> tuple[np.ndarray, str | None]:
         """Follow the verified braking sequence (or hold at rest)."""
-        q_new = self._plan.pop(0) if self._plan else self.q.copy()
+        if len(self._plan):
+            q_new, self._plan = self._plan[0].copy(), self._plan[1:]
+        else:
+            q_new = self.q.copy()
         if self._line is not None:
-            tip = tip_positions(self.model, q_new)[0]
-            s_new = float((tip - self._line.anchor) @ self._line.u)
-            self._line.speed = (s_new - self._line.s) / self.dt if self._plan else 0.0
+            s_new = self._line.parameter(self.checker.tips(q_new)[0])
+            self._line.speed = (s_new - self._line.s) / self.dt if len(self._plan) else 0.0
             self._line.s = s_new
         return q_new, failure
 
@@ -611,10 +440,10 @@ class TeleopCore:
         dt, jl = self.dt, self._joint
         remaining = 1.0 - jl.lam
         # the braking curve uses 60 % of the deceleration: the discrete landing step may need more
-        braking = _braking_speed(0.6 * jl.a_max, dt, remaining)
+        braking = braking_speed(0.6 * jl.a_max, dt, remaining)
         nominal = min(jl.speed + jl.a_max * dt, jl.v_max, braking)
         if jl.stop:
-            if jl.speed <= 0.0 and not self._plan:
+            if jl.speed <= 0.0 and not len(self._plan):
                 self._joint = self._line = None
                 return self.q.copy(), JOINT_SPACE
             nominal = max(0.0, jl.speed - jl.a_max * dt)
@@ -627,11 +456,11 @@ class TeleopCore:
         for sp in speeds:
             l_new = 1.0 if remaining <= sp * dt else jl.lam + sp * dt
             q_c = jl.point(l_new)
-            plan, kind = self._verify(q_c, None)
+            plan, kind = self.checker.verify(q_c, self.q, self.qd, None)
             if kind is None:
                 self._plan = plan
                 jl.speed, jl.lam = (l_new - jl.lam) / dt, l_new
-                if l_new >= 1.0 and not plan:
+                if l_new >= 1.0 and not len(plan):
                     self._joint = self._line = None      # arrived: the line takes the rest
                     self._window.clear()
                 return q_c, JOINT_SPACE
@@ -641,52 +470,11 @@ class TeleopCore:
         if dd > 0.0:
             l_new = float((q_new - jl.start) @ jl.delta) / dd
             jl.speed, jl.lam = (l_new - jl.lam) / dt, l_new
-        if not self._plan and np.allclose(q_new, self.q, rtol=0.0, atol=0.0):
+        if not len(self._plan) and np.allclose(q_new, self.q, rtol=0.0, atol=0.0):
             # stuck at rest: the goal is given up with the reason
             self._joint = self._line = None
             self._give_up(failure if failure in (CLEARANCE, JOINT_LIMITS) else STALLED)
         return q_new, failure
-
-    def _verify(self, q_c: np.ndarray, line: _Line | None) -> tuple[list[np.ndarray], str | None]:
-        """(braking sequence after q_c, None) if sending q_c keeps every bound, else ([], kind)."""
-        cfg, dt, m = self.config, self.dt, self.model
-        if np.any(q_c < m.lower) or np.any(q_c > m.upper):
-            return [], JOINT_LIMITS
-        qd_c = (q_c - self.q) / dt
-        if np.any(np.abs(qd_c) > cfg.velocity_limit * _SAFETY):
-            return [], 'velocity'
-        a_dt = cfg.acceleration_limit * dt * _SAFETY
-        if np.any(np.abs(qd_c - self.qd) > a_dt):
-            return [], 'acceleration'
-        n = int(math.ceil(float(np.max(np.abs(qd_c) / a_dt)) - 1e-12)) if np.any(qd_c) else 0
-        plan = []
-        q = q_c
-        for k in range(1, n + 1):
-            q = q + qd_c * (1.0 - k / n) * dt
-            plan.append(q)
-        seq = np.array([self.q, q_c] + plan)
-        if plan and (np.any(seq[2:] < m.lower) or np.any(seq[2:] > m.upper)):
-            return [], JOINT_LIMITS
-        tips = tip_positions(m, seq)
-        steps = np.linalg.norm(np.diff(tips, axis=0), axis=1)
-        if np.any(steps > cfg.max_tip_speed * dt * _SAFETY):
-            return [], 'tip_speed'
-        if line is not None and plan and (np.any(line.distance(tips[2:]) > PLAN_TOLERANCE)
-                                          or float(steps[1:].sum()) > STOP_DISTANCE):
-            return [], 'line'
-        if self.world.obstacles:
-            # q_c keeps a look-ahead on top of the margin: two cycles of its link motion plus
-            # its braking distance at the tip acceleration (a robot extrapolating a setpoint's
-            # velocity while the next one is late must not eat into the margin)
-            move = self.world.displacement_bound(q_c - self.q)
-            ahead = 2.0 * move + (move / dt) ** 2 / (2.0 * cfg.tip_acceleration)
-            c = self.world.clearance(seq, cap=cfg.margin + ahead + 1e-3).distance
-            need = np.full(len(seq) - 1, cfg.margin)
-            if c[1] < c[0]:
-                need[0] += ahead                 # only while closing in: moving away is free
-            if np.any(c[1:] < need):
-                return [], CLEARANCE
-        return plan, None
 
     # --- progress and status ------------------------------------------------------------------
 
@@ -695,7 +483,7 @@ class TeleopCore:
             self._window.clear()
             return
         if math.isfinite(dist):
-            braking = _braking_speed(self.config.tip_acceleration, self.dt, dist)
+            braking = braking_speed(self.config.tip_acceleration, self.dt, dist)
             wanted = min(speed_w, braking) * self.dt
             left = float(np.linalg.norm(self._goal - new_tip)) if self._goal is not None else dist
             actual = dist - left
@@ -749,7 +537,7 @@ class TeleopCore:
         u, speed, dist, key = self._wanted(t_ns, tip)
         if key is None or speed == 0.0 or not math.isfinite(dist):
             return
-        self._line, self._line_key = _Line(tip, u, 0.0), key
+        self._line, self._line_key = Line(tip, u, 0.0), key
         self._guide = self._plan_guide(tip, u, dist, key)
 
     def _plan_guide(self, anchor: np.ndarray, u: np.ndarray, dist: float, key) -> Guide | None:
@@ -784,7 +572,7 @@ class TeleopCore:
                                 self.config.max_tip_speed)
         if guide is None:
             return False
-        self._line, self._line_key, self._guide = _Line(tip, u, 0.0), key, guide
+        self._line, self._line_key, self._guide = Line(tip, u, 0.0), key, guide
         self._window.clear()
         return True
 
@@ -800,7 +588,7 @@ class TeleopCore:
         From rest, a joint-space line to the goal's family member closest to q (keeping the
         clearance margin when there are obstacles).
         """
-        if self._plan or np.any(self.qd) or self._goal is None:
+        if len(self._plan) or np.any(self.qd) or self._goal is None:
             return
         score = None
         if self.world.obstacles:
@@ -819,6 +607,6 @@ class TeleopCore:
             return
         if np.allclose(q_g, self.q, rtol=0.0, atol=1e-12):
             return
-        self._joint = _JointLine(self.q, q_g, self.config)
+        self._joint = JointLine(self.q, q_g, self.config)
         self._line = None
         self._window.clear()

@@ -1,0 +1,374 @@
+"""
+The compiled teleoperation kernels: tip FK, the local projection and a candidate's checks.
+
+numba entries (nopython, nogil) with the scalar arithmetic of the numpy reference
+(tip_kinematics.py, teleop_guide.project, teleop_checks.verify_numpy) in the same order where
+it matters, so the two paths agree to rounding (snake_planner/test/test_teleop_compiled.py
+runs the same cycles through both):
+
+- `tip_fk(chain, Q, out)`: the tips (K, 3) m of configurations Q (K, 6) (tip_positions);
+- `project_point(chain, lim, q_seed, p, iterations, q_out) -> bool`: teleop_guide.project
+  (least-joint-time Gauss-Newton onto tip p, joints at a limit frozen);
+- `verify(...) -> (code, n)`: the checks of one candidate setpoint (limits, velocity,
+  acceleration, the braking sequence, its tip FK, tip steps, the line distance, clearance by
+  snake_planner.compiled.clearance_rows) writing the sequence [q, q_c, plan...] into a buffer;
+- `try_point(...)`: project_point then verify, one call per tried speed.
+
+Array layouts (model order, SI; base_link):
+- chain (3, 6): DH a, d, theta of the P5R chain;
+- lim (LIM_ROWS, 6): LIM_LOWER, LIM_UPPER (m, rad), LIM_VEL (velocity limit * safety),
+  LIM_ACC (acceleration limit * dt * safety: the largest velocity change per cycle),
+  LIM_DISP (CollisionWorld's displacement bound weights, m per m or rad), LIM_W
+  (the joint-time metric, v_max^2);
+- par (PAR_SIZE,): PAR_DT (s), PAR_TIP_STEP (max tip step per cycle * safety, m),
+  PAR_PLAN_TOL and PAR_STOP (m), PAR_TIP_ACC (m/s^2), PAR_MARGIN (m), PAR_OBSTACLES (1.0 if
+  any), PAR_LINE (1.0 if a line check), PAR_ANCHOR (3: the line's anchor, m), PAR_U (3: its
+  unit direction).
+
+The on-disk cache is a sub-directory of snake_kinematics.compiled's, named by the hash of this
+file and snake_planner/compiled.py (numba keys a cached entry on its own file only, and these
+entries call the clearance kernel); `warm_up()` compiles or loads the entries,
+`start_warm_up()` does so on a thread (at import of teleop_checks.py) and `wait_warm()` waits
+for it (before a compiled TeleopCore's first cycle). No rclpy.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+import threading
+import time
+
+import numba
+from numba import njit
+import numpy as np
+from snake_kinematics import compiled as _ik_kernels
+
+from . import compiled as clearance_kernels
+
+_HERE = Path(__file__).resolve().parent
+_DIGEST = hashlib.sha256(b''.join((_HERE / f).read_bytes()
+                                  for f in ('teleop_kernels.py', 'compiled.py'))).hexdigest()[:16]
+CACHE_DIR = Path(_ik_kernels.CACHE_DIR) / f'teleop-{_DIGEST}'
+CACHE_DIR.mkdir(parents=True, exist_ok=True)
+_SAVED_CACHE_DIR = numba.config.CACHE_DIR
+numba.config.CACHE_DIR = str(CACHE_DIR)   # read when the dispatchers below are made
+
+LIM_LOWER, LIM_UPPER, LIM_VEL, LIM_ACC, LIM_DISP, LIM_W = range(6)
+LIM_ROWS = 6
+PAR_DT, PAR_TIP_STEP, PAR_PLAN_TOL, PAR_STOP, PAR_TIP_ACC, PAR_MARGIN = range(6)
+PAR_OBSTACLES, PAR_LINE, PAR_ANCHOR, PAR_U = 6, 7, 8, 11
+PAR_SIZE = 14
+#: verify's codes: passed, or the failed check (teleop_checks.KINDS[code]); CODE_COAL: the
+#: clearance needs coal for a pair the kernel cannot decide (the caller finishes that check)
+CODE_OK, CODE_LIMITS, CODE_VELOCITY, CODE_ACCELERATION, CODE_TIP_SPEED, CODE_LINE = range(6)
+CODE_CLEARANCE, CODE_COAL = 6, 7
+
+
+@njit(cache=True, nogil=True)
+def _tip(chain, Q, k, out, j):
+    """Write the tip (m, base_link) of configuration Q[k] into out[j] (tip_positions' sums)."""
+    phi = Q[k, 1] + chain[2, 1]
+    psi = 0.0
+    rs = 0.0
+    zs = 0.0
+    for i in range(2, 6):
+        psi += Q[k, i] + chain[2, i]
+        rs += chain[0, i] * math.cos(psi)
+        zs += chain[0, i] * math.sin(psi)
+    r = chain[0, 1] + rs
+    out[j, 0] = r * math.cos(phi)
+    out[j, 1] = r * math.sin(phi)
+    out[j, 2] = chain[1, 0] + Q[k, 0] + zs
+
+
+@njit(cache=True, nogil=True)
+def tip_fk(chain, Q, out):
+    """Fill out (K, 3) with the tips (m, base_link) of configurations Q (K, 6)."""
+    for k in range(Q.shape[0]):
+        _tip(chain, Q, k, out, k)
+
+
+@njit(cache=True, nogil=True)
+def _tip_jacobian(chain, q, J):
+    """Return the tip (x, y, z) m of q (6,), its Jacobian (3, 6) into J (tip_jacobian's)."""
+    phi = q[1] + chain[2, 1]
+    c, s = math.cos(phi), math.sin(phi)
+    psi = 0.0
+    ac = np.empty(4)
+    as_ = np.empty(4)
+    for k in range(4):
+        psi += q[2 + k] + chain[2, 2 + k]
+        ac[k] = chain[0, 2 + k] * math.cos(psi)
+        as_[k] = chain[0, 2 + k] * math.sin(psi)
+    r = chain[0, 1] + ac[0] + ac[1] + ac[2] + ac[3]
+    dr0 = -(as_[0] + as_[1] + as_[2] + as_[3])
+    dr1 = -(as_[1] + as_[2] + as_[3])
+    dr2 = -(as_[2] + as_[3])
+    dr3 = -as_[3]
+    J[0, 0], J[0, 1], J[0, 2], J[0, 3], J[0, 4], J[0, 5] = (0.0, -r * s, dr0 * c, dr1 * c,
+                                                            dr2 * c, dr3 * c)
+    J[1, 0], J[1, 1], J[1, 2], J[1, 3], J[1, 4], J[1, 5] = (0.0, r * c, dr0 * s, dr1 * s,
+                                                            dr2 * s, dr3 * s)
+    J[2, 0], J[2, 1] = 1.0, 0.0
+    J[2, 2] = ac[0] + ac[1] + ac[2] + ac[3]
+    J[2, 3] = ac[1] + ac[2] + ac[3]
+    J[2, 4] = ac[2] + ac[3]
+    J[2, 5] = ac[3]
+    z = chain[1, 0] + q[0] + as_[0] + as_[1] + as_[2] + as_[3]
+    return r * c, r * s, z
+
+
+@njit(cache=True, nogil=True)
+def _solve3(A, b, x):
+    """Solve A x = b (3 x 3, partial pivoting, A and b overwritten); False if singular."""
+    for col in range(3):
+        piv = col
+        for row in range(col + 1, 3):
+            if abs(A[row, col]) > abs(A[piv, col]):
+                piv = row
+        if A[piv, col] == 0.0:
+            return False
+        if piv != col:
+            for k in range(3):
+                A[col, k], A[piv, k] = A[piv, k], A[col, k]
+            b[col], b[piv] = b[piv], b[col]
+        for row in range(col + 1, 3):
+            f = A[row, col] / A[col, col]
+            for k in range(col, 3):
+                A[row, k] -= f * A[col, k]
+            b[row] -= f * b[col]
+    for row in range(2, -1, -1):
+        v = b[row]
+        for k in range(row + 1, 3):
+            v -= A[row, k] * x[k]
+        x[row] = v / A[row, row]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def project_point(chain, lim, q_seed, p, iterations, q):
+    """
+    Project q_seed (6,) onto tip p (3,) m inside the joint limits, into q (6,).
+
+    teleop_guide.project: Gauss-Newton in the joint-time metric lim[LIM_W], joints pressed
+    against a limit frozen; True if q reaches p to 1e-12 m, False where it does not (or the
+    3 x 3 system is singular).
+    """
+    n = q.shape[0]
+    free = np.ones(n, np.bool_)
+    for i in range(n):
+        q[i] = min(max(q_seed[i], lim[LIM_LOWER, i]), lim[LIM_UPPER, i])
+    J = np.empty((3, n))
+    JW = np.empty((3, n))
+    A = np.empty((3, 3))
+    err = np.empty(3)
+    x = np.empty(3)
+    q_new = np.empty(n)
+    for _ in range(iterations):
+        tx, ty, tz = _tip_jacobian(chain, q, J)
+        err[0], err[1], err[2] = p[0] - tx, p[1] - ty, p[2] - tz
+        if err[0] * err[0] + err[1] * err[1] + err[2] * err[2] < 1e-24:
+            return True
+        for r in range(3):
+            for j in range(n):
+                JW[r, j] = J[r, j] * lim[LIM_W, j] if free[j] else 0.0
+        for r in range(3):
+            for c in range(3):
+                v = 0.0
+                for j in range(n):
+                    v += JW[r, j] * J[c, j]
+                A[r, c] = v + (1e-12 if r == c else 0.0)
+        if not _solve3(A, err, x):
+            return False
+        out = False
+        for j in range(n):
+            q_new[j] = q[j] + (JW[0, j] * x[0] + JW[1, j] * x[1] + JW[2, j] * x[2])
+            if q_new[j] < lim[LIM_LOWER, j] or q_new[j] > lim[LIM_UPPER, j]:
+                free[j] = False
+                out = True
+        if out:
+            if free.sum() < 3:
+                return False
+            for j in range(n):
+                q_new[j] = min(max(q_new[j], lim[LIM_LOWER, j]), lim[LIM_UPPER, j])
+        q[:] = q_new
+    tx, ty, tz = _tip_jacobian(chain, q, J)
+    ex, ey, ez = p[0] - tx, p[1] - ty, p[2] - tz
+    return ex * ex + ey * ey + ez * ez < 1e-24
+
+
+@njit(cache=True, nogil=True)
+def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, dims, tris,
+           planes, edges, offs, seq, tips):
+    """
+    Check sending q_c (6,) after the setpoint q with velocity qd: (code, n).
+
+    teleop_checks.verify_numpy's checks in its order; code CODE_OK or the failed check's,
+    n the braking sequence's length. seq (N, 6) receives [q, q_c, plan (n rows)] (N at
+    least n + 2: the caller sizes it from the limits), tips (N, 3) their tips. With
+    CODE_COAL every other check has passed and the clearance of seq[:n + 2] needs coal.
+    """
+    nj = q.shape[0]
+    for j in range(nj):
+        if q_c[j] < lim[LIM_LOWER, j] or q_c[j] > lim[LIM_UPPER, j]:
+            return CODE_LIMITS, 0
+    dt = par[PAR_DT]
+    qd_c = np.empty(nj)
+    for j in range(nj):
+        qd_c[j] = (q_c[j] - q[j]) / dt
+    for j in range(nj):
+        if abs(qd_c[j]) > lim[LIM_VEL, j]:
+            return CODE_VELOCITY, 0
+    for j in range(nj):
+        if abs(qd_c[j] - qd[j]) > lim[LIM_ACC, j]:
+            return CODE_ACCELERATION, 0
+    top = 0.0
+    moving = False
+    for j in range(nj):
+        top = max(top, abs(qd_c[j]) / lim[LIM_ACC, j])
+        moving = moving or qd_c[j] != 0.0
+    n = int(math.ceil(top - 1e-12)) if moving else 0
+    seq[0, :] = q
+    seq[1, :] = q_c
+    for k in range(1, n + 1):
+        f = (1.0 - k / n) * dt
+        for j in range(nj):
+            v = seq[k, j] + qd_c[j] * f
+            seq[k + 1, j] = v
+            if v < lim[LIM_LOWER, j] or v > lim[LIM_UPPER, j]:
+                return CODE_LIMITS, 0
+    rows = n + 2
+    for k in range(rows):
+        _tip(chain, seq, k, tips, k)
+    step_max = par[PAR_TIP_STEP]
+    travel = 0.0
+    for k in range(1, rows):
+        dx = tips[k, 0] - tips[k - 1, 0]
+        dy = tips[k, 1] - tips[k - 1, 1]
+        dz = tips[k, 2] - tips[k - 1, 2]
+        step = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if step > step_max:
+            return CODE_TIP_SPEED, 0
+        if k >= 2:
+            travel += step
+    if par[PAR_LINE] != 0.0 and n > 0:
+        ax, ay, az = par[PAR_ANCHOR], par[PAR_ANCHOR + 1], par[PAR_ANCHOR + 2]
+        ux, uy, uz = par[PAR_U], par[PAR_U + 1], par[PAR_U + 2]
+        off = False
+        for k in range(2, rows):
+            dx, dy, dz = tips[k, 0] - ax, tips[k, 1] - ay, tips[k, 2] - az
+            along = dx * ux + dy * uy + dz * uz
+            ex, ey, ez = dx - along * ux, dy - along * uy, dz - along * uz
+            if math.sqrt(ex * ex + ey * ey + ez * ez) > par[PAR_PLAN_TOL]:
+                off = True
+        if off or travel > par[PAR_STOP]:
+            return CODE_LINE, 0
+    if par[PAR_OBSTACLES] == 0.0:
+        return CODE_OK, n
+    move = 0.0
+    for j in range(nj):
+        move += abs(q_c[j] - q[j]) * lim[LIM_DISP, j]
+    ahead = 2.0 * move + (move / dt) ** 2 / (2.0 * par[PAR_TIP_ACC])
+    margin = par[PAR_MARGIN]
+    M = kinds.shape[0]
+    Q = seq[:rows]
+    dist = np.empty(rows)
+    pending = clearance_kernels.clearance_rows(
+        Q, joints, radius, kinds, cores, frames, dims, tris, planes, edges, offs,
+        margin + ahead + 1e-3, margin, np.empty((rows, nj + 1, 3)), np.empty((rows, nj * M)),
+        np.empty((rows, nj * M), dtype=np.uint8), dist, np.empty(rows, dtype=np.int64))
+    if pending:
+        return CODE_COAL, n
+    first = margin + ahead if dist[1] < dist[0] else margin
+    if dist[1] < first:
+        return CODE_CLEARANCE, 0
+    for k in range(2, rows):
+        if dist[k] < margin:
+            return CODE_CLEARANCE, 0
+    return CODE_OK, n
+
+
+@njit(cache=True, nogil=True)
+def try_point(chain, lim, par, q_seed, p, iterations, q, qd, joints, radius, kinds, cores,
+              frames, dims, tris, planes, edges, offs, seq, tips):
+    """
+    Project q_seed onto tip p, then verify the result after q (velocity qd): (code, n).
+
+    code -1 where the projection does not reach p (teleop_guide.project's None), else
+    verify's (the candidate in seq[1]).
+    """
+    if not project_point(chain, lim, q_seed, p, iterations, seq[1]):
+        return -1, 0
+    q_c = seq[1].copy()
+    return verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, dims,
+                  tris, planes, edges, offs, seq, tips)
+
+
+numba.config.CACHE_DIR = _SAVED_CACHE_DIR
+
+_WARM = {'seconds': None, 'error': None}
+_WARM_LOCK = threading.Lock()
+_WARM_THREAD: list = []
+
+
+def warm_up() -> float:
+    """Compile (or load from the cache) the entries; the seconds it took (once per process)."""
+    with _WARM_LOCK:
+        if _WARM['seconds'] is not None:
+            return _WARM['seconds']
+        t0 = time.perf_counter()
+        clearance_kernels.warm_up()
+        chain = np.zeros((3, 6))
+        chain[0, 1:] = 0.05
+        lim = np.ones((LIM_ROWS, 6))
+        lim[LIM_LOWER] = -1.0
+        par = np.zeros(PAR_SIZE)
+        par[PAR_DT] = 0.01
+        par[PAR_TIP_STEP] = par[PAR_PLAN_TOL] = par[PAR_STOP] = par[PAR_TIP_ACC] = 1.0
+        par[PAR_OBSTACLES] = par[PAR_LINE] = 1.0
+        par[PAR_U] = 1.0
+        q = np.zeros(6)
+        p = np.array([0.25, 0.0, 0.0])
+        joints = np.array([[1.0, 0.0, 0.1, 0.0, 1.0, 0.0]] + [[0.0, 0.0, 0.0, 0.05, 1.0, 0.0]] * 5)
+        world = (joints,
+                 0.002, np.zeros(1, dtype=np.int64), np.zeros((1, clearance_kernels.CORE_SIZE)),
+                 np.zeros((1, clearance_kernels.FRAME_SIZE)), np.zeros((1, 3)),
+                 np.zeros((0, 9)), np.zeros((0, 4)), np.zeros((0, 6)),
+                 np.zeros((1, 6), dtype=np.int64))
+        world[3][0, 0] = 1.0
+        world[3][0, 8] = 1.0
+        seq, tips = np.empty((8, 6)), np.empty((8, 3))
+        tip_fk(chain, q[None], np.empty((1, 3)))
+        project_point(chain, lim, q, p, 6, np.empty(6))
+        verify(chain, lim, par, q, q, q, *world, seq, tips)
+        try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips)
+        _WARM['seconds'] = time.perf_counter() - t0
+        return _WARM['seconds']
+
+
+def _warm_in_background() -> None:
+    try:
+        warm_up()
+    except Exception as e:   # reported by wait_warm
+        _WARM['error'] = e
+
+
+def start_warm_up() -> None:
+    """Start `warm_up` on a daemon thread (at import of teleop_checks.py)."""
+    with _WARM_LOCK:
+        if _WARM_THREAD or _WARM['seconds'] is not None:
+            return
+        t = threading.Thread(target=_warm_in_background, name='snake-teleop-warm-up',
+                             daemon=True)
+        _WARM_THREAD.append(t)
+        t.start()
+
+
+def wait_warm() -> float:
+    """Block until the entries are ready; the warm-up seconds."""
+    if _WARM_THREAD:
+        _WARM_THREAD[0].join()
+    if _WARM['error'] is not None:
+        raise _WARM['error']
+    return warm_up()
