@@ -145,7 +145,6 @@ class Checker:
         cycles_to_stop = config.velocity_limit / (config.acceleration_limit * dt)
         rows = int(math.ceil(float(np.max(cycles_to_stop)))) + 3
         self.seq, self.tips_buf = np.empty((rows, n)), np.empty((rows, 3))
-        self.one = np.empty((1, 3))
         self.q_out = np.empty(n)
         self.set_world(world)
         if self.compiled:
@@ -181,8 +180,9 @@ class Checker:
         """Return the tip position of one configuration q (6,): (3,) m, base_link."""
         if not self.compiled:
             return tip_jacobian(self.model, q)[0]
-        K.tip_fk(self.chain, q.reshape(1, -1), self.one)
-        return self.one[0].copy()
+        out = np.empty(3)
+        K.tip_point(self.chain, q, out)
+        return out
 
     def project(self, q_seed: np.ndarray, p: np.ndarray, iterations: int = 8):
         """teleop_guide.project from q_seed onto tip p (m): q (6,), or None."""

@@ -7,6 +7,7 @@ it matters, so the two paths agree to rounding (snake_planner/test/test_teleop_c
 runs the same cycles through both):
 
 - `tip_fk(chain, Q, out)`: the tips (K, 3) m of configurations Q (K, 6) (tip_positions);
+- `tip_point(chain, q, out)`: the tip (3,) m of one configuration (tip_jacobian's);
 - `project_point(chain, lim, q_seed, p, iterations, q_out) -> bool`: teleop_guide.project
   (least-joint-time Gauss-Newton onto tip p, joints at a limit frozen);
 - `verify(...) -> (code, n)`: the checks of one candidate setpoint (limits, velocity,
@@ -120,30 +121,9 @@ def _tip_jacobian(chain, q, J):
 
 
 @njit(cache=True, nogil=True)
-def _solve3(A, b, x):
-    """Solve A x = b (3 x 3, partial pivoting, A and b overwritten); False if singular."""
-    for col in range(3):
-        piv = col
-        for row in range(col + 1, 3):
-            if abs(A[row, col]) > abs(A[piv, col]):
-                piv = row
-        if A[piv, col] == 0.0:
-            return False
-        if piv != col:
-            for k in range(3):
-                A[col, k], A[piv, k] = A[piv, k], A[col, k]
-            b[col], b[piv] = b[piv], b[col]
-        for row in range(col + 1, 3):
-            f = A[row, col] / A[col, col]
-            for k in range(col, 3):
-                A[row, k] -= f * A[col, k]
-            b[row] -= f * b[col]
-    for row in range(2, -1, -1):
-        v = b[row]
-        for k in range(row + 1, 3):
-            v -= A[row, k] * x[k]
-        x[row] = v / A[row, row]
-    return True
+def tip_point(chain, q, out):
+    """Write the tip (3,) m of q (6,) into out (tip_kinematics.tip_jacobian's arithmetic)."""
+    out[0], out[1], out[2] = _tip_jacobian(chain, q, np.empty((3, q.shape[0])))
 
 
 @njit(cache=True, nogil=True)
@@ -153,7 +133,9 @@ def project_point(chain, lim, q_seed, p, iterations, q):
 
     teleop_guide.project: Gauss-Newton in the joint-time metric lim[LIM_W], joints pressed
     against a limit frozen; True if q reaches p to 1e-12 m, False where it does not (or the
-    3 x 3 system is singular).
+    3 x 3 system is singular). The products and the 3 x 3 solve are numpy's (BLAS dot, LAPACK
+    gesv, as numba calls them), so the steps are the reference's bit for bit: at a singular
+    pose (q = 0) the solve amplifies any rounding difference beyond 1e-12.
     """
     n = q.shape[0]
     free = np.ones(n, np.bool_)
@@ -161,29 +143,26 @@ def project_point(chain, lim, q_seed, p, iterations, q):
         q[i] = min(max(q_seed[i], lim[LIM_LOWER, i]), lim[LIM_UPPER, i])
     J = np.empty((3, n))
     JW = np.empty((3, n))
-    A = np.empty((3, 3))
     err = np.empty(3)
-    x = np.empty(3)
     q_new = np.empty(n)
     for _ in range(iterations):
         tx, ty, tz = _tip_jacobian(chain, q, J)
         err[0], err[1], err[2] = p[0] - tx, p[1] - ty, p[2] - tz
-        if err[0] * err[0] + err[1] * err[1] + err[2] * err[2] < 1e-24:
+        if np.dot(err, err) < 1e-24:
             return True
         for r in range(3):
             for j in range(n):
-                JW[r, j] = J[r, j] * lim[LIM_W, j] if free[j] else 0.0
+                JW[r, j] = J[r, j] * (lim[LIM_W, j] if free[j] else 0.0)
+        A = np.dot(JW, J.T)
         for r in range(3):
-            for c in range(3):
-                v = 0.0
-                for j in range(n):
-                    v += JW[r, j] * J[c, j]
-                A[r, c] = v + (1e-12 if r == c else 0.0)
-        if not _solve3(A, err, x):
+            A[r, r] += 1e-12
+        try:
+            dq = np.dot(JW.T, np.linalg.solve(A, err))
+        except Exception:   # numpy's LinAlgError: singular
             return False
         out = False
         for j in range(n):
-            q_new[j] = q[j] + (JW[0, j] * x[0] + JW[1, j] * x[1] + JW[2, j] * x[2])
+            q_new[j] = q[j] + dq[j]
             if q_new[j] < lim[LIM_LOWER, j] or q_new[j] > lim[LIM_UPPER, j]:
                 free[j] = False
                 out = True
@@ -194,8 +173,8 @@ def project_point(chain, lim, q_seed, p, iterations, q):
                 q_new[j] = min(max(q_new[j], lim[LIM_LOWER, j]), lim[LIM_UPPER, j])
         q[:] = q_new
     tx, ty, tz = _tip_jacobian(chain, q, J)
-    ex, ey, ez = p[0] - tx, p[1] - ty, p[2] - tz
-    return ex * ex + ey * ey + ez * ez < 1e-24
+    err[0], err[1], err[2] = p[0] - tx, p[1] - ty, p[2] - tz
+    return np.dot(err, err) < 1e-24
 
 
 @njit(cache=True, nogil=True)
@@ -232,9 +211,9 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
     seq[0, :] = q
     seq[1, :] = q_c
     for k in range(1, n + 1):
-        f = (1.0 - k / n) * dt
+        f = 1.0 - k / n
         for j in range(nj):
-            v = seq[k, j] + qd_c[j] * f
+            v = seq[k, j] + qd_c[j] * f * dt       # numpy's order: (qd_c * f) * dt
             seq[k + 1, j] = v
             if v < lim[LIM_LOWER, j] or v > lim[LIM_UPPER, j]:
                 return CODE_LIMITS, 0
@@ -340,6 +319,7 @@ def warm_up() -> float:
         world[3][0, 8] = 1.0
         seq, tips = np.empty((8, 6)), np.empty((8, 3))
         tip_fk(chain, q[None], np.empty((1, 3)))
+        tip_point(chain, q, np.empty(3))
         project_point(chain, lim, q, p, 6, np.empty(6))
         verify(chain, lim, par, q, q, q, *world, seq, tips)
         try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips)
