@@ -23,7 +23,7 @@ DT_NS = 10_000_000
 
 
 def sphere_beside(q, rng, gap):
-    """A sphere whose surface is `gap` m beyond the margin from a random link point of q."""
+    """Make a sphere `gap` m beyond the margin from a random link point of q (base_link)."""
     pts = joint_positions(MODEL, q)
     i = int(rng.integers(2, len(pts) - 1))
     point = pts[i] + rng.uniform(0.0, 1.0) * (pts[i + 1] - pts[i])
@@ -47,7 +47,7 @@ def start_pose(kind, rng):
 
 
 def commands(mode, rng, q0, cycles):
-    """The commands of each cycle: (kind, value) lists, the same for both cores."""
+    """Return the commands of each cycle: (kind, value) lists, the same for both cores."""
     tip0 = tip_position(MODEL, q0)
     out = []
     v = rng.normal(size=3) * 0.01
