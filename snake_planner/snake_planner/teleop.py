@@ -49,7 +49,6 @@ teleop_guide.py the redundancy guides; teleop_master.py the master input.
 """
 from __future__ import annotations
 
-from collections import deque
 import math
 from typing import Sequence
 
@@ -65,15 +64,14 @@ from .teleop_config import (CLEARANCE, CLUTCH, GIVE_UP, IDLE, JOINT_LIMITS, JOIN
                             TeleopConfig, TeleopStep, TIMEOUT, UNREACHABLE, WORKSPACE)
 from .teleop_guide import Guide, nearest_chain_clear, plan_line_guide, transition_guide
 from .teleop_master import MasterInput
-from .teleop_motions import braking_speed, JointLine, Line, LineSearch, unit
+from .teleop_motions import braking_speed, JointLine, Line, LineSearch, norm, unit
+from .teleop_progress import ProgressWindow, STALL_RATIO, STALL_WINDOW
 from .tip_kinematics import tip_jacobian, tip_positions
 
 __all__ = ['CLEARANCE', 'CLUTCH', 'GIVE_UP', 'IDLE', 'JOINT_LIMITS', 'JOINT_SPACE',
            'MEMBER_CHANGE', 'OK', 'PLANNING', 'REASONS', 'SINGULAR', 'STALLED', 'TeleopConfig',
            'TeleopCore', 'TeleopStep', 'TIMEOUT', 'tip_positions', 'UNREACHABLE', 'WORKSPACE']
 
-STALL_WINDOW = 0.2         # s: progress is judged over this window
-STALL_RATIO = 0.1          # below this fraction of the commanded progress: singular / stalled
 _GROWTH = (4.0, 2.0, 1.4, 1.15, 1.0)   # tried relative to the last speed, when below nominal
 _FRACTIONS = (1.0, 0.85, 0.6, 0.4, 0.25, 0.12, 0.05, 0.02, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5,
               1e-5)
@@ -115,7 +113,7 @@ class TeleopCore:
         self._line_key = None                 # what the line was made for (goal or direction)
         self._joint: JointLine | None = None
         self._event: str | None = None        # TIMEOUT / CLUTCH / a give-up reason, until idle
-        self._window: deque = deque()         # (t, commanded progress, actual progress) per cycle
+        self._window = ProgressWindow()       # commanded and actual progress per cycle
         self._want_joint = False              # brake to rest, then move in joint space
         self._w = np.asarray(config.velocity_limit, float) ** 2
         self._blocked_at, self._blocked_kind = None, None   # a static blocked state and its reason
@@ -154,7 +152,7 @@ class TeleopCore:
         target or master goal.
         """
         v = np.asarray(v, float)
-        speed = float(np.linalg.norm(v))
+        speed = norm(v)
         if speed > self.config.max_tip_speed:
             v = v * (self.config.max_tip_speed / speed)
         self._mode, self._cmd_v, self._cmd_t, self._event = 'velocity', v, int(t_ns), None
@@ -291,7 +289,7 @@ class TeleopCore:
             fresh = t_cmd is not None and (t_ns - t_cmd) * 1e-9 <= self.config.command_timeout
             return fresh and bool(np.any(self._cmd_v))
         if self._mode in ('target', 'master') and self._goal is not None:
-            dist = float(np.linalg.norm(self._goal - self._current_tip()))
+            dist = norm(self._goal - self._current_tip())
             return dist > self.config.target_tolerance
         return False
 
@@ -312,7 +310,7 @@ class TeleopCore:
         if self._mode == 'velocity':
             if self._cmd_t is not None and (t_ns - self._cmd_t) * 1e-9 > cfg.command_timeout:
                 self._cmd_t, self._cmd_v, self._event = None, np.zeros(3), TIMEOUT
-            speed = float(np.linalg.norm(self._cmd_v))
+            speed = norm(self._cmd_v)
             u = unit(self._cmd_v)
             return u, speed, math.inf, (('v', tuple(u)) if speed > 0.0 else None)
         last = self.master.last_sample_ns
@@ -324,7 +322,7 @@ class TeleopCore:
         if self._goal is None:
             return np.zeros(3), 0.0, math.inf, None
         off = self._goal - tip
-        dist = float(np.linalg.norm(off))
+        dist = norm(off)
         if dist <= cfg.target_tolerance:
             return np.zeros(3), 0.0, 0.0, ('g', self._goal_version)
         return off / dist, cfg.max_tip_speed, dist, ('g', self._goal_version)
@@ -341,7 +339,7 @@ class TeleopCore:
             if key is None or speed_w == 0.0 or self._want_joint:
                 target_speed = 0.0
             elif line is None or self._line_key != key:
-                kink = 0.0 if line is None else line.speed * float(np.linalg.norm(u_w - line.u))
+                kink = 0.0 if line is None else line.speed * norm(u_w - line.u)
                 if at_rest or line is None or kink <= _KINK * cfg.tip_acceleration * dt:
                     speed = 0.0 if line is None or at_rest else line.speed
                     self._line = line = Line(tip, u_w, speed)
@@ -485,22 +483,16 @@ class TeleopCore:
         if math.isfinite(dist):
             braking = braking_speed(self.config.tip_acceleration, self.dt, dist)
             wanted = min(speed_w, braking) * self.dt
-            left = float(np.linalg.norm(self._goal - new_tip)) if self._goal is not None else dist
+            left = norm(self._goal - new_tip) if self._goal is not None else dist
             actual = dist - left
         else:
             wanted = speed_w * self.dt
             actual = float((new_tip - tip) @ u_w)
-        self._window.append((t_ns, wanted, actual))
-        while self._window and (t_ns - self._window[0][0]) * 1e-9 > STALL_WINDOW + 1e-9:
-            self._window.popleft()
+        self._window.add(t_ns, wanted, actual)
 
     def stalled(self) -> bool:
         """Tell whether the tip made < STALL_RATIO of the commanded progress (STALL_WINDOW)."""
-        w = self._window
-        if len(w) < 2 or (w[-1][0] - w[0][0]) * 1e-9 < STALL_WINDOW - 1.5 * self.dt:
-            return False
-        wanted = sum(x[1] for x in w)
-        return wanted > 0.0 and sum(x[2] for x in w) < STALL_RATIO * wanted
+        return self._window.stalled(self.dt)
 
     def _status(self, reason: str | None, key, at_rest: bool) -> str:
         if reason in _SLOW_KINDS:
@@ -564,7 +556,7 @@ class TeleopCore:
             return False
         self._planned_for = self._goal_version
         tip = self._current_tip()
-        dist = float(np.linalg.norm(self._goal - tip))
+        dist = norm(self._goal - tip)
         if dist <= self.config.target_tolerance:
             return False
         u = (self._goal - tip) / dist

@@ -145,7 +145,12 @@ class Checker:
         cycles_to_stop = config.velocity_limit / (config.acceleration_limit * dt)
         rows = int(math.ceil(float(np.max(cycles_to_stop)))) + 3
         self.seq, self.tips_buf = np.empty((rows, n)), np.empty((rows, 3))
-        self.q_out = np.empty(n)
+        self.info = np.empty(4)
+        # the last passing candidate with its clearance and tip, the last tip asked for (the
+        # core never changes a setpoint array in place: identity names the configuration)
+        self.known = (None, math.inf, None)
+        self.last_tip = (None, None)
+        self.line = None                # the line whose anchor and direction are in par
         self.set_world(world)
         if self.compiled:
             K.wait_warm()
@@ -177,11 +182,23 @@ class Checker:
         return out
 
     def tip(self, q: np.ndarray) -> np.ndarray:
-        """Return the tip position of one configuration q (6,): (3,) m, base_link."""
+        """
+        Return the tip position of one configuration q (6,): (3,) m, base_link.
+
+        Compiled, a read-only array: that of the last passing candidate or last call when q
+        is that very array (q never changed in place), else computed.
+        """
         if not self.compiled:
             return tip_jacobian(self.model, q)[0]
-        out = np.empty(3)
-        K.tip_point(self.chain, q, out)
+        if q is self.last_tip[0]:
+            return self.last_tip[1]
+        if q is self.known[0]:
+            out = self.known[2]
+        else:
+            out = np.empty(3)
+            K.tip_point(self.chain, q, out)
+            out.flags.writeable = False
+        self.last_tip = (q, out)
         return out
 
     def project(self, q_seed: np.ndarray, p: np.ndarray, iterations: int = 8):
@@ -199,6 +216,8 @@ class Checker:
             return math.inf
         if not self.compiled:
             return float(self.world.clearance(q[None]).distance[0])
+        if q is self.known[0] and not math.isnan(self.known[1]):
+            return self.known[1]
         pts, exact, need, dist, arg = self.clear_bufs
         if clearance_kernels.clearance_rows(q.reshape(1, -1), *self.world_args, math.inf,
                                             -math.inf, pts, exact, need, dist, arg):
@@ -218,7 +237,7 @@ class Checker:
             return verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd, line)
         self._set_line(line)
         code, n = K.verify(self.chain, self.lim, self.par, np.ascontiguousarray(q_c, float), q,
-                           qd, *self.world_args, self.seq, self.tips_buf)
+                           qd, *self.world_args, self.seq, self.tips_buf, self.info)
         return self._result(code, n, q_c, q)
 
     def try_point(self, q_seed: np.ndarray, p: np.ndarray, iterations: int, q: np.ndarray,
@@ -239,7 +258,7 @@ class Checker:
         self._set_line(line)
         code, n = K.try_point(self.chain, self.lim, self.par,
                               np.ascontiguousarray(q_seed, float), p, iterations, q, qd,
-                              *self.world_args, self.seq, self.tips_buf)
+                              *self.world_args, self.seq, self.tips_buf, self.info)
         if code < 0:
             return None, None, None
         q_c = self.seq[1].copy()
@@ -247,6 +266,9 @@ class Checker:
         return q_c, plan, kind
 
     def _set_line(self, line) -> None:
+        if line is self.line:
+            return                      # a Line's anchor and direction never change
+        self.line = line
         par = self.par
         if line is None:
             par[K.PAR_LINE] = 0.0
@@ -263,7 +285,10 @@ class Checker:
             c = self.world.clearance(seq, cap=self.config.margin + ahead + 1e-3).distance
             if not clearance_kept(c, self.config.margin, ahead):
                 return self.seq[:0].copy(), CLEARANCE
-            code = K.CODE_OK
+            return self.seq[2:n + 2].copy(), None    # (info not written: nothing cached)
         if code != K.CODE_OK:
             return self.seq[:0].copy(), KINDS[code]
+        tip = self.info[1:4].copy()
+        tip.flags.writeable = False
+        self.known = (q_c, float(self.info[0]), tip)
         return self.seq[2:n + 2].copy(), None

@@ -179,7 +179,7 @@ def project_point(chain, lim, q_seed, p, iterations, q):
 
 @njit(cache=True, nogil=True)
 def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, dims, tris,
-           planes, edges, offs, seq, tips):
+           planes, edges, offs, seq, tips, info):
     """
     Check sending q_c (6,) after the setpoint q with velocity qd: (code, n).
 
@@ -187,6 +187,8 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
     n the braking sequence's length. seq (N, 6) receives [q, q_c, plan (n rows)] (N at
     least n + 2: the caller sizes it from the limits), tips (N, 3) their tips. With
     CODE_COAL every other check has passed and the clearance of seq[:n + 2] needs coal.
+    With CODE_OK, info (4,) receives what the cycle reports of q_c: its exact clearance (m;
+    inf without obstacles, nan where coal decides a pair) and its tip (tip_point's, m).
     """
     nj = q.shape[0]
     for j in range(nj):
@@ -244,6 +246,8 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
         if off or travel > par[PAR_STOP]:
             return CODE_LINE, 0
     if par[PAR_OBSTACLES] == 0.0:
+        info[0] = math.inf
+        _passed(chain, q_c, info)
         return CODE_OK, n
     move = 0.0
     for j in range(nj):
@@ -265,12 +269,25 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
     for k in range(2, rows):
         if dist[k] < margin:
             return CODE_CLEARANCE, 0
+    one = np.empty(1)
+    pending = clearance_kernels.clearance_rows(
+        seq[1:2], joints, radius, kinds, cores, frames, dims, tris, planes, edges, offs,
+        math.inf, -math.inf, np.empty((1, nj + 1, 3)), np.empty((1, nj * M)),
+        np.empty((1, nj * M), dtype=np.uint8), one, np.empty(1, dtype=np.int64))
+    info[0] = math.nan if pending else one[0]
+    _passed(chain, q_c, info)
     return CODE_OK, n
 
 
 @njit(cache=True, nogil=True)
+def _passed(chain, q_c, info):
+    """Write the tip of a passing candidate into info[1:4] (tip_point's arithmetic)."""
+    info[1], info[2], info[3] = _tip_jacobian(chain, q_c, np.empty((3, q_c.shape[0])))
+
+
+@njit(cache=True, nogil=True)
 def try_point(chain, lim, par, q_seed, p, iterations, q, qd, joints, radius, kinds, cores,
-              frames, dims, tris, planes, edges, offs, seq, tips):
+              frames, dims, tris, planes, edges, offs, seq, tips, info):
     """
     Project q_seed onto tip p, then verify the result after q (velocity qd): (code, n).
 
@@ -281,7 +298,7 @@ def try_point(chain, lim, par, q_seed, p, iterations, q, qd, joints, radius, kin
         return -1, 0
     q_c = seq[1].copy()
     return verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, dims,
-                  tris, planes, edges, offs, seq, tips)
+                  tris, planes, edges, offs, seq, tips, info)
 
 
 numba.config.CACHE_DIR = _SAVED_CACHE_DIR
@@ -321,8 +338,9 @@ def warm_up() -> float:
         tip_fk(chain, q[None], np.empty((1, 3)))
         tip_point(chain, q, np.empty(3))
         project_point(chain, lim, q, p, 6, np.empty(6))
-        verify(chain, lim, par, q, q, q, *world, seq, tips)
-        try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips)
+        info = np.empty(4)
+        verify(chain, lim, par, q, q, q, *world, seq, tips, info)
+        try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips, info)
         _WARM['seconds'] = time.perf_counter() - t0
         return _WARM['seconds']
 

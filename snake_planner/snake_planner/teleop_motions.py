@@ -25,9 +25,14 @@ from .teleop_config import JOINT_LIMITS, TeleopConfig, WORKSPACE
 REFINE = 2
 
 
+def norm(v: np.ndarray) -> float:
+    """Return the length of a vector (numpy.linalg.norm's arithmetic: sqrt(v . v))."""
+    return math.sqrt(v @ v)
+
+
 def unit(v: np.ndarray) -> np.ndarray:
     """Return v (3,) scaled to length 1 (zeros for a zero vector)."""
-    n = float(np.linalg.norm(v))
+    n = norm(v)
     return v / n if n > 0.0 else np.zeros(3)
 
 
