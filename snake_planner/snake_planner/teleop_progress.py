@@ -40,7 +40,7 @@ class ProgressWindow:
             self.actual.popleft()
 
     def stalled(self, dt: float) -> bool:
-        """Tell whether the tip made < STALL_RATIO of the commanded progress (dt: the period, s)."""
+        """Tell whether the tip made < STALL_RATIO of the commanded progress (dt: period, s)."""
         times = self.times
         if len(times) < 2 or (times[-1] - times[0]) * 1e-9 < STALL_WINDOW - 1.5 * dt:
             return False
