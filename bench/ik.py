@@ -11,7 +11,7 @@ docs/benchmarks.md with them (machine line, load, date); never asserts (benchmar
 tests).
 
     ./snake bench ik [--targets 10000] [--baseline-targets 1000] [--dds-seconds 3] [--no-cold]
-                     [--no-docs]
+                     [--no-docs] [--only-teleop]
 """
 from __future__ import annotations
 
@@ -361,6 +361,8 @@ def main(argv=None) -> int:
     ap.add_argument('--no-cold', action='store_true',
                     help='skip the kernel cold/warm start measurement')
     ap.add_argument('--no-docs', action='store_true', help='do not rewrite docs/benchmarks.md')
+    ap.add_argument('--only-teleop', action='store_true',
+                    help='only the teleop control cycle (replaces that table of the IK section)')
     # the sender process
     ap.add_argument('--send', nargs=2, metavar=('RATE', 'N'), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -380,6 +382,13 @@ def main(argv=None) -> int:
     def out(text=''):
         print(text)
         lines.append(text)
+
+    if args.only_teleop:
+        teleop_cycle(out)
+        out(f'load average at end: {load()}')
+        if not args.no_docs:
+            write_teleop_doc(lines)
+        return 0
 
     if not args.only_dds:
         if not args.no_cold:
@@ -427,6 +436,31 @@ def write_doc(lines) -> None:
     DOC.parent.mkdir(parents=True, exist_ok=True)
     DOC.write_text(text, encoding='utf-8')
     print(f'wrote the IK section of {DOC.relative_to(ROOT)}')
+
+
+def write_teleop_doc(lines) -> None:
+    """
+    Replace the teleop control cycle table of the IK section of docs/benchmarks.md.
+
+    The table and this run's machine, load and command lines (--only-teleop) go where the
+    table was; the rest of the section (its own run's lines) stays.
+    """
+    start = next(i for i, ln in enumerate(lines) if ln.startswith('| teleop control cycle'))
+    note = [f'{ln}  ' for ln in lines[:3]]
+    block = '\n'.join(['teleop control cycle, its own run:  ', *note, '',
+                       *lines[start:-1], '', f'{lines[-1]}  '])
+    text = DOC.read_text(encoding='utf-8')
+    section = re.search(re.escape(BEGIN) + '.*?' + re.escape(END), text, flags=re.S)
+    if section is None:
+        raise SystemExit('docs/benchmarks.md has no IK section: run ./snake bench ik first')
+    body = section.group(0)
+    old = re.search(r'(teleop control cycle, its own run:.*?\n\n)?\| teleop control cycle.*?'
+                    r'(\n\n(load average at end: [^\n]*\n\n?)?|\n(?=<!--))', body, flags=re.S)
+    if old is None:
+        raise SystemExit('the IK section of docs/benchmarks.md has no teleop table')
+    body = body[:old.start()] + block + '\n\n' + body[old.end():]
+    DOC.write_text(text[:section.start()] + body + text[section.end():], encoding='utf-8')
+    print(f'wrote the teleop table of the IK section of {DOC.relative_to(ROOT)}')
 
 
 def cold_start(out) -> None:
@@ -612,14 +646,20 @@ def teleop_cycle(out, cycles=600) -> None:
     Time teleop's control cycle (TeleopCore.step, in process) and split it by callee.
 
     Velocity mode in the default scene from a bent pose, the direction turning every 50
-    cycles (0.01 m/s along +x, +y, -z, -x), one step per 10 ms grid cycle; ours (compiled IK
-    and clearance) beside numpy-ours (CollisionWorld(compiled=False) and the plain-Python
-    solver). The split times the calls a cycle makes to the IK (solve), the local
-    Gauss-Newton step (teleop_guide.project), the clearance (CollisionWorld.clearance) and
-    the tip FK (tip_positions); the rest is the cycle's own Python and numpy.
+    cycles (0.01 m/s along +x, +y, -z, -x), one step per 10 ms grid cycle, the first 50
+    cycles not counted; ours (TeleopCore(compiled=True): the candidate checks, the local
+    projection, tip FK and the setpoint's clearance in teleop_kernels.py, one numba call per
+    tried speed, the compiled IK and clearance) beside numpy-ours (TeleopCore(compiled=False):
+    the numpy checks, CollisionWorld(compiled=False), the plain-Python IK). Wall time
+    (perf_counter) and the thread's CPU time (thread_time: the machine is shared, so a cycle
+    preempted by another process shows in the wall time only; its clock costs about a
+    microsecond per reading here). The split times, per cycle, the IK solves (the family
+    member, the goal check), the candidate checks (Checker.try_point / verify: projection,
+    limits, braking sequence, its FK, tip steps, line, clearance), the tip FK (Checker.tip /
+    tips) and the setpoint's clearance (Checker.clearance); the rest is the cycle's own
+    Python and numpy.
     """
-    from snake_planner import teleop
-    from snake_planner.collision import CollisionWorld
+    from snake_planner import teleop, teleop_motions
     from snake_planner.obstacles import load_scene, scene_path
 
     obstacles = load_scene(scene_path('default'))
@@ -629,9 +669,9 @@ def teleop_cycle(out, cycles=600) -> None:
         solver(MODEL, tip_position(MODEL, q_start), seed=q_start)   # the solvers made first
     results = {}
     for name in ('ours', 'numpy-ours'):
-        spent = {'solve': 0.0, 'project': 0.0, 'clearance': 0.0, 'tip FK': 0.0}
-        saved = {k: getattr(teleop, k) for k in ('solve', 'project', 'tip_positions',
-                                                 'CollisionWorld')}
+        spent = {'IK solve': 0.0, 'candidate checks': 0.0, 'tip FK': 0.0,
+                 'setpoint clearance': 0.0}
+        saved = {(mod, 'solve'): getattr(mod, 'solve') for mod in (teleop, teleop_motions)}
 
         def timed(key, fn):
             def wrapper(*a, **kw):
@@ -642,19 +682,22 @@ def teleop_cycle(out, cycles=600) -> None:
                     spent[key] += time.perf_counter_ns() - t0
             return wrapper
 
-        if name == 'numpy-ours':
-            teleop.solve = lambda model, p, **kw: ref.solve(p, **kw)
-            teleop.CollisionWorld = lambda *a, **kw: CollisionWorld(*a, compiled=False, **kw)
-        teleop.solve = timed('solve', teleop.solve)
-        teleop.project = timed('project', teleop.project)
-        teleop.tip_positions = timed('tip FK', teleop.tip_positions)
+        for mod in (teleop, teleop_motions):
+            fn = mod.solve if name == 'ours' else (lambda model, p, **kw: ref.solve(p, **kw))
+            mod.solve = timed('IK solve', fn)
         try:
-            core = teleop.TeleopCore(MODEL, teleop.TeleopConfig.for_model(MODEL))
+            core = teleop.TeleopCore(MODEL, teleop.TeleopConfig.for_model(MODEL),
+                                     compiled=name == 'ours')
             core.set_obstacles(obstacles)
-            core.world.clearance = timed('clearance', core.world.clearance)
+            ch = core.checker
+            ch.try_point = timed('candidate checks', ch.try_point)
+            ch.verify = timed('candidate checks', ch.verify)
+            ch.tip = timed('tip FK', ch.tip)
+            ch.tips = timed('tip FK', ch.tips)
+            ch.clearance = timed('setpoint clearance', ch.clearance)
             core.set_joint_state(q_start)
             t = 10 ** 9
-            lat = []
+            lat, cpu = [], []
             for k in range(cycles):
                 if k % 50 == 0:
                     v = np.array([[0.01, 0, 0], [0, 0.01, 0], [0, 0, -0.01], [-0.01, 0, 0]][
@@ -663,27 +706,33 @@ def teleop_cycle(out, cycles=600) -> None:
                     spent.update(dict.fromkeys(spent, 0.0))
                 core.command_velocity(v, t)
                 t += core.period_ns
+                c0 = time.thread_time_ns()
                 t0 = time.perf_counter_ns()
                 core.step(t)
-                lat.append(time.perf_counter_ns() - t0)
+                t1 = time.perf_counter_ns()
+                cpu.append(time.thread_time_ns() - c0)
+                lat.append(t1 - t0)
         finally:
-            for k, v in saved.items():
-                setattr(teleop, k, v)
-        lat = np.array(lat[50:]) * 1e-3
-        results[name] = (lat, {k: v * 1e-3 / len(lat) for k, v in spent.items()})
+            for (mod, key), fn in saved.items():
+                setattr(mod, key, fn)
+        lat, cpu = np.array(lat[50:]) * 1e-3, np.array(cpu[50:]) * 1e-3
+        results[name] = (lat, cpu, {k: v * 1e-3 / len(lat) for k, v in spent.items()})
     out()
     out('| teleop control cycle (TeleopCore.step, default scene, velocity mode) | ours '
         '| numpy-ours |')
     out('|---|---|---|')
     a, b = results['ours'], results['numpy-ours']
-    out(f'| median per cycle | {np.median(a[0]):.1f} µs | {np.median(b[0]):.1f} µs |')
-    out(f'| p99 | {np.percentile(a[0], 99):.1f} µs | {np.percentile(b[0], 99):.1f} µs |')
-    out(f'| mean per cycle | {a[0].mean():.1f} µs | {b[0].mean():.1f} µs |')
-    for key in a[1]:
-        out(f'| of it: {key} (mean per cycle) | {a[1][key]:.1f} µs | {b[1][key]:.1f} µs |')
-    out("| of it: the cycle's own Python and numpy | "
-        f'{a[0].mean() - sum(a[1].values()):.1f} µs '
-        f'| {b[0].mean() - sum(b[1].values()):.1f} µs |')
+    out(f'| median per cycle (wall) | {np.median(a[0]):.1f} µs | {np.median(b[0]):.1f} µs |')
+    out(f'| median per cycle (CPU of the thread) | {np.median(a[1]):.1f} µs '
+        f'| {np.median(b[1]):.1f} µs |')
+    out(f'| p99 (wall) | {np.percentile(a[0], 99):.1f} µs | {np.percentile(b[0], 99):.1f} µs |')
+    out(f'| mean per cycle (wall) | {a[0].mean():.1f} µs | {b[0].mean():.1f} µs |')
+    out(f'| mean per cycle (CPU of the thread) | {a[1].mean():.1f} µs | {b[1].mean():.1f} µs |')
+    for key in a[2]:
+        out(f'| of the wall mean: {key} | {a[2][key]:.1f} µs | {b[2][key]:.1f} µs |')
+    out("| of the wall mean: the cycle's own Python and numpy | "
+        f'{a[0].mean() - sum(a[2].values()):.1f} µs '
+        f'| {b[0].mean() - sum(b[2].values()):.1f} µs |')
     out('| target | ≤ 30 µs | |')
 
 

@@ -149,7 +149,7 @@ class Checker:
         # the last passing candidate with its clearance and tip, the last tip asked for (the
         # core never changes a setpoint array in place: identity names the configuration)
         self.known = (None, math.inf, None)
-        self.last_tip = (None, None)
+        self.last_tip = (None, None, None, None)
         self.line = None                # the line whose anchor and direction are in par
         self.set_world(world)
         if self.compiled:
@@ -165,10 +165,12 @@ class Checker:
             raise ValueError('a compiled Checker needs a compiled CollisionWorld')
         self.lim[K.LIM_DISP] = world.displacement_weights
         self.world_args = world.kernel_arrays
-        n, m = self.model.n_joints, len(world.obstacles)
-        self.clear_bufs = (np.empty((1, n + 1, 3)), np.empty((1, n * m)),
-                           np.empty((1, n * m), dtype=np.uint8), np.empty(1),
-                           np.empty(1, dtype=np.int64))
+        n, m, rows = self.model.n_joints, len(world.obstacles), len(self.seq)
+        # clearance_rows' outputs (scratch) for a candidate's sequence and for one row
+        self.scratch = (np.empty((rows, n + 1, 3)), np.empty((rows, n * m)),
+                        np.empty((rows, n * m), dtype=np.uint8), np.empty(rows),
+                        np.empty(rows, dtype=np.int64))
+        self.clear_bufs = tuple(a[:1] for a in self.scratch)
 
     # --- kinematics --------------------------------------------------------------------------
 
@@ -185,20 +187,23 @@ class Checker:
         """
         Return the tip position of one configuration q (6,): (3,) m, base_link.
 
-        Compiled, a read-only array: that of the last passing candidate or last call when q
-        is that very array (q never changed in place), else computed.
+        Compiled, a read-only array: that of the last passing candidate or of the last two
+        calls when q is that very array (q never changed in place), else computed.
         """
         if not self.compiled:
             return tip_jacobian(self.model, q)[0]
-        if q is self.last_tip[0]:
-            return self.last_tip[1]
+        last = self.last_tip
+        if q is last[0]:
+            return last[1]
+        if q is last[2]:
+            return last[3]
         if q is self.known[0]:
             out = self.known[2]
         else:
             out = np.empty(3)
             K.tip_point(self.chain, q, out)
             out.flags.writeable = False
-        self.last_tip = (q, out)
+        self.last_tip = (q, out, last[0], last[1])
         return out
 
     def project(self, q_seed: np.ndarray, p: np.ndarray, iterations: int = 8):
@@ -237,7 +242,8 @@ class Checker:
             return verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd, line)
         self._set_line(line)
         code, n = K.verify(self.chain, self.lim, self.par, np.ascontiguousarray(q_c, float), q,
-                           qd, *self.world_args, self.seq, self.tips_buf, self.info)
+                           qd, *self.world_args, self.seq, self.tips_buf, self.info,
+                           *self.scratch)
         return self._result(code, n, q_c, q)
 
     def try_point(self, q_seed: np.ndarray, p: np.ndarray, iterations: int, q: np.ndarray,
@@ -256,9 +262,9 @@ class Checker:
                                       line)
             return q_c, plan, kind
         self._set_line(line)
-        code, n = K.try_point(self.chain, self.lim, self.par,
-                              np.ascontiguousarray(q_seed, float), p, iterations, q, qd,
-                              *self.world_args, self.seq, self.tips_buf, self.info)
+        code, n = K.try_point(self.chain, self.lim, self.par, q_seed, p, iterations, q, qd,
+                              *self.world_args, self.seq, self.tips_buf, self.info,
+                              *self.scratch)
         if code < 0:
             return None, None, None
         q_c = self.seq[1].copy()

@@ -95,35 +95,53 @@ def _tip_jacobian(chain, q, J):
     """Return the tip (x, y, z) m of q (6,), its Jacobian (3, 6) into J (tip_jacobian's)."""
     phi = q[1] + chain[2, 1]
     c, s = math.cos(phi), math.sin(phi)
-    psi = 0.0
-    ac = np.empty(4)
-    as_ = np.empty(4)
-    for k in range(4):
-        psi += q[2 + k] + chain[2, 2 + k]
-        ac[k] = chain[0, 2 + k] * math.cos(psi)
-        as_[k] = chain[0, 2 + k] * math.sin(psi)
-    r = chain[0, 1] + ac[0] + ac[1] + ac[2] + ac[3]
-    dr0 = -(as_[0] + as_[1] + as_[2] + as_[3])
-    dr1 = -(as_[1] + as_[2] + as_[3])
-    dr2 = -(as_[2] + as_[3])
-    dr3 = -as_[3]
+    psi = q[2] + chain[2, 2]
+    ac0, as0 = chain[0, 2] * math.cos(psi), chain[0, 2] * math.sin(psi)
+    psi += q[3] + chain[2, 3]
+    ac1, as1 = chain[0, 3] * math.cos(psi), chain[0, 3] * math.sin(psi)
+    psi += q[4] + chain[2, 4]
+    ac2, as2 = chain[0, 4] * math.cos(psi), chain[0, 4] * math.sin(psi)
+    psi += q[5] + chain[2, 5]
+    ac3, as3 = chain[0, 5] * math.cos(psi), chain[0, 5] * math.sin(psi)
+    r = chain[0, 1] + ac0 + ac1 + ac2 + ac3
+    dr0 = -(as0 + as1 + as2 + as3)
+    dr1 = -(as1 + as2 + as3)
+    dr2 = -(as2 + as3)
+    dr3 = -as3
     J[0, 0], J[0, 1], J[0, 2], J[0, 3], J[0, 4], J[0, 5] = (0.0, -r * s, dr0 * c, dr1 * c,
                                                             dr2 * c, dr3 * c)
     J[1, 0], J[1, 1], J[1, 2], J[1, 3], J[1, 4], J[1, 5] = (0.0, r * c, dr0 * s, dr1 * s,
                                                             dr2 * s, dr3 * s)
     J[2, 0], J[2, 1] = 1.0, 0.0
-    J[2, 2] = ac[0] + ac[1] + ac[2] + ac[3]
-    J[2, 3] = ac[1] + ac[2] + ac[3]
-    J[2, 4] = ac[2] + ac[3]
-    J[2, 5] = ac[3]
-    z = chain[1, 0] + q[0] + as_[0] + as_[1] + as_[2] + as_[3]
+    J[2, 2] = ac0 + ac1 + ac2 + ac3
+    J[2, 3] = ac1 + ac2 + ac3
+    J[2, 4] = ac2 + ac3
+    J[2, 5] = ac3
+    z = chain[1, 0] + q[0] + as0 + as1 + as2 + as3
     return r * c, r * s, z
+
+
+@njit(cache=True, nogil=True)
+def _tip_of(chain, q):
+    """Return the tip (x, y, z) m of q (6,): _tip_jacobian's tip, without the Jacobian."""
+    phi = q[1] + chain[2, 1]
+    psi = q[2] + chain[2, 2]
+    ac0, as0 = chain[0, 2] * math.cos(psi), chain[0, 2] * math.sin(psi)
+    psi += q[3] + chain[2, 3]
+    ac1, as1 = chain[0, 3] * math.cos(psi), chain[0, 3] * math.sin(psi)
+    psi += q[4] + chain[2, 4]
+    ac2, as2 = chain[0, 4] * math.cos(psi), chain[0, 4] * math.sin(psi)
+    psi += q[5] + chain[2, 5]
+    ac3, as3 = chain[0, 5] * math.cos(psi), chain[0, 5] * math.sin(psi)
+    r = chain[0, 1] + ac0 + ac1 + ac2 + ac3
+    z = chain[1, 0] + q[0] + as0 + as1 + as2 + as3
+    return r * math.cos(phi), r * math.sin(phi), z
 
 
 @njit(cache=True, nogil=True)
 def tip_point(chain, q, out):
     """Write the tip (3,) m of q (6,) into out (tip_kinematics.tip_jacobian's arithmetic)."""
-    out[0], out[1], out[2] = _tip_jacobian(chain, q, np.empty((3, q.shape[0])))
+    out[0], out[1], out[2] = _tip_of(chain, q)
 
 
 @njit(cache=True, nogil=True)
@@ -179,7 +197,7 @@ def project_point(chain, lim, q_seed, p, iterations, q):
 
 @njit(cache=True, nogil=True)
 def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, dims, tris,
-           planes, edges, offs, seq, tips, info):
+           planes, edges, offs, seq, tips, info, pts, exact, need, dist, arg):
     """
     Check sending q_c (6,) after the setpoint q with velocity qd: (code, n).
 
@@ -189,6 +207,7 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
     CODE_COAL every other check has passed and the clearance of seq[:n + 2] needs coal.
     With CODE_OK, info (4,) receives what the cycle reports of q_c: its exact clearance (m;
     inf without obstacles, nan where coal decides a pair) and its tip (tip_point's, m).
+    pts, exact, need, dist, arg: clearance_rows' outputs for N rows (scratch).
     """
     nj = q.shape[0]
     for j in range(nj):
@@ -254,13 +273,10 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
         move += abs(q_c[j] - q[j]) * lim[LIM_DISP, j]
     ahead = 2.0 * move + (move / dt) ** 2 / (2.0 * par[PAR_TIP_ACC])
     margin = par[PAR_MARGIN]
-    M = kinds.shape[0]
-    Q = seq[:rows]
-    dist = np.empty(rows)
     pending = clearance_kernels.clearance_rows(
-        Q, joints, radius, kinds, cores, frames, dims, tris, planes, edges, offs,
-        margin + ahead + 1e-3, margin, np.empty((rows, nj + 1, 3)), np.empty((rows, nj * M)),
-        np.empty((rows, nj * M), dtype=np.uint8), dist, np.empty(rows, dtype=np.int64))
+        seq[:rows], joints, radius, kinds, cores, frames, dims, tris, planes, edges, offs,
+        margin + ahead + 1e-3, margin, pts[:rows], exact[:rows], need[:rows], dist[:rows],
+        arg[:rows])
     if pending:
         return CODE_COAL, n
     first = margin + ahead if dist[1] < dist[0] else margin
@@ -269,12 +285,10 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
     for k in range(2, rows):
         if dist[k] < margin:
             return CODE_CLEARANCE, 0
-    one = np.empty(1)
     pending = clearance_kernels.clearance_rows(
         seq[1:2], joints, radius, kinds, cores, frames, dims, tris, planes, edges, offs,
-        math.inf, -math.inf, np.empty((1, nj + 1, 3)), np.empty((1, nj * M)),
-        np.empty((1, nj * M), dtype=np.uint8), one, np.empty(1, dtype=np.int64))
-    info[0] = math.nan if pending else one[0]
+        math.inf, -math.inf, pts[:1], exact[:1], need[:1], dist[:1], arg[:1])
+    info[0] = math.nan if pending else dist[0]
     _passed(chain, q_c, info)
     return CODE_OK, n
 
@@ -282,12 +296,13 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
 @njit(cache=True, nogil=True)
 def _passed(chain, q_c, info):
     """Write the tip of a passing candidate into info[1:4] (tip_point's arithmetic)."""
-    info[1], info[2], info[3] = _tip_jacobian(chain, q_c, np.empty((3, q_c.shape[0])))
+    info[1], info[2], info[3] = _tip_of(chain, q_c)
 
 
 @njit(cache=True, nogil=True)
 def try_point(chain, lim, par, q_seed, p, iterations, q, qd, joints, radius, kinds, cores,
-              frames, dims, tris, planes, edges, offs, seq, tips, info):
+              frames, dims, tris, planes, edges, offs, seq, tips, info, pts, exact, need, dist,
+              arg):
     """
     Project q_seed onto tip p, then verify the result after q (velocity qd): (code, n).
 
@@ -298,7 +313,7 @@ def try_point(chain, lim, par, q_seed, p, iterations, q, qd, joints, radius, kin
         return -1, 0
     q_c = seq[1].copy()
     return verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, dims,
-                  tris, planes, edges, offs, seq, tips, info)
+                  tris, planes, edges, offs, seq, tips, info, pts, exact, need, dist, arg)
 
 
 numba.config.CACHE_DIR = _SAVED_CACHE_DIR
@@ -339,8 +354,10 @@ def warm_up() -> float:
         tip_point(chain, q, np.empty(3))
         project_point(chain, lim, q, p, 6, np.empty(6))
         info = np.empty(4)
-        verify(chain, lim, par, q, q, q, *world, seq, tips, info)
-        try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips, info)
+        scratch = (np.empty((8, 7, 3)), np.empty((8, 6)), np.empty((8, 6), dtype=np.uint8),
+                   np.empty(8), np.empty(8, dtype=np.int64))
+        verify(chain, lim, par, q, q, q, *world, seq, tips, info, *scratch)
+        try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips, info, *scratch)
         _WARM['seconds'] = time.perf_counter() - t0
         return _WARM['seconds']
 
