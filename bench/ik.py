@@ -471,23 +471,26 @@ def cold_start(out) -> None:
     fresh process (import of numba and the package not included).
     """
     code = ('from snake_kinematics import compiled as c; from snake_planner import compiled as p; '
+            'from snake_planner import teleop_kernels as k; '
             'import time; t = time.perf_counter(); c.warm_up(); t1 = time.perf_counter(); '
-            'p.warm_up(); print(t1 - t, time.perf_counter() - t1)')
+            'p.warm_up(); t2 = time.perf_counter(); k.warm_up(); '
+            'print(t1 - t, t2 - t1, time.perf_counter() - t2)')
     with tempfile.TemporaryDirectory(prefix='snake-numba-') as d:
         env = {**os.environ, 'SNAKE_NUMBA_CACHE_DIR': d}
         cold = [float(v) for v in subprocess.run(
             [sys.executable, '-c', code], env=env, check=True, capture_output=True,
-            text=True).stdout.split()[-2:]]
+            text=True).stdout.split()[-3:]]
         warm = [float(v) for v in subprocess.run(
             [sys.executable, '-c', code], env=env, check=True, capture_output=True,
-            text=True).stdout.split()[-2:]]
+            text=True).stdout.split()[-3:]]
     out()
     out('| kernel start (numba, fresh process) | IK kernels | planner kernels (clearance, '
-        'edge costs) |')
-    out('|---|---|---|')
+        'edge costs) | teleop kernels (checks, projection, tip FK) |')
+    out('|---|---|---|---|')
     out(f'| cold: compile into an empty cache (what ./snake setup does once) | {cold[0]:.1f} s '
-        f'| {cold[1]:.1f} s |')
-    out(f'| warm: load from the cache (every node start) | {warm[0]:.2f} s | {warm[1]:.2f} s |')
+        f'| {cold[1]:.1f} s | {cold[2]:.1f} s |')
+    out(f'| warm: load from the cache (every node start) | {warm[0]:.2f} s | {warm[1]:.2f} s '
+        f'| {warm[2]:.2f} s |')
 
 
 def single_and_batch(args, out) -> None:

@@ -64,7 +64,7 @@ from .teleop_config import (CLEARANCE, CLUTCH, GIVE_UP, IDLE, JOINT_LIMITS, JOIN
                             TeleopConfig, TeleopStep, TIMEOUT, UNREACHABLE, WORKSPACE)
 from .teleop_guide import Guide, nearest_chain_clear, plan_line_guide, transition_guide
 from .teleop_master import MasterInput
-from .teleop_motions import braking_speed, JointLine, Line, LineSearch, norm, unit
+from .teleop_motions import braking_speed, JointLine, Line, LineSearch, norm
 from .teleop_progress import ProgressWindow, STALL_RATIO, STALL_WINDOW
 from .tip_kinematics import tip_jacobian, tip_positions
 
@@ -312,7 +312,7 @@ class TeleopCore:
             if self._cmd_t is not None and (t_ns - self._cmd_t) * 1e-9 > cfg.command_timeout:
                 self._cmd_t, self._cmd_v, self._event = None, np.zeros(3), TIMEOUT
             speed = norm(self._cmd_v)
-            u = unit(self._cmd_v)
+            u = self._cmd_v / speed if speed > 0.0 else np.zeros(3)
             return u, speed, math.inf, (('v', tuple(u)) if speed > 0.0 else None)
         last = self.master.last_sample_ns
         if self._mode == 'master' and self._goal is not None and last is not None \
@@ -357,7 +357,8 @@ class TeleopCore:
             if on_line and math.isfinite(dist):
                 along = float((self._goal - line.anchor) @ line.u) - line.s
                 target_speed = min(target_speed, braking_speed(cfg.tip_acceleration, dt, along))
-            q_new, reason = self._line_cycle(target_speed, on_line and math.isfinite(dist))
+            q_new, reason = self._line_cycle(target_speed, on_line and math.isfinite(dist),
+                                             at_rest)
         q_prev = self.q
         self.qd = (q_new - q_prev) / dt
         self.q = q_new
@@ -378,7 +379,8 @@ class TeleopCore:
             self._line, self._want_joint, self._t = None, False, None      # idle from here
         return step
 
-    def _line_cycle(self, target_speed: float, to_goal: bool) -> tuple[np.ndarray, str | None]:
+    def _line_cycle(self, target_speed: float, to_goal: bool,
+                    at_rest: bool) -> tuple[np.ndarray, str | None]:
         """Make the setpoint of a cycle on the line (the module docstring, steps 2-4)."""
         cfg, dt, line = self.config, self.dt, self._line
         if line is None:
@@ -396,7 +398,6 @@ class TeleopCore:
                 speeds = [nominal]   # braking: else the verified stop (short, on the line)
             else:
                 speeds += [base * f for f in _FRACTIONS[1:]]
-        at_rest = not len(self._plan) and not np.any(self.qd)
         static = (id(line), line.s, nominal, to_goal, self.q.tobytes()) if at_rest else None
         if static is not None and static == self._blocked_at:
             return self._fallback(self._blocked_kind)   # the same state as last cycle: same answer

@@ -30,12 +30,6 @@ def norm(v: np.ndarray) -> float:
     return math.sqrt(v @ v)
 
 
-def unit(v: np.ndarray) -> np.ndarray:
-    """Return v (3,) scaled to length 1 (zeros for a zero vector)."""
-    n = norm(v)
-    return v / n if n > 0.0 else np.zeros(3)
-
-
 def braking_speed(a: float, dt: float, dist: float) -> float:
     """
     Return the largest speed (per s) from which braking covers `dist`.
