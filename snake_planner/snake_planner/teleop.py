@@ -207,7 +207,7 @@ class TeleopCore:
         return self.checker.tip(self.q)
 
     def _set_goal(self, p: np.ndarray) -> None:
-        if self._goal is None or np.any(p != self._goal):
+        if self._goal is None or (p != self._goal).any():
             self._goal = p.copy()
             self._goal_version += 1
 
@@ -234,7 +234,7 @@ class TeleopCore:
     @property
     def at_rest(self) -> bool:
         """Tell whether the last setpoint is at rest (no velocity, no braking left)."""
-        return not len(self._plan) and (self.qd is None or not np.any(self.qd))
+        return not len(self._plan) and (self.qd is None or not self.qd.any())
 
     @property
     def gave_up(self) -> str | None:
@@ -265,7 +265,7 @@ class TeleopCore:
             # at rest, commanded: never 'idle' (the next cycle says how it goes on)
             out.append(self._emit(self.q, self.q, PLANNING))
             return out
-        moving = len(self._plan) > 0 or bool(np.any(self.qd)) or self._joint is not None
+        moving = len(self._plan) > 0 or bool(self.qd.any()) or self._joint is not None
         if not moving and t_ns - self._t > 2 * self.period_ns:
             # at rest (e.g. after planning a guide): a gap in the stamps moves nothing
             self._t = int(t_ns) - self.period_ns
@@ -288,7 +288,7 @@ class TeleopCore:
         if self._mode == 'velocity':
             t_cmd = self._cmd_t
             fresh = t_cmd is not None and (t_ns - t_cmd) * 1e-9 <= self.config.command_timeout
-            return fresh and bool(np.any(self._cmd_v))
+            return fresh and bool(self._cmd_v.any())
         if self._mode in ('target', 'master') and self._goal is not None:
             dist = norm(self._goal - self._current_tip())
             return dist > self.config.target_tolerance
@@ -332,7 +332,7 @@ class TeleopCore:
         cfg, dt = self.config, self.dt
         tip = self._current_tip()
         u_w, speed_w, dist, key = self._wanted(t_ns, tip)
-        at_rest = not len(self._plan) and not np.any(self.qd)
+        at_rest = not len(self._plan) and not self.qd.any()
         if self._joint is not None:
             q_new, reason = self._joint_cycle()
         else:
@@ -364,7 +364,7 @@ class TeleopCore:
         self.q = q_new
         self._t = t_ns
         self._progress(t_ns, tip, self._current_tip(), u_w, speed_w, dist, key)
-        at_rest = not len(self._plan) and not np.any(self.qd)
+        at_rest = not len(self._plan) and not self.qd.any()
         reason = self._status(reason, key, at_rest)
         done = at_rest and self._joint is None and not self._wants_motion(t_ns)
         if done and self._goal_note == UNREACHABLE and self._goal is not None:
@@ -582,7 +582,7 @@ class TeleopCore:
         From rest, a joint-space line to the goal's family member closest to q (keeping the
         clearance margin when there are obstacles).
         """
-        if len(self._plan) or np.any(self.qd) or self._goal is None:
+        if len(self._plan) or self.qd.any() or self._goal is None:
             return
         score = None
         if self.world.obstacles:
