@@ -37,20 +37,19 @@ from __future__ import annotations
 import hashlib
 import math
 from pathlib import Path
-import threading
-import time
 
 import numba
 from numba import njit
 import numpy as np
-from snake_kinematics import compiled as _ik_kernels
+from snake_kinematics import compiled as ik_kernels
+from snake_kinematics.kernel_warm_up import KernelWarmUp
 
 from . import compiled as clearance_kernels
 
 _HERE = Path(__file__).resolve().parent
 _DIGEST = hashlib.sha256(b''.join((_HERE / f).read_bytes()
                                   for f in ('teleop_kernels.py', 'compiled.py'))).hexdigest()[:16]
-CACHE_DIR = Path(_ik_kernels.CACHE_DIR) / f'teleop-{_DIGEST}'
+CACHE_DIR = Path(ik_kernels.CACHE_DIR) / f'teleop-{_DIGEST}'
 CACHE_DIR.mkdir(parents=True, exist_ok=True)
 _SAVED_CACHE_DIR = numba.config.CACHE_DIR
 numba.config.CACHE_DIR = str(CACHE_DIR)   # read when the dispatchers below are made
@@ -318,72 +317,55 @@ def try_point(chain, lim, par, q_seed, p, iterations, q, qd, joints, radius, kin
 
 numba.config.CACHE_DIR = _SAVED_CACHE_DIR
 
-_WARM = {'seconds': None, 'error': None}
-_WARM_LOCK = threading.Lock()
-_WARM_THREAD: list = []
+
+def _compile_all() -> None:
+    """Call every entry once with the argument types Checker passes (the clearance's first)."""
+    clearance_kernels.warm_up()
+    chain = np.zeros((3, 6))
+    chain[0, 1:] = 0.05
+    lim = np.ones((LIM_ROWS, 6))
+    lim[LIM_LOWER] = -1.0
+    par = np.zeros(PAR_SIZE)
+    par[PAR_DT] = 0.01
+    par[PAR_TIP_STEP] = par[PAR_PLAN_TOL] = par[PAR_STOP] = par[PAR_TIP_ACC] = 1.0
+    par[PAR_OBSTACLES] = par[PAR_LINE] = 1.0
+    par[PAR_U] = 1.0
+    q = np.zeros(6)
+    p = np.array([0.25, 0.0, 0.0])
+    joints = np.array([[1.0, 0.0, 0.1, 0.0, 1.0, 0.0]] + [[0.0, 0.0, 0.0, 0.05, 1.0, 0.0]] * 5)
+    world = (joints,
+             0.002, np.zeros(1, dtype=np.int64), np.zeros((1, clearance_kernels.CORE_SIZE)),
+             np.zeros((1, clearance_kernels.FRAME_SIZE)), np.zeros((1, 3)),
+             np.zeros((0, 9)), np.zeros((0, 4)), np.zeros((0, 6)),
+             np.zeros((1, 6), dtype=np.int64))
+    world[3][0, 0] = 1.0
+    world[3][0, 8] = 1.0
+    seq, tips = np.empty((8, 6)), np.empty((8, 3))
+    tip_fk(chain, q[None], np.empty((1, 3)))
+    tip_point(chain, q, np.empty(3))
+    project_point(chain, lim, q, p, 6, np.empty(6))
+    info = np.empty(4)
+    scratch = (np.empty((8, 7, 3)), np.empty((8, 6)), np.empty((8, 6), dtype=np.uint8),
+               np.empty(8), np.empty(8, dtype=np.int64))
+    verify(chain, lim, par, q, q, q, *world, seq, tips, info, *scratch)
+    try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips, info, *scratch)
+
+
+#: this module's warm-up (snake_kinematics.kernel_warm_up): started at import of
+#: teleop_checks.py, waited for by a compiled Checker (TeleopCore)
+WARM_UP = KernelWarmUp(_compile_all, 'snake-teleop-warm-up')
 
 
 def warm_up() -> float:
-    """Compile (or load from the cache) the entries; the seconds it took (once per process)."""
-    with _WARM_LOCK:
-        if _WARM['seconds'] is not None:
-            return _WARM['seconds']
-        t0 = time.perf_counter()
-        clearance_kernels.warm_up()
-        chain = np.zeros((3, 6))
-        chain[0, 1:] = 0.05
-        lim = np.ones((LIM_ROWS, 6))
-        lim[LIM_LOWER] = -1.0
-        par = np.zeros(PAR_SIZE)
-        par[PAR_DT] = 0.01
-        par[PAR_TIP_STEP] = par[PAR_PLAN_TOL] = par[PAR_STOP] = par[PAR_TIP_ACC] = 1.0
-        par[PAR_OBSTACLES] = par[PAR_LINE] = 1.0
-        par[PAR_U] = 1.0
-        q = np.zeros(6)
-        p = np.array([0.25, 0.0, 0.0])
-        joints = np.array([[1.0, 0.0, 0.1, 0.0, 1.0, 0.0]] + [[0.0, 0.0, 0.0, 0.05, 1.0, 0.0]] * 5)
-        world = (joints,
-                 0.002, np.zeros(1, dtype=np.int64), np.zeros((1, clearance_kernels.CORE_SIZE)),
-                 np.zeros((1, clearance_kernels.FRAME_SIZE)), np.zeros((1, 3)),
-                 np.zeros((0, 9)), np.zeros((0, 4)), np.zeros((0, 6)),
-                 np.zeros((1, 6), dtype=np.int64))
-        world[3][0, 0] = 1.0
-        world[3][0, 8] = 1.0
-        seq, tips = np.empty((8, 6)), np.empty((8, 3))
-        tip_fk(chain, q[None], np.empty((1, 3)))
-        tip_point(chain, q, np.empty(3))
-        project_point(chain, lim, q, p, 6, np.empty(6))
-        info = np.empty(4)
-        scratch = (np.empty((8, 7, 3)), np.empty((8, 6)), np.empty((8, 6), dtype=np.uint8),
-                   np.empty(8), np.empty(8, dtype=np.int64))
-        verify(chain, lim, par, q, q, q, *world, seq, tips, info, *scratch)
-        try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips, info, *scratch)
-        _WARM['seconds'] = time.perf_counter() - t0
-        return _WARM['seconds']
-
-
-def _warm_in_background() -> None:
-    try:
-        warm_up()
-    except Exception as e:   # reported by wait_warm
-        _WARM['error'] = e
+    """Compile (or load from the cache) the entries, once per process; the seconds it took."""
+    return WARM_UP.run()
 
 
 def start_warm_up() -> None:
     """Start `warm_up` on a daemon thread (at import of teleop_checks.py)."""
-    with _WARM_LOCK:
-        if _WARM_THREAD or _WARM['seconds'] is not None:
-            return
-        t = threading.Thread(target=_warm_in_background, name='snake-teleop-warm-up',
-                             daemon=True)
-        _WARM_THREAD.append(t)
-        t.start()
+    WARM_UP.start()
 
 
 def wait_warm() -> float:
     """Block until the entries are ready; the warm-up seconds."""
-    if _WARM_THREAD:
-        _WARM_THREAD[0].join()
-    if _WARM['error'] is not None:
-        raise _WARM['error']
-    return warm_up()
+    return WARM_UP.wait()
