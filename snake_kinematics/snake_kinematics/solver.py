@@ -86,6 +86,16 @@ class IkSolver:
         self._cloud = None
         self.warm_up_s = C.wait_warm() if self.compiled else 0.0
 
+    def fast_arguments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Return (cv, grid, w): compiled.solve_fast's arrays for this solver's default path.
+
+        solve(target, seed) with float64 (3,) / (6,) arrays and no weights, score or
+        insertion is `compiled.solve_fast(cv, grid, w, target, seed, nan, q)` when that
+        returns FOUND (q then the answer); for callers inside other kernels. Read-only.
+        """
+        return self._cv, self._grid, self._w
+
     # -------------------------------------------------------------- inputs
 
     def cloud(self):

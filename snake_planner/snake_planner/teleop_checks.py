@@ -146,6 +146,7 @@ class Checker:
         rows = int(math.ceil(float(np.max(cycles_to_stop)))) + 3
         self.seq, self.tips_buf = np.empty((rows, n)), np.empty((rows, 3))
         self.info = np.empty(4)
+        self.best_bufs = (np.empty_like(self.seq), np.empty(4), np.empty(5))
         # the last passing candidate with its clearance and tip, the last tip asked for (the
         # core never changes a setpoint array in place: identity names the configuration)
         self.known = (None, math.inf, None)
@@ -270,6 +271,37 @@ class Checker:
         q_c = self.seq[1].copy()
         plan, kind = self._result(code, n, q_c, q)
         return q_c, plan, kind
+
+    def search_line(self, speeds, q: np.ndarray, qd: np.ndarray, line, goal, to_goal: bool,
+                    family_first: bool, ik_arrays):
+        """
+        Run a cycle's whole speed search on a line without a guide in one call (compiled).
+
+        teleop_motions.LineSearch.search's answer: None where the general path is needed
+        (the caller then runs it), else (found, q_c, plan, point, landed, speed, failure kind,
+        family): the last failed check's kind of the speeds before the best (None: none),
+        found False where none passed. ik_arrays:
+        IkSolver.fast_arguments() of the family IK.
+        """
+        self._set_line(line)
+        along = line.parameter(goal) - line.s if to_goal else 0.0
+        g = goal if to_goal else self.info[1:4]
+        best, best_info, out = self.best_bufs
+        status, n, failure, family = K.search_line(
+            self.chain, self.lim, self.par, np.array(speeds, dtype=float), q, qd, line.s, along,
+            g, to_goal, family_first, *ik_arrays, *self.world_args, self.seq, self.tips_buf,
+            self.info, *self.scratch, best, best_info, out)
+        if status == K.SEARCH_BAIL:
+            return None
+        kind = KINDS[failure] if failure >= 0 else None
+        if status == K.SEARCH_NONE:
+            return False, None, None, None, False, 0.0, kind, family
+        q_c = best[1].copy()
+        tip = best_info[1:4].copy()
+        tip.flags.writeable = False
+        self.known = (q_c, float(best_info[0]), tip)
+        return (True, q_c, best[2:n + 2].copy(), out[:3].copy(), bool(out[3]), float(out[4]),
+                kind, family)
 
     def _set_line(self, line) -> None:
         if line is self.line:

@@ -13,7 +13,11 @@ runs the same cycles through both):
 - `verify(...) -> (code, n)`: the checks of one candidate setpoint (limits, velocity,
   acceleration, the braking sequence, its tip FK, tip steps, the line distance, clearance by
   snake_planner.compiled.clearance_rows) writing the sequence [q, q_c, plan...] into a buffer;
-- `try_point(...)`: project_point then verify, one call per tried speed.
+- `try_point(...)`: project_point then verify, one call per tried speed;
+- `search_line(...)`: the whole speed search of a cycle on a line without a guide
+  (teleop_motions.LineSearch.search: the local step, the family IK by
+  snake_kinematics.compiled.solve_fast, the refinement), or a bail-out to the Python search
+  where the family IK or the clearance needs the general path.
 
 Array layouts (model order, SI; base_link):
 - chain (3, 6): DH a, d, theta of the P5R chain;
@@ -41,8 +45,10 @@ from pathlib import Path
 import numba
 from numba import njit
 import numpy as np
+from snake_description import default_model
 from snake_kinematics import compiled as ik_kernels
 from snake_kinematics.kernel_warm_up import KernelWarmUp
+from snake_kinematics.solver import solver_of
 
 from . import compiled as clearance_kernels
 
@@ -63,6 +69,9 @@ PAR_SIZE = 14
 #: clearance needs coal for a pair the kernel cannot decide (the caller finishes that check)
 CODE_OK, CODE_LIMITS, CODE_VELOCITY, CODE_ACCELERATION, CODE_TIP_SPEED, CODE_LINE = range(6)
 CODE_CLEARANCE, CODE_COAL = 6, 7
+#: search_line's statuses; REFINE_STEPS: its bisection steps (teleop_motions.REFINE)
+SEARCH_NONE, SEARCH_FOUND, SEARCH_BAIL = 0, 1, 8
+REFINE_STEPS = 2
 
 
 @njit(cache=True, nogil=True)
@@ -315,6 +324,111 @@ def try_point(chain, lim, par, q_seed, p, iterations, q, qd, joints, radius, kin
                   tris, planes, edges, offs, seq, tips, info, pts, exact, need, dist, arg)
 
 
+@njit(cache=True, nogil=True)
+def _try_speed(chain, lim, par, sp, q, qd, line_s, along, goal, to_goal, family_first, cv,
+               grid, w_ik, joints, radius, kinds, cores, frames, dims, tris, planes, edges,
+               offs, seq, tips, info, pts, exact, need, dist, arg, p, q_fam):
+    """
+    One speed sp (m/s) of search_line: (code, n, landed, family).
+
+    code CODE_OK (the candidate in seq, its tip point in p), a failed check's code, or
+    SEARCH_BAIL where the family IK needs the general path (teleop_motions.LineSearch then
+    runs the whole search in Python).
+    """
+    dt = par[PAR_DT]
+    land = to_goal and sp * dt >= along
+    if land:
+        p[0], p[1], p[2] = goal[0], goal[1], goal[2]
+    else:
+        s = line_s + sp * dt
+        for k in range(3):
+            p[k] = par[PAR_ANCHOR + k] + s * par[PAR_U + k]
+    failure = -1
+    for m in range(2):
+        family = (m == 0) == family_first
+        if family:
+            r = ik_kernels.solve_fast(cv, grid, w_ik, p, q, math.nan, q_fam)
+            if r[0] != ik_kernels.FOUND:
+                return SEARCH_BAIL, 0, land, family
+            code, n = verify(chain, lim, par, q_fam, q, qd, joints, radius, kinds, cores,
+                             frames, dims, tris, planes, edges, offs, seq, tips, info, pts,
+                             exact, need, dist, arg)
+        else:
+            code, n = try_point(chain, lim, par, q, p, 6, q, qd, joints, radius, kinds, cores,
+                                frames, dims, tris, planes, edges, offs, seq, tips, info, pts,
+                                exact, need, dist, arg)
+            if code < 0:
+                continue
+        if code == CODE_COAL:
+            return SEARCH_BAIL, 0, land, family
+        if code == CODE_OK:
+            return CODE_OK, n, land, family
+        if failure < 0:
+            failure = code
+    return (failure if failure >= 0 else CODE_VELOCITY), 0, land, family_first
+
+
+@njit(cache=True, nogil=True)
+def search_line(chain, lim, par, speeds, q, qd, line_s, along, goal, to_goal, family_first,
+                cv, grid, w_ik, joints, radius, kinds, cores, frames, dims, tris, planes, edges,
+                offs, seq, tips, info, pts, exact, need, dist, arg, best_seq, best_info, out):
+    """
+    teleop_motions.LineSearch.search without a guide, in one call: (status, n, failure, family).
+
+    speeds (S,) m/s in the order tried, q / qd the setpoint and its velocity, line_s the
+    line parameter of the setpoint (m), along the goal's parameter minus line_s (m; to_goal:
+    the line ends at goal (3,)), family_first: the method tried first; cv, grid, w_ik
+    (IkSolver.fast_arguments) for the family IK. status SEARCH_FOUND: best_seq holds
+    [q, q_c, plan (n rows)], best_info its info (verify's), out (5,) its tip point (3),
+    landed and speed; SEARCH_NONE: no speed passed; failure: the last failed check's code of
+    the speeds tried before the best (-1: none failed);
+    SEARCH_BAIL: something needs the general path (nothing of it kept). family: the method
+    that made the best (family_first when none).
+    """
+    p = np.empty(3)
+    q_fam = np.empty(q.shape[0])
+    status, failure, n_best = SEARCH_NONE, -1, 0
+    S = speeds.shape[0]
+    for i in range(S):
+        sp = speeds[i]
+        code, n, land, fam = _try_speed(chain, lim, par, sp, q, qd, line_s, along, goal,
+                                        to_goal, family_first, cv, grid, w_ik, joints, radius,
+                                        kinds, cores, frames, dims, tris, planes, edges, offs,
+                                        seq, tips, info, pts, exact, need, dist, arg, p, q_fam)
+        if code == SEARCH_BAIL:
+            return SEARCH_BAIL, 0, 0, family_first
+        if code != CODE_OK:
+            failure = code
+            continue
+        family_first = fam
+        status, n_best = SEARCH_FOUND, n
+        best_seq[:n + 2] = seq[:n + 2]
+        best_info[:] = info
+        out[0], out[1], out[2], out[3], out[4] = p[0], p[1], p[2], 1.0 if land else 0.0, sp
+        if i > 0 and speeds[i - 1] > sp:     # refine between this and the failed one above
+            lo, hi = sp, speeds[i - 1]
+            for _ in range(REFINE_STEPS):
+                mid = 0.5 * (lo + hi)
+                code, n, land, fam = _try_speed(
+                    chain, lim, par, mid, q, qd, line_s, along, goal, to_goal, family_first,
+                    cv, grid, w_ik, joints, radius, kinds, cores, frames, dims, tris, planes,
+                    edges, offs, seq, tips, info, pts, exact, need, dist, arg, p, q_fam)
+                if code == SEARCH_BAIL:
+                    return SEARCH_BAIL, 0, 0, family_first
+                if code != CODE_OK:
+                    hi = mid
+                else:
+                    lo = mid
+                    family_first = fam
+                    n_best = n
+                    best_seq[:n + 2] = seq[:n + 2]
+                    best_info[:] = info
+                    out[0], out[1], out[2] = p[0], p[1], p[2]
+                    out[3], out[4] = 1.0 if land else 0.0, mid
+        break
+    return status, n_best, failure, family_first
+
+
 numba.config.CACHE_DIR = _SAVED_CACHE_DIR
 
 
@@ -349,6 +463,10 @@ def _compile_all() -> None:
                np.empty(8), np.empty(8, dtype=np.int64))
     verify(chain, lim, par, q, q, q, *world, seq, tips, info, *scratch)
     try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips, info, *scratch)
+    solver = solver_of(default_model())
+    search_line(chain, lim, par, np.array([0.01, 0.005]), q, q, 0.0, 1.0, p, True, False,
+                *solver.fast_arguments(), *world, seq, tips, info, *scratch, seq.copy(),
+                info.copy(), np.empty(5))
 
 
 #: this module's warm-up (snake_kinematics.kernel_warm_up): started at import of

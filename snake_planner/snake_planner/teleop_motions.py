@@ -17,6 +17,7 @@ import math
 import numpy as np
 from snake_description.model import RobotModel
 from snake_kinematics import solve, UnreachableError
+from snake_kinematics.solver import solver_of
 
 from .teleop_checks import Checker
 from .teleop_config import JOINT_LIMITS, TeleopConfig, WORKSPACE
@@ -105,6 +106,10 @@ class LineSearch:
     def __init__(self, model: RobotModel, checker: Checker):
         self.model, self.checker = model, checker
         self.family_first = False
+        solver = solver_of(model)
+        # the whole search in one compiled call (Checker.search_line) where it can be
+        self.ik_arrays = solver.fast_arguments() if checker.compiled and solver.compiled \
+            else None
 
     def search(self, speeds, q, qd, line: Line, goal, to_goal: bool, guide, key):
         """
@@ -115,6 +120,13 @@ class LineSearch:
         goal: the target (3,) m or None; to_goal: the line ends at it; guide: the line's
         teleop_guide.Guide or None; key: what the line was made for.
         """
+        if self.ik_arrays is not None and not (guide is not None and guide.key == key):
+            r = self.checker.search_line(speeds, q, qd, line, goal, to_goal, self.family_first,
+                                         self.ik_arrays)
+            if r is not None:
+                found, q_c, plan, point, landed, speed, failure, family = r
+                self.family_first = family
+                return (LineStep(q_c, plan, point, landed, speed) if found else None), failure
         failure = None
         best = None
         for i, sp in enumerate(speeds):

@@ -165,3 +165,23 @@ def test_compiled_checks_equal_the_numpy_reference_for_every_kind():
             np.testing.assert_allclose(fast.tips(q_c[None]), tip_position(MODEL, q_c)[None],
                                        rtol=0.0, atol=1e-15)
     assert seen == set(KINDS)
+
+
+def test_fast_arguments_give_solve_s_answer():
+    """IkSolver.fast_arguments: solve_fast's answer is solve's (what search_line relies on)."""
+    from snake_kinematics import compiled, solve
+    from snake_kinematics.solver import solver_of
+    rng = np.random.default_rng(3)
+    args = solver_of(MODEL).fast_arguments()
+    found = 0
+    for _ in range(200):
+        seed = rng.uniform(MODEL.lower, MODEL.upper)
+        p = tip_position(MODEL, np.clip(seed + rng.normal(size=6) * 0.05, MODEL.lower,
+                                        MODEL.upper))
+        q = np.empty(6)
+        r = compiled.solve_fast(*args, p, seed, np.nan, q)
+        if r[0] == compiled.FOUND:
+            found += 1
+            assert np.array_equal(q, solve(MODEL, p, seed=seed).q)
+            np.testing.assert_allclose(tip_position(MODEL, q), p, atol=1e-9)
+    assert found > 150
