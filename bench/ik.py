@@ -650,17 +650,19 @@ def teleop_cycle(out, cycles=600) -> None:
 
     Velocity mode in the default scene from a bent pose, the direction turning every 50
     cycles (0.01 m/s along +x, +y, -z, -x), one step per 10 ms grid cycle, the first 50
-    cycles not counted; ours (TeleopCore(compiled=True): the candidate checks, the local
-    projection, tip FK and the setpoint's clearance in teleop_kernels.py, one numba call per
-    tried speed, the compiled IK and clearance) beside numpy-ours (TeleopCore(compiled=False):
+    cycles not counted; ours (TeleopCore(compiled=True): the speed search of a line cycle in
+    one numba call where it can be (teleop_kernels.search_line: the local projection, the
+    family IK, the candidate checks, the refinement), else one call per tried speed, the tip
+    FK and the setpoint's clearance compiled too) beside numpy-ours (TeleopCore(compiled=False):
     the numpy checks, CollisionWorld(compiled=False), the plain-Python IK). Wall time
     (perf_counter) and the thread's CPU time (thread_time: the machine is shared, so a cycle
     preempted by another process shows in the wall time only; its clock costs about a
-    microsecond per reading here). The split times, per cycle, the IK solves (the family
-    member, the goal check), the candidate checks (Checker.try_point / verify: projection,
-    limits, braking sequence, its FK, tip steps, line, clearance), the tip FK (Checker.tip /
-    tips) and the setpoint's clearance (Checker.clearance); the rest is the cycle's own
-    Python and numpy.
+    microsecond per reading here). The split times, per cycle, the IK solves called from
+    Python (the family member outside search_line, the goal check), the speed search and
+    candidate checks (Checker.search_line / try_point / verify: projection, family IK inside
+    search_line, limits, braking sequence, its FK, tip steps, line, clearance), the tip FK
+    (Checker.tip / tips) and the setpoint's clearance (Checker.clearance); the rest is the
+    cycle's own Python and numpy.
     """
     from snake_planner import teleop, teleop_motions
     from snake_planner.obstacles import load_scene, scene_path
@@ -672,7 +674,7 @@ def teleop_cycle(out, cycles=600) -> None:
         solver(MODEL, tip_position(MODEL, q_start), seed=q_start)   # the solvers made first
     results = {}
     for name in ('ours', 'numpy-ours'):
-        spent = {'IK solve': 0.0, 'candidate checks': 0.0, 'tip FK': 0.0,
+        spent = {'IK solve (Python calls)': 0.0, 'speed search and checks': 0.0, 'tip FK': 0.0,
                  'setpoint clearance': 0.0}
         saved = {(mod, 'solve'): getattr(mod, 'solve') for mod in (teleop, teleop_motions)}
 
@@ -687,14 +689,15 @@ def teleop_cycle(out, cycles=600) -> None:
 
         for mod in (teleop, teleop_motions):
             fn = mod.solve if name == 'ours' else (lambda model, p, **kw: ref.solve(p, **kw))
-            mod.solve = timed('IK solve', fn)
+            mod.solve = timed('IK solve (Python calls)', fn)
         try:
             core = teleop.TeleopCore(MODEL, teleop.TeleopConfig.for_model(MODEL),
                                      compiled=name == 'ours')
             core.set_obstacles(obstacles)
             ch = core.checker
-            ch.try_point = timed('candidate checks', ch.try_point)
-            ch.verify = timed('candidate checks', ch.verify)
+            ch.search_line = timed('speed search and checks', ch.search_line)
+            ch.try_point = timed('speed search and checks', ch.try_point)
+            ch.verify = timed('speed search and checks', ch.verify)
             ch.tip = timed('tip FK', ch.tip)
             ch.tips = timed('tip FK', ch.tips)
             ch.clearance = timed('setpoint clearance', ch.clearance)
