@@ -272,14 +272,17 @@ class Checker:
         plan, kind = self._result(code, n, q_c, q)
         return q_c, plan, kind
 
-    def search_line(self, speeds, q: np.ndarray, qd: np.ndarray, line, goal, to_goal: bool,
-                    family_first: bool, ik_arrays):
+    def search_line(self, speeds, start: int, q: np.ndarray, qd: np.ndarray, line, goal,
+                    to_goal: bool, family_first: bool, ik_arrays):
         """
-        Run a cycle's whole speed search on a line without a guide in one call (compiled).
+        Run a cycle's speed search on a line without a guide in one call (compiled).
+
+        From speeds[start] on (m/s; the ones before failed).
 
         teleop_motions.LineSearch.search's answer: None where the general path is needed
         (the caller then runs it), else (found, q_c, plan, point, landed, speed, failure kind,
-        family): the last failed check's kind of the speeds before the best (None: none),
+        family): the last failed check's kind of the speeds from start before the best (None:
+        none),
         found False where none passed. ik_arrays:
         IkSolver.fast_arguments() of the family IK.
         """
@@ -288,7 +291,8 @@ class Checker:
         g = goal if to_goal else self.info[1:4]
         best, best_info, out = self.best_bufs
         status, n, failure, family = K.search_line(
-            self.chain, self.lim, self.par, np.array(speeds, dtype=float), q, qd, line.s, along,
+            self.chain, self.lim, self.par, np.array(speeds, dtype=float), start, q, qd, line.s,
+            along,
             g, to_goal, family_first, *ik_arrays, *self.world_args, self.seq, self.tips_buf,
             self.info, *self.scratch, best, best_info, out)
         if status == K.SEARCH_BAIL:

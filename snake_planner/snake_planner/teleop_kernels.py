@@ -369,19 +369,22 @@ def _try_speed(chain, lim, par, sp, q, qd, line_s, along, goal, to_goal, family_
 
 
 @njit(cache=True, nogil=True)
-def search_line(chain, lim, par, speeds, q, qd, line_s, along, goal, to_goal, family_first,
+def search_line(chain, lim, par, speeds, start, q, qd, line_s, along, goal, to_goal,
+                family_first,
                 cv, grid, w_ik, joints, radius, kinds, cores, frames, dims, tris, planes, edges,
                 offs, seq, tips, info, pts, exact, need, dist, arg, best_seq, best_info, out):
     """
     teleop_motions.LineSearch.search without a guide, in one call: (status, n, failure, family).
 
-    speeds (S,) m/s in the order tried, q / qd the setpoint and its velocity, line_s the
-    line parameter of the setpoint (m), along the goal's parameter minus line_s (m; to_goal:
+    speeds (S,) m/s in the order tried, from index start on (the ones before failed: the
+    refinement above speeds[start] uses speeds[start - 1]), q / qd the setpoint and its
+    velocity, line_s the line parameter of the setpoint (m), along the goal's parameter
+    minus line_s (m; to_goal:
     the line ends at goal (3,)), family_first: the method tried first; cv, grid, w_ik
     (IkSolver.fast_arguments) for the family IK. status SEARCH_FOUND: best_seq holds
     [q, q_c, plan (n rows)], best_info its info (verify's), out (5,) its tip point (3),
     landed and speed; SEARCH_NONE: no speed passed; failure: the last failed check's code of
-    the speeds tried before the best (-1: none failed);
+    the speeds from start tried before the best (-1: none failed);
     SEARCH_BAIL: something needs the general path (nothing of it kept). family: the method
     that made the best (family_first when none).
     """
@@ -389,7 +392,7 @@ def search_line(chain, lim, par, speeds, q, qd, line_s, along, goal, to_goal, fa
     q_fam = np.empty(q.shape[0])
     status, failure, n_best = SEARCH_NONE, -1, 0
     S = speeds.shape[0]
-    for i in range(S):
+    for i in range(start, S):
         sp = speeds[i]
         code, n, land, fam = _try_speed(chain, lim, par, sp, q, qd, line_s, along, goal,
                                         to_goal, family_first, cv, grid, w_ik, joints, radius,
@@ -464,7 +467,7 @@ def _compile_all() -> None:
     verify(chain, lim, par, q, q, q, *world, seq, tips, info, *scratch)
     try_point(chain, lim, par, q, p, 6, q, q, *world, seq, tips, info, *scratch)
     solver = solver_of(default_model())
-    search_line(chain, lim, par, np.array([0.01, 0.005]), q, q, 0.0, 1.0, p, True, False,
+    search_line(chain, lim, par, np.array([0.01, 0.005]), 1, q, q, 0.0, 1.0, p, True, False,
                 *solver.fast_arguments(), *world, seq, tips, info, *scratch, seq.copy(),
                 info.copy(), np.empty(5))
 

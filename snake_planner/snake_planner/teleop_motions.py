@@ -120,16 +120,25 @@ class LineSearch:
         goal: the target (3,) m or None; to_goal: the line ends at it; guide: the line's
         teleop_guide.Guide or None; key: what the line was made for.
         """
-        if self.ik_arrays is not None and not (guide is not None and guide.key == key):
-            r = self.checker.search_line(speeds, q, qd, line, goal, to_goal, self.family_first,
-                                         self.ik_arrays)
-            if r is not None:
-                found, q_c, plan, point, landed, speed, failure, family = r
-                self.family_first = family
-                return (LineStep(q_c, plan, point, landed, speed) if found else None), failure
         failure = None
         best = None
-        for i, sp in enumerate(speeds):
+        start = 0
+        if self.ik_arrays is not None and not (guide is not None and guide.key == key):
+            # compiled: the first speed (it usually passes) by one call, the rest by one call
+            first = self.try_speed(speeds[0], q, qd, line, goal, to_goal, guide, key)
+            if not isinstance(first, str):
+                return first, None
+            failure, start = first, 1
+            if len(speeds) > 1:
+                r = self.checker.search_line(speeds, 1, q, qd, line, goal, to_goal,
+                                             self.family_first, self.ik_arrays)
+                if r is not None:
+                    found, q_c, plan, point, landed, speed, kind, family = r
+                    self.family_first = family
+                    best = LineStep(q_c, plan, point, landed, speed) if found else None
+                    return best, kind or failure
+        for i in range(start, len(speeds)):
+            sp = speeds[i]
             result = self.try_speed(sp, q, qd, line, goal, to_goal, guide, key)
             if isinstance(result, str):
                 failure = result
