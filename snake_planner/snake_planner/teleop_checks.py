@@ -15,7 +15,8 @@ sent only if it keeps every bound (teleop.py's module docstring, step 3):
 
 `verify_numpy` is the reference; `Checker` runs it, or (compiled=True, the default) the
 same checks in teleop_kernels.py, and gives the cycle's other kinematics (tip FK, the local
-projection, the setpoint's clearance) by the same engine.
+projection, the setpoint's clearance) by the same engine; compiled, `search_line` runs a
+cycle's speed search on a line in one kernel call (teleop_motions.LineSearch uses it).
 """
 from __future__ import annotations
 
