@@ -296,11 +296,7 @@ class TeleopCore:
 
     def _emit(self, q_prev: np.ndarray, q: np.ndarray, reason: str) -> TeleopStep:
         c = self.checker.clearance(q)
-        if self.compiled:
-            v = (self.checker.tip(q) - self.checker.tip(q_prev)) / self.dt
-        else:
-            tips = tip_positions(self.model, np.stack([q_prev, q]))
-            v = (tips[1] - tips[0]) / self.dt
+        v = self.checker.tip_velocity(q_prev, q)
         return TeleopStep(self._t, q.copy(), self.qd.copy(), v, reason, c)
 
     # --- one cycle -------------------------------------------------------------------------------

@@ -146,11 +146,12 @@ class Checker:
         cycles_to_stop = config.velocity_limit / (config.acceleration_limit * dt)
         rows = int(math.ceil(float(np.max(cycles_to_stop)))) + 3
         self.seq, self.tips_buf = np.empty((rows, n)), np.empty((rows, 3))
-        self.info = np.empty(4)
-        self.best_bufs = (np.empty_like(self.seq), np.empty(4), np.empty(5))
+        self.info = np.empty(7)
+        self.best_bufs = (np.empty_like(self.seq), np.empty(7), np.empty(5))
         # the last passing candidate with its clearance and tip, the last tip asked for (the
         # core never changes a setpoint array in place: identity names the configuration)
-        self.known = (None, math.inf, None)
+        self.known = (None, math.inf, None, None)
+        self.recent = ()                # the last few passing candidates (known's)
         self.last_tip = (None, None, None, None)
         self.line = None                # the line whose anchor and direction are in par
         self.set_world(world)
@@ -207,6 +208,22 @@ class Checker:
             out.flags.writeable = False
         self.last_tip = (q, out, last[0], last[1])
         return out
+
+    def tip_velocity(self, q_prev: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """
+        Return the tip velocity (3,) m/s of the step q_prev -> q over dt (base_link).
+
+        tip_positions' arithmetic (the tip FK the step's report always used), compiled with
+        the passing candidate's tip from its kernel call when q is that array.
+        """
+        if not self.compiled:
+            tips = tip_positions(self.model, np.stack([q_prev, q]))
+            return (tips[1] - tips[0]) / self.dt
+        ends = []
+        for c in (q_prev, q):
+            hit = next((k[3] for k in self.recent if k[0] is c), None)
+            ends.append(self.tips(c)[0] if hit is None else hit)
+        return (ends[1] - ends[0]) / self.dt
 
     def project(self, q_seed: np.ndarray, p: np.ndarray, iterations: int = 8):
         """teleop_guide.project from q_seed onto tip p (m): q (6,), or None."""
@@ -302,11 +319,21 @@ class Checker:
         if status == K.SEARCH_NONE:
             return False, None, None, None, False, 0.0, kind, family
         q_c = best[1].copy()
-        tip = best_info[1:4].copy()
-        tip.flags.writeable = False
-        self.known = (q_c, float(best_info[0]), tip)
+        self._keep(self._known(q_c, best_info))
         return (True, q_c, best[2:n + 2].copy(), out[:3].copy(), bool(out[3]), float(out[4]),
                 kind, family)
+
+    def _keep(self, known: tuple) -> None:
+        """Make `known` the last passing candidate; keep the last few for tip_velocity."""
+        self.known = known
+        self.recent = (known,) + self.recent[:3]
+
+    @staticmethod
+    def _known(q_c: np.ndarray, info: np.ndarray) -> tuple:
+        """(q_c, clearance, tip, fk tip) of a passing candidate from its kernel info."""
+        tip, fk = info[1:4].copy(), info[4:7].copy()
+        tip.flags.writeable = fk.flags.writeable = False
+        return q_c, float(info[0]), tip, fk
 
     def _set_line(self, line) -> None:
         if line is self.line:
@@ -331,7 +358,5 @@ class Checker:
             return self.seq[2:n + 2].copy(), None    # (info not written: nothing cached)
         if code != K.CODE_OK:
             return self.seq[:0].copy(), KINDS[code]
-        tip = self.info[1:4].copy()
-        tip.flags.writeable = False
-        self.known = (q_c, float(self.info[0]), tip)
+        self._keep(self._known(q_c, self.info))
         return self.seq[2:n + 2].copy(), None

@@ -213,8 +213,9 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
     n the braking sequence's length. seq (N, 6) receives [q, q_c, plan (n rows)] (N at
     least n + 2: the caller sizes it from the limits), tips (N, 3) their tips. With
     CODE_COAL every other check has passed and the clearance of seq[:n + 2] needs coal.
-    With CODE_OK, info (4,) receives what the cycle reports of q_c: its exact clearance (m;
-    inf without obstacles, nan where coal decides a pair) and its tip (tip_point's, m).
+    With CODE_OK, info (7,) receives what the cycle reports of q_c: its exact clearance (m;
+    inf without obstacles, nan where coal decides a pair), its tip by tip_point's arithmetic
+    and by tip_fk's (m; they differ in the last bits, like tip_jacobian and tip_positions).
     pts, exact, need, dist, arg: clearance_rows' outputs for N rows (scratch).
     """
     nj = q.shape[0]
@@ -305,6 +306,8 @@ def verify(chain, lim, par, q_c, q, qd, joints, radius, kinds, cores, frames, di
 def _passed(chain, q_c, info):
     """Write the tip of a passing candidate into info[1:4] (tip_point's arithmetic)."""
     info[1], info[2], info[3] = _tip_of(chain, q_c)
+    one = q_c.reshape(1, q_c.shape[0])
+    _tip(chain, one, 0, info.reshape(1, 7)[:, 4:7], 0)
 
 
 @njit(cache=True, nogil=True)
@@ -461,7 +464,7 @@ def _compile_all() -> None:
     tip_fk(chain, q[None], np.empty((1, 3)))
     tip_point(chain, q, np.empty(3))
     project_point(chain, lim, q, p, 6, np.empty(6))
-    info = np.empty(4)
+    info = np.empty(7)
     scratch = (np.empty((8, 7, 3)), np.empty((8, 6)), np.empty((8, 6), dtype=np.uint8),
                np.empty(8), np.empty(8, dtype=np.int64))
     verify(chain, lim, par, q, q, q, *world, seq, tips, info, *scratch)

@@ -120,7 +120,7 @@ def test_compiled_cycles_equal_the_numpy_reference(mode, pose, scene, seed):
     assert len(fast) > 0
     for a, b in zip(fast, ref):
         np.testing.assert_allclose(a.q, b.q, rtol=0.0, atol=1e-12)
-        np.testing.assert_allclose(a.tip_velocity, b.tip_velocity, rtol=0.0, atol=1e-9)
+        np.testing.assert_allclose(a.tip_velocity, b.tip_velocity, rtol=0.0, atol=1e-12)
         assert a.clearance == pytest.approx(b.clearance, abs=1e-9) or a.clearance == b.clearance
     tips = tip_position(MODEL, np.array([s.q for s in fast]))
     v = np.diff(tips, axis=0) / (DT_NS * 1e-9)
