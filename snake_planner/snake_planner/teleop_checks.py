@@ -148,6 +148,7 @@ class Checker:
         self.seq, self.tips_buf = np.empty((rows, n)), np.empty((rows, 3))
         self.info = np.empty(7)
         self.best_bufs = (np.empty_like(self.seq), np.empty(7), np.empty(5))
+        self.goal_buf = np.zeros(3)
         # the last passing candidate with its clearance and tip, the last tip asked for (the
         # core never changes a setpoint array in place: identity names the configuration)
         self.known = (None, math.inf, None, None)
@@ -306,7 +307,9 @@ class Checker:
         """
         self._set_line(line)
         along = line.parameter(goal) - line.s if to_goal else 0.0
-        g = goal if to_goal else self.info[1:4]
+        g = self.goal_buf           # a writable float64 copy: the types the kernel was made for
+        if to_goal:
+            g[:] = goal
         best, best_info, out = self.best_bufs
         status, n, failure, family = K.search_line(
             self.chain, self.lim, self.par, np.array(speeds, dtype=float), start, q, qd, line.s,
