@@ -89,7 +89,7 @@ class TeleopCore:
 
     compiled: the candidate checks and per-cycle kinematics by teleop_kernels.py (True, the
     default) or by the numpy reference with CollisionWorld(compiled=False) (False; the same
-    setpoints to rounding).
+    setpoints: bit for bit where measured, test_teleop_compiled.py requires 1e-12).
     """
 
     def __init__(self, model: RobotModel, config: TeleopConfig, compiled: bool = True):
