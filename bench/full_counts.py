@@ -29,6 +29,9 @@ TESTS = (
      'random start poses', 125, 1000),
     ('test/test_reliability_fuzz_motion.py', 'fuzzed msgs (obstacle, planner in, teleop)',
      500, 2000),
+    ('test/test_reliability_fuzz_motion.py::'
+     'test_robot_node_keeps_its_limits_under_fuzzed_commands', 'fuzzed /snake/joint_command',
+     1000, 2000),
     ('test/test_reliability_fuzz_queries.py', 'fuzzed messages per subscription', 500, 2000),
     ('test/test_reliability_fuzz_bridge.py::test_description_node_survives_fuzzed_joint_states',
      'fuzzed /joint_states', 500, 2000),

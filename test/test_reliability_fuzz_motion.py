@@ -4,8 +4,8 @@ Fuzzing the nodes that move the robot, in process.
 Robot_node (/snake/joint_command), obstacle_node (/snake/obstacles/update), planner_node
 (/snake/plan/request, /joint_states, /snake/obstacles) and teleop_node (/snake/teleop/cmd_vel,
 /snake/teleop/target, /joint_states, /snake/obstacles): >= 2000 hypothesis-generated messages per
-subscription (obstacle_node, planner_node's inputs and teleop_node, the slowest: 500 in
-./snake test, 2000 with --full-counts: ./snake bench full_counts).
+subscription with --full-counts (./snake bench full_counts); in ./snake test, 500 for
+obstacle_node, planner_node's inputs and teleop_node (the slowest) and 1000 for robot_node.
 
 Besides "no crash, one status per query, ERROR for what our oracle calls bad, the next good
 query served", the outputs that move the robot are checked by the independent safety
@@ -53,6 +53,7 @@ CHECKER = SafetyChecker(MODEL)
 FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
 TOTAL = 2000
 LIGHT_TOTAL = TOTAL if FULL_COUNTS else 500   # the three slowest tests in ./snake test
+ROBOT_TOTAL = TOTAL if FULL_COUNTS else 1000  # robot_node's commands in ./snake test
 GOOD_Q = np.array([0.0, 0.3, 0.4, -0.3, 0.5, 0.2])
 GOOD_TIP = CHECKER.frame_origins(GOOD_Q)[0, -1]
 
@@ -103,7 +104,7 @@ def assert_safe_stream(messages):
 
 # ----------------------------------------------------------------- robot_node
 
-def test_robot_node_keeps_its_limits_under_2000_fuzzed_commands():
+def test_robot_node_keeps_its_limits_under_fuzzed_commands():
     h = NodeHarness(RobotNode, 'fuzz_robot_probe')
     try:
         statuses = h.probe.subscribe(topics.ROBOT_STATUS)
@@ -118,7 +119,7 @@ def test_robot_node_keeps_its_limits_under_2000_fuzzed_commands():
             topics.ROBOT_STATUS)
         sent = []
 
-        @bursts(joint_states(NAMES, -3.5, 3.5), 10)
+        @bursts(joint_states(NAMES, -3.5, 3.5), 10, ROBOT_TOTAL)
         def burst(messages):
             start = len(statuses)
             expected = [(m.header.stamp, {'bad': ERROR, 'clamped': WARN}[k])
@@ -150,8 +151,9 @@ def test_robot_node_keeps_its_limits_under_2000_fuzzed_commands():
         assert np.all(np.diff(k) >= 1)
         report = CHECKER.check(k * period, Q)
         assert report.ok, report.violations[:5]
-        assert len(sent) >= TOTAL and h.received[topics.JOINT_COMMAND.name] == len(sent) + 1
+        assert len(sent) >= ROBOT_TOTAL and h.received[topics.JOINT_COMMAND.name] == len(sent) + 1
         kinds = [command_kind(m) for m in sent]
+        # (1000 commands: 86-130 ok and 43-64 clamped in four runs at load 5-6)
         assert kinds.count('bad') > len(
             sent) // 4 and kinds.count('ok') > 20 and kinds.count('clamped') > 20
         assert report.samples > 100

@@ -15,7 +15,9 @@ import glob
 def read(prefix: str):
     """Return [(node id, cpu s, wall s)] from every FILE.<pid> of a run."""
     rows = []
-    for path in sorted(glob.glob(f'{glob.escape(prefix)}.*')):
+    for path in sorted(glob.glob(f'{glob.escape(prefix)}.[0-9]*')):
+        if not path.rsplit('.', 1)[1].isdigit():
+            continue                      # FILE.out, FILE.log, ...: not a pytest process's
         with open(path) as f:
             for line in f:
                 nodeid, cpu, wall = line.rstrip('\n').split('\t')
