@@ -32,6 +32,8 @@ TESTS = (
     ('test/test_reliability_fuzz_motion.py::'
      'test_robot_node_keeps_its_limits_under_fuzzed_commands', 'fuzzed /snake/joint_command',
      1000, 2000),
+    ('snake_msgs_bridge/test/test_spin.py::test_signals_at_random_moments_never_cut_a_callback',
+     'child runs signalled per case', 3, 5),
     ('test/test_reliability_fuzz_queries.py', 'fuzzed messages per subscription', 500, 2000),
     ('test/test_reliability_fuzz_bridge.py::test_description_node_survives_fuzzed_joint_states',
      'fuzzed /joint_states', 500, 2000),

@@ -14,6 +14,9 @@ import time
 
 import pytest
 
+FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
+RUNS = 5 if FULL_COUNTS else 3     # signals per (signal, executor); the second is a double one
+
 CHILD = textwrap.dedent('''
     import sys, time
     from rclpy.node import Node
@@ -66,12 +69,12 @@ def _wait_for_line(log, prefix, timeout=30.0):
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_signals_at_random_moments_never_cut_a_callback(tmp_path, sig, executor):
     """
-    Five signals, each at a random moment of a run whose callbacks are busy most of the time.
+    RUNS signals, each at a random moment of a run whose callbacks are busy most of the time.
 
-    A second signal while stopping changes nothing.
+    A second signal while stopping (every other run) changes nothing.
     """
     rng = __import__('random').Random(sig)
-    for run in range(5):
+    for run in range(RUNS):
         run_dir = tmp_path / str(run)
         run_dir.mkdir()
         proc, log = _start(run_dir, executor=executor)
