@@ -70,7 +70,13 @@ def rig(start_node, probe, scene=None):
         assert probe.spin_until(lambda: obstacles, 30.0), 'no obstacles published'
     assert probe.wait_for_subscribers(topics.TELEOP_TARGET, timeout=30.0), teleop.output()
     assert probe.spin_until(lambda: len(states) > 5, 30.0), robot.output()
-    probe.spin_for(1.0)                      # teleop_node has a joint state (and obstacles)
+    # teleop_node has a joint state (and the latched obstacles): its subscriptions are in the
+    # graph beside the probe's, and robot_node (100 Hz) has published 10 more states since
+    inputs = [topics.JOINT_STATES] + ([topics.OBSTACLES] if scene is not None else [])
+    assert probe.spin_until(lambda: all(probe.node.count_subscribers(t.name) >= 2
+                                        for t in inputs), 30.0), teleop.output()
+    seen = len(states)
+    assert probe.spin_until(lambda: len(states) >= seen + 10, 10.0), robot.output()
     return states, commands, statuses, obstacles
 
 
