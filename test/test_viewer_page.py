@@ -27,6 +27,7 @@ from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.isolation import NodeProcess
 from snake_msgs_bridge.testing.probe import Probe
 from snake_viewer import browser
 from snake_viewer.viewer_node import ViewerNode
@@ -100,16 +101,37 @@ def scene_names(app) -> set[str]:
     return set(app.server.scene._handle_from_node_name)
 
 
-@pytest.fixture
-def viewer_stack(start_node, tmp_path):
+@pytest.fixture(scope='module')
+def stack_processes(tmp_path_factory):
     """
-    description_node and obstacle_node as processes.
+    description_node and obstacle_node as processes, shared by this module's tests.
 
-    The viewer node in this process (so its scene can be read), all on the session's private
-    domain.
+    Both only publish latched topics; the one test that changes the obstacle set restores it.
+    Each must exit 0 at the module's end (a clean SIGINT shutdown).
     """
-    start_node('snake_description', 'description_node')
-    start_node('snake_planner', 'obstacle_node')
+    logs = tmp_path_factory.mktemp('viewer_stack')
+    procs = [NodeProcess(package, executable, logs / f'{executable}.log')
+             for package, executable in (('snake_description', 'description_node'),
+                                         ('snake_planner', 'obstacle_node'))]
+    yield procs
+    failures = []
+    for proc in procs:
+        was_alive = proc.alive()
+        code = proc.stop()
+        if not was_alive or code != 0:
+            failures.append(f'{proc.name} exited {code}:\n{proc.output()[-2000:]}')
+    assert not failures, '\n'.join(failures)
+
+
+@pytest.fixture
+def viewer_stack(stack_processes):
+    """
+    Start a fresh viewer node for each test, in this process, on the shared stack.
+
+    In this process so its scene can be read; all on the session's private domain.
+    """
+    dead = [p.name for p in stack_processes if not p.alive()]
+    assert not dead, f'died during an earlier test: {dead}'
     with Probe('viewer_test_probe') as probe:
         port = Parameter('port', value=free_port())
         node = ViewerNode(context=probe.context, parameter_overrides=[port])
