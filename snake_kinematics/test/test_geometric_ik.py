@@ -6,6 +6,7 @@ the paper circle, unreachable and bad input, batch = single. Limits and FK are c
 the description's own FK and plain comparisons against the YAML limits, never the solver.
 """
 import copy
+import functools
 import math
 import os
 
@@ -323,11 +324,19 @@ def test_out_of_reach_reports_exact_distance_and_a_reachable_nearest_point():
         assert err.distance_to_workspace_m <= DIST_SAMPLE(p) + 1e-12
 
 
-_CLOUD = tip_position(MODEL, sample_configs(200_000, seed=11))
+@functools.cache
+def fk_cloud_200k():
+    """
+    Return tips (200 000, 3) of random configurations (m, base_link).
+
+    Made on first use, not at import: collection imports this module in every pytest-xdist
+    worker, and the FK costs 1.3 CPU s.
+    """
+    return tip_position(MODEL, sample_configs(200_000, seed=11))
 
 
 def DIST_SAMPLE(p):
-    return float(np.min(np.linalg.norm(_CLOUD - p, axis=1)))
+    return float(np.min(np.linalg.norm(fk_cloud_200k() - p, axis=1)))
 
 
 def test_out_of_reach_along_a_ray_reports_the_overshoot():
