@@ -40,19 +40,24 @@ def min_clearance(model, Q, obstacles):
     geoms = [_geometry(o) for o in obstacles]
     poses = [coal.Transform3s(o.pose[:3, :3], o.pose[:3, 3]) for o in obstacles]
     P = frame_poses(model, Q)[..., :3, 3]
+    # each link's capsule frame (z along the link, centred on it) for all configurations at
+    # once: numpy's per-call overhead on 3-vectors (np.cross) was 60 % of this check's time
+    a, b = P[:, :-1], P[:, 1:]
+    length = np.linalg.norm(b - a, axis=-1)
+    u = (b - a) / length[..., None]
+    helper = np.where((np.abs(u[..., 0]) < 0.9)[..., None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    x = np.cross(u, helper)
+    x /= np.linalg.norm(x, axis=-1)[..., None]
+    R = np.stack([x, np.cross(u, x), u], axis=-1)       # columns x, y, z of each frame
+    centre = 0.5 * (a + b)
     req = coal.DistanceRequest()
     req.gjk_tolerance = 1e-9
     out, where = np.empty(len(Q)), []
     for k in range(len(Q)):
         best, pair = np.inf, (-1, -1)
         for i in range(model.n_joints):
-            a, b = P[k, i], P[k, i + 1]
-            length = float(np.linalg.norm(b - a))
-            u = (b - a) / length
-            x = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
-            x /= np.linalg.norm(x)
-            T = coal.Transform3s(np.column_stack([x, np.cross(u, x), u]), 0.5 * (a + b))
-            capsule = coal.Capsule(model.link_radius, length)
+            T = coal.Transform3s(R[k, i], centre[k, i])
+            capsule = coal.Capsule(model.link_radius, float(length[k, i]))
             for j, g in enumerate(geoms):
                 d = coal.distance(capsule, T, g, poses[j], req, coal.DistanceResult())
                 if d < best:
