@@ -161,15 +161,20 @@ class SafetyChecker:
         for s in solids:
             lower = _segment_point_distance(A, B, s.center) - s.radius - self.radius
             dmin = np.minimum(dmin, np.where(lower >= cap, lower, np.inf).min(axis=1))
-            for k, i in zip(*np.nonzero(lower < cap)):
-                a, b = A[k, i], B[k, i]
-                length = float(np.linalg.norm(b - a))
-                axis = (b - a) / length if length > 0 else np.array([0.0, 0.0, 1.0])
-                R = _z_to(axis)
-                capsule = coal.Capsule(self.radius, length)
+            ks, links = np.nonzero(lower < cap)
+            # the open pairs' capsule frames in a few numpy calls (per pair, np.cross on
+            # 3-vectors cost ten times the coal distance); the same arithmetic as one by one
+            a, b = A[ks, links], B[ks, links]
+            lengths = [float(np.linalg.norm(d)) for d in b - a]
+            long = np.array(lengths) > 0
+            axes = np.where(long[:, None], (b - a) / np.where(long, lengths, 1.0)[:, None],
+                            [0.0, 0.0, 1.0])
+            rotations, centres = _z_to_many(axes), (a + b) / 2
+            for n, (k, i) in enumerate(zip(ks, links)):
+                capsule = coal.Capsule(self.radius, lengths[n])
                 result.clear()
-                d = coal.distance(capsule, coal.Transform3s(R, (a + b) / 2), s.geometry,
-                                  s.placement, request, result)
+                d = coal.distance(capsule, coal.Transform3s(rotations[n], centres[n]),
+                                  s.geometry, s.placement, request, result)
                 pairs += 1
                 if d < dmin[k]:
                     dmin[k] = d
@@ -231,6 +236,20 @@ def _z_to(u: np.ndarray) -> np.ndarray:
         return np.diag([1.0, -1.0, -1.0])
     K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
     return np.eye(3) + K + K @ K / (1 + c)
+
+
+def _z_to_many(U: np.ndarray) -> np.ndarray:
+    """Return rotations (N, 3, 3) taking the z axis onto each unit vector of U (N, 3)."""
+    V = np.cross([0.0, 0.0, 1.0], U)
+    c = U @ np.array([0.0, 0.0, 1.0])
+    zero = np.zeros(len(U))
+    K = np.stack([np.stack([zero, -V[:, 2], V[:, 1]], axis=-1),
+                  np.stack([V[:, 2], zero, -V[:, 0]], axis=-1),
+                  np.stack([-V[:, 1], V[:, 0], zero], axis=-1)], axis=1)
+    flipped = c < -1 + 1e-12
+    R = np.eye(3) + K + K @ K / np.where(flipped, 1.0, 1 + c)[:, None, None]
+    R[flipped] = np.diag([1.0, -1.0, -1.0])
+    return R
 
 
 def random_scene(rng: np.random.Generator, checker: SafetyChecker, q_start: np.ndarray,
