@@ -136,12 +136,14 @@ class SafetyChecker:
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         out = np.empty((Q.shape[0], len(self.frame_ids), 3))
         q_pin = pin.neutral(self.pin_model)
+        oMf, frames = self.pin_data.oMf, self.frame_ids
         for k, q in enumerate(Q):
             q_pin[self.q_index] = q
             pin.framesForwardKinematics(self.pin_model, self.pin_data, q_pin)
-            base = self.pin_data.oMf[self.frame_ids[0]]
-            for j, f in enumerate(self.frame_ids):
-                out[k, j] = base.rotation.T @ (self.pin_data.oMf[f].translation - base.translation)
+            base = oMf[frames[0]]
+            R_T, t0 = base.rotation.T, base.translation
+            for j, f in enumerate(frames):
+                out[k, j] = R_T @ (oMf[f].translation - t0)
         return out
 
     def clearance(self, Q: np.ndarray, solids: list[Solid], report: Report | None = None,
