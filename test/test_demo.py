@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 
-from matplotlib.image import imread
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -58,6 +57,8 @@ def test_run_folder_holds_recording_report_and_figures(run):
     pngs = sorted(out.glob('*.png'))
     assert {p.name for p in pngs} == {'poses_n4.png', 'poses_n6.png', 'motion_profiles.png',
                                       'torques_n4.png', 'torques_n6.png', 'clearance.png'}
+    from matplotlib.image import imread   # here, not at import: collection imports this
+    # module in every pytest-xdist worker, and only one of them runs it
     for png in pngs:
         h, w = imread(png).shape[:2]
         assert w >= 600 and h >= 300, png

@@ -7,6 +7,10 @@ as their own processes.
 Oracles the viewer does not share: FK by the description's DH code (not the URDF parser
 the viewer uses), the URDF as description_node publishes it, the obstacles as
 obstacle_node publishes them, screenshots rendered by Chromium, teleop_node's own motion.
+
+matplotlib and the viewer node (viser) are imported where they are used: collection imports
+this module in every pytest-xdist worker, and only one of them runs it (1.5 CPU s saved in
+each of the others).
 """
 from __future__ import annotations
 
@@ -15,7 +19,6 @@ from pathlib import Path
 import re
 import socket
 
-import matplotlib.image as mpimg
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -30,7 +33,6 @@ from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.testing.isolation import NodeProcess
 from snake_msgs_bridge.testing.probe import Probe
 from snake_viewer import browser
-from snake_viewer.viewer_node import ViewerNode
 from visualization_msgs.msg import Marker
 
 pytestmark = pytest.mark.system
@@ -48,6 +50,7 @@ def free_port() -> int:
 
 def screenshot(url: str, out: Path) -> np.ndarray:
     """Headless Chromium's screenshot of the page (RGB floats in [0, 1], HEIGHT x WIDTH)."""
+    import matplotlib.image as mpimg   # where used (the module's docstring says why)
     browser.screenshot_virtual(url, out, WIDTH, HEIGHT)
     return mpimg.imread(out)[..., :3]
 
@@ -134,6 +137,7 @@ def viewer_stack(stack_processes):
     assert not dead, f'died during an earlier test: {dead}'
     with Probe('viewer_test_probe') as probe:
         port = Parameter('port', value=free_port())
+        from snake_viewer.viewer_node import ViewerNode   # where used, as matplotlib
         node = ViewerNode(context=probe.context, parameter_overrides=[port])
         probe.add_node(node)
         obstacles = probe.subscribe(topics.OBSTACLES)
