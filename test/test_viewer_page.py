@@ -7,6 +7,10 @@ as their own processes.
 Oracles the viewer does not share: FK by the description's DH code (not the URDF parser
 the viewer uses), the URDF as description_node publishes it, the obstacles as
 obstacle_node publishes them, screenshots rendered by Chromium, teleop_node's own motion.
+
+matplotlib and the viewer node (viser) are imported where they are used: collection imports
+this module in every pytest-xdist worker, and only one of them runs it (1.5 CPU s saved in
+each of the others).
 """
 from __future__ import annotations
 
@@ -15,7 +19,6 @@ from pathlib import Path
 import re
 import socket
 
-import matplotlib.image as mpimg
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -27,9 +30,9 @@ from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.geometry import point_to_array
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.isolation import NodeProcess
 from snake_msgs_bridge.testing.probe import Probe
 from snake_viewer import browser
-from snake_viewer.viewer_node import ViewerNode
 from visualization_msgs.msg import Marker
 
 pytestmark = pytest.mark.system
@@ -47,6 +50,7 @@ def free_port() -> int:
 
 def screenshot(url: str, out: Path) -> np.ndarray:
     """Headless Chromium's screenshot of the page (RGB floats in [0, 1], HEIGHT x WIDTH)."""
+    import matplotlib.image as mpimg   # where used (the module's docstring says why)
     browser.screenshot_virtual(url, out, WIDTH, HEIGHT)
     return mpimg.imread(out)[..., :3]
 
@@ -100,18 +104,40 @@ def scene_names(app) -> set[str]:
     return set(app.server.scene._handle_from_node_name)
 
 
-@pytest.fixture
-def viewer_stack(start_node, tmp_path):
+@pytest.fixture(scope='module')
+def stack_processes(tmp_path_factory):
     """
-    description_node and obstacle_node as processes.
+    description_node and obstacle_node as processes, shared by this module's tests.
 
-    The viewer node in this process (so its scene can be read), all on the session's private
-    domain.
+    Both only publish latched topics; the one test that changes the obstacle set restores it.
+    Each must exit 0 at the module's end (a clean SIGINT shutdown).
     """
-    start_node('snake_description', 'description_node')
-    start_node('snake_planner', 'obstacle_node')
+    logs = tmp_path_factory.mktemp('viewer_stack')
+    procs = [NodeProcess(package, executable, logs / f'{executable}.log')
+             for package, executable in (('snake_description', 'description_node'),
+                                         ('snake_planner', 'obstacle_node'))]
+    yield procs
+    failures = []
+    for proc in procs:
+        was_alive = proc.alive()
+        code = proc.stop()
+        if not was_alive or code != 0:
+            failures.append(f'{proc.name} exited {code}:\n{proc.output()[-2000:]}')
+    assert not failures, '\n'.join(failures)
+
+
+@pytest.fixture
+def viewer_stack(stack_processes):
+    """
+    Start a fresh viewer node for each test, in this process, on the shared stack.
+
+    In this process so its scene can be read; all on the session's private domain.
+    """
+    dead = [p.name for p in stack_processes if not p.alive()]
+    assert not dead, f'died during an earlier test: {dead}'
     with Probe('viewer_test_probe') as probe:
         port = Parameter('port', value=free_port())
+        from snake_viewer.viewer_node import ViewerNode   # where used, as matplotlib
         node = ViewerNode(context=probe.context, parameter_overrides=[port])
         probe.add_node(node)
         obstacles = probe.subscribe(topics.OBSTACLES)
