@@ -21,6 +21,9 @@ from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 
 # Query identities: a case's queries are stamped CASE_STAMP * (case index + 1) + k.
 CASE_STAMP = 1_000_000_000_000
+# How long the first plan request waits for its answer before it is sent again (s): an
+# answer written before the planner's status writer matched our reader never arrives.
+FIRST_ANSWER_S = 15.0
 # Plan refusals that only mean the planner has not heard its inputs yet (it just started).
 WAITING_FOR_INPUTS = ('no_obstacles', 'no_joint_state')
 
@@ -50,6 +53,14 @@ class Driver:
         for t in (topics.IK_REQUEST, topics.PLAN_REQUEST, topics.DYNAMICS_REQUEST):
             if not probe.wait_for_subscribers(t, subscribers, timeout=20.0):
                 raise StudyError(f'nobody serves {t.name}')
+        # the answers are volatile too: one written before the server's writer matched our
+        # reader is lost, so wait until our graph shows each answer topic's publisher (the two
+        # directions of a match are announced apart and, across lossy links, can lag apart:
+        # plan_and_execute also asks again when its first request gets no answer)
+        for t in (topics.IK_SOLUTION, topics.IK_STATUS, topics.PLAN_STATUS,
+                  topics.PLAN_TRAJECTORY, topics.DYNAMICS_STATUS, topics.DYNAMICS_TORQUES):
+            if not probe.wait_for_publishers(t, 1, timeout=20.0):
+                raise StudyError(f'nobody answers on {t.name}')
 
     def _stamps_seen(self, box) -> set[int]:
         return {time_to_ns(m.header.stamp) for m in box}
@@ -99,10 +110,17 @@ class Driver:
             pose.orientation.w = 1.0
             msg.poses.append(pose)
         deadline = time.monotonic() + inputs_timeout
+        first = True
         while True:
             msg.header.stamp = ns_to_time(stamp)
             self.probe.publish(topics.PLAN_REQUEST, msg)
-            status = self._status_for(self.plan_status, stamp, timeout)
+            status = self._status_for(self.plan_status, stamp,
+                                      min(timeout, FIRST_ANSWER_S) if first else timeout)
+            if status is None and first:
+                first = False   # the first answer may be lost to a writer not yet matched
+                stamp += 1
+                continue
+            first = False
             if status is None:
                 raise StudyError(f'no plan status for the request stamped {stamp}')
             values = status_values(status)

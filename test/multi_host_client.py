@@ -89,14 +89,20 @@ class IkClient:
         )
 
     def warm_up(self, stamp: int = 1, timeout: float = 30.0) -> None:
-        """Until one request is answered (the graph shows a subscriber before it is matched)."""
+        """
+        Until one request is answered on both answer topics.
+
+        The graph shows a subscriber before it is matched, and each answer topic's writer
+        matches our reader on its own (under loss one can lag the other by seconds).
+        """
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             self.probe.publish(
                 topics.IK_REQUEST,
                 array_to_point_stamped([0.19, 0.02, 0.13], stamp, topics.BASE_FRAME),
             )
-            if self.probe.spin_until(lambda: stamp in self.solutions, 1.0):
+            if self.probe.spin_until(
+                    lambda: stamp in self.solutions and stamp in self.statuses, 1.0):
                 return
             stamp += 1
         raise StudyError('ik_node answered no request')
