@@ -29,9 +29,6 @@ TESTS = (
      'random start poses', 125, 1000),
     ('test/test_reliability_fuzz_motion.py', 'fuzzed msgs (obstacle, planner in, teleop)',
      500, 2000),
-    ('test/test_reliability_fuzz_motion.py::'
-     'test_robot_node_keeps_its_limits_under_fuzzed_commands', 'fuzzed /snake/joint_command',
-     1000, 2000),
     ('snake_msgs_bridge/test/test_spin.py::test_signals_at_random_moments_never_cut_a_callback',
      'child runs signalled per case', 3, 5),
     ('test/test_reliability_fuzz_queries.py', 'fuzzed messages per subscription', 500, 2000),

@@ -53,7 +53,7 @@ CHECKER = SafetyChecker(MODEL)
 FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
 TOTAL = 2000
 LIGHT_TOTAL = TOTAL if FULL_COUNTS else 500   # the three slowest tests in ./snake test
-ROBOT_TOTAL = TOTAL if FULL_COUNTS else 1000  # robot_node's commands in ./snake test
+ROBOT_TOTAL = TOTAL   # robot_node's commands (1000 in the suite once gave 14 clamped ones)
 GOOD_Q = np.array([0.0, 0.3, 0.4, -0.3, 0.5, 0.2])
 GOOD_TIP = CHECKER.frame_origins(GOOD_Q)[0, -1]
 
@@ -153,7 +153,8 @@ def test_robot_node_keeps_its_limits_under_fuzzed_commands():
         assert report.ok, report.violations[:5]
         assert len(sent) >= ROBOT_TOTAL and h.received[topics.JOINT_COMMAND.name] == len(sent) + 1
         kinds = [command_kind(m) for m in sent]
-        # (1000 commands: 86-130 ok and 43-64 clamped in four runs at load 5-6)
+        # (1000 commands gave 86-130 ok and 43-64 clamped in four runs, then 96 and 14: the
+        # generator's mix varies from run to run, so the suite keeps 2000)
         assert kinds.count('bad') > len(
             sent) // 4 and kinds.count('ok') > 20 and kinds.count('clamped') > 20
         assert report.samples > 100
