@@ -154,38 +154,42 @@ def test_setpoint_outside_the_limits_is_clamped_and_reported(start):
     (JointState(name=NAMES, position=[0.0] * 4), 'length_mismatch'),
     (JointState(name=NAMES), 'missing_field'),
 ])
-def test_bad_setpoints_are_ignored_and_reported(start, msg, reason):
+def _holding(start):
+    """Start a robot settled on a good setpoint: (probe, states, statuses, that setpoint)."""
     probe, _ = start()
     states, status = probe.subscribe(topics.JOINT_STATES), probe.subscribe(topics.ROBOT_STATUS)
     assert probe.wait_for_subscribers(topics.JOINT_COMMAND)
     good = np.array([0.0, 0.3, 0.0, 0.0, 0.0, 0.0])
     _command(probe, good)
     assert _settle(probe, states, good)
+    return probe, states, status, good
+
+
+def _still_holding(probe, states, good):
+    """Assert the robot goes on publishing, at `good` (it never jumped)."""
+    count = len(states)
+    assert probe.spin_until(lambda: len(states) >= count + 10, timeout=10.0)  # still serving
+    assert all(np.array_equal(_q(m), good) for m in states[count:])  # never jumped
+
+
+def test_bad_setpoints_are_ignored_and_reported(start, msg, reason):
+    probe, states, status, good = _holding(start)
     msg.header.stamp.sec = 5
     probe.publish(topics.JOINT_COMMAND, msg)
     assert probe.spin_until(lambda: status, timeout=10.0)
     assert status_level(status[0]) == ERROR and status_values(status[0])['reason'] == reason
     assert time_to_ns(status[0].header.stamp) == 5_000_000_000
-    count = len(states)
-    assert probe.spin_until(lambda: len(states) >= count + 10, timeout=10.0)  # still serving
-    assert all(np.array_equal(_q(m), good) for m in states[count:])  # never jumped
+    _still_holding(probe, states, good)
 
 
 @pytest.mark.parametrize('raw', [b'\x00\x01\x00\x00' + bytes(5), b'\x05\x05\x00\x00' + bytes(40)])
 def test_bytes_that_hold_no_joint_state_are_ignored_and_reported(start, raw):
     """Commands are taken raw: garbage bytes get ERROR 'bad_cdr' and the robot holds."""
-    probe, _ = start()
-    states, status = probe.subscribe(topics.JOINT_STATES), probe.subscribe(topics.ROBOT_STATUS)
-    assert probe.wait_for_subscribers(topics.JOINT_COMMAND)
-    good = np.array([0.0, 0.3, 0.0, 0.0, 0.0, 0.0])
-    _command(probe, good)
-    assert _settle(probe, states, good)
+    probe, states, status, good = _holding(start)
     probe.publisher(topics.JOINT_COMMAND).publish(raw)
     assert probe.spin_until(lambda: status, timeout=10.0)
     assert status_level(status[0]) == ERROR and status_values(status[0])['reason'] == 'bad_cdr'
-    count = len(states)
-    assert probe.spin_until(lambda: len(states) >= count + 10, timeout=10.0)  # still serving
-    assert all(np.array_equal(_q(m), good) for m in states[count:])  # never jumped
+    _still_holding(probe, states, good)
     moved = np.array([0.001, -0.2, 0.1, 0.0, 0.0, 0.0])
     _command(probe, moved, stamp_ns=2)
     assert _settle(probe, states, moved)   # and it follows the next good command

@@ -429,17 +429,5 @@ def _compile_all() -> None:
 #: collision.py, waited for by CollisionWorld
 WARM_UP = KernelWarmUp(_compile_all, 'snake-clearance-warm-up')
 
-
-def warm_up() -> float:
-    """Compile (or load from the cache) the entries, once per process; the seconds it took."""
-    return WARM_UP.run()
-
-
-def start_warm_up() -> None:
-    """Start `warm_up` on a daemon thread (at import of collision.py)."""
-    WARM_UP.start()
-
-
-def wait_warm() -> float:
-    """Block until the entries are ready; the warm-up seconds."""
-    return WARM_UP.wait()
+#: compile or load every entry (once per process; the seconds), the same on a thread, wait
+warm_up, start_warm_up, wait_warm = WARM_UP.run, WARM_UP.start, WARM_UP.wait
