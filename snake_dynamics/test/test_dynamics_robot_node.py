@@ -144,16 +144,6 @@ def test_setpoint_outside_the_limits_is_clamped_and_reported(start):
     assert _settle(probe, states, target), _q(states[-1])
 
 
-@pytest.mark.parametrize('msg, reason', [
-    (JointState(name=NAMES, position=[0.0, float('nan'), 0, 0, 0, 0]), 'non_finite'),
-    (JointState(name=NAMES, position=[0.0, 0.1, 0, 0, 0, 0],
-                velocity=[0.0, float('inf'), 0, 0, 0, 0]),
-     'non_finite'),
-    (JointState(name=NAMES[:5], position=[0.0] * 5), 'missing_joint'),
-    (JointState(name=NAMES[:5] + ['elbow'], position=[0.0] * 6), 'unknown_joint'),
-    (JointState(name=NAMES, position=[0.0] * 4), 'length_mismatch'),
-    (JointState(name=NAMES), 'missing_field'),
-])
 def _holding(start):
     """Start a robot settled on a good setpoint: (probe, states, statuses, that setpoint)."""
     probe, _ = start()
@@ -172,6 +162,16 @@ def _still_holding(probe, states, good):
     assert all(np.array_equal(_q(m), good) for m in states[count:])  # never jumped
 
 
+@pytest.mark.parametrize('msg, reason', [
+    (JointState(name=NAMES, position=[0.0, float('nan'), 0, 0, 0, 0]), 'non_finite'),
+    (JointState(name=NAMES, position=[0.0, 0.1, 0, 0, 0, 0],
+                velocity=[0.0, float('inf'), 0, 0, 0, 0]),
+     'non_finite'),
+    (JointState(name=NAMES[:5], position=[0.0] * 5), 'missing_joint'),
+    (JointState(name=NAMES[:5] + ['elbow'], position=[0.0] * 6), 'unknown_joint'),
+    (JointState(name=NAMES, position=[0.0] * 4), 'length_mismatch'),
+    (JointState(name=NAMES), 'missing_field'),
+])
 def test_bad_setpoints_are_ignored_and_reported(start, msg, reason):
     probe, states, status, good = _holding(start)
     msg.header.stamp.sec = 5
