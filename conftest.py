@@ -16,6 +16,7 @@ timing-sensitive ones listed in SERIAL (testkit/phases.py; run alone afterwards)
 Counts: `--full-counts` (or SNAKE_FULL_COUNTS=1) makes the property and stress tests that
 run a lighter count in the suite use their full count (`./snake bench full_counts`).
 """
+import gc
 import os
 from pathlib import Path
 import resource
@@ -79,6 +80,19 @@ def pytest_collection_modifyitems(session, config, items):
     rank = {f: k for k, f in enumerate(LONG_FIRST)}
     keep.sort(key=lambda item: rank.get(item.nodeid.split('::', 1)[0], len(rank)))  # stable
     items[:] = keep
+
+
+def pytest_collection_finish(session):
+    """
+    Freeze every object collection made (the test modules' imports) out of the collector.
+
+    A process that imported the whole stack holds about 170 000 objects; a full collection of
+    them took 150-240 ms here idle and about 1 s on a loaded machine, stalling every thread
+    of the process: a node under test in it (and the probe's fake robot) fell silent for
+    longer than a joint_state_timeout. The node executables freeze their start-up the same
+    way (planner_node's started_for_streaming, ik_node).
+    """
+    gc.freeze()
 
 
 def _cpu_s() -> float:

@@ -38,7 +38,7 @@ from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
 from snake_msgs_bridge.geometry import array_to_point_stamped
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
-from snake_msgs_bridge.stamps import time_to_ns
+from snake_msgs_bridge.testing.stamp_seconds import stamp_seconds
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.obstacle_markers import obstacles_from_specs
 from snake_planner.obstacle_node import ObstacleNode
@@ -91,7 +91,7 @@ def command_kind(msg) -> str:
 
 def stream_arrays(messages):
     """Return (times (K,) s, positions (K, n)) of stamped JointStates, in arrival order."""
-    t = np.array([time_to_ns(m.header.stamp) * 1e-9 for m in messages])
+    t = stamp_seconds(messages)
     return t, np.array([joint_state_to_arrays(m, NAMES).position for m in messages])
 
 
@@ -255,7 +255,8 @@ def planner(request):
     if robot is not None:
         robot_executor = SingleThreadedExecutor(context=h.probe.context)
         robot_executor.add_node(robot)
-        threading.Thread(target=robot_executor.spin, name='fuzz_robot', daemon=True).start()
+        spinner = threading.Thread(target=robot_executor.spin, name='fuzz_robot', daemon=True)
+        spinner.start()
     h.statuses = h.probe.subscribe(topics.PLAN_STATUS)
     h.commands = h.probe.subscribe(topics.JOINT_COMMAND)
     h.trajectories = []
@@ -270,6 +271,7 @@ def planner(request):
     yield h
     if robot is not None:
         robot_executor.shutdown()
+        spinner.join()   # (shutdown may return while its spin_once still runs a tick)
         robot.destroy_node()
     h.close()
 

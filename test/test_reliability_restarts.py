@@ -30,6 +30,7 @@ from snake_msgs_bridge.diagnostics import OK, status_level, status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.testing.probe import Probe
+from snake_msgs_bridge.testing.stamp_seconds import stamp_seconds
 from testkit.safety_oracle import Report, SafetyChecker, solids_from_markers
 
 pytestmark = pytest.mark.system
@@ -205,7 +206,7 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
                 plan(circle[::-1] if k % 2 == 0 else circle)
         assert probe.spin_until(settled, 60.0)
 
-    t = np.array([time_to_ns(m.header.stamp) * 1e-9 for m in commands])
+    t = stamp_seconds(commands)
     Q = np.array([joint_state_to_arrays(m, MODEL.joint_names).position for m in commands])
     bounds = [0, *breaks, len(commands)]
     report = Report()

@@ -21,8 +21,8 @@ from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
-from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.testing.probe import Probe
+from snake_msgs_bridge.testing.stamp_seconds import stamp_seconds
 from testkit.safety_oracle import SafetyChecker, solids_from_markers
 
 pytestmark = pytest.mark.system
@@ -38,7 +38,7 @@ def checker():
 
 def tips_of(checker, msgs):
     q = np.array([joint_state_to_arrays(m, MODEL.joint_names).position for m in msgs])
-    t = np.array([time_to_ns(m.header.stamp) for m in msgs]) * 1e-9
+    t = stamp_seconds(msgs)
     return checker.frame_origins(q)[:, -1], t, q
 
 

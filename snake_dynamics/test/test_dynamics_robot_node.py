@@ -11,6 +11,7 @@ from snake_msgs_bridge.diagnostics import ERROR, status_level, status_values, WA
 from snake_msgs_bridge.joint_state import arrays_to_joint_state
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.testing.probe import Probe
+from snake_msgs_bridge.testing.stamp_seconds import stamp_seconds
 
 ROBOT = default_model()
 NAMES = list(ROBOT.joint_names)
@@ -86,7 +87,7 @@ def _independent_limit_check(states, period):
     """
     q = np.array([_q(m) for m in states])
     v = np.array([m.velocity for m in states])
-    t = np.array([time_to_ns(m.header.stamp) for m in states]) * 1e-9
+    t = stamp_seconds(states)
     assert np.all(q >= ROBOT.lower) and np.all(q <= ROBOT.upper)
     assert np.all(np.abs(v) <= ROBOT.velocity_limit * (1 + 1e-9))
     # The node steps its fixed period per message; a gap in the stamps means a lost message.

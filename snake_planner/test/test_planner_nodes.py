@@ -4,12 +4,16 @@ obstacle_node and planner_node in one process.
 Private context, the nodes plus a probe on one executor. Safety is checked with planner_checks
 (coal pair loop on the description FK).
 """
+import gc
 import math
+import threading
 
 from geometry_msgs.msg import Point, Pose, PoseArray
 import numpy as np
 from planner_checks import min_clearance
 import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
@@ -19,6 +23,7 @@ from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_
 from snake_msgs_bridge.markers import marker_array_to_specs
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
 from snake_msgs_bridge.testing.probe import Probe
+from snake_msgs_bridge.testing.stamp_seconds import seconds, stamp_seconds
 from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.obstacle_markers import obstacles_from_specs
 from snake_planner.obstacle_node import ObstacleNode
@@ -44,7 +49,10 @@ def probe():
         return node
 
     p.start = add
+    p.closers = []
     yield p
+    for close in p.closers:
+        close()
     for node in nodes:
         node.destroy_node()
     p.close()
@@ -136,29 +144,47 @@ def _request(points, stamp_ns, frame='base_link'):
 
 class FakeRobot:
     """
-    The probe as the robot.
+    The robot, in the probe's process but on its own node, executor and thread.
 
     /joint_states every `period` s at `q`, which follows every /snake/joint_command at once (a test
     may also put it anywhere); `alive = False` stops the states (a dead robot_node). `last_ns`: the
-    stamp (probe clock) of the last state sent.
+    stamp (probe clock) of the last state sent. Its own thread, as robot_node is its own process:
+    the states keep coming while the test's thread computes between spins (converting a long
+    trajectory took up to 1.2 s on a loaded machine, more than joint_state_timeout).
     """
 
     def __init__(self, probe, q0, period=0.02):
         self.probe, self.q, self.alive, self.last_ns = probe, np.array(q0, dtype=float), True, None
-        probe.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
-                                       self._follow,
-                                       topics.JOINT_COMMAND.qos)
-        probe.node.create_timer(period, self._publish)
+        self.node = Node('fake_robot', context=probe.context)
+        self.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
+                                      self._follow, topics.JOINT_COMMAND.qos)
+        self._pub = self.node.create_publisher(topics.JOINT_STATES.msg_class,
+                                               topics.JOINT_STATES.name, topics.JOINT_STATES.qos)
+        self.node.create_timer(period, self._publish)
+        self._executor = SingleThreadedExecutor(context=probe.context)
+        self._executor.add_node(self.node)
+        self._running = True
+        self._thread = threading.Thread(target=self._spin, name='fake_robot', daemon=True)
+        self._thread.start()
+        probe.closers.append(self.close)
+
+    def _spin(self) -> None:
+        while self._running:
+            self._executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join()
+        self._executor.shutdown()
+        self.node.destroy_node()
 
     def _follow(self, msg) -> None:
         self.q = joint_state_to_arrays(msg, NAMES).position
 
     def _publish(self) -> None:
         if self.alive:
-            self.last_ns = self.probe.node.get_clock().now().nanoseconds
-            self.probe.publish(
-                topics.JOINT_STATES, arrays_to_joint_state(
-                    NAMES, self.q, stamp_ns=self.last_ns))
+            self.last_ns = self.node.get_clock().now().nanoseconds
+            self._pub.publish(arrays_to_joint_state(NAMES, self.q, stamp_ns=self.last_ns))
 
 
 def _start_planner(probe, q0=np.zeros(6), **params):
@@ -170,12 +196,16 @@ def _start_planner(probe, q0=np.zeros(6), **params):
         topics.JOINT_STATES) and probe.wait_for_subscribers(
         topics.PLAN_REQUEST)
     robot = FakeRobot(probe, q0)
+    # as planner_node's executable does after its start-up (started_for_streaming): else a
+    # full garbage collection of this process (every test module's imports; 150-240 ms here
+    # idle, about 1 s on a loaded machine) stalls every thread, the robot's states too
+    gc.freeze()
     probe.spin_for(0.3)   # the latched obstacle set and the joint states arrive
     return status, traj, cmds, robot
 
 
 def _commands(cmds):
-    t = np.array([time_to_ns(c.header.stamp) * 1e-9 for c in cmds])
+    t = stamp_seconds(cmds)
     arr = [joint_state_to_arrays(c, NAMES, require=('position', 'velocity')) for c in cmds]
     return t, np.array([a.position for a in arr]), np.array([a.velocity for a in arr])
 
@@ -411,7 +441,7 @@ def test_stale_joint_states_stream_a_stop_and_the_next_plan_starts_from_fresh_on
     t, q, qd = _commands(cmds)
     # a controlled stop: streamed from the detection on, to rest, within the limits; then silence
     stop_s = float(values['stop_duration_s'])
-    assert 0.0 < stop_s and t[-1] <= robot.last_ns * 1e-9 + TIMEOUT + TICK + LOADED + stop_s
+    assert 0.0 < stop_s and t[-1] <= seconds(robot.last_ns) + TIMEOUT + TICK + LOADED + stop_s
     assert np.all(qd[-1] == 0.0) and np.abs(qd[:-1]).max() > 0.0
     _assert_continuous(t, q, qd)
     _assert_limits(cmds)
@@ -423,7 +453,7 @@ def test_stale_joint_states_stream_a_stop_and_the_next_plan_starts_from_fresh_on
         traj) == 1 and len(cmds) == n
     # the robot is back at its initial pose (a restarted robot_node), not where the old one stood
     robot.q, robot.alive = np.zeros(6), True
-    assert probe.spin_until(lambda: robot.last_ns > t[-1] * 1e9, 1.0)
+    assert probe.spin_until(lambda: seconds(robot.last_ns) > t[-1], 1.0)
     back = robot.last_ns
     probe.spin_for(0.1)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[6:7], 33))
@@ -435,7 +465,7 @@ def test_stale_joint_states_stream_a_stop_and_the_next_plan_starts_from_fresh_on
         traj[-1], NAMES).positions[0], np.zeros(6))
     # no jump from the reported state: the new commands continue it within the limits
     t2, q2, qd2 = _commands(cmds[n:])
-    _assert_continuous(np.r_[back * 1e-9, t2], np.vstack([np.zeros(6), q2]),
+    _assert_continuous(np.r_[seconds(back), t2], np.vstack([np.zeros(6), q2]),
                        np.vstack([np.zeros(6), qd2]))
     assert [time_to_ns(s.header.stamp) for s in status].count(31) == 2   # one stale status for it
 

@@ -19,6 +19,7 @@ from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.markers import specs_to_marker_array
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.testing.probe import Probe
+from snake_msgs_bridge.testing.stamp_seconds import stamp_seconds
 from snake_planner.obstacle_markers import obstacle_to_spec
 from snake_planner.obstacles import Obstacle
 from snake_planner.teleop_node import TeleopNode
@@ -62,7 +63,7 @@ def stream(probe, msg, duration, topic=topics.TELEOP_CMD_VEL, period=0.02):
 
 def tips_and_times(states):
     q = np.array([joint_state_to_arrays(m, MODEL.joint_names).position for m in states])
-    t = np.array([time_to_ns(m.header.stamp) for m in states]) * 1e-9
+    t = stamp_seconds(states)
     return tip_position(MODEL, q), t, q
 
 
