@@ -17,6 +17,11 @@ the fork: a lock one of them held at the fork stays held forever in the child (i
 hung at its first IK solve, seen in CI: no plan answered for 120 s). It exits when its pipe
 closes (also when the node is killed: the read fails).
 
+A plan that takes longer than the caller's timeout raises PlanTimeout: the child first
+writes every thread's stack to its stderr (faulthandler on SIGUSR1: where it was stuck), is
+then killed and a new one forked, so the next request is served (once, in a loaded test
+run, a child answered 8 requests and then never the 9th; its cause is not known).
+
 Obstacle sets are sent only when they change (by identity of the tuple sent last).
 Times in s, lengths in m, configurations ordered as model.joint_names.
 """
@@ -24,8 +29,12 @@ Times in s, lengths in m, configurations ordered as model.joint_names.
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
 import multiprocessing
+import os
+import signal
 import threading
+import time
 import warnings
 
 import numpy as np
@@ -33,6 +42,16 @@ from snake_kinematics import compiled as ik_kernels
 
 from . import compiled as planner_kernels
 from .planning import PlannerOptions, PlanningError
+
+
+class PlanTimeout(RuntimeError):
+    """The child did not answer within the timeout (s); it was replaced by a new one."""
+
+    def __init__(self, timeout_s: float):
+        super().__init__(f'the planning child did not answer within {timeout_s:g} s '
+                         '(plan_timeout); its stacks are in the log, a new child serves the '
+                         'next request')
+        self.timeout_s = timeout_s
 
 
 class Refusal(Exception):
@@ -55,6 +74,7 @@ def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: st
     from .planning import plan
     from .smooth import timed_plan
 
+    faulthandler.register(signal.SIGUSR1, all_threads=True)   # PlanProcess.plan's timeout
     model = load_model(model_file)
     world = CollisionWorld(model, (), margin=margin)
     try:  # warm up (first-call costs) before the first request needs it
@@ -116,32 +136,47 @@ class PlanProcess:
     def __init__(
         self, model_file: str | None, margin: float, options: PlannerOptions, profile: str
     ):
+        self._args = (model_file, margin, options, profile)
+        self._lock = threading.Lock()
+        self.restarts = 0   # children replaced after a timeout
+        self._start()
+
+    def _start(self) -> None:
         # no warm-up thread may hold a lock at the fork (module doc); the child needs both
         ik_kernels.wait_warm()
         planner_kernels.wait_warm()
         ctx = multiprocessing.get_context('fork')
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(
-            target=_serve,
-            args=(child, model_file, margin, options, profile),
-            name='planner_child',
-            daemon=True,
-        )
+        self._proc = ctx.Process(target=_serve, args=(child, *self._args),
+                                 name='planner_child', daemon=True)
         # forking a process that runs DDS threads: see the module doc
         with warnings.catch_warnings():
             warnings.simplefilter('ignore', DeprecationWarning)
             self._proc.start()
         child.close()
         self._sent = None
-        self._lock = threading.Lock()
+
+    def _replace(self) -> None:
+        """Dump the stuck child's stacks to its stderr, kill it and fork a new one."""
+        try:
+            os.kill(self._proc.pid, signal.SIGUSR1)
+            time.sleep(0.5)   # faulthandler writes from its signal handler
+        except OSError:
+            pass
+        self._proc.kill()
+        self._proc.join(timeout=2.0)
+        self._conn.close()
+        self.restarts += 1
+        self._start()
 
     def plan(self, obstacles: tuple, start: np.ndarray, P: np.ndarray, margin: float,
-             options: PlannerOptions, profile: str):
+             options: PlannerOptions, profile: str, timeout_s: float | None = None):
         """
         Plan from `start` through P among `obstacles` in the child.
 
         Returns (planning.Plan, smooth.TimedPlan), with the node's current (live)
         `margin` (m), `options` and `profile`; raises PlanningError as planning.plan does,
+        PlanTimeout when no answer came within `timeout_s` s (None: wait for good),
         RuntimeError if the child failed.
         """
         with self._lock:
@@ -149,6 +184,9 @@ class PlanProcess:
             self._conn.send((send, np.asarray(start, dtype=float), np.asarray(P, dtype=float),
                              float(margin), options, str(profile)))
             self._sent = obstacles
+            if timeout_s is not None and not self._conn.poll(timeout_s):
+                self._replace()
+                raise PlanTimeout(timeout_s)
             reply = self._conn.recv()
         if reply[0] == 'ok':
             return reply[1], reply[2]

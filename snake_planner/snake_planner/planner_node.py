@@ -20,7 +20,8 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
   the motion streamed; with profile 'smooth' also `profile`, the one that ran, and the
   smooth_* report or smooth_refused; the default's values are unchanged) or
   ERROR with 'reason' (e.g. wrong_frame, non_finite, no_joint_state, stale_joint_states,
-  robot_moving, no_obstacles, blocked, no_transition, unreachable), 'via_index', 'link',
+  robot_moving, no_obstacles, blocked, no_transition, unreachable, planning_timeout),
+  'via_index', 'link',
   'obstacle', 'best_clearance_m'. Every request gets exactly one answer; every status carries
   'request_seq' (the n-th request received, from 1: stamps may repeat), and a later status
   for a request already answered (its motion stopped or re-planned) says 'follow_up' true.
@@ -88,7 +89,7 @@ from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 from .collision import CollisionWorld
 from .obstacle_topic import obstacles_from_marker_array
 from .obstacles import same_obstacles
-from .plan_process import PlanProcess
+from .plan_process import PlanProcess, PlanTimeout
 from .planner_state import Job, JobSlot, JointStateWatch, OwnCommands
 from .planning import PlannerOptions, PlanningError
 from .smooth import PROFILES, rest_is_clear, then
@@ -197,6 +198,16 @@ class PlannerNode(Node):
             lo=0.001,
             hi=1.0,
             apply=attribute('sample_dt', float),
+        )
+        self.plan_timeout = declare(
+            'plan_timeout',
+            20.0,
+            'Longest wait for the planning child (s): a plan not ready by then is answered '
+            "ERROR 'planning_timeout', the child's stacks are logged and a new child serves the "
+            'next request',
+            lo=1.0,
+            hi=600.0,
+            apply=attribute('plan_timeout', float),
         )
         self.max_via_points = declare(
             'max_via_points',
@@ -568,7 +579,12 @@ class PlannerNode(Node):
             self._joint_states.reset_gap()   # the stream watches for silences from here on
         try:
             result, timed = self._planner.plan(world.obstacles, prefix.end, job.P, self.margin,
-                                               self.options, self.profile)
+                                               self.options, self.profile, self.plan_timeout)
+        except PlanTimeout as e:
+            self.get_logger().error(f'{e} (children replaced so far: {self._planner.restarts})')
+            self._job_error(job, 'planning_timeout', f'refused: {e}',
+                            {'plan_timeout_s': e.timeout_s, **extra})
+            return True
         except PlanningError as e:
             if self.world is not world:
                 return False

@@ -6,10 +6,21 @@ still running at the fork left its lock held forever in the child, whose first I
 hung: in CI planner_node answered no plan request for 120 s. Here, in a new interpreter (the
 warm-up threads start at import, as in the node), no warm-up thread may be alive at the fork,
 and the child answers a plan whose tip path is checked against the description's own FK.
+A child that never answers is dumped (its stacks on its stderr), killed and replaced when
+the caller's timeout passes, and the next plan is served.
 """
 import json
+import os
 import subprocess
 import sys
+import time
+
+import numpy as np
+import pytest
+from snake_description import default_model
+from snake_description.kinematics import tip_position
+from snake_description.paths import paper_circle
+from snake_planner.planning import PlannerOptions
 
 CHILD = r"""
 import json, os, threading, time
@@ -47,3 +58,45 @@ def test_fresh_node_forks_its_planning_child_with_no_warm_up_running():
     assert len(out['tips']) == len(out['P'])
     for tip, p in zip(out['tips'], out['P']):
         assert max(abs(a - b) for a, b in zip(tip, p)) < 1e-3, (tip, p)
+
+
+def _stuck_plan(real):
+    """planning.plan, except that a first via-point at x = 123 m never returns (a hung child)."""
+    def plan(world, start, P, options):
+        if P[0][0] == 123.0:
+            while True:
+                time.sleep(0.05)
+        return real(world, start, P, options)
+    return plan
+
+
+def test_a_hung_child_is_dumped_replaced_and_the_next_plan_is_served(monkeypatch, capfd):
+    from snake_planner import planning
+    from snake_planner.plan_process import PlanProcess, PlanTimeout
+
+    # the child is forked from this process: it runs the patched planning.plan
+    monkeypatch.setattr(planning, 'plan', _stuck_plan(planning.plan))
+    model = default_model()
+    proc = PlanProcess(None, 0.002, PlannerOptions(), 'stop_at_via_points')
+    try:
+        first = proc._proc.pid
+        t0 = time.monotonic()
+        with pytest.raises(PlanTimeout) as e:
+            proc.plan((), np.zeros(6), np.array([[123.0, 0.0, 0.0]]), 0.002, PlannerOptions(),
+                      'stop_at_via_points', timeout_s=2.0)
+        assert 2.0 <= time.monotonic() - t0 < 10.0 and e.value.timeout_s == 2.0
+        assert proc.restarts == 1 and proc._proc.pid != first
+        with pytest.raises(ProcessLookupError):
+            os.kill(first, 0)   # the stuck child is gone (reaped)
+        # where it was stuck: faulthandler's dump on the child's stderr
+        err = capfd.readouterr().err
+        assert 'Current thread' in err or 'Thread 0x' in err, err[-2000:]
+        assert 'in plan' in err and '_serve' in err, err[-2000:]
+        # the new child plans the next request; its tip path checked by the description's FK
+        P = paper_circle(4)
+        result, _ = proc.plan((), np.zeros(6), P, 0.002, PlannerOptions(), 'stop_at_via_points',
+                              timeout_s=60.0)
+        tips = np.array([tip_position(model, q) for q in result.waypoints[result.via_index]])
+        assert np.abs(tips - P).max() < 1e-3
+    finally:
+        proc.close()
