@@ -15,6 +15,10 @@ called directly with the new settings.
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
+import signal
+import time
 
 from geometry_msgs.msg import Point, Pose, PoseArray, Twist
 from nodes_table import build_nodes, close, construction_overrides, node_classes
@@ -76,6 +80,7 @@ EFFECTS = {
         'resume_tolerance',
         'joint_state_timeout',
         'require_obstacles',
+        'plan_timeout',
     },
     'teleop_node': {'speed_scale', 'status_period'},
     # test/test_viewer_page.py::test_clearance_margin_is_live_and_checked (shells redrawn in
@@ -530,8 +535,11 @@ class PlannerClient:
 
 def test_planner_node_live_parameters(rig):
     P = paper_circle(10)[:2]
+    before = set(multiprocessing.active_children())
     planner = rig.start(PlannerNode)
     client = PlannerClient(rig, planner)
+    child, = (p for p in multiprocessing.active_children() if p.name == 'planner_child'
+              and p not in before)   # its planning child
 
     # require_obstacles: refused until an obstacle set arrives, or not
     level, values, _ = client.plan(P)
@@ -606,6 +614,19 @@ def test_planner_node_live_parameters(rig):
     rig.probe.spin_for(0.1)
     _, values, _ = client.plan(P)
     assert values['start'] == 'joint_states'
+
+    # plan_timeout: a stopped child is given up after it, the request refused, a new child
+    # plans the next one
+    rig.set_ok(planner, plan_timeout=1.0)
+    os.kill(child.pid, signal.SIGSTOP)
+    t0 = time.monotonic()
+    level, values, _ = client.plan(P)
+    assert level == ERROR and values['reason'] == 'planning_timeout'
+    assert 1.0 <= time.monotonic() - t0 and float(values['plan_timeout_s']) == 1.0
+    assert not child.is_alive()
+    rig.set_ok(planner, plan_timeout=20.0)
+    level, values, _ = client.plan(P)
+    assert level == OK, values
 
     # joint_state_timeout: the same silence is stale or not
     rig.set_ok(planner, joint_state_timeout=60.0)

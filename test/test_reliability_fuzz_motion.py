@@ -96,46 +96,59 @@ def stream_arrays(messages):
     return t, np.array([joint_state_to_arrays(m, NAMES).position for m in messages])
 
 
-def fresh_starts(h) -> set:
+def fresh_starts(h) -> np.ndarray:
     """
-    First positions (bytes) of the motions planner_node started from the robot's state.
+    First positions (k, n) of the motions planner_node started from the robot's state.
 
     A request after our motion ended starts from /joint_states (status value start
-    'joint_states') when the robot rests farther than resume_tolerance from our last setpoint:
-    here when robot_node, a thread of this loaded process, fell behind its commands. The
-    command stream then steps from our last setpoint to where the robot rests, which is no
-    step for the robot. Trajectories and plan answers are published in the same order.
+    'joint_states') when the robot rests farther than resume_tolerance from our last setpoint,
+    or after stale states (the last setpoint is forgotten): here when robot_node, a thread of
+    this loaded process, fell behind. The command stream then steps from our last setpoint to
+    where the robot rests, which is no step for the robot. Trajectories and plan answers are
+    published in the same order.
     """
     plans = [s for s in h.statuses if status_level(s) == OK and status_values(s)[
         'reason'] in ('ok', 'replanned')]
-    return {joint_trajectory_to_arrays(traj, NAMES).positions[0].tobytes()
-            for traj, plan in zip(h.trajectories, plans)
-            if status_values(plan).get('start') == 'joint_states'}
+    starts = [joint_trajectory_to_arrays(traj, NAMES).positions[0]
+              for traj, plan in zip(h.trajectories, plans)
+              if status_values(plan).get('start') == 'joint_states']
+    return np.array(starts).reshape(-1, len(NAMES))
 
 
-def assert_safe_stream(messages, starts=frozenset()):
+def assert_safe_stream(messages, starts=np.empty((0, len(NAMES)))):
     """
     Check the command stream with the independent checker, one unbroken stream at a time.
 
-    A new stream begins only at a setpoint at rest whose position is exactly one of `starts`
-    (fresh_starts) and differs from the one before; all else is checked as one stream.
+    A new stream begins at setpoint i only where a motion from rest at one of `starts`
+    (fresh_starts), begun after setpoint i - 1, can have reached it: within a_max dt^2 / 2 of
+    that start on every joint, dt the time between the two setpoints. That stream is checked
+    from the start, put at rest at setpoint i - 1's time (the motion began no earlier); all
+    else is checked as one stream.
     """
     t, Q = stream_arrays(messages)
-    breaks = [i for i in range(1, len(t)) if not np.any(messages[i].velocity)
-              and Q[i].tobytes() in starts and not np.array_equal(Q[i], Q[i - 1])]
+    begins = [(0, None)]   # (setpoint a stream begins at, the rest position it begins from)
+    for i in range(1, len(t)):
+        reach = 0.5 * MODEL.acceleration_limit * (t[i] - t[i - 1]) ** 2 + 1e-12
+        near = np.all(np.abs(starts - Q[i]) <= reach, axis=1)
+        if np.any(near) and not np.array_equal(Q[i], Q[i - 1]):
+            begins.append((i, starts[np.argmax(near)]))
     violations = []
-    for a, b in zip([0, *breaks], [*breaks, len(t)]):
-        violations += [(kind, a + i, *rest)
-                       for kind, i, *rest in CHECKER.check(t[a:b], Q[a:b]).violations]
+    for (a, q0), (b, _) in zip(begins, begins[1:] + [(len(t), None)]):
+        ts, Qs, offset = t[a:b], Q[a:b], a
+        if q0 is not None:   # from rest at q0, at the previous setpoint's time
+            ts, Qs, offset = np.r_[t[a - 1], ts], np.vstack([q0, Qs]), a - 1
+        violations += [(kind, offset + j, *rest)
+                       for kind, j, *rest in CHECKER.check(ts, Qs).violations]
     if violations:
         i = max(violations[0][1], 0)
         k = slice(max(i - 3, 0), i + 4)
         raise AssertionError(
-            f'{violations[:5]} (streams from setpoints {[0, *breaks]}); around setpoint {i} '
-            f'of {len(t)}: stamps (ns) {[time_to_ns(m.header.stamp) for m in messages[k]]}, '
-            f'positions {np.round(Q[k], 6).tolist()}, velocities '
+            f'{violations[:5]} (streams from setpoints {[a for a, _ in begins]}); around '
+            f'setpoint {i} of {len(t)}: stamps (ns) '
+            f'{[time_to_ns(m.header.stamp) for m in messages[k]]}, positions '
+            f'{np.round(Q[k], 6).tolist()}, velocities '
             f'{[np.round(m.velocity, 6).tolist() for m in messages[k]]}')
-    return len(breaks)
+    return len(begins) - 1
 
 
 # ----------------------------------------------------------------- robot_node

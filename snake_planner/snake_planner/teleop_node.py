@@ -10,7 +10,9 @@ once); /snake/teleop/target (PointStamped, base_link) an absolute tip goal (re-s
 streamed goals are goal updates); /snake/teleop/master (PoseStamped, base_link axes: a master
 handle's position, orientation ignored and said once) with /snake/teleop/clutch (std_msgs/Bool,
 True = engaged), scaled by `motion_scale` and low-passed at `tremor_cutoff_hz`;
-/joint_states (the pose to start from); /snake/obstacles (clearance is kept from them).
+/joint_states (the pose to start from); /snake/obstacles (clearance is kept from them; before
+the first set, while the topic has a publisher, a motion from rest waits for it: WARN
+'no_obstacles').
 Output on the core's grid of `rate_hz` (a motion from rest starts at once when a command
 arrives, `react_immediately`): /snake/joint_command (position + velocity, model joint order,
 stamped with its grid instant) while moving, and /snake/teleop/status (DiagnosticArray;
@@ -138,6 +140,8 @@ class TeleopNode(Node):
         self._set_status_period(p['status_period'])
         self._last_status_ns = 0
         self._last_message = ''
+        self._obstacles_known = False   # a valid /snake/obstacles set has arrived
+        self._obstacle_wait_reported = False
         self._angular_reported = self._orientation_reported = False
 
         # a deeper writer history than the topic's 10 (depth is no part of QoS matching):
@@ -272,6 +276,9 @@ class TeleopNode(Node):
             self._reject(topics.OBSTACLES.name, e)
             return
         self.core.set_obstacles(obstacles)
+        if not self._obstacles_known:
+            self._obstacles_known = True
+            self._wake()   # a motion held for the first set starts now
 
     # --- the control cycle -----------------------------------------------------------------
 
@@ -279,7 +286,31 @@ class TeleopNode(Node):
         if self._timer.is_canceled():
             self._timer.reset()
 
+    def _waiting_for_obstacles(self) -> bool:
+        """
+        Hold a motion from rest until the first obstacle set, while someone publishes one.
+
+        Before any valid /snake/obstacles, with a publisher of it in the graph (obstacle_node
+        is up, its latched set not yet here), a motion does not start: planned without the
+        obstacles, a target's line and guide could lead the tip where the set, arriving a
+        moment later, blocks it (seen: the tip stopped short, 'stalled', 110-130 mm from the
+        goal). WARN 'no_obstacles' once. With no publisher the motion starts without
+        obstacles, as before; a motion already running goes on (its checks take the set when
+        it comes).
+        """
+        if self._obstacles_known or not self.core.idle \
+                or not self.core.wants_motion(self._now_ns()) \
+                or self.count_publishers(topics.OBSTACLES.name) == 0:
+            return False
+        if not self._obstacle_wait_reported:
+            self._obstacle_wait_reported = True
+            self._report(WARN, 'no_obstacles', f'a command waits for {topics.OBSTACLES.name}: '
+                         'a publisher is in the graph, no obstacle set has arrived yet')
+        return True
+
     def _on_timer(self) -> None:
+        if self._waiting_for_obstacles():
+            return
         now = self._now_ns()
         before = self.core.reason
         steps = self.core.step(now)

@@ -186,6 +186,28 @@ def test_an_unreachable_goal_ends_warn_unreachable_and_stays(rig):
     check_status_stream(statuses, commands)
 
 
+def test_a_target_waits_for_the_first_obstacle_set_while_a_publisher_is_up(rig):
+    probe, states, statuses, commands = rig
+    probe.publisher(topics.OBSTACLES)   # an obstacle source in the graph, no set sent yet
+    assert probe.spin_until(lambda: probe.node.count_publishers(topics.OBSTACLES.name) >= 1,
+                            timeout=5.0)
+    goal = START_TIP + [-0.004, 0.003, 0.002]
+    target = PointStamped()
+    target.header.frame_id = 'base_link'
+    target.point.x, target.point.y, target.point.z = (float(v) for v in goal)
+    probe.publish(topics.TELEOP_TARGET, target)
+    assert probe.spin_until(lambda: statuses, timeout=5.0)
+    probe.spin_for(0.5)
+    assert [(status_values(s)['reason'], status_level(s)) for s in statuses] == [
+        ('no_obstacles', WARN)]
+    assert not commands, 'moved before the obstacles were known'
+    publish_sphere_ahead(probe)   # the set arrives: the held target is approached
+    assert probe.spin_until(
+        lambda: commands and np.linalg.norm(tips_and_times(commands[-1:])[0][0] - goal) < 1e-4,
+        timeout=20.0)
+    assert status_values(statuses[1])['reason'] == 'planning'
+
+
 def test_timeout_stops_the_robot(rig):
     probe, states, statuses, commands = rig
     stream(probe, Twist(linear=Vector3(z=-0.01)), 0.4)
