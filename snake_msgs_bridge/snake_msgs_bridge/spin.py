@@ -34,6 +34,7 @@ routine". `executor_for(node, events)` makes the choice.
 """
 from __future__ import annotations
 
+import gc
 import select
 import signal
 import socket
@@ -224,6 +225,11 @@ def spin_node(make_node: Callable[
         node = make_node()
         executor = executor_for(node, events)
         executor.add_node(node)
+        # the start-up's objects (every import, the node) out of the garbage collector: a
+        # full collection then scans only what was made later. With them in, one pass
+        # stalled every thread of the process (idle machine: teleop_node 146 000 objects
+        # 90 ms, robot_node 37 000 20 ms; planner_node and ik_node froze theirs already)
+        gc.freeze()
         spin_until_stopped(executor, stop, node=node)
         if stop.requested:
             node.get_logger().info(f'{stop.name()}: stopping')
