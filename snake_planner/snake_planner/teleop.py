@@ -58,6 +58,7 @@ from snake_kinematics import solve, UnreachableError
 
 from .collision import CollisionWorld
 from .obstacles import Obstacle
+from .planning import plan, PlannerOptions, PlanningError
 from .teleop_checks import Checker, SAFETY
 from .teleop_config import (CLEARANCE, CLUTCH, GIVE_UP, IDLE, JOINT_LIMITS, JOINT_SPACE,
                             MEMBER_CHANGE, OK, PLANNING, REASONS, SINGULAR, STALLED,
@@ -113,6 +114,7 @@ class TeleopCore:
         self._line: Line | None = None
         self._line_key = None                 # what the line was made for (goal or direction)
         self._joint: JointLine | None = None
+        self._joint_path: list[np.ndarray] = []   # waypoints after the joint line's goal
         self._event: str | None = None        # TIMEOUT / CLUTCH / a give-up reason, until idle
         self._window = ProgressWindow()       # commanded and actual progress per cycle
         self._want_joint = False              # brake to rest, then move in joint space
@@ -441,6 +443,7 @@ class TeleopCore:
         if jl.stop:
             if jl.speed <= 0.0 and not len(self._plan):
                 self._joint = self._line = None
+                self._joint_path = []
                 return self.q.copy(), JOINT_SPACE
             nominal = max(0.0, jl.speed - jl.a_max * dt)
         failure = None
@@ -456,7 +459,10 @@ class TeleopCore:
             if kind is None:
                 self._plan = plan
                 jl.speed, jl.lam = (l_new - jl.lam) / dt, l_new
-                if l_new >= 1.0 and not len(plan):
+                if l_new >= 1.0 and not len(plan) and self._joint_path:
+                    # at rest at a waypoint of the planned path: on to the next, from rest
+                    self._joint = JointLine(q_c, self._joint_path.pop(0), self.config)
+                elif l_new >= 1.0 and not len(plan):
                     self._joint = self._line = None      # arrived: the line takes the rest
                     self._window.clear()
                 return q_c, JOINT_SPACE
@@ -469,6 +475,7 @@ class TeleopCore:
         if not len(self._plan) and np.allclose(q_new, self.q, rtol=0.0, atol=0.0):
             # stuck at rest: the goal is given up with the reason
             self._joint = self._line = None
+            self._joint_path = []
             self._give_up(failure if failure in (CLEARANCE, JOINT_LIMITS) else STALLED)
         return q_new, failure
 
@@ -571,12 +578,35 @@ class TeleopCore:
         J = tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
         return float(np.linalg.svd(J, compute_uv=False)[-1]) < 0.02
 
+    def _joint_line_clear(self, a: np.ndarray, b: np.ndarray, samples: int = 64) -> bool:
+        """Tell whether the straight joint line a -> b keeps the margin at `samples` points."""
+        margin = self.config.margin
+        Q = a + np.linspace(0.0, 1.0, samples)[:, None] * (b - a)
+        return bool(np.all(self.world.clearance(Q, cap=margin + 1e-3).distance >= margin))
+
+    def _planned_path(self) -> list[np.ndarray] | None:
+        """
+        Joint waypoints (after q) to the goal from planner_node's planner, or None.
+
+        planning.plan through the goal from q with the obstacles: straight joint lines between
+        its waypoints keep the margin (the planner's own check); the cycle's checks still
+        verify every setpoint. None when it finds no plan (e.g. q already inside the margin).
+        """
+        try:
+            result = plan(self.world, self.q, self._goal[None], PlannerOptions())
+        except PlanningError:
+            return None
+        return [np.array(w, float) for w in result.waypoints[1:]]
+
     def _start_joint_motion(self) -> None:
         """
         Start a joint-space motion to the goal's closest IK family member.
 
         From rest, a joint-space line to the goal's family member closest to q (keeping the
-        clearance margin when there are obstacles).
+        clearance margin when there are obstacles). Where that straight line would break the
+        margin, the waypoints of planner_node's planner instead (_planned_path), one joint line
+        after another, each from rest (an obstacle set that came while a target motion ran:
+        the one re-plan of the line at rest had failed and the straight line was blocked).
         """
         if len(self._plan) or self.qd.any() or self._goal is None:
             return
@@ -597,6 +627,10 @@ class TeleopCore:
             return
         if np.allclose(q_g, self.q, rtol=0.0, atol=1e-12):
             return
-        self._joint = JointLine(self.q, q_g, self.config)
+        path = [q_g]
+        if score is not None and not self._joint_line_clear(self.q, q_g):
+            path = self._planned_path() or path
+        self._joint = JointLine(self.q, path[0], self.config)
+        self._joint_path = path[1:]
         self._line = None
         self._window.clear()

@@ -323,3 +323,40 @@ def test_a_target_before_any_joint_state_is_kept_and_approached_once_one_arrives
     core.set_joint_state(Q0)
     steps = drive(core, 200)
     assert core.idle and np.linalg.norm(tip_position(MODEL, steps[-1].q) - goal) < 1e-5
+
+
+def test_a_target_whose_obstacles_arrive_mid_motion_is_reached_by_the_planned_path():
+    """
+    From q = 0 to the circle's centre, the default scene set 0.2 s after the target.
+
+    The line (made without obstacles) is blocked, its one re-plan at rest fails, and the
+    straight joint line to a clear IK member would cross an obstacle: the core follows the
+    planner's waypoints instead (before: given up 'stalled', 133 mm short). Checked apart from
+    the core: limits by finite differences, clearance by coal (planner_checks) from the set's
+    arrival on, the tip by the description's FK.
+    """
+    from planner_checks import min_clearance
+    from snake_planner.obstacles import load_scene, scene_path
+
+    scene = list(load_scene(scene_path('default')))
+    centre = np.array([0.19, 0.02, 0.13])
+    core = core_at(np.zeros(6))
+    core.command_target(centre, 0)
+    qs, reasons, t = [np.zeros(6)], [], 0
+    for k in range(3000):
+        t += DT_NS
+        if k == 20:
+            core.set_obstacles(scene)
+            arrived = len(qs)
+        s = step1(core, t)
+        if s is not None:
+            qs.append(s.q)
+            reasons.append(s.reason)
+        if core.idle and k > 30:
+            break
+    qs = np.array(qs)
+    assert core.idle and core.gave_up is None, reasons[-5:]
+    assert 'joint_space' in reasons
+    np.testing.assert_allclose(tip_position(MODEL, qs[-1]), centre, atol=2e-5)
+    check_limits(qs)
+    assert min_clearance(MODEL, qs[arrived:], scene)[0].min() >= MODEL.clearance_margin - 1e-9
