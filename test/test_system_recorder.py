@@ -213,3 +213,35 @@ def test_a_killed_recorder_leaves_its_complete_chunks_and_recover_finishes_them(
     ks = [m.header.stamp.nanosec for m in recovered]
     # 3000 JointStates are ~0.5 MB: with 16 KiB chunks all but the open chunk reached the disk
     assert ks == list(range(len(ks))) and 2500 <= len(ks) < 3000, len(ks)
+
+
+def test_a_stop_writes_what_the_readers_hold_but_no_callback_took(tmp_path):
+    """
+    finish() (the recorder's on_exit, at Ctrl-C) first takes what waits in its readers.
+
+    In process: the recorder subscribes, then its executor stops running it; 20 states are
+    published and acknowledged by its reader (DDS has them); finish() and both readers find
+    all 20 (before: none, the fresh-clone failure of the live-run test's late publisher).
+    """
+    from rclpy.parameter import Parameter
+    from snake_msgs_bridge.recorder import RecorderNode
+
+    out = tmp_path / 'held.mcap'
+    with Probe('recorder_stop_probe') as probe:
+        recorder = RecorderNode(context=probe.context, parameter_overrides=[
+            Parameter('topics', Parameter.Type.STRING_ARRAY, [topics.JOINT_STATES.name]),
+            Parameter('output', Parameter.Type.STRING, str(out))])
+        probe.add_node(recorder)
+        pub = probe.publisher(topics.JOINT_STATES)
+        assert probe.wait_for_subscribers(topics.JOINT_STATES)
+        probe.spin_for(0.2)
+        probe.executor.remove_node(recorder)   # no callback of it runs from here on
+        for k in range(20):
+            pub.publish(joint_state(k))
+        assert pub.wait_for_all_acked(Duration(seconds=5))
+        summary = recorder.finish()
+        recorder.destroy_node()
+    assert summary.counts.get('/joint_states') == 20, summary.counts
+    for msgs in (read_with_mcap(out), read_with_rosbags(out)):
+        assert [m.header.stamp.nanosec for m in msgs['/joint_states']] == [
+            time_to_ns(joint_state(k).header.stamp) % 1_000_000_000 for k in range(20)]

@@ -128,6 +128,7 @@ class RecorderNode(Node):
                                       metadata=meta)
         self._pending: list[str] = []
         self._raw_subscriptions = {}
+        self._writes = {}   # topic -> its write(data, info)
         known = {self.resolve_topic_name(n): types for n, types in _known_types().items()}
         by_name = {self.resolve_topic_name(t.name): t for t in topics.ALL_TOPICS}
         for name in self._wanted:
@@ -208,6 +209,7 @@ class RecorderNode(Node):
             self.destroy_subscription(sub)
             raise
         self._raw_subscriptions[name] = sub
+        self._writes[name] = write
 
     def _discover(self) -> None:
         """Subscribe to pending topics that now have a publisher (its type and QoS)."""
@@ -255,8 +257,20 @@ class RecorderNode(Node):
                 self._recording_sentence(), 'ok', matched))
 
     def finish(self) -> RecordingSummary:
-        """Stop recording and close the file (idempotent); returns the summary."""
-        for sub in self._raw_subscriptions.values():
+        """
+        Stop recording and close the file (idempotent); returns the summary.
+
+        What the readers hold but no callback took yet is written first: a sample DDS has
+        acknowledged was received, and a stop (Ctrl-C) right after it lost it (seen: the three
+        messages of a publisher that had waited for their acknowledgement).
+        """
+        for name, sub in self._raw_subscriptions.items():
+            with sub.handle:
+                for _ in range(_DRAIN_MAX):
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    self._writes[name](*taken)
             self.destroy_subscription(sub)
         self._raw_subscriptions.clear()
         return self.writer.finish()
