@@ -182,7 +182,10 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
                     commands[-1], MODEL.joint_names).velocity == 0.0)
                 assert len(stale_statuses(running)) == 1
                 breaks.append(len(commands))
-                values = plan(circle[::-1], timeout=2.0, wait_for=('stale_joint_states',))
+                # planner_node must discover the new robot_node itself (our probe did): a new
+                # participant's first announcements missed, Fast DDS' next comes 3 s later
+                # (seen: stale for 3.6 s in a fresh-clone run), hence 2 announcement periods
+                values = plan(circle[::-1], timeout=6.5, wait_for=('stale_joint_states',))
                 replanned_after = time.monotonic() - first_state
                 assert values['start'] == 'joint_states'
                 assert probe.spin_until(lambda: len(commands) > breaks[-1], 5.0)
