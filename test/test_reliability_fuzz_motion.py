@@ -119,8 +119,9 @@ def assert_safe_stream(messages, starts=np.empty((0, len(NAMES)))):
     """
     Check the command stream with the independent checker, one unbroken stream at a time.
 
-    A new stream begins at setpoint i only where a motion from rest at one of `starts`
-    (fresh_starts), begun after setpoint i - 1, can have reached it: within a_max dt^2 / 2 of
+    A new stream begins at setpoint i only after one at rest (i - 1: zero velocity) and only
+    where a motion from rest at one of `starts` (fresh_starts), begun after setpoint i - 1,
+    can have reached it: within a_max dt^2 / 2 of
     that start on every joint, dt the time between the two setpoints. That stream is checked
     from the start, put at rest at setpoint i - 1's time (the motion began no earlier); all
     else is checked as one stream.
@@ -130,7 +131,9 @@ def assert_safe_stream(messages, starts=np.empty((0, len(NAMES)))):
     for i in range(1, len(t)):
         reach = 0.5 * MODEL.acceleration_limit * (t[i] - t[i - 1]) ** 2 + 1e-12
         near = np.all(np.abs(starts - Q[i]) <= reach, axis=1)
-        if np.any(near) and not np.array_equal(Q[i], Q[i - 1]):
+        # the previous stream at rest (its motion ended or its stop did), the next from rest
+        if np.any(near) and not np.array_equal(Q[i], Q[i - 1]) \
+                and not np.any(messages[i - 1].velocity):
             begins.append((i, starts[np.argmax(near)]))
     violations = []
     for (a, q0), (b, _) in zip(begins, begins[1:] + [(len(t), None)]):

@@ -264,16 +264,21 @@ class RecorderNode(Node):
         acknowledged was received, and a stop (Ctrl-C) right after it lost it (seen: the three
         messages of a publisher that had waited for their acknowledgement).
         """
-        for name, sub in self._raw_subscriptions.items():
-            with sub.handle:
-                for _ in range(_DRAIN_MAX):
-                    taken = sub.handle.take_message(sub.msg_type, True)
-                    if taken is None:
-                        break
-                    self._writes[name](*taken)
-            self.destroy_subscription(sub)
-        self._raw_subscriptions.clear()
-        return self.writer.finish()
+        try:
+            for name, sub in self._raw_subscriptions.items():
+                with sub.handle:
+                    for _ in range(_DRAIN_MAX):
+                        taken = sub.handle.take_message(sub.msg_type, True)
+                        if taken is None:
+                            break
+                        self._writes[name](*taken)
+                self.destroy_subscription(sub)
+        except Exception as e:   # (e.g. the context shut down from outside): close the file
+            self.get_logger().warn(f'not all held messages written at the stop: {e}')
+        finally:
+            self._raw_subscriptions.clear()
+            summary = self.writer.finish()
+        return summary
 
 
 def parse_arguments(argv: list[str]) -> list[Parameter]:

@@ -582,6 +582,9 @@ class PlannerNode(Node):
                                                self.options, self.profile, self.plan_timeout)
         except PlanTimeout as e:
             self.get_logger().error(f'{e} (children replaced so far: {self._planner.restarts})')
+            if job.cancelled is not None and job.cancelled[0] != 'superseded':
+                return True   # cancelled: reported as such
+            job.cancelled = None   # superseded meanwhile: as for a planning failure, this is it
             self._job_error(job, 'planning_timeout', f'refused: {e}',
                             {'plan_timeout_s': e.timeout_s, **extra})
             return True

@@ -459,7 +459,7 @@ class TeleopCore:
             if kind is None:
                 self._plan = plan
                 jl.speed, jl.lam = (l_new - jl.lam) / dt, l_new
-                if l_new >= 1.0 and not len(plan) and self._joint_path:
+                if l_new >= 1.0 and not len(plan) and self._joint_path and not jl.stop:
                     # at rest at a waypoint of the planned path: on to the next, from rest
                     self._joint = JointLine(q_c, self._joint_path.pop(0), self.config)
                 elif l_new >= 1.0 and not len(plan):

@@ -141,7 +141,7 @@ class TeleopNode(Node):
         self._last_status_ns = 0
         self._last_message = ''
         self._obstacles_known = False   # a valid /snake/obstacles set has arrived
-        self._obstacle_wait_reported = False
+        self._obstacle_wait_ns: int | None = None   # when a motion began waiting for the set
         self._angular_reported = self._orientation_reported = False
 
         # a deeper writer history than the topic's 10 (depth is no part of QoS matching):
@@ -294,19 +294,27 @@ class TeleopNode(Node):
         is up, its latched set not yet here), a motion does not start: planned without the
         obstacles, a target's line and guide could lead the tip where the set, arriving a
         moment later, blocks it (seen: the tip stopped short, 'stalled', 110-130 mm from the
-        goal). WARN 'no_obstacles' once. With no publisher the motion starts without
-        obstacles, as before; a motion already running goes on (its checks take the set when
-        it comes).
+        goal). WARN 'no_obstacles' when the wait begins; after OBSTACLE_WAIT_S without a
+        valid set (a publisher whose sets are rejected, or one that sent before we
+        subscribed and keeps no history) the motion starts without obstacles, said once
+        (WARN 'no_obstacles' again) and never held again. With no publisher the motion starts
+        without obstacles, as before; a motion already running goes on (its checks take the
+        set when it comes).
         """
-        if self._obstacles_known or not self.core.idle \
-                or not self.core.wants_motion(self._now_ns()) \
+        now = self._now_ns()
+        if self._obstacles_known or not self.core.idle or not self.core.wants_motion(now) \
                 or self.count_publishers(topics.OBSTACLES.name) == 0:
             return False
-        if not self._obstacle_wait_reported:
-            self._obstacle_wait_reported = True
+        if self._obstacle_wait_ns is None:
+            self._obstacle_wait_ns = now
             self._report(WARN, 'no_obstacles', f'a command waits for {topics.OBSTACLES.name}: '
                          'a publisher is in the graph, no obstacle set has arrived yet')
-        return True
+        if now - self._obstacle_wait_ns < OBSTACLE_WAIT_S * 1e9:
+            return True
+        self._obstacles_known = True   # waited long enough: from here on as without a publisher
+        self._report(WARN, 'no_obstacles', f'no valid {topics.OBSTACLES.name} set after '
+                     f'{OBSTACLE_WAIT_S:g} s: moving without obstacles')
+        return False
 
     def _on_timer(self) -> None:
         if self._waiting_for_obstacles():
@@ -355,6 +363,9 @@ class TeleopNode(Node):
             return ('stopped on the line: ' if at_rest else 'slowed on the line: ') \
                 + _LINE_LIMITS[reason]
         return _MESSAGES.get(reason, reason)
+
+
+OBSTACLE_WAIT_S = 5.0   # longest hold of a motion for the first obstacle set (s)
 
 
 def _stopped_short(reason: str) -> str:

@@ -208,6 +208,26 @@ def test_a_target_waits_for_the_first_obstacle_set_while_a_publisher_is_up(rig):
     assert status_values(statuses[1])['reason'] == 'planning'
 
 
+def test_a_publisher_that_sends_no_set_holds_a_target_only_obstacle_wait_s(rig):
+    from snake_planner.teleop_node import OBSTACLE_WAIT_S
+    probe, states, statuses, commands = rig
+    probe.publisher(topics.OBSTACLES)   # in the graph, never sends a set
+    assert probe.spin_until(lambda: probe.node.count_publishers(topics.OBSTACLES.name) >= 1,
+                            timeout=5.0)
+    target = PointStamped()
+    target.header.frame_id = 'base_link'
+    target.point.x, target.point.y, target.point.z = (float(v) for v in START_TIP
+                                                      + [-0.004, 0.003, 0.002])
+    probe.publish(topics.TELEOP_TARGET, target)
+    assert probe.spin_until(lambda: commands and len(statuses) >= 3,
+                            timeout=OBSTACLE_WAIT_S + 5.0)
+    reasons = [status_values(s)['reason'] for s in statuses]
+    assert reasons[:3] == ['no_obstacles', 'no_obstacles', 'planning'], reasons
+    held = (time_to_ns(statuses[1].header.stamp) - time_to_ns(statuses[0].header.stamp)) * 1e-9
+    assert OBSTACLE_WAIT_S <= held < OBSTACLE_WAIT_S + 1.0, held
+    assert 'moving without obstacles' in statuses[1].status[0].message
+
+
 def test_timeout_stops_the_robot(rig):
     probe, states, statuses, commands = rig
     stream(probe, Twist(linear=Vector3(z=-0.01)), 0.4)
