@@ -90,7 +90,7 @@ def pytest_collection_finish(session):
     them took 150-240 ms here idle and about 1 s on a loaded machine, stalling every thread
     of the process: a node under test in it (and the probe's fake robot) fell silent for
     longer than a joint_state_timeout. The node executables freeze their start-up the same
-    way (planner_node's started_for_streaming, ik_node).
+    way (snake_msgs_bridge.spin.spin_node).
     """
     gc.freeze()
 

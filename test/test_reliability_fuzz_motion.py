@@ -96,6 +96,12 @@ def stream_arrays(messages):
     return t, np.array([joint_state_to_arrays(m, NAMES).position for m in messages])
 
 
+def planned(statuses) -> list:
+    """Return the plan answers (OK 'ok' or 'replanned'): one trajectory each, in order."""
+    return [s for s in statuses
+            if status_level(s) == OK and status_values(s)['reason'] in ('ok', 'replanned')]
+
+
 def fresh_starts(h) -> np.ndarray:
     """
     First positions (k, n) of the motions planner_node started from the robot's state.
@@ -107,10 +113,8 @@ def fresh_starts(h) -> np.ndarray:
     where the robot rests, which is no step for the robot. Trajectories and plan answers are
     published in the same order.
     """
-    plans = [s for s in h.statuses if status_level(s) == OK and status_values(s)[
-        'reason'] in ('ok', 'replanned')]
     starts = [joint_trajectory_to_arrays(traj, NAMES).positions[0]
-              for traj, plan in zip(h.trajectories, plans)
+              for traj, plan in zip(h.trajectories, planned(h.statuses))
               if status_values(plan).get('start') == 'joint_states']
     return np.array(starts).reshape(-1, len(NAMES))
 
@@ -121,10 +125,9 @@ def assert_safe_stream(messages, starts=np.empty((0, len(NAMES)))):
 
     A new stream begins at setpoint i only after one at rest (i - 1: zero velocity) and only
     where a motion from rest at one of `starts` (fresh_starts), begun after setpoint i - 1,
-    can have reached it: within a_max dt^2 / 2 of
-    that start on every joint, dt the time between the two setpoints. That stream is checked
-    from the start, put at rest at setpoint i - 1's time (the motion began no earlier); all
-    else is checked as one stream.
+    can have reached it: within a_max dt^2 / 2 of that start on every joint, dt the time
+    between the two setpoints. That stream is checked from the start, put at rest at setpoint
+    i - 1's time (the motion began no earlier); all else is checked as one stream.
     """
     t, Q = stream_arrays(messages)
     begins = [(0, None)]   # (setpoint a stream begins at, the rest position it begins from)
@@ -450,8 +453,7 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
                 answers[0])['reason'] == 'ok', (answers, f)
         assert len(follow_ups) <= 1, follow_ups   # obstacles never change here: no re-plan
     assert sum(map(request_bad, sent.values())) > len(sent) // 4
-    plans = [s for s in h.statuses if status_level(s) == OK and status_values(s)[
-        'reason'] in ('ok', 'replanned')]
+    plans = planned(h.statuses)
     # a burst's newer request supersedes an older one still waiting: fewer plans than requests
     superseded = [s for s in h.statuses if status_values(s)['reason'] == 'superseded']
     # (the requests are random: 20-63 of these in runs at load 1-5, 10 at load 8; the floor
@@ -488,7 +490,7 @@ def test_planner_commands_stay_continuous_through_bursts_of_requests(planner):
         # the next burst pre-empts a running motion (none may run if all ten were refused)
         h.probe.spin_until(lambda: len(h.commands) >= streamed + 3, 1.0)
     assert h.probe.spin_until(lambda: len(h.commands) > 100, 15.0)
-    plans = sum(status_level(s) == OK and status_values(s)['reason'] == 'ok' for s in h.statuses)
+    plans = len(planned(h.statuses))
     assert h.probe.spin_until(lambda: len(h.trajectories) >= plans, 10.0)
     assert_safe_stream(h.commands, fresh_starts(h))
 

@@ -19,7 +19,6 @@ snake_msgs_bridge.backlog.RequestBacklog (its docstring states the guarantees): 
 from __future__ import annotations
 
 import array
-import gc
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -253,23 +252,11 @@ class IkNode(Node):
             throttle_duration_sec=1.0)
 
 
-def started(**kwargs) -> IkNode:
-    """
-    Build the node and freeze the start-up's objects out of the garbage collector.
-
-    The executable's start-up. A full collection scans every object of the process: with
-    the start-up's (numba, pinocchio, rclpy) it took 54-180 ms in ik_node on the loaded
-    2-core machine, long enough to delay every request arriving meanwhile at 1000/s.
-    After gc.freeze() only objects made later are scanned (the start-up's garbage, if
-    any, is kept).
-    """
-    node = IkNode(**kwargs)
-    gc.freeze()
-    return node
-
-
 def main(args=None) -> None:
-    spin_node(started, args, logger_name='ik_node')
+    # spin_node freezes the start-up's objects out of the garbage collector: with them in, a
+    # full collection took 54-180 ms here on the loaded 2-core machine, delaying every
+    # request arriving meanwhile at 1000/s
+    spin_node(IkNode, args, logger_name='ik_node')
 
 
 if __name__ == '__main__':

@@ -192,13 +192,7 @@ class RecorderNode(Node):
             write(data, info)
             # drain what else is queued on this topic in one go: the executor's cost per
             # callback, not the writing, limits a Python recorder's throughput
-            sub = self._raw_subscriptions[name]
-            with sub.handle:
-                for _ in range(_DRAIN_MAX):
-                    taken = sub.handle.take_message(sub.msg_type, True)
-                    if taken is None:
-                        break
-                    write(*taken)
+            self._take_held(name)
 
         sub = self.create_subscription(topics.message_class(type_name), name, on_message, profile,
                                        raw=True)
@@ -210,6 +204,16 @@ class RecorderNode(Node):
             raise
         self._raw_subscriptions[name] = sub
         self._writes[name] = write
+
+    def _take_held(self, name: str) -> None:
+        """Write up to _DRAIN_MAX samples waiting in `name`'s reader (taken, not spun)."""
+        sub, write = self._raw_subscriptions[name], self._writes[name]
+        with sub.handle:
+            for _ in range(_DRAIN_MAX):
+                taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    break
+                write(*taken)
 
     def _discover(self) -> None:
         """Subscribe to pending topics that now have a publisher (its type and QoS)."""
@@ -266,12 +270,7 @@ class RecorderNode(Node):
         """
         try:
             for name, sub in self._raw_subscriptions.items():
-                with sub.handle:
-                    for _ in range(_DRAIN_MAX):
-                        taken = sub.handle.take_message(sub.msg_type, True)
-                        if taken is None:
-                            break
-                        self._writes[name](*taken)
+                self._take_held(name)
                 self.destroy_subscription(sub)
         except Exception as e:   # (e.g. the context shut down from outside): close the file
             self.get_logger().warn(f'not all held messages written at the stop: {e}')

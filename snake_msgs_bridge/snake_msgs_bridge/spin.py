@@ -228,7 +228,8 @@ def spin_node(make_node: Callable[
         # the start-up's objects (every import, the node) out of the garbage collector: a
         # full collection then scans only what was made later. With them in, one pass
         # stalled every thread of the process (idle machine: teleop_node 146 000 objects
-        # 90 ms, robot_node 37 000 20 ms; planner_node and ik_node froze theirs already)
+        # 90 ms, robot_node 37 000 20 ms; loaded: ik_node 54-180 ms, planner_node's stream
+        # 100 ms). No gc.collect() first: it took 0.2-3 s on the loaded test machine.
         gc.freeze()
         spin_until_stopped(executor, stop, node=node)
         if stop.requested:

@@ -64,7 +64,6 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
 from __future__ import annotations
 
 import dataclasses
-import gc
 import sys
 import threading
 import time
@@ -786,13 +785,13 @@ def started_for_streaming(**kwargs) -> PlannerNode:
     full garbage collection (up to 100 ms with every object of the start-up in the
     oldest generation; it runs in whichever thread allocates) and a GIL or DDS lock held
     by a thread of this process that the OS descheduled. So the start-up's objects are
-    frozen out of the collector (gc.freeze: only objects made later are ever scanned; the
-    start-up's garbage, if any, is kept); with the read-only parameter thread_nice < 0
-    the other threads get that nice value (stream.favour_threads) where allowed. Not done
-    for a node built inside another process (tests), whose threads are not its own.
+    frozen out of the collector (spin_node's gc.freeze, right after this: only objects made
+    later are ever scanned; the start-up's garbage, if any, is kept); with the read-only
+    parameter thread_nice < 0 the other threads get that nice value (stream.favour_threads)
+    where allowed. Not done for a node built inside another process (tests), whose threads
+    are not its own.
     """
     node = PlannerNode(**kwargs)
-    gc.freeze()   # (no gc.collect() first: it took 0.2-3 s on the loaded test machine)
     if node.thread_nice != 0:
         favoured = favour_threads(int(node.thread_nice))
         node.get_logger().info(f'{favoured} threads at nice {node.thread_nice}; the stream '

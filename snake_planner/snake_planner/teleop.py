@@ -80,6 +80,7 @@ _FRACTIONS = (1.0, 0.85, 0.6, 0.4, 0.25, 0.12, 0.05, 0.02, 1e-2, 3e-3, 1e-3, 3e-
 _MAX_CATCH_UP = 500        # grid cycles caught up while moving (a longer stall skips ahead);
 #                            at rest a late call skips ahead at once (no burst of setpoints)
 _RESYNC_TIME = 5e-3        # s: see set_joint_state
+_ALONG = np.linspace(0.0, 1.0, 64)[:, None]   # where a straight joint line's clearance is checked
 _KINK = 0.5                # a direction change re-anchors while moving if dv <= this * a dt
 _SLOW_KINDS = ('velocity', 'acceleration', 'tip_speed', 'line')   # checks that only slow a step
 
@@ -578,12 +579,6 @@ class TeleopCore:
         J = tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
         return float(np.linalg.svd(J, compute_uv=False)[-1]) < 0.02
 
-    def _joint_line_clear(self, a: np.ndarray, b: np.ndarray, samples: int = 64) -> bool:
-        """Tell whether the straight joint line a -> b keeps the margin at `samples` points."""
-        margin = self.config.margin
-        Q = a + np.linspace(0.0, 1.0, samples)[:, None] * (b - a)
-        return bool(np.all(self.world.clearance(Q, cap=margin + 1e-3).distance >= margin))
-
     def _planned_path(self) -> list[np.ndarray] | None:
         """
         Joint waypoints (after q) to the goal from planner_node's planner, or None.
@@ -628,8 +623,8 @@ class TeleopCore:
         if np.allclose(q_g, self.q, rtol=0.0, atol=1e-12):
             return
         path = [q_g]
-        if score is not None and not self._joint_line_clear(self.q, q_g):
-            path = self._planned_path() or path
+        if score is not None and np.any(score(self.q + _ALONG * (q_g - self.q))):
+            path = self._planned_path() or path   # the straight line breaks the margin
         self._joint = JointLine(self.q, path[0], self.config)
         self._joint_path = path[1:]
         self._line = None

@@ -140,7 +140,7 @@ class TeleopNode(Node):
         self._set_status_period(p['status_period'])
         self._last_status_ns = 0
         self._last_message = ''
-        self._obstacles_known = False   # a valid /snake/obstacles set has arrived
+        self._hold_for_obstacles = True   # until the first valid set, or the wait's end
         self._obstacle_wait_ns: int | None = None   # when a motion began waiting for the set
         self._angular_reported = self._orientation_reported = False
 
@@ -276,8 +276,8 @@ class TeleopNode(Node):
             self._reject(topics.OBSTACLES.name, e)
             return
         self.core.set_obstacles(obstacles)
-        if not self._obstacles_known:
-            self._obstacles_known = True
+        if self._hold_for_obstacles:
+            self._hold_for_obstacles = False
             self._wake()   # a motion held for the first set starts now
 
     # --- the control cycle -----------------------------------------------------------------
@@ -302,7 +302,7 @@ class TeleopNode(Node):
         set when it comes).
         """
         now = self._now_ns()
-        if self._obstacles_known or not self.core.idle or not self.core.wants_motion(now) \
+        if not self._hold_for_obstacles or not self.core.idle or not self.core.wants_motion(now) \
                 or self.count_publishers(topics.OBSTACLES.name) == 0:
             return False
         if self._obstacle_wait_ns is None:
@@ -311,7 +311,7 @@ class TeleopNode(Node):
                          'a publisher is in the graph, no obstacle set has arrived yet')
         if now - self._obstacle_wait_ns < OBSTACLE_WAIT_S * 1e9:
             return True
-        self._obstacles_known = True   # waited long enough: from here on as without a publisher
+        self._hold_for_obstacles = False   # waited long enough: from here on never again
         self._report(WARN, 'no_obstacles', f'no valid {topics.OBSTACLES.name} set after '
                      f'{OBSTACLE_WAIT_S:g} s: moving without obstacles')
         return False

@@ -10,6 +10,7 @@ A child that never answers is dumped (its stacks on its stderr), killed and repl
 the caller's timeout passes, and the next plan is served.
 """
 import json
+import multiprocessing
 import os
 import subprocess
 import sys
@@ -77,15 +78,17 @@ def test_a_hung_child_is_dumped_replaced_and_the_next_plan_is_served(monkeypatch
     # the child is forked from this process: it runs the patched planning.plan
     monkeypatch.setattr(planning, 'plan', _stuck_plan(planning.plan))
     model = default_model()
+    before = set(multiprocessing.active_children())
     proc = PlanProcess(None, 0.002, PlannerOptions(), 'stop_at_via_points')
     try:
-        first = proc._proc.pid
+        first, = (p.pid for p in multiprocessing.active_children() if p not in before)
         t0 = time.monotonic()
         with pytest.raises(PlanTimeout) as e:
             proc.plan((), np.zeros(6), np.array([[123.0, 0.0, 0.0]]), 0.002, PlannerOptions(),
                       'stop_at_via_points', timeout_s=2.0)
         assert 2.0 <= time.monotonic() - t0 < 10.0 and e.value.timeout_s == 2.0
-        assert proc.restarts == 1 and proc._proc.pid != first
+        assert proc.restarts == 1 and [p.pid for p in multiprocessing.active_children()
+                                       if p not in before and p.pid != first]
         with pytest.raises(ProcessLookupError):
             os.kill(first, 0)   # the stuck child is gone (reaped)
         # where it was stuck: faulthandler's dump on the child's stderr

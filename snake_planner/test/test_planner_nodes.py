@@ -154,7 +154,7 @@ class FakeRobot:
     """
 
     def __init__(self, probe, q0, period=0.02):
-        self.probe, self.q, self.alive, self.last_ns = probe, np.array(q0, dtype=float), True, None
+        self.q, self.alive, self.last_ns = np.array(q0, dtype=float), True, None
         self.node = Node('fake_robot', context=probe.context)
         self.node.create_subscription(topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
                                       self._follow, topics.JOINT_COMMAND.qos)
@@ -196,7 +196,7 @@ def _start_planner(probe, q0=np.zeros(6), **params):
         topics.JOINT_STATES) and probe.wait_for_subscribers(
         topics.PLAN_REQUEST)
     robot = FakeRobot(probe, q0)
-    # as planner_node's executable does after its start-up (started_for_streaming): else a
+    # as every executable does after its start-up (snake_msgs_bridge.spin.spin_node): else a
     # full garbage collection of this process (every test module's imports; 150-240 ms here
     # idle, about 1 s on a loaded machine) stalls every thread, the robot's states too
     gc.freeze()

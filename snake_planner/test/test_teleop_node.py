@@ -186,9 +186,13 @@ def test_an_unreachable_goal_ends_warn_unreachable_and_stays(rig):
     check_status_stream(statuses, commands)
 
 
-def test_a_target_waits_for_the_first_obstacle_set_while_a_publisher_is_up(rig):
-    probe, states, statuses, commands = rig
-    probe.publisher(topics.OBSTACLES)   # an obstacle source in the graph, no set sent yet
+def target_with_a_silent_obstacle_source(probe):
+    """
+    Put an obstacle publisher in the graph that sends no set; command a target near the start.
+
+    Returns the goal (3,) m in base_link.
+    """
+    probe.publisher(topics.OBSTACLES)
     assert probe.spin_until(lambda: probe.node.count_publishers(topics.OBSTACLES.name) >= 1,
                             timeout=5.0)
     goal = START_TIP + [-0.004, 0.003, 0.002]
@@ -196,6 +200,12 @@ def test_a_target_waits_for_the_first_obstacle_set_while_a_publisher_is_up(rig):
     target.header.frame_id = 'base_link'
     target.point.x, target.point.y, target.point.z = (float(v) for v in goal)
     probe.publish(topics.TELEOP_TARGET, target)
+    return goal
+
+
+def test_a_target_waits_for_the_first_obstacle_set_while_a_publisher_is_up(rig):
+    probe, states, statuses, commands = rig
+    goal = target_with_a_silent_obstacle_source(probe)
     assert probe.spin_until(lambda: statuses, timeout=5.0)
     probe.spin_for(0.5)
     assert [(status_values(s)['reason'], status_level(s)) for s in statuses] == [
@@ -211,14 +221,7 @@ def test_a_target_waits_for_the_first_obstacle_set_while_a_publisher_is_up(rig):
 def test_a_publisher_that_sends_no_set_holds_a_target_only_obstacle_wait_s(rig):
     from snake_planner.teleop_node import OBSTACLE_WAIT_S
     probe, states, statuses, commands = rig
-    probe.publisher(topics.OBSTACLES)   # in the graph, never sends a set
-    assert probe.spin_until(lambda: probe.node.count_publishers(topics.OBSTACLES.name) >= 1,
-                            timeout=5.0)
-    target = PointStamped()
-    target.header.frame_id = 'base_link'
-    target.point.x, target.point.y, target.point.z = (float(v) for v in START_TIP
-                                                      + [-0.004, 0.003, 0.002])
-    probe.publish(topics.TELEOP_TARGET, target)
+    target_with_a_silent_obstacle_source(probe)
     assert probe.spin_until(lambda: commands and len(statuses) >= 3,
                             timeout=OBSTACLE_WAIT_S + 5.0)
     reasons = [status_values(s)['reason'] for s in statuses]
