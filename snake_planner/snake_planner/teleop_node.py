@@ -179,8 +179,10 @@ class TeleopNode(Node):
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def _report(self, level: int, reason: str, message: str, **values) -> None:
-        stamp = self._now_ns()
+    def _report(self, level: int, reason: str, message: str, stamp: int | None = None,
+                **values) -> None:
+        """Publish a status stamped ``stamp`` (ns; default now) and remember it."""
+        stamp = self._now_ns() if stamp is None else stamp
         self._last_status_ns, self._last_message = stamp, message
         self._status_pub.publish(make_status(self.get_name(), stamp, level, message, reason,
                                              values,
@@ -308,12 +310,13 @@ class TeleopNode(Node):
         if self._obstacle_wait_ns is None:
             self._obstacle_wait_ns = now
             self._report(WARN, 'no_obstacles', f'a command waits for {topics.OBSTACLES.name}: '
-                         'a publisher is in the graph, no obstacle set has arrived yet')
+                         'a publisher is in the graph, no obstacle set has arrived yet',
+                         stamp=now)
         if now - self._obstacle_wait_ns < OBSTACLE_WAIT_S * 1e9:
             return True
         self._hold_for_obstacles = False   # waited long enough: from here on never again
         self._report(WARN, 'no_obstacles', f'no valid {topics.OBSTACLES.name} set after '
-                     f'{OBSTACLE_WAIT_S:g} s: moving without obstacles')
+                     f'{OBSTACLE_WAIT_S:g} s: moving without obstacles', stamp=now)
         return False
 
     def _on_timer(self) -> None:
