@@ -155,3 +155,36 @@ def recordings_are_readable(request):
     for file in files:
         bag = file.parent if (file.parent / 'metadata.yaml').is_file() else file
         check_recording(bag)
+
+
+def _kernel_compiles() -> dict:
+    """Numba kernels of our modules compiled in this process (not loaded from the cache)."""
+    from numba.core.registry import CPUDispatcher   # imported by the kernels, if any loaded
+    compiled = {}
+    for name, module in list(sys.modules.items()):
+        if not name.startswith('snake_') or module is None:
+            continue
+        for attr, value in list(vars(module).items()):
+            if isinstance(value, CPUDispatcher) and value.__module__ == name:
+                misses = sum(value.stats.cache_misses.values())
+                if misses:
+                    compiled[f'{name}.{attr}'] = misses
+    return compiled
+
+
+@pytest.fixture(autouse=True, scope='module')
+def kernels_come_from_the_cache():
+    """
+    Fail a test module whose calls compiled a kernel that `./snake setup` had not compiled.
+
+    Every kernel signature a caller can reach is compiled ahead (setup's warm-up); one more
+    (a read-only or non-contiguous array, another dtype) would be compiled inside a request,
+    about 20 s. The check counts numba's cache misses of our modules' dispatchers.
+    """
+    before = _kernel_compiles() if 'numba' in sys.modules else {}
+    yield
+    if 'numba' not in sys.modules:
+        return
+    after = _kernel_compiles()
+    new = {k: n - before.get(k, 0) for k, n in after.items() if n > before.get(k, 0)}
+    assert not new, f'kernels compiled at run time, not by ./snake setup: {new}'

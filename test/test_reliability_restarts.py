@@ -150,13 +150,19 @@ def test_kill_9_each_node_during_a_planner_run(start_node):
                 assert TIMEOUT < stale_age
             pkg, params = STACK[name]
             # the killed node lingers in the graph until its lease runs out: the new one is
-            # up when one more node of that name is listed
-            ghosts = probe.node.get_node_names().count(name)
+            # up when one more node of that name is listed than the fewest seen since the kill
+            # (the ghost may leave while we wait)
+            listed = [probe.node.get_node_names().count(name)]
+
+            def new_node_listed():
+                listed.append(probe.node.get_node_names().count(name))
+                return listed[-1] > min(listed)
+
             spawned, spawned_wall_ns = time.monotonic(), time.time_ns()
             procs[name] = start_node(pkg, name, params=params)
-            assert probe.spin_until(lambda: probe.node.get_node_names().count(name) > ghosts,
-                                    30.0), \
-                procs[name].output()
+            assert probe.spin_until(new_node_listed, 30.0), (
+                f'{name} restarted, not listed: counts {listed[0]} at the kill, then '
+                f'{sorted(set(listed))}, alive {procs[name].alive()}', procs[name].output())
             seen = time.monotonic()
             if name in ('obstacle_node', 'description_node'):
                 topic = topics.OBSTACLES if name == 'obstacle_node' else topics.ROBOT_DESCRIPTION

@@ -315,8 +315,11 @@ class IkSolver:
         P, S, n = batch_inputs(self.chain, targets, seeds)
         held = check_insertion(self.chain, insertion)
         w, wa = batch_weights(self, weights)
-        P = np.ascontiguousarray(P, dtype=float)
-        S = np.ascontiguousarray(S, dtype=float)
+        # C-contiguous and writeable: the kernel is compiled ahead (./snake setup) for these
+        # layouts only; a read-only view (a broadcast seed of 0 or 1 row, a caller's frozen
+        # array) would compile another specialisation (~20 s) inside the request
+        P = np.require(P, float, ['C_CONTIGUOUS', 'WRITEABLE'])
+        S = np.require(S, float, ['C_CONTIGUOUS', 'WRITEABLE'])
         out = np.empty((n, C.ROW))
         args = (self._cv, wa, held is not None, 0.0 if held is None else held, self._grid)
         threads = min(self.threads, n // PARALLEL_MIN_ROWS)
