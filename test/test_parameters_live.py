@@ -239,6 +239,10 @@ def test_robot_node_velocity_timeout(rig):
         assert abs(_settled(probe, states, 1)) < 1e-9
         cmd = arrays_to_joint_state(NAMES, np.zeros(6), np.array([0, v, 0, 0, 0, 0.0]), stamp_ns=2)
         probe.publish(topics.JOINT_COMMAND, cmd)
+        # moving first (a loaded machine can hold the command or the states back longer than
+        # the coast), then still where the coast ended
+        assert probe.spin_until(lambda: abs(joint_state_to_arrays(
+            states[-1], NAMES).position[1]) > 1e-4, 10.0)
         probe.spin_for(timeout_s + 0.1)
         return _settled(probe, states, 1)
 
