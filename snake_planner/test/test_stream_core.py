@@ -138,6 +138,7 @@ threads = [threading.Thread(target=real_time), threading.Thread(target=done.wait
 for t in threads:
     t.start()
 ready.wait()
+nice = os.nice(0)   # inherited, before favour_threads changes it
 changed = favour_threads()
 rows = []
 for tid in os.listdir('/proc/self/task'):
@@ -147,7 +148,7 @@ for tid in os.listdir('/proc/self/task'):
 done.set()
 for t in threads:
     t.join()
-print(json.dumps({'rt': rt, 'changed': changed, 'rows': rows}))
+print(json.dumps({'rt': rt, 'changed': changed, 'rows': rows, 'nice': nice}))
 """
 
 
@@ -163,12 +164,13 @@ def test_favour_threads_renices_every_thread_but_the_real_time_one():
                                     text=True, timeout=60, check=True).stdout)
     rt_tid, rt_ok, rows = out['rt']['tid'], out['rt']['ok'], out['rows']
     allowed = os.geteuid() == 0 or rt_ok   # CAP_SYS_NICE allows both
+    inherited = out['nice']   # the test process's nice value (./snake test may run it niced)
     assert len(rows) >= 3   # the main thread, the real-time one, a plain one
     for tid, nice, policy in rows:
         if tid == rt_tid and rt_ok:
-            assert (policy, nice) == (os.SCHED_FIFO, 0)   # left as it was
+            assert (policy, nice) == (os.SCHED_FIFO, inherited)   # left as it was
         elif allowed:
             assert (policy, nice) == (os.SCHED_OTHER, -20), (tid, nice, policy)
         else:
-            assert nice == 0
+            assert nice == inherited
     assert out['changed'] == (len(rows) - int(rt_ok) if allowed else 0)
