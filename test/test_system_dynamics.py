@@ -124,7 +124,8 @@ def test_robot_node_rates_over_10_s_from_stamps(start_node):
                            remaps={topics.JOINT_STATES.name: _states_topic(p).name})
              for p, r in rates.items()}
     with Probe('robot_rate_probe') as probe:
-        boxes = {p: probe.subscribe(_states_topic(p)) for p in rates}
+        # deep histories: the published rate is measured, not what a loaded probe kept up with
+        boxes = {p: probe.subscribe(_states_topic(p), depth=5000) for p in rates}
 
         def span(box):
             return ((time_to_ns(box[-1].header.stamp) - time_to_ns(box[0].header.stamp)) * 1e-9

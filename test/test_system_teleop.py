@@ -16,7 +16,6 @@ import time
 from geometry_msgs.msg import PointStamped, Twist, Vector3
 import numpy as np
 import pytest
-from rclpy.qos import QoSProfile
 from snake_description import default_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.diagnostics import status_values
@@ -49,20 +48,12 @@ def worst_speed(checker, msgs):
     return float((np.linalg.norm(np.diff(tips, axis=0), axis=1) / np.diff(t)).max())
 
 
-def deep_subscribe(probe, topic):
-    box = []
-    qos = QoSProfile(depth=1000, history=topic.qos.history, reliability=topic.qos.reliability,
-                     durability=topic.qos.durability)
-    probe.node.create_subscription(topic.msg_class, topic.name, box.append, qos)
-    return box
-
-
 def rig(start_node, probe, scene=None):
     robot = start_node('snake_dynamics', 'robot_node')
     teleop = start_node('snake_planner', 'teleop_node')
     # deep histories: a loaded machine may deliver bursts (nothing may be lost to the check)
-    states, commands = deep_subscribe(probe, topics.JOINT_STATES), deep_subscribe(
-        probe, topics.JOINT_COMMAND)
+    states = probe.subscribe(topics.JOINT_STATES, depth=1000)
+    commands = probe.subscribe(topics.JOINT_COMMAND, depth=1000)
     statuses = probe.subscribe(topics.TELEOP_STATUS)
     obstacles = probe.subscribe(topics.OBSTACLES)
     if scene is not None:

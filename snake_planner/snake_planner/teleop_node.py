@@ -164,8 +164,9 @@ class TeleopNode(Node):
         self._reader = JointStateReader(self.model.joint_names)
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
                                  self._on_joint_state, topics.JOINT_STATES.qos, raw=True)
-        self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
-                                 self._on_obstacles, topics.OBSTACLES.qos)
+        self._obstacles_sub = self.create_subscription(
+            topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles,
+            topics.OBSTACLES.qos)
         # the cycle runs while something is commanded; idle, the timer is cancelled and an
         # input wakes it (no work on the clock while nothing is commanded)
         self._timer = self.create_timer(1.0 / p['rate_hz'], self._on_timer)
@@ -292,7 +293,7 @@ class TeleopNode(Node):
         """
         Hold a motion from rest until the first obstacle set, while someone publishes one.
 
-        Before any valid /snake/obstacles, with a publisher of it in the graph (obstacle_node
+        Before any valid /snake/obstacles, with a publisher of it known (obstacle_node
         is up, its latched set not yet here), a motion does not start: planned without the
         obstacles, a target's line and guide could lead the tip where the set, arriving a
         moment later, blocks it (seen: the tip stopped short, 'stalled', 110-130 mm from the
@@ -305,7 +306,7 @@ class TeleopNode(Node):
         """
         now = self._now_ns()
         if not self._hold_for_obstacles or not self.core.idle or not self.core.wants_motion(now) \
-                or self.count_publishers(topics.OBSTACLES.name) == 0:
+                or not self._obstacle_source_known():
             return False
         if self._obstacle_wait_ns is None:
             self._obstacle_wait_ns = now
@@ -318,6 +319,18 @@ class TeleopNode(Node):
         self._report(WARN, 'no_obstacles', f'no valid {topics.OBSTACLES.name} set after '
                      f'{OBSTACLE_WAIT_S:g} s: moving without obstacles', stamp=now)
         return False
+
+    def _obstacle_source_known(self) -> bool:
+        """
+        Tell whether a publisher of /snake/obstacles is known: matched or in the graph.
+
+        Both, because each can lag the other on a loaded machine: the subscription's matched
+        publishers come from DDS discovery, the graph from the ROS discovery topic (seen: the
+        data path matched, the graph still without obstacle_node, so a motion started without
+        the set and drove the links into the obstacle that came 1 s later).
+        """
+        return self._obstacles_sub.get_publisher_count() > 0 \
+            or self.count_publishers(topics.OBSTACLES.name) > 0
 
     def _on_timer(self) -> None:
         if self._waiting_for_obstacles():

@@ -13,6 +13,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
 from ..topics import Topic
 
@@ -42,10 +43,19 @@ class Probe:
     def add_node(self, node: Node) -> None:
         self.executor.add_node(node)
 
-    def subscribe(self, topic: Topic) -> list:
-        """Collect every message of `topic` into the returned (live) list."""
+    def subscribe(self, topic: Topic, depth: int | None = None) -> list:
+        """
+        Collect every message of `topic` into the returned (live) list.
+
+        depth: a deeper history than the topic's own (its reliability and durability kept),
+        so that a loaded test process taking bursts late loses none of a fast stream.
+        """
         box = self.received.setdefault(topic.name, [])
-        self.node.create_subscription(topic.msg_class, topic.name, box.append, topic.qos)
+        qos = topic.qos
+        if depth is not None:
+            qos = QoSProfile(depth=depth, history=qos.history, reliability=qos.reliability,
+                             durability=qos.durability)
+        self.node.create_subscription(topic.msg_class, topic.name, box.append, qos)
         return box
 
     def publisher(self, topic: Topic):
