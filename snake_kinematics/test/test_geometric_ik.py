@@ -139,6 +139,9 @@ def h_max_of(p, branch, d):
 
 def test_family_intervals_match_a_dense_scan_of_h():
     """Check the analytic intervals are exactly the in-limit part of [-h_max, h_max]."""
+    from snake_kinematics.family import configurations_of
+    from snake_kinematics.geometric import chain_of
+    chain = chain_of(MODEL)
     P = tip_position(MODEL, sample_configs(60 if FULL_COUNTS else 20, seed=5))
     for p in P:
         for d in (0.0, 0.002):
@@ -154,8 +157,15 @@ def test_family_intervals_match_a_dense_scan_of_h():
                     if m is not None:
                         assert m.h_max == pytest.approx(hmax, abs=1e-12)
                     hs = np.linspace(-hmax, hmax, 2001)[1:-1]
-                    inside = np.array([in_limits(configuration(MODEL, p, branch, elbows, h, d))
-                                       for h in hs])
+                    # the scan through the vectorised construction, each 97th row also
+                    # through the public scalar one (the same q to 1e-12)
+                    Q = configurations_of(chain, np.broadcast_to(p, (hs.size, 3)), branch,
+                                          elbows[0], elbows[1], hs, d)
+                    for i in range(0, hs.size, 97):
+                        np.testing.assert_allclose(
+                            configuration(MODEL, p, branch, elbows, hs[i], d), Q[i],
+                            rtol=0.0, atol=1e-12)
+                    inside = np.all((Q >= LO) & (Q <= HI), axis=1)
                     intervals = m.intervals if m is not None else ()
                     claimed = np.zeros(hs.size, bool)
                     for lo, hi in intervals:
