@@ -467,7 +467,11 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
     assert h.probe.spin_until(lambda: np.allclose(joint_state_to_arrays(h.commands[-1],
                                                                         NAMES).position, end,
                                                   atol=1e-9), 30.0)
-    assert len(h.commands) > 100
+    # the stream holds the whole last motion: a setpoint per period (100 Hz, the default
+    # rate_hz) of its duration (a fixed floor of 100 failed once: the random bursts had left
+    # the robot near GOOD_TIP, and the whole stream was 94 setpoints)
+    duration = float(joint_trajectory_to_arrays(h.trajectories[-1], NAMES).times[-1])
+    assert len(h.commands) >= max(2, int(duration * 100.0)), (len(h.commands), duration)
     assert_safe_stream(h.commands, fresh_starts(h))
 
 
