@@ -35,6 +35,11 @@ SERIAL = {
     # runs once its threads were no longer reniced by default (thread_nice 0)
     'test/test_streaming.py::test_fifty_preempting_requests_never_pause_the_stream':
         'real-time margins',
+    # the same gap bound (3 periods) on the stop streamed after /joint_states are cut: a
+    # 340 ms gap in a parallel phase at load (the probe, reading a KEEP_LAST 10 stream,
+    # starved; or the stream thread)
+    'test/test_streaming.py::test_joint_states_cut_mid_motion_stream_a_stop_to_rest_and_one_error':
+        'real-time margins',
     # Ctrl-C must land while the demo's study runs (about 13 s after its 'plan through' line);
     # twice in fresh-clone runs' parallel phase the demo finished first and exited 0 (open:
     # docs/known_limits.md)
