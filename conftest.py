@@ -157,34 +157,46 @@ def recordings_are_readable(request):
         check_recording(bag)
 
 
-def _kernel_compiles() -> dict:
-    """Numba kernels of our modules compiled in this process (not loaded from the cache)."""
+def _kernel_signatures() -> set:
+    """(dispatcher, signature) of every numba kernel of our modules this process holds."""
     from numba.core.registry import CPUDispatcher   # imported by the kernels, if any loaded
-    compiled = {}
+    held = set()
     for name, module in list(sys.modules.items()):
         if not name.startswith('snake_') or module is None:
             continue
         for attr, value in list(vars(module).items()):
             if isinstance(value, CPUDispatcher) and value.__module__ == name:
-                misses = sum(value.stats.cache_misses.values())
-                if misses:
-                    compiled[f'{name}.{attr}'] = misses
-    return compiled
+                held.update((f'{name}.{attr}', str(sig)) for sig in value.signatures)
+    return held
+
+
+def _warm_ups_done() -> None:
+    """Wait for every kernel warm-up thread our imported modules started (compiled.WARM_UP)."""
+    from snake_kinematics.kernel_warm_up import KernelWarmUp
+    for name, module in list(sys.modules.items()):
+        warm = getattr(module, 'WARM_UP', None) if name.startswith('snake_') else None
+        if isinstance(warm, KernelWarmUp):
+            warm.wait()
 
 
 @pytest.fixture(autouse=True, scope='module')
 def kernels_come_from_the_cache():
     """
-    Fail a test module whose calls compiled a kernel that `./snake setup` had not compiled.
+    Fail a test module whose calls compiled a kernel signature the warm-ups do not make.
 
-    Every kernel signature a caller can reach is compiled ahead (setup's warm-up); one more
-    (a read-only or non-contiguous array, another dtype) would be compiled inside a request,
-    about 20 s. The check counts numba's cache misses of our modules' dispatchers.
+    Every kernel signature a caller can reach is compiled ahead (each kernel module's
+    WARM_UP, run by `./snake setup` and at import); one more (a read-only or non-contiguous
+    array, another dtype) would be compiled inside a request, about 20 s. Compared by
+    signature, after the warm-ups are done, so a signature compiled once and then loaded
+    from the on-disk cache by later processes is still caught. Covers this pytest process
+    (the in-process nodes and cores), not node processes.
     """
-    before = _kernel_compiles() if 'numba' in sys.modules else {}
-    yield
     if 'numba' not in sys.modules:
+        yield
         return
-    after = _kernel_compiles()
-    new = {k: n - before.get(k, 0) for k, n in after.items() if n > before.get(k, 0)}
-    assert not new, f'kernels compiled at run time, not by ./snake setup: {new}'
+    _warm_ups_done()
+    before = _kernel_signatures()
+    yield
+    _warm_ups_done()
+    new = sorted(_kernel_signatures() - before)
+    assert not new, f'kernel signatures compiled or loaded at run time, not by a warm-up: {new}'

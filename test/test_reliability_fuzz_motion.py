@@ -438,6 +438,7 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
             sent[k] = msg
 
     burst()
+    streamed_before = len(h.commands)
     good_plan(h, 1)
     assert len(sent) >= TOTAL and h.received[topics.PLAN_REQUEST.name] == len(sent) + 1
     h.probe.spin_for(0.5)   # a last follow-up (a stop) may still come
@@ -467,11 +468,14 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
     assert h.probe.spin_until(lambda: np.allclose(joint_state_to_arrays(h.commands[-1],
                                                                         NAMES).position, end,
                                                   atol=1e-9), 30.0)
-    # the stream holds the whole last motion: a setpoint per period (100 Hz, the default
-    # rate_hz) of its duration (a fixed floor of 100 failed once: the random bursts had left
-    # the robot near GOOD_TIP, and the whole stream was 94 setpoints)
+    # the stream holds the last motion, streamed to its end (above): of its setpoints (100 Hz,
+    # the default rate_hz, over its duration) at least half reached the probe (on a loaded
+    # machine some are lost to its KEEP_LAST 10 reader or skipped by a late stream thread: 37
+    # of 45 and 65 of 83 beside three busy loops; a floor of 100 for the whole stream failed once when the random bursts had left
+    # the robot near GOOD_TIP, 94 setpoints in all)
     duration = float(joint_trajectory_to_arrays(h.trajectories[-1], NAMES).times[-1])
-    assert len(h.commands) >= max(2, int(duration * 100.0)), (len(h.commands), duration)
+    last = len(h.commands) - streamed_before
+    assert last >= max(2, int(duration * 100.0) // 2), (last, duration)
     assert_safe_stream(h.commands, fresh_starts(h))
 
 

@@ -420,7 +420,8 @@ class IkSolver:
         held = check_insertion(self.chain, insertion)
         grid = self.grid if n_insertion == 5 else insertion_grid(self.chain, n_insertion)
         ds = np.array((held,) if held is not None else grid, dtype=float)
-        q, meta, counts = C.family_samples_many(self._cv, np.ascontiguousarray(P), ds, int(n_h))
+        P = np.require(P, float, ['C_CONTIGUOUS', 'WRITEABLE'])   # the warm-up's layout
+        q, meta, counts = C.family_samples_many(self._cv, P, ds, int(n_h))
         ints = meta[:, [0, 1, 2, 5]].astype(int)
         samples = FamilySamples(q, ints[:, 0], ints[:, 1:3], meta[:, 3], meta[:, 4], ints[:, 3])
         return samples, counts

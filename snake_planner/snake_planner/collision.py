@@ -394,7 +394,10 @@ class CollisionWorld:
         need = np.empty((K, n * m), dtype=np.uint8)
         dist = np.empty(K)
         arg = np.empty(K, dtype=np.int64)
-        pending = C.clearance_rows(np.ascontiguousarray(Q), *self.kernel_arrays, float(cap),
+        # C-contiguous and writeable: the layouts the warm-up compiled (a read-only Q would
+        # compile another specialisation inside the call)
+        Q = np.require(Q, float, ['C_CONTIGUOUS', 'WRITEABLE'])
+        pending = C.clearance_rows(Q, *self.kernel_arrays, float(cap),
                                    float(floor), pts, exact, need, dist, arg)
         if pending:
             ks, j = np.nonzero(need)

@@ -311,7 +311,7 @@ class TeleopNode(Node):
         if self._obstacle_wait_ns is None:
             self._obstacle_wait_ns = now
             self._report(WARN, 'no_obstacles', f'a command waits for {topics.OBSTACLES.name}: '
-                         'a publisher is in the graph, no obstacle set has arrived yet',
+                         'a publisher is known, no obstacle set has arrived yet',
                          stamp=now)
         if now - self._obstacle_wait_ns < OBSTACLE_WAIT_S * 1e9:
             return True

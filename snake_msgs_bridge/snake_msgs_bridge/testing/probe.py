@@ -13,9 +13,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 
-from ..topics import Topic
+from ..topics import deeper, Topic
 
 
 class Probe:
@@ -47,14 +46,11 @@ class Probe:
         """
         Collect every message of `topic` into the returned (live) list.
 
-        depth: a deeper history than the topic's own (its reliability and durability kept),
+        depth: at least this history (topics.deeper: reliability and durability kept),
         so that a loaded test process taking bursts late loses none of a fast stream.
         """
         box = self.received.setdefault(topic.name, [])
-        qos = topic.qos
-        if depth is not None:
-            qos = QoSProfile(depth=depth, history=qos.history, reliability=qos.reliability,
-                             durability=qos.durability)
+        qos = topic.qos if depth is None else deeper(topic.qos, depth)
         self.node.create_subscription(topic.msg_class, topic.name, box.append, qos)
         return box
 
