@@ -471,8 +471,8 @@ def test_planner_node_answers_2000_fuzzed_plan_requests(planner):
     # the stream holds the last motion, streamed to its end (above): of its setpoints (100 Hz,
     # the default rate_hz, over its duration) at least half reached the probe (on a loaded
     # machine some are lost to its KEEP_LAST 10 reader or skipped by a late stream thread: 37
-    # of 45 and 65 of 83 beside three busy loops; a floor of 100 for the whole stream failed once when the random bursts had left
-    # the robot near GOOD_TIP, 94 setpoints in all)
+    # of 45 and 65 of 83 beside three busy loops; a floor of 100 for the whole stream failed
+    # once when the random bursts had left the robot near GOOD_TIP, 94 setpoints in all)
     duration = float(joint_trajectory_to_arrays(h.trajectories[-1], NAMES).times[-1])
     last = len(h.commands) - streamed_before
     assert last >= max(2, int(duration * 100.0) // 2), (last, duration)
