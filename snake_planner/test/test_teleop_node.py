@@ -203,6 +203,20 @@ def target_with_a_silent_obstacle_source(probe):
     return goal
 
 
+def test_a_publisher_the_subscription_matched_holds_a_target_while_the_graph_lacks_it(rig):
+    """On a loaded machine the graph can lag the data path: a matched publisher holds too."""
+    probe, states, statuses, commands = rig
+    teleop, = [n for n in probe.executor.get_nodes() if n.get_name() == 'teleop_node']
+    teleop.count_publishers = lambda topic_name: 0     # its graph without obstacle_node yet
+    publisher = probe.publisher(topics.OBSTACLES)
+    assert probe.spin_until(lambda: publisher.get_subscription_count() >= 1, timeout=5.0)
+    target_with_a_silent_obstacle_source(probe)
+    assert probe.spin_until(lambda: statuses, timeout=5.0)
+    probe.spin_for(0.5)
+    assert [status_values(s)['reason'] for s in statuses] == ['no_obstacles']
+    assert not commands, 'moved before the obstacles were known'
+
+
 def test_a_target_waits_for_the_first_obstacle_set_while_a_publisher_is_up(rig):
     probe, states, statuses, commands = rig
     goal = target_with_a_silent_obstacle_source(probe)
