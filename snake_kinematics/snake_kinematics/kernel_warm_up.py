@@ -13,6 +13,10 @@ once with the argument types its callers pass:
 
 Wait before `os.fork()`: a lock the warm-up thread holds at the fork (this helper's, or numba's
 compiler lock) stays held in the child forever (snake_planner/plan_process.py).
+
+`kernel_input(a)` gives an array argument the layout the warm-ups compile for (float64,
+C-contiguous, writeable), so a caller's read-only or strided array does not make numba
+compile another specialisation (about 20 s) inside a request.
 Used by snake_kinematics/compiled.py and snake_planner/compiled.py. No rclpy.
 """
 from __future__ import annotations
@@ -20,6 +24,13 @@ from __future__ import annotations
 import threading
 import time
 from typing import Callable
+
+import numpy as np
+
+
+def kernel_input(a) -> np.ndarray:
+    """Return `a` as float64, C-contiguous and writeable (a copy only where it is not)."""
+    return np.require(a, float, ['C_CONTIGUOUS', 'WRITEABLE'])
 
 
 class KernelWarmUp:

@@ -32,6 +32,7 @@ from .errors import UnreachableError
 from .family import build_family, FamilySamples, IkFamily, member_configuration
 from .intervals import family_rows
 from .jacobian import dls_refine, fk_cloud
+from .kernel_warm_up import kernel_input
 from .policy import best_member
 from .solution import BatchSolution, IkSolution
 from .unreachable import classify_unreachable, min_chord, nearest_outside
@@ -315,11 +316,8 @@ class IkSolver:
         P, S, n = batch_inputs(self.chain, targets, seeds)
         held = check_insertion(self.chain, insertion)
         w, wa = batch_weights(self, weights)
-        # C-contiguous and writeable: the kernel is compiled ahead (./snake setup) for these
-        # layouts only; a read-only view (a broadcast seed of 0 or 1 row, a caller's frozen
-        # array) would compile another specialisation (~20 s) inside the request
-        P = np.require(P, float, ['C_CONTIGUOUS', 'WRITEABLE'])
-        S = np.require(S, float, ['C_CONTIGUOUS', 'WRITEABLE'])
+        # a broadcast seed of 0 or 1 row is a read-only view: kernel_input copies it
+        P, S = kernel_input(P), kernel_input(S)
         out = np.empty((n, C.ROW))
         args = (self._cv, wa, held is not None, 0.0 if held is None else held, self._grid)
         threads = min(self.threads, n // PARALLEL_MIN_ROWS)
@@ -420,8 +418,7 @@ class IkSolver:
         held = check_insertion(self.chain, insertion)
         grid = self.grid if n_insertion == 5 else insertion_grid(self.chain, n_insertion)
         ds = np.array((held,) if held is not None else grid, dtype=float)
-        P = np.require(P, float, ['C_CONTIGUOUS', 'WRITEABLE'])   # the warm-up's layout
-        q, meta, counts = C.family_samples_many(self._cv, P, ds, int(n_h))
+        q, meta, counts = C.family_samples_many(self._cv, kernel_input(P), ds, int(n_h))
         ints = meta[:, [0, 1, 2, 5]].astype(int)
         samples = FamilySamples(q, ints[:, 0], ints[:, 1:3], meta[:, 3], meta[:, 4], ints[:, 3])
         return samples, counts

@@ -45,6 +45,7 @@ from typing import NamedTuple, Sequence
 import coal
 import numpy as np
 from snake_description.model import RobotModel
+from snake_kinematics.kernel_warm_up import kernel_input
 
 from . import compiled as C
 from .obstacles import BOX, CYLINDER, MESH, Obstacle, SPHERE
@@ -394,10 +395,7 @@ class CollisionWorld:
         need = np.empty((K, n * m), dtype=np.uint8)
         dist = np.empty(K)
         arg = np.empty(K, dtype=np.int64)
-        # C-contiguous and writeable: the layouts the warm-up compiled (a read-only Q would
-        # compile another specialisation inside the call)
-        Q = np.require(Q, float, ['C_CONTIGUOUS', 'WRITEABLE'])
-        pending = C.clearance_rows(Q, *self.kernel_arrays, float(cap),
+        pending = C.clearance_rows(kernel_input(Q), *self.kernel_arrays, float(cap),
                                    float(floor), pts, exact, need, dist, arg)
         if pending:
             ks, j = np.nonzero(need)
