@@ -5,7 +5,7 @@ teleop_node and robot_node as separate processes, started where robot_node start
 stretched pose), as the regression scenarios of issue 12: +x stays under the tip speed cap (it is
 blocked by the workspace: nothing may move), and the paper circle's centre is reached from q = 0
 within 1 mm in under distance / max_tip_speed + 2 s, with no obstacles and in the default scene
-(obstacle_node, as the launch file and the demo start it). Setpoints are read off
+(obstacle_node, and teleop_node with require_obstacles, as the launch file starts them). Setpoints are read off
 /snake/joint_command and checked with pinocchio FK and coal distances to the markers obstacle_node
 published (testkit/safety_oracle.py) and their stamps; the robot's own /joint_states too: the
 simulated tip keeps the cap (robot_node plays a stream back by its stamps). The status never says
@@ -50,7 +50,11 @@ def worst_speed(checker, msgs):
 
 def rig(start_node, probe, scene=None):
     robot = start_node('snake_dynamics', 'robot_node')
-    teleop = start_node('snake_planner', 'teleop_node')
+    # with obstacle_node, as the launch file: no motion before teleop_node has the set (its
+    # discovery of obstacle_node can lag the probe's on a loaded machine: seen, a motion
+    # started without the set and stopped 'stalled' inside an obstacle that came later)
+    teleop = start_node('snake_planner', 'teleop_node',
+                        params={'require_obstacles': True} if scene is not None else None)
     # deep histories: a loaded machine may deliver bursts (nothing may be lost to the check)
     states = probe.subscribe(topics.JOINT_STATES, depth=1000)
     commands = probe.subscribe(topics.JOINT_COMMAND, depth=1000)

@@ -12,3 +12,4 @@
     status_period: 0.5
     motion_scale: 0.2
     tremor_cutoff_hz: 4.0
+    require_obstacles: false

@@ -90,7 +90,8 @@ def nodes(scene, mode) -> list:
              parameters=[config('snake_planner', 'planner_node')]),
         Node(package='snake_planner', executable='teleop_node',
              parameters=[config('snake_planner', 'teleop_node'),
-                         {'speed_scale': ParameterValue(LaunchConfiguration('speed_scale'),
+                         {'require_obstacles': True,   # obstacle_node is part of this stack
+                          'speed_scale': ParameterValue(LaunchConfiguration('speed_scale'),
                                                         value_type=float),
                           'command_timeout': ParameterValue(LaunchConfiguration('command_timeout'),
                                                             value_type=float)}],

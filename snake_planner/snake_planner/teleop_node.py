@@ -41,6 +41,7 @@ from .teleop import CLUTCH, IDLE, OK as REASON_OK, PLANNING, TeleopConfig, Teleo
 
 
 COMMAND_HISTORY = 100   # setpoints (1 s at 100 Hz) the /snake/joint_command writer keeps
+OBSTACLE_WAIT_S = 5.0   # longest hold of a motion for the first obstacle set (s)
 
 
 def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
@@ -124,6 +125,12 @@ class TeleopNode(Node):
             'tremor_cutoff_hz', 4.0,
             'Master mode: cut-off (Hz) of the first-order low-pass on the master position',
             lo=0.1, hi=1000.0)
+        self._set_require_obstacles(declare(
+            'require_obstacles', False,
+            'No motion before the first valid /snake/obstacles set (commands wait, WARN '
+            "'no_obstacles'); for a stack that runs obstacle_node, as the launch file does "
+            '(false: a motion waits for the set only while a publisher of it is known, at most '
+            f'{OBSTACLE_WAIT_S:g} s)', apply=self._set_require_obstacles))
         overrides = {k: p[k] for k in ('rate_hz', 'max_tip_speed', 'tip_acceleration',
                                        'command_timeout', 'target_tolerance', 'motion_scale',
                                        'tremor_cutoff_hz')}
@@ -173,6 +180,9 @@ class TeleopNode(Node):
 
     def _set_speed_scale(self, scale: float) -> None:
         self._speed_scale = float(scale)
+
+    def _set_require_obstacles(self, required: bool) -> None:
+        self._require_obstacles = bool(required)
 
     def _set_status_period(self, seconds: float) -> None:
         self._status_period_ns = int(seconds * 1e9)
@@ -291,29 +301,32 @@ class TeleopNode(Node):
 
     def _waiting_for_obstacles(self) -> bool:
         """
-        Hold a motion from rest until the first obstacle set, while someone publishes one.
+        Hold a motion from rest until the first obstacle set, while one is expected.
 
-        Before any valid /snake/obstacles, with a publisher of it known (obstacle_node
-        is up, its latched set not yet here), a motion does not start: planned without the
-        obstacles, a target's line and guide could lead the tip where the set, arriving a
-        moment later, blocks it (seen: the tip stopped short, 'stalled', 110-130 mm from the
-        goal). WARN 'no_obstacles' when the wait begins; after OBSTACLE_WAIT_S without a
-        valid set (a publisher whose sets are rejected, or one that sent before we
-        subscribed and keeps no history) the motion starts without obstacles, said once
-        (WARN 'no_obstacles' again) and never held again. With no publisher the motion starts
-        without obstacles, as before; a motion already running goes on (its checks take the
-        set when it comes).
+        Expected: always with `require_obstacles` (no motion before the first valid
+        /snake/obstacles set, however long it takes), else while a publisher of it is known
+        (obstacle_node is up, its latched set not yet here). Planned without the obstacles, a
+        target's line and guide could lead the tip where the set, arriving a moment later,
+        blocks it (seen: the tip stopped short, 'stalled', 70-130 mm from the goal, the links
+        already inside an obstacle). WARN 'no_obstacles' when the wait begins. Without
+        `require_obstacles`, after OBSTACLE_WAIT_S without a valid set (a publisher whose
+        sets are rejected, or one that sent before we subscribed and keeps no history) the
+        motion starts without obstacles, said once (WARN 'no_obstacles' again) and never held
+        again; with no publisher known it starts without obstacles at once. A motion already
+        running goes on (its checks take the set when it comes).
         """
         now = self._now_ns()
-        if not self._hold_for_obstacles or not self.core.idle or not self.core.wants_motion(now) \
-                or not self._obstacle_source_known():
+        if not self._hold_for_obstacles or not self.core.idle or not self.core.wants_motion(now):
+            return False
+        if not self._require_obstacles and not self._obstacle_source_known():
             return False
         if self._obstacle_wait_ns is None:
             self._obstacle_wait_ns = now
+            why = 'require_obstacles is set' if self._require_obstacles else \
+                'a publisher is known'
             self._report(WARN, 'no_obstacles', f'a command waits for {topics.OBSTACLES.name}: '
-                         'a publisher is known, no obstacle set has arrived yet',
-                         stamp=now)
-        if now - self._obstacle_wait_ns < OBSTACLE_WAIT_S * 1e9:
+                         f'{why}, no obstacle set has arrived yet', stamp=now)
+        if self._require_obstacles or now - self._obstacle_wait_ns < OBSTACLE_WAIT_S * 1e9:
             return True
         self._hold_for_obstacles = False   # waited long enough: from here on never again
         self._report(WARN, 'no_obstacles', f'no valid {topics.OBSTACLES.name} set after '
@@ -379,9 +392,6 @@ class TeleopNode(Node):
             return ('stopped on the line: ' if at_rest else 'slowed on the line: ') \
                 + _LINE_LIMITS[reason]
         return _MESSAGES.get(reason, reason)
-
-
-OBSTACLE_WAIT_S = 5.0   # longest hold of a motion for the first obstacle set (s)
 
 
 def _stopped_short(reason: str) -> str:

@@ -245,6 +245,30 @@ def test_a_publisher_that_sends_no_set_holds_a_target_only_obstacle_wait_s(rig):
     assert 'moving without obstacles' in statuses[1].status[0].message
 
 
+@pytest.mark.parametrize('rig', [{'require_obstacles': True}], indirect=True)
+def test_require_obstacles_holds_a_target_with_no_publisher_until_cleared_live(rig):
+    """No obstacle publisher at all: require_obstacles holds, beyond OBSTACLE_WAIT_S too."""
+    from snake_planner.teleop_node import OBSTACLE_WAIT_S
+    probe, states, statuses, commands = rig
+    assert probe.node.count_publishers(topics.OBSTACLES.name) == 0
+    goal = START_TIP + [-0.004, 0.003, 0.002]
+    target = PointStamped()
+    target.header.frame_id = 'base_link'
+    target.point.x, target.point.y, target.point.z = goal.tolist()
+    probe.publish(topics.TELEOP_TARGET, target)
+    assert probe.spin_until(lambda: statuses, timeout=5.0)
+    probe.spin_for(OBSTACLE_WAIT_S + 0.5)
+    assert [status_values(s)['reason'] for s in statuses] == ['no_obstacles']
+    assert 'require_obstacles' in statuses[0].status[0].message
+    assert not commands, 'moved before the obstacles were known'
+    teleop, = [n for n in probe.executor.get_nodes() if n.get_name() == 'teleop_node']
+    result, = teleop.set_parameters([Parameter('require_obstacles', value=False)])   # live
+    assert result.successful, result.reason
+    assert probe.spin_until(   # no publisher known: the held target is approached at once
+        lambda: commands and np.linalg.norm(tips_and_times(commands[-1:])[0][0] - goal) < 1e-4,
+        timeout=20.0)
+
+
 def test_timeout_stops_the_robot(rig):
     probe, states, statuses, commands = rig
     stream(probe, Twist(linear=Vector3(z=-0.01)), 0.4)
