@@ -6,9 +6,9 @@ stretched pose), as the regression scenarios of issue 12: +x stays under the tip
 blocked by the workspace: nothing may move), and the paper circle's centre is reached from q = 0
 within 1 mm in under distance / max_tip_speed + 2 s, with no obstacles and in the default scene
 (obstacle_node, and teleop_node with require_obstacles, as the launch file starts them).
-Setpoints are read off /snake/joint_command and checked with pinocchio FK and coal distances to the markers obstacle_node
-published (testkit/safety_oracle.py) and their stamps; the robot's own /joint_states too: the
-simulated tip keeps the cap (robot_node plays a stream back by its stamps). The status never says
+Setpoints are read off /snake/joint_command and checked with pinocchio FK and coal distances to
+the markers obstacle_node published (testkit/safety_oracle.py) and their stamps; the robot's
+own /joint_states too: the simulated tip keeps the cap (robot_node plays a stream back by its stamps). The status never says
 ok or idle while the tip has not arrived and is not moving.
 """
 import time
