@@ -8,8 +8,8 @@ within 1 mm in under distance / max_tip_speed + 2 s, with no obstacles and in th
 (obstacle_node, and teleop_node with require_obstacles, as the launch file starts them).
 Setpoints are read off /snake/joint_command and checked with pinocchio FK and coal distances to
 the markers obstacle_node published (testkit/safety_oracle.py) and their stamps; the robot's
-own /joint_states too: the simulated tip keeps the cap (robot_node plays a stream back by its stamps). The status never says
-ok or idle while the tip has not arrived and is not moving.
+own /joint_states too: the simulated tip keeps the cap (robot_node plays a stream back by its
+stamps). The status never says ok or idle while the tip has not arrived and is not moving.
 """
 import time
 
