@@ -36,6 +36,26 @@ def _request(q, stamp_sec):
     return msg
 
 
+def answered(probe, status, torques, proc):
+    """
+    Have one request answered, then forget it.
+
+    torque_node's writers have then matched our readers: in the graph they can be listed
+    before, and answers sent then are lost to us (seen in a full run: both answers to a bad
+    and a good request never came).
+    """
+    assert probe.publish_until(topics.DYNAMICS_REQUEST,
+                               lambda: _request(np.zeros((2, N)), stamp_sec=100),
+                               lambda: status and torques, timeout=20.0), proc.output()
+    status.clear()
+    torques.clear()
+
+
+def stamps(msgs):
+    """Return the whole seconds of the header stamps: a late warm-up answer is told apart."""
+    return {m.header.stamp.sec for m in msgs}
+
+
 def test_torque_node_process_answers_rejects_and_keeps_serving(start_node):
     proc = start_node('snake_dynamics', 'torque_node', params_file=_config('torque_node'))
     with Probe('torque_system_probe') as probe:
@@ -44,17 +64,20 @@ def test_torque_node_process_answers_rejects_and_keeps_serving(start_node):
         assert probe.wait_for_subscribers(topics.DYNAMICS_REQUEST, timeout=20.0), proc.output()
         assert probe.wait_for_publishers(topics.DYNAMICS_STATUS, timeout=20.0)
         assert probe.wait_for_publishers(topics.DYNAMICS_TORQUES, timeout=20.0)
+        answered(probe, status, torques, proc)
         bad = _request(np.zeros((2, N)), stamp_sec=1)
         bad.points[1].positions[0] = float('inf')
         probe.publish(topics.DYNAMICS_REQUEST, bad)
         q = np.array([[0.001, 0.5, 0.2, -0.1, 0.3, 0.0], [0.0, -1.0, 0.4, 0.4, -0.2, 0.1]])
         probe.publish(topics.DYNAMICS_REQUEST, _request(q, stamp_sec=2))
-        assert probe.spin_until(lambda: len(status) >= 2 and torques, timeout=20.0), proc.output()
+        assert probe.spin_until(lambda: stamps(status) >= {1, 2} and 2 in stamps(torques),
+                                timeout=20.0), proc.output()
         by_stamp = {time_to_ns(s.header.stamp): s for s in status}
         assert (status_level(by_stamp[10 ** 9]) == ERROR
                 and status_values(by_stamp[10 ** 9])['reason'] == 'non_finite')
         assert status_level(by_stamp[2 * 10 ** 9]) == OK
-        effort = np.array([p.effort for p in torques[0].points])[:, ::-1]
+        answer = next(t for t in torques if t.header.stamp.sec == 2)
+        effort = np.array([p.effort for p in answer.points])[:, ::-1]
         zero = np.zeros(N)
         np.testing.assert_allclose(effort, [newton_euler(ROBOT, qi, zero, zero) for qi in q],
                                    atol=1e-12)
@@ -89,10 +112,11 @@ def test_torque_node_process_takes_a_set_of_states_with_all_times_zero(start_nod
         assert probe.wait_for_subscribers(topics.DYNAMICS_REQUEST, timeout=20.0), proc.output()
         assert probe.wait_for_publishers(topics.DYNAMICS_STATUS, timeout=20.0)
         assert probe.wait_for_publishers(topics.DYNAMICS_TORQUES, timeout=20.0)
+        answered(probe, status, torques, proc)
         for msg in (states, repeated, back):
             probe.publish(topics.DYNAMICS_REQUEST, msg)
-        assert probe.spin_until(lambda: len(status) >= 3 and len(torques) >= 2, timeout=20.0), \
-            proc.output()
+        assert probe.spin_until(lambda: stamps(status) >= {3, 4, 5}
+                                and stamps(torques) >= {3, 4}, timeout=20.0), proc.output()
         by_stamp = {time_to_ns(s.header.stamp): status_values(s) for s in status}
         assert by_stamp[3 * 10 ** 9]['reason'] == 'ok' and by_stamp[3 * 10 ** 9]['points'] == '12'
         assert by_stamp[4 * 10 ** 9]['reason'] == 'ok'

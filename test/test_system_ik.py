@@ -55,11 +55,10 @@ def test_ik_node_process_answers_every_request(start_node):
         assert probe.wait_for_subscribers(topics.IK_REQUEST, timeout=30.0), proc.output()
         assert probe.wait_for_publishers(topics.IK_STATUS, timeout=10.0)
         # a publisher in the graph is not yet matched with our reader: warm up until answered
-        for attempt in range(20):
-            probe.publish(topics.IK_REQUEST, _point([0.19, 0.02, 0.13], 1 + attempt))
-            if probe.spin_until(lambda: stats and sols, 1.0):
-                break
-        assert stats, proc.output()
+        attempts = iter(range(1, 10 ** 6))
+        assert probe.publish_until(topics.IK_REQUEST,
+                                   lambda: _point([0.19, 0.02, 0.13], next(attempts)),
+                                   lambda: stats and sols, timeout=20.0), proc.output()
         probe.spin_for(0.5)
         stats.clear()
         sols.clear()

@@ -77,6 +77,23 @@ class Probe:
         """Process callbacks for `duration` s (to collect a stream, not to wait for readiness)."""
         self.spin_until(lambda: False, duration)
 
+    def publish_until(self, topic: Topic, msg_of: Callable[[], object],
+                      condition: Callable[[], bool], timeout: float,
+                      period: float = 1.0) -> bool:
+        """
+        Publish msg_of() every `period` s until condition() holds (True) or `timeout` s pass.
+
+        A round trip that proves the answer path: the graph (wait_for_publishers) and our
+        reader can list a node's writer before that writer has matched our reader, and what
+        it publishes on a volatile topic before then is lost to us.
+        """
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.publish(topic, msg_of())
+            if self.spin_until(condition, min(period, max(0.0, deadline - time.monotonic()))):
+                return True
+        return condition()
+
     def wait_for_subscribers(self, topic: Topic, count: int = 1, timeout: float = 10.0) -> bool:
         """Spin until `topic` has at least `count` subscribers (our publisher sees them)."""
         pub = self.publisher(topic)
