@@ -397,8 +397,13 @@ class TeleopCore:
                 speeds = [nominal]   # braking: else the verified stop (short, on the line)
             else:
                 speeds += [base * f for f in _FRACTIONS[1:]]
-        static = (id(line), line.s, nominal, to_goal, self.q.tobytes()) if at_rest else None
-        if static is not None and static == self._blocked_at:
+        # the line itself, not its id(): a new line can take a freed one's address, and its
+        # first cycle then took the old line's answer (seen: a new direction at rest stayed
+        # 'workspace_boundary', the tip held, whenever CPython reused the memory)
+        static = (line, line.s, nominal, to_goal, self.q.tobytes()) if at_rest else None
+        blocked = self._blocked_at
+        if static is not None and blocked is not None and blocked[0] is line \
+                and static[1:] == blocked[1:]:
             return self._fallback(self._blocked_kind)   # the same state as last cycle: same answer
         best, failure = self.search.search(speeds, self.q, self.qd, line, self._goal, to_goal,
                                            self._guide, self._line_key)

@@ -360,3 +360,26 @@ def test_a_target_whose_obstacles_arrive_mid_motion_is_reached_by_the_planned_pa
     np.testing.assert_allclose(tip_position(MODEL, qs[-1]), centre, atol=2e-5)
     check_limits(qs)
     assert min_clearance(MODEL, qs[arrived:], scene)[0].min() >= MODEL.clearance_margin - 1e-9
+
+
+@pytest.mark.parametrize('compiled', [True, False])
+def test_a_new_direction_at_rest_after_a_blocked_one_moves_where_addresses_repeat(
+        monkeypatch, compiled):
+    """
+    Blocked at rest (+x from q = 0), then -x: the tip moves back, whatever the lines' ids.
+
+    The core remembers a blocked state at rest so as not to search it again; it named the
+    line by id(), and a new line at a freed line's address took the old answer: the tip held,
+    'workspace_boundary', for as long as -x was commanded. Every id() made the same here.
+    """
+    import snake_planner.teleop as teleop
+    monkeypatch.setattr(teleop, 'id', lambda obj: 0, raising=False)
+    core = TeleopCore(MODEL, TeleopConfig.for_model(MODEL), compiled=compiled)
+    core.set_joint_state(np.zeros(6))
+    blocked, t = run(core, np.array([0.01, 0.0, 0.0]), 30)
+    assert [s.reason for s in blocked[-5:]] == [WORKSPACE] * 5
+    assert np.array_equal(core.q, np.zeros(6))
+    back, _ = run(core, np.array([-0.01, 0.0, 0.0]), 30, t0=t)
+    tips = tip_positions(MODEL, np.array([s.q for s in back]))
+    assert tips[-1][0] < tip_positions(MODEL, np.zeros((1, 6)))[0][0] - 1e-3, tips[-1]
+    assert back[-1].reason == OK
