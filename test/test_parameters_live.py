@@ -82,7 +82,7 @@ EFFECTS = {
         'require_obstacles',
         'plan_timeout',
     },
-    'teleop_node': {'speed_scale', 'status_period'},
+    'teleop_node': {'speed_scale', 'status_period', 'require_obstacles'},
     # test/test_viewer_page.py::test_clearance_margin_is_live_and_checked (shells redrawn in
     # the page)
     'viewer': {'clearance_margin'},
@@ -682,6 +682,31 @@ def test_teleop_node_speed_scale_and_status_period(rig):
     assert sum(v['reason'] == 'ok' for v in fast) >= max(
         2 * moving_reports, 8
     )  # 0.5 s -> 0.05 s period
+
+
+def test_teleop_node_require_obstacles_holds_motion_until_a_set(rig):
+    """Set live (no obstacle publisher anywhere): cmd_vel waits until an obstacle set comes."""
+    q0 = np.array([0.001, 0.3, 0.5, -0.4, 0.3, 0.2])
+    node = rig.start(TeleopNode)
+    probe = rig.probe
+    statuses = probe.subscribe(topics.TELEOP_STATUS)
+    commands = probe.subscribe(topics.JOINT_COMMAND)
+    assert probe.wait_for_subscribers(topics.JOINT_STATES) and probe.wait_for_subscribers(
+        topics.TELEOP_CMD_VEL
+    )
+    probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, q0, stamp_ns=1))
+    probe.spin_for(0.2)
+    rig.set_ok(node, require_obstacles=True)
+    timer = probe.node.create_timer(
+        0.02, lambda: probe.publish(topics.TELEOP_CMD_VEL, Twist(linear=_vec(0.002))))
+    try:
+        probe.spin_for(1.0)
+        assert not commands, 'moved before any obstacle set'
+        assert [status_values(s)['reason'] for s in statuses] == ['no_obstacles']
+        probe.publish(topics.OBSTACLES, _empty_obstacles())   # a set (empty): it moves
+        assert probe.spin_until(lambda: len(commands) >= 10, timeout=5.0)
+    finally:
+        probe.node.destroy_timer(timer)
 
 
 def _vec(x):
