@@ -36,7 +36,10 @@ How each cycle is made (dt = 1 / rate_hz):
    joint space instead, from rest: a straight joint line to the goal's IK family member
    closest to the current setpoint (clearance-keeping when there are obstacles), with the
    same checks except the line one (status `joint_space`). Unreachable goals are replaced by
-   the nearest reachable point (status `unreachable`).
+   the nearest reachable point (status `unreachable`). With the setpoint inside the margin
+   (an obstacle set that came onto the links) the checks keep a floor instead, the clearance
+   the links were found at less FLOOR_DIP, and a target's joint motion first escapes
+   (teleop_escape.py), then goes on as from any rest.
 6. Status: the reason of the cycle; whenever the tip makes less than a tenth of the
    commanded progress over 0.2 s it is `singular` or `stalled` (or the blocking reason),
    never `ok`.
@@ -49,6 +52,7 @@ teleop_guide.py the redundancy guides; teleop_master.py the master input.
 """
 from __future__ import annotations
 
+from collections import deque
 import math
 from typing import Sequence
 
@@ -59,10 +63,11 @@ from snake_kinematics import solve, UnreachableError
 from .collision import CollisionWorld
 from .obstacles import Obstacle
 from .planning import plan, PlannerOptions, PlanningError
-from .teleop_checks import Checker, SAFETY
+from .teleop_checks import Checker, FLOOR_SLACK, SAFETY
 from .teleop_config import (CLEARANCE, CLUTCH, GIVE_UP, IDLE, JOINT_LIMITS, JOINT_SPACE,
                             MEMBER_CHANGE, OK, PLANNING, REASONS, SINGULAR, STALLED,
                             TeleopConfig, TeleopStep, TIMEOUT, UNREACHABLE, WORKSPACE)
+from .teleop_escape import escape_path, FLOOR_DIP
 from .teleop_guide import Guide, nearest_chain_clear, plan_line_guide, transition_guide
 from .teleop_master import MasterInput
 from .teleop_motions import braking_speed, JointLine, Line, LineSearch, norm
@@ -82,6 +87,7 @@ _MAX_CATCH_UP = 500        # grid cycles caught up while moving (a longer stall 
 _RESYNC_TIME = 5e-3        # s: see set_joint_state
 _ALONG = np.linspace(0.0, 1.0, 64)[:, None]   # where a straight joint line's clearance is checked
 _KINK = 0.5                # a direction change re-anchors while moving if dv <= this * a dt
+_HISTORY, _EVERY = 100, 5  # setpoints kept for an escape (teleop_escape): 5 s at 100 Hz
 _SLOW_KINDS = ('velocity', 'acceleration', 'tip_speed', 'line')   # checks that only slow a step
 
 
@@ -124,6 +130,9 @@ class TeleopCore:
         self._guide: Guide | None = None      # the seed path the line runs through, if any
         self._gave_up: str | None = None      # why the last goal was given up, until a command
         self._planned_for = None              # the goal version a blocked line was planned for
+        self._deepest: float | None = None    # clearance found inside the margin (m), else None
+        self._history: deque = deque(maxlen=_HISTORY)   # recent setpoints, every _EVERY-th
+        self._emitted = 0
 
     # --- inputs ------------------------------------------------------------------------------
 
@@ -147,6 +156,8 @@ class TeleopCore:
         self.world = CollisionWorld(self.model, obstacles, margin=self.config.margin,
                                     compiled=self.compiled)
         self.checker.set_world(self.world)
+        self._deepest = None
+        self.checker.set_floor(None)
 
     def command_velocity(self, v: np.ndarray, t_ns: int) -> None:
         """
@@ -300,6 +311,9 @@ class TeleopCore:
     def _emit(self, q_prev: np.ndarray, q: np.ndarray, reason: str) -> TeleopStep:
         c = self.checker.clearance(q)
         v = self.checker.tip_velocity(q_prev, q)
+        if self._emitted % _EVERY == 0:
+            self._history.append(q)     # never changed in place (a new array each cycle)
+        self._emitted += 1
         return TeleopStep(self._t, q.copy(), self.qd.copy(), v, reason, c)
 
     # --- one cycle -------------------------------------------------------------------------------
@@ -329,6 +343,8 @@ class TeleopCore:
 
     def _cycle(self, t_ns: int) -> TeleopStep:
         cfg, dt = self.config, self.dt
+        if self.world.obstacles:
+            self._update_floor()
         tip = self._current_tip()
         u_w, speed_w, dist, key = self._wanted(t_ns, tip)
         at_rest = not len(self._plan) and not self.qd.any()
@@ -377,6 +393,23 @@ class TeleopCore:
                 self._goal, self._mode = None, None
             self._line, self._want_joint, self._t = None, False, None      # idle from here
         return step
+
+    def _update_floor(self) -> None:
+        """
+        Set the clearance the checks keep this cycle (Checker.set_floor).
+
+        The margin; inside it (the last setpoint more than FLOOR_SLACK below: an obstacle set
+        that came onto the links) the clearance the links had when they were found there less
+        FLOOR_DIP, so they never go deeper than they were. Checked setpoints keep that floor;
+        only a braking sequence verified against the old set can take them below it, and
+        lowers it to where they are (less FLOOR_DIP).
+        """
+        c = self.checker.clearance(self.q)
+        if c >= self.config.margin - FLOOR_SLACK:
+            self._deepest = None
+        elif self._deepest is None or c < self._deepest - FLOOR_DIP:
+            self._deepest = c
+        self.checker.set_floor(None if self._deepest is None else self._deepest - FLOOR_DIP)
 
     def _line_cycle(self, target_speed: float, to_goal: bool,
                     at_rest: bool) -> tuple[np.ndarray, str | None]:
@@ -584,16 +617,16 @@ class TeleopCore:
         J = tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
         return float(np.linalg.svd(J, compute_uv=False)[-1]) < 0.02
 
-    def _planned_path(self) -> list[np.ndarray] | None:
+    def _planned_path(self, start: np.ndarray) -> list[np.ndarray] | None:
         """
-        Joint waypoints (after q) to the goal from planner_node's planner, or None.
+        Joint waypoints (after start) to the goal from planner_node's planner, or None.
 
-        planning.plan through the goal from q with the obstacles: straight joint lines between
-        its waypoints keep the margin (the planner's own check); the cycle's checks still
-        verify every setpoint. None when it finds no plan (e.g. q already inside the margin).
+        planning.plan through the goal from start with the obstacles: straight joint lines
+        between its waypoints keep the margin (the planner's own check); the cycle's checks
+        still verify every setpoint. None when it finds no plan (e.g. start inside the margin).
         """
         try:
-            result = plan(self.world, self.q, self._goal[None], PlannerOptions())
+            result = plan(self.world, start, self._goal[None], PlannerOptions())
         except PlanningError:
             return None
         return [np.array(w, float) for w in result.waypoints[1:]]
@@ -607,6 +640,10 @@ class TeleopCore:
         margin, the waypoints of planner_node's planner instead (_planned_path), one joint line
         after another, each from rest (an obstacle set that came while a target motion ran:
         the one re-plan of the line at rest had failed and the straight line was blocked).
+        With q inside the margin (the set came onto the links) the way out of it instead
+        (teleop_escape.escape_path: never deeper than the links were); from its end the line
+        takes the goal up again as from any rest (a re-plan allowed again). No way out gives
+        the goal up ('clearance').
         """
         if len(self._plan) or self.qd.any() or self._goal is None:
             return
@@ -614,6 +651,16 @@ class TeleopCore:
         if self.world.obstacles:
             margin = self.config.margin
             world = self.world
+            if self.checker.clearance(self.q) < margin - FLOOR_SLACK:
+                self._update_floor()
+                path = escape_path(self.model, world, self.q, self.config.velocity_limit,
+                                   margin, self.checker.margin, self._history)
+                if not path:
+                    self._give_up(CLEARANCE)
+                    return
+                self._planned_for = None
+                self._start_joint_path(path)
+                return
 
             def clear_score(Q):
                 c = world.clearance(Q, cap=margin + 1e-3).distance
@@ -629,8 +676,12 @@ class TeleopCore:
             return
         path = [q_g]
         if score is not None and np.any(score(self.q + _ALONG * (q_g - self.q))):
-            path = self._planned_path() or path   # the straight line breaks the margin
+            path = self._planned_path(self.q) or path   # the straight line breaks the margin
+        self._start_joint_path(path)
+
+    def _start_joint_path(self, path: list[np.ndarray]) -> None:
+        """Move through the joint waypoints `path` from rest, one straight line after another."""
         self._joint = JointLine(self.q, path[0], self.config)
-        self._joint_path = path[1:]
+        self._joint_path = list(path[1:])
         self._line = None
         self._window.clear()

@@ -11,7 +11,10 @@ sent only if it keeps every bound (teleop.py's module docstring, step 3):
   inside the limits;
 - the tip step (base_link, m) of every step of [q, q_c, plan...] <= max_tip_speed dt;
 - on a line: the plan's tips stay within PLAN_TOLERANCE of it and travel <= STOP_DISTANCE;
-- clearance >= margin for q_c and the plan, q_c with a look-ahead on top while closing in.
+- clearance >= margin for q_c and the plan, q_c with a look-ahead on top while closing in;
+  with the last setpoint already inside the margin (an obstacle set that arrived or moved
+  onto the links), >= the floor the core sets instead (`Checker.set_floor`: about that
+  setpoint's clearance, so the links may only move away).
 
 `verify_numpy` is the reference; `Checker` runs it, or (compiled=True, the default) the
 same checks in teleop_kernels.py, and gives the cycle's other kinematics (tip FK, the local
@@ -37,6 +40,7 @@ K.start_warm_up()
 PLAN_TOLERANCE = 5e-5      # m: a braking sequence stays this close to the line
 STOP_DISTANCE = 4e-4       # m: ... and stops the tip within this distance (a turn's overshoot)
 SAFETY = 1.0 - 1e-6        # checks keep this relative distance from every bound
+FLOOR_SLACK = 1e-9         # m: a setpoint this far below the margin still counts as on it
 #: the failed check of each kernel code (teleop_kernels.CODE_*; None: passed)
 KINDS = (None, JOINT_LIMITS, 'velocity', 'acceleration', 'tip_speed', 'line', CLEARANCE)
 
@@ -49,14 +53,16 @@ def line_distance(anchor: np.ndarray, u: np.ndarray, P: np.ndarray) -> np.ndarra
 
 def verify_numpy(model: RobotModel, config: TeleopConfig, world: CollisionWorld, dt: float,
                  q_c: np.ndarray, q: np.ndarray, qd: np.ndarray,
-                 line) -> tuple[np.ndarray, str | None]:
+                 line, margin: float | None = None) -> tuple[np.ndarray, str | None]:
     """
     Check sending q_c after q (velocity qd, m/s or rad/s), by numpy: (plan, None) or (_, kind).
 
     plan (n, 6): the braking sequence after q_c; kind: the failed check (KINDS). line: an
     object with `anchor` and `u` (the tip line, base_link) or None (no line check).
+    margin: the clearance to keep (m; default config.margin).
     """
     cfg, m = config, model
+    margin = cfg.margin if margin is None else margin
     empty = np.empty((0, q.size))
     if np.any(q_c < m.lower) or np.any(q_c > m.upper):
         return empty, JOINT_LIMITS
@@ -85,8 +91,8 @@ def verify_numpy(model: RobotModel, config: TeleopConfig, world: CollisionWorld,
         return empty, 'line'
     if world.obstacles:
         ahead = look_ahead(world, cfg, dt, q_c - q)
-        c = world.clearance(seq, cap=cfg.margin + ahead + 1e-3).distance
-        if not clearance_kept(c, cfg.margin, ahead):
+        c = world.clearance(seq, cap=margin + ahead + 1e-3).distance
+        if not clearance_kept(c, margin, ahead):
             return empty, CLEARANCE
     return seq[2:], None
 
@@ -155,6 +161,7 @@ class Checker:
         self.recent = ()                # the last few passing candidates (known's)
         self.last_tip = (None, None, None, None)
         self.line = None                # the line whose anchor and direction are in par
+        self.margin = config.margin     # the clearance the checks keep now (set_floor)
         self.set_world(world)
         if self.compiled:
             K.wait_warm()
@@ -163,6 +170,8 @@ class Checker:
         """Check clearance against `world` from now on (a compiled world for compiled)."""
         self.world = world
         self.par[K.PAR_OBSTACLES] = 1.0 if world.obstacles else 0.0
+        # the last candidate's clearance was of the old world (its tips stay true)
+        self.known = self.known[:1] + (math.nan,) + self.known[2:]
         if not self.compiled:
             return
         if world.kernel_arrays is None:
@@ -175,6 +184,19 @@ class Checker:
                         np.empty((rows, n * m), dtype=np.uint8), np.empty(rows),
                         np.empty(rows, dtype=np.int64))
         self.clear_bufs = tuple(a[:1] for a in self.scratch)
+
+    def set_floor(self, floor: float | None) -> None:
+        """
+        Keep min(margin, floor) (m) from now on; None: the margin.
+
+        The teleop core sets a floor below the margin while the last setpoint is inside it
+        (an obstacle set that arrived or moved onto the links): the clearance the links have
+        there, so a candidate may only move them away.
+        """
+        margin = self.config.margin if floor is None else min(self.config.margin, float(floor))
+        if margin != self.margin:
+            self.margin = margin
+            self.par[K.PAR_MARGIN] = margin
 
     # --- kinematics --------------------------------------------------------------------------
 
@@ -259,7 +281,8 @@ class Checker:
         line: the tip line (`anchor`, `u`) the plan must keep, or None.
         """
         if not self.compiled:
-            return verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd, line)
+            return verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd, line,
+                                self.margin)
         self._set_line(line)
         code, n = K.verify(self.chain, self.lim, self.par, np.ascontiguousarray(q_c, float), q,
                            qd, *self.world_args, self.seq, self.tips_buf, self.info,
@@ -279,7 +302,7 @@ class Checker:
             if q_c is None:
                 return None, None, None
             plan, kind = verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd,
-                                      line)
+                                      line, self.margin)
             return q_c, plan, kind
         self._set_line(line)
         code, n = K.try_point(self.chain, self.lim, self.par, q_seed, p, iterations, q, qd,
@@ -355,8 +378,8 @@ class Checker:
         if code == K.CODE_COAL:
             seq = self.seq[:n + 2]
             ahead = look_ahead(self.world, self.config, self.dt, q_c - q)
-            c = self.world.clearance(seq, cap=self.config.margin + ahead + 1e-3).distance
-            if not clearance_kept(c, self.config.margin, ahead):
+            c = self.world.clearance(seq, cap=self.margin + ahead + 1e-3).distance
+            if not clearance_kept(c, self.margin, ahead):
                 return self.seq[:0].copy(), CLEARANCE
             return self.seq[2:n + 2].copy(), None    # (info not written: nothing cached)
         if code != K.CODE_OK:

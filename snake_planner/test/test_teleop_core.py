@@ -362,6 +362,84 @@ def test_a_target_whose_obstacles_arrive_mid_motion_is_reached_by_the_planned_pa
     assert min_clearance(MODEL, qs[arrived:], scene)[0].min() >= MODEL.clearance_margin - 1e-9
 
 
+@pytest.mark.parametrize('arrival', [50, 100, 150])
+def test_a_target_whose_obstacles_arrive_onto_the_links_escapes_then_is_reached(arrival):
+    """
+    From q = 0 to the circle's centre, the default scene set 0.5-1.5 s after the target.
+
+    The links are 5-13 mm inside an obstacle when the set comes (the line was made without
+    it). The core escapes (teleop_escape: never deeper than the links were) and then reaches
+    the goal as from any rest (before: given up 'stalled' or 'clearance', 95-120 mm short).
+    Checked apart from the core, from the first joint-space setpoint after the set's arrival
+    on: limits by finite differences, clearance by coal (planner_checks) never below its
+    lowest value so far less FLOOR_DIP, and once back out of the margin never inside it again.
+    """
+    from planner_checks import min_clearance
+    from snake_planner.obstacles import load_scene, scene_path
+    from snake_planner.teleop_escape import FLOOR_DIP
+
+    scene = list(load_scene(scene_path('default')))
+    centre = np.array([0.19, 0.02, 0.13])
+    core = core_at(np.zeros(6))
+    core.command_target(centre, 0)
+    qs, reasons, t = [np.zeros(6)], [], 0
+    for k in range(3000):
+        t += DT_NS
+        if k == arrival:
+            core.set_obstacles(scene)
+            arrived = len(qs)
+        s = step1(core, t)
+        if s is not None:
+            qs.append(s.q)
+            reasons.append(s.reason)
+        if core.idle and k > arrival + 5:
+            break
+    qs = np.array(qs)
+    assert core.idle and core.gave_up is None, reasons[-5:]
+    np.testing.assert_allclose(tip_position(MODEL, qs[-1]), centre, atol=2e-5)
+    check_limits(qs)
+    c = min_clearance(MODEL, qs, scene)[0]
+    margin = MODEL.clearance_margin
+    assert c[arrived] < margin - 5e-3           # the set came onto the links
+    first = arrived + reasons[arrived - 1:].index('joint_space')
+    lowest = np.minimum.accumulate(c[first:])
+    assert np.all(c[first + 1:] >= lowest[:-1] - FLOOR_DIP - 1e-7)
+    out = first + int(np.argmax(c[first:] >= margin))
+    assert c[out] >= margin and c[out:].min() >= margin - 1e-7
+
+
+def test_a_velocity_command_inside_the_margin_only_moves_the_links_away():
+    """
+    A sphere set onto a link at rest: cmd_vel either way along x, y, z never takes it deeper.
+
+    Each direction for 0.3 s from the same pose: the clearance (coal, planner_checks) of
+    every setpoint stays at or above the start's less FLOOR_DIP, and some direction moves
+    the tip (by more than 1 mm) and raises the clearance.
+    """
+    from planner_checks import min_clearance
+    from snake_planner.teleop_escape import FLOOR_DIP
+
+    pts = joint_positions(MODEL, Q0)
+    centre = 0.5 * (pts[3] + pts[4])
+    pose = np.eye(4)
+    pose[:3, 3] = centre + [0.0, 0.0, 0.004]
+    sphere = [Obstacle(1, 'sphere', pose, dims=[0.004])]
+    c0 = min_clearance(MODEL, Q0[None], sphere)[0][0]
+    assert c0 < 0.0                              # inside the sphere
+    moved = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            core = core_at(Q0, sphere)
+            steps, _ = run(core, sign * 0.01 * np.eye(3)[axis], 30)
+            qs = np.array([Q0] + [s.q for s in steps if s is not None])
+            c = min_clearance(MODEL, qs, sphere)[0]
+            assert c.min() >= c0 - FLOOR_DIP - 1e-7, (axis, sign, c.min(), c0)
+            check_limits(qs)
+            travel = np.linalg.norm(tip_position(MODEL, qs[-1]) - START_TIP)
+            moved.append(travel > 1e-3 and c[-1] > c0 + 1e-3)
+    assert any(moved), moved
+
+
 @pytest.mark.parametrize('compiled', [True, False])
 def test_a_new_direction_at_rest_after_a_blocked_one_moves_where_addresses_repeat(
         monkeypatch, compiled):
