@@ -325,58 +325,14 @@ def test_a_target_before_any_joint_state_is_kept_and_approached_once_one_arrives
     assert core.idle and np.linalg.norm(tip_position(MODEL, steps[-1].q) - goal) < 1e-5
 
 
-def test_a_target_whose_obstacles_arrive_mid_motion_is_reached_by_the_planned_path():
+def centre_with_the_scene_at(arrival):
     """
-    From q = 0 to the circle's centre, the default scene set 0.2 s after the target.
+    Drive from q = 0 to the circle's centre, the default scene set at cycle `arrival`.
 
-    The line (made without obstacles) is blocked, its one re-plan at rest fails, and the
-    straight joint line to a clear IK member would cross an obstacle: the core follows the
-    planner's waypoints instead (before: given up 'stalled', 133 mm short). Checked apart from
-    the core: limits by finite differences, clearance by coal (planner_checks) from the set's
-    arrival on, the tip by the description's FK.
+    Asserts that the centre was reached (FK, 2e-5 m) and nothing given up; returns (scene,
+    centre, setpoints (K, 6) from q = 0, reasons, index of the first setpoint after the set).
     """
-    from planner_checks import min_clearance
     from snake_planner.obstacles import load_scene, scene_path
-
-    scene = list(load_scene(scene_path('default')))
-    centre = np.array([0.19, 0.02, 0.13])
-    core = core_at(np.zeros(6))
-    core.command_target(centre, 0)
-    qs, reasons, t = [np.zeros(6)], [], 0
-    for k in range(3000):
-        t += DT_NS
-        if k == 20:
-            core.set_obstacles(scene)
-            arrived = len(qs)
-        s = step1(core, t)
-        if s is not None:
-            qs.append(s.q)
-            reasons.append(s.reason)
-        if core.idle and k > 30:
-            break
-    qs = np.array(qs)
-    assert core.idle and core.gave_up is None, reasons[-5:]
-    assert 'joint_space' in reasons
-    np.testing.assert_allclose(tip_position(MODEL, qs[-1]), centre, atol=2e-5)
-    check_limits(qs)
-    assert min_clearance(MODEL, qs[arrived:], scene)[0].min() >= MODEL.clearance_margin - 1e-9
-
-
-@pytest.mark.parametrize('arrival', [50, 100, 150])
-def test_a_target_whose_obstacles_arrive_onto_the_links_escapes_then_is_reached(arrival):
-    """
-    From q = 0 to the circle's centre, the default scene set 0.5-1.5 s after the target.
-
-    The links are 5-13 mm inside an obstacle when the set comes (the line was made without
-    it). The core escapes (teleop_escape: never deeper than the links were) and then reaches
-    the goal as from any rest (before: given up 'stalled' or 'clearance', 95-120 mm short).
-    Checked apart from the core, from the first joint-space setpoint after the set's arrival
-    on: limits by finite differences, clearance by coal (planner_checks) never below its
-    lowest value so far less FLOOR_DIP, and once back out of the margin never inside it again.
-    """
-    from planner_checks import min_clearance
-    from snake_planner.obstacles import load_scene, scene_path
-    from snake_planner.teleop_escape import FLOOR_DIP
 
     scene = list(load_scene(scene_path('default')))
     centre = np.array([0.19, 0.02, 0.13])
@@ -397,6 +353,43 @@ def test_a_target_whose_obstacles_arrive_onto_the_links_escapes_then_is_reached(
     qs = np.array(qs)
     assert core.idle and core.gave_up is None, reasons[-5:]
     np.testing.assert_allclose(tip_position(MODEL, qs[-1]), centre, atol=2e-5)
+    return scene, centre, qs, reasons, arrived
+
+
+def test_a_target_whose_obstacles_arrive_mid_motion_is_reached_by_the_planned_path():
+    """
+    From q = 0 to the circle's centre, the default scene set 0.2 s after the target.
+
+    The line (made without obstacles) is blocked, its one re-plan at rest fails, and the
+    straight joint line to a clear IK member would cross an obstacle: the core follows the
+    planner's waypoints instead (before: given up 'stalled', 133 mm short). Checked apart from
+    the core: limits by finite differences, clearance by coal (planner_checks) from the set's
+    arrival on, the tip by the description's FK.
+    """
+    from planner_checks import min_clearance
+
+    scene, centre, qs, reasons, arrived = centre_with_the_scene_at(20)
+    assert 'joint_space' in reasons
+    check_limits(qs)
+    assert min_clearance(MODEL, qs[arrived:], scene)[0].min() >= MODEL.clearance_margin - 1e-9
+
+
+@pytest.mark.parametrize('arrival', [50, 100, 150])
+def test_a_target_whose_obstacles_arrive_onto_the_links_escapes_then_is_reached(arrival):
+    """
+    From q = 0 to the circle's centre, the default scene set 0.5-1.5 s after the target.
+
+    The links are 5-13 mm inside an obstacle when the set comes (the line was made without
+    it). The core escapes (teleop_escape: never deeper than the links were) and then reaches
+    the goal as from any rest (before: given up 'stalled' or 'clearance', 95-120 mm short).
+    Checked apart from the core, from the first joint-space setpoint after the set's arrival
+    on: limits by finite differences, clearance by coal (planner_checks) never below its
+    lowest value so far less FLOOR_DIP, and once back out of the margin never inside it again.
+    """
+    from planner_checks import min_clearance
+    from snake_planner.teleop_escape import FLOOR_DIP
+
+    scene, centre, qs, reasons, arrived = centre_with_the_scene_at(arrival)
     check_limits(qs)
     c = min_clearance(MODEL, qs, scene)[0]
     margin = MODEL.clearance_margin
