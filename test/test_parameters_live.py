@@ -700,6 +700,7 @@ def test_teleop_node_require_obstacles_holds_motion_until_a_set(rig):
     timer = probe.node.create_timer(
         0.02, lambda: probe.publish(topics.TELEOP_CMD_VEL, Twist(linear=_vec(0.002))))
     try:
+        assert probe.spin_until(lambda: statuses, timeout=5.0)
         probe.spin_for(1.0)
         assert not commands, 'moved before any obstacle set'
         assert [status_values(s)['reason'] for s in statuses] == ['no_obstacles']

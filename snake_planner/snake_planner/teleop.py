@@ -37,9 +37,10 @@ How each cycle is made (dt = 1 / rate_hz):
    closest to the current setpoint (clearance-keeping when there are obstacles), with the
    same checks except the line one (status `joint_space`). Unreachable goals are replaced by
    the nearest reachable point (status `unreachable`). With the setpoint inside the margin
-   (an obstacle set that came onto the links) the checks keep a floor instead, the clearance
-   the links were found at less FLOOR_DIP, and a target's joint motion first escapes
-   (teleop_escape.py), then goes on as from any rest.
+   of some obstacles (a set that came onto the links) the checks keep a floor for those
+   instead, the clearance the links were found at less FLOOR_DIP, and the margin from the
+   others; a goal's joint motion first escapes (teleop_escape.py), then goes on as from any
+   rest.
 6. Status: the reason of the cycle; whenever the tip makes less than a tenth of the
    commanded progress over 0.2 s it is `singular` or `stalled` (or the blocking reason),
    never `ok`.
@@ -67,7 +68,7 @@ from .teleop_checks import Checker, FLOOR_SLACK, SAFETY
 from .teleop_config import (CLEARANCE, CLUTCH, GIVE_UP, IDLE, JOINT_LIMITS, JOINT_SPACE,
                             MEMBER_CHANGE, OK, PLANNING, REASONS, SINGULAR, STALLED,
                             TeleopConfig, TeleopStep, TIMEOUT, UNREACHABLE, WORKSPACE)
-from .teleop_escape import escape_path, FLOOR_DIP
+from .teleop_escape import escape_path, FLOOR_DIP, obstacles_outside
 from .teleop_guide import Guide, nearest_chain_clear, plan_line_guide, transition_guide
 from .teleop_master import MasterInput
 from .teleop_motions import braking_speed, JointLine, Line, LineSearch, norm
@@ -131,6 +132,8 @@ class TeleopCore:
         self._gave_up: str | None = None      # why the last goal was given up, until a command
         self._planned_for = None              # the goal version a blocked line was planned for
         self._deepest: float | None = None    # clearance found inside the margin (m), else None
+        self._others: CollisionWorld | None = None   # the obstacles kept at the margin then
+        self._escaping = False                # a joint path out of the margin is running
         self._history: deque = deque(maxlen=_HISTORY)   # recent setpoints, every _EVERY-th
         self._emitted = 0
 
@@ -156,7 +159,9 @@ class TeleopCore:
         self.world = CollisionWorld(self.model, obstacles, margin=self.config.margin,
                                     compiled=self.compiled)
         self.checker.set_world(self.world)
-        self._deepest = None
+        self._deepest = self._others = None
+        self._escaping = False
+        self._blocked_at = None                 # the state a new set may unblock
         self.checker.set_floor(None)
 
     def command_velocity(self, v: np.ndarray, t_ns: int) -> None:
@@ -398,18 +403,29 @@ class TeleopCore:
         """
         Set the clearance the checks keep this cycle (Checker.set_floor).
 
-        The margin; inside it (the last setpoint more than FLOOR_SLACK below: an obstacle set
-        that came onto the links) the clearance the links had when they were found there less
-        FLOOR_DIP, so they never go deeper than they were. Checked setpoints keep that floor;
-        only a braking sequence verified against the old set can take them below it, and
-        lowers it to where they are (less FLOOR_DIP).
+        The margin; with the last setpoint inside it (more than FLOOR_SLACK below: an obstacle
+        set that came onto the links) a floor for the obstacles it is inside the margin of:
+        the clearance the links were found at less FLOOR_DIP, so they go no deeper; the others
+        keep the margin. Checked setpoints keep the floor; only a braking sequence verified
+        against the old set can take the links below it, and lowers it to where they are.
+        During an escape (teleop_escape) the floor stays until its joint path ends.
         """
+        margin = self.config.margin
         c = self.checker.clearance(self.q)
-        if c >= self.config.margin - FLOOR_SLACK:
-            self._deepest = None
-        elif self._deepest is None or c < self._deepest - FLOOR_DIP:
-            self._deepest = c
-        self.checker.set_floor(None if self._deepest is None else self._deepest - FLOOR_DIP)
+        if self._joint is None:
+            self._escaping = False
+        if c >= margin - FLOOR_SLACK and not self._escaping:
+            if self._deepest is not None:
+                self._deepest = self._others = None
+                self._blocked_at = None          # a blocked state under the floor is void
+                self.checker.set_floor(None)
+            return
+        if self._deepest is None or c < self._deepest - FLOOR_DIP:
+            if self._deepest is None:
+                self._others = obstacles_outside(self.model, self.world, self.q, margin)
+            self._deepest = min(c, margin)
+            self._blocked_at = None
+            self.checker.set_floor(self._deepest - FLOOR_DIP, self._others)
 
     def _line_cycle(self, target_speed: float, to_goal: bool,
                     at_rest: bool) -> tuple[np.ndarray, str | None]:
@@ -654,12 +670,13 @@ class TeleopCore:
             if self.checker.clearance(self.q) < margin - FLOOR_SLACK:
                 self._update_floor()
                 path = escape_path(self.model, world, self.q, self.config.velocity_limit,
-                                   margin, self.checker.margin, self._history)
+                                   margin, self._deepest, self._history, self._others)
                 if not path:
                     self._give_up(CLEARANCE)
                     return
                 self._planned_for = None
                 self._start_joint_path(path)
+                self._escaping = True
                 return
 
             def clear_score(Q):

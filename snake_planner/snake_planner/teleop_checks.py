@@ -12,9 +12,10 @@ sent only if it keeps every bound (teleop.py's module docstring, step 3):
 - the tip step (base_link, m) of every step of [q, q_c, plan...] <= max_tip_speed dt;
 - on a line: the plan's tips stay within PLAN_TOLERANCE of it and travel <= STOP_DISTANCE;
 - clearance >= margin for q_c and the plan, q_c with a look-ahead on top while closing in;
-  with the last setpoint already inside the margin (an obstacle set that arrived or moved
-  onto the links), >= the floor the core sets instead (`Checker.set_floor`: about that
-  setpoint's clearance, so the links may only move away).
+  with the links already inside the margin of some obstacles (a set that arrived or moved
+  onto them), >= the floor the core sets for those (`Checker.set_floor`: about the
+  clearance they were found at, so they go no deeper) and the margin as above from the
+  others.
 
 `verify_numpy` is the reference; `Checker` runs it, or (compiled=True, the default) the
 same checks in teleop_kernels.py, and gives the cycle's other kinematics (tip FK, the local
@@ -162,6 +163,7 @@ class Checker:
         self.last_tip = (None, None, None, None)
         self.line = None                # the line whose anchor and direction are in par
         self.margin = config.margin     # the clearance the checks keep now (set_floor)
+        self.others: CollisionWorld | None = None   # kept at the margin under a floor
         self.set_world(world)
         if self.compiled:
             K.wait_warm()
@@ -185,18 +187,30 @@ class Checker:
                         np.empty(rows, dtype=np.int64))
         self.clear_bufs = tuple(a[:1] for a in self.scratch)
 
-    def set_floor(self, floor: float | None) -> None:
+    def set_floor(self, floor: float | None, others: CollisionWorld | None = None) -> None:
         """
-        Keep min(margin, floor) (m) from now on; None: the margin.
+        Keep min(margin, floor) (m) from now on, and the margin from `others`; None: the margin.
 
-        The teleop core sets a floor below the margin while the last setpoint is inside it
-        (an obstacle set that arrived or moved onto the links): the clearance the links have
-        there, so a candidate may only move them away.
+        The teleop core sets a floor while the links are inside the margin of some obstacles
+        (a set that arrived or moved onto them): the kernels then check every obstacle
+        against the floor, and `others` (a CollisionWorld of the obstacles the links were
+        not inside, or None) is checked against the margin after them, look-ahead included.
+        A line search then takes the general path (one kernel call per speed).
         """
         margin = self.config.margin if floor is None else min(self.config.margin, float(floor))
+        self.others = others if floor is not None and others is not None and others.obstacles \
+            else None
         if margin != self.margin:
             self.margin = margin
             self.par[K.PAR_MARGIN] = margin
+
+    def _others_kept(self, seq: np.ndarray) -> bool:
+        """Tell whether [q, q_c, plan...] keep the margin (and look-ahead) from `others`."""
+        if self.others is None:
+            return True
+        ahead = look_ahead(self.others, self.config, self.dt, seq[1] - seq[0])
+        c = self.others.clearance(seq, cap=self.config.margin + ahead + 1e-3).distance
+        return clearance_kept(c, self.config.margin, ahead)
 
     # --- kinematics --------------------------------------------------------------------------
 
@@ -281,8 +295,11 @@ class Checker:
         line: the tip line (`anchor`, `u`) the plan must keep, or None.
         """
         if not self.compiled:
-            return verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd, line,
-                                self.margin)
+            plan, kind = verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd,
+                                      line, self.margin)
+            if kind is None and not self._others_kept(np.vstack([q, q_c, plan])):
+                return plan[:0], CLEARANCE
+            return plan, kind
         self._set_line(line)
         code, n = K.verify(self.chain, self.lim, self.par, np.ascontiguousarray(q_c, float), q,
                            qd, *self.world_args, self.seq, self.tips_buf, self.info,
@@ -303,6 +320,8 @@ class Checker:
                 return None, None, None
             plan, kind = verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd,
                                       line, self.margin)
+            if kind is None and not self._others_kept(np.vstack([q, q_c, plan])):
+                plan, kind = plan[:0], CLEARANCE
             return q_c, plan, kind
         self._set_line(line)
         code, n = K.try_point(self.chain, self.lim, self.par, q_seed, p, iterations, q, qd,
@@ -328,6 +347,8 @@ class Checker:
         found False where none passed. ik_arrays:
         IkSolver.fast_arguments() of the family IK.
         """
+        if self.others is not None:
+            return None                 # under a floor: each speed through _result's check
         self._set_line(line)
         along = line.parameter(goal) - line.s if to_goal else 0.0
         g = self.goal_buf           # a writable float64 copy: the types the kernel was made for
@@ -379,10 +400,12 @@ class Checker:
             seq = self.seq[:n + 2]
             ahead = look_ahead(self.world, self.config, self.dt, q_c - q)
             c = self.world.clearance(seq, cap=self.margin + ahead + 1e-3).distance
-            if not clearance_kept(c, self.margin, ahead):
+            if not clearance_kept(c, self.margin, ahead) or not self._others_kept(seq):
                 return self.seq[:0].copy(), CLEARANCE
             return self.seq[2:n + 2].copy(), None    # (info not written: nothing cached)
         if code != K.CODE_OK:
             return self.seq[:0].copy(), KINDS[code]
+        if not self._others_kept(self.seq[:n + 2]):
+            return self.seq[:0].copy(), CLEARANCE
         self._keep(self._known(q_c, self.info))
         return self.seq[2:n + 2].copy(), None

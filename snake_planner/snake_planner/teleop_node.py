@@ -148,6 +148,7 @@ class TeleopNode(Node):
         self._last_status_ns = 0
         self._last_message = ''
         self._hold_for_obstacles = True   # until the first valid set, or the wait's end
+        self._have_obstacles = False      # a valid set has arrived
         self._obstacle_wait_ns: int | None = None   # when a motion began waiting for the set
         self._angular_reported = self._orientation_reported = False
 
@@ -183,6 +184,7 @@ class TeleopNode(Node):
 
     def _set_require_obstacles(self, required: bool) -> None:
         self._require_obstacles = bool(required)
+        self._obstacle_wait_ns = None     # a wait from here on is said anew
 
     def _set_status_period(self, seconds: float) -> None:
         self._status_period_ns = int(seconds * 1e9)
@@ -289,6 +291,7 @@ class TeleopNode(Node):
             self._reject(topics.OBSTACLES.name, e)
             return
         self.core.set_obstacles(obstacles)
+        self._have_obstacles = True
         if self._hold_for_obstacles:
             self._hold_for_obstacles = False
             self._wake()   # a motion held for the first set starts now
@@ -304,7 +307,8 @@ class TeleopNode(Node):
         Hold a motion from rest until the first obstacle set, while one is expected.
 
         Expected: always with `require_obstacles` (no motion before the first valid
-        /snake/obstacles set, however long it takes), else while a publisher of it is known
+        /snake/obstacles set, however long it takes, also when it is set after an earlier
+        wait ended), else while a publisher of it is known
         (obstacle_node is up, its latched set not yet here). Planned without the obstacles, a
         target's line and guide could lead the tip where the set, arriving a moment later,
         blocks it (seen: the tip stopped short, 'stalled', 70-130 mm from the goal, the links
@@ -316,9 +320,12 @@ class TeleopNode(Node):
         running goes on (its checks take the set when it comes).
         """
         now = self._now_ns()
-        if not self._hold_for_obstacles or not self.core.idle or not self.core.wants_motion(now):
+        if not self.core.idle or not self.core.wants_motion(now):
             return False
-        if not self._require_obstacles and not self._obstacle_source_known():
+        if self._require_obstacles:
+            if self._have_obstacles:
+                return False
+        elif not self._hold_for_obstacles or not self._obstacle_source_known():
             return False
         if self._obstacle_wait_ns is None:
             self._obstacle_wait_ns = now

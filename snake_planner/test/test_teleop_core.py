@@ -383,8 +383,8 @@ def test_a_target_whose_obstacles_arrive_onto_the_links_escapes_then_is_reached(
     it). The core escapes (teleop_escape: never deeper than the links were) and then reaches
     the goal as from any rest (before: given up 'stalled' or 'clearance', 95-120 mm short).
     Checked apart from the core, from the first joint-space setpoint after the set's arrival
-    on: limits by finite differences, clearance by coal (planner_checks) never below its
-    lowest value so far less FLOOR_DIP, and once back out of the margin never inside it again.
+    on: limits by finite differences, clearance by coal (planner_checks) never below the
+    lowest before it less FLOOR_DIP, and once back out of the margin never inside it again.
     """
     from planner_checks import min_clearance
     from snake_planner.teleop_escape import FLOOR_DIP
@@ -395,8 +395,9 @@ def test_a_target_whose_obstacles_arrive_onto_the_links_escapes_then_is_reached(
     margin = MODEL.clearance_margin
     assert c[arrived] < margin - 5e-3           # the set came onto the links
     first = arrived + reasons[arrived - 1:].index('joint_space')
-    lowest = np.minimum.accumulate(c[first:])
-    assert np.all(c[first + 1:] >= lowest[:-1] - FLOOR_DIP - 1e-7)
+    # never below where the links were found (fixed: a ratchet of FLOOR_DIP per setpoint
+    # would fail this), the braking sequence made before the set's arrival included
+    assert c[first:].min() >= c[arrived:first + 1].min() - FLOOR_DIP - 1e-7
     out = first + int(np.argmax(c[first:] >= margin))
     assert c[out] >= margin and c[out:].min() >= margin - 1e-7
 
@@ -406,8 +407,9 @@ def test_a_velocity_command_inside_the_margin_only_moves_the_links_away():
     A sphere set onto a link at rest: cmd_vel either way along x, y, z never takes it deeper.
 
     Each direction for 0.3 s from the same pose: the clearance (coal, planner_checks) of
-    every setpoint stays at or above the start's less FLOOR_DIP, and some direction moves
-    the tip (by more than 1 mm) and raises the clearance.
+    every setpoint to that sphere stays at or above the start's less FLOOR_DIP, a second
+    sphere just beside the tip keeps the whole margin, and some direction moves the tip
+    (by more than 1 mm) and raises the clearance.
     """
     from planner_checks import min_clearance
     from snake_planner.teleop_escape import FLOOR_DIP
@@ -419,14 +421,21 @@ def test_a_velocity_command_inside_the_margin_only_moves_the_links_away():
     sphere = [Obstacle(1, 'sphere', pose, dims=[0.004])]
     c0 = min_clearance(MODEL, Q0[None], sphere)[0][0]
     assert c0 < 0.0                              # inside the sphere
+    # and one the links are clear of, 1 mm beyond the margin beside the tip (-y, a way out
+    # of the first): it keeps the whole margin (the floor is the first sphere's only)
+    near = np.eye(4)
+    near[:3, 3] = START_TIP - [0.0, MODEL.link_radius + MODEL.clearance_margin + 0.004, 0.0]
+    beside = [Obstacle(2, 'sphere', near, dims=[0.003])]
+    assert min_clearance(MODEL, Q0[None], beside)[0][0] >= MODEL.clearance_margin
     moved = []
     for axis in range(3):
         for sign in (1.0, -1.0):
-            core = core_at(Q0, sphere)
+            core = core_at(Q0, sphere + beside)
             steps, _ = run(core, sign * 0.01 * np.eye(3)[axis], 30)
             qs = np.array([Q0] + [s.q for s in steps if s is not None])
             c = min_clearance(MODEL, qs, sphere)[0]
             assert c.min() >= c0 - FLOOR_DIP - 1e-7, (axis, sign, c.min(), c0)
+            assert min_clearance(MODEL, qs, beside)[0].min() >= MODEL.clearance_margin - 1e-9
             check_limits(qs)
             travel = np.linalg.norm(tip_position(MODEL, qs[-1]) - START_TIP)
             moved.append(travel > 1e-3 and c[-1] > c0 + 1e-3)

@@ -269,6 +269,30 @@ def test_require_obstacles_holds_a_target_with_no_publisher_until_cleared_live(r
         timeout=20.0)
 
 
+def test_require_obstacles_set_after_an_ended_wait_holds_the_next_target(rig):
+    """The 5 s wait for a silent publisher ends; require_obstacles set then still holds."""
+    from snake_planner.teleop_node import OBSTACLE_WAIT_S
+    probe, states, statuses, commands = rig
+    goal = target_with_a_silent_obstacle_source(probe)
+    assert probe.spin_until(
+        lambda: commands and np.linalg.norm(tips_and_times(commands[-1:])[0][0] - goal) < 1e-4,
+        timeout=OBSTACLE_WAIT_S + 20.0)
+    assert probe.spin_until(lambda: status_values(statuses[-1])['reason'] == 'idle', 5.0)
+    teleop, = [n for n in probe.executor.get_nodes() if n.get_name() == 'teleop_node']
+    result, = teleop.set_parameters([Parameter('require_obstacles', value=True)])
+    assert result.successful, result.reason
+    n, sent = len(statuses), len(commands)
+    target = PointStamped()
+    target.header.frame_id = 'base_link'
+    target.point.x, target.point.y, target.point.z = (START_TIP + [0.0, 0.0, -0.003]).tolist()
+    probe.publish(topics.TELEOP_TARGET, target)
+    assert probe.spin_until(lambda: len(statuses) > n, timeout=5.0)
+    probe.spin_for(1.0)
+    assert [status_values(s)['reason'] for s in statuses[n:]] == ['no_obstacles']
+    assert 'require_obstacles' in statuses[n].status[0].message
+    assert len(commands) == sent, 'moved without an obstacle set'
+
+
 def test_timeout_stops_the_robot(rig):
     probe, states, statuses, commands = rig
     stream(probe, Twist(linear=Vector3(z=-0.01)), 0.4)
