@@ -134,6 +134,10 @@ class TeleopCore:
         self._deepest: float | None = None    # clearance found inside the margin (m), else None
         self._others: CollisionWorld | None = None   # the obstacles kept at the margin then
         self._escaping = False                # a joint path out of the margin is running
+        # setpoints to come not checked against this obstacle set (the pose from a joint
+        # state, a braking sequence verified against the last set): their clearance is
+        # looked at (_update_floor); every other setpoint was checked against the set
+        self._unverified = 1
         self._history: deque = deque(maxlen=_HISTORY)   # recent setpoints, every _EVERY-th
         self._emitted = 0
 
@@ -153,6 +157,7 @@ class TeleopCore:
         if self.q is None or (self.idle and moved):
             self.q, self.qd = q, np.zeros(self.model.n_joints)
             self._plan = self._plan[:0]
+            self._unverified = 1
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Set the obstacles to keep `margin` from (replaces the previous set)."""
@@ -162,6 +167,7 @@ class TeleopCore:
         self._deepest = self._others = None
         self._escaping = False
         self._blocked_at = None                 # the state a new set may unblock
+        self._unverified = len(self._plan) + 1  # q and its braking sequence: the old set's
         self.checker.set_floor(None)
 
     def command_velocity(self, v: np.ndarray, t_ns: int) -> None:
@@ -348,8 +354,9 @@ class TeleopCore:
 
     def _cycle(self, t_ns: int) -> TeleopStep:
         cfg, dt = self.config, self.dt
-        if self.world.obstacles:
+        if self.world.obstacles and (self._unverified or self._deepest is not None):
             self._update_floor()
+        self._unverified = max(0, self._unverified - 1)
         tip = self._current_tip()
         u_w, speed_w, dist, key = self._wanted(t_ns, tip)
         at_rest = not len(self._plan) and not self.qd.any()
