@@ -157,17 +157,27 @@ class TeleopCore:
         if self.q is None or (self.idle and moved):
             self.q, self.qd = q, np.zeros(self.model.n_joints)
             self._plan = self._plan[:0]
-            self._unverified = 1
+            self._clear_floor()             # a floor of the old pose is void at the new one
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Set the obstacles to keep `margin` from (replaces the previous set)."""
         self.world = CollisionWorld(self.model, obstacles, margin=self.config.margin,
                                     compiled=self.compiled)
         self.checker.set_world(self.world)
+        self._clear_floor()
+
+    def _clear_floor(self) -> None:
+        """
+        Drop the floor (the margin again) and look at the clearance of q and its plan.
+
+        After a new obstacle set, a resync to a measured pose, or the links back out of the
+        margin: q and its braking sequence were not checked against the margin of this set
+        (_update_floor looks at them), and a state remembered as blocked is void.
+        """
         self._deepest = self._others = None
         self._escaping = False
-        self._blocked_at = None                 # the state a new set may unblock
-        self._unverified = len(self._plan) + 1  # q and its braking sequence: the old set's
+        self._blocked_at = None
+        self._unverified = len(self._plan) + 1
         self.checker.set_floor(None)
 
     def command_velocity(self, v: np.ndarray, t_ns: int) -> None:
@@ -423,13 +433,12 @@ class TeleopCore:
             self._escaping = False
         if c >= margin - FLOOR_SLACK and not self._escaping:
             if self._deepest is not None:
-                self._deepest = self._others = None
-                self._blocked_at = None          # a blocked state under the floor is void
-                self.checker.set_floor(None)
+                self._clear_floor()
             return
         if self._deepest is None or c < self._deepest - FLOOR_DIP:
-            if self._deepest is None:
-                self._others = obstacles_outside(self.model, self.world, self.q, margin)
+            # found inside (or taken deeper by the old set's braking): which obstacles keep
+            # the whole margin is decided anew at this pose
+            self._others = obstacles_outside(self.model, self.world, self.q, margin)
             self._deepest = min(c, margin)
             self._blocked_at = None
             self.checker.set_floor(self._deepest - FLOOR_DIP, self._others)
@@ -535,9 +544,14 @@ class TeleopCore:
             l_new = float((q_new - jl.start) @ jl.delta) / dd
             jl.speed, jl.lam = (l_new - jl.lam) / dt, l_new
         if not len(self._plan) and np.allclose(q_new, self.q, rtol=0.0, atol=0.0):
-            # stuck at rest: the goal is given up with the reason
             self._joint = self._line = None
             self._joint_path = []
+            if self._goal is not None and not self._escaping and self._deepest is not None:
+                # stuck at rest inside the margin of a set that came during the joint motion:
+                # the line's way from rest (re-plan, else escape) instead of giving up
+                self._want_joint = True
+                return q_new, failure
+            # stuck at rest: the goal is given up with the reason
             self._give_up(failure if failure in (CLEARANCE, JOINT_LIMITS) else STALLED)
         return q_new, failure
 
@@ -676,8 +690,9 @@ class TeleopCore:
             world = self.world
             if self.checker.clearance(self.q) < margin - FLOOR_SLACK:
                 self._update_floor()
+                floor = min(self._deepest, self.checker.clearance(self.q))
                 path = escape_path(self.model, world, self.q, self.config.velocity_limit,
-                                   margin, self._deepest, self._history, self._others)
+                                   margin, floor, self._history, self._others)
                 if not path:
                     self._give_up(CLEARANCE)
                     return

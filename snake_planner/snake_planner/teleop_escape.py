@@ -8,8 +8,8 @@ a floor instead for the obstacles the links were found inside the margin of: the
 they had then, less FLOOR_DIP (teleop_checks.Checker.set_floor), so they go no deeper, and
 the margin from every other obstacle (`obstacles_outside`). `escape_path` gives joint
 waypoints from such a pose out to clearance >= margin + ESCAPE_SLACK whose every sample
-(SAMPLE_STEP apart) keeps the clearance the links were found at and the margin from the
-others:
+(SAMPLE_STEP apart) keeps the clearance the links were found at and the margin (plus
+OTHERS_SLACK) from the others:
 
 1. back along the recent setpoints (the way the arm came, clear before the obstacle was
    known), in straight legs of at most LEG_POINTS of them;
@@ -33,6 +33,9 @@ ESCAPE_SLACK = 2e-3
 #: m a checked setpoint may fall below the clearance the links were found at inside the
 #: margin (the setpoints fall between an escape's samples)
 FLOOR_DIP = 5e-5
+#: m on top of the margin an escape keeps from the other obstacles (room for the
+#: checks' look-ahead while closing in)
+OTHERS_SLACK = 1e-3
 #: joint-time s (at full joint speed) between the clearance samples of a leg
 SAMPLE_STEP = 5e-4
 #: recent setpoints a retracing leg may skip at most
@@ -83,8 +86,8 @@ class _Rule:
         c = self.world.clearance(Q).distance
         ok = bool(c.min() >= self.floor)
         if ok and self.others is not None:
-            ok = bool(self.others.clearance(Q, cap=self.margin + 1e-3).distance.min()
-                      >= self.margin)
+            keep = self.margin + OTHERS_SLACK
+            ok = bool(self.others.clearance(Q, cap=keep + 1e-3).distance.min() >= keep)
         return ok, float(c[-1])
 
 

@@ -442,6 +442,38 @@ def test_a_velocity_command_inside_the_margin_only_moves_the_links_away():
     assert any(moved), moved
 
 
+def test_a_floor_of_the_old_pose_is_dropped_when_the_robot_is_moved_while_idle():
+    """
+    Found 5 mm inside a sphere, then moved by someone else to 1 mm inside its margin.
+
+    A floor is kept while the links are inside (cmd_vel -x, then the timeout); the robot is
+    then moved (a joint state 0.8 mm from the sphere, inside the 2 mm margin) and commanded
+    back towards it: its setpoints go no deeper than that pose (coal, planner_checks), not
+    down to the old pose's floor.
+    """
+    from planner_checks import min_clearance
+    from snake_planner.teleop_escape import FLOOR_DIP
+
+    pts = joint_positions(MODEL, Q0)
+    pose = np.eye(4)
+    pose[:3, 3] = 0.5 * (pts[3] + pts[4]) + [0.0, 0.0, 0.004]
+    sphere = [Obstacle(1, 'sphere', pose, dims=[0.004])]
+    core = core_at(Q0, sphere)
+    _, t = run(core, np.array([-0.01, 0.0, 0.0]), 10)
+    _, t = run(core, np.zeros(3), 40, t0=t, command=False)
+    assert core.idle
+    q1 = solve(MODEL, START_TIP + [-0.01, -0.01, 0.0], seed=Q0).q
+    c1 = min_clearance(MODEL, q1[None], sphere)[0][0]
+    assert 0.0 < c1 < MODEL.clearance_margin - 1e-3
+    core.set_joint_state(q1)
+    back = np.array([0.01, 0.01, 0.0]) / np.sqrt(2.0) * 0.01
+    steps, _ = run(core, back, 100, t0=t)
+    # the floor the checks kept is the new pose's (the old one was 5 mm below it)
+    assert core.checker.margin >= c1 - FLOOR_DIP - 1e-7, core.checker.margin
+    qs = np.array([q1] + [s.q for s in steps if s is not None])
+    assert min_clearance(MODEL, qs, sphere)[0].min() >= c1 - FLOOR_DIP - 1e-7
+
+
 @pytest.mark.parametrize('compiled', [True, False])
 def test_a_new_direction_at_rest_after_a_blocked_one_moves_where_addresses_repeat(
         monkeypatch, compiled):
