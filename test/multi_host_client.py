@@ -190,11 +190,16 @@ def linkcut(probe: Probe, args) -> dict:
     wait_for_nodes(probe, nodes, args.timeout)
     wait_for_recorder(probe, set(nodes))
     driver = Driver(probe, NAMES, subscribers=2)  # the server and the recorder
-    states: list[tuple[float, int]] = []  # (receive time, stamp) of every /joint_states
+    # (callback time, stamp, DDS reception time ns) of every /joint_states: the link's gap is
+    # measured from the middleware's reception times (a loaded client's callbacks lag by
+    # up to 0.3 s, which shortened the measured 2 s gap to 1.7 s in a full run)
+    states: list[tuple[float, int, int]] = []
     probe.node.create_subscription(
         topics.JOINT_STATES.msg_class,
         topics.JOINT_STATES.name,
-        lambda m: states.append((time.monotonic(), time_to_ns(m.header.stamp))),
+        lambda m, info: states.append((time.monotonic(), time_to_ns(m.header.stamp),
+                                       int(info.get('received_timestamp') or 0)
+                                       or time.time_ns())),
         topics.JOINT_STATES.qos,
     )
     if not probe.spin_until(lambda: driver.joint_states, timeout=args.timeout):
@@ -268,7 +273,7 @@ def linkcut(probe: Probe, args) -> dict:
             )
 
         executed = probe.spin_until(at_rest, 30.0)
-    gaps = np.diff([t for t, _ in states]) if len(states) > 1 else np.zeros(0)
+    gaps = np.diff([r * 1e-9 for _, _, r in states]) if len(states) > 1 else np.zeros(0)
     return {
         'first_stamp': first_stamp,
         'cut_stamp': stamp,
