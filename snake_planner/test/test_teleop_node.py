@@ -281,16 +281,19 @@ def test_require_obstacles_set_after_an_ended_wait_holds_the_next_target(rig):
     teleop, = [n for n in probe.executor.get_nodes() if n.get_name() == 'teleop_node']
     result, = teleop.set_parameters([Parameter('require_obstacles', value=True)])
     assert result.successful, result.reason
-    n, sent = len(statuses), len(commands)
+    n = len(statuses)
     target = PointStamped()
     target.header.frame_id = 'base_link'
     target.point.x, target.point.y, target.point.z = (START_TIP + [0.0, 0.0, -0.003]).tolist()
+    sent_ns = probe.node.get_clock().now().nanoseconds
     probe.publish(topics.TELEOP_TARGET, target)
     assert probe.spin_until(lambda: len(statuses) > n, timeout=5.0)
     probe.spin_for(1.0)
     assert [status_values(s)['reason'] for s in statuses[n:]] == ['no_obstacles']
     assert 'require_obstacles' in statuses[n].status[0].message
-    assert len(commands) == sent, 'moved without an obstacle set'
+    # (the first motion's last setpoints may still be arriving: told apart by their stamps)
+    assert not [m for m in commands if time_to_ns(m.header.stamp) >= sent_ns], \
+        'moved without an obstacle set'
 
 
 def test_timeout_stops_the_robot(rig):

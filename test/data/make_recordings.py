@@ -153,8 +153,10 @@ RUNS = {
                     (topics.OBSTACLES_UPDATE, [topics.OBSTACLES_STATUS])],
         'state': [topics.JOINT_STATES],
         # the planning time is in the values and in the status sentence; request_seq counts
-        # the node's requests since it started (the warm-up's too)
-        'ignore_keys': ['planning_time_s', 'request_seq'], 'ignore_fields': ['message'],
+        # the node's requests since it started (the warm-up's too); start says whether the
+        # last motion still ran when a request came ('preempted') or had ended: the replay's
+        # pacing decides (a loaded replay's late queries found request 2's motion over)
+        'ignore_keys': ['planning_time_s', 'request_seq', 'start'], 'ignore_fields': ['message'],
         'make': plan_queries,
         # out of reach: answered without a motion once the planner has obstacles and a state
         'warm_up': {'query': topics.PLAN_REQUEST, 'status': topics.PLAN_STATUS,

@@ -20,6 +20,7 @@ plan_scene:
   ignore_keys:
   - planning_time_s
   - request_seq
+  - start
   nodes:
   - executable: obstacle_node
     package: snake_planner
