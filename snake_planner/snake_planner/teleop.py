@@ -654,16 +654,16 @@ class TeleopCore:
         J = tip_jacobian(self.model, self.q)[1] * self.config.velocity_limit
         return float(np.linalg.svd(J, compute_uv=False)[-1]) < 0.02
 
-    def _planned_path(self, start: np.ndarray) -> list[np.ndarray] | None:
+    def _planned_path(self) -> list[np.ndarray] | None:
         """
-        Joint waypoints (after start) to the goal from planner_node's planner, or None.
+        Joint waypoints (after q) to the goal from planner_node's planner, or None.
 
-        planning.plan through the goal from start with the obstacles: straight joint lines
-        between its waypoints keep the margin (the planner's own check); the cycle's checks
-        still verify every setpoint. None when it finds no plan (e.g. start inside the margin).
+        planning.plan through the goal from q with the obstacles: straight joint lines between
+        its waypoints keep the margin (the planner's own check); the cycle's checks still
+        verify every setpoint. None when it finds no plan (e.g. q already inside the margin).
         """
         try:
-            result = plan(self.world, start, self._goal[None], PlannerOptions())
+            result = plan(self.world, self.q, self._goal[None], PlannerOptions())
         except PlanningError:
             return None
         return [np.array(w, float) for w in result.waypoints[1:]]
@@ -688,9 +688,10 @@ class TeleopCore:
         if self.world.obstacles:
             margin = self.config.margin
             world = self.world
-            if self.checker.clearance(self.q) < margin - FLOOR_SLACK:
+            c = self.checker.clearance(self.q)
+            if c < margin - FLOOR_SLACK:
                 self._update_floor()
-                floor = min(self._deepest, self.checker.clearance(self.q))
+                floor = min(self._deepest, c)
                 path = escape_path(self.model, world, self.q, self.config.velocity_limit,
                                    margin, floor, self._history, self._others)
                 if not path:
@@ -715,7 +716,7 @@ class TeleopCore:
             return
         path = [q_g]
         if score is not None and np.any(score(self.q + _ALONG * (q_g - self.q))):
-            path = self._planned_path(self.q) or path   # the straight line breaks the margin
+            path = self._planned_path() or path   # the straight line breaks the margin
         self._start_joint_path(path)
 
     def _start_joint_path(self, path: list[np.ndarray]) -> None:

@@ -204,6 +204,14 @@ class Checker:
             self.margin = margin
             self.par[K.PAR_MARGIN] = margin
 
+    def _verify_numpy(self, q_c, q, qd, line) -> tuple[np.ndarray, str | None]:
+        """verify_numpy at the current margin, then the margin from `others`."""
+        plan, kind = verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd,
+                                  line, self.margin)
+        if kind is None and not self._others_kept(np.vstack([q, q_c, plan])):
+            return plan[:0], CLEARANCE
+        return plan, kind
+
     def _others_kept(self, seq: np.ndarray) -> bool:
         """Tell whether [q, q_c, plan...] keep the margin (and look-ahead) from `others`."""
         if self.others is None:
@@ -295,11 +303,7 @@ class Checker:
         line: the tip line (`anchor`, `u`) the plan must keep, or None.
         """
         if not self.compiled:
-            plan, kind = verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd,
-                                      line, self.margin)
-            if kind is None and not self._others_kept(np.vstack([q, q_c, plan])):
-                return plan[:0], CLEARANCE
-            return plan, kind
+            return self._verify_numpy(q_c, q, qd, line)
         self._set_line(line)
         code, n = K.verify(self.chain, self.lim, self.par, np.ascontiguousarray(q_c, float), q,
                            qd, *self.world_args, self.seq, self.tips_buf, self.info,
@@ -318,11 +322,7 @@ class Checker:
             q_c = project(self.model, q_seed, p, self.weights, iterations=iterations)
             if q_c is None:
                 return None, None, None
-            plan, kind = verify_numpy(self.model, self.config, self.world, self.dt, q_c, q, qd,
-                                      line, self.margin)
-            if kind is None and not self._others_kept(np.vstack([q, q_c, plan])):
-                plan, kind = plan[:0], CLEARANCE
-            return q_c, plan, kind
+            return (q_c, *self._verify_numpy(q_c, q, qd, line))
         self._set_line(line)
         code, n = K.try_point(self.chain, self.lim, self.par, q_seed, p, iterations, q, qd,
                               *self.world_args, self.seq, self.tips_buf, self.info,

@@ -24,7 +24,6 @@ from __future__ import annotations
 from geometry_msgs.msg import TwistStamped
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.cdr_joint_state import JointStateReader
@@ -42,12 +41,6 @@ from .teleop import CLUTCH, IDLE, OK as REASON_OK, PLANNING, TeleopConfig, Teleo
 
 COMMAND_HISTORY = 100   # setpoints (1 s at 100 Hz) the /snake/joint_command writer keeps
 OBSTACLE_WAIT_S = 5.0   # longest hold of a motion for the first obstacle set (s)
-
-
-def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
-    """Return the same QoS with a keep-last history of `depth`."""
-    return QoSProfile(depth=depth, history=qos.history, reliability=qos.reliability,
-                      durability=qos.durability)
 
 
 class TeleopNode(Node):
@@ -147,8 +140,8 @@ class TeleopNode(Node):
         self._set_status_period(p['status_period'])
         self._last_status_ns = 0
         self._last_message = ''
-        self._hold_for_obstacles = True   # until the first valid set, or the wait's end
         self._have_obstacles = False      # a valid set has arrived
+        self._wait_ended = False          # waited OBSTACLE_WAIT_S once (without require_...)
         self._obstacle_wait_ns: int | None = None   # when a motion began waiting for the set
         self._angular_reported = self._orientation_reported = False
 
@@ -157,7 +150,7 @@ class TeleopNode(Node):
         # writer would drop the oldest of it
         self._command_pub = self.create_publisher(
             topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
-            deeper(topics.JOINT_COMMAND.qos, COMMAND_HISTORY))
+            topics.deeper(topics.JOINT_COMMAND.qos, COMMAND_HISTORY))
         self._status_pub = self.create_publisher(
             topics.TELEOP_STATUS.msg_class, topics.TELEOP_STATUS.name, topics.TELEOP_STATUS.qos)
         cmd = topics.TELEOP_CMD_VEL_STAMPED if p['stamped'] else topics.TELEOP_CMD_VEL
@@ -291,9 +284,8 @@ class TeleopNode(Node):
             self._reject(topics.OBSTACLES.name, e)
             return
         self.core.set_obstacles(obstacles)
-        self._have_obstacles = True
-        if self._hold_for_obstacles:
-            self._hold_for_obstacles = False
+        if not self._have_obstacles:
+            self._have_obstacles = True
             self._wake()   # a motion held for the first set starts now
 
     # --- the control cycle -----------------------------------------------------------------
@@ -320,12 +312,9 @@ class TeleopNode(Node):
         running goes on (its checks take the set when it comes).
         """
         now = self._now_ns()
-        if not self.core.idle or not self.core.wants_motion(now):
+        if self._have_obstacles or not self.core.idle or not self.core.wants_motion(now):
             return False
-        if self._require_obstacles:
-            if self._have_obstacles:
-                return False
-        elif not self._hold_for_obstacles or not self._obstacle_source_known():
+        if not self._require_obstacles and (self._wait_ended or not self._obstacle_source_known()):
             return False
         if self._obstacle_wait_ns is None:
             self._obstacle_wait_ns = now
@@ -335,7 +324,7 @@ class TeleopNode(Node):
                          f'{why}, no obstacle set has arrived yet', stamp=now)
         if self._require_obstacles or now - self._obstacle_wait_ns < OBSTACLE_WAIT_S * 1e9:
             return True
-        self._hold_for_obstacles = False   # waited long enough: from here on never again
+        self._wait_ended = True   # waited long enough: from here on never again
         self._report(WARN, 'no_obstacles', f'no valid {topics.OBSTACLES.name} set after '
                      f'{OBSTACLE_WAIT_S:g} s: moving without obstacles', stamp=now)
         return False
