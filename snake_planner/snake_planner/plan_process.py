@@ -77,6 +77,8 @@ def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: st
     faulthandler.register(signal.SIGUSR1, all_threads=True)   # PlanProcess.plan's timeout
     model = load_model(model_file)
     world = CollisionWorld(model, (), margin=margin)
+    if profile == 'smooth':   # smooth.curve fits with scipy.interpolate (0.85 s to import)
+        import scipy.interpolate  # noqa: F401
     try:  # warm up (first-call costs) before the first request needs it
         plan(
             world,

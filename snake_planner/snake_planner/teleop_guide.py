@@ -12,7 +12,7 @@ and insertion, and more). The teleop core normally takes the least-joint-time st
 - the nearest configurations run into an obstacle while others on the same line keep the
   clearance (`plan_line_guide`: the IK family sampled along the line, the clearance-keeping
   candidates chained by dynamic programming at least joint time, the chain interpolated
-  monotonically (PCHIP) and checked densely);
+  monotonically (PCHIP, pchip.py) and checked densely);
 - the current family member ends at a joint limit while another one goes on
   (`transition_guide`: a straight joint line to that member, projected onto the tip line).
 
@@ -25,10 +25,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
 from snake_kinematics import family_samples, solve, UnreachableError
 
 from .collision import CollisionWorld
+from .pchip import Pchip
 from .tip_kinematics import tip_jacobian
 
 #: m between the line samples of a planned guide
@@ -88,7 +88,7 @@ class Guide:
 
     def __init__(self, s: np.ndarray, Q: np.ndarray, key, kind: str):
         self.s0, self.s1, self.key, self.kind = float(s[0]), float(s[-1]), key, kind
-        self._f = PchipInterpolator(s, Q, axis=0) if len(s) > 2 else None
+        self._f = Pchip(s, Q) if len(s) > 2 else None
         self._s, self._Q = np.asarray(s, float), np.asarray(Q, float)
 
     def covers(self, s: float) -> bool:

@@ -9,16 +9,23 @@ piecewise linear, q''' piecewise constant. Joints whose waypoints are all equal 
 constant (the spline is fitted to q - q_0). The exact extrema used for limits and bounds come
 from the knots and the roots of the derivatives on every cubic piece. Positions in m
 (insertion) or rad, ordered as model.joint_names. docs/planning.md has the whole method.
+
+scipy.interpolate is imported where a curve is first fitted or searched, not with this
+module: its import costs 0.85 CPU-s, and planner_node with the default profile
+(stop_at_via_points) never fits a curve (plan_process imports it ahead for smooth).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import CubicSpline, PPoly
 
 from ..timing import cycloid_duration, cycloid_law
+
+if TYPE_CHECKING:
+    from scipy.interpolate import CubicSpline, PPoly
 
 
 def real_roots(p: PPoly) -> np.ndarray:
@@ -34,6 +41,7 @@ def real_roots(p: PPoly) -> np.ndarray:
 
 def abs_max(p: PPoly, x: np.ndarray) -> np.ndarray:
     """Return max over [x[0], x[-1]] of |p| per column (n,): at the knots and the roots of p'."""
+    from scipy.interpolate import PPoly
     cand = [x]
     dp = p.derivative()
     for j in range(p.c.shape[2]):
@@ -67,6 +75,7 @@ class Curve:
         alpha -> 1 as the one cycloid passes them when it spends the same share of time
         (strictly increasing for alpha in [0, 1)).
         """
+        from scipy.interpolate import CubicSpline
         W = np.asarray(waypoints, dtype=float)
         step = np.array([cycloid_duration(d, velocity_limit, acceleration_limit)
                          for d in np.diff(W, axis=0)])
@@ -96,6 +105,7 @@ class Curve:
     @cached_property
     def bend_roots(self) -> np.ndarray:
         """Every root of every q''_j (where |q'_j| can peak inside a piece), sorted."""
+        from scipy.interpolate import PPoly
         d2 = self.spline.derivative(2)
         return np.unique(np.concatenate([real_roots(PPoly(d2.c[:, :, j], self.knots))
                                          for j in range(self.waypoints.shape[1])] + [[]]))
@@ -120,6 +130,7 @@ class Curve:
 
         From the knots and the roots of q' on every piece.
         """
+        from scipy.interpolate import PPoly
         d1 = self.spline.derivative(1)
         lo, hi = np.empty(self.waypoints.shape[1]), np.empty(self.waypoints.shape[1])
         ulo, uhi = np.empty_like(lo), np.empty_like(hi)
