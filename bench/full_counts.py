@@ -34,7 +34,7 @@ TESTS = (
     ('test/test_reliability_fuzz_queries.py', 'fuzzed messages per subscription', 500, 2000),
     ('test/test_reliability_fuzz_bridge.py::test_description_node_survives_fuzzed_joint_states',
      'fuzzed /joint_states', 500, 2000),
-    ('test/test_system_recorder_stress.py', 'recorder runs stopped by a signal', 12, 50),
+    ('test/test_system_recorder_stress.py', 'recorder runs stopped by a signal', 8, 50),
     ('test/test_reliability_safety.py::test_planned_samples_keep_limits_and_clearance_over_'
      'random_scenes', 'random scenes', 100, 200),
     ('snake_kinematics/test/test_geometric_ik.py::'

@@ -1,7 +1,7 @@
 """
 Stress: the real recorder process, stopped by a signal at a random moment.
 
-12 runs (50 with --full-counts: ./snake bench full_counts), each recording a 5000 msg/s stream
+8 runs (50 with --full-counts: ./snake bench full_counts), each recording a 5000 msg/s stream
 (bursts of 50 messages every 10 ms) and stopped by SIGINT or SIGTERM at a random moment — half
 of the signals sent between two publishes of a burst, half between bursts. Chunk sizes vary
 (16 KiB .. 1 MiB, by turns: every size with both kinds of stop in any 8 runs) so stops fall
@@ -34,7 +34,8 @@ from snake_msgs_bridge.testing.probe import Probe
 pytestmark = pytest.mark.system
 
 FULL_COUNTS = os.environ.get('SNAKE_FULL_COUNTS') == '1'   # ./snake bench full_counts
-RUNS = 50 if FULL_COUNTS else 12
+# 8: every chunk size with both kinds of stop (run i: size (i // 2) % 4, kind i % 2)
+RUNS = 50 if FULL_COUNTS else 8
 PARALLEL = 3
 RATE_HZ = 5000
 BURST = 50                          # messages per burst; a burst every BURST / RATE_HZ s
