@@ -66,7 +66,32 @@ class Refusal(Exception):
         return self.message
 
 
-def _serve(conn, model_file, margin: float, options: PlannerOptions, profile: str) -> None:
+def _bind_to_parent(parent_end, parent_pid: int) -> None:
+    """
+    Make the forked child end with its parent, however the parent ends.
+
+    The fork copied the parent's end of the pipe: closed here, or the child's read never
+    sees the end of the pipe when the parent dies (a planner_node killed with SIGKILL left
+    its child running). On Linux the kernel also sends the child SIGKILL when the parent
+    dies (PR_SET_PDEATHSIG). The parent's signal handlers (spin_node's stop flag, which
+    nothing reads here) are reset: SIGTERM ends the child, SIGINT is left to the parent
+    (Ctrl-C reaches the whole process group; the parent stops, then the child).
+    """
+    parent_end.close()
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass   # not Linux: the closed pipe still ends the child's loop
+    if os.getppid() != parent_pid:   # the parent died before the death signal was set
+        os._exit(0)
+
+
+def _serve(conn, parent_end, parent_pid: int, model_file, margin: float,
+           options: PlannerOptions, profile: str) -> None:
+    _bind_to_parent(parent_end, parent_pid)
     from snake_description.kinematics import tip_position
     from snake_description.model import load_model
 
@@ -149,7 +174,7 @@ class PlanProcess:
         planner_kernels.wait_warm()
         ctx = multiprocessing.get_context('fork')
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(child, *self._args),
+        self._proc = ctx.Process(target=_serve, args=(child, self._conn, os.getpid(), *self._args),
                                  name='planner_child', daemon=True)
         # forking a process that runs DDS threads: see the module doc
         with warnings.catch_warnings():

@@ -86,6 +86,7 @@ _FRACTIONS = (1.0, 0.85, 0.6, 0.4, 0.25, 0.12, 0.05, 0.02, 1e-2, 3e-3, 1e-3, 3e-
 _MAX_CATCH_UP = 500        # grid cycles caught up while moving (a longer stall skips ahead);
 #                            at rest a late call skips ahead at once (no burst of setpoints)
 _RESYNC_TIME = 5e-3        # s: see set_joint_state
+_REST_TOL = 1e-9           # m or rad: two measured states this close, the robot is at rest
 _ALONG = np.linspace(0.0, 1.0, 64)[:, None]   # where a straight joint line's clearance is checked
 _KINK = 0.5                # a direction change re-anchors while moving if dv <= this * a dt
 _HISTORY, _EVERY = 100, 5  # setpoints kept for an escape (teleop_escape): 5 s at 100 Hz
@@ -110,6 +111,7 @@ class TeleopCore:
         self.search = LineSearch(model, self.checker)
         self.master = MasterInput(config.motion_scale, config.tremor_cutoff_hz)
         self.q: np.ndarray | None = None      # last setpoint (None until a joint state)
+        self._measured: np.ndarray | None = None   # the last measured joints (clipped)
         self.qd: np.ndarray | None = None
         self.reason = IDLE
         self._t: int | None = None            # grid time of self.q (None while idle)
@@ -147,14 +149,22 @@ class TeleopCore:
         """
         Measured joints.
 
-        The first one is the setpoint; later, while idle, they replace it only if the robot
-        was moved (by more than a joint covers in `_RESYNC_TIME` at full speed), so a robot
-        still settling onto the last setpoint never makes the stream jump.
+        The first one is the setpoint; later, while idle, they replace it if the robot was
+        moved (by more than a joint covers in `_RESYNC_TIME` at full speed), or if it rests
+        (two states in a row within `_REST_TOL`) anywhere else than the setpoint. So a robot
+        still settling onto the last setpoint never makes the stream jump, and the next
+        motion starts where the robot rests: a resync while the robot was still settling
+        (it plays the stream back late) no longer leaves the setpoint short of the robot,
+        which made the next motion's first step jump the tip at up to 2.4 times the cap.
         """
         q = np.clip(np.asarray(q, float), self.model.lower, self.model.upper)
+        previous, self._measured = self._measured, q
         tol = self.config.velocity_limit * _RESYNC_TIME
-        moved = self.q is not None and np.any(np.abs(q - self.q) > tol)
-        if self.q is None or (self.idle and moved):
+        moved = self.q is not None and bool(np.any(np.abs(q - self.q) > tol))
+        rests_elsewhere = (self.q is not None and previous is not None
+                           and bool(np.all(np.abs(q - previous) <= _REST_TOL))
+                           and bool(np.any(q != self.q)))
+        if self.q is None or (self.idle and (moved or rests_elsewhere)):
             self.q, self.qd = q, np.zeros(self.model.n_joints)
             self._plan = self._plan[:0]
             self._clear_floor()             # a floor of the old pose is void at the new one
@@ -188,7 +198,12 @@ class TeleopCore:
         target or master goal.
         """
         v = np.asarray(v, float)
-        speed = norm(v)
+        with np.errstate(over='ignore'):
+            speed = norm(v)
+        if math.isinf(speed) and np.all(np.isfinite(v)):
+            # too large to square (1e160 m/s): its direction, which the cap then scales
+            v = v / np.max(np.abs(v))
+            speed = norm(v)
         if speed > self.config.max_tip_speed:
             v = v * (self.config.max_tip_speed / speed)
         self._mode, self._cmd_v, self._cmd_t, self._event = 'velocity', v, int(t_ns), None

@@ -12,6 +12,7 @@ the caller's timeout passes, and the next plan is served.
 import json
 import multiprocessing
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -103,3 +104,69 @@ def test_a_hung_child_is_dumped_replaced_and_the_next_plan_is_served(monkeypatch
         assert np.abs(tips - P).max() < 1e-3
     finally:
         proc.close()
+
+
+ORPHAN = r"""
+import signal, sys, time
+from snake_planner.plan_process import PlanProcess
+from snake_planner.planning import PlannerOptions
+signal.signal(signal.SIGINT, lambda *a: None)     # the node's handlers, inherited by the fork
+signal.signal(signal.SIGTERM, lambda *a: None)
+proc = PlanProcess(None, 0.002, PlannerOptions(), 'stop_at_via_points')
+print(proc._proc.pid, flush=True)
+time.sleep(120)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+def _catches(pid: int, sig: int) -> bool:
+    """Whether process pid has a handler for sig (/proc SigCgt)."""
+    with open(f'/proc/{pid}/status') as f:
+        caught = next(int(ln.split()[1], 16) for ln in f if ln.startswith('SigCgt:'))
+    return bool(caught >> (sig - 1) & 1)
+
+
+def _gone_within(pid: int, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if not _alive(pid):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_the_child_ends_when_its_parent_is_killed_and_on_sigterm():
+    """
+    SIGKILL to the parent (planner_node) ends the child too; SIGTERM ends a child directly.
+
+    Found by driving the stack: the fork kept the parent's end of the pipe open in the child
+    and the parent's signal handlers, so a killed planner_node left its child running for
+    good, deaf to SIGTERM and SIGINT.
+    """
+    for how in ('kill the parent', 'sigterm the child'):
+        parent = subprocess.Popen([sys.executable, '-c', ORPHAN], stdout=subprocess.PIPE,
+                                  text=True)
+        try:
+            child = int(parent.stdout.readline())
+            deadline = time.monotonic() + 30.0   # the fork's handlers, until the child resets them
+            while _catches(child, signal.SIGTERM) and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert _alive(child) and not _catches(child, signal.SIGTERM)
+            if how == 'kill the parent':
+                parent.kill()
+                parent.wait(10)
+            else:
+                os.kill(child, signal.SIGTERM)
+            assert _gone_within(child, 10.0), how
+        finally:
+            parent.kill()
+            parent.wait(10)
+            if _alive(child):
+                os.kill(child, signal.SIGKILL)

@@ -178,6 +178,59 @@ def test_idle_setpoint_follows_the_measured_joints_when_the_robot_was_moved():
     np.testing.assert_array_equal(core.q, moved)
 
 
+def test_a_motion_after_the_robot_settled_late_starts_where_the_robot_rests():
+    """
+    The robot plays the stream back 0.1 s late; the next motion starts from its rest pose.
+
+    Idle, the core took a state of the robot still catching up (more than the resync
+    tolerance away) and then no more once the gap was small: the setpoint stayed between
+    the robot's lagged pose and its rest, and the next motion's first step jumped the
+    robot's tip by 0.9 mm in 10 ms (0.09 m/s against the 0.02 m/s cap; found by driving the
+    stack). Checked on the robot's side: the tip of its rest pose to the first setpoint.
+    """
+    core = core_at(np.array([0.0, 0.0, 0.5, -0.2, -0.5, -0.4]))
+    t, steps = 10 ** 9, []
+    for k in range(160):
+        if k < 100:
+            core.command_velocity(np.array([-0.02, 0.0, 0.0]), t)
+        steps += core.step(t)
+        t += DT_NS
+    assert core.idle
+    for s in steps[-14:] + steps[-1:] * 3:    # catching up 0.1 s late, then at rest (100 Hz)
+        core.set_joint_state(s.q)
+    rest = steps[-1].q
+    core.command_velocity(np.array([0.02, 0.0, 0.0]), t)
+    moved = [s.q for s in core.step(t) + core.step(t + DT_NS) + core.step(t + 2 * DT_NS)]
+    tips = tip_position(MODEL, np.array([rest] + moved))
+    speeds = np.linalg.norm(np.diff(tips, axis=0), axis=1) / (DT_NS * 1e-9)
+    assert np.all(speeds <= 0.02 * (1 + 1e-9)), speeds
+    check_limits(np.array([rest, rest] + moved))
+
+
+def test_a_robot_at_rest_off_the_setpoint_gives_the_next_motion_its_start():
+    core = core_at()
+    assert step1(core, DT_NS) is None
+    off = Q0 + [0.0, 1e-4, -1e-4, 0.0, 0.0, 0.0]   # within the resync tolerance of a move
+    core.set_joint_state(off)
+    np.testing.assert_array_equal(core.q, Q0)      # once: still settling
+    core.set_joint_state(off.copy())
+    np.testing.assert_array_equal(core.q, off)     # twice the same: at rest there
+
+
+def test_a_huge_finite_velocity_is_capped_not_dropped():
+    """A linear.x of -1e160 m/s (too large to square) moves the tip at the cap along -x."""
+    core = core_at()
+    steps, _ = run(core, [-1e160, 0.0, 0.0], 100)
+    qs = np.array([Q0] + [s.q for s in steps if s is not None])
+    check_limits(qs)
+    tips = tip_position(MODEL, qs)
+    speeds = np.linalg.norm(np.diff(tips, axis=0), axis=1) / (DT_NS * 1e-9)
+    cap = TeleopConfig.for_model(MODEL).max_tip_speed
+    assert np.all(speeds <= cap * (1 + 1e-9)) and speeds[-1] == pytest.approx(cap, rel=1e-5)
+    assert tips[-1][0] < tips[0][0] - 0.01
+    np.testing.assert_allclose(tips[-1][1:], tips[0][1:], atol=1e-9)
+
+
 def test_a_motion_starts_from_rest_then_accelerates():
     core = core_at()
     assert step1(core, DT_NS) is None                          # idle
