@@ -82,7 +82,7 @@ EFFECTS = {
         'require_obstacles',
         'plan_timeout',
     },
-    'teleop_node': {'speed_scale', 'status_period', 'require_obstacles'},
+    'teleop_node': {'speed_scale', 'status_period', 'require_obstacles', 'joint_state_timeout'},
     # test/test_viewer_page.py::test_clearance_margin_is_live_and_checked (shells redrawn in
     # the page)
     'viewer': {'clearance_margin'},
@@ -708,6 +708,60 @@ def test_teleop_node_require_obstacles_holds_motion_until_a_set(rig):
         assert probe.spin_until(lambda: len(commands) >= 10, timeout=5.0)
     finally:
         probe.node.destroy_timer(timer)
+
+
+def test_teleop_node_joint_state_timeout_brakes_to_rest_and_refuses_until_states_return(rig):
+    """
+    /joint_states fall silent mid-motion: with the timeout set, the tip brakes to rest.
+
+    One ERROR 'stale_joint_states', the setpoints come to rest within the limits (checked
+    from the setpoints), later commands are refused with that reason, and a state arriving
+    again lets the next command move. Without it (0, the default) the other teleop tests
+    here drive on a single state.
+    """
+    q0 = np.array([0.001, 0.3, 0.5, -0.4, 0.3, 0.2])
+    node = rig.start(TeleopNode)
+    probe = rig.probe
+    statuses = probe.subscribe(topics.TELEOP_STATUS, depth=1000)
+    commands = probe.subscribe(topics.JOINT_COMMAND, depth=1000)
+    assert probe.wait_for_subscribers(topics.JOINT_STATES) and probe.wait_for_subscribers(
+        topics.TELEOP_CMD_VEL)
+    probe.publish(topics.OBSTACLES, _empty_obstacles())
+    rig.set_ok(node, joint_state_timeout=0.4)
+    state = probe.node.create_timer(0.01, lambda: probe.publish(
+        topics.JOINT_STATES, arrays_to_joint_state(NAMES, q0, stamp_ns=1)))
+    drive = probe.node.create_timer(
+        0.02, lambda: probe.publish(topics.TELEOP_CMD_VEL, Twist(linear=_vec(0.01))))
+    try:
+        assert probe.spin_until(lambda: len(commands) >= 30, timeout=10.0)
+        probe.node.destroy_timer(state)          # the robot falls silent mid-motion
+        n = len(statuses)
+
+        def reasons():
+            return [(status_level(s), status_values(s)['reason']) for s in statuses[n:]]
+
+        assert probe.spin_until(lambda: (ERROR, 'stale_joint_states') in reasons(), 5.0)
+        probe.spin_for(1.0)
+        # one ERROR for the silence, then one per refused command: all name it
+        got = reasons()
+        assert {r for lv, r in got if lv == ERROR} == {'stale_joint_states'}
+        first = got.index((ERROR, 'stale_joint_states'))
+        assert {r for _, r in got[first:]} <= {'stale_joint_states', 'idle'}, got
+        qs = np.array([joint_state_to_arrays(c, NAMES).position for c in commands])
+        qd = np.array([joint_state_to_arrays(c, NAMES).velocity for c in commands])
+        t = np.array([time_to_ns(c.header.stamp) for c in commands]) * 1e-9
+        assert not np.any(qd[-1]), 'the last setpoint is at rest'
+        v = np.diff(qs, axis=0) / np.diff(t)[:, None]
+        assert np.all(np.abs(v) <= MODEL.velocity_limit * (1 + 1e-6) + 1e-9)
+        a = np.diff(v, axis=0) / np.diff(t)[1:, None]
+        assert np.all(np.abs(a) <= MODEL.acceleration_limit * 1.001 + 1e-6)
+        stopped = len(commands)
+        probe.spin_for(0.5)
+        assert len(commands) == stopped, 'setpoints while the robot is silent'
+        probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, qs[-1], stamp_ns=2))
+        assert probe.spin_until(lambda: len(commands) > stopped + 5, timeout=5.0)
+    finally:
+        probe.node.destroy_timer(drive)
 
 
 def _vec(x):

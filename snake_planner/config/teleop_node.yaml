@@ -13,3 +13,4 @@
     motion_scale: 0.2
     tremor_cutoff_hz: 4.0
     require_obstacles: false
+    joint_state_timeout: 0.0

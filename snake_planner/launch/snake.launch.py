@@ -91,6 +91,7 @@ def nodes(scene, mode) -> list:
         Node(package='snake_planner', executable='teleop_node',
              parameters=[config('snake_planner', 'teleop_node'),
                          {'require_obstacles': True,   # obstacle_node is part of this stack
+                          'joint_state_timeout': 0.5,  # robot_node is: brake when it falls silent
                           'speed_scale': ParameterValue(LaunchConfiguration('speed_scale'),
                                                         value_type=float),
                           'command_timeout': ParameterValue(LaunchConfiguration('command_timeout'),

@@ -242,6 +242,18 @@ class TeleopCore:
         self._event = self._gave_up = None
         self._set_goal(goal)
 
+    def halt(self, event: str) -> None:
+        """
+        Stop what is commanded: the tip brakes to rest within the limits.
+
+        `event` (a status reason, e.g. 'stale_joint_states') is each braking step's reason
+        until the core is idle; the next command starts anew.
+        """
+        self._cmd_t, self._cmd_v = None, np.zeros(3)
+        self._drop_goal(event)
+        if self._mode == 'master':
+            self.master.release_offset()
+
     def _drop_goal(self, event: str) -> None:
         """Stop following the goal: the tip brakes to rest (a joint-space motion on its path)."""
         self._goal, self._event, self._want_joint = None, event, False

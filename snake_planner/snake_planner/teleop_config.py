@@ -18,8 +18,10 @@ SINGULAR, STALLED, JOINT_SPACE, UNREACHABLE, CLUTCH, MEMBER_CHANGE = (
     'singular', 'stalled', 'joint_space', 'unreachable', 'clutch_released', 'member_change')
 #: a command arrived: its motion starts from rest (a target's line and guide are planned)
 PLANNING = 'planning'
+#: /joint_states went silent (teleop_node's joint_state_timeout): the tip brakes to rest
+STALE = 'stale_joint_states'
 REASONS = (OK, IDLE, TIMEOUT, WORKSPACE, JOINT_LIMITS, CLEARANCE, SINGULAR, STALLED, JOINT_SPACE,
-           UNREACHABLE, CLUTCH, MEMBER_CHANGE, PLANNING)
+           UNREACHABLE, CLUTCH, MEMBER_CHANGE, PLANNING, STALE)
 #: reasons a goal is given up with; they stay (also at rest) until the next command
 GIVE_UP = (STALLED, CLEARANCE, JOINT_LIMITS, WORKSPACE, SINGULAR, 'out_of_reach', 'inside_core')
 

@@ -17,9 +17,13 @@ Output on the core's grid of `rate_hz` (a motion from rest starts at once when a
 arrives, `react_immediately`): /snake/joint_command (position + velocity, model joint order,
 stamped with its grid instant) while moving, and /snake/teleop/status (DiagnosticArray;
 'reason' is one of teleop.REASONS or a bad input's reason) whenever the reason changes and
-every `status_period` s while moving.
+every `status_period` s while moving. With `joint_state_timeout` > 0 (the launch file sets
+0.5 s), /joint_states silent for longer brake a running motion to rest (one ERROR
+'stale_joint_states') and commands are refused with that reason until they arrive again.
 """
 from __future__ import annotations
+
+import time
 
 from geometry_msgs.msg import TwistStamped
 import numpy as np
@@ -37,6 +41,7 @@ from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_topic import obstacles_from_marker_array
 from .teleop import CLUTCH, IDLE, OK as REASON_OK, PLANNING, TeleopConfig, TeleopCore, TIMEOUT
+from .teleop_config import STALE
 
 
 COMMAND_HISTORY = 100   # setpoints (1 s at 100 Hz) the /snake/joint_command writer keeps
@@ -124,6 +129,17 @@ class TeleopNode(Node):
             "'no_obstacles'); for a stack that runs obstacle_node, as the launch file does "
             '(false: a motion waits for the set only while a publisher of it is known, at most '
             f'{OBSTACLE_WAIT_S:g} s)', apply=self._set_require_obstacles))
+        self._joint_state_timeout = 0.0
+        self._last_state_mono: int | None = None   # time.monotonic_ns() of the last valid state
+        self._stale_reported = False
+        self._set_joint_state_timeout(declare(
+            'joint_state_timeout', 0.0,
+            'Longest silence of /joint_states (s, valid messages only) before they count as '
+            "stale: a motion brakes to rest within the limits (one ERROR 'stale_joint_states', "
+            'its braking steps say the same) and commands are refused with that reason until '
+            '/joint_states arrive again; 0 never (robot_node itself coasts, then holds, on a '
+            'silent command stream). The launch file sets 0.5, as planner_node has',
+            lo=0.0, hi=60.0, apply=self._set_joint_state_timeout))
         overrides = {k: p[k] for k in ('rate_hz', 'max_tip_speed', 'tip_acceleration',
                                        'command_timeout', 'target_tolerance', 'motion_scale',
                                        'tremor_cutoff_hz')}
@@ -179,6 +195,9 @@ class TeleopNode(Node):
         self._require_obstacles = bool(required)
         self._obstacle_wait_ns = None     # a wait from here on is said anew
 
+    def _set_joint_state_timeout(self, seconds: float) -> None:
+        self._joint_state_timeout = float(seconds)
+
     def _set_status_period(self, seconds: float) -> None:
         self._status_period_ns = int(seconds * 1e9)
 
@@ -214,6 +233,9 @@ class TeleopNode(Node):
         if self.core.q is None:
             self._reject(topics.TELEOP_CMD_VEL.name, _NO_STATE)
             return
+        if self._stale():
+            self._reject(topics.TELEOP_CMD_VEL.name, self._stale_error())
+            return
         if np.any(angular) and not self._angular_reported:
             self._angular_reported = True
             self.get_logger().warn('cmd_vel angular parts are ignored: teleoperation moves the '
@@ -229,6 +251,9 @@ class TeleopNode(Node):
             target = point_to_array(msg.point)
         except MessageError as e:
             self._reject(topics.TELEOP_TARGET.name, e)
+            return
+        if self._stale():
+            self._reject(topics.TELEOP_TARGET.name, self._stale_error())
             return
         if self.core.q is None:
             # an absolute goal needs no pose: it is kept and approached once one arrives
@@ -248,6 +273,9 @@ class TeleopNode(Node):
             return
         if self.core.q is None:
             self._reject(topics.TELEOP_MASTER.name, _NO_STATE)
+            return
+        if self._stale():
+            self._reject(topics.TELEOP_MASTER.name, self._stale_error())
             return
         o = msg.pose.orientation
         if (o.x, o.y, o.z, o.w) != (0.0, 0.0, 0.0, 1.0) and not self._orientation_reported:
@@ -272,6 +300,7 @@ class TeleopNode(Node):
         if got is None:
             return
         q = got[1]
+        self._last_state_mono, self._stale_reported = time.monotonic_ns(), False
         was_none = self.core.q is None
         self.core.set_joint_state(q)
         if self._timer.is_canceled() and (was_none or self.core.wants_motion(self._now_ns())):
@@ -341,9 +370,40 @@ class TeleopNode(Node):
         return self._obstacles_sub.get_publisher_count() > 0 \
             or self.count_publishers(topics.OBSTACLES.name) > 0
 
+    def _silence_s(self) -> float:
+        """Return the seconds since the last valid /joint_states (0 before the first)."""
+        if self._last_state_mono is None:
+            return 0.0
+        return (time.monotonic_ns() - self._last_state_mono) * 1e-9
+
+    def _stale(self) -> bool:
+        """
+        Tell whether /joint_states went silent for longer than joint_state_timeout.
+
+        The first time in a silence: one ERROR 'stale_joint_states', and the core brakes
+        what runs to rest (TeleopCore.halt).
+        """
+        if self._joint_state_timeout <= 0.0 or self._silence_s() <= self._joint_state_timeout:
+            return False
+        if not self._stale_reported:
+            self._stale_reported = True
+            message = str(self._stale_error())
+            self.core.halt(STALE)
+            self._report(ERROR, STALE, message, silence_s=round(self._silence_s(), 3))
+            self.get_logger().error(message)
+            self._wake()                  # the braking steps, if a motion ran
+        return True
+
+    def _stale_error(self) -> MessageError:
+        return MessageError(STALE, f'no {topics.JOINT_STATES.name} for '
+                                   f'{self._silence_s():.2f} s (joint_state_timeout '
+                                   f'{self._joint_state_timeout:g} s): the tip brakes to rest, '
+                                   'commands are refused until they arrive again')
+
     def _on_timer(self) -> None:
         if self._waiting_for_obstacles():
             return
+        self._stale()
         now = self._now_ns()
         before = self.core.reason
         steps = self.core.step(now)
