@@ -23,7 +23,7 @@ setup(
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
-            'description_node = snake_description.description_node:main'
+            'description_node = snake_msgs_bridge.startup:description_node'
         ],
     },
 )

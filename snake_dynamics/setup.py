@@ -23,8 +23,8 @@ setup(
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
-            'robot_node = snake_dynamics.robot_node:main',
-            'torque_node = snake_dynamics.torque_node:main',
+            'robot_node = snake_msgs_bridge.startup:robot_node',
+            'torque_node = snake_msgs_bridge.startup:torque_node',
         ],
     },
 )

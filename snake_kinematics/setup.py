@@ -23,7 +23,7 @@ setup(
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
-            'ik_node = snake_kinematics.ik_node:main',
+            'ik_node = snake_msgs_bridge.startup:ik_node',
         ],
     },
 )

@@ -23,8 +23,8 @@ setup(
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
-            'recorder = snake_msgs_bridge.recorder:main',
-            'replayer = snake_msgs_bridge.replayer:main',
+            'recorder = snake_msgs_bridge.startup:recorder',
+            'replayer = snake_msgs_bridge.startup:replayer',
         ],
     },
 )

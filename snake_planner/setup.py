@@ -26,9 +26,9 @@ setup(
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
-            'obstacle_node = snake_planner.obstacle_node:main',
-            'planner_node = snake_planner.planner_node:main',
-            'teleop_node = snake_planner.teleop_node:main',
+            'obstacle_node = snake_msgs_bridge.startup:obstacle_node',
+            'planner_node = snake_msgs_bridge.startup:planner_node',
+            'teleop_node = snake_msgs_bridge.startup:teleop_node',
         ],
     },
 )

@@ -24,7 +24,7 @@ setup(
     extras_require={'test': ['ament_flake8', 'ament_lint', 'ament_pep257', 'pytest']},
     entry_points={
         'console_scripts': [
-            'viewer = snake_viewer.viewer_node:main',
+            'viewer = snake_msgs_bridge.startup:viewer',
         ],
     },
 )

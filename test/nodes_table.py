@@ -66,7 +66,10 @@ def node_classes() -> list[tuple[str, type]]:
     found = []
     for setup_py in sorted(ROOT.glob('snake_*/setup.py')):
         for exe, target in console_scripts(setup_py):
-            module = importlib.import_module(target.split(':')[0])
+            module_name, function = target.split(':')
+            # snake_msgs_bridge.startup's entries name the node's module
+            entry = getattr(importlib.import_module(module_name), function)
+            module = importlib.import_module(getattr(entry, 'module', module_name))
             for _, cls in inspect.getmembers(module, inspect.isclass):
                 if issubclass(cls, Node) and cls is not Node and cls.__module__ == module.__name__:
                     found.append((exe, cls))

@@ -49,6 +49,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from .dds_profile import use_shipped_profile
 from .on_demand import is_on_demand
+from .startup import pending_signal
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 STOP_POLL_S = 0.05   # slice (s) of an executor spun off the main thread (no wakeup fd there)
@@ -95,6 +96,7 @@ def install_stop_handlers() -> StopRequest:
     if threading.current_thread() is threading.main_thread():
         for sig in STOP_SIGNALS:
             signal.signal(sig, stop)
+        stop.signum = pending_signal()   # one that came after the imports (startup.py)
     return stop
 
 
