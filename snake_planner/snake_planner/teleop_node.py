@@ -160,6 +160,7 @@ class TeleopNode(Node):
         self._wait_ended = False          # waited OBSTACLE_WAIT_S once (without require_...)
         self._obstacle_wait_ns: int | None = None   # when a motion began waiting for the set
         self._angular_reported = self._orientation_reported = False
+        self._clutch_said = False         # the clutch's state was reported (or changed)
 
         # a deeper writer history than the topic's 10 (depth is no part of QoS matching):
         # setpoints caught up after a stall go out in a burst, and a reliable keep-last
@@ -283,11 +284,16 @@ class TeleopNode(Node):
             self.get_logger().warn('master orientation is ignored: teleoperation moves the tip '
                                    'position only')
         self.core.command_master(position, self._now_ns())
+        if not self.core.master.engaged and not self._clutch_said:
+            self._clutch_said = True      # samples before the first engage: said once
+            self._report(OK, CLUTCH, 'clutch released: master samples move nothing until '
+                         f'{topics.TELEOP_CLUTCH.name} engages it')
         if self._react:
             self._on_timer()
 
     def _on_clutch(self, msg) -> None:
         self._wake()
+        self._clutch_said = True
         self.core.set_clutch(bool(msg.data), self._now_ns())
         self._report(OK, 'clutch_engaged' if msg.data else CLUTCH,
                      'clutch engaged: the tip follows the master' if msg.data

@@ -370,6 +370,9 @@ def test_master_mode_follows_the_engaged_master_scaled(rig):
     pose.pose.position.x = 0.3
     stream(probe, pose, 0.3, topic=topics.TELEOP_MASTER, period=0.005)    # released: nothing moves
     assert not commands
+    # ... and is said once (before, samples before the first engage gave no status at all)
+    assert probe.spin_until(lambda: statuses, 5.0)
+    assert [status_values(s)['reason'] for s in statuses] == ['clutch_released']
     probe.publish(topics.TELEOP_CLUTCH, Bool(data=True))
     probe.spin_for(0.2)
     stream(probe, pose, 0.3, topic=topics.TELEOP_MASTER, period=0.005)    # engaged, still
