@@ -133,6 +133,16 @@ def _inertia_matrix(ixx, iyy, izz, ixy, ixz, iyz) -> np.ndarray:
 
 def model_from_dict(doc: dict) -> RobotModel:
     """Build a RobotModel from the parsed YAML document; raises ValueError when malformed."""
+    if not isinstance(doc, dict):
+        raise ValueError('a robot model is a YAML mapping (name, joints, links, mount, ...); '
+                         f'this one holds a {type(doc).__name__}')
+    try:
+        return _model_from_mapping(doc)
+    except (KeyError, TypeError, IndexError) as e:
+        raise ValueError(f'malformed robot model: {type(e).__name__} {e}') from None
+
+
+def _model_from_mapping(doc: dict) -> RobotModel:
     joints, links = doc['joints'], doc['links']
     if len(joints) != len(links):
         raise ValueError(f'{len(joints)} joints but {len(links)} links in the model')

@@ -71,3 +71,13 @@ def test_malformed_model_is_rejected():
     doc['links'].pop()
     with pytest.raises(ValueError, match='6 joints but 5 links'):
         model_from_dict(doc)
+
+
+@pytest.mark.parametrize('doc, says', [
+    ('myhost\n', 'YAML mapping'),                      # /etc/hostname as model_file
+    ({'name': 'x', 'links': []}, "KeyError 'joints'"),
+    ({'name': 'x', 'joints': [{'name': 'a'}], 'links': [{}]}, 'malformed robot model'),
+])
+def test_a_file_that_is_no_robot_model_is_a_clear_value_error(doc, says):
+    with pytest.raises(ValueError, match=says):
+        model_from_dict(doc)

@@ -229,9 +229,14 @@ def scene_dir() -> Path:
 
 
 def scene_path(name_or_path: str) -> Path:
-    """Return a built-in scene by name ('default', 'empty', ...) or a path to a YAML file."""
+    """
+    Return a built-in scene by name ('default', 'empty', ...) or a path to a YAML file.
+
+    A value with a '/' or a .yaml/.yml suffix is a path (a file without the suffix too:
+    /etc/passwd is read, and refused as no scene, not looked up as /etc/passwd.yaml).
+    """
     p = Path(name_or_path)
-    if p.suffix in ('.yaml', '.yml'):
+    if p.suffix in ('.yaml', '.yml') or '/' in str(name_or_path):
         return p
     return scene_dir() / f'{name_or_path}.yaml'
 

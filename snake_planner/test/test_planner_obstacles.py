@@ -135,3 +135,10 @@ def test_non_convex_marker_mesh_is_rejected_and_others_apply():
     rejected = apply_specs(current, specs)
     assert len(rejected) == 1 and isinstance(rejected[0][2], MessageError)
     assert rejected[0][2].reason in ('not_convex', 'bad_mesh') and len(current) == 1
+
+
+def test_a_scene_value_with_a_slash_is_a_path_whatever_its_suffix():
+    from pathlib import Path
+    assert scene_path('/etc/passwd') == Path('/etc/passwd')
+    assert scene_path('scenes/mine') == Path('scenes/mine')
+    assert scene_path('default').name == 'default.yaml' and scene_path('default').is_file()
