@@ -44,6 +44,11 @@ def min_chord(ch: GeometricChain, x: float, y: float, z: float,
     return K.chord(ch.vector, x, y, z, 1, d)[0]
 
 
+def _shown(x, y, z) -> list:
+    """Return the target as a message shows it: to the nm (no 5e-324 of an axis nudge)."""
+    return [round(float(v), 9) + 0.0 for v in (x, y, z)]
+
+
 def classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None,
                          cloud=None) -> UnreachableError:
     """
@@ -57,7 +62,8 @@ def classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None,
         dist, p, q = nearest_outside(ch, x, y, z, held)
         return UnreachableError(
             'out_of_reach',
-            f'target {[x, y, z]} is {dist * 1e3:.3f} mm beyond the workspace: {Dmin * 1e3:.3f} mm '
+            f'target {_shown(x, y, z)} is '
+            f'{dist * 1e3:.3f} mm beyond the workspace: {Dmin * 1e3:.3f} mm '
             f'from the nearest P_R2, the four bend links reach {ch.reach * 1e3:.3f} mm',
             dist, p, q)
     p, q = nearest_reachable(model, np.array([x, y, z]), seed_q, insertion=held, chain=ch,
@@ -68,10 +74,12 @@ def classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None,
     if ch.core_radius > 0 and Dmax < ch.core_radius:
         return UnreachableError(
             'inside_core',
-            f'target {[x, y, z]} is {Dmax * 1e3:.3f} mm from P_R2, inside the unreachable core of '
+            f'target {_shown(x, y, z)} is '
+            f'{Dmax * 1e3:.3f} mm from P_R2, inside the unreachable core of '
             f'radius {ch.core_radius * 1e3:.3f} mm (the bend limits stop the chain folding '
             f'closer); nearest reachable point {dist * 1e3:.3f} mm away', dist, p, q)
     return UnreachableError(
         'joint_limits',
-        f'target {[x, y, z]} is within reach but every configuration reaching it violates a joint '
+        f'target {_shown(x, y, z)} is within reach but every configuration reaching it '
+        'violates a joint '
         f'limit; nearest reachable point {dist * 1e3:.3f} mm away', dist, p, q)

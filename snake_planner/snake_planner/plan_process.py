@@ -73,7 +73,9 @@ def _bind_to_parent(parent_end, parent_pid: int) -> None:
     The fork copied the parent's end of the pipe: closed here, or the child's read never
     sees the end of the pipe when the parent dies (a planner_node killed with SIGKILL left
     its child running). On Linux the kernel also sends the child SIGKILL when the parent
-    dies (PR_SET_PDEATHSIG). The parent's signal handlers (spin_node's stop flag, which
+    dies (PR_SET_PDEATHSIG: strictly, when the parent's thread that forked ends; planner_node
+    forks from its main thread and, after a timeout, from its planner_worker thread, both as
+    long-lived as the node). The parent's signal handlers (spin_node's stop flag, which
     nothing reads here) are reset: SIGTERM ends the child, SIGINT is left to the parent
     (Ctrl-C reaches the whole process group; the parent stops, then the child).
     """

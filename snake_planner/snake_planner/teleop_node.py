@@ -453,6 +453,11 @@ class TeleopNode(Node):
         if reason in _LINE_LIMITS:
             return ('stopped on the line: ' if at_rest else 'slowed on the line: ') \
                 + _LINE_LIMITS[reason]
+        if reason == 'timeout' and at_rest:
+            return 'no command for longer than the timeout: at rest'   # braked, or never moved
+        if reason == STALE:
+            return ('no /joint_states for longer than joint_state_timeout: at rest' if at_rest
+                    else 'no /joint_states for longer than joint_state_timeout: braking to rest')
         return _MESSAGES.get(reason, reason)
 
 
@@ -482,7 +487,7 @@ _MESSAGES = {
     'ok': 'moving as commanded',
     'idle': 'at rest',
     'planning': 'a command arrived: planning its motion from rest',
-    'timeout': 'no command for longer than the timeout: stopping',
+    'timeout': 'no command for longer than the timeout: braking to rest',
     'singular': 'less than a tenth of the commanded progress: a singular pose (joint limits bind)',
     'stalled': 'less than a tenth of the commanded progress',
     'joint_space': 'the straight line is blocked: moving in joint space to an IK member of '
