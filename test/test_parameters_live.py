@@ -758,7 +758,26 @@ def test_teleop_node_joint_state_timeout_brakes_to_rest_and_refuses_until_states
         stopped = len(commands)
         probe.spin_for(0.5)
         assert len(commands) == stopped, 'setpoints while the robot is silent'
-        probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, qs[-1], stamp_ns=2))
+        # raised live over the silence, commands are taken again: a target 20 mm on
+        probe.node.destroy_timer(drive)
+        rig.set_ok(node, joint_state_timeout=60.0)
+        goal = tip_position(MODEL, qs[-1]) + [0.02, 0.0, 0.0]
+        probe.publish(topics.TELEOP_TARGET, array_to_point_stamped(goal, 3, topics.BASE_FRAME))
+        assert probe.spin_until(lambda: len(commands) > stopped + 10, timeout=5.0)
+        # lowered again mid-motion: the same silence is stale, the target motion brakes
+        n = len(statuses)
+        rig.set_ok(node, joint_state_timeout=0.4)
+        assert probe.spin_until(lambda: (ERROR, 'stale_joint_states') in reasons(), 5.0)
+        probe.spin_for(1.0)
+        stopped = len(commands)
+        probe.spin_for(0.5)
+        assert len(commands) == stopped, 'the target motion went on in the silence'
+        last = joint_state_to_arrays(commands[-1], NAMES)
+        assert not np.any(last.velocity)
+        assert np.linalg.norm(tip_position(MODEL, last.position) - goal) > 1e-3
+        probe.publish(topics.JOINT_STATES, arrays_to_joint_state(NAMES, last.position, stamp_ns=2))
+        drive = probe.node.create_timer(
+            0.02, lambda: probe.publish(topics.TELEOP_CMD_VEL, Twist(linear=_vec(0.01))))
         assert probe.spin_until(lambda: len(commands) > stopped + 5, timeout=5.0)
     finally:
         probe.node.destroy_timer(drive)

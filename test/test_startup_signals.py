@@ -37,7 +37,9 @@ def _catches_sigterm(pid: int) -> bool:
 
 @pytest.mark.parametrize('package, executable, params', NODES, ids=[n[1] for n in NODES])
 def test_sigint_during_start_up_stops_cleanly(package, executable, params, tmp_path):
-    rng = random.Random()
+    seed = random.randrange(1 << 30)
+    print(f'seed {seed}')                          # -s shows it; the failure message too
+    rng = random.Random(seed)
     # one at once (inside the imports on any machine), two at random over the start-up
     delays = [0.0, rng.uniform(0.0, 0.8), rng.uniform(0.8, 2.0)]
     for k, delay in enumerate(delays):
@@ -53,7 +55,7 @@ def test_sigint_during_start_up_stops_cleanly(package, executable, params, tmp_p
         finally:
             proc.stop()
         out = proc.output()
-        assert code == 0 and 'Traceback' not in out, (delay, code, out[-3000:])
+        assert code == 0 and 'Traceback' not in out, (seed, delay, code, out[-3000:])
         assert 'SIGINT during start-up: stopping' in out or 'SIGINT: stopping' in out, (
             delay, out[-2000:])
         if k == 0:   # at once: inside the imports (0.5 s and more), said as such

@@ -96,7 +96,8 @@ def install_stop_handlers() -> StopRequest:
     if threading.current_thread() is threading.main_thread():
         for sig in STOP_SIGNALS:
             signal.signal(sig, stop)
-        stop.signum = pending_signal()   # one that came after the imports (startup.py)
+        if stop.signum is None:   # one that came after the imports (startup.py)
+            stop.signum = pending_signal()
     return stop
 
 

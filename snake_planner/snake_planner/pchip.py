@@ -5,7 +5,7 @@ The same arithmetic, operation for operation, as scipy.interpolate.PchipInterpol
 0, extrapolation clamped by the caller): Fritsch-Carlson derivatives with the weighted
 harmonic mean inside and the shape-preserving three-point estimate at both ends, Hermite
 cubics per interval, evaluated as scipy's PPoly does. test_pchip.py requires bit-equal values
-against scipy on random, flat, sign-changing and near-duplicate data.
+against scipy on random, flat, sign-changing, repeated-value and signed-zero data.
 
 Why not scipy: teleop_node needs one interpolant (teleop_guide.Guide), and importing
 scipy.interpolate costs 0.85 CPU-s at every node start (scipy.special, scipy.optimize,
@@ -58,6 +58,11 @@ class Pchip:
     def __init__(self, x, y):
         self.x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
+        if self.x.ndim != 1 or self.x.size < 2 or y.shape[:1] != self.x.shape or y.ndim != 2:
+            raise ValueError(f'Pchip needs knots (m,), m >= 2, and values (m, n); got '
+                             f'{self.x.shape} and {y.shape}')
+        if not np.all(np.diff(self.x) > 0.0):
+            raise ValueError('Pchip needs strictly increasing knots')
         dydx = derivatives(self.x, y)
         dx = np.diff(self.x)[:, None]
         slope = np.diff(y, axis=0) / dx

@@ -66,34 +66,36 @@ class Refusal(Exception):
         return self.message
 
 
-def _bind_to_parent(parent_end, parent_pid: int) -> None:
+def _bind_to_parent(parent_end, parent_pid: int, death_signal: bool) -> None:
     """
     Make the forked child end with its parent, however the parent ends.
 
     The fork copied the parent's end of the pipe: closed here, or the child's read never
     sees the end of the pipe when the parent dies (a planner_node killed with SIGKILL left
-    its child running). On Linux the kernel also sends the child SIGKILL when the parent
-    dies (PR_SET_PDEATHSIG: strictly, when the parent's thread that forked ends; planner_node
-    forks from its main thread and, after a timeout, from its planner_worker thread, both as
-    long-lived as the node). The parent's signal handlers (spin_node's stop flag, which
+    its child running). On Linux, where the fork came from the parent's main thread, the
+    kernel also sends the child SIGKILL when the parent dies (PR_SET_PDEATHSIG, `death_signal`:
+    it fires when the forking *thread* ends, so a child forked by another thread, e.g. the
+    planner_worker after a timeout, relies on the closed pipe alone). The parent's signal
+    handlers (spin_node's stop flag, which
     nothing reads here) are reset: SIGTERM ends the child, SIGINT is left to the parent
     (Ctrl-C reaches the whole process group; the parent stops, then the child).
     """
     parent_end.close()
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        import ctypes
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass   # not Linux: the closed pipe still ends the child's loop
+    if death_signal:
+        try:
+            import ctypes
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass   # not Linux: the closed pipe still ends the child's loop
     if os.getppid() != parent_pid:   # the parent died before the death signal was set
         os._exit(0)
 
 
-def _serve(conn, parent_end, parent_pid: int, model_file, margin: float,
+def _serve(conn, parent_end, parent_pid: int, death_signal: bool, model_file, margin: float,
            options: PlannerOptions, profile: str) -> None:
-    _bind_to_parent(parent_end, parent_pid)
+    _bind_to_parent(parent_end, parent_pid, death_signal)
     from snake_description.kinematics import tip_position
     from snake_description.model import load_model
 
@@ -176,7 +178,9 @@ class PlanProcess:
         planner_kernels.wait_warm()
         ctx = multiprocessing.get_context('fork')
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(child, self._conn, os.getpid(), *self._args),
+        main = threading.current_thread() is threading.main_thread()
+        self._proc = ctx.Process(target=_serve,
+                                 args=(child, self._conn, os.getpid(), main, *self._args),
                                  name='planner_child', daemon=True)
         # forking a process that runs DDS threads: see the module doc
         with warnings.catch_warnings():
@@ -187,11 +191,12 @@ class PlanProcess:
 
     def _replace(self) -> None:
         """Dump the stuck child's stacks to its stderr, kill it and fork a new one."""
-        try:
-            os.kill(self._proc.pid, signal.SIGUSR1)
-            time.sleep(0.5)   # faulthandler writes from its signal handler
-        except OSError:
-            pass
+        if self._proc.is_alive():
+            try:
+                os.kill(self._proc.pid, signal.SIGUSR1)
+                time.sleep(0.5)   # faulthandler writes from its signal handler
+            except OSError:
+                pass
         self._proc.kill()
         self._proc.join(timeout=2.0)
         self._conn.close()
@@ -210,13 +215,20 @@ class PlanProcess:
         """
         with self._lock:
             send = None if obstacles is self._sent else obstacles
-            self._conn.send((send, np.asarray(start, dtype=float), np.asarray(P, dtype=float),
-                             float(margin), options, str(profile)))
-            self._sent = obstacles
-            if timeout_s is not None and not self._conn.poll(timeout_s):
+            try:
+                self._conn.send((send, np.asarray(start, dtype=float),
+                                 np.asarray(P, dtype=float), float(margin), options,
+                                 str(profile)))
+                self._sent = obstacles
+                if timeout_s is not None and not self._conn.poll(timeout_s):
+                    self._replace()
+                    raise PlanTimeout(timeout_s)
+                reply = self._conn.recv()
+            except (EOFError, OSError) as e:   # the child died (killed, out of memory)
+                code = self._proc.exitcode
                 self._replace()
-                raise PlanTimeout(timeout_s)
-            reply = self._conn.recv()
+                raise RuntimeError(f'the planning child died ({type(e).__name__}, exit code '
+                                   f'{code}); a new one serves the next request') from None
         if reply[0] == 'ok':
             return reply[1], reply[2]
         if reply[0] == 'planning_error':

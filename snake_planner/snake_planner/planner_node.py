@@ -255,8 +255,9 @@ class PlannerNode(Node):
             'it refuses '
             'streams stop_at_via_points, status value smooth_refused)',
             choices=PROFILES,
-            apply=attribute('profile', str),
+            apply=self._set_profile,
         )
+        self._set_profile(self.profile)
         self._period_ns = int(round(1e9 / float(rate_hz)))
 
         self.world = CollisionWorld(self.model, (), margin=self.margin)
@@ -311,6 +312,13 @@ class PlannerNode(Node):
             name='planner_obstacle_check',
             daemon=True)
         self._checker.start()
+
+    def _set_profile(self, profile: str) -> None:
+        self.profile = str(profile)
+        if self.profile == 'smooth':
+            # a smooth reply unpickles a scipy spline: imported now (0.85 CPU-s; before the
+            # planning child's fork at start), not inside the worker's first receive
+            import scipy.interpolate  # noqa: F401
 
     def _set_joint_state_timeout(self, timeout: float) -> None:
         self.joint_state_timeout = float(timeout)

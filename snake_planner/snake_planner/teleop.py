@@ -86,7 +86,7 @@ _FRACTIONS = (1.0, 0.85, 0.6, 0.4, 0.25, 0.12, 0.05, 0.02, 1e-2, 3e-3, 1e-3, 3e-
 _MAX_CATCH_UP = 500        # grid cycles caught up while moving (a longer stall skips ahead);
 #                            at rest a late call skips ahead at once (no burst of setpoints)
 _RESYNC_TIME = 5e-3        # s: see set_joint_state
-_REST_TOL = 1e-9           # m or rad: two measured states this close, the robot is at rest
+_TRAIL = 200               # setpoints (2 s at 100 Hz) a settling robot may still be behind on
 _ALONG = np.linspace(0.0, 1.0, 64)[:, None]   # where a straight joint line's clearance is checked
 _KINK = 0.5                # a direction change re-anchors while moving if dv <= this * a dt
 _HISTORY, _EVERY = 100, 5  # setpoints kept for an escape (teleop_escape): 5 s at 100 Hz
@@ -111,7 +111,6 @@ class TeleopCore:
         self.search = LineSearch(model, self.checker)
         self.master = MasterInput(config.motion_scale, config.tremor_cutoff_hz)
         self.q: np.ndarray | None = None      # last setpoint (None until a joint state)
-        self._measured: np.ndarray | None = None   # the last measured joints (clipped)
         self.qd: np.ndarray | None = None
         self.reason = IDLE
         self._t: int | None = None            # grid time of self.q (None while idle)
@@ -141,6 +140,7 @@ class TeleopCore:
         # looked at (_update_floor); every other setpoint was checked against the set
         self._unverified = 1
         self._history: deque = deque(maxlen=_HISTORY)   # recent setpoints, every _EVERY-th
+        self._trail: deque = deque(maxlen=_TRAIL)   # every setpoint since the robot last settled
         self._emitted = 0
 
     # --- inputs ------------------------------------------------------------------------------
@@ -149,25 +149,37 @@ class TeleopCore:
         """
         Measured joints.
 
-        The first one is the setpoint; later, while idle, they replace it if the robot was
-        moved (by more than a joint covers in `_RESYNC_TIME` at full speed), or if it rests
-        (two states in a row within `_REST_TOL`) anywhere else than the setpoint. So a robot
-        still settling onto the last setpoint never makes the stream jump, and the next
-        motion starts where the robot rests: a resync while the robot was still settling
-        (it plays the stream back late) no longer leaves the setpoint short of the robot,
-        which made the next motion's first step jump the tip at up to 2.4 times the cap.
+        The first one is the setpoint. Later, while idle, one replaces it only if the robot
+        was moved: farther than a joint covers in `_RESYNC_TIME` at full speed from the
+        setpoint and from the path of the setpoints sent since the robot last settled on one
+        (`_moved_off`). robot_node plays the stream back 0.1 s late, so at a motion's end the
+        robot is still on its way along that path: taking such a state made the setpoint
+        short of where the robot then came to rest, and the next motion's first step moved
+        the robot's tip 0.9 mm in 10 ms (4.5 times the cap). A holding error or sensor noise
+        within the tolerance never replaces it either (no hunting).
         """
         q = np.clip(np.asarray(q, float), self.model.lower, self.model.upper)
-        previous, self._measured = self._measured, q
         tol = self.config.velocity_limit * _RESYNC_TIME
-        moved = self.q is not None and bool(np.any(np.abs(q - self.q) > tol))
-        rests_elsewhere = (self.q is not None and previous is not None
-                           and bool(np.all(np.abs(q - previous) <= _REST_TOL))
-                           and bool(np.any(q != self.q)))
-        if self.q is None or (self.idle and (moved or rests_elsewhere)):
+        if self.q is not None and not np.any(np.abs(q - self.q) > tol):
+            if self.idle:
+                self._trail.clear()         # settled on the setpoint: its path is done
+            return
+        if self.q is None or (self.idle and self._moved_off(q, tol)):
             self.q, self.qd = q, np.zeros(self.model.n_joints)
             self._plan = self._plan[:0]
+            self._trail.clear()
             self._clear_floor()             # a floor of the old pose is void at the new one
+
+    def _moved_off(self, q: np.ndarray, tol: np.ndarray) -> bool:
+        """Tell whether q is farther than tol (per joint) from the path of the trail."""
+        if len(self._trail) < 2:
+            return True
+        P = np.array(self._trail) / tol     # joints in units of the tolerance
+        x = q / tol
+        A, AB = P[:-1], np.diff(P, axis=0)
+        L = np.einsum('ij,ij->i', AB, AB)
+        t = np.clip(np.einsum('ij,ij->i', x - A, AB) / np.where(L > 0.0, L, 1.0), 0.0, 1.0)
+        return bool(np.min(np.max(np.abs(A + t[:, None] * AB - x), axis=1)) > 1.0)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Set the obstacles to keep `margin` from (replaces the previous set)."""
@@ -200,9 +212,11 @@ class TeleopCore:
         v = np.asarray(v, float)
         with np.errstate(over='ignore'):
             speed = norm(v)
-        if math.isinf(speed) and np.all(np.isfinite(v)):
-            # too large to square (1e160 m/s): its direction, which the cap then scales
-            v = v / np.max(np.abs(v))
+        if math.isinf(speed) and not np.any(np.isnan(v)):
+            # too large to square (1e160 m/s; an infinite part from a speed scale): its
+            # direction, which the cap then scales
+            big = np.max(np.abs(v))
+            v = np.where(np.isinf(v), np.sign(v), 0.0) if math.isinf(big) else v / big
             speed = norm(v)
         if speed > self.config.max_tip_speed:
             v = v * (self.config.max_tip_speed / speed)
@@ -361,6 +375,7 @@ class TeleopCore:
         v = self.checker.tip_velocity(q_prev, q)
         if self._emitted % _EVERY == 0:
             self._history.append(q)     # never changed in place (a new array each cycle)
+        self._trail.append(q)
         self._emitted += 1
         return TeleopStep(self._t, q.copy(), self.qd.copy(), v, reason, c)
 

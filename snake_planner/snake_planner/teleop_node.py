@@ -390,6 +390,7 @@ class TeleopNode(Node):
         what runs to rest (TeleopCore.halt).
         """
         if self._joint_state_timeout <= 0.0 or self._silence_s() <= self._joint_state_timeout:
+            self._stale_reported = False  # a silence the timeout (set live) no longer covers
             return False
         if not self._stale_reported:
             self._stale_reported = True

@@ -54,3 +54,12 @@ def test_monotone_data_stay_monotone_and_inside_their_range():
     v = Pchip(x, y)(np.linspace(x[0], x[-1], 2001))
     assert np.all(np.diff(v, axis=0) >= 0.0)
     assert np.all(v >= y[0]) and np.all(v <= y[-1])
+
+
+@pytest.mark.parametrize('x, y', [([0.0, 1.0, 2.0], [1.0, 2.0, 3.0]),     # 1-D values
+                                  ([0.0, 1.0, 1.0], [[0.0], [1.0], [2.0]]),   # repeated knot
+                                  ([0.0], [[1.0]]),
+                                  ([0.0, 1.0], [[0.0], [1.0], [2.0]])])
+def test_bad_knots_or_values_are_a_value_error(x, y):
+    with pytest.raises(ValueError, match='Pchip needs'):
+        Pchip(x, y)

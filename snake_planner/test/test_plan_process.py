@@ -170,3 +170,39 @@ def test_the_child_ends_when_its_parent_is_killed_and_on_sigterm():
             parent.wait(10)
             if _alive(child):
                 os.kill(child, signal.SIGKILL)
+
+
+DEAD_CHILD = r"""
+import json, os, signal, time
+import numpy as np
+from snake_description import default_model
+from snake_description.kinematics import tip_position
+from snake_description.paths import paper_circle
+from snake_planner.plan_process import PlanProcess
+from snake_planner.planning import PlannerOptions
+model = default_model()
+proc = PlanProcess(None, 0.002, PlannerOptions(), 'stop_at_via_points')
+P = paper_circle(3)
+first = proc._proc.pid
+os.kill(first, signal.SIGKILL)
+proc._proc.join(10)
+try:
+    proc.plan((), np.zeros(6), P, 0.002, PlannerOptions(), 'stop_at_via_points', timeout_s=60)
+    died = None
+except RuntimeError as e:
+    died = str(e)
+result, timed = proc.plan((), np.zeros(6), P, 0.002, PlannerOptions(), 'stop_at_via_points',
+                          timeout_s=60)
+print(json.dumps({'died': died, 'new_child': proc._proc.pid != first,
+                  'served': bool(np.allclose(tip_position(model, result.waypoints[-1]), P[-1],
+                                             atol=1e-9))}))
+proc.close()
+"""
+
+
+def test_a_dead_child_is_reported_and_replaced():
+    """A child killed from outside: that plan says the child died, the next one is served."""
+    out = json.loads(subprocess.run([sys.executable, '-c', DEAD_CHILD], capture_output=True,
+                                    text=True, timeout=120, check=True).stdout)
+    assert out['died'] and 'the planning child died' in out['died'], out
+    assert out['new_child'] and out['served'], out

@@ -207,20 +207,45 @@ def test_a_motion_after_the_robot_settled_late_starts_where_the_robot_rests():
     check_limits(np.array([rest, rest] + moved))
 
 
-def test_a_robot_at_rest_off_the_setpoint_gives_the_next_motion_its_start():
+def test_a_robot_behind_on_the_setpoints_path_is_not_adopted_one_moved_off_it_is():
     core = core_at()
-    assert step1(core, DT_NS) is None
-    off = Q0 + [0.0, 1e-4, -1e-4, 0.0, 0.0, 0.0]   # within the resync tolerance of a move
+    steps, t = run(core, [0.01, 0.0, 0.0], 60)
+    _, t = run(core, np.zeros(3), 40, t0=t, command=False)
+    assert core.idle
+    last = core.q.copy()
+    sent = np.array([s.q for s in steps if s is not None])
+    behind = 0.5 * (sent[20] + sent[21])            # on the path, far from its end
+    assert np.any(np.abs(behind - last) > MODEL.velocity_limit * 5e-3)
+    core.set_joint_state(behind)
+    np.testing.assert_array_equal(core.q, last)      # still on its way: kept
+    off = behind + [0.0, 0.0, 0.05, 0.0, 0.0, 0.0]   # off the path: moved by someone else
     core.set_joint_state(off)
-    np.testing.assert_array_equal(core.q, Q0)      # once: still settling
-    core.set_joint_state(off.copy())
-    np.testing.assert_array_equal(core.q, off)     # twice the same: at rest there
+    np.testing.assert_array_equal(core.q, off)
+    core.set_joint_state(off + 1e-6)                 # noise within the tolerance: kept
+    np.testing.assert_array_equal(core.q, off)
 
 
-def test_a_huge_finite_velocity_is_capped_not_dropped():
-    """A linear.x of -1e160 m/s (too large to square) moves the tip at the cap along -x."""
+def test_once_settled_a_move_back_along_the_old_path_is_adopted():
+    """The path is forgotten once the robot reached the setpoint: later moves are others'."""
     core = core_at()
-    steps, _ = run(core, [-1e160, 0.0, 0.0], 100)
+    steps, t = run(core, [0.01, 0.0, 0.0], 60)
+    _, t = run(core, np.zeros(3), 40, t0=t, command=False)
+    core.set_joint_state(core.q.copy())              # settled
+    back = np.array([s.q for s in steps if s is not None])[10]
+    core.set_joint_state(back)
+    np.testing.assert_array_equal(core.q, back)
+
+
+@pytest.mark.parametrize('vx', [-1e160, -np.inf], ids=['too_large_to_square', 'infinite'])
+def test_a_huge_velocity_is_capped_not_dropped(vx):
+    """
+    A linear.x of -1e160 m/s moves the tip at the cap along -x.
+
+    Too large to square (teleop_node takes only finite input, but its speed_scale can make
+    an infinite part of 1e308).
+    """
+    core = core_at()
+    steps, _ = run(core, [vx, 0.0, 0.0], 100)
     qs = np.array([Q0] + [s.q for s in steps if s is not None])
     check_limits(qs)
     tips = tip_position(MODEL, qs)
