@@ -43,6 +43,7 @@ from .bags import read_bag
 from .parameters import NodeParameters
 from .recording import RecordedTopic, ReplaySchedule
 from .spin import StartupError
+from .startup import pending_signal
 
 _RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE,
                 'best_effort': ReliabilityPolicy.BEST_EFFORT}
@@ -282,16 +283,18 @@ def parse_arguments(argv: list[str]) -> list[Parameter]:
 def main(args=None) -> None:
     args = sys.argv if args is None else args
     overrides = parse_arguments(remove_ros_args(args)[1:])
-    rclpy.init(args=args)
+    rclpy.init(args=args)   # rclpy's handlers: nothing here must finish on a stop
     node = None
     try:
+        if pending_signal() is not None:   # came between the imports and rclpy.init
+            raise KeyboardInterrupt
         node = ReplayerNode(parameter_overrides=overrides)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         count = node.play(executor)
         node.get_logger().info(f'replayed {count} messages')
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        rclpy.logging.get_logger('replayer').info('stop signal: stopping')
     except StartupError as e:  # a bad parameter value
         rclpy.logging.get_logger('replayer').fatal(f'cannot start ({e.reason}): {e}')
         sys.exit(1)
