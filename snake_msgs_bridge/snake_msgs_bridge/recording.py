@@ -623,8 +623,15 @@ class ReplaySchedule:
 
     rate > 0 keeps the recorded spacing scaled by 1/rate (rate 2: twice as fast); rate 0
     makes every message due at once (the publishers' flow control paces them). With
-    `loop`, the recording repeats, each pass starting one recorded span after the last.
+    `loop`, the recording repeats, each pass starting one recorded span (plus one mean gap)
+    after the last. A recording of one message, or of messages all logged at one time,
+    repeats every ZERO_SPAN_PERIOD_NS of recorded time (its zero period made the replayer
+    loop without end inside pop_due, memory growing, Ctrl-C unheard). pop_due returns at
+    most one pass per call.
     """
+
+    #: the pass of a loop over a recording without a time span, ns of recorded time
+    ZERO_SPAN_PERIOD_NS = 1_000_000_000
 
     def __init__(self, messages: list[RecordedMessage], rate: float = 1.0, loop: bool = False):
         if not rate >= 0.0:
@@ -635,7 +642,7 @@ class ReplaySchedule:
         span = self.messages[-1].log_time_ns - self._t0 if self.messages else 0
         # one pass lasts the recorded span plus one mean gap, so a loop never doubles a message up
         gap = span // (len(self.messages) - 1) if len(self.messages) > 1 else 0
-        self._period = span + gap
+        self._period = span + gap if span + gap > 0 else self.ZERO_SPAN_PERIOD_NS
         self._index = 0
         self._pass = 0
 
@@ -660,6 +667,5 @@ class ReplaySchedule:
             self._index += 1
             if self.loop and self._index == len(self.messages):
                 self._index, self._pass = 0, self._pass + 1
-                if self.rate == 0.0:
-                    break
+                break                    # one pass per call (rate 0: one pass at a time)
         return out

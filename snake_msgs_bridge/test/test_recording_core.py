@@ -323,11 +323,26 @@ def test_schedule_fast_and_loop():
     fast = ReplaySchedule(_messages([5, 9, 20]), rate=0.0)
     assert fast.due_time_ns() == 0 and len(fast.pop_due(0)) == 3 and fast.done
     loop = ReplaySchedule(_messages([0, 10, 20]), rate=1.0, loop=True)
-    got = loop.pop_due(65)
     # each pass lasts span + mean gap = 30 ns: due at 0, 10, 20, 30, 40, 50, 60
-    assert len(got) == 7 and not loop.done and loop.due_time_ns() == 70
+    assert len(loop.pop_due(65)) == 3                  # one pass per call
+    got = []
+    while batch := loop.pop_due(65):
+        got += batch
+    assert len(got) == 4 and not loop.done and loop.due_time_ns() == 70
     assert ReplaySchedule([], rate=1.0).done
     with pytest.raises(RecordingError):
         ReplaySchedule(_messages([0]), rate=-1.0)
     with pytest.raises(RecordingError):
         ReplaySchedule(_messages([0]), rate=float('nan'))
+
+
+@pytest.mark.parametrize('times', [[7], [7, 7, 7, 7, 7]], ids=['one_message', 'one_log_time'])
+def test_a_loop_over_a_recording_without_a_span_repeats_once_a_second(times):
+    """Its period was 0: pop_due looped for ever, memory growing (found driving the replayer)."""
+    loop = ReplaySchedule(_messages(times), rate=1.0, loop=True)
+    n = len(times)
+    assert len(loop.pop_due(0)) == n and loop.due_time_ns() == 1_000_000_000
+    got = []
+    while batch := loop.pop_due(3_500_000_000):
+        got += batch
+    assert len(got) == 3 * n and loop.due_time_ns() == 4_000_000_000
