@@ -32,6 +32,9 @@ BAD = [
     ('snake_planner', 'planner_node', {'profile': 'bogus'}),
     ('snake_planner', 'planner_node', {'model_file': BROKEN_YAML}),  # a YAML syntax error
     ('snake_viewer', 'viewer', {'port': 70000}),
+    # not this machine's address: viser's server thread failed and the node hung, deaf to
+    # signals (found driving the viewer)
+    ('snake_viewer', 'viewer', {'host': '192.0.2.1'}),
     ('snake_planner', 'teleop_node', {'max_tip_speed': -1.0}),
     ('snake_msgs_bridge', 'recorder', {'compression': 'rar'}),
     ('snake_msgs_bridge', 'replayer', {'rate': -1.0}),

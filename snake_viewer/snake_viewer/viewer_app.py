@@ -80,6 +80,25 @@ class FrameCounter:
         return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-9)
 
 
+def check_host(host: str) -> None:
+    """
+    Raise OSError unless this machine can serve on `host` (an address of its own).
+
+    viser's server thread, failing to bind an address that is not the machine's (192.0.2.1)
+    or no address at all (999.1.1.1), left ViserServer() waiting for ever, deaf to SIGINT and
+    SIGTERM. A bind to an ephemeral port of `host` tells first (a taken port is viser's to
+    handle: it moves on to the next one).
+    """
+    import socket
+    try:
+        infos = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as e:
+        raise OSError(f'host {host!r} is no address: {e}') from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.bind(address)
+
+
 class ViewerApp:
     """
     The viser server and its scene.
@@ -91,6 +110,7 @@ class ViewerApp:
 
     def __init__(self, host: str = '127.0.0.1', port: int = 8080, base_frame: str = 'base_link',
                  margin: float = 0.002, trace_length: int = 2000, outputs: Outputs | None = None):
+        check_host(host)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = self.server.get_port()
         self.base_frame = base_frame

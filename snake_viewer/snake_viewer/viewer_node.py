@@ -71,7 +71,7 @@ class ViewerNode(Node):
                                                  stop=self._send_stop,
                                                  obstacles=self._send_obstacles))
         except OSError as e:
-            raise StartupError(f'cannot serve the page on {host}:{port}: {e}') from None
+            raise StartupError(f'cannot serve the page on host {host}, port {port}: {e}') from None
         self.url = f'http://{host}:{self.app.port}/'
         for t, callback in ((topics.ROBOT_DESCRIPTION, self._on_description),
                             (topics.JOINT_STATES, self._on_joint_state),
