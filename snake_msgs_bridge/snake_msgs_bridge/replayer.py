@@ -42,8 +42,7 @@ from . import topics
 from .bags import read_bag
 from .parameters import NodeParameters
 from .recording import RecordedTopic, ReplaySchedule
-from .spin import StartupError
-from .startup import pending_signal
+from .spin import init_stoppable, StartupError, StopRequest
 
 _RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE,
                 'best_effort': ReliabilityPolicy.BEST_EFFORT}
@@ -125,6 +124,7 @@ class ReplayerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('replayer', **kwargs)
+        self.stop = StopRequest()   # main() gives it the process's (signals set it)
         params = NodeParameters(self)
         params.declare('file', '', 'Bag to play: a .mcap/.db3 file, a rosbag2 bag folder (or its '
                                    'metadata.yaml) or a ROS 1 .bag file')
@@ -181,8 +181,8 @@ class ReplayerNode(Node):
         volatile = {n: p for n, p in self._replay_publishers.items()
                     if p.qos_profile.durability == DurabilityPolicy.VOLATILE}
         deadline = clock.now() + Duration(seconds=self._wait_s)
-        while clock.now() < deadline and any(p.get_subscription_count() == 0
-                                             for p in volatile.values()):
+        while not self.stop.requested and clock.now() < deadline and any(
+                p.get_subscription_count() == 0 for p in volatile.values()):
             executor.spin_once(timeout_sec=0.01)
         missing = [n for n, p in volatile.items() if p.get_subscription_count() == 0]
         if missing and self._wait_s > 0:
@@ -224,7 +224,8 @@ class ReplayerNode(Node):
                 executor.spin_once(timeout_sec=0.01)
         start = clock.now().nanoseconds
         next_clock = self._clock_period_ns
-        while rclpy.ok(context=self.context) and not self.schedule.done:
+        while rclpy.ok(context=self.context) and not self.stop.requested \
+                and not self.schedule.done:
             now = clock.now().nanoseconds - start
             if recorded is not None and now >= next_clock:
                 self._publish_clock(recorded.time_ns(now, self._next_log_ns()))
@@ -283,18 +284,23 @@ def parse_arguments(argv: list[str]) -> list[Parameter]:
 def main(args=None) -> None:
     args = sys.argv if args is None else args
     overrides = parse_arguments(remove_ros_args(args)[1:])
-    rclpy.init(args=args)   # rclpy's handlers: nothing here must finish on a stop
+    # SIGINT/SIGTERM set a flag (spin.init_stoppable, also one that came during the
+    # imports): rclpy's own handler shut the context down under the node being built
+    # ("rcl node's context is invalid", a traceback and exit 1; test_startup_signals)
+    stop = init_stoppable(args)
     node = None
     try:
-        if pending_signal() is not None:   # came between the imports and rclpy.init
-            raise KeyboardInterrupt
         node = ReplayerNode(parameter_overrides=overrides)
+        node.stop = stop
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         count = node.play(executor)
-        node.get_logger().info(f'replayed {count} messages')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        rclpy.logging.get_logger('replayer').info('stop signal: stopping')
+        if stop.requested:
+            node.get_logger().info(f'{stop.name()}: stopping after {count} messages')
+        else:
+            node.get_logger().info(f'replayed {count} messages')
+    except ExternalShutdownException:
+        pass
     except StartupError as e:  # a bad parameter value
         rclpy.logging.get_logger('replayer').fatal(f'cannot start ({e.reason}): {e}')
         sys.exit(1)
