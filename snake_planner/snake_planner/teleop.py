@@ -66,7 +66,7 @@ from .obstacles import Obstacle
 from .planning import plan, PlannerOptions, PlanningError
 from .teleop_checks import Checker, FLOOR_SLACK, SAFETY
 from .teleop_config import (CLEARANCE, CLUTCH, GIVE_UP, IDLE, JOINT_LIMITS, JOINT_SPACE,
-                            MEMBER_CHANGE, OK, PLANNING, REASONS, SINGULAR, STALLED,
+                            MEMBER_CHANGE, OK, PLANNING, REASONS, SINGULAR, STALE, STALLED,
                             TeleopConfig, TeleopStep, TIMEOUT, UNREACHABLE, WORKSPACE)
 from .teleop_escape import escape_path, FLOOR_DIP, obstacles_outside
 from .teleop_guide import Guide, nearest_chain_clear, plan_line_guide, transition_guide
@@ -76,9 +76,9 @@ from .teleop_progress import ProgressWindow, STALL_RATIO, STALL_WINDOW
 from .tip_kinematics import tip_jacobian, tip_positions
 
 __all__ = ['CLEARANCE', 'CLUTCH', 'GIVE_UP', 'IDLE', 'JOINT_LIMITS', 'JOINT_SPACE',
-           'MEMBER_CHANGE', 'OK', 'PLANNING', 'REASONS', 'SINGULAR', 'STALL_RATIO', 'STALL_WINDOW',
-           'STALLED', 'TeleopConfig', 'TeleopCore', 'TeleopStep', 'TIMEOUT', 'tip_positions',
-           'UNREACHABLE', 'WORKSPACE']
+           'MEMBER_CHANGE', 'OK', 'PLANNING', 'REASONS', 'SINGULAR', 'STALE', 'STALL_RATIO',
+           'STALL_WINDOW', 'STALLED', 'TeleopConfig', 'TeleopCore', 'TeleopStep', 'TIMEOUT',
+           'tip_positions', 'UNREACHABLE', 'WORKSPACE']
 
 _GROWTH = (4.0, 2.0, 1.4, 1.15, 1.0)   # tried relative to the last speed, when below nominal
 _FRACTIONS = (1.0, 0.85, 0.6, 0.4, 0.25, 0.12, 0.05, 0.02, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5,

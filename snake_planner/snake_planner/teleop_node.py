@@ -40,8 +40,8 @@ from snake_msgs_bridge.parameters import at_startup, NodeParameters
 from snake_msgs_bridge.spin import spin_node
 
 from .obstacle_topic import obstacles_from_marker_array
-from .teleop import CLUTCH, IDLE, OK as REASON_OK, PLANNING, TeleopConfig, TeleopCore, TIMEOUT
-from .teleop_config import STALE
+from .teleop import (CLUTCH, IDLE, OK as REASON_OK, PLANNING, STALE, TeleopConfig, TeleopCore,
+                     TIMEOUT)
 
 
 COMMAND_HISTORY = 100   # setpoints (1 s at 100 Hz) the /snake/joint_command writer keeps
@@ -234,8 +234,7 @@ class TeleopNode(Node):
         if self.core.q is None:
             self._reject(topics.TELEOP_CMD_VEL.name, _NO_STATE)
             return
-        if self._stale():
-            self._reject(topics.TELEOP_CMD_VEL.name, self._stale_error())
+        if self._refused_as_stale(topics.TELEOP_CMD_VEL.name):
             return
         if np.any(angular) and not self._angular_reported:
             self._angular_reported = True
@@ -253,8 +252,7 @@ class TeleopNode(Node):
         except MessageError as e:
             self._reject(topics.TELEOP_TARGET.name, e)
             return
-        if self._stale():
-            self._reject(topics.TELEOP_TARGET.name, self._stale_error())
+        if self._refused_as_stale(topics.TELEOP_TARGET.name):
             return
         if self.core.q is None:
             # an absolute goal needs no pose: it is kept and approached once one arrives
@@ -275,8 +273,7 @@ class TeleopNode(Node):
         if self.core.q is None:
             self._reject(topics.TELEOP_MASTER.name, _NO_STATE)
             return
-        if self._stale():
-            self._reject(topics.TELEOP_MASTER.name, self._stale_error())
+        if self._refused_as_stale(topics.TELEOP_MASTER.name):
             return
         o = msg.pose.orientation
         if (o.x, o.y, o.z, o.w) != (0.0, 0.0, 0.0, 1.0) and not self._orientation_reported:
@@ -401,6 +398,13 @@ class TeleopNode(Node):
             self._wake()                  # the braking steps, if a motion ran
         return True
 
+    def _refused_as_stale(self, source: str) -> bool:
+        """Refuse a command from `source` while /joint_states are stale (an ERROR each)."""
+        if not self._stale():
+            return False
+        self._reject(source, self._stale_error())
+        return True
+
     def _stale_error(self) -> MessageError:
         return MessageError(STALE, f'no {topics.JOINT_STATES.name} for '
                                    f'{self._silence_s():.2f} s (joint_state_timeout '
@@ -454,11 +458,8 @@ class TeleopNode(Node):
         if reason in _LINE_LIMITS:
             return ('stopped on the line: ' if at_rest else 'slowed on the line: ') \
                 + _LINE_LIMITS[reason]
-        if reason == 'timeout' and at_rest:
-            return 'no command for longer than the timeout: at rest'   # braked, or never moved
-        if reason == STALE:
-            return ('no /joint_states for longer than joint_state_timeout: at rest' if at_rest
-                    else 'no /joint_states for longer than joint_state_timeout: braking to rest')
+        if at_rest and reason in _RESTING:
+            return _RESTING[reason]     # braked (or never moved)
         return _MESSAGES.get(reason, reason)
 
 
@@ -484,11 +485,18 @@ _AT_REST = {
     'unreachable': 'the goal is out of reach: at the nearest reachable point',
 }
 
+#: reasons whose message says 'at rest' once the tip is there (_MESSAGES while braking)
+_RESTING = {
+    'timeout': 'no command for longer than the timeout: at rest',
+    STALE: 'no /joint_states for longer than joint_state_timeout: at rest',
+}
+
 _MESSAGES = {
     'ok': 'moving as commanded',
     'idle': 'at rest',
     'planning': 'a command arrived: planning its motion from rest',
     'timeout': 'no command for longer than the timeout: braking to rest',
+    STALE: 'no /joint_states for longer than joint_state_timeout: braking to rest',
     'singular': 'less than a tenth of the commanded progress: a singular pose (joint limits bind)',
     'stalled': 'less than a tenth of the commanded progress',
     'joint_space': 'the straight line is blocked: moving in joint space to an IK member of '

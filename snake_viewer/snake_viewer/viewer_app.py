@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+import socket
 import threading
 import time
 from typing import Callable
@@ -89,7 +90,6 @@ def check_host(host: str) -> None:
     SIGTERM. A bind to an ephemeral port of `host` tells first (a taken port is viser's to
     handle: it moves on to the next one).
     """
-    import socket
     try:
         infos = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM)
     except (socket.gaierror, UnicodeError) as e:
