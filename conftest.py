@@ -8,10 +8,13 @@ worker is its own process and leases its own id here (the controller holds one a
 starts no node), so workers, other clones' suites and CI on the same machine never share a
 domain.
 
-Phases (`./snake test` runs both, see the `snake` script): `--snake-phase parallel` keeps
-the tests that tolerate a loaded machine (run under xdist), `--snake-phase serial` keeps the
-timing-sensitive ones listed in SERIAL (testkit/phases.py; run alone afterwards); the default
-`all` keeps every test, as a plain `python -m pytest` always did.
+Phases (`./snake test` runs all three, see the `snake` script): `--snake-phase parallel`
+keeps the tests that tolerate a loaded machine (run under xdist), `--snake-phase serial` keeps
+the timing-sensitive ones listed in SERIAL (testkit/phases.py; run alone afterwards),
+`--snake-phase compute` the ROS-free files listed in COMPUTE (run beside both at the
+scheduler's idle priority: this process and its workers switch to SCHED_IDLE, and a test
+that starts an rclpy context or a node process fails); the default `all` keeps every test, as
+a plain `python -m pytest` always did.
 
 Counts: `--full-counts` (or SNAKE_FULL_COUNTS=1) makes the property and stress tests that
 run a lighter count in the suite use their full count (`./snake bench full_counts`).
@@ -24,8 +27,8 @@ import sys
 import time
 
 import pytest
-from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain
-from testkit.phases import LONG_FIRST, SERIAL
+from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
+from testkit.phases import LONG_FIRST, phase_of, SERIAL
 
 _LEASE = lease_domain()
 isolate_environment(_LEASE.domain_id)
@@ -33,17 +36,31 @@ isolate_environment(_LEASE.domain_id)
 
 def pytest_addoption(parser):
     group = parser.getgroup('snake')
-    group.addoption('--snake-phase', choices=('all', 'parallel', 'serial'), default='all',
-                    help='all tests (default), only those that run in parallel, or only the '
+    group.addoption('--snake-phase', choices=('all', 'parallel', 'serial', 'compute'),
+                    default='all',
+                    help='all tests (default), only those that run in parallel, only the '
                          'timing-sensitive ones (testkit/phases.py SERIAL) that ./snake test '
-                         'runs alone')
+                         'runs alone, or only the ROS-free ones (COMPUTE) that it runs beside '
+                         'them at idle priority')
     group.addoption('--full-counts', action='store_true',
                     help='property and stress tests run their full counts (SNAKE_FULL_COUNTS=1)')
+
+
+def _refuse_ros(*args, **kwargs):
+    raise RuntimeError('ROS started in the compute phase: a test in a testkit/phases.py COMPUTE '
+                       'file starts a context or a node process; move it to a file of the '
+                       'parallel phase')
 
 
 def pytest_configure(config):
     if config.getoption('full_counts'):
         os.environ['SNAKE_FULL_COUNTS'] = '1'    # test modules read it when imported
+    if config.getoption('snake_phase') == 'compute':
+        # CPU only, on whatever the other phases leave idle (workers inherit the policy)
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        import rclpy.context   # importing rclpy (its QoS, serialization) is fine; starting not
+        rclpy.context.Context.init = _refuse_ros
+        NodeProcess.__init__ = _refuse_ros
 
 
 @pytest.fixture(scope='session')
@@ -71,7 +88,7 @@ def pytest_collection_modifyitems(session, config, items):
         reason = _serial_reason(item.nodeid)
         if reason:
             item.add_marker(pytest.mark.serial(reason))
-        if phase == 'all' or (phase == 'serial') == bool(reason):
+        if phase in ('all', phase_of(item.nodeid)):
             keep.append(item)
         else:
             drop.append(item)

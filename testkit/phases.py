@@ -1,10 +1,13 @@
 """
-Which tests the suite's two phases run, and in what order (read by conftest.py and `snake`).
+Which tests the suite's phases run, and in what order (read by conftest.py and `snake`).
 
 SERIAL: the timing-sensitive tests `./snake test` runs alone after the parallel phase, each
-with its reason. LONG_FIRST: the files handed to the parallel workers first. This module has
-no side effects (no domain lease, no rclpy), so the `snake` script can ask it for the serial
-phase's files (`python -m testkit.phases`) and let pytest collect only those.
+with its reason. COMPUTE: the files of tests that start no ROS (no rclpy context, no node
+process; CPU only), which `./snake test` runs beside both phases at the scheduler's idle
+priority, so that they use only the CPU time the other tests leave idle. LONG_FIRST: the
+files handed to the parallel workers first. This module has no side effects (no domain
+lease, no rclpy), so the `snake` script can ask it for a phase's files (`python -m
+testkit.phases serial|compute`) and let pytest collect only those.
 """
 
 #: Timing-sensitive tests, run alone after the parallel phase (node ids or files), each
@@ -47,6 +50,55 @@ SERIAL = {
         'a signal inside a time window',
 }
 
+#: Files whose tests use no ROS at all: linters, the kinematics, dynamics and planning cores,
+#: property tests on them. In their phase ('compute') conftest.py makes starting an rclpy
+#: context or a node process fail, so a test added to one of these files that needs ROS fails
+#: there instead of quietly running at idle priority (then move it to another file).
+COMPUTE = (
+    'snake_description/test/test_description_flake8.py',
+    'snake_description/test/test_description_paths.py',
+    'snake_description/test/test_description_pep257.py',
+    'snake_description/test/test_description_types.py',
+    'snake_description/test/test_kinematics.py',
+    'snake_description/test/test_urdf_and_model.py',
+    'snake_dynamics/test/test_dynamics_core.py',
+    'snake_dynamics/test/test_dynamics_flake8.py',
+    'snake_dynamics/test/test_dynamics_pep257.py',
+    'snake_kinematics/test/test_compiled_kernel.py',
+    'snake_kinematics/test/test_fast_paths.py',
+    'snake_kinematics/test/test_geometric_ik.py',
+    'snake_kinematics/test/test_kernel_warm_up.py',
+    'snake_kinematics/test/test_kinematics_flake8.py',
+    'snake_kinematics/test/test_kinematics_pep257.py',
+    'snake_msgs_bridge/test/test_msgs_bridge_flake8.py',
+    'snake_msgs_bridge/test/test_msgs_bridge_pep257.py',
+    'snake_msgs_bridge/test/test_replay_compare.py',
+    'snake_planner/test/test_pchip.py',
+    'snake_planner/test/test_planner_collision.py',
+    'snake_planner/test/test_planner_compiled.py',
+    'snake_planner/test/test_planner_core.py',
+    'snake_planner/test/test_planner_flake8.py',
+    'snake_planner/test/test_planner_pep257.py',
+    'snake_planner/test/test_planner_smooth.py',
+    'snake_planner/test/test_planner_state.py',
+    'snake_planner/test/test_smooth_structure.py',
+    'snake_planner/test/test_teleop_compiled.py',
+    'snake_viewer/test/test_scene_shapes.py',
+    'snake_viewer/test/test_viewer_flake8.py',
+    'snake_viewer/test/test_viewer_pep257.py',
+    'test/test_demo_analysis.py',
+    'test/test_launch_file.py',
+    'test/test_readme_tables.py',
+    'test/test_recordings_readable.py',
+    'test/test_reliability_safety.py',
+    'test/test_repo_flake8.py',
+    'test/test_repo_pep257.py',
+    'test/test_teleop_clutch.py',
+    'test/test_teleop_launch.py',
+    'test/test_teleop_property.py',
+    'test/test_teleop_regressions.py',
+)
+
 #: Files that take longest, handed to the workers first (longest-first packing keeps one
 #: late long file from being the tail of the parallel phase). Order only; nothing skipped.
 LONG_FIRST = (
@@ -71,5 +123,14 @@ def serial_files() -> list:
     return sorted({key.split('::', 1)[0] for key in SERIAL})
 
 
+def phase_of(nodeid: str) -> str:
+    """Return 'serial', 'compute' or 'parallel': the phase of `./snake test` that runs a test."""
+    file = nodeid.split('::', 1)[0]
+    if SERIAL.get(file) or SERIAL.get(nodeid.split('[', 1)[0]):
+        return 'serial'
+    return 'compute' if file in COMPUTE else 'parallel'
+
+
 if __name__ == '__main__':
-    print(' '.join(serial_files()))
+    import sys
+    print(' '.join(sorted(COMPUTE) if sys.argv[1:] == ['compute'] else serial_files()))
