@@ -5,7 +5,7 @@ SERIAL: the timing-sensitive tests `./snake test` runs alone after the parallel 
 with its reason. COMPUTE: the files of tests that start no ROS (no rclpy context, no node
 process; CPU only), which `./snake test` runs beside both phases at the scheduler's idle
 priority, so that they use only the CPU time the other tests leave idle. LONG_FIRST: the
-files handed to the parallel workers first. This module has no side effects (no domain
+files handed to the workers first. This module has no side effects (no domain
 lease, no rclpy), so the `snake` script can ask it for a phase's files (`python -m
 testkit.phases serial|compute`) and let pytest collect only those.
 """
@@ -96,11 +96,13 @@ COMPUTE = (
     'test/test_teleop_clutch.py',
     'test/test_teleop_launch.py',
     'test/test_teleop_property.py',
+    'test/test_phases.py',
     'test/test_teleop_regressions.py',
 )
 
-#: Files that take longest, handed to the workers first (longest-first packing keeps one
-#: late long file from being the tail of the parallel phase). Order only; nothing skipped.
+#: Files that take longest, handed to the workers first in their phase (longest-first
+#: packing keeps one late long file from being the tail of the parallel phase or the compute
+#: lane). Order only; nothing skipped.
 LONG_FIRST = (
     'snake_kinematics/test/test_geometric_ik.py',
     'test/test_replay_bags.py',
