@@ -25,8 +25,12 @@ SERIAL = {
     'test/test_reliability_fuzz_motion.py::'
     'test_planner_commands_stay_continuous_through_bursts_of_requests': 'real-time margins',
     # teleop_node's command grid and command-to-motion wall time against the straight-line
-    # bound (failed under 3 workers at load 8..9)
-    'test/test_system_teleop.py': 'latency and real-time margins',
+    # bound (failed under 3 workers at load 8..9); the file's +x test, where nothing may move
+    # and the cap is checked on stamps, runs in the parallel phase
+    'test/test_system_teleop.py::test_circle_centre_reached_from_q0_in_time':
+        'latency and real-time margins',
+    'test/test_system_teleop.py::test_circle_centre_reached_from_q0_in_the_default_scene':
+        'latency and real-time margins',
     # the tip's speed over wall time: robot_node plays the setpoints back by their stamps and
     # falls behind when teleop_node's ticks come late, so a loaded machine slows the tip
     # (0.0093 for 0.01 m/s in the parallel phase at 3 workers); fitting the setpoints' stamps
