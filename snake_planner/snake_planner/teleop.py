@@ -343,8 +343,14 @@ class TeleopCore:
             return out
         moving = len(self._plan) > 0 or bool(self.qd.any()) or self._joint is not None
         if not moving and t_ns - self._t > 2 * self.period_ns:
-            # at rest (e.g. after planning a guide): a gap in the stamps moves nothing
+            # at rest (e.g. after planning a guide, or a late tick after the start setpoint): a
+            # gap in the stamps moves nothing. The grid restarts one period before t_ns with the
+            # rest setpoint repeated there, so that the first step from rest follows a setpoint
+            # one period earlier, as the acceleration limit assumes: after the older stamp
+            # directly, a robot playing the stream by its stamps would accelerate 1.5-1.7x
+            # over the limit
             self._t = int(t_ns) - self.period_ns
+            out.append(self._emit(self.q, self.q, self.reason))
         elif t_ns - self._t > _MAX_CATCH_UP * self.period_ns:
             self._t = int(t_ns) - self.period_ns * _MAX_CATCH_UP
         while self._t is not None and self._t + self.period_ns <= t_ns:

@@ -573,3 +573,39 @@ def test_a_new_direction_at_rest_after_a_blocked_one_moves_where_addresses_repea
     tips = tip_positions(MODEL, np.array([s.q for s in back]))
     assert tips[-1][0] < tip_positions(MODEL, np.zeros((1, 6)))[0][0] - 1e-3, tips[-1]
     assert back[-1].reason == OK
+
+
+def check_limits_on_stamps(steps):
+    """The velocity and acceleration limits by finite differences over the steps' own stamps."""
+    qs = np.array([s.q for s in steps])
+    t = np.array([s.t_ns for s in steps]) * 1e-9
+    assert np.all(np.diff(t) > 0.0)
+    qd = np.diff(qs, axis=0) / np.diff(t)[:, None]
+    assert np.all(np.abs(qd) <= MODEL.velocity_limit * (1 + 1e-9) + 1e-12)
+    qdd = np.diff(qd, axis=0) / np.diff(t)[1:, None]
+    assert np.all(np.abs(qdd) <= MODEL.acceleration_limit * (1 + 1e-6) + 1e-9), qdd[:3]
+
+
+@pytest.mark.parametrize('late_cycles', [3, 5, 40])
+def test_a_late_first_cycle_after_the_start_setpoint_keeps_the_limits_on_the_stamps(late_cycles):
+    """
+    The cycle after a motion's first (at rest) setpoint comes late: the stream stays in limits.
+
+    The grid restarts at the late tick, since at rest a gap in the stamps moves nothing; its
+    first step from rest must then not follow the start setpoint's older stamp directly (the
+    robot, playing the stream by its stamps, would accelerate 1.5-1.7x over the limit: seen
+    at the acceleration check of test_parameters_live on a loaded machine). Checked on the
+    stamps the setpoints carry.
+    """
+    core = core_at(np.array([0.001, 0.3, 0.5, -0.4, 0.3, 0.2]))
+    t = 10 ** 9
+    core.command_velocity(np.array([0.01, 0.0, 0.0]), t)
+    steps = core.step(t)
+    assert len(steps) == 1 and steps[0].reason == PLANNING
+    t += late_cycles * DT_NS
+    for _ in range(60):
+        core.command_velocity(np.array([0.01, 0.0, 0.0]), t)
+        steps += core.step(t)
+        t += DT_NS
+    assert len(steps) > 55
+    check_limits_on_stamps(steps)
