@@ -576,7 +576,7 @@ def test_a_new_direction_at_rest_after_a_blocked_one_moves_where_addresses_repea
 
 
 def check_limits_on_stamps(steps):
-    """The velocity and acceleration limits by finite differences over the steps' own stamps."""
+    """Check the velocity and acceleration limits by finite differences over the stamps."""
     qs = np.array([s.q for s in steps])
     t = np.array([s.t_ns for s in steps]) * 1e-9
     assert np.all(np.diff(t) > 0.0)
