@@ -175,6 +175,11 @@ class ReplayerNode(Node):
                                f'{len(chosen)} topics from {path} ({bag.describe()}) at rate '
                                f'{rate}{" (loop)" if self.schedule.loop else ""}'
                                f'{f", /clock at {clock_hz:g} Hz" if clock_hz > 0.0 else ""}')
+        if not self.schedule.messages:
+            # as ros2 bag play: nothing to play is no error, but said (a loop ends too)
+            self.get_logger().warn(f'{path} holds no messages'
+                                   f'{" on the chosen topics" if wanted else ""}: nothing to '
+                                   'replay')
 
     def _wait_for_subscribers(self, executor, clock: Clock) -> None:
         """Spin until every volatile topic has a subscriber (transient_local ones need none)."""
@@ -210,6 +215,8 @@ class ReplayerNode(Node):
 
         With /clock: the recorded time of the first message first, then every clock period.
         """
+        if not self.schedule.messages:
+            return 0        # said at construction; no subscriber to wait for
         clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_for_subscribers(executor, clock)
         recorded = None

@@ -244,3 +244,19 @@ def test_recorded_latched_topic_is_republished_transient_local(recording):
         assert probe.spin_until(lambda: late, timeout=10.0)
         node.destroy_node()
     assert late[0][0].data == 'lab 3'
+
+
+@pytest.mark.parametrize('declared', [(), ('/x',)])
+@pytest.mark.parametrize('loop', [False, True])
+def test_a_recording_without_messages_is_said_and_ends(tmp_path, capfd, declared, loop):
+    """An empty recording (topics declared or none): a WARN names it, play ends at once."""
+    path = tmp_path / 'empty.mcap'
+    writer = RecordingWriter(path)
+    for topic in declared:
+        writer.add_topic(topic, 'std_msgs/msg/String', QOS)
+    writer.finish()
+    with Probe('replay_empty_probe') as probe:
+        node = replayer(probe, path, Parameter('loop', Parameter.Type.BOOL, loop))
+        assert node.play(probe.executor) == 0
+    err = capfd.readouterr().err
+    assert f'{path} holds no messages: nothing to replay' in err, err
