@@ -10,11 +10,11 @@ domain.
 
 Phases (`./snake test` runs all three, see the `snake` script): `--snake-phase parallel`
 keeps the tests that tolerate a loaded machine (run under xdist), `--snake-phase serial` keeps
-the timing-sensitive ones listed in SERIAL (testkit/phases.py; run alone afterwards),
-`--snake-phase compute` the ROS-free files listed in COMPUTE (run beside both at the
-scheduler's idle priority: this process and its workers switch to SCHED_IDLE, and a test
-that starts an rclpy context or a node process fails); the default `all` keeps every test, as
-a plain `python -m pytest` always did.
+the timing-sensitive ones listed in SERIAL (testkit/phases.py; run afterwards, without other
+node tests), `--snake-phase compute` the ROS-free files listed in COMPUTE (run beside both at
+the scheduler's idle priority: this process and its workers switch to SCHED_IDLE, and a test
+that starts an rclpy context, a NodeProcess or an executable of install/ fails); the default
+`all` keeps every test, as a plain `python -m pytest` always did.
 
 Counts: `--full-counts` (or SNAKE_FULL_COUNTS=1) makes the property and stress tests that
 run a lighter count in the suite use their full count (`./snake bench full_counts`).
@@ -23,6 +23,7 @@ import gc
 import os
 from pathlib import Path
 import resource
+import subprocess
 import sys
 import time
 
@@ -52,6 +53,19 @@ def _refuse_ros(*args, **kwargs):
                        'parallel phase')
 
 
+class _NoNodeProcesses(subprocess.Popen):
+    """subprocess.Popen that refuses to start our installed executables (compute phase)."""
+
+    def __init__(self, args, *rest, **kwargs):
+        first = args if isinstance(args, (str, bytes, os.PathLike)) else next(iter(args), '')
+        if str(Path(os.fsdecode(first)).resolve()).startswith(_INSTALL):
+            _refuse_ros()
+        super().__init__(args, *rest, **kwargs)
+
+
+_INSTALL = str(Path(__file__).resolve().parent / 'install') + os.sep
+
+
 def pytest_configure(config):
     if config.getoption('full_counts'):
         os.environ['SNAKE_FULL_COUNTS'] = '1'    # test modules read it when imported
@@ -61,6 +75,7 @@ def pytest_configure(config):
         import rclpy.context   # importing rclpy (its QoS, serialization) is fine; starting not
         rclpy.context.Context.init = _refuse_ros
         NodeProcess.__init__ = _refuse_ros
+        subprocess.Popen = _NoNodeProcesses   # an executable of install/ started directly
 
 
 @pytest.fixture(scope='session')

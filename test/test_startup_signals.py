@@ -11,9 +11,13 @@ The window left is the interpreter's own start and the console script's entry-po
 KeyboardInterrupt, as for any Python program. So each stop here is timed from the moment
 startup.py's handlers are in (its SIGTERM handler shows in /proc/PID/status SigCgt).
 """
+import os
 from pathlib import Path
 import random
+import shutil
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
@@ -64,3 +68,46 @@ def test_sigint_during_start_up_stops_cleanly(package, executable, params, tmp_p
             delay, out[-2000:])
         if k == 0:   # at once: inside the imports (0.5 s and more), said as such
             assert 'SIGINT during start-up: stopping' in out, out[-2000:]
+
+
+def _gone(pid: int) -> bool:
+    """Whether process pid has ended (a zombie of the reaper counts as ended)."""
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0] == 'Z'
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
+@pytest.mark.skipif(shutil.which('setpriv') is None, reason="needs util-linux's setpriv")
+def test_a_node_ends_when_the_process_that_started_it_is_killed(tmp_path):
+    """
+    SIGKILL the process that started a node: the node gets SIGTERM and stops cleanly.
+
+    Found when a Ctrl-C of ./snake test interrupted test_demo: subprocess.run killed the
+    demo on the KeyboardInterrupt, and its seven nodes (each in a session of its own) ran on
+    through the whole next suite. NodeProcess now starts nodes with a parent-death signal.
+    """
+    log = tmp_path / 'description_node.log'
+    code = ('import time\n'
+            'from snake_msgs_bridge.testing.isolation import NodeProcess\n'
+            f'p = NodeProcess("snake_description", "description_node", {str(log)!r})\n'
+            'print(p.pid, flush=True)\n'
+            'time.sleep(120)\n')
+    starter = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE, text=True)
+    try:
+        pid = int(starter.stdout.readline())
+        deadline = time.monotonic() + 30.0
+        while not _catches_sigterm(pid) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert _catches_sigterm(pid), log.read_text()
+        time.sleep(0.5)                       # its node is built and spinning
+    finally:
+        starter.kill()
+        starter.wait()
+    deadline = time.monotonic() + 15.0
+    while not _gone(pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if not _gone(pid):
+        os.kill(pid, signal.SIGKILL)          # no orphan from a failing run
+        raise AssertionError(f'node {pid} still ran 15 s after its starter was killed')
+    assert 'SIGTERM' in log.read_text(), log.read_text()

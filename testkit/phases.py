@@ -1,19 +1,20 @@
 """
 Which tests the suite's phases run, and in what order (read by conftest.py and `snake`).
 
-SERIAL: the timing-sensitive tests `./snake test` runs alone after the parallel phase, each
-with its reason. COMPUTE: the files of tests that start no ROS (no rclpy context, no node
-process; CPU only), which `./snake test` runs beside both phases at the scheduler's idle
-priority, so that they use only the CPU time the other tests leave idle. LONG_FIRST: the
-files handed to the workers first. This module has no side effects (no domain
-lease, no rclpy), so the `snake` script can ask it for a phase's files (`python -m
+SERIAL: the timing-sensitive tests `./snake test` runs after the parallel phase, without
+other node tests, each with its reason. COMPUTE: the files of tests that start no ROS (no
+rclpy context, no node process; CPU only), which `./snake test` runs beside both phases at
+the scheduler's idle priority, so that they use only the CPU time the other tests leave
+idle. LONG_FIRST: the files handed to the workers first. This module has no side effects
+(no domain lease, no rclpy), so the `snake` script can ask it for a phase's files (`python -m
 testkit.phases serial|compute`) and let pytest collect only those.
 """
 
-#: Timing-sensitive tests, run alone after the parallel phase (node ids or files), each
-#: with the reason. The first four failed in a full serial run on a machine loaded to
-#: 7..13 (the other helpers' builds and tests), so parallel workers on 2 cores would make
-#: them flaky; the last two failed in the parallel phase. Everything else passed in both.
+#: Timing-sensitive tests, run after the parallel phase without other node tests (node ids
+#: or files), each with the reason (the compute lane may still run beside them, at idle
+#: priority). Each failed under load: in a full serial run on a machine loaded to 7..13
+#: (the other helpers' builds and tests), or in the parallel phase; everything else passed
+#: in both.
 SERIAL = {
     # 5000 msg/s streams into real recorder processes, stopped at random moments
     'test/test_system_recorder_stress.py': 'recorder stress',
@@ -68,30 +69,42 @@ COMPUTE = (
     'snake_dynamics/test/test_dynamics_core.py',
     'snake_dynamics/test/test_dynamics_flake8.py',
     'snake_dynamics/test/test_dynamics_pep257.py',
+    'snake_dynamics/test/test_dynamics_tracker.py',
     'snake_kinematics/test/test_compiled_kernel.py',
     'snake_kinematics/test/test_fast_paths.py',
     'snake_kinematics/test/test_geometric_ik.py',
     'snake_kinematics/test/test_kernel_warm_up.py',
     'snake_kinematics/test/test_kinematics_flake8.py',
     'snake_kinematics/test/test_kinematics_pep257.py',
+    'snake_msgs_bridge/test/test_bridge_markers.py',
+    'snake_msgs_bridge/test/test_bridge_trajectory.py',
+    'snake_msgs_bridge/test/test_cdr_trajectory.py',
+    'snake_msgs_bridge/test/test_conversions.py',
     'snake_msgs_bridge/test/test_msgs_bridge_flake8.py',
     'snake_msgs_bridge/test/test_msgs_bridge_pep257.py',
+    'snake_msgs_bridge/test/test_node_inputs.py',
+    'snake_msgs_bridge/test/test_recording_core.py',
     'snake_msgs_bridge/test/test_replay_compare.py',
+    'snake_msgs_bridge/test/test_urdf_kinematics.py',
     'snake_planner/test/test_pchip.py',
     'snake_planner/test/test_planner_collision.py',
     'snake_planner/test/test_planner_compiled.py',
     'snake_planner/test/test_planner_core.py',
     'snake_planner/test/test_planner_flake8.py',
+    'snake_planner/test/test_planner_obstacles.py',
     'snake_planner/test/test_planner_pep257.py',
     'snake_planner/test/test_planner_smooth.py',
     'snake_planner/test/test_planner_state.py',
     'snake_planner/test/test_smooth_structure.py',
     'snake_planner/test/test_teleop_compiled.py',
+    'snake_planner/test/test_teleop_core.py',
     'snake_viewer/test/test_scene_shapes.py',
     'snake_viewer/test/test_viewer_flake8.py',
     'snake_viewer/test/test_viewer_pep257.py',
+    'test/test_bench_record.py',
     'test/test_demo_analysis.py',
     'test/test_launch_file.py',
+    'test/test_phases.py',
     'test/test_readme_tables.py',
     'test/test_recordings_readable.py',
     'test/test_reliability_safety.py',
@@ -100,8 +113,8 @@ COMPUTE = (
     'test/test_teleop_clutch.py',
     'test/test_teleop_launch.py',
     'test/test_teleop_property.py',
-    'test/test_phases.py',
     'test/test_teleop_regressions.py',
+    'test/test_teleop_robot_tracking.py',
 )
 
 #: Files that take longest, handed to the workers first in their phase (longest-first

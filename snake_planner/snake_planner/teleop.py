@@ -142,6 +142,7 @@ class TeleopCore:
         self._history: deque = deque(maxlen=_HISTORY)   # recent setpoints, every _EVERY-th
         self._trail: deque = deque(maxlen=_TRAIL)   # every setpoint since the robot last settled
         self._emitted = 0
+        self._emitted_reason = PLANNING   # the last setpoint's (repeated where the grid restarts)
 
     # --- inputs ------------------------------------------------------------------------------
 
@@ -350,7 +351,7 @@ class TeleopCore:
             # directly, a robot playing the stream by its stamps would accelerate 1.5-1.7x
             # over the limit
             self._t = int(t_ns) - self.period_ns
-            out.append(self._emit(self.q, self.q, self.reason))
+            out.append(self._emit(self.q, self.q, self._emitted_reason))
         elif t_ns - self._t > _MAX_CATCH_UP * self.period_ns:
             self._t = int(t_ns) - self.period_ns * _MAX_CATCH_UP
         while self._t is not None and self._t + self.period_ns <= t_ns:
@@ -383,6 +384,7 @@ class TeleopCore:
             self._history.append(q)     # never changed in place (a new array each cycle)
         self._trail.append(q)
         self._emitted += 1
+        self._emitted_reason = reason
         return TeleopStep(self._t, q.copy(), self.qd.copy(), v, reason, c)
 
     # --- one cycle -------------------------------------------------------------------------------

@@ -609,3 +609,6 @@ def test_a_late_first_cycle_after_the_start_setpoint_keeps_the_limits_on_the_sta
         t += DT_NS
     assert len(steps) > 55
     check_limits_on_stamps(steps)
+    # the repeated rest setpoint says what the start setpoint said (never 'idle': commanded)
+    assert [s.reason for s in steps[:2]] == [PLANNING, PLANNING]
+    assert IDLE not in {s.reason for s in steps}

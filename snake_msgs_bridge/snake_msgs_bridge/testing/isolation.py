@@ -13,15 +13,19 @@ import fcntl
 import os
 from pathlib import Path
 import random
+import shutil
 import signal
 import subprocess
 import tempfile
+import threading
 
 from ..dds_profile import use_shipped_profile
 
 # Domain ids 1..100 stay clear of the ephemeral port range for any participant count.
 _DOMAIN_RANGE = range(1, 101)
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'snake-ros-domains'
+# util-linux's setpriv sets the parent-death signal and execs the node (same pid)
+_SETPRIV = shutil.which('setpriv')
 
 
 @dataclass
@@ -108,6 +112,13 @@ class NodeProcess:
     Output goes to `log_path` (a file) so a chatty node never blocks on a full pipe.
     `extra_args` are the executable's own arguments, placed before `--ros-args`; `wrapper`
     is a command that execs the rest (e.g. `ip netns exec NAME`, see netns.Host.command).
+    The node is in a session of its own (a Ctrl-C at the terminal reaches only its
+    starter, which stops it in order), and gets SIGTERM when the starter dies, however it
+    died (setpriv --pdeathsig, where util-linux has it): a test or demo process killed by
+    SIGKILL, or a subprocess.run that kills it on a KeyboardInterrupt, left its nodes
+    running (a demo's seven for as long as the next suite ran). The parent-death signal
+    follows the thread that started the node, so only nodes started on the main thread
+    get it.
     """
 
     def __init__(self, package: str, executable: str, log_path: Path, params: dict | None = None,
@@ -116,8 +127,10 @@ class NodeProcess:
                  wrapper: list[str] | None = None):
         self.name = f'{package}/{executable}'
         self.log_path = Path(log_path)
-        cmd = [*(wrapper or []), str(executable_path(package, executable)), *(extra_args or []),
-               *ros_args(params, remaps, params_file)]
+        on_main = threading.current_thread() is threading.main_thread()
+        die_with_us = [_SETPRIV, '--pdeathsig', 'TERM', '--'] if _SETPRIV and on_main else []
+        cmd = [*die_with_us, *(wrapper or []), str(executable_path(package, executable)),
+               *(extra_args or []), *ros_args(params, remaps, params_file)]
         self._log = open(self.log_path, 'wb')
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
                                      env=dict(os.environ if env is None else env),
