@@ -313,7 +313,9 @@ def planner(request):
         spinner = threading.Thread(target=robot_executor.spin, name='fuzz_robot', daemon=True)
         spinner.start()
     h.statuses = h.probe.subscribe(topics.PLAN_STATUS)
-    h.commands = h.probe.subscribe(topics.JOINT_COMMAND)
+    # deep: a probe starved on a loaded machine lost 30 setpoints from a KEEP_LAST 10 queue,
+    # and the stream check saw the gap as a jump (0.8 rad in 313 ms)
+    h.commands = h.probe.subscribe(topics.JOINT_COMMAND, depth=1000)
     h.trajectories = []
     deep = QoSProfile(depth=1000, reliability=topics.PLAN_TRAJECTORY.qos.reliability,
                       durability=topics.PLAN_TRAJECTORY.qos.durability)
