@@ -29,7 +29,7 @@ import time
 
 import pytest
 from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
-from testkit.phases import LONG_FIRST, phase_of, SERIAL
+from testkit.phases import LONG_FIRST, phase_of, serial_reason
 
 _LEASE = lease_domain()
 isolate_environment(_LEASE.domain_id)
@@ -41,8 +41,8 @@ def pytest_addoption(parser):
                     default='all',
                     help='all tests (default), only those that run in parallel, only the '
                          'timing-sensitive ones (testkit/phases.py SERIAL) that ./snake test '
-                         'runs alone, or only the ROS-free ones (COMPUTE) that it runs beside '
-                         'them at idle priority')
+                         'runs without other node tests, or only the ROS-free ones (COMPUTE) '
+                         'that it runs beside them at idle priority')
     group.addoption('--full-counts', action='store_true',
                     help='property and stress tests run their full counts (SNAKE_FULL_COUNTS=1)')
 
@@ -91,16 +91,11 @@ def pytest_unconfigure(config):
     _LEASE.release()
 
 
-def _serial_reason(nodeid: str):
-    file = nodeid.split('::', 1)[0]
-    return SERIAL.get(file) or SERIAL.get(nodeid.split('[', 1)[0])
-
-
 def pytest_collection_modifyitems(session, config, items):
     phase = config.getoption('snake_phase')
     keep, drop = [], []
     for item in items:
-        reason = _serial_reason(item.nodeid)
+        reason = serial_reason(item.nodeid)
         if reason:
             item.add_marker(pytest.mark.serial(reason))
         if phase in ('all', phase_of(item.nodeid)):

@@ -8,7 +8,7 @@ nothing, and the test it meant would run in the parallel phase).
 import ast
 from pathlib import Path
 
-from testkit.phases import COMPUTE, LONG_FIRST, phase_of, SERIAL
+from testkit.phases import COMPUTE, LONG_FIRST, phase_of, SERIAL, serial_files
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,7 +28,6 @@ def test_every_listed_file_and_test_exists():
 
 
 def test_no_compute_file_holds_a_serial_test():
-    serial_files = {key.split('::', 1)[0] for key in SERIAL}
-    assert not serial_files & set(COMPUTE)
+    assert not set(serial_files()) & set(COMPUTE)
     assert len(set(COMPUTE)) == len(COMPUTE)
     assert {phase_of(f) for f in COMPUTE} == {'compute'}

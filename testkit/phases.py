@@ -9,6 +9,7 @@ idle. LONG_FIRST: the files handed to the workers first. This module has no side
 (no domain lease, no rclpy), so the `snake` script can ask it for a phase's files (`python -m
 testkit.phases serial|compute`) and let pytest collect only those.
 """
+from __future__ import annotations
 
 #: Timing-sensitive tests, run after the parallel phase without other node tests (node ids
 #: or files), each with the reason (the compute lane may still run beside them, at idle
@@ -142,12 +143,16 @@ def serial_files() -> list:
     return sorted({key.split('::', 1)[0] for key in SERIAL})
 
 
+def serial_reason(nodeid: str) -> str | None:
+    """Return why a test runs in the serial phase (its file's or its own SERIAL entry), or None."""
+    return SERIAL.get(nodeid.split('::', 1)[0]) or SERIAL.get(nodeid.split('[', 1)[0])
+
+
 def phase_of(nodeid: str) -> str:
     """Return 'serial', 'compute' or 'parallel': the phase of `./snake test` that runs a test."""
-    file = nodeid.split('::', 1)[0]
-    if SERIAL.get(file) or SERIAL.get(nodeid.split('[', 1)[0]):
+    if serial_reason(nodeid):
         return 'serial'
-    return 'compute' if file in COMPUTE else 'parallel'
+    return 'compute' if nodeid.split('::', 1)[0] in COMPUTE else 'parallel'
 
 
 if __name__ == '__main__':
