@@ -122,6 +122,16 @@ def header_bytes(frame_id: str) -> tuple[bytes, int]:
     return bytes(8) + frame, pos
 
 
+def after_stamp(raw: bytes) -> bytes:
+    """
+    Return a serialized stamped message's bytes after its header stamp.
+
+    Two messages with the same such bytes differ at most in header.stamp (the stamp is the
+    first field, right after the 4-byte encapsulation header; 8 bytes).
+    """
+    return raw[12:]
+
+
 def split_stamp(stamp_ns: int) -> tuple[int, int]:
     """Return (sec, nanosec) of a non-negative stamp in ns (ValueError if negative)."""
     stamp_ns = int(stamp_ns)

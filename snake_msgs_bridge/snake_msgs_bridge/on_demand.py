@@ -66,6 +66,9 @@ class OnDemandSubscription:
     """
     The samples of `topic` (a topics.Topic) kept unread until poll(); thread-safe.
 
+    The reader has the topic's QoS, or `qos` (e.g. topics.latest_only), with `depth` history
+    when given.
+
     poll() takes every sample waiting (at most `depth`; older ones are dropped by the
     reader) and returns their (raw bytes, reception time ns) in arrival order; it also
     tracks the reception time of the newest and the longest gap between consecutive ones
@@ -73,17 +76,12 @@ class OnDemandSubscription:
     sample: older ones may have been dropped unread).
     """
 
-    def __init__(self, node, topic: Topic, depth: int | None = None):
-        qos = (
-            topic.qos
-            if depth is None
-            else QoSProfile(
-                depth=depth,
-                history=topic.qos.history,
-                reliability=topic.qos.reliability,
-                durability=topic.qos.durability,
-            )
-        )
+    def __init__(self, node, topic: Topic, depth: int | None = None,
+                 qos: QoSProfile | None = None):
+        qos = topic.qos if qos is None else qos
+        if depth is not None:
+            qos = QoSProfile(depth=depth, history=qos.history, reliability=qos.reliability,
+                             durability=qos.durability)
         self.topic = topic
         self._sub = node.create_subscription(
             topic.msg_class, topic.name, _never_called, qos, callback_group=_NeverGroup(), raw=True

@@ -30,7 +30,7 @@ import numpy as np
 from rclpy.node import Node
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.cdr_joint_state import JointStateReader
+from snake_msgs_bridge.cdr_joint_state import after_stamp, JointStateReader
 from snake_msgs_bridge.diagnostics import ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array, twist_to_arrays
@@ -178,16 +178,22 @@ class TeleopNode(Node):
                                  self._on_master, topics.TELEOP_MASTER.qos)
         self.create_subscription(topics.TELEOP_CLUTCH.msg_class, topics.TELEOP_CLUTCH.name,
                                  self._on_clutch, topics.TELEOP_CLUTCH.qos)
-        # taken raw (cdr_joint_state): no Python message built 100 times a second
+        # taken raw (cdr_joint_state): no Python message built 100 times a second; best
+        # effort (topics.latest_only): only the newest state counts
         self._reader = JointStateReader(self.model.joint_names)
+        # while the cycle sleeps, a state whose bytes after the stamp repeat the last one
+        # (the robot at rest) only counts as an arrival: _on_joint_state
+        self._resting_state: bytes | None = None
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                 self._on_joint_state, topics.JOINT_STATES.qos, raw=True)
+                                 self._on_joint_state,
+                                 topics.latest_only(topics.JOINT_STATES.qos), raw=True)
         self._obstacles_sub = self.create_subscription(
             topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles,
             topics.OBSTACLES.qos)
         # the cycle runs while something is commanded; idle, the timer is cancelled and an
         # input wakes it (no work on the clock while nothing is commanded)
         self._timer = self.create_timer(1.0 / p['rate_hz'], self._on_timer)
+        self._sleeping = False   # the timer is cancelled (kept here: is_canceled() locks)
 
     def _set_speed_scale(self, scale: float) -> None:
         self._speed_scale = float(scale)
@@ -299,6 +305,17 @@ class TeleopNode(Node):
             self._on_timer()
 
     def _on_joint_state(self, raw: bytes) -> None:
+        """
+        Take a serialized /joint_states.
+
+        While the cycle sleeps, a state equal to the last one but for its stamp changes
+        nothing the core holds (the core saw the same positions and nothing ran since; any
+        input wakes the cycle and ends this), so it only counts as an arrival.
+        """
+        if self._resting_state is not None and after_stamp(raw) == self._resting_state:
+            self._last_state_mono, self._stale_reported = time.monotonic_ns(), False
+            return
+        self._resting_state = None
         got = raw_positions_or_log(self._reader, raw, self.get_logger())
         if got is None:
             return
@@ -306,8 +323,11 @@ class TeleopNode(Node):
         self._last_state_mono, self._stale_reported = time.monotonic_ns(), False
         was_none = self.core.q is None
         self.core.set_joint_state(q)
-        if self._timer.is_canceled() and (was_none or self.core.wants_motion(self._now_ns())):
-            self._timer.reset()   # a goal kept until the pose was known, or the tip moved off it
+        if self._sleeping:
+            if was_none or self.core.wants_motion(self._now_ns()):
+                self._wake()   # a goal kept until the pose was known, or the tip moved off it
+            else:
+                self._resting_state = after_stamp(raw)
 
     def _on_obstacles(self, msg) -> None:
         try:
@@ -323,7 +343,9 @@ class TeleopNode(Node):
     # --- the control cycle -----------------------------------------------------------------
 
     def _wake(self) -> None:
-        if self._timer.is_canceled():
+        self._resting_state = None
+        if self._sleeping:
+            self._sleeping = False
             self._timer.reset()
 
     def _waiting_for_obstacles(self) -> bool:
@@ -427,6 +449,7 @@ class TeleopNode(Node):
             idle = self.core.reason == IDLE and self.core.q is not None
             if idle and not self.core.wants_motion(now):
                 self._timer.cancel()   # idle: the next input wakes the cycle
+                self._sleeping = True
             return
         for step in steps:
             msg = arrays_to_joint_state(self.model.joint_names, step.q, step.qd,
