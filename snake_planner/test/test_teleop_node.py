@@ -14,12 +14,15 @@ from snake_description.kinematics import joint_positions, tip_position
 from snake_dynamics.robot_node import RobotNode
 from snake_kinematics.geometric import solve
 from snake_msgs_bridge import topics
+from snake_msgs_bridge.cdr_joint_state import JointStateEncoder
 from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values, WARN
 from snake_msgs_bridge.joint_state import joint_state_to_arrays
 from snake_msgs_bridge.markers import specs_to_marker_array
+from snake_msgs_bridge.node_inputs import raw_positions_or_log
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.testing.probe import Probe
 from snake_msgs_bridge.testing.stamp_seconds import stamp_seconds
+from snake_planner import teleop_node
 from snake_planner.obstacle_markers import obstacle_to_spec
 from snake_planner.obstacles import Obstacle
 from snake_planner.teleop_node import TeleopNode
@@ -392,3 +395,70 @@ def test_master_mode_follows_the_engaged_master_scaled(rig):
     probe.publish(topics.TELEOP_MASTER, wrong)
     assert probe.spin_until(
         lambda: any(status_values(s)['reason'] == 'wrong_frame' for s in statuses), 5.0)
+
+
+def test_a_held_target_the_resting_robot_is_moved_off_wakes_the_cycle(monkeypatch):
+    """
+    A robot at rest repeats its state (the same bytes but the stamp) and is then moved.
+
+    While the cycle sleeps on a reached target, the repeats only count as arrivals
+    (TeleopNode._on_joint_state: the full read is not called for them): no setpoint goes
+    out, and /joint_states stay fresh. A state moved off the held target (bytes that differ)
+    wakes the cycle, which drives the tip back to the target from the new pose.
+    """
+    full_reads = []
+
+    def counted(*args, **kwargs):
+        full_reads.append(1)
+        return raw_positions_or_log(*args, **kwargs)
+
+    monkeypatch.setattr(teleop_node, 'raw_positions_or_log', counted)
+    encoder = JointStateEncoder(MODEL.joint_names, fields=('position',))
+    held = {'q': Q0}
+    with Probe('teleop_rest_probe') as probe:
+        teleop = TeleopNode(context=probe.context, parameter_overrides=[
+            Parameter('joint_state_timeout', value=0.5)])
+        probe.add_node(teleop)
+        commands = probe.subscribe(topics.JOINT_COMMAND)
+        statuses = probe.subscribe(topics.TELEOP_STATUS)
+        states = probe.publisher(topics.JOINT_STATES)
+        timer = probe.node.create_timer(0.01, lambda: states.publish(
+            encoder.encode(probe.node.get_clock().now().nanoseconds, held['q'])))
+        assert probe.spin_until(lambda: full_reads, 10.0)
+        assert probe.wait_for_subscribers(topics.TELEOP_TARGET)
+        assert probe.wait_for_publishers(topics.TELEOP_STATUS)
+        target = PointStamped()
+        target.header.frame_id = topics.BASE_FRAME
+        target.point.x, target.point.y, target.point.z = (float(v) for v in START_TIP)
+        probe.publish(topics.TELEOP_TARGET, target)
+        probe.spin_for(0.5)       # the target is where the tip is: nothing to do
+        reads = len(full_reads)
+        probe.spin_for(1.0)       # about 100 repeats, longer than joint_state_timeout
+        assert len(full_reads) <= reads + 1, 'the repeats took the full read'
+        assert not commands, 'a reached target moved the robot'
+        assert not [s for s in statuses if status_values(s)['reason'] == 'stale_joint_states']
+        moved = Q0.copy()
+        moved[2] += 0.05          # rad: far beyond the resync tolerance
+        held['q'] = moved
+        assert probe.spin_until(lambda: len(commands) > 5, 10.0), 'the cycle slept on'
+        probe.node.destroy_timer(timer)
+        teleop.destroy_node()
+    first = joint_state_to_arrays(commands[0], MODEL.joint_names).position
+    assert np.max(np.abs(first - moved)) < 0.01, 'the motion did not start from the new pose'
+
+
+def test_joint_states_from_a_best_effort_publisher_are_taken():
+    """teleop_node reads /joint_states best effort (topics.latest_only): any publisher matches."""
+    with Probe('teleop_best_effort_probe') as probe:
+        teleop = TeleopNode(context=probe.context)
+        probe.add_node(teleop)
+        pub = probe.node.create_publisher(topics.JOINT_STATES.msg_class,
+                                          topics.JOINT_STATES.name,
+                                          topics.latest_only(topics.JOINT_STATES.qos))
+        encoder = JointStateEncoder(MODEL.joint_names, fields=('position',))
+        timer = probe.node.create_timer(0.01, lambda: pub.publish(
+            encoder.encode(probe.node.get_clock().now().nanoseconds, Q0)))
+        assert probe.spin_until(lambda: teleop.core.q is not None, 10.0)
+        np.testing.assert_allclose(teleop.core.q, Q0, atol=1e-12)
+        probe.node.destroy_timer(timer)
+        teleop.destroy_node()
