@@ -72,6 +72,7 @@ COMPUTE = (
     'snake_dynamics/test/test_dynamics_pep257.py',
     'snake_dynamics/test/test_dynamics_tracker.py',
     'snake_kinematics/test/test_compiled_kernel.py',
+    'snake_kinematics/test/test_dls_kernel.py',
     'snake_kinematics/test/test_fast_paths.py',
     'snake_kinematics/test/test_geometric_ik.py',
     'snake_kinematics/test/test_kernel_warm_up.py',

@@ -29,6 +29,9 @@ Entries (all nopython, nogil; cv is the chain vector as a float64 array):
   search in one call.
 - `family_samples_many(cv, P, ds, n_h) -> (q, meta, counts (N,))`: family_samples of every
   row of P (N, 3), one after the other (the planner's via-points in one call).
+- `dls(dh, target, q0, lo, hi, iters, tol, damping, max_step, best_q) -> error (m)`:
+  dls_kernel.clamped_dls, the clamped DLS search of the fallback and of the nearest
+  reachable point (jacobian.dls_refine, jacobian.nearest_reachable).
 
 The on-disk cache lives in $SNAKE_NUMBA_CACHE_DIR, else $NUMBA_CACHE_DIR, else the build
 tree ($SNAKE_ROOT/build/numba-cache when run through ./snake; `./snake setup` fills it),
@@ -51,12 +54,14 @@ import numpy as np
 
 from .construction import (A2, BEND_HI, BEND_LO, C_STRAIGHT, D_HI, D_LO, joint_values, L,
                            LIMIT_SNAP, OFF, PHI_HI, PHI_LO, REACH, tip_error, VECTOR_SIZE, Z0)
+from .dls_kernel import clamped_dls
 from .intervals import family_rows
 from .kernel_warm_up import KernelWarmUp
 from .policy import best_member, best_member_in, workspace
 
 _HERE = Path(__file__).resolve().parent
-_SOURCES = ('construction.py', 'intervals.py', 'newton.py', 'policy.py', 'compiled.py')
+_SOURCES = ('construction.py', 'intervals.py', 'newton.py', 'policy.py', 'dls_kernel.py',
+            'compiled.py')
 
 
 def cache_dir() -> Path:
@@ -297,6 +302,11 @@ def family_samples_many(cv, P, ds, n_h):
     return Q, M, counts
 
 
+@njit(cache=True, nogil=True)
+def dls(dh, target, q0, lo, hi, iters, tol, damping, max_step, best_q):
+    return clamped_dls(dh, target, q0, lo, hi, iters, tol, damping, max_step, best_q)
+
+
 def _compile_all() -> None:
     """
     Call every entry once for the argument types the solver passes.
@@ -322,6 +332,9 @@ def _compile_all() -> None:
         for ss in (sq, strided_sq):
             solve_fast(cv, grid, w, pp, ss, np.nan, q)
     solve_fast.disable_compile()   # other argument types: TypeError, the general path
+    dh = np.zeros((5, 6))
+    dh[4, 0] = 1.0
+    dls(dh, p, np.zeros(6), -np.ones(6), np.ones(6), 2, 0.0, 1e-3, 0.2, np.empty(6))
 
 
 #: this module's warm-up (kernel_warm_up.py): started at import of solver.py, waited for by

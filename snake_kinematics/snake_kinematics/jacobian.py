@@ -1,84 +1,40 @@
 """
-Analytic position Jacobian of the tip and a clamped DLS refinement.
-
-Analytic position Jacobian of the tip and a damped-least-squares (DLS) refinement with
-joint clamping and a step cap.
+The clamped damped-least-squares (DLS) searches: the fallback and the nearest reachable point.
 
 The geometric family (family.py, policy.py) answers every reachable target exactly; DLS is used
 only where no member of that family is inside the joint limits (the full self-motion
 manifold of the 4R bend chain is two-dimensional, the paper's construction covers one
-dimension of it), and to find the nearest reachable point of an unreachable target.
-No rclpy here.
+dimension of it), and to find the nearest reachable point of an unreachable target. Each
+search from one start is dls_kernel.clamped_dls (the analytic position Jacobian, joint
+clamping, a step cap), compiled (compiled.dls) or run as plain Python from the same source:
+the two give the same bits. Positions in m, base_link. No rclpy.
 """
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from snake_description.kinematics import frame_poses
 
+from . import compiled as C
 from . import construction as K
 from .chain import GeometricChain
+from .dls_kernel import clamped_dls, dh_table
 
-__all__ = ['position_jacobian', 'dls_refine', 'nearest_reachable', 'dls_step', 'fk_cloud']
+__all__ = ['dls_refine', 'nearest_reachable', 'fk_cloud']
 
 
-def position_jacobian(model, q) -> np.ndarray:
+def _search(model, target, q0, lo, hi, iters, tol, damping, max_step, compiled):
     """
-    Return d tip / d q (3, 6) in base_link at q (6,) — or (..., 3, 6) for q (..., 6).
+    Run clamped DLS from q0 inside [lo, hi]; return the best (q, error m) seen.
 
-    Prismatic joint i: z_{i-1}; revolute joint i: z_{i-1} x (p_tip - o_{i-1}), with z_{i-1},
-    o_{i-1} the axis and origin of DH frame i-1.
+    compiled: compiled.dls, else dls_kernel.clamped_dls as plain Python (the reference).
+    The arrays are passed as writable C-contiguous float64 copies: the one signature the
+    warm-up compiles (compiled._compile_all), whatever the caller holds.
     """
-    T = frame_poses(model, np.asarray(q, dtype=float))
-    z = T[..., :-1, :3, 2]
-    o = T[..., :-1, :3, 3]
-    tip = T[..., -1, :3, 3]
-    prism = np.asarray(model.is_prismatic)
-    cols = np.where(prism[:, None], z, np.cross(z, tip[..., None, :] - o))
-    return np.swapaxes(cols, -1, -2)
-
-
-def dls_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least squares dq = J^T (J J^T + lambda^2 I)^-1 e."""
-    A = J @ J.T + (damping ** 2) * np.eye(J.shape[0])
-    return J.T @ np.linalg.solve(A, e)
-
-
-def _iterate(model, target, q, lo, hi, iters, tol, damping, max_step):
-    """
-    Run clamped DLS from q inside [lo, hi].
-
-    DLS from q inside [lo, hi]: joints at a limit that the step would push further out are
-    frozen (their Jacobian column removed) and the step recomputed; steps are capped at
-    max_step (rad or m) and clamped into the limits. Returns the best (q, error) seen.
-    """
-    best_q, best_e = q.copy(), math.inf
-    for _ in range(iters):
-        T = frame_poses(model, q)
-        e = target - T[-1, :3, 3]
-        err = float(np.linalg.norm(e))
-        if err < best_e:
-            best_q, best_e = q.copy(), err
-        if err <= tol:
-            break
-        J = position_jacobian(model, q)
-        lam = damping * min(1.0, err / 1e-3)
-        free = np.ones(q.size, bool)
-        for _ in range(q.size):
-            dq = dls_step(J * free, e, lam)
-            push_out = (((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))) & free
-            if not np.any(push_out):
-                break
-            free &= ~push_out
-        n = float(np.max(np.abs(dq)))
-        if n > max_step:
-            dq *= max_step / n
-        q_new = np.clip(q + dq, lo, hi)
-        if np.array_equal(q_new, q):
-            break
-        q = q_new
-    return best_q, best_e
+    best = np.empty(model.n_joints)
+    run = C.dls if compiled else clamped_dls
+    arrays = (np.array(a, dtype=float, order='C') for a in (dh_table(model), target, q0, lo, hi))
+    err = run(*arrays, int(iters), float(tol), float(damping), float(max_step), best)
+    return best, float(err)
 
 
 def fk_cloud(model, n: int = 20_000) -> tuple[np.ndarray, np.ndarray]:
@@ -128,7 +84,7 @@ def _starts(model, ch: GeometricChain, cloud, target, seed_q, n_random: int):
 def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float = 1e-12,
                iters: int = 100, damping: float = 1e-3, max_step: float = 0.2,
                n_random: int = 12, chain: GeometricChain | None = None,
-               cloud=None) -> tuple[np.ndarray, float] | None:
+               cloud=None, compiled: bool = False) -> tuple[np.ndarray, float] | None:
     """
     Find an in-limit q reaching `target` by clamped DLS, or None.
 
@@ -136,6 +92,7 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
     (see _starts), or None.
     insertion: held value (the insertion joint is then fixed), or None (free).
     chain, cloud: the model's GeometricChain and `fk_cloud` (built here if not given).
+    compiled: run the searches compiled (compiled.dls) or as plain Python (see _search).
     """
     chain = chain if chain is not None else GeometricChain.of_model(model)
     target = np.asarray(target, dtype=float)
@@ -144,8 +101,8 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
         lo[0] = hi[0] = float(insertion)
     best = None
     for q0 in _starts(model, chain, cloud, target, np.asarray(seed_q, float), n_random):
-        q, err = _iterate(model, target, np.clip(q0, lo, hi), lo, hi, iters, tol, damping,
-                          max_step)
+        q, err = _search(model, target, np.clip(q0, lo, hi), lo, hi, iters, tol, damping,
+                         max_step, compiled)
         if err <= tol:
             return q, err
         if best is None or err < best[1]:
@@ -154,14 +111,15 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
 
 
 def nearest_reachable(model, target, seed_q, insertion: float | None = None, iters: int = 200,
-                      n_random: int = 16, chain: GeometricChain | None = None, cloud=None):
+                      n_random: int = 16, chain: GeometricChain | None = None, cloud=None,
+                      compiled: bool = False):
     """
     Return the in-limit (point, q) whose tip comes closest to `target`.
 
     (point (3,), q (6,)): the in-limit configuration (insertion held if given) whose tip
     comes closest to `target`, by clamped DLS from several starts (a local search from the
     nearest points of a 20 000-pose FK sample: the nearest found, not a certificate).
-    chain, cloud: as in dls_refine.
+    chain, cloud, compiled: as in dls_refine.
     """
     chain = chain if chain is not None else GeometricChain.of_model(model)
     target = np.asarray(target, dtype=float)
@@ -170,7 +128,8 @@ def nearest_reachable(model, target, seed_q, insertion: float | None = None, ite
         lo[0] = hi[0] = float(insertion)
     best = None
     for q0 in _starts(model, chain, cloud, target, np.asarray(seed_q, float), n_random):
-        q, err = _iterate(model, target, np.clip(q0, lo, hi), lo, hi, iters, 0.0, 1e-3, 0.2)
+        q, err = _search(model, target, np.clip(q0, lo, hi), lo, hi, iters, 0.0, 1e-3, 0.2,
+                         compiled)
         if best is None or err < best[1]:
             best = (q, err)
     q = best[0]

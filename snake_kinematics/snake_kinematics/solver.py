@@ -285,10 +285,11 @@ class IkSolver:
         """
         ch = self.chain
         if min_chord(ch, x, y, z, held) > ch.reach:
-            raise classify_unreachable(self.model, ch, x, y, z, seed_q, held)
+            raise classify_unreachable(self.model, ch, x, y, z, seed_q, held,
+                                       compiled=self.compiled)
         if refine:
             res = dls_refine(self.model, np.array([x, y, z]), seed_q, insertion=held, chain=ch,
-                             cloud=self.cloud())
+                             cloud=self.cloud(), compiled=self.compiled)
             if res is not None:
                 q, err = res
                 phi = q[1] + ch.off[0]
@@ -297,7 +298,8 @@ class IkSolver:
                 elbows = (-int(np.sign(t2)), -int(np.sign(t4)))
                 return IkSolution(q, branch, elbows, math.nan, float(q[0]), err, 'dls',
                                   float((np.asarray(w) * (q - seed_q) ** 2).sum()))
-        raise classify_unreachable(self.model, ch, x, y, z, seed_q, held, cloud=self.cloud())
+        raise classify_unreachable(self.model, ch, x, y, z, seed_q, held, cloud=self.cloud(),
+                                   compiled=self.compiled)
 
     # -------------------------------------------------------------- many targets
 

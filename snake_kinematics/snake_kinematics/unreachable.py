@@ -50,7 +50,7 @@ def _shown(x, y, z) -> list:
 
 
 def classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None,
-                         cloud=None) -> UnreachableError:
+                         cloud=None, compiled: bool = False) -> UnreachableError:
     """
     Return the UnreachableError of a target no in-limit member reaches.
 
@@ -67,7 +67,7 @@ def classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None,
             f'from the nearest P_R2, the four bend links reach {ch.reach * 1e3:.3f} mm',
             dist, p, q)
     p, q = nearest_reachable(model, np.array([x, y, z]), seed_q, insertion=held, chain=ch,
-                             cloud=cloud)
+                             cloud=cloud, compiled=compiled)
     dist = float(np.linalg.norm(p - np.array([x, y, z])))
     ds = (held,) if held is not None else (ch.d_lo, ch.d_hi)
     Dmax = max(K.chord(ch.vector, x, y, z, b, d)[0] for b in (1, -1) for d in ds)
