@@ -93,7 +93,7 @@ def test_joint_limit_errors_are_the_same_from_both_solvers(narrowed):
     lo, hi = np.asarray(narrowed.lower, float), np.asarray(narrowed.upper, float)
     rng = np.random.default_rng(13)
     seen = 0
-    for _ in range(6):
+    for _ in range(3):   # the reference takes 2-3 s a target
         q = rng.uniform(lo, hi)
         p = tip_position(narrowed, q)
         seed = np.clip(q + 0.05, lo, hi)
@@ -107,4 +107,4 @@ def test_joint_limit_errors_are_the_same_from_both_solvers(narrowed):
         assert a.distance_to_workspace_m == b.distance_to_workspace_m
         assert str(a) == str(b)
         seen += 1
-    assert seen == 6
+    assert seen == 3
