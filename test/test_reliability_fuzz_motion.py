@@ -389,9 +389,10 @@ def describe(status) -> str:
     return f'{status_level(status)} {status.status[0].message} {status_values(status)}'
 
 
-# a follow-up (a second status for a request already answered) is the stop or re-plan of the
-# motion it started
-FOLLOW_UPS = {'cancelled', 'stale_joint_states', 'obstacles_unknown', 'replanned', 'superseded'}
+# a follow-up (a second status for a request already answered) is the stop, pre-emption or
+# re-plan of the motion it started
+FOLLOW_UPS = {'cancelled', 'stale_joint_states', 'obstacles_unknown', 'replanned', 'superseded',
+              'preempted'}
 
 
 def test_planner_node_answers_2000_fuzzed_plan_requests(planner):

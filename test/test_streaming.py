@@ -156,7 +156,9 @@ def test_fifty_preempting_requests_never_pause_the_stream(start_node):
     reasons = [status_values(last[k][-1])['reason'] for k in sent]
     assert all(lv in (OK, WARN, ERROR) for lv in levels)
     assert OK in levels and status_level(last[sent[-1]][-1]) == OK, reasons
-    assert set(reasons) <= {'ok', 'superseded', 'blocked', 'no_transition', 'unreachable'}, reasons
+    # a request's last status: its plan, or a later one's pre-emption of it
+    assert set(reasons) <= {'ok', 'superseded', 'preempted', 'blocked', 'no_transition',
+                            'unreachable'}, reasons
     ns, q, qd = arrays(commands[begin:end])
     gaps = np.diff(ns) * 1e-9
     print(

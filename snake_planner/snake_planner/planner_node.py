@@ -33,7 +33,9 @@ planner_node: collision-free cycloidal trajectories through tip via-points, stre
   ends and replaces it at a setpoint boundary, continuous in position and velocity; while
   it is still being planned the stream holds the rest pose. A request that arrives while
   an older one waits or is being planned supersedes it: the older one gets WARN
-  'superseded' (a planning failure of the older one is still reported as such).
+  'superseded' (a planning failure of the older one is still reported as such). A request
+  whose motion a newer one pre-empts gets one follow-up, WARN 'preempted' ('preempted_by'
+  and 'preempted_by_seq' name the newer one; after its answer, never instead of it).
 - When /snake/obstacles changes so that the rest of the running motion would come closer
   than the margin, the motion is brought to rest within the acceleration limits and the
   remaining via-points are re-planned: a second status for the same request, reason
@@ -89,7 +91,8 @@ from .collision import CollisionWorld
 from .obstacle_topic import obstacles_from_marker_array
 from .obstacles import same_obstacles
 from .plan_process import PlanProcess, PlanTimeout
-from .planner_state import Job, JobSlot, JointStateWatch, OwnCommands
+from .planner_state import (Job, JobSlot, JointStateWatch, MotionOutcome, OwnCommands,
+                            PREEMPTED)
 from .planning import PlannerOptions, PlanningError
 from .smooth import PROFILES, rest_is_clear, then
 from .stream import favour_threads, Halt, SetpointStream
@@ -492,8 +495,28 @@ class PlannerNode(Node):
             return
         # the running motion starts coming to rest at the next setpoint; the plan starts there
         job = Job(P, stamp, seq, {}, 'ok', self._stream.halt())
+        self._end_running(PREEMPTED, {'preempted_by': stamp, 'preempted_by_seq': seq})
         if (old := self._jobs.submit(job)) is not None:
             self._superseded(old, stamp)
+
+    def _end_running(self, how: str, values: dict) -> None:
+        """
+        Record what ends the running request's motion (MotionOutcome); a pre-emption says so.
+
+        A request whose motion a newer one pre-empts gets a follow-up, WARN 'preempted',
+        once its answer is out (here, or by the worker right after the answer).
+        """
+        _, motion, _, meta, _ = self._stream.snapshot()
+        if motion is None or meta is None or 'outcome' not in meta:
+            return
+        if meta['outcome'].end(how, values) and how == PREEMPTED:
+            self._report_preempted(meta, values)
+
+    def _report_preempted(self, meta: dict, values: dict) -> None:
+        self._status(meta['stamp'], meta['seq'], WARN,
+                     f'pre-empted by the request {values["preempted_by"]}: its motion comes to '
+                     'rest within the limits, where the new plan starts', PREEMPTED, values,
+                     follow_up=True)
 
     def _cancel(self, stamp: int, seq: int) -> None:
         """Cancel the running motion (and any plan pending): an empty request."""
@@ -508,6 +531,7 @@ class PlannerNode(Node):
                 'the request holds no via-points (and nothing runs to cancel)')
             return
         if motion is not None:
+            self._end_running('cancelled', by)
             self._stream.halt(Halt('cancelled', {**by, 'event': 'cancelled'}, final=True))
         running = meta if motion is not None and meta is not None else {'stamp': -1, 'seq': -1}
         self._status(stamp, seq, OK,
@@ -617,7 +641,7 @@ class PlannerNode(Node):
                                       f'{timed.refused}; '
                                       f'streaming the motion that stops at every via-point')
         self._states.moving()
-        meta = {'stamp': job.stamp, 'seq': job.seq, 'via': job.P}
+        meta = {'stamp': job.stamp, 'seq': job.seq, 'via': job.P, 'outcome': MotionOutcome()}
         if motion is None:
             offset = 0.0 if self._stream.start_from_rest(
                 generation, timed.trajectory, meta) else None
@@ -630,7 +654,10 @@ class PlannerNode(Node):
                 self._superseded(job, -1)
             return True
         meta['via_times'] = offset + timed.via_times
-        self._report_plan(job, result, timed, shown, extra)
+        if self._report_plan(job, result, timed, shown, extra):
+            ended = meta['outcome'].answered()
+            if ended is not None and ended[0] == PREEMPTED:
+                self._report_preempted(meta, ended[1])   # pre-empted before the answer went out
         return True
 
     def _settled_start(self, job: 'Job') -> tuple[np.ndarray, str] | None:
@@ -665,9 +692,10 @@ class PlannerNode(Node):
                 return None
             time.sleep(0.01)
 
-    def _report_plan(self, job, result, timed, motion, extra: dict) -> None:
+    def _report_plan(self, job, result, timed, motion, extra: dict) -> bool:
+        """Publish the plan's trajectory and OK status; False if the job was answered already."""
         if not job.answer():
-            return
+            return False
         sampled = motion.sample(self.sample_dt)
         self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t,
                                                           sampled.q,
@@ -688,6 +716,7 @@ class PlannerNode(Node):
                              f'({timed.refused.reason})')
         self._status(job.stamp, job.seq, OK, message, job.ok_reason,
                      {**v, 'motion_duration_s': motion.duration, **extra}, job.follow_up)
+        return True
 
     def _status(self, stamp: int, seq: int, level: int, message: str, reason: str,
                 values: dict | None = None,
@@ -770,7 +799,12 @@ class PlannerNode(Node):
                        f'{topics.JOINT_COMMAND.name}')
             if halt.reason == 'stale_joint_states':
                 message += f'; the next request starts from fresh {topics.JOINT_STATES.name}'
-            if meta is not None:
+            if meta is not None and halt.reason == 'cancelled' and 'outcome' in meta \
+                    and meta['outcome'].preempted:
+                # the stop a pre-emption began, made final by a cancel: the request was told
+                # it was pre-empted; the cancel's own answer names it (cancelled_stamp)
+                self.get_logger().info(message)
+            elif meta is not None:
                 self._error(
                     meta['stamp'],
                     meta['seq'],

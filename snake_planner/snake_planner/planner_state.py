@@ -12,6 +12,8 @@ planner_node's state machines without ROS: joint-state freshness, commands, jobs
   can be told from our own.
 - Job and JobSlot: at most one plan waiting and one running; a newer request supersedes
   the waiting one (and the running one's result is not installed), a cancel marks both.
+- MotionOutcome: what ended the motion a request started (pre-empted by a newer request,
+  cancelled), said once, and only after the request's answer.
 
 Units: configurations in m or rad (model.joint_names order), silences in ns, times and
 timeouts in s, stamps in ns or as (sec, nanosec).
@@ -280,3 +282,42 @@ class JobSlot:
         with self._cond:
             self._closed = True
             self._cond.notify_all()
+
+
+PREEMPTED = 'preempted'   # MotionOutcome.end's reason when a newer request stops the motion
+
+
+class MotionOutcome:
+    """
+    What ended the motion of one answered request, said once; thread-safe.
+
+    The worker answers a request (its OK status) once its motion is installed; a newer
+    request can pre-empt that motion (on the executor thread) before or after the answer
+    went out, and its follow-up must come after the answer. `end(how, values)` records the
+    first ending only and returns True when its follow-up is due now (the answer is out);
+    `answered()` marks the answer out and returns the ending recorded before it, whose
+    follow-up is then due, or None.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._answered = False
+        self.ended: tuple[str, dict] | None = None   # (how, values) of the first ending
+
+    def end(self, how: str, values: dict) -> bool:
+        with self._lock:
+            if self.ended is not None:
+                return False
+            self.ended = (how, dict(values))
+            return self._answered
+
+    def answered(self) -> tuple[str, dict] | None:
+        with self._lock:
+            self._answered = True
+            return self.ended
+
+    @property
+    def preempted(self) -> bool:
+        """Whether a newer request ended the motion (before any other ending)."""
+        with self._lock:
+            return self.ended is not None and self.ended[0] == PREEMPTED

@@ -18,7 +18,7 @@ from rclpy.parameter import Parameter
 from snake_description import default_model, frame_poses
 from snake_description.paths import paper_circle
 from snake_msgs_bridge import topics
-from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values
+from snake_msgs_bridge.diagnostics import ERROR, OK, status_level, status_values, WARN
 from snake_msgs_bridge.joint_state import arrays_to_joint_state, joint_state_to_arrays
 from snake_msgs_bridge.markers import marker_array_to_specs
 from snake_msgs_bridge.stamps import ns_to_time, time_to_ns
@@ -294,13 +294,29 @@ def test_no_joint_state_yet_is_an_error(probe):
     assert status_values(status[0])['reason'] == 'no_joint_state'
 
 
+def _answer(status, stamp):
+    """Return the answer (not a follow-up) to the request stamped `stamp` (ns), or None."""
+    return next((s for s in status if time_to_ns(s.header.stamp) == stamp
+                 and status_values(s).get('follow_up') != 'true'), None)
+
+
 def test_new_request_preempts_without_a_jump(probe):
     status, traj, cmds, _ = _start_planner(probe)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:4], 1))
     assert probe.spin_until(lambda: status and len(cmds) > 40, 15.0)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[6:8], 2))
-    assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
-    assert status_level(status[1]) == OK and status_values(status[1])['start'] == 'preempted'
+    assert probe.spin_until(lambda: len(status) >= 3 and len(traj) >= 2, 10.0)
+    by = {time_to_ns(s.header.stamp): [] for s in status}
+    for s in status:
+        by[time_to_ns(s.header.stamp)].append(status_values(s))
+    # the first request: its answer, then one follow-up naming the request that pre-empted it
+    assert [v['reason'] for v in by[1]] == ['ok', 'preempted'], by[1]
+    assert by[1][1]['follow_up'] == 'true' and by[1][1]['preempted_by'] == '2'
+    assert by[1][1]['preempted_by_seq'] == by[2][0]['request_seq']
+    assert status_level(next(s for s in status if time_to_ns(s.header.stamp) == 1
+                             and status_values(s)['reason'] == 'preempted')) == WARN
+    (second,) = [s for s in status if time_to_ns(s.header.stamp) == 2]
+    assert status_level(second) == OK and status_values(second)['start'] == 'preempted'
     final = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
     assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position,
                                                 final,
@@ -308,6 +324,36 @@ def test_new_request_preempts_without_a_jump(probe):
     t, q, qd = _commands(cmds)
     _assert_continuous(t, q, qd)
     assert np.abs(qd[40:]).max() > 0.1   # it was moving when pre-empted
+
+
+def test_a_preempted_request_is_told_once_when_a_cancel_follows(probe):
+    """
+    Pre-empted, then the stop made final by an empty request: one follow-up, 'preempted'.
+
+    The cancel's own answer names the running request (cancelled_stamp); the request that
+    pre-empted it is answered (planned, then a 'cancelled' follow-up, or cancelled while
+    pending); the stream comes to rest and ends.
+    """
+    status, traj, cmds, _ = _start_planner(probe)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:4], 11))
+    assert probe.spin_until(lambda: status and len(cmds) > 40, 15.0)
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[4:9], 12))
+    probe.publish(topics.PLAN_REQUEST, _request([], 13))
+    assert probe.spin_until(lambda: {11, 12, 13} <= {time_to_ns(s.header.stamp)
+                                                     for s in status}, 15.0)
+    probe.spin_for(1.5)   # the stop runs to rest; a stray second follow-up would come by now
+    by = {}
+    for s in status:
+        by.setdefault(time_to_ns(s.header.stamp), []).append(s)
+    assert [status_values(s)['reason'] for s in by[11]] == ['ok', 'preempted']
+    (cancel,) = by[13]
+    assert status_level(cancel) == OK and status_values(cancel)['reason'] == 'cancelled'
+    reasons = [status_values(s)['reason'] for s in by[12]]
+    assert reasons in (['cancelled'], ['ok', 'cancelled']), reasons
+    assert status_level(by[12][-1]) == ERROR
+    t, q, qd = _commands(cmds)
+    _assert_continuous(t, q, qd)
+    assert np.all(qd[-1] == 0.0)
 
 
 def test_obstacle_change_stops_and_replans(probe):
@@ -545,9 +591,15 @@ def test_smooth_profile_passes_the_via_points_within_limits_and_preempts_continu
     moving = np.abs(joint_state_to_arrays(cmds[-1], NAMES).velocity).max()
     n_before = len(cmds)
     probe.publish(topics.PLAN_REQUEST, _request(P2, 52))
-    assert probe.spin_until(lambda: len(status) >= 2 and len(traj) >= 2, 10.0)
-    assert status_level(status[1]) == OK, status[1].status[0].message
-    values2 = status_values(status[1])
+    assert probe.spin_until(lambda: _answer(status, 52) is not None and len(traj) >= 2, 10.0)
+    second = _answer(status, 52)
+    assert status_level(second) == OK, second.status[0].message
+    values2 = status_values(second)
+    # the first request was told that this one pre-empted it
+    (told,) = [s for s in status if time_to_ns(s.header.stamp) == 51
+               and status_values(s).get('follow_up') == 'true']
+    assert status_values(told)['reason'] == 'preempted'
+    assert status_values(told)['preempted_by'] == '52'
     assert values2['start'] == 'preempted' and values2['profile'] == 'smooth'
     final = joint_trajectory_to_arrays(traj[-1], NAMES).positions[-1]
     assert probe.spin_until(lambda: np.allclose(joint_state_to_arrays(cmds[-1], NAMES).position,

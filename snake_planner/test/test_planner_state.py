@@ -11,7 +11,8 @@ import threading
 
 import numpy as np
 import pytest
-from snake_planner.planner_state import Job, JobSlot, JointStateWatch, OwnCommands
+from snake_planner.planner_state import (Job, JobSlot, JointStateWatch, MotionOutcome,
+                                         OwnCommands, PREEMPTED)
 
 MS = 1_000_000   # ns
 
@@ -172,3 +173,34 @@ def test_a_job_is_answered_once():
     assert j.answer()
     j.cancelled = ('superseded', 'superseded by the request 9', {'superseded_by': 9})
     assert not j.answer() and not j.answer()
+
+
+def test_motion_outcome_is_said_once_and_only_after_the_answer():
+    # pre-empted after the answer: due at once, and no other ending after it
+    after = MotionOutcome()
+    assert after.answered() is None
+    assert after.end(PREEMPTED, {'preempted_by': 2}) is True
+    assert after.preempted
+    assert after.end('cancelled', {}) is False and after.ended[0] == PREEMPTED
+    # pre-empted before the answer: not due yet; the answer hands it over
+    before = MotionOutcome()
+    assert before.end(PREEMPTED, {'preempted_by': 3}) is False
+    assert before.answered() == (PREEMPTED, {'preempted_by': 3})
+    # cancelled first: a pre-emption after it is not an ending any more
+    cancelled = MotionOutcome()
+    cancelled.answered()
+    assert cancelled.end('cancelled', {'cancelled_by': 4}) is True
+    assert cancelled.end(PREEMPTED, {'preempted_by': 5}) is False and not cancelled.preempted
+
+
+def test_motion_outcome_ends_once_from_many_threads():
+    outcome = MotionOutcome()
+    outcome.answered()
+    due = []
+    threads = [threading.Thread(target=lambda k=k: due.append(outcome.end(PREEMPTED, {'by': k})))
+               for k in range(16)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert due.count(True) == 1 and len(due) == 16
