@@ -84,7 +84,7 @@ def _starts(model, ch: GeometricChain, cloud, target, seed_q, n_random: int):
 def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float = 1e-12,
                iters: int = 100, damping: float = 1e-3, max_step: float = 0.2,
                n_random: int = 12, chain: GeometricChain | None = None,
-               cloud=None, compiled: bool = False) -> tuple[np.ndarray, float] | None:
+               cloud=None, compiled: bool = True) -> tuple[np.ndarray, float] | None:
     """
     Find an in-limit q reaching `target` by clamped DLS, or None.
 
@@ -112,7 +112,7 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
 
 def nearest_reachable(model, target, seed_q, insertion: float | None = None, iters: int = 200,
                       n_random: int = 16, chain: GeometricChain | None = None, cloud=None,
-                      compiled: bool = False):
+                      compiled: bool = True):
     """
     Return the in-limit (point, q) whose tip comes closest to `target`.
 

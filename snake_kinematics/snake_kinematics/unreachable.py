@@ -50,7 +50,7 @@ def _shown(x, y, z) -> list:
 
 
 def classify_unreachable(model, ch: GeometricChain, x, y, z, seed_q, held=None,
-                         cloud=None, compiled: bool = False) -> UnreachableError:
+                         cloud=None, compiled: bool = True) -> UnreachableError:
     """
     Return the UnreachableError of a target no in-limit member reaches.
 

@@ -65,6 +65,57 @@ def test_compiled_dls_gives_the_plain_python_bits():
         assert ea == pytest.approx(np.linalg.norm(target - tip_position(MODEL, a)), abs=1e-15)
 
 
+def numpy_dls(target, q, lo, hi, iters, tol, damping, max_step):
+    """Return the best (q, error) of clamped DLS written in numpy: an oracle built apart."""
+    best_q, best_e = q.copy(), np.inf
+    for _ in range(iters):
+        T = frame_poses(MODEL, q)
+        e = target - T[-1, :3, 3]
+        err = float(np.linalg.norm(e))
+        if err < best_e:
+            best_q, best_e = q.copy(), err
+        if err <= tol:
+            break
+        z, o, tip = T[:-1, :3, 2], T[:-1, :3, 3], T[-1, :3, 3]
+        J = np.where(np.asarray(MODEL.is_prismatic)[:, None], z, np.cross(z, tip - o)).T
+        lam = damping * min(1.0, err / 1e-3)
+        free = np.ones(6, bool)
+        for _ in range(6):
+            Jf = J * free
+            dq = Jf.T @ np.linalg.solve(Jf @ Jf.T + lam ** 2 * np.eye(3), e)
+            push = (((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))) & free
+            if not push.any():
+                break
+            free &= ~push
+        n = float(np.max(np.abs(dq)))
+        if n > max_step:
+            dq *= max_step / n
+        q_new = np.clip(q + dq, lo, hi)
+        if np.array_equal(q_new, q):
+            break
+        q = q_new
+    return best_q, best_e
+
+
+def test_the_kernel_reaches_what_a_numpy_dls_reaches():
+    """
+    The kernel against clamped DLS written again in numpy (LAPACK's solve, 4x4 products).
+
+    Rounding differs, so a search can drift along the redundant directions or, rarely, into
+    another local minimum: the errors found must agree to 1e-9 m in nearly every search.
+    """
+    rng = np.random.default_rng(11)
+    agree, n = 0, 200
+    for _ in range(n):
+        q0 = rng.uniform(LO, HI)
+        target = rng.uniform([-0.12, -0.12, 0.0], [0.12, 0.12, 0.3])
+        _, e_ref = numpy_dls(target, q0, LO, HI, 100, 0.0, 1e-3, 0.2)
+        best = np.empty(6)
+        e = C.dls(DH, target, q0, LO, HI, 100, 0.0, 1e-3, 0.2, best)
+        agree += abs(e - e_ref) <= 1e-9
+    assert agree >= 0.97 * n, f'{agree} of {n} agree'
+
+
 def test_dls_converges_on_reachable_targets_from_nearby_starts():
     rng = np.random.default_rng(5)
     for _ in range(30):

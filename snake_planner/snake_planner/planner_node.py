@@ -302,7 +302,8 @@ class PlannerNode(Node):
                                  topics.PLAN_REQUEST.qos)
         self._stream = SetpointStream(self.model, self._period_ns, self._now_ns,
                                       self._publish_setpoint,
-                                      self._check_inputs, self._on_stream_end)
+                                      self._check_inputs, self._on_stream_end,
+                                      on_halt=self._on_halt)
         model_file = self.get_parameter('model_file').value or None   # the child loads it too
         self._planner = PlanProcess(model_file, self.margin, self.options, self.profile)
         self._jobs.on_active = self._stream.set_busy
@@ -494,29 +495,32 @@ class PlannerNode(Node):
                         values)
             return
         # the running motion starts coming to rest at the next setpoint; the plan starts there
-        job = Job(P, stamp, seq, {}, 'ok', self._stream.halt())
-        self._end_running(PREEMPTED, {'preempted_by': stamp, 'preempted_by_seq': seq})
+        # (the halt names this request: the stopped motion's request is told, _on_halt)
+        halt = Halt(values={'preempted_by': stamp, 'preempted_by_seq': seq})
+        job = Job(P, stamp, seq, {}, 'ok', self._stream.halt(halt))
         if (old := self._jobs.submit(job)) is not None:
             self._superseded(old, stamp)
 
-    def _end_running(self, how: str, values: dict) -> None:
+    def _on_halt(self, halt: Halt, meta) -> None:
         """
-        Record what ends the running request's motion (MotionOutcome); a pre-emption says so.
+        Handle a halt applied to the motion `meta` describes (stream thread).
 
-        A request whose motion a newer one pre-empts gets a follow-up, WARN 'preempted',
-        once its answer is out (here, or by the worker right after the answer).
+        A newer request's halt (not final, 'preempted_by' set) ends that motion: its request
+        gets one follow-up, WARN 'preempted', once its answer is out (_end).
         """
-        _, motion, _, meta, _ = self._stream.snapshot()
-        if motion is None or meta is None or 'outcome' not in meta:
+        if meta is None or halt.final or 'preempted_by' not in halt.values:
             return
-        if meta['outcome'].end(how, values) and how == PREEMPTED:
-            self._report_preempted(meta, values)
+        values = {k: halt.values[k] for k in ('preempted_by', 'preempted_by_seq')}
+        self._end(meta, PREEMPTED, lambda: self._status(
+            meta['stamp'], meta['seq'], WARN,
+            f'pre-empted by the request {values["preempted_by"]}: its motion comes to rest '
+            'within the limits, where the new plan starts', PREEMPTED, values,
+            follow_up=True))
 
-    def _report_preempted(self, meta: dict, values: dict) -> None:
-        self._status(meta['stamp'], meta['seq'], WARN,
-                     f'pre-empted by the request {values["preempted_by"]}: its motion comes to '
-                     'rest within the limits, where the new plan starts', PREEMPTED, values,
-                     follow_up=True)
+    def _end(self, meta: dict, how: str, say) -> None:
+        """Say how the motion of `meta` ended, the first time, after its answer (MotionOutcome)."""
+        if meta['outcome'].end(how, say):
+            say()
 
     def _cancel(self, stamp: int, seq: int) -> None:
         """Cancel the running motion (and any plan pending): an empty request."""
@@ -531,7 +535,6 @@ class PlannerNode(Node):
                 'the request holds no via-points (and nothing runs to cancel)')
             return
         if motion is not None:
-            self._end_running('cancelled', by)
             self._stream.halt(Halt('cancelled', {**by, 'event': 'cancelled'}, final=True))
         running = meta if motion is not None and meta is not None else {'stamp': -1, 'seq': -1}
         self._status(stamp, seq, OK,
@@ -541,12 +544,21 @@ class PlannerNode(Node):
                       'pending_cancelled': len(cancelled)})
 
     def _superseded(self, job: Job, by: int) -> None:
+        """
+        Answer a job superseded before its motion streamed (or its cancellation).
+
+        A superseded re-plan of a request already answered (job.follow_up) says nothing: the
+        newer request's halt pre-empted that request's motion, which says so itself
+        (_on_halt), and a newer re-plan after another obstacle change reports for it.
+        """
         if not job.answer():
             return
         if job.cancelled is not None and job.cancelled[0] != 'superseded':
             reason, message, values = job.cancelled
             self._error(job.stamp, job.seq, reason, message, {
                         **values, **job.extra}, job.follow_up)
+            return
+        if job.follow_up:
             return
         self._status(job.stamp, job.seq, WARN,
                      f'superseded by the request {by} before it streamed', 'superseded',
@@ -655,9 +667,9 @@ class PlannerNode(Node):
             return True
         meta['via_times'] = offset + timed.via_times
         if self._report_plan(job, result, timed, shown, extra):
-            ended = meta['outcome'].answered()
-            if ended is not None and ended[0] == PREEMPTED:
-                self._report_preempted(meta, ended[1])   # pre-empted before the answer went out
+            say = meta['outcome'].answered()
+            if say is not None:
+                say()   # the motion ended before the answer went out: its follow-up now
         return True
 
     def _settled_start(self, job: 'Job') -> tuple[np.ndarray, str] | None:
@@ -799,20 +811,12 @@ class PlannerNode(Node):
                        f'{topics.JOINT_COMMAND.name}')
             if halt.reason == 'stale_joint_states':
                 message += f'; the next request starts from fresh {topics.JOINT_STATES.name}'
-            if meta is not None and halt.reason == 'cancelled' and 'outcome' in meta \
-                    and meta['outcome'].preempted:
-                # the stop a pre-emption began, made final by a cancel: the request was told
-                # it was pre-empted; the cancel's own answer names it (cancelled_stamp)
-                self.get_logger().info(message)
-            elif meta is not None:
-                self._error(
-                    meta['stamp'],
-                    meta['seq'],
-                    halt.reason,
-                    message,
-                    values,
-                    follow_up=True)
-            else:
+            if meta is not None:
+                self._end(meta, halt.reason, lambda: self._error(
+                    meta['stamp'], meta['seq'], halt.reason, message, values, follow_up=True))
+            if meta is None or meta['outcome'].ended != halt.reason:
+                # no request to tell, or it was told how its motion ended before (pre-empted:
+                # a cancel's own answer names it, a stale or unknown input is said below)
                 self.get_logger().error(message)
             if halt.reason == 'stale_joint_states':
                 return

@@ -13,7 +13,7 @@ planner_node's state machines without ROS: joint-state freshness, commands, jobs
 - Job and JobSlot: at most one plan waiting and one running; a newer request supersedes
   the waiting one (and the running one's result is not installed), a cancel marks both.
 - MotionOutcome: what ended the motion a request started (pre-empted by a newer request,
-  cancelled), said once, and only after the request's answer.
+  or a final stop), said once, and only after the request's answer.
 
 Units: configurations in m or rad (model.joint_names order), silences in ns, times and
 timeouts in s, stamps in ns or as (sec, nanosec).
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections import deque
 import threading
+from typing import Callable
 
 import numpy as np
 
@@ -284,40 +285,40 @@ class JobSlot:
             self._cond.notify_all()
 
 
-PREEMPTED = 'preempted'   # MotionOutcome.end's reason when a newer request stops the motion
+PREEMPTED = 'preempted'   # how a motion ends when a newer request's halt stops it
 
 
 class MotionOutcome:
     """
-    What ended the motion of one answered request, said once; thread-safe.
+    What ended the motion of one request, said once and only after the request's answer.
 
-    The worker answers a request (its OK status) once its motion is installed; a newer
-    request can pre-empt that motion (on the executor thread) before or after the answer
-    went out, and its follow-up must come after the answer. `end(how, values)` records the
-    first ending only and returns True when its follow-up is due now (the answer is out);
-    `answered()` marks the answer out and returns the ending recorded before it, whose
-    follow-up is then due, or None.
+    Thread-safe. The worker answers a request (its OK status) once its motion is installed;
+    what ends that motion (a newer request's halt applied by the stream thread, a final
+    stop: cancelled, stale_joint_states, obstacles_unknown) can come before that answer went
+    out or after it. `end(how, say)` records the first ending only (`how`, and `say`, a
+    function publishing its follow-up) and returns True when say() is due now, i.e. the
+    answer is out; `answered()` marks the answer out and returns the say() of an ending
+    recorded before it (due then), or None. A request that is never answered OK (superseded
+    while installed, say) is never told either.
     """
 
     def __init__(self):
         self._lock = threading.Lock()
         self._answered = False
-        self.ended: tuple[str, dict] | None = None   # (how, values) of the first ending
+        self._say: Callable[[], None] | None = None
+        self.ended: str | None = None   # how the motion ended (the first ending), or None
 
-    def end(self, how: str, values: dict) -> bool:
+    def end(self, how: str, say: Callable[[], None]) -> bool:
+        """Record the first ending; return True when its say() is due now."""
         with self._lock:
             if self.ended is not None:
                 return False
-            self.ended = (how, dict(values))
+            self.ended, self._say = how, say
             return self._answered
 
-    def answered(self) -> tuple[str, dict] | None:
+    def answered(self) -> Callable[[], None] | None:
+        """Mark the answer out; return the say() of an ending that came before it, or None."""
         with self._lock:
             self._answered = True
-            return self.ended
-
-    @property
-    def preempted(self) -> bool:
-        """Whether a newer request ended the motion (before any other ending)."""
-        with self._lock:
-            return self.ended is not None and self.ended[0] == PREEMPTED
+            say, self._say = self._say, None
+            return say

@@ -18,6 +18,8 @@ clock and a publisher).
   the stop has ended (the stream held its rest pose meanwhile), the motion starts at the
   last setpoint's time (continuous: both at rest there). A halt applied after the plan
   began makes its generation stale: install refuses it (superseded).
+- `on_halt(halt, meta)` (optional) is called from the stream thread each time a halt is
+  applied, after that tick's setpoint, with the meta of the motion it stopped.
 - When a motion has ended: while a plan is pending (`busy`) the rest pose is streamed on;
   else the stream stops and `on_end(halt, meta, q_end)` is called (halt None for a motion
   run to its end, else the Halt the final stop came from; meta: what the node attached to
@@ -111,10 +113,12 @@ class SetpointStream:
         check: Callable[[int], Halt | None],
         on_end: Callable,
         name: str = 'setpoint_stream',
+        on_halt: Callable | None = None,
     ):
         self.model = model
         self.period_ns = int(period_ns)
         self._now_ns, self._publish, self._check, self._on_end = now_ns, publish, check, on_end
+        self._on_halt = on_halt
         self._cond = threading.Condition()
         self.motion = None
         self.meta = None  # what the node attached to the motion (None for a stop)
@@ -259,7 +263,7 @@ class SetpointStream:
                 next_ns += ((mono - next_ns) // self.period_ns + 1) * self.period_ns
 
     def _tick(self) -> None:
-        ended = None
+        ended = applied = None
         now = self._now_ns()
         halt = self._check(now)
         with self._cond:
@@ -288,7 +292,10 @@ class SetpointStream:
                 )
                 self._applied_seq = self._halt_seq
                 self._cond.notify_all()
+                applied = (self._stopping, self.meta)
         self._publish(now, q[0], qd[0])
+        if applied is not None and self._on_halt is not None:
+            self._on_halt(*applied)
         with self._cond:
             self.ticks += 1
             if self.motion is motion and t >= motion.duration:  # (a halt just applied replaced it)

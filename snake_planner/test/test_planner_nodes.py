@@ -338,6 +338,10 @@ def test_a_preempted_request_is_told_once_when_a_cancel_follows(probe):
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:4], 11))
     assert probe.spin_until(lambda: status and len(cmds) > 40, 15.0)
     probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[4:9], 12))
+    # the pre-emption's halt is applied at the next setpoint (a cancel before it would
+    # replace it: the motion would then end 'cancelled', its one follow-up)
+    assert probe.spin_until(lambda: any(status_values(s)['reason'] == 'preempted'
+                                        for s in status), 5.0)
     probe.publish(topics.PLAN_REQUEST, _request([], 13))
     assert probe.spin_until(lambda: {11, 12, 13} <= {time_to_ns(s.header.stamp)
                                                      for s in status}, 15.0)

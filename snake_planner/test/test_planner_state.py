@@ -176,28 +176,33 @@ def test_a_job_is_answered_once():
 
 
 def test_motion_outcome_is_said_once_and_only_after_the_answer():
-    # pre-empted after the answer: due at once, and no other ending after it
+    said = []
+
+    def say(what):
+        return lambda: said.append(what)
+
+    # ended after the answer: due at once, and no other ending after it
     after = MotionOutcome()
     assert after.answered() is None
-    assert after.end(PREEMPTED, {'preempted_by': 2}) is True
-    assert after.preempted
-    assert after.end('cancelled', {}) is False and after.ended[0] == PREEMPTED
-    # pre-empted before the answer: not due yet; the answer hands it over
+    assert after.end(PREEMPTED, say('preempted')) is True
+    assert after.end('cancelled', say('cancelled')) is False and after.ended == PREEMPTED
+    # ended before the answer: not due yet; the answer hands its say() over, once
     before = MotionOutcome()
-    assert before.end(PREEMPTED, {'preempted_by': 3}) is False
-    assert before.answered() == (PREEMPTED, {'preempted_by': 3})
-    # cancelled first: a pre-emption after it is not an ending any more
-    cancelled = MotionOutcome()
-    cancelled.answered()
-    assert cancelled.end('cancelled', {'cancelled_by': 4}) is True
-    assert cancelled.end(PREEMPTED, {'preempted_by': 5}) is False and not cancelled.preempted
+    assert before.end('cancelled', say('cancelled early')) is False
+    assert before.end(PREEMPTED, say('preempted late')) is False
+    before.answered()()
+    assert before.answered() is None and before.ended == 'cancelled'
+    assert said == ['cancelled early']
+    # never answered: never told
+    never = MotionOutcome()
+    assert never.end('stale_joint_states', say('stale')) is False and said == ['cancelled early']
 
 
 def test_motion_outcome_ends_once_from_many_threads():
     outcome = MotionOutcome()
     outcome.answered()
     due = []
-    threads = [threading.Thread(target=lambda k=k: due.append(outcome.end(PREEMPTED, {'by': k})))
+    threads = [threading.Thread(target=lambda k=k: due.append(outcome.end(PREEMPTED, print)))
                for k in range(16)]
     for t in threads:
         t.start()

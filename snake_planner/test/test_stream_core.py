@@ -125,6 +125,38 @@ def test_a_final_halt_stops_to_rest_even_while_a_plan_is_pending():
         s.close()
 
 
+def test_on_halt_names_the_motion_a_halt_stopped_even_when_installed_just_before():
+    """
+    A halt asked for while a plan is being installed stops the installed motion.
+
+    on_halt gets the halt and the meta of the motion the tick actually stopped (the one
+    installed after the halt was asked for), once per halt applied.
+    """
+    rec, halts = Recorder(), []
+    s = SetpointStream(MODEL, PERIOD_NS, time.monotonic_ns, rec.publish, rec.check, rec.on_end,
+                       on_halt=lambda halt, meta: halts.append((halt, meta)))
+    a, b = np.zeros(6), np.array([0.0, 0.3, -0.3, 0.4, 0.2, -0.4])
+    try:
+        assert s.start_from_rest(s.generation, motion(a, b), {'stamp': 1})
+        time.sleep(0.2)
+        first = Halt(values={'preempted_by': 2})
+        assert s.wait_applied(s.halt(first))
+        gen, stop, _, meta, _ = s.snapshot()
+        assert halts == [(first, {'stamp': 1})]
+        # a newer request's halt, then an install before the next tick: the stream's own
+        # lock (reentrant) holds the tick off between the two, the interleaving that left a
+        # pre-empted request untold when the node read the running motion at the halt
+        second = Halt(values={'preempted_by': 3})
+        with s._cond:
+            seq = s.halt(second)
+            assert s.install(gen, motion(stop.end, a), {'stamp': 2}) is not None
+        assert s.wait_applied(seq)
+        assert halts[-1] == (second, {'stamp': 2}), halts
+        assert len(halts) == 2
+    finally:
+        s.close()
+
+
 FAVOUR_CHILD = """
 import json, os, threading
 from snake_planner.stream import favour_threads, realtime_priority

@@ -9,6 +9,7 @@ from geometry_msgs.msg import PointStamped, Twist, TwistStamped, Vector3
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from rclpy.qos import ReliabilityPolicy
 from snake_description import default_model
 from snake_description.kinematics import joint_positions, tip_position
 from snake_dynamics.robot_node import RobotNode
@@ -435,6 +436,9 @@ def test_a_held_target_the_resting_robot_is_moved_off_wakes_the_cycle(monkeypatc
         reads = len(full_reads)
         probe.spin_for(1.0)       # about 100 repeats, longer than joint_state_timeout
         assert len(full_reads) <= reads + 1, 'the repeats took the full read'
+        # the repeats kept /joint_states fresh: the same target again is not refused as stale
+        probe.publish(topics.TELEOP_TARGET, target)
+        probe.spin_for(0.3)
         assert not commands, 'a reached target moved the robot'
         assert not [s for s in statuses if status_values(s)['reason'] == 'stale_joint_states']
         moved = Q0.copy()
@@ -460,5 +464,7 @@ def test_joint_states_from_a_best_effort_publisher_are_taken():
             encoder.encode(probe.node.get_clock().now().nanoseconds, Q0)))
         assert probe.spin_until(lambda: teleop.core.q is not None, 10.0)
         np.testing.assert_allclose(teleop.core.q, Q0, atol=1e-12)
+        (sub,) = [s for s in teleop.subscriptions if s.topic_name == '/joint_states']
+        assert sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
         probe.node.destroy_timer(timer)
         teleop.destroy_node()
