@@ -510,16 +510,22 @@ class PlannerNode(Node):
         """
         if meta is None or halt.final or 'preempted_by' not in halt.values:
             return
+        try:
+            self._say_preempted(meta, halt)
+        except Exception as e:   # the stream thread must go on: report, never raise
+            self.get_logger().error(f'could not report a pre-emption ({type(e).__name__}): {e}')
+
+    def _say_preempted(self, meta: dict, halt: Halt) -> None:
         values = {k: halt.values[k] for k in ('preempted_by', 'preempted_by_seq')}
-        self._end(meta, PREEMPTED, lambda: self._status(
+        self._end(meta['outcome'], PREEMPTED, lambda: self._status(
             meta['stamp'], meta['seq'], WARN,
             f'pre-empted by the request {values["preempted_by"]}: its motion comes to rest '
             'within the limits, where the new plan starts', PREEMPTED, values,
             follow_up=True))
 
-    def _end(self, meta: dict, how: str, say) -> None:
-        """Say how the motion of `meta` ended, the first time, after its answer (MotionOutcome)."""
-        if meta['outcome'].end(how, say):
+    def _end(self, outcome: MotionOutcome, how: str, say) -> None:
+        """Say how a motion ended (say()), the first time only, after its answer."""
+        if outcome.end(how, say):
             say()
 
     def _cancel(self, stamp: int, seq: int) -> None:
@@ -726,8 +732,15 @@ class PlannerNode(Node):
                         if timed.refused is None
                         else '; stopping at every via-point: smooth refused '
                              f'({timed.refused.reason})')
-        self._status(job.stamp, job.seq, OK, message, job.ok_reason,
-                     {**v, 'motion_duration_s': motion.duration, **extra}, job.follow_up)
+
+        def say():
+            self._status(job.stamp, job.seq, OK, message, job.ok_reason,
+                         {**v, 'motion_duration_s': motion.duration, **extra}, job.follow_up)
+
+        if job.outcome is None:
+            say()
+        else:   # a re-plan: the motion it continues ended 'replanned' (unless told otherwise)
+            self._end(job.outcome, job.ok_reason, say)
         return True
 
     def _status(self, stamp: int, seq: int, level: int, message: str, reason: str,
@@ -736,8 +749,9 @@ class PlannerNode(Node):
         """
         Publish a status for the request stamped `stamp` (ns), the seq-th received.
 
-        Every request gets exactly one answer; a request whose motion ran gets at most a
-        few follow-ups (re-planned, stopped), which say so (follow_up: true).
+        Every request gets exactly one answer; a request whose motion ran gets at most one
+        follow-up per motion it started (how it ended: pre-empted, stopped, re-planned),
+        which says so (follow_up: true).
         """
         values = {**(values or {}), REQUEST_SEQ: seq}
         if follow_up:
@@ -754,9 +768,18 @@ class PlannerNode(Node):
         self._status(stamp, seq, ERROR, message, reason, values, follow_up)
 
     def _job_error(self, job: Job, reason: str, message: str, values: dict) -> None:
-        if job.answer():
-            self._error(job.stamp, job.seq, reason, message, {
-                        **values, **job.extra}, job.follow_up)
+        """Answer a job with an ERROR; a re-plan's says how the motion it continues ended."""
+        if not job.answer():
+            return
+
+        def say():
+            self._error(job.stamp, job.seq, reason, message, {**values, **job.extra},
+                        job.follow_up)
+
+        if job.outcome is None:
+            say()
+        else:
+            self._end(job.outcome, reason, say)
 
     def _check_running_motion(self) -> None:
         """
@@ -785,6 +808,7 @@ class PlannerNode(Node):
                   'replanned',
                   self._stream.halt())
         job.follow_up = True   # the request was answered when its motion was planned
+        job.outcome = meta['outcome']
         if (old := self._jobs.submit(job)) is not None:
             self._superseded(old, meta['stamp'])
 
@@ -812,7 +836,7 @@ class PlannerNode(Node):
             if halt.reason == 'stale_joint_states':
                 message += f'; the next request starts from fresh {topics.JOINT_STATES.name}'
             if meta is not None:
-                self._end(meta, halt.reason, lambda: self._error(
+                self._end(meta['outcome'], halt.reason, lambda: self._error(
                     meta['stamp'], meta['seq'], halt.reason, message, values, follow_up=True))
             if meta is None or meta['outcome'].ended != halt.reason:
                 # no request to tell, or it was told how its motion ended before (pre-empted:

@@ -196,6 +196,9 @@ class Job:
         self.P, self.stamp, self.seq, self.extra = P, stamp, seq, extra
         self.ok_reason, self.halt_seq = ok_reason, halt_seq
         self.follow_up = False   # a re-plan of a request already answered
+        # a re-plan's: the MotionOutcome of the motion it continues (its status says how
+        # that motion ended, once: planner_node._end)
+        self.outcome: MotionOutcome | None = None
         self.cancelled: tuple | None = None
         self._answered = False
         self._lock = threading.Lock()

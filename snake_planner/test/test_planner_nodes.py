@@ -395,6 +395,37 @@ def test_obstacle_change_stops_and_replans(probe):
     assert not math.isnan(d.min())
 
 
+def test_a_replan_cancelled_tells_its_request_once(probe):
+    """
+    An obstacle change begins a re-plan; an empty request cancels it at once.
+
+    The request whose motion was re-planned hears how that motion ended once: 'cancelled'
+    (the re-plan cancelled, and the final stop of the same motion adds nothing), or
+    'replanned' and then its new motion's 'cancelled' when the re-plan was quicker (the
+    usual case here: a re-plan takes under 50 ms), or only the re-plan's failure.
+    """
+    status, traj, cmds, _ = _start_planner(probe)
+    P = paper_circle(10)[:5]
+    probe.publish(topics.PLAN_REQUEST, _request(P, 5))
+    assert probe.spin_until(lambda: status and traj and len(cmds) > 20, 15.0)
+    plan = joint_trajectory_to_arrays(traj[0], NAMES)
+    k = int(np.searchsorted(plan.times, 0.8 * plan.times[-1]))
+    frames = frame_poses(MODEL, plan.positions[k])
+    centre = 0.5 * (frames[3, :3, 3] + frames[4, :3, 3])
+    assert probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
+    probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(
+        Marker.SPHERE, 'added', 1, (0.006, 0.006, 0.006), tuple(centre))]))
+    probe.spin_for(0.05)  # the node takes the set and begins the re-plan (a few ms here)
+    probe.publish(topics.PLAN_REQUEST, _request([], 6))
+    assert probe.spin_until(lambda: _answer(status, 6) is not None, 10.0)
+    probe.spin_for(1.5)   # the stop runs to rest; a second follow-up would come by now
+    follow = [status_values(s)['reason'] for s in status
+              if time_to_ns(s.header.stamp) == 5 and status_values(s).get('follow_up') == 'true']
+    print('follow-ups of the re-planned request:', follow)
+    assert follow in (['cancelled'], ['replanned', 'cancelled'], ['blocked'],
+                      ['no_transition']), follow
+
+
 def test_obstacle_blocking_a_remaining_via_point_stops_the_robot(probe):
     status, traj, cmds, _ = _start_planner(probe)
     P = paper_circle(10)[:5]
