@@ -360,16 +360,25 @@ def test_a_preempted_request_is_told_once_when_a_cancel_follows(probe):
     assert np.all(qd[-1] == 0.0)
 
 
+def _streaming_with_a_ball_ahead(probe, P, stamp, status, traj, cmds):
+    """
+    Plan P (stamped `stamp`) and wait until it streams; return (plan, centre).
+
+    centre (m, base_link): the middle of link 4 late in the plan (at 80 % of its time),
+    where a ball blocks the rest of the motion but not its first second.
+    """
+    probe.publish(topics.PLAN_REQUEST, _request(P, stamp))
+    assert probe.spin_until(lambda: status and traj and len(cmds) > 20, 15.0)
+    plan = joint_trajectory_to_arrays(traj[0], NAMES)
+    k = int(np.searchsorted(plan.times, 0.8 * plan.times[-1]))
+    frames = frame_poses(MODEL, plan.positions[k])
+    return plan, 0.5 * (frames[3, :3, 3] + frames[4, :3, 3])
+
+
 def test_obstacle_change_stops_and_replans(probe):
     status, traj, cmds, _ = _start_planner(probe)
     P = paper_circle(10)[:5]
-    probe.publish(topics.PLAN_REQUEST, _request(P, 3))
-    assert probe.spin_until(lambda: status and traj and len(cmds) > 20, 15.0)
-    plan = joint_trajectory_to_arrays(traj[0], NAMES)
-    # a ball on link 4 of the planned motion late in the plan, clear of the first second
-    k = int(np.searchsorted(plan.times, 0.8 * plan.times[-1]))
-    frames = frame_poses(MODEL, plan.positions[k])
-    centre = 0.5 * (frames[3, :3, 3] + frames[4, :3, 3])
+    plan, centre = _streaming_with_a_ball_ahead(probe, P, 3, status, traj, cmds)
     early = plan.positions[plan.times < 1.0]
     from snake_planner.obstacles import Obstacle, pose_from_xyz_rpy
     ball = Obstacle(1, 'sphere', pose_from_xyz_rpy(centre), dims=[0.003], ns='added')
@@ -405,13 +414,7 @@ def test_a_replan_cancelled_tells_its_request_once(probe):
     usual case here: a re-plan takes under 50 ms), or only the re-plan's failure.
     """
     status, traj, cmds, _ = _start_planner(probe)
-    P = paper_circle(10)[:5]
-    probe.publish(topics.PLAN_REQUEST, _request(P, 5))
-    assert probe.spin_until(lambda: status and traj and len(cmds) > 20, 15.0)
-    plan = joint_trajectory_to_arrays(traj[0], NAMES)
-    k = int(np.searchsorted(plan.times, 0.8 * plan.times[-1]))
-    frames = frame_poses(MODEL, plan.positions[k])
-    centre = 0.5 * (frames[3, :3, 3] + frames[4, :3, 3])
+    _, centre = _streaming_with_a_ball_ahead(probe, paper_circle(10)[:5], 5, status, traj, cmds)
     assert probe.wait_for_subscribers(topics.OBSTACLES_UPDATE)
     probe.publish(topics.OBSTACLES_UPDATE, MarkerArray(markers=[_marker(
         Marker.SPHERE, 'added', 1, (0.006, 0.006, 0.006), tuple(centre))]))
