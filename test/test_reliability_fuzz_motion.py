@@ -96,6 +96,26 @@ def stream_arrays(messages):
     return t, np.array([joint_state_to_arrays(m, NAMES).position for m in messages])
 
 
+def test_a_stream_after_a_long_pause_starts_from_the_nearest_fresh_start():
+    """
+    assert_safe_stream after a 0.9 s pause: two fresh starts are within reach, only one is near.
+
+    The stream rests at qa, then (a motion from /joint_states) starts from qb, 1e-5 rad away;
+    another fresh start 2.4 rad away is also within a_max dt^2 / 2. Checked from the far one,
+    the step to the next setpoint is a 2.7 rad/s jump; from qb the stream is safe.
+    """
+    qa = np.array([0.0, -2.4525, 0.27, -0.59, -0.30, -0.59])
+    qb = qa + 1e-5
+    far = qa.copy()
+    far[1] += 2.4
+    stamps = [0.0, 0.01, 0.02, 0.92, 0.93]
+    positions = [qa, qa, qa, qb, qb + 1e-5]
+    velocities = [np.zeros(6)] * 3 + [np.full(6, 1e-3)] * 2
+    msgs = [arrays_to_joint_state(NAMES, q, v, stamp_ns=int(t * 1e9) + 1_000_000_000)
+            for t, q, v in zip(stamps, positions, velocities)]
+    assert_safe_stream(msgs, np.array([far, qb]))
+
+
 def planned(statuses) -> list:
     """Return the plan answers (OK 'ok' or 'replanned'): one trajectory each, in order."""
     return [s for s in statuses
@@ -126,18 +146,23 @@ def assert_safe_stream(messages, starts=np.empty((0, len(NAMES)))):
     A new stream begins at setpoint i only after one at rest (i - 1: zero velocity) and only
     where a motion from rest at one of `starts` (fresh_starts), begun after setpoint i - 1,
     can have reached it: within a_max dt^2 / 2 of that start on every joint, dt the time
-    between the two setpoints. That stream is checked from the start, put at rest at setpoint
-    i - 1's time (the motion began no earlier); all else is checked as one stream.
+    between the two setpoints (the nearest such start). That stream is checked from the
+    start, put at rest at setpoint i - 1's time (the motion began no earlier); all else is
+    checked as one stream.
     """
     t, Q = stream_arrays(messages)
     begins = [(0, None)]   # (setpoint a stream begins at, the rest position it begins from)
     for i in range(1, len(t)):
         reach = 0.5 * MODEL.acceleration_limit * (t[i] - t[i - 1]) ** 2 + 1e-12
         near = np.all(np.abs(starts - Q[i]) <= reach, axis=1)
-        # the previous stream at rest (its motion ended or its stop did), the next from rest
+        # the previous stream at rest (its motion ended or its stop did), the next from rest,
+        # from the nearest start that can have reached it (after a long pause the reach is
+        # wide: a gap of 0.88 s admitted starts 3.9 rad away, and the first of them made a
+        # continuous stream look like a 2.8 rad/s jump)
         if np.any(near) and not np.array_equal(Q[i], Q[i - 1]) \
                 and not np.any(messages[i - 1].velocity):
-            begins.append((i, starts[np.argmax(near)]))
+            gap = np.where(near, np.max(np.abs(starts - Q[i]), axis=1), np.inf)
+            begins.append((i, starts[np.argmin(gap)]))
     violations = []
     for (a, q0), (b, _) in zip(begins, begins[1:] + [(len(t), None)]):
         ts, Qs, offset = t[a:b], Q[a:b], a
