@@ -6,10 +6,11 @@ What a reader of /joint_states costs, reliable (the topic's profile) against bes
 robot_node (its executable from install/, publishing at 100 Hz) and, in this process,
 `--readers` nodes each holding an OnDemandSubscription of /joint_states (never read: what
 ik_node and planner_node hold), either with the topic's reliable profile or with
-topics.latest_only (best effort). Per round and variant, the CPU over a `--window` s window
+a best-effort copy of it. Per round and variant, the CPU over a `--window` s window
 (/proc utime+stime of robot_node, process time of the readers), % of one core; the
 variants alternate, with robot_node restarted for each, and a round with no reader gives
-robot_node's own cost. Prints, never asserts; see docs/streaming.md, "Idle cost".
+robot_node's own cost. Prints, never asserts; see docs/streaming.md, "Idle cost" (the
+nodes keep the reliable profile).
 """
 from __future__ import annotations
 
@@ -21,12 +22,19 @@ import time
 
 import rclpy
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from snake_msgs_bridge import topics
 from snake_msgs_bridge.on_demand import OnDemandSubscription
 from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
 
 TICK = os.sysconf('SC_CLK_TCK')
 VARIANTS = ('no reader', 'reliable', 'best effort')
+
+
+def best_effort(qos: QoSProfile) -> QoSProfile:
+    """Return a best-effort copy of `qos` (it matches the topic's reliable writer)."""
+    return QoSProfile(depth=int(qos.depth), history=qos.history,
+                      reliability=ReliabilityPolicy.BEST_EFFORT, durability=qos.durability)
 
 
 def cpu_ticks(pid: int) -> int:
@@ -42,7 +50,7 @@ def measure(variant: str, readers: int, window: float, context, log: Path
     nodes = []
     try:
         count = 0 if variant == 'no reader' else readers
-        qos = topics.latest_only(topics.JOINT_STATES.qos) if variant == 'best effort' else None
+        qos = best_effort(topics.JOINT_STATES.qos) if variant == 'best effort' else None
         for i in range(count):
             node = Node(f'reader_{i}', context=context)
             nodes.append(node)

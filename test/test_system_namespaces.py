@@ -13,7 +13,6 @@ import dataclasses
 from geometry_msgs.msg import Point, Pose, PoseArray
 import numpy as np
 import pytest
-from rclpy.qos import ReliabilityPolicy
 from snake_description import default_model, tip_position
 from snake_description.paths import paper_circle
 from snake_kinematics.geometric import solve
@@ -89,20 +88,6 @@ def test_two_namespaced_stacks_answer_only_for_their_own_robot(start_node):
             ),
             30.0,
         )
-
-        # the readers that need only the newest state take /joint_states best effort
-        # (topics.latest_only); the probe's own reader has the topic's profile
-        def readers(ns):
-            return {i.node_name: i.qos_profile.reliability for i in
-                    probe.node.get_subscriptions_info_by_topic(f'/{ns}/joint_states')}
-
-        for ns in STACKS:   # node names come with the ROS graph, which can lag DDS
-            assert probe.spin_until(
-                lambda: {'ik_node', 'planner_node'} <= set(readers(ns)), 30.0), readers(ns)
-            seen = readers(ns)
-            assert seen.get('ik_node') == ReliabilityPolicy.BEST_EFFORT, seen
-            assert seen.get('planner_node') == ReliabilityPolicy.BEST_EFFORT, seen
-            assert seen.get('namespaces_probe') == ReliabilityPolicy.RELIABLE, seen
 
         # each robot's states are its own start pose; each obstacle set its own scene
         for ns, s in STACKS.items():

@@ -155,10 +155,8 @@ class IkNode(Node):
                                         depth,
                                         shed_values=lambda _msg: SHED_VALUES,
                                         frame_id=topics.BASE_FRAME)
-        # the seed is read on demand (at a request), not built as a message 100 times a second,
-        # best effort (topics.latest_only): only the newest state counts
-        self._joint_states = OnDemandSubscription(
-            self, topics.JOINT_STATES, qos=topics.latest_only(topics.JOINT_STATES.qos))
+        # the seed is read on demand (at a request), not built as a message 100 times a second
+        self._joint_states = OnDemandSubscription(self, topics.JOINT_STATES)
         self._polled_ns = -SEED_POLL_NS
 
     # ---------------------------------------------------------------- callbacks

@@ -66,7 +66,7 @@ class OnDemandSubscription:
     """
     The samples of `topic` (a topics.Topic) kept unread until poll(); thread-safe.
 
-    The reader has the topic's QoS, or `qos` (e.g. topics.latest_only), with `depth` history
+    The reader has the topic's QoS, or `qos`, with `depth` history
     when given.
 
     poll() takes every sample waiting (at most `depth`; older ones are dropped by the

@@ -46,20 +46,6 @@ def deeper(qos: QoSProfile, depth: int) -> QoSProfile:
                       durability=qos.durability)
 
 
-def latest_only(qos: QoSProfile) -> QoSProfile:
-    """
-    Return a best-effort copy of a topic's QoS, for a reader that needs only the newest sample.
-
-    A best-effort reader matches a reliable writer and a best-effort one alike, and sends
-    no acknowledgements: four best-effort readers of /joint_states at 100 Hz spent 1.5-1.6 %
-    of a core against 2.0-2.5 % reliable (`./snake bench joint_state_readers`;
-    docs/streaming.md, "Idle cost"). A sample lost on the way is never repaired, so a reader
-    that must see every sample (the recorder, description_node) keeps the topic's profile.
-    """
-    return QoSProfile(depth=int(qos.depth), history=qos.history,
-                      reliability=ReliabilityPolicy.BEST_EFFORT, durability=qos.durability)
-
-
 def message_class(type_name: str):
     """Message class of a 'pkg/msg/Type' name (the form MCAP schemas and `ros2 topic` use)."""
     pkg, kind, cls = type_name.split('/')

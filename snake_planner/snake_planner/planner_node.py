@@ -289,10 +289,8 @@ class PlannerNode(Node):
         self._cmd_pub = self.create_publisher(
             topics.JOINT_COMMAND.msg_class, topics.JOINT_COMMAND.name,
             deeper(topics.JOINT_COMMAND.qos, int(COMMAND_HISTORY_S * float(rate_hz))))
-        # read when needed (a request, a streamed setpoint, the idle watch), not per message;
-        # /joint_states best effort (topics.latest_only): only the newest state counts
-        self._joint_states = OnDemandSubscription(
-            self, topics.JOINT_STATES, qos=topics.latest_only(topics.JOINT_STATES.qos))
+        # read when needed (a request, a streamed setpoint, the idle watch), not per message
+        self._joint_states = OnDemandSubscription(self, topics.JOINT_STATES)
         self._commands = OnDemandSubscription(self, topics.JOINT_COMMAND)
         self.create_subscription(topics.OBSTACLES.msg_class, topics.OBSTACLES.name,
                                  self._on_obstacles,

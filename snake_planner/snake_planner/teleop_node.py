@@ -178,15 +178,13 @@ class TeleopNode(Node):
                                  self._on_master, topics.TELEOP_MASTER.qos)
         self.create_subscription(topics.TELEOP_CLUTCH.msg_class, topics.TELEOP_CLUTCH.name,
                                  self._on_clutch, topics.TELEOP_CLUTCH.qos)
-        # taken raw (cdr_joint_state): no Python message built 100 times a second; best
-        # effort (topics.latest_only): only the newest state counts
+        # taken raw (cdr_joint_state): no Python message built 100 times a second
         self._reader = JointStateReader(self.model.joint_names)
         # while the cycle sleeps, a state whose bytes after the stamp repeat the last one
         # (the robot at rest) only counts as an arrival: _on_joint_state
         self._resting_state: bytes | None = None
         self.create_subscription(topics.JOINT_STATES.msg_class, topics.JOINT_STATES.name,
-                                 self._on_joint_state,
-                                 topics.latest_only(topics.JOINT_STATES.qos), raw=True)
+                                 self._on_joint_state, topics.JOINT_STATES.qos, raw=True)
         self._obstacles_sub = self.create_subscription(
             topics.OBSTACLES.msg_class, topics.OBSTACLES.name, self._on_obstacles,
             topics.OBSTACLES.qos)

@@ -9,7 +9,6 @@ from geometry_msgs.msg import PointStamped, Twist, TwistStamped, Vector3
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from rclpy.qos import ReliabilityPolicy
 from snake_description import default_model
 from snake_description.kinematics import joint_positions, tip_position
 from snake_dynamics.robot_node import RobotNode
@@ -449,22 +448,3 @@ def test_a_held_target_the_resting_robot_is_moved_off_wakes_the_cycle(monkeypatc
         teleop.destroy_node()
     first = joint_state_to_arrays(commands[0], MODEL.joint_names).position
     assert np.max(np.abs(first - moved)) < 0.01, 'the motion did not start from the new pose'
-
-
-def test_joint_states_from_a_best_effort_publisher_are_taken():
-    """teleop_node reads /joint_states best effort (topics.latest_only): any publisher matches."""
-    with Probe('teleop_best_effort_probe') as probe:
-        teleop = TeleopNode(context=probe.context)
-        probe.add_node(teleop)
-        pub = probe.node.create_publisher(topics.JOINT_STATES.msg_class,
-                                          topics.JOINT_STATES.name,
-                                          topics.latest_only(topics.JOINT_STATES.qos))
-        encoder = JointStateEncoder(MODEL.joint_names, fields=('position',))
-        timer = probe.node.create_timer(0.01, lambda: pub.publish(
-            encoder.encode(probe.node.get_clock().now().nanoseconds, Q0)))
-        assert probe.spin_until(lambda: teleop.core.q is not None, 10.0)
-        np.testing.assert_allclose(teleop.core.q, Q0, atol=1e-12)
-        (sub,) = [s for s in teleop.subscriptions if s.topic_name == '/joint_states']
-        assert sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
-        probe.node.destroy_timer(timer)
-        teleop.destroy_node()
