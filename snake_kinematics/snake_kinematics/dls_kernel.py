@@ -2,7 +2,7 @@
 Clamped damped-least-squares (DLS) on the tip position, in scalar form for numba.
 
 One source for both: numba compiles it (compiled.dls) and plain Python runs it as the
-reference (jacobian._search, IkSolver(compiled=False)); the two give the same bits.
+reference (jacobian._best_search, IkSolver(compiled=False)); the two give the same bits.
 Standard DH forward kinematics (the paper's Eq. 1, as snake_description.kinematics), the
 analytic position Jacobian (prismatic joint i: z_{i-1}; revolute: z_{i-1} x (p_tip -
 o_{i-1})), and per step dq = J^T (J J^T + lambda^2 I)^-1 e with the joints at a limit that

@@ -22,19 +22,33 @@ from .dls_kernel import clamped_dls, dh_table
 __all__ = ['dls_refine', 'nearest_reachable', 'fk_cloud']
 
 
-def _search(model, target, q0, lo, hi, iters, tol, damping, max_step, compiled):
+def _best_search(model, chain, cloud, target, seed_q, insertion, n_random, iters, tol,
+                 damping, max_step, compiled) -> tuple[np.ndarray, float]:
     """
-    Run clamped DLS from q0 inside [lo, hi]; return the best (q, error m) seen.
+    Run clamped DLS from every start (_starts) inside the limits; return the best (q, error m).
 
+    Stops at the first search that reaches `tol` (m). insertion: held value, or None (free).
     compiled: compiled.dls, else dls_kernel.clamped_dls as plain Python (the reference).
     The arrays are passed as writable C-contiguous float64 copies: the one signature the
     warm-up compiles (compiled._compile_all), whatever the caller holds.
     """
-    best = np.empty(model.n_joints)
+    chain = chain if chain is not None else GeometricChain.of_model(model)
+    target = np.array(target, dtype=float)
+    lo, hi = np.array(model.lower, dtype=float), np.array(model.upper, dtype=float)
+    if insertion is not None:
+        lo[0] = hi[0] = float(insertion)
+    dh = dh_table(model)
     run = C.dls if compiled else clamped_dls
-    arrays = (np.array(a, dtype=float, order='C') for a in (dh_table(model), target, q0, lo, hi))
-    err = run(*arrays, int(iters), float(tol), float(damping), float(max_step), best)
-    return best, float(err)
+    best = None
+    for q0 in _starts(model, chain, cloud, target, np.asarray(seed_q, float), n_random):
+        q = np.empty(model.n_joints)
+        err = float(run(dh, target, np.clip(q0, lo, hi), lo, hi, int(iters), float(tol),
+                        float(damping), float(max_step), q))
+        if best is None or err < best[1]:
+            best = (q, err)
+        if err <= tol:
+            break
+    return best
 
 
 def fk_cloud(model, n: int = 20_000) -> tuple[np.ndarray, np.ndarray]:
@@ -92,22 +106,11 @@ def dls_refine(model, target, seed_q, insertion: float | None = None, tol: float
     (see _starts), or None.
     insertion: held value (the insertion joint is then fixed), or None (free).
     chain, cloud: the model's GeometricChain and `fk_cloud` (built here if not given).
-    compiled: run the searches compiled (compiled.dls) or as plain Python (see _search).
+    compiled: run the searches compiled (compiled.dls) or as plain Python (_best_search).
     """
-    chain = chain if chain is not None else GeometricChain.of_model(model)
-    target = np.asarray(target, dtype=float)
-    lo, hi = np.asarray(model.lower, float).copy(), np.asarray(model.upper, float).copy()
-    if insertion is not None:
-        lo[0] = hi[0] = float(insertion)
-    best = None
-    for q0 in _starts(model, chain, cloud, target, np.asarray(seed_q, float), n_random):
-        q, err = _search(model, target, np.clip(q0, lo, hi), lo, hi, iters, tol, damping,
-                         max_step, compiled)
-        if err <= tol:
-            return q, err
-        if best is None or err < best[1]:
-            best = (q, err)
-    return None
+    q, err = _best_search(model, chain, cloud, target, seed_q, insertion, n_random, iters,
+                          tol, damping, max_step, compiled)
+    return (q, err) if err <= tol else None
 
 
 def nearest_reachable(model, target, seed_q, insertion: float | None = None, iters: int = 200,
@@ -121,16 +124,6 @@ def nearest_reachable(model, target, seed_q, insertion: float | None = None, ite
     nearest points of a 20 000-pose FK sample: the nearest found, not a certificate).
     chain, cloud, compiled: as in dls_refine.
     """
-    chain = chain if chain is not None else GeometricChain.of_model(model)
-    target = np.asarray(target, dtype=float)
-    lo, hi = np.asarray(model.lower, float).copy(), np.asarray(model.upper, float).copy()
-    if insertion is not None:
-        lo[0] = hi[0] = float(insertion)
-    best = None
-    for q0 in _starts(model, chain, cloud, target, np.asarray(seed_q, float), n_random):
-        q, err = _search(model, target, np.clip(q0, lo, hi), lo, hi, iters, 0.0, 1e-3, 0.2,
-                         compiled)
-        if best is None or err < best[1]:
-            best = (q, err)
-    q = best[0]
+    q, _ = _best_search(model, chain, cloud, target, seed_q, insertion, n_random, iters, 0.0,
+                        1e-3, 0.2, compiled)
     return frame_poses(model, q)[-1, :3, 3].copy(), q

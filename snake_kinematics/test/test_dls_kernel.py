@@ -16,7 +16,7 @@ from snake_kinematics.solver import IkSolver
 import yaml
 
 MODEL = default_model()
-# writable C copies, as jacobian._search passes them (the signature the warm-up compiles)
+# writable C copies, as jacobian._best_search passes them (the signature the warm-up compiles)
 LO, HI = np.array(MODEL.lower, float), np.array(MODEL.upper, float)
 DH = dh_table(MODEL)
 

@@ -66,8 +66,8 @@ class OnDemandSubscription:
     """
     The samples of `topic` (a topics.Topic) kept unread until poll(); thread-safe.
 
-    The reader has the topic's QoS, or `qos`, with `depth` history
-    when given.
+    The reader has the topic's QoS, or `qos` (bench/joint_state_readers.py: best effort),
+    with `depth` history when given.
 
     poll() takes every sample waiting (at most `depth`; older ones are dropped by the
     reader) and returns their (raw bytes, reception time ns) in arrival order; it also

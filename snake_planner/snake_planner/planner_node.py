@@ -805,8 +805,7 @@ class PlannerNode(Node):
         job = Job(remaining, meta['stamp'], meta['seq'], {'event': 'obstacles_changed'},
                   'replanned',
                   self._stream.halt())
-        job.follow_up = True   # the request was answered when its motion was planned
-        job.outcome = meta['outcome']
+        job.outcome = meta['outcome']   # the request was answered when its motion was planned
         if (old := self._jobs.submit(job)) is not None:
             self._superseded(old, meta['stamp'])
 

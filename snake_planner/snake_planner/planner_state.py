@@ -186,22 +186,26 @@ class Job:
 
     Via-points P (m, (n, 3), base_link), the request stamp (ns) and its sequence number
     (the n-th request the node received), status extras, the OK reason, and the stream
-    halt it waits for; `cancelled` (reason, message, values) once cancelled; `follow_up`
-    for a re-plan of a request already answered; `answer()` says whether its one status
-    is still to be published.
+    halt it waits for; `cancelled` (reason, message, values) once cancelled; `outcome`
+    (and so `follow_up`) for a re-plan of a request already answered; `answer()` says
+    whether its one status is still to be published.
     """
 
     def __init__(self, P: np.ndarray, stamp: int, seq: int, extra: dict, ok_reason: str,
                  halt_seq: int):
         self.P, self.stamp, self.seq, self.extra = P, stamp, seq, extra
         self.ok_reason, self.halt_seq = ok_reason, halt_seq
-        self.follow_up = False   # a re-plan of a request already answered
         # a re-plan's: the MotionOutcome of the motion it continues (its status says how
         # that motion ended, once: planner_node._end)
         self.outcome: MotionOutcome | None = None
         self.cancelled: tuple | None = None
         self._answered = False
         self._lock = threading.Lock()
+
+    @property
+    def follow_up(self) -> bool:
+        """Whether this is a re-plan of a request already answered (its status a follow-up)."""
+        return self.outcome is not None
 
     def answer(self) -> bool:
         """
