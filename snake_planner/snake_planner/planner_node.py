@@ -496,8 +496,7 @@ class PlannerNode(Node):
         # (the halt names this request: the stopped motion's request is told, _on_halt)
         halt = Halt(values={'preempted_by': stamp, 'preempted_by_seq': seq})
         job = Job(P, stamp, seq, {}, 'ok', self._stream.halt(halt))
-        if (old := self._jobs.submit(job)) is not None:
-            self._superseded(old, stamp)
+        self._jobs.submit(job, lambda old: self._superseded(old, stamp))
 
     def _on_halt(self, halt: Halt, meta) -> None:
         """
@@ -806,8 +805,7 @@ class PlannerNode(Node):
                   'replanned',
                   self._stream.halt())
         job.outcome = meta['outcome']   # the request was answered when its motion was planned
-        if (old := self._jobs.submit(job)) is not None:
-            self._superseded(old, meta['stamp'])
+        self._jobs.submit(job, lambda old: self._superseded(old, meta['stamp']))
 
     def _publish_setpoint(self, now: int, q: np.ndarray, qd: np.ndarray) -> None:
         msg = arrays_to_joint_state(self.model.joint_names, q, qd, stamp_ns=now)

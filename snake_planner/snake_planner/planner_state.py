@@ -238,18 +238,25 @@ class JobSlot:
         if self.on_active is not None:
             self.on_active(self._waiting is not None or self._running is not None)
 
-    def submit(self, job: Job) -> Job | None:
+    def submit(self, job: Job, superseded: Callable[[Job], None] | None = None) -> Job | None:
         """
         Queue `job`; return the waiting job it superseded, if any.
 
-        A running job is marked superseded instead (its result will not be installed; the
-        worker reports it when it finishes).
+        `superseded(old)` is called with that job under the slot's lock, before `job` can be
+        taken, so that the older request's answer goes out before the newer one's: answered
+        after the swap, a worker could take, plan and answer `job` first (seen on a loaded
+        machine: the answer to the last of a burst of requests came before the 'superseded'
+        of the one before it). A running job is marked superseded instead (its result will
+        not be installed; the worker reports it when it finishes, before it takes `job`).
         """
         with self._cond:
-            old, self._waiting = self._waiting, job
+            old, self._waiting = self._waiting, None
             if old is None and self._running is not None and self._running.cancelled is None:
                 self._running.cancelled = ('superseded', f'superseded by the request {job.stamp}',
                                            {'superseded_by': job.stamp})
+            if old is not None and superseded is not None:
+                superseded(old)
+            self._waiting = job
             self._changed()
             self._cond.notify_all()
             return old

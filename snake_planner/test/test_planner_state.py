@@ -140,6 +140,28 @@ def test_a_newer_job_supersedes_the_waiting_one_and_marks_the_running_one():
     assert not slot.active() and active[-1] is False and True in active
 
 
+def test_a_superseded_job_is_answered_before_the_newer_one_can_be_taken():
+    slot = JobSlot()
+    a, b, c = job(1), job(2), job(3)
+    slot.submit(a)
+    slot.take()
+    slot.submit(b)
+    taken, during = [], []
+
+    def answer(old):
+        # a worker that finished `a` asks for the next job while the answer goes out
+        worker = threading.Thread(target=lambda: taken.append(slot.take()))
+        worker.start()
+        worker.join(0.3)
+        during.append((old, list(taken)))
+        answer.worker = worker
+
+    assert slot.submit(c, answer) is b
+    answer.worker.join(2.0)
+    assert during == [(b, [])]          # nothing could be taken before b's answer
+    assert taken == [c]                 # then the newer job
+
+
 def test_cancel_marks_the_running_and_the_waiting_job():
     slot = JobSlot()
     a, b = job(1), job(2)
