@@ -10,8 +10,9 @@ domain.
 
 Phases (`./snake test` runs all three, see the `snake` script): `--snake-phase parallel`
 keeps the tests that tolerate a loaded machine (run under xdist), `--snake-phase serial` keeps
-the timing-sensitive ones listed in SERIAL (testkit/phases.py; run afterwards, without other
-node tests), `--snake-phase compute` the ROS-free files listed in COMPUTE (run beside both at
+the timing-sensitive ones listed in SERIAL (testkit/phases.py; run afterwards, without the
+parallel phase's node tests, on two workers: those of SERIAL_HEAVY are one work unit, so
+they run one after another and the others beside them), `--snake-phase compute` the ROS-free files listed in COMPUTE (run beside both at
 the scheduler's idle priority: this process and its workers switch to SCHED_IDLE, and a test
 that starts an rclpy context, a NodeProcess or an executable of install/ fails); the default
 `all` keeps every test, as a plain `python -m pytest` always did.
@@ -29,7 +30,7 @@ import time
 
 import pytest
 from snake_msgs_bridge.testing.isolation import isolate_environment, lease_domain, NodeProcess
-from testkit.phases import LONG_FIRST, phase_of, serial_reason
+from testkit.phases import LONG_FIRST, phase_of, serial_heavy, serial_reason
 
 _LEASE = lease_domain()
 isolate_environment(_LEASE.domain_id)
@@ -105,8 +106,32 @@ def pytest_collection_modifyitems(session, config, items):
     if drop:
         config.hook.pytest_deselected(items=drop)
     rank = {f: k for k, f in enumerate(LONG_FIRST)}
-    keep.sort(key=lambda item: rank.get(item.nodeid.split('::', 1)[0], len(rank)))  # stable
+    # the heavy serial tests first (their work unit is then the first, see below), then the
+    # longest files
+    keep.sort(key=lambda item: (not serial_heavy(item.nodeid),
+                                rank.get(item.nodeid.split('::', 1)[0], len(rank))))  # stable
     items[:] = keep
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """
+    Schedule the serial phase's tests one by one, the SERIAL_HEAVY ones as one work unit.
+
+    Those then run one after another on one worker, and each other serial test on whichever
+    worker is free. (xdist's own `--dist loadgroup` does this with xdist_group marks, but
+    groups nothing under pytest 9.2: pytest-dev/pytest-xdist#1386.) Other phases: xdist's
+    choice (None).
+    """
+    if config.getoption('snake_phase') != 'serial':
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class SerialScheduling(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            return 'serial_heavy' if serial_heavy(nodeid) else nodeid
+
+    return SerialScheduling(config, log)
 
 
 def pytest_collection_finish(session):

@@ -2,7 +2,8 @@
 Which tests the suite's phases run, and in what order (read by conftest.py and `snake`).
 
 SERIAL: the timing-sensitive tests `./snake test` runs after the parallel phase, without
-other node tests, each with its reason. COMPUTE: the files of tests that start no ROS (no
+the parallel phase's node tests, each with its reason; SERIAL_HEAVY: those of them that load
+the machine, which never run beside each other (the serial phase has two workers). COMPUTE: the files of tests that start no ROS (no
 rclpy context, no node process; CPU only), which `./snake test` runs beside both phases at
 the scheduler's idle priority, so that they use only the CPU time the other tests leave
 idle. LONG_FIRST: the files handed to the workers first. This module has no side effects
@@ -55,6 +56,16 @@ SERIAL = {
     'test/test_demo.py::test_ctrl_c_stops_every_node_and_leaves_a_valid_recording':
         'a signal inside a time window',
 }
+
+#: The serial tests that load the machine themselves (several node processes started at
+#: once, thousands of messages a second, or kill -9 and restarts): the serial phase runs on
+#: two workers, and these go to one of them, one after another (one work unit of conftest.py's
+#: scheduler), so that no two of them overlap; each other serial test may run beside one.
+SERIAL_HEAVY = (
+    'test/test_system_recorder_stress.py',
+    'test/test_reliability_restarts.py',
+    'test/test_demo.py::test_ctrl_c_stops_every_node_and_leaves_a_valid_recording',
+)
 
 #: Files whose tests use no ROS at all: linters, the kinematics, dynamics and planning cores,
 #: property tests on them. In their phase ('compute') conftest.py makes starting an rclpy
@@ -147,6 +158,11 @@ def serial_files() -> list:
 def serial_reason(nodeid: str) -> str | None:
     """Return why a test runs in the serial phase (its file's or its own SERIAL entry), or None."""
     return SERIAL.get(nodeid.split('::', 1)[0]) or SERIAL.get(nodeid.split('[', 1)[0])
+
+
+def serial_heavy(nodeid: str) -> bool:
+    """Return whether a serial test is one of SERIAL_HEAVY (its file's or its own entry)."""
+    return nodeid.split('::', 1)[0] in SERIAL_HEAVY or nodeid.split('[', 1)[0] in SERIAL_HEAVY
 
 
 def phase_of(nodeid: str) -> str:
