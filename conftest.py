@@ -8,14 +8,14 @@ worker is its own process and leases its own id here (the controller holds one a
 starts no node), so workers, other clones' suites and CI on the same machine never share a
 domain.
 
-Phases (`./snake test` runs all three, see the `snake` script): `--snake-phase parallel`
-keeps the tests that tolerate a loaded machine (run under xdist), `--snake-phase serial` keeps
-the timing-sensitive ones listed in SERIAL (testkit/phases.py; run afterwards, without the
-parallel phase's node tests, on two workers: those of SERIAL_HEAVY are one work unit, so
-they run one after another and the others beside them), `--snake-phase compute` the ROS-free files listed in COMPUTE (run beside both at
-the scheduler's idle priority: this process and its workers switch to SCHED_IDLE, and a test
-that starts an rclpy context, a NodeProcess or an executable of install/ fails); the default
-`all` keeps every test, as a plain `python -m pytest` always did.
+Phases (`./snake test` runs all three, see the `snake` script): `--snake-phase parallel` keeps
+the tests that tolerate a loaded machine (run under xdist), `--snake-phase serial` keeps the
+timing-sensitive ones listed in SERIAL (testkit/phases.py; run afterwards, without the parallel
+phase's node tests, on two workers: those of SERIAL_HEAVY are one work unit, so they run one
+after another and the others beside them), `--snake-phase compute` the ROS-free files listed in
+COMPUTE (run beside both at the scheduler's idle priority: this process and its workers switch
+to SCHED_IDLE, and a test that starts an rclpy context, a NodeProcess or an executable of
+install/ fails); the default `all` keeps every test, as a plain `python -m pytest` always did.
 
 Counts: `--full-counts` (or SNAKE_FULL_COUNTS=1) makes the property and stress tests that
 run a lighter count in the suite use their full count (`./snake bench full_counts`).

@@ -1,14 +1,15 @@
 """
 Which tests the suite's phases run, and in what order (read by conftest.py and `snake`).
 
-SERIAL: the timing-sensitive tests `./snake test` runs after the parallel phase, without
-the parallel phase's node tests, each with its reason; SERIAL_HEAVY: those of them that load
-the machine, which never run beside each other (the serial phase has two workers). COMPUTE: the files of tests that start no ROS (no
-rclpy context, no node process; CPU only), which `./snake test` runs beside both phases at
-the scheduler's idle priority, so that they use only the CPU time the other tests leave
-idle. LONG_FIRST: the files handed to the workers first. This module has no side effects
-(no domain lease, no rclpy), so the `snake` script can ask it for a phase's files (`python -m
-testkit.phases serial|compute`) and let pytest collect only those.
+SERIAL: the timing-sensitive tests `./snake test` runs after the parallel phase, without the
+parallel phase's node tests, each with its reason; SERIAL_HEAVY: those of them that load the
+machine (and the one most sensitive to load), which never run beside each other (the serial
+phase has two workers). COMPUTE: the files of tests that start no ROS (no rclpy context, no
+node process; CPU only), which `./snake test` runs beside both phases at the scheduler's idle
+priority, so that they use only the CPU time the other tests leave idle. LONG_FIRST: the files
+handed to the workers first. This module has no side effects (no domain lease, no rclpy), so
+the `snake` script can ask it for a phase's files (`python -m testkit.phases serial|compute`)
+and let pytest collect only those.
 """
 from __future__ import annotations
 
@@ -58,13 +59,17 @@ SERIAL = {
 }
 
 #: The serial tests that load the machine themselves (several node processes started at
-#: once, thousands of messages a second, or kill -9 and restarts): the serial phase runs on
-#: two workers, and these go to one of them, one after another (one work unit of conftest.py's
-#: scheduler), so that no two of them overlap; each other serial test may run beside one.
+#: once, thousands of messages a second, or kill -9 and restarts), and the one a loaded machine
+#: fails soonest: the serial phase runs on two workers, and these go to one of them, one after
+#: another (one work unit of conftest.py's scheduler), so that no two of them overlap; each
+#: other serial test may run beside one of them.
 SERIAL_HEAVY = (
     'test/test_system_recorder_stress.py',
     'test/test_reliability_restarts.py',
     'test/test_demo.py::test_ctrl_c_stops_every_node_and_leaves_a_valid_recording',
+    # beside the demo's start of seven nodes the robot's tip went 0.0091 for 0.01 m/s (5 %)
+    'snake_planner/test/test_teleop_node.py::'
+    'test_constant_twist_moves_the_tip_at_the_commanded_speed',
 )
 
 #: Files whose tests use no ROS at all: linters, the kinematics, dynamics and planning cores,
