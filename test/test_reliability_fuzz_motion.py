@@ -335,7 +335,14 @@ def planner(request):
     if robot is not None:
         robot_executor = SingleThreadedExecutor(context=h.probe.context)
         robot_executor.add_node(robot)
-        spinner = threading.Thread(target=robot_executor.spin, name='fuzz_robot', daemon=True)
+        spinning = threading.Event()
+        spinning.set()
+
+        def spin_robot():
+            while spinning.is_set():
+                robot_executor.spin_once(timeout_sec=0.05)
+
+        spinner = threading.Thread(target=spin_robot, name='fuzz_robot', daemon=True)
         spinner.start()
     h.statuses = h.probe.subscribe(topics.PLAN_STATUS)
     # deep: a probe starved on a loaded machine lost 30 setpoints from a KEEP_LAST 10 queue,
@@ -352,8 +359,12 @@ def planner(request):
     assert h.send_all(topics.OBSTACLES, [MarkerArray(markers=[Marker(action=Marker.DELETEALL)])])
     yield h
     if robot is not None:
+        # the spin ends first: an executor shut down from here while its thread waited in
+        # spin() raised there ('NoneType' object has no attribute 'handle', its guard
+        # condition gone)
+        spinning.clear()
+        spinner.join()
         robot_executor.shutdown()
-        spinner.join()   # (shutdown may return while its spin_once still runs a tick)
         robot.destroy_node()
     h.close()
 
