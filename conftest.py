@@ -128,6 +128,7 @@ def pytest_xdist_make_scheduler(config, log):
     from xdist.scheduler import LoadScopeScheduling
 
     class SerialScheduling(LoadScopeScheduling):
+
         def _split_scope(self, nodeid: str) -> str:
             return 'serial_heavy' if serial_heavy(nodeid) else nodeid
 
