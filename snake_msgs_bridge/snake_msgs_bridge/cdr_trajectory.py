@@ -314,6 +314,48 @@ def _write_layout(pos: int, counts: np.ndarray):
             np.array(time_at, dtype=np.int64), pos)
 
 
+def view_of_arrays(names: Sequence[str], times, columns: dict, stamp_ns: int = 0,
+                   frame_id: str = '') -> TrajectoryView:
+    """
+    Return a view of arrays to encode: the trajectory arrays_to_joint_trajectory would make.
+
+    names: the joint names; times (N,) s from the start, each rounded to the nanosecond as
+    snake_msgs_bridge.trajectory.s_to_duration rounds it; columns {field: (N, len(names))
+    float64 values in SI units} for any of POINT_FIELDS (the others are empty in every
+    point); stamp_ns: the header stamp (ns, non-negative). Encoded, it is the message's CDR,
+    made in numpy: building the message takes rclpy 5 ms for 500 points on the 2-core test
+    machine, and publishing it 1.3-2 ms more with the GIL held. Raises ValueError on
+    non-finite times, a negative stamp, an unknown field or a shape mismatch.
+    """
+    times = np.asarray(times, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(times)):
+        raise ValueError('times contain NaN or infinite values')
+    stamp_ns = int(stamp_ns)
+    if stamp_ns < 0:
+        raise ValueError(f'a ROS time cannot be negative ({stamp_ns} ns)')
+    n_points, n = times.size, len(names)
+    values, lengths = {}, {}
+    for field in POINT_FIELDS:
+        v = columns.get(field)
+        if v is None:
+            values[field], lengths[field] = np.empty((n_points, 0)), np.zeros(n_points, np.int64)
+            continue
+        v = np.asarray(v, dtype=float)
+        if v.shape != (n_points, n):
+            raise ValueError(f'{field} has shape {v.shape}; expected ({n_points}, {n})')
+        values[field], lengths[field] = v, np.full(n_points, n, np.int64)
+    unknown = set(columns) - set(POINT_FIELDS)
+    if unknown:
+        raise ValueError(f'unknown fields {sorted(unknown)}; expected some of {POINT_FIELDS}')
+    ns = np.rint(times * 1e9).astype(np.int64)   # round half to even, as round() does
+    view = TrajectoryView()
+    view.header = Header(Stamp(stamp_ns // 10**9, stamp_ns % 10**9), frame_id)
+    view.joint_names = list(names)
+    view.sec, view.nanosec = ns // 10**9, ns % 10**9
+    view.lengths, view.values = lengths, values
+    return view
+
+
 def encode_joint_trajectory(view: TrajectoryView, effort: Sequence | None = None) -> bytes:
     """
     Encode the trajectory `view` as CDR bytes (little endian).

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import get_typestore, Stores
-from snake_msgs_bridge.cdr_trajectory import decode_joint_trajectory, encode_joint_trajectory
+from snake_msgs_bridge.cdr_trajectory import (decode_joint_trajectory, encode_joint_trajectory,
+                                              view_of_arrays)
 from snake_msgs_bridge.errors import MessageError
-from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
+from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory, joint_trajectory_to_arrays
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -168,3 +169,39 @@ def test_truncated_or_foreign_bytes_are_a_bad_cdr_error(cut):
     assert e.value.reason == 'bad_cdr'
     with pytest.raises(MessageError):
         decode_joint_trajectory(b'\x07\x00' + raw[2:])
+
+
+@pytest.mark.parametrize('fields', [('positions', 'velocities', 'accelerations'), ('positions',),
+                                    ('effort', 'positions'), ()])
+@pytest.mark.parametrize('n_points', [0, 1, 7, 500])
+def test_arrays_encode_to_the_bytes_rclpy_serializes_for_the_same_message(fields, n_points):
+    rng = np.random.default_rng(n_points)
+    names = ['insertion', 'roll', 'bend_1', 'bend_2', 'bend_3', 'bend_4']
+    # times off the nanosecond grid, halves included (rounding), and past a second
+    times = np.sort(rng.uniform(0.0, 7.0, n_points))
+    times[::3] = np.round(times[::3] * 2e9) / 2e9
+    columns = {f: rng.normal(size=(n_points, 6)) for f in fields}
+    stamp = 1_798_208_080_281_554_381
+    msg = arrays_to_joint_trajectory(names, times, **columns, stamp_ns=stamp, frame_id='base_link')
+    ours = encode_joint_trajectory(view_of_arrays(names, times, columns, stamp, 'base_link'))
+    theirs = serialize_message(msg)
+    # rclpy's bytes: its padding is not zeroed and bytes of its buffer follow the message
+    # (52 after 1344 here), so they are compared as rosbags writes them again (zero padding);
+    # rosbags refuses a length that is not the message's
+    canonical = bytes(STORE.serialize_cdr(STORE.deserialize_cdr(theirs[:len(ours)], TYPE), TYPE))
+    assert ours == canonical
+    back = deserialize_message(ours, JointTrajectory)
+    assert back == msg
+
+
+def test_arrays_that_make_no_message_are_refused_alike():
+    names = ['a', 'b']
+    for times, columns, stamp in (([0.0, np.nan], {}, 0),
+                                  ([0.0], {'positions': np.zeros((1, 3))}, 0),
+                                  ([0.0], {}, -1)):
+        with pytest.raises(ValueError):
+            arrays_to_joint_trajectory(names, times, **columns, stamp_ns=stamp)
+        with pytest.raises(ValueError):
+            view_of_arrays(names, times, columns, stamp)
+    with pytest.raises(ValueError):
+        view_of_arrays(names, [0.0], {'torques': np.zeros((1, 2))})

@@ -75,6 +75,7 @@ import numpy as np
 from rclpy.node import Node
 from snake_description.model_file import declare_model
 from snake_msgs_bridge import topics
+from snake_msgs_bridge.cdr_trajectory import encode_joint_trajectory, view_of_arrays
 from snake_msgs_bridge.diagnostics import bad_stamp_status, ERROR, make_status, OK, WARN
 from snake_msgs_bridge.errors import MessageError
 from snake_msgs_bridge.geometry import check_frame, point_to_array
@@ -85,7 +86,6 @@ from snake_msgs_bridge.parameters import NodeParameters
 from snake_msgs_bridge.spin import spin_node
 from snake_msgs_bridge.stamps import time_to_ns
 from snake_msgs_bridge.topics import deeper
-from snake_msgs_bridge.trajectory import arrays_to_joint_trajectory
 
 from .collision import CollisionWorld
 from .obstacle_topic import obstacles_from_marker_array
@@ -712,10 +712,13 @@ class PlannerNode(Node):
         if not job.answer():
             return False
         sampled = motion.sample(self.sample_dt)
-        self._traj_pub.publish(arrays_to_joint_trajectory(self.model.joint_names, sampled.t,
-                                                          sampled.q,
-                                                          sampled.qd, sampled.qdd,
-                                                          stamp_ns=job.stamp))
+        # CDR made in numpy (cdr_trajectory.view_of_arrays): rclpy's message of 500 points
+        # took 5 ms to build and 1.3-2 ms to publish with the GIL held, which the stream
+        # thread waits for
+        self._traj_pub.publish(encode_joint_trajectory(view_of_arrays(
+            self.model.joint_names, sampled.t,
+            {'positions': sampled.q, 'velocities': sampled.qd, 'accelerations': sampled.qdd},
+            stamp_ns=job.stamp)))
         r, v = result.report, timed.values
         message = (f'{len(job.P)} via-points planned in {r.planning_time_s * 1e3:.1f} ms: '
                    f'{v["duration_s"]:.3f} s '
