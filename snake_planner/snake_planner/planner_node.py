@@ -105,6 +105,8 @@ REQUEST_SEQ = 'request_seq'   # status key: the n-th plan request this node rece
 #: 0.01 and an acceleration of 1 rad/s^2 at 100 Hz, well inside the limits)
 SETTLED_SPEED = 0.01
 SETTLE_TIMEOUT_S = 2.0   # longest wait (s) for that before a request is refused
+REPLANS = 20   # plans of one request at most while the obstacles keep changing under them
+HALT_WAIT_S = 5.0   # longest wait (s) for the stream to apply the stop a request began
 COMMAND_HISTORY_S = 0.2   # /snake/joint_command writer history (s of setpoints at rate_hz)
 
 
@@ -585,8 +587,14 @@ class PlannerNode(Node):
 
         Re-planned from the new stop when the obstacles change meanwhile.
         """
-        for _ in range(20):
-            if not self._stream.wait_applied(job.halt_seq) or job.cancelled is not None:
+        for _ in range(REPLANS):
+            if not self._stream.wait_applied(job.halt_seq, HALT_WAIT_S):
+                if job.cancelled is None:   # the stream thread stalled: never leave it silent
+                    self._job_error(job, 'internal_error',
+                                    f'refused: the setpoint stream did not apply the stop this '
+                                    f'request began within {HALT_WAIT_S:g} s', {})
+                break
+            if job.cancelled is not None:
                 break
             world = self.world
             done = self._plan_and_install(job, world)
@@ -595,6 +603,10 @@ class PlannerNode(Node):
             if done or self.world is world:
                 return
             job.halt_seq = self._stream.halt()   # the world changed while planning: again
+        else:
+            self._job_error(job, 'obstacles_changing',
+                            f'refused: the obstacles changed while each of {REPLANS} plans for '
+                            'this request ran', {})
         if job.cancelled is not None:
             self._report_cancelled(job)
 

@@ -243,22 +243,27 @@ class JobSlot:
         Queue `job`; return the waiting job it superseded, if any.
 
         `superseded(old)` is called with that job under the slot's lock, before `job` can be
-        taken, so that the older request's answer goes out before the newer one's: answered
-        after the swap, a worker could take, plan and answer `job` first (seen on a loaded
-        machine: the answer to the last of a burst of requests came before the 'superseded'
-        of the one before it). A running job is marked superseded instead (its result will
-        not be installed; the worker reports it when it finishes, before it takes `job`).
+        taken, so that its answer goes out before `job`'s: answered after the swap, a worker
+        could take, plan and answer `job` first (seen on a loaded machine: the answer to the
+        last of a burst of requests came before the 'superseded' of the one before it). A
+        running job is marked superseded instead (its result will not be installed; the
+        worker reports it when it finishes, before it takes `job`). So the newest job's
+        answer comes after every older one's; among the older ones, a running job's answer
+        may follow that of a waiting one submitted after it. `job` is queued even if
+        `superseded` raises (the exception then propagates).
         """
         with self._cond:
             old, self._waiting = self._waiting, None
             if old is None and self._running is not None and self._running.cancelled is None:
                 self._running.cancelled = ('superseded', f'superseded by the request {job.stamp}',
                                            {'superseded_by': job.stamp})
-            if old is not None and superseded is not None:
-                superseded(old)
-            self._waiting = job
-            self._changed()
-            self._cond.notify_all()
+            try:
+                if old is not None and superseded is not None:
+                    superseded(old)
+            finally:
+                self._waiting = job
+                self._changed()
+                self._cond.notify_all()
             return old
 
     def take(self) -> Job | None:

@@ -28,7 +28,8 @@ from snake_msgs_bridge.trajectory import joint_trajectory_to_arrays
 from snake_planner.obstacle_markers import obstacles_from_specs
 from snake_planner.obstacle_node import ObstacleNode
 from snake_planner.obstacles import scene_path
-from snake_planner.planner_node import PlannerNode
+from snake_planner.planner_node import HALT_WAIT_S, PlannerNode
+from snake_planner.stream import SetpointStream
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -281,6 +282,26 @@ def test_bad_requests_get_an_error_and_the_node_keeps_serving(probe, frame, poin
     assert time_to_ns(first.header.stamp) == 5 and status_level(first) == ERROR
     assert status_values(first)['reason'] == reason
     assert time_to_ns(second.header.stamp) == 6 and status_level(second) == OK
+
+
+def test_a_stream_that_never_applies_the_stop_gets_the_request_an_error(probe, monkeypatch):
+    status, _, _, _ = _start_planner(probe)
+    waits = []
+
+    def stalled(stream, seq, timeout=HALT_WAIT_S):
+        waits.append(timeout)    # as if the stream thread had not got to the stop in time
+        return False
+
+    with monkeypatch.context() as m:
+        m.setattr(SetpointStream, 'wait_applied', stalled)
+        probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:2], 31))
+        assert probe.spin_until(lambda: _answer(status, 31), 10.0), 'no answer'
+    answer = _answer(status, 31)
+    assert status_level(answer) == ERROR and status_values(answer)['reason'] == 'internal_error'
+    assert waits == [HALT_WAIT_S]
+    probe.publish(topics.PLAN_REQUEST, _request(paper_circle(10)[:2], 32))   # still serving
+    assert probe.spin_until(lambda: _answer(status, 32), 10.0)
+    assert status_level(_answer(status, 32)) == OK
 
 
 def test_no_joint_state_yet_is_an_error(probe):

@@ -162,6 +162,22 @@ def test_a_superseded_job_is_answered_before_the_newer_one_can_be_taken():
     assert taken == [c]                 # then the newer job
 
 
+def test_a_newer_job_is_queued_even_if_answering_the_superseded_one_fails():
+    slot = JobSlot()
+    active = []
+    slot.on_active = active.append
+    a, b = job(1), job(2)
+    slot.submit(a)
+
+    def broken(old):
+        raise RuntimeError('publisher gone')
+
+    with pytest.raises(RuntimeError):
+        slot.submit(b, broken)
+    assert slot.active() and active[-1] is True
+    assert slot.take() is b
+
+
 def test_cancel_marks_the_running_and_the_waiting_job():
     slot = JobSlot()
     a, b = job(1), job(2)
