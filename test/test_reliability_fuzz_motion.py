@@ -116,6 +116,23 @@ def test_a_stream_after_a_long_pause_starts_from_the_nearest_fresh_start():
     assert_safe_stream(msgs, np.array([far, qb]))
 
 
+def test_a_stream_that_goes_on_from_its_own_rest_after_a_pause_is_one_stream():
+    """
+    assert_safe_stream after a 0.53 s pause: the stream goes on from where it rested.
+
+    A fresh start 1.1 rad away is within a_max dt^2 / 2 of the next setpoint (1.4 rad), but
+    so is the rest itself, 1e-7 rad away: checked from the far start, the stream's step is a
+    2.08 rad/s jump (seen in a fresh clone's phase 1); as one stream it is safe.
+    """
+    qa = np.array([0.0, 7e-6, -0.595711, -1.093495, -0.899403, -1.093495])
+    stamps = [0.0, 0.01, 0.02, 0.546, 0.556, 0.566]
+    positions = [qa, qa, qa, qa + 1e-7, qa + 2e-6, qa + 8e-6]
+    velocities = [np.zeros(6)] * 3 + [np.full(6, 1e-4), np.full(6, 2e-4), np.full(6, 6e-4)]
+    msgs = [arrays_to_joint_state(NAMES, q, v, stamp_ns=int(t * 1e9) + 1_000_000_000)
+            for t, q, v in zip(stamps, positions, velocities)]
+    assert assert_safe_stream(msgs, np.zeros((1, 6))) == 0
+
+
 def planned(statuses) -> list:
     """Return the plan answers (OK 'ok' or 'replanned'): one trajectory each, in order."""
     return [s for s in statuses
@@ -143,12 +160,12 @@ def assert_safe_stream(messages, starts=np.empty((0, len(NAMES)))):
     """
     Check the command stream with the independent checker, one unbroken stream at a time.
 
-    A new stream begins at setpoint i only after one at rest (i - 1: zero velocity) and only
-    where a motion from rest at one of `starts` (fresh_starts), begun after setpoint i - 1,
-    can have reached it: within a_max dt^2 / 2 of that start on every joint, dt the time
-    between the two setpoints (the nearest such start). That stream is checked from the
-    start, put at rest at setpoint i - 1's time (the motion began no earlier); all else is
-    checked as one stream.
+    A new stream begins at setpoint i only after one at rest (i - 1: zero velocity), only
+    where a motion from rest at setpoint i - 1 cannot have reached it, and only where a motion
+    from rest at one of `starts` (fresh_starts), begun after setpoint i - 1, can have: within
+    a_max dt^2 / 2 of that start on every joint, dt the time between the two setpoints (the
+    nearest such start). That stream is checked from the start, put at rest at setpoint
+    i - 1's time (the motion began no earlier); all else is checked as one stream.
     """
     t, Q = stream_arrays(messages)
     begins = [(0, None)]   # (setpoint a stream begins at, the rest position it begins from)
@@ -159,8 +176,11 @@ def assert_safe_stream(messages, starts=np.empty((0, len(NAMES)))):
         # from the nearest start that can have reached it (after a long pause the reach is
         # wide: a gap of 0.88 s admitted starts 3.9 rad away, and the first of them made a
         # continuous stream look like a 2.8 rad/s jump)
-        if np.any(near) and not np.array_equal(Q[i], Q[i - 1]) \
-                and not np.any(messages[i - 1].velocity):
+        # (and a stream that goes on from its own rest is one stream: after a pause of
+        # 0.53 s a start 1.1 rad away was within reach of a setpoint 1e-7 rad from the rest,
+        # and checked from there the stream's next step was a 2.08 rad/s jump)
+        goes_on = np.all(np.abs(Q[i] - Q[i - 1]) <= reach)
+        if np.any(near) and not goes_on and not np.any(messages[i - 1].velocity):
             gap = np.where(near, np.max(np.abs(starts - Q[i]), axis=1), np.inf)
             begins.append((i, starts[np.argmin(gap)]))
     violations = []
