@@ -28,6 +28,10 @@ SERIAL = {
     # command continuity of a pre-empting plan (planning in the request callback)
     'test/test_reliability_fuzz_motion.py::'
     'test_planner_commands_stay_continuous_through_bursts_of_requests': 'real-time margins',
+    # the in-process planner's stream must publish half the setpoints of its last motion:
+    # 40 of 127 in a fresh clone's parallel phase (4:55 that run), 53 of 187 with 4 workers
+    'test/test_reliability_fuzz_motion.py::'
+    'test_planner_node_answers_2000_fuzzed_plan_requests': 'real-time margins',
     # teleop_node's command grid and command-to-motion wall time against the straight-line
     # bound (failed under 3 workers at load 8..9); the file's +x test, where nothing may move
     # and the cap is checked on stamps, runs in the parallel phase
