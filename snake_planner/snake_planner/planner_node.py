@@ -618,7 +618,16 @@ class PlannerNode(Node):
             self._job_error(job, reason, message, values)
 
     def _plan_and_install(self, job: 'Job', world: CollisionWorld) -> bool:
-        generation, motion, _, _, _ = self._stream.snapshot()
+        generation, motion, _, _, stopping = self._stream.snapshot()
+        if job.outcome is not None and (motion is None or (stopping is not None
+                                                           and stopping.final)):
+            # a re-plan of a motion that a final stop (a cancel, stale inputs) ended since it
+            # was decided (a cancel handled while the obstacle re-check ran): nothing to go on
+            # with, and that stop tells the request how its motion ended. Planned and
+            # installed over the final stop, the re-plan streamed on after the cancel (seen:
+            # test_a_replan_cancelled_tells_its_request_once heard only 'replanned')
+            job.answer()
+            return True
         extra = dict(job.extra)
         if motion is not None:
             prefix = motion   # the stop the request began (or its rest pose, held)
