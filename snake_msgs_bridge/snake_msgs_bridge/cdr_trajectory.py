@@ -314,6 +314,32 @@ def _write_layout(pos: int, counts: np.ndarray):
             np.array(time_at, dtype=np.int64), pos)
 
 
+def checked_columns(names: Sequence[str], times, columns: dict) -> tuple[np.ndarray, dict]:
+    """
+    Return (times (N,) s, {field: (N, len(names)) float64}) for a trajectory made of arrays.
+
+    The check both ways of making one share (view_of_arrays here, and
+    snake_msgs_bridge.trajectory.arrays_to_joint_trajectory): columns holds any of
+    POINT_FIELDS, values None left out. Raises ValueError on non-finite times, an unknown
+    field or a shape mismatch.
+    """
+    times = np.asarray(times, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(times)):
+        raise ValueError('times contain NaN or infinite values')
+    unknown = set(columns) - set(POINT_FIELDS)
+    if unknown:
+        raise ValueError(f'unknown fields {sorted(unknown)}; expected some of {POINT_FIELDS}')
+    out = {}
+    for field in POINT_FIELDS:
+        if columns.get(field) is None:
+            continue
+        v = np.asarray(columns[field], dtype=float)
+        if v.shape != (times.size, len(names)):
+            raise ValueError(f'{field} has shape {v.shape}; expected ({times.size}, {len(names)})')
+        out[field] = v
+    return times, out
+
+
 def view_of_arrays(names: Sequence[str], times, columns: dict, stamp_ns: int = 0,
                    frame_id: str = '') -> TrajectoryView:
     """
@@ -327,26 +353,17 @@ def view_of_arrays(names: Sequence[str], times, columns: dict, stamp_ns: int = 0
     machine, and publishing it 1.3-2 ms more with the GIL held. Raises ValueError on
     non-finite times, a negative stamp, an unknown field or a shape mismatch.
     """
-    times = np.asarray(times, dtype=float).reshape(-1)
-    if not np.all(np.isfinite(times)):
-        raise ValueError('times contain NaN or infinite values')
+    times, given = checked_columns(names, times, columns)
     stamp_ns = int(stamp_ns)
     if stamp_ns < 0:
         raise ValueError(f'a ROS time cannot be negative ({stamp_ns} ns)')
     n_points, n = times.size, len(names)
     values, lengths = {}, {}
     for field in POINT_FIELDS:
-        v = columns.get(field)
-        if v is None:
+        if field in given:
+            values[field], lengths[field] = given[field], np.full(n_points, n, np.int64)
+        else:
             values[field], lengths[field] = np.empty((n_points, 0)), np.zeros(n_points, np.int64)
-            continue
-        v = np.asarray(v, dtype=float)
-        if v.shape != (n_points, n):
-            raise ValueError(f'{field} has shape {v.shape}; expected ({n_points}, {n})')
-        values[field], lengths[field] = v, np.full(n_points, n, np.int64)
-    unknown = set(columns) - set(POINT_FIELDS)
-    if unknown:
-        raise ValueError(f'unknown fields {sorted(unknown)}; expected some of {POINT_FIELDS}')
     ns = np.rint(times * 1e9).astype(np.int64)   # round half to even, as round() does
     view = TrajectoryView()
     view.header = Header(Stamp(stamp_ns // 10**9, stamp_ns % 10**9), frame_id)

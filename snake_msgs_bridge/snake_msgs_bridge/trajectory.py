@@ -16,6 +16,7 @@ from builtin_interfaces.msg import Duration
 import numpy as np
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from .cdr_trajectory import checked_columns
 from .errors import MessageError
 from .joint_state import order_by_name
 from .stamps import NS_PER_S, ns_to_time
@@ -135,18 +136,12 @@ def arrays_to_joint_trajectory(names: Sequence[str], times, positions=None, velo
 
     Fields left None stay empty in every point. Raises ValueError on inconsistent shapes.
     """
-    times = np.asarray(times, dtype=float).reshape(-1)
-    if not np.all(np.isfinite(times)):
-        raise ValueError('times contain NaN or infinite values')
-    n, count = len(names), times.size
-    columns = {}
-    for field, values in zip(FIELDS, (positions, velocities, accelerations, effort)):
-        if values is None:
-            continue
-        values = np.asarray(values, dtype=float)
-        if values.shape != (count, n):
-            raise ValueError(f'{field} has shape {values.shape}; expected ({count}, {n})')
-        columns[field] = [array('d', row.tobytes()) for row in values]  # the messages' fast path
+    times, given = checked_columns(
+        names, times, dict(zip(FIELDS, (positions, velocities, accelerations, effort))))
+    count = times.size
+    # array('d') rows: the messages' fast path
+    columns = {field: [array('d', row.tobytes()) for row in values]
+               for field, values in given.items()}
     msg = JointTrajectory()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = frame_id
